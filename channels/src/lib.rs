@@ -1,0 +1,3 @@
+//! deltaloop-channels: see the crate description and `../shared/design.md` (copied to `docs/design.md`).
+#![deny(missing_docs)]
+#![warn(clippy::undocumented_unsafe_blocks)]

@@ -1,0 +1,91 @@
+//! Fixed-step explicit integrators for plants whose state is a fixed-size array.
+//!
+//! Deterministic by construction: the same state, input and step give bit-identical results, because the
+//! arithmetic is a fixed sequence of IEEE-754 operations with no data-dependent branching.
+
+/// One classic fourth-order Runge-Kutta step of `dx/dt = f(x)` over `h` seconds.
+///
+/// Inputs are held constant over the step (zero-order hold): `f` closes over them. `f` writes the
+/// derivative of its first argument into its second, so that no allocation happens per step.
+#[inline]
+pub fn rk4_step<const N: usize>(x: &mut [f64; N], h: f64, mut f: impl FnMut(&[f64; N], &mut [f64; N])) {
+    let mut k1 = [0.0; N];
+    let mut k2 = [0.0; N];
+    let mut k3 = [0.0; N];
+    let mut k4 = [0.0; N];
+    let mut tmp = [0.0; N];
+    f(x, &mut k1);
+    for i in 0..N {
+        tmp[i] = x[i] + 0.5 * h * k1[i];
+    }
+    f(&tmp, &mut k2);
+    for i in 0..N {
+        tmp[i] = x[i] + 0.5 * h * k2[i];
+    }
+    f(&tmp, &mut k3);
+    for i in 0..N {
+        tmp[i] = x[i] + h * k3[i];
+    }
+    f(&tmp, &mut k4);
+    for i in 0..N {
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+/// `substeps` RK4 steps covering `period_s` seconds with the inputs held (what a zero-order hold between
+/// two sampling instants does to a continuous plant).
+#[inline]
+pub fn rk4_hold<const N: usize>(
+    x: &mut [f64; N],
+    period_s: f64,
+    substeps: u32,
+    mut f: impl FnMut(&[f64; N], &mut [f64; N]),
+) {
+    let n = substeps.max(1);
+    let h = period_s / f64::from(n);
+    for _ in 0..n {
+        rk4_step(x, h, &mut f);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// x' = -x from 1 over 1 s: RK4's global error is O(h^4); at h = 0.01 it is below 1e-9.
+    #[test]
+    fn exponential_decay_matches_closed_form() {
+        let mut x = [1.0];
+        rk4_hold(&mut x, 1.0, 100, |x, dx| dx[0] = -x[0]);
+        assert!((x[0] - (-1.0f64).exp()).abs() < 1e-9, "{}", x[0]);
+    }
+
+    /// A harmonic oscillator over one period comes back to its start; halving h cuts the error ~16x.
+    #[test]
+    fn oscillator_error_is_fourth_order() {
+        let err = |n: u32| {
+            let mut x = [1.0, 0.0];
+            rk4_hold(&mut x, 2.0 * std::f64::consts::PI, n, |x, dx| {
+                dx[0] = x[1];
+                dx[1] = -x[0];
+            });
+            ((x[0] - 1.0).powi(2) + x[1].powi(2)).sqrt()
+        };
+        let ratio = err(50) / err(100);
+        assert!((13.0..19.0).contains(&ratio), "ratio {ratio}");
+    }
+
+    #[test]
+    fn same_inputs_give_identical_bits() {
+        let run = || {
+            let mut x = [0.3, -0.2, 0.1];
+            rk4_hold(&mut x, 0.001, 7, |x, dx| {
+                dx[0] = x[1];
+                dx[1] = x[2].sin() - 0.5 * x[1];
+                dx[2] = -x[0] * x[1];
+            });
+            x.map(f64::to_bits)
+        };
+        assert_eq!(run(), run());
+    }
+}

@@ -1,0 +1,5 @@
+//! deltaloop-sim: see the crate description and `../shared/design.md` (copied to `docs/design.md`).
+#![deny(missing_docs)]
+#![warn(clippy::undocumented_unsafe_blocks)]
+
+pub mod integrate;

@@ -1,0 +1,1 @@
+//! Frequency-domain and sampled-data analysis of the joint loops (paper Fig. 5).

@@ -1,0 +1,6 @@
+//! The command line: one module per subcommand, each with its `Args` and `run`.
+
+pub mod design;
+pub mod joint;
+pub mod margins;
+pub mod plant;

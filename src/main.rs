@@ -1,0 +1,37 @@
+//! The `deltaloop` command line.
+
+use clap::{Parser, Subcommand};
+use deltaloop::cli;
+
+/// deltaloop: run, time and budget the partitioned P-P-PI joint-control loop of the DELTA robot
+/// (Chiacchio, Pierrot, Sciavicco, Siciliano, 1993).
+#[derive(Debug, Parser)]
+#[command(name = "deltaloop", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Compute P-PI or P-P-PI gains from km, Tm, wn, zeta (eqs. 9-10, 12-13, 16-20).
+    Design(cli::design::DesignArgs),
+    /// Run the paper's single-joint study (section IV, Fig. 6): P-PI against P-P-PI under disturbances.
+    Joint(cli::joint::JointArgs),
+    /// Loop margins, closed-loop response and sampled-loop stability of a joint loop (Fig. 5).
+    Margins(cli::margins::MarginsArgs),
+    /// Drive the simulated DELTA robot open loop from a CSV of amplifier commands.
+    Plant(cli::plant::PlantArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Design(args)) => cli::design::run(&args),
+        Some(Command::Joint(args)) => cli::joint::run(&args),
+        Some(Command::Margins(args)) => cli::margins::run(&args),
+        Some(Command::Plant(args)) => cli::plant::run(&args),
+        // The main job. Until the runtime exists it is the single-joint study on its defaults.
+        None => cli::joint::run_default(),
+    }
+}

@@ -1,0 +1,1 @@
+//! The paper's single-joint simulation study (section IV, Fig. 6).
