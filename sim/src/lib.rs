@@ -3,3 +3,9 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod integrate;
+pub mod dac;
+pub mod delta;
+pub mod disturbance;
+pub mod encoder;
+pub mod friction;
+pub mod joint_drive;
