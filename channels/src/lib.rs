@@ -1,3 +1,53 @@
-//! deltaloop-channels: see the crate description and `../shared/design.md` (copied to `docs/design.md`).
+//! deltaloop-channels: the links between deltaloop's boards.
+//!
+//! In the paper the three T800 transputer boards talked over serial links; here the boards are nodes
+//! stepping once per sampling period on pinned worker threads, and a link is a typed, fixed-capacity,
+//! lock-free single-producer single-consumer ring ([`rtrb`]). Data flows one way around the ring of
+//! boards, one message per period per link (see `docs/design.md`):
+//!
+//! ```text
+//! plant --counts--> encoder board --(q, q'f, q''f)--> control board --commands--> dac board --codes--> plant
+//! ```
+//!
+//! * [`link`] is the one split constructor: `link::<T>(kind, capacity, name) -> (Tx<T>, Rx<T>)`. All
+//!   memory (the ring and the hop-latency histogram) is allocated there; sending, receiving and
+//!   recording statistics allocate nothing, take no lock and make no system call.
+//! * Every message is a [`Frame`]: a sequence number, the sample instant, the send instant and a
+//!   `Copy` payload.
+//! * A full link never blocks and never drops silently: [`Tx::try_send`] hands the frame back in
+//!   [`SendError::Full`] and counts the event. A vanished peer is visible through `is_abandoned`.
+//! * The crate never reads a clock: every instant (`now_ns`, `sent_ns`, `sample_ns`, deadlines) is
+//!   passed in by the caller, from the runtime's monotonic clock or from virtual (lockstep) time.
+//! * The same interface runs over `std::sync::mpsc::sync_channel`, `crossbeam::channel::bounded` and
+//!   `crossbeam::queue::ArrayQueue` ([`LinkKind`]) so benchmarks can compare link kinds with
+//!   everything else equal.
+//!
+//! ```
+//! use deltaloop_channels::{link, LinkKind, LinkReport};
+//!
+//! let (mut tx, mut rx) = link::<[i64; 3]>(LinkKind::Rtrb, 4, "plant->encoder");
+//! let seq = tx.send_payload([1, 2, 3], 1_000, 1_050).unwrap(); // sample at 1 us, sent at 1.05 us
+//! assert_eq!(seq, 0);
+//! let frame = rx.try_recv().unwrap();
+//! rx.record(&frame, 1_300); // received at 1.3 us: hop latency 250 ns
+//! let report = LinkReport::new(&tx.stats(), rx.stats());
+//! assert_eq!((report.sent, report.received, report.lost), (1, 1, 0));
+//! assert_eq!(report.hop_max_ns, 250);
+//! ```
 #![deny(missing_docs)]
 #![warn(clippy::undocumented_unsafe_blocks)]
+
+mod frame;
+mod kind;
+mod link;
+pub mod pingpong;
+mod stats;
+
+pub use frame::Frame;
+pub use kind::{LinkKind, ParseLinkKindError};
+pub use link::{link, try_link, LinkError, RecvError, Rx, SendError, Tx, MAX_CAPACITY};
+pub use pingpong::{pingpong_one_way_ns, PingPong, PingPongError};
+pub use stats::{
+    LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
+    SEQ_WINDOW,
+};
