@@ -1,1 +1,305 @@
-//! (being written)
+//! Joint-control design formulas (paper sections II and III): P-PI gains from eqs. (9), (10), (12), (13),
+//! P-P-PI gains from eqs. (16)-(20), and a PID pole-placement baseline for the same `wn`, `zeta`.
+//!
+//! All functions are pure and return typed errors ([`DesignError`]) whose variants carry the offending value
+//! and the bound it breaks. Units: SI, motor side. `km` is in rad/(V s^2) for a voltage-controlled drive
+//! (rad/(A s^2) for a current-controlled one): `M(s) = km / (s (1 + s Tm))`, eq. (7).
+
+use serde::{Deserialize, Serialize};
+
+/// The servo model of eq. (7): `M(s) = km / (s (1 + s Tm))`, from command (V or A) to motor position (rad).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MotorModel {
+    /// Gain `km`, rad/(V s^2) (or rad/(A s^2) for current control). Section IV: 4.03; section V: 837.7.
+    pub km: f64,
+    /// Mechanical time constant `Tm`, s. Section IV: 0.0172; section V: 0.4.
+    pub tm_s: f64,
+}
+
+/// Closed-loop design requirement: natural frequency and damping ratio of (8) or (14).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DesignSpec {
+    /// Natural frequency `wn`, rad/s (section IV: 34).
+    pub wn_rad_s: f64,
+    /// Damping ratio `zeta`, dimensionless (section IV: 0.7).
+    pub zeta: f64,
+}
+
+/// P-PI gains (Fig. 2): position gain `Kp` (1/s) on the position error, regulator `Kv (1 + s Tv)/s` on the
+/// velocity error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PpiGains {
+    /// Position gain `Kp`, 1/s (velocity reference per rad of position error).
+    pub kp: f64,
+    /// Velocity PI gain `Kv`, V/rad (command per rad/s of velocity error, per second).
+    pub kv: f64,
+    /// PI zero time constant `Tv`, s (set to `Tm` to cancel the motor pole).
+    pub tv_s: f64,
+}
+
+/// P-P-PI gains (Fig. 3): position gain `Kp`, velocity gain `Kv`, regulator `KA (1 + s TA)/s` on the
+/// acceleration error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PppiGains {
+    /// Position gain `Kp`, 1/s.
+    pub kp: f64,
+    /// Velocity gain `Kv`, 1/s (acceleration reference per rad/s of velocity error).
+    pub kv: f64,
+    /// Acceleration PI gain `KA`, V s/rad (command per rad/s^2 of acceleration error, per second).
+    pub ka: f64,
+    /// PI zero time constant `TA`, s.
+    pub ta_s: f64,
+}
+
+/// PID gains: `u = kp e + ki integral(e) + kd de/dt` with `e = qd - q` (rad). The discrete PID in
+/// [`crate::regulator::PidController`] takes the derivative on the measurement (`-kd dq/dt`, filtered).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PidGains {
+    /// Proportional gain, V/rad.
+    pub kp: f64,
+    /// Integral gain, V/(rad s).
+    pub ki: f64,
+    /// Derivative gain, V s/rad.
+    pub kd: f64,
+}
+
+impl PpiGains {
+    /// Disturbance rejection factor `XR = Kp Kv`, eq. (12).
+    pub fn xr(&self) -> f64 {
+        self.kp * self.kv
+    }
+}
+
+impl PppiGains {
+    /// Disturbance rejection factor `XR = Kp Kv KA`, eq. (16).
+    pub fn xr(&self) -> f64 {
+        self.kp * self.kv * self.ka
+    }
+}
+
+/// A P-PI design: the gains with their rejection factor and recovery time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PpiDesign {
+    /// The gains.
+    pub gains: PpiGains,
+    /// Disturbance rejection factor `XR = Kp Kv`, eq. (12).
+    pub xr: f64,
+    /// Disturbance recovery time constant `TR = max(Tm, 1/(zeta wn))`, s, eq. (13).
+    pub tr_s: f64,
+}
+
+/// A P-P-PI design: the gains with their rejection factor and recovery time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PppiDesign {
+    /// The gains.
+    pub gains: PppiGains,
+    /// Disturbance rejection factor `XR = Kp Kv KA`, eq. (16).
+    pub xr: f64,
+    /// Disturbance recovery time constant `TR = max(TA, 1/(zeta wn))`, s, eq. (17).
+    pub tr_s: f64,
+}
+
+/// Largest relative mismatch `|T' - TA| / TA` accepted between the P-P-PI regulator zero `TA` and the inner
+/// closed-loop pole `T' = (Tm + km KA TA)/(1 + km KA)` when `TA < Tm` (section III: the cancellation is
+/// only approximate unless `TA = Tm`). 10 %.
+pub const MAX_TA_MISMATCH: f64 = 0.10;
+
+/// Why a design (or a controller construction) was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    /// A parameter that must be finite and strictly positive is not.
+    #[error("{name} = {value} is invalid: it must be finite and > 0")]
+    NotPositive {
+        /// Parameter name as the user knows it (e.g. `km`, `wn`, `xr`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A parameter that must be finite and >= 0 is not.
+    #[error("{name} = {value} is invalid: it must be finite and >= 0")]
+    Negative {
+        /// Parameter name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The requested P-P-PI rejection factor is at or below `wn^2/km`, which would need `KA <= 0`, eq. (19).
+    #[error(
+        "xr = {xr} is infeasible: the P-P-PI needs xr > wn^2/km = {min_xr} (else KA <= 0, eq. 19)"
+    )]
+    XrTooLow {
+        /// The requested rejection factor.
+        xr: f64,
+        /// The bound `wn^2/km` it must exceed.
+        min_xr: f64,
+    },
+    /// `TA` outside `[min_ta_s, max_ta_s]`: `TA > Tm` is refused, and `TA < Tm` only while the pole/zero
+    /// mismatch stays within [`MAX_TA_MISMATCH`].
+    #[error(
+        "ta = {ta_s} s is out of range: it must lie in [{min_ta_s}, {max_ta_s}] s \
+         (TA <= Tm, and TA >= Tm/(1 + 0.1 (1 + km KA)) so that the pole/zero cancellation holds within 10 %)"
+    )]
+    TaOutOfRange {
+        /// The requested `TA`, s.
+        ta_s: f64,
+        /// Smallest accepted `TA`, s.
+        min_ta_s: f64,
+        /// Largest accepted `TA` (= `Tm`), s.
+        max_ta_s: f64,
+    },
+    /// The PID pole placement needs a negative derivative gain: the third pole is too slow.
+    #[error(
+        "third pole p = {third_pole_rad_s} rad/s needs kd = {kd} < 0: \
+         p must be >= 1/Tm - 2 zeta wn = {min_third_pole_rad_s} rad/s"
+    )]
+    NegativeKd {
+        /// The third pole, rad/s.
+        third_pole_rad_s: f64,
+        /// The (negative) derivative gain it would need.
+        kd: f64,
+        /// The smallest third pole giving `kd >= 0`, rad/s.
+        min_third_pole_rad_s: f64,
+    },
+    /// Output limits are not an interval `u_min < u_max` (infinite bounds are allowed, NaN is not).
+    #[error(
+        "limits u_min = {u_min}, u_max = {u_max} are invalid: they need u_min < u_max and no NaN"
+    )]
+    InvalidLimits {
+        /// Lower limit.
+        u_min: f64,
+        /// Upper limit.
+        u_max: f64,
+    },
+}
+
+/// Checks `value` is finite and > 0.
+pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64, DesignError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(DesignError::NotPositive { name, value })
+    }
+}
+
+/// Checks `value` is finite and >= 0.
+pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64, DesignError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(DesignError::Negative { name, value })
+    }
+}
+
+fn check_model_spec(
+    model: &MotorModel,
+    spec: &DesignSpec,
+) -> Result<(f64, f64, f64, f64), DesignError> {
+    Ok((
+        positive("km", model.km)?,
+        positive("tm", model.tm_s)?,
+        positive("wn", spec.wn_rad_s)?,
+        positive("zeta", spec.zeta)?,
+    ))
+}
+
+/// P-PI design, eqs. (9), (10), (12), (13): `Kv = 2 zeta wn / km`, `Kp = wn^2/(km Kv) = wn/(2 zeta)`,
+/// `Tv = Tm` (the PI zero cancels the motor pole, giving the closed loop (8)), `XR = Kp Kv = wn^2/km`,
+/// `TR = max(Tm, 1/(zeta wn))`.
+///
+/// # Errors
+/// [`DesignError::NotPositive`] if `km`, `Tm`, `wn` or `zeta` is not finite and > 0.
+pub fn design_ppi(model: &MotorModel, spec: &DesignSpec) -> Result<PpiDesign, DesignError> {
+    let (km, tm, wn, zeta) = check_model_spec(model, spec)?;
+    let kv = 2.0 * zeta * wn / km;
+    let kp = wn * wn / (km * kv);
+    let gains = PpiGains { kp, kv, tv_s: tm };
+    Ok(PpiDesign {
+        gains,
+        xr: gains.xr(),
+        tr_s: tm.max(1.0 / (zeta * wn)),
+    })
+}
+
+/// P-P-PI design, eqs. (16)-(20): `Kp = wn/(2 zeta)` (18), `KA = (km XR/wn^2 - 1)/km` (19),
+/// `Kv = XR/(Kp KA)` (20), `TA = Tm` unless `ta_s` is given, `TR = max(TA, 1/(zeta wn))` (17).
+///
+/// `ta_s = Some(TA)` with `TA < Tm` is accepted while the inner-loop pole
+/// `T' = (Tm + km KA TA)/(1 + km KA)` stays within [`MAX_TA_MISMATCH`] of the zero `TA`, i.e.
+/// `TA >= Tm / (1 + 0.1 (1 + km KA))` (the paper's condition `km KA TA >> Tm`, made a number).
+/// `TA > Tm` is refused: it moves the zero below the pole it is meant to cancel and gains nothing (TR only grows).
+///
+/// # Errors
+/// [`DesignError::NotPositive`] for a bad `km`, `Tm`, `wn`, `zeta`, `xr` or `ta`;
+/// [`DesignError::XrTooLow`] if `xr <= wn^2/km`; [`DesignError::TaOutOfRange`] for a `TA` outside the range above.
+pub fn design_pppi(
+    model: &MotorModel,
+    spec: &DesignSpec,
+    xr: f64,
+    ta_s: Option<f64>,
+) -> Result<PppiDesign, DesignError> {
+    let (km, tm, wn, zeta) = check_model_spec(model, spec)?;
+    let xr = positive("xr", xr)?;
+    let min_xr = wn * wn / km;
+    if xr <= min_xr {
+        return Err(DesignError::XrTooLow { xr, min_xr });
+    }
+    let kp = wn / (2.0 * zeta);
+    let ka = (km * xr / (wn * wn) - 1.0) / km;
+    let kv = xr / (kp * ka);
+    let ta = match ta_s {
+        None => tm,
+        Some(ta) => {
+            let ta = positive("ta", ta)?;
+            let min_ta = tm / (1.0 + MAX_TA_MISMATCH * (1.0 + km * ka));
+            if ta > tm || ta < min_ta {
+                return Err(DesignError::TaOutOfRange {
+                    ta_s: ta,
+                    min_ta_s: min_ta,
+                    max_ta_s: tm,
+                });
+            }
+            ta
+        }
+    };
+    let gains = PppiGains {
+        kp,
+        kv,
+        ka,
+        ta_s: ta,
+    };
+    Ok(PppiDesign {
+        gains,
+        xr: gains.xr(),
+        tr_s: ta.max(1.0 / (zeta * wn)),
+    })
+}
+
+/// PID baseline by pole placement on `M(s)`, for the same `wn`, `zeta` and a third real pole at `-p`
+/// (default `p = wn`): the closed-loop characteristic polynomial of `C(s) = kp + ki/s + kd s` with `M(s)`,
+/// `Tm s^3 + (1 + km kd) s^2 + km kp s + km ki`, is matched to `Tm (s^2 + 2 zeta wn s + wn^2)(s + p)`:
+/// `kd = (Tm (p + 2 zeta wn) - 1)/km`, `kp = Tm (wn^2 + 2 zeta wn p)/km`, `ki = Tm wn^2 p / km`.
+///
+/// # Errors
+/// [`DesignError::NotPositive`] for a bad `km`, `Tm`, `wn`, `zeta` or `p`; [`DesignError::NegativeKd`] when
+/// `p < 1/Tm - 2 zeta wn` (a slow motor pole would need negative derivative action).
+pub fn design_pid(
+    model: &MotorModel,
+    spec: &DesignSpec,
+    third_pole_rad_s: Option<f64>,
+) -> Result<PidGains, DesignError> {
+    let (km, tm, wn, zeta) = check_model_spec(model, spec)?;
+    let p = positive("third_pole", third_pole_rad_s.unwrap_or(wn))?;
+    let kd = (tm * (p + 2.0 * zeta * wn) - 1.0) / km;
+    if kd < 0.0 {
+        return Err(DesignError::NegativeKd {
+            third_pole_rad_s: p,
+            kd,
+            min_third_pole_rad_s: 1.0 / tm - 2.0 * zeta * wn,
+        });
+    }
+    Ok(PidGains {
+        kp: tm * (wn * wn + 2.0 * zeta * wn * p) / km,
+        ki: tm * wn * wn * p / km,
+        kd,
+    })
+}

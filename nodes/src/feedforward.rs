@@ -1,1 +1,164 @@
-//! (being written)
+//! Velocity, acceleration and static-friction feedforward (Figs. 2 and 3) that invert the nominal closed
+//! loops, so that `Q/Qd = 1` for the continuous model `M(s) = km/(s (1 + s Tm))`.
+//!
+//! Derivations (with the zero cancellation `Tv = Tm`, `TA = Tm`):
+//! - P-PI (8): the velocity loop is `s Q = km Kv/(s + km Kv) V_ref`. With zero position error the velocity
+//!   reference must be `V_ref = s Qd (s + km Kv)/(km Kv)`, i.e. add `dqd + ddqd/(km Kv)` to `v_ref`.
+//! - P-P-PI (14): the acceleration loop is `s^2 Q = km KA/(1 + km KA) A_ref`. With zero position and
+//!   velocity errors (`v_ref += dqd` makes `v_ref - dq = 0`), the acceleration reference must be
+//!   `(1 + 1/(km KA)) ddqd`.
+//! - PID: the model inverse `u = (dqd + Tm ddqd)/km` (since `M(s)^-1 = s (1 + s Tm)/km`).
+//! - Static friction: `u += u_s sign(dqd)`, zero inside a dead band `|dqd| <= STATIC_FRICTION_DEADBAND_RAD_S`
+//!   so that the term does not chatter at rest (the reference is exactly at rest at both ends of a quintic).
+//!
+//! The flag `velocity` of [`Feedforward`] enables the `dqd` terms, `acceleration` the `ddqd` terms.
+
+use crate::design::MotorModel;
+use crate::regulator::{Feedforward, JointReference};
+
+/// Dead band on the reference velocity for the static-friction feedforward, rad/s (motor side): 0.01 rad/s,
+/// about 1/8000 of the section V peak motor velocity (80 rad/s).
+pub const STATIC_FRICTION_DEADBAND_RAD_S: f64 = 0.01;
+
+/// Static-friction feedforward `u_s sign(dqd)` with the dead band [`STATIC_FRICTION_DEADBAND_RAD_S`];
+/// `u_s` in output units (V or A). Returns 0 for a non-finite `dqd`.
+pub fn static_friction(u_s: f64, dqd_rad_s: f64) -> f64 {
+    if dqd_rad_s > STATIC_FRICTION_DEADBAND_RAD_S {
+        u_s
+    } else if dqd_rad_s < -STATIC_FRICTION_DEADBAND_RAD_S {
+        -u_s
+    } else {
+        0.0
+    }
+}
+
+/// Acceleration-feedforward gain of the P-PI on the velocity reference: `1/(km Kv)`, s (from (8)).
+pub fn ppi_acceleration_gain(km: f64, kv: f64) -> f64 {
+    1.0 / (km * kv)
+}
+
+/// Acceleration-feedforward gain of the P-P-PI on the acceleration reference: `1 + 1/(km KA)` (from (14)).
+pub fn pppi_acceleration_gain(km: f64, ka: f64) -> f64 {
+    1.0 + 1.0 / (km * ka)
+}
+
+/// Precomputed feedforward coefficients for one controller: the feedforward term is
+/// `velocity * dqd + acceleration * ddqd` added where the scheme adds it (velocity reference for P-PI;
+/// velocity term to `v_ref` and acceleration term to `a_ref` for P-P-PI; the command for PID), plus
+/// [`static_friction`] on the command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedforwardGains {
+    /// Coefficient of `dqd`.
+    pub velocity: f64,
+    /// Coefficient of `ddqd`.
+    pub acceleration: f64,
+    /// Static-friction compensation `u_s`, output units (V or A).
+    pub static_friction: f64,
+}
+
+impl FeedforwardGains {
+    /// P-PI: `v_ref += dqd + ddqd/(km Kv)` (each term as enabled).
+    pub fn ppi(km: f64, kv: f64, ff: &Feedforward) -> Self {
+        Self {
+            velocity: if ff.velocity { 1.0 } else { 0.0 },
+            acceleration: if ff.acceleration {
+                ppi_acceleration_gain(km, kv)
+            } else {
+                0.0
+            },
+            static_friction: ff.static_friction,
+        }
+    }
+
+    /// P-P-PI: `v_ref += dqd`, `a_ref += (1 + 1/(km KA)) ddqd` (each as enabled).
+    pub fn pppi(km: f64, ka: f64, ff: &Feedforward) -> Self {
+        Self {
+            velocity: if ff.velocity { 1.0 } else { 0.0 },
+            acceleration: if ff.acceleration {
+                pppi_acceleration_gain(km, ka)
+            } else {
+                0.0
+            },
+            static_friction: ff.static_friction,
+        }
+    }
+
+    /// PID: `u += dqd/km + Tm ddqd/km` (model inverse, each as enabled).
+    pub fn pid(model: &MotorModel, ff: &Feedforward) -> Self {
+        Self {
+            velocity: if ff.velocity { 1.0 / model.km } else { 0.0 },
+            acceleration: if ff.acceleration {
+                model.tm_s / model.km
+            } else {
+                0.0
+            },
+            static_friction: ff.static_friction,
+        }
+    }
+
+    /// The static-friction term for the reference `r`, output units.
+    #[inline]
+    pub fn friction_term(&self, r: &JointReference) -> f64 {
+        static_friction(self.static_friction, r.dq)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn static_friction_sign_and_dead_band() {
+        assert_eq!(static_friction(0.5, 1.0), 0.5);
+        assert_eq!(static_friction(0.5, -1.0), -0.5);
+        assert_eq!(static_friction(0.5, 0.0), 0.0);
+        assert_eq!(
+            static_friction(0.5, 0.5 * STATIC_FRICTION_DEADBAND_RAD_S),
+            0.0
+        );
+        assert_eq!(static_friction(0.5, f64::NAN), 0.0);
+    }
+
+    /// The feedforward inverts the nominal loops: check the closed-loop algebra at a few frequencies
+    /// with complex arithmetic done by hand (independent of the controller code).
+    #[test]
+    fn feedforward_makes_q_over_qd_one_in_continuous_time() {
+        let (km, tm) = (4.03, 0.0172);
+        let (kp, kv) = (24.29, 11.81);
+        let (kp3, kv3, ka) = (24.29, 66.7, 0.617);
+        for &w in &[1.0, 10.0, 34.0, 200.0] {
+            // s = j w; complex as (re, im).
+            let s = (0.0, w);
+            let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
+            let div = |a: (f64, f64), b: (f64, f64)| {
+                let d = b.0 * b.0 + b.1 * b.1;
+                ((a.0 * b.0 + a.1 * b.1) / d, (a.1 * b.0 - a.0 * b.1) / d)
+            };
+            let add = |a: (f64, f64), b: (f64, f64)| (a.0 + b.0, a.1 + b.1);
+            let c = |x: f64| (x, 0.0);
+            // P-PI: Q = G (Kp (Qd - Q) + F Qd), G = km Kv/(s (s + km Kv)), F = s + s^2/(km Kv).
+            let g = div(c(km * kv), mul(s, add(s, c(km * kv))));
+            let f = add(s, mul(mul(s, s), c(ppi_acceleration_gain(km, kv))));
+            // Q/Qd = G (Kp + F)/(1 + G Kp)
+            let h = div(mul(g, add(c(kp), f)), add(c(1.0), mul(g, c(kp))));
+            assert!(
+                (h.0 - 1.0).abs() < 1e-12 && h.1.abs() < 1e-12,
+                "ppi w={w}: {h:?}"
+            );
+            // P-P-PI with TA = Tm: s^2 Q = Gi A_ref, Gi = km KA/(1 + km KA);
+            // A_ref = Kv (Kp (Qd - Q) + s Qd - s Q) + c s^2 Qd.
+            let _ = tm;
+            let gi = c(km * ka / (1.0 + km * ka));
+            let s2 = mul(s, s);
+            let cc = c(pppi_acceleration_gain(km, ka));
+            // s^2 Q = Gi [Kv Kp Qd + Kv s Qd + cc s^2 Qd - (Kv Kp + Kv s) Q]
+            let num = mul(gi, add(add(c(kv3 * kp3), mul(c(kv3), s)), mul(cc, s2)));
+            let den = add(s2, mul(gi, add(c(kv3 * kp3), mul(c(kv3), s))));
+            let h = div(num, den);
+            assert!(
+                (h.0 - 1.0).abs() < 1e-12 && h.1.abs() < 1e-12,
+                "pppi w={w}: {h:?}"
+            );
+        }
+    }
+}

@@ -1,1 +1,429 @@
-//! (being written)
+//! The state-variable filter of Fig. 4: reconstructs velocity and acceleration from the measured position.
+//!
+//! Continuous filter: `a_f = k1 (k2 (q - q_f) - v_f)`, `v_f' = a_f`, `q_f' = v_f`, so that
+//! `wn_f = sqrt(k1 k2)`, `zeta_f = 0.5 sqrt(k1/k2)` (`k1 = 2 zeta_f wn_f`, `k2 = wn_f/(2 zeta_f)`), and
+//! `Q_f/Q = H(s) = wn_f^2/(s^2 + 2 zeta_f wn_f s + wn_f^2)`, `V_f/Q = s H(s)`, `A_f/Q = s^2 H(s)`.
+//!
+//! Discretizations ([`SvfDiscretization`]), all written as a two-state system
+//! `y[k] = C w[k] + D q[k]`, `w[k+1] = Ad w[k] + Bd q[k]` (outputs at `k` use the sample `q[k]`):
+//! - `Zoh`: exact zero-order hold of `x = [q_f, v_f]`, `A = [[0, 1], [-wn^2, -2 zeta wn]]`, `B = [0, wn^2]`,
+//!   `Ad = exp(A Ts)` in closed form (under-, critically and over-damped), `Bd = (I - Ad) [1, 0]`; outputs
+//!   `q_f = x1`, `v_f = x2`, `a_f = -wn^2 x1 - 2 zeta wn x2 + wn^2 q[k]`.
+//! - `Tustin`: trapezoidal integration of the state equation, i.e. each output is the bilinear image of
+//!   `H`, `s H`, `s^2 H` (`s = (2/Ts)(z-1)/(z+1)`), written with the state `w = M x - (Ts/2) B q`, `M = I - A Ts/2`.
+//! - `ForwardEuler`: `x[k+1] = x[k] + Ts (A x[k] + B q[k])`, outputs as for `Zoh`: the naive one, kept as
+//!   the bad example (stable only for `wn_f Ts < 2 zeta_f`).
+//!
+//! Bounds: [`Svf::new`] refuses `wn_f Ts >= pi` (the filter frequency beyond Nyquist) and an unstable Euler
+//! filter. [`Svf::warning`] warns when the sampling frequency `2 pi/Ts` is below `10 wn_f` (the paper's choice,
+//! exactly 10x, does not warn), and for `ForwardEuler` also when `wn_f Ts > zeta_f` (past half its stability bound).
+
+use std::f64::consts::PI;
+
+/// How the continuous filter is turned into a discrete one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SvfDiscretization {
+    /// Exact zero-order-hold discretization of the state space.
+    Zoh,
+    /// Bilinear (trapezoidal) transform.
+    Tustin,
+    /// Forward Euler (the bad example).
+    ForwardEuler,
+}
+
+/// Why a filter was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SvfError {
+    /// A parameter that must be finite and > 0 is not.
+    #[error("{name} = {value} is invalid: it must be finite and > 0")]
+    NotPositive {
+        /// Parameter name (`wn_f`, `zeta_f`, `ts`, `k1`, `k2`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// `wn_f Ts >= pi`: the filter's natural frequency is at or beyond the Nyquist frequency `pi/Ts`.
+    #[error(
+        "wn_f = {wn_f} rad/s is at or beyond the Nyquist frequency pi/ts = {nyquist_rad_s} rad/s"
+    )]
+    BeyondNyquist {
+        /// Filter natural frequency, rad/s.
+        wn_f: f64,
+        /// `pi/Ts`, rad/s.
+        nyquist_rad_s: f64,
+    },
+    /// The forward-Euler filter would be unstable: `wn_f Ts >= 2 zeta_f`.
+    #[error("forward Euler is unstable for wn_f ts = {wn_ts} >= 2 zeta_f = {bound}")]
+    UnstableEuler {
+        /// `wn_f Ts`.
+        wn_ts: f64,
+        /// `2 zeta_f`.
+        bound: f64,
+    },
+}
+
+/// The three outputs of one filter step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FilterOutput {
+    /// Filtered position `q_f`, rad.
+    pub q: f64,
+    /// Reconstructed velocity `v_f = dq_f`, rad/s.
+    pub dq: f64,
+    /// Reconstructed acceleration `a_f = ddq_f`, rad/s^2.
+    pub ddq: f64,
+}
+
+/// A discrete transfer function `(b0 + b1 z^-1 + b2 z^-2)/(a0 + a1 z^-1 + a2 z^-2)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Biquad {
+    /// Numerator coefficients `b0, b1, b2`.
+    pub b: [f64; 3],
+    /// Denominator coefficients `a0, a1, a2` (`a0 = 1` here).
+    pub a: [f64; 3],
+}
+
+impl Biquad {
+    /// The first `out.len()` samples of the impulse response (direct form I). Allocation-free.
+    pub fn impulse_response(&self, out: &mut [f64]) {
+        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
+        for (k, o) in out.iter_mut().enumerate() {
+            let x = if k == 0 { 1.0 } else { 0.0 };
+            let y =
+                (self.b[0] * x + self.b[1] * x1 + self.b[2] * x2 - self.a[1] * y1 - self.a[2] * y2)
+                    / self.a[0];
+            *o = y;
+            x2 = x1;
+            x1 = x;
+            y2 = y1;
+            y1 = y;
+        }
+    }
+
+    /// The frequency response at `z = exp(j w Ts)` as `(re, im)`.
+    pub fn frequency_response(&self, w_rad_s: f64, ts_s: f64) -> (f64, f64) {
+        let th = w_rad_s * ts_s;
+        // z^-1 = cos th - j sin th, z^-2 = cos 2th - j sin 2th
+        let poly = |c: &[f64; 3]| {
+            (
+                c[0] + c[1] * th.cos() + c[2] * (2.0 * th).cos(),
+                -c[1] * th.sin() - c[2] * (2.0 * th).sin(),
+            )
+        };
+        let (nr, ni) = poly(&self.b);
+        let (dr, di) = poly(&self.a);
+        let d = dr * dr + di * di;
+        ((nr * dr + ni * di) / d, (ni * dr - nr * di) / d)
+    }
+}
+
+/// The discrete transfer functions from `q[k]` to the three outputs at `k`, exactly as [`Svf::step`] computes them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SvfTransfer {
+    /// `Q_f(z)/Q(z)`.
+    pub q: Biquad,
+    /// `V_f(z)/Q(z)`.
+    pub v: Biquad,
+    /// `A_f(z)/Q(z)`.
+    pub a: Biquad,
+}
+
+type M2 = [[f64; 2]; 2];
+
+/// The discrete state-variable filter. `step` does not allocate and never panics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Svf {
+    wn: f64,
+    zeta: f64,
+    ts: f64,
+    method: SvfDiscretization,
+    ad: M2,
+    bd: [f64; 2],
+    /// Output rows for q_f, v_f, a_f.
+    c: [[f64; 2]; 3],
+    d: [f64; 3],
+    w: [f64; 2],
+    last: FilterOutput,
+    faults: u64,
+}
+
+fn pos(name: &'static str, value: f64) -> Result<f64, SvfError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(SvfError::NotPositive { name, value })
+    }
+}
+
+fn inv2(m: &M2) -> M2 {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    [
+        [m[1][1] / det, -m[0][1] / det],
+        [-m[1][0] / det, m[0][0] / det],
+    ]
+}
+
+fn mul2(a: &M2, b: &M2) -> M2 {
+    let mut r = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            r[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j];
+        }
+    }
+    r
+}
+
+fn mulv(a: &M2, v: &[f64; 2]) -> [f64; 2] {
+    [
+        a[0][0] * v[0] + a[0][1] * v[1],
+        a[1][0] * v[0] + a[1][1] * v[1],
+    ]
+}
+
+/// `exp(A t)` for `A = [[0, 1], [-wn^2, -2 zeta wn]]` in closed form:
+/// `exp(A t) = e^{-sigma t} [(C + sigma S) I + S A]`, `sigma = zeta wn`, with `C = cos(wd t)`,
+/// `S = sin(wd t)/wd` (under-damped), `C = 1, S = t` (critical), `C = cosh(wh t)`, `S = sinh(wh t)/wh` (over-damped).
+fn expm_svf(wn: f64, zeta: f64, t: f64) -> M2 {
+    let sigma = zeta * wn;
+    let disc = 1.0 - zeta * zeta;
+    let (c, s) = if disc.abs() < 1e-12 {
+        (1.0, t)
+    } else if disc > 0.0 {
+        let wd = wn * disc.sqrt();
+        ((wd * t).cos(), (wd * t).sin() / wd)
+    } else {
+        let wh = wn * (-disc).sqrt();
+        ((wh * t).cosh(), (wh * t).sinh() / wh)
+    };
+    let e = (-sigma * t).exp();
+    let a = [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]];
+    let diag = c + sigma * s;
+    [
+        [e * (diag + s * a[0][0]), e * (s * a[0][1])],
+        [e * (s * a[1][0]), e * (diag + s * a[1][1])],
+    ]
+}
+
+impl Svf {
+    /// A filter of natural frequency `wn_f` (rad/s) and damping `zeta_f`, sampled at `ts_s` (s), starting at
+    /// rest at 0 (use [`Svf::reset`] to start elsewhere).
+    ///
+    /// # Errors
+    /// [`SvfError::NotPositive`], [`SvfError::BeyondNyquist`] (`wn_f Ts >= pi`),
+    /// [`SvfError::UnstableEuler`] (`ForwardEuler` with `wn_f Ts >= 2 zeta_f`).
+    pub fn new(
+        wn_f: f64,
+        zeta_f: f64,
+        ts_s: f64,
+        method: SvfDiscretization,
+    ) -> Result<Self, SvfError> {
+        let wn = pos("wn_f", wn_f)?;
+        let zeta = pos("zeta_f", zeta_f)?;
+        let ts = pos("ts", ts_s)?;
+        if wn * ts >= PI {
+            return Err(SvfError::BeyondNyquist {
+                wn_f: wn,
+                nyquist_rad_s: PI / ts,
+            });
+        }
+        let a: M2 = [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]];
+        let b = [0.0, wn * wn];
+        let c_x: [[f64; 2]; 3] = [[1.0, 0.0], [0.0, 1.0], a[1]];
+        let d_x = [0.0, 0.0, wn * wn];
+        let (ad, bd, c, d) = match method {
+            SvfDiscretization::Zoh => {
+                let ad = expm_svf(wn, zeta, ts);
+                let bd = [1.0 - ad[0][0], -ad[1][0]];
+                (ad, bd, c_x, d_x)
+            }
+            SvfDiscretization::ForwardEuler => {
+                if wn * ts >= 2.0 * zeta {
+                    return Err(SvfError::UnstableEuler {
+                        wn_ts: wn * ts,
+                        bound: 2.0 * zeta,
+                    });
+                }
+                let ad = [
+                    [1.0 + ts * a[0][0], ts * a[0][1]],
+                    [ts * a[1][0], 1.0 + ts * a[1][1]],
+                ];
+                (ad, [ts * b[0], ts * b[1]], c_x, d_x)
+            }
+            SvfDiscretization::Tustin => {
+                let h = 0.5 * ts;
+                let m = [
+                    [1.0 - h * a[0][0], -h * a[0][1]],
+                    [-h * a[1][0], 1.0 - h * a[1][1]],
+                ];
+                let p = [
+                    [1.0 + h * a[0][0], h * a[0][1]],
+                    [h * a[1][0], 1.0 + h * a[1][1]],
+                ];
+                let mi = inv2(&m);
+                let ad = mul2(&mi, &p);
+                let mib = mulv(&mi, &b);
+                let bd = [ts * mib[0], ts * mib[1]];
+                let mut c = [[0.0; 2]; 3];
+                let mut d = [0.0; 3];
+                for i in 0..3 {
+                    for j in 0..2 {
+                        c[i][j] = c_x[i][0] * mi[0][j] + c_x[i][1] * mi[1][j];
+                    }
+                    d[i] = d_x[i] + h * (c_x[i][0] * mib[0] + c_x[i][1] * mib[1]);
+                }
+                (ad, bd, c, d)
+            }
+        };
+        Ok(Self {
+            wn,
+            zeta,
+            ts,
+            method,
+            ad,
+            bd,
+            c,
+            d,
+            w: [0.0; 2],
+            last: FilterOutput::default(),
+            faults: 0,
+        })
+    }
+
+    /// A filter from the gains of Fig. 4: `wn_f = sqrt(k1 k2)`, `zeta_f = 0.5 sqrt(k1/k2)`.
+    ///
+    /// # Errors
+    /// As [`Svf::new`] (`k1`, `k2` must be finite and > 0).
+    pub fn from_gains(
+        k1: f64,
+        k2: f64,
+        ts_s: f64,
+        method: SvfDiscretization,
+    ) -> Result<Self, SvfError> {
+        let k1 = pos("k1", k1)?;
+        let k2 = pos("k2", k2)?;
+        Self::new((k1 * k2).sqrt(), 0.5 * (k1 / k2).sqrt(), ts_s, method)
+    }
+
+    /// Natural frequency `wn_f`, rad/s.
+    pub fn wn_rad_s(&self) -> f64 {
+        self.wn
+    }
+
+    /// Damping ratio `zeta_f`.
+    pub fn zeta(&self) -> f64 {
+        self.zeta
+    }
+
+    /// Gains of Fig. 4: `(k1, k2) = (2 zeta_f wn_f, wn_f/(2 zeta_f))`.
+    pub fn gains(&self) -> (f64, f64) {
+        (2.0 * self.zeta * self.wn, self.wn / (2.0 * self.zeta))
+    }
+
+    /// Sampling time, s.
+    pub fn ts_s(&self) -> f64 {
+        self.ts
+    }
+
+    /// The discretization.
+    pub fn method(&self) -> SvfDiscretization {
+        self.method
+    }
+
+    /// A warning when the sampling is coarse for this filter: `2 pi/Ts < 10 wn_f` (relative tolerance 1e-9,
+    /// so the paper's exact 10x does not warn), or, for `ForwardEuler`, `wn_f Ts > zeta_f`.
+    pub fn warning(&self) -> Option<String> {
+        let ws = 2.0 * PI / self.ts;
+        if ws < 10.0 * self.wn * (1.0 - 1e-9) {
+            return Some(format!(
+                "sampling frequency 2 pi/ts = {ws:.1} rad/s is below 10 wn_f = {:.1} rad/s: \
+                 the discrete filter departs from the continuous one",
+                10.0 * self.wn
+            ));
+        }
+        if self.method == SvfDiscretization::ForwardEuler && self.wn * self.ts > self.zeta {
+            return Some(format!(
+                "forward Euler with wn_f ts = {:.3} > zeta_f = {:.3}: past half its stability bound 2 zeta_f",
+                self.wn * self.ts,
+                self.zeta
+            ));
+        }
+        None
+    }
+
+    /// One sample: the filter outputs at `k` from the position sample `q[k]` (rad). A non-finite `q` leaves the
+    /// state untouched, returns the last output and counts a fault.
+    #[inline]
+    pub fn step(&mut self, q: f64) -> FilterOutput {
+        if !q.is_finite() {
+            self.faults += 1;
+            return self.last;
+        }
+        let w = self.w;
+        let row = |i: usize| self.c[i][0] * w[0] + self.c[i][1] * w[1] + self.d[i] * q;
+        let out = FilterOutput {
+            q: row(0),
+            dq: row(1),
+            ddq: row(2),
+        };
+        self.w = [
+            self.ad[0][0] * w[0] + self.ad[0][1] * w[1] + self.bd[0] * q,
+            self.ad[1][0] * w[0] + self.ad[1][1] * w[1] + self.bd[1] * q,
+        ];
+        self.last = out;
+        out
+    }
+
+    /// Starts at rest at `q0`: the state is the discrete equilibrium for the constant input `q0`, so a constant
+    /// `q0` gives outputs `(q0, 0, 0)` from the first step.
+    pub fn reset(&mut self, q0: f64) {
+        let q0 = if q0.is_finite() { q0 } else { 0.0 };
+        // w* = (I - Ad)^-1 Bd q0
+        let m = [
+            [1.0 - self.ad[0][0], -self.ad[0][1]],
+            [-self.ad[1][0], 1.0 - self.ad[1][1]],
+        ];
+        let ws = mulv(&inv2(&m), &self.bd);
+        self.w = [ws[0] * q0, ws[1] * q0];
+        self.last = FilterOutput {
+            q: q0,
+            dq: 0.0,
+            ddq: 0.0,
+        };
+    }
+
+    /// Non-finite samples seen.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    /// The exact discrete transfer functions from `q[k]` to each output at `k`:
+    /// `H_i(z) = C_i adj(zI - Ad) Bd / det(zI - Ad) + D_i`.
+    pub fn transfer(&self) -> SvfTransfer {
+        let ad = &self.ad;
+        let bd = &self.bd;
+        let tr = ad[0][0] + ad[1][1];
+        let det = ad[0][0] * ad[1][1] - ad[0][1] * ad[1][0];
+        let a = [1.0, -tr, det];
+        // adj(zI - Ad) Bd = z Bd + r
+        let r = [
+            ad[0][1] * bd[1] - ad[1][1] * bd[0],
+            ad[1][0] * bd[0] - ad[0][0] * bd[1],
+        ];
+        let bq = |i: usize| {
+            let c = &self.c[i];
+            let d = self.d[i];
+            Biquad {
+                b: [
+                    d,
+                    c[0] * bd[0] + c[1] * bd[1] - d * tr,
+                    c[0] * r[0] + c[1] * r[1] + d * det,
+                ],
+                a,
+            }
+        };
+        SvfTransfer {
+            q: bq(0),
+            v: bq(1),
+            a: bq(2),
+        }
+    }
+}
