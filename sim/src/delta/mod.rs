@@ -1,1 +1,23 @@
-//! (being written)
+//! The simulated LIRMM DELTA robot of section V of the paper: a traveling plate tied to the base by three
+//! kinematic chains, each driven through a 1:10 gear by a current-controlled brushless motor with a
+//! 10 000 counts/rev encoder.
+//!
+//! * [`params`]: the parameter set (`data/delta-lirmm.toml`, embedded; user files override).
+//! * [`kinematics`]: closed-form inverse kinematics, forward kinematics, Jacobian, velocity-product term.
+//! * [`dynamics`]: the reduced rigid-body model `B(q) q'' + n(q, q') = tau` (eq. 1), sole arm or whole robot.
+//! * [`plant`]: [`DeltaPlant`], the sampled plant: D/A codes or volts in, encoder counts out, RK4 between.
+//!
+//! See `docs/delta-robot.md` for the model, its units and how to check it against another simulator.
+
+pub mod dynamics;
+pub mod kinematics;
+pub mod params;
+pub mod plant;
+
+pub use dynamics::{Configuration, Model};
+pub use kinematics::{KinError, Kinematics};
+pub use params::{DeltaParams, ParamError};
+pub use plant::{DeltaPlant, PlantFault, SimError};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,522 @@
+//! The simulated DELTA as a sampled plant: D/A command in, encoder counts out, RK4 in between.
+
+// The per-joint loops index several arrays in step.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::Vector3;
+
+use super::dynamics::{Configuration, Model};
+use super::kinematics::KinError;
+use super::params::{DeltaParams, DerivedDrive, ParamError};
+use crate::dac::{Dac, DacError};
+use crate::encoder::{Encoder, EncoderError};
+use crate::friction::{SlipState, Stiction};
+use crate::integrate::rk4_step;
+
+/// Errors building a plant.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A parameter is invalid.
+    #[error(transparent)]
+    Params(#[from] ParamError),
+    /// The encoder parameters are invalid.
+    #[error(transparent)]
+    Encoder(#[from] EncoderError),
+    /// The D/A parameters are invalid.
+    #[error(transparent)]
+    Dac(#[from] DacError),
+    /// The number of RK4 substeps per period is out of range.
+    #[error("substeps = {substeps} is out of range: it must be within [1, {max}]")]
+    Substeps {
+        /// The value given.
+        substeps: u32,
+        /// The largest allowed.
+        max: u32,
+    },
+    /// The home pose has no valid kinematics with this geometry.
+    #[error("home pose {home_joint_rad:?} rad: {source}")]
+    HomePose {
+        /// The home joint angles, rad.
+        home_joint_rad: [f64; 3],
+        /// Why.
+        source: KinError,
+    },
+}
+
+/// Why the plant stopped integrating (it keeps its last finite state and reports this).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PlantFault {
+    /// The state became non-finite (NaN or infinite).
+    #[error("non-finite state at t = {time_s} s")]
+    NonFiniteState {
+        /// Simulated time, s.
+        time_s: f64,
+    },
+    /// The plate left the workspace or reached a singular configuration.
+    #[error("left the workspace at t = {time_s} s: {source}")]
+    LeftWorkspace {
+        /// Simulated time, s.
+        time_s: f64,
+        /// Which kinematic failure.
+        source: KinError,
+    },
+    /// A joint went past its mechanical range.
+    #[error(
+        "joint {joint} at {q_rad} rad left its range [{min_rad}, {max_rad}] at t = {time_s} s"
+    )]
+    JointOutOfRange {
+        /// Joint 1, 2 or 3.
+        joint: usize,
+        /// Its angle, rad (joint side).
+        q_rad: f64,
+        /// Lower bound, rad.
+        min_rad: f64,
+        /// Upper bound, rad.
+        max_rad: f64,
+        /// Simulated time, s.
+        time_s: f64,
+    },
+    /// `advance` was asked for a non-positive or non-finite step.
+    #[error("advance(dt = {dt_s} s): the step must be finite and > 0")]
+    BadStep {
+        /// The step asked for, s.
+        dt_s: f64,
+    },
+}
+
+/// The most substeps per `advance` call.
+pub const MAX_SUBSTEPS: u32 = 100_000;
+
+/// The simulated DELTA (or its sole arm): state, held inputs, devices. Every per-sample method is
+/// allocation-free and panic-free.
+#[derive(Debug, Clone)]
+pub struct DeltaPlant {
+    params: DeltaParams,
+    model: Model,
+    drive: DerivedDrive,
+    stiction: Stiction,
+    encoder: Encoder,
+    dac: Dac,
+    substeps: u32,
+    home: [f64; 3],
+    /// `[q1, q2, q3, dq1, dq2, dq3]`, joint side, rad and rad/s.
+    x: [f64; 6],
+    slip: [SlipState; 3],
+    u_v: [f64; 3],
+    time_s: f64,
+    fault: Option<PlantFault>,
+    nonfinite_commands: u64,
+    dac_saturations: u64,
+}
+
+impl DeltaPlant {
+    /// Builds a plant at its home pose, at rest, with zero command.
+    ///
+    /// # Errors
+    /// [`SimError`] for invalid parameters, `substeps` outside `[1, MAX_SUBSTEPS]`, or a home pose with no
+    /// valid kinematics.
+    pub fn new(
+        params: &DeltaParams,
+        config: Configuration,
+        substeps: u32,
+    ) -> Result<DeltaPlant, SimError> {
+        params.validate()?;
+        if !(1..=MAX_SUBSTEPS).contains(&substeps) {
+            return Err(SimError::Substeps {
+                substeps,
+                max: MAX_SUBSTEPS,
+            });
+        }
+        let model = Model::new(params, config);
+        let home = params.pose.home_joint_rad;
+        if config == Configuration::WholeRobot {
+            model.jacobian(&home).map_err(|source| SimError::HomePose {
+                home_joint_rad: home,
+                source,
+            })?;
+        }
+        let mut plant = DeltaPlant {
+            params: params.clone(),
+            model,
+            drive: params.derived_drive(),
+            stiction: Stiction {
+                static_nm: params.drive.static_friction_nm,
+                coulomb_nm: params.drive.coulomb_friction_nm,
+            },
+            encoder: Encoder::new(params.encoder)?,
+            dac: Dac::new(params.dac)?,
+            substeps,
+            home,
+            x: [0.0; 6],
+            slip: [SlipState::Stuck; 3],
+            u_v: [0.0; 3],
+            time_s: 0.0,
+            fault: None,
+            nonfinite_commands: 0,
+            dac_saturations: 0,
+        };
+        plant.reset();
+        Ok(plant)
+    }
+
+    /// Back to the home pose, at rest, zero command, time 0, no fault, counters cleared.
+    pub fn reset(&mut self) {
+        self.x = [self.home[0], self.home[1], self.home[2], 0.0, 0.0, 0.0];
+        self.slip = [SlipState::Stuck; 3];
+        self.u_v = [0.0; 3];
+        self.time_s = 0.0;
+        self.fault = None;
+        self.nonfinite_commands = 0;
+        self.dac_saturations = 0;
+    }
+
+    /// The encoder counter values at the home pose (the counters read 0 at q = 0).
+    pub fn home_counts(&self) -> [u32; 3] {
+        let n = self.model.gear;
+        self.home.map(|q| self.encoder.read(n * q))
+    }
+
+    /// The home joint angles, rad.
+    pub fn home_joint_angles(&self) -> [f64; 3] {
+        self.home
+    }
+
+    /// Sets the amplifier command voltages (what the D/A outputs), held until the next call. A non-finite
+    /// value is replaced by 0 V and counted ([`DeltaPlant::nonfinite_commands`]).
+    #[inline]
+    pub fn set_command_volts(&mut self, u: [f64; 3]) {
+        for (k, &v) in u.iter().enumerate() {
+            if v.is_finite() {
+                self.u_v[k] = v;
+            } else {
+                self.u_v[k] = 0.0;
+                self.nonfinite_commands += 1;
+            }
+        }
+    }
+
+    /// Latches D/A codes: each goes through the D/A model (saturated, counted in
+    /// [`DeltaPlant::dac_saturations`]) and the resulting volts are held as the command.
+    #[inline]
+    pub fn latch_dac_codes(&mut self, codes: [i32; 3]) {
+        for (k, &c) in codes.iter().enumerate() {
+            let (c, saturated) = self.dac.saturate(c);
+            self.dac_saturations += u64::from(saturated);
+            self.u_v[k] = self.dac.volts(c);
+        }
+    }
+
+    /// The held command voltages, V.
+    pub fn command_volts(&self) -> [f64; 3] {
+        self.u_v
+    }
+
+    /// Motor torques produced by the amplifiers for the held command (current limit applied), N m.
+    #[inline]
+    pub fn motor_torques(&self) -> [f64; 3] {
+        let imax = self.params.drive.current_limit_a;
+        let kt = self.params.drive.torque_constant_nm_per_a;
+        let ka = self.drive.amplifier_gain_a_per_v;
+        let mut t = self.u_v.map(|u| kt * (ka * u).clamp(-imax, imax));
+        if self.model.config == Configuration::SoleArm {
+            t[1] = 0.0;
+            t[2] = 0.0;
+        }
+        t
+    }
+
+    fn active(&self) -> usize {
+        match self.model.config {
+            Configuration::SoleArm => 1,
+            Configuration::WholeRobot => 3,
+        }
+    }
+
+    /// Joint-side applied torques at state `x` in slip states `slip`: `N (tau_m + sliding) - N^2 F q'`.
+    #[inline]
+    fn applied(&self, tm: &[f64; 3], slip: &[SlipState; 3], x: &[f64; 6]) -> [f64; 3] {
+        let n = self.model.gear;
+        let f = self.drive.viscous_nm_s_per_rad;
+        let mut tau = [0.0; 3];
+        for i in 0..3 {
+            tau[i] = n * (tm[i] + self.stiction.sliding_torque(slip[i])) - n * n * f * x[3 + i];
+        }
+        tau
+    }
+
+    /// Integrates `dt_s` seconds with the inputs held: `substeps` RK4 steps. Stick/slip states are decided
+    /// at the start of each substep (see [`crate::friction`]). Does nothing once faulted.
+    #[inline]
+    pub fn advance(&mut self, dt_s: f64) {
+        if self.fault.is_some() {
+            return;
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            self.fault = Some(PlantFault::BadStep { dt_s });
+            return;
+        }
+        let h = dt_s / f64::from(self.substeps);
+        let tm = self.motor_torques();
+        let active = self.active();
+        for _ in 0..self.substeps {
+            if let Err(source) = self.decide_slip(&tm, active) {
+                self.fault = Some(PlantFault::LeftWorkspace {
+                    time_s: self.time_s,
+                    source,
+                });
+                return;
+            }
+            let held = self.slip.map(|s| s == SlipState::Stuck);
+            let slip = self.slip;
+            let mut failure: Option<KinError> = None;
+            let mut x = self.x;
+            let this = &*self;
+            rk4_step(&mut x, h, |s, ds| {
+                let q = [s[0], s[1], s[2]];
+                let dq = [s[3], s[4], s[5]];
+                let tau = this.applied(&tm, &slip, s);
+                match this.model.forward_dynamics(&q, &dq, &tau, held) {
+                    Ok(acc) => {
+                        for i in 0..3 {
+                            let moving = i < active && !held[i];
+                            ds[i] = if moving { dq[i] } else { 0.0 };
+                            ds[3 + i] = if moving { acc.ddq[i] } else { 0.0 };
+                        }
+                    }
+                    Err(e) => {
+                        failure.get_or_insert(e);
+                        *ds = [0.0; 6];
+                    }
+                }
+            });
+            if let Some(source) = failure {
+                self.fault = Some(PlantFault::LeftWorkspace {
+                    time_s: self.time_s,
+                    source,
+                });
+                return;
+            }
+            if !x.iter().all(|v| v.is_finite()) {
+                self.fault = Some(PlantFault::NonFiniteState {
+                    time_s: self.time_s,
+                });
+                return;
+            }
+            for i in 0..active {
+                self.slip[i] = self.stiction.after_substep(self.slip[i], &mut x[3 + i]);
+            }
+            self.x = x;
+            self.time_s += h;
+            let lim = &self.params.limits;
+            for i in 0..active {
+                let q = self.x[i];
+                if !(q >= lim.joint_min_rad && q <= lim.joint_max_rad) {
+                    self.fault = Some(PlantFault::JointOutOfRange {
+                        joint: i + 1,
+                        q_rad: q,
+                        min_rad: lim.joint_min_rad,
+                        max_rad: lim.joint_max_rad,
+                        time_s: self.time_s,
+                    });
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Breakaway decision for the stuck shafts: release any whose holding torque exceeds the static level,
+    /// re-evaluating the others with it released (at most three rounds).
+    fn decide_slip(&mut self, tm: &[f64; 3], active: usize) -> Result<(), KinError> {
+        for _ in 0..3 {
+            let held = self.slip.map(|s| s == SlipState::Stuck);
+            if !held[..active].iter().any(|&h| h) {
+                return Ok(());
+            }
+            let q = [self.x[0], self.x[1], self.x[2]];
+            let dq = [self.x[3], self.x[4], self.x[5]];
+            let tau = self.applied(tm, &self.slip, &self.x);
+            let acc = self.model.forward_dynamics(&q, &dq, &tau, held)?;
+            let mut changed = false;
+            for i in 0..active {
+                if held[i] {
+                    // Motor side: the friction on the motor shaft must cancel holding / N.
+                    let next = self.stiction.stuck_next(acc.holding[i] / self.model.gear);
+                    if next != SlipState::Stuck {
+                        self.slip[i] = next;
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                return Ok(());
+            }
+        }
+        Ok(())
+    }
+
+    /// Raw hardware encoder counter values (motor side, wrapped at the counter width).
+    #[inline]
+    pub fn encoder_counts(&self) -> [u32; 3] {
+        let n = self.model.gear;
+        [
+            self.encoder.read(n * self.x[0]),
+            self.encoder.read(n * self.x[1]),
+            self.encoder.read(n * self.x[2]),
+        ]
+    }
+
+    /// Joint angles, rad (joint side).
+    #[inline]
+    pub fn joint_angles(&self) -> [f64; 3] {
+        [self.x[0], self.x[1], self.x[2]]
+    }
+
+    /// Joint rates, rad/s (joint side).
+    #[inline]
+    pub fn joint_rates(&self) -> [f64; 3] {
+        [self.x[3], self.x[4], self.x[5]]
+    }
+
+    /// Motor angles, rad (motor side, `N q`; 0 at q = 0, where the encoder counters read 0).
+    #[inline]
+    pub fn motor_angles(&self) -> [f64; 3] {
+        let n = self.model.gear;
+        [n * self.x[0], n * self.x[1], n * self.x[2]]
+    }
+
+    /// Motor rates, rad/s (motor side).
+    #[inline]
+    pub fn motor_rates(&self) -> [f64; 3] {
+        let n = self.model.gear;
+        [n * self.x[3], n * self.x[4], n * self.x[5]]
+    }
+
+    /// Whole robot: the plate position, m (`None` outside the workspace). Sole arm: the tip of upper arm 1
+    /// (its elbow), m.
+    pub fn tip_position(&self) -> Option<[f64; 3]> {
+        match self.model.config {
+            Configuration::SoleArm => {
+                let e = self.model.kin.elbow(0, self.x[0], self.model.base_radius_m);
+                Some([e.x, e.y, e.z])
+            }
+            Configuration::WholeRobot => self
+                .model
+                .kin
+                .forward(&self.joint_angles())
+                .ok()
+                .map(|x| [x.x, x.y, x.z]),
+        }
+    }
+
+    /// Joint accelerations at the present state and held command, rad/s^2 (`None` if the kinematics fail).
+    pub fn joint_accelerations(&self) -> Option<[f64; 3]> {
+        let held = self.slip.map(|s| s == SlipState::Stuck);
+        let tau = self.applied(&self.motor_torques(), &self.slip, &self.x);
+        let acc = self
+            .model
+            .forward_dynamics(&self.joint_angles(), &self.joint_rates(), &tau, held)
+            .ok()?;
+        Some([acc.ddq[0], acc.ddq[1], acc.ddq[2]])
+    }
+
+    /// The fault that stopped the integration, if any.
+    #[inline]
+    pub fn fault(&self) -> Option<PlantFault> {
+        self.fault
+    }
+
+    /// Simulated time since the last reset, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The parameters (`plant.params().dac`, `.encoder`, ...).
+    pub fn params(&self) -> &DeltaParams {
+        &self.params
+    }
+
+    /// The configuration.
+    pub fn configuration(&self) -> Configuration {
+        self.model.config
+    }
+
+    /// The reduced model (constants, kinematics, energies, inverse dynamics).
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The drive constants derived from the identified M(s).
+    pub fn drive(&self) -> &DerivedDrive {
+        &self.drive
+    }
+
+    /// The encoder model.
+    pub fn encoder(&self) -> &Encoder {
+        &self.encoder
+    }
+
+    /// The D/A model.
+    pub fn dac(&self) -> &Dac {
+        &self.dac
+    }
+
+    /// RK4 substeps per `advance`.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    /// The stick/slip state of each shaft.
+    pub fn slip_states(&self) -> [SlipState; 3] {
+        self.slip
+    }
+
+    /// Non-finite command values replaced by 0 V since the last reset.
+    pub fn nonfinite_commands(&self) -> u64 {
+        self.nonfinite_commands
+    }
+
+    /// D/A codes that had to be saturated since the last reset.
+    pub fn dac_saturations(&self) -> u64 {
+        self.dac_saturations
+    }
+
+    /// Total mechanical energy `T + V`, J (`None` if the kinematics fail).
+    pub fn energy(&self) -> Option<f64> {
+        let q = self.joint_angles();
+        Some(
+            self.model.kinetic_energy(&q, &self.joint_rates()).ok()?
+                + self.model.potential_energy(&q).ok()?,
+        )
+    }
+
+    /// Places the plant at joint angles `q` (rad) and rates `dq` (rad/s) (for tests and scenarios); shafts
+    /// with zero rate start stuck. Clears the fault. Absent joints of the sole arm stay at home.
+    ///
+    /// # Errors
+    /// [`KinError`] when the pose has no valid kinematics (the state is then left unchanged).
+    pub fn set_state(&mut self, q: [f64; 3], dq: [f64; 3]) -> Result<(), KinError> {
+        let mut q = q;
+        let mut dq = dq;
+        if self.model.config == Configuration::SoleArm {
+            q[1] = self.home[1];
+            q[2] = self.home[2];
+            dq[1] = 0.0;
+            dq[2] = 0.0;
+        } else {
+            self.model.jacobian(&q)?;
+        }
+        self.x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
+        self.slip = dq.map(SlipState::from_velocity);
+        self.fault = None;
+        Ok(())
+    }
+
+    /// The joint-side torques needed to hold the present pose at rest against gravity, N m.
+    ///
+    /// # Errors
+    /// [`KinError`] outside the workspace.
+    pub fn gravity_torque(&self) -> Result<[f64; 3], KinError> {
+        let g: Vector3<f64> = self.model.gravity_torque(&self.joint_angles())?;
+        Ok([g[0], g[1], g[2]])
+    }
+}
