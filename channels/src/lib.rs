@@ -43,6 +43,10 @@ mod link;
 pub mod pingpong;
 mod stats;
 
+/// The `rtrb` crate itself, re-exported so benchmarks can compare a link with the bare ring at the
+/// exact same version.
+pub use rtrb;
+
 pub use frame::Frame;
 pub use kind::{LinkKind, ParseLinkKindError};
 pub use link::{link, try_link, LinkError, RecvError, Rx, SendError, Tx, MAX_CAPACITY};
