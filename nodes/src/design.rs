@@ -303,3 +303,175 @@ pub fn design_pid(
         kd,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SEC4: MotorModel = MotorModel {
+        km: 4.03,
+        tm_s: 0.0172,
+    };
+    const SPEC4: DesignSpec = DesignSpec {
+        wn_rad_s: 34.0,
+        zeta: 0.7,
+    };
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol
+    }
+
+    #[test]
+    fn section_iv_ppi_gains() {
+        let d = design_ppi(&SEC4, &SPEC4).unwrap();
+        assert!(close(d.gains.kv, 11.81, 0.005), "kv {}", d.gains.kv);
+        assert!(close(d.gains.kp, 24.29, 0.005), "kp {}", d.gains.kp);
+        assert_eq!(d.gains.tv_s, 0.0172);
+        assert!(close(d.xr, 286.8, 0.05), "xr {}", d.xr);
+        // XR = wn^2/km for the P-PI; the paper's 289.17 is its rounded 24.3 * 11.9.
+        assert!(close(d.xr, 34.0 * 34.0 / 4.03, 1e-9));
+        assert!(close(24.3 * 11.9, 289.17, 1e-9));
+        // TR = max(Tm, 1/(zeta wn)) = 1/23.8 s.
+        assert!(close(d.tr_s, 1.0 / 23.8, 1e-12));
+    }
+
+    #[test]
+    fn section_iv_pppi_gains() {
+        let d = design_pppi(&SEC4, &SPEC4, 1000.0, None).unwrap();
+        assert!(close(d.gains.kp, 24.29, 0.005), "kp {}", d.gains.kp);
+        assert!(close(d.gains.ka, 0.617, 0.0005), "ka {}", d.gains.ka);
+        assert!(close(d.gains.kv, 66.7, 0.05), "kv {}", d.gains.kv);
+        assert_eq!(d.gains.ta_s, 0.0172);
+        assert!(close(d.xr, 1000.0, 1e-9));
+        // With KA rounded to 0.6 as printed, Kv = XR/(Kp 0.6) = the paper's 68.6.
+        assert!(close(1000.0 / (d.gains.kp * 0.6), 68.6, 0.05));
+        // (14) matches the spec: 1/Kp = 2 zeta/wn and (1 + km KA)/(km XR) = 1/wn^2.
+        assert!(close(
+            (1.0 + 4.03 * d.gains.ka) / (4.03 * d.xr),
+            1.0 / (34.0 * 34.0),
+            1e-15
+        ));
+    }
+
+    #[test]
+    fn section_v_ppi_xr() {
+        let m = MotorModel {
+            km: 837.7,
+            tm_s: 0.4,
+        };
+        let s = DesignSpec {
+            wn_rad_s: 62.8,
+            zeta: 0.7,
+        };
+        let d = design_ppi(&m, &s).unwrap();
+        assert!(close(d.xr, 4.7, 0.01), "xr {}", d.xr);
+        assert!(close(d.tr_s, 0.4, 1e-15));
+    }
+
+    #[test]
+    fn bad_specs_give_typed_errors_naming_the_bound() {
+        let e = design_pppi(&SEC4, &SPEC4, 200.0, None).unwrap_err();
+        match e {
+            DesignError::XrTooLow { xr, min_xr } => {
+                assert_eq!(xr, 200.0);
+                assert!(close(min_xr, 286.85, 0.01));
+            }
+            other => panic!("{other:?}"),
+        }
+        let msg = e.to_string();
+        assert!(
+            msg.contains("xr = 200") && msg.contains("wn^2/km = 286.8"),
+            "{msg}"
+        );
+        // Exactly at the bound is infeasible too (KA = 0).
+        assert!(matches!(
+            design_pppi(&SEC4, &SPEC4, 34.0 * 34.0 / 4.03, None),
+            Err(DesignError::XrTooLow { .. })
+        ));
+        for (m, s, name) in [
+            (MotorModel { km: 0.0, ..SEC4 }, SPEC4, "km"),
+            (MotorModel { tm_s: -1.0, ..SEC4 }, SPEC4, "tm"),
+            (
+                SEC4,
+                DesignSpec {
+                    wn_rad_s: f64::NAN,
+                    ..SPEC4
+                },
+                "wn",
+            ),
+            (
+                SEC4,
+                DesignSpec {
+                    zeta: f64::INFINITY,
+                    ..SPEC4
+                },
+                "zeta",
+            ),
+        ] {
+            assert!(
+                matches!(design_ppi(&m, &s), Err(DesignError::NotPositive { name: n, .. }) if n == name)
+            );
+            assert!(matches!(
+                design_pid(&m, &s, None),
+                Err(DesignError::NotPositive { .. })
+            ));
+        }
+        assert!(matches!(
+            design_pppi(&SEC4, &SPEC4, -5.0, None),
+            Err(DesignError::NotPositive { name: "xr", .. })
+        ));
+    }
+
+    #[test]
+    fn ta_range() {
+        // TA > Tm refused; slightly below Tm accepted; far below refused with the bound.
+        let e = design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.02)).unwrap_err();
+        assert!(matches!(e, DesignError::TaOutOfRange { max_ta_s, .. } if max_ta_s == 0.0172));
+        let d = design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.015)).unwrap();
+        assert_eq!(d.gains.ta_s, 0.015);
+        // TR = max(TA, 1/(zeta wn)) = 1/23.8 = 0.042 s here.
+        assert!(close(d.tr_s, 1.0 / 23.8, 1e-12));
+        match design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.005)).unwrap_err() {
+            DesignError::TaOutOfRange { min_ta_s, .. } => {
+                // Tm / (1 + 0.1 (1 + km KA)) with 1 + km KA = km XR / wn^2.
+                let expect = 0.0172 / (1.0 + 0.1 * 4.03 * 1000.0 / 1156.0);
+                assert!(close(min_ta_s, expect, 1e-12));
+                // At the bound the inner pole T' is 10 % off the zero.
+                let ka = d.gains.ka;
+                let tp = (0.0172 + 4.03 * ka * min_ta_s) / (1.0 + 4.03 * ka);
+                assert!(close((tp - min_ta_s) / min_ta_s, MAX_TA_MISMATCH, 1e-9));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// The PID closed loop `Tm s^3 + (1 + km kd) s^2 + km kp s + km ki` has its roots at the requested poles:
+    /// evaluate the polynomial at the roots of `s^2 + 2 zeta wn s + wn^2` and at `-p`.
+    #[test]
+    fn pid_places_the_poles() {
+        let g = design_pid(&SEC4, &SPEC4, None).unwrap();
+        let (km, tm) = (4.03, 0.0172);
+        let poly = |re: f64, im: f64| {
+            // evaluate with complex arithmetic: c3 s^3 + c2 s^2 + c1 s + c0
+            let c = [km * g.ki, km * g.kp, 1.0 + km * g.kd, tm];
+            let (mut pr, mut pi) = (0.0, 0.0);
+            for &ck in c.iter().rev() {
+                let (nr, ni) = (pr * re - pi * im + ck, pr * im + pi * re);
+                pr = nr;
+                pi = ni;
+            }
+            (pr, pi)
+        };
+        let wd = 34.0 * (1.0f64 - 0.49).sqrt();
+        for (re, im) in [(-23.8, wd), (-23.8, -wd), (-34.0, 0.0)] {
+            let (pr, pi) = poly(re, im);
+            assert!(pr.abs() < 1e-9 && pi.abs() < 1e-9, "{re}+{im}j: {pr} {pi}");
+        }
+        assert!(g.kd > 0.0);
+        // Slow third pole on a fast motor: negative kd refused, bound named.
+        let e = design_pid(&SEC4, &SPEC4, Some(1.0)).unwrap_err();
+        assert!(
+            matches!(e, DesignError::NegativeKd { min_third_pole_rad_s, .. } if close(min_third_pole_rad_s, 1.0 / 0.0172 - 47.6, 1e-9))
+        );
+    }
+}
