@@ -1,0 +1,306 @@
+//! The joint loop sampled at `Ts`, as it runs: the plant (with its amplifier) seen through a zero-order
+//! hold and the sampler, the PI discretized with the Tustin integrator of
+//! `deltaloop_nodes::regulator::pi_tustin_coefficients`, and the state-variable filter discretized by
+//! `deltaloop_nodes::svf::Svf::transfer()` (the same code the control loop runs: one source of truth).
+//!
+//! Assumptions:
+//! - the command computed at sample `k` is applied at `k` through the ZOH (no extra computation delay);
+//! - an *ideal* measurement in the sampled loop means: `q[k]` sampled exactly, `dq[k] = (q[k] -
+//!   q[k-1])/Ts` and `ddq[k] = (q[k] - 2 q[k-1] + q[k-2])/Ts^2` (backward differences of the samples);
+//!   exact samples of the true derivatives are not a function of the `q` samples and would need the
+//!   plant's states;
+//! - the reference does not enter the margins or the poles.
+
+use nalgebra::DMatrix;
+use num_complex::Complex64;
+
+use deltaloop_nodes::svf::{Biquad, Svf, SvfDiscretization};
+
+use super::loops::{LoopConfig, LoopParts, Measure};
+use super::margins::{margins, Margins};
+use super::tf::{Domain, Tf};
+use super::AnalysisError;
+
+/// `A(s) M(s)` (or any strictly proper `g`) discretized exactly with a zero-order hold at `ts_s`:
+/// `G(z) = C (zI - Phi)^{-1} Gamma` with `[Phi Gamma; 0 1] = exp([A B; 0 0] Ts)` for the controllable
+/// canonical realization `(A, B, C)` of `g`.
+///
+/// # Errors
+/// [`AnalysisError::BadParameter`] when `g` is not strictly proper, not continuous, or `ts_s <= 0`.
+pub fn zoh(g: &Tf, ts_s: f64) -> Result<Tf, AnalysisError> {
+    if !(ts_s.is_finite() && ts_s > 0.0) {
+        return Err(AnalysisError::BadParameter {
+            name: "ts_s",
+            value: ts_s,
+            bound: "> 0 and finite",
+        });
+    }
+    if g.domain != Domain::Continuous || g.num.degree() >= g.den.degree() || g.delay_s != 0.0 {
+        return Err(AnalysisError::BadParameter {
+            name: "plant relative degree",
+            value: g.den.degree() as f64 - g.num.degree() as f64,
+            bound: ">= 1, continuous, without delay",
+        });
+    }
+    let n = g.den.degree();
+    let lead = g.den.leading();
+    let a_c: Vec<f64> = g.den.coefficients().iter().map(|v| v / lead).collect();
+    let b_c: Vec<f64> = g.num.coefficients().iter().map(|v| v / lead).collect();
+    // Augmented matrix [A B; 0 0] * Ts, controllable canonical form.
+    let mut m = DMatrix::<f64>::zeros(n + 1, n + 1);
+    for i in 0..n - 1 {
+        m[(i, i + 1)] = ts_s;
+    }
+    for j in 0..n {
+        m[(n - 1, j)] = -a_c[j] * ts_s;
+    }
+    m[(n - 1, n)] = ts_s;
+    let e = m.exp();
+    let phi = e.view((0, 0), (n, n)).into_owned();
+    let gamma = e.view((0, n), (n, 1)).into_owned();
+    let c = DMatrix::from_fn(1, n, |_, j| b_c.get(j).copied().unwrap_or(0.0));
+    // Faddeev-LeVerrier: det(zI - Phi) = sum c_k z^k and adj(zI - Phi) = sum_{k=1..n} M_k z^{n-k}, so the
+    // numerator C adj(zI - Phi) Gamma has the coefficient C M_k Gamma on z^{n-k}.
+    let mut den = vec![0.0; n + 1];
+    den[n] = 1.0;
+    let mut num = vec![0.0; n];
+    let identity = DMatrix::<f64>::identity(n, n);
+    let mut mk = DMatrix::<f64>::zeros(n, n);
+    for k in 1..=n {
+        mk = &phi * &mk + &identity * den[n - k + 1];
+        num[n - k] = (&c * &mk * &gamma)[(0, 0)];
+        den[n - k] = -(&phi * &mk).trace() / k as f64;
+    }
+    Ok(Tf::z(&num, &den, ts_s))
+}
+
+/// A [`Biquad`] `(b0 + b1 z^-1 + b2 z^-2)/(a0 + a1 z^-1 + a2 z^-2)` as a transfer function in `z`.
+pub fn biquad_tf(b: &Biquad, ts_s: f64) -> Tf {
+    Tf::z(&[b.b[2], b.b[1], b.b[0]], &[b.a[2], b.a[1], b.a[0]], ts_s)
+}
+
+/// The sampled loop's parts: ZOH plant, Tustin PI, discretized filter (`method`) or backward differences.
+///
+/// # Errors
+/// Bad parameters, or a filter the nodes crate refuses ([`AnalysisError::Filter`]).
+pub fn sampled_parts(
+    cfg: &LoopConfig,
+    ts_s: f64,
+    method: SvfDiscretization,
+) -> Result<LoopParts, AnalysisError> {
+    cfg.validate()?;
+    let p = zoh(&cfg.plant.tf(), ts_s)?;
+    let (k, t) = cfg.controller.pi();
+    let (b0, b1) = deltaloop_nodes::regulator::pi_tustin_coefficients(k, t, ts_s);
+    let c = Tf::z(&[b1, b0], &[-1.0, 1.0], ts_s);
+    let filtered = match cfg.svf {
+        Some(f) => {
+            let svf = Svf::new(f.wn_rad_s, f.zeta, ts_s, method)
+                .map_err(|e| AnalysisError::Filter(e.to_string()))?;
+            let tr = svf.transfer();
+            Some([
+                biquad_tf(&tr.q, ts_s),
+                biquad_tf(&tr.v, ts_s),
+                biquad_tf(&tr.a, ts_s),
+            ])
+        }
+        None => None,
+    };
+    let ideal = [
+        Tf::z(&[1.0], &[1.0], ts_s),
+        // (z - 1)/(Ts z)
+        Tf::z(&[-1.0 / ts_s, 1.0 / ts_s], &[0.0, 1.0], ts_s),
+        // (z - 1)^2/(Ts^2 z^2)
+        Tf::z(
+            &[
+                1.0 / (ts_s * ts_s),
+                -2.0 / (ts_s * ts_s),
+                1.0 / (ts_s * ts_s),
+            ],
+            &[0.0, 0.0, 1.0],
+            ts_s,
+        ),
+    ];
+    let m = cfg.measurements;
+    let pick = |which: Measure, i: usize| -> Result<Tf, AnalysisError> {
+        match which {
+            Measure::Ideal => Ok(ideal[i].clone()),
+            Measure::Filtered => filtered
+                .as_ref()
+                .map(|f| f[i].clone())
+                .ok_or(AnalysisError::FilterMissing),
+        }
+    };
+    LoopParts::assemble(cfg, c, p, pick(m.q, 0)?, pick(m.dq, 1)?, pick(m.ddq, 2)?)
+}
+
+/// What the sampled analysis reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledReport {
+    /// Sampling time (s).
+    pub ts_s: f64,
+    /// Margins of the sampled loop at the configuration's break point, frequencies up to Nyquist `pi/Ts`.
+    pub margins: Margins,
+    /// Closed-loop poles in `z`.
+    pub poles: Vec<Complex64>,
+    /// Largest pole modulus.
+    pub max_pole_modulus: f64,
+    /// All poles strictly inside the unit circle.
+    pub stable: bool,
+}
+
+/// Margins and closed-loop poles of the loop sampled at `ts_s` with the filter discretized by `method`.
+///
+/// # Errors
+/// As [`sampled_parts`].
+pub fn analyse_sampled(
+    cfg: &LoopConfig,
+    ts_s: f64,
+    method: SvfDiscretization,
+) -> Result<SampledReport, AnalysisError> {
+    let parts = sampled_parts(cfg, ts_s, method)?;
+    let l = parts.open_loop(cfg.break_point)?;
+    let nyquist = std::f64::consts::PI / ts_s;
+    let m = margins(&|w| l.freq(w), 1e-2, nyquist, 4000);
+    let poles = parts.closed_loop_poles()?;
+    let max_pole_modulus = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    Ok(SampledReport {
+        ts_s,
+        margins: m,
+        stable: max_pole_modulus < 1.0 && poles.iter().all(|p| p.re.is_finite()),
+        max_pole_modulus,
+        poles,
+    })
+}
+
+/// Whether the sampled loop is stable (all closed-loop poles inside the unit circle).
+///
+/// # Errors
+/// As [`sampled_parts`].
+pub fn is_stable_sampled(
+    cfg: &LoopConfig,
+    ts_s: f64,
+    method: SvfDiscretization,
+) -> Result<bool, AnalysisError> {
+    let parts = sampled_parts(cfg, ts_s, method)?;
+    Ok(parts.closed_loop_poles()?.iter().all(|p| p.norm() < 1.0))
+}
+
+/// The largest disturbance rejection factor `XR` of a P-P-PI design (eqs. 18-20, `TA = Tm`, through
+/// `deltaloop_nodes::design::design_pppi`) whose loop sampled at `ts_s` is stable, with q measured
+/// directly and dq, ddq from the filter `svf` discretized by `method`, no amplifier. Scans `XR` upward by
+/// factors of 1.25 from just above the design minimum `wn^2/km` up to `xr_max`, then bisects the first
+/// stable/unstable bracket to a relative 1e-4. `None` when even the smallest `XR` is unstable; `xr_max`
+/// when all scanned values are stable.
+///
+/// # Errors
+/// Bad parameters ([`AnalysisError::BadParameter`]) or a filter the nodes crate refuses.
+pub fn max_stable_xr(
+    model: &deltaloop_nodes::design::MotorModel,
+    spec: &deltaloop_nodes::design::DesignSpec,
+    svf: super::loops::SvfParams,
+    ts_s: f64,
+    method: SvfDiscretization,
+    xr_max: f64,
+) -> Result<Option<f64>, AnalysisError> {
+    let stable_at = |xr: f64| -> Result<bool, AnalysisError> {
+        let d = deltaloop_nodes::design::design_pppi(model, spec, xr, None)
+            .map_err(|e| AnalysisError::Design(format!("XR = {xr}: {e}")))?;
+        let cfg = LoopConfig {
+            plant: super::loops::PlantModel {
+                km: model.km,
+                tm_s: model.tm_s,
+                amp_tau_s: None,
+            },
+            controller: d.gains.into(),
+            svf: Some(svf),
+            measurements: super::loops::Measurements::PAPER,
+            break_point: super::loops::BreakPoint::PlantInput,
+        };
+        is_stable_sampled(&cfg, ts_s, method)
+    };
+    let xr_min = spec.wn_rad_s * spec.wn_rad_s / model.km * 1.001;
+    if !stable_at(xr_min)? {
+        return Ok(None);
+    }
+    let mut lo = xr_min;
+    let mut hi = None;
+    while lo < xr_max {
+        let next = (lo * 1.25).min(xr_max);
+        if stable_at(next)? {
+            lo = next;
+        } else {
+            hi = Some(next);
+            break;
+        }
+    }
+    let Some(mut hi) = hi else {
+        return Ok(Some(lo));
+    };
+    while hi / lo - 1.0 > 1e-4 {
+        let mid = 0.5 * (lo + hi);
+        if stable_at(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(Some(lo))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zoh_of_a_first_order_lag_is_the_closed_form() {
+        // 1/(s + a) -> (1 - e^{-a Ts})/(a (z - e^{-a Ts}))
+        let (a, ts) = (37.0, 0.001);
+        let g = zoh(&Tf::s(&[1.0], &[a, 1.0]), ts).unwrap();
+        let e = (-a * ts).exp();
+        let want = Tf::z(&[(1.0 - e) / a], &[-e, 1.0], ts);
+        for w in [1.0, 100.0, 2000.0, 3141.0] {
+            let (x, y) = (g.freq(w), want.freq(w));
+            assert!((x - y).norm() < 1e-12 * y.norm(), "{w}: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn zoh_of_the_motor_is_the_closed_form() {
+        // km/(s (1 + s Tm)) = K/(s (s + a)), K = km/Tm, a = 1/Tm:
+        // G(z) = K/a^2 [(a Ts - 1 + e) z + (1 - e - a Ts e)] / ((z - 1)(z - e)), e = e^{-a Ts}
+        let (km, tm, ts) = (4.03, 0.0172, 0.001);
+        let g = zoh(&Tf::s(&[km], &[0.0, 1.0, tm]), ts).unwrap();
+        let (k, a) = (km / tm, 1.0 / tm);
+        let e = (-a * ts).exp();
+        let num = [
+            k / (a * a) * (1.0 - e - a * ts * e),
+            k / (a * a) * (a * ts - 1.0 + e),
+        ];
+        let den = [e, -(1.0 + e), 1.0];
+        let want = Tf::z(&num, &den, ts);
+        for w in [0.5, 30.0, 500.0, 3000.0] {
+            let (x, y) = (g.freq(w), want.freq(w));
+            assert!((x - y).norm() < 1e-9 * y.norm(), "{w}: {x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn zoh_of_a_double_integrator() {
+        // 1/s^2 -> Ts^2 (z + 1)/(2 (z - 1)^2)
+        let ts = 0.01;
+        let g = zoh(&Tf::s(&[1.0], &[0.0, 0.0, 1.0]), ts).unwrap();
+        let c = g.num.coefficients();
+        let lead = g.den.leading();
+        assert!((c[0] / lead - ts * ts / 2.0).abs() < 1e-15);
+        assert!((c[1] / lead - ts * ts / 2.0).abs() < 1e-15);
+        let d = g.den.coefficients();
+        assert!((d[0] / lead - 1.0).abs() < 1e-12 && (d[1] / lead + 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn zoh_refuses_improper_plants_and_bad_ts() {
+        assert!(zoh(&Tf::s(&[1.0, 1.0], &[1.0, 1.0]), 0.001).is_err());
+        assert!(zoh(&Tf::s(&[1.0], &[1.0, 1.0]), 0.0).is_err());
+    }
+}
