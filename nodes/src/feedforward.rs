@@ -161,4 +161,79 @@ mod tests {
             );
         }
     }
+
+    /// On the nominal model (exact ZOH plant, controller at 0.1 ms, ideal measurements) velocity +
+    /// acceleration feedforward cuts the quintic tracking error (pi rad in 0.1 s) by more than 20x.
+    #[test]
+    fn feedforward_cuts_the_quintic_tracking_error() {
+        use crate::design::{design_ppi, design_pppi, DesignSpec};
+        use crate::regulator::testplant::{step_ideal, Motor};
+        use crate::regulator::{JointController, Limits, PpiController, PppiController};
+        use crate::trajectory::Quintic;
+        let model = MotorModel {
+            km: 4.03,
+            tm_s: 0.0172,
+        };
+        let spec = DesignSpec {
+            wn_rad_s: 34.0,
+            zeta: 0.7,
+        };
+        let ts = 1e-4;
+        let traj = Quintic::new(0.0, std::f64::consts::PI, 0.0, 0.1).unwrap();
+        let run = |mut c: JointController| {
+            let mut m = Motor {
+                km: model.km,
+                tm: model.tm_s,
+                q: 0.0,
+                dq: 0.0,
+            };
+            let mut emax = 0.0f64;
+            for k in 0..3000 {
+                let r = traj.sample(k as f64 * ts);
+                emax = emax.max((r.q - m.q).abs());
+                let u = step_ideal(&mut c, &m, &r);
+                m.hold(u, ts);
+            }
+            emax
+        };
+        let ppi = design_ppi(&model, &spec).unwrap().gains;
+        let pppi = design_pppi(&model, &spec, 1000.0, None).unwrap().gains;
+        let mk_ppi = |ff| {
+            JointController::from(
+                PpiController::new(ppi, model.km, ts, Limits::none(), ff).unwrap(),
+            )
+        };
+        let mk_pppi = |ff| {
+            JointController::from(
+                PppiController::new(pppi, model.km, ts, Limits::none(), ff).unwrap(),
+            )
+        };
+        for (name, off, on) in [
+            (
+                "ppi",
+                run(mk_ppi(Feedforward::none())),
+                run(mk_ppi(Feedforward::velocity_acceleration())),
+            ),
+            (
+                "pppi",
+                run(mk_pppi(Feedforward::none())),
+                run(mk_pppi(Feedforward::velocity_acceleration())),
+            ),
+        ] {
+            // Without feedforward the error is a sizeable part of the move (~ 2 zeta/wn x peak velocity).
+            assert!(off > 0.3, "{name}: {off}");
+            assert!(on * 20.0 < off, "{name}: off {off} on {on}");
+        }
+        // Velocity feedforward alone helps but less than both.
+        let v_only = Feedforward {
+            velocity: true,
+            acceleration: false,
+            static_friction: 0.0,
+        };
+        let e_v = run(mk_pppi(v_only));
+        assert!(
+            e_v < run(mk_pppi(Feedforward::none()))
+                && e_v > run(mk_pppi(Feedforward::velocity_acceleration()))
+        );
+    }
 }

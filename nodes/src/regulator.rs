@@ -16,9 +16,10 @@
 //! the integrator pole exactly to `z = 1`. After [`JointController::reset`] the state is `I = 0`, `e[-1] = 0`.
 //!
 //! **Anti-windup**: conditional integration. The integrator update of sample `k` is skipped when the
-//! unsaturated output with the update would be above `u_max` (below `u_min`) and the update itself increases
-//! (decreases) the output. The integrator therefore never grows while the command is saturated in the same
-//! direction, and starts unwinding as soon as the error changes sign.
+//! unsaturated output computed with the *previous* integrator value is already at or above `u_max` (at or
+//! below `u_min`) and the update would push it further (same sign). The integrator therefore stops at most one
+//! update past the point where the command saturates, never grows while saturated in the same direction, and
+//! unwinds as soon as the error changes sign.
 //!
 //! The command is computed at sample `k` from the measurement of sample `k` and is meant to be applied at
 //! sample `k` (no delay inside the controller). `step` does not allocate and never panics: a non-finite input
@@ -148,12 +149,14 @@ impl Integrator {
     #[inline]
     fn candidate(&self, e: f64, direct: f64, gain: f64, ts_s: f64, limits: &Limits) -> Candidate {
         let increment = 0.5 * ts_s * (e + self.e_prev);
-        let mut value = self.value + increment;
-        let u_try = direct + gain * value;
+        let u_held = direct + gain * self.value;
         let push = gain * increment;
-        if (u_try > limits.u_max && push > 0.0) || (u_try < limits.u_min && push < 0.0) {
-            value = self.value;
-        }
+        let value =
+            if (u_held >= limits.u_max && push > 0.0) || (u_held <= limits.u_min && push < 0.0) {
+                self.value
+            } else {
+                self.value + increment
+            };
         let u = direct + gain * value;
         let saturated = u > limits.u_max || u < limits.u_min;
         Candidate {
@@ -565,5 +568,304 @@ impl From<PppiController> for JointController {
 impl From<PidController> for JointController {
     fn from(c: PidController) -> Self {
         Self::Pid(c)
+    }
+}
+
+/// Test helpers: the nominal plant `M(s)` driven through a zero-order hold, integrated in closed form.
+#[cfg(test)]
+pub(crate) mod testplant {
+    use super::*;
+
+    /// `M(s) = km/(s (1 + s Tm))` with state `(q, dq)`.
+    pub struct Motor {
+        pub km: f64,
+        pub tm: f64,
+        pub q: f64,
+        pub dq: f64,
+    }
+
+    impl Motor {
+        /// Exact response to the command `u` held for `ts` s.
+        pub fn hold(&mut self, u: f64, ts: f64) {
+            let e = (-ts / self.tm).exp();
+            let v_inf = self.km * u;
+            let dv = self.dq - v_inf;
+            self.q += v_inf * ts + dv * self.tm * (1.0 - e);
+            self.dq = v_inf + dv * e;
+        }
+    }
+
+    /// One control sample with ideal measurements: `q`, `dq` exact; `ddq` the acceleration right after the
+    /// new command is applied, `(km u[k] - dq)/Tm`: the algebraic loop of the continuous-time scheme, solved
+    /// exactly using that the command is affine in the measured acceleration (probed on clones).
+    pub fn step_ideal(c: &mut JointController, m: &Motor, r: &JointReference) -> f64 {
+        let y0 = JointMeasurement {
+            q: m.q,
+            dq: m.dq,
+            ddq: 0.0,
+        };
+        let ddq = match c {
+            JointController::Pppi(_) => {
+                let u0 = c.clone().step(r, &y0);
+                let u1 = c.clone().step(r, &JointMeasurement { ddq: 1.0, ..y0 });
+                (m.km * u0 - m.dq) / (m.tm - m.km * (u1 - u0))
+            }
+            _ => 0.0,
+        };
+        c.step(r, &JointMeasurement { ddq, ..y0 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testplant::*;
+    use super::*;
+    use crate::design::{design_ppi, design_pppi, DesignSpec};
+
+    const MODEL: MotorModel = MotorModel {
+        km: 4.03,
+        tm_s: 0.0172,
+    };
+    const SPEC: DesignSpec = DesignSpec {
+        wn_rad_s: 34.0,
+        zeta: 0.7,
+    };
+
+    /// The controller's increments equal the Tustin difference equation `b0 e[k] + b1 e[k-1]` (no saturation).
+    #[test]
+    fn pi_increments_match_tustin_coefficients() {
+        let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
+        let ts = 1e-3;
+        let mut c =
+            PpiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
+        let (b0, b1) = pi_tustin_coefficients(g.kv, g.tv_s, ts);
+        assert!((b0 - g.kv * (g.tv_s + ts / 2.0)).abs() < 1e-15);
+        let r = JointReference::default();
+        let (mut u_prev, mut e_prev) = (0.0, 0.0);
+        for k in 0..50 {
+            // v_ref = 0 so the velocity error is e = -dq.
+            let e = (k as f64 * 0.37).sin() + 0.2;
+            let u = c.step(
+                &r,
+                &JointMeasurement {
+                    q: 0.0,
+                    dq: -e,
+                    ddq: 0.0,
+                },
+            );
+            assert!((u - u_prev - (b0 * e + b1 * e_prev)).abs() < 1e-12, "k{k}");
+            u_prev = u;
+            e_prev = e;
+        }
+        // C(z) at z = -1 is K T (the integrator's Tustin image vanishes at Nyquist): b0 - b1 = 2 K T... check
+        // against the closed form u/e on an alternating error sequence after many samples.
+        assert!((b0 - b1 - 2.0 * g.kv * g.tv_s).abs() < 1e-12);
+    }
+
+    /// Anti-windup: a long saturating error does not grow the integrator, and the command leaves saturation
+    /// within a few samples once the error reverses; without it (infinite limits, same data), the
+    /// integrator keeps growing.
+    #[test]
+    fn conditional_integration_bounds_the_integrator_and_recovers_fast() {
+        let g = design_pppi(&MODEL, &SPEC, 1000.0, None).unwrap().gains;
+        let ts = 1e-3;
+        let mk = |l| PppiController::new(g, MODEL.km, ts, l, Feedforward::none()).unwrap();
+        let (mut sat, mut free) = (mk(Limits::symmetric(10.0)), mk(Limits::none()));
+        let r = JointReference::default();
+        // Acceleration error +100 rad/s^2: u = KA (TA e + I) = 1.06 V + 0.617 I, I += 100 Ts: saturates after 0.145 s at I = 14.5.
+        let y = JointMeasurement {
+            q: 0.0,
+            dq: 0.0,
+            ddq: -100.0,
+        };
+        let mut i_at_sat = None;
+        for _ in 0..2000 {
+            let u = sat.step(&r, &y);
+            free.step(&r, &y);
+            if u >= 10.0 && i_at_sat.is_none() {
+                i_at_sat = Some(sat.integrator());
+            }
+        }
+        let i_at_sat = i_at_sat.expect("saturates");
+        assert!(
+            sat.integrator() <= i_at_sat + 1e-12,
+            "{} > {}",
+            sat.integrator(),
+            i_at_sat
+        );
+        assert!(sat.integrator() < 15.0 && free.integrator() > 199.0);
+        assert!(sat.saturated_samples() > 1500);
+        assert_eq!(free.saturated_samples(), 0);
+        // Reverse the error: out of saturation within 20 ms (the free integrator would need ~1.8 s to unwind).
+        let y = JointMeasurement { ddq: 100.0, ..y };
+        let mut k_out = None;
+        for k in 0..100 {
+            if sat.step(&r, &y) < 10.0 {
+                k_out = Some(k);
+                break;
+            }
+        }
+        assert!(k_out.expect("recovers") < 20, "{k_out:?}");
+    }
+
+    #[test]
+    fn non_finite_inputs_hold_the_output_and_count() {
+        let g = design_pppi(&MODEL, &SPEC, 1000.0, None).unwrap().gains;
+        let mut c: JointController = PppiController::new(
+            g,
+            MODEL.km,
+            1e-3,
+            Limits::symmetric(100.0),
+            Feedforward::none(),
+        )
+        .unwrap()
+        .into();
+        let r = JointReference {
+            q: 0.1,
+            dq: 0.0,
+            ddq: 0.0,
+        };
+        let y = JointMeasurement::default();
+        let u1 = c.step(&r, &y);
+        assert!(u1 != 0.0);
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert_eq!(c.step(&r, &JointMeasurement { ddq: bad, ..y }), u1);
+            assert_eq!(c.step(&JointReference { q: bad, ..r }, &y), u1);
+        }
+        assert_eq!(c.faults(), 4);
+        // State untouched: the next good step continues as if the faults never happened.
+        let mut fresh: JointController = PppiController::new(
+            g,
+            MODEL.km,
+            1e-3,
+            Limits::symmetric(100.0),
+            Feedforward::none(),
+        )
+        .unwrap()
+        .into();
+        fresh.step(&r, &y);
+        assert_eq!(c.step(&r, &y), fresh.step(&r, &y));
+        // After reset a fault returns 0.
+        c.reset();
+        assert_eq!(c.step(&r, &JointMeasurement { q: f64::NAN, ..y }), 0.0);
+        assert_eq!(c.faults(), 5);
+    }
+
+    #[test]
+    fn constructor_errors() {
+        let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
+        let ff = Feedforward::none();
+        assert!(matches!(
+            PpiController::new(g, MODEL.km, 0.0, Limits::none(), ff),
+            Err(DesignError::NotPositive { name: "ts", .. })
+        ));
+        assert!(matches!(
+            PpiController::new(
+                g,
+                MODEL.km,
+                1e-3,
+                Limits {
+                    u_min: 1.0,
+                    u_max: -1.0
+                },
+                ff
+            ),
+            Err(DesignError::InvalidLimits { .. })
+        ));
+        assert!(matches!(
+            PpiController::new(
+                PpiGains { kv: f64::NAN, ..g },
+                MODEL.km,
+                1e-3,
+                Limits::none(),
+                ff
+            ),
+            Err(DesignError::NotPositive { name: "kv", .. })
+        ));
+        let bad_ff = Feedforward {
+            static_friction: -1.0,
+            ..ff
+        };
+        assert!(matches!(
+            PpiController::new(g, MODEL.km, 1e-3, Limits::none(), bad_ff),
+            Err(DesignError::Negative {
+                name: "static_friction",
+                ..
+            })
+        ));
+    }
+
+    /// The discrete PID on the nominal model tracks a step with zero steady-state error, and its derivative
+    /// filter constant is as documented.
+    #[test]
+    fn pid_closed_loop_settles() {
+        let g = crate::design::design_pid(&MODEL, &SPEC, None).unwrap();
+        let ts = 1e-4;
+        let pid = PidController::new(g, ts, Limits::none(), Feedforward::none(), &MODEL).unwrap();
+        assert!(
+            (pid.derivative_filter_time_constant_s() - (g.kd / (10.0 * g.kp)).max(ts)).abs()
+                < 1e-15
+        );
+        let mut c: JointController = pid.into();
+        let mut m = Motor {
+            km: MODEL.km,
+            tm: MODEL.tm_s,
+            q: 0.0,
+            dq: 0.0,
+        };
+        let r = JointReference {
+            q: 1.0,
+            dq: 0.0,
+            ddq: 0.0,
+        };
+        let mut peak = 0.0f64;
+        for _ in 0..10_000 {
+            let u = step_ideal(&mut c, &m, &r);
+            m.hold(u, ts);
+            peak = peak.max(m.q);
+        }
+        assert!((m.q - 1.0).abs() < 1e-3, "q = {}", m.q);
+        assert!(peak < 1.5, "peak {peak}");
+    }
+
+    /// Measured with a causal acceleration (the value at the end of the previous hold interval), the P-P-PI
+    /// with XR = 1000 diverges whatever Ts: the acceleration loop's high-frequency gain `km KA TA/Tm = 2.5 > 1`
+    /// meets a one-sample delay. (Why the paper needs the state-variable filter's roll-off, and why the
+    /// closed-loop tests use the instantaneous acceleration.)
+    #[test]
+    fn pppi_with_one_sample_old_acceleration_diverges() {
+        let g = design_pppi(&MODEL, &SPEC, 1000.0, None).unwrap().gains;
+        assert!(MODEL.km * g.ka > 2.4);
+        let ts = 1e-4;
+        let mut c =
+            PppiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
+        let mut m = Motor {
+            km: MODEL.km,
+            tm: MODEL.tm_s,
+            q: 0.0,
+            dq: 0.0,
+        };
+        let r = JointReference {
+            q: 0.01,
+            dq: 0.0,
+            ddq: 0.0,
+        };
+        let mut u_prev = 0.0;
+        let mut umax = 0.0f64;
+        for _ in 0..200 {
+            let ddq = (MODEL.km * u_prev - m.dq) / MODEL.tm_s;
+            let u = c.step(
+                &r,
+                &JointMeasurement {
+                    q: m.q,
+                    dq: m.dq,
+                    ddq,
+                },
+            );
+            m.hold(u, ts);
+            u_prev = u;
+            umax = umax.max(u.abs());
+        }
+        assert!(umax > 1e6, "umax {umax}");
     }
 }
