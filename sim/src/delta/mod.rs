@@ -17,7 +17,7 @@ pub mod plant;
 pub use dynamics::{Configuration, Model};
 pub use kinematics::{KinError, Kinematics};
 pub use params::{DeltaParams, ParamError};
-pub use plant::{DeltaPlant, PlantFault, SimError};
+pub use plant::{DeltaPlant, PlantFault, SimError, DEFAULT_SUBSTEPS};
 
 #[cfg(test)]
 mod tests;

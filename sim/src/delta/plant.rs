@@ -87,6 +87,10 @@ pub enum PlantFault {
 /// The most substeps per `advance` call.
 pub const MAX_SUBSTEPS: u32 = 100_000;
 
+/// Default RK4 substeps per sampling period (the `deltaloop plant` default). At the paper's sampling times
+/// (0.16 to 0.3 ms) this is a step of 40 to 75 us, far below the fastest time constant of the model.
+pub const DEFAULT_SUBSTEPS: u32 = 4;
+
 /// The simulated DELTA (or its sole arm): state, held inputs, devices. Every per-sample method is
 /// allocation-free and panic-free.
 #[derive(Debug, Clone)]
@@ -509,6 +513,22 @@ impl DeltaPlant {
         self.slip = dq.map(SlipState::from_velocity);
         self.fault = None;
         Ok(())
+    }
+
+    /// Replaces the friction of the drives (for model checks: energy conservation, comparison with a
+    /// frictionless simulator): viscous friction in N m s/rad (motor side; the parameter set derives it as
+    /// `J / Tm`) and the dry friction levels. The stick/slip states are re-derived from the rates.
+    pub fn set_friction(&mut self, viscous_nm_s_per_rad: f64, stiction: Stiction) {
+        self.drive.viscous_nm_s_per_rad = viscous_nm_s_per_rad;
+        self.stiction = stiction;
+        for i in 0..3 {
+            self.slip[i] = SlipState::from_velocity(self.x[3 + i]);
+        }
+    }
+
+    /// The dry friction levels in use.
+    pub fn stiction(&self) -> Stiction {
+        self.stiction
     }
 
     /// The joint-side torques needed to hold the present pose at rest against gravity, N m.
