@@ -1,0 +1,125 @@
+//! The loop-side nodes of one study run, built from `deltaloop-nodes`: the quintic reference, the
+//! state-variable filter and the P-PI or P-P-PI controller with its feedforward.
+
+use super::{RunSpec, Scheme, StudyConfig, StudyError};
+use deltaloop_nodes::regulator::{
+    Feedforward, JointController, JointMeasurement, Limits, PpiController, PppiController,
+};
+use deltaloop_nodes::svf::{Svf, SvfDiscretization};
+use deltaloop_nodes::trajectory::Quintic;
+use serde::Serialize;
+
+/// Discretization of the state-variable filter (Fig. 4) at the sampling time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum SvfKind {
+    /// Zero-order-hold equivalent (exact for a piecewise-constant input): the default.
+    Zoh,
+    /// Bilinear (Tustin) transform.
+    Tustin,
+    /// Forward Euler.
+    Euler,
+}
+
+impl SvfKind {
+    /// The node crate's discretization.
+    pub fn discretization(self) -> SvfDiscretization {
+        match self {
+            SvfKind::Zoh => SvfDiscretization::Zoh,
+            SvfKind::Tustin => SvfDiscretization::Tustin,
+            SvfKind::Euler => SvfDiscretization::ForwardEuler,
+        }
+    }
+}
+
+/// Which velocity the controllers feed back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum VelocitySource {
+    /// The drive's velocity, sampled exactly (a tachometer; the paper's reading of section III).
+    Measured,
+    /// The state-variable filter's `q'f`.
+    Filtered,
+}
+
+/// The nodes of one run. `step` allocates nothing.
+#[derive(Debug)]
+pub struct Nodes {
+    reference: Quintic,
+    svf: Svf,
+    controller: JointController,
+    velocity: VelocitySource,
+}
+
+fn node_err(what: &'static str) -> impl Fn(&dyn std::fmt::Display) -> StudyError {
+    move |e| StudyError::Node {
+        what,
+        message: e.to_string(),
+    }
+}
+
+impl Nodes {
+    /// Builds the reference, filter and controller of `spec` under `cfg`.
+    ///
+    /// # Errors
+    /// [`StudyError::Node`] with the node crate's message.
+    pub fn new(cfg: &StudyConfig, spec: RunSpec) -> Result<Self, StudyError> {
+        let reference = Quintic::new(
+            0.0,
+            cfg.move_distance_rad,
+            cfg.move_start_s,
+            cfg.move_duration_s,
+        )
+        .map_err(|e| node_err("trajectory")(&e))?;
+        let mut svf = Svf::new(
+            cfg.svf_wn_rad_s,
+            cfg.svf_zeta,
+            cfg.ts_s,
+            cfg.svf.discretization(),
+        )
+        .map_err(|e| node_err("state-variable filter")(&e))?;
+        svf.reset(0.0);
+        let limits = Limits {
+            u_min: -cfg.drive.voltage_limit_v,
+            u_max: cfg.drive.voltage_limit_v,
+        };
+        let ff = Feedforward {
+            velocity: spec.feedforward,
+            acceleration: spec.feedforward,
+            static_friction: 0.0,
+        };
+        let controller = match spec.scheme {
+            Scheme::Ppi => JointController::Ppi(
+                PpiController::new(cfg.ppi, cfg.design_km, cfg.ts_s, limits, ff)
+                    .map_err(|e| node_err("P-PI controller")(&e))?,
+            ),
+            Scheme::Pppi => JointController::Pppi(
+                PppiController::new(cfg.pppi, cfg.design_km, cfg.ts_s, limits, ff)
+                    .map_err(|e| node_err("P-P-PI controller")(&e))?,
+            ),
+        };
+        Ok(Nodes {
+            reference,
+            svf,
+            controller,
+            velocity: cfg.velocity,
+        })
+    }
+
+    /// One sampling instant `t_s` with the measured angle `q` and velocity `dq`: returns the reference
+    /// angle and the voltage command (V) to hold until the next instant.
+    pub fn step(&mut self, t_s: f64, q: f64, dq: f64) -> (f64, f64) {
+        let r = self.reference.sample(t_s);
+        let f = self.svf.step(q);
+        let m = JointMeasurement {
+            q,
+            dq: match self.velocity {
+                VelocitySource::Measured => dq,
+                VelocitySource::Filtered => f.dq,
+            },
+            ddq: f.ddq,
+        };
+        let u = self.controller.step(&r, &m);
+        (r.q, u)
+    }
+}
