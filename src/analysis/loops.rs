@@ -362,6 +362,12 @@ impl LoopParts {
     pub fn closed_loop_poles(&self) -> Result<Vec<num_complex::Complex64>, AnalysisError> {
         Ok(self.plant_input_loop()?.closed_loop_poles())
     }
+
+    /// The closed-loop poles as points of the `z` plane for a sampled loop (the `s`-plane poles for a
+    /// continuous one).
+    pub fn closed_loop_z_poles(&self) -> Result<Vec<num_complex::Complex64>, AnalysisError> {
+        Ok(self.plant_input_loop()?.closed_loop_z_poles())
+    }
 }
 
 fn positive(name: &'static str, value: f64) -> Result<(), AnalysisError> {

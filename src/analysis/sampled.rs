@@ -22,8 +22,11 @@ use super::tf::{Domain, Tf};
 use super::AnalysisError;
 
 /// `A(s) M(s)` (or any strictly proper `g`) discretized exactly with a zero-order hold at `ts_s`:
-/// `G(z) = C (zI - Phi)^{-1} Gamma` with `[Phi Gamma; 0 1] = exp([A B; 0 0] Ts)` for the controllable
-/// canonical realization `(A, B, C)` of `g`.
+/// `G(z) = C (zI - Phi)^{-1} Gamma` with `Phi = e^{A Ts}`, `Gamma = int_0^Ts e^{A t} dt B` for the
+/// controllable canonical realization `(A, B, C)` of `g`. Computed in the delta operator
+/// (`G = C (dI - Phi_d)^{-1} Gamma_d`, `Phi_d = (Phi - I)/Ts = A Psi`, `Gamma_d = Psi B`,
+/// `Psi = (1/Ts) int_0^Ts e^{A t} dt`, from the exponential of `[A I; 0 0] Ts`), which keeps its digits
+/// when `Ts` is short.
 ///
 /// # Errors
 /// [`AnalysisError::BadParameter`] when `g` is not strictly proper, not continuous, or `ts_s <= 0`.
@@ -46,32 +49,40 @@ pub fn zoh(g: &Tf, ts_s: f64) -> Result<Tf, AnalysisError> {
     let lead = g.den.leading();
     let a_c: Vec<f64> = g.den.coefficients().iter().map(|v| v / lead).collect();
     let b_c: Vec<f64> = g.num.coefficients().iter().map(|v| v / lead).collect();
-    // Augmented matrix [A B; 0 0] * Ts, controllable canonical form.
-    let mut m = DMatrix::<f64>::zeros(n + 1, n + 1);
+    // Controllable canonical form: A = companion, B = e_n, C = numerator coefficients.
+    let mut a = DMatrix::<f64>::zeros(n, n);
     for i in 0..n - 1 {
-        m[(i, i + 1)] = ts_s;
+        a[(i, i + 1)] = 1.0;
     }
     for j in 0..n {
-        m[(n - 1, j)] = -a_c[j] * ts_s;
+        a[(n - 1, j)] = -a_c[j];
     }
-    m[(n - 1, n)] = ts_s;
-    let e = m.exp();
-    let phi = e.view((0, 0), (n, n)).into_owned();
-    let gamma = e.view((0, n), (n, 1)).into_owned();
+    let mut b = DMatrix::<f64>::zeros(n, 1);
+    b[(n - 1, 0)] = 1.0;
     let c = DMatrix::from_fn(1, n, |_, j| b_c.get(j).copied().unwrap_or(0.0));
-    // Faddeev-LeVerrier: det(zI - Phi) = sum c_k z^k and adj(zI - Phi) = sum_{k=1..n} M_k z^{n-k}, so the
-    // numerator C adj(zI - Phi) Gamma has the coefficient C M_k Gamma on z^{n-k}.
+    // exp([A I; 0 0] Ts) = [Phi, int_0^Ts e^{At} dt; 0, I]
+    let mut m = DMatrix::<f64>::zeros(2 * n, 2 * n);
+    m.view_mut((0, 0), (n, n)).copy_from(&(&a * ts_s));
+    for i in 0..n {
+        m[(i, n + i)] = ts_s;
+    }
+    let e = m.exp();
+    let psi = e.view((0, n), (n, n)).into_owned() / ts_s;
+    let phi_d = &a * &psi;
+    let gamma_d = &psi * &b;
+    // Faddeev-LeVerrier: det(dI - Phi_d) = sum c_k d^k and adj(dI - Phi_d) = sum_{k=1..n} M_k d^{n-k}, so
+    // the numerator C adj(dI - Phi_d) Gamma_d has the coefficient C M_k Gamma_d on d^{n-k}.
     let mut den = vec![0.0; n + 1];
     den[n] = 1.0;
     let mut num = vec![0.0; n];
     let identity = DMatrix::<f64>::identity(n, n);
     let mut mk = DMatrix::<f64>::zeros(n, n);
     for k in 1..=n {
-        mk = &phi * &mk + &identity * den[n - k + 1];
-        num[n - k] = (&c * &mk * &gamma)[(0, 0)];
-        den[n - k] = -(&phi * &mk).trace() / k as f64;
+        mk = &phi_d * &mk + &identity * den[n - k + 1];
+        num[n - k] = (&c * &mk * &gamma_d)[(0, 0)];
+        den[n - k] = -(&phi_d * &mk).trace() / k as f64;
     }
-    Ok(Tf::z(&num, &den, ts_s))
+    Ok(Tf::delta(&num, &den, ts_s))
 }
 
 /// A [`Biquad`] `(b0 + b1 z^-1 + b2 z^-2)/(a0 + a1 z^-1 + a2 z^-2)` as a transfer function in `z`.
@@ -92,7 +103,8 @@ pub fn sampled_parts(
     let p = zoh(&cfg.plant.tf(), ts_s)?;
     let (k, t) = cfg.controller.pi();
     let (b0, b1) = deltaloop_nodes::regulator::pi_tustin_coefficients(k, t, ts_s);
-    let c = Tf::z(&[b1, b0], &[-1.0, 1.0], ts_s);
+    // (b0 z + b1)/(z - 1) with z = 1 + Ts d: (b0 + b1 + b0 Ts d)/(Ts d)
+    let c = Tf::delta(&[b0 + b1, b0 * ts_s], &[0.0, ts_s], ts_s);
     let filtered = match cfg.svf {
         Some(f) => {
             let svf = Svf::new(f.wn_rad_s, f.zeta, ts_s, method)
@@ -162,7 +174,7 @@ pub fn analyse_sampled(
     let l = parts.open_loop(cfg.break_point)?;
     let nyquist = std::f64::consts::PI / ts_s;
     let m = margins(&|w| l.freq(w), 1e-2, nyquist, 4000);
-    let poles = parts.closed_loop_poles()?;
+    let poles = parts.closed_loop_z_poles()?;
     let max_pole_modulus = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
     Ok(SampledReport {
         ts_s,
@@ -183,7 +195,7 @@ pub fn is_stable_sampled(
     method: SvfDiscretization,
 ) -> Result<bool, AnalysisError> {
     let parts = sampled_parts(cfg, ts_s, method)?;
-    Ok(parts.closed_loop_poles()?.iter().all(|p| p.norm() < 1.0))
+    Ok(parts.closed_loop_z_poles()?.iter().all(|p| p.norm() < 1.0))
 }
 
 /// The largest disturbance rejection factor `XR` of a P-P-PI design (eqs. 18-20, `TA = Tm`, through
@@ -251,6 +263,7 @@ pub fn max_stable_xr(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use num_complex::Complex64;
 
     #[test]
     fn zoh_of_a_first_order_lag_is_the_closed_form() {
@@ -290,12 +303,14 @@ mod tests {
         // 1/s^2 -> Ts^2 (z + 1)/(2 (z - 1)^2)
         let ts = 0.01;
         let g = zoh(&Tf::s(&[1.0], &[0.0, 0.0, 1.0]), ts).unwrap();
-        let c = g.num.coefficients();
-        let lead = g.den.leading();
-        assert!((c[0] / lead - ts * ts / 2.0).abs() < 1e-15);
-        assert!((c[1] / lead - ts * ts / 2.0).abs() < 1e-15);
-        let d = g.den.coefficients();
-        assert!((d[0] / lead - 1.0).abs() < 1e-12 && (d[1] / lead + 2.0).abs() < 1e-12);
+        for w in [0.01, 10.0, 300.0] {
+            let z = Complex64::from_polar(1.0, w * ts);
+            let want = ts * ts * (z + 1.0) / (2.0 * (z - 1.0) * (z - 1.0));
+            assert!((g.freq(w) - want).norm() < 1e-10 * want.norm(), "{w}");
+        }
+        let mut p: Vec<f64> = g.z_poles().iter().map(|p| (p - 1.0).norm()).collect();
+        p.sort_by(f64::total_cmp);
+        assert!(p[1] < 1e-12, "two poles at z = 1");
     }
 
     #[test]

@@ -2,6 +2,12 @@
 //! sampling time), with an optional pure delay kept apart as a phase term `e^{-s tau}`.
 //!
 //! Polynomials store their coefficients in ascending powers: `c[0] + c[1] x + c[2] x^2 + ...`.
+//!
+//! Sampled transfer functions are held in the *delta operator* `d = (z - 1)/Ts` rather than in `z`: at
+//! short sampling times every pole of a sampled servo crowds towards `z = 1`, and a polynomial expanded in
+//! `z` loses most of its digits there (at Ts = 10 us, eight poles within 0.01 of 1), while in `d` the poles
+//! stay near the continuous ones (`d -> s` as `Ts -> 0`). [`Tf::z`] takes coefficients in `z` and converts
+//! them; [`Tf::z_poles`] gives the poles back in `z` (`z = 1 + Ts d`).
 
 use nalgebra::DMatrix;
 use num_complex::Complex64;
@@ -159,7 +165,7 @@ impl Poly {
 pub enum Domain {
     /// Continuous time, variable `s`, evaluated at `s = j w`.
     Continuous,
-    /// Sampled, variable `z`, evaluated at `z = e^{j w ts_s}`.
+    /// Sampled, variable `d = (z - 1)/Ts` (delta operator), evaluated at `d = (e^{j w Ts} - 1)/Ts`.
     Discrete {
         /// Sampling time (s).
         ts_s: f64,
@@ -185,8 +191,18 @@ impl Tf {
         Self::from_polys(Poly::new(num), Poly::new(den), Domain::Continuous)
     }
 
-    /// A sampled transfer function from coefficient lists (ascending powers of `z`) and the sampling time (s).
+    /// A sampled transfer function from coefficient lists (ascending powers of `z`) and the sampling time
+    /// (s); stored in the delta operator.
     pub fn z(num: &[f64], den: &[f64], ts_s: f64) -> Self {
+        Self::from_polys(
+            z_to_delta(&Poly::new(num), ts_s),
+            z_to_delta(&Poly::new(den), ts_s),
+            Domain::Discrete { ts_s },
+        )
+    }
+
+    /// A sampled transfer function from coefficient lists in ascending powers of `d = (z - 1)/Ts`.
+    pub fn delta(num: &[f64], den: &[f64], ts_s: f64) -> Self {
         Self::from_polys(Poly::new(num), Poly::new(den), Domain::Discrete { ts_s })
     }
 
@@ -290,7 +306,11 @@ impl Tf {
     pub fn freq(&self, w_rad_s: f64) -> Complex64 {
         let x = match self.domain {
             Domain::Continuous => Complex64::new(0.0, w_rad_s),
-            Domain::Discrete { ts_s } => Complex64::from_polar(1.0, w_rad_s * ts_s),
+            // (e^{j w Ts} - 1)/Ts = (2j/Ts) sin(w Ts/2) e^{j w Ts/2}, without cancellation
+            Domain::Discrete { ts_s } => {
+                let h = 0.5 * w_rad_s * ts_s;
+                Complex64::new(0.0, 2.0 * h.sin() / ts_s) * Complex64::from_polar(1.0, h)
+            }
         };
         let r = self.eval_rational(x);
         if self.delay_s == 0.0 {
@@ -316,14 +336,43 @@ impl Tf {
         self.den.add(&self.num).roots()
     }
 
+    /// Poles as points of the `z` plane (`z = 1 + Ts d` for a sampled transfer function; the `s`-plane
+    /// poles for a continuous one).
+    pub fn z_poles(&self) -> Vec<Complex64> {
+        to_z(self.poles(), self.domain)
+    }
+
+    /// [`Tf::closed_loop_poles`] as points of the `z` plane for a sampled transfer function.
+    pub fn closed_loop_z_poles(&self) -> Vec<Complex64> {
+        to_z(self.closed_loop_poles(), self.domain)
+    }
+
     /// Static gain: value at `s = 0` or `z = 1` (infinite for a pole there).
     pub fn dc_gain(&self) -> f64 {
         let x = match self.domain {
             Domain::Continuous => 0.0,
-            Domain::Discrete { .. } => 1.0,
+            Domain::Discrete { .. } => 0.0,
         };
         self.num.eval_real(x) / self.den.eval_real(x)
     }
+}
+
+fn to_z(p: Vec<Complex64>, domain: Domain) -> Vec<Complex64> {
+    match domain {
+        Domain::Continuous => p,
+        Domain::Discrete { ts_s } => p.into_iter().map(|d| 1.0 + d * ts_s).collect(),
+    }
+}
+
+/// `p(z)` rewritten in `d = (z - 1)/Ts`: `p(1 + Ts d)`.
+pub fn z_to_delta(p: &Poly, ts_s: f64) -> Poly {
+    let z = Poly::new(&[1.0, ts_s]);
+    p.coefficients()
+        .iter()
+        .rev()
+        .fold(Poly::constant(0.0), |acc, c| {
+            acc.mul(&z).add(&Poly::constant(*c))
+        })
 }
 
 /// `Some(r)` when `a = r * b` to rounding (same degree), else `None`.
@@ -424,5 +473,20 @@ mod tests {
         let s = a.add(&b).unwrap();
         assert_eq!(s.den.degree(), 2);
         assert!(a.add(&Tf::z(&[1.0], &[1.0], 0.001)).is_err());
+    }
+
+    #[test]
+    fn z_and_delta_forms_agree() {
+        // (z - 0.5)/(z^2 - 1.2 z + 0.52) evaluated directly in z and through the delta form
+        let ts = 0.001;
+        let g = Tf::z(&[-0.5, 1.0], &[0.52, -1.2, 1.0], ts);
+        for w in [1.0, 700.0, 3141.0] {
+            let z = Complex64::from_polar(1.0, w * ts);
+            let want = (z - 0.5) / (z * z - 1.2 * z + 0.52);
+            assert!((g.freq(w) - want).norm() < 1e-12 * want.norm());
+        }
+        let mut p: Vec<f64> = g.z_poles().iter().map(|p| p.norm()).collect();
+        p.sort_by(f64::total_cmp);
+        assert!((p[0] - 0.52f64.sqrt()).abs() < 1e-12 && (p[1] - 0.52f64.sqrt()).abs() < 1e-12);
     }
 }

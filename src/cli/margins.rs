@@ -90,45 +90,45 @@ pub struct MarginsArgs {
     #[arg(long, value_enum, default_value = "pppi")]
     pub scheme: SchemeArg,
     /// Plant gain km of M(s) = km/(s(1 + s Tm)), eq. (7) (rad/(V s^2)). Section IV: 4.03.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub km: Option<f64>,
     /// Plant time constant Tm (s). Section IV: 0.0172.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub tm: Option<f64>,
     /// Position gain Kp (1/s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub kp: Option<f64>,
     /// Velocity gain Kv (P-PI: PI gain; P-P-PI: 1/s).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub kv: Option<f64>,
     /// Acceleration PI gain KA (P-P-PI only).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ka: Option<f64>,
     /// Acceleration PI zero time constant TA (s, P-P-PI only).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ta: Option<f64>,
     /// Velocity PI zero time constant Tv (s, P-PI only).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub tv: Option<f64>,
     /// State-variable filter natural frequency wn_f (rad/s); leave out for ideal measurements (no filter).
     /// Paper: 628.3185 (200 pi).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub svf_wn: Option<f64>,
     /// State-variable filter damping zeta_f (default 0.5, the paper's; used only with --svf-wn).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     pub svf_zeta: f64,
     /// Which signals come from the filter when --svf-wn is given, comma separated (default dq,ddq: q from
     /// the encoder directly, the configuration that reproduces Fig. 5).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "dq,ddq")]
     pub filtered: Vec<SignalArg>,
     /// Amplifier time constant tau of A(s) = 1/(1 + s tau) (s); 0 or left out: no amplifier. Paper: 0.005.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub amp_tau: Option<f64>,
     /// Where the loop is opened.
     #[arg(long = "break-at", value_enum, default_value = "plant-input")]
     pub break_at: BreakArg,
     /// Sampling time Ts (s): also analyse the sampled loop (ZOH plant, Tustin PI, discretized filter).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub ts: Option<f64>,
     /// Filter discretization in the sampled loop (default tustin: the only one of the three that keeps
     /// the paper's P-P-PI loop stable at Ts = 1 ms, see docs/frequency-analysis.md).
@@ -158,10 +158,10 @@ pub struct MarginsArgs {
     )]
     pub sweep_ts: Vec<f64>,
     /// Design natural frequency wn (rad/s) for --sweep-xr. Section V: 62.8.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub wn: Option<f64>,
     /// Design damping zeta for --sweep-xr. Section V: 0.7.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub zeta: Option<f64>,
 }
 
