@@ -18,8 +18,9 @@
 //!   `-wn^2 x1 - 2 zeta wn x2 + wn^2 q[k]`.
 //! - `Tustin`: trapezoidal integration of the state equation, i.e. each output is the bilinear image of
 //!   `H`, `s H`, `s^2 H` (`s = (2/Ts)(z-1)/(z+1)`), written with the state `w = M x - (Ts/2) B q`, `M = I - A Ts/2`.
-//! - `ForwardEuler`: `x[k+1] = x[k] + Ts (A x[k] + B q[k])`, outputs as for `Zoh`: the naive one, kept as
-//!   the bad example (stable only for `wn_f Ts < 2 zeta_f`).
+//! - `ForwardEuler`: `x[k+1] = x[k] + Ts (A x[k] + B q[k])`, outputs `q_f = x1`, `v_f = x2`,
+//!   `a_f = -wn^2 x1 - 2 zeta wn x2 + wn^2 q[k]`: the naive one, kept as the bad example (stable only for
+//!   `wn_f Ts < 2 zeta_f`; its response near `wn_f` is far from `H(jw)`).
 //!
 //! Bounds: [`Svf::new`] refuses `wn_f Ts >= pi` (the filter frequency beyond Nyquist) and an unstable Euler
 //! filter. [`Svf::warning`] warns when the sampling frequency `2 pi/Ts` is below `10 wn_f` (the paper's choice,
