@@ -222,7 +222,7 @@ fn sampled_loop_converges_to_the_continuous_one_as_ts_shrinks() {
             .plant_input_loop()
             .unwrap(),
     );
-    let r = analyse_sampled(&cfg, 1e-5, SvfDiscretization::Tustin).unwrap();
+    let r = analyse_sampled(&cfg, 1e-5, SvfDiscretization::Tustin, 0).unwrap();
     let (pc, ps) = (
         cont.phase_margin_deg.unwrap(),
         r.margins.phase_margin_deg.unwrap(),
@@ -276,7 +276,7 @@ fn sampled_pole_modulus_matches_a_time_domain_simulation() {
     let cfg = fig5_config(true);
     let ts = number("section_iv.design.ts_s").unwrap();
     for method in [SvfDiscretization::Tustin, SvfDiscretization::Zoh] {
-        let r = analyse_sampled(&cfg, ts, method).unwrap();
+        let r = analyse_sampled(&cfg, ts, method, 0).unwrap();
         let q = simulate(&cfg, ts, method, 700);
         // envelope decay/growth per sample between two windows 300 samples apart
         let rate = (peak(&q[600..700]) / peak(&q[300..400])).powf(1.0 / 300.0);

@@ -4,7 +4,9 @@
 //! `deltaloop_nodes::svf::Svf::transfer()` (the same code the control loop runs: one source of truth).
 //!
 //! Assumptions:
-//! - the command computed at sample `k` is applied at `k` through the ZOH (no extra computation delay);
+//! - the command computed at sample `k` is applied at `k` through the ZOH (no extra computation delay),
+//!   unless `delay_samples` > 0: then it is applied at `k + delay_samples` (`z^-N` in the loop, e.g. the
+//!   pipelined three-board ring, where each board works on what it received one period earlier);
 //! - an *ideal* measurement in the sampled loop means: `q[k]` sampled exactly, `dq[k] = (q[k] -
 //!   q[k-1])/Ts` and `ddq[k] = (q[k] - 2 q[k-1] + q[k-2])/Ts^2` (backward differences of the samples);
 //!   exact samples of the true derivatives are not a function of the `q` samples and would need the
@@ -90,7 +92,8 @@ pub fn biquad_tf(b: &Biquad, ts_s: f64) -> Tf {
     Tf::z(&[b.b[2], b.b[1], b.b[0]], &[b.a[2], b.a[1], b.a[0]], ts_s)
 }
 
-/// The sampled loop's parts: ZOH plant, Tustin PI, discretized filter (`method`) or backward differences.
+/// The sampled loop's parts: ZOH plant (behind `delay_samples` samples of delay), Tustin PI, discretized
+/// filter (`method`) or backward differences.
 ///
 /// # Errors
 /// Bad parameters, or a filter the nodes crate refuses ([`AnalysisError::Filter`]).
@@ -98,9 +101,14 @@ pub fn sampled_parts(
     cfg: &LoopConfig,
     ts_s: f64,
     method: SvfDiscretization,
+    delay_samples: usize,
 ) -> Result<LoopParts, AnalysisError> {
     cfg.validate()?;
-    let p = zoh(&cfg.plant.tf(), ts_s)?;
+    let mut p = zoh(&cfg.plant.tf(), ts_s)?;
+    // z^-1 = 1/(1 + Ts d), once per sample of delay
+    for _ in 0..delay_samples {
+        p = p.mul(&Tf::delta(&[1.0], &[1.0, ts_s], ts_s))?;
+    }
     let (k, t) = cfg.controller.pi();
     let (b0, b1) = deltaloop_nodes::regulator::pi_tustin_coefficients(k, t, ts_s);
     // (b0 z + b1)/(z - 1) with z = 1 + Ts d: (b0 + b1 + b0 Ts d)/(Ts d)
@@ -161,7 +169,8 @@ pub struct SampledReport {
     pub stable: bool,
 }
 
-/// Margins and closed-loop poles of the loop sampled at `ts_s` with the filter discretized by `method`.
+/// Margins and closed-loop poles of the loop sampled at `ts_s` with the filter discretized by `method`
+/// and `delay_samples` samples between computing a command and applying it.
 ///
 /// # Errors
 /// As [`sampled_parts`].
@@ -169,8 +178,9 @@ pub fn analyse_sampled(
     cfg: &LoopConfig,
     ts_s: f64,
     method: SvfDiscretization,
+    delay_samples: usize,
 ) -> Result<SampledReport, AnalysisError> {
-    let parts = sampled_parts(cfg, ts_s, method)?;
+    let parts = sampled_parts(cfg, ts_s, method, delay_samples)?;
     let l = parts.open_loop(cfg.break_point)?;
     let nyquist = std::f64::consts::PI / ts_s;
     let m = margins(&|w| l.freq(w), 1e-2, nyquist, 4000);
@@ -193,14 +203,16 @@ pub fn is_stable_sampled(
     cfg: &LoopConfig,
     ts_s: f64,
     method: SvfDiscretization,
+    delay_samples: usize,
 ) -> Result<bool, AnalysisError> {
-    let parts = sampled_parts(cfg, ts_s, method)?;
+    let parts = sampled_parts(cfg, ts_s, method, delay_samples)?;
     Ok(parts.closed_loop_z_poles()?.iter().all(|p| p.norm() < 1.0))
 }
 
 /// The largest disturbance rejection factor `XR` of a P-P-PI design (eqs. 18-20, `TA = Tm`, through
 /// `deltaloop_nodes::design::design_pppi`) whose loop sampled at `ts_s` is stable, with q measured
-/// directly and dq, ddq from the filter `svf` discretized by `method`, no amplifier. Scans `XR` upward by
+/// directly and dq, ddq from the filter `svf` discretized by `method`, no amplifier, `delay_samples`
+/// samples of command delay. Scans `XR` upward by
 /// factors of 1.25 from just above the design minimum `wn^2/km` up to `xr_max`, then bisects the first
 /// stable/unstable bracket to a relative 1e-4. `None` when even the smallest `XR` is unstable; `xr_max`
 /// when all scanned values are stable.
@@ -213,6 +225,7 @@ pub fn max_stable_xr(
     svf: super::loops::SvfParams,
     ts_s: f64,
     method: SvfDiscretization,
+    delay_samples: usize,
     xr_max: f64,
 ) -> Result<Option<f64>, AnalysisError> {
     let stable_at = |xr: f64| -> Result<bool, AnalysisError> {
@@ -229,7 +242,7 @@ pub fn max_stable_xr(
             measurements: super::loops::Measurements::PAPER,
             break_point: super::loops::BreakPoint::PlantInput,
         };
-        is_stable_sampled(&cfg, ts_s, method)
+        is_stable_sampled(&cfg, ts_s, method, delay_samples)
     };
     let xr_min = spec.wn_rad_s * spec.wn_rad_s / model.km * 1.001;
     if !stable_at(xr_min)? {

@@ -130,9 +130,14 @@ pub struct MarginsArgs {
     /// Sampling time Ts (s): also analyse the sampled loop (ZOH plant, Tustin PI, discretized filter).
     #[arg(long, allow_negative_numbers = true)]
     pub ts: Option<f64>,
-    /// Filter discretization in the sampled loop (default tustin: the only one of the three that keeps
-    /// the paper's P-P-PI loop stable at Ts = 1 ms, see docs/frequency-analysis.md).
-    #[arg(long, value_enum, default_value = "tustin")]
+    /// Samples of delay between computing a command and applying it in the sampled loop (default 0: the
+    /// command computed at sample k is applied at k; 1 or more: e.g. the pipelined board ring).
+    #[arg(long, default_value_t = 0)]
+    pub delay_samples: usize,
+    /// Filter discretization in the sampled loop (default zoh: of the three, the largest margins for the
+    /// paper's P-P-PI loop at Ts = 1 ms, and forward Euler is unstable there; see
+    /// docs/frequency-analysis.md).
+    #[arg(long, value_enum, default_value = "zoh")]
     pub svf_method: SvfMethodArg,
     /// Folder for the Fig. 5 SVGs (fig5-a-nichols.svg, fig5-b-closed-loop-magnitude.svg,
     /// fig5-c-closed-loop-phase.svg).
@@ -437,7 +442,7 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
         if !(ts.is_finite() && ts > 0.0) {
             bail!("--sweep-ts {ts} is out of range: must be > 0 and finite (s)");
         }
-        let xr = max_stable_xr(&model, &spec, svf, ts, method, 1e6)
+        let xr = max_stable_xr(&model, &spec, svf, ts, method, args.delay_samples, 1e6)
             .with_context(|| format!("sweep at Ts = {ts} s"))?;
         rows.push((ts, xr));
     }
@@ -452,8 +457,8 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "largest stable XR (P-P-PI, km {}, Tm {} s, wn {} rad/s, zeta {}, filter wn_f {:.2} zeta_f {} {:?}; TA = Tm, no amplifier)",
-            model.km, model.tm_s, spec.wn_rad_s, spec.zeta, svf.wn_rad_s, svf.zeta, method
+            "largest stable XR (P-P-PI, km {}, Tm {} s, wn {} rad/s, zeta {}, filter wn_f {:.2} zeta_f {} {:?}; TA = Tm, no amplifier, {} samples of command delay)",
+            model.km, model.tm_s, spec.wn_rad_s, spec.zeta, svf.wn_rad_s, svf.zeta, method, args.delay_samples
         );
         println!("  Ts (ms)   max stable XR");
         for (ts, xr) in rows {
@@ -485,7 +490,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
     let cont_stable = cont_poles.iter().all(|p| p.re < 0.0);
     let sampled: Option<SampledReport> = match args.ts {
         Some(ts) => Some(
-            analyse_sampled(&cfg, ts, args.svf_method.into())
+            analyse_sampled(&cfg, ts, args.svf_method.into(), args.delay_samples)
                 .with_context(|| format!("sampled loop at Ts = {ts} s"))?,
         ),
         None => None,
@@ -516,6 +521,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
             map.insert("ts_s".into(), json!(s.ts_s));
             let method: SvfDiscretization = args.svf_method.into();
             map.insert("svf_method".into(), json!(format!("{method:?}")));
+            map.insert("delay_samples".into(), json!(args.delay_samples));
         }
         map.insert(
             "files".into(),
@@ -538,9 +544,10 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
     if let Some(s) = &sampled {
         let method: SvfDiscretization = args.svf_method.into();
         println!(
-            "sampled loop, Ts = {} ms (ZOH plant, Tustin PI, filter {:?}, frequencies up to Nyquist {:.0} rad/s):",
+            "sampled loop, Ts = {} ms (ZOH plant, Tustin PI, filter {:?}, {} samples of command delay, frequencies up to Nyquist {:.0} rad/s):",
             s.ts_s * 1e3,
             method,
+            args.delay_samples,
             std::f64::consts::PI / s.ts_s
         );
         print_margins(&s.margins);
