@@ -9,4 +9,6 @@
 pub mod analysis;
 pub mod cli;
 pub mod paper;
+pub mod runtime;
+pub mod scenario;
 pub mod study;

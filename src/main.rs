@@ -22,6 +22,9 @@ enum Command {
     Margins(cli::margins::MarginsArgs),
     /// Drive the simulated DELTA robot open loop from a CSV of amplifier commands.
     Plant(cli::plant::PlantArgs),
+    /// Run the partitioned loop (plant, encoder, control and D/A boards on pinned workers) against the
+    /// simulated DELTA robot. With no subcommand at all, deltaloop runs this on the main-job scenario.
+    Run(cli::run::RunArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,7 +34,8 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Joint(args)) => cli::joint::run(&args),
         Some(Command::Margins(args)) => cli::margins::run(&args),
         Some(Command::Plant(args)) => cli::plant::run(&args),
-        // The main job. Until the runtime exists it is the single-joint study on its defaults.
-        None => cli::joint::run_default(),
+        Some(Command::Run(args)) => cli::run::run(&args),
+        // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores.
+        None => cli::run::run(&cli::run::RunArgs::default()),
     }
 }

@@ -7,3 +7,7 @@ pub mod feedforward;
 pub mod regulator;
 pub mod svf;
 pub mod trajectory;
+
+pub mod boards;
+pub mod messages;
+pub mod node;

@@ -4,3 +4,4 @@ pub mod design;
 pub mod joint;
 pub mod margins;
 pub mod plant;
+pub mod run;

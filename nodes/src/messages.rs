@@ -1,0 +1,51 @@
+//! The messages that travel around the ring of boards, one per period per link (`docs/design.md`):
+//!
+//! ```text
+//! plant --CountsSample--> encoder board --JointStates--> control board --Commands--> dac board --DacCodes--> plant
+//! ```
+//!
+//! All are small `Copy` values so that a link moves them without allocation. The frame around them (sequence
+//! number, sample instant, send instant) belongs to the links (`deltaloop-channels`).
+
+/// The number of joints of the DELTA robot.
+pub const JOINTS: usize = 3;
+
+/// What the plant's encoder interface gives at a sampling instant: the raw hardware counter of each joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CountsSample {
+    /// Raw counter value of each joint's motor encoder, wrapped at the counter width (counts).
+    pub counts: [u32; JOINTS],
+}
+
+/// What the encoder board gives the control board: per joint, the motor angle and the state-variable
+/// filter's velocity and acceleration (motor side, rad, rad/s, rad/s^2).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointStates {
+    /// Unwrapped motor angle from the encoder, rad (motor side).
+    pub q: [f64; JOINTS],
+    /// Filtered velocity `q'f`, rad/s.
+    pub dq: [f64; JOINTS],
+    /// Filtered acceleration `q''f`, rad/s^2.
+    pub ddq: [f64; JOINTS],
+    /// Unwrapped total counts of each joint (the integer the angle came from).
+    pub total_counts: [i64; JOINTS],
+}
+
+/// What the control board gives the D/A board: the amplifier command of each joint, and for traces and
+/// tracking statistics the reference and the measured angle it was computed from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Commands {
+    /// Command of each joint's amplifier, V (what the D/A must output).
+    pub u_v: [f64; JOINTS],
+    /// Reference motor angle of each joint at this sample, rad.
+    pub q_ref: [f64; JOINTS],
+    /// Measured motor angle the command was computed from, rad.
+    pub q_meas: [f64; JOINTS],
+}
+
+/// What the D/A board writes to the hardware: one converter code per joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DacCodes {
+    /// Bipolar two's-complement D/A code of each joint (see `deltaloop_sim::dac`).
+    pub codes: [i32; JOINTS],
+}

@@ -1,0 +1,262 @@
+//! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::runtime::{run_loop, Mode, Policy, RunReport};
+use crate::scenario::Scenario;
+
+/// Flags of `deltaloop run`. Flags override the scenario file; the scenario's defaults are the main job.
+#[derive(Debug, Args, Default, Clone)]
+pub struct RunArgs {
+    /// Scenario file (TOML; see scenarios/). Without it: the built-in main-job scenario.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// lockstep (virtual time, deterministic) or realtime (wall clock, by spinning).
+    #[arg(long, value_name = "MODE")]
+    pub mode: Option<Mode>,
+    /// Real-time policy: chained (encoder -> control -> dac inside one period) or pipelined (one period per board).
+    #[arg(long, value_name = "POLICY")]
+    pub policy: Option<Policy>,
+    /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
+    #[arg(long, value_name = "P")]
+    pub placement: Option<String>,
+    /// Sampling period, seconds (default 50e-6).
+    #[arg(long, value_name = "SECONDS")]
+    pub ts: Option<f64>,
+    /// Periods to run (default: 2 s of loop time).
+    #[arg(long, value_name = "N")]
+    pub cycles: Option<u64>,
+    /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam.
+    #[arg(long, value_name = "KIND")]
+    pub link: Option<String>,
+    /// Capacity of each link, frames (default 64).
+    #[arg(long, value_name = "FRAMES")]
+    pub link_capacity: Option<usize>,
+    /// DELTA parameter file overriding the built-in LIRMM set.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The sole-arm configuration (one motor with its arm, no coupling) instead of the whole robot.
+    #[arg(long)]
+    pub sole_arm: bool,
+    /// Control scheme of all joints: pppi, ppi or pid (designed for the scenario's wn and zeta).
+    #[arg(long, value_name = "SCHEME")]
+    pub scheme: Option<String>,
+    /// Disturbance rejection factor XR of the P-P-PI design (paper: 10 at 0.3 ms, 15 at 0.2 ms, 18 at 0.16 ms).
+    #[arg(long, value_name = "XR")]
+    pub xr: Option<f64>,
+    /// Feedforward: none, friction, velocity (velocity + acceleration), all (both), as the paper's labels 1-4.
+    #[arg(long, value_name = "FF")]
+    pub feedforward: Option<String>,
+    /// RK4 substeps of the plant per period (default 1).
+    #[arg(long, value_name = "N")]
+    pub substeps: Option<u32>,
+    /// Periods without a fresh command before the D/A board writes zero (default 10).
+    #[arg(long, value_name = "PERIODS")]
+    pub watchdog: Option<u32>,
+    /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
+    #[arg(long = "load-ns", value_name = "NODE=NS")]
+    pub load_ns: Vec<String>,
+    /// Write the per-period trace (references, positions, commands) as CSV.
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<PathBuf>,
+    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) and report what took effect.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
+    pub harden: Option<i32>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Applies the flags over a scenario.
+pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
+    if let Some(m) = args.mode {
+        s.timing.mode = m;
+    }
+    if let Some(p) = args.policy {
+        s.timing.policy = p;
+    }
+    if let Some(p) = &args.placement {
+        s.timing.placement = p.clone();
+    }
+    if let Some(ts) = args.ts {
+        s.timing.ts_s = ts;
+    }
+    if let Some(c) = args.cycles {
+        if c == 0 {
+            bail!("--cycles 0 is out of range: it must be >= 1");
+        }
+        s.timing.cycles = c;
+    }
+    if let Some(l) = &args.link {
+        s.timing.link = l.clone();
+    }
+    if let Some(c) = args.link_capacity {
+        s.timing.link_capacity = c;
+    }
+    if let Some(c) = &args.config {
+        s.robot.params_file = Some(c.clone());
+    }
+    if args.sole_arm {
+        s.robot.configuration = "sole-arm".into();
+    }
+    if let Some(sch) = &args.scheme {
+        s.control.law.scheme = Some(sch.clone());
+        for j in &mut s.control.joints {
+            j.scheme = None;
+        }
+    }
+    if let Some(xr) = args.xr {
+        s.control.law.xr = Some(xr);
+    }
+    if let Some(ff) = &args.feedforward {
+        let (fr, vel) = match ff.as_str() {
+            "none" => (false, false),
+            "friction" => (true, false),
+            "velocity" => (false, true),
+            "all" => (true, true),
+            other => bail!("--feedforward '{other}' is not one of: none friction velocity all"),
+        };
+        s.control.feedforward_friction = fr;
+        s.control.feedforward_velocity = vel;
+        s.control.feedforward_acceleration = vel;
+    }
+    if let Some(n) = args.substeps {
+        s.robot.substeps = n;
+    }
+    if let Some(w) = args.watchdog {
+        s.timing.watchdog_periods = w;
+    }
+    for item in &args.load_ns {
+        let (node, ns) = item
+            .split_once('=')
+            .with_context(|| format!("--load-ns '{item}' is not NODE=NS"))?;
+        let ns: u64 = ns
+            .trim()
+            .parse()
+            .with_context(|| format!("--load-ns '{item}': '{ns}' is not a whole number of ns"))?;
+        match node.trim() {
+            "plant" => s.load_ns.plant = ns,
+            "encoder" => s.load_ns.encoder = ns,
+            "control" => s.load_ns.control = ns,
+            "dac" => s.load_ns.dac = ns,
+            other => {
+                bail!("--load-ns '{item}': unknown node '{other}' (plant, encoder, control, dac)")
+            }
+        }
+    }
+    if let Some(p) = args.harden {
+        if !(1..=99).contains(&p) {
+            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
+        }
+    }
+    Ok(())
+}
+
+static INTERRUPT: AtomicBool = AtomicBool::new(false);
+static HANDLER: OnceLock<()> = OnceLock::new();
+
+/// Installs the Ctrl-C handler once: it asks the running loop to stop cleanly.
+pub fn interrupt_flag() -> &'static AtomicBool {
+    HANDLER.get_or_init(|| {
+        let _ = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed));
+    });
+    &INTERRUPT
+}
+
+/// Runs a scenario with flags applied, showing progress; returns the report and the scenario's joint laws.
+pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
+    let mut s = match &args.scenario {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::default(),
+    };
+    apply(args, &mut s)?;
+    let built = s.build(args.trace.is_some(), args.harden)?;
+    for w in &built.warnings {
+        eprintln!("warning: {w}");
+    }
+    let cycles = built.spec.cycles;
+    let bar = ProgressBar::new(cycles);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} periods ({eta} left)")
+            .expect("constant template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!(
+        "{} {} {}",
+        s.name, built.spec.mode, built.spec.placement.name
+    ));
+    let report = run_loop(
+        &built.spec,
+        built.nodes,
+        |k| bar.set_position(k),
+        interrupt_flag(),
+    )?;
+    bar.finish_and_clear();
+    if let (Some(path), Some(trace)) = (&args.trace, &report.trace) {
+        write_trace(path, trace, built.spec.ts_ns)?;
+    }
+    Ok((report, built.laws))
+}
+
+/// Writes the trace CSV atomically (temporary file, then rename).
+fn write_trace(path: &Path, trace: &crate::runtime::stage::Trace, _ts_ns: u64) -> Result<()> {
+    let tmp = path.with_extension("csv.tmp");
+    {
+        let mut w =
+            csv::Writer::from_path(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        w.write_record([
+            "period",
+            "t_s",
+            "q_ref1_rad",
+            "q_ref2_rad",
+            "q_ref3_rad",
+            "q1_rad",
+            "q2_rad",
+            "q3_rad",
+            "u1_v",
+            "u2_v",
+            "u3_v",
+        ])?;
+        for r in &trace.rows {
+            let mut rec = vec![
+                r.period.to_string(),
+                format!("{:.9}", r.sample_ns as f64 * 1e-9),
+            ];
+            rec.extend(
+                r.q_ref
+                    .iter()
+                    .chain(&r.q_meas)
+                    .chain(&r.u_v)
+                    .map(|v| format!("{v:.9e}")),
+            );
+            w.write_record(&rec)?;
+        }
+        w.flush()?;
+    }
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Runs `deltaloop run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    let (report, laws) = execute(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        for l in &laws {
+            println!("{l}");
+        }
+        print!("{}", report.table());
+        if let Some(p) = &args.trace {
+            println!("trace written to {}", p.display());
+        }
+    }
+    Ok(())
+}

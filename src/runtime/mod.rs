@@ -1,0 +1,62 @@
+//! The runtime: places the nodes onto pinned workers, runs them in lockstep (virtual time) or real time
+//! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
+
+pub mod clock;
+pub mod harden;
+pub mod metrics;
+pub mod placement;
+pub mod plain;
+pub mod report;
+pub mod run;
+pub mod stage;
+pub mod worker;
+
+use std::fmt;
+use std::str::FromStr;
+
+pub use placement::{NodeId, Placement, PlacementError};
+pub use report::RunReport;
+pub use run::{run_loop, LoopSpec, Nodes};
+
+/// How time passes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Virtual time: each node waits for its input, whatever it takes; results are a pure function of the
+    /// scenario, bit-identical under every placement.
+    Lockstep,
+    /// Wall-clock time: periods released at absolute instants of the monotonic clock, by spinning.
+    Realtime,
+}
+
+/// How the boards share a period in real time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Policy {
+    /// Encoder -> control -> D/A inside one period; the D/A value must latch before the next sample.
+    Chained,
+    /// Each board works on what it received in the previous period (as the transputer boards did); each
+    /// has a one-period deadline, and sample-to-latch latency is about three periods.
+    Pipelined,
+}
+
+macro_rules! name_enum {
+    ($t:ty, $what:literal, $($v:ident => $s:literal),+) => {
+        impl fmt::Display for $t {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(match self { $(Self::$v => $s),+ })
+            }
+        }
+        impl FromStr for $t {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                match s {
+                    $($s => Ok(Self::$v),)+
+                    other => Err(format!(concat!($what, " '{}' is not one of: ", $($s, " "),+), other)),
+                }
+            }
+        }
+    };
+}
+name_enum!(Mode, "mode", Lockstep => "lockstep", Realtime => "realtime");
+name_enum!(Policy, "policy", Chained => "chained", Pipelined => "pipelined");

@@ -1,0 +1,237 @@
+//! One run of the loop: build the links and stages, place them on pinned workers, run, collect.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use deltaloop_channels::LinkKind;
+use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
+use deltaloop_sim::delta::DeltaPlant;
+
+use super::clock::Clock;
+use super::harden::{lock_memory, MemLock};
+use super::placement::{NodeId, Placement, PlacementError};
+use super::report::RunReport;
+use super::stage::{BoardStage, PlantStage, Stage, Timing, Trace};
+use super::worker::{self, Shared, WorkerOutcome};
+use super::{Mode, Policy};
+
+/// How to run the loop.
+#[derive(Debug, Clone)]
+pub struct LoopSpec {
+    /// Which worker runs which nodes.
+    pub placement: Placement,
+    /// Lockstep or real time.
+    pub mode: Mode,
+    /// Chained or pipelined.
+    pub policy: Policy,
+    /// Sampling period, ns.
+    pub ts_ns: u64,
+    /// Periods to run.
+    pub cycles: u64,
+    /// Link kind for all four links.
+    pub link: LinkKind,
+    /// Capacity of each link, frames.
+    pub link_capacity: usize,
+    /// Synthetic load per node (plant, encoder, control, dac), ns per step.
+    pub load_ns: [u64; 4],
+    /// Keep the per-period trace (references, positions, commands).
+    pub trace: bool,
+    /// Try mlockall and SCHED_FIFO at this priority.
+    pub harden: Option<i32>,
+}
+
+/// The four nodes, built and ready.
+#[derive(Debug, Clone)]
+pub struct Nodes {
+    /// The simulated robot.
+    pub plant: DeltaPlant,
+    /// Board 2.
+    pub encoder: EncoderBoard,
+    /// Board 1.
+    pub control: ControlBoard,
+    /// Board 3.
+    pub dac: DacBoard,
+}
+
+/// Why a run could not start or finish.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The placement does not fit this machine.
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+    /// A link could not be made.
+    #[error("link: {0}")]
+    Link(String),
+    /// Bad run parameters.
+    #[error("{0}")]
+    Spec(String),
+    /// A worker thread panicked.
+    #[error("worker {0} panicked")]
+    WorkerPanicked(usize),
+}
+
+/// The cores this process may run on, read once (sorted ids).
+pub fn allowed_cores() -> Vec<usize> {
+    let mut ids: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    ids.sort_unstable();
+    if ids.is_empty() {
+        ids.push(0);
+    }
+    ids
+}
+
+/// Runs the loop. `on_progress(periods_done)` is called from the calling thread a few times a second;
+/// `interrupt` set (e.g. by Ctrl-C) ends the run early and cleanly: every worker stops at the same period,
+/// is joined, and the metrics are still reported.
+///
+/// # Errors
+/// [`RunError`] for a placement that does not fit, bad parameters, or a panicked worker.
+pub fn run_loop(
+    spec: &LoopSpec,
+    nodes: Nodes,
+    mut on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+) -> Result<RunReport, RunError> {
+    if spec.ts_ns == 0 {
+        return Err(RunError::Spec("sampling period must be > 0 ns".into()));
+    }
+    if spec.cycles == 0 {
+        return Err(RunError::Spec("cycles must be >= 1".into()));
+    }
+    if spec.link_capacity < 4 {
+        return Err(RunError::Spec(format!(
+            "link capacity {} is out of range: it must be >= 4 (the pipelined policy keeps up to 3 frames in flight)",
+            spec.link_capacity
+        )));
+    }
+    let allowed = allowed_cores();
+    let cores = spec.placement.assign_cores(&allowed)?;
+    let memlock: Option<MemLock> = spec.harden.map(|_| lock_memory());
+
+    let cap = spec.link_capacity;
+    fn mk<T: Copy + Send + 'static>(
+        kind: LinkKind,
+        cap: usize,
+        name: &'static str,
+    ) -> Result<(deltaloop_channels::Tx<T>, deltaloop_channels::Rx<T>), RunError> {
+        deltaloop_channels::try_link(kind, cap, name).map_err(|e| RunError::Link(e.to_string()))
+    }
+    let (counts_tx, counts_rx) = mk(spec.link, cap, "plant->encoder")?;
+    let (states_tx, states_rx) = mk(spec.link, cap, "encoder->control")?;
+    let (cmd_tx, cmd_rx) = mk(spec.link, cap, "control->dac")?;
+    let (codes_tx, codes_rx) = mk(spec.link, cap, "dac->plant")?;
+
+    let [lp, le, lc, ld] = spec.load_ns;
+    let trace = spec.trace.then(|| {
+        Box::new(Trace::with_capacity(
+            usize::try_from(spec.cycles)
+                .unwrap_or(usize::MAX)
+                .min(50_000_000),
+        ))
+    });
+    let mut by_node: Vec<Option<Stage>> = vec![
+        Some(Stage::Plant(Box::new(PlantStage::new(
+            nodes.plant,
+            codes_rx,
+            counts_tx,
+            lp,
+        )))),
+        Some(Stage::Encoder(Box::new(BoardStage::new(
+            NodeId::Encoder,
+            nodes.encoder,
+            counts_rx,
+            states_tx,
+            le,
+        )))),
+        Some(Stage::Control(
+            Box::new(BoardStage::new(
+                NodeId::Control,
+                nodes.control,
+                states_rx,
+                cmd_tx,
+                lc,
+            )),
+            trace,
+        )),
+        Some(Stage::Dac(Box::new(BoardStage::new(
+            NodeId::Dac,
+            nodes.dac,
+            cmd_rx,
+            codes_tx,
+            ld,
+        )))),
+    ];
+    let mut worker_stages: Vec<Vec<Stage>> = spec
+        .placement
+        .workers
+        .iter()
+        .map(|w| {
+            w.nodes
+                .iter()
+                .map(|n| by_node[n.index()].take().expect("placed once"))
+                .collect()
+        })
+        .collect();
+
+    let clock = Clock::start();
+    // Real time: give every worker time to start and pin before period 0 is released.
+    let lead_ns = match spec.mode {
+        Mode::Realtime => 5_000_000,
+        Mode::Lockstep => 0,
+    };
+    let timing = Timing {
+        mode: spec.mode,
+        policy: spec.policy,
+        ts_ns: spec.ts_ns,
+        clock,
+        t0_ns: clock.now_ns() + lead_ns,
+    };
+    let shared = Shared {
+        progress: AtomicU64::new(0),
+        last_cycle: AtomicU64::new(spec.cycles),
+        stop: AtomicBool::new(false),
+        stop_margin: 2 * cap as u64 + 4,
+    };
+
+    let outcomes: Vec<std::thread::Result<WorkerOutcome>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = worker_stages
+            .drain(..)
+            .zip(cores.iter().copied())
+            .enumerate()
+            .map(|(i, (stages, core))| {
+                let shared = &shared;
+                let rt = spec.harden;
+                std::thread::Builder::new()
+                    .name(format!("deltaloop-worker-{i}"))
+                    .spawn_scoped(scope, move || worker::run(stages, core, timing, shared, rt))
+                    .expect("spawning a worker thread")
+            })
+            .collect();
+        while !handles.iter().all(|h| h.is_finished()) {
+            std::thread::sleep(Duration::from_millis(200));
+            on_progress(shared.progress.load(Ordering::Relaxed));
+            if interrupt.load(Ordering::Relaxed) {
+                shared.stop.store(true, Ordering::Relaxed);
+            }
+        }
+        on_progress(shared.progress.load(Ordering::Relaxed));
+        handles.into_iter().map(|h| h.join()).collect()
+    });
+
+    let mut workers = Vec::with_capacity(outcomes.len());
+    for (i, o) in outcomes.into_iter().enumerate() {
+        workers.push(o.map_err(|_| RunError::WorkerPanicked(i))?);
+    }
+    let interrupted = shared.stop.load(Ordering::Relaxed);
+    Ok(RunReport::collect(
+        spec,
+        &cores,
+        workers,
+        memlock,
+        interrupted,
+    ))
+}

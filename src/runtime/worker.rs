@@ -1,0 +1,89 @@
+//! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order, period
+//! after period, spinning (never sleeping) between them.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use super::harden::RtThread;
+use super::metrics::LatencyHist;
+use super::stage::{Stage, StageStop, Timing};
+use super::Mode;
+
+/// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
+#[derive(Debug)]
+pub struct Shared {
+    /// Periods run by the plant so far (progress).
+    pub progress: AtomicU64,
+    /// The run ends before this period.
+    pub last_cycle: AtomicU64,
+    /// A stop was asked (Ctrl-C): each worker proposes a last period from its own.
+    pub stop: AtomicBool,
+    /// How far ahead of another a worker can be (periods), so that a stop proposal is safe.
+    pub stop_margin: u64,
+}
+
+/// What a worker reports after its run.
+pub struct WorkerOutcome {
+    /// Its stages, handed back with their metrics.
+    pub stages: Vec<Stage>,
+    /// The core it was pinned to, if pinning worked.
+    pub core: Option<usize>,
+    /// Lateness of each period's start against its release, ns (real time only).
+    pub release_jitter: LatencyHist,
+    /// Periods it ran.
+    pub periods: u64,
+    /// Why it stopped early, if it did.
+    pub stopped: Option<StageStop>,
+    /// What the real-time scheduling request did, if one was made.
+    pub rt: Option<RtThread>,
+}
+
+/// Runs `stages` from period 0 until `shared.last_cycle`.
+pub fn run(
+    mut stages: Vec<Stage>,
+    core: usize,
+    t: Timing,
+    shared: &Shared,
+    rt_priority: Option<i32>,
+) -> WorkerOutcome {
+    let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
+    let rt = rt_priority.map(super::harden::set_fifo_current);
+    stages.sort_by_key(|s| s.id());
+    let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
+    let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
+    let mut jitter = LatencyHist::new();
+    let mut stopped = None;
+    let mut k: u64 = 0;
+    let mut proposed = false;
+    'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
+        if !proposed && shared.stop.load(Ordering::Relaxed) {
+            proposed = true;
+            shared
+                .last_cycle
+                .fetch_min(k + shared.stop_margin, Ordering::Relaxed);
+            continue;
+        }
+        if released {
+            let release = t.release_ns(k);
+            let now = t.clock.spin_until(release);
+            jitter.record(now - release);
+        }
+        for stage in stages.iter_mut() {
+            if let Err(e) = stage.period(k, &t) {
+                stopped = Some(e);
+                break 'periods;
+            }
+        }
+        if has_plant {
+            shared.progress.store(k + 1, Ordering::Relaxed);
+        }
+        k += 1;
+    }
+    WorkerOutcome {
+        stages,
+        core: pinned.then_some(core),
+        release_jitter: jitter,
+        periods: k,
+        stopped,
+        rt,
+    }
+}
