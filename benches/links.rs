@@ -1,1 +1,376 @@
-fn main() {}
+//! Link benchmarks: one-hop latency between two pinned threads for every link kind, beside the raw
+//! cache-line ping-pong (the floor) and bare `rtrb` (the cost of deltaloop's framing, statistics and
+//! kind dispatch); and single-thread push+pop cost per kind.
+//!
+//! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`. Results: `docs/links.md`.
+//!
+//! One-hop latency is measured as a ping-pong: A sends, B echoes, A waits for the echo; criterion
+//! times `iters` round trips with `iter_custom` and we report half of it per iteration. After the
+//! criterion groups, a tail pass times single round trips into an HdrHistogram (criterion gives no tails).
+
+use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use crossbeam::utils::CachePadded;
+use deltaloop_channels::rtrb::RingBuffer;
+use deltaloop_channels::{link, pingpong_one_way_ns, Frame, LinkKind, Rx, Tx};
+use hdrhistogram::Histogram;
+
+/// Main (measuring) thread core and echo thread core, when the machine has two cores to give.
+fn cores() -> Option<(usize, usize)> {
+    let ids = core_affinity::get_core_ids()?;
+    if ids.len() >= 2 {
+        Some((ids[0].id, ids[1].id))
+    } else {
+        None
+    }
+}
+
+fn pin(core: Option<usize>) {
+    if let Some(c) = core {
+        core_affinity::set_for_current(core_affinity::CoreId { id: c });
+    }
+}
+
+const STOP: u64 = u64::MAX;
+
+/// A persistent echo thread for one link kind: receives on `a->b`, sends the same frame back on `b->a`.
+struct LinkEcho {
+    tx: Tx<u64>,
+    rx: Rx<u64>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl LinkEcho {
+    fn start(kind: LinkKind, echo_core: Option<usize>) -> Self {
+        let (tx, mut rx_b) = link::<u64>(kind, 64, "a->b");
+        let (mut tx_b, rx) = link::<u64>(kind, 64, "b->a");
+        let handle = std::thread::spawn(move || {
+            pin(echo_core);
+            loop {
+                if let Some(f) = rx_b.try_recv() {
+                    if f.payload == STOP {
+                        return;
+                    }
+                    // Capacity 64 and one frame in flight: the echo can never be refused.
+                    if tx_b.try_send(f).is_err() {
+                        panic!("echo refused");
+                    }
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        LinkEcho {
+            tx,
+            rx,
+            handle: Some(handle),
+        }
+    }
+
+    #[inline]
+    fn round_trip(&mut self, i: u64) -> u64 {
+        let _ = self.tx.try_send(Frame::new(i, i, i, i));
+        loop {
+            if let Some(f) = self.rx.try_recv() {
+                return f.payload;
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
+impl Drop for LinkEcho {
+    fn drop(&mut self) {
+        let _ = self.tx.try_send(Frame::new(0, 0, 0, STOP));
+        if let Some(h) = self.handle.take() {
+            h.join().unwrap();
+        }
+    }
+}
+
+/// The same echo over bare rtrb carrying the same `Frame<u64>`: no stats, no dispatch.
+struct BareEcho {
+    tx: deltaloop_channels::rtrb::Producer<Frame<u64>>,
+    rx: deltaloop_channels::rtrb::Consumer<Frame<u64>>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl BareEcho {
+    fn start(echo_core: Option<usize>) -> Self {
+        let (tx, mut rx_b) = RingBuffer::<Frame<u64>>::new(64);
+        let (mut tx_b, rx) = RingBuffer::<Frame<u64>>::new(64);
+        let handle = std::thread::spawn(move || {
+            pin(echo_core);
+            loop {
+                if let Ok(f) = rx_b.pop() {
+                    if f.payload == STOP {
+                        return;
+                    }
+                    if tx_b.push(f).is_err() {
+                        panic!("echo refused");
+                    }
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        BareEcho {
+            tx,
+            rx,
+            handle: Some(handle),
+        }
+    }
+
+    #[inline]
+    fn round_trip(&mut self, i: u64) -> u64 {
+        let _ = self.tx.push(Frame::new(i, i, i, i));
+        loop {
+            if let Ok(f) = self.rx.pop() {
+                return f.payload;
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
+impl Drop for BareEcho {
+    fn drop(&mut self) {
+        let _ = self.tx.push(Frame::new(0, 0, 0, STOP));
+        if let Some(h) = self.handle.take() {
+            h.join().unwrap();
+        }
+    }
+}
+
+/// The floor: one cache line bounced between the two cores (A writes odd, B answers even).
+struct AtomicEcho {
+    cell: Arc<CachePadded<AtomicU64>>,
+    k: u64,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl AtomicEcho {
+    fn start(echo_core: Option<usize>) -> Self {
+        let cell = Arc::new(CachePadded::new(AtomicU64::new(0)));
+        let c = cell.clone();
+        let handle = std::thread::spawn(move || {
+            pin(echo_core);
+            loop {
+                let v = c.load(Ordering::Acquire);
+                if v == STOP {
+                    return;
+                }
+                if v % 2 == 1 {
+                    c.store(v + 1, Ordering::Release);
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        AtomicEcho {
+            cell,
+            k: 0,
+            handle: Some(handle),
+        }
+    }
+
+    #[inline]
+    fn round_trip(&mut self) {
+        let v = 2 * self.k + 1;
+        self.cell.store(v, Ordering::Release);
+        while self.cell.load(Ordering::Acquire) != v + 1 {
+            std::hint::spin_loop();
+        }
+        self.k += 1;
+    }
+}
+
+impl Drop for AtomicEcho {
+    fn drop(&mut self) {
+        self.cell.store(STOP, Ordering::Release);
+        if let Some(h) = self.handle.take() {
+            h.join().unwrap();
+        }
+    }
+}
+
+fn one_hop(c: &mut Criterion) {
+    let cores = cores();
+    pin(cores.map(|c| c.0));
+    let echo_core = cores.map(|c| c.1);
+    eprintln!("links bench: measuring thread / echo thread cores = {cores:?}");
+    let mut g = c.benchmark_group("one_hop");
+    g.warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+
+    {
+        let mut e = AtomicEcho::start(echo_core);
+        for _ in 0..1000 {
+            e.round_trip();
+        }
+        assert_eq!(
+            e.cell.load(Ordering::Acquire),
+            2000,
+            "atomic ping-pong broken"
+        );
+        g.bench_function("pingpong_atomic", |b| {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for _ in 0..iters {
+                    e.round_trip();
+                }
+                t0.elapsed() / 2
+            })
+        });
+    }
+    {
+        let mut e = BareEcho::start(echo_core);
+        for i in 0..1000 {
+            assert_eq!(e.round_trip(i), i, "bare rtrb echo broken");
+        }
+        g.bench_function("rtrb_bare", |b| {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for i in 0..iters {
+                    black_box(e.round_trip(i));
+                }
+                t0.elapsed() / 2
+            })
+        });
+    }
+    for kind in LinkKind::ALL {
+        let mut e = LinkEcho::start(kind, echo_core);
+        for i in 0..1000 {
+            assert_eq!(e.round_trip(i), i, "{kind} echo broken");
+        }
+        g.bench_function(kind.name(), |b| {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for i in 0..iters {
+                    black_box(e.round_trip(i));
+                }
+                t0.elapsed() / 2
+            })
+        });
+    }
+    g.finish();
+}
+
+fn push_pop(c: &mut Criterion) {
+    let mut g = c.benchmark_group("push_pop");
+    g.warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3))
+        .throughput(Throughput::Elements(1));
+    {
+        let (mut p, mut q) = RingBuffer::<Frame<u64>>::new(64);
+        let mut i = 0u64;
+        g.bench_function("rtrb_bare", |b| {
+            b.iter(|| {
+                let _ = p.push(Frame::new(i, i, i, black_box(i)));
+                i += 1;
+                black_box(q.pop().ok())
+            })
+        });
+    }
+    for kind in LinkKind::ALL {
+        let (mut tx, mut rx) = link::<u64>(kind, 64, "push_pop");
+        for i in 0..100 {
+            tx.send_payload(i, i, i).unwrap();
+            assert_eq!(rx.try_recv().unwrap().seq, i);
+        }
+        let mut t = 0u64;
+        g.bench_function(kind.name(), |b| {
+            b.iter(|| {
+                t += 1;
+                let _ = tx.send_payload(black_box(t), t, t);
+                black_box(rx.try_recv())
+            })
+        });
+    }
+    {
+        // The full per-message cost the loop pays on rtrb: send, receive, record (histogram + seq).
+        let (mut tx, mut rx) = link::<u64>(LinkKind::Rtrb, 64, "push_pop_record");
+        let mut t = 0u64;
+        g.bench_function("rtrb_with_record", |b| {
+            b.iter(|| {
+                t += 1;
+                let _ = tx.send_payload(black_box(t), t, t);
+                if let Some(f) = rx.try_recv() {
+                    rx.record(&f, t + (t & 1023));
+                }
+            })
+        });
+        assert_eq!(rx.stats().seq.gaps, 0);
+        assert_eq!(rx.stats().recorded, rx.stats().received);
+    }
+    g.finish();
+}
+
+/// Tails (criterion gives none): single round trips timed with `Instant` (its ~20-30 ns overhead
+/// included, halved), 200 000 per kind, into an HdrHistogram; printed as one-way ns.
+fn tails(_c: &mut Criterion) {
+    let cores = cores();
+    pin(cores.map(|c| c.0));
+    let echo_core = cores.map(|c| c.1);
+    const N: u64 = 200_000;
+    let report = |name: &str, h: &Histogram<u64>| {
+        eprintln!(
+            "tail one_hop/{name:<16} p50 {:>6} p99 {:>6} p99.9 {:>7} max {:>9} ns (n = {})",
+            h.value_at_quantile(0.5),
+            h.value_at_quantile(0.99),
+            h.value_at_quantile(0.999),
+            h.max(),
+            h.len()
+        );
+    };
+    let new_hist = || Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).unwrap();
+    {
+        let mut e = AtomicEcho::start(echo_core);
+        let mut h = new_hist();
+        for _ in 0..N {
+            let t0 = Instant::now();
+            e.round_trip();
+            h.saturating_record(t0.elapsed().as_nanos() as u64 / 2);
+        }
+        report("pingpong_atomic", &h);
+    }
+    {
+        let mut e = BareEcho::start(echo_core);
+        let mut h = new_hist();
+        for i in 0..N {
+            let t0 = Instant::now();
+            black_box(e.round_trip(i));
+            h.saturating_record(t0.elapsed().as_nanos() as u64 / 2);
+        }
+        report("rtrb_bare", &h);
+    }
+    for kind in LinkKind::ALL {
+        let mut e = LinkEcho::start(kind, echo_core);
+        let mut h = new_hist();
+        for i in 0..N {
+            let t0 = Instant::now();
+            black_box(e.round_trip(i));
+            h.saturating_record(t0.elapsed().as_nanos() as u64 / 2);
+        }
+        report(kind.name(), &h);
+    }
+    // The library's reusable baseline (what `bench min-ts` reports as pingpong_one_way_ns).
+    let t0 = Instant::now();
+    let mut pp = pingpong_one_way_ns(200, 1000, cores, move || t0.elapsed().as_nanos() as u64)
+        .expect("ping-pong");
+    pp.one_way_ns.sort_unstable();
+    eprintln!(
+        "pingpong_one_way_ns (200 samples x 1000 round trips, pinned {:?}): median {} ns, min {} ns",
+        pp.pinned,
+        pp.one_way_ns[pp.one_way_ns.len() / 2],
+        pp.one_way_ns[0]
+    );
+}
+
+criterion_group!(benches, one_hop, push_pop, tails);
+criterion_main!(benches);

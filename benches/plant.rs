@@ -1,1 +1,67 @@
-fn main() {}
+//! Speed of the simulated DELTA: one RK4 step of the whole robot (four forward-dynamics evaluations plus
+//! the stick/slip decision) and one forward-dynamics evaluation. Target: one RK4 step <= 1 us.
+//!
+//! Run: `cargo bench --bench plant`.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
+
+fn plant_benches(c: &mut Criterion) {
+    let params = DeltaParams::lirmm();
+    let model = Model::new(&params, Configuration::WholeRobot);
+    let q = [0.3, 0.1, 0.2];
+    let dq = [2.0, -3.0, 1.0];
+    let tau = [-0.5, -0.7, -0.6];
+    // Correctness before timing: the evaluation succeeds and is finite.
+    let acc = model.forward_dynamics(&q, &dq, &tau, [false; 3]).unwrap();
+    assert!(acc.ddq.iter().all(|a| a.is_finite()));
+    c.bench_function("forward_dynamics/whole_robot", |b| {
+        b.iter(|| {
+            model.forward_dynamics(black_box(&q), black_box(&dq), black_box(&tau), [false; 3])
+        })
+    });
+
+    // One RK4 step = one `advance` with substeps = 1, moving (slipping) shafts, gravity on. The state is
+    // put back every 1000 steps (50 ms of motion), before the robot can reach its stops; a fault would make
+    // `advance` return early, so the bench counts them and fails if any occurred.
+    let mut plant = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
+    plant.set_command_volts([-0.5, -0.5, -0.5]);
+    plant.set_state(q, dq).unwrap();
+    let mut n = 0u32;
+    let mut faults = 0u64;
+    c.bench_function("rk4_step/whole_robot", |b| {
+        b.iter(|| {
+            n += 1;
+            if n == 1000 {
+                n = 0;
+                faults += u64::from(plant.fault().is_some());
+                plant.set_state(q, dq).unwrap();
+            }
+            plant.advance(black_box(5e-5));
+        })
+    });
+    assert_eq!(faults, 0, "the benchmarked plant faulted");
+
+    // Baseline: the sole arm (no kinematics).
+    let mut sole = DeltaPlant::new(&params, Configuration::SoleArm, 1).unwrap();
+    sole.set_command_volts([0.3, 0.0, 0.0]);
+    let mut m = 0u32;
+    let mut sole_faults = 0u64;
+    c.bench_function("rk4_step/sole_arm", |b| {
+        b.iter(|| {
+            m += 1;
+            if m == 1000 {
+                m = 0;
+                sole_faults += u64::from(sole.fault().is_some());
+                sole.set_state([0.0; 3], [1.0, 0.0, 0.0]).unwrap();
+            }
+            sole.advance(black_box(5e-5));
+        })
+    });
+    assert_eq!(sole_faults, 0, "the benchmarked sole arm faulted");
+}
+
+criterion_group!(benches, plant_benches);
+criterion_main!(benches);

@@ -29,7 +29,10 @@ mod tests {
     fn table_parses_and_has_the_design_numbers() {
         assert_eq!(super::number("section_iv.design.pppi.xr"), Some(1000.0));
         assert_eq!(super::number("section_v.robot.gear_ratio"), Some(10.0));
-        assert_eq!(super::number("section_v.robot.encoder_counts_per_rev"), Some(10000.0));
+        assert_eq!(
+            super::number("section_v.robot.encoder_counts_per_rev"),
+            Some(10000.0)
+        );
         assert_eq!(super::number("section_iv.no.such"), None);
     }
 }

@@ -8,7 +8,11 @@
 /// Inputs are held constant over the step (zero-order hold): `f` closes over them. `f` writes the
 /// derivative of its first argument into its second, so that no allocation happens per step.
 #[inline]
-pub fn rk4_step<const N: usize>(x: &mut [f64; N], h: f64, mut f: impl FnMut(&[f64; N], &mut [f64; N])) {
+pub fn rk4_step<const N: usize>(
+    x: &mut [f64; N],
+    h: f64,
+    mut f: impl FnMut(&[f64; N], &mut [f64; N]),
+) {
     let mut k1 = [0.0; N];
     let mut k2 = [0.0; N];
     let mut k3 = [0.0; N];

@@ -2,10 +2,10 @@
 #![deny(missing_docs)]
 #![warn(clippy::undocumented_unsafe_blocks)]
 
-pub mod integrate;
 pub mod dac;
 pub mod delta;
 pub mod disturbance;
 pub mod encoder;
 pub mod friction;
+pub mod integrate;
 pub mod joint_drive;

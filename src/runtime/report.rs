@@ -74,6 +74,8 @@ pub struct WorkerReport {
     pub periods: u64,
     /// Lateness of its period starts against their release instants, ns (real time, released workers).
     pub release_jitter_ns: Percentiles,
+    /// Busy time per period (start of its period to the end of its last stage), ns.
+    pub busy_ns: Percentiles,
     /// What the SCHED_FIFO request did, if made.
     pub sched_fifo: Option<String>,
 }
@@ -177,6 +179,7 @@ impl RunReport {
                 core: w.core,
                 periods: w.periods,
                 release_jitter_ns: w.release_jitter.summary().into(),
+                busy_ns: w.busy.summary().into(),
                 sched_fifo: w.rt.map(|r| r.to_string()),
             });
             stages.extend(w.stages);

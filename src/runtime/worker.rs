@@ -29,6 +29,9 @@ pub struct WorkerOutcome {
     pub core: Option<usize>,
     /// Lateness of each period's start against its release, ns (real time only).
     pub release_jitter: LatencyHist,
+    /// Busy time of each period: from its start (after the release, for released workers) to the end of its
+    /// last stage, ns. For a pipelined worker this is its share of the work-bound period.
+    pub busy: LatencyHist,
     /// Periods it ran.
     pub periods: u64,
     /// Why it stopped early, if it did.
@@ -51,6 +54,7 @@ pub fn run(
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
     let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
     let mut jitter = LatencyHist::new();
+    let mut busy = LatencyHist::new();
     let mut stopped = None;
     let mut k: u64 = 0;
     let mut proposed = false;
@@ -62,17 +66,21 @@ pub fn run(
                 .fetch_min(k + shared.stop_margin, Ordering::Relaxed);
             continue;
         }
-        if released {
+        let begin = if released {
             let release = t.release_ns(k);
             let now = t.clock.spin_until(release);
             jitter.record(now - release);
-        }
+            now
+        } else {
+            t.clock.now_ns()
+        };
         for stage in stages.iter_mut() {
             if let Err(e) = stage.period(k, &t) {
                 stopped = Some(e);
                 break 'periods;
             }
         }
+        busy.record(t.clock.now_ns() - begin);
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
         }
@@ -82,6 +90,7 @@ pub fn run(
         stages,
         core: pinned.then_some(core),
         release_jitter: jitter,
+        busy,
         periods: k,
         stopped,
         rt,

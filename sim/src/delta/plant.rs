@@ -91,6 +91,20 @@ pub const MAX_SUBSTEPS: u32 = 100_000;
 /// (0.16 to 0.3 ms) this is a step of 40 to 75 us, far below the fastest time constant of the model.
 pub const DEFAULT_SUBSTEPS: u32 = 4;
 
+/// Where a shaft moving at `v0` at `q0` stops within a substep of `h` seconds that ends at (reversed or
+/// zero) rate `v1`, the rate taken linear in time: at the fraction `v0 / (v0 - v1)` of the substep, having
+/// covered `v0 / 2` times that time.
+#[inline]
+fn stop_position(q0: f64, v0: f64, v1: f64, h: f64) -> f64 {
+    let span = v0 - v1;
+    let fraction = if span != 0.0 {
+        (v0 / span).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    q0 + 0.5 * v0 * fraction * h
+}
+
 /// The simulated DELTA (or its sole arm): state, held inputs, devices. Every per-sample method is
 /// allocation-free and panic-free.
 #[derive(Debug, Clone)]
@@ -306,8 +320,15 @@ impl DeltaPlant {
                 });
                 return;
             }
+            let end_rates = [x[3], x[4], x[5]];
             for i in 0..active {
-                self.slip[i] = self.stiction.after_substep(self.slip[i], &mut x[3 + i]);
+                let was = self.slip[i];
+                self.slip[i] = self.stiction.after_substep(was, &mut x[3 + i]);
+                if was != SlipState::Stuck && self.slip[i] == SlipState::Stuck {
+                    // It stopped inside the substep: place it where the velocity, taken linear over the
+                    // substep, reached zero (RK4 alone would carry it on, backwards, to the substep's end).
+                    x[i] = stop_position(self.x[i], self.x[3 + i], end_rates[i], h);
+                }
             }
             self.x = x;
             self.time_s += h;
@@ -329,16 +350,17 @@ impl DeltaPlant {
     }
 
     /// Breakaway decision for the stuck shafts: release any whose holding torque exceeds the static level,
-    /// re-evaluating the others with it released (at most three rounds).
-    fn decide_slip(&mut self, tm: &[f64; 3], active: usize) -> Result<(), KinError> {
+    /// re-evaluating the others with it released (at most three rounds). Does not change `self`.
+    fn breakaway(&self, tm: &[f64; 3], active: usize) -> Result<[SlipState; 3], KinError> {
+        let mut slip = self.slip;
         for _ in 0..3 {
-            let held = self.slip.map(|s| s == SlipState::Stuck);
+            let held = slip.map(|s| s == SlipState::Stuck);
             if !held[..active].iter().any(|&h| h) {
-                return Ok(());
+                break;
             }
             let q = [self.x[0], self.x[1], self.x[2]];
             let dq = [self.x[3], self.x[4], self.x[5]];
-            let tau = self.applied(tm, &self.slip, &self.x);
+            let tau = self.applied(tm, &slip, &self.x);
             let acc = self.model.forward_dynamics(&q, &dq, &tau, held)?;
             let mut changed = false;
             for i in 0..active {
@@ -346,15 +368,20 @@ impl DeltaPlant {
                     // Motor side: the friction on the motor shaft must cancel holding / N.
                     let next = self.stiction.stuck_next(acc.holding[i] / self.model.gear);
                     if next != SlipState::Stuck {
-                        self.slip[i] = next;
+                        slip[i] = next;
                         changed = true;
                     }
                 }
             }
             if !changed {
-                return Ok(());
+                break;
             }
         }
+        Ok(slip)
+    }
+
+    fn decide_slip(&mut self, tm: &[f64; 3], active: usize) -> Result<(), KinError> {
+        self.slip = self.breakaway(tm, active)?;
         Ok(())
     }
 
@@ -412,10 +439,13 @@ impl DeltaPlant {
         }
     }
 
-    /// Joint accelerations at the present state and held command, rad/s^2 (`None` if the kinematics fail).
+    /// Joint accelerations at the present state and held command (breakaway decided as `advance` would),
+    /// rad/s^2 (`None` if the kinematics fail).
     pub fn joint_accelerations(&self) -> Option<[f64; 3]> {
-        let held = self.slip.map(|s| s == SlipState::Stuck);
-        let tau = self.applied(&self.motor_torques(), &self.slip, &self.x);
+        let tm = self.motor_torques();
+        let slip = self.breakaway(&tm, self.active()).ok()?;
+        let held = slip.map(|s| s == SlipState::Stuck);
+        let tau = self.applied(&tm, &slip, &self.x);
         let acc = self
             .model
             .forward_dynamics(&self.joint_angles(), &self.joint_rates(), &tau, held)
