@@ -193,9 +193,11 @@ pub fn run_loop(
     let shared = Shared {
         progress: AtomicU64::new(0),
         last_cycle: AtomicU64::new(spec.cycles),
-        stop: AtomicBool::new(false),
-        stop_margin: 2 * cap as u64 + 4,
     };
+    // How far past the plant's progress a stop lands: more than any worker can be ahead of the plant (in
+    // lockstep, the links bound it; in real time, the release clock does) and at least 1 ms of loop time.
+    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
+    let mut interrupted = false;
 
     let outcomes: Vec<std::thread::Result<WorkerOutcome>> = std::thread::scope(|scope| {
         let handles: Vec<_> = worker_stages
@@ -213,9 +215,18 @@ pub fn run_loop(
             .collect();
         while !handles.iter().all(|h| h.is_finished()) {
             std::thread::sleep(Duration::from_millis(200));
-            on_progress(shared.progress.load(Ordering::Relaxed));
-            if interrupt.load(Ordering::Relaxed) {
-                shared.stop.store(true, Ordering::Relaxed);
+            let done = shared.progress.load(Ordering::Relaxed);
+            on_progress(done);
+            if !interrupted && interrupt.load(Ordering::Relaxed) {
+                interrupted = true;
+                // No released worker runs ahead of the clock, and no other one ahead of the plant.
+                let by_clock = match spec.mode {
+                    Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
+                    Mode::Lockstep => 0,
+                };
+                shared
+                    .last_cycle
+                    .fetch_min(done.max(by_clock) + stop_margin, Ordering::Relaxed);
             }
         }
         on_progress(shared.progress.load(Ordering::Relaxed));
@@ -226,7 +237,6 @@ pub fn run_loop(
     for (i, o) in outcomes.into_iter().enumerate() {
         workers.push(o.map_err(|_| RunError::WorkerPanicked(i))?);
     }
-    let interrupted = shared.stop.load(Ordering::Relaxed);
     Ok(RunReport::collect(
         spec,
         &cores,

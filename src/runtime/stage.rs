@@ -213,6 +213,10 @@ where
 }
 
 /// Spins until a frame comes; `None` once the sender is gone and the link is empty.
+///
+/// Lockstep has no deadlines, so after a while of spinning it yields the core (a system call, allowed here:
+/// lockstep is virtual time): on a machine with more runnable threads than cores the peer it waits for may
+/// be descheduled, and spinning would only hold it off.
 fn spin_recv_lockstep<T: Copy + Send + 'static>(
     rx: &mut Rx<T>,
 ) -> Option<deltaloop_channels::Frame<T>> {
@@ -221,13 +225,20 @@ fn spin_recv_lockstep<T: Copy + Send + 'static>(
         if let Some(f) = rx.try_recv() {
             return Some(f);
         }
-        spins = spins.wrapping_add(1);
+        spins = spins.saturating_add(1);
         if spins.is_multiple_of(1024) && rx.is_abandoned() {
             return rx.try_recv();
         }
-        std::hint::spin_loop();
+        if spins > LOCKSTEP_SPINS_BEFORE_YIELD {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
     }
 }
+
+/// Spins of a lockstep wait before it starts yielding the core.
+const LOCKSTEP_SPINS_BEFORE_YIELD: u32 = 20_000;
 
 /// How many latched values the plant can hold pending within one interval.
 const PENDING: usize = 16;

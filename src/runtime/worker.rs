@@ -1,7 +1,7 @@
 //! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order, period
 //! after period, spinning (never sleeping) between them.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
@@ -13,12 +13,9 @@ use super::Mode;
 pub struct Shared {
     /// Periods run by the plant so far (progress).
     pub progress: AtomicU64,
-    /// The run ends before this period.
+    /// The run ends before this period. A stop (Ctrl-C) lowers it to a period a little ahead of the plant's
+    /// progress, so that every worker, ahead or behind, ends at the same period.
     pub last_cycle: AtomicU64,
-    /// A stop was asked (Ctrl-C): each worker proposes a last period from its own.
-    pub stop: AtomicBool,
-    /// How far ahead of another a worker can be (periods), so that a stop proposal is safe.
-    pub stop_margin: u64,
 }
 
 /// What a worker reports after its run.
@@ -57,15 +54,7 @@ pub fn run(
     let mut busy = LatencyHist::new();
     let mut stopped = None;
     let mut k: u64 = 0;
-    let mut proposed = false;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
-        if !proposed && shared.stop.load(Ordering::Relaxed) {
-            proposed = true;
-            shared
-                .last_cycle
-                .fetch_min(k + shared.stop_margin, Ordering::Relaxed);
-            continue;
-        }
         let begin = if released {
             let release = t.release_ns(k);
             let now = t.clock.spin_until(release);

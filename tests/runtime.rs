@@ -1,0 +1,329 @@
+//! The partitioned loop's behaviour: lockstep determinism across placements and against the plain loop,
+//! no lost or duplicated samples in real time, full links / late latches / watchdog provoked on purpose, and
+//! clean shutdown at the end and on interrupt. No assertion here depends on how fast the machine is.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
+
+use deltaloop::runtime::plain::run_plain;
+use deltaloop::runtime::stage::TraceRow;
+use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::scenario::Scenario;
+
+/// Real-time tests spin on both cores: run them one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn scenario(mode: Mode, policy: Policy, placement: &str, ts_s: f64, cycles: u64) -> Scenario {
+    let mut s = Scenario::default();
+    s.timing.mode = mode;
+    s.timing.policy = policy;
+    s.timing.placement = placement.into();
+    s.timing.ts_s = ts_s;
+    s.timing.cycles = cycles;
+    s
+}
+
+fn run(s: &Scenario, trace: bool) -> RunReport {
+    let built = s.build(trace, None).expect("scenario builds");
+    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+}
+
+fn bits(rows: &[TraceRow]) -> Vec<[u64; 11]> {
+    rows.iter()
+        .map(|r| {
+            let mut b = [0u64; 11];
+            b[0] = r.period;
+            b[1] = r.sample_ns;
+            for j in 0..3 {
+                b[2 + j] = r.q_ref[j].to_bits();
+                b[5 + j] = r.q_meas[j].to_bits();
+                b[8 + j] = r.u_v[j].to_bits();
+            }
+            b
+        })
+        .collect()
+}
+
+/// 3000 periods of 50 us: the first move (from 10 ms to 85 ms) and part of the dwell.
+const LOCKSTEP_CYCLES: u64 = 3000;
+
+#[test]
+fn lockstep_equals_the_plain_loop_under_every_placement() {
+    let _g = serial();
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        let base = scenario(Mode::Lockstep, policy, "sequential", 50e-6, LOCKSTEP_CYCLES);
+        let built = base.build(true, None).unwrap();
+        let plain = run_plain(built.nodes, policy, built.spec.ts_ns, LOCKSTEP_CYCLES, true);
+        let expected = bits(&plain.trace);
+        // chained: every period gives commands; pipelined: the control board starts at period 2
+        let skip = if policy == Policy::Chained { 0 } else { 2 };
+        assert_eq!(expected.len() as u64, LOCKSTEP_CYCLES - skip, "{policy}");
+        // the loop really moved and tracked: the joints left home and came close to the reference
+        let moved = plain
+            .trace
+            .iter()
+            .map(|r| (r.q_meas[0] - plain.trace[0].q_meas[0]).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            moved > 2.0,
+            "{policy}: joint 1 moved only {moved} rad (motor side)"
+        );
+        for placement in [
+            "sequential",
+            "io-control",
+            "split",
+            "plant+dac/encoder+control",
+            "plant/encoder+control+dac",
+        ] {
+            let r = run(
+                &scenario(Mode::Lockstep, policy, placement, 50e-6, LOCKSTEP_CYCLES),
+                true,
+            );
+            let got = bits(&r.trace.as_ref().unwrap().rows);
+            assert_eq!(got.len(), expected.len(), "{policy} {placement}");
+            let first_diff = got.iter().zip(&expected).position(|(a, b)| a != b);
+            assert_eq!(
+                first_diff, None,
+                "{policy} {placement}: trace differs from the plain loop"
+            );
+            let fin: Vec<u64> = r.final_joint_angles.iter().map(|v| v.to_bits()).collect();
+            let fin_plain: Vec<u64> = plain
+                .final_joint_angles
+                .iter()
+                .map(|v| v.to_bits())
+                .collect();
+            assert_eq!(fin, fin_plain, "{policy} {placement}: final state differs");
+            assert_eq!(r.tracking.max_abs_error_counts, plain.max_abs_error_counts);
+            assert_eq!(
+                (
+                    r.deadline_misses,
+                    r.late_latches,
+                    r.full_links,
+                    r.watchdog_trips
+                ),
+                (0, 0, 0, 0)
+            );
+            // lockstep latency is virtual: 0 chained, 3 periods pipelined
+            let e2e_expected = if policy == Policy::Chained {
+                1
+            } else {
+                150_000
+            };
+            assert!(
+                (r.e2e_latency_ns.max as i64 - e2e_expected).abs() <= 150,
+                "{policy} {placement}: {:?}",
+                r.e2e_latency_ns
+            );
+        }
+    }
+}
+
+#[test]
+fn lockstep_twice_gives_identical_bits() {
+    let _g = serial();
+    let s = scenario(Mode::Lockstep, Policy::Chained, "io-control", 50e-6, 2000);
+    let a = run(&s, true);
+    let b = run(&s, true);
+    assert_eq!(bits(&a.trace.unwrap().rows), bits(&b.trace.unwrap().rows));
+}
+
+/// The pipelined loop's extra latency (three periods) is visible in the physics: it tracks worse than the
+/// chained loop at the same sampling time.
+#[test]
+fn pipelining_adds_latency_that_the_physics_feels() {
+    let _g = serial();
+    let c = run(
+        &scenario(Mode::Lockstep, Policy::Chained, "sequential", 100e-6, 2000),
+        false,
+    );
+    let p = run(
+        &scenario(
+            Mode::Lockstep,
+            Policy::Pipelined,
+            "sequential",
+            100e-6,
+            2000,
+        ),
+        false,
+    );
+    assert!(p.tracking.max_abs_error_counts[0] > c.tracking.max_abs_error_counts[0]);
+}
+
+fn assert_no_lost_or_duplicated(r: &RunReport) {
+    for (name, l) in &r.link_counters {
+        assert_eq!(l.lost, 0, "{name}: {l:?}");
+        assert_eq!(l.duplicated, 0, "{name}: {l:?}");
+        assert_eq!(l.sent, l.received + l.in_flight, "{name}: {l:?}");
+    }
+}
+
+#[test]
+fn realtime_million_cycles_loses_and_duplicates_no_sample() {
+    let _g = serial();
+    for (policy, placement) in [
+        (Policy::Chained, "io-control"),
+        (Policy::Pipelined, "split"),
+    ] {
+        let r = run(
+            &scenario(Mode::Realtime, policy, placement, 4e-6, 1_000_000),
+            false,
+        );
+        assert_eq!(r.cycles, 1_000_000, "{policy}");
+        assert_no_lost_or_duplicated(&r);
+        let plant = &r.link_counters["plant->encoder"];
+        assert_eq!(plant.sent, 1_000_000, "the plant sampled every period");
+        assert_eq!(r.final_dac_codes, [0, 0, 0]);
+        assert!(r.miss_ratio >= 0.0 && r.miss_ratio <= 1.0);
+    }
+}
+
+/// The control board takes three periods per step: its input link fills (counted, never blocking the
+/// encoder), the D/A board stops getting fresh commands and its watchdog trips and writes zero.
+#[test]
+fn slow_control_fills_its_link_and_trips_the_watchdog() {
+    let _g = serial();
+    let mut s = scenario(Mode::Realtime, Policy::Chained, "io-control", 20e-6, 20_000);
+    s.timing.link_capacity = 4;
+    s.load_ns.control = 60_000;
+    let r = run(&s, false);
+    assert!(r.full_links > 0, "{}", r.table());
+    assert!(
+        r.link_counters["encoder->control"].full_events > 0,
+        "{:?}",
+        r.link_counters
+    );
+    assert!(r.watchdog_trips >= 1, "{}", r.table());
+    assert!(r.deadline_misses > 0);
+    assert_eq!(r.cycles, 20_000, "the plant went on at its own pace");
+    assert_eq!(r.final_dac_codes, [0, 0, 0]);
+}
+
+/// The D/A board takes two periods per step: every value it writes latches after its deadline; the hardware
+/// latch keeps the previous output meanwhile, and each late latch is counted.
+#[test]
+fn slow_dac_gives_late_latches() {
+    let _g = serial();
+    let mut s = scenario(Mode::Realtime, Policy::Chained, "split", 20e-6, 10_000);
+    s.load_ns.dac = 40_000;
+    let r = run(&s, false);
+    assert!(r.late_latches > 0, "{}", r.table());
+    assert!(r.deadline_misses >= r.late_latches);
+    assert!(r.overruns["dac"] > 0);
+    assert_no_lost_or_duplicated(&r);
+}
+
+#[test]
+fn interrupt_stops_every_worker_at_the_same_period_and_reports() {
+    let _g = serial();
+    for mode in [Mode::Realtime, Mode::Lockstep] {
+        let s = scenario(mode, Policy::Pipelined, "io-control", 20e-6, 200_000_000);
+        let built = s.build(false, None).unwrap();
+        let stop = AtomicBool::new(false);
+        let r = std::thread::scope(|sc| {
+            sc.spawn(|| {
+                std::thread::sleep(Duration::from_millis(300));
+                stop.store(true, Ordering::Relaxed);
+            });
+            run_loop(&built.spec, built.nodes, |_| {}, &stop).unwrap()
+        });
+        assert!(r.interrupted, "{mode}");
+        assert!(
+            r.cycles > 0 && r.cycles < 200_000_000,
+            "{mode}: {}",
+            r.cycles
+        );
+        let periods: Vec<u64> = r.workers.iter().map(|w| w.periods).collect();
+        assert!(
+            periods.iter().all(|&p| p == periods[0]),
+            "{mode}: {periods:?}"
+        );
+        assert_eq!(r.final_dac_codes, [0, 0, 0]);
+        assert_no_lost_or_duplicated(&r);
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_on_the_binary_ends_cleanly_with_the_report() {
+    let _g = serial();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(["run", "--cycles", "100000000", "--ts", "20e-6", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: kill with a valid pid of our own child and a valid signal number.
+    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(rc, 0);
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["interrupted"], true);
+    assert!(v["cycles"].as_u64().unwrap() < 100_000_000);
+    assert_eq!(v["final_dac_codes"], serde_json::json!([0, 0, 0]));
+    for key in [
+        "placement",
+        "mode",
+        "policy",
+        "ts_s",
+        "cycles",
+        "deadline_misses",
+        "late_latches",
+        "full_links",
+        "watchdog_trips",
+        "e2e_latency_ns",
+        "nodes",
+        "links",
+        "tracking",
+        "cores",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    for q in ["p50", "p99", "p999", "max"] {
+        assert!(v["e2e_latency_ns"][q].is_u64(), "{q}");
+    }
+    assert_eq!(
+        v["tracking"]["max_abs_error_counts"]
+            .as_array()
+            .unwrap()
+            .len(),
+        3
+    );
+    for n in ["plant", "encoder", "control", "dac"] {
+        assert!(v["nodes"][n]["p99"].is_u64(), "{n}");
+        assert!(v["cores"][n].is_u64(), "{n}");
+    }
+}
+
+#[test]
+fn bad_run_flags_name_the_value() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args([
+            "run",
+            "--placement",
+            "plant+encoder+dac@7/control",
+            "--cycles",
+            "10",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("core 7"), "{err}");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(["run", "--ts", "-1", "--cycles", "10"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("-1"));
+}
