@@ -10,7 +10,7 @@
 
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -21,13 +21,19 @@ use deltaloop_channels::{link, pingpong_one_way_ns, Frame, LinkKind, Rx, Tx};
 use hdrhistogram::Histogram;
 
 /// Main (measuring) thread core and echo thread core, when the machine has two cores to give.
+///
+/// Computed once, before any pinning: `get_core_ids` reads the calling thread's affinity mask, which
+/// shrinks to one core after the measuring thread is pinned.
 fn cores() -> Option<(usize, usize)> {
-    let ids = core_affinity::get_core_ids()?;
-    if ids.len() >= 2 {
-        Some((ids[0].id, ids[1].id))
-    } else {
-        None
-    }
+    static CORES: OnceLock<Option<(usize, usize)>> = OnceLock::new();
+    *CORES.get_or_init(|| {
+        let ids = core_affinity::get_core_ids()?;
+        if ids.len() >= 2 {
+            Some((ids[0].id, ids[1].id))
+        } else {
+            None
+        }
+    })
 }
 
 fn pin(core: Option<usize>) {

@@ -379,6 +379,14 @@ impl<T: Copy + Send + 'static> Rx<T> {
     /// [`Rx::record`] to add its hop latency and sequence checks.
     #[inline]
     pub fn try_recv(&mut self) -> Option<Frame<T>> {
+        if let RxInner::Rtrb(c) = &mut self.inner {
+            // rtrb: pop directly (a frame left behind by a dropped producer is still popped).
+            let f = c.pop().ok();
+            if f.is_some() {
+                self.stats.received = self.stats.received.wrapping_add(1);
+            }
+            return f;
+        }
         match self.poll() {
             Poll::Frame(f) => Some(f),
             Poll::Empty | Poll::Disconnected => None,
