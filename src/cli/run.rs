@@ -32,6 +32,9 @@ pub struct RunArgs {
     /// Periods to run (default: 2 s of loop time).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
+    /// Run length in seconds of loop time, used when --cycles is not given (default 2).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
     /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam.
     #[arg(long, value_name = "KIND")]
     pub link: Option<String>,
@@ -92,6 +95,12 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
             bail!("--cycles 0 is out of range: it must be >= 1");
         }
         s.timing.cycles = c;
+    }
+    if let Some(d) = args.duration {
+        s.timing.duration_s = d;
+        if args.cycles.is_none() {
+            s.timing.cycles = 0;
+        }
     }
     if let Some(l) = &args.link {
         s.timing.link = l.clone();
