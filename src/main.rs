@@ -25,16 +25,35 @@ enum Command {
     /// Run the partitioned loop (plant, encoder, control and D/A boards on pinned workers) against the
     /// simulated DELTA robot. With no subcommand at all, deltaloop runs this on the main-job scenario.
     Run(cli::run::RunArgs),
+    /// Benchmarks: `bench min-ts` finds the shortest sampling time each placement and policy sustains.
+    Bench(cli::bench::BenchArgs),
+    /// Where one period's time goes (nodes, links, clock, slack), a load sweep, and the T800 projection.
+    Budget(cli::budget::BudgetArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // The whole chain of causes on one line each, without a backtrace: errors here are about input.
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Some(Command::Design(args)) => cli::design::run(&args),
         Some(Command::Joint(args)) => cli::joint::run(&args),
         Some(Command::Margins(args)) => cli::margins::run(&args),
         Some(Command::Plant(args)) => cli::plant::run(&args),
         Some(Command::Run(args)) => cli::run::run(&args),
+        Some(Command::Bench(args)) => cli::bench::run(&args),
+        Some(Command::Budget(args)) => cli::budget::run(&args),
         // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores.
         None => cli::run::run(&cli::run::RunArgs::default()),
     }
