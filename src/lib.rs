@@ -7,6 +7,7 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod analysis;
+pub mod bench;
 pub mod cli;
 pub mod paper;
 pub mod runtime;

@@ -1,5 +1,7 @@
 //! The command line: one module per subcommand, each with its `Args` and `run`.
 
+pub mod bench;
+pub mod budget;
 pub mod design;
 pub mod joint;
 pub mod margins;

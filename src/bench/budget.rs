@@ -1,0 +1,486 @@
+//! `deltaloop budget`: where one period's time goes, per placement and policy at a chosen sampling time,
+//! and (sweep mode) where spreading the boards over cores starts to beat the sequential loop.
+//!
+//! The critical path of a period (see [`super::probe::work_bound`]):
+//! * chained: release -> plant (integrate, sample) -> hop -> encoder -> hop -> control -> hop -> D/A ->
+//!   latch; its measured total is the sample-to-latch latency, and the budget lists each node's compute
+//!   and each link hop along it; what the parts do not explain (release lateness, the clock reads and
+//!   statistics around each step) is shown as `unaccounted`;
+//! * pipelined: each worker's own stages within the period; the critical path is the busiest worker;
+//! * the plain loop: its four nodes in order, no links.
+//!
+//! Slack is the period minus the critical path (at p99 and at p50): negative slack is a period that cannot
+//! be held.
+
+use std::collections::BTreeMap;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use super::probe::{measure, Measured, Target, LINKS};
+use super::search::{search, SearchSpec};
+use super::t800::{project, T800Projection};
+use crate::runtime::clock::Clock;
+use crate::runtime::report::Percentiles;
+use crate::runtime::{Placement, Policy};
+
+/// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
+pub fn clock_read_ns(n: u64) -> f64 {
+    let clock = Clock::start();
+    let start = clock.now_ns();
+    let mut last = start;
+    for _ in 0..n {
+        last = std::hint::black_box(clock.now_ns());
+    }
+    (last - start) as f64 / n.max(1) as f64
+}
+
+/// One part of the critical path.
+#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
+pub struct PathPart {
+    /// `node plant`, `link encoder->control`, `worker plant+encoder+dac`...
+    pub what: String,
+    /// Its median, ns.
+    pub p50_ns: u64,
+    /// Its p99, ns.
+    pub p99_ns: u64,
+}
+
+/// The budget of one configuration at one sampling time.
+#[derive(Debug, Clone, Serialize)]
+pub struct BudgetRow {
+    /// Placement (`plain-sequential` for the plain loop).
+    pub placement: String,
+    /// Policy.
+    pub policy: String,
+    /// Link kind.
+    pub link: String,
+    /// Sampling period, ns.
+    pub ts_ns: u64,
+    /// Periods run.
+    pub cycles: u64,
+    /// Deadline-miss ratio at this period.
+    pub miss_ratio: f64,
+    /// Synthetic load per node, ns.
+    pub load_ns: BTreeMap<&'static str, u64>,
+    /// Compute time of each node's step (including its synthetic load), ns.
+    pub nodes: BTreeMap<&'static str, Percentiles>,
+    /// Hop latency of each link, ns (chained: send to receive; pipelined: includes the wait for the next
+    /// period by design).
+    pub links: BTreeMap<&'static str, Percentiles>,
+    /// Links whose ends are on different cores.
+    pub cross_core_links: Vec<&'static str>,
+    /// Worker busy time per period, ns.
+    pub workers: Vec<(String, Percentiles)>,
+    /// Cost of one clock read, ns.
+    pub clock_read_ns: f64,
+    /// How late after its release the spin saw the period start (worst released worker), ns.
+    pub release_jitter_ns: Percentiles,
+    /// Sample-to-latch latency, ns.
+    pub e2e_latency_ns: Percentiles,
+    /// The parts of the critical path in order.
+    pub critical_path_parts: Vec<PathPart>,
+    /// Sum of the parts' medians, ns.
+    pub parts_p50_sum_ns: u64,
+    /// The critical path's median, ns.
+    pub critical_path_p50_ns: u64,
+    /// The critical path's p99 (the work-bound sampling time), ns.
+    pub critical_path_p99_ns: u64,
+    /// Critical-path median minus the parts' medians (release lateness, clock reads, statistics), ns.
+    pub unaccounted_p50_ns: i64,
+    /// `ts_ns - critical_path_p99_ns`.
+    pub slack_ns: i64,
+    /// `ts_ns - critical_path_p50_ns`.
+    pub slack_p50_ns: i64,
+}
+
+fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
+    let node = |n: &str| {
+        let p = m.nodes.get(n).copied().unwrap_or_default();
+        PathPart {
+            what: format!("node {n}"),
+            p50_ns: p.p50,
+            p99_ns: p.p99,
+        }
+    };
+    let link = |l: &str| {
+        let p = m.links.get(l).copied().unwrap_or_default();
+        PathPart {
+            what: format!("link {l}"),
+            p50_ns: p.p50,
+            p99_ns: p.p99,
+        }
+    };
+    match target {
+        Target::Plain => ["plant", "encoder", "control", "dac"]
+            .iter()
+            .map(|n| node(n))
+            .collect(),
+        Target::Runtime {
+            policy: Policy::Chained,
+            ..
+        } => {
+            let mut v = vec![node("plant")];
+            for (l, _, to) in &LINKS[..3] {
+                v.push(link(l));
+                v.push(node(to.name()));
+            }
+            v
+        }
+        Target::Runtime {
+            policy: Policy::Pipelined,
+            ..
+        } => {
+            // the busiest worker's nodes
+            let busiest = m
+                .workers
+                .iter()
+                .max_by_key(|w| w.1.p99)
+                .map(|w| w.0.clone())
+                .unwrap_or_default();
+            busiest.split('+').map(node).collect()
+        }
+    }
+}
+
+/// The budget of `target` at `ts_ns`: one run of `cycles` periods with the synthetic load `load_ns`.
+///
+/// # Errors
+/// The configuration cannot be built or run.
+pub fn budget_row(
+    target: &Target,
+    ts_ns: u64,
+    cycles: u64,
+    load_ns: [u64; 4],
+    clock_read: f64,
+) -> Result<BudgetRow> {
+    let m = measure(target, ts_ns, cycles, load_ns)?;
+    let ps = parts(target, &m);
+    let sum: u64 = ps.iter().map(|p| p.p50_ns).sum();
+    let names = ["plant", "encoder", "control", "dac"];
+    Ok(BudgetRow {
+        placement: target.placement(),
+        policy: target.policy().to_string(),
+        link: target.link(),
+        ts_ns,
+        cycles: m.cycles,
+        miss_ratio: m.miss_ratio,
+        load_ns: names.iter().copied().zip(load_ns).collect(),
+        nodes: m.nodes.clone(),
+        links: m.links.clone(),
+        cross_core_links: m.cross_core_links.clone(),
+        workers: m.workers.clone(),
+        clock_read_ns: clock_read,
+        release_jitter_ns: m.release_jitter_ns,
+        e2e_latency_ns: m.e2e_latency_ns,
+        critical_path_parts: ps,
+        parts_p50_sum_ns: sum,
+        critical_path_p50_ns: m.critical_path_p50_ns,
+        critical_path_p99_ns: m.critical_path_p99_ns,
+        unaccounted_p50_ns: m.critical_path_p50_ns as i64 - sum as i64,
+        slack_ns: ts_ns as i64 - m.critical_path_p99_ns as i64,
+        slack_p50_ns: ts_ns as i64 - m.critical_path_p50_ns as i64,
+    })
+}
+
+/// One cell of the load sweep.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepCell {
+    /// Placement.
+    pub placement: String,
+    /// Policy.
+    pub policy: String,
+    /// Shortest Ts found, s (null: none up to the search's bound).
+    pub min_ts_s: Option<f64>,
+    /// Miss ratio there.
+    pub miss_ratio: f64,
+    /// Work-bound Ts there (critical path p99), s.
+    pub work_bound_ts_s: f64,
+}
+
+/// One row of the load sweep: a load value and each configuration's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    /// The node loaded.
+    pub node: String,
+    /// Its synthetic load, ns.
+    pub load_ns: u64,
+    /// One cell per configuration.
+    pub cells: Vec<SweepCell>,
+    /// The configuration with the shortest Ts.
+    pub best: Option<String>,
+}
+
+/// The load sweep: for each value of the load on `node_index` (0 plant .. 3 dac), the min-Ts search of every
+/// target. `progress` gets a line per search.
+///
+/// # Errors
+/// A configuration cannot be built or run.
+pub fn sweep(
+    targets: &[Target],
+    node_index: usize,
+    values: &[u64],
+    spec: &SearchSpec,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<SweepRow>> {
+    let names = ["plant", "encoder", "control", "dac"];
+    let mut rows = Vec::new();
+    for &v in values {
+        let mut load = [0u64; 4];
+        load[node_index] = v;
+        let mut cells = Vec::new();
+        for t in targets {
+            // start where a loop with this much work could possibly run
+            let s = SearchSpec {
+                start_ns: spec.start_ns.max(v + v / 2),
+                ..*spec
+            };
+            let out = search(
+                &s,
+                |ts, c| measure(t, ts, c, load).map(|m| (m.miss_ratio, m)),
+                |_, _, _| {},
+            )?;
+            let cell = match &out.found {
+                Some((ts, m)) => SweepCell {
+                    placement: t.placement(),
+                    policy: t.policy().to_string(),
+                    min_ts_s: Some(*ts as f64 * 1e-9),
+                    miss_ratio: m.miss_ratio,
+                    work_bound_ts_s: m.critical_path_p99_ns as f64 * 1e-9,
+                },
+                None => SweepCell {
+                    placement: t.placement(),
+                    policy: t.policy().to_string(),
+                    min_ts_s: None,
+                    miss_ratio: 1.0,
+                    work_bound_ts_s: 0.0,
+                },
+            };
+            progress(&format!(
+                "{}={v} ns: {t}: min Ts {}",
+                names[node_index],
+                cell.min_ts_s
+                    .map_or("none".into(), |x| format!("{:.3} us", x * 1e6))
+            ));
+            cells.push(cell);
+        }
+        let best = cells
+            .iter()
+            .filter_map(|c| {
+                c.min_ts_s
+                    .map(|t| (t, format!("{} {}", c.placement, c.policy)))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|b| b.1);
+        rows.push(SweepRow {
+            node: names[node_index].into(),
+            load_ns: v,
+            cells,
+            best,
+        });
+    }
+    Ok(rows)
+}
+
+/// The whole `budget` output.
+#[derive(Debug, Clone, Serialize)]
+pub struct BudgetReport {
+    /// The machine.
+    pub machine: super::machine::Machine,
+    /// One row per configuration.
+    pub budgets: Vec<BudgetRow>,
+    /// The load sweep, if asked for.
+    pub sweep: Option<Vec<SweepRow>>,
+    /// The FLOP table the projection is made from.
+    pub flop_table: Vec<super::t800::FlopItem>,
+    /// Bytes per period of each link.
+    pub link_bytes: Vec<super::t800::LinkBytes>,
+    /// The projection onto T800 boards with 10 and 20 Mbit/s links.
+    pub t800: Vec<T800Projection>,
+}
+
+/// Builds the report's T800 part.
+pub fn t800_projections() -> Vec<T800Projection> {
+    vec![
+        project(super::t800::T800_MFLOPS, 10.0),
+        project(super::t800::T800_MFLOPS, 20.0),
+    ]
+}
+
+/// Checks a placement name or spec, for the CLI.
+///
+/// # Errors
+/// The placement error, naming the bad part.
+pub fn check_placement(p: &str) -> Result<()> {
+    if p == "plain-sequential" || p == "plain" {
+        return Ok(());
+    }
+    Placement::parse(p)?;
+    Ok(())
+}
+
+impl BudgetReport {
+    /// The readable report.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(s, "machine: {}", self.machine.line());
+        for b in &self.budgets {
+            let _ = writeln!(
+                s,
+                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e}; load {:?}",
+                b.placement,
+                b.policy,
+                b.link,
+                b.ts_ns as f64 * 1e-3,
+                b.cycles,
+                b.miss_ratio,
+                b.load_ns
+                    .iter()
+                    .filter(|(_, v)| **v > 0)
+                    .collect::<Vec<_>>()
+            );
+            let _ = writeln!(
+                s,
+                "{:<28} {:>9} {:>9} {:>9} {:>9}  (ns)",
+                "", "p50", "p99", "p99.9", "max"
+            );
+            let row = |s: &mut String, name: &str, p: &Percentiles| {
+                let _ = writeln!(
+                    s,
+                    "{:<28} {:>9} {:>9} {:>9} {:>9}",
+                    name, p.p50, p.p99, p.p999, p.max
+                );
+            };
+            for (n, p) in &b.nodes {
+                row(&mut s, &format!("node {n}"), p);
+            }
+            for (n, p) in &b.links {
+                let cross = if b.cross_core_links.contains(n) {
+                    " (x-core)"
+                } else {
+                    ""
+                };
+                row(&mut s, &format!("link {n}{cross}"), p);
+            }
+            for (n, p) in &b.workers {
+                row(&mut s, &format!("busy {n}"), p);
+            }
+            row(&mut s, "release jitter", &b.release_jitter_ns);
+            row(&mut s, "end-to-end (sample->latch)", &b.e2e_latency_ns);
+            let _ = writeln!(s, "clock read: {:.1} ns", b.clock_read_ns);
+            let path: Vec<String> = b
+                .critical_path_parts
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{} {}",
+                        p.what
+                            .trim_start_matches("node ")
+                            .trim_start_matches("link "),
+                        p.p50_ns
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "critical path p50 parts: {} = {} ns",
+                path.join(" + "),
+                b.parts_p50_sum_ns
+            );
+            let _ = writeln!(
+                s,
+                "critical path: p50 {} ns (unaccounted {} ns), p99 {} ns; slack = Ts - p99 = {} ns (at p50: {} ns)",
+                b.critical_path_p50_ns, b.unaccounted_p50_ns, b.critical_path_p99_ns, b.slack_ns, b.slack_p50_ns
+            );
+        }
+        if let Some(sw) = &self.sweep {
+            let _ = writeln!(s, "\n== load sweep: shortest Ts (us) per synthetic load");
+            if let Some(first) = sw.first() {
+                let mut head = format!("{:<14}", format!("{} ns", first.node));
+                for c in &first.cells {
+                    let _ = write!(head, " {:>22}", format!("{} {}", c.placement, c.policy));
+                }
+                let _ = writeln!(s, "{head}  best");
+            }
+            for r in sw {
+                let mut line = format!("{:<14}", r.load_ns);
+                for c in &r.cells {
+                    let _ = write!(
+                        line,
+                        " {:>22}",
+                        c.min_ts_s
+                            .map_or("none".into(), |t| format!("{:.3}", t * 1e6))
+                    );
+                }
+                let _ = writeln!(s, "{line}  {}", r.best.clone().unwrap_or_default());
+            }
+        }
+        let _ = writeln!(
+            s,
+            "\n== projection onto three T800 boards ({} MFLOPS single precision)",
+            super::t800::T800_MFLOPS
+        );
+        let _ = writeln!(
+            s,
+            "{:<10} {:<40} {:>5} {:>5} {:>5} {:>9}",
+            "board", "item", "add", "mul", "div", "FLOPs/Ts"
+        );
+        for f in &self.flop_table {
+            let _ = writeln!(
+                s,
+                "{:<10} {:<40} {:>5} {:>5} {:>5} {:>9}",
+                f.node,
+                f.item,
+                f.adds,
+                f.muls,
+                f.divs,
+                f.flops_per_period()
+            );
+        }
+        for l in &self.link_bytes {
+            let _ = writeln!(
+                s,
+                "link {:<18} T800 {:>3} B, deltaloop payload {:>3} B (frame {:>3} B){}",
+                l.link,
+                l.t800_bytes,
+                l.deltaloop_payload_bytes,
+                l.deltaloop_frame_bytes,
+                if l.transputer_link {
+                    ""
+                } else {
+                    "  (board hardware interface, not a transputer link)"
+                }
+            );
+        }
+        for p in &self.t800 {
+            let boards: Vec<String> = p
+                .boards
+                .iter()
+                .map(|b| format!("{} {} FLOPs {:.1} us", b.0, b.1, b.2 * 1e6))
+                .collect();
+            let links: Vec<String> = p
+                .links
+                .iter()
+                .map(|l| format!("{} {} B {:.1} us", l.0, l.1, l.2 * 1e6))
+                .collect();
+            let _ = writeln!(
+                s,
+                "links {:>2} Mbit/s: {}; {}\n  predicted min Ts: pipelined {:.1} us, chained {:.1} us; paper (section V): {:.0} us",
+                p.link_mbit_s,
+                boards.join(", "),
+                links.join(", "),
+                p.pipelined_min_ts_s * 1e6,
+                p.chained_min_ts_s * 1e6,
+                p.paper_min_ts_s * 1e6
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  the gap: the count holds only the FLOPs of the control algorithms; the paper's 160 us also paid for \
+             the encoder-counter and D/A bus I/O, the host-PC link on board 1, process scheduling and timer handling \
+             on the transputers, and external-memory wait states (the 1.5 MFLOPS figure assumes on-chip memory)"
+        );
+        s
+    }
+}

@@ -1,0 +1,478 @@
+//! `deltaloop bench min-ts`: for each placement, policy and link kind, the shortest sampling time whose
+//! deadline-miss ratio stays at or below a threshold, beside its baselines measured in the same run: the
+//! sequential plain loop on one core, the machine's noise floor, and the core-to-core ping-pong.
+
+use std::collections::BTreeMap;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use super::machine::Machine;
+use super::noise::{NoiseFloor, NoiseSummary};
+use super::probe::{measure, Measured, Target};
+use super::search::{search, ProbePoint, SearchSpec};
+use crate::runtime::report::Percentiles;
+use crate::runtime::Policy;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct MinTsOptions {
+    /// The configurations to search, in order.
+    pub targets: Vec<Target>,
+    /// The search (its `start_ns` is the first probe of every target).
+    pub search: SearchSpec,
+    /// How long the noise-floor recording spins on each core, ns.
+    pub noise_ns: u64,
+    /// Ping-pong samples (each of 100 round trips).
+    pub pingpong_samples: usize,
+}
+
+/// One configuration's answer.
+#[derive(Debug, Clone, Serialize)]
+pub struct MinTsResult {
+    /// Placement preset or spec (`plain-sequential`: the plain loop).
+    pub placement: String,
+    /// `chained` or `pipelined`.
+    pub policy: String,
+    /// Link kind (`none` for the plain loop).
+    pub link: String,
+    /// The shortest sampling time found, s (null when even the longest probed period failed).
+    pub min_ts_s: Option<f64>,
+    /// Miss ratio of the full-length run at `min_ts_s`.
+    pub miss_ratio: f64,
+    /// Cycles of that run.
+    pub cycles: u64,
+    /// The work-bound sampling time: the p99 of the critical-path time of one period at `min_ts_s`, s
+    /// (chained: sample-to-latch latency; pipelined: the busiest worker's busy time).
+    pub work_bound_ts_s: f64,
+    /// The median of the critical-path time, s.
+    pub work_p50_s: f64,
+    /// End-to-end (sample to D/A latch) latency at `min_ts_s`, ns.
+    pub e2e_latency_ns: Percentiles,
+    /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`), s.
+    pub noise_min_ts_s: f64,
+    /// `min_ts_s / noise_min_ts_s`.
+    pub vs_noise: Option<f64>,
+    /// Median hop of the links that cross cores at `min_ts_s` (chained only: a pipelined hop waits a
+    /// period by design), ns.
+    pub cross_core_hop_p50_ns: Option<u64>,
+    /// Everything measured at `min_ts_s`.
+    #[serde(skip)]
+    pub measured: Option<Measured>,
+    /// The probes of the search.
+    pub probes: Vec<ProbePoint>,
+}
+
+/// The ratios the report prints.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Ratios {
+    /// Per placement/policy: min Ts with mpsc links over min Ts with rtrb links.
+    pub mpsc_over_rtrb_min_ts: BTreeMap<String, f64>,
+    /// Per placement/policy: min Ts with crossbeam links over min Ts with rtrb links.
+    pub crossbeam_over_rtrb_min_ts: BTreeMap<String, f64>,
+    /// Per placement/policy (chained): cross-core hop p50 with mpsc over rtrb.
+    pub mpsc_over_rtrb_hop_p50: BTreeMap<String, f64>,
+    /// Per placement/policy (chained): cross-core hop p50 with crossbeam over rtrb.
+    pub crossbeam_over_rtrb_hop_p50: BTreeMap<String, f64>,
+    /// Per configuration: min Ts over what the noise floor alone allows for its work.
+    pub min_ts_over_noise: BTreeMap<String, f64>,
+    /// Per chained configuration: cross-core hop p50 over the ping-pong one-way median.
+    pub hop_over_pingpong: BTreeMap<String, f64>,
+    /// Per configuration: min Ts over the plain sequential loop's min Ts.
+    pub min_ts_over_plain: BTreeMap<String, f64>,
+}
+
+/// The whole benchmark, as printed by `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct MinTsReport {
+    /// One entry per configuration.
+    pub results: Vec<MinTsResult>,
+    /// The noise floor.
+    pub noise_floor: NoiseSummary,
+    /// Core-to-core one-way latency of one cache line, median over the samples, ns.
+    pub pingpong_one_way_ns: f64,
+    /// Its smallest sample, ns.
+    pub pingpong_one_way_min_ns: f64,
+    /// The ratios.
+    pub ratios: Ratios,
+    /// The machine.
+    pub machine: Machine,
+    /// Load average at the end of the run.
+    pub loadavg_1min_end: f64,
+    /// The search settings.
+    pub settings: Settings,
+    /// The noise model's miss ratio over a grid of `Ts`, for plots: (ts_s, no work, per configuration).
+    #[serde(skip)]
+    pub noise_curves: Vec<NoiseCurve>,
+}
+
+/// A noise-model curve: the miss ratio the noise alone causes, against `Ts`, for a given work.
+#[derive(Debug, Clone)]
+pub struct NoiseCurve {
+    /// Label (`noise, no work` or the configuration).
+    pub label: String,
+    /// Work per period, ns.
+    pub work_ns: u64,
+    /// (Ts s, miss ratio).
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The settings of a run, echoed in its report.
+#[derive(Debug, Clone, Serialize)]
+pub struct Settings {
+    /// Miss-ratio threshold.
+    pub miss_ratio: f64,
+    /// Cycles of the reported runs.
+    pub cycles: u64,
+    /// Cycles of the steering probes.
+    pub coarse_cycles: u64,
+    /// Relative resolution.
+    pub resolution: f64,
+    /// First probe, s.
+    pub start_ts_s: f64,
+    /// Noise recording per core, s.
+    pub noise_s: f64,
+}
+
+fn median(v: &mut [u64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_unstable();
+    v[v.len() / 2] as f64
+}
+
+/// Measures the core-to-core ping-pong on the first two allowed cores: (median, min) one-way, ns.
+pub fn pingpong(samples: usize) -> (f64, f64) {
+    let cores = crate::runtime::run::allowed_cores();
+    let pin = (cores.len() >= 2).then(|| (cores[0], cores[1]));
+    let clock = crate::runtime::clock::Clock::start();
+    match deltaloop_channels::pingpong_one_way_ns(samples.max(1), 100, pin, move || clock.now_ns())
+    {
+        Ok(p) => {
+            let mut v = p.one_way_ns;
+            let min = v.iter().copied().min().unwrap_or(0) as f64;
+            (median(&mut v), min)
+        }
+        Err(_) => (f64::NAN, f64::NAN),
+    }
+}
+
+fn key(r: &MinTsResult) -> String {
+    format!("{} {}", r.placement, r.policy)
+}
+
+/// Runs the benchmark. `progress(line)` gets a line per probe and per phase.
+///
+/// # Errors
+/// A configuration that cannot be built or run.
+pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result<MinTsReport> {
+    let machine = Machine::detect();
+    let cores = crate::runtime::run::allowed_cores();
+    progress(&format!(
+        "noise floor: spinning {:.1} s on cores {cores:?}",
+        opts.noise_ns as f64 * 1e-9
+    ));
+    let noise = NoiseFloor::measure(&cores, opts.noise_ns);
+    progress("ping-pong");
+    let (pp_med, pp_min) = pingpong(opts.pingpong_samples);
+    let thr = opts.search.miss_ratio;
+    let mut results = Vec::new();
+    for (i, target) in opts.targets.iter().enumerate() {
+        let n = opts.targets.len();
+        let out = search(
+            &opts.search,
+            |ts, cycles| measure(target, ts, cycles, [0; 4]).map(|m| (m.miss_ratio, m)),
+            |p, lo, hi| {
+                progress(&format!(
+                    "[{}/{n}] {target}: Ts {:.3} us x {} cycles -> miss {:.2e} {}  (bracket {} .. {})",
+                    i + 1,
+                    p.ts_ns as f64 * 1e-3,
+                    p.cycles,
+                    p.miss_ratio,
+                    if p.pass { "pass" } else { "fail" },
+                    lo.map_or("?".into(), |v| format!("{:.3}", v as f64 * 1e-3)),
+                    hi.map_or("?".into(), |v| format!("{:.3} us", v as f64 * 1e-3)),
+                ))
+            },
+        )?;
+        let probes: Vec<ProbePoint> = out.probes.iter().map(|p| p.0).collect();
+        let last_full = out
+            .probes
+            .iter()
+            .rev()
+            .find(|p| p.0.full)
+            .map(|p| p.1.clone());
+        let m = out.found.as_ref().map(|f| f.1.clone()).or(last_full);
+        let (min_ts, m) = match (&out.found, m) {
+            (Some((ts, _)), Some(m)) => (Some(*ts as f64 * 1e-9), Some(m)),
+            (_, m) => (None, m),
+        };
+        let work_p50 = m.as_ref().map_or(0, |m| m.critical_path_p50_ns);
+        let noise_min = noise.min_ts_ns(work_p50, thr) as f64 * 1e-9;
+        let hop = m.as_ref().and_then(|m| {
+            if target.policy() != Policy::Chained {
+                return None;
+            }
+            let mut v: Vec<u64> = m
+                .cross_core_links
+                .iter()
+                .filter_map(|l| m.links.get(l).map(|p| p.p50))
+                .collect();
+            (!v.is_empty()).then(|| median(&mut v) as u64)
+        });
+        results.push(MinTsResult {
+            placement: target.placement(),
+            policy: target.policy().to_string(),
+            link: target.link(),
+            min_ts_s: min_ts,
+            miss_ratio: m.as_ref().map_or(1.0, |m| m.miss_ratio),
+            cycles: m.as_ref().map_or(0, |m| m.cycles),
+            work_bound_ts_s: m
+                .as_ref()
+                .map_or(0.0, |m| m.critical_path_p99_ns as f64 * 1e-9),
+            work_p50_s: work_p50 as f64 * 1e-9,
+            e2e_latency_ns: m.as_ref().map(|m| m.e2e_latency_ns).unwrap_or_default(),
+            noise_min_ts_s: noise_min,
+            vs_noise: min_ts.map(|t| t / noise_min),
+            cross_core_hop_p50_ns: hop,
+            measured: m,
+            probes,
+        });
+    }
+    let ratios = ratios(&results, pp_med);
+    let noise_curves = noise_curves(&noise, &results);
+    Ok(MinTsReport {
+        results,
+        noise_floor: noise.summary(thr),
+        pingpong_one_way_ns: pp_med,
+        pingpong_one_way_min_ns: pp_min,
+        ratios,
+        machine,
+        loadavg_1min_end: super::machine::loadavg_1min(),
+        settings: Settings {
+            miss_ratio: thr,
+            cycles: opts.search.cycles,
+            coarse_cycles: opts.search.coarse_cycles,
+            resolution: opts.search.resolution,
+            start_ts_s: opts.search.start_ns as f64 * 1e-9,
+            noise_s: opts.noise_ns as f64 * 1e-9,
+        },
+        noise_curves,
+    })
+}
+
+fn ratios(results: &[MinTsResult], pp: f64) -> Ratios {
+    let mut r = Ratios::default();
+    let find = |k: &str, link: &str| results.iter().find(|x| key(x) == k && x.link == link);
+    let plain = results
+        .iter()
+        .find(|x| x.link == "none")
+        .and_then(|x| x.min_ts_s);
+    for x in results {
+        let k = key(x);
+        let label = format!("{k} {}", x.link);
+        if let Some(v) = x.vs_noise {
+            r.min_ts_over_noise.insert(label.clone(), v);
+        }
+        if let (Some(a), Some(p)) = (x.min_ts_s, plain) {
+            r.min_ts_over_plain.insert(label.clone(), a / p);
+        }
+        if let Some(h) = x.cross_core_hop_p50_ns {
+            if pp.is_finite() && pp > 0.0 {
+                r.hop_over_pingpong.insert(label, h as f64 / pp);
+            }
+        }
+        if x.link != "rtrb" {
+            continue;
+        }
+        for (other, ts_map, hop_map) in [
+            (
+                "mpsc",
+                &mut r.mpsc_over_rtrb_min_ts,
+                &mut r.mpsc_over_rtrb_hop_p50,
+            ),
+            (
+                "crossbeam",
+                &mut r.crossbeam_over_rtrb_min_ts,
+                &mut r.crossbeam_over_rtrb_hop_p50,
+            ),
+        ] {
+            if let Some(o) = find(&k, other) {
+                if let (Some(a), Some(b)) = (o.min_ts_s, x.min_ts_s) {
+                    ts_map.insert(k.clone(), a / b);
+                }
+                if let (Some(a), Some(b)) = (o.cross_core_hop_p50_ns, x.cross_core_hop_p50_ns) {
+                    if b > 0 {
+                        hop_map.insert(k.clone(), a as f64 / b as f64);
+                    }
+                }
+            }
+        }
+    }
+    r
+}
+
+/// The `Ts` grid of the noise curves: 0.5 us to 200 us, 3 % steps, ns.
+fn ts_grid() -> Vec<u64> {
+    let mut v = Vec::new();
+    let mut t = 500.0f64;
+    while t <= 200_000.0 {
+        v.push(t.round() as u64);
+        t *= 1.03;
+    }
+    v
+}
+
+fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> {
+    let grid = ts_grid();
+    let mut works = vec![("noise floor, no work".to_string(), 0u64)];
+    for r in results
+        .iter()
+        .filter(|r| r.link == "rtrb" || r.link == "none")
+    {
+        works.push((
+            format!("noise model, {} {} work", r.placement, r.policy),
+            (r.work_p50_s * 1e9).round() as u64,
+        ));
+    }
+    works
+        .into_iter()
+        .map(|(label, work_ns)| NoiseCurve {
+            label,
+            work_ns,
+            points: grid
+                .iter()
+                .map(|&ts| (ts as f64 * 1e-9, noise.miss_ratio(ts, work_ns)))
+                .collect(),
+        })
+        .collect()
+}
+
+impl MinTsReport {
+    /// The readable report.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(s, "machine: {}", self.machine.line());
+        let _ = writeln!(
+            s,
+            "search: miss ratio <= {:.0e}, final runs {} cycles (steering probes {}), resolution {:.0} %; load average {:.2} at start, {:.2} at end",
+            self.settings.miss_ratio,
+            self.settings.cycles,
+            self.settings.coarse_cycles,
+            self.settings.resolution * 100.0,
+            self.machine.loadavg_1min,
+            self.loadavg_1min_end
+        );
+        let _ = writeln!(
+            s,
+            "{:<18} {:<9} {:<9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
+            "placement",
+            "policy",
+            "link",
+            "min Ts us",
+            "miss",
+            "work p99",
+            "e2e p50",
+            "e2e p99",
+            "p99.9",
+            "e2e max",
+            "noise-only",
+            "vs noise",
+            "hop p50"
+        );
+        for r in &self.results {
+            let _ = writeln!(
+                s,
+                "{:<18} {:<9} {:<9} {:>9} {:>9.2e} {:>9.3} {:>9} {:>8} {:>8} {:>9} {:>10.3} {:>9} {:>7}",
+                r.placement,
+                r.policy,
+                r.link,
+                r.min_ts_s.map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
+                r.miss_ratio,
+                r.work_bound_ts_s * 1e6,
+                r.e2e_latency_ns.p50,
+                r.e2e_latency_ns.p99,
+                r.e2e_latency_ns.p999,
+                r.e2e_latency_ns.max,
+                r.noise_min_ts_s * 1e6,
+                r.vs_noise.map_or("-".into(), |v| format!("{v:.2}x")),
+                r.cross_core_hop_p50_ns.map_or("-".into(), |v| v.to_string()),
+            );
+        }
+        let _ = writeln!(
+            s,
+            "(times in us except e2e and hop in ns; work p99 = work-bound Ts)"
+        );
+        let nf = &self.noise_floor;
+        for c in &nf.cores {
+            let _ = writeln!(
+                s,
+                "noise floor core {}: gap p50 {} ns p99 {} ns p99.9 {} ns max {} ns; gaps > 1 us: {}, > 10 us: {}, > 100 us: {} in {:.1} s",
+                c.core.map_or("?".into(), |v| v.to_string()),
+                c.gap_ns.p50,
+                c.gap_ns.p99,
+                c.gap_ns.p999,
+                c.gap_ns.max,
+                c.gaps_over_1us,
+                c.gaps_over_10us,
+                c.gaps_over_100us,
+                nf.duration_s
+            );
+        }
+        let _ = writeln!(
+            s,
+            "noise floor alone (no work) allows Ts >= {:.3} us at a miss ratio <= {:.0e}",
+            nf.min_ts_no_work_s * 1e6,
+            nf.miss_ratio_threshold
+        );
+        let _ = writeln!(
+            s,
+            "ping-pong one way: median {:.0} ns, min {:.0} ns",
+            self.pingpong_one_way_ns, self.pingpong_one_way_min_ns
+        );
+        let ratio_block = |s: &mut String, name: &str, m: &BTreeMap<String, f64>| {
+            for (k, v) in m {
+                let _ = writeln!(s, "  {name} [{k}]: {v:.2}");
+            }
+        };
+        let _ = writeln!(s, "ratios:");
+        ratio_block(
+            &mut s,
+            "min Ts mpsc / rtrb",
+            &self.ratios.mpsc_over_rtrb_min_ts,
+        );
+        ratio_block(
+            &mut s,
+            "min Ts crossbeam / rtrb",
+            &self.ratios.crossbeam_over_rtrb_min_ts,
+        );
+        ratio_block(
+            &mut s,
+            "hop p50 mpsc / rtrb",
+            &self.ratios.mpsc_over_rtrb_hop_p50,
+        );
+        ratio_block(
+            &mut s,
+            "hop p50 crossbeam / rtrb",
+            &self.ratios.crossbeam_over_rtrb_hop_p50,
+        );
+        ratio_block(
+            &mut s,
+            "min Ts / noise-only",
+            &self.ratios.min_ts_over_noise,
+        );
+        ratio_block(
+            &mut s,
+            "hop p50 / ping-pong",
+            &self.ratios.hop_over_pingpong,
+        );
+        ratio_block(
+            &mut s,
+            "min Ts / plain sequential",
+            &self.ratios.min_ts_over_plain,
+        );
+        s
+    }
+}

@@ -1,0 +1,21 @@
+//! Benchmarks and budgets: what the partitioned loop sustains on this machine, where each period's time
+//! goes, and the baselines measured beside it (`deltaloop bench min-ts`, `deltaloop budget`; results and
+//! method in `docs/benchmarks.md`).
+//!
+//! * [`search`]: the shortest-sampling-time search (bracketing, bisection, full-length confirmation);
+//! * [`probe`]: one measured run of a configuration (runtime or the real-time plain loop), and the
+//!   definition of the work-bound sampling time;
+//! * [`noise`]: the machine's noise floor (oslat-style spinning) and the miss ratio it alone causes;
+//! * [`min_ts`]: the benchmark with its ratios; [`plot`]: its CSV and SVG files;
+//! * [`budget`]: the per-period breakdown and the load sweep; [`t800`]: the FLOP and byte counts and their
+//!   projection onto the paper's transputers;
+//! * [`machine`]: the description of the machine.
+
+pub mod budget;
+pub mod machine;
+pub mod min_ts;
+pub mod noise;
+pub mod plot;
+pub mod probe;
+pub mod search;
+pub mod t800;

@@ -1,0 +1,235 @@
+//! One measured run of a loop configuration at one sampling time: the partitioned runtime
+//! ([`crate::runtime::run_loop`]) or the sequential real-time plain loop
+//! ([`crate::runtime::plain::run_plain_realtime`]), both on the main-job scenario (whole DELTA robot,
+//! P-P-PI XR 18 on all joints) with its sampling time, cycles, links and synthetic load replaced.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result};
+use deltaloop_channels::LinkKind;
+use serde::Serialize;
+
+use crate::runtime::placement::NodeId;
+use crate::runtime::plain::run_plain_realtime;
+use crate::runtime::report::{Percentiles, RunReport};
+use crate::runtime::{run_loop, Mode, Placement, Policy};
+use crate::scenario::Scenario;
+
+/// What runs: the partitioned runtime under a placement, policy and link kind, or the plain loop.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Target {
+    /// The runtime: workers pinned to cores, links between them.
+    Runtime {
+        /// Preset name or spec.
+        placement: String,
+        /// Chained or pipelined.
+        policy: Policy,
+        /// Link kind of all four links.
+        link: LinkKind,
+    },
+    /// The sequential plain loop on one pinned core, no links (the baseline).
+    Plain,
+}
+
+impl Target {
+    /// The placement name for reports (`plain-sequential` for the plain loop).
+    pub fn placement(&self) -> String {
+        match self {
+            Target::Runtime { placement, .. } => placement.clone(),
+            Target::Plain => "plain-sequential".into(),
+        }
+    }
+
+    /// The policy name for reports (the plain loop is chained by construction).
+    pub fn policy(&self) -> Policy {
+        match self {
+            Target::Runtime { policy, .. } => *policy,
+            Target::Plain => Policy::Chained,
+        }
+    }
+
+    /// The link name for reports (`none` for the plain loop).
+    pub fn link(&self) -> String {
+        match self {
+            Target::Runtime { link, .. } => link.to_string(),
+            Target::Plain => "none".into(),
+        }
+    }
+}
+
+impl fmt::Display for Target {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} {} {}", self.placement(), self.policy(), self.link())
+    }
+}
+
+/// What one run measured, in the terms the benchmark and the budget use.
+#[derive(Debug, Clone, Serialize)]
+pub struct Measured {
+    /// Sampling time, ns.
+    pub ts_ns: u64,
+    /// Periods run.
+    pub cycles: u64,
+    /// Deadline-miss ratio (D/A values not latched before their deadline).
+    pub miss_ratio: f64,
+    /// Sample (release) instant to D/A latch, ns.
+    pub e2e_latency_ns: Percentiles,
+    /// Critical-path time of one period at p50 and p99, ns (see [`work_bound`]).
+    pub critical_path_p50_ns: u64,
+    /// p99 of the critical-path time, ns: the work-bound sampling time.
+    pub critical_path_p99_ns: u64,
+    /// Compute time of each node's step, ns.
+    pub nodes: BTreeMap<&'static str, Percentiles>,
+    /// Hop latency of each link, ns (empty for the plain loop).
+    pub links: BTreeMap<&'static str, Percentiles>,
+    /// Links whose two ends ran on different workers.
+    pub cross_core_links: Vec<&'static str>,
+    /// Release lateness of the released worker with the largest p99, ns.
+    pub release_jitter_ns: Percentiles,
+    /// Busy time of each worker per period, ns, with its nodes.
+    pub workers: Vec<(String, Percentiles)>,
+    /// Largest tracking error of each joint, counts.
+    pub max_abs_error_counts: [f64; 3],
+    /// Plant fault at the end, if any.
+    pub plant_fault: Option<String>,
+}
+
+/// The work-bound sampling time of a run, and its definition (checked against the runtime's code):
+///
+/// * chained: the whole chain plant -> encoder -> control -> D/A must finish inside the period, so the
+///   critical path of one period is the sample-to-latch latency (the plant stage records it as
+///   `applied - sample`, the D/A board's send instant minus the release instant): its p50 and p99;
+/// * pipelined: each worker must finish its own stages within each period (its inputs were sent in the
+///   previous period), so the critical path is the busiest worker: the largest p50 and p99 over workers of
+///   `WorkerReport::busy_ns` (from the worker's release to the end of its last stage).
+pub fn work_bound(report: &RunReport) -> (u64, u64) {
+    match report.policy.as_str() {
+        "pipelined" => {
+            let p50 = report
+                .workers
+                .iter()
+                .map(|w| w.busy_ns.p50)
+                .max()
+                .unwrap_or(0);
+            let p99 = report
+                .workers
+                .iter()
+                .map(|w| w.busy_ns.p99)
+                .max()
+                .unwrap_or(0);
+            (p50, p99)
+        }
+        _ => (report.e2e_latency_ns.p50, report.e2e_latency_ns.p99),
+    }
+}
+
+/// The four links in data-flow order, with their endpoints.
+pub const LINKS: [(&str, NodeId, NodeId); 4] = [
+    ("plant->encoder", NodeId::Plant, NodeId::Encoder),
+    ("encoder->control", NodeId::Encoder, NodeId::Control),
+    ("control->dac", NodeId::Control, NodeId::Dac),
+    ("dac->plant", NodeId::Dac, NodeId::Plant),
+];
+
+/// The main-job scenario with `ts_ns`, `cycles` and `load_ns` (plant, encoder, control, dac) set, real time.
+pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> Scenario {
+    let mut s = Scenario::default();
+    s.timing.mode = Mode::Realtime;
+    s.timing.ts_s = ts_ns as f64 * 1e-9;
+    s.timing.cycles = cycles;
+    if let Target::Runtime {
+        placement,
+        policy,
+        link,
+    } = target
+    {
+        s.timing.placement = placement.clone();
+        s.timing.policy = *policy;
+        s.timing.link = link.to_string();
+    }
+    s.load_ns.plant = load_ns[0];
+    s.load_ns.encoder = load_ns[1];
+    s.load_ns.control = load_ns[2];
+    s.load_ns.dac = load_ns[3];
+    s
+}
+
+/// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`.
+///
+/// # Errors
+/// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
+pub fn measure(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> Result<Measured> {
+    let s = scenario(target, ts_ns, cycles, load_ns);
+    let built = s
+        .build(false, None)
+        .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
+    match target {
+        Target::Runtime { .. } => {
+            let never = AtomicBool::new(false);
+            let r = run_loop(&built.spec, built.nodes, |_| {}, &never)
+                .with_context(|| format!("running {target} at Ts = {ts_ns} ns"))?;
+            Ok(from_report(&r, &built.spec.placement))
+        }
+        Target::Plain => {
+            let core = crate::runtime::run::allowed_cores().first().copied();
+            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns);
+            let e2e: Percentiles = r.e2e.summary().into();
+            let mut nodes = BTreeMap::new();
+            for (i, n) in NodeId::ALL.iter().enumerate() {
+                nodes.insert(n.name(), r.compute[i].summary().into());
+            }
+            Ok(Measured {
+                ts_ns,
+                cycles: r.cycles,
+                miss_ratio: r.miss_ratio,
+                e2e_latency_ns: e2e,
+                critical_path_p50_ns: e2e.p50,
+                critical_path_p99_ns: e2e.p99,
+                nodes,
+                links: BTreeMap::new(),
+                cross_core_links: Vec::new(),
+                release_jitter_ns: r.release_jitter.summary().into(),
+                workers: vec![("plant+encoder+control+dac".into(), e2e)],
+                max_abs_error_counts: r.max_abs_error_counts,
+                plant_fault: r.plant_fault,
+            })
+        }
+    }
+}
+
+/// The benchmark's view of a runtime report.
+pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
+    let (p50, p99) = work_bound(r);
+    let cross = LINKS
+        .iter()
+        .filter(|(_, a, b)| placement.worker_of(*a) != placement.worker_of(*b))
+        .map(|(n, _, _)| *n)
+        .collect();
+    let jitter = r
+        .workers
+        .iter()
+        .map(|w| w.release_jitter_ns)
+        .max_by_key(|p| p.p99)
+        .unwrap_or_default();
+    Measured {
+        ts_ns: (r.ts_s * 1e9).round() as u64,
+        cycles: r.cycles,
+        miss_ratio: r.miss_ratio,
+        e2e_latency_ns: r.e2e_latency_ns,
+        critical_path_p50_ns: p50,
+        critical_path_p99_ns: p99,
+        nodes: r.nodes.clone(),
+        links: r.links.clone(),
+        cross_core_links: cross,
+        release_jitter_ns: jitter,
+        workers: r
+            .workers
+            .iter()
+            .map(|w| (w.nodes.join("+"), w.busy_ns))
+            .collect(),
+        max_abs_error_counts: r.tracking.max_abs_error_counts,
+        plant_fault: r.plant_fault.clone(),
+    }
+}

@@ -1,0 +1,238 @@
+//! The search for the shortest sampling time a loop sustains: geometric bracketing, then bisection on a
+//! logarithmic scale down to a relative resolution, then confirmation with the full run length.
+//!
+//! 1. From `start_ns`, halve `Ts` while probes pass, or double it while they fail, until one passing and
+//!    one failing `Ts` bracket the answer (`min_ns`/`max_ns` bound the search).
+//! 2. Bisect geometrically (`sqrt(lo hi)`) until `hi / lo <= 1 + resolution`.
+//! 3. Run `hi` with the full `cycles`. If it fails there (a coarse probe can be lucky), step up by
+//!    `1 + resolution` and run again, up to [`CONFIRM_TRIES`] times.
+//!
+//! Steps 1 and 2 use `coarse_cycles` per probe (by default a tenth of the full run, at least 20 000
+//! cycles): they only steer the search. The reported point is always one run with the full `cycles`.
+
+use serde::Serialize;
+
+/// Confirmation runs tried before giving up.
+pub const CONFIRM_TRIES: usize = 8;
+
+/// How to search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchSpec {
+    /// First `Ts` probed, ns.
+    pub start_ns: u64,
+    /// Shortest `Ts` considered, ns.
+    pub min_ns: u64,
+    /// Longest `Ts` considered, ns.
+    pub max_ns: u64,
+    /// Relative resolution of the answer (0.05: within 5 %).
+    pub resolution: f64,
+    /// A probe passes when its miss ratio is at or below this.
+    pub miss_ratio: f64,
+    /// Cycles of the final (reported) run.
+    pub cycles: u64,
+    /// Cycles of the steering probes.
+    pub coarse_cycles: u64,
+}
+
+/// One probe of the search.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProbePoint {
+    /// Sampling time probed, ns.
+    pub ts_ns: u64,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Deadline-miss ratio measured.
+    pub miss_ratio: f64,
+    /// Whether it passed.
+    pub pass: bool,
+    /// Whether it was a full-length (confirmation) run.
+    pub full: bool,
+}
+
+/// What a search found.
+#[derive(Debug, Clone)]
+pub struct SearchOutcome<R> {
+    /// The reported point: the shortest `Ts` that passed a full-length run, with its result.
+    pub found: Option<(u64, R)>,
+    /// Every probe in the order run.
+    pub probes: Vec<(ProbePoint, R)>,
+}
+
+/// Runs the search. `probe(ts_ns, cycles)` runs the loop and returns its miss ratio and whatever else the
+/// caller keeps; `on_probe` sees each probe as it is done (progress display).
+///
+/// # Errors
+/// The first error of `probe`.
+pub fn search<R: Clone, E>(
+    spec: &SearchSpec,
+    mut probe: impl FnMut(u64, u64) -> Result<(f64, R), E>,
+    mut on_probe: impl FnMut(&ProbePoint, Option<u64>, Option<u64>),
+) -> Result<SearchOutcome<R>, E> {
+    let mut probes: Vec<(ProbePoint, R)> = Vec::new();
+    let mut lo: Option<u64> = None; // largest failing
+    let mut hi: Option<u64> = None; // smallest passing
+    let mut run = |ts: u64,
+                   cycles: u64,
+                   full: bool,
+                   probes: &mut Vec<(ProbePoint, R)>,
+                   lo: Option<u64>,
+                   hi: Option<u64>|
+     -> Result<bool, E> {
+        let (miss, r) = probe(ts, cycles)?;
+        let p = ProbePoint {
+            ts_ns: ts,
+            cycles,
+            miss_ratio: miss,
+            pass: miss <= spec.miss_ratio,
+            full,
+        };
+        on_probe(&p, lo, hi);
+        probes.push((p, r));
+        Ok(p.pass)
+    };
+    let min = spec.min_ns.max(1);
+    let max = spec.max_ns.max(min);
+    let mut ts = spec.start_ns.clamp(min, max);
+    // 1. bracket
+    loop {
+        let pass = run(ts, spec.coarse_cycles, false, &mut probes, lo, hi)?;
+        if pass {
+            hi = Some(ts);
+            if lo.is_some() || ts == min {
+                break;
+            }
+            ts = (ts / 2).max(min);
+        } else {
+            lo = Some(ts);
+            if hi.is_some() {
+                break;
+            }
+            if ts == max {
+                return Ok(SearchOutcome {
+                    found: None,
+                    probes,
+                });
+            }
+            ts = (ts * 2).min(max);
+        }
+    }
+    // 2. bisect
+    let mut hi_ns = hi.expect("bracketed");
+    if let Some(mut lo_ns) = lo {
+        while hi_ns as f64 / lo_ns as f64 > 1.0 + spec.resolution && hi_ns - lo_ns > 1 {
+            let mid =
+                ((lo_ns as f64 * hi_ns as f64).sqrt().round() as u64).clamp(lo_ns + 1, hi_ns - 1);
+            if run(
+                mid,
+                spec.coarse_cycles,
+                false,
+                &mut probes,
+                Some(lo_ns),
+                Some(hi_ns),
+            )? {
+                hi_ns = mid;
+            } else {
+                lo_ns = mid;
+            }
+        }
+        lo = Some(lo_ns);
+    }
+    // 3. confirm with the full run
+    let mut ts = hi_ns;
+    for _ in 0..CONFIRM_TRIES {
+        if run(ts, spec.cycles, true, &mut probes, lo, Some(ts))? {
+            let r = probes.last().expect("just pushed").1.clone();
+            return Ok(SearchOutcome {
+                found: Some((ts, r)),
+                probes,
+            });
+        }
+        lo = Some(ts);
+        if ts >= max {
+            break;
+        }
+        ts = ((ts as f64 * (1.0 + spec.resolution)).ceil() as u64)
+            .max(ts + 1)
+            .min(max);
+    }
+    Ok(SearchOutcome {
+        found: None,
+        probes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> SearchSpec {
+        SearchSpec {
+            start_ns: 20_000,
+            min_ns: 500,
+            max_ns: 10_000_000,
+            resolution: 0.05,
+            miss_ratio: 1e-3,
+            cycles: 1_000_000,
+            coarse_cycles: 100_000,
+        }
+    }
+
+    /// A loop that misses every period below 3.7 us and none above: the answer is within 5 % above 3.7 us,
+    /// and the reported point is a full-length run.
+    #[test]
+    fn finds_a_step_within_the_resolution() {
+        let threshold = 3_700u64;
+        let out = search(
+            &spec(),
+            |ts, _c| Ok::<_, ()>((if ts >= threshold { 0.0 } else { 1.0 }, ts)),
+            |_, _, _| {},
+        )
+        .unwrap();
+        let (ts, r) = out.found.unwrap();
+        assert_eq!(ts, r);
+        assert!(
+            ts >= threshold && ts as f64 <= threshold as f64 * 1.05,
+            "{ts}"
+        );
+        let last = out.probes.last().unwrap().0;
+        assert!(last.full && last.pass && last.cycles == 1_000_000);
+        // only the confirmation ran long
+        assert_eq!(out.probes.iter().filter(|p| p.0.full).count(), 1);
+        assert!(out.probes.len() < 20, "{}", out.probes.len());
+    }
+
+    /// Coarse probes that are luckier than the full run: the confirmation steps up until a full run passes.
+    #[test]
+    fn confirmation_steps_up_when_the_full_run_fails() {
+        let out = search(
+            &spec(),
+            |ts, c| {
+                let limit = if c == 1_000_000 { 5_000 } else { 4_000 };
+                Ok::<_, ()>((if ts >= limit { 0.0 } else { 1.0 }, ()))
+            },
+            |_, _, _| {},
+        )
+        .unwrap();
+        let (ts, _) = out.found.unwrap();
+        assert!((5_000..=5_300).contains(&ts), "{ts}");
+        assert!(out.probes.iter().filter(|p| p.0.full).count() >= 3);
+    }
+
+    /// Nothing passes up to max_ns: no answer, and the search stops at the bound.
+    #[test]
+    fn reports_nothing_when_even_the_longest_period_fails() {
+        let out = search(&spec(), |_, _| Ok::<_, ()>((0.5, ())), |_, _, _| {}).unwrap();
+        assert!(out.found.is_none());
+        assert_eq!(out.probes.last().unwrap().0.ts_ns, 10_000_000);
+    }
+
+    /// A monotone ratio crossing the threshold: the answer is where the ratio crosses 1e-3.
+    #[test]
+    fn finds_the_threshold_crossing_of_a_smooth_ratio() {
+        // miss ratio exp(-(ts - 2000)/200): crosses 1e-3 at 2000 + 200 ln 1000 = 3381.6 ns
+        let f = |ts: u64| (-((ts as f64) - 2000.0) / 200.0).exp().min(1.0);
+        let out = search(&spec(), |ts, _| Ok::<_, ()>((f(ts), ())), |_, _, _| {}).unwrap();
+        let (ts, _) = out.found.unwrap();
+        assert!(ts as f64 >= 3381.5 && (ts as f64) < 3381.6 * 1.05, "{ts}");
+    }
+}

@@ -1,0 +1,210 @@
+//! `deltaloop bench min-ts`: the shortest sampling time each placement and policy sustains on this machine,
+//! with the baselines (plain sequential loop, mpsc and crossbeam links, noise floor, ping-pong) measured in
+//! the same run. Method and results: `docs/benchmarks.md`.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use deltaloop_channels::LinkKind;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::bench::min_ts::{run_min_ts, MinTsOptions};
+use crate::bench::probe::Target;
+use crate::bench::search::SearchSpec;
+use crate::runtime::{Placement, Policy};
+
+/// `deltaloop bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Which benchmark.
+    #[command(subcommand)]
+    pub command: BenchCommand,
+}
+
+/// The benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Shortest sampling time at which the deadline-miss ratio stays at or below a threshold, per placement,
+    /// policy and link kind, with the plain loop, the noise floor and the ping-pong beside it.
+    MinTs(MinTsArgs),
+}
+
+/// Flags of `deltaloop bench min-ts`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct MinTsArgs {
+    /// Largest acceptable deadline-miss ratio, misses per period, in [0, 1) (default 1e-3).
+    #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
+    pub miss_ratio: Option<f64>,
+    /// Periods of each reported (final) run (default 1000000; --quick: 20000).
+    #[arg(long, value_name = "N")]
+    pub cycles: Option<u64>,
+    /// Periods of the steering probes of the search (default: cycles/10, at least 20000 and at most cycles;
+    /// --quick: cycles/4).
+    #[arg(long, value_name = "N")]
+    pub coarse_cycles: Option<u64>,
+    /// Relative resolution of the search, in (0, 1] (default 0.05: within 5 %).
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true)]
+    pub resolution: Option<f64>,
+    /// First sampling time probed, seconds (default 20e-6).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub start_ts: Option<f64>,
+    /// Longest sampling time considered, seconds (default 1e-3).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub max_ts: Option<f64>,
+    /// Placements to search, comma-separated presets or specs (default io-control,split).
+    #[arg(long, value_name = "P,...", value_delimiter = ',')]
+    pub placements: Vec<String>,
+    /// Real-time policies, comma-separated: chained, pipelined (default both).
+    #[arg(long, value_name = "POLICY,...", value_delimiter = ',')]
+    pub policies: Vec<Policy>,
+    /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue (default rtrb,mpsc,crossbeam).
+    #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
+    pub links: Vec<String>,
+    /// Leave out the sequential plain-loop baseline (one pinned core, no links).
+    #[arg(long)]
+    pub no_plain: bool,
+    /// Seconds each core spins recording the noise floor (default 3; --quick: 0.3).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub noise_s: Option<f64>,
+    /// A short run: 20000-cycle final runs, 0.3 s of noise recording (explicit flags still win).
+    #[arg(long)]
+    pub quick: bool,
+    /// Write probes.csv, noise.csv and bench-min-ts-<policy>.svg into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
+    if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
+        bail!("{flag} {v} s is out of range: it must be within [1e-7, 1] s");
+    }
+    Ok((v * 1e9).round() as u64)
+}
+
+/// The options the flags ask for, checked.
+///
+/// # Errors
+/// A flag out of its range, an unknown placement or link kind; the message names the value and the bound.
+pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
+    let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
+    if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
+        bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
+    }
+    let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
+    if cycles < 100 {
+        bail!("--cycles {cycles} is out of range: it must be >= 100");
+    }
+    let coarse = a.coarse_cycles.unwrap_or(if a.quick {
+        (cycles / 4).max(100)
+    } else {
+        (cycles / 10).max(20_000).min(cycles)
+    });
+    if coarse < 100 || coarse > cycles {
+        bail!("--coarse-cycles {coarse} is out of range: it must be within [100, --cycles = {cycles}]");
+    }
+    let resolution = a.resolution.unwrap_or(0.05);
+    if !(resolution.is_finite() && resolution > 0.0 && resolution <= 1.0) {
+        bail!("--resolution {resolution} is out of range: it must be within (0, 1]");
+    }
+    let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
+    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(1e-3))?;
+    if max_ns < start_ns {
+        bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
+    }
+    let noise_s = a.noise_s.unwrap_or(if a.quick { 0.3 } else { 3.0 });
+    if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {
+        bail!("--noise-s {noise_s} is out of range: it must be within [0.001, 600] s");
+    }
+    let placements = if a.placements.is_empty() {
+        vec!["io-control".to_string(), "split".to_string()]
+    } else {
+        a.placements.clone()
+    };
+    for p in &placements {
+        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
+    }
+    let policies = if a.policies.is_empty() {
+        vec![Policy::Chained, Policy::Pipelined]
+    } else {
+        a.policies.clone()
+    };
+    let links: Vec<LinkKind> = if a.links.is_empty() {
+        vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
+    } else {
+        a.links
+            .iter()
+            .map(|l| {
+                l.parse::<LinkKind>()
+                    .with_context(|| format!("--links: '{l}'"))
+            })
+            .collect::<Result<_>>()?
+    };
+    let mut targets = Vec::new();
+    for p in &placements {
+        for &policy in &policies {
+            for &link in &links {
+                targets.push(Target::Runtime {
+                    placement: p.clone(),
+                    policy,
+                    link,
+                });
+            }
+        }
+    }
+    if !a.no_plain {
+        targets.push(Target::Plain);
+    }
+    Ok(MinTsOptions {
+        targets,
+        search: SearchSpec {
+            start_ns,
+            min_ns: 200,
+            max_ns,
+            resolution,
+            miss_ratio,
+            cycles,
+            coarse_cycles: coarse,
+        },
+        noise_ns: (noise_s * 1e9).round() as u64,
+        pingpong_samples: if a.quick { 200 } else { 2_000 },
+    })
+}
+
+/// A spinner showing the latest line.
+pub fn spinner() -> ProgressBar {
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+            .expect("constant template"),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
+}
+
+/// Runs `deltaloop bench`.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    match &args.command {
+        BenchCommand::MinTs(a) => {
+            let opts = options(a)?;
+            let bar = spinner();
+            let report = run_min_ts(&opts, |line| bar.set_message(line.to_string()))?;
+            bar.finish_and_clear();
+            if let Some(dir) = &a.out {
+                let files = crate::bench::plot::write_outputs(&report, dir)?;
+                for f in files {
+                    eprintln!("wrote {}", f.display());
+                }
+            }
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.table());
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,206 @@
+//! `deltaloop budget`: one period broken down (node compute, link hops, clock and spin overhead, slack) per
+//! placement and policy at a chosen sampling time; a synthetic-load sweep showing where spreading the
+//! boards over cores beats the sequential loop; and the projection onto the paper's T800 boards.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use deltaloop_channels::LinkKind;
+
+use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
+use crate::bench::probe::Target;
+use crate::bench::search::SearchSpec;
+use crate::runtime::{Placement, Policy};
+
+/// Flags of `deltaloop budget`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct BudgetArgs {
+    /// Sampling period of the breakdown, seconds (default 20e-6).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub ts: Option<f64>,
+    /// Periods of each breakdown run (default 200000).
+    #[arg(long, value_name = "N")]
+    pub cycles: Option<u64>,
+    /// Placements, comma-separated presets or specs (default io-control,split).
+    #[arg(long, value_name = "P,...", value_delimiter = ',')]
+    pub placements: Vec<String>,
+    /// Real-time policies, comma-separated: chained, pipelined (default both).
+    #[arg(long, value_name = "POLICY,...", value_delimiter = ',')]
+    pub policies: Vec<Policy>,
+    /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue (default rtrb).
+    #[arg(long, value_name = "KIND")]
+    pub link: Option<String>,
+    /// Leave out the sequential plain loop (one pinned core, no links).
+    #[arg(long)]
+    pub no_plain: bool,
+    /// Synthetic load added to a node's step, NODE=NS (plant, encoder, control, dac); repeatable.
+    #[arg(long = "load-ns", value_name = "NODE=NS")]
+    pub load_ns: Vec<String>,
+    /// Load sweep: NODE=NS,NS,... (e.g. control=0,1000,2000,4000,8000): the shortest Ts of every placement
+    /// and policy (and the plain loop) at each load, found by the min-Ts search.
+    #[arg(long, value_name = "NODE=NS,...")]
+    pub sweep_load: Option<String>,
+    /// Periods of each sweep search's final run (default 100000; steering probes use a fifth).
+    #[arg(long, value_name = "N")]
+    pub sweep_cycles: Option<u64>,
+    /// Miss-ratio threshold of the sweep's searches, in [0, 1) (default 1e-3).
+    #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
+    pub miss_ratio: Option<f64>,
+    /// Skip the breakdown runs (only the sweep and the projection).
+    #[arg(long)]
+    pub no_breakdown: bool,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
+
+fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
+    NODES
+        .iter()
+        .position(|n| *n == name.trim())
+        .with_context(|| {
+            format!(
+                "{flag} '{item}': unknown node '{}' (plant, encoder, control, dac)",
+                name.trim()
+            )
+        })
+}
+
+fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
+    v.trim().parse::<u64>().with_context(|| {
+        format!(
+            "{flag} '{item}': '{}' is not a whole number of ns >= 0",
+            v.trim()
+        )
+    })
+}
+
+/// Parses `--load-ns` items into per-node loads (plant, encoder, control, dac), ns.
+///
+/// # Errors
+/// An item that is not NODE=NS, naming it.
+pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
+    let mut load = [0u64; 4];
+    for item in items {
+        let (node, ns) = item
+            .split_once('=')
+            .with_context(|| format!("--load-ns '{item}' is not NODE=NS"))?;
+        load[node_index("--load-ns", item, node)?] = parse_ns("--load-ns", item, ns)?;
+    }
+    Ok(load)
+}
+
+/// Parses `--sweep-load NODE=V1,V2,...`.
+///
+/// # Errors
+/// A malformed value, naming it.
+pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
+    let (node, vals) = s
+        .split_once('=')
+        .with_context(|| format!("--sweep-load '{s}' is not NODE=NS,NS,..."))?;
+    let i = node_index("--sweep-load", s, node)?;
+    let v: Vec<u64> = vals
+        .split(',')
+        .map(|x| parse_ns("--sweep-load", s, x))
+        .collect::<Result<_>>()?;
+    if v.is_empty() {
+        bail!("--sweep-load '{s}' has no values");
+    }
+    Ok((i, v))
+}
+
+/// Runs `deltaloop budget`.
+pub fn run(a: &BudgetArgs) -> Result<()> {
+    let ts = a.ts.unwrap_or(20e-6);
+    if !(ts.is_finite() && (1e-7..=1.0).contains(&ts)) {
+        bail!("--ts {ts} s is out of range: it must be within [1e-7, 1] s");
+    }
+    let ts_ns = (ts * 1e9).round() as u64;
+    let cycles = a.cycles.unwrap_or(200_000);
+    if cycles < 100 {
+        bail!("--cycles {cycles} is out of range: it must be >= 100");
+    }
+    let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
+    if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
+        bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
+    }
+    let placements = if a.placements.is_empty() {
+        vec!["io-control".to_string(), "split".to_string()]
+    } else {
+        a.placements.clone()
+    };
+    for p in &placements {
+        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
+    }
+    let policies = if a.policies.is_empty() {
+        vec![Policy::Chained, Policy::Pipelined]
+    } else {
+        a.policies.clone()
+    };
+    let link: LinkKind = match &a.link {
+        Some(l) => l.parse().with_context(|| format!("--link '{l}'"))?,
+        None => LinkKind::Rtrb,
+    };
+    let load = parse_loads(&a.load_ns)?;
+    let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
+    let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
+    if sweep_cycles < 100 {
+        bail!("--sweep-cycles {sweep_cycles} is out of range: it must be >= 100");
+    }
+    let mut targets = Vec::new();
+    for p in &placements {
+        for &policy in &policies {
+            targets.push(Target::Runtime {
+                placement: p.clone(),
+                policy,
+                link,
+            });
+        }
+    }
+    if !a.no_plain {
+        targets.push(Target::Plain);
+    }
+    let bar = super::bench::spinner();
+    let clock = clock_read_ns(1_000_000);
+    let mut budgets = Vec::new();
+    if !a.no_breakdown {
+        for t in &targets {
+            bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
+            budgets.push(budget_row(t, ts_ns, cycles, load, clock)?);
+        }
+    }
+    let sweep_rows = match sweep_spec {
+        Some((i, values)) => Some(sweep(
+            &targets,
+            i,
+            &values,
+            &SearchSpec {
+                start_ns: 10_000,
+                min_ns: 200,
+                max_ns: 1_000_000,
+                resolution: 0.05,
+                miss_ratio,
+                cycles: sweep_cycles,
+                coarse_cycles: (sweep_cycles / 5).max(100),
+            },
+            |l| bar.set_message(l.to_string()),
+        )?),
+        None => None,
+    };
+    bar.finish_and_clear();
+    let report = BudgetReport {
+        machine: crate::bench::machine::Machine::detect(),
+        budgets,
+        sweep: sweep_rows,
+        flop_table: crate::bench::t800::FLOP_TABLE.to_vec(),
+        link_bytes: crate::bench::t800::link_bytes().to_vec(),
+        t800: t800_projections(),
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
+}
