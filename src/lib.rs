@@ -10,6 +10,7 @@ pub mod analysis;
 pub mod bench;
 pub mod cli;
 pub mod paper;
+pub mod report;
 pub mod runtime;
 pub mod scenario;
 pub mod study;

@@ -55,6 +55,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
         // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores.
-        None => cli::run::run(&cli::run::RunArgs::default()),
+        None => cli::run::run(&cli::run::RunArgs {
+            out: Some("out/run".into()),
+            ..cli::run::RunArgs::default()
+        }),
     }
 }

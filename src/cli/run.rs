@@ -1,6 +1,8 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+use crate::report::write_atomic;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
 
@@ -68,6 +70,10 @@ pub struct RunArgs {
     /// Write the per-period trace (references, positions, commands) as CSV.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
+    /// (created if needed). The main job (no subcommand) writes into out/run.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
     /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) and report what took effect.
     #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
     pub harden: Option<i32>,
@@ -185,7 +191,13 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
         None => Scenario::default(),
     };
     apply(args, &mut s)?;
-    let built = s.build(args.trace.is_some(), args.harden)?;
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the output folder {}", dir.display()))?;
+    }
+    let built = s.build(args.trace.is_some() || args.out.is_some(), args.harden)?;
+    let counts_per_rad =
+        f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
     for w in &built.warnings {
         eprintln!("warning: {w}");
     }
@@ -207,50 +219,64 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
         interrupt_flag(),
     )?;
     bar.finish_and_clear();
-    if let (Some(path), Some(trace)) = (&args.trace, &report.trace) {
-        write_trace(path, trace, built.spec.ts_ns)?;
+    if let Some(trace) = &report.trace {
+        let csv = trace_csv(trace)?;
+        if let Some(path) = &args.trace {
+            write_atomic(path, &csv)?;
+        }
+        if let Some(dir) = &args.out {
+            write_atomic(&dir.join("trace.csv"), &csv)?;
+            let title = format!(
+                "{}: {} {} {}, Ts = {:.1} us",
+                s.name,
+                report.placement,
+                report.mode,
+                report.policy,
+                report.ts_s * 1e6
+            );
+            let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
+            write_atomic(&dir.join("tracking.svg"), svg.as_bytes())?;
+            write_atomic(
+                &dir.join("report.json"),
+                serde_json::to_string_pretty(&report)?.as_bytes(),
+            )?;
+        }
     }
     Ok((report, built.laws))
 }
 
-/// Writes the trace CSV atomically (temporary file, then rename).
-fn write_trace(path: &Path, trace: &crate::runtime::stage::Trace, _ts_ns: u64) -> Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut w =
-            csv::Writer::from_path(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        w.write_record([
-            "period",
-            "t_s",
-            "q_ref1_rad",
-            "q_ref2_rad",
-            "q_ref3_rad",
-            "q1_rad",
-            "q2_rad",
-            "q3_rad",
-            "u1_v",
-            "u2_v",
-            "u3_v",
-        ])?;
-        for r in &trace.rows {
-            let mut rec = vec![
-                r.period.to_string(),
-                format!("{:.9}", r.sample_ns as f64 * 1e-9),
-            ];
-            rec.extend(
-                r.q_ref
-                    .iter()
-                    .chain(&r.q_meas)
-                    .chain(&r.u_v)
-                    .map(|v| format!("{v:.9e}")),
-            );
-            w.write_record(&rec)?;
-        }
-        w.flush()?;
+/// The trace as CSV: one row per control period, motor side.
+fn trace_csv(trace: &crate::runtime::stage::Trace) -> Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::with_capacity(trace.rows.len() * 160));
+    w.write_record([
+        "period",
+        "t_s",
+        "q_ref1_rad",
+        "q_ref2_rad",
+        "q_ref3_rad",
+        "q1_rad",
+        "q2_rad",
+        "q3_rad",
+        "u1_v",
+        "u2_v",
+        "u3_v",
+    ])?;
+    for r in &trace.rows {
+        let mut rec = vec![
+            r.period.to_string(),
+            format!("{:.9}", r.sample_ns as f64 * 1e-9),
+        ];
+        rec.extend(
+            r.q_ref
+                .iter()
+                .chain(&r.q_meas)
+                .chain(&r.u_v)
+                .map(|v| format!("{v:.9e}")),
+        );
+        w.write_record(&rec)?;
     }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+    w.into_inner()
+        .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 
 /// Runs `deltaloop run`.
@@ -265,6 +291,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
         print!("{}", report.table());
         if let Some(p) = &args.trace {
             println!("trace written to {}", p.display());
+        }
+        if let Some(d) = &args.out {
+            println!(
+                "report.json, trace.csv and tracking.svg written to {}",
+                d.display()
+            );
         }
     }
     Ok(())
