@@ -153,8 +153,9 @@ pub fn budget_row(
     cycles: u64,
     load_ns: [u64; 4],
     clock_read: f64,
+    harden: Option<i32>,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, load_ns)?;
+    let m = measure(target, ts_ns, cycles, load_ns, harden)?;
     let ps = parts(target, &m);
     let sum: u64 = ps.iter().map(|p| p.p50_ns).sum();
     let names = ["plant", "encoder", "control", "dac"];
@@ -221,6 +222,7 @@ pub fn sweep(
     node_index: usize,
     values: &[u64],
     spec: &SearchSpec,
+    harden: Option<i32>,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
     let names = ["plant", "encoder", "control", "dac"];
@@ -237,7 +239,7 @@ pub fn sweep(
             };
             let out = search(
                 &s,
-                |ts, c| measure(t, ts, c, load).map(|m| (m.miss_ratio, m)),
+                |ts, c| measure(t, ts, c, load, harden).map(|m| (m.miss_ratio, m)),
                 |_, _, _| {},
             )?;
             let cell = match &out.found {

@@ -25,6 +25,8 @@ pub struct MinTsOptions {
     pub noise_ns: u64,
     /// Ping-pong samples (each of 100 round trips).
     pub pingpong_samples: usize,
+    /// `SCHED_FIFO` priority (and `mlockall`) for every spinning thread: noise floor, plain loop, workers.
+    pub harden: Option<i32>,
 }
 
 /// One configuration's answer.
@@ -49,8 +51,9 @@ pub struct MinTsResult {
     pub work_p50_s: f64,
     /// End-to-end (sample to D/A latch) latency at `min_ts_s`, ns.
     pub e2e_latency_ns: Percentiles,
-    /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`), s.
-    pub noise_min_ts_s: f64,
+    /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`), s
+    /// (null: the noise alone forbids the threshold at every Ts up to 10 ms).
+    pub noise_min_ts_s: Option<f64>,
     /// `min_ts_s / noise_min_ts_s`.
     pub vs_noise: Option<f64>,
     /// Median hop of the links that cross cores at `min_ts_s` (chained only: a pipelined hop waits a
@@ -132,6 +135,8 @@ pub struct Settings {
     pub start_ts_s: f64,
     /// Noise recording per core, s.
     pub noise_s: f64,
+    /// `SCHED_FIFO` priority of the spinning threads, if asked.
+    pub harden: Option<i32>,
 }
 
 fn median(v: &mut [u64]) -> f64 {
@@ -173,7 +178,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         "noise floor: spinning {:.1} s on cores {cores:?}",
         opts.noise_ns as f64 * 1e-9
     ));
-    let noise = NoiseFloor::measure(&cores, opts.noise_ns);
+    let noise = NoiseFloor::measure(&cores, opts.noise_ns, opts.harden);
     progress("ping-pong");
     let (pp_med, pp_min) = pingpong(opts.pingpong_samples);
     let thr = opts.search.miss_ratio;
@@ -182,7 +187,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         let n = opts.targets.len();
         let out = search(
             &opts.search,
-            |ts, cycles| measure(target, ts, cycles, [0; 4]).map(|m| (m.miss_ratio, m)),
+            |ts, cycles| {
+                measure(target, ts, cycles, [0; 4], opts.harden).map(|m| (m.miss_ratio, m))
+            },
             |p, lo, hi| {
                 progress(&format!(
                     "[{}/{n}] {target}: Ts {:.3} us x {} cycles -> miss {:.2e} {}  (bracket {} .. {})",
@@ -209,7 +216,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             (_, m) => (None, m),
         };
         let work_p50 = m.as_ref().map_or(0, |m| m.critical_path_p50_ns);
-        let noise_min = noise.min_ts_ns(work_p50, thr) as f64 * 1e-9;
+        let noise_min = noise.min_ts_ns(work_p50, thr).map(|t| t as f64 * 1e-9);
         let hop = m.as_ref().and_then(|m| {
             if target.policy() != Policy::Chained {
                 return None;
@@ -234,7 +241,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             work_p50_s: work_p50 as f64 * 1e-9,
             e2e_latency_ns: m.as_ref().map(|m| m.e2e_latency_ns).unwrap_or_default(),
             noise_min_ts_s: noise_min,
-            vs_noise: min_ts.map(|t| t / noise_min),
+            vs_noise: min_ts.zip(noise_min).map(|(t, n)| t / n),
             cross_core_hop_p50_ns: hop,
             measured: m,
             probes,
@@ -257,6 +264,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             resolution: opts.search.resolution,
             start_ts_s: opts.search.start_ns as f64 * 1e-9,
             noise_s: opts.noise_ns as f64 * 1e-9,
+            harden: opts.harden,
         },
         noise_curves,
     })
@@ -385,7 +393,7 @@ impl MinTsReport {
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<18} {:<9} {:<9} {:>9} {:>9.2e} {:>9.3} {:>9} {:>8} {:>8} {:>9} {:>10.3} {:>9} {:>7}",
+                "{:<18} {:<9} {:<9} {:>9} {:>9.2e} {:>9.3} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
                 r.placement,
                 r.policy,
                 r.link,
@@ -396,7 +404,7 @@ impl MinTsReport {
                 r.e2e_latency_ns.p99,
                 r.e2e_latency_ns.p999,
                 r.e2e_latency_ns.max,
-                r.noise_min_ts_s * 1e6,
+                r.noise_min_ts_s.map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
                 r.vs_noise.map_or("-".into(), |v| format!("{v:.2}x")),
                 r.cross_core_hop_p50_ns.map_or("-".into(), |v| v.to_string()),
             );
@@ -423,9 +431,15 @@ impl MinTsReport {
         }
         let _ = writeln!(
             s,
-            "noise floor alone (no work) allows Ts >= {:.3} us at a miss ratio <= {:.0e}",
-            nf.min_ts_no_work_s * 1e6,
-            nf.miss_ratio_threshold
+            "noise floor alone (no work) allows Ts >= {} at a miss ratio <= {:.0e}; time lost in gaps > 10 us: {}",
+            nf.min_ts_no_work_s
+                .map_or("(none up to 10 ms)".into(), |t| format!("{:.3} us", t * 1e6)),
+            nf.miss_ratio_threshold,
+            nf.lost_time_fraction
+                .iter()
+                .map(|f| format!("{:.2} %", f * 100.0))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         let _ = writeln!(
             s,

@@ -66,8 +66,12 @@ pub struct NoiseSummary {
     pub duration_s: f64,
     /// Per core: gap distribution (p50 is the cost of one clock read plus the loop), and counts.
     pub cores: Vec<CoreNoiseSummary>,
-    /// Shortest `Ts` at which the noise alone (no work) keeps the miss ratio at or below the threshold, s.
-    pub min_ts_no_work_s: f64,
+    /// Shortest `Ts` at which the noise alone (no work) keeps the miss ratio at or below the threshold, s
+    /// (null: not even at 10 ms).
+    pub min_ts_no_work_s: Option<f64>,
+    /// Fraction of the recording's time spent in gaps longer than 10 us, per core (time the loop did not
+    /// have).
+    pub lost_time_fraction: Vec<f64>,
     /// The threshold used, misses per period.
     pub miss_ratio_threshold: f64,
 }
@@ -123,8 +127,9 @@ fn spin_record(clock: Clock, start_ns: u64, end_ns: u64, core: Option<usize>) ->
 }
 
 impl NoiseFloor {
-    /// Spins on each of `cores` at the same time for `duration_ns`, recording the gaps.
-    pub fn measure(cores: &[usize], duration_ns: u64) -> NoiseFloor {
+    /// Spins on each of `cores` at the same time for `duration_ns`, recording the gaps; at `SCHED_FIFO`
+    /// priority `fifo` if given (as the loop's workers would be under `--harden`).
+    pub fn measure(cores: &[usize], duration_ns: u64, fifo: Option<i32>) -> NoiseFloor {
         let clock = Clock::start();
         let barrier = Barrier::new(cores.len());
         let outs = std::thread::scope(|s| {
@@ -134,6 +139,9 @@ impl NoiseFloor {
                     let barrier = &barrier;
                     s.spawn(move || {
                         let _ = core_affinity::set_for_current(core_affinity::CoreId { id: c });
+                        if let Some(p) = fifo {
+                            let _ = crate::runtime::harden::set_fifo_current(p);
+                        }
                         barrier.wait();
                         // both threads start spinning at the same instant, 2 ms after the barrier
                         let start = clock.now_ns() + 2_000_000;
@@ -201,8 +209,9 @@ impl NoiseFloor {
     }
 
     /// The shortest `Ts` (ns, on a 1 % geometric grid from `work_ns + 10` ns to 10 ms) whose noise-alone
-    /// miss ratio is at or below `threshold`, with every longer grid point also at or below it.
-    pub fn min_ts_ns(&self, work_ns: u64, threshold: f64) -> u64 {
+    /// miss ratio is at or below `threshold`, with every longer grid point also at or below it; `None` when
+    /// even 10 ms does not pass (the noise alone forbids the threshold at every `Ts` considered).
+    pub fn min_ts_ns(&self, work_ns: u64, threshold: f64) -> Option<u64> {
         let lo = (work_ns + 10) as f64;
         let hi = 10e6_f64;
         let mut grid = Vec::new();
@@ -211,10 +220,10 @@ impl NoiseFloor {
             grid.push(t.round() as u64);
             t *= 1.01;
         }
-        let mut best = hi as u64;
+        let mut best = None;
         for &ts in grid.iter().rev() {
             if self.miss_ratio(ts, work_ns) <= threshold {
-                best = ts;
+                best = Some(ts);
             } else {
                 break;
             }
@@ -239,7 +248,19 @@ impl NoiseFloor {
                     reads_per_s: c.reads as f64 / secs.max(1e-9),
                 })
                 .collect(),
-            min_ts_no_work_s: self.min_ts_ns(0, threshold) as f64 * 1e-9,
+            min_ts_no_work_s: self.min_ts_ns(0, threshold).map(|t| t as f64 * 1e-9),
+            lost_time_fraction: self
+                .cores
+                .iter()
+                .map(|c| {
+                    c.gaps
+                        .iter()
+                        .filter(|g| g.len_ns > 10_000)
+                        .map(|g| g.len_ns)
+                        .sum::<u64>() as f64
+                        / self.duration_ns.max(1) as f64
+                })
+                .collect(),
             miss_ratio_threshold: threshold,
         }
     }
@@ -288,13 +309,13 @@ mod tests {
         assert_eq!(f.miss_ratio(10_000, 10_000), 1.0);
         // the minimum Ts with at most 1 % misses and no work: every Ts with a period hit is refused
         // until the 25 us gap fits in one period's slack
-        let m = f.min_ts_ns(0, 0.0);
+        let m = f.min_ts_ns(0, 0.0).unwrap();
         assert!((25_000..=25_300).contains(&m), "{m}");
     }
 
     #[test]
     fn a_real_recording_is_consistent() {
-        let f = NoiseFloor::measure(&crate::runtime::run::allowed_cores(), 20_000_000);
+        let f = NoiseFloor::measure(&crate::runtime::run::allowed_cores(), 20_000_000, None);
         for c in &f.cores {
             assert!(c.reads > 1000, "{c:?}");
             // gaps are positive and in order

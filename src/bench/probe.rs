@@ -156,14 +156,21 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
     s
 }
 
-/// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`.
+/// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`; `harden`: try
+/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread).
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
-pub fn measure(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> Result<Measured> {
+pub fn measure(
+    target: &Target,
+    ts_ns: u64,
+    cycles: u64,
+    load_ns: [u64; 4],
+    harden: Option<i32>,
+) -> Result<Measured> {
     let s = scenario(target, ts_ns, cycles, load_ns);
     let built = s
-        .build(false, None)
+        .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
     match target {
         Target::Runtime { .. } => {
@@ -174,7 +181,7 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> R
         }
         Target::Plain => {
             let core = crate::runtime::run::allowed_cores().first().copied();
-            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns);
+            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden);
             let e2e: Percentiles = r.e2e.summary().into();
             let mut nodes = BTreeMap::new();
             for (i, n) in NodeId::ALL.iter().enumerate() {

@@ -8,7 +8,8 @@
 //!    `1 + resolution` and run again, up to [`CONFIRM_TRIES`] times.
 //!
 //! Steps 1 and 2 use `coarse_cycles` per probe (by default a tenth of the full run, at least 20 000
-//! cycles): they only steer the search. The reported point is always one run with the full `cycles`.
+//! cycles), capped at `coarse_max_ns` of loop time: they only steer the search. The reported point is
+//! always one run with the full `cycles`.
 
 use serde::Serialize;
 
@@ -32,6 +33,19 @@ pub struct SearchSpec {
     pub cycles: u64,
     /// Cycles of the steering probes.
     pub coarse_cycles: u64,
+    /// Longest loop time of one steering probe, ns: at long `Ts` a steering probe runs
+    /// `min(coarse_cycles, max(1000, coarse_max_ns / Ts))` cycles, so that a configuration failing
+    /// everywhere cannot take minutes to bracket.
+    pub coarse_max_ns: u64,
+}
+
+impl SearchSpec {
+    /// Cycles of a steering probe at `ts_ns`.
+    pub fn coarse_at(&self, ts_ns: u64) -> u64 {
+        self.coarse_cycles
+            .min((self.coarse_max_ns / ts_ns.max(1)).max(1000))
+            .max(1)
+    }
 }
 
 /// One probe of the search.
@@ -95,7 +109,7 @@ pub fn search<R: Clone, E>(
     let mut ts = spec.start_ns.clamp(min, max);
     // 1. bracket
     loop {
-        let pass = run(ts, spec.coarse_cycles, false, &mut probes, lo, hi)?;
+        let pass = run(ts, spec.coarse_at(ts), false, &mut probes, lo, hi)?;
         if pass {
             hi = Some(ts);
             if lo.is_some() || ts == min {
@@ -174,6 +188,7 @@ mod tests {
             miss_ratio: 1e-3,
             cycles: 1_000_000,
             coarse_cycles: 100_000,
+            coarse_max_ns: 1_000_000_000,
         }
     }
 

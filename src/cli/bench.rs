@@ -49,7 +49,7 @@ pub struct MinTsArgs {
     /// First sampling time probed, seconds (default 20e-6).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub start_ts: Option<f64>,
-    /// Longest sampling time considered, seconds (default 1e-3).
+    /// Longest sampling time considered, seconds (default 200e-6).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub max_ts: Option<f64>,
     /// Placements to search, comma-separated presets or specs (default io-control,split).
@@ -73,6 +73,11 @@ pub struct MinTsArgs {
     /// Write probes.csv, noise.csv and bench-min-ts-<policy>.svg into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
+    /// FIFO threads on all cores starve other work, and the kernel's RT throttling
+    /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
+    pub harden: Option<i32>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -111,7 +116,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         bail!("--resolution {resolution} is out of range: it must be within (0, 1]");
     }
     let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
-    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(1e-3))?;
+    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(200e-6))?;
     if max_ns < start_ns {
         bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
     }
@@ -168,10 +173,25 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             miss_ratio,
             cycles,
             coarse_cycles: coarse,
+            coarse_max_ns: if a.quick { 200_000_000 } else { 1_000_000_000 },
         },
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
+        harden: check_harden(a.harden)?,
     })
+}
+
+/// Checks a `--harden` priority.
+///
+/// # Errors
+/// A priority outside 1..=99.
+pub fn check_harden(p: Option<i32>) -> Result<Option<i32>> {
+    if let Some(p) = p {
+        if !(1..=99).contains(&p) {
+            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
+        }
+    }
+    Ok(p)
 }
 
 /// A spinner showing the latest line.

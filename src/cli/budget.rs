@@ -48,6 +48,11 @@ pub struct BudgetArgs {
     /// Skip the breakdown runs (only the sweep and the projection).
     #[arg(long)]
     pub no_breakdown: bool,
+    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
+    /// FIFO threads on all cores starve other work, and the kernel's RT throttling
+    /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
+    pub harden: Option<i32>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -161,13 +166,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if !a.no_plain {
         targets.push(Target::Plain);
     }
+    let harden = super::bench::check_harden(a.harden)?;
     let bar = super::bench::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
     if !a.no_breakdown {
         for t in &targets {
             bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
-            budgets.push(budget_row(t, ts_ns, cycles, load, clock)?);
+            budgets.push(budget_row(t, ts_ns, cycles, load, clock, harden)?);
         }
     }
     let sweep_rows = match sweep_spec {
@@ -183,7 +189,9 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
                 miss_ratio,
                 cycles: sweep_cycles,
                 coarse_cycles: (sweep_cycles / 5).max(100),
+                coarse_max_ns: 500_000_000,
             },
+            harden,
             |l| bar.set_message(l.to_string()),
         )?),
         None => None,

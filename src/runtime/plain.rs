@@ -176,6 +176,8 @@ pub struct PlainRtReport {
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
     pub plant_fault: Option<String>,
+    /// What the `SCHED_FIFO` request did, if one was made.
+    pub sched_fifo: Option<String>,
 }
 
 /// The sequential loop in real time on one pinned core, with no links: each period `k` is released at
@@ -188,18 +190,25 @@ pub struct PlainRtReport {
 /// is exact). `load_ns` spins after each node's step (plant, encoder, control, dac), as the runtime's
 /// synthetic load. Nothing in the loop allocates: histograms are built before period 0.
 ///
-/// The loop runs on a spawned thread pinned to `core` (the caller's affinity is untouched).
+/// The loop runs on a spawned thread pinned to `core` (the caller's affinity is untouched), at
+/// `SCHED_FIFO` priority `fifo` if given (what that request did is in [`PlainRtReport::sched_fifo`]).
 pub fn run_plain_realtime(
     nodes: Nodes,
     ts_ns: u64,
     cycles: u64,
     core: Option<usize>,
     load_ns: [u64; 4],
+    fifo: Option<i32>,
 ) -> PlainRtReport {
     std::thread::scope(|s| {
-        s.spawn(move || plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns))
-            .join()
-            .expect("the real-time plain loop panicked")
+        s.spawn(move || {
+            let rt = fifo.map(super::harden::set_fifo_current);
+            let mut r = plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns);
+            r.sched_fifo = rt.map(|r| r.to_string());
+            r
+        })
+        .join()
+        .expect("the real-time plain loop panicked")
     })
 }
 
@@ -292,6 +301,7 @@ fn plain_realtime_on_this_thread(
         core: pinned,
         max_abs_error_counts: nodes.control.max_abs_error_counts(),
         plant_fault: nodes.plant.fault().map(|f| f.to_string()),
+        sched_fifo: None,
     }
 }
 

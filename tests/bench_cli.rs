@@ -1,0 +1,217 @@
+//! `deltaloop bench min-ts` and `deltaloop budget` from the command line: the JSON keys and their types,
+//! the budget's sums, and errors naming bad flag values. Behaviour only: nothing here depends on how fast
+//! the machine is (thresholds are loose, cycle counts tiny).
+
+use std::process::Command;
+
+use serde_json::Value;
+
+fn deltaloop(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .output()
+        .expect("running deltaloop");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(args: &[&str]) -> Value {
+    let (ok, out, err) = deltaloop(args);
+    assert!(ok, "deltaloop {args:?} failed: {err}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("not JSON ({e}): {out}"))
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} is not a number in {v}"))
+}
+
+#[test]
+fn min_ts_quick_json_has_the_keys_with_sane_types() {
+    let dir = std::env::temp_dir().join(format!("deltaloop-bench-cli-{}", std::process::id()));
+    let dir_s = dir.to_str().unwrap();
+    let v = json(&[
+        "bench",
+        "min-ts",
+        "--quick",
+        "--json",
+        "--cycles",
+        "2000",
+        "--coarse-cycles",
+        "500",
+        "--noise-s",
+        "0.05",
+        "--placements",
+        "io-control",
+        "--policies",
+        "chained",
+        "--links",
+        "rtrb",
+        "--start-ts",
+        "50e-6",
+        "--max-ts",
+        "200e-6",
+        "--miss-ratio",
+        "0.9",
+        "--out",
+        dir_s,
+    ]);
+    let results = v["results"].as_array().expect("results is a list");
+    // one runtime configuration and the plain baseline
+    assert_eq!(results.len(), 2, "{v}");
+    for r in results {
+        for k in ["placement", "policy", "link"] {
+            assert!(r[k].is_string(), "{k} in {r}");
+        }
+        let ts = num(r, "min_ts_s");
+        assert!(ts > 0.0 && ts <= 200e-6, "{r}");
+        let m = num(r, "miss_ratio");
+        assert!((0.0..=0.9).contains(&m), "{r}");
+        assert_eq!(
+            r["cycles"].as_u64(),
+            Some(2000),
+            "the reported point is a full-length run: {r}"
+        );
+        assert!(num(r, "work_bound_ts_s") > 0.0, "{r}");
+        let e = &r["e2e_latency_ns"];
+        let (p50, p99, p999, max) = (num(e, "p50"), num(e, "p99"), num(e, "p999"), num(e, "max"));
+        assert!(0.0 < p50 && p50 <= p99 && p99 <= p999 && p999 <= max, "{e}");
+        // every probe of the search is listed, the last full-length one at the reported Ts
+        let probes = r["probes"].as_array().unwrap();
+        assert!(probes.len() >= 2);
+    }
+    assert_eq!(results[0]["placement"], "io-control");
+    assert_eq!(results[1]["placement"], "plain-sequential");
+    assert_eq!(results[1]["link"], "none");
+    let nf = &v["noise_floor"];
+    assert!(
+        nf["cores"].as_array().is_some_and(|c| !c.is_empty()),
+        "{nf}"
+    );
+    assert!(num(&nf["cores"][0]["gap_ns"], "p50") > 0.0);
+    assert!(num(&v, "pingpong_one_way_ns") > 0.0);
+    let m = &v["machine"];
+    assert!(m["cores"].as_u64().is_some_and(|c| c >= 2), "{m}");
+    for k in ["kernel", "clocksource", "virtualization", "cpu"] {
+        assert!(m[k].as_str().is_some_and(|s| !s.is_empty()), "{k} in {m}");
+    }
+    assert!(v["ratios"]["hop_over_pingpong"].is_object());
+    // the files of --out
+    for f in ["probes.csv", "noise.csv", "bench-min-ts-chained.svg"] {
+        let p = dir.join(f);
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(text.len() > 100, "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("probes.csv")).unwrap();
+    assert!(csv.starts_with("placement,policy,link,ts_s,cycles,full_run,miss_ratio,pass"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn budget_json_sums_make_sense() {
+    let v = json(&[
+        "budget",
+        "--json",
+        "--ts",
+        "50e-6",
+        "--cycles",
+        "2000",
+        "--placements",
+        "io-control",
+        "--policies",
+        "chained,pipelined",
+    ]);
+    let rows = v["budgets"].as_array().unwrap();
+    assert_eq!(
+        rows.len(),
+        3,
+        "io-control chained, pipelined, and the plain loop"
+    );
+    for r in rows {
+        let ts = r["ts_ns"].as_i64().unwrap();
+        assert_eq!(ts, 50_000);
+        for n in ["plant", "encoder", "control", "dac"] {
+            assert!(num(&r["nodes"][n], "p50") > 0.0, "node {n} in {r}");
+        }
+        let p99 = r["critical_path_p99_ns"].as_i64().unwrap();
+        let p50 = r["critical_path_p50_ns"].as_i64().unwrap();
+        assert!(p50 > 0 && p50 <= p99);
+        assert_eq!(
+            r["slack_ns"].as_i64().unwrap(),
+            ts - p99,
+            "slack = period - critical path"
+        );
+        assert_eq!(r["slack_p50_ns"].as_i64().unwrap(), ts - p50);
+        let parts = r["critical_path_parts"].as_array().unwrap();
+        let sum: i64 = parts.iter().map(|p| p["p50_ns"].as_i64().unwrap()).sum();
+        assert_eq!(r["parts_p50_sum_ns"].as_i64().unwrap(), sum);
+        assert_eq!(r["unaccounted_p50_ns"].as_i64().unwrap(), p50 - sum);
+        assert!(num(r, "clock_read_ns") > 0.0);
+        let m = num(r, "miss_ratio");
+        assert!((0.0..=1.0).contains(&m));
+        match (
+            r["placement"].as_str().unwrap(),
+            r["policy"].as_str().unwrap(),
+        ) {
+            // chained: plant, 3 hops and 3 boards, in data-flow order
+            ("io-control", "chained") => {
+                assert_eq!(parts.len(), 7);
+                assert_eq!(parts[0]["what"], "node plant");
+                assert_eq!(parts[6]["what"], "node dac");
+                let cross: Vec<&str> = r["cross_core_links"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|l| l.as_str().unwrap())
+                    .collect();
+                assert_eq!(cross, ["encoder->control", "control->dac"]);
+            }
+            // pipelined: the busiest worker's nodes
+            ("io-control", "pipelined") => assert!(!parts.is_empty() && parts.len() <= 3),
+            ("plain-sequential", _) => assert_eq!(parts.len(), 4),
+            other => panic!("unexpected row {other:?}"),
+        }
+    }
+    // the T800 projection beside the paper's 0.16 ms
+    let t = v["t800"].as_array().unwrap();
+    assert_eq!(t.len(), 2);
+    for p in t {
+        assert!((num(p, "paper_min_ts_s") - 160e-6).abs() < 1e-12);
+        assert!(num(p, "pipelined_min_ts_s") > 0.0);
+        assert!(num(p, "chained_min_ts_s") >= num(p, "pipelined_min_ts_s"));
+    }
+    assert!(v["flop_table"].as_array().unwrap().len() >= 5);
+}
+
+#[test]
+fn bad_flags_name_the_value() {
+    let cases: [(&[&str], &[&str]); 7] = [
+        (&["budget", "--ts", "-1"], &["--ts -1", "[1e-7, 1]"]),
+        (&["budget", "--ts=-2e-5"], &["-0.00002"]),
+        (
+            &["bench", "min-ts", "--placements", "io-control,nowhere"],
+            &["nowhere"],
+        ),
+        (
+            &["bench", "min-ts", "--miss-ratio", "2"],
+            &["--miss-ratio 2", "[0, 1)"],
+        ),
+        (&["bench", "min-ts", "--links", "tcp"], &["tcp"]),
+        (&["budget", "--load-ns", "contrl=5"], &["contrl"]),
+        (&["budget", "--sweep-load", "control=0,abc"], &["abc"]),
+    ];
+    for (args, wants) in cases {
+        let (ok, _, err) = deltaloop(args);
+        assert!(!ok, "{args:?} should fail");
+        for w in wants {
+            assert!(
+                err.contains(w),
+                "{args:?}: error does not name {w:?}: {err}"
+            );
+        }
+    }
+}
