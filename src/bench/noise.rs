@@ -4,13 +4,18 @@
 //! gap of microseconds.
 //!
 //! **Model of the misses the noise alone would cause.** A period of length `Ts` whose work takes `w` has a
-//! slack of `Ts - w`. It misses its deadline when a gap longer than the slack falls inside it. So the
-//! noise-alone miss ratio at `Ts` is the fraction of the windows `[k Ts, (k+1) Ts)` of the recording
-//! (on any core: a loop on two cores misses when either is hit) that contain (overlap) a gap longer than
-//! `Ts - w`. `w = 0` gives the floor of the machine itself; `w` = the loop's median work gives what a loop
-//! with that work would see if the noise were the only cause of lateness. The model is optimistic in one
-//! way (two shorter gaps in one period can add up to more than the slack; it counts only single gaps) and
-//! pessimistic in none, so a loop measured within a small factor of it is as good as the machine allows.
+//! slack of `s = Ts - w`. It misses its deadline when a gap longer than the slack falls inside it. The
+//! loop does not skip periods (neither the runtime nor the plain loop does): after a gap of length `G` it
+//! is `G` behind, and catches up by `s` per period, so the periods released during the catch-up, which
+//! takes `G w / s`, start after their own deadlines and miss too. A gap of length `G > s` starting at `t`
+//! therefore makes every period that overlaps `[t, t + G Ts / s)` miss (`G / s` periods: for `w = 0`
+//! just the periods the gap overlaps). The noise-alone miss ratio at `Ts` is the fraction of the
+//! recording's periods `[k Ts, (k+1) Ts)` missed this way on any core (a loop on two cores misses when
+//! either is hit). `w = 0` gives the floor of the machine itself; `w` = the loop's median work gives what
+//! a loop with that work would see if the noise were the only cause of lateness. The model is optimistic
+//! in two ways (two shorter gaps in one period can add up to more than the slack; a gap during a
+//! catch-up lengthens it), so a loop measured within a small factor of it is as good as the machine
+//! allows.
 
 use std::sync::Barrier;
 
@@ -166,7 +171,8 @@ impl NoiseFloor {
     }
 
     /// The noise-alone miss ratio (module docs) for periods of `ts_ns` whose work takes `work_ns`: the
-    /// fraction of the recording's periods that overlap, on any core, a gap longer than `ts_ns - work_ns`.
+    /// fraction of the recording's periods that overlap, on any core, a gap `G` longer than the slack
+    /// `s = ts_ns - work_ns` or the catch-up after it (each such gap reaches `G ts_ns / s` on).
     /// 1 when there is no slack; 0 for a recording shorter than one period.
     pub fn miss_ratio(&self, ts_ns: u64, work_ns: u64) -> f64 {
         if ts_ns == 0 {
@@ -186,7 +192,10 @@ impl NoiseFloor {
         for c in &self.cores {
             for g in c.gaps.iter().filter(|g| g.len_ns > slack) {
                 let first = g.at_ns / ts_ns;
-                let last = ((g.at_ns + g.len_ns) / ts_ns).min(periods - 1);
+                // the gap and the catch-up after it: G Ts / s
+                let reach = (u128::from(g.len_ns) * u128::from(ts_ns) / u128::from(slack))
+                    .min(u128::from(u64::MAX / 2)) as u64;
+                let last = (g.at_ns.saturating_add(reach) / ts_ns).min(periods - 1);
                 if first < periods {
                     hits.push((first, last));
                 }
@@ -301,10 +310,12 @@ mod tests {
         );
         // no work: slack 10 us, only the 25 us gap counts: periods 10, 11, 12
         assert!((f.miss_ratio(10_000, 0) - 3.0 / 100.0).abs() < 1e-12);
-        // work 7 us: slack 3 us: periods 0, 10, 11, 12, 99 (the 2 us gap does not count)
-        assert!((f.miss_ratio(10_000, 7_000) - 5.0 / 100.0).abs() < 1e-12);
-        // work 9 us: slack 1 us: also period 50
-        assert!((f.miss_ratio(10_000, 9_000) - 6.0 / 100.0).abs() < 1e-12);
+        // work 7 us: slack 3 us; each gap G > 3 us reaches G 10/3 on (the catch-up): 5 us from 1 us to
+        // 17.7 us (periods 0-1), 6 us from 3 us to 23 us (0-2), 25 us from 101 us to 184.3 us (10-18),
+        // 4 us from 995 us (99); the 2 us gap does not count: 3 + 9 + 1 = 13 periods
+        assert!((f.miss_ratio(10_000, 7_000) - 13.0 / 100.0).abs() < 1e-12);
+        // work 9 us: slack 1 us, reach 10 G: periods 0-6, 10-35, 50-52 (the 2 us gap), 99: 37 periods
+        assert!((f.miss_ratio(10_000, 9_000) - 37.0 / 100.0).abs() < 1e-12);
         // no slack at all
         assert_eq!(f.miss_ratio(10_000, 10_000), 1.0);
         // the minimum Ts with at most 1 % misses and no work: every Ts with a period hit is refused

@@ -14,7 +14,7 @@
 use serde::Serialize;
 
 /// Confirmation runs tried before giving up.
-pub const CONFIRM_TRIES: usize = 8;
+pub const CONFIRM_TRIES: usize = 4;
 
 /// How to search.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -222,7 +222,7 @@ mod tests {
         let out = search(
             &spec(),
             |ts, c| {
-                let limit = if c == 1_000_000 { 5_000 } else { 4_000 };
+                let limit = if c == 1_000_000 { 5_000 } else { 4_600 };
                 Ok::<_, ()>((if ts >= limit { 0.0 } else { 1.0 }, ()))
             },
             |_, _, _| {},
@@ -230,7 +230,7 @@ mod tests {
         .unwrap();
         let (ts, _) = out.found.unwrap();
         assert!((5_000..=5_300).contains(&ts), "{ts}");
-        assert!(out.probes.iter().filter(|p| p.0.full).count() >= 3);
+        assert!(out.probes.iter().filter(|p| p.0.full).count() >= 2);
     }
 
     /// Nothing passes up to max_ns: no answer, and the search stops at the bound.

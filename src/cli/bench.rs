@@ -64,6 +64,9 @@ pub struct MinTsArgs {
     /// Leave out the sequential plain-loop baseline (one pinned core, no links).
     #[arg(long)]
     pub no_plain: bool,
+    /// Only the baselines of the machine: the noise floor and the ping-pong (no loop is searched).
+    #[arg(long)]
+    pub noise_only: bool,
     /// Seconds each core spins recording the noise floor (default 3; --quick: 0.3).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub noise_s: Option<f64>,
@@ -162,6 +165,9 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     }
     if !a.no_plain {
         targets.push(Target::Plain);
+    }
+    if a.noise_only {
+        targets.clear();
     }
     Ok(MinTsOptions {
         targets,
