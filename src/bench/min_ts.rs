@@ -51,7 +51,8 @@ pub struct MinTsResult {
     pub work_p50_s: f64,
     /// End-to-end (sample to D/A latch) latency at `min_ts_s`, ns.
     pub e2e_latency_ns: Percentiles,
-    /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`), s
+    /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`, on
+    /// the cores the loop ran on), s
     /// (null: the noise alone forbids the threshold at every Ts up to 10 ms).
     pub noise_min_ts_s: Option<f64>,
     /// `min_ts_s / noise_min_ts_s`.
@@ -216,7 +217,11 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             (_, m) => (None, m),
         };
         let work_p50 = m.as_ref().map_or(0, |m| m.critical_path_p50_ns);
-        let noise_min = noise.min_ts_ns(work_p50, thr).map(|t| t as f64 * 1e-9);
+        let used = m.as_ref().map(|m| m.cores.clone()).unwrap_or_default();
+        let noise_min = noise
+            .on_cores(&used)
+            .min_ts_ns(work_p50, thr)
+            .map(|t| t as f64 * 1e-9);
         let hop = m.as_ref().and_then(|m| {
             if target.policy() != Policy::Chained {
                 return None;
@@ -334,7 +339,7 @@ fn ts_grid() -> Vec<u64> {
 
 fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> {
     let grid = ts_grid();
-    let mut works = vec![("noise floor, no work".to_string(), 0u64)];
+    let mut works = vec![("noise floor, no work".to_string(), 0u64, Vec::new())];
     for r in results
         .iter()
         .filter(|r| r.link == "rtrb" || r.link == "none")
@@ -342,17 +347,24 @@ fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> 
         works.push((
             format!("noise model, {} {} work", r.placement, r.policy),
             (r.work_p50_s * 1e9).round() as u64,
+            r.measured
+                .as_ref()
+                .map(|m| m.cores.clone())
+                .unwrap_or_default(),
         ));
     }
     works
         .into_iter()
-        .map(|(label, work_ns)| NoiseCurve {
-            label,
-            work_ns,
-            points: grid
-                .iter()
-                .map(|&ts| (ts as f64 * 1e-9, noise.miss_ratio(ts, work_ns)))
-                .collect(),
+        .map(|(label, work_ns, cores)| {
+            let n = noise.on_cores(&cores);
+            NoiseCurve {
+                label,
+                work_ns,
+                points: grid
+                    .iter()
+                    .map(|&ts| (ts as f64 * 1e-9, n.miss_ratio(ts, work_ns)))
+                    .collect(),
+            }
         })
         .collect()
 }

@@ -170,6 +170,25 @@ impl NoiseFloor {
         }
     }
 
+    /// The recording of `cores` only (a loop pinned to those cores sees only their noise); all cores when
+    /// none of them was recorded.
+    pub fn on_cores(&self, cores: &[usize]) -> NoiseFloor {
+        let picked: Vec<CoreNoise> = self
+            .cores
+            .iter()
+            .filter(|c| c.core.is_some_and(|id| cores.contains(&id)))
+            .cloned()
+            .collect();
+        NoiseFloor {
+            duration_ns: self.duration_ns,
+            cores: if picked.is_empty() {
+                self.cores.clone()
+            } else {
+                picked
+            },
+        }
+    }
+
     /// The noise-alone miss ratio (module docs) for periods of `ts_ns` whose work takes `work_ns`: the
     /// fraction of the recording's periods that overlap, on any core, a gap `G` longer than the slack
     /// `s = ts_ns - work_ns` or the catch-up after it (each such gap reaches `G ts_ns / s` on).

@@ -94,6 +94,8 @@ pub struct Measured {
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
     pub plant_fault: Option<String>,
+    /// The cores the run's threads were pinned to.
+    pub cores: Vec<usize>,
 }
 
 /// The work-bound sampling time of a run, and its definition (checked against the runtime's code):
@@ -103,7 +105,10 @@ pub struct Measured {
 ///   `applied - sample`, the D/A board's send instant minus the release instant): its p50 and p99;
 /// * pipelined: each worker must finish its own stages within each period (its inputs were sent in the
 ///   previous period), so the critical path is the busiest worker: the largest p50 and p99 over workers of
-///   `WorkerReport::busy_ns` (from the worker's release to the end of its last stage).
+///   `WorkerReport::busy_ns` (from the worker's release to the end of its last stage);
+/// * the plain loop: its busy time per period (period start to D/A latch), not its release-to-latch
+///   latency: that one also holds the lateness of the periods that follow a stall (the runtime's chained
+///   latency does not, as those periods' D/A values are never latched).
 pub fn work_bound(report: &RunReport) -> (u64, u64) {
     match report.policy.as_str() {
         "pipelined" => {
@@ -183,6 +188,7 @@ pub fn measure(
             let core = crate::runtime::run::allowed_cores().first().copied();
             let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden);
             let e2e: Percentiles = r.e2e.summary().into();
+            let busy: Percentiles = r.busy.summary().into();
             let mut nodes = BTreeMap::new();
             for (i, n) in NodeId::ALL.iter().enumerate() {
                 nodes.insert(n.name(), r.compute[i].summary().into());
@@ -192,13 +198,14 @@ pub fn measure(
                 cycles: r.cycles,
                 miss_ratio: r.miss_ratio,
                 e2e_latency_ns: e2e,
-                critical_path_p50_ns: e2e.p50,
-                critical_path_p99_ns: e2e.p99,
+                critical_path_p50_ns: busy.p50,
+                critical_path_p99_ns: busy.p99,
                 nodes,
                 links: BTreeMap::new(),
                 cross_core_links: Vec::new(),
                 release_jitter_ns: r.release_jitter.summary().into(),
-                workers: vec![("plant+encoder+control+dac".into(), e2e)],
+                workers: vec![("plant+encoder+control+dac".into(), busy)],
+                cores: r.core.into_iter().collect(),
                 max_abs_error_counts: r.max_abs_error_counts,
                 plant_fault: r.plant_fault,
             })
@@ -238,5 +245,6 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
             .collect(),
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
+        cores: r.workers.iter().filter_map(|w| w.core).collect(),
     }
 }

@@ -164,8 +164,11 @@ pub struct PlainRtReport {
     pub deadline_misses: u64,
     /// `deadline_misses / cycles`.
     pub miss_ratio: f64,
-    /// Release instant to D/A latch, ns: the whole period's work (plant, encoder, control, D/A in order).
+    /// Release instant to D/A latch, ns (includes the lateness of periods started late).
     pub e2e: LatencyHist,
+    /// Busy time of each period: from its start (the spin seeing the release, or the end of the previous
+    /// period when late) to the D/A latch, ns: the period's work.
+    pub busy: LatencyHist,
     /// Lateness of each period's start against its release, ns.
     pub release_jitter: LatencyHist,
     /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac).
@@ -223,6 +226,7 @@ fn plain_realtime_on_this_thread(
     let clock = Clock::start();
     let mut e2e = LatencyHist::new();
     let mut jitter = LatencyHist::new();
+    let mut busy = LatencyHist::new();
     let mut compute: [LatencyHist; 4] = std::array::from_fn(|_| LatencyHist::new());
     let (mut states, mut cmds, mut out_codes) = (
         JointStates::default(),
@@ -280,6 +284,7 @@ fn plain_realtime_on_this_thread(
         // latch
         let latency = end - release;
         e2e.record(latency);
+        busy.record(end - begin);
         if latency > ts_ns {
             misses += 1;
         }
@@ -296,6 +301,7 @@ fn plain_realtime_on_this_thread(
             0.0
         },
         e2e,
+        busy,
         release_jitter: jitter,
         compute,
         core: pinned,
