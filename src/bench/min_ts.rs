@@ -27,6 +27,8 @@ pub struct MinTsOptions {
     pub pingpong_samples: usize,
     /// `SCHED_FIFO` priority (and `mlockall`) for every spinning thread: noise floor, plain loop, workers.
     pub harden: Option<i32>,
+    /// Cores the noise floor spins on (empty: all allowed cores).
+    pub noise_cores: Vec<usize>,
 }
 
 /// One configuration's answer.
@@ -108,6 +110,9 @@ pub struct MinTsReport {
     /// The noise model's miss ratio over a grid of `Ts`, for plots: (ts_s, no work, per configuration).
     #[serde(skip)]
     pub noise_curves: Vec<NoiseCurve>,
+    /// The raw noise recording (for `noise-gaps.csv`).
+    #[serde(skip)]
+    pub noise: NoiseFloor,
 }
 
 /// A noise-model curve: the miss ratio the noise alone causes, against `Ts`, for a given work.
@@ -174,7 +179,11 @@ fn key(r: &MinTsResult) -> String {
 /// A configuration that cannot be built or run.
 pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result<MinTsReport> {
     let machine = Machine::detect();
-    let cores = crate::runtime::run::allowed_cores();
+    let cores = if opts.noise_cores.is_empty() {
+        crate::runtime::run::allowed_cores()
+    } else {
+        opts.noise_cores.clone()
+    };
     progress(&format!(
         "noise floor: spinning {:.1} s on cores {cores:?}",
         opts.noise_ns as f64 * 1e-9
@@ -272,6 +281,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             harden: opts.harden,
         },
         noise_curves,
+        noise,
     })
 }
 

@@ -88,6 +88,22 @@ pub fn noise_csv(r: &MinTsReport) -> Result<String> {
     )?)
 }
 
+/// The recorded gaps longer than [`super::noise::GAP_KEEP_NS`] as CSV text: core, start (ns since the
+/// recording began), length (ns).
+pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(["core", "at_ns", "len_ns"])?;
+    for c in &r.noise.cores {
+        let core = c.core.map_or("?".to_string(), |v| v.to_string());
+        for g in &c.gaps {
+            w.write_record([core.clone(), g.at_ns.to_string(), g.len_ns.to_string()])?;
+        }
+    }
+    Ok(String::from_utf8(
+        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
+    )?)
+}
+
 /// The SVG of one policy: each configuration's probes (miss ratio against `Ts`, zero at the floor) as a
 /// line with markers, and the noise-model curves as thin grey (no work) or coloured (each configuration's
 /// work) lines without markers.
@@ -232,6 +248,9 @@ pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathB
     out.push(p);
     let p = dir.join("noise.csv");
     write_atomic(&p, &noise_csv(r)?)?;
+    out.push(p);
+    let p = dir.join("noise-gaps.csv");
+    write_atomic(&p, &gaps_csv(r)?)?;
     out.push(p);
     for policy in ["chained", "pipelined"] {
         if r.results.iter().any(|x| x.policy == policy) {

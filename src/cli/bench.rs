@@ -49,7 +49,7 @@ pub struct MinTsArgs {
     /// First sampling time probed, seconds (default 20e-6).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub start_ts: Option<f64>,
-    /// Longest sampling time considered, seconds (default 200e-6).
+    /// Longest sampling time considered, seconds (default 50e-6: a full run there already takes 50 s).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub max_ts: Option<f64>,
     /// Placements to search, comma-separated presets or specs (default io-control,split).
@@ -64,6 +64,10 @@ pub struct MinTsArgs {
     /// Leave out the sequential plain-loop baseline (one pinned core, no links).
     #[arg(long)]
     pub no_plain: bool,
+    /// Cores the noise floor spins on at the same time, comma-separated (default: all allowed cores, as a
+    /// 2-core loop uses them).
+    #[arg(long, value_name = "CORE,...", value_delimiter = ',')]
+    pub noise_cores: Vec<usize>,
     /// Only the baselines of the machine: the noise floor and the ping-pong (no loop is searched).
     #[arg(long)]
     pub noise_only: bool,
@@ -119,7 +123,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         bail!("--resolution {resolution} is out of range: it must be within (0, 1]");
     }
     let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
-    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(200e-6))?;
+    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(50e-6))?;
     if max_ns < start_ns {
         bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
     }
@@ -184,6 +188,13 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
         harden: check_harden(a.harden)?,
+        noise_cores: {
+            let allowed = crate::runtime::run::allowed_cores();
+            if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
+                bail!("--noise-cores {c} is not a core this process may run on (allowed: {allowed:?})");
+            }
+            a.noise_cores.clone()
+        },
     })
 }
 
