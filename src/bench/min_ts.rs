@@ -59,8 +59,8 @@ pub struct MinTsResult {
     pub noise_min_ts_s: Option<f64>,
     /// `min_ts_s / noise_min_ts_s`.
     pub vs_noise: Option<f64>,
-    /// Median hop of the links that cross cores at `min_ts_s` (chained only: a pipelined hop waits a
-    /// period by design), ns.
+    /// Median hop of the links that cross cores at `min_ts_s`, ns (chained only: a pipelined hop waits a
+    /// period by design; `dac->plant` is left out for the same reason: the plant reads it at its release).
     pub cross_core_hop_p50_ns: Option<u64>,
     /// Everything measured at `min_ts_s`.
     #[serde(skip)]
@@ -238,6 +238,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             let mut v: Vec<u64> = m
                 .cross_core_links
                 .iter()
+                // the plant takes the D/A codes at its next release by design: that hop waits a period
+                .filter(|l| **l != "dac->plant")
                 .filter_map(|l| m.links.get(l).map(|p| p.p50))
                 .collect();
             (!v.is_empty()).then(|| median(&mut v) as u64)
