@@ -122,6 +122,22 @@ pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
         ts_hi = 1e-4;
     }
     let (x0, x1) = (ts_lo / 1.5, ts_hi * 1.5);
+    // the lowest non-zero ratio drawn (probes, threshold), a decade below, but not under the floor
+    let lowest = results
+        .iter()
+        .flat_map(|x| x.probes.iter().map(|p| p.miss_ratio))
+        .chain(std::iter::once(r.settings.miss_ratio))
+        .filter(|m| *m > 0.0)
+        .fold(1.0f64, f64::min);
+    let zero_seen = results
+        .iter()
+        .flat_map(|x| x.probes.iter())
+        .any(|p| p.miss_ratio == 0.0);
+    let y0 = if zero_seen {
+        RATIO_FLOOR / 2.0
+    } else {
+        (lowest / 10.0).max(RATIO_FLOOR / 2.0)
+    };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (860, 560)).into_drawing_area();
@@ -137,10 +153,7 @@ pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(
-                (x0..x1).log_scale(),
-                (RATIO_FLOOR / 2.0..1.5f64).log_scale(),
-            )
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..1.5f64).log_scale())
             .map_err(err)?;
         chart
             .configure_mesh()
