@@ -437,6 +437,25 @@ impl MinTsReport {
             s,
             "(times in us except e2e and hop in ns; work p99 = work-bound Ts)"
         );
+        for r in self.results.iter().filter(|r| r.min_ts_s.is_none()) {
+            if let Some(best) = r
+                .probes
+                .iter()
+                .min_by(|a, b| a.miss_ratio.total_cmp(&b.miss_ratio))
+            {
+                let _ = writeln!(
+                    s,
+                    "{} {} {}: none found; lowest miss ratio of its {} probes {:.2e} at {:.3} us ({} cycles)",
+                    r.placement,
+                    r.policy,
+                    r.link,
+                    r.probes.len(),
+                    best.miss_ratio,
+                    best.ts_ns as f64 * 1e-3,
+                    best.cycles
+                );
+            }
+        }
         let nf = &self.noise_floor;
         for c in &nf.cores {
             let _ = writeln!(
