@@ -129,6 +129,8 @@ pub struct RunReport {
     pub overruns: BTreeMap<&'static str, u64>,
     /// Stale frames discarded, by node.
     pub stale_frames: BTreeMap<&'static str, u64>,
+    /// Samples a board never got (lost upstream, e.g. refused by a full link) and skipped over, by node.
+    pub skipped_samples: BTreeMap<&'static str, u64>,
     /// Joint-samples the D/A board clipped to its range.
     pub dac_saturated: u64,
     /// Non-finite controller inputs or commands.
@@ -189,12 +191,14 @@ impl RunReport {
         let mut missed = BTreeMap::new();
         let mut overruns = BTreeMap::new();
         let mut stale = BTreeMap::new();
+        let mut skipped = BTreeMap::new();
         for s in &stages {
             let c: StageCounters = s.counters();
             nodes.insert(s.id().name(), Percentiles::from(s.compute().summary()));
             missed.insert(s.id().name(), c.missed_inputs);
             overruns.insert(s.id().name(), c.overruns);
             stale.insert(s.id().name(), c.stale);
+            skipped.insert(s.id().name(), c.skipped_samples);
         }
         let mut it = stages.into_iter();
         let (
@@ -283,6 +287,7 @@ impl RunReport {
             missed_inputs: missed,
             overruns,
             stale_frames: stale,
+            skipped_samples: skipped,
             dac_saturated: dac_stats.saturated,
             faults: ctl_faults + dac_stats.non_finite,
             plant_fault: plant.plant.fault().map(|f| f.to_string()),

@@ -74,6 +74,8 @@ pub struct StageCounters {
     pub overruns: u64,
     /// Frames received for an older sample than expected, discarded.
     pub stale: u64,
+    /// Samples a board never got (lost upstream) and skipped over to a newer one.
+    pub skipped_samples: u64,
     /// Sends refused because the link was full.
     pub full: u64,
     /// The link's other end vanished.
@@ -104,6 +106,9 @@ pub struct BoardStage<N: Node> {
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
     pub load_ns: u64,
+    /// How many periods the data this chained board processes is ahead of its own period count: samples it
+    /// never got (lost upstream) are skipped over, and from then on it wants, and is timed by, the newer ones.
+    ahead: u64,
 }
 
 impl<N: Node> BoardStage<N>
@@ -122,12 +127,18 @@ where
             compute: LatencyHist::new(),
             counters: StageCounters::default(),
             load_ns,
+            ahead: 0,
         }
     }
 
     /// Waits for the frame of sample instant `want_ns`, by the rules of the mode and policy. Older frames are
     /// stale (late arrivals of samples already given up on) and are discarded and counted.
-    fn receive(&mut self, k: u64, want_ns: u64, t: &Timing) -> Result<Option<N::In>, StageStop> {
+    fn receive(
+        &mut self,
+        k: u64,
+        want_ns: u64,
+        t: &Timing,
+    ) -> Result<Option<(u64, N::In)>, StageStop> {
         loop {
             let frame = match t.mode {
                 Mode::Lockstep => match spin_recv_lockstep(&mut self.rx) {
@@ -153,15 +164,15 @@ where
             };
             self.rx.record(&frame, t.clock.now_ns());
             if frame.sample_ns == want_ns {
-                return Ok(Some(frame.payload));
+                return Ok(Some((frame.sample_ns, frame.payload)));
             }
             if frame.sample_ns < want_ns {
                 self.counters.stale += 1;
                 continue;
             }
-            // A frame of a later sample than wanted: ours was never sent (upstream skipped it). Process the
-            // newer one rather than wait: it is the freshest data there is.
-            return Ok(Some(frame.payload));
+            // A frame of a later sample than wanted: ours was never sent (lost upstream). Process the newer
+            // one rather than wait: it is the freshest data there is; the caller re-phases on it.
+            return Ok(Some((frame.sample_ns, frame.payload)));
         }
     }
 
@@ -176,16 +187,32 @@ where
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
-        let s = k - depth;
-        let sample_ns = t.sample_ns(s);
-        let input = self.receive(k, sample_ns, t)?;
-        if input.is_none() {
-            self.counters.missed_inputs += 1;
-        }
+        // The board's effective period: its own count plus the samples it skipped over.
+        let ke = k + self.ahead;
+        let want_ns = t.sample_ns(ke - depth);
+        let (sample_ns, input) = match self.receive(ke, want_ns, t)? {
+            Some((got_ns, payload)) => {
+                if got_ns > want_ns {
+                    let skipped = (got_ns - want_ns) / t.ts_ns;
+                    self.counters.skipped_samples += skipped;
+                    // A chained board is timed by its data, so it re-phases on the newer sample; a
+                    // pipelined one is released by the clock and keeps its period.
+                    if t.policy == Policy::Chained {
+                        self.ahead += skipped;
+                    }
+                }
+                (got_ns, Some(payload))
+            }
+            None => {
+                self.counters.missed_inputs += 1;
+                (want_ns, None)
+            }
+        };
+        let ke = k + self.ahead;
         let start = t.clock.now_ns();
         let fresh = self.node.step(
             Tick {
-                period: k,
+                period: ke,
                 sample_ns,
             },
             input.as_ref(),
@@ -203,7 +230,7 @@ where
                 Err(SendError::Full(_)) => self.counters.full += 1,
                 Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
             }
-            if t.mode == Mode::Realtime && end > t.release_ns(k + 1) {
+            if t.mode == Mode::Realtime && end > t.release_ns(ke + 1) {
                 self.counters.overruns += 1;
             }
             return Ok(Some(sample_ns));
@@ -515,3 +542,48 @@ impl Trace {
 
 /// The message types of the ring, for the runtime's builders.
 pub type StatesMsg = JointStates;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deltaloop_channels::{link, LinkKind};
+
+    /// A board that never got the sample it wanted but a newer one labels its output with the newer sample's
+    /// instant (it used to label it with the wanted, older one), and a chained board re-phases on it.
+    #[test]
+    fn newer_sample_is_labelled_as_itself_and_a_chained_board_rephases() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 10).unwrap();
+        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000; // 1 s periods: no deadline passes during the test
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+        };
+        // samples 0 and 1 were lost upstream; sample 2 and 3 come
+        for s in [2u64, 3] {
+            cmd_tx
+                .send_payload(
+                    Commands {
+                        u_v: [1.0; 3],
+                        ..Commands::default()
+                    },
+                    s * ts_ns,
+                    clock.now_ns(),
+                )
+                .unwrap();
+        }
+        assert_eq!(stage.period(0, &t).unwrap(), Some(2 * ts_ns));
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 2 * ts_ns);
+        assert_eq!(stage.counters.skipped_samples, 2);
+        // period 1 of its own count is now sample 3: it is taken at once, not discarded as stale
+        assert_eq!(stage.period(1, &t).unwrap(), Some(3 * ts_ns));
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 3 * ts_ns);
+        assert_eq!((stage.counters.stale, stage.counters.missed_inputs), (0, 0));
+    }
+}
