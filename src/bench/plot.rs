@@ -24,10 +24,7 @@ const COLORS: [RGBColor; 8] = [
 ];
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    Ok(crate::report::write_atomic(path, text.as_bytes())?)
 }
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {

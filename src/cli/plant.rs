@@ -7,7 +7,6 @@
 //! (joint side angles and rates; plate position, or the tip of arm 1 with `--sole-arm`; raw motor-side
 //! encoder counters). The file is written to a temporary name beside `--out` and renamed when complete.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
@@ -197,38 +196,15 @@ fn simulate(plant: &mut DeltaPlant, rows: &[(f64, [f64; 3])]) -> anyhow::Result<
     Ok(out)
 }
 
-/// Writes `rows` to `path` atomically: a temporary file in the same folder, synced, then renamed.
+/// Writes `rows` to `path` as CSV, atomically (`crate::report::write_atomic`): a failed run never leaves a
+/// half-written file, nor touches an earlier one.
 fn write_atomically(path: &Path, rows: &[StateRow]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .with_context(|| format!("--out {} has no file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| -> anyhow::Result<()> {
-        let file = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        let mut writer = csv::Writer::from_writer(std::io::BufWriter::new(file));
-        for r in rows {
-            writer.serialize(r)?;
-        }
-        let mut inner = writer.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
-        inner.flush()?;
-        inner.get_ref().sync_all()?;
-        drop(inner);
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut writer = csv::Writer::from_writer(Vec::with_capacity(rows.len() * 200));
+    for r in rows {
+        writer.serialize(r)?;
     }
-    result
+    let bytes = writer.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(crate::report::write_atomic(path, &bytes)?)
 }
 
 /// Runs `deltaloop plant`.

@@ -147,23 +147,14 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if let Some(w) = args.watchdog {
         s.timing.watchdog_periods = w;
     }
-    for item in &args.load_ns {
-        let (node, ns) = item
-            .split_once('=')
-            .with_context(|| format!("--load-ns '{item}' is not NODE=NS"))?;
-        let ns: u64 = ns
-            .trim()
-            .parse()
-            .with_context(|| format!("--load-ns '{item}': '{ns}' is not a whole number of ns"))?;
-        match node.trim() {
-            "plant" => s.load_ns.plant = ns,
-            "encoder" => s.load_ns.encoder = ns,
-            "control" => s.load_ns.control = ns,
-            "dac" => s.load_ns.dac = ns,
-            other => {
-                bail!("--load-ns '{item}': unknown node '{other}' (plant, encoder, control, dac)")
-            }
-        }
+    if !args.load_ns.is_empty() {
+        let [plant, encoder, control, dac] = crate::cli::budget::parse_loads(&args.load_ns)?;
+        s.load_ns = crate::scenario::LoadSection {
+            plant,
+            encoder,
+            control,
+            dac,
+        };
     }
     if let Some(p) = args.harden {
         if !(1..=99).contains(&p) {

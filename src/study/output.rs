@@ -4,32 +4,9 @@
 
 use super::{PeakRatio, RunResult};
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` atomically: `path` is either the old file or the whole new one.
-///
-/// # Errors
-/// The I/O error, with the path it concerned.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path.file_name().ok_or_else(|| {
-        std::io::Error::new(std::io::ErrorKind::InvalidInput, "path has no file name")
-    })?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp-{}", std::process::id()));
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
-}
+pub use crate::report::write_atomic;
 
 /// The CSV text of a run's history: `t_s,reference_rad,position_rad,error_rad,command_v,disturbance_nm,
 /// saturated` (one row per sampling instant; floats in Rust's shortest round-trip form).
@@ -172,28 +149,4 @@ pub fn table(runs: &[RunResult], ratios: &[PeakRatio]) -> String {
         }
     }
     s
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn atomic_write_replaces_whole_file_and_leaves_no_temporary() {
-        let dir = std::env::temp_dir().join(format!("deltaloop-atomic-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("x.txt");
-        write_atomic(&p, b"first").unwrap();
-        write_atomic(&p, b"second").unwrap();
-        assert_eq!(std::fs::read(&p).unwrap(), b"second");
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names.len(), 1, "{names:?}");
-        let missing = dir.join("no/such/dir/y.txt");
-        let err = write_atomic(&missing, b"z").unwrap_err();
-        assert!(err.to_string().contains("y.txt"), "{err}");
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
 }
