@@ -42,7 +42,9 @@ pub struct MinTsResult {
     pub link: String,
     /// The shortest sampling time found, s (null when even the longest probed period failed).
     pub min_ts_s: Option<f64>,
-    /// Miss ratio of the full-length run at `min_ts_s`.
+    /// Miss ratio of the full-length run at `min_ts_s` (when none was found: of the last full-length run,
+    /// or else of the probe with the lowest miss ratio; the work bound and latencies below come from that
+    /// same run).
     pub miss_ratio: f64,
     /// Cycles of that run.
     pub cycles: u64,
@@ -220,7 +222,20 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             .rev()
             .find(|p| p.0.full)
             .map(|p| p.1.clone());
-        let m = out.found.as_ref().map(|f| f.1.clone()).or(last_full);
+        // When nothing passed, report what the loop did at its best probe (lowest miss ratio; full-length
+        // runs first), so the work bound and the latencies are still there to read.
+        let best_probe = || {
+            out.probes
+                .iter()
+                .min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio))
+                .map(|p| p.1.clone())
+        };
+        let m = out
+            .found
+            .as_ref()
+            .map(|f| f.1.clone())
+            .or(last_full)
+            .or_else(best_probe);
         let (min_ts, m) = match (&out.found, m) {
             (Some((ts, _)), Some(m)) => (Some(*ts as f64 * 1e-9), Some(m)),
             (_, m) => (None, m),
