@@ -1,4 +1,12 @@
-//! deltaloop-nodes: see the crate description and `../shared/design.md` (copied to `docs/design.md`).
+//! deltaloop-nodes: what runs inside the loop (`docs/design.md`).
+//!
+//! - [`design`]: the P-PI and P-P-PI design formulas of the paper (eqs. 9-20) and a PID baseline;
+//! - [`regulator`]: the discrete-time controllers, with saturation and anti-windup;
+//! - [`svf`]: the state-variable filter of Fig. 4 that reconstructs velocity and acceleration;
+//! - [`feedforward`], [`trajectory`]: the inversion of the closed loops, and the quintic references;
+//! - [`node`], [`messages`], [`boards`]: the three boards of section V as plain values with a step function.
+//!
+//! Nothing here spawns threads, reads clocks or allocates per step.
 #![deny(missing_docs)]
 #![warn(clippy::undocumented_unsafe_blocks)]
 

@@ -1,4 +1,11 @@
-//! deltaloop-sim: see the crate description and `../shared/design.md` (copied to `docs/design.md`).
+//! deltaloop-sim: the simulated world (`docs/design.md`).
+//!
+//! - [`joint_drive`], [`disturbance`]: the voltage-controlled AXEM MD 15 HS drive of section IV;
+//! - [`delta`]: the LIRMM DELTA robot of section V (kinematics, reduced dynamics, drives, parameters);
+//! - [`encoder`], [`dac`], [`friction`]: the devices and the stick/slip friction;
+//! - [`integrate`]: the deterministic fixed-step RK4.
+//!
+//! Nothing here knows about threads or links.
 #![deny(missing_docs)]
 #![warn(clippy::undocumented_unsafe_blocks)]
 
