@@ -505,7 +505,7 @@ pub enum JointController {
 }
 
 impl JointController {
-    /// One sample: reference and measurement at instant k -> command u[k] (V or A), saturated. No allocation,
+    /// One sample: reference and measurement at instant k -> command `u[k]` (V or A), saturated. No allocation,
     /// no panic: non-finite input -> output held at the last finite value (or 0) and the fault counter incremented.
     #[inline]
     pub fn step(&mut self, r: &JointReference, y: &JointMeasurement) -> f64 {

@@ -2,7 +2,7 @@
 //! integrator can use without chattering or creep.
 //!
 //! Each shaft is either [`SlipState::Stuck`] (velocity exactly 0, position exactly constant) or
-//! [`SlipState::Slipping`] in a fixed direction. The integrator decides the state at the start of each
+//! `SlipState::Slipping` in a fixed direction. The integrator decides the state at the start of each
 //! substep and holds it through the substep:
 //!
 //! * a stuck shaft stays stuck while the torque needed to hold it is at most the static level

@@ -77,7 +77,7 @@ pub struct MinTsArgs {
     /// A short run: 20000-cycle final runs, 0.3 s of noise recording (explicit flags still win).
     #[arg(long)]
     pub quick: bool,
-    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and bench-min-ts-<policy>.svg into this folder.
+    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
