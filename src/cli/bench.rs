@@ -90,6 +90,31 @@ pub struct MinTsArgs {
     pub json: bool,
 }
 
+/// The placements and policies to measure: the 2-core presets and both real-time policies unless given;
+/// every placement is checked.
+///
+/// # Errors
+/// A placement that does not parse, naming it.
+pub fn two_core_targets(
+    placements: &[String],
+    policies: &[Policy],
+) -> Result<(Vec<String>, Vec<Policy>)> {
+    let placements = if placements.is_empty() {
+        vec!["io-control".to_string(), "split".to_string()]
+    } else {
+        placements.to_vec()
+    };
+    for p in &placements {
+        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
+    }
+    let policies = if policies.is_empty() {
+        vec![Policy::Chained, Policy::Pipelined]
+    } else {
+        policies.to_vec()
+    };
+    Ok((placements, policies))
+}
+
 fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
     if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
         bail!("{flag} {v} s is out of range: it must be within [1e-7, 1] s");
@@ -131,19 +156,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {
         bail!("--noise-s {noise_s} is out of range: it must be within [0.001, 600] s");
     }
-    let placements = if a.placements.is_empty() {
-        vec!["io-control".to_string(), "split".to_string()]
-    } else {
-        a.placements.clone()
-    };
-    for p in &placements {
-        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
-    }
-    let policies = if a.policies.is_empty() {
-        vec![Policy::Chained, Policy::Pipelined]
-    } else {
-        a.policies.clone()
-    };
+    let (placements, policies) = two_core_targets(&a.placements, &a.policies)?;
     let links: Vec<LinkKind> = if a.links.is_empty() {
         vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
     } else {

@@ -9,7 +9,7 @@ use deltaloop_channels::LinkKind;
 use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
 use crate::bench::probe::Target;
 use crate::bench::search::SearchSpec;
-use crate::runtime::{Placement, Policy};
+use crate::runtime::Policy;
 
 /// Flags of `deltaloop budget`.
 #[derive(Debug, Args, Clone, Default)]
@@ -130,19 +130,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
         bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
     }
-    let placements = if a.placements.is_empty() {
-        vec!["io-control".to_string(), "split".to_string()]
-    } else {
-        a.placements.clone()
-    };
-    for p in &placements {
-        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
-    }
-    let policies = if a.policies.is_empty() {
-        vec![Policy::Chained, Policy::Pipelined]
-    } else {
-        a.policies.clone()
-    };
+    let (placements, policies) = super::bench::two_core_targets(&a.placements, &a.policies)?;
     let link: LinkKind = match &a.link {
         Some(l) => l.parse().with_context(|| format!("--link '{l}'"))?,
         None => LinkKind::Rtrb,
