@@ -266,6 +266,9 @@ impl Scenario {
             .with_context(|| format!("reading scenario {}", path.display()))?;
         let mut s: Scenario = toml::from_str(&text)
             .with_context(|| format!("parsing scenario {}", path.display()))?;
+        // The common law's keys sit flattened in [control]; serde fills the ones a file leaves out from
+        // `JointLaw::default()` (none), not from the main job's law: merge them over it here.
+        s.control.law = s.control.law.over(&ControlSection::default().law);
         if let Some(p) = &s.robot.params_file {
             if p.is_relative() {
                 s.robot.params_file = Some(path.parent().unwrap_or(Path::new(".")).join(p));
