@@ -18,7 +18,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
-use crate::runtime::{LoopSpec, Mode, Nodes, Placement, Policy};
+use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,6 +59,8 @@ pub struct LoopSection {
     pub mode: Mode,
     /// `chained` or `pipelined`.
     pub policy: Policy,
+    /// After a stall: `catch-up` (run every late period) or `skip` (go to the current period).
+    pub overrun: Overrun,
     /// Preset name or spec (`plant+encoder+dac/control`).
     pub placement: String,
     /// Sampling period, s.
@@ -184,6 +186,7 @@ impl Default for LoopSection {
         LoopSection {
             mode: Mode::Realtime,
             policy: Policy::Chained,
+            overrun: Overrun::CatchUp,
             placement: "io-control".into(),
             ts_s: DEFAULT_TS_S,
             cycles: 0,
@@ -406,6 +409,7 @@ impl Scenario {
             placement,
             mode: t.mode,
             policy: t.policy,
+            overrun: t.overrun,
             ts_ns,
             cycles: self.cycles(),
             link,

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use deltaloop::runtime::plain::run_plain;
 use deltaloop::runtime::stage::TraceRow;
-use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 
 /// Real-time tests spin on both cores: run them one at a time.
@@ -326,4 +326,57 @@ fn bad_run_flags_name_the_value() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("-1"));
+}
+
+/// A plant that needs 2.5 periods per step: catching up, the loop falls further behind every period;
+/// skipping, it goes to the current period each time, so it is never more than a period late, and the skipped
+/// samples are counted as misses. Neither loses or duplicates a frame.
+#[test]
+fn overrun_skip_stays_on_time_where_catch_up_falls_behind() {
+    let _g = serial();
+    let ts_ns = 20_000;
+    let mut results = Vec::new();
+    for overrun in [Overrun::CatchUp, Overrun::Skip] {
+        let mut s = scenario(Mode::Realtime, Policy::Chained, "io-control", 20e-6, 5_000);
+        s.timing.overrun = overrun;
+        s.load_ns.plant = 50_000;
+        let r = run(&s, false);
+        assert_no_lost_or_duplicated(&r);
+        assert_eq!(
+            r.cycles, 5_000,
+            "{overrun}: the run reached its last period"
+        );
+        results.push(r);
+    }
+    let (catch_up, skip) = (&results[0], &results[1]);
+    let w0 = |r: &RunReport| {
+        r.workers
+            .iter()
+            .find(|w| w.nodes.contains(&"plant"))
+            .unwrap()
+            .clone()
+    };
+    assert_eq!(w0(catch_up).skipped_periods, 0);
+    assert!(
+        w0(catch_up).release_jitter_ns.p50 > 10 * ts_ns,
+        "{:?}",
+        w0(catch_up).release_jitter_ns
+    );
+    assert!(
+        w0(skip).skipped_periods > 1_000,
+        "{}",
+        w0(skip).skipped_periods
+    );
+    assert!(
+        w0(skip).release_jitter_ns.p99 < ts_ns,
+        "{:?}",
+        w0(skip).release_jitter_ns
+    );
+    let plant_samples = skip.link_counters["plant->encoder"].sent;
+    assert_eq!(
+        plant_samples + w0(skip).skipped_periods,
+        5_000,
+        "every period was run or skipped"
+    );
+    assert!(skip.deadline_misses >= w0(skip).skipped_periods - 2);
 }

@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::runtime::{run_loop, Mode, Policy, RunReport};
+use crate::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use crate::scenario::Scenario;
 
 /// Flags of `deltaloop run`. Flags override the scenario file; the scenario's defaults are the main job.
@@ -25,6 +25,10 @@ pub struct RunArgs {
     /// Real-time policy: chained (encoder -> control -> dac inside one period) or pipelined (one period per board).
     #[arg(long, value_name = "POLICY")]
     pub policy: Option<Policy>,
+    /// After a stall (the OS or the host took a core away): catch-up runs every late period back to back
+    /// (default), skip goes straight to the current period and counts the skipped ones as misses.
+    #[arg(long, value_name = "OVERRUN")]
+    pub overrun: Option<Overrun>,
     /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
     #[arg(long, value_name = "P")]
     pub placement: Option<String>,
@@ -89,6 +93,9 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     }
     if let Some(p) = args.policy {
         s.timing.policy = p;
+    }
+    if let Some(o) = args.overrun {
+        s.timing.overrun = o;
     }
     if let Some(p) = &args.placement {
         s.timing.placement = p.clone();

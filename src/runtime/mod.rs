@@ -40,6 +40,20 @@ pub enum Policy {
     Pipelined,
 }
 
+/// What a released worker does when it wakes up after the release of its next period has already passed
+/// (the OS or the host took its core away).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Overrun {
+    /// Run every late period, back to back, until it has caught up: nothing is skipped, and every period
+    /// released during the stall misses its deadline.
+    CatchUp,
+    /// Skip to the period whose release passed last, as a hardware timer would: the plant integrates across
+    /// the skipped periods in one interval, the skipped samples are counted as misses, and the loop is back
+    /// on time at once.
+    Skip,
+}
+
 macro_rules! name_enum {
     ($t:ty, $what:literal, $($v:ident => $s:literal),+) => {
         impl fmt::Display for $t {
@@ -60,3 +74,4 @@ macro_rules! name_enum {
 }
 name_enum!(Mode, "mode", Lockstep => "lockstep", Realtime => "realtime");
 name_enum!(Policy, "policy", Chained => "chained", Pipelined => "pipelined");
+name_enum!(Overrun, "overrun", CatchUp => "catch-up", Skip => "skip");

@@ -76,6 +76,8 @@ pub struct WorkerReport {
     pub release_jitter_ns: Percentiles,
     /// Busy time per period (start of its period to the end of its last stage), ns.
     pub busy_ns: Percentiles,
+    /// Periods skipped after stalls (`--overrun skip`).
+    pub skipped_periods: u64,
     /// What the SCHED_FIFO request did, if made.
     pub sched_fifo: Option<String>,
 }
@@ -91,6 +93,8 @@ pub struct RunReport {
     pub mode: String,
     /// `chained` or `pipelined`.
     pub policy: String,
+    /// `catch-up` or `skip`.
+    pub overrun: String,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -109,6 +113,8 @@ pub struct RunReport {
     pub full_links: u64,
     /// D/A watchdog trips.
     pub watchdog_trips: u64,
+    /// D/A values superseded before the plant reached them (more than 64 pending while it caught up).
+    pub dropped_latches: u64,
     /// Sample instant to D/A latch, ns.
     pub e2e_latency_ns: Percentiles,
     /// Compute time of each node's step, ns.
@@ -182,6 +188,7 @@ impl RunReport {
                 periods: w.periods,
                 release_jitter_ns: w.release_jitter.summary().into(),
                 busy_ns: w.busy.summary().into(),
+                skipped_periods: w.skipped,
                 sched_fifo: w.rt.map(|r| r.to_string()),
             });
             stages.extend(w.stages);
@@ -247,7 +254,9 @@ impl RunReport {
         plant.plant.latch_dac_codes(zero.codes);
         debug_assert_eq!(zero, DacBoard::ZERO);
 
-        let periods = plant.counters.steps;
+        // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
+        // counts as a miss.
+        let periods = plant.last_period.map_or(0, |p| p + 1);
         let depth_dac = match spec.policy {
             super::Policy::Chained => 0,
             super::Policy::Pipelined => 3,
@@ -262,6 +271,7 @@ impl RunReport {
             placement_spec: spec.placement.spec(),
             mode: spec.mode.to_string(),
             policy: spec.policy.to_string(),
+            overrun: spec.overrun.to_string(),
             ts_s: spec.ts_ns as f64 * 1e-9,
             cycles: periods,
             cycles_requested: spec.cycles,
@@ -275,6 +285,7 @@ impl RunReport {
             late_latches: plant.latches.late,
             full_links,
             watchdog_trips: dac_stats.watchdog_trips,
+            dropped_latches: plant.latches.pending_overflow,
             e2e_latency_ns: e2e.summary().into(),
             nodes,
             links,

@@ -13,7 +13,7 @@ use super::placement::{NodeId, Placement, PlacementError};
 use super::report::RunReport;
 use super::stage::{BoardStage, PlantStage, Stage, Timing, Trace};
 use super::worker::{self, Shared, WorkerOutcome};
-use super::{Mode, Policy};
+use super::{Mode, Overrun, Policy};
 
 /// How to run the loop.
 #[derive(Debug, Clone)]
@@ -24,6 +24,8 @@ pub struct LoopSpec {
     pub mode: Mode,
     /// Chained or pipelined.
     pub policy: Policy,
+    /// What a worker does after a stall.
+    pub overrun: Overrun,
     /// Sampling period, ns.
     pub ts_ns: u64,
     /// Periods to run.
@@ -196,6 +198,7 @@ pub fn run_loop(
         ts_ns: spec.ts_ns,
         clock,
         t0_ns: clock.now_ns() + lead_ns,
+        overrun: spec.overrun,
     };
     let shared = Shared {
         progress: AtomicU64::new(0),

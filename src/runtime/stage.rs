@@ -17,7 +17,7 @@ use deltaloop_sim::delta::DeltaPlant;
 use super::clock::Clock;
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
-use super::{Mode, Policy};
+use super::{Mode, Overrun, Policy};
 
 /// Everything a stage needs to know about time, shared by all workers of a run.
 #[derive(Debug, Clone, Copy)]
@@ -32,6 +32,8 @@ pub struct Timing {
     pub clock: Clock,
     /// Clock reading of the release of period 0, ns.
     pub t0_ns: u64,
+    /// What a released worker does when it wakes up periods late.
+    pub overrun: Overrun,
 }
 
 impl Timing {
@@ -109,6 +111,8 @@ pub struct BoardStage<N: Node> {
     /// How many periods the data this chained board processes is ahead of its own period count: samples it
     /// never got (lost upstream) are skipped over, and from then on it wants, and is timed by, the newer ones.
     ahead: u64,
+    /// A pipelined board's frame of a later sample than the one it wanted, kept for its own period.
+    held: Option<(u64, N::In)>,
 }
 
 impl<N: Node> BoardStage<N>
@@ -128,6 +132,7 @@ where
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
+            held: None,
         }
     }
 
@@ -139,6 +144,15 @@ where
         want_ns: u64,
         t: &Timing,
     ) -> Result<Option<(u64, N::In)>, StageStop> {
+        if let Some((held_ns, payload)) = self.held {
+            if held_ns > want_ns {
+                return Ok(None); // still early: the wanted sample never came
+            }
+            self.held = None;
+            if held_ns == want_ns {
+                return Ok(Some((held_ns, payload)));
+            }
+        }
         loop {
             let frame = match t.mode {
                 Mode::Lockstep => match spin_recv_lockstep(&mut self.rx) {
@@ -170,8 +184,13 @@ where
                 self.counters.stale += 1;
                 continue;
             }
-            // A frame of a later sample than wanted: ours was never sent (lost upstream). Process the newer
-            // one rather than wait: it is the freshest data there is; the caller re-phases on it.
+            // A frame of a later sample than wanted: ours was never sent (lost upstream). A chained board
+            // processes the newer one rather than wait (it is the freshest data there is) and the caller
+            // re-phases on it; a pipelined board keeps it for the period it belongs to.
+            if t.policy == Policy::Pipelined && t.mode == Mode::Realtime {
+                self.held = Some((frame.sample_ns, frame.payload));
+                return Ok(None);
+            }
             return Ok(Some((frame.sample_ns, frame.payload)));
         }
     }
@@ -268,7 +287,7 @@ fn spin_recv_lockstep<T: Copy + Send + 'static>(
 const LOCKSTEP_SPINS_BEFORE_YIELD: u32 = 20_000;
 
 /// How many latched values the plant can hold pending within one interval.
-const PENDING: usize = 16;
+const PENDING: usize = 64;
 
 /// What the plant stage measured about the D/A values it latched.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -277,7 +296,8 @@ pub struct LatchCounters {
     pub on_time: u64,
     /// D/A values latched after their deadline (the previous output stayed in place until then).
     pub late: u64,
-    /// Values that could not be held pending (more than 16 in one interval), applied at once.
+    /// Values dropped because 64 were already pending (latched ahead of the plant, which was catching up
+    /// after a stall): the newest pending one was superseded before it was applied.
     pub pending_overflow: u64,
     /// Intervals the plant integrated.
     pub intervals: u64,
@@ -305,6 +325,8 @@ pub struct PlantStage {
     pub load_ns: u64,
     /// The codes applied last.
     pub applied: DacCodes,
+    /// The last period it ran (the start of the next interval it integrates).
+    pub last_period: Option<u64>,
 }
 
 impl PlantStage {
@@ -322,6 +344,7 @@ impl PlantStage {
             latches: LatchCounters::default(),
             load_ns,
             applied: DacCodes::default(),
+            last_period: None,
         }
     }
 
@@ -340,8 +363,9 @@ impl PlantStage {
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
     pub fn period(&mut self, k: u64, t: &Timing) -> Result<(), StageStop> {
         let start = t.clock.now_ns();
-        if k > 0 {
-            let from = t.sample_ns(k - 1);
+        if let Some(prev) = self.last_period.filter(|&p| p < k) {
+            // `prev` is `k - 1` unless the worker skipped periods after a stall (`Overrun::Skip`).
+            let from = t.sample_ns(prev);
             let to = t.sample_ns(k);
             match t.mode {
                 Mode::Lockstep => {
@@ -369,8 +393,10 @@ impl PlantStage {
                             self.pending[self.pending_len] = (latch, f.sample_ns, f.payload);
                             self.pending_len += 1;
                         } else {
+                            // Full: the newest pending value is superseded by this later one before the
+                            // plant reaches it (never applied before its latch instant); counted.
                             self.latches.pending_overflow += 1;
-                            self.latch(f.payload, f.sample_ns, latch.max(from), t);
+                            self.pending[PENDING - 1] = (latch, f.sample_ns, f.payload);
                         }
                     }
                     let mut cur = from;
@@ -397,6 +423,7 @@ impl PlantStage {
             }
             self.latches.intervals += 1;
         }
+        self.last_period = Some(k);
         let counts = CountsSample {
             counts: self.plant.encoder_counts(),
         };
@@ -564,6 +591,7 @@ mod tests {
             ts_ns,
             clock,
             t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
         };
         // samples 0 and 1 were lost upstream; sample 2 and 3 come
         for s in [2u64, 3] {
@@ -585,5 +613,38 @@ mod tests {
         assert_eq!(stage.period(1, &t).unwrap(), Some(3 * ts_ns));
         assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 3 * ts_ns);
         assert_eq!((stage.counters.stale, stage.counters.missed_inputs), (0, 0));
+    }
+
+    /// A pipelined board given a later sample than the one it wants keeps it for the period it belongs to,
+    /// instead of running ahead of its pipeline slot for the rest of the run.
+    #[test]
+    fn pipelined_board_holds_a_later_sample_for_its_own_period() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 10).unwrap();
+        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000;
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Pipelined,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        // the D/A board (depth 3) wants sample 0 in period 3, but only sample 1 ever came
+        cmd_tx
+            .send_payload(Commands::default(), ts_ns, clock.now_ns())
+            .unwrap();
+        assert_eq!(stage.period(3, &t).unwrap(), None);
+        assert_eq!(stage.counters.missed_inputs, 1);
+        assert!(codes_rx.try_recv().is_none());
+        assert_eq!(
+            stage.period(4, &t).unwrap(),
+            Some(ts_ns),
+            "sample 1 in its own period 4"
+        );
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, ts_ns);
     }
 }

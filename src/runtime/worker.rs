@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
 use super::stage::{Stage, StageStop, Timing};
-use super::Mode;
+use super::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
 #[derive(Debug)]
@@ -29,8 +29,10 @@ pub struct WorkerOutcome {
     /// Busy time of each period: from its start (after the release, for released workers) to the end of its
     /// last stage, ns. For a pipelined worker this is its share of the work-bound period.
     pub busy: LatencyHist,
-    /// Periods it ran.
+    /// Periods it ran (the last one it reached: skipped periods included).
     pub periods: u64,
+    /// Periods it skipped after stalls (`Overrun::Skip`).
+    pub skipped: u64,
     /// Why it stopped early, if it did.
     pub stopped: Option<StageStop>,
     /// What the real-time scheduling request did, if one was made.
@@ -52,13 +54,25 @@ pub fn run(
     let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
     let mut jitter = LatencyHist::new();
     let mut busy = LatencyHist::new();
+    let mut skipped: u64 = 0;
     let mut stopped = None;
     let mut k: u64 = 0;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
         let begin = if released {
-            let release = t.release_ns(k);
-            let now = t.clock.spin_until(release);
-            jitter.record(now - release);
+            let mut now = t.clock.spin_until(t.release_ns(k));
+            if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
+                // Woken after the next release already passed: go to the period released last.
+                let current = (now - t.t0_ns) / t.ts_ns;
+                let last = shared.last_cycle.load(Ordering::Relaxed);
+                if current >= last {
+                    skipped += last - k;
+                    break 'periods;
+                }
+                skipped += current - k;
+                k = current;
+                now = t.clock.now_ns();
+            }
+            jitter.record(now - t.release_ns(k));
             now
         } else {
             t.clock.now_ns()
@@ -81,6 +95,7 @@ pub fn run(
         release_jitter: jitter,
         busy,
         periods: k,
+        skipped,
         stopped,
         rt,
     }
