@@ -62,12 +62,11 @@ pub fn run(
             let mut now = t.clock.spin_until(t.release_ns(k));
             if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
                 // Woken after the next release already passed: go to the period released last.
-                let current = (now - t.t0_ns) / t.ts_ns;
+                // Past the end, the run still ends with its last period, so that it reaches it.
                 let last = shared.last_cycle.load(Ordering::Relaxed);
-                if current >= last {
-                    skipped += last - k;
-                    break 'periods;
-                }
+                let current = ((now - t.t0_ns) / t.ts_ns)
+                    .min(last.saturating_sub(1))
+                    .max(k);
                 skipped += current - k;
                 k = current;
                 now = t.clock.now_ns();
