@@ -50,6 +50,40 @@ pub enum ParamError {
     },
 }
 
+impl From<crate::encoder::EncoderError> for ParamError {
+    fn from(e: crate::encoder::EncoderError) -> Self {
+        let crate::encoder::EncoderError::OutOfRange {
+            key,
+            value,
+            min,
+            max,
+        } = e;
+        ParamError::OutOfRange {
+            key,
+            value,
+            min,
+            max,
+        }
+    }
+}
+
+impl From<crate::dac::DacError> for ParamError {
+    fn from(e: crate::dac::DacError) -> Self {
+        let crate::dac::DacError::OutOfRange {
+            key,
+            value,
+            min,
+            max,
+        } = e;
+        ParamError::OutOfRange {
+            key,
+            value,
+            min,
+            max,
+        }
+    }
+}
+
 /// Geometry of the DELTA (section `[geometry]`), metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -287,32 +321,8 @@ impl DeltaParams {
             0.0,
             d.static_friction_nm,
         )?;
-        self.encoder.validate().map_err(|e| match e {
-            crate::encoder::EncoderError::OutOfRange {
-                key,
-                value,
-                min,
-                max,
-            } => ParamError::OutOfRange {
-                key,
-                value,
-                min,
-                max,
-            },
-        })?;
-        self.dac.validate().map_err(|e| match e {
-            crate::dac::DacError::OutOfRange {
-                key,
-                value,
-                min,
-                max,
-            } => ParamError::OutOfRange {
-                key,
-                value,
-                min,
-                max,
-            },
-        })?;
+        self.encoder.validate()?;
+        self.dac.validate()?;
         let l = &self.limits;
         check(
             "limits.joint_min_rad",
