@@ -18,6 +18,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
+use crate::report::number::short;
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
@@ -247,6 +248,15 @@ impl JointLaw {
     }
 }
 
+/// The most periods one run may have (about 14 h at 50 us; a soak of 1e8 periods fits ten times).
+pub const MAX_CYCLES: u64 = 1_000_000_000;
+/// The most rows a trace may hold (preallocated before the run: 88 bytes a row).
+pub const MAX_TRACE_ROWS: usize = 5_000_000;
+/// The largest link capacity, frames.
+pub const MAX_LINK_CAPACITY: usize = 65_536;
+/// The most RK4 substeps per period.
+pub const MAX_SUBSTEPS: u32 = 1000;
+
 /// What the builder made of a scenario.
 pub struct Built {
     /// The nodes.
@@ -298,13 +308,46 @@ impl Scenario {
         if !(t.ts_s.is_finite() && t.ts_s >= 1e-7 && t.ts_s <= 1.0) {
             bail!(
                 "loop.ts_s = {} s is out of range: it must be within [1e-7, 1] s",
-                t.ts_s
+                short(t.ts_s)
             );
         }
         if t.cycles == 0 && !(t.duration_s.is_finite() && t.duration_s > 0.0) {
             bail!(
                 "loop.duration_s = {} s is out of range: it must be > 0 (or give loop.cycles)",
-                t.duration_s
+                short(t.duration_s)
+            );
+        }
+        let periods = if t.cycles > 0 {
+            t.cycles as f64
+        } else {
+            (t.duration_s / t.ts_s).round()
+        };
+        if periods > MAX_CYCLES as f64 {
+            bail!(
+                "the run is {periods:e} periods (loop.cycles = {}, loop.duration_s = {} s at loop.ts_s = {} s): \
+                 at most {MAX_CYCLES:e} periods per run",
+                t.cycles,
+                short(t.duration_s),
+                short(t.ts_s)
+            );
+        }
+        if trace && periods > MAX_TRACE_ROWS as f64 {
+            bail!(
+                "a trace of {periods:e} periods is too long: a trace holds at most {MAX_TRACE_ROWS:e} rows \
+                 ({} MB); shorten the run or drop --trace/--out",
+                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::stage::TraceRow>() / 1_000_000
+            );
+        }
+        if !(4..=MAX_LINK_CAPACITY).contains(&t.link_capacity) {
+            bail!(
+                "loop.link_capacity = {} frames is out of range: it must be within [4, {MAX_LINK_CAPACITY}]",
+                t.link_capacity
+            );
+        }
+        if !(1..=MAX_SUBSTEPS).contains(&self.robot.substeps) {
+            bail!(
+                "robot.substeps = {} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
+                self.robot.substeps
             );
         }
         let ts_ns = (t.ts_s * 1e9).round() as u64;

@@ -121,3 +121,104 @@ fn a_scenario_changing_only_xr_keeps_the_rest_of_the_law() {
     let built = s.build(false, None).unwrap();
     assert!(built.laws[0].contains("XR 10.00"), "{}", built.laws[0]);
 }
+
+/// Run lengths, trace sizes and link capacities taken from the user are bounded before anything is
+/// allocated or run (a 2^64-1 cycle count or a 1e300 s duration used to run for ever).
+#[test]
+fn run_lengths_and_sizes_are_bounded_before_the_run() {
+    let e = build_error("[loop]\ncycles = 18446744073709551615\n");
+    assert!(
+        e.contains("1.8446744073709552e19 periods") && e.contains("at most 1e9"),
+        "{e}"
+    );
+    let e = build_error("[loop]\nduration_s = 1e300\n");
+    assert!(
+        e.contains("loop.duration_s = 1e300") && e.contains("at most 1e9"),
+        "{e}"
+    );
+    let e = build_error("[loop]\nlink_capacity = 16777216\n");
+    assert!(e.contains("16777216") && e.contains("[4, 65536]"), "{e}");
+    let e = build_error("[robot]\nsubsteps = 0\n");
+    assert!(
+        e.contains("robot.substeps = 0") && e.contains("[1, 1000]"),
+        "{e}"
+    );
+    // a trace is preallocated: its bound is checked when one is asked for, not otherwise
+    let dir = std::env::temp_dir().join(format!("deltaloop-scn-trace-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("s.toml");
+    std::fs::write(&p, "[loop]\ncycles = 6000000\n").unwrap();
+    let s = Scenario::from_file(&p).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(s.build(false, None).is_ok());
+    let e = format!("{:#}", s.build(true, None).err().expect("trace refused"));
+    assert!(e.contains("at most 5e6 rows"), "{e}");
+}
+
+/// `run --trace` and `run --out` never replace a device, a FIFO or a folder, and say so before the run;
+/// an output that is a symlink is written through to its target.
+#[test]
+fn run_outputs_are_never_written_over_a_device_and_follow_symlinks() {
+    let out = bin()
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--cycles",
+            "500",
+            "--trace",
+            "/dev/null",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--trace") && err.contains("/dev/null") && err.contains("a character device"),
+        "{err}"
+    );
+    assert!(!err.contains("periods"), "refused before the run: {err}");
+    let dir = std::env::temp_dir().join(format!("deltaloop-run-link-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("real.csv"), "old").unwrap();
+    std::os::unix::fs::symlink("real.csv", dir.join("link.csv")).unwrap();
+    let out = bin()
+        .args(["run", "--mode", "lockstep", "--cycles", "500", "--trace"])
+        .arg(dir.join("link.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::symlink_metadata(dir.join("link.csv"))
+        .unwrap()
+        .file_type()
+        .is_symlink());
+    let text = std::fs::read_to_string(dir.join("real.csv")).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        501,
+        "header + 500 rows through the link"
+    );
+    // --out into a folder where trace.csv is a folder: refused before the run, nothing written
+    std::fs::create_dir_all(dir.join("out/trace.csv")).unwrap();
+    let out = bin()
+        .args(["run", "--mode", "lockstep", "--cycles", "500", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--out") && err.contains("a folder"),
+        "{err}"
+    );
+    let names: Vec<_> = std::fs::read_dir(dir.join("out"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["trace.csv"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

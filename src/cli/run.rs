@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::report::write_atomic;
+use crate::report::files::{check_output_path, OutputSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
 
@@ -189,9 +189,16 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
         None => Scenario::default(),
     };
     apply(args, &mut s)?;
+    // every output path is checked before the run: a bad one costs nothing
+    if let Some(path) = &args.trace {
+        check_output_path(path).context("--trace")?;
+    }
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating the output folder {}", dir.display()))?;
+            .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
+        for name in OUT_FILES {
+            check_output_path(&dir.join(name)).context("--out")?;
+        }
     }
     let built = s.build(args.trace.is_some() || args.out.is_some(), args.harden)?;
     let counts_per_rad =
@@ -217,13 +224,15 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
         interrupt_flag(),
     )?;
     bar.finish_and_clear();
+    // all outputs or none: a failure on one leaves every earlier file as it was
+    let mut outputs = OutputSet::new();
     if let Some(trace) = &report.trace {
         let csv = trace_csv(trace)?;
         if let Some(path) = &args.trace {
-            write_atomic(path, &csv)?;
+            outputs.add(path, &csv).context("--trace")?;
         }
         if let Some(dir) = &args.out {
-            write_atomic(&dir.join("trace.csv"), &csv)?;
+            outputs.add(&dir.join("trace.csv"), &csv)?;
             let title = format!(
                 "{}: {} {} {}, Ts = {:.1} us",
                 s.name,
@@ -233,15 +242,19 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
                 report.ts_s * 1e6
             );
             let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
-            write_atomic(&dir.join("tracking.svg"), svg.as_bytes())?;
-            write_atomic(
+            outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
+            outputs.add(
                 &dir.join("report.json"),
                 serde_json::to_string_pretty(&report)?.as_bytes(),
             )?;
         }
     }
+    outputs.commit()?;
     Ok((report, built.laws))
 }
+
+/// What `--out DIR` writes into its folder.
+const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 
 /// The trace as CSV: one row per control period, motor side.
 fn trace_csv(trace: &crate::runtime::stage::Trace) -> Result<Vec<u8>> {

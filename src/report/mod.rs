@@ -1,6 +1,7 @@
 //! Reports shared by the commands: files written atomically, and the plot of a run's trace.
 
 pub mod files;
+pub mod number;
 pub mod trace_plot;
 
-pub use files::write_atomic;
+pub use files::{check_output_path, write_atomic, OutputSet};
