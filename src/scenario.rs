@@ -10,6 +10,7 @@ use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
 use deltaloop_nodes::design::{
     design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, PpiGains, PppiGains,
 };
+use deltaloop_nodes::number::short;
 use deltaloop_nodes::regulator::{
     Feedforward, JointController, Limits, PidController, PpiController, PppiController,
 };
@@ -18,7 +19,6 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
-use crate::report::number::short;
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.

@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::number::short;
+
 /// The servo model of eq. (7): `M(s) = km / (s (1 + s Tm))`, from command (V or A) to motor position (rad).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MotorModel {
@@ -108,7 +110,7 @@ pub const MAX_TA_MISMATCH: f64 = 0.10;
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum DesignError {
     /// A parameter that must be finite and strictly positive is not.
-    #[error("{name} = {value} is invalid: it must be finite and > 0")]
+    #[error("{name} = {} is invalid: it must be finite and > 0", short(*value))]
     NotPositive {
         /// Parameter name as the user knows it (e.g. `km`, `wn`, `xr`).
         name: &'static str,
@@ -116,7 +118,7 @@ pub enum DesignError {
         value: f64,
     },
     /// A parameter that must be finite and >= 0 is not.
-    #[error("{name} = {value} is invalid: it must be finite and >= 0")]
+    #[error("{name} = {} is invalid: it must be finite and >= 0", short(*value))]
     Negative {
         /// Parameter name.
         name: &'static str,
@@ -125,7 +127,7 @@ pub enum DesignError {
     },
     /// The requested P-P-PI rejection factor is at or below `wn^2/km`, which would need `KA <= 0`, eq. (19).
     #[error(
-        "xr = {xr} is infeasible: the P-P-PI needs xr > wn^2/km = {min_xr} (else KA <= 0, eq. 19)"
+        "xr = {} is infeasible: the P-P-PI needs xr > wn^2/km = {} (else KA <= 0, eq. 19)", short(*xr), short(*min_xr)
     )]
     XrTooLow {
         /// The requested rejection factor.
@@ -160,6 +162,30 @@ pub enum DesignError {
         /// The smallest third pole giving `kd >= 0`, rad/s.
         min_third_pole_rad_s: f64,
     },
+    /// A design parameter outside the range the formulas are meant for (and f64 can carry: `wn = 1e-300`
+    /// squares to zero and gives an infinite KA).
+    #[error("{name} = {} is out of range: it must lie in [{}, {}]", short(*value), short(*min), short(*max))]
+    OutOfRange {
+        /// Parameter name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Smallest accepted value.
+        min: f64,
+        /// Largest accepted value.
+        max: f64,
+    },
+    /// The design formulas gave a gain that is not a finite positive number (the spec's numbers are too far
+    /// apart for f64): never returned as a design.
+    #[error(
+        "the design gives {name} = {value}: not a finite positive gain (the spec is degenerate)"
+    )]
+    Degenerate {
+        /// The gain (`kp`, `kv`, `ka`, `ki`, `kd`).
+        name: &'static str,
+        /// What the formula gave.
+        value: f64,
+    },
     /// Output limits are not an interval `u_min < u_max` (infinite bounds are allowed, NaN is not).
     #[error(
         "limits u_min = {u_min}, u_max = {u_max} are invalid: they need u_min < u_max and no NaN"
@@ -190,15 +216,54 @@ pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64, Design
     }
 }
 
+/// The range of the design's natural frequency wn, rad/s: from a 100 s time constant to well past any
+/// sampling rate this tool runs (1 MHz is 6.3e6 rad/s).
+pub const WN_RANGE_RAD_S: (f64, f64) = (1e-2, 1e7);
+/// The range of the design's damping zeta.
+pub const ZETA_RANGE: (f64, f64) = (1e-3, 100.0);
+/// The range of the motor model's km (rad/(V s^2)) and the designs' XR: beyond it f64 products over- or
+/// underflow in the formulas.
+pub const KM_XR_RANGE: (f64, f64) = (1e-9, 1e12);
+/// The range of the motor model's time constant Tm, s.
+pub const TM_RANGE_S: (f64, f64) = (1e-9, 1e6);
+
+/// Checks `value` is finite and within `[min, max]`.
+pub(crate) fn within(
+    name: &'static str,
+    value: f64,
+    (min, max): (f64, f64),
+) -> Result<f64, DesignError> {
+    positive(name, value)?;
+    if (min..=max).contains(&value) {
+        Ok(value)
+    } else {
+        Err(DesignError::OutOfRange {
+            name,
+            value,
+            min,
+            max,
+        })
+    }
+}
+
+/// Checks a gain the formulas gave is finite and > 0.
+fn gain(name: &'static str, value: f64) -> Result<f64, DesignError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(DesignError::Degenerate { name, value })
+    }
+}
+
 fn check_model_spec(
     model: &MotorModel,
     spec: &DesignSpec,
 ) -> Result<(f64, f64, f64, f64), DesignError> {
     Ok((
-        positive("km", model.km)?,
-        positive("tm", model.tm_s)?,
-        positive("wn", spec.wn_rad_s)?,
-        positive("zeta", spec.zeta)?,
+        within("km", model.km, KM_XR_RANGE)?,
+        within("tm", model.tm_s, TM_RANGE_S)?,
+        within("wn", spec.wn_rad_s, WN_RANGE_RAD_S)?,
+        within("zeta", spec.zeta, ZETA_RANGE)?,
     ))
 }
 
@@ -210,8 +275,8 @@ fn check_model_spec(
 /// [`DesignError::NotPositive`] if `km`, `Tm`, `wn` or `zeta` is not finite and > 0.
 pub fn design_ppi(model: &MotorModel, spec: &DesignSpec) -> Result<PpiDesign, DesignError> {
     let (km, tm, wn, zeta) = check_model_spec(model, spec)?;
-    let kv = 2.0 * zeta * wn / km;
-    let kp = wn * wn / (km * kv);
+    let kv = gain("kv", 2.0 * zeta * wn / km)?;
+    let kp = gain("kp", wn * wn / (km * kv))?;
     let gains = PpiGains { kp, kv, tv_s: tm };
     Ok(PpiDesign {
         gains,
@@ -238,14 +303,14 @@ pub fn design_pppi(
     ta_s: Option<f64>,
 ) -> Result<PppiDesign, DesignError> {
     let (km, tm, wn, zeta) = check_model_spec(model, spec)?;
-    let xr = positive("xr", xr)?;
+    let xr = within("xr", xr, KM_XR_RANGE)?;
     let min_xr = wn * wn / km;
     if xr <= min_xr {
         return Err(DesignError::XrTooLow { xr, min_xr });
     }
-    let kp = wn / (2.0 * zeta);
-    let ka = (km * xr / (wn * wn) - 1.0) / km;
-    let kv = xr / (kp * ka);
+    let kp = gain("kp", wn / (2.0 * zeta))?;
+    let ka = gain("ka", (km * xr / (wn * wn) - 1.0) / km)?;
+    let kv = gain("kv", xr / (kp * ka))?;
     let ta = match ta_s {
         None => tm,
         Some(ta) => {
@@ -297,9 +362,15 @@ pub fn design_pid(
             min_third_pole_rad_s: 1.0 / tm - 2.0 * zeta * wn,
         });
     }
+    if !kd.is_finite() {
+        return Err(DesignError::Degenerate {
+            name: "kd",
+            value: kd,
+        });
+    }
     Ok(PidGains {
-        kp: tm * (wn * wn + 2.0 * zeta * wn * p) / km,
-        ki: tm * wn * wn * p / km,
+        kp: gain("kp", tm * (wn * wn + 2.0 * zeta * wn * p) / km)?,
+        ki: gain("ki", tm * wn * wn * p / km)?,
         kd,
     })
 }
@@ -420,6 +491,59 @@ mod tests {
             design_pppi(&SEC4, &SPEC4, -5.0, None),
             Err(DesignError::NotPositive { name: "xr", .. })
         ));
+    }
+
+    /// `design --wn 1e-300` used to print KA = inf and XR = NaN and exit 0.
+    #[test]
+    fn a_spec_outside_the_formulas_range_is_refused_not_designed() {
+        let m = MotorModel {
+            km: 4.03,
+            tm_s: 0.0172,
+        };
+        let tiny = DesignSpec {
+            wn_rad_s: 1e-300,
+            zeta: 0.7,
+        };
+        assert_eq!(
+            design_pppi(&m, &tiny, 1000.0, None).unwrap_err(),
+            DesignError::OutOfRange {
+                name: "wn",
+                value: 1e-300,
+                min: 1e-2,
+                max: 1e7
+            }
+        );
+        assert!(matches!(
+            design_ppi(&m, &tiny),
+            Err(DesignError::OutOfRange { name: "wn", .. })
+        ));
+        let ok = DesignSpec {
+            wn_rad_s: 34.0,
+            zeta: 0.7,
+        };
+        assert!(matches!(
+            design_pppi(&m, &ok, 1e300, None),
+            Err(DesignError::OutOfRange { name: "xr", .. })
+        ));
+        let huge = MotorModel {
+            km: 1e300,
+            tm_s: 0.0172,
+        };
+        assert!(matches!(
+            design_ppi(&huge, &ok),
+            Err(DesignError::OutOfRange { name: "km", .. })
+        ));
+        // inside the ranges, every gain of every design is finite and positive at the corners
+        for &(wn, zeta) in &[(1e-2, 1e-3), (1e7, 100.0), (1e-2, 100.0), (1e7, 1e-3)] {
+            let spec = DesignSpec { wn_rad_s: wn, zeta };
+            for km in [1e-9, 1e12] {
+                let m = MotorModel { km, tm_s: 1.0 };
+                match design_ppi(&m, &spec) {
+                    Ok(d) => assert!(d.gains.kp.is_finite() && d.gains.kv.is_finite()),
+                    Err(e) => assert!(matches!(e, DesignError::Degenerate { .. }), "{e}"),
+                }
+            }
+        }
     }
 
     #[test]

@@ -12,6 +12,7 @@
 
 pub mod design;
 pub mod feedforward;
+pub mod number;
 pub mod regulator;
 pub mod svf;
 pub mod trajectory;

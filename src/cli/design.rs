@@ -3,6 +3,7 @@
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use deltaloop_nodes::design::{design_pid, design_ppi, design_pppi, DesignSpec, MotorModel};
+use deltaloop_nodes::number::short;
 
 /// Which controller to design.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -67,7 +68,11 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
     let context = || {
         format!(
             "design {:?} with km = {}, tm = {} s, wn = {} rad/s, zeta = {}",
-            args.scheme, args.km, args.tm, args.wn, args.zeta
+            args.scheme,
+            short(args.km),
+            short(args.tm),
+            short(args.wn),
+            short(args.zeta)
         )
         .to_lowercase()
     };
