@@ -254,6 +254,8 @@ pub const MAX_CYCLES: u64 = 1_000_000_000;
 pub const MAX_TRACE_ROWS: usize = 5_000_000;
 /// The largest link capacity, frames.
 pub const MAX_LINK_CAPACITY: usize = 65_536;
+/// The largest synthetic load on one node's step, ns (10 ms: two hundred of the main job's periods).
+pub const MAX_LOAD_NS: u64 = 10_000_000;
 /// The most RK4 substeps per period.
 pub const MAX_SUBSTEPS: u32 = 1000;
 
@@ -349,6 +351,20 @@ impl Scenario {
                 "robot.substeps = {} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
                 self.robot.substeps
             );
+        }
+        let l = &self.load_ns;
+        for (name, ns) in [
+            ("plant", l.plant),
+            ("encoder", l.encoder),
+            ("control", l.control),
+            ("dac", l.dac),
+        ] {
+            if ns > MAX_LOAD_NS {
+                bail!(
+                    "load_ns.{name} = {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
+                    MAX_LOAD_NS
+                );
+            }
         }
         let ts_ns = (t.ts_s * 1e9).round() as u64;
         let params = match &self.robot.params_file {

@@ -449,3 +449,45 @@ fn cli_writes_the_three_fig5_svgs() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `margins --ts 1e-300` and `--delay-samples 1000000` used to run for ever: both are refused with the
+/// bound before any work.
+#[test]
+fn sampled_analysis_sizes_are_bounded() {
+    let base = [
+        "margins",
+        "--scheme",
+        "pppi",
+        "--km",
+        "4.03",
+        "--tm",
+        "0.0172",
+        "--kp",
+        "24.3",
+        "--kv",
+        "68.6",
+        "--ka",
+        "0.6",
+        "--ta",
+        "0.017",
+        "--no-plots",
+    ];
+    for (extra, want) in [
+        (
+            &["--ts", "1e-300"][..],
+            "--ts 1e-300 s is out of range: it must lie in [1e-9, 10] s",
+        ),
+        (
+            &["--ts", "1e-3", "--delay-samples", "1000000"][..],
+            "--delay-samples 1000000 is out of range: at most 1000",
+        ),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args(base)
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(want), "{err}");
+    }
+}

@@ -222,3 +222,25 @@ fn run_outputs_are_never_written_over_a_device_and_follow_symlinks() {
     assert_eq!(names, ["trace.csv"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A synthetic load beyond 10 ms per step used to run for ever (1e11 ns) or be silently dropped (2^64-1).
+#[test]
+fn synthetic_loads_are_bounded_in_flags_and_files() {
+    let e = build_error("[load_ns]\ncontrol = 100000000000\n");
+    assert!(
+        e.contains("load_ns.control = 100000000000 ns") && e.contains("at most 10000000 ns"),
+        "{e}"
+    );
+    for v in ["100000000000", "18446744073709551615"] {
+        let out = bin()
+            .args(["run", "--mode", "lockstep", "--cycles", "100", "--load-ns"])
+            .arg(format!("control={v}"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains("--load-ns") && err.contains(v),
+            "{err}"
+        );
+    }
+}

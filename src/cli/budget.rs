@@ -73,12 +73,19 @@ fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
 }
 
 fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
-    v.trim().parse::<u64>().with_context(|| {
+    let ns = v.trim().parse::<u64>().with_context(|| {
         format!(
             "{flag} '{item}': '{}' is not a whole number of ns >= 0",
             v.trim()
         )
-    })
+    })?;
+    if ns > crate::scenario::MAX_LOAD_NS {
+        bail!(
+            "{flag} '{item}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
+            crate::scenario::MAX_LOAD_NS
+        );
+    }
+    Ok(ns)
 }
 
 /// Parses `--load-ns` items into per-node loads (plant, encoder, control, dac), ns.

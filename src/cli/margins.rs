@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use deltaloop_nodes::number::short;
 use num_complex::Complex64;
 use serde_json::{json, Value};
 
@@ -230,12 +231,51 @@ pub fn config_from_args(args: &MarginsArgs) -> anyhow::Result<LoopConfig> {
         break_point: args.break_at.into(),
     };
     cfg.validate().context("invalid loop")?;
-    if let Some(ts) = args.ts {
-        if !(ts.is_finite() && ts > 0.0) {
-            bail!("--ts {ts} is out of range: must be > 0 and finite (s)");
-        }
-    }
     Ok(cfg)
+}
+
+/// Checks the sizes the sampled analysis takes from the user (Ts, the sweep, the delay) before any work.
+fn check_sizes(args: &MarginsArgs) -> anyhow::Result<()> {
+    if let Some(ts) = args.ts {
+        check_ts("--ts", ts)?;
+    }
+    for &ts in &args.sweep_ts {
+        check_ts("--sweep-ts", ts)?;
+    }
+    if args.sweep_ts.len() > MAX_SWEEP_TS {
+        bail!(
+            "--sweep-ts has {} values: at most {MAX_SWEEP_TS}",
+            args.sweep_ts.len()
+        );
+    }
+    if args.delay_samples > MAX_DELAY_SAMPLES {
+        bail!(
+            "--delay-samples {} is out of range: at most {MAX_DELAY_SAMPLES} (each sample of delay adds a state)",
+            args.delay_samples
+        );
+    }
+    Ok(())
+}
+
+/// The most sampling times one `--sweep-xr` takes.
+const MAX_SWEEP_TS: usize = 64;
+
+/// The sampled analysis' range of Ts, s: 1 ns to 10 s.
+const TS_RANGE_S: (f64, f64) = (1e-9, 10.0);
+/// The most samples of delay the sampled analysis takes.
+const MAX_DELAY_SAMPLES: usize = 1000;
+
+fn check_ts(flag: &str, ts: f64) -> anyhow::Result<()> {
+    let (lo, hi) = TS_RANGE_S;
+    if !(ts.is_finite() && (lo..=hi).contains(&ts)) {
+        bail!(
+            "{flag} {} s is out of range: it must lie in [{}, {}] s",
+            short(ts),
+            short(lo),
+            short(hi)
+        );
+    }
+    Ok(())
 }
 
 /// Margins of the continuous-time loop of a configuration at its break point (grid 1e-2 .. 1e6 rad/s).
@@ -439,9 +479,6 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
     let method: SvfDiscretization = args.svf_method.into();
     let mut rows = Vec::new();
     for &ts in &args.sweep_ts {
-        if !(ts.is_finite() && ts > 0.0) {
-            bail!("--sweep-ts {ts} is out of range: must be > 0 and finite (s)");
-        }
         let xr = max_stable_xr(&model, &spec, svf, ts, method, args.delay_samples, 1e6)
             .with_context(|| format!("sweep at Ts = {ts} s"))?;
         rows.push((ts, xr));
@@ -480,6 +517,7 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
 /// # Errors
 /// Missing or out-of-range flags, or failure to write the SVGs.
 pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
+    check_sizes(args)?;
     if args.sweep_xr {
         return run_sweep(args);
     }
