@@ -525,6 +525,11 @@ fn cli_names_the_line_and_column_of_a_malformed_csv_and_writes_nothing() {
     assert!(e.contains("line 3"), "{e}");
     let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,NaN\n");
     assert!(e.contains("line 3") && e.contains("column u3_v"), "{e}");
+    // the CSV's own text for a bad number, and a file with no newline refused before it fills memory
+    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,1.5e,0,0\n");
+    assert!(e.contains("\"1.5e\" is not a number"), "{e}");
+    let e = run(&"0".repeat(100_000));
+    assert!(e.contains("a line longer than 4096 bytes"), "{e}");
     assert!(!out.exists());
     // No temporary file left behind either.
     let leftovers: Vec<_> = std::fs::read_dir(&dir)
@@ -551,4 +556,49 @@ fn cli_names_the_line_and_column_of_a_malformed_csv_and_writes_nothing() {
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `plant --input /dev/zero` used to abort on a 2 GB allocation, and `--out /dev/null` replaced the device
+/// with a regular file: a device is refused on both sides, and the device stays a device.
+#[test]
+fn cli_refuses_devices_as_input_and_output() {
+    use std::os::unix::fs::FileTypeExt as _;
+    let dir = temp_dir("dev");
+    let input = dir.join("commands.csv");
+    std::fs::write(&input, "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0.1,0.1,0.1\n").unwrap();
+    let plant = |args: &[&std::ffi::OsStr]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .arg("plant")
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let e = plant(&[
+        "--input".as_ref(),
+        "/dev/zero".as_ref(),
+        "--out".as_ref(),
+        dir.join("o.csv").as_os_str(),
+    ]);
+    assert!(
+        e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+    let e = plant(&[
+        "--input".as_ref(),
+        input.as_os_str(),
+        "--out".as_ref(),
+        "/dev/null".as_ref(),
+    ]);
+    assert!(
+        e.contains("--out") && e.contains("a character device"),
+        "{e}"
+    );
+    assert!(std::fs::metadata("/dev/null")
+        .unwrap()
+        .file_type()
+        .is_char_device());
+    assert!(!dir.join("o.csv").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

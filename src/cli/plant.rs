@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
+use deltaloop_nodes::number::short;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, DEFAULT_SUBSTEPS};
 use serde::{Deserialize, Serialize};
 
@@ -68,46 +69,116 @@ struct StateRow {
 /// The input columns, in order.
 pub const INPUT_COLUMNS: [&str; 4] = ["t_s", "u1_v", "u2_v", "u3_v"];
 
-/// Reads and checks the command CSV. Errors name the line (1-based, the header is line 1) and the column.
-pub fn read_commands(path: &Path) -> anyhow::Result<Vec<(f64, [f64; 3])>> {
-    let file = std::fs::File::open(path)
-        .with_context(|| format!("cannot open input CSV {}", path.display()))?;
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(file);
-    let headers = reader
-        .headers()
-        .with_context(|| format!("{}: cannot read the header line", path.display()))?
-        .clone();
-    let got: Vec<&str> = headers.iter().collect();
-    if got != INPUT_COLUMNS {
-        bail!(
-            "{}: line 1: the header must be `{}`, found `{}`",
-            path.display(),
-            INPUT_COLUMNS.join(","),
-            got.join(",")
-        );
+/// The longest line the command CSV may have, bytes (a row of four numbers is under 100).
+pub const MAX_LINE_BYTES: usize = 4096;
+
+/// A reader that refuses a line longer than [`MAX_LINE_BYTES`], so that a file with no newlines (or
+/// `/dev/zero`) cannot make the CSV reader buffer without bound.
+struct LineBounded<R> {
+    inner: R,
+    since_newline: usize,
+}
+
+impl<R: std::io::Read> std::io::Read for LineBounded<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for &b in &buf[..n] {
+            if b == b'\n' {
+                self.since_newline = 0;
+            } else {
+                self.since_newline += 1;
+                if self.since_newline > MAX_LINE_BYTES {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        format!("a line longer than {MAX_LINE_BYTES} bytes: not a command CSV"),
+                    ));
+                }
+            }
+        }
+        Ok(n)
     }
-    let mut rows: Vec<(f64, [f64; 3])> = Vec::new();
-    for record in reader.records() {
-        let record = record.map_err(|e| describe_csv_error(path, &e))?;
+}
+
+/// The command CSV, read a row at a time (memory flat in the row count). Errors name the line (1-based,
+/// the header is line 1), the column and the text found there.
+pub struct CommandReader {
+    path: PathBuf,
+    reader: csv::Reader<LineBounded<std::fs::File>>,
+    headers: csv::StringRecord,
+    record: csv::StringRecord,
+    previous_t_s: Option<f64>,
+}
+
+impl CommandReader {
+    /// Opens the CSV and checks its header.
+    ///
+    /// # Errors
+    /// The file is not a regular file, cannot be opened, or its header is not `t_s,u1_v,u2_v,u3_v`.
+    pub fn open(path: &Path) -> anyhow::Result<CommandReader> {
+        let meta = std::fs::metadata(path)
+            .with_context(|| format!("cannot open input CSV {}", path.display()))?;
+        if !meta.is_file() {
+            bail!(
+                "--input {}: not a regular file (a command CSV is read from a file)",
+                path.display()
+            );
+        }
+        let file = std::fs::File::open(path)
+            .with_context(|| format!("cannot open input CSV {}", path.display()))?;
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(LineBounded {
+                inner: file,
+                since_newline: 0,
+            });
+        let headers = reader
+            .headers()
+            .map_err(|e| describe_csv_error(path, &e))?
+            .clone();
+        let got: Vec<&str> = headers.iter().collect();
+        if got != INPUT_COLUMNS {
+            bail!(
+                "{}: line 1: the header must be `{}`, found `{}`",
+                path.display(),
+                INPUT_COLUMNS.join(","),
+                got.join(",")
+            );
+        }
+        Ok(CommandReader {
+            path: path.to_path_buf(),
+            reader,
+            headers,
+            record: csv::StringRecord::new(),
+            previous_t_s: None,
+        })
+    }
+
+    /// The next row: time (s) and the three commands (V); `None` at the end of the file.
+    ///
+    /// # Errors
+    /// A malformed row, a value that is not a finite number, or a time not after the previous row's.
+    pub fn next_row(&mut self) -> anyhow::Result<Option<(f64, [f64; 3])>> {
+        let path = self.path.as_path();
+        if !self
+            .reader
+            .read_record(&mut self.record)
+            .map_err(|e| describe_csv_error(path, &e))?
+        {
+            return Ok(None);
+        }
+        let record = &self.record;
         let line = record.position().map_or(0, |p| p.line());
-        let row: CommandRow = record.deserialize(Some(&headers)).map_err(|e| {
+        let row: CommandRow = record.deserialize(Some(&self.headers)).map_err(|e| {
             let column = match e.kind() {
-                csv::ErrorKind::Deserialize { err, .. } => err
-                    .field()
-                    .and_then(|f| INPUT_COLUMNS.get(f as usize))
-                    .copied(),
+                csv::ErrorKind::Deserialize { err, .. } => err.field().map(|f| f as usize),
                 _ => None,
             };
-            match column {
-                Some(c) => anyhow::anyhow!(
-                    "{}: line {line}, column {c}: not a number ({:?})",
+            match column.and_then(|c| INPUT_COLUMNS.get(c).map(|name| (c, name))) {
+                Some((c, name)) => anyhow::anyhow!(
+                    "{}: line {line}, column {name}: {:?} is not a number",
                     path.display(),
-                    record
-                        .get(INPUT_COLUMNS.iter().position(|x| *x == c).unwrap_or(0))
-                        .unwrap_or("")
+                    record.get(c).unwrap_or("")
                 ),
                 None => anyhow::anyhow!("{}: line {line}: {e}", path.display()),
             }
@@ -116,29 +187,27 @@ pub fn read_commands(path: &Path) -> anyhow::Result<Vec<(f64, [f64; 3])>> {
         for (k, v) in values.iter().enumerate() {
             if !v.is_finite() {
                 bail!(
-                    "{}: line {line}, column {}: {v} is not finite",
+                    "{}: line {line}, column {}: {:?} is not finite",
                     path.display(),
-                    INPUT_COLUMNS[k]
+                    INPUT_COLUMNS[k],
+                    record.get(k).unwrap_or("")
                 );
             }
         }
-        if let Some(&(prev, _)) = rows.last() {
+        if let Some(prev) = self.previous_t_s {
             if row.t_s <= prev {
                 bail!(
-                    "{}: line {line}, column t_s: time {} s is not after the previous row's {} s (times must \
+                    "{}: line {line}, column t_s: time {:?} s is not after the previous row's {} s (times must \
                      strictly increase)",
                     path.display(),
-                    row.t_s,
-                    prev
+                    record.get(0).unwrap_or(""),
+                    short(prev)
                 );
             }
         }
-        rows.push((row.t_s, [row.u1_v, row.u2_v, row.u3_v]));
+        self.previous_t_s = Some(row.t_s);
+        Ok(Some((row.t_s, [row.u1_v, row.u2_v, row.u3_v])))
     }
-    if rows.is_empty() {
-        bail!("{}: no data rows after the header", path.display());
-    }
-    Ok(rows)
 }
 
 fn describe_csv_error(path: &Path, e: &csv::Error) -> anyhow::Error {
@@ -157,54 +226,62 @@ fn describe_csv_error(path: &Path, e: &csv::Error) -> anyhow::Error {
     }
 }
 
-/// Runs the plant over the commands; returns the output rows.
-fn simulate(plant: &mut DeltaPlant, rows: &[(f64, [f64; 3])]) -> anyhow::Result<Vec<StateRow>> {
-    let mut out = Vec::with_capacity(rows.len());
-    for (k, &(t, u)) in rows.iter().enumerate() {
-        if k > 0 {
-            plant.advance(t - rows[k - 1].0);
+/// The plant's state at this instant, as an output row.
+fn state_row(plant: &DeltaPlant, t: f64) -> anyhow::Result<StateRow> {
+    let q = plant.joint_angles();
+    let dq = plant.joint_rates();
+    let x = plant
+        .tip_position()
+        .context("the plate position is undefined")?;
+    let c = plant.encoder_counts();
+    Ok(StateRow {
+        t_s: t,
+        q1_rad: q[0],
+        q2_rad: q[1],
+        q3_rad: q[2],
+        dq1_rad_s: dq[0],
+        dq2_rad_s: dq[1],
+        dq3_rad_s: dq[2],
+        x_m: x[0],
+        y_m: x[1],
+        z_m: x[2],
+        counts1: c[0],
+        counts2: c[1],
+        counts3: c[2],
+    })
+}
+
+/// Runs the plant over the commands as they are read, writing each state row as it is made: memory is
+/// flat in the row count.
+fn simulate(
+    plant: &mut DeltaPlant,
+    input: &mut CommandReader,
+    out: &mut dyn std::io::Write,
+) -> anyhow::Result<u64> {
+    let mut writer = csv::Writer::from_writer(out);
+    let mut previous: Option<f64> = None;
+    let mut rows = 0u64;
+    while let Some((t, u)) = input.next_row()? {
+        if let Some(t0) = previous {
+            plant.advance(t - t0);
             if let Some(fault) = plant.fault() {
                 bail!(
-                    "the plant faulted between t = {} s and t = {t} s: {fault}",
-                    rows[k - 1].0
+                    "the plant faulted between t = {} s and t = {} s: {fault}",
+                    short(t0),
+                    short(t)
                 );
             }
         }
-        let q = plant.joint_angles();
-        let dq = plant.joint_rates();
-        let x = plant
-            .tip_position()
-            .context("the plate position is undefined")?;
-        let c = plant.encoder_counts();
-        out.push(StateRow {
-            t_s: t,
-            q1_rad: q[0],
-            q2_rad: q[1],
-            q3_rad: q[2],
-            dq1_rad_s: dq[0],
-            dq2_rad_s: dq[1],
-            dq3_rad_s: dq[2],
-            x_m: x[0],
-            y_m: x[1],
-            z_m: x[2],
-            counts1: c[0],
-            counts2: c[1],
-            counts3: c[2],
-        });
+        writer.serialize(state_row(plant, t)?)?;
         plant.set_command_volts(u);
+        previous = Some(t);
+        rows += 1;
     }
-    Ok(out)
-}
-
-/// Writes `rows` to `path` as CSV, atomically (`crate::report::write_atomic`): a failed run never leaves a
-/// half-written file, nor touches an earlier one.
-fn write_atomically(path: &Path, rows: &[StateRow]) -> anyhow::Result<()> {
-    let mut writer = csv::Writer::from_writer(Vec::with_capacity(rows.len() * 200));
-    for r in rows {
-        writer.serialize(r)?;
+    writer.flush()?;
+    if rows == 0 {
+        bail!("{}: no data rows after the header", input.path.display());
     }
-    let bytes = writer.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(crate::report::write_atomic(path, &bytes)?)
+    Ok(rows)
 }
 
 /// Runs `deltaloop plant`.
@@ -222,8 +299,13 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     };
     let mut plant =
         DeltaPlant::new(&params, config, args.substeps).context("cannot build the plant")?;
-    let rows = read_commands(&args.input)?;
-    let out = simulate(&mut plant, &rows)?;
-    write_atomically(&args.out, &out).with_context(|| format!("writing {}", args.out.display()))?;
+    crate::report::check_output_path(&args.out).context("--out")?;
+    let mut input = CommandReader::open(&args.input)?;
+    // streamed into a temporary beside --out, renamed over it only when every row is written
+    let mut outputs = crate::report::OutputSet::new();
+    outputs.add_streamed(&args.out, |w| {
+        simulate(&mut plant, &mut input, w).map(|_| ())
+    })?;
+    outputs.commit().context("--out")?;
     Ok(())
 }

@@ -167,6 +167,37 @@ impl OutputSet {
         Ok(())
     }
 
+    /// Streams an output into a temporary beside `path` (checked with [`check_output_path`]): `write` gets
+    /// a buffered writer on it, so memory stays flat in the output's length.
+    ///
+    /// # Errors
+    /// The path's [`OutputError`], the I/O error of the temporary, or `write`'s own error; on any of them
+    /// the temporary is removed.
+    pub fn add_streamed<E: From<OutputError>>(
+        &mut self,
+        path: &Path,
+        write: impl FnOnce(&mut dyn std::io::Write) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let target = check_output_path(path)?;
+        let tmp = temporary_beside(&target, self.staged.len());
+        let io = |source| OutputError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(io)?;
+        // staged at once, so that an error below removes the temporary (Drop)
+        self.staged.push((tmp, target));
+        let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
+        write(&mut w)?;
+        let file = w.into_inner().map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        Ok(())
+    }
+
     /// Renames every temporary over its target.
     ///
     /// # Errors
