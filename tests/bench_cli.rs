@@ -67,15 +67,32 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         for k in ["placement", "policy", "link"] {
             assert!(r[k].is_string(), "{k} in {r}");
         }
-        let ts = num(r, "min_ts_s");
-        assert!(ts > 0.0 && ts <= 200e-6, "{r}");
+        // a busy machine may find no Ts in the range: then no full-length probe passed (timing never
+        // decides this test, only the consistency of the answer)
         let m = num(r, "miss_ratio");
-        assert!((0.0..=0.9).contains(&m), "{r}");
-        assert_eq!(
-            r["cycles"].as_u64(),
-            Some(2000),
-            "the reported point is a full-length run: {r}"
-        );
+        match r["min_ts_s"].as_f64() {
+            Some(ts) => {
+                assert!(ts > 0.0 && ts <= 200e-6, "{r}");
+                assert!((0.0..=0.9).contains(&m), "{r}");
+            }
+            None => {
+                assert!(r["min_ts_s"].is_null(), "{r}");
+                let full_passes = r["probes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|p| p["full"] == true && p["pass"] == true)
+                    .count();
+                assert_eq!(full_passes, 0, "no Ts reported though a full run passed: {r}");
+            }
+        }
+        if r["min_ts_s"].is_number() {
+            assert_eq!(
+                r["cycles"].as_u64(),
+                Some(2000),
+                "the reported point is a full-length run: {r}"
+            );
+        }
         assert!(num(r, "work_bound_ts_s") > 0.0, "{r}");
         let e = &r["e2e_latency_ns"];
         let (p50, p99, p999, max) = (num(e, "p50"), num(e, "p99"), num(e, "p999"), num(e, "max"));

@@ -2,8 +2,6 @@
 //! magnitude, (c) closed-loop Bode phase, each with one curve per configuration (with and without the
 //! filter). Files are written atomically (temporary file in the same folder, then rename).
 
-use std::path::Path;
-
 use plotters::prelude::*;
 
 /// One curve: a label and its points.
@@ -146,19 +144,4 @@ pub fn bode_svg(title: &str, y_desc: &str, curves: &[Curve]) -> anyhow::Result<S
         root.present().map_err(err)?;
     }
     Ok(svg)
-}
-
-/// Writes `contents` to `path` atomically: a temporary file beside it, then a rename over it.
-///
-/// # Errors
-/// I/O errors, with the path.
-pub fn write_atomic(path: &Path, contents: &str) -> anyhow::Result<()> {
-    use anyhow::Context;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
-    if let Some(dir) = dir {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating the folder {}", dir.display()))?;
-    }
-    crate::report::write_atomic(path, contents.as_bytes())?;
-    Ok(())
 }

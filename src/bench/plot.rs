@@ -23,10 +23,6 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(23, 190, 207),
 ];
 
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    Ok(crate::report::write_atomic(path, text.as_bytes())?)
-}
-
 fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("drawing the SVG: {e}")
 }
@@ -252,22 +248,23 @@ pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
 /// The folder or a file cannot be written, or a chart cannot be laid out.
 pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    // every file or none: a failure on one leaves the earlier files as they were
+    let mut set = crate::report::OutputSet::new();
     let mut out = Vec::new();
-    let p = dir.join("probes.csv");
-    write_atomic(&p, &probes_csv(r)?)?;
-    out.push(p);
-    let p = dir.join("noise.csv");
-    write_atomic(&p, &noise_csv(r)?)?;
-    out.push(p);
-    let p = dir.join("noise-gaps.csv");
-    write_atomic(&p, &gaps_csv(r)?)?;
-    out.push(p);
+    let mut add = |name: String, text: String| -> Result<()> {
+        let p = dir.join(name);
+        set.add(&p, text.as_bytes())?;
+        out.push(p);
+        Ok(())
+    };
+    add("probes.csv".into(), probes_csv(r)?)?;
+    add("noise.csv".into(), noise_csv(r)?)?;
+    add("noise-gaps.csv".into(), gaps_csv(r)?)?;
     for policy in ["chained", "pipelined"] {
         if r.results.iter().any(|x| x.policy == policy) {
-            let p = dir.join(format!("bench-min-ts-{policy}.svg"));
-            write_atomic(&p, &policy_svg(r, policy)?)?;
-            out.push(p);
+            add(format!("bench-min-ts-{policy}.svg"), policy_svg(r, policy)?)?;
         }
     }
+    set.commit()?;
     Ok(out)
 }

@@ -100,8 +100,11 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
     let results = study::run_study(&cfg, &specs).context("running the single-joint study")?;
-    let mut files = study::output::write_csvs(&args.out, &results)?;
-    files.extend(study::plots::write_figures(&args.out, &results)?);
+    // every CSV and figure, or none: a failure on one leaves the earlier files as they were
+    let mut set = study::output::OutputSet::new();
+    let mut files = study::output::write_csvs(&mut set, &args.out, &results)?;
+    files.extend(study::plots::write_figures(&mut set, &args.out, &results)?);
+    set.commit().context("--out")?;
     let ratios = study::peak_ratios(&results);
     let mut where_to = format!("wrote {} files into {}:", files.len(), args.out.display());
     for f in &files {

@@ -16,8 +16,9 @@ use crate::analysis::loops::{
     BreakPoint, Controller, LoopConfig, LoopParts, Measure, Measurements, PlantModel, SvfParams,
 };
 use crate::analysis::margins::{log_grid, margins, unwrapped_phase_deg, Margins};
-use crate::analysis::plots::{bode_svg, nichols_svg, write_atomic, Curve};
+use crate::analysis::plots::{bode_svg, nichols_svg, Curve};
 use crate::analysis::sampled::{analyse_sampled, max_stable_xr, SampledReport};
+use crate::report::OutputSet;
 
 /// The control scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -454,12 +455,17 @@ pub fn draw_fig5(cfg: &LoopConfig, out: &std::path::Path) -> anyhow::Result<Vec<
             )?,
         ),
     ];
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("--out: creating the folder {}", out.display()))?;
+    // the three panels or none: a failure on one leaves the earlier files as they were
+    let mut set = OutputSet::new();
     let mut written = Vec::new();
     for (name, svg) in files {
         let path = out.join(name);
-        write_atomic(&path, &svg)?;
+        set.add(&path, svg.as_bytes()).context("--out")?;
         written.push(path);
     }
+    set.commit().context("--out")?;
     Ok(written)
 }
 

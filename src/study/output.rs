@@ -6,7 +6,7 @@ use super::{PeakRatio, RunResult};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-pub use crate::report::write_atomic;
+pub use crate::report::{write_atomic, OutputSet};
 
 /// The CSV text of a run's history: `t_s,reference_rad,position_rad,error_rad,command_v,disturbance_nm,
 /// saturated` (one row per sampling instant; floats in Rust's shortest round-trip form).
@@ -36,17 +36,21 @@ pub fn history_csv(run: &RunResult) -> Result<Vec<u8>, csv::Error> {
     w.into_inner().map_err(|e| e.into_error().into())
 }
 
-/// Writes `<dir>/<stem>.csv` for every run; returns the paths.
+/// Stages `<dir>/<stem>.csv` for every run in `set` (written when the set is committed); returns the paths.
 ///
 /// # Errors
 /// The first CSV or I/O error.
-pub fn write_csvs(dir: &Path, runs: &[RunResult]) -> anyhow::Result<Vec<PathBuf>> {
+pub fn write_csvs(
+    set: &mut OutputSet,
+    dir: &Path,
+    runs: &[RunResult],
+) -> anyhow::Result<Vec<PathBuf>> {
     use anyhow::Context as _;
     let mut paths = Vec::with_capacity(runs.len());
     for run in runs {
         let path = dir.join(format!("{}.csv", run.spec.stem()));
         let bytes = history_csv(run).with_context(|| format!("formatting {}", path.display()))?;
-        write_atomic(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        set.add(&path, &bytes)?;
         paths.push(path);
     }
     Ok(paths)

@@ -7,7 +7,7 @@
 //! Scheme 1 (P-PI) is red, scheme 2 (P-P-PI) blue; solid lines without feedforward, dashed with it; the
 //! reference is a thin black dashed line, as in the paper.
 
-use super::output::write_atomic;
+use super::output::OutputSet;
 use super::{DisturbanceKind, RunResult, Scheme};
 use anyhow::{anyhow, Context as _};
 use plotters::prelude::*;
@@ -184,11 +184,16 @@ pub fn render(
     Ok(svg)
 }
 
-/// Writes every Fig. 6 panel for which `runs` has data into `dir`; returns the paths.
+/// Stages every Fig. 6 panel for which `runs` has data into `set` (written when the set is committed);
+/// returns the paths.
 ///
 /// # Errors
 /// Rendering or I/O errors, with the file concerned.
-pub fn write_figures(dir: &Path, runs: &[RunResult]) -> anyhow::Result<Vec<PathBuf>> {
+pub fn write_figures(
+    set: &mut OutputSet,
+    dir: &Path,
+    runs: &[RunResult],
+) -> anyhow::Result<Vec<PathBuf>> {
     let mut paths = Vec::new();
     for disturbance in [DisturbanceKind::Step, DisturbanceKind::Sine] {
         if !runs.iter().any(|r| r.spec.disturbance == disturbance) {
@@ -198,8 +203,7 @@ pub fn write_figures(dir: &Path, runs: &[RunResult]) -> anyhow::Result<Vec<PathB
             let path = dir.join(file_name(disturbance, panel));
             let svg = render(runs, disturbance, panel)
                 .with_context(|| format!("rendering {}", path.display()))?;
-            write_atomic(&path, svg.as_bytes())
-                .with_context(|| format!("writing {}", path.display()))?;
+            set.add(&path, svg.as_bytes())?;
             paths.push(path);
         }
     }
