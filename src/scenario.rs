@@ -301,22 +301,29 @@ impl Scenario {
         }
     }
 
-    /// Builds the nodes and the loop spec.
+    /// Checks the run's length and sizes (sampling time, periods, trace rows, link capacity, substeps,
+    /// loads, trajectory times) before anything is built. `name` turns a scenario key (`loop.ts_s`) into
+    /// what the user wrote before the value: `"loop.ts_s = "` for a file's key, `"--ts "` for the flag
+    /// that set it.
     ///
     /// # Errors
-    /// Any value out of its bounds, with the value and the bound named.
-    pub fn build(&self, trace: bool, harden: Option<i32>) -> Result<Built> {
+    /// The first value out of its bounds, with the value and the bound.
+    pub fn check_sizes(&self, trace: bool, name: &dyn Fn(&'static str) -> String) -> Result<()> {
         let t = &self.timing;
+        let tr = &self.trajectory;
         if !(t.ts_s.is_finite() && t.ts_s >= 1e-7 && t.ts_s <= 1.0) {
             bail!(
-                "loop.ts_s = {} s is out of range: it must be within [1e-7, 1] s",
+                "{}{} s is out of range: it must be within [1e-7, 1] s",
+                name("loop.ts_s"),
                 short(t.ts_s)
             );
         }
         if t.cycles == 0 && !(t.duration_s.is_finite() && t.duration_s > 0.0) {
             bail!(
-                "loop.duration_s = {} s is out of range: it must be > 0 (or give loop.cycles)",
-                short(t.duration_s)
+                "{}{} s is out of range: it must be > 0 (or give {})",
+                name("loop.duration_s"),
+                short(t.duration_s),
+                name("loop.cycles").trim_end_matches([' ', '='])
             );
         }
         let periods = if t.cycles > 0 {
@@ -326,10 +333,13 @@ impl Scenario {
         };
         if periods > MAX_CYCLES as f64 {
             bail!(
-                "the run is {periods:e} periods (loop.cycles = {}, loop.duration_s = {} s at loop.ts_s = {} s): \
+                "the run is {periods:e} periods ({}{}, {}{} s at {}{} s): \
                  at most {MAX_CYCLES:e} periods per run",
+                name("loop.cycles"),
                 t.cycles,
+                name("loop.duration_s"),
                 short(t.duration_s),
+                name("loop.ts_s"),
                 short(t.ts_s)
             );
         }
@@ -342,13 +352,15 @@ impl Scenario {
         }
         if !(4..=MAX_LINK_CAPACITY).contains(&t.link_capacity) {
             bail!(
-                "loop.link_capacity = {} frames is out of range: it must be within [4, {MAX_LINK_CAPACITY}]",
+                "{}{} frames is out of range: it must be within [4, {MAX_LINK_CAPACITY}]",
+                name("loop.link_capacity"),
                 t.link_capacity
             );
         }
         if !(1..=MAX_SUBSTEPS).contains(&self.robot.substeps) {
             bail!(
-                "robot.substeps = {} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
+                "{}{} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
+                name("robot.substeps"),
                 self.robot.substeps
             );
         }
@@ -366,6 +378,32 @@ impl Scenario {
                 );
             }
         }
+        for (key, v, lo, hi) in [
+            ("trajectory.start_s", tr.start_s, 0.0, 3600.0),
+            ("trajectory.move_s", tr.move_s, 1e-4, 3600.0),
+            ("trajectory.dwell_s", tr.dwell_s, 0.0, 3600.0),
+            ("trajectory.distance_counts", tr.distance_counts, -1e7, 1e7),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                bail!(
+                    "{}{} is out of range: it must be within [{}, {}]",
+                    name(key),
+                    short(v),
+                    short(lo),
+                    short(hi)
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Builds the nodes and the loop spec.
+    ///
+    /// # Errors
+    /// Any value out of its bounds, with the value and the bound named.
+    pub fn build(&self, trace: bool, harden: Option<i32>) -> Result<Built> {
+        self.check_sizes(trace, &|key| format!("{key} = "))?;
+        let t = &self.timing;
         let ts_ns = (t.ts_s * 1e9).round() as u64;
         let params = match &self.robot.params_file {
             Some(p) => DeltaParams::from_file(p)

@@ -83,7 +83,10 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
                     .iter()
                     .filter(|p| p["full"] == true && p["pass"] == true)
                     .count();
-                assert_eq!(full_passes, 0, "no Ts reported though a full run passed: {r}");
+                assert_eq!(
+                    full_passes, 0,
+                    "no Ts reported though a full run passed: {r}"
+                );
             }
         }
         if r["min_ts_s"].is_number() {

@@ -244,3 +244,34 @@ fn synthetic_loads_are_bounded_in_flags_and_files() {
         );
     }
 }
+
+/// Errors say what the user wrote: the flag (`--ts`, not `loop.ts_s`) when a flag set the value, the key
+/// when a file did, and the value in its shortest form.
+#[test]
+fn errors_name_the_flag_or_the_key_that_set_the_value() {
+    let run = |args: &[&str]| {
+        let out = bin().args(args).output().unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let e = run(&["run", "--mode", "lockstep", "--ts", "1e-300"]);
+    assert!(
+        e.contains("--ts 1e-300 s is out of range: it must be within [1e-7, 1] s"),
+        "{e}"
+    );
+    let e = run(&["run", "--mode", "lockstep", "--duration", "1e300"]);
+    assert!(
+        e.contains("--duration 1e300 s") && !e.contains("00000000"),
+        "{e}"
+    );
+    let e = run(&["run", "--mode", "lockstep", "--link-capacity", "16777216"]);
+    assert!(e.contains("--link-capacity 16777216 frames"), "{e}");
+    // a key from a file keeps its name, e.g. a negative start of the move
+    let e = build_error("[trajectory]\nstart_s = -0.5\n");
+    assert!(
+        e.contains("trajectory.start_s = -0.5 is out of range: it must be within [0, 3600]"),
+        "{e}"
+    );
+    let e = build_error("[trajectory]\nmove_s = 0.0\n");
+    assert!(e.contains("trajectory.move_s = 0 is out of range"), "{e}");
+}

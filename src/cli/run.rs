@@ -171,6 +171,20 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     Ok(())
 }
 
+/// The flag that set a scenario key (`"--ts "`), if one did, else the key (`"loop.ts_s = "`): errors say
+/// what the user wrote.
+fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
+    let flag = match key {
+        "loop.ts_s" => args.ts.map(|_| "--ts"),
+        "loop.cycles" => args.cycles.map(|_| "--cycles"),
+        "loop.duration_s" => args.duration.map(|_| "--duration"),
+        "loop.link_capacity" => args.link_capacity.map(|_| "--link-capacity"),
+        "robot.substeps" => args.substeps.map(|_| "--substeps"),
+        _ => None,
+    };
+    flag.map_or_else(|| format!("{key} = "), |f| format!("{f} "))
+}
+
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
 static HANDLER: OnceLock<()> = OnceLock::new();
 
@@ -200,7 +214,9 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
             check_output_path(&dir.join(name)).context("--out")?;
         }
     }
-    let built = s.build(args.trace.is_some() || args.out.is_some(), args.harden)?;
+    let trace = args.trace.is_some() || args.out.is_some();
+    s.check_sizes(trace, &|key| flag_or_key(args, key))?;
+    let built = s.build(trace, args.harden)?;
     let counts_per_rad =
         f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
     for w in &built.warnings {
