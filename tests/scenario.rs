@@ -261,7 +261,7 @@ fn errors_name_the_flag_or_the_key_that_set_the_value() {
     );
     let e = run(&["run", "--mode", "lockstep", "--duration", "1e300"]);
     assert!(
-        e.contains("--duration 1e300 s") && !e.contains("00000000"),
+        e.contains("--duration 1e300 s") && e.len() < 200,
         "{e}"
     );
     let e = run(&["run", "--mode", "lockstep", "--link-capacity", "16777216"]);
