@@ -7,7 +7,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use deltaloop::runtime::plain::run_plain;
-use deltaloop::runtime::stage::TraceRow;
+use deltaloop::runtime::trace::TraceRow;
 use deltaloop::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 

@@ -5,6 +5,7 @@
 //! * [`search`]: the shortest-sampling-time search (bracketing, bisection, full-length confirmation);
 //! * [`probe`]: one measured run of a configuration (runtime or the real-time plain loop), and the
 //!   definition of the work-bound sampling time;
+//! * [`plain_rt`]: the real-time plain loop, the sequential no-links baseline;
 //! * [`noise`]: the machine's noise floor (oslat-style spinning) and the miss ratio it alone causes;
 //! * [`min_ts`]: the benchmark with its ratios; [`plot`]: its CSV and SVG files;
 //! * [`budget`]: the per-period breakdown and the load sweep; [`t800`]: the FLOP and byte counts and their
@@ -15,6 +16,7 @@ pub mod budget;
 pub mod machine;
 pub mod min_ts;
 pub mod noise;
+pub mod plain_rt;
 pub mod plot;
 pub mod probe;
 pub mod search;

@@ -1,6 +1,6 @@
 //! One measured run of a loop configuration at one sampling time: the partitioned runtime
 //! ([`crate::runtime::run_loop`]) or the sequential real-time plain loop
-//! ([`crate::runtime::plain::run_plain_realtime`]), both on the main-job scenario (whole DELTA robot,
+//! ([`crate::bench::plain_rt::run_plain_realtime`]), both on the main-job scenario (whole DELTA robot,
 //! P-P-PI XR 18 on all joints) with its sampling time, cycles, links and synthetic load replaced.
 
 use std::collections::BTreeMap;
@@ -11,8 +11,8 @@ use anyhow::{Context, Result};
 use deltaloop_channels::LinkKind;
 use serde::Serialize;
 
+use crate::bench::plain_rt::run_plain_realtime;
 use crate::runtime::placement::NodeId;
-use crate::runtime::plain::run_plain_realtime;
 use crate::runtime::report::{Percentiles, RunReport};
 use crate::runtime::{run_loop, Mode, Placement, Policy};
 use crate::scenario::Scenario;

@@ -55,23 +55,6 @@ pub struct JointArgs {
     pub json: bool,
 }
 
-impl Default for JointArgs {
-    fn default() -> Self {
-        JointArgs {
-            out: PathBuf::from("out/joint"),
-            scheme: None,
-            disturbance: None,
-            feedforward: None,
-            ts: 0.001,
-            substeps: 10,
-            duration: 0.5,
-            svf: SvfKind::Zoh,
-            velocity: VelocitySource::Measured,
-            json: false,
-        }
-    }
-}
-
 /// The runs the flags select, in the study's order.
 pub fn selected_runs(args: &JointArgs) -> Vec<RunSpec> {
     study::paper_runs()
@@ -131,10 +114,4 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing to stdout"),
         _ => Ok(()),
     }
-}
-
-/// The main job on built-in defaults (what `cargo run --release` does with no arguments): the whole study
-/// into `out/joint`.
-pub fn run_default() -> anyhow::Result<()> {
-    run(&JointArgs::default())
 }

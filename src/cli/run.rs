@@ -244,7 +244,7 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
 }
 
 /// The trace as CSV: one row per control period, motor side.
-fn trace_csv(trace: &crate::runtime::stage::Trace) -> Result<Vec<u8>> {
+fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::with_capacity(trace.rows.len() * 160));
     w.write_record([
         "period",

@@ -3,7 +3,7 @@
 
 use plotters::prelude::*;
 
-use crate::runtime::stage::TraceRow;
+use crate::runtime::trace::TraceRow;
 
 const COLORS: [RGBColor; 3] = [
     RGBColor(200, 30, 30),

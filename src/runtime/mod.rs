@@ -1,14 +1,18 @@
 //! The runtime: places the nodes onto pinned workers, runs them in lockstep (virtual time) or real time
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
 
+pub mod board_stage;
 pub mod clock;
 pub mod harden;
 pub mod metrics;
 pub mod placement;
 pub mod plain;
+pub mod plant_stage;
 pub mod report;
 pub mod run;
-pub mod stage;
+pub mod stages;
+pub mod timing;
+pub mod trace;
 pub mod worker;
 
 use std::fmt;

@@ -1,7 +1,9 @@
-//! Placements: which worker (pinned thread) runs which nodes, in which order, on which core.
+//! Placements: which worker (pinned thread) runs which nodes, on which core.
 //!
-//! A placement is a preset name or a spec: workers separated by `/`, the nodes of one worker by `+` in the
-//! order the worker steps them, optionally `@CORE` after a worker to pin it to that core id.
+//! A placement is a preset name or a spec: workers separated by `/`, the nodes of one worker by `+`,
+//! optionally `@CORE` after a worker to pin it to that core id. A worker steps its nodes in data-flow order
+//! (plant, encoder, control, dac), whatever the order they are written in: `dac+plant` and `plant+dac` are
+//! the same worker.
 //!
 //! | preset       | spec                          |
 //! |--------------|-------------------------------|
@@ -135,10 +137,10 @@ pub enum PlacementError {
     },
 }
 
-/// One worker: the nodes it steps in order, and the core it asks for.
+/// One worker: the nodes it runs, and the core it asks for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct WorkerSpec {
-    /// Nodes in stepping order.
+    /// Its nodes, in the order written (it steps them in data-flow order).
     pub nodes: Vec<NodeId>,
     /// Core id asked for with `@CORE`, if any.
     pub core: Option<usize>,
@@ -281,12 +283,10 @@ impl Placement {
             .collect())
     }
 
-    /// The worker that runs `node`.
-    pub fn worker_of(&self, node: NodeId) -> usize {
-        self.workers
-            .iter()
-            .position(|w| w.nodes.contains(&node))
-            .expect("every node is placed")
+    /// The worker that runs `node` (the first that lists it); `None` if none does (a placement built by
+    /// hand rather than parsed).
+    pub fn worker_of(&self, node: NodeId) -> Option<usize> {
+        self.workers.iter().position(|w| w.nodes.contains(&node))
     }
 
     /// The spec form (`plant+encoder/control+dac@1`).

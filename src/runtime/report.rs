@@ -1,19 +1,15 @@
-//! What a run reports: the readable table and the JSON object of `deltaloop run`.
+//! What a run reports: the readable table and the JSON object of `deltaloop run` (gathered by
+//! [`super::run`] from the stages it ran).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use deltaloop_channels::LinkReport;
-use deltaloop_nodes::boards::{DacBoard, DacBoardStats, EncoderBoardStats};
-use deltaloop_nodes::messages::DacCodes;
+use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats};
 use serde::Serialize;
 
-use super::harden::MemLock;
-use super::metrics::{LatencyHist, Quantiles};
-use super::placement::NodeId;
-use super::run::LoopSpec;
-use super::stage::{LatchCounters, Stage, StageCounters, Trace};
-use super::worker::WorkerOutcome;
+use super::metrics::Quantiles;
+use super::plant_stage::LatchCounters;
+use super::trace::Trace;
 
 /// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq, Default)]
@@ -165,156 +161,6 @@ pub struct RunReport {
 }
 
 impl RunReport {
-    /// Gathers the report from the workers' outcomes, and writes zero volts to the D/A outputs.
-    pub fn collect(
-        spec: &LoopSpec,
-        cores: &[usize],
-        workers: Vec<WorkerOutcome>,
-        memlock: Option<MemLock>,
-        interrupted: bool,
-    ) -> RunReport {
-        let mut worker_reports = Vec::new();
-        let mut node_core = BTreeMap::new();
-        let mut stages: Vec<Stage> = Vec::new();
-        for (i, w) in workers.into_iter().enumerate() {
-            let names: Vec<&'static str> = w.stages.iter().map(|s| s.id().name()).collect();
-            for n in &names {
-                node_core.insert(*n, w.core);
-            }
-            let _ = cores.get(i);
-            worker_reports.push(WorkerReport {
-                nodes: names,
-                core: w.core,
-                periods: w.periods,
-                release_jitter_ns: w.release_jitter.summary().into(),
-                busy_ns: w.busy.summary().into(),
-                skipped_periods: w.skipped,
-                sched_fifo: w.rt.map(|r| r.to_string()),
-            });
-            stages.extend(w.stages);
-        }
-        stages.sort_by_key(|s| s.id());
-        let mut nodes = BTreeMap::new();
-        let mut missed = BTreeMap::new();
-        let mut overruns = BTreeMap::new();
-        let mut stale = BTreeMap::new();
-        let mut skipped = BTreeMap::new();
-        for s in &stages {
-            let c: StageCounters = s.counters();
-            nodes.insert(s.id().name(), Percentiles::from(s.compute().summary()));
-            missed.insert(s.id().name(), c.missed_inputs);
-            overruns.insert(s.id().name(), c.overruns);
-            stale.insert(s.id().name(), c.stale);
-            skipped.insert(s.id().name(), c.skipped_samples);
-        }
-        let mut it = stages.into_iter();
-        let (
-            Some(Stage::Plant(mut plant)),
-            Some(Stage::Encoder(enc)),
-            Some(Stage::Control(ctl, trace)),
-            Some(Stage::Dac(mut dac)),
-        ) = (it.next(), it.next(), it.next(), it.next())
-        else {
-            unreachable!("the four stages come back, sorted")
-        };
-        let reports = [
-            LinkReport::new(&plant.tx.stats(), enc.rx.stats()),
-            LinkReport::new(&enc.tx.stats(), ctl.rx.stats()),
-            LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
-            LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
-        ];
-        let mut links = BTreeMap::new();
-        let mut link_counters = BTreeMap::new();
-        let mut full_links = 0;
-        for r in &reports {
-            links.insert(
-                r.name,
-                Percentiles {
-                    p50: r.hop_p50_ns,
-                    p99: r.hop_p99_ns,
-                    p999: r.hop_p999_ns,
-                    max: r.hop_max_ns,
-                },
-            );
-            link_counters.insert(
-                r.name,
-                LinkCounters {
-                    sent: r.sent,
-                    received: r.received,
-                    in_flight: r.in_flight,
-                    full_events: r.full_events,
-                    lost: r.lost,
-                    duplicated: r.duplicated,
-                },
-            );
-            full_links += r.full_events;
-        }
-        // Shutdown: the D/A board writes zero volts, and the hardware latch takes it.
-        let zero: DacCodes = dac.node.shutdown();
-        plant.plant.latch_dac_codes(zero.codes);
-        debug_assert_eq!(zero, DacBoard::ZERO);
-
-        // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
-        // counts as a miss.
-        let periods = plant.last_period.map_or(0, |p| p + 1);
-        let depth_dac = match spec.policy {
-            super::Policy::Chained => 0,
-            super::Policy::Pipelined => 3,
-        };
-        let checkable = periods.saturating_sub(1 + depth_dac);
-        let misses = checkable.saturating_sub(plant.latches.on_time);
-        let (ctl_faults, _) = ctl.node.faults_and_saturations();
-        let dac_stats = dac.node.stats();
-        let e2e: &LatencyHist = &plant.e2e;
-        RunReport {
-            placement: spec.placement.name.clone(),
-            placement_spec: spec.placement.spec(),
-            mode: spec.mode.to_string(),
-            policy: spec.policy.to_string(),
-            overrun: spec.overrun.to_string(),
-            ts_s: spec.ts_ns as f64 * 1e-9,
-            cycles: periods,
-            cycles_requested: spec.cycles,
-            interrupted,
-            deadline_misses: misses,
-            miss_ratio: if checkable > 0 {
-                misses as f64 / checkable as f64
-            } else {
-                0.0
-            },
-            late_latches: plant.latches.late,
-            full_links,
-            watchdog_trips: dac_stats.watchdog_trips,
-            dropped_latches: plant.latches.pending_overflow,
-            e2e_latency_ns: e2e.summary().into(),
-            nodes,
-            links,
-            link_counters,
-            tracking: Tracking {
-                max_abs_error_counts: ctl.node.max_abs_error_counts(),
-            },
-            cores: node_core,
-            workers: worker_reports,
-            missed_inputs: missed,
-            overruns,
-            stale_frames: stale,
-            skipped_samples: skipped,
-            dac_saturated: dac_stats.saturated,
-            faults: ctl_faults + dac_stats.non_finite,
-            plant_fault: plant.plant.fault().map(|f| f.to_string()),
-            final_dac_codes: zero.codes,
-            mlockall: memlock.map(|m| match m.error {
-                None => "locked".to_string(),
-                Some(e) => format!("refused ({e})"),
-            }),
-            trace,
-            encoder_stats: enc.node.stats(),
-            dac_stats,
-            latch_counters: plant.latches,
-            final_joint_angles: plant.plant.joint_angles(),
-        }
-    }
-
     /// The readable table.
     pub fn table(&self) -> String {
         let mut s = String::new();
@@ -402,9 +248,4 @@ impl RunReport {
         }
         s
     }
-}
-
-/// `NodeId` names in report order.
-pub fn node_names() -> [&'static str; 4] {
-    NodeId::ALL.map(NodeId::name)
 }

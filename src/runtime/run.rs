@@ -1,17 +1,25 @@
-//! One run of the loop: build the links and stages, place them on pinned workers, run, collect.
+//! One run of the loop: build the links and stages, lend them to pinned workers, run, stop the boards,
+//! and gather the report from the stages.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
-use deltaloop_channels::LinkKind;
+use std::collections::BTreeMap;
+
+use deltaloop_channels::{LinkKind, LinkReport};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
+use deltaloop_nodes::messages::DacCodes;
 use deltaloop_sim::delta::DeltaPlant;
 
+use super::board_stage::BoardStage;
 use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
 use super::placement::{NodeId, Placement, PlacementError};
-use super::report::RunReport;
-use super::stage::{BoardStage, PlantStage, Stage, Timing, Trace};
+use super::plant_stage::PlantStage;
+use super::report::{LinkCounters, Percentiles, RunReport, Tracking, WorkerReport};
+use super::stages::Stages;
+use super::timing::Timing;
+use super::trace::Trace;
 use super::worker::{self, Shared, WorkerOutcome};
 use super::{Mode, Overrun, Policy};
 
@@ -142,49 +150,32 @@ pub fn run_loop(
                 .min(50_000_000),
         ))
     });
-    let mut by_node: Vec<Option<Stage>> = vec![
-        Some(Stage::Plant(Box::new(PlantStage::new(
-            nodes.plant,
-            codes_rx,
-            counts_tx,
-            lp,
-        )))),
-        Some(Stage::Encoder(Box::new(BoardStage::new(
+    let mut stages = Stages {
+        plant: Box::new(PlantStage::new(nodes.plant, codes_rx, counts_tx, lp)),
+        encoder: Box::new(BoardStage::new(
             NodeId::Encoder,
             nodes.encoder,
             counts_rx,
             states_tx,
             le,
-        )))),
-        Some(Stage::Control(
-            Box::new(BoardStage::new(
-                NodeId::Control,
-                nodes.control,
-                states_rx,
-                cmd_tx,
-                lc,
-            )),
-            trace,
         )),
-        Some(Stage::Dac(Box::new(BoardStage::new(
+        control: Box::new(BoardStage::new(
+            NodeId::Control,
+            nodes.control,
+            states_rx,
+            cmd_tx,
+            lc,
+        )),
+        dac: Box::new(BoardStage::new(
             NodeId::Dac,
             nodes.dac,
             cmd_rx,
             codes_tx,
             ld,
-        )))),
-    ];
-    let mut worker_stages: Vec<Vec<Stage>> = spec
-        .placement
-        .workers
-        .iter()
-        .map(|w| {
-            w.nodes
-                .iter()
-                .map(|n| by_node[n.index()].take().expect("placed once"))
-                .collect()
-        })
-        .collect();
+        )),
+        trace,
+    };
+    let worker_stages = stages.lend(&spec.placement)?;
 
     let clock = Clock::start();
     // Real time: give every worker time to start and pin before period 0 is released.
@@ -211,7 +202,7 @@ pub fn run_loop(
 
     let outcomes: Vec<std::thread::Result<WorkerOutcome>> = std::thread::scope(|scope| {
         let handles: Vec<_> = worker_stages
-            .drain(..)
+            .into_iter()
             .zip(cores.iter().copied())
             .enumerate()
             .map(|(i, (stages, core))| {
@@ -247,11 +238,149 @@ pub fn run_loop(
     for (i, o) in outcomes.into_iter().enumerate() {
         workers.push(o.map_err(|_| RunError::WorkerPanicked(i))?);
     }
-    Ok(RunReport::collect(
+    let final_codes = stages.stop();
+    Ok(collect(
         spec,
-        &cores,
+        &timing,
+        stages,
+        final_codes,
         workers,
         memlock,
         interrupted,
     ))
+}
+
+/// Gathers the report from the stages after the run (the boards already stopped: `final_codes` is what
+/// the plant's D/A latch holds then) and the workers' outcomes.
+fn collect(
+    spec: &LoopSpec,
+    timing: &Timing,
+    stages: Stages,
+    final_codes: DacCodes,
+    workers: Vec<WorkerOutcome>,
+    memlock: Option<MemLock>,
+    interrupted: bool,
+) -> RunReport {
+    let mut worker_reports = Vec::with_capacity(workers.len());
+    let mut node_core = BTreeMap::new();
+    for w in workers {
+        for n in &w.nodes {
+            node_core.insert(n.name(), w.core);
+        }
+        worker_reports.push(WorkerReport {
+            nodes: w.nodes.iter().map(|n| n.name()).collect(),
+            core: w.core,
+            periods: w.periods,
+            release_jitter_ns: w.release_jitter.summary().into(),
+            busy_ns: w.busy.summary().into(),
+            skipped_periods: w.skipped,
+            sched_fifo: w.rt.map(|r| r.to_string()),
+        });
+    }
+    let mut nodes = BTreeMap::new();
+    let mut missed = BTreeMap::new();
+    let mut overruns = BTreeMap::new();
+    let mut stale = BTreeMap::new();
+    let mut skipped = BTreeMap::new();
+    for (id, compute, c) in stages.metrics() {
+        nodes.insert(id.name(), Percentiles::from(compute.summary()));
+        missed.insert(id.name(), c.missed_inputs);
+        overruns.insert(id.name(), c.overruns);
+        stale.insert(id.name(), c.stale);
+        skipped.insert(id.name(), c.skipped_samples);
+    }
+    let Stages {
+        plant,
+        encoder: enc,
+        control: ctl,
+        dac,
+        trace,
+    } = stages;
+    let reports = [
+        LinkReport::new(&plant.tx.stats(), enc.rx.stats()),
+        LinkReport::new(&enc.tx.stats(), ctl.rx.stats()),
+        LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
+        LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
+    ];
+    let mut links = BTreeMap::new();
+    let mut link_counters = BTreeMap::new();
+    let mut full_links = 0;
+    for r in &reports {
+        links.insert(
+            r.name,
+            Percentiles {
+                p50: r.hop_p50_ns,
+                p99: r.hop_p99_ns,
+                p999: r.hop_p999_ns,
+                max: r.hop_max_ns,
+            },
+        );
+        link_counters.insert(
+            r.name,
+            LinkCounters {
+                sent: r.sent,
+                received: r.received,
+                in_flight: r.in_flight,
+                full_events: r.full_events,
+                lost: r.lost,
+                duplicated: r.duplicated,
+            },
+        );
+        full_links += r.full_events;
+    }
+
+    // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
+    // counts as a miss.
+    let periods = plant.last_period.map_or(0, |p| p + 1);
+    let checkable = periods.saturating_sub(1 + timing.depth(NodeId::Dac));
+    let misses = checkable.saturating_sub(plant.latches.on_time);
+    let (ctl_faults, _) = ctl.node.faults_and_saturations();
+    let dac_stats = dac.node.stats();
+    RunReport {
+        placement: spec.placement.name.clone(),
+        placement_spec: spec.placement.spec(),
+        mode: spec.mode.to_string(),
+        policy: spec.policy.to_string(),
+        overrun: spec.overrun.to_string(),
+        ts_s: spec.ts_ns as f64 * 1e-9,
+        cycles: periods,
+        cycles_requested: spec.cycles,
+        interrupted,
+        deadline_misses: misses,
+        miss_ratio: if checkable > 0 {
+            misses as f64 / checkable as f64
+        } else {
+            0.0
+        },
+        late_latches: plant.latches.late,
+        full_links,
+        watchdog_trips: dac_stats.watchdog_trips,
+        dropped_latches: plant.latches.pending_overflow,
+        e2e_latency_ns: plant.e2e.summary().into(),
+        nodes,
+        links,
+        link_counters,
+        tracking: Tracking {
+            max_abs_error_counts: ctl.node.max_abs_error_counts(),
+        },
+        cores: node_core,
+        workers: worker_reports,
+        missed_inputs: missed,
+        overruns,
+        stale_frames: stale,
+        skipped_samples: skipped,
+        dac_saturated: dac_stats.saturated,
+        faults: ctl_faults + dac_stats.non_finite,
+        plant_fault: plant.plant.fault().map(|f| f.to_string()),
+        final_dac_codes: final_codes.codes,
+        mlockall: memlock.map(|m| match m.error {
+            None => "locked".to_string(),
+            Some(e) => format!("refused ({e})"),
+        }),
+        trace,
+        encoder_stats: enc.node.stats(),
+        dac_stats,
+        latch_counters: plant.latches,
+        final_joint_angles: plant.plant.joint_angles(),
+    }
 }

@@ -1,11 +1,14 @@
-//! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order, period
-//! after period, spinning (never sleeping) between them.
+//! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order (the
+//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, spinning (never
+//! sleeping) between them.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
-use super::stage::{Stage, StageStop, Timing};
+use super::placement::NodeId;
+use super::stages::{Stage, StageStop};
+use super::timing::Timing;
 use super::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
@@ -20,8 +23,8 @@ pub struct Shared {
 
 /// What a worker reports after its run.
 pub struct WorkerOutcome {
-    /// Its stages, handed back with their metrics.
-    pub stages: Vec<Stage>,
+    /// The nodes it stepped, in stepping order.
+    pub nodes: Vec<NodeId>,
     /// The core it was pinned to, if pinning worked.
     pub core: Option<usize>,
     /// Lateness of each period's start against its release, ns (real time only).
@@ -39,9 +42,9 @@ pub struct WorkerOutcome {
     pub rt: Option<RtThread>,
 }
 
-/// Runs `stages` from period 0 until `shared.last_cycle`.
+/// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
 pub fn run(
-    mut stages: Vec<Stage>,
+    mut stages: Vec<Stage<'_>>,
     core: usize,
     t: Timing,
     shared: &Shared,
@@ -49,7 +52,6 @@ pub fn run(
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(super::harden::set_fifo_current);
-    stages.sort_by_key(|s| s.id());
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
     let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
     let mut jitter = LatencyHist::new();
@@ -89,7 +91,7 @@ pub fn run(
         k += 1;
     }
     WorkerOutcome {
-        stages,
+        nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),
         release_jitter: jitter,
         busy,

@@ -90,10 +90,6 @@ impl Node for ControlBoard {
     type In = JointStates;
     type Out = Commands;
 
-    fn name(&self) -> &'static str {
-        "control"
-    }
-
     fn step(&mut self, tick: Tick, input: Option<&JointStates>, out: &mut Commands) -> bool {
         let Some(states) = input else {
             self.missing += 1;

@@ -103,12 +103,6 @@ impl DacBoard {
         self.last
     }
 
-    /// Writes zero volts (the end of a run, or an emergency stop) and returns the codes.
-    pub fn shutdown(&mut self) -> DacCodes {
-        self.last = Self::ZERO;
-        self.last
-    }
-
     /// The code for `volts`, clipped to the converter's range; `None` for a non-finite command.
     fn code(&self, volts: f64) -> Option<(i32, bool)> {
         if !volts.is_finite() {
@@ -129,8 +123,11 @@ impl Node for DacBoard {
     type In = Commands;
     type Out = DacCodes;
 
-    fn name(&self) -> &'static str {
-        "dac"
+    /// Writes zero volts: the end of a run (or an emergency stop) leaves the outputs at zero.
+    fn stop(&mut self, out: &mut DacCodes) -> bool {
+        self.last = Self::ZERO;
+        *out = self.last;
+        true
     }
 
     fn step(&mut self, _tick: Tick, input: Option<&Commands>, out: &mut DacCodes) -> bool {

@@ -41,15 +41,14 @@ pub struct EncoderBoardStats {
 ///
 /// Unwrapping: the counter holds the total count modulo `2^width_bits`; the board adds, each sample, the
 /// difference to the previous value taken modulo `2^width_bits` into `[-2^(w-1), 2^(w-1))`. This is exact as
-/// long as a shaft moves less than half the counter range between two samples. The first sample is taken as
-/// the sign-extended counter value, and the filters start at rest there.
+/// long as a shaft moves less than half the counter range between two samples. At [`Node::start`] the first
+/// sample is taken as the sign-extended counter value, and the filters start at rest there.
 #[derive(Debug, Clone)]
 pub struct EncoderBoard {
     rad_per_count: f64,
     width_bits: u32,
     last_raw: [u32; JOINTS],
     total: [i64; JOINTS],
-    started: bool,
     filters: [Svf; JOINTS],
     last: JointStates,
     stats: EncoderBoardStats,
@@ -81,7 +80,6 @@ impl EncoderBoard {
             width_bits,
             last_raw: [0; JOINTS],
             total: [0; JOINTS],
-            started: false,
             filters: [svf.clone(), svf.clone(), svf],
             last: JointStates::default(),
             stats: EncoderBoardStats::default(),
@@ -126,8 +124,15 @@ impl Node for EncoderBoard {
     type In = CountsSample;
     type Out = JointStates;
 
-    fn name(&self) -> &'static str {
-        "encoder"
+    /// Takes the first reading as the origin of the unwrapping: each counter sign-extended from its width,
+    /// and each filter at rest at that angle.
+    fn start(&mut self, first: &CountsSample) {
+        for j in 0..JOINTS {
+            let raw = first.counts[j];
+            self.total[j] = self.sign_extend(raw);
+            self.last_raw[j] = raw;
+            self.filters[j].reset(self.total[j] as f64 * self.rad_per_count);
+        }
     }
 
     fn step(&mut self, _tick: Tick, input: Option<&CountsSample>, out: &mut JointStates) -> bool {
@@ -139,27 +144,19 @@ impl Node for EncoderBoard {
         let quarter = 1i64 << (self.width_bits - 2);
         for j in 0..JOINTS {
             let raw = sample.counts[j];
-            if self.started {
-                let d = self.wrapped_delta(raw, self.last_raw[j]);
-                if d.abs() >= quarter {
-                    self.stats.ambiguous_jumps += 1;
-                }
-                self.total[j] += d;
-            } else {
-                self.total[j] = self.sign_extend(raw);
+            let d = self.wrapped_delta(raw, self.last_raw[j]);
+            if d.abs() >= quarter {
+                self.stats.ambiguous_jumps += 1;
             }
+            self.total[j] += d;
             self.last_raw[j] = raw;
             let q = self.total[j] as f64 * self.rad_per_count;
-            if !self.started {
-                self.filters[j].reset(q);
-            }
             let f = self.filters[j].step(q);
             self.last.q[j] = q;
             self.last.dq[j] = f.dq;
             self.last.ddq[j] = f.ddq;
             self.last.total_counts[j] = self.total[j];
         }
-        self.started = true;
         *out = self.last;
         true
     }
@@ -190,6 +187,9 @@ mod tests {
         for k in 0..2_000u64 {
             let raw = (truth as u32) & 0xffff;
             let counts = [raw, raw, (-truth as u32) & 0xffff];
+            if k == 0 {
+                b.start(&CountsSample { counts });
+            }
             assert!(b.step(
                 Tick {
                     period: k,
@@ -198,10 +198,8 @@ mod tests {
                 Some(&CountsSample { counts }),
                 &mut out
             ));
-            if k > 0 {
-                assert_eq!(out.total_counts[0], truth, "sample {k}");
-                assert_eq!(out.total_counts[2], -truth, "sample {k}");
-            }
+            assert_eq!(out.total_counts[0], truth, "sample {k}");
+            assert_eq!(out.total_counts[2], -truth, "sample {k}");
             truth += 977; // < half of 65 536 per sample
         }
         assert!(truth > 3 * 65_536 * 5);
@@ -213,13 +211,11 @@ mod tests {
     fn first_sample_is_sign_extended() {
         let mut b = board(16);
         let mut out = JointStates::default();
-        b.step(
-            Tick::default(),
-            Some(&CountsSample {
-                counts: [0xffff, 1, 0x8000],
-            }),
-            &mut out,
-        );
+        let first = CountsSample {
+            counts: [0xffff, 1, 0x8000],
+        };
+        b.start(&first);
+        b.step(Tick::default(), Some(&first), &mut out);
         assert_eq!(out.total_counts, [-1, 1, -32_768]);
         assert!((out.q[0] + std::f64::consts::TAU / 10_000.0).abs() < 1e-15);
         // the filters start at rest: no velocity or acceleration transient

@@ -1,0 +1,181 @@
+//! The real-time plain loop: the sequential, no-links baseline of `deltaloop bench min-ts` and `budget`,
+//! beside the partitioned runtime. It steps the same nodes as [`crate::runtime::plain::run_plain`] (the
+//! lockstep reference), but released by the monotonic clock on one pinned core.
+
+use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
+use deltaloop_nodes::node::{Node, Tick};
+
+use crate::runtime::clock::Clock;
+use crate::runtime::harden;
+use crate::runtime::metrics::LatencyHist;
+use crate::runtime::Nodes;
+
+/// What [`run_plain_realtime`] measured.
+#[derive(Debug, Clone)]
+pub struct PlainRtReport {
+    /// Periods run.
+    pub cycles: u64,
+    /// Periods whose D/A value was latched after the period's end (the next release).
+    pub deadline_misses: u64,
+    /// `deadline_misses / cycles`.
+    pub miss_ratio: f64,
+    /// Release instant to D/A latch, ns (includes the lateness of periods started late).
+    pub e2e: LatencyHist,
+    /// Busy time of each period: from its start (the spin seeing the release, or the end of the previous
+    /// period when late) to the D/A latch, ns: the period's work.
+    pub busy: LatencyHist,
+    /// Lateness of each period's start against its release, ns.
+    pub release_jitter: LatencyHist,
+    /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac).
+    pub compute: [LatencyHist; 4],
+    /// The core the loop was pinned to, if pinning worked.
+    pub core: Option<usize>,
+    /// Largest tracking error of each joint, counts.
+    pub max_abs_error_counts: [f64; 3],
+    /// Plant fault at the end, if any.
+    pub plant_fault: Option<String>,
+    /// What the `SCHED_FIFO` request did, if one was made.
+    pub sched_fifo: Option<String>,
+}
+
+/// The sequential loop in real time on one pinned core, with no links: each period `k` is released at
+/// `t0 + k Ts` by spinning; then the plant integrates the interval that ended at the release (applying the
+/// previous period's D/A value from the instant it was latched), samples its encoders, and the encoder,
+/// control and D/A boards step in order; the D/A value is latched when the D/A board returns. A period
+/// misses its deadline when that latch comes after the next release (`e2e > Ts`); a late period is not
+/// skipped (the next one starts late), as in the runtime. A latch that falls beyond the interval it
+/// belongs to is applied at the interval's end (the physics of late periods is approximate; their timing
+/// is exact). `load_ns` spins after each node's step (plant, encoder, control, dac), as the runtime's
+/// synthetic load. Nothing in the loop allocates: histograms are built before period 0.
+///
+/// The loop runs on a spawned thread pinned to `core` (the caller's affinity is untouched), at
+/// `SCHED_FIFO` priority `fifo` if given (what that request did is in [`PlainRtReport::sched_fifo`]).
+pub fn run_plain_realtime(
+    nodes: Nodes,
+    ts_ns: u64,
+    cycles: u64,
+    core: Option<usize>,
+    load_ns: [u64; 4],
+    fifo: Option<i32>,
+) -> PlainRtReport {
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            let rt = fifo.map(harden::set_fifo_current);
+            let mut r = plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns);
+            r.sched_fifo = rt.map(|r| r.to_string());
+            r
+        })
+        .join()
+        .expect("the real-time plain loop panicked")
+    })
+}
+
+fn plain_realtime_on_this_thread(
+    mut nodes: Nodes,
+    ts_ns: u64,
+    cycles: u64,
+    core: Option<usize>,
+    load_ns: [u64; 4],
+) -> PlainRtReport {
+    let pinned = core.filter(|&c| core_affinity::set_for_current(core_affinity::CoreId { id: c }));
+    let clock = Clock::start();
+    let mut e2e = LatencyHist::new();
+    let mut jitter = LatencyHist::new();
+    let mut busy = LatencyHist::new();
+    let mut compute: [LatencyHist; 4] = std::array::from_fn(|_| LatencyHist::new());
+    let (mut states, mut cmds, mut out_codes) = (
+        JointStates::default(),
+        Commands::default(),
+        DacCodes::default(),
+    );
+    // The D/A value of the previous period and its latch instant (run time base, ns).
+    let mut pending: Option<(u64, DacCodes)> = None;
+    let mut misses = 0u64;
+    // The encoder board's first input is sample 0: it starts on it.
+    nodes.encoder.start(&CountsSample {
+        counts: nodes.plant.encoder_counts(),
+    });
+    let t0 = clock.now_ns() + 2_000_000;
+    for k in 0..cycles {
+        let release = t0 + k * ts_ns;
+        let begin = clock.spin_until(release);
+        jitter.record(begin - release);
+        // plant: integrate [t_{k-1}, t_k], then sample
+        let start = begin;
+        if k > 0 {
+            let from = (k - 1) * ts_ns;
+            let to = k * ts_ns;
+            match pending.take() {
+                Some((latch, c)) => {
+                    let at = latch.clamp(from, to);
+                    if at > from {
+                        nodes.plant.advance((at - from) as f64 * 1e-9);
+                    }
+                    nodes.plant.latch_dac_codes(c.codes);
+                    if to > at {
+                        nodes.plant.advance((to - at) as f64 * 1e-9);
+                    }
+                }
+                None => nodes.plant.advance(ts_ns as f64 * 1e-9),
+            }
+        }
+        let counts = CountsSample {
+            counts: nodes.plant.encoder_counts(),
+        };
+        let mut end = spin_load(&clock, start, load_ns[0]);
+        compute[0].record(end - start);
+        let tick = Tick {
+            period: k,
+            sample_ns: k * ts_ns,
+        };
+        let start = end;
+        nodes.encoder.step(tick, Some(&counts), &mut states);
+        end = spin_load(&clock, start, load_ns[1]);
+        compute[1].record(end - start);
+        let start = end;
+        let fresh = nodes.control.step(tick, Some(&states), &mut cmds);
+        end = spin_load(&clock, start, load_ns[2]);
+        compute[2].record(end - start);
+        let start = end;
+        let fresh = fresh && nodes.dac.step(tick, Some(&cmds), &mut out_codes);
+        end = spin_load(&clock, start, load_ns[3]);
+        compute[3].record(end - start);
+        // latch
+        let latency = end - release;
+        e2e.record(latency);
+        busy.record(end - begin);
+        if latency > ts_ns {
+            misses += 1;
+        }
+        if fresh {
+            pending = Some((end - t0, out_codes));
+        }
+    }
+    PlainRtReport {
+        cycles,
+        deadline_misses: misses,
+        miss_ratio: if cycles > 0 {
+            misses as f64 / cycles as f64
+        } else {
+            0.0
+        },
+        e2e,
+        busy,
+        release_jitter: jitter,
+        compute,
+        core: pinned,
+        max_abs_error_counts: nodes.control.max_abs_error_counts(),
+        plant_fault: nodes.plant.fault().map(|f| f.to_string()),
+        sched_fifo: None,
+    }
+}
+
+/// Spins until `start + load_ns` when a load is given; returns the clock reading at the end.
+#[inline]
+fn spin_load(clock: &Clock, start: u64, load_ns: u64) -> u64 {
+    if load_ns > 0 {
+        clock.spin_until(start + load_ns)
+    } else {
+        clock.now_ns()
+    }
+}

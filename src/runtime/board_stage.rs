@@ -1,0 +1,354 @@
+//! A board stage: one board (encoder, control or D/A) with its links, metrics and lifecycle, and what one
+//! period of it does in each time mode and policy (the rules are in [`super::timing`]).
+
+use deltaloop_channels::{RecvError, Rx, SendError, Tx};
+use deltaloop_nodes::node::{Node, Tick};
+
+use super::metrics::LatencyHist;
+use super::placement::NodeId;
+use super::stages::{spin_recv_lockstep, StageCounters, StageStop};
+use super::timing::Timing;
+use super::{Mode, Policy};
+
+/// A board with its input and output links.
+pub struct BoardStage<N: Node> {
+    /// Which node.
+    pub id: NodeId,
+    /// The board.
+    pub node: N,
+    /// Its input link.
+    pub rx: Rx<N::In>,
+    /// Its output link.
+    pub tx: Tx<N::Out>,
+    out: N::Out,
+    /// Compute time of each step, ns.
+    pub compute: LatencyHist,
+    /// Counters.
+    pub counters: StageCounters,
+    /// Synthetic load added to each step, ns (0: none).
+    pub load_ns: u64,
+    /// How many periods the data this chained board processes is ahead of its own period count: samples it
+    /// never got (lost upstream) are skipped over, and from then on it wants, and is timed by, the newer ones.
+    ahead: u64,
+    /// A pipelined board's frame of a later sample than the one it wanted, kept for its own period.
+    held: Option<(u64, N::In)>,
+    /// Where the board is in its lifecycle.
+    phase: Phase,
+}
+
+/// Where a board is in its lifecycle ([`Node`]: start, step, stop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// No input has come yet: the board has not been started.
+    Waiting,
+    /// Started on its first input, stepping.
+    Running,
+    /// Stopped after the last period.
+    Stopped,
+}
+
+impl<N: Node> BoardStage<N>
+where
+    N::In: Send + 'static,
+    N::Out: Send + 'static,
+{
+    /// A stage around `node`.
+    pub fn new(id: NodeId, node: N, rx: Rx<N::In>, tx: Tx<N::Out>, load_ns: u64) -> Self {
+        Self {
+            id,
+            node,
+            rx,
+            tx,
+            out: N::Out::default(),
+            compute: LatencyHist::new(),
+            counters: StageCounters::default(),
+            load_ns,
+            ahead: 0,
+            held: None,
+            phase: Phase::Waiting,
+        }
+    }
+
+    /// Waits for the frame of sample instant `want_ns`, by the rules of the mode and policy. Older frames are
+    /// stale (late arrivals of samples already given up on) and are discarded and counted.
+    fn receive(
+        &mut self,
+        k: u64,
+        want_ns: u64,
+        t: &Timing,
+    ) -> Result<Option<(u64, N::In)>, StageStop> {
+        if let Some((held_ns, payload)) = self.held {
+            if held_ns > want_ns {
+                return Ok(None); // still early: the wanted sample never came
+            }
+            self.held = None;
+            if held_ns == want_ns {
+                return Ok(Some((held_ns, payload)));
+            }
+        }
+        loop {
+            let frame = match t.mode {
+                Mode::Lockstep => match spin_recv_lockstep(&mut self.rx) {
+                    Some(f) => f,
+                    None => return Err(StageStop::PeerGone),
+                },
+                Mode::Realtime => {
+                    let deadline = match t.policy {
+                        // chained: the input may come any time before the next release
+                        Policy::Chained => t.release_ns(k + 1),
+                        // pipelined: it must already be there at this period's release
+                        Policy::Pipelined => 0,
+                    };
+                    match self.rx.recv_spin_until(deadline, || t.clock.now_ns()) {
+                        Ok(f) => f,
+                        Err(RecvError::Timeout { .. }) => return Ok(None),
+                        Err(RecvError::Disconnected) => {
+                            self.counters.disconnected += 1;
+                            return Ok(None);
+                        }
+                    }
+                }
+            };
+            self.rx.record(&frame, t.clock.now_ns());
+            if frame.sample_ns == want_ns {
+                return Ok(Some((frame.sample_ns, frame.payload)));
+            }
+            if frame.sample_ns < want_ns {
+                self.counters.stale += 1;
+                continue;
+            }
+            // A frame of a later sample than wanted: ours was never sent (lost upstream). A chained board
+            // processes the newer one rather than wait (it is the freshest data there is) and the caller
+            // re-phases on it; a pipelined board keeps it for the period it belongs to.
+            if t.policy == Policy::Pipelined && t.mode == Mode::Realtime {
+                self.held = Some((frame.sample_ns, frame.payload));
+                return Ok(None);
+            }
+            return Ok(Some((frame.sample_ns, frame.payload)));
+        }
+    }
+
+    /// The last output it produced.
+    pub fn last_out(&self) -> &N::Out {
+        &self.out
+    }
+
+    /// One period `k`. Returns the sample instant of a fresh output it sent (or tried to send), if any.
+    pub fn period(&mut self, k: u64, t: &Timing) -> Result<Option<u64>, StageStop> {
+        let depth = t.depth(self.id);
+        if k < depth {
+            return Ok(None); // the pipeline is still filling: no sample has reached this board yet
+        }
+        // The board's effective period: its own count plus the samples it skipped over.
+        let ke = k + self.ahead;
+        let want_ns = t.sample_ns(ke - depth);
+        let (sample_ns, input) = match self.receive(ke, want_ns, t)? {
+            Some((got_ns, payload)) => {
+                if got_ns > want_ns {
+                    let skipped = (got_ns - want_ns) / t.ts_ns;
+                    self.counters.skipped_samples += skipped;
+                    // A chained board is timed by its data, so it re-phases on the newer sample; a
+                    // pipelined one is released by the clock and keeps its period.
+                    if t.policy == Policy::Chained {
+                        self.ahead += skipped;
+                    }
+                }
+                (got_ns, Some(payload))
+            }
+            None => {
+                self.counters.missed_inputs += 1;
+                (want_ns, None)
+            }
+        };
+        let ke = k + self.ahead;
+        let start = t.clock.now_ns();
+        if let (Phase::Waiting, Some(first)) = (self.phase, input.as_ref()) {
+            self.node.start(first);
+            self.phase = Phase::Running;
+        }
+        let fresh = self.node.step(
+            Tick {
+                period: ke,
+                sample_ns,
+            },
+            input.as_ref(),
+            &mut self.out,
+        );
+        if self.load_ns > 0 {
+            t.clock.spin_until(start + self.load_ns);
+        }
+        let end = t.clock.now_ns();
+        self.compute.record(end - start);
+        self.counters.steps += 1;
+        if fresh {
+            match self.tx.send_payload(self.out, sample_ns, end) {
+                Ok(_) => {}
+                Err(SendError::Full(_)) => self.counters.full += 1,
+                Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
+            }
+            if t.mode == Mode::Realtime && end > t.release_ns(ke + 1) {
+                self.counters.overruns += 1;
+            }
+            return Ok(Some(sample_ns));
+        }
+        Ok(None)
+    }
+
+    /// Stops the board after the last period (once; later calls do nothing): the output it leaves behind,
+    /// if any (the D/A board's zero volts).
+    pub fn stop(&mut self) -> Option<N::Out> {
+        if self.phase == Phase::Stopped {
+            return None;
+        }
+        self.phase = Phase::Stopped;
+        self.node.stop(&mut self.out).then_some(self.out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::clock::Clock;
+    use crate::runtime::Overrun;
+    use deltaloop_channels::{link, LinkKind};
+    use deltaloop_nodes::boards::DacBoard;
+    use deltaloop_nodes::messages::{Commands, DacCodes};
+
+    /// A board that never got the sample it wanted but a newer one labels its output with the newer sample's
+    /// instant (it used to label it with the wanted, older one), and a chained board re-phases on it.
+    #[test]
+    fn newer_sample_is_labelled_as_itself_and_a_chained_board_rephases() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 10).unwrap();
+        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000; // 1 s periods: no deadline passes during the test
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        // samples 0 and 1 were lost upstream; sample 2 and 3 come
+        for s in [2u64, 3] {
+            cmd_tx
+                .send_payload(
+                    Commands {
+                        u_v: [1.0; 3],
+                        ..Commands::default()
+                    },
+                    s * ts_ns,
+                    clock.now_ns(),
+                )
+                .unwrap();
+        }
+        assert_eq!(stage.period(0, &t).unwrap(), Some(2 * ts_ns));
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 2 * ts_ns);
+        assert_eq!(stage.counters.skipped_samples, 2);
+        // period 1 of its own count is now sample 3: it is taken at once, not discarded as stale
+        assert_eq!(stage.period(1, &t).unwrap(), Some(3 * ts_ns));
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 3 * ts_ns);
+        assert_eq!((stage.counters.stale, stage.counters.missed_inputs), (0, 0));
+    }
+
+    /// A pipelined board given a later sample than the one it wants keeps it for the period it belongs to,
+    /// instead of running ahead of its pipeline slot for the rest of the run.
+    #[test]
+    fn pipelined_board_holds_a_later_sample_for_its_own_period() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 10).unwrap();
+        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000;
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Pipelined,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        // the D/A board (depth 3) wants sample 0 in period 3, but only sample 1 ever came
+        cmd_tx
+            .send_payload(Commands::default(), ts_ns, clock.now_ns())
+            .unwrap();
+        assert_eq!(stage.period(3, &t).unwrap(), None);
+        assert_eq!(stage.counters.missed_inputs, 1);
+        assert!(codes_rx.try_recv().is_none());
+        assert_eq!(
+            stage.period(4, &t).unwrap(),
+            Some(ts_ns),
+            "sample 1 in its own period 4"
+        );
+        assert_eq!(codes_rx.try_recv().unwrap().sample_ns, ts_ns);
+    }
+
+    /// A node that records its lifecycle: the input it was started on, its steps before and after.
+    #[derive(Default)]
+    struct Recorder {
+        started_on: Option<u64>,
+        starts: u32,
+        steps_before_start: u32,
+        stops: u32,
+    }
+
+    impl Node for Recorder {
+        type In = u64;
+        type Out = u64;
+        fn start(&mut self, first: &u64) {
+            self.started_on = Some(*first);
+            self.starts += 1;
+        }
+        fn step(&mut self, _tick: Tick, input: Option<&u64>, out: &mut u64) -> bool {
+            if self.starts == 0 {
+                self.steps_before_start += 1;
+                assert!(input.is_none(), "stepped on an input before start");
+            }
+            *out = input.copied().unwrap_or(0);
+            input.is_some()
+        }
+        fn stop(&mut self, out: &mut u64) -> bool {
+            self.stops += 1;
+            *out = 99;
+            true
+        }
+    }
+
+    /// The stage starts its board once, on the first input that comes (not on the periods before it, which
+    /// it steps with no input), and stops it once, handing back what it leaves behind.
+    #[test]
+    fn a_board_is_started_on_its_first_input_and_stopped_once() {
+        let (mut in_tx, in_rx) = link::<u64>(LinkKind::Rtrb, 8, "in");
+        let (out_tx, _out_rx) = link::<u64>(LinkKind::Rtrb, 8, "out");
+        let mut stage = BoardStage::new(NodeId::Encoder, Recorder::default(), in_rx, out_tx, 0);
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000;
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Pipelined,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        // the encoder (depth 1) wants sample 0 in period 1: nothing came, it steps without input
+        assert_eq!(stage.period(1, &t).unwrap(), None);
+        // sample 1 comes, with 41, for period 2; then sample 2 with 42
+        in_tx.send_payload(41, ts_ns, clock.now_ns()).unwrap();
+        assert_eq!(stage.period(2, &t).unwrap(), Some(ts_ns));
+        in_tx.send_payload(42, 2 * ts_ns, clock.now_ns()).unwrap();
+        assert_eq!(stage.period(3, &t).unwrap(), Some(2 * ts_ns));
+        let r = &stage.node;
+        assert_eq!(
+            (r.started_on, r.starts, r.steps_before_start),
+            (Some(41), 1, 1)
+        );
+        assert_eq!(stage.stop(), Some(99));
+        assert_eq!(stage.stop(), None, "a second stop does nothing");
+        assert_eq!(stage.node.stops, 1);
+    }
+}

@@ -1,0 +1,192 @@
+//! The four stages of a run: owned, typed, by node ([`Stages`]), and lent to the workers, each its share in
+//! data-flow order ([`Stage`]). What every stage shares: its counters, why it stops, the lockstep wait.
+
+use deltaloop_channels::{Frame, Rx};
+use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
+use deltaloop_nodes::messages::DacCodes;
+
+use super::board_stage::BoardStage;
+use super::metrics::LatencyHist;
+use super::placement::{NodeId, Placement, PlacementError};
+use super::plant_stage::PlantStage;
+use super::timing::Timing;
+use super::trace::Trace;
+use super::Policy;
+
+/// Counters of one stage.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StageCounters {
+    /// Periods stepped.
+    pub steps: u64,
+    /// Periods whose input did not come by its deadline (the node stepped without it).
+    pub missed_inputs: u64,
+    /// Periods whose output was sent after the period's deadline.
+    pub overruns: u64,
+    /// Frames received for an older sample than expected, discarded.
+    pub stale: u64,
+    /// Samples a board never got (lost upstream) and skipped over to a newer one.
+    pub skipped_samples: u64,
+    /// Sends refused because the link was full.
+    pub full: u64,
+    /// The link's other end vanished.
+    pub disconnected: u64,
+}
+
+/// Why a stage could not go on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StageStop {
+    /// A peer stage is gone (its worker ended early); lockstep cannot go on without it.
+    PeerGone,
+}
+
+/// The four stages of a run, by node. Each is boxed on its own, so that stages stepped by different
+/// workers do not share cache lines.
+pub struct Stages {
+    /// The plant.
+    pub plant: Box<PlantStage>,
+    /// The encoder board.
+    pub encoder: Box<BoardStage<EncoderBoard>>,
+    /// The control board.
+    pub control: Box<BoardStage<ControlBoard>>,
+    /// The D/A board.
+    pub dac: Box<BoardStage<DacBoard>>,
+    /// The trace the control stage writes, if asked for.
+    pub trace: Option<Box<Trace>>,
+}
+
+impl Stages {
+    /// Lends each worker of `placement` its stages, in data-flow order (plant, encoder, control, dac)
+    /// whatever the order they are written in: a worker steps its nodes so, which is what lets one worker
+    /// run a board and its upstream in lockstep without waiting on itself.
+    ///
+    /// # Errors
+    /// [`PlacementError::Missing`] for a node no worker runs.
+    pub fn lend<'a>(
+        &'a mut self,
+        placement: &Placement,
+    ) -> Result<Vec<Vec<Stage<'a>>>, PlacementError> {
+        let mut workers: Vec<Vec<Stage<'a>>> =
+            placement.workers.iter().map(|_| Vec::new()).collect();
+        let stages = [
+            Stage::Plant(&mut self.plant),
+            Stage::Encoder(&mut self.encoder),
+            Stage::Control(&mut self.control, self.trace.as_deref_mut()),
+            Stage::Dac(&mut self.dac),
+        ];
+        for stage in stages {
+            let node = stage.id();
+            let w = placement
+                .worker_of(node)
+                .ok_or_else(|| PlacementError::Missing {
+                    spec: placement.name.clone(),
+                    node,
+                })?;
+            workers[w].push(stage);
+        }
+        Ok(workers)
+    }
+
+    /// Stops the boards after the last period (their [`Node::stop`](deltaloop_nodes::node::Node::stop)),
+    /// and lets the plant's D/A latch take what the D/A board leaves behind (zero volts). Returns the codes
+    /// the latch holds then.
+    pub fn stop(&mut self) -> DacCodes {
+        // The encoder and control boards' last words have no one to go to: the loop has ended.
+        let _ = self.encoder.stop();
+        let _ = self.control.stop();
+        if let Some(codes) = self.dac.stop() {
+            self.plant.stop(codes);
+        }
+        self.plant.applied
+    }
+
+    /// Each stage's compute-time histogram and counters, in data-flow order.
+    pub fn metrics(&self) -> [(NodeId, &LatencyHist, StageCounters); 4] {
+        [
+            (NodeId::Plant, &self.plant.compute, self.plant.counters),
+            (
+                NodeId::Encoder,
+                &self.encoder.compute,
+                self.encoder.counters,
+            ),
+            (
+                NodeId::Control,
+                &self.control.compute,
+                self.control.counters,
+            ),
+            (NodeId::Dac, &self.dac.compute, self.dac.counters),
+        ]
+    }
+}
+
+/// A worker's handle on one stage of [`Stages`].
+pub enum Stage<'a> {
+    /// The plant.
+    Plant(&'a mut PlantStage),
+    /// The encoder board.
+    Encoder(&'a mut BoardStage<EncoderBoard>),
+    /// The control board, and the trace it writes (if asked for).
+    Control(&'a mut BoardStage<ControlBoard>, Option<&'a mut Trace>),
+    /// The D/A board.
+    Dac(&'a mut BoardStage<DacBoard>),
+}
+
+impl Stage<'_> {
+    /// Which node it is.
+    pub fn id(&self) -> NodeId {
+        match self {
+            Stage::Plant(_) => NodeId::Plant,
+            Stage::Encoder(_) => NodeId::Encoder,
+            Stage::Control(..) => NodeId::Control,
+            Stage::Dac(_) => NodeId::Dac,
+        }
+    }
+
+    /// One period `k`.
+    #[inline]
+    pub fn period(&mut self, k: u64, t: &Timing) -> Result<(), StageStop> {
+        match self {
+            Stage::Plant(s) => s.period(k, t),
+            Stage::Encoder(s) => s.period(k, t).map(drop),
+            Stage::Control(s, trace) => {
+                let fresh = s.period(k, t)?;
+                if let (Some(sample_ns), Some(trace)) = (fresh, trace) {
+                    trace.record(k, sample_ns, s.last_out());
+                }
+                Ok(())
+            }
+            Stage::Dac(s) => s.period(k, t).map(drop),
+        }
+    }
+
+    /// Whether its worker must wait for the period's release before stepping it (the plant always; boards
+    /// in the pipelined policy; chained boards instead wait for their input).
+    pub fn released(&self, policy: Policy) -> bool {
+        matches!(self, Stage::Plant(_)) || policy == Policy::Pipelined
+    }
+}
+
+/// Spins until a frame comes; `None` once the sender is gone and the link is empty.
+///
+/// Lockstep has no deadlines, so after a while of spinning it yields the core (a system call, allowed here:
+/// lockstep is virtual time): on a machine with more runnable threads than cores the peer it waits for may
+/// be descheduled, and spinning would only hold it off.
+pub(super) fn spin_recv_lockstep<T: Copy + Send + 'static>(rx: &mut Rx<T>) -> Option<Frame<T>> {
+    let mut spins: u32 = 0;
+    loop {
+        if let Some(f) = rx.try_recv() {
+            return Some(f);
+        }
+        spins = spins.saturating_add(1);
+        if spins.is_multiple_of(1024) && rx.is_abandoned() {
+            return rx.try_recv();
+        }
+        if spins > LOCKSTEP_SPINS_BEFORE_YIELD {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Spins of a lockstep wait before it starts yielding the core.
+const LOCKSTEP_SPINS_BEFORE_YIELD: u32 = 20_000;

@@ -1,0 +1,58 @@
+//! The per-period trace the control stage writes: references, measured angles and commands.
+
+use deltaloop_nodes::messages::Commands;
+
+/// One row of the per-period trace, written by the control stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TraceRow {
+    /// Period the control board stepped in.
+    pub period: u64,
+    /// Sample instant the row's data belongs to, ns.
+    pub sample_ns: u64,
+    /// Reference motor angles, rad.
+    pub q_ref: [f64; 3],
+    /// Measured motor angles, rad.
+    pub q_meas: [f64; 3],
+    /// Commands, V.
+    pub u_v: [f64; 3],
+}
+
+/// A preallocated trace: rows are written without allocation until it is full, then counted as dropped.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// The rows written.
+    pub rows: Vec<TraceRow>,
+    /// Rows that did not fit.
+    pub dropped: u64,
+}
+
+impl Trace {
+    /// A trace with room for `rows` rows.
+    pub fn with_capacity(rows: usize) -> Trace {
+        Trace {
+            rows: Vec::with_capacity(rows),
+            dropped: 0,
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, row: TraceRow) {
+        if self.rows.len() < self.rows.capacity() {
+            self.rows.push(row);
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    /// Records the commands the control board just produced.
+    #[inline]
+    pub fn record(&mut self, period: u64, sample_ns: u64, c: &Commands) {
+        self.push(TraceRow {
+            period,
+            sample_ns,
+            q_ref: c.q_ref,
+            q_meas: c.q_meas,
+            u_v: c.u_v,
+        });
+    }
+}
