@@ -3,9 +3,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use deltaloop_nodes::design::{design_pppi, DesignSpec, MotorModel};
-use deltaloop_nodes::regulator::{
-    Feedforward, JointMeasurement, JointReference, Limits, PppiController,
-};
+use deltaloop_nodes::feedforward::Feedforward;
+use deltaloop_nodes::regulator::{Limits, PppiController};
+use deltaloop_nodes::signals::{JointMeasurement, JointReference};
 use deltaloop_nodes::svf::{Svf, SvfDiscretization};
 use deltaloop_nodes::trajectory::Quintic;
 use std::hint::black_box;
@@ -34,10 +34,9 @@ fn pppi_step(c: &mut Criterion) {
         ddq: 10.0,
     };
     let y = JointMeasurement::default();
-    // Correctness before timing: a finite, non-zero command.
-    let u = ctl.step(&r, &y);
+    // Correctness before timing (on a copy, so the timed one starts at rest): a finite, non-zero command.
+    let u = ctl.clone().step(&r, &y);
     assert!(u.is_finite() && u != 0.0);
-    ctl.reset();
     c.bench_function("pppi_controller_step", |b| {
         b.iter(|| ctl.step(black_box(&r), black_box(&y)))
     });

@@ -10,8 +10,9 @@ use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
 use deltaloop_nodes::design::{
     design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, PpiGains, PppiGains,
 };
+use deltaloop_nodes::feedforward::Feedforward;
 use deltaloop_nodes::regulator::{
-    Feedforward, JointController, Limits, PidController, PpiController, PppiController,
+    JointController, Limits, PidController, PpiController, PppiController,
 };
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_nodes::trajectory::QuinticCycle;
@@ -342,7 +343,7 @@ impl Scenario {
             t.ts_s,
             method,
         ) {
-            warnings.extend(svf.warning());
+            warnings.extend(svf.warning().map(|w| w.to_string()));
         }
         let drive = params.derived_drive();
         let model = MotorModel {

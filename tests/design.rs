@@ -2,10 +2,9 @@
 //! `deltaloop design` command prints the paper's gains.
 
 use deltaloop_nodes::design::{design_ppi, design_pppi, DesignSpec, MotorModel};
-use deltaloop_nodes::regulator::{
-    Feedforward, JointController, JointMeasurement, JointReference, Limits, PpiController,
-    PppiController,
-};
+use deltaloop_nodes::feedforward::Feedforward;
+use deltaloop_nodes::regulator::{JointController, Limits, PpiController, PppiController};
+use deltaloop_nodes::signals::{JointMeasurement, JointReference};
 use std::process::Command;
 
 const MODEL: MotorModel = MotorModel {

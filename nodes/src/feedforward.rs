@@ -14,7 +14,34 @@
 //! The flag `velocity` of [`Feedforward`] enables the `dqd` terms, `acceleration` the `ddqd` terms.
 
 use crate::design::MotorModel;
-use crate::regulator::{Feedforward, JointReference};
+use crate::signals::JointReference;
+
+/// Which feedforward actions a controller adds (the formulas below).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Feedforward {
+    /// Add the velocity feedforward (the `dqd` terms).
+    pub velocity: bool,
+    /// Add the acceleration feedforward (the `ddqd` terms).
+    pub acceleration: bool,
+    /// Static-friction compensation `u_s` in output units (V or A), added as `u_s sign(dqd)`; 0 disables it.
+    pub static_friction: f64,
+}
+
+impl Feedforward {
+    /// No feedforward at all.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// Velocity and acceleration feedforward, no static-friction compensation.
+    pub fn velocity_acceleration() -> Self {
+        Self {
+            velocity: true,
+            acceleration: true,
+            static_friction: 0.0,
+        }
+    }
+}
 
 /// Dead band on the reference velocity for the static-friction feedforward, rad/s (motor side): 0.01 rad/s,
 /// about 1/8000 of the section V peak motor velocity (80 rad/s).

@@ -14,6 +14,8 @@
 //! `I[k] = I[k-1] + Ts/2 (e[k] + e[k-1])`, `u[k] = K (T e[k] + I[k])`, i.e. `C(z) = K (T + (Ts/2)(z+1)/(z-1))`
 //! (see [`pi_tustin_coefficients`]). Tustin keeps the PI zero at the right place to first order in `Ts` and maps
 //! the integrator pole exactly to `z = 1`. After [`JointController::reset`] the state is `I = 0`, `e[-1] = 0`.
+//! The three laws share one [`PiCore`] (sampling time, limits, this integrator, its anti-windup and the
+//! health counters); each law only forms its error and its direct term.
 //!
 //! **Anti-windup**: conditional integration. The integrator update of sample `k` is skipped when the
 //! unsaturated output computed with the *previous* integrator value is already at or above `u_max` (at or
@@ -24,34 +26,13 @@
 //! The command is computed at sample `k` from the measurement of sample `k` and is meant to be applied at
 //! sample `k` (no delay inside the controller). `step` does not allocate and never panics: a non-finite input
 //! (or a non-finite result) leaves the state untouched, returns the last finite command (0 after a reset) and
-//! increments [`JointController::faults`].
+//! increments [`PiCore::faults`].
 
 use crate::design::{
     non_negative, positive, DesignError, MotorModel, PidGains, PpiGains, PppiGains,
 };
-use crate::feedforward::FeedforwardGains;
-
-/// The reference at one sample, motor side.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct JointReference {
-    /// Desired position `qd`, rad.
-    pub q: f64,
-    /// Desired velocity `dqd`, rad/s.
-    pub dq: f64,
-    /// Desired acceleration `ddqd`, rad/s^2.
-    pub ddq: f64,
-}
-
-/// The measurement at one sample, motor side: position and (filtered) velocity and acceleration.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct JointMeasurement {
-    /// Measured position `q`, rad.
-    pub q: f64,
-    /// Measured or filtered velocity, rad/s (unused by the PID).
-    pub dq: f64,
-    /// Filtered acceleration, rad/s^2 (used only by the P-P-PI).
-    pub ddq: f64,
-}
+use crate::feedforward::{Feedforward, FeedforwardGains};
+use crate::signals::{JointMeasurement, JointReference};
 
 /// Output saturation of the command, in output units (V for voltage control, A for current control).
 /// Infinite bounds are allowed (no saturation).
@@ -89,33 +70,6 @@ impl Limits {
     }
 }
 
-/// Which feedforward actions a controller adds (formulas in [`crate::feedforward`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Feedforward {
-    /// Add the velocity feedforward (the `dqd` terms).
-    pub velocity: bool,
-    /// Add the acceleration feedforward (the `ddqd` terms).
-    pub acceleration: bool,
-    /// Static-friction compensation `u_s` in output units (V or A), added as `u_s sign(dqd)`; 0 disables it.
-    pub static_friction: f64,
-}
-
-impl Feedforward {
-    /// No feedforward at all.
-    pub fn none() -> Self {
-        Self::default()
-    }
-
-    /// Velocity and acceleration feedforward, no static-friction compensation.
-    pub fn velocity_acceleration() -> Self {
-        Self {
-            velocity: true,
-            acceleration: true,
-            static_friction: 0.0,
-        }
-    }
-}
-
 /// Tustin PI coefficients: for `C(z) = K (T + (Ts/2)(z+1)/(z-1))` (the PI `K (1 + s T)/s`), returns `(b0, b1)`
 /// with `u[k] - u[k-1] = b0 e[k] + b1 e[k-1]`: `b0 = K (T + Ts/2)`, `b1 = K (Ts/2 - T)`.
 /// `k` is the gain `K`, `t_s` the zero time constant `T` (s), `ts_s` the sampling time (s).
@@ -123,85 +77,105 @@ pub fn pi_tustin_coefficients(k: f64, t_s: f64, ts_s: f64) -> (f64, f64) {
     (k * (t_s + 0.5 * ts_s), k * (0.5 * ts_s - t_s))
 }
 
-/// Tustin integrator with conditional integration; shared by the three controllers.
+/// What the three control laws share: the sampling time, the output limits, the Tustin integrator with
+/// conditional integration (module docs), the last finite command, and the fault and saturation counters.
+///
+/// A law forms its error `e` and its direct term; [`PiCore::update`] integrates `e` and returns
+/// `u = direct + gain I[k]`, saturated.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Integrator {
+pub struct PiCore {
+    ts_s: f64,
+    limits: Limits,
     /// Integral of the error, error units times s.
-    value: f64,
+    integral: f64,
     /// Previous error.
     e_prev: f64,
-}
-
-/// The result of one candidate integrator step, committed only if finite.
-struct Candidate {
-    value: f64,
-    u: f64,
-    saturated: bool,
-}
-
-impl Integrator {
-    const ZERO: Self = Self {
-        value: 0.0,
-        e_prev: 0.0,
-    };
-
-    /// Output `u = direct + gain * I[k]` with conditional integration; returns the candidate state.
-    #[inline]
-    fn candidate(&self, e: f64, direct: f64, gain: f64, ts_s: f64, limits: &Limits) -> Candidate {
-        let increment = 0.5 * ts_s * (e + self.e_prev);
-        let u_held = direct + gain * self.value;
-        let push = gain * increment;
-        let value =
-            if (u_held >= limits.u_max && push > 0.0) || (u_held <= limits.u_min && push < 0.0) {
-                self.value
-            } else {
-                self.value + increment
-            };
-        let u = direct + gain * value;
-        let saturated = u > limits.u_max || u < limits.u_min;
-        Candidate {
-            value,
-            u: u.clamp(limits.u_min, limits.u_max),
-            saturated,
-        }
-    }
-}
-
-/// Bookkeeping common to the three controllers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Health {
     last_u: f64,
     faults: u64,
     saturated: u64,
 }
 
-impl Health {
-    const ZERO: Self = Self {
-        last_u: 0.0,
-        faults: 0,
-        saturated: 0,
-    };
+impl PiCore {
+    /// A core at rest, sampling at `ts_s` (s), with output limits `limits`.
+    ///
+    /// # Errors
+    /// [`DesignError::NotPositive`] for a non-positive or non-finite `ts_s`; [`DesignError::InvalidLimits`].
+    pub fn new(ts_s: f64, limits: Limits) -> Result<Self, DesignError> {
+        positive("ts", ts_s)?;
+        Ok(Self {
+            ts_s,
+            limits: limits.validate()?,
+            integral: 0.0,
+            e_prev: 0.0,
+            last_u: 0.0,
+            faults: 0,
+            saturated: 0,
+        })
+    }
 
-    /// Commits `c` into `integ` if finite; returns the command.
+    /// One sample: integrates the error `e` (Tustin, conditional integration) and returns the saturated
+    /// command `direct + gain I[k]`. A non-finite result leaves the state untouched, is counted as a fault
+    /// and returns the last finite command.
     #[inline]
-    fn commit(&mut self, integ: &mut Integrator, e: f64, c: Candidate) -> f64 {
-        if !(c.u.is_finite() && c.value.is_finite()) {
+    pub fn update(&mut self, e: f64, direct: f64, gain: f64) -> f64 {
+        let increment = 0.5 * self.ts_s * (e + self.e_prev);
+        let u_held = direct + gain * self.integral;
+        let push = gain * increment;
+        let limits = &self.limits;
+        let integral =
+            if (u_held >= limits.u_max && push > 0.0) || (u_held <= limits.u_min && push < 0.0) {
+                self.integral
+            } else {
+                self.integral + increment
+            };
+        let u = direct + gain * integral;
+        let saturated = u > limits.u_max || u < limits.u_min;
+        let u = u.clamp(limits.u_min, limits.u_max);
+        if !(u.is_finite() && integral.is_finite()) {
             self.faults += 1;
             return self.last_u;
         }
-        integ.value = c.value;
-        integ.e_prev = e;
-        if c.saturated {
+        self.integral = integral;
+        self.e_prev = e;
+        if saturated {
             self.saturated += 1;
         }
-        self.last_u = c.u;
-        c.u
+        self.last_u = u;
+        u
     }
 
+    /// A sample with a non-finite input: counted as a fault; returns the last finite command.
     #[inline]
-    fn fault(&mut self) -> f64 {
+    pub fn fault(&mut self) -> f64 {
         self.faults += 1;
         self.last_u
+    }
+
+    /// Back to the initial state (integrator and previous error zero, last command 0); counters kept.
+    pub fn reset(&mut self) {
+        self.integral = 0.0;
+        self.e_prev = 0.0;
+        self.last_u = 0.0;
+    }
+
+    /// The sampling time, s.
+    pub fn ts_s(&self) -> f64 {
+        self.ts_s
+    }
+
+    /// The integrator state `I` (the law's error units times s).
+    pub fn integrator(&self) -> f64 {
+        self.integral
+    }
+
+    /// Samples with a non-finite input or result.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    /// Samples whose unsaturated command was outside the limits.
+    pub fn saturated_samples(&self) -> u64 {
+        self.saturated
     }
 }
 
@@ -214,11 +188,8 @@ fn finite3(a: f64, b: f64, c: f64) -> bool {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PpiController {
     gains: PpiGains,
-    ts_s: f64,
-    limits: Limits,
     ff: FeedforwardGains,
-    integ: Integrator,
-    health: Health,
+    core: PiCore,
 }
 
 impl PpiController {
@@ -239,15 +210,12 @@ impl PpiController {
         positive("kv", gains.kv)?;
         positive("tv", gains.tv_s)?;
         positive("km", km)?;
-        positive("ts", ts_s)?;
+        let core = PiCore::new(ts_s, limits)?;
         non_negative("static_friction", ff.static_friction)?;
         Ok(Self {
             gains,
-            ts_s,
-            limits: limits.validate()?,
             ff: FeedforwardGains::ppi(km, gains.kv, &ff),
-            integ: Integrator::ZERO,
-            health: Health::ZERO,
+            core,
         })
     }
 
@@ -255,22 +223,13 @@ impl PpiController {
     #[inline]
     pub fn step(&mut self, r: &JointReference, y: &JointMeasurement) -> f64 {
         if !(finite3(r.q, r.dq, r.ddq) && y.q.is_finite() && y.dq.is_finite()) {
-            return self.health.fault();
+            return self.core.fault();
         }
         let g = &self.gains;
         let v_ref = g.kp * (r.q - y.q) + self.ff.velocity * r.dq + self.ff.acceleration * r.ddq;
         let e = v_ref - y.dq;
         let direct = g.kv * g.tv_s * e + self.ff.friction_term(r);
-        let c = self
-            .integ
-            .candidate(e, direct, g.kv, self.ts_s, &self.limits);
-        self.health.commit(&mut self.integ, e, c)
-    }
-
-    /// Back to the initial state (integrator and previous error zero, last command 0); counters kept.
-    pub fn reset(&mut self) {
-        self.integ = Integrator::ZERO;
-        self.health.last_u = 0.0;
+        self.core.update(e, direct, g.kv)
     }
 
     /// The gains.
@@ -278,19 +237,9 @@ impl PpiController {
         &self.gains
     }
 
-    /// The integrator state `I` (rad: integral of the velocity error).
-    pub fn integrator(&self) -> f64 {
-        self.integ.value
-    }
-
-    /// Samples with a non-finite input or result.
-    pub fn faults(&self) -> u64 {
-        self.health.faults
-    }
-
-    /// Samples whose unsaturated command was outside the limits.
-    pub fn saturated_samples(&self) -> u64 {
-        self.health.saturated
+    /// The shared core; its integrator is in rad (the integral of the velocity error).
+    pub fn core(&self) -> &PiCore {
+        &self.core
     }
 }
 
@@ -298,11 +247,8 @@ impl PpiController {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PppiController {
     gains: PppiGains,
-    ts_s: f64,
-    limits: Limits,
     ff: FeedforwardGains,
-    integ: Integrator,
-    health: Health,
+    core: PiCore,
 }
 
 impl PppiController {
@@ -324,15 +270,12 @@ impl PppiController {
         positive("ka", gains.ka)?;
         positive("ta", gains.ta_s)?;
         positive("km", km)?;
-        positive("ts", ts_s)?;
+        let core = PiCore::new(ts_s, limits)?;
         non_negative("static_friction", ff.static_friction)?;
         Ok(Self {
             gains,
-            ts_s,
-            limits: limits.validate()?,
             ff: FeedforwardGains::pppi(km, gains.ka, &ff),
-            integ: Integrator::ZERO,
-            health: Health::ZERO,
+            core,
         })
     }
 
@@ -340,23 +283,14 @@ impl PppiController {
     #[inline]
     pub fn step(&mut self, r: &JointReference, y: &JointMeasurement) -> f64 {
         if !(finite3(r.q, r.dq, r.ddq) && finite3(y.q, y.dq, y.ddq)) {
-            return self.health.fault();
+            return self.core.fault();
         }
         let g = &self.gains;
         let v_ref = g.kp * (r.q - y.q) + self.ff.velocity * r.dq;
         let a_ref = g.kv * (v_ref - y.dq) + self.ff.acceleration * r.ddq;
         let e = a_ref - y.ddq;
         let direct = g.ka * g.ta_s * e + self.ff.friction_term(r);
-        let c = self
-            .integ
-            .candidate(e, direct, g.ka, self.ts_s, &self.limits);
-        self.health.commit(&mut self.integ, e, c)
-    }
-
-    /// Back to the initial state (integrator and previous error zero, last command 0); counters kept.
-    pub fn reset(&mut self) {
-        self.integ = Integrator::ZERO;
-        self.health.last_u = 0.0;
+        self.core.update(e, direct, g.ka)
     }
 
     /// The gains.
@@ -364,19 +298,9 @@ impl PppiController {
         &self.gains
     }
 
-    /// The integrator state `I` (rad/s: integral of the acceleration error).
-    pub fn integrator(&self) -> f64 {
-        self.integ.value
-    }
-
-    /// Samples with a non-finite input or result.
-    pub fn faults(&self) -> u64 {
-        self.health.faults
-    }
-
-    /// Samples whose unsaturated command was outside the limits.
-    pub fn saturated_samples(&self) -> u64 {
-        self.health.saturated
+    /// The shared core; its integrator is in rad/s (the integral of the acceleration error).
+    pub fn core(&self) -> &PiCore {
+        &self.core
     }
 }
 
@@ -388,12 +312,9 @@ pub const PID_DERIVATIVE_FILTER_N: f64 = 10.0;
 #[derive(Debug, Clone, PartialEq)]
 pub struct PidController {
     gains: PidGains,
-    ts_s: f64,
     tf_s: f64,
-    limits: Limits,
     ff: FeedforwardGains,
-    integ: Integrator,
-    health: Health,
+    core: PiCore,
     /// Filtered derivative of `q`, rad/s.
     d: f64,
     /// Previous measured position; `None` right after a reset (no derivative kick on the first sample).
@@ -423,12 +344,9 @@ impl PidController {
         non_negative("static_friction", ff.static_friction)?;
         Ok(Self {
             gains,
-            ts_s,
             tf_s: (gains.kd / (PID_DERIVATIVE_FILTER_N * gains.kp)).max(ts_s),
-            limits: limits.validate()?,
             ff: FeedforwardGains::pid(model, &ff),
-            integ: Integrator::ZERO,
-            health: Health::ZERO,
+            core: PiCore::new(ts_s, limits)?,
             d: 0.0,
             q_prev: None,
         })
@@ -438,31 +356,29 @@ impl PidController {
     #[inline]
     pub fn step(&mut self, r: &JointReference, y: &JointMeasurement) -> f64 {
         if !(finite3(r.q, r.dq, r.ddq) && y.q.is_finite()) {
-            return self.health.fault();
+            return self.core.fault();
         }
         let g = &self.gains;
         let e = r.q - y.q;
         let q_prev = self.q_prev.unwrap_or(y.q);
-        let (tf, ts) = (self.tf_s, self.ts_s);
+        let (tf, ts) = (self.tf_s, self.core.ts_s());
         let d = ((2.0 * tf - ts) * self.d + 2.0 * (y.q - q_prev)) / (2.0 * tf + ts);
         let direct = g.kp * e - g.kd * d
             + self.ff.velocity * r.dq
             + self.ff.acceleration * r.ddq
             + self.ff.friction_term(r);
-        let c = self.integ.candidate(e, direct, g.ki, ts, &self.limits);
-        let faults = self.health.faults;
-        let u = self.health.commit(&mut self.integ, e, c);
-        if self.health.faults == faults && d.is_finite() {
+        let faults = self.core.faults();
+        let u = self.core.update(e, direct, g.ki);
+        if self.core.faults() == faults && d.is_finite() {
             self.d = d;
             self.q_prev = Some(y.q);
         }
         u
     }
 
-    /// Back to the initial state; counters kept.
+    /// Back to the initial state (the core's and the derivative filter's); counters kept.
     pub fn reset(&mut self) {
-        self.integ = Integrator::ZERO;
-        self.health.last_u = 0.0;
+        self.core.reset();
         self.d = 0.0;
         self.q_prev = None;
     }
@@ -477,19 +393,9 @@ impl PidController {
         self.tf_s
     }
 
-    /// The integrator state `I` (rad s: integral of the position error).
-    pub fn integrator(&self) -> f64 {
-        self.integ.value
-    }
-
-    /// Samples with a non-finite input or result.
-    pub fn faults(&self) -> u64 {
-        self.health.faults
-    }
-
-    /// Samples whose unsaturated command was outside the limits.
-    pub fn saturated_samples(&self) -> u64 {
-        self.health.saturated
+    /// The shared core; its integrator is in rad s (the integral of the position error).
+    pub fn core(&self) -> &PiCore {
+        &self.core
     }
 }
 
@@ -519,36 +425,18 @@ impl JointController {
     /// Back to the initial state (integrators zero, last command 0); the counters are kept.
     pub fn reset(&mut self) {
         match self {
-            Self::Ppi(c) => c.reset(),
-            Self::Pppi(c) => c.reset(),
+            Self::Ppi(c) => c.core.reset(),
+            Self::Pppi(c) => c.core.reset(),
             Self::Pid(c) => c.reset(),
         }
     }
 
-    /// Samples with a non-finite input (or result) seen since construction.
-    pub fn faults(&self) -> u64 {
+    /// The shared core: integrator state (units depend on the scheme), fault and saturation counters.
+    pub fn core(&self) -> &PiCore {
         match self {
-            Self::Ppi(c) => c.faults(),
-            Self::Pppi(c) => c.faults(),
-            Self::Pid(c) => c.faults(),
-        }
-    }
-
-    /// Samples whose unsaturated command was outside the limits.
-    pub fn saturated_samples(&self) -> u64 {
-        match self {
-            Self::Ppi(c) => c.saturated_samples(),
-            Self::Pppi(c) => c.saturated_samples(),
-            Self::Pid(c) => c.saturated_samples(),
-        }
-    }
-
-    /// The integrator state of the controller's PI (units depend on the scheme).
-    pub fn integrator(&self) -> f64 {
-        match self {
-            Self::Ppi(c) => c.integrator(),
-            Self::Pppi(c) => c.integrator(),
-            Self::Pid(c) => c.integrator(),
+            Self::Ppi(c) => &c.core,
+            Self::Pppi(c) => &c.core,
+            Self::Pid(c) => &c.core,
         }
     }
 }
@@ -621,6 +509,7 @@ mod tests {
     use super::testplant::*;
     use super::*;
     use crate::design::{design_ppi, design_pppi, DesignSpec};
+    use crate::signals::{JointMeasurement, JointReference};
 
     const MODEL: MotorModel = MotorModel {
         km: 4.03,
@@ -683,19 +572,19 @@ mod tests {
             let u = sat.step(&r, &y);
             free.step(&r, &y);
             if u >= 10.0 && i_at_sat.is_none() {
-                i_at_sat = Some(sat.integrator());
+                i_at_sat = Some(sat.core().integrator());
             }
         }
         let i_at_sat = i_at_sat.expect("saturates");
         assert!(
-            sat.integrator() <= i_at_sat + 1e-12,
+            sat.core().integrator() <= i_at_sat + 1e-12,
             "{} > {}",
-            sat.integrator(),
+            sat.core().integrator(),
             i_at_sat
         );
-        assert!(sat.integrator() < 15.0 && free.integrator() > 199.0);
-        assert!(sat.saturated_samples() > 1500);
-        assert_eq!(free.saturated_samples(), 0);
+        assert!(sat.core().integrator() < 15.0 && free.core().integrator() > 199.0);
+        assert!(sat.core().saturated_samples() > 1500);
+        assert_eq!(free.core().saturated_samples(), 0);
         // Reverse the error: out of saturation within 20 ms (the free integrator would need ~1.8 s to unwind).
         let y = JointMeasurement { ddq: 100.0, ..y };
         let mut k_out = None;
@@ -732,7 +621,7 @@ mod tests {
             assert_eq!(c.step(&r, &JointMeasurement { ddq: bad, ..y }), u1);
             assert_eq!(c.step(&JointReference { q: bad, ..r }, &y), u1);
         }
-        assert_eq!(c.faults(), 4);
+        assert_eq!(c.core().faults(), 4);
         // State untouched: the next good step continues as if the faults never happened.
         let mut fresh: JointController = PppiController::new(
             g,
@@ -748,7 +637,7 @@ mod tests {
         // After reset a fault returns 0.
         c.reset();
         assert_eq!(c.step(&r, &JointMeasurement { q: f64::NAN, ..y }), 0.0);
-        assert_eq!(c.faults(), 5);
+        assert_eq!(c.core().faults(), 5);
     }
 
     #[test]

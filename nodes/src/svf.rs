@@ -22,11 +22,20 @@
 //!   `a_f = -wn^2 x1 - 2 zeta wn x2 + wn^2 q[k]`: the naive one, kept as the bad example (stable only for
 //!   `wn_f Ts < 2 zeta_f`; its response near `wn_f` is far from `H(jw)`).
 //!
+//! The running filter is here; the discretization mathematics (closed-form matrix exponential, Tustin) in
+//! [`discretize`]; the analysis-only transfer functions ([`Biquad`], [`Svf::transfer`]) in [`analysis`].
+//!
 //! Bounds: [`Svf::new`] refuses `wn_f Ts >= pi` (the filter frequency beyond Nyquist) and an unstable Euler
 //! filter. [`Svf::warning`] warns when the sampling frequency `2 pi/Ts` is below `10 wn_f` (the paper's choice,
 //! exactly 10x, does not warn), and for `ForwardEuler` also when `wn_f Ts > zeta_f` (past half its stability bound).
 
 use std::f64::consts::PI;
+
+pub mod analysis;
+pub mod discretize;
+
+pub use analysis::{Biquad, SvfTransfer};
+use discretize::{inv2, mulv, M2};
 
 /// How the continuous filter is turned into a discrete one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -81,61 +90,32 @@ pub struct FilterOutput {
     pub ddq: f64,
 }
 
-/// A discrete transfer function `(b0 + b1 z^-1 + b2 z^-2)/(a0 + a1 z^-1 + a2 z^-2)`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Biquad {
-    /// Numerator coefficients `b0, b1, b2`.
-    pub b: [f64; 3],
-    /// Denominator coefficients `a0, a1, a2` (`a0 = 1` here).
-    pub a: [f64; 3],
+/// Why a filter that was built may still not do what its continuous model does ([`Svf::warning`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SvfWarning {
+    /// The sampling frequency `2 pi/Ts` is below `10 wn_f`.
+    #[error(
+        "sampling frequency 2 pi/ts = {ws_rad_s:.1} rad/s is below 10 wn_f = {:.1} rad/s: \
+         the discrete filter departs from the continuous one",
+        10.0 * wn_f
+    )]
+    CoarseSampling {
+        /// `2 pi/Ts`, rad/s.
+        ws_rad_s: f64,
+        /// Filter natural frequency, rad/s.
+        wn_f: f64,
+    },
+    /// Forward Euler past half its stability bound: `wn_f Ts > zeta_f`.
+    #[error(
+        "forward Euler with wn_f ts = {wn_ts:.3} > zeta_f = {zeta_f:.3}: past half its stability bound 2 zeta_f"
+    )]
+    EulerPastHalfStability {
+        /// `wn_f Ts`.
+        wn_ts: f64,
+        /// Damping ratio.
+        zeta_f: f64,
+    },
 }
-
-impl Biquad {
-    /// The first `out.len()` samples of the impulse response (direct form I). Allocation-free.
-    pub fn impulse_response(&self, out: &mut [f64]) {
-        let (mut x1, mut x2, mut y1, mut y2) = (0.0, 0.0, 0.0, 0.0);
-        for (k, o) in out.iter_mut().enumerate() {
-            let x = if k == 0 { 1.0 } else { 0.0 };
-            let y =
-                (self.b[0] * x + self.b[1] * x1 + self.b[2] * x2 - self.a[1] * y1 - self.a[2] * y2)
-                    / self.a[0];
-            *o = y;
-            x2 = x1;
-            x1 = x;
-            y2 = y1;
-            y1 = y;
-        }
-    }
-
-    /// The frequency response at `z = exp(j w Ts)` as `(re, im)`.
-    pub fn frequency_response(&self, w_rad_s: f64, ts_s: f64) -> (f64, f64) {
-        let th = w_rad_s * ts_s;
-        // z^-1 = cos th - j sin th, z^-2 = cos 2th - j sin 2th
-        let poly = |c: &[f64; 3]| {
-            (
-                c[0] + c[1] * th.cos() + c[2] * (2.0 * th).cos(),
-                -c[1] * th.sin() - c[2] * (2.0 * th).sin(),
-            )
-        };
-        let (nr, ni) = poly(&self.b);
-        let (dr, di) = poly(&self.a);
-        let d = dr * dr + di * di;
-        ((nr * dr + ni * di) / d, (ni * dr - nr * di) / d)
-    }
-}
-
-/// The discrete transfer functions from `q[k]` to the three outputs at `k`, exactly as [`Svf::step`] computes them.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SvfTransfer {
-    /// `Q_f(z)/Q(z)`.
-    pub q: Biquad,
-    /// `V_f(z)/Q(z)`.
-    pub v: Biquad,
-    /// `A_f(z)/Q(z)`.
-    pub a: Biquad,
-}
-
-type M2 = [[f64; 2]; 2];
 
 /// The discrete state-variable filter. `step` does not allocate and never panics.
 #[derive(Debug, Clone, PartialEq)]
@@ -162,55 +142,6 @@ fn pos(name: &'static str, value: f64) -> Result<f64, SvfError> {
     }
 }
 
-fn inv2(m: &M2) -> M2 {
-    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    [
-        [m[1][1] / det, -m[0][1] / det],
-        [-m[1][0] / det, m[0][0] / det],
-    ]
-}
-
-fn mul2(a: &M2, b: &M2) -> M2 {
-    let mut r = [[0.0; 2]; 2];
-    for i in 0..2 {
-        for j in 0..2 {
-            r[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j];
-        }
-    }
-    r
-}
-
-fn mulv(a: &M2, v: &[f64; 2]) -> [f64; 2] {
-    [
-        a[0][0] * v[0] + a[0][1] * v[1],
-        a[1][0] * v[0] + a[1][1] * v[1],
-    ]
-}
-
-/// `exp(A t)` for `A = [[0, 1], [-wn^2, -2 zeta wn]]` in closed form:
-/// `exp(A t) = e^{-sigma t} [(C + sigma S) I + S A]`, `sigma = zeta wn`, with `C = cos(wd t)`,
-/// `S = sin(wd t)/wd` (under-damped), `C = 1, S = t` (critical), `C = cosh(wh t)`, `S = sinh(wh t)/wh` (over-damped).
-fn expm_svf(wn: f64, zeta: f64, t: f64) -> M2 {
-    let sigma = zeta * wn;
-    let disc = 1.0 - zeta * zeta;
-    let (c, s) = if disc.abs() < 1e-12 {
-        (1.0, t)
-    } else if disc > 0.0 {
-        let wd = wn * disc.sqrt();
-        ((wd * t).cos(), (wd * t).sin() / wd)
-    } else {
-        let wh = wn * (-disc).sqrt();
-        ((wh * t).cosh(), (wh * t).sinh() / wh)
-    };
-    let e = (-sigma * t).exp();
-    let a = [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]];
-    let diag = c + sigma * s;
-    [
-        [e * (diag + s * a[0][0]), e * (s * a[0][1])],
-        [e * (s * a[1][0]), e * (diag + s * a[1][1])],
-    ]
-}
-
 impl Svf {
     /// A filter of natural frequency `wn_f` (rad/s) and damping `zeta_f`, sampled at `ts_s` (s), starting at
     /// rest at 0 (use [`Svf::reset`] to start elsewhere).
@@ -233,61 +164,7 @@ impl Svf {
                 nyquist_rad_s: PI / ts,
             });
         }
-        let a: M2 = [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]];
-        let b = [0.0, wn * wn];
-        let c_x: [[f64; 2]; 3] = [[1.0, 0.0], [0.0, 1.0], a[1]];
-        let d_x = [0.0, 0.0, wn * wn];
-        let (ad, bd, c, d) = match method {
-            SvfDiscretization::Zoh => {
-                let ad = expm_svf(wn, zeta, ts);
-                let bd = [1.0 - ad[0][0], -ad[1][0]];
-                // v_f[k] = (x1[k+1] - x1[k])/Ts, a_f[k] = (x2[k+1] - x2[k])/Ts: the exact mean velocity and
-                // acceleration over the hold interval that starts at k (module docs: why not x2 and the jump value).
-                let c = [
-                    c_x[0],
-                    [(ad[0][0] - 1.0) / ts, ad[0][1] / ts],
-                    [ad[1][0] / ts, (ad[1][1] - 1.0) / ts],
-                ];
-                (ad, bd, c, [0.0, bd[0] / ts, bd[1] / ts])
-            }
-            SvfDiscretization::ForwardEuler => {
-                if wn * ts >= 2.0 * zeta {
-                    return Err(SvfError::UnstableEuler {
-                        wn_ts: wn * ts,
-                        bound: 2.0 * zeta,
-                    });
-                }
-                let ad = [
-                    [1.0 + ts * a[0][0], ts * a[0][1]],
-                    [ts * a[1][0], 1.0 + ts * a[1][1]],
-                ];
-                (ad, [ts * b[0], ts * b[1]], c_x, d_x)
-            }
-            SvfDiscretization::Tustin => {
-                let h = 0.5 * ts;
-                let m = [
-                    [1.0 - h * a[0][0], -h * a[0][1]],
-                    [-h * a[1][0], 1.0 - h * a[1][1]],
-                ];
-                let p = [
-                    [1.0 + h * a[0][0], h * a[0][1]],
-                    [h * a[1][0], 1.0 + h * a[1][1]],
-                ];
-                let mi = inv2(&m);
-                let ad = mul2(&mi, &p);
-                let mib = mulv(&mi, &b);
-                let bd = [ts * mib[0], ts * mib[1]];
-                let mut c = [[0.0; 2]; 3];
-                let mut d = [0.0; 3];
-                for i in 0..3 {
-                    for j in 0..2 {
-                        c[i][j] = c_x[i][0] * mi[0][j] + c_x[i][1] * mi[1][j];
-                    }
-                    d[i] = d_x[i] + h * (c_x[i][0] * mib[0] + c_x[i][1] * mib[1]);
-                }
-                (ad, bd, c, d)
-            }
-        };
+        let (ad, bd, c, d) = discretize::discretize(wn, zeta, ts, method)?;
         Ok(Self {
             wn,
             zeta,
@@ -345,21 +222,19 @@ impl Svf {
 
     /// A warning when the sampling is coarse for this filter: `2 pi/Ts < 10 wn_f` (relative tolerance 1e-9,
     /// so the paper's exact 10x does not warn), or, for `ForwardEuler`, `wn_f Ts > zeta_f`.
-    pub fn warning(&self) -> Option<String> {
+    pub fn warning(&self) -> Option<SvfWarning> {
         let ws = 2.0 * PI / self.ts;
         if ws < 10.0 * self.wn * (1.0 - 1e-9) {
-            return Some(format!(
-                "sampling frequency 2 pi/ts = {ws:.1} rad/s is below 10 wn_f = {:.1} rad/s: \
-                 the discrete filter departs from the continuous one",
-                10.0 * self.wn
-            ));
+            return Some(SvfWarning::CoarseSampling {
+                ws_rad_s: ws,
+                wn_f: self.wn,
+            });
         }
         if self.method == SvfDiscretization::ForwardEuler && self.wn * self.ts > self.zeta {
-            return Some(format!(
-                "forward Euler with wn_f ts = {:.3} > zeta_f = {:.3}: past half its stability bound 2 zeta_f",
-                self.wn * self.ts,
-                self.zeta
-            ));
+            return Some(SvfWarning::EulerPastHalfStability {
+                wn_ts: self.wn * self.ts,
+                zeta_f: self.zeta,
+            });
         }
         None
     }
@@ -408,38 +283,6 @@ impl Svf {
     /// Non-finite samples seen.
     pub fn faults(&self) -> u64 {
         self.faults
-    }
-
-    /// The exact discrete transfer functions from `q[k]` to each output at `k`:
-    /// `H_i(z) = C_i adj(zI - Ad) Bd / det(zI - Ad) + D_i`.
-    pub fn transfer(&self) -> SvfTransfer {
-        let ad = &self.ad;
-        let bd = &self.bd;
-        let tr = ad[0][0] + ad[1][1];
-        let det = ad[0][0] * ad[1][1] - ad[0][1] * ad[1][0];
-        let a = [1.0, -tr, det];
-        // adj(zI - Ad) Bd = z Bd + r
-        let r = [
-            ad[0][1] * bd[1] - ad[1][1] * bd[0],
-            ad[1][0] * bd[0] - ad[0][0] * bd[1],
-        ];
-        let bq = |i: usize| {
-            let c = &self.c[i];
-            let d = self.d[i];
-            Biquad {
-                b: [
-                    d,
-                    c[0] * bd[0] + c[1] * bd[1] - d * tr,
-                    c[0] * r[0] + c[1] * r[1] + d * det,
-                ],
-                a,
-            }
-        };
-        SvfTransfer {
-            q: bq(0),
-            v: bq(1),
-            a: bq(2),
-        }
     }
 }
 
@@ -675,7 +518,11 @@ mod tests {
         for m in [SvfDiscretization::Zoh, SvfDiscretization::Tustin] {
             assert_eq!(paper(m).warning(), None);
             let f = Svf::new(200.0 * PI, 0.5, 1.1e-3, m).unwrap();
-            assert!(f.warning().unwrap().contains("below 10 wn_f"));
+            assert!(matches!(
+                f.warning(),
+                Some(SvfWarning::CoarseSampling { .. })
+            ));
+            assert!(f.warning().unwrap().to_string().contains("below 10 wn_f"));
             assert!(matches!(
                 Svf::new(1000.0, 0.5, PI / 1000.0, m),
                 Err(SvfError::BeyondNyquist { .. })
@@ -683,10 +530,10 @@ mod tests {
             assert!(Svf::new(1000.0, 0.5, 0.999 * PI / 1000.0, m).is_ok());
         }
         // Euler at the paper's point (wn Ts = 0.63 > zeta = 0.5) warns; unstable beyond 2 zeta.
-        assert!(paper(SvfDiscretization::ForwardEuler)
-            .warning()
-            .unwrap()
-            .contains("Euler"));
+        assert!(matches!(
+            paper(SvfDiscretization::ForwardEuler).warning(),
+            Some(SvfWarning::EulerPastHalfStability { .. })
+        ));
         assert!(matches!(
             Svf::new(1000.0, 0.5, 1.0e-3, SvfDiscretization::ForwardEuler),
             Err(SvfError::UnstableEuler { .. })

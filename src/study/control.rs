@@ -2,9 +2,9 @@
 //! state-variable filter and the P-PI or P-P-PI controller with its feedforward.
 
 use super::{RunSpec, Scheme, StudyConfig, StudyError};
-use deltaloop_nodes::regulator::{
-    Feedforward, JointController, JointMeasurement, Limits, PpiController, PppiController,
-};
+use deltaloop_nodes::feedforward::Feedforward;
+use deltaloop_nodes::regulator::{JointController, Limits, PpiController, PppiController};
+use deltaloop_nodes::signals::JointMeasurement;
 use deltaloop_nodes::svf::{Svf, SvfDiscretization};
 use deltaloop_nodes::trajectory::Quintic;
 use serde::Serialize;

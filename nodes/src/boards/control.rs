@@ -2,7 +2,8 @@
 
 use crate::messages::{Commands, JointStates, JOINTS};
 use crate::node::{Node, Tick};
-use crate::regulator::{JointController, JointMeasurement};
+use crate::regulator::JointController;
+use crate::signals::JointMeasurement;
 use crate::trajectory::QuinticCycle;
 
 /// Errors in the control board's configuration.
@@ -74,8 +75,8 @@ impl ControlBoard {
     pub fn faults_and_saturations(&self) -> (u64, u64) {
         self.joints.iter().fold((0, 0), |(f, s), j| {
             (
-                f + j.controller.faults(),
-                s + j.controller.saturated_samples(),
+                f + j.controller.core().faults(),
+                s + j.controller.core().saturated_samples(),
             )
         })
     }
