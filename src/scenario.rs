@@ -10,9 +10,10 @@ use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
 use deltaloop_nodes::design::{
     design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, PpiGains, PppiGains,
 };
+use deltaloop_nodes::feedforward::Feedforward;
 use deltaloop_nodes::number::short;
 use deltaloop_nodes::regulator::{
-    Feedforward, JointController, Limits, PidController, PpiController, PppiController,
+    JointController, Limits, PidController, PpiController, PppiController,
 };
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_nodes::trajectory::QuinticCycle;
@@ -347,7 +348,7 @@ impl Scenario {
             bail!(
                 "a trace of {periods:e} periods is too long: a trace holds at most {MAX_TRACE_ROWS:e} rows \
                  ({} MB); shorten the run or drop --trace/--out",
-                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::stage::TraceRow>() / 1_000_000
+                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::trace::TraceRow>() / 1_000_000
             );
         }
         if !(4..=MAX_LINK_CAPACITY).contains(&t.link_capacity) {
@@ -439,7 +440,7 @@ impl Scenario {
             t.ts_s,
             method,
         ) {
-            warnings.extend(svf.warning());
+            warnings.extend(svf.warning().map(|w| w.to_string()));
         }
         let drive = params.derived_drive();
         let model = MotorModel {

@@ -273,7 +273,7 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
 const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 
 /// The trace as CSV: one row per control period, motor side.
-fn trace_csv(trace: &crate::runtime::stage::Trace) -> Result<Vec<u8>> {
+fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::with_capacity(trace.rows.len() * 160));
     w.write_record([
         "period",
