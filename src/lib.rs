@@ -12,5 +12,6 @@ pub mod cli;
 pub mod paper;
 pub mod report;
 pub mod runtime;
+pub mod sampling;
 pub mod scenario;
 pub mod study;

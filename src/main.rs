@@ -29,6 +29,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Where one period's time goes (nodes, links, clock, slack), a load sweep, and the T800 projection.
     Budget(cli::budget::BudgetArgs),
+    /// What the cycle time buys: largest stable XR, tracking error against Ts, section V, robustness.
+    Study(cli::study::StudyArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -54,6 +56,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Run(args)) => cli::run::run(&args),
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
+        Some(Command::Study(args)) => cli::study::run(&args),
         // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores.
         None => cli::run::run(&cli::run::RunArgs {
             out: Some("out/run".into()),

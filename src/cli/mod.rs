@@ -7,3 +7,4 @@ pub mod joint;
 pub mod margins;
 pub mod plant;
 pub mod run;
+pub mod study;

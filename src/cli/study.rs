@@ -1,0 +1,233 @@
+//! `deltaloop study`: what the cycle time buys (section V's law in the nonlinear loop). See
+//! `docs/sampling-study.md`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::Value;
+
+use crate::report::files::write_atomic;
+use crate::runtime::Policy;
+use crate::sampling::lockstep::MAX_DELAY_PERIODS;
+use crate::sampling::shard::{self, Shard};
+use crate::sampling::{policy_delay_periods, xr_max, Arm};
+
+/// The most sampling times one `--ts` list takes.
+pub const MAX_TS_VALUES: usize = 64;
+/// The shortest sampling time a study takes, s (below it, one 0.3 s run is over 300 000 periods).
+pub const MIN_TS_S: f64 = 1e-6;
+/// The longest, s (10 ms: the section V loop at wn 62.8 rad/s is sampled far too slowly beyond).
+pub const MAX_TS_S: f64 = 1e-2;
+
+/// `deltaloop study`.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// The study.
+    #[command(subcommand)]
+    pub command: StudyCommand,
+}
+
+/// The studies.
+#[derive(Debug, Subcommand)]
+pub enum StudyCommand {
+    /// The largest stable XR in the time domain, per sampling time, policy and configuration.
+    XrMax(XrMaxArgs),
+    /// Joins the JSON of `--shard K/N` runs into the whole sweep's JSON.
+    Merge(MergeArgs),
+}
+
+/// `deltaloop study xr-max`.
+#[derive(Debug, Args)]
+pub struct XrMaxArgs {
+    /// Sampling times, s (comma-separated).
+    #[arg(long, value_name = "S,...", value_delimiter = ',', allow_negative_numbers = true,
+          default_values_t = vec![0.3e-3, 0.2e-3, 0.16e-3])]
+    pub ts: Vec<f64>,
+    /// `chained`, `pipelined` (comma-separated for both).
+    #[arg(
+        long,
+        value_name = "POLICY,...",
+        value_delimiter = ',',
+        default_value = "pipelined"
+    )]
+    pub policy: Vec<Policy>,
+    /// A command delay other than the policy's, sampling periods (fractional allowed).
+    #[arg(long, value_name = "D", allow_negative_numbers = true)]
+    pub delay_periods: Option<f64>,
+    /// `sole-arm`, `whole-robot` (comma-separated for both).
+    #[arg(
+        long,
+        value_name = "CONFIG,...",
+        value_delimiter = ',',
+        default_value = "sole-arm"
+    )]
+    pub configuration: Vec<Arm>,
+    /// Run only shard K of N of the sweep (`deltaloop study merge` joins them).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Skip the ablation runs where time domain and linear disagree by more than 15 %.
+    #[arg(long)]
+    pub no_ablations: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the JSON here (all or nothing).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// `deltaloop study merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The shards' JSON files.
+    #[arg(required = true, value_name = "SHARD.json")]
+    pub files: Vec<PathBuf>,
+    /// Write the merged JSON here instead of stdout (all or nothing).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// Runs a study.
+///
+/// # Errors
+/// Bad input (named), a run that cannot be built, a study whose every run faulted, an unwritable output.
+pub fn run(a: &StudyArgs) -> Result<()> {
+    match &a.command {
+        StudyCommand::XrMax(x) => run_xr_max(x),
+        StudyCommand::Merge(m) => run_merge(m),
+    }
+}
+
+/// Checks a `--ts` list: at most [`MAX_TS_VALUES`] values, each finite within `[MIN_TS_S, MAX_TS_S]`.
+///
+/// # Errors
+/// The first bad value, with the flag and the bound.
+pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
+    if ts.is_empty() {
+        bail!("{flag}: no sampling time given");
+    }
+    if ts.len() > MAX_TS_VALUES {
+        bail!(
+            "{flag}: {} values is out of range: at most {MAX_TS_VALUES}",
+            ts.len()
+        );
+    }
+    for &t in ts {
+        if !(t.is_finite() && (MIN_TS_S..=MAX_TS_S).contains(&t)) {
+            bail!("{flag} {t} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s");
+        }
+    }
+    Ok(())
+}
+
+/// Checks `--delay-periods`.
+///
+/// # Errors
+/// Not finite or outside `[0, MAX_DELAY_PERIODS]`.
+pub fn check_delay(d: Option<f64>) -> Result<()> {
+    if let Some(d) = d {
+        if !(d.is_finite() && (0.0..=MAX_DELAY_PERIODS).contains(&d)) {
+            bail!("--delay-periods {d} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods");
+        }
+    }
+    Ok(())
+}
+
+/// A progress bar on a terminal (stderr), hidden otherwise.
+pub fn progress(len: u64, what: &str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs {elapsed}") {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// The policies of a sweep with their delays (`custom` with `--delay-periods`).
+fn policies(p: &[Policy], delay: Option<f64>) -> Vec<(&'static str, f64)> {
+    match delay {
+        Some(d) => vec![("custom", d)],
+        None => p
+            .iter()
+            .map(|&p| {
+                (
+                    match p {
+                        Policy::Chained => "chained",
+                        Policy::Pipelined => "pipelined",
+                    },
+                    policy_delay_periods(p),
+                )
+            })
+            .collect(),
+    }
+}
+
+fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
+    check_ts("--ts", &a.ts)?;
+    check_delay(a.delay_periods)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    if a.policy.is_empty() || a.configuration.is_empty() {
+        bail!("--policy and --configuration need at least one value each");
+    }
+    let all = xr_max::points(
+        &a.ts,
+        &policies(&a.policy, a.delay_periods),
+        &a.configuration,
+    );
+    let mine = match shard {
+        Some(s) => s.select(&all),
+        None => all.iter().copied().enumerate().collect(),
+    };
+    let search = xr_max::Search::default();
+    // about 12 runs per point; the bar's length grows if a search needs more
+    let pb = progress(12 * mine.len() as u64, "xr-max");
+    let tick = || pb.inc(1);
+    let rows = xr_max::run(&mine, &search, !a.no_ablations, &tick)?;
+    pb.finish_and_clear();
+    let doc = shard::shard_json("results", serde_json::to_value(&rows)?, shard, all.len());
+    emit(&doc, a.json, &xr_max::table(&rows), a.out.as_deref())?;
+    if !rows.is_empty() && rows.iter().all(|r| r.status == "faulted") {
+        bail!("every run of the study faulted: no result");
+    }
+    Ok(())
+}
+
+/// Prints the table or the JSON, and writes the JSON to `out` if given.
+fn emit(doc: &Value, json: bool, table: &str, out: Option<&Path>) -> Result<()> {
+    let text = serde_json::to_string_pretty(doc)?;
+    if let Some(p) = out {
+        write_atomic(p, format!("{text}\n").as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if json {
+        println!("{text}");
+    } else {
+        print!("{table}");
+    }
+    Ok(())
+}
+
+fn run_merge(m: &MergeArgs) -> Result<()> {
+    let mut docs = Vec::new();
+    for f in &m.files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let v: Value = serde_json::from_str(&text)
+            .with_context(|| format!("parsing {} as JSON", f.display()))?;
+        docs.push((f.display().to_string(), v));
+    }
+    let merged = shard::merge(&docs)?;
+    let text = serde_json::to_string_pretty(&merged)?;
+    match &m.out {
+        Some(p) => write_atomic(p, format!("{text}\n").as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?,
+        None => println!("{text}"),
+    }
+    Ok(())
+}
