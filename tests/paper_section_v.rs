@@ -19,6 +19,8 @@ fn run(scheme: &str, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
     s.control.feedforward_velocity = feedforward;
     s.control.feedforward_acceleration = feedforward;
     s.control.feedforward_friction = feedforward;
+    // "In all trials, the same motor was moved of 5000 encoder counts": joint 1 alone, the robot attached
+    s.trajectory.moving = [true, false, false];
     if sole_arm {
         s.robot.configuration = "sole-arm".into();
     }
@@ -27,7 +29,8 @@ fn run(scheme: &str, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
 }
 
 /// "the errors in both cases are as much as half of the previous ones" (P-P-PI, XR = 10, against P-PI,
-/// XR = 4.7, whole robot, both with feedforward).
+/// XR = 4.7, whole robot, both with feedforward; joint 1 moving alone, as in the paper: 648 against 1330
+/// counts).
 #[test]
 fn pppi_halves_the_whole_robot_error_of_ppi() {
     let ppi = run("ppi", 0.0, false, true).tracking.max_abs_error_counts[0];
