@@ -260,10 +260,7 @@ fn errors_name_the_flag_or_the_key_that_set_the_value() {
         "{e}"
     );
     let e = run(&["run", "--mode", "lockstep", "--duration", "1e300"]);
-    assert!(
-        e.contains("--duration 1e300 s") && e.len() < 200,
-        "{e}"
-    );
+    assert!(e.contains("--duration 1e300 s") && e.len() < 200, "{e}");
     let e = run(&["run", "--mode", "lockstep", "--link-capacity", "16777216"]);
     assert!(e.contains("--link-capacity 16777216 frames"), "{e}");
     // a key from a file keeps its name, e.g. a negative start of the move

@@ -44,17 +44,22 @@ impl Default for EncoderParams {
     }
 }
 
+/// The fewest counts per revolution accepted: one quadrature line.
+pub const MIN_COUNTS_PER_REV: u32 = 4;
+
 impl EncoderParams {
     /// Checks the bounds.
     ///
     /// # Errors
     /// [`EncoderError::OutOfRange`] naming the value and its bound.
     pub fn validate(&self) -> Result<(), EncoderError> {
-        if !(1..=1 << 24).contains(&self.counts_per_rev) {
+        // at least one quadrature line (4 counts): below it a count is more than a quarter turn and no
+        // velocity can be reconstructed from the counter
+        if !(MIN_COUNTS_PER_REV..=1 << 24).contains(&self.counts_per_rev) {
             return Err(EncoderError::OutOfRange {
                 key: "encoder.counts_per_rev",
                 value: f64::from(self.counts_per_rev),
-                min: 1.0,
+                min: f64::from(MIN_COUNTS_PER_REV),
                 max: f64::from(1u32 << 24),
             });
         }

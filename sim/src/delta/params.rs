@@ -39,7 +39,7 @@ pub enum ParamError {
         max: f64,
     },
     /// Two values that must satisfy a relation do not.
-    #[error("{what}: {lhs} must be at least {rhs}")]
+    #[error("{what} does not hold: {lhs} against {rhs}")]
     Inconsistent {
         /// The relation, e.g. `mass.upper_arm_inertia_kg_m2 >= upper_arm_mass_kg * upper_arm_cg_m^2`.
         what: &'static str,
@@ -268,6 +268,14 @@ impl DeltaParams {
         let g = &self.geometry;
         check("geometry.base_radius_m", g.base_radius_m, 1e-3, 10.0)?;
         check("geometry.plate_radius_m", g.plate_radius_m, 0.0, 10.0)?;
+        // a plate wider than the base turns the parallelograms outwards: not a DELTA this model covers
+        if g.plate_radius_m >= g.base_radius_m {
+            return Err(ParamError::Inconsistent {
+                what: "geometry.plate_radius_m < geometry.base_radius_m",
+                lhs: g.plate_radius_m,
+                rhs: g.base_radius_m,
+            });
+        }
         check("geometry.upper_arm_m", g.upper_arm_m, 1e-3, 10.0)?;
         check("geometry.forearm_m", g.forearm_m, 1e-3, 10.0)?;
         let m = &self.mass;

@@ -94,6 +94,26 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
         ),
         "{e}"
     );
+    // a plate wider than the base, and a one-count encoder, used to be accepted
+    let e = DeltaParams::from_toml_str("[geometry]\nplate_radius_m = 0.3\n").unwrap_err();
+    assert!(
+        e.to_string().contains(
+            "geometry.plate_radius_m < geometry.base_radius_m does not hold: 0.3 against 0.2"
+        ),
+        "{e}"
+    );
+    let e = DeltaParams::from_toml_str("[encoder]\ncounts_per_rev = 1\n").unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ParamError::OutOfRange {
+                key: "encoder.counts_per_rev",
+                min: 4.0,
+                ..
+            }
+        ),
+        "{e}"
+    );
     let e = DeltaParams::from_toml_str("[mass]\nupper_arm_inertia_kg_m2 = 1e-3\n").unwrap_err();
     assert!(matches!(e, ParamError::Inconsistent { .. }), "{e}");
     let e = DeltaParams::from_toml_str("[drive]\ncoulomb_friction_nm = 0.06\n").unwrap_err();
