@@ -491,3 +491,35 @@ fn sampled_analysis_sizes_are_bounded() {
         assert!(!out.status.success() && err.contains(want), "{err}");
     }
 }
+
+/// `margins` with 1e300 gains used to print "closed loop UNSTABLE (poles: NaN)" and exit 0.
+#[test]
+fn gains_beyond_what_f64_can_analyse_are_refused() {
+    let out = bin()
+        .args([
+            "margins",
+            "--scheme",
+            "pppi",
+            "--km",
+            "4.03",
+            "--tm",
+            "0.0172",
+            "--kp",
+            "1e300",
+            "--kv",
+            "1e300",
+            "--ka",
+            "1e300",
+            "--ta",
+            "0.017",
+            "--no-plots",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("kp = 1e300 is out of range: must be within [1e-12, 1e9]"),
+        "{err}"
+    );
+}

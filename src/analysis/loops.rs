@@ -360,24 +360,46 @@ impl LoopParts {
     /// The closed-loop poles: roots of `Dl + Nl` of the plant-input loop (the characteristic equation
     /// shared by every break point).
     pub fn closed_loop_poles(&self) -> Result<Vec<num_complex::Complex64>, AnalysisError> {
-        Ok(self.plant_input_loop()?.closed_loop_poles())
+        finite_poles(self.plant_input_loop()?.closed_loop_poles())
     }
 
     /// The closed-loop poles as points of the `z` plane for a sampled loop (the `s`-plane poles for a
     /// continuous one).
     pub fn closed_loop_z_poles(&self) -> Result<Vec<num_complex::Complex64>, AnalysisError> {
-        Ok(self.plant_input_loop()?.closed_loop_z_poles())
+        finite_poles(self.plant_input_loop()?.closed_loop_z_poles())
     }
 }
 
+/// Poles that are all finite numbers, or the error that says the loop could not be solved.
+fn finite_poles(
+    poles: Vec<num_complex::Complex64>,
+) -> Result<Vec<num_complex::Complex64>, AnalysisError> {
+    match poles
+        .iter()
+        .find(|p| !(p.re.is_finite() && p.im.is_finite()))
+    {
+        Some(p) => Err(AnalysisError::BadParameter {
+            name: "closed-loop pole",
+            value: if p.re.is_finite() { p.im } else { p.re },
+            bound: "finite (the loop's polynomial has no finite roots in f64)",
+        }),
+        None => Ok(poles),
+    }
+}
+
+/// The range of every gain, model constant and time constant the loop analysis takes: beyond it the
+/// polynomial coefficients of the loop over- or underflow in f64 (1e300 gains gave NaN poles).
+pub const PARAMETER_RANGE: (f64, f64) = (1e-12, 1e9);
+
 fn positive(name: &'static str, value: f64) -> Result<(), AnalysisError> {
-    if value.is_finite() && value > 0.0 {
+    let (lo, hi) = PARAMETER_RANGE;
+    if value.is_finite() && (lo..=hi).contains(&value) {
         Ok(())
     } else {
         Err(AnalysisError::BadParameter {
             name,
             value,
-            bound: "> 0 and finite",
+            bound: "within [1e-12, 1e9]",
         })
     }
 }

@@ -17,7 +17,7 @@ pub mod tf;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AnalysisError {
     /// A parameter is outside its bound.
-    #[error("{name} = {value} is out of range: must be {bound}")]
+    #[error("{name} = {} is out of range: must be {bound}", deltaloop_nodes::number::short(*value))]
     BadParameter {
         /// Which parameter.
         name: &'static str,
