@@ -272,3 +272,35 @@ fn errors_name_the_flag_or_the_key_that_set_the_value() {
     let e = build_error("[trajectory]\nmove_s = 0.0\n");
     assert!(e.contains("trajectory.move_s = 0 is out of range"), "{e}");
 }
+
+/// A run whose plant faulted used to exit 0: it now fails, and its report is still printed and written.
+#[test]
+fn a_run_whose_plant_faults_exits_non_zero_and_still_writes_its_report() {
+    let dir = std::env::temp_dir().join(format!("deltaloop-run-fault-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // a joint range the move leaves: the plant faults at about 54 ms
+    std::fs::write(dir.join("robot.toml"), "[limits]\njoint_max_rad = 0.2\n").unwrap();
+    let out = bin()
+        .args(["run", "--mode", "lockstep", "--cycles", "4000", "--config"])
+        .arg(dir.join("robot.toml"))
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("the run failed: the plant faulted") && err.contains("left its range"),
+        "{err}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/report.json")).unwrap()).unwrap();
+    assert!(
+        report["plant_fault"]
+            .as_str()
+            .is_some_and(|f| f.contains("joint 1")),
+        "{report}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -306,6 +306,30 @@ fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
         .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 
+/// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
+/// or every joint-sample faulted. The report is printed and written all the same.
+pub fn failure(report: &RunReport) -> Option<String> {
+    if let Some(f) = &report.plant_fault {
+        return Some(format!("the plant faulted: {f}"));
+    }
+    if let Some(e) = report
+        .tracking
+        .max_abs_error_counts
+        .iter()
+        .find(|e| !e.is_finite())
+    {
+        return Some(format!("a tracking error is {e}, not a number"));
+    }
+    let samples = report.cycles.saturating_mul(3);
+    if samples > 0 && report.faults >= samples {
+        return Some(format!(
+            "every sample faulted ({} faults in {} joint-samples)",
+            report.faults, samples
+        ));
+    }
+    None
+}
+
 /// Runs `deltaloop run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     let (report, laws) = execute(args)?;
@@ -325,6 +349,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
                 d.display()
             );
         }
+    }
+    if let Some(why) = failure(&report) {
+        bail!("the run failed: {why}");
     }
     Ok(())
 }
