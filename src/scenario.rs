@@ -7,13 +7,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use deltaloop_channels::LinkKind;
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
-use deltaloop_nodes::design::{
-    design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, PpiGains, PppiGains,
-};
+use deltaloop_nodes::design::{MotorModel, Scheme};
 use deltaloop_nodes::feedforward::Feedforward;
-use deltaloop_nodes::regulator::{
-    JointController, Limits, PidController, PpiController, PppiController,
-};
+use deltaloop_nodes::law::JointLaw;
+use deltaloop_nodes::regulator::Limits;
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
@@ -44,8 +41,9 @@ pub struct Scenario {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotSection {
-    /// `whole-robot` or `sole-arm`.
-    pub configuration: String,
+    /// `whole-robot` (alias `whole`) or `sole-arm`.
+    #[serde(with = "configuration_text")]
+    pub configuration: Configuration,
     /// A DELTA parameter file overriding the built-in LIRMM set (relative to the scenario file).
     pub params_file: Option<PathBuf>,
     /// RK4 substeps per sampling period.
@@ -70,36 +68,12 @@ pub struct LoopSection {
     pub cycles: u64,
     /// Run length, s of loop time, used when `cycles` is 0.
     pub duration_s: f64,
-    /// `rtrb`, `mpsc` or `crossbeam`.
-    pub link: String,
+    /// `rtrb`, `mpsc`, `crossbeam` or `arrayqueue`.
+    pub link: LinkKind,
     /// Capacity of each link, frames.
     pub link_capacity: usize,
     /// Periods without a fresh command before the D/A board zeroes its outputs.
     pub watchdog_periods: u32,
-}
-
-/// One joint's control law: the scheme, and either the design spec or explicit gains.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct JointLaw {
-    /// `pppi`, `ppi` or `pid`.
-    pub scheme: Option<String>,
-    /// Natural frequency, rad/s.
-    pub wn_rad_s: Option<f64>,
-    /// Damping ratio.
-    pub zeta: Option<f64>,
-    /// Disturbance rejection factor (P-P-PI).
-    pub xr: Option<f64>,
-    /// Acceleration PI time constant TA, s (P-P-PI; default Tm).
-    pub ta_s: Option<f64>,
-    /// Explicit gains instead of the design: Kp (1/s).
-    pub kp: Option<f64>,
-    /// Explicit Kv.
-    pub kv: Option<f64>,
-    /// Explicit KA (P-P-PI).
-    pub ka: Option<f64>,
-    /// Explicit Tv, s (P-PI).
-    pub tv_s: Option<f64>,
 }
 
 /// `[control]`.
@@ -122,7 +96,7 @@ pub struct ControlSection {
     /// State-variable filter damping.
     pub svf_zeta: f64,
     /// `zoh`, `tustin` or `euler`.
-    pub svf_method: String,
+    pub svf_method: SvfDiscretization,
 }
 
 /// `[trajectory]`.
@@ -175,7 +149,7 @@ impl Default for Scenario {
 impl Default for RobotSection {
     fn default() -> Self {
         RobotSection {
-            configuration: "whole-robot".into(),
+            configuration: Configuration::WholeRobot,
             params_file: None,
             substeps: 1,
         }
@@ -192,7 +166,7 @@ impl Default for LoopSection {
             ts_s: DEFAULT_TS_S,
             cycles: 0,
             duration_s: 2.0,
-            link: "rtrb".into(),
+            link: LinkKind::Rtrb,
             link_capacity: 64,
             watchdog_periods: 10,
         }
@@ -203,7 +177,7 @@ impl Default for ControlSection {
     fn default() -> Self {
         ControlSection {
             law: JointLaw {
-                scheme: Some("pppi".into()),
+                scheme: Some(Scheme::Pppi),
                 wn_rad_s: Some(62.8),
                 zeta: Some(0.7),
                 xr: Some(18.0),
@@ -215,7 +189,7 @@ impl Default for ControlSection {
             feedforward_friction: true,
             svf_wn_rad_s: 200.0 * std::f64::consts::PI,
             svf_zeta: 0.5,
-            svf_method: "zoh".into(),
+            svf_method: SvfDiscretization::Zoh,
         }
     }
 }
@@ -228,22 +202,6 @@ impl Default for TrajectorySection {
             dwell_s: 0.125,
             start_s: 0.01,
             moving: [true; 3],
-        }
-    }
-}
-
-impl JointLaw {
-    fn over(&self, base: &JointLaw) -> JointLaw {
-        JointLaw {
-            scheme: self.scheme.clone().or_else(|| base.scheme.clone()),
-            wn_rad_s: self.wn_rad_s.or(base.wn_rad_s),
-            zeta: self.zeta.or(base.zeta),
-            xr: self.xr.or(base.xr),
-            ta_s: self.ta_s.or(base.ta_s),
-            kp: self.kp.or(base.kp),
-            kv: self.kv.or(base.kv),
-            ka: self.ka.or(base.ka),
-            tv_s: self.tv_s.or(base.tv_s),
         }
     }
 }
@@ -314,19 +272,10 @@ impl Scenario {
                 .with_context(|| format!("robot parameters {}", p.display()))?,
             None => DeltaParams::lirmm(),
         };
-        let config = match self.robot.configuration.as_str() {
-            "whole-robot" | "whole" => Configuration::WholeRobot,
-            "sole-arm" => Configuration::SoleArm,
-            other => bail!("robot.configuration = '{other}' is not one of: whole-robot sole-arm"),
-        };
+        let config = self.robot.configuration;
         let plant = DeltaPlant::new(&params, config, self.robot.substeps)
             .context("building the DELTA plant")?;
-        let method = match self.control.svf_method.as_str() {
-            "zoh" => SvfDiscretization::Zoh,
-            "tustin" => SvfDiscretization::Tustin,
-            "euler" => SvfDiscretization::ForwardEuler,
-            other => bail!("control.svf_method = '{other}' is not one of: zoh tustin euler"),
-        };
+        let method = self.control.svf_method;
         let mut warnings = Vec::new();
         let encoder = EncoderBoard::new(
             params.encoder.counts_per_rev,
@@ -377,7 +326,8 @@ impl Scenario {
                 .joints
                 .get(j)
                 .map_or_else(|| self.control.law.clone(), |o| o.over(&self.control.law));
-            let (controller, text) = build_law(&law, &model, t.ts_s, limits, ff)
+            let (controller, text) = law
+                .build(&model, t.ts_s, limits, ff)
                 .with_context(|| format!("joint {}", j + 1))?;
             laws.push(format!("joint {}: {text}", j + 1));
             // The sole arm has one motor: joints 2 and 3 are absent and hold their home counts.
@@ -401,10 +351,6 @@ impl Scenario {
         let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?;
         let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods)?;
         let placement = Placement::parse(&t.placement)?;
-        let link: LinkKind = t
-            .link
-            .parse()
-            .map_err(|e| anyhow::anyhow!("loop.link: {e}"))?;
         let l = self.load_ns;
         let spec = LoopSpec {
             placement,
@@ -413,7 +359,7 @@ impl Scenario {
             overrun: t.overrun,
             ts_ns,
             cycles: self.cycles(),
-            link,
+            link: t.link,
             link_capacity: t.link_capacity,
             load_ns: [l.plant, l.encoder, l.control, l.dac],
             trace,
@@ -433,81 +379,27 @@ impl Scenario {
     }
 }
 
-fn need(v: Option<f64>, name: &str, scheme: &str) -> Result<f64> {
-    v.ok_or_else(|| anyhow::anyhow!("scheme {scheme} needs {name}"))
-}
+/// `robot.configuration` as text: `whole-robot` (alias `whole`) or `sole-arm`. (The enum is
+/// `deltaloop_sim`'s; it has no serde derive of its own.)
+mod configuration_text {
+    use deltaloop_sim::delta::Configuration;
+    use serde::{Deserialize, Deserializer, Serializer};
 
-/// Builds one joint's controller from its law: explicit gains if `kp` is given, else the design formulas.
-fn build_law(
-    law: &JointLaw,
-    model: &MotorModel,
-    ts_s: f64,
-    limits: Limits,
-    ff: Feedforward,
-) -> Result<(JointController, String)> {
-    let scheme = law.scheme.as_deref().unwrap_or("pppi");
-    let spec = || -> Result<DesignSpec> {
-        Ok(DesignSpec {
-            wn_rad_s: need(law.wn_rad_s, "wn_rad_s", scheme)?,
-            zeta: need(law.zeta, "zeta", scheme)?,
+    pub fn serialize<S: Serializer>(c: &Configuration, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(match c {
+            Configuration::WholeRobot => "whole-robot",
+            Configuration::SoleArm => "sole-arm",
         })
-    };
-    Ok(match scheme {
-        "pppi" => {
-            let gains = match law.kp {
-                Some(kp) => PppiGains {
-                    kp,
-                    kv: need(law.kv, "kv", scheme)?,
-                    ka: need(law.ka, "ka", scheme)?,
-                    ta_s: law.ta_s.unwrap_or(model.tm_s),
-                },
-                None => design_pppi(model, &spec()?, need(law.xr, "xr", scheme)?, law.ta_s)?.gains,
-            };
-            let text = format!(
-                "P-P-PI Kp {:.3} Kv {:.3} KA {:.5} TA {:.4} s (XR {:.2})",
-                gains.kp,
-                gains.kv,
-                gains.ka,
-                gains.ta_s,
-                gains.xr()
-            );
-            (
-                JointController::Pppi(PppiController::new(gains, model.km, ts_s, limits, ff)?),
-                text,
-            )
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Configuration, D::Error> {
+        let text = String::deserialize(d)?;
+        match text.as_str() {
+            "whole-robot" | "whole" => Ok(Configuration::WholeRobot),
+            "sole-arm" => Ok(Configuration::SoleArm),
+            other => Err(serde::de::Error::custom(format!(
+                "robot.configuration = '{other}' is not one of: whole-robot sole-arm"
+            ))),
         }
-        "ppi" => {
-            let gains = match law.kp {
-                Some(kp) => PpiGains {
-                    kp,
-                    kv: need(law.kv, "kv", scheme)?,
-                    tv_s: law.tv_s.unwrap_or(model.tm_s),
-                },
-                None => design_ppi(model, &spec()?)?.gains,
-            };
-            let text = format!(
-                "P-PI Kp {:.3} Kv {:.5} Tv {:.4} s (XR {:.2})",
-                gains.kp,
-                gains.kv,
-                gains.tv_s,
-                gains.xr()
-            );
-            (
-                JointController::Ppi(PpiController::new(gains, model.km, ts_s, limits, ff)?),
-                text,
-            )
-        }
-        "pid" => {
-            let gains = design_pid(model, &spec()?, None)?;
-            let text = format!(
-                "PID kp {:.4} ki {:.4} kd {:.6}",
-                gains.kp, gains.ki, gains.kd
-            );
-            (
-                JointController::Pid(PidController::new(gains, ts_s, limits, ff, model)?),
-                text,
-            )
-        }
-        other => bail!("scheme '{other}' is not one of: pppi ppi pid"),
-    })
+    }
 }

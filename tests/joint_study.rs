@@ -4,7 +4,7 @@
 //! XR ratio 1000/289.17, feedforward's effect on the move, determinism, and the CLI's files and JSON.
 
 use deltaloop::study::{
-    self, run_one, run_study, DisturbanceKind, RunResult, RunSpec, Scheme, StudyConfig, SvfKind,
+    self, run_one, run_study, DisturbanceKind, RunResult, RunSpec, Scheme, StudyConfig,
 };
 use deltaloop_sim::integrate::rk4_hold;
 use num_complex::Complex64;
@@ -245,7 +245,7 @@ fn euler_filter_spoils_the_acceleration_loop() {
     let zoh = run_one(&StudyConfig::default(), spec).unwrap();
     let euler = run_one(
         &StudyConfig {
-            svf: SvfKind::Euler,
+            svf: deltaloop_nodes::svf::SvfDiscretization::ForwardEuler,
             ..StudyConfig::default()
         },
         spec,

@@ -6,21 +6,23 @@ use std::sync::atomic::AtomicBool;
 
 use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
+use deltaloop_nodes::design::Scheme;
+use deltaloop_sim::delta::Configuration;
 
-fn run(scheme: &str, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
+fn run(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
     let mut s = Scenario::default();
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Pipelined;
     s.timing.placement = "sequential".into();
     s.timing.ts_s = 0.3e-3;
     s.timing.cycles = 1000; // 0.3 s: the first move (10 ms to 85 ms) and its settling
-    s.control.law.scheme = Some(scheme.into());
+    s.control.law.scheme = Some(scheme);
     s.control.law.xr = Some(xr);
     s.control.feedforward_velocity = feedforward;
     s.control.feedforward_acceleration = feedforward;
     s.control.feedforward_friction = feedforward;
     if sole_arm {
-        s.robot.configuration = "sole-arm".into();
+        s.robot.configuration = Configuration::SoleArm;
     }
     let b = s.build(false, None).unwrap();
     run_loop(&b.spec, b.nodes, |_| {}, &AtomicBool::new(false)).unwrap()
@@ -30,8 +32,12 @@ fn run(scheme: &str, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
 /// XR = 4.7, whole robot, both with feedforward).
 #[test]
 fn pppi_halves_the_whole_robot_error_of_ppi() {
-    let ppi = run("ppi", 0.0, false, true).tracking.max_abs_error_counts[0];
-    let pppi = run("pppi", 10.0, false, true).tracking.max_abs_error_counts[0];
+    let ppi = run(Scheme::Ppi, 0.0, false, true)
+        .tracking
+        .max_abs_error_counts[0];
+    let pppi = run(Scheme::Pppi, 10.0, false, true)
+        .tracking
+        .max_abs_error_counts[0];
     assert!(
         pppi < 0.6 * ppi,
         "P-P-PI {pppi} counts vs P-PI {ppi} counts"
@@ -46,9 +52,15 @@ fn pppi_halves_the_whole_robot_error_of_ppi() {
 /// identification was carried out" (P-PI, sole arm) — and the coupling of the whole robot makes P-PI worse.
 #[test]
 fn feedforward_helps_the_sole_arm_and_coupling_hurts_ppi() {
-    let sole_off = run("ppi", 0.0, true, false).tracking.max_abs_error_counts[0];
-    let sole_on = run("ppi", 0.0, true, true).tracking.max_abs_error_counts[0];
-    let whole_on = run("ppi", 0.0, false, true).tracking.max_abs_error_counts[0];
+    let sole_off = run(Scheme::Ppi, 0.0, true, false)
+        .tracking
+        .max_abs_error_counts[0];
+    let sole_on = run(Scheme::Ppi, 0.0, true, true)
+        .tracking
+        .max_abs_error_counts[0];
+    let whole_on = run(Scheme::Ppi, 0.0, false, true)
+        .tracking
+        .max_abs_error_counts[0];
     assert!(
         sole_on < 0.2 * sole_off,
         "feedforward: {sole_on} vs {sole_off} counts"
@@ -62,7 +74,11 @@ fn feedforward_helps_the_sole_arm_and_coupling_hurts_ppi() {
 /// A higher rejection factor rejects the coupling better: XR 18 tracks the whole robot better than XR 10.
 #[test]
 fn higher_rejection_factor_tracks_better() {
-    let xr10 = run("pppi", 10.0, false, true).tracking.max_abs_error_counts[0];
-    let xr18 = run("pppi", 18.0, false, true).tracking.max_abs_error_counts[0];
+    let xr10 = run(Scheme::Pppi, 10.0, false, true)
+        .tracking
+        .max_abs_error_counts[0];
+    let xr18 = run(Scheme::Pppi, 18.0, false, true)
+        .tracking
+        .max_abs_error_counts[0];
     assert!(xr18 < 0.7 * xr10, "XR 18: {xr18}, XR 10: {xr10} counts");
 }

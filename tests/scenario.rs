@@ -62,7 +62,17 @@ fn bad_scenarios_name_the_value_and_the_bound() {
     let e = build_error("[control]\nxr = 3.0\n");
     assert!(e.contains("xr = 3") && e.contains("wn^2/km"), "{e}");
     let e = build_error("[control]\nsvf_method = \"rk4\"\n");
-    assert!(e.contains("'rk4'") && e.contains("zoh tustin euler"), "{e}");
+    assert!(
+        e.contains("svf_method") && e.contains("`rk4`") && e.contains("`zoh`, `tustin`, `euler`"),
+        "{e}"
+    );
+    let e = build_error("[loop]\nlink = \"tcp\"\n");
+    assert!(
+        e.contains("link") && e.contains("`tcp`") && e.contains("`rtrb`"),
+        "{e}"
+    );
+    let e = build_error("[control]\nscheme = \"lqr\"\n");
+    assert!(e.contains("`lqr`") && e.contains("`pppi`"), "{e}");
     let e = build_error("[robot]\nconfiguration = \"half\"\n");
     assert!(e.contains("'half'"), "{e}");
     let e = build_error("[loop]\nplacement = \"plant+encoder/control\"\n");
@@ -117,7 +127,10 @@ fn a_scenario_changing_only_xr_keeps_the_rest_of_the_law() {
     assert_eq!(s.control.law.xr, Some(10.0));
     assert_eq!(s.control.law.wn_rad_s, Some(62.8));
     assert_eq!(s.control.law.zeta, Some(0.7));
-    assert_eq!(s.control.law.scheme.as_deref(), Some("pppi"));
+    assert_eq!(
+        s.control.law.scheme,
+        Some(deltaloop_nodes::design::Scheme::Pppi)
+    );
     let built = s.build(false, None).unwrap();
     assert!(built.laws[0].contains("XR 10.00"), "{}", built.laws[0]);
 }

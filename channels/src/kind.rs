@@ -18,10 +18,10 @@ pub enum LinkKind {
     #[serde(rename = "mpsc")]
     Mpsc,
     /// `crossbeam::channel::bounded(capacity)` with `try_send`/`try_recv` (a baseline).
-    #[serde(rename = "crossbeam")]
+    #[serde(rename = "crossbeam", alias = "crossbeam-channel")]
     Crossbeam,
     /// `crossbeam::queue::ArrayQueue` shared through an `Arc` (a lock-free MPMC array queue; a baseline).
-    #[serde(rename = "arrayqueue")]
+    #[serde(rename = "arrayqueue", alias = "crossbeam-queue")]
     ArrayQueue,
 }
 

@@ -25,6 +25,36 @@ pub struct DesignSpec {
     pub zeta: f64,
 }
 
+/// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Scheme {
+    /// P-PI (Fig. 2), eqs. (9), (10), (12), (13).
+    Ppi,
+    /// P-P-PI (Fig. 3), eqs. (16)-(20).
+    Pppi,
+    /// PID baseline by pole placement.
+    Pid,
+}
+
+impl Scheme {
+    /// `ppi`, `pppi` or `pid`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Scheme::Ppi => "ppi",
+            Scheme::Pppi => "pppi",
+            Scheme::Pid => "pid",
+        }
+    }
+}
+
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
 /// P-PI gains (Fig. 2): position gain `Kp` (1/s) on the position error, regulator `Kv (1 + s Tv)/s` on the
 /// velocity error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -37,14 +37,19 @@ pub mod discretize;
 pub use analysis::{Biquad, SvfTransfer};
 use discretize::{inv2, mulv, M2};
 
-/// How the continuous filter is turned into a discrete one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// How the continuous filter is turned into a discrete one. Named `zoh`, `tustin`, `euler` in files and on
+/// the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum SvfDiscretization {
-    /// Exact zero-order-hold discretization of the state space.
+    /// Exact zero-order-hold discretization of the state space (exact for a held input): the default.
     Zoh,
-    /// Bilinear (trapezoidal) transform.
+    /// Bilinear (trapezoidal, Tustin) transform.
     Tustin,
     /// Forward Euler (the bad example).
+    #[serde(rename = "euler")]
+    #[cfg_attr(feature = "clap", value(name = "euler"))]
     ForwardEuler,
 }
 

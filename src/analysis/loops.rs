@@ -195,8 +195,8 @@ impl Measurements {
     }
 }
 
-/// Where the loop is opened.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Where the loop is opened (`--break-at plant-input|position|velocity|acceleration`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BreakPoint {
     /// At the plant (amplifier) input: all loops open at once.
     PlantInput,

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use anyhow::Result;
 use serde::Serialize;
 
-use super::probe::{measure, Measured, Target, LINKS};
+use super::probe::{measure, Links, Measured, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::clock::Clock;
@@ -52,9 +52,9 @@ pub struct BudgetRow {
     /// Placement (`plain-sequential` for the plain loop).
     pub placement: String,
     /// Policy.
-    pub policy: String,
-    /// Link kind.
-    pub link: String,
+    pub policy: Policy,
+    /// Link kind (`none` for the plain loop).
+    pub link: Links,
     /// Sampling period, ns.
     pub ts_ns: u64,
     /// Periods run.
@@ -161,7 +161,7 @@ pub fn budget_row(
     let names = ["plant", "encoder", "control", "dac"];
     Ok(BudgetRow {
         placement: target.placement(),
-        policy: target.policy().to_string(),
+        policy: target.policy(),
         link: target.link(),
         ts_ns,
         cycles: m.cycles,

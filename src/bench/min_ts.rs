@@ -9,10 +9,11 @@ use serde::Serialize;
 
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
-use super::probe::{measure, Measured, Target};
+use super::probe::{measure, Links, Measured, Target};
 use super::search::{search, ProbePoint, SearchSpec};
 use crate::runtime::report::Percentiles;
 use crate::runtime::Policy;
+use deltaloop_channels::LinkKind;
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -37,9 +38,9 @@ pub struct MinTsResult {
     /// Placement preset or spec (`plain-sequential`: the plain loop).
     pub placement: String,
     /// `chained` or `pipelined`.
-    pub policy: String,
+    pub policy: Policy,
     /// Link kind (`none` for the plain loop).
-    pub link: String,
+    pub link: Links,
     /// The shortest sampling time found, s (null when even the longest probed period failed).
     pub min_ts_s: Option<f64>,
     /// Miss ratio of the full-length run at `min_ts_s` (when none was found: of the last full-length run,
@@ -261,7 +262,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         });
         results.push(MinTsResult {
             placement: target.placement(),
-            policy: target.policy().to_string(),
+            policy: target.policy(),
             link: target.link(),
             min_ts_s: min_ts,
             miss_ratio: m.as_ref().map_or(1.0, |m| m.miss_ratio),
@@ -304,10 +305,14 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
 
 fn ratios(results: &[MinTsResult], pp: f64) -> Ratios {
     let mut r = Ratios::default();
-    let find = |k: &str, link: &str| results.iter().find(|x| key(x) == k && x.link == link);
+    let find = |k: &str, link: LinkKind| {
+        results
+            .iter()
+            .find(|x| key(x) == k && x.link == Links::Kind(link))
+    };
     let plain = results
         .iter()
-        .find(|x| x.link == "none")
+        .find(|x| x.link == Links::None)
         .and_then(|x| x.min_ts_s);
     for x in results {
         let k = key(x);
@@ -323,17 +328,17 @@ fn ratios(results: &[MinTsResult], pp: f64) -> Ratios {
                 r.hop_over_pingpong.insert(label, h as f64 / pp);
             }
         }
-        if x.link != "rtrb" {
+        if x.link != Links::Kind(LinkKind::Rtrb) {
             continue;
         }
         for (other, ts_map, hop_map) in [
             (
-                "mpsc",
+                LinkKind::Mpsc,
                 &mut r.mpsc_over_rtrb_min_ts,
                 &mut r.mpsc_over_rtrb_hop_p50,
             ),
             (
-                "crossbeam",
+                LinkKind::Crossbeam,
                 &mut r.crossbeam_over_rtrb_min_ts,
                 &mut r.crossbeam_over_rtrb_hop_p50,
             ),
@@ -367,10 +372,7 @@ fn ts_grid() -> Vec<u64> {
 fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> {
     let grid = ts_grid();
     let mut works = vec![("noise floor, no work".to_string(), 0u64, Vec::new())];
-    for r in results
-        .iter()
-        .filter(|r| r.link == "rtrb" || r.link == "none")
-    {
+    for r in results.iter().filter(|r| r.link.is_baseline()) {
         works.push((
             format!("noise model, {} {} work", r.placement, r.policy),
             (r.work_p50_s * 1e9).round() as u64,

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use plotters::prelude::*;
 
 use super::min_ts::MinTsReport;
+use crate::runtime::Policy;
 
 /// Miss ratios of 0 are drawn at this floor of the log axis.
 pub const RATIO_FLOOR: f64 = 1e-7;
@@ -48,8 +49,8 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
         for p in &x.probes {
             w.write_record([
                 x.placement.clone(),
-                x.policy.clone(),
-                x.link.clone(),
+                x.policy.to_string(),
+                x.link.to_string(),
                 format!("{:.4e}", p.ts_ns as f64 * 1e-9),
                 p.cycles.to_string(),
                 p.full.to_string(),
@@ -104,7 +105,7 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
 /// The SVG of one policy: each configuration's probes (miss ratio against `Ts`, zero at the floor) as a
 /// line with markers, and the noise-model curves as thin grey (no work) or coloured (each configuration's
 /// work) lines without markers.
-pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
+pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
     let results: Vec<_> = r.results.iter().filter(|x| x.policy == policy).collect();
     let mut ts_lo = f64::INFINITY;
     let mut ts_hi: f64 = 0.0;
@@ -196,7 +197,7 @@ pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
                 .iter()
                 .find(|c| c.label == format!("noise model, {} {} work", x.placement, x.policy))
             {
-                if x.link == "rtrb" || x.link == "none" {
+                if x.link.is_baseline() {
                     let pts: Vec<(f64, f64)> = curve
                         .points
                         .iter()
@@ -262,7 +263,7 @@ pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathB
     let p = dir.join("noise-gaps.csv");
     write_atomic(&p, &gaps_csv(r)?)?;
     out.push(p);
-    for policy in ["chained", "pipelined"] {
+    for policy in [Policy::Chained, Policy::Pipelined] {
         if r.results.iter().any(|x| x.policy == policy) {
             let p = dir.join(format!("bench-min-ts-{policy}.svg"));
             write_atomic(&p, &policy_svg(r, policy)?)?;

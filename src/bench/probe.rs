@@ -50,12 +50,49 @@ impl Target {
         }
     }
 
-    /// The link name for reports (`none` for the plain loop).
-    pub fn link(&self) -> String {
+    /// The links it runs over ([`Links::None`] for the plain loop).
+    pub fn link(&self) -> Links {
         match self {
-            Target::Runtime { link, .. } => link.to_string(),
-            Target::Plain => "none".into(),
+            Target::Runtime { link, .. } => Links::Kind(*link),
+            Target::Plain => Links::None,
         }
+    }
+}
+
+/// The links a measured configuration ran over: a link kind, or none (the plain loop). Written `rtrb`,
+/// `mpsc`... or `none` in reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Links {
+    /// All four links of this kind.
+    Kind(LinkKind),
+    /// No links: the plain loop.
+    None,
+}
+
+impl Links {
+    /// The configurations the noise model is drawn for: the rtrb links and the plain loop.
+    pub fn is_baseline(self) -> bool {
+        matches!(self, Links::Kind(LinkKind::Rtrb) | Links::None)
+    }
+
+    /// The name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Links::Kind(k) => k.name(),
+            Links::None => "none",
+        }
+    }
+}
+
+impl fmt::Display for Links {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+impl Serialize for Links {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
     }
 }
 
@@ -110,8 +147,8 @@ pub struct Measured {
 ///   latency: that one also holds the lateness of the periods that follow a stall (the runtime's chained
 ///   latency does not, as those periods' D/A values are never latched).
 pub fn work_bound(report: &RunReport) -> (u64, u64) {
-    match report.policy.as_str() {
-        "pipelined" => {
+    match report.policy {
+        Policy::Pipelined => {
             let p50 = report
                 .workers
                 .iter()
@@ -126,7 +163,7 @@ pub fn work_bound(report: &RunReport) -> (u64, u64) {
                 .unwrap_or(0);
             (p50, p99)
         }
-        _ => (report.e2e_latency_ns.p50, report.e2e_latency_ns.p99),
+        Policy::Chained => (report.e2e_latency_ns.p50, report.e2e_latency_ns.p99),
     }
 }
 
@@ -152,7 +189,7 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
     {
         s.timing.placement = placement.clone();
         s.timing.policy = *policy;
-        s.timing.link = link.to_string();
+        s.timing.link = *link;
     }
     s.load_ns.plant = load_ns[0];
     s.load_ns.encoder = load_ns[1];

@@ -1,19 +1,10 @@
 //! `deltaloop design`: P-PI, P-P-PI or PID gains from the motor model and the closed-loop spec.
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
-use deltaloop_nodes::design::{design_pid, design_ppi, design_pppi, DesignSpec, MotorModel};
-
-/// Which controller to design.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Scheme {
-    /// P-PI (Fig. 2), eqs. (9), (10), (12), (13).
-    Ppi,
-    /// P-P-PI (Fig. 3), eqs. (16)-(20); needs --xr.
-    Pppi,
-    /// PID baseline by pole placement (third pole at --third-pole, default wn).
-    Pid,
-}
+use clap::Args;
+use deltaloop_nodes::design::{
+    design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, Scheme,
+};
 
 /// Flags of `deltaloop design`.
 #[derive(Debug, Args)]

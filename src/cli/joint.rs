@@ -4,9 +4,10 @@
 //! run and the four Fig. 6 SVGs into `--out`, prints a table and the P-PI / P-P-PI peak-error ratios.
 //! `--scheme`, `--disturbance` and `--feedforward` restrict the set of runs.
 
-use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, SvfKind, VelocitySource};
+use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, VelocitySource};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
+use deltaloop_nodes::svf::SvfDiscretization;
 use std::io::Write as _;
 use std::path::PathBuf;
 
@@ -45,7 +46,7 @@ pub struct JointArgs {
     pub duration: f64,
     /// State-variable filter discretization (default zoh; tustin and euler for comparison).
     #[arg(long, value_enum, default_value = "zoh")]
-    pub svf: SvfKind,
+    pub svf: SvfDiscretization,
     /// Velocity fed back: measured (the drive's, default) or filtered (the filter's q'f).
     #[arg(long, value_enum, default_value = "measured")]
     pub velocity: VelocitySource,

@@ -17,60 +17,7 @@ use crate::analysis::loops::{
 use crate::analysis::margins::{log_grid, margins, unwrapped_phase_deg, Margins};
 use crate::analysis::plots::{bode_svg, nichols_svg, write_atomic, Curve};
 use crate::analysis::sampled::{analyse_sampled, max_stable_xr, SampledReport};
-
-/// The control scheme.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum SchemeArg {
-    /// P-PI (Fig. 2): needs --kp, --kv, --tv.
-    Ppi,
-    /// P-P-PI (Fig. 3): needs --kp, --kv, --ka, --ta.
-    Pppi,
-}
-
-/// Discretization of the state-variable filter in the sampled loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum SvfMethodArg {
-    /// Zero-order hold on q (exact for a held input).
-    Zoh,
-    /// Tustin (bilinear).
-    Tustin,
-    /// Forward Euler.
-    Euler,
-}
-
-impl From<SvfMethodArg> for SvfDiscretization {
-    fn from(m: SvfMethodArg) -> Self {
-        match m {
-            SvfMethodArg::Zoh => SvfDiscretization::Zoh,
-            SvfMethodArg::Tustin => SvfDiscretization::Tustin,
-            SvfMethodArg::Euler => SvfDiscretization::ForwardEuler,
-        }
-    }
-}
-
-/// Where the loop is opened.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum BreakArg {
-    /// At the plant (amplifier) input: all loops open at once.
-    PlantInput,
-    /// In the position feedback path, inner loops closed.
-    Position,
-    /// In the velocity feedback path, acceleration loop closed, position loop open.
-    Velocity,
-    /// In the acceleration feedback path, outer loops open (P-P-PI only).
-    Acceleration,
-}
-
-impl From<BreakArg> for BreakPoint {
-    fn from(b: BreakArg) -> Self {
-        match b {
-            BreakArg::PlantInput => BreakPoint::PlantInput,
-            BreakArg::Position => BreakPoint::Position,
-            BreakArg::Velocity => BreakPoint::Velocity,
-            BreakArg::Acceleration => BreakPoint::Acceleration,
-        }
-    }
-}
+use crate::study::Scheme;
 
 /// A fed-back signal that may pass through the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -88,7 +35,7 @@ pub enum SignalArg {
 pub struct MarginsArgs {
     /// Control scheme.
     #[arg(long, value_enum, default_value = "pppi")]
-    pub scheme: SchemeArg,
+    pub scheme: Scheme,
     /// Plant gain km of M(s) = km/(s(1 + s Tm)), eq. (7) (rad/(V s^2)). Section IV: 4.03.
     #[arg(long, allow_negative_numbers = true)]
     pub km: Option<f64>,
@@ -126,7 +73,7 @@ pub struct MarginsArgs {
     pub amp_tau: Option<f64>,
     /// Where the loop is opened.
     #[arg(long = "break-at", value_enum, default_value = "plant-input")]
-    pub break_at: BreakArg,
+    pub break_at: BreakPoint,
     /// Sampling time Ts (s): also analyse the sampled loop (ZOH plant, Tustin PI, discretized filter).
     #[arg(long, allow_negative_numbers = true)]
     pub ts: Option<f64>,
@@ -138,7 +85,7 @@ pub struct MarginsArgs {
     /// paper's P-P-PI loop at Ts = 1 ms, and forward Euler is unstable there; see
     /// docs/frequency-analysis.md).
     #[arg(long, value_enum, default_value = "zoh")]
-    pub svf_method: SvfMethodArg,
+    pub svf_method: SvfDiscretization,
     /// Folder for the Fig. 5 SVGs (fig5-a-nichols.svg, fig5-b-closed-loop-magnitude.svg,
     /// fig5-c-closed-loop-phase.svg).
     #[arg(long, default_value = "out/margins")]
@@ -182,12 +129,12 @@ pub fn config_from_args(args: &MarginsArgs) -> anyhow::Result<LoopConfig> {
     let km = need(args.km, "--km", "margins")?;
     let tm = need(args.tm, "--tm", "margins")?;
     let controller = match args.scheme {
-        SchemeArg::Ppi => Controller::Ppi {
+        Scheme::Ppi => Controller::Ppi {
             kp: need(args.kp, "--kp", "--scheme ppi")?,
             kv: need(args.kv, "--kv", "--scheme ppi")?,
             tv_s: need(args.tv, "--tv", "--scheme ppi")?,
         },
-        SchemeArg::Pppi => Controller::Pppi {
+        Scheme::Pppi => Controller::Pppi {
             kp: need(args.kp, "--kp", "--scheme pppi")?,
             kv: need(args.kv, "--kv", "--scheme pppi")?,
             ka: need(args.ka, "--ka", "--scheme pppi")?,
@@ -227,7 +174,7 @@ pub fn config_from_args(args: &MarginsArgs) -> anyhow::Result<LoopConfig> {
         controller,
         svf,
         measurements,
-        break_point: args.break_at.into(),
+        break_point: args.break_at,
     };
     cfg.validate().context("invalid loop")?;
     if let Some(ts) = args.ts {
@@ -436,7 +383,7 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
         wn_rad_s: need(args.svf_wn, "--svf-wn", "--sweep-xr")?,
         zeta: args.svf_zeta,
     };
-    let method: SvfDiscretization = args.svf_method.into();
+    let method = args.svf_method;
     let mut rows = Vec::new();
     for &ts in &args.sweep_ts {
         if !(ts.is_finite() && ts > 0.0) {
@@ -490,7 +437,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
     let cont_stable = cont_poles.iter().all(|p| p.re < 0.0);
     let sampled: Option<SampledReport> = match args.ts {
         Some(ts) => Some(
-            analyse_sampled(&cfg, ts, args.svf_method.into(), args.delay_samples)
+            analyse_sampled(&cfg, ts, args.svf_method, args.delay_samples)
                 .with_context(|| format!("sampled loop at Ts = {ts} s"))?,
         ),
         None => None,
@@ -519,7 +466,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
             map.insert("stable".into(), json!(s.stable));
             map.insert("max_pole_modulus".into(), json!(s.max_pole_modulus));
             map.insert("ts_s".into(), json!(s.ts_s));
-            let method: SvfDiscretization = args.svf_method.into();
+            let method = args.svf_method;
             map.insert("svf_method".into(), json!(format!("{method:?}")));
             map.insert("delay_samples".into(), json!(args.delay_samples));
         }
@@ -542,7 +489,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
         poles_text(&cont_poles)
     );
     if let Some(s) = &sampled {
-        let method: SvfDiscretization = args.svf_method.into();
+        let method = args.svf_method;
         println!(
             "sampled loop, Ts = {} ms (ZOH plant, Tustin PI, filter {:?}, {} samples of command delay, frequencies up to Nyquist {:.0} rad/s):",
             s.ts_s * 1e3,

@@ -10,6 +10,10 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use deltaloop_channels::LinkKind;
+use deltaloop_nodes::design::Scheme;
+use deltaloop_sim::delta::Configuration;
+
 use crate::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use crate::scenario::Scenario;
 
@@ -41,9 +45,9 @@ pub struct RunArgs {
     /// Run length in seconds of loop time, used when --cycles is not given (default 2).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam.
+    /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam, arrayqueue.
     #[arg(long, value_name = "KIND")]
-    pub link: Option<String>,
+    pub link: Option<LinkKind>,
     /// Capacity of each link, frames (default 64).
     #[arg(long, value_name = "FRAMES")]
     pub link_capacity: Option<usize>,
@@ -55,13 +59,13 @@ pub struct RunArgs {
     pub sole_arm: bool,
     /// Control scheme of all joints: pppi, ppi or pid (designed for the scenario's wn and zeta).
     #[arg(long, value_name = "SCHEME")]
-    pub scheme: Option<String>,
+    pub scheme: Option<Scheme>,
     /// Disturbance rejection factor XR of the P-P-PI design (paper: 10 at 0.3 ms, 15 at 0.2 ms, 18 at 0.16 ms).
     #[arg(long, value_name = "XR")]
     pub xr: Option<f64>,
     /// Feedforward: none, friction, velocity (velocity + acceleration), all (both), as the paper's labels 1-4.
     #[arg(long, value_name = "FF")]
-    pub feedforward: Option<String>,
+    pub feedforward: Option<FeedforwardSet>,
     /// RK4 substeps of the plant per period (default 1).
     #[arg(long, value_name = "N")]
     pub substeps: Option<u32>,
@@ -84,6 +88,19 @@ pub struct RunArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Which feedforward terms `--feedforward` turns on (the paper's labels 1-4 of section V).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FeedforwardSet {
+    /// No feedforward.
+    None,
+    /// Static-friction compensation only.
+    Friction,
+    /// Velocity and acceleration feedforward.
+    Velocity,
+    /// Both.
+    All,
 }
 
 /// Applies the flags over a scenario.
@@ -115,8 +132,8 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
             s.timing.cycles = 0;
         }
     }
-    if let Some(l) = &args.link {
-        s.timing.link = l.clone();
+    if let Some(l) = args.link {
+        s.timing.link = l;
     }
     if let Some(c) = args.link_capacity {
         s.timing.link_capacity = c;
@@ -125,10 +142,10 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         s.robot.params_file = Some(c.clone());
     }
     if args.sole_arm {
-        s.robot.configuration = "sole-arm".into();
+        s.robot.configuration = Configuration::SoleArm;
     }
-    if let Some(sch) = &args.scheme {
-        s.control.law.scheme = Some(sch.clone());
+    if let Some(sch) = args.scheme {
+        s.control.law.scheme = Some(sch);
         for j in &mut s.control.joints {
             j.scheme = None;
         }
@@ -136,13 +153,12 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if let Some(xr) = args.xr {
         s.control.law.xr = Some(xr);
     }
-    if let Some(ff) = &args.feedforward {
-        let (fr, vel) = match ff.as_str() {
-            "none" => (false, false),
-            "friction" => (true, false),
-            "velocity" => (false, true),
-            "all" => (true, true),
-            other => bail!("--feedforward '{other}' is not one of: none friction velocity all"),
+    if let Some(ff) = args.feedforward {
+        let (fr, vel) = match ff {
+            FeedforwardSet::None => (false, false),
+            FeedforwardSet::Friction => (true, false),
+            FeedforwardSet::Velocity => (false, true),
+            FeedforwardSet::All => (true, true),
         };
         s.control.feedforward_friction = fr;
         s.control.feedforward_velocity = vel;

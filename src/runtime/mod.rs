@@ -16,14 +16,15 @@ pub mod trace;
 pub mod worker;
 
 use std::fmt;
-use std::str::FromStr;
 
 pub use placement::{NodeId, Placement, PlacementError};
 pub use report::RunReport;
 pub use run::{run_loop, LoopSpec, Nodes};
 
 /// How time passes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Virtual time: each node waits for its input, whatever it takes; results are a pure function of the
@@ -34,7 +35,9 @@ pub enum Mode {
 }
 
 /// How the boards share a period in real time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Policy {
     /// Encoder -> control -> D/A inside one period; the D/A value must latch before the next sample.
@@ -46,7 +49,9 @@ pub enum Policy {
 
 /// What a released worker does when it wakes up after the release of its next period has already passed
 /// (the OS or the host took its core away).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Overrun {
     /// Run every late period, back to back, until it has caught up: nothing is skipped, and every period
@@ -58,24 +63,29 @@ pub enum Overrun {
     Skip,
 }
 
-macro_rules! name_enum {
-    ($t:ty, $what:literal, $($v:ident => $s:literal),+) => {
-        impl fmt::Display for $t {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str(match self { $(Self::$v => $s),+ })
-            }
-        }
-        impl FromStr for $t {
-            type Err = String;
-            fn from_str(s: &str) -> Result<Self, String> {
-                match s {
-                    $($s => Ok(Self::$v),)+
-                    other => Err(format!(concat!($what, " '{}' is not one of: ", $($s, " "),+), other)),
-                }
-            }
-        }
-    };
+/// The name each value has in files, reports and on the command line (`lockstep`, `catch-up`...), from
+/// the one `clap::ValueEnum` derive (the serde names are the same).
+fn write_name<T: clap::ValueEnum>(v: &T, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+    match v.to_possible_value() {
+        Some(p) => f.pad(p.get_name()),
+        None => Ok(()),
+    }
 }
-name_enum!(Mode, "mode", Lockstep => "lockstep", Realtime => "realtime");
-name_enum!(Policy, "policy", Chained => "chained", Pipelined => "pipelined");
-name_enum!(Overrun, "overrun", CatchUp => "catch-up", Skip => "skip");
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
+    }
+}
+
+impl fmt::Display for Policy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
+    }
+}
+
+impl fmt::Display for Overrun {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
+    }
+}

@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::metrics::Quantiles;
 use super::plant_stage::LatchCounters;
 use super::trace::Trace;
+use super::{Mode, Overrun, Policy};
 
 /// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq, Default)]
@@ -86,11 +87,11 @@ pub struct RunReport {
     /// Its spec form.
     pub placement_spec: String,
     /// `lockstep` or `realtime`.
-    pub mode: String,
+    pub mode: Mode,
     /// `chained` or `pipelined`.
-    pub policy: String,
+    pub policy: Policy,
     /// `catch-up` or `skip`.
-    pub overrun: String,
+    pub overrun: Overrun,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -170,10 +171,10 @@ impl RunReport {
             self.placement,
             self.placement_spec,
             self.mode,
-            if self.mode == "realtime" {
-                self.policy.as_str()
+            if self.mode == Mode::Realtime {
+                self.policy.to_string()
             } else {
-                ""
+                String::new()
             },
             self.ts_s * 1e6,
             self.cycles,

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use std::collections::BTreeMap;
 
-use deltaloop_channels::{LinkKind, LinkReport};
+use deltaloop_channels::{LinkError, LinkKind, LinkReport};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
 use deltaloop_sim::delta::DeltaPlant;
@@ -63,6 +63,9 @@ pub struct Nodes {
     pub dac: DacBoard,
 }
 
+/// The least link capacity, frames: the pipelined policy keeps up to 3 frames in flight on a link.
+pub const MIN_LINK_CAPACITY: usize = 4;
+
 /// Why a run could not start or finish.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -70,11 +73,28 @@ pub enum RunError {
     #[error(transparent)]
     Placement(#[from] PlacementError),
     /// A link could not be made.
-    #[error("link: {0}")]
-    Link(String),
-    /// Bad run parameters.
-    #[error("{0}")]
-    Spec(String),
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The sampling period is 0 ns.
+    #[error("sampling period {ts_ns} ns is out of range: it must be > 0 ns")]
+    ZeroPeriod {
+        /// The period given, ns.
+        ts_ns: u64,
+    },
+    /// No period to run.
+    #[error("cycles {cycles} is out of range: it must be >= 1")]
+    ZeroCycles {
+        /// The number given.
+        cycles: u64,
+    },
+    /// Links too small for the pipelined policy's frames in flight.
+    #[error("link capacity {capacity} is out of range: it must be >= {min} (the pipelined policy keeps up to 3 frames in flight)")]
+    LinkCapacity {
+        /// The capacity given, frames.
+        capacity: usize,
+        /// The least capacity, frames.
+        min: usize,
+    },
     /// A worker thread panicked.
     #[error("worker {0} panicked")]
     WorkerPanicked(usize),
@@ -114,16 +134,18 @@ pub fn run_loop(
     interrupt: &AtomicBool,
 ) -> Result<RunReport, RunError> {
     if spec.ts_ns == 0 {
-        return Err(RunError::Spec("sampling period must be > 0 ns".into()));
+        return Err(RunError::ZeroPeriod { ts_ns: spec.ts_ns });
     }
     if spec.cycles == 0 {
-        return Err(RunError::Spec("cycles must be >= 1".into()));
+        return Err(RunError::ZeroCycles {
+            cycles: spec.cycles,
+        });
     }
-    if spec.link_capacity < 4 {
-        return Err(RunError::Spec(format!(
-            "link capacity {} is out of range: it must be >= 4 (the pipelined policy keeps up to 3 frames in flight)",
-            spec.link_capacity
-        )));
+    if spec.link_capacity < MIN_LINK_CAPACITY {
+        return Err(RunError::LinkCapacity {
+            capacity: spec.link_capacity,
+            min: MIN_LINK_CAPACITY,
+        });
     }
     let allowed = allowed_cores();
     let cores = spec.placement.assign_cores(&allowed)?;
@@ -135,7 +157,7 @@ pub fn run_loop(
         cap: usize,
         name: &'static str,
     ) -> Result<(deltaloop_channels::Tx<T>, deltaloop_channels::Rx<T>), RunError> {
-        deltaloop_channels::try_link(kind, cap, name).map_err(|e| RunError::Link(e.to_string()))
+        Ok(deltaloop_channels::try_link(kind, cap, name)?)
     }
     let (counts_tx, counts_rx) = mk(spec.link, cap, "plant->encoder")?;
     let (states_tx, states_rx) = mk(spec.link, cap, "encoder->control")?;
@@ -339,9 +361,9 @@ fn collect(
     RunReport {
         placement: spec.placement.name.clone(),
         placement_spec: spec.placement.spec(),
-        mode: spec.mode.to_string(),
-        policy: spec.policy.to_string(),
-        overrun: spec.overrun.to_string(),
+        mode: spec.mode,
+        policy: spec.policy,
+        overrun: spec.overrun,
         ts_s: spec.ts_ns as f64 * 1e-9,
         cycles: periods,
         cycles_requested: spec.cycles,

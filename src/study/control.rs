@@ -5,32 +5,9 @@ use super::{RunSpec, Scheme, StudyConfig, StudyError};
 use deltaloop_nodes::feedforward::Feedforward;
 use deltaloop_nodes::regulator::{JointController, Limits, PpiController, PppiController};
 use deltaloop_nodes::signals::JointMeasurement;
-use deltaloop_nodes::svf::{Svf, SvfDiscretization};
+use deltaloop_nodes::svf::Svf;
 use deltaloop_nodes::trajectory::Quintic;
 use serde::Serialize;
-
-/// Discretization of the state-variable filter (Fig. 4) at the sampling time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum SvfKind {
-    /// Zero-order-hold equivalent (exact for a piecewise-constant input): the default.
-    Zoh,
-    /// Bilinear (Tustin) transform.
-    Tustin,
-    /// Forward Euler.
-    Euler,
-}
-
-impl SvfKind {
-    /// The node crate's discretization.
-    pub fn discretization(self) -> SvfDiscretization {
-        match self {
-            SvfKind::Zoh => SvfDiscretization::Zoh,
-            SvfKind::Tustin => SvfDiscretization::Tustin,
-            SvfKind::Euler => SvfDiscretization::ForwardEuler,
-        }
-    }
-}
 
 /// Which velocity the controllers feed back.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
@@ -51,33 +28,20 @@ pub struct Nodes {
     velocity: VelocitySource,
 }
 
-fn node_err(what: &'static str) -> impl Fn(&dyn std::fmt::Display) -> StudyError {
-    move |e| StudyError::Node {
-        what,
-        message: e.to_string(),
-    }
-}
-
 impl Nodes {
     /// Builds the reference, filter and controller of `spec` under `cfg`.
     ///
     /// # Errors
-    /// [`StudyError::Node`] with the node crate's message.
+    /// [`StudyError::Trajectory`], [`StudyError::Filter`] or [`StudyError::Controller`], with the node
+    /// crate's error and its numbers.
     pub fn new(cfg: &StudyConfig, spec: RunSpec) -> Result<Self, StudyError> {
         let reference = Quintic::new(
             0.0,
             cfg.move_distance_rad,
             cfg.move_start_s,
             cfg.move_duration_s,
-        )
-        .map_err(|e| node_err("trajectory")(&e))?;
-        let mut svf = Svf::new(
-            cfg.svf_wn_rad_s,
-            cfg.svf_zeta,
-            cfg.ts_s,
-            cfg.svf.discretization(),
-        )
-        .map_err(|e| node_err("state-variable filter")(&e))?;
+        )?;
+        let mut svf = Svf::new(cfg.svf_wn_rad_s, cfg.svf_zeta, cfg.ts_s, cfg.svf)?;
         svf.reset(0.0);
         let limits = Limits {
             u_min: -cfg.drive.voltage_limit_v,
@@ -90,12 +54,20 @@ impl Nodes {
         };
         let controller = match spec.scheme {
             Scheme::Ppi => JointController::Ppi(
-                PpiController::new(cfg.ppi, cfg.design_km, cfg.ts_s, limits, ff)
-                    .map_err(|e| node_err("P-PI controller")(&e))?,
+                PpiController::new(cfg.ppi, cfg.design_km, cfg.ts_s, limits, ff).map_err(
+                    |source| StudyError::Controller {
+                        what: "P-PI controller",
+                        source,
+                    },
+                )?,
             ),
             Scheme::Pppi => JointController::Pppi(
-                PppiController::new(cfg.pppi, cfg.design_km, cfg.ts_s, limits, ff)
-                    .map_err(|e| node_err("P-P-PI controller")(&e))?,
+                PppiController::new(cfg.pppi, cfg.design_km, cfg.ts_s, limits, ff).map_err(
+                    |source| StudyError::Controller {
+                        what: "P-P-PI controller",
+                        source,
+                    },
+                )?,
             ),
         };
         Ok(Nodes {

@@ -20,12 +20,14 @@ pub mod metrics;
 pub mod output;
 pub mod plots;
 
-use deltaloop_nodes::design::{PpiGains, PppiGains};
+use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains};
+use deltaloop_nodes::svf::{SvfDiscretization, SvfError};
+use deltaloop_nodes::trajectory::TrajectoryError;
 use deltaloop_sim::disturbance::Disturbance;
 use deltaloop_sim::joint_drive::{DriveError, DriveParams, JointDrive};
 use serde::Serialize;
 
-pub use control::{SvfKind, VelocitySource};
+pub use control::VelocitySource;
 pub use metrics::RunMetrics;
 
 /// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper).
@@ -149,7 +151,7 @@ pub struct StudyConfig {
     /// State-variable filter damping (paper: 0.5).
     pub svf_zeta: f64,
     /// Filter discretization (default ZOH).
-    pub svf: SvfKind,
+    pub svf: SvfDiscretization,
     /// Velocity fed back (default the measured one).
     pub velocity: VelocitySource,
     /// Recovery band: the step's recovery time is the time after onset until |e| stays within this
@@ -188,7 +190,7 @@ impl Default for StudyConfig {
                 200.0 * std::f64::consts::PI,
             ),
             svf_zeta: p("section_iv.design.svf.zeta", 0.5),
-            svf: SvfKind::Zoh,
+            svf: SvfDiscretization::Zoh,
             velocity: VelocitySource::Measured,
             recovery_fraction: 0.05,
         }
@@ -320,13 +322,19 @@ pub enum StudyError {
     /// The drive or disturbance parameters are bad.
     #[error("drive: {0}")]
     Drive(#[from] DriveError),
-    /// The controller, filter or trajectory could not be built.
-    #[error("{what}: {message}")]
-    Node {
-        /// Which node.
+    /// The reference move could not be built.
+    #[error("trajectory: {0}")]
+    Trajectory(#[from] TrajectoryError),
+    /// The state-variable filter could not be built.
+    #[error("state-variable filter: {0}")]
+    Filter(#[from] SvfError),
+    /// The controller could not be built.
+    #[error("{what}: {source}")]
+    Controller {
+        /// Which controller.
         what: &'static str,
-        /// The node crate's error text.
-        message: String,
+        /// The node crate's error, with its numbers.
+        source: DesignError,
     },
 }
 
