@@ -177,9 +177,41 @@ fn realtime_million_cycles_loses_and_duplicates_no_sample() {
         assert_no_lost_or_duplicated(&r);
         let plant = &r.link_counters["plant->encoder"];
         assert_eq!(plant.sent, 1_000_000, "the plant sampled every period");
-        assert_eq!(r.final_dac_codes, [0, 0, 0]);
-        assert!(r.miss_ratio >= 0.0 && r.miss_ratio <= 1.0);
     }
+}
+
+/// In lockstep every D/A value is latched by its deadline: one per period after the first `1 + D` (`D` the
+/// D/A board's depth: 0 chained, 3 pipelined), none late, no miss.
+#[test]
+fn lockstep_latches_every_dac_value_on_time() {
+    let _g = serial();
+    for (policy, depth) in [(Policy::Chained, 0), (Policy::Pipelined, 3)] {
+        let r = run(
+            &scenario(Mode::Lockstep, policy, "split", 50e-6, 2_000),
+            false,
+        );
+        assert_eq!(r.latch_counters.on_time, 2_000 - 1 - depth, "{policy}");
+        assert_eq!(
+            (r.latch_counters.late, r.deadline_misses),
+            (0, 0),
+            "{policy}"
+        );
+        assert_eq!(r.miss_ratio, 0.0, "{policy}");
+    }
+}
+
+/// At the end of a run the D/A board is stopped and the plant's latch takes its zero volts, even though
+/// the last command the loop computed was not zero (the joints hold the robot against gravity).
+#[test]
+fn stopping_the_run_leaves_zero_volts_on_a_loop_that_was_driving() {
+    let _g = serial();
+    let r = run(
+        &scenario(Mode::Lockstep, Policy::Chained, "io-control", 50e-6, 2_000),
+        true,
+    );
+    let last = r.trace.as_ref().unwrap().rows.last().copied().unwrap();
+    assert!(last.u_v.iter().any(|u| u.abs() > 1e-3), "{:?}", last.u_v);
+    assert_eq!(r.final_dac_codes, [0, 0, 0]);
 }
 
 /// The control board takes three periods per step: its input link fills (counted, never blocking the
@@ -200,7 +232,6 @@ fn slow_control_fills_its_link_and_trips_the_watchdog() {
     assert!(r.watchdog_trips >= 1, "{}", r.table());
     assert!(r.deadline_misses > 0);
     assert_eq!(r.cycles, 20_000, "the plant went on at its own pace");
-    assert_eq!(r.final_dac_codes, [0, 0, 0]);
 }
 
 /// The D/A board takes two periods per step: every value it writes latches after its deadline; the hardware

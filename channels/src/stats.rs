@@ -342,7 +342,7 @@ mod tests {
     }
 
     #[test]
-    fn window_edge() {
+    fn a_sequence_exactly_one_window_behind_is_stale_one_less_is_a_duplicate() {
         // 0, then SEQ_WINDOW (so 0 is exactly SEQ_WINDOW behind expected-1: out of the window).
         let t = track(&[0, SEQ_WINDOW, 0]);
         assert_eq!(t.stale, 1);

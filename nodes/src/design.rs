@@ -358,9 +358,9 @@ mod tests {
         assert!(close(d.gains.kp, 24.29, 0.005), "kp {}", d.gains.kp);
         assert_eq!(d.gains.tv_s, 0.0172);
         assert!(close(d.xr, 286.8, 0.05), "xr {}", d.xr);
-        // XR = wn^2/km for the P-PI; the paper's 289.17 is its rounded 24.3 * 11.9.
+        // XR = wn^2/km for the P-PI; the paper prints 289.17 (its rounded 24.3 * 11.9): within 1 % of it.
         assert!(close(d.xr, 34.0 * 34.0 / 4.03, 1e-9));
-        assert!(close(24.3 * 11.9, 289.17, 1e-9));
+        assert!((289.17 - d.xr).abs() / d.xr < 0.01, "xr {}", d.xr);
         // TR = max(Tm, 1/(zeta wn)) = 1/23.8 s.
         assert!(close(d.tr_s, 1.0 / 23.8, 1e-12));
     }
@@ -453,7 +453,7 @@ mod tests {
     }
 
     #[test]
-    fn ta_range() {
+    fn ta_above_tm_or_far_below_is_refused_with_its_bound() {
         // TA > Tm refused; slightly below Tm accepted; far below refused with the bound.
         let e = design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.02)).unwrap_err();
         assert!(matches!(e, DesignError::TaOutOfRange { max_ta_s, .. } if max_ta_s == 0.0172));

@@ -163,8 +163,14 @@ mod tests {
             };
             let add = |a: (f64, f64), b: (f64, f64)| (a.0 + b.0, a.1 + b.1);
             let c = |x: f64| (x, 0.0);
-            // P-PI: Q = G (Kp (Qd - Q) + F Qd), G = km Kv/(s (s + km Kv)), F = s + s^2/(km Kv).
-            let g = div(c(km * kv), mul(s, add(s, c(km * kv))));
+            let one = c(1.0);
+            // The motor M(s) = km/(s (1 + s Tm)), and the PI zeros placed at Tm (Tv = TA = Tm): the loops
+            // are built from them, not from the cancelled forms (8) and (14).
+            let lag = add(one, mul(s, c(tm)));
+            // P-PI: velocity loop L_v = Kv (1 + s Tv)/s * km/(1 + s Tm), s Q = L_v/(1 + L_v) V_ref, so
+            // Q = G V_ref with G = L_v/((1 + L_v) s); V_ref = Kp (Qd - Q) + F Qd, F = s + s^2/(km Kv).
+            let l_v = mul(div(mul(c(kv), lag), s), div(c(km), lag));
+            let g = div(l_v, mul(add(one, l_v), s));
             let f = add(s, mul(mul(s, s), c(ppi_acceleration_gain(km, kv))));
             // Q/Qd = G (Kp + F)/(1 + G Kp)
             let h = div(mul(g, add(c(kp), f)), add(c(1.0), mul(g, c(kp))));
@@ -172,10 +178,10 @@ mod tests {
                 (h.0 - 1.0).abs() < 1e-12 && h.1.abs() < 1e-12,
                 "ppi w={w}: {h:?}"
             );
-            // P-P-PI with TA = Tm: s^2 Q = Gi A_ref, Gi = km KA/(1 + km KA);
-            // A_ref = Kv (Kp (Qd - Q) + s Qd - s Q) + c s^2 Qd.
-            let _ = tm;
-            let gi = c(km * ka / (1.0 + km * ka));
+            // P-P-PI: acceleration loop L_a = KA (1 + s TA)/s * s^2 M(s) = KA (1 + s TA)/s * km s/(1 + s Tm),
+            // s^2 Q = Gi A_ref with Gi = L_a/(1 + L_a); A_ref = Kv (Kp (Qd - Q) + s Qd - s Q) + c s^2 Qd.
+            let l_a = mul(div(mul(c(ka), lag), s), div(mul(c(km), s), lag));
+            let gi = div(l_a, add(one, l_a));
             let s2 = mul(s, s);
             let cc = c(pppi_acceleration_gain(km, ka));
             // s^2 Q = Gi [Kv Kp Qd + Kv s Qd + cc s^2 Qd - (Kv Kp + Kv s) Q]

@@ -8,7 +8,8 @@
 //! - [`feedforward`], [`trajectory`]: the inversion of the closed loops, and the quintic references;
 //! - [`node`], [`messages`], [`boards`]: the three boards of section V as plain values with a step function.
 //!
-//! Nothing here spawns threads, reads clocks or allocates per step.
+//! Nothing here spawns threads, reads clocks or allocates per step (`tests/no_alloc.rs` counts the
+//! allocations of the boards over every path of their steps).
 #![deny(missing_docs)]
 #![warn(clippy::undocumented_unsafe_blocks)]
 

@@ -528,7 +528,6 @@ mod tests {
         let mut c =
             PpiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
         let (b0, b1) = pi_tustin_coefficients(g.kv, g.tv_s, ts);
-        assert!((b0 - g.kv * (g.tv_s + ts / 2.0)).abs() < 1e-15);
         let r = JointReference::default();
         let (mut u_prev, mut e_prev) = (0.0, 0.0);
         for k in 0..50 {
@@ -546,9 +545,43 @@ mod tests {
             u_prev = u;
             e_prev = e;
         }
-        // C(z) at z = -1 is K T (the integrator's Tustin image vanishes at Nyquist): b0 - b1 = 2 K T... check
-        // against the closed form u/e on an alternating error sequence after many samples.
-        assert!((b0 - b1 - 2.0 * g.kv * g.tv_s).abs() < 1e-12);
+    }
+
+    /// The PI's response in closed form, from the integrator alone (not from the coefficients): to an
+    /// alternating error `e[k] = (-1)^k` (Nyquist) the Tustin integrator only holds its first half step, so
+    /// `u[k] = K T (-1)^k + K Ts/2` (`C(z = -1) = K T`); to a constant error `e` the command ramps by
+    /// `K Ts e` per sample from `K (T + Ts/2) e`.
+    #[test]
+    fn pi_response_to_nyquist_and_constant_errors_is_the_closed_form() {
+        let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
+        let ts = 1e-3;
+        let mk =
+            || PpiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
+        // v_ref = 0, so the velocity error is e = -dq.
+        let y = |e: f64| JointMeasurement {
+            q: 0.0,
+            dq: -e,
+            ddq: 0.0,
+        };
+        let r = JointReference::default();
+        let (k, t) = (g.kv, g.tv_s);
+        let mut c = mk();
+        for n in 0..200 {
+            let e = if n % 2 == 0 { 1.0 } else { -1.0 };
+            let want = k * t * e + k * ts / 2.0;
+            let u = c.step(&r, &y(e));
+            assert!((u - want).abs() < 1e-12 * k, "n{n}: {u} vs {want}");
+        }
+        let mut c = mk();
+        let e = 0.3;
+        for n in 0..200 {
+            let want = k * (t * e + ts * e * (n as f64 + 0.5));
+            let u = c.step(&r, &y(e));
+            assert!(
+                (u - want).abs() < 1e-12 * k * (1.0 + n as f64),
+                "n{n}: {u} vs {want}"
+            );
+        }
     }
 
     /// Anti-windup: a long saturating error does not grow the integrator, and the command leaves saturation
@@ -641,7 +674,7 @@ mod tests {
     }
 
     #[test]
-    fn constructor_errors() {
+    fn bad_sampling_time_limits_gain_or_friction_are_refused_by_name() {
         let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
         let ff = Feedforward::none();
         assert!(matches!(

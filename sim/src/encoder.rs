@@ -133,12 +133,6 @@ impl Encoder {
             d as i64
         }
     }
-
-    /// The angle (rad) of the lower edge of a total count.
-    #[inline]
-    pub fn counts_to_rad(&self, total_counts: i64) -> f64 {
-        total_counts as f64 / self.counts_per_rad
-    }
 }
 
 #[cfg(test)]

@@ -175,12 +175,6 @@ impl Measurements {
         dq: Measure::Ideal,
         ddq: Measure::Ideal,
     };
-    /// q, dq and ddq all from the filter.
-    pub const ALL_FILTERED: Measurements = Measurements {
-        q: Measure::Filtered,
-        dq: Measure::Filtered,
-        ddq: Measure::Filtered,
-    };
     /// q measured directly (encoder), dq and ddq from the filter: the paper's section IV set-up (the
     /// filter is "necessary to reconstruct both velocity and acceleration") and the configuration that
     /// reproduces its Fig. 5 margins (see docs/frequency-analysis.md).

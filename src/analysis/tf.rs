@@ -346,15 +346,6 @@ impl Tf {
     pub fn closed_loop_z_poles(&self) -> Vec<Complex64> {
         to_z(self.closed_loop_poles(), self.domain)
     }
-
-    /// Static gain: value at `s = 0` or `z = 1` (infinite for a pole there).
-    pub fn dc_gain(&self) -> f64 {
-        let x = match self.domain {
-            Domain::Continuous => 0.0,
-            Domain::Discrete { .. } => 0.0,
-        };
-        self.num.eval_real(x) / self.den.eval_real(x)
-    }
 }
 
 fn to_z(p: Vec<Complex64>, domain: Domain) -> Vec<Complex64> {

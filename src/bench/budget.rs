@@ -22,7 +22,7 @@ use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::clock::Clock;
 use crate::runtime::report::Percentiles;
-use crate::runtime::{Placement, Policy};
+use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
 pub fn clock_read_ns(n: u64) -> f64 {
@@ -307,18 +307,6 @@ pub fn t800_projections() -> Vec<T800Projection> {
         project(super::t800::T800_MFLOPS, 10.0),
         project(super::t800::T800_MFLOPS, 20.0),
     ]
-}
-
-/// Checks a placement name or spec, for the CLI.
-///
-/// # Errors
-/// The placement error, naming the bad part.
-pub fn check_placement(p: &str) -> Result<()> {
-    if p == "plain-sequential" || p == "plain" {
-        return Ok(());
-    }
-    Placement::parse(p)?;
-    Ok(())
 }
 
 impl BudgetReport {

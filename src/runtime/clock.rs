@@ -35,11 +35,4 @@ impl Clock {
             std::hint::spin_loop();
         }
     }
-
-    /// Spins for `ns` nanoseconds from now (synthetic load); returns the instant it ended.
-    #[inline]
-    pub fn spin_for(&self, ns: u64) -> u64 {
-        let start = self.now_ns();
-        self.spin_until(start + ns)
-    }
 }

@@ -51,11 +51,6 @@ impl LatencyHist {
         self.hist.add(&other.hist).expect("same bounds");
     }
 
-    /// The value at quantile `q` (0..=1), ns.
-    pub fn quantile(&self, q: f64) -> u64 {
-        self.hist.value_at_quantile(q)
-    }
-
     /// The summary (p50, p99, p99.9, max).
     pub fn summary(&self) -> Quantiles {
         if self.hist.is_empty() {

@@ -36,8 +36,6 @@ pub struct ControlBoard {
     joints: [JointSetup; JOINTS],
     counts_per_rad: f64,
     max_abs_error_counts: [f64; JOINTS],
-    steps: u64,
-    missing: u64,
 }
 
 impl ControlBoard {
@@ -56,19 +54,12 @@ impl ControlBoard {
             joints,
             counts_per_rad: f64::from(counts_per_rev) / std::f64::consts::TAU,
             max_abs_error_counts: [0.0; JOINTS],
-            steps: 0,
-            missing: 0,
         })
     }
 
     /// Largest |reference - measured angle| of each joint so far, encoder counts.
     pub fn max_abs_error_counts(&self) -> [f64; JOINTS] {
         self.max_abs_error_counts
-    }
-
-    /// Periods stepped with fresh states, and periods with none.
-    pub fn steps_and_missing(&self) -> (u64, u64) {
-        (self.steps, self.missing)
     }
 
     /// Non-finite inputs and saturated samples summed over the joints' controllers.
@@ -93,10 +84,8 @@ impl Node for ControlBoard {
 
     fn step(&mut self, tick: Tick, input: Option<&JointStates>, out: &mut Commands) -> bool {
         let Some(states) = input else {
-            self.missing += 1;
             return false;
         };
-        self.steps += 1;
         let t_s = tick.sample_ns as f64 * 1e-9;
         for j in 0..JOINTS {
             let setup = &mut self.joints[j];
