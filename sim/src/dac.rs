@@ -5,22 +5,12 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Errors in D/A parameters.
+use crate::range::OutOfRange;
+
+/// Errors in D/A parameters: a value outside its interval (`dac.bits`, `dac.range_v`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DacError {
-    /// A value is outside its allowed interval.
-    #[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
-    OutOfRange {
-        /// Dotted key, e.g. `dac.bits`.
-        key: &'static str,
-        /// The value given.
-        value: f64,
-        /// Lowest allowed value.
-        min: f64,
-        /// Highest allowed value.
-        max: f64,
-    },
-}
+#[error(transparent)]
+pub struct DacError(#[from] pub OutOfRange);
 
 /// D/A parameters (section `[dac]` of the DELTA parameter file).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -46,24 +36,10 @@ impl DacParams {
     /// Checks the bounds.
     ///
     /// # Errors
-    /// [`DacError::OutOfRange`] naming the value and its bound.
+    /// [`DacError`] naming the value and its bound.
     pub fn validate(&self) -> Result<(), DacError> {
-        if !(2..=24).contains(&self.bits) {
-            return Err(DacError::OutOfRange {
-                key: "dac.bits",
-                value: f64::from(self.bits),
-                min: 2.0,
-                max: 24.0,
-            });
-        }
-        if !(self.range_v.is_finite() && self.range_v >= 1e-3 && self.range_v <= 1e3) {
-            return Err(DacError::OutOfRange {
-                key: "dac.range_v",
-                value: self.range_v,
-                min: 1e-3,
-                max: 1e3,
-            });
-        }
+        OutOfRange::check("dac.bits", f64::from(self.bits), 2.0, 24.0)?;
+        OutOfRange::check("dac.range_v", self.range_v, 1e-3, 1e3)?;
         Ok(())
     }
 }
@@ -81,7 +57,7 @@ impl Dac {
     /// Builds a converter.
     ///
     /// # Errors
-    /// [`DacError::OutOfRange`] when the parameters are out of bounds.
+    /// [`DacError`] when the parameters are out of bounds.
     pub fn new(params: DacParams) -> Result<Dac, DacError> {
         params.validate()?;
         let half = 1i32 << (params.bits - 1);
@@ -172,12 +148,12 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             err,
-            DacError::OutOfRange {
+            DacError(OutOfRange {
                 key: "dac.bits",
                 value: 30.0,
                 min: 2.0,
                 max: 24.0
-            }
+            })
         );
         assert!(Dac::new(DacParams {
             bits: 12,

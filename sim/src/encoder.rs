@@ -7,22 +7,13 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Errors in encoder parameters.
+use crate::range::OutOfRange;
+
+/// Errors in encoder parameters: a value outside its interval (`encoder.counts_per_rev`,
+/// `encoder.width_bits`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EncoderError {
-    /// A value is outside its allowed interval.
-    #[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
-    OutOfRange {
-        /// Dotted key, e.g. `encoder.width_bits`.
-        key: &'static str,
-        /// The value given.
-        value: f64,
-        /// Lowest allowed value.
-        min: f64,
-        /// Highest allowed value.
-        max: f64,
-    },
-}
+#[error(transparent)]
+pub struct EncoderError(#[from] pub OutOfRange);
 
 /// Encoder parameters (section `[encoder]` of the DELTA parameter file).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -48,24 +39,15 @@ impl EncoderParams {
     /// Checks the bounds.
     ///
     /// # Errors
-    /// [`EncoderError::OutOfRange`] naming the value and its bound.
+    /// [`EncoderError`] naming the value and its bound.
     pub fn validate(&self) -> Result<(), EncoderError> {
-        if !(1..=1 << 24).contains(&self.counts_per_rev) {
-            return Err(EncoderError::OutOfRange {
-                key: "encoder.counts_per_rev",
-                value: f64::from(self.counts_per_rev),
-                min: 1.0,
-                max: f64::from(1u32 << 24),
-            });
-        }
-        if !(8..=32).contains(&self.width_bits) {
-            return Err(EncoderError::OutOfRange {
-                key: "encoder.width_bits",
-                value: f64::from(self.width_bits),
-                min: 8.0,
-                max: 32.0,
-            });
-        }
+        OutOfRange::check(
+            "encoder.counts_per_rev",
+            f64::from(self.counts_per_rev),
+            1.0,
+            f64::from(1u32 << 24),
+        )?;
+        OutOfRange::check("encoder.width_bits", f64::from(self.width_bits), 8.0, 32.0)?;
         Ok(())
     }
 }
@@ -82,7 +64,7 @@ impl Encoder {
     /// Builds an encoder.
     ///
     /// # Errors
-    /// [`EncoderError::OutOfRange`] when the parameters are out of bounds.
+    /// [`EncoderError`] when the parameters are out of bounds.
     pub fn new(params: EncoderParams) -> Result<Encoder, EncoderError> {
         params.validate()?;
         Ok(Encoder {
@@ -186,12 +168,12 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             err,
-            EncoderError::OutOfRange {
+            EncoderError(OutOfRange {
                 key: "encoder.width_bits",
                 value: 40.0,
                 min: 8.0,
                 max: 32.0
-            }
+            })
         );
         assert!(Encoder::new(EncoderParams {
             counts_per_rev: 0,

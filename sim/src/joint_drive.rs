@@ -222,6 +222,17 @@ pub enum DriveError {
     Disturbance(#[from] crate::disturbance::DisturbanceError),
 }
 
+/// Why a drive stopped integrating (as [`crate::delta::PlantFault`] does for the DELTA robot).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum DriveFault {
+    /// [`JointDrive::advance`] was asked for a period that is not finite and > 0.
+    #[error("bad integration period {period_s} s: it must be finite and > 0")]
+    BadStep {
+        /// The period asked for, s.
+        period_s: f64,
+    },
+}
+
 /// What happened during one [`JointDrive::advance`] call.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct AdvanceFlags {
@@ -269,6 +280,8 @@ pub struct JointDrive {
     /// Acceleration at the end of the last period, rad/s² (evaluated from the state and the held command).
     ddq: f64,
     counters: DriveCounters,
+    /// Set by a bad step; the drive then stays where it is until [`JointDrive::reset`].
+    fault: Option<DriveFault>,
 }
 
 impl JointDrive {
@@ -284,6 +297,7 @@ impl JointDrive {
             x: [0.0; 3],
             ddq: 0.0,
             counters: DriveCounters::default(),
+            fault: None,
         })
     }
 
@@ -297,11 +311,17 @@ impl JointDrive {
         Ok(self)
     }
 
-    /// Puts the drive at rest at `q0_rad` (armature voltage 0) and clears the counters.
+    /// Puts the drive at rest at `q0_rad` (armature voltage 0) and clears the counters and the fault.
     pub fn reset(&mut self, q0_rad: f64) {
         self.x = [if q0_rad.is_finite() { q0_rad } else { 0.0 }, 0.0, 0.0];
         self.ddq = 0.0;
         self.counters = DriveCounters::default();
+        self.fault = None;
+    }
+
+    /// Why the drive stopped integrating, if it did.
+    pub fn fault(&self) -> Option<DriveFault> {
+        self.fault
     }
 
     /// The parameters.
@@ -350,9 +370,18 @@ impl JointDrive {
     /// `substeps` RK4 steps (at least 1). The disturbance is evaluated at each Runge-Kutta stage time.
     ///
     /// Never panics and never allocates: a non-finite command is replaced by 0 V, a non-finite result leaves
-    /// the state unchanged; both are flagged and counted.
+    /// the state unchanged; both are flagged and counted. A period that is not finite and > 0 records
+    /// [`DriveFault::BadStep`], as the DELTA plant does, and the drive does nothing from then on (until
+    /// [`JointDrive::reset`]).
     pub fn advance(&mut self, u_v: f64, period_s: f64, substeps: u32, t_s: f64) -> AdvanceFlags {
         let mut flags = AdvanceFlags::default();
+        if self.fault.is_some() {
+            return flags;
+        }
+        if !(period_s.is_finite() && period_s > 0.0) {
+            self.fault = Some(DriveFault::BadStep { period_s });
+            return flags;
+        }
         let p = self.params;
         let mut u = u_v;
         if !u.is_finite() {
@@ -392,12 +421,7 @@ impl JointDrive {
             };
             dx[3] = 1.0;
         };
-        let h = if period_s.is_finite() && period_s > 0.0 {
-            period_s
-        } else {
-            0.0
-        };
-        rk4_hold(&mut x, h, substeps, &mut deriv);
+        rk4_hold(&mut x, period_s, substeps, &mut deriv);
         let mut end = [0.0; 4];
         deriv(&x, &mut end);
         flags.current_saturated = current_limited;
@@ -422,6 +446,31 @@ impl JointDrive {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bad period is recorded as a fault (it used to be integrated as 0 s, silently), and the drive stays
+    /// where it is from then on, as the DELTA plant does; a reset clears it.
+    #[test]
+    fn a_bad_step_records_a_fault_and_stops_the_drive() {
+        let mut d = JointDrive::new(DriveParams::axem_md15hs()).unwrap();
+        d.advance(5.0, 1e-3, 4, 0.0);
+        let q = d.q();
+        assert!(q != 0.0 && d.fault().is_none());
+        for bad in [0.0, -1e-3, f64::NAN, f64::INFINITY] {
+            d.reset(q);
+            d.advance(5.0, bad, 4, 0.0);
+            match d.fault() {
+                Some(DriveFault::BadStep { period_s }) => {
+                    assert!(period_s == bad || (bad.is_nan() && period_s.is_nan()))
+                }
+                None => panic!("no fault for a period of {bad} s"),
+            }
+            d.advance(5.0, 1e-3, 4, 0.0);
+            assert_eq!((d.q(), d.dq()), (q, 0.0), "a faulted drive does not move");
+        }
+        d.reset(q);
+        d.advance(5.0, 1e-3, 4, 0.0);
+        assert!(d.fault().is_none() && d.q() != q);
+    }
 
     /// Runs the drive `n` periods of `ts` with a constant command; returns (t, q, w) after each period.
     fn run(

@@ -16,3 +16,4 @@ pub mod encoder;
 pub mod friction;
 pub mod integrate;
 pub mod joint_drive;
+pub mod range;

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dac::DacParams;
 use crate::encoder::EncoderParams;
+use crate::range::OutOfRange;
 
 /// The text of `data/delta-lirmm.toml`, the LIRMM DELTA parameter set.
 pub const LIRMM_TOML: &str = include_str!("../../../data/delta-lirmm.toml");
@@ -27,17 +28,8 @@ pub enum ParamError {
         message: String,
     },
     /// A value is outside its allowed interval.
-    #[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
-    OutOfRange {
-        /// Dotted key, e.g. `drive.gear_ratio`.
-        key: &'static str,
-        /// The value given.
-        value: f64,
-        /// Lowest allowed value.
-        min: f64,
-        /// Highest allowed value.
-        max: f64,
-    },
+    #[error(transparent)]
+    OutOfRange(#[from] OutOfRange),
     /// Two values that must satisfy a relation do not.
     #[error("{what}: {lhs} must be at least {rhs}")]
     Inconsistent {
@@ -52,35 +44,13 @@ pub enum ParamError {
 
 impl From<crate::encoder::EncoderError> for ParamError {
     fn from(e: crate::encoder::EncoderError) -> Self {
-        let crate::encoder::EncoderError::OutOfRange {
-            key,
-            value,
-            min,
-            max,
-        } = e;
-        ParamError::OutOfRange {
-            key,
-            value,
-            min,
-            max,
-        }
+        ParamError::OutOfRange(e.0)
     }
 }
 
 impl From<crate::dac::DacError> for ParamError {
     fn from(e: crate::dac::DacError) -> Self {
-        let crate::dac::DacError::OutOfRange {
-            key,
-            value,
-            min,
-            max,
-        } = e;
-        ParamError::OutOfRange {
-            key,
-            value,
-            min,
-            max,
-        }
+        ParamError::OutOfRange(e.0)
     }
 }
 
@@ -209,16 +179,7 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 }
 
 fn check(key: &'static str, value: f64, min: f64, max: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value >= min && value <= max {
-        Ok(())
-    } else {
-        Err(ParamError::OutOfRange {
-            key,
-            value,
-            min,
-            max,
-        })
-    }
+    Ok(OutOfRange::check(key, value, min, max)?)
 }
 
 impl DeltaParams {

@@ -72,12 +72,12 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
     let e = DeltaParams::from_toml_str("[drive]\ngear_ratio = 0.5\n").unwrap_err();
     assert_eq!(
         e,
-        ParamError::OutOfRange {
+        ParamError::OutOfRange(crate::range::OutOfRange {
             key: "drive.gear_ratio",
             value: 0.5,
             min: 1.0,
             max: 1e3
-        }
+        })
     );
     assert!(
         e.to_string().contains("0.5") && e.to_string().contains("[1, 1000]"),
@@ -87,10 +87,10 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
     assert!(
         matches!(
             e,
-            ParamError::OutOfRange {
+            ParamError::OutOfRange(crate::range::OutOfRange {
                 key: "encoder.width_bits",
                 ..
-            }
+            })
         ),
         "{e}"
     );
@@ -98,7 +98,7 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
     assert!(matches!(e, ParamError::Inconsistent { .. }), "{e}");
     let e = DeltaParams::from_toml_str("[drive]\ncoulomb_friction_nm = 0.06\n").unwrap_err();
     assert!(
-        matches!(e, ParamError::OutOfRange { key: "drive.coulomb_friction_nm", max, .. } if max == 0.05)
+        matches!(e, ParamError::OutOfRange(crate::range::OutOfRange { key: "drive.coulomb_friction_nm", max, .. }) if max == 0.05)
     );
     assert!(DeltaParams::from_toml_str("[pose]\nhome_joint_rad = [0.0, 0.0]\n").is_err());
     assert!(DeltaParams::from_file("/no/such/file.toml").is_err());
