@@ -27,6 +27,36 @@ pub struct DesignSpec {
     pub zeta: f64,
 }
 
+/// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Scheme {
+    /// P-PI (Fig. 2), eqs. (9), (10), (12), (13).
+    Ppi,
+    /// P-P-PI (Fig. 3), eqs. (16)-(20).
+    Pppi,
+    /// PID baseline by pole placement.
+    Pid,
+}
+
+impl Scheme {
+    /// `ppi`, `pppi` or `pid`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Scheme::Ppi => "ppi",
+            Scheme::Pppi => "pppi",
+            Scheme::Pid => "pid",
+        }
+    }
+}
+
+impl std::fmt::Display for Scheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
 /// P-PI gains (Fig. 2): position gain `Kp` (1/s) on the position error, regulator `Kv (1 + s Tv)/s` on the
 /// velocity error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -399,9 +429,9 @@ mod tests {
         assert!(close(d.gains.kp, 24.29, 0.005), "kp {}", d.gains.kp);
         assert_eq!(d.gains.tv_s, 0.0172);
         assert!(close(d.xr, 286.8, 0.05), "xr {}", d.xr);
-        // XR = wn^2/km for the P-PI; the paper's 289.17 is its rounded 24.3 * 11.9.
+        // XR = wn^2/km for the P-PI; the paper prints 289.17 (its rounded 24.3 * 11.9): within 1 % of it.
         assert!(close(d.xr, 34.0 * 34.0 / 4.03, 1e-9));
-        assert!(close(24.3 * 11.9, 289.17, 1e-9));
+        assert!((289.17 - d.xr).abs() / d.xr < 0.01, "xr {}", d.xr);
         // TR = max(Tm, 1/(zeta wn)) = 1/23.8 s.
         assert!(close(d.tr_s, 1.0 / 23.8, 1e-12));
     }
@@ -547,7 +577,7 @@ mod tests {
     }
 
     #[test]
-    fn ta_range() {
+    fn ta_above_tm_or_far_below_is_refused_with_its_bound() {
         // TA > Tm refused; slightly below Tm accepted; far below refused with the bound.
         let e = design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.02)).unwrap_err();
         assert!(matches!(e, DesignError::TaOutOfRange { max_ta_s, .. } if max_ta_s == 0.0172));

@@ -175,12 +175,6 @@ impl Measurements {
         dq: Measure::Ideal,
         ddq: Measure::Ideal,
     };
-    /// q, dq and ddq all from the filter.
-    pub const ALL_FILTERED: Measurements = Measurements {
-        q: Measure::Filtered,
-        dq: Measure::Filtered,
-        ddq: Measure::Filtered,
-    };
     /// q measured directly (encoder), dq and ddq from the filter: the paper's section IV set-up (the
     /// filter is "necessary to reconstruct both velocity and acceleration") and the configuration that
     /// reproduces its Fig. 5 margins (see docs/frequency-analysis.md).
@@ -195,8 +189,8 @@ impl Measurements {
     }
 }
 
-/// Where the loop is opened.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Where the loop is opened (`--break-at plant-input|position|velocity|acceleration`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BreakPoint {
     /// At the plant (amplifier) input: all loops open at once.
     PlantInput,

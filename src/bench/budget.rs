@@ -17,12 +17,12 @@ use std::collections::BTreeMap;
 use anyhow::Result;
 use serde::Serialize;
 
-use super::probe::{measure, Measured, Target, LINKS};
+use super::probe::{measure, Links, Measured, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::clock::Clock;
 use crate::runtime::report::Percentiles;
-use crate::runtime::{Placement, Policy};
+use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
 pub fn clock_read_ns(n: u64) -> f64 {
@@ -52,9 +52,9 @@ pub struct BudgetRow {
     /// Placement (`plain-sequential` for the plain loop).
     pub placement: String,
     /// Policy.
-    pub policy: String,
-    /// Link kind.
-    pub link: String,
+    pub policy: Policy,
+    /// Link kind (`none` for the plain loop).
+    pub link: Links,
     /// Sampling period, ns.
     pub ts_ns: u64,
     /// Periods run.
@@ -161,7 +161,7 @@ pub fn budget_row(
     let names = ["plant", "encoder", "control", "dac"];
     Ok(BudgetRow {
         placement: target.placement(),
-        policy: target.policy().to_string(),
+        policy: target.policy(),
         link: target.link(),
         ts_ns,
         cycles: m.cycles,
@@ -307,18 +307,6 @@ pub fn t800_projections() -> Vec<T800Projection> {
         project(super::t800::T800_MFLOPS, 10.0),
         project(super::t800::T800_MFLOPS, 20.0),
     ]
-}
-
-/// Checks a placement name or spec, for the CLI.
-///
-/// # Errors
-/// The placement error, naming the bad part.
-pub fn check_placement(p: &str) -> Result<()> {
-    if p == "plain-sequential" || p == "plain" {
-        return Ok(());
-    }
-    Placement::parse(p)?;
-    Ok(())
 }
 
 impl BudgetReport {

@@ -251,14 +251,17 @@ pub fn scenario_for(case: &Case) -> Scenario {
         ),
         ..Scenario::default()
     };
-    s.robot.configuration = case.arm.key().into();
+    s.robot.configuration = case.arm.configuration();
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Chained;
     s.timing.placement = "sequential".into();
     s.timing.ts_s = case.ts_s;
     s.timing.duration_s = case.duration_s;
     s.timing.cycles = 0;
-    s.control.law.scheme = Some(case.scheme.key().into());
+    s.control.law.scheme = Some(match case.scheme {
+        Scheme::Ppi => deltaloop_nodes::design::Scheme::Ppi,
+        Scheme::Pppi => deltaloop_nodes::design::Scheme::Pppi,
+    });
     s.control.law.xr = Some(case.xr);
     let (vel, fric) = case.feedforward.terms();
     s.control.feedforward_velocity = vel;
