@@ -215,6 +215,8 @@ pub const MAX_TRACE_ROWS: usize = 5_000_000;
 pub const MAX_LINK_CAPACITY: usize = 65_536;
 /// The largest synthetic load on one node's step, ns (10 ms: two hundred of the main job's periods).
 pub const MAX_LOAD_NS: u64 = 10_000_000;
+/// The longest scenario file read, bytes.
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 /// The most RK4 substeps per period.
 pub const MAX_SUBSTEPS: u32 = 1000;
 
@@ -236,16 +238,38 @@ impl Scenario {
     /// # Errors
     /// The file cannot be read, or its TOML is invalid or has unknown keys (the message names them).
     pub fn from_file(path: &Path) -> Result<Scenario> {
-        let text = std::fs::read_to_string(path)
+        use std::io::Read as _;
+        let file = std::fs::File::open(path)
             .with_context(|| format!("reading scenario {}", path.display()))?;
-        let mut s: Scenario = toml::from_str(&text)
-            .with_context(|| format!("parsing scenario {}", path.display()))?;
+        if !file.metadata()?.is_file() {
+            bail!("scenario {}: not a regular file", path.display());
+        }
+        let mut text = String::new();
+        file.take(MAX_SCENARIO_BYTES + 1)
+            .read_to_string(&mut text)
+            .with_context(|| format!("reading scenario {}", path.display()))?;
+        if text.len() as u64 > MAX_SCENARIO_BYTES {
+            bail!(
+                "scenario {}: longer than {MAX_SCENARIO_BYTES} bytes: not a scenario file",
+                path.display()
+            );
+        }
+        Scenario::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+            .with_context(|| format!("parsing scenario {}", path.display()))
+    }
+
+    /// Parses a scenario's TOML text; a relative `robot.params_file` is taken from `dir`.
+    ///
+    /// # Errors
+    /// Invalid TOML, unknown keys or values of the wrong type (the message names them).
+    pub fn from_toml_str(text: &str, dir: &Path) -> Result<Scenario> {
+        let mut s: Scenario = toml::from_str(text)?;
         // The common law's keys sit flattened in [control]; serde fills the ones a file leaves out from
         // `JointLaw::default()` (none), not from the main job's law: merge them over it here.
         s.control.law = s.control.law.over(&ControlSection::default().law);
         if let Some(p) = &s.robot.params_file {
             if p.is_relative() {
-                s.robot.params_file = Some(path.parent().unwrap_or(Path::new(".")).join(p));
+                s.robot.params_file = Some(dir.join(p));
             }
         }
         Ok(s)

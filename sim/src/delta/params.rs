@@ -182,6 +182,9 @@ fn check(key: &'static str, value: f64, min: f64, max: f64) -> Result<(), ParamE
     Ok(OutOfRange::check(key, value, min, max)?)
 }
 
+/// The longest parameter file read, bytes (the LIRMM file is under 10 kB).
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
 impl DeltaParams {
     /// The LIRMM DELTA set embedded from `data/delta-lirmm.toml`.
     pub fn lirmm() -> DeltaParams {
@@ -213,11 +216,26 @@ impl DeltaParams {
     /// # Errors
     /// [`ParamError::Io`] when the file cannot be read, else as [`DeltaParams::from_toml_str`].
     pub fn from_file(path: impl AsRef<Path>) -> Result<DeltaParams, ParamError> {
+        use std::io::Read as _;
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| ParamError::Io {
+        let io = |message: String| ParamError::Io {
             path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        if !file.metadata().map_err(|e| io(e.to_string()))?.is_file() {
+            return Err(io("not a regular file".into()));
+        }
+        // a parameter file is a page of text: read at most MAX_FILE_BYTES (+1 to see it is longer)
+        let mut text = String::new();
+        file.take(MAX_FILE_BYTES + 1)
+            .read_to_string(&mut text)
+            .map_err(|e| io(e.to_string()))?;
+        if text.len() as u64 > MAX_FILE_BYTES {
+            return Err(io(format!(
+                "longer than {MAX_FILE_BYTES} bytes: not a parameter file"
+            )));
+        }
         Self::from_toml_str(&text)
     }
 

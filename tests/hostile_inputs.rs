@@ -1,0 +1,383 @@
+//! Hostile and careless inputs: every parser (scenario TOML, robot TOML, command CSV, placement specs, flag
+//! values) under property-based tests (it returns a value or an error, never panics, and an error names
+//! what it refused), and a corpus of bad command lines run against the binary: each exits non-zero with
+//! an error naming the flag, key or line and the value, writes nothing, and leaves earlier outputs as they
+//! were.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use deltaloop::cli::budget::{parse_loads, parse_sweep};
+use deltaloop::cli::plant::CommandReader;
+use deltaloop::runtime::Placement;
+use deltaloop::scenario::Scenario;
+use deltaloop_sim::delta::DeltaParams;
+use proptest::prelude::*;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("deltaloop-hostile-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A number as text: ordinary values, the edges of f64, and things that are not numbers.
+fn number_text() -> impl Strategy<Value = String> {
+    prop_oneof![
+        any::<f64>().prop_map(|v| format!("{v:e}")),
+        (-1e7f64..1e7).prop_map(|v| format!("{v}")),
+        Just("1e300".to_string()),
+        Just("-1e300".to_string()),
+        Just("1e-300".to_string()),
+        Just("nan".to_string()),
+        Just("inf".to_string()),
+        Just("-0.0".to_string()),
+        Just("18446744073709551615".to_string()),
+        Just("\"text\"".to_string()),
+        "[a-z]{1,6}",
+    ]
+}
+
+const SCENARIO_KEYS: [(&str, &str); 14] = [
+    ("loop", "ts_s"),
+    ("loop", "duration_s"),
+    ("loop", "cycles"),
+    ("loop", "link_capacity"),
+    ("loop", "watchdog_periods"),
+    ("robot", "substeps"),
+    ("control", "xr"),
+    ("control", "wn_rad_s"),
+    ("control", "zeta"),
+    ("control", "svf_wn_rad_s"),
+    ("trajectory", "start_s"),
+    ("trajectory", "move_s"),
+    ("trajectory", "distance_counts"),
+    ("load_ns", "control"),
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// Any value for any scenario key parses and checks to a scenario or to an error naming the key (or
+    /// the TOML position); never a panic, and nothing is built that breaks a bound.
+    #[test]
+    fn scenario_values_are_accepted_or_refused_by_name(key in 0..SCENARIO_KEYS.len(), v in number_text()) {
+        let (table, name) = SCENARIO_KEYS[key];
+        let text = format!("[{table}]\n{name} = {v}\n");
+        match Scenario::from_toml_str(&text, Path::new(".")) {
+            Err(e) => {
+                let e = format!("{e:#}");
+                prop_assert!(e.contains(name) || e.contains("line 2") || e.contains("TOML"), "{text}: {e}");
+            }
+            Ok(s) => {
+                // the size check may refuse it; what it lets through must build or be refused by name
+                let checked = s.check_sizes(false, &|k| format!("{k} = "));
+                if checked.is_ok() {
+                    prop_assert!(s.cycles() <= deltaloop::scenario::MAX_CYCLES);
+                    if let Err(e) = s.build(false, None) {
+                        let e = format!("{e:#}");
+                        prop_assert!(!e.is_empty() && !e.contains("panicked"), "{text}: {e}");
+                    }
+                } else {
+                    let e = format!("{:#}", checked.unwrap_err());
+                    prop_assert!(e.contains(name) || e.contains("periods"), "{text}: {e}");
+                }
+            }
+        }
+    }
+
+    /// Arbitrary text is a scenario or an error; never a panic.
+    #[test]
+    fn scenario_text_never_panics(text in "\\PC{0,200}") {
+        let _ = Scenario::from_toml_str(&text, Path::new("."));
+    }
+
+    /// Any value for a robot parameter is accepted within its bound or refused naming the key.
+    #[test]
+    fn robot_values_are_accepted_or_refused_by_name(
+        key in prop::sample::select(vec![
+            ("geometry", "base_radius_m"), ("geometry", "plate_radius_m"), ("geometry", "upper_arm_m"),
+            ("mass", "payload_kg"), ("drive", "gear_ratio"), ("drive", "identified_km"),
+            ("encoder", "counts_per_rev"), ("encoder", "width_bits"), ("dac", "bits"), ("dac", "range_v"),
+        ]),
+        v in number_text(),
+    ) {
+        let text = format!("[{}]\n{} = {v}\n", key.0, key.1);
+        match DeltaParams::from_toml_str(&text) {
+            Ok(p) => prop_assert!(p.validate().is_ok()),
+            Err(e) => {
+                let e = e.to_string();
+                prop_assert!(e.contains(key.1) || e.contains("line") || e.contains("TOML"), "{text}: {e}");
+            }
+        }
+    }
+
+    /// A command CSV row of any text is read as a finite row or refused naming its line.
+    #[test]
+    fn command_csv_rows_are_finite_or_refused_by_line(cells in prop::collection::vec(number_text(), 1..6)) {
+        let dir = scratch("csv");
+        let p = dir.join("c.csv");
+        std::fs::write(&p, format!("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n{}\n", cells.join(","))).unwrap();
+        let mut r = CommandReader::open(&p).unwrap();
+        prop_assert!(r.next_row().unwrap().is_some());
+        match r.next_row() {
+            Ok(Some((t, u))) => {
+                prop_assert!(t.is_finite() && t > 0.0 && u.iter().all(|x| x.is_finite()));
+            }
+            Ok(None) => prop_assert!(cells.iter().all(|c| c.is_empty())),
+            Err(e) => prop_assert!(e.to_string().contains("line 3"), "{e}"),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Placement specs: a placement places each of the four nodes once, or the error names what is wrong.
+    #[test]
+    fn placement_specs_place_every_node_once_or_are_refused(
+        spec in "(plant|encoder|control|dac|sequential|io-control|split|x|)([+/@](plant|encoder|control|dac|[0-9]{1,3})){0,6}"
+    ) {
+        match Placement::parse(&spec) {
+            Ok(p) => {
+                let mut nodes: Vec<String> = p.workers.iter().flat_map(|w| w.nodes.iter().map(|n| format!("{n:?}"))).collect();
+                nodes.sort();
+                nodes.dedup();
+                prop_assert_eq!(nodes.len(), 4, "{}: {:?}", spec, p);
+            }
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
+        }
+    }
+
+    /// --load-ns and --sweep-load values: a bounded whole number of ns, or an error quoting the item.
+    #[test]
+    fn load_flags_are_bounded_or_refused(node in "(plant|encoder|control|dac|gpu)", v in number_text()) {
+        let item = format!("{node}={v}");
+        match parse_loads(std::slice::from_ref(&item)) {
+            Ok(l) => prop_assert!(l.iter().all(|&x| x <= deltaloop::scenario::MAX_LOAD_NS)),
+            Err(e) => prop_assert!(format!("{e:#}").contains(&item), "{e:#}"),
+        }
+        match parse_sweep(&format!("{item},{v}")) {
+            Ok((_, vals)) => prop_assert!(vals.iter().all(|&x| x <= deltaloop::scenario::MAX_LOAD_NS)),
+            Err(e) => prop_assert!(format!("{e:#}").contains("--sweep-load"), "{e:#}"),
+        }
+    }
+}
+
+/// The corpus: bad command lines as a careless user types them. Each must exit non-zero (not 101, not a
+/// signal), print an error naming `want`, write nothing new into the output folder, and leave the file
+/// already there untouched.
+#[test]
+fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
+    let dir = scratch("corpus");
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let keep = out.join("report.json");
+    std::fs::write(&keep, "earlier result").unwrap();
+    let good_csv = dir.join("u.csv");
+    std::fs::write(
+        &good_csv,
+        "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0.1,0.1,0.1\n",
+    )
+    .unwrap();
+    let bad_robot = dir.join("robot.toml");
+    std::fs::write(&bad_robot, "[geometry]\nplate_radius_m = 0.5\n").unwrap();
+    let o = out.to_str().unwrap();
+    let csv = good_csv.to_str().unwrap();
+    let robot = bad_robot.to_str().unwrap();
+    let trace = out.join("trace.csv");
+    let t = trace.to_str().unwrap();
+    let corpus: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "18446744073709551615",
+                "--out",
+                o,
+            ],
+            "--cycles",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--duration",
+                "1e300",
+                "--out",
+                o,
+            ],
+            "--duration 1e300",
+        ),
+        (
+            vec!["run", "--mode", "lockstep", "--ts", "0", "--out", o],
+            "--ts 0",
+        ),
+        (
+            vec!["run", "--mode", "lockstep", "--ts", "nan", "--trace", t],
+            "--ts NaN",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--link-capacity",
+                "16777216",
+                "--out",
+                o,
+            ],
+            "--link-capacity 16777216",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--load-ns",
+                "control=100000000000",
+                "--out",
+                o,
+            ],
+            "control=100000000000",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--load-ns",
+                "gpu=5",
+                "--out",
+                o,
+            ],
+            "gpu",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--placement",
+                "plant+encoder/control",
+                "--out",
+                o,
+            ],
+            "dac",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--placement",
+                "plant+encoder+dac/control@99",
+                "--out",
+                o,
+            ],
+            "99",
+        ),
+        (
+            vec!["run", "--mode", "lockstep", "--substeps", "0", "--out", o],
+            "--substeps 0",
+        ),
+        (
+            vec!["run", "--mode", "lockstep", "--config", robot, "--out", o],
+            "plate_radius_m",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                "/dev/zero",
+                "--out",
+                o,
+            ],
+            "/dev/zero",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "100",
+                "--trace",
+                "/dev/null",
+            ],
+            "/dev/null",
+        ),
+        (
+            vec![
+                "design", "pppi", "--km", "4.03", "--tm", "0.0172", "--zeta", "0.7", "--xr",
+                "1000", "--wn", "1e-300",
+            ],
+            "wn = 1e-300",
+        ),
+        (
+            vec![
+                "design", "pppi", "--km", "4.03", "--tm", "0.0172", "--zeta", "0.7", "--xr",
+                "1e300", "--wn", "34",
+            ],
+            "xr = 1e300",
+        ),
+        (
+            vec![
+                "margins", "--scheme", "pppi", "--km", "4.03", "--tm", "0.0172", "--kp", "24.3",
+                "--kv", "68.6", "--ka", "0.6", "--ta", "0.017", "--ts", "1e-300", "--out", o,
+            ],
+            "--ts 1e-300",
+        ),
+        (
+            vec![
+                "margins", "--scheme", "pppi", "--km", "4.03", "--tm", "0.0172", "--kp", "1e300",
+                "--kv", "68.6", "--ka", "0.6", "--ta", "0.017", "--out", o,
+            ],
+            "kp = 1e300",
+        ),
+        (
+            vec!["plant", "--input", "/dev/zero", "--out", t],
+            "/dev/zero",
+        ),
+        (
+            vec!["plant", "--input", csv, "--out", "/dev/null"],
+            "/dev/null",
+        ),
+        (
+            vec!["plant", "--input", csv, "--config", robot, "--out", t],
+            "plate_radius_m",
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (args, want) in &corpus {
+        let r = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args(args)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        let code = r.status.code();
+        if code.is_none() || code == Some(0) || code == Some(101) || err.contains("panicked") {
+            failures.push(format!("{args:?}: exit {code:?}: {err}"));
+        } else if !err.contains(want) {
+            failures.push(format!("{args:?}: the error does not name {want:?}: {err}"));
+        }
+        let mut names: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        if names != ["report.json"] || std::fs::read(&keep).unwrap() != b"earlier result" {
+            failures.push(format!("{args:?}: the output folder changed: {names:?}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    use std::os::unix::fs::FileTypeExt as _;
+    assert!(std::fs::metadata("/dev/null")
+        .unwrap()
+        .file_type()
+        .is_char_device());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
