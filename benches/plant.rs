@@ -1,5 +1,7 @@
 //! Speed of the simulated DELTA: one RK4 step of the whole robot (four forward-dynamics evaluations plus
-//! the stick/slip decision) and one forward-dynamics evaluation. Target: one RK4 step <= 1 us.
+//! the stick/slip decision) and one forward-dynamics evaluation, each beside the reference formulation
+//! it replaced (`*_reference`: nalgebra matrices, the step before the 3x3 rewrite), so that one run gives
+//! the before and after on the same machine. Target: one RK4 step <= 300 ns.
 //!
 //! Run: `cargo bench --bench plant`.
 
@@ -23,6 +25,17 @@ fn plant_benches(c: &mut Criterion) {
         })
     });
 
+    c.bench_function("forward_dynamics_reference/whole_robot", |b| {
+        b.iter(|| {
+            model.forward_dynamics_reference(
+                black_box(&q),
+                black_box(&dq),
+                black_box(&tau),
+                [false; 3],
+            )
+        })
+    });
+
     // One RK4 step = one `advance` with substeps = 1, moving (slipping) shafts, gravity on. The state is
     // put back every 1000 steps (50 ms of motion), before the robot can reach its stops; a fault would make
     // `advance` return early, so the bench counts them and fails if any occurred.
@@ -43,6 +56,23 @@ fn plant_benches(c: &mut Criterion) {
         })
     });
     assert_eq!(faults, 0, "the benchmarked plant faulted");
+    let mut reference = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
+    reference.set_command_volts([-0.5, -0.5, -0.5]);
+    reference.set_state(q, dq).unwrap();
+    let mut n = 0u32;
+    let mut faults = 0u64;
+    c.bench_function("rk4_step_reference/whole_robot", |b| {
+        b.iter(|| {
+            n += 1;
+            if n == 1000 {
+                n = 0;
+                faults += u64::from(reference.fault().is_some());
+                reference.set_state(q, dq).unwrap();
+            }
+            reference.advance_reference(black_box(5e-5));
+        })
+    });
+    assert_eq!(faults, 0, "the benchmarked reference plant faulted");
 
     // Baseline: the sole arm (no kinematics).
     let mut sole = DeltaPlant::new(&params, Configuration::SoleArm, 1).unwrap();

@@ -36,6 +36,44 @@ pub fn rk4_step<const N: usize>(
     }
 }
 
+/// [`rk4_step`] for a second-order system whose state is split into positions `q` and rates `v`
+/// (`N` each): the same IEEE-754 operations on each element as `rk4_step` on the concatenated state
+/// `[q, v]`, so the results are bit-identical to it (tested); keeping the halves apart spares the
+/// derivative function the unaligned reloads of a joined array. `f(q, v, dq, dv)` writes the derivatives.
+#[inline]
+pub fn rk4_step_split<const N: usize>(
+    q: &mut [f64; N],
+    v: &mut [f64; N],
+    h: f64,
+    mut f: impl FnMut(&[f64; N], &[f64; N], &mut [f64; N], &mut [f64; N]),
+) {
+    let (mut k1q, mut k1v) = ([0.0; N], [0.0; N]);
+    let (mut k2q, mut k2v) = ([0.0; N], [0.0; N]);
+    let (mut k3q, mut k3v) = ([0.0; N], [0.0; N]);
+    let (mut k4q, mut k4v) = ([0.0; N], [0.0; N]);
+    let (mut tq, mut tv) = ([0.0; N], [0.0; N]);
+    f(q, v, &mut k1q, &mut k1v);
+    for i in 0..N {
+        tq[i] = q[i] + 0.5 * h * k1q[i];
+        tv[i] = v[i] + 0.5 * h * k1v[i];
+    }
+    f(&tq, &tv, &mut k2q, &mut k2v);
+    for i in 0..N {
+        tq[i] = q[i] + 0.5 * h * k2q[i];
+        tv[i] = v[i] + 0.5 * h * k2v[i];
+    }
+    f(&tq, &tv, &mut k3q, &mut k3v);
+    for i in 0..N {
+        tq[i] = q[i] + h * k3q[i];
+        tv[i] = v[i] + h * k3v[i];
+    }
+    f(&tq, &tv, &mut k4q, &mut k4v);
+    for i in 0..N {
+        q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
+        v[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
+    }
+}
+
 /// `substeps` RK4 steps covering `period_s` seconds with the inputs held (what a zero-order hold between
 /// two sampling instants does to a continuous plant).
 #[inline]
@@ -77,6 +115,32 @@ mod tests {
         };
         let ratio = err(50) / err(100);
         assert!((13.0..19.0).contains(&ratio), "ratio {ratio}");
+    }
+
+    /// The split form does the same operations as the joined one: bit-identical on a nonlinear system.
+    #[test]
+    fn split_step_equals_the_joined_step_bit_for_bit() {
+        let field = |q: &[f64; 2], v: &[f64; 2], dq: &mut [f64; 2], dv: &mut [f64; 2]| {
+            dq[0] = v[0];
+            dq[1] = v[1];
+            dv[0] = -q[0].sin() - 0.3 * v[0] * v[1];
+            dv[1] = q[0] * q[1] - 0.7 * v[1].cos();
+        };
+        let (mut q, mut v) = ([0.4, -0.3], [1.1, 0.2]);
+        let mut x = [0.4, -0.3, 1.1, 0.2];
+        for _ in 0..1000 {
+            rk4_step_split(&mut q, &mut v, 1e-3, field);
+            rk4_step(&mut x, 1e-3, |s, ds| {
+                let (mut dq, mut dv) = ([0.0; 2], [0.0; 2]);
+                field(&[s[0], s[1]], &[s[2], s[3]], &mut dq, &mut dv);
+                *ds = [dq[0], dq[1], dv[0], dv[1]];
+            });
+        }
+        assert_eq!(
+            [q[0], q[1], v[0], v[1]].map(f64::to_bits),
+            x.map(f64::to_bits)
+        );
+        assert!(q.iter().chain(&v).all(|a| a.is_finite() && *a != 0.0));
     }
 
     #[test]

@@ -23,7 +23,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{inverse3, Jacobian, KinError, Kinematics};
+use super::kinematics::{dot3, inverse3, Jacobian, KinError, Kinematics};
 use super::params::DeltaParams;
 
 /// The two configurations of section V.
@@ -172,14 +172,115 @@ impl Model {
         Ok(self.inertia(q)? * Vector3::from(*ddq) + self.bias(q, dq)?)
     }
 
-    /// Forward dynamics `q'' = B^-1 (tau - n)` by solving the 3x3 system, with some joints held at rest:
+    /// Forward dynamics `q'' = B^-1 (tau - n)` of eq. (1), with some joints held at rest: a held joint has
+    /// `q_i'' = 0` and the torque its friction must cancel is returned in `holding`. `tau` is the joint-side
+    /// applied torque (gear output minus reflected viscous friction), N m.
+    ///
+    /// Written for 3x3 on plain arrays (no matrix type, nothing allocated): the Jacobian terms of
+    /// [`Kinematics::terms`](super::kinematics::Kinematics::terms), `B = diag(I_i) + m_P J^T J` as six dot
+    /// products of the columns of `J`, and the symmetric system solved by its adjugate. Equal to
+    /// [`Model::forward_dynamics_reference`] to rounding (tested to 1e-12 relative).
+    ///
+    /// # Errors
+    /// See [`Kinematics::jacobian`] (whole robot only; the sole arm never fails).
+    #[inline]
+    pub fn forward_dynamics(
+        &self,
+        q: &[f64; 3],
+        dq: &[f64; 3],
+        tau: &[f64; 3],
+        held: [bool; 3],
+    ) -> Result<Accel, KinError> {
+        if self.config == Configuration::SoleArm {
+            return self.forward_dynamics_reference(q, dq, tau, held);
+        }
+        let t = self.kin.terms(q)?;
+        let mp = self.plate_mass;
+        // Plate velocity x' = J q', then h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2.
+        let mut xd = [0.0; 3];
+        for a in 0..3 {
+            xd[a] = t.j[0][a] * dq[0] + t.j[1][a] * dq[1] + t.j[2][a] * dq[2];
+        }
+        let mut h = [0.0; 3];
+        for i in 0..3 {
+            let sd = [
+                xd[0] - t.b[i][0] * dq[i],
+                xd[1] - t.b[i][1] * dq[i],
+                xd[2] - t.b[i][2] * dq[i],
+            ];
+            h[i] = dot3(&t.s[i], &t.c[i]) * dq[i] * dq[i] - dot3(&sd, &sd);
+        }
+        // f = Jx^-1 h + g e_z; n = m_P J^T f - G_a cos q; rhs = tau - n.
+        let mut f = [0.0; 3];
+        for a in 0..3 {
+            f[a] = (t.adj[0][a] * h[0] + t.adj[1][a] * h[1] + t.adj[2][a] * h[2]) * t.inv_det;
+        }
+        f[2] += self.g;
+        let mut rhs = [0.0; 3];
+        for k in 0..3 {
+            let n = dot3(&t.j[k], &f) * mp - self.arm_gravity * t.sin_cos[k].1;
+            rhs[k] = tau[k] - n;
+        }
+        // B = diag(I) + m_P J^T J (symmetric).
+        let ia = self.arm_inertia;
+        let b00 = ia + mp * dot3(&t.j[0], &t.j[0]);
+        let b11 = ia + mp * dot3(&t.j[1], &t.j[1]);
+        let b22 = ia + mp * dot3(&t.j[2], &t.j[2]);
+        let b01 = mp * dot3(&t.j[0], &t.j[1]);
+        let b02 = mp * dot3(&t.j[0], &t.j[2]);
+        let b12 = mp * dot3(&t.j[1], &t.j[2]);
+        // A held joint: its row and column replaced by the identity's, its right-hand side by 0.
+        let (mut a00, mut a11, mut a22, mut a01, mut a02, mut a12) = (b00, b11, b22, b01, b02, b12);
+        let mut r = rhs;
+        if held[0] {
+            (a00, a01, a02, r[0]) = (1.0, 0.0, 0.0, 0.0);
+        }
+        if held[1] {
+            (a11, a01, a12, r[1]) = (1.0, 0.0, 0.0, 0.0);
+        }
+        if held[2] {
+            (a22, a02, a12, r[2]) = (1.0, 0.0, 0.0, 0.0);
+        }
+        let c00 = a11 * a22 - a12 * a12;
+        let c01 = a02 * a12 - a01 * a22;
+        let c02 = a01 * a12 - a02 * a11;
+        let c11 = a00 * a22 - a02 * a02;
+        let c12 = a01 * a02 - a00 * a12;
+        let c22 = a00 * a11 - a01 * a01;
+        let inv = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02);
+        let ddq = Vector3::new(
+            (c00 * r[0] + c01 * r[1] + c02 * r[2]) * inv,
+            (c01 * r[0] + c11 * r[1] + c12 * r[2]) * inv,
+            (c02 * r[0] + c12 * r[1] + c22 * r[2]) * inv,
+        );
+        let mut holding = Vector3::zeros();
+        if held[0] || held[1] || held[2] {
+            let bq = [
+                b00 * ddq[0] + b01 * ddq[1] + b02 * ddq[2],
+                b01 * ddq[0] + b11 * ddq[1] + b12 * ddq[2],
+                b02 * ddq[0] + b12 * ddq[1] + b22 * ddq[2],
+            ];
+            for i in 0..3 {
+                if held[i] {
+                    holding[i] = rhs[i] - bq[i];
+                }
+            }
+        }
+        Ok(Accel { ddq, holding })
+    }
+
+    /// The general formulation of [`Model::forward_dynamics`], through nalgebra matrices and
+    /// [`Kinematics::jacobian`](super::kinematics::Kinematics::jacobian): the step of the plant before the
+    /// 3x3 rewrite, kept as the independent reference the fast one is tested against (and benchmarked
+    /// beside it, `cargo bench --bench plant`). Forward dynamics by solving the 3x3 system, with some joints
+    /// held at rest:
     /// a held joint has `q_i'' = 0` and the torque its friction must cancel is returned in `holding`.
     /// `tau` is the joint-side applied torque (gear output minus reflected viscous friction), N m.
     ///
     /// # Errors
     /// See [`Kinematics::jacobian`] (whole robot only; the sole arm never fails).
     #[inline]
-    pub fn forward_dynamics(
+    pub fn forward_dynamics_reference(
         &self,
         q: &[f64; 3],
         dq: &[f64; 3],

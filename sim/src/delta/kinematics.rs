@@ -288,6 +288,206 @@ impl Kinematics {
     }
 }
 
+/// The Jacobian terms the forward dynamics needs at one configuration `q`, written for 3x3 with plain
+/// arrays (see [`Kinematics::terms`]); the same quantities as [`Jacobian`], with `Jx^-1` kept as its
+/// adjugate columns and `1 / det Jx`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Terms {
+    /// `(sin q_i, cos q_i)`.
+    pub sin_cos: [(f64, f64); 3],
+    /// Plate position, m.
+    pub x: [f64; 3],
+    /// Forearm vectors `s_i = x - C_i(q_i)` (rows of `Jx`), m.
+    pub s: [[f64; 3]; 3],
+    /// `b_i = dC_i/dq_i`, m/rad.
+    pub b: [[f64; 3]; 3],
+    /// `c_i = db_i/dq_i`, m/rad^2.
+    pub c: [[f64; 3]; 3],
+    /// Columns of the adjugate of `Jx`: `a_0 = s_1 x s_2`, `a_1 = s_2 x s_0`, `a_2 = s_0 x s_1`, so that
+    /// `Jx^-1 = [a_0 a_1 a_2] / det Jx`, m^2.
+    pub adj: [[f64; 3]; 3],
+    /// `1 / det Jx`, m^-3.
+    pub inv_det: f64,
+    /// Columns of `J = Jx^-1 Jq`: `j_k = a_k (s_k . b_k) / det Jx` (m/rad).
+    pub j: [[f64; 3]; 3],
+}
+
+#[inline(always)]
+pub(crate) fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline(always)]
+fn cross3(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[inline(always)]
+fn sub3(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+impl Kinematics {
+    /// The Jacobian terms at `q`, written for 3x3 (no matrix type, one square root, three divisions):
+    /// the forward kinematics by the same intersection of spheres as [`Kinematics::forward`], rearranged
+    /// so that only the out-of-plane distance needs a root. With `d = C_2 - C_1`, `e = C_3 - C_1`,
+    /// `n = d x e`: `x = C_1 + d / 2 + (e - d (d.e)/|d|^2) k - sgn(n_z) n sqrt(z^2 / |n|^2)`, where
+    /// `k = (|e|^2 - d.e) |d|^2 / (2 |n|^2)`, `j^2 = |n|^2 / |d|^2` and `z^2 = L_b^2 - |d|^2 / 4 - k^2 j^2`.
+    /// Equal to [`Kinematics::jacobian`] to rounding (tested); the same errors, checked in the same order.
+    ///
+    /// # Errors
+    /// As [`Kinematics::jacobian`].
+    #[inline]
+    pub fn terms(&self, q: &[f64; 3]) -> Result<Terms, KinError> {
+        let la = self.la;
+        let sin_cos = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
+        let mut cen = [[0.0; 3]; 3];
+        for i in 0..3 {
+            let (sq, cq) = sin_cos[i];
+            let radial = self.offset_m + la * cq;
+            cen[i] = [radial * self.u[i].x, radial * self.u[i].y, -la * sq];
+        }
+        // Forward kinematics.
+        let d = sub3(&cen[1], &cen[0]);
+        let e = sub3(&cen[2], &cen[0]);
+        let dd = dot3(&d, &d);
+        if !(dd > 1e-24) {
+            return Err(KinError::Unreachable { chain: 2 });
+        }
+        let de = dot3(&d, &e);
+        let ee = dot3(&e, &e);
+        let n = cross3(&d, &e);
+        let nn = dot3(&n, &n);
+        // Two independent reciprocals instead of a chain of divisions.
+        let inv_dd = 1.0 / dd;
+        let inv_nn = 1.0 / nn;
+        let j2 = nn * inv_dd;
+        if !(j2 > 1e-24) {
+            return Err(KinError::Unreachable { chain: 3 });
+        }
+        let k = 0.5 * (ee - de) * dd * inv_nn;
+        let z2 = self.lb * self.lb - 0.25 * dd - k * k * j2;
+        if !(z2 >= 0.0) {
+            return Err(KinError::Unreachable { chain: 1 });
+        }
+        let r = de * inv_dd;
+        let t = (z2 * inv_nn).sqrt();
+        let t = if n[2] > 0.0 { -t } else { t };
+        let mut x = [0.0; 3];
+        for a in 0..3 {
+            x[a] = cen[0][a] + 0.5 * d[a] + (e[a] - d[a] * r) * k + n[a] * t;
+        }
+        // Jacobian terms.
+        let mut s = [[0.0; 3]; 3];
+        let mut b = [[0.0; 3]; 3];
+        let mut c = [[0.0; 3]; 3];
+        let mut jq = [0.0; 3];
+        let bound = self.singular_bound;
+        for i in 0..3 {
+            let (sq, cq) = sin_cos[i];
+            s[i] = sub3(&x, &cen[i]);
+            b[i] = [-la * sq * self.u[i].x, -la * sq * self.u[i].y, -la * cq];
+            c[i] = [-la * cq * self.u[i].x, -la * cq * self.u[i].y, la * sq];
+            jq[i] = dot3(&s[i], &b[i]);
+            // measure = |jq_i| / (L_b L_a) >= bound, without the division.
+            if !(jq[i].abs() >= bound * (self.lb * la)) {
+                return Err(KinError::SerialSingular {
+                    chain: i + 1,
+                    measure: jq[i].abs() / (self.lb * la),
+                    bound,
+                });
+            }
+        }
+        let adj = [
+            cross3(&s[1], &s[2]),
+            cross3(&s[2], &s[0]),
+            cross3(&s[0], &s[1]),
+        ];
+        let det = dot3(&s[0], &adj[0]);
+        let lb3 = self.lb * self.lb * self.lb;
+        if !(det.abs() >= bound * lb3) {
+            return Err(KinError::ParallelSingular {
+                measure: det.abs() / lb3,
+                bound,
+            });
+        }
+        let inv_det = 1.0 / det;
+        let mut j = [[0.0; 3]; 3];
+        for k in 0..3 {
+            let f = jq[k] * inv_det;
+            j[k] = [adj[k][0] * f, adj[k][1] * f, adj[k][2] * f];
+        }
+        Ok(Terms {
+            sin_cos,
+            x,
+            s,
+            b,
+            c,
+            adj,
+            inv_det,
+            j,
+        })
+    }
+}
+
+/// `(sin x, cos x)`, inlined, within about 1 ulp of the correctly rounded values (tested against the
+/// standard library): fdlibm's kernels (as in musl's `__sin`/`__cos`) after a Cody-Waite reduction by
+/// `pi/2` in two parts (33 + 53 bits, exact products for `|x| < 2^20`). The standard `sin_cos` call (a
+/// library call that also saves and restores the floating-point environment) was a third of the
+/// whole-robot step; this is the same arithmetic on every machine (no FMA, no table). `|x| >= 1e5`, NaN
+/// and infinities go to the standard library.
+// The constants are fdlibm's, digit for digit.
+#[allow(clippy::excessive_precision)]
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    if !(x.abs() < 1.0e5) {
+        return x.sin_cos();
+    }
+    const TOINT: f64 = 1.5 / f64::EPSILON;
+    const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
+    const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
+    const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11;
+    const S1: f64 = -1.666_666_666_666_663_243_48e-1;
+    const S2: f64 = 8.333_333_333_322_489_461_24e-3;
+    const S3: f64 = -1.984_126_982_985_794_931_34e-4;
+    const S4: f64 = 2.755_731_370_707_006_767_89e-6;
+    const S5: f64 = -2.505_076_025_340_686_341_95e-8;
+    const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+    const C1: f64 = 4.166_666_666_666_660_190_37e-2;
+    const C2: f64 = -1.388_888_888_887_410_957_49e-3;
+    const C3: f64 = 2.480_158_728_947_672_941_78e-5;
+    const C4: f64 = -2.755_731_435_139_066_330_35e-7;
+    const C5: f64 = 2.087_572_321_298_174_827_90e-9;
+    const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+    // Reduction: x = n pi/2 + (y0 + y1), |y0| <= pi/4.
+    let f = (x * INV_PIO2 + TOINT) - TOINT;
+    let n = f as i64;
+    let r = x - f * PIO2_1;
+    let w = f * PIO2_1T;
+    let y0 = r - w;
+    let y1 = (r - y0) - w;
+    // Kernels on [-pi/4, pi/4].
+    let z = y0 * y0;
+    let zz = z * z;
+    let v = z * y0;
+    let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    let sin = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    let rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let one_hz = 1.0 - hz;
+    let cos = one_hz + (((1.0 - one_hz) - hz) + (z * rc - y0 * y1));
+    match n & 3 {
+        0 => (sin, cos),
+        1 => (cos, -sin),
+        2 => (-sin, -cos),
+        _ => (-cos, sin),
+    }
+}
+
 /// Inverse of a 3x3 matrix by its adjugate, given its (non-zero) determinant.
 #[inline]
 pub fn inverse3(m: &Matrix3<f64>, det: f64) -> Matrix3<f64> {

@@ -5,13 +5,14 @@
 
 use nalgebra::Vector3;
 
-use super::dynamics::{Configuration, Model};
+use super::dynamics::{Accel, Configuration, Model};
 use super::kinematics::KinError;
 use super::params::{DeltaParams, DerivedDrive, ParamError};
+use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
 use crate::encoder::{Encoder, EncoderError};
 use crate::friction::{SlipState, Stiction};
-use crate::integrate::rk4_step;
+use crate::integrate::rk4_step_split;
 
 /// Errors building a plant.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -103,6 +104,16 @@ fn stop_position(q0: f64, v0: f64, v1: f64, h: f64) -> f64 {
         0.0
     };
     q0 + 0.5 * v0 * fraction * h
+}
+
+/// What a [`Checkpoint`] saves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StateParts {
+    x: [f64; 6],
+    slip: [SlipState; 3],
+    u_v: [f64; 3],
+    time_s: f64,
+    fault: Option<PlantFault>,
 }
 
 /// The simulated DELTA (or its sole arm): state, held inputs, devices. Every per-sample method is
@@ -262,10 +273,38 @@ impl DeltaPlant {
         tau
     }
 
+    /// [`DeltaPlant::applied`] with the rates apart.
+    #[inline(always)]
+    fn applied_split(&self, tm: &[f64; 3], slip: &[SlipState; 3], dq: &[f64; 3]) -> [f64; 3] {
+        let n = self.model.gear;
+        let f = self.drive.viscous_nm_s_per_rad;
+        let mut tau = [0.0; 3];
+        for i in 0..3 {
+            tau[i] = n * (tm[i] + self.stiction.sliding_torque(slip[i])) - n * n * f * dq[i];
+        }
+        tau
+    }
+
     /// Integrates `dt_s` seconds with the inputs held: `substeps` RK4 steps. Stick/slip states are decided
     /// at the start of each substep (see [`crate::friction`]). Does nothing once faulted.
+    ///
+    /// A sampled loop integrates its intervals with [`DeltaPlant::advance_with_latches`] instead: the same
+    /// arithmetic, with the D/A latches placed on the substep grid of the interval.
     #[inline]
     pub fn advance(&mut self, dt_s: f64) {
+        self.advance_held::<false>(dt_s);
+    }
+
+    /// [`DeltaPlant::advance`] with the reference dynamics
+    /// ([`Model::forward_dynamics_reference`](super::dynamics::Model::forward_dynamics_reference)): the
+    /// plant's step as it was before the 3x3 rewrite, kept so that tests compare the two trajectories and
+    /// the benchmark times both. Slower; not for loops.
+    pub fn advance_reference(&mut self, dt_s: f64) {
+        self.advance_held::<true>(dt_s);
+    }
+
+    #[inline]
+    fn advance_held<const REFERENCE: bool>(&mut self, dt_s: f64) {
         if self.fault.is_some() {
             return;
         }
@@ -277,81 +316,186 @@ impl DeltaPlant {
         let tm = self.motor_torques();
         let active = self.active();
         for _ in 0..self.substeps {
-            if let Err(source) = self.decide_slip(&tm, active) {
-                self.fault = Some(PlantFault::LeftWorkspace {
-                    time_s: self.time_s,
-                    source,
-                });
+            if !self.substep::<REFERENCE>(h, &tm, active) {
                 return;
-            }
-            let held = self.slip.map(|s| s == SlipState::Stuck);
-            let slip = self.slip;
-            let mut failure: Option<KinError> = None;
-            let mut x = self.x;
-            let this = &*self;
-            rk4_step(&mut x, h, |s, ds| {
-                let q = [s[0], s[1], s[2]];
-                let dq = [s[3], s[4], s[5]];
-                let tau = this.applied(&tm, &slip, s);
-                match this.model.forward_dynamics(&q, &dq, &tau, held) {
-                    Ok(acc) => {
-                        for i in 0..3 {
-                            let moving = i < active && !held[i];
-                            ds[i] = if moving { dq[i] } else { 0.0 };
-                            ds[3 + i] = if moving { acc.ddq[i] } else { 0.0 };
-                        }
-                    }
-                    Err(e) => {
-                        failure.get_or_insert(e);
-                        *ds = [0.0; 6];
-                    }
-                }
-            });
-            if let Some(source) = failure {
-                self.fault = Some(PlantFault::LeftWorkspace {
-                    time_s: self.time_s,
-                    source,
-                });
-                return;
-            }
-            if !x.iter().all(|v| v.is_finite()) {
-                self.fault = Some(PlantFault::NonFiniteState {
-                    time_s: self.time_s,
-                });
-                return;
-            }
-            let end_rates = [x[3], x[4], x[5]];
-            for i in 0..active {
-                let was = self.slip[i];
-                self.slip[i] = self.stiction.after_substep(was, &mut x[3 + i]);
-                if was != SlipState::Stuck && self.slip[i] == SlipState::Stuck {
-                    // It stopped inside the substep: place it where the velocity, taken linear over the
-                    // substep, reached zero (RK4 alone would carry it on, backwards, to the substep's end).
-                    x[i] = stop_position(self.x[i], self.x[3 + i], end_rates[i], h);
-                }
-            }
-            self.x = x;
-            self.time_s += h;
-            let lim = &self.params.limits;
-            for i in 0..active {
-                let q = self.x[i];
-                if !(q >= lim.joint_min_rad && q <= lim.joint_max_rad) {
-                    self.fault = Some(PlantFault::JointOutOfRange {
-                        joint: i + 1,
-                        q_rad: q,
-                        min_rad: lim.joint_min_rad,
-                        max_rad: lim.joint_max_rad,
-                        time_s: self.time_s,
-                    });
-                    return;
-                }
             }
         }
     }
 
+    /// The forward dynamics of the step: the 3x3 one, or the reference.
+    #[inline(always)]
+    fn dynamics<const REFERENCE: bool>(
+        &self,
+        q: &[f64; 3],
+        dq: &[f64; 3],
+        tau: &[f64; 3],
+        held: [bool; 3],
+    ) -> Result<Accel, KinError> {
+        if REFERENCE {
+            self.model.forward_dynamics_reference(q, dq, tau, held)
+        } else {
+            self.model.forward_dynamics(q, dq, tau, held)
+        }
+    }
+
+    /// One RK4 substep of `h` seconds with motor torques `tm` held; false (and the fault set) when it
+    /// faulted.
+    #[inline]
+    fn substep<const REFERENCE: bool>(&mut self, h: f64, tm: &[f64; 3], active: usize) -> bool {
+        if let Err(source) = self.decide_slip::<REFERENCE>(tm, active) {
+            self.fault = Some(PlantFault::LeftWorkspace {
+                time_s: self.time_s,
+                source,
+            });
+            return false;
+        }
+        let held = self.slip.map(|s| s == SlipState::Stuck);
+        let slip = self.slip;
+        let mut failure: Option<KinError> = None;
+        let mut q = [self.x[0], self.x[1], self.x[2]];
+        let mut dq = [self.x[3], self.x[4], self.x[5]];
+        let moving: [bool; 3] = std::array::from_fn(|i| i < active && !held[i]);
+        let this = &*self;
+        rk4_step_split(&mut q, &mut dq, h, |q, dq, dq_dt, ddq_dt| {
+            let tau = this.applied_split(tm, &slip, dq);
+            match this.dynamics::<REFERENCE>(q, dq, &tau, held) {
+                Ok(acc) => {
+                    for i in 0..3 {
+                        dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
+                        ddq_dt[i] = if moving[i] { acc.ddq[i] } else { 0.0 };
+                    }
+                }
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    *dq_dt = [0.0; 3];
+                    *ddq_dt = [0.0; 3];
+                }
+            }
+        });
+        let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
+        if let Some(source) = failure {
+            self.fault = Some(PlantFault::LeftWorkspace {
+                time_s: self.time_s,
+                source,
+            });
+            return false;
+        }
+        if !x.iter().all(|v| v.is_finite()) {
+            self.fault = Some(PlantFault::NonFiniteState {
+                time_s: self.time_s,
+            });
+            return false;
+        }
+        let end_rates = [x[3], x[4], x[5]];
+        for i in 0..active {
+            let was = self.slip[i];
+            self.slip[i] = self.stiction.after_substep(was, &mut x[3 + i]);
+            if was != SlipState::Stuck && self.slip[i] == SlipState::Stuck {
+                // It stopped inside the substep: place it where the velocity, taken linear over the
+                // substep, reached zero (RK4 alone would carry it on, backwards, to the substep's end).
+                x[i] = stop_position(self.x[i], self.x[3 + i], end_rates[i], h);
+            }
+        }
+        self.x = x;
+        self.time_s += h;
+        let lim = &self.params.limits;
+        for i in 0..active {
+            let q = self.x[i];
+            if !(q >= lim.joint_min_rad && q <= lim.joint_max_rad) {
+                self.fault = Some(PlantFault::JointOutOfRange {
+                    joint: i + 1,
+                    q_rad: q,
+                    min_rad: lim.joint_min_rad,
+                    max_rad: lim.joint_max_rad,
+                    time_s: self.time_s,
+                });
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Integrates one sampling interval with the D/A values latched inside it: the canonical schedule of
+    /// integration pieces (see [`super::schedule`]). `latches` are in time order; each is applied at
+    /// `max(at_ns, interval start, previous latch)`; those at or after the interval's end belong to a
+    /// later interval and are left alone. Returns how many were applied (a prefix of `latches`).
+    /// Allocation-free; does nothing more once faulted.
+    pub fn advance_with_latches(&mut self, interval: Interval, latches: &[Latch]) -> usize {
+        let end = interval.end_ns();
+        let mut cur = interval.start_ns;
+        let mut applied = 0;
+        for l in latches {
+            if l.at_ns >= end {
+                break;
+            }
+            let at = l.at_ns.max(cur);
+            self.advance_within(&interval, cur, at);
+            self.latch_dac_codes(l.codes);
+            cur = at;
+            applied += 1;
+        }
+        self.advance_within(&interval, cur, end);
+        applied
+    }
+
+    /// Integrates from `from_ns` to `to_ns` (clamped to the interval) with the held command, on the
+    /// interval's substep grid (full substeps of `span / (periods * substeps)`, cut where `from_ns` or
+    /// `to_ns` falls between two grid points). Nothing happens for an empty piece, an empty interval or a
+    /// faulted plant.
+    pub fn advance_within(&mut self, interval: &Interval, from_ns: u64, to_ns: u64) {
+        let (start, end) = (interval.start_ns, interval.end_ns());
+        let from = from_ns.clamp(start, end) - start;
+        let to = to_ns.clamp(start, end) - start;
+        let m = u128::from(interval.periods) * u128::from(self.substeps);
+        let span = u128::from(end - start);
+        if self.fault.is_some() || to <= from || m == 0 || span == 0 {
+            return;
+        }
+        // Positions in units of 1/m ns: grid point j is at j * span.
+        let mut cur = u128::from(from) * m;
+        let stop = u128::from(to) * m;
+        let m_f = m as f64;
+        let tm = self.motor_torques();
+        let active = self.active();
+        while cur < stop {
+            let next = ((cur / span + 1) * span).min(stop);
+            // A full substep gives `span * 1e-9 / m`, the very `dt / substeps` of `advance`.
+            let h = (next - cur) as f64 * 1e-9 / m_f;
+            if !self.substep::<false>(h, &tm, active) {
+                return;
+            }
+            cur = next;
+        }
+    }
+
+    /// The integrated state, to [`DeltaPlant::restore`] later.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint(StateParts {
+            x: self.x,
+            slip: self.slip,
+            u_v: self.u_v,
+            time_s: self.time_s,
+            fault: self.fault,
+        })
+    }
+
+    /// Puts back a state saved by [`DeltaPlant::checkpoint`] (of this plant); the counters are kept.
+    pub fn restore(&mut self, c: &Checkpoint) {
+        let s = &c.0;
+        self.x = s.x;
+        self.slip = s.slip;
+        self.u_v = s.u_v;
+        self.time_s = s.time_s;
+        self.fault = s.fault;
+    }
+
     /// Breakaway decision for the stuck shafts: release any whose holding torque exceeds the static level,
     /// re-evaluating the others with it released (at most three rounds). Does not change `self`.
-    fn breakaway(&self, tm: &[f64; 3], active: usize) -> Result<[SlipState; 3], KinError> {
+    fn breakaway<const REFERENCE: bool>(
+        &self,
+        tm: &[f64; 3],
+        active: usize,
+    ) -> Result<[SlipState; 3], KinError> {
         let mut slip = self.slip;
         for _ in 0..3 {
             let held = slip.map(|s| s == SlipState::Stuck);
@@ -361,7 +505,7 @@ impl DeltaPlant {
             let q = [self.x[0], self.x[1], self.x[2]];
             let dq = [self.x[3], self.x[4], self.x[5]];
             let tau = self.applied(tm, &slip, &self.x);
-            let acc = self.model.forward_dynamics(&q, &dq, &tau, held)?;
+            let acc = self.dynamics::<REFERENCE>(&q, &dq, &tau, held)?;
             let mut changed = false;
             for i in 0..active {
                 if held[i] {
@@ -380,8 +524,12 @@ impl DeltaPlant {
         Ok(slip)
     }
 
-    fn decide_slip(&mut self, tm: &[f64; 3], active: usize) -> Result<(), KinError> {
-        self.slip = self.breakaway(tm, active)?;
+    fn decide_slip<const REFERENCE: bool>(
+        &mut self,
+        tm: &[f64; 3],
+        active: usize,
+    ) -> Result<(), KinError> {
+        self.slip = self.breakaway::<REFERENCE>(tm, active)?;
         Ok(())
     }
 
@@ -443,7 +591,7 @@ impl DeltaPlant {
     /// rad/s^2 (`None` if the kinematics fail).
     pub fn joint_accelerations(&self) -> Option<[f64; 3]> {
         let tm = self.motor_torques();
-        let slip = self.breakaway(&tm, self.active()).ok()?;
+        let slip = self.breakaway::<false>(&tm, self.active()).ok()?;
         let held = slip.map(|s| s == SlipState::Stuck);
         let tau = self.applied(&tm, &slip, &self.x);
         let acc = self

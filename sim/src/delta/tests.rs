@@ -349,3 +349,377 @@ fn whole_robot_reaches_10_g_within_its_current_limit() {
     // ... and it is a real demand, not a trivial one: more than a quarter of the limit.
     assert!(worst > 0.25 * d.max_torque_nm, "{worst}");
 }
+
+/// A grid of joint poses over the working range (rad), some of them outside the workspace or near a
+/// singularity, for comparing two formulations of the same quantities.
+fn pose_grid() -> Vec<[f64; 3]> {
+    let mut v = Vec::new();
+    for a in -8..=11 {
+        for b in -8..=11 {
+            for c in -8..=11 {
+                v.push([0.2 * f64::from(a), 0.19 * f64::from(b), 0.21 * f64::from(c)]);
+            }
+        }
+    }
+    v
+}
+
+fn close(a: f64, b: f64, scale: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * scale.max(1.0)
+}
+
+#[test]
+fn the_3x3_jacobian_terms_equal_the_matrix_formulation() {
+    let m = whole();
+    let (mut ok, mut errs) = (0, 0);
+    for q in pose_grid() {
+        match (m.kin.terms(&q), m.kin.jacobian(&q)) {
+            (Ok(t), Ok(jac)) => {
+                ok += 1;
+                for a in 0..3 {
+                    assert!(close(t.x[a], jac.x[a], 1.0, 1e-14), "{q:?} x");
+                    for i in 0..3 {
+                        assert!(close(t.s[i][a], jac.s[i][a], 1.0, 1e-14), "{q:?} s");
+                        assert!(close(t.b[i][a], jac.b[i][a], 1.0, 1e-15));
+                        assert!(close(t.c[i][a], jac.c[i][a], 1.0, 1e-15));
+                    }
+                }
+                let scale = jac.j.abs().max();
+                for r in 0..3 {
+                    for k in 0..3 {
+                        assert!(
+                            close(t.j[k][r], jac.j[(r, k)], scale, 1e-12),
+                            "{q:?} J[{r},{k}] {} vs {}",
+                            t.j[k][r],
+                            jac.j[(r, k)]
+                        );
+                        let inv = t.adj[k][r] * t.inv_det;
+                        assert!(close(
+                            inv,
+                            jac.jx_inv[(r, k)],
+                            jac.jx_inv.abs().max(),
+                            1e-12
+                        ));
+                    }
+                }
+            }
+            (Err(e), Err(f)) => {
+                errs += 1;
+                assert_eq!(
+                    std::mem::discriminant(&e),
+                    std::mem::discriminant(&f),
+                    "{q:?}: {e} vs {f}"
+                );
+            }
+            (a, b) => panic!("{q:?}: the two formulations disagree: {a:?} vs {b:?}"),
+        }
+    }
+    // The grid covers both the workspace and its outside.
+    assert!(ok > 500 && errs > 100, "ok {ok} errors {errs}");
+}
+
+#[test]
+fn the_3x3_forward_dynamics_equals_the_reference_with_any_joints_held() {
+    let m = whole();
+    let mut n = 0;
+    for (p, q) in pose_grid().into_iter().enumerate() {
+        let pf = p as f64;
+        let dq = [
+            6.0 * (pf * 0.7).sin(),
+            -5.0 * (pf * 1.3).cos(),
+            4.0 * (pf * 0.3).sin(),
+        ];
+        let tau = [3.0 * (pf * 0.2).cos(), -2.0, 4.0 * (pf * 0.9).sin()];
+        for mask in 0..8u32 {
+            let held = [mask & 1 != 0, mask & 2 != 0, mask & 4 != 0];
+            let (Ok(a), Ok(b)) = (
+                m.forward_dynamics(&q, &dq, &tau, held),
+                m.forward_dynamics_reference(&q, &dq, &tau, held),
+            ) else {
+                assert_eq!(
+                    m.forward_dynamics(&q, &dq, &tau, held).is_ok(),
+                    m.forward_dynamics_reference(&q, &dq, &tau, held).is_ok()
+                );
+                continue;
+            };
+            n += 1;
+            let scale = b.ddq.abs().max() + b.holding.abs().max();
+            for i in 0..3 {
+                assert!(
+                    close(a.ddq[i], b.ddq[i], scale, 1e-12),
+                    "{q:?} {held:?} ddq {} vs {}",
+                    a.ddq,
+                    b.ddq
+                );
+                assert!(close(a.holding[i], b.holding[i], scale, 1e-12));
+                if held[i] {
+                    assert_eq!(a.ddq[i], 0.0);
+                } else {
+                    assert_eq!(a.holding[i], 0.0);
+                }
+            }
+        }
+    }
+    assert!(n > 4000, "{n} evaluations compared");
+}
+
+#[test]
+fn the_inlined_sin_cos_is_within_an_ulp_or_two_of_the_standard_library() {
+    use super::kinematics::sin_cos;
+    let mut worst: f64 = 0.0;
+    let mut k = 0u64;
+    // Dense over the joint range and its neighbourhood, then sparse out to 1e5, then the edge cases.
+    let mut check = |x: f64| {
+        let (s, c) = sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        // In units of the spacing of doubles near 1 (the results are at most 1 in size).
+        let e = ((s - s0).abs().max((c - c0).abs())) / f64::EPSILON;
+        worst = worst.max(e);
+        k += 1;
+        assert!(e <= 1.0, "x = {x}: ({s}, {c}) vs ({s0}, {c0})");
+    };
+    for i in -400_000..=400_000 {
+        check(f64::from(i) * 1e-5);
+    }
+    for i in -100_000..=100_000 {
+        check(f64::from(i) * 0.999_9);
+    }
+    for x in [
+        0.0,
+        -0.0,
+        1e-300,
+        f64::MIN_POSITIVE,
+        std::f64::consts::FRAC_PI_4,
+        std::f64::consts::FRAC_PI_2,
+    ] {
+        check(x);
+        check(-x);
+    }
+    assert!(
+        k > 1_000_000 && worst > 0.0,
+        "{k} points, worst {worst} eps"
+    );
+    let (s, c) = sin_cos(f64::NAN);
+    assert!(s.is_nan() && c.is_nan());
+    assert_eq!(sin_cos(2e5), 2e5f64.sin_cos());
+    assert_eq!(sin_cos(-0.0).0.to_bits(), (-0.0f64).to_bits());
+}
+
+// ---- The 3x3 step against the reference step, and the schedule of integration pieces ----
+
+use super::schedule::{IntegrateAhead, Interval, Latch};
+use crate::friction::Stiction;
+
+/// Runs `periods` periods of `ts` on two copies of `plant` (the 3x3 step and the reference step), calling
+/// `drive(k, plant)` before each period on both; returns the largest joint-angle difference seen, rad.
+fn step_deviation(
+    plant: &DeltaPlant,
+    ts: f64,
+    periods: usize,
+    mut drive: impl FnMut(usize, &mut DeltaPlant),
+) -> f64 {
+    let (mut fast, mut reference) = (plant.clone(), plant.clone());
+    let mut worst: f64 = 0.0;
+    for k in 0..periods {
+        drive(k, &mut fast);
+        drive(k, &mut reference);
+        fast.advance(ts);
+        reference.advance_reference(ts);
+        assert_eq!(
+            fast.fault().is_some(),
+            reference.fault().is_some(),
+            "period {k}"
+        );
+        assert_eq!(fast.slip_states(), reference.slip_states(), "period {k}");
+        for i in 0..3 {
+            worst = worst.max((fast.joint_angles()[i] - reference.joint_angles()[i]).abs());
+        }
+    }
+    assert!(fast.fault().is_none(), "{:?}", fast.fault());
+    worst
+}
+
+#[test]
+fn the_3x3_step_follows_the_reference_step_within_1e_12_rad() {
+    let ts = 0.0002;
+    let mut worst: f64 = 0.0;
+    let mut cases = 0;
+    let mut record = |name: &str, w: f64| {
+        eprintln!("{name}: largest |q - q_reference| = {w:e} rad");
+        assert!(w <= 1e-12, "{name}: {w} rad");
+        worst = worst.max(w);
+        cases += 1;
+    };
+    // Free coupled motion without gravity and friction, 1 s (the energy test).
+    let p0 = DeltaParams::from_toml_str("[mass]\ngravity_m_s2 = 0.0\n").unwrap();
+    let mut free = DeltaPlant::new(&p0, Configuration::WholeRobot, DEFAULT_SUBSTEPS).unwrap();
+    free.set_friction(0.0, Stiction::NONE);
+    free.set_state([-0.5, 0.2, 0.0], [1.0, -0.8, 0.5]).unwrap();
+    record("free motion", step_deviation(&free, ts, 5000, |_, _| {}));
+    // The unpowered fall with gravity, 0.2 s.
+    let p = lirmm();
+    let mut fall = DeltaPlant::new(&p, Configuration::WholeRobot, DEFAULT_SUBSTEPS).unwrap();
+    fall.set_friction(0.0, Stiction::NONE);
+    fall.set_state([0.3, 0.1, 0.2], [2.0, -3.0, 1.0]).unwrap();
+    record("fall", step_deviation(&fall, ts, 1000, |_, _| {}));
+    // With friction: a varying D/A command that starts, reverses and stops the shafts (stick and slip).
+    let plant = DeltaPlant::new(&p, Configuration::WholeRobot, DEFAULT_SUBSTEPS).unwrap();
+    let g = plant.gravity_torque().unwrap();
+    let ku = plant.drive().torque_per_volt_nm_per_v;
+    let codes_per_volt = 2048.0 / 10.0;
+    record(
+        "stick-slip under D/A codes",
+        step_deviation(&plant, ts, 3000, |k, pl| {
+            let t = k as f64 * ts;
+            let u: [f64; 3] = std::array::from_fn(|i| {
+                let wave =
+                    0.08 * (6.0 * t + i as f64).sin() * if k % 700 < 500 { 1.0 } else { 0.0 };
+                (g[i] / 10.0 + wave) / ku
+            });
+            pl.latch_dac_codes(u.map(|v| (v * codes_per_volt).round() as i32));
+        }),
+    );
+    // Gravity compensation with an offset below breakaway, then one motor above it.
+    record(
+        "held, then breakaway",
+        step_deviation(&plant, ts, 2000, |k, pl| {
+            let extra = if k < 1000 { 0.04 } else { 0.06 };
+            pl.set_command_volts([
+                (g[0] / 10.0 + extra) / ku,
+                (g[1] / 10.0 + 0.04) / ku,
+                (g[2] / 10.0 + 0.04) / ku,
+            ]);
+        }),
+    );
+    assert_eq!(cases, 4);
+    eprintln!("largest deviation over all cases: {worst:e} rad");
+}
+
+fn moving_plant(substeps: u32) -> DeltaPlant {
+    let mut plant = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, substeps).unwrap();
+    plant.set_state([0.3, 0.1, 0.2], [2.0, -3.0, 1.0]).unwrap();
+    plant.latch_dac_codes([-300, 200, -100]);
+    plant
+}
+
+fn bits(p: &DeltaPlant) -> Vec<u64> {
+    let mut v: Vec<u64> = p
+        .joint_angles()
+        .iter()
+        .chain(&p.joint_rates())
+        .map(|x| x.to_bits())
+        .collect();
+    v.push(p.time_s().to_bits());
+    v
+}
+
+#[test]
+fn a_latch_at_the_interval_start_is_latch_then_advance_bit_for_bit() {
+    let ts_ns = 200_000;
+    let (mut a, mut b) = (moving_plant(4), moving_plant(4));
+    for k in 0..400u64 {
+        let codes = [(k as i32 * 7) % 600 - 300, 150 - (k as i32 * 3) % 300, -50];
+        let iv = Interval::one(k * ts_ns, ts_ns);
+        assert_eq!(
+            a.advance_with_latches(
+                iv,
+                &[Latch {
+                    at_ns: k * ts_ns,
+                    codes
+                }]
+            ),
+            1
+        );
+        b.latch_dac_codes(codes);
+        b.advance(ts_ns as f64 * 1e-9);
+        assert_eq!(bits(&a), bits(&b), "period {k}");
+    }
+    assert!(a.fault().is_none());
+}
+
+#[test]
+fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
+    let ts_ns = 200_000u64;
+    let iv = Interval {
+        start_ns: 1_000_000,
+        periods: 1,
+        period_ns: ts_ns,
+    };
+    let base = moving_plant(4);
+    // Latch sets: inside a substep, on a grid point (50 us), before the start (applied at the start),
+    // out of order (applied at the previous latch), and one at the end (not this interval's).
+    let sets: [&[u64]; 5] = [
+        &[1_013_777],
+        &[1_050_000, 1_120_001],
+        &[999_000, 1_030_000, 1_199_999],
+        &[1_100_000, 1_040_000],
+        &[1_060_000, 1_200_000],
+    ];
+    for set in sets {
+        let latches: Vec<Latch> = set
+            .iter()
+            .enumerate()
+            .map(|(i, &at_ns)| Latch {
+                at_ns,
+                codes: [100 * i as i32 - 400, 250, -30 * i as i32],
+            })
+            .collect();
+        let mut straight = base.clone();
+        let n = straight.advance_with_latches(iv, &latches);
+        let mut ahead = base.clone();
+        let mut run = IntegrateAhead::begin(&ahead, iv);
+        let mut applied = 0;
+        for l in &latches {
+            if run.latch(&mut ahead, *l).is_some() {
+                applied += 1;
+                assert!(run.is_integrated());
+            }
+        }
+        run.finish(&mut ahead);
+        assert_eq!(applied, n, "{set:?}");
+        assert_eq!(bits(&ahead), bits(&straight), "{set:?}");
+        assert_eq!(ahead.command_volts(), straight.command_volts());
+        // And the latches did something: the end state differs from the held value's.
+        let mut held = base.clone();
+        held.advance_with_latches(iv, &[]);
+        assert_ne!(bits(&held), bits(&straight), "{set:?}");
+        assert!((straight.time_s() - base.time_s() - 2e-4).abs() < 1e-15);
+    }
+    // A latch at the end is left for the next interval.
+    let mut p = base.clone();
+    let mut run = IntegrateAhead::begin(&p, iv);
+    assert_eq!(
+        run.latch(
+            &mut p,
+            Latch {
+                at_ns: iv.end_ns(),
+                codes: [1, 2, 3]
+            }
+        ),
+        None
+    );
+    assert!(!run.is_integrated());
+}
+
+#[test]
+fn a_gap_of_n_periods_integrates_with_n_times_the_substeps() {
+    // Three periods of 0.2 ms at 4 substeps per period are the grid of one 0.6 ms period at 12 substeps.
+    let gap = Interval {
+        start_ns: 0,
+        periods: 3,
+        period_ns: 200_000,
+    };
+    let long = Interval::one(0, 600_000);
+    let (mut a, mut b) = (moving_plant(4), moving_plant(12));
+    let latch = [Latch {
+        at_ns: 333_333,
+        codes: [400, -400, 0],
+    }];
+    a.advance_with_latches(gap, &latch);
+    b.advance_with_latches(long, &latch);
+    assert_eq!(bits(&a), bits(&b));
+    // Whereas 4 substeps over the whole gap is a different (coarser) integration.
+    let mut c = moving_plant(4);
+    c.advance_with_latches(Interval::one(0, 600_000), &latch);
+    assert_ne!(bits(&a), bits(&c));
+}

@@ -1,0 +1,127 @@
+//! The one canonical schedule of integration pieces of a sampled plant: a sampling interval on its substep
+//! grid, the D/A latches that fall inside it, and integrate-ahead (integrate the rest of the interval as
+//! soon as a value is latched, redo from a later latch).
+//!
+//! The grid: an interval of `periods` sampling periods from `start_ns` holds `periods * substeps` RK4
+//! substeps of `h = periods * period_ns / (periods * substeps)` (substeps are per period, not per call: a
+//! gap of N periods after a stall is integrated with N times the substeps). A latch at an instant between
+//! two grid points splits that substep in two; every other substep is a full one. The state at the end of
+//! an interval therefore depends only on the interval, the held value at its start and the latches, not on
+//! the order in which its pieces were computed: [`IntegrateAhead`] gives bit for bit what
+//! [`DeltaPlant::advance_with_latches`] gives (tested), so lockstep, real time and a replay share it.
+//!
+//! A latch with no substep split (at the interval's start, as in lockstep) gives exactly
+//! `latch_dac_codes` followed by `advance(period)`.
+
+use super::plant::DeltaPlant;
+
+/// One sampling interval: `periods` periods of `period_ns` from `start_ns` (ns, in the loop's time base).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Interval {
+    /// Its start (the sampling instant it follows), ns.
+    pub start_ns: u64,
+    /// How many sampling periods it spans (1, or more after skipped periods).
+    pub periods: u64,
+    /// The sampling period, ns.
+    pub period_ns: u64,
+}
+
+impl Interval {
+    /// The interval of one period `period_ns` from `start_ns`.
+    pub fn one(start_ns: u64, period_ns: u64) -> Interval {
+        Interval {
+            start_ns,
+            periods: 1,
+            period_ns,
+        }
+    }
+
+    /// Its length, ns.
+    pub fn span_ns(&self) -> u64 {
+        self.periods.saturating_mul(self.period_ns)
+    }
+
+    /// Its end (the next sampling instant), ns.
+    pub fn end_ns(&self) -> u64 {
+        self.start_ns.saturating_add(self.span_ns())
+    }
+}
+
+/// A D/A value reaching the amplifiers: its codes and the instant they are latched (ns, same time base as
+/// the [`Interval`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Latch {
+    /// The instant of the latch, ns.
+    pub at_ns: u64,
+    /// The D/A codes (saturated by the D/A model when applied).
+    pub codes: [i32; 3],
+}
+
+/// Integrate-ahead over one interval. [`IntegrateAhead::latch`] integrates from the last latch (or the
+/// interval's start) to this one with the value held until then, saves the state there, latches, and
+/// integrates on to the interval's end, so that the sample at the end is ready before the release; a later
+/// latch in the same interval restores the saved state and redoes the rest from it.
+/// [`IntegrateAhead::finish`] integrates with the held value when no latch came.
+#[derive(Debug, Clone, Copy)]
+pub struct IntegrateAhead {
+    interval: Interval,
+    base: Checkpoint,
+    base_ns: u64,
+    integrated: bool,
+}
+
+/// The integrated state of a plant (joint state, stick/slip states, held command, time, fault), to restore
+/// it later. The plant's counters (saturations, non-finite commands) are not part of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Checkpoint(pub(crate) super::plant::StateParts);
+
+impl IntegrateAhead {
+    /// Starts the interval with the plant as it is (at the interval's start).
+    pub fn begin(plant: &DeltaPlant, interval: Interval) -> IntegrateAhead {
+        IntegrateAhead {
+            interval,
+            base: plant.checkpoint(),
+            base_ns: interval.start_ns,
+            integrated: false,
+        }
+    }
+
+    /// The interval.
+    pub fn interval(&self) -> Interval {
+        self.interval
+    }
+
+    /// Whether the plant already stands at the interval's end (its sample is ready).
+    pub fn is_integrated(&self) -> bool {
+        self.integrated
+    }
+
+    /// A latch: applied at `max(latch.at_ns, last latch or start)`, the rest of the interval integrated
+    /// with it. Returns that instant, or `None` (and does nothing) when the latch is at or after the
+    /// interval's end: it belongs to a later interval.
+    pub fn latch(&mut self, plant: &mut DeltaPlant, latch: Latch) -> Option<u64> {
+        let end = self.interval.end_ns();
+        if latch.at_ns >= end {
+            return None;
+        }
+        let at = latch.at_ns.max(self.base_ns);
+        if self.integrated {
+            plant.restore(&self.base);
+        }
+        plant.advance_within(&self.interval, self.base_ns, at);
+        plant.latch_dac_codes(latch.codes);
+        self.base = plant.checkpoint();
+        self.base_ns = at;
+        plant.advance_within(&self.interval, at, end);
+        self.integrated = true;
+        Some(at)
+    }
+
+    /// Brings the plant to the interval's end: with the held value if no latch came, else nothing to do.
+    pub fn finish(&mut self, plant: &mut DeltaPlant) {
+        if !self.integrated {
+            plant.advance_within(&self.interval, self.base_ns, self.interval.end_ns());
+            self.integrated = true;
+        }
+    }
+}
