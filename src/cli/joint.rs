@@ -4,9 +4,10 @@
 //! run and the four Fig. 6 SVGs into `--out`, prints a table and the P-PI / P-P-PI peak-error ratios.
 //! `--scheme`, `--disturbance` and `--feedforward` restrict the set of runs.
 
-use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, SvfKind, VelocitySource};
+use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, VelocitySource};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
+use deltaloop_nodes::svf::SvfDiscretization;
 use std::io::Write as _;
 use std::path::PathBuf;
 
@@ -45,7 +46,7 @@ pub struct JointArgs {
     pub duration: f64,
     /// State-variable filter discretization (default zoh; tustin and euler for comparison).
     #[arg(long, value_enum, default_value = "zoh")]
-    pub svf: SvfKind,
+    pub svf: SvfDiscretization,
     /// Velocity fed back: measured (the drive's, default) or filtered (the filter's q'f).
     #[arg(long, value_enum, default_value = "measured")]
     pub velocity: VelocitySource,
@@ -53,23 +54,6 @@ pub struct JointArgs {
     /// stderr.
     #[arg(long)]
     pub json: bool,
-}
-
-impl Default for JointArgs {
-    fn default() -> Self {
-        JointArgs {
-            out: PathBuf::from("out/joint"),
-            scheme: None,
-            disturbance: None,
-            feedforward: None,
-            ts: 0.001,
-            substeps: 10,
-            duration: 0.5,
-            svf: SvfKind::Zoh,
-            velocity: VelocitySource::Measured,
-            json: false,
-        }
-    }
 }
 
 /// The runs the flags select, in the study's order.
@@ -131,10 +115,4 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing to stdout"),
         _ => Ok(()),
     }
-}
-
-/// The main job on built-in defaults (what `cargo run --release` does with no arguments): the whole study
-/// into `out/joint`.
-pub fn run_default() -> anyhow::Result<()> {
-    run(&JointArgs::default())
 }
