@@ -4,6 +4,7 @@
 
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
+use deltaloop_sim::delta::{IntegrateAhead, Interval, Latch};
 
 use crate::runtime::clock::Clock;
 use crate::runtime::harden;
@@ -22,11 +23,12 @@ pub struct PlainRtReport {
     /// Release instant to D/A latch, ns (includes the lateness of periods started late).
     pub e2e: LatencyHist,
     /// Busy time of each period: from its start (the spin seeing the release, or the end of the previous
-    /// period when late) to the D/A latch, ns: the period's work.
+    /// period when late) to the end of the plant's integration ahead, ns: the period's work.
     pub busy: LatencyHist,
     /// Lateness of each period's start against its release, ns.
     pub release_jitter: LatencyHist,
-    /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac).
+    /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac); the plant's
+    /// is its sampling plus its integration ahead after the latch.
     pub compute: [LatencyHist; 4],
     /// The core the loop was pinned to, if pinning worked.
     pub core: Option<usize>,
@@ -39,13 +41,13 @@ pub struct PlainRtReport {
 }
 
 /// The sequential loop in real time on one pinned core, with no links: each period `k` is released at
-/// `t0 + k Ts` by spinning; then the plant integrates the interval that ended at the release (applying the
-/// previous period's D/A value from the instant it was latched), samples its encoders, and the encoder,
-/// control and D/A boards step in order; the D/A value is latched when the D/A board returns. A period
-/// misses its deadline when that latch comes after the next release (`e2e > Ts`); a late period is not
-/// skipped (the next one starts late), as in the runtime. A latch that falls beyond the interval it
-/// belongs to is applied at the interval's end (the physics of late periods is approximate; their timing
-/// is exact). `load_ns` spins after each node's step (plant, encoder, control, dac), as the runtime's
+/// `t0 + k Ts` by spinning; the plant samples its encoders (its state at `t_k` is ready), the encoder,
+/// control and D/A boards step in order, and the D/A value is latched when the D/A board returns; then the
+/// plant integrates the rest of the interval `[t_k, t_{k+1}]` with it (integrate-ahead, the sim's
+/// schedule), off the sample-to-latch path. A period misses its deadline when that latch comes after the
+/// next release (`e2e > Ts`); a late period is not skipped (the next one starts late), as in the runtime. A
+/// latch that falls beyond its interval is applied at its instant in the next one (a later one, of a
+/// stalled run, supersedes it). `load_ns` spins after each node's step (plant, encoder, control, dac), as the runtime's
 /// synthetic load. Nothing in the loop allocates: histograms are built before period 0.
 ///
 /// The loop runs on a spawned thread pinned to `core` (the caller's affinity is untouched), at
@@ -88,8 +90,10 @@ fn plain_realtime_on_this_thread(
         Commands::default(),
         DacCodes::default(),
     );
-    // The D/A value of the previous period and its latch instant (run time base, ns).
-    let mut pending: Option<(u64, DacCodes)> = None;
+    // A D/A value latched after the end of its interval, for the next one.
+    let mut late: Option<Latch> = None;
+    // The interval after the last sample, integrated ahead once its D/A value is latched.
+    let mut ahead: Option<IntegrateAhead> = None;
     let mut misses = 0u64;
     // The encoder board's first input is sample 0: it starts on it.
     nodes.encoder.start(&CountsSample {
@@ -100,30 +104,16 @@ fn plain_realtime_on_this_thread(
         let release = t0 + k * ts_ns;
         let begin = clock.spin_until(release);
         jitter.record(begin - release);
-        // plant: integrate [t_{k-1}, t_k], then sample
+        // plant: bring it to t_k (already there when the interval was integrated ahead), then sample
         let start = begin;
-        if k > 0 {
-            let from = (k - 1) * ts_ns;
-            let to = k * ts_ns;
-            match pending.take() {
-                Some((latch, c)) => {
-                    let at = latch.clamp(from, to);
-                    if at > from {
-                        nodes.plant.advance((at - from) as f64 * 1e-9);
-                    }
-                    nodes.plant.latch_dac_codes(c.codes);
-                    if to > at {
-                        nodes.plant.advance((to - at) as f64 * 1e-9);
-                    }
-                }
-                None => nodes.plant.advance(ts_ns as f64 * 1e-9),
-            }
+        if let Some(mut a) = ahead.take() {
+            a.finish(&mut nodes.plant);
         }
         let counts = CountsSample {
             counts: nodes.plant.encoder_counts(),
         };
         let mut end = spin_load(&clock, start, load_ns[0]);
-        compute[0].record(end - start);
+        let sampling = end - start;
         let tick = Tick {
             period: k,
             sample_ns: k * ts_ns,
@@ -143,13 +133,29 @@ fn plain_realtime_on_this_thread(
         // latch
         let latency = end - release;
         e2e.record(latency);
-        busy.record(end - begin);
         if latency > ts_ns {
             misses += 1;
         }
-        if fresh {
-            pending = Some((end - t0, out_codes));
+        // plant: the interval [t_k, t_{k+1}] integrated ahead from the latch (the sim's schedule)
+        let mut a = IntegrateAhead::begin(&nodes.plant, Interval::one(k * ts_ns, ts_ns));
+        if let Some(l) = late.take() {
+            if a.latch(&mut nodes.plant, l).is_none() {
+                late = Some(l);
+            }
         }
+        if fresh {
+            let l = Latch {
+                at_ns: end - t0,
+                codes: out_codes.codes,
+            };
+            if a.latch(&mut nodes.plant, l).is_none() {
+                late = Some(l);
+            }
+        }
+        ahead = Some(a);
+        let done = clock.now_ns();
+        compute[0].record(sampling + (done - end));
+        busy.record(done - begin);
     }
     PlainRtReport {
         cycles,

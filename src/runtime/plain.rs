@@ -4,6 +4,7 @@
 
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
+use deltaloop_sim::delta::{Interval, Latch};
 
 use super::run::Nodes;
 use super::trace::{Trace, TraceRow};
@@ -33,7 +34,6 @@ pub fn run_plain(
     trace: bool,
 ) -> PlainResult {
     let mut tr = Trace::with_capacity(if trace { cycles as usize } else { 0 });
-    let dt_s = ts_ns as f64 * 1e-9;
     let t = |k: u64| k * ts_ns;
     // The encoder board's first input, under both policies, is sample 0: it starts on it.
     nodes.encoder.start(&CountsSample {
@@ -49,10 +49,7 @@ pub fn run_plain(
             );
             for k in 0..cycles {
                 if k > 0 {
-                    if let Some(c) = codes {
-                        nodes.plant.latch_dac_codes(c.codes);
-                    }
-                    nodes.plant.advance(dt_s);
+                    integrate(&mut nodes, t(k - 1), ts_ns, codes);
                 }
                 let counts = CountsSample {
                     counts: nodes.plant.encoder_counts(),
@@ -84,10 +81,7 @@ pub fn run_plain(
             );
             for k in 0..cycles {
                 if k > 0 {
-                    if let Some(c) = codes_prev {
-                        nodes.plant.latch_dac_codes(c.codes);
-                    }
-                    nodes.plant.advance(dt_s);
+                    integrate(&mut nodes, t(k - 1), ts_ns, codes_prev);
                 }
                 let counts_now = (
                     t(k),
@@ -149,4 +143,21 @@ pub fn run_plain(
         max_abs_error_counts: nodes.control.max_abs_error_counts(),
         nodes,
     }
+}
+
+/// The plant over the interval `[from_ns, from_ns + ts_ns]` with the D/A value of the period before, if
+/// any, latched at its start: the sim's schedule (the physics lives in `sim`).
+#[inline]
+fn integrate(nodes: &mut Nodes, from_ns: u64, ts_ns: u64, codes: Option<DacCodes>) {
+    let interval = Interval::one(from_ns, ts_ns);
+    match codes {
+        Some(c) => nodes.plant.advance_with_latches(
+            interval,
+            &[Latch {
+                at_ns: from_ns,
+                codes: c.codes,
+            }],
+        ),
+        None => nodes.plant.advance_with_latches(interval, &[]),
+    };
 }

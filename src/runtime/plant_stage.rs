@@ -1,10 +1,17 @@
 //! The plant stage: the simulated robot with its links. Each period it integrates the interval that ended
 //! at the release with the D/A values latched in it, then samples the encoders (the rules are in
-//! [`super::timing`]).
+//! [`super::timing`]); the physics, the schedule of integration pieces included, is the sim's
+//! ([`DeltaPlant::advance_with_latches`], [`IntegrateAhead`]).
+//!
+//! In real time the plant integrates ahead: once it has sent the sample of `t_k` it begins the interval
+//! `[t_k, t_{k+1}]`, and as soon as a D/A value arrives (polled while its worker waits for the next
+//! release) it integrates the rest of the interval with it; a later value in the same interval redoes the
+//! rest from its latch. The release then only hands over the sample, already computed; with no value in
+//! the interval it integrates with the held one at the release, as before.
 
 use deltaloop_channels::{Rx, SendError, Tx};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
-use deltaloop_sim::delta::DeltaPlant;
+use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
@@ -37,8 +44,11 @@ pub struct PlantStage {
     pub rx: Rx<DacCodes>,
     /// Encoder counts to the encoder board.
     pub tx: Tx<CountsSample>,
-    pending: [(u64, u64, DacCodes); PENDING],
+    /// Latches received ahead of the interval the plant stands in, with their sample instants.
+    pending: [(Latch, u64); PENDING],
     pending_len: usize,
+    /// Real time: the interval after the last sample, integrated ahead as values are latched.
+    ahead: Option<IntegrateAhead>,
     /// Compute time of each period (integration plus sampling), ns.
     pub compute: LatencyHist,
     /// End-to-end latency: sample instant to D/A latch, ns.
@@ -62,8 +72,9 @@ impl PlantStage {
             plant,
             rx,
             tx,
-            pending: [(0, 0, DacCodes::default()); PENDING],
+            pending: [(Latch::default(), 0); PENDING],
             pending_len: 0,
+            ahead: None,
             compute: LatencyHist::new(),
             e2e: LatencyHist::new(),
             counters: StageCounters::default(),
@@ -74,7 +85,8 @@ impl PlantStage {
         }
     }
 
-    fn latch(&mut self, codes: DacCodes, sample_ns: u64, applied_ns: u64, t: &Timing) {
+    /// Bookkeeping of a value the plant applied at `applied_ns` (the physics is the sim's).
+    fn count_latch(&mut self, codes: [i32; 3], sample_ns: u64, applied_ns: u64, t: &Timing) {
         let deadline = sample_ns + (t.depth(NodeId::Dac) + 1) * t.ts_ns;
         if applied_ns > deadline {
             self.latches.late += 1;
@@ -82,8 +94,62 @@ impl PlantStage {
             self.latches.on_time += 1;
         }
         self.e2e.record(applied_ns - sample_ns);
-        self.plant.latch_dac_codes(codes.codes);
-        self.applied = codes;
+        self.applied = DacCodes { codes };
+    }
+
+    /// Real time: takes the D/A values that arrived and latches them into the interval integrated ahead
+    /// (integrating the rest of it with each), or keeps them pending when they belong to a later interval.
+    /// Called at each release and, between releases, by the worker while it waits: the plant integrates
+    /// as soon as a value is latched, so that the release only hands over the sample.
+    ///
+    /// Returns whether a value came.
+    pub fn poll(&mut self, t: &Timing) -> bool {
+        let mut came = false;
+        while let Some(f) = self.rx.try_recv() {
+            came = true;
+            self.rx.record(&f, t.clock.now_ns());
+            let latch = Latch {
+                at_ns: f.sent_ns.saturating_sub(t.t0_ns),
+                codes: f.payload.codes,
+            };
+            if self.pending_len == 0 {
+                if let Some(ahead) = self.ahead.as_mut() {
+                    if let Some(at) = ahead.latch(&mut self.plant, latch) {
+                        self.count_latch(latch.codes, f.sample_ns, at, t);
+                        continue;
+                    }
+                }
+            }
+            if self.pending_len < PENDING {
+                self.pending[self.pending_len] = (latch, f.sample_ns);
+                self.pending_len += 1;
+            } else {
+                // Full: the newest pending value is superseded by this later one before the plant reaches
+                // it (never applied before its latch instant); counted.
+                self.latches.pending_overflow += 1;
+                self.pending[PENDING - 1] = (latch, f.sample_ns);
+            }
+        }
+        came
+    }
+
+    /// Latches the pending values that fall in the interval integrated ahead, in order; keeps the rest.
+    fn apply_pending(&mut self, t: &Timing) {
+        let Some(mut ahead) = self.ahead else {
+            return;
+        };
+        let mut used = 0;
+        while used < self.pending_len {
+            let (latch, sample_ns) = self.pending[used];
+            match ahead.latch(&mut self.plant, latch) {
+                Some(at) => self.count_latch(latch.codes, sample_ns, at, t),
+                None => break,
+            }
+            used += 1;
+        }
+        self.pending.copy_within(used..self.pending_len, 0);
+        self.pending_len -= used;
+        self.ahead = Some(ahead);
     }
 
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
@@ -92,10 +158,14 @@ impl PlantStage {
         if let Some(prev) = self.last_period.filter(|&p| p < k) {
             // `prev` is `k - 1` unless the worker skipped periods after a stall (`Overrun::Skip`).
             let from = t.sample_ns(prev);
-            let to = t.sample_ns(k);
             match t.mode {
                 Mode::Lockstep => {
                     let d = t.depth(NodeId::Dac);
+                    let interval = Interval {
+                        start_ns: from,
+                        periods: k - prev,
+                        period_ns: t.ts_ns,
+                    };
                     if k > d {
                         let want = t.sample_ns(k - 1 - d);
                         let frame = loop {
@@ -106,44 +176,35 @@ impl PlantStage {
                             }
                             self.counters.stale += 1;
                         };
-                        self.latch(frame.payload, frame.sample_ns, from, t);
+                        let codes = frame.payload.codes;
+                        self.count_latch(codes, frame.sample_ns, from, t);
+                        let latch = Latch { at_ns: from, codes };
+                        self.plant.advance_with_latches(interval, &[latch]);
+                    } else {
+                        self.plant.advance_with_latches(interval, &[]);
                     }
-                    self.plant.advance((to - from) as f64 * 1e-9);
                 }
                 Mode::Realtime => {
-                    while let Some(f) = self.rx.try_recv() {
-                        let now = t.clock.now_ns();
-                        self.rx.record(&f, now);
-                        let latch = f.sent_ns.saturating_sub(t.t0_ns);
-                        if self.pending_len < PENDING {
-                            self.pending[self.pending_len] = (latch, f.sample_ns, f.payload);
-                            self.pending_len += 1;
-                        } else {
-                            // Full: the newest pending value is superseded by this later one before the
-                            // plant reaches it (never applied before its latch instant); counted.
-                            self.latches.pending_overflow += 1;
-                            self.pending[PENDING - 1] = (latch, f.sample_ns, f.payload);
-                        }
+                    // The interval after sample `prev` was integrated ahead with what came so far.
+                    self.poll(t);
+                    if let Some(mut ahead) = self.ahead.take() {
+                        ahead.finish(&mut self.plant);
                     }
-                    let mut cur = from;
-                    let mut kept = 0;
-                    for i in 0..self.pending_len {
-                        let (latch, sample_ns, codes) = self.pending[i];
-                        if latch < to {
-                            let at = latch.max(cur);
-                            if at > cur {
-                                self.plant.advance((at - cur) as f64 * 1e-9);
-                                cur = at;
-                            }
-                            self.latch(codes, sample_ns, at, t);
-                        } else {
-                            self.pending[kept] = self.pending[i];
-                            kept += 1;
+                    if k > prev + 1 {
+                        // Skipped periods: the rest of the gap, with N times the substeps, and the values
+                        // latched in it.
+                        self.ahead = Some(IntegrateAhead::begin(
+                            &self.plant,
+                            Interval {
+                                start_ns: t.sample_ns(prev + 1),
+                                periods: k - prev - 1,
+                                period_ns: t.ts_ns,
+                            },
+                        ));
+                        self.apply_pending(t);
+                        if let Some(mut ahead) = self.ahead.take() {
+                            ahead.finish(&mut self.plant);
                         }
-                    }
-                    self.pending_len = kept;
-                    if to > cur {
-                        self.plant.advance((to - cur) as f64 * 1e-9);
                     }
                 }
             }
@@ -164,8 +225,16 @@ impl PlantStage {
             Err(SendError::Full(_)) => self.counters.full += 1,
             Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
         }
-        if t.mode == Mode::Realtime && end > t.release_ns(k + 1) {
-            self.counters.overruns += 1;
+        if t.mode == Mode::Realtime {
+            // The next interval starts now; values already here are latched into it at once.
+            self.ahead = Some(IntegrateAhead::begin(
+                &self.plant,
+                Interval::one(t.sample_ns(k), t.ts_ns),
+            ));
+            self.apply_pending(t);
+            if end > t.release_ns(k + 1) {
+                self.counters.overruns += 1;
+            }
         }
         Ok(())
     }

@@ -2,6 +2,7 @@
 //! and gather the report from the stages.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::RecvTimeoutError;
 use std::time::Duration;
 
 use std::collections::BTreeMap;
@@ -223,6 +224,9 @@ pub fn run_loop(
     let mut interrupted = false;
 
     let outcomes: Vec<std::thread::Result<WorkerOutcome>> = std::thread::scope(|scope| {
+        // Each worker holds a sender and drops it when it ends (panicking or not): the channel is
+        // disconnected the moment the last one ends, so the run ends with its workers, not on a poll.
+        let (ended_tx, ended_rx) = std::sync::mpsc::channel::<()>();
         let handles: Vec<_> = worker_stages
             .into_iter()
             .zip(cores.iter().copied())
@@ -232,12 +236,19 @@ pub fn run_loop(
                 let rt = spec.harden;
                 std::thread::Builder::new()
                     .name(format!("deltaloop-worker-{i}"))
-                    .spawn_scoped(scope, move || worker::run(stages, core, timing, shared, rt))
+                    .spawn_scoped(scope, {
+                        let ended = ended_tx.clone();
+                        move || {
+                            let _ended = ended;
+                            worker::run(stages, core, timing, shared, rt)
+                        }
+                    })
                     .expect("spawning a worker thread")
             })
             .collect();
-        while !handles.iter().all(|h| h.is_finished()) {
-            std::thread::sleep(Duration::from_millis(200));
+        drop(ended_tx);
+        while let Err(RecvTimeoutError::Timeout) = ended_rx.recv_timeout(Duration::from_millis(200))
+        {
             let done = shared.progress.load(Ordering::Relaxed);
             on_progress(done);
             if !interrupted && interrupt.load(Ordering::Relaxed) {

@@ -158,6 +158,16 @@ impl Stage<'_> {
         }
     }
 
+    /// Work a stage does while its worker waits for the next release (real time): the plant latches the D/A
+    /// values that arrived and integrates ahead. Returns whether it did any.
+    #[inline]
+    pub fn idle(&mut self, t: &Timing) -> bool {
+        match self {
+            Stage::Plant(s) => s.poll(t),
+            _ => false,
+        }
+    }
+
     /// Whether its worker must wait for the period's release before stepping it (the plant always; boards
     /// in the pipelined policy; chained boards instead wait for their input).
     pub fn released(&self, policy: Policy) -> bool {

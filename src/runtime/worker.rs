@@ -30,7 +30,8 @@ pub struct WorkerOutcome {
     /// Lateness of each period's start against its release, ns (real time only).
     pub release_jitter: LatencyHist,
     /// Busy time of each period: from its start (after the release, for released workers) to the end of its
-    /// last stage, ns. For a pipelined worker this is its share of the work-bound period.
+    /// last stage, plus the work it did while waiting for the next release (the plant integrating ahead),
+    /// ns. For a pipelined worker this is its share of the work-bound period.
     pub busy: LatencyHist,
     /// Periods it ran (the last one it reached: skipped periods included).
     pub periods: u64,
@@ -58,10 +59,25 @@ pub fn run(
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
+    let idles = t.mode == Mode::Realtime && has_plant;
     let mut k: u64 = 0;
+    // Busy time of the period before, waiting for the work done between its end and this release.
+    let mut last_busy: Option<u64> = None;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
         let begin = if released {
-            let mut now = t.clock.spin_until(t.release_ns(k));
+            let release = t.release_ns(k);
+            let mut now = if idles {
+                let (now, idle_work) = wait_idling(&mut stages, &t, release);
+                if let Some(b) = last_busy.as_mut() {
+                    *b += idle_work;
+                }
+                now
+            } else {
+                t.clock.spin_until(release)
+            };
+            if let Some(b) = last_busy.take() {
+                busy.record(b);
+            }
             if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
                 // Woken after the next release already passed: go to the period released last.
                 // Past the end, the run still ends with its last period, so that it reaches it.
@@ -84,11 +100,19 @@ pub fn run(
                 break 'periods;
             }
         }
-        busy.record(t.clock.now_ns() - begin);
+        let took = t.clock.now_ns() - begin;
+        if idles {
+            last_busy = Some(took);
+        } else {
+            busy.record(took);
+        }
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
         }
         k += 1;
+    }
+    if let Some(b) = last_busy {
+        busy.record(b);
     }
     WorkerOutcome {
         nodes: stages.iter().map(Stage::id).collect(),
@@ -99,5 +123,27 @@ pub fn run(
         skipped,
         stopped,
         rt,
+    }
+}
+
+/// Spins until `release`, letting the stages work meanwhile (the plant integrating ahead as D/A values
+/// come); returns the instant it saw and the time spent working, ns.
+#[inline]
+fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64) {
+    let mut work = 0;
+    loop {
+        let before = t.clock.now_ns();
+        if before >= release {
+            return (before, work);
+        }
+        let mut worked = false;
+        for s in stages.iter_mut() {
+            worked |= s.idle(t);
+        }
+        if worked {
+            work += t.clock.now_ns() - before;
+        } else {
+            std::hint::spin_loop();
+        }
     }
 }
