@@ -77,6 +77,13 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
             "the reported point is a full-length run: {r}"
         );
         assert!(num(r, "work_bound_ts_s") > 0.0, "{r}");
+        assert!(
+            matches!(
+                r["binds"].as_str(),
+                Some("critical_path" | "busiest_worker")
+            ),
+            "{r}"
+        );
         let e = &r["e2e_latency_ns"];
         let (p50, p99, p999, max) = (num(e, "p50"), num(e, "p99"), num(e, "p999"), num(e, "max"));
         assert!(0.0 < p50 && p50 <= p99 && p99 <= p999 && p999 <= max, "{e}");
@@ -140,12 +147,29 @@ fn budget_json_sums_make_sense() {
         let p99 = r["critical_path_p99_ns"].as_i64().unwrap();
         let p50 = r["critical_path_p50_ns"].as_i64().unwrap();
         assert!(p50 > 0 && p50 <= p99);
+        // The work bound is the larger of the critical path and the busiest worker, and says which binds.
+        let (b50, b99) = (
+            r["busiest_worker_p50_ns"].as_i64().unwrap(),
+            r["busiest_worker_p99_ns"].as_i64().unwrap(),
+        );
+        assert!(b50 > 0 && b50 <= b99);
+        let (w50, w99) = (
+            r["work_bound_p50_ns"].as_i64().unwrap(),
+            r["work_bound_p99_ns"].as_i64().unwrap(),
+        );
+        assert_eq!((w50, w99), (p50.max(b50), p99.max(b99)));
+        let binds = if b99 > p99 {
+            "busiest_worker"
+        } else {
+            "critical_path"
+        };
+        assert_eq!(r["binds"].as_str().unwrap(), binds, "{r}");
         assert_eq!(
             r["slack_ns"].as_i64().unwrap(),
-            ts - p99,
-            "slack = period - critical path"
+            ts - w99,
+            "slack = period - work bound"
         );
-        assert_eq!(r["slack_p50_ns"].as_i64().unwrap(), ts - p50);
+        assert_eq!(r["slack_p50_ns"].as_i64().unwrap(), ts - w50);
         let parts = r["critical_path_parts"].as_array().unwrap();
         let sum: i64 = parts.iter().map(|p| p["p50_ns"].as_i64().unwrap()).sum();
         assert_eq!(r["parts_p50_sum_ns"].as_i64().unwrap(), sum);

@@ -86,11 +86,21 @@ pub struct BudgetRow {
     pub critical_path_p50_ns: u64,
     /// The critical path's p99 (the work-bound sampling time), ns.
     pub critical_path_p99_ns: u64,
+    /// The busiest worker's busy time per period (the plant's integration ahead included), p50, ns.
+    pub busiest_worker_p50_ns: u64,
+    /// The busiest worker's busy time per period, p99, ns.
+    pub busiest_worker_p99_ns: u64,
+    /// The work bound, p50: the larger of the critical path and the busiest worker, ns.
+    pub work_bound_p50_ns: u64,
+    /// The work bound, p99 (the work-bound sampling time), ns.
+    pub work_bound_p99_ns: u64,
+    /// Which of the two binds at p99.
+    pub binds: super::probe::Binds,
     /// Critical-path median minus the parts' medians (release lateness, clock reads, statistics), ns.
     pub unaccounted_p50_ns: i64,
-    /// `ts_ns - critical_path_p99_ns`.
+    /// `ts_ns - work_bound_p99_ns`.
     pub slack_ns: i64,
-    /// `ts_ns - critical_path_p50_ns`.
+    /// `ts_ns - work_bound_p50_ns`.
     pub slack_p50_ns: i64,
 }
 
@@ -178,9 +188,14 @@ pub fn budget_row(
         parts_p50_sum_ns: sum,
         critical_path_p50_ns: m.critical_path_p50_ns,
         critical_path_p99_ns: m.critical_path_p99_ns,
+        busiest_worker_p50_ns: m.busiest_worker_p50_ns,
+        busiest_worker_p99_ns: m.busiest_worker_p99_ns,
+        work_bound_p50_ns: m.work_bound_p50_ns,
+        work_bound_p99_ns: m.work_bound_p99_ns,
+        binds: m.binds,
         unaccounted_p50_ns: m.critical_path_p50_ns as i64 - sum as i64,
-        slack_ns: ts_ns as i64 - m.critical_path_p99_ns as i64,
-        slack_p50_ns: ts_ns as i64 - m.critical_path_p50_ns as i64,
+        slack_ns: ts_ns as i64 - m.work_bound_p99_ns as i64,
+        slack_p50_ns: ts_ns as i64 - m.work_bound_p50_ns as i64,
     })
 }
 
@@ -195,7 +210,7 @@ pub struct SweepCell {
     pub min_ts_s: Option<f64>,
     /// Miss ratio there.
     pub miss_ratio: f64,
-    /// Work-bound Ts there (critical path p99), s.
+    /// Work-bound Ts there (the larger of critical path and busiest worker, p99), s.
     pub work_bound_ts_s: f64,
 }
 
@@ -248,7 +263,7 @@ pub fn sweep(
                     policy: t.policy().to_string(),
                     min_ts_s: Some(*ts as f64 * 1e-9),
                     miss_ratio: m.miss_ratio,
-                    work_bound_ts_s: m.critical_path_p99_ns as f64 * 1e-9,
+                    work_bound_ts_s: m.work_bound_p99_ns as f64 * 1e-9,
                 },
                 None => SweepCell {
                     placement: t.placement(),
@@ -392,8 +407,13 @@ impl BudgetReport {
             );
             let _ = writeln!(
                 s,
-                "critical path: p50 {} ns (unaccounted {} ns), p99 {} ns; slack = Ts - p99 = {} ns (at p50: {} ns)",
-                b.critical_path_p50_ns, b.unaccounted_p50_ns, b.critical_path_p99_ns, b.slack_ns, b.slack_p50_ns
+                "critical path: p50 {} ns (unaccounted {} ns), p99 {} ns; busiest worker: p50 {} ns, p99 {} ns",
+                b.critical_path_p50_ns, b.unaccounted_p50_ns, b.critical_path_p99_ns, b.busiest_worker_p50_ns, b.busiest_worker_p99_ns
+            );
+            let _ = writeln!(
+                s,
+                "work bound = max(critical path, busiest worker): p50 {} ns, p99 {} ns ({} binds); slack = Ts - p99 = {} ns (at p50: {} ns)",
+                b.work_bound_p50_ns, b.work_bound_p99_ns, b.binds, b.slack_ns, b.slack_p50_ns
             );
         }
         if let Some(sw) = &self.sweep {

@@ -49,11 +49,14 @@ pub struct MinTsResult {
     pub miss_ratio: f64,
     /// Cycles of that run.
     pub cycles: u64,
-    /// The work-bound sampling time: the p99 of the critical-path time of one period at `min_ts_s`, s
-    /// (chained: sample-to-latch latency; pipelined: the busiest worker's busy time).
+    /// The work-bound sampling time at `min_ts_s`, s: the p99 of the larger of the critical path of one
+    /// period (chained: sample-to-latch latency; pipelined: the busiest worker) and the busiest worker's
+    /// busy time per period.
     pub work_bound_ts_s: f64,
-    /// The median of the critical-path time, s.
+    /// The median of the work bound, s.
     pub work_p50_s: f64,
+    /// Which bound binds at p99: the critical path or the busiest worker (null: nothing measured).
+    pub binds: Option<crate::bench::probe::Binds>,
     /// End-to-end (sample to D/A latch) latency at `min_ts_s`, ns.
     pub e2e_latency_ns: Percentiles,
     /// What the noise floor alone allows for this loop's median work (the noise model of `noise.rs`, on
@@ -241,7 +244,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             (Some((ts, _)), Some(m)) => (Some(*ts as f64 * 1e-9), Some(m)),
             (_, m) => (None, m),
         };
-        let work_p50 = m.as_ref().map_or(0, |m| m.critical_path_p50_ns);
+        let work_p50 = m.as_ref().map_or(0, |m| m.work_bound_p50_ns);
         let used = m.as_ref().map(|m| m.cores.clone()).unwrap_or_default();
         let noise_min = noise
             .on_cores(&used)
@@ -269,8 +272,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             cycles: m.as_ref().map_or(0, |m| m.cycles),
             work_bound_ts_s: m
                 .as_ref()
-                .map_or(0.0, |m| m.critical_path_p99_ns as f64 * 1e-9),
+                .map_or(0.0, |m| m.work_bound_p99_ns as f64 * 1e-9),
             work_p50_s: work_p50 as f64 * 1e-9,
+            binds: m.as_ref().map(|m| m.binds),
             e2e_latency_ns: m.as_ref().map(|m| m.e2e_latency_ns).unwrap_or_default(),
             noise_min_ts_s: noise_min,
             vs_noise: min_ts.zip(noise_min).map(|(t, n)| t / n),

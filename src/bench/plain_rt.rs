@@ -25,6 +25,8 @@ pub struct PlainRtReport {
     /// Busy time of each period: from its start (the spin seeing the release, or the end of the previous
     /// period when late) to the end of the plant's integration ahead, ns: the period's work.
     pub busy: LatencyHist,
+    /// Each period's start to its D/A latch, ns: the period's critical path.
+    pub path: LatencyHist,
     /// Lateness of each period's start against its release, ns.
     pub release_jitter: LatencyHist,
     /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac); the plant's
@@ -84,6 +86,7 @@ fn plain_realtime_on_this_thread(
     let mut e2e = LatencyHist::new();
     let mut jitter = LatencyHist::new();
     let mut busy = LatencyHist::new();
+    let mut path = LatencyHist::new();
     let mut compute: [LatencyHist; 4] = std::array::from_fn(|_| LatencyHist::new());
     let (mut states, mut cmds, mut out_codes) = (
         JointStates::default(),
@@ -133,6 +136,7 @@ fn plain_realtime_on_this_thread(
         // latch
         let latency = end - release;
         e2e.record(latency);
+        path.record(end - begin);
         if latency > ts_ns {
             misses += 1;
         }
@@ -167,6 +171,7 @@ fn plain_realtime_on_this_thread(
         },
         e2e,
         busy,
+        path,
         release_jitter: jitter,
         compute,
         core: pinned,

@@ -102,6 +102,37 @@ impl fmt::Display for Target {
     }
 }
 
+/// Which bound is the work bound: a period's critical path (sample to D/A latch) or the busiest worker's
+/// busy time per period (a core cannot take more work per period than one period, even off the path).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Binds {
+    /// The critical path is the longer (ties go to it).
+    CriticalPath,
+    /// The busiest worker is the longer.
+    BusiestWorker,
+}
+
+impl fmt::Display for Binds {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Binds::CriticalPath => "critical path",
+            Binds::BusiestWorker => "busiest worker",
+        })
+    }
+}
+
+/// The work bound from the critical path and the busiest worker (p50, p99 each): the larger of the two at
+/// each percentile, and which one binds at p99.
+pub fn combine(critical: (u64, u64), busiest: (u64, u64)) -> (u64, u64, Binds) {
+    let binds = if busiest.1 > critical.1 {
+        Binds::BusiestWorker
+    } else {
+        Binds::CriticalPath
+    };
+    (critical.0.max(busiest.0), critical.1.max(busiest.1), binds)
+}
+
 /// What one run measured, in the terms the benchmark and the budget use.
 #[derive(Debug, Clone, Serialize)]
 pub struct Measured {
@@ -115,8 +146,18 @@ pub struct Measured {
     pub e2e_latency_ns: Percentiles,
     /// Critical-path time of one period at p50 and p99, ns (see [`work_bound`]).
     pub critical_path_p50_ns: u64,
-    /// p99 of the critical-path time, ns: the work-bound sampling time.
+    /// p99 of the critical-path time, ns.
     pub critical_path_p99_ns: u64,
+    /// The busiest worker's busy time per period (its stages plus the plant's integration ahead), p50, ns.
+    pub busiest_worker_p50_ns: u64,
+    /// The busiest worker's busy time per period, p99, ns.
+    pub busiest_worker_p99_ns: u64,
+    /// The work bound at p50: the larger of the critical path and the busiest worker, ns.
+    pub work_bound_p50_ns: u64,
+    /// The work bound at p99 (the work-bound sampling time), ns.
+    pub work_bound_p99_ns: u64,
+    /// Which of the two binds at p99.
+    pub binds: Binds,
     /// Compute time of each node's step, ns.
     pub nodes: BTreeMap<&'static str, Percentiles>,
     /// Hop latency of each link, ns (empty for the plain loop).
@@ -143,28 +184,21 @@ pub struct Measured {
 /// * pipelined: each worker must finish its own stages within each period (its inputs were sent in the
 ///   previous period), so the critical path is the busiest worker: the largest p50 and p99 over workers of
 ///   `WorkerReport::busy_ns` (from the worker's release to the end of its last stage);
-/// * the plain loop: its busy time per period (period start to D/A latch), not its release-to-latch
-///   latency: that one also holds the lateness of the periods that follow a stall (the runtime's chained
+/// * the plain loop: its time from period start to D/A latch, not its release-to-latch latency: that one also holds the lateness of the periods that follow a stall (the runtime's chained
 ///   latency does not, as those periods' D/A values are never latched).
 pub fn work_bound(report: &RunReport) -> (u64, u64) {
     match report.policy {
-        Policy::Pipelined => {
-            let p50 = report
-                .workers
-                .iter()
-                .map(|w| w.busy_ns.p50)
-                .max()
-                .unwrap_or(0);
-            let p99 = report
-                .workers
-                .iter()
-                .map(|w| w.busy_ns.p99)
-                .max()
-                .unwrap_or(0);
-            (p50, p99)
-        }
+        Policy::Pipelined => busiest_worker(report),
         Policy::Chained => (report.e2e_latency_ns.p50, report.e2e_latency_ns.p99),
     }
+}
+
+/// The busiest worker's busy time per period at p50 and p99 (the largest over workers of
+/// `WorkerReport::busy_ns`, which holds the plant's integration ahead too), ns.
+pub fn busiest_worker(report: &RunReport) -> (u64, u64) {
+    let p50 = report.workers.iter().map(|w| w.busy_ns.p50).max();
+    let p99 = report.workers.iter().map(|w| w.busy_ns.p99).max();
+    (p50.unwrap_or(0), p99.unwrap_or(0))
 }
 
 /// The four links in data-flow order, with their endpoints.
@@ -226,6 +260,8 @@ pub fn measure(
             let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden);
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
+            let path: Percentiles = r.path.summary().into();
+            let (wb50, wb99, binds) = combine((path.p50, path.p99), (busy.p50, busy.p99));
             let mut nodes = BTreeMap::new();
             for (i, n) in NodeId::ALL.iter().enumerate() {
                 nodes.insert(n.name(), r.compute[i].summary().into());
@@ -235,8 +271,13 @@ pub fn measure(
                 cycles: r.cycles,
                 miss_ratio: r.miss_ratio,
                 e2e_latency_ns: e2e,
-                critical_path_p50_ns: busy.p50,
-                critical_path_p99_ns: busy.p99,
+                critical_path_p50_ns: path.p50,
+                critical_path_p99_ns: path.p99,
+                busiest_worker_p50_ns: busy.p50,
+                busiest_worker_p99_ns: busy.p99,
+                work_bound_p50_ns: wb50,
+                work_bound_p99_ns: wb99,
+                binds,
                 nodes,
                 links: BTreeMap::new(),
                 cross_core_links: Vec::new(),
@@ -253,6 +294,8 @@ pub fn measure(
 /// The benchmark's view of a runtime report.
 pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
     let (p50, p99) = work_bound(r);
+    let busiest = busiest_worker(r);
+    let (wb50, wb99, binds) = combine((p50, p99), busiest);
     let cross = LINKS
         .iter()
         .filter(|(_, a, b)| placement.worker_of(*a) != placement.worker_of(*b))
@@ -271,6 +314,11 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         e2e_latency_ns: r.e2e_latency_ns,
         critical_path_p50_ns: p50,
         critical_path_p99_ns: p99,
+        busiest_worker_p50_ns: busiest.0,
+        busiest_worker_p99_ns: busiest.1,
+        work_bound_p50_ns: wb50,
+        work_bound_p99_ns: wb99,
+        binds,
         nodes: r.nodes.clone(),
         links: r.links.clone(),
         cross_core_links: cross,
