@@ -73,8 +73,51 @@ pub struct LoopSection {
     pub link: String,
     /// Capacity of each link, frames.
     pub link_capacity: usize,
-    /// Periods without a fresh command before the D/A board zeroes its outputs.
-    pub watchdog_periods: u32,
+    /// Time without a fresh command before the D/A board (the controller-side watchdog) zeroes its
+    /// outputs, ms; turned into whole periods of `ts_s`, rounded up (at least 1).
+    pub watchdog_ms: f64,
+    /// The same as a count of periods (the older form; when given, it replaces `watchdog_ms`).
+    pub watchdog_periods: Option<u32>,
+    /// Time without a new D/A value before the simulated drive disables its output, ms (0: no drive
+    /// watchdog).
+    pub drive_watchdog_ms: f64,
+}
+
+impl LoopSection {
+    /// The D/A board's watchdog in periods of `ts_s`: `watchdog_periods` if given, else `watchdog_ms`
+    /// rounded up to whole periods (at least 1).
+    ///
+    /// # Errors
+    /// A message naming the key, the value and the bound.
+    pub fn watchdog_periods(&self) -> Result<u32> {
+        if let Some(p) = self.watchdog_periods {
+            if p == 0 {
+                bail!("loop.watchdog_periods = 0 is out of range: it must be >= 1");
+            }
+            return Ok(p);
+        }
+        if !(self.watchdog_ms.is_finite() && self.watchdog_ms > 0.0 && self.watchdog_ms <= 60_000.0)
+        {
+            bail!(
+                "loop.watchdog_ms = {} is out of range: it must be within (0, 60000] ms",
+                self.watchdog_ms
+            );
+        }
+        let periods = (self.watchdog_ms * 1e-3 / self.ts_s - 1e-9).ceil().max(1.0);
+        Ok(periods.min(f64::from(u32::MAX)) as u32)
+    }
+
+    /// The drive watchdog's timeout, ns (`None` when `drive_watchdog_ms` is 0).
+    ///
+    /// # Errors
+    /// A message naming the key, the value and the bound.
+    pub fn drive_watchdog_ns(&self) -> Result<Option<u64>> {
+        let ms = self.drive_watchdog_ms;
+        if !(ms.is_finite() && (0.0..=60_000.0).contains(&ms)) {
+            bail!("loop.drive_watchdog_ms = {ms} is out of range: it must be within [0, 60000] ms (0: none)");
+        }
+        Ok((ms > 0.0).then(|| ((ms * 1e6).round() as u64).max(1)))
+    }
 }
 
 /// One joint's control law: the scheme, and either the design spec or explicit gains.
@@ -158,6 +201,14 @@ pub struct LoadSection {
 /// default sampling period, s (see README for how it was chosen on this machine).
 pub const DEFAULT_TS_S: f64 = 50e-6;
 
+/// The D/A board's watchdog by default, ms: longer than the longest gaps a shared host gives (5.5 ms measured,
+/// `docs/runtime.md`), short against the mechanics (the arm's motor time constant is tens of ms).
+pub const DEFAULT_WATCHDOG_MS: f64 = 20.0;
+
+/// The drive's watchdog by default, ms: after the controller-side one, so that a living controller always
+/// zeroes first and the drive's acts only when the D/A board's own worker stalls.
+pub const DEFAULT_DRIVE_WATCHDOG_MS: f64 = 50.0;
+
 impl Default for Scenario {
     fn default() -> Self {
         Scenario {
@@ -193,7 +244,9 @@ impl Default for LoopSection {
             duration_s: 2.0,
             link: "rtrb".into(),
             link_capacity: 64,
-            watchdog_periods: 10,
+            watchdog_ms: DEFAULT_WATCHDOG_MS,
+            watchdog_periods: None,
+            drive_watchdog_ms: DEFAULT_DRIVE_WATCHDOG_MS,
         }
     }
 }
@@ -398,7 +451,8 @@ impl Scenario {
             .try_into()
             .map_err(|_| anyhow::anyhow!("three joints"))?;
         let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?;
-        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods)?;
+        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
+        let drive_watchdog_ns = t.drive_watchdog_ns()?;
         let placement = Placement::parse(&t.placement)?;
         let link: LinkKind = t
             .link
@@ -417,6 +471,7 @@ impl Scenario {
             load_ns: [l.plant, l.encoder, l.control, l.dac],
             trace,
             harden,
+            drive_watchdog_ns,
         };
         Ok(Built {
             nodes: Nodes {

@@ -189,6 +189,7 @@ fn slow_control_fills_its_link_and_trips_the_watchdog() {
     let _g = serial();
     let mut s = scenario(Mode::Realtime, Policy::Chained, "io-control", 20e-6, 20_000);
     s.timing.link_capacity = 4;
+    s.timing.watchdog_ms = 0.2; // 10 periods
     s.load_ns.control = 60_000;
     let r = run(&s, false);
     assert!(r.full_links > 0, "{}", r.table());

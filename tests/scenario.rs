@@ -69,6 +69,18 @@ fn bad_scenarios_name_the_value_and_the_bound() {
     assert!(e.contains("'dac' is not placed"), "{e}");
     let e = build_error("[loop]\nlnk = \"rtrb\"\n");
     assert!(e.contains("unknown field `lnk`"), "{e}");
+    let e = build_error("[loop]\nwatchdog_ms = -1.0\n");
+    assert!(
+        e.contains("loop.watchdog_ms = -1") && e.contains("(0, 60000]"),
+        "{e}"
+    );
+    let e = build_error("[loop]\nwatchdog_periods = 0\n");
+    assert!(
+        e.contains("loop.watchdog_periods = 0") && e.contains(">= 1"),
+        "{e}"
+    );
+    let e = build_error("[loop]\ndrive_watchdog_ms = 1e9\n");
+    assert!(e.contains("loop.drive_watchdog_ms = 1000000000"), "{e}");
     let e = build_error("[control]\nsvf_wn_rad_s = 1e6\n");
     assert!(e.contains("1000000") || e.contains("1e6"), "{e}");
 }
@@ -120,4 +132,30 @@ fn a_scenario_changing_only_xr_keeps_the_rest_of_the_law() {
     assert_eq!(s.control.law.scheme.as_deref(), Some("pppi"));
     let built = s.build(false, None).unwrap();
     assert!(built.laws[0].contains("XR 10.00"), "{}", built.laws[0]);
+}
+
+/// The watchdog is a time: the same 20 ms at every sampling time, as whole periods rounded up; the older
+/// count of periods still replaces it when given.
+#[test]
+fn watchdog_is_a_time_turned_into_whole_periods() {
+    let mut s = Scenario::default();
+    assert_eq!(s.timing.watchdog_ms, 20.0);
+    assert_eq!(s.timing.watchdog_periods().unwrap(), 400, "20 ms at 50 us");
+    s.timing.ts_s = 160e-6;
+    assert_eq!(
+        s.timing.watchdog_periods().unwrap(),
+        125,
+        "20 ms at 0.16 ms"
+    );
+    s.timing.ts_s = 3e-3;
+    assert_eq!(
+        s.timing.watchdog_periods().unwrap(),
+        7,
+        "20 ms at 3 ms: 6.67 rounded up"
+    );
+    s.timing.watchdog_periods = Some(10);
+    assert_eq!(s.timing.watchdog_periods().unwrap(), 10);
+    assert_eq!(s.timing.drive_watchdog_ns().unwrap(), Some(50_000_000));
+    s.timing.drive_watchdog_ms = 0.0;
+    assert_eq!(s.timing.drive_watchdog_ns().unwrap(), None);
 }

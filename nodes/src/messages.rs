@@ -48,4 +48,7 @@ pub struct Commands {
 pub struct DacCodes {
     /// Bipolar two's-complement D/A code of each joint (see `deltaloop_sim::dac`).
     pub codes: [i32; JOINTS],
+    /// These are the watchdog's zero volts, written because no command came: they carry no sample's value
+    /// (the plant counts no deadline met and no end-to-end latency for them).
+    pub watchdog_zero: bool,
 }

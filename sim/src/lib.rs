@@ -3,6 +3,7 @@
 //! - [`joint_drive`], [`disturbance`]: the voltage-controlled AXEM MD 15 HS drive of section IV;
 //! - [`delta`]: the LIRMM DELTA robot of section V (kinematics, reduced dynamics, drives, parameters);
 //! - [`encoder`], [`dac`], [`friction`]: the devices and the stick/slip friction;
+//! - [`drive_watchdog`]: the amplifier's own watchdog (output disabled when no D/A value comes);
 //! - [`integrate`]: the deterministic fixed-step RK4.
 //!
 //! Nothing here knows about threads or links.
@@ -12,6 +13,7 @@
 pub mod dac;
 pub mod delta;
 pub mod disturbance;
+pub mod drive_watchdog;
 pub mod encoder;
 pub mod friction;
 pub mod integrate;

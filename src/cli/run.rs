@@ -65,9 +65,15 @@ pub struct RunArgs {
     /// RK4 substeps of the plant per period (default 1).
     #[arg(long, value_name = "N")]
     pub substeps: Option<u32>,
-    /// Periods without a fresh command before the D/A board writes zero (default 10).
+    /// Time without a fresh command before the D/A board writes zero, ms (default 20).
+    #[arg(long, value_name = "MS")]
+    pub watchdog_ms: Option<f64>,
+    /// The D/A board's watchdog as a count of periods instead (the older form; replaces --watchdog-ms).
     #[arg(long, value_name = "PERIODS")]
     pub watchdog: Option<u32>,
+    /// Time without a new D/A value before the simulated drive disables its output, ms (default 50; 0: none).
+    #[arg(long, value_name = "MS")]
+    pub drive_watchdog_ms: Option<f64>,
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
     pub load_ns: Vec<String>,
@@ -151,8 +157,15 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if let Some(n) = args.substeps {
         s.robot.substeps = n;
     }
+    if let Some(ms) = args.watchdog_ms {
+        s.timing.watchdog_ms = ms;
+        s.timing.watchdog_periods = None;
+    }
     if let Some(w) = args.watchdog {
-        s.timing.watchdog_periods = w;
+        s.timing.watchdog_periods = Some(w);
+    }
+    if let Some(ms) = args.drive_watchdog_ms {
+        s.timing.drive_watchdog_ms = ms;
     }
     if !args.load_ns.is_empty() {
         let [plant, encoder, control, dac] = crate::cli::budget::parse_loads(&args.load_ns)?;

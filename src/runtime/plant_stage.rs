@@ -5,6 +5,7 @@
 use deltaloop_channels::{Rx, SendError, Tx};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::DeltaPlant;
+use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
@@ -53,6 +54,8 @@ pub struct PlantStage {
     pub applied: DacCodes,
     /// The last period it ran (the start of the next interval it integrates).
     pub last_period: Option<u64>,
+    /// The drive's own watchdog (none: the amplifier holds its input for ever).
+    pub drive_watchdog: Option<DriveWatchdog>,
 }
 
 impl PlantStage {
@@ -71,10 +74,45 @@ impl PlantStage {
             load_ns,
             applied: DacCodes::default(),
             last_period: None,
+            drive_watchdog: None,
+        }
+    }
+
+    /// The same stage with the drive's watchdog (see [`DriveWatchdog`]).
+    pub fn with_drive_watchdog(mut self, watchdog: DriveWatchdog) -> Self {
+        self.drive_watchdog = Some(watchdog);
+        self
+    }
+
+    /// Integrates from `cur` to `to` (run time base, ns): where the drive's watchdog disables the output
+    /// inside the stretch, up to that instant, then on with zero volts on the amplifiers.
+    fn advance_to(&mut self, cur: u64, to: u64) {
+        let mut cur = cur;
+        if let Some(w) = self.drive_watchdog.as_mut() {
+            if let Some(at) = w.expiry_in(cur, to) {
+                if at > cur {
+                    self.plant.advance((at - cur) as f64 * 1e-9);
+                    cur = at;
+                }
+                w.trip();
+                self.plant.latch_dac_codes([0; 3]);
+            }
+        }
+        if to > cur {
+            self.plant.advance((to - cur) as f64 * 1e-9);
         }
     }
 
     fn latch(&mut self, codes: DacCodes, sample_ns: u64, applied_ns: u64, t: &Timing) {
+        if let Some(w) = self.drive_watchdog.as_mut() {
+            w.fed(applied_ns);
+        }
+        self.plant.latch_dac_codes(codes.codes);
+        self.applied = codes;
+        if codes.watchdog_zero {
+            // The D/A board's watchdog zero: no sample's command, so no deadline met and no latency.
+            return;
+        }
         let deadline = sample_ns + (t.depth(NodeId::Dac) + 1) * t.ts_ns;
         if applied_ns > deadline {
             self.latches.late += 1;
@@ -82,8 +120,6 @@ impl PlantStage {
             self.latches.on_time += 1;
         }
         self.e2e.record(applied_ns - sample_ns);
-        self.plant.latch_dac_codes(codes.codes);
-        self.applied = codes;
     }
 
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
@@ -108,7 +144,7 @@ impl PlantStage {
                         };
                         self.latch(frame.payload, frame.sample_ns, from, t);
                     }
-                    self.plant.advance((to - from) as f64 * 1e-9);
+                    self.advance_to(from, to);
                 }
                 Mode::Realtime => {
                     while let Some(f) = self.rx.try_recv() {
@@ -132,7 +168,7 @@ impl PlantStage {
                         if latch < to {
                             let at = latch.max(cur);
                             if at > cur {
-                                self.plant.advance((at - cur) as f64 * 1e-9);
+                                self.advance_to(cur, at);
                                 cur = at;
                             }
                             self.latch(codes, sample_ns, at, t);
@@ -142,9 +178,7 @@ impl PlantStage {
                         }
                     }
                     self.pending_len = kept;
-                    if to > cur {
-                        self.plant.advance((to - cur) as f64 * 1e-9);
-                    }
+                    self.advance_to(cur, to);
                 }
             }
             self.latches.intervals += 1;
@@ -175,5 +209,114 @@ impl PlantStage {
     pub fn stop(&mut self, codes: DacCodes) {
         self.plant.latch_dac_codes(codes.codes);
         self.applied = codes;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::board_stage::BoardStage;
+    use crate::runtime::clock::Clock;
+    use crate::runtime::{Overrun, Policy};
+    use deltaloop_channels::{link, LinkKind};
+    use deltaloop_nodes::boards::DacBoard;
+    use deltaloop_nodes::messages::Commands;
+    use deltaloop_sim::delta::{Configuration, DeltaParams};
+
+    fn plant_stage(codes_rx: Rx<DacCodes>) -> PlantStage {
+        let plant = DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 1).unwrap();
+        let (counts_tx, _counts_rx) = link::<CountsSample>(LinkKind::Rtrb, 8, "plant->encoder");
+        // the receiver is dropped: the plant's sends are counted as disconnected, which this test ignores
+        PlantStage::new(plant, codes_rx, counts_tx, 0)
+    }
+
+    /// The bug: after a watchdog trip the D/A board's zero output was labelled with the sample whose
+    /// command never came, and the plant counted it as a deadline met (one miss too few per trip) and took
+    /// a false end-to-end latency from it. A pipelined D/A board (depth 3, deadline 4 Ts) with a
+    /// one-period watchdog: sample 0's command comes, sample 1's does not; both outputs latch well before
+    /// their deadlines, and only the command counts.
+    #[test]
+    fn watchdog_zero_after_a_trip_is_not_a_deadline_met_nor_a_latency() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 1).unwrap();
+        let mut dac = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let mut plant = plant_stage(codes_rx);
+        let clock = Clock::start();
+        let ts_ns = 100_000_000; // 100 ms periods: every latch here comes long before its deadline
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Pipelined,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        plant.period(0, &t).unwrap();
+        cmd_tx
+            .send_payload(
+                Commands {
+                    u_v: [1.0; 3],
+                    ..Commands::default()
+                },
+                0,
+                clock.now_ns(),
+            )
+            .unwrap();
+        assert_eq!(dac.period(3, &t).unwrap(), Some(0), "sample 0's command");
+        // period 4 wants sample 1: it never came, the watchdog trips and writes zero
+        assert_eq!(dac.period(4, &t).unwrap(), Some(ts_ns));
+        assert_eq!(dac.node.stats().watchdog_trips, 1);
+        plant.period(1, &t).unwrap();
+        assert_eq!(plant.applied.codes, [0; 3], "the zero was applied");
+        assert_eq!(
+            (plant.latches.on_time, plant.latches.late),
+            (1, 0),
+            "only the command met a deadline"
+        );
+        assert_eq!(plant.e2e.len(), 1, "no latency from the watchdog's zero");
+    }
+
+    /// The drive's watchdog disables the amplifier exactly one timeout after the last new D/A value, inside
+    /// the interval being integrated: the plant integrated with the command up to that instant and with zero
+    /// volts after it, which is what two plants integrating the pieces by hand give, bit for bit.
+    #[test]
+    fn drive_watchdog_disables_the_output_at_its_instant_inside_the_interval() {
+        let (mut codes_tx, codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let timeout_ns = 3_500_000; // 3.5 ms after the latch at ~0
+        let mut plant =
+            plant_stage(codes_rx).with_drive_watchdog(DriveWatchdog::new(timeout_ns).unwrap());
+        let clock = Clock::start();
+        let ts_ns = 10_000_000;
+        // period 0's release long before now: the latch below lands at a known instant of run time
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns,
+            clock,
+            t0_ns: 0,
+            overrun: Overrun::CatchUp,
+        };
+        let codes = DacCodes {
+            codes: [400, -300, 200],
+            watchdog_zero: false,
+        };
+        plant.period(0, &t).unwrap();
+        let latch_ns = 1_000_000;
+        codes_tx.send_payload(codes, 0, latch_ns).unwrap();
+        plant.period(1, &t).unwrap();
+        let w = plant.drive_watchdog.unwrap();
+        assert_eq!((w.trips(), w.enabled()), (1, false));
+        // by hand: hold zero to the latch, the codes for the timeout, zero to the end of the interval
+        let mut by_hand =
+            DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 1).unwrap();
+        by_hand.advance(latch_ns as f64 * 1e-9);
+        by_hand.latch_dac_codes(codes.codes);
+        by_hand.advance(timeout_ns as f64 * 1e-9);
+        by_hand.latch_dac_codes([0; 3]);
+        by_hand.advance((ts_ns - latch_ns - timeout_ns) as f64 * 1e-9);
+        assert_eq!(plant.plant.joint_angles(), by_hand.joint_angles());
+        assert_eq!(plant.plant.command_volts(), [0.0; 3]);
+        assert_eq!(plant.latches.on_time, 1);
     }
 }

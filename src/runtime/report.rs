@@ -107,8 +107,11 @@ pub struct RunReport {
     pub late_latches: u64,
     /// Sends refused by a full link, all links.
     pub full_links: u64,
-    /// D/A watchdog trips.
+    /// D/A watchdog trips (the controller-side watchdog on the D/A board).
     pub watchdog_trips: u64,
+    /// Drive watchdog trips: the simulated amplifier disabled its output because no new D/A value came for
+    /// its timeout.
+    pub drive_watchdog_trips: u64,
     /// D/A values superseded before the plant reached them (more than 64 pending while it caught up).
     pub dropped_latches: u64,
     /// Sample instant to D/A latch, ns.
@@ -192,8 +195,8 @@ impl RunReport {
         );
         let _ = writeln!(
             s,
-            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips, {} D/A clips, {} faults",
-            self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.dac_saturated, self.faults
+            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips (D/A board) + {} (drive), {} D/A clips, {} faults",
+            self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.drive_watchdog_trips, self.dac_saturated, self.faults
         );
         if let Some(f) = &self.plant_fault {
             let _ = writeln!(s, "plant fault: {f}");

@@ -10,6 +10,7 @@ use deltaloop_channels::{LinkKind, LinkReport};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
 use deltaloop_sim::delta::DeltaPlant;
+use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::board_stage::BoardStage;
 use super::clock::Clock;
@@ -48,6 +49,9 @@ pub struct LoopSpec {
     pub trace: bool,
     /// Try mlockall and SCHED_FIFO at this priority.
     pub harden: Option<i32>,
+    /// The drive's own watchdog timeout, ns: the simulated amplifier disables its output when no new D/A
+    /// value has come for this long (`None`: no drive watchdog).
+    pub drive_watchdog_ns: Option<u64>,
 }
 
 /// The four nodes, built and ready.
@@ -150,8 +154,14 @@ pub fn run_loop(
                 .min(50_000_000),
         ))
     });
+    let mut plant_stage = PlantStage::new(nodes.plant, codes_rx, counts_tx, lp);
+    if let Some(ns) = spec.drive_watchdog_ns {
+        let w = DriveWatchdog::new(ns)
+            .map_err(|e| RunError::Spec(format!("loop.drive_watchdog_ms: {e}")))?;
+        plant_stage = plant_stage.with_drive_watchdog(w);
+    }
     let mut stages = Stages {
-        plant: Box::new(PlantStage::new(nodes.plant, codes_rx, counts_tx, lp)),
+        plant: Box::new(plant_stage),
         encoder: Box::new(BoardStage::new(
             NodeId::Encoder,
             nodes.encoder,
@@ -355,6 +365,7 @@ fn collect(
         late_latches: plant.latches.late,
         full_links,
         watchdog_trips: dac_stats.watchdog_trips,
+        drive_watchdog_trips: plant.drive_watchdog.map_or(0, |w| w.trips()),
         dropped_latches: plant.latches.pending_overflow,
         e2e_latency_ns: plant.e2e.summary().into(),
         nodes,

@@ -46,7 +46,9 @@ pub struct DacBoardStats {
 /// Codes follow `deltaloop_sim::dac`: `volts = code * range_v / 2^(bits-1)`, codes in
 /// `[-2^(bits-1), 2^(bits-1) - 1]`; a command is rounded to the nearest code. With no fresh command the board
 /// holds its last codes (as the hardware latch would), and after `watchdog_periods` periods in a row without
-/// one it writes zero volts and counts a trip; it stays at zero until a fresh command comes.
+/// one it writes zero volts (marked [`DacCodes::watchdog_zero`]: no sample's value) and counts a trip; it
+/// stays at zero until a fresh command comes. The board counts periods; the runtime turns the watchdog's
+/// time (`loop.watchdog_ms`) into periods of the run's Ts.
 #[derive(Debug, Clone)]
 pub struct DacBoard {
     codes_per_volt: f64,
@@ -91,7 +93,10 @@ impl DacBoard {
     }
 
     /// The code that outputs zero volts.
-    pub const ZERO: DacCodes = DacCodes { codes: [0; JOINTS] };
+    pub const ZERO: DacCodes = DacCodes {
+        codes: [0; JOINTS],
+        watchdog_zero: false,
+    };
 
     /// What the board counted.
     pub fn stats(&self) -> DacBoardStats {
@@ -136,6 +141,7 @@ impl Node for DacBoard {
                 self.stats.commands += 1;
                 self.silent_periods = 0;
                 self.tripped = false;
+                self.last.watchdog_zero = false;
                 for j in 0..JOINTS {
                     match self.code(cmd.u_v[j]) {
                         Some((c, clipped)) => {
@@ -154,7 +160,10 @@ impl Node for DacBoard {
                 if !self.tripped && self.silent_periods >= self.watchdog_periods {
                     self.tripped = true;
                     self.stats.watchdog_trips += 1;
-                    self.last = Self::ZERO;
+                    self.last = DacCodes {
+                        watchdog_zero: true,
+                        ..Self::ZERO
+                    };
                     *out = self.last;
                     return true;
                 }
@@ -209,12 +218,17 @@ mod tests {
         assert!(!b.step(Tick::default(), None, &mut out));
         assert_eq!(b.last_codes().codes, [1024; 3], "held");
         assert!(b.step(Tick::default(), None, &mut out), "trip writes zero");
-        assert_eq!(out, DacBoard::ZERO);
+        assert_eq!(out.codes, DacBoard::ZERO.codes);
+        assert!(
+            out.watchdog_zero,
+            "the trip's zero is marked as no sample's value"
+        );
         for _ in 0..10 {
             assert!(!b.step(Tick::default(), None, &mut out));
         }
         assert_eq!(b.stats().watchdog_trips, 1);
         b.step(Tick::default(), Some(&cmd([5.0; 3])), &mut out);
+        assert!(!out.watchdog_zero, "a command's codes are a sample's value");
         for _ in 0..3 {
             b.step(Tick::default(), None, &mut out);
         }
