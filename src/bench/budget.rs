@@ -20,6 +20,7 @@ use serde::Serialize;
 use super::probe::{measure, Measured, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
+use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
 use crate::runtime::report::Percentiles;
 use crate::runtime::{Placement, Policy};
@@ -61,6 +62,8 @@ pub struct BudgetRow {
     pub cycles: u64,
     /// Deadline-miss ratio at this period.
     pub miss_ratio: f64,
+    /// The misses by cause.
+    pub misses_by_cause: MissesByCause,
     /// Synthetic load per node, ns.
     pub load_ns: BTreeMap<&'static str, u64>,
     /// Compute time of each node's step (including its synthetic load), ns.
@@ -166,6 +169,7 @@ pub fn budget_row(
         ts_ns,
         cycles: m.cycles,
         miss_ratio: m.miss_ratio,
+        misses_by_cause: m.misses_by_cause,
         load_ns: names.iter().copied().zip(load_ns).collect(),
         nodes: m.nodes.clone(),
         links: m.links.clone(),
@@ -330,13 +334,14 @@ impl BudgetReport {
         for b in &self.budgets {
             let _ = writeln!(
                 s,
-                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e}; load {:?}",
+                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e} (misses by cause: {}); load {:?}",
                 b.placement,
                 b.policy,
                 b.link,
                 b.ts_ns as f64 * 1e-3,
                 b.cycles,
                 b.miss_ratio,
+                b.misses_by_cause.line(),
                 b.load_ns
                     .iter()
                     .filter(|(_, v)| **v > 0)

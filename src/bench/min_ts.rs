@@ -11,6 +11,7 @@ use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, Measured, Target};
 use super::search::{search, ProbePoint, SearchSpec};
+use crate::runtime::causes::MissesByCause;
 use crate::runtime::report::Percentiles;
 use crate::runtime::Policy;
 
@@ -48,6 +49,8 @@ pub struct MinTsResult {
     pub miss_ratio: f64,
     /// Cycles of that run.
     pub cycles: u64,
+    /// The misses of that run by cause (`host`, `os`, `own`, `unexplained`).
+    pub misses_by_cause: MissesByCause,
     /// The work-bound sampling time: the p99 of the critical-path time of one period at `min_ts_s`, s
     /// (chained: sample-to-latch latency; pipelined: the busiest worker's busy time).
     pub work_bound_ts_s: f64,
@@ -266,6 +269,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             min_ts_s: min_ts,
             miss_ratio: m.as_ref().map_or(1.0, |m| m.miss_ratio),
             cycles: m.as_ref().map_or(0, |m| m.cycles),
+            misses_by_cause: m.as_ref().map(|m| m.misses_by_cause).unwrap_or_default(),
             work_bound_ts_s: m
                 .as_ref()
                 .map_or(0.0, |m| m.critical_path_p99_ns as f64 * 1e-9),
@@ -452,6 +456,23 @@ impl MinTsReport {
             s,
             "(times in us except e2e and hop in ns; work p99 = work-bound Ts)"
         );
+        for r in &self.results {
+            if let Some(m) = r
+                .measured
+                .as_ref()
+                .filter(|m| m.misses_by_cause.total() > 0)
+            {
+                let _ = writeln!(
+                    s,
+                    "{} {} {}: misses by cause at {:.3} us: {}",
+                    r.placement,
+                    r.policy,
+                    r.link,
+                    m.ts_ns as f64 * 1e-3,
+                    m.misses_by_cause.line()
+                );
+            }
+        }
         for r in self.results.iter().filter(|r| r.min_ts_s.is_none()) {
             if let Some(best) = r
                 .probes

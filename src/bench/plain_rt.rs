@@ -5,6 +5,7 @@
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
 
+use crate::runtime::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
 use crate::runtime::clock::Clock;
 use crate::runtime::harden;
 use crate::runtime::metrics::LatencyHist;
@@ -17,6 +18,8 @@ pub struct PlainRtReport {
     pub cycles: u64,
     /// Periods whose D/A value was latched after the period's end (the next release).
     pub deadline_misses: u64,
+    /// The misses by cause (see [`crate::runtime::causes`]).
+    pub misses_by_cause: MissesByCause,
     /// `deadline_misses / cycles`.
     pub miss_ratio: f64,
     /// Release instant to D/A latch, ns (includes the lateness of periods started late).
@@ -91,6 +94,8 @@ fn plain_realtime_on_this_thread(
     // The D/A value of the previous period and its latch instant (run time base, ns).
     let mut pending: Option<(u64, DacCodes)> = None;
     let mut misses = 0u64;
+    let mut gaps = GapLog::new(cycles, ts_ns);
+    let mut missed_bits = vec![0u64; cycles.div_ceil(64) as usize];
     // The encoder board's first input is sample 0: it starts on it.
     nodes.encoder.start(&CountsSample {
         counts: nodes.plant.encoder_counts(),
@@ -146,13 +151,31 @@ fn plain_realtime_on_this_thread(
         busy.record(end - begin);
         if latency > ts_ns {
             misses += 1;
+            missed_bits[(k / 64) as usize] |= 1 << (k % 64);
         }
+        gaps.observe(
+            k,
+            PeriodTimes {
+                released: true,
+                release_ns: release,
+                deadline_ns: release + ts_ns,
+                start_ns: begin,
+                end_ns: end,
+                work_ns: end - begin,
+            },
+        );
         if fresh {
             pending = Some((end - t0, out_codes));
         }
     }
+    let misses_by_cause = attribute(
+        (0..cycles).filter(|&k| missed_bits[(k / 64) as usize] >> (k % 64) & 1 == 1),
+        0,
+        &[&gaps],
+    );
     PlainRtReport {
         cycles,
+        misses_by_cause,
         deadline_misses: misses,
         miss_ratio: if cycles > 0 {
             misses as f64 / cycles as f64

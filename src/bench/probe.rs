@@ -12,6 +12,7 @@ use deltaloop_channels::LinkKind;
 use serde::Serialize;
 
 use crate::bench::plain_rt::run_plain_realtime;
+use crate::runtime::causes::MissesByCause;
 use crate::runtime::placement::NodeId;
 use crate::runtime::report::{Percentiles, RunReport};
 use crate::runtime::{run_loop, Mode, Placement, Policy};
@@ -74,6 +75,11 @@ pub struct Measured {
     pub cycles: u64,
     /// Deadline-miss ratio (D/A values not latched before their deadline).
     pub miss_ratio: f64,
+    /// The misses by cause.
+    pub misses_by_cause: MissesByCause,
+    /// Own-caused misses over the periods checked: what the loop's own work misses, the host and the OS
+    /// left out.
+    pub own_miss_ratio: f64,
     /// Sample (release) instant to D/A latch, ns.
     pub e2e_latency_ns: Percentiles,
     /// Critical-path time of one period at p50 and p99, ns (see [`work_bound`]).
@@ -197,6 +203,8 @@ pub fn measure(
                 ts_ns,
                 cycles: r.cycles,
                 miss_ratio: r.miss_ratio,
+                misses_by_cause: r.misses_by_cause,
+                own_miss_ratio: r.misses_by_cause.own as f64 / r.cycles.max(1) as f64,
                 e2e_latency_ns: e2e,
                 critical_path_p50_ns: busy.p50,
                 critical_path_p99_ns: busy.p99,
@@ -231,6 +239,12 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         ts_ns: (r.ts_s * 1e9).round() as u64,
         cycles: r.cycles,
         miss_ratio: r.miss_ratio,
+        misses_by_cause: r.misses_by_cause,
+        own_miss_ratio: if r.miss_ratio > 0.0 {
+            r.miss_ratio * r.misses_by_cause.own as f64 / r.deadline_misses as f64
+        } else {
+            0.0
+        },
         e2e_latency_ns: r.e2e_latency_ns,
         critical_path_p50_ns: p50,
         critical_path_p99_ns: p99,

@@ -23,6 +23,8 @@ pub struct BoardStage<N: Node> {
     out: N::Out,
     /// Compute time of each step, ns.
     pub compute: LatencyHist,
+    /// Compute time of the last period's step, ns (0 when it did not step).
+    pub last_compute_ns: u64,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -61,6 +63,7 @@ where
             tx,
             out: N::Out::default(),
             compute: LatencyHist::new(),
+            last_compute_ns: 0,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -136,6 +139,7 @@ where
     /// One period `k`. Returns the sample instant of a fresh output it sent (or tried to send), if any.
     pub fn period(&mut self, k: u64, t: &Timing) -> Result<Option<u64>, StageStop> {
         let depth = t.depth(self.id);
+        self.last_compute_ns = 0;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -179,6 +183,7 @@ where
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        self.last_compute_ns = end - start;
         self.counters.steps += 1;
         if fresh {
             match self.tx.send_payload(self.out, sample_ns, end) {

@@ -2,12 +2,14 @@
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
 
 pub mod board_stage;
+pub mod causes;
 pub mod clock;
 pub mod harden;
 pub mod metrics;
 pub mod placement;
 pub mod plain;
 pub mod plant_stage;
+pub mod procstat;
 pub mod report;
 pub mod run;
 pub mod stages;

@@ -42,6 +42,10 @@ pub struct PlantStage {
     pending_len: usize,
     /// Compute time of each period (integration plus sampling), ns.
     pub compute: LatencyHist,
+    /// Compute time of the last period, ns.
+    pub last_compute_ns: u64,
+    /// Which samples latched by their deadline (a bit per sample, see [`PlantStage::with_sample_log`]).
+    pub on_time_samples: Vec<u64>,
     /// End-to-end latency: sample instant to D/A latch, ns.
     pub e2e: LatencyHist,
     /// Counters of the stage.
@@ -68,6 +72,8 @@ impl PlantStage {
             pending: [(0, 0, DacCodes::default()); PENDING],
             pending_len: 0,
             compute: LatencyHist::new(),
+            last_compute_ns: 0,
+            on_time_samples: Vec::new(),
             e2e: LatencyHist::new(),
             counters: StageCounters::default(),
             latches: LatchCounters::default(),
@@ -76,6 +82,21 @@ impl PlantStage {
             last_period: None,
             drive_watchdog: None,
         }
+    }
+
+    /// The same stage keeping a bit per sample for `samples` samples (allocated here, before the run): which
+    /// ones latched by their deadline, for the attribution of the others ([`super::causes`]).
+    pub fn with_sample_log(mut self, samples: u64) -> Self {
+        self.on_time_samples = vec![0; samples.div_ceil(64) as usize];
+        self
+    }
+
+    /// Whether sample `s` latched by its deadline (false beyond the sample log).
+    pub fn sample_on_time(&self, s: u64) -> bool {
+        usize::try_from(s / 64)
+            .ok()
+            .and_then(|i| self.on_time_samples.get(i))
+            .is_some_and(|w| w >> (s % 64) & 1 == 1)
     }
 
     /// The same stage with the drive's watchdog (see [`DriveWatchdog`]).
@@ -118,6 +139,13 @@ impl PlantStage {
             self.latches.late += 1;
         } else {
             self.latches.on_time += 1;
+            let s = sample_ns / t.ts_ns;
+            if let Some(w) = usize::try_from(s / 64)
+                .ok()
+                .and_then(|i| self.on_time_samples.get_mut(i))
+            {
+                *w |= 1 << (s % 64);
+            }
         }
         self.e2e.record(applied_ns - sample_ns);
     }
@@ -192,6 +220,7 @@ impl PlantStage {
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        self.last_compute_ns = end - start;
         self.counters.steps += 1;
         match self.tx.send_payload(counts, t.sample_ns(k), end) {
             Ok(_) => {}

@@ -7,8 +7,10 @@ use std::fmt::Write as _;
 use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats};
 use serde::Serialize;
 
+use super::causes::MissesByCause;
 use super::metrics::Quantiles;
 use super::plant_stage::LatchCounters;
+use super::procstat::CpuNoise;
 use super::trace::Trace;
 
 /// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns.
@@ -101,6 +103,10 @@ pub struct RunReport {
     pub interrupted: bool,
     /// D/A values not latched by their deadline (late or never), over the periods that can be checked.
     pub deadline_misses: u64,
+    /// The misses by cause (`host`, `os`, `own`, `unexplained`), summing to `deadline_misses`.
+    pub misses_by_cause: MissesByCause,
+    /// The noise each worker's CPU saw (real time), in the spirit of `rtla osnoise`.
+    pub noise: Vec<CpuNoise>,
     /// `deadline_misses` over the periods checked.
     pub miss_ratio: f64,
     /// D/A values latched after their deadline.
@@ -198,6 +204,52 @@ impl RunReport {
             "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips (D/A board) + {} (drive), {} D/A clips, {} faults",
             self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.drive_watchdog_trips, self.dac_saturated, self.faults
         );
+        if self.deadline_misses > 0 {
+            let _ = writeln!(s, "misses by cause: {}", self.misses_by_cause.line());
+        }
+        if !self.noise.is_empty() {
+            let _ = writeln!(
+                s,
+                "{:<10} {:>9} {:>9} {:>7} {:>10} {:>5} {:>5} {:>5} {:>6} {:>6} {:>8} {:>9} {:>9}",
+                "noise",
+                "run ms",
+                "noise us",
+                "avail%",
+                "longest us",
+                "own",
+                "os",
+                "host",
+                "invcsw",
+                "faults",
+                "irqs",
+                "softirqs",
+                "steal us"
+            );
+            for n in &self.noise {
+                let opt = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
+                let _ = writeln!(
+                    s,
+                    "{:<10} {:>9.1} {:>9.1} {:>7.3} {:>10.1} {:>5} {:>5} {:>5} {:>6} {:>6} {:>8} {:>9} {:>9}",
+                    format!(
+                        "w{} cpu{}",
+                        n.worker,
+                        n.core.map_or("?".to_string(), |c| c.to_string())
+                    ),
+                    n.runtime_ns as f64 * 1e-6,
+                    n.noise_ns as f64 * 1e-3,
+                    n.cpu_available_pct,
+                    n.longest_gap_ns as f64 * 1e-3,
+                    n.gaps_own,
+                    n.gaps_os,
+                    n.gaps_host,
+                    n.involuntary_switches,
+                    n.page_faults,
+                    opt(n.interrupts),
+                    opt(n.softirqs),
+                    opt(n.steal_ns.map(|v| v / 1000)),
+                );
+            }
+        }
         if let Some(f) = &self.plant_fault {
             let _ = writeln!(s, "plant fault: {f}");
         }

@@ -13,10 +13,12 @@ use deltaloop_sim::delta::DeltaPlant;
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::board_stage::BoardStage;
+use super::causes::{attribute, GapLog};
 use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::PlantStage;
+use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;
@@ -154,7 +156,8 @@ pub fn run_loop(
                 .min(50_000_000),
         ))
     });
-    let mut plant_stage = PlantStage::new(nodes.plant, codes_rx, counts_tx, lp);
+    let mut plant_stage =
+        PlantStage::new(nodes.plant, codes_rx, counts_tx, lp).with_sample_log(spec.cycles);
     if let Some(ns) = spec.drive_watchdog_ns {
         let w = DriveWatchdog::new(ns)
             .map_err(|e| RunError::Spec(format!("loop.drive_watchdog_ms: {e}")))?;
@@ -210,6 +213,7 @@ pub fn run_loop(
     let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
     let mut interrupted = false;
 
+    let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
     let outcomes: Vec<std::thread::Result<WorkerOutcome>> = std::thread::scope(|scope| {
         let handles: Vec<_> = worker_stages
             .into_iter()
@@ -248,6 +252,7 @@ pub fn run_loop(
     for (i, o) in outcomes.into_iter().enumerate() {
         workers.push(o.map_err(|_| RunError::WorkerPanicked(i))?);
     }
+    let counters = counters_before.map(|b| (b, CpuCounters::read()));
     let final_codes = stages.stop();
     Ok(collect(
         spec,
@@ -257,11 +262,56 @@ pub fn run_loop(
         workers,
         memlock,
         interrupted,
+        counters,
     ))
+}
+
+/// The noise summary of each worker's CPU (real time), from its gap log and the counters around the run.
+fn noise_summary(
+    workers: &[WorkerOutcome],
+    counters: &(CpuCounters, CpuCounters),
+) -> Vec<CpuNoise> {
+    let (before, after) = counters;
+    let hz = user_hz();
+    workers
+        .iter()
+        .enumerate()
+        .filter_map(|(i, w)| {
+            let g = w.gaps.as_ref()?.gaps;
+            let runtime_ns = w.span_ns.1.saturating_sub(w.span_ns.0);
+            let (r0, r1) = w.rusage;
+            Some(CpuNoise {
+                worker: i,
+                core: w.core,
+                runtime_ns,
+                noise_ns: g.noise_ns,
+                cpu_available_pct: if runtime_ns > 0 {
+                    100.0 * (1.0 - g.noise_ns.min(runtime_ns) as f64 / runtime_ns as f64)
+                } else {
+                    100.0
+                },
+                longest_gap_ns: g.longest_ns,
+                gaps_own: g.own,
+                gaps_os: g.os,
+                gaps_host: g.host,
+                involuntary_switches: r1.nivcsw - r0.nivcsw,
+                page_faults: (r1.minflt + r1.majflt) - (r0.minflt + r0.majflt),
+                runqueue_wait_ns: match w.schedstat {
+                    (Some(a), Some(b)) => Some(b.wait_ns.saturating_sub(a.wait_ns)),
+                    _ => None,
+                },
+                interrupts: delta_at(&before.interrupts, &after.interrupts, w.core),
+                softirqs: delta_at(&before.softirqs, &after.softirqs, w.core),
+                steal_ns: delta_at(&before.steal_ticks, &after.steal_ticks, w.core)
+                    .map(|t| t * 1_000_000_000 / hz),
+            })
+        })
+        .collect()
 }
 
 /// Gathers the report from the stages after the run (the boards already stopped: `final_codes` is what
 /// the plant's D/A latch holds then) and the workers' outcomes.
+#[allow(clippy::too_many_arguments)]
 fn collect(
     spec: &LoopSpec,
     timing: &Timing,
@@ -270,9 +320,27 @@ fn collect(
     workers: Vec<WorkerOutcome>,
     memlock: Option<MemLock>,
     interrupted: bool,
+    counters: Option<(CpuCounters, CpuCounters)>,
 ) -> RunReport {
     let mut worker_reports = Vec::with_capacity(workers.len());
     let mut node_core = BTreeMap::new();
+    let noise = counters
+        .as_ref()
+        .map_or_else(Vec::new, |c| noise_summary(&workers, c));
+    // The gap logs, most upstream worker first (by the first node in data-flow order it runs).
+    let mut logs: Vec<(usize, GapLog)> = Vec::new();
+    for w in &workers {
+        if let Some(g) = &w.gaps {
+            let first = w
+                .nodes
+                .iter()
+                .map(|n| n.index())
+                .min()
+                .unwrap_or(usize::MAX);
+            logs.push((first, g.clone()));
+        }
+    }
+    logs.sort_by_key(|l| l.0);
     for w in workers {
         for n in &w.nodes {
             node_core.insert(n.name(), w.core);
@@ -342,8 +410,15 @@ fn collect(
     // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
     // counts as a miss.
     let periods = plant.last_period.map_or(0, |p| p + 1);
-    let checkable = periods.saturating_sub(1 + timing.depth(NodeId::Dac));
-    let misses = checkable.saturating_sub(plant.latches.on_time);
+    let depth = timing.depth(NodeId::Dac);
+    let checkable = periods.saturating_sub(1 + depth);
+    let log_refs: Vec<&GapLog> = logs.iter().map(|l| &l.1).collect();
+    let misses_by_cause = attribute(
+        (0..checkable).filter(|&s| !plant.sample_on_time(s)),
+        depth,
+        &log_refs,
+    );
+    let misses = misses_by_cause.total();
     let (ctl_faults, _) = ctl.node.faults_and_saturations();
     let dac_stats = dac.node.stats();
     RunReport {
@@ -357,6 +432,8 @@ fn collect(
         cycles_requested: spec.cycles,
         interrupted,
         deadline_misses: misses,
+        misses_by_cause,
+        noise,
         miss_ratio: if checkable > 0 {
             misses as f64 / checkable as f64
         } else {

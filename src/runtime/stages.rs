@@ -158,6 +158,17 @@ impl Stage<'_> {
         }
     }
 
+    /// Its compute time in the period it ran last, ns (its wait for input excluded).
+    #[inline]
+    pub fn last_compute_ns(&self) -> u64 {
+        match self {
+            Stage::Plant(s) => s.last_compute_ns,
+            Stage::Encoder(s) => s.last_compute_ns,
+            Stage::Control(s, _) => s.last_compute_ns,
+            Stage::Dac(s) => s.last_compute_ns,
+        }
+    }
+
     /// Whether its worker must wait for the period's release before stepping it (the plant always; boards
     /// in the pipelined policy; chained boards instead wait for their input).
     pub fn released(&self, policy: Policy) -> bool {

@@ -4,9 +4,11 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::causes::{GapLog, PeriodTimes, Rusage};
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
+use super::procstat::SchedStat;
 use super::stages::{Stage, StageStop};
 use super::timing::Timing;
 use super::{Mode, Overrun};
@@ -40,6 +42,14 @@ pub struct WorkerOutcome {
     pub stopped: Option<StageStop>,
     /// What the real-time scheduling request did, if one was made.
     pub rt: Option<RtThread>,
+    /// The gaps it saw and each period's tag (real time only).
+    pub gaps: Option<GapLog>,
+    /// Its thread's usage before period 0 and after the last.
+    pub rusage: (Rusage, Rusage),
+    /// Its thread's scheduler statistics before period 0 and after the last, if readable.
+    pub schedstat: (Option<SchedStat>, Option<SchedStat>),
+    /// Clock readings at its first period's start and its last period's end, ns.
+    pub span_ns: (u64, u64),
 }
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
@@ -58,6 +68,11 @@ pub fn run(
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
+    let mut gaps = (t.mode == Mode::Realtime)
+        .then(|| GapLog::new(shared.last_cycle.load(Ordering::Relaxed), t.ts_ns));
+    let rusage_start = Rusage::thread();
+    let sched_start = SchedStat::thread();
+    let first_ns = t.clock.now_ns().max(t.t0_ns);
     let mut k: u64 = 0;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
         let begin = if released {
@@ -70,6 +85,9 @@ pub fn run(
                     .min(last.saturating_sub(1))
                     .max(k);
                 skipped += current - k;
+                if let Some(g) = gaps.as_mut() {
+                    g.skipped(k, current);
+                }
                 k = current;
                 now = t.clock.now_ns();
             }
@@ -84,13 +102,34 @@ pub fn run(
                 break 'periods;
             }
         }
-        busy.record(t.clock.now_ns() - begin);
+        let end = t.clock.now_ns();
+        busy.record(end - begin);
+        if let Some(g) = gaps.as_mut() {
+            // after the period's work: a gap costs a getrusage here, an on-time period nothing
+            let work_ns = stages.iter().map(Stage::last_compute_ns).sum();
+            g.observe(
+                k,
+                PeriodTimes {
+                    released,
+                    release_ns: t.release_ns(k),
+                    deadline_ns: t.release_ns(k + 1),
+                    start_ns: begin,
+                    end_ns: end,
+                    work_ns,
+                },
+            );
+        }
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
         }
         k += 1;
     }
+    let last_ns = t.clock.now_ns();
     WorkerOutcome {
+        gaps,
+        rusage: (rusage_start, Rusage::thread()),
+        schedstat: (sched_start, SchedStat::thread()),
+        span_ns: (first_ns, last_ns),
         nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),
         release_jitter: jitter,

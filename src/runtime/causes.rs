@@ -1,0 +1,437 @@
+//! Every miss has a cause: each worker logs the gaps it sees (a period that started late, ended past its
+//! deadline, or worked past its budget), classifies each gap once, after the period's work (never on the
+//! period's critical path), and after the run every missed deadline is charged to the gap that caused it.
+//!
+//! Causes (see `docs/runtime.md`, "Causes"):
+//! * `own`: the loop's own busy time past its budget: the worker's work (the sum of its stages' compute
+//!   times, which exclude the waits for input) stayed above the period over the last
+//!   [`RECENT`] periods, so no single interference explains it;
+//! * `os`: the worker was switched out or faulted: `getrusage(RUSAGE_THREAD)` counted an involuntary
+//!   context switch or a page fault since the previous reading;
+//! * `host`: nothing the guest can see explains the gap (the hypervisor took the vCPU, an SMI, or what no
+//!   counter caught; steal where it is reported is shown beside it in the noise summary);
+//! * `unexplained`: a missed deadline with no gap logged in its window on any worker (the attribution
+//!   could not place it; it should be near zero).
+//!
+//! Downstream periods (a catch-up's back-to-back late periods, a board late because its input came late,
+//! the periods a skip jumped over) are tagged as such and charged to the gap they follow.
+
+use serde::Serialize;
+
+/// Periods over which the worker's work must stay above the budget for a gap to be its own.
+pub const RECENT: usize = 16;
+
+/// How many periods a worker tags at most (1 byte each); misses after that count as unexplained.
+pub const MAX_TAGGED_PERIODS: u64 = 20_000_000;
+
+/// The tag of one period of one worker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Tag {
+    /// On time, no gap.
+    None = 0,
+    /// A gap of the loop's own making.
+    Own = 1,
+    /// A gap the OS made (switch, fault).
+    Os = 2,
+    /// A gap nothing in the guest explains.
+    Host = 3,
+    /// Late only because of an earlier gap (its own backlog, a late input, a skip).
+    Downstream = 4,
+}
+
+impl Tag {
+    fn from_u8(v: u8) -> Tag {
+        match v {
+            1 => Tag::Own,
+            2 => Tag::Os,
+            3 => Tag::Host,
+            4 => Tag::Downstream,
+            _ => Tag::None,
+        }
+    }
+
+    fn is_cause(self) -> bool {
+        matches!(self, Tag::Own | Tag::Os | Tag::Host)
+    }
+}
+
+/// Deadline misses by cause; the four sum to `deadline_misses`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct MissesByCause {
+    /// Nothing the guest can see explains them (hypervisor, SMI, uncounted).
+    pub host: u64,
+    /// The worker was switched out or faulted.
+    pub os: u64,
+    /// The loop's own busy time past its budget.
+    pub own: u64,
+    /// No gap was logged in their window.
+    pub unexplained: u64,
+}
+
+impl MissesByCause {
+    /// Their sum.
+    pub fn total(&self) -> u64 {
+        self.host + self.os + self.own + self.unexplained
+    }
+
+    /// Adds another's counts.
+    pub fn add(&mut self, o: &MissesByCause) {
+        self.host += o.host;
+        self.os += o.os;
+        self.own += o.own;
+        self.unexplained += o.unexplained;
+    }
+
+    /// `own 3, os 120, host 7, unexplained 0`.
+    pub fn line(&self) -> String {
+        format!(
+            "own {}, os {}, host {}, unexplained {}",
+            self.own, self.os, self.host, self.unexplained
+        )
+    }
+}
+
+/// One reading of the calling thread's resource usage (`getrusage(RUSAGE_THREAD)`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rusage {
+    /// Involuntary context switches.
+    pub nivcsw: i64,
+    /// Voluntary context switches.
+    pub nvcsw: i64,
+    /// Minor page faults.
+    pub minflt: i64,
+    /// Major page faults.
+    pub majflt: i64,
+}
+
+impl Rusage {
+    /// Reads the calling thread's usage (one system call; zeros if it fails).
+    pub fn thread() -> Rusage {
+        // SAFETY: `ru` is a plain C struct, zero-initialised, that getrusage fills; it outlives the call.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: RUSAGE_THREAD with a valid pointer to a rusage struct.
+        let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+        if rc != 0 {
+            return Rusage::default();
+        }
+        Rusage {
+            nivcsw: ru.ru_nivcsw,
+            nvcsw: ru.ru_nvcsw,
+            minflt: ru.ru_minflt,
+            majflt: ru.ru_majflt,
+        }
+    }
+
+    /// Whether `later` shows an involuntary switch or a page fault since `self`.
+    fn disturbed_by(&self, later: &Rusage) -> bool {
+        later.nivcsw > self.nivcsw || later.minflt > self.minflt || later.majflt > self.majflt
+    }
+}
+
+/// The timing of one period of a worker, as the worker saw it (clock readings, ns).
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodTimes {
+    /// Whether the worker waits for the period's release (else it waits for its input).
+    pub released: bool,
+    /// The period's release instant.
+    pub release_ns: u64,
+    /// Its deadline: the next period's release.
+    pub deadline_ns: u64,
+    /// When the worker started it (after the release, for a released worker).
+    pub start_ns: u64,
+    /// When its last stage ended.
+    pub end_ns: u64,
+    /// The worker's work in it: the sum of its stages' compute times, ns (waits for input excluded).
+    pub work_ns: u64,
+}
+
+/// Gaps a worker saw, by cause, and their sizes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct GapCounts {
+    /// Gaps of the loop's own making.
+    pub own: u64,
+    /// Gaps the OS made.
+    pub os: u64,
+    /// Gaps nothing in the guest explains.
+    pub host: u64,
+    /// Sum of the os and host gaps' lengths, ns (how late the period started or ended past its deadline).
+    pub noise_ns: u64,
+    /// The longest single os or host gap, ns.
+    pub longest_ns: u64,
+    /// `getrusage` calls made after gaps.
+    pub rusage_reads: u64,
+}
+
+/// One worker's log of its periods' tags, filled by [`GapLog::observe`] after each period.
+#[derive(Debug, Clone)]
+pub struct GapLog {
+    tags: Vec<u8>,
+    recent: [u64; RECENT],
+    recent_len: usize,
+    recent_i: usize,
+    last: Rusage,
+    prev_end: u64,
+    budget_ns: u64,
+    threshold_ns: u64,
+    in_gap: bool,
+    skip_from: Option<u64>,
+    /// What it counted.
+    pub gaps: GapCounts,
+}
+
+impl GapLog {
+    /// A log for `periods` periods of `ts_ns` (allocated here, before the run; capped at
+    /// [`MAX_TAGGED_PERIODS`]); takes the first `getrusage` reading. The budget of a period is `ts_ns`; a
+    /// period that starts more than `ts_ns / 4` (at least 1 us) after its release is a gap.
+    pub fn new(periods: u64, ts_ns: u64) -> GapLog {
+        let n = periods.min(MAX_TAGGED_PERIODS) as usize;
+        GapLog {
+            tags: vec![0; n],
+            recent: [0; RECENT],
+            recent_len: 0,
+            recent_i: 0,
+            last: Rusage::thread(),
+            prev_end: 0,
+            budget_ns: ts_ns,
+            threshold_ns: (ts_ns / 4).max(1_000),
+            in_gap: false,
+            skip_from: None,
+            gaps: GapCounts::default(),
+        }
+    }
+
+    /// The tag of period `k`.
+    pub fn tag(&self, k: u64) -> Tag {
+        usize::try_from(k)
+            .ok()
+            .and_then(|i| self.tags.get(i))
+            .map_or(Tag::None, |&v| Tag::from_u8(v))
+    }
+
+    fn set(&mut self, k: u64, tag: Tag) {
+        if let Some(t) = usize::try_from(k).ok().and_then(|i| self.tags.get_mut(i)) {
+            *t = tag as u8;
+        }
+    }
+
+    /// The worker skipped periods `from..to` after a stall (`Overrun::Skip`): they take the cause of the
+    /// gap that period `to` shows.
+    #[inline]
+    pub fn skipped(&mut self, from: u64, to: u64) {
+        if to > from {
+            self.skip_from = Some(from);
+        }
+    }
+
+    /// Logs period `k` (called after its work). A gap costs one `getrusage` (and one more at the first
+    /// period back on time, so that the next gap's reading is fresh); an on-time period costs no system
+    /// call.
+    #[inline]
+    pub fn observe(&mut self, k: u64, p: PeriodTimes) {
+        self.recent[self.recent_i] = p.work_ns;
+        self.recent_i = (self.recent_i + 1) % RECENT;
+        self.recent_len = (self.recent_len + 1).min(RECENT);
+        let prev_end = self.prev_end;
+        self.prev_end = p.end_ns;
+        let wait_gap = if p.released {
+            p.start_ns.saturating_sub(p.release_ns.max(prev_end))
+        } else {
+            0
+        };
+        let late_end = p.end_ns > p.deadline_ns;
+        let gap_start = wait_gap > self.threshold_ns;
+        let over = p.work_ns > self.budget_ns;
+        let skip_from = self.skip_from.take();
+        if !(late_end || gap_start || over || skip_from.is_some()) {
+            self.set(k, Tag::None);
+            if self.in_gap {
+                self.in_gap = false;
+                self.last = Rusage::thread();
+                self.gaps.rusage_reads += 1;
+            }
+            return;
+        }
+        self.in_gap = true;
+        let backlog = prev_end > p.release_ns;
+        let tag = if backlog && !gap_start && !over && skip_from.is_none() {
+            Tag::Downstream
+        } else {
+            let min_recent = self.recent[..self.recent_len]
+                .iter()
+                .copied()
+                .min()
+                .unwrap_or(0);
+            if over && min_recent > self.budget_ns {
+                Tag::Own
+            } else {
+                let now = Rusage::thread();
+                self.gaps.rusage_reads += 1;
+                let disturbed = self.last.disturbed_by(&now);
+                self.last = now;
+                if disturbed {
+                    Tag::Os
+                } else if !gap_start && !over {
+                    // started on time, worked within its budget, not disturbed, and still ended late:
+                    // it waited for an input that came late (a gap upstream, on another worker)
+                    Tag::Downstream
+                } else {
+                    Tag::Host
+                }
+            }
+        };
+        match tag {
+            Tag::Own => self.gaps.own += 1,
+            Tag::Os | Tag::Host => {
+                if tag == Tag::Os {
+                    self.gaps.os += 1;
+                } else {
+                    self.gaps.host += 1;
+                }
+                // its own length: how late it started, or (with no backlog behind it) how far past the
+                // deadline it ended
+                let len = if backlog {
+                    wait_gap
+                } else {
+                    wait_gap.max(p.end_ns.saturating_sub(p.deadline_ns))
+                };
+                self.gaps.noise_ns += len;
+                self.gaps.longest_ns = self.gaps.longest_ns.max(len);
+            }
+            _ => {}
+        }
+        if let Some(from) = skip_from {
+            for j in from..k {
+                self.set(j, tag);
+            }
+        }
+        self.set(k, tag);
+    }
+}
+
+/// Charges each missed sample to a cause. `missed` are the sample indices whose D/A value did not latch
+/// by its deadline; `depth` is the D/A board's depth (the sample is worked on in periods `s ..= s+depth`);
+/// `logs` are the workers' logs, most upstream first.
+///
+/// A miss goes to a cause tagged in its window: `own` if any worker worked past its budget there (the miss
+/// was then certain), else the most upstream worker's; else, following a worker's downstream periods back
+/// from the window's end, to the gap they follow; else it is unexplained.
+pub fn attribute(
+    missed: impl IntoIterator<Item = u64>,
+    depth: u64,
+    logs: &[&GapLog],
+) -> MissesByCause {
+    let mut out = MissesByCause::default();
+    for s in missed {
+        let window = s..=s + depth;
+        let in_window = |want: fn(Tag) -> bool| {
+            logs.iter()
+                .find_map(|log| window.clone().map(|k| log.tag(k)).find(|&t| want(t)))
+        };
+        // Work past the budget makes the miss certain whatever else happened: own first.
+        let mut cause = in_window(|t| t == Tag::Own).or_else(|| in_window(Tag::is_cause));
+        if cause.is_none() {
+            cause = logs.iter().find_map(|log| {
+                let mut k = s + depth;
+                loop {
+                    let t = log.tag(k);
+                    if t.is_cause() {
+                        return Some(t);
+                    }
+                    if t == Tag::None && k < s {
+                        return None;
+                    }
+                    if k == 0 {
+                        return None;
+                    }
+                    k -= 1;
+                }
+            });
+        }
+        match cause {
+            Some(Tag::Own) => out.own += 1,
+            Some(Tag::Os) => out.os += 1,
+            Some(Tag::Host) => out.host += 1,
+            _ => out.unexplained += 1,
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn times(k: u64, ts: u64, start_late: u64, work: u64) -> PeriodTimes {
+        let release = k * ts;
+        PeriodTimes {
+            released: true,
+            release_ns: release,
+            deadline_ns: release + ts,
+            start_ns: release + start_late,
+            end_ns: release + start_late + work,
+            work_ns: work,
+        }
+    }
+
+    /// Work above the budget period after period is the loop's own; the periods behind it are charged
+    /// to it, and the tags sum to the misses given.
+    #[test]
+    fn sustained_work_past_the_budget_is_own() {
+        let ts = 10_000;
+        let mut log = GapLog::new(100, ts);
+        for k in 0..RECENT as u64 {
+            log.observe(k, times(k, ts, 0, 15_000));
+        }
+        assert_eq!(log.tag(RECENT as u64 - 1), Tag::Own);
+        let m = attribute(0..RECENT as u64, 0, &[&log]);
+        assert_eq!(m.total(), RECENT as u64);
+        assert!(m.own >= m.total() - 1, "{m:?}");
+    }
+
+    /// A late start after an on-time period, then back-to-back catch-up periods: one gap, and every miss
+    /// behind it charged to that gap, not to a new cause.
+    #[test]
+    fn catch_up_periods_are_charged_to_the_gap_they_follow() {
+        let ts = 10_000;
+        let mut log = GapLog::new(100, ts);
+        for k in 0..10 {
+            log.observe(k, times(k, ts, 100, 2_000));
+        }
+        // period 10 starts 35 us late (a 3.5-period stall); 11..13 run back to back behind it
+        let mut end = 10 * ts + 35_000 + 2_000;
+        log.observe(10, times(10, ts, 35_000, 2_000));
+        for k in 11..14 {
+            let p = PeriodTimes {
+                released: true,
+                release_ns: k * ts,
+                deadline_ns: (k + 1) * ts,
+                start_ns: end,
+                end_ns: end + 2_000,
+                work_ns: 2_000,
+            };
+            end += 2_000;
+            log.observe(k, p);
+        }
+        assert!(matches!(log.tag(10), Tag::Os | Tag::Host));
+        assert_eq!(log.tag(11), Tag::Downstream);
+        let m = attribute(10..14, 0, &[&log]);
+        assert_eq!(m.total(), 4);
+        assert_eq!(m.unexplained, 0);
+        assert_eq!(m.own, 0);
+        assert_eq!(log.gaps.os + log.gaps.host, 1, "one gap");
+        assert_eq!(log.gaps.longest_ns, 35_000);
+    }
+
+    /// A miss with no gap anywhere in or behind its window is unexplained.
+    #[test]
+    fn a_miss_without_a_gap_is_unexplained() {
+        let ts = 10_000;
+        let mut log = GapLog::new(10, ts);
+        for k in 0..10 {
+            log.observe(k, times(k, ts, 0, 1_000));
+        }
+        let m = attribute([5], 0, &[&log]);
+        assert_eq!(m.unexplained, 1);
+    }
+}
