@@ -54,9 +54,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Run(args)) => cli::run::run(&args),
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
-        // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores.
+        // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores. It tries
+        // mlockall and SCHED_FIFO (falling back without them, and saying what took effect and its cost):
+        // with busy normal-priority processes on the cores they are what keeps the robot on its path.
         None => cli::run::run(&cli::run::RunArgs {
             out: Some("out/run".into()),
+            harden: Some(cli::run::MAIN_JOB_FIFO_PRIORITY),
             ..cli::run::RunArgs::default()
         }),
     }

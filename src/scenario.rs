@@ -18,6 +18,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
+use crate::runtime::wait::{measure_margin_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
@@ -81,6 +82,11 @@ pub struct LoopSection {
     /// Time without a new D/A value before the simulated drive disables its output, ms (0: no drive
     /// watchdog).
     pub drive_watchdog_ms: f64,
+    /// How released workers wait for their releases: `spin`, `sleep` or `hybrid`.
+    pub wait: WaitMode,
+    /// The hybrid wait's margin, us (none: measured at the start of the run, the p99 wake-up latency of
+    /// 100 absolute sleeps plus 5 us).
+    pub wait_margin_us: Option<f64>,
 }
 
 impl LoopSection {
@@ -105,6 +111,30 @@ impl LoopSection {
         }
         let periods = (self.watchdog_ms * 1e-3 / self.ts_s - 1e-9).ceil().max(1.0);
         Ok(periods.min(f64::from(u32::MAX)) as u32)
+    }
+
+    /// The wait of the released workers, with the hybrid margin given or measured now (100 sleeps of
+    /// 0.5 ms: 50 ms).
+    ///
+    /// # Errors
+    /// A margin that is not finite or outside [0, 1e6] us.
+    pub fn wait(&self) -> Result<Wait> {
+        Ok(match self.wait {
+            WaitMode::Spin => Wait::Spin,
+            WaitMode::Sleep => Wait::Sleep,
+            WaitMode::Hybrid => {
+                let margin_ns = match self.wait_margin_us {
+                    Some(us) => {
+                        if !(us.is_finite() && (0.0..=1e6).contains(&us)) {
+                            bail!("loop.wait_margin_us = {us} is out of range: it must be within [0, 1e6] us");
+                        }
+                        (us * 1e3).round() as u64
+                    }
+                    None => measure_margin_ns(100, 500_000, 0.99),
+                };
+                Wait::Hybrid { margin_ns }
+            }
+        })
     }
 
     /// The drive watchdog's timeout, ns (`None` when `drive_watchdog_ms` is 0).
@@ -207,7 +237,7 @@ pub const DEFAULT_WATCHDOG_MS: f64 = 20.0;
 
 /// The drive's watchdog by default, ms: after the controller-side one, so that a living controller always
 /// zeroes first and the drive's acts only when the D/A board's own worker stalls.
-pub const DEFAULT_DRIVE_WATCHDOG_MS: f64 = 50.0;
+pub const DEFAULT_DRIVE_WATCHDOG_MS: f64 = 100.0;
 
 impl Default for Scenario {
     fn default() -> Self {
@@ -247,6 +277,8 @@ impl Default for LoopSection {
             watchdog_ms: DEFAULT_WATCHDOG_MS,
             watchdog_periods: None,
             drive_watchdog_ms: DEFAULT_DRIVE_WATCHDOG_MS,
+            wait: WaitMode::Spin,
+            wait_margin_us: None,
         }
     }
 }
@@ -472,6 +504,11 @@ impl Scenario {
             trace,
             harden,
             drive_watchdog_ns,
+            wait: if t.mode == Mode::Realtime {
+                t.wait()?
+            } else {
+                Wait::Spin
+            },
         };
         Ok(Built {
             nodes: Nodes {

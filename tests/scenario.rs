@@ -155,7 +155,7 @@ fn watchdog_is_a_time_turned_into_whole_periods() {
     );
     s.timing.watchdog_periods = Some(10);
     assert_eq!(s.timing.watchdog_periods().unwrap(), 10);
-    assert_eq!(s.timing.drive_watchdog_ns().unwrap(), Some(50_000_000));
+    assert_eq!(s.timing.drive_watchdog_ns().unwrap(), Some(100_000_000));
     s.timing.drive_watchdog_ms = 0.0;
     assert_eq!(s.timing.drive_watchdog_ns().unwrap(), None);
 }

@@ -23,6 +23,7 @@ use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
 use crate::runtime::report::Percentiles;
+use crate::runtime::wait::Wait;
 use crate::runtime::{Placement, Policy};
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
@@ -157,8 +158,9 @@ pub fn budget_row(
     load_ns: [u64; 4],
     clock_read: f64,
     harden: Option<i32>,
+    wait: Wait,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, load_ns, harden)?;
+    let m = measure(target, ts_ns, cycles, load_ns, harden, wait)?;
     let ps = parts(target, &m);
     let sum: u64 = ps.iter().map(|p| p.p50_ns).sum();
     let names = ["plant", "encoder", "control", "dac"];
@@ -227,6 +229,7 @@ pub fn sweep(
     values: &[u64],
     spec: &SearchSpec,
     harden: Option<i32>,
+    wait: Wait,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
     let names = ["plant", "encoder", "control", "dac"];
@@ -243,7 +246,7 @@ pub fn sweep(
             };
             let out = search(
                 &s,
-                |ts, c| measure(t, ts, c, load, harden).map(|m| (m.miss_ratio, m)),
+                |ts, c| measure(t, ts, c, load, harden, wait).map(|m| (m.miss_ratio, m)),
                 |_, _, _| {},
             )?;
             let cell = match &out.found {

@@ -3,6 +3,8 @@
 
 use serde::Serialize;
 
+use crate::runtime::host::HostRt;
+
 /// What the benchmark ran on.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Machine {
@@ -21,6 +23,8 @@ pub struct Machine {
     pub virtualization: String,
     /// 1-minute load average when the benchmark started (`/proc/loadavg`).
     pub loadavg_1min: f64,
+    /// The starvation guard, isolated and nohz_full cores, governors (read, never changed).
+    pub host_rt: HostRt,
 }
 
 fn read_trim(path: &str) -> Option<String> {
@@ -86,20 +90,22 @@ impl Machine {
             .unwrap_or_else(|| "unknown".into()),
             virtualization: virtualization(&cpuinfo),
             loadavg_1min: loadavg_1min(),
+            host_rt: HostRt::read(),
         }
     }
 
     /// One line for reports.
     pub fn line(&self) -> String {
         format!(
-            "{} cores {:?} ({}), kernel {}, clocksource {}, virtualization: {}, load average {:.2}",
+            "{} cores {:?} ({}), kernel {}, clocksource {}, virtualization: {}, load average {:.2}\n  {}",
             self.cores,
             self.core_ids,
             self.cpu,
             self.kernel,
             self.clocksource,
             self.virtualization,
-            self.loadavg_1min
+            self.loadavg_1min,
+            self.host_rt.line()
         )
     }
 }

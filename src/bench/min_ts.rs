@@ -13,6 +13,7 @@ use super::probe::{measure, Measured, Target};
 use super::search::{search, ProbePoint, SearchSpec};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::report::Percentiles;
+use crate::runtime::wait::Wait;
 use crate::runtime::Policy;
 
 /// What to measure.
@@ -30,6 +31,8 @@ pub struct MinTsOptions {
     pub harden: Option<i32>,
     /// Cores the noise floor spins on (empty: all allowed cores).
     pub noise_cores: Vec<usize>,
+    /// How released threads wait for their releases.
+    pub wait: Wait,
 }
 
 /// One configuration's answer.
@@ -203,7 +206,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         let out = search(
             &opts.search,
             |ts, cycles| {
-                measure(target, ts, cycles, [0; 4], opts.harden).map(|m| (m.miss_ratio, m))
+                measure(target, ts, cycles, [0; 4], opts.harden, opts.wait)
+                    .map(|m| (m.miss_ratio, m))
             },
             |p, lo, hi| {
                 progress(&format!(

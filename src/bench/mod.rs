@@ -21,3 +21,4 @@ pub mod plot;
 pub mod probe;
 pub mod search;
 pub mod t800;
+pub mod wakeup;

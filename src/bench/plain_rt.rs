@@ -9,6 +9,7 @@ use crate::runtime::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
 use crate::runtime::clock::Clock;
 use crate::runtime::harden;
 use crate::runtime::metrics::LatencyHist;
+use crate::runtime::wait::Wait;
 use crate::runtime::Nodes;
 
 /// What [`run_plain_realtime`] measured.
@@ -60,11 +61,13 @@ pub fn run_plain_realtime(
     core: Option<usize>,
     load_ns: [u64; 4],
     fifo: Option<i32>,
+    wait: Wait,
 ) -> PlainRtReport {
     std::thread::scope(|s| {
         s.spawn(move || {
             let rt = fifo.map(harden::set_fifo_current);
-            let mut r = plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns);
+            let mut r =
+                plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns, wait);
             r.sched_fifo = rt.map(|r| r.to_string());
             r
         })
@@ -79,6 +82,7 @@ fn plain_realtime_on_this_thread(
     cycles: u64,
     core: Option<usize>,
     load_ns: [u64; 4],
+    wait: Wait,
 ) -> PlainRtReport {
     let pinned = core.filter(|&c| core_affinity::set_for_current(core_affinity::CoreId { id: c }));
     let clock = Clock::start();
@@ -103,7 +107,7 @@ fn plain_realtime_on_this_thread(
     let t0 = clock.now_ns() + 2_000_000;
     for k in 0..cycles {
         let release = t0 + k * ts_ns;
-        let begin = clock.spin_until(release);
+        let begin = wait.until(&clock, release);
         jitter.record(begin - release);
         // plant: integrate [t_{k-1}, t_k], then sample
         let start = begin;

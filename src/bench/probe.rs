@@ -15,6 +15,7 @@ use crate::bench::plain_rt::run_plain_realtime;
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::placement::NodeId;
 use crate::runtime::report::{Percentiles, RunReport};
+use crate::runtime::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};
 use crate::scenario::Scenario;
 
@@ -168,7 +169,8 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
 }
 
 /// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`; `harden`: try
-/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread).
+/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread); `wait`: how
+/// released threads wait for their releases.
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
@@ -178,11 +180,13 @@ pub fn measure(
     cycles: u64,
     load_ns: [u64; 4],
     harden: Option<i32>,
+    wait: Wait,
 ) -> Result<Measured> {
     let s = scenario(target, ts_ns, cycles, load_ns);
-    let built = s
+    let mut built = s
         .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
+    built.spec.wait = wait;
     match target {
         Target::Runtime { .. } => {
             let never = AtomicBool::new(false);
@@ -192,7 +196,7 @@ pub fn measure(
         }
         Target::Plain => {
             let core = crate::runtime::run::allowed_cores().first().copied();
-            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden);
+            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden, wait);
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
             let mut nodes = BTreeMap::new();

@@ -12,6 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::bench::min_ts::{run_min_ts, MinTsOptions};
 use crate::bench::probe::Target;
 use crate::bench::search::SearchSpec;
+use crate::runtime::wait::{Wait, WaitMode};
 use crate::runtime::{Placement, Policy};
 
 /// `deltaloop bench`.
@@ -28,6 +29,48 @@ pub enum BenchCommand {
     /// Shortest sampling time at which the deadline-miss ratio stays at or below a threshold, per placement,
     /// policy and link kind, with the plain loop, the noise floor and the ping-pong beside it.
     MinTs(MinTsArgs),
+    /// Wake-up lateness per wait mode (spin, sleep, hybrid), cyclictest style: what `--wait` costs here.
+    Wakeup(WakeupArgs),
+}
+
+/// Flags of `deltaloop bench wakeup`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct WakeupArgs {
+    /// Wake-ups per mode (default 10000).
+    #[arg(long, value_name = "N")]
+    pub samples: Option<usize>,
+    /// Interval between the instants, seconds (default 200e-6).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub period: Option<f64>,
+    /// The core to pin to (default: the last allowed core).
+    #[arg(long, value_name = "CORE")]
+    pub core: Option<usize>,
+    /// Ask for SCHED_FIFO at this priority (1-99, default 50) for the probe thread.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
+    pub harden: Option<i32>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The wait the `--wait` and `--wait-margin-us` flags ask for; a hybrid wait with no margin given measures
+/// it now (the p99 lateness of 100 absolute sleeps plus 5 us).
+///
+/// # Errors
+/// A margin that is not finite or outside [0, 1e6] us.
+pub fn wait_from_flags(mode: Option<WaitMode>, margin_us: Option<f64>) -> Result<Wait> {
+    let l = crate::scenario::LoopSection {
+        wait: mode.unwrap_or_default(),
+        wait_margin_us: margin_us,
+        ..crate::scenario::LoopSection::default()
+    };
+    l.wait().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("loop.wait_margin_us =", "--wait-margin-us")
+        )
+    })
 }
 
 /// Flags of `deltaloop bench min-ts`.
@@ -85,6 +128,13 @@ pub struct MinTsArgs {
     /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
     #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
     pub harden: Option<i32>,
+    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
+    /// hybrid (sleep to a margin before the release, spin the rest).
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured, the p99 wake-up lateness of a sleep plus 5 us).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -201,6 +251,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
         harden: check_harden(a.harden)?,
+        wait: wait_from_flags(a.wait, a.wait_margin_us)?,
         noise_cores: {
             let allowed = crate::runtime::run::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
@@ -253,6 +304,29 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print!("{}", report.table());
+            }
+            Ok(())
+        }
+        BenchCommand::Wakeup(a) => {
+            let samples = a.samples.unwrap_or(10_000);
+            if !(10..=10_000_000).contains(&samples) {
+                bail!("--samples {samples} is out of range: it must be within [10, 10000000]");
+            }
+            let period_ns = seconds_to_ns("--period", a.period.unwrap_or(200e-6))?;
+            let allowed = crate::runtime::run::allowed_cores();
+            let core = match a.core {
+                Some(c) if !allowed.contains(&c) => {
+                    bail!("--core {c} is not a core this process may run on (allowed: {allowed:?})")
+                }
+                Some(c) => c,
+                None => *allowed.last().expect("at least one allowed core"),
+            };
+            let fifo = check_harden(a.harden)?;
+            let r = crate::bench::wakeup::run_wakeup(samples, period_ns, Some(core), fifo);
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", r.table());
             }
             Ok(())
         }

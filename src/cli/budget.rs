@@ -2,6 +2,7 @@
 //! placement and policy at a chosen sampling time; a synthetic-load sweep showing where spreading the
 //! boards over cores beats the sequential loop; and the projection onto the paper's T800 boards.
 
+use crate::runtime::wait::WaitMode;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
@@ -53,6 +54,12 @@ pub struct BudgetArgs {
     /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
     #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
     pub harden: Option<i32>,
+    /// How released threads wait for their releases: spin (default), sleep or hybrid.
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -155,13 +162,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         targets.push(Target::Plain);
     }
     let harden = super::bench::check_harden(a.harden)?;
+    let wait = super::bench::wait_from_flags(a.wait, a.wait_margin_us)?;
     let bar = super::bench::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
     if !a.no_breakdown {
         for t in &targets {
             bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
-            budgets.push(budget_row(t, ts_ns, cycles, load, clock, harden)?);
+            budgets.push(budget_row(t, ts_ns, cycles, load, clock, harden, wait)?);
         }
     }
     let sweep_rows = match sweep_spec {
@@ -180,6 +188,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
                 coarse_max_ns: 500_000_000,
             },
             harden,
+            wait,
             |l| bar.set_message(l.to_string()),
         )?),
         None => None,

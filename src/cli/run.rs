@@ -1,5 +1,6 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
+use crate::runtime::wait::WaitMode;
 use std::path::PathBuf;
 
 use crate::report::write_atomic;
@@ -12,6 +13,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use crate::scenario::Scenario;
+
+/// The SCHED_FIFO priority the main job asks for (as `--harden` does by default).
+pub const MAIN_JOB_FIFO_PRIORITY: i32 = 50;
 
 /// Flags of `deltaloop run`. Flags override the scenario file; the scenario's defaults are the main job.
 #[derive(Debug, Args, Default, Clone)]
@@ -29,6 +33,14 @@ pub struct RunArgs {
     /// (default), skip goes straight to the current period and counts the skipped ones as misses.
     #[arg(long, value_name = "OVERRUN")]
     pub overrun: Option<Overrun>,
+    /// How released workers wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
+    /// hybrid (sleep to a margin before the release, spin the rest).
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of a sleep
+    /// plus 5 us).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
     /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
     #[arg(long, value_name = "P")]
     pub placement: Option<String>,
@@ -71,7 +83,7 @@ pub struct RunArgs {
     /// The D/A board's watchdog as a count of periods instead (the older form; replaces --watchdog-ms).
     #[arg(long, value_name = "PERIODS")]
     pub watchdog: Option<u32>,
-    /// Time without a new D/A value before the simulated drive disables its output, ms (default 50; 0: none).
+    /// Time without a new D/A value before the simulated drive disables its output, ms (default 100; 0: none).
     #[arg(long, value_name = "MS")]
     pub drive_watchdog_ms: Option<f64>,
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
@@ -156,6 +168,12 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     }
     if let Some(n) = args.substeps {
         s.robot.substeps = n;
+    }
+    if let Some(w) = args.wait {
+        s.timing.wait = w;
+    }
+    if args.wait_margin_us.is_some() {
+        s.timing.wait_margin_us = args.wait_margin_us;
     }
     if let Some(ms) = args.watchdog_ms {
         s.timing.watchdog_ms = ms;

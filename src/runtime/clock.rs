@@ -8,14 +8,31 @@ use std::time::Instant;
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
     origin: Instant,
+    /// `CLOCK_MONOTONIC` at the origin, ns (read right after it: off by the tens of ns between the two
+    /// reads, which only the sleeping waits use, and they spin the rest).
+    origin_mono_ns: u64,
 }
 
 impl Clock {
     /// A clock whose zero is now.
     pub fn start() -> Clock {
+        let origin = Instant::now();
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid timespec the call fills.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
         Clock {
-            origin: Instant::now(),
+            origin,
+            origin_mono_ns: ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64,
         }
+    }
+
+    /// The `CLOCK_MONOTONIC` reading (ns) of this clock's instant `t_ns`, for absolute sleeps.
+    #[inline]
+    pub fn monotonic_ns(&self, t_ns: u64) -> u64 {
+        self.origin_mono_ns + t_ns
     }
 
     /// Nanoseconds since the origin.

@@ -5,6 +5,7 @@ pub mod board_stage;
 pub mod causes;
 pub mod clock;
 pub mod harden;
+pub mod host;
 pub mod metrics;
 pub mod placement;
 pub mod plain;
@@ -15,6 +16,7 @@ pub mod run;
 pub mod stages;
 pub mod timing;
 pub mod trace;
+pub mod wait;
 pub mod worker;
 
 use std::fmt;

@@ -8,6 +8,7 @@ use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats};
 use serde::Serialize;
 
 use super::causes::MissesByCause;
+use super::host::HostRt;
 use super::metrics::Quantiles;
 use super::plant_stage::LatchCounters;
 use super::procstat::CpuNoise;
@@ -93,6 +94,8 @@ pub struct RunReport {
     pub policy: String,
     /// `catch-up` or `skip`.
     pub overrun: String,
+    /// How released workers waited for their releases (`spin`, `sleep`, `hybrid (margin ... us)`).
+    pub wait: String,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -152,6 +155,11 @@ pub struct RunReport {
     pub final_dac_codes: [i32; 3],
     /// What mlockall did, if asked.
     pub mlockall: Option<String>,
+    /// Memory locked by the process after the run (`VmLck` of /proc/self/status), kB, if asked.
+    pub locked_kb: Option<u64>,
+    /// The host's starvation guard, isolated and nohz_full cores and governors (real time; read, never
+    /// changed).
+    pub host_rt: Option<HostRt>,
     /// The trace, if asked for (not serialized; written as CSV by `--trace`).
     #[serde(skip)]
     pub trace: Option<Box<Trace>>,
@@ -180,9 +188,9 @@ impl RunReport {
             self.placement_spec,
             self.mode,
             if self.mode == "realtime" {
-                self.policy.as_str()
+                format!("{}, wait {}", self.policy, self.wait)
             } else {
-                ""
+                String::new()
             },
             self.ts_s * 1e6,
             self.cycles,
@@ -299,7 +307,32 @@ impl RunReport {
             .collect();
         let _ = writeln!(s, "workers: {}", cores.join("; "));
         if let Some(m) = &self.mlockall {
-            let _ = writeln!(s, "mlockall: {m}");
+            let _ = writeln!(
+                s,
+                "mlockall: {m}{}",
+                self.locked_kb.map_or(String::new(), |kb| format!(
+                    " ({:.1} MB locked: the cost in memory)",
+                    kb as f64 / 1024.0
+                ))
+            );
+        }
+        if let Some(h) = &self.host_rt {
+            let fifo = self.workers.iter().any(|w| {
+                w.sched_fifo
+                    .as_deref()
+                    .is_some_and(|f| !f.contains("refused"))
+            });
+            let _ = writeln!(s, "host: {}", h.line());
+            if fifo {
+                if let Some(share) = h.rt_share().filter(|&x| x < 1.0) {
+                    let _ = writeln!(
+                        s,
+                        "cost of SCHED_FIFO: a worker spinning at FIFO priority is paused by the guard for {:.0} ms of each {:.0} ms (or the fair server's share), and normal tasks on its core run only then",
+                        (1.0 - share) * h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3,
+                        h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3
+                    );
+                }
+            }
         }
         s
     }

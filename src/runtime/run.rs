@@ -16,6 +16,7 @@ use super::board_stage::BoardStage;
 use super::causes::{attribute, GapLog};
 use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
+use super::host::HostRt;
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::PlantStage;
 use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
@@ -23,6 +24,7 @@ use super::report::{LinkCounters, Percentiles, RunReport, Tracking, WorkerReport
 use super::stages::Stages;
 use super::timing::Timing;
 use super::trace::Trace;
+use super::wait::Wait;
 use super::worker::{self, Shared, WorkerOutcome};
 use super::{Mode, Overrun, Policy};
 
@@ -54,6 +56,8 @@ pub struct LoopSpec {
     /// The drive's own watchdog timeout, ns: the simulated amplifier disables its output when no new D/A
     /// value has come for this long (`None`: no drive watchdog).
     pub drive_watchdog_ns: Option<u64>,
+    /// How released workers wait for their releases.
+    pub wait: Wait,
 }
 
 /// The four nodes, built and ready.
@@ -222,9 +226,12 @@ pub fn run_loop(
             .map(|(i, (stages, core))| {
                 let shared = &shared;
                 let rt = spec.harden;
+                let wait = spec.wait;
                 std::thread::Builder::new()
                     .name(format!("deltaloop-worker-{i}"))
-                    .spawn_scoped(scope, move || worker::run(stages, core, timing, shared, rt))
+                    .spawn_scoped(scope, move || {
+                        worker::run(stages, core, timing, shared, rt, wait)
+                    })
                     .expect("spawning a worker thread")
             })
             .collect();
@@ -264,6 +271,13 @@ pub fn run_loop(
         interrupted,
         counters,
     ))
+}
+
+/// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
+fn locked_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmLck:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// The noise summary of each worker's CPU (real time), from its gap log and the counters around the run.
@@ -427,6 +441,7 @@ fn collect(
         mode: spec.mode.to_string(),
         policy: spec.policy.to_string(),
         overrun: spec.overrun.to_string(),
+        wait: spec.wait.to_string(),
         ts_s: spec.ts_ns as f64 * 1e-9,
         cycles: periods,
         cycles_requested: spec.cycles,
@@ -461,6 +476,8 @@ fn collect(
         faults: ctl_faults + dac_stats.non_finite,
         plant_fault: plant.plant.fault().map(|f| f.to_string()),
         final_dac_codes: final_codes.codes,
+        locked_kb: memlock.as_ref().and_then(|_| locked_kb()),
+        host_rt: (spec.mode == Mode::Realtime).then(HostRt::read),
         mlockall: memlock.map(|m| match m.error {
             None => "locked".to_string(),
             Some(e) => format!("refused ({e})"),

@@ -1,6 +1,6 @@
 //! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order (the
-//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, spinning (never
-//! sleeping) between them.
+//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, waiting for each
+//! release as its [`Wait`] says (spinning by default).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -11,6 +11,7 @@ use super::placement::NodeId;
 use super::procstat::SchedStat;
 use super::stages::{Stage, StageStop};
 use super::timing::Timing;
+use super::wait::Wait;
 use super::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
@@ -59,6 +60,7 @@ pub fn run(
     t: Timing,
     shared: &Shared,
     rt_priority: Option<i32>,
+    wait: Wait,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(super::harden::set_fifo_current);
@@ -76,7 +78,7 @@ pub fn run(
     let mut k: u64 = 0;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
         let begin = if released {
-            let mut now = t.clock.spin_until(t.release_ns(k));
+            let mut now = wait.until(&t.clock, t.release_ns(k));
             if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
                 // Woken after the next release already passed: go to the period released last.
                 // Past the end, the run still ends with its last period, so that it reaches it.

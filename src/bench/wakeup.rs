@@ -1,0 +1,166 @@
+//! `deltaloop bench wakeup`: a cyclictest-style wake-up histogram per wait mode. A thread pinned to one
+//! core (at `SCHED_FIFO` if asked) waits for absolute instants `period` apart with each mode in turn
+//! (spin, sleep, hybrid) and records how late it woke against each instant. The p99 of the sleep's lateness
+//! is what the hybrid wait's margin must exceed; the run measures it first and gives hybrid that margin.
+
+use serde::Serialize;
+
+use crate::runtime::harden;
+use crate::runtime::metrics::LatencyHist;
+use crate::runtime::report::Percentiles;
+use crate::runtime::wait::{quantile, wakeup_latencies, Wait};
+
+/// Bucket bounds of the printed histogram, ns (cyclictest prints per-us buckets; these are decades).
+pub const BUCKETS_NS: [u64; 8] = [
+    100, 1_000, 10_000, 30_000, 50_000, 100_000, 1_000_000, 10_000_000,
+];
+
+/// One mode's wake-up lateness.
+#[derive(Debug, Clone, Serialize)]
+pub struct WakeupMode {
+    /// `spin`, `sleep` or `hybrid (margin ...)`.
+    pub wait: String,
+    /// Wake-ups recorded.
+    pub samples: usize,
+    /// Lateness of the wake-ups, ns.
+    pub latency_ns: Percentiles,
+    /// Counts of wake-ups late by at most each bound of [`BUCKETS_NS`], and above the last.
+    pub buckets: Vec<u64>,
+}
+
+/// The benchmark's report.
+#[derive(Debug, Clone, Serialize)]
+pub struct WakeupReport {
+    /// The core the thread ran on (null: pinning failed).
+    pub core: Option<usize>,
+    /// Interval between the instants, ns.
+    pub period_ns: u64,
+    /// What the SCHED_FIFO request did, if made.
+    pub sched_fifo: Option<String>,
+    /// The hybrid margin used: the sleep's p99 lateness plus 5 us (at least 10 us), ns.
+    pub hybrid_margin_ns: u64,
+    /// Each mode.
+    pub modes: Vec<WakeupMode>,
+}
+
+fn summarise(wait: Wait, lat: &[u64]) -> WakeupMode {
+    let mut h = LatencyHist::new();
+    for &v in lat {
+        h.record(v);
+    }
+    let mut buckets = vec![0u64; BUCKETS_NS.len() + 1];
+    for &v in lat {
+        let i = BUCKETS_NS
+            .iter()
+            .position(|&b| v <= b)
+            .unwrap_or(BUCKETS_NS.len());
+        buckets[i] += 1;
+    }
+    WakeupMode {
+        wait: wait.to_string(),
+        samples: lat.len(),
+        latency_ns: h.summary().into(),
+        buckets,
+    }
+}
+
+/// Runs `samples` wake-ups per mode, `period_ns` apart, on `core`, at `SCHED_FIFO` `fifo` if given.
+pub fn run_wakeup(
+    samples: usize,
+    period_ns: u64,
+    core: Option<usize>,
+    fifo: Option<i32>,
+) -> WakeupReport {
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            let pinned =
+                core.filter(|&c| core_affinity::set_for_current(core_affinity::CoreId { id: c }));
+            let rt = fifo.map(harden::set_fifo_current);
+            let spin = wakeup_latencies(Wait::Spin, samples, period_ns);
+            let sleep = wakeup_latencies(Wait::Sleep, samples, period_ns);
+            let margin_ns = quantile(&sleep, 0.99).saturating_add(5_000).max(10_000);
+            let hybrid_wait = Wait::Hybrid { margin_ns };
+            let hybrid = wakeup_latencies(hybrid_wait, samples, period_ns);
+            WakeupReport {
+                core: pinned,
+                period_ns,
+                sched_fifo: rt.map(|r| r.to_string()),
+                hybrid_margin_ns: margin_ns,
+                modes: vec![
+                    summarise(Wait::Spin, &spin),
+                    summarise(Wait::Sleep, &sleep),
+                    summarise(hybrid_wait, &hybrid),
+                ],
+            }
+        })
+        .join()
+        .expect("the wake-up probe panicked")
+    })
+}
+
+impl WakeupReport {
+    /// The readable table.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "wake-up lateness, {} instants {:.1} us apart per mode, core {}{}",
+            self.modes.first().map_or(0, |m| m.samples),
+            self.period_ns as f64 * 1e-3,
+            self.core.map_or("?".into(), |c| c.to_string()),
+            self.sched_fifo
+                .as_ref()
+                .map_or(String::new(), |f| format!(", {f}"))
+        );
+        let _ = writeln!(
+            s,
+            "{:<26} {:>9} {:>9} {:>9} {:>10}  (ns)",
+            "wait", "p50", "p99", "p99.9", "max"
+        );
+        for m in &self.modes {
+            let p = m.latency_ns;
+            let _ = writeln!(
+                s,
+                "{:<26} {:>9} {:>9} {:>9} {:>10}",
+                m.wait, p.p50, p.p99, p.p999, p.max
+            );
+        }
+        let mut head = format!("{:<26}", "histogram (late by <=)");
+        for b in BUCKETS_NS {
+            let _ = write!(head, " {:>7}", format!("{}us", b as f64 * 1e-3));
+        }
+        let _ = writeln!(s, "{head} {:>7}", "more");
+        for m in &self.modes {
+            let mut line = format!("{:<26}", m.wait);
+            for c in &m.buckets {
+                let _ = write!(line, " {c:>7}");
+            }
+            let _ = writeln!(s, "{line}");
+        }
+        let _ = writeln!(
+            s,
+            "hybrid margin = sleep p99 + 5 us = {:.1} us: at a Ts below it, hybrid only spins",
+            self.hybrid_margin_ns as f64 * 1e-3
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The histogram holds every wake-up exactly once, in every mode, and the quantiles are ordered.
+    #[test]
+    fn buckets_hold_every_wakeup() {
+        let r = run_wakeup(50, 200_000, None, None);
+        assert_eq!(r.modes.len(), 3);
+        for m in &r.modes {
+            assert_eq!(m.buckets.iter().sum::<u64>(), 50, "{m:?}");
+            let p = m.latency_ns;
+            assert!(p.p50 <= p.p99 && p.p99 <= p.max, "{p:?}");
+        }
+        assert!(r.hybrid_margin_ns >= 10_000);
+    }
+}
