@@ -33,6 +33,31 @@ pub struct MinTsOptions {
     pub noise_cores: Vec<usize>,
     /// How released threads wait for their releases.
     pub wait: Wait,
+    /// Synthetic load per node (plant, encoder, control, dac), ns per step (0: none).
+    pub load_ns: [u64; 4],
+    /// How many times the work bound is measured (its spread: median and range).
+    pub work_repeats: usize,
+}
+
+/// The work bound measured `k` times at one sampling time: how far to trust it.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct WorkSpread {
+    /// Runs that measured a work bound.
+    pub k: usize,
+    /// Runs in which no D/A value latched at all (no work measured; left out).
+    pub runs_without_work: usize,
+    /// Where they ran, s.
+    pub ts_s: f64,
+    /// Cycles of each.
+    pub cycles: u64,
+    /// The work bound (critical-path p99) of each run, s.
+    pub values_s: Vec<f64>,
+    /// Their median, s.
+    pub median_s: f64,
+    /// Their smallest, s.
+    pub min_s: f64,
+    /// Their largest, s.
+    pub max_s: f64,
 }
 
 /// One configuration's answer.
@@ -46,6 +71,17 @@ pub struct MinTsResult {
     pub link: String,
     /// The shortest sampling time found, s (null when even the longest probed period failed).
     pub min_ts_s: Option<f64>,
+    /// The loop-bound shortest sampling time: the smallest Ts at which the misses the loop causes itself
+    /// (`own`) stay at or below the threshold, host- and OS-caused ones counted beside it, s (null: even
+    /// the longest probed period failed, i.e. the loop's own work is longer than it).
+    pub loop_bound_min_ts_s: Option<f64>,
+    /// The misses by cause of the full-length run at `loop_bound_min_ts_s`.
+    pub loop_bound_misses_by_cause: Option<MissesByCause>,
+    /// The miss ratio (all causes) of that run.
+    pub loop_bound_miss_ratio: Option<f64>,
+    /// The work bound measured `k` times at the reported Ts (`min_ts_s`, else `loop_bound_min_ts_s`, else the
+    /// best probe's).
+    pub work_bound_spread: Option<WorkSpread>,
     /// Miss ratio of the full-length run at `min_ts_s` (when none was found: of the last full-length run,
     /// or else of the probe with the lowest miss ratio; the work bound and latencies below come from that
     /// same run).
@@ -151,6 +187,12 @@ pub struct Settings {
     pub noise_s: f64,
     /// `SCHED_FIFO` priority of the spinning threads, if asked.
     pub harden: Option<i32>,
+    /// How released threads waited.
+    pub wait: String,
+    /// Synthetic load per node (plant, encoder, control, dac), ns.
+    pub load_ns: [u64; 4],
+    /// Runs of the work bound's spread.
+    pub work_repeats: usize,
 }
 
 fn median(v: &mut [u64]) -> f64 {
@@ -206,7 +248,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         let out = search(
             &opts.search,
             |ts, cycles| {
-                measure(target, ts, cycles, [0; 4], opts.harden, opts.wait)
+                measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)
                     .map(|m| (m.miss_ratio, m))
             },
             |p, lo, hi| {
@@ -266,11 +308,81 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 .collect();
             (!v.is_empty()).then(|| median(&mut v) as u64)
         });
+        // The loop-bound search: the same search on the own-caused miss ratio, from the work bound up.
+        let lb_start = m
+            .as_ref()
+            .map_or(opts.search.start_ns, |m| m.critical_path_p99_ns)
+            .clamp(opts.search.min_ns.max(1), opts.search.max_ns);
+        let lb = search(
+            &SearchSpec {
+                start_ns: lb_start,
+                ..opts.search
+            },
+            |ts, cycles| {
+                measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)
+                    .map(|m| (m.own_miss_ratio, m))
+            },
+            |p, _, _| {
+                progress(&format!(
+                    "[{}/{n}] {target} loop-bound: Ts {:.3} us -> own-caused miss {:.2e} {}",
+                    i + 1,
+                    p.ts_ns as f64 * 1e-3,
+                    p.miss_ratio,
+                    if p.pass { "pass" } else { "fail" },
+                ))
+            },
+        )?;
+        let lb_m = lb.found.as_ref().map(|f| f.1.clone());
+        let lb_ts = lb.found.as_ref().map(|f| f.0);
+        // The work bound's spread: k runs where the answer is.
+        let spread_ts = out
+            .found
+            .as_ref()
+            .map(|f| f.0)
+            .or(lb_ts)
+            .or_else(|| m.as_ref().map(|m| m.ts_ns));
+        let spread = match spread_ts {
+            Some(ts) if opts.work_repeats > 0 => {
+                let cycles = opts.search.coarse_at(ts);
+                let mut v = Vec::with_capacity(opts.work_repeats);
+                for r in 0..opts.work_repeats {
+                    progress(&format!(
+                        "[{}/{n}] {target} work bound {}/{} at {:.3} us",
+                        i + 1,
+                        r + 1,
+                        opts.work_repeats,
+                        ts as f64 * 1e-3
+                    ));
+                    let mm = measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)?;
+                    // a run in which no D/A value latched at all measured no work: left out, counted
+                    if mm.critical_path_p99_ns > 0 {
+                        v.push(mm.critical_path_p99_ns);
+                    }
+                }
+                let mut sorted = v.clone();
+                let med = median(&mut sorted);
+                (!v.is_empty()).then(|| WorkSpread {
+                    k: v.len(),
+                    runs_without_work: opts.work_repeats - v.len(),
+                    ts_s: ts as f64 * 1e-9,
+                    cycles,
+                    values_s: v.iter().map(|&x| x as f64 * 1e-9).collect(),
+                    median_s: med * 1e-9,
+                    min_s: sorted[0] as f64 * 1e-9,
+                    max_s: sorted[sorted.len() - 1] as f64 * 1e-9,
+                })
+            }
+            _ => None,
+        };
         results.push(MinTsResult {
             placement: target.placement(),
             policy: target.policy().to_string(),
             link: target.link(),
             min_ts_s: min_ts,
+            loop_bound_min_ts_s: lb_ts.map(|t| t as f64 * 1e-9),
+            loop_bound_misses_by_cause: lb_m.as_ref().map(|m| m.misses_by_cause),
+            loop_bound_miss_ratio: lb_m.as_ref().map(|m| m.miss_ratio),
+            work_bound_spread: spread,
             miss_ratio: m.as_ref().map_or(1.0, |m| m.miss_ratio),
             cycles: m.as_ref().map_or(0, |m| m.cycles),
             misses_by_cause: m.as_ref().map(|m| m.misses_by_cause).unwrap_or_default(),
@@ -304,6 +416,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             start_ts_s: opts.search.start_ns as f64 * 1e-9,
             noise_s: opts.noise_ns as f64 * 1e-9,
             harden: opts.harden,
+            wait: opts.wait.to_string(),
+            load_ns: opts.load_ns,
+            work_repeats: opts.work_repeats,
         },
         noise_curves,
         noise,
@@ -461,6 +576,29 @@ impl MinTsReport {
             "(times in us except e2e and hop in ns; work p99 = work-bound Ts)"
         );
         for r in &self.results {
+            let _ = writeln!(
+                s,
+                "{} {} {}: loop-bound min Ts {} (own-caused misses <= {:.0e}{}); work bound {}",
+                r.placement,
+                r.policy,
+                r.link,
+                r.loop_bound_min_ts_s
+                    .map_or("none".into(), |t| format!("{:.3} us", t * 1e6)),
+                self.settings.miss_ratio,
+                match (r.loop_bound_miss_ratio, r.loop_bound_misses_by_cause) {
+                    (Some(x), Some(c)) => format!("; all causes {x:.2e}: {}", c.line()),
+                    _ => String::new(),
+                },
+                r.work_bound_spread.as_ref().map_or("-".into(), |w| format!(
+                    "median {:.3} us, range {:.3} .. {:.3} us over {} runs of {} cycles at {:.3} us",
+                    w.median_s * 1e6,
+                    w.min_s * 1e6,
+                    w.max_s * 1e6,
+                    w.k,
+                    w.cycles,
+                    w.ts_s * 1e6
+                ))
+            );
             if let Some(m) = r
                 .measured
                 .as_ref()

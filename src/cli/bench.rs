@@ -25,6 +25,7 @@ pub struct BenchArgs {
 
 /// The benchmarks.
 #[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once per process
 pub enum BenchCommand {
     /// Shortest sampling time at which the deadline-miss ratio stays at or below a threshold, per placement,
     /// policy and link kind, with the plain loop, the noise floor and the ping-pong beside it.
@@ -135,6 +136,13 @@ pub struct MinTsArgs {
     /// The hybrid wait's margin, us (default: measured, the p99 wake-up lateness of a sleep plus 5 us).
     #[arg(long, value_name = "US", allow_negative_numbers = true)]
     pub wait_margin_us: Option<f64>,
+    /// How many times the work bound is measured at the answer, for its median and range (default 5;
+    /// 0: once, with the search).
+    #[arg(long, value_name = "K")]
+    pub work_repeats: Option<usize>,
+    /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
+    #[arg(long = "load-ns", value_name = "NODE=NS")]
+    pub load_ns: Vec<String>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -252,6 +260,18 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         pingpong_samples: if a.quick { 200 } else { 2_000 },
         harden: check_harden(a.harden)?,
         wait: wait_from_flags(a.wait, a.wait_margin_us)?,
+        load_ns: if a.load_ns.is_empty() {
+            [0; 4]
+        } else {
+            crate::cli::budget::parse_loads(&a.load_ns)?
+        },
+        work_repeats: {
+            let k = a.work_repeats.unwrap_or(5);
+            if k > 100 {
+                bail!("--work-repeats {k} is out of range: it must be within [0, 100]");
+            }
+            k
+        },
         noise_cores: {
             let allowed = crate::runtime::run::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {

@@ -24,6 +24,9 @@ pub const RECENT: usize = 16;
 /// How many periods a worker tags at most (1 byte each); misses after that count as unexplained.
 pub const MAX_TAGGED_PERIODS: u64 = 20_000_000;
 
+/// How many os or host gaps a worker keeps the length of (for the recovery bound of [`attribute`]).
+pub const MAX_GAP_EVENTS: usize = 1 << 16;
+
 /// The tag of one period of one worker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -176,6 +179,8 @@ pub struct GapLog {
     threshold_ns: u64,
     in_gap: bool,
     skip_from: Option<u64>,
+    /// (period, length ns) of each os or host gap, in order (preallocated; full: no more are kept).
+    events: Vec<(u64, u64)>,
     /// What it counted.
     pub gaps: GapCounts,
 }
@@ -197,8 +202,17 @@ impl GapLog {
             threshold_ns: (ts_ns / 4).max(1_000),
             in_gap: false,
             skip_from: None,
+            events: Vec::with_capacity(MAX_GAP_EVENTS),
             gaps: GapCounts::default(),
         }
+    }
+
+    /// How many periods the loop may take to recover from the gap logged at period `k`: `2 G / Ts + 16`
+    /// for a gap of length `G` (a loop whose work is at most half its period drains a backlog `G` within
+    /// `2 G / Ts` periods), `None` when the gap's length was not kept.
+    pub fn recovery_periods(&self, k: u64) -> Option<u64> {
+        let i = self.events.binary_search_by_key(&k, |e| e.0).ok()?;
+        Some(2 * self.events[i].1 / self.budget_ns.max(1) + 16)
     }
 
     /// The tag of period `k`.
@@ -297,6 +311,9 @@ impl GapLog {
                 };
                 self.gaps.noise_ns += len;
                 self.gaps.longest_ns = self.gaps.longest_ns.max(len);
+                if self.events.len() < self.events.capacity() {
+                    self.events.push((k, len));
+                }
             }
             _ => {}
         }
@@ -315,7 +332,9 @@ impl GapLog {
 ///
 /// A miss goes to a cause tagged in its window: `own` if any worker worked past its budget there (the miss
 /// was then certain), else the most upstream worker's; else, following a worker's downstream periods back
-/// from the window's end, to the gap they follow; else it is unexplained.
+/// from the window's end, to the gap they follow, unless it lies past that gap's recovery bound
+/// ([`GapLog::recovery_periods`]): then the loop failed to catch up by itself and the miss is `own`; else
+/// it is unexplained.
 pub fn attribute(
     missed: impl IntoIterator<Item = u64>,
     depth: u64,
@@ -336,6 +355,12 @@ pub fn attribute(
                 loop {
                     let t = log.tag(k);
                     if t.is_cause() {
+                        // A loop still behind long after the gap could explain it did not recover by
+                        // itself: less than half its period to spare, so the misses past that are its own.
+                        let bound = log.recovery_periods(k).unwrap_or(u64::MAX);
+                        if t != Tag::Own && s > k.saturating_add(bound) {
+                            return Some(Tag::Own);
+                        }
                         return Some(t);
                     }
                     if t == Tag::None && k < s {
@@ -421,6 +446,38 @@ mod tests {
         assert_eq!(m.own, 0);
         assert_eq!(log.gaps.os + log.gaps.host, 1, "one gap");
         assert_eq!(log.gaps.longest_ns, 35_000);
+    }
+
+    /// A loop that stays behind long past what its gap explains (here: never catches up after a 35 us
+    /// stall at 10 us periods, bound 2*3.5+16 = 23 periods) owns the misses past the bound.
+    #[test]
+    fn never_recovering_after_a_gap_is_own_past_the_bound() {
+        let ts = 10_000;
+        let mut log = GapLog::new(200, ts);
+        log.observe(0, times(0, ts, 0, 2_000));
+        log.observe(1, times(1, ts, 35_000, 9_000));
+        let mut end = ts + 35_000 + 9_000;
+        for k in 2..100 {
+            let p = PeriodTimes {
+                released: true,
+                release_ns: k * ts,
+                deadline_ns: (k + 1) * ts,
+                start_ns: end,
+                end_ns: end + 9_000,
+                work_ns: 9_000,
+            };
+            end += 9_000 + 1_200; // 10.2 us per period: the backlog only grows
+            log.observe(k, p);
+        }
+        assert_eq!(log.recovery_periods(1), Some(2 * 35_000 / ts + 16));
+        let m = attribute(1..100, 0, &[&log]);
+        assert_eq!(m.total(), 99);
+        assert_eq!(
+            m.os + m.host,
+            24,
+            "periods 1..=24 charged to the gap: {m:?}"
+        );
+        assert_eq!(m.own, 75, "{m:?}");
     }
 
     /// A miss with no gap anywhere in or behind its window is unexplained.

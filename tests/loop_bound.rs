@@ -1,0 +1,73 @@
+//! The loop-bound shortest sampling time of `bench min-ts` moves when the loop gets slower (synthetic load)
+//! and stays put when the machine gets noisier (a busy thread pinned to the loop's core). Behaviour only:
+//! the bound checked is the load itself (a loop whose work exceeds its period misses every deadline by
+//! itself), not a timing figure of this machine.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use deltaloop::bench::min_ts::{run_min_ts, MinTsOptions};
+use deltaloop::bench::probe::Target;
+use deltaloop::bench::search::SearchSpec;
+use deltaloop::runtime::run::allowed_cores;
+use deltaloop::runtime::wait::Wait;
+
+const LOAD_NS: u64 = 150_000;
+
+fn loop_bound(load_control_ns: u64) -> Option<f64> {
+    let opts = MinTsOptions {
+        targets: vec![Target::Plain],
+        search: SearchSpec {
+            start_ns: 40_000,
+            min_ns: 5_000,
+            max_ns: 600_000,
+            resolution: 0.3,
+            miss_ratio: 0.05,
+            cycles: 2_000,
+            coarse_cycles: 1_000,
+            coarse_max_ns: 100_000_000,
+        },
+        noise_ns: 10_000_000,
+        pingpong_samples: 10,
+        harden: None,
+        noise_cores: Vec::new(),
+        wait: Wait::Spin,
+        load_ns: [0, 0, load_control_ns, 0],
+        work_repeats: 0,
+    };
+    let r = run_min_ts(&opts, |_| {}).expect("bench runs");
+    r.results[0].loop_bound_min_ts_s
+}
+
+#[test]
+fn loop_bound_moves_with_load_and_not_with_a_competing_thread() {
+    let quiet = loop_bound(0).expect("the plain loop has a loop bound");
+    let loaded = loop_bound(LOAD_NS).expect("the loaded loop has a loop bound");
+    // the plain loop runs on the first allowed core: a busy thread there takes whole time slices from it
+    let core = allowed_cores()[0];
+    let stop = Arc::new(AtomicBool::new(false));
+    let competitor = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            core_affinity::set_for_current(core_affinity::CoreId { id: core });
+            let mut x: u64 = 0;
+            while !stop.load(Ordering::Relaxed) {
+                x = std::hint::black_box(x.wrapping_add(1));
+            }
+        })
+    };
+    let noisy = loop_bound(0);
+    stop.store(true, Ordering::Relaxed);
+    competitor.join().unwrap();
+    let noisy = noisy.expect("the loop bound is a number under a competing thread too");
+    let load_s = LOAD_NS as f64 * 1e-9;
+    assert!(
+        loaded >= load_s,
+        "loaded {loaded} s below its own load {load_s} s"
+    );
+    assert!(quiet < load_s, "quiet {quiet} s");
+    assert!(
+        noisy < load_s,
+        "noisy {noisy} s: the competitor's gaps are not the loop's own"
+    );
+}
