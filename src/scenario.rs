@@ -17,6 +17,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
+use crate::runtime::wait::{measure_margin_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
@@ -73,8 +74,80 @@ pub struct LoopSection {
     pub link: LinkKind,
     /// Capacity of each link, frames.
     pub link_capacity: usize,
-    /// Periods without a fresh command before the D/A board zeroes its outputs.
-    pub watchdog_periods: u32,
+    /// Time without a fresh command before the D/A board (the controller-side watchdog) zeroes its
+    /// outputs, ms; turned into whole periods of `ts_s`, rounded up (at least 1).
+    pub watchdog_ms: f64,
+    /// The same as a count of periods (the older form; when given, it replaces `watchdog_ms`).
+    pub watchdog_periods: Option<u32>,
+    /// Time without a new D/A value before the simulated drive disables its output, ms (0: no drive
+    /// watchdog).
+    pub drive_watchdog_ms: f64,
+    /// How released workers wait for their releases: `spin`, `sleep` or `hybrid`.
+    pub wait: WaitMode,
+    /// The hybrid wait's margin, us (none: measured at the start of the run, the p99 wake-up latency of
+    /// 100 absolute sleeps plus 5 us).
+    pub wait_margin_us: Option<f64>,
+}
+
+impl LoopSection {
+    /// The D/A board's watchdog in periods of `ts_s`: `watchdog_periods` if given, else `watchdog_ms`
+    /// rounded up to whole periods (at least 1).
+    ///
+    /// # Errors
+    /// A message naming the key, the value and the bound.
+    pub fn watchdog_periods(&self) -> Result<u32> {
+        if let Some(p) = self.watchdog_periods {
+            if p == 0 {
+                bail!("loop.watchdog_periods = 0 is out of range: it must be >= 1");
+            }
+            return Ok(p);
+        }
+        if !(self.watchdog_ms.is_finite() && self.watchdog_ms > 0.0 && self.watchdog_ms <= 60_000.0)
+        {
+            bail!(
+                "loop.watchdog_ms = {} is out of range: it must be within (0, 60000] ms",
+                self.watchdog_ms
+            );
+        }
+        let periods = (self.watchdog_ms * 1e-3 / self.ts_s - 1e-9).ceil().max(1.0);
+        Ok(periods.min(f64::from(u32::MAX)) as u32)
+    }
+
+    /// The wait of the released workers, with the hybrid margin given or measured now (100 sleeps of
+    /// 0.5 ms: 50 ms).
+    ///
+    /// # Errors
+    /// A margin that is not finite or outside [0, 1e6] us.
+    pub fn wait(&self) -> Result<Wait> {
+        Ok(match self.wait {
+            WaitMode::Spin => Wait::Spin,
+            WaitMode::Sleep => Wait::Sleep,
+            WaitMode::Hybrid => {
+                let margin_ns = match self.wait_margin_us {
+                    Some(us) => {
+                        if !(us.is_finite() && (0.0..=1e6).contains(&us)) {
+                            bail!("loop.wait_margin_us = {us} is out of range: it must be within [0, 1e6] us");
+                        }
+                        (us * 1e3).round() as u64
+                    }
+                    None => measure_margin_ns(100, 500_000, 0.99),
+                };
+                Wait::Hybrid { margin_ns }
+            }
+        })
+    }
+
+    /// The drive watchdog's timeout, ns (`None` when `drive_watchdog_ms` is 0).
+    ///
+    /// # Errors
+    /// A message naming the key, the value and the bound.
+    pub fn drive_watchdog_ns(&self) -> Result<Option<u64>> {
+        let ms = self.drive_watchdog_ms;
+        if !(ms.is_finite() && (0.0..=60_000.0).contains(&ms)) {
+            bail!("loop.drive_watchdog_ms = {ms} is out of range: it must be within [0, 60000] ms (0: none)");
+        }
+        Ok((ms > 0.0).then(|| ((ms * 1e6).round() as u64).max(1)))
+    }
 }
 
 /// `[control]`.
@@ -134,6 +207,14 @@ pub struct LoadSection {
 /// default sampling period, s (see README for how it was chosen on this machine).
 pub const DEFAULT_TS_S: f64 = 50e-6;
 
+/// The D/A board's watchdog by default, ms: longer than the longest gaps a shared host gives (5.5 ms measured,
+/// `docs/runtime.md`), short against the mechanics (the arm's motor time constant is tens of ms).
+pub const DEFAULT_WATCHDOG_MS: f64 = 20.0;
+
+/// The drive's watchdog by default, ms: after the controller-side one, so that a living controller always
+/// zeroes first and the drive's acts only when the D/A board's own worker stalls.
+pub const DEFAULT_DRIVE_WATCHDOG_MS: f64 = 100.0;
+
 impl Default for Scenario {
     fn default() -> Self {
         Scenario {
@@ -169,7 +250,11 @@ impl Default for LoopSection {
             duration_s: 2.0,
             link: LinkKind::Rtrb,
             link_capacity: 64,
-            watchdog_periods: 10,
+            watchdog_ms: DEFAULT_WATCHDOG_MS,
+            watchdog_periods: None,
+            drive_watchdog_ms: DEFAULT_DRIVE_WATCHDOG_MS,
+            wait: WaitMode::Spin,
+            wait_margin_us: None,
         }
     }
 }
@@ -470,7 +555,8 @@ impl Scenario {
             .try_into()
             .map_err(|_| anyhow::anyhow!("three joints"))?;
         let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?;
-        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods)?;
+        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
+        let drive_watchdog_ns = t.drive_watchdog_ns()?;
         let placement = Placement::parse(&t.placement)?;
         let l = self.load_ns;
         let spec = LoopSpec {
@@ -485,6 +571,12 @@ impl Scenario {
             load_ns: [l.plant, l.encoder, l.control, l.dac],
             trace,
             harden,
+            drive_watchdog_ns,
+            wait: if t.mode == Mode::Realtime {
+                t.wait()?
+            } else {
+                Wait::Spin
+            },
         };
         Ok(Built {
             nodes: Nodes {

@@ -20,8 +20,10 @@ use serde::Serialize;
 use super::probe::{measure, Links, Measured, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
+use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
 use crate::runtime::report::Percentiles;
+use crate::runtime::wait::Wait;
 use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
@@ -61,6 +63,8 @@ pub struct BudgetRow {
     pub cycles: u64,
     /// Deadline-miss ratio at this period.
     pub miss_ratio: f64,
+    /// The misses by cause.
+    pub misses_by_cause: MissesByCause,
     /// Synthetic load per node, ns.
     pub load_ns: BTreeMap<&'static str, u64>,
     /// Compute time of each node's step (including its synthetic load), ns.
@@ -164,8 +168,9 @@ pub fn budget_row(
     load_ns: [u64; 4],
     clock_read: f64,
     harden: Option<i32>,
+    wait: Wait,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, load_ns, harden)?;
+    let m = measure(target, ts_ns, cycles, load_ns, harden, wait)?;
     let ps = parts(target, &m);
     let sum: u64 = ps.iter().map(|p| p.p50_ns).sum();
     let names = ["plant", "encoder", "control", "dac"];
@@ -176,6 +181,7 @@ pub fn budget_row(
         ts_ns,
         cycles: m.cycles,
         miss_ratio: m.miss_ratio,
+        misses_by_cause: m.misses_by_cause,
         load_ns: names.iter().copied().zip(load_ns).collect(),
         nodes: m.nodes.clone(),
         links: m.links.clone(),
@@ -238,6 +244,7 @@ pub fn sweep(
     values: &[u64],
     spec: &SearchSpec,
     harden: Option<i32>,
+    wait: Wait,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
     let names = ["plant", "encoder", "control", "dac"];
@@ -254,7 +261,7 @@ pub fn sweep(
             };
             let out = search(
                 &s,
-                |ts, c| measure(t, ts, c, load, harden).map(|m| (m.miss_ratio, m)),
+                |ts, c| measure(t, ts, c, load, harden, wait).map(|m| (m.miss_ratio, m)),
                 |_, _, _| {},
             )?;
             let cell = match &out.found {
@@ -333,13 +340,14 @@ impl BudgetReport {
         for b in &self.budgets {
             let _ = writeln!(
                 s,
-                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e}; load {:?}",
+                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e} (misses by cause: {}); load {:?}",
                 b.placement,
                 b.policy,
                 b.link,
                 b.ts_ns as f64 * 1e-3,
                 b.cycles,
                 b.miss_ratio,
+                b.misses_by_cause.line(),
                 b.load_ns
                     .iter()
                     .filter(|(_, v)| **v > 0)

@@ -6,9 +6,11 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{IntegrateAhead, Interval, Latch};
 
+use crate::runtime::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
 use crate::runtime::clock::Clock;
 use crate::runtime::harden;
 use crate::runtime::metrics::LatencyHist;
+use crate::runtime::wait::Wait;
 use crate::runtime::Nodes;
 
 /// What [`run_plain_realtime`] measured.
@@ -18,6 +20,8 @@ pub struct PlainRtReport {
     pub cycles: u64,
     /// Periods whose D/A value was latched after the period's end (the next release).
     pub deadline_misses: u64,
+    /// The misses by cause (see [`crate::runtime::causes`]).
+    pub misses_by_cause: MissesByCause,
     /// `deadline_misses / cycles`.
     pub miss_ratio: f64,
     /// Release instant to D/A latch, ns (includes the lateness of periods started late).
@@ -61,11 +65,13 @@ pub fn run_plain_realtime(
     core: Option<usize>,
     load_ns: [u64; 4],
     fifo: Option<i32>,
+    wait: Wait,
 ) -> PlainRtReport {
     std::thread::scope(|s| {
         s.spawn(move || {
             let rt = fifo.map(harden::set_fifo_current);
-            let mut r = plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns);
+            let mut r =
+                plain_realtime_on_this_thread(nodes, ts_ns.max(1), cycles, core, load_ns, wait);
             r.sched_fifo = rt.map(|r| r.to_string());
             r
         })
@@ -80,6 +86,7 @@ fn plain_realtime_on_this_thread(
     cycles: u64,
     core: Option<usize>,
     load_ns: [u64; 4],
+    wait: Wait,
 ) -> PlainRtReport {
     let pinned = core.filter(|&c| core_affinity::set_for_current(core_affinity::CoreId { id: c }));
     let clock = Clock::start();
@@ -98,6 +105,8 @@ fn plain_realtime_on_this_thread(
     // The interval after the last sample, integrated ahead once its D/A value is latched.
     let mut ahead: Option<IntegrateAhead> = None;
     let mut misses = 0u64;
+    let mut gaps = GapLog::new(cycles, ts_ns);
+    let mut missed_bits = vec![0u64; cycles.div_ceil(64) as usize];
     // The encoder board's first input is sample 0: it starts on it.
     nodes.encoder.start(&CountsSample {
         counts: nodes.plant.encoder_counts(),
@@ -105,7 +114,7 @@ fn plain_realtime_on_this_thread(
     let t0 = clock.now_ns() + 2_000_000;
     for k in 0..cycles {
         let release = t0 + k * ts_ns;
-        let begin = clock.spin_until(release);
+        let begin = wait.until(&clock, release);
         jitter.record(begin - release);
         // plant: bring it to t_k (already there when the interval was integrated ahead), then sample
         let start = begin;
@@ -139,6 +148,7 @@ fn plain_realtime_on_this_thread(
         path.record(end - begin);
         if latency > ts_ns {
             misses += 1;
+            missed_bits[(k / 64) as usize] |= 1 << (k % 64);
         }
         // plant: the interval [t_k, t_{k+1}] integrated ahead from the latch (the sim's schedule)
         let mut a = IntegrateAhead::begin(&nodes.plant, Interval::one(k * ts_ns, ts_ns));
@@ -160,9 +170,26 @@ fn plain_realtime_on_this_thread(
         let done = clock.now_ns();
         compute[0].record(sampling + (done - end));
         busy.record(done - begin);
+        gaps.observe(
+            k,
+            PeriodTimes {
+                released: true,
+                release_ns: release,
+                deadline_ns: release + ts_ns,
+                start_ns: begin,
+                end_ns: done,
+                work_ns: done - begin,
+            },
+        );
     }
+    let misses_by_cause = attribute(
+        (0..cycles).filter(|&k| missed_bits[(k / 64) as usize] >> (k % 64) & 1 == 1),
+        0,
+        &[&gaps],
+    );
     PlainRtReport {
         cycles,
+        misses_by_cause,
         deadline_misses: misses,
         miss_ratio: if cycles > 0 {
             misses as f64 / cycles as f64

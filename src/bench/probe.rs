@@ -12,8 +12,10 @@ use deltaloop_channels::LinkKind;
 use serde::Serialize;
 
 use crate::bench::plain_rt::run_plain_realtime;
+use crate::runtime::causes::MissesByCause;
 use crate::runtime::placement::NodeId;
 use crate::runtime::report::{Percentiles, RunReport};
+use crate::runtime::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};
 use crate::scenario::Scenario;
 
@@ -142,6 +144,11 @@ pub struct Measured {
     pub cycles: u64,
     /// Deadline-miss ratio (D/A values not latched before their deadline).
     pub miss_ratio: f64,
+    /// The misses by cause.
+    pub misses_by_cause: MissesByCause,
+    /// Own-caused misses over the periods checked: what the loop's own work misses, the host and the OS
+    /// left out.
+    pub own_miss_ratio: f64,
     /// Sample (release) instant to D/A latch, ns.
     pub e2e_latency_ns: Percentiles,
     /// Critical-path time of one period at p50 and p99, ns (see [`work_bound`]).
@@ -233,7 +240,8 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
 }
 
 /// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`; `harden`: try
-/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread).
+/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread); `wait`: how
+/// released threads wait for their releases.
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
@@ -243,11 +251,13 @@ pub fn measure(
     cycles: u64,
     load_ns: [u64; 4],
     harden: Option<i32>,
+    wait: Wait,
 ) -> Result<Measured> {
     let s = scenario(target, ts_ns, cycles, load_ns);
-    let built = s
+    let mut built = s
         .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
+    built.spec.wait = wait;
     match target {
         Target::Runtime { .. } => {
             let never = AtomicBool::new(false);
@@ -257,7 +267,7 @@ pub fn measure(
         }
         Target::Plain => {
             let core = crate::runtime::run::allowed_cores().first().copied();
-            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden);
+            let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden, wait);
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
             let path: Percentiles = r.path.summary().into();
@@ -270,6 +280,8 @@ pub fn measure(
                 ts_ns,
                 cycles: r.cycles,
                 miss_ratio: r.miss_ratio,
+                misses_by_cause: r.misses_by_cause,
+                own_miss_ratio: r.misses_by_cause.own as f64 / r.cycles.max(1) as f64,
                 e2e_latency_ns: e2e,
                 critical_path_p50_ns: path.p50,
                 critical_path_p99_ns: path.p99,
@@ -311,6 +323,12 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         ts_ns: (r.ts_s * 1e9).round() as u64,
         cycles: r.cycles,
         miss_ratio: r.miss_ratio,
+        misses_by_cause: r.misses_by_cause,
+        own_miss_ratio: if r.miss_ratio > 0.0 {
+            r.miss_ratio * r.misses_by_cause.own as f64 / r.deadline_misses as f64
+        } else {
+            0.0
+        },
         e2e_latency_ns: r.e2e_latency_ns,
         critical_path_p50_ns: p50,
         critical_path_p99_ns: p99,

@@ -1,5 +1,6 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
+use crate::runtime::wait::WaitMode;
 use std::path::PathBuf;
 
 use crate::report::files::{check_output_path, OutputSet};
@@ -17,6 +18,9 @@ use deltaloop_sim::delta::Configuration;
 use crate::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use crate::scenario::Scenario;
 
+/// The SCHED_FIFO priority the main job asks for (as `--harden` does by default).
+pub const MAIN_JOB_FIFO_PRIORITY: i32 = 50;
+
 /// Flags of `deltaloop run`. Flags override the scenario file; the scenario's defaults are the main job.
 #[derive(Debug, Args, Default, Clone)]
 pub struct RunArgs {
@@ -33,6 +37,14 @@ pub struct RunArgs {
     /// (default), skip goes straight to the current period and counts the skipped ones as misses.
     #[arg(long, value_name = "OVERRUN")]
     pub overrun: Option<Overrun>,
+    /// How released workers wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
+    /// hybrid (sleep to a margin before the release, spin the rest).
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of a sleep
+    /// plus 5 us).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
     /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
     #[arg(long, value_name = "P")]
     pub placement: Option<String>,
@@ -69,9 +81,15 @@ pub struct RunArgs {
     /// RK4 substeps of the plant per period (default 1).
     #[arg(long, value_name = "N")]
     pub substeps: Option<u32>,
-    /// Periods without a fresh command before the D/A board writes zero (default 10).
+    /// Time without a fresh command before the D/A board writes zero, ms (default 20).
+    #[arg(long, value_name = "MS")]
+    pub watchdog_ms: Option<f64>,
+    /// The D/A board's watchdog as a count of periods instead (the older form; replaces --watchdog-ms).
     #[arg(long, value_name = "PERIODS")]
     pub watchdog: Option<u32>,
+    /// Time without a new D/A value before the simulated drive disables its output, ms (default 100; 0: none).
+    #[arg(long, value_name = "MS")]
+    pub drive_watchdog_ms: Option<f64>,
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
     pub load_ns: Vec<String>,
@@ -167,8 +185,21 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if let Some(n) = args.substeps {
         s.robot.substeps = n;
     }
+    if let Some(w) = args.wait {
+        s.timing.wait = w;
+    }
+    if args.wait_margin_us.is_some() {
+        s.timing.wait_margin_us = args.wait_margin_us;
+    }
+    if let Some(ms) = args.watchdog_ms {
+        s.timing.watchdog_ms = ms;
+        s.timing.watchdog_periods = None;
+    }
     if let Some(w) = args.watchdog {
-        s.timing.watchdog_periods = w;
+        s.timing.watchdog_periods = Some(w);
+    }
+    if let Some(ms) = args.drive_watchdog_ms {
+        s.timing.drive_watchdog_ms = ms;
     }
     if !args.load_ns.is_empty() {
         let [plant, encoder, control, dac] = crate::cli::budget::parse_loads(&args.load_ns)?;

@@ -12,6 +12,7 @@
 use deltaloop_channels::{Rx, SendError, Tx};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
+use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
@@ -44,13 +45,18 @@ pub struct PlantStage {
     pub rx: Rx<DacCodes>,
     /// Encoder counts to the encoder board.
     pub tx: Tx<CountsSample>,
-    /// Latches received ahead of the interval the plant stands in, with their sample instants.
-    pending: [(Latch, u64); PENDING],
+    /// Latches received ahead of the interval the plant stands in, with their sample instants and whether
+    /// they are the D/A watchdog's zero.
+    pending: [(Latch, u64, bool); PENDING],
     pending_len: usize,
     /// Real time: the interval after the last sample, integrated ahead as values are latched.
     ahead: Option<IntegrateAhead>,
     /// Compute time of each period (integration plus sampling), ns.
     pub compute: LatencyHist,
+    /// Compute time of the last period, ns.
+    pub last_compute_ns: u64,
+    /// Which samples latched by their deadline (a bit per sample, see [`PlantStage::with_sample_log`]).
+    pub on_time_samples: Vec<u64>,
     /// End-to-end latency: sample instant to D/A latch, ns.
     pub e2e: LatencyHist,
     /// Counters of the stage.
@@ -63,6 +69,56 @@ pub struct PlantStage {
     pub applied: DacCodes,
     /// The last period it ran (the start of the next interval it integrates).
     pub last_period: Option<u64>,
+    /// The drive's own watchdog (none: the amplifier holds its input for ever).
+    pub drive_watchdog: Option<DriveWatchdog>,
+}
+
+/// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
+/// before it (one timeout after the last value), zero volts are latched at that instant first, through
+/// the same schedule. Returns the instant the value was applied, or `None` when it belongs to a later
+/// interval (nothing done but the watchdog's zero, if it falls in this one).
+fn latch_ahead(
+    plant: &mut DeltaPlant,
+    watchdog: &mut Option<DriveWatchdog>,
+    ahead: &mut IntegrateAhead,
+    latch: Latch,
+) -> Option<u64> {
+    trip_drive_watchdog(plant, watchdog, ahead, latch.at_ns);
+    let at = ahead.latch(plant, latch)?;
+    if let Some(w) = watchdog.as_mut() {
+        w.fed(at);
+    }
+    Some(at)
+}
+
+/// Latches the drive watchdog's zero volts into the interval integrated ahead if it expires in it before
+/// `before_ns`.
+fn trip_drive_watchdog(
+    plant: &mut DeltaPlant,
+    watchdog: &mut Option<DriveWatchdog>,
+    ahead: &mut IntegrateAhead,
+    before_ns: u64,
+) {
+    let Some(w) = watchdog.as_mut() else {
+        return;
+    };
+    let iv = ahead.interval();
+    let end = iv.start_ns + iv.periods * iv.period_ns;
+    if let Some(at) = w.expiry_in(iv.start_ns, before_ns.min(end)) {
+        if at < end
+            && ahead
+                .latch(
+                    plant,
+                    Latch {
+                        at_ns: at,
+                        codes: [0; 3],
+                    },
+                )
+                .is_some()
+        {
+            w.trip();
+        }
+    }
 }
 
 impl PlantStage {
@@ -72,29 +128,64 @@ impl PlantStage {
             plant,
             rx,
             tx,
-            pending: [(Latch::default(), 0); PENDING],
+            pending: [(Latch::default(), 0, false); PENDING],
             pending_len: 0,
             ahead: None,
             compute: LatencyHist::new(),
+            last_compute_ns: 0,
+            on_time_samples: Vec::new(),
             e2e: LatencyHist::new(),
             counters: StageCounters::default(),
             latches: LatchCounters::default(),
             load_ns,
             applied: DacCodes::default(),
             last_period: None,
+            drive_watchdog: None,
         }
     }
 
+    /// The same stage keeping a bit per sample for `samples` samples (allocated here, before the run): which
+    /// ones latched by their deadline, for the attribution of the others ([`super::causes`]).
+    pub fn with_sample_log(mut self, samples: u64) -> Self {
+        self.on_time_samples = vec![0; samples.div_ceil(64) as usize];
+        self
+    }
+
+    /// Whether sample `s` latched by its deadline (false beyond the sample log).
+    pub fn sample_on_time(&self, s: u64) -> bool {
+        usize::try_from(s / 64)
+            .ok()
+            .and_then(|i| self.on_time_samples.get(i))
+            .is_some_and(|w| w >> (s % 64) & 1 == 1)
+    }
+
+    /// The same stage with the drive's watchdog (see [`DriveWatchdog`]).
+    pub fn with_drive_watchdog(mut self, watchdog: DriveWatchdog) -> Self {
+        self.drive_watchdog = Some(watchdog);
+        self
+    }
+
     /// Bookkeeping of a value the plant applied at `applied_ns` (the physics is the sim's).
-    fn count_latch(&mut self, codes: [i32; 3], sample_ns: u64, applied_ns: u64, t: &Timing) {
+    fn count_latch(&mut self, codes: DacCodes, sample_ns: u64, applied_ns: u64, t: &Timing) {
+        self.applied = codes;
+        if codes.watchdog_zero {
+            // The D/A board's watchdog zero: no sample's command, so no deadline met and no latency.
+            return;
+        }
         let deadline = sample_ns + (t.depth(NodeId::Dac) + 1) * t.ts_ns;
         if applied_ns > deadline {
             self.latches.late += 1;
         } else {
             self.latches.on_time += 1;
+            let s = sample_ns / t.ts_ns;
+            if let Some(w) = usize::try_from(s / 64)
+                .ok()
+                .and_then(|i| self.on_time_samples.get_mut(i))
+            {
+                *w |= 1 << (s % 64);
+            }
         }
         self.e2e.record(applied_ns - sample_ns);
-        self.applied = DacCodes { codes };
     }
 
     /// Real time: takes the D/A values that arrived and latches them into the interval integrated ahead
@@ -112,22 +203,25 @@ impl PlantStage {
                 at_ns: f.sent_ns.saturating_sub(t.t0_ns),
                 codes: f.payload.codes,
             };
+            let zero = f.payload.watchdog_zero;
             if self.pending_len == 0 {
                 if let Some(ahead) = self.ahead.as_mut() {
-                    if let Some(at) = ahead.latch(&mut self.plant, latch) {
-                        self.count_latch(latch.codes, f.sample_ns, at, t);
+                    if let Some(at) =
+                        latch_ahead(&mut self.plant, &mut self.drive_watchdog, ahead, latch)
+                    {
+                        self.count_latch(f.payload, f.sample_ns, at, t);
                         continue;
                     }
                 }
             }
             if self.pending_len < PENDING {
-                self.pending[self.pending_len] = (latch, f.sample_ns);
+                self.pending[self.pending_len] = (latch, f.sample_ns, zero);
                 self.pending_len += 1;
             } else {
                 // Full: the newest pending value is superseded by this later one before the plant reaches
                 // it (never applied before its latch instant); counted.
                 self.latches.pending_overflow += 1;
-                self.pending[PENDING - 1] = (latch, f.sample_ns);
+                self.pending[PENDING - 1] = (latch, f.sample_ns, zero);
             }
         }
         came
@@ -140,9 +234,17 @@ impl PlantStage {
         };
         let mut used = 0;
         while used < self.pending_len {
-            let (latch, sample_ns) = self.pending[used];
-            match ahead.latch(&mut self.plant, latch) {
-                Some(at) => self.count_latch(latch.codes, sample_ns, at, t),
+            let (latch, sample_ns, watchdog_zero) = self.pending[used];
+            match latch_ahead(&mut self.plant, &mut self.drive_watchdog, &mut ahead, latch) {
+                Some(at) => self.count_latch(
+                    DacCodes {
+                        codes: latch.codes,
+                        watchdog_zero,
+                    },
+                    sample_ns,
+                    at,
+                    t,
+                ),
                 None => break,
             }
             used += 1;
@@ -150,6 +252,14 @@ impl PlantStage {
         self.pending.copy_within(used..self.pending_len, 0);
         self.pending_len -= used;
         self.ahead = Some(ahead);
+    }
+
+    /// Brings the interval integrated ahead to its end (the drive's watchdog zero latched where it falls).
+    fn finish_ahead(&mut self) {
+        if let Some(mut ahead) = self.ahead.take() {
+            trip_drive_watchdog(&mut self.plant, &mut self.drive_watchdog, &mut ahead, u64::MAX);
+            ahead.finish(&mut self.plant);
+        }
     }
 
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
@@ -176,20 +286,23 @@ impl PlantStage {
                             }
                             self.counters.stale += 1;
                         };
-                        let codes = frame.payload.codes;
-                        self.count_latch(codes, frame.sample_ns, from, t);
-                        let latch = Latch { at_ns: from, codes };
-                        self.plant.advance_with_latches(interval, &[latch]);
+                        self.count_latch(frame.payload, frame.sample_ns, from, t);
+                        if let Some(w) = self.drive_watchdog.as_mut() {
+                            w.fed(from);
+                        }
+                        let latch = Latch {
+                            at_ns: from,
+                            codes: frame.payload.codes,
+                        };
+                        self.advance_lockstep(interval, Some(latch));
                     } else {
-                        self.plant.advance_with_latches(interval, &[]);
+                        self.advance_lockstep(interval, None);
                     }
                 }
                 Mode::Realtime => {
                     // The interval after sample `prev` was integrated ahead with what came so far.
                     self.poll(t);
-                    if let Some(mut ahead) = self.ahead.take() {
-                        ahead.finish(&mut self.plant);
-                    }
+                    self.finish_ahead();
                     if k > prev + 1 {
                         // Skipped periods: the rest of the gap, with N times the substeps, and the values
                         // latched in it.
@@ -202,9 +315,7 @@ impl PlantStage {
                             },
                         ));
                         self.apply_pending(t);
-                        if let Some(mut ahead) = self.ahead.take() {
-                            ahead.finish(&mut self.plant);
-                        }
+                        self.finish_ahead();
                     }
                 }
             }
@@ -219,6 +330,7 @@ impl PlantStage {
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        self.last_compute_ns = end - start;
         self.counters.steps += 1;
         match self.tx.send_payload(counts, t.sample_ns(k), end) {
             Ok(_) => {}
@@ -239,10 +351,143 @@ impl PlantStage {
         Ok(())
     }
 
+    /// Lockstep: the interval with the value latched at its start, and the drive watchdog's zero where
+    /// it falls (one timeout after the last value; never while values come every period and the timeout
+    /// is longer than a period).
+    fn advance_lockstep(&mut self, interval: Interval, latch: Option<Latch>) {
+        let end = interval.start_ns + interval.periods * interval.period_ns;
+        let mut latches = [Latch::default(); 2];
+        let mut n = 0;
+        if let Some(l) = latch {
+            latches[n] = l;
+            n += 1;
+        }
+        if let Some(w) = self.drive_watchdog.as_mut() {
+            if let Some(at) = w.expiry_in(interval.start_ns, end).filter(|&at| at < end) {
+                w.trip();
+                latches[n] = Latch {
+                    at_ns: at,
+                    codes: [0; 3],
+                };
+                n += 1;
+            }
+        }
+        self.plant.advance_with_latches(interval, &latches[..n]);
+    }
+
     /// After the last period: the D/A latch takes the codes the D/A board left behind (zero volts at
     /// shutdown); nothing is integrated any more.
     pub fn stop(&mut self, codes: DacCodes) {
         self.plant.latch_dac_codes(codes.codes);
         self.applied = codes;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::board_stage::BoardStage;
+    use crate::runtime::clock::Clock;
+    use crate::runtime::{Overrun, Policy};
+    use deltaloop_channels::{link, LinkKind};
+    use deltaloop_nodes::boards::DacBoard;
+    use deltaloop_nodes::messages::Commands;
+    use deltaloop_sim::delta::{Configuration, DeltaParams};
+
+    fn plant_stage(codes_rx: Rx<DacCodes>) -> PlantStage {
+        let plant = DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 1).unwrap();
+        let (counts_tx, _counts_rx) = link::<CountsSample>(LinkKind::Rtrb, 8, "plant->encoder");
+        // the receiver is dropped: the plant's sends are counted as disconnected, which this test ignores
+        PlantStage::new(plant, codes_rx, counts_tx, 0)
+    }
+
+    /// The bug: after a watchdog trip the D/A board's zero output was labelled with the sample whose
+    /// command never came, and the plant counted it as a deadline met (one miss too few per trip) and took
+    /// a false end-to-end latency from it. A pipelined D/A board (depth 3, deadline 4 Ts) with a
+    /// one-period watchdog: sample 0's command comes, sample 1's does not; both outputs latch well before
+    /// their deadlines, and only the command counts.
+    #[test]
+    fn watchdog_zero_after_a_trip_is_not_a_deadline_met_nor_a_latency() {
+        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 1).unwrap();
+        let mut dac = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let mut plant = plant_stage(codes_rx);
+        let clock = Clock::start();
+        let ts_ns = 100_000_000; // 100 ms periods: every latch here comes long before its deadline
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Pipelined,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        plant.period(0, &t).unwrap();
+        cmd_tx
+            .send_payload(
+                Commands {
+                    u_v: [1.0; 3],
+                    ..Commands::default()
+                },
+                0,
+                clock.now_ns(),
+            )
+            .unwrap();
+        assert_eq!(dac.period(3, &t).unwrap(), Some(0), "sample 0's command");
+        // period 4 wants sample 1: it never came, the watchdog trips and writes zero
+        assert_eq!(dac.period(4, &t).unwrap(), Some(ts_ns));
+        assert_eq!(dac.node.stats().watchdog_trips, 1);
+        plant.period(1, &t).unwrap();
+        assert_eq!(plant.applied.codes, [0; 3], "the zero was applied");
+        assert_eq!(
+            (plant.latches.on_time, plant.latches.late),
+            (1, 0),
+            "only the command met a deadline"
+        );
+        assert_eq!(plant.e2e.len(), 1, "no latency from the watchdog's zero");
+    }
+
+    /// The drive's watchdog disables the amplifier exactly one timeout after the last new D/A value, inside
+    /// the interval being integrated: the plant integrated with the command up to that instant and with zero
+    /// volts after it, which is what two plants integrating the pieces by hand give, bit for bit.
+    #[test]
+    fn drive_watchdog_disables_the_output_at_its_instant_inside_the_interval() {
+        let (mut codes_tx, codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let timeout_ns = 3_500_000; // 3.5 ms after the latch at ~0
+        let mut plant =
+            plant_stage(codes_rx).with_drive_watchdog(DriveWatchdog::new(timeout_ns).unwrap());
+        let clock = Clock::start();
+        let ts_ns = 10_000_000;
+        // period 0's release long before now: the latch below lands at a known instant of run time
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns,
+            clock,
+            t0_ns: 0,
+            overrun: Overrun::CatchUp,
+        };
+        let codes = DacCodes {
+            codes: [400, -300, 200],
+            watchdog_zero: false,
+        };
+        plant.period(0, &t).unwrap();
+        let latch_ns = 1_000_000;
+        codes_tx.send_payload(codes, 0, latch_ns).unwrap();
+        plant.period(1, &t).unwrap();
+        let w = plant.drive_watchdog.unwrap();
+        assert_eq!((w.trips(), w.enabled()), (1, false));
+        // by hand: hold zero to the latch, the codes for the timeout, zero to the end of the interval
+        let mut by_hand =
+            DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 1).unwrap();
+        by_hand.advance(latch_ns as f64 * 1e-9);
+        by_hand.latch_dac_codes(codes.codes);
+        by_hand.advance(timeout_ns as f64 * 1e-9);
+        by_hand.latch_dac_codes([0; 3]);
+        by_hand.advance((ts_ns - latch_ns - timeout_ns) as f64 * 1e-9);
+        assert_eq!(plant.plant.joint_angles(), by_hand.joint_angles());
+        assert_eq!(plant.plant.command_volts(), [0.0; 3]);
+        assert_eq!(plant.latches.on_time, 1);
     }
 }

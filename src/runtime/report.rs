@@ -7,8 +7,11 @@ use std::fmt::Write as _;
 use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats};
 use serde::Serialize;
 
+use super::causes::MissesByCause;
+use super::host::HostRt;
 use super::metrics::Quantiles;
 use super::plant_stage::LatchCounters;
+use super::procstat::CpuNoise;
 use super::trace::Trace;
 use super::{Mode, Overrun, Policy};
 
@@ -92,6 +95,8 @@ pub struct RunReport {
     pub policy: Policy,
     /// `catch-up` or `skip`.
     pub overrun: Overrun,
+    /// How released workers waited for their releases (`spin`, `sleep`, `hybrid (margin ... us)`).
+    pub wait: String,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -102,14 +107,21 @@ pub struct RunReport {
     pub interrupted: bool,
     /// D/A values not latched by their deadline (late or never), over the periods that can be checked.
     pub deadline_misses: u64,
+    /// The misses by cause (`host`, `os`, `own`, `unexplained`), summing to `deadline_misses`.
+    pub misses_by_cause: MissesByCause,
+    /// The noise each worker's CPU saw (real time), in the spirit of `rtla osnoise`.
+    pub noise: Vec<CpuNoise>,
     /// `deadline_misses` over the periods checked.
     pub miss_ratio: f64,
     /// D/A values latched after their deadline.
     pub late_latches: u64,
     /// Sends refused by a full link, all links.
     pub full_links: u64,
-    /// D/A watchdog trips.
+    /// D/A watchdog trips (the controller-side watchdog on the D/A board).
     pub watchdog_trips: u64,
+    /// Drive watchdog trips: the simulated amplifier disabled its output because no new D/A value came for
+    /// its timeout.
+    pub drive_watchdog_trips: u64,
     /// D/A values superseded before the plant reached them (more than 64 pending while it caught up).
     pub dropped_latches: u64,
     /// Sample instant to D/A latch, ns.
@@ -144,6 +156,11 @@ pub struct RunReport {
     pub final_dac_codes: [i32; 3],
     /// What mlockall did, if asked.
     pub mlockall: Option<String>,
+    /// Memory locked by the process after the run (`VmLck` of /proc/self/status), kB, if asked.
+    pub locked_kb: Option<u64>,
+    /// The host's starvation guard, isolated and nohz_full cores and governors (real time; read, never
+    /// changed).
+    pub host_rt: Option<HostRt>,
     /// The trace, if asked for (not serialized; written as CSV by `--trace`).
     #[serde(skip)]
     pub trace: Option<Box<Trace>>,
@@ -172,7 +189,7 @@ impl RunReport {
             self.placement_spec,
             self.mode,
             if self.mode == Mode::Realtime {
-                self.policy.to_string()
+                format!("{}, wait {}", self.policy, self.wait)
             } else {
                 String::new()
             },
@@ -193,9 +210,55 @@ impl RunReport {
         );
         let _ = writeln!(
             s,
-            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips, {} D/A clips, {} faults",
-            self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.dac_saturated, self.faults
+            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips (D/A board) + {} (drive), {} D/A clips, {} faults",
+            self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.drive_watchdog_trips, self.dac_saturated, self.faults
         );
+        if self.deadline_misses > 0 {
+            let _ = writeln!(s, "misses by cause: {}", self.misses_by_cause.line());
+        }
+        if !self.noise.is_empty() {
+            let _ = writeln!(
+                s,
+                "{:<10} {:>9} {:>9} {:>7} {:>10} {:>5} {:>5} {:>5} {:>6} {:>6} {:>8} {:>9} {:>9}",
+                "noise",
+                "run ms",
+                "noise us",
+                "avail%",
+                "longest us",
+                "own",
+                "os",
+                "host",
+                "invcsw",
+                "faults",
+                "irqs",
+                "softirqs",
+                "steal us"
+            );
+            for n in &self.noise {
+                let opt = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
+                let _ = writeln!(
+                    s,
+                    "{:<10} {:>9.1} {:>9.1} {:>7.3} {:>10.1} {:>5} {:>5} {:>5} {:>6} {:>6} {:>8} {:>9} {:>9}",
+                    format!(
+                        "w{} cpu{}",
+                        n.worker,
+                        n.core.map_or("?".to_string(), |c| c.to_string())
+                    ),
+                    n.runtime_ns as f64 * 1e-6,
+                    n.noise_ns as f64 * 1e-3,
+                    n.cpu_available_pct,
+                    n.longest_gap_ns as f64 * 1e-3,
+                    n.gaps_own,
+                    n.gaps_os,
+                    n.gaps_host,
+                    n.involuntary_switches,
+                    n.page_faults,
+                    opt(n.interrupts),
+                    opt(n.softirqs),
+                    opt(n.steal_ns.map(|v| v / 1000)),
+                );
+            }
+        }
         if let Some(f) = &self.plant_fault {
             let _ = writeln!(s, "plant fault: {f}");
         }
@@ -245,7 +308,32 @@ impl RunReport {
             .collect();
         let _ = writeln!(s, "workers: {}", cores.join("; "));
         if let Some(m) = &self.mlockall {
-            let _ = writeln!(s, "mlockall: {m}");
+            let _ = writeln!(
+                s,
+                "mlockall: {m}{}",
+                self.locked_kb.map_or(String::new(), |kb| format!(
+                    " ({:.1} MB locked: the cost in memory)",
+                    kb as f64 / 1024.0
+                ))
+            );
+        }
+        if let Some(h) = &self.host_rt {
+            let fifo = self.workers.iter().any(|w| {
+                w.sched_fifo
+                    .as_deref()
+                    .is_some_and(|f| !f.contains("refused"))
+            });
+            let _ = writeln!(s, "host: {}", h.line());
+            if fifo {
+                if let Some(share) = h.rt_share().filter(|&x| x < 1.0) {
+                    let _ = writeln!(
+                        s,
+                        "cost of SCHED_FIFO: a worker spinning at FIFO priority is paused by the guard for {:.0} ms of each {:.0} ms (or the fair server's share), and normal tasks on its core run only then",
+                        (1.0 - share) * h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3,
+                        h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3
+                    );
+                }
+            }
         }
         s
     }

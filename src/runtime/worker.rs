@@ -1,14 +1,17 @@
 //! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order (the
-//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, spinning (never
-//! sleeping) between them.
+//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, waiting for each
+//! release as its [`Wait`] says (spinning by default).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::causes::{GapLog, PeriodTimes, Rusage};
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
+use super::procstat::SchedStat;
 use super::stages::{Stage, StageStop};
 use super::timing::Timing;
+use super::wait::Wait;
 use super::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
@@ -41,6 +44,14 @@ pub struct WorkerOutcome {
     pub stopped: Option<StageStop>,
     /// What the real-time scheduling request did, if one was made.
     pub rt: Option<RtThread>,
+    /// The gaps it saw and each period's tag (real time only).
+    pub gaps: Option<GapLog>,
+    /// Its thread's usage before period 0 and after the last.
+    pub rusage: (Rusage, Rusage),
+    /// Its thread's scheduler statistics before period 0 and after the last, if readable.
+    pub schedstat: (Option<SchedStat>, Option<SchedStat>),
+    /// Clock readings at its first period's start and its last period's end, ns.
+    pub span_ns: (u64, u64),
 }
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
@@ -50,6 +61,7 @@ pub fn run(
     t: Timing,
     shared: &Shared,
     rt_priority: Option<i32>,
+    wait: Wait,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(super::harden::set_fifo_current);
@@ -59,7 +71,14 @@ pub fn run(
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
+    // a real-time plant worker works while it waits (it integrates ahead as D/A values come): it spins
+    // whatever --wait says, since a sleeping worker could not latch them as they arrive
     let idles = t.mode == Mode::Realtime && has_plant;
+    let mut gaps = (t.mode == Mode::Realtime)
+        .then(|| GapLog::new(shared.last_cycle.load(Ordering::Relaxed), t.ts_ns));
+    let rusage_start = Rusage::thread();
+    let sched_start = SchedStat::thread();
+    let first_ns = t.clock.now_ns().max(t.t0_ns);
     let mut k: u64 = 0;
     // Busy time of the period before, waiting for the work done between its end and this release.
     let mut last_busy: Option<u64> = None;
@@ -73,7 +92,7 @@ pub fn run(
                 }
                 now
             } else {
-                t.clock.spin_until(release)
+                wait.until(&t.clock, release)
             };
             if let Some(b) = last_busy.take() {
                 busy.record(b);
@@ -86,6 +105,9 @@ pub fn run(
                     .min(last.saturating_sub(1))
                     .max(k);
                 skipped += current - k;
+                if let Some(g) = gaps.as_mut() {
+                    g.skipped(k, current);
+                }
                 k = current;
                 now = t.clock.now_ns();
             }
@@ -100,11 +122,27 @@ pub fn run(
                 break 'periods;
             }
         }
-        let took = t.clock.now_ns() - begin;
+        let end = t.clock.now_ns();
+        let took = end - begin;
         if idles {
             last_busy = Some(took);
         } else {
             busy.record(took);
+        }
+        if let Some(g) = gaps.as_mut() {
+            // after the period's work: a gap costs a getrusage here, an on-time period nothing
+            let work_ns = stages.iter().map(Stage::last_compute_ns).sum();
+            g.observe(
+                k,
+                PeriodTimes {
+                    released,
+                    release_ns: t.release_ns(k),
+                    deadline_ns: t.release_ns(k + 1),
+                    start_ns: begin,
+                    end_ns: end,
+                    work_ns,
+                },
+            );
         }
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
@@ -114,7 +152,12 @@ pub fn run(
     if let Some(b) = last_busy {
         busy.record(b);
     }
+    let last_ns = t.clock.now_ns();
     WorkerOutcome {
+        gaps,
+        rusage: (rusage_start, Rusage::thread()),
+        schedstat: (sched_start, SchedStat::thread()),
+        span_ns: (first_ns, last_ns),
         nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),
         release_jitter: jitter,
