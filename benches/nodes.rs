@@ -11,14 +11,8 @@ use deltaloop_nodes::trajectory::Quintic;
 use std::hint::black_box;
 
 fn pppi_step(c: &mut Criterion) {
-    let model = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
-    let spec = DesignSpec {
-        wn_rad_s: 34.0,
-        zeta: 0.7,
-    };
+    let model = MotorModel::SECTION_IV;
+    let spec = DesignSpec::SECTION_IV;
     let g = design_pppi(&model, &spec, 1000.0, None).unwrap().gains;
     let mut ctl = PppiController::new(
         g,

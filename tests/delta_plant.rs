@@ -1,6 +1,8 @@
 //! The simulated DELTA as a plant: conservation laws, M(s) of the sole arm, stiction, devices, determinism,
 //! faults, and the `deltaloop plant` command line.
 
+mod common;
+
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, PlantFault, DEFAULT_SUBSTEPS};
 use deltaloop_sim::friction::{SlipState, Stiction};
 
@@ -443,18 +445,13 @@ fn cli_runs_open_loop_and_matches_the_library() {
     }
     std::fs::write(&input, text).unwrap();
     let out = dir.join("trajectory.csv");
-    let status = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(["plant", "--input"])
-        .arg(&input)
-        .arg("--out")
-        .arg(&out)
-        .args(["--substeps", "3"])
-        .output()
-        .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
+    common::output_ok(
+        std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args(["plant", "--input"])
+            .arg(&input)
+            .arg("--out")
+            .arg(&out)
+            .args(["--substeps", "3"]),
     );
     let body = std::fs::read_to_string(&out).unwrap();
     let mut lines = body.lines();

@@ -7,14 +7,8 @@ use deltaloop_nodes::regulator::{JointController, Limits, PpiController, PppiCon
 use deltaloop_nodes::signals::{JointMeasurement, JointReference};
 use std::process::Command;
 
-const MODEL: MotorModel = MotorModel {
-    km: 4.03,
-    tm_s: 0.0172,
-};
-const SPEC: DesignSpec = DesignSpec {
-    wn_rad_s: 34.0,
-    zeta: 0.7,
-};
+const MODEL: MotorModel = MotorModel::SECTION_IV;
+const SPEC: DesignSpec = DesignSpec::SECTION_IV;
 const TS: f64 = 1e-4;
 
 /// Unit step of the reference through the discrete controller on the nominal `M(s)`, integrated exactly over

@@ -46,15 +46,7 @@ fn fnv1a(words: impl IntoIterator<Item = u64>) -> u64 {
 }
 
 fn row_words(r: &TraceRow) -> [u64; 11] {
-    let mut b = [0u64; 11];
-    b[0] = r.period;
-    b[1] = r.sample_ns;
-    for j in 0..3 {
-        b[2 + j] = r.q_ref[j].to_bits();
-        b[5 + j] = r.q_meas[j].to_bits();
-        b[8 + j] = r.u_v[j].to_bits();
-    }
-    b
+    r.to_bits()
 }
 
 fn float(v: f64) -> Value {

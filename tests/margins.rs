@@ -1,6 +1,8 @@
 //! Frequency analysis and sampled-loop stability (paper Fig. 5, section IV), checked against closed forms,
 //! the paper's printed numbers, an independent time-domain simulation, and through the CLI.
 
+mod common;
+
 use std::f64::consts::PI;
 use std::process::Command;
 
@@ -325,16 +327,11 @@ fn with_value(flag: &str, value: &'static str) -> Vec<&'static str> {
 }
 
 fn run_json(extra: &[&str]) -> serde_json::Value {
-    let out = bin()
-        .args(PAPER_ARGS)
-        .args(extra)
-        .args(["--json", "--no-plots"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::output_ok(
+        bin()
+            .args(PAPER_ARGS)
+            .args(extra)
+            .args(["--json", "--no-plots"]),
     );
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }

@@ -34,19 +34,7 @@ fn run(s: &Scenario, trace: bool) -> RunReport {
 }
 
 fn bits(rows: &[TraceRow]) -> Vec<[u64; 11]> {
-    rows.iter()
-        .map(|r| {
-            let mut b = [0u64; 11];
-            b[0] = r.period;
-            b[1] = r.sample_ns;
-            for j in 0..3 {
-                b[2 + j] = r.q_ref[j].to_bits();
-                b[5 + j] = r.q_meas[j].to_bits();
-                b[8 + j] = r.u_v[j].to_bits();
-            }
-            b
-        })
-        .collect()
+    rows.iter().map(TraceRow::to_bits).collect()
 }
 
 /// 3000 periods of 50 us: the first move (from 10 ms to 85 ms) and part of the dwell.

@@ -2,6 +2,8 @@
 //! name the value and its bound, and `--out` writes the report, the trace and the plot without leaving
 //! anything half-written.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -87,15 +89,10 @@ fn bad_scenarios_name_the_value_and_the_bound() {
 fn run_out_writes_report_trace_and_plot() {
     let dir = std::env::temp_dir().join(format!("deltaloop-run-out-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = bin()
-        .args(["run", "--mode", "lockstep", "--cycles", "2000", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::output_ok(
+        bin()
+            .args(["run", "--mode", "lockstep", "--cycles", "2000", "--out"])
+            .arg(&dir),
     );
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();

@@ -16,6 +16,14 @@ pub struct MotorModel {
     pub tm_s: f64,
 }
 
+impl MotorModel {
+    /// The single joint of section IV (PAPER): `km = 4.03` rad/(V s^2), `Tm = 0.0172` s.
+    pub const SECTION_IV: MotorModel = MotorModel {
+        km: 4.03,
+        tm_s: 0.0172,
+    };
+}
+
 /// Closed-loop design requirement: natural frequency and damping ratio of (8) or (14).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DesignSpec {
@@ -23,6 +31,14 @@ pub struct DesignSpec {
     pub wn_rad_s: f64,
     /// Damping ratio `zeta`, dimensionless (section IV: 0.7).
     pub zeta: f64,
+}
+
+impl DesignSpec {
+    /// The closed loop asked for in section IV (PAPER): `wn = 34` rad/s, `zeta = 0.7`.
+    pub const SECTION_IV: DesignSpec = DesignSpec {
+        wn_rad_s: 34.0,
+        zeta: 0.7,
+    };
 }
 
 /// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line.
@@ -338,14 +354,8 @@ pub fn design_pid(
 mod tests {
     use super::*;
 
-    const SEC4: MotorModel = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
-    const SPEC4: DesignSpec = DesignSpec {
-        wn_rad_s: 34.0,
-        zeta: 0.7,
-    };
+    const SEC4: MotorModel = MotorModel::SECTION_IV;
+    const SPEC4: DesignSpec = DesignSpec::SECTION_IV;
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol

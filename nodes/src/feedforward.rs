@@ -203,14 +203,8 @@ mod tests {
         use crate::regulator::testplant::{step_ideal, Motor};
         use crate::regulator::{JointController, Limits, PpiController, PppiController};
         use crate::trajectory::Quintic;
-        let model = MotorModel {
-            km: 4.03,
-            tm_s: 0.0172,
-        };
-        let spec = DesignSpec {
-            wn_rad_s: 34.0,
-            zeta: 0.7,
-        };
+        let model = MotorModel::SECTION_IV;
+        let spec = DesignSpec::SECTION_IV;
         let ts = 1e-4;
         let traj = Quintic::new(0.0, std::f64::consts::PI, 0.0, 0.1).unwrap();
         let run = |mut c: JointController| {

@@ -166,10 +166,7 @@ impl JointLaw {
 mod tests {
     use super::*;
 
-    const MODEL: MotorModel = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
+    const MODEL: MotorModel = MotorModel::SECTION_IV;
 
     fn build(law: &JointLaw) -> Result<(JointController, String), LawError> {
         law.build(&MODEL, 1e-4, Limits::none(), Feedforward::none())
@@ -205,15 +202,7 @@ mod tests {
             "{text}"
         );
         // and without explicit gains it is the design's (pole placement), which differs
-        let designed = design_pid(
-            &MODEL,
-            &DesignSpec {
-                wn_rad_s: 34.0,
-                zeta: 0.7,
-            },
-            None,
-        )
-        .unwrap();
+        let designed = design_pid(&MODEL, &DesignSpec::SECTION_IV, None).unwrap();
         let (c, _) = build(&JointLaw {
             kp: None,
             ki: None,

@@ -113,6 +113,24 @@ impl PiCore {
         })
     }
 
+    /// The core of a law driving a motor of gain `km`, sampled at `ts_s` (s), with output `limits` and
+    /// feedforward `ff`.
+    ///
+    /// # Errors
+    /// [`DesignError::NotPositive`] for a bad `km` or `ts_s`; [`DesignError::Negative`] for a negative
+    /// static friction; [`DesignError::InvalidLimits`].
+    pub fn for_law(
+        km: f64,
+        ts_s: f64,
+        limits: Limits,
+        ff: &Feedforward,
+    ) -> Result<Self, DesignError> {
+        positive("km", km)?;
+        let core = Self::new(ts_s, limits)?;
+        non_negative("static_friction", ff.static_friction)?;
+        Ok(core)
+    }
+
     /// One sample: integrates the error `e` (Tustin, conditional integration) and returns the saturated
     /// command `direct + gain I[k]`. A non-finite result leaves the state untouched, is counted as a fault
     /// and returns the last finite command.
@@ -179,20 +197,48 @@ impl PiCore {
     }
 }
 
+/// Each `(name, value)` finite and > 0, checked in order.
+fn positive_all(named: &[(&'static str, f64)]) -> Result<(), DesignError> {
+    for &(name, value) in named {
+        positive(name, value)?;
+    }
+    Ok(())
+}
+
 #[inline]
 fn finite3(a: f64, b: f64, c: f64) -> bool {
     a.is_finite() && b.is_finite() && c.is_finite()
 }
 
-/// Discrete P-PI controller (Fig. 2).
+/// A cascade of proportional loops closed by one PI on the [`PiCore`]: its gains `G`, its feedforward
+/// coefficients and the core. [`PpiController`] and [`PppiController`] are the two the paper compares.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PpiController {
-    gains: PpiGains,
+pub struct CascadeLaw<G> {
+    gains: G,
     ff: FeedforwardGains,
     core: PiCore,
 }
 
-impl PpiController {
+impl<G> CascadeLaw<G> {
+    /// The gains.
+    pub fn gains(&self) -> &G {
+        &self.gains
+    }
+
+    /// The shared core (the integrator is in rad for the P-PI, the integral of the velocity error; in
+    /// rad/s for the P-P-PI, the integral of the acceleration error).
+    pub fn core(&self) -> &PiCore {
+        &self.core
+    }
+}
+
+/// Discrete P-PI controller (Fig. 2).
+pub type PpiController = CascadeLaw<PpiGains>;
+
+/// Discrete P-P-PI controller (Fig. 3).
+pub type PppiController = CascadeLaw<PppiGains>;
+
+impl CascadeLaw<PpiGains> {
     /// A P-PI controller with gains `gains`, motor gain `km` (for the acceleration feedforward
     /// `ddqd/(km Kv)`), sampling time `ts_s` (s), output limits and feedforward.
     ///
@@ -206,17 +252,10 @@ impl PpiController {
         limits: Limits,
         ff: Feedforward,
     ) -> Result<Self, DesignError> {
-        positive("kp", gains.kp)?;
-        positive("kv", gains.kv)?;
-        positive("tv", gains.tv_s)?;
-        positive("km", km)?;
-        let core = PiCore::new(ts_s, limits)?;
-        non_negative("static_friction", ff.static_friction)?;
-        Ok(Self {
-            gains,
-            ff: FeedforwardGains::ppi(km, gains.kv, &ff),
-            core,
-        })
+        positive_all(&[("kp", gains.kp), ("kv", gains.kv), ("tv", gains.tv_s)])?;
+        let core = PiCore::for_law(km, ts_s, limits, &ff)?;
+        let ff = FeedforwardGains::ppi(km, gains.kv, &ff);
+        Ok(Self { gains, ff, core })
     }
 
     /// One sample: command `u[k]` (output units), saturated. See the module docs.
@@ -231,27 +270,9 @@ impl PpiController {
         let direct = g.kv * g.tv_s * e + self.ff.friction_term(r);
         self.core.update(e, direct, g.kv)
     }
-
-    /// The gains.
-    pub fn gains(&self) -> &PpiGains {
-        &self.gains
-    }
-
-    /// The shared core; its integrator is in rad (the integral of the velocity error).
-    pub fn core(&self) -> &PiCore {
-        &self.core
-    }
 }
 
-/// Discrete P-P-PI controller (Fig. 3).
-#[derive(Debug, Clone, PartialEq)]
-pub struct PppiController {
-    gains: PppiGains,
-    ff: FeedforwardGains,
-    core: PiCore,
-}
-
-impl PppiController {
+impl CascadeLaw<PppiGains> {
     /// A P-P-PI controller with gains `gains`, motor gain `km` (for the acceleration feedforward
     /// `(1 + 1/(km KA)) ddqd`), sampling time `ts_s` (s), output limits and feedforward.
     ///
@@ -265,17 +286,18 @@ impl PppiController {
         limits: Limits,
         ff: Feedforward,
     ) -> Result<Self, DesignError> {
-        positive("kp", gains.kp)?;
-        positive("kv", gains.kv)?;
-        positive("ka", gains.ka)?;
-        positive("ta", gains.ta_s)?;
-        positive("km", km)?;
-        let core = PiCore::new(ts_s, limits)?;
-        non_negative("static_friction", ff.static_friction)?;
+        let named = [
+            ("kp", gains.kp),
+            ("kv", gains.kv),
+            ("ka", gains.ka),
+            ("ta", gains.ta_s),
+        ];
+        positive_all(&named)?;
+        let ff_gains = FeedforwardGains::pppi(km, gains.ka, &ff);
         Ok(Self {
             gains,
-            ff: FeedforwardGains::pppi(km, gains.ka, &ff),
-            core,
+            core: PiCore::for_law(km, ts_s, limits, &ff)?,
+            ff: ff_gains,
         })
     }
 
@@ -291,16 +313,6 @@ impl PppiController {
         let e = a_ref - y.ddq;
         let direct = g.ka * g.ta_s * e + self.ff.friction_term(r);
         self.core.update(e, direct, g.ka)
-    }
-
-    /// The gains.
-    pub fn gains(&self) -> &PppiGains {
-        &self.gains
-    }
-
-    /// The shared core; its integrator is in rad/s (the integral of the acceleration error).
-    pub fn core(&self) -> &PiCore {
-        &self.core
     }
 }
 
@@ -511,14 +523,8 @@ mod tests {
     use crate::design::{design_ppi, design_pppi, DesignSpec};
     use crate::signals::{JointMeasurement, JointReference};
 
-    const MODEL: MotorModel = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
-    const SPEC: DesignSpec = DesignSpec {
-        wn_rad_s: 34.0,
-        zeta: 0.7,
-    };
+    const MODEL: MotorModel = MotorModel::SECTION_IV;
+    const SPEC: DesignSpec = DesignSpec::SECTION_IV;
 
     /// The controller's increments equal the Tustin difference equation `b0 e[k] + b1 e[k-1]` (no saturation).
     #[test]

@@ -2,9 +2,6 @@
 //! three control laws allocate nothing once built, over many periods on every path (fresh input, missing
 //! input, non-finite values, saturation, the watchdog, start and stop).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
 use deltaloop_nodes::design::{MotorModel, Scheme};
 use deltaloop_nodes::feedforward::Feedforward;
@@ -15,51 +12,12 @@ use deltaloop_nodes::regulator::Limits;
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_nodes::trajectory::QuinticCycle;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls on the current thread.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocs() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
-
-#[test]
-fn allocator_counts_allocations() {
-    // The instrument itself must be able to fail.
-    let before = allocs();
-    let v: Vec<u64> = Vec::with_capacity(10);
-    std::hint::black_box(&v);
-    assert!(allocs() > before);
-}
+#[path = "../../channels/tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::allocs;
 
 fn boards(ts_s: f64) -> (EncoderBoard, ControlBoard, DacBoard) {
-    let model = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
+    let model = MotorModel::SECTION_IV;
     let law = |scheme| JointLaw {
         scheme: Some(scheme),
         wn_rad_s: Some(34.0),

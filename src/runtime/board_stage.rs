@@ -214,6 +214,21 @@ mod tests {
     use deltaloop_nodes::boards::DacBoard;
     use deltaloop_nodes::messages::{Commands, DacCodes};
 
+    /// Real time with 1 s periods (no deadline passes during a test), released now.
+    fn realtime(policy: Policy) -> (Timing, Clock, u64) {
+        let clock = Clock::start();
+        let ts_ns = 1_000_000_000;
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy,
+            ts_ns,
+            clock,
+            t0_ns: clock.now_ns(),
+            overrun: Overrun::CatchUp,
+        };
+        (t, clock, ts_ns)
+    }
+
     /// A board that never got the sample it wanted but a newer one labels its output with the newer sample's
     /// instant (it used to label it with the wanted, older one), and a chained board re-phases on it.
     #[test]
@@ -222,16 +237,7 @@ mod tests {
         let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
         let dac = DacBoard::new(12, 10.0, 10).unwrap();
         let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
-        let clock = Clock::start();
-        let ts_ns = 1_000_000_000; // 1 s periods: no deadline passes during the test
-        let t = Timing {
-            mode: Mode::Realtime,
-            policy: Policy::Chained,
-            ts_ns,
-            clock,
-            t0_ns: clock.now_ns(),
-            overrun: Overrun::CatchUp,
-        };
+        let (t, clock, ts_ns) = realtime(Policy::Chained);
         // samples 0 and 1 were lost upstream; sample 2 and 3 come
         for s in [2u64, 3] {
             cmd_tx
@@ -262,16 +268,7 @@ mod tests {
         let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
         let dac = DacBoard::new(12, 10.0, 10).unwrap();
         let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
-        let clock = Clock::start();
-        let ts_ns = 1_000_000_000;
-        let t = Timing {
-            mode: Mode::Realtime,
-            policy: Policy::Pipelined,
-            ts_ns,
-            clock,
-            t0_ns: clock.now_ns(),
-            overrun: Overrun::CatchUp,
-        };
+        let (t, clock, ts_ns) = realtime(Policy::Pipelined);
         // the D/A board (depth 3) wants sample 0 in period 3, but only sample 1 ever came
         cmd_tx
             .send_payload(Commands::default(), ts_ns, clock.now_ns())
@@ -325,16 +322,7 @@ mod tests {
         let (mut in_tx, in_rx) = link::<u64>(LinkKind::Rtrb, 8, "in");
         let (out_tx, _out_rx) = link::<u64>(LinkKind::Rtrb, 8, "out");
         let mut stage = BoardStage::new(NodeId::Encoder, Recorder::default(), in_rx, out_tx, 0);
-        let clock = Clock::start();
-        let ts_ns = 1_000_000_000;
-        let t = Timing {
-            mode: Mode::Realtime,
-            policy: Policy::Pipelined,
-            ts_ns,
-            clock,
-            t0_ns: clock.now_ns(),
-            overrun: Overrun::CatchUp,
-        };
+        let (t, clock, ts_ns) = realtime(Policy::Pipelined);
         // the encoder (depth 1) wants sample 0 in period 1: nothing came, it steps without input
         assert_eq!(stage.period(1, &t).unwrap(), None);
         // sample 1 comes, with 41, for period 2; then sample 2 with 42

@@ -17,6 +17,22 @@ pub struct TraceRow {
     pub u_v: [f64; 3],
 }
 
+impl TraceRow {
+    /// The row's exact bit pattern (period, sample instant, then the bits of `q_ref`, `q_meas`, `u_v`),
+    /// for bit-for-bit comparisons of runs.
+    pub fn to_bits(&self) -> [u64; 11] {
+        let mut b = [0u64; 11];
+        b[0] = self.period;
+        b[1] = self.sample_ns;
+        for j in 0..3 {
+            b[2 + j] = self.q_ref[j].to_bits();
+            b[5 + j] = self.q_meas[j].to_bits();
+            b[8 + j] = self.u_v[j].to_bits();
+        }
+        b
+    }
+}
+
 /// A preallocated trace: rows are written without allocation until it is full, then counted as dropped.
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
