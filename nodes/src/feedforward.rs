@@ -208,12 +208,7 @@ mod tests {
         let ts = 1e-4;
         let traj = Quintic::new(0.0, std::f64::consts::PI, 0.0, 0.1).unwrap();
         let run = |mut c: JointController| {
-            let mut m = Motor {
-                km: model.km,
-                tm: model.tm_s,
-                q: 0.0,
-                dq: 0.0,
-            };
+            let mut m = Motor::at_rest(&model);
             let mut emax = 0.0f64;
             for k in 0..3000 {
                 let r = traj.sample(k as f64 * ts);

@@ -485,6 +485,16 @@ pub(crate) mod testplant {
     }
 
     impl Motor {
+        /// The motor of `model` at rest at 0.
+        pub fn at_rest(model: &MotorModel) -> Self {
+            Motor {
+                km: model.km,
+                tm: model.tm_s,
+                q: 0.0,
+                dq: 0.0,
+            }
+        }
+
         /// Exact response to the command `u` held for `ts` s.
         pub fn hold(&mut self, u: f64, ts: f64) {
             let e = (-ts / self.tm).exp();
@@ -650,8 +660,7 @@ mod tests {
         .into();
         let r = JointReference {
             q: 0.1,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let y = JointMeasurement::default();
         let u1 = c.step(&r, &y);
@@ -735,16 +744,10 @@ mod tests {
                 < 1e-15
         );
         let mut c: JointController = pid.into();
-        let mut m = Motor {
-            km: MODEL.km,
-            tm: MODEL.tm_s,
-            q: 0.0,
-            dq: 0.0,
-        };
+        let mut m = Motor::at_rest(&MODEL);
         let r = JointReference {
             q: 1.0,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let mut peak = 0.0f64;
         for _ in 0..10_000 {
@@ -767,16 +770,10 @@ mod tests {
         let ts = 1e-4;
         let mut c =
             PppiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
-        let mut m = Motor {
-            km: MODEL.km,
-            tm: MODEL.tm_s,
-            q: 0.0,
-            dq: 0.0,
-        };
+        let mut m = Motor::at_rest(&MODEL);
         let r = JointReference {
             q: 0.01,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let mut u_prev = 0.0;
         let mut umax = 0.0f64;
