@@ -307,21 +307,6 @@ impl<T> Tx<T> {
             TxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
         }
     }
-
-    /// Link name given to [`link`].
-    pub fn name(&self) -> &'static str {
-        self.stats.name
-    }
-
-    /// Link kind.
-    pub fn kind(&self) -> LinkKind {
-        self.stats.kind
-    }
-
-    /// Link capacity (frames).
-    pub fn capacity(&self) -> usize {
-        self.stats.capacity
-    }
 }
 
 /// Outcome of one non-blocking poll.
@@ -457,21 +442,6 @@ impl<T> Rx<T> {
             RxInner::Mpsc(_, t) | RxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             RxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
         }
-    }
-
-    /// Link name given to [`link`].
-    pub fn name(&self) -> &'static str {
-        self.stats.name
-    }
-
-    /// Link kind.
-    pub fn kind(&self) -> LinkKind {
-        self.stats.kind
-    }
-
-    /// Link capacity (frames).
-    pub fn capacity(&self) -> usize {
-        self.stats.capacity
     }
 }
 

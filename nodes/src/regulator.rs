@@ -649,15 +649,14 @@ mod tests {
     #[test]
     fn non_finite_inputs_hold_the_output_and_count() {
         let g = design_pppi(&MODEL, &SPEC, 1000.0, None).unwrap().gains;
-        let mut c: JointController = PppiController::new(
-            g,
-            MODEL.km,
-            1e-3,
-            Limits::symmetric(100.0),
-            Feedforward::none(),
-        )
-        .unwrap()
-        .into();
+        let mk = || -> JointController {
+            let limits = Limits::symmetric(100.0);
+            let ff = Feedforward::none();
+            PppiController::new(g, MODEL.km, 1e-3, limits, ff)
+                .unwrap()
+                .into()
+        };
+        let mut c = mk();
         let r = JointReference {
             q: 0.1,
             ..JointReference::default()
@@ -671,15 +670,7 @@ mod tests {
         }
         assert_eq!(c.core().faults(), 4);
         // State untouched: the next good step continues as if the faults never happened.
-        let mut fresh: JointController = PppiController::new(
-            g,
-            MODEL.km,
-            1e-3,
-            Limits::symmetric(100.0),
-            Feedforward::none(),
-        )
-        .unwrap()
-        .into();
+        let mut fresh = mk();
         fresh.step(&r, &y);
         assert_eq!(c.step(&r, &y), fresh.step(&r, &y));
         // After reset a fault returns 0.
