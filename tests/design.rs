@@ -62,8 +62,13 @@ fn zeta_wn(overshoot: f64, t_peak: f64) -> (f64, f64) {
 fn ppi_step_response_has_the_designed_wn_and_zeta() {
     let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
     let c = PpiController::new(g, MODEL.km, TS, Limits::none(), Feedforward::none()).unwrap();
-    let (os, tp) = step_response(c.into());
-    // (8) with zeta 0.7: overshoot exp(-pi zeta/sqrt(1 - zeta^2)) = 4.60 %, peak time pi/(wn sqrt(1-zeta^2)) = 0.1294 s.
+    assert_designed_step_response(c.into());
+}
+
+/// The closed loop (8) or (14) with zeta 0.7: overshoot `exp(-pi zeta/sqrt(1 - zeta^2))` = 4.60 %, peak time
+/// `pi/(wn sqrt(1 - zeta^2))` = 0.1294 s; the wn and zeta read back from them are the designed ones.
+fn assert_designed_step_response(c: JointController) {
+    let (os, tp) = step_response(c);
     assert!((os - 0.0460).abs() < 0.003, "overshoot {os}");
     let (zeta, wn) = zeta_wn(os, tp);
     eprintln!("overshoot {os:.5}, peak time {tp:.5} s -> zeta {zeta:.4}, wn {wn:.3} rad/s");
@@ -75,12 +80,7 @@ fn ppi_step_response_has_the_designed_wn_and_zeta() {
 fn pppi_step_response_has_the_designed_wn_and_zeta() {
     let g = design_pppi(&MODEL, &SPEC, 1000.0, None).unwrap().gains;
     let c = PppiController::new(g, MODEL.km, TS, Limits::none(), Feedforward::none()).unwrap();
-    let (os, tp) = step_response(c.into());
-    assert!((os - 0.0460).abs() < 0.003, "overshoot {os}");
-    let (zeta, wn) = zeta_wn(os, tp);
-    eprintln!("overshoot {os:.5}, peak time {tp:.5} s -> zeta {zeta:.4}, wn {wn:.3} rad/s");
-    assert!((zeta - 0.7).abs() < 0.02, "zeta {zeta}");
-    assert!((wn - 34.0).abs() < 0.03 * 34.0, "wn {wn} (tp {tp})");
+    assert_designed_step_response(c.into());
 }
 
 fn design_cli(args: &[&str]) -> std::process::Output {

@@ -102,6 +102,15 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
     )?)
 }
 
+/// The points of a noise curve with `Ts` in `[x0, x1]`, miss ratios floored at [`RATIO_FLOOR`] (log axis).
+fn floored_within(points: &[(f64, f64)], x0: f64, x1: f64) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .filter(|p| p.0 >= x0 && p.0 <= x1)
+        .map(|&(t, m)| (t, m.max(RATIO_FLOOR)))
+        .collect()
+}
+
 /// The SVG of one policy: each configuration's probes (miss ratio against `Ts`, zero at the floor) as a
 /// line with markers, and the noise-model curves as thin grey (no work) or coloured (each configuration's
 /// work) lines without markers.
@@ -198,12 +207,7 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
                 .find(|c| c.label == format!("noise model, {} {} work", x.placement, x.policy))
             {
                 if x.link.is_baseline() {
-                    let pts: Vec<(f64, f64)> = curve
-                        .points
-                        .iter()
-                        .filter(|p| p.0 >= x0 && p.0 <= x1)
-                        .map(|&(t, m)| (t, m.max(RATIO_FLOOR)))
-                        .collect();
+                    let pts = floored_within(&curve.points, x0, x1);
                     chart
                         .draw_series(LineSeries::new(pts, color.mix(0.5).stroke_width(1)))
                         .map_err(err)?
@@ -218,12 +222,7 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
             }
         }
         if let Some(c) = r.noise_curves.first() {
-            let pts: Vec<(f64, f64)> = c
-                .points
-                .iter()
-                .filter(|p| p.0 >= x0 && p.0 <= x1)
-                .map(|&(t, m)| (t, m.max(RATIO_FLOOR)))
-                .collect();
+            let pts = floored_within(&c.points, x0, x1);
             chart
                 .draw_series(LineSeries::new(
                     pts,
