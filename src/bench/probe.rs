@@ -149,19 +149,15 @@ pub struct Measured {
 pub fn work_bound(report: &RunReport) -> (u64, u64) {
     match report.policy {
         Policy::Pipelined => {
-            let p50 = report
-                .workers
-                .iter()
-                .map(|w| w.busy_ns.p50)
-                .max()
-                .unwrap_or(0);
-            let p99 = report
-                .workers
-                .iter()
-                .map(|w| w.busy_ns.p99)
-                .max()
-                .unwrap_or(0);
-            (p50, p99)
+            let busiest = |q: fn(&Percentiles) -> u64| {
+                report
+                    .workers
+                    .iter()
+                    .map(|w| q(&w.busy_ns))
+                    .max()
+                    .unwrap_or(0)
+            };
+            (busiest(|p| p.p50), busiest(|p| p.p99))
         }
         Policy::Chained => (report.e2e_latency_ns.p50, report.e2e_latency_ns.p99),
     }

@@ -52,24 +52,18 @@ impl Nodes {
             acceleration: spec.feedforward,
             static_friction: 0.0,
         };
-        let controller = match spec.scheme {
-            Scheme::Ppi => JointController::Ppi(
-                PpiController::new(cfg.ppi, cfg.design_km, cfg.ts_s, limits, ff).map_err(
-                    |source| StudyError::Controller {
-                        what: "P-PI controller",
-                        source,
-                    },
-                )?,
+        let (km, ts) = (cfg.design_km, cfg.ts_s);
+        let (what, built) = match spec.scheme {
+            Scheme::Ppi => (
+                "P-PI controller",
+                PpiController::new(cfg.ppi, km, ts, limits, ff).map(JointController::Ppi),
             ),
-            Scheme::Pppi => JointController::Pppi(
-                PppiController::new(cfg.pppi, cfg.design_km, cfg.ts_s, limits, ff).map_err(
-                    |source| StudyError::Controller {
-                        what: "P-P-PI controller",
-                        source,
-                    },
-                )?,
+            Scheme::Pppi => (
+                "P-P-PI controller",
+                PppiController::new(cfg.pppi, km, ts, limits, ff).map(JointController::Pppi),
             ),
         };
+        let controller = built.map_err(|source| StudyError::Controller { what, source })?;
         Ok(Nodes {
             reference,
             svf,
