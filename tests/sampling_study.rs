@@ -245,3 +245,50 @@ fn bad_input_is_refused_before_any_run() {
         }
     }
 }
+
+/// Section V: 24 runs (6 panels, labels 1-4), every label-4 error equal to the shipped scenario's under the
+/// runtime (the paper's one-motor move is the scenarios' default), and the paper's claim: P-P-PI at XR 10
+/// has about half of P-PI's whole-robot error.
+#[test]
+fn section_v_covers_every_panel_and_matches_the_scenarios() {
+    use deltaloop::sampling::section_v;
+    let (rows, runs) = section_v::run(&|| {}).unwrap();
+    assert_eq!(rows.len(), 24);
+    assert_eq!(runs.len(), 24);
+    let labels: Vec<u8> = rows.iter().map(|r| r.feedforward).collect();
+    assert_eq!(&labels[..8], &[1, 2, 3, 4, 1, 2, 3, 4]);
+    for (i, p) in section_v::PANELS.iter().enumerate() {
+        let mut s = deltaloop::scenario::Scenario::from_file(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("scenarios")
+                .join(format!("{}.toml", p.name)),
+        )
+        .unwrap();
+        s.timing.duration_s = section_v::RUN_S;
+        let b = s.build(false, None).unwrap();
+        let rep = deltaloop::runtime::run_loop(
+            &b.spec,
+            b.nodes,
+            |_| {},
+            &std::sync::atomic::AtomicBool::new(false),
+        )
+        .unwrap();
+        let row = &rows[4 * i + 3];
+        assert_eq!(row.name, format!("{}-ff4", p.name));
+        assert_eq!(row.status, "ok", "{}", row.name);
+        assert_eq!(
+            row.max_abs_error_counts,
+            Some(rep.tracking.max_abs_error_counts[0]),
+            "{}",
+            row.name
+        );
+    }
+    let err = |name: &str| {
+        rows.iter()
+            .find(|r| r.name == name)
+            .and_then(|r| r.max_abs_error_counts)
+            .unwrap()
+    };
+    let ratio = err("fig9-pppi-xr10-whole-robot-ff4") / err("fig8-ppi-whole-robot-ff4");
+    assert!((0.3..0.6).contains(&ratio), "P-P-PI / P-PI = {ratio}");
+}

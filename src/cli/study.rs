@@ -13,7 +13,7 @@ use crate::report::files::write_atomic;
 use crate::runtime::Policy;
 use crate::sampling::lockstep::MAX_DELAY_PERIODS;
 use crate::sampling::shard::{self, Shard};
-use crate::sampling::{policy_delay_periods, xr_max, Arm};
+use crate::sampling::{counts_per_rad, plots, policy_delay_periods, section_v, xr_max, Arm};
 
 /// The most sampling times one `--ts` list takes.
 pub const MAX_TS_VALUES: usize = 64;
@@ -35,8 +35,21 @@ pub struct StudyArgs {
 pub enum StudyCommand {
     /// The largest stable XR in the time domain, per sampling time, policy and configuration.
     XrMax(XrMaxArgs),
+    /// Every case of the paper's Figs. 8, 9, 10 (four feedforward labels each): table, JSON, SVGs.
+    SectionV(SectionVArgs),
     /// Joins the JSON of `--shard K/N` runs into the whole sweep's JSON.
     Merge(MergeArgs),
+}
+
+/// `deltaloop study section-v`.
+#[derive(Debug, Args)]
+pub struct SectionVArgs {
+    /// Write `section-v.json`, `section-v.txt` and one SVG per figure panel into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `deltaloop study xr-max`.
@@ -97,6 +110,7 @@ pub struct MergeArgs {
 pub fn run(a: &StudyArgs) -> Result<()> {
     match &a.command {
         StudyCommand::XrMax(x) => run_xr_max(x),
+        StudyCommand::SectionV(x) => run_section_v(x),
         StudyCommand::Merge(m) => run_merge(m),
     }
 }
@@ -231,3 +245,63 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Writes every `(name, bytes)` into `dir`, after all of them were made (each file atomically).
+fn write_all(dir: &Path, files: &[(String, Vec<u8>)]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, bytes) in files {
+        let p = dir.join(name);
+        write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+fn run_section_v(a: &SectionVArgs) -> Result<()> {
+    let n = (section_v::PANELS.len() * 4) as u64;
+    let pb = progress(n, "section-v");
+    let tick = || pb.inc(1);
+    let (rows, runs) = section_v::run(&tick)?;
+    pb.finish_and_clear();
+    let doc = serde_json::json!({ "runs": rows });
+    let table = section_v::table(&rows);
+    if let Some(dir) = &a.out {
+        let mut files = vec![
+            (
+                "section-v.json".to_string(),
+                format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+            ),
+            ("section-v.txt".to_string(), table.clone().into_bytes()),
+        ];
+        for (i, panel) in section_v::PANELS.iter().enumerate() {
+            let labelled: Vec<(String, &crate::sampling::lockstep::LoopRun)> = (0..4)
+                .map(|l| {
+                    let r = &rows[4 * i + l];
+                    let err = r
+                        .max_abs_error_counts
+                        .map_or("faulted".to_string(), |e| format!("{e:.0} counts"));
+                    (format!("{} ({err})", FF_NAMES[l]), &runs[4 * i + l])
+                })
+                .collect();
+            let svg = plots::panel_svg(panel.caption, &labelled, counts_per_rad())?;
+            files.push((format!("{}.svg", panel.name), svg.into_bytes()));
+        }
+        write_all(dir, &files)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
+        bail!("every run of the study faulted: no result");
+    }
+    Ok(())
+}
+
+/// The paper's feedforward labels 1-4, spelled out.
+pub const FF_NAMES: [&str; 4] = [
+    "1 none",
+    "2 static friction",
+    "3 velocity + acceleration",
+    "4 both",
+];

@@ -7,15 +7,17 @@
 //! * [`criterion`]: the instability criterion (decay or growth rate of the command's oscillation envelope).
 //! * [`xr_max`]: the largest stable XR in the time domain, beside the linear prediction and the paper.
 //! * `ts_curve`: tracking error against the sampling time.
-//! * `section_v`: every case of the paper's Figs. 8, 9, 10.
+//! * [`section_v`]: every case of the paper's Figs. 8, 9, 10.
 //! * `robustness`: payload and drive inertia against the paper's designs.
 //! * [`shard`]: `--shard K/N` and `study merge`.
-//! * `plots`: the SVGs.
+//! * [`plots`]: the SVGs.
 //!
 //! Every place where a study sets fields of a [`Scenario`] is [`scenario_for`].
 
 pub mod criterion;
 pub mod lockstep;
+pub mod plots;
+pub mod section_v;
 pub mod shard;
 pub mod xr_max;
 
