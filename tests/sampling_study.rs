@@ -292,3 +292,116 @@ fn section_v_covers_every_panel_and_matches_the_scenarios() {
     let ratio = err("fig9-pppi-xr10-whole-robot-ff4") / err("fig8-ppi-whole-robot-ff4");
     assert!((0.3..0.6).contains(&ratio), "P-P-PI / P-PI = {ratio}");
 }
+
+/// A fractional delay lies between its neighbours: the sole arm at 0.3 ms stands less XR the longer the
+/// command waits, and `--delay-periods 3` is the pipelined policy.
+#[test]
+fn xr_max_falls_as_the_delay_grows_fractional_included() {
+    let at = |d: f64| {
+        let p = Point {
+            delay_periods: d,
+            policy: "custom",
+            ..sole(0.3e-3)
+        };
+        xr_max::search_point(&p, &Search::default(), &|| {})
+            .unwrap()
+            .xr_max
+            .unwrap()
+    };
+    let (d2, d25, d3) = (at(2.0), at(2.5), at(3.0));
+    assert!(d2 > d25 && d25 > d3, "{d2} {d25} {d3}");
+    let pipelined = xr_max::search_point(&sole(0.3e-3), &Search::default(), &|| {})
+        .unwrap()
+        .xr_max
+        .unwrap();
+    assert_eq!(d3, pipelined);
+}
+
+/// ts-curve takes its sampling times from a bench file and its delay from a run report (latency
+/// percentiles in periods), and refuses values out of range naming the key.
+#[test]
+fn ts_curve_reads_bench_and_run_files_and_refuses_bad_ones() {
+    let dir = std::env::temp_dir().join(format!("deltaloop-tscurve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bench = dir.join("bench.json");
+    std::fs::write(
+        &bench,
+        r#"{"results": [{"placement": "io-control", "policy": "pipelined", "link": "rtrb", "work_bound_ts_s": 1.6e-4}]}"#,
+    )
+    .unwrap();
+    let run = dir.join("run.json");
+    std::fs::write(
+        &run,
+        r#"{"ts_s": 3e-4, "miss_ratio": 0.0, "e2e_latency_ns": {"p50": 150000, "p99": 600000, "p999": 0, "max": 0}}"#,
+    )
+    .unwrap();
+    let (ok, out, err) = deltaloop(&[
+        "study",
+        "ts-curve",
+        "--ts",
+        "3e-4",
+        "--no-svf-sweep",
+        "--from-bench",
+        bench.to_str().unwrap(),
+        "--from-run",
+        run.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let pts = v["points"].as_array().unwrap();
+    // 0.3 ms chained and pipelined, the bench's 0.16 ms pipelined, the run's p50 and p99
+    assert_eq!(pts.len(), 5, "{out}");
+    let delays: Vec<f64> = pts
+        .iter()
+        .map(|p| p["delay_periods"].as_f64().unwrap())
+        .collect();
+    for (got, want) in delays.iter().zip([0.0, 3.0, 3.0, 0.5, 2.0]) {
+        assert!((got - want).abs() < 1e-9, "{delays:?}");
+    }
+    assert_eq!(pts[2]["ts_s"].as_f64(), Some(1.6e-4));
+    for p in pts {
+        assert!(p["max_abs_error_counts"].as_f64().unwrap() > 0.0, "{p}");
+        assert!(p["best"].as_bool().unwrap());
+    }
+    // a longer delay stands less XR
+    let xr = |i: usize| pts[i]["xr_max_time_domain"].as_f64().unwrap();
+    assert!(xr(3) > xr(4) && xr(0) > xr(1), "{out}");
+    std::fs::write(
+        &bench,
+        r#"{"results": [{"placement": "x", "policy": "chained", "link": "rtrb", "work_bound_ts_s": 1e-9}]}"#,
+    )
+    .unwrap();
+    let (ok, _, err) = deltaloop(&["study", "ts-curve", "--from-bench", bench.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("results[0].work_bound_ts_s") && err.contains("1e-6"),
+        "{err}"
+    );
+    std::fs::write(&run, r#"{"ts_s": 3e-4, "miss_ratio": 0.0}"#).unwrap();
+    let (ok, _, err) = deltaloop(&["study", "ts-curve", "--from-run", run.to_str().unwrap()]);
+    assert!(!ok && err.contains("e2e_latency_ns.p50"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Robustness: every design against every payload and inertia, and the error grows with both (more mass
+/// on the plate couples more torque into joint 1; more inertia lags the same command more).
+#[test]
+fn robustness_error_grows_with_payload_and_inertia() {
+    use deltaloop::sampling::robustness;
+    let rows = robustness::run(&|| {}).unwrap();
+    assert_eq!(rows.len(), 3 * (5 + 6));
+    for d in robustness::DESIGNS {
+        for varied in ["payload", "inertia"] {
+            let e: Vec<f64> = rows
+                .iter()
+                .filter(|r| r.design == d.name && r.varied == varied)
+                .map(|r| r.max_abs_error_counts.unwrap())
+                .collect();
+            assert!(
+                e.windows(2).all(|w| w[1] > w[0]),
+                "{} {varied}: {e:?}",
+                d.name
+            );
+        }
+    }
+}

@@ -13,7 +13,9 @@ use crate::report::files::write_atomic;
 use crate::runtime::Policy;
 use crate::sampling::lockstep::MAX_DELAY_PERIODS;
 use crate::sampling::shard::{self, Shard};
-use crate::sampling::{counts_per_rad, plots, policy_delay_periods, section_v, xr_max, Arm};
+use crate::sampling::{
+    counts_per_rad, plots, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
+};
 
 /// The most sampling times one `--ts` list takes.
 pub const MAX_TS_VALUES: usize = 64;
@@ -37,8 +39,54 @@ pub enum StudyCommand {
     XrMax(XrMaxArgs),
     /// Every case of the paper's Figs. 8, 9, 10 (four feedforward labels each): table, JSON, SVGs.
     SectionV(SectionVArgs),
+    /// Tracking error against the sampling time, 1 ms down to this machine's shortest.
+    TsCurve(TsCurveArgs),
+    /// The paper's designs against a payload (0-1 kg) and the drive inertia (-50 % to +100 %).
+    Robustness(RobustnessArgs),
     /// Joins the JSON of `--shard K/N` runs into the whole sweep's JSON.
     Merge(MergeArgs),
+}
+
+/// `deltaloop study robustness`.
+#[derive(Debug, Args)]
+pub struct RobustnessArgs {
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write `robustness.json`, `robustness.txt` and `robustness.svg` into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// `deltaloop study ts-curve`.
+#[derive(Debug, Args)]
+pub struct TsCurveArgs {
+    /// Sampling times, s (comma-separated; default 1 ms down to 2.5 us with the paper's three).
+    #[arg(
+        long,
+        value_name = "S,...",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub ts: Vec<f64>,
+    /// Add the work-bound sampling time of each placement and policy of a `bench min-ts --json` file.
+    #[arg(long, value_name = "BENCH.json")]
+    pub from_bench: Option<PathBuf>,
+    /// Add a real-time run's measured timing from its `deltaloop run --json` report.
+    #[arg(long, value_name = "REPORT.json")]
+    pub from_run: Option<PathBuf>,
+    /// Keep the filter at the paper's 200 pi rad/s (no sweep).
+    #[arg(long)]
+    pub no_svf_sweep: bool,
+    /// Run only shard K of N of the sources (`deltaloop study merge` joins them).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write `ts-curve.json`, `ts-curve.txt` and `ts-curve.svg` into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }
 
 /// `deltaloop study section-v`.
@@ -111,6 +159,8 @@ pub fn run(a: &StudyArgs) -> Result<()> {
     match &a.command {
         StudyCommand::XrMax(x) => run_xr_max(x),
         StudyCommand::SectionV(x) => run_section_v(x),
+        StudyCommand::TsCurve(x) => run_ts_curve(x),
+        StudyCommand::Robustness(x) => run_robustness(x),
         StudyCommand::Merge(m) => run_merge(m),
     }
 }
@@ -305,3 +355,246 @@ pub const FF_NAMES: [&str; 4] = [
     "3 velocity + acceleration",
     "4 both",
 ];
+
+fn read_json(path: &Path) -> Result<Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {} as JSON", path.display()))
+}
+
+/// The paper's boards at 0.16 ms in deltaloop: the section V run of Fig. 10 (b), label 4, joint 1, counts.
+fn paper_board_error_counts() -> Result<f64> {
+    let panel = section_v::PANELS[5];
+    let c = section_v::case(&panel, crate::sampling::Feedforward::Both);
+    let r = crate::sampling::lockstep::run(
+        crate::sampling::build_nodes(&c)?,
+        c.ts_s,
+        (c.duration_s / c.ts_s).round() as u64,
+        c.delay_periods,
+        &Default::default(),
+    );
+    Ok(r.max_abs_error_counts[0])
+}
+
+fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
+    let ts = if a.ts.is_empty() {
+        ts_curve::DEFAULT_GRID.to_vec()
+    } else {
+        a.ts.clone()
+    };
+    check_ts("--ts", &ts)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let mut sources = ts_curve::grid_sources(&ts);
+    if let Some(f) = &a.from_bench {
+        let doc = read_json(f)?;
+        sources.extend(ts_curve::bench_sources(
+            &doc,
+            &f.display().to_string(),
+            MIN_TS_S,
+            MAX_TS_S,
+        )?);
+    }
+    if let Some(f) = &a.from_run {
+        let doc = read_json(f)?;
+        sources.extend(ts_curve::run_sources(
+            &doc,
+            &f.display().to_string(),
+            MIN_TS_S,
+            MAX_TS_S,
+        )?);
+    }
+    if sources.len() > 4 * MAX_TS_VALUES {
+        bail!(
+            "{} sampling times and delays is out of range: at most {}",
+            sources.len(),
+            4 * MAX_TS_VALUES
+        );
+    }
+    let mine: Vec<ts_curve::Source> = match shard {
+        Some(s) => s.select(&sources).into_iter().map(|(_, x)| x).collect(),
+        None => sources.clone(),
+    };
+    let steps: usize = mine
+        .iter()
+        .map(|s| ts_curve::svf_candidates(s.ts_s, !a.no_svf_sweep).len() + 1)
+        .sum();
+    let pb = progress(steps as u64, "ts-curve");
+    let tick = || pb.inc(1);
+    let points = ts_curve::run(&mine, !a.no_svf_sweep, &tick)?;
+    pb.finish_and_clear();
+    let paper = paper_board_error_counts()?;
+    // rows keep their source's index in the whole sweep, for merge
+    let index_of: Vec<usize> = match shard {
+        Some(s) => s.select(&sources).into_iter().map(|(i, _)| i).collect(),
+        None => (0..sources.len()).collect(),
+    };
+    let mut rows = Vec::new();
+    for p in &points {
+        let k = mine
+            .iter()
+            .position(|s| {
+                s.ts_s == p.ts_s && s.delay_periods == p.delay_periods && s.source == p.source
+            })
+            .unwrap_or(0);
+        let mut v = serde_json::to_value(p)?;
+        let n = ts_curve::svf_candidates(p.ts_s, !a.no_svf_sweep)
+            .iter()
+            .position(|w| *w == p.svf_wn_rad_s)
+            .unwrap_or(0);
+        v["index"] = serde_json::json!(index_of[k] * ts_curve::SVF_MULTIPLES.len() + n);
+        rows.push(v);
+    }
+    let total = sources.len() * ts_curve::SVF_MULTIPLES.len();
+    let doc = match shard {
+        None => {
+            let mut d = serde_json::json!({ "points": rows });
+            if let Some(h) = ts_curve::headline(&points, paper) {
+                d["headline"] = Value::String(h);
+            }
+            d
+        }
+        Some(s) => shard::shard_json("points", Value::Array(rows), Some(s), total),
+    };
+    let table = ts_curve::table(&points, paper);
+    if let Some(dir) = &a.out {
+        let svg = ts_curve_svg(&points)?;
+        write_all(
+            dir,
+            &[
+                (
+                    "ts-curve.json".into(),
+                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+                ),
+                ("ts-curve.txt".into(), table.clone().into_bytes()),
+                ("ts-curve.svg".into(), svg.into_bytes()),
+            ],
+        )?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if !points.is_empty() && points.iter().all(|p| p.xr_max_time_domain.is_none()) {
+        bail!("every search of the study failed at XR 5 (unstable or faulted): no result");
+    }
+    Ok(())
+}
+
+fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
+    let mut upper = Vec::new();
+    let mut lower = Vec::new();
+    for policy in ["chained", "pipelined", "run"] {
+        let mut pts: Vec<&ts_curve::TsPoint> = points
+            .iter()
+            .filter(|p| p.best && p.policy == policy && p.source == "grid")
+            .collect();
+        if policy == "run" {
+            pts = points
+                .iter()
+                .filter(|p| p.best && p.policy == "run")
+                .collect();
+        }
+        if pts.is_empty() {
+            continue;
+        }
+        pts.sort_by(|a, b| a.ts_s.total_cmp(&b.ts_s));
+        let ms = |p: &&ts_curve::TsPoint| p.ts_s * 1e3;
+        upper.push((
+            format!("{policy}, XR max (best filter)"),
+            pts.iter().map(|p| (ms(p), p.xr_max_time_domain)).collect(),
+        ));
+        let paper_filter: Vec<(f64, Option<f64>)> = points
+            .iter()
+            .filter(|p| {
+                p.policy == policy
+                    && p.source == "grid"
+                    && p.svf_wn_rad_s == crate::sampling::PAPER_SVF_WN_RAD_S
+            })
+            .map(|p| (p.ts_s * 1e3, p.xr_max_time_domain))
+            .collect();
+        if policy != "run" {
+            upper.push((format!("{policy}, XR max (filter 200 pi)"), paper_filter));
+        }
+        lower.push((
+            format!("{policy}, error at 0.8 XR max (counts)"),
+            pts.iter()
+                .map(|p| (ms(p), p.max_abs_error_counts))
+                .collect(),
+        ));
+    }
+    let marks = vec![(
+        "paper (boards, lower bounds)".to_string(),
+        crate::sampling::PAPER_XR_BY_TS
+            .iter()
+            .map(|&(t, x)| (t * 1e3, x))
+            .collect(),
+    )];
+    plots::log_x_svg(
+        "What the cycle time buys: whole robot, P-P-PI, section V move",
+        "sampling time Ts (ms)",
+        "largest stable XR",
+        &upper,
+        &marks,
+        "max |error| joint 1 (counts)",
+        &lower,
+        true,
+    )
+}
+
+fn run_robustness(a: &RobustnessArgs) -> Result<()> {
+    let n = robustness::DESIGNS.len()
+        * (robustness::PAYLOADS_KG.len() + robustness::INERTIA_SCALES.len());
+    let pb = progress(n as u64, "robustness");
+    let tick = || pb.inc(1);
+    let rows = robustness::run(&tick)?;
+    pb.finish_and_clear();
+    let doc = serde_json::json!({ "runs": rows });
+    let table = robustness::table(&rows);
+    if let Some(dir) = &a.out {
+        let mut curves = Vec::new();
+        for d in robustness::DESIGNS {
+            let pick =
+                |varied: &str, x: fn(&robustness::RobustRow) -> f64| -> Vec<(f64, Option<f64>)> {
+                    rows.iter()
+                        .filter(|r| r.design == d.name && r.varied == varied)
+                        .map(|r| (x(r), r.max_abs_error_counts.filter(|_| r.stable)))
+                        .collect()
+                };
+            curves.push((
+                format!("{}, payload (kg)", d.name),
+                pick("payload", |r| r.payload_kg),
+            ));
+            curves.push((
+                format!("{}, drive inertia (x identified)", d.name),
+                pick("inertia", |r| r.inertia_scale),
+            ));
+        }
+        let svg = plots::lines_svg(
+            "Robustness: the paper's designs against payload and drive inertia (unstable points left out)",
+            "payload (kg) or drive inertia over the identified one",
+            "max |error| joint 1 (counts)",
+            &curves,
+        )?;
+        write_all(
+            dir,
+            &[
+                (
+                    "robustness.json".into(),
+                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+                ),
+                ("robustness.txt".into(), table.clone().into_bytes()),
+                ("robustness.svg".into(), svg.into_bytes()),
+            ],
+        )?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
+        bail!("every run of the study faulted: no result");
+    }
+    Ok(())
+}

@@ -6,9 +6,9 @@
 //!   periods; 0 and 3 periods are, bit for bit, the runtime's chained and pipelined lockstep.
 //! * [`criterion`]: the instability criterion (decay or growth rate of the command's oscillation envelope).
 //! * [`xr_max`]: the largest stable XR in the time domain, beside the linear prediction and the paper.
-//! * `ts_curve`: tracking error against the sampling time.
+//! * [`ts_curve`]: tracking error against the sampling time.
 //! * [`section_v`]: every case of the paper's Figs. 8, 9, 10.
-//! * `robustness`: payload and drive inertia against the paper's designs.
+//! * [`robustness`]: payload and drive inertia against the paper's designs.
 //! * [`shard`]: `--shard K/N` and `study merge`.
 //! * [`plots`]: the SVGs.
 //!
@@ -17,8 +17,10 @@
 pub mod criterion;
 pub mod lockstep;
 pub mod plots;
+pub mod robustness;
 pub mod section_v;
 pub mod shard;
+pub mod ts_curve;
 pub mod xr_max;
 
 use std::fmt;

@@ -56,6 +56,19 @@ pub struct Search {
     pub svf_wn_rad_s: f64,
     /// Changes to the robot.
     pub plant: PlantChange,
+    /// Drop every n-th D/A value (0: none), as a real-time run's deadline misses.
+    pub miss_every: u64,
+}
+
+impl Search {
+    /// The dropped D/A values of a run of `cycles` periods.
+    pub fn misses(&self, cycles: u64) -> Misses {
+        Misses {
+            periods: cycles
+                .checked_div(self.miss_every)
+                .map_or_else(Vec::new, |n| (1..=n).map(|i| i * self.miss_every).collect()),
+        }
+    }
 }
 
 impl Default for Search {
@@ -67,6 +80,7 @@ impl Default for Search {
             criterion: Criterion::default(),
             svf_wn_rad_s: super::PAPER_SVF_WN_RAD_S,
             plant: PlantChange::default(),
+            miss_every: 0,
         }
     }
 }
@@ -143,7 +157,7 @@ pub fn judge_at(point: &Point, xr: f64, search: &Search) -> Result<Verdict> {
         point.ts_s,
         cycles,
         point.delay_periods,
-        &Misses::default(),
+        &search.misses(cycles),
     );
     Ok(search.criterion.judge(&run, case.move_end_s()))
 }

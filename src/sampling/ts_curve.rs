@@ -1,0 +1,456 @@
+//! `deltaloop study ts-curve`: tracking error against the sampling time. For each sampling time (1 ms down
+//! to the shortest this machine sustains) and policy: the whole robot's largest stable XR in the time
+//! domain (as `xr-max`), the tracking error of the section V move (joint 1, every feedforward term) at
+//! [`XR_USED_FRACTION`] of it, with the state-variable filter at the paper's 200 pi rad/s and swept
+//! upward (keeping the best), and the longest burst of consecutive missed samples the loop stands there.
+
+use anyhow::{bail, Context, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::criterion::Criterion;
+use super::lockstep::{self, Misses};
+use super::xr_max::{search_point, Point, Search};
+use super::{build_nodes, Arm, Case, PAPER_SVF_WN_RAD_S};
+
+/// The default grid of sampling times, s: 1 ms down to this machine's shortest sustained one, with the
+/// paper's 0.3, 0.2 and 0.16 ms.
+pub const DEFAULT_GRID: [f64; 11] = [
+    1e-3, 5e-4, 3e-4, 2e-4, 1.6e-4, 1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2.5e-6,
+];
+
+/// The shortest sampling time this machine sustains without `--from-bench`, s: the work bound of the
+/// io-control placement, chained (`bench min-ts`, docs/benchmarks.md: 2.48 us).
+pub const SUSTAINED_TS_S: f64 = 2.5e-6;
+
+/// The fraction of the largest stable XR the tracking runs use (a margin, as the paper's boards ran below
+/// their limit), but never below XR 5, where every search starts.
+pub const XR_USED_FRACTION: f64 = 0.8;
+
+/// The filter frequencies tried, as multiples of the paper's 200 pi rad/s (each kept only where the filter
+/// is sampled at least 10 times its natural frequency, `wn Ts <= 2 pi / 10`).
+pub const SVF_MULTIPLES: [f64; 5] = [1.0, 2.0, 4.0, 8.0, 16.0];
+
+/// Longest burst of missed samples tried, s of loop time.
+pub const MAX_BURST_S: f64 = 0.03;
+
+/// Start of the burst of missed samples: the middle of the move, where the command is largest, s.
+pub const BURST_START_S: f64 = 0.0475;
+
+/// One sampling time and delay to study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Source {
+    /// Sampling period, s.
+    pub ts_s: f64,
+    /// `chained`, `pipelined`, or what a run report implies.
+    pub policy: &'static str,
+    /// Command delay, periods.
+    pub delay_periods: f64,
+    /// Where it comes from (`grid`, `bench <placement>/<link>`, `run p50`...).
+    pub source: String,
+    /// Drop every n-th D/A value (0: none), for a run report's miss ratio.
+    pub miss_every: u64,
+}
+
+/// One row of the JSON.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TsPoint {
+    /// Sampling period, s.
+    pub ts_s: f64,
+    /// `chained`, `pipelined` or `run`.
+    pub policy: String,
+    /// Command delay, periods.
+    pub delay_periods: f64,
+    /// Filter natural frequency, rad/s.
+    pub svf_wn_rad_s: f64,
+    /// Largest stable XR (whole robot; null: unstable or faulted at XR 5).
+    pub xr_max_time_domain: Option<f64>,
+    /// The XR of the tracking run.
+    pub xr_used: Option<f64>,
+    /// Largest |error| of joint 1 in the tracking run, counts (null: faulted or no stable XR).
+    pub max_abs_error_counts: Option<f64>,
+    /// The best filter of its sampling time and policy (lowest error).
+    pub best: bool,
+    /// On the best filter: the longest burst of consecutive missed samples the loop stands at `xr_used`
+    /// (stable, and at most twice the error without misses).
+    pub max_consecutive_misses: Option<u32>,
+    /// Where the point comes from.
+    pub source: String,
+    /// Dropped D/A values, one every this many (0: none).
+    pub miss_every: u64,
+}
+
+fn search_for(svf: f64, miss_every: u64) -> Search {
+    Search {
+        svf_wn_rad_s: svf,
+        miss_every,
+        ..Search::default()
+    }
+}
+
+/// The filter frequencies tried at `ts_s`.
+pub fn svf_candidates(ts_s: f64, sweep: bool) -> Vec<f64> {
+    if !sweep {
+        return vec![PAPER_SVF_WN_RAD_S];
+    }
+    SVF_MULTIPLES
+        .iter()
+        .map(|m| m * PAPER_SVF_WN_RAD_S)
+        .filter(|&w| w == PAPER_SVF_WN_RAD_S || w * ts_s <= std::f64::consts::TAU / 10.0)
+        .collect()
+}
+
+/// The tracking run at `xr`: the largest error of joint 1 (None: faulted or unstable).
+fn tracking(point: &Point, xr: f64, search: &Search, misses: &Misses) -> Result<Option<f64>> {
+    let mut case = Case::section_v(xr, point.ts_s, point.arm);
+    case.delay_periods = point.delay_periods;
+    case.duration_s = search.run_s;
+    case.svf_wn_rad_s = search.svf_wn_rad_s;
+    let cycles = (search.run_s / point.ts_s).round() as u64;
+    let mut m = search.misses(cycles);
+    m.periods.extend(&misses.periods);
+    m.periods.sort_unstable();
+    let r = lockstep::run(
+        build_nodes(&case)?,
+        point.ts_s,
+        cycles,
+        point.delay_periods,
+        &m,
+    );
+    let v = Criterion::default().judge(&r, case.move_end_s());
+    Ok(v.stable.then_some(r.max_abs_error_counts[0]))
+}
+
+/// How much a burst of missed samples may grow the tracking error and still count as stood.
+pub const BURST_ERROR_FACTOR: f64 = 2.0;
+
+/// The longest burst of consecutive missed samples from [`BURST_START_S`] (the D/A holds its last value)
+/// that the loop stands at `xr`: stable by the criterion, and a tracking error at most
+/// [`BURST_ERROR_FACTOR`] times the run without misses (`base_error`); up to [`MAX_BURST_S`].
+fn max_burst(point: &Point, xr: f64, search: &Search, base_error: f64) -> Result<u32> {
+    let k0 = (BURST_START_S / point.ts_s).round() as u64;
+    let cap = ((MAX_BURST_S / point.ts_s).floor() as u32).max(1);
+    let stands = |m: u32| -> Result<bool> {
+        let misses = Misses {
+            periods: (k0..k0 + u64::from(m)).collect(),
+        };
+        Ok(tracking(point, xr, search, &misses)?
+            .is_some_and(|e| e <= BURST_ERROR_FACTOR * base_error))
+    };
+    if !stands(1)? {
+        return Ok(0);
+    }
+    let (mut lo, mut hi) = (1u32, None);
+    while lo < cap {
+        let next = (lo * 2).min(cap);
+        if stands(next)? {
+            lo = next;
+        } else {
+            hi = Some(next);
+            break;
+        }
+    }
+    let Some(mut hi) = hi else { return Ok(lo) };
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if stands(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo)
+}
+
+/// Runs the curve over `sources` (each with every filter of [`svf_candidates`]); `on_run` after each
+/// search or tracking run.
+///
+/// # Errors
+/// A case cannot be built.
+pub fn run(
+    sources: &[Source],
+    sweep_svf: bool,
+    on_step: &(dyn Fn() + Sync),
+) -> Result<Vec<TsPoint>> {
+    let jobs: Vec<(usize, &Source, f64)> = sources
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| {
+            svf_candidates(s.ts_s, sweep_svf)
+                .into_iter()
+                .map(move |w| (i, s, w))
+        })
+        .collect();
+    let mut points: Vec<(usize, TsPoint)> = jobs
+        .par_iter()
+        .map(|&(i, s, w)| -> Result<(usize, TsPoint)> {
+            let point = Point {
+                ts_s: s.ts_s,
+                policy: s.policy,
+                delay_periods: s.delay_periods,
+                arm: Arm::WholeRobot,
+            };
+            let search = search_for(w, s.miss_every);
+            let found = search_point(&point, &search, &|| {})?;
+            on_step();
+            // never below the search's start, which the search found stable
+            let xr_used = found
+                .xr_max
+                .map(|x| (x * XR_USED_FRACTION).max(super::xr_max::XR_START));
+            let err = match xr_used {
+                Some(x) => tracking(&point, x, &search, &Misses::default())?,
+                None => None,
+            };
+            Ok((
+                i,
+                TsPoint {
+                    ts_s: s.ts_s,
+                    policy: s.policy.into(),
+                    delay_periods: s.delay_periods,
+                    svf_wn_rad_s: w,
+                    xr_max_time_domain: found.xr_max,
+                    xr_used,
+                    max_abs_error_counts: err,
+                    best: false,
+                    max_consecutive_misses: None,
+                    source: s.source.clone(),
+                    miss_every: s.miss_every,
+                },
+            ))
+        })
+        .collect::<Result<_>>()?;
+    // the best filter of each source
+    for i in 0..sources.len() {
+        let best = points
+            .iter()
+            .enumerate()
+            .filter(|(_, (j, p))| *j == i && p.max_abs_error_counts.is_some())
+            .min_by(|a, b| {
+                a.1 .1
+                    .max_abs_error_counts
+                    .partial_cmp(&b.1 .1.max_abs_error_counts)
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .map(|(k, _)| k);
+        if let Some(k) = best {
+            points[k].1.best = true;
+        }
+    }
+    let bursts: Vec<(usize, u32)> = points
+        .par_iter()
+        .enumerate()
+        .filter(|(_, (_, p))| p.best)
+        .map(|(k, (_, p))| -> Result<(usize, u32)> {
+            let point = Point {
+                ts_s: p.ts_s,
+                policy: sources[points[k].0].policy,
+                delay_periods: p.delay_periods,
+                arm: Arm::WholeRobot,
+            };
+            let m = max_burst(
+                &point,
+                p.xr_used.unwrap_or(0.0),
+                &search_for(p.svf_wn_rad_s, p.miss_every),
+                p.max_abs_error_counts.unwrap_or(0.0),
+            )?;
+            on_step();
+            Ok((k, m))
+        })
+        .collect::<Result<_>>()?;
+    for (k, m) in bursts {
+        points[k].1.max_consecutive_misses = Some(m);
+    }
+    Ok(points.into_iter().map(|(_, p)| p).collect())
+}
+
+/// The grid's sources: every Ts of `ts` under both policies.
+pub fn grid_sources(ts: &[f64]) -> Vec<Source> {
+    ts.iter()
+        .flat_map(|&t| {
+            [("chained", 0.0), ("pipelined", 3.0)].map(|(p, d)| Source {
+                ts_s: t,
+                policy: p,
+                delay_periods: d,
+                source: "grid".into(),
+                miss_every: 0,
+            })
+        })
+        .collect()
+}
+
+fn num(v: &Value, path: &str, file: &str) -> Result<f64> {
+    let mut x = v;
+    for k in path.split('.') {
+        x = x
+            .get(k)
+            .with_context(|| format!("{file}: key {path} missing"))?;
+    }
+    x.as_f64()
+        .with_context(|| format!("{file}: key {path} = {x} is not a number"))
+}
+
+fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
+    if !(t.is_finite() && (lo..=hi).contains(&t)) {
+        bail!("{file}: {key} = {t} s is out of range: it must be within [{lo:e}, {hi:e}] s");
+    }
+    Ok(())
+}
+
+/// The sources of a `bench min-ts --json` file: the work-bound sampling time of each placement, policy and
+/// link (duplicates within 1 % dropped), under its policy's delay.
+///
+/// # Errors
+/// Not that file's shape, or a sampling time outside `[lo, hi]`; the key is named.
+pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Source>> {
+    let results = doc
+        .get("results")
+        .and_then(Value::as_array)
+        .with_context(|| {
+            format!("{file}: no \"results\" array (is it `bench min-ts --json` output?)")
+        })?;
+    let mut out: Vec<Source> = Vec::new();
+    for (i, r) in results.iter().enumerate() {
+        let key = format!("results[{i}].work_bound_ts_s");
+        let t = num(r, "work_bound_ts_s", file)?;
+        check_ts(file, &key, t, lo, hi)?;
+        let policy = match r.get("policy").and_then(Value::as_str) {
+            Some("chained") => "chained",
+            Some("pipelined") => "pipelined",
+            other => {
+                bail!("{file}: results[{i}].policy = {other:?} is not one of: chained pipelined")
+            }
+        };
+        let name = format!(
+            "bench {}/{}",
+            r.get("placement").and_then(Value::as_str).unwrap_or("?"),
+            r.get("link").and_then(Value::as_str).unwrap_or("?")
+        );
+        if out
+            .iter()
+            .any(|s| s.policy == policy && (s.ts_s / t - 1.0).abs() < 0.01)
+        {
+            continue;
+        }
+        out.push(Source {
+            ts_s: t,
+            policy,
+            delay_periods: super::policy_delay_periods(if policy == "chained" {
+                crate::runtime::Policy::Chained
+            } else {
+                crate::runtime::Policy::Pipelined
+            }),
+            source: name,
+            miss_every: 0,
+        });
+    }
+    if out.is_empty() {
+        bail!("{file}: \"results\" is empty");
+    }
+    Ok(out)
+}
+
+/// The sources of a `deltaloop run --json` report. No recorded run exists (record and replay is another
+/// issue), so the report's measured sample-to-latch latency percentiles stand for the loop delay (p50
+/// and p99, in periods of its Ts), and its miss ratio for evenly spaced missed samples.
+///
+/// # Errors
+/// Not that report's shape, or values out of range; the key is named.
+pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Source>> {
+    let ts = num(doc, "ts_s", file)?;
+    check_ts(file, "ts_s", ts, lo, hi)?;
+    let miss = num(doc, "miss_ratio", file)?;
+    if !(0.0..=1.0).contains(&miss) {
+        bail!("{file}: miss_ratio = {miss} is out of range: it must be within [0, 1]");
+    }
+    if miss > 0.5 {
+        bail!("{file}: miss_ratio = {miss}: more than half the samples missed, nothing to study");
+    }
+    let miss_every = if miss > 0.0 {
+        (1.0 / miss).round() as u64
+    } else {
+        0
+    };
+    let mut out = Vec::new();
+    for q in ["p50", "p99"] {
+        let key = format!("e2e_latency_ns.{q}");
+        let ns = num(doc, &key, file)?;
+        let d = ns * 1e-9 / ts;
+        if !(d.is_finite() && (0.0..=super::lockstep::MAX_DELAY_PERIODS).contains(&d)) {
+            bail!(
+                "{file}: {key} = {ns} ns is {d} periods of {ts} s: out of range [0, {}]",
+                super::lockstep::MAX_DELAY_PERIODS
+            );
+        }
+        out.push(Source {
+            ts_s: ts,
+            policy: "run",
+            delay_periods: d,
+            source: format!("run e2e {q} (no recorded run: latency percentile as the delay)"),
+            miss_every,
+        });
+    }
+    Ok(out)
+}
+
+/// The readable table, and the headline at the shortest sampling time of the grid.
+pub fn table(points: &[TsPoint], paper_error_counts: f64) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "tracking error against Ts (whole robot, joint 1's section V move with feedforward, at {:.0} % of the largest stable XR)",
+        XR_USED_FRACTION * 100.0
+    );
+    let _ = writeln!(
+        s,
+        "  Ts (us)   policy     delay  svf wn (rad/s)  XR max   XR used  error (counts)  max misses  source"
+    );
+    let f = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
+    for p in points {
+        let _ = writeln!(
+            s,
+            "  {:8.2}  {:9}  {:5.2}  {:14.0}{} {:>7}  {:>7}  {:>14}  {:>10}  {}",
+            p.ts_s * 1e6,
+            p.policy,
+            p.delay_periods,
+            p.svf_wn_rad_s,
+            if p.best { "*" } else { " " },
+            f(p.xr_max_time_domain, 1),
+            f(p.xr_used, 1),
+            f(p.max_abs_error_counts, 0),
+            p.max_consecutive_misses
+                .map_or("-".to_string(), |m| m.to_string()),
+            p.source
+        );
+    }
+    let _ = writeln!(s, "  * the best filter of its Ts and policy");
+    if let Some(h) = headline(points, paper_error_counts) {
+        let _ = writeln!(s, "{h}");
+    }
+    s
+}
+
+/// The headline: at the shortest sampling time studied, the best point.
+pub fn headline(points: &[TsPoint], paper_error_counts: f64) -> Option<String> {
+    let ts = points.iter().map(|p| p.ts_s).fold(f64::INFINITY, f64::min);
+    let best = points
+        .iter()
+        .filter(|p| p.ts_s == ts && p.best && p.max_abs_error_counts.is_some())
+        .min_by(|a, b| {
+            a.max_abs_error_counts
+                .partial_cmp(&b.max_abs_error_counts)
+                .unwrap_or(std::cmp::Ordering::Equal)
+        })?;
+    Some(format!(
+        "at Ts = {:.2} us ({}, {} delay {:.2} periods, filter {:.0} rad/s), P-P-PI reaches XR = {:.0} and {:.0} counts of tracking error, against the paper's boards at 0.16 ms: XR 18, {:.0} counts (deltaloop's section V run of the paper's one-motor move)",
+        ts * 1e6,
+        best.source,
+        best.policy,
+        best.delay_periods,
+        best.svf_wn_rad_s,
+        best.xr_used.unwrap_or(f64::NAN),
+        best.max_abs_error_counts.unwrap_or(f64::NAN),
+        paper_error_counts
+    ))
+}
