@@ -405,3 +405,42 @@ fn robustness_error_grows_with_payload_and_inertia() {
         }
     }
 }
+
+/// Where the time domain falls short of the linear prediction at short sampling times, the encoder's
+/// quantization explains it: at 10 us chained, the sole arm with a 2^24 counts/rev encoder comes back to
+/// the linear limit (within 15 %), more than twice what it stands with the paper's 10 000 counts/rev.
+#[test]
+fn quantization_sets_the_limit_at_short_sampling_times() {
+    use deltaloop::sampling::PlantChange;
+    let p = Point {
+        policy: "chained",
+        delay_periods: 0.0,
+        ..sole(10e-6)
+    };
+    let coarse = xr_max::search_point(&p, &Search::default(), &|| {})
+        .unwrap()
+        .xr_max
+        .unwrap();
+    let fine = Search {
+        plant: PlantChange {
+            fine_encoder: true,
+            ..PlantChange::default()
+        },
+        ..Search::default()
+    };
+    let fine = xr_max::search_point(&p, &fine, &|| {})
+        .unwrap()
+        .xr_max
+        .unwrap();
+    let lin = linear_xr_max(10e-6, 0.0, Arm::SoleArm, 200.0 * std::f64::consts::PI)
+        .unwrap()
+        .unwrap();
+    assert!(
+        (fine / lin - 1.0).abs() < 0.15,
+        "fine encoder {fine} vs linear {lin}"
+    );
+    assert!(
+        fine > 2.0 * coarse,
+        "fine {fine} vs 10 000 counts/rev {coarse}"
+    );
+}

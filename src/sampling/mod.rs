@@ -154,7 +154,13 @@ pub struct PlantChange {
     pub inertia_scale: f64,
     /// Dry (static and Coulomb) friction removed.
     pub friction_off: bool,
+    /// Encoder quantization practically removed: [`FINE_COUNTS_PER_REV`] counts per revolution instead of
+    /// 10 000, on the plant and the encoder board (errors are still reported in 10 000-count units).
+    pub fine_encoder: bool,
 }
+
+/// The finest encoder the simulator takes, counts per motor revolution (2^24, 1678 times the paper's).
+pub const FINE_COUNTS_PER_REV: u32 = 1 << 24;
 
 impl Default for PlantChange {
     fn default() -> Self {
@@ -162,6 +168,7 @@ impl Default for PlantChange {
             payload_kg: 0.0,
             inertia_scale: 1.0,
             friction_off: false,
+            fine_encoder: false,
         }
     }
 }
@@ -284,6 +291,9 @@ pub fn scenario_for(case: &Case) -> Scenario {
 pub fn changed_params(change: &PlantChange) -> Result<DeltaParams> {
     let mut p = DeltaParams::lirmm();
     p.mass.payload_kg = change.payload_kg;
+    if change.fine_encoder {
+        p.encoder.counts_per_rev = FINE_COUNTS_PER_REV;
+    }
     let s = change.inertia_scale;
     if !(s.is_finite() && (0.45..=3.0).contains(&s)) {
         bail!("inertia scale {s} is out of range: it must be within [0.45, 3]");
@@ -326,9 +336,10 @@ pub fn home_inertia_ratio(params: &DeltaParams, arm: Arm) -> Result<f64> {
 /// # Errors
 /// The scenario or the changed plant cannot be built.
 pub fn build_nodes(case: &Case) -> Result<crate::runtime::Nodes> {
-    let built = scenario_for(case)
+    let scenario = scenario_for(case);
+    let built = scenario
         .build(false, None)
-        .with_context(|| format!("case {}", scenario_for(case).name))?;
+        .with_context(|| format!("case {}", scenario.name))?;
     let mut nodes = built.nodes;
     if case.plant != PlantChange::default() {
         let p = changed_params(&case.plant)?;
@@ -340,6 +351,17 @@ pub fn build_nodes(case: &Case) -> Result<crate::runtime::Nodes> {
             plant.set_friction(f, Stiction::NONE);
         }
         nodes.plant = plant;
+        if case.plant.fine_encoder {
+            nodes.encoder = deltaloop_nodes::boards::EncoderBoard::new(
+                FINE_COUNTS_PER_REV,
+                p.encoder.width_bits,
+                scenario.control.svf_wn_rad_s,
+                scenario.control.svf_zeta,
+                case.ts_s,
+                deltaloop_nodes::svf::SvfDiscretization::Zoh,
+            )
+            .context("building the fine encoder board")?;
+        }
     }
     Ok(nodes)
 }

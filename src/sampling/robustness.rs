@@ -98,7 +98,7 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<Vec<RobustRow>> {
                     plant: PlantChange {
                         payload_kg,
                         inertia_scale,
-                        friction_off: false,
+                        ..PlantChange::default()
                     },
                     ..Case::section_v(d.xr, d.ts_s, Arm::WholeRobot)
                 };

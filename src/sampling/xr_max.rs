@@ -386,6 +386,17 @@ pub fn run(
                         change: "friction-off".into(),
                         xr_max_time_domain: search_point(p, &no_friction, on_run)?.xr_max,
                     });
+                    let fine = Search {
+                        plant: PlantChange {
+                            fine_encoder: true,
+                            ..search.plant
+                        },
+                        ..*search
+                    };
+                    ablations.push(Ablation {
+                        change: "quantization-off".into(),
+                        xr_max_time_domain: search_point(p, &fine, on_run)?.xr_max,
+                    });
                     if p.arm == Arm::WholeRobot {
                         let sole = Point {
                             arm: Arm::SoleArm,
