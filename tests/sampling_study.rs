@@ -444,3 +444,46 @@ fn quantization_sets_the_limit_at_short_sampling_times() {
         "fine {fine} vs 10 000 counts/rev {coarse}"
     );
 }
+
+/// ts-curve's shards (a source with all its filters each) merge into the single run's JSON, the filters
+/// kept being those sampled at least 10 times their frequency (1 at 1 ms, 3 at 0.16 ms).
+#[test]
+fn ts_curve_shards_merge_into_the_single_run() {
+    let dir = std::env::temp_dir().join(format!("deltaloop-tsshard-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = ["study", "ts-curve", "--ts", "1e-3,1.6e-4", "--json"];
+    let (ok, whole, err) = deltaloop(&base);
+    assert!(ok, "{err}");
+    let a: serde_json::Value = serde_json::from_str(&whole).unwrap();
+    let per_source: Vec<usize> = [1e-3, 1.6e-4]
+        .iter()
+        .map(|t| {
+            a["points"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|p| p["ts_s"].as_f64() == Some(*t) && p["policy"] == "chained")
+                .count()
+        })
+        .collect();
+    assert_eq!(per_source, vec![1, 3]);
+    let mut files = Vec::new();
+    for k in 1..=3 {
+        let f = dir.join(format!("ts{k}.json"));
+        let shard = format!("{k}/3");
+        let out_dir = dir.join(format!("d{k}"));
+        let mut args = base.to_vec();
+        args.extend(["--shard", &shard, "--out", out_dir.to_str().unwrap()]);
+        let (ok, out, err) = deltaloop(&args);
+        assert!(ok, "{err}");
+        std::fs::write(&f, out).unwrap();
+        files.push(f);
+    }
+    let mut args = vec!["study", "merge"];
+    args.extend(files.iter().map(|f| f.to_str().unwrap()));
+    let (ok, merged, err) = deltaloop(&args);
+    assert!(ok, "{err}");
+    let b: serde_json::Value = serde_json::from_str(&merged).unwrap();
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -423,38 +423,47 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     let points = ts_curve::run(&mine, !a.no_svf_sweep, &tick)?;
     pb.finish_and_clear();
     let paper = paper_board_error_counts()?;
-    // rows keep their source's index in the whole sweep, for merge
-    let index_of: Vec<usize> = match shard {
+    // rows keep their place in the whole sweep (source, then filter), for merge
+    let sweep = !a.no_svf_sweep;
+    let counts: Vec<usize> = sources
+        .iter()
+        .map(|s| ts_curve::svf_candidates(s.ts_s, sweep).len())
+        .collect();
+    let offsets: Vec<usize> = counts
+        .iter()
+        .scan(0, |acc, c| {
+            let o = *acc;
+            *acc += c;
+            Some(o)
+        })
+        .collect();
+    let total: usize = counts.iter().sum();
+    let mine_index: Vec<usize> = match shard {
         Some(s) => s.select(&sources).into_iter().map(|(i, _)| i).collect(),
         None => (0..sources.len()).collect(),
     };
+    // `ts_curve::run` returns the points source by source, filter by filter, in `mine`'s order
+    let indices: Vec<usize> = mine_index
+        .iter()
+        .flat_map(|&i| {
+            let o = offsets[i];
+            (0..counts[i]).map(move |n| o + n)
+        })
+        .collect();
+    if indices.len() != points.len() {
+        bail!(
+            "internal: {} points for {} filters",
+            points.len(),
+            indices.len()
+        );
+    }
     let mut rows = Vec::new();
-    for p in &points {
-        let k = mine
-            .iter()
-            .position(|s| {
-                s.ts_s == p.ts_s && s.delay_periods == p.delay_periods && s.source == p.source
-            })
-            .unwrap_or(0);
+    for (p, i) in points.iter().zip(&indices) {
         let mut v = serde_json::to_value(p)?;
-        let n = ts_curve::svf_candidates(p.ts_s, !a.no_svf_sweep)
-            .iter()
-            .position(|w| *w == p.svf_wn_rad_s)
-            .unwrap_or(0);
-        v["index"] = serde_json::json!(index_of[k] * ts_curve::SVF_MULTIPLES.len() + n);
+        v["index"] = serde_json::json!(i);
         rows.push(v);
     }
-    let total = sources.len() * ts_curve::SVF_MULTIPLES.len();
-    let doc = match shard {
-        None => {
-            let mut d = serde_json::json!({ "points": rows });
-            if let Some(h) = ts_curve::headline(&points, paper) {
-                d["headline"] = Value::String(h);
-            }
-            d
-        }
-        Some(s) => shard::shard_json("points", Value::Array(rows), Some(s), total),
-    };
+    let doc = shard::shard_json("points", Value::Array(rows), shard, total);
     let table = ts_curve::table(&points, paper);
     if let Some(dir) = &a.out {
         let svg = ts_curve_svg(&points)?;

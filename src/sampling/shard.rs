@@ -1,7 +1,9 @@
 //! `--shard K/N` and `deltaloop study merge`: a sweep splits into N shards the way `cargo nextest
 //! --partition count:K/N` splits tests (point `i` of the canonical order goes to shard `i mod N + 1`), so any
 //! batch runner (GNU parallel, Slurm, a CI matrix) can run them; the merge of all N shards' JSON is the JSON
-//! one machine gives for the whole sweep (rows keep their `index` in the whole sweep and are sorted by it).
+//! one machine gives for the whole sweep (rows keep their `index` in the whole sweep and are sorted by it;
+//! a study whose unit of work holds several rows, as `ts-curve`'s source with its filters, numbers its rows
+//! in the whole sweep's order, so the merge checks that every index is there once).
 
 use anyhow::{bail, Context, Result};
 use serde_json::{json, Value};
@@ -129,9 +131,6 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
                 as usize;
             if i >= total {
                 bail!("{name}: row index {i} is out of range: the sweep has {total} points");
-            }
-            if i % n != k - 1 {
-                bail!("{name}: row index {i} does not belong to shard {k}/{n}");
             }
             rows.push((i, r.clone()));
         }
