@@ -13,7 +13,9 @@ use crate::report::files::write_atomic;
 use crate::runtime::Policy;
 use crate::sampling::lockstep::MAX_DELAY_PERIODS;
 use crate::sampling::shard::{self, Shard};
-use crate::sampling::{policy_delay_periods, xr_max, Arm};
+use crate::sampling::{
+    counts_per_rad, plots, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
+};
 
 /// The most sampling times one `--ts` list takes.
 pub const MAX_TS_VALUES: usize = 64;
@@ -35,8 +37,67 @@ pub struct StudyArgs {
 pub enum StudyCommand {
     /// The largest stable XR in the time domain, per sampling time, policy and configuration.
     XrMax(XrMaxArgs),
+    /// Every case of the paper's Figs. 8, 9, 10 (four feedforward labels each): table, JSON, SVGs.
+    SectionV(SectionVArgs),
+    /// Tracking error against the sampling time, 1 ms down to this machine's shortest.
+    TsCurve(TsCurveArgs),
+    /// The paper's designs against a payload (0-1 kg) and the drive inertia (-50 % to +100 %).
+    Robustness(RobustnessArgs),
     /// Joins the JSON of `--shard K/N` runs into the whole sweep's JSON.
     Merge(MergeArgs),
+}
+
+/// `deltaloop study robustness`.
+#[derive(Debug, Args)]
+pub struct RobustnessArgs {
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write `robustness.json`, `robustness.txt` and `robustness.svg` into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// `deltaloop study ts-curve`.
+#[derive(Debug, Args)]
+pub struct TsCurveArgs {
+    /// Sampling times, s (comma-separated; default 1 ms down to 2.5 us with the paper's three).
+    #[arg(
+        long,
+        value_name = "S,...",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub ts: Vec<f64>,
+    /// Add the work-bound sampling time of each placement and policy of a `bench min-ts --json` file.
+    #[arg(long, value_name = "BENCH.json")]
+    pub from_bench: Option<PathBuf>,
+    /// Add a real-time run's measured timing from its `deltaloop run --json` report.
+    #[arg(long, value_name = "REPORT.json")]
+    pub from_run: Option<PathBuf>,
+    /// Keep the filter at the paper's 200 pi rad/s (no sweep).
+    #[arg(long)]
+    pub no_svf_sweep: bool,
+    /// Run only shard K of N of the sources (`deltaloop study merge` joins them).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write `ts-curve.json`, `ts-curve.txt` and `ts-curve.svg` into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// `deltaloop study section-v`.
+#[derive(Debug, Args)]
+pub struct SectionVArgs {
+    /// Write `section-v.json`, `section-v.txt` and one SVG per figure panel into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `deltaloop study xr-max`.
@@ -97,6 +158,9 @@ pub struct MergeArgs {
 pub fn run(a: &StudyArgs) -> Result<()> {
     match &a.command {
         StudyCommand::XrMax(x) => run_xr_max(x),
+        StudyCommand::SectionV(x) => run_section_v(x),
+        StudyCommand::TsCurve(x) => run_ts_curve(x),
+        StudyCommand::Robustness(x) => run_robustness(x),
         StudyCommand::Merge(m) => run_merge(m),
     }
 }
@@ -228,6 +292,318 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
         Some(p) => write_atomic(p, format!("{text}\n").as_bytes())
             .with_context(|| format!("writing {}", p.display()))?,
         None => println!("{text}"),
+    }
+    Ok(())
+}
+
+/// Writes every `(name, bytes)` into `dir`, after all of them were made (each file atomically).
+fn write_all(dir: &Path, files: &[(String, Vec<u8>)]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, bytes) in files {
+        let p = dir.join(name);
+        write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+fn run_section_v(a: &SectionVArgs) -> Result<()> {
+    let n = (section_v::PANELS.len() * 4) as u64;
+    let pb = progress(n, "section-v");
+    let tick = || pb.inc(1);
+    let (rows, runs) = section_v::run(&tick)?;
+    pb.finish_and_clear();
+    let doc = serde_json::json!({ "runs": rows });
+    let table = section_v::table(&rows);
+    if let Some(dir) = &a.out {
+        let mut files = vec![
+            (
+                "section-v.json".to_string(),
+                format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+            ),
+            ("section-v.txt".to_string(), table.clone().into_bytes()),
+        ];
+        for (i, panel) in section_v::PANELS.iter().enumerate() {
+            let labelled: Vec<(String, &crate::sampling::lockstep::LoopRun)> = (0..4)
+                .map(|l| {
+                    let r = &rows[4 * i + l];
+                    let err = r
+                        .max_abs_error_counts
+                        .map_or("faulted".to_string(), |e| format!("{e:.0} counts"));
+                    (format!("{} ({err})", FF_NAMES[l]), &runs[4 * i + l])
+                })
+                .collect();
+            let svg = plots::panel_svg(panel.caption, &labelled, counts_per_rad())?;
+            files.push((format!("{}.svg", panel.name), svg.into_bytes()));
+        }
+        write_all(dir, &files)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
+        bail!("every run of the study faulted: no result");
+    }
+    Ok(())
+}
+
+/// The paper's feedforward labels 1-4, spelled out.
+pub const FF_NAMES: [&str; 4] = [
+    "1 none",
+    "2 static friction",
+    "3 velocity + acceleration",
+    "4 both",
+];
+
+fn read_json(path: &Path) -> Result<Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {} as JSON", path.display()))
+}
+
+/// The paper's boards at 0.16 ms in deltaloop: the section V run of Fig. 10 (b), label 4, joint 1, counts.
+fn paper_board_error_counts() -> Result<f64> {
+    let panel = section_v::PANELS[5];
+    let c = section_v::case(&panel, crate::sampling::Feedforward::Both);
+    let r = crate::sampling::lockstep::run(
+        crate::sampling::build_nodes(&c)?,
+        c.ts_s,
+        (c.duration_s / c.ts_s).round() as u64,
+        c.delay_periods,
+        &Default::default(),
+    );
+    Ok(r.max_abs_error_counts[0])
+}
+
+fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
+    let ts = if a.ts.is_empty() {
+        ts_curve::DEFAULT_GRID.to_vec()
+    } else {
+        a.ts.clone()
+    };
+    check_ts("--ts", &ts)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let mut sources = ts_curve::grid_sources(&ts);
+    if let Some(f) = &a.from_bench {
+        let doc = read_json(f)?;
+        sources.extend(ts_curve::bench_sources(
+            &doc,
+            &f.display().to_string(),
+            MIN_TS_S,
+            MAX_TS_S,
+        )?);
+    }
+    if let Some(f) = &a.from_run {
+        let doc = read_json(f)?;
+        sources.extend(ts_curve::run_sources(
+            &doc,
+            &f.display().to_string(),
+            MIN_TS_S,
+            MAX_TS_S,
+        )?);
+    }
+    if sources.len() > 4 * MAX_TS_VALUES {
+        bail!(
+            "{} sampling times and delays is out of range: at most {}",
+            sources.len(),
+            4 * MAX_TS_VALUES
+        );
+    }
+    let mine: Vec<ts_curve::Source> = match shard {
+        Some(s) => s.select(&sources).into_iter().map(|(_, x)| x).collect(),
+        None => sources.clone(),
+    };
+    let steps: usize = mine
+        .iter()
+        .map(|s| ts_curve::svf_candidates(s.ts_s, !a.no_svf_sweep).len() + 1)
+        .sum();
+    let pb = progress(steps as u64, "ts-curve");
+    let tick = || pb.inc(1);
+    let points = ts_curve::run(&mine, !a.no_svf_sweep, &tick)?;
+    pb.finish_and_clear();
+    let paper = paper_board_error_counts()?;
+    // rows keep their place in the whole sweep (source, then filter), for merge
+    let sweep = !a.no_svf_sweep;
+    let counts: Vec<usize> = sources
+        .iter()
+        .map(|s| ts_curve::svf_candidates(s.ts_s, sweep).len())
+        .collect();
+    let offsets: Vec<usize> = counts
+        .iter()
+        .scan(0, |acc, c| {
+            let o = *acc;
+            *acc += c;
+            Some(o)
+        })
+        .collect();
+    let total: usize = counts.iter().sum();
+    let mine_index: Vec<usize> = match shard {
+        Some(s) => s.select(&sources).into_iter().map(|(i, _)| i).collect(),
+        None => (0..sources.len()).collect(),
+    };
+    // `ts_curve::run` returns the points source by source, filter by filter, in `mine`'s order
+    let indices: Vec<usize> = mine_index
+        .iter()
+        .flat_map(|&i| {
+            let o = offsets[i];
+            (0..counts[i]).map(move |n| o + n)
+        })
+        .collect();
+    if indices.len() != points.len() {
+        bail!(
+            "internal: {} points for {} filters",
+            points.len(),
+            indices.len()
+        );
+    }
+    let mut rows = Vec::new();
+    for (p, i) in points.iter().zip(&indices) {
+        let mut v = serde_json::to_value(p)?;
+        v["index"] = serde_json::json!(i);
+        rows.push(v);
+    }
+    let doc = shard::shard_json("points", Value::Array(rows), shard, total);
+    let table = ts_curve::table(&points, paper);
+    if let Some(dir) = &a.out {
+        let svg = ts_curve_svg(&points)?;
+        write_all(
+            dir,
+            &[
+                (
+                    "ts-curve.json".into(),
+                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+                ),
+                ("ts-curve.txt".into(), table.clone().into_bytes()),
+                ("ts-curve.svg".into(), svg.into_bytes()),
+            ],
+        )?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if !points.is_empty() && points.iter().all(|p| p.xr_max_time_domain.is_none()) {
+        bail!("every search of the study failed at XR 5 (unstable or faulted): no result");
+    }
+    Ok(())
+}
+
+fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
+    let mut upper = Vec::new();
+    let mut lower = Vec::new();
+    for policy in ["chained", "pipelined", "run"] {
+        let mut pts: Vec<&ts_curve::TsPoint> = points
+            .iter()
+            .filter(|p| p.best && p.policy == policy && p.source == "grid")
+            .collect();
+        if policy == "run" {
+            pts = points
+                .iter()
+                .filter(|p| p.best && p.policy == "run")
+                .collect();
+        }
+        if pts.is_empty() {
+            continue;
+        }
+        pts.sort_by(|a, b| a.ts_s.total_cmp(&b.ts_s));
+        let ms = |p: &&ts_curve::TsPoint| p.ts_s * 1e3;
+        upper.push((
+            format!("{policy}, XR max (best filter)"),
+            pts.iter().map(|p| (ms(p), p.xr_max_time_domain)).collect(),
+        ));
+        let paper_filter: Vec<(f64, Option<f64>)> = points
+            .iter()
+            .filter(|p| {
+                p.policy == policy
+                    && p.source == "grid"
+                    && p.svf_wn_rad_s == crate::sampling::PAPER_SVF_WN_RAD_S
+            })
+            .map(|p| (p.ts_s * 1e3, p.xr_max_time_domain))
+            .collect();
+        if policy != "run" {
+            upper.push((format!("{policy}, XR max (filter 200 pi)"), paper_filter));
+        }
+        lower.push((
+            format!("{policy}, error at 0.8 XR max (counts)"),
+            pts.iter()
+                .map(|p| (ms(p), p.max_abs_error_counts))
+                .collect(),
+        ));
+    }
+    let marks = vec![(
+        "paper (boards, lower bounds)".to_string(),
+        crate::sampling::PAPER_XR_BY_TS
+            .iter()
+            .map(|&(t, x)| (t * 1e3, x))
+            .collect(),
+    )];
+    plots::log_x_svg(
+        "What the cycle time buys: whole robot, P-P-PI, section V move",
+        "sampling time Ts (ms)",
+        "largest stable XR",
+        &upper,
+        &marks,
+        "max |error| joint 1 (counts)",
+        &lower,
+        true,
+    )
+}
+
+fn run_robustness(a: &RobustnessArgs) -> Result<()> {
+    let n = robustness::DESIGNS.len()
+        * (robustness::PAYLOADS_KG.len() + robustness::INERTIA_SCALES.len());
+    let pb = progress(n as u64, "robustness");
+    let tick = || pb.inc(1);
+    let rows = robustness::run(&tick)?;
+    pb.finish_and_clear();
+    let doc = serde_json::json!({ "runs": rows });
+    let table = robustness::table(&rows);
+    if let Some(dir) = &a.out {
+        let mut curves = Vec::new();
+        for d in robustness::DESIGNS {
+            let pick =
+                |varied: &str, x: fn(&robustness::RobustRow) -> f64| -> Vec<(f64, Option<f64>)> {
+                    rows.iter()
+                        .filter(|r| r.design == d.name && r.varied == varied)
+                        .map(|r| (x(r), r.max_abs_error_counts.filter(|_| r.stable)))
+                        .collect()
+                };
+            curves.push((
+                format!("{}, payload (kg)", d.name),
+                pick("payload", |r| r.payload_kg),
+            ));
+            curves.push((
+                format!("{}, drive inertia (x identified)", d.name),
+                pick("inertia", |r| r.inertia_scale),
+            ));
+        }
+        let svg = plots::lines_svg(
+            "Robustness: the paper's designs against payload and drive inertia (unstable points left out)",
+            "payload (kg) or drive inertia over the identified one",
+            "max |error| joint 1 (counts)",
+            &curves,
+        )?;
+        write_all(
+            dir,
+            &[
+                (
+                    "robustness.json".into(),
+                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
+                ),
+                ("robustness.txt".into(), table.clone().into_bytes()),
+                ("robustness.svg".into(), svg.into_bytes()),
+            ],
+        )?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        print!("{table}");
+    }
+    if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
+        bail!("every run of the study faulted: no result");
     }
     Ok(())
 }
