@@ -257,7 +257,12 @@ impl PlantStage {
     /// Brings the interval integrated ahead to its end (the drive's watchdog zero latched where it falls).
     fn finish_ahead(&mut self) {
         if let Some(mut ahead) = self.ahead.take() {
-            trip_drive_watchdog(&mut self.plant, &mut self.drive_watchdog, &mut ahead, u64::MAX);
+            trip_drive_watchdog(
+                &mut self.plant,
+                &mut self.drive_watchdog,
+                &mut ahead,
+                u64::MAX,
+            );
             ahead.finish(&mut self.plant);
         }
     }

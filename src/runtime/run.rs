@@ -189,8 +189,7 @@ pub fn run_loop(
     let mut plant_stage =
         PlantStage::new(nodes.plant, codes_rx, counts_tx, lp).with_sample_log(spec.cycles);
     if let Some(ns) = spec.drive_watchdog_ns {
-        let w = DriveWatchdog::new(ns)
-            .map_err(RunError::DriveWatchdog)?;
+        let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
         plant_stage = plant_stage.with_drive_watchdog(w);
     }
     let mut stages = Stages {

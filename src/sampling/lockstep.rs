@@ -9,6 +9,7 @@
 
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
+use deltaloop_sim::delta::{Interval, Latch};
 
 use crate::runtime::Nodes;
 
@@ -83,6 +84,7 @@ pub fn run(
     let d = delay_periods.clamp(0.0, MAX_DELAY_PERIODS);
     let whole = d.floor() as u64;
     let frac = d - d.floor();
+    let frac_ns = (frac * ts_ns as f64).round() as u64;
     let n = usize::try_from(cycles).unwrap_or(usize::MAX);
     let mut out = LoopRun {
         ts_s: dt_s,
@@ -107,21 +109,24 @@ pub fn run(
     let mut miss_iter = misses.periods.iter().peekable();
     for k in 0..cycles {
         if k > 0 {
+            // the interval [t_{k-1}, t_k] through the sim's schedule: with a fractional delay, the value
+            // of two samples back is held until `frac` of the period, then the one of one sample back
+            let interval = Interval::one((k - 1) * ts_ns, ts_ns);
+            let mut latches = [Latch::default(); 2];
+            let mut n = 0;
+            let mut push = |c: Option<[i32; 3]>, at_ns: u64| {
+                if let Some(codes) = c {
+                    latches[n] = Latch { at_ns, codes };
+                    n += 1;
+                }
+            };
             if frac > 0.0 {
-                if let Some(c) = code_of(&codes, k, whole + 2) {
-                    nodes.plant.latch_dac_codes(c);
-                }
-                nodes.plant.advance(frac * dt_s);
-                if let Some(c) = code_of(&codes, k, whole + 1) {
-                    nodes.plant.latch_dac_codes(c);
-                }
-                nodes.plant.advance((1.0 - frac) * dt_s);
+                push(code_of(&codes, k, whole + 2), interval.start_ns);
+                push(code_of(&codes, k, whole + 1), interval.start_ns + frac_ns);
             } else {
-                if let Some(c) = code_of(&codes, k, whole + 1) {
-                    nodes.plant.latch_dac_codes(c);
-                }
-                nodes.plant.advance(dt_s);
+                push(code_of(&codes, k, whole + 1), interval.start_ns);
             }
+            nodes.plant.advance_with_latches(interval, &latches[..n]);
             if let Some(f) = nodes.plant.fault() {
                 out.plant_fault = Some(f.to_string());
                 break;
