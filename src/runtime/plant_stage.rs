@@ -246,3 +246,133 @@ impl PlantStage {
         self.applied = codes;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The real-time plant stage against the sim's schedule: what it integrates depends only on the frames'
+    //! latch instants, never on when it polls, so it is checked bit for bit without timing anything.
+    use deltaloop_channels::{link, LinkKind};
+    use deltaloop_sim::delta::{Configuration, DeltaParams};
+
+    use super::*;
+    use crate::runtime::clock::Clock;
+    use crate::runtime::{Overrun, Policy};
+
+    const TS: u64 = 200_000;
+
+    fn plant() -> DeltaPlant {
+        DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 4).unwrap()
+    }
+
+    fn timing() -> Timing {
+        Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns: TS,
+            clock: Clock::start(),
+            // Far in the future: latch instants are then set by the test, not by the clock.
+            t0_ns: 1_000_000_000,
+            overrun: Overrun::CatchUp,
+        }
+    }
+
+    fn state(p: &DeltaPlant) -> Vec<u64> {
+        let mut v: Vec<u64> = p
+            .joint_angles()
+            .iter()
+            .chain(&p.joint_rates())
+            .map(|x| x.to_bits())
+            .collect();
+        v.push(p.time_s().to_bits());
+        v
+    }
+
+    #[test]
+    fn values_polled_between_releases_are_integrated_ahead_as_the_sim_schedules_them() {
+        let t = timing();
+        let (mut dac_tx, rx) = link::<DacCodes>(LinkKind::Rtrb, 64, "dac->plant");
+        let (tx, mut enc_rx) = link::<CountsSample>(LinkKind::Rtrb, 64, "plant->encoder");
+        let mut stage = PlantStage::new(plant(), rx, tx, 0);
+        let mut reference = plant();
+        // Period 0: the sample of t_0; then two D/A values inside [t_0, t_1] (the second redoes the rest),
+        // one in [t_1, t_2] that arrives before the release of period 1 (kept pending), and none in
+        // [t_2, t_3] (the held value, integrated at the release).
+        stage.period(0, &t).unwrap();
+        let send = |tx: &mut Tx<DacCodes>, codes: [i32; 3], sample_ns: u64, at_ns: u64| {
+            tx.send_payload(DacCodes { codes }, sample_ns, t.t0_ns + at_ns)
+                .unwrap();
+        };
+        send(&mut dac_tx, [-400, 300, 100], 0, 1_500);
+        assert!(stage.poll(&t));
+        let ahead = stage.ahead.expect("an interval integrated ahead");
+        assert!(
+            ahead.is_integrated(),
+            "integrated as soon as the value came"
+        );
+        let after_first = state(&stage.plant);
+        send(&mut dac_tx, [-200, 100, 50], 0, 90_001);
+        send(&mut dac_tx, [300, -300, 0], TS, TS + 2_000);
+        assert!(stage.poll(&t));
+        assert_ne!(
+            state(&stage.plant),
+            after_first,
+            "the later value redid the rest"
+        );
+        assert_eq!(stage.pending_len, 1, "the value of the next interval waits");
+        // What the sim schedules for the same latches.
+        let latches0 = [
+            Latch {
+                at_ns: 1_500,
+                codes: [-400, 300, 100],
+            },
+            Latch {
+                at_ns: 90_001,
+                codes: [-200, 100, 50],
+            },
+        ];
+        assert_eq!(
+            reference.advance_with_latches(Interval::one(0, TS), &latches0),
+            2
+        );
+        assert_eq!(
+            state(&stage.plant),
+            state(&reference),
+            "at t_1 before the release"
+        );
+        let counts_t1 = reference.encoder_counts();
+        stage.period(1, &t).unwrap();
+        // The release handed over the sample of t_1 and, the pending value being there already, the plant
+        // integrated [t_1, t_2] ahead with it at once.
+        let latches1 = [Latch {
+            at_ns: TS + 2_000,
+            codes: [300, -300, 0],
+        }];
+        assert_eq!(
+            reference.advance_with_latches(Interval::one(TS, TS), &latches1),
+            1
+        );
+        assert_eq!(
+            state(&stage.plant),
+            state(&reference),
+            "the pending value, latched ahead"
+        );
+        assert_eq!(stage.pending_len, 0);
+        stage.period(2, &t).unwrap();
+        reference.advance_with_latches(Interval::one(2 * TS, TS), &[]);
+        stage.period(3, &t).unwrap();
+        assert_eq!(
+            state(&stage.plant),
+            state(&reference),
+            "no value: the held one"
+        );
+        // The samples handed over are those of the plant at each release.
+        let counts: Vec<_> = std::iter::from_fn(|| enc_rx.try_recv()).collect();
+        assert_eq!(counts.len(), 4);
+        assert_eq!(counts[1].payload.counts, counts_t1);
+        assert_eq!(counts[3].payload.counts, reference.encoder_counts());
+        assert_eq!(counts[3].sample_ns, 3 * TS);
+        assert_eq!(stage.latches.intervals, 3);
+        assert_eq!((stage.latches.on_time, stage.latches.late), (3, 0));
+        assert_ne!(reference.joint_angles(), plant().joint_angles());
+    }
+}
