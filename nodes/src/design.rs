@@ -16,6 +16,14 @@ pub struct MotorModel {
     pub tm_s: f64,
 }
 
+impl MotorModel {
+    /// The single joint of section IV (PAPER): `km = 4.03` rad/(V s^2), `Tm = 0.0172` s.
+    pub const SECTION_IV: MotorModel = MotorModel {
+        km: 4.03,
+        tm_s: 0.0172,
+    };
+}
+
 /// Closed-loop design requirement: natural frequency and damping ratio of (8) or (14).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DesignSpec {
@@ -23,6 +31,14 @@ pub struct DesignSpec {
     pub wn_rad_s: f64,
     /// Damping ratio `zeta`, dimensionless (section IV: 0.7).
     pub zeta: f64,
+}
+
+impl DesignSpec {
+    /// The closed loop asked for in section IV (PAPER): `wn = 34` rad/s, `zeta = 0.7`.
+    pub const SECTION_IV: DesignSpec = DesignSpec {
+        wn_rad_s: 34.0,
+        zeta: 0.7,
+    };
 }
 
 /// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line.
@@ -338,14 +354,8 @@ pub fn design_pid(
 mod tests {
     use super::*;
 
-    const SEC4: MotorModel = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
-    const SPEC4: DesignSpec = DesignSpec {
-        wn_rad_s: 34.0,
-        zeta: 0.7,
-    };
+    const SEC4: MotorModel = MotorModel::SECTION_IV;
+    const SPEC4: DesignSpec = DesignSpec::SECTION_IV;
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol
@@ -358,9 +368,9 @@ mod tests {
         assert!(close(d.gains.kp, 24.29, 0.005), "kp {}", d.gains.kp);
         assert_eq!(d.gains.tv_s, 0.0172);
         assert!(close(d.xr, 286.8, 0.05), "xr {}", d.xr);
-        // XR = wn^2/km for the P-PI; the paper's 289.17 is its rounded 24.3 * 11.9.
+        // XR = wn^2/km for the P-PI; the paper prints 289.17 (its rounded 24.3 * 11.9): within 1 % of it.
         assert!(close(d.xr, 34.0 * 34.0 / 4.03, 1e-9));
-        assert!(close(24.3 * 11.9, 289.17, 1e-9));
+        assert!((289.17 - d.xr).abs() / d.xr < 0.01, "xr {}", d.xr);
         // TR = max(Tm, 1/(zeta wn)) = 1/23.8 s.
         assert!(close(d.tr_s, 1.0 / 23.8, 1e-12));
     }
@@ -453,7 +463,7 @@ mod tests {
     }
 
     #[test]
-    fn ta_range() {
+    fn ta_above_tm_or_far_below_is_refused_with_its_bound() {
         // TA > Tm refused; slightly below Tm accepted; far below refused with the bound.
         let e = design_pppi(&SEC4, &SPEC4, 1000.0, Some(0.02)).unwrap_err();
         assert!(matches!(e, DesignError::TaOutOfRange { max_ta_s, .. } if max_ta_s == 0.0172));

@@ -113,6 +113,24 @@ impl PiCore {
         })
     }
 
+    /// The core of a law driving a motor of gain `km`, sampled at `ts_s` (s), with output `limits` and
+    /// feedforward `ff`.
+    ///
+    /// # Errors
+    /// [`DesignError::NotPositive`] for a bad `km` or `ts_s`; [`DesignError::Negative`] for a negative
+    /// static friction; [`DesignError::InvalidLimits`].
+    pub fn for_law(
+        km: f64,
+        ts_s: f64,
+        limits: Limits,
+        ff: &Feedforward,
+    ) -> Result<Self, DesignError> {
+        positive("km", km)?;
+        let core = Self::new(ts_s, limits)?;
+        non_negative("static_friction", ff.static_friction)?;
+        Ok(core)
+    }
+
     /// One sample: integrates the error `e` (Tustin, conditional integration) and returns the saturated
     /// command `direct + gain I[k]`. A non-finite result leaves the state untouched, is counted as a fault
     /// and returns the last finite command.
@@ -179,20 +197,48 @@ impl PiCore {
     }
 }
 
+/// Each `(name, value)` finite and > 0, checked in order.
+fn positive_all(named: &[(&'static str, f64)]) -> Result<(), DesignError> {
+    for &(name, value) in named {
+        positive(name, value)?;
+    }
+    Ok(())
+}
+
 #[inline]
 fn finite3(a: f64, b: f64, c: f64) -> bool {
     a.is_finite() && b.is_finite() && c.is_finite()
 }
 
-/// Discrete P-PI controller (Fig. 2).
+/// A cascade of proportional loops closed by one PI on the [`PiCore`]: its gains `G`, its feedforward
+/// coefficients and the core. [`PpiController`] and [`PppiController`] are the two the paper compares.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PpiController {
-    gains: PpiGains,
+pub struct CascadeLaw<G> {
+    gains: G,
     ff: FeedforwardGains,
     core: PiCore,
 }
 
-impl PpiController {
+impl<G> CascadeLaw<G> {
+    /// The gains.
+    pub fn gains(&self) -> &G {
+        &self.gains
+    }
+
+    /// The shared core (the integrator is in rad for the P-PI, the integral of the velocity error; in
+    /// rad/s for the P-P-PI, the integral of the acceleration error).
+    pub fn core(&self) -> &PiCore {
+        &self.core
+    }
+}
+
+/// Discrete P-PI controller (Fig. 2).
+pub type PpiController = CascadeLaw<PpiGains>;
+
+/// Discrete P-P-PI controller (Fig. 3).
+pub type PppiController = CascadeLaw<PppiGains>;
+
+impl CascadeLaw<PpiGains> {
     /// A P-PI controller with gains `gains`, motor gain `km` (for the acceleration feedforward
     /// `ddqd/(km Kv)`), sampling time `ts_s` (s), output limits and feedforward.
     ///
@@ -206,17 +252,10 @@ impl PpiController {
         limits: Limits,
         ff: Feedforward,
     ) -> Result<Self, DesignError> {
-        positive("kp", gains.kp)?;
-        positive("kv", gains.kv)?;
-        positive("tv", gains.tv_s)?;
-        positive("km", km)?;
-        let core = PiCore::new(ts_s, limits)?;
-        non_negative("static_friction", ff.static_friction)?;
-        Ok(Self {
-            gains,
-            ff: FeedforwardGains::ppi(km, gains.kv, &ff),
-            core,
-        })
+        positive_all(&[("kp", gains.kp), ("kv", gains.kv), ("tv", gains.tv_s)])?;
+        let core = PiCore::for_law(km, ts_s, limits, &ff)?;
+        let ff = FeedforwardGains::ppi(km, gains.kv, &ff);
+        Ok(Self { gains, ff, core })
     }
 
     /// One sample: command `u[k]` (output units), saturated. See the module docs.
@@ -231,27 +270,9 @@ impl PpiController {
         let direct = g.kv * g.tv_s * e + self.ff.friction_term(r);
         self.core.update(e, direct, g.kv)
     }
-
-    /// The gains.
-    pub fn gains(&self) -> &PpiGains {
-        &self.gains
-    }
-
-    /// The shared core; its integrator is in rad (the integral of the velocity error).
-    pub fn core(&self) -> &PiCore {
-        &self.core
-    }
 }
 
-/// Discrete P-P-PI controller (Fig. 3).
-#[derive(Debug, Clone, PartialEq)]
-pub struct PppiController {
-    gains: PppiGains,
-    ff: FeedforwardGains,
-    core: PiCore,
-}
-
-impl PppiController {
+impl CascadeLaw<PppiGains> {
     /// A P-P-PI controller with gains `gains`, motor gain `km` (for the acceleration feedforward
     /// `(1 + 1/(km KA)) ddqd`), sampling time `ts_s` (s), output limits and feedforward.
     ///
@@ -265,17 +286,18 @@ impl PppiController {
         limits: Limits,
         ff: Feedforward,
     ) -> Result<Self, DesignError> {
-        positive("kp", gains.kp)?;
-        positive("kv", gains.kv)?;
-        positive("ka", gains.ka)?;
-        positive("ta", gains.ta_s)?;
-        positive("km", km)?;
-        let core = PiCore::new(ts_s, limits)?;
-        non_negative("static_friction", ff.static_friction)?;
+        let named = [
+            ("kp", gains.kp),
+            ("kv", gains.kv),
+            ("ka", gains.ka),
+            ("ta", gains.ta_s),
+        ];
+        positive_all(&named)?;
+        let ff_gains = FeedforwardGains::pppi(km, gains.ka, &ff);
         Ok(Self {
             gains,
-            ff: FeedforwardGains::pppi(km, gains.ka, &ff),
-            core,
+            core: PiCore::for_law(km, ts_s, limits, &ff)?,
+            ff: ff_gains,
         })
     }
 
@@ -291,16 +313,6 @@ impl PppiController {
         let e = a_ref - y.ddq;
         let direct = g.ka * g.ta_s * e + self.ff.friction_term(r);
         self.core.update(e, direct, g.ka)
-    }
-
-    /// The gains.
-    pub fn gains(&self) -> &PppiGains {
-        &self.gains
-    }
-
-    /// The shared core; its integrator is in rad/s (the integral of the acceleration error).
-    pub fn core(&self) -> &PiCore {
-        &self.core
     }
 }
 
@@ -473,6 +485,16 @@ pub(crate) mod testplant {
     }
 
     impl Motor {
+        /// The motor of `model` at rest at 0.
+        pub fn at_rest(model: &MotorModel) -> Self {
+            Motor {
+                km: model.km,
+                tm: model.tm_s,
+                q: 0.0,
+                dq: 0.0,
+            }
+        }
+
         /// Exact response to the command `u` held for `ts` s.
         pub fn hold(&mut self, u: f64, ts: f64) {
             let e = (-ts / self.tm).exp();
@@ -511,14 +533,8 @@ mod tests {
     use crate::design::{design_ppi, design_pppi, DesignSpec};
     use crate::signals::{JointMeasurement, JointReference};
 
-    const MODEL: MotorModel = MotorModel {
-        km: 4.03,
-        tm_s: 0.0172,
-    };
-    const SPEC: DesignSpec = DesignSpec {
-        wn_rad_s: 34.0,
-        zeta: 0.7,
-    };
+    const MODEL: MotorModel = MotorModel::SECTION_IV;
+    const SPEC: DesignSpec = DesignSpec::SECTION_IV;
 
     /// The controller's increments equal the Tustin difference equation `b0 e[k] + b1 e[k-1]` (no saturation).
     #[test]
@@ -528,7 +544,6 @@ mod tests {
         let mut c =
             PpiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
         let (b0, b1) = pi_tustin_coefficients(g.kv, g.tv_s, ts);
-        assert!((b0 - g.kv * (g.tv_s + ts / 2.0)).abs() < 1e-15);
         let r = JointReference::default();
         let (mut u_prev, mut e_prev) = (0.0, 0.0);
         for k in 0..50 {
@@ -546,9 +561,43 @@ mod tests {
             u_prev = u;
             e_prev = e;
         }
-        // C(z) at z = -1 is K T (the integrator's Tustin image vanishes at Nyquist): b0 - b1 = 2 K T... check
-        // against the closed form u/e on an alternating error sequence after many samples.
-        assert!((b0 - b1 - 2.0 * g.kv * g.tv_s).abs() < 1e-12);
+    }
+
+    /// The PI's response in closed form, from the integrator alone (not from the coefficients): to an
+    /// alternating error `e[k] = (-1)^k` (Nyquist) the Tustin integrator only holds its first half step, so
+    /// `u[k] = K T (-1)^k + K Ts/2` (`C(z = -1) = K T`); to a constant error `e` the command ramps by
+    /// `K Ts e` per sample from `K (T + Ts/2) e`.
+    #[test]
+    fn pi_response_to_nyquist_and_constant_errors_is_the_closed_form() {
+        let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
+        let ts = 1e-3;
+        let mk =
+            || PpiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
+        // v_ref = 0, so the velocity error is e = -dq.
+        let y = |e: f64| JointMeasurement {
+            q: 0.0,
+            dq: -e,
+            ddq: 0.0,
+        };
+        let r = JointReference::default();
+        let (k, t) = (g.kv, g.tv_s);
+        let mut c = mk();
+        for n in 0..200 {
+            let e = if n % 2 == 0 { 1.0 } else { -1.0 };
+            let want = k * t * e + k * ts / 2.0;
+            let u = c.step(&r, &y(e));
+            assert!((u - want).abs() < 1e-12 * k, "n{n}: {u} vs {want}");
+        }
+        let mut c = mk();
+        let e = 0.3;
+        for n in 0..200 {
+            let want = k * (t * e + ts * e * (n as f64 + 0.5));
+            let u = c.step(&r, &y(e));
+            assert!(
+                (u - want).abs() < 1e-12 * k * (1.0 + n as f64),
+                "n{n}: {u} vs {want}"
+            );
+        }
     }
 
     /// Anti-windup: a long saturating error does not grow the integrator, and the command leaves saturation
@@ -611,8 +660,7 @@ mod tests {
         .into();
         let r = JointReference {
             q: 0.1,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let y = JointMeasurement::default();
         let u1 = c.step(&r, &y);
@@ -641,7 +689,7 @@ mod tests {
     }
 
     #[test]
-    fn constructor_errors() {
+    fn bad_sampling_time_limits_gain_or_friction_are_refused_by_name() {
         let g = design_ppi(&MODEL, &SPEC).unwrap().gains;
         let ff = Feedforward::none();
         assert!(matches!(
@@ -696,16 +744,10 @@ mod tests {
                 < 1e-15
         );
         let mut c: JointController = pid.into();
-        let mut m = Motor {
-            km: MODEL.km,
-            tm: MODEL.tm_s,
-            q: 0.0,
-            dq: 0.0,
-        };
+        let mut m = Motor::at_rest(&MODEL);
         let r = JointReference {
             q: 1.0,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let mut peak = 0.0f64;
         for _ in 0..10_000 {
@@ -728,16 +770,10 @@ mod tests {
         let ts = 1e-4;
         let mut c =
             PppiController::new(g, MODEL.km, ts, Limits::none(), Feedforward::none()).unwrap();
-        let mut m = Motor {
-            km: MODEL.km,
-            tm: MODEL.tm_s,
-            q: 0.0,
-            dq: 0.0,
-        };
+        let mut m = Motor::at_rest(&MODEL);
         let r = JointReference {
             q: 0.01,
-            dq: 0.0,
-            ddq: 0.0,
+            ..JointReference::default()
         };
         let mut u_prev = 0.0;
         let mut umax = 0.0f64;
