@@ -196,9 +196,15 @@ pub fn work_bound(report: &RunReport) -> (u64, u64) {
 /// The busiest worker's busy time per period at p50 and p99 (the largest over workers of
 /// `WorkerReport::busy_ns`, which holds the plant's integration ahead too), ns.
 pub fn busiest_worker(report: &RunReport) -> (u64, u64) {
-    let p50 = report.workers.iter().map(|w| w.busy_ns.p50).max();
-    let p99 = report.workers.iter().map(|w| w.busy_ns.p99).max();
-    (p50.unwrap_or(0), p99.unwrap_or(0))
+    let busiest = |q: fn(&Percentiles) -> u64| {
+        report
+            .workers
+            .iter()
+            .map(|w| q(&w.busy_ns))
+            .max()
+            .unwrap_or(0)
+    };
+    (busiest(|p| p.p50), busiest(|p| p.p99))
 }
 
 /// The four links in data-flow order, with their endpoints.
