@@ -111,6 +111,12 @@ pub struct MinTsResult {
     pub measured: Option<Measured>,
     /// The probes of the search.
     pub probes: Vec<ProbePoint>,
+    /// The misses by cause of each probe of the search, in the same order.
+    pub probe_causes: Vec<MissesByCause>,
+    /// The probes of the loop-bound search (their `miss_ratio` is the own-caused one).
+    pub loop_bound_probes: Vec<ProbePoint>,
+    /// The misses by cause of each, and its miss ratio of all causes.
+    pub loop_bound_probe_causes: Vec<(f64, MissesByCause)>,
 }
 
 /// The ratios the report prints.
@@ -265,6 +271,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             },
         )?;
         let probes: Vec<ProbePoint> = out.probes.iter().map(|p| p.0).collect();
+        let probe_causes: Vec<MissesByCause> =
+            out.probes.iter().map(|p| p.1.misses_by_cause).collect();
         let last_full = out
             .probes
             .iter()
@@ -383,6 +391,13 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             loop_bound_misses_by_cause: lb_m.as_ref().map(|m| m.misses_by_cause),
             loop_bound_miss_ratio: lb_m.as_ref().map(|m| m.miss_ratio),
             work_bound_spread: spread,
+            probe_causes,
+            loop_bound_probes: lb.probes.iter().map(|p| p.0).collect(),
+            loop_bound_probe_causes: lb
+                .probes
+                .iter()
+                .map(|p| (p.1.miss_ratio, p.1.misses_by_cause))
+                .collect(),
             miss_ratio: m.as_ref().map_or(1.0, |m| m.miss_ratio),
             cycles: m.as_ref().map_or(0, |m| m.cycles),
             misses_by_cause: m.as_ref().map(|m| m.misses_by_cause).unwrap_or_default(),

@@ -1,5 +1,5 @@
 //! Files of `bench min-ts --out DIR`: the probes and noise curves as CSV, and one SVG per policy of the
-//! miss ratio against the sampling time, with the noise floor drawn beside the loops. Files are written
+//! miss ratio against the sampling time, one panel per configuration, split by cause. Files are written
 //! atomically (temporary file, then rename).
 
 use std::path::Path;
@@ -11,17 +11,6 @@ use super::min_ts::MinTsReport;
 
 /// Miss ratios of 0 are drawn at this floor of the log axis.
 pub const RATIO_FLOOR: f64 = 1e-7;
-
-const COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(23, 190, 207),
-];
 
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
     Ok(crate::report::write_atomic(path, text.as_bytes())?)
@@ -43,9 +32,13 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
         "full_run",
         "miss_ratio",
         "pass",
+        "own",
+        "os",
+        "host",
+        "unexplained",
     ])?;
     for x in &r.results {
-        for p in &x.probes {
+        for (p, c) in x.probes.iter().zip(&x.probe_causes) {
             w.write_record([
                 x.placement.clone(),
                 x.policy.clone(),
@@ -55,6 +48,10 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
                 p.full.to_string(),
                 format!("{:.4e}", p.miss_ratio),
                 p.pass.to_string(),
+                c.own.to_string(),
+                c.os.to_string(),
+                c.host.to_string(),
+                c.unexplained.to_string(),
             ])?;
         }
     }
@@ -101,145 +98,194 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
     )?)
 }
 
-/// The SVG of one policy: each configuration's probes (miss ratio against `Ts`, zero at the floor) as a
-/// line with markers, and the noise-model curves as thin grey (no work) or coloured (each configuration's
-/// work) lines without markers.
+/// One configuration's points: (Ts s, miss ratio of all causes, own, os, host + unexplained), from the
+/// probes of both searches, sorted by Ts (a Ts probed twice keeps the longer run).
+fn cause_points(x: &super::min_ts::MinTsResult) -> Vec<(f64, [f64; 4])> {
+    let mut pts: Vec<(f64, u64, [f64; 4])> = Vec::new();
+    let split = |ratio: f64, c: &crate::runtime::causes::MissesByCause| {
+        let total = c.total();
+        let part = |n: u64| {
+            if total > 0 {
+                ratio * n as f64 / total as f64
+            } else {
+                0.0
+            }
+        };
+        [ratio, part(c.own), part(c.os), part(c.host + c.unexplained)]
+    };
+    for (p, c) in x.probes.iter().zip(&x.probe_causes) {
+        pts.push((p.ts_ns as f64 * 1e-9, p.cycles, split(p.miss_ratio, c)));
+    }
+    for (p, (ratio, c)) in x.loop_bound_probes.iter().zip(&x.loop_bound_probe_causes) {
+        pts.push((p.ts_ns as f64 * 1e-9, p.cycles, split(*ratio, c)));
+    }
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+    pts.dedup_by(|a, b| a.0 == b.0);
+    pts.into_iter().map(|(t, _, v)| (t, v)).collect()
+}
+
+/// What each line of a panel shows.
+const SERIES: [(&str, RGBColor); 4] = [
+    ("all causes", RGBColor(0, 0, 0)),
+    ("own (the loop)", RGBColor(214, 39, 40)),
+    ("os (switch, fault)", RGBColor(31, 119, 180)),
+    ("host / unexplained", RGBColor(255, 127, 14)),
+];
+
+/// The SVG of one policy: one panel per configuration, its miss ratio against `Ts` split by cause (all
+/// causes, own, os, host), the threshold as a dashed line, the raw answer (`min_ts_s`) and the loop-bound
+/// answer (`loop_bound_min_ts_s`) as vertical lines; the axes span the data (ratios of 0 sit on the
+/// bottom edge, marked), and the legend sits beside the panels, never over the data.
 pub fn policy_svg(r: &MinTsReport, policy: &str) -> Result<String> {
     let results: Vec<_> = r.results.iter().filter(|x| x.policy == policy).collect();
-    let mut ts_lo = f64::INFINITY;
-    let mut ts_hi: f64 = 0.0;
-    for x in &results {
-        for p in &x.probes {
-            ts_lo = ts_lo.min(p.ts_ns as f64 * 1e-9);
-            ts_hi = ts_hi.max(p.ts_ns as f64 * 1e-9);
-        }
-    }
-    if !ts_lo.is_finite() {
-        ts_lo = 1e-6;
-        ts_hi = 1e-4;
-    }
-    let (x0, x1) = (ts_lo / 1.5, ts_hi * 1.5);
-    // the lowest non-zero ratio drawn (probes, threshold), a decade below, but not under the floor
-    let lowest = results
-        .iter()
-        .flat_map(|x| x.probes.iter().map(|p| p.miss_ratio))
-        .chain(std::iter::once(r.settings.miss_ratio))
-        .filter(|m| *m > 0.0)
-        .fold(1.0f64, f64::min);
-    let zero_seen = results
-        .iter()
-        .flat_map(|x| x.probes.iter())
-        .any(|p| p.miss_ratio == 0.0);
-    let y0 = if zero_seen {
-        RATIO_FLOOR / 2.0
-    } else {
-        (lowest / 10.0).max(RATIO_FLOOR / 2.0)
-    };
+    let n = results.len().max(1);
+    let cols = n.min(2);
+    let rows = n.div_ceil(cols);
+    let (w, h) = (1000u32, (300 * rows as u32).max(320) + 40);
+    let thr = r.settings.miss_ratio;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (860, 560)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!(
-                    "deadline-miss ratio against sampling time ({policy}); threshold {:.0e}",
-                    r.settings.miss_ratio
-                ),
-                ("sans-serif", 17),
+        let root = root
+            .titled(
+                &format!("deadline-miss ratio against sampling time by cause ({policy})"),
+                ("sans-serif", 18),
             )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d((x0..x1).log_scale(), (y0..1.5f64).log_scale())
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("sampling time Ts (s)")
-            .y_desc("miss ratio (0 drawn at 1e-7)")
-            .x_label_formatter(&|v| format!("{:.1e}", v))
-            .y_label_formatter(&|v| format!("{:.0e}", v))
-            .draw()
-            .map_err(err)?;
-        let thr = r.settings.miss_ratio;
-        chart
-            .draw_series(LineSeries::new([(x0, thr), (x1, thr)], BLACK.mix(0.4)))
-            .map_err(err)?
-            .label("threshold")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.mix(0.4)));
-        for (i, x) in results.iter().enumerate() {
-            let color = COLORS[i % COLORS.len()];
-            let mut pts: Vec<(f64, f64)> = x
-                .probes
+        let (plots, legend) = root.split_horizontally(w - 210);
+        let panels = plots.split_evenly((rows, cols));
+        for (x, area) in results.iter().zip(panels.iter()) {
+            let pts = cause_points(x);
+            let ts: Vec<f64> = pts.iter().map(|p| p.0).collect();
+            let lo_t = ts.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi_t = ts.iter().copied().fold(0.0f64, f64::max);
+            let (lo_t, hi_t) = if lo_t.is_finite() {
+                (lo_t, hi_t)
+            } else {
+                (1e-6, 1e-4)
+            };
+            let (x0, x1) = (lo_t / 1.3, hi_t * 1.3);
+            let lowest = pts
                 .iter()
-                .map(|p| (p.ts_ns as f64 * 1e-9, p.miss_ratio.max(RATIO_FLOOR)))
-                .collect();
-            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let label = format!(
-                "{} {}: {}",
-                x.placement,
-                x.link,
-                x.min_ts_s
-                    .map_or("none".into(), |t| format!("{:.2} us", t * 1e6))
-            );
-            chart
-                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
-                .map_err(err)?
-                .label(label)
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2))
-                });
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                .flat_map(|p| p.1)
+                .chain(std::iter::once(thr))
+                .filter(|v| *v > 0.0)
+                .fold(1.0f64, f64::min);
+            let highest = pts
+                .iter()
+                .map(|p| p.1[0])
+                .chain(std::iter::once(thr))
+                .fold(0.0f64, f64::max);
+            let y0 = (lowest / 3.0).max(RATIO_FLOOR);
+            let y1 = (highest * 2.0).min(1.5).max(y0 * 10.0);
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!(
+                        "{} {}: raw {}, loop-bound {}",
+                        x.placement,
+                        x.link,
+                        x.min_ts_s
+                            .map_or("none".into(), |t| format!("{:.2} us", t * 1e6)),
+                        x.loop_bound_min_ts_s
+                            .map_or("none".into(), |t| format!("{:.2} us", t * 1e6))
+                    ),
+                    ("sans-serif", 13),
+                )
+                .margin(8)
+                .x_label_area_size(34)
+                .y_label_area_size(52)
+                .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
                 .map_err(err)?;
-            if let Some(curve) = r
-                .noise_curves
-                .iter()
-                .find(|c| c.label == format!("noise model, {} {} work", x.placement, x.policy))
-            {
-                if x.link == "rtrb" || x.link == "none" {
-                    let pts: Vec<(f64, f64)> = curve
-                        .points
-                        .iter()
-                        .filter(|p| p.0 >= x0 && p.0 <= x1)
-                        .map(|&(t, m)| (t, m.max(RATIO_FLOOR)))
-                        .collect();
+            chart
+                .configure_mesh()
+                .x_desc("Ts (s)")
+                .y_desc("miss ratio")
+                .x_labels(5)
+                .y_labels(6)
+                .light_line_style(RGBColor(235, 235, 235))
+                .x_label_formatter(&|v| format!("{:.0e}", v))
+                .y_label_formatter(&|v| format!("{:.0e}", v))
+                .label_style(("sans-serif", 10))
+                .draw()
+                .map_err(err)?;
+            // threshold: dashed
+            let mut t = x0;
+            while t < x1 {
+                let t2 = (t * 1.08).min(x1);
+                chart
+                    .draw_series(LineSeries::new([(t, thr), (t2, thr)], BLACK.mix(0.6)))
+                    .map_err(err)?;
+                t = t2 * 1.08;
+            }
+            // answers: vertical lines
+            for (ans, color) in [
+                (x.min_ts_s, RGBColor(0, 0, 0)),
+                (x.loop_bound_min_ts_s, SERIES[1].1),
+            ] {
+                if let Some(a) = ans.filter(|a| *a >= x0 && *a <= x1) {
                     chart
-                        .draw_series(LineSeries::new(pts, color.mix(0.5).stroke_width(1)))
-                        .map_err(err)?
-                        .label(format!(
-                            "noise alone, {} work {} ns",
-                            x.placement, curve.work_ns
+                        .draw_series(LineSeries::new(
+                            [(a, y0), (a, y1)],
+                            color.mix(0.5).stroke_width(2),
                         ))
-                        .legend(move |(x, y)| {
-                            PathElement::new([(x, y), (x + 16, y)], color.mix(0.5))
-                        });
+                        .map_err(err)?;
                 }
             }
+            for (i, (_, color)) in SERIES.iter().enumerate() {
+                let line: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1[i].max(y0))).collect();
+                let width = if i == 0 { 2 } else { 1 };
+                chart
+                    .draw_series(LineSeries::new(line.clone(), color.stroke_width(width)))
+                    .map_err(err)?;
+                chart
+                    .draw_series(line.iter().zip(&pts).map(|(&p, q)| {
+                        // hollow marker: a ratio of 0, drawn on the bottom edge
+                        let zero = q.1[i] <= 0.0;
+                        Circle::new(
+                            p,
+                            if i == 0 { 3 } else { 2 },
+                            if zero {
+                                color.stroke_width(1)
+                            } else {
+                                color.filled()
+                            },
+                        )
+                    }))
+                    .map_err(err)?;
+            }
         }
-        if let Some(c) = r.noise_curves.first() {
-            let pts: Vec<(f64, f64)> = c
-                .points
-                .iter()
-                .filter(|p| p.0 >= x0 && p.0 <= x1)
-                .map(|&(t, m)| (t, m.max(RATIO_FLOOR)))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(
-                    pts,
-                    RGBColor(120, 120, 120).stroke_width(1),
+        // the legend, beside the panels
+        let items: Vec<(String, RGBColor, u32)> = SERIES
+            .iter()
+            .map(|(l, c)| (l.to_string(), *c, 2))
+            .chain([
+                (
+                    format!("threshold {thr:.0e} (dashed)"),
+                    RGBColor(90, 90, 90),
+                    1,
+                ),
+                ("raw min Ts (vertical)".to_string(), RGBColor(0, 0, 0), 2),
+                ("loop-bound min Ts (vertical)".to_string(), SERIES[1].1, 2),
+                (
+                    "hollow marker: ratio 0".to_string(),
+                    RGBColor(90, 90, 90),
+                    1,
+                ),
+            ])
+            .collect();
+        for (i, (label, color, width)) in items.iter().enumerate() {
+            let y = 30 + 20 * i as i32;
+            legend
+                .draw(&PathElement::new(
+                    [(8, y), (30, y)],
+                    color.stroke_width(*width),
                 ))
-                .map_err(err)?
-                .label("noise floor alone, no work")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
+                .map_err(err)?;
+            legend
+                .draw(&Text::new(label.clone(), (36, y - 6), ("sans-serif", 12)))
+                .map_err(err)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 11))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
