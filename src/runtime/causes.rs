@@ -331,8 +331,8 @@ impl GapLog {
 /// `logs` are the workers' logs, most upstream first.
 ///
 /// A miss goes to a cause tagged in its window: `own` if any worker worked past its budget there (the miss
-/// was then certain), else the most upstream worker's; else, following a worker's downstream periods back
-/// from the window's end, to the gap they follow, unless it lies past that gap's recovery bound
+/// was then certain), else the most upstream worker's; else, following the workers' downstream periods back
+/// from the window, to the most recent gap they follow (on any worker), unless it lies past that gap's recovery bound
 /// ([`GapLog::recovery_periods`]): then the loop failed to catch up by itself and the miss is `own`; else
 /// it is unexplained.
 pub fn attribute(
@@ -341,6 +341,9 @@ pub fn attribute(
     logs: &[&GapLog],
 ) -> MissesByCause {
     let mut out = MissesByCause::default();
+    // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
+    // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
+    let mut cursors: Vec<(u64, Option<(u64, Tag)>)> = vec![(0, None); logs.len()];
     for s in missed {
         let window = s..=s + depth;
         let in_window = |want: fn(Tag) -> bool| {
@@ -350,26 +353,34 @@ pub fn attribute(
         // Work past the budget makes the miss certain whatever else happened: own first.
         let mut cause = in_window(|t| t == Tag::Own).or_else(|| in_window(Tag::is_cause));
         if cause.is_none() {
-            cause = logs.iter().find_map(|log| {
-                let mut k = s + depth;
-                loop {
-                    let t = log.tag(k);
+            // Behind the window: the most recent gap any worker's downstream periods lead back to.
+            let mut best: Option<(u64, Tag, usize)> = None;
+            for (i, log) in logs.iter().enumerate() {
+                let (pos, chain) = &mut cursors[i];
+                while *pos < s {
+                    let t = log.tag(*pos);
                     if t.is_cause() {
-                        // A loop still behind long after the gap could explain it did not recover by
-                        // itself: less than half its period to spare, so the misses past that are its own.
-                        let bound = log.recovery_periods(k).unwrap_or(u64::MAX);
-                        if t != Tag::Own && s > k.saturating_add(bound) {
-                            return Some(Tag::Own);
-                        }
-                        return Some(t);
+                        *chain = Some((*pos, t));
+                    } else if t == Tag::None {
+                        *chain = None;
                     }
-                    if t == Tag::None && k < s {
-                        return None;
+                    *pos += 1;
+                }
+                // downstream periods inside the window lead back too
+                if let Some((k, t)) = *chain {
+                    if best.is_none_or(|b| k > b.0) {
+                        best = Some((k, t, i));
                     }
-                    if k == 0 {
-                        return None;
-                    }
-                    k -= 1;
+                }
+            }
+            cause = best.map(|(k, t, i)| {
+                // A loop still behind long after the gap could explain it did not recover by itself:
+                // less than half its period to spare, so the misses past that are its own.
+                let bound = logs[i].recovery_periods(k).unwrap_or(u64::MAX);
+                if t != Tag::Own && s > k.saturating_add(bound) {
+                    Tag::Own
+                } else {
+                    t
                 }
             });
         }
