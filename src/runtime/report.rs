@@ -96,6 +96,8 @@ pub struct RunReport {
     pub overrun: String,
     /// How released workers waited for their releases (`spin`, `sleep`, `hybrid (margin ... us)`).
     pub wait: String,
+    /// The hybrid wait's margin, ns (null for spin and sleep).
+    pub wait_margin_ns: Option<u64>,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -212,6 +214,14 @@ impl RunReport {
             "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips (D/A board) + {} (drive), {} D/A clips, {} faults",
             self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.drive_watchdog_trips, self.dac_saturated, self.faults
         );
+        if let Some(m) = self.wait_margin_ns.filter(|&m| m as f64 >= self.ts_s * 1e9) {
+            let _ = writeln!(
+                s,
+                "wait: the hybrid margin ({:.1} us) is not below Ts ({:.1} us): every wait only spins",
+                m as f64 * 1e-3,
+                self.ts_s * 1e6
+            );
+        }
         if self.deadline_misses > 0 {
             let _ = writeln!(s, "misses by cause: {}", self.misses_by_cause.line());
         }

@@ -442,6 +442,10 @@ fn collect(
         policy: spec.policy.to_string(),
         overrun: spec.overrun.to_string(),
         wait: spec.wait.to_string(),
+        wait_margin_ns: match spec.wait {
+            Wait::Hybrid { margin_ns } => Some(margin_ns),
+            _ => None,
+        },
         ts_s: spec.ts_ns as f64 * 1e-9,
         cycles: periods,
         cycles_requested: spec.cycles,
