@@ -55,11 +55,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
         // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores. It tries
-        // mlockall and SCHED_FIFO (falling back without them, and saying what took effect and its cost):
-        // with busy normal-priority processes on the cores they are what keeps the robot on its path.
+        // mlockall and SCHED_FIFO (falling back without them, and saying what took effect and its cost),
+        // and skips to the current period after a stall: with busy normal-priority processes on the cores
+        // these are what keep the robot on its path (docs/runtime.md, "The main job under load").
         None => cli::run::run(&cli::run::RunArgs {
             out: Some("out/run".into()),
             harden: Some(cli::run::MAIN_JOB_FIFO_PRIORITY),
+            overrun: Some(deltaloop::runtime::Overrun::Skip),
             ..cli::run::RunArgs::default()
         }),
     }
