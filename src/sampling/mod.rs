@@ -33,25 +33,8 @@ use serde::{Deserialize, Serialize};
 use crate::runtime::{Mode, Policy};
 use crate::scenario::Scenario;
 
-/// The control scheme of a study case.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Scheme {
-    /// P-PI (section III, eq. 8).
-    Ppi,
-    /// P-P-PI (section IV, eq. 14).
-    Pppi,
-}
-
-impl Scheme {
-    /// `ppi` or `pppi`.
-    pub fn key(self) -> &'static str {
-        match self {
-            Scheme::Ppi => "ppi",
-            Scheme::Pppi => "pppi",
-        }
-    }
-}
+/// The control scheme of a study case: P-PI or P-P-PI, as in the single-joint study.
+pub use crate::study::Scheme;
 
 /// Which robot a case runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

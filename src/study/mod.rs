@@ -30,8 +30,11 @@ use serde::Serialize;
 pub use control::VelocitySource;
 pub use metrics::RunMetrics;
 
-/// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
+/// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper), also the schemes of the sampling
+/// studies ([`crate::sampling`]).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Scheme {
     /// P-PI (Fig. 2), label 1: `Kp = 24.3, Kv = 11.9, Tv = 0.017` (XR = 289.17).
