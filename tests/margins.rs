@@ -451,24 +451,6 @@ fn cli_writes_the_three_fig5_svgs() {
 /// bound before any work.
 #[test]
 fn sampled_analysis_sizes_are_bounded() {
-    let base = [
-        "margins",
-        "--scheme",
-        "pppi",
-        "--km",
-        "4.03",
-        "--tm",
-        "0.0172",
-        "--kp",
-        "24.3",
-        "--kv",
-        "68.6",
-        "--ka",
-        "0.6",
-        "--ta",
-        "0.017",
-        "--no-plots",
-    ];
     for (extra, want) in [
         (
             &["--ts", "1e-300"][..],
@@ -479,8 +461,9 @@ fn sampled_analysis_sizes_are_bounded() {
             "--delay-samples 1000000 is out of range: at most 1000",
         ),
     ] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-            .args(base)
+        let out = bin()
+            .args(PAPER_ARGS)
+            .arg("--no-plots")
             .args(extra)
             .output()
             .unwrap();
@@ -493,24 +476,8 @@ fn sampled_analysis_sizes_are_bounded() {
 #[test]
 fn gains_beyond_what_f64_can_analyse_are_refused() {
     let out = bin()
-        .args([
-            "margins",
-            "--scheme",
-            "pppi",
-            "--km",
-            "4.03",
-            "--tm",
-            "0.0172",
-            "--kp",
-            "1e300",
-            "--kv",
-            "1e300",
-            "--ka",
-            "1e300",
-            "--ta",
-            "0.017",
-            "--no-plots",
-        ])
+        .args(with_value("--kp", "1e300"))
+        .arg("--no-plots")
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
