@@ -245,14 +245,29 @@ pub fn max_stable_xr(
         is_stable_sampled(&cfg, ts_s, method, delay_samples)
     };
     let xr_min = spec.wn_rad_s * spec.wn_rad_s / model.km * 1.001;
-    if !stable_at(xr_min)? {
+    largest_passing(xr_min, xr_max, stable_at)
+}
+
+/// The largest value in `[start, cap]` for which `pass` holds, assuming it holds up to a bound and fails
+/// beyond: scans upward by factors of 1.25 from `start` (capped at `cap`), then bisects the first
+/// passing/failing bracket to a relative 1e-4. `None` when `start` already fails; `cap` when every scanned
+/// value passes.
+///
+/// # Errors
+/// The first error of `pass`.
+pub fn largest_passing<E>(
+    start: f64,
+    cap: f64,
+    mut pass: impl FnMut(f64) -> Result<bool, E>,
+) -> Result<Option<f64>, E> {
+    if !pass(start)? {
         return Ok(None);
     }
-    let mut lo = xr_min;
+    let mut lo = start;
     let mut hi = None;
-    while lo < xr_max {
-        let next = (lo * 1.25).min(xr_max);
-        if stable_at(next)? {
+    while lo < cap {
+        let next = (lo * 1.25).min(cap);
+        if pass(next)? {
             lo = next;
         } else {
             hi = Some(next);
@@ -264,7 +279,7 @@ pub fn max_stable_xr(
     };
     while hi / lo - 1.0 > 1e-4 {
         let mid = 0.5 * (lo + hi);
-        if stable_at(mid)? {
+        if pass(mid)? {
             lo = mid;
         } else {
             hi = mid;

@@ -303,31 +303,7 @@ pub fn linear_xr_max(
             delay,
         )?)
     };
-    if !stable_at(XR_START)? {
-        return Ok(None);
-    }
-    let (mut lo, mut hi) = (XR_START, None);
-    while lo < 1e6 {
-        let next = lo * 1.25;
-        if stable_at(next)? {
-            lo = next;
-        } else {
-            hi = Some(next);
-            break;
-        }
-    }
-    let Some(mut hi) = hi else {
-        return Ok(Some(lo));
-    };
-    while hi / lo - 1.0 > 1e-4 {
-        let mid = 0.5 * (lo + hi);
-        if stable_at(mid)? {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Ok(Some(lo))
+    crate::analysis::sampled::largest_passing(XR_START, 1e6, stable_at)
 }
 
 /// The sweep's points in their canonical order (Ts, then policy, then configuration).
