@@ -9,7 +9,7 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
-use crate::report::files::write_atomic;
+use crate::report::files::{write_atomic, OutputSet};
 use crate::runtime::Policy;
 use crate::sampling::lockstep::MAX_DELAY_PERIODS;
 use crate::sampling::shard::{self, Shard};
@@ -297,11 +297,35 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
 }
 
 /// Writes every `(name, bytes)` into `dir`, after all of them were made (each file atomically).
-fn write_all(dir: &Path, files: &[(String, Vec<u8>)]) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for (name, bytes) in files {
-        let p = dir.join(name);
-        write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+/// Writes `<stem>.json` (the document), `<stem>.txt` (the table) and the `figures` into `out`, all or none
+/// (`report::OutputSet`), then prints the document (`json`) or the table. ([`emit`] is the same for a
+/// command whose `--out` is one JSON file.)
+fn emit_folder(
+    out: Option<&Path>,
+    json: bool,
+    stem: &str,
+    doc: &Value,
+    table: &str,
+    figures: Vec<(String, Vec<u8>)>,
+) -> Result<()> {
+    let text = serde_json::to_string_pretty(doc)?;
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut set = OutputSet::new();
+        set.add(
+            &dir.join(format!("{stem}.json")),
+            format!("{text}\n").as_bytes(),
+        )?;
+        set.add(&dir.join(format!("{stem}.txt")), table.as_bytes())?;
+        for (name, bytes) in &figures {
+            set.add(&dir.join(name), bytes)?;
+        }
+        set.commit().context("--out")?;
+    }
+    if json {
+        println!("{text}");
+    } else {
+        print!("{table}");
     }
     Ok(())
 }
@@ -314,14 +338,8 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
     pb.finish_and_clear();
     let doc = serde_json::json!({ "runs": rows });
     let table = section_v::table(&rows);
-    if let Some(dir) = &a.out {
-        let mut files = vec![
-            (
-                "section-v.json".to_string(),
-                format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
-            ),
-            ("section-v.txt".to_string(), table.clone().into_bytes()),
-        ];
+    let mut files = Vec::new();
+    if a.out.is_some() {
         for (i, panel) in section_v::PANELS.iter().enumerate() {
             let labelled: Vec<(String, &crate::sampling::lockstep::LoopRun)> = (0..4)
                 .map(|l| {
@@ -335,13 +353,8 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
             let svg = plots::panel_svg(panel.caption, &labelled, counts_per_rad())?;
             files.push((format!("{}.svg", panel.name), svg.into_bytes()));
         }
-        write_all(dir, &files)?;
     }
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        print!("{table}");
-    }
+    emit_folder(a.out.as_deref(), a.json, "section-v", &doc, &table, files)?;
     if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
         bail!("every run of the study faulted: no result");
     }
@@ -465,25 +478,11 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     }
     let doc = shard::shard_json("points", Value::Array(rows), shard, total);
     let table = ts_curve::table(&points, paper);
-    if let Some(dir) = &a.out {
-        let svg = ts_curve_svg(&points)?;
-        write_all(
-            dir,
-            &[
-                (
-                    "ts-curve.json".into(),
-                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
-                ),
-                ("ts-curve.txt".into(), table.clone().into_bytes()),
-                ("ts-curve.svg".into(), svg.into_bytes()),
-            ],
-        )?;
-    }
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        print!("{table}");
-    }
+    let figures = match &a.out {
+        Some(_) => vec![("ts-curve.svg".into(), ts_curve_svg(&points)?.into_bytes())],
+        None => Vec::new(),
+    };
+    emit_folder(a.out.as_deref(), a.json, "ts-curve", &doc, &table, figures)?;
     if !points.is_empty() && points.iter().all(|p| p.xr_max_time_domain.is_none()) {
         bail!("every search of the study failed at XR 5 (unstable or faulted): no result");
     }
@@ -560,7 +559,8 @@ fn run_robustness(a: &RobustnessArgs) -> Result<()> {
     pb.finish_and_clear();
     let doc = serde_json::json!({ "runs": rows });
     let table = robustness::table(&rows);
-    if let Some(dir) = &a.out {
+    let mut figures = Vec::new();
+    if a.out.is_some() {
         let mut curves = Vec::new();
         for d in robustness::DESIGNS {
             let pick =
@@ -585,23 +585,16 @@ fn run_robustness(a: &RobustnessArgs) -> Result<()> {
             "max |error| joint 1 (counts)",
             &curves,
         )?;
-        write_all(
-            dir,
-            &[
-                (
-                    "robustness.json".into(),
-                    format!("{}\n", serde_json::to_string_pretty(&doc)?).into_bytes(),
-                ),
-                ("robustness.txt".into(), table.clone().into_bytes()),
-                ("robustness.svg".into(), svg.into_bytes()),
-            ],
-        )?;
+        figures.push(("robustness.svg".into(), svg.into_bytes()));
     }
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        print!("{table}");
-    }
+    emit_folder(
+        a.out.as_deref(),
+        a.json,
+        "robustness",
+        &doc,
+        &table,
+        figures,
+    )?;
     if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
         bail!("every run of the study faulted: no result");
     }
