@@ -2,21 +2,11 @@
 //! the budget's sums, and errors naming bad flag values. Behaviour only: nothing here depends on how fast
 //! the machine is (thresholds are loose, cycle counts tiny).
 
-use std::process::Command;
+mod common;
 
 use serde_json::Value;
 
-fn deltaloop(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(args)
-        .output()
-        .expect("running deltaloop");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::deltaloop;
 
 fn json(args: &[&str]) -> Value {
     let (ok, out, err) = deltaloop(args);

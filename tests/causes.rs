@@ -1,8 +1,10 @@
 //! Every miss has a cause: each cause provoked on purpose, and the attribution checked by behaviour (which
 //! cause dominates, and that the causes sum to the misses), never by timing figures.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+mod common;
+
+use std::sync::atomic::AtomicBool;
+use std::sync::{Mutex, MutexGuard};
 
 use deltaloop::runtime::run::allowed_cores;
 use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
@@ -63,21 +65,10 @@ fn load_past_the_period_is_charged_to_own() {
 fn competing_thread_on_the_workers_core_is_charged_to_os() {
     let _g = serial();
     let core = *allowed_cores().last().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let competitor = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            core_affinity::set_for_current(core_affinity::CoreId { id: core });
-            let mut x: u64 = 0;
-            while !stop.load(Ordering::Relaxed) {
-                x = std::hint::black_box(x.wrapping_add(1));
-            }
-        })
-    };
+    let competitor = common::Competitor::on(core);
     let s = sequential_on(core, 100e-6, 5_000);
     let r = run(&s);
-    stop.store(true, Ordering::Relaxed);
-    competitor.join().unwrap();
+    competitor.stop();
     check_sum(&r);
     eprintln!("{}", r.table());
     let m = r.misses_by_cause;

@@ -3,8 +3,7 @@
 //! the bound checked is the load itself (a loop whose work exceeds its period misses every deadline by
 //! itself), not a timing figure of this machine.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+mod common;
 
 use deltaloop::bench::min_ts::{run_min_ts, MinTsOptions};
 use deltaloop::bench::probe::Target;
@@ -45,20 +44,9 @@ fn loop_bound_moves_with_load_and_not_with_a_competing_thread() {
     let loaded = loop_bound(LOAD_NS).expect("the loaded loop has a loop bound");
     // the plain loop runs on the first allowed core: a busy thread there takes whole time slices from it
     let core = allowed_cores()[0];
-    let stop = Arc::new(AtomicBool::new(false));
-    let competitor = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            core_affinity::set_for_current(core_affinity::CoreId { id: core });
-            let mut x: u64 = 0;
-            while !stop.load(Ordering::Relaxed) {
-                x = std::hint::black_box(x.wrapping_add(1));
-            }
-        })
-    };
+    let competitor = common::Competitor::on(core);
     let noisy = loop_bound(0);
-    stop.store(true, Ordering::Relaxed);
-    competitor.join().unwrap();
+    competitor.stop();
     let noisy = noisy.expect("the loop bound is a number under a competing thread too");
     let load_s = LOAD_NS as f64 * 1e-9;
     assert!(

@@ -2,7 +2,8 @@
 //! refused naming the flag; `bench wakeup` reports a histogram per mode holding every wake-up. Behaviour
 //! only: no timing figure is checked.
 
-use std::process::Command;
+mod common;
+
 use std::sync::atomic::AtomicBool;
 
 use deltaloop::runtime::run_loop;
@@ -11,17 +12,7 @@ use deltaloop::runtime::Mode;
 use deltaloop::scenario::Scenario;
 use serde_json::Value;
 
-fn deltaloop(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(args)
-        .output()
-        .expect("running deltaloop");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::deltaloop;
 
 /// Each wait mode runs the whole loop (1 ms periods, 300 of them) and names itself in the report; the
 /// causes still sum to the misses.
