@@ -13,12 +13,18 @@ use deltaloop::runtime::wait::Wait;
 
 const LOAD_NS: u64 = 150_000;
 
+/// The shortest period searched: well above twice the plain loop's own work (a few us), so that a loop
+/// sharing its core half and half with a competitor still has the slack to catch up after each time slice
+/// it loses. Below about twice its work, a loop that cannot recover from a gap by itself owns the misses
+/// after it (`docs/runtime.md`, "Causes"), and with a competitor that is a genuine, but noisy, answer.
+const MIN_NS: u64 = 40_000;
+
 fn loop_bound(load_control_ns: u64) -> Option<f64> {
     let opts = MinTsOptions {
         targets: vec![Target::Plain],
         search: SearchSpec {
-            start_ns: 40_000,
-            min_ns: 5_000,
+            start_ns: MIN_NS,
+            min_ns: MIN_NS,
             max_ns: 600_000,
             resolution: 0.3,
             miss_ratio: 0.05,

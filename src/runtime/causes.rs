@@ -268,14 +268,14 @@ impl GapLog {
         }
         self.in_gap = true;
         let backlog = prev_end > p.release_ns;
+        let min_recent = self.recent[..self.recent_len]
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(0);
         let tag = if backlog && !gap_start && !over && skip_from.is_none() {
             Tag::Downstream
         } else {
-            let min_recent = self.recent[..self.recent_len]
-                .iter()
-                .copied()
-                .min()
-                .unwrap_or(0);
             if over && min_recent > self.budget_ns {
                 Tag::Own
             } else {
@@ -302,12 +302,21 @@ impl GapLog {
                 } else {
                     self.gaps.host += 1;
                 }
-                // its own length: how late it started, or (with no backlog behind it) how far past the
-                // deadline it ended
-                let len = if backlog {
-                    wait_gap
+                // its own length: how late it started plus, when it worked past its budget, how much
+                // longer than the least recent work it worked (a switch-out in the middle of the work),
+                // or, with no backlog behind it, how far past the deadline it ended if that is more. A
+                // switch-out in the middle of a catch-up period starts on time behind its backlog: only
+                // the work's excess shows it.
+                let stretched = if over {
+                    p.work_ns.saturating_sub(min_recent)
                 } else {
-                    wait_gap.max(p.end_ns.saturating_sub(p.deadline_ns))
+                    0
+                };
+                let stall = wait_gap + stretched;
+                let len = if backlog {
+                    stall
+                } else {
+                    stall.max(p.end_ns.saturating_sub(p.deadline_ns))
                 };
                 self.gaps.noise_ns += len;
                 self.gaps.longest_ns = self.gaps.longest_ns.max(len);
@@ -457,6 +466,36 @@ mod tests {
         assert_eq!(m.own, 0);
         assert_eq!(log.gaps.os + log.gaps.host, 1, "one gap");
         assert_eq!(log.gaps.longest_ns, 35_000);
+    }
+
+    /// A switch-out in the middle of a catch-up period (it starts on time behind its backlog) is a gap
+    /// as long as the work it stretched, so the recovery bound behind it is that long too (measured from
+    /// the start alone, it was 0, and the misses of the catch-up after it were charged to `own`).
+    #[test]
+    fn a_switch_out_inside_a_catch_up_period_has_its_length() {
+        let ts = 10_000;
+        let mut log = GapLog::new(100, ts);
+        for k in 0..10 {
+            log.observe(k, times(k, ts, 100, 2_000));
+        }
+        log.observe(10, times(10, ts, 35_000, 2_000));
+        // period 11 starts right behind 10 (backlog) and its 2 us of work take 30 us
+        let start = 10 * ts + 37_000;
+        log.observe(
+            11,
+            PeriodTimes {
+                released: true,
+                release_ns: 11 * ts,
+                deadline_ns: 12 * ts,
+                start_ns: start,
+                end_ns: start + 30_000,
+                work_ns: 30_000,
+            },
+        );
+        assert!(matches!(log.tag(11), Tag::Os | Tag::Host));
+        assert_eq!(log.recovery_periods(11), Some(2 * 28_000 / ts + 16));
+        assert_eq!(log.gaps.longest_ns, 35_000);
+        assert_eq!(log.gaps.noise_ns, 35_000 + 28_000);
     }
 
     /// A loop that stays behind long past what its gap explains (here: never catches up after a 35 us
