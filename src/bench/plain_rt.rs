@@ -179,6 +179,7 @@ fn plain_realtime_on_this_thread(
                 start_ns: begin,
                 end_ns: done,
                 work_ns: done - begin,
+                full_link: false,
             },
         );
     }

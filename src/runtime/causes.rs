@@ -5,7 +5,8 @@
 //! Causes (see `docs/runtime.md`, "Causes"):
 //! * `own`: the loop's own busy time past its budget: the worker's work (the sum of its stages' compute
 //!   times, which exclude the waits for input) stayed above the period over the last
-//!   [`RECENT`] periods, so no single interference explains it;
+//!   [`RECENT`] periods, so no single interference explains it; or a send refused by a full link (the
+//!   link's capacity is the loop's own);
 //! * `os`: the worker was switched out or faulted: `getrusage(RUSAGE_THREAD)` counted an involuntary
 //!   context switch or a page fault since the previous reading;
 //! * `host`: nothing the guest can see explains the gap (the hypervisor took the vCPU, an SMI, or what no
@@ -147,6 +148,8 @@ pub struct PeriodTimes {
     pub end_ns: u64,
     /// The worker's work in it: the sum of its stages' compute times, ns (waits for input excluded).
     pub work_ns: u64,
+    /// Whether a link refused one of its sends because it was full (the sample is lost there).
+    pub full_link: bool,
 }
 
 /// Gaps a worker saw, by cause, and their sizes.
@@ -164,6 +167,8 @@ pub struct GapCounts {
     pub longest_ns: u64,
     /// `getrusage` calls made after gaps.
     pub rusage_reads: u64,
+    /// Periods in which a link refused a send because it was full (counted in `own` too).
+    pub full_links: u64,
 }
 
 /// One worker's log of its periods' tags, filled by [`GapLog::observe`] after each period.
@@ -257,7 +262,7 @@ impl GapLog {
         let gap_start = wait_gap > self.threshold_ns;
         let over = p.work_ns > self.budget_ns;
         let skip_from = self.skip_from.take();
-        if !(late_end || gap_start || over || skip_from.is_some()) {
+        if !(late_end || gap_start || over || skip_from.is_some() || p.full_link) {
             self.set(k, Tag::None);
             if self.in_gap {
                 self.in_gap = false;
@@ -273,7 +278,12 @@ impl GapLog {
             .copied()
             .min()
             .unwrap_or(0);
-        let tag = if backlog && !gap_start && !over && skip_from.is_none() {
+        let tag = if p.full_link {
+            // a sample lost to a full link: the link's capacity is the loop's own design (a link as deep
+            // as the longest gap behind it refuses nothing), whatever made its receiver fall behind
+            self.gaps.full_links += 1;
+            Tag::Own
+        } else if backlog && !gap_start && !over && skip_from.is_none() {
             Tag::Downstream
         } else {
             if over && min_recent > self.budget_ns {
@@ -416,6 +426,7 @@ mod tests {
             start_ns: release + start_late,
             end_ns: release + start_late + work,
             work_ns: work,
+            full_link: false,
         }
     }
 
@@ -454,6 +465,7 @@ mod tests {
                 start_ns: end,
                 end_ns: end + 2_000,
                 work_ns: 2_000,
+                full_link: false,
             };
             end += 2_000;
             log.observe(k, p);
@@ -490,6 +502,7 @@ mod tests {
                 start_ns: start,
                 end_ns: start + 30_000,
                 work_ns: 30_000,
+                full_link: false,
             },
         );
         assert!(matches!(log.tag(11), Tag::Os | Tag::Host));
@@ -515,6 +528,7 @@ mod tests {
                 start_ns: end,
                 end_ns: end + 9_000,
                 work_ns: 9_000,
+                full_link: false,
             };
             end += 9_000 + 1_200; // 10.2 us per period: the backlog only grows
             log.observe(k, p);
@@ -528,6 +542,26 @@ mod tests {
             "periods 1..=24 charged to the gap: {m:?}"
         );
         assert_eq!(m.own, 75, "{m:?}");
+    }
+
+    /// A period whose send a full link refused is the loop's own gap, on time or not, and the miss of the
+    /// sample lost there is charged to it even when an os gap sits in the same window (own first).
+    #[test]
+    fn a_send_refused_by_a_full_link_is_own() {
+        let ts = 10_000;
+        let mut log = GapLog::new(10, ts);
+        for k in 0..10 {
+            let mut p = times(k, ts, 0, 1_000);
+            p.full_link = k == 6;
+            log.observe(k, p);
+        }
+        assert_eq!(log.tag(6), Tag::Own);
+        assert_eq!(log.tag(5), Tag::None);
+        assert_eq!((log.gaps.own, log.gaps.full_links), (1, 1));
+        let m = attribute([6], 0, &[&log]);
+        assert_eq!(m.own, 1, "{m:?}");
+        let m = attribute([5], 0, &[&log]);
+        assert_eq!(m.unexplained, 1, "the period before is not charged: {m:?}");
     }
 
     /// A miss with no gap anywhere in or behind its window is unexplained.

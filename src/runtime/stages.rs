@@ -179,6 +179,17 @@ impl Stage<'_> {
         }
     }
 
+    /// Sends its links refused so far because they were full.
+    #[inline]
+    pub fn full_sends(&self) -> u64 {
+        match self {
+            Stage::Plant(s) => s.counters.full,
+            Stage::Encoder(s) => s.counters.full,
+            Stage::Control(s, _) => s.counters.full,
+            Stage::Dac(s) => s.counters.full,
+        }
+    }
+
     /// Whether its worker must wait for the period's release before stepping it (the plant always; boards
     /// in the pipelined policy; chained boards instead wait for their input).
     pub fn released(&self, policy: Policy) -> bool {

@@ -116,6 +116,7 @@ pub fn run(
         } else {
             t.clock.now_ns()
         };
+        let full_before: u64 = stages.iter().map(Stage::full_sends).sum();
         for stage in stages.iter_mut() {
             if let Err(e) = stage.period(k, &t) {
                 stopped = Some(e);
@@ -141,6 +142,7 @@ pub fn run(
                     start_ns: begin,
                     end_ns: end,
                     work_ns,
+                    full_link: stages.iter().map(Stage::full_sends).sum::<u64>() > full_before,
                 },
             );
         }
