@@ -131,6 +131,12 @@ where
         }
     }
 
+    /// The period of the data it works on in its own period `k`: `k` plus the samples it skipped over (a
+    /// chained board re-phased on a newer sample counts its own periods behind the samples).
+    pub fn data_period(&self, k: u64) -> u64 {
+        k + self.ahead
+    }
+
     /// The last output it produced.
     pub fn last_out(&self) -> &N::Out {
         &self.out
@@ -259,6 +265,8 @@ mod tests {
         assert_eq!(stage.period(0, &t).unwrap(), Some(2 * ts_ns));
         assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 2 * ts_ns);
         assert_eq!(stage.counters.skipped_samples, 2);
+        // its period 1 works on the data of period 3: its gaps are logged there
+        assert_eq!(stage.data_period(1), 3);
         // period 1 of its own count is now sample 3: it is taken at once, not discarded as stale
         assert_eq!(stage.period(1, &t).unwrap(), Some(3 * ts_ns));
         assert_eq!(codes_rx.try_recv().unwrap().sample_ns, 3 * ts_ns);

@@ -42,6 +42,9 @@ pub enum Tag {
     Host = 3,
     /// Late only because of an earlier gap (its own backlog, a late input, a skip).
     Downstream = 4,
+    /// A send refused by a full link: own for the sample lost there, but not the origin of the periods
+    /// behind it (they follow the gap that made the receiver fall behind).
+    FullLink = 5,
 }
 
 impl Tag {
@@ -51,12 +54,17 @@ impl Tag {
             2 => Tag::Os,
             3 => Tag::Host,
             4 => Tag::Downstream,
+            5 => Tag::FullLink,
             _ => Tag::None,
         }
     }
 
     fn is_cause(self) -> bool {
         matches!(self, Tag::Own | Tag::Os | Tag::Host)
+    }
+
+    fn is_own(self) -> bool {
+        matches!(self, Tag::Own | Tag::FullLink)
     }
 }
 
@@ -71,6 +79,8 @@ pub struct MissesByCause {
     pub own: u64,
     /// No gap was logged in their window.
     pub unexplained: u64,
+    /// Of `own`, the samples a full link refused (not a fifth cause: counted in `own` already).
+    pub own_full_link: u64,
 }
 
 impl MissesByCause {
@@ -85,12 +95,18 @@ impl MissesByCause {
         self.os += o.os;
         self.own += o.own;
         self.unexplained += o.unexplained;
+        self.own_full_link += o.own_full_link;
     }
 
-    /// `own 3, os 120, host 7, unexplained 0`.
+    /// `own 3, os 120, host 7, unexplained 0`, and `(2 of own: full links)` when a link refused a sample.
     pub fn line(&self) -> String {
+        let full = if self.own_full_link > 0 {
+            format!(" ({} of own: full links)", self.own_full_link)
+        } else {
+            String::new()
+        };
         format!(
-            "own {}, os {}, host {}, unexplained {}",
+            "own {}, os {}, host {}, unexplained {}{full}",
             self.own, self.os, self.host, self.unexplained
         )
     }
@@ -196,18 +212,22 @@ impl GapLog {
     /// period that starts more than `ts_ns / 4` (at least 1 us) after its release is a gap.
     pub fn new(periods: u64, ts_ns: u64) -> GapLog {
         let n = periods.min(MAX_TAGGED_PERIODS) as usize;
+        let tags = vec![0; n];
+        let events = Vec::with_capacity(MAX_GAP_EVENTS);
+        // read after the allocations, so that their page faults are not the first gap's
+        let last = Rusage::thread();
         GapLog {
-            tags: vec![0; n],
+            tags,
             recent: [0; RECENT],
             recent_len: 0,
             recent_i: 0,
-            last: Rusage::thread(),
+            last,
             prev_end: 0,
             budget_ns: ts_ns,
             threshold_ns: (ts_ns / 4).max(1_000),
             in_gap: false,
             skip_from: None,
-            events: Vec::with_capacity(MAX_GAP_EVENTS),
+            events,
             gaps: GapCounts::default(),
         }
     }
@@ -282,7 +302,7 @@ impl GapLog {
             // a sample lost to a full link: the link's capacity is the loop's own design (a link as deep
             // as the longest gap behind it refuses nothing), whatever made its receiver fall behind
             self.gaps.full_links += 1;
-            Tag::Own
+            Tag::FullLink
         } else if backlog && !gap_start && !over && skip_from.is_none() {
             Tag::Downstream
         } else {
@@ -305,7 +325,7 @@ impl GapLog {
             }
         };
         match tag {
-            Tag::Own => self.gaps.own += 1,
+            Tag::Own | Tag::FullLink => self.gaps.own += 1,
             Tag::Os | Tag::Host => {
                 if tag == Tag::Os {
                     self.gaps.os += 1;
@@ -362,7 +382,9 @@ pub fn attribute(
     let mut out = MissesByCause::default();
     // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
-    let mut cursors: Vec<(u64, Option<(u64, Tag)>)> = vec![(0, None); logs.len()];
+    // With it, the first period of the run of gaps (of any tag) it is in, if any.
+    let mut cursors: Vec<(u64, Option<(u64, Tag)>, Option<u64>)> =
+        vec![(0, None, None); logs.len()];
     for s in missed {
         let window = s..=s + depth;
         let in_window = |want: fn(Tag) -> bool| {
@@ -370,12 +392,14 @@ pub fn attribute(
                 .find_map(|log| window.clone().map(|k| log.tag(k)).find(|&t| want(t)))
         };
         // Work past the budget makes the miss certain whatever else happened: own first.
-        let mut cause = in_window(|t| t == Tag::Own).or_else(|| in_window(Tag::is_cause));
+        let mut cause = in_window(|t| t == Tag::FullLink)
+            .or_else(|| in_window(Tag::is_own))
+            .or_else(|| in_window(Tag::is_cause));
         if cause.is_none() {
             // Behind the window: the most recent gap any worker's downstream periods lead back to.
             let mut best: Option<(u64, Tag, usize)> = None;
             for (i, log) in logs.iter().enumerate() {
-                let (pos, chain) = &mut cursors[i];
+                let (pos, chain, run) = &mut cursors[i];
                 while *pos < s {
                     let t = log.tag(*pos);
                     if t.is_cause() {
@@ -383,6 +407,13 @@ pub fn attribute(
                     } else if t == Tag::None {
                         *chain = None;
                     }
+                    if t == Tag::None {
+                        *run = None;
+                    } else if run.is_none() {
+                        *run = Some(*pos);
+                    }
+                    // a full link neither starts nor ends a chain: the periods behind it follow the gap
+                    // before it
                     *pos += 1;
                 }
                 // downstream periods inside the window lead back too
@@ -403,7 +434,22 @@ pub fn attribute(
                 }
             });
         }
+        if cause.is_none() && in_window(|t| t == Tag::Downstream).is_some() {
+            // A worker waited for an input that came late, and no worker logged a gap that explains it.
+            // Late period after period with no gap anywhere ([`RECENT`] or more in a row): each worker
+            // fits its period but the chain of them does not, own. Else the wait or the hop itself
+            // stalled (the vCPU taken, an interrupt, while spinning on the link), which no per-gap
+            // counter sees: host.
+            let sustained = cursors
+                .iter()
+                .any(|c| c.2.is_some_and(|r| s - r >= RECENT as u64));
+            cause = Some(if sustained { Tag::Own } else { Tag::Host });
+        }
         match cause {
+            Some(Tag::FullLink) => {
+                out.own += 1;
+                out.own_full_link += 1;
+            }
             Some(Tag::Own) => out.own += 1,
             Some(Tag::Os) => out.os += 1,
             Some(Tag::Host) => out.host += 1,
@@ -555,13 +601,100 @@ mod tests {
             p.full_link = k == 6;
             log.observe(k, p);
         }
-        assert_eq!(log.tag(6), Tag::Own);
+        assert_eq!(log.tag(6), Tag::FullLink);
         assert_eq!(log.tag(5), Tag::None);
         assert_eq!((log.gaps.own, log.gaps.full_links), (1, 1));
         let m = attribute([6], 0, &[&log]);
-        assert_eq!(m.own, 1, "{m:?}");
+        assert_eq!((m.own, m.own_full_link), (1, 1), "{m:?}");
+        assert_eq!(
+            m.line(),
+            "own 1, os 0, host 0, unexplained 0 (1 of own: full links)"
+        );
         let m = attribute([5], 0, &[&log]);
         assert_eq!(m.unexplained, 1, "the period before is not charged: {m:?}");
+    }
+
+    /// A full link inside a catch-up is own for its own sample only: the catch-up periods after it are still
+    /// charged to the stall they follow.
+    #[test]
+    fn a_full_link_inside_a_catch_up_does_not_take_over_the_chain() {
+        let ts = 10_000;
+        let mut log = GapLog::new(20, ts);
+        for k in 0..3 {
+            log.observe(k, times(k, ts, 100, 2_000));
+        }
+        // period 3 starts 35 us late, 4..8 run back to back behind it, 5's send is refused
+        log.observe(3, times(3, ts, 35_000, 2_000));
+        let mut end = 3 * ts + 37_000;
+        for k in 4..8 {
+            let p = PeriodTimes {
+                released: true,
+                release_ns: k * ts,
+                deadline_ns: (k + 1) * ts,
+                start_ns: end,
+                end_ns: end + 2_000,
+                work_ns: 2_000,
+                full_link: k == 5,
+            };
+            end += 2_000;
+            log.observe(k, p);
+        }
+        assert_eq!(log.tag(5), Tag::FullLink);
+        assert_eq!(log.tag(6), Tag::Downstream);
+        let m = attribute(3..8, 0, &[&log]);
+        assert_eq!(m.own, 1, "{m:?}");
+        assert_eq!(m.os + m.host, 4, "{m:?}");
+    }
+
+    /// A miss whose window shows only late inputs (a worker that started on time, worked within its budget,
+    /// was not switched out, and still ended late) and no gap behind them: the wait itself stalled, host.
+    #[test]
+    fn a_late_input_no_gap_explains_is_host() {
+        let ts = 10_000;
+        // The log reads this thread's real getrusage: on a loaded machine the thread may be switched out
+        // between two readings, which makes the gap os; a few tries find an undisturbed one.
+        let log = (0..20)
+            .map(|_| {
+                let mut log = GapLog::new(10, ts);
+                for k in 0..10 {
+                    let mut p = times(k, ts, 0, 1_000);
+                    if k == 5 {
+                        p.end_ns = p.deadline_ns + 3_000; // waited for an input past the deadline
+                    }
+                    log.observe(k, p);
+                }
+                log
+            })
+            .find(|log| log.tag(5) != Tag::Os)
+            .expect("an undisturbed try");
+        assert_eq!(log.tag(5), Tag::Downstream);
+        let m = attribute([5], 0, &[&log]);
+        assert_eq!(m.host, 1, "{m:?}");
+    }
+
+    /// A chain whose workers each fit the period but whose sum does not: every period late behind late
+    /// inputs, nobody over budget, nobody switched out. The first misses look like a stalled hop (host);
+    /// from [`RECENT`] late periods in a row on, the misses are the loop's own.
+    #[test]
+    fn a_chain_too_long_for_its_period_is_own() {
+        let ts = 10_000;
+        let log = (0..20)
+            .map(|_| {
+                let mut log = GapLog::new(100, ts);
+                for k in 0..100 {
+                    let mut p = times(k, ts, 0, 6_000);
+                    // started on time (released), 6 us of work, but waited for the other worker's 8 us
+                    p.end_ns = p.release_ns + 14_000;
+                    log.observe(k, p);
+                }
+                log
+            })
+            .find(|log| (0..100).all(|k| log.tag(k) == Tag::Downstream))
+            .expect("an undisturbed try");
+        let m = attribute(0..100, 0, &[&log]);
+        assert_eq!(m.total(), 100);
+        assert_eq!(m.host, RECENT as u64, "{m:?}");
+        assert_eq!(m.own, 100 - RECENT as u64, "{m:?}");
     }
 
     /// A miss with no gap anywhere in or behind its window is unexplained.

@@ -179,6 +179,18 @@ impl Stage<'_> {
         }
     }
 
+    /// The period of the data it worked on in its own period `k` (see [`BoardStage::data_period`]; the
+    /// plant's is `k`).
+    #[inline]
+    pub fn data_period(&self, k: u64) -> u64 {
+        match self {
+            Stage::Plant(_) => k,
+            Stage::Encoder(s) => s.data_period(k),
+            Stage::Control(s, _) => s.data_period(k),
+            Stage::Dac(s) => s.data_period(k),
+        }
+    }
+
     /// Sends its links refused so far because they were full.
     #[inline]
     pub fn full_sends(&self) -> u64 {

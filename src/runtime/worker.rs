@@ -133,12 +133,16 @@ pub fn run(
         if let Some(g) = gaps.as_mut() {
             // after the period's work: a gap costs a getrusage here, an on-time period nothing
             let work_ns = stages.iter().map(Stage::last_compute_ns).sum();
+            // logged by the period of the data its last stage worked on, against that period's deadline: a
+            // chained board that re-phased after a lost sample counts its own periods behind the samples
+            // (by its own count every period after the loss would look late, and be charged elsewhere)
+            let kd = stages.last().map_or(k, |s| s.data_period(k));
             g.observe(
-                k,
+                kd,
                 PeriodTimes {
                     released,
                     release_ns: t.release_ns(k),
-                    deadline_ns: t.release_ns(k + 1),
+                    deadline_ns: t.release_ns(kd + 1),
                     start_ns: begin,
                     end_ns: end,
                     work_ns,
