@@ -365,6 +365,10 @@ impl GapLog {
     }
 }
 
+/// A sweep over one log in [`attribute`]: the next period to read, the cause the periods up to it lead back
+/// to, and where the run of gaps they are in began.
+type Cursor = (u64, Option<(u64, Tag)>, Option<u64>);
+
 /// Charges each missed sample to a cause. `missed` are the sample indices whose D/A value did not latch
 /// by its deadline; `depth` is the D/A board's depth (the sample is worked on in periods `s ..= s+depth`);
 /// `logs` are the workers' logs, most upstream first.
@@ -372,8 +376,9 @@ impl GapLog {
 /// A miss goes to a cause tagged in its window: `own` if any worker worked past its budget there (the miss
 /// was then certain), else the most upstream worker's; else, following the workers' downstream periods back
 /// from the window, to the most recent gap they follow (on any worker), unless it lies past that gap's recovery bound
-/// ([`GapLog::recovery_periods`]): then the loop failed to catch up by itself and the miss is `own`; else
-/// it is unexplained.
+/// ([`GapLog::recovery_periods`]): then the loop failed to catch up by itself and the miss is `own`; else,
+/// when the window holds a late input no gap explains, `host` (or `own` once such late periods have
+/// lasted [`RECENT`] in a row); else it is unexplained.
 pub fn attribute(
     missed: impl IntoIterator<Item = u64>,
     depth: u64,
@@ -383,8 +388,7 @@ pub fn attribute(
     // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
     // With it, the first period of the run of gaps (of any tag) it is in, if any.
-    let mut cursors: Vec<(u64, Option<(u64, Tag)>, Option<u64>)> =
-        vec![(0, None, None); logs.len()];
+    let mut cursors: Vec<Cursor> = vec![(0, None, None); logs.len()];
     for s in missed {
         let window = s..=s + depth;
         let in_window = |want: fn(Tag) -> bool| {
