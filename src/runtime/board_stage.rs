@@ -88,6 +88,8 @@ where
             if held_ns == want_ns {
                 return Ok(Some((held_ns, payload)));
             }
+            // older than wanted (the worker skipped past its period): given up on, like any stale frame
+            self.counters.stale += 1;
         }
         loop {
             let frame = match t.mode {
@@ -212,6 +214,10 @@ where
             return None;
         }
         self.phase = Phase::Stopped;
+        if self.held.take().is_some() {
+            // held for a period the run did not reach: discarded unused, like a stale frame
+            self.counters.stale += 1;
+        }
         self.node.stop(&mut self.out).then_some(self.out)
     }
 }

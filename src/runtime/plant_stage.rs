@@ -35,6 +35,10 @@ pub struct LatchCounters {
     pub pending_overflow: u64,
     /// Intervals the plant integrated.
     pub intervals: u64,
+    /// The D/A board's watchdog zeros applied (no sample's value: neither on time nor late).
+    pub watchdog_zeros: u64,
+    /// Values still pending at the end of the run (come, not yet reached by the plant).
+    pub pending_at_end: u64,
 }
 
 /// The plant with its links: codes in, counts out.
@@ -151,6 +155,11 @@ impl PlantStage {
         self
     }
 
+    /// D/A values that came and wait for the plant to reach their interval.
+    pub fn pending(&self) -> usize {
+        self.pending_len
+    }
+
     /// Whether sample `s` latched by its deadline (false beyond the sample log).
     pub fn sample_on_time(&self, s: u64) -> bool {
         usize::try_from(s / 64)
@@ -170,6 +179,7 @@ impl PlantStage {
         self.applied = codes;
         if codes.watchdog_zero {
             // The D/A board's watchdog zero: no sample's command, so no deadline met and no latency.
+            self.latches.watchdog_zeros += 1;
             return;
         }
         let deadline = sample_ns + (t.depth(NodeId::Dac) + 1) * t.ts_ns;

@@ -146,6 +146,8 @@ pub struct RunReport {
     pub overruns: BTreeMap<&'static str, u64>,
     /// Stale frames discarded, by node.
     pub stale_frames: BTreeMap<&'static str, u64>,
+    /// Periods each node stepped, by node.
+    pub steps: BTreeMap<&'static str, u64>,
     /// Samples a board never got (lost upstream, e.g. refused by a full link) and skipped over, by node.
     pub skipped_samples: BTreeMap<&'static str, u64>,
     /// Joint-samples the D/A board clipped to its range.

@@ -19,7 +19,7 @@ use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
 use super::host::HostRt;
 use super::placement::{NodeId, Placement, PlacementError};
-use super::plant_stage::PlantStage;
+use super::plant_stage::{LatchCounters, PlantStage};
 use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, WorkerReport};
 use super::stages::Stages;
@@ -407,7 +407,9 @@ fn collect(
     let mut overruns = BTreeMap::new();
     let mut stale = BTreeMap::new();
     let mut skipped = BTreeMap::new();
+    let mut steps = BTreeMap::new();
     for (id, compute, c) in stages.metrics() {
+        steps.insert(id.name(), c.steps);
         nodes.insert(id.name(), Percentiles::from(compute.summary()));
         missed.insert(id.name(), c.missed_inputs);
         overruns.insert(id.name(), c.overruns);
@@ -509,6 +511,7 @@ fn collect(
         overruns,
         stale_frames: stale,
         skipped_samples: skipped,
+        steps,
         dac_saturated: dac_stats.saturated,
         faults: ctl_faults + dac_stats.non_finite,
         plant_fault: plant.plant.fault().map(|f| f.to_string()),
@@ -522,7 +525,10 @@ fn collect(
         trace,
         encoder_stats: enc.node.stats(),
         dac_stats,
-        latch_counters: plant.latches,
+        latch_counters: LatchCounters {
+            pending_at_end: plant.pending() as u64,
+            ..plant.latches
+        },
         final_joint_angles: plant.plant.joint_angles(),
     }
 }

@@ -22,7 +22,8 @@ pub struct StageCounters {
     pub missed_inputs: u64,
     /// Periods whose output was sent after the period's deadline.
     pub overruns: u64,
-    /// Frames received for an older sample than expected, discarded.
+    /// Frames discarded unused: received for an older sample than expected (or held for a later period
+    /// the run did not reach).
     pub stale: u64,
     /// Samples a board never got (lost upstream) and skipped over to a newer one.
     pub skipped_samples: u64,
