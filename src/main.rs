@@ -31,6 +31,9 @@ enum Command {
     Budget(cli::budget::BudgetArgs),
     /// What the cycle time buys: largest stable XR, tracking error against Ts, section V, robustness.
     Study(cli::study::StudyArgs),
+    /// A long real-time run (1e8 periods by default, the main job's setup): every sample accounted for,
+    /// every miss by cause, resident memory flat; exits non-zero if any of it fails.
+    Soak(cli::soak::SoakArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -57,6 +60,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
         Some(Command::Study(args)) => cli::study::run(&args),
+        Some(Command::Soak(args)) => cli::soak::run(&args),
         // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores. It tries
         // mlockall and SCHED_FIFO (falling back without them, and saying what took effect and its cost),
         // and skips to the current period after a stall: with busy normal-priority processes on the cores

@@ -7,4 +7,5 @@ pub mod joint;
 pub mod margins;
 pub mod plant;
 pub mod run;
+pub mod soak;
 pub mod study;

@@ -245,6 +245,14 @@ pub fn interrupt_flag() -> &'static AtomicBool {
 
 /// Runs a scenario with flags applied, showing progress; returns the report and the scenario's joint laws.
 pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
+    execute_watching(args, |_| {})
+}
+
+/// [`execute`], calling `watch(periods_done)` from this thread a few times a second while the loop runs.
+pub fn execute_watching(
+    args: &RunArgs,
+    mut watch: impl FnMut(u64),
+) -> Result<(RunReport, Vec<String>)> {
     let mut s = match &args.scenario {
         Some(p) => Scenario::from_file(p)?,
         None => Scenario::default(),
@@ -283,7 +291,10 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
     let report = run_loop(
         &built.spec,
         built.nodes,
-        |k| bar.set_position(k),
+        |k| {
+            bar.set_position(k);
+            watch(k);
+        },
         interrupt_flag(),
     )?;
     bar.finish_and_clear();

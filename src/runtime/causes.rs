@@ -187,6 +187,16 @@ pub struct GapCounts {
     pub full_links: u64,
 }
 
+/// Writes one byte of each 4 KiB page of `v`, so that the pages are resident before the run: a zeroed
+/// allocation is mapped lazily, and faulting its pages in one by one during a long run would grow the
+/// resident memory (and cost a page fault in the loop) period after period.
+pub fn touch_pages<T: Copy + Default>(v: &mut [T]) {
+    let step = (4096 / std::mem::size_of::<T>().max(1)).max(1);
+    for i in (0..v.len()).step_by(step) {
+        v[i] = std::hint::black_box(T::default());
+    }
+}
+
 /// One worker's log of its periods' tags, filled by [`GapLog::observe`] after each period.
 #[derive(Debug, Clone)]
 pub struct GapLog {
@@ -212,7 +222,8 @@ impl GapLog {
     /// period that starts more than `ts_ns / 4` (at least 1 us) after its release is a gap.
     pub fn new(periods: u64, ts_ns: u64) -> GapLog {
         let n = periods.min(MAX_TAGGED_PERIODS) as usize;
-        let tags = vec![0; n];
+        let mut tags = vec![0; n];
+        touch_pages(&mut tags);
         let events = Vec::with_capacity(MAX_GAP_EVENTS);
         // read after the allocations, so that their page faults are not the first gap's
         let last = Rusage::thread();

@@ -152,6 +152,7 @@ impl PlantStage {
     /// ones latched by their deadline, for the attribution of the others ([`super::causes`]).
     pub fn with_sample_log(mut self, samples: u64) -> Self {
         self.on_time_samples = vec![0; samples.div_ceil(64) as usize];
+        super::causes::touch_pages(&mut self.on_time_samples);
         self
     }
 

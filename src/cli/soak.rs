@@ -1,0 +1,180 @@
+//! `deltaloop soak`: a long real-time run (1e8 periods by default) that checks, at its end, that every
+//! sample is accounted for ([`crate::runtime::ledger`]), that every miss has a cause, and that resident
+//! memory stayed flat from the first periods to the last.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Result};
+use clap::Args;
+use serde::Serialize;
+
+use crate::cli::run::{execute_watching, failure, RunArgs, MAIN_JOB_FIFO_PRIORITY};
+use crate::runtime::ledger::Ledger;
+use crate::runtime::{Mode, Overrun, RunReport};
+
+/// Periods of a soak unless `--cycles` says otherwise.
+pub const SOAK_PERIODS: u64 = 100_000_000;
+
+/// Flags of `deltaloop soak`: those of `run` (the main job's scenario and defaults, in real time; here
+/// `--cycles` defaults to 1e8 and, as in the main job, SCHED_FIFO 50 + mlockall and `--overrun skip`),
+/// and the memory bound.
+#[derive(Debug, Args, Clone)]
+pub struct SoakArgs {
+    /// The flags of `run`.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Do not ask for SCHED_FIFO and mlockall (the soak asks for them by default, as the main job does).
+    #[arg(long)]
+    pub no_harden: bool,
+    /// Largest growth of resident memory allowed from the first second of the loop to its end, kB.
+    #[arg(long, value_name = "KB", default_value_t = 1024)]
+    pub rss_growth_kb: u64,
+}
+
+/// Resident memory of this process, read now and then while the loop runs (never from a worker).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Rss {
+    /// `VmRSS` one second into the loop (its buffers allocated and touched), kB.
+    pub start_kb: u64,
+    /// `VmRSS` at the last reading while the loop ran (at most a second before its end), kB.
+    pub end_kb: u64,
+    /// The largest `VmRSS` read in between, kB.
+    pub max_kb: u64,
+    /// Readings taken.
+    pub readings: u64,
+}
+
+/// What `deltaloop soak --json` prints.
+#[derive(Debug, Serialize)]
+pub struct SoakReport<'a> {
+    /// The run's report.
+    pub run: &'a RunReport,
+    /// Its accounts.
+    pub ledger: &'a Ledger,
+    /// Resident memory.
+    pub rss: Rss,
+    /// Growth allowed, kB.
+    pub rss_growth_limit_kb: u64,
+    /// Wall time of the whole run, s.
+    pub wall_s: f64,
+    /// Why the soak failed (empty: it passed).
+    pub failures: Vec<String>,
+}
+
+/// `VmRSS` of /proc/self/status, kB.
+fn vm_rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// Runs `deltaloop soak`.
+pub fn run(args: &SoakArgs) -> Result<()> {
+    let mut ra = args.run.clone();
+    if ra.mode == Some(Mode::Lockstep) {
+        bail!("--mode lockstep: a soak is a real-time run (lockstep has nothing to soak)");
+    }
+    ra.mode = Some(Mode::Realtime);
+    if ra.cycles.is_none() && ra.duration.is_none() {
+        ra.cycles = Some(SOAK_PERIODS);
+    }
+    if ra.trace.is_some() || ra.out.is_some() {
+        bail!("--trace and --out keep a row per period: a soak runs without them");
+    }
+    if !args.no_harden && ra.harden.is_none() {
+        ra.harden = Some(MAIN_JOB_FIFO_PRIORITY);
+    }
+    if ra.overrun.is_none() {
+        ra.overrun = Some(Overrun::Skip);
+    }
+    let began = Instant::now();
+    let mut rss = Rss::default();
+    let mut next_read = began;
+    let mut loop_start: Option<Instant> = None;
+    let (report, laws) = execute_watching(&ra, |k| {
+        let now = Instant::now();
+        if k > 0 && loop_start.is_none() {
+            loop_start = Some(now);
+        }
+        let Some(t0) = loop_start else { return };
+        if now < next_read || now < t0 + Duration::from_secs(1) {
+            return;
+        }
+        next_read = now + Duration::from_secs(1);
+        if let Some(kb) = vm_rss_kb() {
+            if rss.readings == 0 {
+                rss.start_kb = kb;
+            }
+            rss.end_kb = kb;
+            rss.max_kb = rss.max_kb.max(kb);
+            rss.readings += 1;
+        }
+    })?;
+    let wall_s = began.elapsed().as_secs_f64();
+    let ledger = Ledger::of(&report);
+    let mut failures: Vec<String> = ledger.broken.clone();
+    if let Some(why) = failure(&report) {
+        failures.push(format!("the run failed: {why}"));
+    }
+    if report.misses_by_cause.total() != report.deadline_misses {
+        failures.push(format!(
+            "{} misses but {} by cause",
+            report.deadline_misses,
+            report.misses_by_cause.total()
+        ));
+    }
+    let growth = rss.max_kb.saturating_sub(rss.start_kb);
+    if rss.readings < 2 {
+        failures.push(format!(
+            "{} readings of resident memory: a soak runs for 2 s of wall time at least",
+            rss.readings
+        ));
+    } else if growth > args.rss_growth_kb {
+        failures.push(format!(
+            "resident memory grew by {growth} kB ({} -> max {} kB), more than --rss-growth-kb {}",
+            rss.start_kb, rss.max_kb, args.rss_growth_kb
+        ));
+    }
+    if report.interrupted {
+        failures.push(format!(
+            "interrupted after {} of {} periods",
+            report.cycles, report.cycles_requested
+        ));
+    }
+    if ra.json {
+        let out = SoakReport {
+            run: &report,
+            ledger: &ledger,
+            rss,
+            rss_growth_limit_kb: args.rss_growth_kb,
+            wall_s,
+            failures: failures.clone(),
+        };
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for l in &laws {
+            println!("{l}");
+        }
+        print!("{}", report.table());
+        print!("{}", ledger.table());
+        println!(
+            "resident memory: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB, limit {} kB)",
+            rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb
+        );
+        println!(
+            "soak: {} periods in {:.1} s of wall time: {}",
+            report.cycles,
+            wall_s,
+            if failures.is_empty() {
+                "passed"
+            } else {
+                "FAILED"
+            }
+        );
+    }
+    if !failures.is_empty() {
+        bail!("the soak failed: {}", failures.join("; "));
+    }
+    Ok(())
+}

@@ -1,0 +1,57 @@
+//! `deltaloop soak` as CI runs it: 1e6 real-time periods of the main job at 10 us (about 10 s), every sample
+//! accounted for, every miss by cause, resident memory flat; and the flags a soak refuses.
+
+mod common;
+
+use common::deltaloop;
+use serde_json::Value;
+
+#[test]
+fn a_million_periods_account_for_every_sample_with_flat_memory() {
+    let (ok, out, err) = deltaloop(&["soak", "--cycles", "1000000", "--ts", "10e-6", "--json"]);
+    let v: Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+    // The accounts are what this checks. Whether the robot stays on its path at 10 us depends on the
+    // machine (a noisy one without SCHED_FIFO lets the arm leave its range): that failure is allowed here,
+    // and the exit code must say so.
+    let failures: Vec<&str> = v["failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    let control_only = failures
+        .iter()
+        .all(|f| f.starts_with("the run failed: the plant faulted"));
+    assert!(control_only, "{failures:?}\n{err}");
+    assert_eq!(
+        ok,
+        failures.is_empty(),
+        "the exit code says whether it failed"
+    );
+    let run = &v["run"];
+    assert_eq!(run["cycles"], 1_000_000);
+    let misses = run["deadline_misses"].as_u64().unwrap();
+    let by_cause: u64 = ["own", "os", "host", "unexplained"]
+        .iter()
+        .map(|c| run["misses_by_cause"][c].as_u64().unwrap())
+        .sum();
+    assert_eq!(by_cause, misses);
+    assert_eq!(v["ledger"]["broken"], Value::Array(vec![]));
+    for b in v["ledger"]["boards"].as_array().unwrap() {
+        let n = |k: &str| b[k].as_u64().unwrap();
+        assert_eq!(n("with_input") + n("missed"), n("steps"), "{b}");
+        assert!(n("steps") + n("fill") + n("skipped") >= 1_000_000, "{b}");
+    }
+    let rss = &v["rss"];
+    assert!(rss["readings"].as_u64().unwrap() >= 5, "{rss}");
+    let growth = rss["max_kb"].as_u64().unwrap() - rss["start_kb"].as_u64().unwrap();
+    assert!(growth <= 1024, "{rss}");
+}
+
+#[test]
+fn a_soak_refuses_lockstep_and_per_period_outputs() {
+    let (ok, _, err) = deltaloop(&["soak", "--mode", "lockstep", "--cycles", "10"]);
+    assert!(!ok && err.contains("--mode lockstep"), "{err}");
+    let (ok, _, err) = deltaloop(&["soak", "--cycles", "10", "--trace", "/tmp/x.csv"]);
+    assert!(!ok && err.contains("--trace"), "{err}");
+}
