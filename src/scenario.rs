@@ -37,6 +37,77 @@ pub struct Scenario {
     pub trajectory: TrajectorySection,
     /// Synthetic load per node, ns per step.
     pub load_ns: LoadSection,
+    /// Trip limits and injected faults.
+    pub faults: FaultsSection,
+}
+
+/// `[faults]`: the control board's trip limits (`docs/faults.md`) and the faults to inject.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultsSection {
+    /// Following error allowed per unit of reference velocity, s (LinuxCNC's `FERROR` over the top
+    /// velocity): the limit is `clamp(ferror_s * |v_ref|, min_ferror_counts, max_ferror_counts)`.
+    pub ferror_s: f64,
+    /// The following-error limit at standstill, counts (LinuxCNC's `MIN_FERROR`).
+    pub min_ferror_counts: f64,
+    /// The largest following-error limit, counts.
+    pub max_ferror_counts: f64,
+    /// The reference speed the limit grows with is held at its peak and decays with this time constant,
+    /// s (at least the loop's own, `1/Kp`: the lag outlives the move by that much).
+    pub velocity_hold_s: f64,
+    /// The motor's top speed for the counter-jump check, rad/s (default: the drive's current limit's
+    /// torque over its viscous friction, the speed no command can hold above).
+    pub max_motor_speed_rad_s: Option<f64>,
+    /// Faults to inject: `KIND:NODE@PERIOD[:ARG]` (see `docs/faults.md`).
+    pub inject: Vec<String>,
+}
+
+/// The default following error per unit of reference velocity, s: 4.5 times the no-feedforward loop's
+/// lag `1/Kp` = 22 ms. With these defaults the shipped scenarios reach at most 0.47 of the limit
+/// (`docs/faults.md`).
+pub const DEFAULT_FERROR_S: f64 = 0.1;
+/// The default following-error limit at standstill, counts (0.1 motor revolution).
+pub const DEFAULT_MIN_FERROR_COUNTS: f64 = 1000.0;
+/// The default time constant of the held reference speed, s (2.2 times the main job's `1/Kp` = 22 ms).
+pub const DEFAULT_VELOCITY_HOLD_S: f64 = 0.05;
+/// The default largest following-error limit, counts (two motor revolutions, 72 degrees at the joint).
+pub const DEFAULT_MAX_FERROR_COUNTS: f64 = 20_000.0;
+
+impl Default for FaultsSection {
+    fn default() -> Self {
+        FaultsSection {
+            ferror_s: DEFAULT_FERROR_S,
+            min_ferror_counts: DEFAULT_MIN_FERROR_COUNTS,
+            max_ferror_counts: DEFAULT_MAX_FERROR_COUNTS,
+            velocity_hold_s: DEFAULT_VELOCITY_HOLD_S,
+            max_motor_speed_rad_s: None,
+            inject: Vec::new(),
+        }
+    }
+}
+
+impl FaultsSection {
+    /// The injections, parsed (`name` as [`Scenario::check_sizes`] takes it).
+    ///
+    /// # Errors
+    /// The first bad one, with its text and the bound.
+    pub fn injections(
+        &self,
+        name: &dyn Fn(&'static str) -> String,
+    ) -> Result<Vec<crate::runtime::inject::Injection>> {
+        use crate::runtime::inject::{Injection, MAX_INJECTIONS};
+        if self.inject.len() > MAX_INJECTIONS {
+            bail!(
+                "{}{} injections: at most {MAX_INJECTIONS} per run",
+                name("faults.inject"),
+                self.inject.len()
+            );
+        }
+        self.inject
+            .iter()
+            .map(|t| Injection::parse(t).map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject"))))
+            .collect()
+    }
 }
 
 /// `[robot]`.
@@ -224,6 +295,7 @@ impl Default for Scenario {
             control: ControlSection::default(),
             trajectory: TrajectorySection::default(),
             load_ns: LoadSection::default(),
+            faults: FaultsSection::default(),
         }
     }
 }
@@ -462,6 +534,37 @@ impl Scenario {
                 );
             }
         }
+        let f = &self.faults;
+        for (key, v, lo, hi) in [
+            ("faults.ferror_s", f.ferror_s, 0.0, 10.0),
+            ("faults.min_ferror_counts", f.min_ferror_counts, 1.0, 1e9),
+            ("faults.velocity_hold_s", f.velocity_hold_s, 0.0, 10.0),
+            (
+                "faults.max_ferror_counts",
+                f.max_ferror_counts,
+                f.min_ferror_counts.max(1.0),
+                1e9,
+            ),
+            (
+                "faults.max_motor_speed_rad_s",
+                f.max_motor_speed_rad_s.unwrap_or(1.0),
+                1e-3,
+                1e6,
+            ),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                bail!(
+                    "{}{} is out of range: it must be within [{}, {}]",
+                    name(key),
+                    short(v),
+                    short(lo),
+                    short(hi)
+                );
+            }
+        }
+        let injections = f.injections(name)?;
+        crate::runtime::inject::Injection::check_all(&injections, self.cycles(), 32)
+            .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))?;
         Ok(())
     }
 
@@ -554,7 +657,27 @@ impl Scenario {
         let joints: [JointSetup; 3] = setups
             .try_into()
             .map_err(|_| anyhow::anyhow!("three joints"))?;
-        let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?;
+        let counts_per_rad = f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
+        let f = &self.faults;
+        let max_speed_rad_s = f
+            .max_motor_speed_rad_s
+            .unwrap_or(drive.max_torque_nm / drive.viscous_nm_s_per_rad);
+        let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(
+            deltaloop_nodes::boards::TripLimits {
+                ferror_s: f.ferror_s,
+                min_ferror_counts: f.min_ferror_counts,
+                max_ferror_counts: f.max_ferror_counts,
+                max_speed_counts_per_s: max_speed_rad_s * counts_per_rad,
+                velocity_hold_s: f.velocity_hold_s,
+            },
+        )?;
+        let faults = f.injections(&|key| format!("{key} = "))?;
+        crate::runtime::inject::Injection::check_all(
+            &faults,
+            self.cycles(),
+            params.encoder.width_bits,
+        )
+        .map_err(|e| anyhow::anyhow!("faults.inject = {e}"))?;
         let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
         let drive_watchdog_ns = t.drive_watchdog_ns()?;
         let placement = Placement::parse(&t.placement)?;
@@ -577,6 +700,7 @@ impl Scenario {
             } else {
                 Wait::Spin
             },
+            faults,
         };
         Ok(Built {
             nodes: Nodes {

@@ -90,6 +90,25 @@ pub struct RunArgs {
     /// Time without a new D/A value before the simulated drive disables its output, ms (default 100; 0: none).
     #[arg(long, value_name = "MS")]
     pub drive_watchdog_ms: Option<f64>,
+    /// Inject a fault: KIND:NODE@PERIOD[:ARG], e.g. stall:control@1000:5ms, panic:dac@500, nan:encoder@800,
+    /// drop:control@300, duplicate:plant@300, freeze:encoder@2000[:10ms], bitflip:encoder@2000:12;
+    /// repeatable, added to the scenario's faults.inject (docs/faults.md).
+    #[arg(long = "inject", value_name = "KIND:NODE@PERIOD[:ARG]")]
+    pub inject: Vec<String>,
+    /// Following error allowed per unit of reference velocity, s (LinuxCNC's FERROR / max velocity;
+    /// default 0.1): the trip limit is clamp(ferror * |v_ref|, min-ferror, max-ferror).
+    #[arg(long, value_name = "SECONDS")]
+    pub ferror: Option<f64>,
+    /// The following-error limit at standstill, counts (LinuxCNC's MIN_FERROR; default 2000).
+    #[arg(long, value_name = "COUNTS")]
+    pub min_ferror: Option<f64>,
+    /// The largest following-error limit, counts (default 20000).
+    #[arg(long, value_name = "COUNTS")]
+    pub max_ferror: Option<f64>,
+    /// The motor's top speed for the counter-jump check, rad/s (default: the drive's current-limited
+    /// torque over its viscous friction).
+    #[arg(long, value_name = "RAD_S")]
+    pub max_motor_speed: Option<f64>,
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
     pub load_ns: Vec<String>,
@@ -210,6 +229,22 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
             dac,
         };
     }
+    for text in &args.inject {
+        crate::runtime::inject::Injection::parse(text).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
+    }
+    s.faults.inject.extend(args.inject.iter().cloned());
+    if let Some(v) = args.ferror {
+        s.faults.ferror_s = v;
+    }
+    if let Some(v) = args.min_ferror {
+        s.faults.min_ferror_counts = v;
+    }
+    if let Some(v) = args.max_ferror {
+        s.faults.max_ferror_counts = v;
+    }
+    if args.max_motor_speed.is_some() {
+        s.faults.max_motor_speed_rad_s = args.max_motor_speed;
+    }
     if let Some(p) = args.harden {
         if !(1..=99).contains(&p) {
             bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
@@ -227,6 +262,11 @@ fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
         "loop.duration_s" => args.duration.map(|_| "--duration"),
         "loop.link_capacity" => args.link_capacity.map(|_| "--link-capacity"),
         "robot.substeps" => args.substeps.map(|_| "--substeps"),
+        "faults.ferror_s" => args.ferror.map(|_| "--ferror"),
+        "faults.min_ferror_counts" => args.min_ferror.map(|_| "--min-ferror"),
+        "faults.max_ferror_counts" => args.max_ferror.map(|_| "--max-ferror"),
+        "faults.max_motor_speed_rad_s" => args.max_motor_speed.map(|_| "--max-motor-speed"),
+        "faults.inject" => (!args.inject.is_empty()).then_some("--inject"),
         _ => None,
     };
     flag.map_or_else(|| format!("{key} = "), |f| format!("{f} "))
@@ -356,6 +396,15 @@ fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
 /// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
 /// or every joint-sample faulted. The report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
+    if let Some(p) = report.panics.first() {
+        return Some(format!(
+            "worker {} panicked ({} at period {}: {}); every worker stopped, the D/A output is at zero",
+            p.worker, p.node, p.period, p.message
+        ));
+    }
+    if let Some(t) = &report.trip {
+        return Some(format!("the loop tripped to its safe state: {}", t.line()));
+    }
     if let Some(f) = &report.plant_fault {
         return Some(format!("the plant faulted: {f}"));
     }

@@ -1,12 +1,13 @@
 //! A board stage: one board (encoder, control or D/A) with its links, metrics and lifecycle, and what one
 //! period of it does in each time mode and policy (the rules are in [`super::timing`]).
 
-use deltaloop_channels::{RecvError, Rx, SendError, Tx};
+use deltaloop_channels::{Frame, RecvError, Rx, SendError, Tx};
 use deltaloop_nodes::node::{Node, Tick};
 
+use super::inject::{Alarms, Message, StageFaults};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
-use super::stages::{spin_recv_lockstep, StageCounters, StageStop};
+use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
 use super::timing::Timing;
 use super::{Mode, Policy};
 
@@ -36,6 +37,10 @@ pub struct BoardStage<N: Node> {
     held: Option<(u64, N::In)>,
     /// Where the board is in its lifecycle.
     phase: Phase,
+    /// Set when a worker's step panicked: ends the lockstep waits.
+    pub abort: Abort,
+    /// The faults injected into it or checked by it (none: nothing is checked).
+    pub faults: Option<Box<StageFaults>>,
 }
 
 /// Where a board is in its lifecycle ([`Node`]: start, step, stop).
@@ -49,10 +54,10 @@ enum Phase {
     Stopped,
 }
 
-impl<N: Node> BoardStage<N>
+impl<N: Node + Alarms> BoardStage<N>
 where
-    N::In: Send + 'static,
-    N::Out: Send + 'static,
+    N::In: Send + Message + 'static,
+    N::Out: Send + Message + 'static,
 {
     /// A stage around `node`.
     pub fn new(id: NodeId, node: N, rx: Rx<N::In>, tx: Tx<N::Out>, load_ns: u64) -> Self {
@@ -69,6 +74,8 @@ where
             ahead: 0,
             held: None,
             phase: Phase::Waiting,
+            abort: Abort::default(),
+            faults: None,
         }
     }
 
@@ -91,7 +98,7 @@ where
         }
         loop {
             let frame = match t.mode {
-                Mode::Lockstep => match spin_recv_lockstep(&mut self.rx) {
+                Mode::Lockstep => match spin_recv_lockstep(&mut self.rx, &self.abort) {
                     Some(f) => f,
                     None => return Err(StageStop::PeerGone),
                 },
@@ -112,6 +119,20 @@ where
                     }
                 }
             };
+            if let Some(f) = self.faults.as_mut() {
+                if f.drop_frame(frame.sample_ns, k) {
+                    // Lost on the wire: never recorded (the link sees a gap). In lockstep its coming is
+                    // the upstream's end of period: the stand-in for the deadline a real board waits to.
+                    match t.mode {
+                        Mode::Lockstep => return Ok(None),
+                        Mode::Realtime => continue,
+                    }
+                }
+                if f.duplicate(frame.seq, k, frame.sample_ns) {
+                    self.rx.record(&frame, t.clock.now_ns());
+                    continue;
+                }
+            }
             self.rx.record(&frame, t.clock.now_ns());
             if frame.sample_ns == want_ns {
                 return Ok(Some((frame.sample_ns, frame.payload)));
@@ -146,7 +167,11 @@ where
         // The board's effective period: its own count plus the samples it skipped over.
         let ke = k + self.ahead;
         let want_ns = t.sample_ns(ke - depth);
-        let (sample_ns, input) = match self.receive(ke, want_ns, t)? {
+        let due = match self.faults.as_mut() {
+            Some(f) => f.due(k),
+            None => Default::default(),
+        };
+        let (sample_ns, mut input) = match self.receive(ke, want_ns, t)? {
             Some((got_ns, payload)) => {
                 if got_ns > want_ns {
                     let skipped = (got_ns - want_ns) / t.ts_ns;
@@ -166,6 +191,15 @@ where
         };
         let ke = k + self.ahead;
         let start = t.clock.now_ns();
+        if let (Some(f), Some(msg)) = (self.faults.as_mut(), input.as_mut()) {
+            f.on_input(msg, k, sample_ns);
+        }
+        if due.stall_ns > 0 {
+            t.clock.spin_until(start + due.stall_ns);
+        }
+        if due.panic {
+            panic!("injected panic: {} at period {k}", self.id);
+        }
         if let (Phase::Waiting, Some(first)) = (self.phase, input.as_ref()) {
             self.node.start(first);
             self.phase = Phase::Running;
@@ -181,12 +215,32 @@ where
         if self.load_ns > 0 {
             t.clock.spin_until(start + self.load_ns);
         }
+        if let Some(f) = self.faults.as_mut() {
+            f.after_step(&self.node, k, sample_ns);
+        }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
         if fresh {
-            match self.tx.send_payload(self.out, sample_ns, end) {
+            let mut payload = self.out;
+            let twice = match self.faults.as_mut() {
+                Some(f) => f.on_send(&mut payload, k),
+                None => false,
+            };
+            match self.tx.send_payload(payload, sample_ns, end) {
+                Ok(seq) if twice => {
+                    // the same frame again, with the same sequence number
+                    let frame = Frame {
+                        seq,
+                        sample_ns,
+                        sent_ns: end,
+                        payload,
+                    };
+                    if self.tx.try_send(frame).is_err() {
+                        self.counters.full += 1;
+                    }
+                }
                 Ok(_) => {}
                 Err(SendError::Full(_)) => self.counters.full += 1,
                 Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
@@ -296,6 +350,15 @@ mod tests {
         starts: u32,
         steps_before_start: u32,
         stops: u32,
+    }
+
+    impl Alarms for Recorder {
+        fn alarms(&self) -> [u64; 2] {
+            [0; 2]
+        }
+        fn alarm_names(&self) -> [&'static str; 2] {
+            ["", ""]
+        }
     }
 
     impl Node for Recorder {

@@ -6,6 +6,7 @@ pub mod causes;
 pub mod clock;
 pub mod harden;
 pub mod host;
+pub mod inject;
 pub mod metrics;
 pub mod placement;
 pub mod plain;

@@ -14,9 +14,10 @@ use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
+use super::inject::{Event, StageFaults};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
-use super::stages::{spin_recv_lockstep, StageCounters, StageStop};
+use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
 use super::timing::Timing;
 use super::Mode;
 
@@ -71,6 +72,12 @@ pub struct PlantStage {
     pub last_period: Option<u64>,
     /// The drive's own watchdog (none: the amplifier holds its input for ever).
     pub drive_watchdog: Option<DriveWatchdog>,
+    /// Set when a worker's step panicked: ends the lockstep waits.
+    pub abort: Abort,
+    /// The faults injected into it, and its log of what put the output at zero (none: nothing logged).
+    pub faults: Option<Box<StageFaults>>,
+    /// Drive watchdog trips already logged.
+    drive_trips_seen: u64,
 }
 
 /// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
@@ -141,6 +148,9 @@ impl PlantStage {
             applied: DacCodes::default(),
             last_period: None,
             drive_watchdog: None,
+            abort: Abort::default(),
+            faults: None,
+            drive_trips_seen: 0,
         }
     }
 
@@ -167,6 +177,15 @@ impl PlantStage {
 
     /// Bookkeeping of a value the plant applied at `applied_ns` (the physics is the sim's).
     fn count_latch(&mut self, codes: DacCodes, sample_ns: u64, applied_ns: u64, t: &Timing) {
+        if let Some(f) = self.faults.as_mut() {
+            let k = applied_ns / t.ts_ns;
+            if codes.watchdog_zero && !self.applied.watchdog_zero {
+                f.push(k, Event::WatchdogZero, applied_ns);
+            } else if !codes.watchdog_zero && codes.codes == [0; 3] && self.applied.codes != [0; 3]
+            {
+                f.push(k, Event::ZeroCodes, applied_ns);
+            }
+        }
         self.applied = codes;
         if codes.watchdog_zero {
             // The D/A board's watchdog zero: no sample's command, so no deadline met and no latency.
@@ -198,6 +217,16 @@ impl PlantStage {
         let mut came = false;
         while let Some(f) = self.rx.try_recv() {
             came = true;
+            if let Some(faults) = self.faults.as_mut() {
+                let k = self.last_period.unwrap_or(0);
+                if faults.drop_frame(f.sample_ns, k) {
+                    continue; // lost on the wire: never recorded, never latched
+                }
+                if faults.duplicate(f.seq, k, f.sample_ns) {
+                    self.rx.record(&f, t.clock.now_ns());
+                    continue;
+                }
+            }
             self.rx.record(&f, t.clock.now_ns());
             let latch = Latch {
                 at_ns: f.sent_ns.saturating_sub(t.t0_ns),
@@ -270,6 +299,18 @@ impl PlantStage {
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
     pub fn period(&mut self, k: u64, t: &Timing) -> Result<(), StageStop> {
         let start = t.clock.now_ns();
+        let mut twice = false;
+        if let Some(f) = self.faults.as_mut() {
+            let due = f.due(k);
+            if due.stall_ns > 0 {
+                t.clock.spin_until(start + due.stall_ns);
+            }
+            if due.panic {
+                panic!("injected panic: plant at period {k}");
+            }
+            let mut c = CountsSample::default();
+            twice = f.on_send(&mut c, k);
+        }
         if let Some(prev) = self.last_period.filter(|&p| p < k) {
             // `prev` is `k - 1` unless the worker skipped periods after a stall (`Overrun::Skip`).
             let from = t.sample_ns(prev);
@@ -284,22 +325,42 @@ impl PlantStage {
                     if k > d {
                         let want = t.sample_ns(k - 1 - d);
                         let frame = loop {
-                            let f = spin_recv_lockstep(&mut self.rx).ok_or(StageStop::PeerGone)?;
+                            let f = spin_recv_lockstep(&mut self.rx, &self.abort)
+                                .ok_or(StageStop::PeerGone)?;
+                            if let Some(faults) = self.faults.as_mut() {
+                                if faults.drop_frame(f.sample_ns, k) {
+                                    // lost on the wire: its coming stands for the deadline passing
+                                    break None;
+                                }
+                                if faults.duplicate(f.seq, k, f.sample_ns) {
+                                    self.rx.record(&f, t.clock.now_ns());
+                                    self.counters.stale += 1;
+                                    continue;
+                                }
+                            }
                             self.rx.record(&f, t.clock.now_ns());
                             if f.sample_ns >= want {
-                                break f;
+                                break Some(f);
                             }
                             self.counters.stale += 1;
                         };
-                        self.count_latch(frame.payload, frame.sample_ns, from, t);
-                        if let Some(w) = self.drive_watchdog.as_mut() {
-                            w.fed(from);
+                        match frame {
+                            Some(frame) => {
+                                self.count_latch(frame.payload, frame.sample_ns, from, t);
+                                if let Some(w) = self.drive_watchdog.as_mut() {
+                                    w.fed(from);
+                                }
+                                let latch = Latch {
+                                    at_ns: from,
+                                    codes: frame.payload.codes,
+                                };
+                                self.advance_lockstep(interval, Some(latch));
+                            }
+                            None => {
+                                self.counters.missed_inputs += 1;
+                                self.advance_lockstep(interval, None);
+                            }
                         }
-                        let latch = Latch {
-                            at_ns: from,
-                            codes: frame.payload.codes,
-                        };
-                        self.advance_lockstep(interval, Some(latch));
                     } else {
                         self.advance_lockstep(interval, None);
                     }
@@ -338,9 +399,29 @@ impl PlantStage {
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
         match self.tx.send_payload(counts, t.sample_ns(k), end) {
+            Ok(seq) if twice => {
+                let frame = deltaloop_channels::Frame {
+                    seq,
+                    sample_ns: t.sample_ns(k),
+                    sent_ns: end,
+                    payload: counts,
+                };
+                if self.tx.try_send(frame).is_err() {
+                    self.counters.full += 1;
+                }
+            }
             Ok(_) => {}
             Err(SendError::Full(_)) => self.counters.full += 1,
             Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
+        }
+        if let Some(f) = self.faults.as_mut() {
+            let trips = self.drive_watchdog.as_ref().map_or(0, |w| w.trips());
+            if trips > self.drive_trips_seen {
+                // the drive tripped before this sample (inside the interval that ended here, or while
+                // the worker idled before it)
+                self.drive_trips_seen = trips;
+                f.push(k, Event::DriveTrip, t.sample_ns(k));
+            }
         }
         if t.mode == Mode::Realtime {
             // The next interval starts now; values already here are latched into it at once.

@@ -44,6 +44,47 @@ impl From<Quantiles> for Percentiles {
 pub struct Tracking {
     /// Largest |reference - measured| of each joint over the run, encoder counts.
     pub max_abs_error_counts: [f64; 3],
+    /// Largest following error of each joint as a fraction of its limit at that sample (1 trips).
+    pub following_error_of_limit: [f64; 3],
+}
+
+/// The control board's trip to its safe state (`docs/faults.md`).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TripReport {
+    /// `following error` or `counter jump`.
+    pub cause: &'static str,
+    /// Joint 1, 2 or 3.
+    pub joint: usize,
+    /// The period the control board tripped in.
+    pub period: u64,
+    /// The sample it tripped on, s of loop time.
+    pub t_s: f64,
+    /// The following error or the jump, counts.
+    pub value_counts: f64,
+    /// The limit it passed, counts.
+    pub limit_counts: f64,
+}
+
+impl TripReport {
+    /// The report of a trip, with sample instants in periods of `ts_ns`.
+    pub fn new(t: &deltaloop_nodes::boards::Trip, _ts_ns: u64) -> Self {
+        TripReport {
+            cause: t.cause.name(),
+            joint: t.joint + 1,
+            period: t.period,
+            t_s: t.sample_ns as f64 * 1e-9,
+            value_counts: t.value_counts,
+            limit_counts: t.limit_counts,
+        }
+    }
+
+    /// One line for the table.
+    pub fn line(&self) -> String {
+        format!(
+            "{} on joint {} at period {} (t = {:.6} s): {:.0} counts > limit {:.0}: D/A zero on every joint from then on",
+            self.cause, self.joint, self.period, self.t_s, self.value_counts, self.limit_counts
+        )
+    }
 }
 
 /// A link's counters.
@@ -136,6 +177,12 @@ pub struct RunReport {
     pub link_counters: BTreeMap<&'static str, LinkCounters>,
     /// Tracking errors.
     pub tracking: Tracking,
+    /// The control board's trip to its safe state (following error or counter jump), if it tripped.
+    pub trip: Option<TripReport>,
+    /// Steps that panicked, caught by their workers (the run stopped).
+    pub panics: Vec<super::inject::PanicReport>,
+    /// The faults injected (`--inject`), and what the loop made of each.
+    pub injected: Vec<super::inject::InjectedReport>,
     /// The core each node ran on (null when pinning failed).
     pub cores: BTreeMap<&'static str, Option<usize>>,
     /// The workers.
@@ -266,6 +313,38 @@ impl RunReport {
                     opt(n.interrupts),
                     opt(n.softirqs),
                     opt(n.steal_ns.map(|v| v / 1000)),
+                );
+            }
+        }
+        if let Some(t) = &self.trip {
+            let _ = writeln!(s, "TRIP: {}", t.line());
+        }
+        for p in &self.panics {
+            let _ = writeln!(
+                s,
+                "PANIC: worker {} ({} at period {}): {}; every worker stopped (periods {:?})",
+                p.worker, p.node, p.period, p.message, p.workers_stopped_at
+            );
+        }
+        if !self.injected.is_empty() {
+            let _ = writeln!(
+                s,
+                "{:<28} {:>8} {:>9} {:>9} {:>11}  detected by / reaction",
+                "injected", "period", "applied", "detected", "safe in ms"
+            );
+            let opt = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
+            for i in &self.injected {
+                let _ = writeln!(
+                    s,
+                    "{:<28} {:>8} {:>9} {:>9} {:>11}  {} / {}",
+                    i.spec,
+                    i.period,
+                    opt(i.applied_at_period),
+                    opt(i.detected_at_period),
+                    i.time_to_safe_state_ms
+                        .map_or("-".to_string(), |v| format!("{v:.3}")),
+                    i.detected_by,
+                    i.reaction
                 );
             }
         }

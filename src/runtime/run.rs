@@ -17,11 +17,13 @@ use super::board_stage::BoardStage;
 use super::causes::{attribute, GapLog};
 use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
+use super::inject::{Injection, Observed, PanicReport};
 use super::host::HostRt;
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::PlantStage;
 use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
-use super::report::{LinkCounters, Percentiles, RunReport, Tracking, WorkerReport};
+use super::inject::Alarms as _;
+use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;
 use super::trace::Trace;
@@ -59,6 +61,8 @@ pub struct LoopSpec {
     pub drive_watchdog_ns: Option<u64>,
     /// How released workers wait for their releases.
     pub wait: Wait,
+    /// Faults to inject (none: the loop as it is, nothing checked per period).
+    pub faults: Vec<Injection>,
 }
 
 /// The four nodes, built and ready.
@@ -217,8 +221,6 @@ pub fn run_loop(
         )),
         trace,
     };
-    let worker_stages = stages.lend(&spec.placement)?;
-
     let clock = Clock::start();
     // Real time: give every worker time to start and pin before period 0 is released.
     let lead_ns = match spec.mode {
@@ -236,7 +238,10 @@ pub fn run_loop(
     let shared = Shared {
         progress: AtomicU64::new(0),
         last_cycle: AtomicU64::new(spec.cycles),
+        abort: Default::default(),
     };
+    stages.arm(&shared.abort, &spec.faults, &timing);
+    let worker_stages = stages.lend(&spec.placement)?;
     // How far past the plant's progress a stop lands: more than any worker can be ahead of the plant (in
     // lockstep, the links bound it; in real time, the release clock does) and at least 1 ms of loop time.
     let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
@@ -294,7 +299,27 @@ pub fn run_loop(
     }
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
     let final_codes = stages.stop();
+    let stopped_ns = clock.now_ns();
+    let reached: Vec<u64> = workers.iter().map(|w| w.periods).collect();
+    let panics: Vec<PanicReport> = workers
+        .iter()
+        .enumerate()
+        .filter_map(|(i, w)| {
+            w.panic.as_ref().map(|p| PanicReport {
+                worker: i,
+                node: p.node.name(),
+                period: p.period,
+                message: p.message.clone(),
+                caught_ns: p.caught_ns,
+                workers_stopped_at: reached.clone(),
+            })
+        })
+        .collect();
     Ok(collect(
+        Ended {
+            panics,
+            stopped_ns,
+        },
         spec,
         &timing,
         stages,
@@ -304,6 +329,12 @@ pub fn run_loop(
         interrupted,
         counters,
     ))
+}
+
+/// How the run ended: the panics its workers caught, and when the D/A zero was latched after it.
+struct Ended {
+    panics: Vec<PanicReport>,
+    stopped_ns: u64,
 }
 
 /// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
@@ -360,6 +391,7 @@ fn noise_summary(
 /// the plant's D/A latch holds then) and the workers' outcomes.
 #[allow(clippy::too_many_arguments)]
 fn collect(
+    ended: Ended,
     spec: &LoopSpec,
     timing: &Timing,
     stages: Stages,
@@ -466,6 +498,32 @@ fn collect(
         &log_refs,
     );
     let misses = misses_by_cause.total();
+    let trip = ctl.node.trip();
+    let injected = Observed {
+        list: &spec.faults,
+        stages: [
+            plant.faults.as_deref(),
+            enc.faults.as_deref(),
+            ctl.faults.as_deref(),
+            dac.faults.as_deref(),
+        ],
+        depth: NodeId::ALL.map(|n| timing.depth(n)),
+        ts_ns: spec.ts_ns,
+        lockstep: spec.mode == Mode::Lockstep,
+        on_time: &|s| plant.sample_on_time(s),
+        checkable,
+        trip,
+        panics: &ended.panics,
+        stopped_ns: ended.stopped_ns,
+        watchdog_periods: u64::from(dac.node.watchdog_periods()),
+        limits: ctl.node.limits(),
+        alarm_names: [
+            enc.node.alarm_names(),
+            ctl.node.alarm_names(),
+            dac.node.alarm_names(),
+        ],
+    }
+    .reports();
     let (ctl_faults, _) = ctl.node.faults_and_saturations();
     let dac_stats = dac.node.stats();
     RunReport {
@@ -502,7 +560,11 @@ fn collect(
         link_counters,
         tracking: Tracking {
             max_abs_error_counts: ctl.node.max_abs_error_counts(),
+            following_error_of_limit: ctl.node.peak_of_limit(),
         },
+        trip: trip.map(|t| TripReport::new(&t, spec.ts_ns)),
+        panics: ended.panics,
+        injected,
         cores: node_core,
         workers: worker_reports,
         missed_inputs: missed,

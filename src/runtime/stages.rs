@@ -1,6 +1,9 @@
 //! The four stages of a run: owned, typed, by node ([`Stages`]), and lent to the workers, each its share in
 //! data-flow order ([`Stage`]). What every stage shares: its counters, why it stops, the lockstep wait.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
 use deltaloop_channels::{Frame, Rx};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
@@ -54,7 +57,40 @@ pub struct Stages {
     pub trace: Option<Box<Trace>>,
 }
 
+/// A flag every stage of a run shares: set when a worker's step panicked, it ends the lockstep waits.
+pub type Abort = Arc<AtomicBool>;
+
 impl Stages {
+    /// Gives every stage the run's abort flag and its faults (none: nothing to do, nothing checked).
+    pub fn arm(
+        &mut self,
+        abort: &Abort,
+        faults: &[super::inject::Injection],
+        t: &Timing,
+    ) {
+        use super::inject::StageFaults;
+        let up = |n: NodeId| t.depth(NodeId::ALL[(n.index() + 3) % 4]);
+        let f = |n: NodeId| StageFaults::for_node(n, faults, up(n), t.ts_ns);
+        self.plant.abort = abort.clone();
+        self.plant.faults = f(NodeId::Plant);
+        self.encoder.abort = abort.clone();
+        self.encoder.faults = f(NodeId::Encoder);
+        self.control.abort = abort.clone();
+        self.control.faults = f(NodeId::Control);
+        self.dac.abort = abort.clone();
+        self.dac.faults = f(NodeId::Dac);
+    }
+
+    /// Each stage's faults, in data-flow order.
+    pub fn faults(&self) -> [Option<&super::inject::StageFaults>; 4] {
+        [
+            self.plant.faults.as_deref(),
+            self.encoder.faults.as_deref(),
+            self.control.faults.as_deref(),
+            self.dac.faults.as_deref(),
+        ]
+    }
+
     /// Lends each worker of `placement` its stages, in data-flow order (plant, encoder, control, dac)
     /// whatever the order they are written in: a worker steps its nodes so, which is what lets one worker
     /// run a board and its upstream in lockstep without waiting on itself.
@@ -191,15 +227,24 @@ impl Stage<'_> {
 /// Lockstep has no deadlines, so after a while of spinning it yields the core (a system call, allowed here:
 /// lockstep is virtual time): on a machine with more runnable threads than cores the peer it waits for may
 /// be descheduled, and spinning would only hold it off.
-pub(super) fn spin_recv_lockstep<T: Copy + Send + 'static>(rx: &mut Rx<T>) -> Option<Frame<T>> {
+/// `abort` set (a worker's step panicked) ends the wait with `None` too: the peer will never send.
+pub(super) fn spin_recv_lockstep<T: Copy + Send + 'static>(
+    rx: &mut Rx<T>,
+    abort: &AtomicBool,
+) -> Option<Frame<T>> {
     let mut spins: u32 = 0;
     loop {
         if let Some(f) = rx.try_recv() {
             return Some(f);
         }
         spins = spins.saturating_add(1);
-        if spins.is_multiple_of(1024) && rx.is_abandoned() {
-            return rx.try_recv();
+        if spins.is_multiple_of(1024) {
+            if rx.is_abandoned() {
+                return rx.try_recv();
+            }
+            if abort.load(Ordering::Relaxed) {
+                return None;
+            }
         }
         if spins > LOCKSTEP_SPINS_BEFORE_YIELD {
             std::thread::yield_now();

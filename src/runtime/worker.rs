@@ -22,6 +22,21 @@ pub struct Shared {
     /// The run ends before this period. A stop (Ctrl-C) lowers it to a period a little ahead of the plant's
     /// progress, so that every worker, ahead or behind, ends at the same period.
     pub last_cycle: AtomicU64,
+    /// Set when a worker's step panicked: the lockstep waits end, and every worker stops.
+    pub abort: super::stages::Abort,
+}
+
+/// A step that panicked, as the worker caught it.
+#[derive(Debug, Clone)]
+pub struct CaughtPanic {
+    /// The node whose step panicked.
+    pub node: NodeId,
+    /// The period.
+    pub period: u64,
+    /// The panic's message.
+    pub message: String,
+    /// The clock reading when it was caught, ns.
+    pub caught_ns: u64,
 }
 
 /// What a worker reports after its run.
@@ -52,6 +67,8 @@ pub struct WorkerOutcome {
     pub schedstat: (Option<SchedStat>, Option<SchedStat>),
     /// Clock readings at its first period's start and its last period's end, ns.
     pub span_ns: (u64, u64),
+    /// The step that panicked, if one did (the worker caught it and stopped).
+    pub panic: Option<CaughtPanic>,
 }
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
@@ -71,6 +88,7 @@ pub fn run(
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
+    let mut panic = None;
     // a real-time plant worker works while it waits (it integrates ahead as D/A values come): it spins
     // whatever --wait says, since a sleeping worker could not latch them as they arrive
     let idles = t.mode == Mode::Realtime && has_plant;
@@ -117,9 +135,39 @@ pub fn run(
             t.clock.now_ns()
         };
         for stage in stages.iter_mut() {
-            if let Err(e) = stage.period(k, &t) {
-                stopped = Some(e);
-                break 'periods;
+            // No panic escapes the worker: a step that panics stops the run (the unwinding costs
+            // nothing on the path that does not panic).
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stage.period(k, &t))) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    stopped = Some(e);
+                    break 'periods;
+                }
+                Err(payload) => {
+                    let caught_ns = t.clock.now_ns();
+                    let message = payload
+                        .downcast_ref::<&str>()
+                        .map(|m| m.to_string())
+                        .or_else(|| payload.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "a panic with no message".into());
+                    panic = Some(CaughtPanic {
+                        node: stage.id(),
+                        period: k,
+                        message,
+                        caught_ns,
+                    });
+                    // every other worker ends within one period: the released ones at the next period of
+                    // the clock, the lockstep ones as their waits see the abort
+                    let by_clock = match t.mode {
+                        Mode::Realtime => t.now_run_ns() / t.ts_ns + 1,
+                        Mode::Lockstep => 0,
+                    };
+                    shared
+                        .last_cycle
+                        .fetch_min(by_clock.max(k) + 1, Ordering::Relaxed);
+                    shared.abort.store(true, Ordering::Relaxed);
+                    break 'periods;
+                }
             }
         }
         let end = t.clock.now_ns();
@@ -166,6 +214,7 @@ pub fn run(
         skipped,
         stopped,
         rt,
+        panic,
     }
 }
 

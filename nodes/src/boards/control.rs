@@ -15,6 +15,159 @@ pub enum ControlBoardError {
         /// The value given.
         counts_per_rev: u32,
     },
+    /// A following-error or counter-jump limit out of its bounds.
+    #[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
+    Limit {
+        /// The limit's name (its scenario key).
+        key: &'static str,
+        /// The value given.
+        value: f64,
+        /// The least value allowed.
+        min: f64,
+        /// The largest value allowed.
+        max: f64,
+    },
+}
+
+/// The trip limits of the control board, per joint (the same for every joint), in encoder counts.
+///
+/// * **Following error**, as LinuxCNC's `FERROR`/`MIN_FERROR`: the distance between the reference and the
+///   measured position beyond which the loop trips grows with the reference velocity,
+///   `limit = clamp(ferror_s * v_hold, min_ferror_counts, max_ferror_counts)`, so that the lag a type-1
+///   loop has while it moves (about `v_ref / Kp`) is allowed and a joint standing still is held tight.
+///   (LinuxCNC scales its `FERROR` by `|v| / v_max`; `ferror_s` is that ratio, `FERROR / v_max`, a time.)
+///   `v_hold` is the reference speed `|v_ref|` (counts/s) held at its peak and decaying with the time
+///   constant `velocity_hold_s`: LinuxCNC's instantaneous `|v|` falls to zero at the end of a move while
+///   the loop's lag decays only with its own time constant (`1/Kp`, 22 ms here), so the plain form trips
+///   a healthy loop that merely lags (the no-feedforward scenario did, at the end of its first move); a
+///   hold at least as slow as the loop bounds that lag.
+/// * **Counter jump**: the measured position cannot move more in one period than the motor's top speed
+///   allows: `|delta counts| > ceil(2 * max_speed_counts_per_s * dt) + 2` is a fault (`dt` the time between
+///   the two samples; the factor 2 and the 2 counts are the margin for the speed bound and the encoder's
+///   quantization).
+///
+/// A trip is latched: from that sample on the board commands zero volts on every joint (the D/A writes
+/// zero, the safe state) until the run ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TripLimits {
+    /// Following error allowed per unit of reference velocity, s (LinuxCNC's `FERROR / v_max`).
+    pub ferror_s: f64,
+    /// The least following error limit (at standstill), counts (LinuxCNC's `MIN_FERROR`).
+    pub min_ferror_counts: f64,
+    /// The largest following error limit, counts.
+    pub max_ferror_counts: f64,
+    /// The motor's top speed, counts/s (the counter-jump bound).
+    pub max_speed_counts_per_s: f64,
+    /// The time constant the held reference speed decays with, s.
+    pub velocity_hold_s: f64,
+}
+
+impl TripLimits {
+    /// No trip at all (every limit infinite): the board as it was before limits existed.
+    pub const NONE: TripLimits = TripLimits {
+        ferror_s: f64::INFINITY,
+        min_ferror_counts: f64::INFINITY,
+        max_ferror_counts: f64::INFINITY,
+        max_speed_counts_per_s: f64::INFINITY,
+        velocity_hold_s: 0.0,
+    };
+
+    /// Checks every limit: finite (or infinite, meaning none) and not negative, `min <= max`.
+    ///
+    /// # Errors
+    /// [`ControlBoardError::Limit`] naming the limit and its bounds.
+    pub fn check(&self) -> Result<(), ControlBoardError> {
+        let bad = |key, value: f64, min: f64, max: f64| {
+            if value.is_nan() || value < min || value > max {
+                Err(ControlBoardError::Limit {
+                    key,
+                    value,
+                    min,
+                    max,
+                })
+            } else {
+                Ok(())
+            }
+        };
+        bad("faults.ferror_s", self.ferror_s, 0.0, f64::INFINITY)?;
+        bad(
+            "faults.min_ferror_counts",
+            self.min_ferror_counts,
+            1.0,
+            f64::INFINITY,
+        )?;
+        bad(
+            "faults.max_ferror_counts",
+            self.max_ferror_counts,
+            self.min_ferror_counts,
+            f64::INFINITY,
+        )?;
+        bad(
+            "faults.max_motor_speed",
+            self.max_speed_counts_per_s,
+            1.0,
+            f64::INFINITY,
+        )?;
+        bad(
+            "faults.velocity_hold_s",
+            self.velocity_hold_s,
+            0.0,
+            3600.0,
+        )
+    }
+
+    /// The following-error limit at a held reference speed `v_counts_s`, counts.
+    #[inline]
+    pub fn ferror_limit(&self, v_counts_s: f64) -> f64 {
+        let v = (self.ferror_s * v_counts_s.abs()).min(self.max_ferror_counts);
+        if v > self.min_ferror_counts {
+            v
+        } else {
+            self.min_ferror_counts
+        }
+    }
+
+    /// The largest plausible counter change over `dt_ns`, counts.
+    #[inline]
+    pub fn jump_limit(&self, dt_ns: u64) -> f64 {
+        (2.0 * self.max_speed_counts_per_s * dt_ns as f64 * 1e-9).ceil() + 2.0
+    }
+}
+
+/// Why the control board tripped to its safe state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TripCause {
+    /// The following error went past its limit.
+    FollowingError,
+    /// The measured position jumped further in one period than the motor can move.
+    CounterJump,
+}
+
+impl TripCause {
+    /// A short name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            TripCause::FollowingError => "following error",
+            TripCause::CounterJump => "counter jump",
+        }
+    }
+}
+
+/// The control board's trip: when, on which joint, why, by how much.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trip {
+    /// The period the board was stepped in.
+    pub period: u64,
+    /// The sample instant of the states it tripped on, ns.
+    pub sample_ns: u64,
+    /// Joint index (0, 1, 2).
+    pub joint: usize,
+    /// Why.
+    pub cause: TripCause,
+    /// The following error or the jump, counts.
+    pub value_counts: f64,
+    /// The limit it passed, counts.
+    pub limit_counts: f64,
 }
 
 /// One joint's independent controller and its reference.
@@ -36,6 +189,18 @@ pub struct ControlBoard {
     joints: [JointSetup; JOINTS],
     counts_per_rad: f64,
     max_abs_error_counts: [f64; JOINTS],
+    limits: TripLimits,
+    /// The largest following error over its limit, per joint.
+    peak_of_limit: [f64; JOINTS],
+    /// The previous fresh states' counts and sample instant (for the counter-jump check).
+    previous: Option<([i64; JOINTS], u64)>,
+    trip: Option<Trip>,
+    /// Samples with non-finite states (each joint counted by its controller too).
+    non_finite_inputs: u64,
+    /// The held reference speed of each joint, counts/s.
+    v_hold: [f64; JOINTS],
+    /// The hold's decay over the last interval between samples: (interval ns, factor).
+    decay: (u64, f64),
 }
 
 impl ControlBoard {
@@ -54,7 +219,45 @@ impl ControlBoard {
             joints,
             counts_per_rad: f64::from(counts_per_rev) / std::f64::consts::TAU,
             max_abs_error_counts: [0.0; JOINTS],
+            limits: TripLimits::NONE,
+            peak_of_limit: [0.0; JOINTS],
+            previous: None,
+            trip: None,
+            non_finite_inputs: 0,
+            v_hold: [0.0; JOINTS],
+            decay: (0, 0.0),
         })
+    }
+
+    /// The same board with trip limits (following error and counter jump, see [`TripLimits`]).
+    ///
+    /// # Errors
+    /// [`ControlBoardError::Limit`] for a limit out of its bounds.
+    pub fn with_limits(mut self, limits: TripLimits) -> Result<Self, ControlBoardError> {
+        limits.check()?;
+        self.limits = limits;
+        Ok(self)
+    }
+
+    /// Its trip limits.
+    pub fn limits(&self) -> TripLimits {
+        self.limits
+    }
+
+    /// The trip, if the board tripped (latched: the first one).
+    pub fn trip(&self) -> Option<Trip> {
+        self.trip
+    }
+
+    /// The largest following error of each joint as a fraction of its limit at that sample (below 1: never
+    /// tripped; 0 without limits).
+    pub fn peak_of_limit(&self) -> [f64; JOINTS] {
+        self.peak_of_limit
+    }
+
+    /// Samples whose states held a non-finite value.
+    pub fn non_finite_inputs(&self) -> u64 {
+        self.non_finite_inputs
     }
 
     /// Largest |reference - measured angle| of each joint so far, encoder counts.
@@ -87,6 +290,37 @@ impl Node for ControlBoard {
             return false;
         };
         let t_s = tick.sample_ns as f64 * 1e-9;
+        let mut finite = true;
+        // The counter-jump check, against the previous fresh sample (before the law runs on it).
+        let mut decay = 0.0;
+        if let Some((counts, at_ns)) = self.previous {
+            let dt = tick.sample_ns.saturating_sub(at_ns).max(1);
+            if self.decay.0 != dt {
+                // computed again only when the interval changes (once per run, or after a missed sample)
+                let f = if self.limits.velocity_hold_s > 0.0 {
+                    (-(dt as f64) * 1e-9 / self.limits.velocity_hold_s).exp()
+                } else {
+                    0.0
+                };
+                self.decay = (dt, f);
+            }
+            decay = self.decay.1;
+            let limit = self.limits.jump_limit(dt);
+            for j in 0..JOINTS {
+                let jump = (states.total_counts[j] - counts[j]).unsigned_abs() as f64;
+                if jump > limit && self.trip.is_none() {
+                    self.trip = Some(Trip {
+                        period: tick.period,
+                        sample_ns: tick.sample_ns,
+                        joint: j,
+                        cause: TripCause::CounterJump,
+                        value_counts: jump,
+                        limit_counts: limit,
+                    });
+                }
+            }
+        }
+        self.previous = Some((states.total_counts, tick.sample_ns));
         for j in 0..JOINTS {
             let setup = &mut self.joints[j];
             let r = setup.trajectory.sample(t_s);
@@ -95,12 +329,33 @@ impl Node for ControlBoard {
                 dq: states.dq[j],
                 ddq: states.ddq[j],
             };
+            finite &= y.q.is_finite() && y.dq.is_finite() && y.ddq.is_finite();
             out.u_v[j] = setup.controller.step(&r, &y);
             out.q_ref[j] = r.q;
             out.q_meas[j] = y.q;
             let e = ((r.q - y.q) * self.counts_per_rad).abs();
             // `max` ignores a NaN error (a fault the controller already counted).
             self.max_abs_error_counts[j] = self.max_abs_error_counts[j].max(e);
+            let v = (r.dq * self.counts_per_rad).abs();
+            let held = self.v_hold[j] * decay;
+            self.v_hold[j] = if v > held { v } else { held };
+            let limit = self.limits.ferror_limit(self.v_hold[j]);
+            self.peak_of_limit[j] = self.peak_of_limit[j].max(e / limit);
+            if e > limit && self.trip.is_none() {
+                self.trip = Some(Trip {
+                    period: tick.period,
+                    sample_ns: tick.sample_ns,
+                    joint: j,
+                    cause: TripCause::FollowingError,
+                    value_counts: e,
+                    limit_counts: limit,
+                });
+            }
+        }
+        self.non_finite_inputs += u64::from(!finite);
+        if self.trip.is_some() {
+            // The safe state, latched: zero volts on every joint from the tripping sample on.
+            out.u_v = [0.0; JOINTS];
         }
         true
     }

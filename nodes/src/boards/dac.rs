@@ -103,6 +103,11 @@ impl DacBoard {
         self.stats
     }
 
+    /// Its watchdog, periods without a fresh command.
+    pub fn watchdog_periods(&self) -> u32 {
+        self.watchdog_periods
+    }
+
     /// The codes it is holding now.
     pub fn last_codes(&self) -> DacCodes {
         self.last

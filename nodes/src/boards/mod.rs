@@ -10,6 +10,6 @@ mod control;
 mod dac;
 mod encoder;
 
-pub use control::{ControlBoard, ControlBoardError, JointSetup};
+pub use control::{ControlBoard, ControlBoardError, JointSetup, Trip, TripCause, TripLimits};
 pub use dac::{DacBoard, DacBoardError, DacBoardStats};
 pub use encoder::{EncoderBoard, EncoderBoardError, EncoderBoardStats};
