@@ -55,6 +55,9 @@ pub struct FaultsSection {
     /// The reference speed the limit grows with is held at its peak and decays with this time constant,
     /// s (at least the loop's own, `1/Kp`: the lag outlives the move by that much).
     pub velocity_hold_s: f64,
+    /// How long a joint's counter may stand still while its command is saturated before the loop trips,
+    /// s.
+    pub stuck_s: f64,
     /// The motor's top speed for the counter-jump check, rad/s (default: the drive's current limit's
     /// torque over its viscous friction, the speed no command can hold above).
     pub max_motor_speed_rad_s: Option<f64>,
@@ -80,6 +83,7 @@ impl Default for FaultsSection {
             min_ferror_counts: DEFAULT_MIN_FERROR_COUNTS,
             max_ferror_counts: DEFAULT_MAX_FERROR_COUNTS,
             velocity_hold_s: DEFAULT_VELOCITY_HOLD_S,
+            stuck_s: 0.005,
             max_motor_speed_rad_s: None,
             inject: Vec::new(),
         }
@@ -539,6 +543,7 @@ impl Scenario {
             ("faults.ferror_s", f.ferror_s, 0.0, 10.0),
             ("faults.min_ferror_counts", f.min_ferror_counts, 1.0, 1e9),
             ("faults.velocity_hold_s", f.velocity_hold_s, 0.0, 10.0),
+            ("faults.stuck_s", f.stuck_s, 1e-4, 10.0),
             (
                 "faults.max_ferror_counts",
                 f.max_ferror_counts,
@@ -669,6 +674,7 @@ impl Scenario {
                 max_ferror_counts: f.max_ferror_counts,
                 max_speed_counts_per_s: max_speed_rad_s * counts_per_rad,
                 velocity_hold_s: f.velocity_hold_s,
+                stuck_s: f.stuck_s,
             },
         )?;
         let faults = f.injections(&|key| format!("{key} = "))?;

@@ -4,7 +4,7 @@
 use deltaloop_channels::{Frame, RecvError, Rx, SendError, Tx};
 use deltaloop_nodes::node::{Node, Tick};
 
-use super::inject::{Alarms, Message, StageFaults};
+use super::inject::{Alarms, Message, StageFaults, NOTICE_NS};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
 use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
@@ -120,6 +120,10 @@ where
                 }
             };
             if let Some(f) = self.faults.as_mut() {
+                if frame.sent_ns == NOTICE_NS {
+                    // lockstep: the upstream had nothing for this sample (see NOTICE_NS)
+                    return Ok(None);
+                }
                 if f.drop_frame(frame.sample_ns, k) {
                     // Lost on the wire: never recorded (the link sees a gap). In lockstep its coming is
                     // the upstream's end of period: the stand-in for the deadline a real board waits to.
@@ -249,6 +253,18 @@ where
                 self.counters.overruns += 1;
             }
             return Ok(Some(sample_ns));
+        }
+        if t.mode == Mode::Lockstep && self.faults.is_some() {
+            // nothing fresh for this sample: the notice that stands for the deadline passing
+            let notice = Frame {
+                seq: self.tx.next_seq().wrapping_sub(1),
+                sample_ns,
+                sent_ns: NOTICE_NS,
+                payload: self.out,
+            };
+            if self.tx.try_send(notice).is_err() {
+                self.counters.full += 1;
+            }
         }
         Ok(None)
     }

@@ -34,6 +34,13 @@ pub const MAX_STALL_NS: u64 = 1_000_000_000;
 pub const MAX_FREEZE_NS: u64 = 3_600_000_000_000;
 /// The most injections one run may have.
 pub const MAX_INJECTIONS: usize = 64;
+/// The send instant that marks a lockstep *notice*: a frame that stands for "nothing came by the
+/// deadline". In real time a board that has nothing to send sends nothing, and its receiver's deadline
+/// passes; in lockstep there is no deadline, so, once faults are set, a board with nothing fresh for its
+/// sample sends this notice instead (numbered as the frame before it, so the link's sequence checks never
+/// see it, and never recorded), and its receiver steps without input, as it would in real time. A run
+/// with no fault never sends one (every lockstep step is then fresh).
+pub const NOTICE_NS: u64 = u64::MAX;
 /// The most events a stage logs (later ones are counted, not kept).
 const LOG: usize = 64;
 
@@ -949,12 +956,16 @@ impl Observed<'_> {
                 match self.trip.filter(|t| t.period >= p) {
                     Some(t) => {
                         r.detected_at_period = Some(t.period);
+                        let unit = match t.cause {
+                            deltaloop_nodes::boards::TripCause::CounterStuck => "ms",
+                            _ => "counts",
+                        };
                         r.detected_by = format!(
-                            "control board: {} on joint {}: {} counts > limit {} counts",
+                            "control board: {} on joint {}: {:.1} {unit} > limit {:.1} {unit}",
                             t.cause.name(),
                             t.joint + 1,
-                            t.value_counts.round(),
-                            t.limit_counts.round()
+                            t.value_counts,
+                            t.limit_counts
                         );
                         r.reaction =
                             "safe state: the control board commands zero volts on every joint (latched)".into();

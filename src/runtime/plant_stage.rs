@@ -14,7 +14,7 @@ use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
-use super::inject::{Event, StageFaults};
+use super::inject::{Event, StageFaults, NOTICE_NS};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
 use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
@@ -328,6 +328,10 @@ impl PlantStage {
                             let f = spin_recv_lockstep(&mut self.rx, &self.abort)
                                 .ok_or(StageStop::PeerGone)?;
                             if let Some(faults) = self.faults.as_mut() {
+                                if f.sent_ns == NOTICE_NS {
+                                    // the D/A board had nothing for this sample (see NOTICE_NS)
+                                    break None;
+                                }
                                 if faults.drop_frame(f.sample_ns, k) {
                                     // lost on the wire: its coming stands for the deadline passing
                                     break None;

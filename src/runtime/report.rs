@@ -59,9 +59,9 @@ pub struct TripReport {
     pub period: u64,
     /// The sample it tripped on, s of loop time.
     pub t_s: f64,
-    /// The following error or the jump, counts.
+    /// The following error or the jump, counts (a stuck counter: how long it stood still, ms).
     pub value_counts: f64,
-    /// The limit it passed, counts.
+    /// The limit it passed, counts (a stuck counter: ms).
     pub limit_counts: f64,
 }
 
@@ -80,8 +80,13 @@ impl TripReport {
 
     /// One line for the table.
     pub fn line(&self) -> String {
+        let unit = if self.cause.contains("stuck") {
+            "ms"
+        } else {
+            "counts"
+        };
         format!(
-            "{} on joint {} at period {} (t = {:.6} s): {:.0} counts > limit {:.0}: D/A zero on every joint from then on",
+            "{} on joint {} at period {} (t = {:.6} s): {:.1} {unit} > limit {:.1} {unit}: D/A zero on every joint from then on",
             self.cause, self.joint, self.period, self.t_s, self.value_counts, self.limit_counts
         )
     }

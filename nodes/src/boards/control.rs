@@ -46,6 +46,12 @@ pub enum ControlBoardError {
 ///   the two samples; the factor 2 and the 2 counts are the margin for the speed bound and the encoder's
 ///   quantization).
 ///
+/// * **Stuck counter**: a joint whose command is saturated (the law asks for more than the D/A range)
+///   while its counter has not moved for `stuck_s` cannot be healthy: at full command the motor
+///   accelerates at thousands of rad/s^2 and moves a count in well under a millisecond (the default is
+///   5 ms). This catches a counter that froze while the joint was driven, long before the following
+///   error, whose limit grows with the reference speed, would.
+///
 /// A trip is latched: from that sample on the board commands zero volts on every joint (the D/A writes
 /// zero, the safe state) until the run ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,6 +66,8 @@ pub struct TripLimits {
     pub max_speed_counts_per_s: f64,
     /// The time constant the held reference speed decays with, s.
     pub velocity_hold_s: f64,
+    /// How long a saturated joint's counter may stand still before it is a fault, s.
+    pub stuck_s: f64,
 }
 
 impl TripLimits {
@@ -70,6 +78,7 @@ impl TripLimits {
         max_ferror_counts: f64::INFINITY,
         max_speed_counts_per_s: f64::INFINITY,
         velocity_hold_s: 0.0,
+        stuck_s: f64::INFINITY,
     };
 
     /// Checks every limit: finite (or infinite, meaning none) and not negative, `min <= max`.
@@ -113,7 +122,8 @@ impl TripLimits {
             self.velocity_hold_s,
             0.0,
             3600.0,
-        )
+        )?;
+        bad("faults.stuck_s", self.stuck_s, 0.0, f64::INFINITY)
     }
 
     /// The following-error limit at a held reference speed `v_counts_s`, counts.
@@ -141,6 +151,8 @@ pub enum TripCause {
     FollowingError,
     /// The measured position jumped further in one period than the motor can move.
     CounterJump,
+    /// The counter stood still while the joint's command was saturated.
+    CounterStuck,
 }
 
 impl TripCause {
@@ -149,6 +161,7 @@ impl TripCause {
         match self {
             TripCause::FollowingError => "following error",
             TripCause::CounterJump => "counter jump",
+            TripCause::CounterStuck => "counter stuck while saturated",
         }
     }
 }
@@ -164,9 +177,9 @@ pub struct Trip {
     pub joint: usize,
     /// Why.
     pub cause: TripCause,
-    /// The following error or the jump, counts.
+    /// The following error or the jump, counts (a stuck counter: the time it stood still, ms).
     pub value_counts: f64,
-    /// The limit it passed, counts.
+    /// The limit it passed, counts (a stuck counter: ms).
     pub limit_counts: f64,
 }
 
@@ -201,6 +214,8 @@ pub struct ControlBoard {
     v_hold: [f64; JOINTS],
     /// The hold's decay over the last interval between samples: (interval ns, factor).
     decay: (u64, f64),
+    /// Since when (sample instant, ns) each joint has been saturated with its counter standing still.
+    stuck_since: [Option<u64>; JOINTS],
 }
 
 impl ControlBoard {
@@ -226,6 +241,7 @@ impl ControlBoard {
             non_finite_inputs: 0,
             v_hold: [0.0; JOINTS],
             decay: (0, 0.0),
+            stuck_since: [None; JOINTS],
         })
     }
 
@@ -320,6 +336,7 @@ impl Node for ControlBoard {
                 }
             }
         }
+        let previous = self.previous;
         self.previous = Some((states.total_counts, tick.sample_ns));
         for j in 0..JOINTS {
             let setup = &mut self.joints[j];
@@ -330,7 +347,26 @@ impl Node for ControlBoard {
                 ddq: states.ddq[j],
             };
             finite &= y.q.is_finite() && y.dq.is_finite() && y.ddq.is_finite();
+            let saturated_before = setup.controller.core().saturated_samples();
             out.u_v[j] = setup.controller.step(&r, &y);
+            let saturated = setup.controller.core().saturated_samples() > saturated_before;
+            match previous {
+                Some((counts, at_ns)) if saturated && counts[j] == states.total_counts[j] => {
+                    let since = *self.stuck_since[j].get_or_insert(at_ns);
+                    let still_ms = tick.sample_ns.saturating_sub(since) as f64 * 1e-6;
+                    if still_ms >= self.limits.stuck_s * 1e3 && self.trip.is_none() {
+                        self.trip = Some(Trip {
+                            period: tick.period,
+                            sample_ns: tick.sample_ns,
+                            joint: j,
+                            cause: TripCause::CounterStuck,
+                            value_counts: still_ms,
+                            limit_counts: self.limits.stuck_s * 1e3,
+                        });
+                    }
+                }
+                _ => self.stuck_since[j] = None,
+            }
             out.q_ref[j] = r.q;
             out.q_meas[j] = y.q;
             let e = ((r.q - y.q) * self.counts_per_rad).abs();
