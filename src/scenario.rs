@@ -109,7 +109,9 @@ impl FaultsSection {
         }
         self.inject
             .iter()
-            .map(|t| Injection::parse(t).map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject"))))
+            .map(|t| {
+                Injection::parse(t).map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))
+            })
             .collect()
     }
 }

@@ -97,17 +97,17 @@ pub struct RunArgs {
     pub inject: Vec<String>,
     /// Following error allowed per unit of reference velocity, s (LinuxCNC's FERROR / max velocity;
     /// default 0.1): the trip limit is clamp(ferror * |v_ref|, min-ferror, max-ferror).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub ferror: Option<f64>,
     /// The following-error limit at standstill, counts (LinuxCNC's MIN_FERROR; default 2000).
-    #[arg(long, value_name = "COUNTS")]
+    #[arg(long, value_name = "COUNTS", allow_negative_numbers = true)]
     pub min_ferror: Option<f64>,
     /// The largest following-error limit, counts (default 20000).
-    #[arg(long, value_name = "COUNTS")]
+    #[arg(long, value_name = "COUNTS", allow_negative_numbers = true)]
     pub max_ferror: Option<f64>,
     /// The motor's top speed for the counter-jump check, rad/s (default: the drive's current-limited
     /// torque over its viscous friction).
-    #[arg(long, value_name = "RAD_S")]
+    #[arg(long, value_name = "RAD_S", allow_negative_numbers = true)]
     pub max_motor_speed: Option<f64>,
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
@@ -230,7 +230,8 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         };
     }
     for text in &args.inject {
-        crate::runtime::inject::Injection::parse(text).map_err(|e| anyhow::anyhow!("--inject {e}"))?;
+        crate::runtime::inject::Injection::parse(text)
+            .map_err(|e| anyhow::anyhow!("--inject {e}"))?;
     }
     s.faults.inject.extend(args.inject.iter().cloned());
     if let Some(v) = args.ferror {

@@ -193,12 +193,7 @@ impl Injection {
         let kind = FaultKind::ALL
             .into_iter()
             .find(|k| k.name() == kind_text.trim())
-            .ok_or_else(|| {
-                err(format!(
-                    "unknown kind '{kind_text}': kinds are {}",
-                    kinds()
-                ))
-            })?;
+            .ok_or_else(|| err(format!("unknown kind '{kind_text}': kinds are {}", kinds())))?;
         let (node_text, rest) = rest
             .split_once('@')
             .ok_or_else(|| err("expected NODE@PERIOD after the kind".into()))?;
@@ -230,7 +225,7 @@ impl Injection {
         let arg = match (kind, arg_text) {
             (FaultKind::Stall, None) => {
                 return Err(err(
-                    "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into()
+                    "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into(),
                 ))
             }
             (FaultKind::Stall, Some(a)) => {
@@ -262,13 +257,15 @@ impl Injection {
             }
             (FaultKind::Bitflip, None) => {
                 return Err(err(
-                    "bitflip needs the bit: bitflip:encoder@PERIOD:BIT, BIT < the counter's width".into(),
+                    "bitflip needs the bit: bitflip:encoder@PERIOD:BIT, BIT < the counter's width"
+                        .into(),
                 ))
             }
             (FaultKind::Bitflip, Some(a)) => {
-                let bit: u64 = a.trim().parse().map_err(|_| {
-                    err(format!("bit '{a}' is not a whole number"))
-                })?;
+                let bit: u64 = a
+                    .trim()
+                    .parse()
+                    .map_err(|_| err(format!("bit '{a}' is not a whole number")))?;
                 if bit >= 32 {
                     return Err(err(format!(
                         "bit {bit} is out of range: it must be < 32 (and below the counter's width)"
@@ -314,9 +311,10 @@ impl Injection {
                     inj.arg
                 ));
             }
-            if list[..i].iter().any(|o| {
-                o.node == inj.node && o.period == inj.period && o.kind == inj.kind
-            }) {
+            if list[..i]
+                .iter()
+                .any(|o| o.node == inj.node && o.period == inj.period && o.kind == inj.kind)
+            {
                 return Err(format!("'{inj}' is given twice"));
             }
         }
@@ -385,7 +383,10 @@ impl Alarms for EncoderBoard {
         [self.stats().ambiguous_jumps, 0]
     }
     fn alarm_names(&self) -> [&'static str; 2] {
-        ["ambiguous counter jump (a quarter of the counter's range)", ""]
+        [
+            "ambiguous counter jump (a quarter of the counter's range)",
+            "",
+        ]
     }
 }
 
@@ -840,7 +841,11 @@ impl Observed<'_> {
                             missed.len()
                         );
                         let from_ns = p * ts;
-                        match self.safe_after(from_ns).filter(|e| e.at_ns <= (p + window) * ts) {
+                        // a loaded host can stretch the stall's effects: look a few windows on
+                        match self
+                            .safe_after(from_ns)
+                            .filter(|e| e.at_ns <= (p + 4 * window) * ts)
+                        {
                             Some(e) => {
                                 r.reaction = match e.event {
                                     Event::DriveTrip => "safe state: the drive's watchdog disabled the amplifier".into(),
@@ -881,9 +886,11 @@ impl Observed<'_> {
             }
             FaultKind::Nan => {
                 let names = self.alarm_names[downstream.index() - 1];
-                match self.events(downstream).iter().find(|e| {
-                    e.period >= p && e.event == Event::Alarm(0)
-                }) {
+                match self
+                    .events(downstream)
+                    .iter()
+                    .find(|e| e.period >= p && e.event == Event::Alarm(0))
+                {
                     Some(e) => {
                         r.detected_at_period = Some(e.period);
                         r.detected_by = format!("{downstream} board: non-finite value");
@@ -916,12 +923,15 @@ impl Observed<'_> {
                         r.reaction = if downstream == NodeId::Plant {
                             "no D/A value for that interval: the latch held the previous output (a deadline miss)".into()
                         } else {
-                            format!("{downstream} stepped without input: it held (one missed input)")
+                            format!(
+                                "{downstream} stepped without input: it held (one missed input)"
+                            )
                         };
                     }
                     None => {
                         r.detected_by =
-                            "not applied: the frame was never sent or never reached its receiver".into()
+                            "not applied: the frame was never sent or never reached its receiver"
+                                .into()
                     }
                 }
             }

@@ -17,12 +17,12 @@ use super::board_stage::BoardStage;
 use super::causes::{attribute, GapLog};
 use super::clock::Clock;
 use super::harden::{lock_memory, MemLock};
-use super::inject::{Injection, Observed, PanicReport};
 use super::host::HostRt;
+use super::inject::Alarms as _;
+use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::PlantStage;
 use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
-use super::inject::Alarms as _;
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;
@@ -316,10 +316,7 @@ pub fn run_loop(
         })
         .collect();
     Ok(collect(
-        Ended {
-            panics,
-            stopped_ns,
-        },
+        Ended { panics, stopped_ns },
         spec,
         &timing,
         stages,

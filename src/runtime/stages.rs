@@ -62,12 +62,7 @@ pub type Abort = Arc<AtomicBool>;
 
 impl Stages {
     /// Gives every stage the run's abort flag and its faults (none: nothing to do, nothing checked).
-    pub fn arm(
-        &mut self,
-        abort: &Abort,
-        faults: &[super::inject::Injection],
-        t: &Timing,
-    ) {
+    pub fn arm(&mut self, abort: &Abort, faults: &[super::inject::Injection], t: &Timing) {
         use super::inject::StageFaults;
         let up = |n: NodeId| t.depth(NodeId::ALL[(n.index() + 3) % 4]);
         let f = |n: NodeId| StageFaults::for_node(n, faults, up(n), t.ts_ns);

@@ -117,12 +117,7 @@ impl TripLimits {
             1.0,
             f64::INFINITY,
         )?;
-        bad(
-            "faults.velocity_hold_s",
-            self.velocity_hold_s,
-            0.0,
-            3600.0,
-        )?;
+        bad("faults.velocity_hold_s", self.velocity_hold_s, 0.0, 3600.0)?;
         bad("faults.stuck_s", self.stuck_s, 0.0, f64::INFINITY)
     }
 
