@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 use anyhow::Result;
 use serde::Serialize;
 
+use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Links, Measured, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
@@ -106,6 +107,17 @@ pub struct BudgetRow {
     pub slack_ns: i64,
     /// `ts_ns - work_bound_p50_ns`.
     pub slack_p50_ns: i64,
+    /// The floor under the critical path at p50, measured in the same run ([`super::floor`]), ns.
+    pub floor_p50_ns: u64,
+    /// The floor at p99, ns.
+    pub floor_p99_ns: u64,
+    /// `critical_path_p50_ns / floor_p50_ns`.
+    pub critical_path_over_floor_p50: f64,
+    /// `critical_path_p99_ns / floor_p99_ns`.
+    pub critical_path_over_floor_p99: f64,
+    /// The floor's parts: each cross-core hop's same-size ping-pong, the board steps, the hand-over, the
+    /// clock reads.
+    pub floor: Floor,
 }
 
 fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
@@ -157,6 +169,9 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
     }
 }
 
+/// Ping-pong samples per hop of the floor (each of 10 round trips).
+pub const FLOOR_SAMPLES: usize = 5_000;
+
 /// The budget of `target` at `ts_ns`: one run of `cycles` periods with the synthetic load `load_ns`.
 ///
 /// # Errors
@@ -171,6 +186,13 @@ pub fn budget_row(
     wait: Wait,
 ) -> Result<BudgetRow> {
     let m = measure(target, ts_ns, cycles, load_ns, harden, wait)?;
+    let fl = floor(
+        target,
+        &m,
+        clock_read,
+        crate::scenario::Scenario::default().timing.link_capacity,
+        FLOOR_SAMPLES,
+    );
     let ps = parts(target, &m);
     let sum: u64 = ps.iter().map(|p| p.p50_ns).sum();
     let names = ["plant", "encoder", "control", "dac"];
@@ -202,6 +224,11 @@ pub fn budget_row(
         unaccounted_p50_ns: m.critical_path_p50_ns as i64 - sum as i64,
         slack_ns: ts_ns as i64 - m.work_bound_p99_ns as i64,
         slack_p50_ns: ts_ns as i64 - m.work_bound_p50_ns as i64,
+        floor_p50_ns: fl.floor_p50_ns,
+        floor_p99_ns: fl.floor_p99_ns,
+        critical_path_over_floor_p50: ratio(m.critical_path_p50_ns, fl.floor_p50_ns),
+        critical_path_over_floor_p99: ratio(m.critical_path_p99_ns, fl.floor_p99_ns),
+        floor: fl,
     })
 }
 
@@ -319,6 +346,8 @@ pub struct BudgetReport {
     pub flop_table: Vec<super::t800::FlopItem>,
     /// Bytes per period of each link.
     pub link_bytes: Vec<super::t800::LinkBytes>,
+    /// The frame each link carries (payload and whole frame, `size_of`), bytes.
+    pub frame_sizes: Vec<super::floor::FrameSize>,
     /// The projection onto T800 boards with 10 and 20 Mbit/s links.
     pub t800: Vec<T800Projection>,
 }
@@ -329,6 +358,60 @@ pub fn t800_projections() -> Vec<T800Projection> {
         project(super::t800::T800_MFLOPS, 10.0),
         project(super::t800::T800_MFLOPS, 20.0),
     ]
+}
+
+/// The floor's lines for a table: its parts, the floor, and the critical path over it.
+pub fn floor_line(f: &Floor, cp50: u64, cp99: u64) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let mut parts: Vec<String> = f
+        .hops
+        .iter()
+        .map(|h| {
+            format!(
+                "hop {} {} B cores {}->{} {} ({})",
+                h.link,
+                h.frame_bytes,
+                h.from_core,
+                h.to_core,
+                h.rtrb_one_way_ns.p50,
+                h.rtrb_one_way_ns.p99
+            )
+        })
+        .collect();
+    parts.extend(
+        f.boards
+            .iter()
+            .map(|b| format!("{} {} ({})", b.0, b.1, b.2)),
+    );
+    if f.handover_ns.p50 > 0 {
+        parts.push(format!(
+            "plant hand-over {} ({})",
+            f.handover_ns.p50, f.handover_ns.p99
+        ));
+    }
+    parts.push(format!(
+        "{} clock reads {:.0}",
+        f.clock_reads,
+        f64::from(f.clock_reads) * f.clock_read_ns
+    ));
+    let _ = writeln!(s, "floor parts, p50 (p99): {}", parts.join(" + "));
+    let _ = write!(
+        s,
+        "floor: p50 {} ns, p99 {} ns; critical path / floor: p50 {:.2}, p99 {:.2}",
+        f.floor_p50_ns,
+        f.floor_p99_ns,
+        ratio(cp50, f.floor_p50_ns),
+        ratio(cp99, f.floor_p99_ns)
+    );
+    for h in &f.hops {
+        let _ = write!(
+            s,
+            "\nhop {}: loop p50 {} ns / same-size rtrb ping-pong p50 {} ns = {:.2} (one cache line: {} ns)",
+            h.link, h.loop_hop_p50_ns, h.rtrb_one_way_ns.p50, h.hop_over_pingpong, h.cacheline_one_way_p50_ns
+        );
+    }
+    s
 }
 
 impl BudgetReport {
@@ -411,6 +494,11 @@ impl BudgetReport {
                 "work bound = max(critical path, busiest worker): p50 {} ns, p99 {} ns ({} binds); slack = Ts - p99 = {} ns (at p50: {} ns)",
                 b.work_bound_p50_ns, b.work_bound_p99_ns, b.binds, b.slack_ns, b.slack_p50_ns
             );
+            let _ = writeln!(
+                s,
+                "{}",
+                floor_line(&b.floor, b.critical_path_p50_ns, b.critical_path_p99_ns)
+            );
         }
         if let Some(sw) = &self.sweep {
             let _ = writeln!(s, "\n== load sweep: shortest Ts (us) per synthetic load");
@@ -471,6 +559,21 @@ impl BudgetReport {
                 }
             );
         }
+        let frames: Vec<String> = self
+            .frame_sizes
+            .iter()
+            .map(|f| {
+                format!(
+                    "{} {} B ({} B payload)",
+                    f.link, f.frame_bytes, f.payload_bytes
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "frames in the ring (size_of Frame<message>): {}",
+            frames.join(", ")
+        );
         for p in &self.t800 {
             let boards: Vec<String> = p
                 .boards

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use anyhow::Result;
 use serde::Serialize;
 
+use super::floor::{floor, ratio, Floor};
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, Links, Measured, Target};
@@ -110,6 +111,22 @@ pub struct MinTsResult {
     /// Median hop of the links that cross cores at `min_ts_s`, ns (chained only: a pipelined hop waits a
     /// period by design; `dac->plant` is left out for the same reason: the plant reads it at its release).
     pub cross_core_hop_p50_ns: Option<u64>,
+    /// The critical path of that run at p50, ns (chained: sample to latch; pipelined: the busiest worker).
+    pub critical_path_p50_ns: u64,
+    /// The critical path at p99, ns.
+    pub critical_path_p99_ns: u64,
+    /// The busiest worker's busy time per period at p50, ns.
+    pub busiest_worker_p50_ns: u64,
+    /// The floor under that run's critical path at p50, measured right after it ([`super::floor`]), ns.
+    pub floor_p50_ns: Option<u64>,
+    /// The floor at p99, ns.
+    pub floor_p99_ns: Option<u64>,
+    /// `critical_path_p50_ns / floor_p50_ns`.
+    pub critical_path_over_floor_p50: Option<f64>,
+    /// `critical_path_p99_ns / floor_p99_ns`.
+    pub critical_path_over_floor_p99: Option<f64>,
+    /// The floor's parts.
+    pub floor: Option<Floor>,
     /// Everything measured at `min_ts_s`.
     #[serde(skip)]
     pub measured: Option<Measured>,
@@ -138,6 +155,11 @@ pub struct Ratios {
     pub min_ts_over_noise: BTreeMap<String, f64>,
     /// Per chained configuration: cross-core hop p50 over the ping-pong one-way median.
     pub hop_over_pingpong: BTreeMap<String, f64>,
+    /// Per chained configuration and cross-core link: the loop's hop p50 over the same-size rtrb
+    /// ping-pong's one way p50 between the same cores, measured in the same run.
+    pub hop_over_same_size_pingpong: BTreeMap<String, f64>,
+    /// Per configuration: critical path p50 over the floor p50.
+    pub critical_path_over_floor_p50: BTreeMap<String, f64>,
     /// Per configuration: min Ts over the plain sequential loop's min Ts.
     pub min_ts_over_plain: BTreeMap<String, f64>,
 }
@@ -153,6 +175,10 @@ pub struct MinTsReport {
     pub pingpong_one_way_ns: f64,
     /// Its smallest sample, ns.
     pub pingpong_one_way_min_ns: f64,
+    /// One clock read, ns (mean of 10^6).
+    pub clock_read_ns: f64,
+    /// The frame each link carries, bytes.
+    pub frame_sizes: Vec<super::floor::FrameSize>,
     /// The ratios.
     pub ratios: Ratios,
     /// The machine.
@@ -251,6 +277,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
     let noise = NoiseFloor::measure(&cores, opts.noise_ns, opts.harden);
     progress("ping-pong");
     let (pp_med, pp_min) = pingpong(opts.pingpong_samples);
+    let clock_read = super::budget::clock_read_ns(1_000_000);
+    let capacity = crate::scenario::Scenario::default().timing.link_capacity;
     let thr = opts.search.miss_ratio;
     let mut results = Vec::new();
     for (i, target) in opts.targets.iter().enumerate() {
@@ -386,7 +414,32 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             }
             _ => None,
         };
+        progress(&format!("[{}/{n}] {target}: the floor", i + 1));
+        let fl = m.as_ref().map(|m| {
+            floor(
+                target,
+                m,
+                clock_read,
+                capacity,
+                super::budget::FLOOR_SAMPLES,
+            )
+        });
+        let (cp50, cp99, bw50) = m.as_ref().map_or((0, 0, 0), |m| {
+            (
+                m.critical_path_p50_ns,
+                m.critical_path_p99_ns,
+                m.busiest_worker_p50_ns,
+            )
+        });
         results.push(MinTsResult {
+            critical_path_p50_ns: cp50,
+            critical_path_p99_ns: cp99,
+            busiest_worker_p50_ns: bw50,
+            floor_p50_ns: fl.as_ref().map(|f| f.floor_p50_ns),
+            floor_p99_ns: fl.as_ref().map(|f| f.floor_p99_ns),
+            critical_path_over_floor_p50: fl.as_ref().map(|f| ratio(cp50, f.floor_p50_ns)),
+            critical_path_over_floor_p99: fl.as_ref().map(|f| ratio(cp99, f.floor_p99_ns)),
+            floor: fl,
             placement: target.placement(),
             policy: target.policy(),
             link: target.link(),
@@ -425,6 +478,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         noise_floor: noise.summary(thr),
         pingpong_one_way_ns: pp_med,
         pingpong_one_way_min_ns: pp_min,
+        clock_read_ns: clock_read,
+        frame_sizes: super::floor::frame_sizes().to_vec(),
         ratios,
         machine,
         loadavg_1min_end: super::machine::loadavg_1min(),
@@ -464,6 +519,15 @@ fn ratios(results: &[MinTsResult], pp: f64) -> Ratios {
         }
         if let (Some(a), Some(p)) = (x.min_ts_s, plain) {
             r.min_ts_over_plain.insert(label.clone(), a / p);
+        }
+        if let Some(f) = &x.floor {
+            if let Some(v) = x.critical_path_over_floor_p50.filter(|v| v.is_finite()) {
+                r.critical_path_over_floor_p50.insert(label.clone(), v);
+            }
+            for h in f.hops.iter().filter(|h| h.hop_over_pingpong.is_finite()) {
+                r.hop_over_same_size_pingpong
+                    .insert(format!("{label} {}", h.link), h.hop_over_pingpong);
+            }
         }
         if let Some(h) = x.cross_core_hop_p50_ns {
             if pp.is_finite() && pp > 0.0 {
@@ -620,6 +684,20 @@ impl MinTsReport {
                     w.ts_s * 1e6
                 ))
             );
+            if let Some(f) = &r.floor {
+                let _ = writeln!(
+                    s,
+                    "{} {} {}: critical path p50 {} ns, p99 {} ns; busiest worker p50 {} ns\n  {}",
+                    r.placement,
+                    r.policy,
+                    r.link,
+                    r.critical_path_p50_ns,
+                    r.critical_path_p99_ns,
+                    r.busiest_worker_p50_ns,
+                    super::budget::floor_line(f, r.critical_path_p50_ns, r.critical_path_p99_ns)
+                        .replace('\n', "\n  ")
+                );
+            }
             if let Some(m) = r
                 .measured
                 .as_ref()
@@ -685,9 +763,20 @@ impl MinTsReport {
         );
         let _ = writeln!(
             s,
-            "ping-pong one way: median {:.0} ns, min {:.0} ns",
-            self.pingpong_one_way_ns, self.pingpong_one_way_min_ns
+            "ping-pong one way: median {:.0} ns, min {:.0} ns; clock read {:.1} ns",
+            self.pingpong_one_way_ns, self.pingpong_one_way_min_ns, self.clock_read_ns
         );
+        let frames: Vec<String> = self
+            .frame_sizes
+            .iter()
+            .map(|f| {
+                format!(
+                    "{} {} B ({} B payload)",
+                    f.link, f.frame_bytes, f.payload_bytes
+                )
+            })
+            .collect();
+        let _ = writeln!(s, "frames: {}", frames.join(", "));
         let ratio_block = |s: &mut String, name: &str, m: &BTreeMap<String, f64>| {
             for (k, v) in m {
                 let _ = writeln!(s, "  {name} [{k}]: {v:.2}");
@@ -723,6 +812,16 @@ impl MinTsReport {
             &mut s,
             "hop p50 / ping-pong",
             &self.ratios.hop_over_pingpong,
+        );
+        ratio_block(
+            &mut s,
+            "hop p50 / same-size rtrb ping-pong",
+            &self.ratios.hop_over_same_size_pingpong,
+        );
+        ratio_block(
+            &mut s,
+            "critical path p50 / floor p50",
+            &self.ratios.critical_path_over_floor_p50,
         );
         ratio_block(
             &mut s,

@@ -10,9 +10,12 @@
 //! * [`min_ts`]: the benchmark with its ratios; [`plot`]: its CSV and SVG files;
 //! * [`budget`]: the per-period breakdown and the load sweep; [`t800`]: the FLOP and byte counts and their
 //!   projection onto the paper's transputers;
+//! * [`floor`]: the floor under the critical path, measured in the same run (same-size ping-pongs, board
+//!   steps, the plant's hand-over, clock reads);
 //! * [`machine`]: the description of the machine.
 
 pub mod budget;
+pub mod floor;
 pub mod machine;
 pub mod min_ts;
 pub mod noise;

@@ -181,6 +181,8 @@ pub struct Measured {
     pub plant_fault: Option<String>,
     /// The cores the run's threads were pinned to.
     pub cores: Vec<usize>,
+    /// The core each node ran on (nodes whose pinning failed are left out).
+    pub node_cores: BTreeMap<&'static str, usize>,
 }
 
 /// The work-bound sampling time of a run, and its definition (checked against the runtime's code):
@@ -302,6 +304,10 @@ pub fn measure(
                 release_jitter_ns: r.release_jitter.summary().into(),
                 workers: vec![("plant+encoder+control+dac".into(), busy)],
                 cores: r.core.into_iter().collect(),
+                node_cores: r
+                    .core
+                    .map(|c| NodeId::ALL.iter().map(|n| (n.name(), c)).collect())
+                    .unwrap_or_default(),
                 max_abs_error_counts: r.max_abs_error_counts,
                 plant_fault: r.plant_fault,
             })
@@ -355,5 +361,10 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
         cores: r.workers.iter().filter_map(|w| w.core).collect(),
+        node_cores: r
+            .cores
+            .iter()
+            .filter_map(|(n, c)| c.map(|c| (*n, c)))
+            .collect(),
     }
 }

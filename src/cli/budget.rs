@@ -207,6 +207,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         sweep: sweep_rows,
         flop_table: crate::bench::t800::FLOP_TABLE.to_vec(),
         link_bytes: crate::bench::t800::link_bytes().to_vec(),
+        frame_sizes: crate::bench::floor::frame_sizes().to_vec(),
         t800: t800_projections(),
     };
     if a.json {

@@ -1,0 +1,482 @@
+//! The floor under a period's critical path, measured in the same run as the loop (issue 9, "Targets"):
+//! what the same work costs with nothing of the runtime around it.
+//!
+//! * one **same-size rtrb ping-pong** one way per cross-core hop of the critical path: a frame of the real
+//!   message's size (`size_of::<Frame<T>>()`) bounced between two bare rtrb rings pinned to the cores the
+//!   hop's two workers ran on, beside the one-cache-line ping-pong on the same cores
+//!   ([`deltaloop_channels::pingpong_one_way_ns`]);
+//! * the **three board steps**, as the run measured them (their compute histograms);
+//! * the **plant's hand-over**: reading the encoder counts of a plant whose interval is already
+//!   integrated (what the plant does at a release once it has integrated ahead), timed here;
+//! * the **clock reads** a loop cannot do without: one to see the release, one to stamp the latch.
+//!
+//! Chained: the critical path is plant -> encoder -> control -> D/A, so the floor is the hand-over, the
+//! three board steps, the hops of `plant->encoder`, `encoder->control` and `control->dac` that cross cores
+//! (`dac->plant` is not on the path: the latch instant is the D/A board's send) and the two clock reads.
+//! Pipelined: each worker only does its own stages in a period, so the floor is the largest over workers of
+//! its stages' compute (the plant's hand-over in place of its integration) plus one clock read. The plain
+//! loop: the hand-over, the three board steps, two clock reads, no hop.
+//!
+//! p50 floors add the parts' medians, p99 floors their p99s (an upper figure: the parts' tails do not all
+//! come in the same period).
+
+use std::sync::Barrier;
+
+use deltaloop_channels::{rtrb, Frame};
+use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
+use serde::Serialize;
+
+use super::probe::{Measured, Target, LINKS};
+use crate::runtime::clock::Clock;
+use crate::runtime::placement::NodeId;
+use crate::runtime::report::Percentiles;
+use crate::runtime::Policy;
+
+/// Round trips per ping-pong sample: the two clock reads of a sample are spread over `2 * ROUNDS` one-way
+/// trips (about 1.4 ns each at 27.5 ns per read).
+const ROUNDS: u32 = 10;
+
+/// Spins of a waiting ping-pong thread before it also yields (so it cannot hang on one core).
+const SPINS_BEFORE_YIELD: u32 = 1 << 16;
+
+/// The clock reads on a chained period's path that no loop can do without: the release and the latch stamp.
+pub const PATH_CLOCK_READS: u32 = 2;
+
+/// One link's frame: its payload and the whole frame with the header, bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct FrameSize {
+    /// Link name.
+    pub link: &'static str,
+    /// `size_of` of the message, bytes.
+    pub payload_bytes: usize,
+    /// `size_of::<Frame<message>>()`: what one slot of the ring holds, bytes.
+    pub frame_bytes: usize,
+}
+
+/// The frame sizes of the four links, in data-flow order.
+pub fn frame_sizes() -> [FrameSize; 4] {
+    fn f<T>(link: &'static str) -> FrameSize {
+        FrameSize {
+            link,
+            payload_bytes: std::mem::size_of::<T>(),
+            frame_bytes: std::mem::size_of::<Frame<T>>(),
+        }
+    }
+    [
+        f::<CountsSample>(LINKS[0].0),
+        f::<JointStates>(LINKS[1].0),
+        f::<Commands>(LINKS[2].0),
+        f::<DacCodes>(LINKS[3].0),
+    ]
+}
+
+/// One hop of the floor: a cross-core link on the critical path and its ping-pongs on the same cores.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HopFloor {
+    /// Link name.
+    pub link: &'static str,
+    /// The sender's core.
+    pub from_core: usize,
+    /// The receiver's core.
+    pub to_core: usize,
+    /// The frame bounced, bytes (`size_of::<Frame<message>>()`).
+    pub frame_bytes: usize,
+    /// Same-size rtrb ping-pong, one way, p50 and p99 over the samples, ns.
+    pub rtrb_one_way_ns: Percentiles,
+    /// One cache line bounced between the same cores, one way, median, ns.
+    pub cacheline_one_way_p50_ns: u64,
+    /// The hop the loop measured on this link, p50, ns.
+    pub loop_hop_p50_ns: u64,
+    /// `loop_hop_p50_ns / rtrb_one_way_ns.p50`.
+    pub hop_over_pingpong: f64,
+}
+
+/// The floor of one run's critical path, and its parts.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Floor {
+    /// The cross-core hops on the path.
+    pub hops: Vec<HopFloor>,
+    /// The board steps counted (node, p50, p99), ns.
+    pub boards: Vec<(&'static str, u64, u64)>,
+    /// The plant's hand-over (encoder counts of an integrated interval), p50 and p99, ns.
+    pub handover_ns: Percentiles,
+    /// Clock reads counted.
+    pub clock_reads: u32,
+    /// One clock read, ns.
+    pub clock_read_ns: f64,
+    /// The floor at p50, ns.
+    pub floor_p50_ns: u64,
+    /// The floor at p99, ns.
+    pub floor_p99_ns: u64,
+}
+
+/// The p50 / p99 / p99.9 / max of `v` (sorted in place), ns.
+fn percentiles(v: &mut [u64]) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles::default();
+    }
+    v.sort_unstable();
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    Percentiles {
+        p50: at(0.5),
+        p99: at(0.99),
+        p999: at(0.999),
+        max: v[v.len() - 1],
+    }
+}
+
+fn pin_to(core: usize) -> bool {
+    core_affinity::set_for_current(core_affinity::CoreId { id: core })
+}
+
+fn spin_pop<T>(rx: &mut rtrb::Consumer<T>) -> T {
+    let mut spins = 0u32;
+    loop {
+        if let Ok(v) = rx.pop() {
+            return v;
+        }
+        std::hint::spin_loop();
+        spins += 1;
+        if spins == SPINS_BEFORE_YIELD {
+            spins = 0;
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// A frame of `T` bounced between two bare rtrb rings of `capacity` slots, thread A pinned to `cores.0`
+/// and B to `cores.1`: `samples` samples of [`ROUNDS`] round trips each, timed by A; one value per sample,
+/// the one-way time (round trip / 2), ns.
+pub fn rtrb_pingpong<T: Copy + Default + Send>(
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+) -> Vec<u64> {
+    rtrb_pingpong_counted::<T>(samples, capacity, cores).0
+}
+
+/// [`rtrb_pingpong`], with the number of times the frame came back (the sequence number B increments).
+fn rtrb_pingpong_counted<T: Copy + Default + Send>(
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+) -> (Vec<u64>, u64) {
+    let (mut ab_tx, mut ab_rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
+    let (mut ba_tx, mut ba_rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
+    let ready = Barrier::new(2);
+    let total = samples as u64 * u64::from(ROUNDS);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            pin_to(cores.1);
+            ready.wait();
+            for _ in 0..total {
+                let mut f = spin_pop(&mut ab_rx);
+                f.seq += 1;
+                while ba_tx.push(f).is_err() {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        let a = s.spawn(|| {
+            pin_to(cores.0);
+            let clock = Clock::start();
+            ready.wait();
+            let mut out = Vec::with_capacity(samples);
+            let mut f = Frame::new(0, 0, 0, T::default());
+            for _ in 0..samples {
+                let t0 = clock.now_ns();
+                for _ in 0..ROUNDS {
+                    f.sent_ns = t0;
+                    while ab_tx.push(f).is_err() {
+                        std::hint::spin_loop();
+                    }
+                    f = spin_pop(&mut ba_rx);
+                }
+                let t1 = clock.now_ns();
+                out.push(t1.saturating_sub(t0) / (2 * u64::from(ROUNDS)));
+            }
+            (out, f.seq)
+        });
+        a.join().expect("ping-pong thread A panicked")
+    })
+}
+
+/// The same-size rtrb ping-pong of link `index` (0 plant->encoder .. 3 dac->plant), one way, ns.
+fn pingpong_of_link(
+    index: usize,
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+) -> Vec<u64> {
+    match index {
+        0 => rtrb_pingpong::<CountsSample>(samples, capacity, cores),
+        1 => rtrb_pingpong::<JointStates>(samples, capacity, cores),
+        2 => rtrb_pingpong::<Commands>(samples, capacity, cores),
+        _ => rtrb_pingpong::<DacCodes>(samples, capacity, cores),
+    }
+}
+
+/// The plant's hand-over: `encoder_counts()` of the main job's plant, timed over `samples` batches of 100
+/// calls on the calling thread's core, ns per call.
+pub fn handover_ns(samples: usize) -> Percentiles {
+    let Ok(built) = crate::scenario::Scenario::default().build(false, None) else {
+        return Percentiles::default();
+    };
+    let plant = built.nodes.plant;
+    let clock = Clock::start();
+    let mut v = Vec::with_capacity(samples);
+    for _ in 0..samples {
+        let t0 = clock.now_ns();
+        for _ in 0..100 {
+            std::hint::black_box(std::hint::black_box(&plant).encoder_counts());
+        }
+        v.push((clock.now_ns() - t0) / 100);
+    }
+    percentiles(&mut v)
+}
+
+/// The floor of `m`'s critical path (see the module), measuring the ping-pongs between the cores its
+/// workers ran on and the hand-over on the plant's core, now. `capacity`: the loop's link capacity, frames;
+/// `samples`: ping-pong samples per hop.
+pub fn floor(
+    target: &Target,
+    m: &Measured,
+    clock_read_ns: f64,
+    capacity: usize,
+    samples: usize,
+) -> Floor {
+    let node = |n: &'static str| {
+        let p = m.nodes.get(n).copied().unwrap_or_default();
+        (n, p.p50, p.p99)
+    };
+    let plant_core = m.node_cores.get("plant").copied();
+    let handover = pinned_on(plant_core, || handover_ns(samples.max(1)));
+    let reads = |k: u32| (f64::from(k) * clock_read_ns).round() as u64;
+    let mut hops = Vec::new();
+    let (boards, with_plant, clock_reads) = match target.policy() {
+        Policy::Chained => {
+            for (i, (name, from, to)) in LINKS[..3].iter().enumerate() {
+                let (Some(a), Some(b)) = (
+                    m.node_cores.get(from.name()).copied(),
+                    m.node_cores.get(to.name()).copied(),
+                ) else {
+                    continue;
+                };
+                if !m.cross_core_links.contains(name) {
+                    continue;
+                }
+                let mut v = pingpong_of_link(i, samples, capacity, (a, b));
+                let p = percentiles(&mut v);
+                let cl =
+                    deltaloop_channels::pingpong_one_way_ns(samples.max(1), 100, Some((a, b)), {
+                        let c = Clock::start();
+                        move || c.now_ns()
+                    })
+                    .map_or(0, |r| {
+                        let mut v = r.one_way_ns;
+                        percentiles(&mut v).p50
+                    });
+                let hop = m.links.get(name).map_or(0, |l| l.p50);
+                hops.push(HopFloor {
+                    link: name,
+                    from_core: a,
+                    to_core: b,
+                    frame_bytes: frame_sizes()[i].frame_bytes,
+                    rtrb_one_way_ns: p,
+                    cacheline_one_way_p50_ns: cl,
+                    loop_hop_p50_ns: hop,
+                    hop_over_pingpong: if p.p50 > 0 {
+                        hop as f64 / p.p50 as f64
+                    } else {
+                        f64::NAN
+                    },
+                });
+            }
+            (
+                vec![node("encoder"), node("control"), node("dac")],
+                true,
+                PATH_CLOCK_READS,
+            )
+        }
+        Policy::Pipelined => {
+            // the worker whose stages' floor is the largest
+            let mut best: (Vec<(&'static str, u64, u64)>, bool, u64) = (Vec::new(), false, 0);
+            for (nodes, _) in &m.workers {
+                let mut b = Vec::new();
+                let mut plant = false;
+                for n in nodes.split('+') {
+                    match NodeId::ALL.iter().find(|id| id.name() == n) {
+                        Some(NodeId::Plant) => plant = true,
+                        Some(id) => b.push(node(id.name())),
+                        None => {}
+                    }
+                }
+                let sum = b.iter().map(|x| x.1).sum::<u64>() + if plant { handover.p50 } else { 0 };
+                if sum >= best.2 {
+                    best = (b, plant, sum);
+                }
+            }
+            (best.0, best.1, 1)
+        }
+    };
+    let plant = |q: u64| if with_plant { q } else { 0 };
+    let floor_p50_ns = hops.iter().map(|h| h.rtrb_one_way_ns.p50).sum::<u64>()
+        + boards.iter().map(|b| b.1).sum::<u64>()
+        + plant(handover.p50)
+        + reads(clock_reads);
+    let floor_p99_ns = hops.iter().map(|h| h.rtrb_one_way_ns.p99).sum::<u64>()
+        + boards.iter().map(|b| b.2).sum::<u64>()
+        + plant(handover.p99)
+        + reads(clock_reads);
+    Floor {
+        hops,
+        boards,
+        handover_ns: handover,
+        clock_reads,
+        clock_read_ns,
+        floor_p50_ns,
+        floor_p99_ns,
+    }
+}
+
+/// Runs `f` on a thread pinned to `core` (or on a fresh unpinned one), so the caller's affinity is kept.
+fn pinned_on<R: Send>(core: Option<usize>, f: impl FnOnce() -> R + Send) -> R {
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            if let Some(c) = core {
+                pin_to(c);
+            }
+            f()
+        })
+        .join()
+        .expect("floor thread panicked")
+    })
+}
+
+/// `a / b`, NaN when `b` is 0.
+pub fn ratio(a: u64, b: u64) -> f64 {
+    if b == 0 {
+        f64::NAN
+    } else {
+        a as f64 / b as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The frame sizes are those of the types the links carry, header included.
+    #[test]
+    fn frame_sizes_are_the_link_types() {
+        let s = frame_sizes();
+        assert_eq!(s[0].payload_bytes, 12);
+        assert_eq!(s[0].frame_bytes, 24 + 16, "12 B of counts padded to 8 B");
+        assert_eq!(s[3].frame_bytes, std::mem::size_of::<Frame<DacCodes>>());
+        for f in s {
+            assert!(f.frame_bytes >= f.payload_bytes + 24);
+        }
+    }
+
+    /// The ping-pong returns one sample per request, and the bounced frame comes back each time (the
+    /// receiver increments its sequence number): a lost frame would hang, a duplicated one leave B behind.
+    #[test]
+    fn rtrb_pingpong_gives_one_value_per_sample() {
+        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        let (v, back) = rtrb_pingpong_counted::<JointStates>(20, 4, (0, last));
+        assert_eq!(v.len(), 20);
+        assert_eq!(back, 20 * u64::from(ROUNDS));
+    }
+
+    fn measured(cross: Vec<&'static str>, node_cores: [(&'static str, usize); 4]) -> Measured {
+        let p = |p50, p99| Percentiles {
+            p50,
+            p99,
+            p999: p99,
+            max: p99,
+        };
+        Measured {
+            ts_ns: 20_000,
+            cycles: 1000,
+            miss_ratio: 0.0,
+            misses_by_cause: Default::default(),
+            own_miss_ratio: 0.0,
+            e2e_latency_ns: p(1000, 2000),
+            critical_path_p50_ns: 1000,
+            critical_path_p99_ns: 2000,
+            busiest_worker_p50_ns: 900,
+            busiest_worker_p99_ns: 1900,
+            work_bound_p50_ns: 1000,
+            work_bound_p99_ns: 2000,
+            binds: crate::bench::probe::Binds::CriticalPath,
+            nodes: [
+                ("plant", p(500, 900)),
+                ("encoder", p(40, 90)),
+                ("control", p(60, 120)),
+                ("dac", p(30, 70)),
+            ]
+            .into_iter()
+            .collect(),
+            links: LINKS.iter().map(|l| (l.0, p(300, 600))).collect(),
+            cross_core_links: cross,
+            release_jitter_ns: p(20, 40),
+            workers: vec![
+                ("plant+encoder+dac".into(), p(900, 1900)),
+                ("control".into(), p(100, 200)),
+            ],
+            max_abs_error_counts: [0.0; 3],
+            plant_fault: None,
+            cores: vec![0, 1],
+            node_cores: node_cores.into_iter().collect(),
+        }
+    }
+
+    /// The chained floor is the hand-over, the three boards, the cross-core hops on the path (never
+    /// `dac->plant`) and two clock reads; the pipelined one the busiest worker's own stages and one read.
+    #[test]
+    fn the_floor_adds_the_parts_on_the_path() {
+        // two cores where there are two (on one, the ping-pong threads take turns: slow, still right)
+        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        let cores = [("plant", 0), ("encoder", 0), ("control", last), ("dac", 0)];
+        let m = measured(
+            vec!["encoder->control", "control->dac", "dac->plant"],
+            cores,
+        );
+        let chained = Target::Runtime {
+            placement: "io-control".into(),
+            policy: Policy::Chained,
+            link: deltaloop_channels::LinkKind::Rtrb,
+        };
+        let f = floor(&chained, &m, 25.0, 8, 10);
+        let links: Vec<_> = f.hops.iter().map(|h| h.link).collect();
+        assert_eq!(links, ["encoder->control", "control->dac"]);
+        assert_eq!(f.hops[0].frame_bytes, frame_sizes()[1].frame_bytes);
+        assert_eq!(f.hops[0].loop_hop_p50_ns, 300);
+        let hops: u64 = f.hops.iter().map(|h| h.rtrb_one_way_ns.p50).sum();
+        assert_eq!(f.floor_p50_ns, hops + 40 + 60 + 30 + f.handover_ns.p50 + 50);
+        let hops99: u64 = f.hops.iter().map(|h| h.rtrb_one_way_ns.p99).sum();
+        assert_eq!(
+            f.floor_p99_ns,
+            hops99 + 90 + 120 + 70 + f.handover_ns.p99 + 50
+        );
+        let pipelined = Target::Runtime {
+            placement: "io-control".into(),
+            policy: Policy::Pipelined,
+            link: deltaloop_channels::LinkKind::Rtrb,
+        };
+        let f = floor(&pipelined, &m, 25.0, 8, 10);
+        assert!(f.hops.is_empty());
+        assert_eq!(f.floor_p50_ns, 40 + 30 + f.handover_ns.p50 + 25);
+        let plain = floor(&Target::Plain, &measured(vec![], cores), 25.0, 8, 10);
+        assert!(plain.hops.is_empty());
+        assert_eq!(plain.floor_p50_ns, 130 + plain.handover_ns.p50 + 50);
+    }
+
+    #[test]
+    fn percentiles_of_a_known_sample() {
+        let mut v: Vec<u64> = (1..=100).rev().collect();
+        let p = percentiles(&mut v);
+        assert_eq!((p.p50, p.p99, p.max), (51, 99, 100));
+        assert_eq!(percentiles(&mut []), Percentiles::default());
+    }
+}
