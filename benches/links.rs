@@ -44,26 +44,73 @@ fn pin(core: Option<usize>) {
 
 const STOP: u64 = u64::MAX;
 
-/// A persistent echo thread for one link kind: receives on `a->b`, sends the same frame back on `b->a`.
-struct LinkEcho {
-    tx: Tx<u64>,
-    rx: Rx<u64>,
+/// The two ends of a one-way channel of `Frame<u64>` the echo runs over: deltaloop's links, or bare
+/// rtrb (statically dispatched: the bare echo pays nothing for sharing the code).
+trait Ends: Send + 'static {
+    /// The sending end.
+    type Tx: Send + 'static;
+    /// The receiving end.
+    type Rx: Send + 'static;
+    /// Sends `f`; false when refused.
+    fn send(tx: &mut Self::Tx, f: Frame<u64>) -> bool;
+    /// The next frame, if any.
+    fn recv(rx: &mut Self::Rx) -> Option<Frame<u64>>;
+}
+
+/// deltaloop's link (framing, statistics, kind dispatch).
+struct Linked;
+
+impl Ends for Linked {
+    type Tx = Tx<u64>;
+    type Rx = Rx<u64>;
+    #[inline]
+    fn send(tx: &mut Tx<u64>, f: Frame<u64>) -> bool {
+        tx.try_send(f).is_ok()
+    }
+    #[inline]
+    fn recv(rx: &mut Rx<u64>) -> Option<Frame<u64>> {
+        rx.try_recv()
+    }
+}
+
+/// Bare rtrb carrying the same `Frame<u64>`: no stats, no dispatch.
+struct Bare;
+
+impl Ends for Bare {
+    type Tx = deltaloop_channels::rtrb::Producer<Frame<u64>>;
+    type Rx = deltaloop_channels::rtrb::Consumer<Frame<u64>>;
+    #[inline]
+    fn send(tx: &mut Self::Tx, f: Frame<u64>) -> bool {
+        tx.push(f).is_ok()
+    }
+    #[inline]
+    fn recv(rx: &mut Self::Rx) -> Option<Frame<u64>> {
+        rx.pop().ok()
+    }
+}
+
+/// A persistent echo thread: receives on `a->b`, sends the same frame back on `b->a`.
+struct Echo<E: Ends> {
+    tx: E::Tx,
+    rx: E::Rx,
     handle: Option<JoinHandle<()>>,
 }
 
-impl LinkEcho {
-    fn start(kind: LinkKind, echo_core: Option<usize>) -> Self {
-        let (tx, mut rx_b) = link::<u64>(kind, 64, "a->b");
-        let (mut tx_b, rx) = link::<u64>(kind, 64, "b->a");
+impl<E: Ends> Echo<E> {
+    /// Starts the echo on `echo_core` over the two channels `(a->b, b->a)`.
+    fn start(
+        ((tx, mut rx_b), (mut tx_b, rx)): ((E::Tx, E::Rx), (E::Tx, E::Rx)),
+        echo_core: Option<usize>,
+    ) -> Self {
         let handle = std::thread::spawn(move || {
             pin(echo_core);
             loop {
-                if let Some(f) = rx_b.try_recv() {
+                if let Some(f) = E::recv(&mut rx_b) {
                     if f.payload == STOP {
                         return;
                     }
                     // Capacity 64 and one frame in flight: the echo can never be refused.
-                    if tx_b.try_send(f).is_err() {
+                    if !E::send(&mut tx_b, f) {
                         panic!("echo refused");
                     }
                 } else {
@@ -71,7 +118,7 @@ impl LinkEcho {
                 }
             }
         });
-        LinkEcho {
+        Echo {
             tx,
             rx,
             handle: Some(handle),
@@ -80,9 +127,9 @@ impl LinkEcho {
 
     #[inline]
     fn round_trip(&mut self, i: u64) -> u64 {
-        let _ = self.tx.try_send(Frame::new(i, i, i, i));
+        let _ = E::send(&mut self.tx, Frame::new(i, i, i, i));
         loop {
-            if let Some(f) = self.rx.try_recv() {
+            if let Some(f) = E::recv(&mut self.rx) {
                 return f.payload;
             }
             std::hint::spin_loop();
@@ -90,67 +137,27 @@ impl LinkEcho {
     }
 }
 
-impl Drop for LinkEcho {
+impl<E: Ends> Drop for Echo<E> {
     fn drop(&mut self) {
-        let _ = self.tx.try_send(Frame::new(0, 0, 0, STOP));
+        let _ = E::send(&mut self.tx, Frame::new(0, 0, 0, STOP));
         if let Some(h) = self.handle.take() {
             h.join().unwrap();
         }
     }
 }
 
-/// The same echo over bare rtrb carrying the same `Frame<u64>`: no stats, no dispatch.
-struct BareEcho {
-    tx: deltaloop_channels::rtrb::Producer<Frame<u64>>,
-    rx: deltaloop_channels::rtrb::Consumer<Frame<u64>>,
-    handle: Option<JoinHandle<()>>,
+/// The echo over deltaloop's link of `kind`, capacity 64.
+fn link_echo(kind: LinkKind, echo_core: Option<usize>) -> Echo<Linked> {
+    let ab = link::<u64>(kind, 64, "a->b");
+    let ba = link::<u64>(kind, 64, "b->a");
+    Echo::start((ab, ba), echo_core)
 }
 
-impl BareEcho {
-    fn start(echo_core: Option<usize>) -> Self {
-        let (tx, mut rx_b) = RingBuffer::<Frame<u64>>::new(64);
-        let (mut tx_b, rx) = RingBuffer::<Frame<u64>>::new(64);
-        let handle = std::thread::spawn(move || {
-            pin(echo_core);
-            loop {
-                if let Ok(f) = rx_b.pop() {
-                    if f.payload == STOP {
-                        return;
-                    }
-                    if tx_b.push(f).is_err() {
-                        panic!("echo refused");
-                    }
-                } else {
-                    std::hint::spin_loop();
-                }
-            }
-        });
-        BareEcho {
-            tx,
-            rx,
-            handle: Some(handle),
-        }
-    }
-
-    #[inline]
-    fn round_trip(&mut self, i: u64) -> u64 {
-        let _ = self.tx.push(Frame::new(i, i, i, i));
-        loop {
-            if let Ok(f) = self.rx.pop() {
-                return f.payload;
-            }
-            std::hint::spin_loop();
-        }
-    }
-}
-
-impl Drop for BareEcho {
-    fn drop(&mut self) {
-        let _ = self.tx.push(Frame::new(0, 0, 0, STOP));
-        if let Some(h) = self.handle.take() {
-            h.join().unwrap();
-        }
-    }
+/// The same echo over bare rtrb, capacity 64.
+fn bare_echo(echo_core: Option<usize>) -> Echo<Bare> {
+    let ab = RingBuffer::<Frame<u64>>::new(64);
+    let ba = RingBuffer::<Frame<u64>>::new(64);
+    Echo::start((ab, ba), echo_core)
 }
 
 /// The floor: one cache line bounced between the two cores (A writes odd, B answers even).
@@ -235,7 +242,7 @@ fn one_hop(c: &mut Criterion) {
         });
     }
     {
-        let mut e = BareEcho::start(echo_core);
+        let mut e = bare_echo(echo_core);
         for i in 0..1000 {
             assert_eq!(e.round_trip(i), i, "bare rtrb echo broken");
         }
@@ -250,7 +257,7 @@ fn one_hop(c: &mut Criterion) {
         });
     }
     for kind in LinkKind::ALL {
-        let mut e = LinkEcho::start(kind, echo_core);
+        let mut e = link_echo(kind, echo_core);
         for i in 0..1000 {
             assert_eq!(e.round_trip(i), i, "{kind} echo broken");
         }
@@ -346,7 +353,7 @@ fn tails(_c: &mut Criterion) {
         report("pingpong_atomic", &h);
     }
     {
-        let mut e = BareEcho::start(echo_core);
+        let mut e = bare_echo(echo_core);
         let mut h = new_hist();
         for i in 0..N {
             let t0 = Instant::now();
@@ -356,7 +363,7 @@ fn tails(_c: &mut Criterion) {
         report("rtrb_bare", &h);
     }
     for kind in LinkKind::ALL {
-        let mut e = LinkEcho::start(kind, echo_core);
+        let mut e = link_echo(kind, echo_core);
         let mut h = new_hist();
         for i in 0..N {
             let t0 = Instant::now();

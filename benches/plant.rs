@@ -36,15 +36,46 @@ fn plant_benches(c: &mut Criterion) {
         })
     });
 
-    // One RK4 step = one `advance` with substeps = 1, moving (slipping) shafts, gravity on. The state is
-    // put back every 1000 steps (50 ms of motion), before the robot can reach its stops; a fault would make
-    // `advance` return early, so the bench counts them and fails if any occurred.
+    // One RK4 step = one `advance` with substeps = 1, moving (slipping) shafts, gravity on.
     let mut plant = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
     plant.set_command_volts([-0.5, -0.5, -0.5]);
     plant.set_state(q, dq).unwrap();
+    bench_steps(c, "rk4_step/whole_robot", &mut plant, (q, dq), |p, dt| {
+        p.advance(dt)
+    });
+    let mut reference = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
+    reference.set_command_volts([-0.5, -0.5, -0.5]);
+    reference.set_state(q, dq).unwrap();
+    bench_steps(
+        c,
+        "rk4_step_reference/whole_robot",
+        &mut reference,
+        (q, dq),
+        |p, dt| p.advance_reference(dt),
+    );
+
+    // Baseline: the sole arm (no kinematics).
+    let mut sole = DeltaPlant::new(&params, Configuration::SoleArm, 1).unwrap();
+    sole.set_command_volts([0.3, 0.0, 0.0]);
+    let home = ([0.0; 3], [1.0, 0.0, 0.0]);
+    bench_steps(c, "rk4_step/sole_arm", &mut sole, home, |p, dt| {
+        p.advance(dt)
+    });
+}
+
+/// Benchmarks `step(plant, 5e-5 s)` as `name`. The state is put back to `reset` (q, dq) every 1000 steps
+/// (50 ms of motion), before the robot can reach its stops; a fault would make `advance` return early, so
+/// the bench counts them and fails if any occurred.
+fn bench_steps(
+    c: &mut Criterion,
+    name: &str,
+    plant: &mut DeltaPlant,
+    (q, dq): ([f64; 3], [f64; 3]),
+    step: impl Fn(&mut DeltaPlant, f64),
+) {
     let mut n = 0u32;
     let mut faults = 0u64;
-    c.bench_function("rk4_step/whole_robot", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             n += 1;
             if n == 1000 {
@@ -52,45 +83,10 @@ fn plant_benches(c: &mut Criterion) {
                 faults += u64::from(plant.fault().is_some());
                 plant.set_state(q, dq).unwrap();
             }
-            plant.advance(black_box(5e-5));
+            step(plant, black_box(5e-5));
         })
     });
-    assert_eq!(faults, 0, "the benchmarked plant faulted");
-    let mut reference = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
-    reference.set_command_volts([-0.5, -0.5, -0.5]);
-    reference.set_state(q, dq).unwrap();
-    let mut n = 0u32;
-    let mut faults = 0u64;
-    c.bench_function("rk4_step_reference/whole_robot", |b| {
-        b.iter(|| {
-            n += 1;
-            if n == 1000 {
-                n = 0;
-                faults += u64::from(reference.fault().is_some());
-                reference.set_state(q, dq).unwrap();
-            }
-            reference.advance_reference(black_box(5e-5));
-        })
-    });
-    assert_eq!(faults, 0, "the benchmarked reference plant faulted");
-
-    // Baseline: the sole arm (no kinematics).
-    let mut sole = DeltaPlant::new(&params, Configuration::SoleArm, 1).unwrap();
-    sole.set_command_volts([0.3, 0.0, 0.0]);
-    let mut m = 0u32;
-    let mut sole_faults = 0u64;
-    c.bench_function("rk4_step/sole_arm", |b| {
-        b.iter(|| {
-            m += 1;
-            if m == 1000 {
-                m = 0;
-                sole_faults += u64::from(sole.fault().is_some());
-                sole.set_state([0.0; 3], [1.0, 0.0, 0.0]).unwrap();
-            }
-            sole.advance(black_box(5e-5));
-        })
-    });
-    assert_eq!(sole_faults, 0, "the benchmarked sole arm faulted");
+    assert_eq!(faults, 0, "{name}: the benchmarked plant faulted");
 }
 
 criterion_group!(benches, plant_benches);

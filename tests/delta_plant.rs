@@ -509,22 +509,31 @@ fn cli_names_the_line_and_column_of_a_malformed_csv_and_writes_nothing() {
         assert!(!o.status.success());
         String::from_utf8_lossy(&o.stderr).into_owned()
     };
-    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,zero,0\n");
-    assert!(e.contains("line 3") && e.contains("column u2_v"), "{e}");
-    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,0\n0.001,0,0,0\n");
-    assert!(e.contains("line 4") && e.contains("column t_s"), "{e}");
-    let e = run("t_s,u1_v,u2_v\n0,0,0\n");
-    assert!(
-        e.contains("line 1") && e.contains("t_s,u1_v,u2_v,u3_v"),
-        "{e}"
-    );
-    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0\n");
-    assert!(e.contains("line 3"), "{e}");
-    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,NaN\n");
-    assert!(e.contains("line 3") && e.contains("column u3_v"), "{e}");
-    // the CSV's own text for a bad number, and a file with no newline refused before it fills memory
-    let e = run("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,1.5e,0,0\n");
-    assert!(e.contains("\"1.5e\" is not a number"), "{e}");
+    for (csv, wants) in [
+        (
+            "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,zero,0\n",
+            &["line 3", "column u2_v"][..],
+        ),
+        (
+            "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,0\n0.001,0,0,0\n",
+            &["line 4", "column t_s"],
+        ),
+        ("t_s,u1_v,u2_v\n0,0,0\n", &["line 1", "t_s,u1_v,u2_v,u3_v"]),
+        ("t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0\n", &["line 3"]),
+        (
+            "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,NaN\n",
+            &["line 3", "column u3_v"],
+        ),
+        // the CSV's own text for a bad number
+        (
+            "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,1.5e,0,0\n",
+            &["\"1.5e\" is not a number"],
+        ),
+    ] {
+        let e = run(csv);
+        assert!(wants.iter().all(|w| e.contains(w)), "{csv:?}: {e}");
+    }
+    // a file with no newline refused before it fills memory
     let e = run(&"0".repeat(100_000));
     assert!(e.contains("a line longer than 4096 bytes"), "{e}");
     assert!(!out.exists());

@@ -9,6 +9,13 @@ use deltaloop::scenario::Scenario;
 use deltaloop_nodes::design::Scheme;
 use deltaloop_sim::delta::Configuration;
 
+/// The largest |error| of joint 1 (counts) over the section V run of `scheme` at `xr`.
+fn joint1_error(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> f64 {
+    run(scheme, xr, sole_arm, feedforward)
+        .tracking
+        .max_abs_error_counts[0]
+}
+
 fn run(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport {
     let mut s = Scenario::default();
     s.timing.mode = Mode::Lockstep;
@@ -35,12 +42,8 @@ fn run(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport 
 /// counts).
 #[test]
 fn pppi_halves_the_whole_robot_error_of_ppi() {
-    let ppi = run(Scheme::Ppi, 0.0, false, true)
-        .tracking
-        .max_abs_error_counts[0];
-    let pppi = run(Scheme::Pppi, 10.0, false, true)
-        .tracking
-        .max_abs_error_counts[0];
+    let ppi = joint1_error(Scheme::Ppi, 0.0, false, true);
+    let pppi = joint1_error(Scheme::Pppi, 10.0, false, true);
     assert!(
         pppi < 0.6 * ppi,
         "P-P-PI {pppi} counts vs P-PI {ppi} counts"
@@ -55,15 +58,9 @@ fn pppi_halves_the_whole_robot_error_of_ppi() {
 /// identification was carried out" (P-PI, sole arm) — and the coupling of the whole robot makes P-PI worse.
 #[test]
 fn feedforward_helps_the_sole_arm_and_coupling_hurts_ppi() {
-    let sole_off = run(Scheme::Ppi, 0.0, true, false)
-        .tracking
-        .max_abs_error_counts[0];
-    let sole_on = run(Scheme::Ppi, 0.0, true, true)
-        .tracking
-        .max_abs_error_counts[0];
-    let whole_on = run(Scheme::Ppi, 0.0, false, true)
-        .tracking
-        .max_abs_error_counts[0];
+    let sole_off = joint1_error(Scheme::Ppi, 0.0, true, false);
+    let sole_on = joint1_error(Scheme::Ppi, 0.0, true, true);
+    let whole_on = joint1_error(Scheme::Ppi, 0.0, false, true);
     assert!(
         sole_on < 0.2 * sole_off,
         "feedforward: {sole_on} vs {sole_off} counts"
@@ -77,11 +74,7 @@ fn feedforward_helps_the_sole_arm_and_coupling_hurts_ppi() {
 /// A higher rejection factor rejects the coupling better: XR 18 tracks the whole robot better than XR 10.
 #[test]
 fn higher_rejection_factor_tracks_better() {
-    let xr10 = run(Scheme::Pppi, 10.0, false, true)
-        .tracking
-        .max_abs_error_counts[0];
-    let xr18 = run(Scheme::Pppi, 18.0, false, true)
-        .tracking
-        .max_abs_error_counts[0];
+    let xr10 = joint1_error(Scheme::Pppi, 10.0, false, true);
+    let xr18 = joint1_error(Scheme::Pppi, 18.0, false, true);
     assert!(xr18 < 0.7 * xr10, "XR 18: {xr18}, XR 10: {xr10} counts");
 }

@@ -2,6 +2,8 @@
 //! no lost or duplicated samples in real time, full links / late latches / watchdog provoked on purpose, and
 //! clean shutdown at the end and on interrupt. No assertion here depends on how fast the machine is.
 
+mod common;
+
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
@@ -338,25 +340,18 @@ fn ctrl_c_on_the_binary_ends_cleanly_with_the_report() {
 
 #[test]
 fn bad_run_flags_name_the_value() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args([
-            "run",
-            "--placement",
-            "plant+encoder+dac@7/control",
-            "--cycles",
-            "10",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--placement",
+        "plant+encoder+dac@7/control",
+        "--cycles",
+        "10",
+    ]);
+    assert!(!ok);
     assert!(err.contains("core 7"), "{err}");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(["run", "--ts", "-1", "--cycles", "10"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("-1"));
+    let (ok, _, err) = common::deltaloop(&["run", "--ts", "-1", "--cycles", "10"]);
+    assert!(!ok);
+    assert!(err.contains("-1"), "{err}");
 }
 
 /// A plant that needs 2.5 periods per step: catching up, the loop falls further behind every period;

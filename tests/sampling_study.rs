@@ -2,7 +2,9 @@
 //! studies' lockstep loop against the runtime's, the time-domain XR_max against the linear analysis and the
 //! paper's trend, determinism, shards, and bad input.
 
-use std::process::Command;
+mod common;
+
+use common::deltaloop;
 
 use deltaloop::runtime::plain::run_plain;
 use deltaloop::runtime::Policy;
@@ -10,18 +12,6 @@ use deltaloop::sampling::criterion::{envelope, Criterion, Reason, DAC_LSB_V};
 use deltaloop::sampling::lockstep::{self, LoopRun, Misses};
 use deltaloop::sampling::xr_max::{self, judge_at, linear_xr_max, Point, Search};
 use deltaloop::sampling::{build_nodes, Arm, Case};
-
-fn deltaloop(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(args)
-        .output()
-        .expect("run deltaloop");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 /// `x(t) = c + b t + a t^2 + A e^(sigma t) sin(w t)`: the envelope's fitted rate is `sigma`.
 #[test]

@@ -40,59 +40,62 @@ fn every_shipped_scenario_builds_and_the_main_one_is_the_default() {
     );
 }
 
-fn build_error(toml_text: &str) -> String {
-    let dir = std::env::temp_dir().join(format!(
-        "deltaloop-scn-{}-{}",
-        std::process::id(),
-        toml_text.len()
-    ));
+/// The scenario file `toml_text` read back (from `s.toml` in a temporary folder named by `tag`, removed
+/// after).
+fn read_scenario(tag: &str, toml_text: &str) -> anyhow::Result<Scenario> {
+    let dir = std::env::temp_dir().join(format!("deltaloop-scn-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("s.toml");
     std::fs::write(&p, toml_text).unwrap();
-    let r = Scenario::from_file(&p).and_then(|s| s.build(false, None).map(|_| ()));
+    let s = Scenario::from_file(&p);
     std::fs::remove_dir_all(&dir).unwrap();
+    s
+}
+
+fn build_error(toml_text: &str) -> String {
+    let r = read_scenario(&toml_text.len().to_string(), toml_text)
+        .and_then(|s| s.build(false, None).map(|_| ()));
     format!("{:#}", r.expect_err("must be refused"))
+}
+
+/// The scenario `toml_text` is refused with a message that contains every one of `wants`.
+fn assert_refused_naming(toml_text: &str, wants: &[&str]) {
+    let e = build_error(toml_text);
+    assert!(wants.iter().all(|w| e.contains(w)), "{toml_text:?}: {e}");
 }
 
 #[test]
 fn bad_scenarios_name_the_value_and_the_bound() {
-    let e = build_error("[loop]\nts_s = 2.0\n");
-    assert!(
-        e.contains("loop.ts_s = 2") && e.contains("[1e-7, 1]"),
-        "{e}"
-    );
-    let e = build_error("[control]\nxr = 3.0\n");
-    assert!(e.contains("xr = 3") && e.contains("wn^2/km"), "{e}");
-    let e = build_error("[control]\nsvf_method = \"rk4\"\n");
-    assert!(
-        e.contains("svf_method") && e.contains("`rk4`") && e.contains("`zoh`, `tustin`, `euler`"),
-        "{e}"
-    );
-    let e = build_error("[loop]\nlink = \"tcp\"\n");
-    assert!(
-        e.contains("link") && e.contains("`tcp`") && e.contains("`rtrb`"),
-        "{e}"
-    );
-    let e = build_error("[control]\nscheme = \"lqr\"\n");
-    assert!(e.contains("`lqr`") && e.contains("`pppi`"), "{e}");
-    let e = build_error("[robot]\nconfiguration = \"half\"\n");
-    assert!(e.contains("'half'"), "{e}");
-    let e = build_error("[loop]\nplacement = \"plant+encoder/control\"\n");
-    assert!(e.contains("'dac' is not placed"), "{e}");
-    let e = build_error("[loop]\nlnk = \"rtrb\"\n");
-    assert!(e.contains("unknown field `lnk`"), "{e}");
-    let e = build_error("[loop]\nwatchdog_ms = -1.0\n");
-    assert!(
-        e.contains("loop.watchdog_ms = -1") && e.contains("(0, 60000]"),
-        "{e}"
-    );
-    let e = build_error("[loop]\nwatchdog_periods = 0\n");
-    assert!(
-        e.contains("loop.watchdog_periods = 0") && e.contains(">= 1"),
-        "{e}"
-    );
-    let e = build_error("[loop]\ndrive_watchdog_ms = 1e9\n");
-    assert!(e.contains("loop.drive_watchdog_ms = 1000000000"), "{e}");
+    for (toml_text, wants) in [
+        ("[loop]\nts_s = 2.0\n", &["loop.ts_s = 2", "[1e-7, 1]"][..]),
+        ("[control]\nxr = 3.0\n", &["xr = 3", "wn^2/km"]),
+        (
+            "[control]\nsvf_method = \"rk4\"\n",
+            &["svf_method", "`rk4`", "`zoh`, `tustin`, `euler`"],
+        ),
+        ("[loop]\nlink = \"tcp\"\n", &["link", "`tcp`", "`rtrb`"]),
+        ("[control]\nscheme = \"lqr\"\n", &["`lqr`", "`pppi`"]),
+        ("[robot]\nconfiguration = \"half\"\n", &["'half'"]),
+        (
+            "[loop]\nplacement = \"plant+encoder/control\"\n",
+            &["'dac' is not placed"],
+        ),
+        ("[loop]\nlnk = \"rtrb\"\n", &["unknown field `lnk`"]),
+        (
+            "[loop]\nwatchdog_ms = -1.0\n",
+            &["loop.watchdog_ms = -1", "(0, 60000]"],
+        ),
+        (
+            "[loop]\nwatchdog_periods = 0\n",
+            &["loop.watchdog_periods = 0", ">= 1"],
+        ),
+        (
+            "[loop]\ndrive_watchdog_ms = 1e9\n",
+            &["loop.drive_watchdog_ms = 1000000000"],
+        ),
+    ] {
+        assert_refused_naming(toml_text, wants);
+    }
     let e = build_error("[control]\nsvf_wn_rad_s = 1e6\n");
     assert!(e.contains("1000000") || e.contains("1e6"), "{e}");
 }
@@ -127,12 +130,7 @@ fn run_out_writes_report_trace_and_plot() {
 /// which serde filled from an empty law instead of the main job's).
 #[test]
 fn a_scenario_changing_only_xr_keeps_the_rest_of_the_law() {
-    let dir = std::env::temp_dir().join(format!("deltaloop-scn-xr-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join("s.toml");
-    std::fs::write(&p, "[control]\nxr = 10.0\n").unwrap();
-    let s = Scenario::from_file(&p).unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
+    let s = read_scenario("xr", "[control]\nxr = 10.0\n").unwrap();
     assert_eq!(s.control.law.xr, Some(10.0));
     assert_eq!(s.control.law.wn_rad_s, Some(62.8));
     assert_eq!(s.control.law.zeta, Some(0.7));
@@ -148,30 +146,28 @@ fn a_scenario_changing_only_xr_keeps_the_rest_of_the_law() {
 /// allocated or run (a 2^64-1 cycle count or a 1e300 s duration used to run for ever).
 #[test]
 fn run_lengths_and_sizes_are_bounded_before_the_run() {
-    let e = build_error("[loop]\ncycles = 18446744073709551615\n");
-    assert!(
-        e.contains("1.8446744073709552e19 periods") && e.contains("at most 1e9"),
-        "{e}"
-    );
-    let e = build_error("[loop]\nduration_s = 1e300\n");
-    assert!(
-        e.contains("loop.duration_s = 1e300") && e.contains("at most 1e9"),
-        "{e}"
-    );
-    let e = build_error("[loop]\nlink_capacity = 16777216\n");
-    assert!(e.contains("16777216") && e.contains("[4, 65536]"), "{e}");
-    let e = build_error("[robot]\nsubsteps = 0\n");
-    assert!(
-        e.contains("robot.substeps = 0") && e.contains("[1, 1000]"),
-        "{e}"
-    );
+    for (toml_text, wants) in [
+        (
+            "[loop]\ncycles = 18446744073709551615\n",
+            &["1.8446744073709552e19 periods", "at most 1e9"][..],
+        ),
+        (
+            "[loop]\nduration_s = 1e300\n",
+            &["loop.duration_s = 1e300", "at most 1e9"],
+        ),
+        (
+            "[loop]\nlink_capacity = 16777216\n",
+            &["16777216", "[4, 65536]"],
+        ),
+        (
+            "[robot]\nsubsteps = 0\n",
+            &["robot.substeps = 0", "[1, 1000]"],
+        ),
+    ] {
+        assert_refused_naming(toml_text, wants);
+    }
     // a trace is preallocated: its bound is checked when one is asked for, not otherwise
-    let dir = std::env::temp_dir().join(format!("deltaloop-scn-trace-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join("s.toml");
-    std::fs::write(&p, "[loop]\ncycles = 6000000\n").unwrap();
-    let s = Scenario::from_file(&p).unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
+    let s = read_scenario("trace", "[loop]\ncycles = 6000000\n").unwrap();
     assert!(s.build(false, None).is_ok());
     let e = format!("{:#}", s.build(true, None).err().expect("trace refused"));
     assert!(e.contains("at most 5e6 rows"), "{e}");

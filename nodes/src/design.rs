@@ -125,6 +125,33 @@ impl PppiGains {
     }
 }
 
+/// The line a run prints for the law: `P-PI Kp .. Kv .. Tv .. s (XR ..)`.
+impl std::fmt::Display for PpiGains {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (kp, kv, tv_s, xr) = (self.kp, self.kv, self.tv_s, self.xr());
+        write!(f, "P-PI Kp {kp:.3} Kv {kv:.5} Tv {tv_s:.4} s (XR {xr:.2})")
+    }
+}
+
+/// The line a run prints for the law: `P-P-PI Kp .. Kv .. KA .. TA .. s (XR ..)`.
+impl std::fmt::Display for PppiGains {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (kp, kv, ka, ta_s, xr) = (self.kp, self.kv, self.ka, self.ta_s, self.xr());
+        write!(
+            f,
+            "P-P-PI Kp {kp:.3} Kv {kv:.3} KA {ka:.5} TA {ta_s:.4} s (XR {xr:.2})"
+        )
+    }
+}
+
+/// The line a run prints for the law: `PID kp .. ki .. kd ..`.
+impl std::fmt::Display for PidGains {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (kp, ki, kd) = (self.kp, self.ki, self.kd);
+        write!(f, "PID kp {kp:.4} ki {ki:.4} kd {kd:.6}")
+    }
+}
+
 /// A P-PI design: the gains with their rejection factor and recovery time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PpiDesign {
@@ -536,13 +563,10 @@ mod tests {
     /// `design --wn 1e-300` used to print KA = inf and XR = NaN and exit 0.
     #[test]
     fn a_spec_outside_the_formulas_range_is_refused_not_designed() {
-        let m = MotorModel {
-            km: 4.03,
-            tm_s: 0.0172,
-        };
+        let m = SEC4;
         let tiny = DesignSpec {
             wn_rad_s: 1e-300,
-            zeta: 0.7,
+            ..SPEC4
         };
         assert_eq!(
             design_pppi(&m, &tiny, 1000.0, None).unwrap_err(),
@@ -557,18 +581,12 @@ mod tests {
             design_ppi(&m, &tiny),
             Err(DesignError::OutOfRange { name: "wn", .. })
         ));
-        let ok = DesignSpec {
-            wn_rad_s: 34.0,
-            zeta: 0.7,
-        };
+        let ok = SPEC4;
         assert!(matches!(
             design_pppi(&m, &ok, 1e300, None),
             Err(DesignError::OutOfRange { name: "xr", .. })
         ));
-        let huge = MotorModel {
-            km: 1e300,
-            tm_s: 0.0172,
-        };
+        let huge = MotorModel { km: 1e300, ..SEC4 };
         assert!(matches!(
             design_ppi(&huge, &ok),
             Err(DesignError::OutOfRange { name: "km", .. })

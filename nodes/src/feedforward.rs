@@ -86,39 +86,25 @@ pub struct FeedforwardGains {
 impl FeedforwardGains {
     /// P-PI: `v_ref += dqd + ddqd/(km Kv)` (each term as enabled).
     pub fn ppi(km: f64, kv: f64, ff: &Feedforward) -> Self {
-        Self {
-            velocity: if ff.velocity { 1.0 } else { 0.0 },
-            acceleration: if ff.acceleration {
-                ppi_acceleration_gain(km, kv)
-            } else {
-                0.0
-            },
-            static_friction: ff.static_friction,
-        }
+        Self::enabled(ff, 1.0, ppi_acceleration_gain(km, kv))
     }
 
     /// P-P-PI: `v_ref += dqd`, `a_ref += (1 + 1/(km KA)) ddqd` (each as enabled).
     pub fn pppi(km: f64, ka: f64, ff: &Feedforward) -> Self {
-        Self {
-            velocity: if ff.velocity { 1.0 } else { 0.0 },
-            acceleration: if ff.acceleration {
-                pppi_acceleration_gain(km, ka)
-            } else {
-                0.0
-            },
-            static_friction: ff.static_friction,
-        }
+        Self::enabled(ff, 1.0, pppi_acceleration_gain(km, ka))
     }
 
     /// PID: `u += dqd/km + Tm ddqd/km` (model inverse, each as enabled).
     pub fn pid(model: &MotorModel, ff: &Feedforward) -> Self {
+        Self::enabled(ff, 1.0 / model.km, model.tm_s / model.km)
+    }
+
+    /// The terms `ff` enables, with the scheme's coefficients of `dqd` (`velocity`) and `ddqd`
+    /// (`acceleration`) and the static friction as given; a term not enabled is 0.
+    fn enabled(ff: &Feedforward, velocity: f64, acceleration: f64) -> Self {
         Self {
-            velocity: if ff.velocity { 1.0 / model.km } else { 0.0 },
-            acceleration: if ff.acceleration {
-                model.tm_s / model.km
-            } else {
-                0.0
-            },
+            velocity: if ff.velocity { velocity } else { 0.0 },
+            acceleration: if ff.acceleration { acceleration } else { 0.0 },
             static_friction: ff.static_friction,
         }
     }

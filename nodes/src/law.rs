@@ -112,16 +112,8 @@ impl JointLaw {
                         design_pppi(model, &spec()?, need(self.xr, "xr", scheme)?, self.ta_s)?.gains
                     }
                 };
-                let text = format!(
-                    "P-P-PI Kp {:.3} Kv {:.3} KA {:.5} TA {:.4} s (XR {:.2})",
-                    gains.kp,
-                    gains.kv,
-                    gains.ka,
-                    gains.ta_s,
-                    gains.xr()
-                );
                 let c = PppiController::new(gains, model.km, ts_s, limits, ff)?;
-                (JointController::Pppi(c), text)
+                (JointController::Pppi(c), gains.to_string())
             }
             Scheme::Ppi => {
                 let gains = match self.kp {
@@ -132,15 +124,8 @@ impl JointLaw {
                     },
                     None => design_ppi(model, &spec()?)?.gains,
                 };
-                let text = format!(
-                    "P-PI Kp {:.3} Kv {:.5} Tv {:.4} s (XR {:.2})",
-                    gains.kp,
-                    gains.kv,
-                    gains.tv_s,
-                    gains.xr()
-                );
                 let c = PpiController::new(gains, model.km, ts_s, limits, ff)?;
-                (JointController::Ppi(c), text)
+                (JointController::Ppi(c), gains.to_string())
             }
             Scheme::Pid => {
                 let gains = match self.kp {
@@ -151,12 +136,8 @@ impl JointLaw {
                     },
                     None => design_pid(model, &spec()?, None)?,
                 };
-                let text = format!(
-                    "PID kp {:.4} ki {:.4} kd {:.6}",
-                    gains.kp, gains.ki, gains.kd
-                );
                 let c = PidController::new(gains, ts_s, limits, ff, model)?;
-                (JointController::Pid(c), text)
+                (JointController::Pid(c), gains.to_string())
             }
         })
     }

@@ -258,15 +258,38 @@ pub fn max_stable_xr(
 pub fn largest_passing<E>(
     start: f64,
     cap: f64,
-    mut pass: impl FnMut(f64) -> Result<bool, E>,
+    pass: impl FnMut(f64) -> Result<bool, E>,
 ) -> Result<Option<f64>, E> {
+    largest_passing_by(
+        start,
+        cap,
+        |v| (v * 1.25).min(cap),
+        |lo, hi| (hi / lo - 1.0 > 1e-4).then(|| 0.5 * (lo + hi)),
+        pass,
+    )
+}
+
+/// The search of [`largest_passing`] over any ordered values: from `start`, step up by `grow` (which
+/// stops at `cap`) while `pass` holds, then bisect the passing/failing bracket `(lo, hi)` at
+/// `split(lo, hi)` until it says the bracket is narrow enough (`None`). `None` when `start` already
+/// fails; the last value scanned when every one passes.
+///
+/// # Errors
+/// The first error of `pass`.
+pub fn largest_passing_by<T: Copy + PartialOrd, E>(
+    start: T,
+    cap: T,
+    grow: impl Fn(T) -> T,
+    split: impl Fn(T, T) -> Option<T>,
+    mut pass: impl FnMut(T) -> Result<bool, E>,
+) -> Result<Option<T>, E> {
     if !pass(start)? {
         return Ok(None);
     }
     let mut lo = start;
     let mut hi = None;
     while lo < cap {
-        let next = (lo * 1.25).min(cap);
+        let next = grow(lo);
         if pass(next)? {
             lo = next;
         } else {
@@ -277,8 +300,7 @@ pub fn largest_passing<E>(
     let Some(mut hi) = hi else {
         return Ok(Some(lo));
     };
-    while hi / lo - 1.0 > 1e-4 {
-        let mid = 0.5 * (lo + hi);
+    while let Some(mid) = split(lo, hi) {
         if pass(mid)? {
             lo = mid;
         } else {

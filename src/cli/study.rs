@@ -379,13 +379,7 @@ fn read_json(path: &Path) -> Result<Value> {
 fn paper_board_error_counts() -> Result<f64> {
     let panel = section_v::PANELS[5];
     let c = section_v::case(&panel, crate::sampling::Feedforward::Both);
-    let r = crate::sampling::lockstep::run(
-        crate::sampling::build_nodes(&c)?,
-        c.ts_s,
-        (c.duration_s / c.ts_s).round() as u64,
-        c.delay_periods,
-        &Default::default(),
-    );
+    let r = crate::sampling::run_case(&c, &Default::default())?;
     Ok(r.max_abs_error_counts[0])
 }
 

@@ -222,6 +222,26 @@ impl Case {
     pub fn move_end_s(&self) -> f64 {
         MOVE_START_S + MOVE_S
     }
+
+    /// Periods of a run of the whole case: `duration_s / ts_s`, rounded.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s / self.ts_s).round() as u64
+    }
+}
+
+/// Runs `case` in lockstep for its whole duration ([`Case::cycles`] periods of `ts_s`, its command delay)
+/// with the samples `misses` lost.
+///
+/// # Errors
+/// The case's nodes cannot be built ([`build_nodes`]).
+pub fn run_case(case: &Case, misses: &lockstep::Misses) -> Result<lockstep::LoopRun> {
+    Ok(lockstep::run(
+        build_nodes(case)?,
+        case.ts_s,
+        case.cycles(),
+        case.delay_periods,
+        misses,
+    ))
 }
 
 /// The command delay of a policy, periods (what `--delay-periods` overrides).

@@ -10,8 +10,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::criterion::Criterion;
-use super::lockstep::{self, Misses};
-use super::{build_nodes, Arm, Case, PlantChange, Scheme};
+use super::lockstep::Misses;
+use super::{run_case, Arm, Case, PlantChange, Scheme};
 
 /// Payloads tried, kg.
 pub const PAYLOADS_KG: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
@@ -102,14 +102,7 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<Vec<RobustRow>> {
                     },
                     ..Case::section_v(d.xr, d.ts_s, Arm::WholeRobot)
                 };
-                let cycles = (case.duration_s / case.ts_s).round() as u64;
-                let r = lockstep::run(
-                    build_nodes(&case)?,
-                    case.ts_s,
-                    cycles,
-                    case.delay_periods,
-                    &Misses::default(),
-                );
+                let r = run_case(&case, &Misses::default())?;
                 on_run();
                 let v = Criterion::default().judge(&r, case.move_end_s());
                 let fault = r.plant_fault.clone();

@@ -10,8 +10,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::criterion::Criterion;
-use super::lockstep::{self, LoopRun, Misses};
-use super::{build_nodes, Arm, Case, Feedforward, Scheme};
+use super::lockstep::{LoopRun, Misses};
+use super::{run_case, Arm, Case, Feedforward, Scheme};
 
 /// Loop time of each run, s: the move (10 to 85 ms) and 215 ms of settling.
 pub const RUN_S: f64 = 0.3;
@@ -149,14 +149,7 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<(Vec<SectionVRow>, Vec<LoopRun>
         .par_iter()
         .map(|(panel, ff)| -> Result<(SectionVRow, LoopRun)> {
             let c = case(panel, *ff);
-            let cycles = (c.duration_s / c.ts_s).round() as u64;
-            let r = lockstep::run(
-                build_nodes(&c)?,
-                c.ts_s,
-                cycles,
-                c.delay_periods,
-                &Misses::default(),
-            );
+            let r = run_case(&c, &Misses::default())?;
             on_run();
             let verdict = Criterion::default().judge(&r, c.move_end_s());
             let faulted = r.plant_fault.clone().or_else(|| {

@@ -10,9 +10,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::criterion::Criterion;
-use super::lockstep::{self, Misses};
+use super::lockstep::Misses;
 use super::xr_max::{search_point, Point, Search};
-use super::{build_nodes, Arm, Case, PAPER_SVF_WN_RAD_S};
+use super::{run_case, Arm, Case, PAPER_SVF_WN_RAD_S};
 
 /// The default grid of sampling times, s: 1 ms down to this machine's shortest sustained one, with the
 /// paper's 0.3, 0.2 and 0.16 ms.
@@ -107,17 +107,10 @@ fn tracking(point: &Point, xr: f64, search: &Search, misses: &Misses) -> Result<
     case.delay_periods = point.delay_periods;
     case.duration_s = search.run_s;
     case.svf_wn_rad_s = search.svf_wn_rad_s;
-    let cycles = (search.run_s / point.ts_s).round() as u64;
-    let mut m = search.misses(cycles);
+    let mut m = search.misses(case.cycles());
     m.periods.extend(&misses.periods);
     m.periods.sort_unstable();
-    let r = lockstep::run(
-        build_nodes(&case)?,
-        point.ts_s,
-        cycles,
-        point.delay_periods,
-        &m,
-    );
+    let r = run_case(&case, &m)?;
     let v = Criterion::default().judge(&r, case.move_end_s());
     Ok(v.stable.then_some(r.max_abs_error_counts[0]))
 }
@@ -138,29 +131,14 @@ fn max_burst(point: &Point, xr: f64, search: &Search, base_error: f64) -> Result
         Ok(tracking(point, xr, search, &misses)?
             .is_some_and(|e| e <= BURST_ERROR_FACTOR * base_error))
     };
-    if !stands(1)? {
-        return Ok(0);
-    }
-    let (mut lo, mut hi) = (1u32, None);
-    while lo < cap {
-        let next = (lo * 2).min(cap);
-        if stands(next)? {
-            lo = next;
-        } else {
-            hi = Some(next);
-            break;
-        }
-    }
-    let Some(mut hi) = hi else { return Ok(lo) };
-    while hi - lo > 1 {
-        let mid = lo + (hi - lo) / 2;
-        if stands(mid)? {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Ok(lo)
+    let longest = crate::analysis::sampled::largest_passing_by(
+        1u32,
+        cap,
+        |m| (m * 2).min(cap),
+        |lo, hi| (hi - lo > 1).then(|| lo + (hi - lo) / 2),
+        stands,
+    )?;
+    Ok(longest.unwrap_or(0))
 }
 
 /// Runs the curve over `sources` (each with every filter of [`svf_candidates`]); `on_run` after each

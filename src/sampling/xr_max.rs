@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::criterion::{Criterion, Verdict};
-use super::lockstep::{self, Misses};
-use super::{build_nodes, home_inertia_ratio, paper_xr, Arm, Case, PlantChange};
+use super::lockstep::Misses;
+use super::{home_inertia_ratio, paper_xr, run_case, Arm, Case, PlantChange};
 use crate::analysis::loops::{BreakPoint, LoopConfig, Measurements, PlantModel, SvfParams};
 use crate::analysis::sampled::is_stable_sampled;
 
@@ -150,15 +150,7 @@ pub fn judge_at(point: &Point, xr: f64, search: &Search) -> Result<Verdict> {
     case.duration_s = search.run_s;
     case.svf_wn_rad_s = search.svf_wn_rad_s;
     case.plant = search.plant;
-    let nodes = build_nodes(&case)?;
-    let cycles = (search.run_s / point.ts_s).round() as u64;
-    let run = lockstep::run(
-        nodes,
-        point.ts_s,
-        cycles,
-        point.delay_periods,
-        &search.misses(cycles),
-    );
+    let run = run_case(&case, &search.misses(case.cycles()))?;
     Ok(search.criterion.judge(&run, case.move_end_s()))
 }
 

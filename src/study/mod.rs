@@ -224,57 +224,62 @@ impl StudyConfig {
     /// # Errors
     /// [`StudyError::Config`] naming the bad value and its bound.
     pub fn validate(&self) -> Result<(), StudyError> {
-        let bad = |name: &'static str, value: f64, bound: &'static str| {
-            Err(StudyError::Config { name, value, bound })
+        let check = |ok: bool, name: &'static str, value: f64, bound: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(StudyError::Config { name, value, bound })
+            }
         };
-        if !(self.ts_s > 0.0 && self.ts_s <= 0.1) {
-            return bad("ts_s", self.ts_s, "0 < Ts <= 0.1 s");
-        }
-        if !(1..=10_000).contains(&self.substeps) {
-            return bad(
-                "substeps",
-                f64::from(self.substeps),
-                "1 <= substeps <= 10000",
-            );
-        }
-        if !(self.duration_s >= self.ts_s && self.duration_s <= 100.0) {
-            return bad("duration_s", self.duration_s, "Ts <= duration <= 100 s");
-        }
-        if self.duration_s / self.ts_s > 1.0e7 {
-            return bad(
-                "duration_s",
-                self.duration_s,
-                "at most 1e7 samples (duration/Ts)",
-            );
-        }
-        if !(self.move_duration_s > 0.0 && self.move_duration_s.is_finite()) {
-            return bad("move_duration_s", self.move_duration_s, "> 0 s");
-        }
-        if !(self.move_start_s >= 0.0 && self.move_start_s.is_finite()) {
-            return bad("move_start_s", self.move_start_s, ">= 0 s");
-        }
-        if !self.move_distance_rad.is_finite() {
-            return bad("move_distance_rad", self.move_distance_rad, "finite");
-        }
-        if !(self.svf_wn_rad_s > 0.0 && self.svf_wn_rad_s.is_finite()) {
-            return bad("svf_wn_rad_s", self.svf_wn_rad_s, "> 0 rad/s");
-        }
-        if !(self.svf_zeta > 0.0 && self.svf_zeta.is_finite()) {
-            return bad("svf_zeta", self.svf_zeta, "> 0");
-        }
-        if !(self.recovery_fraction > 0.0 && self.recovery_fraction < 1.0) {
-            return bad(
-                "recovery_fraction",
-                self.recovery_fraction,
-                "0 < fraction < 1",
-            );
-        }
-        if !(self.design_km > 0.0 && self.design_km.is_finite()) {
-            return bad("design_km", self.design_km, "> 0");
-        }
-        if !(self.design_tm_s > 0.0 && self.design_tm_s.is_finite()) {
-            return bad("design_tm_s", self.design_tm_s, "> 0 s");
-        }
+        let positive =
+            |name, value: f64, bound| check(value > 0.0 && value.is_finite(), name, value, bound);
+        let ts = self.ts_s;
+        check(ts > 0.0 && ts <= 0.1, "ts_s", ts, "0 < Ts <= 0.1 s")?;
+        check(
+            (1..=10_000).contains(&self.substeps),
+            "substeps",
+            f64::from(self.substeps),
+            "1 <= substeps <= 10000",
+        )?;
+        let duration = self.duration_s;
+        check(
+            duration >= ts && duration <= 100.0,
+            "duration_s",
+            duration,
+            "Ts <= duration <= 100 s",
+        )?;
+        check(
+            duration / ts <= 1.0e7,
+            "duration_s",
+            duration,
+            "at most 1e7 samples (duration/Ts)",
+        )?;
+        positive("move_duration_s", self.move_duration_s, "> 0 s")?;
+        let start = self.move_start_s;
+        check(
+            start >= 0.0 && start.is_finite(),
+            "move_start_s",
+            start,
+            ">= 0 s",
+        )?;
+        let distance = self.move_distance_rad;
+        check(
+            distance.is_finite(),
+            "move_distance_rad",
+            distance,
+            "finite",
+        )?;
+        positive("svf_wn_rad_s", self.svf_wn_rad_s, "> 0 rad/s")?;
+        positive("svf_zeta", self.svf_zeta, "> 0")?;
+        let fraction = self.recovery_fraction;
+        check(
+            fraction > 0.0 && fraction < 1.0,
+            "recovery_fraction",
+            fraction,
+            "0 < fraction < 1",
+        )?;
+        positive("design_km", self.design_km, "> 0")?;
+        positive("design_tm_s", self.design_tm_s, "> 0 s")?;
         Ok(())
     }
 }
