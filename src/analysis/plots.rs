@@ -4,6 +4,8 @@
 
 use plotters::prelude::*;
 
+use crate::report::chart::{chart_on, curve, legend_box, svg_document, Chart, F64Axis, Frame, Pen};
+
 /// One curve: a label and its points.
 #[derive(Debug, Clone)]
 pub struct Curve {
@@ -37,8 +39,47 @@ fn range(curves: &[Curve], pick: impl Fn(&Curve) -> &Vec<f64>, pad: f64) -> (f64
     (lo - pad * span, hi + pad * span)
 }
 
-fn err(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("drawing the SVG: {e}")
+/// The frame of a Fig. 5 panel: the title as its caption (18 px), 40 px for the x labels, 56 px for the
+/// y labels.
+fn frame(title: &str) -> Frame<'_> {
+    Frame {
+        caption: Some((title, 18)),
+        x_label_px: 40,
+        y_label_px: 56,
+    }
+}
+
+/// Draws every curve, 2 px wide, in the colours in order.
+fn curves_on<'a, 'b: 'a, X, Y>(
+    chart: &mut Chart<'a, SVGBackend<'b>, X, Y>,
+    curves: &[Curve],
+) -> anyhow::Result<()>
+where
+    X: F64Axis,
+    Y: F64Axis,
+{
+    for (i, c) in curves.iter().enumerate() {
+        let pen = Pen {
+            color: COLORS[i % COLORS.len()],
+            width: 2,
+            legend_px: 20,
+        };
+        curve(
+            chart,
+            c.x.iter().copied().zip(c.y.iter().copied()),
+            pen,
+            c.label.clone(),
+        )?;
+    }
+    Ok(())
+}
+
+/// An SVG document of `size` drawn by `draw`; a failure says it was the drawing.
+fn document(
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, plotters::coord::Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<String> {
+    svg_document(size, draw).map_err(|e| anyhow::anyhow!("drawing the SVG: {e}"))
 }
 
 /// A Nichols plot (open-loop gain in dB against phase in degrees) as SVG text; the critical point
@@ -47,55 +88,24 @@ fn err(e: impl std::fmt::Display) -> anyhow::Error {
 /// # Errors
 /// When plotters fails to lay out the chart.
 pub fn nichols_svg(title: &str, curves: &[Curve]) -> anyhow::Result<String> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (720, 540)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
+    document((720, 540), |root| {
         let (x0, x1) = range(curves, |c| &c.x, 0.03);
         let (y0, y1) = range(curves, |c| &c.y, 0.05);
         let (x0, x1) = (x0.min(-190.0), x1.max(-170.0));
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(56)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("open-loop phase (deg)")
-            .y_desc("open-loop gain (dB)")
-            .draw()
-            .map_err(err)?;
-        for (i, c) in curves.iter().enumerate() {
-            let color = COLORS[i % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    c.x.iter().zip(&c.y).map(|(x, y)| (*x, *y)),
-                    color.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(c.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        }
+        let descs = ("open-loop phase (deg)", "open-loop gain (dB)");
+        let mut chart = chart_on(root, frame(title), (x0..x1, y0..y1), descs)?;
+        curves_on(&mut chart, curves)?;
         chart
             .draw_series(std::iter::once(Cross::new(
                 (-180.0, 0.0),
                 6,
                 BLACK.stroke_width(2),
-            )))
-            .map_err(err)?
+            )))?
             .label("critical point (-180°, 0 dB)")
             .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+        legend_box(&mut chart, SeriesLabelPosition::MiddleRight)?;
+        Ok(())
+    })
 }
 
 /// A Bode panel (a quantity against frequency on a log axis, rad/s) as SVG text; every curve's `x` is
@@ -104,44 +114,13 @@ pub fn nichols_svg(title: &str, curves: &[Curve]) -> anyhow::Result<String> {
 /// # Errors
 /// When plotters fails to lay out the chart.
 pub fn bode_svg(title: &str, y_desc: &str, curves: &[Curve]) -> anyhow::Result<String> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (720, 480)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
+    document((720, 480), |root| {
         let (x0, x1) = range(curves, |c| &c.x, 0.0);
         let (y0, y1) = range(curves, |c| &c.y, 0.05);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(56)
-            .build_cartesian_2d((x0.max(1e-9)..x1).log_scale(), y0..y1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("frequency (rad/s)")
-            .y_desc(y_desc)
-            .draw()
-            .map_err(err)?;
-        for (i, c) in curves.iter().enumerate() {
-            let color = COLORS[i % COLORS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    c.x.iter().zip(&c.y).map(|(x, y)| (*x, *y)),
-                    color.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label(c.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+        let axes = ((x0.max(1e-9)..x1).log_scale(), y0..y1);
+        let mut chart = chart_on(root, frame(title), axes, ("frequency (rad/s)", y_desc))?;
+        curves_on(&mut chart, curves)?;
+        legend_box(&mut chart, SeriesLabelPosition::LowerLeft)?;
+        Ok(())
+    })
 }

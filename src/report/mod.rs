@@ -1,5 +1,7 @@
-//! Reports shared by the commands: files written atomically, and the plot of a run's trace.
+//! Reports shared by the commands: files written atomically, the pieces of their SVG charts, and the plot
+//! of a run's trace.
 
+pub mod chart;
 pub mod files;
 pub mod trace_plot;
 

@@ -3,6 +3,7 @@
 
 use plotters::prelude::*;
 
+use super::chart::{chart_on, curve, legend_box, padded_range, svg_document, Pen, PANEL};
 use crate::runtime::trace::TraceRow;
 
 const COLORS: [RGBColor; 3] = [
@@ -23,86 +24,59 @@ pub fn render(rows: &[TraceRow], counts_per_rad: f64, title: &str) -> anyhow::Re
     let t = |r: &TraceRow| r.sample_ns as f64 * 1e-9;
     let (t0, t1) = (t(pts[0]), t(pts[pts.len() - 1]).max(t(pts[0]) + 1e-9));
     let err = |r: &TraceRow, j: usize| (r.q_ref[j] - r.q_meas[j]) * counts_per_rad;
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for r in &pts {
-        for j in 0..3 {
-            let e = err(r, j);
-            if e.is_finite() {
-                lo = lo.min(e);
-                hi = hi.max(e);
-            }
-        }
-    }
-    let pad = ((hi - lo) * 0.05).max(1.0);
+    let (elo, ehi) = padded_range(pts.iter().flat_map(|r| (0..3).map(|j| err(r, j))), 1.0);
     let q0 = pts[0].q_ref[0];
     let pos = |v: f64| (v - q0) * counts_per_rad;
-    let (mut plo, mut phi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for r in &pts {
-        for v in [pos(r.q_ref[0]), pos(r.q_meas[0])] {
-            if v.is_finite() {
-                plo = plo.min(v);
-                phi = phi.max(v);
-            }
-        }
-    }
-    let ppad = ((phi - plo) * 0.05).max(1.0);
+    let (plo, phi) = padded_range(
+        pts.iter().flat_map(|r| [pos(r.q_ref[0]), pos(r.q_meas[0])]),
+        1.0,
+    );
+    let pen = |color, width| Pen {
+        color,
+        width,
+        legend_px: 18,
+    };
 
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
-        root.fill(&WHITE)?;
+    svg_document((1000, 700), |root| {
         let root = root.titled(title, ("sans-serif", 22))?;
         let (top, bottom) = root.split_vertically(300);
-        let mut c = ChartBuilder::on(&top)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, (plo - ppad)..(phi + ppad))?;
-        c.configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("joint 1 motor angle from home (counts)")
-            .draw()?;
-        c.draw_series(LineSeries::new(
+        let mut c = chart_on(
+            &top,
+            PANEL,
+            (t0..t1, plo..phi),
+            ("time (s)", "joint 1 motor angle from home (counts)"),
+        )?;
+        curve(
+            &mut c,
             pts.iter().map(|r| (t(r), pos(r.q_ref[0]))),
-            BLACK.stroke_width(1),
-        ))?
-        .label("reference")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK));
-        c.draw_series(LineSeries::new(
+            pen(BLACK, 1),
+            "reference",
+        )?;
+        curve(
+            &mut c,
             pts.iter().map(|r| (t(r), pos(r.q_meas[0]))),
-            COLORS[0].stroke_width(2),
-        ))?
-        .label("measured")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], COLORS[0]));
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+            pen(COLORS[0], 2),
+            "measured",
+        )?;
+        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
 
-        let mut c = ChartBuilder::on(&bottom)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))?;
-        c.configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("tracking error (counts)")
-            .draw()?;
+        let mut c = chart_on(
+            &bottom,
+            PANEL,
+            (t0..t1, elo..ehi),
+            ("time (s)", "tracking error (counts)"),
+        )?;
         for (j, color) in COLORS.iter().enumerate() {
-            c.draw_series(LineSeries::new(
+            curve(
+                &mut c,
                 pts.iter().map(|r| (t(r), err(r, j))),
-                color.stroke_width(1),
-            ))?
-            .label(format!("joint {}", j + 1))
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], *color));
+                pen(*color, 1),
+                format!("joint {}", j + 1),
+            )?;
         }
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        root.present()?;
-    }
-    Ok(svg)
+        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]

@@ -6,6 +6,10 @@ use anyhow::{ensure, Result};
 use plotters::prelude::*;
 
 use super::lockstep::LoopRun;
+use crate::report::chart::{
+    chart_on, curve, dotted_curve, legend_box, padded_range, svg_document, Chart, F64Axis, Pen,
+    PANEL,
+};
 
 const COLORS: [RGBColor; 6] = [
     RGBColor(200, 30, 30),
@@ -21,16 +25,16 @@ fn color(i: usize) -> RGBColor {
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in vals.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
+    padded_range(vals, 1e-9)
+}
+
+/// A line of `width` px in `color`, with an 18 px legend line.
+fn pen(color: RGBColor, width: u32) -> Pen {
+    Pen {
+        color,
+        width,
+        legend_px: 18,
     }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
-    (lo - pad, hi + pad)
 }
 
 /// A section V panel: above, joint 1's reference and measured angle from home (counts), one measured line
@@ -65,83 +69,71 @@ pub fn panel_svg(title: &str, runs: &[(String, &LoopRun)], counts_per_rad: f64) 
             .map(|(a, b)| (a[0] - b[0]) * counts_per_rad)
             .collect::<Vec<_>>()
     }));
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
-        root.fill(&WHITE)?;
+    svg_document((1000, 700), |root| {
         let root = root.titled(title, ("sans-serif", 20))?;
         let (top, bottom) = root.split_vertically(300);
-        let mut c = ChartBuilder::on(&top)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t1, plo..phi)?;
-        c.configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("joint 1 from home (counts)")
-            .draw()?;
+        let mut c = chart_on(
+            &top,
+            PANEL,
+            (0.0..t1, plo..phi),
+            ("time (s)", "joint 1 from home (counts)"),
+        )?;
         let r0 = runs[0].1;
-        c.draw_series(LineSeries::new(
-            r0.t_s
-                .iter()
-                .zip(&r0.q_ref)
-                .step_by(stride(r0))
-                .map(|(t, q)| (*t, pos(q[0]))),
-            BLACK.stroke_width(1),
-        ))?
-        .label("reference")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK));
+        let reference = r0.t_s.iter().zip(&r0.q_ref).step_by(stride(r0));
+        let reference = reference.map(|(t, q)| (*t, pos(q[0])));
+        curve(&mut c, reference, pen(BLACK, 1), "reference")?;
         for (i, (label, r)) in runs.iter().enumerate() {
-            let col = color(i);
-            c.draw_series(LineSeries::new(
-                r.t_s
-                    .iter()
-                    .zip(&r.q_meas)
-                    .step_by(stride(r))
-                    .map(|(t, q)| (*t, pos(q[0]))),
-                col.stroke_width(1),
-            ))?
-            .label(label.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
+            let measured = r.t_s.iter().zip(&r.q_meas).step_by(stride(r));
+            let measured = measured.map(|(t, q)| (*t, pos(q[0])));
+            curve(&mut c, measured, pen(color(i), 1), label.clone())?;
         }
-        c.configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        let mut c = ChartBuilder::on(&bottom)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t1, elo..ehi)?;
-        c.configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("joint 1 tracking error (counts)")
-            .draw()?;
+        legend_box(&mut c, SeriesLabelPosition::LowerRight)?;
+        let mut c = chart_on(
+            &bottom,
+            PANEL,
+            (0.0..t1, elo..ehi),
+            ("time (s)", "joint 1 tracking error (counts)"),
+        )?;
         for (i, (label, r)) in runs.iter().enumerate() {
-            let col = color(i);
-            c.draw_series(LineSeries::new(
-                r.t_s
-                    .iter()
-                    .zip(r.q_ref.iter().zip(&r.q_meas))
-                    .step_by(stride(r))
-                    .map(|(t, (a, b))| (*t, (a[0] - b[0]) * counts_per_rad)),
-                col.stroke_width(2),
-            ))?
-            .label(label.clone())
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
+            let rows = r.t_s.iter().zip(r.q_ref.iter().zip(&r.q_meas));
+            let error = rows
+                .step_by(stride(r))
+                .map(|(t, (a, b))| (*t, (a[0] - b[0]) * counts_per_rad));
+            curve(&mut c, error, pen(color(i), 2), label.clone())?;
         }
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        root.present()?;
-    }
-    Ok(svg)
+        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
+        Ok(())
+    })
 }
 
 /// One curve of a log-x plot: a label and its `(x, y)` points (None: no value there).
 pub type Curve = (String, Vec<(f64, Option<f64>)>);
+
+/// The points of `curve` that have a value and that `keep` accepts.
+fn points(curve: &Curve, keep: impl Fn(f64) -> bool) -> Vec<(f64, f64)> {
+    let (_, pts) = curve;
+    pts.iter()
+        .filter_map(|(x, y)| y.filter(|v| keep(*v)).map(|y| (*x, y)))
+        .collect()
+}
+
+/// Draws each of `curves` as a dotted curve (the points `keep` accepts), in the colours in order, and
+/// the legend box.
+fn dotted_curves<'a, 'b: 'a, X, Y>(
+    chart: &mut Chart<'a, SVGBackend<'b>, X, Y>,
+    curves: &[Curve],
+    keep: impl Fn(f64) -> bool,
+) -> Result<()>
+where
+    X: F64Axis,
+    Y: F64Axis,
+{
+    for (i, c) in curves.iter().enumerate() {
+        dotted_curve(chart, points(c, &keep), color(i), c.0.clone())?;
+    }
+    legend_box(chart, SeriesLabelPosition::MiddleRight)?;
+    Ok(())
+}
 
 /// Two stacked log-x charts sharing the x axis: `upper` (with `marks` as big points, e.g. the paper's)
 /// and `lower`. Points whose value is None are left out.
@@ -180,28 +172,18 @@ pub fn log_x_svg(
     up.extend(marks.iter().flat_map(|(_, p)| p.iter().map(|(_, y)| *y)));
     let (ulo, uhi) = range(up.into_iter().chain([0.0]));
     let low = vals(lower);
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (1000, 760)).into_drawing_area();
-        root.fill(&WHITE)?;
+    svg_document((1000, 760), |root| {
         let root = root.titled(title, ("sans-serif", 20))?;
         let (top, bottom) = root.split_vertically(370);
-        let mut c = ChartBuilder::on(&top)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d((xlo..xhi).log_scale(), ulo.max(0.0)..uhi)?;
-        c.configure_mesh()
-            .x_desc(x_desc)
-            .y_desc(upper_desc)
-            .draw()?;
-        for (i, (label, pts)) in upper.iter().enumerate() {
-            let col = color(i);
-            let p: Vec<(f64, f64)> = pts.iter().filter_map(|(x, y)| y.map(|y| (*x, y))).collect();
-            c.draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))?
-                .label(label.clone())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
-            c.draw_series(p.into_iter().map(|q| Circle::new(q, 3, col.filled())))?;
+        let x_axis = || (xlo..xhi).log_scale();
+        let mut c = chart_on(
+            &top,
+            PANEL,
+            (x_axis(), ulo.max(0.0)..uhi),
+            (x_desc, upper_desc),
+        )?;
+        for (i, c_i) in upper.iter().enumerate() {
+            dotted_curve(&mut c, points(c_i, |_| true), color(i), c_i.0.clone())?;
         }
         for (i, (label, pts)) in marks.iter().enumerate() {
             let col = if i == 0 { BLACK } else { color(i + 3) };
@@ -212,72 +194,28 @@ pub fn log_x_svg(
             .label(label.clone())
             .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 6, col.filled()));
         }
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        if !low.is_empty() {
-            let (llo, lhi) = range(low.iter().copied());
-            let mut builder = ChartBuilder::on(&bottom);
-            let c = builder
-                .margin(12)
-                .x_label_area_size(36)
-                .y_label_area_size(70);
-            if log_y_lower {
-                let lo = low
-                    .iter()
-                    .copied()
-                    .filter(|v| *v > 0.0)
-                    .fold(f64::INFINITY, f64::min);
-                let hi = low.iter().copied().fold(0.0f64, f64::max);
-                let lo = if lo.is_finite() { lo / 1.3 } else { 1.0 };
-                let mut ch = c.build_cartesian_2d(
-                    (xlo..xhi).log_scale(),
-                    (lo..(hi * 1.3).max(lo * 2.0)).log_scale(),
-                )?;
-                ch.configure_mesh()
-                    .x_desc(x_desc)
-                    .y_desc(lower_desc)
-                    .draw()?;
-                for (i, (label, pts)) in lower.iter().enumerate() {
-                    let col = color(i);
-                    let p: Vec<(f64, f64)> = pts
-                        .iter()
-                        .filter_map(|(x, y)| y.filter(|v| *v > 0.0).map(|y| (*x, y)))
-                        .collect();
-                    ch.draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))?
-                        .label(label.clone())
-                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
-                    ch.draw_series(p.into_iter().map(|q| Circle::new(q, 3, col.filled())))?;
-                }
-                ch.configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()?;
-            } else {
-                let mut ch = c.build_cartesian_2d((xlo..xhi).log_scale(), llo..lhi)?;
-                ch.configure_mesh()
-                    .x_desc(x_desc)
-                    .y_desc(lower_desc)
-                    .draw()?;
-                for (i, (label, pts)) in lower.iter().enumerate() {
-                    let col = color(i);
-                    let p: Vec<(f64, f64)> =
-                        pts.iter().filter_map(|(x, y)| y.map(|y| (*x, y))).collect();
-                    ch.draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))?
-                        .label(label.clone())
-                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
-                    ch.draw_series(p.into_iter().map(|q| Circle::new(q, 3, col.filled())))?;
-                }
-                ch.configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()?;
-            }
+        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
+        if low.is_empty() {
+            return Ok(());
         }
-        root.present()?;
-    }
-    Ok(svg)
+        let descs = (x_desc, lower_desc);
+        if log_y_lower {
+            let lo = low
+                .iter()
+                .copied()
+                .filter(|v| *v > 0.0)
+                .fold(f64::INFINITY, f64::min);
+            let hi = low.iter().copied().fold(0.0f64, f64::max);
+            let lo = if lo.is_finite() { lo / 1.3 } else { 1.0 };
+            let y_axis = (lo..(hi * 1.3).max(lo * 2.0)).log_scale();
+            let mut ch = chart_on(&bottom, PANEL, (x_axis(), y_axis), descs)?;
+            dotted_curves(&mut ch, lower, |v| v > 0.0)
+        } else {
+            let (llo, lhi) = range(low.iter().copied());
+            let mut ch = chart_on(&bottom, PANEL, (x_axis(), llo..lhi), descs)?;
+            dotted_curves(&mut ch, lower, |_| true)
+        }
+    })
 }
 
 /// A linear-x chart of curves (robustness: error against payload or inertia).
@@ -297,30 +235,10 @@ pub fn lines_svg(title: &str, x_desc: &str, y_desc: &str, curves: &[Curve]) -> R
             .flat_map(|(_, p)| p.iter().filter_map(|(_, y)| *y))
             .chain([0.0]),
     );
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
-        root.fill(&WHITE)?;
+    svg_document((900, 520), |root| {
         let root = root.titled(title, ("sans-serif", 20))?;
-        let mut c = ChartBuilder::on(&root)
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(xlo..xhi, ylo.max(0.0)..yhi)?;
-        c.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw()?;
-        for (i, (label, pts)) in curves.iter().enumerate() {
-            let col = color(i);
-            let p: Vec<(f64, f64)> = pts.iter().filter_map(|(x, y)| y.map(|y| (*x, y))).collect();
-            c.draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))?
-                .label(label.clone())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], col));
-            c.draw_series(p.into_iter().map(|q| Circle::new(q, 3, col.filled())))?;
-        }
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        root.present()?;
-    }
-    Ok(svg)
+        let axes = (xlo..xhi, ylo.max(0.0)..yhi);
+        let mut c = chart_on(&root, PANEL, axes, (x_desc, y_desc))?;
+        dotted_curves(&mut c, curves, |_| true)
+    })
 }

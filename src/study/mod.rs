@@ -233,27 +233,19 @@ impl StudyConfig {
         };
         let positive =
             |name, value: f64, bound| check(value > 0.0 && value.is_finite(), name, value, bound);
-        let ts = self.ts_s;
+        let (ts, d) = (self.ts_s, self.duration_s);
         check(ts > 0.0 && ts <= 0.1, "ts_s", ts, "0 < Ts <= 0.1 s")?;
+        let substeps = f64::from(self.substeps);
+        let substeps_ok = (1..=10_000).contains(&self.substeps);
+        check(substeps_ok, "substeps", substeps, "1 <= substeps <= 10000")?;
         check(
-            (1..=10_000).contains(&self.substeps),
-            "substeps",
-            f64::from(self.substeps),
-            "1 <= substeps <= 10000",
-        )?;
-        let duration = self.duration_s;
-        check(
-            duration >= ts && duration <= 100.0,
+            d >= ts && d <= 100.0,
             "duration_s",
-            duration,
+            d,
             "Ts <= duration <= 100 s",
         )?;
-        check(
-            duration / ts <= 1.0e7,
-            "duration_s",
-            duration,
-            "at most 1e7 samples (duration/Ts)",
-        )?;
+        let samples_bound = "at most 1e7 samples (duration/Ts)";
+        check(d / ts <= 1.0e7, "duration_s", d, samples_bound)?;
         positive("move_duration_s", self.move_duration_s, "> 0 s")?;
         let start = self.move_start_s;
         check(
@@ -271,11 +263,11 @@ impl StudyConfig {
         )?;
         positive("svf_wn_rad_s", self.svf_wn_rad_s, "> 0 rad/s")?;
         positive("svf_zeta", self.svf_zeta, "> 0")?;
-        let fraction = self.recovery_fraction;
+        let f = self.recovery_fraction;
         check(
-            fraction > 0.0 && fraction < 1.0,
+            f > 0.0 && f < 1.0,
             "recovery_fraction",
-            fraction,
+            f,
             "0 < fraction < 1",
         )?;
         positive("design_km", self.design_km, "> 0")?;
