@@ -63,6 +63,7 @@ where
             color: COLORS[i % COLORS.len()],
             width: 2,
             legend_px: 20,
+            dot_px: 0,
         };
         curve(
             chart,

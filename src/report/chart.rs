@@ -90,7 +90,8 @@ where
     Ok(chart)
 }
 
-/// How a curve is drawn: its colour, its stroke width (px) and the length of its legend line (px).
+/// How a curve is drawn: its colour, its stroke width (px), the length of its legend line (px) and the
+/// radius of a dot at each point (px; 0: no dots).
 #[derive(Debug, Clone, Copy)]
 pub struct Pen {
     /// Colour of the line and its legend entry.
@@ -99,9 +100,11 @@ pub struct Pen {
     pub width: u32,
     /// Length of the line in the legend, px.
     pub legend_px: i32,
+    /// Radius of the dot drawn at each point, px (0: none).
+    pub dot_px: u32,
 }
 
-/// Draws `points` as a line with `pen`, and its legend entry `label`.
+/// Draws `points` as a line with `pen` (and its dots), and its legend entry `label`.
 ///
 /// # Errors
 /// A plotters failure.
@@ -120,41 +123,81 @@ where
         color,
         width,
         legend_px,
+        dot_px,
     } = pen;
+    let points: Vec<(f64, f64)> = points.into_iter().collect();
     chart
-        .draw_series(LineSeries::new(points, color.stroke_width(width)))?
+        .draw_series(LineSeries::new(points.clone(), color.stroke_width(width)))?
         .label(label)
         .legend(move |(x, y)| PathElement::new([(x, y), (x + legend_px, y)], color));
+    if dot_px > 0 {
+        let dot = |q| Circle::new(q, dot_px as i32, color.filled());
+        chart.draw_series(points.into_iter().map(dot))?;
+    }
     Ok(())
 }
 
-/// Draws `points` as a 2 px line of `color` with a 3 px dot at each point, and its legend entry `label`
-/// (the studies' curves of a quantity against a parameter).
+/// One curve of a figure: its points, how it is drawn, its legend label.
+#[derive(Debug, Clone)]
+pub struct Line {
+    /// The points, `(x, y)`.
+    pub points: Vec<(f64, f64)>,
+    /// How it is drawn.
+    pub pen: Pen,
+    /// Its legend entry.
+    pub label: String,
+}
+
+impl Line {
+    /// The line through `points`, drawn with `pen`, labelled `label`.
+    pub fn new(
+        points: impl IntoIterator<Item = (f64, f64)>,
+        pen: Pen,
+        label: impl Into<String>,
+    ) -> Line {
+        Line {
+            points: points.into_iter().collect(),
+            pen,
+            label: label.into(),
+        }
+    }
+}
+
+/// One panel of a [`time_panels`] figure: what its y axis shows, its range, its lines, where the legend
+/// goes.
+#[derive(Debug, Clone)]
+pub struct TimePanel<'t> {
+    /// Description of the y axis.
+    pub y_desc: &'t str,
+    /// Range of the y axis.
+    pub y: (f64, f64),
+    /// The curves, drawn in order.
+    pub lines: Vec<Line>,
+    /// Where the legend box goes.
+    pub legend: SeriesLabelPosition,
+}
+
+/// Two panels against time `t` (s) stacked on `area`: `upper` over its first `split_px` px, `lower`
+/// below (a run's joint angle above its tracking error).
 ///
 /// # Errors
 /// A plotters failure.
-pub fn dotted_curve<DB, X, Y>(
-    chart: &mut Chart<'_, DB, X, Y>,
-    points: Vec<(f64, f64)>,
-    color: RGBColor,
-    label: impl Into<String>,
-) -> Result<(), DrawError<DB>>
-where
-    DB: DrawingBackend,
-    X: F64Axis,
-    Y: F64Axis,
-{
-    let pen = Pen {
-        color,
-        width: 2,
-        legend_px: 18,
-    };
-    curve(chart, points.clone(), pen, label)?;
-    chart.draw_series(
-        points
-            .into_iter()
-            .map(|q| Circle::new(q, 3, color.filled())),
-    )?;
+pub fn time_panels(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    split_px: u32,
+    t: (f64, f64),
+    upper: TimePanel<'_>,
+    lower: TimePanel<'_>,
+) -> anyhow::Result<()> {
+    let (top, bottom) = area.split_vertically(split_px);
+    for (area, panel) in [(&top, upper), (&bottom, lower)] {
+        let axes = (t.0..t.1, panel.y.0..panel.y.1);
+        let mut c = chart_on(area, PANEL, axes, ("time (s)", panel.y_desc))?;
+        for line in panel.lines {
+            curve(&mut c, line.points, line.pen, line.label)?;
+        }
+        legend_box(&mut c, panel.legend)?;
+    }
     Ok(())
 }
 

@@ -3,7 +3,7 @@
 
 use plotters::prelude::*;
 
-use super::chart::{chart_on, curve, legend_box, padded_range, svg_document, Pen, PANEL};
+use super::chart::{padded_range, svg_document, time_panels, Line, Pen, TimePanel};
 use crate::runtime::trace::TraceRow;
 
 const COLORS: [RGBColor; 3] = [
@@ -35,47 +35,38 @@ pub fn render(rows: &[TraceRow], counts_per_rad: f64, title: &str) -> anyhow::Re
         color,
         width,
         legend_px: 18,
+        dot_px: 0,
     };
-
+    let upper = TimePanel {
+        y_desc: "joint 1 motor angle from home (counts)",
+        y: (plo, phi),
+        lines: vec![
+            Line::new(
+                pts.iter().map(|r| (t(r), pos(r.q_ref[0]))),
+                pen(BLACK, 1),
+                "reference",
+            ),
+            Line::new(
+                pts.iter().map(|r| (t(r), pos(r.q_meas[0]))),
+                pen(COLORS[0], 2),
+                "measured",
+            ),
+        ],
+        legend: SeriesLabelPosition::MiddleRight,
+    };
+    let errors = COLORS.iter().enumerate().map(|(j, color)| {
+        let points = pts.iter().map(|r| (t(r), err(r, j)));
+        Line::new(points, pen(*color, 1), format!("joint {}", j + 1))
+    });
+    let lower = TimePanel {
+        y_desc: "tracking error (counts)",
+        y: (elo, ehi),
+        lines: errors.collect(),
+        legend: SeriesLabelPosition::MiddleRight,
+    };
     svg_document((1000, 700), |root| {
         let root = root.titled(title, ("sans-serif", 22))?;
-        let (top, bottom) = root.split_vertically(300);
-        let mut c = chart_on(
-            &top,
-            PANEL,
-            (t0..t1, plo..phi),
-            ("time (s)", "joint 1 motor angle from home (counts)"),
-        )?;
-        curve(
-            &mut c,
-            pts.iter().map(|r| (t(r), pos(r.q_ref[0]))),
-            pen(BLACK, 1),
-            "reference",
-        )?;
-        curve(
-            &mut c,
-            pts.iter().map(|r| (t(r), pos(r.q_meas[0]))),
-            pen(COLORS[0], 2),
-            "measured",
-        )?;
-        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
-
-        let mut c = chart_on(
-            &bottom,
-            PANEL,
-            (t0..t1, elo..ehi),
-            ("time (s)", "tracking error (counts)"),
-        )?;
-        for (j, color) in COLORS.iter().enumerate() {
-            curve(
-                &mut c,
-                pts.iter().map(|r| (t(r), err(r, j))),
-                pen(*color, 1),
-                format!("joint {}", j + 1),
-            )?;
-        }
-        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
-        Ok(())
+        time_panels(&root, 300, (t0, t1), upper, lower)
     })
 }
 

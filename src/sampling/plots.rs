@@ -7,8 +7,8 @@ use plotters::prelude::*;
 
 use super::lockstep::LoopRun;
 use crate::report::chart::{
-    chart_on, curve, dotted_curve, legend_box, padded_range, svg_document, Chart, F64Axis, Pen,
-    PANEL,
+    chart_on, curve, legend_box, padded_range, svg_document, time_panels, Chart, F64Axis, Line,
+    Pen, TimePanel, PANEL,
 };
 
 const COLORS: [RGBColor; 6] = [
@@ -34,6 +34,15 @@ fn pen(color: RGBColor, width: u32) -> Pen {
         color,
         width,
         legend_px: 18,
+        dot_px: 0,
+    }
+}
+
+/// The studies' curve of a quantity against a parameter: 2 px, a 3 px dot at each point.
+fn dotted(color: RGBColor) -> Pen {
+    Pen {
+        dot_px: 3,
+        ..pen(color, 2)
     }
 }
 
@@ -69,40 +78,36 @@ pub fn panel_svg(title: &str, runs: &[(String, &LoopRun)], counts_per_rad: f64) 
             .map(|(a, b)| (a[0] - b[0]) * counts_per_rad)
             .collect::<Vec<_>>()
     }));
+    let r0 = runs[0].1;
+    let reference = r0.t_s.iter().zip(&r0.q_ref).step_by(stride(r0));
+    let reference = reference.map(|(t, q)| (*t, pos(q[0])));
+    let mut angles = vec![Line::new(reference, pen(BLACK, 1), "reference")];
+    let mut errors = Vec::new();
+    for (i, (label, r)) in runs.iter().enumerate() {
+        let measured = r.t_s.iter().zip(&r.q_meas).step_by(stride(r));
+        let measured = measured.map(|(t, q)| (*t, pos(q[0])));
+        angles.push(Line::new(measured, pen(color(i), 1), label.clone()));
+        let rows = r.t_s.iter().zip(r.q_ref.iter().zip(&r.q_meas));
+        let error = rows
+            .step_by(stride(r))
+            .map(|(t, (a, b))| (*t, (a[0] - b[0]) * counts_per_rad));
+        errors.push(Line::new(error, pen(color(i), 2), label.clone()));
+    }
+    let upper = TimePanel {
+        y_desc: "joint 1 from home (counts)",
+        y: (plo, phi),
+        lines: angles,
+        legend: SeriesLabelPosition::LowerRight,
+    };
+    let lower = TimePanel {
+        y_desc: "joint 1 tracking error (counts)",
+        y: (elo, ehi),
+        lines: errors,
+        legend: SeriesLabelPosition::MiddleRight,
+    };
     svg_document((1000, 700), |root| {
         let root = root.titled(title, ("sans-serif", 20))?;
-        let (top, bottom) = root.split_vertically(300);
-        let mut c = chart_on(
-            &top,
-            PANEL,
-            (0.0..t1, plo..phi),
-            ("time (s)", "joint 1 from home (counts)"),
-        )?;
-        let r0 = runs[0].1;
-        let reference = r0.t_s.iter().zip(&r0.q_ref).step_by(stride(r0));
-        let reference = reference.map(|(t, q)| (*t, pos(q[0])));
-        curve(&mut c, reference, pen(BLACK, 1), "reference")?;
-        for (i, (label, r)) in runs.iter().enumerate() {
-            let measured = r.t_s.iter().zip(&r.q_meas).step_by(stride(r));
-            let measured = measured.map(|(t, q)| (*t, pos(q[0])));
-            curve(&mut c, measured, pen(color(i), 1), label.clone())?;
-        }
-        legend_box(&mut c, SeriesLabelPosition::LowerRight)?;
-        let mut c = chart_on(
-            &bottom,
-            PANEL,
-            (0.0..t1, elo..ehi),
-            ("time (s)", "joint 1 tracking error (counts)"),
-        )?;
-        for (i, (label, r)) in runs.iter().enumerate() {
-            let rows = r.t_s.iter().zip(r.q_ref.iter().zip(&r.q_meas));
-            let error = rows
-                .step_by(stride(r))
-                .map(|(t, (a, b))| (*t, (a[0] - b[0]) * counts_per_rad));
-            curve(&mut c, error, pen(color(i), 2), label.clone())?;
-        }
-        legend_box(&mut c, SeriesLabelPosition::MiddleRight)?;
-        Ok(())
+        time_panels(&root, 300, (0.0, t1), upper, lower)
     })
 }
 
@@ -129,7 +134,7 @@ where
     Y: F64Axis,
 {
     for (i, c) in curves.iter().enumerate() {
-        dotted_curve(chart, points(c, &keep), color(i), c.0.clone())?;
+        curve(chart, points(c, &keep), dotted(color(i)), c.0.clone())?;
     }
     legend_box(chart, SeriesLabelPosition::MiddleRight)?;
     Ok(())
@@ -183,7 +188,12 @@ pub fn log_x_svg(
             (x_desc, upper_desc),
         )?;
         for (i, c_i) in upper.iter().enumerate() {
-            dotted_curve(&mut c, points(c_i, |_| true), color(i), c_i.0.clone())?;
+            curve(
+                &mut c,
+                points(c_i, |_| true),
+                dotted(color(i)),
+                c_i.0.clone(),
+            )?;
         }
         for (i, (label, pts)) in marks.iter().enumerate() {
             let col = if i == 0 { BLACK } else { color(i + 3) };
