@@ -89,6 +89,9 @@ impl Ends for Bare {
     }
 }
 
+/// One one-way channel: its sending and receiving ends.
+type Channel<E> = (<E as Ends>::Tx, <E as Ends>::Rx);
+
 /// A persistent echo thread: receives on `a->b`, sends the same frame back on `b->a`.
 struct Echo<E: Ends> {
     tx: E::Tx,
@@ -99,7 +102,7 @@ struct Echo<E: Ends> {
 impl<E: Ends> Echo<E> {
     /// Starts the echo on `echo_core` over the two channels `(a->b, b->a)`.
     fn start(
-        ((tx, mut rx_b), (mut tx_b, rx)): ((E::Tx, E::Rx), (E::Tx, E::Rx)),
+        ((tx, mut rx_b), (mut tx_b, rx)): (Channel<E>, Channel<E>),
         echo_core: Option<usize>,
     ) -> Self {
         let handle = std::thread::spawn(move || {

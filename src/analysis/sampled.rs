@@ -264,7 +264,7 @@ pub fn largest_passing<E>(
         start,
         cap,
         |v| (v * 1.25).min(cap),
-        |lo, hi| (hi / lo - 1.0 > 1e-4).then(|| 0.5 * (lo + hi)),
+        |lo, hi| (hi / lo - 1.0 > 1e-4).then_some(0.5 * (lo + hi)),
         pass,
     )
 }
