@@ -63,10 +63,6 @@ pub struct FaultsSection {
     pub max_motor_speed_rad_s: Option<f64>,
     /// Faults to inject: `KIND:NODE@PERIOD[:ARG]` (see `docs/faults.md`).
     pub inject: Vec<String>,
-    /// Whether the control board trips to its safe state at all (default true). The sampling studies turn
-    /// it off: they measure whether the law itself is stable, and a trip would stop the oscillation they
-    /// measure.
-    pub trips: bool,
 }
 
 /// The default following error per unit of reference velocity, s: 4.5 times the no-feedforward loop's
@@ -90,7 +86,6 @@ impl Default for FaultsSection {
             stuck_s: 0.005,
             max_motor_speed_rad_s: None,
             inject: Vec::new(),
-            trips: true,
         }
     }
 }
@@ -674,7 +669,7 @@ impl Scenario {
         let max_speed_rad_s = f
             .max_motor_speed_rad_s
             .unwrap_or(drive.max_torque_nm / drive.viscous_nm_s_per_rad);
-        let limits = if f.trips {
+        let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(
             deltaloop_nodes::boards::TripLimits {
                 ferror_s: f.ferror_s,
                 min_ferror_counts: f.min_ferror_counts,
@@ -682,12 +677,8 @@ impl Scenario {
                 max_speed_counts_per_s: max_speed_rad_s * counts_per_rad,
                 velocity_hold_s: f.velocity_hold_s,
                 stuck_s: f.stuck_s,
-            }
-        } else {
-            deltaloop_nodes::boards::TripLimits::NONE
-        };
-        let control =
-            ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(limits)?;
+            },
+        )?;
         let faults = f.injections(&|key| format!("{key} = "))?;
         crate::runtime::inject::Injection::check_all(
             &faults,

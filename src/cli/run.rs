@@ -414,20 +414,11 @@ pub fn failure(report: &RunReport) -> Option<String> {
             p.worker, p.node, p.period, p.message
         ));
     }
-    // A plant that faulted stops moving, and its counters with it: a trip after it is a consequence, so
-    // the fault comes first.
-    match (&report.plant_fault, &report.trip) {
-        (Some(f), Some(t)) => {
-            return Some(format!(
-                "the plant faulted: {f} (and the loop tripped to its safe state: {})",
-                t.line()
-            ))
-        }
-        (Some(f), None) => return Some(format!("the plant faulted: {f}")),
-        (None, Some(t)) => {
-            return Some(format!("the loop tripped to its safe state: {}", t.line()))
-        }
-        (None, None) => {}
+    if let Some(t) = &report.trip {
+        return Some(format!("the loop tripped to its safe state: {}", t.line()));
+    }
+    if let Some(f) = &report.plant_fault {
+        return Some(format!("the plant faulted: {f}"));
     }
     if let Some(e) = report
         .tracking

@@ -287,9 +287,6 @@ pub fn scenario_for(case: &Case) -> Scenario {
     s.trajectory.move_s = MOVE_S;
     // one move in the run: the dwell after it outlasts every study run
     s.trajectory.dwell_s = case.duration_s.max(1.0);
-    // No trip limits: the study measures whether the control law itself is stable, and a trip to the
-    // safe state (zero volts) would stop the very oscillation it measures and read as a decay.
-    s.faults.trips = false;
     s
 }
 
