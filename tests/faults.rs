@@ -292,7 +292,7 @@ fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
         "--json",
     ]);
     assert!(!ok, "a panic fails the run");
-    assert!(stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("panicked (dac at period 2000"), "{stderr}");
     let report: serde_json::Value = serde_json::from_str(&stdout).expect("the report is printed");
     assert_eq!(report["panics"][0]["node"], "dac");
     assert_eq!(report["final_dac_codes"], serde_json::json!([0, 0, 0]));
@@ -303,7 +303,7 @@ fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
     let mut s = Scenario::default();
     s.timing.ts_s = 200e-6;
     s.timing.cycles = 2_000;
-    s.faults.inject = vec!["stall:control@500:40ms".into()];
+    s.faults.inject = vec!["stall:control@500:60ms".into()];
     let r = run(&s);
     let i = only(&r);
     assert!(r.watchdog_trips >= 1, "{}", r.table());

@@ -202,7 +202,12 @@ where
             t.clock.spin_until(start + due.stall_ns);
         }
         if due.panic {
-            panic!("injected panic: {} at period {k}", self.id);
+            // an unwinding panic, as a bug's would be, without the panic hook's printing (and its
+            // backtrace, tens of ms) before the worker catches it: the report carries the message
+            std::panic::resume_unwind(Box::new(format!(
+                "injected panic: {} at period {k}",
+                self.id
+            )));
         }
         if let (Phase::Waiting, Some(first)) = (self.phase, input.as_ref()) {
             self.node.start(first);

@@ -841,10 +841,9 @@ impl Observed<'_> {
                             missed.len()
                         );
                         let from_ns = p * ts;
-                        // a loaded host can stretch the stall's effects: look a few windows on
                         match self
                             .safe_after(from_ns)
-                            .filter(|e| e.at_ns <= (p + 4 * window) * ts)
+                            .filter(|e| e.at_ns <= (p + window) * ts)
                         {
                             Some(e) => {
                                 r.reaction = match e.event {

@@ -306,7 +306,8 @@ impl PlantStage {
                 t.clock.spin_until(start + due.stall_ns);
             }
             if due.panic {
-                panic!("injected panic: plant at period {k}");
+                // as in the board stage: unwinding without the panic hook's printing
+                std::panic::resume_unwind(Box::new(format!("injected panic: plant at period {k}")));
             }
             let mut c = CountsSample::default();
             twice = f.on_send(&mut c, k);
