@@ -90,9 +90,10 @@ pub struct RunArgs {
     /// Time without a new D/A value before the simulated drive disables its output, ms (default 100; 0: none).
     #[arg(long, value_name = "MS")]
     pub drive_watchdog_ms: Option<f64>,
-    /// Inject a fault: KIND:NODE@PERIOD[:ARG], e.g. stall:control@1000:5ms, panic:dac@500, nan:encoder@800,
-    /// drop:control@300, duplicate:plant@300, freeze:encoder@2000[:10ms], bitflip:encoder@2000:12;
-    /// repeatable, added to the scenario's faults.inject (docs/faults.md).
+    /// Inject a fault: KIND:NODE@PERIOD, then :ARG where the kind takes one, e.g. stall:control@1000:5ms,
+    /// panic:dac@500, nan:encoder@800, drop:control@300, duplicate:plant@300, freeze:encoder@2000 (or
+    /// freeze:encoder@2000:10ms), bitflip:encoder@2000:12; repeatable, added to the scenario's
+    /// faults.inject (docs/faults.md).
     #[arg(long = "inject", value_name = "KIND:NODE@PERIOD[:ARG]")]
     pub inject: Vec<String>,
     /// Following error allowed per unit of reference velocity, s (LinuxCNC's FERROR / max velocity;
