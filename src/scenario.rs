@@ -45,6 +45,9 @@ pub struct Scenario {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultsSection {
+    /// Whether the control board trips at all (following error, counter jump, stuck counter). The
+    /// sampling studies turn it off: they look for where the loop goes unstable, which a trip would hide.
+    pub trips: bool,
     /// Following error allowed per unit of reference velocity, s (LinuxCNC's `FERROR` over the top
     /// velocity): the limit is `clamp(ferror_s * |v_ref|, min_ferror_counts, max_ferror_counts)`.
     pub ferror_s: f64,
@@ -79,6 +82,7 @@ pub const DEFAULT_MAX_FERROR_COUNTS: f64 = 20_000.0;
 impl Default for FaultsSection {
     fn default() -> Self {
         FaultsSection {
+            trips: true,
             ferror_s: DEFAULT_FERROR_S,
             min_ferror_counts: DEFAULT_MIN_FERROR_COUNTS,
             max_ferror_counts: DEFAULT_MAX_FERROR_COUNTS,
@@ -669,7 +673,7 @@ impl Scenario {
         let max_speed_rad_s = f
             .max_motor_speed_rad_s
             .unwrap_or(drive.max_torque_nm / drive.viscous_nm_s_per_rad);
-        let control = ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(
+        let limits = if f.trips {
             deltaloop_nodes::boards::TripLimits {
                 ferror_s: f.ferror_s,
                 min_ferror_counts: f.min_ferror_counts,
@@ -677,8 +681,12 @@ impl Scenario {
                 max_speed_counts_per_s: max_speed_rad_s * counts_per_rad,
                 velocity_hold_s: f.velocity_hold_s,
                 stuck_s: f.stuck_s,
-            },
-        )?;
+            }
+        } else {
+            deltaloop_nodes::boards::TripLimits::NONE
+        };
+        let control =
+            ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(limits)?;
         let faults = f.injections(&|key| format!("{key} = "))?;
         crate::runtime::inject::Injection::check_all(
             &faults,

@@ -249,6 +249,8 @@ pub fn scenario_for(case: &Case) -> Scenario {
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Chained;
     s.timing.placement = "sequential".into();
+    // the studies look for where the loop goes unstable: the safe-state trips would hide it
+    s.faults.trips = false;
     s.timing.ts_s = case.ts_s;
     s.timing.duration_s = case.duration_s;
     s.timing.cycles = 0;
