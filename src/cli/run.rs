@@ -405,7 +405,12 @@ pub fn failure(report: &RunReport) -> Option<String> {
         ));
     }
     if let Some(t) = &report.trip {
-        return Some(format!("the loop tripped to its safe state: {}", t.line()));
+        // the first of the two is the cause: a trip makes the unbraked arm fall onto a stop later, a
+        // plant that faulted first stops moving and trips the loop after
+        let fault_first = report.plant_fault_t_s.is_some_and(|f| f <= t.t_s);
+        if !fault_first {
+            return Some(format!("the loop tripped to its safe state: {}", t.line()));
+        }
     }
     if let Some(f) = &report.plant_fault {
         return Some(format!("the plant faulted: {f}"));

@@ -206,6 +206,8 @@ pub struct RunReport {
     pub faults: u64,
     /// Plant fault at the end, if any (non-finite state, left the workspace...).
     pub plant_fault: Option<String>,
+    /// When the plant faulted, s of loop time (which came first, the fault or a trip).
+    pub plant_fault_t_s: Option<f64>,
     /// D/A codes left on the outputs after shutdown (zero volts).
     pub final_dac_codes: [i32; 3],
     /// What mlockall did, if asked.

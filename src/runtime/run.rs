@@ -571,6 +571,15 @@ fn collect(
         dac_saturated: dac_stats.saturated,
         faults: ctl_faults + dac_stats.non_finite,
         plant_fault: plant.plant.fault().map(|f| f.to_string()),
+        plant_fault_t_s: plant.plant.fault().and_then(|f| {
+            use deltaloop_sim::delta::PlantFault as F;
+            match f {
+                F::NonFiniteState { time_s }
+                | F::LeftWorkspace { time_s, .. }
+                | F::JointOutOfRange { time_s, .. } => Some(time_s),
+                F::BadStep { .. } => None,
+            }
+        }),
         final_dac_codes: final_codes.codes,
         locked_kb: memlock.as_ref().and_then(|_| locked_kb()),
         host_rt: (spec.mode == Mode::Realtime).then(HostRt::read),
