@@ -54,7 +54,6 @@ fn boards(c: &mut Criterion) {
         q: home,
         dq: [1.0; 3],
         ddq: [10.0; 3],
-        total_counts: [0; 3],
     };
     let mut t_ns = 10_000_000u64;
     c.bench_function("control_board_step", |b| {
@@ -74,13 +73,12 @@ fn boards(c: &mut Criterion) {
         })
     });
     assert!(cmds.u_v.iter().all(|u| u.is_finite()), "{cmds:?}");
-    assert!(cmds.q_ref != home, "the reference moved");
+    assert!(nodes.control.last_angles().0 != home, "the reference moved");
 
     // D/A board: commands changing each period, within the converter's range.
     let mut codes = DacCodes::default();
     let mut u = Commands {
         u_v: [0.1, -0.2, 0.3],
-        ..Commands::default()
     };
     c.bench_function("dac_board_step", |b| {
         b.iter(|| {

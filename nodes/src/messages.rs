@@ -6,6 +6,13 @@
 //!
 //! All are small `Copy` values so that a link moves them without allocation. The frame around them (sequence
 //! number, sample instant, send instant) belongs to the links (`deltaloop-channels`).
+//!
+//! A message carries what its receiver uses, nothing more (issue 9): what only traces and tests read (the
+//! unwrapped total counts, the reference and the measured angle a command was computed from) stays on the
+//! board that produced it ([`crate::boards::EncoderBoard::total_counts`],
+//! [`crate::boards::ControlBoard::last_angles`]) and the runtime records it there, out of band. The states
+//! stay `f64`: `f32` states moved the main job's tracking error by 1e-4 counts, but the frame size hardly
+//! moves the hop (`docs/benchmarks.md`), and `f64` keeps every golden trace as it was.
 
 /// The number of joints of the DELTA robot.
 pub const JOINTS: usize = 3;
@@ -27,20 +34,14 @@ pub struct JointStates {
     pub dq: [f64; JOINTS],
     /// Filtered acceleration `q''f`, rad/s^2.
     pub ddq: [f64; JOINTS],
-    /// Unwrapped total counts of each joint (the integer the angle came from).
-    pub total_counts: [i64; JOINTS],
 }
 
-/// What the control board gives the D/A board: the amplifier command of each joint, and for traces and
-/// tracking statistics the reference and the measured angle it was computed from.
+/// What the control board gives the D/A board: the amplifier command of each joint (the reference and the
+/// measured angle it was computed from stay on the board: [`crate::boards::ControlBoard::last_angles`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Commands {
     /// Command of each joint's amplifier, V (what the D/A must output).
     pub u_v: [f64; JOINTS],
-    /// Reference motor angle of each joint at this sample, rad.
-    pub q_ref: [f64; JOINTS],
-    /// Measured motor angle the command was computed from, rad.
-    pub q_meas: [f64; JOINTS],
 }
 
 /// What the D/A board writes to the hardware: one converter code per joint.

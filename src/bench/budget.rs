@@ -348,6 +348,9 @@ pub struct BudgetReport {
     pub link_bytes: Vec<super::t800::LinkBytes>,
     /// The frame each link carries (payload and whole frame, `size_of`), bytes.
     pub frame_sizes: Vec<super::floor::FrameSize>,
+    /// The same-size rtrb ping-pong one way at 32, 64, 96 and 120 B frames on the first two cores:
+    /// (frame bytes, ns).
+    pub pingpong_by_frame_bytes: Vec<(usize, Percentiles)>,
     /// The projection onto T800 boards with 10 and 20 Mbit/s links.
     pub t800: Vec<T800Projection>,
 }
@@ -573,6 +576,16 @@ impl BudgetReport {
             s,
             "frames in the ring (size_of Frame<message>): {}",
             frames.join(", ")
+        );
+        let by_size: Vec<String> = self
+            .pingpong_by_frame_bytes
+            .iter()
+            .map(|(b, p)| format!("{b} B {} ({})", p.p50, p.p99))
+            .collect();
+        let _ = writeln!(
+            s,
+            "rtrb ping-pong one way by frame size, p50 (p99) ns: {}",
+            by_size.join(", ")
         );
         for p in &self.t800 {
             let boards: Vec<String> = p

@@ -216,6 +216,31 @@ fn pingpong_of_link(
     }
 }
 
+/// The same-size rtrb ping-pong at frame sizes of 32, 64, 96 and 120 bytes between `cores`: what the size
+/// of a frame costs a hop (`f32` states would make `encoder->control` 64 B; its `f64` frame is 96 B, 120 B
+/// before the lean frames). One way, ns, per frame size in bytes.
+pub fn pingpong_by_frame_size(samples: usize, cores: (usize, usize)) -> Vec<(usize, Percentiles)> {
+    let mut out = Vec::new();
+    let mut one = |bytes: usize, mut v: Vec<u64>| out.push((bytes, percentiles(&mut v)));
+    one(
+        std::mem::size_of::<Frame<u64>>(),
+        rtrb_pingpong::<u64>(samples, 64, cores),
+    );
+    one(
+        std::mem::size_of::<Frame<[f32; 9]>>(),
+        rtrb_pingpong::<[f32; 9]>(samples, 64, cores),
+    );
+    one(
+        std::mem::size_of::<Frame<[f64; 9]>>(),
+        rtrb_pingpong::<[f64; 9]>(samples, 64, cores),
+    );
+    one(
+        std::mem::size_of::<Frame<[f64; 12]>>(),
+        rtrb_pingpong::<[f64; 12]>(samples, 64, cores),
+    );
+    out
+}
+
 /// The plant's hand-over: `encoder_counts()` of the main job's plant, timed over `samples` batches of 100
 /// calls on the calling thread's core, ns per call.
 pub fn handover_ns(samples: usize) -> Percentiles {
@@ -372,6 +397,9 @@ mod tests {
         let s = frame_sizes();
         assert_eq!(s[0].payload_bytes, 12);
         assert_eq!(s[0].frame_bytes, 24 + 16, "12 B of counts padded to 8 B");
+        // lean frames: what the receiver uses, no trace fields
+        assert_eq!(s[1].frame_bytes, 24 + 72, "nine f64 states");
+        assert_eq!(s[2].frame_bytes, 24 + 24, "three f64 commands");
         assert_eq!(s[3].frame_bytes, std::mem::size_of::<Frame<DacCodes>>());
         for f in s {
             assert!(f.frame_bytes >= f.payload_bytes + 24);

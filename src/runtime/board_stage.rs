@@ -246,14 +246,7 @@ mod tests {
         // samples 0 and 1 were lost upstream; sample 2 and 3 come
         for s in [2u64, 3] {
             cmd_tx
-                .send_payload(
-                    Commands {
-                        u_v: [1.0; 3],
-                        ..Commands::default()
-                    },
-                    s * ts_ns,
-                    clock.now_ns(),
-                )
+                .send_payload(Commands { u_v: [1.0; 3] }, s * ts_ns, clock.now_ns())
                 .unwrap();
         }
         assert_eq!(stage.period(0, &t).unwrap(), Some(2 * ts_ns));

@@ -60,7 +60,7 @@ pub fn run_plain(
                 };
                 nodes.encoder.step(tick, Some(&counts), &mut states);
                 if nodes.control.step(tick, Some(&states), &mut cmds) && trace {
-                    tr.record(k, t(k), &cmds);
+                    tr.record(k, t(k), &nodes.control, cmds.u_v);
                 }
                 codes = nodes
                     .dac
@@ -112,7 +112,7 @@ pub fn run_plain(
                         &mut cmds,
                     ) {
                         if trace {
-                            tr.record(k, s, &cmds);
+                            tr.record(k, s, &nodes.control, cmds.u_v);
                         }
                         cmds_now = Some((s, cmds));
                     }

@@ -430,14 +430,7 @@ mod tests {
         };
         plant.period(0, &t).unwrap();
         cmd_tx
-            .send_payload(
-                Commands {
-                    u_v: [1.0; 3],
-                    ..Commands::default()
-                },
-                0,
-                clock.now_ns(),
-            )
+            .send_payload(Commands { u_v: [1.0; 3] }, 0, clock.now_ns())
             .unwrap();
         assert_eq!(dac.period(3, &t).unwrap(), Some(0), "sample 0's command");
         // period 4 wants sample 1: it never came, the watchdog trips and writes zero

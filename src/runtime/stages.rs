@@ -150,7 +150,7 @@ impl Stage<'_> {
             Stage::Control(s, trace) => {
                 let fresh = s.period(k, t)?;
                 if let (Some(sample_ns), Some(trace)) = (fresh, trace) {
-                    trace.record(k, sample_ns, s.last_out());
+                    trace.record(k, sample_ns, &s.node, s.last_out().u_v);
                 }
                 Ok(())
             }

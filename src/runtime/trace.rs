@@ -1,6 +1,10 @@
 //! The per-period trace the control stage writes: references, measured angles and commands.
+//!
+//! Trace data travels out of band: the control stage records it where it is produced, from the commands it
+//! sends and the angles the control board keeps ([`ControlBoard::last_angles`]); only the commands cross
+//! the link to the D/A board.
 
-use deltaloop_nodes::messages::Commands;
+use deltaloop_nodes::boards::ControlBoard;
 
 /// One row of the per-period trace, written by the control stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -60,15 +64,16 @@ impl Trace {
         }
     }
 
-    /// Records the commands the control board just produced.
+    /// Records the commands `u_v` (V) the control board just produced and the angles it computed them from.
     #[inline]
-    pub fn record(&mut self, period: u64, sample_ns: u64, c: &Commands) {
+    pub fn record(&mut self, period: u64, sample_ns: u64, board: &ControlBoard, u_v: [f64; 3]) {
+        let (q_ref, q_meas) = board.last_angles();
         self.push(TraceRow {
             period,
             sample_ns,
-            q_ref: c.q_ref,
-            q_meas: c.q_meas,
-            u_v: c.u_v,
+            q_ref,
+            q_meas,
+            u_v,
         });
     }
 }

@@ -143,8 +143,9 @@ pub fn run(
         let fresh = nodes.control.step(tick, Some(&states), &mut cmds);
         if fresh {
             out.t_s.push(k as f64 * dt_s);
-            out.q_ref.push(cmds.q_ref);
-            out.q_meas.push(cmds.q_meas);
+            let (q_ref, q_meas) = nodes.control.last_angles();
+            out.q_ref.push(q_ref);
+            out.q_meas.push(q_meas);
             out.u_v.push(cmds.u_v);
         }
         let produced = nodes.dac.step(tick, Some(&cmds), &mut out_codes);

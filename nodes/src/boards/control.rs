@@ -36,6 +36,8 @@ pub struct ControlBoard {
     joints: [JointSetup; JOINTS],
     counts_per_rad: f64,
     max_abs_error_counts: [f64; JOINTS],
+    /// The reference and the measured angle of each joint at the last step, rad (for traces).
+    last_angles: ([f64; JOINTS], [f64; JOINTS]),
 }
 
 impl ControlBoard {
@@ -54,7 +56,14 @@ impl ControlBoard {
             joints,
             counts_per_rad: f64::from(counts_per_rev) / std::f64::consts::TAU,
             max_abs_error_counts: [0.0; JOINTS],
+            last_angles: ([0.0; JOINTS], [0.0; JOINTS]),
         })
+    }
+
+    /// The reference motor angle and the measured one of each joint that the last command was computed
+    /// from, rad: what a trace records beside the commands (they do not travel to the D/A board).
+    pub fn last_angles(&self) -> ([f64; JOINTS], [f64; JOINTS]) {
+        self.last_angles
     }
 
     /// Largest |reference - measured angle| of each joint so far, encoder counts.
@@ -96,8 +105,8 @@ impl Node for ControlBoard {
                 ddq: states.ddq[j],
             };
             out.u_v[j] = setup.controller.step(&r, &y);
-            out.q_ref[j] = r.q;
-            out.q_meas[j] = y.q;
+            self.last_angles.0[j] = r.q;
+            self.last_angles.1[j] = y.q;
             let e = ((r.q - y.q) * self.counts_per_rad).abs();
             // `max` ignores a NaN error (a fault the controller already counted).
             self.max_abs_error_counts[j] = self.max_abs_error_counts[j].max(e);

@@ -178,10 +178,7 @@ mod tests {
     use super::*;
 
     fn cmd(u: [f64; 3]) -> Commands {
-        Commands {
-            u_v: u,
-            ..Commands::default()
-        }
+        Commands { u_v: u }
     }
 
     #[test]

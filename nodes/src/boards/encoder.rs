@@ -91,6 +91,11 @@ impl EncoderBoard {
         self.rad_per_count
     }
 
+    /// The unwrapped total counts of each joint at the last sample (the integers the angles came from).
+    pub fn total_counts(&self) -> [i64; JOINTS] {
+        self.total
+    }
+
     /// What the board counted.
     pub fn stats(&self) -> EncoderBoardStats {
         self.stats
@@ -155,7 +160,6 @@ impl Node for EncoderBoard {
             self.last.q[j] = q;
             self.last.dq[j] = f.dq;
             self.last.ddq[j] = f.ddq;
-            self.last.total_counts[j] = self.total[j];
         }
         *out = self.last;
         true
@@ -198,8 +202,8 @@ mod tests {
                 Some(&CountsSample { counts }),
                 &mut out
             ));
-            assert_eq!(out.total_counts[0], truth, "sample {k}");
-            assert_eq!(out.total_counts[2], -truth, "sample {k}");
+            assert_eq!(b.total_counts()[0], truth, "sample {k}");
+            assert_eq!(b.total_counts()[2], -truth, "sample {k}");
             truth += 977; // < half of 65 536 per sample
         }
         assert!(truth > 3 * 65_536 * 5);
@@ -216,7 +220,7 @@ mod tests {
         };
         b.start(&first);
         b.step(Tick::default(), Some(&first), &mut out);
-        assert_eq!(out.total_counts, [-1, 1, -32_768]);
+        assert_eq!(b.total_counts(), [-1, 1, -32_768]);
         assert!((out.q[0] + std::f64::consts::TAU / 10_000.0).abs() < 1e-15);
         // the filters start at rest: no velocity or acceleration transient
         assert_eq!(out.dq, [0.0; 3]);
