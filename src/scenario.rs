@@ -577,6 +577,7 @@ impl Scenario {
             } else {
                 Wait::Spin
             },
+            replay: None,
         };
         Ok(Built {
             nodes: Nodes {

@@ -21,6 +21,7 @@ const MIN_NS: u64 = 40_000;
 
 fn loop_bound(load_control_ns: u64) -> Option<f64> {
     let opts = MinTsOptions {
+        replay: None,
         targets: vec![Target::Plain],
         search: SearchSpec {
             start_ns: MIN_NS,

@@ -23,6 +23,7 @@ use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
+use crate::runtime::replay::Replay;
 use crate::runtime::report::Percentiles;
 use crate::runtime::wait::Wait;
 use crate::runtime::Policy;
@@ -176,6 +177,7 @@ pub const FLOOR_SAMPLES: usize = 5_000;
 ///
 /// # Errors
 /// The configuration cannot be built or run.
+#[allow(clippy::too_many_arguments)]
 pub fn budget_row(
     target: &Target,
     ts_ns: u64,
@@ -184,8 +186,9 @@ pub fn budget_row(
     clock_read: f64,
     harden: Option<i32>,
     wait: Wait,
+    replay: Option<&Replay>,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, load_ns, harden, wait)?;
+    let m = measure(target, ts_ns, cycles, load_ns, harden, wait, replay)?;
     let fl = floor(
         target,
         &m,
@@ -265,6 +268,7 @@ pub struct SweepRow {
 ///
 /// # Errors
 /// A configuration cannot be built or run.
+#[allow(clippy::too_many_arguments)]
 pub fn sweep(
     targets: &[Target],
     node_index: usize,
@@ -272,6 +276,7 @@ pub fn sweep(
     spec: &SearchSpec,
     harden: Option<i32>,
     wait: Wait,
+    replay: Option<&Replay>,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
     let names = ["plant", "encoder", "control", "dac"];
@@ -288,7 +293,7 @@ pub fn sweep(
             };
             let out = search(
                 &s,
-                |ts, c| measure(t, ts, c, load, harden, wait).map(|m| (m.miss_ratio, m)),
+                |ts, c| measure(t, ts, c, load, harden, wait, replay).map(|m| (m.miss_ratio, m)),
                 |_, _, _| {},
             )?;
             let cell = match &out.found {
@@ -336,6 +341,8 @@ pub fn sweep(
 /// The whole `budget` output.
 #[derive(Debug, Clone, Serialize)]
 pub struct BudgetReport {
+    /// Where the counts came from: `sim` or the replay file (controller-only).
+    pub plant: String,
     /// The machine.
     pub machine: super::machine::Machine,
     /// One row per configuration.
@@ -423,6 +430,7 @@ impl BudgetReport {
         use std::fmt::Write as _;
         let mut s = String::new();
         let _ = writeln!(s, "machine: {}", self.machine.line());
+        let _ = writeln!(s, "plant: {}", self.plant);
         for b in &self.budgets {
             let _ = writeln!(
                 s,

@@ -39,6 +39,8 @@ pub struct MinTsOptions {
     pub load_ns: [u64; 4],
     /// How many times the work bound is measured (its spread: median and range).
     pub work_repeats: usize,
+    /// Controller-only: the counts of a recorded run instead of the plant.
+    pub replay: Option<crate::runtime::replay::Replay>,
 }
 
 /// The work bound measured `k` times at one sampling time: how far to trust it.
@@ -229,6 +231,8 @@ pub struct Settings {
     pub load_ns: [u64; 4],
     /// Runs of the work bound's spread.
     pub work_repeats: usize,
+    /// Where the counts came from: `sim` or the replay file (controller-only).
+    pub plant: String,
 }
 
 fn median(v: &mut [u64]) -> f64 {
@@ -253,6 +257,11 @@ pub fn pingpong(samples: usize) -> (f64, f64) {
         }
         Err(_) => (f64::NAN, f64::NAN),
     }
+}
+
+/// `sim`, or `replay:FILE` (controller-only).
+pub fn plant_name(replay: Option<&crate::runtime::replay::Replay>) -> String {
+    replay.map_or("sim".into(), |r| format!("replay:{}", r.path.display()))
 }
 
 fn key(r: &MinTsResult) -> String {
@@ -286,8 +295,16 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         let out = search(
             &opts.search,
             |ts, cycles| {
-                measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)
-                    .map(|m| (m.miss_ratio, m))
+                measure(
+                    target,
+                    ts,
+                    cycles,
+                    opts.load_ns,
+                    opts.harden,
+                    opts.wait,
+                    opts.replay.as_ref(),
+                )
+                .map(|m| (m.miss_ratio, m))
             },
             |p, lo, hi| {
                 progress(&format!(
@@ -359,8 +376,16 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 ..opts.search
             },
             |ts, cycles| {
-                measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)
-                    .map(|m| (m.own_miss_ratio, m))
+                measure(
+                    target,
+                    ts,
+                    cycles,
+                    opts.load_ns,
+                    opts.harden,
+                    opts.wait,
+                    opts.replay.as_ref(),
+                )
+                .map(|m| (m.own_miss_ratio, m))
             },
             |p, _, _| {
                 progress(&format!(
@@ -393,7 +418,15 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                         opts.work_repeats,
                         ts as f64 * 1e-3
                     ));
-                    let mm = measure(target, ts, cycles, opts.load_ns, opts.harden, opts.wait)?;
+                    let mm = measure(
+                        target,
+                        ts,
+                        cycles,
+                        opts.load_ns,
+                        opts.harden,
+                        opts.wait,
+                        opts.replay.as_ref(),
+                    )?;
                     // a run in which no D/A value latched at all measured no work: left out, counted
                     if mm.critical_path_p99_ns > 0 {
                         v.push(mm.critical_path_p99_ns);
@@ -494,6 +527,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             wait: opts.wait.to_string(),
             load_ns: opts.load_ns,
             work_repeats: opts.work_repeats,
+            plant: plant_name(opts.replay.as_ref()),
         },
         noise_curves,
         noise,
@@ -610,6 +644,7 @@ impl MinTsReport {
         use std::fmt::Write as _;
         let mut s = String::new();
         let _ = writeln!(s, "machine: {}", self.machine.line());
+        let _ = writeln!(s, "plant: {}", self.settings.plant);
         let _ = writeln!(
             s,
             "search: miss ratio <= {:.0e}, final runs {} cycles (steering probes {}), resolution {:.0} %; load average {:.2} at start, {:.2} at end",

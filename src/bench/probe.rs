@@ -14,6 +14,7 @@ use serde::Serialize;
 use crate::bench::plain_rt::run_plain_realtime;
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::placement::NodeId;
+use crate::runtime::replay::Replay;
 use crate::runtime::report::{Percentiles, RunReport};
 use crate::runtime::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};
@@ -249,7 +250,8 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
 
 /// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`; `harden`: try
 /// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread); `wait`: how
-/// released threads wait for their releases.
+/// released threads wait for their releases; `replay`: the counts of a recorded run instead of the plant
+/// (controller-only; the runtime only).
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
@@ -260,12 +262,20 @@ pub fn measure(
     load_ns: [u64; 4],
     harden: Option<i32>,
     wait: Wait,
+    replay: Option<&Replay>,
 ) -> Result<Measured> {
     let s = scenario(target, ts_ns, cycles, load_ns);
     let mut built = s
         .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
     built.spec.wait = wait;
+    if let Some(r) = replay {
+        if *target == Target::Plain {
+            anyhow::bail!("the plain loop has no controller-only mode (--plant replay: runs the runtime only)");
+        }
+        r.check_covers(built.spec.cycles)?;
+        built.spec.replay = Some(r.counts.clone());
+    }
     match target {
         Target::Runtime { .. } => {
             let never = AtomicBool::new(false);

@@ -54,6 +54,20 @@ pub struct WakeupArgs {
     pub json: bool,
 }
 
+/// Loads a `--plant replay:FILE` for the benchmarks (the main job's robot and encoder).
+///
+/// # Errors
+/// The file cannot be used: the message names it, and the line, column and value.
+pub fn load_replay(
+    src: Option<&crate::runtime::replay::PlantSource>,
+) -> Result<Option<crate::runtime::replay::Replay>> {
+    let Some(src) = src else {
+        return Ok(None);
+    };
+    let built = crate::scenario::Scenario::default().build(false, None)?;
+    src.load(built.nodes.plant.params()).context("--plant")
+}
+
 /// The wait the `--wait` and `--wait-margin-us` flags ask for; a hybrid wait with no margin given measures
 /// it now (the p99 lateness of 100 absolute sleeps plus 5 us).
 ///
@@ -143,6 +157,11 @@ pub struct MinTsArgs {
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
     pub load_ns: Vec<String>,
+    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
+    /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
+    /// (the runtime's placements only; the plain loop is left out).
+    #[arg(long, value_name = "sim|replay:FILE")]
+    pub plant: Option<crate::runtime::replay::PlantSource>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -238,13 +257,18 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             }
         }
     }
-    if !a.no_plain {
+    let replay = load_replay(a.plant.as_ref())?;
+    if let Some(r) = &replay {
+        r.check_covers(cycles.max(coarse))?;
+    }
+    if !a.no_plain && replay.is_none() {
         targets.push(Target::Plain);
     }
     if a.noise_only {
         targets.clear();
     }
     Ok(MinTsOptions {
+        replay,
         targets,
         search: SearchSpec {
             start_ns,

@@ -60,6 +60,11 @@ pub struct BudgetArgs {
     /// The hybrid wait's margin, us (default: measured).
     #[arg(long, value_name = "US", allow_negative_numbers = true)]
     pub wait_margin_us: Option<f64>,
+    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
+    /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
+    /// (the runtime's placements only; the plain loop is left out).
+    #[arg(long, value_name = "sim|replay:FILE")]
+    pub plant: Option<crate::runtime::replay::PlantSource>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -165,7 +170,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             });
         }
     }
-    if !a.no_plain {
+    let replay = crate::cli::bench::load_replay(a.plant.as_ref())?;
+    if let Some(r) = &replay {
+        r.check_covers(cycles)?;
+        if sweep_spec.is_some() {
+            r.check_covers(sweep_cycles)?;
+        }
+    }
+    if !a.no_plain && replay.is_none() {
         targets.push(Target::Plain);
     }
     let harden = super::bench::check_harden(a.harden)?;
@@ -176,7 +188,16 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if !a.no_breakdown {
         for t in &targets {
             bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
-            budgets.push(budget_row(t, ts_ns, cycles, load, clock, harden, wait)?);
+            budgets.push(budget_row(
+                t,
+                ts_ns,
+                cycles,
+                load,
+                clock,
+                harden,
+                wait,
+                replay.as_ref(),
+            )?);
         }
     }
     let sweep_rows = match sweep_spec {
@@ -196,12 +217,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             },
             harden,
             wait,
+            replay.as_ref(),
             |l| bar.set_message(l.to_string()),
         )?),
         None => None,
     };
     bar.finish_and_clear();
     let report = BudgetReport {
+        plant: crate::bench::min_ts::plant_name(replay.as_ref()),
         machine: crate::bench::machine::Machine::detect(),
         budgets,
         sweep: sweep_rows,

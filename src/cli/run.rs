@@ -96,6 +96,10 @@ pub struct RunArgs {
     /// Write the per-period trace (references, positions, commands) as CSV.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
+    /// recorded lockstep trace (a --trace CSV) at each release: controller-only.
+    #[arg(long, value_name = "sim|replay:FILE")]
+    pub plant: Option<crate::runtime::replay::PlantSource>,
     /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
     /// (created if needed). The main job (no subcommand) writes into out/run.
     #[arg(long, value_name = "DIR")]
@@ -263,7 +267,13 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
     }
     let trace = args.trace.is_some() || args.out.is_some();
     s.check_sizes(trace, &|key| flag_or_key(args, key))?;
-    let built = s.build(trace, args.harden)?;
+    let mut built = s.build(trace, args.harden)?;
+    if let Some(src) = &args.plant {
+        if let Some(r) = src.load(built.nodes.plant.params())? {
+            r.check_covers(built.spec.cycles)?;
+            built.spec.replay = Some(r.counts);
+        }
+    }
     let counts_per_rad =
         f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
     for w in &built.warnings {
@@ -321,35 +331,8 @@ const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 
 /// The trace as CSV: one row per control period, motor side.
 fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
-    let mut w = csv::Writer::from_writer(Vec::with_capacity(trace.rows.len() * 160));
-    w.write_record([
-        "period",
-        "t_s",
-        "q_ref1_rad",
-        "q_ref2_rad",
-        "q_ref3_rad",
-        "q1_rad",
-        "q2_rad",
-        "q3_rad",
-        "u1_v",
-        "u2_v",
-        "u3_v",
-    ])?;
-    for r in &trace.rows {
-        let mut rec = vec![
-            r.period.to_string(),
-            format!("{:.9}", r.sample_ns as f64 * 1e-9),
-        ];
-        rec.extend(
-            r.q_ref
-                .iter()
-                .chain(&r.q_meas)
-                .chain(&r.u_v)
-                .map(|v| format!("{v:.9e}")),
-        );
-        w.write_record(&rec)?;
-    }
-    w.into_inner()
+    trace
+        .to_csv()
         .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 

@@ -11,6 +11,7 @@ pub mod placement;
 pub mod plain;
 pub mod plant_stage;
 pub mod procstat;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod stages;

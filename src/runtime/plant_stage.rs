@@ -71,6 +71,9 @@ pub struct PlantStage {
     pub last_period: Option<u64>,
     /// The drive's own watchdog (none: the amplifier holds its input for ever).
     pub drive_watchdog: Option<DriveWatchdog>,
+    /// Controller-only mode: the raw counts of each sample, replayed instead of the plant's (nothing is
+    /// integrated; the D/A values are latched and counted as usual). See [`super::replay`].
+    pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 
 /// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
@@ -141,7 +144,14 @@ impl PlantStage {
             applied: DacCodes::default(),
             last_period: None,
             drive_watchdog: None,
+            replay: None,
         }
+    }
+
+    /// The same stage replaying `counts` (one per sample) instead of sampling the plant.
+    pub fn with_replay(mut self, counts: std::sync::Arc<[[u32; 3]]>) -> Self {
+        self.replay = Some(counts);
+        self
     }
 
     /// The same stage keeping a bit per sample for `samples` samples (allocated here, before the run): which
@@ -204,6 +214,11 @@ impl PlantStage {
                 codes: f.payload.codes,
             };
             let zero = f.payload.watchdog_zero;
+            if self.replay.is_some() {
+                // nothing to integrate: the value is latched at its instant
+                self.count_latch(f.payload, f.sample_ns, latch.at_ns, t);
+                continue;
+            }
             if self.pending_len == 0 {
                 if let Some(ahead) = self.ahead.as_mut() {
                     if let Some(at) =
@@ -299,8 +314,10 @@ impl PlantStage {
                             at_ns: from,
                             codes: frame.payload.codes,
                         };
-                        self.advance_lockstep(interval, Some(latch));
-                    } else {
+                        if self.replay.is_none() {
+                            self.advance_lockstep(interval, Some(latch));
+                        }
+                    } else if self.replay.is_none() {
                         self.advance_lockstep(interval, None);
                     }
                 }
@@ -308,7 +325,7 @@ impl PlantStage {
                     // The interval after sample `prev` was integrated ahead with what came so far.
                     self.poll(t);
                     self.finish_ahead();
-                    if k > prev + 1 {
+                    if k > prev + 1 && self.replay.is_none() {
                         // Skipped periods: the rest of the gap, with N times the substeps, and the values
                         // latched in it.
                         self.ahead = Some(IntegrateAhead::begin(
@@ -328,7 +345,16 @@ impl PlantStage {
         }
         self.last_period = Some(k);
         let counts = CountsSample {
-            counts: self.plant.encoder_counts(),
+            counts: match &self.replay {
+                // the file covers the run (checked before it starts); past its end, the last sample
+                Some(r) => usize::try_from(k)
+                    .ok()
+                    .and_then(|i| r.get(i))
+                    .or(r.last())
+                    .copied()
+                    .unwrap_or_default(),
+                None => self.plant.encoder_counts(),
+            },
         };
         if self.load_ns > 0 {
             t.clock.spin_until(start + self.load_ns);
@@ -343,12 +369,14 @@ impl PlantStage {
             Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
         }
         if t.mode == Mode::Realtime {
-            // The next interval starts now; values already here are latched into it at once.
-            self.ahead = Some(IntegrateAhead::begin(
-                &self.plant,
-                Interval::one(t.sample_ns(k), t.ts_ns),
-            ));
-            self.apply_pending(t);
+            if self.replay.is_none() {
+                // The next interval starts now; values already here are latched into it at once.
+                self.ahead = Some(IntegrateAhead::begin(
+                    &self.plant,
+                    Interval::one(t.sample_ns(k), t.ts_ns),
+                ));
+                self.apply_pending(t);
+            }
             if end > t.release_ns(k + 1) {
                 self.counters.overruns += 1;
             }

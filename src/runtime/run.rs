@@ -59,6 +59,9 @@ pub struct LoopSpec {
     pub drive_watchdog_ns: Option<u64>,
     /// How released workers wait for their releases.
     pub wait: Wait,
+    /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
+    /// simulated plant). See [`super::replay`].
+    pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 
 /// The four nodes, built and ready.
@@ -191,6 +194,9 @@ pub fn run_loop(
     if let Some(ns) = spec.drive_watchdog_ns {
         let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
         plant_stage = plant_stage.with_drive_watchdog(w);
+    }
+    if let Some(r) = &spec.replay {
+        plant_stage = plant_stage.with_replay(r.clone());
     }
     let mut stages = Stages {
         plant: Box::new(plant_stage),

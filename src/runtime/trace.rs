@@ -47,6 +47,44 @@ pub struct Trace {
 }
 
 impl Trace {
+    /// The trace as CSV, one row per control period, motor side: `period`, `t_s`, `q_ref1_rad` ..
+    /// `q_ref3_rad`, `q1_rad` .. `q3_rad`, `u1_v` .. `u3_v` (what `deltaloop run --trace` writes, and what
+    /// `--plant replay:FILE` reads back, [`super::replay`]).
+    ///
+    /// # Errors
+    /// The CSV writer fails (it writes to memory: only on a bug).
+    pub fn to_csv(&self) -> Result<Vec<u8>, csv::Error> {
+        let mut w = csv::Writer::from_writer(Vec::with_capacity(self.rows.len() * 160));
+        w.write_record([
+            "period",
+            "t_s",
+            "q_ref1_rad",
+            "q_ref2_rad",
+            "q_ref3_rad",
+            "q1_rad",
+            "q2_rad",
+            "q3_rad",
+            "u1_v",
+            "u2_v",
+            "u3_v",
+        ])?;
+        for r in &self.rows {
+            let mut rec = vec![
+                r.period.to_string(),
+                format!("{:.9}", r.sample_ns as f64 * 1e-9),
+            ];
+            rec.extend(
+                r.q_ref
+                    .iter()
+                    .chain(&r.q_meas)
+                    .chain(&r.u_v)
+                    .map(|v| format!("{v:.9e}")),
+            );
+            w.write_record(&rec)?;
+        }
+        w.into_inner().map_err(|e| e.into_error().into())
+    }
+
     /// A trace with room for `rows` rows.
     pub fn with_capacity(rows: usize) -> Trace {
         Trace {
