@@ -25,6 +25,8 @@ pub struct Machine {
     pub loadavg_1min: f64,
     /// The starvation guard, isolated and nohz_full cores, governors (read, never changed).
     pub host_rt: HostRt,
+    /// `Instant::now` against the TSC on the first two cores, and whether the TSC is sound there.
+    pub clock: super::clock_cal::ClockCalibration,
 }
 
 fn read_trim(path: &str) -> Option<String> {
@@ -91,13 +93,14 @@ impl Machine {
             virtualization: virtualization(&cpuinfo),
             loadavg_1min: loadavg_1min(),
             host_rt: HostRt::read(),
+            clock: super::clock_cal::calibrate(&crate::runtime::run::allowed_cores()),
         }
     }
 
     /// One line for reports.
     pub fn line(&self) -> String {
         format!(
-            "{} cores {:?} ({}), kernel {}, clocksource {}, virtualization: {}, load average {:.2}\n  {}",
+            "{} cores {:?} ({}), kernel {}, clocksource {}, virtualization: {}, load average {:.2}\n  {}\n  {}",
             self.cores,
             self.core_ids,
             self.cpu,
@@ -105,7 +108,8 @@ impl Machine {
             self.clocksource,
             self.virtualization,
             self.loadavg_1min,
-            self.host_rt.line()
+            self.host_rt.line(),
+            self.clock.line()
         )
     }
 }

@@ -12,9 +12,11 @@
 //!   projection onto the paper's transputers;
 //! * [`floor`]: the floor under the critical path, measured in the same run (same-size ping-pongs, board
 //!   steps, the plant's hand-over, clock reads);
+//! * [`clock_cal`]: `Instant::now` against the TSC, and whether the TSC is sound on the loop's cores;
 //! * [`machine`]: the description of the machine.
 
 pub mod budget;
+pub mod clock_cal;
 pub mod floor;
 pub mod machine;
 pub mod min_ts;
