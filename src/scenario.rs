@@ -717,6 +717,7 @@ impl Scenario {
                 Wait::Spin
             },
             faults,
+            replay: None,
         };
         Ok(Built {
             nodes: Nodes {

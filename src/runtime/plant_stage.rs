@@ -82,6 +82,9 @@ pub struct PlantStage {
     pub faults: Option<Box<StageFaults>>,
     /// Drive watchdog trips already logged.
     drive_trips_seen: u64,
+    /// Controller-only mode: the raw counts of each sample, replayed instead of the plant's (nothing is
+    /// integrated; the D/A values are latched and counted as usual). See [`super::replay`].
+    pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 
 /// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
@@ -155,7 +158,14 @@ impl PlantStage {
             abort: Abort::default(),
             faults: None,
             drive_trips_seen: 0,
+            replay: None,
         }
+    }
+
+    /// The same stage replaying `counts` (one per sample) instead of sampling the plant.
+    pub fn with_replay(mut self, counts: std::sync::Arc<[[u32; 3]]>) -> Self {
+        self.replay = Some(counts);
+        self
     }
 
     /// The same stage keeping a bit per sample for `samples` samples (allocated here, before the run): which
@@ -244,6 +254,11 @@ impl PlantStage {
                 codes: f.payload.codes,
             };
             let zero = f.payload.watchdog_zero;
+            if self.replay.is_some() {
+                // nothing to integrate: the value is latched at its instant
+                self.count_latch(f.payload, f.sample_ns, latch.at_ns, t);
+                continue;
+            }
             if self.pending_len == 0 {
                 if let Some(ahead) = self.ahead.as_mut() {
                     if let Some(at) =
@@ -370,14 +385,18 @@ impl PlantStage {
                                     at_ns: from,
                                     codes: frame.payload.codes,
                                 };
-                                self.advance_lockstep(interval, Some(latch));
+                                if self.replay.is_none() {
+                                    self.advance_lockstep(interval, Some(latch));
+                                }
                             }
                             None => {
                                 self.counters.missed_inputs += 1;
-                                self.advance_lockstep(interval, None);
+                                if self.replay.is_none() {
+                                    self.advance_lockstep(interval, None);
+                                }
                             }
                         }
-                    } else {
+                    } else if self.replay.is_none() {
                         self.advance_lockstep(interval, None);
                     }
                 }
@@ -385,7 +404,7 @@ impl PlantStage {
                     // The interval after sample `prev` was integrated ahead with what came so far.
                     self.poll(t);
                     self.finish_ahead();
-                    if k > prev + 1 {
+                    if k > prev + 1 && self.replay.is_none() {
                         // Skipped periods: the rest of the gap, with N times the substeps, and the values
                         // latched in it.
                         self.ahead = Some(IntegrateAhead::begin(
@@ -405,7 +424,16 @@ impl PlantStage {
         }
         self.last_period = Some(k);
         let counts = CountsSample {
-            counts: self.plant.encoder_counts(),
+            counts: match &self.replay {
+                // the file covers the run (checked before it starts); past its end, the last sample
+                Some(r) => usize::try_from(k)
+                    .ok()
+                    .and_then(|i| r.get(i))
+                    .or(r.last())
+                    .copied()
+                    .unwrap_or_default(),
+                None => self.plant.encoder_counts(),
+            },
         };
         if self.load_ns > 0 {
             t.clock.spin_until(start + self.load_ns);
@@ -440,12 +468,14 @@ impl PlantStage {
             }
         }
         if t.mode == Mode::Realtime {
-            // The next interval starts now; values already here are latched into it at once.
-            self.ahead = Some(IntegrateAhead::begin(
-                &self.plant,
-                Interval::one(t.sample_ns(k), t.ts_ns),
-            ));
-            self.apply_pending(t);
+            if self.replay.is_none() {
+                // The next interval starts now; values already here are latched into it at once.
+                self.ahead = Some(IntegrateAhead::begin(
+                    &self.plant,
+                    Interval::one(t.sample_ns(k), t.ts_ns),
+                ));
+                self.apply_pending(t);
+            }
             if end > t.release_ns(k + 1) {
                 self.counters.overruns += 1;
             }
@@ -527,14 +557,7 @@ mod tests {
         };
         plant.period(0, &t).unwrap();
         cmd_tx
-            .send_payload(
-                Commands {
-                    u_v: [1.0; 3],
-                    ..Commands::default()
-                },
-                0,
-                clock.now_ns(),
-            )
+            .send_payload(Commands { u_v: [1.0; 3] }, 0, clock.now_ns())
             .unwrap();
         assert_eq!(dac.period(3, &t).unwrap(), Some(0), "sample 0's command");
         // period 4 wants sample 1: it never came, the watchdog trips and writes zero

@@ -63,6 +63,9 @@ pub struct LoopSpec {
     pub wait: Wait,
     /// Faults to inject (none: the loop as it is, nothing checked per period).
     pub faults: Vec<Injection>,
+    /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
+    /// simulated plant). See [`super::replay`].
+    pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 
 /// The four nodes, built and ready.
@@ -195,6 +198,9 @@ pub fn run_loop(
     if let Some(ns) = spec.drive_watchdog_ns {
         let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
         plant_stage = plant_stage.with_drive_watchdog(w);
+    }
+    if let Some(r) = &spec.replay {
+        plant_stage = plant_stage.with_replay(r.clone());
     }
     let mut stages = Stages {
         plant: Box::new(plant_stage),

@@ -1,6 +1,10 @@
 //! The per-period trace the control stage writes: references, measured angles and commands.
+//!
+//! Trace data travels out of band: the control stage records it where it is produced, from the commands it
+//! sends and the angles the control board keeps ([`ControlBoard::last_angles`]); only the commands cross
+//! the link to the D/A board.
 
-use deltaloop_nodes::messages::Commands;
+use deltaloop_nodes::boards::ControlBoard;
 
 /// One row of the per-period trace, written by the control stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -43,6 +47,44 @@ pub struct Trace {
 }
 
 impl Trace {
+    /// The trace as CSV, one row per control period, motor side: `period`, `t_s`, `q_ref1_rad` ..
+    /// `q_ref3_rad`, `q1_rad` .. `q3_rad`, `u1_v` .. `u3_v` (what `deltaloop run --trace` writes, and what
+    /// `--plant replay:FILE` reads back, [`super::replay`]).
+    ///
+    /// # Errors
+    /// The CSV writer fails (it writes to memory: only on a bug).
+    pub fn to_csv(&self) -> Result<Vec<u8>, csv::Error> {
+        let mut w = csv::Writer::from_writer(Vec::with_capacity(self.rows.len() * 160));
+        w.write_record([
+            "period",
+            "t_s",
+            "q_ref1_rad",
+            "q_ref2_rad",
+            "q_ref3_rad",
+            "q1_rad",
+            "q2_rad",
+            "q3_rad",
+            "u1_v",
+            "u2_v",
+            "u3_v",
+        ])?;
+        for r in &self.rows {
+            let mut rec = vec![
+                r.period.to_string(),
+                format!("{:.9}", r.sample_ns as f64 * 1e-9),
+            ];
+            rec.extend(
+                r.q_ref
+                    .iter()
+                    .chain(&r.q_meas)
+                    .chain(&r.u_v)
+                    .map(|v| format!("{v:.9e}")),
+            );
+            w.write_record(&rec)?;
+        }
+        w.into_inner().map_err(|e| e.into_error().into())
+    }
+
     /// A trace with room for `rows` rows.
     pub fn with_capacity(rows: usize) -> Trace {
         Trace {
@@ -60,15 +102,16 @@ impl Trace {
         }
     }
 
-    /// Records the commands the control board just produced.
+    /// Records the commands `u_v` (V) the control board just produced and the angles it computed them from.
     #[inline]
-    pub fn record(&mut self, period: u64, sample_ns: u64, c: &Commands) {
+    pub fn record(&mut self, period: u64, sample_ns: u64, board: &ControlBoard, u_v: [f64; 3]) {
+        let (q_ref, q_meas) = board.last_angles();
         self.push(TraceRow {
             period,
             sample_ns,
-            q_ref: c.q_ref,
-            q_meas: c.q_meas,
-            u_v: c.u_v,
+            q_ref,
+            q_meas,
+            u_v,
         });
     }
 }

@@ -211,6 +211,8 @@ pub struct ControlBoard {
     decay: (u64, f64),
     /// Since when (sample instant, ns) each joint has been saturated with its counter standing still.
     stuck_since: [Option<u64>; JOINTS],
+    /// The reference and the measured angle of each joint at the last step, rad (for traces).
+    last_angles: ([f64; JOINTS], [f64; JOINTS]),
 }
 
 impl ControlBoard {
@@ -237,6 +239,7 @@ impl ControlBoard {
             v_hold: [0.0; JOINTS],
             decay: (0, 0.0),
             stuck_since: [None; JOINTS],
+            last_angles: ([0.0; JOINTS], [0.0; JOINTS]),
         })
     }
 
@@ -269,6 +272,12 @@ impl ControlBoard {
     /// Samples whose states held a non-finite value.
     pub fn non_finite_inputs(&self) -> u64 {
         self.non_finite_inputs
+    }
+
+    /// The reference motor angle and the measured one of each joint that the last command was computed
+    /// from, rad: what a trace records beside the commands (they do not travel to the D/A board).
+    pub fn last_angles(&self) -> ([f64; JOINTS], [f64; JOINTS]) {
+        self.last_angles
     }
 
     /// Largest |reference - measured angle| of each joint so far, encoder counts.
@@ -362,8 +371,8 @@ impl Node for ControlBoard {
                 }
                 _ => self.stuck_since[j] = None,
             }
-            out.q_ref[j] = r.q;
-            out.q_meas[j] = y.q;
+            self.last_angles.0[j] = r.q;
+            self.last_angles.1[j] = y.q;
             let e = ((r.q - y.q) * self.counts_per_rad).abs();
             // `max` ignores a NaN error (a fault the controller already counted).
             self.max_abs_error_counts[j] = self.max_abs_error_counts[j].max(e);
