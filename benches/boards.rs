@@ -54,7 +54,6 @@ fn boards(c: &mut Criterion) {
         q: home,
         dq: [1.0; 3],
         ddq: [10.0; 3],
-        total_counts: [0; 3],
     };
     let mut t_ns = 10_000_000u64;
     c.bench_function("control_board_step", |b| {

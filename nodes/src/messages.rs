@@ -10,8 +10,9 @@
 //! A message carries what its receiver uses, nothing more (issue 9): what only traces and tests read (the
 //! reference and the measured angle a command was computed from) stays on the board that produced it
 //! ([`crate::boards::ControlBoard::last_angles`]) and the runtime records it there, out of band. The
-//! unwrapped total counts do travel with the states: the control board's counter-jump and stuck-counter
-//! trips read them. The states
+//! unwrapped total counts stay on the encoder board ([`crate::boards::EncoderBoard::total_counts`]): the
+//! control board's counter-jump and stuck-counter trips round them back from the angles, which the encoder
+//! board computes as count times the angle of one count. The states
 //! stay `f64`: `f32` states moved the main job's tracking error by 1e-4 counts, but the frame size hardly
 //! moves the hop (`docs/benchmarks.md`), and `f64` keeps every golden trace as it was.
 
@@ -35,10 +36,6 @@ pub struct JointStates {
     pub dq: [f64; JOINTS],
     /// Filtered acceleration `q''f`, rad/s^2.
     pub ddq: [f64; JOINTS],
-    /// Unwrapped total counts of each joint (the integer the angle came from): the control board checks
-    /// them for a counter that jumps further than the motor can move in a period, or stands still while
-    /// its command is saturated (`docs/faults.md`).
-    pub total_counts: [i64; JOINTS],
 }
 
 /// What the control board gives the D/A board: the amplifier command of each joint (the reference and the

@@ -397,12 +397,8 @@ mod tests {
         let s = frame_sizes();
         assert_eq!(s[0].payload_bytes, 12);
         assert_eq!(s[0].frame_bytes, 24 + 16, "12 B of counts padded to 8 B");
-        // lean frames: what the receiver uses, no trace fields (the total counts are the trips')
-        assert_eq!(
-            s[1].frame_bytes,
-            24 + 72 + 24,
-            "nine f64 states and three i64 counts"
-        );
+        // lean frames: what the receiver uses, no trace fields
+        assert_eq!(s[1].frame_bytes, 24 + 72, "nine f64 states");
         assert_eq!(s[2].frame_bytes, 24 + 24, "three f64 commands");
         assert_eq!(s[3].frame_bytes, std::mem::size_of::<Frame<DacCodes>>());
         for f in s {

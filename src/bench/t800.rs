@@ -401,10 +401,7 @@ mod tests {
         // the paper's 0.16 ms lies between the two bounds
         assert!(p.pipelined_min_ts_s < p.paper_min_ts_s && p.paper_min_ts_s < p.chained_min_ts_s);
         let sizes = link_bytes();
-        assert_eq!(
-            sizes[1].deltaloop_payload_bytes, 96,
-            "q, dq, ddq: nine f64; the total counts: three i64"
-        );
+        assert_eq!(sizes[1].deltaloop_payload_bytes, 72, "q, dq, ddq: nine f64");
         assert_eq!(sizes[2].deltaloop_payload_bytes, 24, "u: three f64");
         assert_eq!(sizes[0].deltaloop_payload_bytes, 12);
     }

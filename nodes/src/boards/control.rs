@@ -311,6 +311,18 @@ impl Node for ControlBoard {
         };
         let t_s = tick.sample_ns as f64 * 1e-9;
         let mut finite = true;
+        // The counts the angles came from: the encoder board's angle is its unwrapped count times the
+        // angle of one count, so rounding back is exact (to 2^50 counts); a joint whose angle is not finite
+        // keeps its previous count (the non-finite input is counted as a fault below).
+        let mut now_counts = [0i64; JOINTS];
+        for (j, c) in now_counts.iter_mut().enumerate() {
+            let q = states.q[j] * self.counts_per_rad;
+            *c = if q.is_finite() {
+                q.round() as i64
+            } else {
+                self.previous.map_or(0, |p| p.0[j])
+            };
+        }
         // The counter-jump check, against the previous fresh sample (before the law runs on it).
         let mut decay = 0.0;
         if let Some((counts, at_ns)) = self.previous {
@@ -326,7 +338,7 @@ impl Node for ControlBoard {
             }
             decay = self.decay.1;
             let limit = self.limits.jump_limit(dt);
-            for (j, (&now, &before)) in states.total_counts.iter().zip(&counts).enumerate() {
+            for (j, (&now, &before)) in now_counts.iter().zip(&counts).enumerate() {
                 let jump = (now - before).unsigned_abs() as f64;
                 if jump > limit && self.trip.is_none() {
                     self.trip = Some(Trip {
@@ -341,7 +353,7 @@ impl Node for ControlBoard {
             }
         }
         let previous = self.previous;
-        self.previous = Some((states.total_counts, tick.sample_ns));
+        self.previous = Some((now_counts, tick.sample_ns));
         for j in 0..JOINTS {
             let setup = &mut self.joints[j];
             let r = setup.trajectory.sample(t_s);
@@ -355,7 +367,7 @@ impl Node for ControlBoard {
             out.u_v[j] = setup.controller.step(&r, &y);
             let saturated = setup.controller.core().saturated_samples() > saturated_before;
             match previous {
-                Some((counts, at_ns)) if saturated && counts[j] == states.total_counts[j] => {
+                Some((counts, at_ns)) if saturated && counts[j] == now_counts[j] => {
                     let since = *self.stuck_since[j].get_or_insert(at_ns);
                     let still_ms = tick.sample_ns.saturating_sub(since) as f64 * 1e-6;
                     if still_ms >= self.limits.stuck_s * 1e3 && self.trip.is_none() {

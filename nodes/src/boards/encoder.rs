@@ -91,8 +91,7 @@ impl EncoderBoard {
         self.rad_per_count
     }
 
-    /// The unwrapped total counts of each joint at the last sample (the integers the angles came from; its
-    /// states carry them too).
+    /// The unwrapped total counts of each joint at the last sample (the integers the angles came from).
     pub fn total_counts(&self) -> [i64; JOINTS] {
         self.total
     }
@@ -161,7 +160,6 @@ impl Node for EncoderBoard {
             self.last.q[j] = q;
             self.last.dq[j] = f.dq;
             self.last.ddq[j] = f.ddq;
-            self.last.total_counts[j] = self.total[j];
         }
         *out = self.last;
         true
