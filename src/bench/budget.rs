@@ -23,7 +23,7 @@ use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
-use crate::runtime::replay::Replay;
+use crate::runtime::counts_replay::Replay;
 use crate::runtime::report::Percentiles;
 use crate::runtime::wait::Wait;
 use crate::runtime::Policy;

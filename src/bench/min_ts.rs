@@ -40,7 +40,7 @@ pub struct MinTsOptions {
     /// How many times the work bound is measured (its spread: median and range).
     pub work_repeats: usize,
     /// Controller-only: the counts of a recorded run instead of the plant.
-    pub replay: Option<crate::runtime::replay::Replay>,
+    pub replay: Option<crate::runtime::counts_replay::Replay>,
 }
 
 /// The work bound measured `k` times at one sampling time: how far to trust it.
@@ -260,7 +260,7 @@ pub fn pingpong(samples: usize) -> (f64, f64) {
 }
 
 /// `sim`, or `replay:FILE` (controller-only).
-pub fn plant_name(replay: Option<&crate::runtime::replay::Replay>) -> String {
+pub fn plant_name(replay: Option<&crate::runtime::counts_replay::Replay>) -> String {
     replay.map_or("sim".into(), |r| format!("replay:{}", r.path.display()))
 }
 

@@ -13,8 +13,8 @@ use serde::Serialize;
 
 use crate::bench::plain_rt::run_plain_realtime;
 use crate::runtime::causes::MissesByCause;
+use crate::runtime::counts_replay::Replay;
 use crate::runtime::placement::NodeId;
-use crate::runtime::replay::Replay;
 use crate::runtime::report::{Percentiles, RunReport};
 use crate::runtime::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};

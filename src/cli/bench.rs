@@ -59,8 +59,8 @@ pub struct WakeupArgs {
 /// # Errors
 /// The file cannot be used: the message names it, and the line, column and value.
 pub fn load_replay(
-    src: Option<&crate::runtime::replay::PlantSource>,
-) -> Result<Option<crate::runtime::replay::Replay>> {
+    src: Option<&crate::runtime::counts_replay::PlantSource>,
+) -> Result<Option<crate::runtime::counts_replay::Replay>> {
     let Some(src) = src else {
         return Ok(None);
     };
@@ -161,7 +161,7 @@ pub struct MinTsArgs {
     /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
     /// (the runtime's placements only; the plain loop is left out).
     #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::replay::PlantSource>,
+    pub plant: Option<crate::runtime::counts_replay::PlantSource>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,

@@ -64,7 +64,7 @@ pub struct BudgetArgs {
     /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
     /// (the runtime's placements only; the plain loop is left out).
     #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::replay::PlantSource>,
+    pub plant: Option<crate::runtime::counts_replay::PlantSource>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,

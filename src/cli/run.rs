@@ -119,7 +119,7 @@ pub struct RunArgs {
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
     /// recorded lockstep trace (a --trace CSV) at each release: controller-only.
     #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::replay::PlantSource>,
+    pub plant: Option<crate::runtime::counts_replay::PlantSource>,
     /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
     /// (created if needed). The main job (no subcommand) writes into out/run.
     #[arg(long, value_name = "DIR")]

@@ -4,6 +4,7 @@
 pub mod board_stage;
 pub mod causes;
 pub mod clock;
+pub mod counts_replay;
 pub mod harden;
 pub mod host;
 pub mod inject;
@@ -13,7 +14,6 @@ pub mod placement;
 pub mod plain;
 pub mod plant_stage;
 pub mod procstat;
-pub mod replay;
 pub mod report;
 pub mod run;
 pub mod stages;

@@ -4,7 +4,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use deltaloop::runtime::replay::Replay;
+use deltaloop::runtime::counts_replay::Replay;
 use deltaloop::runtime::trace::TraceRow;
 use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;

@@ -1,6 +1,6 @@
 //! Controller-only mode (`--plant replay:FILE`): the boards get the encoder counts of a recorded run at each
 //! release instead of a live plant, so a run measures the three boards, their links and the runtime as they
-//! would run against real hardware. The same counts give the same commands, bit for bit (`tests/replay.rs`).
+//! would run against real hardware. The same counts give the same commands, bit for bit (`tests/controller_only.rs`).
 //!
 //! The file is the trace CSV that `deltaloop run --trace FILE` (or `--out DIR`: `DIR/trace.csv`) writes: a
 //! header naming `t_s`, `q1_rad`, `q2_rad` and `q3_rad` (other columns are ignored), then one row per sample.
