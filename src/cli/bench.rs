@@ -10,10 +10,8 @@ use deltaloop_channels::LinkKind;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::min_ts::{run_min_ts, MinTsOptions};
-use crate::bench::probe::Target;
 use crate::bench::search::SearchSpec;
-use crate::runtime::wait::{Wait, WaitMode};
-use crate::runtime::{Placement, Policy};
+use crate::cli::loops::{seconds_to_ns, LoopArgs};
 
 /// `deltaloop bench`.
 #[derive(Debug, Args)]
@@ -54,40 +52,6 @@ pub struct WakeupArgs {
     pub json: bool,
 }
 
-/// Loads a `--plant replay:FILE` for the benchmarks (the main job's robot and encoder).
-///
-/// # Errors
-/// The file cannot be used: the message names it, and the line, column and value.
-pub fn load_replay(
-    src: Option<&crate::runtime::replay::PlantSource>,
-) -> Result<Option<crate::runtime::replay::Replay>> {
-    let Some(src) = src else {
-        return Ok(None);
-    };
-    let built = crate::scenario::Scenario::default().build(false, None)?;
-    src.load(built.nodes.plant.params()).context("--plant")
-}
-
-/// The wait the `--wait` and `--wait-margin-us` flags ask for; a hybrid wait with no margin given measures
-/// it now (the p99 lateness of 100 absolute sleeps plus 5 us).
-///
-/// # Errors
-/// A margin that is not finite or outside [0, 1e6] us.
-pub fn wait_from_flags(mode: Option<WaitMode>, margin_us: Option<f64>) -> Result<Wait> {
-    let l = crate::scenario::LoopSection {
-        wait: mode.unwrap_or_default(),
-        wait_margin_us: margin_us,
-        ..crate::scenario::LoopSection::default()
-    };
-    l.wait().map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("loop.wait_margin_us =", "--wait-margin-us")
-        )
-    })
-}
-
 /// Flags of `deltaloop bench min-ts`.
 #[derive(Debug, Args, Clone, Default)]
 pub struct MinTsArgs {
@@ -110,18 +74,12 @@ pub struct MinTsArgs {
     /// Longest sampling time considered, seconds (default 50e-6: a full run there already takes 50 s).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub max_ts: Option<f64>,
-    /// Placements to search, comma-separated presets or specs (default io-control,split).
-    #[arg(long, value_name = "P,...", value_delimiter = ',')]
-    pub placements: Vec<String>,
-    /// Real-time policies, comma-separated: chained, pipelined (default both).
-    #[arg(long, value_name = "POLICY,...", value_delimiter = ',')]
-    pub policies: Vec<Policy>,
+    /// The loops measured and how their threads run.
+    #[command(flatten)]
+    pub loops: LoopArgs,
     /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue (default rtrb,mpsc,crossbeam).
     #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
     pub links: Vec<String>,
-    /// Leave out the sequential plain-loop baseline (one pinned core, no links).
-    #[arg(long)]
-    pub no_plain: bool,
     /// Cores the noise floor spins on at the same time, comma-separated (default: all allowed cores, as a
     /// 2-core loop uses them).
     #[arg(long, value_name = "CORE,...", value_delimiter = ',')]
@@ -138,65 +96,13 @@ pub struct MinTsArgs {
     /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
-    /// FIFO threads on all cores starve other work, and the kernel's RT throttling
-    /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
-    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
-    pub harden: Option<i32>,
-    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
-    /// hybrid (sleep to a margin before the release, spin the rest).
-    #[arg(long, value_name = "MODE")]
-    pub wait: Option<WaitMode>,
-    /// The hybrid wait's margin, us (default: measured, the p99 wake-up lateness of a sleep plus 5 us).
-    #[arg(long, value_name = "US", allow_negative_numbers = true)]
-    pub wait_margin_us: Option<f64>,
     /// How many times the work bound is measured at the answer, for its median and range (default 5;
     /// 0: once, with the search).
     #[arg(long, value_name = "K")]
     pub work_repeats: Option<usize>,
-    /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
-    #[arg(long = "load-ns", value_name = "NODE=NS")]
-    pub load_ns: Vec<String>,
-    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
-    /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
-    /// (the runtime's placements only; the plain loop is left out).
-    #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::replay::PlantSource>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
-}
-
-/// The placements and policies to measure: the 2-core presets and both real-time policies unless given;
-/// every placement is checked.
-///
-/// # Errors
-/// A placement that does not parse, naming it.
-pub fn two_core_targets(
-    placements: &[String],
-    policies: &[Policy],
-) -> Result<(Vec<String>, Vec<Policy>)> {
-    let placements = if placements.is_empty() {
-        vec!["io-control".to_string(), "split".to_string()]
-    } else {
-        placements.to_vec()
-    };
-    for p in &placements {
-        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
-    }
-    let policies = if policies.is_empty() {
-        vec![Policy::Chained, Policy::Pipelined]
-    } else {
-        policies.to_vec()
-    };
-    Ok((placements, policies))
-}
-
-fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
-    if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
-        bail!("{flag} {v} s is out of range: it must be within [1e-7, 1] s");
-    }
-    Ok((v * 1e9).round() as u64)
 }
 
 /// The options the flags ask for, checked.
@@ -233,7 +139,6 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {
         bail!("--noise-s {noise_s} is out of range: it must be within [0.001, 600] s");
     }
-    let (placements, policies) = two_core_targets(&a.placements, &a.policies)?;
     let links: Vec<LinkKind> = if a.links.is_empty() {
         vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
     } else {
@@ -245,30 +150,16 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             })
             .collect::<Result<_>>()?
     };
-    let mut targets = Vec::new();
-    for p in &placements {
-        for &policy in &policies {
-            for &link in &links {
-                targets.push(Target::Runtime {
-                    placement: p.clone(),
-                    policy,
-                    link,
-                });
-            }
-        }
-    }
-    let replay = load_replay(a.plant.as_ref())?;
-    if let Some(r) = &replay {
+    let loops = a.loops.check()?;
+    if let Some(r) = &loops.replay {
         r.check_covers(cycles.max(coarse))?;
     }
-    if !a.no_plain && replay.is_none() {
-        targets.push(Target::Plain);
-    }
+    let mut targets = loops.targets(&links);
     if a.noise_only {
         targets.clear();
     }
     Ok(MinTsOptions {
-        replay,
+        replay: loops.replay,
         targets,
         search: SearchSpec {
             start_ns,
@@ -282,13 +173,9 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         },
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
-        harden: check_harden(a.harden)?,
-        wait: wait_from_flags(a.wait, a.wait_margin_us)?,
-        load_ns: if a.load_ns.is_empty() {
-            [0; 4]
-        } else {
-            crate::cli::budget::parse_loads(&a.load_ns)?
-        },
+        harden: loops.harden,
+        wait: loops.wait,
+        load_ns: loops.load_ns,
         work_repeats: {
             let k = a.work_repeats.unwrap_or(5);
             if k > 100 {

@@ -2,15 +2,13 @@
 //! placement and policy at a chosen sampling time; a synthetic-load sweep showing where spreading the
 //! boards over cores beats the sequential loop; and the projection onto the paper's T800 boards.
 
-use crate::runtime::wait::WaitMode;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
 
 use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
-use crate::bench::probe::Target;
 use crate::bench::search::SearchSpec;
-use crate::runtime::Policy;
+use crate::cli::loops::LoopArgs;
 
 /// Flags of `deltaloop budget`.
 #[derive(Debug, Args, Clone, Default)]
@@ -21,21 +19,12 @@ pub struct BudgetArgs {
     /// Periods of each breakdown run (default 200000).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
-    /// Placements, comma-separated presets or specs (default io-control,split).
-    #[arg(long, value_name = "P,...", value_delimiter = ',')]
-    pub placements: Vec<String>,
-    /// Real-time policies, comma-separated: chained, pipelined (default both).
-    #[arg(long, value_name = "POLICY,...", value_delimiter = ',')]
-    pub policies: Vec<Policy>,
+    /// The loops measured and how their threads run.
+    #[command(flatten)]
+    pub loops: LoopArgs,
     /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue (default rtrb).
     #[arg(long, value_name = "KIND")]
     pub link: Option<String>,
-    /// Leave out the sequential plain loop (one pinned core, no links).
-    #[arg(long)]
-    pub no_plain: bool,
-    /// Synthetic load added to a node's step, NODE=NS (plant, encoder, control, dac); repeatable.
-    #[arg(long = "load-ns", value_name = "NODE=NS")]
-    pub load_ns: Vec<String>,
     /// Load sweep: NODE=NS,NS,... (e.g. control=0,1000,2000,4000,8000): the shortest Ts of every placement
     /// and policy (and the plain loop) at each load, found by the min-Ts search.
     #[arg(long, value_name = "NODE=NS,...")]
@@ -49,22 +38,6 @@ pub struct BudgetArgs {
     /// Skip the breakdown runs (only the sweep and the projection).
     #[arg(long)]
     pub no_breakdown: bool,
-    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
-    /// FIFO threads on all cores starve other work, and the kernel's RT throttling
-    /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
-    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
-    pub harden: Option<i32>,
-    /// How released threads wait for their releases: spin (default), sleep or hybrid.
-    #[arg(long, value_name = "MODE")]
-    pub wait: Option<WaitMode>,
-    /// The hybrid wait's margin, us (default: measured).
-    #[arg(long, value_name = "US", allow_negative_numbers = true)]
-    pub wait_margin_us: Option<f64>,
-    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
-    /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
-    /// (the runtime's placements only; the plain loop is left out).
-    #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::replay::PlantSource>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -137,10 +110,7 @@ pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
 /// Runs `deltaloop budget`.
 pub fn run(a: &BudgetArgs) -> Result<()> {
     let ts = a.ts.unwrap_or(20e-6);
-    if !(ts.is_finite() && (1e-7..=1.0).contains(&ts)) {
-        bail!("--ts {ts} s is out of range: it must be within [1e-7, 1] s");
-    }
-    let ts_ns = (ts * 1e9).round() as u64;
+    let ts_ns = crate::cli::loops::seconds_to_ns("--ts", ts)?;
     let cycles = a.cycles.unwrap_or(200_000);
     if cycles < 100 {
         bail!("--cycles {cycles} is out of range: it must be >= 100");
@@ -149,39 +119,25 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
         bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
     }
-    let (placements, policies) = super::bench::two_core_targets(&a.placements, &a.policies)?;
     let link: LinkKind = match &a.link {
         Some(l) => l.parse().with_context(|| format!("--link '{l}'"))?,
         None => LinkKind::Rtrb,
     };
-    let load = parse_loads(&a.load_ns)?;
+    let loops = a.loops.check()?;
     let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
     let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
     if sweep_cycles < 100 {
         bail!("--sweep-cycles {sweep_cycles} is out of range: it must be >= 100");
     }
-    let mut targets = Vec::new();
-    for p in &placements {
-        for &policy in &policies {
-            targets.push(Target::Runtime {
-                placement: p.clone(),
-                policy,
-                link,
-            });
-        }
-    }
-    let replay = crate::cli::bench::load_replay(a.plant.as_ref())?;
-    if let Some(r) = &replay {
+    let replay = loops.replay.as_ref();
+    if let Some(r) = replay {
         r.check_covers(cycles)?;
         if sweep_spec.is_some() {
             r.check_covers(sweep_cycles)?;
         }
     }
-    if !a.no_plain && replay.is_none() {
-        targets.push(Target::Plain);
-    }
-    let harden = super::bench::check_harden(a.harden)?;
-    let wait = super::bench::wait_from_flags(a.wait, a.wait_margin_us)?;
+    let targets = loops.targets(&[link]);
+    let (load, harden, wait) = (loops.load_ns, loops.harden, loops.wait);
     let bar = super::bench::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
@@ -189,14 +145,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         for t in &targets {
             bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
             budgets.push(budget_row(
-                t,
-                ts_ns,
-                cycles,
-                load,
-                clock,
-                harden,
-                wait,
-                replay.as_ref(),
+                t, ts_ns, cycles, load, clock, harden, wait, replay,
             )?);
         }
     }
@@ -217,14 +166,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             },
             harden,
             wait,
-            replay.as_ref(),
+            replay,
             |l| bar.set_message(l.to_string()),
         )?),
         None => None,
     };
     bar.finish_and_clear();
     let report = BudgetReport {
-        plant: crate::bench::min_ts::plant_name(replay.as_ref()),
+        plant: crate::bench::min_ts::plant_name(replay),
         machine: crate::bench::machine::Machine::detect(),
         budgets,
         sweep: sweep_rows,

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod budget;
 pub mod design;
 pub mod joint;
+pub mod loops;
 pub mod margins;
 pub mod plant;
 pub mod run;

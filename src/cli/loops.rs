@@ -1,0 +1,180 @@
+//! The flags `deltaloop bench min-ts` and `deltaloop budget` share: which loops they measure (placements,
+//! policies, the plain baseline, where the encoder counts come from) and how the measured threads run
+//! (synthetic load, SCHED_FIFO, the wait).
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use deltaloop_channels::LinkKind;
+
+use crate::bench::probe::Target;
+use crate::runtime::replay::{PlantSource, Replay};
+use crate::runtime::wait::{Wait, WaitMode};
+use crate::runtime::{Placement, Policy};
+
+/// The loops to measure and how their threads run (flattened into `bench min-ts` and `budget`).
+#[derive(Debug, Args, Clone, Default)]
+pub struct LoopArgs {
+    /// Placements, comma-separated presets or specs (default io-control,split).
+    #[arg(long, value_name = "P,...", value_delimiter = ',')]
+    pub placements: Vec<String>,
+    /// Real-time policies, comma-separated: chained, pipelined (default both).
+    #[arg(long, value_name = "POLICY,...", value_delimiter = ',')]
+    pub policies: Vec<Policy>,
+    /// Leave out the sequential plain-loop baseline (one pinned core, no links).
+    #[arg(long)]
+    pub no_plain: bool,
+    /// Synthetic load added to a node's step, NODE=NS (plant, encoder, control, dac; e.g. control=2000),
+    /// ns; repeatable.
+    #[arg(long = "load-ns", value_name = "NODE=NS")]
+    pub load_ns: Vec<String>,
+    /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) for every spinning thread. Note: spinning
+    /// FIFO threads on all cores starve other work, and the kernel's RT throttling
+    /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
+    pub harden: Option<i32>,
+    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
+    /// hybrid (sleep to a margin before the release, spin the rest).
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured, the p99 wake-up lateness of a sleep plus 5 us).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
+    /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
+    /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
+    /// (the runtime's placements only; the plain loop is left out).
+    #[arg(long, value_name = "sim|replay:FILE")]
+    pub plant: Option<PlantSource>,
+}
+
+/// [`LoopArgs`] checked.
+#[derive(Debug)]
+pub struct Loops {
+    /// Placements (presets or specs), each of which parses.
+    pub placements: Vec<String>,
+    /// Real-time policies.
+    pub policies: Vec<Policy>,
+    /// The recorded counts of `--plant replay:FILE`, if given.
+    pub replay: Option<Replay>,
+    /// Synthetic load per node (plant, encoder, control, dac), ns.
+    pub load_ns: [u64; 4],
+    /// SCHED_FIFO priority asked for, if any (1..=99).
+    pub harden: Option<i32>,
+    /// How released threads wait.
+    pub wait: Wait,
+    /// Whether the sequential plain loop is measured too (not with `--no-plain`, nor with a replay).
+    pub plain: bool,
+}
+
+impl LoopArgs {
+    /// The flags checked; a hybrid wait with no margin given measures it now.
+    ///
+    /// # Errors
+    /// A placement that does not parse, a bad `--load-ns` item, a `--harden` priority outside 1..=99, a wait
+    /// margin outside [0, 1e6] us, or a replay file that cannot be used: the message names the value.
+    pub fn check(&self) -> Result<Loops> {
+        let (placements, policies) = two_core_targets(&self.placements, &self.policies)?;
+        let load_ns = crate::cli::budget::parse_loads(&self.load_ns)?;
+        let replay = load_replay(self.plant.as_ref())?;
+        let harden = crate::cli::bench::check_harden(self.harden)?;
+        let wait = wait_from_flags(self.wait, self.wait_margin_us)?;
+        Ok(Loops {
+            plain: !self.no_plain && replay.is_none(),
+            placements,
+            policies,
+            replay,
+            load_ns,
+            harden,
+            wait,
+        })
+    }
+}
+
+impl Loops {
+    /// Every placement, policy and link kind (in that nesting order), then the plain loop if measured.
+    pub fn targets(&self, links: &[LinkKind]) -> Vec<Target> {
+        let mut targets = Vec::new();
+        for p in &self.placements {
+            for &policy in &self.policies {
+                for &link in links {
+                    targets.push(Target::Runtime {
+                        placement: p.clone(),
+                        policy,
+                        link,
+                    });
+                }
+            }
+        }
+        if self.plain {
+            targets.push(Target::Plain);
+        }
+        targets
+    }
+}
+
+/// The placements and policies to measure: the 2-core presets and both real-time policies unless given;
+/// every placement is checked.
+///
+/// # Errors
+/// A placement that does not parse, naming it.
+pub fn two_core_targets(
+    placements: &[String],
+    policies: &[Policy],
+) -> Result<(Vec<String>, Vec<Policy>)> {
+    let placements = if placements.is_empty() {
+        vec!["io-control".to_string(), "split".to_string()]
+    } else {
+        placements.to_vec()
+    };
+    for p in &placements {
+        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
+    }
+    let policies = if policies.is_empty() {
+        vec![Policy::Chained, Policy::Pipelined]
+    } else {
+        policies.to_vec()
+    };
+    Ok((placements, policies))
+}
+
+/// Loads a `--plant replay:FILE` for the benchmarks (the main job's robot and encoder).
+///
+/// # Errors
+/// The file cannot be used: the message names it, and the line, column and value.
+pub fn load_replay(src: Option<&PlantSource>) -> Result<Option<Replay>> {
+    let Some(src) = src else {
+        return Ok(None);
+    };
+    let built = crate::scenario::Scenario::default().build(false, None)?;
+    src.load(built.nodes.plant.params()).context("--plant")
+}
+
+/// The wait the `--wait` and `--wait-margin-us` flags ask for; a hybrid wait with no margin given measures
+/// it now (the p99 lateness of 100 absolute sleeps plus 5 us).
+///
+/// # Errors
+/// A margin that is not finite or outside [0, 1e6] us.
+pub fn wait_from_flags(mode: Option<WaitMode>, margin_us: Option<f64>) -> Result<Wait> {
+    let l = crate::scenario::LoopSection {
+        wait: mode.unwrap_or_default(),
+        wait_margin_us: margin_us,
+        ..crate::scenario::LoopSection::default()
+    };
+    l.wait().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("loop.wait_margin_us =", "--wait-margin-us")
+        )
+    })
+}
+
+/// A time flag in seconds as whole ns, checked against [1e-7, 1] s.
+///
+/// # Errors
+/// A value that is not finite or outside the range, naming the flag, the value and the bound.
+pub fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
+    if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
+        bail!("{flag} {v} s is out of range: it must be within [1e-7, 1] s");
+    }
+    Ok((v * 1e9).round() as u64)
+}
