@@ -461,6 +461,7 @@ impl Scenario {
     pub fn check_sizes(&self, trace: bool, name: &dyn Fn(&'static str) -> String) -> Result<()> {
         let t = &self.timing;
         let tr = &self.trajectory;
+        let f = &self.faults;
         if !(t.ts_s.is_finite() && t.ts_s >= 1e-7 && t.ts_s <= 1.0) {
             bail!(
                 "{}{} s is out of range: it must be within [1e-7, 1] s",
@@ -533,19 +534,6 @@ impl Scenario {
             ("trajectory.move_s", tr.move_s, 1e-4, 3600.0),
             ("trajectory.dwell_s", tr.dwell_s, 0.0, 3600.0),
             ("trajectory.distance_counts", tr.distance_counts, -1e7, 1e7),
-        ] {
-            if !(v.is_finite() && (lo..=hi).contains(&v)) {
-                bail!(
-                    "{}{} is out of range: it must be within [{}, {}]",
-                    name(key),
-                    short(v),
-                    short(lo),
-                    short(hi)
-                );
-            }
-        }
-        let f = &self.faults;
-        for (key, v, lo, hi) in [
             ("faults.ferror_s", f.ferror_s, 0.0, 10.0),
             ("faults.min_ferror_counts", f.min_ferror_counts, 1.0, 1e9),
             ("faults.velocity_hold_s", f.velocity_hold_s, 0.0, 10.0),
