@@ -33,6 +33,11 @@ fn lockstep(policy: Policy, placement: &str, cycles: u64, inject: &[&str]) -> Sc
     s
 }
 
+/// A chained sequential lockstep run of `cycles` periods with one fault injected.
+fn chained(cycles: u64, fault: &str) -> RunReport {
+    run(&lockstep(Policy::Chained, "sequential", cycles, &[fault]))
+}
+
 fn run(s: &Scenario) -> RunReport {
     let built = s.build(true, None).expect("scenario builds");
     run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
@@ -98,22 +103,12 @@ fn lockstep_with_a_fault_is_the_same_under_every_placement() {
 /// in a command by the D/A board (it holds the previous code). Chained: in the same period.
 #[test]
 fn nan_is_detected_downstream_and_held() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["nan:encoder@500"],
-    ));
+    let r = chained(1000, "nan:encoder@500");
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
     assert!(i.detected_by.contains("control"), "{i:?}");
     assert!(r.faults >= 1 && r.trip.is_none(), "{}", r.table());
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["nan:control@500"],
-    ));
+    let r = chained(1000, "nan:control@500");
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
     assert_eq!(r.dac_stats.non_finite, 1);
@@ -125,18 +120,14 @@ fn nan_is_detected_downstream_and_held() {
 /// discarded by its sequence number.
 #[test]
 fn drop_and_duplicate_are_counted_by_the_receiver() {
+    let io_control = |fault: &str| run(&lockstep(Policy::Pipelined, "io-control", 1000, &[fault]));
     for (node, link, receiver) in [
         ("plant", "plant->encoder", "encoder"),
         ("encoder", "encoder->control", "control"),
         ("control", "control->dac", "dac"),
         ("dac", "dac->plant", "plant"),
     ] {
-        let r = run(&lockstep(
-            Policy::Pipelined,
-            "io-control",
-            1000,
-            &[&format!("drop:{node}@500")],
-        ));
+        let r = io_control(&format!("drop:{node}@500"));
         let i = only(&r);
         assert!(i.detected_at_period.is_some(), "{node}: {i:?}");
         assert_eq!(
@@ -151,12 +142,7 @@ fn drop_and_duplicate_are_counted_by_the_receiver() {
         );
         // the one sample whose D/A value never came is a miss, and is the only one
         assert_eq!(r.deadline_misses, 1, "{node}: {}", r.table());
-        let r = run(&lockstep(
-            Policy::Pipelined,
-            "io-control",
-            1000,
-            &[&format!("duplicate:{node}@500")],
-        ));
+        let r = io_control(&format!("duplicate:{node}@500"));
         let i = only(&r);
         assert!(i.detected_at_period.is_some(), "{node}: {i:?}");
         assert_eq!(r.link_counters[link].duplicated, 1, "{node}");
@@ -169,12 +155,7 @@ fn drop_and_duplicate_are_counted_by_the_receiver() {
 /// Frozen during the dwell (the joint stands still) it cannot be seen: the counter reads what it would.
 #[test]
 fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        2000,
-        &["freeze:encoder@400"],
-    ));
+    let r = chained(2000, "freeze:encoder@400");
     let i = only(&r);
     let t = r.trip.as_ref().expect("tripped");
     assert_eq!(t.cause, "counter stuck while saturated");
@@ -188,12 +169,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
         .all(|row| row.u_v == [0.0; 3]));
     assert_eq!(r.final_dac_codes, [0; 3]);
     // 2000..3000: 100 ms to 150 ms, the joints stand still
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        4000,
-        &["freeze:encoder@2000:50ms"],
-    ));
+    let r = chained(4000, "freeze:encoder@2000:50ms");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None, "{i:?}");
     assert!(r.trip.is_none(), "{}", r.table());
@@ -205,12 +181,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
 /// not detectable, and the loop simply moves the joint by 8 counts.
 #[test]
 fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["bitflip:encoder@500:12"],
-    ));
+    let r = chained(1000, "bitflip:encoder@500:12");
     let i = only(&r);
     let t = r.trip.as_ref().expect("tripped");
     assert_eq!((t.cause, t.period), ("counter jump", 500));
@@ -221,12 +192,7 @@ fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
         Some(0.0),
         "the same period's value"
     );
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["bitflip:encoder@500:3"],
-    ));
+    let r = chained(1000, "bitflip:encoder@500:3");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None);
     assert!(r.trip.is_none());
