@@ -3,34 +3,20 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-use std::sync::{Mutex, MutexGuard};
-
 use deltaloop::runtime::run::allowed_cores;
-use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::runtime::{Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-/// The real-time tests run one at a time (they share the cores).
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// The whole loop on one worker pinned to `core`, real time, chained.
 fn sequential_on(core: usize, ts_s: f64, cycles: u64) -> Scenario {
-    let mut s = Scenario::default();
-    s.timing.mode = Mode::Realtime;
-    s.timing.policy = Policy::Chained;
-    s.timing.placement = format!("plant+encoder+control+dac@{core}");
+    let placement = format!("plant+encoder+control+dac@{core}");
+    let mut s = common::scenario(Mode::Realtime, Policy::Chained, &placement, cycles);
     s.timing.ts_s = ts_s;
-    s.timing.cycles = cycles;
     s
 }
 
 fn run(s: &Scenario) -> RunReport {
-    let built = s.build(false, None).expect("scenario builds");
-    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+    common::run(s, false)
 }
 
 fn check_sum(r: &RunReport) {
@@ -46,7 +32,7 @@ fn check_sum(r: &RunReport) {
 /// every period, so own-caused misses dominate (whatever the shared host adds meanwhile).
 #[test]
 fn load_past_the_period_is_charged_to_own() {
-    let _g = serial();
+    let _g = common::serial();
     let core = *allowed_cores().last().unwrap();
     let mut s = sequential_on(core, 100e-6, 3_000);
     s.load_ns.control = 150_000;
@@ -63,7 +49,7 @@ fn load_past_the_period_is_charged_to_own() {
 /// noise summary counts the switches on that core.
 #[test]
 fn competing_thread_on_the_workers_core_is_charged_to_os() {
-    let _g = serial();
+    let _g = common::serial();
     let core = *allowed_cores().last().unwrap();
     let competitor = common::Competitor::on(core);
     let s = sequential_on(core, 100e-6, 5_000);

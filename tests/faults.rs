@@ -5,30 +5,15 @@
 
 mod common;
 
-use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Mutex;
-
 use deltaloop::runtime::inject::InjectedReport;
-use deltaloop::runtime::trace::TraceRow;
-use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::runtime::{Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
-
-/// Real-time tests spin on both cores: run them one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
+use std::path::PathBuf;
 
 /// 50 us periods: the first move runs from 10 ms (period 200) to 85 ms (period 1700), then the joints
 /// stand still until 210 ms (period 4200).
 fn lockstep(policy: Policy, placement: &str, cycles: u64, inject: &[&str]) -> Scenario {
-    let mut s = Scenario::default();
-    s.timing.mode = Mode::Lockstep;
-    s.timing.policy = policy;
-    s.timing.placement = placement.into();
-    s.timing.cycles = cycles;
+    let mut s = common::scenario(Mode::Lockstep, policy, placement, cycles);
     s.faults.inject = inject.iter().map(|s| s.to_string()).collect();
     s
 }
@@ -38,19 +23,13 @@ fn chained(cycles: u64, fault: &str) -> RunReport {
     run(&lockstep(Policy::Chained, "sequential", cycles, &[fault]))
 }
 
+/// A run with its trace.
 fn run(s: &Scenario) -> RunReport {
-    let built = s.build(true, None).expect("scenario builds");
-    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+    common::run(s, true)
 }
 
 fn bits(r: &RunReport) -> Vec<[u64; 11]> {
-    r.trace
-        .as_ref()
-        .unwrap()
-        .rows
-        .iter()
-        .map(TraceRow::to_bits)
-        .collect()
+    common::bits(&r.trace.as_ref().unwrap().rows)
 }
 
 fn only(r: &RunReport) -> &InjectedReport {
@@ -240,7 +219,7 @@ fn panic_in_lockstep_stops_every_worker_and_zeroes_the_output() {
 /// the binary exits with a failure); a control board stalling past the D/A watchdog makes it write zero.
 #[test]
 fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
-    let _g = serial();
+    let _g = common::serial();
     let dir = std::env::temp_dir().join(format!("deltaloop-faults-{}", std::process::id()));
     let d = dir.to_str().unwrap();
     let (ok, stdout, stderr) = common::deltaloop(&[

@@ -4,23 +4,15 @@
 
 mod common;
 
-use std::sync::atomic::AtomicBool;
-
 use deltaloop::runtime::ledger::Ledger;
-use deltaloop::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
-use deltaloop::scenario::Scenario;
+use deltaloop::runtime::{Mode, Overrun, Policy, RunReport};
 
 fn run(mode: Mode, policy: Policy, placement: &str, overrun: Overrun, cycles: u64) -> RunReport {
-    let mut s = Scenario::default();
-    s.timing.mode = mode;
-    s.timing.policy = policy;
-    s.timing.placement = placement.into();
+    let mut s = common::scenario(mode, policy, placement, cycles);
     s.timing.overrun = overrun;
-    s.timing.cycles = cycles;
     // small links, so that a stall in real time refuses frames and the chained boards jump samples
     s.timing.link_capacity = 4;
-    let built = s.build(false, None).expect("scenario builds");
-    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+    common::run(&s, false)
 }
 
 #[test]

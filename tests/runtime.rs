@@ -4,39 +4,19 @@
 
 mod common;
 
+use common::{bits, run, serial};
+
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 use std::time::Duration;
 
 use deltaloop::runtime::plain::run_plain;
-use deltaloop::runtime::trace::TraceRow;
 use deltaloop::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 
-/// Real-time tests spin on both cores: run them one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 fn scenario(mode: Mode, policy: Policy, placement: &str, ts_s: f64, cycles: u64) -> Scenario {
-    let mut s = Scenario::default();
-    s.timing.mode = mode;
-    s.timing.policy = policy;
-    s.timing.placement = placement.into();
+    let mut s = common::scenario(mode, policy, placement, cycles);
     s.timing.ts_s = ts_s;
-    s.timing.cycles = cycles;
     s
-}
-
-fn run(s: &Scenario, trace: bool) -> RunReport {
-    let built = s.build(trace, None).expect("scenario builds");
-    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
-}
-
-fn bits(rows: &[TraceRow]) -> Vec<[u64; 11]> {
-    rows.iter().map(TraceRow::to_bits).collect()
 }
 
 /// 3000 periods of 50 us: the first move (from 10 ms to 85 ms) and part of the dwell.

@@ -4,7 +4,39 @@
 
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use deltaloop::runtime::trace::TraceRow;
+use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::scenario::Scenario;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Real-time tests spin on both cores: within one test binary they run one at a time, each holding this.
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The built-in scenario (the main job) with the loop's mode, policy, placement and periods set.
+pub fn scenario(mode: Mode, policy: Policy, placement: &str, cycles: u64) -> Scenario {
+    let mut s = Scenario::default();
+    s.timing.mode = mode;
+    s.timing.policy = policy;
+    s.timing.placement = placement.into();
+    s.timing.cycles = cycles;
+    s
+}
+
+/// Builds `s` (recording its trace if `trace`) and runs it to its end.
+pub fn run(s: &Scenario, trace: bool) -> RunReport {
+    let built = s.build(trace, None).expect("scenario builds");
+    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+}
+
+/// The bits of every row of a trace ([`TraceRow::to_bits`]), to compare runs bit for bit.
+pub fn bits(rows: &[TraceRow]) -> Vec<[u64; 11]> {
+    rows.iter().map(TraceRow::to_bits).collect()
+}
 
 /// Runs `cmd` to completion and asserts that it succeeded, showing its stderr otherwise.
 pub fn output_ok(cmd: &mut Command) -> Output {
