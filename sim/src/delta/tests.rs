@@ -59,6 +59,14 @@ fn the_section_v_move_has_the_printed_peaks() {
     assert!((la * a - 88.0).abs() < 8.0);
 }
 
+/// The out-of-range error a parameter file gets (any other outcome fails the test).
+fn out_of_range(toml: &str) -> crate::range::OutOfRange {
+    match DeltaParams::from_toml_str(toml) {
+        Err(ParamError::OutOfRange(r)) => r,
+        other => panic!("{toml:?}: expected an out-of-range error, got {other:?}"),
+    }
+}
+
 #[test]
 fn partial_user_file_overrides_and_bad_keys_are_errors() {
     let p = DeltaParams::from_toml_str("[mass]\npayload_kg = 0.5\n").unwrap();
@@ -83,16 +91,9 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
         e.to_string().contains("0.5") && e.to_string().contains("[1, 1000]"),
         "{e}"
     );
-    let e = DeltaParams::from_toml_str("[encoder]\nwidth_bits = 48\n").unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ParamError::OutOfRange(crate::range::OutOfRange {
-                key: "encoder.width_bits",
-                ..
-            })
-        ),
-        "{e}"
+    assert_eq!(
+        out_of_range("[encoder]\nwidth_bits = 48\n").key,
+        "encoder.width_bits"
     );
     // a plate wider than the base, and a one-count encoder, used to be accepted
     let e = DeltaParams::from_toml_str("[geometry]\nplate_radius_m = 0.3\n").unwrap_err();
@@ -102,24 +103,12 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
         ),
         "{e}"
     );
-    let e = DeltaParams::from_toml_str("[encoder]\ncounts_per_rev = 1\n").unwrap_err();
-    assert!(
-        matches!(
-            e,
-            ParamError::OutOfRange(crate::range::OutOfRange {
-                key: "encoder.counts_per_rev",
-                min: 4.0,
-                ..
-            })
-        ),
-        "{e}"
-    );
+    let r = out_of_range("[encoder]\ncounts_per_rev = 1\n");
+    assert_eq!((r.key, r.min), ("encoder.counts_per_rev", 4.0));
     let e = DeltaParams::from_toml_str("[mass]\nupper_arm_inertia_kg_m2 = 1e-3\n").unwrap_err();
     assert!(matches!(e, ParamError::Inconsistent { .. }), "{e}");
-    let e = DeltaParams::from_toml_str("[drive]\ncoulomb_friction_nm = 0.06\n").unwrap_err();
-    assert!(
-        matches!(e, ParamError::OutOfRange(crate::range::OutOfRange { key: "drive.coulomb_friction_nm", max, .. }) if max == 0.05)
-    );
+    let r = out_of_range("[drive]\ncoulomb_friction_nm = 0.06\n");
+    assert_eq!((r.key, r.max), ("drive.coulomb_friction_nm", 0.05));
     assert!(DeltaParams::from_toml_str("[pose]\nhome_joint_rad = [0.0, 0.0]\n").is_err());
     assert!(DeltaParams::from_file("/no/such/file.toml").is_err());
 }
