@@ -5,47 +5,31 @@
 
 mod common;
 
-use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Mutex;
-
 use deltaloop::runtime::inject::InjectedReport;
-use deltaloop::runtime::trace::TraceRow;
-use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
+use deltaloop::runtime::{Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
-
-/// Real-time tests spin on both cores: run them one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
+use std::path::PathBuf;
 
 /// 50 us periods: the first move runs from 10 ms (period 200) to 85 ms (period 1700), then the joints
 /// stand still until 210 ms (period 4200).
 fn lockstep(policy: Policy, placement: &str, cycles: u64, inject: &[&str]) -> Scenario {
-    let mut s = Scenario::default();
-    s.timing.mode = Mode::Lockstep;
-    s.timing.policy = policy;
-    s.timing.placement = placement.into();
-    s.timing.cycles = cycles;
+    let mut s = common::scenario(Mode::Lockstep, policy, placement, cycles);
     s.faults.inject = inject.iter().map(|s| s.to_string()).collect();
     s
 }
 
+/// A chained sequential lockstep run of `cycles` periods with one fault injected.
+fn chained(cycles: u64, fault: &str) -> RunReport {
+    run(&lockstep(Policy::Chained, "sequential", cycles, &[fault]))
+}
+
+/// A run with its trace.
 fn run(s: &Scenario) -> RunReport {
-    let built = s.build(true, None).expect("scenario builds");
-    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
+    common::run(s, true)
 }
 
 fn bits(r: &RunReport) -> Vec<[u64; 11]> {
-    r.trace
-        .as_ref()
-        .unwrap()
-        .rows
-        .iter()
-        .map(TraceRow::to_bits)
-        .collect()
+    common::bits(&r.trace.as_ref().unwrap().rows)
 }
 
 fn only(r: &RunReport) -> &InjectedReport {
@@ -98,22 +82,12 @@ fn lockstep_with_a_fault_is_the_same_under_every_placement() {
 /// in a command by the D/A board (it holds the previous code). Chained: in the same period.
 #[test]
 fn nan_is_detected_downstream_and_held() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["nan:encoder@500"],
-    ));
+    let r = chained(1000, "nan:encoder@500");
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
     assert!(i.detected_by.contains("control"), "{i:?}");
     assert!(r.faults >= 1 && r.trip.is_none(), "{}", r.table());
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["nan:control@500"],
-    ));
+    let r = chained(1000, "nan:control@500");
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
     assert_eq!(r.dac_stats.non_finite, 1);
@@ -125,18 +99,14 @@ fn nan_is_detected_downstream_and_held() {
 /// discarded by its sequence number.
 #[test]
 fn drop_and_duplicate_are_counted_by_the_receiver() {
+    let io_control = |fault: &str| run(&lockstep(Policy::Pipelined, "io-control", 1000, &[fault]));
     for (node, link, receiver) in [
         ("plant", "plant->encoder", "encoder"),
         ("encoder", "encoder->control", "control"),
         ("control", "control->dac", "dac"),
         ("dac", "dac->plant", "plant"),
     ] {
-        let r = run(&lockstep(
-            Policy::Pipelined,
-            "io-control",
-            1000,
-            &[&format!("drop:{node}@500")],
-        ));
+        let r = io_control(&format!("drop:{node}@500"));
         let i = only(&r);
         assert!(i.detected_at_period.is_some(), "{node}: {i:?}");
         assert_eq!(
@@ -151,12 +121,7 @@ fn drop_and_duplicate_are_counted_by_the_receiver() {
         );
         // the one sample whose D/A value never came is a miss, and is the only one
         assert_eq!(r.deadline_misses, 1, "{node}: {}", r.table());
-        let r = run(&lockstep(
-            Policy::Pipelined,
-            "io-control",
-            1000,
-            &[&format!("duplicate:{node}@500")],
-        ));
+        let r = io_control(&format!("duplicate:{node}@500"));
         let i = only(&r);
         assert!(i.detected_at_period.is_some(), "{node}: {i:?}");
         assert_eq!(r.link_counters[link].duplicated, 1, "{node}");
@@ -169,12 +134,7 @@ fn drop_and_duplicate_are_counted_by_the_receiver() {
 /// Frozen during the dwell (the joint stands still) it cannot be seen: the counter reads what it would.
 #[test]
 fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        2000,
-        &["freeze:encoder@400"],
-    ));
+    let r = chained(2000, "freeze:encoder@400");
     let i = only(&r);
     let t = r.trip.as_ref().expect("tripped");
     assert_eq!(t.cause, "counter stuck while saturated");
@@ -188,12 +148,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
         .all(|row| row.u_v == [0.0; 3]));
     assert_eq!(r.final_dac_codes, [0; 3]);
     // 2000..3000: 100 ms to 150 ms, the joints stand still
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        4000,
-        &["freeze:encoder@2000:50ms"],
-    ));
+    let r = chained(4000, "freeze:encoder@2000:50ms");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None, "{i:?}");
     assert!(r.trip.is_none(), "{}", r.table());
@@ -205,12 +160,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
 /// not detectable, and the loop simply moves the joint by 8 counts.
 #[test]
 fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["bitflip:encoder@500:12"],
-    ));
+    let r = chained(1000, "bitflip:encoder@500:12");
     let i = only(&r);
     let t = r.trip.as_ref().expect("tripped");
     assert_eq!((t.cause, t.period), ("counter jump", 500));
@@ -221,12 +171,7 @@ fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
         Some(0.0),
         "the same period's value"
     );
-    let r = run(&lockstep(
-        Policy::Chained,
-        "sequential",
-        1000,
-        &["bitflip:encoder@500:3"],
-    ));
+    let r = chained(1000, "bitflip:encoder@500:3");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None);
     assert!(r.trip.is_none());
@@ -274,7 +219,7 @@ fn panic_in_lockstep_stops_every_worker_and_zeroes_the_output() {
 /// the binary exits with a failure); a control board stalling past the D/A watchdog makes it write zero.
 #[test]
 fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
-    let _g = serial();
+    let _g = common::serial();
     let dir = std::env::temp_dir().join(format!("deltaloop-faults-{}", std::process::id()));
     let d = dir.to_str().unwrap();
     let (ok, stdout, stderr) = common::deltaloop(&[
