@@ -7,6 +7,7 @@ use deltaloop_nodes::node::{Node, Tick};
 use super::inject::{Alarms, Message, StageFaults, NOTICE_NS};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
+use super::record::{Ev, Sent, Tap};
 use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
 use super::timing::Timing;
 use super::{Mode, Policy};
@@ -41,6 +42,8 @@ pub struct BoardStage<N: Node> {
     pub abort: Abort,
     /// The faults injected into it or checked by it (none: nothing is checked).
     pub faults: Option<Box<StageFaults>>,
+    /// Its tap of `run --record` (none: nothing recorded).
+    pub rec: Option<Tap>,
 }
 
 /// Where a board is in its lifecycle ([`Node`]: start, step, stop).
@@ -76,6 +79,7 @@ where
             phase: Phase::Waiting,
             abort: Abort::default(),
             faults: None,
+            rec: None,
         }
     }
 
@@ -183,7 +187,7 @@ where
             Some(f) => f.due(k),
             None => Default::default(),
         };
-        let (sample_ns, mut input) = match self.receive(ke, want_ns, t)? {
+        let (sample_ns, mut input, input_ns) = match self.receive(ke, want_ns, t)? {
             Some((got_ns, payload)) => {
                 if got_ns > want_ns {
                     let skipped = (got_ns - want_ns) / t.ts_ns;
@@ -194,11 +198,11 @@ where
                         self.ahead += skipped;
                     }
                 }
-                (got_ns, Some(payload))
+                (got_ns, Some(payload), Some(got_ns))
             }
             None => {
                 self.counters.missed_inputs += 1;
-                (want_ns, None)
+                (want_ns, None, None)
             }
         };
         let ke = k + self.ahead;
@@ -234,13 +238,29 @@ where
         self.compute.record(end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
+        let mut step = Ev::Step {
+            k,
+            ke,
+            sample_ns,
+            input_ns,
+            out: Sent::Held,
+        };
         if fresh {
             let mut payload = self.out;
             let twice = match self.faults.as_mut() {
                 Some(f) => f.on_send(&mut payload, k),
                 None => false,
             };
-            match self.tx.send_payload(payload, sample_ns, end) {
+            let sent = self.tx.send_payload(payload, sample_ns, end);
+            if let (Some(r), Ev::Step { out, .. }) = (self.rec.as_mut(), &mut step) {
+                *out = match sent {
+                    Ok(_) => Sent::Sent,
+                    Err(SendError::Full(_)) => Sent::Full,
+                    Err(SendError::Disconnected(_)) => Sent::Gone,
+                };
+                r.push(step);
+            }
+            match sent {
                 Ok(seq) if twice => {
                     // the same frame again, with the same sequence number
                     let frame = Frame {
@@ -261,6 +281,9 @@ where
                 self.counters.overruns += 1;
             }
             return Ok(Some(sample_ns));
+        }
+        if let Some(r) = self.rec.as_mut() {
+            r.push(step);
         }
         if t.mode == Mode::Lockstep && self.faults.is_some() {
             // nothing fresh for this sample: the notice that stands for the deadline passing

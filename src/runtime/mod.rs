@@ -13,6 +13,8 @@ pub mod placement;
 pub mod plain;
 pub mod plant_stage;
 pub mod procstat;
+pub mod record;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod stages;

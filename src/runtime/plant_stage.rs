@@ -17,6 +17,7 @@ use deltaloop_sim::drive_watchdog::DriveWatchdog;
 use super::inject::{Event, StageFaults, NOTICE_NS};
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
+use super::record::{Ev, Tap};
 use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
 use super::timing::Timing;
 use super::Mode;
@@ -82,20 +83,26 @@ pub struct PlantStage {
     pub faults: Option<Box<StageFaults>>,
     /// Drive watchdog trips already logged.
     drive_trips_seen: u64,
+    /// Its tap of `run --record` (none: nothing recorded).
+    pub rec: Option<Tap>,
 }
 
 /// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
 /// before it (one timeout after the last value), zero volts are latched at that instant first, through
 /// the same schedule. Returns the instant the value was applied, or `None` when it belongs to a later
 /// interval (nothing done but the watchdog's zero, if it falls in this one).
+/// `sample_ns` is the D/A frame's sample instant, for the record (`rec`).
 fn latch_ahead(
     plant: &mut DeltaPlant,
     watchdog: &mut Option<DriveWatchdog>,
     ahead: &mut IntegrateAhead,
     latch: Latch,
+    rec: &mut Option<Tap>,
+    sample_ns: u64,
 ) -> Option<u64> {
-    trip_drive_watchdog(plant, watchdog, ahead, latch.at_ns);
+    trip_drive_watchdog(plant, watchdog, ahead, latch.at_ns, rec);
     let at = ahead.latch(plant, latch)?;
+    record_latch(rec, at, latch.codes, Some(sample_ns));
     if let Some(w) = watchdog.as_mut() {
         w.fed(at);
     }
@@ -109,6 +116,7 @@ fn trip_drive_watchdog(
     watchdog: &mut Option<DriveWatchdog>,
     ahead: &mut IntegrateAhead,
     before_ns: u64,
+    rec: &mut Option<Tap>,
 ) {
     let Some(w) = watchdog.as_mut() else {
         return;
@@ -128,8 +136,32 @@ fn trip_drive_watchdog(
                 .is_some()
         {
             w.trip();
+            record_latch(rec, at, [0; 3], None);
         }
     }
+}
+
+/// Records a latch applied at `at_ns` (`sample_ns`: the D/A frame's; none: the drive watchdog's zero).
+#[inline]
+fn record_latch(rec: &mut Option<Tap>, at_ns: u64, codes: [i32; 3], sample_ns: Option<u64>) {
+    if let Some(r) = rec.as_mut() {
+        r.push(Ev::Latch {
+            at_ns,
+            codes,
+            sample_ns,
+        });
+    }
+}
+
+/// Begins the interval integrated ahead, recorded.
+fn begin_ahead(plant: &DeltaPlant, interval: Interval, rec: &mut Option<Tap>) -> IntegrateAhead {
+    if let Some(r) = rec.as_mut() {
+        r.push(Ev::Begin {
+            start_ns: interval.start_ns,
+            periods: interval.periods,
+        });
+    }
+    IntegrateAhead::begin(plant, interval)
 }
 
 impl PlantStage {
@@ -155,6 +187,7 @@ impl PlantStage {
             abort: Abort::default(),
             faults: None,
             drive_trips_seen: 0,
+            rec: None,
         }
     }
 
@@ -247,7 +280,14 @@ impl PlantStage {
             if self.pending_len == 0 {
                 if let Some(ahead) = self.ahead.as_mut() {
                     if let Some(at) =
-                        latch_ahead(&mut self.plant, &mut self.drive_watchdog, ahead, latch)
+                        latch_ahead(
+                            &mut self.plant,
+                            &mut self.drive_watchdog,
+                            ahead,
+                            latch,
+                            &mut self.rec,
+                            f.sample_ns,
+                        )
                     {
                         self.count_latch(f.payload, f.sample_ns, at, t);
                         continue;
@@ -275,7 +315,14 @@ impl PlantStage {
         let mut used = 0;
         while used < self.pending_len {
             let (latch, sample_ns, watchdog_zero) = self.pending[used];
-            match latch_ahead(&mut self.plant, &mut self.drive_watchdog, &mut ahead, latch) {
+            match latch_ahead(
+                &mut self.plant,
+                &mut self.drive_watchdog,
+                &mut ahead,
+                latch,
+                &mut self.rec,
+                sample_ns,
+            ) {
                 Some(at) => self.count_latch(
                     DacCodes {
                         codes: latch.codes,
@@ -302,8 +349,12 @@ impl PlantStage {
                 &mut self.drive_watchdog,
                 &mut ahead,
                 u64::MAX,
+                &mut self.rec,
             );
             ahead.finish(&mut self.plant);
+            if let Some(r) = self.rec.as_mut() {
+                r.push(Ev::End);
+            }
         }
     }
 
@@ -369,7 +420,7 @@ impl PlantStage {
                                     at_ns: from,
                                     codes: frame.payload.codes,
                                 };
-                                self.advance_lockstep(interval, Some(latch));
+                                self.advance_lockstep(interval, Some((latch, frame.sample_ns)));
                             }
                             None => {
                                 self.counters.missed_inputs += 1;
@@ -387,13 +438,14 @@ impl PlantStage {
                     if k > prev + 1 {
                         // Skipped periods: the rest of the gap, with N times the substeps, and the values
                         // latched in it.
-                        self.ahead = Some(IntegrateAhead::begin(
+                        self.ahead = Some(begin_ahead(
                             &self.plant,
                             Interval {
                                 start_ns: t.sample_ns(prev + 1),
                                 periods: k - prev - 1,
                                 period_ns: t.ts_ns,
                             },
+                            &mut self.rec,
                         ));
                         self.apply_pending(t);
                         self.finish_ahead();
@@ -413,7 +465,14 @@ impl PlantStage {
         self.compute.record(end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
-        match self.tx.send_payload(counts, t.sample_ns(k), end) {
+        let sent = self.tx.send_payload(counts, t.sample_ns(k), end);
+        if let Some(r) = self.rec.as_mut() {
+            r.push(Ev::Sample {
+                k,
+                sent: sent.is_ok(),
+            });
+        }
+        match sent {
             Ok(seq) if twice => {
                 let frame = deltaloop_channels::Frame {
                     seq,
@@ -440,9 +499,10 @@ impl PlantStage {
         }
         if t.mode == Mode::Realtime {
             // The next interval starts now; values already here are latched into it at once.
-            self.ahead = Some(IntegrateAhead::begin(
+            self.ahead = Some(begin_ahead(
                 &self.plant,
                 Interval::one(t.sample_ns(k), t.ts_ns),
+                &mut self.rec,
             ));
             self.apply_pending(t);
             if end > t.release_ns(k + 1) {
@@ -455,12 +515,14 @@ impl PlantStage {
     /// Lockstep: the interval with the value latched at its start, and the drive watchdog's zero where
     /// it falls (one timeout after the last value; never while values come every period and the timeout
     /// is longer than a period).
-    fn advance_lockstep(&mut self, interval: Interval, latch: Option<Latch>) {
+    fn advance_lockstep(&mut self, interval: Interval, latch: Option<(Latch, u64)>) {
         let end = interval.start_ns + interval.periods * interval.period_ns;
         let mut latches = [Latch::default(); 2];
         let mut n = 0;
-        if let Some(l) = latch {
+        let mut samples = [None; 2];
+        if let Some((l, sample_ns)) = latch {
             latches[n] = l;
+            samples[n] = Some(sample_ns);
             n += 1;
         }
         if let Some(w) = self.drive_watchdog.as_mut() {
@@ -472,6 +534,20 @@ impl PlantStage {
                 };
                 n += 1;
             }
+        }
+        if let Some(r) = self.rec.as_mut() {
+            r.push(Ev::Begin {
+                start_ns: interval.start_ns,
+                periods: interval.periods,
+            });
+            for (l, s) in latches[..n].iter().zip(samples) {
+                r.push(Ev::Latch {
+                    at_ns: l.at_ns,
+                    codes: l.codes,
+                    sample_ns: s,
+                });
+            }
+            r.push(Ev::End);
         }
         self.plant.advance_with_latches(interval, &latches[..n]);
     }

@@ -148,8 +148,24 @@ pub fn allowed_cores() -> Vec<usize> {
 pub fn run_loop(
     spec: &LoopSpec,
     nodes: Nodes,
+    on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+) -> Result<RunReport, RunError> {
+    run_loop_recording(spec, nodes, on_progress, interrupt, None)
+}
+
+/// [`run_loop`], each stage pushing what it decided into its tap of `taps` (plant, encoder, control, dac;
+/// see [`super::record`]). The taps are dropped with the stages when the run ends, which tells the
+/// recorder draining them that the record is complete.
+///
+/// # Errors
+/// As [`run_loop`].
+pub fn run_loop_recording(
+    spec: &LoopSpec,
+    nodes: Nodes,
     mut on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
+    taps: Option<[super::record::Tap; 4]>,
 ) -> Result<RunReport, RunError> {
     if spec.ts_ns == 0 {
         return Err(RunError::ZeroPeriod { ts_ns: spec.ts_ns });
@@ -221,6 +237,12 @@ pub fn run_loop(
         )),
         trace,
     };
+    if let Some([p, e, c, d]) = taps {
+        stages.plant.rec = Some(p);
+        stages.encoder.rec = Some(e);
+        stages.control.rec = Some(c);
+        stages.dac.rec = Some(d);
+    }
     let clock = Clock::start();
     // Real time: give every worker time to start and pin before period 0 is released.
     let lead_ns = match spec.mode {

@@ -1,0 +1,473 @@
+//! `run --replay FILE`: the recorded run again, in virtual time, from its decisions alone.
+//!
+//! The plant is a function of its integration intervals and the latches applied in each: it replays them
+//! through the sim's canonical schedule ([`DeltaPlant::advance_with_latches`], bit for bit what
+//! [`deltaloop_sim::delta::IntegrateAhead`] did in real time). Each board is a function of its steps: it
+//! replays them in order, each with the tick it had and the input of the sample it had, taken from its
+//! upstream's replayed output of that sample (pull-based: the D/A board asks the control board, which asks
+//! the encoder board, which asks the plant for its counts at that sample). The D/A codes replayed are
+//! checked against the codes the plant latched: a difference is an error naming the sample.
+
+use std::collections::VecDeque;
+
+use anyhow::{bail, Result};
+use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
+use deltaloop_nodes::messages::{CountsSample, DacCodes};
+use deltaloop_nodes::node::{Node, Tick};
+use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
+use serde::Serialize;
+
+use super::record::{Ev, Outcome, Reader, Sent, Trailer};
+use super::run::Nodes;
+use super::trace::Trace;
+
+/// The most latches one interval may hold in a record (real time redoes an interval per latch).
+pub const MAX_LATCHES_PER_INTERVAL: usize = 1 << 16;
+/// The most frames a replayed stage keeps for its downstream.
+const MAX_QUEUED: usize = 1 << 16;
+
+/// What a replay reproduced.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayReport {
+    /// Periods the plant reached.
+    pub periods: u64,
+    /// Peak tracking error per joint, counts.
+    pub max_abs_error_counts: [f64; 3],
+    /// Peak following error as a fraction of its trip limit, per joint.
+    pub following_error_of_limit: [f64; 3],
+    /// Joint angles at the end, rad.
+    pub final_joint_angles: [f64; 3],
+    /// The D/A codes held at the end.
+    pub final_dac_codes: [i32; 3],
+    /// Steps of each stage (plant: samples taken), in data-flow order.
+    pub steps: [u64; 4],
+    /// Steps each board took without its input (encoder, control, dac).
+    pub missed_inputs: [u64; 3],
+    /// Fresh outputs refused by a full link, per stage.
+    pub full_sends: [u64; 4],
+    /// Intervals the plant integrated.
+    pub intervals: u64,
+    /// D/A frames the plant latched.
+    pub latches: u64,
+    /// Zero volts latched by the drive's watchdog.
+    pub drive_watchdog_zeros: u64,
+    /// The D/A board's watchdog trips.
+    pub watchdog_trips: u64,
+    /// The control board's trip to its safe state, if any.
+    pub trip: Option<String>,
+    /// What the recorded run reported.
+    pub recorded: Outcome,
+    /// Whether the replay reproduced it bit for bit (tracking error, final angles, final codes, periods,
+    /// watchdog trips).
+    pub matches_record: bool,
+}
+
+impl ReplayReport {
+    /// What this replay gives, in the record's terms (floats as bits).
+    pub fn outcome(&self) -> Outcome {
+        Outcome {
+            max_abs_error_counts: self.max_abs_error_counts.map(f64::to_bits),
+            final_joint_angles: self.final_joint_angles.map(f64::to_bits),
+            final_dac_codes: self.final_dac_codes,
+            periods: self.periods,
+            watchdog_trips: self.watchdog_trips,
+        }
+    }
+
+    /// A short table.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        s += &format!("periods                 {}\n", self.periods);
+        s += &format!(
+            "max |error| (counts)    {:.3} {:.3} {:.3}\n",
+            self.max_abs_error_counts[0],
+            self.max_abs_error_counts[1],
+            self.max_abs_error_counts[2]
+        );
+        s += &format!(
+            "final joint angles (rad) {:.9} {:.9} {:.9}\n",
+            self.final_joint_angles[0], self.final_joint_angles[1], self.final_joint_angles[2]
+        );
+        s += &format!("final D/A codes         {:?}\n", self.final_dac_codes);
+        s += &format!(
+            "steps plant/enc/ctl/dac {:?}, without input enc/ctl/dac {:?}\n",
+            self.steps, self.missed_inputs
+        );
+        s += &format!(
+            "intervals {}, latches {}, drive watchdog zeros {}, D/A watchdog trips {}\n",
+            self.intervals, self.latches, self.drive_watchdog_zeros, self.watchdog_trips
+        );
+        if let Some(t) = &self.trip {
+            s += &format!("trip                    {t}\n");
+        }
+        s += &format!(
+            "matches the record      {}\n",
+            if self.matches_record {
+                "yes, bit for bit"
+            } else {
+                "NO"
+            }
+        );
+        s
+    }
+}
+
+/// A board replayed: its node, its last output, and its sent frames not yet taken downstream.
+struct Board<N: Node> {
+    node: N,
+    out: N::Out,
+    started: bool,
+    sent: VecDeque<(u64, N::Out)>,
+    steps: u64,
+    missed: u64,
+    full: u64,
+    done: bool,
+}
+
+impl<N: Node> Board<N> {
+    fn new(node: N) -> Self {
+        Board {
+            node,
+            out: N::Out::default(),
+            started: false,
+            sent: VecDeque::new(),
+            steps: 0,
+            missed: 0,
+            full: 0,
+            done: false,
+        }
+    }
+
+    /// One recorded step with its input; returns whether its output was fresh.
+    fn step(&mut self, name: &str, ev: Ev, input: Option<N::In>) -> Result<bool> {
+        let Ev::Step {
+            k,
+            ke,
+            sample_ns,
+            out,
+            ..
+        } = ev
+        else {
+            bail!("the record is corrupt: a {name} event {ev:?} is not a step");
+        };
+        if let (false, Some(i)) = (self.started, input.as_ref()) {
+            self.node.start(i);
+            self.started = true;
+        }
+        let fresh = self.node.step(
+            Tick {
+                period: ke,
+                sample_ns,
+            },
+            input.as_ref(),
+            &mut self.out,
+        );
+        self.steps += 1;
+        if input.is_none() {
+            self.missed += 1;
+        }
+        if fresh != (out != Sent::Held) {
+            bail!(
+                "replay diverged: the {name} board's step of period {k} (sample {sample_ns} ns) gave {} output, the record says {}",
+                if fresh { "a fresh" } else { "no fresh" },
+                if fresh { "none" } else { "one" }
+            );
+        }
+        match out {
+            Sent::Sent => {
+                if self.sent.len() >= MAX_QUEUED {
+                    bail!("replay: the {name} board's downstream fell more than {MAX_QUEUED} frames behind");
+                }
+                self.sent.push_back((sample_ns, self.out));
+            }
+            Sent::Full => self.full += 1,
+            Sent::Held | Sent::Gone => {}
+        }
+        Ok(fresh)
+    }
+}
+
+/// The replay's state.
+struct Replay {
+    rd: Reader,
+    ts_ns: u64,
+    plant: DeltaPlant,
+    open: Option<Interval>,
+    latches: Vec<Latch>,
+    counts: VecDeque<(u64, CountsSample)>,
+    plant_done: bool,
+    samples: u64,
+    periods: u64,
+    plant_full: u64,
+    intervals: u64,
+    latched: u64,
+    drive_zeros: u64,
+    applied: [i32; 3],
+    to_check: VecDeque<(u64, [i32; 3])>,
+    enc: Board<EncoderBoard>,
+    ctl: Board<ControlBoard>,
+    dac: Board<DacBoard>,
+    trace: Option<Trace>,
+}
+
+/// The oldest frame of sample `s` in `q` (older ones dropped).
+fn take<T: Copy>(q: &mut VecDeque<(u64, T)>, s: u64) -> Option<T> {
+    while q.front().is_some_and(|f| f.0 < s) {
+        q.pop_front();
+    }
+    q.front().filter(|f| f.0 == s).map(|f| f.1)
+}
+
+impl Replay {
+    /// The plant's next sample: its events up to and including it. False at its end.
+    fn step_plant(&mut self) -> Result<bool> {
+        loop {
+            let Some(ev) = self.rd.next(0)? else {
+                self.plant_done = true;
+                return Ok(false);
+            };
+            match ev {
+                Ev::Begin { start_ns, periods } => {
+                    if self.open.is_some() {
+                        bail!("the record is corrupt: the plant began an interval at {start_ns} ns inside another");
+                    }
+                    self.open = Some(Interval {
+                        start_ns,
+                        periods,
+                        period_ns: self.ts_ns,
+                    });
+                }
+                Ev::Latch {
+                    at_ns,
+                    codes,
+                    sample_ns,
+                } => {
+                    if self.open.is_none() {
+                        bail!("the record is corrupt: a latch at {at_ns} ns outside any interval");
+                    }
+                    if self.latches.len() >= MAX_LATCHES_PER_INTERVAL {
+                        bail!("the record is corrupt: more than {MAX_LATCHES_PER_INTERVAL} latches in the interval before {at_ns} ns");
+                    }
+                    self.latches.push(Latch { at_ns, codes });
+                    match sample_ns {
+                        Some(s) => {
+                            self.latched += 1;
+                            self.applied = codes;
+                            if self.to_check.len() >= MAX_QUEUED {
+                                bail!("replay: more than {MAX_QUEUED} latches wait for the D/A board's replay");
+                            }
+                            self.to_check.push_back((s, codes));
+                        }
+                        None => self.drive_zeros += 1,
+                    }
+                }
+                Ev::End => {
+                    let Some(iv) = self.open.take() else {
+                        bail!("the record is corrupt: the plant ended an interval it never began");
+                    };
+                    self.plant.advance_with_latches(iv, &self.latches);
+                    self.latches.clear();
+                    self.intervals += 1;
+                }
+                Ev::Sample { k, sent } => {
+                    self.samples += 1;
+                    self.periods = k + 1;
+                    if sent {
+                        if self.counts.len() >= MAX_QUEUED {
+                            bail!("replay: the encoder fell more than {MAX_QUEUED} samples behind the plant");
+                        }
+                        self.counts.push_back((
+                            k.saturating_mul(self.ts_ns),
+                            CountsSample {
+                                counts: self.plant.encoder_counts(),
+                            },
+                        ));
+                    } else {
+                        self.plant_full += 1;
+                    }
+                    return Ok(true);
+                }
+                Ev::Step { .. } => bail!("the record is corrupt: a board's step among the plant's events"),
+            }
+        }
+    }
+
+    fn step_encoder(&mut self) -> Result<bool> {
+        let Some(ev) = self.rd.next(1)? else {
+            self.enc.done = true;
+            return Ok(false);
+        };
+        let input = match ev {
+            Ev::Step {
+                input_ns: Some(s), ..
+            } => loop {
+                if let Some(c) = take(&mut self.counts, s) {
+                    break Some(c);
+                }
+                if self.plant_done || !self.step_plant()? {
+                    bail!("replay: the encoder board's input of sample {s} ns was never sent by the plant");
+                }
+            },
+            _ => None,
+        };
+        self.enc.step("encoder", ev, input)?;
+        Ok(true)
+    }
+
+    fn step_control(&mut self) -> Result<bool> {
+        let Some(ev) = self.rd.next(2)? else {
+            self.ctl.done = true;
+            return Ok(false);
+        };
+        let input = match ev {
+            Ev::Step {
+                input_ns: Some(s), ..
+            } => loop {
+                if let Some(c) = take(&mut self.enc.sent, s) {
+                    break Some(c);
+                }
+                if self.enc.done || !self.step_encoder()? {
+                    bail!("replay: the control board's input of sample {s} ns was never sent by the encoder board");
+                }
+            },
+            _ => None,
+        };
+        let fresh = self.ctl.step("control", ev, input)?;
+        if let (true, Some(t), Ev::Step { k, sample_ns, .. }) = (fresh, self.trace.as_mut(), ev) {
+            t.record(k, sample_ns, &self.ctl.out);
+        }
+        Ok(true)
+    }
+
+    fn step_dac(&mut self) -> Result<bool> {
+        let Some(ev) = self.rd.next(3)? else {
+            self.dac.done = true;
+            return Ok(false);
+        };
+        let input = match ev {
+            Ev::Step {
+                input_ns: Some(s), ..
+            } => loop {
+                if let Some(c) = take(&mut self.ctl.sent, s) {
+                    break Some(c);
+                }
+                if self.ctl.done || !self.step_control()? {
+                    bail!("replay: the D/A board's input of sample {s} ns was never sent by the control board");
+                }
+            },
+            _ => None,
+        };
+        self.dac.step("dac", ev, input)?;
+        self.check(false)?;
+        Ok(true)
+    }
+
+    /// Checks the codes the plant latched against the D/A board's replayed frames of the same samples.
+    fn check(&mut self, at_end: bool) -> Result<()> {
+        while let Some(&(s, codes)) = self.to_check.front() {
+            while self.dac.sent.front().is_some_and(|f| f.0 < s) {
+                self.dac.sent.pop_front();
+            }
+            match self.dac.sent.front() {
+                Some(&(ds, dc)) if ds == s => {
+                    if dc.codes != codes {
+                        bail!(
+                            "replay diverged at sample {s} ns (period {}): the D/A board replays codes {:?}, the plant latched {codes:?}; the record or the boards are not deterministic",
+                            s / self.ts_ns.max(1),
+                            dc.codes
+                        );
+                    }
+                    self.to_check.pop_front();
+                }
+                Some(_) => bail!(
+                    "replay diverged at sample {s} ns: the plant latched a D/A frame the D/A board's replay never sent"
+                ),
+                None if at_end || self.dac.done => bail!(
+                    "replay diverged at sample {s} ns: the plant latched a D/A frame the D/A board's replay never sent"
+                ),
+                None => break,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Replays a record (already validated: `trailer`) on `nodes`, built from its header's scenario; keeps the
+/// control board's trace (`trace_rows` rows at most) when asked.
+///
+/// # Errors
+/// The record is corrupt or does not fit the nodes (what, where), or the replay diverged from it (the
+/// sample).
+pub fn replay(
+    rd: Reader,
+    trailer: &Trailer,
+    nodes: Nodes,
+    trace_rows: Option<usize>,
+) -> Result<(ReplayReport, Option<Trace>)> {
+    let ts_ns = rd.header.ts_ns;
+    if ts_ns == 0 {
+        bail!("the record's Ts is 0 ns");
+    }
+    let mut r = Replay {
+        rd,
+        ts_ns,
+        plant: nodes.plant,
+        open: None,
+        latches: Vec::new(),
+        counts: VecDeque::new(),
+        plant_done: false,
+        samples: 0,
+        periods: 0,
+        plant_full: 0,
+        intervals: 0,
+        latched: 0,
+        drive_zeros: 0,
+        applied: [0; 3],
+        to_check: VecDeque::new(),
+        enc: Board::new(nodes.encoder),
+        ctl: Board::new(nodes.control),
+        dac: Board::new(nodes.dac),
+        trace: trace_rows.map(Trace::with_capacity),
+    };
+    while r.step_dac()? {}
+    while r.step_control()? {}
+    while r.step_encoder()? {}
+    while r.step_plant()? {}
+    // Real time leaves the interval after the last sample integrated ahead with the values that came.
+    if let Some(iv) = r.open.take() {
+        if !r.latches.is_empty() {
+            r.plant.advance_with_latches(iv, &r.latches);
+        }
+    }
+    r.check(true)?;
+    let mut out = deltaloop_nodes::messages::JointStates::default();
+    let _ = r.enc.node.stop(&mut out);
+    let mut cmd = deltaloop_nodes::messages::Commands::default();
+    let _ = r.ctl.node.stop(&mut cmd);
+    let mut codes = r.dac.out;
+    let mut final_codes = r.applied;
+    if r.dac.node.stop(&mut codes) {
+        r.plant.latch_dac_codes(codes.codes);
+        final_codes = codes.codes;
+    }
+    let _: DacCodes = codes;
+    let mut report = ReplayReport {
+        periods: r.periods,
+        max_abs_error_counts: r.ctl.node.max_abs_error_counts(),
+        following_error_of_limit: r.ctl.node.peak_of_limit(),
+        final_joint_angles: r.plant.joint_angles(),
+        final_dac_codes: final_codes,
+        steps: [r.samples, r.enc.steps, r.ctl.steps, r.dac.steps],
+        missed_inputs: [r.enc.missed, r.ctl.missed, r.dac.missed],
+        full_sends: [r.plant_full, r.enc.full, r.ctl.full, r.dac.full],
+        intervals: r.intervals,
+        latches: r.latched,
+        drive_watchdog_zeros: r.drive_zeros,
+        watchdog_trips: r.dac.node.stats().watchdog_trips,
+        trip: r.ctl.node.trip().map(|t| format!("{t:?}")),
+        recorded: trailer.outcome,
+        matches_record: false,
+    };
+    report.matches_record = report.outcome() == trailer.outcome;
+    Ok((report, r.trace))
+}
