@@ -6,6 +6,7 @@ pub mod design;
 pub mod joint;
 pub mod margins;
 pub mod plant;
+pub mod replay;
 pub mod run;
 pub mod soak;
 pub mod study;

@@ -125,6 +125,13 @@ pub struct RunArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Record what real time decided (latch instants, missed and skipped samples, watchdog zeros) with
+    /// the scenario and flags into FILE, for `--replay` (docs/runtime.md, "Record and replay").
+    #[arg(long, value_name = "FILE", conflicts_with = "replay")]
+    pub record: Option<PathBuf>,
+    /// Replay a record in virtual time, bit for bit; takes only --trace, --out and --json besides.
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
 }
 
 /// Which feedforward terms `--feedforward` turns on (the paper's labels 1-4 of section V).
@@ -292,7 +299,7 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
 /// [`execute`], calling `watch(periods_done)` from this thread a few times a second while the loop runs.
 pub fn execute_watching(
     args: &RunArgs,
-    mut watch: impl FnMut(u64),
+    mut watch: impl FnMut(u64) + Send,
 ) -> Result<(RunReport, Vec<String>)> {
     let mut s = match &args.scenario {
         Some(p) => Scenario::from_file(p)?,
@@ -300,6 +307,13 @@ pub fn execute_watching(
     };
     apply(args, &mut s)?;
     // every output path is checked before the run: a bad one costs nothing
+    let header = match &args.record {
+        Some(path) => {
+            check_output_path(path).context("--record")?;
+            Some(crate::cli::replay::header(&mut s)?)
+        }
+        None => None,
+    };
     if let Some(path) = &args.trace {
         check_output_path(path).context("--trace")?;
     }
@@ -329,18 +343,29 @@ pub fn execute_watching(
         "{} {} {}",
         s.name, built.spec.mode, built.spec.placement.name
     ));
-    let report = run_loop(
-        &built.spec,
-        built.nodes,
-        |k| {
-            bar.set_position(k);
-            watch(k);
-        },
-        interrupt_flag(),
-    )?;
-    bar.finish_and_clear();
+    let progress = |k| {
+        bar.set_position(k);
+        watch(k);
+    };
     // all outputs or none: a failure on one leaves every earlier file as it was
     let mut outputs = OutputSet::new();
+    let report = match (&args.record, header) {
+        (Some(path), Some(header)) => {
+            let (report, figures) = crate::cli::replay::record_run(
+                path,
+                &mut outputs,
+                &header,
+                &built.spec,
+                built.nodes,
+                progress,
+            )?;
+            bar.finish_and_clear();
+            eprintln!("{figures}");
+            report
+        }
+        _ => run_loop(&built.spec, built.nodes, progress, interrupt_flag())?,
+    };
+    bar.finish_and_clear();
     if let Some(trace) = &report.trace {
         let csv = trace_csv(trace)?;
         if let Some(path) = &args.trace {
@@ -369,10 +394,10 @@ pub fn execute_watching(
 }
 
 /// What `--out DIR` writes into its folder.
-const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
+pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 
 /// The trace as CSV: one row per control period, motor side.
-fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
+pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
     let mut w = csv::Writer::from_writer(Vec::with_capacity(trace.rows.len() * 160));
     w.write_record([
         "period",
@@ -440,6 +465,9 @@ pub fn failure(report: &RunReport) -> Option<String> {
 
 /// Runs `deltaloop run`.
 pub fn run(args: &RunArgs) -> Result<()> {
+    if let Some(path) = &args.replay {
+        return crate::cli::replay::run(args, path);
+    }
     let (report, laws) = execute(args)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
