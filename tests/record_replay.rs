@@ -1,0 +1,210 @@
+//! `run --record` / `run --replay`: a replay gives the recorded run again bit for bit (trace rows, tracking
+//! error, final joint angles and D/A codes, the counters the decisions determine), in lockstep and in real
+//! time, for both policies and several placements, with provoked stalls and `--overrun skip`; a record of
+//! another version, a corrupt, truncated or incomplete one is refused. Real-time runs assert replay
+//! equality only, never timing.
+
+use std::path::{Path, PathBuf};
+
+use deltaloop::cli::replay::replay_file;
+use deltaloop::cli::run::{execute, RunArgs};
+use deltaloop::runtime::ledger::Ledger;
+use deltaloop::runtime::record::{self, Ev, Outcome, Recorder};
+use deltaloop::runtime::{Mode, Overrun, Policy, RunReport};
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deltaloop-rr-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn args(mode: Mode, policy: Policy, placement: &str, cycles: u64, rec: &Path) -> RunArgs {
+    RunArgs {
+        mode: Some(mode),
+        policy: Some(policy),
+        placement: Some(placement.into()),
+        cycles: Some(cycles),
+        record: Some(rec.to_path_buf()),
+        trace: Some(rec.with_extension("csv")),
+        ..RunArgs::default()
+    }
+}
+
+/// Records with `a`, replays, and checks the replay against the run bit for bit.
+fn record_and_replay(a: &RunArgs) -> RunReport {
+    let path = a.record.clone().unwrap();
+    let (run, _) = execute(a).expect("the recorded run");
+    let r = replay_file(&path, true).expect("the replay");
+    let what = format!(
+        "{:?} {:?} {:?} {:?}",
+        a.mode, a.policy, a.placement, a.overrun
+    );
+    let rows = |t: &deltaloop::runtime::trace::Trace| -> Vec<[u64; 11]> {
+        t.rows.iter().map(|r| r.to_bits()).collect()
+    };
+    let (t_run, t_rep) = (run.trace.as_ref().unwrap(), r.trace.as_ref().unwrap());
+    assert_eq!(t_run.rows.len(), t_rep.rows.len(), "{what}: trace rows");
+    assert!(rows(t_run) == rows(t_rep), "{what}: trace rows differ");
+    let bits = |v: [f64; 3]| v.map(f64::to_bits);
+    let rep = &r.report;
+    assert_eq!(
+        bits(run.tracking.max_abs_error_counts),
+        bits(rep.max_abs_error_counts),
+        "{what}: tracking error"
+    );
+    assert_eq!(
+        bits(run.final_joint_angles),
+        bits(rep.final_joint_angles),
+        "{what}: final joint angles"
+    );
+    assert_eq!(run.final_dac_codes, rep.final_dac_codes, "{what}: final codes");
+    assert_eq!(run.cycles, rep.periods, "{what}: periods");
+    assert_eq!(run.watchdog_trips, rep.watchdog_trips, "{what}: watchdog trips");
+    let steps = ["plant", "encoder", "control", "dac"].map(|n| run.steps[n]);
+    assert_eq!(steps, rep.steps, "{what}: steps");
+    let missed = ["encoder", "control", "dac"].map(|n| run.missed_inputs[n]);
+    assert_eq!(missed, rep.missed_inputs, "{what}: steps without input");
+    assert_eq!(run.drive_watchdog_trips, rep.drive_watchdog_zeros, "{what}: drive zeros");
+    assert!(rep.matches_record, "{what}: the trailer's outcome");
+    run
+}
+
+#[test]
+fn lockstep_replays_bit_for_bit_for_both_policies_and_three_placements() {
+    let d = dir("lockstep");
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        for placement in ["sequential", "io-control", "split"] {
+            let rec = d.join(format!("{policy}-{placement}.rec"));
+            record_and_replay(&args(Mode::Lockstep, policy, placement, 3_000, &rec));
+        }
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn realtime_replays_bit_for_bit_for_both_policies_and_three_placements() {
+    let d = dir("realtime");
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        for placement in ["sequential", "io-control", "split"] {
+            let rec = d.join(format!("{policy}-{placement}.rec"));
+            let run = record_and_replay(&args(Mode::Realtime, policy, placement, 6_000, &rec));
+            // recording is observation only: the samples still add up
+            let l = Ledger::of(&run);
+            assert!(l.broken.is_empty(), "{policy} {placement}:\n{}", l.table());
+        }
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// A 5 ms stall of the control board (100 periods at 50 us), catching up or skipping, with links of 4
+/// frames: samples are missed, refused and skipped, and the replay still gives the run again.
+#[test]
+fn realtime_with_a_provoked_stall_and_overrun_skip_replays_bit_for_bit() {
+    let d = dir("stall");
+    for (policy, placement, overrun) in [
+        (Policy::Chained, "io-control", Overrun::Skip),
+        (Policy::Pipelined, "split", Overrun::Skip),
+        (Policy::Pipelined, "io-control", Overrun::CatchUp),
+    ] {
+        let rec = d.join(format!("{policy}-{placement}-{overrun}.rec"));
+        let mut a = args(Mode::Realtime, policy, placement, 6_000, &rec);
+        a.overrun = Some(overrun);
+        a.link_capacity = Some(4);
+        a.inject = vec!["stall:control@2000:5ms".into()];
+        let run = record_and_replay(&a);
+        let l = Ledger::of(&run);
+        assert!(l.broken.is_empty(), "{policy} {placement} {overrun}:\n{}", l.table());
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
+fn replay_error(path: &Path) -> String {
+    match replay_file(path, false) {
+        Ok(_) => panic!("{} was replayed", path.display()),
+        Err(e) => format!("{e:#}"),
+    }
+}
+
+#[test]
+fn another_version_a_corrupt_or_truncated_record_is_refused() {
+    let d = dir("refused");
+    let rec = d.join("good.rec");
+    execute(&args(Mode::Lockstep, Policy::Chained, "sequential", 2_000, &rec)).unwrap();
+    let good = std::fs::read(&rec).unwrap();
+    assert!(replay_file(&rec, false).is_ok());
+    let write = |name: &str, bytes: &[u8]| {
+        let p = d.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    };
+    // another deltaloop version, same length
+    let mine = format!("\"deltaloop\":\"{}\"", env!("CARGO_PKG_VERSION"));
+    let at = good
+        .windows(mine.len())
+        .position(|w| w == mine.as_bytes())
+        .expect("the version in the header");
+    let mut other = good.clone();
+    let v = at + mine.len() - 2;
+    other[v] = if other[v] == b'9' { b'8' } else { b'9' };
+    let e = replay_error(&write("version.rec", &other));
+    assert!(e.contains("recorded by deltaloop") && e.contains("same version"), "{e}");
+    // another format
+    let mut fmt = good.clone();
+    fmt[8] = 99;
+    let e = replay_error(&write("format.rec", &fmt));
+    assert!(e.contains("record format 99"), "{e}");
+    // not a record at all
+    let e = replay_error(&write("text.rec", b"a scenario, not a record\n"));
+    assert!(e.contains("not a deltaloop record"), "{e}");
+    // truncated: every cut refused, none panics
+    for cut in [good.len() - 1, good.len() - 9, good.len() / 2, 40, 17] {
+        let e = replay_error(&write("cut.rec", &good[..cut]));
+        assert!(
+            e.contains("truncated") || e.contains("corrupt") || e.contains("header"),
+            "cut at {cut}: {e}"
+        );
+    }
+    // a flipped byte in the compressed stream
+    let mut flip = good.clone();
+    let header_end = 16 + u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let mid = header_end + (good.len() - header_end) / 2;
+    flip[mid] ^= 0x5A;
+    let e = replay_error(&write("flip.rec", &flip));
+    assert!(e.contains("corrupt") || e.contains("truncated"), "{e}");
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// A record whose rings overflowed is incomplete: refused, naming the count.
+#[test]
+fn an_incomplete_record_is_refused_with_the_count_lost() {
+    let d = dir("incomplete");
+    let rec = d.join("good.rec");
+    execute(&args(Mode::Lockstep, Policy::Chained, "sequential", 500, &rec)).unwrap();
+    let header = record::Reader::open(&rec).unwrap().header;
+    let (taps, mut drain) = record::taps(false);
+    let [mut plant, ..] = taps;
+    for _ in 0..record::RING_EVENTS + 3 {
+        plant.push(Ev::End);
+    }
+    let bad = d.join("incomplete.rec");
+    let file = std::fs::File::create(&bad).unwrap();
+    let mut r = Recorder::new(file, &header).unwrap();
+    r.drain_once(&mut drain);
+    r.finish(&drain, Outcome::default()).unwrap();
+    let e = replay_error(&bad);
+    assert!(e.contains("incomplete record: 3 events were lost"), "{e}");
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// Faults that change a value cannot be replayed from decisions: `--record` refuses them before the run.
+#[test]
+fn record_refuses_a_fault_that_changes_a_value() {
+    let d = dir("nan");
+    let rec = d.join("nan.rec");
+    let mut a = args(Mode::Lockstep, Policy::Chained, "sequential", 500, &rec);
+    a.inject = vec!["nan:encoder@100".into()];
+    let e = format!("{:#}", execute(&a).unwrap_err());
+    assert!(e.contains("--inject nan:encoder@100"), "{e}");
+    assert!(!rec.exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(d);
+}
