@@ -801,6 +801,108 @@ fn get_bounded(len: u64, what: &str, r: &Reader) -> Result<usize> {
 mod tests {
     use super::*;
 
+    /// The plant's record is all its trajectory depends on: a real-time plant stage integrating ahead
+    /// (two values in one interval, the second redoing the rest; a value kept pending for the next one; a
+    /// gap of skipped periods; the drive watchdog's zero inside it), replayed from its events alone through
+    /// the sim's schedule, stands where the stage stands, bit for bit.
+    #[test]
+    fn the_plants_record_replays_through_the_sims_schedule_bit_for_bit() {
+        use crate::runtime::clock::Clock;
+        use crate::runtime::plant_stage::PlantStage;
+        use crate::runtime::timing::Timing;
+        use crate::runtime::{Mode, Overrun, Policy};
+        use deltaloop_channels::{link, LinkKind};
+        use deltaloop_nodes::messages::{CountsSample, DacCodes};
+        use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Interval, Latch};
+        use deltaloop_sim::drive_watchdog::DriveWatchdog;
+
+        const TS: u64 = 200_000;
+        let plant = || DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 4).unwrap();
+        let t = Timing {
+            mode: Mode::Realtime,
+            policy: Policy::Chained,
+            ts_ns: TS,
+            clock: Clock::start(),
+            // far in the future: the latch instants are the test's, not the clock's
+            t0_ns: 1_000_000_000,
+            overrun: Overrun::Skip,
+        };
+        let (mut dac_tx, rx) = link::<DacCodes>(LinkKind::Rtrb, 64, "dac->plant");
+        let (tx, _enc_rx) = link::<CountsSample>(LinkKind::Rtrb, 64, "plant->encoder");
+        let mut stage = PlantStage::new(plant(), rx, tx, 0)
+            .with_drive_watchdog(DriveWatchdog::new(3 * TS / 2).unwrap());
+        let (taps, mut drain) = taps(false);
+        let [tap, ..] = taps;
+        stage.rec = Some(tap);
+        let mut send = |codes: [i32; 3], sample_ns: u64, at_ns: u64| {
+            let c = DacCodes {
+                codes,
+                watchdog_zero: false,
+            };
+            dac_tx.send_payload(c, sample_ns, t.t0_ns + at_ns).unwrap();
+        };
+        stage.period(0, &t).unwrap();
+        send([-400, 300, 100], 0, 1_500);
+        stage.poll(&t);
+        send([-200, 100, 50], 0, 90_001);
+        send([300, -300, 0], TS, TS + 2_000);
+        stage.poll(&t);
+        stage.period(1, &t).unwrap();
+        stage.period(2, &t).unwrap();
+        // periods 3 and 4 skipped: [t_3, t_5] integrated as one gap (the drive tripped at 2.51 Ts, before it)
+        stage.period(5, &t).unwrap();
+        send([100, 200, -300], 5 * TS, 5 * TS + 150_000);
+        stage.poll(&t);
+        assert!(stage.drive_watchdog.unwrap().trips() >= 1, "the drive tripped");
+        // the replay, from the events alone
+        let mut p = plant();
+        let (mut open, mut latches) = (None, Vec::new());
+        let (mut zeros, mut n) = (0, 0);
+        while let Ok(ev) = drain.rx[0].pop() {
+            n += 1;
+            match ev {
+                Ev::Begin { start_ns, periods } => {
+                    open = Some(Interval {
+                        start_ns,
+                        periods,
+                        period_ns: TS,
+                    })
+                }
+                Ev::Latch {
+                    at_ns,
+                    codes,
+                    sample_ns,
+                } => {
+                    zeros += u32::from(sample_ns.is_none());
+                    latches.push(Latch { at_ns, codes });
+                }
+                Ev::End => {
+                    p.advance_with_latches(open.take().unwrap(), &latches);
+                    latches.clear();
+                }
+                Ev::Sample { .. } | Ev::Step { .. } => {}
+            }
+        }
+        // the interval integrated ahead after the last sample, with the value that came in it
+        assert_eq!(latches.len(), 1);
+        p.advance_with_latches(open.take().unwrap(), &latches);
+        assert!(zeros >= 1, "the drive's zero was recorded");
+        assert!(n > 12);
+        let bits = |p: &DeltaPlant| {
+            let mut v: Vec<u64> = p
+                .joint_angles()
+                .iter()
+                .chain(&p.joint_rates())
+                .map(|x| x.to_bits())
+                .collect();
+            v.push(p.time_s().to_bits());
+            v.extend(p.command_volts().map(f64::to_bits));
+            v
+        };
+        assert_eq!(bits(&p), bits(&stage.plant));
+        assert_ne!(bits(&p), bits(&plant()), "it moved");
+    }
+
     #[test]
     fn events_round_trip_through_the_delta_coding() {
         let evs = [

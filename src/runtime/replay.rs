@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 
 use anyhow::{bail, Result};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
-use deltaloop_nodes::messages::{CountsSample, DacCodes};
+use deltaloop_nodes::messages::CountsSample;
 use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
 use serde::Serialize;
@@ -450,7 +450,6 @@ pub fn replay(
         r.plant.latch_dac_codes(codes.codes);
         final_codes = codes.codes;
     }
-    let _: DacCodes = codes;
     let mut report = ReplayReport {
         periods: r.periods,
         max_abs_error_counts: r.ctl.node.max_abs_error_counts(),
