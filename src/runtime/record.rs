@@ -259,6 +259,9 @@ const BEGIN: u8 = 1;
 const LATCH: u8 = 2;
 const END: u8 = 3;
 const SAMPLE: u8 = 4;
+/// Tag bit: every field of the event is as predicted (its varints are left out): a board's step of the next
+/// period on its own sample, a one-period interval following the last, the next period's sample.
+const PLAIN: u8 = 0x80;
 
 impl Codec {
     fn new(ts_ns: u64) -> Codec {
@@ -291,23 +294,37 @@ impl Codec {
                     Sent::Full => 2,
                     Sent::Gone => 3,
                 };
-                buf.push(STEP | o << 3 | u8::from(input_ns.is_some()) << 5);
+                let tag = STEP | o << 3 | u8::from(input_ns.is_some()) << 5;
                 let predicted = self
                     .sample_ns
                     .wrapping_add(k.wrapping_sub(self.k).wrapping_mul(self.ts_ns));
-                put_varint(buf, Self::d(k, self.k.wrapping_add(1)));
-                put_varint(buf, Self::d(ke, k));
-                put_varint(buf, Self::d(sample_ns, predicted));
-                if let Some(i) = input_ns {
-                    put_varint(buf, Self::d(i, sample_ns));
+                let v = [
+                    Self::d(k, self.k.wrapping_add(1)),
+                    Self::d(ke, k),
+                    Self::d(sample_ns, predicted),
+                    input_ns.map_or(0, |i| Self::d(i, sample_ns)),
+                ];
+                if v == [0; 4] {
+                    buf.push(tag | PLAIN);
+                } else {
+                    buf.push(tag);
+                    let n = if input_ns.is_some() { 4 } else { 3 };
+                    for x in &v[..n] {
+                        put_varint(buf, *x);
+                    }
                 }
                 self.k = k;
                 self.sample_ns = sample_ns;
             }
             Ev::Begin { start_ns, periods } => {
-                buf.push(BEGIN);
-                put_varint(buf, Self::d(start_ns, self.iv_end));
-                put_varint(buf, periods);
+                let d = Self::d(start_ns, self.iv_end);
+                if d == 0 && periods == 1 {
+                    buf.push(BEGIN | PLAIN);
+                } else {
+                    buf.push(BEGIN);
+                    put_varint(buf, d);
+                    put_varint(buf, periods);
+                }
                 self.iv_start = start_ns;
                 self.iv_end = start_ns.wrapping_add(periods.wrapping_mul(self.ts_ns));
             }
@@ -329,17 +346,24 @@ impl Codec {
             }
             Ev::End => buf.push(END),
             Ev::Sample { k, sent } => {
-                buf.push(SAMPLE | u8::from(sent) << 3);
-                put_varint(buf, Self::d(k, self.plant_k.wrapping_add(1)));
+                let d = Self::d(k, self.plant_k.wrapping_add(1));
+                if d == 0 {
+                    buf.push(SAMPLE | u8::from(sent) << 3 | PLAIN);
+                } else {
+                    buf.push(SAMPLE | u8::from(sent) << 3);
+                    put_varint(buf, d);
+                }
                 self.plant_k = k;
             }
         }
     }
 
     fn decode(&mut self, bytes: &[u8], pos: &mut usize) -> Option<Ev> {
-        let tag = *bytes.get(*pos)?;
+        let full = *bytes.get(*pos)?;
         *pos += 1;
-        let mut v = || get_varint(bytes, pos);
+        let plain = full & PLAIN != 0;
+        let tag = full & !PLAIN;
+        let mut v = || if plain { Some(0) } else { get_varint(bytes, pos) };
         Some(match tag & 7 {
             STEP => {
                 let out = match (tag >> 3) & 3 {
@@ -374,12 +398,12 @@ impl Codec {
             }
             BEGIN if tag == BEGIN => {
                 let start_ns = Self::u(self.iv_end, v()?);
-                let periods = v()?;
+                let periods = if plain { 1 } else { v()? };
                 self.iv_start = start_ns;
                 self.iv_end = start_ns.wrapping_add(periods.wrapping_mul(self.ts_ns));
                 Ev::Begin { start_ns, periods }
             }
-            LATCH if tag >> 4 == 0 => {
+            LATCH if tag >> 4 == 0 && !plain => {
                 let at_ns = Self::u(self.iv_start, v()?);
                 let mut codes = [0; 3];
                 for (c, p) in codes.iter_mut().zip(&mut self.codes) {
@@ -400,7 +424,7 @@ impl Codec {
                     sample_ns,
                 }
             }
-            END if tag == END => Ev::End,
+            END if tag == END && !plain => Ev::End,
             SAMPLE if tag >> 4 == 0 => {
                 let k = Self::u(self.plant_k.wrapping_add(1), v()?);
                 self.plant_k = k;
@@ -929,6 +953,23 @@ mod tests {
                 input_ns: Some(2 * 50_000),
                 out: Sent::Full,
             },
+            // as predicted: one byte
+            Ev::Step {
+                k: 8,
+                ke: 8,
+                sample_ns: 4 * 50_000,
+                input_ns: Some(4 * 50_000),
+                out: Sent::Sent,
+            },
+            Ev::Begin {
+                start_ns: 50_000,
+                periods: 1,
+            },
+            Ev::Begin {
+                start_ns: 100_000,
+                periods: 3,
+            },
+            Ev::Sample { k: 2, sent: false },
             Ev::Step {
                 k: u64::MAX,
                 ke: 0,
@@ -949,6 +990,26 @@ mod tests {
         }
         assert_eq!(pos, buf.len());
         assert_eq!(dec.decode(&buf, &mut pos), None, "nothing after the end");
+        // a step, an interval and a sample as predicted take a byte each
+        let mut c = Codec::new(50_000);
+        let mut b = Vec::new();
+        for e in [
+            Ev::Begin {
+                start_ns: 0,
+                periods: 1,
+            },
+            Ev::Sample { k: 1, sent: true },
+            Ev::Step {
+                k: 1,
+                ke: 1,
+                sample_ns: 50_000,
+                input_ns: Some(50_000),
+                out: Sent::Sent,
+            },
+        ] {
+            c.encode(&e, &mut b);
+        }
+        assert_eq!(b.len(), 3);
     }
 
     #[test]
