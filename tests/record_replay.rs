@@ -57,14 +57,23 @@ fn record_and_replay(a: &RunArgs) -> RunReport {
         bits(rep.final_joint_angles),
         "{what}: final joint angles"
     );
-    assert_eq!(run.final_dac_codes, rep.final_dac_codes, "{what}: final codes");
+    assert_eq!(
+        run.final_dac_codes, rep.final_dac_codes,
+        "{what}: final codes"
+    );
     assert_eq!(run.cycles, rep.periods, "{what}: periods");
-    assert_eq!(run.watchdog_trips, rep.watchdog_trips, "{what}: watchdog trips");
+    assert_eq!(
+        run.watchdog_trips, rep.watchdog_trips,
+        "{what}: watchdog trips"
+    );
     let steps = ["plant", "encoder", "control", "dac"].map(|n| run.steps[n]);
     assert_eq!(steps, rep.steps, "{what}: steps");
     let missed = ["encoder", "control", "dac"].map(|n| run.missed_inputs[n]);
     assert_eq!(missed, rep.missed_inputs, "{what}: steps without input");
-    assert_eq!(run.drive_watchdog_trips, rep.drive_watchdog_zeros, "{what}: drive zeros");
+    assert_eq!(
+        run.drive_watchdog_trips, rep.drive_watchdog_zeros,
+        "{what}: drive zeros"
+    );
     assert!(rep.matches_record, "{what}: the trailer's outcome");
     run
 }
@@ -113,7 +122,11 @@ fn realtime_with_a_provoked_stall_and_overrun_skip_replays_bit_for_bit() {
         a.inject = vec!["stall:control@2000:5ms".into()];
         let run = record_and_replay(&a);
         let l = Ledger::of(&run);
-        assert!(l.broken.is_empty(), "{policy} {placement} {overrun}:\n{}", l.table());
+        assert!(
+            l.broken.is_empty(),
+            "{policy} {placement} {overrun}:\n{}",
+            l.table()
+        );
     }
     let _ = std::fs::remove_dir_all(d);
 }
@@ -129,7 +142,14 @@ fn replay_error(path: &Path) -> String {
 fn another_version_a_corrupt_or_truncated_record_is_refused() {
     let d = dir("refused");
     let rec = d.join("good.rec");
-    execute(&args(Mode::Lockstep, Policy::Chained, "sequential", 2_000, &rec)).unwrap();
+    execute(&args(
+        Mode::Lockstep,
+        Policy::Chained,
+        "sequential",
+        2_000,
+        &rec,
+    ))
+    .unwrap();
     let good = std::fs::read(&rec).unwrap();
     assert!(replay_file(&rec, false).is_ok());
     let write = |name: &str, bytes: &[u8]| {
@@ -147,7 +167,10 @@ fn another_version_a_corrupt_or_truncated_record_is_refused() {
     let v = at + mine.len() - 2;
     other[v] = if other[v] == b'9' { b'8' } else { b'9' };
     let e = replay_error(&write("version.rec", &other));
-    assert!(e.contains("recorded by deltaloop") && e.contains("same version"), "{e}");
+    assert!(
+        e.contains("recorded by deltaloop") && e.contains("same version"),
+        "{e}"
+    );
     // another format
     let mut fmt = good.clone();
     fmt[8] = 99;
@@ -179,7 +202,14 @@ fn another_version_a_corrupt_or_truncated_record_is_refused() {
 fn an_incomplete_record_is_refused_with_the_count_lost() {
     let d = dir("incomplete");
     let rec = d.join("good.rec");
-    execute(&args(Mode::Lockstep, Policy::Chained, "sequential", 500, &rec)).unwrap();
+    execute(&args(
+        Mode::Lockstep,
+        Policy::Chained,
+        "sequential",
+        500,
+        &rec,
+    ))
+    .unwrap();
     let header = record::Reader::open(&rec).unwrap().header;
     let (taps, mut drain) = record::taps(false);
     let [mut plant, ..] = taps;

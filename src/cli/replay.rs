@@ -156,9 +156,12 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     let header = rd.header.clone();
     let s = Scenario::from_toml_str(&header.scenario_toml, Path::new("/"))
         .with_context(|| format!("--replay {}: the recorded scenario", path.display()))?;
-    let built = s
-        .build(trace, None)
-        .with_context(|| format!("--replay {}: building the recorded scenario", path.display()))?;
+    let built = s.build(trace, None).with_context(|| {
+        format!(
+            "--replay {}: building the recorded scenario",
+            path.display()
+        )
+    })?;
     if built.spec.ts_ns != header.ts_ns {
         bail!(
             "--replay {}: the scenario's Ts is {} ns, the record's {} ns",
@@ -167,7 +170,11 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             header.ts_ns
         );
     }
-    let rows = trace.then(|| usize::try_from(header.cycles).unwrap_or(usize::MAX).min(50_000_000));
+    let rows = trace.then(|| {
+        usize::try_from(header.cycles)
+            .unwrap_or(usize::MAX)
+            .min(50_000_000)
+    });
     let (report, trace) = crate::runtime::replay::replay(rd, &trailer, built.nodes, rows)
         .with_context(|| format!("--replay {}", path.display()))?;
     Ok(Replayed {
@@ -216,8 +223,7 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
                 Some(p) => deltaloop_sim::delta::DeltaParams::from_file(p)?,
                 None => deltaloop_sim::delta::DeltaParams::lirmm(),
             };
-            let counts_per_rad =
-                f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
+            let counts_per_rad = f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
             let title = format!(
                 "{}: replay of {} {} {}",
                 s.name, r.header.placement, r.header.mode, r.header.policy

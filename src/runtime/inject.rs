@@ -153,13 +153,13 @@ fn parse_duration_ns(s: &str) -> Option<u64> {
         _ => return None,
     };
     let ns = v * scale;
-    (ns.is_finite() && ns >= 0.0 && ns < 1.8e19).then(|| ns.round() as u64)
+    (ns.is_finite() && (0.0..1.8e19).contains(&ns)).then(|| ns.round() as u64)
 }
 
 fn duration_text(ns: u64) -> String {
-    if ns % 1_000_000 == 0 {
+    if ns.is_multiple_of(1_000_000) {
         format!("{}ms", ns / 1_000_000)
-    } else if ns % 1_000 == 0 {
+    } else if ns.is_multiple_of(1_000) {
         format!("{}us", ns / 1_000)
     } else {
         format!("{ns}ns")
@@ -664,9 +664,9 @@ impl StageFaults {
     #[inline]
     pub fn after_step<N: Alarms>(&mut self, node: &N, k: u64, sample_ns: u64) {
         let a = node.alarms();
-        for i in 0..2 {
-            if a[i] > self.alarms[i] {
-                self.alarms[i] = a[i];
+        for (i, &now) in a.iter().enumerate() {
+            if now > self.alarms[i] {
+                self.alarms[i] = now;
                 self.push(k, Event::Alarm(i as u8), sample_ns);
             }
         }

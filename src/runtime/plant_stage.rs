@@ -279,16 +279,14 @@ impl PlantStage {
             let zero = f.payload.watchdog_zero;
             if self.pending_len == 0 {
                 if let Some(ahead) = self.ahead.as_mut() {
-                    if let Some(at) =
-                        latch_ahead(
-                            &mut self.plant,
-                            &mut self.drive_watchdog,
-                            ahead,
-                            latch,
-                            &mut self.rec,
-                            f.sample_ns,
-                        )
-                    {
+                    if let Some(at) = latch_ahead(
+                        &mut self.plant,
+                        &mut self.drive_watchdog,
+                        ahead,
+                        latch,
+                        &mut self.rec,
+                        f.sample_ns,
+                    ) {
                         self.count_latch(f.payload, f.sample_ns, at, t);
                         continue;
                     }

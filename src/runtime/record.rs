@@ -363,7 +363,13 @@ impl Codec {
         *pos += 1;
         let plain = full & PLAIN != 0;
         let tag = full & !PLAIN;
-        let mut v = || if plain { Some(0) } else { get_varint(bytes, pos) };
+        let mut v = || {
+            if plain {
+                Some(0)
+            } else {
+                get_varint(bytes, pos)
+            }
+        };
         Some(match tag & 7 {
             STEP => {
                 let out = match (tag >> 3) & 3 {
@@ -677,7 +683,11 @@ impl Reader {
         self.read_exact(1, "a block's source")?;
         let src = self.block[0];
         if src == TRAILER {
-            let len = get_bounded(self.varint_nocrc("the trailer's length")?, "the trailer", self)?;
+            let len = get_bounded(
+                self.varint_nocrc("the trailer's length")?,
+                "the trailer",
+                self,
+            )?;
             self.read_exact(len, "the trailer")?;
             let t: Trailer = serde_json::from_slice(&self.block).with_context(|| {
                 format!("--replay {}: corrupt: the trailer is not valid", self.path)
@@ -708,12 +718,14 @@ impl Reader {
         self.crc.update(&self.block);
         let mut pos = 0;
         for _ in 0..n {
-            let ev = self.codecs[s].decode(&self.block, &mut pos).with_context(|| {
-                format!(
+            let ev = self.codecs[s]
+                .decode(&self.block, &mut pos)
+                .with_context(|| {
+                    format!(
                     "--replay {}: corrupt: an event of source {s} in the block ending at byte {}",
                     self.path, self.offset
                 )
-            })?;
+                })?;
             self.queues[s].push_back(ev);
         }
         if pos != len {
@@ -770,9 +782,10 @@ impl Reader {
             }
             self.buffered = 0;
         }
-        let t = self.trailer.clone().with_context(|| {
-            format!("--replay {}: truncated: no trailer", self.path)
-        })?;
+        let t = self
+            .trailer
+            .clone()
+            .with_context(|| format!("--replay {}: truncated: no trailer", self.path))?;
         let mut rest = [0u8; 1];
         match self.gz.read(&mut rest) {
             Ok(0) => {}
@@ -841,7 +854,8 @@ mod tests {
         use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
         const TS: u64 = 200_000;
-        let plant = || DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 4).unwrap();
+        let plant =
+            || DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 4).unwrap();
         let t = Timing {
             mode: Mode::Realtime,
             policy: Policy::Chained,
@@ -877,7 +891,10 @@ mod tests {
         stage.period(5, &t).unwrap();
         send([100, 200, -300], 5 * TS, 5 * TS + 150_000);
         stage.poll(&t);
-        assert!(stage.drive_watchdog.unwrap().trips() >= 1, "the drive tripped");
+        assert!(
+            stage.drive_watchdog.unwrap().trips() >= 1,
+            "the drive tripped"
+        );
         // the replay, from the events alone
         let mut p = plant();
         let (mut open, mut latches) = (None, Vec::new());

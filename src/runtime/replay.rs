@@ -287,7 +287,9 @@ impl Replay {
                     }
                     return Ok(true);
                 }
-                Ev::Step { .. } => bail!("the record is corrupt: a board's step among the plant's events"),
+                Ev::Step { .. } => {
+                    bail!("the record is corrupt: a board's step among the plant's events")
+                }
             }
         }
     }

@@ -317,8 +317,8 @@ impl Node for ControlBoard {
             }
             decay = self.decay.1;
             let limit = self.limits.jump_limit(dt);
-            for j in 0..JOINTS {
-                let jump = (states.total_counts[j] - counts[j]).unsigned_abs() as f64;
+            for (j, (now, before)) in states.total_counts.iter().zip(&counts).enumerate() {
+                let jump = (now - before).unsigned_abs() as f64;
                 if jump > limit && self.trip.is_none() {
                     self.trip = Some(Trip {
                         period: tick.period,
