@@ -145,7 +145,7 @@ fn spin_pop<T>(rx: &mut rtrb::Consumer<T>) -> T {
 }
 
 /// A frame of `T` bounced between two bare rtrb rings of `capacity` slots, thread A pinned to `cores.0`
-/// and B to `cores.1`: `samples` samples of [`ROUNDS`] round trips each, timed by A; one value per sample,
+/// and B to `cores.1`: `samples` samples of `ROUNDS` round trips each, timed by A; one value per sample,
 /// the one-way time (round trip / 2), ns.
 pub fn rtrb_pingpong<T: Copy + Default + Send>(
     samples: usize,

@@ -90,8 +90,8 @@ pub struct RunArgs {
     /// Time without a new D/A value before the simulated drive disables its output, ms (default 100; 0: none).
     #[arg(long, value_name = "MS")]
     pub drive_watchdog_ms: Option<f64>,
-    /// Inject a fault: KIND:NODE@PERIOD[:ARG], e.g. stall:control@1000:5ms, panic:dac@500, nan:encoder@800,
-    /// drop:control@300, duplicate:plant@300, freeze:encoder@2000[:10ms], bitflip:encoder@2000:12;
+    /// Inject a fault: `KIND:NODE@PERIOD[:ARG]`, e.g. stall:control@1000:5ms, panic:dac@500, nan:encoder@800,
+    /// drop:control@300, duplicate:plant@300, `freeze:encoder@2000[:10ms]`, bitflip:encoder@2000:12;
     /// repeatable, added to the scenario's faults.inject (docs/faults.md).
     #[arg(long = "inject", value_name = "KIND:NODE@PERIOD[:ARG]")]
     pub inject: Vec<String>,
