@@ -187,6 +187,19 @@ fn another_version_a_corrupt_or_truncated_record_is_refused() {
             "cut at {cut}: {e}"
         );
     }
+    // another scenario in the header (XR 18 -> 17, same length): not the header the events belong to
+    let xr = b"xr = 18.0";
+    let at = good
+        .windows(xr.len())
+        .position(|w| w == xr)
+        .expect("the scenario's XR in the header");
+    let mut scen = good.clone();
+    scen[at + 6] = b'7';
+    let e = replay_error(&write("scenario.rec", &scen));
+    assert!(
+        e.contains("not the one these events were recorded with"),
+        "{e}"
+    );
     // a flipped byte in the compressed stream
     let mut flip = good.clone();
     let header_end = 16 + u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;

@@ -204,6 +204,9 @@ pub struct Trailer {
     pub raw_bytes: u64,
     /// CRC-32 of the block bytes.
     pub crc32: u32,
+    /// CRC-32 of the header's bytes: a header that is not the one the events were recorded with (another
+    /// scenario) is refused.
+    pub header_crc32: u32,
     /// What the recorded run reported.
     pub outcome: Outcome,
 }
@@ -452,6 +455,7 @@ pub struct Recorder<W: Write> {
     events: [u64; SOURCES],
     raw_bytes: u64,
     crc: crc32fast::Hasher,
+    header_crc32: u32,
     error: Option<std::io::Error>,
 }
 
@@ -482,6 +486,7 @@ impl<W: Write> Recorder<W> {
             events: [0; SOURCES],
             raw_bytes: 0,
             crc: crc32fast::Hasher::new(),
+            header_crc32: crc32fast::hash(&json),
             error: None,
         })
     }
@@ -558,6 +563,7 @@ impl<W: Write> Recorder<W> {
             lost: Recorder::<W>::lost(drain),
             raw_bytes: self.raw_bytes,
             crc32: self.crc.clone().finalize(),
+            header_crc32: self.header_crc32,
             outcome,
         };
         if let Some(e) = self.error.take() {
@@ -587,6 +593,7 @@ pub struct Reader {
     block: Vec<u8>,
     path: String,
     offset: u64,
+    header_crc32: u32,
 }
 
 impl Reader {
@@ -639,6 +646,7 @@ impl Reader {
             block: Vec::new(),
             path: shown,
             offset: 0,
+            header_crc32: crc32fast::hash(&json),
         })
     }
 
@@ -810,6 +818,14 @@ impl Reader {
                 "--replay {}: corrupt: checksum {crc:08x} of the events, the trailer says {:08x}",
                 self.path,
                 t.crc32
+            );
+        }
+        if t.header_crc32 != self.header_crc32 {
+            bail!(
+                "--replay {}: the header (scenario and flags) is not the one these events were recorded with: its checksum is {:08x}, the trailer says {:08x}",
+                self.path,
+                self.header_crc32,
+                t.header_crc32
             );
         }
         if t.lost > 0 {
