@@ -170,8 +170,9 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             header.ts_ns
         );
     }
+    // the scenario's own run length, bounded by its check_sizes when a trace is kept
     let rows = trace.then(|| {
-        usize::try_from(header.cycles)
+        usize::try_from(built.spec.cycles)
             .unwrap_or(usize::MAX)
             .min(50_000_000)
     });
