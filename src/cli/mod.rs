@@ -7,6 +7,7 @@ pub mod joint;
 pub mod loops;
 pub mod margins;
 pub mod plant;
+pub mod replay;
 pub mod run;
 pub mod soak;
 pub mod study;
