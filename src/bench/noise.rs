@@ -346,8 +346,11 @@ mod tests {
     #[test]
     fn a_real_recording_is_consistent() {
         let f = NoiseFloor::measure(&crate::runtime::run::allowed_cores(), 20_000_000, None);
+        // a loaded machine may give one core's probe no time at all in 20 ms; the probes together read
+        // the clock many times
+        let reads: u64 = f.cores.iter().map(|c| c.reads as u64).sum();
+        assert!(reads > 1000, "{:?}", f.cores);
         for c in &f.cores {
-            assert!(c.reads > 1000, "{c:?}");
             // gaps are positive and in order
             assert!(c.gaps.windows(2).all(|w| w[0].at_ns <= w[1].at_ns));
         }

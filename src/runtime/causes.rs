@@ -22,8 +22,9 @@ use serde::Serialize;
 /// Periods over which the worker's work must stay above the budget for a gap to be its own.
 pub const RECENT: usize = 16;
 
-/// How many periods a worker tags at most (1 byte each); misses after that count as unexplained.
-pub const MAX_TAGGED_PERIODS: u64 = 20_000_000;
+/// How many periods a worker tags at most (4 bits each: 100 MB at the most, for the 2e8 periods of the
+/// longest soak); misses after that count as unexplained.
+pub const MAX_TAGGED_PERIODS: u64 = 200_000_000;
 
 /// How many os or host gaps a worker keeps the length of (for the recovery bound of [`attribute`]).
 pub const MAX_GAP_EVENTS: usize = 1 << 16;
@@ -222,7 +223,8 @@ impl GapLog {
     /// period that starts more than `ts_ns / 4` (at least 1 us) after its release is a gap.
     pub fn new(periods: u64, ts_ns: u64) -> GapLog {
         let n = periods.min(MAX_TAGGED_PERIODS) as usize;
-        let mut tags = vec![0; n];
+        // two periods a byte: period k in the low (even k) or high (odd k) nibble of byte k / 2
+        let mut tags = vec![0; n.div_ceil(2)];
         touch_pages(&mut tags);
         let events = Vec::with_capacity(MAX_GAP_EVENTS);
         // read after the allocations, so that their page faults are not the first gap's
@@ -253,15 +255,19 @@ impl GapLog {
 
     /// The tag of period `k`.
     pub fn tag(&self, k: u64) -> Tag {
-        usize::try_from(k)
+        usize::try_from(k / 2)
             .ok()
             .and_then(|i| self.tags.get(i))
-            .map_or(Tag::None, |&v| Tag::from_u8(v))
+            .map_or(Tag::None, |&v| Tag::from_u8((v >> (4 * (k % 2))) & 0xf))
     }
 
     fn set(&mut self, k: u64, tag: Tag) {
-        if let Some(t) = usize::try_from(k).ok().and_then(|i| self.tags.get_mut(i)) {
-            *t = tag as u8;
+        if let Some(t) = usize::try_from(k / 2)
+            .ok()
+            .and_then(|i| self.tags.get_mut(i))
+        {
+            let shift = 4 * (k % 2);
+            *t = (*t & !(0xf << shift)) | ((tag as u8) << shift);
         }
     }
 
@@ -710,6 +716,28 @@ mod tests {
         assert_eq!(m.total(), 100);
         assert_eq!(m.host, RECENT as u64, "{m:?}");
         assert_eq!(m.own, 100 - RECENT as u64, "{m:?}");
+    }
+
+    /// Two periods share a byte of the tag log: setting one leaves its neighbour as it was.
+    #[test]
+    fn neighbouring_periods_keep_their_own_tags() {
+        let mut log = GapLog::new(5, 10_000);
+        let tags = [Tag::Own, Tag::Host, Tag::FullLink, Tag::Downstream, Tag::Os];
+        for (k, &t) in tags.iter().enumerate() {
+            log.set(k as u64, t);
+        }
+        log.set(1, Tag::None);
+        assert_eq!(
+            (0..6).map(|k| log.tag(k)).collect::<Vec<_>>(),
+            [
+                Tag::Own,
+                Tag::None,
+                Tag::FullLink,
+                Tag::Downstream,
+                Tag::Os,
+                Tag::None
+            ]
+        );
     }
 
     /// A miss with no gap anywhere in or behind its window is unexplained.
