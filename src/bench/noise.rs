@@ -348,7 +348,7 @@ mod tests {
         let f = NoiseFloor::measure(&crate::runtime::run::allowed_cores(), 20_000_000, None);
         // a loaded machine may give one core's probe no time at all in 20 ms; the probes together read
         // the clock many times
-        let reads: u64 = f.cores.iter().map(|c| c.reads as u64).sum();
+        let reads: u64 = f.cores.iter().map(|c| c.reads).sum();
         assert!(reads > 1000, "{:?}", f.cores);
         for c in &f.cores {
             // gaps are positive and in order
