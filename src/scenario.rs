@@ -41,6 +41,26 @@ pub struct Scenario {
     pub faults: FaultsSection,
 }
 
+impl RobotSection {
+    /// The robot's parameters: the LIRMM set, or the parameter file (its text if given, else the file).
+    ///
+    /// # Errors
+    /// The file cannot be read, or its text is not a valid parameter set: the message names the file.
+    pub fn params(&self) -> Result<DeltaParams> {
+        Ok(match (&self.params_text, &self.params_file) {
+            (Some(text), p) => DeltaParams::from_toml_str(text).with_context(|| {
+                format!(
+                    "robot parameters {} (as recorded)",
+                    p.as_ref().map_or("?".into(), |p| p.display().to_string())
+                )
+            })?,
+            (None, Some(p)) => DeltaParams::from_file(p)
+                .with_context(|| format!("robot parameters {}", p.display()))?,
+            (None, None) => DeltaParams::lirmm(),
+        })
+    }
+}
+
 /// `[faults]`: the control board's trip limits (`docs/faults.md`) and the faults to inject.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -129,6 +149,10 @@ pub struct RobotSection {
     pub configuration: Configuration,
     /// A DELTA parameter file overriding the built-in LIRMM set (relative to the scenario file).
     pub params_file: Option<PathBuf>,
+    /// The text of that file, when it comes from elsewhere than the file (a record's header): read
+    /// instead of the file. Not a scenario key.
+    #[serde(skip)]
+    pub params_text: Option<String>,
     /// RK4 substeps per sampling period.
     pub substeps: u32,
 }
@@ -315,6 +339,7 @@ impl Default for RobotSection {
         RobotSection {
             configuration: Configuration::WholeRobot,
             params_file: None,
+            params_text: None,
             substeps: 1,
         }
     }
@@ -575,11 +600,7 @@ impl Scenario {
         self.check_sizes(trace, &|key| format!("{key} = "))?;
         let t = &self.timing;
         let ts_ns = (t.ts_s * 1e9).round() as u64;
-        let params = match &self.robot.params_file {
-            Some(p) => DeltaParams::from_file(p)
-                .with_context(|| format!("robot parameters {}", p.display()))?,
-            None => DeltaParams::lirmm(),
-        };
+        let params = self.robot.params()?;
         let config = self.robot.configuration;
         let plant = DeltaPlant::new(&params, config, self.robot.substeps)
             .context("building the DELTA plant")?;

@@ -251,3 +251,37 @@ fn record_refuses_a_fault_that_changes_a_value() {
     assert!(!rec.exists(), "nothing written");
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// A record needs nothing but itself: a run with a robot parameter file replays after the file is gone (its
+/// text is in the record's header), bit for bit.
+#[test]
+fn a_robot_parameter_file_travels_in_the_record() {
+    let d = dir("robot");
+    let robot = d.join("robot.toml");
+    // a payload on the plate, so that the file matters
+    std::fs::write(&robot, "[mass]\npayload_kg = 0.5\n").unwrap();
+    let rec = d.join("run.rec");
+    let mut a = args(Mode::Lockstep, Policy::Chained, "io-control", 3_000, &rec);
+    a.config = Some(robot.clone());
+    let (with_file, _) = execute(&a).expect("the recorded run");
+    let mut b = args(
+        Mode::Lockstep,
+        Policy::Chained,
+        "io-control",
+        3_000,
+        &d.join("lirmm.rec"),
+    );
+    b.record = None;
+    let (lirmm, _) = execute(&b).expect("the LIRMM run");
+    assert_ne!(
+        with_file.final_joint_angles, lirmm.final_joint_angles,
+        "the parameter file changes the run"
+    );
+    std::fs::remove_file(&robot).unwrap();
+    let r = replay_file(&rec, false).expect("the replay, with the file gone");
+    assert_eq!(
+        with_file.final_joint_angles.map(f64::to_bits),
+        r.report.final_joint_angles.map(f64::to_bits)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -31,11 +31,24 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
             bail!("--record with --inject {text}: a replay reproduces stall, drop and duplicate faults only (this one changes a value or panics)");
         }
     }
+    let mut robot_toml = None;
     if let Some(p) = &s.robot.params_file {
-        s.robot.params_file = Some(
-            std::fs::canonicalize(p)
+        let p = std::fs::canonicalize(p)
+            .with_context(|| format!("robot parameters {}", p.display()))?;
+        let meta = std::fs::metadata(&p)?;
+        if meta.len() > crate::scenario::MAX_SCENARIO_BYTES {
+            bail!(
+                "robot parameters {}: {} bytes, more than the {} a parameter file may have",
+                p.display(),
+                meta.len(),
+                crate::scenario::MAX_SCENARIO_BYTES
+            );
+        }
+        robot_toml = Some(
+            std::fs::read_to_string(&p)
                 .with_context(|| format!("robot parameters {}", p.display()))?,
         );
+        s.robot.params_file = Some(p);
     }
     let toml = toml::to_string(&*s).context("--record: the scenario as TOML")?;
     let back = Scenario::from_toml_str(&toml, Path::new("/"))
@@ -53,6 +66,7 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
         policy: t.policy.to_string(),
         placement: t.placement.clone(),
         mode: t.mode.to_string(),
+        robot_toml,
     })
 }
 
@@ -154,8 +168,9 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     let trailer = Reader::open(path)?.validate()?;
     let rd = Reader::open(path)?;
     let header = rd.header.clone();
-    let s = Scenario::from_toml_str(&header.scenario_toml, Path::new("/"))
+    let mut s = Scenario::from_toml_str(&header.scenario_toml, Path::new("/"))
         .with_context(|| format!("--replay {}: the recorded scenario", path.display()))?;
+    s.robot.params_text = header.robot_toml.clone();
     let built = s.build(trace, None).with_context(|| {
         format!(
             "--replay {}: building the recorded scenario",
@@ -219,11 +234,9 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
         }
         if let Some(dir) = &args.out {
             outputs.add(&dir.join("trace.csv"), &csv)?;
-            let s = Scenario::from_toml_str(&r.header.scenario_toml, Path::new("/"))?;
-            let params = match &s.robot.params_file {
-                Some(p) => deltaloop_sim::delta::DeltaParams::from_file(p)?,
-                None => deltaloop_sim::delta::DeltaParams::lirmm(),
-            };
+            let mut s = Scenario::from_toml_str(&r.header.scenario_toml, Path::new("/"))?;
+            s.robot.params_text = r.header.robot_toml.clone();
+            let params = s.robot.params()?;
             let counts_per_rad = f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
             let title = format!(
                 "{}: replay of {} {} {}",

@@ -176,6 +176,10 @@ pub struct Header {
     pub placement: String,
     /// lockstep or realtime.
     pub mode: String,
+    /// The text of the robot parameter file (`robot.params_file`), if the scenario has one: the replay
+    /// reads it from here, so that it needs nothing but the record.
+    #[serde(default)]
+    pub robot_toml: Option<String>,
 }
 
 /// What the recorded run reported, to check a replay against (floats as bits).
