@@ -213,6 +213,8 @@ pub struct GapLog {
     skip_from: Option<u64>,
     /// (period, length ns) of each os or host gap, in order (preallocated; full: no more are kept).
     events: Vec<(u64, u64)>,
+    /// How many of `events` are kept.
+    events_len: usize,
     /// What it counted.
     pub gaps: GapCounts,
 }
@@ -226,7 +228,9 @@ impl GapLog {
         // two periods a byte: period k in the low (even k) or high (odd k) nibble of byte k / 2
         let mut tags = vec![0; n.div_ceil(2)];
         touch_pages(&mut tags);
-        let events = Vec::with_capacity(MAX_GAP_EVENTS);
+        // written in full (and so resident) before the run: a long run with many gaps fills it
+        let mut events = vec![(0, 0); MAX_GAP_EVENTS];
+        touch_pages(&mut events);
         // read after the allocations, so that their page faults are not the first gap's
         let last = Rusage::thread();
         GapLog {
@@ -241,6 +245,7 @@ impl GapLog {
             in_gap: false,
             skip_from: None,
             events,
+            events_len: 0,
             gaps: GapCounts::default(),
         }
     }
@@ -249,7 +254,9 @@ impl GapLog {
     /// for a gap of length `G` (a loop whose work is at most half its period drains a backlog `G` within
     /// `2 G / Ts` periods), `None` when the gap's length was not kept.
     pub fn recovery_periods(&self, k: u64) -> Option<u64> {
-        let i = self.events.binary_search_by_key(&k, |e| e.0).ok()?;
+        let i = self.events[..self.events_len]
+            .binary_search_by_key(&k, |e| e.0)
+            .ok()?;
         Some(2 * self.events[i].1 / self.budget_ns.max(1) + 16)
     }
 
@@ -367,8 +374,9 @@ impl GapLog {
                 };
                 self.gaps.noise_ns += len;
                 self.gaps.longest_ns = self.gaps.longest_ns.max(len);
-                if self.events.len() < self.events.capacity() {
-                    self.events.push((k, len));
+                if self.events_len < self.events.len() {
+                    self.events[self.events_len] = (k, len);
+                    self.events_len += 1;
                 }
             }
             _ => {}
