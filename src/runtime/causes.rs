@@ -492,6 +492,22 @@ pub fn attribute(
 mod tests {
     use super::*;
 
+    /// A log of `periods` periods of 10 us as `period` gives them, in which no gap was disturbed. The log
+    /// reads this thread's real getrusage: on a loaded machine the thread may be switched out between two
+    /// readings, which makes a gap os; a few tries find an undisturbed log.
+    fn undisturbed(periods: u64, period: impl Fn(u64) -> PeriodTimes) -> GapLog {
+        (0..20)
+            .map(|_| {
+                let mut log = GapLog::new(periods, 10_000);
+                for k in 0..periods {
+                    log.observe(k, period(k));
+                }
+                log
+            })
+            .find(|log| (0..periods).all(|k| log.tag(k) != Tag::Os))
+            .expect("an undisturbed try")
+    }
+
     fn times(k: u64, ts: u64, start_late: u64, work: u64) -> PeriodTimes {
         let release = k * ts;
         PeriodTimes {
@@ -680,22 +696,13 @@ mod tests {
     #[test]
     fn a_late_input_no_gap_explains_is_host() {
         let ts = 10_000;
-        // The log reads this thread's real getrusage: on a loaded machine the thread may be switched out
-        // between two readings, which makes the gap os; a few tries find an undisturbed one.
-        let log = (0..20)
-            .map(|_| {
-                let mut log = GapLog::new(10, ts);
-                for k in 0..10 {
-                    let mut p = times(k, ts, 0, 1_000);
-                    if k == 5 {
-                        p.end_ns = p.deadline_ns + 3_000; // waited for an input past the deadline
-                    }
-                    log.observe(k, p);
-                }
-                log
-            })
-            .find(|log| log.tag(5) != Tag::Os)
-            .expect("an undisturbed try");
+        let log = undisturbed(10, |k| {
+            let mut p = times(k, ts, 0, 1_000);
+            if k == 5 {
+                p.end_ns = p.deadline_ns + 3_000; // waited for an input past the deadline
+            }
+            p
+        });
         assert_eq!(log.tag(5), Tag::Downstream);
         let m = attribute([5], 0, &[&log]);
         assert_eq!(m.host, 1, "{m:?}");
@@ -707,19 +714,13 @@ mod tests {
     #[test]
     fn a_chain_too_long_for_its_period_is_own() {
         let ts = 10_000;
-        let log = (0..20)
-            .map(|_| {
-                let mut log = GapLog::new(100, ts);
-                for k in 0..100 {
-                    let mut p = times(k, ts, 0, 6_000);
-                    // started on time (released), 6 us of work, but waited for the other worker's 8 us
-                    p.end_ns = p.release_ns + 14_000;
-                    log.observe(k, p);
-                }
-                log
-            })
-            .find(|log| (0..100).all(|k| log.tag(k) == Tag::Downstream))
-            .expect("an undisturbed try");
+        let log = undisturbed(100, |k| {
+            let mut p = times(k, ts, 0, 6_000);
+            // started on time (released), 6 us of work, but waited for the other worker's 8 us
+            p.end_ns = p.release_ns + 14_000;
+            p
+        });
+        assert!((0..100).all(|k| log.tag(k) == Tag::Downstream));
         let m = attribute(0..100, 0, &[&log]);
         assert_eq!(m.total(), 100);
         assert_eq!(m.host, RECENT as u64, "{m:?}");

@@ -721,14 +721,7 @@ mod integrate_ahead_tests {
     }
 
     fn state(p: &DeltaPlant) -> Vec<u64> {
-        let mut v: Vec<u64> = p
-            .joint_angles()
-            .iter()
-            .chain(&p.joint_rates())
-            .map(|x| x.to_bits())
-            .collect();
-        v.push(p.time_s().to_bits());
-        v
+        p.state_bits().to_vec()
     }
 
     #[test]

@@ -950,13 +950,7 @@ mod tests {
         assert!(zeros >= 1, "the drive's zero was recorded");
         assert!(n > 12);
         let bits = |p: &DeltaPlant| {
-            let mut v: Vec<u64> = p
-                .joint_angles()
-                .iter()
-                .chain(&p.joint_rates())
-                .map(|x| x.to_bits())
-                .collect();
-            v.push(p.time_s().to_bits());
+            let mut v = p.state_bits().to_vec();
             v.extend(p.command_volts().map(f64::to_bits));
             v
         };

@@ -612,6 +612,13 @@ impl DeltaPlant {
         self.time_s
     }
 
+    /// The state as bit patterns, for checks that two runs agree bit for bit: the three joint angles, the
+    /// three joint rates, then the time.
+    pub fn state_bits(&self) -> [u64; 7] {
+        let (q, dq) = (self.joint_angles(), self.joint_rates());
+        [q[0], q[1], q[2], dq[0], dq[1], dq[2], self.time_s].map(f64::to_bits)
+    }
+
     /// The parameters (`plant.params().dac`, `.encoder`, ...).
     pub fn params(&self) -> &DeltaParams {
         &self.params
