@@ -570,20 +570,10 @@ impl BudgetReport {
                 }
             );
         }
-        let frames: Vec<String> = self
-            .frame_sizes
-            .iter()
-            .map(|f| {
-                format!(
-                    "{} {} B ({} B payload)",
-                    f.link, f.frame_bytes, f.payload_bytes
-                )
-            })
-            .collect();
         let _ = writeln!(
             s,
             "frames in the ring (size_of Frame<message>): {}",
-            frames.join(", ")
+            crate::bench::floor::frames_line(&self.frame_sizes)
         );
         let by_size: Vec<String> = self
             .pingpong_by_frame_bytes

@@ -53,6 +53,20 @@ pub struct FrameSize {
     pub frame_bytes: usize,
 }
 
+/// The frame sizes as one line: `plant->encoder 40 B (12 B payload), ...`.
+pub fn frames_line(sizes: &[FrameSize]) -> String {
+    sizes
+        .iter()
+        .map(|f| {
+            format!(
+                "{} {} B ({} B payload)",
+                f.link, f.frame_bytes, f.payload_bytes
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// The frame sizes of the four links, in data-flow order.
 pub fn frame_sizes() -> [FrameSize; 4] {
     fn f<T>(link: &'static str) -> FrameSize {

@@ -801,17 +801,11 @@ impl MinTsReport {
             "ping-pong one way: median {:.0} ns, min {:.0} ns; clock read {:.1} ns",
             self.pingpong_one_way_ns, self.pingpong_one_way_min_ns, self.clock_read_ns
         );
-        let frames: Vec<String> = self
-            .frame_sizes
-            .iter()
-            .map(|f| {
-                format!(
-                    "{} {} B ({} B payload)",
-                    f.link, f.frame_bytes, f.payload_bytes
-                )
-            })
-            .collect();
-        let _ = writeln!(s, "frames: {}", frames.join(", "));
+        let _ = writeln!(
+            s,
+            "frames: {}",
+            crate::bench::floor::frames_line(&self.frame_sizes)
+        );
         let ratio_block = |s: &mut String, name: &str, m: &BTreeMap<String, f64>| {
             for (k, v) in m {
                 let _ = writeln!(s, "  {name} [{k}]: {v:.2}");
