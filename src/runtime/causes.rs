@@ -508,6 +508,20 @@ mod tests {
             .expect("an undisturbed try")
     }
 
+    /// Period `k` of `ts`, started at `start_ns` behind its backlog (back to back with the one before), with
+    /// `work` ns of work.
+    fn behind(k: u64, ts: u64, start_ns: u64, work: u64) -> PeriodTimes {
+        PeriodTimes {
+            released: true,
+            release_ns: k * ts,
+            deadline_ns: (k + 1) * ts,
+            start_ns,
+            end_ns: start_ns + work,
+            work_ns: work,
+            full_link: false,
+        }
+    }
+
     fn times(k: u64, ts: u64, start_late: u64, work: u64) -> PeriodTimes {
         let release = k * ts;
         PeriodTimes {
@@ -549,15 +563,7 @@ mod tests {
         let mut end = 10 * ts + 35_000 + 2_000;
         log.observe(10, times(10, ts, 35_000, 2_000));
         for k in 11..14 {
-            let p = PeriodTimes {
-                released: true,
-                release_ns: k * ts,
-                deadline_ns: (k + 1) * ts,
-                start_ns: end,
-                end_ns: end + 2_000,
-                work_ns: 2_000,
-                full_link: false,
-            };
+            let p = behind(k, ts, end, 2_000);
             end += 2_000;
             log.observe(k, p);
         }
@@ -583,19 +589,7 @@ mod tests {
         }
         log.observe(10, times(10, ts, 35_000, 2_000));
         // period 11 starts right behind 10 (backlog) and its 2 us of work take 30 us
-        let start = 10 * ts + 37_000;
-        log.observe(
-            11,
-            PeriodTimes {
-                released: true,
-                release_ns: 11 * ts,
-                deadline_ns: 12 * ts,
-                start_ns: start,
-                end_ns: start + 30_000,
-                work_ns: 30_000,
-                full_link: false,
-            },
-        );
+        log.observe(11, behind(11, ts, 10 * ts + 37_000, 30_000));
         assert!(matches!(log.tag(11), Tag::Os | Tag::Host));
         assert_eq!(log.recovery_periods(11), Some(2 * 28_000 / ts + 16));
         assert_eq!(log.gaps.longest_ns, 35_000);
@@ -612,15 +606,7 @@ mod tests {
         log.observe(1, times(1, ts, 35_000, 9_000));
         let mut end = ts + 35_000 + 9_000;
         for k in 2..100 {
-            let p = PeriodTimes {
-                released: true,
-                release_ns: k * ts,
-                deadline_ns: (k + 1) * ts,
-                start_ns: end,
-                end_ns: end + 9_000,
-                work_ns: 9_000,
-                full_link: false,
-            };
+            let p = behind(k, ts, end, 9_000);
             end += 9_000 + 1_200; // 10.2 us per period: the backlog only grows
             log.observe(k, p);
         }
@@ -672,15 +658,8 @@ mod tests {
         log.observe(3, times(3, ts, 35_000, 2_000));
         let mut end = 3 * ts + 37_000;
         for k in 4..8 {
-            let p = PeriodTimes {
-                released: true,
-                release_ns: k * ts,
-                deadline_ns: (k + 1) * ts,
-                start_ns: end,
-                end_ns: end + 2_000,
-                work_ns: 2_000,
-                full_link: k == 5,
-            };
+            let mut p = behind(k, ts, end, 2_000);
+            p.full_link = k == 5;
             end += 2_000;
             log.observe(k, p);
         }
