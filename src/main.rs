@@ -8,6 +8,11 @@ use deltaloop::cli;
 #[derive(Debug, Parser)]
 #[command(name = "deltaloop", version, about, long_about = None)]
 struct Cli {
+    /// The loop's timebase, for releasing, stamping and sleeping: auto (the TSC where it is invariant and
+    /// the cores' counters agree, checked at start, else Instant), tsc (refused where it is not sound) or
+    /// instant (clock_gettime(CLOCK_MONOTONIC) through the vDSO).
+    #[arg(long, global = true, value_name = "CLOCK", default_value = "auto")]
+    clock: deltaloop::runtime::clock::ClockSource,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -51,6 +56,10 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    if cli.clock != deltaloop::runtime::clock::ClockSource::Auto {
+        // auto is chosen at the first clock a command starts (commands with no loop never check the TSC)
+        deltaloop::runtime::clock::select(cli.clock)?;
+    }
     match cli.command {
         Some(Command::Design(args)) => cli::design::run(&args),
         Some(Command::Joint(args)) => cli::joint::run(&args),

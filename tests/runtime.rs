@@ -205,6 +205,26 @@ fn slow_control_fills_its_link_and_trips_the_watchdog() {
     assert_eq!(r.cycles, 20_000, "the plant went on at its own pace");
 }
 
+/// A worker timed by its input is busy from when the input came, not while it waited: with 100 us of
+/// synthetic load on the plant, the control worker of io-control waits about 100 us for every sample, and
+/// its busy time stays far below that, while the plant's worker carries the load in its own.
+#[test]
+fn a_worker_timed_by_its_input_is_not_busy_while_it_waits() {
+    let _g = serial();
+    let mut s = scenario(Mode::Lockstep, Policy::Chained, "io-control", 50e-6, 300);
+    s.load_ns.plant = 100_000;
+    let r = run(&s, false);
+    let busy = |node: &str| {
+        r.workers
+            .iter()
+            .find(|w| w.nodes.contains(&node))
+            .map(|w| w.busy_ns.p50)
+            .expect("a worker with the node")
+    };
+    assert!(busy("plant") >= 100_000, "{}", r.table());
+    assert!(busy("control") < 50_000, "{}", r.table());
+}
+
 /// The D/A board takes two periods per step: every value it writes latches after its deadline; the hardware
 /// latch keeps the previous output meanwhile, and each late latch is counted.
 #[test]

@@ -93,7 +93,7 @@ impl Machine {
             virtualization: virtualization(&cpuinfo),
             loadavg_1min: loadavg_1min(),
             host_rt: HostRt::read(),
-            clock: super::clock_cal::calibrate(&crate::runtime::run::allowed_cores()),
+            clock: super::clock_cal::calibrate(),
         }
     }
 

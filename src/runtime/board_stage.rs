@@ -27,6 +27,11 @@ pub struct BoardStage<N: Node> {
     pub compute: LatencyHist,
     /// Compute time of the last period's step, ns (0 when it did not step).
     pub last_compute_ns: u64,
+    /// When the last period's step began (its input taken, or its wait given up), clock ns; `None` when
+    /// the last period did not step.
+    pub last_start_ns: Option<u64>,
+    /// When the frame the current period took was taken off its link, clock ns: the step's start.
+    taken_ns: Option<u64>,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -72,6 +77,8 @@ where
             out: N::Out::default(),
             compute: LatencyHist::new(),
             last_compute_ns: 0,
+            last_start_ns: None,
+            taken_ns: None,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -143,7 +150,10 @@ where
                     continue;
                 }
             }
-            self.rx.record(&frame, t.clock.now_ns());
+            // one reading for the hop's arrival and the step's start (the next thing the period does)
+            let now = t.clock.now_ns();
+            self.rx.record(&frame, now);
+            self.taken_ns = Some(now);
             if frame.sample_ns == want_ns {
                 return Ok(Some((frame.sample_ns, frame.payload)));
             }
@@ -177,6 +187,8 @@ where
     pub fn period(&mut self, k: u64, t: &Timing) -> Result<Option<u64>, StageStop> {
         let depth = t.depth(self.id);
         self.last_compute_ns = 0;
+        self.last_start_ns = None;
+        self.taken_ns = None;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -202,11 +214,14 @@ where
             }
             None => {
                 self.counters.missed_inputs += 1;
+                // a stale frame's arrival is not this step's start: its wait came after
+                self.taken_ns = None;
                 (want_ns, None, None)
             }
         };
         let ke = k + self.ahead;
-        let start = t.clock.now_ns();
+        let start = self.taken_ns.take().unwrap_or_else(|| t.clock.now_ns());
+        self.last_start_ns = Some(start);
         if let (Some(f), Some(msg)) = (self.faults.as_mut(), input.as_mut()) {
             f.on_input(msg, k, sample_ns);
         }

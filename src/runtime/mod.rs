@@ -21,6 +21,7 @@ pub mod run;
 pub mod stages;
 pub mod timing;
 pub mod trace;
+pub mod tsc;
 pub mod wait;
 pub mod worker;
 

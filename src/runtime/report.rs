@@ -120,7 +120,8 @@ pub struct WorkerReport {
     pub periods: u64,
     /// Lateness of its period starts against their release instants, ns (real time, released workers).
     pub release_jitter_ns: Percentiles,
-    /// Busy time per period (start of its period to the end of its last stage), ns.
+    /// Busy time per period (start of its period, or of its first stage's input for a worker timed by its
+    /// input, to the end of its last stage, plus work done while waiting), ns.
     pub busy_ns: Percentiles,
     /// Periods skipped after stalls (`--overrun skip`).
     pub skipped_periods: u64,
@@ -145,6 +146,8 @@ pub struct RunReport {
     pub wait: String,
     /// The hybrid wait's margin, ns (null for spin and sleep).
     pub wait_margin_ns: Option<u64>,
+    /// The timebase the run released, stamped and slept on (`tsc` or `instant`, `--clock`).
+    pub clock: crate::runtime::clock::Timebase,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -247,7 +250,7 @@ impl RunReport {
             self.placement_spec,
             self.mode,
             if self.mode == Mode::Realtime {
-                format!("{}, wait {}", self.policy, self.wait)
+                format!("{}, wait {}, clock {}", self.policy, self.wait, self.clock)
             } else {
                 String::new()
             },

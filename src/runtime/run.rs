@@ -564,6 +564,7 @@ fn collect(
             Wait::Hybrid { margin_ns } => Some(margin_ns),
             _ => None,
         },
+        clock: timing.clock.timebase(),
         ts_s: spec.ts_ns as f64 * 1e-9,
         cycles: periods,
         cycles_requested: spec.cycles,

@@ -211,6 +211,18 @@ impl Stage<'_> {
         }
     }
 
+    /// When its step began in the period it ran last (its input taken, or its wait given up), clock ns;
+    /// `None` when it did not step (the plant is always released: `None`).
+    #[inline]
+    pub fn last_start_ns(&self) -> Option<u64> {
+        match self {
+            Stage::Plant(_) => None,
+            Stage::Encoder(s) => s.last_start_ns,
+            Stage::Control(s, _) => s.last_start_ns,
+            Stage::Dac(s) => s.last_start_ns,
+        }
+    }
+
     /// The period of the data it worked on in its own period `k` (see [`BoardStage::data_period`]; the
     /// plant's is `k`).
     #[inline]

@@ -47,9 +47,10 @@ pub struct WorkerOutcome {
     pub core: Option<usize>,
     /// Lateness of each period's start against its release, ns (real time only).
     pub release_jitter: LatencyHist,
-    /// Busy time of each period: from its start (after the release, for released workers) to the end of its
-    /// last stage, plus the work it did while waiting for the next release (the plant integrating ahead),
-    /// ns. For a pipelined worker this is its share of the work-bound period.
+    /// Busy time of each period: from its start (after the release, for released workers; when its first
+    /// stage's input came, for workers timed by their input) to the end of its last stage, plus the work it
+    /// did while waiting for the next release (the plant integrating ahead), ns. For a pipelined worker this
+    /// is its share of the work-bound period.
     pub busy: LatencyHist,
     /// Periods it ran (the last one it reached: skipped periods included).
     pub periods: u64,
@@ -172,7 +173,16 @@ pub fn run(
             }
         }
         let end = t.clock.now_ns();
-        let took = end - begin;
+        // A worker timed by its input (not released) is busy from when its first stage's input came (or
+        // its wait gave up), not while it waited for it.
+        let busy_from = match released {
+            true => begin,
+            false => stages
+                .first()
+                .and_then(Stage::last_start_ns)
+                .map_or(begin, |s| s.clamp(begin, end)),
+        };
+        let took = end - busy_from;
         if idles {
             last_busy = Some(took);
         } else {
