@@ -142,6 +142,14 @@ fn budget_json_sums_make_sense() {
         "--policies",
         "chained,pipelined",
     ]);
+    // the machine block says which timebase the loops ran on: the TSC exactly when the check found it sound
+    let clock = &v["machine"]["clock"];
+    let sound = clock["tsc"]["sound"].as_bool().expect("tsc.sound");
+    assert_eq!(
+        clock["timebase"],
+        if sound { "tsc" } else { "instant" },
+        "{clock}"
+    );
     let rows = v["budgets"].as_array().unwrap();
     assert_eq!(
         rows.len(),

@@ -282,6 +282,10 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
             "--substeps 0",
         ),
         (
+            vec!["--clock", "rdtscp", "run", "--mode", "lockstep", "--out", o],
+            "'rdtscp'",
+        ),
+        (
             vec!["run", "--mode", "lockstep", "--config", robot, "--out", o],
             "plate_radius_m",
         ),

@@ -225,6 +225,30 @@ fn a_worker_timed_by_its_input_is_not_busy_while_it_waits() {
     assert!(busy("control") < 50_000, "{}", r.table());
 }
 
+/// `--clock instant` (a global flag) puts the run on `Instant`, and the report says so; `--clock tsc`
+/// either runs on the TSC or is refused, naming what the check found.
+#[test]
+fn the_clock_flag_chooses_the_runs_timebase() {
+    let _g = serial();
+    let args = |clock: &'static str| {
+        [
+            "--clock", clock, "run", "--mode", "realtime", "--ts", "50e-6", "--cycles", "200",
+            "--json",
+        ]
+    };
+    let (ok, out, err) = common::deltaloop(&args("instant"));
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    assert_eq!(v["clock"], "instant", "{v}");
+    let (ok, out, err) = common::deltaloop(&args("tsc"));
+    if ok {
+        let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+        assert_eq!(v["clock"], "tsc", "{v}");
+    } else {
+        assert!(err.contains("--clock tsc") && err.contains("TSC"), "{err}");
+    }
+}
+
 /// The D/A board takes two periods per step: every value it writes latches after its deadline; the hardware
 /// latch keeps the previous output meanwhile, and each late latch is counted.
 #[test]
