@@ -66,7 +66,7 @@ pub struct ClockError {
 static TIMEBASE: OnceLock<Timebase> = OnceLock::new();
 
 /// Chooses the process's timebase; the first choice stands (a later call returns it). With `auto` and on the
-/// first [`Clock::start`] without a choice, the TSC is checked (once per process: some 20-70 ms).
+/// first [`Clock::start`] without a choice, the TSC is checked (once per process: some 10-40 ms).
 ///
 /// # Errors
 /// `tsc` asked for where it is not sound.
@@ -83,6 +83,11 @@ pub fn select(source: ClockSource) -> Result<Timebase, ClockError> {
         }
     };
     Ok(*TIMEBASE.get_or_init(|| chosen))
+}
+
+/// The timebase chosen so far, if any (no check is run).
+pub fn chosen() -> Option<Timebase> {
+    TIMEBASE.get().copied()
 }
 
 /// The process's timebase (the automatic choice if none was made).

@@ -15,7 +15,7 @@ use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::board_stage::BoardStage;
 use super::causes::{attribute, GapLog};
-use super::clock::Clock;
+use super::clock::{self, Clock, Timebase};
 use super::harden::{lock_memory, MemLock};
 use super::host::HostRt;
 use super::inject::Alarms as _;
@@ -249,7 +249,12 @@ pub fn run_loop_recording(
         stages.control.rec = Some(c);
         stages.dac.rec = Some(d);
     }
-    let clock = Clock::start();
+    // Real time releases, stamps and sleeps on the process's timebase; lockstep only times its steps, on
+    // the timebase already chosen or on `Instant` (a lockstep run does not pay for the TSC's check).
+    let clock = match spec.mode {
+        Mode::Realtime => Clock::start(),
+        Mode::Lockstep => Clock::on(clock::chosen().unwrap_or(Timebase::Instant)),
+    };
     // Real time: give every worker time to start and pin before period 0 is released.
     let lead_ns = match spec.mode {
         Mode::Realtime => 5_000_000,

@@ -17,17 +17,17 @@ use std::time::{Duration, Instant};
 
 /// How long the rate is calibrated against `CLOCK_MONOTONIC`, ms (the error of the rate is about the two
 /// end reads' uncertainty, some 50 ns, over this: a few parts per million).
-pub const CALIBRATION_MS: u64 = 20;
+pub const CALIBRATION_MS: u64 = 10;
 
 /// Round trips of the synchronisation check per pair of cores (at most: see [`CHECK_BUDGET`]).
-pub const CHECK_ROUNDS: u64 = 20_000;
+pub const CHECK_ROUNDS: u64 = 10_000;
 
 /// The fewest round trips the check needs before it may call a pair synchronised.
-pub const CHECK_MIN_ROUNDS: u64 = 2_000;
+pub const CHECK_MIN_ROUNDS: u64 = 1_000;
 
 /// The most time the synchronisation check may take per pair (a busy core makes each round trip a
 /// scheduler slice long; the check then stops early, and with too few rounds it says so).
-pub const CHECK_BUDGET: Duration = Duration::from_millis(50);
+pub const CHECK_BUDGET: Duration = Duration::from_millis(30);
 
 /// One `lfence; rdtsc`: the counter, read after every load before it has completed (so that a stamp taken
 /// after a frame was received is not read before the frame), in ticks. 0 off x86_64.
