@@ -62,7 +62,7 @@ fn competing_thread_on_the_workers_core_is_charged_to_os() {
     assert!(m.os > m.own + m.host, "{m:?}\n{}", r.table());
     let n = &r.noise[0];
     assert_eq!(n.core, Some(core));
-    assert!(n.involuntary_switches > 0 && n.gaps_os > 0, "{n:?}");
+    assert!(n.thread.involuntary_switches > 0 && n.gaps.os > 0, "{n:?}");
     assert!(n.cpu_available_pct < 100.0, "{n:?}");
 }
 

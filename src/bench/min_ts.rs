@@ -292,20 +292,21 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
     let mut results = Vec::new();
     for (i, target) in opts.targets.iter().enumerate() {
         let n = opts.targets.len();
+        // One full-length or probe run of this target at `ts` for `cycles` periods.
+        let run_at = |ts, cycles| {
+            measure(
+                target,
+                ts,
+                cycles,
+                opts.load_ns,
+                opts.harden,
+                opts.wait,
+                opts.replay.as_ref(),
+            )
+        };
         let out = search(
             &opts.search,
-            |ts, cycles| {
-                measure(
-                    target,
-                    ts,
-                    cycles,
-                    opts.load_ns,
-                    opts.harden,
-                    opts.wait,
-                    opts.replay.as_ref(),
-                )
-                .map(|m| (m.miss_ratio, m))
-            },
+            |ts, cycles| run_at(ts, cycles).map(|m| (m.miss_ratio, m)),
             |p, lo, hi| {
                 progress(&format!(
                     "[{}/{n}] {target}: Ts {:.3} us x {} cycles -> miss {:.2e} {}  (bracket {} .. {})",
@@ -375,18 +376,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 start_ns: lb_start,
                 ..opts.search
             },
-            |ts, cycles| {
-                measure(
-                    target,
-                    ts,
-                    cycles,
-                    opts.load_ns,
-                    opts.harden,
-                    opts.wait,
-                    opts.replay.as_ref(),
-                )
-                .map(|m| (m.own_miss_ratio, m))
-            },
+            |ts, cycles| run_at(ts, cycles).map(|m| (m.own_miss_ratio, m)),
             |p, _, _| {
                 progress(&format!(
                     "[{}/{n}] {target} loop-bound: Ts {:.3} us -> own-caused miss {:.2e} {}",
@@ -418,15 +408,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                         opts.work_repeats,
                         ts as f64 * 1e-3
                     ));
-                    let mm = measure(
-                        target,
-                        ts,
-                        cycles,
-                        opts.load_ns,
-                        opts.harden,
-                        opts.wait,
-                        opts.replay.as_ref(),
-                    )?;
+                    let mm = run_at(ts, cycles)?;
                     // a run in which no D/A value latched at all measured no work: left out, counted
                     if mm.critical_path_p99_ns > 0 {
                         v.push(mm.critical_path_p99_ns);

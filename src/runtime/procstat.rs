@@ -3,6 +3,7 @@
 //! reader returns what it could read (an absent or unreadable file gives an empty answer, never an error:
 //! containers and old kernels hide some of them).
 
+use super::causes::Rusage;
 use serde::Serialize;
 
 /// Sum over all lines of a per-CPU table (`/proc/interrupts`, `/proc/softirqs`): the header names the
@@ -132,24 +133,88 @@ pub struct CpuNoise {
     pub cpu_available_pct: f64,
     /// The longest single os or host gap, ns.
     pub longest_gap_ns: u64,
+    /// Its gaps by cause (`gaps_own`, `gaps_os`, `gaps_host` in the JSON).
+    #[serde(flatten)]
+    pub gaps: GapsByCause,
+    /// Its thread's counters over the run.
+    #[serde(flatten)]
+    pub thread: ThreadCounters,
+    /// Its core's counters over the run.
+    #[serde(flatten)]
+    pub cpu: CoreCounters,
+}
+
+/// A worker's gaps by cause (see [`super::causes`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct GapsByCause {
     /// Gaps of the loop's own making.
-    pub gaps_own: u64,
+    #[serde(rename = "gaps_own")]
+    pub own: u64,
     /// Gaps the OS made (switches, faults).
-    pub gaps_os: u64,
+    #[serde(rename = "gaps_os")]
+    pub os: u64,
     /// Gaps nothing in the guest explains.
-    pub gaps_host: u64,
-    /// Involuntary context switches of the worker thread over the run.
+    #[serde(rename = "gaps_host")]
+    pub host: u64,
+}
+
+/// What the kernel counted for one thread between two readings.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ThreadCounters {
+    /// Involuntary context switches.
     pub involuntary_switches: i64,
-    /// Page faults of the worker thread over the run (minor + major).
+    /// Page faults (minor + major).
     pub page_faults: i64,
-    /// Time the worker thread was runnable but waiting for its CPU (schedstat), ns.
+    /// Time the thread was runnable but waiting for its CPU (schedstat), ns.
     pub runqueue_wait_ns: Option<u64>,
-    /// Interrupts on its core over the run.
+}
+
+impl ThreadCounters {
+    /// The counters from the thread's usage and scheduler statistics before and after (`None` where
+    /// schedstat was not readable at either end).
+    pub fn between(
+        rusage: (Rusage, Rusage),
+        schedstat: (Option<SchedStat>, Option<SchedStat>),
+    ) -> ThreadCounters {
+        let (r0, r1) = rusage;
+        ThreadCounters {
+            involuntary_switches: r1.nivcsw - r0.nivcsw,
+            page_faults: (r1.minflt + r1.majflt) - (r0.minflt + r0.majflt),
+            runqueue_wait_ns: match schedstat {
+                (Some(a), Some(b)) => Some(b.wait_ns.saturating_sub(a.wait_ns)),
+                _ => None,
+            },
+        }
+    }
+}
+
+/// What the kernel counted on one core between two readings (each `None` when the core is unknown or
+/// its counter was not readable).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct CoreCounters {
+    /// Interrupts.
     pub interrupts: Option<u64>,
-    /// Softirqs on its core over the run.
+    /// Softirqs.
     pub softirqs: Option<u64>,
-    /// Steal on its core over the run, ns (ticks of 1/USER_HZ s: coarse, and under-reported by some hosts).
+    /// Steal, ns (ticks of 1/USER_HZ s: coarse, and under-reported by some hosts).
     pub steal_ns: Option<u64>,
+}
+
+impl CoreCounters {
+    /// The counters of `core` between the readings `before` and `after`; `hz` is USER_HZ ([`user_hz`]).
+    pub fn between(
+        before: &CpuCounters,
+        after: &CpuCounters,
+        core: Option<usize>,
+        hz: u64,
+    ) -> CoreCounters {
+        CoreCounters {
+            interrupts: delta_at(&before.interrupts, &after.interrupts, core),
+            softirqs: delta_at(&before.softirqs, &after.softirqs, core),
+            steal_ns: delta_at(&before.steal_ticks, &after.steal_ticks, core)
+                .map(|t| t * 1_000_000_000 / hz),
+        }
+    }
 }
 
 /// The difference of a per-CPU counter at `core` between two readings.

@@ -314,14 +314,14 @@ impl RunReport {
                     n.noise_ns as f64 * 1e-3,
                     n.cpu_available_pct,
                     n.longest_gap_ns as f64 * 1e-3,
-                    n.gaps_own,
-                    n.gaps_os,
-                    n.gaps_host,
-                    n.involuntary_switches,
-                    n.page_faults,
-                    opt(n.interrupts),
-                    opt(n.softirqs),
-                    opt(n.steal_ns.map(|v| v / 1000)),
+                    n.gaps.own,
+                    n.gaps.os,
+                    n.gaps.host,
+                    n.thread.involuntary_switches,
+                    n.thread.page_faults,
+                    opt(n.cpu.interrupts),
+                    opt(n.cpu.softirqs),
+                    opt(n.cpu.steal_ns.map(|v| v / 1000)),
                 );
             }
         }

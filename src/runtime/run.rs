@@ -22,7 +22,9 @@ use super::inject::Alarms as _;
 use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::{LatchCounters, PlantStage};
-use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
+use super::procstat::{
+    user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause, ThreadCounters,
+};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;
@@ -382,7 +384,6 @@ fn noise_summary(
         .filter_map(|(i, w)| {
             let g = w.gaps.as_ref()?.gaps;
             let runtime_ns = w.span_ns.1.saturating_sub(w.span_ns.0);
-            let (r0, r1) = w.rusage;
             Some(CpuNoise {
                 worker: i,
                 core: w.core,
@@ -394,19 +395,13 @@ fn noise_summary(
                     100.0
                 },
                 longest_gap_ns: g.longest_ns,
-                gaps_own: g.own,
-                gaps_os: g.os,
-                gaps_host: g.host,
-                involuntary_switches: r1.nivcsw - r0.nivcsw,
-                page_faults: (r1.minflt + r1.majflt) - (r0.minflt + r0.majflt),
-                runqueue_wait_ns: match w.schedstat {
-                    (Some(a), Some(b)) => Some(b.wait_ns.saturating_sub(a.wait_ns)),
-                    _ => None,
+                gaps: GapsByCause {
+                    own: g.own,
+                    os: g.os,
+                    host: g.host,
                 },
-                interrupts: delta_at(&before.interrupts, &after.interrupts, w.core),
-                softirqs: delta_at(&before.softirqs, &after.softirqs, w.core),
-                steal_ns: delta_at(&before.steal_ticks, &after.steal_ticks, w.core)
-                    .map(|t| t * 1_000_000_000 / hz),
+                thread: ThreadCounters::between(w.rusage, w.schedstat),
+                cpu: CoreCounters::between(before, after, w.core, hz),
             })
         })
         .collect()
