@@ -48,13 +48,31 @@ pub struct BoardStage<N: Node> {
 
 /// Where a board is in its lifecycle ([`Node`]: start, step, stop).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
+pub(super) enum Phase {
     /// No input has come yet: the board has not been started.
     Waiting,
     /// Started on its first input, stepping.
     Running,
     /// Stopped after the last period.
     Stopped,
+}
+
+impl Phase {
+    /// Steps `node` at `tick`, starting it first when `input` is the first it gets (the lifecycle of a
+    /// board, here and in [`super::replay`]); returns whether its output is fresh.
+    pub(super) fn step<N: Node>(
+        &mut self,
+        node: &mut N,
+        tick: Tick,
+        input: Option<&N::In>,
+        out: &mut N::Out,
+    ) -> bool {
+        if let (Phase::Waiting, Some(first)) = (*self, input) {
+            node.start(first);
+            *self = Phase::Running;
+        }
+        node.step(tick, input, out)
+    }
 }
 
 impl<N: Node + Alarms> BoardStage<N>
@@ -221,11 +239,8 @@ where
                 self.id
             )));
         }
-        if let (Phase::Waiting, Some(first)) = (self.phase, input.as_ref()) {
-            self.node.start(first);
-            self.phase = Phase::Running;
-        }
-        let fresh = self.node.step(
+        let fresh = self.phase.step(
+            &mut self.node,
             Tick {
                 period: ke,
                 sample_ns,

@@ -17,6 +17,7 @@ use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
 use serde::Serialize;
 
+use super::board_stage::Phase;
 use super::record::{Ev, Outcome, Reader, Sent, Trailer};
 use super::run::Nodes;
 use super::trace::Trace;
@@ -116,7 +117,7 @@ impl ReplayReport {
 struct Board<N: Node> {
     node: N,
     out: N::Out,
-    started: bool,
+    phase: Phase,
     sent: VecDeque<(u64, N::Out)>,
     steps: u64,
     missed: u64,
@@ -129,7 +130,7 @@ impl<N: Node> Board<N> {
         Board {
             node,
             out: N::Out::default(),
-            started: false,
+            phase: Phase::Waiting,
             sent: VecDeque::new(),
             steps: 0,
             missed: 0,
@@ -150,11 +151,8 @@ impl<N: Node> Board<N> {
         else {
             bail!("the record is corrupt: a {name} event {ev:?} is not a step");
         };
-        if let (false, Some(i)) = (self.started, input.as_ref()) {
-            self.node.start(i);
-            self.started = true;
-        }
-        let fresh = self.node.step(
+        let fresh = self.phase.step(
+            &mut self.node,
             Tick {
                 period: ke,
                 sample_ns,
@@ -218,7 +216,40 @@ fn take<T: Copy>(q: &mut VecDeque<(u64, T)>, s: u64) -> Option<T> {
     q.front().filter(|f| f.0 == s).map(|f| f.1)
 }
 
+/// Where a replayed board's input comes from: the frames its upstream sent and not yet taken, whether
+/// the upstream's record ended, how to replay its next step, and the two names for the error.
+struct Upstream<T> {
+    queue: fn(&mut Replay) -> &mut VecDeque<(u64, T)>,
+    done: fn(&Replay) -> bool,
+    step: fn(&mut Replay) -> Result<bool>,
+    board: &'static str,
+    sender: &'static str,
+}
+
 impl Replay {
+    /// The input of the board step `ev` (none when it had none): the upstream's frame of the sample it
+    /// took, replaying the upstream until it sends it. Fails when the upstream ends without it.
+    fn input_of<T: Copy>(&mut self, ev: Ev, up: Upstream<T>) -> Result<Option<T>> {
+        let Ev::Step {
+            input_ns: Some(s), ..
+        } = ev
+        else {
+            return Ok(None);
+        };
+        loop {
+            if let Some(c) = take((up.queue)(self), s) {
+                return Ok(Some(c));
+            }
+            if (up.done)(self) || !(up.step)(self)? {
+                bail!(
+                    "replay: the {}'s input of sample {s} ns was never sent by the {}",
+                    up.board,
+                    up.sender
+                );
+            }
+        }
+    }
+
     /// The plant's next sample: its events up to and including it. False at its end.
     fn step_plant(&mut self) -> Result<bool> {
         loop {
@@ -299,19 +330,16 @@ impl Replay {
             self.enc.done = true;
             return Ok(false);
         };
-        let input = match ev {
-            Ev::Step {
-                input_ns: Some(s), ..
-            } => loop {
-                if let Some(c) = take(&mut self.counts, s) {
-                    break Some(c);
-                }
-                if self.plant_done || !self.step_plant()? {
-                    bail!("replay: the encoder board's input of sample {s} ns was never sent by the plant");
-                }
+        let input = self.input_of(
+            ev,
+            Upstream {
+                queue: |r| &mut r.counts,
+                done: |r| r.plant_done,
+                step: Replay::step_plant,
+                board: "encoder board",
+                sender: "plant",
             },
-            _ => None,
-        };
+        )?;
         self.enc.step("encoder", ev, input)?;
         Ok(true)
     }
@@ -321,19 +349,16 @@ impl Replay {
             self.ctl.done = true;
             return Ok(false);
         };
-        let input = match ev {
-            Ev::Step {
-                input_ns: Some(s), ..
-            } => loop {
-                if let Some(c) = take(&mut self.enc.sent, s) {
-                    break Some(c);
-                }
-                if self.enc.done || !self.step_encoder()? {
-                    bail!("replay: the control board's input of sample {s} ns was never sent by the encoder board");
-                }
+        let input = self.input_of(
+            ev,
+            Upstream {
+                queue: |r| &mut r.enc.sent,
+                done: |r| r.enc.done,
+                step: Replay::step_encoder,
+                board: "control board",
+                sender: "encoder board",
             },
-            _ => None,
-        };
+        )?;
         let fresh = self.ctl.step("control", ev, input)?;
         if let (true, Some(t), Ev::Step { k, sample_ns, .. }) = (fresh, self.trace.as_mut(), ev) {
             t.record(k, sample_ns, &self.ctl.node, self.ctl.out.u_v);
@@ -346,19 +371,16 @@ impl Replay {
             self.dac.done = true;
             return Ok(false);
         };
-        let input = match ev {
-            Ev::Step {
-                input_ns: Some(s), ..
-            } => loop {
-                if let Some(c) = take(&mut self.ctl.sent, s) {
-                    break Some(c);
-                }
-                if self.ctl.done || !self.step_control()? {
-                    bail!("replay: the D/A board's input of sample {s} ns was never sent by the control board");
-                }
+        let input = self.input_of(
+            ev,
+            Upstream {
+                queue: |r| &mut r.ctl.sent,
+                done: |r| r.ctl.done,
+                step: Replay::step_control,
+                board: "D/A board",
+                sender: "control board",
             },
-            _ => None,
-        };
+        )?;
         self.dac.step("dac", ev, input)?;
         self.check(false)?;
         Ok(true)

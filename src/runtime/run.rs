@@ -23,7 +23,7 @@ use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::{LatchCounters, PlantStage};
 use super::procstat::{
-    user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause, ThreadCounters,
+    user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause,
 };
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
@@ -400,7 +400,7 @@ fn noise_summary(
                     os: g.os,
                     host: g.host,
                 },
-                thread: ThreadCounters::between(w.rusage, w.schedstat),
+                thread: w.thread,
                 cpu: CoreCounters::between(before, after, w.core, hz),
             })
         })

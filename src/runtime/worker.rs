@@ -8,7 +8,7 @@ use super::causes::{GapLog, PeriodTimes, Rusage};
 use super::harden::RtThread;
 use super::metrics::LatencyHist;
 use super::placement::NodeId;
-use super::procstat::SchedStat;
+use super::procstat::{SchedStat, ThreadCounters};
 use super::stages::{Stage, StageStop};
 use super::timing::Timing;
 use super::wait::Wait;
@@ -61,10 +61,9 @@ pub struct WorkerOutcome {
     pub rt: Option<RtThread>,
     /// The gaps it saw and each period's tag (real time only).
     pub gaps: Option<GapLog>,
-    /// Its thread's usage before period 0 and after the last.
-    pub rusage: (Rusage, Rusage),
-    /// Its thread's scheduler statistics before period 0 and after the last, if readable.
-    pub schedstat: (Option<SchedStat>, Option<SchedStat>),
+    /// What the kernel counted for its thread from before period 0 to after the last (usage and scheduler
+    /// statistics).
+    pub thread: ThreadCounters,
     /// Clock readings at its first period's start and its last period's end, ns.
     pub span_ns: (u64, u64),
     /// The step that panicked, if one did (the worker caught it and stopped).
@@ -209,8 +208,10 @@ pub fn run(
     let last_ns = t.clock.now_ns();
     WorkerOutcome {
         gaps,
-        rusage: (rusage_start, Rusage::thread()),
-        schedstat: (sched_start, SchedStat::thread()),
+        thread: ThreadCounters::between(
+            (rusage_start, Rusage::thread()),
+            (sched_start, SchedStat::thread()),
+        ),
         span_ns: (first_ns, last_ns),
         nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),
