@@ -6,7 +6,7 @@
 mod common;
 
 use deltaloop::bench::min_ts::{run_min_ts, MinTsOptions};
-use deltaloop::bench::probe::Target;
+use deltaloop::bench::probe::{RunSetup, Target};
 use deltaloop::bench::search::SearchSpec;
 use deltaloop::runtime::run::allowed_cores;
 use deltaloop::runtime::wait::Wait;
@@ -21,7 +21,6 @@ const MIN_NS: u64 = 40_000;
 
 fn loop_bound(load_control_ns: u64) -> Option<f64> {
     let opts = MinTsOptions {
-        replay: None,
         targets: vec![Target::Plain],
         search: SearchSpec {
             start_ns: MIN_NS,
@@ -35,10 +34,13 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
         },
         noise_ns: 10_000_000,
         pingpong_samples: 10,
-        harden: None,
         noise_cores: Vec::new(),
-        wait: Wait::Spin,
-        load_ns: [0, 0, load_control_ns, 0],
+        setup: RunSetup {
+            load_ns: [0, 0, load_control_ns, 0],
+            harden: None,
+            wait: Wait::Spin,
+            replay: None,
+        },
         work_repeats: 0,
     };
     let r = run_min_ts(&opts, |_| {}).expect("bench runs");

@@ -18,14 +18,12 @@ use anyhow::Result;
 use serde::Serialize;
 
 use super::floor::{floor, ratio, Floor};
-use super::probe::{measure, Links, Measured, Target, LINKS};
+use super::probe::{measure, Links, Measured, RunSetup, Target, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
-use crate::runtime::counts_replay::Replay;
 use crate::runtime::report::Percentiles;
-use crate::runtime::wait::Wait;
 use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
@@ -173,22 +171,20 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
 /// Ping-pong samples per hop of the floor (each of 10 round trips).
 pub const FLOOR_SAMPLES: usize = 5_000;
 
-/// The budget of `target` at `ts_ns`: one run of `cycles` periods with the synthetic load `load_ns`.
+/// The budget of `target` at `ts_ns`: one run of `cycles` periods as `setup` says (`clock_read`: the
+/// cost of one clock read, ns).
 ///
 /// # Errors
 /// The configuration cannot be built or run.
-#[allow(clippy::too_many_arguments)]
 pub fn budget_row(
     target: &Target,
     ts_ns: u64,
     cycles: u64,
-    load_ns: [u64; 4],
+    setup: &RunSetup,
     clock_read: f64,
-    harden: Option<i32>,
-    wait: Wait,
-    replay: Option<&Replay>,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, load_ns, harden, wait, replay)?;
+    let m = measure(target, ts_ns, cycles, setup)?;
+    let load_ns = setup.load_ns;
     let fl = floor(
         target,
         &m,
@@ -274,9 +270,7 @@ pub fn sweep(
     node_index: usize,
     values: &[u64],
     spec: &SearchSpec,
-    harden: Option<i32>,
-    wait: Wait,
-    replay: Option<&Replay>,
+    setup: &RunSetup,
     mut progress: impl FnMut(&str),
 ) -> Result<Vec<SweepRow>> {
     let names = ["plant", "encoder", "control", "dac"];
@@ -284,6 +278,10 @@ pub fn sweep(
     for &v in values {
         let mut load = [0u64; 4];
         load[node_index] = v;
+        let at_load = RunSetup {
+            load_ns: load,
+            ..setup.clone()
+        };
         let mut cells = Vec::new();
         for t in targets {
             // start where a loop with this much work could possibly run
@@ -293,7 +291,7 @@ pub fn sweep(
             };
             let out = search(
                 &s,
-                |ts, c| measure(t, ts, c, load, harden, wait, replay).map(|m| (m.miss_ratio, m)),
+                |ts, c| measure(t, ts, c, &at_load).map(|m| (m.miss_ratio, m)),
                 |_, _, _| {},
             )?;
             let cell = match &out.found {

@@ -10,11 +10,10 @@ use serde::Serialize;
 use super::floor::{floor, ratio, Floor};
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
-use super::probe::{measure, Links, Measured, Target};
+use super::probe::{measure, Links, Measured, RunSetup, Target};
 use super::search::{search, ProbePoint, SearchSpec};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::report::Percentiles;
-use crate::runtime::wait::Wait;
 use crate::runtime::Policy;
 use deltaloop_channels::LinkKind;
 
@@ -29,18 +28,12 @@ pub struct MinTsOptions {
     pub noise_ns: u64,
     /// Ping-pong samples (each of 100 round trips).
     pub pingpong_samples: usize,
-    /// `SCHED_FIFO` priority (and `mlockall`) for every spinning thread: noise floor, plain loop, workers.
-    pub harden: Option<i32>,
     /// Cores the noise floor spins on (empty: all allowed cores).
     pub noise_cores: Vec<usize>,
-    /// How released threads wait for their releases.
-    pub wait: Wait,
-    /// Synthetic load per node (plant, encoder, control, dac), ns per step (0: none).
-    pub load_ns: [u64; 4],
+    /// How every measured loop runs; its `harden` is also the noise floor's (every spinning thread's).
+    pub setup: RunSetup,
     /// How many times the work bound is measured (its spread: median and range).
     pub work_repeats: usize,
-    /// Controller-only: the counts of a recorded run instead of the plant.
-    pub replay: Option<crate::runtime::counts_replay::Replay>,
 }
 
 /// The work bound measured `k` times at one sampling time: how far to trust it.
@@ -283,7 +276,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         "noise floor: spinning {:.1} s on cores {cores:?}",
         opts.noise_ns as f64 * 1e-9
     ));
-    let noise = NoiseFloor::measure(&cores, opts.noise_ns, opts.harden);
+    let noise = NoiseFloor::measure(&cores, opts.noise_ns, opts.setup.harden);
     progress("ping-pong");
     let (pp_med, pp_min) = pingpong(opts.pingpong_samples);
     let clock_read = super::budget::clock_read_ns(1_000_000);
@@ -294,15 +287,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         let n = opts.targets.len();
         // One full-length or probe run of this target at `ts` for `cycles` periods.
         let run_at = |ts, cycles| {
-            measure(
-                target,
-                ts,
-                cycles,
-                opts.load_ns,
-                opts.harden,
-                opts.wait,
-                opts.replay.as_ref(),
-            )
+measure(target, ts, cycles, &opts.setup)
         };
         let out = search(
             &opts.search,
@@ -505,11 +490,11 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             resolution: opts.search.resolution,
             start_ts_s: opts.search.start_ns as f64 * 1e-9,
             noise_s: opts.noise_ns as f64 * 1e-9,
-            harden: opts.harden,
-            wait: opts.wait.to_string(),
-            load_ns: opts.load_ns,
+            harden: opts.setup.harden,
+            wait: opts.setup.wait.to_string(),
+            load_ns: opts.setup.load_ns,
             work_repeats: opts.work_repeats,
-            plant: plant_name(opts.replay.as_ref()),
+            plant: plant_name(opts.setup.replay.as_ref()),
         },
         noise_curves,
         noise,

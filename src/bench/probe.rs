@@ -248,22 +248,30 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
     s
 }
 
-/// Runs `target` once at `ts_ns` for `cycles` periods with the synthetic load `load_ns`; `harden`: try
-/// `mlockall` and `SCHED_FIFO` at that priority for the workers (or the plain loop's thread); `wait`: how
-/// released threads wait for their releases; `replay`: the counts of a recorded run instead of the plant
-/// (controller-only; the runtime only).
+/// How the measured loops run, the same for every probe of a benchmark (`cli::loops::LoopArgs` checked).
+#[derive(Debug, Clone)]
+pub struct RunSetup {
+    /// Synthetic load per node (plant, encoder, control, dac), ns per step (0: none).
+    pub load_ns: [u64; 4],
+    /// `SCHED_FIFO` priority (and `mlockall`) for the workers (or the plain loop's thread), if asked for.
+    pub harden: Option<i32>,
+    /// How released threads wait for their releases.
+    pub wait: Wait,
+    /// Controller-only: the counts of a recorded run instead of the plant (the runtime only).
+    pub replay: Option<Replay>,
+}
+
+/// Runs `target` once at `ts_ns` for `cycles` periods as `setup` says.
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
-pub fn measure(
-    target: &Target,
-    ts_ns: u64,
-    cycles: u64,
-    load_ns: [u64; 4],
-    harden: Option<i32>,
-    wait: Wait,
-    replay: Option<&Replay>,
-) -> Result<Measured> {
+pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Result<Measured> {
+    let RunSetup {
+        load_ns,
+        harden,
+        wait,
+        ref replay,
+    } = *setup;
     let s = scenario(target, ts_ns, cycles, load_ns);
     let mut built = s
         .build(false, harden)

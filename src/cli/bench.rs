@@ -151,7 +151,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             .collect::<Result<_>>()?
     };
     let loops = a.loops.check()?;
-    if let Some(r) = &loops.replay {
+    if let Some(r) = &loops.setup.replay {
         r.check_covers(cycles.max(coarse))?;
     }
     let mut targets = loops.targets(&links);
@@ -159,7 +159,6 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         targets.clear();
     }
     Ok(MinTsOptions {
-        replay: loops.replay,
         targets,
         search: SearchSpec {
             start_ns,
@@ -173,9 +172,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         },
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
-        harden: loops.harden,
-        wait: loops.wait,
-        load_ns: loops.load_ns,
+        setup: loops.setup,
         work_repeats: {
             let k = a.work_repeats.unwrap_or(5);
             if k > 100 {

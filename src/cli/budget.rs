@@ -129,7 +129,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if sweep_cycles < 100 {
         bail!("--sweep-cycles {sweep_cycles} is out of range: it must be >= 100");
     }
-    let replay = loops.replay.as_ref();
+    let replay = loops.setup.replay.as_ref();
     if let Some(r) = replay {
         r.check_covers(cycles)?;
         if sweep_spec.is_some() {
@@ -137,16 +137,13 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         }
     }
     let targets = loops.targets(&[link]);
-    let (load, harden, wait) = (loops.load_ns, loops.harden, loops.wait);
     let bar = super::bench::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
     if !a.no_breakdown {
         for t in &targets {
             bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
-            budgets.push(budget_row(
-                t, ts_ns, cycles, load, clock, harden, wait, replay,
-            )?);
+            budgets.push(budget_row(t, ts_ns, cycles, &loops.setup, clock)?);
         }
     }
     let sweep_rows = match sweep_spec {
@@ -164,9 +161,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
                 coarse_cycles: (sweep_cycles / 5).max(100),
                 coarse_max_ns: 500_000_000,
             },
-            harden,
-            wait,
-            replay,
+            &loops.setup,
             |l| bar.set_message(l.to_string()),
         )?),
         None => None,

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
 
-use crate::bench::probe::Target;
+use crate::bench::probe::{RunSetup, Target};
 use crate::runtime::counts_replay::{PlantSource, Replay};
 use crate::runtime::wait::{Wait, WaitMode};
 use crate::runtime::{Placement, Policy};
@@ -53,14 +53,9 @@ pub struct Loops {
     pub placements: Vec<String>,
     /// Real-time policies.
     pub policies: Vec<Policy>,
-    /// The recorded counts of `--plant replay:FILE`, if given.
-    pub replay: Option<Replay>,
-    /// Synthetic load per node (plant, encoder, control, dac), ns.
-    pub load_ns: [u64; 4],
-    /// SCHED_FIFO priority asked for, if any (1..=99).
-    pub harden: Option<i32>,
-    /// How released threads wait.
-    pub wait: Wait,
+    /// How they run: synthetic load, SCHED_FIFO priority (1..=99) if asked for, the wait, and the recorded
+    /// counts of `--plant replay:FILE` if given.
+    pub setup: RunSetup,
     /// Whether the sequential plain loop is measured too (not with `--no-plain`, nor with a replay).
     pub plain: bool,
 }
@@ -81,10 +76,12 @@ impl LoopArgs {
             plain: !self.no_plain && replay.is_none(),
             placements,
             policies,
-            replay,
-            load_ns,
-            harden,
-            wait,
+            setup: RunSetup {
+                load_ns,
+                harden,
+                wait,
+                replay,
+            },
         })
     }
 }
