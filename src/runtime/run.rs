@@ -330,7 +330,7 @@ pub fn run_loop_recording(
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
     let final_codes = stages.stop();
     let stopped_ns = clock.now_ns();
-    let reached: Vec<u64> = workers.iter().map(|w| w.periods).collect();
+    let reached: Vec<u64> = workers.iter().map(|w| w.periods.ran).collect();
     let panics: Vec<PanicReport> = workers
         .iter()
         .enumerate()
@@ -383,7 +383,8 @@ fn noise_summary(
         .enumerate()
         .filter_map(|(i, w)| {
             let g = w.gaps.as_ref()?.gaps;
-            let runtime_ns = w.span_ns.1.saturating_sub(w.span_ns.0);
+            let (first_ns, last_ns) = w.periods.span_ns;
+            let runtime_ns = last_ns.saturating_sub(first_ns);
             Some(CpuNoise {
                 worker: i,
                 core: w.core,
@@ -447,10 +448,10 @@ fn collect(
         worker_reports.push(WorkerReport {
             nodes: w.nodes.iter().map(|n| n.name()).collect(),
             core: w.core,
-            periods: w.periods,
-            release_jitter_ns: w.release_jitter.summary().into(),
-            busy_ns: w.busy.summary().into(),
-            skipped_periods: w.skipped,
+            periods: w.periods.ran,
+            release_jitter_ns: w.periods.release_jitter.summary().into(),
+            busy_ns: w.periods.busy.summary().into(),
+            skipped_periods: w.periods.skipped,
             sched_fifo: w.rt.map(|r| r.to_string()),
         });
     }

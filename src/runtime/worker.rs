@@ -45,29 +45,35 @@ pub struct WorkerOutcome {
     pub nodes: Vec<NodeId>,
     /// The core it was pinned to, if pinning worked.
     pub core: Option<usize>,
+    /// What the real-time scheduling request did, if one was made.
+    pub rt: Option<RtThread>,
+    /// How many periods it ran and skipped, over which span, how late they started and how long they took.
+    pub periods: PeriodLog,
+    /// The gaps it saw and each period's tag (real time only).
+    pub gaps: Option<GapLog>,
+    /// What the kernel counted for its thread from before period 0 to after the last (usage and scheduler
+    /// statistics).
+    pub thread: ThreadCounters,
+    /// Why it stopped early, if it did.
+    pub stopped: Option<StageStop>,
+    /// The step that panicked, if one did (the worker caught it and stopped).
+    pub panic: Option<CaughtPanic>,
+}
+
+/// A worker's periods: their count, their span, and their timing.
+pub struct PeriodLog {
+    /// Periods it ran (the last one it reached: skipped periods included).
+    pub ran: u64,
+    /// Periods it skipped after stalls (`Overrun::Skip`).
+    pub skipped: u64,
+    /// Clock readings at its first period's start and its last period's end, ns.
+    pub span_ns: (u64, u64),
     /// Lateness of each period's start against its release, ns (real time only).
     pub release_jitter: LatencyHist,
     /// Busy time of each period: from its start (after the release, for released workers) to the end of its
     /// last stage, plus the work it did while waiting for the next release (the plant integrating ahead),
     /// ns. For a pipelined worker this is its share of the work-bound period.
     pub busy: LatencyHist,
-    /// Periods it ran (the last one it reached: skipped periods included).
-    pub periods: u64,
-    /// Periods it skipped after stalls (`Overrun::Skip`).
-    pub skipped: u64,
-    /// Why it stopped early, if it did.
-    pub stopped: Option<StageStop>,
-    /// What the real-time scheduling request did, if one was made.
-    pub rt: Option<RtThread>,
-    /// The gaps it saw and each period's tag (real time only).
-    pub gaps: Option<GapLog>,
-    /// What the kernel counted for its thread from before period 0 to after the last (usage and scheduler
-    /// statistics).
-    pub thread: ThreadCounters,
-    /// Clock readings at its first period's start and its last period's end, ns.
-    pub span_ns: (u64, u64),
-    /// The step that panicked, if one did (the worker caught it and stopped).
-    pub panic: Option<CaughtPanic>,
 }
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
@@ -212,13 +218,15 @@ pub fn run(
             (rusage_start, Rusage::thread()),
             (sched_start, SchedStat::thread()),
         ),
-        span_ns: (first_ns, last_ns),
+        periods: PeriodLog {
+            ran: k,
+            skipped,
+            span_ns: (first_ns, last_ns),
+            release_jitter: jitter,
+            busy,
+        },
         nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),
-        release_jitter: jitter,
-        busy,
-        periods: k,
-        skipped,
         stopped,
         rt,
         panic,
