@@ -265,9 +265,9 @@ fn section_v_covers_every_panel_and_matches_the_scenarios() {
         .unwrap();
         let row = &rows[4 * i + 3];
         assert_eq!(row.name, format!("{}-ff4", p.name));
-        assert_eq!(row.status, "ok", "{}", row.name);
+        assert_eq!(row.outcome.status, "ok", "{}", row.name);
         assert_eq!(
-            row.max_abs_error_counts,
+            row.outcome.max_abs_error_counts,
             Some(rep.tracking.max_abs_error_counts[0]),
             "{}",
             row.name
@@ -276,7 +276,7 @@ fn section_v_covers_every_panel_and_matches_the_scenarios() {
     let err = |name: &str| {
         rows.iter()
             .find(|r| r.name == name)
-            .and_then(|r| r.max_abs_error_counts)
+            .and_then(|r| r.outcome.max_abs_error_counts)
             .unwrap()
     };
     let ratio = err("fig9-pppi-xr10-whole-robot-ff4") / err("fig8-ppi-whole-robot-ff4");

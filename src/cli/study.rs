@@ -345,6 +345,7 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
                 .map(|l| {
                     let r = &rows[4 * i + l];
                     let err = r
+                        .outcome
                         .max_abs_error_counts
                         .map_or("faulted".to_string(), |e| format!("{e:.0} counts"));
                     (format!("{} ({err})", FF_NAMES[l]), &runs[4 * i + l])
@@ -355,7 +356,7 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
         }
     }
     emit_folder(a.out.as_deref(), a.json, "section-v", &doc, &table, files)?;
-    if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
+    if rows.iter().all(|r| r.outcome.max_abs_error_counts.is_none()) {
         bail!("every run of the study faulted: no result");
     }
     Ok(())

@@ -100,6 +100,14 @@ pub struct SectionVRow {
     pub configuration: String,
     /// The paper's feedforward label 1-4.
     pub feedforward: u8,
+    /// What the run did (its fields are the row's in the JSON).
+    #[serde(flatten)]
+    pub outcome: SectionVOutcome,
+}
+
+/// What one section V run did: the joints' largest errors and the verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SectionVOutcome {
     /// Largest |error| of joint 1 over the run, counts (null when the run faulted).
     pub max_abs_error_counts: Option<f64>,
     /// Largest |error| of joints 2 and 3 (held at home against the coupling), counts.
@@ -171,10 +179,12 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<(Vec<SectionVRow>, Vec<LoopRun>
                 ts_s: panel.ts_s,
                 configuration: panel.arm.key().into(),
                 feedforward: ff.label(),
-                max_abs_error_counts: ok.then_some(r.max_abs_error_counts[0]),
-                max_abs_error_held_counts: ok
-                    .then_some(r.max_abs_error_counts[1].max(r.max_abs_error_counts[2])),
-                status,
+                outcome: SectionVOutcome {
+                    max_abs_error_counts: ok.then_some(r.max_abs_error_counts[0]),
+                    max_abs_error_held_counts: ok
+                        .then_some(r.max_abs_error_counts[1].max(r.max_abs_error_counts[2])),
+                    status,
+                },
             };
             Ok((row, r))
         })
@@ -206,7 +216,7 @@ pub fn table(rows: &[SectionVRow]) -> String {
             .map_or(chunk[0].name.as_str(), |(n, _)| n);
         let cells: Vec<String> = chunk
             .iter()
-            .map(|r| match (r.max_abs_error_counts, r.status.as_str()) {
+            .map(|r| match (r.outcome.max_abs_error_counts, r.outcome.status.as_str()) {
                 (Some(e), "ok") => format!("{e:8.0}"),
                 (Some(e), _) => format!("{e:7.0}*"),
                 (None, _) => format!("{:>8}", "faulted"),
@@ -214,7 +224,7 @@ pub fn table(rows: &[SectionVRow]) -> String {
             .collect();
         let _ = writeln!(s, "  {:28} {:6.2} {}", name, chunk[0].xr, cells.join(" "));
     }
-    if rows.iter().any(|r| r.status == "unstable") {
+    if rows.iter().any(|r| r.outcome.status == "unstable") {
         let _ = writeln!(s, "  * unstable by the xr-max criterion");
     }
     s
