@@ -490,19 +490,19 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
     for policy in ["chained", "pipelined", "run"] {
         let mut pts: Vec<&ts_curve::TsPoint> = points
             .iter()
-            .filter(|p| p.best && p.policy == policy && p.source == "grid")
+            .filter(|p| p.best && p.case.policy == policy && p.case.source == "grid")
             .collect();
         if policy == "run" {
             pts = points
                 .iter()
-                .filter(|p| p.best && p.policy == "run")
+                .filter(|p| p.best && p.case.policy == "run")
                 .collect();
         }
         if pts.is_empty() {
             continue;
         }
-        pts.sort_by(|a, b| a.ts_s.total_cmp(&b.ts_s));
-        let ms = |p: &&ts_curve::TsPoint| p.ts_s * 1e3;
+        pts.sort_by(|a, b| a.case.ts_s.total_cmp(&b.case.ts_s));
+        let ms = |p: &&ts_curve::TsPoint| p.case.ts_s * 1e3;
         upper.push((
             format!("{policy}, XR max (best filter)"),
             pts.iter().map(|p| (ms(p), p.xr_max_time_domain)).collect(),
@@ -510,11 +510,11 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
         let paper_filter: Vec<(f64, Option<f64>)> = points
             .iter()
             .filter(|p| {
-                p.policy == policy
-                    && p.source == "grid"
+                p.case.policy == policy
+                    && p.case.source == "grid"
                     && p.svf_wn_rad_s == crate::sampling::PAPER_SVF_WN_RAD_S
             })
-            .map(|p| (p.ts_s * 1e3, p.xr_max_time_domain))
+            .map(|p| (p.case.ts_s * 1e3, p.xr_max_time_domain))
             .collect();
         if policy != "run" {
             upper.push((format!("{policy}, XR max (filter 200 pi)"), paper_filter));

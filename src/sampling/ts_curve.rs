@@ -6,7 +6,7 @@
 
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use serde_json::Value;
 
 use super::criterion::Criterion;
@@ -39,7 +39,7 @@ pub const MAX_BURST_S: f64 = 0.03;
 pub const BURST_START_S: f64 = 0.0475;
 
 /// One sampling time and delay to study.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Source {
     /// Sampling period, s.
     pub ts_s: f64,
@@ -53,15 +53,25 @@ pub struct Source {
     pub miss_every: u64,
 }
 
+impl Source {
+    /// The whole-robot sweep point of this sampling time and delay.
+    pub fn point(&self) -> Point {
+        Point {
+            ts_s: self.ts_s,
+            policy: self.policy,
+            delay_periods: self.delay_periods,
+            arm: Arm::WholeRobot,
+        }
+    }
+}
+
 /// One row of the JSON.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TsPoint {
-    /// Sampling period, s.
-    pub ts_s: f64,
-    /// `chained`, `pipelined` or `run`.
-    pub policy: String,
-    /// Command delay, periods.
-    pub delay_periods: f64,
+    /// The sampling time, delay and origin studied (`ts_s`, `policy`, `delay_periods`, `source`,
+    /// `miss_every` in the JSON).
+    #[serde(flatten)]
+    pub case: Source,
     /// Filter natural frequency, rad/s.
     pub svf_wn_rad_s: f64,
     /// Largest stable XR (whole robot; null: unstable or faulted at XR 5).
@@ -75,10 +85,6 @@ pub struct TsPoint {
     /// On the best filter: the longest burst of consecutive missed samples the loop stands at `xr_used`
     /// (stable, and at most twice the error without misses).
     pub max_consecutive_misses: Option<u32>,
-    /// Where the point comes from.
-    pub source: String,
-    /// Dropped D/A values, one every this many (0: none).
-    pub miss_every: u64,
 }
 
 fn search_for(svf: f64, miss_every: u64) -> Search {
@@ -163,12 +169,7 @@ pub fn run(
     let mut points: Vec<(usize, TsPoint)> = jobs
         .par_iter()
         .map(|&(i, s, w)| -> Result<(usize, TsPoint)> {
-            let point = Point {
-                ts_s: s.ts_s,
-                policy: s.policy,
-                delay_periods: s.delay_periods,
-                arm: Arm::WholeRobot,
-            };
+            let point = s.point();
             let search = search_for(w, s.miss_every);
             let found = search_point(&point, &search, &|| {})?;
             on_step();
@@ -183,17 +184,13 @@ pub fn run(
             Ok((
                 i,
                 TsPoint {
-                    ts_s: s.ts_s,
-                    policy: s.policy.into(),
-                    delay_periods: s.delay_periods,
+                    case: s.clone(),
                     svf_wn_rad_s: w,
                     xr_max_time_domain: found.xr_max,
                     xr_used,
                     max_abs_error_counts: err,
                     best: false,
                     max_consecutive_misses: None,
-                    source: s.source.clone(),
-                    miss_every: s.miss_every,
                 },
             ))
         })
@@ -220,16 +217,11 @@ pub fn run(
         .enumerate()
         .filter(|(_, (_, p))| p.best)
         .map(|(k, (_, p))| -> Result<(usize, u32)> {
-            let point = Point {
-                ts_s: p.ts_s,
-                policy: sources[points[k].0].policy,
-                delay_periods: p.delay_periods,
-                arm: Arm::WholeRobot,
-            };
+            let point = p.case.point();
             let m = max_burst(
                 &point,
                 p.xr_used.unwrap_or(0.0),
-                &search_for(p.svf_wn_rad_s, p.miss_every),
+                &search_for(p.svf_wn_rad_s, p.case.miss_every),
                 p.max_abs_error_counts.unwrap_or(0.0),
             )?;
             on_step();
@@ -389,9 +381,9 @@ pub fn table(points: &[TsPoint], paper_error_counts: f64) -> String {
         let _ = writeln!(
             s,
             "  {:8.2}  {:9}  {:5.2}  {:14.0}{} {:>7}  {:>7}  {:>14}  {:>10}  {}",
-            p.ts_s * 1e6,
-            p.policy,
-            p.delay_periods,
+            p.case.ts_s * 1e6,
+            p.case.policy,
+            p.case.delay_periods,
             p.svf_wn_rad_s,
             if p.best { "*" } else { " " },
             f(p.xr_max_time_domain, 1),
@@ -399,7 +391,7 @@ pub fn table(points: &[TsPoint], paper_error_counts: f64) -> String {
             f(p.max_abs_error_counts, 0),
             p.max_consecutive_misses
                 .map_or("-".to_string(), |m| m.to_string()),
-            p.source
+            p.case.source
         );
     }
     let _ = writeln!(s, "  * the best filter of its Ts and policy");
@@ -411,10 +403,10 @@ pub fn table(points: &[TsPoint], paper_error_counts: f64) -> String {
 
 /// The headline: at the shortest sampling time studied, the best point.
 pub fn headline(points: &[TsPoint], paper_error_counts: f64) -> Option<String> {
-    let ts = points.iter().map(|p| p.ts_s).fold(f64::INFINITY, f64::min);
+    let ts = points.iter().map(|p| p.case.ts_s).fold(f64::INFINITY, f64::min);
     let best = points
         .iter()
-        .filter(|p| p.ts_s == ts && p.best && p.max_abs_error_counts.is_some())
+        .filter(|p| p.case.ts_s == ts && p.best && p.max_abs_error_counts.is_some())
         .min_by(|a, b| {
             a.max_abs_error_counts
                 .partial_cmp(&b.max_abs_error_counts)
@@ -423,9 +415,9 @@ pub fn headline(points: &[TsPoint], paper_error_counts: f64) -> Option<String> {
     Some(format!(
         "at Ts = {:.2} us ({}, {} delay {:.2} periods, filter {:.0} rad/s), P-P-PI reaches XR = {:.0} and {:.0} counts of tracking error, against the paper's boards at 0.16 ms: XR 18, {:.0} counts (deltaloop's section V run of the paper's one-motor move)",
         ts * 1e6,
-        best.source,
-        best.policy,
-        best.delay_periods,
+        best.case.source,
+        best.case.policy,
+        best.case.delay_periods,
         best.svf_wn_rad_s,
         best.xr_used.unwrap_or(f64::NAN),
         best.max_abs_error_counts.unwrap_or(f64::NAN),
