@@ -286,9 +286,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
     for (i, target) in opts.targets.iter().enumerate() {
         let n = opts.targets.len();
         // One full-length or probe run of this target at `ts` for `cycles` periods.
-        let run_at = |ts, cycles| {
-measure(target, ts, cycles, &opts.setup)
-        };
+        let run_at = |ts, cycles| measure(target, ts, cycles, &opts.setup);
         let out = search(
             &opts.search,
             |ts, cycles| run_at(ts, cycles).map(|m| (m.miss_ratio, m)),

@@ -356,7 +356,10 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
         }
     }
     emit_folder(a.out.as_deref(), a.json, "section-v", &doc, &table, files)?;
-    if rows.iter().all(|r| r.outcome.max_abs_error_counts.is_none()) {
+    if rows
+        .iter()
+        .all(|r| r.outcome.max_abs_error_counts.is_none())
+    {
         bail!("every run of the study faulted: no result");
     }
     Ok(())

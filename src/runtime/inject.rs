@@ -222,62 +222,56 @@ impl Injection {
                 "period '{period_text}' is not a whole number of periods (0, 1, 2 ...)"
             ))
         })?;
-        let arg = match (kind, arg_text) {
-            (FaultKind::Stall, None) => {
-                return Err(err(
-                    "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into(),
+        // The length of a stall or a freeze: a duration within (0, max_ns], `range` written out.
+        let length = |what: &str, a: &str, max_ns: u64, range: &str| {
+            let ns = parse_duration_ns(a).ok_or_else(|| {
+                err(format!(
+                    "{what} length '{a}' is not a duration such as 5ms, 200us, 1s"
                 ))
+            })?;
+            if ns == 0 || ns > max_ns {
+                return Err(err(format!(
+                    "{what} length {a} is out of range: it must be within {range}"
+                )));
             }
-            (FaultKind::Stall, Some(a)) => {
-                let ns = parse_duration_ns(a).ok_or_else(|| {
-                    err(format!(
-                        "stall length '{a}' is not a duration such as 5ms, 200us, 1s"
+            Ok(ns)
+        };
+        let arg =
+            match (kind, arg_text) {
+                (FaultKind::Stall, None) => {
+                    return Err(err(
+                        "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into(),
                     ))
-                })?;
-                if ns == 0 || ns > MAX_STALL_NS {
-                    return Err(err(format!(
-                        "stall length {a} is out of range: it must be within (0, 1s]"
-                    )));
                 }
-                ns
-            }
-            (FaultKind::Freeze, None) => 0,
-            (FaultKind::Freeze, Some(a)) => {
-                let ns = parse_duration_ns(a).ok_or_else(|| {
-                    err(format!(
-                        "freeze length '{a}' is not a duration such as 5ms, 200us, 1s"
-                    ))
-                })?;
-                if ns == 0 || ns > MAX_FREEZE_NS {
-                    return Err(err(format!(
-                        "freeze length {a} is out of range: it must be within (0, 3600s] (leave it out: to the end)"
-                    )));
-                }
-                ns
-            }
-            (FaultKind::Bitflip, None) => {
-                return Err(err(
+                (FaultKind::Stall, Some(a)) => length("stall", a, MAX_STALL_NS, "(0, 1s]")?,
+                (FaultKind::Freeze, None) => 0,
+                (FaultKind::Freeze, Some(a)) => length(
+                    "freeze",
+                    a,
+                    MAX_FREEZE_NS,
+                    "(0, 3600s] (leave it out: to the end)",
+                )?,
+                (FaultKind::Bitflip, None) => return Err(err(
                     "bitflip needs the bit: bitflip:encoder@PERIOD:BIT, BIT < the counter's width"
                         .into(),
-                ))
-            }
-            (FaultKind::Bitflip, Some(a)) => {
-                let bit: u64 = a
-                    .trim()
-                    .parse()
-                    .map_err(|_| err(format!("bit '{a}' is not a whole number")))?;
-                if bit >= 32 {
-                    return Err(err(format!(
+                )),
+                (FaultKind::Bitflip, Some(a)) => {
+                    let bit: u64 = a
+                        .trim()
+                        .parse()
+                        .map_err(|_| err(format!("bit '{a}' is not a whole number")))?;
+                    if bit >= 32 {
+                        return Err(err(format!(
                         "bit {bit} is out of range: it must be < 32 (and below the counter's width)"
                     )));
+                    }
+                    bit
                 }
-                bit
-            }
-            (_, Some(a)) => {
-                return Err(err(format!("{kind} takes no argument, got ':{a}'")));
-            }
-            (_, None) => 0,
-        };
+                (_, Some(a)) => {
+                    return Err(err(format!("{kind} takes no argument, got ':{a}'")));
+                }
+                (_, None) => 0,
+            };
         Ok(Injection {
             period,
             kind,

@@ -22,9 +22,7 @@ use super::inject::Alarms as _;
 use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::{LatchCounters, PlantStage};
-use super::procstat::{
-    user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause,
-};
+use super::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;

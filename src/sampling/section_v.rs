@@ -216,11 +216,13 @@ pub fn table(rows: &[SectionVRow]) -> String {
             .map_or(chunk[0].name.as_str(), |(n, _)| n);
         let cells: Vec<String> = chunk
             .iter()
-            .map(|r| match (r.outcome.max_abs_error_counts, r.outcome.status.as_str()) {
-                (Some(e), "ok") => format!("{e:8.0}"),
-                (Some(e), _) => format!("{e:7.0}*"),
-                (None, _) => format!("{:>8}", "faulted"),
-            })
+            .map(
+                |r| match (r.outcome.max_abs_error_counts, r.outcome.status.as_str()) {
+                    (Some(e), "ok") => format!("{e:8.0}"),
+                    (Some(e), _) => format!("{e:7.0}*"),
+                    (None, _) => format!("{:>8}", "faulted"),
+                },
+            )
             .collect();
         let _ = writeln!(s, "  {:28} {:6.2} {}", name, chunk[0].xr, cells.join(" "));
     }

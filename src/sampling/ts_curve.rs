@@ -403,7 +403,10 @@ pub fn table(points: &[TsPoint], paper_error_counts: f64) -> String {
 
 /// The headline: at the shortest sampling time studied, the best point.
 pub fn headline(points: &[TsPoint], paper_error_counts: f64) -> Option<String> {
-    let ts = points.iter().map(|p| p.case.ts_s).fold(f64::INFINITY, f64::min);
+    let ts = points
+        .iter()
+        .map(|p| p.case.ts_s)
+        .fold(f64::INFINITY, f64::min);
     let best = points
         .iter()
         .filter(|p| p.case.ts_s == ts && p.best && p.max_abs_error_counts.is_some())
