@@ -22,7 +22,7 @@ use super::inject::Alarms as _;
 use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::{LatchCounters, PlantStage};
-use super::procstat::{delta_at, user_hz, CpuCounters, CpuNoise};
+use super::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
 use super::stages::Stages;
 use super::timing::Timing;
@@ -333,7 +333,7 @@ pub fn run_loop_recording(
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
     let final_codes = stages.stop();
     let stopped_ns = clock.now_ns();
-    let reached: Vec<u64> = workers.iter().map(|w| w.periods).collect();
+    let reached: Vec<u64> = workers.iter().map(|w| w.periods.ran).collect();
     let panics: Vec<PanicReport> = workers
         .iter()
         .enumerate()
@@ -386,8 +386,8 @@ fn noise_summary(
         .enumerate()
         .filter_map(|(i, w)| {
             let g = w.gaps.as_ref()?.gaps;
-            let runtime_ns = w.span_ns.1.saturating_sub(w.span_ns.0);
-            let (r0, r1) = w.rusage;
+            let (first_ns, last_ns) = w.periods.span_ns;
+            let runtime_ns = last_ns.saturating_sub(first_ns);
             Some(CpuNoise {
                 worker: i,
                 core: w.core,
@@ -399,19 +399,13 @@ fn noise_summary(
                     100.0
                 },
                 longest_gap_ns: g.longest_ns,
-                gaps_own: g.own,
-                gaps_os: g.os,
-                gaps_host: g.host,
-                involuntary_switches: r1.nivcsw - r0.nivcsw,
-                page_faults: (r1.minflt + r1.majflt) - (r0.minflt + r0.majflt),
-                runqueue_wait_ns: match w.schedstat {
-                    (Some(a), Some(b)) => Some(b.wait_ns.saturating_sub(a.wait_ns)),
-                    _ => None,
+                gaps: GapsByCause {
+                    own: g.own,
+                    os: g.os,
+                    host: g.host,
                 },
-                interrupts: delta_at(&before.interrupts, &after.interrupts, w.core),
-                softirqs: delta_at(&before.softirqs, &after.softirqs, w.core),
-                steal_ns: delta_at(&before.steal_ticks, &after.steal_ticks, w.core)
-                    .map(|t| t * 1_000_000_000 / hz),
+                thread: w.thread,
+                cpu: CoreCounters::between(before, after, w.core, hz),
             })
         })
         .collect()
@@ -457,10 +451,10 @@ fn collect(
         worker_reports.push(WorkerReport {
             nodes: w.nodes.iter().map(|n| n.name()).collect(),
             core: w.core,
-            periods: w.periods,
-            release_jitter_ns: w.release_jitter.summary().into(),
-            busy_ns: w.busy.summary().into(),
-            skipped_periods: w.skipped,
+            periods: w.periods.ran,
+            release_jitter_ns: w.periods.release_jitter.summary().into(),
+            busy_ns: w.periods.busy.summary().into(),
+            skipped_periods: w.periods.skipped,
             sched_fifo: w.rt.map(|r| r.to_string()),
         });
     }
