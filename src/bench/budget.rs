@@ -18,7 +18,7 @@ use anyhow::Result;
 use serde::Serialize;
 
 use super::floor::{floor, ratio, Floor};
-use super::probe::{measure, Links, Measured, RunSetup, Target, LINKS};
+use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
@@ -67,15 +67,9 @@ pub struct BudgetRow {
     pub misses_by_cause: MissesByCause,
     /// Synthetic load per node, ns.
     pub load_ns: BTreeMap<&'static str, u64>,
-    /// Compute time of each node's step (including its synthetic load), ns.
-    pub nodes: BTreeMap<&'static str, Percentiles>,
-    /// Hop latency of each link, ns (chained: send to receive; pipelined: includes the wait for the next
-    /// period by design).
-    pub links: BTreeMap<&'static str, Percentiles>,
-    /// Links whose ends are on different cores.
-    pub cross_core_links: Vec<&'static str>,
-    /// Worker busy time per period, ns.
-    pub workers: Vec<(String, Percentiles)>,
+    /// Per node, link and worker.
+    #[serde(flatten)]
+    pub breakdown: Breakdown,
     /// Cost of one clock read, ns.
     pub clock_read_ns: f64,
     /// How late after its release the spin saw the period start (worst released worker), ns.
@@ -86,20 +80,9 @@ pub struct BudgetRow {
     pub critical_path_parts: Vec<PathPart>,
     /// Sum of the parts' medians, ns.
     pub parts_p50_sum_ns: u64,
-    /// The critical path's median, ns.
-    pub critical_path_p50_ns: u64,
-    /// The critical path's p99 (the work-bound sampling time), ns.
-    pub critical_path_p99_ns: u64,
-    /// The busiest worker's busy time per period (the plant's integration ahead included), p50, ns.
-    pub busiest_worker_p50_ns: u64,
-    /// The busiest worker's busy time per period, p99, ns.
-    pub busiest_worker_p99_ns: u64,
-    /// The work bound, p50: the larger of the critical path and the busiest worker, ns.
-    pub work_bound_p50_ns: u64,
-    /// The work bound, p99 (the work-bound sampling time), ns.
-    pub work_bound_p99_ns: u64,
-    /// Which of the two binds at p99.
-    pub binds: super::probe::Binds,
+    /// The critical path, the busiest worker and the work bound.
+    #[serde(flatten)]
+    pub work: WorkBound,
     /// Critical-path median minus the parts' medians (release lateness, clock reads, statistics), ns.
     pub unaccounted_p50_ns: i64,
     /// `ts_ns - work_bound_p99_ns`.
@@ -121,7 +104,7 @@ pub struct BudgetRow {
 
 fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
     let node = |n: &str| {
-        let p = m.nodes.get(n).copied().unwrap_or_default();
+        let p = m.breakdown.nodes.get(n).copied().unwrap_or_default();
         PathPart {
             what: format!("node {n}"),
             p50_ns: p.p50,
@@ -129,7 +112,7 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
         }
     };
     let link = |l: &str| {
-        let p = m.links.get(l).copied().unwrap_or_default();
+        let p = m.breakdown.links.get(l).copied().unwrap_or_default();
         PathPart {
             what: format!("link {l}"),
             p50_ns: p.p50,
@@ -158,6 +141,7 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
         } => {
             // the busiest worker's nodes
             let busiest = m
+                .breakdown
                 .workers
                 .iter()
                 .max_by_key(|w| w.1.p99)
@@ -204,29 +188,20 @@ pub fn budget_row(
         miss_ratio: m.miss_ratio,
         misses_by_cause: m.misses_by_cause,
         load_ns: names.iter().copied().zip(load_ns).collect(),
-        nodes: m.nodes.clone(),
-        links: m.links.clone(),
-        cross_core_links: m.cross_core_links.clone(),
-        workers: m.workers.clone(),
+        breakdown: m.breakdown.clone(),
         clock_read_ns: clock_read,
         release_jitter_ns: m.release_jitter_ns,
         e2e_latency_ns: m.e2e_latency_ns,
         critical_path_parts: ps,
         parts_p50_sum_ns: sum,
-        critical_path_p50_ns: m.critical_path_p50_ns,
-        critical_path_p99_ns: m.critical_path_p99_ns,
-        busiest_worker_p50_ns: m.busiest_worker_p50_ns,
-        busiest_worker_p99_ns: m.busiest_worker_p99_ns,
-        work_bound_p50_ns: m.work_bound_p50_ns,
-        work_bound_p99_ns: m.work_bound_p99_ns,
-        binds: m.binds,
-        unaccounted_p50_ns: m.critical_path_p50_ns as i64 - sum as i64,
-        slack_ns: ts_ns as i64 - m.work_bound_p99_ns as i64,
-        slack_p50_ns: ts_ns as i64 - m.work_bound_p50_ns as i64,
+        work: m.work,
+        unaccounted_p50_ns: m.work.critical_path_p50_ns as i64 - sum as i64,
+        slack_ns: ts_ns as i64 - m.work.work_bound_p99_ns as i64,
+        slack_p50_ns: ts_ns as i64 - m.work.work_bound_p50_ns as i64,
         floor_p50_ns: fl.floor_p50_ns,
         floor_p99_ns: fl.floor_p99_ns,
-        critical_path_over_floor_p50: ratio(m.critical_path_p50_ns, fl.floor_p50_ns),
-        critical_path_over_floor_p99: ratio(m.critical_path_p99_ns, fl.floor_p99_ns),
+        critical_path_over_floor_p50: ratio(m.work.critical_path_p50_ns, fl.floor_p50_ns),
+        critical_path_over_floor_p99: ratio(m.work.critical_path_p99_ns, fl.floor_p99_ns),
         floor: fl,
     })
 }
@@ -300,7 +275,7 @@ pub fn sweep(
                     policy: t.policy().to_string(),
                     min_ts_s: Some(*ts as f64 * 1e-9),
                     miss_ratio: m.miss_ratio,
-                    work_bound_ts_s: m.work_bound_p99_ns as f64 * 1e-9,
+                    work_bound_ts_s: m.work.work_bound_p99_ns as f64 * 1e-9,
                 },
                 None => SweepCell {
                     placement: t.placement(),
@@ -457,18 +432,18 @@ impl BudgetReport {
                     name, p.p50, p.p99, p.p999, p.max
                 );
             };
-            for (n, p) in &b.nodes {
+            for (n, p) in &b.breakdown.nodes {
                 row(&mut s, &format!("node {n}"), p);
             }
-            for (n, p) in &b.links {
-                let cross = if b.cross_core_links.contains(n) {
+            for (n, p) in &b.breakdown.links {
+                let cross = if b.breakdown.cross_core_links.contains(n) {
                     " (x-core)"
                 } else {
                     ""
                 };
                 row(&mut s, &format!("link {n}{cross}"), p);
             }
-            for (n, p) in &b.workers {
+            for (n, p) in &b.breakdown.workers {
                 row(&mut s, &format!("busy {n}"), p);
             }
             row(&mut s, "release jitter", &b.release_jitter_ns);
@@ -496,17 +471,21 @@ impl BudgetReport {
             let _ = writeln!(
                 s,
                 "critical path: p50 {} ns (unaccounted {} ns), p99 {} ns; busiest worker: p50 {} ns, p99 {} ns",
-                b.critical_path_p50_ns, b.unaccounted_p50_ns, b.critical_path_p99_ns, b.busiest_worker_p50_ns, b.busiest_worker_p99_ns
+                b.work.critical_path_p50_ns, b.unaccounted_p50_ns, b.work.critical_path_p99_ns, b.work.busiest_worker_p50_ns, b.work.busiest_worker_p99_ns
             );
             let _ = writeln!(
                 s,
                 "work bound = max(critical path, busiest worker): p50 {} ns, p99 {} ns ({} binds); slack = Ts - p99 = {} ns (at p50: {} ns)",
-                b.work_bound_p50_ns, b.work_bound_p99_ns, b.binds, b.slack_ns, b.slack_p50_ns
+                b.work.work_bound_p50_ns, b.work.work_bound_p99_ns, b.work.binds, b.slack_ns, b.slack_p50_ns
             );
             let _ = writeln!(
                 s,
                 "{}",
-                floor_line(&b.floor, b.critical_path_p50_ns, b.critical_path_p99_ns)
+                floor_line(
+                    &b.floor,
+                    b.work.critical_path_p50_ns,
+                    b.work.critical_path_p99_ns
+                )
             );
         }
         if let Some(sw) = &self.sweep {

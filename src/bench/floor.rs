@@ -285,7 +285,7 @@ pub fn floor(
     samples: usize,
 ) -> Floor {
     let node = |n: &'static str| {
-        let p = m.nodes.get(n).copied().unwrap_or_default();
+        let p = m.breakdown.nodes.get(n).copied().unwrap_or_default();
         (n, p.p50, p.p99)
     };
     let plant_core = m.node_cores.get("plant").copied();
@@ -301,7 +301,7 @@ pub fn floor(
                 ) else {
                     continue;
                 };
-                if !m.cross_core_links.contains(name) {
+                if !m.breakdown.cross_core_links.contains(name) {
                     continue;
                 }
                 let mut v = pingpong_of_link(i, samples, capacity, (a, b));
@@ -315,7 +315,7 @@ pub fn floor(
                         let mut v = r.one_way_ns;
                         percentiles(&mut v).p50
                     });
-                let hop = m.links.get(name).map_or(0, |l| l.p50);
+                let hop = m.breakdown.links.get(name).map_or(0, |l| l.p50);
                 hops.push(HopFloor {
                     link: name,
                     from_core: a,
@@ -340,7 +340,7 @@ pub fn floor(
         Policy::Pipelined => {
             // the worker whose stages' floor is the largest
             let mut best: (Vec<(&'static str, u64, u64)>, bool, u64) = (Vec::new(), false, 0);
-            for (nodes, _) in &m.workers {
+            for (nodes, _) in &m.breakdown.workers {
                 let mut b = Vec::new();
                 let mut plant = false;
                 for n in nodes.split('+') {
@@ -404,6 +404,7 @@ pub fn ratio(a: u64, b: u64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bench::probe::{Breakdown, WorkBound};
 
     /// The frame sizes are those of the types the links carry, header included.
     #[test]
@@ -444,28 +445,24 @@ mod tests {
             misses_by_cause: Default::default(),
             own_miss_ratio: 0.0,
             e2e_latency_ns: p(1000, 2000),
-            critical_path_p50_ns: 1000,
-            critical_path_p99_ns: 2000,
-            busiest_worker_p50_ns: 900,
-            busiest_worker_p99_ns: 1900,
-            work_bound_p50_ns: 1000,
-            work_bound_p99_ns: 2000,
-            binds: crate::bench::probe::Binds::CriticalPath,
-            nodes: [
-                ("plant", p(500, 900)),
-                ("encoder", p(40, 90)),
-                ("control", p(60, 120)),
-                ("dac", p(30, 70)),
-            ]
-            .into_iter()
-            .collect(),
-            links: LINKS.iter().map(|l| (l.0, p(300, 600))).collect(),
-            cross_core_links: cross,
+            work: WorkBound::new((1000, 2000), (900, 1900)),
             release_jitter_ns: p(20, 40),
-            workers: vec![
-                ("plant+encoder+dac".into(), p(900, 1900)),
-                ("control".into(), p(100, 200)),
-            ],
+            breakdown: Breakdown {
+                nodes: [
+                    ("plant", p(500, 900)),
+                    ("encoder", p(40, 90)),
+                    ("control", p(60, 120)),
+                    ("dac", p(30, 70)),
+                ]
+                .into_iter()
+                .collect(),
+                links: LINKS.iter().map(|l| (l.0, p(300, 600))).collect(),
+                cross_core_links: cross,
+                workers: vec![
+                    ("plant+encoder+dac".into(), p(900, 1900)),
+                    ("control".into(), p(100, 200)),
+                ],
+            },
             max_abs_error_counts: [0.0; 3],
             plant_fault: None,
             cores: vec![0, 1],

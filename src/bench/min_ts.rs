@@ -330,7 +330,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             (Some((ts, _)), Some(m)) => (Some(*ts as f64 * 1e-9), Some(m)),
             (_, m) => (None, m),
         };
-        let work_p50 = m.as_ref().map_or(0, |m| m.work_bound_p50_ns);
+        let work_p50 = m.as_ref().map_or(0, |m| m.work.work_bound_p50_ns);
         let used = m.as_ref().map(|m| m.cores.clone()).unwrap_or_default();
         let noise_min = noise
             .on_cores(&used)
@@ -341,18 +341,19 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 return None;
             }
             let mut v: Vec<u64> = m
+                .breakdown
                 .cross_core_links
                 .iter()
                 // the plant takes the D/A codes at its next release by design: that hop waits a period
                 .filter(|l| **l != "dac->plant")
-                .filter_map(|l| m.links.get(l).map(|p| p.p50))
+                .filter_map(|l| m.breakdown.links.get(l).map(|p| p.p50))
                 .collect();
             (!v.is_empty()).then(|| median(&mut v) as u64)
         });
         // The loop-bound search: the same search on the own-caused miss ratio, from the work bound up.
         let lb_start = m
             .as_ref()
-            .map_or(opts.search.start_ns, |m| m.critical_path_p99_ns)
+            .map_or(opts.search.start_ns, |m| m.work.critical_path_p99_ns)
             .clamp(opts.search.min_ns.max(1), opts.search.max_ns);
         let lb = search(
             &SearchSpec {
@@ -393,8 +394,8 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                     ));
                     let mm = run_at(ts, cycles)?;
                     // a run in which no D/A value latched at all measured no work: left out, counted
-                    if mm.critical_path_p99_ns > 0 {
-                        v.push(mm.critical_path_p99_ns);
+                    if mm.work.critical_path_p99_ns > 0 {
+                        v.push(mm.work.critical_path_p99_ns);
                     }
                 }
                 let mut sorted = v.clone();
@@ -424,9 +425,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         });
         let (cp50, cp99, bw50) = m.as_ref().map_or((0, 0, 0), |m| {
             (
-                m.critical_path_p50_ns,
-                m.critical_path_p99_ns,
-                m.busiest_worker_p50_ns,
+                m.work.critical_path_p50_ns,
+                m.work.critical_path_p99_ns,
+                m.work.busiest_worker_p50_ns,
             )
         });
         results.push(MinTsResult {
@@ -458,9 +459,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             misses_by_cause: m.as_ref().map(|m| m.misses_by_cause).unwrap_or_default(),
             work_bound_ts_s: m
                 .as_ref()
-                .map_or(0.0, |m| m.work_bound_p99_ns as f64 * 1e-9),
+                .map_or(0.0, |m| m.work.work_bound_p99_ns as f64 * 1e-9),
             work_p50_s: work_p50 as f64 * 1e-9,
-            binds: m.as_ref().map(|m| m.binds),
+            binds: m.as_ref().map(|m| m.work.binds),
             e2e_latency_ns: m.as_ref().map(|m| m.e2e_latency_ns).unwrap_or_default(),
             noise_min_ts_s: noise_min,
             vs_noise: min_ts.zip(noise_min).map(|(t, n)| t / n),

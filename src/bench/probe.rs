@@ -125,15 +125,60 @@ impl fmt::Display for Binds {
     }
 }
 
-/// The work bound from the critical path and the busiest worker (p50, p99 each): the larger of the two at
-/// each percentile, and which one binds at p99.
-pub fn combine(critical: (u64, u64), busiest: (u64, u64)) -> (u64, u64, Binds) {
-    let binds = if busiest.1 > critical.1 {
-        Binds::BusiestWorker
-    } else {
-        Binds::CriticalPath
-    };
-    (critical.0.max(busiest.0), critical.1.max(busiest.1), binds)
+/// The work bound of one run: the critical path of a period and the busiest worker's busy time per
+/// period (p50 and p99 each), the larger of the two at each percentile, and which one binds at p99 (see
+/// [`work_bound`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct WorkBound {
+    /// The critical path of one period at p50, ns (chained: sample to latch; pipelined: the busiest
+    /// worker).
+    pub critical_path_p50_ns: u64,
+    /// The critical path at p99, ns.
+    pub critical_path_p99_ns: u64,
+    /// The busiest worker's busy time per period (its stages plus the plant's integration ahead), p50, ns.
+    pub busiest_worker_p50_ns: u64,
+    /// The busiest worker's busy time per period, p99, ns.
+    pub busiest_worker_p99_ns: u64,
+    /// The work bound at p50: the larger of the critical path and the busiest worker, ns.
+    pub work_bound_p50_ns: u64,
+    /// The work bound at p99 (the work-bound sampling time), ns.
+    pub work_bound_p99_ns: u64,
+    /// Which of the two binds at p99.
+    pub binds: Binds,
+}
+
+impl WorkBound {
+    /// The work bound from the critical path and the busiest worker, `(p50, p99)` each, ns.
+    pub fn new(critical: (u64, u64), busiest: (u64, u64)) -> WorkBound {
+        let binds = if busiest.1 > critical.1 {
+            Binds::BusiestWorker
+        } else {
+            Binds::CriticalPath
+        };
+        WorkBound {
+            critical_path_p50_ns: critical.0,
+            critical_path_p99_ns: critical.1,
+            busiest_worker_p50_ns: busiest.0,
+            busiest_worker_p99_ns: busiest.1,
+            work_bound_p50_ns: critical.0.max(busiest.0),
+            work_bound_p99_ns: critical.1.max(busiest.1),
+            binds,
+        }
+    }
+}
+
+/// Where one run's time went, per node, link and worker.
+#[derive(Debug, Clone, Serialize)]
+pub struct Breakdown {
+    /// Compute time of each node's step (including its synthetic load), ns.
+    pub nodes: BTreeMap<&'static str, Percentiles>,
+    /// Hop latency of each link, ns (empty for the plain loop; chained: send to receive; pipelined:
+    /// includes the wait for the next period by design).
+    pub links: BTreeMap<&'static str, Percentiles>,
+    /// Links whose two ends ran on different workers.
+    pub cross_core_links: Vec<&'static str>,
+    /// Busy time of each worker per period, ns, with its nodes.
+    pub workers: Vec<(String, Percentiles)>,
 }
 
 /// What one run measured, in the terms the benchmark and the budget use.
@@ -152,30 +197,12 @@ pub struct Measured {
     pub own_miss_ratio: f64,
     /// Sample (release) instant to D/A latch, ns.
     pub e2e_latency_ns: Percentiles,
-    /// Critical-path time of one period at p50 and p99, ns (see [`work_bound`]).
-    pub critical_path_p50_ns: u64,
-    /// p99 of the critical-path time, ns.
-    pub critical_path_p99_ns: u64,
-    /// The busiest worker's busy time per period (its stages plus the plant's integration ahead), p50, ns.
-    pub busiest_worker_p50_ns: u64,
-    /// The busiest worker's busy time per period, p99, ns.
-    pub busiest_worker_p99_ns: u64,
-    /// The work bound at p50: the larger of the critical path and the busiest worker, ns.
-    pub work_bound_p50_ns: u64,
-    /// The work bound at p99 (the work-bound sampling time), ns.
-    pub work_bound_p99_ns: u64,
-    /// Which of the two binds at p99.
-    pub binds: Binds,
-    /// Compute time of each node's step, ns.
-    pub nodes: BTreeMap<&'static str, Percentiles>,
-    /// Hop latency of each link, ns (empty for the plain loop).
-    pub links: BTreeMap<&'static str, Percentiles>,
-    /// Links whose two ends ran on different workers.
-    pub cross_core_links: Vec<&'static str>,
+    /// The critical path, the busiest worker and the work bound.
+    pub work: WorkBound,
     /// Release lateness of the released worker with the largest p99, ns.
     pub release_jitter_ns: Percentiles,
-    /// Busy time of each worker per period, ns, with its nodes.
-    pub workers: Vec<(String, Percentiles)>,
+    /// Per node, link and worker.
+    pub breakdown: Breakdown,
     /// Largest tracking error of each joint, counts.
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
@@ -297,7 +324,6 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
             let path: Percentiles = r.path.summary().into();
-            let (wb50, wb99, binds) = combine((path.p50, path.p99), (busy.p50, busy.p99));
             let mut nodes = BTreeMap::new();
             for (i, n) in NodeId::ALL.iter().enumerate() {
                 nodes.insert(n.name(), r.compute[i].summary().into());
@@ -309,18 +335,14 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
                 misses_by_cause: r.misses_by_cause,
                 own_miss_ratio: r.misses_by_cause.own as f64 / r.cycles.max(1) as f64,
                 e2e_latency_ns: e2e,
-                critical_path_p50_ns: path.p50,
-                critical_path_p99_ns: path.p99,
-                busiest_worker_p50_ns: busy.p50,
-                busiest_worker_p99_ns: busy.p99,
-                work_bound_p50_ns: wb50,
-                work_bound_p99_ns: wb99,
-                binds,
-                nodes,
-                links: BTreeMap::new(),
-                cross_core_links: Vec::new(),
+                work: WorkBound::new((path.p50, path.p99), (busy.p50, busy.p99)),
                 release_jitter_ns: r.release_jitter.summary().into(),
-                workers: vec![("plant+encoder+control+dac".into(), busy)],
+                breakdown: Breakdown {
+                    nodes,
+                    links: BTreeMap::new(),
+                    cross_core_links: Vec::new(),
+                    workers: vec![("plant+encoder+control+dac".into(), busy)],
+                },
                 cores: r.core.into_iter().collect(),
                 node_cores: r
                     .core
@@ -335,9 +357,6 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
 
 /// The benchmark's view of a runtime report.
 pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
-    let (p50, p99) = work_bound(r);
-    let busiest = busiest_worker(r);
-    let (wb50, wb99, binds) = combine((p50, p99), busiest);
     let cross = LINKS
         .iter()
         .filter(|(_, a, b)| placement.worker_of(*a) != placement.worker_of(*b))
@@ -360,22 +379,18 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
             0.0
         },
         e2e_latency_ns: r.e2e_latency_ns,
-        critical_path_p50_ns: p50,
-        critical_path_p99_ns: p99,
-        busiest_worker_p50_ns: busiest.0,
-        busiest_worker_p99_ns: busiest.1,
-        work_bound_p50_ns: wb50,
-        work_bound_p99_ns: wb99,
-        binds,
-        nodes: r.nodes.clone(),
-        links: r.links.clone(),
-        cross_core_links: cross,
+        work: WorkBound::new(work_bound(r), busiest_worker(r)),
         release_jitter_ns: jitter,
-        workers: r
-            .workers
-            .iter()
-            .map(|w| (w.nodes.join("+"), w.busy_ns))
-            .collect(),
+        breakdown: Breakdown {
+            nodes: r.nodes.clone(),
+            links: r.links.clone(),
+            cross_core_links: cross,
+            workers: r
+                .workers
+                .iter()
+                .map(|w| (w.nodes.join("+"), w.busy_ns))
+                .collect(),
+        },
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
         cores: r.workers.iter().filter_map(|w| w.core).collect(),
