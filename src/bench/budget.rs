@@ -23,7 +23,7 @@ use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
 use crate::runtime::causes::MissesByCause;
 use crate::runtime::clock::Clock;
-use crate::runtime::report::Percentiles;
+use crate::runtime::report::{PercentileTable, Percentiles};
 use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
@@ -420,20 +420,10 @@ impl BudgetReport {
                     .filter(|(_, v)| **v > 0)
                     .collect::<Vec<_>>()
             );
-            let _ = writeln!(
-                s,
-                "{:<28} {:>9} {:>9} {:>9} {:>9}  (ns)",
-                "", "p50", "p99", "p99.9", "max"
-            );
-            let row = |s: &mut String, name: &str, p: &Percentiles| {
-                let _ = writeln!(
-                    s,
-                    "{:<28} {:>9} {:>9} {:>9} {:>9}",
-                    name, p.p50, p.p99, p.p999, p.max
-                );
-            };
+            let table = PercentileTable { name: 28, max: 9 };
+            table.header(&mut s, "");
             for (n, p) in &b.breakdown.nodes {
-                row(&mut s, &format!("node {n}"), p);
+                table.row(&mut s, &format!("node {n}"), p);
             }
             for (n, p) in &b.breakdown.links {
                 let cross = if b.breakdown.cross_core_links.contains(n) {
@@ -441,13 +431,13 @@ impl BudgetReport {
                 } else {
                     ""
                 };
-                row(&mut s, &format!("link {n}{cross}"), p);
+                table.row(&mut s, &format!("link {n}{cross}"), p);
             }
             for (n, p) in &b.breakdown.workers {
-                row(&mut s, &format!("busy {n}"), p);
+                table.row(&mut s, &format!("busy {n}"), p);
             }
-            row(&mut s, "release jitter", &b.release_jitter_ns);
-            row(&mut s, "end-to-end (sample->latch)", &b.e2e_latency_ns);
+            table.row(&mut s, "release jitter", &b.release_jitter_ns);
+            table.row(&mut s, "end-to-end (sample->latch)", &b.e2e_latency_ns);
             let _ = writeln!(s, "clock read: {:.1} ns", b.clock_read_ns);
             let path: Vec<String> = b
                 .critical_path_parts

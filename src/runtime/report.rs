@@ -39,6 +39,38 @@ impl From<Quantiles> for Percentiles {
     }
 }
 
+/// The readable table of [`Percentiles`] rows the run and budget reports print: a first column `name`
+/// wide, three 9-wide columns and a last one `max` wide, in ns.
+#[derive(Debug, Clone, Copy)]
+pub struct PercentileTable {
+    /// Width of the row names' column.
+    pub name: usize,
+    /// Width of the max column.
+    pub max: usize,
+}
+
+impl PercentileTable {
+    /// The header line: `first` over the names, then the column names and `(ns)`.
+    pub fn header(self, s: &mut String, first: &str) {
+        let (w, m) = (self.name, self.max);
+        let _ = writeln!(
+            s,
+            "{first:<w$} {:>9} {:>9} {:>9} {:>m$}  (ns)",
+            "p50", "p99", "p99.9", "max"
+        );
+    }
+
+    /// One row.
+    pub fn row(self, s: &mut String, name: &str, p: &Percentiles) {
+        let (w, m) = (self.name, self.max);
+        let _ = writeln!(
+            s,
+            "{name:<w$} {:>9} {:>9} {:>9} {:>m$}",
+            p.p50, p.p99, p.p999, p.max
+        );
+    }
+}
+
 /// Tracking of the references.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Tracking {
@@ -363,28 +395,18 @@ impl RunReport {
         if let Some(f) = &self.plant_fault {
             let _ = writeln!(s, "plant fault: {f}");
         }
-        let _ = writeln!(
-            s,
-            "{:<22} {:>9} {:>9} {:>9} {:>11}  (ns)",
-            "latency", "p50", "p99", "p99.9", "max"
-        );
-        let row = |s: &mut String, name: &str, p: &Percentiles| {
-            let _ = writeln!(
-                s,
-                "{:<22} {:>9} {:>9} {:>9} {:>11}",
-                name, p.p50, p.p99, p.p999, p.max
-            );
-        };
-        row(&mut s, "end-to-end", &self.e2e_latency_ns);
+        let table = PercentileTable { name: 22, max: 11 };
+        table.header(&mut s, "latency");
+        table.row(&mut s, "end-to-end", &self.e2e_latency_ns);
         for (n, p) in &self.nodes {
-            row(&mut s, &format!("node {n}"), p);
+            table.row(&mut s, &format!("node {n}"), p);
         }
         for (n, p) in &self.links {
-            row(&mut s, &format!("link {n}"), p);
+            table.row(&mut s, &format!("link {n}"), p);
         }
         for (i, w) in self.workers.iter().enumerate() {
             if w.release_jitter_ns.max > 0 {
-                row(
+                table.row(
                     &mut s,
                     &format!("release jitter w{i}"),
                     &w.release_jitter_ns,
