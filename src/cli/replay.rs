@@ -6,14 +6,14 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use crate::report::files::{check_output_path, OutputSet};
+use crate::report::files::OutputSet;
 use crate::runtime::inject::{FaultKind, Injection};
 use crate::runtime::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 
-use super::run::{interrupt_flag, trace_csv, RunArgs, OUT_FILES};
+use super::run::{check_trace_and_out, interrupt_flag, trace_csv, RunArgs};
 
 /// The record's header for the effective scenario `s` (flags applied). A robot parameter file is named by
 /// its absolute path (the replay reads it again). Refuses faults a replay cannot reproduce: those that
@@ -215,16 +215,7 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
     if format!("{bare:?}") != format!("{args:?}") {
         bail!("--replay takes only --trace, --out and --json: the record holds the scenario and the flags");
     }
-    if let Some(p) = &args.trace {
-        check_output_path(p).context("--trace")?;
-    }
-    if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
-        for name in OUT_FILES {
-            check_output_path(&dir.join(name)).context("--out")?;
-        }
-    }
+    check_trace_and_out(args)?;
     let r = replay_file(path, args.trace.is_some() || args.out.is_some())?;
     let mut outputs = OutputSet::new();
     if let Some(trace) = &r.trace {

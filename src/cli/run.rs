@@ -319,16 +319,7 @@ pub fn execute_watching(
         }
         None => None,
     };
-    if let Some(path) = &args.trace {
-        check_output_path(path).context("--trace")?;
-    }
-    if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
-        for name in OUT_FILES {
-            check_output_path(&dir.join(name)).context("--out")?;
-        }
-    }
+    check_trace_and_out(args)?;
     let trace = args.trace.is_some() || args.out.is_some();
     s.check_sizes(trace, &|key| flag_or_key(args, key))?;
     let mut built = s.build(trace, args.harden)?;
@@ -402,6 +393,25 @@ pub fn execute_watching(
     }
     outputs.commit()?;
     Ok((report, built.laws))
+}
+
+/// Checks the paths `--trace FILE` and `--out DIR` will write (creating the folder), before the run: a bad
+/// one costs nothing.
+///
+/// # Errors
+/// A path that cannot be written, or a folder that cannot be created, naming the flag.
+pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
+    if let Some(path) = &args.trace {
+        check_output_path(path).context("--trace")?;
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
+        for name in OUT_FILES {
+            check_output_path(&dir.join(name)).context("--out")?;
+        }
+    }
+    Ok(())
 }
 
 /// What `--out DIR` writes into its folder.
