@@ -13,7 +13,7 @@ use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 
-use super::run::{check_trace_and_out, interrupt_flag, trace_csv, RunArgs};
+use super::run::{check_trace_and_out, interrupt_flag, stage_trace_and_out, RunArgs};
 
 /// The record's header for the effective scenario `s` (flags applied). A robot parameter file is named by
 /// its absolute path (the replay reads it again). Refuses faults a replay cannot reproduce: those that
@@ -219,12 +219,7 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
     let r = replay_file(path, args.trace.is_some() || args.out.is_some())?;
     let mut outputs = OutputSet::new();
     if let Some(trace) = &r.trace {
-        let csv = trace_csv(trace)?;
-        if let Some(p) = &args.trace {
-            outputs.add(p, &csv).context("--trace")?;
-        }
-        if let Some(dir) = &args.out {
-            outputs.add(&dir.join("trace.csv"), &csv)?;
+        stage_trace_and_out(args, &mut outputs, trace, &r.report, || {
             let mut s = Scenario::from_toml_str(&r.header.scenario_toml, Path::new("/"))?;
             s.robot.params_text = r.header.robot_toml.clone();
             let params = s.robot.params()?;
@@ -233,13 +228,8 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
                 "{}: replay of {} {} {}",
                 s.name, r.header.placement, r.header.mode, r.header.policy
             );
-            let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
-            outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
-            outputs.add(
-                &dir.join("report.json"),
-                serde_json::to_string_pretty(&r.report)?.as_bytes(),
-            )?;
-        }
+            Ok((counts_per_rad, title))
+        })?;
     }
     outputs.commit()?;
     if args.json {

@@ -369,12 +369,7 @@ pub fn execute_watching(
     };
     bar.finish_and_clear();
     if let Some(trace) = &report.trace {
-        let csv = trace_csv(trace)?;
-        if let Some(path) = &args.trace {
-            outputs.add(path, &csv).context("--trace")?;
-        }
-        if let Some(dir) = &args.out {
-            outputs.add(&dir.join("trace.csv"), &csv)?;
+        stage_trace_and_out(args, &mut outputs, trace, &report, || {
             let title = format!(
                 "{}: {} {} {}, Ts = {:.1} us",
                 s.name,
@@ -383,13 +378,8 @@ pub fn execute_watching(
                 report.policy,
                 report.ts_s * 1e6
             );
-            let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
-            outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
-            outputs.add(
-                &dir.join("report.json"),
-                serde_json::to_string_pretty(&report)?.as_bytes(),
-            )?;
-        }
+            Ok((counts_per_rad, title))
+        })?;
     }
     outputs.commit()?;
     Ok((report, built.laws))
@@ -410,6 +400,36 @@ pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
         for name in OUT_FILES {
             check_output_path(&dir.join(name)).context("--out")?;
         }
+    }
+    Ok(())
+}
+
+/// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the
+/// tracking plot and `report` as report.json. `plot` gives the plot's encoder counts per motor radian and
+/// its title; it is asked only for the folder.
+///
+/// # Errors
+/// A trace that does not format, a plot that does not render, or a file that cannot be staged.
+pub(crate) fn stage_trace_and_out(
+    args: &RunArgs,
+    outputs: &mut OutputSet,
+    trace: &crate::runtime::trace::Trace,
+    report: &impl serde::Serialize,
+    plot: impl FnOnce() -> Result<(f64, String)>,
+) -> Result<()> {
+    let csv = trace_csv(trace)?;
+    if let Some(path) = &args.trace {
+        outputs.add(path, &csv).context("--trace")?;
+    }
+    if let Some(dir) = &args.out {
+        outputs.add(&dir.join("trace.csv"), &csv)?;
+        let (counts_per_rad, title) = plot()?;
+        let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
+        outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
+        outputs.add(
+            &dir.join("report.json"),
+            serde_json::to_string_pretty(report)?.as_bytes(),
+        )?;
     }
     Ok(())
 }
