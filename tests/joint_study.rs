@@ -144,6 +144,7 @@ fn disturbance_errors_match_design_model() {
         let model = Response::of(&cfg, scheme);
         let step = find(results, scheme, DisturbanceKind::Step, true)
             .metrics
+            .disturbance
             .disturbance_only_peak_rad;
         let step_model = model.step_peak(volts_per_nm * 1.0);
         let tol = if scheme == Scheme::Pppi { 0.10 } else { 0.25 };
@@ -153,6 +154,7 @@ fn disturbance_errors_match_design_model() {
         );
         let sine = find(results, scheme, DisturbanceKind::Sine, true)
             .metrics
+            .disturbance
             .disturbance_only_peak_rad;
         let sine_model = model.sine_amplitude(volts_per_nm * 0.2, 10.0);
         assert!(
@@ -162,6 +164,7 @@ fn disturbance_errors_match_design_model() {
     }
     let ppi = find(results, Scheme::Ppi, DisturbanceKind::Step, true)
         .metrics
+        .disturbance
         .disturbance_only_peak_rad;
     assert!(ppi > Response::of(&cfg, Scheme::Ppi).step_peak(volts_per_nm));
 }
@@ -258,7 +261,8 @@ fn euler_filter_spoils_the_acceleration_loop() {
         euler.metrics.saturated_samples
     );
     assert!(
-        euler.metrics.peak_disturbance_error_rad > 2.0 * zoh.metrics.peak_disturbance_error_rad
+        euler.metrics.disturbance.peak_disturbance_error_rad
+            > 2.0 * zoh.metrics.disturbance.peak_disturbance_error_rad
     );
 }
 

@@ -31,6 +31,20 @@ pub struct RunMetrics {
     pub max_abs_error_rad: f64,
     /// RMS error over the run, rad.
     pub rms_error_rad: f64,
+    /// The response to the disturbance, after its onset.
+    #[serde(flatten)]
+    pub disturbance: DisturbanceResponse,
+    /// Time after the move's end until `|e|` stays within 1 % of the move size, s.
+    pub move_settle_time_s: Option<f64>,
+    /// Sampling periods with a drive limit (100 V or 10 A) active.
+    pub saturated_samples: u64,
+    /// Non-finite commands or drive states met during the run (0 in a healthy run).
+    pub nonfinite_samples: u64,
+}
+
+/// The error a run's disturbance causes after its onset (see the module docs for the definitions).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DisturbanceResponse {
     /// Step: `max |e|` after the onset; sine: `max |e - e0|` after the onset, rad.
     pub peak_disturbance_error_rad: f64,
     /// Time at which that peak occurs, s.
@@ -39,12 +53,6 @@ pub struct RunMetrics {
     pub disturbance_only_peak_rad: f64,
     /// Step: time from onset until `|e - e0|` stays within the recovery band, s; sine: `None`.
     pub recovery_time_s: Option<f64>,
-    /// Time after the move's end until `|e|` stays within 1 % of the move size, s.
-    pub move_settle_time_s: Option<f64>,
-    /// Sampling periods with a drive limit (100 V or 10 A) active.
-    pub saturated_samples: u64,
-    /// Non-finite commands or drive states met during the run (0 in a healthy run).
-    pub nonfinite_samples: u64,
 }
 
 /// Index of the first sample at or after `t_s` (`len` if none).
@@ -116,10 +124,12 @@ pub fn measure(
     RunMetrics {
         max_abs_error_rad: max_abs,
         rms_error_rad: rms,
-        peak_disturbance_error_rad: peak,
-        peak_disturbance_time_s: peak_t,
-        disturbance_only_peak_rad: only_peak,
-        recovery_time_s: recovery,
+        disturbance: DisturbanceResponse {
+            peak_disturbance_error_rad: peak,
+            peak_disturbance_time_s: peak_t,
+            disturbance_only_peak_rad: only_peak,
+            recovery_time_s: recovery,
+        },
         move_settle_time_s: settle,
         saturated_samples: h.saturated.iter().filter(|&&s| s).count() as u64,
         nonfinite_samples: nonfinite,
@@ -159,10 +169,10 @@ mod tests {
             feedforward: false,
         };
         let m = measure(&cfg, spec, &h, None, 0);
-        assert!((m.peak_disturbance_error_rad - 0.1).abs() < 1e-12);
-        assert!((m.peak_disturbance_time_s - 0.2).abs() < 1e-9);
+        assert!((m.disturbance.peak_disturbance_error_rad - 0.1).abs() < 1e-12);
+        assert!((m.disturbance.peak_disturbance_time_s - 0.2).abs() < 1e-9);
         // 0.1 e^{-x/0.02} <= 0.005 from x = 0.02 ln 20 = 59.9 ms: the first sample inside is at 60 ms.
-        let rec = m.recovery_time_s.unwrap();
+        let rec = m.disturbance.recovery_time_s.unwrap();
         assert!((rec - 0.060).abs() < 1e-9, "{rec}");
         assert_eq!(m.max_abs_error_rad, 0.1);
         let sine = measure(
@@ -175,14 +185,14 @@ mod tests {
             Some(&vec![0.01; h.t_s.len()]),
             0,
         );
-        assert_eq!(sine.recovery_time_s, None);
+        assert_eq!(sine.disturbance.recovery_time_s, None);
         // The undisturbed error is subtracted: the peak of |e - 0.01| is at the pulse's top.
-        assert!((sine.peak_disturbance_error_rad - 0.09).abs() < 1e-12);
+        assert!((sine.disturbance.peak_disturbance_error_rad - 0.09).abs() < 1e-12);
         // The step's raw peak keeps a tail the disturbance-only one drops.
         let mut tail = h.clone();
         tail.error_rad[200] += 0.5;
         let m = measure(&cfg, spec, &tail, Some(&h.error_rad), 0);
-        assert!((m.peak_disturbance_error_rad - 0.6).abs() < 1e-12);
-        assert!((m.disturbance_only_peak_rad - 0.5).abs() < 1e-12);
+        assert!((m.disturbance.peak_disturbance_error_rad - 0.6).abs() < 1e-12);
+        assert!((m.disturbance.disturbance_only_peak_rad - 0.5).abs() < 1e-12);
     }
 }

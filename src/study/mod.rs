@@ -28,7 +28,7 @@ use deltaloop_sim::joint_drive::{DriveError, DriveParams, JointDrive};
 use serde::Serialize;
 
 pub use control::VelocitySource;
-pub use metrics::RunMetrics;
+pub use metrics::{DisturbanceResponse, RunMetrics};
 
 /// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper), also the schemes of the sampling
 /// studies ([`crate::sampling`]).
@@ -447,12 +447,12 @@ pub fn peak_ratios(results: &[RunResult]) -> Vec<PeakRatio> {
             };
             if let (Some(a), Some(b)) = (find(Scheme::Ppi), find(Scheme::Pppi)) {
                 let (x, y) = (
-                    a.metrics.peak_disturbance_error_rad,
-                    b.metrics.peak_disturbance_error_rad,
+                    a.metrics.disturbance.peak_disturbance_error_rad,
+                    b.metrics.disturbance.peak_disturbance_error_rad,
                 );
                 let (xo, yo) = (
-                    a.metrics.disturbance_only_peak_rad,
-                    b.metrics.disturbance_only_peak_rad,
+                    a.metrics.disturbance.disturbance_only_peak_rad,
+                    b.metrics.disturbance.disturbance_only_peak_rad,
                 );
                 out.push(PeakRatio {
                     disturbance,
