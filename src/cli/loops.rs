@@ -32,18 +32,28 @@ pub struct LoopArgs {
     /// (/proc/sys/kernel/sched_rt_runtime_us) pauses them for the rest of each second after 0.95 s.
     #[arg(long, value_name = "PRIO", num_args = 0..=1, default_missing_value = "50")]
     pub harden: Option<i32>,
-    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
-    /// hybrid (sleep to a margin before the release, spin the rest).
-    #[arg(long, value_name = "MODE")]
-    pub wait: Option<WaitMode>,
-    /// The hybrid wait's margin, us (default: measured, the p99 wake-up lateness of a sleep plus 5 us).
-    #[arg(long, value_name = "US", allow_negative_numbers = true)]
-    pub wait_margin_us: Option<f64>,
+    /// How released threads wait.
+    #[command(flatten)]
+    pub wait: WaitArgs,
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
     /// recorded lockstep trace (`deltaloop run --mode lockstep --trace FILE`) at each release: controller-only
     /// (the runtime's placements only; the plain loop is left out).
     #[arg(long, value_name = "sim|replay:FILE")]
     pub plant: Option<PlantSource>,
+}
+
+/// `--wait` and `--wait-margin-us`: how released threads wait for their releases (flattened into `run` and
+/// [`LoopArgs`]).
+#[derive(Debug, Args, Clone, Default)]
+pub struct WaitArgs {
+    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
+    /// hybrid (sleep to a margin before the release, spin the rest).
+    #[arg(long, value_name = "MODE")]
+    pub wait: Option<WaitMode>,
+    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of a sleep
+    /// plus 5 us).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub wait_margin_us: Option<f64>,
 }
 
 /// [`LoopArgs`] checked.
@@ -71,7 +81,7 @@ impl LoopArgs {
         let load_ns = crate::cli::budget::parse_loads(&self.load_ns)?;
         let replay = load_replay(self.plant.as_ref())?;
         let harden = crate::cli::bench::check_harden(self.harden)?;
-        let wait = wait_from_flags(self.wait, self.wait_margin_us)?;
+        let wait = wait_from_flags(self.wait.wait, self.wait.wait_margin_us)?;
         Ok(Loops {
             plain: !self.no_plain && replay.is_none(),
             placements,

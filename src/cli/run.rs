@@ -1,6 +1,6 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
-use crate::runtime::wait::WaitMode;
+use crate::cli::loops::WaitArgs;
 use std::path::PathBuf;
 
 use crate::report::files::{check_output_path, OutputSet};
@@ -37,14 +37,9 @@ pub struct RunArgs {
     /// (default), skip goes straight to the current period and counts the skipped ones as misses.
     #[arg(long, value_name = "OVERRUN")]
     pub overrun: Option<Overrun>,
-    /// How released workers wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
-    /// hybrid (sleep to a margin before the release, spin the rest).
-    #[arg(long, value_name = "MODE")]
-    pub wait: Option<WaitMode>,
-    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of a sleep
-    /// plus 5 us).
-    #[arg(long, value_name = "US", allow_negative_numbers = true)]
-    pub wait_margin_us: Option<f64>,
+    /// How the released workers wait.
+    #[command(flatten)]
+    pub wait: WaitArgs,
     /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
     #[arg(long, value_name = "P")]
     pub placement: Option<String>,
@@ -216,11 +211,11 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if let Some(n) = args.substeps {
         s.robot.substeps = n;
     }
-    if let Some(w) = args.wait {
+    if let Some(w) = args.wait.wait {
         s.timing.wait = w;
     }
-    if args.wait_margin_us.is_some() {
-        s.timing.wait_margin_us = args.wait_margin_us;
+    if args.wait.wait_margin_us.is_some() {
+        s.timing.wait_margin_us = args.wait.wait_margin_us;
     }
     if let Some(ms) = args.watchdog_ms {
         s.timing.watchdog_ms = ms;
