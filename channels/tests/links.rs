@@ -90,35 +90,29 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize) {
     }
     let (tx_stats, fulls) = producer.join().unwrap();
     assert!(rx.try_recv().is_none(), "{kind}: a frame beyond N appeared");
-    assert!(rx.is_abandoned());
+    assert!(rx.is_abandoned(), "{kind}");
     let r = LinkReport::new(&tx_stats, rx.stats());
-    assert_eq!(r.sent, N);
-    assert_eq!(r.received, N);
-    assert_eq!(r.full_events, fulls, "every refused send is counted once");
-    assert_eq!((r.lost, r.duplicated, r.reordered, r.stale), (0, 0, 0, 0));
-    assert_eq!(r.hop_samples, N);
-    assert_eq!((r.hop_min_ns, r.hop_max_ns), (7, 7));
-    assert_eq!(r.in_flight, 0);
+    assert_eq!(r.sent, N, "{kind}");
+    assert_eq!(r.received, N, "{kind}");
+    assert_eq!(
+        r.full_events, fulls,
+        "{kind}: every refused send is counted once"
+    );
+    assert_eq!(
+        (r.lost, r.duplicated, r.reordered, r.stale),
+        (0, 0, 0, 0),
+        "{kind}"
+    );
+    assert_eq!(r.hop_samples, N, "{kind}");
+    assert_eq!((r.hop_min_ns, r.hop_max_ns), (7, 7), "{kind}");
+    assert_eq!(r.in_flight, 0, "{kind}");
 }
 
 #[test]
-fn ordering_rtrb() {
-    two_thread_ordering(LinkKind::Rtrb, 256);
-}
-
-#[test]
-fn ordering_mpsc() {
-    two_thread_ordering(LinkKind::Mpsc, 256);
-}
-
-#[test]
-fn ordering_crossbeam() {
-    two_thread_ordering(LinkKind::Crossbeam, 256);
-}
-
-#[test]
-fn ordering_arrayqueue() {
-    two_thread_ordering(LinkKind::ArrayQueue, 256);
+fn ordering_on_every_link_kind() {
+    for kind in LinkKind::ALL {
+        two_thread_ordering(kind, 256);
+    }
 }
 
 #[test]
