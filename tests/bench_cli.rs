@@ -204,12 +204,7 @@ fn budget_json_sums_make_sense() {
                 assert_eq!(parts.len(), 7);
                 assert_eq!(parts[0]["what"], "node plant");
                 assert_eq!(parts[6]["what"], "node dac");
-                let cross: Vec<&str> = r["cross_core_links"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|l| l.as_str().unwrap())
-                    .collect();
+                let cross = common::strings(&r["cross_core_links"]);
                 assert_eq!(cross, ["encoder->control", "control->dac"]);
             }
             // pipelined: the busiest worker's nodes

@@ -13,12 +13,7 @@ fn a_million_periods_account_for_every_sample_with_flat_memory() {
     // The accounts are what this checks. Whether the robot stays on its path at 10 us depends on the
     // machine (a noisy one without SCHED_FIFO lets the arm leave its range, or trips the loop to its safe
     // state first): those failures are allowed here, and the exit code must say so.
-    let failures: Vec<&str> = v["failures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f.as_str().unwrap())
-        .collect();
+    let failures = common::strings(&v["failures"]);
     let control_only = failures.iter().all(|f| {
         f.starts_with("the run failed: the plant faulted")
             || f.starts_with("the run failed: the loop tripped to its safe state")

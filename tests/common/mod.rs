@@ -62,6 +62,16 @@ pub fn deltaloop(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// The strings of a JSON array (a report's list of names or messages); panics, showing the value, where it
+/// is not an array of strings.
+pub fn strings(v: &serde_json::Value) -> Vec<&str> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not an array: {v}"))
+        .iter()
+        .map(|s| s.as_str().unwrap_or_else(|| panic!("not a string: {s}")))
+        .collect()
+}
+
 /// A thread spinning on one core (a competitor for the worker pinned there) until [`Competitor::stop`].
 pub struct Competitor {
     stop: Arc<AtomicBool>,
