@@ -10,6 +10,13 @@ pub struct Tick {
     pub sample_ns: u64,
 }
 
+impl Tick {
+    /// The tick of period `period`, on the data of sample instant `sample_ns` (ns).
+    pub fn new(period: u64, sample_ns: u64) -> Tick {
+        Tick { period, sample_ns }
+    }
+}
+
 /// A board of the loop: a plain value with an explicit lifecycle, as copper-rs's tasks have.
 ///
 /// * [`start`](Node::start) once, with the first input the board receives, before it steps on it: the

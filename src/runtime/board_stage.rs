@@ -254,15 +254,10 @@ where
                 self.id
             )));
         }
-        let fresh = self.phase.step(
-            &mut self.node,
-            Tick {
-                period: ke,
-                sample_ns,
-            },
-            input.as_ref(),
-            &mut self.out,
-        );
+        let tick = Tick::new(ke, sample_ns);
+        let fresh = self
+            .phase
+            .step(&mut self.node, tick, input.as_ref(), &mut self.out);
         if self.load_ns > 0 {
             t.clock.spin_until(start + self.load_ns);
         }
@@ -374,14 +369,20 @@ mod tests {
         (t, clock, ts_ns)
     }
 
+    /// A D/A board stage with its command link's sender and its codes link's receiver.
+    fn dac_stage() -> (Tx<Commands>, BoardStage<DacBoard>, Rx<DacCodes>) {
+        let (cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
+        let (codes_tx, codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
+        let dac = DacBoard::new(12, 10.0, 10).unwrap();
+        let stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        (cmd_tx, stage, codes_rx)
+    }
+
     /// A board that never got the sample it wanted but a newer one labels its output with the newer sample's
     /// instant (it used to label it with the wanted, older one), and a chained board re-phases on it.
     #[test]
     fn newer_sample_is_labelled_as_itself_and_a_chained_board_rephases() {
-        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
-        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
-        let dac = DacBoard::new(12, 10.0, 10).unwrap();
-        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let (mut cmd_tx, mut stage, mut codes_rx) = dac_stage();
         let (t, clock, ts_ns) = realtime(Policy::Chained);
         // samples 0 and 1 were lost upstream; sample 2 and 3 come
         for s in [2u64, 3] {
@@ -404,10 +405,7 @@ mod tests {
     /// instead of running ahead of its pipeline slot for the rest of the run.
     #[test]
     fn pipelined_board_holds_a_later_sample_for_its_own_period() {
-        let (mut cmd_tx, cmd_rx) = link::<Commands>(LinkKind::Rtrb, 8, "control->dac");
-        let (codes_tx, mut codes_rx) = link::<DacCodes>(LinkKind::Rtrb, 8, "dac->plant");
-        let dac = DacBoard::new(12, 10.0, 10).unwrap();
-        let mut stage = BoardStage::new(NodeId::Dac, dac, cmd_rx, codes_tx, 0);
+        let (mut cmd_tx, mut stage, mut codes_rx) = dac_stage();
         let (t, clock, ts_ns) = realtime(Policy::Pipelined);
         // the D/A board (depth 3) wants sample 0 in period 3, but only sample 1 ever came
         cmd_tx

@@ -151,15 +151,10 @@ impl<N: Node> Board<N> {
         else {
             bail!("the record is corrupt: a {name} event {ev:?} is not a step");
         };
-        let fresh = self.phase.step(
-            &mut self.node,
-            Tick {
-                period: ke,
-                sample_ns,
-            },
-            input.as_ref(),
-            &mut self.out,
-        );
+        let tick = Tick::new(ke, sample_ns);
+        let fresh = self
+            .phase
+            .step(&mut self.node, tick, input.as_ref(), &mut self.out);
         self.steps += 1;
         if input.is_none() {
             self.missed += 1;
