@@ -23,7 +23,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{dot3, inverse3, Jacobian, KinError, Kinematics};
+use super::kinematics::{dot3, inverse3, sin_cos, Jacobian, KinError, Kinematics};
 use super::params::DeltaParams;
 
 /// The two configurations of section V.
@@ -176,10 +176,9 @@ impl Model {
     /// `q_i'' = 0` and the torque its friction must cancel is returned in `holding`. `tau` is the joint-side
     /// applied torque (gear output minus reflected viscous friction), N m.
     ///
-    /// Written for 3x3 on plain arrays (no matrix type, nothing allocated): the Jacobian terms of
-    /// [`Kinematics::terms`](super::kinematics::Kinematics::terms), `B = diag(I_i) + m_P J^T J` as six dot
-    /// products of the columns of `J`, and the symmetric system solved by its adjugate. Equal to
-    /// [`Model::forward_dynamics_reference`] to rounding (tested to 1e-12 relative).
+    /// Whole robot: [`Model::forward_dynamics_at`] at `(sin q_i, cos q_i)` (the inlined
+    /// [`sin_cos`](super::kinematics::sin_cos)). Equal to [`Model::forward_dynamics_reference`] to rounding
+    /// (tested to 1e-12 relative).
     ///
     /// # Errors
     /// See [`Kinematics::jacobian`] (whole robot only; the sole arm never fails).
@@ -194,53 +193,78 @@ impl Model {
         if self.config == Configuration::SoleArm {
             return self.forward_dynamics_reference(q, dq, tau, held);
         }
-        let t = self.kin.terms(q)?;
+        let sc = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
+        self.forward_dynamics_at(&sc, dq, tau, held)
+    }
+
+    /// The whole robot's forward dynamics at the joint angles whose `(sin q_i, cos q_i)` are `sc`, written
+    /// for 3x3 on plain arrays (nothing allocated), in the loop-closure multipliers rather than through `J`:
+    /// with the constraint forces `m_P mu_i s_i` on the plate (along the forearms),
+    ///
+    /// `m_P (x'' + g e_z) = m_P sum_i mu_i s_i`, `I q_i'' = tau_i + G_a cos q_i - m_P mu_i (s_i . b_i)`,
+    /// `s_i . x'' = (s_i . b_i) q_i'' + h_i`,
+    ///
+    /// so that `(S S^T + m_P diag((s_i . b_i)^2 / I)) mu = h + g s_z + diag(s_i . b_i / I) (tau + G_a cos q)`
+    /// (`S = Jx`): one symmetric 3x3 system, solved by its adjugate, for the same `q''`
+    /// as `B q'' = tau - n` (eliminating `mu` gives eq. (1)). A held joint drops its `1 / I` terms (its
+    /// `q_i'' = 0`); the torque its friction must cancel is `tau_i + G_a cos q_i - m_P mu_i (s_i . b_i)`.
+    /// The plate velocity `x'` of `h` is solved from `Jx x' = Jq q'` by Cramer's rule.
+    ///
+    /// # Errors
+    /// See [`Kinematics::closure`](super::kinematics::Kinematics::closure).
+    #[inline(always)]
+    pub fn forward_dynamics_at(
+        &self,
+        sc: &[(f64, f64); 3],
+        dq: &[f64; 3],
+        tau: &[f64; 3],
+        held: [bool; 3],
+    ) -> Result<Accel, KinError> {
+        debug_assert_eq!(self.config, Configuration::WholeRobot);
+        let k = self.kin.closure(sc)?;
+        let la = self.kin.la;
         let mp = self.plate_mass;
-        // Plate velocity x' = J q', then h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2.
+        let inv_i = 1.0 / self.arm_inertia;
+        // Plate velocity x' = Jx^-1 Jq q' = sum_k a_k (s_k . b_k) q_k' / det Jx.
+        let inv_det = 1.0 / k.det;
+        let w = [
+            k.jq[0] * dq[0] * inv_det,
+            k.jq[1] * dq[1] * inv_det,
+            k.jq[2] * dq[2] * inv_det,
+        ];
         let mut xd = [0.0; 3];
         for a in 0..3 {
-            xd[a] = t.j[0][a] * dq[0] + t.j[1][a] * dq[1] + t.j[2][a] * dq[2];
+            xd[a] = k.adj[0][a] * w[0] + k.adj[1][a] * w[1] + k.adj[2][a] * w[2];
         }
+        let xx = dot3(&xd, &xd);
+        // h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2, expanded with |b_i| = L_a and
+        // x' . b_i = -L_a (sin q_i (x' . u_i) + cos q_i x'_z).
         let mut h = [0.0; 3];
         for i in 0..3 {
-            let sd = [
-                xd[0] - t.b[i][0] * dq[i],
-                xd[1] - t.b[i][1] * dq[i],
-                xd[2] - t.b[i][2] * dq[i],
-            ];
-            h[i] = dot3(&t.s[i], &t.c[i]) * dq[i] * dq[i] - dot3(&sd, &sd);
+            let (sq, cq) = sc[i];
+            let xu = xd[0] * self.kin.u[i].x + xd[1] * self.kin.u[i].y;
+            let xb = sq * xu + cq * xd[2];
+            h[i] = dq[i] * (dq[i] * (k.sc[i] - la * la) - 2.0 * la * xb) - xx;
         }
-        // f = Jx^-1 h + g e_z; n = m_P J^T f - G_a cos q; rhs = tau - n.
-        let mut f = [0.0; 3];
-        for a in 0..3 {
-            f[a] = (t.adj[0][a] * h[0] + t.adj[1][a] * h[1] + t.adj[2][a] * h[2]) * t.inv_det;
+        // The multipliers' system A mu = r.
+        let mut m = [inv_i; 3];
+        for i in 0..3 {
+            if held[i] {
+                m[i] = 0.0;
+            }
         }
-        f[2] += self.g;
-        let mut rhs = [0.0; 3];
-        for k in 0..3 {
-            let n = dot3(&t.j[k], &f) * mp - self.arm_gravity * t.sin_cos[k].1;
-            rhs[k] = tau[k] - n;
+        let mut rhs0 = [0.0; 3];
+        let mut r = [0.0; 3];
+        let mut diag = [0.0; 3];
+        for i in 0..3 {
+            rhs0[i] = tau[i] + self.arm_gravity * sc[i].1;
+            r[i] = h[i] + self.g * k.s[i][2] + k.jq[i] * m[i] * rhs0[i];
+            diag[i] = dot3(&k.s[i], &k.s[i]) + mp * m[i] * k.jq[i] * k.jq[i];
         }
-        // B = diag(I) + m_P J^T J (symmetric).
-        let ia = self.arm_inertia;
-        let b00 = ia + mp * dot3(&t.j[0], &t.j[0]);
-        let b11 = ia + mp * dot3(&t.j[1], &t.j[1]);
-        let b22 = ia + mp * dot3(&t.j[2], &t.j[2]);
-        let b01 = mp * dot3(&t.j[0], &t.j[1]);
-        let b02 = mp * dot3(&t.j[0], &t.j[2]);
-        let b12 = mp * dot3(&t.j[1], &t.j[2]);
-        // A held joint: its row and column replaced by the identity's, its right-hand side by 0.
-        let (mut a00, mut a11, mut a22, mut a01, mut a02, mut a12) = (b00, b11, b22, b01, b02, b12);
-        let mut r = rhs;
-        if held[0] {
-            (a00, a01, a02, r[0]) = (1.0, 0.0, 0.0, 0.0);
-        }
-        if held[1] {
-            (a11, a01, a12, r[1]) = (1.0, 0.0, 0.0, 0.0);
-        }
-        if held[2] {
-            (a22, a02, a12, r[2]) = (1.0, 0.0, 0.0, 0.0);
-        }
+        let (a00, a11, a22) = (diag[0], diag[1], diag[2]);
+        let a01 = dot3(&k.s[0], &k.s[1]);
+        let a02 = dot3(&k.s[0], &k.s[2]);
+        let a12 = dot3(&k.s[1], &k.s[2]);
         let c00 = a11 * a22 - a12 * a12;
         let c01 = a02 * a12 - a01 * a22;
         let c02 = a01 * a12 - a02 * a11;
@@ -248,22 +272,19 @@ impl Model {
         let c12 = a01 * a02 - a00 * a12;
         let c22 = a00 * a11 - a01 * a01;
         let inv = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02);
-        let ddq = Vector3::new(
+        let mu = [
             (c00 * r[0] + c01 * r[1] + c02 * r[2]) * inv,
             (c01 * r[0] + c11 * r[1] + c12 * r[2]) * inv,
             (c02 * r[0] + c12 * r[1] + c22 * r[2]) * inv,
-        );
+        ];
+        let mut ddq = Vector3::zeros();
         let mut holding = Vector3::zeros();
-        if held[0] || held[1] || held[2] {
-            let bq = [
-                b00 * ddq[0] + b01 * ddq[1] + b02 * ddq[2],
-                b01 * ddq[0] + b11 * ddq[1] + b12 * ddq[2],
-                b02 * ddq[0] + b12 * ddq[1] + b22 * ddq[2],
-            ];
-            for i in 0..3 {
-                if held[i] {
-                    holding[i] = rhs[i] - bq[i];
-                }
+        for i in 0..3 {
+            let net = rhs0[i] - mp * mu[i] * k.jq[i];
+            if held[i] {
+                holding[i] = net;
+            } else {
+                ddq[i] = net * inv_i;
             }
         }
         Ok(Accel { ddq, holding })

@@ -331,23 +331,43 @@ fn sub3(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
+/// The loop-closure quantities at one configuration, all the forward dynamics needs (see
+/// [`Kinematics::closure`]): the plate position, the forearm vectors, `Jq`, `s_i . c_i` and the adjugate
+/// and determinant of `Jx`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closure {
+    /// Plate position, m.
+    pub x: [f64; 3],
+    /// Forearm vectors `s_i = x - C_i(q_i)` (rows of `Jx`), m.
+    pub s: [[f64; 3]; 3],
+    /// Diagonal of `Jq`, `s_i . b_i = -L_a (sin q_i (s_i . u_i) + cos q_i s_iz)`, m^2/rad.
+    pub jq: [f64; 3],
+    /// `s_i . c_i = L_a (sin q_i s_iz - cos q_i (s_i . u_i))`, m^2/rad^2.
+    pub sc: [f64; 3],
+    /// Columns of the adjugate of `Jx`: `a_0 = s_1 x s_2`, `a_1 = s_2 x s_0`, `a_2 = s_0 x s_1`, m^2.
+    pub adj: [[f64; 3]; 3],
+    /// `det Jx = s_0 . a_0`, m^3.
+    pub det: f64,
+}
+
 impl Kinematics {
-    /// The Jacobian terms at `q`, written for 3x3 (no matrix type, one square root, three divisions):
-    /// the forward kinematics by the same intersection of spheres as [`Kinematics::forward`], rearranged
-    /// so that only the out-of-plane distance needs a root. With `d = C_2 - C_1`, `e = C_3 - C_1`,
-    /// `n = d x e`: `x = C_1 + d / 2 + (e - d (d.e)/|d|^2) k - sgn(n_z) n sqrt(z^2 / |n|^2)`, where
-    /// `k = (|e|^2 - d.e) |d|^2 / (2 |n|^2)`, `j^2 = |n|^2 / |d|^2` and `z^2 = L_b^2 - |d|^2 / 4 - k^2 j^2`.
-    /// Equal to [`Kinematics::jacobian`] to rounding (tested); the same errors, checked in the same order.
+    /// The loop-closure quantities at the joint angles whose `(sin q_i, cos q_i)` are `sc`, written for
+    /// 3x3 (no matrix type, one division and one square root, side by side). The forward kinematics is
+    /// the intersection of spheres of [`Kinematics::forward`], rearranged so that neither the root nor
+    /// the division waits for the other: with `d = C_2 - C_1`, `e = C_3 - C_1`, `n = d x e`,
+    /// `w = |e|^2 - d.e`,
+    /// `x = C_1 + d / 2 + (w (|d|^2 e - (d.e) d) / 2 - sgn(n_z) sqrt(Z) n) / |n|^2` with
+    /// `Z = |n|^2 (L_b^2 - |d|^2 / 4) - w^2 |d|^2 / 4` (`Z / |n|^4` is the squared out-of-plane
+    /// distance over `|n|^2`). The same errors as [`Kinematics::jacobian`], checked in the same order.
     ///
     /// # Errors
     /// As [`Kinematics::jacobian`].
-    #[inline]
-    pub fn terms(&self, q: &[f64; 3]) -> Result<Terms, KinError> {
+    #[inline(always)]
+    pub fn closure(&self, sc: &[(f64, f64); 3]) -> Result<Closure, KinError> {
         let la = self.la;
-        let sin_cos = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
         let mut cen = [[0.0; 3]; 3];
         for i in 0..3 {
-            let (sq, cq) = sin_cos[i];
+            let (sq, cq) = sc[i];
             let radial = self.offset_m + la * cq;
             cen[i] = [radial * self.u[i].x, radial * self.u[i].y, -la * sq];
         }
@@ -362,37 +382,34 @@ impl Kinematics {
         let ee = dot3(&e, &e);
         let n = cross3(&d, &e);
         let nn = dot3(&n, &n);
-        // Two independent reciprocals instead of a chain of divisions.
-        let inv_dd = 1.0 / dd;
-        let inv_nn = 1.0 / nn;
-        let j2 = nn * inv_dd;
-        if !(j2 > 1e-24) {
+        // j^2 = |n|^2 / |d|^2 > 1e-24, without the division.
+        if !(nn > 1e-24 * dd) {
             return Err(KinError::Unreachable { chain: 3 });
         }
-        let k = 0.5 * (ee - de) * dd * inv_nn;
-        let z2 = self.lb * self.lb - 0.25 * dd - k * k * j2;
-        if !(z2 >= 0.0) {
+        let w = ee - de;
+        let z = nn * (self.lb * self.lb - 0.25 * dd) - 0.25 * w * w * dd;
+        if !(z >= 0.0) {
             return Err(KinError::Unreachable { chain: 1 });
         }
-        let r = de * inv_dd;
-        let t = (z2 * inv_nn).sqrt();
-        let t = if n[2] > 0.0 { -t } else { t };
+        let inv_nn = 1.0 / nn;
+        let root = z.sqrt();
+        let t = if n[2] > 0.0 { -root } else { root };
+        let hw = 0.5 * w;
         let mut x = [0.0; 3];
         for a in 0..3 {
-            x[a] = cen[0][a] + 0.5 * d[a] + (e[a] - d[a] * r) * k + n[a] * t;
+            x[a] = (cen[0][a] + 0.5 * d[a]) + (hw * (dd * e[a] - de * d[a]) + t * n[a]) * inv_nn;
         }
         // Jacobian terms.
         let mut s = [[0.0; 3]; 3];
-        let mut b = [[0.0; 3]; 3];
-        let mut c = [[0.0; 3]; 3];
         let mut jq = [0.0; 3];
+        let mut s_c = [0.0; 3];
         let bound = self.singular_bound;
         for i in 0..3 {
-            let (sq, cq) = sin_cos[i];
+            let (sq, cq) = sc[i];
             s[i] = sub3(&x, &cen[i]);
-            b[i] = [-la * sq * self.u[i].x, -la * sq * self.u[i].y, -la * cq];
-            c[i] = [-la * cq * self.u[i].x, -la * cq * self.u[i].y, la * sq];
-            jq[i] = dot3(&s[i], &b[i]);
+            let su = s[i][0] * self.u[i].x + s[i][1] * self.u[i].y;
+            jq[i] = -la * (sq * su + cq * s[i][2]);
+            s_c[i] = la * (sq * s[i][2] - cq * su);
             // measure = |jq_i| / (L_b L_a) >= bound, without the division.
             if !(jq[i].abs() >= bound * (self.lb * la)) {
                 return Err(KinError::SerialSingular {
@@ -415,19 +432,47 @@ impl Kinematics {
                 bound,
             });
         }
-        let inv_det = 1.0 / det;
+        Ok(Closure {
+            x,
+            s,
+            jq,
+            sc: s_c,
+            adj,
+            det,
+        })
+    }
+
+    /// The Jacobian terms at `q`, written for 3x3: [`Kinematics::closure`] at `(sin q_i, cos q_i)`
+    /// (the inlined [`sin_cos`]) with `b_i`, `c_i`, `1 / det Jx` and `J` added. Equal to
+    /// [`Kinematics::jacobian`] to rounding (tested); the same errors, checked in the same order.
+    ///
+    /// # Errors
+    /// As [`Kinematics::jacobian`].
+    #[inline]
+    pub fn terms(&self, q: &[f64; 3]) -> Result<Terms, KinError> {
+        let la = self.la;
+        let sin_cos = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
+        let k = self.closure(&sin_cos)?;
+        let mut b = [[0.0; 3]; 3];
+        let mut c = [[0.0; 3]; 3];
+        for i in 0..3 {
+            let (sq, cq) = sin_cos[i];
+            b[i] = [-la * sq * self.u[i].x, -la * sq * self.u[i].y, -la * cq];
+            c[i] = [-la * cq * self.u[i].x, -la * cq * self.u[i].y, la * sq];
+        }
+        let inv_det = 1.0 / k.det;
         let mut j = [[0.0; 3]; 3];
-        for k in 0..3 {
-            let f = jq[k] * inv_det;
-            j[k] = [adj[k][0] * f, adj[k][1] * f, adj[k][2] * f];
+        for i in 0..3 {
+            let f = k.jq[i] * inv_det;
+            j[i] = [k.adj[i][0] * f, k.adj[i][1] * f, k.adj[i][2] * f];
         }
         Ok(Terms {
             sin_cos,
-            x,
-            s,
+            x: k.x,
+            s: k.s,
             b,
             c,
-            adj,
+            adj: k.adj,
             inv_det,
             j,
         })
@@ -486,6 +531,33 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         2 => (-sin, -cos),
         _ => (-cos, sin),
     }
+}
+
+/// The largest `|x - base|` [`sin_cos_near`] rotates by; beyond it, it calls [`sin_cos`].
+pub const NEAR_SPAN_RAD: f64 = 1.0 / 1024.0;
+
+/// `(sin x, cos x)` from `(sin base, cos base)` = `sc_base` of a nearby angle, by the angle sum with
+/// `delta = x - base`: `sin x = s - (s (1 - cos delta) - c sin delta)`, `cos x = c - (c (1 - cos delta) +
+/// s sin delta)`, the two short series `sin delta = delta (1 - delta^2/6 (1 - delta^2/20))` and
+/// `1 - cos delta = delta^2/2 (1 - delta^2/12)` exact to far below an ulp for
+/// `|delta| <= NEAR_SPAN_RAD` (the first omitted terms are `delta^7/5040` and `delta^6/720`, below
+/// 1e-21). Within an ulp or two of the correctly rounded values (tested) when `sc_base` is; an RK4
+/// stage's angles are within `h q'` of the step's start (5e-4 rad at 10 rad/s and 50 us). Farther (or
+/// non-finite) it is [`sin_cos`]`(x)`. `delta = 0` gives `sc_base` exactly.
+#[inline(always)]
+pub fn sin_cos_near(x: f64, base: f64, sc_base: (f64, f64)) -> (f64, f64) {
+    let delta = x - base;
+    if !(delta.abs() <= NEAR_SPAN_RAD) {
+        return sin_cos(x);
+    }
+    let z = delta * delta;
+    let sin_d = delta * (1.0 - z * (1.0 / 6.0) * (1.0 - z * (1.0 / 20.0)));
+    let one_minus_cos_d = 0.5 * z * (1.0 - z * (1.0 / 12.0));
+    let (s, c) = sc_base;
+    (
+        s - (s * one_minus_cos_d - c * sin_d),
+        c - (c * one_minus_cos_d + s * sin_d),
+    )
 }
 
 /// Inverse of a 3x3 matrix by its adjugate, given its (non-zero) determinant.

@@ -6,7 +6,7 @@
 use nalgebra::Vector3;
 
 use super::dynamics::{Accel, Configuration, Model};
-use super::kinematics::KinError;
+use super::kinematics::{sin_cos, sin_cos_near, KinError};
 use super::params::{DeltaParams, DerivedDrive, ParamError};
 use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
@@ -342,38 +342,31 @@ impl DeltaPlant {
     /// faulted.
     #[inline]
     fn substep<const REFERENCE: bool>(&mut self, h: f64, tm: &[f64; 3], active: usize) -> bool {
-        if let Err(source) = self.decide_slip::<REFERENCE>(tm, active) {
-            self.fault = Some(PlantFault::LeftWorkspace {
-                time_s: self.time_s,
-                source,
-            });
-            return false;
-        }
+        let first = match self.breakaway::<REFERENCE>(tm, active) {
+            Ok((slip, first)) => {
+                self.slip = slip;
+                first
+            }
+            Err(source) => {
+                self.fault = Some(PlantFault::LeftWorkspace {
+                    time_s: self.time_s,
+                    source,
+                });
+                return false;
+            }
+        };
         let held = self.slip.map(|s| s == SlipState::Stuck);
         let slip = self.slip;
-        let mut failure: Option<KinError> = None;
         let mut q = [self.x[0], self.x[1], self.x[2]];
         let mut dq = [self.x[3], self.x[4], self.x[5]];
         let moving: [bool; 3] = std::array::from_fn(|i| i < active && !held[i]);
-        let this = &*self;
-        rk4_step_split(&mut q, &mut dq, h, |q, dq, dq_dt, ddq_dt| {
-            let tau = this.applied_split(tm, &slip, dq);
-            match this.dynamics::<REFERENCE>(q, dq, &tau, held) {
-                Ok(acc) => {
-                    for i in 0..3 {
-                        dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
-                        ddq_dt[i] = if moving[i] { acc.ddq[i] } else { 0.0 };
-                    }
-                }
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    *dq_dt = [0.0; 3];
-                    *ddq_dt = [0.0; 3];
-                }
-            }
-        });
+        let failure = if REFERENCE {
+            self.rk4_reference(&mut q, &mut dq, h, tm, &slip, held, moving)
+        } else {
+            self.rk4(&mut q, &mut dq, h, tm, &slip, held, moving, first)
+        };
         let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
-        if let Some(source) = failure {
+        if let Err(source) = failure {
             self.fault = Some(PlantFault::LeftWorkspace {
                 time_s: self.time_s,
                 source,
@@ -413,6 +406,119 @@ impl DeltaPlant {
             }
         }
         true
+    }
+
+    /// The RK4 step of [`DeltaPlant::advance_reference`]: [`rk4_step_split`] over the reference dynamics,
+    /// as before the 3x3 rewrite (four evaluations, the first one again after the breakaway decision).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn rk4_reference(
+        &self,
+        q: &mut [f64; 3],
+        dq: &mut [f64; 3],
+        h: f64,
+        tm: &[f64; 3],
+        slip: &[SlipState; 3],
+        held: [bool; 3],
+        moving: [bool; 3],
+    ) -> Result<(), KinError> {
+        let mut failure: Option<KinError> = None;
+        rk4_step_split(q, dq, h, |q, dq, dq_dt, ddq_dt| {
+            let tau = self.applied_split(tm, slip, dq);
+            match self.model.forward_dynamics_reference(q, dq, &tau, held) {
+                Ok(acc) => {
+                    for i in 0..3 {
+                        dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
+                        ddq_dt[i] = if moving[i] { acc.ddq[i] } else { 0.0 };
+                    }
+                }
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    *dq_dt = [0.0; 3];
+                    *ddq_dt = [0.0; 3];
+                }
+            }
+        });
+        failure.map_or(Ok(()), Err)
+    }
+
+    /// One RK4 step of the 3x3 dynamics: the stage states and the final combination of
+    /// [`rk4_step_split`], operation for operation, with two savings. The first stage reuses the
+    /// breakaway decision's evaluation when there was one at this very state (`first`: a held shaft's
+    /// substep costs four evaluations, not five). The whole robot's later stages take the sines and
+    /// cosines of their joint angles from the first stage's by the angle sum ([`sin_cos_near`]: an RK4
+    /// stage moves the joints by `h q'` at most, far below its span), not by a fresh range reduction.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn rk4(
+        &self,
+        q: &mut [f64; 3],
+        v: &mut [f64; 3],
+        h: f64,
+        tm: &[f64; 3],
+        slip: &[SlipState; 3],
+        held: [bool; 3],
+        moving: [bool; 3],
+        first: Option<Accel>,
+    ) -> Result<(), KinError> {
+        let whole = self.model.config == Configuration::WholeRobot;
+        let accel = |acc: Accel| -> [f64; 3] {
+            std::array::from_fn(|i| if moving[i] { acc.ddq[i] } else { 0.0 })
+        };
+        let rate = |v: &[f64; 3]| -> [f64; 3] {
+            std::array::from_fn(|i| if moving[i] { v[i] } else { 0.0 })
+        };
+        let eval =
+            |q: &[f64; 3], sc: &[(f64, f64); 3], v: &[f64; 3]| -> Result<[f64; 3], KinError> {
+                let tau = self.applied_split(tm, slip, v);
+                let acc = if whole {
+                    self.model.forward_dynamics_at(sc, v, &tau, held)?
+                } else {
+                    self.model.forward_dynamics(q, v, &tau, held)?
+                };
+                Ok(accel(acc))
+            };
+        let sc1 = if whole {
+            [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])]
+        } else {
+            [(0.0, 1.0); 3]
+        };
+        let near = |tq: &[f64; 3]| -> [(f64, f64); 3] {
+            if whole {
+                std::array::from_fn(|i| sin_cos_near(tq[i], q[i], sc1[i]))
+            } else {
+                sc1
+            }
+        };
+        let k1q = rate(v);
+        let k1v = match first {
+            Some(acc) => accel(acc),
+            None => eval(q, &sc1, v)?,
+        };
+        let (mut tq, mut tv) = ([0.0; 3], [0.0; 3]);
+        for i in 0..3 {
+            tq[i] = q[i] + 0.5 * h * k1q[i];
+            tv[i] = v[i] + 0.5 * h * k1v[i];
+        }
+        let k2q = rate(&tv);
+        let k2v = eval(&tq, &near(&tq), &tv)?;
+        for i in 0..3 {
+            tq[i] = q[i] + 0.5 * h * k2q[i];
+            tv[i] = v[i] + 0.5 * h * k2v[i];
+        }
+        let k3q = rate(&tv);
+        let k3v = eval(&tq, &near(&tq), &tv)?;
+        for i in 0..3 {
+            tq[i] = q[i] + h * k3q[i];
+            tv[i] = v[i] + h * k3v[i];
+        }
+        let k4q = rate(&tv);
+        let k4v = eval(&tq, &near(&tq), &tv)?;
+        for i in 0..3 {
+            q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
+            v[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
+        }
+        Ok(())
     }
 
     /// Integrates one sampling interval with the D/A values latched inside it: the canonical schedule of
@@ -490,13 +596,16 @@ impl DeltaPlant {
     }
 
     /// Breakaway decision for the stuck shafts: release any whose holding torque exceeds the static level,
-    /// re-evaluating the others with it released (at most three rounds). Does not change `self`.
+    /// re-evaluating the others with it released (at most three rounds). Does not change `self`. Returns
+    /// the slip states and, when the last evaluation was made in them (at the present state), that
+    /// evaluation: the first RK4 stage's, which the 3x3 step then reuses.
     fn breakaway<const REFERENCE: bool>(
         &self,
         tm: &[f64; 3],
         active: usize,
-    ) -> Result<[SlipState; 3], KinError> {
+    ) -> Result<([SlipState; 3], Option<Accel>), KinError> {
         let mut slip = self.slip;
+        let mut last = None;
         for _ in 0..3 {
             let held = slip.map(|s| s == SlipState::Stuck);
             if !held[..active].iter().any(|&h| h) {
@@ -518,19 +627,11 @@ impl DeltaPlant {
                 }
             }
             if !changed {
+                last = Some(acc);
                 break;
             }
         }
-        Ok(slip)
-    }
-
-    fn decide_slip<const REFERENCE: bool>(
-        &mut self,
-        tm: &[f64; 3],
-        active: usize,
-    ) -> Result<(), KinError> {
-        self.slip = self.breakaway::<REFERENCE>(tm, active)?;
-        Ok(())
+        Ok((slip, last))
     }
 
     /// Raw hardware encoder counter values (motor side, wrapped at the counter width).
@@ -591,7 +692,7 @@ impl DeltaPlant {
     /// rad/s^2 (`None` if the kinematics fail).
     pub fn joint_accelerations(&self) -> Option<[f64; 3]> {
         let tm = self.motor_torques();
-        let slip = self.breakaway::<false>(&tm, self.active()).ok()?;
+        let (slip, _) = self.breakaway::<false>(&tm, self.active()).ok()?;
         let held = slip.map(|s| s == SlipState::Stuck);
         let tau = self.applied(&tm, &slip, &self.x);
         let acc = self

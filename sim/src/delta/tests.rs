@@ -514,6 +514,35 @@ fn the_inlined_sin_cos_is_within_an_ulp_or_two_of_the_standard_library() {
     assert_eq!(sin_cos(-0.0).0.to_bits(), (-0.0f64).to_bits());
 }
 
+#[test]
+fn the_angle_sum_from_a_nearby_angle_is_within_two_ulps_of_the_standard_library() {
+    use super::kinematics::{sin_cos, sin_cos_near, NEAR_SPAN_RAD};
+    let mut worst: f64 = 0.0;
+    let mut k = 0u64;
+    for b in -3000..=3000 {
+        let base = f64::from(b) * 1.3e-3;
+        let sc = sin_cos(base);
+        // delta = 0 gives the base's values exactly.
+        assert_eq!(sin_cos_near(base, base, sc), sc);
+        for j in -40..=40 {
+            // Out to 1.25 times the span: the far ones go to sin_cos.
+            let x = base + f64::from(j) * (NEAR_SPAN_RAD / 32.0) + 1e-9 * f64::from(b % 7);
+            let (s, c) = sin_cos_near(x, base, sc);
+            let (s0, c0) = x.sin_cos();
+            let e = ((s - s0).abs().max((c - c0).abs())) / f64::EPSILON;
+            assert!(e <= 2.0, "x = {x} from {base}: ({s}, {c}) vs ({s0}, {c0})");
+            if (x - base).abs() > NEAR_SPAN_RAD {
+                assert_eq!((s, c), sin_cos(x));
+            }
+            worst = worst.max(e);
+            k += 1;
+        }
+    }
+    assert!(k > 400_000 && worst > 0.0, "{k} points, worst {worst} eps");
+    let (s, c) = sin_cos_near(f64::NAN, 0.0, (0.0, 1.0));
+    assert!(s.is_nan() && c.is_nan());
+}
+
 // ---- The 3x3 step against the reference step, and the schedule of integration pieces ----
 
 use super::schedule::{IntegrateAhead, Interval, Latch};
