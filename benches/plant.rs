@@ -1,7 +1,9 @@
 //! Speed of the simulated DELTA: one RK4 step of the whole robot (four forward-dynamics evaluations plus
-//! the stick/slip decision) and one forward-dynamics evaluation, each beside the reference formulation
-//! it replaced (`*_reference`: nalgebra matrices, the step before the 3x3 rewrite), so that one run gives
-//! the before and after on the same machine. Target: one RK4 step <= 300 ns.
+//! the stick/slip decision), moving (`whole_robot`) and held by stiction at rest (`whole_robot_held`:
+//! the breakaway decision's evaluation besides), and one forward-dynamics evaluation, each beside the
+//! reference formulation it replaced (`*_reference`: nalgebra matrices, the step before the 3x3
+//! rewrite), so that one run gives the before and after on the same machine. Target: one RK4 step
+//! <= 300 ns.
 //!
 //! Run: `cargo bench --bench plant`.
 
@@ -9,6 +11,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
+use deltaloop_sim::friction::SlipState;
 
 fn plant_benches(c: &mut Criterion) {
     let params = DeltaParams::lirmm();
@@ -51,6 +54,39 @@ fn plant_benches(c: &mut Criterion) {
         "rk4_step_reference/whole_robot",
         &mut reference,
         (q, dq),
+        |p, dt| p.advance_reference(dt),
+    );
+
+    // Held: at rest at home with the D/A codes that hold it against gravity (the holding torque below the
+    // breakaway level), so every shaft stays stuck and each step also runs the breakaway evaluation.
+    let held_plant = |p: &DeltaParams| {
+        let mut plant = DeltaPlant::new(p, Configuration::WholeRobot, 1).unwrap();
+        let g = plant.gravity_torque().unwrap();
+        let ku = plant.drive().torque_per_volt_nm_per_v;
+        let n = plant.params().drive.gear_ratio;
+        let codes = g.map(|t| plant.dac().code(t / n / ku));
+        plant.latch_dac_codes(codes);
+        plant
+    };
+    let mut held = held_plant(&params);
+    let mut held_reference = held_plant(&params);
+    for p in [&mut held, &mut held_reference] {
+        p.advance(1e-3);
+        assert_eq!(
+            p.slip_states(),
+            [SlipState::Stuck; 3],
+            "the held bench must stay held"
+        );
+    }
+    let rest = ([0.0; 3], [0.0; 3]);
+    bench_steps(c, "rk4_step/whole_robot_held", &mut held, rest, |p, dt| {
+        p.advance(dt)
+    });
+    bench_steps(
+        c,
+        "rk4_step_reference/whole_robot_held",
+        &mut held_reference,
+        rest,
         |p, dt| p.advance_reference(dt),
     );
 
