@@ -242,7 +242,11 @@ impl Model {
         let mut h = [0.0; 3];
         for i in 0..3 {
             let (sq, cq) = sc[i];
-            let xu = xd[0] * self.kin.u[i].x + xd[1] * self.kin.u[i].y;
+            let xu = if i == 0 {
+                xd[0]
+            } else {
+                xd[0] * self.kin.u[i].x + xd[1] * self.kin.u[i].y
+            };
             let xb = sq * xu + cq * xd[2];
             h[i] = dq[i] * (dq[i] * (k.sc[i] - la * la) - 2.0 * la * xb) - xx;
         }

@@ -369,7 +369,12 @@ impl Kinematics {
         for i in 0..3 {
             let (sq, cq) = sc[i];
             let radial = self.offset_m + la * cq;
-            cen[i] = [radial * self.u[i].x, radial * self.u[i].y, -la * sq];
+            cen[i] = if i == 0 {
+                // Chain 1 lies along x: u_1 = (1, 0) exactly (see `Kinematics::new`).
+                [radial, 0.0, -la * sq]
+            } else {
+                [radial * self.u[i].x, radial * self.u[i].y, -la * sq]
+            };
         }
         // Forward kinematics.
         let d = sub3(&cen[1], &cen[0]);
@@ -407,7 +412,11 @@ impl Kinematics {
         for i in 0..3 {
             let (sq, cq) = sc[i];
             s[i] = sub3(&x, &cen[i]);
-            let su = s[i][0] * self.u[i].x + s[i][1] * self.u[i].y;
+            let su = if i == 0 {
+                s[i][0]
+            } else {
+                s[i][0] * self.u[i].x + s[i][1] * self.u[i].y
+            };
             jq[i] = -la * (sq * su + cq * s[i][2]);
             s_c[i] = la * (sq * s[i][2] - cq * su);
             // measure = |jq_i| / (L_b L_a) >= bound, without the division.

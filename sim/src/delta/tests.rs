@@ -377,6 +377,14 @@ fn close(a: f64, b: f64, scale: f64, tol: f64) -> bool {
     (a - b).abs() <= tol * scale.max(1.0)
 }
 
+/// `Kinematics::closure` and the 3x3 dynamics drop chain 1's `u_1 = (1, 0)` products: exact only if
+/// `Kinematics::new` gives exactly that.
+#[test]
+fn chain_1_lies_exactly_along_x() {
+    let k = whole().kin;
+    assert_eq!((k.u[0].x, k.u[0].y, k.u[0].z), (1.0, 0.0, 0.0));
+}
+
 #[test]
 fn the_3x3_jacobian_terms_equal_the_matrix_formulation() {
     let m = whole();
