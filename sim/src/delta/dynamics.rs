@@ -208,7 +208,9 @@ impl Model {
     /// (`S = Jx`): one symmetric 3x3 system, solved by its adjugate, for the same `q''`
     /// as `B q'' = tau - n` (eliminating `mu` gives eq. (1)). A held joint drops its `1 / I` terms (its
     /// `q_i'' = 0`); the torque its friction must cancel is `tau_i + G_a cos q_i - m_P mu_i (s_i . b_i)`.
-    /// The plate velocity `x'` of `h` is solved from `Jx x' = Jq q'` by Cramer's rule.
+    /// The plate velocity `x'` of `h` is solved from `Jx x' = Jq q'` by Cramer's rule, kept times
+    /// `det Jx` (and the right-hand side times `(det Jx)^2`) so that the one division, that of the solve,
+    /// is the only one between the rates and the accelerations.
     ///
     /// # Errors
     /// See [`Kinematics::closure`](super::kinematics::Kinematics::closure).
@@ -225,20 +227,20 @@ impl Model {
         let la = self.kin.la;
         let mp = self.plate_mass;
         let inv_i = 1.0 / self.arm_inertia;
-        // Plate velocity x' = Jx^-1 Jq q' = sum_k a_k (s_k . b_k) q_k' / det Jx.
-        let inv_det = 1.0 / k.det;
-        let w = [
-            k.jq[0] * dq[0] * inv_det,
-            k.jq[1] * dq[1] * inv_det,
-            k.jq[2] * dq[2] * inv_det,
-        ];
+        // No division on the way from the rates to the accelerations: the plate velocity times det Jx,
+        // X = det Jx x' = sum_k a_k (s_k . b_k) q_k' (Cramer's rule), and the multipliers' right-hand
+        // side times (det Jx)^2, the factor folded into the one division of the solve.
+        let det = k.det;
+        let det2 = det * det;
+        let w = [k.jq[0] * dq[0], k.jq[1] * dq[1], k.jq[2] * dq[2]];
         let mut xd = [0.0; 3];
         for a in 0..3 {
             xd[a] = k.adj[0][a] * w[0] + k.adj[1][a] * w[1] + k.adj[2][a] * w[2];
         }
         let xx = dot3(&xd, &xd);
-        // h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2, expanded with |b_i| = L_a and
+        // det^2 h_i, h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2 expanded with |b_i| = L_a and
         // x' . b_i = -L_a (sin q_i (x' . u_i) + cos q_i x'_z).
+        let two_la_det = 2.0 * la * det;
         let mut h = [0.0; 3];
         for i in 0..3 {
             let (sq, cq) = sc[i];
@@ -248,9 +250,9 @@ impl Model {
                 xd[0] * self.kin.u[i].x + xd[1] * self.kin.u[i].y
             };
             let xb = sq * xu + cq * xd[2];
-            h[i] = dq[i] * (dq[i] * (k.sc[i] - la * la) - 2.0 * la * xb) - xx;
+            h[i] = dq[i] * (dq[i] * (k.sc[i] - la * la) * det2 - two_la_det * xb) - xx;
         }
-        // The multipliers' system A mu = r.
+        // The multipliers' system A mu = r, solved as A (det^2 mu) = det^2 r.
         let mut m = [inv_i; 3];
         for i in 0..3 {
             if held[i] {
@@ -262,7 +264,7 @@ impl Model {
         let mut diag = [0.0; 3];
         for i in 0..3 {
             rhs0[i] = tau[i] + self.arm_gravity * sc[i].1;
-            r[i] = h[i] + self.g * k.s[i][2] + k.jq[i] * m[i] * rhs0[i];
+            r[i] = h[i] + det2 * (self.g * k.s[i][2] + k.jq[i] * m[i] * rhs0[i]);
             diag[i] = dot3(&k.s[i], &k.s[i]) + mp * m[i] * k.jq[i] * k.jq[i];
         }
         let (a00, a11, a22) = (diag[0], diag[1], diag[2]);
@@ -275,16 +277,17 @@ impl Model {
         let c11 = a00 * a22 - a02 * a02;
         let c12 = a01 * a02 - a00 * a12;
         let c22 = a00 * a11 - a01 * a01;
-        let inv = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02);
+        let inv = 1.0 / ((a00 * c00 + a01 * c01 + a02 * c02) * det2);
+        // det A det^2 mu, times m_P (s_i . b_i): only the last product waits for the division.
         let mu = [
-            (c00 * r[0] + c01 * r[1] + c02 * r[2]) * inv,
-            (c01 * r[0] + c11 * r[1] + c12 * r[2]) * inv,
-            (c02 * r[0] + c12 * r[1] + c22 * r[2]) * inv,
+            c00 * r[0] + c01 * r[1] + c02 * r[2],
+            c01 * r[0] + c11 * r[1] + c12 * r[2],
+            c02 * r[0] + c12 * r[1] + c22 * r[2],
         ];
         let mut ddq = Vector3::zeros();
         let mut holding = Vector3::zeros();
         for i in 0..3 {
-            let net = rhs0[i] - mp * mu[i] * k.jq[i];
+            let net = rhs0[i] - mp * k.jq[i] * mu[i] * inv;
             if held[i] {
                 holding[i] = net;
             } else {

@@ -547,8 +547,8 @@ pub const NEAR_SPAN_RAD: f64 = 1.0 / 1024.0;
 
 /// `(sin x, cos x)` from `(sin base, cos base)` = `sc_base` of a nearby angle, by the angle sum with
 /// `delta = x - base`: `sin x = s - (s (1 - cos delta) - c sin delta)`, `cos x = c - (c (1 - cos delta) +
-/// s sin delta)`, the two short series `sin delta = delta (1 - delta^2/6 (1 - delta^2/20))` and
-/// `1 - cos delta = delta^2/2 (1 - delta^2/12)` exact to far below an ulp for
+/// s sin delta)`, the two short series `sin delta = delta - delta^3 (1/6 - delta^2/120)` and
+/// `1 - cos delta = delta^2 (1/2 - delta^2/24)` exact to far below an ulp for
 /// `|delta| <= NEAR_SPAN_RAD` (the first omitted terms are `delta^7/5040` and `delta^6/720`, below
 /// 1e-21). Within an ulp or two of the correctly rounded values (tested) when `sc_base` is; an RK4
 /// stage's angles are within `h q'` of the step's start (5e-4 rad at 10 rad/s and 50 us). Farther (or
@@ -560,8 +560,9 @@ pub fn sin_cos_near(x: f64, base: f64, sc_base: (f64, f64)) -> (f64, f64) {
         return sin_cos(x);
     }
     let z = delta * delta;
-    let sin_d = delta * (1.0 - z * (1.0 / 6.0) * (1.0 - z * (1.0 / 20.0)));
-    let one_minus_cos_d = 0.5 * z * (1.0 - z * (1.0 / 12.0));
+    // Short dependency chains: the products by z and delta side by side.
+    let sin_d = delta - (delta * z) * (1.0 / 6.0 - z * (1.0 / 120.0));
+    let one_minus_cos_d = z * (0.5 - z * (1.0 / 24.0));
     let (s, c) = sc_base;
     (
         s - (s * one_minus_cos_d - c * sin_d),
