@@ -398,11 +398,14 @@ impl Kinematics {
         }
         let inv_nn = 1.0 / nn;
         let root = z.sqrt();
-        let t = if n[2] > 0.0 { -root } else { root };
-        let hw = 0.5 * w;
+        // The in-plane point and the unit-free normal n / |n|^2 (pointing down) while the root is taken:
+        // only one product and one sum wait for it.
+        let hw = 0.5 * w * inv_nn;
+        let down = if n[2] > 0.0 { -inv_nn } else { inv_nn };
         let mut x = [0.0; 3];
         for a in 0..3 {
-            x[a] = (cen[0][a] + 0.5 * d[a]) + (hw * (dd * e[a] - de * d[a]) + t * n[a]) * inv_nn;
+            let in_plane = (cen[0][a] + 0.5 * d[a]) + hw * (dd * e[a] - de * d[a]);
+            x[a] = in_plane + root * (n[a] * down);
         }
         // Jacobian terms.
         let mut s = [[0.0; 3]; 3];
