@@ -177,7 +177,7 @@ impl Model {
     /// applied torque (gear output minus reflected viscous friction), N m.
     ///
     /// Whole robot: [`Model::forward_dynamics_at`] at `(sin q_i, cos q_i)` (the inlined
-    /// [`sin_cos`](super::kinematics::sin_cos)). Equal to [`Model::forward_dynamics_reference`] to rounding
+    /// [`sin_cos`]). Equal to [`Model::forward_dynamics_reference`] to rounding
     /// (tested to 1e-12 relative).
     ///
     /// # Errors
