@@ -316,20 +316,7 @@ impl Model {
         held: [bool; 3],
     ) -> Result<Accel, KinError> {
         match self.config {
-            Configuration::SoleArm => {
-                let net = tau[0] + self.arm_gravity * q[0].cos();
-                if held[0] {
-                    Ok(Accel {
-                        ddq: Vector3::zeros(),
-                        holding: Vector3::new(net, 0.0, 0.0),
-                    })
-                } else {
-                    Ok(Accel {
-                        ddq: Vector3::new(net / self.arm_inertia, 0.0, 0.0),
-                        holding: Vector3::zeros(),
-                    })
-                }
-            }
+            Configuration::SoleArm => Ok(self.sole_arm_dynamics(q, tau, held)),
             Configuration::WholeRobot => {
                 let dqv = Vector3::from(*dq);
                 let jac = self.kin.jacobian(q)?;
@@ -360,6 +347,23 @@ impl Model {
                     }
                 }
                 Ok(Accel { ddq, holding })
+            }
+        }
+    }
+
+    /// The sole arm's forward dynamics (joint 1 alone, no coupling): `I q_1'' = tau_1 + G_1 cos q_1`.
+    #[inline(always)]
+    pub(crate) fn sole_arm_dynamics(&self, q: &[f64; 3], tau: &[f64; 3], held: [bool; 3]) -> Accel {
+        let net = tau[0] + self.arm_gravity * q[0].cos();
+        if held[0] {
+            Accel {
+                ddq: Vector3::zeros(),
+                holding: Vector3::new(net, 0.0, 0.0),
+            }
+        } else {
+            Accel {
+                ddq: Vector3::new(net / self.arm_inertia, 0.0, 0.0),
+                holding: Vector3::zeros(),
             }
         }
     }

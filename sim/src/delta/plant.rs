@@ -361,7 +361,9 @@ impl DeltaPlant {
         let mut dq = [self.x[3], self.x[4], self.x[5]];
         let moving: [bool; 3] = std::array::from_fn(|i| i < active && !held[i]);
         let failure = if REFERENCE {
-            self.rk4_reference(&mut q, &mut dq, h, tm, &slip, held, moving)
+            self.rk4_general(&mut q, &mut dq, h, tm, &slip, moving, |q, dq, tau| {
+                self.model.forward_dynamics_reference(q, dq, tau, held)
+            })
         } else {
             self.rk4(&mut q, &mut dq, h, tm, &slip, held, moving, first)
         };
@@ -408,24 +410,25 @@ impl DeltaPlant {
         true
     }
 
-    /// The RK4 step of [`DeltaPlant::advance_reference`]: [`rk4_step_split`] over the reference dynamics,
-    /// as before the 3x3 rewrite (four evaluations, the first one again after the breakaway decision).
+    /// [`rk4_step_split`] over `dynamics(q, dq, tau)`, as the step was before the 3x3 rewrite (four
+    /// evaluations, the first one again after the breakaway decision): the step of
+    /// [`DeltaPlant::advance_reference`] (reference dynamics) and the sole arm's.
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn rk4_reference(
+    fn rk4_general(
         &self,
         q: &mut [f64; 3],
         dq: &mut [f64; 3],
         h: f64,
         tm: &[f64; 3],
         slip: &[SlipState; 3],
-        held: [bool; 3],
         moving: [bool; 3],
+        dynamics: impl Fn(&[f64; 3], &[f64; 3], &[f64; 3]) -> Result<Accel, KinError>,
     ) -> Result<(), KinError> {
         let mut failure: Option<KinError> = None;
         rk4_step_split(q, dq, h, |q, dq, dq_dt, ddq_dt| {
             let tau = self.applied_split(tm, slip, dq);
-            match self.model.forward_dynamics_reference(q, dq, &tau, held) {
+            match dynamics(q, dq, &tau) {
                 Ok(acc) => {
                     for i in 0..3 {
                         dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
@@ -443,7 +446,8 @@ impl DeltaPlant {
     }
 
     /// One RK4 step of the 3x3 dynamics: the stage states and the final combination of
-    /// [`rk4_step_split`], operation for operation, with two savings. The first stage reuses the
+    /// [`rk4_step_split`], operation for operation, with two savings for the whole robot (the sole arm
+    /// takes [`DeltaPlant::rk4_general`] with its one-joint dynamics). The first stage reuses the
     /// breakaway decision's evaluation when there was one at this very state (`first`: a held shaft's
     /// substep costs four evaluations, not five). The whole robot's later stages take the sines and
     /// cosines of their joint angles from the first stage's by the angle sum ([`sin_cos_near`]: an RK4
@@ -462,6 +466,12 @@ impl DeltaPlant {
         first: Option<Accel>,
     ) -> Result<(), KinError> {
         let whole = self.model.config == Configuration::WholeRobot;
+        if !whole {
+            // The sole arm: its step as before (one joint, no kinematics; nothing to share).
+            return self.rk4_general(q, v, h, tm, slip, moving, |q, _, tau| {
+                Ok(self.model.sole_arm_dynamics(q, tau, held))
+            });
+        }
         let accel = |acc: Accel| -> [f64; 3] {
             std::array::from_fn(|i| if moving[i] { acc.ddq[i] } else { 0.0 })
         };
