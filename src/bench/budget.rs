@@ -362,6 +362,12 @@ pub fn floor_line(f: &Floor, cp50: u64, cp99: u64) -> String {
             )
         })
         .collect();
+    parts.extend(f.link_ends.iter().map(|e| {
+        format!(
+            "{} {} {} B core {} (peer {}) {} ({})",
+            e.link, e.end, e.frame_bytes, e.core, e.peer_core, e.ns.p50, e.ns.p99
+        )
+    }));
     parts.extend(
         f.boards
             .iter()

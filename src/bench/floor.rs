@@ -14,7 +14,11 @@
 //! three board steps, the hops of `plant->encoder`, `encoder->control` and `control->dac` that cross cores
 //! (`dac->plant` is not on the path: the latch instant is the D/A board's send) and the two clock reads.
 //! Pipelined: each worker only does its own stages in a period, so the floor is the largest over workers of
-//! its stages' compute (the plant's hand-over in place of its integration) plus one clock read. The plain
+//! its stages' compute (the plant's hand-over in place of its integration), plus one clock read, plus the
+//! **ends of its cross-core links**: a send into a ring whose lines the peer's core read last, and a receive
+//! of a frame the peer's core wrote, each timed alone on the worker's core (the cache lines of the slot and
+//! the ring's index come over from the other core: what a worker pays per link and period even when its
+//! input is already there). The plain
 //! loop: the hand-over, the three board steps, two clock reads, no hop.
 //!
 //! p50 floors add the parts' medians, p99 floors their p99s (an upper figure: the parts' tails do not all
@@ -105,11 +109,31 @@ pub struct HopFloor {
     pub hop_over_pingpong: f64,
 }
 
+/// One end of a cross-core link on a pipelined worker: what one send (or one receive) costs on its core
+/// when the other core touched the ring's lines last.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LinkEndFloor {
+    /// Link name.
+    pub link: &'static str,
+    /// `send` or `receive`.
+    pub end: &'static str,
+    /// The worker's core.
+    pub core: usize,
+    /// The peer's core.
+    pub peer_core: usize,
+    /// The frame, bytes (`size_of::<Frame<message>>()`).
+    pub frame_bytes: usize,
+    /// One push (send) or one pop (receive), timed between two clock reads less one read, ns.
+    pub ns: Percentiles,
+}
+
 /// The floor of one run's critical path, and its parts.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Floor {
-    /// The cross-core hops on the path.
+    /// The cross-core hops on the path (chained).
     pub hops: Vec<HopFloor>,
+    /// The cross-core link ends of the busiest worker (pipelined).
+    pub link_ends: Vec<LinkEndFloor>,
     /// The board steps counted (node, p50, p99), ns.
     pub boards: Vec<(&'static str, u64, u64)>,
     /// The plant's hand-over (encoder counts of an integrated interval), p50 and p99, ns.
@@ -230,6 +254,116 @@ fn pingpong_of_link(
     }
 }
 
+/// One end of a cross-core link, `samples` times: the timed thread, pinned to `cores.0`, pushes a frame of
+/// `T` into a ring the peer (pinned to `cores.1`) pops from (`send`), or pops a frame the peer pushed
+/// (`!send`); a separate flag, not the ring, tells it when the peer is done, so that the ring's lines are
+/// where the peer left them when the timed push or pop begins. ns per end, less one clock read
+/// (`clock_read_ns`).
+pub fn link_end<T: Copy + Default + Send>(
+    send: bool,
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+    clock_read_ns: f64,
+) -> Vec<u64> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let (tx, rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
+    // the timed thread holds one end, the peer the other
+    let (mut mine, mut peer) = match send {
+        true => ((Some(tx), None), (None, Some(rx))),
+        false => ((None, Some(rx)), (Some(tx), None)),
+    };
+    // the peer's count of frames it is done with (popped, or pushed), and the timed thread's of those it
+    // took (a receive): flags beside the ring, so that neither side reads the other's ring index to wait
+    let done = AtomicU64::new(0);
+    let taken = AtomicU64::new(0);
+    let ready = Barrier::new(2);
+    let wait_for = |flag: &AtomicU64, n: u64| {
+        let mut spins = 0u32;
+        while flag.load(Ordering::Acquire) < n {
+            std::hint::spin_loop();
+            spins += 1;
+            if spins == SPINS_BEFORE_YIELD {
+                spins = 0;
+                std::thread::yield_now();
+            }
+        }
+    };
+    let read = clock_read_ns.round() as u64;
+    let n = samples as u64;
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            pin_to(cores.1);
+            ready.wait();
+            for k in 1..=n {
+                match (peer.0.as_mut(), peer.1.as_mut()) {
+                    (_, Some(rx)) => {
+                        std::hint::black_box(spin_pop(rx));
+                    }
+                    (Some(tx), _) => {
+                        // the next frame once the timed thread took the one before
+                        wait_for(&taken, k - 1);
+                        while tx.push(Frame::new(k, k, k, T::default())).is_err() {
+                            std::hint::spin_loop();
+                        }
+                    }
+                    _ => {}
+                }
+                done.store(k, Ordering::Release);
+            }
+        });
+        let a = s.spawn(|| {
+            pin_to(cores.0);
+            let clock = Clock::start();
+            ready.wait();
+            let mut out = Vec::with_capacity(samples);
+            for k in 1..=n {
+                let ok_and_took = match (mine.0.as_mut(), mine.1.as_mut()) {
+                    (Some(tx), _) => {
+                        // the peer popped the frame before: the slot's and the index's lines are on its core
+                        wait_for(&done, k - 1);
+                        let t0 = clock.now_ns();
+                        let ok = tx.push(Frame::new(k, k, k, T::default())).is_ok();
+                        (ok, clock.now_ns() - t0)
+                    }
+                    (_, Some(rx)) => {
+                        wait_for(&done, k);
+                        let t0 = clock.now_ns();
+                        let ok = rx.pop().map(std::hint::black_box).is_ok();
+                        let took = clock.now_ns() - t0;
+                        taken.store(k, Ordering::Release);
+                        (ok, took)
+                    }
+                    _ => (false, 0),
+                };
+                if let (true, took) = ok_and_took {
+                    out.push(took.saturating_sub(read));
+                }
+            }
+            out
+        });
+        a.join().expect("link-end thread panicked")
+    })
+}
+
+/// [`link_end`] of link `index` (0 plant->encoder .. 3 dac->plant).
+fn link_end_of(
+    index: usize,
+    send: bool,
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+    clock_read_ns: f64,
+) -> Vec<u64> {
+    let (n, c, r) = (samples, capacity, clock_read_ns);
+    match index {
+        0 => link_end::<CountsSample>(send, n, c, cores, r),
+        1 => link_end::<JointStates>(send, n, c, cores, r),
+        2 => link_end::<Commands>(send, n, c, cores, r),
+        _ => link_end::<DacCodes>(send, n, c, cores, r),
+    }
+}
+
 /// The same-size rtrb ping-pong at frame sizes of 32, 64, 96 and 120 bytes between `cores`: what the size
 /// of a frame costs a hop (`f32` states would make `encoder->control` 64 B; its `f64` frame is 96 B, 120 B
 /// before the lean frames). One way, ns, per frame size in bytes.
@@ -292,6 +426,7 @@ pub fn floor(
     let handover = pinned_on(plant_core, || handover_ns(samples.max(1)));
     let reads = |k: u32| (f64::from(k) * clock_read_ns).round() as u64;
     let mut hops = Vec::new();
+    let mut link_ends = Vec::new();
     let (boards, with_plant, clock_reads) = match target.policy() {
         Policy::Chained => {
             for (i, (name, from, to)) in LINKS[..3].iter().enumerate() {
@@ -338,37 +473,77 @@ pub fn floor(
             )
         }
         Policy::Pipelined => {
-            // the worker whose stages' floor is the largest
-            let mut best: (Vec<(&'static str, u64, u64)>, bool, u64) = (Vec::new(), false, 0);
+            // the worker whose stages' floor is the largest, with the ends of its cross-core links
+            let mut best: (Vec<(&'static str, u64, u64)>, bool, u64, Vec<LinkEndFloor>) =
+                (Vec::new(), false, 0, Vec::new());
             for (nodes, _) in &m.breakdown.workers {
                 let mut b = Vec::new();
                 let mut plant = false;
-                for n in nodes.split('+') {
-                    match NodeId::ALL.iter().find(|id| id.name() == n) {
-                        Some(NodeId::Plant) => plant = true,
-                        Some(id) => b.push(node(id.name())),
-                        None => {}
+                let ids: Vec<NodeId> = nodes
+                    .split('+')
+                    .filter_map(|n| NodeId::ALL.iter().copied().find(|id| id.name() == n))
+                    .collect();
+                for id in &ids {
+                    match id {
+                        NodeId::Plant => plant = true,
+                        id => b.push(node(id.name())),
                     }
                 }
-                let sum = b.iter().map(|x| x.1).sum::<u64>() + if plant { handover.p50 } else { 0 };
+                let mut ends = Vec::new();
+                for (i, (name, from, to)) in LINKS.iter().enumerate() {
+                    if !m.breakdown.cross_core_links.contains(name) {
+                        continue;
+                    }
+                    let (Some(a), Some(z)) = (
+                        m.node_cores.get(from.name()).copied(),
+                        m.node_cores.get(to.name()).copied(),
+                    ) else {
+                        continue;
+                    };
+                    if ids.contains(from) && ids.contains(to) {
+                        continue; // both ends on this worker: not a crossing
+                    }
+                    for (send, mine, core, peer) in [(true, *from, a, z), (false, *to, z, a)] {
+                        if !ids.contains(&mine) {
+                            continue;
+                        }
+                        let mut v =
+                            link_end_of(i, send, samples, capacity, (core, peer), clock_read_ns);
+                        ends.push(LinkEndFloor {
+                            link: name,
+                            end: if send { "send" } else { "receive" },
+                            core,
+                            peer_core: peer,
+                            frame_bytes: frame_sizes()[i].frame_bytes,
+                            ns: percentiles(&mut v),
+                        });
+                    }
+                }
+                let sum = b.iter().map(|x| x.1).sum::<u64>()
+                    + if plant { handover.p50 } else { 0 }
+                    + ends.iter().map(|e| e.ns.p50).sum::<u64>();
                 if sum >= best.2 {
-                    best = (b, plant, sum);
+                    best = (b, plant, sum, ends);
                 }
             }
+            link_ends = best.3;
             (best.0, best.1, 1)
         }
     };
     let plant = |q: u64| if with_plant { q } else { 0 };
     let floor_p50_ns = hops.iter().map(|h| h.rtrb_one_way_ns.p50).sum::<u64>()
+        + link_ends.iter().map(|e| e.ns.p50).sum::<u64>()
         + boards.iter().map(|b| b.1).sum::<u64>()
         + plant(handover.p50)
         + reads(clock_reads);
     let floor_p99_ns = hops.iter().map(|h| h.rtrb_one_way_ns.p99).sum::<u64>()
+        + link_ends.iter().map(|e| e.ns.p99).sum::<u64>()
         + boards.iter().map(|b| b.2).sum::<u64>()
         + plant(handover.p99)
         + reads(clock_reads);
     Floor {
         hops,
+        link_ends,
         boards,
         handover_ns: handover,
         clock_reads,
@@ -423,6 +598,15 @@ mod tests {
 
     /// The ping-pong returns one sample per request, and the bounced frame comes back each time (the
     /// receiver increments its sequence number): a lost frame would hang, a duplicated one leave B behind.
+    #[test]
+    fn a_link_end_gives_one_value_per_sample_at_either_end() {
+        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        for send in [true, false] {
+            let v = link_end::<Commands>(send, 50, 4, (0, last), 20.0);
+            assert_eq!(v.len(), 50, "send {send}");
+        }
+    }
+
     #[test]
     fn rtrb_pingpong_gives_one_value_per_sample() {
         let last = *crate::runtime::run::allowed_cores().last().unwrap();
@@ -505,7 +689,22 @@ mod tests {
         };
         let f = floor(&pipelined, &m, 25.0, 8, 10);
         assert!(f.hops.is_empty());
-        assert_eq!(f.floor_p50_ns, 40 + 30 + f.handover_ns.p50 + 25);
+        // the plant's worker sends on encoder->control and receives on control->dac across the cores;
+        // dac->plant stays on its core
+        let ends: Vec<_> = f
+            .link_ends
+            .iter()
+            .map(|e| (e.link, e.end, e.core))
+            .collect();
+        assert_eq!(
+            ends,
+            [
+                ("encoder->control", "send", 0),
+                ("control->dac", "receive", 0)
+            ]
+        );
+        let ends50: u64 = f.link_ends.iter().map(|e| e.ns.p50).sum();
+        assert_eq!(f.floor_p50_ns, ends50 + 40 + 30 + f.handover_ns.p50 + 25);
         let plain = floor(&Target::Plain, &measured(vec![], cores), 25.0, 8, 10);
         assert!(plain.hops.is_empty());
         assert_eq!(plain.floor_p50_ns, 130 + plain.handover_ns.p50 + 50);
