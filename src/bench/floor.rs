@@ -127,6 +127,19 @@ pub struct LinkEndFloor {
     pub ns: Percentiles,
 }
 
+/// A pipelined worker's floor, while the busiest is looked for.
+#[derive(Default)]
+struct WorkerFloor {
+    /// Its boards' steps (node, p50, p99), ns.
+    boards: Vec<(&'static str, u64, u64)>,
+    /// Whether it runs the plant (its hand-over counts).
+    plant: bool,
+    /// The floor's p50 so far, ns.
+    sum_p50_ns: u64,
+    /// Its cross-core link ends.
+    ends: Vec<LinkEndFloor>,
+}
+
 /// The floor of one run's critical path, and its parts.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Floor {
@@ -474,8 +487,7 @@ pub fn floor(
         }
         Policy::Pipelined => {
             // the worker whose stages' floor is the largest, with the ends of its cross-core links
-            let mut best: (Vec<(&'static str, u64, u64)>, bool, u64, Vec<LinkEndFloor>) =
-                (Vec::new(), false, 0, Vec::new());
+            let mut best = WorkerFloor::default();
             for (nodes, _) in &m.breakdown.workers {
                 let mut b = Vec::new();
                 let mut plant = false;
@@ -522,12 +534,17 @@ pub fn floor(
                 let sum = b.iter().map(|x| x.1).sum::<u64>()
                     + if plant { handover.p50 } else { 0 }
                     + ends.iter().map(|e| e.ns.p50).sum::<u64>();
-                if sum >= best.2 {
-                    best = (b, plant, sum, ends);
+                if sum >= best.sum_p50_ns {
+                    best = WorkerFloor {
+                        boards: b,
+                        plant,
+                        sum_p50_ns: sum,
+                        ends,
+                    };
                 }
             }
-            link_ends = best.3;
-            (best.0, best.1, 1)
+            link_ends = best.ends;
+            (best.boards, best.plant, 1)
         }
     };
     let plant = |q: u64| if with_plant { q } else { 0 };
