@@ -24,7 +24,7 @@ use super::placement::{NodeId, Placement, PlacementError};
 use super::plant_stage::{LatchCounters, PlantStage};
 use super::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
-use super::stages::Stages;
+use super::stages::{padded, Stages};
 use super::timing::Timing;
 use super::trace::Trace;
 use super::wait::Wait;
@@ -219,22 +219,22 @@ pub fn run_loop_recording(
         plant_stage = plant_stage.with_replay(r.clone());
     }
     let mut stages = Stages {
-        plant: Box::new(plant_stage),
-        encoder: Box::new(BoardStage::new(
+        plant: padded(plant_stage),
+        encoder: padded(BoardStage::new(
             NodeId::Encoder,
             nodes.encoder,
             counts_rx,
             states_tx,
             le,
         )),
-        control: Box::new(BoardStage::new(
+        control: padded(BoardStage::new(
             NodeId::Control,
             nodes.control,
             states_rx,
             cmd_tx,
             lc,
         )),
-        dac: Box::new(BoardStage::new(
+        dac: padded(BoardStage::new(
             NodeId::Dac,
             nodes.dac,
             cmd_rx,

@@ -43,19 +43,28 @@ pub enum StageStop {
     PeerGone,
 }
 
-/// The four stages of a run, by node. Each is boxed on its own, so that stages stepped by different
-/// workers do not share cache lines.
+/// The four stages of a run, by node. Each is boxed on its own and padded to whole cache-line pairs
+/// (`CachePadded`: 128-byte aligned and sized on x86_64), so that stages stepped by different workers do
+/// not share cache lines (boxes alone do not ensure it: the allocator packs them 16 bytes apart).
 pub struct Stages {
     /// The plant.
-    pub plant: Box<PlantStage>,
+    pub plant: Padded<PlantStage>,
     /// The encoder board.
-    pub encoder: Box<BoardStage<EncoderBoard>>,
+    pub encoder: Padded<BoardStage<EncoderBoard>>,
     /// The control board.
-    pub control: Box<BoardStage<ControlBoard>>,
+    pub control: Padded<BoardStage<ControlBoard>>,
     /// The D/A board.
-    pub dac: Box<BoardStage<DacBoard>>,
+    pub dac: Padded<BoardStage<DacBoard>>,
     /// The trace the control stage writes, if asked for.
     pub trace: Option<Box<Trace>>,
+}
+
+/// A stage on the heap, on cache lines of its own.
+pub type Padded<T> = Box<crossbeam::utils::CachePadded<T>>;
+
+/// `stage` on the heap, on cache lines of its own.
+pub fn padded<T>(stage: T) -> Padded<T> {
+    Box::new(crossbeam::utils::CachePadded::new(stage))
 }
 
 /// A flag every stage of a run shares: set when a worker's step panicked, it ends the lockstep waits.
