@@ -144,9 +144,10 @@ impl Clock {
         Clock::on(timebase())
     }
 
-    /// A clock whose zero is now, on `timebase`. The TSC's scale is the process's calibration.
+    /// A clock whose zero is now, on `timebase`. The TSC's scale is the process's calibration; where the
+    /// TSC is not sound (or has no rate) the clock is on `Instant` instead (see [`Clock::timebase`]).
     pub fn on(timebase: Timebase) -> Clock {
-        let tsc = (timebase == Timebase::Tsc).then(|| TscScale {
+        let tsc = (timebase == Timebase::Tsc && tsc::check().sound).then(|| TscScale {
             origin: tsc::read(),
             mult: (4_294_967_296.0 / tsc::check().ticks_per_ns).round() as u64,
         });
