@@ -30,8 +30,6 @@ pub struct BoardStage<N: Node> {
     /// When the last period's step began (its input taken, or its wait given up), clock ns; `None` when
     /// the last period did not step.
     pub last_start_ns: Option<u64>,
-    /// When the frame the current period took was taken off its link, clock ns: the step's start.
-    taken_ns: Option<u64>,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -49,6 +47,24 @@ pub struct BoardStage<N: Node> {
     pub faults: Option<Box<StageFaults>>,
     /// Its tap of `run --record` (none: nothing recorded).
     pub rec: Option<Tap>,
+}
+
+/// A frame a board's receive gave it: its sample instant, its payload, and the instant it was taken off its
+/// link in this period (clock ns; none for a frame held from an earlier period).
+struct Received<T> {
+    sample_ns: u64,
+    payload: T,
+    taken_ns: Option<u64>,
+}
+
+impl<T: Copy> Received<T> {
+    fn taken(frame: &Frame<T>, now_ns: u64) -> Self {
+        Received {
+            sample_ns: frame.sample_ns,
+            payload: frame.payload,
+            taken_ns: Some(now_ns),
+        }
+    }
 }
 
 /// Where a board is in its lifecycle ([`Node`]: start, step, stop).
@@ -96,7 +112,6 @@ where
             compute: LatencyHist::new(),
             last_compute_ns: 0,
             last_start_ns: None,
-            taken_ns: None,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -109,20 +124,26 @@ where
     }
 
     /// Waits for the frame of sample instant `want_ns`, by the rules of the mode and policy. Older frames are
-    /// stale (late arrivals of samples already given up on) and are discarded and counted.
+    /// stale (late arrivals of samples already given up on) and are discarded and counted. Returns the
+    /// sample instant, the payload, and the instant the frame was taken off its link in this call (none for
+    /// a frame held from an earlier period): the step's start.
     fn receive(
         &mut self,
         k: u64,
         want_ns: u64,
         t: &Timing,
-    ) -> Result<Option<(u64, N::In)>, StageStop> {
+    ) -> Result<Option<Received<N::In>>, StageStop> {
         if let Some((held_ns, payload)) = self.held {
             if held_ns > want_ns {
                 return Ok(None); // still early: the wanted sample never came
             }
             self.held = None;
             if held_ns == want_ns {
-                return Ok(Some((held_ns, payload)));
+                return Ok(Some(Received {
+                    sample_ns: held_ns,
+                    payload,
+                    taken_ns: None,
+                }));
             }
             // older than wanted (the worker skipped past its period): given up on, like any stale frame
             self.counters.stale += 1;
@@ -171,9 +192,8 @@ where
             // one reading for the hop's arrival and the step's start (the next thing the period does)
             let now = t.clock.now_ns();
             self.rx.record(&frame, now);
-            self.taken_ns = Some(now);
             if frame.sample_ns == want_ns {
-                return Ok(Some((frame.sample_ns, frame.payload)));
+                return Ok(Some(Received::taken(&frame, now)));
             }
             if frame.sample_ns < want_ns {
                 self.counters.stale += 1;
@@ -186,7 +206,7 @@ where
                 self.held = Some((frame.sample_ns, frame.payload));
                 return Ok(None);
             }
-            return Ok(Some((frame.sample_ns, frame.payload)));
+            return Ok(Some(Received::taken(&frame, now)));
         }
     }
 
@@ -206,7 +226,6 @@ where
         let depth = t.depth(self.id);
         self.last_compute_ns = 0;
         self.last_start_ns = None;
-        self.taken_ns = None;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -217,8 +236,12 @@ where
             Some(f) => f.due(k),
             None => Default::default(),
         };
-        let (sample_ns, mut input, input_ns) = match self.receive(ke, want_ns, t)? {
-            Some((got_ns, payload)) => {
+        let (sample_ns, mut input, input_ns, taken_ns) = match self.receive(ke, want_ns, t)? {
+            Some(Received {
+                sample_ns: got_ns,
+                payload,
+                taken_ns,
+            }) => {
                 if got_ns > want_ns {
                     let skipped = (got_ns - want_ns) / t.ts_ns;
                     self.counters.skipped_samples += skipped;
@@ -228,17 +251,15 @@ where
                         self.ahead += skipped;
                     }
                 }
-                (got_ns, Some(payload), Some(got_ns))
+                (got_ns, Some(payload), Some(got_ns), taken_ns)
             }
             None => {
                 self.counters.missed_inputs += 1;
-                // a stale frame's arrival is not this step's start: its wait came after
-                self.taken_ns = None;
-                (want_ns, None, None)
+                (want_ns, None, None, None)
             }
         };
         let ke = k + self.ahead;
-        let start = self.taken_ns.take().unwrap_or_else(|| t.clock.now_ns());
+        let start = taken_ns.unwrap_or_else(|| t.clock.now_ns());
         self.last_start_ns = Some(start);
         if let (Some(f), Some(msg)) = (self.faults.as_mut(), input.as_mut()) {
             f.on_input(msg, k, sample_ns);
