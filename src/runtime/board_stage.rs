@@ -155,13 +155,16 @@ where
                     None => return Err(StageStop::PeerGone),
                 },
                 Mode::Realtime => {
-                    let deadline = match t.policy {
+                    let got = match t.policy {
                         // chained: the input may come any time before the next release
-                        Policy::Chained => t.release_ns(k + 1),
-                        // pipelined: it must already be there at this period's release
-                        Policy::Pipelined => 0,
+                        Policy::Chained => self
+                            .rx
+                            .recv_spin_until(t.release_ns(k + 1), || t.clock.now_ns()),
+                        // pipelined: it must already be there at this period's release, so one poll
+                        // decides, and no clock reading is needed for it (any reading is past deadline 0)
+                        Policy::Pipelined => self.rx.recv_spin_until(0, || 0),
                     };
-                    match self.rx.recv_spin_until(deadline, || t.clock.now_ns()) {
+                    match got {
                         Ok(f) => f,
                         Err(RecvError::Timeout { .. }) => return Ok(None),
                         Err(RecvError::Disconnected) => {

@@ -266,22 +266,28 @@ impl PlantStage {
     /// Called at each release and, between releases, by the worker while it waits: the plant integrates
     /// as soon as a value is latched, so that the release only hands over the sample.
     ///
+    /// `now_ns` is a clock reading taken just before the call: the arrival instant of the first value it
+    /// takes (the worker's wait reads the clock anyway; a value after it is stamped with a fresh reading,
+    /// since the first one's integration came between).
+    ///
     /// Returns whether a value came.
-    pub fn poll(&mut self, t: &Timing) -> bool {
+    pub fn poll(&mut self, t: &Timing, now_ns: u64) -> bool {
         let mut came = false;
+        let mut reading = Some(now_ns);
         while let Some(f) = self.rx.try_recv() {
             came = true;
+            let now = reading.take().unwrap_or_else(|| t.clock.now_ns());
             if let Some(faults) = self.faults.as_mut() {
                 let k = self.last_period.unwrap_or(0);
                 if faults.drop_frame(f.sample_ns, k) {
                     continue; // lost on the wire: never recorded, never latched
                 }
                 if faults.duplicate(f.seq, k, f.sample_ns) {
-                    self.rx.record(&f, t.clock.now_ns());
+                    self.rx.record(&f, now);
                     continue;
                 }
             }
-            self.rx.record(&f, t.clock.now_ns());
+            self.rx.record(&f, now);
             let latch = Latch {
                 at_ns: f.sent_ns.saturating_sub(t.t0_ns),
                 codes: f.payload.codes,
@@ -372,8 +378,10 @@ impl PlantStage {
     }
 
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
-    pub fn period(&mut self, k: u64, t: &Timing) -> Result<(), StageStop> {
-        let start = t.clock.now_ns();
+    /// `start_ns` is the clock reading its worker took at the period's start (after the release): the
+    /// plant is the first stage of its worker, so the reading serves as its step's start too.
+    pub fn period(&mut self, k: u64, t: &Timing, start_ns: u64) -> Result<(), StageStop> {
+        let start = start_ns;
         let mut twice = false;
         if let Some(f) = self.faults.as_mut() {
             let due = f.due(k);
@@ -451,7 +459,7 @@ impl PlantStage {
                 }
                 Mode::Realtime => {
                     // The interval after sample `prev` was integrated ahead with what came so far.
-                    self.poll(t);
+                    self.poll(t, start);
                     self.finish_ahead();
                     if k > prev + 1 && self.replay.is_none() {
                         // Skipped periods: the rest of the gap, with N times the substeps, and the values
@@ -629,7 +637,7 @@ mod tests {
             t0_ns: clock.now_ns(),
             overrun: Overrun::CatchUp,
         };
-        plant.period(0, &t).unwrap();
+        plant.period(0, &t, t.clock.now_ns()).unwrap();
         cmd_tx
             .send_payload(Commands { u_v: [1.0; 3] }, 0, clock.now_ns())
             .unwrap();
@@ -637,7 +645,7 @@ mod tests {
         // period 4 wants sample 1: it never came, the watchdog trips and writes zero
         assert_eq!(dac.period(4, &t).unwrap(), Some(ts_ns));
         assert_eq!(dac.node.stats().watchdog_trips, 1);
-        plant.period(1, &t).unwrap();
+        plant.period(1, &t, t.clock.now_ns()).unwrap();
         assert_eq!(plant.applied.codes, [0; 3], "the zero was applied");
         assert_eq!(
             (plant.latches.on_time, plant.latches.late),
@@ -671,10 +679,10 @@ mod tests {
             codes: [400, -300, 200],
             watchdog_zero: false,
         };
-        plant.period(0, &t).unwrap();
+        plant.period(0, &t, t.clock.now_ns()).unwrap();
         let latch_ns = 1_000_000;
         codes_tx.send_payload(codes, 0, latch_ns).unwrap();
-        plant.period(1, &t).unwrap();
+        plant.period(1, &t, t.clock.now_ns()).unwrap();
         let w = plant.drive_watchdog.unwrap();
         assert_eq!((w.trips(), w.enabled()), (1, false));
         // by hand: hold zero to the latch, the codes for the timeout, zero to the end of the interval
@@ -734,7 +742,7 @@ mod integrate_ahead_tests {
         // Period 0: the sample of t_0; then two D/A values inside [t_0, t_1] (the second redoes the rest),
         // one in [t_1, t_2] that arrives before the release of period 1 (kept pending), and none in
         // [t_2, t_3] (the held value, integrated at the release).
-        stage.period(0, &t).unwrap();
+        stage.period(0, &t, t.clock.now_ns()).unwrap();
         let send = |tx: &mut Tx<DacCodes>, codes: [i32; 3], sample_ns: u64, at_ns: u64| {
             tx.send_payload(
                 DacCodes {
@@ -747,7 +755,7 @@ mod integrate_ahead_tests {
             .unwrap();
         };
         send(&mut dac_tx, [-400, 300, 100], 0, 1_500);
-        assert!(stage.poll(&t));
+        assert!(stage.poll(&t, t.clock.now_ns()));
         let ahead = stage.ahead.expect("an interval integrated ahead");
         assert!(
             ahead.is_integrated(),
@@ -756,7 +764,7 @@ mod integrate_ahead_tests {
         let after_first = state(&stage.plant);
         send(&mut dac_tx, [-200, 100, 50], 0, 90_001);
         send(&mut dac_tx, [300, -300, 0], TS, TS + 2_000);
-        assert!(stage.poll(&t));
+        assert!(stage.poll(&t, t.clock.now_ns()));
         assert_ne!(
             state(&stage.plant),
             after_first,
@@ -784,7 +792,7 @@ mod integrate_ahead_tests {
             "at t_1 before the release"
         );
         let counts_t1 = reference.encoder_counts();
-        stage.period(1, &t).unwrap();
+        stage.period(1, &t, t.clock.now_ns()).unwrap();
         // The release handed over the sample of t_1 and, the pending value being there already, the plant
         // integrated [t_1, t_2] ahead with it at once.
         let latches1 = [Latch {
@@ -801,9 +809,9 @@ mod integrate_ahead_tests {
             "the pending value, latched ahead"
         );
         assert_eq!(stage.pending_len, 0);
-        stage.period(2, &t).unwrap();
+        stage.period(2, &t, t.clock.now_ns()).unwrap();
         reference.advance_with_latches(Interval::one(2 * TS, TS), &[]);
-        stage.period(3, &t).unwrap();
+        stage.period(3, &t, t.clock.now_ns()).unwrap();
         assert_eq!(
             state(&stage.plant),
             state(&reference),

@@ -899,18 +899,18 @@ mod tests {
             };
             dac_tx.send_payload(c, sample_ns, t.t0_ns + at_ns).unwrap();
         };
-        stage.period(0, &t).unwrap();
+        stage.period(0, &t, t.clock.now_ns()).unwrap();
         send([-400, 300, 100], 0, 1_500);
-        stage.poll(&t);
+        stage.poll(&t, t.clock.now_ns());
         send([-200, 100, 50], 0, 90_001);
         send([300, -300, 0], TS, TS + 2_000);
-        stage.poll(&t);
-        stage.period(1, &t).unwrap();
-        stage.period(2, &t).unwrap();
+        stage.poll(&t, t.clock.now_ns());
+        stage.period(1, &t, t.clock.now_ns()).unwrap();
+        stage.period(2, &t, t.clock.now_ns()).unwrap();
         // periods 3 and 4 skipped: [t_3, t_5] integrated as one gap (the drive tripped at 2.51 Ts, before it)
-        stage.period(5, &t).unwrap();
+        stage.period(5, &t, t.clock.now_ns()).unwrap();
         send([100, 200, -300], 5 * TS, 5 * TS + 150_000);
-        stage.poll(&t);
+        stage.poll(&t, t.clock.now_ns());
         assert!(
             stage.drive_watchdog.unwrap().trips() >= 1,
             "the drive tripped"

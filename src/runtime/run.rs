@@ -269,7 +269,7 @@ pub fn run_loop_recording(
         overrun: spec.overrun,
     };
     let shared = Shared {
-        progress: AtomicU64::new(0),
+        progress: crossbeam::utils::CachePadded::new(AtomicU64::new(0)),
         last_cycle: AtomicU64::new(spec.cycles),
         abort: Default::default(),
     };

@@ -182,11 +182,12 @@ impl Stage<'_> {
         }
     }
 
-    /// One period `k`.
+    /// One period `k`; `begin_ns` is the worker's clock reading at the period's start (the plant's step
+    /// starts there; a board's starts when its input comes).
     #[inline]
-    pub fn period(&mut self, k: u64, t: &Timing) -> Result<(), StageStop> {
+    pub fn period(&mut self, k: u64, t: &Timing, begin_ns: u64) -> Result<(), StageStop> {
         match self {
-            Stage::Plant(s) => s.period(k, t),
+            Stage::Plant(s) => s.period(k, t, begin_ns),
             Stage::Encoder(s) => s.period(k, t).map(drop),
             Stage::Control(s, trace) => {
                 let fresh = s.period(k, t)?;
@@ -200,11 +201,12 @@ impl Stage<'_> {
     }
 
     /// Work a stage does while its worker waits for the next release (real time): the plant latches the D/A
-    /// values that arrived and integrates ahead. Returns whether it did any.
+    /// values that arrived and integrates ahead. `now_ns` is the wait's clock reading just before. Returns
+    /// whether it did any.
     #[inline]
-    pub fn idle(&mut self, t: &Timing) -> bool {
+    pub fn idle(&mut self, t: &Timing, now_ns: u64) -> bool {
         match self {
-            Stage::Plant(s) => s.poll(t),
+            Stage::Plant(s) => s.poll(t, now_ns),
             _ => false,
         }
     }

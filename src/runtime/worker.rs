@@ -17,8 +17,10 @@ use super::{Mode, Overrun};
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
 #[derive(Debug)]
 pub struct Shared {
-    /// Periods run by the plant so far (progress).
-    pub progress: AtomicU64,
+    /// Periods run by the plant so far (progress). On cache lines of its own: the plant's worker writes it
+    /// every period, and every worker reads `last_cycle` every period (sharing a line, each write would
+    /// invalidate the other core's copy and each read miss).
+    pub progress: crossbeam::utils::CachePadded<AtomicU64>,
     /// The run ends before this period. A stop (Ctrl-C) lowers it to a period a little ahead of the plant's
     /// progress, so that every worker, ahead or behind, ends at the same period.
     pub last_cycle: AtomicU64,
@@ -135,16 +137,18 @@ pub fn run(
                 k = current;
                 now = t.clock.now_ns();
             }
-            jitter.record(now - t.release_ns(k));
             now
         } else {
             t.clock.now_ns()
         };
+        // (the release jitter is recorded after the period's work: `begin` is the plant's step start too)
         let full_before: u64 = stages.iter().map(Stage::full_sends).sum();
         for stage in stages.iter_mut() {
             // No panic escapes the worker: a step that panics stops the run (the unwinding costs
             // nothing on the path that does not panic).
-            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| stage.period(k, &t))) {
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                stage.period(k, &t, begin)
+            })) {
                 Ok(Ok(())) => {}
                 Ok(Err(e)) => {
                     stopped = Some(e);
@@ -178,6 +182,9 @@ pub fn run(
             }
         }
         let end = t.clock.now_ns();
+        if released {
+            jitter.record(begin - t.release_ns(k));
+        }
         // A worker timed by its input (not released) is busy from when its first stage's input came (or
         // its wait gave up), not while it waited for it.
         let busy_from = match released {
@@ -248,19 +255,23 @@ pub fn run(
 #[inline]
 fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64) {
     let mut work = 0;
+    // one reading per turn: it ends the work of the turn before and starts this one's
+    let mut now = t.clock.now_ns();
     loop {
-        let before = t.clock.now_ns();
-        if before >= release {
-            return (before, work);
+        if now >= release {
+            return (now, work);
         }
         let mut worked = false;
         for s in stages.iter_mut() {
-            worked |= s.idle(t);
+            worked |= s.idle(t, now);
         }
-        if worked {
-            work += t.clock.now_ns() - before;
-        } else {
+        if !worked {
             std::hint::spin_loop();
         }
+        let after = t.clock.now_ns();
+        if worked {
+            work += after - now;
+        }
+        now = after;
     }
 }
