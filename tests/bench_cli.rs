@@ -226,7 +226,7 @@ fn budget_json_sums_make_sense() {
 
 #[test]
 fn bad_flags_name_the_value() {
-    let cases: [(&[&str], &[&str]); 7] = [
+    let cases: [(&[&str], &[&str]); 8] = [
         (&["budget", "--ts", "-1"], &["--ts -1", "[1e-7, 1]"]),
         (&["budget", "--ts=-2e-5"], &["-0.00002"]),
         (
@@ -237,7 +237,11 @@ fn bad_flags_name_the_value() {
             &["bench", "min-ts", "--miss-ratio", "2"],
             &["--miss-ratio 2", "[0, 1)"],
         ),
-        (&["bench", "min-ts", "--links", "tcp"], &["tcp"]),
+        (
+            &["bench", "min-ts", "--links", "rtrb,tcp"],
+            &["tcp", "rtrb, mpsc, crossbeam, arrayqueue"],
+        ),
+        (&["budget", "--link", "tcp"], &["--link", "tcp"]),
         (&["budget", "--load-ns", "contrl=5"], &["contrl"]),
         (&["budget", "--sweep-load", "control=0,abc"], &["abc"]),
     ];

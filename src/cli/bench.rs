@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use deltaloop_channels::LinkKind;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -79,7 +79,7 @@ pub struct MinTsArgs {
     pub loops: LoopArgs,
     /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue (default rtrb,mpsc,crossbeam).
     #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
-    pub links: Vec<String>,
+    pub links: Vec<LinkKind>,
     /// Cores the noise floor spins on at the same time, comma-separated (default: all allowed cores, as a
     /// 2-core loop uses them).
     #[arg(long, value_name = "CORE,...", value_delimiter = ',')]
@@ -142,13 +142,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     let links: Vec<LinkKind> = if a.links.is_empty() {
         vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
     } else {
-        a.links
-            .iter()
-            .map(|l| {
-                l.parse::<LinkKind>()
-                    .with_context(|| format!("--links: '{l}'"))
-            })
-            .collect::<Result<_>>()?
+        a.links.clone()
     };
     let loops = a.loops.check()?;
     if let Some(r) = &loops.setup.replay {

@@ -24,7 +24,7 @@ pub struct BudgetArgs {
     pub loops: LoopArgs,
     /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue (default rtrb).
     #[arg(long, value_name = "KIND")]
-    pub link: Option<String>,
+    pub link: Option<LinkKind>,
     /// Load sweep: NODE=NS,NS,... (e.g. control=0,1000,2000,4000,8000): the shortest Ts of every placement
     /// and policy (and the plain loop) at each load, found by the min-Ts search.
     #[arg(long, value_name = "NODE=NS,...")]
@@ -119,10 +119,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
         bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
     }
-    let link: LinkKind = match &a.link {
-        Some(l) => l.parse().with_context(|| format!("--link '{l}'"))?,
-        None => LinkKind::Rtrb,
-    };
+    let link = a.link.unwrap_or(LinkKind::Rtrb);
     let loops = a.loops.check()?;
     let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
     let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
