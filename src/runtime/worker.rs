@@ -108,6 +108,9 @@ pub fn run(
     let mut k: u64 = 0;
     // Busy time of the period before, waiting for the work done between its end and this release.
     let mut last_busy: Option<u64> = None;
+    // That busy time once its idle work is in, recorded after this period's work (nothing but the step
+    // comes between the release reading and the plant's step, which starts at it).
+    let mut complete_busy: Option<u64> = None;
     'periods: while k < shared.last_cycle.load(Ordering::Relaxed) {
         let begin = if released {
             let release = t.release_ns(k);
@@ -120,9 +123,7 @@ pub fn run(
             } else {
                 wait.until(&t.clock, release)
             };
-            if let Some(b) = last_busy.take() {
-                busy.record(b);
-            }
+            complete_busy = last_busy.take();
             if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
                 // Woken after the next release already passed: go to the period released last.
                 // Past the end, the run still ends with its last period, so that it reaches it.
@@ -141,7 +142,8 @@ pub fn run(
         } else {
             t.clock.now_ns()
         };
-        // (the release jitter is recorded after the period's work: `begin` is the plant's step start too)
+        // (the release jitter and the period before's busy time are recorded after the work: `begin` is the
+        // plant's step start too)
         let full_before: u64 = stages.iter().map(Stage::full_sends).sum();
         for stage in stages.iter_mut() {
             // No panic escapes the worker: a step that panics stops the run (the unwinding costs
@@ -185,6 +187,9 @@ pub fn run(
         if released {
             jitter.record(begin - t.release_ns(k));
         }
+        if let Some(b) = complete_busy.take() {
+            busy.record(b);
+        }
         // A worker timed by its input (not released) is busy from when its first stage's input came (or
         // its wait gave up), not while it waited for it.
         let busy_from = match released {
@@ -225,7 +230,7 @@ pub fn run(
         }
         k += 1;
     }
-    if let Some(b) = last_busy {
+    for b in [complete_busy, last_busy].into_iter().flatten() {
         busy.record(b);
     }
     let last_ns = t.clock.now_ns();
