@@ -74,6 +74,32 @@ pub fn rk4_step_split<const N: usize>(
     }
 }
 
+/// One explicit midpoint step (second order, two evaluations) of the split system of
+/// [`rk4_step_split`]: `k1 = f(q, v)`, `k2 = f((q, v) + h/2 k1)`, `(q, v) += h k2`. Its local error is
+/// O(h^3) against RK4's O(h^5): the plant takes it only for pieces far shorter than its RK4 substep
+/// (`DeltaPlant::advance_within`), where both are below rounding.
+#[inline]
+pub fn midpoint_step_split<const N: usize>(
+    q: &mut [f64; N],
+    v: &mut [f64; N],
+    h: f64,
+    mut f: impl FnMut(&[f64; N], &[f64; N], &mut [f64; N], &mut [f64; N]),
+) {
+    let (mut k1q, mut k1v) = ([0.0; N], [0.0; N]);
+    let (mut k2q, mut k2v) = ([0.0; N], [0.0; N]);
+    let (mut tq, mut tv) = ([0.0; N], [0.0; N]);
+    f(q, v, &mut k1q, &mut k1v);
+    for i in 0..N {
+        tq[i] = q[i] + 0.5 * h * k1q[i];
+        tv[i] = v[i] + 0.5 * h * k1v[i];
+    }
+    f(&tq, &tv, &mut k2q, &mut k2v);
+    for i in 0..N {
+        q[i] += h * k2q[i];
+        v[i] += h * k2v[i];
+    }
+}
+
 /// `substeps` RK4 steps covering `period_s` seconds with the inputs held (what a zero-order hold between
 /// two sampling instants does to a continuous plant).
 #[inline]
@@ -115,6 +141,30 @@ mod tests {
         };
         let ratio = err(50) / err(100);
         assert!((13.0..19.0).contains(&ratio), "ratio {ratio}");
+    }
+
+    /// The midpoint step is second order: over one period of a harmonic oscillator, halving h cuts the
+    /// global error ~4x (against RK4's ~16x above); and one step of x'' = -x from (1, 0) is the Taylor
+    /// polynomial to second order exactly: q = 1 - h^2/2, v = -h.
+    #[test]
+    fn midpoint_step_is_second_order() {
+        let osc = |q: &[f64; 1], v: &[f64; 1], dq: &mut [f64; 1], dv: &mut [f64; 1]| {
+            dq[0] = v[0];
+            dv[0] = -q[0];
+        };
+        let err = |n: u32| {
+            let (mut q, mut v) = ([1.0], [0.0]);
+            let h = 2.0 * std::f64::consts::PI / f64::from(n);
+            for _ in 0..n {
+                midpoint_step_split(&mut q, &mut v, h, osc);
+            }
+            ((q[0] - 1.0).powi(2) + v[0].powi(2)).sqrt()
+        };
+        let ratio = err(200) / err(400);
+        assert!((3.5..4.5).contains(&ratio), "ratio {ratio}");
+        let (mut q, mut v) = ([1.0], [0.0]);
+        midpoint_step_split(&mut q, &mut v, 0.125, osc);
+        assert_eq!((q[0], v[0]), (1.0 - 0.125 * 0.125 / 2.0, -0.125));
     }
 
     /// The split form does the same operations as the joined one: bit-identical on a nonlinear system.

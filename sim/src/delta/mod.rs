@@ -19,7 +19,7 @@ pub mod schedule;
 pub use dynamics::{Configuration, Model};
 pub use kinematics::{KinError, Kinematics};
 pub use params::{DeltaParams, ParamError};
-pub use plant::{DeltaPlant, PlantFault, SimError, DEFAULT_SUBSTEPS};
+pub use plant::{DeltaPlant, PlantFault, SimError, DEFAULT_SUBSTEPS, SHORT_PIECE_DIVISOR};
 pub use schedule::{Checkpoint, IntegrateAhead, Interval, Latch};
 
 #[cfg(test)]

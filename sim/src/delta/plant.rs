@@ -12,7 +12,7 @@ use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
 use crate::encoder::{Encoder, EncoderError};
 use crate::friction::{SlipState, Stiction};
-use crate::integrate::rk4_step_split;
+use crate::integrate::{midpoint_step_split, rk4_step_split};
 
 /// Errors building a plant.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -91,6 +91,14 @@ pub const MAX_SUBSTEPS: u32 = 100_000;
 /// Default RK4 substeps per sampling period (the `deltaloop plant` default). At the paper's sampling times
 /// (0.16 to 0.3 ms) this is a step of 40 to 75 us, far below the fastest time constant of the model.
 pub const DEFAULT_SUBSTEPS: u32 = 4;
+
+/// A cut piece of a substep (see [`DeltaPlant::advance_within`]) at most `1 / SHORT_PIECE_DIVISOR` of a
+/// full grid substep long is integrated by the explicit midpoint rule (two evaluations) instead of RK4
+/// (four). At 20 us substeps that is pieces up to 1.25 us, the D/A latch's 300-500 ns into the interval of
+/// the pipelined loop among them. Chosen from measurement (`docs/delta-robot.md`, "Short pieces"): at and
+/// below it, the midpoint piece is as close to a fine reference as an RK4 piece of the same length, at
+/// least a thousand times closer than a full RK4 substep's own error on the same states.
+pub const SHORT_PIECE_DIVISOR: u32 = 16;
 
 /// Where a shaft moving at `v0` at `q0` stops within a substep of `h` seconds that ends at (reversed or
 /// zero) rate `v1`, the rate taken linear in time: at the fraction `v0 / (v0 - v1)` of the substep, having
@@ -316,7 +324,7 @@ impl DeltaPlant {
         let tm = self.motor_torques();
         let active = self.active();
         for _ in 0..self.substeps {
-            if !self.substep::<REFERENCE>(h, &tm, active) {
+            if !self.substep::<REFERENCE, false>(h, &tm, active) {
                 return;
             }
         }
@@ -338,10 +346,17 @@ impl DeltaPlant {
         }
     }
 
-    /// One RK4 substep of `h` seconds with motor torques `tm` held; false (and the fault set) when it
-    /// faulted.
+    /// One substep of `h` seconds with motor torques `tm` held, by RK4, or by the explicit midpoint rule
+    /// when `MIDPOINT` (a short cut piece: [`SHORT_PIECE_DIVISOR`]; the 3x3 dynamics only, the reference
+    /// always takes RK4); false (and the fault set) when it faulted. The breakaway decision before it and
+    /// the stick/slip update, stop placement, checks and time after it are the same for both rules.
     #[inline]
-    fn substep<const REFERENCE: bool>(&mut self, h: f64, tm: &[f64; 3], active: usize) -> bool {
+    fn substep<const REFERENCE: bool, const MIDPOINT: bool>(
+        &mut self,
+        h: f64,
+        tm: &[f64; 3],
+        active: usize,
+    ) -> bool {
         let first = match self.breakaway::<REFERENCE>(tm, active) {
             Ok((slip, first)) => {
                 self.slip = slip;
@@ -361,11 +376,11 @@ impl DeltaPlant {
         let mut dq = [self.x[3], self.x[4], self.x[5]];
         let moving: [bool; 3] = std::array::from_fn(|i| i < active && !held[i]);
         let failure = if REFERENCE {
-            self.rk4_general(&mut q, &mut dq, h, tm, &slip, moving, |q, dq, tau| {
+            self.step_general::<false>(&mut q, &mut dq, h, tm, &slip, moving, |q, dq, tau| {
                 self.model.forward_dynamics_reference(q, dq, tau, held)
             })
         } else {
-            self.rk4(&mut q, &mut dq, h, tm, &slip, held, moving, first)
+            self.step_3x3::<MIDPOINT>(&mut q, &mut dq, h, tm, &slip, held, moving, first)
         };
         let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
         if let Err(source) = failure {
@@ -410,12 +425,12 @@ impl DeltaPlant {
         true
     }
 
-    /// [`rk4_step_split`] over `dynamics(q, dq, tau)`, as the step was before the 3x3 rewrite (four
-    /// evaluations, the first one again after the breakaway decision): the step of
-    /// [`DeltaPlant::advance_reference`] (reference dynamics) and the sole arm's.
+    /// [`rk4_step_split`] (or [`midpoint_step_split`] when `MIDPOINT`) over `dynamics(q, dq, tau)`, as
+    /// the step was before the 3x3 rewrite (four evaluations, the first one again after the breakaway
+    /// decision): the step of [`DeltaPlant::advance_reference`] (reference dynamics) and the sole arm's.
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn rk4_general(
+    fn step_general<const MIDPOINT: bool>(
         &self,
         q: &mut [f64; 3],
         dq: &mut [f64; 3],
@@ -426,35 +441,45 @@ impl DeltaPlant {
         dynamics: impl Fn(&[f64; 3], &[f64; 3], &[f64; 3]) -> Result<Accel, KinError>,
     ) -> Result<(), KinError> {
         let mut failure: Option<KinError> = None;
-        rk4_step_split(q, dq, h, |q, dq, dq_dt, ddq_dt| {
-            let tau = self.applied_split(tm, slip, dq);
-            match dynamics(q, dq, &tau) {
-                Ok(acc) => {
-                    for i in 0..3 {
-                        dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
-                        ddq_dt[i] = if moving[i] { acc.ddq[i] } else { 0.0 };
+        let derivative =
+            |q: &[f64; 3], dq: &[f64; 3], dq_dt: &mut [f64; 3], ddq_dt: &mut [f64; 3]| {
+                let tau = self.applied_split(tm, slip, dq);
+                match dynamics(q, dq, &tau) {
+                    Ok(acc) => {
+                        for i in 0..3 {
+                            dq_dt[i] = if moving[i] { dq[i] } else { 0.0 };
+                            ddq_dt[i] = if moving[i] { acc.ddq[i] } else { 0.0 };
+                        }
+                    }
+                    Err(e) => {
+                        failure.get_or_insert(e);
+                        *dq_dt = [0.0; 3];
+                        *ddq_dt = [0.0; 3];
                     }
                 }
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    *dq_dt = [0.0; 3];
-                    *ddq_dt = [0.0; 3];
-                }
-            }
-        });
+            };
+        if MIDPOINT {
+            midpoint_step_split(q, dq, h, derivative);
+        } else {
+            rk4_step_split(q, dq, h, derivative);
+        }
         failure.map_or(Ok(()), Err)
     }
 
     /// One RK4 step of the 3x3 dynamics: the stage states and the final combination of
     /// [`rk4_step_split`], operation for operation, with two savings for the whole robot (the sole arm
-    /// takes [`DeltaPlant::rk4_general`] with its one-joint dynamics). The first stage reuses the
+    /// takes [`DeltaPlant::step_general`] with its one-joint dynamics). The first stage reuses the
     /// breakaway decision's evaluation when there was one at this very state (`first`: a held shaft's
     /// substep costs four evaluations, not five). The whole robot's later stages take the sines and
     /// cosines of their joint angles from the first stage's by the angle sum ([`sin_cos_near`]: an RK4
     /// stage moves the joints by `h q'` at most, far below its span), not by a fresh range reduction.
+    ///
+    /// With `MIDPOINT`, the explicit midpoint step instead ([`midpoint_step_split`], operation for
+    /// operation): the same first two stages, then `(q, v) += h k2`; two evaluations, the first one the
+    /// breakaway decision's when there was one.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn rk4(
+    fn step_3x3<const MIDPOINT: bool>(
         &self,
         q: &mut [f64; 3],
         v: &mut [f64; 3],
@@ -468,7 +493,7 @@ impl DeltaPlant {
         let whole = self.model.config == Configuration::WholeRobot;
         if !whole {
             // The sole arm: its step as before (one joint, no kinematics; nothing to share).
-            return self.rk4_general(q, v, h, tm, slip, moving, |q, _, tau| {
+            return self.step_general::<MIDPOINT>(q, v, h, tm, slip, moving, |q, _, tau| {
                 Ok(self.model.sole_arm_dynamics(q, tau, held))
             });
         }
@@ -512,6 +537,13 @@ impl DeltaPlant {
         }
         let k2q = rate(&tv);
         let k2v = eval(&tq, &near(&tq), &tv)?;
+        if MIDPOINT {
+            for i in 0..3 {
+                q[i] += h * k2q[i];
+                v[i] += h * k2v[i];
+            }
+            return Ok(());
+        }
         for i in 0..3 {
             tq[i] = q[i] + 0.5 * h * k2q[i];
             tv[i] = v[i] + 0.5 * h * k2v[i];
@@ -537,6 +569,21 @@ impl DeltaPlant {
     /// later interval and are left alone. Returns how many were applied (a prefix of `latches`).
     /// Allocation-free; does nothing more once faulted.
     pub fn advance_with_latches(&mut self, interval: Interval, latches: &[Latch]) -> usize {
+        self.advance_with_latches_by::<true>(interval, latches)
+    }
+
+    /// [`DeltaPlant::advance_with_latches`] with every piece integrated by RK4, short ones too (no
+    /// [`SHORT_PIECE_DIVISOR`] rule): the schedule as it was before the short-piece rule, kept so that
+    /// tests compare the two and the benchmark times both. Not what a loop runs.
+    pub fn advance_with_latches_rk4(&mut self, interval: Interval, latches: &[Latch]) -> usize {
+        self.advance_with_latches_by::<false>(interval, latches)
+    }
+
+    fn advance_with_latches_by<const SHORT_RULE: bool>(
+        &mut self,
+        interval: Interval,
+        latches: &[Latch],
+    ) -> usize {
         let end = interval.end_ns();
         let mut cur = interval.start_ns;
         let mut applied = 0;
@@ -545,12 +592,12 @@ impl DeltaPlant {
                 break;
             }
             let at = l.at_ns.max(cur);
-            self.advance_within(&interval, cur, at);
+            self.advance_within_by::<SHORT_RULE>(&interval, cur, at);
             self.latch_dac_codes(l.codes);
             cur = at;
             applied += 1;
         }
-        self.advance_within(&interval, cur, end);
+        self.advance_within_by::<SHORT_RULE>(&interval, cur, end);
         applied
     }
 
@@ -558,7 +605,23 @@ impl DeltaPlant {
     /// interval's substep grid (full substeps of `span / (periods * substeps)`, cut where `from_ns` or
     /// `to_ns` falls between two grid points). Nothing happens for an empty piece, an empty interval or a
     /// faulted plant.
+    ///
+    /// Each full substep and each cut piece longer than `1 / SHORT_PIECE_DIVISOR` of a full substep is one
+    /// RK4 step; a cut piece at most that long is one explicit midpoint step (two evaluations, not four:
+    /// [`SHORT_PIECE_DIVISOR`]). Which rule a piece takes depends only on where it lies on the grid (an
+    /// exact integer comparison), so integrate-ahead, the straight schedule and a replay agree bit for
+    /// bit; an interval with no cut (a latch at its start, as in lockstep) is RK4 throughout.
     pub fn advance_within(&mut self, interval: &Interval, from_ns: u64, to_ns: u64) {
+        self.advance_within_by::<true>(interval, from_ns, to_ns);
+    }
+
+    /// [`DeltaPlant::advance_within`], with the short-piece rule (`SHORT_RULE`) or RK4 for every piece.
+    fn advance_within_by<const SHORT_RULE: bool>(
+        &mut self,
+        interval: &Interval,
+        from_ns: u64,
+        to_ns: u64,
+    ) {
         let (start, end) = (interval.start_ns, interval.end_ns());
         let from = from_ns.clamp(start, end) - start;
         let to = to_ns.clamp(start, end) - start;
@@ -576,8 +639,15 @@ impl DeltaPlant {
         while cur < stop {
             let next = ((cur / span + 1) * span).min(stop);
             // A full substep gives `span * 1e-9 / m`, the very `dt / substeps` of `advance`.
-            let h = (next - cur) as f64 * 1e-9 / m_f;
-            if !self.substep::<false>(h, &tm, active) {
+            let len = next - cur;
+            let h = len as f64 * 1e-9 / m_f;
+            // `len <= span` and `span < 2^64`: no overflow.
+            let ok = if SHORT_RULE && len * u128::from(SHORT_PIECE_DIVISOR) <= span {
+                self.substep::<false, true>(h, &tm, active)
+            } else {
+                self.substep::<false, false>(h, &tm, active)
+            };
+            if !ok {
                 return;
             }
             cur = next;
