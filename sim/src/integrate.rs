@@ -74,12 +74,20 @@ pub fn rk4_step_split<const N: usize>(
     }
 }
 
-/// One explicit midpoint step (second order, two evaluations) of the split system of
-/// [`rk4_step_split`]: `k1 = f(q, v)`, `k2 = f((q, v) + h/2 k1)`, `(q, v) += h k2`. Its local error is
-/// O(h^3) against RK4's O(h^5): the plant takes it only for pieces far shorter than its RK4 substep
-/// (`DeltaPlant::advance_within`), where both are below rounding.
+/// One step of the two-stage Runge-Kutta-Nyström rule with nodes 0 and 2/3 (two evaluations) for the
+/// second-order system of [`rk4_step_split`], whose `f(q, v, dq, dv)` writes `dq = v` (or 0 for a held
+/// coordinate) and `dv = a(q, v)`:
+///
+/// `a1 = a(q, v)`, `a2 = a(q + 2/3 h v + 2/9 h^2 a1, v + 2/3 h a1)`,
+/// `q += h v + h^2 (a1 + a2) / 4`, `v += h (a1 + 3 a2) / 4`.
+///
+/// Third order in `q` and `v` where `a` does not depend on `v` (its local error is O(h^4)); the part of
+/// `a` that depends on `v` (viscous friction, velocity products) leaves an O(h^3) local error in `v` with
+/// the small factor `da/dv`. The explicit midpoint rule, the same two evaluations, is second order in
+/// both. The plant takes it only for pieces far shorter than its RK4 substep
+/// (`DeltaPlant::advance_within`), where it is as close to the exact solution as RK4.
 #[inline]
-pub fn midpoint_step_split<const N: usize>(
+pub fn rkn2_step_split<const N: usize>(
     q: &mut [f64; N],
     v: &mut [f64; N],
     h: f64,
@@ -90,15 +98,20 @@ pub fn midpoint_step_split<const N: usize>(
     let (mut tq, mut tv) = ([0.0; N], [0.0; N]);
     f(q, v, &mut k1q, &mut k1v);
     for i in 0..N {
-        tq[i] = q[i] + 0.5 * h * k1q[i];
-        tv[i] = v[i] + 0.5 * h * k1v[i];
+        tq[i] = q[i] + RKN2_C * h * k1q[i] + RKN2_A * h * h * k1v[i];
+        tv[i] = v[i] + RKN2_C * h * k1v[i];
     }
     f(&tq, &tv, &mut k2q, &mut k2v);
     for i in 0..N {
-        q[i] += h * k2q[i];
-        v[i] += h * k2v[i];
+        q[i] += h * k1q[i] + 0.25 * h * h * (k1v[i] + k2v[i]);
+        v[i] += 0.25 * h * (k1v[i] + 3.0 * k2v[i]);
     }
 }
+
+/// The second node of [`rkn2_step_split`], `c = 2/3`.
+pub const RKN2_C: f64 = 2.0 / 3.0;
+/// The position coefficient of its second stage, `c^2 / 2 = 2/9`.
+pub const RKN2_A: f64 = 2.0 / 9.0;
 
 /// `substeps` RK4 steps covering `period_s` seconds with the inputs held (what a zero-order hold between
 /// two sampling instants does to a continuous plant).
@@ -143,11 +156,11 @@ mod tests {
         assert!((13.0..19.0).contains(&ratio), "ratio {ratio}");
     }
 
-    /// The midpoint step is second order: over one period of a harmonic oscillator, halving h cuts the
-    /// global error ~4x (against RK4's ~16x above); and one step of x'' = -x from (1, 0) is the Taylor
-    /// polynomial to second order exactly: q = 1 - h^2/2, v = -h.
+    /// The two-stage Nyström rule is third order on x'' = -x (no rate dependence): over one period of the
+    /// oscillator, halving h cuts the global error ~8x (RK4's ~16x above); under a constant acceleration it
+    /// is exact (`q = q0 + v0 h + a h^2 / 2`, `v = v0 + a h` with dyadic numbers, bit for bit).
     #[test]
-    fn midpoint_step_is_second_order() {
+    fn two_stage_nystrom_step_is_third_order() {
         let osc = |q: &[f64; 1], v: &[f64; 1], dq: &mut [f64; 1], dv: &mut [f64; 1]| {
             dq[0] = v[0];
             dv[0] = -q[0];
@@ -156,15 +169,21 @@ mod tests {
             let (mut q, mut v) = ([1.0], [0.0]);
             let h = 2.0 * std::f64::consts::PI / f64::from(n);
             for _ in 0..n {
-                midpoint_step_split(&mut q, &mut v, h, osc);
+                rkn2_step_split(&mut q, &mut v, h, osc);
             }
             ((q[0] - 1.0).powi(2) + v[0].powi(2)).sqrt()
         };
         let ratio = err(200) / err(400);
-        assert!((3.5..4.5).contains(&ratio), "ratio {ratio}");
-        let (mut q, mut v) = ([1.0], [0.0]);
-        midpoint_step_split(&mut q, &mut v, 0.125, osc);
-        assert_eq!((q[0], v[0]), (1.0 - 0.125 * 0.125 / 2.0, -0.125));
+        assert!((7.0..9.0).contains(&ratio), "ratio {ratio}");
+        let (mut q, mut v) = ([1.0], [0.5]);
+        rkn2_step_split(&mut q, &mut v, 0.125, |_, v, dq, dv| {
+            dq[0] = v[0];
+            dv[0] = -2.0;
+        });
+        assert_eq!(
+            (q[0], v[0]),
+            (1.0 + 0.5 * 0.125 - 0.125 * 0.125, 0.5 - 0.25)
+        );
     }
 
     /// The split form does the same operations as the joined one: bit-identical on a nonlinear system.

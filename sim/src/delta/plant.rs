@@ -12,7 +12,7 @@ use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
 use crate::encoder::{Encoder, EncoderError};
 use crate::friction::{SlipState, Stiction};
-use crate::integrate::{midpoint_step_split, rk4_step_split};
+use crate::integrate::{rk4_step_split, rkn2_step_split, RKN2_A, RKN2_C};
 
 /// Errors building a plant.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -93,12 +93,13 @@ pub const MAX_SUBSTEPS: u32 = 100_000;
 pub const DEFAULT_SUBSTEPS: u32 = 4;
 
 /// A cut piece of a substep (see [`DeltaPlant::advance_within`]) at most `1 / SHORT_PIECE_DIVISOR` of a
-/// full grid substep long is integrated by the explicit midpoint rule (two evaluations) instead of RK4
-/// (four). At 20 us substeps that is pieces up to 1.25 us, the D/A latch's 300-500 ns into the interval of
-/// the pipelined loop among them. Chosen from measurement (`docs/delta-robot.md`, "Short pieces"): at and
-/// below it, the midpoint piece is as close to a fine reference as an RK4 piece of the same length, at
-/// least a thousand times closer than a full RK4 substep's own error on the same states.
-pub const SHORT_PIECE_DIVISOR: u32 = 16;
+/// full grid substep long is integrated by the two-stage Runge-Kutta-Nyström rule
+/// ([`rkn2_step_split`]: two evaluations) instead of RK4 (four). At 20 us substeps that is pieces up to
+/// 625 ns, the pipelined loop's D/A latch 300-500 ns into the interval among them. Chosen from
+/// measurement (`docs/delta-robot.md`, "Short pieces"): the rule's error grows as the piece's length
+/// cubed, and at 1/32 it is an eighth of the rounding that an RK4 piece or a full RK4 substep shows
+/// against a fine reference (at 1/16 it would equal it).
+pub const SHORT_PIECE_DIVISOR: u32 = 32;
 
 /// Where a shaft moving at `v0` at `q0` stops within a substep of `h` seconds that ends at (reversed or
 /// zero) rate `v1`, the rate taken linear in time: at the fraction `v0 / (v0 - v1)` of the substep, having
@@ -346,12 +347,12 @@ impl DeltaPlant {
         }
     }
 
-    /// One substep of `h` seconds with motor torques `tm` held, by RK4, or by the explicit midpoint rule
-    /// when `MIDPOINT` (a short cut piece: [`SHORT_PIECE_DIVISOR`]; the 3x3 dynamics only, the reference
-    /// always takes RK4); false (and the fault set) when it faulted. The breakaway decision before it and
+    /// One substep of `h` seconds with motor torques `tm` held, by RK4, or by the two-stage Nyström rule
+    /// when `SHORT` (a short cut piece: [`SHORT_PIECE_DIVISOR`]; the reference dynamics always take
+    /// RK4: `advance_reference` has no cut pieces); false (and the fault set) when it faulted. The breakaway decision before it and
     /// the stick/slip update, stop placement, checks and time after it are the same for both rules.
     #[inline]
-    fn substep<const REFERENCE: bool, const MIDPOINT: bool>(
+    fn substep<const REFERENCE: bool, const SHORT: bool>(
         &mut self,
         h: f64,
         tm: &[f64; 3],
@@ -380,7 +381,7 @@ impl DeltaPlant {
                 self.model.forward_dynamics_reference(q, dq, tau, held)
             })
         } else {
-            self.step_3x3::<MIDPOINT>(&mut q, &mut dq, h, tm, &slip, held, moving, first)
+            self.step_3x3::<SHORT>(&mut q, &mut dq, h, tm, &slip, held, moving, first)
         };
         let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
         if let Err(source) = failure {
@@ -425,12 +426,12 @@ impl DeltaPlant {
         true
     }
 
-    /// [`rk4_step_split`] (or [`midpoint_step_split`] when `MIDPOINT`) over `dynamics(q, dq, tau)`, as
+    /// [`rk4_step_split`] (or [`rkn2_step_split`] when `SHORT`) over `dynamics(q, dq, tau)`, as
     /// the step was before the 3x3 rewrite (four evaluations, the first one again after the breakaway
     /// decision): the step of [`DeltaPlant::advance_reference`] (reference dynamics) and the sole arm's.
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn step_general<const MIDPOINT: bool>(
+    fn step_general<const SHORT: bool>(
         &self,
         q: &mut [f64; 3],
         dq: &mut [f64; 3],
@@ -458,8 +459,8 @@ impl DeltaPlant {
                     }
                 }
             };
-        if MIDPOINT {
-            midpoint_step_split(q, dq, h, derivative);
+        if SHORT {
+            rkn2_step_split(q, dq, h, derivative);
         } else {
             rk4_step_split(q, dq, h, derivative);
         }
@@ -474,12 +475,12 @@ impl DeltaPlant {
     /// cosines of their joint angles from the first stage's by the angle sum ([`sin_cos_near`]: an RK4
     /// stage moves the joints by `h q'` at most, far below its span), not by a fresh range reduction.
     ///
-    /// With `MIDPOINT`, the explicit midpoint step instead ([`midpoint_step_split`], operation for
-    /// operation): the same first two stages, then `(q, v) += h k2`; two evaluations, the first one the
-    /// breakaway decision's when there was one.
+    /// With `SHORT`, the two-stage Nyström step instead ([`rkn2_step_split`], operation for operation):
+    /// two evaluations, the first one the breakaway decision's when there was one, the second one's sines
+    /// and cosines by the angle sum as well.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn step_3x3<const MIDPOINT: bool>(
+    fn step_3x3<const SHORT: bool>(
         &self,
         q: &mut [f64; 3],
         v: &mut [f64; 3],
@@ -493,7 +494,7 @@ impl DeltaPlant {
         let whole = self.model.config == Configuration::WholeRobot;
         if !whole {
             // The sole arm: its step as before (one joint, no kinematics; nothing to share).
-            return self.step_general::<MIDPOINT>(q, v, h, tm, slip, moving, |q, _, tau| {
+            return self.step_general::<SHORT>(q, v, h, tm, slip, moving, |q, _, tau| {
                 Ok(self.model.sole_arm_dynamics(q, tau, held))
             });
         }
@@ -531,19 +532,25 @@ impl DeltaPlant {
             None => eval(q, &sc1, v)?,
         };
         let (mut tq, mut tv) = ([0.0; 3], [0.0; 3]);
+        if SHORT {
+            // The two-stage Nyström rule of `rkn2_step_split`, operation for operation.
+            for i in 0..3 {
+                tq[i] = q[i] + RKN2_C * h * k1q[i] + RKN2_A * h * h * k1v[i];
+                tv[i] = v[i] + RKN2_C * h * k1v[i];
+            }
+            let k2v = eval(&tq, &near(&tq), &tv)?;
+            for i in 0..3 {
+                q[i] += h * k1q[i] + 0.25 * h * h * (k1v[i] + k2v[i]);
+                v[i] += 0.25 * h * (k1v[i] + 3.0 * k2v[i]);
+            }
+            return Ok(());
+        }
         for i in 0..3 {
             tq[i] = q[i] + 0.5 * h * k1q[i];
             tv[i] = v[i] + 0.5 * h * k1v[i];
         }
         let k2q = rate(&tv);
         let k2v = eval(&tq, &near(&tq), &tv)?;
-        if MIDPOINT {
-            for i in 0..3 {
-                q[i] += h * k2q[i];
-                v[i] += h * k2v[i];
-            }
-            return Ok(());
-        }
         for i in 0..3 {
             tq[i] = q[i] + 0.5 * h * k2q[i];
             tv[i] = v[i] + 0.5 * h * k2v[i];
@@ -607,16 +614,17 @@ impl DeltaPlant {
     /// faulted plant.
     ///
     /// Each full substep and each cut piece longer than `1 / SHORT_PIECE_DIVISOR` of a full substep is one
-    /// RK4 step; a cut piece at most that long is one explicit midpoint step (two evaluations, not four:
-    /// [`SHORT_PIECE_DIVISOR`]). Which rule a piece takes depends only on where it lies on the grid (an
+    /// RK4 step; a cut piece at most that long is one step of the two-stage Nyström rule (two
+    /// evaluations, not four: [`SHORT_PIECE_DIVISOR`]). Which rule a piece takes depends only on where it lies on the grid (an
     /// exact integer comparison), so integrate-ahead, the straight schedule and a replay agree bit for
     /// bit; an interval with no cut (a latch at its start, as in lockstep) is RK4 throughout.
     pub fn advance_within(&mut self, interval: &Interval, from_ns: u64, to_ns: u64) {
         self.advance_within_by::<true>(interval, from_ns, to_ns);
     }
 
-    /// [`DeltaPlant::advance_within`], with the short-piece rule (`SHORT_RULE`) or RK4 for every piece.
-    fn advance_within_by<const SHORT_RULE: bool>(
+    /// [`DeltaPlant::advance_within`], with the short-piece rule (`SHORT_RULE`) or RK4 for every piece
+    /// (crate-visible for the tests that compare the two).
+    pub(crate) fn advance_within_by<const SHORT_RULE: bool>(
         &mut self,
         interval: &Interval,
         from_ns: u64,
@@ -652,6 +660,15 @@ impl DeltaPlant {
             }
             cur = next;
         }
+    }
+
+    /// One substep of `h` seconds by the short-piece rule whatever its length (for the tests that measure
+    /// the rule's error beyond the threshold); false when it faulted.
+    #[cfg(test)]
+    pub(crate) fn short_substep(&mut self, h: f64) -> bool {
+        let tm = self.motor_torques();
+        let active = self.active();
+        self.substep::<false, true>(h, &tm, active)
     }
 
     /// The integrated state, to [`DeltaPlant::restore`] later.

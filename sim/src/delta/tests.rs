@@ -554,7 +554,7 @@ fn the_angle_sum_from_a_nearby_angle_is_within_two_ulps_of_the_standard_library(
 // ---- The 3x3 step against the reference step, and the schedule of integration pieces ----
 
 use super::schedule::{IntegrateAhead, Interval, Latch};
-use crate::friction::Stiction;
+use crate::friction::{SlipState, Stiction};
 
 /// Runs `periods` periods of `ts` on two copies of `plant` (the 3x3 step and the reference step), calling
 /// `drive(k, plant)` before each period on both; returns the largest joint-angle difference seen, rad.
@@ -694,12 +694,14 @@ fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
     let base = moving_plant(4);
     // Latch sets: inside a substep, on a grid point (50 us), before the start (applied at the start),
     // out of order (applied at the previous latch), and one at the end (not this interval's).
-    let sets: [&[u64]; 5] = [
+    let sets: [&[u64]; 6] = [
         &[1_013_777],
         &[1_050_000, 1_120_001],
         &[999_000, 1_030_000, 1_199_999],
         &[1_100_000, 1_040_000],
         &[1_060_000, 1_200_000],
+        // Short pieces (two-stage rule): 400 ns, then 500 ns, then the rest of the substep by RK4.
+        &[1_000_400, 1_000_900],
     ];
     for set in sets {
         let latches: Vec<Latch> = set
@@ -768,4 +770,247 @@ fn a_gap_of_n_periods_integrates_with_n_times_the_substeps() {
     let mut c = moving_plant(4);
     c.advance_with_latches(Interval::one(0, 600_000), &latch);
     assert_ne!(bits(&a), bits(&c));
+}
+
+// ---- The short-piece rule: a cut piece <= 1/SHORT_PIECE_DIVISOR of a substep by the two-stage Nyström rule ----
+
+use super::plant::SHORT_PIECE_DIVISOR;
+
+/// One 20 us period at one substep per period, as in the pipelined main job.
+const TS_NS: u64 = 20_000;
+
+/// The bound on a piece's joint-angle deviation from the fine reference, rad: the rounding level, which
+/// RK4 pieces and full RK4 substeps reach too (measured up to 3.9e-16 rad).
+const PIECE_BOUND_RAD: f64 = 5e-16;
+/// The same for the joint rates, rad/s (measured up to 6.2e-15 rad/s, the reference's own rounding over
+/// 64 substeps).
+const PIECE_BOUND_RAD_S: f64 = 8e-15;
+
+/// States met on the main job's kind of trajectory, with their D/A codes: moving fast (the section V
+/// move's 7.9 rad/s peak joint rate), accelerating at the current limit (~10 g), one shaft slowing towards
+/// a stiction stop (2 mrad/s, stuck after the first 20 us substep), and one shaft stuck while the others
+/// move (the breakaway decision's evaluation reused as the first stage).
+fn short_piece_states() -> Vec<(&'static str, DeltaPlant)> {
+    let state = |q: [f64; 3], dq: [f64; 3], codes: [i32; 3]| {
+        let mut p = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 1).unwrap();
+        p.set_state(q, dq).unwrap();
+        p.latch_dac_codes(codes);
+        p
+    };
+    vec![
+        (
+            "moving fast",
+            state([0.3, 0.1, 0.2], [7.9, -7.0, 5.0], [-300, 200, -100]),
+        ),
+        (
+            "accelerating at the current limit",
+            state([0.1, -0.2, 0.3], [1.0, -1.0, 0.5], [2047, -2048, 2047]),
+        ),
+        (
+            "near a stiction stop",
+            state([0.2, 0.0, -0.1], [2e-3, -3.0, 1.0], [-300, 100, 50]),
+        ),
+        (
+            "one shaft stuck",
+            state([0.3, 0.1, 0.2], [0.0, -3.0, 1.0], [80, 200, -100]),
+        ),
+    ]
+}
+
+/// `plant` integrated over `len_ns` by `fine` RK4 substeps (the reference).
+fn fine_piece(plant: &DeltaPlant, len_ns: u64, fine: u32) -> DeltaPlant {
+    let mut f = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, fine).unwrap();
+    f.restore(&plant.checkpoint());
+    f.advance(len_ns as f64 * 1e-9);
+    f
+}
+
+/// The largest joint-angle (rad) and joint-rate (rad/s) differences of two plants.
+fn gap(a: &DeltaPlant, b: &DeltaPlant) -> (f64, f64) {
+    let (qa, qb, va, vb) = (
+        a.joint_angles(),
+        b.joint_angles(),
+        a.joint_rates(),
+        b.joint_rates(),
+    );
+    (0..3).fold((0.0f64, 0.0f64), |(q, v), i| {
+        (q.max((qa[i] - qb[i]).abs()), v.max((va[i] - vb[i]).abs()))
+    })
+}
+
+fn within_piece_bound((q, v): (f64, f64)) -> bool {
+    q <= PIECE_BOUND_RAD && v <= PIECE_BOUND_RAD_S
+}
+
+/// Pieces of 20 ns up to the threshold (625 ns of a 20 us substep), through `advance_within`, on four
+/// states of the main job's kind: the two-stage Nyström piece and an RK4 piece of the same length both
+/// end within 5e-16 rad and 8e-15 rad/s of 64 RK4 substeps over the piece; so does a full 20 us RK4
+/// substep against 64 over it (measured: 0.3-3.9e-16 rad, 0.9-3.6e-15 rad/s), i.e. all three are at
+/// rounding. Measured on 17 December 2026, largest over the states and lengths: Nyström piece 2.2e-16 rad
+/// and 6.2e-15 rad/s, RK4 piece the same (the reference's rounding).
+///
+/// That the fine reference resolves the rule's own error is checked beyond the threshold: 5 and 10 us
+/// pieces by the Nyström rule deviate by 3.7e-15 to 6.2e-14 and 2.9e-14 to 5.0e-13 rad/s (the cubic law:
+/// a ratio of 8.0-8.2 between them), which extrapolates to at most 1.2e-16 rad/s at 625 ns, an eighth of
+/// the rounding above (and to 1e-15 rad/s at 1/16 of the substep: that is why the threshold is 1/32). The
+/// explicit midpoint rule, the brief's first candidate with the same two evaluations, measured 7.1e-14
+/// rad/s at 1.25 us under the current limit (second order in the rates): not kept.
+#[test]
+fn short_pieces_by_the_two_stage_rule_are_as_close_to_a_fine_reference_as_rk4_pieces() {
+    let iv = Interval::one(0, TS_NS);
+    let threshold_ns = TS_NS / u64::from(SHORT_PIECE_DIVISOR);
+    assert_eq!(threshold_ns, 625);
+    for (name, p) in short_piece_states() {
+        let mut full = p.clone();
+        full.advance_within(&iv, 0, TS_NS);
+        let full_gap = gap(&full, &fine_piece(&p, TS_NS, 64));
+        eprintln!("{name}: full 20 us RK4 substep: {full_gap:?} (rad, rad/s)");
+        assert!(within_piece_bound(full_gap), "{name}: {full_gap:?}");
+        for len in [20, 100, 300, 400, 500, threshold_ns] {
+            let reference = fine_piece(&p, len, 64);
+            let (mut short, mut rk4) = (p.clone(), p.clone());
+            short.advance_within(&iv, 0, len);
+            rk4.advance_within_by::<false>(&iv, 0, len);
+            assert_eq!(
+                short.slip_states(),
+                reference.slip_states(),
+                "{name} {len} ns"
+            );
+            assert_eq!(
+                rk4.slip_states(),
+                reference.slip_states(),
+                "{name} {len} ns"
+            );
+            assert_eq!(short.time_s(), rk4.time_s());
+            let (gs, gr) = (gap(&short, &reference), gap(&rk4, &reference));
+            eprintln!("{name}: {len} ns: two-stage {gs:?}, rk4 {gr:?}");
+            assert!(within_piece_bound(gs), "{name} {len} ns: {gs:?}");
+            assert!(within_piece_bound(gr), "{name} {len} ns: {gr:?}");
+        }
+        // Beyond the threshold the rule's error is resolved and cubic in the length.
+        let long = |len_ns: u64| {
+            let mut s = p.clone();
+            assert!(s.short_substep(len_ns as f64 * 1e-9));
+            gap(&s, &fine_piece(&p, len_ns, 64)).1
+        };
+        let (e5, e10) = (long(5_000), long(10_000));
+        eprintln!("{name}: two-stage rule over 5 us {e5:e} rad/s, 10 us {e10:e} rad/s");
+        assert!(e10 > 3.0 * PIECE_BOUND_RAD_S, "{name}: {e10}");
+        assert!((6.0..10.0).contains(&(e10 / e5)), "{name}: {}", e10 / e5);
+        let at_threshold = e10 * (threshold_ns as f64 / 10_000.0).powi(3);
+        assert!(
+            at_threshold <= PIECE_BOUND_RAD_S / 8.0,
+            "{name}: {at_threshold}"
+        );
+    }
+    // The stiction state is near a stop indeed: shaft 1 slips through the first substep, is stuck after
+    // the second.
+    let (_, mut near) = short_piece_states().remove(2);
+    near.advance_within(&iv, 0, TS_NS);
+    assert_ne!(near.slip_states()[0], SlipState::Stuck);
+    near.advance_within(&Interval::one(TS_NS, TS_NS), TS_NS, 2 * TS_NS);
+    assert_eq!(near.slip_states()[0], SlipState::Stuck);
+}
+
+/// An interval with a latch 400 ns in, by `advance_with_latches` (a two-stage piece, then RK4), ends
+/// within the piece bound of the same interval with every piece by RK4 (measured: 0 rad and at most
+/// 3.9e-18 rad/s over the four states: bit for bit in two of them); and 2500 such intervals (50 ms) under
+/// a D/A command that starts, reverses and stops the shafts (nine stops) stay within 1e-12 rad of the
+/// RK4-only schedule (measured 1.0e-17 rad), with the same stick/slip states throughout.
+#[test]
+fn an_interval_latched_400_ns_in_matches_the_rk4_only_schedule() {
+    for (name, p) in short_piece_states() {
+        let latch = [Latch {
+            at_ns: 400,
+            codes: [500, -700, 300],
+        }];
+        let (mut short, mut rk4) = (p.clone(), p.clone());
+        assert_eq!(
+            short.advance_with_latches(Interval::one(0, TS_NS), &latch),
+            1
+        );
+        assert_eq!(
+            rk4.advance_with_latches_rk4(Interval::one(0, TS_NS), &latch),
+            1
+        );
+        let g = gap(&short, &rk4);
+        eprintln!("{name}: latched at 400 ns: {g:?} (rad, rad/s)");
+        assert!(within_piece_bound(g), "{name}: {g:?}");
+        assert_eq!(short.slip_states(), rk4.slip_states());
+    }
+    let mut short = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 1).unwrap();
+    let g = short.gravity_torque().unwrap();
+    let ku = short.drive().torque_per_volt_nm_per_v;
+    let mut rk4 = short.clone();
+    let mut worst: f64 = 0.0;
+    let mut stops = 0;
+    for k in 0..2500u64 {
+        let t = k as f64 * 20e-6;
+        let codes: [i32; 3] = std::array::from_fn(|i| {
+            let wave = 0.3 * (300.0 * t + i as f64).sin() * if k % 1000 < 700 { 1.0 } else { 0.0 };
+            ((g[i] / 10.0 + wave) / ku * 204.8).round() as i32
+        });
+        let iv = Interval::one(k * TS_NS, TS_NS);
+        let latch = [Latch {
+            at_ns: k * TS_NS + 400,
+            codes,
+        }];
+        let before = short.slip_states();
+        short.advance_with_latches(iv, &latch);
+        rk4.advance_with_latches_rk4(iv, &latch);
+        assert_eq!(short.slip_states(), rk4.slip_states(), "interval {k}");
+        stops += (0..3)
+            .filter(|&i| {
+                before[i] != SlipState::Stuck && short.slip_states()[i] == SlipState::Stuck
+            })
+            .count();
+        worst = worst.max(gap(&short, &rk4).0);
+    }
+    assert!(short.fault().is_none(), "{:?}", short.fault());
+    eprintln!(
+        "2500 intervals latched 400 ns in: largest |q - q_rk4| = {worst:e} rad; {stops} stops"
+    );
+    assert!(worst <= 1e-12, "{worst}");
+    // The command stopped the shafts (and restarted them) several times.
+    assert!(stops >= 3, "{stops}");
+}
+
+/// At the threshold's edge: a piece of exactly 1/32 of the substep takes the two-stage rule, one
+/// nanosecond longer takes RK4, at the start of the interval and at its end. Seen through the result: the
+/// RK4 piece gives bit for bit the RK4-only schedule, the two-stage piece differs from it. On the 20 us
+/// grid the two rules round alike as often as not (both are at rounding there), so the edge is checked
+/// on a coarse grid where the rule's own error shows: one substep of 320 us (threshold 10 us), and four
+/// substeps of 320.016 us (threshold 10 000.5 ns, between two nanoseconds).
+#[test]
+fn a_piece_just_above_the_threshold_takes_rk4_and_one_at_it_the_two_stage_rule() {
+    let latched = |substeps: u32, period_ns: u64, at_ns: u64| {
+        let base = moving_plant(substeps);
+        let latch = [Latch {
+            at_ns,
+            codes: [400, -400, 100],
+        }];
+        let (mut short, mut rk4) = (base.clone(), base.clone());
+        let iv = Interval::one(0, period_ns);
+        short.advance_with_latches(iv, &latch);
+        rk4.advance_with_latches_rk4(iv, &latch);
+        assert!(short.fault().is_none());
+        bits(&short) == bits(&rk4)
+    };
+    // One substep of 320 us: the threshold is 10 us.
+    assert!(!latched(1, 320_000, 10_000));
+    assert!(latched(1, 320_000, 10_001));
+    assert!(!latched(1, 320_000, 320_000 - 10_000));
+    assert!(latched(1, 320_000, 320_000 - 10_001));
+    // Four substeps of 320.016 us: 10 000 ns is below 10 000.5, 10 001 above; in the first substep, at
+    // the end of the second, at the start of the third.
+    let (s, p) = (320_016, 4 * 320_016);
+    assert!(!latched(4, p, 10_000));
+    assert!(latched(4, p, 10_001));
+    assert!(!latched(4, p, 2 * s - 10_000));
+    assert!(latched(4, p, 2 * s - 10_001));
+    assert!(!latched(4, p, 2 * s + 10_000));
+    assert!(latched(4, p, 2 * s + 10_001));
+    // A latch at the start or on a grid point cuts nothing: RK4 throughout.
+    assert!(latched(4, p, 0));
+    assert!(latched(4, p, s));
 }
