@@ -5,12 +5,18 @@
 //! rewrite), so that one run gives the before and after on the same machine. Target: one RK4 step
 //! <= 300 ns.
 //!
+//! The pipelined loop's interval (`interval_20us/*`): 20 us at one substep per period, the D/A value
+//! latched 400 ns in, as the plant worker integrates it: a short piece then the rest of the substep
+//! (`latched_400ns`: the short piece by the two-stage rule of `advance_within`; `latched_400ns_rk4`: both
+//! pieces by RK4, the schedule before the rule), beside the same interval latched at its start (no cut:
+//! one full RK4 substep, as in lockstep).
+//!
 //! Run: `cargo bench --bench plant`.
 
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
+use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Interval, Latch, Model};
 use deltaloop_sim::friction::SlipState;
 
 fn plant_benches(c: &mut Criterion) {
@@ -57,6 +63,28 @@ fn plant_benches(c: &mut Criterion) {
         |p, dt| p.advance_reference(dt),
     );
 
+    // The pipelined loop's 20 us interval, latched 400 ns in (short rule, RK4 only) and at its start.
+    let interval = Interval::one(0, 20_000);
+    let codes = [-102, -102, -102];
+    let latch_at = |at_ns: u64| [Latch { at_ns, codes }];
+    let mut latched = |name: &str, at_ns: u64, rk4_only: bool| {
+        let mut p = DeltaPlant::new(&params, Configuration::WholeRobot, 1).unwrap();
+        p.latch_dac_codes(codes);
+        p.set_state(q, dq).unwrap();
+        let latch = latch_at(at_ns);
+        bench_steps(c, name, &mut p, (q, dq), |p, _| {
+            let n = if rk4_only {
+                p.advance_with_latches_rk4(black_box(interval), black_box(&latch))
+            } else {
+                p.advance_with_latches(black_box(interval), black_box(&latch))
+            };
+            black_box(n);
+        });
+    };
+    latched("interval_20us/latched_400ns", 400, false);
+    latched("interval_20us/latched_400ns_rk4", 400, true);
+    latched("interval_20us/latched_at_start", 0, false);
+
     // Held: at rest at home with the D/A codes that hold it against gravity (the holding torque below the
     // breakaway level), so every shaft stays stuck and each step also runs the breakaway evaluation.
     let held_plant = |p: &DeltaParams| {
@@ -100,7 +128,7 @@ fn plant_benches(c: &mut Criterion) {
 }
 
 /// Benchmarks `step(plant, 5e-5 s)` as `name`. The state is put back to `reset` (q, dq) every 1000 steps
-/// (50 ms of motion), before the robot can reach its stops; a fault would make `advance` return early, so
+/// (50 ms of motion; 20 ms for the 20 us intervals), before the robot can reach its stops; a fault would make `advance` return early, so
 /// the bench counts them and fails if any occurred.
 fn bench_steps(
     c: &mut Criterion,
