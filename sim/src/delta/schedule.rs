@@ -5,7 +5,10 @@
 //! The grid: an interval of `periods` sampling periods from `start_ns` holds `periods * substeps` RK4
 //! substeps of `h = periods * period_ns / (periods * substeps)` (substeps are per period, not per call: a
 //! gap of N periods after a stall is integrated with N times the substeps). A latch at an instant between
-//! two grid points splits that substep in two; every other substep is a full one. The state at the end of
+//! two grid points splits that substep in two; every other substep is a full one. A cut piece at most
+//! 1/[`SHORT_PIECE_DIVISOR`](super::plant::SHORT_PIECE_DIVISOR) of a substep long takes the two-stage
+//! Nyström rule instead of RK4 (half the evaluations, the same result to rounding: see
+//! [`DeltaPlant::advance_within`]), decided by its place on the grid alone. The state at the end of
 //! an interval therefore depends only on the interval, the held value at its start and the latches, not on
 //! the order in which its pieces were computed: [`IntegrateAhead`] gives bit for bit what
 //! [`DeltaPlant::advance_with_latches`] gives (tested), so lockstep, real time and a replay share it.

@@ -846,7 +846,7 @@ fn within_piece_bound((q, v): (f64, f64)) -> bool {
 /// states of the main job's kind: the two-stage Nyström piece and an RK4 piece of the same length both
 /// end within 5e-16 rad and 8e-15 rad/s of 64 RK4 substeps over the piece; so does a full 20 us RK4
 /// substep against 64 over it (measured: 0.3-3.9e-16 rad, 0.9-3.6e-15 rad/s), i.e. all three are at
-/// rounding. Measured on 17 December 2026, largest over the states and lengths: Nyström piece 2.2e-16 rad
+/// rounding. Measured on 17 December 2026, largest over the states and lengths: Nyström piece 1.9e-16 rad
 /// and 6.2e-15 rad/s, RK4 piece the same (the reference's rounding).
 ///
 /// That the fine reference resolves the rule's own error is checked beyond the threshold: 5 and 10 us
