@@ -914,7 +914,8 @@ fn short_pieces_by_the_two_stage_rule_are_as_close_to_a_fine_reference_as_rk4_pi
 
 /// An interval with a latch 400 ns in, by `advance_with_latches` (a two-stage piece, then RK4), ends
 /// within the piece bound of the same interval with every piece by RK4 (measured: 0 rad and at most
-/// 3.9e-18 rad/s over the four states: bit for bit in two of them); and 2500 such intervals (50 ms) under
+/// 3.9e-18 rad/s over the four states: bit for bit in two of them; the sole arm, through its one-joint
+/// dynamics, 0 rad and 0 rad/s); and 2500 such intervals (50 ms) under
 /// a D/A command that starts, reverses and stops the shafts (nine stops) stay within 1e-12 rad of the
 /// RK4-only schedule (measured 1.0e-17 rad), with the same stick/slip states throughout.
 #[test]
@@ -938,6 +939,21 @@ fn an_interval_latched_400_ns_in_matches_the_rk4_only_schedule() {
         assert!(within_piece_bound(g), "{name}: {g:?}");
         assert_eq!(short.slip_states(), rk4.slip_states());
     }
+    // The sole arm takes the same rule through its one-joint dynamics.
+    let mut sole = DeltaPlant::new(&lirmm(), Configuration::SoleArm, 1).unwrap();
+    sole.set_state([0.2, 0.0, 0.0], [3.0, 0.0, 0.0]).unwrap();
+    sole.latch_dac_codes([-400, 0, 0]);
+    let (mut short, mut rk4) = (sole.clone(), sole.clone());
+    let latch = [Latch {
+        at_ns: 400,
+        codes: [600, 0, 0],
+    }];
+    short.advance_with_latches(Interval::one(0, TS_NS), &latch);
+    rk4.advance_with_latches_rk4(Interval::one(0, TS_NS), &latch);
+    let g = gap(&short, &rk4);
+    eprintln!("sole arm: latched at 400 ns: {g:?} (rad, rad/s)");
+    assert!(within_piece_bound(g), "sole arm: {g:?}");
+    assert!(short.joint_angles()[0] > 0.2);
     let mut short = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 1).unwrap();
     let g = short.gravity_torque().unwrap();
     let ku = short.drive().torque_per_volt_nm_per_v;
@@ -980,7 +996,7 @@ fn an_interval_latched_400_ns_in_matches_the_rk4_only_schedule() {
 /// RK4 piece gives bit for bit the RK4-only schedule, the two-stage piece differs from it. On the 20 us
 /// grid the two rules round alike as often as not (both are at rounding there), so the edge is checked
 /// on a coarse grid where the rule's own error shows: one substep of 320 us (threshold 10 us), and four
-/// substeps of 320.016 us (threshold 10 000.5 ns, between two nanoseconds).
+/// substeps of 320.016 us (threshold 10 000.5 ns, between two nanoseconds); the sole arm's step too.
 #[test]
 fn a_piece_just_above_the_threshold_takes_rk4_and_one_at_it_the_two_stage_rule() {
     let latched = |substeps: u32, period_ns: u64, at_ns: u64| {
@@ -1013,4 +1029,20 @@ fn a_piece_just_above_the_threshold_takes_rk4_and_one_at_it_the_two_stage_rule()
     // A latch at the start or on a grid point cuts nothing: RK4 throughout.
     assert!(latched(4, p, 0));
     assert!(latched(4, p, s));
+    // The sole arm's step (its one-joint dynamics) takes the rule at the same place.
+    let sole = |at_ns: u64| {
+        let mut base = DeltaPlant::new(&lirmm(), Configuration::SoleArm, 1).unwrap();
+        base.set_state([0.2, 0.0, 0.0], [3.0, 0.0, 0.0]).unwrap();
+        let latch = [Latch {
+            at_ns,
+            codes: [600, 0, 0],
+        }];
+        let (mut short, mut rk4) = (base.clone(), base.clone());
+        short.advance_with_latches(Interval::one(0, 320_000), &latch);
+        rk4.advance_with_latches_rk4(Interval::one(0, 320_000), &latch);
+        assert!(short.fault().is_none());
+        bits(&short) == bits(&rk4)
+    };
+    assert!(!sole(10_000));
+    assert!(sole(10_001));
 }
