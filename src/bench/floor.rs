@@ -651,9 +651,12 @@ mod tests {
             breakdown: Breakdown {
                 nodes: [
                     ("plant", p(500, 900)),
-                    ("encoder", p(40, 90)),
+                    // the plant's worker's boards far above the control board's, so that the
+                    // pipelined floor's choice of the busiest worker cannot turn on the link ends it
+                    // measures (a few hundred ns, more on a loaded machine)
+                    ("encoder", p(4000, 9000)),
                     ("control", p(60, 120)),
-                    ("dac", p(30, 70)),
+                    ("dac", p(3000, 7000)),
                 ]
                 .into_iter()
                 .collect(),
@@ -693,11 +696,14 @@ mod tests {
         assert_eq!(f.hops[0].frame_bytes, frame_sizes()[1].frame_bytes);
         assert_eq!(f.hops[0].loop_hop_p50_ns, 300);
         let hops: u64 = f.hops.iter().map(|h| h.rtrb_one_way_ns.p50).sum();
-        assert_eq!(f.floor_p50_ns, hops + 40 + 60 + 30 + f.handover_ns.p50 + 50);
+        assert_eq!(
+            f.floor_p50_ns,
+            hops + 4000 + 60 + 3000 + f.handover_ns.p50 + 50
+        );
         let hops99: u64 = f.hops.iter().map(|h| h.rtrb_one_way_ns.p99).sum();
         assert_eq!(
             f.floor_p99_ns,
-            hops99 + 90 + 120 + 70 + f.handover_ns.p99 + 50
+            hops99 + 9000 + 120 + 7000 + f.handover_ns.p99 + 50
         );
         let pipelined = Target::Runtime {
             placement: "io-control".into(),
@@ -721,10 +727,32 @@ mod tests {
             ]
         );
         let ends50: u64 = f.link_ends.iter().map(|e| e.ns.p50).sum();
-        assert_eq!(f.floor_p50_ns, ends50 + 40 + 30 + f.handover_ns.p50 + 25);
+        assert_eq!(
+            f.floor_p50_ns,
+            ends50 + 4000 + 3000 + f.handover_ns.p50 + 25
+        );
+        // a control board far above the other two: the control worker is the busiest, and its ends count
+        let mut heavy = m.clone();
+        heavy.breakdown.nodes.insert(
+            "control",
+            Percentiles {
+                p50: 20_000,
+                p99: 30_000,
+                p999: 30_000,
+                max: 30_000,
+            },
+        );
+        let f = floor(&pipelined, &heavy, 25.0, 8, 10);
+        let ends: Vec<_> = f.link_ends.iter().map(|e| (e.link, e.end)).collect();
+        assert_eq!(
+            ends,
+            [("encoder->control", "receive"), ("control->dac", "send")]
+        );
+        let ends50: u64 = f.link_ends.iter().map(|e| e.ns.p50).sum();
+        assert_eq!(f.floor_p50_ns, ends50 + 20_000 + 25);
         let plain = floor(&Target::Plain, &measured(vec![], cores), 25.0, 8, 10);
         assert!(plain.hops.is_empty());
-        assert_eq!(plain.floor_p50_ns, 130 + plain.handover_ns.p50 + 50);
+        assert_eq!(plain.floor_p50_ns, 7060 + plain.handover_ns.p50 + 50);
     }
 
     #[test]
