@@ -328,6 +328,10 @@ impl PlantStage {
 
     /// Latches the pending values that fall in the interval integrated ahead, in order; keeps the rest.
     fn apply_pending(&mut self, t: &Timing) {
+        // nothing pending in most periods: then not even a copy of the interval's state (a few lines)
+        if self.pending_len == 0 {
+            return;
+        }
         let Some(mut ahead) = self.ahead else {
             return;
         };
@@ -362,11 +366,12 @@ impl PlantStage {
 
     /// Brings the interval integrated ahead to its end (the drive's watchdog zero latched where it falls).
     fn finish_ahead(&mut self) {
-        if let Some(mut ahead) = self.ahead.take() {
+        // in place, then cleared: the interval's state is not copied out
+        if let Some(ahead) = self.ahead.as_mut() {
             trip_drive_watchdog(
                 &mut self.plant,
                 &mut self.drive_watchdog,
-                &mut ahead,
+                ahead,
                 u64::MAX,
                 &mut self.rec,
             );
@@ -374,6 +379,7 @@ impl PlantStage {
             if let Some(r) = self.rec.as_mut() {
                 r.push(Ev::End);
             }
+            self.ahead = None;
         }
     }
 
