@@ -694,7 +694,7 @@ fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
     let base = moving_plant(4);
     // Latch sets: inside a substep, on a grid point (50 us), before the start (applied at the start),
     // out of order (applied at the previous latch), and one at the end (not this interval's).
-    let sets: [&[u64]; 6] = [
+    let sets: [&[u64]; 8] = [
         &[1_013_777],
         &[1_050_000, 1_120_001],
         &[999_000, 1_030_000, 1_199_999],
@@ -702,6 +702,12 @@ fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
         &[1_060_000, 1_200_000],
         // Short pieces (two-stage rule): 400 ns, then 500 ns, then the rest of the substep by RK4.
         &[1_000_400, 1_000_900],
+        // A short piece, then a redo from a later latch whose first step takes the sines and cosines
+        // the short piece left (restored with the saved state).
+        &[1_000_400, 1_100_000],
+        // Two short pieces at the end of a substep (the second starts fresh), then the next substep's
+        // first stage from what the second left.
+        &[1_049_700, 1_049_900],
     ];
     for set in sets {
         let latches: Vec<Latch> = set
@@ -1045,4 +1051,136 @@ fn a_piece_just_above_the_threshold_takes_rk4_and_one_at_it_the_two_stage_rule()
     };
     assert!(!sole(10_000));
     assert!(sole(10_001));
+}
+
+// ---- The sines and cosines a short piece carries to the next step ----
+
+/// The largest difference of two `(sin, cos)` triples, in units of the spacing of doubles near 1.
+fn sc_eps(a: &[(f64, f64); 3], b: &[(f64, f64); 3]) -> f64 {
+    (0..3).fold(0.0f64, |e, i| {
+        e.max((a[i].0 - b[i].0).abs().max((a[i].1 - b[i].1).abs()) / f64::EPSILON)
+    })
+}
+
+/// The short-piece states, and a shaft so slow (1e-7 rad/s) that it stops inside a 400 ns piece (its
+/// angle then placed where the rate reached zero).
+fn carry_states() -> Vec<(&'static str, DeltaPlant)> {
+    let mut states = short_piece_states();
+    let mut p = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 1).unwrap();
+    p.set_state([0.2, 0.0, -0.1], [1e-7, -3.0, 1.0]).unwrap();
+    p.latch_dac_codes([-300, 100, 50]);
+    states.push(("stopping inside the piece", p));
+    states
+}
+
+/// After every short piece (20 ns to the threshold, at the start of a substep and at its end, on the
+/// short-piece states and one with a shaft stopping inside the piece) the plant carries the sines and
+/// cosines of exactly its end angles (bit for bit, the stop placement included), within 2 ulp of a fresh
+/// `sin_cos` (measured: at most 1 ulp); after an RK4 piece or a full substep it carries none.
+#[test]
+fn a_short_piece_carries_the_sines_and_cosines_of_its_end_angles_within_two_ulps() {
+    use super::kinematics::sin_cos;
+    let iv = Interval::one(0, TS_NS);
+    let threshold_ns = TS_NS / u64::from(SHORT_PIECE_DIVISOR);
+    let mut worst: f64 = 0.0;
+    let mut pieces = 0;
+    let mut stopped = 0;
+    for (name, p) in carry_states() {
+        for len in [20, 100, 300, 400, 500, threshold_ns] {
+            for (from, to) in [(0, len), (TS_NS - len, TS_NS)] {
+                let mut s = p.clone();
+                s.advance_within(&iv, 0, from);
+                assert_eq!(s.carried_sin_cos(), None, "{name}: after an RK4 piece");
+                let before = s.slip_states();
+                s.advance_within(&iv, from, to);
+                assert!(s.fault().is_none(), "{name}");
+                let (angles, sc) = s.carried_sin_cos().expect("a short piece carries");
+                let q = s.joint_angles();
+                assert_eq!(
+                    angles.map(f64::to_bits),
+                    q.map(f64::to_bits),
+                    "{name} {from}-{to}"
+                );
+                let fresh = q.map(sin_cos);
+                let e = sc_eps(&sc, &fresh);
+                assert!(e <= 2.0, "{name} {from}-{to} ns: {sc:?} vs {fresh:?}");
+                worst = worst.max(e);
+                pieces += 1;
+                stopped += usize::from(
+                    before[0] != SlipState::Stuck && s.slip_states()[0] == SlipState::Stuck,
+                );
+                // The next step (an RK4 piece or a full substep) uses it and carries none on.
+                s.advance_within(&Interval::one(TS_NS, TS_NS), TS_NS, 2 * TS_NS);
+                assert_eq!(s.carried_sin_cos(), None, "{name}");
+            }
+        }
+    }
+    eprintln!("{pieces} short pieces: carried sin/cos within {worst} eps of fresh; {stopped} stopped in it");
+    assert_eq!(pieces, 60);
+    // The slow shaft stopped inside each of its six pieces at the start of the substep (the carry is
+    // taken after the stop placement); at the end it had stopped in the RK4 piece before.
+    assert_eq!(stopped, 6);
+    // The RK4-only schedule never carries.
+    let mut rk4 = short_piece_states().remove(0).1;
+    rk4.advance_within_by::<false>(&iv, 0, 400);
+    assert_eq!(rk4.carried_sin_cos(), None);
+}
+
+/// The carried values are used only for the angles they belong to, and every state change drops them:
+/// `restore` of an older checkpoint, `set_state` (even to the same state), `set_friction`, `reset`. Seen
+/// through the next step: values planted for other angles change nothing, wrong values planted for the
+/// present angles do change it (so the carry is really what the step takes), and the exact ones give the
+/// fresh step bit for bit.
+#[test]
+fn a_stale_carry_is_never_used() {
+    use super::kinematics::sin_cos;
+    let iv = Interval::one(0, TS_NS);
+    let next = Interval::one(TS_NS, TS_NS);
+    let full = |p: &DeltaPlant| {
+        let mut p = p.clone();
+        p.advance_within(&next, TS_NS, 2 * TS_NS);
+        bits(&p)
+    };
+    let (_, start) = short_piece_states().remove(0);
+    let before = start.checkpoint();
+    let mut p = start.clone();
+    p.advance_within(&iv, 0, 400);
+    let carried = p.carried_sin_cos().expect("a short piece carries");
+    let after = p.checkpoint();
+
+    // restore: an older checkpoint carries nothing; the later one gives back the carry.
+    let mut r = p.clone();
+    r.restore(&before);
+    assert_eq!(r.carried_sin_cos(), None);
+    assert_eq!(full(&r), full(&start));
+    r.restore(&after);
+    assert_eq!(r.carried_sin_cos(), Some(carried));
+    assert_eq!(full(&r), full(&p));
+
+    // set_state, set_friction, reset drop it.
+    let mut s = p.clone();
+    s.set_state(p.joint_angles(), p.joint_rates()).unwrap();
+    assert_eq!(s.carried_sin_cos(), None);
+    let mut s = p.clone();
+    s.set_friction(s.drive().viscous_nm_s_per_rad, s.stiction());
+    assert_eq!(s.carried_sin_cos(), None);
+    let mut s = p.clone();
+    s.reset();
+    assert_eq!(s.carried_sin_cos(), None);
+
+    // Planted by hand: for other angles (one ulp off in one joint) it is not used.
+    let q = p.joint_angles();
+    let mut fresh = p.clone();
+    fresh.set_carried_sin_cos(None);
+    let wrong = q.map(|x| sin_cos(x + 0.1));
+    let mut other = q;
+    other[2] = f64::from_bits(other[2].to_bits() + 1);
+    let mut s = p.clone();
+    s.set_carried_sin_cos(Some((other, wrong)));
+    assert_eq!(full(&s), full(&fresh));
+    // For these angles it is used: wrong values show, the exact ones are the fresh step.
+    s.set_carried_sin_cos(Some((q, wrong)));
+    assert_ne!(full(&s), full(&fresh));
+    s.set_carried_sin_cos(Some((q, q.map(sin_cos))));
+    assert_eq!(full(&s), full(&fresh));
 }
