@@ -115,12 +115,6 @@ fn stop_position(q0: f64, v0: f64, v1: f64, h: f64) -> f64 {
     q0 + 0.5 * v0 * fraction * h
 }
 
-/// The sines and cosines of the joint angles that a short piece (the two-stage rule) leaves for the
-/// next step's first stage: the angles (rad, joint side) they belong to, and `(sin, cos)` of each, taken
-/// from the piece's first-stage values by the angle sum ([`sin_cos_near`]: within 2 ulp of [`sin_cos`],
-/// tested). Used only when the angles are bit for bit those the step starts from.
-pub(crate) type CarriedSinCos = ([f64; 3], [(f64, f64); 3]);
-
 /// What a [`Checkpoint`] saves.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct StateParts {
@@ -129,7 +123,6 @@ pub(crate) struct StateParts {
     u_v: [f64; 3],
     time_s: f64,
     fault: Option<PlantFault>,
-    carried: Option<CarriedSinCos>,
 }
 
 /// The simulated DELTA (or its sole arm): state, held inputs, devices. Every per-sample method is
@@ -150,9 +143,6 @@ pub struct DeltaPlant {
     u_v: [f64; 3],
     time_s: f64,
     fault: Option<PlantFault>,
-    /// Set by a short piece at its end, cleared by every other step and state change
-    /// ([`CarriedSinCos`]).
-    carried: Option<CarriedSinCos>,
     nonfinite_commands: u64,
     dac_saturations: u64,
 }
@@ -200,7 +190,6 @@ impl DeltaPlant {
             u_v: [0.0; 3],
             time_s: 0.0,
             fault: None,
-            carried: None,
             nonfinite_commands: 0,
             dac_saturations: 0,
         };
@@ -215,7 +204,6 @@ impl DeltaPlant {
         self.u_v = [0.0; 3];
         self.time_s = 0.0;
         self.fault = None;
-        self.carried = None;
         self.nonfinite_commands = 0;
         self.dac_saturations = 0;
     }
@@ -363,12 +351,6 @@ impl DeltaPlant {
     /// when `SHORT` (a short cut piece: [`SHORT_PIECE_DIVISOR`]; the reference dynamics always take
     /// RK4: `advance_reference` has no cut pieces); false (and the fault set) when it faulted. The breakaway decision before it and
     /// the stick/slip update, stop placement, checks and time after it are the same for both rules.
-    ///
-    /// After a short piece the next step's first stage takes the sines and cosines the piece left
-    /// ([`CarriedSinCos`]) if they belong to the very angles it starts from (bit for bit), instead of a
-    /// fresh range reduction; a short piece itself always starts fresh (the carried values are one angle
-    /// sum from [`sin_cos`], never more). Every step clears them; only a short piece that completes sets
-    /// them, from the state it ends at (after the stop placement).
     #[inline]
     fn substep<const REFERENCE: bool, const SHORT: bool>(
         &mut self,
@@ -376,7 +358,6 @@ impl DeltaPlant {
         tm: &[f64; 3],
         active: usize,
     ) -> bool {
-        let carried = self.carried.take();
         let first = match self.breakaway::<REFERENCE>(tm, active) {
             Ok((slip, first)) => {
                 self.slip = slip;
@@ -395,32 +376,21 @@ impl DeltaPlant {
         let mut q = [self.x[0], self.x[1], self.x[2]];
         let mut dq = [self.x[3], self.x[4], self.x[5]];
         let moving: [bool; 3] = std::array::from_fn(|i| i < active && !held[i]);
-        let q0 = q;
-        let sc_start = match carried {
-            Some((angles, sc)) if !SHORT && angles.map(f64::to_bits) == q0.map(f64::to_bits) => {
-                Some(sc)
-            }
-            _ => None,
-        };
-        let outcome = if REFERENCE {
+        let failure = if REFERENCE {
             self.step_general::<false>(&mut q, &mut dq, h, tm, &slip, moving, |q, dq, tau| {
                 self.model.forward_dynamics_reference(q, dq, tau, held)
             })
-            .map(|()| None)
         } else {
-            self.step_3x3::<SHORT>(&mut q, &mut dq, h, tm, &slip, held, moving, first, sc_start)
+            self.step_3x3::<SHORT>(&mut q, &mut dq, h, tm, &slip, held, moving, first)
         };
         let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
-        let sc1 = match outcome {
-            Ok(sc1) => sc1,
-            Err(source) => {
-                self.fault = Some(PlantFault::LeftWorkspace {
-                    time_s: self.time_s,
-                    source,
-                });
-                return false;
-            }
-        };
+        if let Err(source) = failure {
+            self.fault = Some(PlantFault::LeftWorkspace {
+                time_s: self.time_s,
+                source,
+            });
+            return false;
+        }
         if !x.iter().all(|v| v.is_finite()) {
             self.fault = Some(PlantFault::NonFiniteState {
                 time_s: self.time_s,
@@ -451,15 +421,6 @@ impl DeltaPlant {
                     time_s: self.time_s,
                 });
                 return false;
-            }
-        }
-        if SHORT {
-            if let Some(sc1) = sc1 {
-                let angles = [self.x[0], self.x[1], self.x[2]];
-                self.carried = Some((
-                    angles,
-                    std::array::from_fn(|i| sin_cos_near(angles[i], q0[i], sc1[i])),
-                ));
             }
         }
         true
@@ -517,10 +478,6 @@ impl DeltaPlant {
     /// With `SHORT`, the two-stage Nyström step instead ([`rkn2_step_split`], operation for operation):
     /// two evaluations, the first one the breakaway decision's when there was one, the second one's sines
     /// and cosines by the angle sum as well.
-    ///
-    /// `sc_start`, when given, is the sines and cosines of the starting angles `q` (carried from a short
-    /// piece: [`CarriedSinCos`]), taken as the first stage's instead of a fresh [`sin_cos`]. Returns the
-    /// first stage's sines and cosines (the whole robot's; `None` for the sole arm).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn step_3x3<const SHORT: bool>(
@@ -533,16 +490,13 @@ impl DeltaPlant {
         held: [bool; 3],
         moving: [bool; 3],
         first: Option<Accel>,
-        sc_start: Option<[(f64, f64); 3]>,
-    ) -> Result<Option<[(f64, f64); 3]>, KinError> {
+    ) -> Result<(), KinError> {
         let whole = self.model.config == Configuration::WholeRobot;
         if !whole {
             // The sole arm: its step as before (one joint, no kinematics; nothing to share).
-            return self
-                .step_general::<SHORT>(q, v, h, tm, slip, moving, |q, _, tau| {
-                    Ok(self.model.sole_arm_dynamics(q, tau, held))
-                })
-                .map(|()| None);
+            return self.step_general::<SHORT>(q, v, h, tm, slip, moving, |q, _, tau| {
+                Ok(self.model.sole_arm_dynamics(q, tau, held))
+            });
         }
         let accel = |acc: Accel| -> [f64; 3] {
             std::array::from_fn(|i| if moving[i] { acc.ddq[i] } else { 0.0 })
@@ -560,10 +514,10 @@ impl DeltaPlant {
                 };
                 Ok(accel(acc))
             };
-        let sc1 = match sc_start {
-            Some(sc) => sc,
-            None if whole => [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])],
-            None => [(0.0, 1.0); 3],
+        let sc1 = if whole {
+            [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])]
+        } else {
+            [(0.0, 1.0); 3]
         };
         let near = |tq: &[f64; 3]| -> [(f64, f64); 3] {
             if whole {
@@ -589,7 +543,7 @@ impl DeltaPlant {
                 q[i] += h * k1q[i] + 0.25 * h * h * (k1v[i] + k2v[i]);
                 v[i] += 0.25 * h * (k1v[i] + 3.0 * k2v[i]);
             }
-            return Ok(Some(sc1));
+            return Ok(());
         }
         for i in 0..3 {
             tq[i] = q[i] + 0.5 * h * k1q[i];
@@ -613,7 +567,7 @@ impl DeltaPlant {
             q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
             v[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
         }
-        Ok(Some(sc1))
+        Ok(())
     }
 
     /// Integrates one sampling interval with the D/A values latched inside it: the canonical schedule of
@@ -725,7 +679,6 @@ impl DeltaPlant {
             u_v: self.u_v,
             time_s: self.time_s,
             fault: self.fault,
-            carried: self.carried,
         })
     }
 
@@ -737,21 +690,6 @@ impl DeltaPlant {
         self.u_v = s.u_v;
         self.time_s = s.time_s;
         self.fault = s.fault;
-        self.carried = s.carried;
-    }
-
-    /// The sines and cosines a short piece left for the next step, with the angles they belong to (for
-    /// the tests).
-    #[cfg(test)]
-    pub(crate) fn carried_sin_cos(&self) -> Option<CarriedSinCos> {
-        self.carried
-    }
-
-    /// Plants carried sines and cosines by hand (for the tests that check they are used only for their
-    /// own angles).
-    #[cfg(test)]
-    pub(crate) fn set_carried_sin_cos(&mut self, carried: Option<CarriedSinCos>) {
-        self.carried = carried;
     }
 
     /// Breakaway decision for the stuck shafts: release any whose holding torque exceeds the static level,
@@ -957,7 +895,6 @@ impl DeltaPlant {
         self.x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
         self.slip = dq.map(SlipState::from_velocity);
         self.fault = None;
-        self.carried = None;
         Ok(())
     }
 
@@ -967,7 +904,6 @@ impl DeltaPlant {
     pub fn set_friction(&mut self, viscous_nm_s_per_rad: f64, stiction: Stiction) {
         self.drive.viscous_nm_s_per_rad = viscous_nm_s_per_rad;
         self.stiction = stiction;
-        self.carried = None;
         for i in 0..3 {
             self.slip[i] = SlipState::from_velocity(self.x[3 + i]);
         }
