@@ -694,7 +694,7 @@ fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
     let base = moving_plant(4);
     // Latch sets: inside a substep, on a grid point (50 us), before the start (applied at the start),
     // out of order (applied at the previous latch), and one at the end (not this interval's).
-    let sets: [&[u64]; 6] = [
+    let sets: [&[u64]; 8] = [
         &[1_013_777],
         &[1_050_000, 1_120_001],
         &[999_000, 1_030_000, 1_199_999],
@@ -702,6 +702,10 @@ fn integrate_ahead_with_redo_gives_the_straight_schedule_bit_for_bit() {
         &[1_060_000, 1_200_000],
         // Short pieces (two-stage rule): 400 ns, then 500 ns, then the rest of the substep by RK4.
         &[1_000_400, 1_000_900],
+        // A short piece, then a redo from a later latch that restores the state the piece left.
+        &[1_000_400, 1_100_000],
+        // Two short pieces at the end of a substep, then the next substep.
+        &[1_049_700, 1_049_900],
     ];
     for set in sets {
         let latches: Vec<Latch> = set
