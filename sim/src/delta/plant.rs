@@ -504,32 +504,19 @@ impl DeltaPlant {
         let rate = |v: &[f64; 3]| -> [f64; 3] {
             std::array::from_fn(|i| if moving[i] { v[i] } else { 0.0 })
         };
-        let eval =
-            |q: &[f64; 3], sc: &[(f64, f64); 3], v: &[f64; 3]| -> Result<[f64; 3], KinError> {
-                let tau = self.applied_split(tm, slip, v);
-                let acc = if whole {
-                    self.model.forward_dynamics_at(sc, v, &tau, held)?
-                } else {
-                    self.model.forward_dynamics(q, v, &tau, held)?
-                };
-                Ok(accel(acc))
-            };
-        let sc1 = if whole {
-            [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])]
-        } else {
-            [(0.0, 1.0); 3]
+        // the whole robot from here on (the sole arm returned above)
+        let eval = |sc: &[(f64, f64); 3], v: &[f64; 3]| -> Result<[f64; 3], KinError> {
+            let tau = self.applied_split(tm, slip, v);
+            Ok(accel(self.model.forward_dynamics_at(sc, v, &tau, held)?))
         };
+        let sc1 = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
         let near = |tq: &[f64; 3]| -> [(f64, f64); 3] {
-            if whole {
-                std::array::from_fn(|i| sin_cos_near(tq[i], q[i], sc1[i]))
-            } else {
-                sc1
-            }
+            std::array::from_fn(|i| sin_cos_near(tq[i], q[i], sc1[i]))
         };
         let k1q = rate(v);
         let k1v = match first {
             Some(acc) => accel(acc),
-            None => eval(q, &sc1, v)?,
+            None => eval(&sc1, v)?,
         };
         let (mut tq, mut tv) = ([0.0; 3], [0.0; 3]);
         if SHORT {
@@ -538,7 +525,7 @@ impl DeltaPlant {
                 tq[i] = q[i] + RKN2_C * h * k1q[i] + RKN2_A * h * h * k1v[i];
                 tv[i] = v[i] + RKN2_C * h * k1v[i];
             }
-            let k2v = eval(&tq, &near(&tq), &tv)?;
+            let k2v = eval(&near(&tq), &tv)?;
             for i in 0..3 {
                 q[i] += h * k1q[i] + 0.25 * h * h * (k1v[i] + k2v[i]);
                 v[i] += 0.25 * h * (k1v[i] + 3.0 * k2v[i]);
@@ -550,19 +537,19 @@ impl DeltaPlant {
             tv[i] = v[i] + 0.5 * h * k1v[i];
         }
         let k2q = rate(&tv);
-        let k2v = eval(&tq, &near(&tq), &tv)?;
+        let k2v = eval(&near(&tq), &tv)?;
         for i in 0..3 {
             tq[i] = q[i] + 0.5 * h * k2q[i];
             tv[i] = v[i] + 0.5 * h * k2v[i];
         }
         let k3q = rate(&tv);
-        let k3v = eval(&tq, &near(&tq), &tv)?;
+        let k3v = eval(&near(&tq), &tv)?;
         for i in 0..3 {
             tq[i] = q[i] + h * k3q[i];
             tv[i] = v[i] + h * k3v[i];
         }
         let k4q = rate(&tv);
-        let k4v = eval(&tq, &near(&tq), &tv)?;
+        let k4v = eval(&near(&tq), &tv)?;
         for i in 0..3 {
             q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
             v[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
