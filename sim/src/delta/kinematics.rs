@@ -496,13 +496,14 @@ impl Kinematics {
 /// `pi/2` in two parts (33 + 53 bits, exact products for `|x| < 2^20`). The standard `sin_cos` call (a
 /// library call that also saves and restores the floating-point environment) was a third of the
 /// whole-robot step; this is the same arithmetic on every machine (no FMA, no table). `|x| >= 1e5`, NaN
-/// and infinities go to the standard library.
+/// and infinities go to the standard library, through a call the compiler cannot hoist
+/// ([`sin_cos_far`]).
 // The constants are fdlibm's, digit for digit.
 #[allow(clippy::excessive_precision)]
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if !(x.abs() < 1.0e5) {
-        return x.sin_cos();
+        return sin_cos_far(x);
     }
     const TOINT: f64 = 1.5 / f64::EPSILON;
     const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
@@ -543,6 +544,17 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         2 => (-sin, -cos),
         _ => (-cos, sin),
     }
+}
+
+/// The standard library's `sin_cos`, for the angles [`sin_cos`] leaves to it, kept out of line. Inlined,
+/// it is the `llvm.sin`/`llvm.cos` intrinsics, which LLVM may execute speculatively: it hoisted them out
+/// of the breakaway decision's loop and above its "is any shaft held" test, so that every substep paid
+/// three library calls (317 of the 5257 instructions of an RK4 step under callgrind) for a branch it
+/// never took. A call to a function that is not inlined is never speculated.
+#[cold]
+#[inline(never)]
+pub fn sin_cos_far(x: f64) -> (f64, f64) {
+    x.sin_cos()
 }
 
 /// The largest `|x - base|` [`sin_cos_near`] rotates by; beyond it, it calls [`sin_cos`].

@@ -689,6 +689,13 @@ impl DeltaPlant {
         active: usize,
     ) -> Result<([SlipState; 3], Option<Accel>), KinError> {
         let mut slip = self.slip;
+        // Nothing held, nothing to decide. Tested before the loop, not only inside it: the loop's
+        // evaluation is the same at every round but for the torques, and LLVM hoists the rest (the sines
+        // and cosines, the loop closure: about 400 instructions) out of the loop, above the test inside it,
+        // so that a substep with every shaft sliding computed it for nothing.
+        if !slip[..active].contains(&SlipState::Stuck) {
+            return Ok((slip, None));
+        }
         let mut last = None;
         for _ in 0..3 {
             let held = slip.map(|s| s == SlipState::Stuck);
