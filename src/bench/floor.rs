@@ -267,19 +267,31 @@ fn pingpong_of_link(
     }
 }
 
+/// How a link end is timed ([`link_end`]).
+#[derive(Debug, Clone, Copy)]
+pub struct EndProbe {
+    /// Timed pushes or pops.
+    pub samples: usize,
+    /// The ring's capacity, frames.
+    pub capacity: usize,
+    /// The timed thread's core and its peer's.
+    pub cores: (usize, usize),
+    /// One clock read, taken off each timing, ns.
+    pub clock_read_ns: f64,
+}
+
 /// One end of a cross-core link, `samples` times: the timed thread, pinned to `cores.0`, pushes a frame of
 /// `T` into a ring the peer (pinned to `cores.1`) pops from (`send`), or pops a frame the peer pushed
 /// (`!send`); a separate flag, not the ring, tells it when the peer is done, so that the ring's lines are
-/// where the peer left them when the timed push or pop begins. ns per end, less one clock read
-/// (`clock_read_ns`).
-pub fn link_end<T: Copy + Default + Send>(
-    send: bool,
-    samples: usize,
-    capacity: usize,
-    cores: (usize, usize),
-    clock_read_ns: f64,
-) -> Vec<u64> {
+/// where the peer left them when the timed push or pop begins. ns per end, less one clock read.
+pub fn link_end<T: Copy + Default + Send>(send: bool, probe: &EndProbe) -> Vec<u64> {
     use std::sync::atomic::{AtomicU64, Ordering};
+    let EndProbe {
+        samples,
+        capacity,
+        cores,
+        clock_read_ns,
+    } = *probe;
     let (tx, rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
     // the timed thread holds one end, the peer the other
     let (mut mine, mut peer) = match send {
@@ -360,20 +372,12 @@ pub fn link_end<T: Copy + Default + Send>(
 }
 
 /// [`link_end`] of link `index` (0 plant->encoder .. 3 dac->plant).
-fn link_end_of(
-    index: usize,
-    send: bool,
-    samples: usize,
-    capacity: usize,
-    cores: (usize, usize),
-    clock_read_ns: f64,
-) -> Vec<u64> {
-    let (n, c, r) = (samples, capacity, clock_read_ns);
+fn link_end_of(index: usize, send: bool, probe: &EndProbe) -> Vec<u64> {
     match index {
-        0 => link_end::<CountsSample>(send, n, c, cores, r),
-        1 => link_end::<JointStates>(send, n, c, cores, r),
-        2 => link_end::<Commands>(send, n, c, cores, r),
-        _ => link_end::<DacCodes>(send, n, c, cores, r),
+        0 => link_end::<CountsSample>(send, probe),
+        1 => link_end::<JointStates>(send, probe),
+        2 => link_end::<Commands>(send, probe),
+        _ => link_end::<DacCodes>(send, probe),
     }
 }
 
@@ -519,8 +523,13 @@ pub fn floor(
                         if !ids.contains(&mine) {
                             continue;
                         }
-                        let mut v =
-                            link_end_of(i, send, samples, capacity, (core, peer), clock_read_ns);
+                        let probe = EndProbe {
+                            samples,
+                            capacity,
+                            cores: (core, peer),
+                            clock_read_ns,
+                        };
+                        let mut v = link_end_of(i, send, &probe);
                         ends.push(LinkEndFloor {
                             link: name,
                             end: if send { "send" } else { "receive" },
@@ -619,7 +628,13 @@ mod tests {
     fn a_link_end_gives_one_value_per_sample_at_either_end() {
         let last = *crate::runtime::run::allowed_cores().last().unwrap();
         for send in [true, false] {
-            let v = link_end::<Commands>(send, 50, 4, (0, last), 20.0);
+            let probe = EndProbe {
+                samples: 50,
+                capacity: 4,
+                cores: (0, last),
+                clock_read_ns: 20.0,
+            };
+            let v = link_end::<Commands>(send, &probe);
             assert_eq!(v.len(), 50, "send {send}");
         }
     }

@@ -91,26 +91,12 @@ pub fn run_plain(
                 );
                 let mut states_now = None;
                 if let Some((s, c)) = counts_prev {
-                    nodes.encoder.step(
-                        Tick {
-                            period: k,
-                            sample_ns: s,
-                        },
-                        Some(&c),
-                        &mut states,
-                    );
+                    nodes.encoder.step(Tick::new(k, s), Some(&c), &mut states);
                     states_now = Some((s, states));
                 }
                 let mut cmds_now = None;
                 if let Some((s, st)) = states_prev {
-                    if nodes.control.step(
-                        Tick {
-                            period: k,
-                            sample_ns: s,
-                        },
-                        Some(&st),
-                        &mut cmds,
-                    ) {
+                    if nodes.control.step(Tick::new(k, s), Some(&st), &mut cmds) {
                         if trace {
                             tr.record(k, s, &nodes.control, cmds.u_v);
                         }
@@ -119,14 +105,7 @@ pub fn run_plain(
                 }
                 let mut codes_now = None;
                 if let Some((s, c)) = cmds_prev {
-                    if nodes.dac.step(
-                        Tick {
-                            period: k,
-                            sample_ns: s,
-                        },
-                        Some(&c),
-                        &mut codes,
-                    ) {
+                    if nodes.dac.step(Tick::new(k, s), Some(&c), &mut codes) {
                         codes_now = Some(codes);
                     }
                 }

@@ -178,6 +178,20 @@ pub struct Trip {
     pub limit_counts: f64,
 }
 
+impl Trip {
+    /// A trip of `joint` at the sample of `tick`: `value` passed `limit` (counts; a stuck counter: ms).
+    fn at(tick: Tick, joint: usize, cause: TripCause, value: f64, limit: f64) -> Trip {
+        Trip {
+            period: tick.period,
+            sample_ns: tick.sample_ns,
+            joint,
+            cause,
+            value_counts: value,
+            limit_counts: limit,
+        }
+    }
+}
+
 /// One joint's independent controller and its reference.
 #[derive(Debug, Clone)]
 pub struct JointSetup {
@@ -340,15 +354,10 @@ impl Node for ControlBoard {
             let limit = self.limits.jump_limit(dt);
             for (j, (&now, &before)) in now_counts.iter().zip(&counts).enumerate() {
                 let jump = (now - before).unsigned_abs() as f64;
-                if jump > limit && self.trip.is_none() {
-                    self.trip = Some(Trip {
-                        period: tick.period,
-                        sample_ns: tick.sample_ns,
-                        joint: j,
-                        cause: TripCause::CounterJump,
-                        value_counts: jump,
-                        limit_counts: limit,
-                    });
+                if jump > limit {
+                    // the first trip is the cause: a later one is not recorded
+                    self.trip
+                        .get_or_insert(Trip::at(tick, j, TripCause::CounterJump, jump, limit));
                 }
             }
         }
@@ -370,15 +379,15 @@ impl Node for ControlBoard {
                 Some((counts, at_ns)) if saturated && counts[j] == now_counts[j] => {
                     let since = *self.stuck_since[j].get_or_insert(at_ns);
                     let still_ms = tick.sample_ns.saturating_sub(since) as f64 * 1e-6;
-                    if still_ms >= self.limits.stuck_s * 1e3 && self.trip.is_none() {
-                        self.trip = Some(Trip {
-                            period: tick.period,
-                            sample_ns: tick.sample_ns,
-                            joint: j,
-                            cause: TripCause::CounterStuck,
-                            value_counts: still_ms,
-                            limit_counts: self.limits.stuck_s * 1e3,
-                        });
+                    let limit_ms = self.limits.stuck_s * 1e3;
+                    if still_ms >= limit_ms {
+                        self.trip.get_or_insert(Trip::at(
+                            tick,
+                            j,
+                            TripCause::CounterStuck,
+                            still_ms,
+                            limit_ms,
+                        ));
                     }
                 }
                 _ => self.stuck_since[j] = None,
@@ -393,15 +402,9 @@ impl Node for ControlBoard {
             self.v_hold[j] = if v > held { v } else { held };
             let limit = self.limits.ferror_limit(self.v_hold[j]);
             self.peak_of_limit[j] = self.peak_of_limit[j].max(e / limit);
-            if e > limit && self.trip.is_none() {
-                self.trip = Some(Trip {
-                    period: tick.period,
-                    sample_ns: tick.sample_ns,
-                    joint: j,
-                    cause: TripCause::FollowingError,
-                    value_counts: e,
-                    limit_counts: limit,
-                });
+            if e > limit {
+                self.trip
+                    .get_or_insert(Trip::at(tick, j, TripCause::FollowingError, e, limit));
             }
         }
         self.non_finite_inputs += u64::from(!finite);
