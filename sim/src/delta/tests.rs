@@ -1050,3 +1050,97 @@ fn a_piece_just_above_the_threshold_takes_rk4_and_one_at_it_the_two_stage_rule()
     assert!(!sole(10_000));
     assert!(sole(10_001));
 }
+
+/// A driven trajectory of the whole robot at Ts = 20 us, `periods` periods, `substeps` steps each (the
+/// two-stage rule for every step when `two_stage`): the joint angles after each period. The drive holds
+/// the arms against gravity with a light proportional-derivative pull home and three sines on top, enough
+/// to break stiction and stop again many times (the sines reverse the shafts).
+fn driven_angles(p: &DeltaParams, periods: usize, substeps: u32, two_stage: bool) -> Vec<[f64; 3]> {
+    let ts = 20e-6;
+    let mut pl = DeltaPlant::new(p, Configuration::WholeRobot, substeps).unwrap();
+    let ku = pl.drive().torque_per_volt_nm_per_v;
+    let n = pl.params().drive.gear_ratio;
+    let mut out = Vec::with_capacity(periods);
+    for k in 0..periods {
+        let t = k as f64 * ts;
+        let sines = [
+            0.8 * (7.0 * t).sin(),
+            -0.7 * (5.0 * t + 0.3).sin(),
+            0.6 * (9.0 * t + 1.0).sin(),
+        ];
+        let g = pl.gravity_torque().unwrap();
+        let (q, dq) = (pl.joint_angles(), pl.joint_rates());
+        pl.set_command_volts(std::array::from_fn(|j| {
+            g[j] / n / ku + sines[j] - 8.0 * q[j] - 0.3 * dq[j]
+        }));
+        if two_stage {
+            for _ in 0..substeps {
+                assert!(
+                    pl.short_substep(ts / f64::from(substeps)),
+                    "{:?}",
+                    pl.fault()
+                );
+            }
+        } else {
+            pl.advance(ts);
+        }
+        assert!(pl.fault().is_none(), "{:?}", pl.fault());
+        out.push(pl.joint_angles());
+    }
+    out
+}
+
+fn largest_gap(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |j| (x[j] - y[j]).abs()))
+        .fold(0.0, f64::max)
+}
+
+/// What the loop's substep costs in accuracy, against the same trajectory 16 times finer. Without friction
+/// RK4 at 20 us is at rounding (fourth order) and the two-stage rule, taken for every step, is not
+/// (second order globally: its rate error is third order locally where the acceleration depends on the
+/// rate); with the LIRMM shafts' stiction the error is first order in the step, from deciding stick and
+/// slip on the substep grid, some 1e5 times the two rules' difference and still a small fraction of an
+/// encoder count (15 915 counts per joint radian). Measured 17 December 2026 over 1 s: RK4 4.0e-15 rad and
+/// the two-stage rule 2.5e-12 rad without friction; 3.8e-7 rad for both with it (1.7e-7 at 10 us), the
+/// two rules 1.7e-12 rad apart (docs/delta-robot.md, "What the substep costs").
+#[test]
+fn the_substeps_error_is_rounding_without_friction_and_first_order_with_stiction() {
+    let periods = 25_000; // 0.5 s
+    let mut smooth = lirmm();
+    smooth.drive.static_friction_nm = 0.0;
+    smooth.drive.coulomb_friction_nm = 0.0;
+    let fine = driven_angles(&smooth, periods, 16, false);
+    let rk4 = largest_gap(&driven_angles(&smooth, periods, 1, false), &fine);
+    let two_20 = largest_gap(&driven_angles(&smooth, periods, 1, true), &fine);
+    let two_10 = largest_gap(&driven_angles(&smooth, periods, 2, true), &fine);
+    assert!(rk4 < 1e-13, "RK4 without friction: {rk4:e} rad");
+    assert!(
+        two_20 > 10.0 * rk4,
+        "the two-stage rule: {two_20:e} rad, RK4 {rk4:e}"
+    );
+    let order = (two_20 / two_10).log2();
+    assert!(
+        (1.5..=2.6).contains(&order),
+        "two-stage order {order}: {two_20:e}, {two_10:e}"
+    );
+
+    let p = lirmm();
+    let fine = driven_angles(&p, periods, 16, false);
+    let at_20 = driven_angles(&p, periods, 1, false);
+    let e20 = largest_gap(&at_20, &fine);
+    let e10 = largest_gap(&driven_angles(&p, periods, 2, false), &fine);
+    let order = (e20 / e10).log2();
+    assert!(
+        (0.6..=1.5).contains(&order),
+        "with stiction, order {order}: {e20:e}, {e10:e}"
+    );
+    let counts_per_rad = 15_915.0;
+    assert!(e20 * counts_per_rad < 0.05, "{e20:e} rad at 20 us");
+    let rules = largest_gap(&at_20, &driven_angles(&p, periods, 1, true));
+    assert!(
+        rules < 1e-4 * e20,
+        "the two rules differ by {rules:e} rad, the step by {e20:e}"
+    );
+}
