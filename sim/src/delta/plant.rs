@@ -331,22 +331,6 @@ impl DeltaPlant {
         }
     }
 
-    /// The forward dynamics of the step: the 3x3 one, or the reference.
-    #[inline(always)]
-    fn dynamics<const REFERENCE: bool>(
-        &self,
-        q: &[f64; 3],
-        dq: &[f64; 3],
-        tau: &[f64; 3],
-        held: [bool; 3],
-    ) -> Result<Accel, KinError> {
-        if REFERENCE {
-            self.model.forward_dynamics_reference(q, dq, tau, held)
-        } else {
-            self.model.forward_dynamics(q, dq, tau, held)
-        }
-    }
-
     /// One substep of `h` seconds with motor torques `tm` held, by RK4, or by the two-stage Nyström rule
     /// when `SHORT` (a short cut piece: [`SHORT_PIECE_DIVISOR`]; the reference dynamics always take
     /// RK4: `advance_reference` has no cut pieces); false (and the fault set) when it faulted. The breakaway decision before it and
@@ -705,7 +689,11 @@ impl DeltaPlant {
             let q = [self.x[0], self.x[1], self.x[2]];
             let dq = [self.x[3], self.x[4], self.x[5]];
             let tau = self.applied(tm, &slip, &self.x);
-            let acc = self.dynamics::<REFERENCE>(&q, &dq, &tau, held)?;
+            let acc = if REFERENCE {
+                self.model.forward_dynamics_reference(&q, &dq, &tau, held)?
+            } else {
+                self.model.forward_dynamics(&q, &dq, &tau, held)?
+            };
             let mut changed = false;
             for i in 0..active {
                 if held[i] {
