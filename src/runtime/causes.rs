@@ -297,15 +297,24 @@ impl GapLog {
         self.recent_len = (self.recent_len + 1).min(RECENT);
         let prev_end = self.prev_end;
         self.prev_end = p.end_ns;
+        let skip_from = self.skip_from.take();
+        // After a skip the worker is late for the period it waited for (`from`), released `k - from`
+        // periods before this one: the stall is measured from that release, not from this period's (which
+        // came less than a period before the worker woke, and would hide a 50 ms stall as a few us).
+        let due_ns = match skip_from {
+            Some(from) => p
+                .release_ns
+                .saturating_sub(k.saturating_sub(from).saturating_mul(self.budget_ns)),
+            None => p.release_ns,
+        };
         let wait_gap = if p.released {
-            p.start_ns.saturating_sub(p.release_ns.max(prev_end))
+            p.start_ns.saturating_sub(due_ns.max(prev_end))
         } else {
             0
         };
         let late_end = p.end_ns > p.deadline_ns;
         let gap_start = wait_gap > self.threshold_ns;
         let over = p.work_ns > self.budget_ns;
-        let skip_from = self.skip_from.take();
         if !(late_end || gap_start || over || skip_from.is_some() || p.full_link) {
             self.set(k, Tag::None);
             if self.in_gap {
@@ -575,6 +584,28 @@ mod tests {
         assert_eq!(m.own, 0);
         assert_eq!(log.gaps.os + log.gaps.host, 1, "one gap");
         assert_eq!(log.gaps.longest_ns, 35_000);
+    }
+
+    /// A stall that the worker skips over (`Overrun::Skip`: it wakes 35 us late for period 10 and goes
+    /// straight to period 13, released 5 us before) is a gap as long as the stall, not as the 5 us since
+    /// the last release; the skipped periods take its cause.
+    #[test]
+    fn a_skipped_stall_has_its_length() {
+        let ts = 10_000;
+        let mut log = GapLog::new(100, ts);
+        for k in 0..10 {
+            log.observe(k, times(k, ts, 100, 2_000));
+        }
+        log.skipped(10, 13);
+        log.observe(13, times(13, ts, 5_000, 2_000));
+        let tag = log.tag(13);
+        assert!(matches!(tag, Tag::Os | Tag::Host), "{tag:?}");
+        for k in 10..13 {
+            assert_eq!(log.tag(k), tag, "period {k}");
+        }
+        assert_eq!(log.gaps.longest_ns, 35_000);
+        assert_eq!(log.gaps.noise_ns, 35_000);
+        assert_eq!(log.recovery_periods(13), Some(2 * 35_000 / ts + 16));
     }
 
     /// A switch-out in the middle of a catch-up period (it starts on time behind its backlog) is a gap
