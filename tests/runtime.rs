@@ -430,3 +430,31 @@ fn overrun_skip_stays_on_time_where_catch_up_falls_behind() {
     );
     assert!(skip.deadline_misses >= w0(skip).skipped_periods - 2);
 }
+
+/// The noise table gives each worker's run-queue wait (schedstat: runnable, not running), as the report
+/// holds it: an RT-throttling pause of a worker timed by its input shows there even where the worker's
+/// gap log has nothing (it waits for its input, not for a release).
+#[test]
+fn the_noise_table_shows_each_workers_run_queue_wait() {
+    let _g = serial();
+    let r = run(
+        &scenario(Mode::Realtime, Policy::Chained, "io-control", 100e-6, 2_000),
+        false,
+    );
+    let table = r.table();
+    let mut lines = table.lines().skip_while(|l| !l.starts_with("noise "));
+    let header = lines.next().expect("a noise table");
+    assert!(header.contains("invcsw rq wait us faults"), "{header}");
+    assert_eq!(r.noise.len(), 2, "{table}");
+    for n in &r.noise {
+        let row = lines.next().expect("a row per worker");
+        let cells: Vec<&str> = row.split_whitespace().collect();
+        // w<i> cpu<c>, run ms, noise us, avail%, longest us, own, os, host, invcsw, rq wait us, ...
+        assert_eq!(cells[0], format!("w{}", n.worker), "{row}");
+        let shown = n
+            .thread
+            .runqueue_wait_ns
+            .map_or("-".to_string(), |v| (v / 1000).to_string());
+        assert_eq!(cells[10], shown, "{row}");
+    }
+}
