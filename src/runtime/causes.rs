@@ -544,6 +544,16 @@ mod tests {
         }
     }
 
+    /// A log of 100 periods of `ts` whose periods `0..k` started 100 ns after their releases and worked
+    /// 2 us: on time.
+    fn on_time_until(k: u64, ts: u64) -> GapLog {
+        let mut log = GapLog::new(100, ts);
+        for j in 0..k {
+            log.observe(j, times(j, ts, 100, 2_000));
+        }
+        log
+    }
+
     /// Work above the budget period after period is the loop's own; the periods behind it are charged
     /// to it, and the tags sum to the misses given.
     #[test]
@@ -564,10 +574,7 @@ mod tests {
     #[test]
     fn catch_up_periods_are_charged_to_the_gap_they_follow() {
         let ts = 10_000;
-        let mut log = GapLog::new(100, ts);
-        for k in 0..10 {
-            log.observe(k, times(k, ts, 100, 2_000));
-        }
+        let mut log = on_time_until(10, ts);
         // period 10 starts 35 us late (a 3.5-period stall); 11..13 run back to back behind it
         let mut end = 10 * ts + 35_000 + 2_000;
         log.observe(10, times(10, ts, 35_000, 2_000));
@@ -592,10 +599,7 @@ mod tests {
     #[test]
     fn a_skipped_stall_has_its_length() {
         let ts = 10_000;
-        let mut log = GapLog::new(100, ts);
-        for k in 0..10 {
-            log.observe(k, times(k, ts, 100, 2_000));
-        }
+        let mut log = on_time_until(10, ts);
         log.skipped(10, 13);
         log.observe(13, times(13, ts, 5_000, 2_000));
         let tag = log.tag(13);
@@ -614,10 +618,7 @@ mod tests {
     #[test]
     fn a_switch_out_inside_a_catch_up_period_has_its_length() {
         let ts = 10_000;
-        let mut log = GapLog::new(100, ts);
-        for k in 0..10 {
-            log.observe(k, times(k, ts, 100, 2_000));
-        }
+        let mut log = on_time_until(10, ts);
         log.observe(10, times(10, ts, 35_000, 2_000));
         // period 11 starts right behind 10 (backlog) and its 2 us of work take 30 us
         log.observe(11, behind(11, ts, 10 * ts + 37_000, 30_000));
