@@ -70,15 +70,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Budget(args)) => cli::budget::run(&args),
         Some(Command::Study(args)) => cli::study::run(&args),
         Some(Command::Soak(args)) => cli::soak::run(&args),
-        // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores. It tries
-        // mlockall and SCHED_FIFO (falling back without them, and saying what took effect and its cost),
-        // and skips to the current period after a stall: with busy normal-priority processes on the cores
-        // these are what keep the robot on its path (docs/runtime.md, "The main job under load").
-        None => cli::run::run(&cli::run::RunArgs {
-            out: Some("out/run".into()),
-            harden: Some(cli::run::MAIN_JOB_FIFO_PRIORITY),
-            overrun: Some(deltaloop::runtime::Overrun::Skip),
-            ..cli::run::RunArgs::default()
-        }),
+        // The main job: the whole DELTA robot, P-P-PI on all joints, real time on 2 cores, with the
+        // setup that keeps it on its path on a shared machine: SCHED_FIFO and mlockall where granted,
+        // skip after a stall, and the hybrid wait that keeps the kernel's RT throttling from pausing the
+        // workers (docs/runtime.md, "The main job under load").
+        None => cli::run::run(
+            &cli::run::RunArgs {
+                out: Some("out/run".into()),
+                ..cli::run::RunArgs::default()
+            }
+            .with_main_job_setup(true),
+        ),
     }
 }

@@ -17,7 +17,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
-use crate::runtime::wait::{measure_margin_ns, Wait, WaitMode};
+use crate::runtime::wait::{measure_margin_for_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
@@ -218,12 +218,13 @@ impl LoopSection {
         Ok(periods.min(f64::from(u32::MAX)) as u32)
     }
 
-    /// The wait of the released workers, with the hybrid margin given or measured now (100 sleeps of
-    /// 0.5 ms: 50 ms).
+    /// The workers' wait, with the hybrid margin given or measured now, about 50 ms of sleeps one period
+    /// apart on a thread scheduled as the workers will be (SCHED_FIFO at `fifo`, if asked:
+    /// [`measure_margin_for_ns`]). A period that does not parse measures at 50 us.
     ///
     /// # Errors
     /// A margin that is not finite or outside [0, 1e6] us.
-    pub fn wait(&self) -> Result<Wait> {
+    pub fn wait(&self, fifo: Option<i32>) -> Result<Wait> {
         Ok(match self.wait {
             WaitMode::Spin => Wait::Spin,
             WaitMode::Sleep => Wait::Sleep,
@@ -235,7 +236,14 @@ impl LoopSection {
                         }
                         (us * 1e3).round() as u64
                     }
-                    None => measure_margin_ns(100, 500_000, 0.99),
+                    None => {
+                        let ts_ns = if self.ts_s.is_finite() && self.ts_s > 0.0 {
+                            (self.ts_s * 1e9).round().min(1e9) as u64
+                        } else {
+                            50_000
+                        };
+                        measure_margin_for_ns(ts_ns, fifo)
+                    }
                 };
                 Wait::Hybrid { margin_ns }
             }
@@ -721,7 +729,7 @@ impl Scenario {
             harden,
             drive_watchdog_ns,
             wait: if t.mode == Mode::Realtime {
-                t.wait()?
+                t.wait(harden)?
             } else {
                 Wait::Spin
             },

@@ -105,6 +105,30 @@ fn realtime_replays_bit_for_bit_for_both_policies_and_three_placements() {
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// A run whose workers sleep between periods (`--wait hybrid`, a 20 us margin at 50 us periods: each one
+/// sleeps for most of every period, so D/A values come while the plant's worker sleeps and are latched
+/// when it wakes, at the instants they were sent) replays bit for bit: sleeping changes when the plant
+/// computes, not what.
+#[test]
+fn a_run_whose_workers_sleep_between_periods_replays_bit_for_bit() {
+    let d = dir("hybrid");
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        for placement in ["io-control", "split"] {
+            let rec = d.join(format!("{policy}-{placement}.rec"));
+            let mut a = args(Mode::Realtime, policy, placement, 6_000, &rec);
+            a.wait = deltaloop::cli::loops::WaitArgs {
+                wait: Some(deltaloop::runtime::wait::WaitMode::Hybrid),
+                wait_margin_us: Some(20.0),
+            };
+            let run = record_and_replay(&a);
+            assert_eq!(run.wait, "hybrid (margin 20.0 us)");
+            let l = Ledger::of(&run);
+            assert!(l.broken.is_empty(), "{policy} {placement}:\n{}", l.table());
+        }
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
 /// A 5 ms stall of the control board (100 periods at 50 us), catching up or skipping, with links of 4
 /// frames: samples are missed, refused and skipped, and the replay still gives the run again.
 #[test]

@@ -444,17 +444,21 @@ fn the_noise_table_shows_each_workers_run_queue_wait() {
     let table = r.table();
     let mut lines = table.lines().skip_while(|l| !l.starts_with("noise "));
     let header = lines.next().expect("a noise table");
-    assert!(header.contains("invcsw rq wait us faults"), "{header}");
+    assert!(
+        header.contains("invcsw   vcsw rq wait us faults"),
+        "{header}"
+    );
     assert_eq!(r.noise.len(), 2, "{table}");
     for n in &r.noise {
         let row = lines.next().expect("a row per worker");
         let cells: Vec<&str> = row.split_whitespace().collect();
-        // w<i> cpu<c>, run ms, noise us, avail%, longest us, own, os, host, invcsw, rq wait us, ...
+        // w<i> cpu<c>, run ms, noise us, avail%, longest us, own, os, host, invcsw, vcsw, rq wait us, ...
         assert_eq!(cells[0], format!("w{}", n.worker), "{row}");
         let shown = n
             .thread
             .runqueue_wait_ns
             .map_or("-".to_string(), |v| (v / 1000).to_string());
-        assert_eq!(cells[10], shown, "{row}");
+        assert_eq!(cells[10], n.thread.voluntary_switches.to_string(), "{row}");
+        assert_eq!(cells[11], shown, "{row}");
     }
 }

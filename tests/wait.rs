@@ -1,18 +1,20 @@
-//! `--wait spin|sleep|hybrid`: every mode runs every period and says which wait it used; bad values are
-//! refused naming the flag; `bench wakeup` reports a histogram per mode holding every wake-up. Behaviour
-//! only: no timing figure is checked.
+//! `--wait spin|sleep|hybrid`: every mode runs every period and says which wait it used; a sleeping wait
+//! gives every worker's core back between periods (the plant's and the chained boards' too) and loses no
+//! sample; bad values are refused naming the flag; `bench wakeup` reports a histogram per mode holding
+//! every wake-up. Behaviour only: no timing figure is checked.
 
 mod common;
 
 use std::sync::atomic::AtomicBool;
 
+use deltaloop::runtime::ledger::Ledger;
 use deltaloop::runtime::run_loop;
 use deltaloop::runtime::wait::WaitMode;
-use deltaloop::runtime::Mode;
+use deltaloop::runtime::{Mode, Policy};
 use deltaloop::scenario::Scenario;
 use serde_json::Value;
 
-use common::deltaloop;
+use common::{deltaloop, serial};
 
 /// Each wait mode runs the whole loop (1 ms periods, 300 of them) and names itself in the report; the
 /// causes still sum to the misses.
@@ -35,6 +37,63 @@ fn every_wait_mode_runs_every_period() {
         assert_eq!(r.cycles, 300, "{name}");
         assert_eq!(r.wait, name);
         assert_eq!(r.misses_by_cause.total(), r.deadline_misses, "{name}");
+    }
+}
+
+/// With a hybrid wait every worker sleeps between its periods, whatever it waits for: the plant's worker
+/// (which latches the D/A values as they come, and used to spin whatever the wait), a released board, and
+/// a worker of chained boards timed by their input (which used to spin for it). That is what keeps
+/// SCHED_FIFO workers under the kernel's RT throttling. Counted by the kernel: each worker's voluntary
+/// context switches, at least one every other period, against next to none when they spin; and no sample
+/// is lost or left unaccounted for (the ledger balances).
+#[test]
+fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
+    let _g = serial();
+    const PERIODS: u64 = 300;
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        for placement in ["io-control", "split"] {
+            let mut sleeps = Vec::new();
+            for (mode, margin) in [(WaitMode::Spin, None), (WaitMode::Hybrid, Some(200.0))] {
+                let mut s = Scenario::default();
+                s.timing.mode = Mode::Realtime;
+                s.timing.policy = policy;
+                s.timing.placement = placement.into();
+                s.timing.ts_s = 1e-3;
+                s.timing.cycles = PERIODS;
+                s.timing.wait = mode;
+                s.timing.wait_margin_us = margin;
+                let built = s.build(false, None).unwrap();
+                let r =
+                    run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).unwrap();
+                let what = format!("{policy} {placement} {}", r.wait);
+                assert_eq!(r.cycles, PERIODS, "{what}");
+                let l = Ledger::of(&r);
+                assert!(l.broken.is_empty(), "{what}:\n{}", l.table());
+                assert_eq!(r.noise.len(), 2, "{what}");
+                sleeps.push((
+                    what,
+                    r.noise
+                        .iter()
+                        .map(|n| n.thread.voluntary_switches)
+                        .collect::<Vec<_>>(),
+                ));
+            }
+            let (spin, hybrid) = (&sleeps[0], &sleeps[1]);
+            for (w, &n) in hybrid.1.iter().enumerate() {
+                assert!(
+                    n >= PERIODS as i64 / 2,
+                    "{}: worker {w} slept {n} times",
+                    hybrid.0
+                );
+            }
+            for (w, &n) in spin.1.iter().enumerate() {
+                assert!(
+                    n < PERIODS as i64 / 10,
+                    "{}: worker {w} slept {n} times",
+                    spin.0
+                );
+            }
+        }
     }
 }
 

@@ -81,7 +81,7 @@ impl LoopArgs {
         let load_ns = crate::cli::budget::parse_loads(&self.load_ns)?;
         let replay = load_replay(self.plant.as_ref())?;
         let harden = crate::cli::bench::check_harden(self.harden)?;
-        let wait = wait_from_flags(self.wait.wait, self.wait.wait_margin_us)?;
+        let wait = wait_from_flags(self.wait.wait, self.wait.wait_margin_us, harden)?;
         Ok(Loops {
             plain: !self.no_plain && replay.is_none(),
             placements,
@@ -156,17 +156,22 @@ pub fn load_replay(src: Option<&PlantSource>) -> Result<Option<Replay>> {
 }
 
 /// The wait the `--wait` and `--wait-margin-us` flags ask for; a hybrid wait with no margin given measures
-/// it now (the p99 lateness of 100 absolute sleeps plus 5 us).
+/// it now (the p99 lateness of absolute sleeps 50 us apart plus 5 us, on a thread at SCHED_FIFO `fifo`
+/// when the measured threads will run so).
 ///
 /// # Errors
 /// A margin that is not finite or outside [0, 1e6] us.
-pub fn wait_from_flags(mode: Option<WaitMode>, margin_us: Option<f64>) -> Result<Wait> {
+pub fn wait_from_flags(
+    mode: Option<WaitMode>,
+    margin_us: Option<f64>,
+    fifo: Option<i32>,
+) -> Result<Wait> {
     let l = crate::scenario::LoopSection {
         wait: mode.unwrap_or_default(),
         wait_margin_us: margin_us,
         ..crate::scenario::LoopSection::default()
     };
-    l.wait().map_err(|e| {
+    l.wait(fifo).map_err(|e| {
         anyhow::anyhow!(
             "{}",
             e.to_string()

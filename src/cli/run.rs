@@ -261,6 +261,26 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     Ok(())
 }
 
+impl RunArgs {
+    /// The main job's real-time setup wherever these flags leave it open (the main job and `soak`):
+    /// SCHED_FIFO at [`MAIN_JOB_FIFO_PRIORITY`] and mlockall (unless `harden` is false), `--overrun skip`,
+    /// and `--wait hybrid` with its margin measured at the start. The hybrid wait keeps SCHED_FIFO workers
+    /// under the 95 % of their cores past which the kernel's RT throttling pauses them for 50 ms; where
+    /// the measured margin is not below the period (as without SCHED_FIFO on a VM) it only spins.
+    pub fn with_main_job_setup(mut self, harden: bool) -> RunArgs {
+        if harden && self.harden.is_none() {
+            self.harden = Some(MAIN_JOB_FIFO_PRIORITY);
+        }
+        if self.overrun.is_none() {
+            self.overrun = Some(Overrun::Skip);
+        }
+        if self.wait.wait.is_none() {
+            self.wait.wait = Some(crate::runtime::wait::WaitMode::Hybrid);
+        }
+        self
+    }
+}
+
 /// The flag that set a scenario key (`"--ts "`), if one did, else the key (`"loop.ts_s = "`): errors say
 /// what the user wrote.
 fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
@@ -504,4 +524,31 @@ pub fn run(args: &RunArgs) -> Result<()> {
         bail!("the run failed: {why}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::wait::WaitMode;
+
+    /// The main job's setup fills only what the flags leave open.
+    #[test]
+    fn the_main_job_setup_fills_only_what_the_flags_leave_open() {
+        let a = RunArgs::default().with_main_job_setup(true);
+        assert_eq!(a.harden, Some(MAIN_JOB_FIFO_PRIORITY));
+        assert_eq!(a.overrun, Some(Overrun::Skip));
+        assert_eq!(a.wait.wait, Some(WaitMode::Hybrid));
+        let mut given = RunArgs {
+            harden: Some(7),
+            overrun: Some(Overrun::CatchUp),
+            ..RunArgs::default()
+        };
+        given.wait.wait = Some(WaitMode::Spin);
+        let b = given.with_main_job_setup(true);
+        assert_eq!(
+            (b.harden, b.overrun, b.wait.wait),
+            (Some(7), Some(Overrun::CatchUp), Some(WaitMode::Spin))
+        );
+        assert_eq!(RunArgs::default().with_main_job_setup(false).harden, None);
+    }
 }

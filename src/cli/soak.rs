@@ -8,15 +8,16 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{execute_watching, failure, RunArgs, MAIN_JOB_FIFO_PRIORITY};
+use crate::cli::run::{execute_watching, failure, RunArgs};
 use crate::runtime::ledger::Ledger;
-use crate::runtime::{Mode, Overrun, RunReport};
+use crate::runtime::{Mode, RunReport};
 
 /// Periods of a soak unless `--cycles` says otherwise.
 pub const SOAK_PERIODS: u64 = 100_000_000;
 
 /// Flags of `deltaloop soak`: those of `run` (the main job's scenario and defaults, in real time; here
-/// `--cycles` defaults to 1e8 and, as in the main job, SCHED_FIFO 50 + mlockall and `--overrun skip`),
+/// `--cycles` defaults to 1e8 and, as in the main job, SCHED_FIFO 50 + mlockall, `--overrun skip` and
+/// `--wait hybrid`: [`RunArgs::with_main_job_setup`]),
 /// and the memory bound.
 #[derive(Debug, Args, Clone)]
 pub struct SoakArgs {
@@ -82,12 +83,7 @@ pub fn run(args: &SoakArgs) -> Result<()> {
     if ra.trace.is_some() || ra.out.is_some() {
         bail!("--trace and --out keep a row per period: a soak runs without them");
     }
-    if !args.no_harden && ra.harden.is_none() {
-        ra.harden = Some(MAIN_JOB_FIFO_PRIORITY);
-    }
-    if ra.overrun.is_none() {
-        ra.overrun = Some(Overrun::Skip);
-    }
+    let ra = ra.with_main_job_setup(!args.no_harden);
     let began = Instant::now();
     let mut rss = Rss::default();
     let mut next_read = began;

@@ -156,10 +156,14 @@ where
                 },
                 Mode::Realtime => {
                     let got = match t.policy {
-                        // chained: the input may come any time before the next release
-                        Policy::Chained => self
-                            .rx
-                            .recv_spin_until(t.release_ns(k + 1), || t.clock.now_ns()),
+                        // chained: the input may come any time before the next release, and none
+                        // before this one (its sample is taken there): a board still ahead of it (first
+                        // on its worker) waits for it as --wait says, then spins for the input
+                        Policy::Chained => {
+                            t.wait.sleep_before(&t.clock, t.release_ns(k));
+                            self.rx
+                                .recv_spin_until(t.release_ns(k + 1), || t.clock.now_ns())
+                        }
                         // pipelined: it must already be there at this period's release, so one poll
                         // decides, and no clock reading is needed for it (any reading is past deadline 0)
                         Policy::Pipelined => self.rx.recv_spin_until(0, || 0),
@@ -389,6 +393,7 @@ mod tests {
             clock,
             t0_ns: clock.now_ns(),
             overrun: Overrun::CatchUp,
+            wait: crate::runtime::wait::Wait::Spin,
         };
         (t, clock, ts_ns)
     }

@@ -642,6 +642,7 @@ mod tests {
             clock,
             t0_ns: clock.now_ns(),
             overrun: Overrun::CatchUp,
+            wait: crate::runtime::wait::Wait::Spin,
         };
         plant.period(0, &t, t.clock.now_ns()).unwrap();
         cmd_tx
@@ -680,6 +681,7 @@ mod tests {
             clock,
             t0_ns: 0,
             overrun: Overrun::CatchUp,
+            wait: crate::runtime::wait::Wait::Spin,
         };
         let codes = DacCodes {
             codes: [400, -300, 200],
@@ -731,6 +733,7 @@ mod integrate_ahead_tests {
             // Far in the future: latch instants are then set by the test, not by the clock.
             t0_ns: 1_000_000_000,
             overrun: Overrun::CatchUp,
+            wait: crate::runtime::wait::Wait::Spin,
         }
     }
 

@@ -163,6 +163,9 @@ pub struct GapsByCause {
 pub struct ThreadCounters {
     /// Involuntary context switches.
     pub involuntary_switches: i64,
+    /// Voluntary context switches: the thread's sleeps (a `sleep` or `hybrid` wait that slept; a
+    /// spinning worker makes next to none).
+    pub voluntary_switches: i64,
     /// Page faults (minor + major).
     pub page_faults: i64,
     /// Time the thread was runnable but waiting for its CPU (schedstat), ns.
@@ -179,6 +182,7 @@ impl ThreadCounters {
         let (r0, r1) = rusage;
         ThreadCounters {
             involuntary_switches: r1.nivcsw - r0.nivcsw,
+            voluntary_switches: r1.nvcsw - r0.nvcsw,
             page_faults: (r1.minflt + r1.majflt) - (r0.minflt + r0.majflt),
             runqueue_wait_ns: match schedstat {
                 (Some(a), Some(b)) => Some(b.wait_ns.saturating_sub(a.wait_ns)),

@@ -884,6 +884,7 @@ mod tests {
             // far in the future: the latch instants are the test's, not the clock's
             t0_ns: 1_000_000_000,
             overrun: Overrun::Skip,
+            wait: crate::runtime::wait::Wait::Spin,
         };
         let (mut dac_tx, rx) = link::<DacCodes>(LinkKind::Rtrb, 64, "dac->plant");
         let (tx, _enc_rx) = link::<CountsSample>(LinkKind::Rtrb, 64, "plant->encoder");

@@ -320,7 +320,7 @@ impl RunReport {
         if !self.noise.is_empty() {
             let _ = writeln!(
                 s,
-                "{:<10} {:>9} {:>9} {:>7} {:>10} {:>5} {:>5} {:>5} {:>6} {:>10} {:>6} {:>8} {:>9} {:>9}",
+                "{:<10} {:>9} {:>9} {:>7} {:>10} {:>5} {:>5} {:>5} {:>6} {:>6} {:>10} {:>6} {:>8} {:>9} {:>9}",
                 "noise",
                 "run ms",
                 "noise us",
@@ -330,6 +330,7 @@ impl RunReport {
                 "os",
                 "host",
                 "invcsw",
+                "vcsw",
                 "rq wait us",
                 "faults",
                 "irqs",
@@ -340,7 +341,7 @@ impl RunReport {
                 let opt = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
                 let _ = writeln!(
                     s,
-                    "{:<10} {:>9.1} {:>9.1} {:>7.3} {:>10.1} {:>5} {:>5} {:>5} {:>6} {:>10} {:>6} {:>8} {:>9} {:>9}",
+                    "{:<10} {:>9.1} {:>9.1} {:>7.3} {:>10.1} {:>5} {:>5} {:>5} {:>6} {:>6} {:>10} {:>6} {:>8} {:>9} {:>9}",
                     format!(
                         "w{} cpu{}",
                         n.worker,
@@ -354,6 +355,7 @@ impl RunReport {
                     n.gaps.os,
                     n.gaps.host,
                     n.thread.involuntary_switches,
+                    n.thread.voluntary_switches,
                     opt(n.thread.runqueue_wait_ns.map(|v| v / 1000)),
                     n.thread.page_faults,
                     opt(n.cpu.interrupts),

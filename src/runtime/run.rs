@@ -267,6 +267,7 @@ pub fn run_loop_recording(
         clock,
         t0_ns: clock.now_ns() + lead_ns,
         overrun: spec.overrun,
+        wait: spec.wait,
     };
     let shared = Shared {
         progress: crossbeam::utils::CachePadded::new(AtomicU64::new(0)),
@@ -292,14 +293,13 @@ pub fn run_loop_recording(
             .map(|(i, (stages, core))| {
                 let shared = &shared;
                 let rt = spec.harden;
-                let wait = spec.wait;
                 std::thread::Builder::new()
                     .name(format!("deltaloop-worker-{i}"))
                     .spawn_scoped(scope, {
                         let ended = ended_tx.clone();
                         move || {
                             let _ended = ended;
-                            worker::run(stages, core, timing, shared, rt, wait)
+                            worker::run(stages, core, timing, shared, rt)
                         }
                     })
                     .expect("spawning a worker thread")

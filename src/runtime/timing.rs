@@ -10,6 +10,7 @@
 
 use super::clock::Clock;
 use super::placement::NodeId;
+use super::wait::Wait;
 use super::{Mode, Overrun, Policy};
 
 /// Everything a stage needs to know about time, shared by all workers of a run.
@@ -27,6 +28,9 @@ pub struct Timing {
     pub t0_ns: u64,
     /// What a released worker does when it wakes up periods late.
     pub overrun: Overrun,
+    /// How a worker waits for what comes next (real time): its release, or, for a chained board first
+    /// on its worker, its period's release before it spins for its input.
+    pub wait: Wait,
 }
 
 impl Timing {

@@ -87,24 +87,37 @@ impl Wait {
         }
     }
 
+    /// The instant a wait for `t_ns` sleeps to before it spins the rest: `t_ns` itself for `sleep`,
+    /// `margin` before it for `hybrid`, none for `spin` (and none for a hybrid margin longer than the
+    /// clock's reading of `t_ns`). Workers that have work to do while they wait (the plant, latching the
+    /// D/A values as they come) and chained boards waiting for their input sleep to it too.
+    #[inline]
+    pub fn wake_ns(&self, t_ns: u64) -> Option<u64> {
+        match *self {
+            Wait::Spin => None,
+            Wait::Sleep => Some(t_ns),
+            Wait::Hybrid { margin_ns } => t_ns.checked_sub(margin_ns),
+        }
+    }
+
+    /// Sleeps to [`Wait::wake_ns`]`(t_ns)` if that is still ahead; returns whether it slept. For `spin`
+    /// it reads no clock and makes no system call.
+    #[inline]
+    pub fn sleep_before(&self, clock: &Clock, t_ns: u64) -> bool {
+        match self.wake_ns(t_ns) {
+            Some(wake) if clock.now_ns() < wake => {
+                sleep_until(clock, wake);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Waits until `t_ns` of `clock`; returns the instant it saw.
     #[inline]
     pub fn until(&self, clock: &Clock, t_ns: u64) -> u64 {
-        match *self {
-            Wait::Spin => clock.spin_until(t_ns),
-            Wait::Sleep => {
-                sleep_until(clock, t_ns);
-                clock.spin_until(t_ns)
-            }
-            Wait::Hybrid { margin_ns } => {
-                if let Some(wake) = t_ns.checked_sub(margin_ns) {
-                    if clock.now_ns() < wake {
-                        sleep_until(clock, wake);
-                    }
-                }
-                clock.spin_until(t_ns)
-            }
-        }
+        self.sleep_before(clock, t_ns);
+        clock.spin_until(t_ns)
     }
 }
 
@@ -138,6 +151,28 @@ pub fn sleep_until(clock: &Clock, t_ns: u64) {
 pub fn measure_margin_ns(samples: usize, period_ns: u64, q: f64) -> u64 {
     let lat = wakeup_latencies(Wait::Sleep, samples, period_ns);
     quantile(&lat, q).saturating_add(5_000).max(10_000)
+}
+
+/// The hybrid margin for a loop of period `period_ns` whose workers run at SCHED_FIFO `fifo` (or under the
+/// normal scheduler): [`measure_margin_ns`] at p99 on a probe thread scheduled as the workers will be
+/// (a SCHED_FIFO thread wakes from a sleep several times sooner than a normal one; a margin measured on
+/// the wrong policy would be wrong by as much), with sleeps one period apart, as the workers' are, for
+/// about 50 ms (100 to 2000 sleeps). Where the probe thread's SCHED_FIFO is refused, the workers' will be
+/// too, and the probe measures the normal scheduler, as they will run.
+pub fn measure_margin_for_ns(period_ns: u64, fifo: Option<i32>) -> u64 {
+    let period_ns = period_ns.max(1);
+    let samples = (50_000_000 / period_ns).clamp(100, 2_000) as usize;
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            if let Some(p) = fifo {
+                // refused: the workers' request will be refused as well, and this measures their policy
+                let _ = super::harden::set_fifo_current(p);
+            }
+            measure_margin_ns(samples, period_ns, 0.99)
+        })
+        .join()
+        .unwrap_or(u64::MAX / 2)
+    })
 }
 
 /// Wake-up lateness of `samples` waits of mode `wait` to absolute instants on a `period_ns` grid, ns
@@ -204,6 +239,22 @@ mod tests {
         // a sleep to an instant already past returns at once
         let now = clock.now_ns();
         assert!(Wait::Sleep.until(&clock, now) >= now);
+    }
+
+    /// Where each mode sleeps to before it spins: nowhere (spin), the instant (sleep), the margin before it
+    /// (hybrid), nowhere when the margin reaches back past the clock's zero.
+    #[test]
+    fn each_mode_sleeps_to_its_own_wake_point() {
+        assert_eq!(Wait::Spin.wake_ns(1_000_000), None);
+        assert_eq!(Wait::Sleep.wake_ns(1_000_000), Some(1_000_000));
+        let h = Wait::Hybrid { margin_ns: 30_000 };
+        assert_eq!(h.wake_ns(1_000_000), Some(970_000));
+        assert_eq!(h.wake_ns(20_000), None);
+        // an instant already past: no sleep, and spin never sleeps
+        let clock = Clock::start();
+        assert!(!Wait::Sleep.sleep_before(&clock, 0));
+        assert!(!Wait::Spin.sleep_before(&clock, clock.now_ns() + 1_000_000));
+        assert!(Wait::Sleep.sleep_before(&clock, clock.now_ns() + 200_000));
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order (the
 //! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, waiting for each
-//! release as its [`Wait`] says (spinning by default).
+//! release as its [`Wait`](super::wait::Wait) says (spinning by default).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -11,7 +11,6 @@ use super::placement::NodeId;
 use super::procstat::{SchedStat, ThreadCounters};
 use super::stages::{Stage, StageStop};
 use super::timing::Timing;
-use super::wait::Wait;
 use super::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
@@ -86,7 +85,6 @@ pub fn run(
     t: Timing,
     shared: &Shared,
     rt_priority: Option<i32>,
-    wait: Wait,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(super::harden::set_fifo_current);
@@ -97,8 +95,8 @@ pub fn run(
     let mut skipped: u64 = 0;
     let mut stopped = None;
     let mut panic = None;
-    // a real-time plant worker works while it waits (it integrates ahead as D/A values come): it spins
-    // whatever --wait says, since a sleeping worker could not latch them as they arrive
+    // a real-time plant worker works while it waits (it integrates ahead as D/A values come): it latches
+    // what has come, then waits as --wait says, then latches what came meanwhile (see `wait_idling`)
     let idles = t.mode == Mode::Realtime && has_plant;
     let mut gaps = (t.mode == Mode::Realtime)
         .then(|| GapLog::new(shared.last_cycle.load(Ordering::Relaxed), t.ts_ns));
@@ -121,7 +119,7 @@ pub fn run(
                 }
                 now
             } else {
-                wait.until(&t.clock, release)
+                t.wait.until(&t.clock, release)
             };
             complete_busy = last_busy.take();
             if t.overrun == Overrun::Skip && now >= t.release_ns(k + 1) {
@@ -255,11 +253,18 @@ pub fn run(
     }
 }
 
-/// Spins until `release`, letting the stages work meanwhile (the plant integrating ahead as D/A values
+/// Waits until `release`, letting the stages work meanwhile (the plant integrating ahead as D/A values
 /// come); returns the instant it saw and the time spent working, ns.
+///
+/// It spins, polling the stages. With a `sleep` or `hybrid` wait, the first turn that finds nothing to do
+/// sleeps to the wait's wake point ([`Wait::wake_ns`](super::wait::Wait::wake_ns)) once, then the polling goes on to the release. A
+/// D/A value that comes while it sleeps is latched at the instant the D/A board sent it, as any value is
+/// (the plant integrates again from there), so sleeping changes when the plant's work is done, not what
+/// it computes.
 #[inline]
 fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64) {
     let mut work = 0;
+    let mut slept = false;
     // one reading per turn: it ends the work of the turn before and starts this one's
     let mut now = t.clock.now_ns();
     loop {
@@ -271,7 +276,11 @@ fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64)
             worked |= s.idle(t, now);
         }
         if !worked {
-            std::hint::spin_loop();
+            if !slept && t.wait.sleep_before(&t.clock, release) {
+                slept = true;
+            } else {
+                std::hint::spin_loop();
+            }
         }
         let after = t.clock.now_ns();
         if worked {
