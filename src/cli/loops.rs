@@ -46,12 +46,14 @@ pub struct LoopArgs {
 /// [`LoopArgs`]).
 #[derive(Debug, Args, Clone, Default)]
 pub struct WaitArgs {
-    /// How released threads wait for their releases: spin (default), sleep (absolute clock_nanosleep) or
-    /// hybrid (sleep to a margin before the release, spin the rest).
+    /// How the workers wait between periods: spin (default), sleep (absolute clock_nanosleep) or hybrid
+    /// (sleep to a margin before the instant, spin the rest). Every worker waits so: for its release, the
+    /// plant's once its D/A values are latched, a chained board before its period's release. A sleeping
+    /// wait keeps SCHED_FIFO workers from the kernel's RT throttling (the main job waits hybrid).
     #[arg(long, value_name = "MODE")]
     pub wait: Option<WaitMode>,
-    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of a sleep
-    /// plus 5 us).
+    /// The hybrid wait's margin, us (default: measured at the start, the p99 wake-up lateness of sleeps one
+    /// period apart plus 5 us, on a thread scheduled as the workers will be).
     #[arg(long, value_name = "US", allow_negative_numbers = true)]
     pub wait_margin_us: Option<f64>,
 }

@@ -453,15 +453,59 @@ impl RunReport {
             let _ = writeln!(s, "host: {}", h.line());
             if fifo {
                 if let Some(share) = h.rt_share().filter(|&x| x < 1.0) {
+                    let period_ms = h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3;
                     let _ = writeln!(
                         s,
-                        "cost of SCHED_FIFO: a worker spinning at FIFO priority is paused by the guard for {:.0} ms of each {:.0} ms (or the fair server's share), and normal tasks on its core run only then",
-                        (1.0 - share) * h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3,
-                        h.sched_rt_period_us.unwrap_or(1_000_000) as f64 * 1e-3
+                        "{}",
+                        fifo_cost(&self.wait, self.wait_margin_ns, self.ts_s, share, period_ms)
                     );
                 }
             }
         }
         s
+    }
+}
+
+/// What SCHED_FIFO costs under the kernel's RT throttling (`share` of each `period_ms` for RT tasks), for
+/// a run whose workers wait as `wait` says (its report name; `margin_ns` the hybrid margin) at period
+/// `ts_s`: a wait that sleeps every period (sleep, or hybrid with its margin below the period) keeps each
+/// worker under the share; a spinning one is paused for the rest of each throttling period.
+fn fifo_cost(wait: &str, margin_ns: Option<u64>, ts_s: f64, share: f64, period_ms: f64) -> String {
+    let sleeps = match margin_ns {
+        Some(m) => (m as f64) < ts_s * 1e9,
+        None => wait == "sleep",
+    };
+    if sleeps {
+        format!(
+            "cost of SCHED_FIFO: the workers sleep before each period (wait {wait}), so none holds its core for the guard's {:.0} of each {period_ms:.0} ms and the guard need not pause it (rq wait us shows whether it did); normal tasks on their cores run while they sleep",
+            share * period_ms
+        )
+    } else {
+        format!(
+            "cost of SCHED_FIFO: a worker spinning at FIFO priority is paused by the guard for {:.0} ms of each {period_ms:.0} ms (or the fair server's share), and normal tasks on its core run only then",
+            (1.0 - share) * period_ms
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fifo_cost;
+
+    /// A sleeping wait keeps the workers under the throttling; spinning, or a hybrid margin not below
+    /// the period (which only spins), is paused by it.
+    #[test]
+    fn the_cost_of_sched_fifo_depends_on_whether_the_wait_sleeps() {
+        let under = |w: &str, m: Option<u64>| fifo_cost(w, m, 50e-6, 0.95, 1000.0);
+        let paused = "paused by the guard for 50 ms of each 1000 ms";
+        assert!(under("spin", None).contains(paused));
+        assert!(under("hybrid (margin 60.0 us)", Some(60_000)).contains(paused));
+        for (w, m) in [("hybrid (margin 22.4 us)", Some(22_400)), ("sleep", None)] {
+            let line = under(w, m);
+            assert!(
+                line.contains("sleep before each period") && line.contains("950 of each 1000 ms"),
+                "{line}"
+            );
+        }
     }
 }
