@@ -263,6 +263,60 @@ fn an_incomplete_record_is_refused_with_the_count_lost() {
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// A record whose plant events lie past the run (an interval longer than the run's periods, which the
+/// replay would spend hours integrating, or a sample after its last period, whose count overflowed) is
+/// refused naming the value and the bound, not replayed. Found by the corruption property test
+/// (`tests/record_corruption.proptest-regressions`: a flipped bit made a sample's period `u64::MAX`).
+#[test]
+fn a_record_with_an_interval_or_a_sample_past_the_run_is_refused() {
+    let d = dir("past");
+    let rec = d.join("good.rec");
+    execute(&args(
+        Mode::Lockstep,
+        Policy::Chained,
+        "sequential",
+        500,
+        &rec,
+    ))
+    .unwrap();
+    let header = record::Reader::open(&rec).unwrap().header;
+    for (name, events, wanted) in [
+        (
+            "interval",
+            vec![
+                Ev::Begin {
+                    start_ns: 0,
+                    periods: 1 << 40,
+                },
+                Ev::End,
+            ],
+            "an interval of 1099511627776 periods at 0 ns, longer than the run's 500 periods",
+        ),
+        (
+            "sample",
+            vec![Ev::Sample {
+                k: u64::MAX,
+                sent: true,
+            }],
+            "a sample of period 18446744073709551615, past the run's 500 periods",
+        ),
+    ] {
+        let (taps, mut drain) = record::taps(false);
+        let [mut plant, ..] = taps;
+        for ev in events {
+            plant.push(ev);
+        }
+        let bad = d.join(format!("{name}.rec"));
+        let file = std::fs::File::create(&bad).unwrap();
+        let mut r = Recorder::new(file, &header).unwrap();
+        r.drain_once(&mut drain);
+        r.finish(&drain, Outcome::default()).unwrap();
+        let e = replay_error(&bad);
+        assert!(e.contains(wanted), "{name}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
 /// Faults that change a value cannot be replayed from decisions: `--record` refuses them before the run.
 #[test]
 fn record_refuses_a_fault_that_changes_a_value() {

@@ -191,6 +191,8 @@ struct Replay {
     plant_done: bool,
     samples: u64,
     periods: u64,
+    /// The periods the recorded run was asked for (the header's): no sample or interval lies past them.
+    cycles: u64,
     plant_full: u64,
     intervals: u64,
     latched: u64,
@@ -257,6 +259,13 @@ impl Replay {
                     if self.open.is_some() {
                         bail!("the record is corrupt: the plant began an interval at {start_ns} ns inside another");
                     }
+                    // no interval is longer than the run (integrating one would take its periods' time)
+                    if periods > self.cycles.max(1) {
+                        bail!(
+                            "the record is corrupt: an interval of {periods} periods at {start_ns} ns, longer than the run's {} periods",
+                            self.cycles
+                        );
+                    }
                     self.open = Some(Interval {
                         start_ns,
                         periods,
@@ -296,6 +305,12 @@ impl Replay {
                     self.intervals += 1;
                 }
                 Ev::Sample { k, sent } => {
+                    if k >= self.cycles {
+                        bail!(
+                            "the record is corrupt: a sample of period {k}, past the run's {} periods",
+                            self.cycles
+                        );
+                    }
                     self.samples += 1;
                     self.periods = k + 1;
                     if sent {
@@ -424,6 +439,7 @@ pub fn replay(
     trace_rows: Option<usize>,
 ) -> Result<(ReplayReport, Option<Trace>)> {
     let ts_ns = rd.header.ts_ns;
+    let cycles = rd.header.cycles;
     if ts_ns == 0 {
         bail!("the record's Ts is 0 ns");
     }
@@ -437,6 +453,7 @@ pub fn replay(
         plant_done: false,
         samples: 0,
         periods: 0,
+        cycles,
         plant_full: 0,
         intervals: 0,
         latched: 0,
