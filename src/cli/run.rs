@@ -27,7 +27,7 @@ pub struct RunArgs {
     /// Scenario file (TOML; see scenarios/). Without it: the built-in main-job scenario.
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-    /// lockstep (virtual time, deterministic) or realtime (wall clock, by spinning).
+    /// lockstep (virtual time, deterministic) or realtime (wall clock; the workers wait as --wait says).
     #[arg(long, value_name = "MODE")]
     pub mode: Option<Mode>,
     /// Real-time policy: chained (encoder -> control -> dac inside one period) or pipelined (one period per board).

@@ -40,7 +40,8 @@ pub enum Mode {
     /// Virtual time: each node waits for its input, whatever it takes; results are a pure function of the
     /// scenario, bit-identical under every placement.
     Lockstep,
-    /// Wall-clock time: periods released at absolute instants of the monotonic clock, by spinning.
+    /// Wall-clock time: periods released at absolute instants of the monotonic clock; the workers wait for
+    /// them as `--wait` says (spinning by default).
     Realtime,
 }
 
