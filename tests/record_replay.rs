@@ -234,10 +234,8 @@ fn another_version_a_corrupt_or_truncated_record_is_refused() {
     let _ = std::fs::remove_dir_all(d);
 }
 
-/// A record whose rings overflowed is incomplete: refused, naming the count.
-#[test]
-fn an_incomplete_record_is_refused_with_the_count_lost() {
-    let d = dir("incomplete");
+/// The header of a 500-period lockstep run recorded into `d`, for records written by hand.
+fn lockstep_header(d: &Path) -> record::Header {
     let rec = d.join("good.rec");
     execute(&args(
         Mode::Lockstep,
@@ -247,18 +245,32 @@ fn an_incomplete_record_is_refused_with_the_count_lost() {
         &rec,
     ))
     .unwrap();
-    let header = record::Reader::open(&rec).unwrap().header;
+    record::Reader::open(&rec).unwrap().header
+}
+
+/// A record of `header` whose plant source holds `events` (the other sources none), written to
+/// `d/name.rec`.
+fn written(d: &Path, name: &str, header: &record::Header, events: Vec<Ev>) -> PathBuf {
     let (taps, mut drain) = record::taps(false);
     let [mut plant, ..] = taps;
-    for _ in 0..record::RING_EVENTS + 3 {
-        plant.push(Ev::End);
+    for ev in events {
+        plant.push(ev);
     }
-    let bad = d.join("incomplete.rec");
-    let file = std::fs::File::create(&bad).unwrap();
-    let mut r = Recorder::new(file, &header).unwrap();
+    let path = d.join(format!("{name}.rec"));
+    let file = std::fs::File::create(&path).unwrap();
+    let mut r = Recorder::new(file, header).unwrap();
     r.drain_once(&mut drain);
     r.finish(&drain, Outcome::default()).unwrap();
-    let e = replay_error(&bad);
+    path
+}
+
+/// A record whose rings overflowed is incomplete: refused, naming the count.
+#[test]
+fn an_incomplete_record_is_refused_with_the_count_lost() {
+    let d = dir("incomplete");
+    let header = lockstep_header(&d);
+    let ends = vec![Ev::End; record::RING_EVENTS + 3];
+    let e = replay_error(&written(&d, "incomplete", &header, ends));
     assert!(e.contains("incomplete record: 3 events were lost"), "{e}");
     let _ = std::fs::remove_dir_all(d);
 }
@@ -270,16 +282,7 @@ fn an_incomplete_record_is_refused_with_the_count_lost() {
 #[test]
 fn a_record_with_an_interval_or_a_sample_past_the_run_is_refused() {
     let d = dir("past");
-    let rec = d.join("good.rec");
-    execute(&args(
-        Mode::Lockstep,
-        Policy::Chained,
-        "sequential",
-        500,
-        &rec,
-    ))
-    .unwrap();
-    let header = record::Reader::open(&rec).unwrap().header;
+    let header = lockstep_header(&d);
     for (name, events, wanted) in [
         (
             "interval",
@@ -301,17 +304,7 @@ fn a_record_with_an_interval_or_a_sample_past_the_run_is_refused() {
             "a sample of period 18446744073709551615, past the run's 500 periods",
         ),
     ] {
-        let (taps, mut drain) = record::taps(false);
-        let [mut plant, ..] = taps;
-        for ev in events {
-            plant.push(ev);
-        }
-        let bad = d.join(format!("{name}.rec"));
-        let file = std::fs::File::create(&bad).unwrap();
-        let mut r = Recorder::new(file, &header).unwrap();
-        r.drain_once(&mut drain);
-        r.finish(&drain, Outcome::default()).unwrap();
-        let e = replay_error(&bad);
+        let e = replay_error(&written(&d, name, &header, events));
         assert!(e.contains(wanted), "{name}: {e}");
     }
     let _ = std::fs::remove_dir_all(d);
