@@ -13,6 +13,7 @@ use super::metrics::Quantiles;
 use super::plant_stage::LatchCounters;
 use super::procstat::CpuNoise;
 use super::trace::Trace;
+use super::wait::WaitMode;
 use super::{Mode, Overrun, Policy};
 
 /// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns.
@@ -174,8 +175,10 @@ pub struct RunReport {
     pub policy: Policy,
     /// `catch-up` or `skip`.
     pub overrun: Overrun,
-    /// How released workers waited for their releases (`spin`, `sleep`, `hybrid (margin ... us)`).
+    /// How the workers waited (`spin`, `sleep`, `hybrid (margin ... us)`).
     pub wait: String,
+    /// The wait's mode alone (`spin`, `sleep`, `hybrid`).
+    pub wait_mode: WaitMode,
     /// The hybrid wait's margin, ns (null for spin and sleep).
     pub wait_margin_ns: Option<u64>,
     /// The timebase the run released, stamped and slept on (`tsc` or `instant`, `--clock`).
@@ -457,7 +460,14 @@ impl RunReport {
                     let _ = writeln!(
                         s,
                         "{}",
-                        fifo_cost(&self.wait, self.wait_margin_ns, self.ts_s, share, period_ms)
+                        fifo_cost(
+                            &self.wait,
+                            self.wait_mode,
+                            self.wait_margin_ns,
+                            self.ts_s,
+                            share,
+                            period_ms
+                        )
                     );
                 }
             }
@@ -467,13 +477,21 @@ impl RunReport {
 }
 
 /// What SCHED_FIFO costs under the kernel's RT throttling (`share` of each `period_ms` for RT tasks), for
-/// a run whose workers wait as `wait` says (its report name; `margin_ns` the hybrid margin) at period
+/// a run whose workers wait in `mode` (`wait` its report name, `margin_ns` the hybrid margin) at period
 /// `ts_s`: a wait that sleeps every period (sleep, or hybrid with its margin below the period) keeps each
 /// worker under the share; a spinning one is paused for the rest of each throttling period.
-fn fifo_cost(wait: &str, margin_ns: Option<u64>, ts_s: f64, share: f64, period_ms: f64) -> String {
-    let sleeps = match margin_ns {
-        Some(m) => (m as f64) < ts_s * 1e9,
-        None => wait == "sleep",
+fn fifo_cost(
+    wait: &str,
+    mode: WaitMode,
+    margin_ns: Option<u64>,
+    ts_s: f64,
+    share: f64,
+    period_ms: f64,
+) -> String {
+    let sleeps = match mode {
+        WaitMode::Spin => false,
+        WaitMode::Sleep => true,
+        WaitMode::Hybrid => margin_ns.is_some_and(|m| (m as f64) < ts_s * 1e9),
     };
     if sleeps {
         format!(
@@ -490,18 +508,22 @@ fn fifo_cost(wait: &str, margin_ns: Option<u64>, ts_s: f64, share: f64, period_m
 
 #[cfg(test)]
 mod tests {
-    use super::fifo_cost;
+    use super::{fifo_cost, WaitMode};
 
     /// A sleeping wait keeps the workers under the throttling; spinning, or a hybrid margin not below
     /// the period (which only spins), is paused by it.
     #[test]
     fn the_cost_of_sched_fifo_depends_on_whether_the_wait_sleeps() {
-        let under = |w: &str, m: Option<u64>| fifo_cost(w, m, 50e-6, 0.95, 1000.0);
+        let under =
+            |w: &str, mode: WaitMode, m: Option<u64>| fifo_cost(w, mode, m, 50e-6, 0.95, 1000.0);
         let paused = "paused by the guard for 50 ms of each 1000 ms";
-        assert!(under("spin", None).contains(paused));
-        assert!(under("hybrid (margin 60.0 us)", Some(60_000)).contains(paused));
-        for (w, m) in [("hybrid (margin 22.4 us)", Some(22_400)), ("sleep", None)] {
-            let line = under(w, m);
+        assert!(under("spin", WaitMode::Spin, None).contains(paused));
+        assert!(under("hybrid (margin 60.0 us)", WaitMode::Hybrid, Some(60_000)).contains(paused));
+        for (w, mode, m) in [
+            ("hybrid (margin 22.4 us)", WaitMode::Hybrid, Some(22_400)),
+            ("sleep", WaitMode::Sleep, None),
+        ] {
+            let line = under(w, mode, m);
             assert!(
                 line.contains("sleep before each period") && line.contains("950 of each 1000 ms"),
                 "{line}"

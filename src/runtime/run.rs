@@ -559,6 +559,7 @@ fn collect(
         policy: spec.policy,
         overrun: spec.overrun,
         wait: spec.wait.to_string(),
+        wait_mode: spec.wait.mode(),
         wait_margin_ns: match spec.wait {
             Wait::Hybrid { margin_ns } => Some(margin_ns),
             _ => None,
