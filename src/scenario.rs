@@ -218,13 +218,13 @@ impl LoopSection {
         Ok(periods.min(f64::from(u32::MAX)) as u32)
     }
 
-    /// The workers' wait, with the hybrid margin given or measured now, about 50 ms of sleeps one period
+    /// The workers' wait, with the hybrid margin given or measured now, about 50 ms of sleeps `period_ns`
     /// apart on a thread scheduled as the workers will be (SCHED_FIFO at `fifo`, if asked:
-    /// [`measure_margin_for_ns`]). A period that does not parse measures at 50 us.
+    /// [`measure_margin_for_ns`]).
     ///
     /// # Errors
     /// A margin that is not finite or outside [0, 1e6] us.
-    pub fn wait(&self, fifo: Option<i32>) -> Result<Wait> {
+    pub fn wait(&self, period_ns: u64, fifo: Option<i32>) -> Result<Wait> {
         Ok(match self.wait {
             WaitMode::Spin => Wait::Spin,
             WaitMode::Sleep => Wait::Sleep,
@@ -236,14 +236,7 @@ impl LoopSection {
                         }
                         (us * 1e3).round() as u64
                     }
-                    None => {
-                        let ts_ns = if self.ts_s.is_finite() && self.ts_s > 0.0 {
-                            (self.ts_s * 1e9).round().min(1e9) as u64
-                        } else {
-                            50_000
-                        };
-                        measure_margin_for_ns(ts_ns, fifo)
-                    }
+                    None => measure_margin_for_ns(period_ns, fifo),
                 };
                 Wait::Hybrid { margin_ns }
             }
@@ -729,7 +722,7 @@ impl Scenario {
             harden,
             drive_watchdog_ns,
             wait: if t.mode == Mode::Realtime {
-                t.wait(harden)?
+                t.wait(ts_ns, harden)?
             } else {
                 Wait::Spin
             },

@@ -173,7 +173,9 @@ pub fn wait_from_flags(
         wait_margin_us: margin_us,
         ..crate::scenario::LoopSection::default()
     };
-    l.wait(fifo).map_err(|e| {
+    // the margin is measured at the default scenario's 50 us: these commands sweep or set their own
+    // periods, and the wake-up lateness is the machine's more than the period's
+    l.wait(50_000, fifo).map_err(|e| {
         anyhow::anyhow!(
             "{}",
             e.to_string()

@@ -257,10 +257,10 @@ pub fn run(
 /// come); returns the instant it saw and the time spent working, ns.
 ///
 /// It spins, polling the stages. With a `sleep` or `hybrid` wait, the first turn that finds nothing to do
-/// sleeps to the wait's wake point ([`Wait::wake_ns`](super::wait::Wait::wake_ns)) once, then the polling goes on to the release. A
-/// D/A value that comes while it sleeps is latched at the instant the D/A board sent it, as any value is
-/// (the plant integrates again from there), so sleeping changes when the plant's work is done, not what
-/// it computes.
+/// sleeps to the wait's wake point ([`Wait::wake_ns`](super::wait::Wait::wake_ns)) once, then the
+/// polling goes on to the release. A D/A value that comes while it sleeps is latched at the instant the
+/// D/A board sent it, as any value is (the plant integrates again from there), so sleeping changes when
+/// the plant's work is done, not what it computes.
 #[inline]
 fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64) {
     let mut work = 0;
