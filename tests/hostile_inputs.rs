@@ -184,7 +184,43 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
     let robot = bad_robot.to_str().unwrap();
     let trace = out.join("trace.csv");
     let t = trace.to_str().unwrap();
+    let kept = keep.to_str().unwrap();
+    let (loop_a, loop_b) = (dir.join("loop-a"), dir.join("loop-b"));
+    std::os::unix::fs::symlink(&loop_b, &loop_a).unwrap();
+    std::os::unix::fs::symlink(&loop_a, &loop_b).unwrap();
+    let looped = loop_a.to_str().unwrap();
     let corpus: Vec<(Vec<&str>, &str)> = vec![
+        // two outputs on one file: the record would be lost under the trace, the earlier result under both
+        (
+            vec![
+                "run", "--mode", "lockstep", "--cycles", "2000", "--record", kept, "--trace", kept,
+            ],
+            "the same file as --record",
+        ),
+        (
+            vec![
+                "run", "--mode", "lockstep", "--cycles", "2000", "--trace", kept, "--out", o,
+            ],
+            "the same file as --trace",
+        ),
+        (
+            vec!["run", "--mode", "lockstep", "--trace", looped],
+            "levels of symlinks",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "2000",
+                "--duration",
+                "0.1",
+                "--out",
+                o,
+            ],
+            "cannot be used with",
+        ),
         (
             vec![
                 "run",

@@ -3,7 +3,7 @@
 use crate::cli::loops::WaitArgs;
 use std::path::PathBuf;
 
-use crate::report::files::{check_output_path, OutputSet};
+use crate::report::files::OutputSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
 
@@ -47,9 +47,9 @@ pub struct RunArgs {
     #[arg(long, value_name = "SECONDS")]
     pub ts: Option<f64>,
     /// Periods to run (default: 2 s of loop time).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "duration")]
     pub cycles: Option<u64>,
-    /// Run length in seconds of loop time, used when --cycles is not given (default 2).
+    /// Run length in seconds of loop time, instead of --cycles (default 2).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
     /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam, arrayqueue.
@@ -327,14 +327,11 @@ pub fn execute_watching(
     };
     apply(args, &mut s)?;
     // every output path is checked before the run: a bad one costs nothing
+    check_trace_and_out(args)?;
     let header = match &args.record {
-        Some(path) => {
-            check_output_path(path).context("--record")?;
-            Some(crate::cli::replay::header(&mut s)?)
-        }
+        Some(_) => Some(crate::cli::replay::header(&mut s)?),
         None => None,
     };
-    check_trace_and_out(args)?;
     let trace = args.trace.is_some() || args.out.is_some();
     s.check_sizes(trace, &|key| flag_or_key(args, key))?;
     let mut built = s.build(trace, args.harden)?;
@@ -400,23 +397,29 @@ pub fn execute_watching(
     Ok((report, built.laws))
 }
 
-/// Checks the paths `--trace FILE` and `--out DIR` will write (creating the folder), before the run: a bad
-/// one costs nothing.
+/// Checks the paths `--record FILE`, `--trace FILE` and `--out DIR` will write (creating the folder),
+/// before the run: a bad one costs nothing, and no two of them may be the same file (the later would
+/// replace the earlier: a record lost under its own trace, say).
 ///
 /// # Errors
-/// A path that cannot be written, or a folder that cannot be created, naming the flag.
+/// A path that cannot be written, a folder that cannot be created, or two outputs on one file, naming
+/// the flags.
 pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
+    let mut outputs: Vec<(&str, PathBuf)> = Vec::new();
+    if let Some(path) = &args.record {
+        outputs.push(("--record", path.clone()));
+    }
     if let Some(path) = &args.trace {
-        check_output_path(path).context("--trace")?;
+        outputs.push(("--trace", path.clone()));
     }
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
         for name in OUT_FILES {
-            check_output_path(&dir.join(name)).context("--out")?;
+            outputs.push(("--out", dir.join(name)));
         }
     }
-    Ok(())
+    crate::report::files::check_output_paths(&outputs)
 }
 
 /// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the

@@ -4,8 +4,10 @@
 //! the bytes go into a temporary file beside the target, are synced, and are renamed over it. Before that,
 //! [`check_output_path`] resolves the target: a symlink is followed to the file it names (the link stays a
 //! link, its target is replaced), and anything at the path that is not a regular file (a device, a FIFO, a
-//! socket, a folder) is refused with an error that says what it is. Commands check all their output paths
-//! with [`check_output_path`] before their work starts, so a bad path costs nothing.
+//! socket, a folder) is refused with an error that says what it is, as is a chain of more than 40 links (a
+//! loop). Commands check all their output paths with [`check_output_paths`] before their work starts, so a
+//! bad path costs nothing, and two outputs on one file (however spelled) are refused there and again by
+//! the [`OutputSet`], so that one never silently replaces the other.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -34,6 +36,30 @@ pub enum OutputError {
         path: PathBuf,
         /// Its folder.
         folder: PathBuf,
+    },
+    /// The path is a chain of more symlinks than the kernel follows (a loop, or a chain of over 40).
+    #[error("{path}: more than {MAX_SYMLINK_HOPS} levels of symlinks (a loop?): give the file's own path")]
+    TooManyLinks {
+        /// The path as given.
+        path: PathBuf,
+    },
+    /// Two outputs of one command resolve to the same file: one would silently replace the other.
+    #[error("{second_flag} {second}: the same file as {first_flag} {first}: give each output a file of its own")]
+    SameFile {
+        /// The flag of the output named first.
+        first_flag: String,
+        /// Its path.
+        first: PathBuf,
+        /// The flag of the one named second.
+        second_flag: String,
+        /// Its path.
+        second: PathBuf,
+    },
+    /// One [`OutputSet`] asked to write the same file twice.
+    #[error("{path}: written twice by one command (two of its outputs name the same file)")]
+    Twice {
+        /// The file (after following symlinks).
+        path: PathBuf,
     },
     /// An I/O error while writing.
     #[error("{path}: {source}")]
@@ -73,17 +99,29 @@ fn describe(ft: std::fs::FileType) -> &'static str {
     }
 }
 
+/// The most symlinks [`check_output_path`] follows in a chain, as the kernel (`ELOOP` past 40).
+pub const MAX_SYMLINK_HOPS: usize = 40;
+
 /// Resolves an output path: follows symlinks to their target, refuses what is not a regular file (or
 /// absent), and checks that the folder exists. Returns the path that will be replaced.
 ///
 /// # Errors
-/// [`OutputError::NotRegular`], [`OutputError::NoFileName`], [`OutputError::NoFolder`].
+/// [`OutputError::NotRegular`], [`OutputError::NoFileName`], [`OutputError::NoFolder`],
+/// [`OutputError::TooManyLinks`].
 pub fn check_output_path(path: &Path) -> Result<PathBuf, OutputError> {
-    // follow a chain of symlinks (a dangling link's target is created), at most 40 hops as the kernel does
+    // follow a chain of symlinks (a dangling link's target is created), at most 40 hops as the kernel does;
+    // a path still a link after them is a loop or a longer chain, refused (the link is never replaced)
     let mut target = path.to_path_buf();
-    for _ in 0..40 {
+    let mut hops = 0;
+    loop {
         match std::fs::symlink_metadata(&target) {
             Ok(m) if m.file_type().is_symlink() => {
+                if hops == MAX_SYMLINK_HOPS {
+                    return Err(OutputError::TooManyLinks {
+                        path: path.to_path_buf(),
+                    });
+                }
+                hops += 1;
                 let link = std::fs::read_link(&target).map_err(|source| OutputError::Io {
                     path: target.clone(),
                     source,
@@ -119,6 +157,43 @@ pub fn check_output_path(path: &Path) -> Result<PathBuf, OutputError> {
     Ok(target)
 }
 
+/// The file a resolved target names, as one path however it was spelled: its folder canonical (`od`,
+/// `./od` and `od/../od` are one folder), its name as given.
+fn identity(target: &Path) -> PathBuf {
+    let folder = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let folder = std::fs::canonicalize(folder).unwrap_or_else(|_| folder.to_path_buf());
+    folder.join(target.file_name().unwrap_or_default())
+}
+
+/// Checks the output paths of one command, each with the flag that names it, with [`check_output_path`],
+/// and that no two of them are the same file (followed through symlinks, however spelled): one would
+/// silently replace the other.
+///
+/// # Errors
+/// The first path's [`OutputError`], with its flag; [`OutputError::SameFile`] naming both flags.
+pub fn check_output_paths(outputs: &[(&str, PathBuf)]) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::with_capacity(outputs.len());
+    for (flag, path) in outputs {
+        let target = check_output_path(path).with_context(|| flag.to_string())?;
+        let id = identity(&target);
+        if let Some((first_flag, first, _)) = seen.iter().find(|(_, _, other)| *other == id) {
+            return Err(OutputError::SameFile {
+                first_flag: first_flag.to_string(),
+                first: first.to_path_buf(),
+                second_flag: flag.to_string(),
+                second: path.clone(),
+            }
+            .into());
+        }
+        seen.push((flag, path, id));
+    }
+    Ok(())
+}
+
 fn temporary_beside(target: &Path, n: usize) -> PathBuf {
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(target.file_name().unwrap_or_default());
@@ -149,12 +224,22 @@ impl OutputSet {
         OutputSet::default()
     }
 
+    /// `path` resolved ([`check_output_path`]), refused if the set already holds that file.
+    fn new_target(&self, path: &Path) -> Result<PathBuf, OutputError> {
+        let target = check_output_path(path)?;
+        let id = identity(&target);
+        if self.staged.iter().any(|(_, t)| identity(t) == id) {
+            return Err(OutputError::Twice { path: target });
+        }
+        Ok(target)
+    }
+
     /// Writes `bytes` into a temporary beside `path` (checked with [`check_output_path`]).
     ///
     /// # Errors
     /// The path's [`OutputError`], or the I/O error of the temporary.
     pub fn add(&mut self, path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
-        let target = check_output_path(path)?;
+        let target = self.new_target(path)?;
         let tmp = temporary_beside(&target, self.staged.len());
         if let Err(source) = write_temporary(&tmp, bytes) {
             let _ = std::fs::remove_file(&tmp);
@@ -178,7 +263,7 @@ impl OutputSet {
         path: &Path,
         write: impl FnOnce(&mut dyn std::io::Write) -> Result<(), E>,
     ) -> Result<(), E> {
-        let target = check_output_path(path)?;
+        let target = self.new_target(path)?;
         let tmp = temporary_beside(&target, self.staged.len());
         let io = |source| OutputError::Io {
             path: path.to_path_buf(),
@@ -319,6 +404,79 @@ mod tests {
         let e = write_atomic(&dev, b"x").unwrap_err();
         assert!(e.to_string().contains("/dev/null"), "{e}");
         assert_eq!(names(&dir), ["dev", "link.csv", "target.csv"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_symlink_loop_or_a_chain_past_forty_is_refused_and_no_link_is_replaced() {
+        let dir = scratch("loop");
+        std::os::unix::fs::symlink("b", dir.join("a")).unwrap();
+        std::os::unix::fs::symlink("a", dir.join("b")).unwrap();
+        let e = write_atomic(&dir.join("a"), b"x").unwrap_err();
+        assert!(
+            e.to_string().contains("more than 40 levels of symlinks"),
+            "{e}"
+        );
+        // a chain l1 -> l2 -> ... -> l41 -> file: 41 hops, one more than the kernel follows
+        std::fs::write(dir.join("file"), b"old").unwrap();
+        for i in 1..=41 {
+            let next = if i == 41 {
+                "file".to_string()
+            } else {
+                format!("l{}", i + 1)
+            };
+            std::os::unix::fs::symlink(next, dir.join(format!("l{i}"))).unwrap();
+        }
+        assert!(write_atomic(&dir.join("l1"), b"x").is_err());
+        // 40 hops are followed, as the kernel does
+        write_atomic(&dir.join("l2"), b"new").unwrap();
+        assert_eq!(std::fs::read(dir.join("file")).unwrap(), b"new");
+        for name in ["a", "b", "l1", "l2", "l41"] {
+            let ft = std::fs::symlink_metadata(dir.join(name))
+                .unwrap()
+                .file_type();
+            assert!(ft.is_symlink(), "{name} is no longer a link");
+        }
+        assert_eq!(names(&dir).len(), 2 + 41 + 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn two_outputs_on_one_file_are_refused_however_the_path_is_spelled() {
+        let dir = scratch("same");
+        std::fs::create_dir_all(dir.join("od")).unwrap();
+        std::os::unix::fs::symlink("od/t.csv", dir.join("alias")).unwrap();
+        let spelled = |p: &str| dir.join(p);
+        let e = check_output_paths(&[
+            ("--record", spelled("od/t.csv")),
+            ("--trace", spelled("od/../od/./t.csv")),
+        ])
+        .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("--trace") && msg.contains("the same file as --record"),
+            "{msg}"
+        );
+        let e = check_output_paths(&[
+            ("--trace", spelled("od/t.csv")),
+            ("--record", spelled("alias")),
+        ])
+        .unwrap_err();
+        assert!(e.to_string().contains("--record"), "{e}");
+        // distinct files pass, and nothing was written by the checks
+        check_output_paths(&[
+            ("--trace", spelled("od/t.csv")),
+            ("--record", spelled("od/r.bin")),
+        ])
+        .unwrap();
+        // a set refuses a second output on a file it already holds, and writes neither
+        {
+            let mut set = OutputSet::new();
+            set.add(&spelled("od/t.csv"), b"first").unwrap();
+            let e = set.add(&spelled("alias"), b"second").unwrap_err();
+            assert!(matches!(e, OutputError::Twice { .. }), "{e}");
+        }
+        assert!(names(&dir.join("od")).is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
