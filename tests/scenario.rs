@@ -323,6 +323,46 @@ fn a_run_whose_plant_faults_exits_non_zero_and_still_writes_its_report() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A run in which no D/A value ever reached the plant printed an end-to-end latency of 0 and exited 0: it
+/// now fails, and its report shows the empty statistics as empty (count 0, `-` in the table). Here the
+/// control board's first step spins 10 ms while the whole run lasts 100 periods of 20 us (2 ms), so no
+/// command can come before the run ends, whatever the machine's speed.
+#[test]
+fn a_run_in_which_no_command_reached_the_plant_fails_and_shows_no_latency() {
+    let dir = std::env::temp_dir().join(format!("deltaloop-run-open-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = bin()
+        .args([
+            "run", "--mode", "realtime", "--cycles", "100", "--ts", "2e-5",
+        ])
+        .args(["--load-ns", "control=10000000", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("the run failed: no D/A value reached the plant"),
+        "{err}"
+    );
+    let e2e = table
+        .lines()
+        .find(|l| l.starts_with("end-to-end"))
+        .unwrap_or_else(|| panic!("no end-to-end row: {table}"));
+    assert_eq!(
+        e2e.split_whitespace().filter(|c| *c == "-").count(),
+        4,
+        "{e2e}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/report.json")).unwrap()).unwrap();
+    assert_eq!(report["e2e_latency_ns"]["count"], 0, "{report}");
+    assert!(report["deadline_misses"].as_u64().unwrap() > 0, "{report}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The watchdog is a time: the same 20 ms at every sampling time, as whole periods rounded up; the older
 /// count of periods still replaces it when given.
 #[test]

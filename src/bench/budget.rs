@@ -458,6 +458,15 @@ impl BudgetReport {
                     )
                 })
                 .collect();
+            if b.e2e_latency_ns.count == 0 {
+                // no sample reached the plant as a D/A value: there is no chain to time
+                let _ = writeln!(
+                    s,
+                    "critical path: none: no D/A value reached the plant in {} periods (every sample missed); no work bound, slack or floor to report",
+                    b.cycles
+                );
+                continue;
+            }
             let _ = writeln!(
                 s,
                 "critical path p50 parts: {} = {} ns",

@@ -169,6 +169,7 @@ fn percentiles(v: &mut [u64]) -> Percentiles {
     v.sort_unstable();
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     Percentiles {
+        count: v.len() as u64,
         p50: at(0.5),
         p99: at(0.99),
         p999: at(0.999),
@@ -649,6 +650,7 @@ mod tests {
 
     fn measured(cross: Vec<&'static str>, node_cores: [(&'static str, usize); 4]) -> Measured {
         let p = |p50, p99| Percentiles {
+            count: 1000,
             p50,
             p99,
             p999: p99,
@@ -751,6 +753,7 @@ mod tests {
         heavy.breakdown.nodes.insert(
             "control",
             Percentiles {
+                count: 1000,
                 p50: 20_000,
                 p99: 30_000,
                 p999: 30_000,

@@ -463,7 +463,7 @@ pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>>
 }
 
 /// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
-/// or every joint-sample faulted. The report is printed and written all the same.
+/// no D/A value ever reached the plant (every deadline missed), or every joint-sample faulted. The report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
     if let Some(p) = report.panics.first() {
         return Some(format!(
@@ -489,6 +489,12 @@ pub fn failure(report: &RunReport) -> Option<String> {
         .find(|e| !e.is_finite())
     {
         return Some(format!("a tracking error is {e}, not a number"));
+    }
+    if report.deadline_misses > 0 && report.e2e_latency_ns.count == 0 {
+        return Some(format!(
+            "no D/A value reached the plant: all {} deadlines checked were missed, the loop never closed",
+            report.deadline_misses
+        ));
     }
     let samples = report.cycles.saturating_mul(3);
     if samples > 0 && report.faults >= samples {

@@ -16,9 +16,12 @@ use super::trace::Trace;
 use super::wait::WaitMode;
 use super::{Mode, Overrun, Policy};
 
-/// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns.
+/// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns, and how many values they
+/// are of. With no values (`count` 0) the four are 0 and mean nothing: tables print `-` for them.
 #[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq, Default)]
 pub struct Percentiles {
+    /// How many values, 0 when there were none.
+    pub count: u64,
     /// Median, ns.
     pub p50: u64,
     /// 99th percentile, ns.
@@ -32,6 +35,7 @@ pub struct Percentiles {
 impl From<Quantiles> for Percentiles {
     fn from(q: Quantiles) -> Self {
         Percentiles {
+            count: q.count,
             p50: q.p50,
             p99: q.p99,
             p999: q.p999,
@@ -61,9 +65,13 @@ impl PercentileTable {
         );
     }
 
-    /// One row.
+    /// One row; `-` in every column when there were no values (an empty histogram is not a latency of 0).
     pub fn row(self, s: &mut String, name: &str, p: &Percentiles) {
         let (w, m) = (self.name, self.max);
+        if p.count == 0 {
+            let _ = writeln!(s, "{name:<w$} {:>9} {:>9} {:>9} {:>m$}", "-", "-", "-", "-");
+            return;
+        }
         let _ = writeln!(
             s,
             "{name:<w$} {:>9} {:>9} {:>9} {:>m$}",
@@ -508,7 +516,23 @@ fn fifo_cost(
 
 #[cfg(test)]
 mod tests {
-    use super::{fifo_cost, WaitMode};
+    use super::{fifo_cost, PercentileTable, Percentiles, WaitMode};
+
+    #[test]
+    fn an_empty_statistic_prints_as_dashes_not_as_a_latency_of_zero() {
+        let table = PercentileTable { name: 10, max: 9 };
+        let mut s = String::new();
+        table.row(&mut s, "empty", &Percentiles::default());
+        let one = Percentiles {
+            count: 1,
+            ..Percentiles::default()
+        };
+        table.row(&mut s, "zero", &one);
+        let rows: Vec<Vec<&str>> = s.lines().map(|l| l.split_whitespace().collect()).collect();
+        assert_eq!(rows[0], ["empty", "-", "-", "-", "-"], "{s}");
+        // one value of 0 ns is a measurement: printed as 0
+        assert_eq!(rows[1], ["zero", "0", "0", "0", "0"], "{s}");
+    }
 
     /// A sleeping wait keeps the workers under the throttling; spinning, or a hybrid margin not below
     /// the period (which only spins), is paused by it.

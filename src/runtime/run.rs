@@ -492,6 +492,7 @@ fn collect(
         links.insert(
             r.name,
             Percentiles {
+                count: r.received,
                 p50: r.hop_p50_ns,
                 p99: r.hop_p99_ns,
                 p999: r.hop_p999_ns,
