@@ -201,18 +201,9 @@ impl LoopSection {
     /// # Errors
     /// A message naming the key, the value and the bound.
     pub fn watchdog_periods(&self) -> Result<u32> {
+        self.check_watchdogs(&key_name)?;
         if let Some(p) = self.watchdog_periods {
-            if p == 0 {
-                bail!("loop.watchdog_periods = 0 is out of range: it must be >= 1");
-            }
             return Ok(p);
-        }
-        if !(self.watchdog_ms.is_finite() && self.watchdog_ms > 0.0 && self.watchdog_ms <= 60_000.0)
-        {
-            bail!(
-                "loop.watchdog_ms = {} is out of range: it must be within (0, 60000] ms",
-                self.watchdog_ms
-            );
         }
         let periods = (self.watchdog_ms * 1e-3 / self.ts_s - 1e-9).ceil().max(1.0);
         Ok(periods.min(f64::from(u32::MAX)) as u32)
@@ -225,17 +216,13 @@ impl LoopSection {
     /// # Errors
     /// A margin that is not finite or outside [0, 1e6] us.
     pub fn wait(&self, period_ns: u64, fifo: Option<i32>) -> Result<Wait> {
+        self.check_wait_margin(&key_name)?;
         Ok(match self.wait {
             WaitMode::Spin => Wait::Spin,
             WaitMode::Sleep => Wait::Sleep,
             WaitMode::Hybrid => {
                 let margin_ns = match self.wait_margin_us {
-                    Some(us) => {
-                        if !(us.is_finite() && (0.0..=1e6).contains(&us)) {
-                            bail!("loop.wait_margin_us = {us} is out of range: it must be within [0, 1e6] us");
-                        }
-                        (us * 1e3).round() as u64
-                    }
+                    Some(us) => (us * 1e3).round() as u64,
                     None => measure_margin_for_ns(period_ns, fifo),
                 };
                 Wait::Hybrid { margin_ns }
@@ -248,12 +235,70 @@ impl LoopSection {
     /// # Errors
     /// A message naming the key, the value and the bound.
     pub fn drive_watchdog_ns(&self) -> Result<Option<u64>> {
+        self.check_watchdogs(&key_name)?;
         let ms = self.drive_watchdog_ms;
-        if !(ms.is_finite() && (0.0..=60_000.0).contains(&ms)) {
-            bail!("loop.drive_watchdog_ms = {ms} is out of range: it must be within [0, 60000] ms (0: none)");
-        }
         Ok((ms > 0.0).then(|| ((ms * 1e6).round() as u64).max(1)))
     }
+}
+
+impl LoopSection {
+    /// The two watchdogs' bounds: `watchdog_periods` >= 1 when given, else `watchdog_ms` within
+    /// (0, 60000] ms; `drive_watchdog_ms` within [0, 60000] ms (0: none). `name` turns a key into what the
+    /// user wrote (`"--watchdog-ms "` or `"loop.watchdog_ms = "`).
+    ///
+    /// # Errors
+    /// The first value out of its range, named, with the bound.
+    pub fn check_watchdogs(&self, name: &dyn Fn(&'static str) -> String) -> Result<()> {
+        match self.watchdog_periods {
+            Some(0) => bail!(
+                "{}0 is out of range: it must be >= 1",
+                name("loop.watchdog_periods")
+            ),
+            Some(_) => {}
+            None => {
+                let ms = self.watchdog_ms;
+                if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) {
+                    bail!(
+                        "{}{} ms is out of range: it must be within (0, 60000] ms",
+                        name("loop.watchdog_ms"),
+                        short(ms)
+                    );
+                }
+            }
+        }
+        let ms = self.drive_watchdog_ms;
+        if !(ms.is_finite() && (0.0..=60_000.0).contains(&ms)) {
+            bail!(
+                "{}{} ms is out of range: it must be within [0, 60000] ms (0: none)",
+                name("loop.drive_watchdog_ms"),
+                short(ms)
+            );
+        }
+        Ok(())
+    }
+
+    /// The hybrid wait's margin, when given, within [0, 1e6] us, whatever the wait (a margin given to a
+    /// spinning wait is unused, but a NaN is still bad input). `name` as [`LoopSection::check_watchdogs`].
+    ///
+    /// # Errors
+    /// The margin out of its range, named, with the bound.
+    pub fn check_wait_margin(&self, name: &dyn Fn(&'static str) -> String) -> Result<()> {
+        if let Some(us) = self.wait_margin_us {
+            if !(us.is_finite() && (0.0..=1e6).contains(&us)) {
+                bail!(
+                    "{}{} us is out of range: it must be within [0, 1e6] us",
+                    name("loop.wait_margin_us"),
+                    short(us)
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A scenario key as the scenario file writes it, for errors: `"loop.ts_s = "`.
+fn key_name(key: &'static str) -> String {
+    format!("{key} = ")
 }
 
 /// `[control]`.
@@ -534,6 +579,8 @@ impl Scenario {
                 t.link_capacity
             );
         }
+        t.check_watchdogs(name)?;
+        t.check_wait_margin(name)?;
         if !(1..=MAX_SUBSTEPS).contains(&self.robot.substeps) {
             bail!(
                 "{}{} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
@@ -598,7 +645,7 @@ impl Scenario {
     /// # Errors
     /// Any value out of its bounds, with the value and the bound named.
     pub fn build(&self, trace: bool, harden: Option<i32>) -> Result<Built> {
-        self.check_sizes(trace, &|key| format!("{key} = "))?;
+        self.check_sizes(trace, &key_name)?;
         let t = &self.timing;
         let ts_ns = (t.ts_s * 1e9).round() as u64;
         let params = self.robot.params()?;

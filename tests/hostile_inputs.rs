@@ -207,6 +207,54 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
             vec!["run", "--mode", "lockstep", "--trace", looped],
             "levels of symlinks",
         ),
+        // an --out that is already a file: said what it is, not "File exists"
+        (
+            vec![
+                "run", "--mode", "lockstep", "--cycles", "100", "--out", kept,
+            ],
+            "is a regular file, not a folder",
+        ),
+        (
+            vec!["joint", "--out", "/dev/null"],
+            "is a character device, not a folder",
+        ),
+        // the loop's timing flags are named as typed, not as the scenario keys they set
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--watchdog-ms",
+                "nan",
+                "--out",
+                o,
+            ],
+            "--watchdog-ms NaN ms is out of range",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--drive-watchdog-ms",
+                "1e9",
+                "--out",
+                o,
+            ],
+            "--drive-watchdog-ms 1e9 ms is out of range",
+        ),
+        (
+            vec![
+                "run",
+                "--wait",
+                "spin",
+                "--wait-margin-us",
+                "nan",
+                "--out",
+                o,
+            ],
+            "--wait-margin-us NaN us is out of range",
+        ),
         (
             vec![
                 "run",

@@ -91,7 +91,7 @@ fn bad_scenarios_name_the_value_and_the_bound() {
         ),
         (
             "[loop]\ndrive_watchdog_ms = 1e9\n",
-            &["loop.drive_watchdog_ms = 1000000000"],
+            &["loop.drive_watchdog_ms = 1e9 ms", "[0, 60000]"],
         ),
     ] {
         assert_refused_naming(toml_text, wants);

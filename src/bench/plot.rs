@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use plotters::prelude::*;
 
 use super::min_ts::MinTsReport;
@@ -294,7 +294,7 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
 /// # Errors
 /// The folder or a file cannot be written, or a chart cannot be laid out.
 pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::report::files::create_output_folder("--out", dir)?;
     // every file or none: a failure on one leaves the earlier files as they were
     let mut set = crate::report::OutputSet::new();
     let mut out = Vec::new();

@@ -81,8 +81,7 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
     };
     cfg.validate().context("bad flag")?;
     let specs = selected_runs(args);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    crate::report::files::create_output_folder("--out", &args.out)?;
     let results = study::run_study(&cfg, &specs).context("running the single-joint study")?;
     // every CSV and figure, or none: a failure on one leaves the earlier files as they were
     let mut set = study::output::OutputSet::new();

@@ -173,15 +173,10 @@ pub fn wait_from_flags(
         wait_margin_us: margin_us,
         ..crate::scenario::LoopSection::default()
     };
+    l.check_wait_margin(&|_| "--wait-margin-us ".to_string())?;
     // the margin is measured at the default scenario's 50 us: these commands sweep or set their own
     // periods, and the wake-up lateness is the machine's more than the period's
-    l.wait(50_000, fifo).map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("loop.wait_margin_us =", "--wait-margin-us")
-        )
-    })
+    l.wait(50_000, fifo)
 }
 
 /// A time flag in seconds as whole ns, checked against [1e-7, 1] s.

@@ -402,8 +402,7 @@ pub fn draw_fig5(cfg: &LoopConfig, out: &std::path::Path) -> anyhow::Result<Vec<
             )?,
         ),
     ];
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("--out: creating the folder {}", out.display()))?;
+    crate::report::files::create_output_folder("--out", out)?;
     // the three panels or none: a failure on one leaves the earlier files as they were
     let mut set = OutputSet::new();
     let mut written = Vec::new();

@@ -295,6 +295,10 @@ fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
         "faults.max_ferror_counts" => args.max_ferror.map(|_| "--max-ferror"),
         "faults.max_motor_speed_rad_s" => args.max_motor_speed.map(|_| "--max-motor-speed"),
         "faults.inject" => (!args.inject.is_empty()).then_some("--inject"),
+        "loop.watchdog_ms" => args.watchdog_ms.map(|_| "--watchdog-ms"),
+        "loop.watchdog_periods" => args.watchdog.map(|_| "--watchdog"),
+        "loop.drive_watchdog_ms" => args.drive_watchdog_ms.map(|_| "--drive-watchdog-ms"),
+        "loop.wait_margin_us" => args.wait.wait_margin_us.map(|_| "--wait-margin-us"),
         _ => None,
     };
     flag.map_or_else(|| format!("{key} = "), |f| format!("{f} "))
@@ -413,8 +417,7 @@ pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
         outputs.push(("--trace", path.clone()));
     }
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("--out: creating the output folder {}", dir.display()))?;
+        crate::report::files::create_output_folder("--out", dir)?;
         for name in OUT_FILES {
             outputs.push(("--out", dir.join(name)));
         }

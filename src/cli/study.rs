@@ -310,7 +310,7 @@ fn emit_folder(
 ) -> Result<()> {
     let text = serde_json::to_string_pretty(doc)?;
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        crate::report::files::create_output_folder("--out", dir)?;
         let mut set = OutputSet::new();
         set.add(
             &dir.join(format!("{stem}.json")),

@@ -194,6 +194,29 @@ pub fn check_output_paths(outputs: &[(&str, PathBuf)]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Creates the folder `--out DIR` writes into (and its parents), refusing a path that is already
+/// something else (a regular file, a device) with what it is, rather than the bare `File exists`.
+///
+/// # Errors
+/// The path is not a folder, or the folder cannot be created; the message names `flag` and the path.
+pub fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
+    if let Ok(m) = std::fs::metadata(dir) {
+        if !m.is_dir() {
+            let what = if m.is_file() {
+                "a regular file"
+            } else {
+                describe(m.file_type())
+            };
+            anyhow::bail!(
+                "{flag} {}: is {what}, not a folder (give a folder; it is created if missing)",
+                dir.display()
+            );
+        }
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("{flag}: creating the output folder {}: {e}", dir.display()))
+}
+
 fn temporary_beside(target: &Path, n: usize) -> PathBuf {
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(target.file_name().unwrap_or_default());
