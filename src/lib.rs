@@ -9,6 +9,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod cli;
+pub mod input;
 pub mod paper;
 pub mod report;
 pub mod runtime;

@@ -54,8 +54,16 @@ impl RobotSection {
                     p.as_ref().map_or("?".into(), |p| p.display().to_string())
                 )
             })?,
-            (None, Some(p)) => DeltaParams::from_file(p)
-                .with_context(|| format!("robot parameters {}", p.display()))?,
+            (None, Some(p)) => {
+                // checked (regular file, bounded) here; the parsing is the sim crate's
+                let text = crate::input::read_text(
+                    p,
+                    "--config (robot.params_file)",
+                    deltaloop_sim::delta::params::MAX_FILE_BYTES,
+                )?;
+                DeltaParams::from_toml_str(&text)
+                    .with_context(|| format!("robot parameters {}", p.display()))?
+            }
             (None, None) => DeltaParams::lirmm(),
         })
     }
@@ -474,24 +482,10 @@ impl Scenario {
     /// Reads a scenario file.
     ///
     /// # Errors
-    /// The file cannot be read, or its TOML is invalid or has unknown keys (the message names them).
+    /// The file is not a regular file, cannot be read or is longer than [`MAX_SCENARIO_BYTES`]
+    /// ([`crate::input`]), or its TOML is invalid or has unknown keys (the message names them).
     pub fn from_file(path: &Path) -> Result<Scenario> {
-        use std::io::Read as _;
-        let file = std::fs::File::open(path)
-            .with_context(|| format!("reading scenario {}", path.display()))?;
-        if !file.metadata()?.is_file() {
-            bail!("scenario {}: not a regular file", path.display());
-        }
-        let mut text = String::new();
-        file.take(MAX_SCENARIO_BYTES + 1)
-            .read_to_string(&mut text)
-            .with_context(|| format!("reading scenario {}", path.display()))?;
-        if text.len() as u64 > MAX_SCENARIO_BYTES {
-            bail!(
-                "scenario {}: longer than {MAX_SCENARIO_BYTES} bytes: not a scenario file",
-                path.display()
-            );
-        }
+        let text = crate::input::read_text(path, "--scenario", MAX_SCENARIO_BYTES)?;
         Scenario::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
             .with_context(|| format!("parsing scenario {}", path.display()))
     }

@@ -35,19 +35,11 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
     if let Some(p) = &s.robot.params_file {
         let p = std::fs::canonicalize(p)
             .with_context(|| format!("robot parameters {}", p.display()))?;
-        let meta = std::fs::metadata(&p)?;
-        if meta.len() > crate::scenario::MAX_SCENARIO_BYTES {
-            bail!(
-                "robot parameters {}: {} bytes, more than the {} a parameter file may have",
-                p.display(),
-                meta.len(),
-                crate::scenario::MAX_SCENARIO_BYTES
-            );
-        }
-        robot_toml = Some(
-            std::fs::read_to_string(&p)
-                .with_context(|| format!("robot parameters {}", p.display()))?,
-        );
+        robot_toml = Some(crate::input::read_text(
+            &p,
+            "--config (robot.params_file)",
+            deltaloop_sim::delta::params::MAX_FILE_BYTES,
+        )?);
         s.robot.params_file = Some(p);
     }
     let toml = toml::to_string(&*s).context("--record: the scenario as TOML")?;

@@ -280,10 +280,7 @@ fn emit(doc: &Value, json: bool, table: &str, out: Option<&Path>) -> Result<()> 
 fn run_merge(m: &MergeArgs) -> Result<()> {
     let mut docs = Vec::new();
     for f in &m.files {
-        let text =
-            std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-        let v: Value = serde_json::from_str(&text)
-            .with_context(|| format!("parsing {} as JSON", f.display()))?;
+        let v = read_json(f, "study merge")?;
         docs.push((f.display().to_string(), v));
     }
     let merged = shard::merge(&docs)?;
@@ -373,9 +370,14 @@ pub const FF_NAMES: [&str; 4] = [
     "4 both",
 ];
 
-fn read_json(path: &Path) -> Result<Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+/// The longest JSON document `study ts-curve --from-run/--from-bench` and `study merge` read, bytes
+/// (256 MiB: a study's report is a few MB). Larger files, and anything that is not a regular file, are
+/// refused before they are parsed ([`crate::input`]).
+pub const MAX_STUDY_JSON_BYTES: u64 = 256 << 20;
+
+/// Reads the JSON document `path`, named by `flag` (see [`MAX_STUDY_JSON_BYTES`]).
+fn read_json(path: &Path, flag: &str) -> Result<Value> {
+    let text = crate::input::read_text(path, flag, MAX_STUDY_JSON_BYTES)?;
     serde_json::from_str(&text).with_context(|| format!("parsing {} as JSON", path.display()))
 }
 
@@ -397,7 +399,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut sources = ts_curve::grid_sources(&ts);
     if let Some(f) = &a.from_bench {
-        let doc = read_json(f)?;
+        let doc = read_json(f, "--from-bench")?;
         sources.extend(ts_curve::bench_sources(
             &doc,
             &f.display().to_string(),
@@ -406,7 +408,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         )?);
     }
     if let Some(f) = &a.from_run {
-        let doc = read_json(f)?;
+        let doc = read_json(f, "--from-run")?;
         sources.extend(ts_curve::run_sources(
             &doc,
             &f.display().to_string(),

@@ -10,7 +10,9 @@
 //! 0.01 count) and wrapped to the counter's width: the raw counter value the plant's encoder gave.
 //!
 //! A file with fewer samples than the run's periods is refused before the run starts; a longer one is used
-//! from its start. Sizes are bounded: at most [`MAX_REPLAY_SAMPLES`] rows and [`MAX_REPLAY_BYTES`] bytes.
+//! from its start. Sizes are bounded: at most [`MAX_REPLAY_SAMPLES`] rows, [`MAX_REPLAY_BYTES`] bytes and
+//! lines of [`MAX_REPLAY_LINE_BYTES`]; anything but a regular file (a FIFO, `/dev/zero`) is refused before
+//! it is opened ([`crate::input`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -20,6 +22,12 @@ pub const MAX_REPLAY_SAMPLES: usize = 10_000_000;
 
 /// The largest replay file read, bytes (4 GiB).
 pub const MAX_REPLAY_BYTES: u64 = 4 << 30;
+
+/// The longest line of a replay file, bytes (a trace row is a few hundred).
+pub const MAX_REPLAY_LINE_BYTES: u64 = 64 << 10;
+
+/// The flag that names a replay file, in errors.
+const FLAG: &str = "--plant replay:";
 
 /// How far an angle may be from a whole number of counts, counts.
 const COUNT_TOLERANCE: f64 = 0.01;
@@ -38,14 +46,10 @@ pub struct Replay {
 /// A replay file that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    /// The file cannot be read.
-    #[error("replay file {path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
+    /// The file cannot be opened, is not a regular file, or is longer than [`MAX_REPLAY_BYTES`]
+    /// ([`crate::input`]).
+    #[error(transparent)]
+    Input(#[from] crate::input::InputError),
     /// Too large.
     #[error("replay file {path}: {what} {value} is out of range: at most {max}")]
     TooLarge {
@@ -103,20 +107,16 @@ impl Replay {
         counts_per_rev: u32,
         width_bits: u32,
     ) -> Result<Replay, ReplayError> {
-        let io = |source| ReplayError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let len = std::fs::metadata(path).map_err(io)?.len();
-        if len > MAX_REPLAY_BYTES {
-            return Err(ReplayError::TooLarge {
-                path: path.to_path_buf(),
-                what: "size (bytes)",
-                value: len,
-                max: MAX_REPLAY_BYTES,
-            });
-        }
-        let file = std::fs::File::open(path).map_err(io)?;
+        // a regular file, checked before it is opened (a FIFO would block, /dev/zero has no length)
+        let file = crate::input::open_regular(path, FLAG, Some(MAX_REPLAY_BYTES))?;
+        // and bounded as it streams: the metadata length of some files is not what they hold
+        let file = crate::input::Bounded::new(
+            file,
+            path,
+            FLAG,
+            MAX_REPLAY_BYTES,
+            Some(MAX_REPLAY_LINE_BYTES),
+        );
         Self::from_reader(
             path,
             std::io::BufReader::new(file),

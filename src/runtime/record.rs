@@ -607,10 +607,9 @@ impl Reader {
     /// The file cannot be read, is not a record, or is of another format or version.
     pub fn open(path: &Path) -> Result<Reader> {
         let shown = path.display().to_string();
-        let file = std::fs::File::open(path).with_context(|| format!("--replay {shown}"))?;
-        if !file.metadata()?.is_file() {
-            bail!("--replay {shown}: not a regular file");
-        }
+        // a regular file, checked before it is opened (a FIFO would block); the stream is bounded by
+        // the header's and the blocks' own limits
+        let file = crate::input::open_regular(path, "--replay", None)?;
         let mut r = BufReader::new(file);
         let mut fixed = [0u8; 16];
         r.read_exact(&mut fixed)

@@ -222,6 +222,13 @@ impl DeltaParams {
             path: path.display().to_string(),
             message,
         };
+        // look before opening: opening a FIFO blocks until a writer comes, a device never ends
+        if !std::fs::metadata(path)
+            .map_err(|e| io(e.to_string()))?
+            .is_file()
+        {
+            return Err(io("not a regular file".into()));
+        }
         let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
         if !file.metadata().map_err(|e| io(e.to_string()))?.is_file() {
             return Err(io("not a regular file".into()));

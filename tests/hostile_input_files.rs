@@ -1,0 +1,297 @@
+//! User-named input files that are not what they should be: `/dev/zero` (a character device with no end),
+//! a FIFO (whose open blocks until a writer comes), and regular files longer than the input's bound. Each
+//! of `--scenario`, `--config`, `--replay`, `--plant replay:FILE`, `study ts-curve --from-run/--from-bench`
+//! and `study merge` must be refused at once, exit 2 and name the path (`src/input.rs`). The binary runs
+//! under a 30 s deadline: a test that would hang is killed and fails.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// A fresh scratch folder, unique to this test process and call.
+fn scratch(name: &str) -> PathBuf {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let dir = std::env::temp_dir().join(format!(
+        "deltaloop-input-files-{name}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A FIFO in a fresh scratch folder.
+fn fifo(name: &str) -> PathBuf {
+    let p = scratch(name).join("pipe");
+    let st = Command::new("mkfifo")
+        .arg(&p)
+        .status()
+        .expect("mkfifo runs");
+    assert!(st.success(), "mkfifo {}", p.display());
+    p
+}
+
+/// A sparse regular file of `len` bytes (no data written).
+fn sparse(name: &str, file: &str, len: u64) -> PathBuf {
+    let p = scratch(name).join(file);
+    std::fs::File::create(&p).unwrap().set_len(len).unwrap();
+    p
+}
+
+/// Runs the binary on `args` in `cwd`, output into files (a full pipe cannot stall it), polled with a
+/// 30 s deadline past which it is killed and the test fails. Returns the exit code and stderr.
+fn run(args: &[String]) -> (Option<i32>, String) {
+    let dir = scratch("out");
+    let err = dir.join("stderr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .current_dir(&dir)
+        .env("RUST_BACKTRACE", "0")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("stdout")).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .expect("the binary starts");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{args:?}: still running after 30 s (killed)");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stderr = std::fs::read_to_string(&err).unwrap_or_default();
+    let _ = std::fs::remove_dir_all(&dir);
+    (status.code(), stderr)
+}
+
+/// The command lines that read `file` as each kind of input, with the flag each names.
+fn readers(file: &Path) -> Vec<(&'static str, Vec<String>)> {
+    let f = file.display().to_string();
+    let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        (
+            "--scenario",
+            v(&[
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "100",
+                "--scenario",
+                &f,
+            ]),
+        ),
+        (
+            "--config",
+            v(&[
+                "run", "--mode", "lockstep", "--cycles", "100", "--config", &f,
+            ]),
+        ),
+        ("--replay", v(&["run", "--replay", &f])),
+        (
+            "--plant replay:",
+            v(&[
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "2000",
+                "--plant",
+                &format!("replay:{f}"),
+            ]),
+        ),
+        (
+            "--plant replay:",
+            v(&[
+                "budget",
+                "--cycles",
+                "2000",
+                "--plant",
+                &format!("replay:{f}"),
+            ]),
+        ),
+        ("--from-run", v(&["study", "ts-curve", "--from-run", &f])),
+        (
+            "--from-bench",
+            v(&["study", "ts-curve", "--from-bench", &f]),
+        ),
+        ("study merge", v(&["study", "merge", &f])),
+    ]
+}
+
+/// Every reader refuses `file` quickly with exit 2, naming the flag, the path and `what` it is.
+fn all_refuse(file: &Path, what: &str) {
+    let mut failures = Vec::new();
+    for (flag, args) in readers(file) {
+        let (code, err) = run(&args);
+        if code != Some(2) {
+            failures.push(format!("{args:?}: exit {code:?}, not 2: {err}"));
+        } else if !err.contains(&file.display().to_string()) || !err.contains(flag) {
+            failures.push(format!(
+                "{args:?}: the error names neither {flag} nor the path: {err}"
+            ));
+        } else if !err.contains(what) {
+            failures.push(format!("{args:?}: the error does not say {what:?}: {err}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// `/dev/zero` used to be read without end (24 GB and the OOM killer for the study inputs, a hang for the
+/// counts replay).
+#[test]
+fn dev_zero_is_refused_as_every_input() {
+    all_refuse(
+        Path::new("/dev/zero"),
+        "a character device, not a regular file",
+    );
+}
+
+/// A FIFO used to block the open for ever (no writer ever comes).
+#[test]
+fn a_fifo_is_refused_as_every_input_without_blocking() {
+    let p = fifo("fifo");
+    all_refuse(&p, "a FIFO");
+    let _ = std::fs::remove_dir_all(p.parent().unwrap());
+}
+
+/// A directory is refused by what it is, too.
+#[test]
+fn a_directory_is_refused_as_every_input() {
+    let d = scratch("dir");
+    all_refuse(&d, "a directory");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `plant --config` reads the parameter file in the sim crate: a FIFO there is refused before the open.
+#[test]
+fn plant_config_fifo_is_refused_without_blocking() {
+    let p = fifo("plant-config");
+    let dir = p.parent().unwrap();
+    let csv = dir.join("c.csv");
+    std::fs::write(&csv, "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0.1,0.1,0.1\n").unwrap();
+    let args: Vec<String> = [
+        "plant".as_ref(),
+        "--input".as_ref(),
+        csv.as_os_str(),
+        "--config".as_ref(),
+        p.as_os_str(),
+        "--out".as_ref(),
+        dir.join("o.csv").as_os_str(),
+    ]
+    .iter()
+    .map(|s: &&std::ffi::OsStr| s.to_string_lossy().into_owned())
+    .collect();
+    let (code, err) = run(&args);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&p.display().to_string()) && err.contains("not a regular file"),
+        "{err}"
+    );
+    assert!(!dir.join("o.csv").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Regular files one byte over each input's bound are refused by their length, naming the path, the
+/// bound and the flag (sparse: nothing is written, and nothing is read past the metadata).
+#[test]
+fn files_past_the_bound_are_refused_by_length() {
+    let cases: [(&str, u64, &str, fn(&str) -> Vec<String>); 5] = [
+        (
+            "scenario",
+            deltaloop::scenario::MAX_SCENARIO_BYTES,
+            "--scenario",
+            |f| {
+                ["run", "--mode", "lockstep", "--scenario", f]
+                    .map(String::from)
+                    .to_vec()
+            },
+        ),
+        (
+            "config",
+            deltaloop_sim::delta::params::MAX_FILE_BYTES,
+            "--config",
+            |f| {
+                ["run", "--mode", "lockstep", "--config", f]
+                    .map(String::from)
+                    .to_vec()
+            },
+        ),
+        (
+            "counts",
+            deltaloop::runtime::counts_replay::MAX_REPLAY_BYTES,
+            "--plant replay:",
+            |f| {
+                vec![
+                    "run".into(),
+                    "--mode".into(),
+                    "lockstep".into(),
+                    "--plant".into(),
+                    format!("replay:{f}"),
+                ]
+            },
+        ),
+        (
+            "from-run",
+            deltaloop::cli::study::MAX_STUDY_JSON_BYTES,
+            "--from-run",
+            |f| {
+                ["study", "ts-curve", "--from-run", f]
+                    .map(String::from)
+                    .to_vec()
+            },
+        ),
+        (
+            "merge",
+            deltaloop::cli::study::MAX_STUDY_JSON_BYTES,
+            "study merge",
+            |f| ["study", "merge", f].map(String::from).to_vec(),
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (name, max, flag, args) in cases {
+        let p = sparse(name, "big", max + 1);
+        let f = p.display().to_string();
+        let (code, err) = run(&args(&f));
+        let want = format!("longer than {max} bytes");
+        if code != Some(2) || !err.contains(&f) || !err.contains(flag) || !err.contains(&want) {
+            failures.push(format!(
+                "{name}: exit {code:?}, wanted 2 and {f}, {flag}, {want:?}: {err}"
+            ));
+        }
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// A counts replay with no newline is refused at the line bound, not buffered whole.
+#[test]
+fn a_counts_replay_line_past_the_bound_is_refused() {
+    let max = deltaloop::runtime::counts_replay::MAX_REPLAY_LINE_BYTES;
+    let dir = scratch("long-line");
+    let p = dir.join("trace.csv");
+    std::fs::write(&p, vec![b'a'; max as usize + 10]).unwrap();
+    let f = p.display().to_string();
+    let (code, err) = run(&[
+        "run".into(),
+        "--mode".into(),
+        "lockstep".into(),
+        "--cycles".into(),
+        "100".into(),
+        "--plant".into(),
+        format!("replay:{f}"),
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&f) && err.contains(&format!("a line longer than {max} bytes")),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
