@@ -199,11 +199,14 @@ fn plant_config_fifo_is_refused_without_blocking() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The command line that reads a file, from its path.
+type Args = fn(&str) -> Vec<String>;
+
 /// Regular files one byte over each input's bound are refused by their length, naming the path, the
 /// bound and the flag (sparse: nothing is written, and nothing is read past the metadata).
 #[test]
 fn files_past_the_bound_are_refused_by_length() {
-    let cases: [(&str, u64, &str, fn(&str) -> Vec<String>); 5] = [
+    let cases: [(&str, u64, &str, Args); 5] = [
         (
             "scenario",
             deltaloop::scenario::MAX_SCENARIO_BYTES,
