@@ -20,7 +20,7 @@
 //! | `study ts-curve --from-run/--from-bench`, `study merge` | [`crate::cli::study::MAX_STUDY_JSON_BYTES`] (256 MiB) |
 
 use std::io::Read;
-use std::os::unix::fs::{FileTypeExt as _, OpenOptionsExt as _};
+use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::{Path, PathBuf};
 
 /// A user-named input file that was refused.
@@ -46,7 +46,7 @@ pub enum InputError {
         flag: String,
         /// The file.
         path: PathBuf,
-        /// What it is: "a FIFO", "a directory", "a character device"...
+        /// What it is: "a FIFO", "a folder", "a character device"...
         kind: &'static str,
     },
     /// Longer than the bound.
@@ -83,25 +83,6 @@ fn label(flag: &str, path: &Path) -> String {
     }
 }
 
-/// What a file that is not a regular file is, in words.
-fn kind_of(t: std::fs::FileType) -> &'static str {
-    if t.is_dir() {
-        "a directory"
-    } else if t.is_fifo() {
-        "a FIFO (named pipe)"
-    } else if t.is_char_device() {
-        "a character device"
-    } else if t.is_block_device() {
-        "a block device"
-    } else if t.is_socket() {
-        "a socket"
-    } else if t.is_symlink() {
-        "a symbolic link"
-    } else {
-        "not a regular file"
-    }
-}
-
 /// Opens `path` (named by `flag`) for reading, after checking that it is a regular file no longer than
 /// `max` bytes by its metadata (`None`: no bound by length). The check comes before the open, so a FIFO
 /// is refused without blocking; the open file's metadata is checked again.
@@ -123,7 +104,7 @@ pub fn open_regular(
             return Err(InputError::NotRegular {
                 flag: flag.to_string(),
                 path: path.to_path_buf(),
-                kind: kind_of(meta.file_type()),
+                kind: crate::report::files::file_kind(meta.file_type()),
             });
         }
         match max {
@@ -283,7 +264,7 @@ mod tests {
         );
         let dir = scratch("dir");
         let e = read_text(&dir, "--x", 10).unwrap_err().to_string();
-        assert!(e.contains("a directory"), "{e}");
+        assert!(e.contains("a folder"), "{e}");
         let e = read_text(&dir.join("none"), "--x", 10)
             .unwrap_err()
             .to_string();

@@ -162,11 +162,11 @@ fn a_fifo_is_refused_as_every_input_without_blocking() {
     let _ = std::fs::remove_dir_all(p.parent().unwrap());
 }
 
-/// A directory is refused by what it is, too.
+/// A folder is refused by what it is, too.
 #[test]
 fn a_directory_is_refused_as_every_input() {
     let d = scratch("dir");
-    all_refuse(&d, "a directory");
+    all_refuse(&d, "a folder");
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -82,7 +82,9 @@ impl From<OutputError> for std::io::Error {
     }
 }
 
-fn describe(ft: std::fs::FileType) -> &'static str {
+/// What a file that is not a regular file is, in words ("a folder", "a FIFO", "a character device"...), for
+/// the errors of outputs and inputs ([`crate::input`]) alike.
+pub fn file_kind(ft: std::fs::FileType) -> &'static str {
     use std::os::unix::fs::FileTypeExt as _;
     if ft.is_dir() {
         "a folder"
@@ -135,7 +137,7 @@ pub fn check_output_path(path: &Path) -> Result<PathBuf, OutputError> {
             Ok(m) => {
                 return Err(OutputError::NotRegular {
                     path: target,
-                    what: describe(m.file_type()),
+                    what: file_kind(m.file_type()),
                 })
             }
             Err(_) => break,
@@ -205,7 +207,7 @@ pub fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
             let what = if m.is_file() {
                 "a regular file"
             } else {
-                describe(m.file_type())
+                file_kind(m.file_type())
             };
             anyhow::bail!(
                 "{flag} {}: is {what}, not a folder (give a folder; it is created if missing)",
