@@ -451,7 +451,7 @@ fn cli_runs_open_loop_and_matches_the_library() {
             .arg(&input)
             .arg("--out")
             .arg(&out)
-            .args(["--substeps", "3"]),
+            .args(["--substeps", "5"]),
     );
     let body = std::fs::read_to_string(&out).unwrap();
     let mut lines = body.lines();
@@ -464,7 +464,7 @@ fn cli_runs_open_loop_and_matches_the_library() {
         .collect();
     assert_eq!(rows.len(), 51);
     // The same run through the library gives the same numbers (the CSV keeps every bit).
-    let mut plant = DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 3).unwrap();
+    let mut plant = DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 5).unwrap();
     plant.set_command_volts([-0.3, -0.4, -0.35]);
     for _ in 0..50 {
         plant.advance(0.001);

@@ -6,12 +6,18 @@
 //! `t_s,q1_rad,q2_rad,q3_rad,dq1_rad_s,dq2_rad_s,dq3_rad_s,x_m,y_m,z_m,counts1,counts2,counts3`
 //! (joint side angles and rates; plate position, or the tip of arm 1 with `--sole-arm`; raw motor-side
 //! encoder counters). The file is written to a temporary name beside `--out` and renamed when complete.
+//!
+//! Integration: each gap between two rows is `max(--substeps, ceil(gap / MAX_STEP_S))` equal RK4
+//! substeps, so that no substep is longer than [`MAX_STEP_S`] (250 us) however far apart the rows are. A
+//! gap longer than [`MAX_GAP_S`] or a file spanning more than [`MAX_SPAN_S`] of simulated time is refused
+//! (naming the line), so that a file cannot make the command run for hours.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
 use deltaloop_nodes::number::short;
+use deltaloop_sim::delta::plant::MAX_SUBSTEPS;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, DEFAULT_SUBSTEPS};
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +35,8 @@ pub struct PlantArgs {
     /// Output CSV (written atomically: temporary file, then rename).
     #[arg(long, value_name = "TRAJECTORY.CSV")]
     pub out: PathBuf,
-    /// RK4 substeps between two consecutive input rows (1 to 100000; default 4).
+    /// RK4 substeps between two consecutive input rows at least (1 to 100000; default 4); a gap longer
+    /// than N x 250 us takes more, so that no substep is longer than 250 us.
     #[arg(long, default_value_t = DEFAULT_SUBSTEPS, value_name = "N")]
     pub substeps: u32,
     /// Simulate the sole arm (motor 1 with its upper arm only, no coupling; u2_v and u3_v are ignored and
@@ -65,6 +72,28 @@ struct StateRow {
     counts2: u32,
     counts3: u32,
 }
+
+/// The longest RK4 substep `plant` takes, s: a gap between two rows is integrated with as many substeps as
+/// this needs (and `--substeps` at least). 250 us is the step of the usual 1 ms grid at the default 4
+/// substeps (whose results it leaves as they were); against a 1 us reference it is at RK4's rounding
+/// (7.6e-15 rad after a 0.3 s fall from rest at 0 V) and 6.9e-7 rad (0.011 encoder counts) after 0.2 s driven
+/// at 1, -0.5, 0.3 V with stiction, whose error is first order in the step (docs/delta-robot.md, "What the
+/// substep costs"). Steps of 1 ms err 13 times more there; a gap taken in 4 steps of 25 000 s printed
+/// the state at rest.
+pub const MAX_STEP_S: f64 = 250e-6;
+
+/// Relative slack on [`MAX_STEP_S`]: a 1 ms grid written in decimal has gaps a few ulps over 1 ms (0.003 -
+/// 0.002 = 0.0010000000000000002), which must stay 4 substeps and not become 5.
+const STEP_SLACK: f64 = 1e-9;
+
+/// The longest gap between two consecutive rows, s: `MAX_SUBSTEPS` (100 000, the sim's bound on the
+/// substeps of one `advance`) steps of [`MAX_STEP_S`], some 40 ms of computation. Under gravity at 0 V
+/// the arms leave their range within 0.6 s.
+pub const MAX_GAP_S: f64 = 25.0;
+
+/// The longest simulated time from the first row to the last, s (one hour: 1.44e7 substeps of
+/// [`MAX_STEP_S`], seconds of computation, on top of `--substeps` per row).
+pub const MAX_SPAN_S: f64 = 3600.0;
 
 /// The input columns, in order.
 pub const INPUT_COLUMNS: [&str; 4] = ["t_s", "u1_v", "u2_v", "u3_v"];
@@ -107,6 +136,8 @@ pub struct CommandReader {
     headers: csv::StringRecord,
     record: csv::StringRecord,
     previous_t_s: Option<f64>,
+    first_t_s: Option<f64>,
+    line: u64,
 }
 
 impl CommandReader {
@@ -151,13 +182,16 @@ impl CommandReader {
             headers,
             record: csv::StringRecord::new(),
             previous_t_s: None,
+            first_t_s: None,
+            line: 1,
         })
     }
 
     /// The next row: time (s) and the three commands (V); `None` at the end of the file.
     ///
     /// # Errors
-    /// A malformed row, a value that is not a finite number, or a time not after the previous row's.
+    /// A malformed row, a value that is not a finite number, a time not after the previous row's, more
+    /// than [`MAX_GAP_S`] after it, or more than [`MAX_SPAN_S`] after the first row's.
     pub fn next_row(&mut self) -> anyhow::Result<Option<(f64, [f64; 3])>> {
         let path = self.path.as_path();
         if !self
@@ -204,10 +238,57 @@ impl CommandReader {
                     short(prev)
                 );
             }
+            let gap = row.t_s - prev;
+            // finite times: the difference is a number (inf past f64::MAX, refused too)
+            if gap > MAX_GAP_S {
+                bail!(
+                    "{}: line {line}, column t_s: time {} s is {} s after the previous row's {} s: a gap \
+                     between two rows is {} s at most (it is integrated in steps of {} us at most)",
+                    path.display(),
+                    short(row.t_s),
+                    short(gap),
+                    short(prev),
+                    short(MAX_GAP_S),
+                    short(MAX_STEP_S * 1e6)
+                );
+            }
+        }
+        let first = *self.first_t_s.get_or_insert(row.t_s);
+        let span = row.t_s - first;
+        if span > MAX_SPAN_S {
+            bail!(
+                "{}: line {line}, column t_s: time {} s is {} s after the first row's {} s: a command CSV \
+                 spans {} s of simulated time at most",
+                path.display(),
+                short(row.t_s),
+                short(span),
+                short(first),
+                short(MAX_SPAN_S)
+            );
         }
         self.previous_t_s = Some(row.t_s);
+        self.line = line;
         Ok(Some((row.t_s, [row.u1_v, row.u2_v, row.u3_v])))
     }
+}
+
+impl CommandReader {
+    /// The line (1-based, the header is line 1) of the last row read.
+    #[must_use]
+    pub fn line(&self) -> u64 {
+        self.line
+    }
+}
+
+/// The RK4 substeps of a gap of `gap_s` seconds (`gap_s` in `(0, MAX_GAP_S]`): `substeps` at least, and
+/// as many as keep each one at most [`MAX_STEP_S`] long (to [`STEP_SLACK`]).
+#[must_use]
+pub fn substeps_for_gap(gap_s: f64, substeps: u32) -> u32 {
+    let needed = (gap_s / MAX_STEP_S * (1.0 - STEP_SLACK)).ceil();
+    // MAX_GAP_S / MAX_STEP_S is 100 000: the cast cannot overflow for a gap the reader accepts
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let needed = needed.clamp(1.0, f64::from(u32::MAX)) as u32;
+    needed.max(substeps)
 }
 
 fn describe_csv_error(path: &Path, e: &csv::Error) -> anyhow::Error {
@@ -252,9 +333,11 @@ fn state_row(plant: &DeltaPlant, t: f64) -> anyhow::Result<StateRow> {
 }
 
 /// Runs the plant over the commands as they are read, writing each state row as it is made: memory is
-/// flat in the row count.
+/// flat in the row count. `plant` takes one RK4 substep per `advance` (built with 1 substep); each gap
+/// gets [`substeps_for_gap`] of them. A fault in a gap fails the run, naming the row that ends the gap.
 fn simulate(
     plant: &mut DeltaPlant,
+    substeps: u32,
     input: &mut CommandReader,
     out: &mut dyn std::io::Write,
 ) -> anyhow::Result<u64> {
@@ -263,12 +346,26 @@ fn simulate(
     let mut rows = 0u64;
     while let Some((t, u)) = input.next_row()? {
         if let Some(t0) = previous {
-            plant.advance(t - t0);
+            let gap = t - t0;
+            let n = substeps_for_gap(gap, substeps);
+            // n steps of gap / n, each one `advance` of one substep: with n = substeps, bit for bit the
+            // `advance(gap)` of a plant of `substeps` substeps (the same h, the same sequence of steps)
+            let h = gap / f64::from(n);
+            for _ in 0..n {
+                plant.advance(h);
+                if plant.fault().is_some() {
+                    break;
+                }
+            }
             if let Some(fault) = plant.fault() {
                 bail!(
-                    "the plant faulted between t = {} s and t = {} s: {fault}",
+                    "{}: line {}: the plant faulted between t = {} s and t = {} s ({n} RK4 substeps of {} us): \
+                     {fault}",
+                    input.path.display(),
+                    input.line(),
                     short(t0),
-                    short(t)
+                    short(t),
+                    short(h * 1e6)
                 );
             }
         }
@@ -297,14 +394,20 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     } else {
         Configuration::WholeRobot
     };
-    let mut plant =
-        DeltaPlant::new(&params, config, args.substeps).context("cannot build the plant")?;
+    if !(1..=MAX_SUBSTEPS).contains(&args.substeps) {
+        bail!(
+            "--substeps {}: out of range, it must be within [1, {MAX_SUBSTEPS}]",
+            args.substeps
+        );
+    }
+    // one substep per `advance`: `simulate` takes as many as each gap needs
+    let mut plant = DeltaPlant::new(&params, config, 1).context("cannot build the plant")?;
     crate::report::check_output_path(&args.out).context("--out")?;
     let mut input = CommandReader::open(&args.input)?;
     // streamed into a temporary beside --out, renamed over it only when every row is written
     let mut outputs = crate::report::OutputSet::new();
     outputs.add_streamed(&args.out, |w| {
-        simulate(&mut plant, &mut input, w).map(|_| ())
+        simulate(&mut plant, args.substeps, &mut input, w).map(|_| ())
     })?;
     outputs.commit().context("--out")?;
     Ok(())
