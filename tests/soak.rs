@@ -51,3 +51,40 @@ fn a_soak_refuses_lockstep_and_per_period_outputs() {
     let (ok, _, err) = deltaloop(&["soak", "--cycles", "10", "--trace", "/tmp/x.csv"]);
     assert!(!ok && err.contains("--trace"), "{err}");
 }
+
+/// A soak shorter than it needs to measure memory growth (2 readings, the first one second into the
+/// loop) is refused before it runs, naming --cycles, --ts, their product and the bound. It used to run
+/// for 2.1 s and then fail saying "a soak runs for 2 s of wall time at least".
+#[test]
+fn a_soak_too_short_for_two_memory_readings_is_refused_before_it_runs() {
+    for (args, wants) in [
+        (
+            &["--cycles", "2000", "--ts", "1e-3"][..],
+            &[
+                "--cycles 2000",
+                "--ts 0.001 s",
+                "= 2 s of loop time",
+                "3 s at least",
+            ][..],
+        ),
+        (
+            &["--duration", "1", "--ts", "1e-4"],
+            &[
+                "--duration 1 s (10000 periods)",
+                "--ts 0.0001 s",
+                "= 1 s of loop time",
+                "3 s at least",
+            ],
+        ),
+    ] {
+        let began = std::time::Instant::now();
+        let mut all = vec!["soak", "--no-harden"];
+        all.extend_from_slice(args);
+        let (ok, out, err) = deltaloop(&all);
+        let took = began.elapsed();
+        assert!(!ok, "{args:?}: {out}\n{err}");
+        assert!(wants.iter().all(|w| err.contains(w)), "{args:?}: {err}");
+        assert!(!out.contains("soak:"), "{args:?}: it ran: {out}");
+        assert!(took.as_secs_f64() < 1.5, "{args:?}: {took:?}: it ran");
+    }
+}

@@ -8,12 +8,24 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{execute_watching, failure, RunArgs};
+use crate::cli::run::{apply, execute_watching, failure, RunArgs};
 use crate::runtime::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
+use crate::scenario::Scenario;
+use deltaloop_nodes::number::short;
 
 /// Periods of a soak unless `--cycles` says otherwise.
 pub const SOAK_PERIODS: u64 = 100_000_000;
+
+/// Readings of resident memory a soak needs: the first one second into the loop (its buffers allocated
+/// and touched), the next a second later, so that growth is measured over one second at least.
+pub const SOAK_MIN_READINGS: u64 = 2;
+
+/// The shortest soak, s of loop time (`cycles * ts`): the [`SOAK_MIN_READINGS`] readings come one second
+/// into the loop and a second after that, each at the first progress report (every 200 ms) past its
+/// time, i.e. by 2.6 s after the loop started at the latest; 3 s leaves 0.4 s for a late start or a slow
+/// report. A shorter soak is refused before it runs.
+pub const SOAK_MIN_LOOP_S: f64 = 3.0;
 
 /// Flags of `deltaloop soak`: those of `run` (the main job's scenario and defaults, in real time; here
 /// `--cycles` defaults to 1e8 and, as in the main job, SCHED_FIFO 50 + mlockall, `--overrun skip` and
@@ -70,6 +82,47 @@ fn vm_rss_kb() -> Option<u64> {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
+/// Refuses a soak whose loop time (`cycles * ts`, as the run will take them from the flags and the
+/// scenario) is shorter than [`SOAK_MIN_LOOP_S`], naming both and the product, before anything runs. A
+/// sampling time out of its range is left to the run's own check (which names it and its bounds).
+fn check_long_enough(ra: &RunArgs) -> Result<()> {
+    let mut s = match &ra.scenario {
+        Some(p) => Scenario::from_file(p)?,
+        None => Scenario::default(),
+    };
+    apply(ra, &mut s)?;
+    let ts = s.timing.ts_s;
+    if !(ts.is_finite() && ts > 0.0)
+        || (s.timing.cycles == 0 && !(s.timing.duration_s.is_finite() && s.timing.duration_s > 0.0))
+    {
+        return Ok(());
+    }
+    let cycles = s.cycles();
+    #[allow(clippy::cast_precision_loss)]
+    let loop_s = cycles as f64 * ts;
+    if loop_s < SOAK_MIN_LOOP_S {
+        let periods = match (ra.cycles, ra.duration) {
+            (Some(c), _) => format!("--cycles {c}"),
+            (None, Some(d)) => format!("--duration {} s ({cycles} periods)", short(d)),
+            (None, None) => format!("loop.cycles = {cycles}"),
+        };
+        let ts_from = if ra.ts.is_some() {
+            "--ts"
+        } else {
+            "loop.ts_s ="
+        };
+        bail!(
+            "{periods} x {ts_from} {} s = {} s of loop time: a soak runs for {} s at least (it needs \
+             {SOAK_MIN_READINGS} readings of resident memory, one second into the loop and one a second \
+             later); give more --cycles or a longer --ts",
+            short(ts),
+            short(loop_s),
+            short(SOAK_MIN_LOOP_S)
+        );
+    }
+    Ok(())
+}
+
 /// Runs `deltaloop soak`.
 pub fn run(args: &SoakArgs) -> Result<()> {
     let mut ra = args.run.clone();
@@ -84,6 +137,7 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         bail!("--trace and --out keep a row per period: a soak runs without them");
     }
     let ra = ra.with_main_job_setup(!args.no_harden);
+    check_long_enough(&ra)?;
     let began = Instant::now();
     let mut rss = Rss::default();
     let mut next_read = began;
@@ -121,9 +175,10 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         ));
     }
     let growth = rss.max_kb.saturating_sub(rss.start_kb);
-    if rss.readings < 2 {
+    if rss.readings < SOAK_MIN_READINGS {
         failures.push(format!(
-            "{} readings of resident memory: a soak runs for 2 s of wall time at least",
+            "{} reading(s) of resident memory where a soak needs {SOAK_MIN_READINGS} (one second into the \
+             loop, then one a second) to measure its growth",
             rss.readings
         ));
     } else if growth > args.rss_growth_kb {
