@@ -11,9 +11,34 @@ pub fn short(v: f64) -> String {
     }
 }
 
+/// `v` with `decimals` decimals, as the design's tables print gains, unless that would show fewer than three
+/// significant digits (`|v| < 10^(2 - decimals)`, a TA of 1e-9 printed as 0.000000) or nine or more
+/// integer digits: then in exponent form with four significant digits (`1.000e-9`). NaN and infinities as
+/// `{}` prints them.
+pub fn fixed(v: f64, decimals: usize) -> String {
+    let a = v.abs();
+    let smallest = 10f64.powi(2 - decimals as i32);
+    if v.is_finite() && a != 0.0 && (a < smallest || a >= 1e9) {
+        format!("{v:.3e}")
+    } else {
+        format!("{v:.decimals$}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::short;
+    use super::{fixed, short};
+
+    #[test]
+    fn fixed_decimals_keep_three_significant_digits() {
+        assert_eq!(fixed(24.285714, 4), "24.2857");
+        assert_eq!(fixed(0.0172, 6), "0.017200");
+        assert_eq!(fixed(0.0, 6), "0.000000");
+        assert_eq!(fixed(1e-9, 6), "1.000e-9");
+        assert_eq!(fixed(-3.2e-5, 4), "-3.200e-5");
+        assert_eq!(fixed(2.5e12, 4), "2.500e12");
+        assert_eq!(fixed(f64::NAN, 4), "NaN");
+    }
 
     #[test]
     fn shortest_forms_read_back_to_the_same_value() {

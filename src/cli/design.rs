@@ -5,7 +5,7 @@ use clap::Args;
 use deltaloop_nodes::design::{
     design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, Scheme,
 };
-use deltaloop_nodes::number::short;
+use deltaloop_nodes::number::{fixed, short};
 
 /// Flags of `deltaloop design`.
 #[derive(Debug, Args)]
@@ -81,13 +81,16 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                 println!("{v}");
             } else {
                 println!("P-PI design (eqs. 9, 10, 12, 13) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}", args.km, args.tm, args.wn, args.zeta);
-                println!("  Kp = {:.4} 1/s", d.gains.kp);
-                println!("  Kv = {:.4}", d.gains.kv);
-                println!("  Tv = {:.6} s (= Tm)", d.gains.tv_s);
-                println!("  XR = Kp Kv = {:.4} (disturbance rejection factor)", d.xr);
+                println!("  Kp = {} 1/s", fixed(d.gains.kp, 4));
+                println!("  Kv = {}", fixed(d.gains.kv, 4));
+                println!("  Tv = {} s (= Tm)", fixed(d.gains.tv_s, 6));
                 println!(
-                    "  TR = max(Tm, 1/(zeta wn)) = {:.6} s (recovery time)",
-                    d.tr_s
+                    "  XR = Kp Kv = {} (disturbance rejection factor)",
+                    fixed(d.xr, 4)
+                );
+                println!(
+                    "  TR = max(Tm, 1/(zeta wn)) = {} s (recovery time)",
+                    fixed(d.tr_s, 6)
                 );
             }
         }
@@ -105,12 +108,12 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                 println!("{v}");
             } else {
                 println!("P-P-PI design (eqs. 16-20) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}, XR = {}", args.km, args.tm, args.wn, args.zeta, xr);
-                println!("  Kp = {:.4} 1/s (= wn/(2 zeta))", d.gains.kp);
-                println!("  KA = {:.4} (= (km XR/wn^2 - 1)/km)", d.gains.ka);
-                println!("  Kv = {:.4} 1/s (= XR/(Kp KA))", d.gains.kv);
-                println!("  TA = {:.6} s", d.gains.ta_s);
-                println!("  XR = Kp Kv KA = {:.4}", d.xr);
-                println!("  TR = max(TA, 1/(zeta wn)) = {:.6} s", d.tr_s);
+                println!("  Kp = {} 1/s (= wn/(2 zeta))", fixed(d.gains.kp, 4));
+                println!("  KA = {} (= (km XR/wn^2 - 1)/km)", fixed(d.gains.ka, 4));
+                println!("  Kv = {} 1/s (= XR/(Kp KA))", fixed(d.gains.kv, 4));
+                println!("  TA = {} s", fixed(d.gains.ta_s, 6));
+                println!("  XR = Kp Kv KA = {}", fixed(d.xr, 4));
+                println!("  TR = max(TA, 1/(zeta wn)) = {} s", fixed(d.tr_s, 6));
             }
         }
         Scheme::Pid => {
@@ -125,9 +128,9 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                 println!("{v}");
             } else {
                 println!("PID pole placement for M(s) = {}/(s (1 + {} s)): poles of s^2 + 2 {} {} s + {}^2 and s = -{}", args.km, args.tm, args.zeta, args.wn, args.wn, p);
-                println!("  kp = {:.4} V/rad", g.kp);
-                println!("  ki = {:.4} V/(rad s)", g.ki);
-                println!("  kd = {:.6} V s/rad", g.kd);
+                println!("  kp = {} V/rad", fixed(g.kp, 4));
+                println!("  ki = {} V/(rad s)", fixed(g.ki, 4));
+                println!("  kd = {} V s/rad", fixed(g.kd, 6));
             }
         }
     }

@@ -196,6 +196,17 @@ fn check_sizes(args: &MarginsArgs) -> anyhow::Result<()> {
             args.sweep_ts.len()
         );
     }
+    if let Some(tau) = args.amp_tau {
+        let (lo, hi) = AMP_TAU_RANGE_S;
+        if !(tau.is_finite() && (lo..=hi).contains(&tau)) {
+            bail!(
+                "--amp-tau {} s is out of range: it must lie in [{}, {}] s (0: no amplifier)",
+                short(tau),
+                short(lo),
+                short(hi)
+            );
+        }
+    }
     if args.delay_samples > MAX_DELAY_SAMPLES {
         bail!(
             "--delay-samples {} is out of range: at most {MAX_DELAY_SAMPLES} (each sample of delay adds a state)",
@@ -210,6 +221,9 @@ const MAX_SWEEP_TS: usize = 64;
 
 /// The sampled analysis' range of Ts, s: 1 ns to 10 s.
 const TS_RANGE_S: (f64, f64) = (1e-9, 10.0);
+/// The amplifier time constants the analysis takes, s: none (0) to 10 s, far beyond a current amplifier's
+/// (the paper's is a fraction of a millisecond) and the motor's Tm.
+const AMP_TAU_RANGE_S: (f64, f64) = (0.0, 10.0);
 /// The most samples of delay the sampled analysis takes.
 const MAX_DELAY_SAMPLES: usize = 1000;
 

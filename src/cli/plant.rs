@@ -281,7 +281,7 @@ impl CommandReader {
 }
 
 /// The RK4 substeps of a gap of `gap_s` seconds (`gap_s` in `(0, MAX_GAP_S]`): `substeps` at least, and
-/// as many as keep each one at most [`MAX_STEP_S`] long (to [`STEP_SLACK`]).
+/// as many as keep each one at most [`MAX_STEP_S`] long (to `STEP_SLACK`).
 #[must_use]
 pub fn substeps_for_gap(gap_s: f64, substeps: u32) -> u32 {
     let needed = (gap_s / MAX_STEP_S * (1.0 - STEP_SLACK)).ceil();

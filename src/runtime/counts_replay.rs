@@ -229,7 +229,16 @@ impl Replay {
                 let q = number(1 + j)?;
                 let total = q * counts_per_rad;
                 let whole = total.round();
-                if (total - whole).abs() > COUNT_TOLERANCE || whole.abs() > 9.0e15 {
+                if whole.abs() > 9.0e15 {
+                    return Err(bad(
+                        1 + j,
+                        format!(
+                            "is {} counts: out of range, a joint's total count is within +-9e15 (whole counts exact in an f64)",
+                            deltaloop_nodes::number::short(total)
+                        ),
+                    ));
+                }
+                if (total - whole).abs() > COUNT_TOLERANCE {
                     return Err(bad(
                         1 + j,
                         format!(
@@ -356,6 +365,15 @@ mod tests {
             e.contains("line 2, column q1_rad") && e.contains("not a whole number"),
             "{e}"
         );
+        // a count too large for a trace: said as a short number with its bound, not 300 digits
+        let e = read("t_s,q1_rad,q2_rad,q3_rad\n0,1e300,0,0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 2, column q1_rad: '1e300' is 1.59") && e.contains("+-9e15"),
+            "{e}"
+        );
+        assert!(e.len() < 300, "{e}");
         let gap = "t_s,q1_rad,q2_rad,q3_rad\n0,0,0,0\n0.00005,0,0,0\n0.00015,0,0,0\n";
         let e = read(gap).unwrap_err().to_string();
         assert!(
