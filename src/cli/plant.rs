@@ -98,41 +98,19 @@ pub const MAX_SPAN_S: f64 = 3600.0;
 /// The input columns, in order.
 pub const INPUT_COLUMNS: [&str; 4] = ["t_s", "u1_v", "u2_v", "u3_v"];
 
-/// The longest line the command CSV may have, bytes (a row of four numbers is under 100).
-pub const MAX_LINE_BYTES: usize = 4096;
+/// The longest line the command CSV may have, bytes (a row of four numbers is under 100), so that a
+/// file with no newlines cannot make the CSV reader buffer without bound.
+pub const MAX_LINE_BYTES: u64 = 4096;
 
-/// A reader that refuses a line longer than [`MAX_LINE_BYTES`], so that a file with no newlines (or
-/// `/dev/zero`) cannot make the CSV reader buffer without bound.
-struct LineBounded<R> {
-    inner: R,
-    since_newline: usize,
-}
-
-impl<R: std::io::Read> std::io::Read for LineBounded<R> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        for &b in &buf[..n] {
-            if b == b'\n' {
-                self.since_newline = 0;
-            } else {
-                self.since_newline += 1;
-                if self.since_newline > MAX_LINE_BYTES {
-                    return Err(std::io::Error::new(
-                        std::io::ErrorKind::InvalidData,
-                        format!("a line longer than {MAX_LINE_BYTES} bytes: not a command CSV"),
-                    ));
-                }
-            }
-        }
-        Ok(n)
-    }
-}
+/// The largest command CSV, bytes (1 GiB: some 2e7 rows, an hour at 1 ms rows is 3.6e6), so that a file
+/// of many rows close together cannot make the command run for hours within [`MAX_SPAN_S`].
+pub const MAX_CSV_BYTES: u64 = 1 << 30;
 
 /// The command CSV, read a row at a time (memory flat in the row count). Errors name the line (1-based,
 /// the header is line 1), the column and the text found there.
 pub struct CommandReader {
     path: PathBuf,
-    reader: csv::Reader<LineBounded<std::fs::File>>,
+    reader: csv::Reader<crate::input::Bounded<std::fs::File>>,
     headers: csv::StringRecord,
     record: csv::StringRecord,
     previous_t_s: Option<f64>,
@@ -146,23 +124,17 @@ impl CommandReader {
     /// # Errors
     /// The file is not a regular file, cannot be opened, or its header is not `t_s,u1_v,u2_v,u3_v`.
     pub fn open(path: &Path) -> anyhow::Result<CommandReader> {
-        let meta = std::fs::metadata(path)
-            .with_context(|| format!("cannot open input CSV {}", path.display()))?;
-        if !meta.is_file() {
-            bail!(
-                "--input {}: not a regular file (a command CSV is read from a file)",
-                path.display()
-            );
-        }
-        let file = std::fs::File::open(path)
-            .with_context(|| format!("cannot open input CSV {}", path.display()))?;
+        let file = crate::input::open_regular(path, "--input", Some(MAX_CSV_BYTES))?;
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(true)
             .trim(csv::Trim::All)
-            .from_reader(LineBounded {
-                inner: file,
-                since_newline: 0,
-            });
+            .from_reader(crate::input::Bounded::new(
+                file,
+                path,
+                "--input",
+                MAX_CSV_BYTES,
+                Some(MAX_LINE_BYTES),
+            ));
         let headers = reader
             .headers()
             .map_err(|e| describe_csv_error(path, &e))?
