@@ -232,18 +232,11 @@ impl<R: Read> Read for Bounded<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("deltaloop-input-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
+    use crate::report::files::tests::scratch;
 
     #[test]
     fn a_regular_file_within_the_bound_is_read() {
-        let p = scratch("ok").join("f.txt");
+        let p = scratch("input-ok").join("f.txt");
         std::fs::write(&p, "abc").unwrap();
         assert_eq!(read_text(&p, "--x", 3).unwrap(), "abc");
         let e = read_text(&p, "--x", 2).unwrap_err().to_string();
@@ -262,7 +255,7 @@ mod tests {
             e.contains("/dev/zero") && e.contains("character device"),
             "{e}"
         );
-        let dir = scratch("dir");
+        let dir = scratch("input-dir");
         let e = read_text(&dir, "--x", 10).unwrap_err().to_string();
         assert!(e.contains("a folder"), "{e}");
         let e = read_text(&dir.join("none"), "--x", 10)

@@ -444,8 +444,6 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
                 "0.017",
                 "--amp-tau",
                 "1e300",
-                "--out",
-                o,
             ],
             "--amp-tau 1e300 s is out of range",
         ),

@@ -360,6 +360,9 @@ fn cli_unwritable_out_is_a_clear_error() {
         .expect("run deltaloop");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("cannot create output folder"), "{err}");
+    assert!(
+        err.contains("--out: creating the output folder") && err.contains("sub"),
+        "{err}"
+    );
     std::fs::remove_file(&file).unwrap();
 }

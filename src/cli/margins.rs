@@ -197,15 +197,7 @@ fn check_sizes(args: &MarginsArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(tau) = args.amp_tau {
-        let (lo, hi) = AMP_TAU_RANGE_S;
-        if !(tau.is_finite() && (lo..=hi).contains(&tau)) {
-            bail!(
-                "--amp-tau {} s is out of range: it must lie in [{}, {}] s (0: no amplifier)",
-                short(tau),
-                short(lo),
-                short(hi)
-            );
-        }
+        check_seconds("--amp-tau", tau, AMP_TAU_RANGE_S, " (0: no amplifier)")?;
     }
     if args.delay_samples > MAX_DELAY_SAMPLES {
         bail!(
@@ -228,11 +220,15 @@ const AMP_TAU_RANGE_S: (f64, f64) = (0.0, 10.0);
 const MAX_DELAY_SAMPLES: usize = 1000;
 
 fn check_ts(flag: &str, ts: f64) -> anyhow::Result<()> {
-    let (lo, hi) = TS_RANGE_S;
-    if !(ts.is_finite() && (lo..=hi).contains(&ts)) {
+    check_seconds(flag, ts, TS_RANGE_S, "")
+}
+
+/// `v` (s) within `[lo, hi]`, or an error naming `flag`, the value and the range (then `note`).
+fn check_seconds(flag: &str, v: f64, (lo, hi): (f64, f64), note: &str) -> anyhow::Result<()> {
+    if !(v.is_finite() && (lo..=hi).contains(&v)) {
         bail!(
-            "{flag} {} s is out of range: it must lie in [{}, {}] s",
-            short(ts),
+            "{flag} {} s is out of range: it must lie in [{}, {}] s{note}",
+            short(v),
             short(lo),
             short(hi)
         );

@@ -352,12 +352,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn scratch(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("deltaloop-files-{name}-{}", std::process::id()));
+    /// A fresh, empty scratch folder for the unit tests of the root crate, `deltaloop-NAME-PID`.
+    pub(crate) fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("deltaloop-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
@@ -374,7 +374,7 @@ mod tests {
 
     #[test]
     fn replaces_the_whole_file_and_leaves_no_temporary() {
-        let dir = scratch("whole");
+        let dir = scratch("files-whole");
         let p = dir.join("a.txt");
         write_atomic(&p, b"first, longer content").unwrap();
         write_atomic(&p, b"second").unwrap();
@@ -396,7 +396,7 @@ mod tests {
             .unwrap()
             .file_type()
             .is_char_device());
-        let dir = scratch("fifo");
+        let dir = scratch("files-fifo");
         let fifo = dir.join("f");
         let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
         // SAFETY: `c` is a valid NUL-terminated path; mkfifo only creates a file system entry.
@@ -412,7 +412,7 @@ mod tests {
 
     #[test]
     fn a_symlink_is_written_through_to_its_target_and_stays_a_link() {
-        let dir = scratch("link");
+        let dir = scratch("files-link");
         let target = dir.join("target.csv");
         std::fs::write(&target, b"old").unwrap();
         let link = dir.join("link.csv");
@@ -434,7 +434,7 @@ mod tests {
 
     #[test]
     fn a_symlink_loop_or_a_chain_past_forty_is_refused_and_no_link_is_replaced() {
-        let dir = scratch("loop");
+        let dir = scratch("files-loop");
         std::os::unix::fs::symlink("b", dir.join("a")).unwrap();
         std::os::unix::fs::symlink("a", dir.join("b")).unwrap();
         let e = write_atomic(&dir.join("a"), b"x").unwrap_err();
@@ -468,7 +468,7 @@ mod tests {
 
     #[test]
     fn two_outputs_on_one_file_are_refused_however_the_path_is_spelled() {
-        let dir = scratch("same");
+        let dir = scratch("files-same");
         std::fs::create_dir_all(dir.join("od")).unwrap();
         std::os::unix::fs::symlink("od/t.csv", dir.join("alias")).unwrap();
         let spelled = |p: &str| dir.join(p);
@@ -507,7 +507,7 @@ mod tests {
 
     #[test]
     fn a_set_writes_all_or_none() {
-        let dir = scratch("set");
+        let dir = scratch("files-set");
         std::fs::write(dir.join("a"), b"old a").unwrap();
         {
             let mut set = OutputSet::new();
