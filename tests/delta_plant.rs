@@ -498,14 +498,7 @@ fn cli_names_the_line_and_column_of_a_malformed_csv_and_writes_nothing() {
     let run = |body: &str| {
         let input = dir.join("commands.csv");
         std::fs::write(&input, body).unwrap();
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-            .args(["plant", "--input"])
-            .arg(&input)
-            .arg("--out")
-            .arg(&out)
-            .env("RUST_BACKTRACE", "0")
-            .output()
-            .unwrap();
+        let o = common::plant_cli(&input, &out, &[]);
         assert!(!o.status.success());
         String::from_utf8_lossy(&o.stderr).into_owned()
     };

@@ -2,6 +2,8 @@
 //! `MAX_STEP_S` (250 us), a gap longer than `MAX_GAP_S` or a file spanning more than `MAX_SPAN_S` is
 //! refused naming the line, the value and the bound, and a fault inside a gap fails the run.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
@@ -22,16 +24,7 @@ fn plant(dir: &Path, name: &str, body: &str, extra: &[&str]) -> (Output, PathBuf
     let input = dir.join(format!("{name}.csv"));
     let out = dir.join(format!("{name}.out.csv"));
     std::fs::write(&input, body).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        .args(["plant", "--input"])
-        .arg(&input)
-        .arg("--out")
-        .arg(&out)
-        .args(extra)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .unwrap();
-    (o, out)
+    (common::plant_cli(&input, &out, extra), out)
 }
 
 fn stderr(o: &Output) -> String {

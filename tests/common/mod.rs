@@ -62,6 +62,19 @@ pub fn deltaloop(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// `deltaloop plant --input INPUT --out OUT [extra]`, with backtraces off, to completion.
+pub fn plant_cli(input: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(["plant", "--input"])
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("running deltaloop plant")
+}
+
 /// The strings of a JSON array (a report's list of names or messages); panics, showing the value, where it
 /// is not an array of strings.
 pub fn strings(v: &serde_json::Value) -> Vec<&str> {
