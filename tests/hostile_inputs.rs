@@ -481,3 +481,122 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
         .is_char_device());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// An output on a file the same command reads (the scenario, the record being replayed, the counts of
+/// `--plant replay:`, the command CSV), named directly or through a link, is refused before any work, and
+/// the input is left byte for byte as it was.
+#[test]
+fn an_output_never_replaces_an_input() {
+    let dir = scratch("over-input");
+    let at = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let bin = || Command::new(env!("CARGO_BIN_EXE_deltaloop"));
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/main.toml"),
+        dir.join("sc.toml"),
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(dir.join("sc.toml"), dir.join("link.csv")).unwrap();
+    let made = |args: &[&str]| {
+        let o = bin().args(args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    made(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "300",
+        "--record",
+        &at("rec"),
+    ]);
+    made(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "300",
+        "--trace",
+        &at("t.csv"),
+    ]);
+    std::fs::write(
+        dir.join("cmd.csv"),
+        "t_s,u1_v,u2_v,u3_v\n0,0,0,0\n0.001,0,0,0\n",
+    )
+    .unwrap();
+    let replay = format!("replay:{}", at("t.csv"));
+    let (sc, link, rec, t, cmd) = (
+        at("sc.toml"),
+        at("link.csv"),
+        at("rec"),
+        at("t.csv"),
+        at("cmd.csv"),
+    );
+    let cases: Vec<(Vec<&str>, &str, &str)> = vec![
+        (
+            vec![
+                "run",
+                "--scenario",
+                &sc,
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "100",
+                "--trace",
+                &sc,
+            ],
+            "sc.toml",
+            "the same file as the input --scenario",
+        ),
+        (
+            vec![
+                "run",
+                "--scenario",
+                &sc,
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "100",
+                "--record",
+                &link,
+            ],
+            "sc.toml",
+            "the same file as the input --scenario",
+        ),
+        (
+            vec!["run", "--replay", &rec, "--trace", &rec],
+            "rec",
+            "the same file as the input --replay",
+        ),
+        (
+            vec![
+                "run", "--mode", "lockstep", "--cycles", "200", "--plant", &replay, "--trace", &t,
+            ],
+            "t.csv",
+            "the same file as the input --plant replay:",
+        ),
+        (
+            vec!["plant", "--input", &cmd, "--out", &cmd],
+            "cmd.csv",
+            "the same file as the input --input",
+        ),
+    ];
+    for (args, input, want) in &cases {
+        let before = std::fs::read(dir.join(input)).unwrap();
+        let o = bin()
+            .args(args)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(
+            std::fs::read(dir.join(input)).unwrap(),
+            before,
+            "{args:?} changed {input}"
+        );
+    }
+    // the record still replays
+    made(&["run", "--replay", &at("rec")]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -374,7 +374,11 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     }
     // one substep per `advance`: `simulate` takes as many as each gap needs
     let mut plant = DeltaPlant::new(&params, config, 1).context("cannot build the plant")?;
-    crate::report::check_output_path(&args.out).context("--out")?;
+    let mut inputs = vec![("--input", args.input.clone())];
+    if let Some(c) = &args.config {
+        inputs.push(("--config", c.clone()));
+    }
+    crate::report::files::check_output_paths(&[("--out", args.out.clone())], &inputs)?;
     let mut input = CommandReader::open(&args.input)?;
     // streamed into a temporary beside --out, renamed over it only when every row is written
     let mut outputs = crate::report::OutputSet::new();

@@ -1,7 +1,7 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
 use crate::cli::loops::WaitArgs;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::report::files::OutputSet;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -331,7 +331,8 @@ pub fn execute_watching(
     };
     apply(args, &mut s)?;
     // every output path is checked before the run: a bad one costs nothing
-    check_trace_and_out(args)?;
+    let params = s.robot.params_file.clone();
+    check_trace_and_out(args, params.as_deref())?;
     let header = match &args.record {
         Some(_) => Some(crate::cli::replay::header(&mut s)?),
         None => None,
@@ -402,13 +403,34 @@ pub fn execute_watching(
 }
 
 /// Checks the paths `--record FILE`, `--trace FILE` and `--out DIR` will write (creating the folder),
-/// before the run: a bad one costs nothing, and no two of them may be the same file (the later would
-/// replace the earlier: a record lost under its own trace, say).
+/// before the run: a bad one costs nothing, no two of them may be the same file (the later would
+/// replace the earlier: a record lost under its own trace, say), and none may be a file the run reads
+/// (`--scenario`, `--config` or the scenario's `robot.params_file` as `params_file`, `--replay`,
+/// `--plant replay:FILE`).
 ///
 /// # Errors
-/// A path that cannot be written, a folder that cannot be created, or two outputs on one file, naming
-/// the flags.
-pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
+/// A path that cannot be written, a folder that cannot be created, or two outputs on one file or an
+/// output on an input, naming the flags.
+pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<()> {
+    let mut inputs: Vec<(&str, PathBuf)> = Vec::new();
+    let named = [
+        ("--scenario", args.scenario.clone()),
+        ("--config", args.config.clone()),
+        ("robot.params_file", params_file.map(Path::to_path_buf)),
+        ("--replay", args.replay.clone()),
+        (
+            "--plant replay:",
+            match &args.plant {
+                Some(crate::runtime::counts_replay::PlantSource::Replay(p)) => Some(p.clone()),
+                _ => None,
+            },
+        ),
+    ];
+    for (flag, path) in named {
+        if let Some(p) = path {
+            inputs.push((flag, p));
+        }
+    }
     let mut outputs: Vec<(&str, PathBuf)> = Vec::new();
     if let Some(path) = &args.record {
         outputs.push(("--record", path.clone()));
@@ -422,7 +444,7 @@ pub(crate) fn check_trace_and_out(args: &RunArgs) -> Result<()> {
             outputs.push(("--out", dir.join(name)));
         }
     }
-    crate::report::files::check_output_paths(&outputs)
+    crate::report::files::check_output_paths(&outputs, &inputs)
 }
 
 /// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the

@@ -55,6 +55,18 @@ pub enum OutputError {
         /// Its path.
         second: PathBuf,
     },
+    /// An output resolves to a file the same command reads: writing it would destroy the input.
+    #[error("{flag} {path}: the same file as the input {}: an output never replaces an input (give another file)", flag_and_path(input_flag, input))]
+    OverInput {
+        /// The output's flag.
+        flag: String,
+        /// Its path.
+        path: PathBuf,
+        /// The input's flag.
+        input_flag: String,
+        /// The input's path.
+        input: PathBuf,
+    },
     /// One [`OutputSet`] asked to write the same file twice.
     #[error("{path}: written twice by one command (two of its outputs name the same file)")]
     Twice {
@@ -159,6 +171,12 @@ pub fn check_output_path(path: &Path) -> Result<PathBuf, OutputError> {
     Ok(target)
 }
 
+/// `flag` and `path` as a command line spells them: `--scenario s.toml`, `--plant replay:t.csv`.
+fn flag_and_path(flag: &str, path: &Path) -> String {
+    let sep = if flag.ends_with(':') { "" } else { " " };
+    format!("{flag}{sep}{}", path.display())
+}
+
 /// The file a resolved target names, as one path however it was spelled: its folder canonical (`od`,
 /// `./od` and `od/../od` are one folder), its name as given.
 fn identity(target: &Path) -> PathBuf {
@@ -170,18 +188,42 @@ fn identity(target: &Path) -> PathBuf {
     folder.join(target.file_name().unwrap_or_default())
 }
 
-/// Checks the output paths of one command, each with the flag that names it, with [`check_output_path`],
-/// and that no two of them are the same file (followed through symlinks, however spelled): one would
-/// silently replace the other.
+/// Checks the output paths of one command, each with the flag that names it, with [`check_output_path`]:
+/// that no two of them are the same file, and that none is one of the files it reads (`inputs`, each with
+/// its flag; followed through symlinks, however spelled): one would silently replace the other, or the
+/// input (a record under its own replay's trace, a scenario under a trace).
 ///
 /// # Errors
-/// The first path's [`OutputError`], with its flag; [`OutputError::SameFile`] naming both flags.
-pub fn check_output_paths(outputs: &[(&str, PathBuf)]) -> anyhow::Result<()> {
+/// The first path's [`OutputError`], with its flag; [`OutputError::SameFile`] or
+/// [`OutputError::OverInput`] naming both flags.
+pub fn check_output_paths(
+    outputs: &[(&str, PathBuf)],
+    inputs: &[(&str, PathBuf)],
+) -> anyhow::Result<()> {
     use anyhow::Context as _;
+    // an input that is not there (or not a plain path) is left to its reader's error
+    let read: Vec<(&str, &Path, PathBuf)> = inputs
+        .iter()
+        .filter_map(|(flag, p)| {
+            let target = check_output_path(p).ok()?;
+            target
+                .is_file()
+                .then(|| (*flag, p.as_path(), identity(&target)))
+        })
+        .collect();
     let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::with_capacity(outputs.len());
     for (flag, path) in outputs {
         let target = check_output_path(path).with_context(|| flag.to_string())?;
         let id = identity(&target);
+        if let Some((input_flag, input, _)) = read.iter().find(|(_, _, other)| *other == id) {
+            return Err(OutputError::OverInput {
+                flag: flag.to_string(),
+                path: path.clone(),
+                input_flag: input_flag.to_string(),
+                input: input.to_path_buf(),
+            }
+            .into());
+        }
         if let Some((first_flag, first, _)) = seen.iter().find(|(_, _, other)| *other == id) {
             return Err(OutputError::SameFile {
                 first_flag: first_flag.to_string(),
@@ -472,28 +514,57 @@ pub(crate) mod tests {
         std::fs::create_dir_all(dir.join("od")).unwrap();
         std::os::unix::fs::symlink("od/t.csv", dir.join("alias")).unwrap();
         let spelled = |p: &str| dir.join(p);
-        let e = check_output_paths(&[
-            ("--record", spelled("od/t.csv")),
-            ("--trace", spelled("od/../od/./t.csv")),
-        ])
+        let e = check_output_paths(
+            &[
+                ("--record", spelled("od/t.csv")),
+                ("--trace", spelled("od/../od/./t.csv")),
+            ],
+            &[],
+        )
         .unwrap_err();
         let msg = e.to_string();
         assert!(
             msg.contains("--trace") && msg.contains("the same file as --record"),
             "{msg}"
         );
-        let e = check_output_paths(&[
-            ("--trace", spelled("od/t.csv")),
-            ("--record", spelled("alias")),
-        ])
+        let e = check_output_paths(
+            &[
+                ("--trace", spelled("od/t.csv")),
+                ("--record", spelled("alias")),
+            ],
+            &[],
+        )
         .unwrap_err();
         assert!(e.to_string().contains("--record"), "{e}");
         // distinct files pass, and nothing was written by the checks
-        check_output_paths(&[
-            ("--trace", spelled("od/t.csv")),
-            ("--record", spelled("od/r.bin")),
-        ])
+        check_output_paths(
+            &[
+                ("--trace", spelled("od/t.csv")),
+                ("--record", spelled("od/r.bin")),
+            ],
+            &[],
+        )
         .unwrap();
+        // an output on a file the command reads: refused, through a link too; an absent input is the
+        // reader's business
+        std::fs::write(spelled("od/scenario.toml"), b"name = 'kept'").unwrap();
+        std::os::unix::fs::symlink("od/scenario.toml", dir.join("sc-link")).unwrap();
+        let inputs = [
+            ("--scenario", spelled("od/scenario.toml")),
+            ("--replay", spelled("od/missing.bin")),
+        ];
+        let e = check_output_paths(&[("--trace", spelled("sc-link"))], &inputs).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("the same file as the input --scenario"),
+            "{e}"
+        );
+        check_output_paths(&[("--trace", spelled("od/missing-not.bin"))], &inputs).unwrap();
+        assert_eq!(
+            std::fs::read(spelled("od/scenario.toml")).unwrap(),
+            b"name = 'kept'"
+        );
+        std::fs::remove_file(spelled("od/scenario.toml")).unwrap();
         // a set refuses a second output on a file it already holds, and writes neither
         {
             let mut set = OutputSet::new();
