@@ -236,12 +236,15 @@ fn the_clock_flag_chooses_the_runs_timebase() {
             "--json",
         ]
     };
+    // The report is printed whether or not the run held: on a loaded machine (a debug build, other tests)
+    // a short real-time run can miss every deadline, which fails it ("the run failed: ..."), and its
+    // report still says which timebase it ran on.
     let (ok, out, err) = common::deltaloop(&args("instant"));
-    assert!(ok, "{err}");
+    assert!(ok || err.contains("the run failed"), "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
     assert_eq!(v["clock"], "instant", "{v}");
     let (ok, out, err) = common::deltaloop(&args("tsc"));
-    if ok {
+    if ok || err.contains("the run failed") {
         let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
         assert_eq!(v["clock"], "tsc", "{v}");
     } else {
