@@ -42,6 +42,14 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // A closed standard output (`deltaloop ... --json | head`) ends the program quietly, as it ends any
+    // Unix filter, instead of a panic in `println!` on EPIPE (exit 101). Rust's runtime ignores SIGPIPE
+    // by default; this puts back the default action.
+    // SAFETY: `signal` with SIG_DFL only changes this process's disposition of SIGPIPE; it runs first in
+    // `main`, before any thread exists, and no handler code is installed.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

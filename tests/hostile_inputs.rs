@@ -580,6 +580,18 @@ fn an_output_never_replaces_an_input() {
             "the same file as the input --input",
         ),
     ];
+    // a record of a controller-only run could not be replayed (it holds no counts): refused before it runs
+    let o = bin()
+        .args([
+            "run", "--mode", "realtime", "--cycles", "300", "--plant", &replay, "--record",
+        ])
+        .arg(dir.join("prec"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--record with --plant replay:"), "{err}");
+    assert!(!dir.join("prec").exists());
     for (args, input, want) in &cases {
         let before = std::fs::read(dir.join(input)).unwrap();
         let o = bin()
@@ -599,4 +611,31 @@ fn an_output_never_replaces_an_input() {
     // the record still replays
     made(&["run", "--replay", &at("rec")]);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A standard output whose reader is gone (`deltaloop ... --json | head` once head has exited) ends the
+/// program by SIGPIPE, as any Unix filter, not by a panic in `println!` (exit 101).
+#[test]
+fn a_closed_standard_output_ends_quietly_not_by_a_panic() {
+    use std::os::unix::process::ExitStatusExt as _;
+    let (reader, writer) = std::io::pipe().unwrap();
+    // no reader from the start: the first write fails, whenever it comes
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args([
+            "design", "ppi", "--km", "4.03", "--tm", "0.0172", "--wn", "34", "--zeta", "0.7",
+        ])
+        .arg("--json")
+        .stdout(writer)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        o.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        o.status
+    );
 }

@@ -333,6 +333,15 @@ pub fn execute_watching(
     // every output path is checked before the run: a bad one costs nothing
     let params = s.robot.params_file.clone();
     check_trace_and_out(args, params.as_deref())?;
+    if let (Some(_), Some(crate::runtime::counts_replay::PlantSource::Replay(p))) =
+        (&args.record, &args.plant)
+    {
+        bail!(
+            "--record with --plant replay:{}: a record holds the scenario and the flags, not the replayed \
+             counts, so it could not be replayed; record with the simulated plant (--plant sim)",
+            p.display()
+        );
+    }
     let header = match &args.record {
         Some(_) => Some(crate::cli::replay::header(&mut s)?),
         None => None,

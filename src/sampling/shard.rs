@@ -186,6 +186,43 @@ mod tests {
         assert_eq!(Shard::parse("2/4").unwrap(), Shard { k: 2, n: 4 });
     }
 
+    /// The merged document is the one machine's, digit for digit: every float read back exactly
+    /// (serde_json's `float_roundtrip`; its default parser was off by an ulp on some, 12.728601317085733
+    /// read as ...731).
+    #[test]
+    fn merge_keeps_every_float_to_the_bit() {
+        let values: [f64; 5] = [
+            12.728601317085733,
+            0.1 + 0.2,
+            1e-300,
+            2.2250738585072014e-308,
+            98.76543210987654,
+        ];
+        let rows: Vec<Value> = values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| json!({"index": i, "xr_max": v}))
+            .collect();
+        let text = shard_json(
+            "results",
+            Value::Array(rows),
+            Some(Shard { k: 1, n: 1 }),
+            values.len(),
+        )
+        .to_string();
+        let doc: Value = serde_json::from_str(&text).unwrap();
+        let merged = merge(&[("a".into(), doc)]).unwrap();
+        let back: Vec<f64> = merged["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["xr_max"].as_f64().unwrap())
+            .collect();
+        for (v, b) in values.iter().zip(&back) {
+            assert_eq!(v.to_bits(), b.to_bits(), "{v:e} came back as {b:e}");
+        }
+    }
+
     #[test]
     fn merge_refuses_a_missing_shard() {
         let d = shard_json(

@@ -341,10 +341,25 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
     } else {
         0
     };
+    // a report that says how many latencies it holds (since `count`) and holds none measured no delay:
+    // its zeros are not a delay of 0 periods
+    if let Some(c) = doc.pointer("/e2e_latency_ns/count") {
+        if c.as_u64() == Some(0) {
+            bail!(
+                "{file}: e2e_latency_ns.count = 0: no D/A value reached the plant in that run, so it measured no loop delay to study"
+            );
+        }
+    }
     let mut out = Vec::new();
+    let mut p50 = 0.0;
     for q in ["p50", "p99"] {
         let key = format!("e2e_latency_ns.{q}");
         let ns = num(doc, &key, file)?;
+        if q == "p50" {
+            p50 = ns;
+        } else if ns < p50 {
+            bail!("{file}: e2e_latency_ns.p99 = {ns} ns is below its p50 of {p50} ns: not a run report's percentiles");
+        }
         let d = ns * 1e-9 / ts;
         if !(d.is_finite() && (0.0..=super::lockstep::MAX_DELAY_PERIODS).contains(&d)) {
             bail!(
@@ -426,4 +441,29 @@ pub fn headline(points: &[TsPoint], paper_error_counts: f64) -> Option<String> {
         best.max_abs_error_counts.unwrap_or(f64::NAN),
         paper_error_counts
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::run_sources;
+    use serde_json::json;
+
+    /// A run report with no latencies (`count` 0: no D/A value reached the plant) or with percentiles out
+    /// of order measured no loop delay: refused, not studied as a delay of 0 periods.
+    #[test]
+    fn a_run_report_that_measured_no_delay_is_refused() {
+        let report = |count: u64, p50: u64, p99: u64| {
+            json!({"ts_s": 3e-4, "miss_ratio": 0.0,
+                   "e2e_latency_ns": {"count": count, "p50": p50, "p99": p99, "p999": p99, "max": p99}})
+        };
+        let e = run_sources(&report(0, 0, 0), "r.json", 1e-6, 1e-2).unwrap_err();
+        assert!(e.to_string().contains("e2e_latency_ns.count = 0"), "{e}");
+        let e = run_sources(&report(10, 600_000, 150_000), "r.json", 1e-6, 1e-2).unwrap_err();
+        assert!(e.to_string().contains("below its p50"), "{e}");
+        let ok = run_sources(&report(10, 150_000, 600_000), "r.json", 1e-6, 1e-2).unwrap();
+        assert_eq!(ok.len(), 2);
+        assert!(
+            (ok[0].delay_periods - 0.5).abs() < 1e-12 && (ok[1].delay_periods - 2.0).abs() < 1e-12
+        );
+    }
 }
