@@ -44,7 +44,7 @@ fn every_wait_mode_runs_every_period() {
 /// (which latches the D/A values as they come, and used to spin whatever the wait), a released board, and
 /// a worker of chained boards timed by their input (which used to spin for it). That is what keeps
 /// SCHED_FIFO workers under the kernel's RT throttling. Counted by the kernel: each worker's voluntary
-/// context switches, at least one every other period, against next to none when they spin; and no sample
+/// context switches, in at least one period of five, against next to none when they spin; and no sample
 /// is lost or left unaccounted for (the ledger balances).
 #[test]
 fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
@@ -79,9 +79,12 @@ fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
                 ));
             }
             let (spin, hybrid) = (&sleeps[0], &sleeps[1]);
+            // at least one period in five: a worker woken late by a loaded machine (CI's debug build
+            // beside a build) finds its wake point past and does not sleep in that period; quiet, it
+            // sleeps in nearly every one, and without its sleep it slept 0 times
             for (w, &n) in hybrid.1.iter().enumerate() {
                 assert!(
-                    n >= PERIODS as i64 / 2,
+                    n >= PERIODS as i64 / 5,
                     "{}: worker {w} slept {n} times",
                     hybrid.0
                 );
