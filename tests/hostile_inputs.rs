@@ -207,6 +207,34 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
             vec!["run", "--mode", "lockstep", "--trace", looped],
             "levels of symlinks",
         ),
+        // a final run's length is bounded before the search starts, not found out in the middle of it
+        (
+            vec![
+                "bench",
+                "min-ts",
+                "--quick",
+                "--cycles",
+                "1000000000000",
+                "--out",
+                o,
+            ],
+            "--cycles 1000000000000 is out of range",
+        ),
+        // the same node loaded twice: which value wins would be a guess
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--load-ns",
+                "control=5",
+                "--load-ns",
+                "control=6",
+                "--out",
+                o,
+            ],
+            "already loaded by 'control=5'",
+        ),
         // an --out that is already a file: said what it is, not "File exists"
         (
             vec![

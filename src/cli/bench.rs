@@ -115,9 +115,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
     }
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
-    if cycles < 100 {
-        bail!("--cycles {cycles} is out of range: it must be >= 100");
-    }
+    crate::cli::budget::check_run_length("--cycles", cycles)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
         (cycles / 4).max(100)
     } else {

@@ -79,11 +79,20 @@ fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
 /// An item that is not NODE=NS, naming it.
 pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
     let mut load = [0u64; 4];
+    let mut given: [Option<&str>; 4] = [None; 4];
     for item in items {
         let (node, ns) = item
             .split_once('=')
             .with_context(|| format!("--load-ns '{item}' is not NODE=NS"))?;
-        load[node_index("--load-ns", item, node)?] = parse_ns("--load-ns", item, ns)?;
+        let i = node_index("--load-ns", item, node)?;
+        if let Some(first) = given[i] {
+            bail!(
+                "--load-ns '{item}': {} is already loaded by '{first}' (one --load-ns per node)",
+                NODES[i]
+            );
+        }
+        given[i] = Some(item);
+        load[i] = parse_ns("--load-ns", item, ns)?;
     }
     Ok(load)
 }
@@ -107,14 +116,24 @@ pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
     Ok((i, v))
 }
 
+/// A run length flag within [100, [`crate::scenario::MAX_CYCLES`]] periods (`bench min-ts` and `budget`).
+///
+/// # Errors
+/// Out of the range, naming the flag, the value and the bound.
+pub fn check_run_length(flag: &str, cycles: u64) -> Result<()> {
+    let max = crate::scenario::MAX_CYCLES;
+    if !(100..=max).contains(&cycles) {
+        bail!("{flag} {cycles} is out of range: it must be within [100, {max:e}] (periods of one run)");
+    }
+    Ok(())
+}
+
 /// Runs `deltaloop budget`.
 pub fn run(a: &BudgetArgs) -> Result<()> {
     let ts = a.ts.unwrap_or(20e-6);
     let ts_ns = crate::cli::loops::seconds_to_ns("--ts", ts)?;
     let cycles = a.cycles.unwrap_or(200_000);
-    if cycles < 100 {
-        bail!("--cycles {cycles} is out of range: it must be >= 100");
-    }
+    check_run_length("--cycles", cycles)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
         bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
@@ -123,9 +142,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let loops = a.loops.check()?;
     let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
     let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
-    if sweep_cycles < 100 {
-        bail!("--sweep-cycles {sweep_cycles} is out of range: it must be >= 100");
-    }
+    check_run_length("--sweep-cycles", sweep_cycles)?;
     let replay = loops.setup.replay.as_ref();
     if let Some(r) = replay {
         r.check_covers(cycles)?;

@@ -497,7 +497,8 @@ pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>>
 }
 
 /// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
-/// no D/A value ever reached the plant (every deadline missed), or every joint-sample faulted. The report is printed and written all the same.
+/// no D/A value ever reached the plant (every deadline missed), or every joint-sample faulted. The
+/// report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
     if let Some(p) = report.panics.first() {
         return Some(format!(
