@@ -323,13 +323,34 @@ pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
 /// [`execute`], calling `watch(periods_done)` from this thread a few times a second while the loop runs.
 pub fn execute_watching(
     args: &RunArgs,
-    mut watch: impl FnMut(u64) + Send,
+    watch: impl FnMut(u64) + Send,
 ) -> Result<(RunReport, Vec<String>)> {
+    execute_scenario(args, scenario_of(args)?, watch)
+}
+
+/// The effective scenario of `args`: its `--scenario` file (or the main job's) with the flags applied.
+///
+/// # Errors
+/// The file cannot be read or parsed, or a flag does not apply.
+pub fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     let mut s = match &args.scenario {
         Some(p) => Scenario::from_file(p)?,
         None => Scenario::default(),
     };
     apply(args, &mut s)?;
+    Ok(s)
+}
+
+/// [`execute_watching`] on `s`, the effective scenario of `args` ([`scenario_of`]), for a command that
+/// looked at it first.
+///
+/// # Errors
+/// As [`execute`].
+pub fn execute_scenario(
+    args: &RunArgs,
+    mut s: Scenario,
+    mut watch: impl FnMut(u64) + Send,
+) -> Result<(RunReport, Vec<String>)> {
     // every output path is checked before the run: a bad one costs nothing
     let params = s.robot.params_file.clone();
     check_trace_and_out(args, params.as_deref())?;

@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{apply, execute_watching, failure, RunArgs};
+use crate::cli::run::{execute_scenario, failure, scenario_of, RunArgs};
 use crate::runtime::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -82,15 +82,10 @@ fn vm_rss_kb() -> Option<u64> {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
-/// Refuses a soak whose loop time (`cycles * ts`, as the run will take them from the flags and the
-/// scenario) is shorter than [`SOAK_MIN_LOOP_S`], naming both and the product, before anything runs. A
+/// Refuses a soak whose loop time (`cycles * ts` of `s`, the effective scenario the run is then given)
+/// is shorter than [`SOAK_MIN_LOOP_S`], naming both and the product, before anything runs. A
 /// sampling time out of its range is left to the run's own check (which names it and its bounds).
-fn check_long_enough(ra: &RunArgs) -> Result<()> {
-    let mut s = match &ra.scenario {
-        Some(p) => Scenario::from_file(p)?,
-        None => Scenario::default(),
-    };
-    apply(ra, &mut s)?;
+fn check_long_enough(ra: &RunArgs, s: &Scenario) -> Result<()> {
     let ts = s.timing.ts_s;
     if !(ts.is_finite() && ts > 0.0)
         || (s.timing.cycles == 0 && !(s.timing.duration_s.is_finite() && s.timing.duration_s > 0.0))
@@ -137,12 +132,13 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         bail!("--trace and --out keep a row per period: a soak runs without them");
     }
     let ra = ra.with_main_job_setup(!args.no_harden);
-    check_long_enough(&ra)?;
+    let scenario = scenario_of(&ra)?;
+    check_long_enough(&ra, &scenario)?;
     let began = Instant::now();
     let mut rss = Rss::default();
     let mut next_read = began;
     let mut loop_start: Option<Instant> = None;
-    let (report, laws) = execute_watching(&ra, |k| {
+    let (report, laws) = execute_scenario(&ra, scenario, |k| {
         let now = Instant::now();
         if k > 0 && loop_start.is_none() {
             loop_start = Some(now);
