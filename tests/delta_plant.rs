@@ -276,10 +276,22 @@ fn whole_robot_stiction_holds_a_gravity_compensated_pose_with_an_offset() {
     let mut plant = DeltaPlant::new(&p, Configuration::WholeRobot, DEFAULT_SUBSTEPS).unwrap();
     let g = plant.gravity_torque().unwrap();
     assert!((g[0] / 10.0).abs() > 0.05);
+    let home = plant.home_joint_angles();
+    assert_eq!(home, plant.joint_angles(), "a new plant starts at home");
     plant.advance(0.05);
-    assert!(plant.joint_angles()[0] > 1e-4, "{:?}", plant.joint_angles());
+    assert!(
+        plant.joint_angles()[0] > home[0] + 1e-4,
+        "{:?}",
+        plant.joint_angles()
+    );
     // Gravity compensation plus 0.04 N m on each motor: held exactly.
     plant.reset();
+    assert_eq!(
+        plant.joint_angles(),
+        home,
+        "reset goes back to the home pose"
+    );
+    assert_eq!(plant.encoder_counts(), plant.home_counts());
     let ku = plant.drive().torque_per_volt_nm_per_v;
     plant.set_command_volts(g.map(|t| (t / 10.0 + 0.04) / ku));
     let q0 = plant.joint_angles();
