@@ -298,3 +298,67 @@ fn a_counts_replay_line_past_the_bound_is_refused() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The files of a folder, by name, with their bytes.
+fn folder_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            let bytes = std::fs::read(e.path()).unwrap();
+            (e.file_name().to_string_lossy().into_owned(), bytes)
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+/// Two deltaloops writing one `--out` folder at once interleaved their renames: once in 36 tries,
+/// report.json said 2100 cycles and trace.csv held 2400 rows. The folder is now locked while a command
+/// writes into it: with the lock held (here by the test, as another deltaloop would), every command that
+/// writes an `--out` folder is refused at once, naming the folder, and the set already there is left as
+/// it was; once the lock is released the next run writes its whole set.
+#[test]
+fn a_second_writer_of_an_out_folder_is_refused_and_the_set_there_is_kept() {
+    let dir = scratch("out-lock");
+    let out = dir.join("out");
+    let o = out.display().to_string();
+    let rec = dir.join("run.rec").display().to_string();
+    let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let lockstep =
+        |cycles: &str| v(&["run", "--mode", "lockstep", "--cycles", cycles, "--out", &o]);
+    let (code, err) = run(&[lockstep("300"), v(&["--record", &rec])].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let first = folder_files(&out);
+    assert_eq!(first.len(), 3, "{first:?}");
+    let held = std::fs::File::open(&out).unwrap();
+    held.try_lock().expect("the test takes the folder's lock");
+    for args in [
+        lockstep("400"),
+        v(&["run", "--replay", &rec, "--out", &o]),
+        v(&["joint", "--duration", "0.05", "--out", &o]),
+    ] {
+        let started = Instant::now();
+        let (code, err) = run(&args);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("--out {o}")) && err.contains("another deltaloop holds"),
+            "{args:?}: {err}"
+        );
+        // refused before its work, not when it comes to write
+        assert!(started.elapsed() < Duration::from_secs(10), "{args:?}");
+        assert!(folder_files(&out) == first, "{args:?}: the set changed");
+    }
+    drop(held);
+    let (code, err) = run(&lockstep("400"));
+    assert_eq!(code, Some(0), "{err}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["cycles"], 400);
+    let rows = std::fs::read_to_string(out.join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(rows, 401, "a header and a row per period");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -294,9 +294,9 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
 /// # Errors
 /// The folder or a file cannot be written, or a chart cannot be laid out.
 pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathBuf>> {
-    crate::report::files::create_output_folder("--out", dir)?;
     // every file or none: a failure on one leaves the earlier files as they were
     let mut set = crate::report::OutputSet::new();
+    set.lock_folder("--out", dir)?;
     let mut out = Vec::new();
     let mut add = |name: String, text: String| -> Result<()> {
         let p = dir.join(name);

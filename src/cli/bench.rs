@@ -93,7 +93,8 @@ pub struct MinTsArgs {
     /// A short run: 20000-cycle final runs, 0.3 s of noise recording (explicit flags still win).
     #[arg(long)]
     pub quick: bool,
-    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder.
+    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder
+    /// (locked while they are written: another deltaloop writing into it is refused).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// How many times the work bound is measured at the answer, for its median and range (default 5;

@@ -23,7 +23,8 @@ pub enum OnOff {
 /// Flags of `deltaloop joint`.
 #[derive(Debug, Args)]
 pub struct JointArgs {
-    /// Output folder for the per-run CSVs and the Fig. 6 SVGs (created if missing).
+    /// Output folder for the per-run CSVs and the Fig. 6 SVGs (created if missing; locked while the
+    /// study runs: another deltaloop writing into it is refused).
     #[arg(long, default_value = "out/joint")]
     pub out: PathBuf,
     /// Run only this scheme (default: both; ppi = P-PI, label 1; pppi = P-P-PI, label 2).
@@ -81,10 +82,11 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
     };
     cfg.validate().context("bad flag")?;
     let specs = selected_runs(args);
-    crate::report::files::create_output_folder("--out", &args.out)?;
-    let results = study::run_study(&cfg, &specs).context("running the single-joint study")?;
-    // every CSV and figure, or none: a failure on one leaves the earlier files as they were
+    // every CSV and figure, or none: a failure on one leaves the earlier files as they were; the folder
+    // is locked from before the study to the commit
     let mut set = study::output::OutputSet::new();
+    set.lock_folder("--out", &args.out)?;
+    let results = study::run_study(&cfg, &specs).context("running the single-joint study")?;
     let mut files = study::output::write_csvs(&mut set, &args.out, &results)?;
     files.extend(study::plots::write_figures(&mut set, &args.out, &results)?);
     set.commit().context("--out")?;

@@ -89,7 +89,8 @@ pub struct MarginsArgs {
     #[arg(long, value_enum, default_value = "zoh")]
     pub svf_method: SvfDiscretization,
     /// Folder for the Fig. 5 SVGs (fig5-a-nichols.svg, fig5-b-closed-loop-magnitude.svg,
-    /// fig5-c-closed-loop-phase.svg).
+    /// fig5-c-closed-loop-phase.svg; locked while they are written: another deltaloop writing into it is
+    /// refused).
     #[arg(long, default_value = "out/margins")]
     pub out: PathBuf,
     /// Do not draw the SVGs.
@@ -412,9 +413,9 @@ pub fn draw_fig5(cfg: &LoopConfig, out: &std::path::Path) -> anyhow::Result<Vec<
             )?,
         ),
     ];
-    crate::report::files::create_output_folder("--out", out)?;
     // the three panels or none: a failure on one leaves the earlier files as they were
     let mut set = OutputSet::new();
+    set.lock_folder("--out", out)?;
     let mut written = Vec::new();
     for (name, svg) in files {
         let path = out.join(name);

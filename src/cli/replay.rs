@@ -207,9 +207,8 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
     if format!("{bare:?}") != format!("{args:?}") {
         bail!("--replay takes only --trace, --out and --json: the record holds the scenario and the flags");
     }
-    check_trace_and_out(args, None)?;
+    let mut outputs = check_trace_and_out(args, None)?;
     let r = replay_file(path, args.trace.is_some() || args.out.is_some())?;
-    let mut outputs = OutputSet::new();
     if let Some(trace) = &r.trace {
         stage_trace_and_out(args, &mut outputs, trace, &r.report, || {
             let mut s = Scenario::from_toml_str(&r.header.scenario_toml, Path::new("/"))?;

@@ -116,7 +116,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "sim|replay:FILE")]
     pub plant: Option<crate::runtime::counts_replay::PlantSource>,
     /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
-    /// (created if needed). The main job (no subcommand) writes into out/run.
+    /// (created if needed). The folder is locked (flock) while the run lasts: another deltaloop writing
+    /// into it is refused. The main job (no subcommand) writes into out/run.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) and report what took effect.
@@ -351,9 +352,10 @@ pub fn execute_scenario(
     mut s: Scenario,
     mut watch: impl FnMut(u64) + Send,
 ) -> Result<(RunReport, Vec<String>)> {
-    // every output path is checked before the run: a bad one costs nothing
+    // every output path is checked before the run: a bad one costs nothing; all outputs or none (a
+    // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
-    check_trace_and_out(args, params.as_deref())?;
+    let mut outputs = check_trace_and_out(args, params.as_deref())?;
     if let (Some(_), Some(crate::runtime::counts_replay::PlantSource::Replay(p))) =
         (&args.record, &args.plant)
     {
@@ -396,8 +398,6 @@ pub fn execute_scenario(
         bar.set_position(k);
         watch(k);
     };
-    // all outputs or none: a failure on one leaves every earlier file as it was
-    let mut outputs = OutputSet::new();
     let report = match (&args.record, header) {
         (Some(path), Some(header)) => {
             let (report, figures) = crate::cli::replay::record_run(
@@ -436,12 +436,13 @@ pub fn execute_scenario(
 /// before the run: a bad one costs nothing, no two of them may be the same file (the later would
 /// replace the earlier: a record lost under its own trace, say), and none may be a file the run reads
 /// (`--scenario`, `--config` or the scenario's `robot.params_file` as `params_file`, `--replay`,
-/// `--plant replay:FILE`).
+/// `--plant replay:FILE`). Returns the (empty) set the outputs go into, holding the `--out` folder's
+/// lock ([`OutputSet::lock_folder`]) from now until it is committed or dropped.
 ///
 /// # Errors
-/// A path that cannot be written, a folder that cannot be created, or two outputs on one file or an
-/// output on an input, naming the flags.
-pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<()> {
+/// A path that cannot be written, a folder that cannot be created or is locked by another deltaloop,
+/// or two outputs on one file or an output on an input, naming the flags.
+pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<OutputSet> {
     let mut inputs: Vec<(&str, PathBuf)> = Vec::new();
     let named = [
         ("--scenario", args.scenario.clone()),
@@ -468,13 +469,15 @@ pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) ->
     if let Some(path) = &args.trace {
         outputs.push(("--trace", path.clone()));
     }
+    let mut set = OutputSet::new();
     if let Some(dir) = &args.out {
-        crate::report::files::create_output_folder("--out", dir)?;
+        set.lock_folder("--out", dir)?;
         for name in OUT_FILES {
             outputs.push(("--out", dir.join(name)));
         }
     }
-    crate::report::files::check_output_paths(&outputs, &inputs)
+    crate::report::files::check_output_paths(&outputs, &inputs)?;
+    Ok(set)
 }
 
 /// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the

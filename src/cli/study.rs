@@ -307,8 +307,8 @@ fn emit_folder(
 ) -> Result<()> {
     let text = serde_json::to_string_pretty(doc)?;
     if let Some(dir) = out {
-        crate::report::files::create_output_folder("--out", dir)?;
         let mut set = OutputSet::new();
+        set.lock_folder("--out", dir)?;
         set.add(
             &dir.join(format!("{stem}.json")),
             format!("{text}\n").as_bytes(),

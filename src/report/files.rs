@@ -8,6 +8,13 @@
 //! loop). Commands check all their output paths with [`check_output_paths`] before their work starts, so a
 //! bad path costs nothing, and two outputs on one file (however spelled) are refused there and again by
 //! the [`OutputSet`], so that one never silently replaces the other.
+//!
+//! A folder a command writes a set of files into (`--out DIR`) is created and locked by
+//! [`OutputSet::lock_folder`], the one way to get one: an exclusive `flock` on the folder itself (no lock
+//! file is added to it), held by the set until its files are renamed in or it is dropped. Two deltaloops
+//! writing one folder at once would otherwise interleave their renames and leave a mixed set (one run's
+//! report.json beside the other's trace.csv); the second is refused at once instead, with the folder's
+//! name, and the first one's set is left whole.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -72,6 +79,15 @@ pub enum OutputError {
     Twice {
         /// The file (after following symlinks).
         path: PathBuf,
+    },
+    /// Another deltaloop holds the lock of the output folder ([`OutputSet::lock_folder`]): it is writing
+    /// its own set of files there.
+    #[error("{flag} {}: another deltaloop holds this folder's lock (it is writing its files there): wait for it to end, or give another folder", folder.display())]
+    Locked {
+        /// The flag that named the folder.
+        flag: String,
+        /// The folder as given.
+        folder: PathBuf,
     },
     /// An I/O error while writing.
     #[error("{path}: {source}")]
@@ -239,11 +255,12 @@ pub fn check_output_paths(
 }
 
 /// Creates the folder `--out DIR` writes into (and its parents), refusing a path that is already
-/// something else (a regular file, a device) with what it is, rather than the bare `File exists`.
+/// something else (a regular file, a device) with what it is, rather than the bare `File exists`. Only
+/// [`OutputSet::lock_folder`] calls it: an output folder is always locked.
 ///
 /// # Errors
 /// The path is not a folder, or the folder cannot be created; the message names `flag` and the path.
-pub fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
+fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
     if let Ok(m) = std::fs::metadata(dir) {
         if !m.is_dir() {
             let what = if m.is_file() {
@@ -279,16 +296,65 @@ fn write_temporary(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 /// Several output files written all or none: [`OutputSet::add`] writes each into its temporary,
 /// [`OutputSet::commit`] renames them all over their targets. Dropped without a commit (an error on the
-/// way), it removes its temporaries and leaves every earlier file as it was.
+/// way), it removes its temporaries and leaves every earlier file as it was. The folders it was asked to
+/// lock ([`OutputSet::lock_folder`]) stay locked until then (after the renames, after the removals).
 #[derive(Debug, Default)]
 pub struct OutputSet {
     staged: Vec<(PathBuf, PathBuf)>,
+    /// The folders locked, canonical, each with the open folder that holds its `flock`. Declared after
+    /// `staged` and released by the fields' drop, after [`Drop`] removed the temporaries.
+    locks: Vec<(PathBuf, std::fs::File)>,
 }
 
 impl OutputSet {
     /// An empty set.
     pub fn new() -> OutputSet {
         OutputSet::default()
+    }
+
+    /// Creates the folder `flag` names (and its parents) and locks it for as long as this set lives: an
+    /// exclusive `flock` on the folder, released when the set is committed (after its renames) or
+    /// dropped. A command takes it before its work starts, so that a second deltaloop writing the same
+    /// folder is refused at once, before its work, and never interleaves its files with this one's.
+    /// Locking a folder the set already holds is a no-op.
+    ///
+    /// # Errors
+    /// The path is not a folder or cannot be created (`create_output_folder`);
+    /// [`OutputError::Locked`] when another process holds the lock (it is not waited for); the error of
+    /// a file system that cannot lock, naming the folder.
+    pub fn lock_folder(&mut self, flag: &str, dir: &Path) -> anyhow::Result<()> {
+        use std::os::unix::fs::OpenOptionsExt as _;
+        create_output_folder(flag, dir)?;
+        let cannot = |e: std::io::Error| {
+            anyhow::anyhow!(
+                "{flag} {}: cannot lock the folder against another deltaloop writing into it: {e}",
+                dir.display()
+            )
+        };
+        let id = std::fs::canonicalize(dir).map_err(cannot)?;
+        if self.locks.iter().any(|(locked, _)| *locked == id) {
+            return Ok(());
+        }
+        // O_DIRECTORY: should the path have been swapped for something else (a FIFO would block the
+        // open), the open fails at once; a folder opens read-only, and flock needs no more
+        let folder = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_DIRECTORY)
+            .open(&id)
+            .map_err(cannot)?;
+        match folder.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(OutputError::Locked {
+                    flag: flag.to_string(),
+                    folder: dir.to_path_buf(),
+                }
+                .into())
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(cannot(e)),
+        }
+        self.locks.push((id, folder));
+        Ok(())
     }
 
     /// `path` resolved ([`check_output_path`]), refused if the set already holds that file.
@@ -573,6 +639,40 @@ pub(crate) mod tests {
             assert!(matches!(e, OutputError::Twice { .. }), "{e}");
         }
         assert!(names(&dir.join("od")).is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Two sets on one folder: the second is refused at once, naming the folder, while the first holds
+    /// it (its set intact), and may lock it once the first has committed or been dropped.
+    #[test]
+    fn a_locked_folder_refuses_a_second_set_until_the_first_is_done() {
+        let dir = scratch("files-lock");
+        let out = dir.join("out");
+        let mut first = OutputSet::new();
+        first.lock_folder("--out", &out).unwrap();
+        // the same folder however spelled, in the same set: held already
+        first.lock_folder("--out", &dir.join("out/../out")).unwrap();
+        first.add(&out.join("a"), b"first a").unwrap();
+        first.add(&out.join("b"), b"first b").unwrap();
+        let mut second = OutputSet::new();
+        let e = second.lock_folder("--out", &out).unwrap_err().to_string();
+        assert!(
+            e.contains(&out.display().to_string()) && e.contains("another deltaloop holds"),
+            "{e}"
+        );
+        first.commit().unwrap();
+        assert_eq!(std::fs::read(out.join("a")).unwrap(), b"first a");
+        assert_eq!(names(&out), ["a", "b"]);
+        // released by the commit; a set dropped without one releases it too
+        second.lock_folder("--out", &out).unwrap();
+        drop(second);
+        let mut third = OutputSet::new();
+        third.lock_folder("--out", &out).unwrap();
+        third.add(&out.join("a"), b"third a").unwrap();
+        third.commit().unwrap();
+        assert_eq!(std::fs::read(out.join("a")).unwrap(), b"third a");
+        // the lock adds no file to the folder
+        assert_eq!(names(&out), ["a", "b"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
