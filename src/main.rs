@@ -43,24 +43,41 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     // A closed standard output (`deltaloop ... --json | head`) ends the program quietly, as it ends any
-    // Unix filter, instead of a panic in `println!` on EPIPE (exit 101). Rust's runtime ignores SIGPIPE
-    // by default; this puts back the default action.
+    // Unix filter, instead of an error on EPIPE. Rust's runtime ignores SIGPIPE by default; this puts
+    // back the default action. (Any other failed write, a full disk, is an error: `cli::write_stdout`.)
     // SAFETY: `signal` with SIG_DFL only changes this process's disposition of SIGPIPE; it runs first in
     // `main`, before any thread exists, and no handler code is installed.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    match run(Cli::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version (on stdout) and usage errors (on stderr) as clap prints them; a failed
+        // write of the help is an error like any other write's (a full disk), not a silent exit 0
         Err(e) => {
-            // The whole chain of causes on one line each, without a backtrace: errors here are about input.
-            eprintln!("error: {e}");
-            for cause in e.chain().skip(1) {
-                eprintln!("  caused by: {cause}");
+            return match e.print() {
+                Ok(()) => std::process::ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2)),
+                Err(io) => fail(&anyhow::anyhow!("writing standard output: {io}")),
             }
-            std::process::ExitCode::from(2)
         }
+    };
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => fail(&e),
     }
+}
+
+/// Prints `e` and the whole chain of its causes, one line each, without a backtrace (errors here are
+/// about input, or a write that failed), and gives exit code 2. A standard error that cannot be written
+/// either (a full disk) leaves the exit code to say it.
+fn fail(e: &anyhow::Error) -> std::process::ExitCode {
+    use std::io::Write as _;
+    let mut stderr = std::io::stderr().lock();
+    let _ = writeln!(stderr, "error: {e}");
+    for cause in e.chain().skip(1) {
+        let _ = writeln!(stderr, "  caused by: {cause}");
+    }
+    std::process::ExitCode::from(2)
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {

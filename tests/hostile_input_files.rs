@@ -43,14 +43,20 @@ fn sparse(name: &str, file: &str, len: u64) -> PathBuf {
 /// Runs the binary on `args` in `cwd`, output into files (a full pipe cannot stall it), polled with a
 /// 30 s deadline past which it is killed and the test fails. Returns the exit code and stderr.
 fn run(args: &[String]) -> (Option<i32>, String) {
+    run_with_stdout(args, None)
+}
+
+/// [`run`], its standard output into `stdout` if given (`/dev/full`, say).
+fn run_with_stdout(args: &[String], stdout: Option<std::fs::File>) -> (Option<i32>, String) {
     let dir = scratch("out");
     let err = dir.join("stderr");
+    let stdout = stdout.unwrap_or_else(|| std::fs::File::create(dir.join("stdout")).unwrap());
     let mut child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
         .args(args)
         .current_dir(&dir)
         .env("RUST_BACKTRACE", "0")
         .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("stdout")).unwrap())
+        .stdout(stdout)
         .stderr(std::fs::File::create(&err).unwrap())
         .spawn()
         .expect("the binary starts");
@@ -360,5 +366,43 @@ fn a_second_writer_of_an_out_folder_is_refused_and_the_set_there_is_kept() {
         .lines()
         .count();
     assert_eq!(rows, 401, "a header and a row per period");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A full disk on standard output (`deltaloop run --cycles 1000 > /dev/full`) panicked in `println!`
+/// (exit 101, "failed printing to stdout"): every command that prints now ends with one line naming the
+/// failed write, and exit 2.
+#[test]
+fn a_full_disk_on_standard_output_is_an_error_not_a_panic() {
+    let dir = scratch("dev-full");
+    let rec = dir.join("run.rec").display().to_string();
+    let words = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
+    let lockstep = "run --mode lockstep --cycles 1000";
+    let (code, err) = run(&words(&format!("{lockstep} --record {rec}")));
+    assert_eq!(code, Some(0), "{err}");
+    let cases = [
+        words(lockstep),
+        words(&format!("{lockstep} --json")),
+        words(&format!("run --replay {rec}")),
+        words("design ppi --km 4.03 --tm 0.0172 --wn 200 --zeta 0.7"),
+        words("margins --scheme ppi --km 4.03 --tm 0.0172 --kp 24.3 --kv 6 --tv 0.0172 --no-plots"),
+        words("--help"),
+    ];
+    let mut failures = Vec::new();
+    for args in cases {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .expect("/dev/full opens");
+        let (code, err) = run_with_stdout(&args, Some(full));
+        let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error")).collect();
+        if code != Some(2)
+            || err.contains("panicked")
+            || errors != ["error: writing standard output: No space left on device (os error 28)"]
+        {
+            failures.push(format!("{args:?}: exit {code:?}: {err}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
     let _ = std::fs::remove_dir_all(&dir);
 }

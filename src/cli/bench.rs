@@ -222,9 +222,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 }
             }
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                outln!("{}", serde_json::to_string_pretty(&report)?)?;
             } else {
-                print!("{}", report.table());
+                out!("{}", report.table())?;
             }
             Ok(())
         }
@@ -245,9 +245,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let fifo = check_harden(a.harden)?;
             let r = crate::bench::wakeup::run_wakeup(samples, period_ns, Some(core), fifo);
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?)?;
             } else {
-                print!("{}", r.table());
+                out!("{}", r.table())?;
             }
             Ok(())
         }

@@ -199,9 +199,9 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         t800: t800_projections(),
     };
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print!("{}", report.table());
+        out!("{}", report.table())?;
     }
     Ok(())
 }

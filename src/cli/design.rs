@@ -78,20 +78,20 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                     "scheme": "ppi", "kp": d.gains.kp, "kv": d.gains.kv, "tv": d.gains.tv_s,
                     "xr": d.xr, "tr_s": d.tr_s,
                 });
-                println!("{v}");
+                outln!("{v}")?;
             } else {
-                println!("P-PI design (eqs. 9, 10, 12, 13) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}", args.km, args.tm, args.wn, args.zeta);
-                println!("  Kp = {} 1/s", fixed(d.gains.kp, 4));
-                println!("  Kv = {}", fixed(d.gains.kv, 4));
-                println!("  Tv = {} s (= Tm)", fixed(d.gains.tv_s, 6));
-                println!(
+                outln!("P-PI design (eqs. 9, 10, 12, 13) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}", args.km, args.tm, args.wn, args.zeta)?;
+                outln!("  Kp = {} 1/s", fixed(d.gains.kp, 4))?;
+                outln!("  Kv = {}", fixed(d.gains.kv, 4))?;
+                outln!("  Tv = {} s (= Tm)", fixed(d.gains.tv_s, 6))?;
+                outln!(
                     "  XR = Kp Kv = {} (disturbance rejection factor)",
                     fixed(d.xr, 4)
-                );
-                println!(
+                )?;
+                outln!(
                     "  TR = max(Tm, 1/(zeta wn)) = {} s (recovery time)",
                     fixed(d.tr_s, 6)
-                );
+                )?;
             }
         }
         Scheme::Pppi => {
@@ -105,15 +105,15 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                     "scheme": "pppi", "kp": d.gains.kp, "kv": d.gains.kv, "ka": d.gains.ka,
                     "ta": d.gains.ta_s, "xr": d.xr, "tr_s": d.tr_s,
                 });
-                println!("{v}");
+                outln!("{v}")?;
             } else {
-                println!("P-P-PI design (eqs. 16-20) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}, XR = {}", args.km, args.tm, args.wn, args.zeta, xr);
-                println!("  Kp = {} 1/s (= wn/(2 zeta))", fixed(d.gains.kp, 4));
-                println!("  KA = {} (= (km XR/wn^2 - 1)/km)", fixed(d.gains.ka, 4));
-                println!("  Kv = {} 1/s (= XR/(Kp KA))", fixed(d.gains.kv, 4));
-                println!("  TA = {} s", fixed(d.gains.ta_s, 6));
-                println!("  XR = Kp Kv KA = {}", fixed(d.xr, 4));
-                println!("  TR = max(TA, 1/(zeta wn)) = {} s", fixed(d.tr_s, 6));
+                outln!("P-P-PI design (eqs. 16-20) for M(s) = {}/(s (1 + {} s)), wn = {} rad/s, zeta = {}, XR = {}", args.km, args.tm, args.wn, args.zeta, xr)?;
+                outln!("  Kp = {} 1/s (= wn/(2 zeta))", fixed(d.gains.kp, 4))?;
+                outln!("  KA = {} (= (km XR/wn^2 - 1)/km)", fixed(d.gains.ka, 4))?;
+                outln!("  Kv = {} 1/s (= XR/(Kp KA))", fixed(d.gains.kv, 4))?;
+                outln!("  TA = {} s", fixed(d.gains.ta_s, 6))?;
+                outln!("  XR = Kp Kv KA = {}", fixed(d.xr, 4))?;
+                outln!("  TR = max(TA, 1/(zeta wn)) = {} s", fixed(d.tr_s, 6))?;
             }
         }
         Scheme::Pid => {
@@ -125,12 +125,12 @@ pub fn run(args: &DesignArgs) -> anyhow::Result<()> {
                 let v = serde_json::json!({
                     "scheme": "pid", "kp": g.kp, "ki": g.ki, "kd": g.kd, "third_pole_rad_s": p,
                 });
-                println!("{v}");
+                outln!("{v}")?;
             } else {
-                println!("PID pole placement for M(s) = {}/(s (1 + {} s)): poles of s^2 + 2 {} {} s + {}^2 and s = -{}", args.km, args.tm, args.zeta, args.wn, args.wn, p);
-                println!("  kp = {} V/rad", fixed(g.kp, 4));
-                println!("  ki = {} V/(rad s)", fixed(g.ki, 4));
-                println!("  kd = {} V s/rad", fixed(g.kd, 6));
+                outln!("PID pole placement for M(s) = {}/(s (1 + {} s)): poles of s^2 + 2 {} {} s + {}^2 and s = -{}", args.km, args.tm, args.zeta, args.wn, args.wn, p)?;
+                outln!("  kp = {} V/rad", fixed(g.kp, 4))?;
+                outln!("  ki = {} V/(rad s)", fixed(g.ki, 4))?;
+                outln!("  kd = {} V s/rad", fixed(g.kd, 6))?;
             }
         }
     }

@@ -8,7 +8,6 @@ use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, Velocity
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use deltaloop_nodes::svf::SvfDiscretization;
-use std::io::Write as _;
 use std::path::PathBuf;
 
 /// Feedforward setting on the command line.
@@ -113,10 +112,5 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
             study::output::table(&results, &ratios)
         )
     };
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
-        // A closed pipe (`deltaloop joint | head`) is not an error of the study.
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing to stdout"),
-        _ => Ok(()),
-    }
+    out!("{text}")
 }

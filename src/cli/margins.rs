@@ -270,38 +270,39 @@ fn fmt_opt(v: Option<f64>, unit: &str, scale: f64, digits: usize) -> String {
     }
 }
 
-fn print_margins(m: &Margins) {
-    println!(
+fn print_margins(m: &Margins) -> anyhow::Result<()> {
+    outln!(
         "  phase margin   {}",
         fmt_opt(m.phase_margin_deg, "deg", 1.0, 2)
-    );
-    println!(
+    )?;
+    outln!(
         "  crossover      {}",
         fmt_opt(m.crossover_rad_s, "rad/s", 1.0, 1)
-    );
-    println!(
+    )?;
+    outln!(
         "  delay margin   {}",
         fmt_opt(m.delay_margin_s, "ms", 1e3, 3)
-    );
+    )?;
     match (m.gain_margin, m.phase_crossover_rad_s) {
-        (Some(g), Some(w)) => println!(
+        (Some(g), Some(w)) => outln!(
             "  gain margin    {:.3} ({:.2} dB) at {:.1} rad/s",
             g,
             20.0 * g.log10(),
             w
-        ),
-        _ => println!("  gain margin    infinite (phase never reaches -180 deg)"),
+        )?,
+        _ => outln!("  gain margin    infinite (phase never reaches -180 deg)")?,
     }
     if m.gain_crossings.len() > 1 {
         for c in &m.gain_crossings {
-            println!(
+            outln!(
                 "    crossing at {:.1} rad/s: PM {:.2} deg, delay margin {:.3} ms",
                 c.w_rad_s,
                 c.phase_margin_deg,
                 c.delay_margin_s * 1e3
-            );
+            )?;
         }
     }
+    Ok(())
 }
 
 fn describe(cfg: &LoopConfig) -> String {
@@ -451,25 +452,25 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
             .iter()
             .map(|(ts, xr)| json!({"ts_s": ts, "max_stable_xr": opt(*xr)}))
             .collect();
-        println!(
+        outln!(
             "{}",
             json!({ "svf_method": format!("{method:?}"), "sweep": v })
-        );
+        )?;
     } else {
-        println!(
+        outln!(
             "largest stable XR (P-P-PI, km {}, Tm {} s, wn {} rad/s, zeta {}, filter wn_f {:.2} zeta_f {} {:?}; TA = Tm, no amplifier, {} samples of command delay)",
             model.km, model.tm_s, spec.wn_rad_s, spec.zeta, svf.wn_rad_s, svf.zeta, method, args.delay_samples
-        );
-        println!("  Ts (ms)   max stable XR");
+        )?;
+        outln!("  Ts (ms)   max stable XR")?;
         for (ts, xr) in rows {
-            println!(
+            outln!(
                 "  {:7.3}   {}",
                 ts * 1e3,
                 xr.map_or(
                     "none (unstable at the minimum XR)".to_string(),
                     |x| format!("{x:.2}")
                 )
-            );
+            )?;
         }
     }
     Ok(())
@@ -531,35 +532,35 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
                 .map(|f| f.display().to_string())
                 .collect::<Vec<_>>()),
         );
-        println!("{obj}");
+        outln!("{obj}")?;
         return Ok(());
     }
-    println!("{}", describe(&cfg));
-    println!("continuous-time loop:");
-    print_margins(&cont);
-    println!(
+    outln!("{}", describe(&cfg))?;
+    outln!("continuous-time loop:")?;
+    print_margins(&cont)?;
+    outln!(
         "  closed loop    {} (poles: {})",
         if cont_stable { "stable" } else { "UNSTABLE" },
         poles_text(&cont_poles)
-    );
+    )?;
     if let Some(s) = &sampled {
         let method = args.svf_method;
-        println!(
+        outln!(
             "sampled loop, Ts = {} ms (ZOH plant, Tustin PI, filter {:?}, {} samples of command delay, frequencies up to Nyquist {:.0} rad/s):",
             s.ts_s * 1e3,
             method,
             args.delay_samples,
             std::f64::consts::PI / s.ts_s
-        );
-        print_margins(&s.margins);
-        println!(
+        )?;
+        print_margins(&s.margins)?;
+        outln!(
             "  closed loop    {} (max |z| = {:.5})",
             if s.stable { "stable" } else { "UNSTABLE" },
             s.max_pole_modulus
-        );
+        )?;
     }
     for f in files {
-        println!("wrote {}", f.display());
+        outln!("wrote {}", f.display())?;
     }
     Ok(())
 }

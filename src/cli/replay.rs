@@ -224,9 +224,9 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
     }
     outputs.commit()?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r.report)?);
+        outln!("{}", serde_json::to_string_pretty(&r.report)?)?;
     } else {
-        println!(
+        outln!(
             "replay of {} ({} {} {}, Ts = {} ns, recorded by deltaloop {})",
             path.display(),
             r.header.placement,
@@ -234,8 +234,8 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
             r.header.policy,
             r.header.ts_ns,
             r.header.deltaloop
-        );
-        print!("{}", r.report.table());
+        )?;
+        out!("{}", r.report.table())?;
     }
     if !r.report.matches_record {
         bail!(

@@ -572,20 +572,20 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     let (report, laws) = execute(args)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         for l in &laws {
-            println!("{l}");
+            outln!("{l}")?;
         }
-        print!("{}", report.table());
+        out!("{}", report.table())?;
         if let Some(p) = &args.trace {
-            println!("trace written to {}", p.display());
+            outln!("trace written to {}", p.display())?;
         }
         if let Some(d) = &args.out {
-            println!(
+            outln!(
                 "report.json, trace.csv and tracking.svg written to {}",
                 d.display()
-            );
+            )?;
         }
     }
     if let Some(why) = failure(&report) {

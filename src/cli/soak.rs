@@ -198,18 +198,18 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             wall_s,
             failures: failures.clone(),
         };
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
         for l in &laws {
-            println!("{l}");
+            outln!("{l}")?;
         }
-        print!("{}", report.table());
-        print!("{}", ledger.table());
-        println!(
+        out!("{}", report.table())?;
+        out!("{}", ledger.table())?;
+        outln!(
             "resident memory: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB, limit {} kB)",
             rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb
-        );
-        println!(
+        )?;
+        outln!(
             "soak: {} periods in {:.1} s of wall time: {}",
             report.cycles,
             wall_s,
@@ -218,7 +218,7 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             } else {
                 "FAILED"
             }
-        );
+        )?;
     }
     if !failures.is_empty() {
         bail!("the soak failed: {}", failures.join("; "));

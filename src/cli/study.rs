@@ -270,9 +270,9 @@ fn emit(doc: &Value, json: bool, table: &str, out: Option<&Path>) -> Result<()> 
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if json {
-        println!("{text}");
+        outln!("{text}")?;
     } else {
-        print!("{table}");
+        out!("{table}")?;
     }
     Ok(())
 }
@@ -288,7 +288,7 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
     match &m.out {
         Some(p) => write_atomic(p, format!("{text}\n").as_bytes())
             .with_context(|| format!("writing {}", p.display()))?,
-        None => println!("{text}"),
+        None => outln!("{text}")?,
     }
     Ok(())
 }
@@ -320,9 +320,9 @@ fn emit_folder(
         set.commit().context("--out")?;
     }
     if json {
-        println!("{text}");
+        outln!("{text}")?;
     } else {
-        print!("{table}");
+        out!("{table}")?;
     }
     Ok(())
 }
