@@ -29,6 +29,8 @@ enum Command {
     Plant(cli::plant::PlantArgs),
     /// Run the partitioned loop (plant, encoder, control and D/A boards on pinned workers) against the
     /// simulated DELTA robot. With no subcommand at all, deltaloop runs this on the main-job scenario.
+    /// Ctrl-C stops it cleanly: the report of the periods that ran is printed and written, and it exits
+    /// 130.
     Run(cli::run::RunArgs),
     /// Benchmarks: `bench min-ts` finds the shortest sampling time each placement and policy sustains.
     Bench(cli::bench::BenchArgs),
@@ -37,7 +39,8 @@ enum Command {
     /// What the cycle time buys: largest stable XR, tracking error against Ts, section V, robustness.
     Study(cli::study::StudyArgs),
     /// A long real-time run (1e8 periods by default, the main job's setup): every sample accounted for,
-    /// every miss by cause, resident memory flat; exits non-zero if any of it fails.
+    /// every miss by cause, resident memory flat; exits non-zero if any of it fails (130 if Ctrl-C
+    /// stopped it).
     Soak(cli::soak::SoakArgs),
 }
 
@@ -68,14 +71,18 @@ fn main() -> std::process::ExitCode {
 }
 
 /// Prints `e` and the whole chain of its causes, one line each, without a backtrace (errors here are
-/// about input, or a write that failed), and gives exit code 2. A standard error that cannot be written
-/// either (a full disk) leaves the exit code to say it.
+/// about input, or a write that failed), and gives exit code 2, or 130 for a run the user interrupted
+/// (`cli::run::Interrupted`). A standard error that cannot be written either (a full disk) leaves the
+/// exit code to say it.
 fn fail(e: &anyhow::Error) -> std::process::ExitCode {
     use std::io::Write as _;
     let mut stderr = std::io::stderr().lock();
     let _ = writeln!(stderr, "error: {e}");
     for cause in e.chain().skip(1) {
         let _ = writeln!(stderr, "  caused by: {cause}");
+    }
+    if e.downcast_ref::<cli::run::Interrupted>().is_some() {
+        return std::process::ExitCode::from(cli::run::Interrupted::EXIT_CODE);
     }
     std::process::ExitCode::from(2)
 }

@@ -296,40 +296,50 @@ fn interrupt_stops_every_worker_at_the_same_period_and_reports() {
     }
 }
 
+/// Ctrl-C ends a run cleanly: every worker stopped, the D/A output at zero, the report of what ran
+/// printed and written. The run did not do what was asked: it used to exit 0 all the same; it now exits
+/// 130 (the shell's status for Ctrl-C) and says on stderr how many of its periods ran.
 #[cfg(unix)]
 #[test]
-fn ctrl_c_on_the_binary_ends_cleanly_with_the_report() {
+fn ctrl_c_on_the_binary_ends_cleanly_with_the_report_and_exit_130() {
     let _g = serial();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-        // lockstep: a loaded machine can make a real-time run fault (the robot falls onto a joint stop
-        // while the watchdog holds zero), which fails the run; the interrupt is what is tested here
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--cycles",
-            "100000000",
-            "--ts",
-            "20e-6",
-            "--json",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    // SAFETY: kill with a valid pid of our own child and a valid signal number.
-    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
-    assert_eq!(rc, 0);
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let dir = std::env::temp_dir().join(format!("deltaloop-ctrl-c-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out_dir = dir.display().to_string();
+    // lockstep: a loaded machine can make a real-time run fault (the robot falls onto a joint stop
+    // while the watchdog holds zero), which fails the run; the interrupt is what is tested here
+    let out = common::interrupted(
+        &[
+            "run", "--mode", "lockstep", "--cycles", "5000000", "--ts", "20e-6", "--json", "--out",
+            &out_dir,
+        ],
+        Duration::from_millis(1500),
     );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["interrupted"], true);
-    assert!(v["cycles"].as_u64().unwrap() < 100_000_000);
+    let cycles = v["cycles"].as_u64().unwrap();
+    assert!(cycles < 5_000_000, "{cycles}");
+    assert!(
+        err.contains(&format!(
+            "error: the run was interrupted after {cycles} of 5000000 periods"
+        )),
+        "{err}"
+    );
+    // the report written is the one printed, and the trace has a row per period that ran
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        (&written["interrupted"], &written["cycles"]),
+        (&v["interrupted"], &v["cycles"])
+    );
+    let rows = std::fs::read_to_string(dir.join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64;
+    assert_eq!(rows, cycles + 1, "a header and a row per period");
+    std::fs::remove_dir_all(&dir).unwrap();
     assert_eq!(v["final_dac_codes"], serde_json::json!([0, 0, 0]));
     for key in [
         "placement",

@@ -88,3 +88,39 @@ fn a_soak_too_short_for_two_memory_readings_is_refused_before_it_runs() {
         assert!(took.as_secs_f64() < 1.5, "{args:?}: {took:?}: it ran");
     }
 }
+
+/// A soak ended by Ctrl-C exits 130 as `run` does (it exited 2, "the soak failed: ... interrupted"): its
+/// report and ledger are printed, the interruption is among its failures, and stderr says how many
+/// periods ran. Ts = 1 ms and the sleeping wait keep it light; it is interrupted long before its end.
+#[test]
+fn a_soak_ended_by_ctrl_c_exits_130_with_its_report() {
+    let out = common::interrupted(
+        &[
+            "soak",
+            "--no-harden",
+            "--wait",
+            "sleep",
+            "--cycles",
+            "100000",
+            "--ts",
+            "1e-3",
+            "--json",
+        ],
+        std::time::Duration::from_millis(1500),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
+    assert_eq!(v["run"]["interrupted"], true);
+    let cycles = v["run"]["cycles"].as_u64().unwrap();
+    let said = format!("interrupted after {cycles} of 100000 periods");
+    assert!(
+        common::strings(&v["failures"]).contains(&said.as_str()),
+        "{}",
+        v["failures"]
+    );
+    assert!(
+        err.contains(&format!("error: the soak was {said}")),
+        "{err}"
+    );
+}

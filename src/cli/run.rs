@@ -316,6 +316,40 @@ pub fn interrupt_flag() -> &'static AtomicBool {
     &INTERRUPT
 }
 
+/// A run the user interrupted (Ctrl-C, SIGINT: [`interrupt_flag`]) before its last period: it did not do
+/// what was asked. Its report, of the periods that ran, is printed and written all the same; the command
+/// then ends with this error, and deltaloop with [`Interrupted::EXIT_CODE`] rather than 0.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{what} was interrupted after {done} of {requested} periods (its report is of those){}",
+    also.as_ref().map_or(String::new(), |a| format!("; {a}"))
+)]
+pub struct Interrupted {
+    /// What was interrupted: `the run`, `the soak`.
+    pub what: &'static str,
+    /// Periods run.
+    pub done: u64,
+    /// Periods asked for.
+    pub requested: u64,
+    /// What else went wrong, if anything (the run's [`failure`], the soak's failed checks).
+    pub also: Option<String>,
+}
+
+impl Interrupted {
+    /// 128 + SIGINT: the shell's exit status of a command that Ctrl-C ended.
+    pub const EXIT_CODE: u8 = 130;
+
+    /// The interruption of the run `report` tells of, if it was interrupted; `also` as its field.
+    pub fn of(what: &'static str, report: &RunReport, also: Option<String>) -> Option<Interrupted> {
+        report.interrupted.then_some(Interrupted {
+            what,
+            done: report.cycles,
+            requested: report.cycles_requested,
+            also,
+        })
+    }
+}
+
 /// Runs a scenario with flags applied, showing progress; returns the report and the scenario's joint laws.
 pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
     execute_watching(args, |_| {})
@@ -588,8 +622,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
             )?;
         }
     }
-    if let Some(why) = failure(&report) {
-        bail!("the run failed: {why}");
+    let failed = failure(&report).map(|why| format!("the run failed: {why}"));
+    if let Some(interrupted) = Interrupted::of("the run", &report, failed.clone()) {
+        return Err(interrupted.into());
+    }
+    if let Some(failed) = failed {
+        bail!("{failed}");
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{execute_scenario, failure, scenario_of, RunArgs};
+use crate::cli::run::{execute_scenario, failure, scenario_of, Interrupted, RunArgs};
 use crate::runtime::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -183,10 +183,13 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             rss.start_kb, rss.max_kb, args.rss_growth_kb
         ));
     }
-    if report.interrupted {
+    let checks_failed =
+        (!failures.is_empty()).then(|| format!("the soak failed: {}", failures.join("; ")));
+    let interrupted = Interrupted::of("the soak", &report, checks_failed);
+    if let Some(i) = &interrupted {
         failures.push(format!(
             "interrupted after {} of {} periods",
-            report.cycles, report.cycles_requested
+            i.done, i.requested
         ));
     }
     if ra.json {
@@ -219,6 +222,10 @@ pub fn run(args: &SoakArgs) -> Result<()> {
                 "FAILED"
             }
         )?;
+    }
+    // interrupted: exit 130 (as `run`), whatever else failed
+    if let Some(interrupted) = interrupted {
+        return Err(interrupted.into());
     }
     if !failures.is_empty() {
         bail!("the soak failed: {}", failures.join("; "));

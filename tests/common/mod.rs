@@ -62,6 +62,23 @@ pub fn deltaloop(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// Runs the `deltaloop` binary with `args`, sends it SIGINT (Ctrl-C) `after` its start, and waits for it
+/// to end: its status, stdout and stderr.
+pub fn interrupted(args: &[&str], after: std::time::Duration) -> Output {
+    let child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("running deltaloop");
+    std::thread::sleep(after);
+    // SAFETY: kill with the pid of our own child, not yet waited for, and a valid signal number.
+    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(rc, 0);
+    child.wait_with_output().expect("waiting for deltaloop")
+}
+
 /// `deltaloop plant --input INPUT --out OUT [extra]`, with backtraces off, to completion.
 pub fn plant_cli(input: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_deltaloop"))
