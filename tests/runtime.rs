@@ -266,6 +266,36 @@ fn slow_dac_gives_late_latches() {
     assert_no_lost_or_duplicated(&r);
 }
 
+/// The same slow D/A board from the command line: every period misses its deadline, yet D/A values
+/// are latched (late), and the run exited 0 (as `deltaloop run --ts 1e-6 --cycles 20000` did, latching a
+/// few values late at a period no machine meets). No period met its deadline: the run now fails, saying
+/// how many of how many periods missed, its report written all the same. 2000 periods (40 ms): long
+/// enough for latches, short enough that the following error stays far from its trip (a few % of it).
+#[test]
+fn a_run_in_which_every_period_missed_its_deadline_fails() {
+    let _g = serial();
+    let dir = common::fresh_out_dir("all-missed");
+    let args = format!(
+        "run --mode realtime --policy chained --placement split --ts 20e-6 --cycles 2000 \
+         --load-ns dac=40000 --out {}",
+        dir.display()
+    );
+    let (ok, _, err) = common::deltaloop(&args.split_whitespace().collect::<Vec<_>>());
+    assert!(!ok && !err.contains("panicked"), "{err}");
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let (missed, checked) = (&v["deadline_misses"], &v["deadlines_checked"]);
+    assert!(checked.as_u64().unwrap() > 0 && missed == checked, "{v}");
+    assert!(v["late_latches"].as_u64().unwrap() > 0, "{v}");
+    assert!(
+        err.contains(&format!(
+            "the run failed: no period met its deadline: {missed} of {checked} periods checked missed it"
+        )),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn interrupt_stops_every_worker_at_the_same_period_and_reports() {
     let _g = serial();
@@ -303,8 +333,7 @@ fn interrupt_stops_every_worker_at_the_same_period_and_reports() {
 #[test]
 fn ctrl_c_on_the_binary_ends_cleanly_with_the_report_and_exit_130() {
     let _g = serial();
-    let dir = std::env::temp_dir().join(format!("deltaloop-ctrl-c-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::fresh_out_dir("ctrl-c");
     let out_dir = dir.display().to_string();
     // lockstep: a loaded machine can make a real-time run fault (the robot falls onto a joint stop
     // while the watchdog holds zero), which fails the run; the interrupt is what is tested here

@@ -554,8 +554,10 @@ pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>>
         .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 
-/// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
-/// no D/A value ever reached the plant (every deadline missed), or every joint-sample faulted. The
+/// Why a finished run counts as failed, if it does (the first cause): a worker panicked, no period met
+/// its deadline (every one checked missed it: no D/A value reached the plant, or every one that did
+/// came late), the loop tripped, the plant faulted, a tracking error is not a number, or every
+/// joint-sample faulted. Misses in some periods only are the run's miss ratio, not a failure. The
 /// report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
     if let Some(p) = report.panics.first() {
@@ -563,6 +565,23 @@ pub fn failure(report: &RunReport) -> Option<String> {
             "worker {} panicked ({} at period {}: {}); every worker stopped, the D/A output is at zero",
             p.worker, p.node, p.period, p.message
         ));
+    }
+    // before a trip or a plant fault: a loop that never ran in time is their cause (the arm falls, the
+    // following error grows), never their consequence (a tripped loop still latches its zeros in time)
+    let (missed, checked) = (report.deadline_misses, report.deadlines_checked);
+    if checked > 0 && missed >= checked {
+        return Some(if report.e2e_latency_ns.count == 0 {
+            format!(
+                "no D/A value reached the plant: {missed} of {checked} periods checked missed their \
+                 deadline, the loop never closed"
+            )
+        } else {
+            format!(
+                "no period met its deadline: {missed} of {checked} periods checked missed it (the {} D/A \
+                 values latched came late), the loop never ran in time",
+                report.late_latches
+            )
+        });
     }
     if let Some(t) = &report.trip {
         // the first of the two is the cause: a trip makes the unbraked arm fall onto a stop later, a
@@ -582,12 +601,6 @@ pub fn failure(report: &RunReport) -> Option<String> {
         .find(|e| !e.is_finite())
     {
         return Some(format!("a tracking error is {e}, not a number"));
-    }
-    if report.deadline_misses > 0 && report.e2e_latency_ns.count == 0 {
-        return Some(format!(
-            "no D/A value reached the plant: all {} deadlines checked were missed, the loop never closed",
-            report.deadline_misses
-        ));
     }
     let samples = report.cycles.saturating_mul(3);
     if samples > 0 && report.faults >= samples {
@@ -636,6 +649,44 @@ pub fn run(args: &RunArgs) -> Result<()> {
 mod tests {
     use super::*;
     use crate::runtime::wait::WaitMode;
+
+    /// A run fails when no period met its deadline, whether no D/A value came (the old rule) or every
+    /// one came late (a real-time run at Ts = 1 us, which exited 0); misses in some periods only do not
+    /// fail it, nor does a run too short to check any deadline. The rule is on the report's counters, so
+    /// they are set here on the report of a short lockstep run (which meets every deadline).
+    #[test]
+    fn a_run_fails_when_no_period_met_its_deadline_and_only_then() {
+        let mut s = Scenario::default();
+        s.timing.mode = Mode::Lockstep;
+        s.timing.cycles = 200;
+        let built = s.build(false, None).unwrap();
+        let ok = run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).unwrap();
+        assert!(ok.deadlines_checked > 0 && ok.deadline_misses == 0);
+        assert_eq!(failure(&ok), None);
+        let with = |checked: u64, missed: u64, latched: u64| {
+            let mut r = ok.clone();
+            r.deadlines_checked = checked;
+            r.deadline_misses = missed;
+            r.late_latches = latched;
+            r.e2e_latency_ns.count = latched;
+            failure(&r)
+        };
+        assert_eq!(
+            with(19_999, 19_999, 745).as_deref(),
+            Some(
+                "no period met its deadline: 19999 of 19999 periods checked missed it (the 745 D/A \
+                 values latched came late), the loop never ran in time"
+            )
+        );
+        let none_came = with(100, 100, 0).unwrap();
+        assert!(
+            none_came.starts_with("no D/A value reached the plant: 100 of 100 periods"),
+            "{none_came}"
+        );
+        // one period in time, or nothing checked: not a failure
+        assert_eq!(with(19_999, 19_998, 745), None);
+        assert_eq!(with(0, 0, 0), None);
+    }
 
     /// The main job's setup fills only what the flags leave open.
     #[test]

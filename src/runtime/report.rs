@@ -199,7 +199,10 @@ pub struct RunReport {
     pub cycles_requested: u64,
     /// Whether the run was interrupted (Ctrl-C) and ended early.
     pub interrupted: bool,
-    /// D/A values not latched by their deadline (late or never), over the periods that can be checked.
+    /// Periods whose deadline was checked: every period the plant reached but the last `1 + depth` of
+    /// the D/A board (whose values could still be on their way when the run ended).
+    pub deadlines_checked: u64,
+    /// D/A values not latched by their deadline (late or never), over the `deadlines_checked` periods.
     pub deadline_misses: u64,
     /// The misses by cause (`host`, `os`, `own`, `unexplained`), summing to `deadline_misses`.
     pub misses_by_cause: MissesByCause,

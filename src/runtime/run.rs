@@ -570,6 +570,7 @@ fn collect(
         cycles: periods,
         cycles_requested: spec.cycles,
         interrupted,
+        deadlines_checked: checkable,
         deadline_misses: misses,
         misses_by_cause,
         noise,

@@ -62,6 +62,14 @@ pub fn deltaloop(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// `deltaloop-NAME-PID` in the temp folder, absent (removed if an earlier run left it): an `--out` folder
+/// for the command under test to create.
+pub fn fresh_out_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("deltaloop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
 /// Runs the `deltaloop` binary with `args`, sends it SIGINT (Ctrl-C) `after` its start, and waits for it
 /// to end: its status, stdout and stderr.
 pub fn interrupted(args: &[&str], after: std::time::Duration) -> Output {
