@@ -93,7 +93,8 @@ pub struct MinTsArgs {
     /// A short run: 20000-cycle final runs, 0.3 s of noise recording (explicit flags still win).
     #[arg(long)]
     pub quick: bool,
-    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder.
+    /// Write probes.csv, noise.csv (noise-model curves), noise-gaps.csv (raw gaps) and `bench-min-ts-<policy>.svg` into this folder
+    /// (locked while they are written: another deltaloop writing into it is refused).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// How many times the work bound is measured at the answer, for its median and range (default 5;
@@ -221,9 +222,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 }
             }
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+                outln!("{}", serde_json::to_string_pretty(&report)?)?;
             } else {
-                print!("{}", report.table());
+                out!("{}", report.table())?;
             }
             Ok(())
         }
@@ -244,9 +245,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let fifo = check_harden(a.harden)?;
             let r = crate::bench::wakeup::run_wakeup(samples, period_ns, Some(core), fifo);
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?)?;
             } else {
-                print!("{}", r.table());
+                out!("{}", r.table())?;
             }
             Ok(())
         }

@@ -116,7 +116,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "sim|replay:FILE")]
     pub plant: Option<crate::runtime::counts_replay::PlantSource>,
     /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
-    /// (created if needed). The main job (no subcommand) writes into out/run.
+    /// (created if needed). The folder is locked (flock) while the run lasts: another deltaloop writing
+    /// into it is refused. The main job (no subcommand) writes into out/run.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Try mlockall and SCHED_FIFO (priority 1-99, default 50) and report what took effect.
@@ -315,6 +316,40 @@ pub fn interrupt_flag() -> &'static AtomicBool {
     &INTERRUPT
 }
 
+/// A run the user interrupted (Ctrl-C, SIGINT: [`interrupt_flag`]) before its last period: it did not do
+/// what was asked. Its report, of the periods that ran, is printed and written all the same; the command
+/// then ends with this error, and deltaloop with [`Interrupted::EXIT_CODE`] rather than 0.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{what} was interrupted after {done} of {requested} periods (its report is of those){}",
+    also.as_ref().map_or(String::new(), |a| format!("; {a}"))
+)]
+pub struct Interrupted {
+    /// What was interrupted: `the run`, `the soak`.
+    pub what: &'static str,
+    /// Periods run.
+    pub done: u64,
+    /// Periods asked for.
+    pub requested: u64,
+    /// What else went wrong, if anything (the run's [`failure`], the soak's failed checks).
+    pub also: Option<String>,
+}
+
+impl Interrupted {
+    /// 128 + SIGINT: the shell's exit status of a command that Ctrl-C ended.
+    pub const EXIT_CODE: u8 = 130;
+
+    /// The interruption of the run `report` tells of, if it was interrupted; `also` as its field.
+    pub fn of(what: &'static str, report: &RunReport, also: Option<String>) -> Option<Interrupted> {
+        report.interrupted.then_some(Interrupted {
+            what,
+            done: report.cycles,
+            requested: report.cycles_requested,
+            also,
+        })
+    }
+}
+
 /// Runs a scenario with flags applied, showing progress; returns the report and the scenario's joint laws.
 pub fn execute(args: &RunArgs) -> Result<(RunReport, Vec<String>)> {
     execute_watching(args, |_| {})
@@ -351,9 +386,10 @@ pub fn execute_scenario(
     mut s: Scenario,
     mut watch: impl FnMut(u64) + Send,
 ) -> Result<(RunReport, Vec<String>)> {
-    // every output path is checked before the run: a bad one costs nothing
+    // every output path is checked before the run: a bad one costs nothing; all outputs or none (a
+    // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
-    check_trace_and_out(args, params.as_deref())?;
+    let mut outputs = check_trace_and_out(args, params.as_deref())?;
     if let (Some(_), Some(crate::runtime::counts_replay::PlantSource::Replay(p))) =
         (&args.record, &args.plant)
     {
@@ -396,8 +432,6 @@ pub fn execute_scenario(
         bar.set_position(k);
         watch(k);
     };
-    // all outputs or none: a failure on one leaves every earlier file as it was
-    let mut outputs = OutputSet::new();
     let report = match (&args.record, header) {
         (Some(path), Some(header)) => {
             let (report, figures) = crate::cli::replay::record_run(
@@ -436,12 +470,13 @@ pub fn execute_scenario(
 /// before the run: a bad one costs nothing, no two of them may be the same file (the later would
 /// replace the earlier: a record lost under its own trace, say), and none may be a file the run reads
 /// (`--scenario`, `--config` or the scenario's `robot.params_file` as `params_file`, `--replay`,
-/// `--plant replay:FILE`).
+/// `--plant replay:FILE`). Returns the (empty) set the outputs go into, holding the `--out` folder's
+/// lock ([`OutputSet::lock_folder`]) from now until it is committed or dropped.
 ///
 /// # Errors
-/// A path that cannot be written, a folder that cannot be created, or two outputs on one file or an
-/// output on an input, naming the flags.
-pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<()> {
+/// A path that cannot be written, a folder that cannot be created or is locked by another deltaloop,
+/// or two outputs on one file or an output on an input, naming the flags.
+pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<OutputSet> {
     let mut inputs: Vec<(&str, PathBuf)> = Vec::new();
     let named = [
         ("--scenario", args.scenario.clone()),
@@ -468,13 +503,15 @@ pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) ->
     if let Some(path) = &args.trace {
         outputs.push(("--trace", path.clone()));
     }
+    let mut set = OutputSet::new();
     if let Some(dir) = &args.out {
-        crate::report::files::create_output_folder("--out", dir)?;
+        set.lock_folder("--out", dir)?;
         for name in OUT_FILES {
             outputs.push(("--out", dir.join(name)));
         }
     }
-    crate::report::files::check_output_paths(&outputs, &inputs)
+    crate::report::files::check_output_paths(&outputs, &inputs)?;
+    Ok(set)
 }
 
 /// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the
@@ -517,8 +554,10 @@ pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>>
         .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 
-/// Why a finished run counts as failed, if it does: the plant faulted, a tracking error is not a number,
-/// no D/A value ever reached the plant (every deadline missed), or every joint-sample faulted. The
+/// Why a finished run counts as failed, if it does (the first cause): a worker panicked, no period met
+/// its deadline (every one checked missed it: no D/A value reached the plant, or every one that did
+/// came late), the loop tripped, the plant faulted, a tracking error is not a number, or every
+/// joint-sample faulted. Misses in some periods only are the run's miss ratio, not a failure. The
 /// report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
     if let Some(p) = report.panics.first() {
@@ -526,6 +565,23 @@ pub fn failure(report: &RunReport) -> Option<String> {
             "worker {} panicked ({} at period {}: {}); every worker stopped, the D/A output is at zero",
             p.worker, p.node, p.period, p.message
         ));
+    }
+    // before a trip or a plant fault: a loop that never ran in time is their cause (the arm falls, the
+    // following error grows), never their consequence (a tripped loop still latches its zeros in time)
+    let (missed, checked) = (report.deadline_misses, report.deadlines_checked);
+    if checked > 0 && missed >= checked {
+        return Some(if report.e2e_latency_ns.count == 0 {
+            format!(
+                "no D/A value reached the plant: {missed} of {checked} periods checked missed their \
+                 deadline, the loop never closed"
+            )
+        } else {
+            format!(
+                "no period met its deadline: {missed} of {checked} periods checked missed it (the {} D/A \
+                 values latched came late), the loop never ran in time",
+                report.late_latches
+            )
+        });
     }
     if let Some(t) = &report.trip {
         // the first of the two is the cause: a trip makes the unbraked arm fall onto a stop later, a
@@ -546,12 +602,6 @@ pub fn failure(report: &RunReport) -> Option<String> {
     {
         return Some(format!("a tracking error is {e}, not a number"));
     }
-    if report.deadline_misses > 0 && report.e2e_latency_ns.count == 0 {
-        return Some(format!(
-            "no D/A value reached the plant: all {} deadlines checked were missed, the loop never closed",
-            report.deadline_misses
-        ));
-    }
     let samples = report.cycles.saturating_mul(3);
     if samples > 0 && report.faults >= samples {
         return Some(format!(
@@ -569,24 +619,28 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     let (report, laws) = execute(args)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         for l in &laws {
-            println!("{l}");
+            outln!("{l}")?;
         }
-        print!("{}", report.table());
+        out!("{}", report.table())?;
         if let Some(p) = &args.trace {
-            println!("trace written to {}", p.display());
+            outln!("trace written to {}", p.display())?;
         }
         if let Some(d) = &args.out {
-            println!(
+            outln!(
                 "report.json, trace.csv and tracking.svg written to {}",
                 d.display()
-            );
+            )?;
         }
     }
-    if let Some(why) = failure(&report) {
-        bail!("the run failed: {why}");
+    let failed = failure(&report).map(|why| format!("the run failed: {why}"));
+    if let Some(interrupted) = Interrupted::of("the run", &report, failed.clone()) {
+        return Err(interrupted.into());
+    }
+    if let Some(failed) = failed {
+        bail!("{failed}");
     }
     Ok(())
 }
@@ -595,6 +649,44 @@ pub fn run(args: &RunArgs) -> Result<()> {
 mod tests {
     use super::*;
     use crate::runtime::wait::WaitMode;
+
+    /// A run fails when no period met its deadline, whether no D/A value came (the old rule) or every
+    /// one came late (a real-time run at Ts = 1 us, which exited 0); misses in some periods only do not
+    /// fail it, nor does a run too short to check any deadline. The rule is on the report's counters, so
+    /// they are set here on the report of a short lockstep run (which meets every deadline).
+    #[test]
+    fn a_run_fails_when_no_period_met_its_deadline_and_only_then() {
+        let mut s = Scenario::default();
+        s.timing.mode = Mode::Lockstep;
+        s.timing.cycles = 200;
+        let built = s.build(false, None).unwrap();
+        let ok = run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).unwrap();
+        assert!(ok.deadlines_checked > 0 && ok.deadline_misses == 0);
+        assert_eq!(failure(&ok), None);
+        let with = |checked: u64, missed: u64, latched: u64| {
+            let mut r = ok.clone();
+            r.deadlines_checked = checked;
+            r.deadline_misses = missed;
+            r.late_latches = latched;
+            r.e2e_latency_ns.count = latched;
+            failure(&r)
+        };
+        assert_eq!(
+            with(19_999, 19_999, 745).as_deref(),
+            Some(
+                "no period met its deadline: 19999 of 19999 periods checked missed it (the 745 D/A \
+                 values latched came late), the loop never ran in time"
+            )
+        );
+        let none_came = with(100, 100, 0).unwrap();
+        assert!(
+            none_came.starts_with("no D/A value reached the plant: 100 of 100 periods"),
+            "{none_came}"
+        );
+        // one period in time, or nothing checked: not a failure
+        assert_eq!(with(19_999, 19_998, 745), None);
+        assert_eq!(with(0, 0, 0), None);
+    }
 
     /// The main job's setup fills only what the flags leave open.
     #[test]

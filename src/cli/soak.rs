@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{execute_scenario, failure, scenario_of, RunArgs};
+use crate::cli::run::{execute_scenario, failure, scenario_of, Interrupted, RunArgs};
 use crate::runtime::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -183,10 +183,13 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             rss.start_kb, rss.max_kb, args.rss_growth_kb
         ));
     }
-    if report.interrupted {
+    let checks_failed =
+        (!failures.is_empty()).then(|| format!("the soak failed: {}", failures.join("; ")));
+    let interrupted = Interrupted::of("the soak", &report, checks_failed);
+    if let Some(i) = &interrupted {
         failures.push(format!(
             "interrupted after {} of {} periods",
-            report.cycles, report.cycles_requested
+            i.done, i.requested
         ));
     }
     if ra.json {
@@ -198,18 +201,18 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             wall_s,
             failures: failures.clone(),
         };
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
         for l in &laws {
-            println!("{l}");
+            outln!("{l}")?;
         }
-        print!("{}", report.table());
-        print!("{}", ledger.table());
-        println!(
+        out!("{}", report.table())?;
+        out!("{}", ledger.table())?;
+        outln!(
             "resident memory: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB, limit {} kB)",
             rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb
-        );
-        println!(
+        )?;
+        outln!(
             "soak: {} periods in {:.1} s of wall time: {}",
             report.cycles,
             wall_s,
@@ -218,7 +221,11 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             } else {
                 "FAILED"
             }
-        );
+        )?;
+    }
+    // interrupted: exit 130 (as `run`), whatever else failed
+    if let Some(interrupted) = interrupted {
+        return Err(interrupted.into());
     }
     if !failures.is_empty() {
         bail!("the soak failed: {}", failures.join("; "));

@@ -270,9 +270,9 @@ fn emit(doc: &Value, json: bool, table: &str, out: Option<&Path>) -> Result<()> 
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if json {
-        println!("{text}");
+        outln!("{text}")?;
     } else {
-        print!("{table}");
+        out!("{table}")?;
     }
     Ok(())
 }
@@ -288,7 +288,7 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
     match &m.out {
         Some(p) => write_atomic(p, format!("{text}\n").as_bytes())
             .with_context(|| format!("writing {}", p.display()))?,
-        None => println!("{text}"),
+        None => outln!("{text}")?,
     }
     Ok(())
 }
@@ -307,8 +307,8 @@ fn emit_folder(
 ) -> Result<()> {
     let text = serde_json::to_string_pretty(doc)?;
     if let Some(dir) = out {
-        crate::report::files::create_output_folder("--out", dir)?;
         let mut set = OutputSet::new();
+        set.lock_folder("--out", dir)?;
         set.add(
             &dir.join(format!("{stem}.json")),
             format!("{text}\n").as_bytes(),
@@ -320,9 +320,9 @@ fn emit_folder(
         set.commit().context("--out")?;
     }
     if json {
-        println!("{text}");
+        outln!("{text}")?;
     } else {
-        print!("{table}");
+        out!("{table}")?;
     }
     Ok(())
 }
