@@ -344,7 +344,8 @@ pub struct TrajectorySection {
     pub dwell_s: f64,
     /// First move starts at, s.
     pub start_s: f64,
-    /// Which joints move (the others hold their home angle).
+    /// Which joints move (the others hold their home angle): exactly three flags, one per joint.
+    #[serde(deserialize_with = "three_joints")]
     pub moving: [bool; 3],
 }
 
@@ -782,6 +783,18 @@ impl Scenario {
             warnings,
         })
     }
+}
+
+/// `trajectory.moving`: an array of exactly three flags, one per joint. (serde's `[bool; 3]` reads the
+/// first three of a longer array and drops the rest; a shorter one it refuses without saying which key.)
+fn three_joints<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[bool; 3], D::Error> {
+    let flags = Vec::<bool>::deserialize(d)?;
+    let n = flags.len();
+    flags.try_into().map_err(|_| {
+        serde::de::Error::custom(format!(
+            "trajectory.moving has {n} entries: it must have exactly 3 (one per joint)"
+        ))
+    })
 }
 
 /// `robot.configuration` as text: `whole-robot` (alias `whole`) or `sole-arm`. (The enum is

@@ -189,7 +189,42 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
     std::os::unix::fs::symlink(&loop_b, &loop_a).unwrap();
     std::os::unix::fs::symlink(&loop_a, &loop_b).unwrap();
     let looped = loop_a.to_str().unwrap();
+    let scenario = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let moving4 = scenario(
+        "moving4.toml",
+        "[trajectory]\nmoving = [true, false, true, true]\n",
+    );
+    let moving2 = scenario("moving2.toml", "[trajectory]\nmoving = [true, false]\n");
     let corpus: Vec<(Vec<&str>, &str)> = vec![
+        // a scenario's `moving` has one flag per joint: a fourth was dropped without a word
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &moving4,
+                "--out",
+                o,
+            ],
+            "trajectory.moving has 4 entries: it must have exactly 3",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &moving2,
+                "--out",
+                o,
+            ],
+            "trajectory.moving has 2 entries",
+        ),
         // two outputs on one file: the record would be lost under the trace, the earlier result under both
         (
             vec![
