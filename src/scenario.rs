@@ -488,6 +488,7 @@ impl Scenario {
     pub fn from_file(path: &Path) -> Result<Scenario> {
         let text = crate::input::read_text(path, "--scenario", MAX_SCENARIO_BYTES)?;
         Scenario::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+            .and_then(|s| check_one_length(&text).map(|()| s))
             .with_context(|| format!("parsing scenario {}", path.display()))
     }
 
@@ -783,6 +784,38 @@ impl Scenario {
             warnings,
         })
     }
+}
+
+/// A scenario file gives a run's length as `loop.cycles` or as `loop.duration_s`, not both (as `--cycles`
+/// and `--duration` conflict): with both, `cycles` would win and `duration_s` be silently dropped. (Only a
+/// file the user wrote is checked: the scenario a record carries is serialized with every key.)
+///
+/// # Errors
+/// Both keys in `text`'s `[loop]`, named.
+fn check_one_length(text: &str) -> Result<()> {
+    /// The keys given, whatever their values (those are the scenario's to judge).
+    #[derive(Deserialize)]
+    struct Given {
+        #[serde(rename = "loop", default)]
+        timing: Option<LoopGiven>,
+    }
+    #[derive(Deserialize)]
+    struct LoopGiven {
+        cycles: Option<serde::de::IgnoredAny>,
+        duration_s: Option<serde::de::IgnoredAny>,
+    }
+    let given: Given = toml::from_str(text)?;
+    if let Some(LoopGiven {
+        cycles: Some(_),
+        duration_s: Some(_),
+    }) = given.timing
+    {
+        bail!(
+            "loop.cycles and loop.duration_s are both given: a run's length is one or the other \
+             (as --cycles and --duration)"
+        );
+    }
+    Ok(())
 }
 
 /// `trajectory.moving`: an array of exactly three flags, one per joint. (serde's `[bool; 3]` reads the

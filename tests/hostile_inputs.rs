@@ -199,6 +199,7 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
         "[trajectory]\nmoving = [true, false, true, true]\n",
     );
     let moving2 = scenario("moving2.toml", "[trajectory]\nmoving = [true, false]\n");
+    let both_lengths = scenario("lengths.toml", "[loop]\ncycles = 100\nduration_s = 0.1\n");
     let corpus: Vec<(Vec<&str>, &str)> = vec![
         // a scenario's `moving` has one flag per joint: a fourth was dropped without a word
         (
@@ -224,6 +225,19 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
                 o,
             ],
             "trajectory.moving has 2 entries",
+        ),
+        // a run's length in a file is cycles or duration_s, as on the command line: cycles won silently
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &both_lengths,
+                "--out",
+                o,
+            ],
+            "loop.cycles and loop.duration_s are both given",
         ),
         // two outputs on one file: the record would be lost under the trace, the earlier result under both
         (
