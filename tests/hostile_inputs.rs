@@ -200,7 +200,32 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
     );
     let moving2 = scenario("moving2.toml", "[trajectory]\nmoving = [true, false]\n");
     let both_lengths = scenario("lengths.toml", "[loop]\ncycles = 100\nduration_s = 0.1\n");
+    let bench = dir.join("bench.json");
+    std::fs::write(
+        &bench,
+        r#"{"results": [{"work_bound_ts_s": 0.006, "policy": "chained", "placement": "p", "link": "l"}]}"#,
+    )
+    .unwrap();
+    let bench = bench.to_str().unwrap();
     let corpus: Vec<(Vec<&str>, &str)> = vec![
+        // a sampling time the studies' filter cannot take is refused before the sweep, not in each run of it
+        (
+            vec!["study", "xr-max", "--ts", "3e-4,5e-3", "--out", kept],
+            "--ts 0.005 s is out of range: it must be below pi/wn_f = 0.005 s",
+        ),
+        (
+            vec![
+                "study",
+                "ts-curve",
+                "--ts",
+                "1e-3",
+                "--from-bench",
+                bench,
+                "--out",
+                o,
+            ],
+            "bench p/l: ts_s 0.006 s is out of range: it must be below pi/wn_f = 0.005 s",
+        ),
         // a scenario's `moving` has one flag per joint: a fourth was dropped without a word
         (
             vec![

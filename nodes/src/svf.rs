@@ -147,7 +147,29 @@ fn pos(name: &'static str, value: f64) -> Result<f64, SvfError> {
     }
 }
 
+/// The sampling time from which a filter of natural frequency `wn_f` (rad/s) is at or beyond the Nyquist
+/// frequency, s: `pi/wn_f` (5 ms for the paper's 200 pi rad/s). [`Svf::new`] refuses a `ts` at or above it
+/// ([`Svf::check_nyquist`]); a study can refuse such a `ts` before it builds anything.
+pub fn nyquist_ts_s(wn_f: f64) -> f64 {
+    PI / wn_f
+}
+
 impl Svf {
+    /// The rule [`Svf::new`] applies: `wn_f ts < pi`, the filter's natural frequency below the Nyquist
+    /// frequency `pi/ts` (that is, `ts` below [`nyquist_ts_s`]).
+    ///
+    /// # Errors
+    /// [`SvfError::BeyondNyquist`].
+    pub fn check_nyquist(wn_f: f64, ts_s: f64) -> Result<(), SvfError> {
+        if wn_f * ts_s >= PI {
+            return Err(SvfError::BeyondNyquist {
+                wn_f,
+                nyquist_rad_s: PI / ts_s,
+            });
+        }
+        Ok(())
+    }
+
     /// A filter of natural frequency `wn_f` (rad/s) and damping `zeta_f`, sampled at `ts_s` (s), starting at
     /// rest at 0 (use [`Svf::reset`] to start elsewhere).
     ///
@@ -163,12 +185,7 @@ impl Svf {
         let wn = pos("wn_f", wn_f)?;
         let zeta = pos("zeta_f", zeta_f)?;
         let ts = pos("ts", ts_s)?;
-        if wn * ts >= PI {
-            return Err(SvfError::BeyondNyquist {
-                wn_f: wn,
-                nyquist_rad_s: PI / ts,
-            });
-        }
+        Svf::check_nyquist(wn, ts)?;
         let (ad, bd, c, d) = discretize::discretize(wn, zeta, ts, method)?;
         Ok(Self {
             wn,

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use deltaloop_nodes::number::short;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
@@ -165,11 +166,12 @@ pub fn run(a: &StudyArgs) -> Result<()> {
     }
 }
 
-/// Checks a `--ts` list: at most [`MAX_TS_VALUES`] values, each finite within `[MIN_TS_S, MAX_TS_S]`.
+/// Checks a `--ts` list: at most [`MAX_TS_VALUES`] values, each finite within `[MIN_TS_S, MAX_TS_S]` and
+/// short enough for the state-variable filter at `svf_wn_rad_s` ([`check_filter_sampling`]).
 ///
 /// # Errors
 /// The first bad value, with the flag and the bound.
-pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
+pub fn check_ts(flag: &str, ts: &[f64], svf_wn_rad_s: f64) -> Result<()> {
     if ts.is_empty() {
         bail!("{flag}: no sampling time given");
     }
@@ -183,6 +185,28 @@ pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
         if !(t.is_finite() && (MIN_TS_S..=MAX_TS_S).contains(&t)) {
             bail!("{flag} {t} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s");
         }
+        check_filter_sampling(flag, t, svf_wn_rad_s)?;
+    }
+    Ok(())
+}
+
+/// Checks that the state-variable filter at `svf_wn_rad_s` can be sampled every `ts_s` (s) by the rule
+/// [`Svf::new`](deltaloop_nodes::svf::Svf::new) applies when a study's first run is built (`wn_f ts < pi`,
+/// `ts` below [`nyquist_ts_s`](deltaloop_nodes::svf::nyquist_ts_s)), so that a study refuses such a `ts`
+/// before it starts instead of failing in the middle of its sweep. `what` names the value (`--ts`).
+///
+/// # Errors
+/// `ts_s` at or beyond the filter's bound, with the bound.
+pub fn check_filter_sampling(what: &str, ts_s: f64, svf_wn_rad_s: f64) -> Result<()> {
+    use deltaloop_nodes::svf::{nyquist_ts_s, Svf};
+    if Svf::check_nyquist(svf_wn_rad_s, ts_s).is_err() {
+        bail!(
+            "{what} {} s is out of range: it must be below pi/wn_f = {} s, where the state-variable \
+             filter (wn_f = {:.1} rad/s) reaches the Nyquist frequency pi/ts",
+            short(ts_s),
+            short(nyquist_ts_s(svf_wn_rad_s)),
+            svf_wn_rad_s
+        );
     }
     Ok(())
 }
@@ -233,7 +257,8 @@ fn policies(p: &[Policy], delay: Option<f64>) -> Vec<(&'static str, f64)> {
 }
 
 fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
-    check_ts("--ts", &a.ts)?;
+    let search = xr_max::Search::default();
+    check_ts("--ts", &a.ts, search.svf_wn_rad_s)?;
     check_delay(a.delay_periods)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     if a.policy.is_empty() || a.configuration.is_empty() {
@@ -248,7 +273,6 @@ fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
         Some(s) => s.select(&all),
         None => all.iter().copied().enumerate().collect(),
     };
-    let search = xr_max::Search::default();
     // about 12 runs per point; the bar's length grows if a search needs more
     let pb = progress(12 * mine.len() as u64, "xr-max");
     let tick = || pb.inc(1);
@@ -395,26 +419,24 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     } else {
         a.ts.clone()
     };
-    check_ts("--ts", &ts)?;
+    // every sampling time is studied with the paper's filter (the swept ones are faster only where they fit)
+    let svf = crate::sampling::PAPER_SVF_WN_RAD_S;
+    check_ts("--ts", &ts, svf)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut sources = ts_curve::grid_sources(&ts);
-    if let Some(f) = &a.from_bench {
-        let doc = read_json(f, "--from-bench")?;
-        sources.extend(ts_curve::bench_sources(
-            &doc,
-            &f.display().to_string(),
-            MIN_TS_S,
-            MAX_TS_S,
-        )?);
-    }
-    if let Some(f) = &a.from_run {
-        let doc = read_json(f, "--from-run")?;
-        sources.extend(ts_curve::run_sources(
-            &doc,
-            &f.display().to_string(),
-            MIN_TS_S,
-            MAX_TS_S,
-        )?);
+    for (flag, file) in [("--from-bench", &a.from_bench), ("--from-run", &a.from_run)] {
+        let Some(f) = file else { continue };
+        let doc = read_json(f, flag)?;
+        let name = f.display().to_string();
+        let from = if flag == "--from-bench" {
+            ts_curve::bench_sources(&doc, &name, MIN_TS_S, MAX_TS_S)?
+        } else {
+            ts_curve::run_sources(&doc, &name, MIN_TS_S, MAX_TS_S)?
+        };
+        for s in &from {
+            check_filter_sampling(&format!("{name}: {}: ts_s", s.source), s.ts_s, svf)?;
+        }
+        sources.extend(from);
     }
     if sources.len() > 4 * MAX_TS_VALUES {
         bail!(
