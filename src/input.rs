@@ -27,14 +27,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
     /// Its metadata cannot be read, or it cannot be opened or read.
-    #[error("{}: {source}", label(flag, path))]
+    #[error("{}: {error}", label(flag, path))]
     Io {
         /// The flag (or subcommand) that named it.
         flag: String,
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (shown in the message, so not given as the source: a chain would print it twice).
+        error: std::io::Error,
     },
     /// Not a regular file (a FIFO would block the open, a device or a directory has no end or no text).
     #[error(
@@ -63,14 +63,14 @@ pub enum InputError {
         max: u64,
     },
     /// Not UTF-8 text.
-    #[error("{}: not UTF-8 text ({source})", label(flag, path))]
+    #[error("{}: not UTF-8 text ({error})", label(flag, path))]
     NotText {
         /// The flag (or subcommand) that named it.
         flag: String,
         /// The file.
         path: PathBuf,
-        /// Where the bytes stop being UTF-8.
-        source: std::string::FromUtf8Error,
+        /// Where the bytes stop being UTF-8 (shown in the message, not given as the source).
+        error: std::string::FromUtf8Error,
     },
 }
 
@@ -94,10 +94,10 @@ pub fn open_regular(
     flag: &str,
     max: Option<u64>,
 ) -> Result<std::fs::File, InputError> {
-    let io = |source| InputError::Io {
+    let io = |error| InputError::Io {
         flag: flag.to_string(),
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let check = |meta: std::fs::Metadata| -> Result<(), InputError> {
         if !meta.is_file() {
@@ -138,10 +138,10 @@ pub fn read_bounded(path: &Path, flag: &str, max: u64) -> Result<Vec<u8>, InputE
     let mut bytes = Vec::new();
     file.take(max.saturating_add(1))
         .read_to_end(&mut bytes)
-        .map_err(|source| InputError::Io {
+        .map_err(|error| InputError::Io {
             flag: flag.to_string(),
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
     if bytes.len() as u64 > max {
         return Err(InputError::TooLarge {
@@ -158,10 +158,10 @@ pub fn read_bounded(path: &Path, flag: &str, max: u64) -> Result<Vec<u8>, InputE
 /// # Errors
 /// As [`read_bounded`], and [`InputError::NotText`].
 pub fn read_text(path: &Path, flag: &str, max: u64) -> Result<String, InputError> {
-    String::from_utf8(read_bounded(path, flag, max)?).map_err(|source| InputError::NotText {
+    String::from_utf8(read_bounded(path, flag, max)?).map_err(|error| InputError::NotText {
         flag: flag.to_string(),
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 

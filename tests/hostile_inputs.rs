@@ -741,3 +741,44 @@ fn a_closed_standard_output_ends_quietly_not_by_a_panic() {
         o.status
     );
 }
+
+/// An error's cause is printed once: an error that shows its cause in its own message does not also give
+/// it as its source, which the error chain prints again (`state-variable filter: wn_f = ...` was followed
+/// by `caused by: wn_f = ...`, a missing file's `No such file` printed twice).
+#[test]
+fn a_cause_is_printed_once() {
+    let dir = scratch("once");
+    let sc = dir.join("svf.toml");
+    std::fs::write(&sc, "[control]\nsvf_wn_rad_s = 1e5\n").unwrap();
+    for (args, cause) in [
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--cycles",
+                "100",
+                "--scenario",
+                sc.to_str().unwrap(),
+            ],
+            "Nyquist frequency",
+        ),
+        (
+            vec!["run", "--scenario", "/nonexistent/s.toml"],
+            "No such file",
+        ),
+        (
+            vec!["study", "merge", "/nonexistent/shard.json"],
+            "No such file",
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.matches(cause).count(), 1, "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -63,7 +63,7 @@ impl Nodes {
                 PppiController::new(cfg.pppi, km, ts, limits, ff).map(JointController::Pppi),
             ),
         };
-        let controller = built.map_err(|source| StudyError::Controller { what, source })?;
+        let controller = built.map_err(|cause| StudyError::Controller { what, cause })?;
         Ok(Nodes {
             reference,
             svf,

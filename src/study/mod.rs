@@ -321,22 +321,35 @@ pub enum StudyError {
     },
     /// The drive or disturbance parameters are bad.
     #[error("drive: {0}")]
-    Drive(#[from] DriveError),
+    Drive(DriveError),
     /// The reference move could not be built.
     #[error("trajectory: {0}")]
-    Trajectory(#[from] TrajectoryError),
+    Trajectory(TrajectoryError),
     /// The state-variable filter could not be built.
     #[error("state-variable filter: {0}")]
-    Filter(#[from] SvfError),
+    Filter(SvfError),
     /// The controller could not be built.
-    #[error("{what}: {source}")]
+    #[error("{what}: {cause}")]
     Controller {
         /// Which controller.
         what: &'static str,
         /// The node crate's error, with its numbers.
-        source: DesignError,
+        cause: DesignError,
     },
 }
+
+/// `From` for the variants above, which show their cause in their own message and so do not give it as
+/// their source too (`#[from]` would: an error chain would print the cause twice).
+macro_rules! shown_cause {
+    ($($cause:ty => $variant:ident),*) => {
+        $(impl From<$cause> for StudyError {
+            fn from(e: $cause) -> Self {
+                StudyError::$variant(e)
+            }
+        })*
+    };
+}
+shown_cause!(DriveError => Drive, TrajectoryError => Trajectory, SvfError => Filter);
 
 /// Runs one run of the study, and the same loop without disturbance, so that the disturbance's own
 /// contribution to the error can be measured (see [`metrics`]).

@@ -20,9 +20,16 @@ pub enum EncoderBoardError {
         /// The value given.
         counts_per_rev: u32,
     },
-    /// The state-variable filter cannot be built.
+    /// The state-variable filter cannot be built. (Its error is shown in this one's message, so it is not
+    /// also given as the source: an error chain would print it twice.)
     #[error("state-variable filter: {0}")]
-    Filter(#[from] SvfError),
+    Filter(SvfError),
+}
+
+impl From<SvfError> for EncoderBoardError {
+    fn from(e: SvfError) -> Self {
+        EncoderBoardError::Filter(e)
+    }
 }
 
 /// What the encoder board counted over a run.

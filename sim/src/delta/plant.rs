@@ -35,12 +35,12 @@ pub enum SimError {
         max: u32,
     },
     /// The home pose has no valid kinematics with this geometry.
-    #[error("home pose {home_joint_rad:?} rad: {source}")]
+    #[error("home pose {home_joint_rad:?} rad: {cause}")]
     HomePose {
         /// The home joint angles, rad.
         home_joint_rad: [f64; 3],
-        /// Why.
-        source: KinError,
+        /// Why (shown in the message, so not given as the source: a chain would print it twice).
+        cause: KinError,
     },
 }
 
@@ -54,12 +54,12 @@ pub enum PlantFault {
         time_s: f64,
     },
     /// The plate left the workspace or reached a singular configuration.
-    #[error("left the workspace at t = {time_s} s: {source}")]
+    #[error("left the workspace at t = {time_s} s: {cause}")]
     LeftWorkspace {
         /// Simulated time, s.
         time_s: f64,
-        /// Which kinematic failure.
-        source: KinError,
+        /// Which kinematic failure (shown in the message, not given as the source).
+        cause: KinError,
     },
     /// A joint went past its mechanical range.
     #[error(
@@ -168,9 +168,9 @@ impl DeltaPlant {
         let model = Model::new(params, config);
         let home = params.pose.home_joint_rad;
         if config == Configuration::WholeRobot {
-            model.jacobian(&home).map_err(|source| SimError::HomePose {
+            model.jacobian(&home).map_err(|cause| SimError::HomePose {
                 home_joint_rad: home,
-                source,
+                cause,
             })?;
         }
         let mut plant = DeltaPlant {
@@ -347,10 +347,10 @@ impl DeltaPlant {
                 self.slip = slip;
                 first
             }
-            Err(source) => {
+            Err(cause) => {
                 self.fault = Some(PlantFault::LeftWorkspace {
                     time_s: self.time_s,
-                    source,
+                    cause,
                 });
                 return false;
             }
@@ -368,10 +368,10 @@ impl DeltaPlant {
             self.step_3x3::<SHORT>(&mut q, &mut dq, h, tm, &slip, held, moving, first)
         };
         let mut x = [q[0], q[1], q[2], dq[0], dq[1], dq[2]];
-        if let Err(source) = failure {
+        if let Err(cause) = failure {
             self.fault = Some(PlantFault::LeftWorkspace {
                 time_s: self.time_s,
-                source,
+                cause,
             });
             return false;
         }

@@ -172,7 +172,7 @@ fn outside_the_workspace_is_an_error_never_nan() {
     assert!(matches!(
         DeltaPlant::new(&short, Configuration::WholeRobot, 1),
         Err(SimError::HomePose {
-            source: KinError::Unreachable { .. },
+            cause: KinError::Unreachable { .. },
             ..
         })
     ));
