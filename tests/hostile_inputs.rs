@@ -782,3 +782,41 @@ fn a_cause_is_printed_once() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Runs `args`, which must be refused at once: exit 2 with `want` in the error within a few seconds. A
+/// command that would run instead (for a year, were its length not bounded) is killed, and the test fails
+/// rather than hangs.
+fn refused_at_once(args: &[&str], want: &str) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(10) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!("{args:?} was not refused: still running after 10 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(
+        err.contains(want),
+        "{args:?}: the error does not name {want:?}: {err}"
+    );
+}
+
+/// A run's length is bounded as a product of the flags that make it, not only flag by flag: each within
+/// its bound, `bench wakeup --samples 10000000 --period 1` was a run of 347 days.
+#[test]
+fn a_run_length_made_of_two_flags_is_bounded_before_the_run() {
+    refused_at_once(
+        &["bench", "wakeup", "--samples", "10000000", "--period", "1"],
+        "--samples 10000000 with --period 1 s is a run of 3e7 s (3 wait modes x 10000000 wake-ups 1 s apart): it must be at most 3600 s",
+    );
+}

@@ -3,6 +3,7 @@
 //! (spin, sleep, hybrid) and records how late it woke against each instant. The p99 of the sleep's lateness
 //! is what the hybrid wait's margin must exceed; the run measures it first and gives hybrid that margin.
 
+use deltaloop_nodes::number::short;
 use serde::Serialize;
 
 use crate::runtime::harden;
@@ -14,6 +15,33 @@ use crate::runtime::wait::{quantile, wakeup_latencies, Wait};
 pub const BUCKETS_NS: [u64; 8] = [
     100, 1_000, 10_000, 30_000, 50_000, 100_000, 1_000_000, 10_000_000,
 ];
+
+/// The wait modes a run measures in turn (spin, sleep, hybrid), each for every sample.
+pub const MODES: usize = 3;
+
+/// The longest run `bench wakeup` makes, s (1 h). A run lasts `MODES x samples x period`; each flag's own
+/// bound (10^7 samples, a 1 s period) would let it last 347 days, and the run cannot be stopped halfway
+/// with a result. An hour holds 1.8e7 wake-ups per mode at the default 200 us, far more than a p99.9
+/// needs (the default 10 000 take 6 s).
+pub const MAX_RUN_S: f64 = 3600.0;
+
+/// Checks that `samples` wake-ups per mode, `period_s` apart, fit in [`MAX_RUN_S`], before the run starts.
+///
+/// # Errors
+/// A longer run, naming both flags' values, the run's length and the bound.
+pub fn check_run_length(samples: usize, period_s: f64) -> anyhow::Result<()> {
+    let run_s = MODES as f64 * samples as f64 * period_s;
+    if run_s > MAX_RUN_S {
+        anyhow::bail!(
+            "--samples {samples} with --period {} s is a run of {} s ({MODES} wait modes x {samples} \
+             wake-ups {} s apart): it must be at most {MAX_RUN_S} s (1 h); fewer samples or a shorter period",
+            short(period_s),
+            short(run_s),
+            short(period_s)
+        );
+    }
+    Ok(())
+}
 
 /// One mode's wake-up lateness.
 #[derive(Debug, Clone, Serialize)]
@@ -150,6 +178,23 @@ impl WakeupReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The run's length is bounded as a product: each flag within its own bound is not enough.
+    #[test]
+    fn the_run_length_is_bounded_before_the_run() {
+        assert!(check_run_length(10_000, 200e-6).is_ok());
+        assert!(check_run_length(6_000_000, 200e-6).is_ok());
+        let e = check_run_length(10_000_000, 1.0).unwrap_err().to_string();
+        for want in [
+            "--samples 10000000",
+            "--period 1 s",
+            "3e7 s",
+            "at most 3600 s",
+        ] {
+            assert!(e.contains(want), "{want}: {e}");
+        }
+        assert!(check_run_length(6_000_001, 200e-6).is_err());
+    }
 
     /// The histogram holds every wake-up exactly once, in every mode, and the quantiles are ordered.
     #[test]

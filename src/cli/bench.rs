@@ -232,7 +232,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             if !(10..=10_000_000).contains(&samples) {
                 bail!("--samples {samples} is out of range: it must be within [10, 10000000]");
             }
-            let period_ns = seconds_to_ns("--period", a.period.unwrap_or(200e-6))?;
+            let period_s = a.period.unwrap_or(200e-6);
+            let period_ns = seconds_to_ns("--period", period_s)?;
+            crate::bench::wakeup::check_run_length(samples, period_s)?;
             let allowed = crate::runtime::run::allowed_cores();
             let core = match a.core {
                 Some(c) if !allowed.contains(&c) => {
