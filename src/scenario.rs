@@ -849,7 +849,8 @@ mod configuration_text {
             "whole-robot" | "whole" => Ok(Configuration::WholeRobot),
             "sole-arm" => Ok(Configuration::SoleArm),
             other => Err(serde::de::Error::custom(format!(
-                "robot.configuration = '{other}' is not one of: whole-robot sole-arm"
+                "robot.configuration = '{}' is not one of: whole-robot sole-arm",
+                deltaloop_nodes::number::cut(other)
             ))),
         }
     }

@@ -750,43 +750,33 @@ fn a_cause_is_printed_once() {
     let dir = scratch("once");
     let sc = dir.join("svf.toml");
     std::fs::write(&sc, "[control]\nsvf_wn_rad_s = 1e5\n").unwrap();
-    for (args, cause) in [
+    let sc = sc.to_str().unwrap();
+    for (line, cause) in [
         (
-            vec![
-                "run",
-                "--mode",
-                "lockstep",
-                "--cycles",
-                "100",
-                "--scenario",
-                sc.to_str().unwrap(),
-            ],
+            "run --mode lockstep --cycles 100 --scenario SC",
             "Nyquist frequency",
         ),
-        (
-            vec!["run", "--scenario", "/nonexistent/s.toml"],
-            "No such file",
-        ),
-        (
-            vec!["study", "merge", "/nonexistent/shard.json"],
-            "No such file",
-        ),
+        ("run --scenario /nonexistent/s.toml", "No such file"),
+        ("study merge /nonexistent/shard.json", "No such file"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-            .args(&args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert_eq!(err.matches(cause).count(), 1, "{args:?}: {err}");
+        let args = words(line, &[("SC", sc)]);
+        let err = refused_at_once(&args, cause);
+        assert_eq!(err.matches(cause).count(), 1, "{line}: {err}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Runs `args`, which must be refused at once: exit 2 with `want` in the error within a few seconds. A
-/// command that would run instead (for a year, were its length not bounded) is killed, and the test fails
-/// rather than hangs.
-fn refused_at_once(args: &[&str], want: &str) {
+/// The words of a command line, each word that is a key of `values` replaced by its value.
+fn words<'a>(line: &'a str, values: &[(&str, &'a str)]) -> Vec<&'a str> {
+    line.split(' ')
+        .map(|w| values.iter().find(|(k, _)| *k == w).map_or(w, |(_, v)| *v))
+        .collect()
+}
+
+/// Runs `args`, which must be refused at once: exit 2 with `want` in the error within a few seconds; gives
+/// the error. A command that would run instead (for a year, were its length not bounded) is killed, and
+/// the test fails rather than hangs.
+fn refused_at_once(args: &[&str], want: &str) -> String {
     let mut child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
         .args(args)
         .stdout(std::process::Stdio::null())
@@ -809,6 +799,7 @@ fn refused_at_once(args: &[&str], want: &str) {
         err.contains(want),
         "{args:?}: the error does not name {want:?}: {err}"
     );
+    err.into_owned()
 }
 
 /// A run's length is bounded as a product of the flags that make it, not only flag by flag: each within
@@ -819,4 +810,75 @@ fn a_run_length_made_of_two_flags_is_bounded_before_the_run() {
         &["bench", "wakeup", "--samples", "10000000", "--period", "1"],
         "--samples 10000000 with --period 1 s is a run of 3e7 s (3 wait modes x 10000000 wake-ups 1 s apart): it must be at most 3600 s",
     );
+}
+
+/// Error messages echo what the user gave in a bounded form: a long text cut to its first bytes with its
+/// length (`... (100000 bytes)`), a number in its shortest round-trip form (`1e-300`, not 300 digits).
+#[test]
+fn errors_echo_long_values_short() {
+    let dir = scratch("echo");
+    let long = "a".repeat(100_000);
+    let load = format!("control={long}");
+    let robot = dir.join("robot.toml");
+    std::fs::write(&robot, "[mass]\npayload_kg = -1e-300\n").unwrap();
+    let svf = dir.join("svf.toml");
+    std::fs::write(&svf, "[control]\nsvf_zeta = -1e-300\n").unwrap();
+    let values = [
+        ("LONG", long.as_str()),
+        ("LOAD", load.as_str()),
+        ("ROBOT", robot.to_str().unwrap()),
+        ("SVF", svf.to_str().unwrap()),
+    ];
+    let cut = "... (100000 bytes)";
+    for (line, want) in [
+        ("run --placement LONG", "... (100000 bytes)': unknown node"),
+        ("run --inject LONG", cut),
+        (
+            "run --load-ns LOAD",
+            "... (100000 bytes)' is not a whole number",
+        ),
+        (
+            "study xr-max --shard LONG",
+            "... (100000 bytes)' is not of the form K/N",
+        ),
+        ("bench min-ts --placements LONG", cut),
+        (
+            "run --scenario LONG",
+            "... (100000 bytes): File name too long",
+        ),
+        ("study xr-max --ts 1e-300", "--ts 1e-300 s is out of range"),
+        (
+            "study ts-curve --ts 1e-301",
+            "--ts 1e-301 s is out of range",
+        ),
+        (
+            "study xr-max --delay-periods=-1e-300",
+            "--delay-periods -1e-300 is out",
+        ),
+        (
+            "bench wakeup --period 1e-300",
+            "--period 1e-300 s is out of range",
+        ),
+        (
+            "bench min-ts --noise-s 1e-300",
+            "--noise-s 1e-300 is out of range",
+        ),
+        (
+            "bench min-ts --miss-ratio=-1e-300",
+            "--miss-ratio -1e-300 is out",
+        ),
+        ("budget --miss-ratio=-1e-301", "--miss-ratio -1e-301 is out"),
+        (
+            "run --mode lockstep --config ROBOT",
+            "payload_kg = -1e-300 is out of range",
+        ),
+        (
+            "run --mode lockstep --scenario SVF",
+            "zeta_f = -1e-300 is invalid",
+        ),
+    ] {
+        let err = refused_at_once(&words(line, &values), want);
+        assert!(err.len() < 1000, "{line}: {} bytes of error", err.len());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -211,8 +211,8 @@ pub enum DesignError {
     /// `TA` outside `[min_ta_s, max_ta_s]`: `TA > Tm` is refused, and `TA < Tm` only while the pole/zero
     /// mismatch stays within [`MAX_TA_MISMATCH`].
     #[error(
-        "ta = {ta_s} s is out of range: it must lie in [{min_ta_s}, {max_ta_s}] s \
-         (TA <= Tm, and TA >= Tm/(1 + 0.1 (1 + km KA)) so that the pole/zero cancellation holds within 10 %)"
+        "ta = {} s is out of range: it must lie in [{}, {}] s \
+         (TA <= Tm, and TA >= Tm/(1 + 0.1 (1 + km KA)) so that the pole/zero cancellation holds within 10 %)", short(*ta_s), short(*min_ta_s), short(*max_ta_s)
     )]
     TaOutOfRange {
         /// The requested `TA`, s.
@@ -224,8 +224,8 @@ pub enum DesignError {
     },
     /// The PID pole placement needs a negative derivative gain: the third pole is too slow.
     #[error(
-        "third pole p = {third_pole_rad_s} rad/s needs kd = {kd} < 0: \
-         p must be >= 1/Tm - 2 zeta wn = {min_third_pole_rad_s} rad/s"
+        "third pole p = {} rad/s needs kd = {} < 0: \
+         p must be >= 1/Tm - 2 zeta wn = {} rad/s", short(*third_pole_rad_s), short(*kd), short(*min_third_pole_rad_s)
     )]
     NegativeKd {
         /// The third pole, rad/s.
@@ -251,7 +251,7 @@ pub enum DesignError {
     /// The design formulas gave a gain that is not a finite positive number (the spec's numbers are too far
     /// apart for f64): never returned as a design.
     #[error(
-        "the design gives {name} = {value}: not a finite positive gain (the spec is degenerate)"
+        "the design gives {name} = {}: not a finite positive gain (the spec is degenerate)", short(*value)
     )]
     Degenerate {
         /// The gain (`kp`, `kv`, `ka`, `ki`, `kd`).
@@ -261,7 +261,7 @@ pub enum DesignError {
     },
     /// Output limits are not an interval `u_min < u_max` (infinite bounds are allowed, NaN is not).
     #[error(
-        "limits u_min = {u_min}, u_max = {u_max} are invalid: they need u_min < u_max and no NaN"
+        "limits u_min = {}, u_max = {} are invalid: they need u_min < u_max and no NaN", short(*u_min), short(*u_max)
     )]
     InvalidLimits {
         /// Lower limit.

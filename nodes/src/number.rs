@@ -1,4 +1,5 @@
-//! Numbers as a user wrote them: the shortest form that reads back to the same value.
+//! Numbers and text as a user wrote them, for the messages that echo them: a number in the shortest form
+//! that reads back to the same value ([`short`]), a text cut to a bounded length ([`cut`]).
 
 /// `v` in its shortest round-trip form, in exponent notation when it is very large or very small
 /// (`1e300`, not 301 digits; `2e-7`, not `0.0000002`).
@@ -9,6 +10,23 @@ pub fn short(v: f64) -> String {
     } else {
         format!("{v}")
     }
+}
+
+/// The longest text [`cut`] echoes whole, bytes (a placement spec, a fault, a flag's value are a few dozen).
+pub const MAX_ECHO_BYTES: usize = 120;
+
+/// `text` as an error message echoes it: whole when at most [`MAX_ECHO_BYTES`] bytes, else its first
+/// [`MAX_ECHO_BYTES`] bytes (to a character boundary), an ellipsis and its total length,
+/// `aaaa... (100000 bytes)`: a 100 kB flag value is not printed back in full.
+pub fn cut(text: &str) -> String {
+    if text.len() <= MAX_ECHO_BYTES {
+        return text.to_string();
+    }
+    let mut end = MAX_ECHO_BYTES;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}... ({} bytes)", &text[..end], text.len())
 }
 
 /// `v` with `decimals` decimals, as the design's tables print gains, unless that would show fewer than three
@@ -27,7 +45,30 @@ pub fn fixed(v: f64, decimals: usize) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{fixed, short};
+    use super::{cut, fixed, short, MAX_ECHO_BYTES};
+
+    #[test]
+    fn long_texts_are_cut_with_their_length() {
+        assert_eq!(
+            cut("plant+encoder/control+dac"),
+            "plant+encoder/control+dac"
+        );
+        let long = "a".repeat(100_000);
+        let c = cut(&long);
+        assert_eq!(
+            c,
+            format!("{}... (100000 bytes)", "a".repeat(MAX_ECHO_BYTES))
+        );
+        // never inside a character
+        let wide = "é".repeat(MAX_ECHO_BYTES);
+        let c = cut(&wide);
+        assert!(
+            c.ends_with(&format!("... ({} bytes)", 2 * MAX_ECHO_BYTES)),
+            "{c}"
+        );
+        assert!(c.len() <= MAX_ECHO_BYTES + 30);
+        assert_eq!(cut(&"b".repeat(MAX_ECHO_BYTES)), "b".repeat(MAX_ECHO_BYTES));
+    }
 
     #[test]
     fn fixed_decimals_keep_three_significant_digits() {

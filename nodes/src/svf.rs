@@ -29,6 +29,7 @@
 //! filter. [`Svf::warning`] warns when the sampling frequency `2 pi/Ts` is below `10 wn_f` (the paper's choice,
 //! exactly 10x, does not warn), and for `ForwardEuler` also when `wn_f Ts > zeta_f` (past half its stability bound).
 
+use crate::number::short;
 use std::f64::consts::PI;
 
 pub mod analysis;
@@ -57,7 +58,7 @@ pub enum SvfDiscretization {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SvfError {
     /// A parameter that must be finite and > 0 is not.
-    #[error("{name} = {value} is invalid: it must be finite and > 0")]
+    #[error("{name} = {} is invalid: it must be finite and > 0", short(*value))]
     NotPositive {
         /// Parameter name (`wn_f`, `zeta_f`, `ts`, `k1`, `k2`).
         name: &'static str,
@@ -66,7 +67,7 @@ pub enum SvfError {
     },
     /// `wn_f Ts >= pi`: the filter's natural frequency is at or beyond the Nyquist frequency `pi/Ts`.
     #[error(
-        "wn_f = {wn_f} rad/s is at or beyond the Nyquist frequency pi/ts = {nyquist_rad_s} rad/s"
+        "wn_f = {} rad/s is at or beyond the Nyquist frequency pi/ts = {} rad/s", short(*wn_f), short(*nyquist_rad_s)
     )]
     BeyondNyquist {
         /// Filter natural frequency, rad/s.
@@ -75,7 +76,7 @@ pub enum SvfError {
         nyquist_rad_s: f64,
     },
     /// The forward-Euler filter would be unstable: `wn_f Ts >= 2 zeta_f`.
-    #[error("forward Euler is unstable for wn_f ts = {wn_ts} >= 2 zeta_f = {bound}")]
+    #[error("forward Euler is unstable for wn_f ts = {} >= 2 zeta_f = {}", short(*wn_ts), short(*bound))]
     UnstableEuler {
         /// `wn_f Ts`.
         wn_ts: f64,

@@ -6,13 +6,14 @@
 //! `ddq = (D/T^2)(60 tau - 180 tau^2 + 120 tau^3)`. Peak velocity `1.875 |D|/T` at `tau = 1/2`, peak acceleration
 //! `(10/sqrt 3) |D|/T^2` at `tau = 1/2 -+ sqrt(3)/6`.
 
+use crate::number::short;
 use crate::signals::JointReference;
 
 /// Why a trajectory was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum TrajectoryError {
     /// A value that must be finite is not.
-    #[error("{name} = {value} is invalid: it must be finite")]
+    #[error("{name} = {} is invalid: it must be finite", short(*value))]
     NotFinite {
         /// Parameter name.
         name: &'static str,
@@ -20,7 +21,7 @@ pub enum TrajectoryError {
         value: f64,
     },
     /// A duration that must be finite and > 0 (or >= 0 for a dwell) is not.
-    #[error("{name} = {value} s is invalid: it must be finite and {bound}")]
+    #[error("{name} = {} s is invalid: it must be finite and {bound}", short(*value))]
     BadDuration {
         /// Parameter name.
         name: &'static str,

@@ -8,6 +8,7 @@
 //! [`Disturbance::torque_nm`] is a pure function of time, evaluated by the drive at every Runge-Kutta
 //! stage time; it never allocates and never panics.
 
+use deltaloop_nodes::number::short;
 use serde::{Deserialize, Serialize};
 
 /// Which of the paper's disturbance torques acts on the shaft (N·m, motor side, time in s).
@@ -127,7 +128,7 @@ impl Disturbance {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DisturbanceError {
     /// A parameter is NaN or infinite.
-    #[error("disturbance parameter {name} = {value} is not finite")]
+    #[error("disturbance parameter {name} = {} is not finite", short(*value))]
     NotFinite {
         /// The parameter's name.
         name: &'static str,
@@ -135,7 +136,7 @@ pub enum DisturbanceError {
         value: f64,
     },
     /// The sinusoid's frequency is negative.
-    #[error("disturbance frequency {frequency_rad_s} rad/s is negative (must be >= 0)")]
+    #[error("disturbance frequency {} rad/s is negative (must be >= 0)", short(*frequency_rad_s))]
     NegativeFrequency {
         /// The frequency given, rad/s.
         frequency_rad_s: f64,

@@ -40,6 +40,7 @@
 
 use crate::disturbance::Disturbance;
 use crate::integrate::rk4_hold;
+use deltaloop_nodes::number::short;
 use serde::{Deserialize, Serialize};
 
 /// Physical parameters of the voltage-controlled drive (SI, motor side).
@@ -194,7 +195,7 @@ impl DriveParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DriveError {
     /// A parameter that must be > 0 is not.
-    #[error("drive parameter {name} = {value} must be > 0")]
+    #[error("drive parameter {name} = {} must be > 0", short(*value))]
     NotPositive {
         /// The parameter's name.
         name: &'static str,
@@ -202,7 +203,7 @@ pub enum DriveError {
         value: f64,
     },
     /// A parameter that must be >= 0 and finite is not.
-    #[error("drive parameter {name} = {value} must be finite and >= 0")]
+    #[error("drive parameter {name} = {} must be finite and >= 0", short(*value))]
     Negative {
         /// The parameter's name.
         name: &'static str,
@@ -210,7 +211,7 @@ pub enum DriveError {
         value: f64,
     },
     /// The inertia mismatch would make the simulated inertia non-positive.
-    #[error("inertia_mismatch = {value} must be finite and > {min_exclusive}")]
+    #[error("inertia_mismatch = {} must be finite and > {}", short(*value), short(*min_exclusive))]
     InertiaMismatch {
         /// The mismatch given.
         value: f64,
@@ -226,7 +227,7 @@ pub enum DriveError {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum DriveFault {
     /// [`JointDrive::advance`] was asked for a period that is not finite and > 0.
-    #[error("bad integration period {period_s} s: it must be finite and > 0")]
+    #[error("bad integration period {} s: it must be finite and > 0", short(*period_s))]
     BadStep {
         /// The period asked for, s.
         period_s: f64,

@@ -1,9 +1,11 @@
 //! The one error of a parameter outside its allowed interval, shared by the D/A, the encoder and the DELTA
 //! parameter file.
 
+use deltaloop_nodes::number::short;
+
 /// A value outside its allowed interval (a non-finite value is outside every interval).
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-#[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
+#[error("{key} = {} is out of range: it must be within [{}, {}]", short(*value), short(*min), short(*max))]
 pub struct OutOfRange {
     /// Dotted key, e.g. `drive.gear_ratio`, `dac.bits`.
     pub key: &'static str,

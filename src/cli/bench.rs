@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use deltaloop_channels::LinkKind;
+use deltaloop_nodes::number::short;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::min_ts::{run_min_ts, MinTsOptions};
@@ -112,7 +113,10 @@ pub struct MinTsArgs {
 pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
-        bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
+        bail!(
+            "--miss-ratio {} is out of range: it must be within [0, 1)",
+            short(miss_ratio)
+        );
     }
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
     crate::cli::budget::check_run_length("--cycles", cycles)?;
@@ -126,7 +130,10 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     }
     let resolution = a.resolution.unwrap_or(0.05);
     if !(resolution.is_finite() && resolution > 0.0 && resolution <= 1.0) {
-        bail!("--resolution {resolution} is out of range: it must be within (0, 1]");
+        bail!(
+            "--resolution {} is out of range: it must be within (0, 1]",
+            short(resolution)
+        );
     }
     let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
     let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(50e-6))?;
@@ -135,7 +142,10 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     }
     let noise_s = a.noise_s.unwrap_or(if a.quick { 0.3 } else { 3.0 });
     if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {
-        bail!("--noise-s {noise_s} is out of range: it must be within [0.001, 600] s");
+        bail!(
+            "--noise-s {} is out of range: it must be within [0.001, 600] s",
+            short(noise_s)
+        );
     }
     let links: Vec<LinkKind> = if a.links.is_empty() {
         vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]

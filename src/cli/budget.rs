@@ -5,6 +5,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
+use deltaloop_nodes::number::{cut, short};
 
 use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
 use crate::bench::search::SearchSpec;
@@ -51,8 +52,9 @@ fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
         .position(|n| *n == name.trim())
         .with_context(|| {
             format!(
-                "{flag} '{item}': unknown node '{}' (plant, encoder, control, dac)",
-                name.trim()
+                "{flag} '{}': unknown node '{}' (plant, encoder, control, dac)",
+                cut(item),
+                cut(name.trim())
             )
         })
 }
@@ -60,13 +62,15 @@ fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
 fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
     let ns = v.trim().parse::<u64>().with_context(|| {
         format!(
-            "{flag} '{item}': '{}' is not a whole number of ns >= 0",
-            v.trim()
+            "{flag} '{}': '{}' is not a whole number of ns >= 0",
+            cut(item),
+            cut(v.trim())
         )
     })?;
     if ns > crate::scenario::MAX_LOAD_NS {
         bail!(
-            "{flag} '{item}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
+            "{flag} '{}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
+            cut(item),
             crate::scenario::MAX_LOAD_NS
         );
     }
@@ -83,12 +87,14 @@ pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
     for item in items {
         let (node, ns) = item
             .split_once('=')
-            .with_context(|| format!("--load-ns '{item}' is not NODE=NS"))?;
+            .with_context(|| format!("--load-ns '{}' is not NODE=NS", cut(item)))?;
         let i = node_index("--load-ns", item, node)?;
         if let Some(first) = given[i] {
             bail!(
-                "--load-ns '{item}': {} is already loaded by '{first}' (one --load-ns per node)",
-                NODES[i]
+                "--load-ns '{}': {} is already loaded by '{}' (one --load-ns per node)",
+                cut(item),
+                NODES[i],
+                cut(first)
             );
         }
         given[i] = Some(item);
@@ -104,14 +110,14 @@ pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
 pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
     let (node, vals) = s
         .split_once('=')
-        .with_context(|| format!("--sweep-load '{s}' is not NODE=NS,NS,..."))?;
+        .with_context(|| format!("--sweep-load '{}' is not NODE=NS,NS,...", cut(s)))?;
     let i = node_index("--sweep-load", s, node)?;
     let v: Vec<u64> = vals
         .split(',')
         .map(|x| parse_ns("--sweep-load", s, x))
         .collect::<Result<_>>()?;
     if v.is_empty() {
-        bail!("--sweep-load '{s}' has no values");
+        bail!("--sweep-load '{}' has no values", cut(s));
     }
     Ok((i, v))
 }
@@ -136,7 +142,10 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     check_run_length("--cycles", cycles)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
-        bail!("--miss-ratio {miss_ratio} is out of range: it must be within [0, 1)");
+        bail!(
+            "--miss-ratio {} is out of range: it must be within [0, 1)",
+            short(miss_ratio)
+        );
     }
     let link = a.link.unwrap_or(LinkKind::Rtrb);
     let loops = a.loops.check()?;

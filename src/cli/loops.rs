@@ -5,6 +5,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
+use deltaloop_nodes::number::short;
 
 use crate::bench::probe::{RunSetup, Target};
 use crate::runtime::counts_replay::{PlantSource, Replay};
@@ -135,7 +136,8 @@ pub fn two_core_targets(
         placements.to_vec()
     };
     for p in &placements {
-        Placement::parse(p).with_context(|| format!("--placements: '{p}'"))?;
+        // the placement's error echoes the spec (cut)
+        Placement::parse(p).context("--placements")?;
     }
     let policies = if policies.is_empty() {
         vec![Policy::Chained, Policy::Pipelined]
@@ -185,7 +187,10 @@ pub fn wait_from_flags(
 /// A value that is not finite or outside the range, naming the flag, the value and the bound.
 pub fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
     if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
-        bail!("{flag} {v} s is out of range: it must be within [1e-7, 1] s");
+        bail!(
+            "{flag} {} s is out of range: it must be within [1e-7, 1] s",
+            short(v)
+        );
     }
     Ok((v * 1e9).round() as u64)
 }

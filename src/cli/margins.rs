@@ -442,7 +442,7 @@ fn run_sweep(args: &MarginsArgs) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     for &ts in &args.sweep_ts {
         let xr = max_stable_xr(&model, &spec, svf, ts, method, args.delay_samples, 1e6)
-            .with_context(|| format!("sweep at Ts = {ts} s"))?;
+            .with_context(|| format!("sweep at Ts = {} s", short(ts)))?;
         rows.push((ts, xr));
     }
     if args.json {
@@ -491,7 +491,7 @@ pub fn run(args: &MarginsArgs) -> anyhow::Result<()> {
     let sampled: Option<SampledReport> = match args.ts {
         Some(ts) => Some(
             analyse_sampled(&cfg, ts, args.svf_method, args.delay_samples)
-                .with_context(|| format!("sampled loop at Ts = {ts} s"))?,
+                .with_context(|| format!("sampled loop at Ts = {} s", short(ts)))?,
         ),
         None => None,
     };

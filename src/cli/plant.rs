@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
-use deltaloop_nodes::number::short;
+use deltaloop_nodes::number::{cut, short};
 use deltaloop_sim::delta::plant::MAX_SUBSTEPS;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, DEFAULT_SUBSTEPS};
 use serde::{Deserialize, Serialize};
@@ -145,7 +145,7 @@ impl CommandReader {
                 "{}: line 1: the header must be `{}`, found `{}`",
                 path.display(),
                 INPUT_COLUMNS.join(","),
-                got.join(",")
+                cut(&got.join(","))
             );
         }
         Ok(CommandReader {
@@ -184,7 +184,7 @@ impl CommandReader {
                 Some((c, name)) => anyhow::anyhow!(
                     "{}: line {line}, column {name}: {:?} is not a number",
                     path.display(),
-                    record.get(c).unwrap_or("")
+                    cut(record.get(c).unwrap_or(""))
                 ),
                 None => anyhow::anyhow!("{}: line {line}: {e}", path.display()),
             }
@@ -196,7 +196,7 @@ impl CommandReader {
                     "{}: line {line}, column {}: {:?} is not finite",
                     path.display(),
                     INPUT_COLUMNS[k],
-                    record.get(k).unwrap_or("")
+                    cut(record.get(k).unwrap_or(""))
                 );
             }
         }
@@ -206,7 +206,7 @@ impl CommandReader {
                     "{}: line {line}, column t_s: time {:?} s is not after the previous row's {} s (times must \
                      strictly increase)",
                     path.display(),
-                    record.get(0).unwrap_or(""),
+                    cut(record.get(0).unwrap_or("")),
                     short(prev)
                 );
             }

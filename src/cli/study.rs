@@ -183,7 +183,10 @@ pub fn check_ts(flag: &str, ts: &[f64], svf_wn_rad_s: f64) -> Result<()> {
     }
     for &t in ts {
         if !(t.is_finite() && (MIN_TS_S..=MAX_TS_S).contains(&t)) {
-            bail!("{flag} {t} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s");
+            bail!(
+                "{flag} {} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s",
+                short(t)
+            );
         }
         check_filter_sampling(flag, t, svf_wn_rad_s)?;
     }
@@ -218,7 +221,10 @@ pub fn check_filter_sampling(what: &str, ts_s: f64, svf_wn_rad_s: f64) -> Result
 pub fn check_delay(d: Option<f64>) -> Result<()> {
     if let Some(d) = d {
         if !(d.is_finite() && (0.0..=MAX_DELAY_PERIODS).contains(&d)) {
-            bail!("--delay-periods {d} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods");
+            bail!(
+                "--delay-periods {} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods",
+                short(d)
+            );
         }
     }
     Ok(())

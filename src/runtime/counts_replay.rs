@@ -71,7 +71,7 @@ pub enum ReplayError {
         column: &'static str,
     },
     /// A bad value.
-    #[error("replay file {path}, line {line}, column {column}: '{value}' {why}")]
+    #[error("replay file {path}, line {line}, column {column}: '{}' {why}", deltaloop_nodes::number::cut(.value))]
     BadValue {
         /// The file.
         path: PathBuf,
@@ -292,7 +292,8 @@ impl std::str::FromStr for PlantSource {
             _ => match s.strip_prefix("replay:") {
                 Some(f) if !f.is_empty() => Ok(PlantSource::Replay(PathBuf::from(f))),
                 _ => Err(format!(
-                    "--plant '{s}' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)"
+                    "--plant '{}' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)",
+                    deltaloop_nodes::number::cut(s)
                 )),
             },
         }

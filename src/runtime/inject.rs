@@ -24,6 +24,7 @@ use std::fmt;
 
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
+use deltaloop_nodes::number::cut;
 use serde::Serialize;
 
 use super::placement::NodeId;
@@ -131,7 +132,7 @@ pub struct Injection {
 
 /// Why an injection's text is not valid: the text and what is wrong, with the bound.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("'{text}': {why}")]
+#[error("'{}': {why}", cut(.text))]
 pub struct InjectError {
     /// The text given.
     pub text: String,
@@ -193,7 +194,13 @@ impl Injection {
         let kind = FaultKind::ALL
             .into_iter()
             .find(|k| k.name() == kind_text.trim())
-            .ok_or_else(|| err(format!("unknown kind '{kind_text}': kinds are {}", kinds())))?;
+            .ok_or_else(|| {
+                err(format!(
+                    "unknown kind '{}': kinds are {}",
+                    cut(kind_text),
+                    kinds()
+                ))
+            })?;
         let (node_text, rest) = rest
             .split_once('@')
             .ok_or_else(|| err("expected NODE@PERIOD after the kind".into()))?;
@@ -202,7 +209,8 @@ impl Injection {
             .find(|n| n.name() == node_text.trim())
             .ok_or_else(|| {
                 err(format!(
-                    "unknown node '{node_text}': nodes are plant, encoder, control, dac"
+                    "unknown node '{}': nodes are plant, encoder, control, dac",
+                    cut(node_text)
                 ))
             })?;
         if !kind.nodes().contains(&node) {
@@ -219,19 +227,22 @@ impl Injection {
         };
         let period: u64 = period_text.trim().parse().map_err(|_| {
             err(format!(
-                "period '{period_text}' is not a whole number of periods (0, 1, 2 ...)"
+                "period '{}' is not a whole number of periods (0, 1, 2 ...)",
+                cut(period_text)
             ))
         })?;
         // The length of a stall or a freeze: a duration within (0, max_ns], `range` written out.
         let length = |what: &str, a: &str, max_ns: u64, range: &str| {
             let ns = parse_duration_ns(a).ok_or_else(|| {
                 err(format!(
-                    "{what} length '{a}' is not a duration such as 5ms, 200us, 1s"
+                    "{what} length '{}' is not a duration such as 5ms, 200us, 1s",
+                    cut(a)
                 ))
             })?;
             if ns == 0 || ns > max_ns {
                 return Err(err(format!(
-                    "{what} length {a} is out of range: it must be within {range}"
+                    "{what} length {} is out of range: it must be within {range}",
+                    cut(a)
                 )));
             }
             Ok(ns)
@@ -259,7 +270,7 @@ impl Injection {
                     let bit: u64 = a
                         .trim()
                         .parse()
-                        .map_err(|_| err(format!("bit '{a}' is not a whole number")))?;
+                        .map_err(|_| err(format!("bit '{}' is not a whole number", cut(a))))?;
                     if bit >= 32 {
                         return Err(err(format!(
                         "bit {bit} is out of range: it must be < 32 (and below the counter's width)"
@@ -268,7 +279,7 @@ impl Injection {
                     bit
                 }
                 (_, Some(a)) => {
-                    return Err(err(format!("{kind} takes no argument, got ':{a}'")));
+                    return Err(err(format!("{kind} takes no argument, got ':{}'", cut(a))));
                 }
                 (_, None) => 0,
             };

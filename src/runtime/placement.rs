@@ -13,6 +13,8 @@
 
 use std::fmt;
 
+use deltaloop_nodes::number::cut;
+
 /// The four nodes of the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum NodeId {
@@ -60,7 +62,7 @@ impl fmt::Display for NodeId {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum PlacementError {
     /// An empty spec, worker or node name.
-    #[error("placement '{spec}': empty {what}")]
+    #[error("placement '{}': empty {what}", cut(.spec))]
     Empty {
         /// The spec given.
         spec: String,
@@ -68,7 +70,7 @@ pub enum PlacementError {
         what: &'static str,
     },
     /// A node name that is not one of plant, encoder, control, dac.
-    #[error("placement '{spec}': unknown node '{name}' (nodes are plant, encoder, control, dac; presets are sequential, io-control, split)")]
+    #[error("placement '{}': unknown node '{}' (nodes are plant, encoder, control, dac; presets are sequential, io-control, split)", cut(.spec), cut(.name))]
     UnknownNode {
         /// The spec given.
         spec: String,
@@ -76,7 +78,7 @@ pub enum PlacementError {
         name: String,
     },
     /// A node placed twice.
-    #[error("placement '{spec}': node '{node}' is placed twice")]
+    #[error("placement '{}': node '{node}' is placed twice", cut(.spec))]
     Duplicate {
         /// The spec given.
         spec: String,
@@ -84,7 +86,7 @@ pub enum PlacementError {
         node: NodeId,
     },
     /// A node not placed.
-    #[error("placement '{spec}': node '{node}' is not placed (every one of plant, encoder, control, dac must be)")]
+    #[error("placement '{}': node '{node}' is not placed (every one of plant, encoder, control, dac must be)", cut(.spec))]
     Missing {
         /// The spec given.
         spec: String,
@@ -92,7 +94,7 @@ pub enum PlacementError {
         node: NodeId,
     },
     /// `@CORE` that is not a number.
-    #[error("placement '{spec}': core '{core}' is not a core number")]
+    #[error("placement '{}': core '{}' is not a core number", cut(.spec), cut(.core))]
     BadCore {
         /// The spec given.
         spec: String,
@@ -100,7 +102,7 @@ pub enum PlacementError {
         core: String,
     },
     /// A core the process may not run on.
-    #[error("placement '{spec}': worker {worker} asks for core {core}, but this process may only run on cores {allowed:?}")]
+    #[error("placement '{}': worker {worker} asks for core {core}, but this process may only run on cores {allowed:?}", cut(.spec))]
     CoreNotAllowed {
         /// The spec given.
         spec: String,
@@ -112,7 +114,7 @@ pub enum PlacementError {
         allowed: Vec<usize>,
     },
     /// Two workers pinned to the same core: both spin, so they would starve each other.
-    #[error("placement '{spec}': workers {first} and {second} are both pinned to core {core}; spinning workers need a core each")]
+    #[error("placement '{}': workers {first} and {second} are both pinned to core {core}; spinning workers need a core each", cut(.spec))]
     SharedCore {
         /// The spec given.
         spec: String,
@@ -124,7 +126,7 @@ pub enum PlacementError {
         core: usize,
     },
     /// More workers than allowed cores.
-    #[error("placement '{spec}' has {workers} workers but this process may only run on {cores} cores {allowed:?}")]
+    #[error("placement '{}' has {workers} workers but this process may only run on {cores} cores {allowed:?}", cut(.spec))]
     TooManyWorkers {
         /// The spec given.
         spec: String,

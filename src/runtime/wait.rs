@@ -60,7 +60,10 @@ impl FromStr for WaitMode {
             "spin" => Ok(WaitMode::Spin),
             "sleep" => Ok(WaitMode::Sleep),
             "hybrid" => Ok(WaitMode::Hybrid),
-            other => Err(format!("wait '{other}' is not one of: spin sleep hybrid")),
+            other => Err(format!(
+                "wait '{}' is not one of: spin sleep hybrid",
+                deltaloop_nodes::number::cut(other)
+            )),
         }
     }
 }

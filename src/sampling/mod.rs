@@ -26,6 +26,7 @@ pub mod xr_max;
 use std::fmt;
 
 use anyhow::{bail, Context, Result};
+use deltaloop_nodes::number::cut;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
 use deltaloop_sim::friction::Stiction;
 use serde::{Deserialize, Serialize};
@@ -77,7 +78,8 @@ impl std::str::FromStr for Arm {
             "sole-arm" => Ok(Arm::SoleArm),
             "whole-robot" => Ok(Arm::WholeRobot),
             other => Err(format!(
-                "configuration '{other}' is not one of: sole-arm whole-robot"
+                "configuration '{}' is not one of: sole-arm whole-robot",
+                cut(other)
             )),
         }
     }

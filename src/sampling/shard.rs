@@ -6,6 +6,7 @@
 //! in the whole sweep's order, so the merge checks that every index is there once).
 
 use anyhow::{bail, Context, Result};
+use deltaloop_nodes::number::cut;
 use serde_json::{json, Value};
 
 /// The largest shard count accepted.
@@ -27,22 +28,25 @@ impl Shard {
     /// Not `K/N` with integers `1 <= K <= N <= MAX_SHARDS`; the message names `--shard`, the value and
     /// the bound.
     pub fn parse(text: &str) -> Result<Shard> {
+        let shown = cut(text);
         let Some((k, n)) = text.split_once('/') else {
-            bail!("--shard '{text}' is not of the form K/N (e.g. 2/4)");
+            bail!("--shard '{shown}' is not of the form K/N (e.g. 2/4)");
         };
         let k: usize = k
             .trim()
             .parse()
-            .with_context(|| format!("--shard '{text}': K '{k}' is not a whole number"))?;
+            .with_context(|| format!("--shard '{shown}': K '{}' is not a whole number", cut(k)))?;
         let n: usize = n
             .trim()
             .parse()
-            .with_context(|| format!("--shard '{text}': N '{n}' is not a whole number"))?;
+            .with_context(|| format!("--shard '{shown}': N '{}' is not a whole number", cut(n)))?;
         if !(1..=MAX_SHARDS).contains(&n) {
-            bail!("--shard '{text}': N = {n} is out of range: it must be within [1, {MAX_SHARDS}]");
+            bail!(
+                "--shard '{shown}': N = {n} is out of range: it must be within [1, {MAX_SHARDS}]"
+            );
         }
         if !(1..=n).contains(&k) {
-            bail!("--shard '{text}': K = {k} is out of range: it must be within [1, N = {n}]");
+            bail!("--shard '{shown}': K = {k} is out of range: it must be within [1, N = {n}]");
         }
         Ok(Shard { k, n })
     }

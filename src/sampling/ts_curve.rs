@@ -5,6 +5,7 @@
 //! upward (keeping the best), and the longest burst of consecutive missed samples the loop stands there.
 
 use anyhow::{bail, Context, Result};
+use deltaloop_nodes::number::{cut, short};
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
@@ -256,13 +257,20 @@ fn num(v: &Value, path: &str, file: &str) -> Result<f64> {
             .get(k)
             .with_context(|| format!("{file}: key {path} missing"))?;
     }
-    x.as_f64()
-        .with_context(|| format!("{file}: key {path} = {x} is not a number"))
+    x.as_f64().with_context(|| {
+        format!(
+            "{file}: key {path} = {} is not a number",
+            cut(&x.to_string())
+        )
+    })
 }
 
 fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
     if !(t.is_finite() && (lo..=hi).contains(&t)) {
-        bail!("{file}: {key} = {t} s is out of range: it must be within [{lo:e}, {hi:e}] s");
+        bail!(
+            "{file}: {key} = {} s is out of range: it must be within [{lo:e}, {hi:e}] s",
+            short(t)
+        );
     }
     Ok(())
 }
@@ -288,7 +296,10 @@ pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<So
             Some("chained") => "chained",
             Some("pipelined") => "pipelined",
             other => {
-                bail!("{file}: results[{i}].policy = {other:?} is not one of: chained pipelined")
+                bail!(
+                    "{file}: results[{i}].policy = {} is not one of: chained pipelined",
+                    other.map_or("null".into(), |p| format!("{:?}", cut(p)))
+                )
             }
         };
         let name = format!(
@@ -331,10 +342,16 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
     check_ts(file, "ts_s", ts, lo, hi)?;
     let miss = num(doc, "miss_ratio", file)?;
     if !(0.0..=1.0).contains(&miss) {
-        bail!("{file}: miss_ratio = {miss} is out of range: it must be within [0, 1]");
+        bail!(
+            "{file}: miss_ratio = {} is out of range: it must be within [0, 1]",
+            short(miss)
+        );
     }
     if miss > 0.5 {
-        bail!("{file}: miss_ratio = {miss}: more than half the samples missed, nothing to study");
+        bail!(
+            "{file}: miss_ratio = {}: more than half the samples missed, nothing to study",
+            short(miss)
+        );
     }
     let miss_every = if miss > 0.0 {
         (1.0 / miss).round() as u64
@@ -358,12 +375,19 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
         if q == "p50" {
             p50 = ns;
         } else if ns < p50 {
-            bail!("{file}: e2e_latency_ns.p99 = {ns} ns is below its p50 of {p50} ns: not a run report's percentiles");
+            bail!(
+                "{file}: e2e_latency_ns.p99 = {} ns is below its p50 of {} ns: not a run report's percentiles",
+                short(ns),
+                short(p50)
+            );
         }
         let d = ns * 1e-9 / ts;
         if !(d.is_finite() && (0.0..=super::lockstep::MAX_DELAY_PERIODS).contains(&d)) {
             bail!(
-                "{file}: {key} = {ns} ns is {d} periods of {ts} s: out of range [0, {}]",
+                "{file}: {key} = {} ns is {} periods of {} s: out of range [0, {}]",
+                short(ns),
+                short(d),
+                short(ts),
                 super::lockstep::MAX_DELAY_PERIODS
             );
         }

@@ -21,6 +21,7 @@ pub mod output;
 pub mod plots;
 
 use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains};
+use deltaloop_nodes::number::short;
 use deltaloop_nodes::svf::{SvfDiscretization, SvfError};
 use deltaloop_nodes::trajectory::TrajectoryError;
 use deltaloop_sim::disturbance::Disturbance;
@@ -310,7 +311,7 @@ pub struct RunResult {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StudyError {
     /// A loop parameter is out of its bounds.
-    #[error("study parameter {name} = {value} is out of bounds ({bound})")]
+    #[error("study parameter {name} = {} is out of bounds ({bound})", short(*value))]
     Config {
         /// The parameter's name.
         name: &'static str,

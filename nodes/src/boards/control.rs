@@ -2,6 +2,7 @@
 
 use crate::messages::{Commands, JointStates, JOINTS};
 use crate::node::{Node, Tick};
+use crate::number::short;
 use crate::regulator::JointController;
 use crate::signals::JointMeasurement;
 use crate::trajectory::QuinticCycle;
@@ -16,7 +17,7 @@ pub enum ControlBoardError {
         counts_per_rev: u32,
     },
     /// A following-error or counter-jump limit out of its bounds.
-    #[error("{key} = {value} is out of range: it must be within [{min}, {max}]")]
+    #[error("{key} = {} is out of range: it must be within [{}, {}]", short(*value), short(*min), short(*max))]
     Limit {
         /// The limit's name (its scenario key).
         key: &'static str,

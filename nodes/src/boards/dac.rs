@@ -2,6 +2,7 @@
 
 use crate::messages::{Commands, DacCodes, JOINTS};
 use crate::node::{Node, Tick};
+use crate::number::short;
 
 /// Errors in the D/A board's configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -13,7 +14,7 @@ pub enum DacBoardError {
         bits: u32,
     },
     /// Range not finite and positive.
-    #[error("D/A range {range_v} V is out of range: it must be finite and > 0")]
+    #[error("D/A range {} V is out of range: it must be finite and > 0", short(*range_v))]
     Range {
         /// The value given.
         range_v: f64,
