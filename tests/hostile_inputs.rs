@@ -882,3 +882,45 @@ fn errors_echo_long_values_short() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `deltaloop ARGS`: (exit code, stdout, stderr).
+fn deltaloop(args: &[&str]) -> (Option<i32>, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (o.status.code(), text(&o.stdout), text(&o.stderr))
+}
+
+/// Shards with the same N, total and rows' key but of another sweep (`--ts 3e-4` and `--ts 2e-4`) are not
+/// merged into a sweep nobody ran: the merge names the first differing setting and both values.
+#[test]
+fn shards_of_other_settings_are_not_merged() {
+    let dir = scratch("settings");
+    let (a, b) = (dir.join("a.json"), dir.join("b.json"));
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    for (ts, shard, out) in [("3e-4", "1/2", a), ("2e-4", "2/2", b)] {
+        let args = [
+            "study",
+            "xr-max",
+            "--ts",
+            ts,
+            "--no-ablations",
+            "--shard",
+            shard,
+            "--out",
+            out,
+        ];
+        let (code, _, err) = deltaloop(&args);
+        assert_eq!(code, Some(0), "{args:?}: {err}");
+    }
+    let (code, out, err) = deltaloop(&["study", "merge", a, b]);
+    assert_eq!(code, Some(2), "merged: {out}");
+    assert!(
+        err.contains("b.json: shard of another sweep: its settings.ts[0] is 0.0002,")
+            && err.contains("a.json's is 0.0003"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -279,12 +279,27 @@ fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
         Some(s) => s.select(&all),
         None => all.iter().copied().enumerate().collect(),
     };
+    // every flag that shapes the rows (`study merge` refuses shards whose settings differ)
+    let settings = serde_json::json!({
+        "command": "study xr-max",
+        "ts": a.ts,
+        "policy": a.policy,
+        "delay_periods": a.delay_periods,
+        "configuration": a.configuration.iter().map(|c| c.key()).collect::<Vec<_>>(),
+        "no_ablations": a.no_ablations,
+    });
     // about 12 runs per point; the bar's length grows if a search needs more
     let pb = progress(12 * mine.len() as u64, "xr-max");
     let tick = || pb.inc(1);
     let rows = xr_max::run(&mine, &search, !a.no_ablations, &tick)?;
     pb.finish_and_clear();
-    let doc = shard::shard_json("results", serde_json::to_value(&rows)?, shard, all.len());
+    let doc = shard::shard_json(
+        "results",
+        serde_json::to_value(&rows)?,
+        settings,
+        shard,
+        all.len(),
+    );
     emit(&doc, a.json, &xr_max::table(&rows), a.out.as_deref())?;
     if !rows.is_empty() && rows.iter().all(|r| r.status == "faulted") {
         bail!("every run of the study faulted: no result");
@@ -430,6 +445,14 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     check_ts("--ts", &ts, svf)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut sources = ts_curve::grid_sources(&ts);
+    // every flag that shapes the rows: the grid, the filter sweep, the sources each file gave
+    let mut settings = serde_json::json!({
+        "command": "study ts-curve",
+        "ts": ts,
+        "no_svf_sweep": a.no_svf_sweep,
+        "from_bench": null,
+        "from_run": null,
+    });
     for (flag, file) in [("--from-bench", &a.from_bench), ("--from-run", &a.from_run)] {
         let Some(f) = file else { continue };
         let doc = read_json(f, flag)?;
@@ -442,6 +465,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         for s in &from {
             check_filter_sampling(&format!("{name}: {}: ts_s", s.source), s.ts_s, svf)?;
         }
+        settings[flag.trim_start_matches("--").replace('-', "_")] = serde_json::json!(from);
         sources.extend(from);
     }
     if sources.len() > 4 * MAX_TS_VALUES {
@@ -504,7 +528,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         v["index"] = serde_json::json!(i);
         rows.push(v);
     }
-    let doc = shard::shard_json("points", Value::Array(rows), shard, total);
+    let doc = shard::shard_json("points", Value::Array(rows), settings, shard, total);
     let table = ts_curve::table(&points, paper);
     let figures = match &a.out {
         Some(_) => vec![("ts-curve.svg".into(), ts_curve_svg(&points)?.into_bytes())],

@@ -4,6 +4,11 @@
 //! one machine gives for the whole sweep (rows keep their `index` in the whole sweep and are sorted by it;
 //! a study whose unit of work holds several rows, as `ts-curve`'s source with its filters, numbers its rows
 //! in the whole sweep's order, so the merge checks that every index is there once).
+//!
+//! Each document carries the sweep's `settings` (every flag that shapes its rows: the `--ts` list, the
+//! policies, the configurations...), and the merge refuses shards whose settings differ, naming the first
+//! differing one: N, the total and the rows' key alone let shards of `--ts 0.3e-3,0.2e-3` and `--ts
+//! 0.3e-3,0.16e-3` merge into a sweep nobody ran.
 
 use anyhow::{bail, Context, Result};
 use deltaloop_nodes::number::cut;
@@ -67,26 +72,68 @@ impl Shard {
     }
 }
 
-/// The JSON of a shard: the rows under `key`, and the shard's place.
-pub fn shard_json(key: &str, rows: Value, shard: Option<Shard>, total: usize) -> Value {
+/// The JSON of a study: the rows under `key`, the `settings` that define the sweep (every flag that
+/// shapes its rows, as the command took them), and, for a shard, the shard's place.
+pub fn shard_json(
+    key: &str,
+    rows: Value,
+    settings: Value,
+    shard: Option<Shard>,
+    total: usize,
+) -> Value {
     match shard {
-        None => json!({ key: rows }),
-        Some(s) => json!({ key: rows, "shard": {"k": s.k, "n": s.n, "total": total} }),
+        None => json!({ key: rows, "settings": settings }),
+        Some(s) => json!({
+            key: rows,
+            "settings": settings,
+            "shard": {"k": s.k, "n": s.n, "total": total},
+        }),
     }
 }
 
-/// Merges shard documents (each `{KEY: [rows with "index"], "shard": {k, n, total}}`) into the whole
-/// sweep's document `{KEY: [rows sorted by index]}`.
+/// The first place where `a` and `b` differ, with the two values there: `(path, a's, b's)`, the path from
+/// `path` as `settings.ts[1]` or `settings.from_bench[2].ts_s` (an object's keys in their order, an
+/// array's items one by one when both have as many, else the whole arrays). None when they are equal.
+fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String, String)> {
+    let shown = |v: Option<&Value>| v.map_or("(none)".to_string(), |v| cut(&v.to_string()));
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter().find_map(|k| {
+                let here = format!("{path}.{k}");
+                match (x.get(k), y.get(k)) {
+                    (Some(p), Some(q)) => first_difference(&here, p, q),
+                    (p, q) => Some((here, shown(p), shown(q))),
+                }
+            })
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .find_map(|(i, (p, q))| first_difference(&format!("{path}[{i}]"), p, q)),
+        _ => (a != b).then(|| (path.to_string(), shown(Some(a)), shown(Some(b)))),
+    }
+}
+
+/// Merges shard documents (each `{KEY: [rows with "index"], "settings": {...}, "shard": {k, n, total}}`)
+/// into the whole sweep's document `{KEY: [rows sorted by index], "settings": {...}}`, the one a single
+/// run of the sweep gives.
 ///
 /// # Errors
-/// A document without shard information, shards of different sweeps (N or total differ), a shard given
-/// twice or missing, a row index out of range, missing or given twice; each named.
+/// A document without shard information, shards of different sweeps (settings, N or total differ: the
+/// first differing setting is named with both values), a shard given twice or missing, a row index out
+/// of range, missing or given twice; each named.
 pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
     if docs.is_empty() {
         bail!("merge: no shard files given");
     }
     let mut key: Option<String> = None;
     let mut n_total: Option<(usize, usize)> = None;
+    // the first file's settings (None: written before shards carried them), with its name
+    let mut settings: Option<(&str, Option<&Value>)> = None;
     let mut seen_k = Vec::new();
     let mut rows: Vec<(usize, Value)> = Vec::new();
     for (name, doc) in docs {
@@ -107,6 +154,31 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
                 "{name}: shard of another sweep: N = {n}, total = {total}, the first file had N = {n0}, total = {t0}"
             ),
             _ => {}
+        }
+        let mine = doc.get("settings");
+        match settings {
+            None => settings = Some((name, mine)),
+            Some((first, theirs)) => match (theirs, mine) {
+                (Some(a), Some(b)) => {
+                    if let Some((at, a, b)) = first_difference("settings", a, b) {
+                        bail!("{name}: shard of another sweep: its {at} is {b}, {first}'s is {a}");
+                    }
+                }
+                (None, None) => {}
+                (a, b) => {
+                    let has = |s: Option<&Value>| {
+                        s.map_or(
+                            "no settings (written by an older deltaloop?)".to_string(),
+                            |s| format!("settings {}", cut(&s.to_string())),
+                        )
+                    };
+                    bail!(
+                        "{name}: shard of another sweep: it has {}, {first} has {}",
+                        has(b),
+                        has(a)
+                    );
+                }
+            },
         }
         if seen_k.contains(&k) {
             bail!("{name}: shard {k}/{n} given twice");
@@ -155,7 +227,11 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
         bail!("merge: {} rows for a sweep of {total} points", rows.len());
     }
     let key = key.expect("at least one document");
-    Ok(json!({ key: rows.into_iter().map(|(_, r)| r).collect::<Vec<_>>() }))
+    let rows: Vec<Value> = rows.into_iter().map(|(_, r)| r).collect();
+    Ok(match settings.and_then(|(_, s)| s) {
+        Some(s) => json!({ key: rows, "settings": s }),
+        None => json!({ key: rows }),
+    })
 }
 
 #[cfg(test)]
@@ -210,6 +286,7 @@ mod tests {
         let text = shard_json(
             "results",
             Value::Array(rows),
+            json!({}),
             Some(Shard { k: 1, n: 1 }),
             values.len(),
         )
@@ -227,11 +304,56 @@ mod tests {
         }
     }
 
+    /// The settings of one of `n` shards of a sweep over `ts`.
+    fn shard_of(k: usize, n: usize, ts: &[f64], rows: Value, total: usize) -> (String, Value) {
+        let settings = json!({"command": "study xr-max", "ts": ts, "policy": ["pipelined"]});
+        let doc = shard_json("results", rows, settings, Some(Shard { k, n }), total);
+        (format!("s{k}.json"), doc)
+    }
+
+    /// Shards with the same N, total and key but another `--ts` are of another sweep: refused, naming the
+    /// first differing setting and both values.
+    #[test]
+    fn merge_refuses_shards_of_other_settings() {
+        let a = shard_of(1, 2, &[3e-4, 2e-4], json!([{"index": 0}]), 2);
+        let b = shard_of(2, 2, &[3e-4, 1.6e-4], json!([{"index": 1}]), 2);
+        let e = merge(&[a.clone(), b]).unwrap_err().to_string();
+        assert!(
+            e.contains("s2.json: shard of another sweep: its settings.ts[1] is 0.00016, s1.json's is 0.0002"),
+            "{e}"
+        );
+        let c = shard_of(2, 2, &[3e-4], json!([{"index": 1}]), 2);
+        let e = merge(&[a.clone(), c]).unwrap_err().to_string();
+        assert!(
+            e.contains("its settings.ts is [0.0003], s1.json's is [0.0003,0.0002]"),
+            "{e}"
+        );
+        // a shard without settings (an older deltaloop's) beside one with them
+        let mut old = shard_of(2, 2, &[3e-4, 2e-4], json!([{"index": 1}]), 2);
+        old.1.as_object_mut().unwrap().remove("settings");
+        let e = merge(&[a.clone(), old.clone()]).unwrap_err().to_string();
+        assert!(
+            e.contains("s2.json: shard of another sweep: it has no settings (written by an older deltaloop?), s1.json has settings {"),
+            "{e}"
+        );
+        // the same settings merge, and the whole sweep's document keeps them
+        let b = shard_of(2, 2, &[3e-4, 2e-4], json!([{"index": 1}]), 2);
+        let m = merge(&[b, a.clone()]).unwrap();
+        assert_eq!(m["settings"], a.1["settings"]);
+        assert_eq!(m["results"].as_array().unwrap().len(), 2);
+        // shards that all predate settings still merge, as before
+        let mut older = a;
+        older.1.as_object_mut().unwrap().remove("settings");
+        let m = merge(&[older, old]).unwrap();
+        assert!(m.get("settings").is_none());
+    }
+
     #[test]
     fn merge_refuses_a_missing_shard() {
         let d = shard_json(
             "results",
             json!([{"index": 0}]),
+            json!({}),
             Some(Shard { k: 1, n: 2 }),
             2,
         );
