@@ -924,3 +924,36 @@ fn shards_of_other_settings_are_not_merged() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A shard past the sweep's points (`--shard 2/2` of a one-point sweep) says it has none, exits 0, and
+/// its JSON (no rows) merges with the other shards into the single run's JSON.
+#[test]
+fn an_empty_shard_says_so_and_merges() {
+    let dir = scratch("empty-shard");
+    let base = ["study", "xr-max", "--ts", "3e-4", "--no-ablations"];
+    let note = "shard 2/2 has no points: the sweep has 1 in all, so the shards past 1 are empty";
+    let mut args = base.to_vec();
+    args.extend(["--shard", "2/2"]);
+    let (code, out, err) = deltaloop(&args);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains(note), "{out}");
+    let mut files = Vec::new();
+    for k in 1..=2 {
+        let f = dir.join(format!("s{k}.json")).to_str().unwrap().to_string();
+        let shard = format!("{k}/2");
+        let mut args = base.to_vec();
+        args.extend(["--json", "--shard", &shard, "--out", &f]);
+        let (code, _, err) = deltaloop(&args);
+        assert_eq!(code, Some(0), "{err}");
+        assert_eq!(err.contains(note), k == 2, "{err}");
+        files.push(f);
+    }
+    let (code, merged, err) = deltaloop(&["study", "merge", &files[0], &files[1]]);
+    assert_eq!(code, Some(0), "{err}");
+    let mut args = base.to_vec();
+    args.push("--json");
+    let (_, whole, _) = deltaloop(&args);
+    let parse = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap();
+    assert_eq!(parse(&merged), parse(&whole));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -300,11 +300,32 @@ fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
         shard,
         all.len(),
     );
-    emit(&doc, a.json, &xr_max::table(&rows), a.out.as_deref())?;
+    let table = table_or_empty_note(shard, all.len(), "points", a.json, || xr_max::table(&rows));
+    emit(&doc, a.json, &table, a.out.as_deref())?;
     if !rows.is_empty() && rows.iter().all(|r| r.status == "faulted") {
         bail!("every run of the study faulted: no result");
     }
     Ok(())
+}
+
+/// The table of a study's rows; for a shard past the sweep's `points` (named `what`), which has no rows,
+/// the line that says so instead (on stderr too under `--json`, whose JSON then holds no rows).
+fn table_or_empty_note(
+    shard: Option<Shard>,
+    points: usize,
+    what: &str,
+    json: bool,
+    table: impl FnOnce() -> String,
+) -> String {
+    match shard.and_then(|s| s.empty_note(points, what)) {
+        Some(note) => {
+            if json {
+                eprintln!("{note}");
+            }
+            format!("{note}\n")
+        }
+        None => table(),
+    }
 }
 
 /// Prints the table or the JSON, and writes the JSON to `out` if given.
@@ -529,7 +550,9 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         rows.push(v);
     }
     let doc = shard::shard_json("points", Value::Array(rows), settings, shard, total);
-    let table = ts_curve::table(&points, paper);
+    let table = table_or_empty_note(shard, sources.len(), "sources", a.json, || {
+        ts_curve::table(&points, paper)
+    });
     let figures = match &a.out {
         Some(_) => vec![("ts-curve.svg".into(), ts_curve_svg(&points)?.into_bytes())],
         None => Vec::new(),

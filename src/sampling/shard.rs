@@ -8,7 +8,8 @@
 //! Each document carries the sweep's `settings` (every flag that shapes its rows: the `--ts` list, the
 //! policies, the configurations...), and the merge refuses shards whose settings differ, naming the first
 //! differing one: N, the total and the rows' key alone let shards of `--ts 0.3e-3,0.2e-3` and `--ts
-//! 0.3e-3,0.16e-3` merge into a sweep nobody ran.
+//! 0.3e-3,0.16e-3` merge into a sweep nobody ran. A shard past the sweep's points (`--shard 5/5` of a
+//! one-point sweep) has no rows: it says so, and its JSON merges as any other.
 
 use anyhow::{bail, Context, Result};
 use deltaloop_nodes::number::cut;
@@ -70,6 +71,18 @@ impl Shard {
             .filter(|(i, _)| self.has(*i))
             .collect()
     }
+
+    /// For a shard with no points (`K` past the sweep's `points`: point `i` goes to shard `i mod N + 1`),
+    /// the line that says so; `what` names the points (`points`, `sources`). None for a shard with points.
+    pub fn empty_note(&self, points: usize, what: &str) -> Option<String> {
+        (self.k > points).then(|| {
+            format!(
+                "shard {}/{} has no {what}: the sweep has {points} in all, so the shards past {points} \
+                 are empty (its JSON, with no rows, merges with the other shards)",
+                self.k, self.n
+            )
+        })
+    }
 }
 
 /// The JSON of a study: the rows under `key`, the `settings` that define the sweep (every flag that
@@ -120,7 +133,7 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
 
 /// Merges shard documents (each `{KEY: [rows with "index"], "settings": {...}, "shard": {k, n, total}}`)
 /// into the whole sweep's document `{KEY: [rows sorted by index], "settings": {...}}`, the one a single
-/// run of the sweep gives.
+/// run of the sweep gives. A shard with no rows (past the sweep's points) merges as any other.
 ///
 /// # Errors
 /// A document without shard information, shards of different sweeps (settings, N or total differ: the
@@ -346,6 +359,23 @@ mod tests {
         older.1.as_object_mut().unwrap().remove("settings");
         let m = merge(&[older, old]).unwrap();
         assert!(m.get("settings").is_none());
+    }
+
+    /// A shard past the sweep's points has no rows, says so, and merges with the others.
+    #[test]
+    fn an_empty_shard_says_so_and_merges() {
+        let s = Shard { k: 5, n: 5 };
+        assert!(s.select(&[0u8]).is_empty());
+        let note = s.empty_note(1, "points").unwrap();
+        assert!(
+            note.contains("shard 5/5 has no points: the sweep has 1 in all"),
+            "{note}"
+        );
+        assert!(Shard { k: 1, n: 5 }.empty_note(1, "points").is_none());
+        let mut docs = vec![shard_of(1, 5, &[3e-4], json!([{"index": 0}]), 1)];
+        docs.extend((2..=5).map(|k| shard_of(k, 5, &[3e-4], json!([]), 1)));
+        let m = merge(&docs).unwrap();
+        assert_eq!(m["results"], json!([{"index": 0}]));
     }
 
     #[test]
