@@ -344,7 +344,8 @@ pub struct TrajectorySection {
     pub dwell_s: f64,
     /// First move starts at, s.
     pub start_s: f64,
-    /// Which joints move (the others hold their home angle).
+    /// Which joints move (the others hold their home angle): exactly three flags, one per joint.
+    #[serde(deserialize_with = "three_joints")]
     pub moving: [bool; 3],
 }
 
@@ -487,6 +488,7 @@ impl Scenario {
     pub fn from_file(path: &Path) -> Result<Scenario> {
         let text = crate::input::read_text(path, "--scenario", MAX_SCENARIO_BYTES)?;
         Scenario::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+            .and_then(|s| check_one_length(&text).map(|()| s))
             .with_context(|| format!("parsing scenario {}", path.display()))
     }
 
@@ -784,6 +786,50 @@ impl Scenario {
     }
 }
 
+/// A scenario file gives a run's length as `loop.cycles` or as `loop.duration_s`, not both (as `--cycles`
+/// and `--duration` conflict): with both, `cycles` would win and `duration_s` be silently dropped. (Only a
+/// file the user wrote is checked: the scenario a record carries is serialized with every key.)
+///
+/// # Errors
+/// Both keys in `text`'s `[loop]`, named.
+fn check_one_length(text: &str) -> Result<()> {
+    /// The keys given, whatever their values (those are the scenario's to judge).
+    #[derive(Deserialize)]
+    struct Given {
+        #[serde(rename = "loop", default)]
+        timing: Option<LoopGiven>,
+    }
+    #[derive(Deserialize)]
+    struct LoopGiven {
+        cycles: Option<serde::de::IgnoredAny>,
+        duration_s: Option<serde::de::IgnoredAny>,
+    }
+    let given: Given = toml::from_str(text)?;
+    if let Some(LoopGiven {
+        cycles: Some(_),
+        duration_s: Some(_),
+    }) = given.timing
+    {
+        bail!(
+            "loop.cycles and loop.duration_s are both given: a run's length is one or the other \
+             (as --cycles and --duration)"
+        );
+    }
+    Ok(())
+}
+
+/// `trajectory.moving`: an array of exactly three flags, one per joint. (serde's `[bool; 3]` reads the
+/// first three of a longer array and drops the rest; a shorter one it refuses without saying which key.)
+fn three_joints<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[bool; 3], D::Error> {
+    let flags = Vec::<bool>::deserialize(d)?;
+    let n = flags.len();
+    flags.try_into().map_err(|_| {
+        serde::de::Error::custom(format!(
+            "trajectory.moving has {n} entries: it must have exactly 3 (one per joint)"
+        ))
+    })
+}
+
 /// `robot.configuration` as text: `whole-robot` (alias `whole`) or `sole-arm`. (The enum is
 /// `deltaloop_sim`'s; it has no serde derive of its own.)
 mod configuration_text {
@@ -803,7 +849,8 @@ mod configuration_text {
             "whole-robot" | "whole" => Ok(Configuration::WholeRobot),
             "sole-arm" => Ok(Configuration::SoleArm),
             other => Err(serde::de::Error::custom(format!(
-                "robot.configuration = '{other}' is not one of: whole-robot sole-arm"
+                "robot.configuration = '{}' is not one of: whole-robot sole-arm",
+                deltaloop_nodes::number::cut(other)
             ))),
         }
     }

@@ -189,7 +189,81 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
     std::os::unix::fs::symlink(&loop_b, &loop_a).unwrap();
     std::os::unix::fs::symlink(&loop_a, &loop_b).unwrap();
     let looped = loop_a.to_str().unwrap();
+    let scenario = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let moving4 = scenario(
+        "moving4.toml",
+        "[trajectory]\nmoving = [true, false, true, true]\n",
+    );
+    let moving2 = scenario("moving2.toml", "[trajectory]\nmoving = [true, false]\n");
+    let both_lengths = scenario("lengths.toml", "[loop]\ncycles = 100\nduration_s = 0.1\n");
+    let bench = dir.join("bench.json");
+    std::fs::write(
+        &bench,
+        r#"{"results": [{"work_bound_ts_s": 0.006, "policy": "chained", "placement": "p", "link": "l"}]}"#,
+    )
+    .unwrap();
+    let bench = bench.to_str().unwrap();
     let corpus: Vec<(Vec<&str>, &str)> = vec![
+        // a sampling time the studies' filter cannot take is refused before the sweep, not in each run of it
+        (
+            vec!["study", "xr-max", "--ts", "3e-4,5e-3", "--out", kept],
+            "--ts 0.005 s is out of range: it must be below pi/wn_f = 0.005 s",
+        ),
+        (
+            vec![
+                "study",
+                "ts-curve",
+                "--ts",
+                "1e-3",
+                "--from-bench",
+                bench,
+                "--out",
+                o,
+            ],
+            "bench p/l: ts_s 0.006 s is out of range: it must be below pi/wn_f = 0.005 s",
+        ),
+        // a scenario's `moving` has one flag per joint: a fourth was dropped without a word
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &moving4,
+                "--out",
+                o,
+            ],
+            "trajectory.moving has 4 entries: it must have exactly 3",
+        ),
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &moving2,
+                "--out",
+                o,
+            ],
+            "trajectory.moving has 2 entries",
+        ),
+        // a run's length in a file is cycles or duration_s, as on the command line: cycles won silently
+        (
+            vec![
+                "run",
+                "--mode",
+                "lockstep",
+                "--scenario",
+                &both_lengths,
+                "--out",
+                o,
+            ],
+            "loop.cycles and loop.duration_s are both given",
+        ),
         // two outputs on one file: the record would be lost under the trace, the earlier result under both
         (
             vec![
@@ -666,4 +740,220 @@ fn a_closed_standard_output_ends_quietly_not_by_a_panic() {
         "{:?}: {err}",
         o.status
     );
+}
+
+/// An error's cause is printed once: an error that shows its cause in its own message does not also give
+/// it as its source, which the error chain prints again (`state-variable filter: wn_f = ...` was followed
+/// by `caused by: wn_f = ...`, a missing file's `No such file` printed twice).
+#[test]
+fn a_cause_is_printed_once() {
+    let dir = scratch("once");
+    let sc = dir.join("svf.toml");
+    std::fs::write(&sc, "[control]\nsvf_wn_rad_s = 1e5\n").unwrap();
+    let sc = sc.to_str().unwrap();
+    for (line, cause) in [
+        (
+            "run --mode lockstep --cycles 100 --scenario SC",
+            "Nyquist frequency",
+        ),
+        ("run --scenario /nonexistent/s.toml", "No such file"),
+        ("study merge /nonexistent/shard.json", "No such file"),
+    ] {
+        let args = words(line, &[("SC", sc)]);
+        let err = refused_at_once(&args, cause);
+        assert_eq!(err.matches(cause).count(), 1, "{line}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The words of a command line, each word that is a key of `values` replaced by its value.
+fn words<'a>(line: &'a str, values: &[(&str, &'a str)]) -> Vec<&'a str> {
+    line.split(' ')
+        .map(|w| values.iter().find(|(k, _)| *k == w).map_or(w, |(_, v)| *v))
+        .collect()
+}
+
+/// Runs `args`, which must be refused at once: exit 2 with `want` in the error within a few seconds; gives
+/// the error. A command that would run instead (for a year, were its length not bounded) is killed, and
+/// the test fails rather than hangs.
+fn refused_at_once(args: &[&str], want: &str) -> String {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(10) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!("{args:?} was not refused: still running after 10 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(
+        err.contains(want),
+        "{args:?}: the error does not name {want:?}: {err}"
+    );
+    err.into_owned()
+}
+
+/// A run's length is bounded as a product of the flags that make it, not only flag by flag: each within
+/// its bound, `bench wakeup --samples 10000000 --period 1` was a run of 347 days.
+#[test]
+fn a_run_length_made_of_two_flags_is_bounded_before_the_run() {
+    refused_at_once(
+        &["bench", "wakeup", "--samples", "10000000", "--period", "1"],
+        "--samples 10000000 with --period 1 s is a run of 3e7 s (3 wait modes x 10000000 wake-ups 1 s apart): it must be at most 3600 s",
+    );
+}
+
+/// Error messages echo what the user gave in a bounded form: a long text cut to its first bytes with its
+/// length (`... (100000 bytes)`), a number in its shortest round-trip form (`1e-300`, not 300 digits).
+#[test]
+fn errors_echo_long_values_short() {
+    let dir = scratch("echo");
+    let long = "a".repeat(100_000);
+    let load = format!("control={long}");
+    let robot = dir.join("robot.toml");
+    std::fs::write(&robot, "[mass]\npayload_kg = -1e-300\n").unwrap();
+    let svf = dir.join("svf.toml");
+    std::fs::write(&svf, "[control]\nsvf_zeta = -1e-300\n").unwrap();
+    let values = [
+        ("LONG", long.as_str()),
+        ("LOAD", load.as_str()),
+        ("ROBOT", robot.to_str().unwrap()),
+        ("SVF", svf.to_str().unwrap()),
+    ];
+    let cut = "... (100000 bytes)";
+    for (line, want) in [
+        ("run --placement LONG", "... (100000 bytes)': unknown node"),
+        ("run --inject LONG", cut),
+        (
+            "run --load-ns LOAD",
+            "... (100000 bytes)' is not a whole number",
+        ),
+        (
+            "study xr-max --shard LONG",
+            "... (100000 bytes)' is not of the form K/N",
+        ),
+        ("bench min-ts --placements LONG", cut),
+        (
+            "run --scenario LONG",
+            "... (100000 bytes): File name too long",
+        ),
+        ("study xr-max --ts 1e-300", "--ts 1e-300 s is out of range"),
+        (
+            "study ts-curve --ts 1e-301",
+            "--ts 1e-301 s is out of range",
+        ),
+        (
+            "study xr-max --delay-periods=-1e-300",
+            "--delay-periods -1e-300 is out",
+        ),
+        (
+            "bench wakeup --period 1e-300",
+            "--period 1e-300 s is out of range",
+        ),
+        (
+            "bench min-ts --noise-s 1e-300",
+            "--noise-s 1e-300 is out of range",
+        ),
+        (
+            "bench min-ts --miss-ratio=-1e-300",
+            "--miss-ratio -1e-300 is out",
+        ),
+        ("budget --miss-ratio=-1e-301", "--miss-ratio -1e-301 is out"),
+        (
+            "run --mode lockstep --config ROBOT",
+            "payload_kg = -1e-300 is out of range",
+        ),
+        (
+            "run --mode lockstep --scenario SVF",
+            "zeta_f = -1e-300 is invalid",
+        ),
+    ] {
+        let err = refused_at_once(&words(line, &values), want);
+        assert!(err.len() < 1000, "{line}: {} bytes of error", err.len());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `deltaloop ARGS`: (exit code, stdout, stderr).
+fn deltaloop(args: &[&str]) -> (Option<i32>, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (o.status.code(), text(&o.stdout), text(&o.stderr))
+}
+
+/// Shards with the same N, total and rows' key but of another sweep (`--ts 3e-4` and `--ts 2e-4`) are not
+/// merged into a sweep nobody ran: the merge names the first differing setting and both values.
+#[test]
+fn shards_of_other_settings_are_not_merged() {
+    let dir = scratch("settings");
+    let (a, b) = (dir.join("a.json"), dir.join("b.json"));
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    for (ts, shard, out) in [("3e-4", "1/2", a), ("2e-4", "2/2", b)] {
+        let args = [
+            "study",
+            "xr-max",
+            "--ts",
+            ts,
+            "--no-ablations",
+            "--shard",
+            shard,
+            "--out",
+            out,
+        ];
+        let (code, _, err) = deltaloop(&args);
+        assert_eq!(code, Some(0), "{args:?}: {err}");
+    }
+    let (code, out, err) = deltaloop(&["study", "merge", a, b]);
+    assert_eq!(code, Some(2), "merged: {out}");
+    assert!(
+        err.contains("b.json: shard of another sweep: its settings.ts[0] is 0.0002,")
+            && err.contains("a.json's is 0.0003"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A shard past the sweep's points (`--shard 2/2` of a one-point sweep) says it has none, exits 0, and
+/// its JSON (no rows) merges with the other shards into the single run's JSON.
+#[test]
+fn an_empty_shard_says_so_and_merges() {
+    let dir = scratch("empty-shard");
+    let base = ["study", "xr-max", "--ts", "3e-4", "--no-ablations"];
+    let note = "shard 2/2 has no points: the sweep has 1 in all, so the shards past 1 are empty";
+    let mut args = base.to_vec();
+    args.extend(["--shard", "2/2"]);
+    let (code, out, err) = deltaloop(&args);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.contains(note), "{out}");
+    let mut files = Vec::new();
+    for k in 1..=2 {
+        let f = dir.join(format!("s{k}.json")).to_str().unwrap().to_string();
+        let shard = format!("{k}/2");
+        let mut args = base.to_vec();
+        args.extend(["--json", "--shard", &shard, "--out", &f]);
+        let (code, _, err) = deltaloop(&args);
+        assert_eq!(code, Some(0), "{err}");
+        assert_eq!(err.contains(note), k == 2, "{err}");
+        files.push(f);
+    }
+    let (code, merged, err) = deltaloop(&["study", "merge", &files[0], &files[1]]);
+    assert_eq!(code, Some(0), "{err}");
+    let mut args = base.to_vec();
+    args.push("--json");
+    let (_, whole, _) = deltaloop(&args);
+    let parse = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap();
+    assert_eq!(parse(&merged), parse(&whole));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

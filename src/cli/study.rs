@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use deltaloop_nodes::number::short;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
@@ -165,11 +166,12 @@ pub fn run(a: &StudyArgs) -> Result<()> {
     }
 }
 
-/// Checks a `--ts` list: at most [`MAX_TS_VALUES`] values, each finite within `[MIN_TS_S, MAX_TS_S]`.
+/// Checks a `--ts` list: at most [`MAX_TS_VALUES`] values, each finite within `[MIN_TS_S, MAX_TS_S]` and
+/// short enough for the state-variable filter at `svf_wn_rad_s` ([`check_filter_sampling`]).
 ///
 /// # Errors
 /// The first bad value, with the flag and the bound.
-pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
+pub fn check_ts(flag: &str, ts: &[f64], svf_wn_rad_s: f64) -> Result<()> {
     if ts.is_empty() {
         bail!("{flag}: no sampling time given");
     }
@@ -181,8 +183,33 @@ pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
     }
     for &t in ts {
         if !(t.is_finite() && (MIN_TS_S..=MAX_TS_S).contains(&t)) {
-            bail!("{flag} {t} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s");
+            bail!(
+                "{flag} {} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s",
+                short(t)
+            );
         }
+        check_filter_sampling(flag, t, svf_wn_rad_s)?;
+    }
+    Ok(())
+}
+
+/// Checks that the state-variable filter at `svf_wn_rad_s` can be sampled every `ts_s` (s) by the rule
+/// [`Svf::new`](deltaloop_nodes::svf::Svf::new) applies when a study's first run is built (`wn_f ts < pi`,
+/// `ts` below [`nyquist_ts_s`](deltaloop_nodes::svf::nyquist_ts_s)), so that a study refuses such a `ts`
+/// before it starts instead of failing in the middle of its sweep. `what` names the value (`--ts`).
+///
+/// # Errors
+/// `ts_s` at or beyond the filter's bound, with the bound.
+pub fn check_filter_sampling(what: &str, ts_s: f64, svf_wn_rad_s: f64) -> Result<()> {
+    use deltaloop_nodes::svf::{nyquist_ts_s, Svf};
+    if Svf::check_nyquist(svf_wn_rad_s, ts_s).is_err() {
+        bail!(
+            "{what} {} s is out of range: it must be below pi/wn_f = {} s, where the state-variable \
+             filter (wn_f = {:.1} rad/s) reaches the Nyquist frequency pi/ts",
+            short(ts_s),
+            short(nyquist_ts_s(svf_wn_rad_s)),
+            svf_wn_rad_s
+        );
     }
     Ok(())
 }
@@ -194,7 +221,10 @@ pub fn check_ts(flag: &str, ts: &[f64]) -> Result<()> {
 pub fn check_delay(d: Option<f64>) -> Result<()> {
     if let Some(d) = d {
         if !(d.is_finite() && (0.0..=MAX_DELAY_PERIODS).contains(&d)) {
-            bail!("--delay-periods {d} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods");
+            bail!(
+                "--delay-periods {} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods",
+                short(d)
+            );
         }
     }
     Ok(())
@@ -233,7 +263,8 @@ fn policies(p: &[Policy], delay: Option<f64>) -> Vec<(&'static str, f64)> {
 }
 
 fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
-    check_ts("--ts", &a.ts)?;
+    let search = xr_max::Search::default();
+    check_ts("--ts", &a.ts, search.svf_wn_rad_s)?;
     check_delay(a.delay_periods)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     if a.policy.is_empty() || a.configuration.is_empty() {
@@ -248,18 +279,53 @@ fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
         Some(s) => s.select(&all),
         None => all.iter().copied().enumerate().collect(),
     };
-    let search = xr_max::Search::default();
+    // every flag that shapes the rows (`study merge` refuses shards whose settings differ)
+    let settings = serde_json::json!({
+        "command": "study xr-max",
+        "ts": a.ts,
+        "policy": a.policy,
+        "delay_periods": a.delay_periods,
+        "configuration": a.configuration.iter().map(|c| c.key()).collect::<Vec<_>>(),
+        "no_ablations": a.no_ablations,
+    });
     // about 12 runs per point; the bar's length grows if a search needs more
     let pb = progress(12 * mine.len() as u64, "xr-max");
     let tick = || pb.inc(1);
     let rows = xr_max::run(&mine, &search, !a.no_ablations, &tick)?;
     pb.finish_and_clear();
-    let doc = shard::shard_json("results", serde_json::to_value(&rows)?, shard, all.len());
-    emit(&doc, a.json, &xr_max::table(&rows), a.out.as_deref())?;
+    let doc = shard::shard_json(
+        "results",
+        serde_json::to_value(&rows)?,
+        settings,
+        shard,
+        all.len(),
+    );
+    let table = table_or_empty_note(shard, all.len(), "points", a.json, || xr_max::table(&rows));
+    emit(&doc, a.json, &table, a.out.as_deref())?;
     if !rows.is_empty() && rows.iter().all(|r| r.status == "faulted") {
         bail!("every run of the study faulted: no result");
     }
     Ok(())
+}
+
+/// The table of a study's rows; for a shard past the sweep's `points` (named `what`), which has no rows,
+/// the line that says so instead (on stderr too under `--json`, whose JSON then holds no rows).
+fn table_or_empty_note(
+    shard: Option<Shard>,
+    points: usize,
+    what: &str,
+    json: bool,
+    table: impl FnOnce() -> String,
+) -> String {
+    match shard.and_then(|s| s.empty_note(points, what)) {
+        Some(note) => {
+            if json {
+                eprintln!("{note}");
+            }
+            format!("{note}\n")
+        }
+        None => table(),
+    }
 }
 
 /// Prints the table or the JSON, and writes the JSON to `out` if given.
@@ -395,26 +461,33 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
     } else {
         a.ts.clone()
     };
-    check_ts("--ts", &ts)?;
+    // every sampling time is studied with the paper's filter (the swept ones are faster only where they fit)
+    let svf = crate::sampling::PAPER_SVF_WN_RAD_S;
+    check_ts("--ts", &ts, svf)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut sources = ts_curve::grid_sources(&ts);
-    if let Some(f) = &a.from_bench {
-        let doc = read_json(f, "--from-bench")?;
-        sources.extend(ts_curve::bench_sources(
-            &doc,
-            &f.display().to_string(),
-            MIN_TS_S,
-            MAX_TS_S,
-        )?);
-    }
-    if let Some(f) = &a.from_run {
-        let doc = read_json(f, "--from-run")?;
-        sources.extend(ts_curve::run_sources(
-            &doc,
-            &f.display().to_string(),
-            MIN_TS_S,
-            MAX_TS_S,
-        )?);
+    // every flag that shapes the rows: the grid, the filter sweep, the sources each file gave
+    let mut settings = serde_json::json!({
+        "command": "study ts-curve",
+        "ts": ts,
+        "no_svf_sweep": a.no_svf_sweep,
+        "from_bench": null,
+        "from_run": null,
+    });
+    for (flag, file) in [("--from-bench", &a.from_bench), ("--from-run", &a.from_run)] {
+        let Some(f) = file else { continue };
+        let doc = read_json(f, flag)?;
+        let name = f.display().to_string();
+        let from = if flag == "--from-bench" {
+            ts_curve::bench_sources(&doc, &name, MIN_TS_S, MAX_TS_S)?
+        } else {
+            ts_curve::run_sources(&doc, &name, MIN_TS_S, MAX_TS_S)?
+        };
+        for s in &from {
+            check_filter_sampling(&format!("{name}: {}: ts_s", s.source), s.ts_s, svf)?;
+        }
+        settings[flag.trim_start_matches("--").replace('-', "_")] = serde_json::json!(from);
+        sources.extend(from);
     }
     if sources.len() > 4 * MAX_TS_VALUES {
         bail!(
@@ -476,8 +549,10 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         v["index"] = serde_json::json!(i);
         rows.push(v);
     }
-    let doc = shard::shard_json("points", Value::Array(rows), shard, total);
-    let table = ts_curve::table(&points, paper);
+    let doc = shard::shard_json("points", Value::Array(rows), settings, shard, total);
+    let table = table_or_empty_note(shard, sources.len(), "sources", a.json, || {
+        ts_curve::table(&points, paper)
+    });
     let figures = match &a.out {
         Some(_) => vec![("ts-curve.svg".into(), ts_curve_svg(&points)?.into_bytes())],
         None => Vec::new(),
