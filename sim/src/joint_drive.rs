@@ -40,7 +40,7 @@
 
 use crate::disturbance::Disturbance;
 use crate::integrate::rk4_hold;
-use deltaloop_nodes::number::short;
+use crate::range::short;
 use serde::{Deserialize, Serialize};
 
 /// Physical parameters of the voltage-controlled drive (SI, motor side).
