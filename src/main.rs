@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use deltaloop::cli;
+use deltaloop_nodes::number;
 
 /// deltaloop: run, time and budget the partitioned P-P-PI joint-control loop of the DELTA robot
 /// (Chiacchio, Pierrot, Sciavicco, Siciliano, 1993).
@@ -58,16 +59,62 @@ fn main() -> std::process::ExitCode {
         // --help and --version (on stdout) and usage errors (on stderr) as clap prints them; a failed
         // write of the help is an error like any other write's (a full disk), not a silent exit 0
         Err(e) => {
+            let e = shorten(e);
             return match e.print() {
                 Ok(()) => std::process::ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2)),
                 Err(io) => fail(&anyhow::anyhow!("writing standard output: {io}")),
-            }
+            };
         }
     };
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => fail(&e),
     }
+}
+
+/// `e` with every value it echoes cut to [`number::cut`]'s length: clap's own errors (`invalid value
+/// '...' for '--wait <WAIT>'`) echo the value in full, 100 kB of it for a 100 kB argument.
+fn shorten(e: clap::Error) -> clap::Error {
+    use clap::error::ContextValue;
+    let long = |v: &ContextValue| match v {
+        ContextValue::String(s) => s.len() > number::MAX_ECHO_BYTES,
+        ContextValue::Strings(v) => v.iter().any(|s| s.len() > number::MAX_ECHO_BYTES),
+        _ => false,
+    };
+    if !e.context().any(|(_, v)| long(v)) {
+        return e;
+    }
+    let mut cut = clap::Error::new(e.kind()).with_cmd(&<Cli as clap::CommandFactory>::command());
+    for (kind, value) in e.context() {
+        let value = match value {
+            ContextValue::String(s) => ContextValue::String(number::cut(s)),
+            ContextValue::Strings(v) => {
+                ContextValue::Strings(v.iter().map(|s| number::cut(s)).collect())
+            }
+            other => other.clone(),
+        };
+        cut.insert(kind, value);
+    }
+    cut
+}
+
+/// The longest run without a space that an error line prints whole, bytes: a long path or value (a 100 kB
+/// `--out` path) is cut to [`number::cut`]'s form, the words around it, which say what is wrong, are kept.
+const MAX_ERROR_WORD_BYTES: usize = 512;
+
+/// The longest error line printed whole, bytes; past it the line is cut as [`number::cut`] cuts a value.
+const MAX_ERROR_LINE_BYTES: usize = 4096;
+
+/// One line of an error as it is printed: every word longer than [`MAX_ERROR_WORD_BYTES`] cut, then the
+/// line if still longer than [`MAX_ERROR_LINE_BYTES`]. The messages cut the values they echo themselves
+/// (`number::cut`); this is the bound for what reaches the terminal from anywhere else (paths in
+/// the operating system's errors).
+fn error_line(message: &str) -> String {
+    let words: Vec<String> = message
+        .split(' ')
+        .map(|w| number::cut_to(w, MAX_ERROR_WORD_BYTES))
+        .collect();
+    number::cut_to(&words.join(" "), MAX_ERROR_LINE_BYTES)
 }
 
 /// Prints `e` and the whole chain of its causes, one line each, without a backtrace (errors here are
@@ -77,9 +124,9 @@ fn main() -> std::process::ExitCode {
 fn fail(e: &anyhow::Error) -> std::process::ExitCode {
     use std::io::Write as _;
     let mut stderr = std::io::stderr().lock();
-    let _ = writeln!(stderr, "error: {e}");
+    let _ = writeln!(stderr, "error: {}", error_line(&e.to_string()));
     for cause in e.chain().skip(1) {
-        let _ = writeln!(stderr, "  caused by: {cause}");
+        let _ = writeln!(stderr, "  caused by: {}", error_line(&cause.to_string()));
     }
     if e.downcast_ref::<cli::run::Interrupted>().is_some() {
         return std::process::ExitCode::from(cli::run::Interrupted::EXIT_CODE);

@@ -228,7 +228,7 @@ fn budget_json_sums_make_sense() {
 fn bad_flags_name_the_value() {
     let cases: [(&[&str], &[&str]); 8] = [
         (&["budget", "--ts", "-1"], &["--ts -1", "[1e-7, 1]"]),
-        (&["budget", "--ts=-2e-5"], &["-0.00002"]),
+        (&["budget", "--ts=-2e-5"], &["--ts -2e-5 s"]),
         (
             &["bench", "min-ts", "--placements", "io-control,nowhere"],
             &["nowhere"],

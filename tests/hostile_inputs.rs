@@ -758,6 +758,10 @@ fn a_cause_is_printed_once() {
         ),
         ("run --scenario /nonexistent/s.toml", "No such file"),
         ("study merge /nonexistent/shard.json", "No such file"),
+        (
+            "run --mode lockstep --cycles 100 --trace /proc/x.csv",
+            "No such file",
+        ),
     ] {
         let args = words(line, &[("SC", sc)]);
         let err = refused_at_once(&args, cause);
@@ -803,13 +807,35 @@ fn refused_at_once(args: &[&str], want: &str) -> String {
 }
 
 /// A run's length is bounded as a product of the flags that make it, not only flag by flag: each within
-/// its bound, `bench wakeup --samples 10000000 --period 1` was a run of 347 days.
+/// its bound, `bench wakeup --samples 10000000 --period 1` was a run of 347 days, `bench min-ts --cycles
+/// 1000000000` a final run of 14 h at its 50 us `--max-ts`, `budget --cycles 1000000000` one of 5.6 h
+/// at its 20 us `--ts`; and `bench min-ts --resolution 1e-300` would bisect to the last bit.
 #[test]
 fn a_run_length_made_of_two_flags_is_bounded_before_the_run() {
-    refused_at_once(
-        &["bench", "wakeup", "--samples", "10000000", "--period", "1"],
-        "--samples 10000000 with --period 1 s is a run of 3e7 s (3 wait modes x 10000000 wake-ups 1 s apart): it must be at most 3600 s",
-    );
+    for (line, want) in [
+        (
+            "bench wakeup --samples 10000000 --period 1",
+            "--samples 10000000 with --period 1 s is a run of 3e7 s (3 wait modes x 10000000 wake-ups 1 s apart): it must be at most 3600 s",
+        ),
+        (
+            "bench min-ts --cycles 1000000000",
+            "--cycles 1000000000 at --max-ts 5e-5 s is a run of 50000 s: it must be at most 3600 s",
+        ),
+        (
+            "budget --cycles 1000000000",
+            "--cycles 1000000000 at --ts 2e-5 s is a run of 20000 s: it must be at most 3600 s",
+        ),
+        (
+            "budget --ts 1e-3 --sweep-load control=0,1000 --sweep-cycles 10000000",
+            "--sweep-cycles 10000000 at --ts 0.001 s is a run of 10000 s",
+        ),
+        (
+            "bench min-ts --resolution 1e-300",
+            "--resolution 1e-300 is out of range: it must be within [0.001, 1]",
+        ),
+    ] {
+        refused_at_once(&words(line, &[]), want);
+    }
 }
 
 /// Error messages echo what the user gave in a bounded form: a long text cut to its first bytes with its
@@ -842,6 +868,13 @@ fn errors_echo_long_values_short() {
             "... (100000 bytes)' is not of the form K/N",
         ),
         ("bench min-ts --placements LONG", cut),
+        ("run --wait LONG", "... (100000 bytes)' for '--wait"),
+        (
+            "study xr-max --policy LONG",
+            "... (100000 bytes)' for '--policy",
+        ),
+        ("run --out LONG", "bytes) File name too long"),
+        ("run --trace LONG", "bytes) File name too long"),
         (
             "run --scenario LONG",
             "... (100000 bytes): File name too long",

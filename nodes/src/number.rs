@@ -19,10 +19,16 @@ pub const MAX_ECHO_BYTES: usize = 120;
 /// [`MAX_ECHO_BYTES`] bytes (to a character boundary), an ellipsis and its total length,
 /// `aaaa... (100000 bytes)`: a 100 kB flag value is not printed back in full.
 pub fn cut(text: &str) -> String {
-    if text.len() <= MAX_ECHO_BYTES {
+    cut_to(text, MAX_ECHO_BYTES)
+}
+
+/// [`cut`] with another bound: `text` whole when at most `max` bytes, else its first `max` bytes (to a
+/// character boundary), an ellipsis and its total length.
+pub fn cut_to(text: &str, max: usize) -> String {
+    if text.len() <= max {
         return text.to_string();
     }
-    let mut end = MAX_ECHO_BYTES;
+    let mut end = max;
     while !text.is_char_boundary(end) {
         end -= 1;
     }

@@ -15,6 +15,11 @@
 //! * [`clock_cal`]: `Instant::now` against the TSC, and whether the TSC is sound on the loop's cores;
 //! * [`machine`]: the description of the machine.
 
+/// The longest single run a benchmark makes, s (1 h): one `bench wakeup` (its three modes), one run of
+/// `bench min-ts` at its `--max-ts`, one of `budget` at its `--ts`. A timed run cannot be stopped halfway
+/// with a result, and each flag's own bound would let a product of two of them last for days.
+pub const MAX_RUN_S: f64 = 3600.0;
+
 pub mod budget;
 pub mod clock_cal;
 pub mod floor;

@@ -6,6 +6,7 @@
 use deltaloop_nodes::number::short;
 use serde::Serialize;
 
+use crate::bench::MAX_RUN_S;
 use crate::runtime::harden;
 use crate::runtime::metrics::LatencyHist;
 use crate::runtime::report::Percentiles;
@@ -19,13 +20,10 @@ pub const BUCKETS_NS: [u64; 8] = [
 /// The wait modes a run measures in turn (spin, sleep, hybrid), each for every sample.
 pub const MODES: usize = 3;
 
-/// The longest run `bench wakeup` makes, s (1 h). A run lasts `MODES x samples x period`; each flag's own
-/// bound (10^7 samples, a 1 s period) would let it last 347 days, and the run cannot be stopped halfway
-/// with a result. An hour holds 1.8e7 wake-ups per mode at the default 200 us, far more than a p99.9
-/// needs (the default 10 000 take 6 s).
-pub const MAX_RUN_S: f64 = 3600.0;
-
 /// Checks that `samples` wake-ups per mode, `period_s` apart, fit in [`MAX_RUN_S`], before the run starts.
+/// A run lasts `MODES x samples x period`; each flag's own bound (10^7 samples, a 1 s period) would let it
+/// last 347 days, and the run cannot be stopped halfway with a result. An hour holds 1.8e7 wake-ups per
+/// mode at the default 200 us, far more than a p99.9 needs (the default 10 000 take 6 s).
 ///
 /// # Errors
 /// A longer run, naming both flags' values, the run's length and the bound.

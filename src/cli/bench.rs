@@ -66,7 +66,7 @@ pub struct MinTsArgs {
     /// --quick: cycles/4).
     #[arg(long, value_name = "N")]
     pub coarse_cycles: Option<u64>,
-    /// Relative resolution of the search, in (0, 1] (default 0.05: within 5 %).
+    /// Relative resolution of the search, in [1e-3, 1] (default 0.05: within 5 %).
     #[arg(long, value_name = "FRACTION", allow_negative_numbers = true)]
     pub resolution: Option<f64>,
     /// First sampling time probed, seconds (default 20e-6).
@@ -107,6 +107,9 @@ pub struct MinTsArgs {
     pub json: bool,
 }
 
+/// The finest relative resolution `bench min-ts` searches to (0.1 %).
+pub const MIN_RESOLUTION: f64 = 1e-3;
+
 /// The options the flags ask for, checked.
 ///
 /// # Errors
@@ -119,8 +122,13 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             short(miss_ratio)
         );
     }
+    let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
+    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(50e-6))?;
+    if max_ns < start_ns {
+        bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
+    }
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
-    crate::cli::budget::check_run_length("--cycles", cycles)?;
+    crate::cli::budget::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
         (cycles / 4).max(100)
     } else {
@@ -130,16 +138,13 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         bail!("--coarse-cycles {coarse} is out of range: it must be within [100, --cycles = {cycles}]");
     }
     let resolution = a.resolution.unwrap_or(0.05);
-    if !(resolution.is_finite() && resolution > 0.0 && resolution <= 1.0) {
+    // Below 1e-3 the search only adds probes: the host moves a sampling time by more between runs
+    // (docs/benchmarks.md), and 1e-300 would bisect to the last bit of a nanosecond
+    if !(resolution.is_finite() && (MIN_RESOLUTION..=1.0).contains(&resolution)) {
         bail!(
-            "--resolution {} is out of range: it must be within (0, 1]",
+            "--resolution {} is out of range: it must be within [{MIN_RESOLUTION}, 1]",
             short(resolution)
         );
-    }
-    let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
-    let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(50e-6))?;
-    if max_ns < start_ns {
-        bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
     }
     let noise_s = a.noise_s.unwrap_or(if a.quick { 0.3 } else { 3.0 });
     if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {

@@ -122,14 +122,26 @@ pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
     Ok((i, v))
 }
 
-/// A run length flag within [100, [`crate::scenario::MAX_CYCLES`]] periods (`bench min-ts` and `budget`).
+/// A run length flag within [100, [`crate::scenario::MAX_CYCLES`]] periods (`bench min-ts` and `budget`),
+/// whose run at `period_ns` (the longest period it runs at) lasts at most [`crate::bench::MAX_RUN_S`]:
+/// each flag within its own bound, `--cycles 1e9` at a 50 us period was a run of 14 h.
 ///
 /// # Errors
-/// Out of the range, naming the flag, the value and the bound.
-pub fn check_run_length(flag: &str, cycles: u64) -> Result<()> {
+/// Out of either bound, naming the flags, the values and the bound.
+pub fn check_run_length(flag: &str, cycles: u64, period_flag: &str, period_ns: u64) -> Result<()> {
     let max = crate::scenario::MAX_CYCLES;
     if !(100..=max).contains(&cycles) {
         bail!("{flag} {cycles} is out of range: it must be within [100, {max:e}] (periods of one run)");
+    }
+    let max_s = crate::bench::MAX_RUN_S;
+    let run_s = cycles as f64 * period_ns as f64 * 1e-9;
+    if run_s > max_s {
+        bail!(
+            "{flag} {cycles} at {period_flag} {} s is a run of {} s: it must be at most {max_s} s (1 h); \
+             fewer periods or a shorter period",
+            short(period_ns as f64 * 1e-9),
+            short(run_s)
+        );
     }
     Ok(())
 }
@@ -139,7 +151,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let ts = a.ts.unwrap_or(20e-6);
     let ts_ns = crate::cli::loops::seconds_to_ns("--ts", ts)?;
     let cycles = a.cycles.unwrap_or(200_000);
-    check_run_length("--cycles", cycles)?;
+    check_run_length("--cycles", cycles, "--ts", ts_ns)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
     if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
         bail!(
@@ -151,7 +163,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let loops = a.loops.check()?;
     let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
     let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
-    check_run_length("--sweep-cycles", sweep_cycles)?;
+    check_run_length("--sweep-cycles", sweep_cycles, "--ts", ts_ns)?;
     let replay = loops.setup.replay.as_ref();
     if let Some(r) = replay {
         r.check_covers(cycles)?;

@@ -89,20 +89,21 @@ pub enum OutputError {
         /// The folder as given.
         folder: PathBuf,
     },
-    /// An I/O error while writing.
-    #[error("{path}: {source}")]
+    /// An I/O error while writing. The message holds the error (it is not also given as the source,
+    /// which the error chain would print a second time).
+    #[error("{path}: {error}")]
     Io {
         /// The path.
         path: PathBuf,
         /// The error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
 impl From<OutputError> for std::io::Error {
     fn from(e: OutputError) -> std::io::Error {
         let kind = match &e {
-            OutputError::Io { source, .. } => source.kind(),
+            OutputError::Io { error, .. } => error.kind(),
             OutputError::NoFolder { .. } => std::io::ErrorKind::NotFound,
             _ => std::io::ErrorKind::InvalidInput,
         };
@@ -152,9 +153,9 @@ pub fn check_output_path(path: &Path) -> Result<PathBuf, OutputError> {
                     });
                 }
                 hops += 1;
-                let link = std::fs::read_link(&target).map_err(|source| OutputError::Io {
+                let link = std::fs::read_link(&target).map_err(|error| OutputError::Io {
                     path: target.clone(),
-                    source,
+                    error,
                 })?;
                 target = match target.parent() {
                     Some(dir) if link.is_relative() => dir.join(link),
@@ -378,7 +379,7 @@ impl OutputSet {
             let _ = std::fs::remove_file(&tmp);
             return Err(OutputError::Io {
                 path: path.to_path_buf(),
-                source,
+                error: source,
             });
         }
         self.staged.push((tmp, target));
@@ -398,9 +399,9 @@ impl OutputSet {
     ) -> Result<(), E> {
         let target = self.new_target(path)?;
         let tmp = temporary_beside(&target, self.staged.len());
-        let io = |source| OutputError::Io {
+        let io = |error| OutputError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         };
         let file = std::fs::OpenOptions::new()
             .write(true)
@@ -429,7 +430,7 @@ impl OutputSet {
                 if let Err(source) = std::fs::rename(&tmp, &target) {
                     result = Err(OutputError::Io {
                         path: target,
-                        source,
+                        error: source,
                     });
                 }
             }

@@ -113,9 +113,10 @@ pub enum RunError {
         /// The least capacity, frames.
         min: usize,
     },
-    /// The drive's watchdog timeout is out of range.
+    /// The drive's watchdog timeout is out of range (the message holds the error's, so it is not also
+    /// given as the source, which the error chain would print a second time).
     #[error("loop.drive_watchdog_ms: {0}")]
-    DriveWatchdog(#[from] deltaloop_sim::drive_watchdog::DriveWatchdogError),
+    DriveWatchdog(deltaloop_sim::drive_watchdog::DriveWatchdogError),
     /// A worker thread panicked.
     #[error("worker {0} panicked")]
     WorkerPanicked(usize),
