@@ -343,6 +343,19 @@ fn a_second_writer_of_an_out_folder_is_refused_and_the_set_there_is_kept() {
         lockstep("400"),
         v(&["run", "--replay", &rec, "--out", &o]),
         v(&["joint", "--duration", "0.05", "--out", &o]),
+        // the long ones lock before their runs too: refused now, not after minutes of work
+        v(&["study", "section-v", "--out", &o]),
+        v(&[
+            "study",
+            "ts-curve",
+            "--ts",
+            "1e-3",
+            "--no-svf-sweep",
+            "--out",
+            &o,
+        ]),
+        v(&["study", "robustness", "--out", &o]),
+        v(&["bench", "min-ts", "--quick", "--out", &o]),
     ] {
         let started = Instant::now();
         let (code, err) = run(&args);

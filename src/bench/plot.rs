@@ -289,13 +289,18 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
 }
 
 /// Writes `probes.csv`, `noise.csv` and `bench-min-ts-<policy>.svg` for each policy present into `dir`
-/// (created if missing). Returns the paths written.
+/// (created if missing) through `set`, which may hold the folder's lock already (`bench min-ts` takes it
+/// before its search, so that a second writer is refused before it works, not after). Returns the paths
+/// written.
 ///
 /// # Errors
 /// The folder or a file cannot be written, or a chart cannot be laid out.
-pub fn write_outputs(r: &MinTsReport, dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+pub fn write_outputs(
+    r: &MinTsReport,
+    dir: &Path,
+    mut set: crate::report::OutputSet,
+) -> Result<Vec<std::path::PathBuf>> {
     // every file or none: a failure on one leaves the earlier files as they were
-    let mut set = crate::report::OutputSet::new();
     set.lock_folder("--out", dir)?;
     let mut out = Vec::new();
     let mut add = |name: String, text: String| -> Result<()> {

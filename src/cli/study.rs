@@ -359,12 +359,29 @@ fn run_merge(m: &MergeArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes every `(name, bytes)` into `dir`, after all of them were made (each file atomically).
-/// Writes `<stem>.json` (the document), `<stem>.txt` (the table) and the `figures` into `out`, all or none
-/// (`report::OutputSet`), then prints the document (`json`) or the table. ([`emit`] is the same for a
-/// command whose `--out` is one JSON file.)
+/// A study's `--out` folder, locked ([`OutputSet::lock_folder`]) from before the study's runs until
+/// [`emit_folder`] has its files in: another deltaloop writing the same folder is refused before the
+/// runs, not after them.
+struct OutFolder<'a> {
+    dir: &'a Path,
+    set: OutputSet,
+}
+
+/// Locks `--out`, if given, before the study's runs ([`OutFolder`]).
+fn lock_out(out: Option<&Path>) -> Result<Option<OutFolder<'_>>> {
+    out.map(|dir| {
+        let mut set = OutputSet::new();
+        set.lock_folder("--out", dir)?;
+        Ok(OutFolder { dir, set })
+    })
+    .transpose()
+}
+
+/// Writes `<stem>.json` (the document), `<stem>.txt` (the table) and the `figures` into `out`'s folder,
+/// all or none (`report::OutputSet`), then prints the document (`json`) or the table. ([`emit`] is the
+/// same for a command whose `--out` is one JSON file.)
 fn emit_folder(
-    out: Option<&Path>,
+    out: Option<OutFolder<'_>>,
     json: bool,
     stem: &str,
     doc: &Value,
@@ -372,9 +389,7 @@ fn emit_folder(
     figures: Vec<(String, Vec<u8>)>,
 ) -> Result<()> {
     let text = serde_json::to_string_pretty(doc)?;
-    if let Some(dir) = out {
-        let mut set = OutputSet::new();
-        set.lock_folder("--out", dir)?;
+    if let Some(OutFolder { dir, mut set }) = out {
         set.add(
             &dir.join(format!("{stem}.json")),
             format!("{text}\n").as_bytes(),
@@ -395,6 +410,7 @@ fn emit_folder(
 
 fn run_section_v(a: &SectionVArgs) -> Result<()> {
     let n = (section_v::PANELS.len() * 4) as u64;
+    let out = lock_out(a.out.as_deref())?;
     let pb = progress(n, "section-v");
     let tick = || pb.inc(1);
     let (rows, runs) = section_v::run(&tick)?;
@@ -418,7 +434,7 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
             files.push((format!("{}.svg", panel.name), svg.into_bytes()));
         }
     }
-    emit_folder(a.out.as_deref(), a.json, "section-v", &doc, &table, files)?;
+    emit_folder(out, a.json, "section-v", &doc, &table, files)?;
     if rows
         .iter()
         .all(|r| r.outcome.max_abs_error_counts.is_none())
@@ -504,6 +520,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         .iter()
         .map(|s| ts_curve::svf_candidates(s.ts_s, !a.no_svf_sweep).len() + 1)
         .sum();
+    let out = lock_out(a.out.as_deref())?;
     let pb = progress(steps as u64, "ts-curve");
     let tick = || pb.inc(1);
     let points = ts_curve::run(&mine, !a.no_svf_sweep, &tick)?;
@@ -557,7 +574,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         Some(_) => vec![("ts-curve.svg".into(), ts_curve_svg(&points)?.into_bytes())],
         None => Vec::new(),
     };
-    emit_folder(a.out.as_deref(), a.json, "ts-curve", &doc, &table, figures)?;
+    emit_folder(out, a.json, "ts-curve", &doc, &table, figures)?;
     if !points.is_empty() && points.iter().all(|p| p.xr_max_time_domain.is_none()) {
         bail!("every search of the study failed at XR 5 (unstable or faulted): no result");
     }
@@ -628,6 +645,7 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
 fn run_robustness(a: &RobustnessArgs) -> Result<()> {
     let n = robustness::DESIGNS.len()
         * (robustness::PAYLOADS_KG.len() + robustness::INERTIA_SCALES.len());
+    let out = lock_out(a.out.as_deref())?;
     let pb = progress(n as u64, "robustness");
     let tick = || pb.inc(1);
     let rows = robustness::run(&tick)?;
@@ -662,14 +680,7 @@ fn run_robustness(a: &RobustnessArgs) -> Result<()> {
         )?;
         figures.push(("robustness.svg".into(), svg.into_bytes()));
     }
-    emit_folder(
-        a.out.as_deref(),
-        a.json,
-        "robustness",
-        &doc,
-        &table,
-        figures,
-    )?;
+    emit_folder(out, a.json, "robustness", &doc, &table, figures)?;
     if rows.iter().all(|r| r.max_abs_error_counts.is_none()) {
         bail!("every run of the study faulted: no result");
     }
