@@ -958,6 +958,53 @@ fn shards_of_other_settings_are_not_merged() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `--delay-periods` replaces `--policy` (every point is `custom` at that delay), so shards that differ only
+/// in the `--policy` it overrides are of one sweep and merge; shards of two delays are not.
+#[test]
+fn shards_that_differ_only_in_an_overridden_policy_merge() {
+    let dir = scratch("overridden-policy");
+    let file = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let shard = |policy: &str, delay: &str, k: &str, out: &str| {
+        let args = [
+            "study",
+            "xr-max",
+            "--ts",
+            "3e-4",
+            "--no-ablations",
+            "--policy",
+            policy,
+            "--delay-periods",
+            delay,
+            "--shard",
+            k,
+            "--out",
+            out,
+        ];
+        let (code, _, err) = deltaloop(&args);
+        assert_eq!(code, Some(0), "{args:?}: {err}");
+    };
+    let (a, b, c) = (file("a.json"), file("b.json"), file("c.json"));
+    shard("chained", "1.5", "1/2", &a);
+    shard("pipelined", "1.5", "2/2", &b);
+    shard("pipelined", "2", "2/2", &c);
+    let (code, out, err) = deltaloop(&["study", "merge", &a, &b]);
+    assert_eq!(code, Some(0), "{err}");
+    let merged: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = merged["results"].as_array().unwrap();
+    assert_eq!(rows.len(), 1, "{out}");
+    assert_eq!(rows[0]["policy"], "custom", "{out}");
+    assert_eq!(rows[0]["delay_periods"], 1.5, "{out}");
+    let (code, _, err) = deltaloop(&["study", "merge", &a, &c]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains(
+            "c.json: shard of another sweep: its settings.policies[0].delay_periods is 2.0,"
+        ),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A shard past the sweep's points (`--shard 2/2` of a one-point sweep) says it has none, exits 0, and
 /// its JSON (no rows) merges with the other shards into the single run's JSON.
 #[test]

@@ -283,8 +283,12 @@ fn run_xr_max(a: &XrMaxArgs) -> Result<()> {
     let settings = serde_json::json!({
         "command": "study xr-max",
         "ts": a.ts,
-        "policy": a.policy,
-        "delay_periods": a.delay_periods,
+        // the policies as the rows take them: `--delay-periods` replaces `--policy`, so two shards that
+        // differ only in a `--policy` the delay overrides are of the same sweep
+        "policies": policies(&a.policy, a.delay_periods)
+            .iter()
+            .map(|(policy, delay)| serde_json::json!({ "policy": policy, "delay_periods": delay }))
+            .collect::<Vec<_>>(),
         "configuration": a.configuration.iter().map(|c| c.key()).collect::<Vec<_>>(),
         "no_ablations": a.no_ablations,
     });
