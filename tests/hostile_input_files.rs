@@ -419,3 +419,62 @@ fn a_full_disk_on_standard_output_is_an_error_not_a_panic() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A file system without locks (an NFS mount with no lock manager gives ENOLCK to every `flock`; here a
+/// preloaded `flock` does, compiled with the C compiler cargo links with): the `--out` folder cannot be
+/// locked, and the run goes on, says so once on standard error, and writes its whole set. A lock that
+/// fails for another reason (EIO) still refuses the folder, naming it, and writes nothing.
+#[test]
+fn a_file_system_without_locks_is_written_unlocked_with_a_warning() {
+    let dir = scratch("no-locks");
+    let shim = |errno: &str| {
+        let src = dir.join(format!("flock-{errno}.c"));
+        let lib = dir.join(format!("flock-{errno}.so"));
+        std::fs::write(
+            &src,
+            format!("#include <errno.h>\nint flock(int fd, int op) {{ (void)fd; (void)op; errno = {errno}; return -1; }}\n"),
+        )
+        .unwrap();
+        let st = Command::new("cc")
+            .args(["-shared", "-fPIC", "-o"])
+            .arg(&lib)
+            .arg(&src)
+            .status()
+            .expect("cc (the linker cargo uses) runs");
+        assert!(st.success(), "cc {}", src.display());
+        lib
+    };
+    let lockstep = |lib: &Path, out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args(["run", "--mode", "lockstep", "--cycles", "1000", "--out"])
+            .arg(out)
+            .env("LD_PRELOAD", lib)
+            .stdin(Stdio::null())
+            .output()
+            .expect("the binary starts")
+    };
+    let out = dir.join("out");
+    let o = lockstep(&shim("ENOLCK"), &out);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let warning = format!(
+        "warning: --out {}: this file system cannot lock the folder (No locks available (os error 37))",
+        out.display()
+    );
+    assert_eq!(err.matches(&warning).count(), 1, "{err}");
+    let names: Vec<String> = folder_files(&out).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(names, ["report.json", "trace.csv", "tracking.svg"]);
+    let refused = dir.join("refused");
+    let o = lockstep(&shim("EIO"), &refused);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "--out {}: cannot lock the folder against another deltaloop writing into it: Input/output error",
+            refused.display()
+        )),
+        "{err}"
+    );
+    assert!(folder_files(&refused).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}

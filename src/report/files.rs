@@ -295,6 +295,17 @@ fn write_temporary(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
     f.sync_all()
 }
 
+/// Whether `flock` failed because the file system has no locks at all (ENOTSUP/EOPNOTSUPP, ENOSYS, ENOLCK:
+/// some NFS mounts, some FUSE file systems), not because of this folder: the errors cargo's own locking
+/// goes on without.
+fn lock_unsupported(e: &std::io::Error) -> bool {
+    e.kind() == std::io::ErrorKind::Unsupported
+        || matches!(
+            e.raw_os_error(),
+            Some(libc::ENOTSUP | libc::EOPNOTSUPP | libc::ENOSYS | libc::ENOLCK)
+        )
+}
+
 /// Several output files written all or none: [`OutputSet::add`] writes each into its temporary,
 /// [`OutputSet::commit`] renames them all over their targets. Dropped without a commit (an error on the
 /// way), it removes its temporaries and leaves every earlier file as it was. The folders it was asked to
@@ -321,8 +332,9 @@ impl OutputSet {
     ///
     /// # Errors
     /// The path is not a folder or cannot be created (`create_output_folder`);
-    /// [`OutputError::Locked`] when another process holds the lock (it is not waited for); the error of
-    /// a file system that cannot lock, naming the folder.
+    /// [`OutputError::Locked`] when another process holds the lock (it is not waited for); any other
+    /// error of the lock, naming the folder. A file system that has no locks (`lock_unsupported`) is not
+    /// an error: the set goes on unlocked, with a warning on standard error.
     pub fn lock_folder(&mut self, flag: &str, dir: &Path) -> anyhow::Result<()> {
         use std::os::unix::fs::OpenOptionsExt as _;
         create_output_folder(flag, dir)?;
@@ -351,6 +363,18 @@ impl OutputSet {
                     folder: dir.to_path_buf(),
                 }
                 .into())
+            }
+            Err(std::fs::TryLockError::Error(e)) if lock_unsupported(&e) => {
+                // As cargo does on such file systems (some NFS mounts): go on unlocked, and say so once
+                // (the folder is kept as held). The files are still written all or none, by rename; what
+                // is lost is only the refusal of a second deltaloop writing at the same time.
+                use std::io::Write as _;
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "warning: {flag} {}: this file system cannot lock the folder ({e}): another deltaloop \
+                     writing into it at the same time is not kept out",
+                    dir.display()
+                );
             }
             Err(std::fs::TryLockError::Error(e)) => return Err(cannot(e)),
         }
@@ -641,6 +665,29 @@ pub(crate) mod tests {
         }
         assert!(names(&dir.join("od")).is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The errors of a file system without locks (as NFS without a lock manager and some FUSE file systems
+    /// give them) let the set go on unlocked; a lock that fails for another reason (here EBADF, EIO) does
+    /// not.
+    #[test]
+    fn only_a_file_system_without_locks_goes_on_unlocked() {
+        use std::io::{Error, ErrorKind};
+        for errno in [libc::ENOTSUP, libc::EOPNOTSUPP, libc::ENOSYS, libc::ENOLCK] {
+            assert!(
+                super::lock_unsupported(&Error::from_raw_os_error(errno)),
+                "{errno}"
+            );
+        }
+        assert!(super::lock_unsupported(&Error::from(
+            ErrorKind::Unsupported
+        )));
+        for errno in [libc::EBADF, libc::EIO, libc::EINTR, libc::EWOULDBLOCK] {
+            assert!(
+                !super::lock_unsupported(&Error::from_raw_os_error(errno)),
+                "{errno}"
+            );
+        }
     }
 
     /// Two sets on one folder: the second is refused at once, naming the folder, while the first holds
