@@ -300,10 +300,10 @@ fn write_temporary(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// goes on without.
 fn lock_unsupported(e: &std::io::Error) -> bool {
     e.kind() == std::io::ErrorKind::Unsupported
-        || matches!(
-            e.raw_os_error(),
-            Some(libc::ENOTSUP | libc::EOPNOTSUPP | libc::ENOSYS | libc::ENOLCK)
-        )
+        || e.raw_os_error().is_some_and(|n| {
+            // (ENOTSUP and EOPNOTSUPP are one number on Linux, two on some other systems)
+            [libc::ENOTSUP, libc::EOPNOTSUPP, libc::ENOSYS, libc::ENOLCK].contains(&n)
+        })
 }
 
 /// Several output files written all or none: [`OutputSet::add`] writes each into its temporary,
