@@ -23,7 +23,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{dot3, inverse3, sin_cos, Jacobian, KinError, Kinematics};
+use super::kinematics::{dot3, inverse3, sin_cos, Jacobian, KinError, Kinematics, L4};
 use super::params::DeltaParams;
 
 /// The two configurations of section V.
@@ -64,6 +64,34 @@ pub struct Accel {
     pub ddq: Vector3<f64>,
     /// For each held joint, the joint-side torque the holding friction must cancel, N m (0 otherwise).
     pub holding: Vector3<f64>,
+}
+
+/// The part of one whole-robot forward-dynamics evaluation that depends on the joint angles only
+/// ([`Model::stage_positions`]), for [`Model::stage_rates`]; per-chain values in lanes ([`L4`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StagePositions {
+    /// `sin q_i`.
+    pub sin: L4,
+    /// `cos q_i`.
+    pub cos: L4,
+    /// `s_i . b_i`, m^2/rad.
+    pub jq: L4,
+    /// `s_i . c_i - L_a^2`, m^2/rad^2.
+    pub sc_la: L4,
+    /// `s_iz`, m.
+    pub sz: L4,
+    /// The x, y and z coordinates of the adjugate columns of `Jx`, m^2.
+    pub adj: [L4; 3],
+    /// The columns of the cofactor matrix of the multipliers' matrix `A` (symmetric).
+    pub cof: [L4; 3],
+    /// `m_P (s_i . b_i)`.
+    pub mp_jq: L4,
+    /// `(det Jx)^2`, m^6.
+    pub det2: f64,
+    /// `2 L_a det Jx`.
+    pub two_la_det: f64,
+    /// `1 / (det A (det Jx)^2)`.
+    pub inv: f64,
 }
 
 impl Model {
@@ -222,79 +250,145 @@ impl Model {
         tau: &[f64; 3],
         held: [bool; 3],
     ) -> Result<Accel, KinError> {
+        let sin = L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]);
+        let cos = L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]);
+        let (ddq, holding) =
+            self.forward_dynamics_lanes(sin, cos, L4::from3(dq), L4::from3(tau), held)?;
+        Ok(Accel {
+            ddq: Vector3::from(ddq.to3()),
+            holding: Vector3::from(holding.to3()),
+        })
+    }
+
+    /// [`Model::forward_dynamics_at`] with the per-chain values in lanes ([`L4`]: the sines and cosines,
+    /// the rates, the applied torques in; the accelerations and the holding torques out):
+    /// [`Model::stage_positions`] then [`Model::stage_rates`], the same operations, lane-wise, as the
+    /// per-chain code, so the same bits.
+    ///
+    /// # Errors
+    /// See [`Kinematics::closure`](super::kinematics::Kinematics::closure).
+    #[inline(always)]
+    pub fn forward_dynamics_lanes(
+        &self,
+        sin: L4,
+        cos: L4,
+        dq: L4,
+        tau: L4,
+        held: [bool; 3],
+    ) -> Result<(L4, L4), KinError> {
+        let p = self.stage_positions(sin, cos, held)?;
+        Ok(self.stage_rates(&p, dq, tau, held))
+    }
+
+    /// The part of [`Model::forward_dynamics_lanes`] that depends on the joint angles only (and on which
+    /// joints are held): the loop closure, the multipliers' matrix `A`, its cofactors and the one
+    /// division. An RK4 stage's angles are known before the stage before it has its accelerations (they
+    /// take that stage's rates, which take the accelerations of the stage before that), so the 3x3 step
+    /// computes this part of a stage beside the rate part of the stage before it: the long chain of the
+    /// evaluation (the angle sum, the forward kinematics' root, the adjugate, the cofactors and the
+    /// division) then runs beside the short one (the rates to the accelerations), not after it.
+    ///
+    /// # Errors
+    /// See [`Kinematics::closure`](super::kinematics::Kinematics::closure).
+    #[inline(always)]
+    pub fn stage_positions(
+        &self,
+        sin: L4,
+        cos: L4,
+        held: [bool; 3],
+    ) -> Result<StagePositions, KinError> {
         debug_assert_eq!(self.config, Configuration::WholeRobot);
-        let k = self.kin.closure(sc)?;
+        let k = self.kin.closure_lanes(sin, cos)?;
         let la = self.kin.la;
         let mp = self.plate_mass;
+        let [sx, sy, sz] = k.s;
+        let det = k.det;
+        let det2 = det * det;
+        let m = self.held_inverse_inertia(held);
+        // The diagonal of A, and its off-diagonal in lanes (a_01, a_12, a_20).
+        let diag = sx * sx + sy * sy + sz * sz + L4::splat(mp) * m * k.jq * k.jq;
+        let off = sx * sx.r1() + sy * sy.r1() + sz * sz.r1();
+        // The cofactors: diagonal (c_00, c_11, c_22), off-diagonal (c_01, c_12, c_20).
+        let cd = diag.r1() * diag.r2() - off.r1() * off.r1();
+        let co = off.r2() * off.r1() - off * diag.r2();
+        let (a00, a01, a02) = (diag.lane::<0>(), off.lane::<0>(), off.lane::<2>());
+        let (c00, c01, c02) = (cd.lane::<0>(), co.lane::<0>(), co.lane::<2>());
+        let (c11, c12, c22) = (cd.lane::<1>(), co.lane::<1>(), cd.lane::<2>());
+        let inv = 1.0 / ((a00 * c00 + a01 * c01 + a02 * c02) * det2);
+        Ok(StagePositions {
+            sin,
+            cos,
+            jq: k.jq,
+            sc_la: k.sc - L4::splat(la * la),
+            sz,
+            adj: k.adj,
+            cof: [
+                L4::new([c00, c01, c02, 0.0]),
+                L4::new([c01, c11, c12, 0.0]),
+                L4::new([c02, c12, c22, 0.0]),
+            ],
+            mp_jq: L4::splat(mp) * k.jq,
+            det2,
+            two_la_det: 2.0 * la * det,
+            inv,
+        })
+    }
+
+    /// `1 / I` in each free joint's lane, 0 in a held one's (its `q_i'' = 0`).
+    #[inline(always)]
+    fn held_inverse_inertia(&self, held: [bool; 3]) -> L4 {
         let inv_i = 1.0 / self.arm_inertia;
+        L4::new([
+            if held[0] { 0.0 } else { inv_i },
+            if held[1] { 0.0 } else { inv_i },
+            if held[2] { 0.0 } else { inv_i },
+            0.0,
+        ])
+    }
+
+    /// The rest of [`Model::forward_dynamics_lanes`] from the angle-only part `p`: the plate velocity,
+    /// the velocity products, the multipliers and the accelerations (and holding torques) for the rates
+    /// `dq` and the applied torques `tau`. No division: the one of the solve is in `p`.
+    #[inline(always)]
+    pub fn stage_rates(&self, p: &StagePositions, dq: L4, tau: L4, held: [bool; 3]) -> (L4, L4) {
+        let inv_i = 1.0 / self.arm_inertia;
+        let m = self.held_inverse_inertia(held);
+        let [ax, ay, az] = p.adj;
         // No division on the way from the rates to the accelerations: the plate velocity times det Jx,
         // X = det Jx x' = sum_k a_k (s_k . b_k) q_k' (Cramer's rule), and the multipliers' right-hand
         // side times (det Jx)^2, the factor folded into the one division of the solve.
-        let det = k.det;
-        let det2 = det * det;
-        let w = [k.jq[0] * dq[0], k.jq[1] * dq[1], k.jq[2] * dq[2]];
-        let mut xd = [0.0; 3];
-        for a in 0..3 {
-            xd[a] = k.adj[0][a] * w[0] + k.adj[1][a] * w[1] + k.adj[2][a] * w[2];
-        }
+        let w = p.jq * dq;
+        let (px, py, pz) = (ax * w, ay * w, az * w);
+        let xd = [
+            px.lane::<0>() + px.lane::<1>() + px.lane::<2>(),
+            py.lane::<0>() + py.lane::<1>() + py.lane::<2>(),
+            pz.lane::<0>() + pz.lane::<1>() + pz.lane::<2>(),
+        ];
         let xx = dot3(&xd, &xd);
         // det^2 h_i, h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2 expanded with |b_i| = L_a and
-        // x' . b_i = -L_a (sin q_i (x' . u_i) + cos q_i x'_z).
-        let two_la_det = 2.0 * la * det;
-        let mut h = [0.0; 3];
-        for i in 0..3 {
-            let (sq, cq) = sc[i];
-            let xu = if i == 0 {
-                xd[0]
-            } else {
-                xd[0] * self.kin.u[i].x + xd[1] * self.kin.u[i].y
-            };
-            let xb = sq * xu + cq * xd[2];
-            h[i] = dq[i] * (dq[i] * (k.sc[i] - la * la) * det2 - two_la_det * xb) - xx;
-        }
+        // x' . b_i = -L_a (sin q_i (x' . u_i) + cos q_i x'_z); chain 1's x' . u_1 is x'_x itself.
+        let u = &self.kin.u;
+        let xu = L4::first_from(
+            L4::splat(xd[0]),
+            L4::splat(xd[0]) * L4::new([1.0, u[1].x, u[2].x, 0.0])
+                + L4::splat(xd[1]) * L4::new([0.0, u[1].y, u[2].y, 0.0]),
+        );
+        let xb = p.sin * xu + p.cos * L4::splat(xd[2]);
+        let det2 = L4::splat(p.det2);
+        let h = dq * (dq * p.sc_la * det2 - L4::splat(p.two_la_det) * xb) - L4::splat(xx);
         // The multipliers' system A mu = r, solved as A (det^2 mu) = det^2 r.
-        let mut m = [inv_i; 3];
-        for i in 0..3 {
-            if held[i] {
-                m[i] = 0.0;
-            }
-        }
-        let mut rhs0 = [0.0; 3];
-        let mut r = [0.0; 3];
-        let mut diag = [0.0; 3];
-        for i in 0..3 {
-            rhs0[i] = tau[i] + self.arm_gravity * sc[i].1;
-            r[i] = h[i] + det2 * (self.g * k.s[i][2] + k.jq[i] * m[i] * rhs0[i]);
-            diag[i] = dot3(&k.s[i], &k.s[i]) + mp * m[i] * k.jq[i] * k.jq[i];
-        }
-        let (a00, a11, a22) = (diag[0], diag[1], diag[2]);
-        let a01 = dot3(&k.s[0], &k.s[1]);
-        let a02 = dot3(&k.s[0], &k.s[2]);
-        let a12 = dot3(&k.s[1], &k.s[2]);
-        let c00 = a11 * a22 - a12 * a12;
-        let c01 = a02 * a12 - a01 * a22;
-        let c02 = a01 * a12 - a02 * a11;
-        let c11 = a00 * a22 - a02 * a02;
-        let c12 = a01 * a02 - a00 * a12;
-        let c22 = a00 * a11 - a01 * a01;
-        let inv = 1.0 / ((a00 * c00 + a01 * c01 + a02 * c02) * det2);
+        let rhs0 = tau + L4::splat(self.arm_gravity) * p.cos;
+        let r = h + det2 * (L4::splat(self.g) * p.sz + p.jq * m * rhs0);
+        let [r0, r1, r2] = r.to3();
         // det A det^2 mu, times m_P (s_i . b_i): only the last product waits for the division.
-        let mu = [
-            c00 * r[0] + c01 * r[1] + c02 * r[2],
-            c01 * r[0] + c11 * r[1] + c12 * r[2],
-            c02 * r[0] + c12 * r[1] + c22 * r[2],
-        ];
-        let mut ddq = Vector3::zeros();
-        let mut holding = Vector3::zeros();
-        for i in 0..3 {
-            let net = rhs0[i] - mp * k.jq[i] * mu[i] * inv;
-            if held[i] {
-                holding[i] = net;
-            } else {
-                ddq[i] = net * inv_i;
-            }
-        }
-        Ok(Accel { ddq, holding })
+        let mu = p.cof[0] * L4::splat(r0) + p.cof[1] * L4::splat(r1) + p.cof[2] * L4::splat(r2);
+        let net = rhs0 - p.mp_jq * mu * L4::splat(p.inv);
+        let mask = [held[0], held[1], held[2], true];
+        let zero = L4::splat(0.0);
+        (
+            L4::select(mask, zero, net * L4::splat(inv_i)),
+            L4::select(mask, net, zero),
+        )
     }
 
     /// The general formulation of [`Model::forward_dynamics`], through nalgebra matrices and

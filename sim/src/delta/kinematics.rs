@@ -350,11 +350,352 @@ pub struct Closure {
     pub det: f64,
 }
 
+/// Three per-chain values in the lanes of one vector, chain `i` in lane `i` (lane 3 is padding and is
+/// never read as a result): the layout the 3x3 step computes its per-chain quantities in, so that one
+/// vector operation does the work of the three chains. Every operation is lane-wise IEEE arithmetic, the
+/// same rounded operation per lane as the scalar code it replaced (no fused multiply-add, no
+/// reassociation), so the results are the same bits; only the number of instructions changes (the
+/// step was bound by their count: about four per cycle, the machine's width, with three copies of most
+/// operations). The cross-chain terms (the adjugate, the Gram matrix of the forearms, the cofactors)
+/// take the chains in rotated order ([`L4::r1`], [`L4::r2`]), one shuffle each.
+#[derive(Clone, Copy)]
+pub struct L4(lanes::V);
+
+impl std::fmt::Debug for L4 {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.to4().fmt(f)
+    }
+}
+
+impl PartialEq for L4 {
+    fn eq(&self, o: &L4) -> bool {
+        self.to4() == o.to4()
+    }
+}
+
+impl L4 {
+    /// Lanes `a`.
+    #[inline(always)]
+    pub fn new(a: [f64; 4]) -> L4 {
+        L4(lanes::new(a))
+    }
+
+    /// All lanes `v`.
+    #[inline(always)]
+    pub fn splat(v: f64) -> L4 {
+        L4(lanes::splat(v))
+    }
+
+    /// Lanes `a`, padding 0.
+    #[inline(always)]
+    pub fn from3(a: &[f64; 3]) -> L4 {
+        L4::new([a[0], a[1], a[2], 0.0])
+    }
+
+    /// Lane `I`.
+    #[inline(always)]
+    pub fn lane<const I: usize>(self) -> f64 {
+        lanes::lane::<I>(self.0)
+    }
+
+    /// The three chains' lanes.
+    #[inline(always)]
+    pub fn to3(self) -> [f64; 3] {
+        [self.lane::<0>(), self.lane::<1>(), self.lane::<2>()]
+    }
+
+    /// All four lanes.
+    #[inline(always)]
+    pub fn to4(self) -> [f64; 4] {
+        [
+            self.lane::<0>(),
+            self.lane::<1>(),
+            self.lane::<2>(),
+            self.lane::<3>(),
+        ]
+    }
+
+    /// The chains rotated by one: lane `i` holds chain `i + 1` (mod 3).
+    #[inline(always)]
+    pub fn r1(self) -> L4 {
+        L4(lanes::r1(self.0))
+    }
+
+    /// The chains rotated by two: lane `i` holds chain `i + 2` (mod 3).
+    #[inline(always)]
+    pub fn r2(self) -> L4 {
+        L4(lanes::r2(self.0))
+    }
+
+    /// Lane 0 from `a`, the others from `b`.
+    #[inline(always)]
+    pub fn first_from(a: L4, b: L4) -> L4 {
+        L4(lanes::first_from(a.0, b.0))
+    }
+
+    /// Lane-wise `if mask { a } else { b }`.
+    #[inline(always)]
+    pub fn select(mask: [bool; 4], a: L4, b: L4) -> L4 {
+        L4(lanes::select(mask, a.0, b.0))
+    }
+
+    /// Whether `|lane| <= bound` in each of lanes 0, 1 and 2 (false for NaN).
+    #[inline(always)]
+    pub fn abs_at_most(self, bound: f64) -> bool {
+        lanes::abs_at_most(self.0, bound)
+    }
+
+    /// Whether `|lane| >= bound` in each of lanes 0, 1 and 2 (false for NaN).
+    #[inline(always)]
+    pub fn abs_at_least(self, bound: f64) -> bool {
+        lanes::abs_at_least(self.0, bound)
+    }
+}
+
+impl std::ops::Add for L4 {
+    type Output = L4;
+    #[inline(always)]
+    fn add(self, o: L4) -> L4 {
+        L4(lanes::add(self.0, o.0))
+    }
+}
+
+impl std::ops::Sub for L4 {
+    type Output = L4;
+    #[inline(always)]
+    fn sub(self, o: L4) -> L4 {
+        L4(lanes::sub(self.0, o.0))
+    }
+}
+
+impl std::ops::Mul for L4 {
+    type Output = L4;
+    #[inline(always)]
+    fn mul(self, o: L4) -> L4 {
+        L4(lanes::mul(self.0, o.0))
+    }
+}
+
+/// [`L4`]'s operations where AVX2 is enabled at compile time (`.cargo/config.toml`'s
+/// `target-cpu=native` on the development machine): one 256-bit instruction each. LLVM does not
+/// vectorize the plain-array form by itself (it scalarizes the arrays and finds no stores to start
+/// from), so the intrinsics are written out.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+mod lanes {
+    use std::arch::x86_64::*;
+
+    pub(super) type V = __m256d;
+
+    // SAFETY (every block below): each intrinsic needs AVX or AVX2, which this module is only compiled
+    // with (`cfg(target_feature = "avx2")` above, a compile-time property of the whole binary); the
+    // intrinsics take and return values, no pointers.
+
+    #[inline(always)]
+    pub(super) fn new(a: [f64; 4]) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_setr_pd(a[0], a[1], a[2], a[3]) }
+    }
+
+    #[inline(always)]
+    pub(super) fn splat(v: f64) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_set1_pd(v) }
+    }
+
+    #[inline(always)]
+    pub(super) fn lane<const I: usize>(a: V) -> f64 {
+        // SAFETY: see the module.
+        unsafe {
+            match I {
+                0 => _mm256_cvtsd_f64(a),
+                1 => _mm256_cvtsd_f64(_mm256_permute_pd::<0b0101>(a)),
+                2 => _mm_cvtsd_f64(_mm256_extractf128_pd::<1>(a)),
+                _ => _mm_cvtsd_f64(_mm_permute_pd::<0b01>(_mm256_extractf128_pd::<1>(a))),
+            }
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn r1(a: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_permute4x64_pd::<0b11_00_10_01>(a) }
+    }
+
+    #[inline(always)]
+    pub(super) fn r2(a: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_permute4x64_pd::<0b11_01_00_10>(a) }
+    }
+
+    #[inline(always)]
+    pub(super) fn first_from(a: V, b: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_blend_pd::<0b0001>(b, a) }
+    }
+
+    #[inline(always)]
+    pub(super) fn select(mask: [bool; 4], a: V, b: V) -> V {
+        let m = |i: usize| -i64::from(mask[i]);
+        // SAFETY: see the module.
+        unsafe {
+            let m = _mm256_castsi256_pd(_mm256_setr_epi64x(m(0), m(1), m(2), m(3)));
+            _mm256_blendv_pd(b, a, m)
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn abs_at_most(a: V, bound: f64) -> bool {
+        // SAFETY: see the module.
+        unsafe {
+            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), a);
+            let le = _mm256_cmp_pd::<_CMP_LE_OQ>(abs, _mm256_set1_pd(bound));
+            _mm256_movemask_pd(le) & 0b0111 == 0b0111
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn abs_at_least(a: V, bound: f64) -> bool {
+        // SAFETY: see the module.
+        unsafe {
+            let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), a);
+            let ge = _mm256_cmp_pd::<_CMP_GE_OQ>(abs, _mm256_set1_pd(bound));
+            _mm256_movemask_pd(ge) & 0b0111 == 0b0111
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn add(a: V, b: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_add_pd(a, b) }
+    }
+
+    #[inline(always)]
+    pub(super) fn sub(a: V, b: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_sub_pd(a, b) }
+    }
+
+    #[inline(always)]
+    pub(super) fn mul(a: V, b: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_mul_pd(a, b) }
+    }
+}
+
+/// [`L4`]'s operations elsewhere: plain arrays, the same lane-wise IEEE operations (so the same bits).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+mod lanes {
+    pub(super) type V = [f64; 4];
+
+    #[inline(always)]
+    pub(super) fn new(a: [f64; 4]) -> V {
+        a
+    }
+
+    #[inline(always)]
+    pub(super) fn splat(v: f64) -> V {
+        [v; 4]
+    }
+
+    #[inline(always)]
+    pub(super) fn lane<const I: usize>(a: V) -> f64 {
+        a[I]
+    }
+
+    #[inline(always)]
+    pub(super) fn r1(a: V) -> V {
+        [a[1], a[2], a[0], a[3]]
+    }
+
+    #[inline(always)]
+    pub(super) fn r2(a: V) -> V {
+        [a[2], a[0], a[1], a[3]]
+    }
+
+    #[inline(always)]
+    pub(super) fn first_from(a: V, b: V) -> V {
+        [a[0], b[1], b[2], b[3]]
+    }
+
+    #[inline(always)]
+    pub(super) fn select(mask: [bool; 4], a: V, b: V) -> V {
+        std::array::from_fn(|i| if mask[i] { a[i] } else { b[i] })
+    }
+
+    #[inline(always)]
+    pub(super) fn abs_at_most(a: V, bound: f64) -> bool {
+        a[0].abs() <= bound && a[1].abs() <= bound && a[2].abs() <= bound
+    }
+
+    #[inline(always)]
+    pub(super) fn abs_at_least(a: V, bound: f64) -> bool {
+        a[0].abs() >= bound && a[1].abs() >= bound && a[2].abs() >= bound
+    }
+
+    #[inline(always)]
+    pub(super) fn add(a: V, b: V) -> V {
+        std::array::from_fn(|i| a[i] + b[i])
+    }
+
+    #[inline(always)]
+    pub(super) fn sub(a: V, b: V) -> V {
+        std::array::from_fn(|i| a[i] - b[i])
+    }
+
+    #[inline(always)]
+    pub(super) fn mul(a: V, b: V) -> V {
+        std::array::from_fn(|i| a[i] * b[i])
+    }
+}
+
+/// The loop-closure quantities in lanes ([`Kinematics::closure_lanes`]): those of [`Closure`], the
+/// per-chain ones one lane per chain and the forearm vectors and adjugate columns by coordinate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClosureLanes {
+    /// Plate position, m.
+    pub x: [f64; 3],
+    /// The x, y and z coordinates of the forearm vectors `s_i`, m.
+    pub s: [L4; 3],
+    /// `s_i . b_i`, m^2/rad.
+    pub jq: L4,
+    /// `s_i . c_i`, m^2/rad^2.
+    pub sc: L4,
+    /// The x, y and z coordinates of the adjugate columns `a_i` of `Jx`, m^2.
+    pub adj: [L4; 3],
+    /// `det Jx = s_0 . a_0`, m^3.
+    pub det: f64,
+}
+
 impl Kinematics {
     /// The loop-closure quantities at the joint angles whose `(sin q_i, cos q_i)` are `sc`, written for
-    /// 3x3 (no matrix type, one division and one square root, side by side). The forward kinematics is
-    /// the intersection of spheres of [`Kinematics::forward`], rearranged so that neither the root nor
-    /// the division waits for the other: with `d = C_2 - C_1`, `e = C_3 - C_1`, `n = d x e`,
+    /// 3x3 (no matrix type, one division and one square root, side by side): [`Kinematics::closure_lanes`]
+    /// with the results by chain.
+    ///
+    /// # Errors
+    /// As [`Kinematics::jacobian`].
+    #[inline(always)]
+    pub fn closure(&self, sc: &[(f64, f64); 3]) -> Result<Closure, KinError> {
+        let sin = L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]);
+        let cos = L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]);
+        let k = self.closure_lanes(sin, cos)?;
+        let by_chain = |v: &[L4; 3]| -> [[f64; 3]; 3] {
+            let v = v.map(L4::to3);
+            std::array::from_fn(|i| [v[0][i], v[1][i], v[2][i]])
+        };
+        Ok(Closure {
+            x: k.x,
+            s: by_chain(&k.s),
+            jq: k.jq.to3(),
+            sc: k.sc.to3(),
+            adj: by_chain(&k.adj),
+            det: k.det,
+        })
+    }
+
+    /// The loop-closure quantities at the joint angles whose sines and cosines are the lanes of `sin`
+    /// and `cos`, the per-chain work one lane per chain ([`L4`]). The forward kinematics is the
+    /// intersection of spheres of [`Kinematics::forward`], rearranged so that neither the root nor the
+    /// division waits for the other: with `d = C_2 - C_1`, `e = C_3 - C_1`, `n = d x e`,
     /// `w = |e|^2 - d.e`,
     /// `x = C_1 + d / 2 + (w (|d|^2 e - (d.e) d) / 2 - sgn(n_z) sqrt(Z) n) / |n|^2` with
     /// `Z = |n|^2 (L_b^2 - |d|^2 / 4) - w^2 |d|^2 / 4` (`Z / |n|^4` is the squared out-of-plane
@@ -363,22 +704,24 @@ impl Kinematics {
     /// # Errors
     /// As [`Kinematics::jacobian`].
     #[inline(always)]
-    pub fn closure(&self, sc: &[(f64, f64); 3]) -> Result<Closure, KinError> {
+    pub fn closure_lanes(&self, sin: L4, cos: L4) -> Result<ClosureLanes, KinError> {
         let la = self.la;
-        let mut cen = [[0.0; 3]; 3];
-        for i in 0..3 {
-            let (sq, cq) = sc[i];
-            let radial = self.offset_m + la * cq;
-            cen[i] = if i == 0 {
-                // Chain 1 lies along x: u_1 = (1, 0) exactly (see `Kinematics::new`).
-                [radial, 0.0, -la * sq]
-            } else {
-                [radial * self.u[i].x, radial * self.u[i].y, -la * sq]
-            };
-        }
+        let radial = L4::splat(self.offset_m) + L4::splat(la) * cos;
+        // Chain 1 lies along x: u_1 = (1, 0) exactly (see `Kinematics::new`), so its centre's x is
+        // `radial` itself and its y is 0.
+        let ux = L4::new([1.0, self.u[1].x, self.u[2].x, 0.0]);
+        let uy = L4::new([0.0, self.u[1].y, self.u[2].y, 0.0]);
+        let cx = radial * ux;
+        let cy = L4::first_from(L4::splat(0.0), radial * uy);
+        let cz = L4::splat(-la) * sin;
+        let (c0, c1, c2) = (
+            [cx.lane::<0>(), 0.0, cz.lane::<0>()],
+            [cx.lane::<1>(), cy.lane::<1>(), cz.lane::<1>()],
+            [cx.lane::<2>(), cy.lane::<2>(), cz.lane::<2>()],
+        );
         // Forward kinematics.
-        let d = sub3(&cen[1], &cen[0]);
-        let e = sub3(&cen[2], &cen[0]);
+        let d = sub3(&c1, &c0);
+        let e = sub3(&c2, &c0);
         let dd = dot3(&d, &d);
         if !(dd > 1e-24) {
             return Err(KinError::Unreachable { chain: 2 });
@@ -404,39 +747,43 @@ impl Kinematics {
         let down = if n[2] > 0.0 { -inv_nn } else { inv_nn };
         let mut x = [0.0; 3];
         for a in 0..3 {
-            let in_plane = (cen[0][a] + 0.5 * d[a]) + hw * (dd * e[a] - de * d[a]);
+            let in_plane = (c0[a] + 0.5 * d[a]) + hw * (dd * e[a] - de * d[a]);
             x[a] = in_plane + root * (n[a] * down);
         }
-        // Jacobian terms.
-        let mut s = [[0.0; 3]; 3];
-        let mut jq = [0.0; 3];
-        let mut s_c = [0.0; 3];
+        // Jacobian terms, one lane per chain.
+        let (sx, sy, sz) = (
+            L4::splat(x[0]) - cx,
+            L4::splat(x[1]) - cy,
+            L4::splat(x[2]) - cz,
+        );
+        // s_i . u_i; chain 1's is s_x itself (u_1 = (1, 0)).
+        let su = L4::first_from(sx, sx * ux + sy * uy);
+        let jq = L4::splat(-la) * (sin * su + cos * sz);
+        let s_c = L4::splat(la) * (sin * sz - cos * su);
         let bound = self.singular_bound;
-        for i in 0..3 {
-            let (sq, cq) = sc[i];
-            s[i] = sub3(&x, &cen[i]);
-            let su = if i == 0 {
-                s[i][0]
-            } else {
-                s[i][0] * self.u[i].x + s[i][1] * self.u[i].y
-            };
-            jq[i] = -la * (sq * su + cq * s[i][2]);
-            s_c[i] = la * (sq * s[i][2] - cq * su);
-            // measure = |jq_i| / (L_b L_a) >= bound, without the division.
-            if !(jq[i].abs() >= bound * (self.lb * la)) {
-                return Err(KinError::SerialSingular {
-                    chain: i + 1,
-                    measure: jq[i].abs() / (self.lb * la),
-                    bound,
-                });
+        // measure = |jq_i| / (L_b L_a) >= bound, without the division.
+        let serial = bound * (self.lb * la);
+        if !jq.abs_at_least(serial) {
+            let jq = jq.to3();
+            for i in 0..3 {
+                if !(jq[i].abs() >= serial) {
+                    return Err(KinError::SerialSingular {
+                        chain: i + 1,
+                        measure: jq[i].abs() / (self.lb * la),
+                        bound,
+                    });
+                }
             }
         }
+        // a_i = s_(i+1) x s_(i+2).
         let adj = [
-            cross3(&s[1], &s[2]),
-            cross3(&s[2], &s[0]),
-            cross3(&s[0], &s[1]),
+            sy.r1() * sz.r2() - sz.r1() * sy.r2(),
+            sz.r1() * sx.r2() - sx.r1() * sz.r2(),
+            sx.r1() * sy.r2() - sy.r1() * sx.r2(),
         ];
-        let det = dot3(&s[0], &adj[0]);
+        let det = sx.lane::<0>() * adj[0].lane::<0>()
+            + sy.lane::<0>() * adj[1].lane::<0>()
+            + sz.lane::<0>() * adj[2].lane::<0>();
         let lb3 = self.lb * self.lb * self.lb;
         if !(det.abs() >= bound * lb3) {
             return Err(KinError::ParallelSingular {
@@ -444,9 +791,9 @@ impl Kinematics {
                 bound,
             });
         }
-        Ok(Closure {
+        Ok(ClosureLanes {
             x,
-            s,
+            s: [sx, sy, sz],
             jq,
             sc: s_c,
             adj,
@@ -582,6 +929,38 @@ pub fn sin_cos_near(x: f64, base: f64, sc_base: (f64, f64)) -> (f64, f64) {
     (
         s - (s * one_minus_cos_d - c * sin_d),
         c - (c * one_minus_cos_d + s * sin_d),
+    )
+}
+
+/// [`sin_cos_near`] for the three chains at once, in lanes ([`L4`]): `(sin x_i, cos x_i)` from
+/// `(sin base_i, cos base_i)`, the same operations lane-wise, so the same bits. When a lane is farther
+/// than [`NEAR_SPAN_RAD`] from its base (or not finite), every chain takes the per-chain
+/// [`sin_cos_near`] (which calls [`sin_cos`] for that one).
+#[inline(always)]
+pub fn sin_cos_near_lanes(x: L4, base: L4, sin_base: L4, cos_base: L4) -> (L4, L4) {
+    let delta = x - base;
+    if !delta.abs_at_most(NEAR_SPAN_RAD) {
+        return sin_cos_near_apart(x, base, sin_base, cos_base);
+    }
+    let z = delta * delta;
+    // Short dependency chains: the products by z and delta side by side.
+    let sin_d = delta - (delta * z) * (L4::splat(1.0 / 6.0) - z * L4::splat(1.0 / 120.0));
+    let one_minus_cos_d = z * (L4::splat(0.5) - z * L4::splat(1.0 / 24.0));
+    (
+        sin_base - (sin_base * one_minus_cos_d - cos_base * sin_d),
+        cos_base - (cos_base * one_minus_cos_d + sin_base * sin_d),
+    )
+}
+
+/// [`sin_cos_near_lanes`] chain by chain, out of line (the rare path: a lane beyond the span).
+#[cold]
+#[inline(never)]
+fn sin_cos_near_apart(x: L4, base: L4, sin_base: L4, cos_base: L4) -> (L4, L4) {
+    let (x, base, s, c) = (x.to3(), base.to3(), sin_base.to3(), cos_base.to3());
+    let sc: [(f64, f64); 3] = std::array::from_fn(|i| sin_cos_near(x[i], base[i], (s[i], c[i])));
+    (
+        L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]),
+        L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]),
     )
 }
 

@@ -5,8 +5,8 @@
 
 use nalgebra::Vector3;
 
-use super::dynamics::{Accel, Configuration, Model};
-use super::kinematics::{sin_cos, sin_cos_near, KinError};
+use super::dynamics::{Accel, Configuration, Model, StagePositions};
+use super::kinematics::{sin_cos, sin_cos_near_lanes, KinError, L4};
 use super::params::{DeltaParams, DerivedDrive, ParamError};
 use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
@@ -294,6 +294,18 @@ impl DeltaPlant {
         tau
     }
 
+    /// [`DeltaPlant::applied_split`] in lanes, in two parts: `N (tau_m + sliding)` (constant over a
+    /// substep: the slip states are held) and `N^2 F`, so that a stage's torques are
+    /// `tau0 - N^2 F q'`, the same operations as `applied_split`.
+    #[inline(always)]
+    fn applied_lanes(&self, tm: &[f64; 3], slip: &[SlipState; 3]) -> (L4, f64) {
+        let n = self.model.gear;
+        let f = self.drive.viscous_nm_s_per_rad;
+        let tau0: [f64; 3] =
+            std::array::from_fn(|i| n * (tm[i] + self.stiction.sliding_torque(slip[i])));
+        (L4::from3(&tau0), n * n * f)
+    }
+
     /// Integrates `dt_s` seconds with the inputs held: `substeps` RK4 steps. Stick/slip states are decided
     /// at the start of each substep (see [`crate::friction`]). Does nothing once faulted.
     ///
@@ -482,62 +494,75 @@ impl DeltaPlant {
                 Ok(self.model.sole_arm_dynamics(q, tau, held))
             });
         }
-        let accel = |acc: Accel| -> [f64; 3] {
-            std::array::from_fn(|i| if moving[i] { acc.ddq[i] } else { 0.0 })
+        // The whole robot from here on (the sole arm returned above), its per-chain values in lanes.
+        let model = &self.model;
+        let zero = L4::splat(0.0);
+        let rate = |v: L4| L4::select([moving[0], moving[1], moving[2], false], v, zero);
+        let (tau0, visc) = self.applied_lanes(tm, slip);
+        let positions = |sin: L4, cos: L4| model.stage_positions(sin, cos, held);
+        let accel = |p: &StagePositions, v: L4| -> L4 {
+            rate(model.stage_rates(p, v, tau0 - L4::splat(visc) * v, held).0)
         };
-        let rate = |v: &[f64; 3]| -> [f64; 3] {
-            std::array::from_fn(|i| if moving[i] { v[i] } else { 0.0 })
-        };
-        // the whole robot from here on (the sole arm returned above)
-        let eval = |sc: &[(f64, f64); 3], v: &[f64; 3]| -> Result<[f64; 3], KinError> {
-            let tau = self.applied_split(tm, slip, v);
-            Ok(accel(self.model.forward_dynamics_at(sc, v, &tau, held)?))
-        };
+        let (q0, v0) = (L4::from3(q), L4::from3(v));
         let sc1 = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
-        let near = |tq: &[f64; 3]| -> [(f64, f64); 3] {
-            std::array::from_fn(|i| sin_cos_near(tq[i], q[i], sc1[i]))
+        let s1 = L4::new([sc1[0].0, sc1[1].0, sc1[2].0, 0.0]);
+        let c1 = L4::new([sc1[0].1, sc1[1].1, sc1[2].1, 0.0]);
+        let near = |tq: L4| sin_cos_near_lanes(tq, q0, s1, c1);
+        let reused = first.map(|acc| rate(L4::new([acc.ddq[0], acc.ddq[1], acc.ddq[2], 0.0])));
+        // Stage 1's angle-only part (none when the breakaway decision's evaluation is reused).
+        let p1 = match reused {
+            Some(_) => None,
+            None => Some(positions(s1, c1)?),
         };
-        let k1q = rate(v);
-        let k1v = match first {
-            Some(acc) => accel(acc),
-            None => eval(&sc1, v)?,
-        };
-        let (mut tq, mut tv) = ([0.0; 3], [0.0; 3]);
+        let k1q = rate(v0);
         if SHORT {
-            // The two-stage Nyström rule of `rkn2_step_split`, operation for operation.
-            for i in 0..3 {
-                tq[i] = q[i] + RKN2_C * h * k1q[i] + RKN2_A * h * h * k1v[i];
-                tv[i] = v[i] + RKN2_C * h * k1v[i];
-            }
-            let k2v = eval(&near(&tq), &tv)?;
-            for i in 0..3 {
-                q[i] += h * k1q[i] + 0.25 * h * h * (k1v[i] + k2v[i]);
-                v[i] += 0.25 * h * (k1v[i] + 3.0 * k2v[i]);
-            }
+            // The two-stage Nyström rule of `rkn2_step_split`, operation for operation: its second
+            // stage's angles take the first stage's accelerations, so nothing runs ahead.
+            let k1v = match &p1 {
+                Some(p) => accel(p, v0),
+                None => reused.unwrap_or(zero),
+            };
+            let tq = q0 + L4::splat(RKN2_C * h) * k1q + L4::splat(RKN2_A * h * h) * k1v;
+            let tv = v0 + L4::splat(RKN2_C * h) * k1v;
+            let (s2, c2) = near(tq);
+            let k2v = accel(&positions(s2, c2)?, tv);
+            let qn = q0 + (L4::splat(h) * k1q + L4::splat(0.25 * h * h) * (k1v + k2v));
+            let vn = v0 + L4::splat(0.25 * h) * (k1v + L4::splat(3.0) * k2v);
+            *q = qn.to3();
+            *v = vn.to3();
             return Ok(());
         }
-        for i in 0..3 {
-            tq[i] = q[i] + 0.5 * h * k1q[i];
-            tv[i] = v[i] + 0.5 * h * k1v[i];
-        }
-        let k2q = rate(&tv);
-        let k2v = eval(&near(&tq), &tv)?;
-        for i in 0..3 {
-            tq[i] = q[i] + 0.5 * h * k2q[i];
-            tv[i] = v[i] + 0.5 * h * k2v[i];
-        }
-        let k3q = rate(&tv);
-        let k3v = eval(&near(&tq), &tv)?;
-        for i in 0..3 {
-            tq[i] = q[i] + h * k3q[i];
-            tv[i] = v[i] + h * k3v[i];
-        }
-        let k4q = rate(&tv);
-        let k4v = eval(&near(&tq), &tv)?;
-        for i in 0..3 {
-            q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
-            v[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
-        }
+        // RK4, with each stage's angle-only part computed as soon as its angles are known: a stage's
+        // angles take the rates of the stage before, which take the accelerations of the stage before
+        // that. So stage 2's part runs beside stage 1's rates and accelerations, and stages 3 and 4's
+        // beside each other (the errors still come in stage order: 1, 2, 3, 4).
+        let half = L4::splat(0.5 * h);
+        let (s2, c2) = near(q0 + half * k1q);
+        let p2 = positions(s2, c2)?;
+        let k1v = match &p1 {
+            Some(p) => accel(p, v0),
+            None => reused.unwrap_or(zero),
+        };
+        let tv2 = v0 + half * k1v;
+        let k2q = rate(tv2);
+        let k2v = accel(&p2, tv2);
+        let tq3 = q0 + half * k2q;
+        let tv3 = v0 + half * k2v;
+        let k3q = rate(tv3);
+        let tq4 = q0 + L4::splat(h) * k3q;
+        let (s3, c3) = near(tq3);
+        let p3 = positions(s3, c3)?;
+        let (s4, c4) = near(tq4);
+        let p4 = positions(s4, c4)?;
+        let k3v = accel(&p3, tv3);
+        let tv4 = v0 + L4::splat(h) * k3v;
+        let k4q = rate(tv4);
+        let k4v = accel(&p4, tv4);
+        let (sixth, two) = (L4::splat(h / 6.0), L4::splat(2.0));
+        let qn = q0 + sixth * (k1q + two * k2q + two * k3q + k4q);
+        let vn = v0 + sixth * (k1v + two * k2v + two * k3v + k4v);
+        *q = qn.to3();
+        *v = vn.to3();
         Ok(())
     }
 
