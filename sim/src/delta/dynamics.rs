@@ -23,7 +23,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{dot3, inverse3, sin_cos, Jacobian, KinError, Kinematics, L4};
+use super::kinematics::{inverse3, sin_cos, Jacobian, KinError, Kinematics, L4};
 use super::params::DeltaParams;
 
 /// The two configurations of section V.
@@ -262,8 +262,10 @@ impl Model {
 
     /// [`Model::forward_dynamics_at`] with the per-chain values in lanes ([`L4`]: the sines and cosines,
     /// the rates, the applied torques in; the accelerations and the holding torques out):
-    /// [`Model::stage_positions`] then [`Model::stage_rates`], the same operations, lane-wise, as the
-    /// per-chain code, so the same bits.
+    /// [`Model::stage_positions`] then [`Model::stage_rates`]. Each `a b + c` of the evaluation is one
+    /// fused multiply-add ([`L4::mul_add`], [`f64::mul_add`]): one rounding instead of two, and 4 cycles
+    /// instead of 6 on the dependency chain; equal to [`Model::forward_dynamics_reference`] to
+    /// rounding (tested).
     ///
     /// # Errors
     /// See [`Kinematics::closure`](super::kinematics::Kinematics::closure).
@@ -306,15 +308,16 @@ impl Model {
         let det2 = det * det;
         let m = self.held_inverse_inertia(held);
         // The diagonal of A, and its off-diagonal in lanes (a_01, a_12, a_20).
-        let diag = sx * sx + sy * sy + sz * sz + L4::splat(mp) * m * k.jq * k.jq;
-        let off = sx * sx.r1() + sy * sy.r1() + sz * sz.r1();
+        let diag =
+            (L4::splat(mp) * m * k.jq).mul_add(k.jq, sx.mul_add(sx, sy.mul_add(sy, sz * sz)));
+        let off = sx.mul_add(sx.r1(), sy.mul_add(sy.r1(), sz * sz.r1()));
         // The cofactors: diagonal (c_00, c_11, c_22), off-diagonal (c_01, c_12, c_20).
-        let cd = diag.r1() * diag.r2() - off.r1() * off.r1();
-        let co = off.r2() * off.r1() - off * diag.r2();
+        let cd = off.r1().neg_mul_add(off.r1(), diag.r1() * diag.r2());
+        let co = off.neg_mul_add(diag.r2(), off.r2() * off.r1());
         let (a00, a01, a02) = (diag.lane::<0>(), off.lane::<0>(), off.lane::<2>());
         let (c00, c01, c02) = (cd.lane::<0>(), co.lane::<0>(), co.lane::<2>());
         let (c11, c12, c22) = (cd.lane::<1>(), co.lane::<1>(), cd.lane::<2>());
-        let inv = 1.0 / ((a00 * c00 + a01 * c01 + a02 * c02) * det2);
+        let inv = 1.0 / (a00.mul_add(c00, a01.mul_add(c01, a02 * c02)) * det2);
         Ok(StagePositions {
             sin,
             cos,
@@ -364,25 +367,33 @@ impl Model {
             py.lane::<0>() + py.lane::<1>() + py.lane::<2>(),
             pz.lane::<0>() + pz.lane::<1>() + pz.lane::<2>(),
         ];
-        let xx = dot3(&xd, &xd);
+        let xx = xd[0].mul_add(xd[0], xd[1].mul_add(xd[1], xd[2] * xd[2]));
         // det^2 h_i, h_i = (s_i . c_i) q_i'^2 - |x' - b_i q_i'|^2 expanded with |b_i| = L_a and
         // x' . b_i = -L_a (sin q_i (x' . u_i) + cos q_i x'_z); chain 1's x' . u_1 is x'_x itself.
         let u = &self.kin.u;
         let xu = L4::first_from(
             L4::splat(xd[0]),
-            L4::splat(xd[0]) * L4::new([1.0, u[1].x, u[2].x, 0.0])
-                + L4::splat(xd[1]) * L4::new([0.0, u[1].y, u[2].y, 0.0]),
+            L4::splat(xd[0]).mul_add(
+                L4::new([1.0, u[1].x, u[2].x, 0.0]),
+                L4::splat(xd[1]) * L4::new([0.0, u[1].y, u[2].y, 0.0]),
+            ),
         );
-        let xb = p.sin * xu + p.cos * L4::splat(xd[2]);
+        let xb = p.sin.mul_add(xu, p.cos * L4::splat(xd[2]));
         let det2 = L4::splat(p.det2);
-        let h = dq * (dq * p.sc_la * det2 - L4::splat(p.two_la_det) * xb) - L4::splat(xx);
+        let h = dq.mul_add(
+            L4::splat(p.two_la_det).neg_mul_add(xb, dq * p.sc_la * det2),
+            L4::splat(-xx),
+        );
         // The multipliers' system A mu = r, solved as A (det^2 mu) = det^2 r.
-        let rhs0 = tau + L4::splat(self.arm_gravity) * p.cos;
-        let r = h + det2 * (L4::splat(self.g) * p.sz + p.jq * m * rhs0);
+        let rhs0 = L4::splat(self.arm_gravity).mul_add(p.cos, tau);
+        let r = det2.mul_add(L4::splat(self.g).mul_add(p.sz, p.jq * m * rhs0), h);
         let [r0, r1, r2] = r.to3();
         // det A det^2 mu, times m_P (s_i . b_i): only the last product waits for the division.
-        let mu = p.cof[0] * L4::splat(r0) + p.cof[1] * L4::splat(r1) + p.cof[2] * L4::splat(r2);
-        let net = rhs0 - p.mp_jq * mu * L4::splat(p.inv);
+        let mu = p.cof[0].mul_add(
+            L4::splat(r0),
+            p.cof[1].mul_add(L4::splat(r1), p.cof[2] * L4::splat(r2)),
+        );
+        let net = (p.mp_jq * mu).neg_mul_add(L4::splat(p.inv), rhs0);
         let mask = [held[0], held[1], held[2], true];
         let zero = L4::splat(0.0);
         (

@@ -312,17 +312,19 @@ pub struct Terms {
     pub j: [[f64; 3]; 3],
 }
 
+/// `a . b` by fused multiply-adds.
 #[inline(always)]
-pub(crate) fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0].mul_add(b[0], a[1].mul_add(b[1], a[2] * b[2]))
 }
 
+/// `a x b` by fused multiply-adds.
 #[inline(always)]
 fn cross3(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
+        a[1].mul_add(b[2], -(a[2] * b[1])),
+        a[2].mul_add(b[0], -(a[0] * b[2])),
+        a[0].mul_add(b[1], -(a[1] * b[0])),
     ]
 }
 
@@ -352,12 +354,13 @@ pub struct Closure {
 
 /// Three per-chain values in the lanes of one vector, chain `i` in lane `i` (lane 3 is padding and is
 /// never read as a result): the layout the 3x3 step computes its per-chain quantities in, so that one
-/// vector operation does the work of the three chains. Every operation is lane-wise IEEE arithmetic, the
-/// same rounded operation per lane as the scalar code it replaced (no fused multiply-add, no
-/// reassociation), so the results are the same bits; only the number of instructions changes (the
-/// step was bound by their count: about four per cycle, the machine's width, with three copies of most
-/// operations). The cross-chain terms (the adjugate, the Gram matrix of the forearms, the cofactors)
-/// take the chains in rotated order ([`L4::r1`], [`L4::r2`]), one shuffle each.
+/// vector operation does the work of the three chains. Every operation is lane-wise IEEE arithmetic
+/// (`+`, `-`, `*` and the fused [`L4::mul_add`], [`L4::neg_mul_add`], each rounded once as IEEE 754
+/// defines it), so the results do not depend on how the lanes are implemented: one 256-bit instruction
+/// each where AVX2 and FMA are enabled at compile time, plain arrays and [`f64::mul_add`] elsewhere
+/// (a correctly rounded fused multiply-add in software where the CPU has none: slower, the same bits).
+/// The cross-chain terms (the adjugate, the Gram matrix of the forearms, the cofactors) take the chains
+/// in rotated order ([`L4::r1`], [`L4::r2`]), one shuffle each.
 #[derive(Clone, Copy)]
 pub struct L4(lanes::V);
 
@@ -439,6 +442,18 @@ impl L4 {
         L4(lanes::select(mask, a.0, b.0))
     }
 
+    /// `self * b + c`, fused (one rounding), lane-wise.
+    #[inline(always)]
+    pub fn mul_add(self, b: L4, c: L4) -> L4 {
+        L4(lanes::mul_add(self.0, b.0, c.0))
+    }
+
+    /// `c - self * b`, fused (one rounding), lane-wise.
+    #[inline(always)]
+    pub fn neg_mul_add(self, b: L4, c: L4) -> L4 {
+        L4(lanes::neg_mul_add(self.0, b.0, c.0))
+    }
+
     /// Whether `|lane| <= bound` in each of lanes 0, 1 and 2 (false for NaN).
     #[inline(always)]
     pub fn abs_at_most(self, bound: f64) -> bool {
@@ -476,19 +491,24 @@ impl std::ops::Mul for L4 {
     }
 }
 
-/// [`L4`]'s operations where AVX2 is enabled at compile time (`.cargo/config.toml`'s
+/// [`L4`]'s operations where AVX2 and FMA are enabled at compile time (`.cargo/config.toml`'s
 /// `target-cpu=native` on the development machine): one 256-bit instruction each. LLVM does not
 /// vectorize the plain-array form by itself (it scalarizes the arrays and finds no stores to start
-/// from), so the intrinsics are written out.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+/// from: the evaluation stayed scalar, 232 `vmulsd`), so the intrinsics are written out.
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
 mod lanes {
     use std::arch::x86_64::*;
 
     pub(super) type V = __m256d;
 
-    // SAFETY (every block below): each intrinsic needs AVX or AVX2, which this module is only compiled
-    // with (`cfg(target_feature = "avx2")` above, a compile-time property of the whole binary); the
-    // intrinsics take and return values, no pointers.
+    // SAFETY (every block below): each intrinsic needs AVX, AVX2 or FMA, which this module is only
+    // compiled with (`cfg(target_feature = ...)` above, a compile-time property of the whole binary:
+    // such a binary does not start on a CPU without them); the intrinsics take and return values, no
+    // pointers.
 
     #[inline(always)]
     pub(super) fn new(a: [f64; 4]) -> V {
@@ -580,10 +600,27 @@ mod lanes {
         // SAFETY: see the module.
         unsafe { _mm256_mul_pd(a, b) }
     }
+
+    #[inline(always)]
+    pub(super) fn mul_add(a: V, b: V, c: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_fmadd_pd(a, b, c) }
+    }
+
+    #[inline(always)]
+    pub(super) fn neg_mul_add(a: V, b: V, c: V) -> V {
+        // SAFETY: see the module.
+        unsafe { _mm256_fnmadd_pd(a, b, c) }
+    }
 }
 
-/// [`L4`]'s operations elsewhere: plain arrays, the same lane-wise IEEE operations (so the same bits).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+/// [`L4`]'s operations elsewhere: plain arrays, the same lane-wise IEEE operations (so the same bits;
+/// `f64::mul_add` is the correctly rounded fused operation on every target).
+#[cfg(not(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+)))]
 mod lanes {
     pub(super) type V = [f64; 4];
 
@@ -646,6 +683,16 @@ mod lanes {
     pub(super) fn mul(a: V, b: V) -> V {
         std::array::from_fn(|i| a[i] * b[i])
     }
+
+    #[inline(always)]
+    pub(super) fn mul_add(a: V, b: V, c: V) -> V {
+        std::array::from_fn(|i| a[i].mul_add(b[i], c[i]))
+    }
+
+    #[inline(always)]
+    pub(super) fn neg_mul_add(a: V, b: V, c: V) -> V {
+        std::array::from_fn(|i| (-a[i]).mul_add(b[i], c[i]))
+    }
 }
 
 /// The loop-closure quantities in lanes ([`Kinematics::closure_lanes`]): those of [`Closure`], the
@@ -706,7 +753,7 @@ impl Kinematics {
     #[inline(always)]
     pub fn closure_lanes(&self, sin: L4, cos: L4) -> Result<ClosureLanes, KinError> {
         let la = self.la;
-        let radial = L4::splat(self.offset_m) + L4::splat(la) * cos;
+        let radial = L4::splat(la).mul_add(cos, L4::splat(self.offset_m));
         // Chain 1 lies along x: u_1 = (1, 0) exactly (see `Kinematics::new`), so its centre's x is
         // `radial` itself and its y is 0.
         let ux = L4::new([1.0, self.u[1].x, self.u[2].x, 0.0]);
@@ -735,7 +782,10 @@ impl Kinematics {
             return Err(KinError::Unreachable { chain: 3 });
         }
         let w = ee - de;
-        let z = nn * (self.lb * self.lb - 0.25 * dd) - 0.25 * w * w * dd;
+        let z = nn.mul_add(
+            (-0.25f64).mul_add(dd, self.lb * self.lb),
+            -(0.25 * w * w * dd),
+        );
         if !(z >= 0.0) {
             return Err(KinError::Unreachable { chain: 1 });
         }
@@ -747,8 +797,8 @@ impl Kinematics {
         let down = if n[2] > 0.0 { -inv_nn } else { inv_nn };
         let mut x = [0.0; 3];
         for a in 0..3 {
-            let in_plane = (c0[a] + 0.5 * d[a]) + hw * (dd * e[a] - de * d[a]);
-            x[a] = in_plane + root * (n[a] * down);
+            let in_plane = hw.mul_add(dd.mul_add(e[a], -(de * d[a])), 0.5f64.mul_add(d[a], c0[a]));
+            x[a] = root.mul_add(n[a] * down, in_plane);
         }
         // Jacobian terms, one lane per chain.
         let (sx, sy, sz) = (
@@ -757,9 +807,9 @@ impl Kinematics {
             L4::splat(x[2]) - cz,
         );
         // s_i . u_i; chain 1's is s_x itself (u_1 = (1, 0)).
-        let su = L4::first_from(sx, sx * ux + sy * uy);
-        let jq = L4::splat(-la) * (sin * su + cos * sz);
-        let s_c = L4::splat(la) * (sin * sz - cos * su);
+        let su = L4::first_from(sx, sx.mul_add(ux, sy * uy));
+        let jq = L4::splat(-la) * sin.mul_add(su, cos * sz);
+        let s_c = L4::splat(la) * cos.neg_mul_add(su, sin * sz);
         let bound = self.singular_bound;
         // measure = |jq_i| / (L_b L_a) >= bound, without the division.
         let serial = bound * (self.lb * la);
@@ -777,13 +827,15 @@ impl Kinematics {
         }
         // a_i = s_(i+1) x s_(i+2).
         let adj = [
-            sy.r1() * sz.r2() - sz.r1() * sy.r2(),
-            sz.r1() * sx.r2() - sx.r1() * sz.r2(),
-            sx.r1() * sy.r2() - sy.r1() * sx.r2(),
+            sz.r1().neg_mul_add(sy.r2(), sy.r1() * sz.r2()),
+            sx.r1().neg_mul_add(sz.r2(), sz.r1() * sx.r2()),
+            sy.r1().neg_mul_add(sx.r2(), sx.r1() * sy.r2()),
         ];
-        let det = sx.lane::<0>() * adj[0].lane::<0>()
-            + sy.lane::<0>() * adj[1].lane::<0>()
-            + sz.lane::<0>() * adj[2].lane::<0>();
+        let det = sx.lane::<0>().mul_add(
+            adj[0].lane::<0>(),
+            sy.lane::<0>()
+                .mul_add(adj[1].lane::<0>(), sz.lane::<0>() * adj[2].lane::<0>()),
+        );
         let lb3 = self.lb * self.lb * self.lb;
         if !(det.abs() >= bound * lb3) {
             return Err(KinError::ParallelSingular {
@@ -914,7 +966,9 @@ pub const NEAR_SPAN_RAD: f64 = 1.0 / 1024.0;
 /// `|delta| <= NEAR_SPAN_RAD` (the first omitted terms are `delta^7/5040` and `delta^6/720`, below
 /// 1e-21). Within an ulp or two of the correctly rounded values (tested) when `sc_base` is; an RK4
 /// stage's angles are within `h q'` of the step's start (5e-4 rad at 10 rad/s and 50 us). Farther (or
-/// non-finite) it is [`sin_cos`]`(x)`. `delta = 0` gives `sc_base` exactly.
+/// non-finite) it is [`sin_cos`]`(x)`. `delta = 0` gives `sc_base` exactly. Each `a b + c` is one fused
+/// multiply-add ([`f64::mul_add`]: one rounding, 4 cycles where a product and a sum took 6 on the
+/// step's dependency chain); [`sin_cos_near_lanes`] does the same operations for three chains.
 #[inline(always)]
 pub fn sin_cos_near(x: f64, base: f64, sc_base: (f64, f64)) -> (f64, f64) {
     let delta = x - base;
@@ -923,17 +977,18 @@ pub fn sin_cos_near(x: f64, base: f64, sc_base: (f64, f64)) -> (f64, f64) {
     }
     let z = delta * delta;
     // Short dependency chains: the products by z and delta side by side.
-    let sin_d = delta - (delta * z) * (1.0 / 6.0 - z * (1.0 / 120.0));
-    let one_minus_cos_d = z * (0.5 - z * (1.0 / 24.0));
+    let sin_d = (-(delta * z)).mul_add((-z).mul_add(1.0 / 120.0, 1.0 / 6.0), delta);
+    let one_minus_cos_d = z * (-z).mul_add(1.0 / 24.0, 0.5);
     let (s, c) = sc_base;
     (
-        s - (s * one_minus_cos_d - c * sin_d),
-        c - (c * one_minus_cos_d + s * sin_d),
+        s - (-c).mul_add(sin_d, s * one_minus_cos_d),
+        c - c.mul_add(one_minus_cos_d, s * sin_d),
     )
 }
 
 /// [`sin_cos_near`] for the three chains at once, in lanes ([`L4`]): `(sin x_i, cos x_i)` from
-/// `(sin base_i, cos base_i)`, the same operations lane-wise, so the same bits. When a lane is farther
+/// `(sin base_i, cos base_i)`, the same operations lane-wise, so the same bits as [`sin_cos_near`]
+/// chain by chain. When a lane is farther
 /// than [`NEAR_SPAN_RAD`] from its base (or not finite), every chain takes the per-chain
 /// [`sin_cos_near`] (which calls [`sin_cos`] for that one).
 #[inline(always)]
@@ -944,11 +999,14 @@ pub fn sin_cos_near_lanes(x: L4, base: L4, sin_base: L4, cos_base: L4) -> (L4, L
     }
     let z = delta * delta;
     // Short dependency chains: the products by z and delta side by side.
-    let sin_d = delta - (delta * z) * (L4::splat(1.0 / 6.0) - z * L4::splat(1.0 / 120.0));
-    let one_minus_cos_d = z * (L4::splat(0.5) - z * L4::splat(1.0 / 24.0));
+    let sin_d = (delta * z).neg_mul_add(
+        z.neg_mul_add(L4::splat(1.0 / 120.0), L4::splat(1.0 / 6.0)),
+        delta,
+    );
+    let one_minus_cos_d = z * z.neg_mul_add(L4::splat(1.0 / 24.0), L4::splat(0.5));
     (
-        sin_base - (sin_base * one_minus_cos_d - cos_base * sin_d),
-        cos_base - (cos_base * one_minus_cos_d + sin_base * sin_d),
+        sin_base - cos_base.neg_mul_add(sin_d, sin_base * one_minus_cos_d),
+        cos_base - cos_base.mul_add(one_minus_cos_d, sin_base * sin_d),
     )
 }
 

@@ -296,7 +296,7 @@ impl DeltaPlant {
 
     /// [`DeltaPlant::applied_split`] in lanes, in two parts: `N (tau_m + sliding)` (constant over a
     /// substep: the slip states are held) and `N^2 F`, so that a stage's torques are
-    /// `tau0 - N^2 F q'`, the same operations as `applied_split`.
+    /// `tau0 - N^2 F q'`, one fused multiply-add ([`L4::neg_mul_add`]).
     #[inline(always)]
     fn applied_lanes(&self, tm: &[f64; 3], slip: &[SlipState; 3]) -> (L4, f64) {
         let n = self.model.gear;
@@ -464,7 +464,9 @@ impl DeltaPlant {
     }
 
     /// One RK4 step of the 3x3 dynamics: the stage states and the final combination of
-    /// [`rk4_step_split`], operation for operation, with two savings for the whole robot (the sole arm
+    /// [`rk4_step_split`], each `a + h b` one fused multiply-add ([`L4::mul_add`]: 4 cycles, not 6,
+    /// on the chain of the four stages; results equal to rounding), with two savings for the whole
+    /// robot (the sole arm
     /// takes [`DeltaPlant::step_general`] with its one-joint dynamics). The first stage reuses the
     /// breakaway decision's evaluation when there was one at this very state (`first`: a held shaft's
     /// substep costs four evaluations, not five). The whole robot's later stages take the sines and
@@ -501,7 +503,11 @@ impl DeltaPlant {
         let (tau0, visc) = self.applied_lanes(tm, slip);
         let positions = |sin: L4, cos: L4| model.stage_positions(sin, cos, held);
         let accel = |p: &StagePositions, v: L4| -> L4 {
-            rate(model.stage_rates(p, v, tau0 - L4::splat(visc) * v, held).0)
+            rate(
+                model
+                    .stage_rates(p, v, L4::splat(visc).neg_mul_add(v, tau0), held)
+                    .0,
+            )
         };
         let (q0, v0) = (L4::from3(q), L4::from3(v));
         let sc1 = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
@@ -537,30 +543,30 @@ impl DeltaPlant {
         // that. So stage 2's part runs beside stage 1's rates and accelerations, and stages 3 and 4's
         // beside each other (the errors still come in stage order: 1, 2, 3, 4).
         let half = L4::splat(0.5 * h);
-        let (s2, c2) = near(q0 + half * k1q);
+        let (s2, c2) = near(half.mul_add(k1q, q0));
         let p2 = positions(s2, c2)?;
         let k1v = match &p1 {
             Some(p) => accel(p, v0),
             None => reused.unwrap_or(zero),
         };
-        let tv2 = v0 + half * k1v;
+        let tv2 = half.mul_add(k1v, v0);
         let k2q = rate(tv2);
         let k2v = accel(&p2, tv2);
-        let tq3 = q0 + half * k2q;
-        let tv3 = v0 + half * k2v;
+        let tq3 = half.mul_add(k2q, q0);
+        let tv3 = half.mul_add(k2v, v0);
         let k3q = rate(tv3);
-        let tq4 = q0 + L4::splat(h) * k3q;
+        let tq4 = L4::splat(h).mul_add(k3q, q0);
         let (s3, c3) = near(tq3);
         let p3 = positions(s3, c3)?;
         let (s4, c4) = near(tq4);
         let p4 = positions(s4, c4)?;
         let k3v = accel(&p3, tv3);
-        let tv4 = v0 + L4::splat(h) * k3v;
+        let tv4 = L4::splat(h).mul_add(k3v, v0);
         let k4q = rate(tv4);
         let k4v = accel(&p4, tv4);
         let (sixth, two) = (L4::splat(h / 6.0), L4::splat(2.0));
-        let qn = q0 + sixth * (k1q + two * k2q + two * k3q + k4q);
-        let vn = v0 + sixth * (k1v + two * k2v + two * k3v + k4v);
+        let qn = sixth.mul_add(two.mul_add(k2q + k3q, k1q + k4q), q0);
+        let vn = sixth.mul_add(two.mul_add(k2v + k3v, k1v + k4v), v0);
         *q = qn.to3();
         *v = vn.to3();
         Ok(())
