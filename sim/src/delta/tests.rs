@@ -551,6 +551,72 @@ fn the_angle_sum_from_a_nearby_angle_is_within_two_ulps_of_the_standard_library(
     assert!(s.is_nan() && c.is_nan());
 }
 
+/// The three-chain angle sum in lanes is the per-chain one bit for bit, lane by lane, on the fast path
+/// (every lane within the span) and on the per-chain one (a lane beyond it, or NaN); the lanes' rotations
+/// and selections put each chain where the 3x3 code expects it.
+#[test]
+fn the_angle_sum_in_lanes_is_the_per_chain_one_bit_for_bit() {
+    use super::kinematics::{sin_cos, sin_cos_near, sin_cos_near_lanes, L4, NEAR_SPAN_RAD};
+    let bits = |sc: (f64, f64)| (sc.0.to_bits(), sc.1.to_bits());
+    let mut k = 0;
+    for b in -300..=300 {
+        let base = [
+            f64::from(b) * 1.1e-2,
+            0.3 - f64::from(b) * 7e-3,
+            f64::from(b % 17) * 0.1,
+        ];
+        let sc = base.map(sin_cos);
+        for j in -12..=12 {
+            let step = f64::from(j) * NEAR_SPAN_RAD / 10.0;
+            // Lane 2 goes beyond the span for |j| > 10, and is NaN at j = 12: the per-chain path.
+            let x = [
+                base[0] + step,
+                base[1] - 0.5 * step,
+                if j == 12 { f64::NAN } else { base[2] + step },
+            ];
+            let (s, c) = sin_cos_near_lanes(
+                L4::from3(&x),
+                L4::from3(&base),
+                L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]),
+                L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]),
+            );
+            let (s, c) = (s.to3(), c.to3());
+            for i in 0..2 {
+                assert_eq!(
+                    bits((s[i], c[i])),
+                    bits(sin_cos_near(x[i], base[i], sc[i])),
+                    "{x:?} from {base:?}, lane {i}"
+                );
+            }
+            let expected = sin_cos_near(x[2], base[2], sc[2]);
+            if j == 12 {
+                assert!(s[2].is_nan() && c[2].is_nan() && expected.0.is_nan());
+            } else {
+                assert_eq!(
+                    bits((s[2], c[2])),
+                    bits(expected),
+                    "{x:?} from {base:?}, lane 2"
+                );
+            }
+            k += 1;
+        }
+    }
+    assert!(k > 15_000);
+    let v = L4::new([1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(v.r1().to4(), [2.0, 3.0, 1.0, 4.0]);
+    assert_eq!(v.r2().to4(), [3.0, 1.0, 2.0, 4.0]);
+    assert_eq!(
+        L4::first_from(L4::splat(9.0), v).to4(),
+        [9.0, 2.0, 3.0, 4.0]
+    );
+    assert_eq!(
+        L4::select([true, false, true, false], L4::splat(0.0), v).to4(),
+        [0.0, 2.0, 0.0, 4.0]
+    );
+    assert!(v.abs_at_least(1.0) && !v.abs_at_least(1.5) && v.abs_at_most(3.0));
+    assert!(!L4::new([0.0, f64::NAN, 0.0, 0.0]).abs_at_most(1.0));
+}
+
 // ---- The 3x3 step against the reference step, and the schedule of integration pieces ----
 
 use super::schedule::{IntegrateAhead, Interval, Latch};
