@@ -465,9 +465,8 @@ impl DeltaPlant {
 
     /// One RK4 step of the 3x3 dynamics: the stage states and the final combination of
     /// [`rk4_step_split`], each `a + h b` one fused multiply-add ([`L4::mul_add`]: 4 cycles, not 6,
-    /// on the chain of the four stages; results equal to rounding), with two savings for the whole
-    /// robot (the sole arm
-    /// takes [`DeltaPlant::step_general`] with its one-joint dynamics). The first stage reuses the
+    /// on the chain of the four stages; results equal to rounding), with two savings for the whole robot
+    /// (the sole arm takes [`DeltaPlant::step_general`] with its one-joint dynamics). The first stage reuses the
     /// breakaway decision's evaluation when there was one at this very state (`first`: a held shaft's
     /// substep costs four evaluations, not five). The whole robot's later stages take the sines and
     /// cosines of their joint angles from the first stage's by the angle sum ([`sin_cos_near`]: an RK4

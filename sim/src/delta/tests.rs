@@ -1210,3 +1210,64 @@ fn the_substeps_error_is_rounding_without_friction_and_first_order_with_stiction
         "the two rules differ by {rules:e} rad, the step by {e20:e}"
     );
 }
+
+/// FNV-1a, 64 bit, over the little-endian bytes of the words.
+fn fnv1a(words: impl IntoIterator<Item = u64>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for w in words {
+        for b in w.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The bits of the whole robot's trajectory do not depend on the instruction set the plant is built for:
+/// the 3x3 step computes in the lanes of 256-bit vectors where AVX2 is enabled at compile time and in plain
+/// arrays elsewhere, and its fused multiply-adds are one instruction where the CPU has FMA and a correctly
+/// rounded library call where it has not; every one of those gives the same IEEE result. 4000 intervals of
+/// 20 us (80 ms) latched 400 ns in (short pieces and full substeps) under a D/A command that starts,
+/// reverses and stops the shafts, and one period of 1 ms at 10 substeps, hashed state by state: the hash
+/// recorded here from the native build (AVX2, FMA) is what `.ci/run` also checks in a build for plain
+/// x86-64 (no AVX, no FMA). A change meant to move the plant's numbers re-records it, with the reason.
+#[test]
+fn the_trajectory_is_the_same_bits_on_every_instruction_set() {
+    let mut plant = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 1).unwrap();
+    let g = plant.gravity_torque().unwrap();
+    let ku = plant.drive().torque_per_volt_nm_per_v;
+    let mut words = Vec::new();
+    let mut stops = 0;
+    for k in 0..4000u64 {
+        let t = k as f64 * 20e-6;
+        let codes: [i32; 3] = std::array::from_fn(|i| {
+            let wave = 0.3 * (300.0 * t + i as f64).sin() * if k % 1000 < 700 { 1.0 } else { 0.0 };
+            ((g[i] / 10.0 + wave) / ku * 204.8).round() as i32
+        });
+        let before = plant.slip_states();
+        plant.advance_with_latches(
+            Interval::one(k * TS_NS, TS_NS),
+            &[Latch {
+                at_ns: k * TS_NS + 400,
+                codes,
+            }],
+        );
+        stops += (0..3)
+            .filter(|&i| {
+                before[i] != SlipState::Stuck && plant.slip_states()[i] == SlipState::Stuck
+            })
+            .count();
+        words.extend(plant.state_bits());
+    }
+    let mut substeps = DeltaPlant::new(&lirmm(), Configuration::WholeRobot, 10).unwrap();
+    substeps
+        .set_state([0.3, 0.1, 0.2], [2.0, -3.0, 1.0])
+        .unwrap();
+    substeps.set_command_volts([-0.5, 0.4, -0.3]);
+    substeps.advance(1e-3);
+    words.extend(substeps.state_bits());
+    assert!(plant.fault().is_none() && substeps.fault().is_none());
+    assert!(stops >= 3, "{stops}");
+    let hash = fnv1a(words);
+    assert_eq!(hash, 0x687e_8bb6_5074_0dbd, "trajectory hash {hash:#018x}");
+}
