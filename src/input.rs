@@ -248,6 +248,7 @@ mod tests {
             e.contains("--x") && e.contains("f.txt") && e.contains("2 bytes"),
             "{e}"
         );
+        std::fs::remove_dir_all(p.parent().unwrap()).unwrap();
     }
 
     #[test]
@@ -266,6 +267,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("--x") && e.contains("none"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

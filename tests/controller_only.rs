@@ -31,9 +31,10 @@ fn run(s: &Scenario, replay: Option<&Replay>) -> RunReport {
     run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run")
 }
 
-/// A fresh folder of this test process.
+/// A fresh folder of this test process, under cargo's scratch folder for integration tests (target/tmp).
 fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("deltaloop-replay-{}-{name}", std::process::id()));
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("controller-only-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
 }

@@ -241,7 +241,10 @@ fn mutation() -> impl Strategy<Value = Mutation> {
 fn seed() -> &'static (PathBuf, Parts) {
     static SEED: std::sync::OnceLock<(PathBuf, Parts)> = std::sync::OnceLock::new();
     SEED.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("deltaloop-rc-{}", std::process::id()));
+        // under cargo's scratch folder for integration tests (target/tmp), not /tmp: the record is shared by
+        // every case through the static, so no test is the last to use it and could remove it
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("record-corruption-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         let rec = d.join("seed.rec");
         let a = RunArgs {
