@@ -982,6 +982,17 @@ fn short_pieces_by_the_two_stage_rule_are_as_close_to_a_fine_reference_as_rk4_pi
     assert_eq!(near.slip_states()[0], SlipState::Stuck);
 }
 
+/// The D/A codes of interval `k` (20 us each) of a command that starts, reverses and stops the shafts: a
+/// tenth of the gravity torque `g` (N m, joint side) plus a 0.3 N m wave at 300 rad/s, on for 700 intervals
+/// of each 1000; `ku` is the drive's torque per volt, and 204.8 codes make a volt.
+fn wave_codes(k: u64, g: &[f64; 3], ku: f64) -> [i32; 3] {
+    let t = k as f64 * 20e-6;
+    std::array::from_fn(|i| {
+        let wave = 0.3 * (300.0 * t + i as f64).sin() * if k % 1000 < 700 { 1.0 } else { 0.0 };
+        ((g[i] / 10.0 + wave) / ku * 204.8).round() as i32
+    })
+}
+
 /// An interval with a latch 400 ns in, by `advance_with_latches` (a two-stage piece, then RK4), ends
 /// within the piece bound of the same interval with every piece by RK4 (measured: 0 rad and at most
 /// 3.9e-18 rad/s over the four states: bit for bit in two of them; the sole arm, through its one-joint
@@ -1031,11 +1042,7 @@ fn an_interval_latched_400_ns_in_matches_the_rk4_only_schedule() {
     let mut worst: f64 = 0.0;
     let mut stops = 0;
     for k in 0..2500u64 {
-        let t = k as f64 * 20e-6;
-        let codes: [i32; 3] = std::array::from_fn(|i| {
-            let wave = 0.3 * (300.0 * t + i as f64).sin() * if k % 1000 < 700 { 1.0 } else { 0.0 };
-            ((g[i] / 10.0 + wave) / ku * 204.8).round() as i32
-        });
+        let codes = wave_codes(k, &g, ku);
         let iv = Interval::one(k * TS_NS, TS_NS);
         let latch = [Latch {
             at_ns: k * TS_NS + 400,
@@ -1239,11 +1246,7 @@ fn the_trajectory_is_the_same_bits_on_every_instruction_set() {
     let mut words = Vec::new();
     let mut stops = 0;
     for k in 0..4000u64 {
-        let t = k as f64 * 20e-6;
-        let codes: [i32; 3] = std::array::from_fn(|i| {
-            let wave = 0.3 * (300.0 * t + i as f64).sin() * if k % 1000 < 700 { 1.0 } else { 0.0 };
-            ((g[i] / 10.0 + wave) / ku * 204.8).round() as i32
-        });
+        let codes = wave_codes(k, &g, ku);
         let before = plant.slip_states();
         plant.advance_with_latches(
             Interval::one(k * TS_NS, TS_NS),
