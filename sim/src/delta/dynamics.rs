@@ -250,8 +250,7 @@ impl Model {
         tau: &[f64; 3],
         held: [bool; 3],
     ) -> Result<Accel, KinError> {
-        let sin = L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]);
-        let cos = L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]);
+        let (sin, cos) = L4::sin_cos(sc);
         let (ddq, holding) =
             self.forward_dynamics_lanes(sin, cos, L4::from3(dq), L4::from3(tau), held)?;
         Ok(Accel {

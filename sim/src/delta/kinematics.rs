@@ -395,6 +395,15 @@ impl L4 {
         L4::new([a[0], a[1], a[2], 0.0])
     }
 
+    /// The sines and the cosines of three `(sin, cos)` pairs, each in lanes (padding 0).
+    #[inline(always)]
+    pub fn sin_cos(sc: &[(f64, f64); 3]) -> (L4, L4) {
+        (
+            L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]),
+            L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]),
+        )
+    }
+
     /// Lane `I`.
     #[inline(always)]
     pub fn lane<const I: usize>(self) -> f64 {
@@ -722,8 +731,7 @@ impl Kinematics {
     /// As [`Kinematics::jacobian`].
     #[inline(always)]
     pub fn closure(&self, sc: &[(f64, f64); 3]) -> Result<Closure, KinError> {
-        let sin = L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]);
-        let cos = L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]);
+        let (sin, cos) = L4::sin_cos(sc);
         let k = self.closure_lanes(sin, cos)?;
         let by_chain = |v: &[L4; 3]| -> [[f64; 3]; 3] {
             let v = v.map(L4::to3);
@@ -1015,11 +1023,9 @@ pub fn sin_cos_near_lanes(x: L4, base: L4, sin_base: L4, cos_base: L4) -> (L4, L
 #[inline(never)]
 fn sin_cos_near_apart(x: L4, base: L4, sin_base: L4, cos_base: L4) -> (L4, L4) {
     let (x, base, s, c) = (x.to3(), base.to3(), sin_base.to3(), cos_base.to3());
-    let sc: [(f64, f64); 3] = std::array::from_fn(|i| sin_cos_near(x[i], base[i], (s[i], c[i])));
-    (
-        L4::new([sc[0].0, sc[1].0, sc[2].0, 0.0]),
-        L4::new([sc[0].1, sc[1].1, sc[2].1, 0.0]),
-    )
+    L4::sin_cos(&std::array::from_fn(|i| {
+        sin_cos_near(x[i], base[i], (s[i], c[i]))
+    }))
 }
 
 /// Inverse of a 3x3 matrix by its adjugate, given its (non-zero) determinant.

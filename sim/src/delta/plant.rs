@@ -510,8 +510,7 @@ impl DeltaPlant {
         };
         let (q0, v0) = (L4::from3(q), L4::from3(v));
         let sc1 = [sin_cos(q[0]), sin_cos(q[1]), sin_cos(q[2])];
-        let s1 = L4::new([sc1[0].0, sc1[1].0, sc1[2].0, 0.0]);
-        let c1 = L4::new([sc1[0].1, sc1[1].1, sc1[2].1, 0.0]);
+        let (s1, c1) = L4::sin_cos(&sc1);
         let near = |tq: L4| sin_cos_near_lanes(tq, q0, s1, c1);
         let reused = first.map(|acc| rate(L4::new([acc.ddq[0], acc.ddq[1], acc.ddq[2], 0.0])));
         // Stage 1's angle-only part (none when the breakaway decision's evaluation is reused).
