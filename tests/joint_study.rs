@@ -3,7 +3,7 @@
 //! Independent facts checked: the continuous-time disturbance responses (11) and (15) of the paper, the
 //! XR ratio 1000/289.17, feedforward's effect on the move, determinism, and the CLI's files and JSON.
 
-use deltaloop::study::{
+use deltaloop::joint::{
     self, run_one, run_study, DisturbanceKind, RunResult, RunSpec, Scheme, StudyConfig,
 };
 use deltaloop_sim::integrate::rk4_hold;
@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 /// The eight paper runs, computed once for all tests of this file.
 fn paper_results() -> &'static [RunResult] {
     static R: OnceLock<Vec<RunResult>> = OnceLock::new();
-    R.get_or_init(|| run_study(&StudyConfig::default(), &study::paper_runs()).expect("study runs"))
+    R.get_or_init(|| run_study(&StudyConfig::default(), &joint::paper_runs()).expect("study runs"))
 }
 
 fn find(
@@ -102,7 +102,7 @@ impl Response {
 /// mismatch and the amplifier, which the design model ignores.
 #[test]
 fn pppi_rejects_both_disturbances_several_times_better() {
-    let ratios = study::peak_ratios(paper_results());
+    let ratios = joint::peak_ratios(paper_results());
     assert_eq!(ratios.len(), 4);
     for r in &ratios {
         assert!(
@@ -272,7 +272,7 @@ fn bad_configuration_is_refused_with_the_bound() {
         ts_s: -0.001,
         ..StudyConfig::default()
     };
-    let spec = study::paper_runs()[0];
+    let spec = joint::paper_runs()[0];
     let err = run_one(&cfg, spec).unwrap_err().to_string();
     assert!(err.contains("ts_s") && err.contains("-0.001"), "{err}");
 }

@@ -4,7 +4,7 @@
 //! run and the four Fig. 6 SVGs into `--out`, prints a table and the P-PI / P-P-PI peak-error ratios.
 //! `--scheme`, `--disturbance` and `--feedforward` restrict the set of runs.
 
-use crate::study::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, VelocitySource};
+use crate::joint::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, VelocitySource};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use deltaloop_nodes::svf::SvfDiscretization;
@@ -58,7 +58,7 @@ pub struct JointArgs {
 
 /// The runs the flags select, in the study's order.
 pub fn selected_runs(args: &JointArgs) -> Vec<RunSpec> {
-    study::paper_runs()
+    joint::paper_runs()
         .into_iter()
         .filter(|r| args.scheme.is_none_or(|s| s == r.scheme))
         .filter(|r| args.disturbance.is_none_or(|d| d == r.disturbance))
@@ -83,13 +83,13 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
     let specs = selected_runs(args);
     // every CSV and figure, or none: a failure on one leaves the earlier files as they were; the folder
     // is locked from before the study to the commit
-    let mut set = study::output::OutputSet::new();
+    let mut set = joint::output::OutputSet::new();
     set.lock_folder("--out", &args.out)?;
-    let results = study::run_study(&cfg, &specs).context("running the single-joint study")?;
-    let mut files = study::output::write_csvs(&mut set, &args.out, &results)?;
-    files.extend(study::plots::write_figures(&mut set, &args.out, &results)?);
+    let results = joint::run_study(&cfg, &specs).context("running the single-joint study")?;
+    let mut files = joint::output::write_csvs(&mut set, &args.out, &results)?;
+    files.extend(joint::plots::write_figures(&mut set, &args.out, &results)?);
     set.commit().context("--out")?;
-    let ratios = study::peak_ratios(&results);
+    let ratios = joint::peak_ratios(&results);
     let mut where_to = format!("wrote {} files into {}:", files.len(), args.out.display());
     for f in &files {
         where_to.push_str(&format!("\n  {}", f.display()));
@@ -98,7 +98,7 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
         eprintln!("{where_to}");
         format!(
             "{}\n",
-            serde_json::to_string(&study::output::summary_json(&results))?
+            serde_json::to_string(&joint::output::summary_json(&results))?
         )
     } else {
         format!(
@@ -109,7 +109,7 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
             cfg.duration_s,
             cfg.svf,
             cfg.velocity,
-            study::output::table(&results, &ratios)
+            joint::output::table(&results, &ratios)
         )
     };
     out!("{text}")

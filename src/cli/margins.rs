@@ -18,8 +18,8 @@ use crate::analysis::loops::{
 use crate::analysis::margins::{log_grid, margins, unwrapped_phase_deg, Margins};
 use crate::analysis::plots::{bode_svg, nichols_svg, Curve};
 use crate::analysis::sampled::{analyse_sampled, max_stable_xr, SampledReport};
+use crate::joint::Scheme;
 use crate::report::OutputSet;
-use crate::study::Scheme;
 
 /// A fed-back signal that may pass through the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -35,7 +35,7 @@ use crate::runtime::{Mode, Policy};
 use crate::scenario::Scenario;
 
 /// The control scheme of a study case: P-PI or P-P-PI, as in the single-joint study.
-pub use crate::study::Scheme;
+pub use crate::joint::Scheme;
 
 /// Which robot a case runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
