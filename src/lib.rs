@@ -14,5 +14,5 @@ pub mod joint;
 pub mod paper;
 pub mod report;
 pub mod runtime;
-pub mod sampling;
 pub mod scenario;
+pub mod study;

@@ -8,10 +8,10 @@ use common::deltaloop;
 
 use deltaloop::runtime::plain::run_plain;
 use deltaloop::runtime::Policy;
-use deltaloop::sampling::criterion::{envelope, Criterion, Reason, DAC_LSB_V};
-use deltaloop::sampling::lockstep::{self, LoopRun, Misses};
-use deltaloop::sampling::xr_max::{self, judge_at, linear_xr_max, Point, Search};
-use deltaloop::sampling::{build_nodes, Arm, Case};
+use deltaloop::study::criterion::{envelope, Criterion, Reason, DAC_LSB_V};
+use deltaloop::study::lockstep::{self, LoopRun, Misses};
+use deltaloop::study::xr_max::{self, judge_at, linear_xr_max, Point, Search};
+use deltaloop::study::{build_nodes, Arm, Case};
 
 /// `x(t) = c + b t + a t^2 + A e^(sigma t) sin(w t)`: the envelope's fitted rate is `sigma`.
 #[test]
@@ -241,7 +241,7 @@ fn bad_input_is_refused_before_any_run() {
 /// has about half of P-PI's whole-robot error.
 #[test]
 fn section_v_covers_every_panel_and_matches_the_scenarios() {
-    use deltaloop::sampling::section_v;
+    use deltaloop::study::section_v;
     let (rows, runs) = section_v::run(&|| {}).unwrap();
     assert_eq!(rows.len(), 24);
     assert_eq!(runs.len(), 24);
@@ -377,7 +377,7 @@ fn ts_curve_reads_bench_and_run_files_and_refuses_bad_ones() {
 /// on the plate couples more torque into joint 1; more inertia lags the same command more).
 #[test]
 fn robustness_error_grows_with_payload_and_inertia() {
-    use deltaloop::sampling::robustness;
+    use deltaloop::study::robustness;
     let rows = robustness::run(&|| {}).unwrap();
     assert_eq!(rows.len(), 3 * (5 + 6));
     for d in robustness::DESIGNS {
@@ -401,7 +401,7 @@ fn robustness_error_grows_with_payload_and_inertia() {
 /// the linear limit (within 15 %), more than twice what it stands with the paper's 10 000 counts/rev.
 #[test]
 fn quantization_sets_the_limit_at_short_sampling_times() {
-    use deltaloop::sampling::PlantChange;
+    use deltaloop::study::PlantChange;
     let p = Point {
         policy: "chained",
         delay_periods: 0.0,

@@ -12,9 +12,9 @@ use serde_json::Value;
 
 use crate::report::files::{write_atomic, OutputSet};
 use crate::runtime::Policy;
-use crate::sampling::lockstep::MAX_DELAY_PERIODS;
-use crate::sampling::shard::{self, Shard};
-use crate::sampling::{
+use crate::study::lockstep::MAX_DELAY_PERIODS;
+use crate::study::shard::{self, Shard};
+use crate::study::{
     counts_per_rad, plots, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
 };
 
@@ -424,7 +424,7 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
     let mut files = Vec::new();
     if a.out.is_some() {
         for (i, panel) in section_v::PANELS.iter().enumerate() {
-            let labelled: Vec<(String, &crate::sampling::lockstep::LoopRun)> = (0..4)
+            let labelled: Vec<(String, &crate::study::lockstep::LoopRun)> = (0..4)
                 .map(|l| {
                     let r = &rows[4 * i + l];
                     let err = r
@@ -470,8 +470,8 @@ fn read_json(path: &Path, flag: &str) -> Result<Value> {
 /// The paper's boards at 0.16 ms in deltaloop: the section V run of Fig. 10 (b), label 4, joint 1, counts.
 fn paper_board_error_counts() -> Result<f64> {
     let panel = section_v::PANELS[5];
-    let c = section_v::case(&panel, crate::sampling::Feedforward::Both);
-    let r = crate::sampling::run_case(&c, &Default::default())?;
+    let c = section_v::case(&panel, crate::study::Feedforward::Both);
+    let r = crate::study::run_case(&c, &Default::default())?;
     Ok(r.max_abs_error_counts[0])
 }
 
@@ -482,7 +482,7 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         a.ts.clone()
     };
     // every sampling time is studied with the paper's filter (the swept ones are faster only where they fit)
-    let svf = crate::sampling::PAPER_SVF_WN_RAD_S;
+    let svf = crate::study::PAPER_SVF_WN_RAD_S;
     check_ts("--ts", &ts, svf)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut sources = ts_curve::grid_sources(&ts);
@@ -613,7 +613,7 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
             .filter(|p| {
                 p.case.policy == policy
                     && p.case.source == "grid"
-                    && p.svf_wn_rad_s == crate::sampling::PAPER_SVF_WN_RAD_S
+                    && p.svf_wn_rad_s == crate::study::PAPER_SVF_WN_RAD_S
             })
             .map(|p| (p.case.ts_s * 1e3, p.xr_max_time_domain))
             .collect();
@@ -629,7 +629,7 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
     }
     let marks = vec![(
         "paper (boards, lower bounds)".to_string(),
-        crate::sampling::PAPER_XR_BY_TS
+        crate::study::PAPER_XR_BY_TS
             .iter()
             .map(|&(t, x)| (t * 1e3, x))
             .collect(),

@@ -32,7 +32,7 @@ pub use control::VelocitySource;
 pub use metrics::{DisturbanceResponse, RunMetrics};
 
 /// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper), also the schemes of the sampling
-/// studies ([`crate::sampling`]).
+/// studies ([`crate::study`]).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, clap::ValueEnum,
 )]
