@@ -8,7 +8,7 @@ use common::deltaloop;
 
 use deltaloop::runtime::plain::run_plain;
 use deltaloop::runtime::Policy;
-use deltaloop::study::criterion::{envelope, Criterion, Reason, DAC_LSB_V};
+use deltaloop::study::instability::{envelope, Criterion, Reason, DAC_LSB_V};
 use deltaloop::study::lockstep::{self, LoopRun, Misses};
 use deltaloop::study::xr_max::{self, judge_at, linear_xr_max, Point, Search};
 use deltaloop::study::{build_nodes, Arm, Case};

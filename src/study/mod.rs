@@ -4,7 +4,7 @@
 //!
 //! * [`lockstep`]: the single-threaded lockstep loop with a command delay of any (fractional) number of
 //!   periods; 0 and 3 periods are, bit for bit, the runtime's chained and pipelined lockstep.
-//! * [`criterion`]: the instability criterion (decay or growth rate of the command's oscillation envelope).
+//! * [`instability`]: the instability criterion (decay or growth rate of the command's oscillation envelope).
 //! * [`xr_max`]: the largest stable XR in the time domain, beside the linear prediction and the paper.
 //! * [`ts_curve`]: tracking error against the sampling time.
 //! * [`section_v`]: every case of the paper's Figs. 8, 9, 10.
@@ -14,7 +14,7 @@
 //!
 //! Every place where a study sets fields of a [`Scenario`] is [`scenario_for`].
 
-pub mod criterion;
+pub mod instability;
 pub mod lockstep;
 pub mod plots;
 pub mod robustness;

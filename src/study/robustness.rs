@@ -9,7 +9,7 @@ use anyhow::Result;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::criterion::Criterion;
+use super::instability::Criterion;
 use super::lockstep::Misses;
 use super::{run_case, Arm, Case, PlantChange, Scheme};
 

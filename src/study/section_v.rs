@@ -9,7 +9,7 @@ use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::criterion::Criterion;
+use super::instability::Criterion;
 use super::lockstep::{LoopRun, Misses};
 use super::{run_case, Arm, Case, Feedforward, Scheme};
 

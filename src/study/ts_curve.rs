@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::criterion::Criterion;
+use super::instability::Criterion;
 use super::lockstep::Misses;
 use super::xr_max::{search_point, Point, Search};
 use super::{run_case, Arm, Case, PAPER_SVF_WN_RAD_S};

@@ -15,7 +15,7 @@ use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::criterion::{Criterion, Verdict};
+use super::instability::{Criterion, Verdict};
 use super::lockstep::Misses;
 use super::{home_inertia_ratio, paper_xr, run_case, Arm, Case, PlantChange};
 use crate::analysis::loops::{BreakPoint, LoopConfig, Measurements, PlantModel, SvfParams};
@@ -166,7 +166,7 @@ pub fn search_point(point: &Point, search: &Search, on_run: &(dyn Fn() + Sync)) 
         runs += 1;
         if matches!(
             v.reason,
-            super::criterion::Reason::PlantFault | super::criterion::Reason::NonFinite
+            super::instability::Reason::PlantFault | super::instability::Reason::NonFinite
         ) {
             faulted += 1;
         }
