@@ -108,7 +108,7 @@ pub fn open_regular(
             return Err(InputError::NotRegular {
                 flag: flag.to_string(),
                 path: path.to_path_buf(),
-                kind: crate::report::files::file_kind(meta.file_type()),
+                kind: crate::files::file_kind(meta.file_type()),
             });
         }
         match max {
@@ -236,7 +236,7 @@ impl<R: Read> Read for Bounded<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::files::tests::scratch;
+    use crate::files::tests::scratch;
 
     #[test]
     fn a_regular_file_within_the_bound_is_read() {

@@ -9,10 +9,11 @@
 pub mod analysis;
 pub mod bench;
 pub mod cli;
+pub mod files;
 pub mod input;
 pub mod joint;
 pub mod paper;
-pub mod report;
+pub mod plot;
 pub mod runtime;
 pub mod scenario;
 pub mod study;

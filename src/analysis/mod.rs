@@ -5,11 +5,10 @@
 //! - [`margins`]: phase margin, gain margin, crossover and delay margin of an open-loop response;
 //! - [`sampled`]: the loop sampled at `Ts` (ZOH plant, Tustin PI, discretized filter), its margins and
 //!   closed-loop poles;
-//! - [`plots`]: the three panels of Fig. 5 as SVG.
+//! - the three panels of Fig. 5 as SVG are drawn in [`crate::plot::frequency`].
 
 pub mod loops;
 pub mod margins;
-pub mod plots;
 pub mod sampled;
 pub mod tf;
 

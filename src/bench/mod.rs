@@ -7,7 +7,7 @@
 //!   definition of the work-bound sampling time;
 //! * [`plain_rt`]: the real-time plain loop, the sequential no-links baseline;
 //! * [`noise`]: the machine's noise floor (oslat-style spinning) and the miss ratio it alone causes;
-//! * [`min_ts`]: the benchmark with its ratios; [`plot`]: its CSV and SVG files;
+//! * [`min_ts`]: the benchmark with its ratios; [`crate::plot::bench`]: its CSV and SVG files;
 //! * [`budget`]: the per-period breakdown and the load sweep; [`t800`]: the FLOP and byte counts and their
 //!   projection onto the paper's transputers;
 //! * [`floor`]: the floor under the critical path, measured in the same run (same-size ping-pongs, board
@@ -27,7 +27,6 @@ pub mod machine;
 pub mod min_ts;
 pub mod noise;
 pub mod plain_rt;
-pub mod plot;
 pub mod probe;
 pub mod search;
 pub mod t800;

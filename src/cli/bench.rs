@@ -229,7 +229,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let opts = options(a)?;
             // the --out folder locked before the search: another deltaloop writing it is refused now,
             // not after minutes of probes
-            let mut set = crate::report::OutputSet::new();
+            let mut set = crate::files::OutputSet::new();
             if let Some(dir) = &a.out {
                 set.lock_folder("--out", dir)?;
             }
@@ -237,7 +237,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let report = run_min_ts(&opts, |line| bar.set_message(line.to_string()))?;
             bar.finish_and_clear();
             if let Some(dir) = &a.out {
-                let files = crate::bench::plot::write_outputs(&report, dir, set)?;
+                let files = crate::plot::bench::write_outputs(&report, dir, set)?;
                 for f in files {
                     eprintln!("wrote {}", f.display());
                 }

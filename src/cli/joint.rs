@@ -87,7 +87,9 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
     set.lock_folder("--out", &args.out)?;
     let results = joint::run_study(&cfg, &specs).context("running the single-joint study")?;
     let mut files = joint::output::write_csvs(&mut set, &args.out, &results)?;
-    files.extend(joint::plots::write_figures(&mut set, &args.out, &results)?);
+    files.extend(crate::plot::joint::write_figures(
+        &mut set, &args.out, &results,
+    )?);
     set.commit().context("--out")?;
     let ratios = joint::peak_ratios(&results);
     let mut where_to = format!("wrote {} files into {}:", files.len(), args.out.display());

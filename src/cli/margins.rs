@@ -16,10 +16,10 @@ use crate::analysis::loops::{
     BreakPoint, Controller, LoopConfig, LoopParts, Measure, Measurements, PlantModel, SvfParams,
 };
 use crate::analysis::margins::{log_grid, margins, unwrapped_phase_deg, Margins};
-use crate::analysis::plots::{bode_svg, nichols_svg, Curve};
 use crate::analysis::sampled::{analyse_sampled, max_stable_xr, SampledReport};
+use crate::files::OutputSet;
 use crate::joint::Scheme;
-use crate::report::OutputSet;
+use crate::plot::frequency::{bode_svg, nichols_svg, Curve};
 
 /// A fed-back signal that may pass through the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -378,10 +378,10 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     if let Some(c) = &args.config {
         inputs.push(("--config", c.clone()));
     }
-    crate::report::files::check_output_paths(&[("--out", args.out.clone())], &inputs)?;
+    crate::files::check_output_paths(&[("--out", args.out.clone())], &inputs)?;
     let mut input = CommandReader::open(&args.input)?;
     // streamed into a temporary beside --out, renamed over it only when every row is written
-    let mut outputs = crate::report::OutputSet::new();
+    let mut outputs = crate::files::OutputSet::new();
     outputs.add_streamed(&args.out, |w| {
         simulate(&mut plant, args.substeps, &mut input, w).map(|_| ())
     })?;

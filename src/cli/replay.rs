@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
-use crate::report::files::OutputSet;
+use crate::files::OutputSet;
 use crate::runtime::inject::{FaultKind, Injection};
 use crate::runtime::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};

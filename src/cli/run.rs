@@ -3,7 +3,7 @@
 use crate::cli::loops::WaitArgs;
 use std::path::{Path, PathBuf};
 
-use crate::report::files::OutputSet;
+use crate::files::OutputSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
 
@@ -510,7 +510,7 @@ pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) ->
             outputs.push(("--out", dir.join(name)));
         }
     }
-    crate::report::files::check_output_paths(&outputs, &inputs)?;
+    crate::files::check_output_paths(&outputs, &inputs)?;
     Ok(set)
 }
 
@@ -534,7 +534,7 @@ pub(crate) fn stage_trace_and_out(
     if let Some(dir) = &args.out {
         outputs.add(&dir.join("trace.csv"), &csv)?;
         let (counts_per_rad, title) = plot()?;
-        let svg = crate::report::trace_plot::render(&trace.rows, counts_per_rad, &title)?;
+        let svg = crate::plot::trace::render(&trace.rows, counts_per_rad, &title)?;
         outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
         outputs.add(
             &dir.join("report.json"),

@@ -10,12 +10,12 @@ use deltaloop_nodes::number::short;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
-use crate::report::files::{write_atomic, OutputSet};
+use crate::files::{write_atomic, OutputSet};
 use crate::runtime::Policy;
 use crate::study::lockstep::MAX_DELAY_PERIODS;
 use crate::study::shard::{self, Shard};
 use crate::study::{
-    counts_per_rad, plots, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
+    counts_per_rad, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
 };
 
 /// The most sampling times one `--ts` list takes.
@@ -434,7 +434,7 @@ fn run_section_v(a: &SectionVArgs) -> Result<()> {
                     (format!("{} ({err})", FF_NAMES[l]), &runs[4 * i + l])
                 })
                 .collect();
-            let svg = plots::panel_svg(panel.caption, &labelled, counts_per_rad())?;
+            let svg = crate::plot::study::panel_svg(panel.caption, &labelled, counts_per_rad())?;
             files.push((format!("{}.svg", panel.name), svg.into_bytes()));
         }
     }
@@ -634,7 +634,7 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
             .map(|&(t, x)| (t * 1e3, x))
             .collect(),
     )];
-    plots::log_x_svg(
+    crate::plot::study::log_x_svg(
         "What the cycle time buys: whole robot, P-P-PI, section V move",
         "sampling time Ts (ms)",
         "largest stable XR",
@@ -676,7 +676,7 @@ fn run_robustness(a: &RobustnessArgs) -> Result<()> {
                 pick("inertia", |r| r.inertia_scale),
             ));
         }
-        let svg = plots::lines_svg(
+        let svg = crate::plot::study::lines_svg(
             "Robustness: the paper's designs against payload and drive inertia (unstable points left out)",
             "payload (kg) or drive inertia over the identified one",
             "max |error| joint 1 (counts)",

@@ -18,7 +18,6 @@
 pub mod control;
 pub mod metrics;
 pub mod output;
-pub mod plots;
 
 use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains};
 use deltaloop_nodes::number::short;

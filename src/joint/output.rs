@@ -6,7 +6,7 @@ use super::{PeakRatio, RunResult};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-pub use crate::report::{write_atomic, OutputSet};
+pub use crate::files::{write_atomic, OutputSet};
 
 /// The CSV text of a run's history: `t_s,reference_rad,position_rad,error_rad,command_v,disturbance_nm,
 /// saturated` (one row per sampling instant; floats in Rust's shortest round-trip form).

@@ -10,13 +10,12 @@
 //! * [`section_v`]: every case of the paper's Figs. 8, 9, 10.
 //! * [`robustness`]: payload and drive inertia against the paper's designs.
 //! * [`shard`]: `--shard K/N` and `study merge`.
-//! * [`plots`]: the SVGs.
+//! * the SVGs are drawn in [`crate::plot::study`].
 //!
 //! Every place where a study sets fields of a [`Scenario`] is [`scenario_for`].
 
 pub mod instability;
 pub mod lockstep;
-pub mod plots;
 pub mod robustness;
 pub mod section_v;
 pub mod shard;

@@ -4,7 +4,7 @@
 
 use plotters::prelude::*;
 
-use crate::report::chart::{chart_on, curve, legend_box, svg_document, Chart, F64Axis, Frame, Pen};
+use crate::plot::chart::{chart_on, curve, legend_box, svg_document, Chart, F64Axis, Frame, Pen};
 
 /// One curve: a label and its points.
 #[derive(Debug, Clone)]

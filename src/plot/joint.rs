@@ -7,8 +7,8 @@
 //! Scheme 1 (P-PI) is red, scheme 2 (P-P-PI) blue; solid lines without feedforward, dashed with it; the
 //! reference is a thin black dashed line, as in the paper.
 
-use super::output::OutputSet;
-use super::{DisturbanceKind, RunResult, Scheme};
+use crate::joint::output::OutputSet;
+use crate::joint::{DisturbanceKind, RunResult, Scheme};
 use anyhow::{anyhow, Context as _};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,6 @@
 //! What every SVG chart of the commands draws the same way: the SVG document, a chart with its axis
 //! descriptions on an area, a curve with its legend entry, the legend box. Used by the trace plot
-//! ([`super::trace_plot`]), the studies' plots (`study::plots`) and Fig. 5 (`analysis::plots`).
+//! ([`super::trace`]), the studies' plots ([`super::study`]) and Fig. 5 ([`super::frequency`]).
 
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;

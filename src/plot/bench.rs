@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::min_ts::MinTsReport;
+use crate::bench::min_ts::MinTsReport;
 use crate::runtime::Policy;
 
 /// Miss ratios of 0 are drawn at this floor of the log axis.
@@ -79,7 +79,7 @@ pub fn noise_csv(r: &MinTsReport) -> Result<String> {
     )?)
 }
 
-/// The recorded gaps longer than [`super::noise::GAP_KEEP_NS`] as CSV text: core, start (ns since the
+/// The recorded gaps longer than [`crate::bench::noise::GAP_KEEP_NS`] as CSV text: core, start (ns since the
 /// recording began), length (ns).
 pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -97,7 +97,7 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
 
 /// One configuration's points: (Ts s, miss ratio of all causes, own, os, host + unexplained), from the
 /// probes of both searches, sorted by Ts (a Ts probed twice keeps the longer run).
-fn cause_points(x: &super::min_ts::MinTsResult) -> Vec<(f64, [f64; 4])> {
+fn cause_points(x: &crate::bench::min_ts::MinTsResult) -> Vec<(f64, [f64; 4])> {
     let mut pts: Vec<(f64, u64, [f64; 4])> = Vec::new();
     let split = |ratio: f64, c: &crate::runtime::causes::MissesByCause| {
         let total = c.total();
@@ -298,7 +298,7 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
 pub fn write_outputs(
     r: &MinTsReport,
     dir: &Path,
-    mut set: crate::report::OutputSet,
+    mut set: crate::files::OutputSet,
 ) -> Result<Vec<std::path::PathBuf>> {
     // every file or none: a failure on one leaves the earlier files as they were
     set.lock_folder("--out", dir)?;

@@ -5,11 +5,11 @@
 use anyhow::{ensure, Result};
 use plotters::prelude::*;
 
-use super::lockstep::LoopRun;
-use crate::report::chart::{
+use crate::plot::chart::{
     chart_on, curve, legend_box, padded_range, svg_document, time_panels, Chart, F64Axis, Line,
     Pen, TimePanel, PANEL,
 };
+use crate::study::lockstep::LoopRun;
 
 const COLORS: [RGBColor; 6] = [
     RGBColor(200, 30, 30),

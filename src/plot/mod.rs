@@ -1,0 +1,15 @@
+//! Every SVG plot of the root crate: the shared chart pieces ([`chart`]) and one file per figure family.
+//!
+//! - [`chart`]: frames, axes, pens, legends and time panels shared by the others;
+//! - [`trace`]: the plot of a run's trace (`run --out`);
+//! - [`frequency`]: the three panels of the paper's Fig. 5 (Nichols, closed-loop Bode);
+//! - [`joint`]: Fig. 6 (a)-(d), the single-joint study;
+//! - [`study`]: the cycle-time studies (section V panels, XR_max and error against Ts, robustness);
+//! - [`bench`]: the benchmark's CSV and SVG files.
+
+pub mod bench;
+pub mod chart;
+pub mod frequency;
+pub mod joint;
+pub mod study;
+pub mod trace;
