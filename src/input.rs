@@ -15,8 +15,8 @@
 //! |---|---|
 //! | `--scenario` | [`crate::scenario::MAX_SCENARIO_BYTES`] (1 MiB) |
 //! | `--config`, `robot.params_file` | `deltaloop_sim::delta::params::MAX_FILE_BYTES` (1 MiB) |
-//! | `--replay` | streamed; the record's header and block bounds ([`crate::runtime::record`]) |
-//! | `--plant replay:FILE` | [`crate::runtime::counts_replay::MAX_REPLAY_BYTES`] (4 GiB), streamed, lines of at most [`crate::runtime::counts_replay::MAX_REPLAY_LINE_BYTES`] |
+//! | `--replay` | streamed; the record's header and block bounds ([`crate::runtime::capture::record`]) |
+//! | `--plant replay:FILE` | [`crate::runtime::capture::counts_replay::MAX_REPLAY_BYTES`] (4 GiB), streamed, lines of at most [`crate::runtime::capture::counts_replay::MAX_REPLAY_LINE_BYTES`] |
 //! | `study ts-curve --from-run/--from-bench`, `study merge` | [`crate::cli::study::MAX_STUDY_JSON_BYTES`] (256 MiB) |
 
 use std::io::Read;

@@ -13,7 +13,7 @@ struct Cli {
     /// the cores' counters agree, checked at start, else Instant), tsc (refused where it is not sound) or
     /// instant (clock_gettime(CLOCK_MONOTONIC) through the vDSO).
     #[arg(long, global = true, value_name = "CLOCK", default_value = "auto")]
-    clock: deltaloop::runtime::clock::ClockSource,
+    clock: deltaloop::runtime::time::clock::ClockSource,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -135,9 +135,9 @@ fn fail(e: &anyhow::Error) -> std::process::ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    if cli.clock != deltaloop::runtime::clock::ClockSource::Auto {
+    if cli.clock != deltaloop::runtime::time::clock::ClockSource::Auto {
         // auto is chosen at the first clock a command starts (commands with no loop never check the TSC)
-        deltaloop::runtime::clock::select(cli.clock)?;
+        deltaloop::runtime::time::clock::select(cli.clock)?;
     }
     match cli.command {
         Some(Command::Design(args)) => cli::design::run(&args),

@@ -17,7 +17,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
-use crate::runtime::wait::{measure_margin_for_ns, Wait, WaitMode};
+use crate::runtime::time::wait::{measure_margin_for_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
 /// A whole scenario.
@@ -130,8 +130,8 @@ impl FaultsSection {
     pub fn injections(
         &self,
         name: &dyn Fn(&'static str) -> String,
-    ) -> Result<Vec<crate::runtime::inject::Injection>> {
-        use crate::runtime::inject::{Injection, MAX_INJECTIONS};
+    ) -> Result<Vec<crate::runtime::faults::inject::Injection>> {
+        use crate::runtime::faults::inject::{Injection, MAX_INJECTIONS};
         if self.inject.len() > MAX_INJECTIONS {
             bail!(
                 "{}{} injections: at most {MAX_INJECTIONS} per run",
@@ -565,7 +565,7 @@ impl Scenario {
             bail!(
                 "a trace of {periods:e} periods is too long: a trace holds at most {MAX_TRACE_ROWS:e} rows \
                  ({} MB); shorten the run or drop --trace/--out",
-                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::trace::TraceRow>() / 1_000_000
+                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::account::trace::TraceRow>() / 1_000_000
             );
         }
         if !(4..=MAX_LINK_CAPACITY).contains(&t.link_capacity) {
@@ -631,7 +631,7 @@ impl Scenario {
             }
         }
         let injections = f.injections(name)?;
-        crate::runtime::inject::Injection::check_all(&injections, self.cycles(), 32)
+        crate::runtime::faults::inject::Injection::check_all(&injections, self.cycles(), 32)
             .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))?;
         Ok(())
     }
@@ -741,7 +741,7 @@ impl Scenario {
         let control =
             ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(limits)?;
         let faults = f.injections(&|key| format!("{key} = "))?;
-        crate::runtime::inject::Injection::check_all(
+        crate::runtime::faults::inject::Injection::check_all(
             &faults,
             self.cycles(),
             params.encoder.width_bits,

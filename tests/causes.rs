@@ -3,7 +3,7 @@
 
 mod common;
 
-use deltaloop::runtime::run::allowed_cores;
+use deltaloop::runtime::host::cores::allowed_cores;
 use deltaloop::runtime::{Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 

@@ -4,8 +4,8 @@
 
 use std::sync::atomic::AtomicBool;
 
-use deltaloop::runtime::counts_replay::Replay;
-use deltaloop::runtime::trace::TraceRow;
+use deltaloop::runtime::account::trace::TraceRow;
+use deltaloop::runtime::capture::counts_replay::Replay;
 use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 

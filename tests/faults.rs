@@ -5,7 +5,7 @@
 
 mod common;
 
-use deltaloop::runtime::inject::InjectedReport;
+use deltaloop::runtime::faults::inject::InjectedReport;
 use deltaloop::runtime::{Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 use std::path::PathBuf;

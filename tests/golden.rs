@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use deltaloop::runtime::trace::TraceRow;
+use deltaloop::runtime::account::trace::TraceRow;
 use deltaloop::runtime::{run_loop, Mode, Policy};
 use deltaloop::scenario::Scenario;
 use serde_json::{json, Value};

@@ -235,7 +235,7 @@ fn files_past_the_bound_are_refused_by_length() {
         ),
         (
             "counts",
-            deltaloop::runtime::counts_replay::MAX_REPLAY_BYTES,
+            deltaloop::runtime::capture::counts_replay::MAX_REPLAY_BYTES,
             "--plant replay:",
             |f| {
                 vec![
@@ -283,7 +283,7 @@ fn files_past_the_bound_are_refused_by_length() {
 /// A counts replay with no newline is refused at the line bound, not buffered whole.
 #[test]
 fn a_counts_replay_line_past_the_bound_is_refused() {
-    let max = deltaloop::runtime::counts_replay::MAX_REPLAY_LINE_BYTES;
+    let max = deltaloop::runtime::capture::counts_replay::MAX_REPLAY_LINE_BYTES;
     let dir = scratch("long-line");
     let p = dir.join("trace.csv");
     std::fs::write(&p, vec![b'a'; max as usize + 10]).unwrap();

@@ -1,10 +1,10 @@
-//! Every sample accounted for (`deltaloop::runtime::ledger`): the identities hold on lockstep runs under
+//! Every sample accounted for (`deltaloop::runtime::account::ledger`): the identities hold on lockstep runs under
 //! every placement and both policies, on real-time runs (catch-up and skip, where samples are refused,
 //! missed and skipped for real), and they fail when a count is off by one.
 
 mod common;
 
-use deltaloop::runtime::ledger::Ledger;
+use deltaloop::runtime::account::ledger::Ledger;
 use deltaloop::runtime::{Mode, Overrun, Policy, RunReport};
 
 fn run(mode: Mode, policy: Policy, placement: &str, overrun: Overrun, cycles: u64) -> RunReport {

@@ -8,8 +8,8 @@ mod common;
 use deltaloop::bench::min_ts::{run_min_ts, MinTsOptions};
 use deltaloop::bench::probe::{RunSetup, Target};
 use deltaloop::bench::search::SearchSpec;
-use deltaloop::runtime::run::allowed_cores;
-use deltaloop::runtime::wait::Wait;
+use deltaloop::runtime::host::cores::allowed_cores;
+use deltaloop::runtime::time::wait::Wait;
 
 const LOAD_NS: u64 = 150_000;
 

@@ -1,7 +1,7 @@
 //! A record whose checksums are sound but whose events are not (a recorder's bug, a file put together by
 //! hand) is refused with an error that says where, or replayed as the record it now is; it never panics.
 //!
-//! The mutations know the format (`src/runtime/record.rs`): the gzip member is opened, one block's bytes,
+//! The mutations know the format (`src/runtime/capture/record.rs`): the gzip member is opened, one block's bytes,
 //! event count or place in the stream is changed, the CRC-32 and the trailer's counts are computed again
 //! and the member is written back, so that what is tested is the reader's checks past the checksum
 //! (`tests/record_replay.rs` has the checksum, truncation, version and header cases).
@@ -13,7 +13,7 @@ use proptest::prelude::*;
 
 use deltaloop::cli::replay::replay_file;
 use deltaloop::cli::run::{execute, RunArgs};
-use deltaloop::runtime::record::MAGIC;
+use deltaloop::runtime::capture::record::MAGIC;
 use deltaloop::runtime::{Mode, Policy};
 
 /// The trailer's marker in the place of a block's source.

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use deltaloop::cli::replay::replay_file;
 use deltaloop::cli::run::{execute, RunArgs};
-use deltaloop::runtime::ledger::Ledger;
-use deltaloop::runtime::record::{self, Ev, Outcome, Recorder};
+use deltaloop::runtime::account::ledger::Ledger;
+use deltaloop::runtime::capture::record::{self, Ev, Outcome, Recorder};
 use deltaloop::runtime::{Mode, Overrun, Policy, RunReport};
 
 fn dir(name: &str) -> PathBuf {
@@ -39,7 +39,7 @@ fn record_and_replay(a: &RunArgs) -> RunReport {
         "{:?} {:?} {:?} {:?}",
         a.mode, a.policy, a.placement, a.overrun
     );
-    let rows = |t: &deltaloop::runtime::trace::Trace| -> Vec<[u64; 11]> {
+    let rows = |t: &deltaloop::runtime::account::trace::Trace| -> Vec<[u64; 11]> {
         t.rows.iter().map(|r| r.to_bits()).collect()
     };
     let (t_run, t_rep) = (run.trace.as_ref().unwrap(), r.trace.as_ref().unwrap());
@@ -117,7 +117,7 @@ fn a_run_whose_workers_sleep_between_periods_replays_bit_for_bit() {
             let rec = d.join(format!("{policy}-{placement}.rec"));
             let mut a = args(Mode::Realtime, policy, placement, 6_000, &rec);
             a.wait = deltaloop::cli::loops::WaitArgs {
-                wait: Some(deltaloop::runtime::wait::WaitMode::Hybrid),
+                wait: Some(deltaloop::runtime::time::wait::WaitMode::Hybrid),
                 wait_margin_us: Some(20.0),
             };
             let run = record_and_replay(&a);

@@ -7,9 +7,9 @@ mod common;
 
 use std::sync::atomic::AtomicBool;
 
-use deltaloop::runtime::ledger::Ledger;
+use deltaloop::runtime::account::ledger::Ledger;
 use deltaloop::runtime::run_loop;
-use deltaloop::runtime::wait::WaitMode;
+use deltaloop::runtime::time::wait::WaitMode;
 use deltaloop::runtime::{Mode, Policy};
 use deltaloop::scenario::Scenario;
 use serde_json::Value;

@@ -21,9 +21,9 @@ use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
 use super::search::{search, SearchSpec};
 use super::t800::{project, T800Projection};
-use crate::runtime::causes::MissesByCause;
-use crate::runtime::clock::Clock;
-use crate::runtime::report::{PercentileTable, Percentiles};
+use crate::runtime::account::causes::MissesByCause;
+use crate::runtime::account::run_report::{PercentileTable, Percentiles};
+use crate::runtime::time::clock::Clock;
 use crate::runtime::Policy;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.

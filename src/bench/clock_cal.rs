@@ -1,14 +1,14 @@
 //! The clock against the TSC (issue 9, section 4), for the machine block of `bench min-ts` and `budget`:
 //! what one `Instant::now` costs, what a TSC read costs (bare `rdtsc` and `lfence; rdtsc`), the runtime's
-//! verdict on the TSC ([`crate::runtime::tsc::check`]: invariant, the rate, the cores' agreement) and the
+//! verdict on the TSC ([`crate::runtime::time::tsc::check`]: invariant, the rate, the cores' agreement) and the
 //! timebase the loops of this process use.
 
 use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::runtime::clock::Timebase;
-use crate::runtime::tsc::{self, TscCheck};
+use crate::runtime::time::clock::Timebase;
+use crate::runtime::time::tsc::{self, TscCheck};
 
 /// The calibration.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -53,7 +53,7 @@ pub fn calibrate() -> ClockCalibration {
         rdtsc_read_ns,
         lfence_rdtsc_read_ns,
         tsc: check,
-        timebase: crate::runtime::clock::timebase(),
+        timebase: crate::runtime::time::clock::timebase(),
     }
 }
 

@@ -31,9 +31,9 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use serde::Serialize;
 
 use super::probe::{Measured, Target, LINKS};
-use crate::runtime::clock::Clock;
+use crate::runtime::account::run_report::Percentiles;
 use crate::runtime::placement::NodeId;
-use crate::runtime::report::Percentiles;
+use crate::runtime::time::clock::Clock;
 use crate::runtime::Policy;
 
 /// Round trips per ping-pong sample: the two clock reads of a sample are spread over `2 * ROUNDS` one-way
@@ -627,7 +627,7 @@ mod tests {
     /// receiver increments its sequence number): a lost frame would hang, a duplicated one leave B behind.
     #[test]
     fn a_link_end_gives_one_value_per_sample_at_either_end() {
-        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        let last = *crate::runtime::host::cores::allowed_cores().last().unwrap();
         for send in [true, false] {
             let probe = EndProbe {
                 samples: 50,
@@ -642,7 +642,7 @@ mod tests {
 
     #[test]
     fn rtrb_pingpong_gives_one_value_per_sample() {
-        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        let last = *crate::runtime::host::cores::allowed_cores().last().unwrap();
         let (v, back) = rtrb_pingpong_counted::<JointStates>(20, 4, (0, last));
         assert_eq!(v.len(), 20);
         assert_eq!(back, 20 * u64::from(ROUNDS));
@@ -696,7 +696,7 @@ mod tests {
     #[test]
     fn the_floor_adds_the_parts_on_the_path() {
         // two cores where there are two (on one, the ping-pong threads take turns: slow, still right)
-        let last = *crate::runtime::run::allowed_cores().last().unwrap();
+        let last = *crate::runtime::host::cores::allowed_cores().last().unwrap();
         let cores = [("plant", 0), ("encoder", 0), ("control", last), ("dac", 0)];
         let m = measured(
             vec!["encoder->control", "control->dac", "dac->plant"],

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::runtime::host::HostRt;
+use crate::runtime::host::facts::HostRt;
 
 /// What the benchmark ran on.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -74,7 +74,7 @@ fn virtualization(cpuinfo: &str) -> String {
 impl Machine {
     /// Reads the machine's description.
     pub fn detect() -> Machine {
-        let core_ids = crate::runtime::run::allowed_cores();
+        let core_ids = crate::runtime::host::cores::allowed_cores();
         let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
         let cpu = cpuinfo
             .lines()

@@ -12,8 +12,8 @@ use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, Links, Measured, RunSetup, Target};
 use super::search::{search, ProbePoint, SearchSpec};
-use crate::runtime::causes::MissesByCause;
-use crate::runtime::report::Percentiles;
+use crate::runtime::account::causes::MissesByCause;
+use crate::runtime::account::run_report::Percentiles;
 use crate::runtime::Policy;
 use deltaloop_channels::LinkKind;
 
@@ -238,9 +238,9 @@ fn median(v: &mut [u64]) -> f64 {
 
 /// Measures the core-to-core ping-pong on the first two allowed cores: (median, min) one-way, ns.
 pub fn pingpong(samples: usize) -> (f64, f64) {
-    let cores = crate::runtime::run::allowed_cores();
+    let cores = crate::runtime::host::cores::allowed_cores();
     let pin = (cores.len() >= 2).then(|| (cores[0], cores[1]));
-    let clock = crate::runtime::clock::Clock::start();
+    let clock = crate::runtime::time::clock::Clock::start();
     match deltaloop_channels::pingpong_one_way_ns(samples.max(1), 100, pin, move || clock.now_ns())
     {
         Ok(p) => {
@@ -253,7 +253,7 @@ pub fn pingpong(samples: usize) -> (f64, f64) {
 }
 
 /// `sim`, or `replay:FILE` (controller-only).
-pub fn plant_name(replay: Option<&crate::runtime::counts_replay::Replay>) -> String {
+pub fn plant_name(replay: Option<&crate::runtime::capture::counts_replay::Replay>) -> String {
     replay.map_or("sim".into(), |r| format!("replay:{}", r.path.display()))
 }
 
@@ -268,7 +268,7 @@ fn key(r: &MinTsResult) -> String {
 pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result<MinTsReport> {
     let machine = Machine::detect();
     let cores = if opts.noise_cores.is_empty() {
-        crate::runtime::run::allowed_cores()
+        crate::runtime::host::cores::allowed_cores()
     } else {
         opts.noise_cores.clone()
     };

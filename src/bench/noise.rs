@@ -21,9 +21,9 @@ use std::sync::Barrier;
 
 use serde::Serialize;
 
-use crate::runtime::clock::Clock;
-use crate::runtime::metrics::LatencyHist;
-use crate::runtime::report::Percentiles;
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::run_report::Percentiles;
+use crate::runtime::time::clock::Clock;
 
 /// Gaps longer than this are kept individually (with their instant) for the miss model, ns.
 pub const GAP_KEEP_NS: u64 = 300;
@@ -145,7 +145,7 @@ impl NoiseFloor {
                     s.spawn(move || {
                         let _ = core_affinity::set_for_current(core_affinity::CoreId { id: c });
                         if let Some(p) = fifo {
-                            let _ = crate::runtime::harden::set_fifo_current(p);
+                            let _ = crate::runtime::host::harden::set_fifo_current(p);
                         }
                         barrier.wait();
                         // both threads start spinning at the same instant, 2 ms after the barrier
@@ -345,7 +345,11 @@ mod tests {
 
     #[test]
     fn a_real_recording_is_consistent() {
-        let f = NoiseFloor::measure(&crate::runtime::run::allowed_cores(), 20_000_000, None);
+        let f = NoiseFloor::measure(
+            &crate::runtime::host::cores::allowed_cores(),
+            20_000_000,
+            None,
+        );
         // a loaded machine may give one core's probe no time at all in 20 ms; the probes together read
         // the clock many times
         let reads: u64 = f.cores.iter().map(|c| c.reads).sum();

@@ -6,11 +6,11 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{IntegrateAhead, Interval, Latch};
 
-use crate::runtime::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
-use crate::runtime::clock::Clock;
-use crate::runtime::harden;
-use crate::runtime::metrics::LatencyHist;
-use crate::runtime::wait::Wait;
+use crate::runtime::account::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::host::harden;
+use crate::runtime::time::clock::Clock;
+use crate::runtime::time::wait::Wait;
 use crate::runtime::Nodes;
 
 /// What [`run_plain_realtime`] measured.
@@ -20,7 +20,7 @@ pub struct PlainRtReport {
     pub cycles: u64,
     /// Periods whose D/A value was latched after the period's end (the next release).
     pub deadline_misses: u64,
-    /// The misses by cause (see [`crate::runtime::causes`]).
+    /// The misses by cause (see [`crate::runtime::account::causes`]).
     pub misses_by_cause: MissesByCause,
     /// `deadline_misses / cycles`.
     pub miss_ratio: f64,

@@ -12,11 +12,11 @@ use deltaloop_channels::LinkKind;
 use serde::Serialize;
 
 use crate::bench::plain_rt::run_plain_realtime;
-use crate::runtime::causes::MissesByCause;
-use crate::runtime::counts_replay::Replay;
+use crate::runtime::account::causes::MissesByCause;
+use crate::runtime::account::run_report::{Percentiles, RunReport};
+use crate::runtime::capture::counts_replay::Replay;
 use crate::runtime::placement::NodeId;
-use crate::runtime::report::{Percentiles, RunReport};
-use crate::runtime::wait::Wait;
+use crate::runtime::time::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};
 use crate::scenario::Scenario;
 
@@ -319,7 +319,9 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
             Ok(from_report(&r, &built.spec.placement))
         }
         Target::Plain => {
-            let core = crate::runtime::run::allowed_cores().first().copied();
+            let core = crate::runtime::host::cores::allowed_cores()
+                .first()
+                .copied();
             let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden, wait);
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();

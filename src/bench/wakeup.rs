@@ -7,10 +7,10 @@ use deltaloop_nodes::number::short;
 use serde::Serialize;
 
 use crate::bench::MAX_RUN_S;
-use crate::runtime::harden;
-use crate::runtime::metrics::LatencyHist;
-use crate::runtime::report::Percentiles;
-use crate::runtime::wait::{quantile, wakeup_latencies, Wait};
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::run_report::Percentiles;
+use crate::runtime::host::harden;
+use crate::runtime::time::wait::{quantile, wakeup_latencies, Wait};
 
 /// Bucket bounds of the printed histogram, ns (cyclictest prints per-us buckets; these are decades).
 pub const BUCKETS_NS: [u64; 8] = [

@@ -189,7 +189,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             k
         },
         noise_cores: {
-            let allowed = crate::runtime::run::allowed_cores();
+            let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
                 bail!("--noise-cores {c} is not a core this process may run on (allowed: {allowed:?})");
             }
@@ -257,7 +257,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let period_s = a.period.unwrap_or(200e-6);
             let period_ns = seconds_to_ns("--period", period_s)?;
             crate::bench::wakeup::check_run_length(samples, period_s)?;
-            let allowed = crate::runtime::run::allowed_cores();
+            let allowed = crate::runtime::host::cores::allowed_cores();
             let core = match a.core {
                 Some(c) if !allowed.contains(&c) => {
                     bail!("--core {c} is not a core this process may run on (allowed: {allowed:?})")

@@ -211,7 +211,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         link_bytes: crate::bench::t800::link_bytes().to_vec(),
         frame_sizes: crate::bench::floor::frame_sizes().to_vec(),
         pingpong_by_frame_bytes: {
-            let cores = crate::runtime::run::allowed_cores();
+            let cores = crate::runtime::host::cores::allowed_cores();
             crate::bench::floor::pingpong_by_frame_size(
                 crate::bench::budget::FLOOR_SAMPLES,
                 (cores[0], *cores.last().unwrap_or(&cores[0])),

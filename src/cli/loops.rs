@@ -8,8 +8,8 @@ use deltaloop_channels::LinkKind;
 use deltaloop_nodes::number::short;
 
 use crate::bench::probe::{RunSetup, Target};
-use crate::runtime::counts_replay::{PlantSource, Replay};
-use crate::runtime::wait::{Wait, WaitMode};
+use crate::runtime::capture::counts_replay::{PlantSource, Replay};
+use crate::runtime::time::wait::{Wait, WaitMode};
 use crate::runtime::{Placement, Policy};
 
 /// The loops to measure and how their threads run (flattened into `bench min-ts` and `budget`).

@@ -1,5 +1,5 @@
 //! `run --record FILE` and `run --replay FILE` (the format and the replay are in
-//! [`crate::runtime::record`] and [`crate::runtime::replay`]).
+//! [`crate::runtime::capture::record`] and [`crate::runtime::capture::replay`]).
 
 use std::io::Write;
 use std::path::Path;
@@ -7,8 +7,8 @@ use std::path::Path;
 use anyhow::{anyhow, bail, Context, Result};
 
 use crate::files::OutputSet;
-use crate::runtime::inject::{FaultKind, Injection};
-use crate::runtime::record::{self, Header, Outcome, Reader, Recorder};
+use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
+use crate::runtime::faults::inject::{FaultKind, Injection};
 use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -144,9 +144,9 @@ pub fn record_run(
 /// The replayed report, the trace and the scenario's name.
 pub struct Replayed {
     /// What the replay reproduced.
-    pub report: crate::runtime::replay::ReplayReport,
+    pub report: crate::runtime::capture::replay::ReplayReport,
     /// The control board's trace (when asked for).
-    pub trace: Option<crate::runtime::trace::Trace>,
+    pub trace: Option<crate::runtime::account::trace::Trace>,
     /// The record's header.
     pub header: Header,
 }
@@ -155,7 +155,7 @@ pub struct Replayed {
 /// version).
 ///
 /// # Errors
-/// As [`Reader::open`], [`Reader::validate`] and [`crate::runtime::replay::replay`].
+/// As [`Reader::open`], [`Reader::validate`] and [`crate::runtime::capture::replay::replay`].
 pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     let trailer = Reader::open(path)?.validate()?;
     let rd = Reader::open(path)?;
@@ -183,7 +183,7 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             .unwrap_or(usize::MAX)
             .min(50_000_000)
     });
-    let (report, trace) = crate::runtime::replay::replay(rd, &trailer, built.nodes, rows)
+    let (report, trace) = crate::runtime::capture::replay::replay(rd, &trailer, built.nodes, rows)
         .with_context(|| format!("--replay {}", path.display()))?;
     Ok(Replayed {
         report,

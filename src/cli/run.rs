@@ -114,7 +114,7 @@ pub struct RunArgs {
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
     /// recorded lockstep trace (a --trace CSV) at each release: controller-only.
     #[arg(long, value_name = "sim|replay:FILE")]
-    pub plant: Option<crate::runtime::counts_replay::PlantSource>,
+    pub plant: Option<crate::runtime::capture::counts_replay::PlantSource>,
     /// Write report.json, trace.csv and tracking.svg (tracking error against time) into this folder
     /// (created if needed). The folder is locked (flock) while the run lasts: another deltaloop writing
     /// into it is refused. The main job (no subcommand) writes into out/run.
@@ -238,7 +238,7 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         };
     }
     for text in &args.inject {
-        crate::runtime::inject::Injection::parse(text)
+        crate::runtime::faults::inject::Injection::parse(text)
             .map_err(|e| anyhow::anyhow!("--inject {e}"))?;
     }
     s.faults.inject.extend(args.inject.iter().cloned());
@@ -276,7 +276,7 @@ impl RunArgs {
             self.overrun = Some(Overrun::Skip);
         }
         if self.wait.wait.is_none() {
-            self.wait.wait = Some(crate::runtime::wait::WaitMode::Hybrid);
+            self.wait.wait = Some(crate::runtime::time::wait::WaitMode::Hybrid);
         }
         self
     }
@@ -390,7 +390,7 @@ pub fn execute_scenario(
     // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
     let mut outputs = check_trace_and_out(args, params.as_deref())?;
-    if let (Some(_), Some(crate::runtime::counts_replay::PlantSource::Replay(p))) =
+    if let (Some(_), Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p))) =
         (&args.record, &args.plant)
     {
         bail!(
@@ -486,7 +486,9 @@ pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) ->
         (
             "--plant replay:",
             match &args.plant {
-                Some(crate::runtime::counts_replay::PlantSource::Replay(p)) => Some(p.clone()),
+                Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p)) => {
+                    Some(p.clone())
+                }
                 _ => None,
             },
         ),
@@ -523,7 +525,7 @@ pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) ->
 pub(crate) fn stage_trace_and_out(
     args: &RunArgs,
     outputs: &mut OutputSet,
-    trace: &crate::runtime::trace::Trace,
+    trace: &crate::runtime::account::trace::Trace,
     report: &impl serde::Serialize,
     plot: impl FnOnce() -> Result<(f64, String)>,
 ) -> Result<()> {
@@ -548,7 +550,7 @@ pub(crate) fn stage_trace_and_out(
 pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 
 /// The trace as CSV: one row per control period, motor side.
-pub(crate) fn trace_csv(trace: &crate::runtime::trace::Trace) -> Result<Vec<u8>> {
+pub(crate) fn trace_csv(trace: &crate::runtime::account::trace::Trace) -> Result<Vec<u8>> {
     trace
         .to_csv()
         .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
@@ -648,7 +650,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::wait::WaitMode;
+    use crate::runtime::time::wait::WaitMode;
 
     /// A run fails when no period met its deadline, whether no D/A value came (the old rule) or every
     /// one came late (a real-time run at Ts = 1 us, which exited 0); misses in some periods only do not

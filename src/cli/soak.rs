@@ -1,5 +1,5 @@
 //! `deltaloop soak`: a long real-time run (1e8 periods by default) that checks, at its end, that every
-//! sample is accounted for ([`crate::runtime::ledger`]), that every miss has a cause, and that resident
+//! sample is accounted for ([`crate::runtime::account::ledger`]), that every miss has a cause, and that resident
 //! memory stayed flat from the first periods to the last.
 
 use std::time::{Duration, Instant};
@@ -9,7 +9,7 @@ use clap::Args;
 use serde::Serialize;
 
 use crate::cli::run::{execute_scenario, failure, scenario_of, Interrupted, RunArgs};
-use crate::runtime::ledger::Ledger;
+use crate::runtime::account::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 use deltaloop_nodes::number::short;

@@ -99,7 +99,7 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
 /// probes of both searches, sorted by Ts (a Ts probed twice keeps the longer run).
 fn cause_points(x: &crate::bench::min_ts::MinTsResult) -> Vec<(f64, [f64; 4])> {
     let mut pts: Vec<(f64, u64, [f64; 4])> = Vec::new();
-    let split = |ratio: f64, c: &crate::runtime::causes::MissesByCause| {
+    let split = |ratio: f64, c: &crate::runtime::account::causes::MissesByCause| {
         let total = c.total();
         let part = |n: u64| {
             if total > 0 {

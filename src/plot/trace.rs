@@ -4,7 +4,7 @@
 use plotters::prelude::*;
 
 use super::chart::{padded_range, svg_document, time_panels, Line, Pen, TimePanel};
-use crate::runtime::trace::TraceRow;
+use crate::runtime::account::trace::TraceRow;
 
 const COLORS: [RGBColor; 3] = [
     RGBColor(200, 30, 30),

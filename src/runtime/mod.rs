@@ -1,34 +1,29 @@
 //! The runtime: places the nodes onto pinned workers, runs them in lockstep (virtual time) or real time
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
+//!
+//! Rooms, data flowing one way (a room uses only those above it in this list):
+//! - [`host`]: the cores, the kernel's guards, hardening, per-CPU counters;
+//! - [`time`]: the clock, the TSC, waits, the rules of a period;
+//! - [`faults`]: injected faults;
+//! - [`account`]: histograms, causes, the ledger, the trace, the run's report;
+//! - [`capture`]: record, replay and recorded counts;
+//! - `stage` (crate-private): the plant and board stages, the ring, the workers;
+//! - at the top: [`placement`], [`run`] (one run of the loop), [`plain`] (the sequential reference loop).
 
-pub mod board_stage;
-pub mod causes;
-pub mod clock;
-pub mod counts_replay;
-pub mod harden;
+pub mod account;
+pub mod capture;
+pub mod faults;
 pub mod host;
-pub mod inject;
-pub mod ledger;
-pub mod metrics;
 pub mod placement;
 pub mod plain;
-pub mod plant_stage;
-pub mod procstat;
-pub mod record;
-pub mod replay;
-pub mod report;
 pub mod run;
-pub mod stages;
-pub mod timing;
-pub mod trace;
-pub mod tsc;
-pub mod wait;
-pub mod worker;
+pub(crate) mod stage;
+pub mod time;
 
 use std::fmt;
 
+pub use account::run_report::RunReport;
 pub use placement::{NodeId, Placement, PlacementError};
-pub use report::RunReport;
 pub use run::{run_loop, LoopSpec, Nodes};
 
 /// How time passes.

@@ -7,8 +7,8 @@ use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{Interval, Latch};
 
 use super::run::Nodes;
-use super::trace::{Trace, TraceRow};
 use super::Policy;
+use crate::runtime::account::trace::{Trace, TraceRow};
 
 /// What the plain loop produced.
 #[derive(Debug, Clone)]
@@ -24,7 +24,7 @@ pub struct PlainResult {
 }
 
 /// Runs `cycles` periods of `ts_ns` with the semantics of the lockstep runtime under `policy` (see
-/// [`super::timing`]): chained, each sample goes through encoder, control and D/A in its own period and its D/A value
+/// [`crate::runtime::time::timing`]): chained, each sample goes through encoder, control and D/A in its own period and its D/A value
 /// drives the interval that follows; pipelined, each board takes its upstream's output of the previous period.
 pub fn run_plain(
     mut nodes: Nodes,

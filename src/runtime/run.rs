@@ -13,23 +13,26 @@ use deltaloop_nodes::messages::DacCodes;
 use deltaloop_sim::delta::DeltaPlant;
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
-use super::board_stage::BoardStage;
-use super::causes::{attribute, GapLog};
-use super::clock::{self, Clock, Timebase};
-use super::harden::{lock_memory, MemLock};
-use super::host::HostRt;
-use super::inject::Alarms as _;
-use super::inject::{Injection, Observed, PanicReport};
 use super::placement::{NodeId, Placement, PlacementError};
-use super::plant_stage::{LatchCounters, PlantStage};
-use super::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
-use super::report::{LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport};
-use super::stages::{padded, Stages};
-use super::timing::Timing;
-use super::trace::Trace;
-use super::wait::Wait;
-use super::worker::{self, Shared, WorkerOutcome};
 use super::{Mode, Overrun, Policy};
+use crate::runtime::account::causes::{attribute, GapLog};
+use crate::runtime::account::run_report::{
+    LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
+};
+use crate::runtime::account::trace::Trace;
+use crate::runtime::faults::inject::Alarms as _;
+use crate::runtime::faults::inject::{Injection, Observed, PanicReport};
+use crate::runtime::host::cores::allowed_cores;
+use crate::runtime::host::facts::HostRt;
+use crate::runtime::host::harden::{lock_memory, MemLock};
+use crate::runtime::host::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
+use crate::runtime::stage::board::BoardStage;
+use crate::runtime::stage::plant::{LatchCounters, PlantStage};
+use crate::runtime::stage::ring::{padded, Stages};
+use crate::runtime::stage::worker::{self, Shared, WorkerOutcome};
+use crate::runtime::time::clock::{self, Clock, Timebase};
+use crate::runtime::time::timing::Timing;
+use crate::runtime::time::wait::Wait;
 
 /// How to run the loop.
 #[derive(Debug, Clone)]
@@ -64,7 +67,7 @@ pub struct LoopSpec {
     /// Faults to inject (none: the loop as it is, nothing checked per period).
     pub faults: Vec<Injection>,
     /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
-    /// simulated plant). See [`super::replay`].
+    /// simulated plant). See [`crate::runtime::capture::replay`].
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 
@@ -122,27 +125,6 @@ pub enum RunError {
     WorkerPanicked(usize),
 }
 
-/// The cores this process may run on (sorted ids), read once per process, before any thread is pinned:
-/// `core_affinity::get_core_ids` answers for the calling thread, so reading it again from a pinned thread
-/// would see one core.
-pub fn allowed_cores() -> Vec<usize> {
-    static ALLOWED: std::sync::OnceLock<Vec<usize>> = std::sync::OnceLock::new();
-    ALLOWED
-        .get_or_init(|| {
-            let mut ids: Vec<usize> = core_affinity::get_core_ids()
-                .unwrap_or_default()
-                .into_iter()
-                .map(|c| c.id)
-                .collect();
-            ids.sort_unstable();
-            if ids.is_empty() {
-                ids.push(0);
-            }
-            ids
-        })
-        .clone()
-}
-
 /// Runs the loop. `on_progress(periods_done)` is called from the calling thread a few times a second;
 /// `interrupt` set (e.g. by Ctrl-C) ends the run early and cleanly: every worker stops at the same period,
 /// is joined, and the metrics are still reported.
@@ -159,7 +141,7 @@ pub fn run_loop(
 }
 
 /// [`run_loop`], each stage pushing what it decided into its tap of `taps` (plant, encoder, control, dac;
-/// see [`super::record`]). The taps are dropped with the stages when the run ends, which tells the
+/// see [`crate::runtime::capture::record`]). The taps are dropped with the stages when the run ends, which tells the
 /// recorder draining them that the record is complete.
 ///
 /// # Errors
@@ -169,7 +151,7 @@ pub fn run_loop_recording(
     nodes: Nodes,
     mut on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
-    taps: Option<[super::record::Tap; 4]>,
+    taps: Option<[crate::runtime::capture::record::Tap; 4]>,
 ) -> Result<RunReport, RunError> {
     if spec.ts_ns == 0 {
         return Err(RunError::ZeroPeriod { ts_ns: spec.ts_ns });

@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use deltaloop::runtime::trace::TraceRow;
+use deltaloop::runtime::account::trace::TraceRow;
 use deltaloop::runtime::{run_loop, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 

@@ -1,16 +1,16 @@
 //! A board stage: one board (encoder, control or D/A) with its links, metrics and lifecycle, and what one
-//! period of it does in each time mode and policy (the rules are in [`super::timing`]).
+//! period of it does in each time mode and policy (the rules are in [`crate::runtime::time::timing`]).
 
 use deltaloop_channels::{Frame, RecvError, Rx, SendError, Tx};
 use deltaloop_nodes::node::{Node, Tick};
 
-use super::inject::{Alarms, Message, StageFaults, NOTICE_NS};
-use super::metrics::LatencyHist;
-use super::placement::NodeId;
-use super::record::{Ev, Sent, Tap};
-use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
-use super::timing::Timing;
-use super::{Mode, Policy};
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::capture::record::{Ev, Sent, Tap};
+use crate::runtime::faults::inject::{Alarms, Message, StageFaults, NOTICE_NS};
+use crate::runtime::placement::NodeId;
+use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
+use crate::runtime::time::timing::Timing;
+use crate::runtime::{Mode, Policy};
 
 /// A board with its input and output links.
 pub struct BoardStage<N: Node> {
@@ -69,7 +69,7 @@ impl<T: Copy> Received<T> {
 
 /// Where a board is in its lifecycle ([`Node`]: start, step, stop).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Phase {
+pub(crate) enum Phase {
     /// No input has come yet: the board has not been started.
     Waiting,
     /// Started on its first input, stepping.
@@ -80,8 +80,8 @@ pub(super) enum Phase {
 
 impl Phase {
     /// Steps `node` at `tick`, starting it first when `input` is the first it gets (the lifecycle of a
-    /// board, here and in [`super::replay`]); returns whether its output is fresh.
-    pub(super) fn step<N: Node>(
+    /// board, here and in [`crate::runtime::capture::replay`]); returns whether its output is fresh.
+    pub(crate) fn step<N: Node>(
         &mut self,
         node: &mut N,
         tick: Tick,
@@ -376,7 +376,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::clock::Clock;
+    use crate::runtime::time::clock::Clock;
     use crate::runtime::Overrun;
     use deltaloop_channels::{link, LinkKind};
     use deltaloop_nodes::boards::DacBoard;
@@ -393,7 +393,7 @@ mod tests {
             clock,
             t0_ns: clock.now_ns(),
             overrun: Overrun::CatchUp,
-            wait: crate::runtime::wait::Wait::Spin,
+            wait: crate::runtime::time::wait::Wait::Spin,
         };
         (t, clock, ts_ns)
     }

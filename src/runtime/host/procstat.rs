@@ -3,7 +3,7 @@
 //! reader returns what it could read (an absent or unreadable file gives an empty answer, never an error:
 //! containers and old kernels hide some of them).
 
-use super::causes::Rusage;
+use crate::runtime::account::causes::Rusage;
 use serde::Serialize;
 
 /// Sum over all lines of a per-CPU table (`/proc/interrupts`, `/proc/softirqs`): the header names the
@@ -144,7 +144,7 @@ pub struct CpuNoise {
     pub cpu: CoreCounters,
 }
 
-/// A worker's gaps by cause (see [`super::causes`]).
+/// A worker's gaps by cause (see [`crate::runtime::account::causes`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct GapsByCause {
     /// Gaps of the loop's own making.

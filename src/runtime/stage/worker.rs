@@ -1,17 +1,18 @@
 //! A worker: one thread, pinned to one core, stepping its stages cooperatively in data-flow order (the
-//! order [`Stages::lend`](super::stages::Stages::lend) hands them in), period after period, waiting for each
-//! release as its [`Wait`](super::wait::Wait) says (spinning by default).
+//! order [`Stages::lend`](crate::runtime::stage::ring::Stages::lend) hands them in), period after period, waiting for each
+//! release as its [`Wait`](crate::runtime::time::wait::Wait) says (spinning by default).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use super::causes::{GapLog, PeriodTimes, Rusage};
-use super::harden::RtThread;
-use super::metrics::LatencyHist;
-use super::placement::NodeId;
-use super::procstat::{SchedStat, ThreadCounters};
-use super::stages::{Stage, StageStop};
-use super::timing::Timing;
-use super::{Mode, Overrun};
+use crate::runtime::account::causes::{GapLog, PeriodTimes, Rusage};
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::host::harden::RtThread;
+use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
+use crate::runtime::placement::NodeId;
+use crate::runtime::stage::ring::Stage;
+use crate::runtime::stage::shared::StageStop;
+use crate::runtime::time::timing::Timing;
+use crate::runtime::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
 #[derive(Debug)]
@@ -24,7 +25,7 @@ pub struct Shared {
     /// progress, so that every worker, ahead or behind, ends at the same period.
     pub last_cycle: AtomicU64,
     /// Set when a worker's step panicked: the lockstep waits end, and every worker stops.
-    pub abort: super::stages::Abort,
+    pub abort: crate::runtime::stage::shared::Abort,
 }
 
 /// A step that panicked, as the worker caught it.
@@ -56,6 +57,10 @@ pub struct WorkerOutcome {
     /// statistics).
     pub thread: ThreadCounters,
     /// Why it stopped early, if it did.
+    #[expect(
+        dead_code,
+        reason = "nothing reports a worker's early stop yet (a peer gone in lockstep)"
+    )]
     pub stopped: Option<StageStop>,
     /// The step that panicked, if one did (the worker caught it and stopped).
     pub panic: Option<CaughtPanic>,
@@ -87,7 +92,7 @@ pub fn run(
     rt_priority: Option<i32>,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
-    let rt = rt_priority.map(super::harden::set_fifo_current);
+    let rt = rt_priority.map(crate::runtime::host::harden::set_fifo_current);
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
     let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
     let mut jitter = LatencyHist::new();
@@ -257,7 +262,7 @@ pub fn run(
 /// come); returns the instant it saw and the time spent working, ns.
 ///
 /// It spins, polling the stages. With a `sleep` or `hybrid` wait, the first turn that finds nothing to do
-/// sleeps to the wait's wake point ([`Wait::wake_ns`](super::wait::Wait::wake_ns)) once, then the
+/// sleeps to the wait's wake point ([`Wait::wake_ns`](crate::runtime::time::wait::Wait::wake_ns)) once, then the
 /// polling goes on to the release. A D/A value that comes while it sleeps is latched at the instant the
 /// D/A board sent it, as any value is (the plant integrates again from there), so sleeping changes when
 /// the plant's work is done, not what it computes.

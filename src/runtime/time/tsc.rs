@@ -194,7 +194,7 @@ pub struct TscCheck {
 pub fn check() -> &'static TscCheck {
     static CHECK: OnceLock<TscCheck> = OnceLock::new();
     CHECK.get_or_init(|| {
-        let cores = super::run::allowed_cores();
+        let cores = crate::runtime::host::cores::allowed_cores();
         let mut c = TscCheck {
             ticks_per_ns: f64::NAN,
             invariant: invariant(),
@@ -263,7 +263,7 @@ mod tests {
         assert!(b > a);
         let rate = ticks_per_ns(5);
         assert!((0.1..10.0).contains(&rate), "{rate} ticks/ns");
-        let last = *super::super::run::allowed_cores().last().unwrap();
+        let last = *crate::runtime::host::cores::allowed_cores().last().unwrap();
         let o = offset(last, last, 50, Duration::from_secs(5));
         assert!(o.lo <= 0 && 0 <= o.hi, "{o:?}");
         assert_eq!((o.violations, o.rounds), (0, 50));

@@ -14,7 +14,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::clock::Clock;
+use crate::runtime::time::clock::Clock;
 
 /// How to wait for a release.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -169,7 +169,7 @@ pub fn measure_margin_for_ns(period_ns: u64, fifo: Option<i32>) -> u64 {
         s.spawn(|| {
             if let Some(p) = fifo {
                 // refused: the workers' request will be refused as well, and this measures their policy
-                let _ = super::harden::set_fifo_current(p);
+                let _ = crate::runtime::host::harden::set_fifo_current(p);
             }
             measure_margin_ns(samples, period_ns, 0.99)
         })

@@ -1,47 +1,18 @@
 //! The four stages of a run: owned, typed, by node ([`Stages`]), and lent to the workers, each its share in
-//! data-flow order ([`Stage`]). What every stage shares: its counters, why it stops, the lockstep wait.
+//! data-flow order ([`Stage`]). What every stage shares (its counters, why it stops, the lockstep wait) is in
+//! [`super::shared`].
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-
-use deltaloop_channels::{Frame, Rx};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
 
-use super::board_stage::BoardStage;
-use super::metrics::LatencyHist;
-use super::placement::{NodeId, Placement, PlacementError};
-use super::plant_stage::PlantStage;
-use super::timing::Timing;
-use super::trace::Trace;
-use super::Policy;
-
-/// Counters of one stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct StageCounters {
-    /// Periods stepped.
-    pub steps: u64,
-    /// Periods whose input did not come by its deadline (the node stepped without it).
-    pub missed_inputs: u64,
-    /// Periods whose output was sent after the period's deadline.
-    pub overruns: u64,
-    /// Frames discarded unused: received for an older sample than expected (or held for a later period
-    /// the run did not reach).
-    pub stale: u64,
-    /// Samples a board never got (lost upstream) and skipped over to a newer one.
-    pub skipped_samples: u64,
-    /// Sends refused because the link was full.
-    pub full: u64,
-    /// The link's other end vanished.
-    pub disconnected: u64,
-}
-
-/// Why a stage could not go on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StageStop {
-    /// A peer stage is gone (its worker ended early); lockstep cannot go on without it.
-    PeerGone,
-}
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::trace::Trace;
+use crate::runtime::placement::{NodeId, Placement, PlacementError};
+use crate::runtime::stage::board::BoardStage;
+use crate::runtime::stage::plant::PlantStage;
+use crate::runtime::stage::shared::{Abort, StageCounters, StageStop};
+use crate::runtime::time::timing::Timing;
+use crate::runtime::Policy;
 
 /// The four stages of a run, by node. Each is boxed on its own and padded to whole cache-line pairs
 /// (`CachePadded`: 128-byte aligned and sized on x86_64), so that stages stepped by different workers do
@@ -67,13 +38,15 @@ pub fn padded<T>(stage: T) -> Padded<T> {
     Box::new(crossbeam::utils::CachePadded::new(stage))
 }
 
-/// A flag every stage of a run shares: set when a worker's step panicked, it ends the lockstep waits.
-pub type Abort = Arc<AtomicBool>;
-
 impl Stages {
     /// Gives every stage the run's abort flag and its faults (none: nothing to do, nothing checked).
-    pub fn arm(&mut self, abort: &Abort, faults: &[super::inject::Injection], t: &Timing) {
-        use super::inject::StageFaults;
+    pub fn arm(
+        &mut self,
+        abort: &Abort,
+        faults: &[crate::runtime::faults::inject::Injection],
+        t: &Timing,
+    ) {
+        use crate::runtime::faults::inject::StageFaults;
         let up = |n: NodeId| t.depth(NodeId::ALL[(n.index() + 3) % 4]);
         let f = |n: NodeId| StageFaults::for_node(n, faults, up(n), t.ts_ns);
         self.plant.abort = abort.clone();
@@ -84,16 +57,6 @@ impl Stages {
         self.control.faults = f(NodeId::Control);
         self.dac.abort = abort.clone();
         self.dac.faults = f(NodeId::Dac);
-    }
-
-    /// Each stage's faults, in data-flow order.
-    pub fn faults(&self) -> [Option<&super::inject::StageFaults>; 4] {
-        [
-            self.plant.faults.as_deref(),
-            self.encoder.faults.as_deref(),
-            self.control.faults.as_deref(),
-            self.dac.faults.as_deref(),
-        ]
     }
 
     /// Lends each worker of `placement` its stages, in data-flow order (plant, encoder, control, dac)
@@ -263,38 +226,3 @@ impl Stage<'_> {
         matches!(self, Stage::Plant(_)) || policy == Policy::Pipelined
     }
 }
-
-/// Spins until a frame comes; `None` once the sender is gone and the link is empty.
-///
-/// Lockstep has no deadlines, so after a while of spinning it yields the core (a system call, allowed here:
-/// lockstep is virtual time): on a machine with more runnable threads than cores the peer it waits for may
-/// be descheduled, and spinning would only hold it off.
-/// `abort` set (a worker's step panicked) ends the wait with `None` too: the peer will never send.
-pub(super) fn spin_recv_lockstep<T: Copy + Send + 'static>(
-    rx: &mut Rx<T>,
-    abort: &AtomicBool,
-) -> Option<Frame<T>> {
-    let mut spins: u32 = 0;
-    loop {
-        if let Some(f) = rx.try_recv() {
-            return Some(f);
-        }
-        spins = spins.saturating_add(1);
-        if spins.is_multiple_of(1024) {
-            if rx.is_abandoned() {
-                return rx.try_recv();
-            }
-            if abort.load(Ordering::Relaxed) {
-                return None;
-            }
-        }
-        if spins > LOCKSTEP_SPINS_BEFORE_YIELD {
-            std::thread::yield_now();
-        } else {
-            std::hint::spin_loop();
-        }
-    }
-}
-
-/// Spins of a lockstep wait before it starts yielding the core.
-const LOCKSTEP_SPINS_BEFORE_YIELD: u32 = 20_000;

@@ -27,7 +27,7 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::number::cut;
 use serde::Serialize;
 
-use super::placement::NodeId;
+use crate::runtime::placement::NodeId;
 
 /// The longest stall one injection may ask for, ns (1 s: ten times the drive's watchdog).
 pub const MAX_STALL_NS: u64 = 1_000_000_000;

@@ -8,10 +8,10 @@
 //! the plant integrates each interval `[t_{k-1}, t_k]` applying every latched value from its latch instant,
 //! then samples the encoders at `t_k`.
 
-use super::clock::Clock;
-use super::placement::NodeId;
-use super::wait::Wait;
-use super::{Mode, Overrun, Policy};
+use crate::runtime::placement::NodeId;
+use crate::runtime::time::clock::Clock;
+use crate::runtime::time::wait::Wait;
+use crate::runtime::{Mode, Overrun, Policy};
 
 /// Everything a stage needs to know about time, shared by all workers of a run.
 #[derive(Debug, Clone, Copy)]

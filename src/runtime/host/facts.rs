@@ -32,7 +32,7 @@ fn read_trim(path: &str) -> Option<String> {
 impl HostRt {
     /// Reads them.
     pub fn read() -> HostRt {
-        let cores = super::run::allowed_cores();
+        let cores = crate::runtime::host::cores::allowed_cores();
         let num = |p: &str| read_trim(p).and_then(|s| s.parse::<i64>().ok());
         let fair_server = {
             let v: Vec<(usize, u64, u64)> = cores

@@ -1,5 +1,5 @@
 //! What a run reports: the readable table and the JSON object of `deltaloop run` (gathered by
-//! [`super::run`] from the stages it ran).
+//! [`crate::runtime::run`] from the stages it ran).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -7,14 +7,14 @@ use std::fmt::Write as _;
 use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats};
 use serde::Serialize;
 
-use super::causes::MissesByCause;
-use super::host::HostRt;
-use super::metrics::Quantiles;
-use super::plant_stage::LatchCounters;
-use super::procstat::CpuNoise;
-use super::trace::Trace;
-use super::wait::WaitMode;
-use super::{Mode, Overrun, Policy};
+use crate::runtime::account::causes::MissesByCause;
+use crate::runtime::account::metrics::Quantiles;
+use crate::runtime::account::trace::Trace;
+use crate::runtime::host::facts::HostRt;
+use crate::runtime::host::procstat::CpuNoise;
+use crate::runtime::stage::plant::LatchCounters;
+use crate::runtime::time::wait::WaitMode;
+use crate::runtime::{Mode, Overrun, Policy};
 
 /// p50, p99, p99.9 and max of a node's compute time or a link's hop latency, ns, and how many values they
 /// are of. With no values (`count` 0) the four are 0 and mean nothing: tables print `-` for them.
@@ -190,7 +190,7 @@ pub struct RunReport {
     /// The hybrid wait's margin, ns (null for spin and sleep).
     pub wait_margin_ns: Option<u64>,
     /// The timebase the run released, stamped and slept on (`tsc` or `instant`, `--clock`).
-    pub clock: crate::runtime::clock::Timebase,
+    pub clock: crate::runtime::time::clock::Timebase,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods run (fewer than asked if interrupted).
@@ -234,9 +234,9 @@ pub struct RunReport {
     /// The control board's trip to its safe state (following error or counter jump), if it tripped.
     pub trip: Option<TripReport>,
     /// Steps that panicked, caught by their workers (the run stopped).
-    pub panics: Vec<super::inject::PanicReport>,
+    pub panics: Vec<crate::runtime::faults::inject::PanicReport>,
     /// The faults injected (`--inject`), and what the loop made of each.
-    pub injected: Vec<super::inject::InjectedReport>,
+    pub injected: Vec<crate::runtime::faults::inject::InjectedReport>,
     /// The core each node ran on (null when pinning failed).
     pub cores: BTreeMap<&'static str, Option<usize>>,
     /// The workers.

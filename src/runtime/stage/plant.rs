@@ -1,6 +1,6 @@
 //! The plant stage: the simulated robot with its links. Each period it integrates the interval that ended
 //! at the release with the D/A values latched in it, then samples the encoders (the rules are in
-//! [`super::timing`]); the physics, the schedule of integration pieces included, is the sim's
+//! [`crate::runtime::time::timing`]); the physics, the schedule of integration pieces included, is the sim's
 //! ([`DeltaPlant::advance_with_latches`], [`IntegrateAhead`]).
 //!
 //! In real time the plant integrates ahead: once it has sent the sample of `t_k` it begins the interval
@@ -14,13 +14,13 @@ use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
-use super::inject::{Event, StageFaults, NOTICE_NS};
-use super::metrics::LatencyHist;
-use super::placement::NodeId;
-use super::record::{Ev, Tap};
-use super::stages::{spin_recv_lockstep, Abort, StageCounters, StageStop};
-use super::timing::Timing;
-use super::Mode;
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::capture::record::{Ev, Tap};
+use crate::runtime::faults::inject::{Event, StageFaults, NOTICE_NS};
+use crate::runtime::placement::NodeId;
+use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
+use crate::runtime::time::timing::Timing;
+use crate::runtime::Mode;
 
 /// How many latched values the plant can hold pending within one interval.
 const PENDING: usize = 64;
@@ -84,7 +84,7 @@ pub struct PlantStage {
     /// Drive watchdog trips already logged.
     drive_trips_seen: u64,
     /// Controller-only mode: the raw counts of each sample, replayed instead of the plant's (nothing is
-    /// integrated; the D/A values are latched and counted as usual). See [`super::replay`].
+    /// integrated; the D/A values are latched and counted as usual). See [`crate::runtime::capture::replay`].
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
     /// Its tap of `run --record` (none: nothing recorded).
     pub rec: Option<Tap>,
@@ -202,10 +202,10 @@ impl PlantStage {
     }
 
     /// The same stage keeping a bit per sample for `samples` samples (allocated here, before the run): which
-    /// ones latched by their deadline, for the attribution of the others ([`super::causes`]).
+    /// ones latched by their deadline, for the attribution of the others ([`crate::runtime::account::causes`]).
     pub fn with_sample_log(mut self, samples: u64) -> Self {
         self.on_time_samples = vec![0; samples.div_ceil(64) as usize];
-        super::causes::touch_pages(&mut self.on_time_samples);
+        crate::runtime::account::causes::touch_pages(&mut self.on_time_samples);
         self
     }
 
@@ -606,8 +606,8 @@ impl PlantStage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::board_stage::BoardStage;
-    use crate::runtime::clock::Clock;
+    use crate::runtime::stage::board::BoardStage;
+    use crate::runtime::time::clock::Clock;
     use crate::runtime::{Overrun, Policy};
     use deltaloop_channels::{link, LinkKind};
     use deltaloop_nodes::boards::DacBoard;
@@ -642,7 +642,7 @@ mod tests {
             clock,
             t0_ns: clock.now_ns(),
             overrun: Overrun::CatchUp,
-            wait: crate::runtime::wait::Wait::Spin,
+            wait: crate::runtime::time::wait::Wait::Spin,
         };
         plant.period(0, &t, t.clock.now_ns()).unwrap();
         cmd_tx
@@ -681,7 +681,7 @@ mod tests {
             clock,
             t0_ns: 0,
             overrun: Overrun::CatchUp,
-            wait: crate::runtime::wait::Wait::Spin,
+            wait: crate::runtime::time::wait::Wait::Spin,
         };
         let codes = DacCodes {
             codes: [400, -300, 200],
@@ -715,7 +715,7 @@ mod integrate_ahead_tests {
     use deltaloop_sim::delta::{Configuration, DeltaParams};
 
     use super::*;
-    use crate::runtime::clock::Clock;
+    use crate::runtime::time::clock::Clock;
     use crate::runtime::{Overrun, Policy};
 
     const TS: u64 = 200_000;
@@ -733,7 +733,7 @@ mod integrate_ahead_tests {
             // Far in the future: latch instants are then set by the test, not by the clock.
             t0_ns: 1_000_000_000,
             overrun: Overrun::CatchUp,
-            wait: crate::runtime::wait::Wait::Spin,
+            wait: crate::runtime::time::wait::Wait::Spin,
         }
     }
 

@@ -36,7 +36,7 @@ pub const MAX_HEADER_BYTES: u32 = 1 << 20;
 pub const MAX_BLOCK_BYTES: u64 = 1 << 24;
 /// The most events a reader keeps decoded ahead of the replay, all sources together.
 pub const MAX_BUFFERED_EVENTS: usize = 1 << 22;
-/// Sources: the stages in data-flow order (plant, encoder, control, dac), as [`super::NodeId::index`].
+/// Sources: the stages in data-flow order (plant, encoder, control, dac), as [`crate::runtime::NodeId::index`].
 pub const SOURCES: usize = 4;
 const TRAILER: u8 = 0xFF;
 
@@ -765,7 +765,7 @@ impl Reader {
         v
     }
 
-    /// The next event of source `src` (a [`super::NodeId::index`]); `None` at its end.
+    /// The next event of source `src` (a [`crate::runtime::NodeId::index`]); `None` at its end.
     ///
     /// # Errors
     /// The file is truncated or corrupt (where, and the bound broken).
@@ -863,9 +863,9 @@ mod tests {
     /// the sim's schedule, stands where the stage stands, bit for bit.
     #[test]
     fn the_plants_record_replays_through_the_sims_schedule_bit_for_bit() {
-        use crate::runtime::clock::Clock;
-        use crate::runtime::plant_stage::PlantStage;
-        use crate::runtime::timing::Timing;
+        use crate::runtime::stage::plant::PlantStage;
+        use crate::runtime::time::clock::Clock;
+        use crate::runtime::time::timing::Timing;
         use crate::runtime::{Mode, Overrun, Policy};
         use deltaloop_channels::{link, LinkKind};
         use deltaloop_nodes::messages::{CountsSample, DacCodes};
@@ -883,7 +883,7 @@ mod tests {
             // far in the future: the latch instants are the test's, not the clock's
             t0_ns: 1_000_000_000,
             overrun: Overrun::Skip,
-            wait: crate::runtime::wait::Wait::Spin,
+            wait: crate::runtime::time::wait::Wait::Spin,
         };
         let (mut dac_tx, rx) = link::<DacCodes>(LinkKind::Rtrb, 64, "dac->plant");
         let (tx, _enc_rx) = link::<CountsSample>(LinkKind::Rtrb, 64, "plant->encoder");

@@ -17,10 +17,10 @@ use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
 use serde::Serialize;
 
-use super::board_stage::Phase;
-use super::record::{Ev, Outcome, Reader, Sent, Trailer};
-use super::run::Nodes;
-use super::trace::Trace;
+use crate::runtime::account::trace::Trace;
+use crate::runtime::capture::record::{Ev, Outcome, Reader, Sent, Trailer};
+use crate::runtime::run::Nodes;
+use crate::runtime::stage::board::Phase;
 
 /// The most latches one interval may hold in a record (real time redoes an interval per latch).
 pub const MAX_LATCHES_PER_INTERVAL: usize = 1 << 16;

@@ -8,8 +8,8 @@
 
 use serde::Serialize;
 
-use super::placement::NodeId;
-use super::{Policy, RunReport};
+use crate::runtime::placement::NodeId;
+use crate::runtime::{Policy, RunReport};
 
 /// One board's periods and frames.
 #[derive(Debug, Clone, Serialize, PartialEq, Eq)]

@@ -1,0 +1,3 @@
+//! Faults injected on purpose (`--inject`) and what the run observed of them.
+
+pub mod inject;
