@@ -7,7 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use deltaloop::cli::budget::{parse_loads, parse_sweep};
+use deltaloop::cli::budget::parse_sweep;
+use deltaloop::cli::flags::parse_loads;
 use deltaloop::cli::plant::CommandReader;
 use deltaloop::runtime::Placement;
 use deltaloop::scenario::Scenario;

@@ -116,7 +116,7 @@ fn a_run_whose_workers_sleep_between_periods_replays_bit_for_bit() {
         for placement in ["io-control", "split"] {
             let rec = d.join(format!("{policy}-{placement}.rec"));
             let mut a = args(Mode::Realtime, policy, placement, 6_000, &rec);
-            a.wait = deltaloop::cli::loops::WaitArgs {
+            a.wait = deltaloop::cli::flags::WaitArgs {
                 wait: Some(deltaloop::runtime::time::wait::WaitMode::Hybrid),
                 wait_margin_us: Some(20.0),
             };

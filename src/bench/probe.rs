@@ -275,7 +275,7 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
     s
 }
 
-/// How the measured loops run, the same for every probe of a benchmark (`cli::loops::LoopArgs` checked).
+/// How the measured loops run, the same for every probe of a benchmark (`cli::flags::LoopArgs` checked).
 #[derive(Debug, Clone)]
 pub struct RunSetup {
     /// Synthetic load per node (plant, encoder, control, dac), ns per step (0: none).

@@ -8,11 +8,10 @@ use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use deltaloop_channels::LinkKind;
 use deltaloop_nodes::number::short;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::min_ts::{run_min_ts, MinTsOptions};
 use crate::bench::search::SearchSpec;
-use crate::cli::loops::{seconds_to_ns, LoopArgs};
+use crate::cli::flags::{check_harden, seconds_to_ns, spinner, LoopArgs};
 
 /// `deltaloop bench`.
 #[derive(Debug, Args)]
@@ -128,7 +127,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
     }
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
-    crate::cli::budget::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
+    crate::cli::flags::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
         (cycles / 4).max(100)
     } else {
@@ -196,30 +195,6 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             a.noise_cores.clone()
         },
     })
-}
-
-/// Checks a `--harden` priority.
-///
-/// # Errors
-/// A priority outside 1..=99.
-pub fn check_harden(p: Option<i32>) -> Result<Option<i32>> {
-    if let Some(p) = p {
-        if !(1..=99).contains(&p) {
-            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
-        }
-    }
-    Ok(p)
-}
-
-/// A spinner showing the latest line.
-pub fn spinner() -> ProgressBar {
-    let bar = ProgressBar::new_spinner();
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
-            .expect("constant template"),
-    );
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    bar
 }
 
 /// Runs `deltaloop bench`.

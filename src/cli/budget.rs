@@ -9,7 +9,7 @@ use deltaloop_nodes::number::{cut, short};
 
 use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
 use crate::bench::search::SearchSpec;
-use crate::cli::loops::LoopArgs;
+use crate::cli::flags::{check_run_length, node_index, parse_ns, LoopArgs};
 
 /// Flags of `deltaloop budget`.
 #[derive(Debug, Args, Clone, Default)]
@@ -44,65 +44,6 @@ pub struct BudgetArgs {
     pub json: bool,
 }
 
-const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
-
-fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
-    NODES
-        .iter()
-        .position(|n| *n == name.trim())
-        .with_context(|| {
-            format!(
-                "{flag} '{}': unknown node '{}' (plant, encoder, control, dac)",
-                cut(item),
-                cut(name.trim())
-            )
-        })
-}
-
-fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
-    let ns = v.trim().parse::<u64>().with_context(|| {
-        format!(
-            "{flag} '{}': '{}' is not a whole number of ns >= 0",
-            cut(item),
-            cut(v.trim())
-        )
-    })?;
-    if ns > crate::scenario::MAX_LOAD_NS {
-        bail!(
-            "{flag} '{}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
-            cut(item),
-            crate::scenario::MAX_LOAD_NS
-        );
-    }
-    Ok(ns)
-}
-
-/// Parses `--load-ns` items into per-node loads (plant, encoder, control, dac), ns.
-///
-/// # Errors
-/// An item that is not NODE=NS, naming it.
-pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
-    let mut load = [0u64; 4];
-    let mut given: [Option<&str>; 4] = [None; 4];
-    for item in items {
-        let (node, ns) = item
-            .split_once('=')
-            .with_context(|| format!("--load-ns '{}' is not NODE=NS", cut(item)))?;
-        let i = node_index("--load-ns", item, node)?;
-        if let Some(first) = given[i] {
-            bail!(
-                "--load-ns '{}': {} is already loaded by '{}' (one --load-ns per node)",
-                cut(item),
-                NODES[i],
-                cut(first)
-            );
-        }
-        given[i] = Some(item);
-        load[i] = parse_ns("--load-ns", item, ns)?;
-    }
-    Ok(load)
-}
-
 /// Parses `--sweep-load NODE=V1,V2,...`.
 ///
 /// # Errors
@@ -122,34 +63,10 @@ pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
     Ok((i, v))
 }
 
-/// A run length flag within [100, [`crate::scenario::MAX_CYCLES`]] periods (`bench min-ts` and `budget`),
-/// whose run at `period_ns` (the longest period it runs at) lasts at most [`crate::bench::MAX_RUN_S`]:
-/// each flag within its own bound, `--cycles 1e9` at a 50 us period was a run of 14 h.
-///
-/// # Errors
-/// Out of either bound, naming the flags, the values and the bound.
-pub fn check_run_length(flag: &str, cycles: u64, period_flag: &str, period_ns: u64) -> Result<()> {
-    let max = crate::scenario::MAX_CYCLES;
-    if !(100..=max).contains(&cycles) {
-        bail!("{flag} {cycles} is out of range: it must be within [100, {max:e}] (periods of one run)");
-    }
-    let max_s = crate::bench::MAX_RUN_S;
-    let run_s = cycles as f64 * period_ns as f64 * 1e-9;
-    if run_s > max_s {
-        bail!(
-            "{flag} {cycles} at {period_flag} {} s is a run of {} s: it must be at most {max_s} s (1 h); \
-             fewer periods or a shorter period",
-            short(period_ns as f64 * 1e-9),
-            short(run_s)
-        );
-    }
-    Ok(())
-}
-
 /// Runs `deltaloop budget`.
 pub fn run(a: &BudgetArgs) -> Result<()> {
     let ts = a.ts.unwrap_or(20e-6);
-    let ts_ns = crate::cli::loops::seconds_to_ns("--ts", ts)?;
+    let ts_ns = crate::cli::flags::seconds_to_ns("--ts", ts)?;
     let cycles = a.cycles.unwrap_or(200_000);
     check_run_length("--cycles", cycles, "--ts", ts_ns)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
@@ -172,7 +89,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         }
     }
     let targets = loops.targets(&[link]);
-    let bar = super::bench::spinner();
+    let bar = crate::cli::flags::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
     if !a.no_breakdown {

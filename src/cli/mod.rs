@@ -23,9 +23,10 @@ macro_rules! outln {
 pub mod bench;
 pub mod budget;
 pub mod design;
+pub mod flags;
 pub mod joint;
-pub mod loops;
 pub mod margins;
+pub mod output;
 pub mod plant;
 pub mod replay;
 pub mod run;

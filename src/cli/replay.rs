@@ -13,7 +13,7 @@ use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 
-use super::run::{check_trace_and_out, interrupt_flag, stage_trace_and_out, RunArgs};
+use crate::cli::output::{check_trace_and_out, interrupt_flag, stage_trace_and_out, OutputPaths};
 
 /// The record's header for the effective scenario `s` (flags applied). A robot parameter file is named by
 /// its absolute path (the replay reads it again). Refuses faults a replay cannot reproduce: those that
@@ -192,21 +192,12 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     })
 }
 
-/// `deltaloop run --replay FILE [--trace F] [--out DIR] [--json]`.
+/// `deltaloop run --replay FILE [--trace F] [--out DIR] [--json]`: `args` are the paths of `--replay`,
+/// `--trace` and `--out` (`run` has refused every other flag), `json` is `--json`.
 ///
 /// # Errors
-/// Another flag given, a bad output path, a record refused, or a replay that differs from the record.
-pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
-    let bare = RunArgs {
-        replay: args.replay.clone(),
-        trace: args.trace.clone(),
-        out: args.out.clone(),
-        json: args.json,
-        ..RunArgs::default()
-    };
-    if format!("{bare:?}") != format!("{args:?}") {
-        bail!("--replay takes only --trace, --out and --json: the record holds the scenario and the flags");
-    }
+/// A bad output path, a record refused, or a replay that differs from the record.
+pub(crate) fn run(args: &OutputPaths, json: bool, path: &Path) -> Result<()> {
     let mut outputs = check_trace_and_out(args, None)?;
     let r = replay_file(path, args.trace.is_some() || args.out.is_some())?;
     if let Some(trace) = &r.trace {
@@ -223,7 +214,7 @@ pub fn run(args: &RunArgs, path: &Path) -> Result<()> {
         })?;
     }
     outputs.commit()?;
-    if args.json {
+    if json {
         outln!("{}", serde_json::to_string_pretty(&r.report)?)?;
     } else {
         outln!(

@@ -1,13 +1,11 @@
 //! `deltaloop run`: the partitioned loop against the simulated DELTA robot.
 
-use crate::cli::loops::WaitArgs;
-use std::path::{Path, PathBuf};
+use crate::cli::flags::WaitArgs;
+use std::path::PathBuf;
 
-use crate::files::OutputSet;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::OnceLock;
+use crate::cli::output::{check_trace_and_out, interrupt_flag, stage_trace_and_out, OutputPaths};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -229,7 +227,7 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         s.timing.drive_watchdog_ms = ms;
     }
     if !args.load_ns.is_empty() {
-        let [plant, encoder, control, dac] = crate::cli::budget::parse_loads(&args.load_ns)?;
+        let [plant, encoder, control, dac] = crate::cli::flags::parse_loads(&args.load_ns)?;
         s.load_ns = crate::scenario::LoadSection {
             plant,
             encoder,
@@ -254,15 +252,29 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if args.max_motor_speed.is_some() {
         s.faults.max_motor_speed_rad_s = args.max_motor_speed;
     }
-    if let Some(p) = args.harden {
-        if !(1..=99).contains(&p) {
-            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
-        }
-    }
+    crate::cli::flags::check_harden(args.harden)?;
     Ok(())
 }
 
 impl RunArgs {
+    /// The paths this run reads and writes, for the output checks that `run --replay` shares.
+    pub(crate) fn output_paths(&self) -> OutputPaths {
+        OutputPaths {
+            scenario: self.scenario.clone(),
+            config: self.config.clone(),
+            replay: self.replay.clone(),
+            plant_replay: match &self.plant {
+                Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p)) => {
+                    Some(p.clone())
+                }
+                _ => None,
+            },
+            record: self.record.clone(),
+            trace: self.trace.clone(),
+            out: self.out.clone(),
+        }
+    }
+
     /// The main job's real-time setup wherever these flags leave it open (the main job and `soak`):
     /// SCHED_FIFO at [`MAIN_JOB_FIFO_PRIORITY`] and mlockall (unless `harden` is false), `--overrun skip`,
     /// and `--wait hybrid` with its margin measured at the start. The hybrid wait keeps SCHED_FIFO workers
@@ -303,17 +315,6 @@ fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
         _ => None,
     };
     flag.map_or_else(|| format!("{key} = "), |f| format!("{f} "))
-}
-
-static INTERRUPT: AtomicBool = AtomicBool::new(false);
-static HANDLER: OnceLock<()> = OnceLock::new();
-
-/// Installs the Ctrl-C handler once: it asks the running loop to stop cleanly.
-pub fn interrupt_flag() -> &'static AtomicBool {
-    HANDLER.get_or_init(|| {
-        let _ = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed));
-    });
-    &INTERRUPT
 }
 
 /// A run the user interrupted (Ctrl-C, SIGINT: [`interrupt_flag`]) before its last period: it did not do
@@ -389,7 +390,7 @@ pub fn execute_scenario(
     // every output path is checked before the run: a bad one costs nothing; all outputs or none (a
     // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
-    let mut outputs = check_trace_and_out(args, params.as_deref())?;
+    let mut outputs = check_trace_and_out(&args.output_paths(), params.as_deref())?;
     if let (Some(_), Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p))) =
         (&args.record, &args.plant)
     {
@@ -450,7 +451,7 @@ pub fn execute_scenario(
     };
     bar.finish_and_clear();
     if let Some(trace) = &report.trace {
-        stage_trace_and_out(args, &mut outputs, trace, &report, || {
+        stage_trace_and_out(&args.output_paths(), &mut outputs, trace, &report, || {
             let title = format!(
                 "{}: {} {} {}, Ts = {:.1} us",
                 s.name,
@@ -464,96 +465,6 @@ pub fn execute_scenario(
     }
     outputs.commit()?;
     Ok((report, built.laws))
-}
-
-/// Checks the paths `--record FILE`, `--trace FILE` and `--out DIR` will write (creating the folder),
-/// before the run: a bad one costs nothing, no two of them may be the same file (the later would
-/// replace the earlier: a record lost under its own trace, say), and none may be a file the run reads
-/// (`--scenario`, `--config` or the scenario's `robot.params_file` as `params_file`, `--replay`,
-/// `--plant replay:FILE`). Returns the (empty) set the outputs go into, holding the `--out` folder's
-/// lock ([`OutputSet::lock_folder`]) from now until it is committed or dropped.
-///
-/// # Errors
-/// A path that cannot be written, a folder that cannot be created or is locked by another deltaloop,
-/// or two outputs on one file or an output on an input, naming the flags.
-pub(crate) fn check_trace_and_out(args: &RunArgs, params_file: Option<&Path>) -> Result<OutputSet> {
-    let mut inputs: Vec<(&str, PathBuf)> = Vec::new();
-    let named = [
-        ("--scenario", args.scenario.clone()),
-        ("--config", args.config.clone()),
-        ("robot.params_file", params_file.map(Path::to_path_buf)),
-        ("--replay", args.replay.clone()),
-        (
-            "--plant replay:",
-            match &args.plant {
-                Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p)) => {
-                    Some(p.clone())
-                }
-                _ => None,
-            },
-        ),
-    ];
-    for (flag, path) in named {
-        if let Some(p) = path {
-            inputs.push((flag, p));
-        }
-    }
-    let mut outputs: Vec<(&str, PathBuf)> = Vec::new();
-    if let Some(path) = &args.record {
-        outputs.push(("--record", path.clone()));
-    }
-    if let Some(path) = &args.trace {
-        outputs.push(("--trace", path.clone()));
-    }
-    let mut set = OutputSet::new();
-    if let Some(dir) = &args.out {
-        set.lock_folder("--out", dir)?;
-        for name in OUT_FILES {
-            outputs.push(("--out", dir.join(name)));
-        }
-    }
-    crate::files::check_output_paths(&outputs, &inputs)?;
-    Ok(set)
-}
-
-/// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the
-/// tracking plot and `report` as report.json. `plot` gives the plot's encoder counts per motor radian and
-/// its title; it is asked only for the folder.
-///
-/// # Errors
-/// A trace that does not format, a plot that does not render, or a file that cannot be staged.
-pub(crate) fn stage_trace_and_out(
-    args: &RunArgs,
-    outputs: &mut OutputSet,
-    trace: &crate::runtime::account::trace::Trace,
-    report: &impl serde::Serialize,
-    plot: impl FnOnce() -> Result<(f64, String)>,
-) -> Result<()> {
-    let csv = trace_csv(trace)?;
-    if let Some(path) = &args.trace {
-        outputs.add(path, &csv).context("--trace")?;
-    }
-    if let Some(dir) = &args.out {
-        outputs.add(&dir.join("trace.csv"), &csv)?;
-        let (counts_per_rad, title) = plot()?;
-        let svg = crate::plot::trace::render(&trace.rows, counts_per_rad, &title)?;
-        outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
-        outputs.add(
-            &dir.join("report.json"),
-            serde_json::to_string_pretty(report)?.as_bytes(),
-        )?;
-    }
-    Ok(())
-}
-
-/// What `--out DIR` writes into its folder.
-pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
-
-/// The trace as CSV: one row per control period, motor side.
-pub(crate) fn trace_csv(trace: &crate::runtime::account::trace::Trace) -> Result<Vec<u8>> {
-    trace
-        .to_csv()
-        .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
 }
 
 /// Why a finished run counts as failed, if it does (the first cause): a worker panicked, no period met
@@ -617,7 +528,17 @@ pub fn failure(report: &RunReport) -> Option<String> {
 /// Runs `deltaloop run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(path) = &args.replay {
-        return crate::cli::replay::run(args, path);
+        let bare = RunArgs {
+            replay: args.replay.clone(),
+            trace: args.trace.clone(),
+            out: args.out.clone(),
+            json: args.json,
+            ..RunArgs::default()
+        };
+        if format!("{bare:?}") != format!("{args:?}") {
+            bail!("--replay takes only --trace, --out and --json: the record holds the scenario and the flags");
+        }
+        return crate::cli::replay::run(&args.output_paths(), args.json, path);
     }
     let (report, laws) = execute(args)?;
     if args.json {
@@ -662,7 +583,13 @@ mod tests {
         s.timing.mode = Mode::Lockstep;
         s.timing.cycles = 200;
         let built = s.build(false, None).unwrap();
-        let ok = run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).unwrap();
+        let ok = run_loop(
+            &built.spec,
+            built.nodes,
+            |_| {},
+            &std::sync::atomic::AtomicBool::new(false),
+        )
+        .unwrap();
         assert!(ok.deadlines_checked > 0 && ok.deadline_misses == 0);
         assert_eq!(failure(&ok), None);
         let with = |checked: u64, missed: u64, latched: u64| {

@@ -1,11 +1,13 @@
 //! The flags `deltaloop bench min-ts` and `deltaloop budget` share: which loops they measure (placements,
 //! policies, the plain baseline, where the encoder counts come from) and how the measured threads run
-//! (synthetic load, SCHED_FIFO, the wait).
+//! (synthetic load, SCHED_FIFO, the wait); and the checks of flags that several commands take (`--load-ns`,
+//! `--harden`, run lengths, seconds to nanoseconds) and their progress spinner.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
-use deltaloop_nodes::number::short;
+use deltaloop_nodes::number::{cut, short};
+use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::probe::{RunSetup, Target};
 use crate::runtime::capture::counts_replay::{PlantSource, Replay};
@@ -81,9 +83,9 @@ impl LoopArgs {
     /// margin outside [0, 1e6] us, or a replay file that cannot be used: the message names the value.
     pub fn check(&self) -> Result<Loops> {
         let (placements, policies) = two_core_targets(&self.placements, &self.policies)?;
-        let load_ns = crate::cli::budget::parse_loads(&self.load_ns)?;
+        let load_ns = parse_loads(&self.load_ns)?;
         let replay = load_replay(self.plant.as_ref())?;
-        let harden = crate::cli::bench::check_harden(self.harden)?;
+        let harden = check_harden(self.harden)?;
         let wait = wait_from_flags(self.wait.wait, self.wait.wait_margin_us, harden)?;
         Ok(Loops {
             plain: !self.no_plain && replay.is_none(),
@@ -193,4 +195,111 @@ pub fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
         );
     }
     Ok((v * 1e9).round() as u64)
+}
+
+pub(crate) const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
+
+pub(crate) fn node_index(flag: &str, item: &str, name: &str) -> Result<usize> {
+    NODES
+        .iter()
+        .position(|n| *n == name.trim())
+        .with_context(|| {
+            format!(
+                "{flag} '{}': unknown node '{}' (plant, encoder, control, dac)",
+                cut(item),
+                cut(name.trim())
+            )
+        })
+}
+
+pub(crate) fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
+    let ns = v.trim().parse::<u64>().with_context(|| {
+        format!(
+            "{flag} '{}': '{}' is not a whole number of ns >= 0",
+            cut(item),
+            cut(v.trim())
+        )
+    })?;
+    if ns > crate::scenario::MAX_LOAD_NS {
+        bail!(
+            "{flag} '{}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
+            cut(item),
+            crate::scenario::MAX_LOAD_NS
+        );
+    }
+    Ok(ns)
+}
+
+/// Parses `--load-ns` items into per-node loads (plant, encoder, control, dac), ns.
+///
+/// # Errors
+/// An item that is not NODE=NS, naming it.
+pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
+    let mut load = [0u64; 4];
+    let mut given: [Option<&str>; 4] = [None; 4];
+    for item in items {
+        let (node, ns) = item
+            .split_once('=')
+            .with_context(|| format!("--load-ns '{}' is not NODE=NS", cut(item)))?;
+        let i = node_index("--load-ns", item, node)?;
+        if let Some(first) = given[i] {
+            bail!(
+                "--load-ns '{}': {} is already loaded by '{}' (one --load-ns per node)",
+                cut(item),
+                NODES[i],
+                cut(first)
+            );
+        }
+        given[i] = Some(item);
+        load[i] = parse_ns("--load-ns", item, ns)?;
+    }
+    Ok(load)
+}
+
+/// A run length flag within [100, [`crate::scenario::MAX_CYCLES`]] periods (`bench min-ts` and `budget`),
+/// whose run at `period_ns` (the longest period it runs at) lasts at most [`crate::bench::MAX_RUN_S`]:
+/// each flag within its own bound, `--cycles 1e9` at a 50 us period was a run of 14 h.
+///
+/// # Errors
+/// Out of either bound, naming the flags, the values and the bound.
+pub fn check_run_length(flag: &str, cycles: u64, period_flag: &str, period_ns: u64) -> Result<()> {
+    let max = crate::scenario::MAX_CYCLES;
+    if !(100..=max).contains(&cycles) {
+        bail!("{flag} {cycles} is out of range: it must be within [100, {max:e}] (periods of one run)");
+    }
+    let max_s = crate::bench::MAX_RUN_S;
+    let run_s = cycles as f64 * period_ns as f64 * 1e-9;
+    if run_s > max_s {
+        bail!(
+            "{flag} {cycles} at {period_flag} {} s is a run of {} s: it must be at most {max_s} s (1 h); \
+             fewer periods or a shorter period",
+            short(period_ns as f64 * 1e-9),
+            short(run_s)
+        );
+    }
+    Ok(())
+}
+
+/// Checks a `--harden` priority.
+///
+/// # Errors
+/// A priority outside 1..=99.
+pub fn check_harden(p: Option<i32>) -> Result<Option<i32>> {
+    if let Some(p) = p {
+        if !(1..=99).contains(&p) {
+            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
+        }
+    }
+    Ok(p)
+}
+
+/// A spinner showing the latest line.
+pub fn spinner() -> ProgressBar {
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+            .expect("constant template"),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
 }

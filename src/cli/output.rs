@@ -1,0 +1,126 @@
+//! What `run` and `run --replay` share: the Ctrl-C flag, and the checking and staging of `--record`,
+//! `--trace` and `--out` (the trace as CSV, the tracking plot, the report).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
+
+use anyhow::{Context, Result};
+
+use crate::files::OutputSet;
+
+/// The paths a run reads and writes, as far as its outputs are concerned: what [`check_trace_and_out`]
+/// checks and [`stage_trace_and_out`] writes (from `run`'s flags, or `run --replay`'s).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct OutputPaths {
+    /// `--scenario FILE`.
+    pub scenario: Option<PathBuf>,
+    /// `--config FILE`.
+    pub config: Option<PathBuf>,
+    /// `--replay FILE`.
+    pub replay: Option<PathBuf>,
+    /// The file of `--plant replay:FILE`.
+    pub plant_replay: Option<PathBuf>,
+    /// `--record FILE`.
+    pub record: Option<PathBuf>,
+    /// `--trace FILE`.
+    pub trace: Option<PathBuf>,
+    /// `--out DIR`.
+    pub out: Option<PathBuf>,
+}
+
+static INTERRUPT: AtomicBool = AtomicBool::new(false);
+static HANDLER: OnceLock<()> = OnceLock::new();
+
+/// Installs the Ctrl-C handler once: it asks the running loop to stop cleanly.
+pub fn interrupt_flag() -> &'static AtomicBool {
+    HANDLER.get_or_init(|| {
+        let _ = ctrlc::set_handler(|| INTERRUPT.store(true, Ordering::Relaxed));
+    });
+    &INTERRUPT
+}
+
+/// Checks the paths `--record FILE`, `--trace FILE` and `--out DIR` will write (creating the folder),
+/// before the run: a bad one costs nothing, no two of them may be the same file (the later would
+/// replace the earlier: a record lost under its own trace, say), and none may be a file the run reads
+/// (`--scenario`, `--config` or the scenario's `robot.params_file` as `params_file`, `--replay`,
+/// `--plant replay:FILE`). Returns the (empty) set the outputs go into, holding the `--out` folder's
+/// lock ([`OutputSet::lock_folder`]) from now until it is committed or dropped.
+///
+/// # Errors
+/// A path that cannot be written, a folder that cannot be created or is locked by another deltaloop,
+/// or two outputs on one file or an output on an input, naming the flags.
+pub(crate) fn check_trace_and_out(
+    args: &OutputPaths,
+    params_file: Option<&Path>,
+) -> Result<OutputSet> {
+    let mut inputs: Vec<(&str, PathBuf)> = Vec::new();
+    let named = [
+        ("--scenario", args.scenario.clone()),
+        ("--config", args.config.clone()),
+        ("robot.params_file", params_file.map(Path::to_path_buf)),
+        ("--replay", args.replay.clone()),
+        ("--plant replay:", args.plant_replay.clone()),
+    ];
+    for (flag, path) in named {
+        if let Some(p) = path {
+            inputs.push((flag, p));
+        }
+    }
+    let mut outputs: Vec<(&str, PathBuf)> = Vec::new();
+    if let Some(path) = &args.record {
+        outputs.push(("--record", path.clone()));
+    }
+    if let Some(path) = &args.trace {
+        outputs.push(("--trace", path.clone()));
+    }
+    let mut set = OutputSet::new();
+    if let Some(dir) = &args.out {
+        set.lock_folder("--out", dir)?;
+        for name in OUT_FILES {
+            outputs.push(("--out", dir.join(name)));
+        }
+    }
+    crate::files::check_output_paths(&outputs, &inputs)?;
+    Ok(set)
+}
+
+/// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the
+/// tracking plot and `report` as report.json. `plot` gives the plot's encoder counts per motor radian and
+/// its title; it is asked only for the folder.
+///
+/// # Errors
+/// A trace that does not format, a plot that does not render, or a file that cannot be staged.
+pub(crate) fn stage_trace_and_out(
+    args: &OutputPaths,
+    outputs: &mut OutputSet,
+    trace: &crate::runtime::account::trace::Trace,
+    report: &impl serde::Serialize,
+    plot: impl FnOnce() -> Result<(f64, String)>,
+) -> Result<()> {
+    let csv = trace_csv(trace)?;
+    if let Some(path) = &args.trace {
+        outputs.add(path, &csv).context("--trace")?;
+    }
+    if let Some(dir) = &args.out {
+        outputs.add(&dir.join("trace.csv"), &csv)?;
+        let (counts_per_rad, title) = plot()?;
+        let svg = crate::plot::trace::render(&trace.rows, counts_per_rad, &title)?;
+        outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
+        outputs.add(
+            &dir.join("report.json"),
+            serde_json::to_string_pretty(report)?.as_bytes(),
+        )?;
+    }
+    Ok(())
+}
+
+/// What `--out DIR` writes into its folder.
+pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
+
+/// The trace as CSV: one row per control period, motor side.
+pub(crate) fn trace_csv(trace: &crate::runtime::account::trace::Trace) -> Result<Vec<u8>> {
+    trace
+        .to_csv()
+        .map_err(|e| anyhow::anyhow!("trace CSV: {e}"))
+}
