@@ -6,21 +6,26 @@
 //! * [`kinematics`]: closed-form inverse kinematics, forward kinematics, Jacobian, velocity-product term.
 //! * [`dynamics`]: the reduced rigid-body model `B(q) q'' + n(q, q') = tau` (eq. 1), sole arm or whole robot.
 //! * [`plant`]: [`DeltaPlant`], the sampled plant: D/A codes or volts in, encoder counts out, RK4 between.
+//! * [`interval`]: a sampling interval and a D/A latch inside it.
 //! * [`schedule`]: the integration pieces of a sampling interval with its D/A latches, and integrate-ahead.
 //!
 //! See `docs/delta-robot.md` for the model, its units and how to check it against another simulator.
 
 pub mod dynamics;
+pub mod interval;
 pub mod kinematics;
 pub mod params;
 pub mod plant;
 pub mod schedule;
 
 pub use dynamics::{Configuration, Model};
+pub use interval::{Interval, Latch};
 pub use kinematics::{KinError, Kinematics};
 pub use params::{DeltaParams, ParamError};
-pub use plant::{DeltaPlant, PlantFault, SimError, DEFAULT_SUBSTEPS, SHORT_PIECE_DIVISOR};
-pub use schedule::{Checkpoint, IntegrateAhead, Interval, Latch};
+pub use plant::{
+    Checkpoint, DeltaPlant, PlantFault, SimError, DEFAULT_SUBSTEPS, SHORT_PIECE_DIVISOR,
+};
+pub use schedule::IntegrateAhead;
 
 #[cfg(test)]
 mod tests;

@@ -6,9 +6,9 @@
 use nalgebra::Vector3;
 
 use super::dynamics::{Accel, Configuration, Model, StagePositions};
+use super::interval::{Interval, Latch};
 use super::kinematics::{sin_cos, sin_cos_near_lanes, KinError, L4};
 use super::params::{DeltaParams, DerivedDrive, ParamError};
-use super::schedule::{Checkpoint, Interval, Latch};
 use crate::dac::{Dac, DacError};
 use crate::encoder::{Encoder, EncoderError};
 use crate::friction::{SlipState, Stiction};
@@ -114,6 +114,11 @@ fn stop_position(q0: f64, v0: f64, v1: f64, h: f64) -> f64 {
     };
     q0 + 0.5 * v0 * fraction * h
 }
+
+/// The integrated state of a plant (joint state, stick/slip states, held command, time, fault), to restore
+/// it later. The plant's counters (saturations, non-finite commands) are not part of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Checkpoint(pub(crate) StateParts);
 
 /// What a [`Checkpoint`] saves.
 #[derive(Debug, Clone, Copy, PartialEq)]

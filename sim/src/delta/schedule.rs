@@ -16,49 +16,8 @@
 //! A latch with no substep split (at the interval's start, as in lockstep) gives exactly
 //! `latch_dac_codes` followed by `advance(period)`.
 
-use super::plant::DeltaPlant;
-
-/// One sampling interval: `periods` periods of `period_ns` from `start_ns` (ns, in the loop's time base).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Interval {
-    /// Its start (the sampling instant it follows), ns.
-    pub start_ns: u64,
-    /// How many sampling periods it spans (1, or more after skipped periods).
-    pub periods: u64,
-    /// The sampling period, ns.
-    pub period_ns: u64,
-}
-
-impl Interval {
-    /// The interval of one period `period_ns` from `start_ns`.
-    pub fn one(start_ns: u64, period_ns: u64) -> Interval {
-        Interval {
-            start_ns,
-            periods: 1,
-            period_ns,
-        }
-    }
-
-    /// Its length, ns.
-    pub fn span_ns(&self) -> u64 {
-        self.periods.saturating_mul(self.period_ns)
-    }
-
-    /// Its end (the next sampling instant), ns.
-    pub fn end_ns(&self) -> u64 {
-        self.start_ns.saturating_add(self.span_ns())
-    }
-}
-
-/// A D/A value reaching the amplifiers: its codes and the instant they are latched (ns, same time base as
-/// the [`Interval`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Latch {
-    /// The instant of the latch, ns.
-    pub at_ns: u64,
-    /// The D/A codes (saturated by the D/A model when applied).
-    pub codes: [i32; 3],
-}
+use super::interval::{Interval, Latch};
+use super::plant::{Checkpoint, DeltaPlant};
 
 /// Integrate-ahead over one interval. [`IntegrateAhead::latch`] integrates from the last latch (or the
 /// interval's start) to this one with the value held until then, saves the state there, latches, and
@@ -72,11 +31,6 @@ pub struct IntegrateAhead {
     base_ns: u64,
     integrated: bool,
 }
-
-/// The integrated state of a plant (joint state, stick/slip states, held command, time, fault), to restore
-/// it later. The plant's counters (saturations, non-finite commands) are not part of it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Checkpoint(pub(crate) super::plant::StateParts);
 
 impl IntegrateAhead {
     /// Starts the interval with the plant as it is (at the interval's start).

@@ -619,7 +619,8 @@ fn the_angle_sum_in_lanes_is_the_per_chain_one_bit_for_bit() {
 
 // ---- The 3x3 step against the reference step, and the schedule of integration pieces ----
 
-use super::schedule::{IntegrateAhead, Interval, Latch};
+use super::interval::{Interval, Latch};
+use super::schedule::IntegrateAhead;
 use crate::friction::{SlipState, Stiction};
 
 /// Runs `periods` periods of `ts` on two copies of `plant` (the 3x3 step and the reference step), calling
