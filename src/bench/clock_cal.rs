@@ -1,6 +1,6 @@
 //! The clock against the TSC (issue 9, section 4), for the machine block of `bench min-ts` and `budget`:
 //! what one `Instant::now` costs, what a TSC read costs (bare `rdtsc` and `lfence; rdtsc`), the runtime's
-//! verdict on the TSC ([`crate::runtime::time::tsc::check`]: invariant, the rate, the cores' agreement) and the
+//! verdict on the TSC (`crate::runtime::time::tsc::check`: invariant, the rate, the cores' agreement) and the
 //! timebase the loops of this process use.
 
 use std::time::Instant;

@@ -20,7 +20,7 @@ pub struct PlainRtReport {
     pub cycles: u64,
     /// Periods whose D/A value was latched after the period's end (the next release).
     pub deadline_misses: u64,
-    /// The misses by cause (see [`crate::runtime::account::causes`]).
+    /// The misses by cause (see `crate::runtime::account::causes`).
     pub misses_by_cause: MissesByCause,
     /// `deadline_misses / cycles`.
     pub miss_ratio: f64,

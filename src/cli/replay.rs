@@ -1,5 +1,5 @@
 //! `run --record FILE` and `run --replay FILE` (the format and the replay are in
-//! [`crate::runtime::capture::record`] and [`crate::runtime::capture::replay`]).
+//! [`crate::runtime::capture::record`] and `crate::runtime::capture::replay`).
 
 use std::io::Write;
 use std::path::Path;
@@ -155,7 +155,7 @@ pub struct Replayed {
 /// version).
 ///
 /// # Errors
-/// As [`Reader::open`], [`Reader::validate`] and [`crate::runtime::capture::replay::replay`].
+/// As [`Reader::open`], [`Reader::validate`] and `crate::runtime::capture::replay::replay`.
 pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     let trailer = Reader::open(path)?.validate()?;
     let rd = Reader::open(path)?;

@@ -5,7 +5,7 @@
 //! - [`frequency`]: the three panels of the paper's Fig. 5 (Nichols, closed-loop Bode);
 //! - [`joint`]: Fig. 6 (a)-(d), the single-joint study;
 //! - [`study`]: the cycle-time studies (section V panels, XR_max and error against Ts, robustness);
-//! - [`bench`]: the benchmark's CSV and SVG files.
+//! - [`mod@bench`]: the benchmark's CSV and SVG files.
 
 pub mod bench;
 pub mod chart;

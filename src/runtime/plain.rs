@@ -24,7 +24,7 @@ pub struct PlainResult {
 }
 
 /// Runs `cycles` periods of `ts_ns` with the semantics of the lockstep runtime under `policy` (see
-/// [`crate::runtime::time::timing`]): chained, each sample goes through encoder, control and D/A in its own period and its D/A value
+/// `crate::runtime::time::timing`): chained, each sample goes through encoder, control and D/A in its own period and its D/A value
 /// drives the interval that follows; pipelined, each board takes its upstream's output of the previous period.
 pub fn run_plain(
     mut nodes: Nodes,

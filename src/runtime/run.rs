@@ -67,7 +67,7 @@ pub struct LoopSpec {
     /// Faults to inject (none: the loop as it is, nothing checked per period).
     pub faults: Vec<Injection>,
     /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
-    /// simulated plant). See [`crate::runtime::capture::replay`].
+    /// simulated plant). See `crate::runtime::capture::replay`.
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
 }
 

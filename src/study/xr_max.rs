@@ -1,6 +1,6 @@
 //! `deltaloop study xr-max`: for each sampling time, policy (or command delay) and configuration, the
 //! largest XR at which the simulated loop stays stable in the time domain (the criterion of
-//! [`super::criterion`]), to 2 %, beside the linear prediction and the paper's value.
+//! [`super::instability`]), to 2 %, beside the linear prediction and the paper's value.
 //!
 //! The search of one point: P-P-PI with every feedforward term, joint 1 moving 5000 counts in 0.075 s (the
 //! section V move), 0.3 s of loop time. Start at XR 5 (just above the design minimum `wn^2/km` = 4.71);

@@ -1,14 +1,14 @@
 //! The account of a run: latency histograms, the cause of every miss, the ledger of every sample, the
 //! per-period trace, and the run's report gathered from them.
 //!
-//! - [`metrics`]: fixed-bound histograms recorded without allocation, and their summaries;
-//! - [`causes`]: gaps seen by the workers joined with the kernel's counters, a cause per miss;
+//! - `metrics`: fixed-bound histograms recorded without allocation, and their summaries;
+//! - `causes`: gaps seen by the workers joined with the kernel's counters, a cause per miss;
 //! - [`ledger`]: every sample accounted for, board by board and link by link;
 //! - [`trace`]: the per-period trace the control stage writes;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
 
-pub mod causes;
+pub(crate) mod causes;
 pub mod ledger;
-pub mod metrics;
+pub(crate) mod metrics;
 pub mod run_report;
 pub mod trace;

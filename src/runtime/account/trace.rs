@@ -49,7 +49,7 @@ pub struct Trace {
 impl Trace {
     /// The trace as CSV, one row per control period, motor side: `period`, `t_s`, `q_ref1_rad` ..
     /// `q_ref3_rad`, `q1_rad` .. `q3_rad`, `u1_v` .. `u3_v` (what `deltaloop run --trace` writes, and what
-    /// `--plant replay:FILE` reads back, [`crate::runtime::capture::replay`]).
+    /// `--plant replay:FILE` reads back, `crate::runtime::capture::replay`).
     ///
     /// # Errors
     /// The CSV writer fails (it writes to memory: only on a bug).

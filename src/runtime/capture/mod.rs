@@ -2,9 +2,9 @@
 //! virtual time (`--replay`), and controller-only runs on recorded encoder counts (`--plant replay:FILE`).
 //!
 //! - [`record`]: the taps at the stages' boundaries, the file format and its reader;
-//! - [`replay`]: the recorded run again, from its decisions alone;
+//! - `replay`: the recorded run again, from its decisions alone;
 //! - [`counts_replay`]: recorded counts fed to the boards.
 
 pub mod counts_replay;
 pub mod record;
-pub mod replay;
+pub(crate) mod replay;

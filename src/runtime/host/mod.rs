@@ -2,11 +2,11 @@
 //! (read, never changed), the optional hardening, and the kernel's per-CPU counters around a run.
 //!
 //! - [`cores`]: the allowed cores, read once per process;
-//! - [`facts`]: the kernel's guards on real-time threads (throttling, timer slack...);
-//! - [`harden`]: `mlockall` and `SCHED_FIFO`;
-//! - [`procstat`]: `/proc/interrupts`, `/proc/softirqs`, `/proc/stat` and thread counters, before and after.
+//! - `facts`: the kernel's guards on real-time threads (throttling, timer slack...);
+//! - `harden`: `mlockall` and `SCHED_FIFO`;
+//! - `procstat`: `/proc/interrupts`, `/proc/softirqs`, `/proc/stat` and thread counters, before and after.
 
 pub mod cores;
-pub mod facts;
-pub mod harden;
-pub mod procstat;
+pub(crate) mod facts;
+pub(crate) mod harden;
+pub(crate) mod procstat;

@@ -2,7 +2,7 @@
 //! instants passed in.
 //!
 //! One timebase per process, chosen once ([`select`], the `--clock` flag): the TSC where it is sound (see
-//! [`crate::runtime::time::tsc`]), else `Instant` (`CLOCK_MONOTONIC` through the vDSO). Every clock of the process then
+//! `crate::runtime::time::tsc`), else `Instant` (`CLOCK_MONOTONIC` through the vDSO). Every clock of the process then
 //! releases, stamps and (through [`Clock::monotonic_ns`]) sleeps on it.
 
 use std::fmt;
