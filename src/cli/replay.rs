@@ -9,7 +9,8 @@ use anyhow::{anyhow, bail, Context, Result};
 use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::faults::inject::{FaultKind, Injection};
-use crate::runtime::run::{run_loop_recording, LoopSpec, Nodes};
+use crate::runtime::run::{run_loop_recording, LoopSpec};
+use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 

@@ -1,14 +1,14 @@
 //! The runtime: places the nodes onto pinned workers, runs them in lockstep (virtual time) or real time
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
 //!
-//! Rooms, data flowing one way (a room uses only those above it in this list):
-//! - [`host`]: the cores, the kernel's guards, hardening, per-CPU counters;
-//! - [`time`]: the clock, the TSC, waits, the rules of a period;
-//! - [`faults`]: injected faults;
-//! - [`account`]: histograms, causes, the ledger, the trace, the run's report;
+//! Rooms, data flowing one way: each uses only the rooms after it in this list (and [`placement`], a leaf).
+//! - at the top: [`run`] (one run of the loop), [`plain`] (the sequential reference loop);
 //! - [`capture`]: record, replay and recorded counts;
-//! - `stage` (crate-private): the plant and board stages, the ring, the workers;
-//! - at the top: [`placement`], [`run`] (one run of the loop), [`plain`] (the sequential reference loop).
+//! - `stage` (crate-private): the plant and board stages, their taps, the ring, the workers;
+//! - [`account`]: histograms, causes, the ledger, the trace, the run's report;
+//! - [`faults`]: injected faults;
+//! - [`time`]: the clock, the TSC, waits, the rules of a period;
+//! - [`host`]: the cores, the kernel's guards, hardening, per-CPU and per-thread counters.
 
 pub mod account;
 pub mod capture;
@@ -24,7 +24,8 @@ use std::fmt;
 
 pub use account::run_report::RunReport;
 pub use placement::{NodeId, Placement, PlacementError};
-pub use run::{run_loop, LoopSpec, Nodes};
+pub use run::{run_loop, LoopSpec};
+pub use stage::ring::Nodes;
 
 /// How time passes.
 #[derive(

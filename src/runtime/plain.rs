@@ -6,9 +6,9 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{Interval, Latch};
 
-use super::run::Nodes;
 use super::Policy;
 use crate::runtime::account::trace::{Trace, TraceRow};
+use crate::runtime::Nodes;
 
 /// What the plain loop produced.
 #[derive(Debug, Clone)]

@@ -8,14 +8,13 @@ use std::time::Duration;
 use std::collections::BTreeMap;
 
 use deltaloop_channels::{LinkError, LinkKind, LinkReport};
-use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
-use deltaloop_sim::delta::DeltaPlant;
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::placement::{NodeId, Placement, PlacementError};
 use super::{Mode, Overrun, Policy};
 use crate::runtime::account::causes::{attribute, GapLog};
+use crate::runtime::account::run_report::LatchCounters;
 use crate::runtime::account::run_report::{
     LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
 };
@@ -27,8 +26,8 @@ use crate::runtime::host::facts::HostRt;
 use crate::runtime::host::harden::{lock_memory, MemLock};
 use crate::runtime::host::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use crate::runtime::stage::board::BoardStage;
-use crate::runtime::stage::plant::{LatchCounters, PlantStage};
-use crate::runtime::stage::ring::{padded, Stages};
+use crate::runtime::stage::plant::PlantStage;
+use crate::runtime::stage::ring::{padded, Nodes, Stages};
 use crate::runtime::stage::worker::{self, Shared, WorkerOutcome};
 use crate::runtime::time::clock::{self, Clock, Timebase};
 use crate::runtime::time::timing::Timing;
@@ -69,19 +68,6 @@ pub struct LoopSpec {
     /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
     /// simulated plant). See `crate::runtime::capture::replay`.
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
-}
-
-/// The four nodes, built and ready.
-#[derive(Debug, Clone)]
-pub struct Nodes {
-    /// The simulated robot.
-    pub plant: DeltaPlant,
-    /// Board 2.
-    pub encoder: EncoderBoard,
-    /// Board 1.
-    pub control: ControlBoard,
-    /// Board 3.
-    pub dac: DacBoard,
 }
 
 /// The least link capacity, frames: the pipelined policy keeps up to 3 frames in flight on a link.
@@ -151,7 +137,7 @@ pub fn run_loop_recording(
     nodes: Nodes,
     mut on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
-    taps: Option<[crate::runtime::capture::record::Tap; 4]>,
+    taps: Option<[crate::runtime::stage::tap::Tap; 4]>,
 ) -> Result<RunReport, RunError> {
     if spec.ts_ns == 0 {
         return Err(RunError::ZeroPeriod { ts_ns: spec.ts_ns });

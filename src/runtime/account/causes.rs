@@ -19,6 +19,8 @@
 
 use serde::Serialize;
 
+use crate::runtime::host::procstat::Rusage;
+
 /// Periods over which the worker's work must stay above the budget for a gap to be its own.
 pub const RECENT: usize = 16;
 
@@ -110,43 +112,6 @@ impl MissesByCause {
             "own {}, os {}, host {}, unexplained {}{full}",
             self.own, self.os, self.host, self.unexplained
         )
-    }
-}
-
-/// One reading of the calling thread's resource usage (`getrusage(RUSAGE_THREAD)`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Rusage {
-    /// Involuntary context switches.
-    pub nivcsw: i64,
-    /// Voluntary context switches.
-    pub nvcsw: i64,
-    /// Minor page faults.
-    pub minflt: i64,
-    /// Major page faults.
-    pub majflt: i64,
-}
-
-impl Rusage {
-    /// Reads the calling thread's usage (one system call; zeros if it fails).
-    pub fn thread() -> Rusage {
-        // SAFETY: `ru` is a plain C struct, zero-initialised, that getrusage fills; it outlives the call.
-        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-        // SAFETY: RUSAGE_THREAD with a valid pointer to a rusage struct.
-        let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
-        if rc != 0 {
-            return Rusage::default();
-        }
-        Rusage {
-            nivcsw: ru.ru_nivcsw,
-            nvcsw: ru.ru_nvcsw,
-            minflt: ru.ru_minflt,
-            majflt: ru.ru_majflt,
-        }
-    }
-
-    /// Whether `later` shows an involuntary switch or a page fault since `self`.
-    fn disturbed_by(&self, later: &Rusage) -> bool {
-        later.nivcsw > self.nivcsw || later.minflt > self.minflt || later.majflt > self.majflt
     }
 }
 

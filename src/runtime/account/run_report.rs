@@ -12,7 +12,6 @@ use crate::runtime::account::metrics::Quantiles;
 use crate::runtime::account::trace::Trace;
 use crate::runtime::host::facts::HostRt;
 use crate::runtime::host::procstat::CpuNoise;
-use crate::runtime::stage::plant::LatchCounters;
 use crate::runtime::time::wait::WaitMode;
 use crate::runtime::{Mode, Overrun, Policy};
 
@@ -515,6 +514,24 @@ fn fifo_cost(
             (1.0 - share) * period_ms
         )
     }
+}
+
+/// What the plant stage measured about the D/A values it latched.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LatchCounters {
+    /// D/A values latched by their deadline.
+    pub on_time: u64,
+    /// D/A values latched after their deadline (the previous output stayed in place until then).
+    pub late: u64,
+    /// Values dropped because 64 were already pending (latched ahead of the plant, which was catching up
+    /// after a stall): the newest pending one was superseded before it was applied.
+    pub pending_overflow: u64,
+    /// Intervals the plant integrated.
+    pub intervals: u64,
+    /// The D/A board's watchdog zeros applied (no sample's value: neither on time nor late).
+    pub watchdog_zeros: u64,
+    /// Values still pending at the end of the run (come, not yet reached by the plant).
+    pub pending_at_end: u64,
 }
 
 #[cfg(test)]

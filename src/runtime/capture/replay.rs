@@ -19,8 +19,8 @@ use serde::Serialize;
 
 use crate::runtime::account::trace::Trace;
 use crate::runtime::capture::record::{Ev, Outcome, Reader, Sent, Trailer};
-use crate::runtime::run::Nodes;
 use crate::runtime::stage::board::Phase;
+use crate::runtime::Nodes;
 
 /// The most latches one interval may hold in a record (real time redoes an interval per latch).
 pub const MAX_LATCHES_PER_INTERVAL: usize = 1 << 16;

@@ -3,7 +3,6 @@
 //! reader returns what it could read (an absent or unreadable file gives an empty answer, never an error:
 //! containers and old kernels hide some of them).
 
-use crate::runtime::account::causes::Rusage;
 use serde::Serialize;
 
 /// Sum over all lines of a per-CPU table (`/proc/interrupts`, `/proc/softirqs`): the header names the
@@ -225,6 +224,43 @@ impl CoreCounters {
 pub fn delta_at(before: &[u64], after: &[u64], core: Option<usize>) -> Option<u64> {
     let c = core?;
     Some(after.get(c)?.saturating_sub(*before.get(c)?))
+}
+
+/// One reading of the calling thread's resource usage (`getrusage(RUSAGE_THREAD)`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rusage {
+    /// Involuntary context switches.
+    pub nivcsw: i64,
+    /// Voluntary context switches.
+    pub nvcsw: i64,
+    /// Minor page faults.
+    pub minflt: i64,
+    /// Major page faults.
+    pub majflt: i64,
+}
+
+impl Rusage {
+    /// Reads the calling thread's usage (one system call; zeros if it fails).
+    pub fn thread() -> Rusage {
+        // SAFETY: `ru` is a plain C struct, zero-initialised, that getrusage fills; it outlives the call.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: RUSAGE_THREAD with a valid pointer to a rusage struct.
+        let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+        if rc != 0 {
+            return Rusage::default();
+        }
+        Rusage {
+            nivcsw: ru.ru_nivcsw,
+            nvcsw: ru.ru_nvcsw,
+            minflt: ru.ru_minflt,
+            majflt: ru.ru_majflt,
+        }
+    }
+
+    /// Whether `later` shows an involuntary switch or a page fault since `self`.
+    pub(crate) fn disturbed_by(&self, later: &Rusage) -> bool {
+        later.nivcsw > self.nivcsw || later.minflt > self.minflt || later.majflt > self.majflt
+    }
 }
 
 #[cfg(test)]

@@ -5,10 +5,10 @@ use deltaloop_channels::{Frame, RecvError, Rx, SendError, Tx};
 use deltaloop_nodes::node::{Node, Tick};
 
 use crate::runtime::account::metrics::LatencyHist;
-use crate::runtime::capture::record::{Ev, Sent, Tap};
 use crate::runtime::faults::inject::{Alarms, Message, StageFaults, NOTICE_NS};
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
+use crate::runtime::stage::tap::{Ev, Sent, Tap};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::{Mode, Policy};
 

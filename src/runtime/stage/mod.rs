@@ -5,10 +5,12 @@
 //! - [`board`]: a board with its links, metrics and lifecycle;
 //! - [`plant`]: the simulated robot with its links;
 //! - [`ring`]: the four stages of a run and their lending to workers;
+//! - [`tap`]: each stage's ring of the decisions real time made, for the recorder;
 //! - [`worker`]: one pinned thread stepping its stages period after period.
 
 pub mod board;
 pub mod plant;
 pub mod ring;
 pub mod shared;
+pub mod tap;
 pub mod worker;

@@ -15,33 +15,16 @@ use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use crate::runtime::account::metrics::LatencyHist;
-use crate::runtime::capture::record::{Ev, Tap};
+use crate::runtime::account::run_report::LatchCounters;
 use crate::runtime::faults::inject::{Event, StageFaults, NOTICE_NS};
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
+use crate::runtime::stage::tap::{Ev, Tap};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::Mode;
 
 /// How many latched values the plant can hold pending within one interval.
 const PENDING: usize = 64;
-
-/// What the plant stage measured about the D/A values it latched.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LatchCounters {
-    /// D/A values latched by their deadline.
-    pub on_time: u64,
-    /// D/A values latched after their deadline (the previous output stayed in place until then).
-    pub late: u64,
-    /// Values dropped because 64 were already pending (latched ahead of the plant, which was catching up
-    /// after a stall): the newest pending one was superseded before it was applied.
-    pub pending_overflow: u64,
-    /// Intervals the plant integrated.
-    pub intervals: u64,
-    /// The D/A board's watchdog zeros applied (no sample's value: neither on time nor late).
-    pub watchdog_zeros: u64,
-    /// Values still pending at the end of the run (come, not yet reached by the plant).
-    pub pending_at_end: u64,
-}
 
 /// The plant with its links: codes in, counts out.
 pub struct PlantStage {

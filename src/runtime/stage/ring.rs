@@ -4,6 +4,7 @@
 
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::DacCodes;
+use deltaloop_sim::delta::DeltaPlant;
 
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::account::trace::Trace;
@@ -13,6 +14,19 @@ use crate::runtime::stage::plant::PlantStage;
 use crate::runtime::stage::shared::{Abort, StageCounters, StageStop};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::Policy;
+
+/// The four nodes, built and ready.
+#[derive(Debug, Clone)]
+pub struct Nodes {
+    /// The simulated robot.
+    pub plant: DeltaPlant,
+    /// Board 2.
+    pub encoder: EncoderBoard,
+    /// Board 1.
+    pub control: ControlBoard,
+    /// Board 3.
+    pub dac: DacBoard,
+}
 
 /// The four stages of a run, by node. Each is boxed on its own and padded to whole cache-line pairs
 /// (`CachePadded`: 128-byte aligned and sized on x86_64), so that stages stepped by different workers do

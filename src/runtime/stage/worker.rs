@@ -4,9 +4,10 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::runtime::account::causes::{GapLog, PeriodTimes, Rusage};
+use crate::runtime::account::causes::{GapLog, PeriodTimes};
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::host::harden::RtThread;
+use crate::runtime::host::procstat::Rusage;
 use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::ring::Stage;

@@ -1,0 +1,128 @@
+//! A stage's tap: what real time decided, as each stage saw it ([`Ev`]), pushed into a preallocated ring
+//! per stage without allocation, lock or system call, and drained off the real-time threads by the
+//! recorder (`capture::record`).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Events each stage's ring holds (about 0.8 s of a 50 us loop at the plant's 4 events a period).
+pub const RING_EVENTS: usize = 1 << 16;
+/// Sources: the stages in data-flow order (plant, encoder, control, dac), as [`crate::runtime::NodeId::index`].
+pub const SOURCES: usize = 4;
+
+/// What a board did with its step's output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    /// Nothing fresh: nothing sent.
+    Held,
+    /// Fresh and sent.
+    Sent,
+    /// Fresh, refused by a full link.
+    Full,
+    /// Fresh, the link's other end gone.
+    Gone,
+}
+
+/// One decision of real time, as a stage saw it. Instants are ns in the loop's time base.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ev {
+    /// A board stepped: in its own period `k`, as effective period `ke`, for sample `sample_ns`, with the
+    /// input of sample `input_ns` (none: it stepped without one), and what became of its output.
+    Step {
+        /// The worker's period.
+        k: u64,
+        /// The board's effective period (the tick it was given).
+        ke: u64,
+        /// The sample instant it worked on (its output's label), ns.
+        sample_ns: u64,
+        /// The sample instant of the input it had, ns.
+        input_ns: Option<u64>,
+        /// Its output.
+        out: Sent,
+    },
+    /// The plant began integrating an interval of `periods` periods from `start_ns`.
+    Begin {
+        /// Its start, ns.
+        start_ns: u64,
+        /// Periods it spans.
+        periods: u64,
+    },
+    /// The plant latched `codes` at `at_ns` in the open interval: a D/A frame of sample `sample_ns`, or
+    /// (none) the drive watchdog's zero.
+    Latch {
+        /// The instant, ns.
+        at_ns: u64,
+        /// The D/A codes.
+        codes: [i32; 3],
+        /// The D/A frame's sample instant, ns (none: the drive watchdog's zero volts).
+        sample_ns: Option<u64>,
+    },
+    /// The open interval was integrated to its end.
+    End,
+    /// The plant sampled its encoders in period `k` and sent the counts (or the link refused them).
+    Sample {
+        /// The period.
+        k: u64,
+        /// Whether the link took them.
+        sent: bool,
+    },
+}
+
+/// A stage's end of its ring.
+pub struct Tap {
+    tx: rtrb::Producer<Ev>,
+    lost: Arc<AtomicU64>,
+    wait_for_room: bool,
+}
+
+impl Tap {
+    /// Pushes an event: no allocation, no lock, no system call. A full ring loses it (counted), unless the
+    /// tap waits for room (lockstep: virtual time, the recorder catches up).
+    #[inline]
+    pub fn push(&mut self, ev: Ev) {
+        if self.tx.push(ev).is_ok() {
+            return;
+        }
+        if self.wait_for_room {
+            while !self.tx.is_abandoned() {
+                std::thread::yield_now();
+                if self.tx.push(ev).is_ok() {
+                    return;
+                }
+            }
+        }
+        self.lost.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The recorder's end of the four rings.
+pub struct Drain {
+    pub(crate) rx: [rtrb::Consumer<Ev>; SOURCES],
+    pub(crate) lost: Arc<AtomicU64>,
+}
+
+/// The four taps (plant, encoder, control, dac) and their drain. The rings are allocated and touched here,
+/// before the run. `wait_for_room`: lockstep (a full ring waits instead of losing the event).
+pub fn taps(wait_for_room: bool) -> ([Tap; SOURCES], Drain) {
+    let lost = Arc::new(AtomicU64::new(0));
+    let mk = || {
+        let (mut tx, mut rx) = rtrb::RingBuffer::<Ev>::new(RING_EVENTS);
+        // touch every slot, so that no page fault waits in the loop
+        while tx.push(Ev::End).is_ok() {}
+        while rx.pop().is_ok() {}
+        (tx, rx)
+    };
+    let [(a, ra), (b, rb), (c, rc), (d, rd)] = [mk(), mk(), mk(), mk()];
+    let tap = |tx| Tap {
+        tx,
+        lost: lost.clone(),
+        wait_for_room,
+    };
+    (
+        [tap(a), tap(b), tap(c), tap(d)],
+        Drain {
+            rx: [ra, rb, rc, rd],
+            lost: lost.clone(),
+        },
+    )
+}
