@@ -354,7 +354,9 @@ impl Node for ControlBoard {
             decay = self.decay.1;
             let limit = self.limits.jump_limit(dt);
             for (j, (&now, &before)) in now_counts.iter().zip(&counts).enumerate() {
-                let jump = (now - before).unsigned_abs() as f64;
+                // `abs_diff`: an absurd but finite angle saturates to i64::MIN or MAX above, and the
+                // difference of two such counts does not fit an i64 (`now - before` would overflow)
+                let jump = now.abs_diff(before) as f64;
                 if jump > limit {
                     // the first trip is the cause: a later one is not recorded
                     self.trip
