@@ -20,7 +20,6 @@ use std::io::{BufReader, Read, Write};
 use std::path::Path;
 use std::sync::atomic::Ordering;
 
-use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
 pub use crate::runtime::stage::tap::{taps, Drain, Ev, Sent, Tap, RING_EVENTS, SOURCES};
@@ -36,6 +35,72 @@ pub const MAX_BLOCK_BYTES: u64 = 1 << 24;
 /// The most events a reader keeps decoded ahead of the replay, all sources together.
 pub const MAX_BUFFERED_EVENTS: usize = 1 << 22;
 const TRAILER: u8 = 0xFF;
+
+/// Why a record could not be written or read back: what and where, with the bound broken. Its text is
+/// the message; where a lower error caused it, that error is its source (the CLI prints it as
+/// `caused by`).
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file is not a record this build reads, or is truncated, corrupt or incomplete.
+    #[error("{0}")]
+    Invalid(String),
+    /// What was being done when a lower error (I/O, JSON) happened.
+    #[error("{what}")]
+    Caused {
+        /// What was being done, and where.
+        what: String,
+        /// The error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+    /// The file could not be opened as a regular file.
+    #[error(transparent)]
+    Input(#[from] crate::input::InputError),
+    /// A write failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A header or trailer could not be written as JSON.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+}
+
+/// A result of writing or reading a record.
+pub type Result<T, E = RecordError> = std::result::Result<T, E>;
+
+/// Returns a [`RecordError::Invalid`] with the formatted message.
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err(RecordError::Invalid(format!($($t)*)))
+    };
+}
+
+/// What was being done, added to a lower error or to a missing value.
+trait Context<T> {
+    /// The error, caused by the lower one (if any), with `what` as its message.
+    fn with_context(self, what: impl FnOnce() -> String) -> Result<T>;
+    /// As [`Context::with_context`] with a fixed message.
+    fn context(self, what: &str) -> Result<T>
+    where
+        Self: Sized,
+    {
+        self.with_context(|| what.to_string())
+    }
+}
+
+impl<T, E: std::error::Error + Send + Sync + 'static> Context<T> for std::result::Result<T, E> {
+    fn with_context(self, what: impl FnOnce() -> String) -> Result<T> {
+        self.map_err(|e| RecordError::Caused {
+            what: what(),
+            source: Box::new(e),
+        })
+    }
+}
+
+impl<T> Context<T> for Option<T> {
+    fn with_context(self, what: impl FnOnce() -> String) -> Result<T> {
+        self.ok_or_else(|| RecordError::Invalid(what()))
+    }
+}
 
 /// What the record was made with; enough to rebuild the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

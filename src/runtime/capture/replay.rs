@@ -10,7 +10,6 @@
 
 use std::collections::VecDeque;
 
-use anyhow::{bail, Result};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
 use deltaloop_nodes::messages::CountsSample;
 use deltaloop_nodes::node::{Node, Tick};
@@ -18,9 +17,31 @@ use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
 use serde::Serialize;
 
 use crate::runtime::account::trace::Trace;
-use crate::runtime::capture::record::{Ev, Outcome, Reader, Sent, Trailer};
+use crate::runtime::capture::record::{Ev, Outcome, Reader, RecordError, Sent, Trailer};
 use crate::runtime::stage::board::Phase;
 use crate::runtime::Nodes;
+
+/// Why a replay could not go on: the record could not be read, does not fit the nodes, or the replay
+/// diverged from it (what, where).
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// Reading the record failed.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The record's events do not fit the replay, or the replay diverged from them.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A result of a replay.
+type Result<T, E = ReplayError> = std::result::Result<T, E>;
+
+/// Returns a [`ReplayError::Invalid`] with the formatted message.
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err(ReplayError::Invalid(format!($($t)*)))
+    };
+}
 
 /// The most latches one interval may hold in a record (real time redoes an interval per latch).
 pub const MAX_LATCHES_PER_INTERVAL: usize = 1 << 16;

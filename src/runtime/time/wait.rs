@@ -53,17 +53,24 @@ impl fmt::Display for WaitMode {
     }
 }
 
+/// A wait mode's name that is none of them.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("wait '{}' is not one of: spin sleep hybrid", deltaloop_nodes::number::cut(.name))]
+pub struct ParseWaitModeError {
+    /// The name given.
+    pub name: String,
+}
+
 impl FromStr for WaitMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ParseWaitModeError;
+    fn from_str(s: &str) -> Result<Self, ParseWaitModeError> {
         match s {
             "spin" => Ok(WaitMode::Spin),
             "sleep" => Ok(WaitMode::Sleep),
             "hybrid" => Ok(WaitMode::Hybrid),
-            other => Err(format!(
-                "wait '{}' is not one of: spin sleep hybrid",
-                deltaloop_nodes::number::cut(other)
-            )),
+            other => Err(ParseWaitModeError {
+                name: other.to_string(),
+            }),
         }
     }
 }
@@ -263,7 +270,7 @@ mod tests {
     #[test]
     fn names_parse_and_refuse() {
         assert_eq!("hybrid".parse::<WaitMode>().unwrap(), WaitMode::Hybrid);
-        let e = "nap".parse::<WaitMode>().unwrap_err();
+        let e = "nap".parse::<WaitMode>().unwrap_err().to_string();
         assert!(
             e.contains("'nap'") && e.contains("spin sleep hybrid"),
             "{e}"
