@@ -89,3 +89,49 @@ fn an_off_by_one_count_is_not_accounted_for() {
         "{broken:?}"
     );
 }
+
+/// A frame lost on purpose (an injected drop on each link in turn, the in-process stand-in for a wire that
+/// loses frames) is neither received nor in flight: the drain after the run finds only what is really left
+/// in the link (a count of `sent - received` would have called the lost frame in flight, and the identity
+/// could never fail). Counted as lost by design, the link's identity holds; not counted, it fails on the
+/// one frame, naming the link.
+#[test]
+fn a_frame_lost_on_purpose_is_not_in_flight_and_breaks_the_identity_unless_lost_by_design() {
+    for (node, link) in [
+        ("plant", "plant->encoder"),
+        ("encoder", "encoder->control"),
+        ("control", "control->dac"),
+        ("dac", "dac->plant"),
+    ] {
+        let mut s = common::scenario(Mode::Lockstep, Policy::Pipelined, "io-control", 1_000);
+        s.faults.inject = vec![format!("drop:{node}@500")];
+        let r = common::run(&s, false);
+        let c = &r.link_counters[link];
+        assert_eq!(c.lost_by_design, 1, "{link}: {c:?}");
+        // lockstep pipelined: one frame is left in each link at the end, the lost one is not among them
+        assert_eq!(c.in_flight, 1, "{link}: {c:?}");
+        assert_eq!(c.sent - c.received, 2, "{link}: {c:?}");
+        let link_broken = |r: &RunReport| -> Vec<String> {
+            Ledger::of(r)
+                .broken
+                .into_iter()
+                .filter(|b| b.starts_with("link "))
+                .collect()
+        };
+        assert!(link_broken(&r).is_empty(), "{link}: {:?}", link_broken(&r));
+        let mut undeclared = r.clone();
+        undeclared
+            .link_counters
+            .get_mut(link)
+            .unwrap()
+            .lost_by_design = 0;
+        let broken = link_broken(&undeclared);
+        assert!(
+            broken.iter().any(|b| b.starts_with(&format!(
+                "link {link}: {} sent but {} received + 1 in flight + 0 lost by design",
+                c.sent, c.received
+            ))),
+            "{link}: {broken:?}"
+        );
+    }
+}

@@ -128,6 +128,7 @@ fn assert_no_lost_or_duplicated(r: &RunReport) {
     for (name, l) in &r.link_counters {
         assert_eq!(l.lost, 0, "{name}: {l:?}");
         assert_eq!(l.duplicated, 0, "{name}: {l:?}");
+        assert_eq!(l.lost_by_design, 0, "{name}: {l:?}");
         assert_eq!(l.sent, l.received + l.in_flight, "{name}: {l:?}");
     }
 }

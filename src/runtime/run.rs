@@ -171,11 +171,10 @@ pub fn run_loop_recording(
     let (codes_tx, codes_rx) = mk(spec.link, cap, "dac->plant")?;
 
     let [lp, le, lc, ld] = spec.load_ns;
+    // at most `trace::MAX_ROWS` rows, touched here (`Trace::with_capacity`)
     let trace = spec.trace.then(|| {
         Box::new(Trace::with_capacity(
-            usize::try_from(spec.cycles)
-                .unwrap_or(usize::MAX)
-                .min(50_000_000),
+            usize::try_from(spec.cycles).unwrap_or(usize::MAX),
         ))
     });
     let mut plant_stage =
@@ -336,6 +335,11 @@ struct Ended {
     stopped_ns: u64,
 }
 
+/// Takes every frame left in `rx` after the run and returns how many there were: the frames in flight.
+fn drain<T: Copy + Send + 'static>(rx: &mut deltaloop_channels::Rx<T>) -> u64 {
+    std::iter::from_fn(|| rx.try_recv()).count() as u64
+}
+
 /// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
 fn locked_kb() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -442,22 +446,36 @@ fn collect(
         skipped.insert(id.name(), c.skipped_samples);
     }
     let Stages {
-        plant,
-        encoder: enc,
-        control: ctl,
-        dac,
+        mut plant,
+        encoder: mut enc,
+        control: mut ctl,
+        mut dac,
         trace,
     } = stages;
+    // Each link's report as the run left it, then what is still in it, counted by draining it (every
+    // worker has ended: nothing sends or receives any more), and what its receiver lost by design.
     let reports = [
         LinkReport::new(&plant.tx.stats(), enc.rx.stats()),
         LinkReport::new(&enc.tx.stats(), ctl.rx.stats()),
         LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
         LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
     ];
+    let in_flight = [
+        drain(&mut enc.rx),
+        drain(&mut ctl.rx),
+        drain(&mut dac.rx),
+        drain(&mut plant.rx),
+    ];
+    let lost_by_design = [
+        enc.counters.dropped,
+        ctl.counters.dropped,
+        dac.counters.dropped,
+        plant.counters.dropped,
+    ];
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for r in &reports {
+    for ((r, in_flight), lost_by_design) in reports.iter().zip(in_flight).zip(lost_by_design) {
         links.insert(
             r.name,
             Percentiles {
@@ -472,8 +490,9 @@ fn collect(
             r.name,
             LinkCounters {
                 sent: r.sent,
-                received: r.received,
-                in_flight: r.in_flight,
+                received: r.received.saturating_sub(lost_by_design),
+                in_flight,
+                lost_by_design,
                 full_events: r.full_events,
                 lost: r.lost,
                 duplicated: r.duplicated,

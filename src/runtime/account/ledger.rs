@@ -3,8 +3,28 @@
 //! took once; the periods it did not step are its pipeline's fill (its depth) or were skipped over after a
 //! stall (the two can overlap: a worker released late at the start skips its fill too). Each frame a board took
 //! gives exactly one output (the D/A board adds its watchdog zeros); a link delivers what was sent, loses
-//! none and duplicates none; every D/A value that reached the plant was latched on time, late, superseded,
-//! discarded as stale, or is still pending. `deltaloop soak` checks these after a long run.
+//! none it may not lose and duplicates none; every D/A value that reached the plant was latched on time,
+//! late, superseded, discarded as stale, or is still pending. `deltaloop soak` checks these after a long run.
+//!
+//! # What is in flight
+//!
+//! A link's identity is `sent == received + in_flight + lost_by_design`, each term counted on its own:
+//! - `sent`: frames the link accepted from its sender (a refused send is not sent);
+//! - `received`: frames its receiver took off it during the run and kept;
+//! - `in_flight`: frames still in it when the run ended, counted by *draining* it once every worker has
+//!   stopped (the run does so before it reports). It is never `sent - received`: that would make the
+//!   identity hold whatever happened to a frame, where a drained count makes a frame that vanished in the
+//!   link show as one missing;
+//! - `lost_by_design`: frames the link may lose, and did, counted where they are lost. The in-process links
+//!   lose none of their own; an injected `drop:` stands for a wire that loses one (the receiving stage takes
+//!   it off the ring and discards it unrecorded) and is counted here. A link between processes or hosts
+//!   loses frames by design (a datagram the network dropped): its receiver will count them here from the
+//!   sequence numbers (the gaps it saw, and the tail between its last frame and the sender's last sequence
+//!   number, which the sender reports at the end), and what its drain finds before the link's own timeout
+//!   is in flight. A frame in none of the three terms is a loss the ledger reports.
+//!
+//! Sequence gaps beyond the frames lost by design, and duplicates, are reported too: each is a frame the
+//! link lost or delivered twice on its own.
 
 use serde::Serialize;
 
@@ -49,8 +69,10 @@ pub struct LinkLedger {
     pub refused: u64,
     /// Frames received.
     pub received: u64,
-    /// Frames left in it at the end.
+    /// Frames left in it at the end, counted by draining it.
     pub in_flight: u64,
+    /// Frames it lost by design (see the module's docs).
+    pub lost_by_design: u64,
     /// Sequence gaps its receiver saw.
     pub lost: u64,
     /// Sequence numbers seen twice.
@@ -108,21 +130,23 @@ impl Ledger {
                 refused: c.full_events,
                 received: c.received,
                 in_flight: c.in_flight,
+                lost_by_design: c.lost_by_design,
                 lost: c.lost,
                 duplicated: c.duplicated,
             })
             .collect();
         for l in &links {
-            if l.sent != l.received + l.in_flight {
+            let accounted = l.received + l.in_flight + l.lost_by_design;
+            if l.sent != accounted {
                 broken.push(format!(
-                    "link {}: {} sent but {} received + {} in flight",
-                    l.link, l.sent, l.received, l.in_flight
+                    "link {}: {} sent but {} received + {} in flight + {} lost by design = {accounted}",
+                    l.link, l.sent, l.received, l.in_flight, l.lost_by_design
                 ));
             }
-            if l.lost > 0 || l.duplicated > 0 {
+            if l.lost > l.lost_by_design || l.duplicated > 0 {
                 broken.push(format!(
-                    "link {}: {} frames lost and {} duplicated in transit",
-                    l.link, l.lost, l.duplicated
+                    "link {}: {} frames lost ({} by design) and {} duplicated in transit",
+                    l.link, l.lost, l.lost_by_design, l.duplicated
                 ));
             }
         }
@@ -273,13 +297,20 @@ impl Ledger {
             );
         }
         s += &format!(
-            "{:<17} {:>11} {:>9} {:>11} {:>9} {:>6} {:>10}\n",
-            "link", "sent", "refused", "received", "in flight", "lost", "duplicated"
+            "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10}\n",
+            "link", "sent", "refused", "received", "in flight", "by design", "lost", "duplicated"
         );
         for l in &self.links {
             s += &format!(
-                "{:<17} {:>11} {:>9} {:>11} {:>9} {:>6} {:>10}\n",
-                l.link, l.sent, l.refused, l.received, l.in_flight, l.lost, l.duplicated
+                "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10}\n",
+                l.link,
+                l.sent,
+                l.refused,
+                l.received,
+                l.in_flight,
+                l.lost_by_design,
+                l.lost,
+                l.duplicated
             );
         }
         let l = &self.latch;

@@ -132,15 +132,20 @@ impl TripReport {
     }
 }
 
-/// A link's counters.
+/// A link's counters, read after the run (see [`crate::runtime::account::ledger`] for what they must add
+/// up to: `sent == received + in_flight + lost_by_design`).
 #[derive(Debug, Clone, Serialize, PartialEq, Eq)]
 pub struct LinkCounters {
-    /// Frames sent.
+    /// Frames the link accepted from its sender.
     pub sent: u64,
-    /// Frames received.
+    /// Frames its receiver took off it during the run and kept (the ones lost by design excluded).
     pub received: u64,
-    /// Frames still in the link at the end.
+    /// Frames still in the link at the end: counted by draining it after the workers stopped (not
+    /// computed from the other counters, so that a frame lost in the link shows).
     pub in_flight: u64,
+    /// Frames the link lost by design: for the in-process links, the frames an injected `drop:` took off
+    /// the ring and discarded, standing for a wire that loses them.
+    pub lost_by_design: u64,
     /// Sends refused because the link was full.
     pub full_events: u64,
     /// Sequence gaps seen by the receiver (frames lost).
@@ -532,6 +537,9 @@ pub struct LatchCounters {
     pub watchdog_zeros: u64,
     /// Values still pending at the end of the run (come, not yet reached by the plant).
     pub pending_at_end: u64,
+    /// Values latched before their own sample instant (the D/A worker's clock behind the release
+    /// schedule's: never on one clock); their latency is recorded as 0.
+    pub clock_backwards: u64,
 }
 
 #[cfg(test)]

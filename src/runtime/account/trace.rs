@@ -37,6 +37,10 @@ impl TraceRow {
     }
 }
 
+/// The most rows a trace holds (about 440 MB of rows), the one bound of a trace's length: a scenario
+/// asking for a longer trace is refused before the run, naming it.
+pub const MAX_ROWS: usize = 5_000_000;
+
 /// A preallocated trace: rows are written without allocation until it is full, then counted as dropped.
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
@@ -85,10 +89,16 @@ impl Trace {
         w.into_inner().map_err(|e| e.into_error().into())
     }
 
-    /// A trace with room for `rows` rows.
+    /// A trace with room for `rows` rows, at most [`MAX_ROWS`] (later rows are counted as dropped). Every
+    /// page of it is written here, before the run: the control stage's first pass through the rows then
+    /// takes no page fault (an unhardened run, with no `mlockall`, would take one every 4 KiB otherwise).
     pub fn with_capacity(rows: usize) -> Trace {
+        let mut v = Vec::with_capacity(rows.min(MAX_ROWS));
+        // up to the capacity it has (never more: no reallocation), then emptied (the pages stay)
+        v.resize(v.capacity(), TraceRow::default());
+        v.clear();
         Trace {
-            rows: Vec::with_capacity(rows),
+            rows: v,
             dropped: 0,
         }
     }

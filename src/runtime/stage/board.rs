@@ -1,13 +1,15 @@
 //! A board stage: one board (encoder, control or D/A) with its links, metrics and lifecycle, and what one
 //! period of it does in each time mode and policy (the rules are in [`crate::runtime::time::timing`]).
 
-use deltaloop_channels::{Frame, RecvError, Rx, SendError, Tx};
+use deltaloop_channels::{Frame, RecvError, Rx, Tx};
 use deltaloop_nodes::node::{Node, Tick};
 
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::faults::inject::{Alarms, Message, StageFaults, NOTICE_NS};
 use crate::runtime::placement::NodeId;
-use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
+use crate::runtime::stage::shared::{
+    act_due, screen, send_counted, spin_recv_lockstep, Abort, Screened, StageCounters, StageStop,
+};
 use crate::runtime::stage::tap::{Ev, Sent, Tap};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::{Mode, Policy};
@@ -178,23 +180,20 @@ where
                     }
                 }
             };
-            if let Some(f) = self.faults.as_mut() {
-                if frame.sent_ns == NOTICE_NS {
-                    // lockstep: the upstream had nothing for this sample (see NOTICE_NS)
-                    return Ok(None);
-                }
-                if f.drop_frame(frame.sample_ns, k) {
-                    // Lost on the wire: never recorded (the link sees a gap). In lockstep its coming is
-                    // the upstream's end of period: the stand-in for the deadline a real board waits to.
-                    match t.mode {
-                        Mode::Lockstep => return Ok(None),
-                        Mode::Realtime => continue,
-                    }
-                }
-                if f.duplicate(frame.seq, k, frame.sample_ns) {
+            match screen(&mut self.faults, &mut self.counters, &frame, k) {
+                // lockstep: the upstream had nothing for this sample (see NOTICE_NS)
+                Screened::Notice => return Ok(None),
+                // Lost on the wire. In lockstep its coming is the upstream's end of period: the
+                // stand-in for the deadline a real board waits to.
+                Screened::Dropped => match t.mode {
+                    Mode::Lockstep => return Ok(None),
+                    Mode::Realtime => continue,
+                },
+                Screened::Duplicate => {
                     self.rx.record(&frame, t.clock.now_ns());
                     continue;
                 }
+                Screened::Take => {}
             }
             // one reading for the hop's arrival and the step's start (the next thing the period does)
             let now = t.clock.now_ns();
@@ -271,17 +270,7 @@ where
         if let (Some(f), Some(msg)) = (self.faults.as_mut(), input.as_mut()) {
             f.on_input(msg, k, sample_ns);
         }
-        if due.stall_ns > 0 {
-            t.clock.spin_until(start + due.stall_ns);
-        }
-        if due.panic {
-            // an unwinding panic, as a bug's would be, without the panic hook's printing (and its
-            // backtrace, tens of ms) before the worker catches it: the report carries the message
-            std::panic::resume_unwind(Box::new(format!(
-                "injected panic: {} at period {k}",
-                self.id
-            )));
-        }
+        act_due(due, self.id, k, &t.clock, start);
         let tick = Tick::new(ke, sample_ns);
         let fresh = self
             .phase
@@ -309,31 +298,17 @@ where
                 Some(f) => f.on_send(&mut payload, k),
                 None => false,
             };
-            let sent = self.tx.send_payload(payload, sample_ns, end);
+            let sent = send_counted(
+                &mut self.tx,
+                &mut self.counters,
+                payload,
+                sample_ns,
+                end,
+                twice,
+            );
             if let (Some(r), Ev::Step { out, .. }) = (self.rec.as_mut(), &mut step) {
-                *out = match sent {
-                    Ok(_) => Sent::Sent,
-                    Err(SendError::Full(_)) => Sent::Full,
-                    Err(SendError::Disconnected(_)) => Sent::Gone,
-                };
+                *out = sent;
                 r.push(step);
-            }
-            match sent {
-                Ok(seq) if twice => {
-                    // the same frame again, with the same sequence number
-                    let frame = Frame {
-                        seq,
-                        sample_ns,
-                        sent_ns: end,
-                        payload,
-                    };
-                    if self.tx.try_send(frame).is_err() {
-                        self.counters.full += 1;
-                    }
-                }
-                Ok(_) => {}
-                Err(SendError::Full(_)) => self.counters.full += 1,
-                Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
             }
             if t.mode == Mode::Realtime && end > t.release_ns(ke + 1) {
                 self.counters.overruns += 1;

@@ -14,3 +14,9 @@ pub mod ring;
 pub mod shared;
 pub mod tap;
 pub mod worker;
+
+#[cfg(test)]
+#[path = "../../../channels/tests/support/counting_alloc.rs"]
+mod counting_alloc;
+#[cfg(test)]
+mod no_alloc;

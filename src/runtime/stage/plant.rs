@@ -9,17 +9,19 @@
 //! rest from its latch. The release then only hands over the sample, already computed; with no value in
 //! the interval it integrates with the held one at the release, as before.
 
-use deltaloop_channels::{Rx, SendError, Tx};
+use deltaloop_channels::{Rx, Tx};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::account::run_report::LatchCounters;
-use crate::runtime::faults::inject::{Event, StageFaults, NOTICE_NS};
+use crate::runtime::faults::inject::{Event, StageFaults};
 use crate::runtime::placement::NodeId;
-use crate::runtime::stage::shared::{spin_recv_lockstep, Abort, StageCounters, StageStop};
-use crate::runtime::stage::tap::{Ev, Tap};
+use crate::runtime::stage::shared::{
+    act_due, screen, send_counted, spin_recv_lockstep, Abort, Screened, StageCounters, StageStop,
+};
+use crate::runtime::stage::tap::{Ev, Sent, Tap};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::Mode;
 
@@ -241,7 +243,15 @@ impl PlantStage {
                 *w |= 1 << (s % 64);
             }
         }
-        self.e2e.record(applied_ns - sample_ns);
+        // `applied_ns` comes from the D/A worker's clock (the frame's send stamp), `sample_ns` from the
+        // release schedule: a latch before its own sample means the clocks disagree; counted, recorded as 0
+        match applied_ns.checked_sub(sample_ns) {
+            Some(latency) => self.e2e.record(latency),
+            None => {
+                self.latches.clock_backwards += 1;
+                self.e2e.record(0);
+            }
+        }
     }
 
     /// Real time: takes the D/A values that arrived and latches them into the interval integrated ahead
@@ -260,15 +270,15 @@ impl PlantStage {
         while let Some(f) = self.rx.try_recv() {
             came = true;
             let now = reading.take().unwrap_or_else(|| t.clock.now_ns());
-            if let Some(faults) = self.faults.as_mut() {
-                let k = self.last_period.unwrap_or(0);
-                if faults.drop_frame(f.sample_ns, k) {
-                    continue; // lost on the wire: never recorded, never latched
-                }
-                if faults.duplicate(f.seq, k, f.sample_ns) {
+            let k = self.last_period.unwrap_or(0);
+            match screen(&mut self.faults, &mut self.counters, &f, k) {
+                // lost on the wire: never recorded, never latched (real time sends no notices)
+                Screened::Notice | Screened::Dropped => continue,
+                Screened::Duplicate => {
                     self.rx.record(&f, now);
                     continue;
                 }
+                Screened::Take => {}
             }
             self.rx.record(&f, now);
             let latch = Latch {
@@ -366,6 +376,88 @@ impl PlantStage {
         }
     }
 
+    /// Lockstep: waits for the D/A value of the sample the interval `[t_prev, t_k]` belongs to (none in the
+    /// pipeline's first periods, or when a fault left it without one) and integrates the interval with it
+    /// latched at its start.
+    fn close_lockstep(&mut self, k: u64, prev: u64, t: &Timing) -> Result<(), StageStop> {
+        let from = t.sample_ns(prev);
+        let d = t.depth(NodeId::Dac);
+        let interval = Interval {
+            start_ns: from,
+            periods: k - prev,
+            period_ns: t.ts_ns,
+        };
+        if k > d {
+            let want = t.sample_ns(k - 1 - d);
+            let frame = loop {
+                let f = spin_recv_lockstep(&mut self.rx, &self.abort).ok_or(StageStop::PeerGone)?;
+                match screen(&mut self.faults, &mut self.counters, &f, k) {
+                    // the D/A board had nothing for this sample (see NOTICE_NS), or its
+                    // value was lost on the wire: its coming stands for the deadline passing
+                    Screened::Notice | Screened::Dropped => break None,
+                    Screened::Duplicate => {
+                        self.rx.record(&f, t.clock.now_ns());
+                        self.counters.stale += 1;
+                        continue;
+                    }
+                    Screened::Take => {}
+                }
+                self.rx.record(&f, t.clock.now_ns());
+                if f.sample_ns >= want {
+                    break Some(f);
+                }
+                self.counters.stale += 1;
+            };
+            match frame {
+                Some(frame) => {
+                    self.count_latch(frame.payload, frame.sample_ns, from, t);
+                    if let Some(w) = self.drive_watchdog.as_mut() {
+                        w.fed(from);
+                    }
+                    let latch = Latch {
+                        at_ns: from,
+                        codes: frame.payload.codes,
+                    };
+                    if self.replay.is_none() {
+                        self.advance_lockstep(interval, Some((latch, frame.sample_ns)));
+                    }
+                }
+                None => {
+                    self.counters.missed_inputs += 1;
+                    if self.replay.is_none() {
+                        self.advance_lockstep(interval, None);
+                    }
+                }
+            }
+        } else if self.replay.is_none() {
+            self.advance_lockstep(interval, None);
+        }
+        Ok(())
+    }
+
+    /// Real time: brings the interval after sample `prev`, integrated ahead with what came so far, to its
+    /// end, then integrates the periods skipped after a stall, if any, with the values latched in them.
+    fn close_realtime(&mut self, k: u64, prev: u64, t: &Timing, start: u64) {
+        // The interval after sample `prev` was integrated ahead with what came so far.
+        self.poll(t, start);
+        self.finish_ahead();
+        if k > prev + 1 && self.replay.is_none() {
+            // Skipped periods: the rest of the gap, with N times the substeps, and the values
+            // latched in it.
+            self.ahead = Some(begin_ahead(
+                &self.plant,
+                Interval {
+                    start_ns: t.sample_ns(prev + 1),
+                    periods: k - prev - 1,
+                    period_ns: t.ts_ns,
+                },
+                &mut self.rec,
+            ));
+            self.apply_pending(t);
+            self.finish_ahead();
+        }
+    }
+
     /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
     /// `start_ns` is the clock reading its worker took at the period's start (after the release): the
     /// plant is the first stage of its worker, so the reading serves as its step's start too.
@@ -373,99 +465,15 @@ impl PlantStage {
         let start = start_ns;
         let mut twice = false;
         if let Some(f) = self.faults.as_mut() {
-            let due = f.due(k);
-            if due.stall_ns > 0 {
-                t.clock.spin_until(start + due.stall_ns);
-            }
-            if due.panic {
-                // as in the board stage: unwinding without the panic hook's printing
-                std::panic::resume_unwind(Box::new(format!("injected panic: plant at period {k}")));
-            }
+            act_due(f.due(k), NodeId::Plant, k, &t.clock, start);
             let mut c = CountsSample::default();
             twice = f.on_send(&mut c, k);
         }
         if let Some(prev) = self.last_period.filter(|&p| p < k) {
             // `prev` is `k - 1` unless the worker skipped periods after a stall (`Overrun::Skip`).
-            let from = t.sample_ns(prev);
             match t.mode {
-                Mode::Lockstep => {
-                    let d = t.depth(NodeId::Dac);
-                    let interval = Interval {
-                        start_ns: from,
-                        periods: k - prev,
-                        period_ns: t.ts_ns,
-                    };
-                    if k > d {
-                        let want = t.sample_ns(k - 1 - d);
-                        let frame = loop {
-                            let f = spin_recv_lockstep(&mut self.rx, &self.abort)
-                                .ok_or(StageStop::PeerGone)?;
-                            if let Some(faults) = self.faults.as_mut() {
-                                if f.sent_ns == NOTICE_NS {
-                                    // the D/A board had nothing for this sample (see NOTICE_NS)
-                                    break None;
-                                }
-                                if faults.drop_frame(f.sample_ns, k) {
-                                    // lost on the wire: its coming stands for the deadline passing
-                                    break None;
-                                }
-                                if faults.duplicate(f.seq, k, f.sample_ns) {
-                                    self.rx.record(&f, t.clock.now_ns());
-                                    self.counters.stale += 1;
-                                    continue;
-                                }
-                            }
-                            self.rx.record(&f, t.clock.now_ns());
-                            if f.sample_ns >= want {
-                                break Some(f);
-                            }
-                            self.counters.stale += 1;
-                        };
-                        match frame {
-                            Some(frame) => {
-                                self.count_latch(frame.payload, frame.sample_ns, from, t);
-                                if let Some(w) = self.drive_watchdog.as_mut() {
-                                    w.fed(from);
-                                }
-                                let latch = Latch {
-                                    at_ns: from,
-                                    codes: frame.payload.codes,
-                                };
-                                if self.replay.is_none() {
-                                    self.advance_lockstep(interval, Some((latch, frame.sample_ns)));
-                                }
-                            }
-                            None => {
-                                self.counters.missed_inputs += 1;
-                                if self.replay.is_none() {
-                                    self.advance_lockstep(interval, None);
-                                }
-                            }
-                        }
-                    } else if self.replay.is_none() {
-                        self.advance_lockstep(interval, None);
-                    }
-                }
-                Mode::Realtime => {
-                    // The interval after sample `prev` was integrated ahead with what came so far.
-                    self.poll(t, start);
-                    self.finish_ahead();
-                    if k > prev + 1 && self.replay.is_none() {
-                        // Skipped periods: the rest of the gap, with N times the substeps, and the values
-                        // latched in it.
-                        self.ahead = Some(begin_ahead(
-                            &self.plant,
-                            Interval {
-                                start_ns: t.sample_ns(prev + 1),
-                                periods: k - prev - 1,
-                                period_ns: t.ts_ns,
-                            },
-                            &mut self.rec,
-                        ));
-                        self.apply_pending(t);
-                        self.finish_ahead();
-                    }
-                }
+                Mode::Lockstep => self.close_lockstep(k, prev, t)?,
+                Mode::Realtime => self.close_realtime(k, prev, t, start),
             }
             self.latches.intervals += 1;
         }
@@ -489,28 +497,19 @@ impl PlantStage {
         self.compute.record(end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
-        let sent = self.tx.send_payload(counts, t.sample_ns(k), end);
+        let sent = send_counted(
+            &mut self.tx,
+            &mut self.counters,
+            counts,
+            t.sample_ns(k),
+            end,
+            twice,
+        );
         if let Some(r) = self.rec.as_mut() {
             r.push(Ev::Sample {
                 k,
-                sent: sent.is_ok(),
+                sent: sent == Sent::Sent,
             });
-        }
-        match sent {
-            Ok(seq) if twice => {
-                let frame = deltaloop_channels::Frame {
-                    seq,
-                    sample_ns: t.sample_ns(k),
-                    sent_ns: end,
-                    payload: counts,
-                };
-                if self.tx.try_send(frame).is_err() {
-                    self.counters.full += 1;
-                }
-            }
-            Ok(_) => {}
-            Err(SendError::Full(_)) => self.counters.full += 1,
-            Err(SendError::Disconnected(_)) => self.counters.disconnected += 1,
         }
         if let Some(f) = self.faults.as_mut() {
             let trips = self.drive_watchdog.as_ref().map_or(0, |w| w.trips());

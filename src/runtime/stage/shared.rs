@@ -4,7 +4,12 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use deltaloop_channels::{Frame, Rx};
+use deltaloop_channels::{Frame, Rx, SendError, Tx};
+
+use crate::runtime::faults::inject::{Due, StageFaults, NOTICE_NS};
+use crate::runtime::placement::NodeId;
+use crate::runtime::stage::tap::Sent;
+use crate::runtime::time::clock::Clock;
 
 /// Counters of one stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -24,6 +29,9 @@ pub struct StageCounters {
     pub full: u64,
     /// The link's other end vanished.
     pub disconnected: u64,
+    /// Frames of its input link lost by design: taken off the ring and discarded unrecorded, standing for
+    /// a wire that loses them (an injected `drop:`). The ledger counts them apart from the received ones.
+    pub dropped: u64,
 }
 
 /// Why a stage could not go on.
@@ -70,3 +78,97 @@ pub fn spin_recv_lockstep<T: Copy + Send + 'static>(
 
 /// Spins of a lockstep wait before it starts yielding the core.
 const LOCKSTEP_SPINS_BEFORE_YIELD: u32 = 20_000;
+
+/// What a stage does with a frame it took off its input link, by the faults it has (none: always
+/// [`Screened::Take`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Screened {
+    /// A lockstep notice: the upstream had nothing for this sample (see [`NOTICE_NS`]); never recorded.
+    Notice,
+    /// Lost on the wire by an injected drop: never recorded (the link sees a gap), counted in
+    /// [`StageCounters::dropped`].
+    Dropped,
+    /// The frame before it again (an injected duplicate): recorded, then discarded.
+    Duplicate,
+    /// A frame to use.
+    Take,
+}
+
+/// Screens `frame`, taken off the link in the stage's period `k`: the one place the notice, the injected
+/// drop and the duplicate are told from a frame to take. A dropped frame is counted here; the caller
+/// records a duplicate (it is a frame the link delivered) and decides what each outcome means to it.
+#[inline]
+pub fn screen<T>(
+    faults: &mut Option<Box<StageFaults>>,
+    counters: &mut StageCounters,
+    frame: &Frame<T>,
+    k: u64,
+) -> Screened {
+    let Some(f) = faults.as_mut() else {
+        return Screened::Take;
+    };
+    if frame.sent_ns == NOTICE_NS {
+        return Screened::Notice;
+    }
+    if f.drop_frame(frame.sample_ns, k) {
+        counters.dropped += 1;
+        return Screened::Dropped;
+    }
+    if f.duplicate(frame.seq, k, frame.sample_ns) {
+        return Screened::Duplicate;
+    }
+    Screened::Take
+}
+
+/// Does what an injection makes due on `node` in its period `k`: spins its stall from `start_ns` (the
+/// step's start), then panics if one is due: an unwinding panic, as a bug's would be, without the panic
+/// hook's printing (and its backtrace, tens of ms) before the worker catches it; the report carries the
+/// message.
+#[inline]
+pub fn act_due(due: Due, node: NodeId, k: u64, clock: &Clock, start_ns: u64) {
+    if due.stall_ns > 0 {
+        clock.spin_until(start_ns + due.stall_ns);
+    }
+    if due.panic {
+        std::panic::resume_unwind(Box::new(format!("injected panic: {node} at period {k}")));
+    }
+}
+
+/// Sends `payload`, the output for `sample_ns`, at `now_ns`, and once more with the same sequence number
+/// when an injected duplicate is due (`twice`); counts a send refused by a full link or a gone receiver.
+/// Returns what became of the first send, as the stage's tap records it.
+#[inline]
+pub fn send_counted<T: Copy + Send + 'static>(
+    tx: &mut Tx<T>,
+    counters: &mut StageCounters,
+    payload: T,
+    sample_ns: u64,
+    now_ns: u64,
+    twice: bool,
+) -> Sent {
+    match tx.send_payload(payload, sample_ns, now_ns) {
+        Ok(seq) => {
+            if twice {
+                // the same frame again, with the same sequence number
+                let frame = Frame {
+                    seq,
+                    sample_ns,
+                    sent_ns: now_ns,
+                    payload,
+                };
+                if tx.try_send(frame).is_err() {
+                    counters.full += 1;
+                }
+            }
+            Sent::Sent
+        }
+        Err(SendError::Full(_)) => {
+            counters.full += 1;
+            Sent::Full
+        }
+        Err(SendError::Disconnected(_)) => {
+            counters.disconnected += 1;
+            Sent::Gone
+        }
+    }
+}

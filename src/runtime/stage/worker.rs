@@ -16,6 +16,32 @@ use crate::runtime::time::timing::Timing;
 use crate::runtime::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
+///
+/// # Why relaxed orderings suffice
+///
+/// No data is published through these atomics: each is a number whose only effect is *when* a thread
+/// stops or what it shows, never what another thread reads from memory. Everything a worker computes
+/// (its stages, their counters and histograms, the links' counters, the trace) reaches the thread that
+/// reports it through the join of the worker's thread (`std::thread::scope`), which is a
+/// happens-before edge: the report reads none of it while a worker runs. The frames between workers
+/// are synchronized by the link itself (`rtrb`'s acquire/release indices), not by anything here. So:
+/// - `progress`: one writer (the plant's worker, a plain store after each period); the main thread reads
+///   it to show progress and to place a stop. A stale reading only places the stop later; it is never
+///   used as an index into anything.
+/// - `last_cycle`: lowered only, by `fetch_min` (the main thread on Ctrl-C, a worker that caught a
+///   panic). Read-modify-writes of one atomic are totally ordered, so the final value is the least ever
+///   asked for, whatever the interleaving; and a thread's loads of one atomic never go back in its
+///   modification order (coherence), so a worker that saw a stop never sees it raised again. The stop is
+///   placed [`run`](crate::runtime::run)'s `stop_margin` periods past the plant's progress and the release
+///   clock, beyond where any worker is when it is stored. What the memory model leaves open is only how
+///   soon a store becomes visible to another core's loads (it must, "within a reasonable amount of
+///   time"; on x86, a store leaves the store buffer in nanoseconds): an acquire load would not make it
+///   sooner, and there is nothing it would have to order after it.
+/// - `abort`: set once (a worker caught a panic), never cleared; it only ends the lockstep waits early
+///   ([`spin_recv_lockstep`](crate::runtime::stage::shared::spin_recv_lockstep) polls it), and the
+///   waiting worker then stops (`StageStop::PeerGone`) without reading anything the panicking one wrote.
+/// - The recorder taps' shared `lost` counter is a `fetch_add` (no increment is lost, whatever the
+///   ordering) read after the workers are joined.
 #[derive(Debug)]
 pub struct Shared {
     /// Periods run by the plant so far (progress). On cache lines of its own: the plant's worker writes it
@@ -189,7 +215,9 @@ pub fn run(
         }
         let end = t.clock.now_ns();
         if released {
-            jitter.record(begin - t.release_ns(k));
+            // `begin` is this worker's reading, the release is of the main thread's `t0_ns`: on one
+            // clock a released period never begins before its release, so a negative lateness is 0
+            jitter.record(begin.saturating_sub(t.release_ns(k)));
         }
         if let Some(b) = complete_busy.take() {
             busy.record(b);
