@@ -18,6 +18,48 @@
 
 use super::interval::{Interval, Latch};
 use super::plant::{Checkpoint, DeltaPlant};
+use crate::drive_watchdog::DriveWatchdog;
+
+/// What [`IntegrateAhead::latch_watched`] did: the instant the drive's watchdog disabled the amplifier
+/// before the latch, if it did, and the instant the value was applied (`None`: it belongs to a later
+/// interval).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Watched {
+    /// The watchdog's zero volts, latched at this instant, ns.
+    pub tripped_ns: Option<u64>,
+    /// The value, applied at this instant, ns.
+    pub latched_ns: Option<u64>,
+}
+
+/// The latches of an interval integrated at once (lockstep) behind the drive's watchdog (none: the
+/// amplifier holds its input for ever): `latch`, the value latched in it if one came, then the watchdog's
+/// zero volts where it expires inside the interval (one timeout after the last value it was fed; never
+/// while values come every period and the timeout is longer than a period), tripping it. Returns the
+/// latches in order, for [`DeltaPlant::advance_with_latches`], and how many there are.
+pub fn watched_latches(
+    interval: Interval,
+    latch: Option<Latch>,
+    watchdog: Option<&mut DriveWatchdog>,
+) -> ([Latch; 2], usize) {
+    let end = interval.end_ns();
+    let mut latches = [Latch::default(); 2];
+    let mut n = 0;
+    if let Some(l) = latch {
+        latches[n] = l;
+        n += 1;
+    }
+    if let Some(w) = watchdog {
+        if let Some(at) = w.expiry_in(interval.start_ns, end).filter(|&at| at < end) {
+            w.trip();
+            latches[n] = Latch {
+                at_ns: at,
+                codes: [0; 3],
+            };
+            n += 1;
+        }
+    }
+    (latches, n)
+}
 
 /// Integrate-ahead over one interval. [`IntegrateAhead::latch`] integrates from the last latch (or the
 /// interval's start) to this one with the value held until then, saves the state there, latches, and
@@ -72,6 +114,54 @@ impl IntegrateAhead {
         plant.advance_within(&self.interval, at, end);
         self.integrated = true;
         Some(at)
+    }
+
+    /// Latches the drive's watchdog's zero volts into the interval where the watchdog expires in it before
+    /// `before_ns` (one timeout after the last value it was fed), and trips it. Returns the expiry
+    /// instant when it did.
+    pub fn trip_watchdog(
+        &mut self,
+        plant: &mut DeltaPlant,
+        watchdog: &mut DriveWatchdog,
+        before_ns: u64,
+    ) -> Option<u64> {
+        let end = self.interval.end_ns();
+        let at = watchdog.expiry_in(self.interval.start_ns, before_ns.min(end))?;
+        let zero = Latch {
+            at_ns: at,
+            codes: [0; 3],
+        };
+        if at < end && self.latch(plant, zero).is_some() {
+            watchdog.trip();
+            return Some(at);
+        }
+        None
+    }
+
+    /// [`IntegrateAhead::latch`] behind the drive's watchdog (none: the amplifier holds its input for
+    /// ever): where the watchdog disables the amplifier before the latch, zero volts are latched at that
+    /// instant first, through the same schedule; a value applied feeds the watchdog.
+    pub fn latch_watched(
+        &mut self,
+        plant: &mut DeltaPlant,
+        watchdog: Option<&mut DriveWatchdog>,
+        latch: Latch,
+    ) -> Watched {
+        let Some(w) = watchdog else {
+            return Watched {
+                tripped_ns: None,
+                latched_ns: self.latch(plant, latch),
+            };
+        };
+        let tripped_ns = self.trip_watchdog(plant, w, latch.at_ns);
+        let latched_ns = self.latch(plant, latch);
+        if let Some(at) = latched_ns {
+            w.fed(at);
+        }
+        Watched {
+            tripped_ns,
+            latched_ns,
+        }
     }
 
     /// Brings the plant to the interval's end: with the held value if no latch came, else nothing to do.

@@ -11,6 +11,7 @@
 
 use deltaloop_channels::{Rx, Tx};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
+use deltaloop_sim::delta::schedule::watched_latches;
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
@@ -75,11 +76,10 @@ pub struct PlantStage {
     pub rec: Option<Tap>,
 }
 
-/// Latches `latch` into the interval integrated ahead; where the drive's watchdog disables the amplifier
-/// before it (one timeout after the last value), zero volts are latched at that instant first, through
-/// the same schedule. Returns the instant the value was applied, or `None` when it belongs to a later
-/// interval (nothing done but the watchdog's zero, if it falls in this one).
-/// `sample_ns` is the D/A frame's sample instant, for the record (`rec`).
+/// Latches `latch` into the interval integrated ahead, behind the drive's watchdog (the composition is
+/// the sim's: [`IntegrateAhead::latch_watched`]), and records what it did: the watchdog's zero first, if
+/// it tripped before the value, then the value. Returns the instant the value was applied, or `None` when
+/// it belongs to a later interval. `sample_ns` is the D/A frame's sample instant, for the record (`rec`).
 fn latch_ahead(
     plant: &mut DeltaPlant,
     watchdog: &mut Option<DriveWatchdog>,
@@ -88,45 +88,13 @@ fn latch_ahead(
     rec: &mut Option<Tap>,
     sample_ns: u64,
 ) -> Option<u64> {
-    trip_drive_watchdog(plant, watchdog, ahead, latch.at_ns, rec);
-    let at = ahead.latch(plant, latch)?;
+    let done = ahead.latch_watched(plant, watchdog.as_mut(), latch);
+    if let Some(at) = done.tripped_ns {
+        record_latch(rec, at, [0; 3], None);
+    }
+    let at = done.latched_ns?;
     record_latch(rec, at, latch.codes, Some(sample_ns));
-    if let Some(w) = watchdog.as_mut() {
-        w.fed(at);
-    }
     Some(at)
-}
-
-/// Latches the drive watchdog's zero volts into the interval integrated ahead if it expires in it before
-/// `before_ns`.
-fn trip_drive_watchdog(
-    plant: &mut DeltaPlant,
-    watchdog: &mut Option<DriveWatchdog>,
-    ahead: &mut IntegrateAhead,
-    before_ns: u64,
-    rec: &mut Option<Tap>,
-) {
-    let Some(w) = watchdog.as_mut() else {
-        return;
-    };
-    let iv = ahead.interval();
-    let end = iv.start_ns + iv.periods * iv.period_ns;
-    if let Some(at) = w.expiry_in(iv.start_ns, before_ns.min(end)) {
-        if at < end
-            && ahead
-                .latch(
-                    plant,
-                    Latch {
-                        at_ns: at,
-                        codes: [0; 3],
-                    },
-                )
-                .is_some()
-        {
-            w.trip();
-            record_latch(rec, at, [0; 3], None);
-        }
-    }
 }
 
 /// Records a latch applied at `at_ns` (`sample_ns`: the D/A frame's; none: the drive watchdog's zero).
@@ -361,13 +329,11 @@ impl PlantStage {
     fn finish_ahead(&mut self) {
         // in place, then cleared: the interval's state is not copied out
         if let Some(ahead) = self.ahead.as_mut() {
-            trip_drive_watchdog(
-                &mut self.plant,
-                &mut self.drive_watchdog,
-                ahead,
-                u64::MAX,
-                &mut self.rec,
-            );
+            if let Some(w) = self.drive_watchdog.as_mut() {
+                if let Some(at) = ahead.trip_watchdog(&mut self.plant, w, u64::MAX) {
+                    record_latch(&mut self.rec, at, [0; 3], None);
+                }
+            }
             ahead.finish(&mut self.plant);
             if let Some(r) = self.rec.as_mut() {
                 r.push(Ev::End);
@@ -538,28 +504,14 @@ impl PlantStage {
     }
 
     /// Lockstep: the interval with the value latched at its start, and the drive watchdog's zero where
-    /// it falls (one timeout after the last value; never while values come every period and the timeout
-    /// is longer than a period).
+    /// it falls (the sim composes them: [`watched_latches`]), recorded.
     fn advance_lockstep(&mut self, interval: Interval, latch: Option<(Latch, u64)>) {
-        let end = interval.start_ns + interval.periods * interval.period_ns;
-        let mut latches = [Latch::default(); 2];
-        let mut n = 0;
-        let mut samples = [None; 2];
-        if let Some((l, sample_ns)) = latch {
-            latches[n] = l;
-            samples[n] = Some(sample_ns);
-            n += 1;
-        }
-        if let Some(w) = self.drive_watchdog.as_mut() {
-            if let Some(at) = w.expiry_in(interval.start_ns, end).filter(|&at| at < end) {
-                w.trip();
-                latches[n] = Latch {
-                    at_ns: at,
-                    codes: [0; 3],
-                };
-                n += 1;
-            }
-        }
+        let (latches, n) = watched_latches(
+            interval,
+            latch.map(|(l, _)| l),
+            self.drive_watchdog.as_mut(),
+        );
+        let samples = [latch.map(|(_, s)| s), None];
         if let Some(r) = self.rec.as_mut() {
             r.push(Ev::Begin {
                 start_ns: interval.start_ns,
