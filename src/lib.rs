@@ -9,6 +9,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod cli;
+pub mod export;
 pub mod files;
 pub mod input;
 pub mod joint;

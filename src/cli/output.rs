@@ -115,6 +115,21 @@ pub(crate) fn stage_trace_and_out(
     Ok(())
 }
 
+/// The tracking plot's title: the scenario's `name`, then how it ran. `run` and `run --replay` give the
+/// same (the replay's plot is the recorded run's).
+pub(crate) fn plot_title(
+    name: &str,
+    placement: &str,
+    mode: crate::runtime::Mode,
+    policy: crate::runtime::Policy,
+    ts_s: f64,
+) -> String {
+    format!(
+        "{name}: {placement} {mode} {policy}, Ts = {:.1} us",
+        ts_s * 1e6
+    )
+}
+
 /// What `--out DIR` writes into its folder.
 pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
+use crate::export::ordered::Ordered;
 use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::faults::inject::{FaultKind, Injection};
@@ -14,7 +15,9 @@ use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 
-use crate::cli::output::{check_trace_and_out, interrupt_flag, stage_trace_and_out, OutputPaths};
+use crate::cli::output::{
+    check_trace_and_out, interrupt_flag, plot_title, stage_trace_and_out, OutputPaths,
+};
 
 /// The record's header for the effective scenario `s` (flags applied). A robot parameter file is named by
 /// its absolute path (the replay reads it again). Refuses faults a replay cannot reproduce: those that
@@ -150,6 +153,173 @@ pub struct Replayed {
     pub trace: Option<crate::runtime::account::trace::Trace>,
     /// The record's header.
     pub header: Header,
+    /// How the recorded scenario runs (its placement, mode, policy, wait, Ts, faults).
+    pub spec: LoopSpec,
+    /// The recorded scenario's name.
+    pub name: String,
+    /// Encoder counts per motor radian (the tracking plot's scale).
+    pub counts_per_rad: f64,
+    /// Whether the hybrid wait's margin was measured at the start of the recorded run (then the replay's
+    /// is another measurement, not the run's).
+    pub wait_measured: bool,
+}
+
+/// The fields of the run's report a replay cannot give, by path (`missed_inputs.plant`: one key of a
+/// map), when the recorded run was in `mode`, with `faults` injected and the wait's margin `measured`:
+/// what real time measured rather than decided (timing histograms, noise, the causes of misses, link
+/// counters), facts of the host the run was on, and a few counters the record does not hold.
+pub fn not_replayed(mode: Mode, faults: bool, measured: bool) -> Vec<&'static str> {
+    let mut v = vec!["clock"];
+    if measured {
+        v.extend(["wait", "wait_margin_ns"]);
+    }
+    if mode == Mode::Realtime {
+        v.extend(["misses_by_cause", "noise", "dropped_latches"]);
+    }
+    v.extend(["nodes", "links", "link_counters"]);
+    if faults {
+        v.push("injected");
+    }
+    v.extend([
+        "cores",
+        "workers",
+        "missed_inputs.plant",
+        "overruns",
+        "stale_frames",
+        "skipped_samples",
+        "mlockall",
+        "locked_kb",
+        "host_rt",
+    ]);
+    v
+}
+
+/// The fields a replay gives from the latches' instants in the record, unless it could not keep them
+/// ([`crate::runtime::capture::replay::Deadlines`]).
+const DEADLINE_FIELDS: [&str; 5] = [
+    "deadlines_checked",
+    "deadline_misses",
+    "miss_ratio",
+    "late_latches",
+    "e2e_latency_ns",
+];
+
+impl Replayed {
+    /// The replay as the recorded run's report (`report.json`, `--json`): the schema of `run`'s, every
+    /// field the replay reproduces equal to the recorded run's, the others null and named in a
+    /// `not_replayed` list ([`not_replayed`]); a `replay` object tells whether it matched the record.
+    ///
+    /// # Errors
+    /// Only on a bug (the report does not serialize).
+    pub fn run_report(&self) -> Result<Ordered> {
+        use crate::runtime::account::run_report::{Percentiles, Tracking};
+        use std::collections::BTreeMap;
+        let (rep, spec) = (&self.report, &self.spec);
+        let names = ["plant", "encoder", "control", "dac"];
+        let depth = match spec.policy {
+            crate::runtime::Policy::Chained => 0,
+            crate::runtime::Policy::Pipelined => 3,
+        };
+        let checkable = rep.periods.saturating_sub(1 + depth);
+        let deadlines = rep.deadlines.clone().unwrap_or_default();
+        let missed = (0..checkable).filter(|&s| !deadlines.sample_on_time(s));
+        let misses_by_cause = crate::runtime::account::causes::attribute(missed, depth, &[]);
+        let misses = misses_by_cause.total();
+        let mut steps = BTreeMap::new();
+        let mut missed_inputs = BTreeMap::new();
+        for (i, n) in names.into_iter().enumerate() {
+            steps.insert(n, rep.steps[i]);
+            missed_inputs.insert(n, if i == 0 { 0 } else { rep.missed_inputs[i - 1] });
+        }
+        let report = RunReport {
+            placement: spec.placement.name.clone(),
+            placement_spec: spec.placement.spec(),
+            mode: spec.mode,
+            policy: spec.policy,
+            overrun: spec.overrun,
+            wait: spec.wait.to_string(),
+            wait_mode: spec.wait.mode(),
+            wait_margin_ns: match spec.wait {
+                crate::runtime::time::wait::Wait::Hybrid { margin_ns } => Some(margin_ns),
+                _ => None,
+            },
+            clock: crate::runtime::time::clock::Timebase::Instant,
+            ts_s: spec.ts_ns as f64 * 1e-9,
+            cycles: rep.periods,
+            cycles_requested: spec.cycles,
+            // a record refuses panics, and a trip does not end the run: only Ctrl-C ends it early
+            interrupted: rep.periods < spec.cycles,
+            deadlines_checked: checkable,
+            deadline_misses: misses,
+            misses_by_cause,
+            noise: Vec::new(),
+            miss_ratio: if checkable > 0 {
+                misses as f64 / checkable as f64
+            } else {
+                0.0
+            },
+            late_latches: deadlines.late,
+            full_links: rep.full_sends.iter().sum(),
+            watchdog_trips: rep.watchdog_trips,
+            drive_watchdog_trips: rep.drive_watchdog_zeros,
+            dropped_latches: 0,
+            e2e_latency_ns: Percentiles::from(deadlines.e2e.summary()),
+            nodes: BTreeMap::new(),
+            links: BTreeMap::new(),
+            link_counters: BTreeMap::new(),
+            tracking: Tracking {
+                max_abs_error_counts: rep.max_abs_error_counts,
+                following_error_of_limit: rep.following_error_of_limit,
+            },
+            trip: rep.trip_report.clone(),
+            panics: Vec::new(),
+            injected: Vec::new(),
+            cores: BTreeMap::new(),
+            workers: Vec::new(),
+            missed_inputs,
+            overruns: BTreeMap::new(),
+            stale_frames: BTreeMap::new(),
+            steps,
+            skipped_samples: BTreeMap::new(),
+            dac_saturated: rep.dac_saturated,
+            faults: rep.faults,
+            plant_fault: rep.plant_fault.as_ref().map(|f| f.0.clone()),
+            plant_fault_t_s: rep.plant_fault.as_ref().and_then(|f| f.1),
+            final_dac_codes: rep.final_dac_codes,
+            mlockall: None,
+            locked_kb: None,
+            host_rt: None,
+            trace: None,
+            encoder_stats: Default::default(),
+            dac_stats: Default::default(),
+            latch_counters: Default::default(),
+            final_joint_angles: rep.final_joint_angles,
+        };
+        let mut v = Ordered::of(&report)?;
+        let mut gone = not_replayed(spec.mode, !spec.faults.is_empty(), self.wait_measured);
+        if rep.deadlines.is_none() {
+            gone.extend(DEADLINE_FIELDS);
+            gone.push("misses_by_cause");
+        }
+        gone.sort_unstable();
+        gone.dedup();
+        for path in &gone {
+            if let Some(at) = v.at_mut(path) {
+                *at = Ordered::Leaf(serde_json::Value::Null);
+            }
+        }
+        v.push("not_replayed", Ordered::of(&gone)?);
+        v.push(
+            "replay",
+            Ordered::of(&serde_json::json!({
+                "recorded_by": self.header.deltaloop,
+                "matches_record": rep.matches_record,
+                "intervals": rep.intervals,
+                "latches": rep.latches,
+            }))?,
+        );
+        Ok(v)
+    }
 }
 
 /// Replays the record at `path` (refusing a corrupt, truncated or incomplete one, or one of another
@@ -164,6 +334,8 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
     let mut s = Scenario::from_toml_str(&header.scenario_toml, Path::new("/"))
         .with_context(|| format!("--replay {}: the recorded scenario", path.display()))?;
     s.robot.params_text = header.robot_toml.clone();
+    let wait_measured = s.timing.wait == crate::runtime::time::wait::WaitMode::Hybrid
+        && s.timing.wait_margin_us.is_none();
     let built = s.build(trace, None).with_context(|| {
         format!(
             "--replay {}: building the recorded scenario",
@@ -184,12 +356,23 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             .unwrap_or(usize::MAX)
             .min(50_000_000)
     });
-    let (report, trace) = crate::runtime::capture::replay::replay(rd, &trailer, built.nodes, rows)
-        .with_context(|| format!("--replay {}", path.display()))?;
+    let counts_per_rad =
+        f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
+    let depth = match built.spec.policy {
+        crate::runtime::Policy::Chained => 0,
+        crate::runtime::Policy::Pipelined => 3,
+    };
+    let (report, trace) =
+        crate::runtime::capture::replay::replay(rd, &trailer, built.nodes, rows, depth)
+            .with_context(|| format!("--replay {}", path.display()))?;
     Ok(Replayed {
         report,
         trace,
         header,
+        spec: built.spec,
+        name: s.name,
+        counts_per_rad,
+        wait_measured,
     })
 }
 
@@ -201,22 +384,23 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
 pub(crate) fn run(args: &OutputPaths, json: bool, path: &Path) -> Result<()> {
     let mut outputs = check_trace_and_out(args, None)?;
     let r = replay_file(path, args.trace.is_some() || args.out.is_some())?;
+    let report = r.run_report()?;
     if let Some(trace) = &r.trace {
-        stage_trace_and_out(args, &mut outputs, trace, &r.report, || {
-            let mut s = Scenario::from_toml_str(&r.header.scenario_toml, Path::new("/"))?;
-            s.robot.params_text = r.header.robot_toml.clone();
-            let params = s.robot.params()?;
-            let counts_per_rad = f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
-            let title = format!(
-                "{}: replay of {} {} {}",
-                s.name, r.header.placement, r.header.mode, r.header.policy
+        stage_trace_and_out(args, &mut outputs, trace, &report, || {
+            let spec = &r.spec;
+            let title = plot_title(
+                &r.name,
+                &spec.placement.name,
+                spec.mode,
+                spec.policy,
+                spec.ts_ns as f64 * 1e-9,
             );
-            Ok((counts_per_rad, title))
+            Ok((r.counts_per_rad, title))
         })?;
     }
     outputs.commit()?;
     if json {
-        outln!("{}", serde_json::to_string_pretty(&r.report)?)?;
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         outln!(
             "replay of {} ({} {} {}, Ts = {} ns, recorded by deltaloop {})",

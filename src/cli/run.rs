@@ -452,13 +452,12 @@ pub fn execute_scenario(
     bar.finish_and_clear();
     if let Some(trace) = &report.trace {
         stage_trace_and_out(&args.output_paths(), &mut outputs, trace, &report, || {
-            let title = format!(
-                "{}: {} {} {}, Ts = {:.1} us",
-                s.name,
-                report.placement,
+            let title = crate::cli::output::plot_title(
+                &s.name,
+                &report.placement,
                 report.mode,
                 report.policy,
-                report.ts_s * 1e6
+                report.ts_s,
             );
             Ok((counts_per_rad, title))
         })?;

@@ -17,6 +17,8 @@ use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{DeltaPlant, Interval, Latch};
 use serde::Serialize;
 
+use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::run_report::TripReport;
 use crate::runtime::account::trace::Trace;
 use crate::runtime::capture::record::{Ev, Outcome, Reader, Sent, Trailer};
 use crate::runtime::stage::board::Phase;
@@ -26,6 +28,31 @@ use crate::runtime::Nodes;
 pub const MAX_LATCHES_PER_INTERVAL: usize = 1 << 16;
 /// The most frames a replayed stage keeps for its downstream.
 const MAX_QUEUED: usize = 1 << 16;
+/// The words of the on-time bitset a replay keeps whatever the record (1 Mi words, 8 MiB: 67 M periods);
+/// past it, one word per sample event read (a record whose samples are sparser gives no deadlines).
+const ON_TIME_WORDS: usize = 1 << 20;
+
+/// The latches' instants against their deadlines, as the plant stage counted them in the run: the record
+/// holds the instant each D/A value was applied at and the sample it carries.
+#[derive(Debug, Clone, Default)]
+pub struct Deadlines {
+    /// D/A values latched after their deadline.
+    pub late: u64,
+    /// One bit per sample latched by its deadline.
+    on_time: Vec<u64>,
+    /// Sample instant to latch, ns.
+    pub e2e: LatencyHist,
+}
+
+impl Deadlines {
+    /// Whether sample `s` (a period index) latched by its deadline.
+    pub fn sample_on_time(&self, s: u64) -> bool {
+        usize::try_from(s / 64)
+            .ok()
+            .and_then(|i| self.on_time.get(i))
+            .is_some_and(|w| w >> (s % 64) & 1 == 1)
+    }
+}
 
 /// What a replay reproduced.
 #[derive(Debug, Clone, Serialize)]
@@ -56,6 +83,21 @@ pub struct ReplayReport {
     pub watchdog_trips: u64,
     /// The control board's trip to its safe state, if any.
     pub trip: Option<String>,
+    /// The same trip as the run reports it.
+    #[serde(skip)]
+    pub trip_report: Option<TripReport>,
+    /// Joint-samples the D/A board clipped to its range.
+    #[serde(skip)]
+    pub dac_saturated: u64,
+    /// Non-finite controller inputs or commands (control and D/A boards).
+    #[serde(skip)]
+    pub faults: u64,
+    /// The plant's fault at the end, if any, and when it came, s of loop time.
+    #[serde(skip)]
+    pub plant_fault: Option<(String, Option<f64>)>,
+    /// The latches against their deadlines (none: the record's samples too sparse to keep a bit each).
+    #[serde(skip)]
+    pub deadlines: Option<Deadlines>,
     /// What the recorded run reported.
     pub recorded: Outcome,
     /// Whether the replay reproduced it bit for bit (tracking error, final angles, final codes, periods,
@@ -198,7 +240,11 @@ struct Replay {
     latched: u64,
     drive_zeros: u64,
     applied: [i32; 3],
-    to_check: VecDeque<(u64, [i32; 3])>,
+    /// Latches to check against the D/A board's frames: sample, codes, applied instant.
+    to_check: VecDeque<(u64, [i32; 3], u64)>,
+    /// The D/A board's depth behind the sample, periods (its deadline is `depth + 1` periods after it).
+    dac_depth: u64,
+    deadlines: Option<Deadlines>,
     enc: Board<EncoderBoard>,
     ctl: Board<ControlBoard>,
     dac: Board<DacBoard>,
@@ -291,7 +337,7 @@ impl Replay {
                             if self.to_check.len() >= MAX_QUEUED {
                                 bail!("replay: more than {MAX_QUEUED} latches wait for the D/A board's replay");
                             }
-                            self.to_check.push_back((s, codes));
+                            self.to_check.push_back((s, codes, at_ns));
                         }
                         None => self.drive_zeros += 1,
                     }
@@ -396,9 +442,34 @@ impl Replay {
         Ok(true)
     }
 
+    /// Counts a D/A value of sample instant `s` applied at `at_ns` as the plant stage does: late past
+    /// `depth + 1` periods after its sample, else its sample on time; its latency either way.
+    fn count_deadline(&mut self, s: u64, at_ns: u64) {
+        let Some(d) = self.deadlines.as_mut() else {
+            return;
+        };
+        let deadline = s.saturating_add((self.dac_depth + 1).saturating_mul(self.ts_ns));
+        if at_ns > deadline {
+            d.late += 1;
+        } else {
+            let k = s / self.ts_ns;
+            let word = usize::try_from(k / 64).unwrap_or(usize::MAX);
+            let bound = ON_TIME_WORDS.max(usize::try_from(self.samples).unwrap_or(usize::MAX));
+            if word >= bound {
+                self.deadlines = None;
+                return;
+            }
+            if word >= d.on_time.len() {
+                d.on_time.resize(word + 1, 0);
+            }
+            d.on_time[word] |= 1 << (k % 64);
+        }
+        d.e2e.record(at_ns.saturating_sub(s));
+    }
+
     /// Checks the codes the plant latched against the D/A board's replayed frames of the same samples.
     fn check(&mut self, at_end: bool) -> Result<()> {
-        while let Some(&(s, codes)) = self.to_check.front() {
+        while let Some(&(s, codes, at_ns)) = self.to_check.front() {
             while self.dac.sent.front().is_some_and(|f| f.0 < s) {
                 self.dac.sent.pop_front();
             }
@@ -412,6 +483,9 @@ impl Replay {
                         );
                     }
                     self.to_check.pop_front();
+                    if !dc.watchdog_zero {
+                        self.count_deadline(s, at_ns);
+                    }
                 }
                 Some(_) => bail!(
                     "replay diverged at sample {s} ns: the plant latched a D/A frame the D/A board's replay never sent"
@@ -427,7 +501,8 @@ impl Replay {
 }
 
 /// Replays a record (already validated: `trailer`) on `nodes`, built from its header's scenario; keeps the
-/// control board's trace (`trace_rows` rows at most) when asked.
+/// control board's trace (`trace_rows` rows at most) when asked. `dac_depth` is the D/A board's depth
+/// behind the sample under the recorded policy, periods (for the deadlines).
 ///
 /// # Errors
 /// The record is corrupt or does not fit the nodes (what, where), or the replay diverged from it (the
@@ -437,6 +512,7 @@ pub fn replay(
     trailer: &Trailer,
     nodes: Nodes,
     trace_rows: Option<usize>,
+    dac_depth: u64,
 ) -> Result<(ReplayReport, Option<Trace>)> {
     let ts_ns = rd.header.ts_ns;
     let cycles = rd.header.cycles;
@@ -460,6 +536,8 @@ pub fn replay(
         drive_zeros: 0,
         applied: [0; 3],
         to_check: VecDeque::new(),
+        dac_depth,
+        deadlines: Some(Deadlines::default()),
         enc: Board::new(nodes.encoder),
         ctl: Board::new(nodes.control),
         dac: Board::new(nodes.dac),
@@ -500,6 +578,20 @@ pub fn replay(
         drive_watchdog_zeros: r.drive_zeros,
         watchdog_trips: r.dac.node.stats().watchdog_trips,
         trip: r.ctl.node.trip().map(|t| format!("{t:?}")),
+        trip_report: r.ctl.node.trip().map(|t| TripReport::new(&t, ts_ns)),
+        dac_saturated: r.dac.node.stats().saturated,
+        faults: r.ctl.node.faults_and_saturations().0 + r.dac.node.stats().non_finite,
+        plant_fault: r.plant.fault().map(|f| {
+            use deltaloop_sim::delta::PlantFault as F;
+            let t_s = match f {
+                F::NonFiniteState { time_s }
+                | F::LeftWorkspace { time_s, .. }
+                | F::JointOutOfRange { time_s, .. } => Some(time_s),
+                F::BadStep { .. } => None,
+            };
+            (f.to_string(), t_s)
+        }),
+        deadlines: r.deadlines.take(),
         recorded: trailer.outcome,
         matches_record: false,
     };
