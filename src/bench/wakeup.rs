@@ -52,6 +52,15 @@ pub struct WakeupMode {
     pub latency_ns: Percentiles,
     /// Counts of wake-ups late by at most each bound of [`BUCKETS_NS`], and above the last.
     pub buckets: Vec<u64>,
+    /// Wake-ups by whole microseconds of lateness (cyclictest's histogram), those with a count only.
+    #[serde(skip)]
+    pub histogram_us: std::collections::BTreeMap<u64, u64>,
+    /// The least lateness, ns.
+    #[serde(skip)]
+    pub min_ns: u64,
+    /// The mean lateness, ns.
+    #[serde(skip)]
+    pub mean_ns: f64,
 }
 
 /// The benchmark's report.
@@ -82,11 +91,22 @@ fn summarise(wait: Wait, lat: &[u64]) -> WakeupMode {
             .unwrap_or(BUCKETS_NS.len());
         buckets[i] += 1;
     }
+    let mut histogram_us = std::collections::BTreeMap::new();
+    for &v in lat {
+        *histogram_us.entry(v / 1000).or_insert(0) += 1;
+    }
     WakeupMode {
         wait: wait.to_string(),
         samples: lat.len(),
         latency_ns: h.summary().into(),
         buckets,
+        histogram_us,
+        min_ns: lat.iter().copied().min().unwrap_or(0),
+        mean_ns: if lat.is_empty() {
+            0.0
+        } else {
+            lat.iter().map(|&v| v as f64).sum::<f64>() / lat.len() as f64
+        },
     }
 }
 
@@ -173,6 +193,110 @@ impl WakeupReport {
     }
 }
 
+/// `uname(2)`'s fields, as cyclictest's `sysinfo` (`realtime`: whether /sys/kernel/realtime says 1).
+fn sysinfo() -> serde_json::Value {
+    // SAFETY: utsname is plain bytes; uname fills it (or fails, leaving the zeros) and reads nothing.
+    let mut u: libc::utsname = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a utsname this function owns.
+    let ok = unsafe { libc::uname(&mut u) } == 0;
+    let field = |f: &[libc::c_char]| -> String {
+        let bytes: Vec<u8> = f
+            .iter()
+            .take_while(|&&c| c != 0)
+            .map(|&c| c as u8)
+            .collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    };
+    let realtime = std::fs::read_to_string("/sys/kernel/realtime").is_ok_and(|s| s.trim() == "1");
+    if !ok {
+        return serde_json::json!({ "realtime": u8::from(realtime) });
+    }
+    serde_json::json!({
+        "sysname": field(&u.sysname),
+        "nodename": field(&u.nodename),
+        "release": field(&u.release),
+        "version": field(&u.version),
+        "machine": field(&u.machine),
+        "realtime": u8::from(realtime),
+    })
+}
+
+impl WakeupReport {
+    /// The report in cyclictest's JSON layout (`cyclictest --json`, rt-tests): `file_version`,
+    /// `cmdline` (also as `cmdline:`, the key rt-tests writes), `rt_test_version:`, `return_code`,
+    /// `sysinfo`, `num_threads`, `resolution_in_ns` (0: the histogram and `min`, `max`, `avg` are in
+    /// us) and `thread`: one per wait mode measured (`"0"` spin, `"1"` sleep, `"2"` hybrid; they ran
+    /// one after the other on one thread), each with `histogram` (whole us of lateness -> wake-ups,
+    /// non-zero ones only, as cyclictest writes them), `cycles`, `min`, `max`, `avg`, `cpu` and `node`.
+    /// A `deltaloop` object says which wait each thread is and the period.
+    pub fn cyclictest_json(&self, cmdline: &str) -> serde_json::Value {
+        let mut threads = serde_json::Map::new();
+        for (i, m) in self.modes.iter().enumerate() {
+            let hist: serde_json::Map<String, serde_json::Value> = m
+                .histogram_us
+                .iter()
+                .map(|(us, n)| (us.to_string(), (*n).into()))
+                .collect();
+            threads.insert(
+                i.to_string(),
+                serde_json::json!({
+                    "histogram": hist,
+                    "cycles": m.samples,
+                    "min": m.min_ns / 1000,
+                    "max": m.latency_ns.max / 1000,
+                    "avg": (m.mean_ns / 1000.0 * 100.0).round() / 100.0,
+                    "cpu": self.core.map_or(-1, |c| c as i64),
+                    "node": 0,
+                }),
+            );
+        }
+        serde_json::json!({
+            "file_version": 1,
+            "cmdline:": cmdline,
+            "cmdline": cmdline,
+            "rt_test_version:": concat!("deltaloop ", env!("CARGO_PKG_VERSION")),
+            "return_code": 0,
+            "sysinfo": sysinfo(),
+            "num_threads": self.modes.len(),
+            "resolution_in_ns": 0,
+            "thread": threads,
+            "deltaloop": {
+                "wait": self.modes.iter().map(|m| m.wait.clone()).collect::<Vec<_>>(),
+                "period_ns": self.period_ns,
+                "sched_fifo": self.sched_fifo,
+            },
+        })
+    }
+}
+
+/// `bench wakeup` with `--cyclictest-json FILE` (`path`) if given: the path checked before the run
+/// (a regular file or none, not an input), [`run_wakeup`], then the file written
+/// ([`WakeupReport::cyclictest_json`]).
+///
+/// # Errors
+/// A path that cannot be written (before the run), or the file's write.
+pub fn run_with_cyclictest_json(
+    path: Option<&std::path::Path>,
+    samples: usize,
+    period_ns: u64,
+    core: Option<usize>,
+    fifo: Option<i32>,
+) -> anyhow::Result<WakeupReport> {
+    use anyhow::Context as _;
+    if let Some(p) = path {
+        crate::files::check_output_paths(&[("--cyclictest-json", p.to_path_buf())], &[])?;
+    }
+    let r = run_wakeup(samples, period_ns, core, fifo);
+    if let Some(p) = path {
+        let cmdline = std::env::args().collect::<Vec<_>>().join(" ");
+        let text = serde_json::to_string_pretty(&r.cyclictest_json(&cmdline))?;
+        let mut out = crate::files::OutputSet::new();
+        out.add(p, text.as_bytes()).context("--cyclictest-json")?;
+        out.commit()?;
+    }
+    Ok(r)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,6 +316,44 @@ mod tests {
             assert!(e.contains(want), "{want}: {e}");
         }
         assert!(check_run_length(6_000_001, 200e-6).is_err());
+    }
+
+    /// cyclictest's layout: every key its scripts read, a histogram holding every wake-up, min <= avg <=
+    /// max in us.
+    #[test]
+    fn the_cyclictest_json_has_cyclictests_layout() {
+        let r = run_wakeup(50, 200_000, None, None);
+        let j = r.cyclictest_json("deltaloop bench wakeup --samples 50");
+        for k in [
+            "file_version",
+            "cmdline:",
+            "cmdline",
+            "sysinfo",
+            "num_threads",
+            "resolution_in_ns",
+        ] {
+            assert!(!j[k].is_null(), "{k}: {j}");
+        }
+        assert_eq!(j["num_threads"], 3);
+        assert_eq!(j["resolution_in_ns"], 0);
+        for t in ["0", "1", "2"] {
+            let th = &j["thread"][t];
+            let total: u64 = th["histogram"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_u64().unwrap())
+                .sum();
+            assert_eq!(total, 50, "{th}");
+            assert_eq!(th["cycles"], 50);
+            let (min, avg, max) = (
+                th["min"].as_f64().unwrap(),
+                th["avg"].as_f64().unwrap(),
+                th["max"].as_f64().unwrap(),
+            );
+            assert!(min <= avg + 0.01 && avg <= max + 1.0, "{th}");
+            assert!(!th["cpu"].is_null());
+        }
     }
 
     /// The histogram holds every wake-up exactly once, in every mode, and the quantiles are ordered.

@@ -50,6 +50,9 @@ pub struct WakeupArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Also write the wake-ups in cyclictest's JSON layout (`cyclictest --json`) into FILE.
+    #[arg(long, value_name = "FILE")]
+    pub cyclictest_json: Option<std::path::PathBuf>,
 }
 
 /// Flags of `deltaloop bench min-ts`.
@@ -241,7 +244,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 None => *allowed.last().expect("at least one allowed core"),
             };
             let fifo = check_harden(a.harden)?;
-            let r = crate::bench::wakeup::run_wakeup(samples, period_ns, Some(core), fifo);
+            let r = crate::bench::wakeup::run_with_cyclictest_json(
+                a.cyclictest_json.as_deref(),
+                samples,
+                period_ns,
+                Some(core),
+                fifo,
+            )?;
             if a.json {
                 outln!("{}", serde_json::to_string_pretty(&r)?)?;
             } else {

@@ -26,6 +26,7 @@ pub mod design;
 pub mod flags;
 pub mod joint;
 pub mod margins;
+pub mod monitor;
 pub mod output;
 pub mod plant;
 pub mod replay;

@@ -25,8 +25,44 @@ pub(crate) struct OutputPaths {
     pub record: Option<PathBuf>,
     /// `--trace FILE`.
     pub trace: Option<PathBuf>,
+    /// `--trace-format` (none: by `--trace`'s extension).
+    pub trace_format: Option<TraceFormat>,
     /// `--out DIR`.
     pub out: Option<PathBuf>,
+    /// `--hlog FILE`.
+    pub hlog: Option<PathBuf>,
+}
+
+/// The format of `--trace FILE`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TraceFormat {
+    /// One CSV row per control period (what `--plant replay:FILE` reads back).
+    Csv,
+    /// MCAP (Foxglove, PlotJuggler): a channel per signal, JSON messages (`crate::export::mcap`).
+    Mcap,
+}
+
+impl TraceFormat {
+    /// The format of `--trace path`: `explicit` (`--trace-format`) if given, else by the extension
+    /// (`.csv`, `.mcap`; none: CSV, as before there was a choice).
+    ///
+    /// # Errors
+    /// Another extension without `--trace-format`, naming it and the two known.
+    pub fn of(path: &Path, explicit: Option<TraceFormat>) -> Result<TraceFormat> {
+        if let Some(f) = explicit {
+            return Ok(f);
+        }
+        match path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()) {
+            None => Ok(TraceFormat::Csv),
+            Some(e) if e == "csv" => Ok(TraceFormat::Csv),
+            Some(e) if e == "mcap" => Ok(TraceFormat::Mcap),
+            Some(e) => anyhow::bail!(
+                "--trace {}: unknown trace extension `.{e}`: it must be .csv or .mcap, or the format given \
+                 by --trace-format csv|mcap",
+                path.display()
+            ),
+        }
+    }
 }
 
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
@@ -74,6 +110,9 @@ pub(crate) fn check_trace_and_out(
     if let Some(path) = &args.trace {
         outputs.push(("--trace", path.clone()));
     }
+    if let Some(path) = &args.hlog {
+        outputs.push(("--hlog", path.clone()));
+    }
     let mut set = OutputSet::new();
     if let Some(dir) = &args.out {
         set.lock_folder("--out", dir)?;
@@ -82,12 +121,24 @@ pub(crate) fn check_trace_and_out(
         }
     }
     crate::files::check_output_paths(&outputs, &inputs)?;
+    if let Some(path) = &args.trace {
+        TraceFormat::of(path, args.trace_format)?;
+    }
+    if let Some(p) = &args.plant_replay {
+        if TraceFormat::of(p, None).ok() == Some(TraceFormat::Mcap) {
+            anyhow::bail!(
+                "--plant replay:{}: an MCAP trace; the counts are replayed from the CSV trace of a lockstep \
+                 run (--trace FILE.csv)",
+                p.display()
+            );
+        }
+    }
     Ok(set)
 }
 
-/// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV, and in the folder the CSV, the
-/// tracking plot and `report` as report.json. `plot` gives the plot's encoder counts per motor radian and
-/// its title; it is asked only for the folder.
+/// Stages what `--trace FILE` and `--out DIR` ask for: the trace as CSV or MCAP, and in the folder the
+/// CSV, the tracking plot and `report` as report.json. `plot` gives the trace's scale (counts per motor
+/// radian, the D/A converter) and the plot's title; it is asked only for the folder or an MCAP trace.
 ///
 /// # Errors
 /// A trace that does not format, a plot that does not render, or a file that cannot be staged.
@@ -96,16 +147,32 @@ pub(crate) fn stage_trace_and_out(
     outputs: &mut OutputSet,
     trace: &crate::runtime::account::trace::Trace,
     report: &impl serde::Serialize,
-    plot: impl FnOnce() -> Result<(f64, String)>,
+    plot: impl FnOnce() -> Result<(crate::export::mcap::Scale, String)>,
 ) -> Result<()> {
     let csv = trace_csv(trace)?;
+    let mut plot = Some(plot);
+    let mut scale = None;
+    let mut scale_of = || -> Result<(crate::export::mcap::Scale, String)> {
+        if let Some(p) = plot.take() {
+            scale = Some(p()?);
+        }
+        Ok(scale.clone().expect("set above"))
+    };
     if let Some(path) = &args.trace {
-        outputs.add(path, &csv).context("--trace")?;
+        match TraceFormat::of(path, args.trace_format)? {
+            TraceFormat::Csv => outputs.add(path, &csv).context("--trace")?,
+            TraceFormat::Mcap => {
+                let value = serde_json::to_value(report)?;
+                let ts_ns = (value["ts_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64;
+                let bytes = crate::export::mcap::write(trace, &scale_of()?.0, &value, ts_ns)?;
+                outputs.add(path, &bytes).context("--trace")?;
+            }
+        }
     }
     if let Some(dir) = &args.out {
         outputs.add(&dir.join("trace.csv"), &csv)?;
-        let (counts_per_rad, title) = plot()?;
-        let svg = crate::plot::trace::render(&trace.rows, counts_per_rad, &title)?;
+        let (scale, title) = scale_of()?;
+        let svg = crate::plot::trace::render(&trace.rows, scale.counts_per_rad, &title)?;
         outputs.add(&dir.join("tracking.svg"), svg.as_bytes())?;
         outputs.add(
             &dir.join("report.json"),
@@ -128,6 +195,33 @@ pub(crate) fn plot_title(
         "{name}: {placement} {mode} {policy}, Ts = {:.1} us",
         ts_s * 1e6
     )
+}
+
+/// Stages `--hlog FILE`: the run's histograms ([`crate::runtime::RunReport::histograms`]) as
+/// HdrHistogram's interval log, one interval per tag over the run, which began at `start`.
+///
+/// # Errors
+/// A tag the format cannot hold (a bug), or a file that cannot be staged.
+pub(crate) fn stage_hlog(
+    path: &Path,
+    outputs: &mut OutputSet,
+    report: &crate::runtime::RunReport,
+    start: std::time::SystemTime,
+    what: &str,
+) -> Result<()> {
+    let run = std::time::Duration::from_secs_f64(report.cycles as f64 * report.ts_s);
+    let comment = vec![format!(
+        "deltaloop {} {what}: {} {} {}, Ts = {} ns, {} periods",
+        env!("CARGO_PKG_VERSION"),
+        report.placement,
+        report.mode,
+        report.policy,
+        (report.ts_s * 1e9).round(),
+        report.cycles
+    )];
+    let log = crate::export::hlog::write(&report.histograms, start, run, &comment)?;
+    outputs.add(path, &log).context("--hlog")?;
+    Ok(())
 }
 
 /// What `--out DIR` writes into its folder.

@@ -157,8 +157,9 @@ pub struct Replayed {
     pub spec: LoopSpec,
     /// The recorded scenario's name.
     pub name: String,
-    /// Encoder counts per motor radian (the tracking plot's scale).
-    pub counts_per_rad: f64,
+    /// Encoder counts per motor radian and the D/A converter (the tracking plot's and the MCAP trace's
+    /// scale).
+    pub scale: crate::export::mcap::Scale,
     /// Whether the hybrid wait's margin was measured at the start of the recorded run (then the replay's
     /// is another measurement, not the run's).
     pub wait_measured: bool,
@@ -294,6 +295,7 @@ impl Replayed {
             dac_stats: Default::default(),
             latch_counters: Default::default(),
             final_joint_angles: rep.final_joint_angles,
+            histograms: Vec::new(),
         };
         let mut v = Ordered::of(&report)?;
         let mut gone = not_replayed(spec.mode, !spec.faults.is_empty(), self.wait_measured);
@@ -356,8 +358,11 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             .unwrap_or(usize::MAX)
             .min(50_000_000)
     });
-    let counts_per_rad =
-        f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
+    let scale = crate::export::mcap::Scale {
+        counts_per_rad: f64::from(built.nodes.plant.params().encoder.counts_per_rev)
+            / std::f64::consts::TAU,
+        dac: deltaloop_sim::dac::Dac::new(built.nodes.plant.params().dac)?,
+    };
     let depth = match built.spec.policy {
         crate::runtime::Policy::Chained => 0,
         crate::runtime::Policy::Pipelined => 3,
@@ -371,7 +376,7 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
         header,
         spec: built.spec,
         name: s.name,
-        counts_per_rad,
+        scale,
         wait_measured,
     })
 }
@@ -395,7 +400,7 @@ pub(crate) fn run(args: &OutputPaths, json: bool, path: &Path) -> Result<()> {
                 spec.policy,
                 spec.ts_ns as f64 * 1e-9,
             );
-            Ok((r.counts_per_rad, title))
+            Ok((r.scale, title))
         })?;
     }
     outputs.commit()?;

@@ -106,9 +106,17 @@ pub struct RunArgs {
     /// Synthetic load added to a node's step, e.g. control=2000 (ns); repeatable.
     #[arg(long = "load-ns", value_name = "NODE=NS")]
     pub load_ns: Vec<String>,
-    /// Write the per-period trace (references, positions, commands) as CSV.
+    /// Write the per-period trace (references, positions, commands): CSV, or MCAP for a FILE.mcap
+    /// (Foxglove, PlotJuggler; docs/looking-at-a-run.md).
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
+    /// The trace's format whatever its extension: csv or mcap (default: by the extension, .csv or .mcap).
+    #[arg(long, value_name = "FORMAT", requires = "trace")]
+    pub trace_format: Option<crate::cli::output::TraceFormat>,
+    /// Write the run's latency histograms (end-to-end, each node, each link, each worker's release
+    /// jitter) as HdrHistogram's interval log, for HistogramLogAnalyzer or hdr-plot (one interval: the run).
+    #[arg(long, value_name = "FILE")]
+    pub hlog: Option<PathBuf>,
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
     /// recorded lockstep trace (a --trace CSV) at each release: controller-only.
     #[arg(long, value_name = "sim|replay:FILE")]
@@ -124,11 +132,16 @@ pub struct RunArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// A live view in the terminal while the loop runs (tracking and following error, step times of the
+    /// last second, misses); where standard output is not a terminal, the progress line as without it.
+    #[arg(long)]
+    pub monitor: bool,
     /// Record what real time decided (latch instants, missed and skipped samples, watchdog zeros) with
     /// the scenario and flags into FILE, for `--replay` (docs/runtime.md, "Record and replay").
     #[arg(long, value_name = "FILE", conflicts_with = "replay")]
     pub record: Option<PathBuf>,
-    /// Replay a record in virtual time, bit for bit; takes only --trace, --out and --json besides.
+    /// Replay a record in virtual time, bit for bit; takes only --trace, --trace-format, --out and --json
+    /// besides.
     #[arg(long, value_name = "FILE")]
     pub replay: Option<PathBuf>,
 }
@@ -271,7 +284,9 @@ impl RunArgs {
             },
             record: self.record.clone(),
             trace: self.trace.clone(),
+            trace_format: self.trace_format,
             out: self.out.clone(),
+            hlog: self.hlog.clone(),
         }
     }
 
@@ -413,13 +428,42 @@ pub fn execute_scenario(
             built.spec.replay = Some(r.counts);
         }
     }
-    let counts_per_rad =
-        f64::from(built.nodes.plant.params().encoder.counts_per_rev) / std::f64::consts::TAU;
+    let scale = crate::export::mcap::Scale {
+        counts_per_rad: f64::from(built.nodes.plant.params().encoder.counts_per_rev)
+            / std::f64::consts::TAU,
+        dac: deltaloop_sim::dac::Dac::new(built.nodes.plant.params().dac)?,
+    };
     for w in &built.warnings {
         eprintln!("warning: {w}");
     }
     let cycles = built.spec.cycles;
-    let bar = ProgressBar::new(cycles);
+    let title = format!(
+        "{}: {} {} {}, Ts = {:.1} us",
+        s.name,
+        built.spec.placement.name,
+        built.spec.mode,
+        built.spec.policy,
+        built.spec.ts_ns as f64 * 1e-3
+    );
+    let mut monitor = if args.monitor && std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        let depth = match built.spec.policy {
+            Policy::Chained => 0,
+            Policy::Pipelined => 3,
+        };
+        Some(crate::cli::monitor::Monitor::start(
+            title,
+            cycles,
+            depth,
+            scale.counts_per_rad,
+        )?)
+    } else {
+        None
+    };
+    let bar = if monitor.is_some() {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(cycles)
+    };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} periods ({eta} left)")
             .expect("constant template")
@@ -431,9 +475,13 @@ pub fn execute_scenario(
     ));
     let progress = |k| {
         bar.set_position(k);
+        if let Some(m) = monitor.as_mut() {
+            m.tick(k);
+        }
         watch(k);
     };
-    let report = match (&args.record, header) {
+    let started = std::time::SystemTime::now();
+    let (report, figures) = match (&args.record, header) {
         (Some(path), Some(header)) => {
             let (report, figures) = crate::cli::replay::record_run(
                 path,
@@ -443,13 +491,19 @@ pub fn execute_scenario(
                 built.nodes,
                 progress,
             )?;
-            bar.finish_and_clear();
-            eprintln!("{figures}");
-            report
+            (report, Some(figures))
         }
-        _ => run_loop(&built.spec, built.nodes, progress, interrupt_flag())?,
+        _ => (
+            run_loop(&built.spec, built.nodes, progress, interrupt_flag())?,
+            None,
+        ),
     };
+    // the terminal back before anything is printed
+    drop(monitor);
     bar.finish_and_clear();
+    if let Some(figures) = figures {
+        eprintln!("{figures}");
+    }
     if let Some(trace) = &report.trace {
         stage_trace_and_out(&args.output_paths(), &mut outputs, trace, &report, || {
             let title = crate::cli::output::plot_title(
@@ -459,8 +513,11 @@ pub fn execute_scenario(
                 report.policy,
                 report.ts_s,
             );
-            Ok((counts_per_rad, title))
+            Ok((scale, title))
         })?;
+    }
+    if let Some(path) = &args.hlog {
+        crate::cli::output::stage_hlog(path, &mut outputs, &report, started, "run")?;
     }
     outputs.commit()?;
     Ok((report, built.laws))
@@ -530,12 +587,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
         let bare = RunArgs {
             replay: args.replay.clone(),
             trace: args.trace.clone(),
+            trace_format: args.trace_format,
             out: args.out.clone(),
             json: args.json,
             ..RunArgs::default()
         };
         if format!("{bare:?}") != format!("{args:?}") {
-            bail!("--replay takes only --trace, --out and --json: the record holds the scenario and the flags");
+            bail!("--replay takes only --trace, --trace-format, --out and --json: the record holds the scenario and the flags");
         }
         return crate::cli::replay::run(&args.output_paths(), args.json, path);
     }

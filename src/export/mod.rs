@@ -1,4 +1,6 @@
 //! Outputs in other tools' formats, and the helpers they share: MCAP traces (Foxglove, PlotJuggler),
 //! HdrHistogram interval logs, cyclictest's JSON; and a JSON value that keeps its keys in order.
 
+pub mod hlog;
+pub mod mcap;
 pub mod ordered;

@@ -395,6 +395,7 @@ fn collect(
     counters: Option<(CpuCounters, CpuCounters)>,
 ) -> RunReport {
     let mut worker_reports = Vec::with_capacity(workers.len());
+    let mut jitter = Vec::with_capacity(workers.len());
     let mut node_core = BTreeMap::new();
     let noise = counters
         .as_ref()
@@ -413,6 +414,12 @@ fn collect(
         }
     }
     logs.sort_by_key(|l| l.0);
+    for (i, w) in workers.iter().enumerate() {
+        jitter.push((
+            format!("release_jitter_w{i}"),
+            w.periods.release_jitter.histogram().clone(),
+        ));
+    }
     for w in workers {
         for n in &w.nodes {
             node_core.insert(n.name(), w.core);
@@ -433,7 +440,9 @@ fn collect(
     let mut stale = BTreeMap::new();
     let mut skipped = BTreeMap::new();
     let mut steps = BTreeMap::new();
+    let mut histograms: Vec<(String, hdrhistogram::Histogram<u64>)> = Vec::new();
     for (id, compute, c) in stages.metrics() {
+        histograms.push((format!("node_{}", id.name()), compute.histogram().clone()));
         steps.insert(id.name(), c.steps);
         nodes.insert(id.name(), Percentiles::from(compute.summary()));
         missed.insert(id.name(), c.missed_inputs);
@@ -454,6 +463,18 @@ fn collect(
         LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
         LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
     ];
+    for (r, rx) in reports.iter().zip([
+        enc.rx.stats(),
+        ctl.rx.stats(),
+        dac.rx.stats(),
+        plant.rx.stats(),
+    ]) {
+        histograms.push((
+            format!("link_{}", r.name.replace("->", "_")),
+            rx.hop_ns.clone(),
+        ));
+    }
+    histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
@@ -598,5 +619,6 @@ fn collect(
             ..plant.latches
         },
         final_joint_angles: plant.plant.joint_angles(),
+        histograms: histograms.into_iter().chain(jitter).collect(),
     }
 }

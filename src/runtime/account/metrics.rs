@@ -36,6 +36,11 @@ impl LatencyHist {
         self.hist.saturating_record(ns.max(1));
     }
 
+    /// The histogram itself (1 ns .. [`HIST_HIGH_NS`], [`HIST_SIGFIG`] significant figures).
+    pub fn histogram(&self) -> &Histogram<u64> {
+        &self.hist
+    }
+
     /// The number of values recorded.
     pub fn len(&self) -> u64 {
         self.hist.len()

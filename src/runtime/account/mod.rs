@@ -5,10 +5,12 @@
 //! - `causes`: gaps seen by the workers joined with the kernel's counters, a cause per miss;
 //! - [`ledger`]: every sample accounted for, board by board and link by link;
 //! - [`trace`]: the per-period trace the control stage writes;
+//! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
 
 pub(crate) mod causes;
 pub mod ledger;
+pub mod live;
 pub(crate) mod metrics;
 pub mod run_report;
 pub mod trace;

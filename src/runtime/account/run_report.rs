@@ -282,6 +282,10 @@ pub struct RunReport {
     /// The final joint angles of the plant, rad (for determinism checks).
     #[serde(skip)]
     pub final_joint_angles: [f64; 3],
+    /// The histograms the percentiles above summarise, by tag (`e2e`, `node_NAME`, `link_FROM_TO`,
+    /// `release_jitter_wN`), ns: what `--hlog` writes.
+    #[serde(skip)]
+    pub histograms: Vec<(String, hdrhistogram::Histogram<u64>)>,
 }
 
 impl RunReport {

@@ -294,6 +294,7 @@ where
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        crate::runtime::account::live::step(self.id, end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
         let mut step = Ev::Step {

@@ -242,6 +242,7 @@ impl PlantStage {
             }
         }
         self.e2e.record(applied_ns - sample_ns);
+        crate::runtime::account::live::latched(&self.latches);
     }
 
     /// Real time: takes the D/A values that arrived and latches them into the interval integrated ahead
@@ -487,6 +488,7 @@ impl PlantStage {
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        crate::runtime::account::live::step(NodeId::Plant, end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
         let sent = self.tx.send_payload(counts, t.sample_ns(k), end);

@@ -168,6 +168,7 @@ impl Stage<'_> {
             Stage::Encoder(s) => s.period(k, t).map(drop),
             Stage::Control(s, trace) => {
                 let fresh = s.period(k, t)?;
+                fresh.inspect(|_| crate::runtime::account::live::control(k, &s.node));
                 if let (Some(sample_ns), Some(trace)) = (fresh, trace) {
                     trace.record(k, sample_ns, &s.node, s.last_out().u_v);
                 }

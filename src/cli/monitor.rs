@@ -1,0 +1,376 @@
+//! `run --monitor` (and `soak --monitor`): a live view of the running loop in the terminal, redrawn at
+//! each progress report (every 200 ms) from the CLI's thread, never from the loop. It reads the lock-free
+//! snapshot the stages store once a period ([`crate::runtime::account::live`]): per joint the tracking
+//! error and the following error's peak against its limit, per node the p50, p99 and max step time of the
+//! last second (to a quarter of an octave), the D/A values late or missing so far and the miss ratio,
+//! and a sparkline of the error. The causes of the misses are attributed after the run (they need every
+//! worker's gap log): the report gives them.
+//!
+//! The view draws on the alternate screen without raw mode, so Ctrl-C still interrupts the run as
+//! without it (exit 130, outputs written); the screen is given back when the run ends. Where standard
+//! output is not a terminal the command shows its progress line instead. The drawing is a pure function
+//! of a [`Snapshot`] ([`draw`]), tested on ratatui's `TestBackend`.
+
+use std::collections::VecDeque;
+use std::io::Stdout;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+use ratatui::backend::CrosstermBackend;
+use ratatui::layout::{Constraint, Layout};
+use ratatui::text::Line;
+use ratatui::widgets::{Block, Borders, Paragraph, Sparkline};
+use ratatui::{Frame, Terminal};
+
+use crate::runtime::account::live::{self, bucket_high, BUCKETS, LIVE};
+
+/// Points of the error's sparkline kept (one a redraw: 40 s at 5 a second).
+pub const HISTORY: usize = 200;
+
+/// What the view shows at one redraw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// The run: scenario, placement, mode, policy, Ts.
+    pub title: String,
+    /// Periods done.
+    pub periods: u64,
+    /// Periods asked for.
+    pub requested: u64,
+    /// Reference minus position of each joint at the last command, encoder counts.
+    pub error_counts: [f64; 3],
+    /// The largest following error so far of each joint, as a fraction of its limit (1 trips).
+    pub peak_of_limit: [f64; 3],
+    /// Step time of each node (plant, encoder, control, dac) over the last second: p50, p99, max, ns
+    /// (none: no step in it).
+    pub steps_ns: [Option<[u64; 3]>; 4],
+    /// D/A values latched after their deadline so far.
+    pub late: u64,
+    /// Samples checked so far without a D/A value by their deadline (late or never).
+    pub misses: u64,
+    /// `misses` over the samples checked.
+    pub miss_ratio: f64,
+    /// The largest |error| of the three joints at each redraw, counts, oldest first.
+    pub error_history: Vec<u64>,
+}
+
+const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
+
+/// A bar of `width` cells filled to `fraction` (of 1), e.g. `[#####     ]`.
+fn bar(fraction: f64, width: usize) -> String {
+    let f = if fraction.is_finite() {
+        fraction.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let n = (f * width as f64).round() as usize;
+    format!("[{}{}]", "#".repeat(n), " ".repeat(width - n))
+}
+
+/// Draws `s` on `frame`: the pure rendering of the view.
+pub fn draw(frame: &mut Frame, s: &Snapshot) {
+    let [head, joints, boards, misses, spark] = Layout::vertical([
+        Constraint::Length(3),
+        Constraint::Length(6),
+        Constraint::Length(7),
+        Constraint::Length(3),
+        Constraint::Min(3),
+    ])
+    .areas(frame.area());
+    let pct = if s.requested > 0 {
+        100.0 * s.periods as f64 / s.requested as f64
+    } else {
+        0.0
+    };
+    frame.render_widget(
+        Paragraph::new(format!(
+            "{}  period {} of {} ({pct:.1} %)  Ctrl-C ends the run",
+            s.title, s.periods, s.requested
+        ))
+        .block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" deltaloop monitor "),
+        ),
+        head,
+    );
+    let mut lines = vec![Line::from(format!(
+        "{:<8} {:>14}  {:<24}",
+        "joint", "error (counts)", "following error / limit (peak)"
+    ))];
+    for j in 0..3 {
+        lines.push(Line::from(format!(
+            "{:<8} {:>14.1}  {} {:.3}",
+            format!("joint {}", j + 1),
+            s.error_counts[j],
+            bar(s.peak_of_limit[j], 20),
+            s.peak_of_limit[j]
+        )));
+    }
+    frame.render_widget(
+        Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" tracking ")),
+        joints,
+    );
+    let mut lines = vec![Line::from(format!(
+        "{:<8} {:>10} {:>10} {:>10}",
+        "node", "p50 ns", "p99 ns", "max ns"
+    ))];
+    for (n, p) in NODES.iter().zip(&s.steps_ns) {
+        lines.push(Line::from(match p {
+            Some([p50, p99, max]) => format!("{n:<8} {p50:>10} {p99:>10} {max:>10}"),
+            None => format!("{n:<8} {:>10} {:>10} {:>10}", "-", "-", "-"),
+        }));
+    }
+    frame.render_widget(
+        Paragraph::new(lines).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" step time, last second "),
+        ),
+        boards,
+    );
+    frame.render_widget(
+        Paragraph::new(format!(
+            "misses {} (miss ratio {:.2e}), of them late {}, never latched {}; causes in the report at the end",
+            s.misses,
+            s.miss_ratio,
+            s.late,
+            s.misses.saturating_sub(s.late)
+        ))
+        .block(Block::default().borders(Borders::ALL).title(" deadlines ")),
+        misses,
+    );
+    frame.render_widget(
+        Sparkline::default()
+            .block(
+                Block::default()
+                    .borders(Borders::ALL)
+                    .title(" max |error| of the joints, counts "),
+            )
+            .data(&s.error_history),
+        spark,
+    );
+}
+
+/// p50, p99 and max (the bucket's upper bound, ns) of bucket counts `c`, none when empty.
+pub fn quantiles(c: &[u64; BUCKETS]) -> Option<[u64; 3]> {
+    let n: u64 = c.iter().sum();
+    if n == 0 {
+        return None;
+    }
+    let at = |q: f64| {
+        let want = ((q * n as f64).ceil() as u64).max(1);
+        let mut cum = 0;
+        for (i, &k) in c.iter().enumerate() {
+            cum += k;
+            if cum >= want {
+                return bucket_high(i);
+            }
+        }
+        bucket_high(BUCKETS - 1)
+    };
+    let max = c.iter().rposition(|&k| k > 0).map_or(0, bucket_high);
+    Some([at(0.5), at(0.99), max])
+}
+
+type Counts = Box<[[u64; BUCKETS]; 4]>;
+
+fn read_counts() -> Counts {
+    let mut c: Counts = Box::new([[0; BUCKETS]; 4]);
+    for (n, row) in LIVE.steps.iter().enumerate() {
+        for (i, b) in row.iter().enumerate() {
+            c[n][i] = b.load(Relaxed);
+        }
+    }
+    c
+}
+
+/// The view of one run: its terminal, and what it keeps between redraws.
+pub struct Monitor {
+    terminal: Terminal<CrosstermBackend<Stdout>>,
+    title: String,
+    requested: u64,
+    depth: u64,
+    counts_per_rad: f64,
+    counts: VecDeque<(Instant, Counts)>,
+    history: VecDeque<u64>,
+}
+
+impl Monitor {
+    /// Starts the view of a run (`title`, `requested` periods, the D/A board `depth` periods behind the
+    /// sample, `counts_per_rad` encoder counts per motor radian): the snapshot enabled, the alternate
+    /// screen entered.
+    ///
+    /// # Errors
+    /// The terminal cannot be set up.
+    pub fn start(
+        title: String,
+        requested: u64,
+        depth: u64,
+        counts_per_rad: f64,
+    ) -> std::io::Result<Monitor> {
+        let mut out = std::io::stdout();
+        ratatui::crossterm::execute!(
+            out,
+            ratatui::crossterm::terminal::EnterAlternateScreen,
+            ratatui::crossterm::cursor::Hide
+        )?;
+        let terminal = Terminal::new(CrosstermBackend::new(out))?;
+        live::enable();
+        Ok(Monitor {
+            terminal,
+            title,
+            requested,
+            depth,
+            counts_per_rad,
+            counts: VecDeque::new(),
+            history: VecDeque::with_capacity(HISTORY),
+        })
+    }
+
+    /// The snapshot after `periods` periods, now.
+    fn snapshot(&mut self, periods: u64) -> Snapshot {
+        let now = Instant::now();
+        let counts = read_counts();
+        while self.counts.len() > 1 && now - self.counts[1].0 >= Duration::from_secs(1) {
+            self.counts.pop_front();
+        }
+        let mut steps_ns = [None; 4];
+        if let Some((_, old)) = self.counts.front() {
+            for n in 0..4 {
+                let mut d = [0u64; BUCKETS];
+                for i in 0..BUCKETS {
+                    d[i] = counts[n][i].wrapping_sub(old[n][i]);
+                }
+                steps_ns[n] = quantiles(&d);
+            }
+        }
+        self.counts.push_back((now, counts));
+        let f = |a: &std::sync::atomic::AtomicU64| f64::from_bits(a.load(Relaxed));
+        let error_counts: [f64; 3] =
+            std::array::from_fn(|j| (f(&LIVE.q_ref[j]) - f(&LIVE.q_meas[j])) * self.counts_per_rad);
+        let worst = error_counts
+            .iter()
+            .map(|e| e.abs())
+            .fold(0.0, f64::max)
+            .min(u64::MAX as f64) as u64;
+        if self.history.len() == HISTORY {
+            self.history.pop_front();
+        }
+        self.history.push_back(worst);
+        let checked = periods.saturating_sub(1 + self.depth);
+        let misses = checked.saturating_sub(LIVE.on_time.load(Relaxed));
+        Snapshot {
+            title: self.title.clone(),
+            periods,
+            requested: self.requested,
+            error_counts,
+            peak_of_limit: std::array::from_fn(|j| f(&LIVE.peak_of_limit[j])),
+            steps_ns,
+            late: LIVE.late.load(Relaxed),
+            misses,
+            miss_ratio: if checked > 0 {
+                misses as f64 / checked as f64
+            } else {
+                0.0
+            },
+            error_history: self.history.iter().copied().collect(),
+        }
+    }
+
+    /// Redraws the view after `periods` periods (a failed draw is skipped: the run goes on).
+    pub fn tick(&mut self, periods: u64) {
+        let s = self.snapshot(periods);
+        let _ = self.terminal.draw(|f| draw(f, &s));
+    }
+}
+
+impl Drop for Monitor {
+    fn drop(&mut self) {
+        live::disable();
+        let _ = ratatui::crossterm::execute!(
+            self.terminal.backend_mut(),
+            ratatui::crossterm::terminal::LeaveAlternateScreen,
+            ratatui::crossterm::cursor::Show
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ratatui::backend::TestBackend;
+
+    fn screen(s: &Snapshot, w: u16, h: u16) -> String {
+        let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+        t.draw(|f| draw(f, s)).unwrap();
+        let b = t.backend().buffer().clone();
+        (0..h)
+            .map(|y| (0..w).map(|x| b[(x, y)].symbol()).collect::<String>())
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn snapshot() -> Snapshot {
+        Snapshot {
+            title: "main-job: io-control realtime chained, Ts = 50.0 us".into(),
+            periods: 10_000,
+            requested: 40_000,
+            error_counts: [12.5, -3.0, 0.25],
+            peak_of_limit: [0.5, 0.05, 1.0],
+            steps_ns: [
+                Some([900, 2_047, 5_119]),
+                Some([300, 400, 1_000]),
+                None,
+                Some([1, 2, 3]),
+            ],
+            late: 4,
+            misses: 7,
+            miss_ratio: 7e-4,
+            error_history: vec![1, 5, 12, 3],
+        }
+    }
+
+    /// The view shows every figure of its snapshot where it belongs.
+    #[test]
+    fn the_view_shows_its_snapshot() {
+        let text = screen(&snapshot(), 100, 30);
+        for want in [
+            "deltaloop monitor",
+            "period 10000 of 40000 (25.0 %)",
+            "joint 1            12.5  [##########          ] 0.500",
+            "joint 2            -3.0  [#                   ] 0.050",
+            "joint 3             0.2  [####################] 1.000",
+            "plant           900       2047       5119",
+            "control           -          -          -",
+            "misses 7 (miss ratio 7.00e-4), of them late 4, never latched 3",
+            "max |error| of the joints, counts",
+        ] {
+            assert!(text.contains(want), "{want}\n{text}");
+        }
+    }
+
+    /// A smaller terminal still draws (cut, not a panic), and the same snapshot draws the same screen.
+    #[test]
+    fn the_view_is_a_function_of_its_snapshot() {
+        let s = snapshot();
+        assert_eq!(screen(&s, 100, 30), screen(&s, 100, 30));
+        let small = screen(&s, 20, 5);
+        assert!(small.contains("deltaloop"), "{small}");
+        let mut other = s.clone();
+        other.late = 5;
+        assert_ne!(screen(&s, 100, 30), screen(&other, 100, 30));
+    }
+
+    #[test]
+    fn quantiles_of_bucket_counts() {
+        let mut c = [0u64; BUCKETS];
+        assert_eq!(quantiles(&c), None);
+        c[live::bucket(1_000)] = 98;
+        c[live::bucket(50_000)] = 2;
+        let [p50, p99, max] = quantiles(&c).unwrap();
+        assert_eq!(p50, bucket_high(live::bucket(1_000)));
+        assert_eq!(p99, bucket_high(live::bucket(50_000)));
+        assert_eq!(max, p99);
+        assert!((1_000..1_300).contains(&p50), "{p50}");
+    }
+}

@@ -1,0 +1,411 @@
+//! The trace as MCAP (`--trace FILE.mcap`), the log format Foxglove and PlotJuggler open (and ROS 2 and
+//! copper-rs export): a channel per kind of signal, a JSON Schema for each, JSON messages, log time the
+//! sample instant (ns of loop time).
+//!
+//! Per period (one message per control period and joint, from the control board's trace): `/joint1` ..
+//! `/joint3`, the reference, the position, the tracking error, the command and its D/A code. Summaries of
+//! the run (one message each, logged at its end, from the report): `/board/NODE/step_time` (each node's
+//! compute time), `/link/FROM_TO/hop` (each link's hop latency), `/e2e_latency`; `/events`: the trip to
+//! the safe state, each injected fault and panic at its period, and the misses (by cause) and watchdog
+//! trips of the run as counts at its end. The runtime keeps no per-period timing, so the timing channels are
+//! summaries; a replay leaves them out where its report has them null.
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::runtime::account::trace::Trace;
+
+/// The `profile` of the files written (none of the well-known ones applies).
+pub const PROFILE: &str = "";
+/// The schema of `/joint1` .. `/joint3`.
+pub const JOINT_SCHEMA: &str = "deltaloop.JointSample";
+/// The schema of the timing summaries.
+pub const SUMMARY_SCHEMA: &str = "deltaloop.LatencySummary";
+/// The schema of `/events`.
+pub const EVENT_SCHEMA: &str = "deltaloop.Event";
+
+/// Why the MCAP file could not be written (in memory: only on a bug).
+#[derive(Debug, thiserror::Error)]
+pub enum McapWriteError {
+    /// The MCAP writer failed.
+    #[error("MCAP: {0}")]
+    Mcap(#[from] ::mcap::McapError),
+    /// A message did not serialize.
+    #[error("MCAP message: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// What turns the trace's motor angles and volts into counts and D/A codes.
+#[derive(Debug, Clone, Copy)]
+pub struct Scale {
+    /// Encoder counts per motor radian.
+    pub counts_per_rad: f64,
+    /// The D/A converter.
+    pub dac: deltaloop_sim::dac::Dac,
+}
+
+/// One joint's sample of one period (`/joint1` .. `/joint3`).
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct JointSample {
+    /// The control period.
+    pub period: u64,
+    /// The sample instant, s of loop time.
+    pub t_s: f64,
+    /// The reference motor angle, rad.
+    pub reference_rad: f64,
+    /// The measured motor angle, rad.
+    pub position_rad: f64,
+    /// Reference minus position, encoder counts.
+    pub error_counts: f64,
+    /// The control board's command, V.
+    pub command_v: f64,
+    /// The command's D/A code (the converter's nearest code, saturated).
+    pub dac_code: i32,
+}
+
+/// A summary of a timing histogram, ns (the report's percentiles).
+#[derive(Debug, Clone, Serialize)]
+struct Summary<'a> {
+    name: &'a str,
+    count: u64,
+    p50_ns: u64,
+    p99_ns: u64,
+    p999_ns: u64,
+    max_ns: u64,
+}
+
+/// One event (`/events`).
+#[derive(Debug, Clone, Serialize)]
+struct Event {
+    kind: &'static str,
+    period: Option<u64>,
+    t_s: f64,
+    count: Option<u64>,
+    detail: String,
+}
+
+fn schema(properties: Value) -> Vec<u8> {
+    let required: Vec<&String> = properties
+        .as_object()
+        .map_or(Vec::new(), |o| o.keys().collect());
+    serde_json::to_vec(&json!({
+        "type": "object",
+        "properties": properties,
+        "required": required,
+    }))
+    .expect("a constant schema serializes")
+}
+
+fn joint_schema() -> Vec<u8> {
+    let num = |d: &str| json!({"type": "number", "description": d});
+    schema(json!({
+        "period": {"type": "integer", "description": "control period"},
+        "t_s": num("sample instant, s of loop time"),
+        "reference_rad": num("reference motor angle, rad"),
+        "position_rad": num("measured motor angle, rad"),
+        "error_counts": num("reference - position, encoder counts"),
+        "command_v": num("control board command, V"),
+        "dac_code": {"type": "integer", "description": "the command's D/A code"},
+    }))
+}
+
+fn summary_schema() -> Vec<u8> {
+    let int = |d: &str| json!({"type": "integer", "description": d});
+    schema(json!({
+        "name": {"type": "string"},
+        "count": int("values in the histogram"),
+        "p50_ns": int("median, ns"),
+        "p99_ns": int("99th percentile, ns"),
+        "p999_ns": int("99.9th percentile, ns"),
+        "max_ns": int("largest, ns"),
+    }))
+}
+
+fn event_schema() -> Vec<u8> {
+    schema(json!({
+        "kind": {"type": "string", "enum": ["trip", "injected", "panic", "misses", "watchdog_trips", "drive_watchdog_trips"]},
+        "period": {"type": ["integer", "null"], "description": "the period it happened in (null: a count over the run)"},
+        "t_s": {"type": "number", "description": "s of loop time"},
+        "count": {"type": ["integer", "null"], "description": "how many, for a count over the run"},
+        "detail": {"type": "string"},
+    }))
+}
+
+/// The MCAP writer and each channel's next sequence number.
+struct Out {
+    w: ::mcap::Writer<Cursor<Vec<u8>>>,
+    seq: BTreeMap<u16, u32>,
+}
+
+impl Out {
+    fn message(
+        &mut self,
+        channel: u16,
+        log_ns: u64,
+        msg: &impl Serialize,
+    ) -> Result<(), McapWriteError> {
+        let seq = self.seq.entry(channel).or_insert(0);
+        *seq += 1;
+        let data = serde_json::to_vec(msg)?;
+        self.w.write_to_known_channel(
+            &::mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: *seq,
+                log_time: log_ns,
+                publish_time: log_ns,
+            },
+            &data,
+        )?;
+        Ok(())
+    }
+}
+
+/// The events of a run's report (`report`: the JSON object of `run --json`, or of `run --replay`'s):
+/// its trip, injected faults and panics at their periods, then the misses and watchdog trips as counts.
+fn events(report: &Value, ts_s: f64, end_s: f64) -> Vec<Event> {
+    let mut out = Vec::new();
+    let u = |v: &Value| v.as_u64();
+    if let Some(t) = report.get("trip").filter(|t| !t.is_null()) {
+        out.push(Event {
+            kind: "trip",
+            period: u(&t["period"]),
+            t_s: t["t_s"].as_f64().unwrap_or(end_s),
+            count: None,
+            detail: format!(
+                "{} on joint {}: {} > limit {}",
+                t["cause"].as_str().unwrap_or("?"),
+                t["joint"],
+                t["value_counts"],
+                t["limit_counts"]
+            ),
+        });
+    }
+    for i in report["injected"].as_array().into_iter().flatten() {
+        let period = u(&i["applied_at_period"]).or(u(&i["period"]));
+        out.push(Event {
+            kind: "injected",
+            period,
+            t_s: period.map_or(end_s, |p| p as f64 * ts_s),
+            count: None,
+            detail: format!(
+                "{}: detected by {}; {}",
+                i["spec"].as_str().unwrap_or("?"),
+                i["detected_by"].as_str().unwrap_or("?"),
+                i["reaction"].as_str().unwrap_or("?")
+            ),
+        });
+    }
+    for p in report["panics"].as_array().into_iter().flatten() {
+        let period = u(&p["period"]);
+        out.push(Event {
+            kind: "panic",
+            period,
+            t_s: period.map_or(end_s, |k| k as f64 * ts_s),
+            count: None,
+            detail: format!(
+                "{} on worker {}: {}",
+                p["node"].as_str().unwrap_or("?"),
+                p["worker"],
+                p["message"].as_str().unwrap_or("?")
+            ),
+        });
+    }
+    let by_cause = &report["misses_by_cause"];
+    out.push(Event {
+        kind: "misses",
+        period: None,
+        t_s: end_s,
+        count: u(&report["deadline_misses"]),
+        detail: if by_cause.is_null() {
+            "causes not known (a replay)".to_string()
+        } else {
+            format!(
+                "host {}, os {}, own {} (full link {}), unexplained {}",
+                by_cause["host"],
+                by_cause["os"],
+                by_cause["own"],
+                by_cause["own_full_link"],
+                by_cause["unexplained"]
+            )
+        },
+    });
+    for (kind, key, what) in [
+        (
+            "watchdog_trips",
+            "watchdog_trips",
+            "the D/A board's watchdog",
+        ),
+        (
+            "drive_watchdog_trips",
+            "drive_watchdog_trips",
+            "the drive's watchdog",
+        ),
+    ] {
+        out.push(Event {
+            kind,
+            period: None,
+            t_s: end_s,
+            count: u(&report[key]),
+            detail: what.to_string(),
+        });
+    }
+    out
+}
+
+/// `name` as a topic's path element (`plant->encoder` -> `plant_encoder`).
+fn topic_name(name: &str) -> String {
+    name.replace("->", "_")
+}
+
+/// The trace and the run's summaries as an MCAP file. `report` is the run's JSON report (or the
+/// replay's), `ts_ns` the sampling period.
+///
+/// # Errors
+/// Only on a bug ([`McapWriteError`]): it writes to memory.
+pub fn write(
+    trace: &Trace,
+    scale: &Scale,
+    report: &Value,
+    ts_ns: u64,
+) -> Result<Vec<u8>, McapWriteError> {
+    let opts = ::mcap::WriteOptions::new()
+        .compression(None)
+        .profile(PROFILE)
+        .library(concat!("deltaloop ", env!("CARGO_PKG_VERSION")));
+    let mut out = Out {
+        w: opts.create(Cursor::new(Vec::with_capacity(trace.rows.len() * 600)))?,
+        seq: BTreeMap::new(),
+    };
+    let none = BTreeMap::new();
+    let joint = out
+        .w
+        .add_schema(JOINT_SCHEMA, "jsonschema", &joint_schema())?;
+    let summary = out
+        .w
+        .add_schema(SUMMARY_SCHEMA, "jsonschema", &summary_schema())?;
+    let event = out
+        .w
+        .add_schema(EVENT_SCHEMA, "jsonschema", &event_schema())?;
+    let mut joints = [0u16; 3];
+    for (j, c) in joints.iter_mut().enumerate() {
+        *c = out
+            .w
+            .add_channel(joint, &format!("/joint{}", j + 1), "json", &none)?;
+    }
+    for r in &trace.rows {
+        let t_s = r.sample_ns as f64 * 1e-9;
+        for (j, &c) in joints.iter().enumerate() {
+            let msg = JointSample {
+                period: r.period,
+                t_s,
+                reference_rad: r.q_ref[j],
+                position_rad: r.q_meas[j],
+                error_counts: (r.q_ref[j] - r.q_meas[j]) * scale.counts_per_rad,
+                command_v: r.u_v[j],
+                dac_code: scale.dac.code(r.u_v[j]),
+            };
+            out.message(c, r.sample_ns, &msg)?;
+        }
+    }
+    let periods = report["cycles"].as_u64().unwrap_or(trace.rows.len() as u64);
+    let end_ns = periods.saturating_mul(ts_ns);
+    let end_s = end_ns as f64 * 1e-9;
+    let mut summaries: Vec<(String, String, &Value)> = Vec::new();
+    for (key, prefix, suffix) in [
+        ("nodes", "/board/", "/step_time"),
+        ("links", "/link/", "/hop"),
+    ] {
+        if let Some(m) = report[key].as_object() {
+            for (name, p) in m {
+                summaries.push((
+                    format!("{prefix}{}{suffix}", topic_name(name)),
+                    name.clone(),
+                    p,
+                ));
+            }
+        }
+    }
+    if !report["e2e_latency_ns"].is_null() {
+        summaries.push((
+            "/e2e_latency".to_string(),
+            "end-to-end".to_string(),
+            &report["e2e_latency_ns"],
+        ));
+    }
+    for (topic, name, p) in summaries {
+        let c = out.w.add_channel(summary, &topic, "json", &none)?;
+        let get = |k: &str| p[k].as_u64().unwrap_or(0);
+        let msg = Summary {
+            name: &name,
+            count: get("count"),
+            p50_ns: get("p50"),
+            p99_ns: get("p99"),
+            p999_ns: get("p999"),
+            max_ns: get("max"),
+        };
+        out.message(c, end_ns, &msg)?;
+    }
+    let ev = out.w.add_channel(event, "/events", "json", &none)?;
+    for e in events(report, ts_ns as f64 * 1e-9, end_s) {
+        let log_ns = (e.t_s * 1e9).round() as u64;
+        out.message(ev, log_ns, &e)?;
+    }
+    out.w.finish()?;
+    Ok(out.w.into_inner().into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::account::trace::TraceRow;
+
+    /// Every message reads back with the crate's own reader, on its channel, with its schema.
+    #[test]
+    fn the_file_reads_back() {
+        let mut t = Trace::with_capacity(4);
+        for k in 0..4u64 {
+            t.rows.push(TraceRow {
+                period: k,
+                sample_ns: k * 50_000,
+                q_ref: [0.1 * k as f64, 0.0, -0.5],
+                q_meas: [0.1 * k as f64 - 1e-4, 0.0, -0.5],
+                u_v: [1.5, 0.0, -20.0],
+            });
+        }
+        let dac = deltaloop_sim::dac::Dac::new(deltaloop_sim::dac::DacParams::default()).unwrap();
+        let scale = Scale {
+            counts_per_rad: 10_000.0 / std::f64::consts::TAU,
+            dac,
+        };
+        let report = json!({"cycles": 4, "nodes": {"control": {"count": 4, "p50": 10, "p99": 20, "p999": 20, "max": 30}},
+            "links": {"plant->encoder": {"count": 4, "p50": 1, "p99": 2, "p999": 2, "max": 3}},
+            "e2e_latency_ns": null, "deadline_misses": 0, "watchdog_trips": 0, "drive_watchdog_trips": 0,
+            "injected": [], "panics": [], "trip": null, "misses_by_cause": null});
+        let bytes = write(&t, &scale, &report, 50_000).unwrap();
+        let mut topics: BTreeMap<String, usize> = BTreeMap::new();
+        for m in ::mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            *topics.entry(m.channel.topic.clone()).or_default() += 1;
+            if m.channel.topic == "/joint3" {
+                let s: JointSample = serde_json::from_slice(&m.data).unwrap();
+                assert_eq!(s.command_v, -20.0);
+                assert_eq!(s.dac_code, dac.code(-20.0));
+                assert_eq!(m.log_time, s.period * 50_000);
+                assert_eq!(m.channel.schema.as_ref().unwrap().name, JOINT_SCHEMA);
+            }
+        }
+        let want: Vec<(&str, usize)> = vec![
+            ("/board/control/step_time", 1),
+            ("/events", 3),
+            ("/joint1", 4),
+            ("/joint2", 4),
+            ("/joint3", 4),
+            ("/link/plant_encoder/hop", 1),
+        ];
+        let got: Vec<(&str, usize)> = topics.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        assert_eq!(got, want);
+    }
+}

@@ -1,0 +1,150 @@
+//! What a running loop shows the live view (`run --monitor`): a lock-free snapshot the stages store
+//! into once a period, with relaxed atomics, and the CLI thread reads a few times a second. Nothing here
+//! allocates, locks or calls the system; while no view asks for it ([`enable`]) a stage pays one relaxed
+//! load of a flag per call.
+//!
+//! It is one process-wide snapshot (a static): the view watches one run at a time. Step times go into
+//! coarse histograms of counts (four buckets per octave) that the view differences over its last second.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+
+use deltaloop_nodes::boards::ControlBoard;
+
+use crate::runtime::account::run_report::LatchCounters;
+use crate::runtime::placement::NodeId;
+
+/// Buckets of a step-time histogram: four per octave of ns, 0 ns to 2^64 ns.
+pub const BUCKETS: usize = 256;
+
+/// The snapshot.
+#[derive(Debug)]
+pub struct Live {
+    enabled: AtomicBool,
+    /// The last control period that produced a command.
+    pub control_period: AtomicU64,
+    /// The reference motor angles of that period, rad (f64 bits).
+    pub q_ref: [AtomicU64; 3],
+    /// The measured motor angles of that period, rad (f64 bits).
+    pub q_meas: [AtomicU64; 3],
+    /// The largest following error so far of each joint as a fraction of its limit (f64 bits).
+    pub peak_of_limit: [AtomicU64; 3],
+    /// D/A values latched by their deadline.
+    pub on_time: AtomicU64,
+    /// D/A values latched after their deadline.
+    pub late: AtomicU64,
+    /// Step times of each node (data-flow order), counts per bucket ([`bucket`]).
+    pub steps: [[AtomicU64; BUCKETS]; 4],
+}
+
+/// The process's snapshot.
+pub static LIVE: Live = Live {
+    enabled: AtomicBool::new(false),
+    control_period: AtomicU64::new(0),
+    q_ref: [const { AtomicU64::new(0) }; 3],
+    q_meas: [const { AtomicU64::new(0) }; 3],
+    peak_of_limit: [const { AtomicU64::new(0) }; 3],
+    on_time: AtomicU64::new(0),
+    late: AtomicU64::new(0),
+    steps: [const { [const { AtomicU64::new(0) }; BUCKETS] }; 4],
+};
+
+/// Zeroes the snapshot and lets the stages store into it (the view's run starts).
+pub fn enable() {
+    for a in LIVE
+        .q_ref
+        .iter()
+        .chain(&LIVE.q_meas)
+        .chain(&LIVE.peak_of_limit)
+    {
+        a.store(0, Relaxed);
+    }
+    LIVE.control_period.store(0, Relaxed);
+    LIVE.on_time.store(0, Relaxed);
+    LIVE.late.store(0, Relaxed);
+    for b in LIVE.steps.iter().flatten() {
+        b.store(0, Relaxed);
+    }
+    LIVE.enabled.store(true, Relaxed);
+}
+
+/// Stops the stages storing (the view's run ended).
+pub fn disable() {
+    LIVE.enabled.store(false, Relaxed);
+}
+
+/// The bucket of `ns`: exact below 4 ns, then four per octave.
+#[inline]
+pub fn bucket(ns: u64) -> usize {
+    if ns < 4 {
+        return ns as usize;
+    }
+    let o = 63 - ns.leading_zeros() as usize; // 2..=63
+    let sub = ((ns >> (o - 2)) & 3) as usize;
+    4 + (o - 2) * 4 + sub
+}
+
+/// The largest value of bucket `i`, ns.
+pub fn bucket_high(i: usize) -> u64 {
+    if i < 4 {
+        return i as u64;
+    }
+    let (o, sub) = ((i - 4) / 4 + 2, (i - 4) % 4);
+    let low = (4 + sub as u64) << (o - 2);
+    low.saturating_add((1u64 << (o - 2)) - 1)
+}
+
+/// Adds one to a counter only one thread writes (no read-modify-write instruction needed).
+#[inline]
+fn bump(a: &AtomicU64) {
+    a.store(a.load(Relaxed).wrapping_add(1), Relaxed);
+}
+
+/// A node's step took `ns` (called by the node's stage, once a step).
+#[inline]
+pub fn step(node: NodeId, ns: u64) {
+    if LIVE.enabled.load(Relaxed) {
+        bump(&LIVE.steps[node.index()][bucket(ns)]);
+    }
+}
+
+/// The control board produced the command of period `k` (called by the control stage).
+#[inline]
+pub fn control(k: u64, board: &ControlBoard) {
+    if LIVE.enabled.load(Relaxed) {
+        let (q_ref, q_meas) = board.last_angles();
+        let peak = board.peak_of_limit();
+        for j in 0..3 {
+            LIVE.q_ref[j].store(q_ref[j].to_bits(), Relaxed);
+            LIVE.q_meas[j].store(q_meas[j].to_bits(), Relaxed);
+            LIVE.peak_of_limit[j].store(peak[j].to_bits(), Relaxed);
+        }
+        LIVE.control_period.store(k, Relaxed);
+    }
+}
+
+/// The plant latched a D/A value; `c` its counters after it (called by the plant stage).
+#[inline]
+pub fn latched(c: &LatchCounters) {
+    if LIVE.enabled.load(Relaxed) {
+        LIVE.on_time.store(c.on_time, Relaxed);
+        LIVE.late.store(c.late, Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every value falls in a bucket whose bounds hold it, and the buckets are in order.
+    #[test]
+    fn buckets_hold_their_values() {
+        for v in (0..5000u64).chain([1 << 20, (1 << 20) + 1, 123_456_789, u64::MAX]) {
+            let i = bucket(v);
+            assert!(i < BUCKETS, "{v}");
+            assert!(bucket_high(i) >= v, "{v} in {i} (high {})", bucket_high(i));
+            if i > 0 {
+                assert!(bucket_high(i - 1) < v, "{v} in {i}");
+            }
+        }
+    }
+}

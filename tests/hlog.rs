@@ -1,0 +1,145 @@
+//! `run --hlog FILE`: the run's latency histograms as HdrHistogram's interval log. The log decodes back
+//! into histograms whose percentiles are the report's (end-to-end, each node, each link, each worker's
+//! release jitter); an --hlog path that is a folder or a device, or another output's file, is refused
+//! before the run.
+
+mod common;
+
+use deltaloop::export::hlog;
+
+#[test]
+fn the_log_decodes_into_the_reports_percentiles() {
+    let d = std::env::temp_dir().join(format!("deltaloop-hlog-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("run.hlog");
+    let (ok, out, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--policy",
+        "pipelined",
+        "--placement",
+        "split",
+        "--cycles",
+        "3000",
+        "--hlog",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.starts_with("#deltaloop"), "{text}");
+    assert!(
+        text.contains("#[StartTime: ") && text.contains("#[BaseTime: "),
+        "{text}"
+    );
+    let logged = hlog::read(text.as_bytes()).unwrap();
+    let tags: Vec<&str> = logged.iter().map(|t| t.0.as_str()).collect();
+    let mut want = vec!["e2e".to_string()];
+    for n in ["plant", "encoder", "control", "dac"] {
+        want.push(format!("node_{n}"));
+    }
+    for l in [
+        "plant_encoder",
+        "encoder_control",
+        "control_dac",
+        "dac_plant",
+    ] {
+        want.push(format!("link_{l}"));
+    }
+    let workers = report["workers"].as_array().unwrap().len();
+    for w in 0..workers {
+        want.push(format!("release_jitter_w{w}"));
+    }
+    assert_eq!(tags, want);
+    for (tag, h) in &logged {
+        let p = if tag == "e2e" {
+            &report["e2e_latency_ns"]
+        } else if let Some(n) = tag.strip_prefix("node_") {
+            &report["nodes"][n]
+        } else if let Some(l) = tag.strip_prefix("link_") {
+            &report["links"][l.replacen('_', "->", 1)]
+        } else {
+            let w: usize = tag
+                .strip_prefix("release_jitter_w")
+                .unwrap()
+                .parse()
+                .unwrap();
+            &report["workers"][w]["release_jitter_ns"]
+        };
+        let got = if h.is_empty() {
+            [0, 0, 0, 0, 0]
+        } else {
+            [
+                h.len(),
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.99),
+                h.value_at_quantile(0.999),
+                h.max(),
+            ]
+        };
+        let want: Vec<u64> = ["count", "p50", "p99", "p999", "max"]
+            .iter()
+            .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{tag}.{k}: {p}")))
+            .collect();
+        assert_eq!(got.to_vec(), want, "{tag}");
+    }
+    // a folder, a device, another output's file: refused before the run
+    let refused = |extra: &[&str], says: &str| {
+        let mut a = vec!["run", "--mode", "lockstep", "--cycles", "100"];
+        a.extend_from_slice(extra);
+        let (ok, _, err) = common::deltaloop(&a);
+        assert!(
+            !ok && err.contains("--hlog") && err.contains(says),
+            "{extra:?}: {err}"
+        );
+        assert!(!err.contains("periods"), "before the run: {err}");
+    };
+    refused(&["--hlog", d.to_str().unwrap()], "folder");
+    refused(&["--hlog", "/dev/null"], "a character device");
+    let same = d.join("same");
+    let s = same.to_str().unwrap();
+    refused(&["--trace", s, "--hlog", s], "the same file as --trace");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// `bench wakeup --cyclictest-json FILE` writes cyclictest's layout; a device is refused before the run.
+#[test]
+fn bench_wakeup_writes_cyclictests_json() {
+    let d = std::env::temp_dir().join(format!("deltaloop-ctjson-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let f = d.join("wakeup.json");
+    let (ok, _, err) = common::deltaloop(&[
+        "bench",
+        "wakeup",
+        "--samples",
+        "20",
+        "--cyclictest-json",
+        f.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    assert_eq!(j["num_threads"], 3);
+    assert_eq!(j["thread"]["1"]["cycles"], 20);
+    assert!(j["cmdline:"]
+        .as_str()
+        .unwrap()
+        .contains("--cyclictest-json"));
+    let (ok, _, err) = common::deltaloop(&[
+        "bench",
+        "wakeup",
+        "--samples",
+        "20",
+        "--cyclictest-json",
+        "/dev/null",
+    ]);
+    assert!(
+        !ok && err.contains("--cyclictest-json") && err.contains("a character device"),
+        "{err}"
+    );
+    assert!(!err.contains("wake-up lateness"), "before the run: {err}");
+    std::fs::remove_dir_all(&d).unwrap();
+}

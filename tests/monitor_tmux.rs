@@ -1,0 +1,117 @@
+//! `run --monitor` in a real terminal: tmux runs it in a pseudo-terminal, the test reads the screen
+//! (capture-pane) while the loop runs, then sends Ctrl-C (send-keys) and checks that the run ended as
+//! without the view: exit 130, its outputs written, the terminal given back. Skipped, saying so, where
+//! tmux is not installed. The screen is polled with generous bounds; nothing timed is asserted.
+
+mod common;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// `tmux -L SOCKET ARGS...`: its stdout, none when it failed.
+fn tmux(socket: &str, args: &[&str]) -> Option<String> {
+    let o = Command::new("tmux")
+        .args(["-L", socket, "-f", "/dev/null"])
+        .args(args)
+        .output()
+        .ok()?;
+    o.status
+        .success()
+        .then(|| String::from_utf8_lossy(&o.stdout).into_owned())
+}
+
+/// Polls `what` every 200 ms for up to `bound`, returning its first `Some`.
+fn poll<T>(bound: Duration, mut what: impl FnMut() -> Option<T>) -> Option<T> {
+    let t0 = Instant::now();
+    while t0.elapsed() < bound {
+        if let Some(v) = what() {
+            return Some(v);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    None
+}
+
+#[test]
+fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
+    if Command::new("tmux").arg("-V").output().is_err() {
+        eprintln!("skipped: tmux is not installed (apt-get install tmux); .ci/run installs it");
+        return;
+    }
+    let _g = common::serial();
+    let pid = std::process::id();
+    let socket = format!("deltaloop-monitor-{pid}");
+    let d = std::env::temp_dir().join(format!("deltaloop-monitor-{pid}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let (rc, hlog) = (d.join("rc"), d.join("run.hlog"));
+    // the shell's trap runs `true` on Ctrl-C (its children keep the default), so it goes on to write
+    // deltaloop's exit status, then keeps the pane open for the last capture
+    let cmd = format!(
+        "trap true INT; '{}' run --mode lockstep --cycles 100000000 --monitor --hlog '{}'; echo $? > '{}'; sleep 120",
+        env!("CARGO_BIN_EXE_deltaloop"),
+        hlog.display(),
+        rc.display()
+    );
+    tmux(
+        &socket,
+        &[
+            "new-session",
+            "-d",
+            "-s",
+            "mon",
+            "-x",
+            "120",
+            "-y",
+            "40",
+            &cmd,
+        ],
+    )
+    .expect("tmux starts a session");
+    let screen = poll(Duration::from_secs(120), || {
+        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
+        // a second redraw has step times of the last second
+        (s.contains("deltaloop monitor")
+            && s.lines()
+                .any(|l| l.contains("control") && !l.contains(" - ")))
+        .then_some(s)
+    });
+    let Some(screen) = screen else {
+        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
+        let _ = tmux(&socket, &["kill-server"]);
+        panic!("the view never showed its figures; the screen:\n{last:?}");
+    };
+    for want in [
+        "period ",
+        "joint 1",
+        "joint 3",
+        "following error / limit",
+        "p99 ns",
+        "plant",
+        "misses ",
+        "max |error| of the joints",
+    ] {
+        assert!(screen.contains(want), "{want}:\n{screen}");
+    }
+    tmux(&socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");
+    let code = poll(Duration::from_secs(120), || {
+        std::fs::read_to_string(&rc)
+            .ok()
+            .filter(|s| s.ends_with('\n'))
+    });
+    let after = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]).unwrap_or_default();
+    let _ = tmux(&socket, &["kill-server"]);
+    assert_eq!(
+        code.as_deref(),
+        Some("130\n"),
+        "the exit status; the screen:\n{after}"
+    );
+    // the outputs written, the terminal given back: the report's table is on the normal screen
+    assert!(std::fs::read_to_string(&hlog).unwrap().contains("Tag=e2e,"));
+    assert!(after.contains("was interrupted after"), "{after}");
+    assert!(
+        !after.contains("deltaloop monitor"),
+        "the alternate screen left: {after}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -1,0 +1,269 @@
+//! `run --trace FILE.mcap`: the trace as MCAP. The `mcap` crate's reader reads every message back and its
+//! values are the CSV trace's of the same lockstep run (`--out DIR` writes that run's trace.csv); the
+//! independent Python reader (`tests/scripts/check_mcap.py`, `pip install mcap`) checks the channels, the
+//! schemas and the message count, or the test says why it skipped it. A replay's MCAP trace holds the
+//! run's joint messages.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The (topic, message as JSON, log time) of every message in `path`.
+fn messages(path: &Path) -> Vec<(String, serde_json::Value, u64)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let schema = m
+                .channel
+                .schema
+                .as_ref()
+                .expect("every channel has a schema");
+            assert_eq!(schema.encoding, "jsonschema", "{}", m.channel.topic);
+            assert_eq!(m.channel.message_encoding, "json");
+            (
+                m.channel.topic.clone(),
+                serde_json::from_slice(&m.data).unwrap(),
+                m.log_time,
+            )
+        })
+        .collect()
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("deltaloop-mcap-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn an_mcap_trace_holds_the_csv_traces_values_and_the_python_reader_reads_it() {
+    let d = scratch("lockstep");
+    let (mcap_path, out) = (d.join("t.mcap"), d.join("out"));
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--policy",
+        "pipelined",
+        "--cycles",
+        "1500",
+        "--inject",
+        "stall:control@700:1ms",
+        "--trace",
+        mcap_path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let csv = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let msgs = messages(&mcap_path);
+    let mut per_topic: BTreeMap<&str, usize> = BTreeMap::new();
+    for (topic, _, _) in &msgs {
+        *per_topic.entry(topic).or_default() += 1;
+    }
+    for j in 1..=3 {
+        let joint: Vec<(&serde_json::Value, u64)> = msgs
+            .iter()
+            .filter(|m| m.0 == format!("/joint{j}"))
+            .map(|m| (&m.1, m.2))
+            .collect();
+        assert_eq!(joint.len(), rows.len(), "/joint{j}: one message a row");
+        for ((m, log_ns), row) in joint.iter().zip(&rows) {
+            let f = |k: &str| m[k].as_f64().unwrap();
+            assert_eq!(m["period"].as_u64().unwrap().to_string(), row[0]);
+            assert_eq!(format!("{:.9}", f("t_s")), row[1], "t_s");
+            assert_eq!(
+                *log_ns as f64 * 1e-9,
+                f("t_s"),
+                "log time is the sample instant"
+            );
+            assert_eq!(
+                format!("{:.9e}", f("reference_rad")),
+                row[1 + j],
+                "/joint{j} reference"
+            );
+            assert_eq!(
+                format!("{:.9e}", f("position_rad")),
+                row[4 + j],
+                "/joint{j} position"
+            );
+            assert_eq!(
+                format!("{:.9e}", f("command_v")),
+                row[7 + j],
+                "/joint{j} command"
+            );
+            let err = (f("reference_rad") - f("position_rad")) * 10_000.0 / std::f64::consts::TAU;
+            assert!((f("error_counts") - err).abs() <= 1e-6 * err.abs().max(1.0));
+            assert!(m["dac_code"].is_i64());
+        }
+    }
+    // the run's summaries: a step time per board, a hop per link, the events
+    for t in [
+        "/board/plant/step_time",
+        "/board/encoder/step_time",
+        "/board/control/step_time",
+        "/board/dac/step_time",
+        "/link/plant_encoder/hop",
+        "/link/dac_plant/hop",
+        "/e2e_latency",
+    ] {
+        assert_eq!(per_topic.get(t), Some(&1), "{t}: {per_topic:?}");
+    }
+    let events: Vec<&serde_json::Value> = msgs
+        .iter()
+        .filter(|m| m.0 == "/events")
+        .map(|m| &m.1)
+        .collect();
+    let injected: Vec<_> = events.iter().filter(|e| e["kind"] == "injected").collect();
+    assert_eq!(injected.len(), 1, "{events:?}");
+    assert!(injected[0]["detail"]
+        .as_str()
+        .unwrap()
+        .contains("stall:control@700"));
+    assert!(events.iter().any(|e| e["kind"] == "misses"));
+
+    // the independent reader
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/check_mcap.py");
+    match std::process::Command::new("python3")
+        .arg(&script)
+        .arg(&mcap_path)
+        .arg(rows.len().to_string())
+        .output()
+    {
+        Err(e) => eprintln!("skipped the Python mcap reader: python3 does not run ({e})"),
+        Ok(o) if o.status.code() == Some(77) => {
+            eprintln!(
+                "skipped the Python mcap reader: {}",
+                String::from_utf8_lossy(&o.stdout)
+            );
+        }
+        Ok(o) => {
+            let said = String::from_utf8_lossy(&o.stdout);
+            assert!(
+                o.status.success(),
+                "the Python reader: {said}{}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            assert!(
+                said.contains(&format!("ok {} messages", msgs.len())),
+                "{said}"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A replay's MCAP trace has the run's joint messages (the replayed trace is the run's, bit for bit); its
+/// timing summaries are the ones its report holds.
+#[test]
+fn a_replays_mcap_trace_has_the_runs_joint_messages() {
+    let d = scratch("replay");
+    let (rec, run, rep) = (d.join("a.rec"), d.join("run.mcap"), d.join("rep.mcap"));
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "800",
+        "--record",
+        rec.to_str().unwrap(),
+        "--trace",
+        run.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--replay",
+        rec.to_str().unwrap(),
+        "--trace",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let joints = |p: &Path| -> Vec<(String, serde_json::Value, u64)> {
+        messages(p)
+            .into_iter()
+            .filter(|m| m.0.starts_with("/joint"))
+            .collect()
+    };
+    assert_eq!(joints(&run), joints(&rep));
+    let topics: Vec<String> = messages(&rep).into_iter().map(|m| m.0).collect();
+    assert!(topics.iter().any(|t| t == "/e2e_latency"));
+    assert!(
+        !topics.iter().any(|t| t.starts_with("/board/")),
+        "a replay times no step"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// An unknown extension, or an unknown --trace-format, is refused before the run, naming it; an MCAP
+/// file given as --plant replay: is refused by name.
+#[test]
+fn unknown_trace_formats_are_refused_before_the_run() {
+    let d = scratch("bad");
+    let t = d.join("t.json");
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "100",
+        "--trace",
+        t.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && err.contains("unknown trace extension `.json`") && err.contains(".csv or .mcap"),
+        "{err}"
+    );
+    assert!(!err.contains("periods"), "before the run: {err}");
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "100",
+        "--trace",
+        t.to_str().unwrap(),
+        "--trace-format",
+        "parquet",
+    ]);
+    assert!(!ok && err.contains("parquet"), "{err}");
+    // with --trace-format, any name
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "100",
+        "--trace",
+        t.to_str().unwrap(),
+        "--trace-format",
+        "mcap",
+    ]);
+    assert!(ok, "{err}");
+    assert_eq!(&std::fs::read(&t).unwrap()[..5], b"\x89MCAP");
+    let m = d.join("counts.mcap");
+    std::fs::write(&m, b"\x89MCAP0\r\n").unwrap();
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "100",
+        "--plant",
+        &format!("replay:{}", m.display()),
+    ]);
+    assert!(
+        !ok && err.contains("an MCAP trace") && err.contains("counts.mcap"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
