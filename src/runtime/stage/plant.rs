@@ -220,6 +220,7 @@ impl PlantStage {
                 self.e2e.record(0);
             }
         }
+        crate::runtime::account::live::latched(&self.latches);
     }
 
     /// Real time: takes the D/A values that arrived and latches them into the interval integrated ahead
@@ -461,6 +462,7 @@ impl PlantStage {
         }
         let end = t.clock.now_ns();
         self.compute.record(end - start);
+        crate::runtime::account::live::step(NodeId::Plant, end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
         let sent = send_counted(
