@@ -14,9 +14,14 @@ fn a_million_periods_account_for_every_sample_with_flat_memory() {
     // machine (a noisy one without SCHED_FIFO lets the arm leave its range, or trips the loop to its safe
     // state first): those failures are allowed here, and the exit code must say so.
     let failures = common::strings(&v["failures"]);
+    // Nor can a busy machine be made to take its memory readings: they come from the CLI thread, at normal
+    // priority beside the SCHED_FIFO workers, and one that did not get its core a second at a time takes
+    // fewer than a soak needs; the soak says so as a failure, and the memory check below is skipped.
+    let busy = "reading(s) of resident memory where a soak needs";
     let control_only = failures.iter().all(|f| {
         f.starts_with("the run failed: the plant faulted")
             || f.starts_with("the run failed: the loop tripped to its safe state")
+            || f.contains(busy)
     });
     assert!(control_only, "{failures:?}\n{err}");
     assert_eq!(
@@ -39,6 +44,10 @@ fn a_million_periods_account_for_every_sample_with_flat_memory() {
         assert!(n("steps") + n("fill") + n("skipped") >= 1_000_000, "{b}");
     }
     let rss = &v["rss"];
+    if failures.iter().any(|f| f.contains(busy)) {
+        eprintln!("resident memory not checked: the machine was busy ({rss})");
+        return;
+    }
     assert!(rss["readings"].as_u64().unwrap() >= 5, "{rss}");
     let growth = rss["max_kb"].as_u64().unwrap() - rss["start_kb"].as_u64().unwrap();
     assert!(growth <= 1024, "{rss}");

@@ -46,6 +46,25 @@ fn every_wait_mode_runs_every_period() {
 /// SCHED_FIFO workers under the kernel's RT throttling. Counted by the kernel: each worker's voluntary
 /// context switches, in at least one period of five, against next to none when they spin; and no sample
 /// is lost or left unaccounted for (the ledger balances).
+/// Why a worker's run says the machine kept it off its core, if it does: involuntary context switches in
+/// at least one period of ten, or a tenth of the run runnable but waiting for its CPU (schedstat).
+fn busy(switched: i64, waited_ns: Option<u64>, runtime_ns: u64, periods: u64) -> Option<String> {
+    let waited_ns = waited_ns.unwrap_or(0);
+    if switched >= periods as i64 / 10 {
+        Some(format!(
+            "{switched} involuntary switches in {periods} periods"
+        ))
+    } else if waited_ns.saturating_mul(10) >= runtime_ns {
+        Some(format!(
+            "{} ms of its {} ms waiting for its CPU",
+            waited_ns / 1_000_000,
+            runtime_ns / 1_000_000
+        ))
+    } else {
+        None
+    }
+}
+
 #[test]
 fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
     let _g = serial();
@@ -74,22 +93,44 @@ fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
                     what,
                     r.noise
                         .iter()
-                        .map(|n| n.thread.voluntary_switches)
+                        .map(|n| {
+                            let t = &n.thread;
+                            let why = busy(
+                                t.involuntary_switches,
+                                t.runqueue_wait_ns,
+                                n.runtime_ns,
+                                PERIODS,
+                            );
+                            (t.voluntary_switches, why)
+                        })
                         .collect::<Vec<_>>(),
                 ));
             }
             let (spin, hybrid) = (&sleeps[0], &sleeps[1]);
             // at least one period in five: a worker woken late by a loaded machine (CI's debug build
             // beside a build) finds its wake point past and does not sleep in that period; quiet, it
-            // sleeps in nearly every one, and without its sleep it slept 0 times
-            for (w, &n) in hybrid.1.iter().enumerate() {
+            // sleeps in nearly every one, and without its sleep it slept 0 times. Where the kernel kept the
+            // worker off its core (taken away involuntarily in one period in ten, or runnable but waiting
+            // for its CPU a tenth of the run), its wake points passed while it waited: the count says
+            // nothing about the wait, and the check is skipped, saying why.
+            for (w, (n, busy)) in hybrid.1.iter().enumerate() {
+                let n = *n;
+                if n < PERIODS as i64 / 5 {
+                    if let Some(why) = busy {
+                        eprintln!(
+                            "{}: worker {w} slept {n} times; not checked: the machine was busy ({why})",
+                            hybrid.0
+                        );
+                        continue;
+                    }
+                }
                 assert!(
                     n >= PERIODS as i64 / 5,
                     "{}: worker {w} slept {n} times",
                     hybrid.0
                 );
             }
-            for (w, &n) in spin.1.iter().enumerate() {
+            for (w, &(n, _)) in spin.1.iter().enumerate() {
                 assert!(
                     n < PERIODS as i64 / 10,
                     "{}: worker {w} slept {n} times",
