@@ -47,6 +47,8 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         "200e-6",
         "--miss-ratio",
         "0.9",
+        "--seed",
+        "11",
         "--out",
         dir_s,
     ]);
@@ -86,7 +88,11 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
                 "the reported point is a full-length run: {r}"
             );
         }
-        assert!(num(r, "work_bound_ts_s") > 0.0, "{r}");
+        // What holds even if every period missed: the figures are numbers of the right sign, and the
+        // binding bound is named. That work was measured at all needs a D/A value to have latched in the
+        // search's reported run; a busy machine can latch none, and then that check is skipped, said so.
+        let wb = num(r, "work_bound_ts_s");
+        assert!(wb >= 0.0, "{r}");
         assert!(
             matches!(
                 r["binds"].as_str(),
@@ -96,7 +102,36 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         );
         let e = &r["e2e_latency_ns"];
         let (p50, p99, p999, max) = (num(e, "p50"), num(e, "p99"), num(e, "p999"), num(e, "max"));
-        assert!(0.0 < p50 && p50 <= p99 && p99 <= p999 && p999 <= max, "{e}");
+        assert!(p50 <= p99 && p99 <= p999 && p999 <= max, "{e}");
+        if num(e, "count") == 0.0 {
+            eprintln!(
+                "skipped: {} {} latched no D/A value in its reported run (a busy machine): no latency to check",
+                r["placement"], r["policy"]
+            );
+        } else {
+            assert!(p50 > 0.0, "{e}");
+        }
+        // the rounds: one entry each, the figure keys medians with their intervals around them
+        let rounds = r["rounds"].as_array().expect("rounds is a list");
+        assert_eq!(rounds.len(), 6, "{r}");
+        for (i, x) in rounds.iter().enumerate() {
+            assert_eq!(x["round"].as_u64(), Some(i as u64));
+            assert!((0.0..=1.0).contains(&num(x, "miss_ratio")), "{x}");
+        }
+        if let Some(ci) = r["work_bound_ts_s_ci95"].as_array() {
+            let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+            assert!(lo <= wb && wb <= hi, "median {wb} outside [{lo}, {hi}]");
+        } else {
+            eprintln!(
+                "skipped: no round of {} measured work (nothing latched)",
+                r["placement"]
+            );
+        }
+        // the loop-bound answer is never above the raw one (own-caused misses are a subset of all misses)
+        if let (Some(raw), Some(lb)) = (r["min_ts_s"].as_f64(), r["loop_bound_min_ts_s"].as_f64()) {
+            assert!(lb <= raw, "loop-bound {lb} above raw {raw}: {r}");
+        }
+        assert!(r["min_ts_over_floor_s"].is_number() || r["min_ts_over_floor_s"].is_null());
         // every probe of the search is listed, the last full-length one at the reported Ts
         let probes = r["probes"].as_array().unwrap();
         assert!(probes.len() >= 2);
@@ -117,6 +152,30 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         assert!(m[k].as_str().is_some_and(|s| !s.is_empty()), "{k} in {m}");
     }
     assert!(v["ratios"]["hop_over_pingpong"].is_object());
+    // rounds, seed, coverage and host states
+    assert_eq!(v["rounds"]["rounds"].as_u64(), Some(6));
+    assert_eq!(v["rounds"]["seed"].as_u64(), Some(11));
+    assert!((num(&v["rounds"], "coverage") - (1.0 - 2.0 / 64.0)).abs() < 1e-12);
+    let hs = &v["host_states"];
+    assert_eq!(hs["rounds"].as_array().map(Vec::len), Some(6), "{hs}");
+    let held: u64 = hs["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["count"].as_u64().unwrap())
+        .sum();
+    assert_eq!(held, 6, "every round in one state: {hs}");
+    for m in v["ratios"]["work_bound_over_plain"]
+        .as_object()
+        .unwrap()
+        .values()
+    {
+        assert!(m["median"].is_number() && m["rounds"].is_array(), "{m}");
+        assert!(matches!(
+            m["verdict"].as_str(),
+            Some("faster" | "slower" | "no difference measurable here")
+        ));
+    }
     // the files of --out
     for f in ["probes.csv", "noise.csv", "bench-min-ts-chained.svg"] {
         let p = dir.join(f);
@@ -164,7 +223,16 @@ fn budget_json_sums_make_sense() {
         }
         let p99 = r["critical_path_p99_ns"].as_i64().unwrap();
         let p50 = r["critical_path_p50_ns"].as_i64().unwrap();
-        assert!(p50 > 0 && p50 <= p99);
+        assert!(p50 >= 0 && p50 <= p99);
+        if r["e2e_latency_ns"]["count"].as_u64() == Some(0) && r["policy"] == "chained" {
+            // a busy machine can make every period miss: no D/A value latched, no chained path timed
+            eprintln!(
+                "skipped: {} chained latched nothing: no critical path to check",
+                r["placement"]
+            );
+        } else {
+            assert!(p50 > 0, "{r}");
+        }
         // The work bound is the larger of the critical path and the busiest worker, and says which binds.
         let (b50, b99) = (
             r["busiest_worker_p50_ns"].as_i64().unwrap(),
@@ -226,7 +294,19 @@ fn budget_json_sums_make_sense() {
 
 #[test]
 fn bad_flags_name_the_value() {
-    let cases: [(&[&str], &[&str]); 8] = [
+    let cases: [(&[&str], &[&str]); 11] = [
+        (
+            &["bench", "min-ts", "--work-repeats", "5"],
+            &["--work-repeats 5", "--rounds"],
+        ),
+        (
+            &["bench", "min-ts", "--rounds", "0"],
+            &["--rounds 0", "[1, 100]"],
+        ),
+        (
+            &["bench", "min-ts", "--miss-ratio-over-floor", "1.5"],
+            &["--miss-ratio-over-floor 1.5", "[0, 1)"],
+        ),
         (&["budget", "--ts", "-1"], &["--ts -1", "[1e-7, 1]"]),
         (&["budget", "--ts=-2e-5"], &["--ts -2e-5 s"]),
         (

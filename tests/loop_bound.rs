@@ -41,7 +41,10 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
             wait: Wait::Spin,
             replay: None,
         },
-        work_repeats: 0,
+        rounds: 1,
+        seed: 1,
+        round_noise_ns: 10_000_000,
+        miss_ratio_over_floor: 0.05,
     };
     let r = run_min_ts(&opts, |_| {}).expect("bench runs");
     r.results[0].loop_bound_min_ts_s

@@ -11,7 +11,9 @@ use super::floor::{floor, ratio, Floor};
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, Links, Measured, RunSetup, Target};
+use super::rounds::{host_states, judge, measure_round_floor, HostStates, RatioStat, RoundFloor};
 use super::search::{search, ProbePoint, SearchSpec};
+use super::stats::{median_interval_rank, rounds_needed, SplitMix, Stat, CONFIDENCE};
 use crate::runtime::account::causes::MissesByCause;
 use crate::runtime::account::run_report::Percentiles;
 use crate::runtime::Policy;
@@ -32,29 +34,67 @@ pub struct MinTsOptions {
     pub noise_cores: Vec<usize>,
     /// How every measured loop runs; its `harden` is also the noise floor's (every spinning thread's).
     pub setup: RunSetup,
-    /// How many times the work bound is measured (its spread: median and range).
-    pub work_repeats: usize,
+    /// Rounds of fixed-Ts runs after the searches (every configuration once per round, in a shuffled
+    /// order), at least 1.
+    pub rounds: usize,
+    /// The seed of the rounds' orders.
+    pub seed: u64,
+    /// How long each round's noise recording spins on each core, ns.
+    pub round_noise_ns: u64,
+    /// The threshold of `min_ts_over_floor_s`: the loop's miss ratio over the do-nothing loop's on the same
+    /// cores.
+    pub miss_ratio_over_floor: f64,
 }
 
-/// The work bound measured `k` times at one sampling time: how far to trust it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct WorkSpread {
-    /// Runs that measured a work bound.
-    pub k: usize,
-    /// Runs in which no D/A value latched at all (no work measured; left out).
-    pub runs_without_work: usize,
-    /// Where they ran, s.
-    pub ts_s: f64,
-    /// Cycles of each.
+/// One configuration in one round: a fixed-Ts run of `--cycles` periods (at most about a second of loop
+/// time) and the floor measured after it.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct RoundFigures {
+    /// The round, from 0.
+    pub round: usize,
+    /// Its place in the round's order, from 0.
+    pub position: usize,
+    /// Sampling time, ns.
+    pub ts_ns: u64,
+    /// Periods run.
     pub cycles: u64,
-    /// The work bound (critical-path p99) of each run, s.
-    pub values_s: Vec<f64>,
-    /// Their median, s.
-    pub median_s: f64,
-    /// Their smallest, s.
-    pub min_s: f64,
-    /// Their largest, s.
-    pub max_s: f64,
+    /// Deadline-miss ratio, all causes.
+    pub miss_ratio: f64,
+    /// Own-caused misses over the periods checked.
+    pub own_miss_ratio: f64,
+    /// The do-nothing loop's miss ratio at this Ts on the same cores, from this round's noise recording.
+    pub floor_miss_ratio: f64,
+    /// `miss_ratio - floor_miss_ratio`.
+    pub miss_ratio_over_floor: f64,
+    /// The misses by cause.
+    pub misses_by_cause: MissesByCause,
+    /// D/A values that latched (0: nothing latched, no chained critical path measured).
+    pub latched: u64,
+    /// The work bound (p99 of the larger of the critical path and the busiest worker), s (null: nothing
+    /// measured).
+    pub work_bound_ts_s: Option<f64>,
+    /// The critical path at p50, ns.
+    pub critical_path_p50_ns: Option<u64>,
+    /// The critical path at p99, ns.
+    pub critical_path_p99_ns: Option<u64>,
+    /// The busiest worker's busy time per period at p50, ns.
+    pub busiest_worker_p50_ns: Option<u64>,
+    /// Median hop of the cross-core links on the path (chained), ns.
+    pub cross_core_hop_p50_ns: Option<u64>,
+    /// The floor under the critical path at p50, ns.
+    pub floor_p50_ns: Option<u64>,
+    /// `critical_path_p50_ns / floor_p50_ns`.
+    pub critical_path_over_floor_p50: Option<f64>,
+    /// Per cross-core link on the path: the loop's hop p50 over the same-size rtrb ping-pong's, this round.
+    pub hops_over_same_size_pingpong: BTreeMap<String, f64>,
+    /// The median of those.
+    pub hop_over_same_size_pingpong: Option<f64>,
+    /// `cross_core_hop_p50_ns` over this round's cache-line ping-pong.
+    pub hop_over_pingpong: Option<f64>,
+    /// `work_bound_ts_s` over this round's fixed-work compute probe.
+    pub work_bound_over_compute_probe: Option<f64>,
+    /// `critical_path_p50_ns` over this round's fixed-work compute probe.
+    pub critical_path_p50_over_compute_probe: Option<f64>,
 }
 
 /// One configuration's answer.
@@ -76,9 +116,59 @@ pub struct MinTsResult {
     pub loop_bound_misses_by_cause: Option<MissesByCause>,
     /// The miss ratio (all causes) of that run.
     pub loop_bound_miss_ratio: Option<f64>,
-    /// The work bound measured `k` times at the reported Ts (`min_ts_s`, else `loop_bound_min_ts_s`, else the
-    /// best probe's).
-    pub work_bound_spread: Option<WorkSpread>,
+    /// Why `loop_bound_min_ts_s` is null, when it is.
+    pub loop_bound_none_reason: Option<String>,
+    /// The shortest Ts at which the loop's miss ratio exceeds the do-nothing loop's on the same cores (the
+    /// noise recording's, no work) by at most `--miss-ratio-over-floor`, s (null: not up to `--max-ts`).
+    pub min_ts_over_floor_s: Option<f64>,
+    /// The probes of that search (their `miss_ratio` is the excess over the floor).
+    pub over_floor_probes: Vec<ProbePoint>,
+    /// Where the rounds ran, s: `min_ts_s`, else `loop_bound_min_ts_s`, else `min_ts_over_floor_s`, else
+    /// the best probe's Ts (`rounds_ts_from` says which).
+    pub rounds_ts_s: f64,
+    /// Which answer the rounds ran at.
+    pub rounds_ts_from: &'static str,
+    /// Periods of each round's run.
+    pub rounds_cycles: u64,
+    /// `[low, high]` of the median `work_bound_ts_s` over rounds (order statistics), s.
+    pub work_bound_ts_s_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `critical_path_p50_ns`.
+    pub critical_path_p50_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `critical_path_p99_ns`.
+    pub critical_path_p99_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `busiest_worker_p50_ns`.
+    pub busiest_worker_p50_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `cross_core_hop_p50_ns`.
+    pub cross_core_hop_p50_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `critical_path_over_floor_p50`.
+    pub critical_path_over_floor_p50_ci95: Option<[f64; 2]>,
+    /// The miss ratio of the rounds' runs at `rounds_ts_s`, median over rounds.
+    pub round_miss_ratio: Option<f64>,
+    /// Its interval.
+    pub round_miss_ratio_ci95: Option<[f64; 2]>,
+    /// The own-caused miss ratio of the rounds' runs, median.
+    pub round_own_miss_ratio: Option<f64>,
+    /// Its interval.
+    pub round_own_miss_ratio_ci95: Option<[f64; 2]>,
+    /// The rounds' miss ratio over the same round's do-nothing loop, median.
+    pub round_miss_ratio_over_floor: Option<f64>,
+    /// Its interval.
+    pub round_miss_ratio_over_floor_ci95: Option<[f64; 2]>,
+    /// Floor-normalised: the cross-core hop p50 over the same round's same-size rtrb ping-pong, median over
+    /// rounds (comparable across host states).
+    pub hop_over_same_size_pingpong: Option<f64>,
+    /// Its interval.
+    pub hop_over_same_size_pingpong_ci95: Option<[f64; 2]>,
+    /// Floor-normalised: the work bound over the same round's fixed-work compute probe, median.
+    pub work_bound_over_compute_probe: Option<f64>,
+    /// Its interval.
+    pub work_bound_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// Floor-normalised: the critical path p50 over the same round's compute probe, median.
+    pub critical_path_p50_over_compute_probe: Option<f64>,
+    /// Its interval.
+    pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// Each round's figures, in round order.
+    pub rounds: Vec<RoundFigures>,
     /// Miss ratio of the full-length run at `min_ts_s` (when none was found: of the last full-length run,
     /// or else of the probe with the lowest miss ratio; the work bound and latencies below come from that
     /// same run).
@@ -87,9 +177,9 @@ pub struct MinTsResult {
     pub cycles: u64,
     /// The misses of that run by cause (`host`, `os`, `own`, `unexplained`).
     pub misses_by_cause: MissesByCause,
-    /// The work-bound sampling time at `min_ts_s`, s: the p99 of the larger of the critical path of one
-    /// period (chained: sample-to-latch latency; pipelined: the busiest worker) and the busiest worker's
-    /// busy time per period.
+    /// The work-bound sampling time, s: the p99 of the larger of the critical path of one period (chained:
+    /// sample-to-latch latency; pipelined: the busiest worker) and the busiest worker's busy time per
+    /// period; the median over the rounds (0 when no round measured any work).
     pub work_bound_ts_s: f64,
     /// The median of the work bound, s.
     pub work_p50_s: f64,
@@ -135,28 +225,57 @@ pub struct MinTsResult {
     pub loop_bound_probe_causes: Vec<(f64, MissesByCause)>,
 }
 
-/// The ratios the report prints.
+/// The ratios the report prints. Those of two search answers (`*_min_ts`, `min_ts_over_*`) are single
+/// values; the others are taken within each round (same round, same host state) and carry the rounds'
+/// median, interval and values; the comparisons (a link kind against rtrb, a configuration against the plain
+/// loop) also carry the sign test, its Holm-adjusted p-value over all of them and a verdict.
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Ratios {
-    /// Per placement/policy: min Ts with mpsc links over min Ts with rtrb links.
-    pub mpsc_over_rtrb_min_ts: BTreeMap<String, f64>,
-    /// Per placement/policy: min Ts with crossbeam links over min Ts with rtrb links.
-    pub crossbeam_over_rtrb_min_ts: BTreeMap<String, f64>,
-    /// Per placement/policy (chained): cross-core hop p50 with mpsc over rtrb.
-    pub mpsc_over_rtrb_hop_p50: BTreeMap<String, f64>,
-    /// Per placement/policy (chained): cross-core hop p50 with crossbeam over rtrb.
-    pub crossbeam_over_rtrb_hop_p50: BTreeMap<String, f64>,
-    /// Per configuration: min Ts over what the noise floor alone allows for its work.
-    pub min_ts_over_noise: BTreeMap<String, f64>,
-    /// Per chained configuration: cross-core hop p50 over the ping-pong one-way median.
-    pub hop_over_pingpong: BTreeMap<String, f64>,
+    /// Per placement/policy: min Ts with mpsc links over min Ts with rtrb links (one search each).
+    pub mpsc_over_rtrb_min_ts: BTreeMap<String, RatioStat>,
+    /// Per placement/policy: min Ts with crossbeam links over min Ts with rtrb links (one search each).
+    pub crossbeam_over_rtrb_min_ts: BTreeMap<String, RatioStat>,
+    /// Per placement/policy (chained): cross-core hop p50 with mpsc over rtrb, within rounds (comparison).
+    pub mpsc_over_rtrb_hop_p50: BTreeMap<String, RatioStat>,
+    /// Per placement/policy (chained): cross-core hop p50 with crossbeam over rtrb (comparison).
+    pub crossbeam_over_rtrb_hop_p50: BTreeMap<String, RatioStat>,
+    /// Per placement/policy: work bound with mpsc over rtrb, within rounds (comparison).
+    pub mpsc_over_rtrb_work_bound: BTreeMap<String, RatioStat>,
+    /// Per placement/policy: work bound with crossbeam over rtrb (comparison).
+    pub crossbeam_over_rtrb_work_bound: BTreeMap<String, RatioStat>,
+    /// Per configuration: work bound over the plain sequential loop's, within rounds (comparison).
+    pub work_bound_over_plain: BTreeMap<String, RatioStat>,
+    /// Per configuration: min Ts over what the noise floor alone allows for its work (one search).
+    pub min_ts_over_noise: BTreeMap<String, RatioStat>,
+    /// Per chained configuration: cross-core hop p50 over the same round's cache-line ping-pong.
+    pub hop_over_pingpong: BTreeMap<String, RatioStat>,
     /// Per chained configuration and cross-core link: the loop's hop p50 over the same-size rtrb
-    /// ping-pong's one way p50 between the same cores, measured in the same run.
-    pub hop_over_same_size_pingpong: BTreeMap<String, f64>,
-    /// Per configuration: critical path p50 over the floor p50.
-    pub critical_path_over_floor_p50: BTreeMap<String, f64>,
-    /// Per configuration: min Ts over the plain sequential loop's min Ts.
-    pub min_ts_over_plain: BTreeMap<String, f64>,
+    /// ping-pong's one way p50 between the same cores, within rounds.
+    pub hop_over_same_size_pingpong: BTreeMap<String, RatioStat>,
+    /// Per configuration: critical path p50 over the floor p50, within rounds.
+    pub critical_path_over_floor_p50: BTreeMap<String, RatioStat>,
+    /// Per configuration: min Ts over the plain sequential loop's min Ts (one search each).
+    pub min_ts_over_plain: BTreeMap<String, RatioStat>,
+}
+
+/// How the rounds ran and how far their intervals reach.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundsInfo {
+    /// Rounds run.
+    pub rounds: usize,
+    /// The seed of their orders (`--seed` runs the same orders again).
+    pub seed: u64,
+    /// The coverage of a `_ci95` interval over all the rounds: the probability that it holds the median
+    /// (order statistics; 0.969 for 6 rounds, [min, max]).
+    pub coverage: f64,
+    /// The order statistics the interval takes (1-based: `[X_(k), X_(n+1-k)]`).
+    pub interval_rank: usize,
+    /// How many comparisons the verdicts were corrected for (Holm).
+    pub comparisons: usize,
+    /// The fewest rounds with which one of them can come out significant (sign test, Holm, 0.05).
+    pub rounds_needed_for_a_verdict: usize,
+    /// The longest loop time of one round's run, s (a run's cycles are `min(--cycles, that / Ts)`).
+    pub max_run_s: f64,
 }
 
 /// The whole benchmark, as printed by `--json`.
@@ -176,6 +295,10 @@ pub struct MinTsReport {
     pub frame_sizes: Vec<super::floor::FrameSize>,
     /// The ratios.
     pub ratios: Ratios,
+    /// The rounds: their number, seed and interval coverage.
+    pub rounds: RoundsInfo,
+    /// Each round's floor and the host states the rounds fell into.
+    pub host_states: HostStates,
     /// The machine.
     pub machine: Machine,
     /// Load average at the end of the run.
@@ -222,8 +345,12 @@ pub struct Settings {
     pub wait: String,
     /// Synthetic load per node (plant, encoder, control, dac), ns.
     pub load_ns: [u64; 4],
-    /// Runs of the work bound's spread.
-    pub work_repeats: usize,
+    /// Rounds after the searches.
+    pub rounds: usize,
+    /// The threshold of `min_ts_over_floor_s`.
+    pub miss_ratio_over_floor: f64,
+    /// Each round's noise recording per core, s.
+    pub round_noise_s: f64,
     /// Where the counts came from: `sim` or the replay file (controller-only).
     pub plant: String,
 }
@@ -236,21 +363,7 @@ fn median(v: &mut [u64]) -> f64 {
     v[v.len() / 2] as f64
 }
 
-/// Measures the core-to-core ping-pong on the first two allowed cores: (median, min) one-way, ns.
-pub fn pingpong(samples: usize) -> (f64, f64) {
-    let cores = crate::runtime::host::cores::allowed_cores();
-    let pin = (cores.len() >= 2).then(|| (cores[0], cores[1]));
-    let clock = crate::runtime::time::clock::Clock::start();
-    match deltaloop_channels::pingpong_one_way_ns(samples.max(1), 100, pin, move || clock.now_ns())
-    {
-        Ok(p) => {
-            let mut v = p.one_way_ns;
-            let min = v.iter().copied().min().unwrap_or(0) as f64;
-            (median(&mut v), min)
-        }
-        Err(_) => (f64::NAN, f64::NAN),
-    }
-}
+pub use super::rounds::pingpong;
 
 /// `sim`, or `replay:FILE` (controller-only).
 pub fn plant_name(replay: Option<&crate::runtime::capture::counts_replay::Replay>) -> String {
@@ -261,7 +374,150 @@ fn key(r: &MinTsResult) -> String {
     format!("{} {}", r.placement, r.policy)
 }
 
-/// Runs the benchmark. `progress(line)` gets a line per probe and per phase.
+/// The median hop of the cross-core links on a chained run's path, ns (`dac->plant` left out: the plant
+/// takes the D/A codes at its next release by design, so that hop waits a period).
+fn cross_hop(target: &Target, m: &Measured) -> Option<u64> {
+    if target.policy() != Policy::Chained {
+        return None;
+    }
+    let mut v: Vec<u64> = m
+        .breakdown
+        .cross_core_links
+        .iter()
+        .filter(|l| **l != "dac->plant")
+        .filter_map(|l| m.breakdown.links.get(l).map(|p| p.p50))
+        .collect();
+    (!v.is_empty()).then(|| median(&mut v) as u64)
+}
+
+/// The cycles of one round's run at `ts_ns`: `--cycles`, at most `max_ns` of loop time (at least 1000).
+fn round_cycles(cycles: u64, ts_ns: u64, max_ns: u64) -> u64 {
+    cycles.min((max_ns / ts_ns.max(1)).max(1000)).max(1)
+}
+
+/// One round's figures of one configuration, from its run and the floor measured after it.
+fn round_figures(
+    round: usize,
+    position: usize,
+    target: &Target,
+    m: &Measured,
+    fl: &Floor,
+    rf: &RoundFloor,
+    noise: &NoiseFloor,
+) -> RoundFigures {
+    let floor_miss = noise.on_cores(&m.cores).miss_ratio(m.ts_ns, 0);
+    let w = &m.work;
+    let cp =
+        (w.critical_path_p50_ns > 0).then_some((w.critical_path_p50_ns, w.critical_path_p99_ns));
+    let bw = (w.busiest_worker_p50_ns > 0).then_some(w.busiest_worker_p50_ns);
+    let wb = (w.work_bound_p99_ns > 0 && cp.is_some()).then_some(w.work_bound_p99_ns as f64 * 1e-9);
+    let hop = cross_hop(target, m);
+    let hops: BTreeMap<String, f64> = fl
+        .hops
+        .iter()
+        .filter(|h| h.hop_over_pingpong.is_finite() && h.loop_hop_p50_ns > 0)
+        .map(|h| (h.link.to_string(), h.hop_over_pingpong))
+        .collect();
+    let probe = rf.compute_probe_ns;
+    let per_probe = |x: f64| (probe.is_finite() && probe > 0.0).then(|| x / probe);
+    RoundFigures {
+        round,
+        position,
+        ts_ns: m.ts_ns,
+        cycles: m.cycles,
+        miss_ratio: m.miss_ratio,
+        own_miss_ratio: m.own_miss_ratio,
+        floor_miss_ratio: floor_miss,
+        miss_ratio_over_floor: m.miss_ratio - floor_miss,
+        misses_by_cause: m.misses_by_cause,
+        latched: m.e2e_latency_ns.count,
+        work_bound_ts_s: wb,
+        critical_path_p50_ns: cp.map(|c| c.0),
+        critical_path_p99_ns: cp.map(|c| c.1),
+        busiest_worker_p50_ns: bw,
+        cross_core_hop_p50_ns: hop.filter(|h| *h > 0),
+        floor_p50_ns: (fl.floor_p50_ns > 0).then_some(fl.floor_p50_ns),
+        critical_path_over_floor_p50: cp
+            .map(|c| ratio(c.0, fl.floor_p50_ns))
+            .filter(|v| v.is_finite()),
+        hop_over_same_size_pingpong: {
+            let v: Vec<f64> = hops.values().copied().collect();
+            super::stats::median(&v)
+        },
+        hops_over_same_size_pingpong: hops,
+        hop_over_pingpong: hop
+            .filter(|h| *h > 0)
+            .and_then(|h| (rf.pingpong_p50_ns > 0.0).then(|| h as f64 / rf.pingpong_p50_ns)),
+        work_bound_over_compute_probe: wb.and_then(|x| per_probe(x * 1e9)),
+        critical_path_p50_over_compute_probe: cp.and_then(|c| per_probe(c.0 as f64)),
+    }
+}
+
+/// The statistic of one figure over a result's rounds.
+fn stat(rounds: &[RoundFigures], f: impl Fn(&RoundFigures) -> Option<f64>) -> Option<Stat> {
+    let v: Vec<f64> = rounds.iter().filter_map(f).collect();
+    Stat::of(&v)
+}
+
+/// Sets each figure key of `r` to its median over `r.rounds` and its `_ci95` beside it.
+fn fold_rounds(r: &mut MinTsResult) {
+    let rs = &r.rounds;
+    let u = |x: Option<u64>| x.map(|v| v as f64);
+    let wb = stat(rs, |x| x.work_bound_ts_s);
+    let cp50 = stat(rs, |x| u(x.critical_path_p50_ns));
+    let cp99 = stat(rs, |x| u(x.critical_path_p99_ns));
+    let bw50 = stat(rs, |x| u(x.busiest_worker_p50_ns));
+    let hop = stat(rs, |x| u(x.cross_core_hop_p50_ns));
+    let over = stat(rs, |x| x.critical_path_over_floor_p50);
+    let miss = stat(rs, |x| Some(x.miss_ratio));
+    let own = stat(rs, |x| Some(x.own_miss_ratio));
+    let of = stat(rs, |x| Some(x.miss_ratio_over_floor));
+    let hss = stat(rs, |x| x.hop_over_same_size_pingpong);
+    let wcp = stat(rs, |x| x.work_bound_over_compute_probe);
+    let ccp = stat(rs, |x| x.critical_path_p50_over_compute_probe);
+    let ci = |s: &Option<Stat>| s.map(|s| s.ci95);
+    let med_u = |s: &Option<Stat>| s.map(|s| s.median.round() as u64);
+    if let Some(w) = wb {
+        r.work_bound_ts_s = w.median;
+    }
+    r.work_bound_ts_s_ci95 = ci(&wb);
+    if let Some(v) = med_u(&cp50) {
+        r.critical_path_p50_ns = v;
+    }
+    r.critical_path_p50_ns_ci95 = ci(&cp50);
+    if let Some(v) = med_u(&cp99) {
+        r.critical_path_p99_ns = v;
+    }
+    r.critical_path_p99_ns_ci95 = ci(&cp99);
+    if let Some(v) = med_u(&bw50) {
+        r.busiest_worker_p50_ns = v;
+    }
+    r.busiest_worker_p50_ns_ci95 = ci(&bw50);
+    if hop.is_some() {
+        r.cross_core_hop_p50_ns = med_u(&hop);
+    }
+    r.cross_core_hop_p50_ns_ci95 = ci(&hop);
+    if let Some(o) = over {
+        r.critical_path_over_floor_p50 = Some(o.median);
+    }
+    r.critical_path_over_floor_p50_ci95 = ci(&over);
+    r.round_miss_ratio = miss.map(|s| s.median);
+    r.round_miss_ratio_ci95 = ci(&miss);
+    r.round_own_miss_ratio = own.map(|s| s.median);
+    r.round_own_miss_ratio_ci95 = ci(&own);
+    r.round_miss_ratio_over_floor = of.map(|s| s.median);
+    r.round_miss_ratio_over_floor_ci95 = ci(&of);
+    r.hop_over_same_size_pingpong = hss.map(|s| s.median);
+    r.hop_over_same_size_pingpong_ci95 = ci(&hss);
+    r.work_bound_over_compute_probe = wcp.map(|s| s.median);
+    r.work_bound_over_compute_probe_ci95 = ci(&wcp);
+    r.critical_path_p50_over_compute_probe = ccp.map(|s| s.median);
+    r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
+}
+
+/// Runs the benchmark: one search per configuration (raw, loop-bound, over the floor), then `opts.rounds`
+/// rounds of fixed-Ts runs, every configuration once per round in a shuffled order, each round with its
+/// floor. `progress(line)` gets a line per probe and per phase.
 ///
 /// # Errors
 /// A configuration that cannot be built or run.
@@ -282,9 +538,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
     let clock_read = super::budget::clock_read_ns(1_000_000);
     let capacity = crate::scenario::Scenario::default().timing.link_capacity;
     let thr = opts.search.miss_ratio;
+    let n = opts.targets.len();
     let mut results = Vec::new();
     for (i, target) in opts.targets.iter().enumerate() {
-        let n = opts.targets.len();
         // One full-length or probe run of this target at `ts` for `cycles` periods.
         let run_at = |ts, cycles| measure(target, ts, cycles, &opts.setup);
         let out = search(
@@ -326,6 +582,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             .map(|f| f.1.clone())
             .or(last_full)
             .or_else(best_probe);
+        let raw_ns = out.found.as_ref().map(|f| f.0);
         let (min_ts, m) = match (&out.found, m) {
             (Some((ts, _)), Some(m)) => (Some(*ts as f64 * 1e-9), Some(m)),
             (_, m) => (None, m),
@@ -336,28 +593,19 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             .on_cores(&used)
             .min_ts_ns(work_p50, thr)
             .map(|t| t as f64 * 1e-9);
-        let hop = m.as_ref().and_then(|m| {
-            if target.policy() != Policy::Chained {
-                return None;
-            }
-            let mut v: Vec<u64> = m
-                .breakdown
-                .cross_core_links
-                .iter()
-                // the plant takes the D/A codes at its next release by design: that hop waits a period
-                .filter(|l| **l != "dac->plant")
-                .filter_map(|l| m.breakdown.links.get(l).map(|p| p.p50))
-                .collect();
-            (!v.is_empty()).then(|| median(&mut v) as u64)
-        });
-        // The loop-bound search: the same search on the own-caused miss ratio, from the work bound up.
+        let hop = m.as_ref().and_then(|m| cross_hop(target, m));
+        // The loop-bound search: the same search on the own-caused miss ratio, from the work bound up, and
+        // never above the raw answer: own-caused misses are a subset of all misses, so the raw answer's
+        // full-length run already holds the loop-bound criterion.
+        let lb_max = raw_ns.map_or(opts.search.max_ns, |r| r.min(opts.search.max_ns));
         let lb_start = m
             .as_ref()
             .map_or(opts.search.start_ns, |m| m.work.critical_path_p99_ns)
-            .clamp(opts.search.min_ns.max(1), opts.search.max_ns);
+            .clamp(opts.search.min_ns.max(1), lb_max);
         let lb = search(
             &SearchSpec {
                 start_ns: lb_start,
+                max_ns: lb_max,
                 ..opts.search
             },
             |ts, cycles| run_at(ts, cycles).map(|m| (m.own_miss_ratio, m)),
@@ -371,47 +619,76 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 ))
             },
         )?;
-        let lb_m = lb.found.as_ref().map(|f| f.1.clone());
-        let lb_ts = lb.found.as_ref().map(|f| f.0);
-        // The work bound's spread: k runs where the answer is.
-        let spread_ts = out
-            .found
-            .as_ref()
-            .map(|f| f.0)
-            .or(lb_ts)
-            .or_else(|| m.as_ref().map(|m| m.ts_ns));
-        let spread = match spread_ts {
-            Some(ts) if opts.work_repeats > 0 => {
-                let cycles = opts.search.coarse_at(ts);
-                let mut v = Vec::with_capacity(opts.work_repeats);
-                for r in 0..opts.work_repeats {
-                    progress(&format!(
-                        "[{}/{n}] {target} work bound {}/{} at {:.3} us",
-                        i + 1,
-                        r + 1,
-                        opts.work_repeats,
-                        ts as f64 * 1e-3
-                    ));
-                    let mm = run_at(ts, cycles)?;
-                    // a run in which no D/A value latched at all measured no work: left out, counted
-                    if mm.work.critical_path_p99_ns > 0 {
-                        v.push(mm.work.critical_path_p99_ns);
-                    }
-                }
-                let mut sorted = v.clone();
-                let med = median(&mut sorted);
-                (!v.is_empty()).then(|| WorkSpread {
-                    k: v.len(),
-                    runs_without_work: opts.work_repeats - v.len(),
-                    ts_s: ts as f64 * 1e-9,
-                    cycles,
-                    values_s: v.iter().map(|&x| x as f64 * 1e-9).collect(),
-                    median_s: med * 1e-9,
-                    min_s: sorted[0] as f64 * 1e-9,
-                    max_s: sorted[sorted.len() - 1] as f64 * 1e-9,
-                })
+        let (lb_ts, lb_m) = match (&lb.found, raw_ns, &out.found) {
+            (Some(f), _, _) => (Some(f.0), Some(f.1.clone())),
+            // nothing below the raw answer passed the full run: the raw answer's run holds it
+            (None, Some(r), Some(f)) => (Some(r), Some(f.1.clone())),
+            _ => (None, None),
+        };
+        let lb_reason = lb_ts.is_none().then(|| {
+            let best = lb
+                .probes
+                .iter()
+                .filter(|p| p.0.full)
+                .min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio))
+                .or_else(|| lb.probes.iter().min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio)));
+            match best {
+                Some((p, mm)) => format!(
+                    "own-caused misses above {thr:.0e} at every Ts up to {:.1} us; lowest {:.2e} at {:.3} us \
+                     ({} cycles{}; {})",
+                    lb_max as f64 * 1e-3,
+                    p.miss_ratio,
+                    p.ts_ns as f64 * 1e-3,
+                    p.cycles,
+                    if p.full { ", full-length" } else { ", a steering probe" },
+                    mm.misses_by_cause.line()
+                ),
+                None => "no probe ran".into(),
             }
+        });
+        // The over-floor search: the miss ratio less the do-nothing loop's at the same Ts on the same cores.
+        let of_max = if opts.miss_ratio_over_floor >= thr {
+            lb_max
+        } else {
+            opts.search.max_ns
+        };
+        let of = search(
+            &SearchSpec {
+                start_ns: lb_ts
+                    .unwrap_or(opts.search.start_ns)
+                    .clamp(opts.search.min_ns.max(1), of_max),
+                max_ns: of_max,
+                miss_ratio: opts.miss_ratio_over_floor,
+                ..opts.search
+            },
+            |ts, cycles| {
+                run_at(ts, cycles).map(|m| {
+                    let f = noise.on_cores(&m.cores).miss_ratio(ts, 0);
+                    (m.miss_ratio - f, m)
+                })
+            },
+            |p, _, _| {
+                progress(&format!(
+                    "[{}/{n}] {target} over the floor: Ts {:.3} us -> miss over floor {:.2e} {}",
+                    i + 1,
+                    p.ts_ns as f64 * 1e-3,
+                    p.miss_ratio,
+                    if p.pass { "pass" } else { "fail" },
+                ))
+            },
+        )?;
+        let of_ts = of.found.as_ref().map(|f| f.0).or(match &out.found {
+            Some(f) if opts.miss_ratio_over_floor >= thr => Some(f.0),
             _ => None,
+        });
+        let (rounds_ts, from) = match (raw_ns, lb_ts, of_ts) {
+            (Some(t), _, _) => (t, "min_ts_s"),
+            (None, Some(t), _) => (t, "loop_bound_min_ts_s"),
+            (None, None, Some(t)) => (t, "min_ts_over_floor_s"),
+            _ => (
+                m.as_ref().map_or(opts.search.start_ns, |m| m.ts_ns),
+                "best probe",
+            ),
         };
         progress(&format!("[{}/{n}] {target}: the floor", i + 1));
         let fl = m.as_ref().map(|m| {
@@ -446,7 +723,31 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             loop_bound_min_ts_s: lb_ts.map(|t| t as f64 * 1e-9),
             loop_bound_misses_by_cause: lb_m.as_ref().map(|m| m.misses_by_cause),
             loop_bound_miss_ratio: lb_m.as_ref().map(|m| m.miss_ratio),
-            work_bound_spread: spread,
+            loop_bound_none_reason: lb_reason,
+            min_ts_over_floor_s: of_ts.map(|t| t as f64 * 1e-9),
+            over_floor_probes: of.probes.iter().map(|p| p.0).collect(),
+            rounds_ts_s: rounds_ts as f64 * 1e-9,
+            rounds_ts_from: from,
+            rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.search.coarse_max_ns),
+            work_bound_ts_s_ci95: None,
+            critical_path_p50_ns_ci95: None,
+            critical_path_p99_ns_ci95: None,
+            busiest_worker_p50_ns_ci95: None,
+            cross_core_hop_p50_ns_ci95: None,
+            critical_path_over_floor_p50_ci95: None,
+            round_miss_ratio: None,
+            round_miss_ratio_ci95: None,
+            round_own_miss_ratio: None,
+            round_own_miss_ratio_ci95: None,
+            round_miss_ratio_over_floor: None,
+            round_miss_ratio_over_floor_ci95: None,
+            hop_over_same_size_pingpong: None,
+            hop_over_same_size_pingpong_ci95: None,
+            work_bound_over_compute_probe: None,
+            work_bound_over_compute_probe_ci95: None,
+            critical_path_p50_over_compute_probe: None,
+            critical_path_p50_over_compute_probe_ci95: None,
+            rounds: Vec::new(),
             probe_causes,
             loop_bound_probes: lb.probes.iter().map(|p| p.0).collect(),
             loop_bound_probe_causes: lb
@@ -470,8 +771,53 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             probes,
         });
     }
-    let ratios = ratios(&results, pp_med);
+    // The rounds: every configuration once per round at its rounds' Ts, in a shuffled order, beside the
+    // round's own floor.
+    let mut rng = SplitMix::new(opts.seed);
+    let mut floors = Vec::new();
+    let labels: Vec<String> = opts.targets.iter().map(|t| t.to_string()).collect();
+    for round in 0..opts.rounds {
+        let order = rng.permutation(n);
+        progress(&format!(
+            "round {}/{}: the host's floor",
+            round + 1,
+            opts.rounds
+        ));
+        let (rf, rnoise) = measure_round_floor(
+            round,
+            order.iter().map(|&i| labels[i].clone()).collect(),
+            &cores,
+            opts.round_noise_ns,
+            opts.setup.harden,
+            opts.pingpong_samples,
+        );
+        for (pos, &i) in order.iter().enumerate() {
+            let target = &opts.targets[i];
+            let ts = (results[i].rounds_ts_s * 1e9).round() as u64;
+            let cycles = results[i].rounds_cycles;
+            progress(&format!(
+                "round {}/{}: [{}/{n}] {target} at {:.3} us x {cycles}",
+                round + 1,
+                opts.rounds,
+                pos + 1,
+                ts as f64 * 1e-3
+            ));
+            let m = measure(target, ts, cycles, &opts.setup)?;
+            let fl = floor(target, &m, clock_read, capacity, ROUND_FLOOR_SAMPLES);
+            results[i]
+                .rounds
+                .push(round_figures(round, pos, target, &m, &fl, &rf, &rnoise));
+        }
+        floors.push(rf);
+    }
+    for r in &mut results {
+        r.rounds.sort_by_key(|x| x.round);
+        fold_rounds(r);
+    }
+    let mut ratios = ratios(&results);
+    let comparisons = judge_all(&mut ratios);
     let noise_curves = noise_curves(&noise, &results);
+    let (rank, coverage) = median_interval_rank(opts.rounds, CONFIDENCE).unwrap_or((1, 0.0));
     Ok(MinTsReport {
         results,
         noise_floor: noise.summary(thr),
@@ -480,6 +826,16 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         clock_read_ns: clock_read,
         frame_sizes: super::floor::frame_sizes().to_vec(),
         ratios,
+        rounds: RoundsInfo {
+            rounds: opts.rounds,
+            seed: opts.seed,
+            coverage,
+            interval_rank: rank,
+            comparisons,
+            rounds_needed_for_a_verdict: rounds_needed(comparisons, 1.0 - CONFIDENCE),
+            max_run_s: opts.search.coarse_max_ns as f64 * 1e-9,
+        },
+        host_states: host_states(&floors),
         machine,
         loadavg_1min_end: super::machine::loadavg_1min(),
         settings: Settings {
@@ -492,7 +848,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             harden: opts.setup.harden,
             wait: opts.setup.wait.to_string(),
             load_ns: opts.setup.load_ns,
-            work_repeats: opts.work_repeats,
+            rounds: opts.rounds,
+            miss_ratio_over_floor: opts.miss_ratio_over_floor,
+            round_noise_s: opts.round_noise_ns as f64 * 1e-9,
             plant: plant_name(opts.setup.replay.as_ref()),
         },
         noise_curves,
@@ -500,63 +858,119 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
     })
 }
 
-fn ratios(results: &[MinTsResult], pp: f64) -> Ratios {
+/// Ping-pong samples per hop of a round's floor (fewer than the search's: a round runs every configuration).
+pub const ROUND_FLOOR_SAMPLES: usize = 1_000;
+
+/// Per-round ratios of figure `f` between result `a` and result `b` (rounds paired by index).
+fn paired(
+    a: &MinTsResult,
+    b: &MinTsResult,
+    f: impl Fn(&RoundFigures) -> Option<f64>,
+) -> Option<RatioStat> {
+    let v: Vec<f64> = a
+        .rounds
+        .iter()
+        .zip(&b.rounds)
+        .filter_map(|(x, y)| Some(f(x)? / f(y)?))
+        .collect();
+    RatioStat::of_rounds(&v)
+}
+
+/// Applies Holm to every comparison of `r`; returns how many there were.
+fn judge_all(r: &mut Ratios) -> usize {
+    let mut cmp: Vec<&mut RatioStat> = Vec::new();
+    for m in [
+        &mut r.mpsc_over_rtrb_hop_p50,
+        &mut r.crossbeam_over_rtrb_hop_p50,
+        &mut r.mpsc_over_rtrb_work_bound,
+        &mut r.crossbeam_over_rtrb_work_bound,
+        &mut r.work_bound_over_plain,
+    ] {
+        cmp.extend(m.values_mut());
+    }
+    let k = cmp.len();
+    judge(&mut cmp);
+    k
+}
+
+fn ratios(results: &[MinTsResult]) -> Ratios {
     let mut r = Ratios::default();
     let find = |k: &str, link: LinkKind| {
         results
             .iter()
             .find(|x| key(x) == k && x.link == Links::Kind(link))
     };
-    let plain = results
-        .iter()
-        .find(|x| x.link == Links::None)
-        .and_then(|x| x.min_ts_s);
+    let plain_r = results.iter().find(|x| x.link == Links::None);
+    let plain = plain_r.and_then(|x| x.min_ts_s);
+    let hop = |x: &RoundFigures| x.cross_core_hop_p50_ns.map(|v| v as f64);
+    let wb = |x: &RoundFigures| x.work_bound_ts_s;
     for x in results {
         let k = key(x);
         let label = format!("{k} {}", x.link);
         if let Some(v) = x.vs_noise {
-            r.min_ts_over_noise.insert(label.clone(), v);
+            r.min_ts_over_noise
+                .insert(label.clone(), RatioStat::single(v));
         }
         if let (Some(a), Some(p)) = (x.min_ts_s, plain) {
-            r.min_ts_over_plain.insert(label.clone(), a / p);
+            r.min_ts_over_plain
+                .insert(label.clone(), RatioStat::single(a / p));
         }
-        if let Some(f) = &x.floor {
-            if let Some(v) = x.critical_path_over_floor_p50.filter(|v| v.is_finite()) {
-                r.critical_path_over_floor_p50.insert(label.clone(), v);
+        if let Some(p) = plain_r.filter(|p| p.link != x.link) {
+            if let Some(s) = paired(x, p, wb) {
+                r.work_bound_over_plain.insert(label.clone(), s);
             }
-            for h in f.hops.iter().filter(|h| h.hop_over_pingpong.is_finite()) {
+        }
+        let rv = |f: fn(&RoundFigures) -> Option<f64>| {
+            RatioStat::of_rounds(&x.rounds.iter().filter_map(f).collect::<Vec<_>>())
+        };
+        if let Some(s) = rv(|y| y.critical_path_over_floor_p50) {
+            r.critical_path_over_floor_p50.insert(label.clone(), s);
+        }
+        if let Some(s) = rv(|y| y.hop_over_pingpong) {
+            r.hop_over_pingpong.insert(label.clone(), s);
+        }
+        let links: std::collections::BTreeSet<&String> = x
+            .rounds
+            .iter()
+            .flat_map(|y| y.hops_over_same_size_pingpong.keys())
+            .collect();
+        for l in links {
+            let v: Vec<f64> = x
+                .rounds
+                .iter()
+                .filter_map(|y| y.hops_over_same_size_pingpong.get(l).copied())
+                .collect();
+            if let Some(s) = RatioStat::of_rounds(&v) {
                 r.hop_over_same_size_pingpong
-                    .insert(format!("{label} {}", h.link), h.hop_over_pingpong);
-            }
-        }
-        if let Some(h) = x.cross_core_hop_p50_ns {
-            if pp.is_finite() && pp > 0.0 {
-                r.hop_over_pingpong.insert(label, h as f64 / pp);
+                    .insert(format!("{label} {l}"), s);
             }
         }
         if x.link != Links::Kind(LinkKind::Rtrb) {
             continue;
         }
-        for (other, ts_map, hop_map) in [
+        for (other, ts_map, hop_map, wb_map) in [
             (
                 LinkKind::Mpsc,
                 &mut r.mpsc_over_rtrb_min_ts,
                 &mut r.mpsc_over_rtrb_hop_p50,
+                &mut r.mpsc_over_rtrb_work_bound,
             ),
             (
                 LinkKind::Crossbeam,
                 &mut r.crossbeam_over_rtrb_min_ts,
                 &mut r.crossbeam_over_rtrb_hop_p50,
+                &mut r.crossbeam_over_rtrb_work_bound,
             ),
         ] {
             if let Some(o) = find(&k, other) {
                 if let (Some(a), Some(b)) = (o.min_ts_s, x.min_ts_s) {
-                    ts_map.insert(k.clone(), a / b);
+                    ts_map.insert(k.clone(), RatioStat::single(a / b));
                 }
-                if let (Some(a), Some(b)) = (o.cross_core_hop_p50_ns, x.cross_core_hop_p50_ns) {
-                    if b > 0 {
-                        hop_map.insert(k.clone(), a as f64 / b as f64);
-                    }
+                if let Some(s) = paired(o, x, hop) {
+                    hop_map.insert(k.clone(), s);
+                }
+                if let Some(s) = paired(o, x, wb) {
+                    wb_map.insert(k.clone(), s);
                 }
             }
         }
@@ -605,8 +1019,9 @@ fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> 
 }
 
 impl MinTsReport {
-    /// The readable report.
-    pub fn table(&self) -> String {
+    /// The readable report: the settings, the host states, (with `verbose`) every figure of every
+    /// configuration, the ratios and the noise floor, then the comparisons' verdicts and the summary table.
+    pub fn table(&self, verbose: bool) -> String {
         use std::fmt::Write as _;
         let mut s = String::new();
         let _ = writeln!(s, "machine: {}", self.machine.line());
@@ -621,6 +1036,109 @@ impl MinTsReport {
             self.machine.loadavg_1min,
             self.loadavg_1min_end
         );
+        let ri = &self.rounds;
+        let _ = writeln!(
+            s,
+            "rounds: {} (seed {}), every configuration once per round in a shuffled order; intervals [X_({}), X_({})] of the rounds cover the median with {:.1} %",
+            ri.rounds,
+            ri.seed,
+            ri.interval_rank,
+            ri.rounds + 1 - ri.interval_rank,
+            ri.coverage * 100.0
+        );
+        let _ = writeln!(s, "{}", self.host_states.line());
+        if verbose {
+            s.push_str(&self.detail());
+        }
+        self.verdicts(&mut s);
+        self.summary(&mut s);
+        s
+    }
+
+    /// The comparisons and their verdicts.
+    fn verdicts(&self, s: &mut String) {
+        use std::fmt::Write as _;
+        let r = &self.ratios;
+        let _ = writeln!(
+            s,
+            "comparisons (ratio of medians within rounds, sign test, Holm over {} comparisons; a verdict needs at least {} rounds here):",
+            self.rounds.comparisons, self.rounds.rounds_needed_for_a_verdict
+        );
+        for (name, m) in [
+            ("hop p50 mpsc / rtrb", &r.mpsc_over_rtrb_hop_p50),
+            ("hop p50 crossbeam / rtrb", &r.crossbeam_over_rtrb_hop_p50),
+            ("work bound mpsc / rtrb", &r.mpsc_over_rtrb_work_bound),
+            (
+                "work bound crossbeam / rtrb",
+                &r.crossbeam_over_rtrb_work_bound,
+            ),
+            ("work bound / plain sequential", &r.work_bound_over_plain),
+        ] {
+            for (k, v) in m {
+                let _ = writeln!(s, "  {name} [{k}]: {}", v.line());
+            }
+        }
+    }
+
+    /// The closing summary: a row per configuration.
+    fn summary(&self, s: &mut String) {
+        use std::fmt::Write as _;
+        let us = |t: Option<f64>| t.map_or("none".into(), |t| format!("{:.2}", t * 1e6));
+        let mi = |v: f64, ci: Option<[f64; 2]>, k: f64| match ci {
+            Some(c) => format!("{:.2} [{:.2}, {:.2}]", v * k, c[0] * k, c[1] * k),
+            None if v > 0.0 => format!("{:.2} [-]", v * k),
+            None => "-".into(),
+        };
+        let _ = writeln!(
+            s,
+            "summary ({} rounds; answers in us from one search each; figures median [interval] over the rounds at the Ts shown):",
+            self.rounds.rounds
+        );
+        let _ = writeln!(
+            s,
+            "{:<34} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22}",
+            "configuration",
+            "raw",
+            "loop",
+            "floor+",
+            "at Ts",
+            "work bound us",
+            "crit. path p50 us",
+            "busiest p50 us"
+        );
+        for r in &self.results {
+            let _ = writeln!(
+                s,
+                "{:<34} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22}",
+                format!("{} {} {}", r.placement, r.policy, r.link),
+                us(r.min_ts_s),
+                us(r.loop_bound_min_ts_s),
+                us(r.min_ts_over_floor_s),
+                r.rounds_ts_s * 1e6,
+                mi(r.work_bound_ts_s, r.work_bound_ts_s_ci95, 1e6),
+                mi(
+                    r.critical_path_p50_ns as f64,
+                    r.critical_path_p50_ns_ci95,
+                    1e-3
+                ),
+                mi(
+                    r.busiest_worker_p50_ns as f64,
+                    r.busiest_worker_p50_ns_ci95,
+                    1e-3
+                ),
+            );
+        }
+        let _ = writeln!(
+            s,
+            "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; --verbose for every figure)",
+            self.settings.miss_ratio, self.settings.miss_ratio, self.settings.miss_ratio_over_floor
+        );
+    }
+
+    /// Every figure of every configuration, the noise floor and the ratios.
+    fn detail(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
         let _ = writeln!(
             s,
             "{:<18} {:<9} {:<9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
@@ -664,7 +1182,7 @@ impl MinTsReport {
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{} {} {}: loop-bound min Ts {} (own-caused misses <= {:.0e}{}); work bound {}",
+                "{} {} {}: loop-bound min Ts {} (own-caused misses <= {:.0e}{}); rounds at {:.3} us ({}), {} cycles each: work bound {}",
                 r.placement,
                 r.policy,
                 r.link,
@@ -675,15 +1193,19 @@ impl MinTsReport {
                     (Some(x), Some(c)) => format!("; all causes {x:.2e}: {}", c.line()),
                     _ => String::new(),
                 },
-                r.work_bound_spread.as_ref().map_or("-".into(), |w| format!(
-                    "median {:.3} us, range {:.3} .. {:.3} us over {} runs of {} cycles at {:.3} us",
-                    w.median_s * 1e6,
-                    w.min_s * 1e6,
-                    w.max_s * 1e6,
-                    w.k,
-                    w.cycles,
-                    w.ts_s * 1e6
-                ))
+                r.rounds_ts_s * 1e6,
+                r.rounds_ts_from,
+                r.rounds_cycles,
+                match r.work_bound_ts_s_ci95 {
+                    Some(c) => format!(
+                        "median {:.3} us [{:.3}, {:.3}] over {} rounds",
+                        r.work_bound_ts_s * 1e6,
+                        c[0] * 1e6,
+                        c[1] * 1e6,
+                        r.rounds.len()
+                    ),
+                    None => "none measured".into(),
+                }
             );
             if let Some(f) = &r.floor {
                 let _ = writeln!(
@@ -716,23 +1238,30 @@ impl MinTsReport {
             }
         }
         for r in self.results.iter().filter(|r| r.min_ts_s.is_none()) {
-            if let Some(best) = r
-                .probes
-                .iter()
-                .min_by(|a, b| a.miss_ratio.total_cmp(&b.miss_ratio))
-            {
-                let _ = writeln!(
-                    s,
-                    "{} {} {}: none found; lowest miss ratio of its {} probes {:.2e} at {:.3} us ({} cycles)",
-                    r.placement,
-                    r.policy,
-                    r.link,
-                    r.probes.len(),
-                    best.miss_ratio,
-                    best.ts_ns as f64 * 1e-3,
-                    best.cycles
-                );
-            }
+            // a steering probe can pass where the full-length runs then fail: say which is which
+            let lowest = |full: bool| {
+                r.probes
+                    .iter()
+                    .filter(|p| p.full == full)
+                    .min_by(|a, b| a.miss_ratio.total_cmp(&b.miss_ratio))
+                    .map_or("none run".to_string(), |p| {
+                        format!(
+                            "{:.2e} at {:.3} us ({} cycles)",
+                            p.miss_ratio,
+                            p.ts_ns as f64 * 1e-3,
+                            p.cycles
+                        )
+                    })
+            };
+            let _ = writeln!(
+                s,
+                "{} {} {}: none found: no full-length run passed (lowest full-length miss ratio {}; lowest of the steering probes {})",
+                r.placement,
+                r.policy,
+                r.link,
+                lowest(true),
+                lowest(false)
+            );
         }
         let nf = &self.noise_floor;
         for c in &nf.cores {
@@ -772,11 +1301,20 @@ impl MinTsReport {
             "frames: {}",
             crate::bench::floor::frames_line(&self.frame_sizes)
         );
-        let ratio_block = |s: &mut String, name: &str, m: &BTreeMap<String, f64>| {
+        let ratio_block = |s: &mut String, name: &str, m: &BTreeMap<String, RatioStat>| {
             for (k, v) in m {
-                let _ = writeln!(s, "  {name} [{k}]: {v:.2}");
+                let _ = writeln!(s, "  {name} [{k}]: {}", v.line());
             }
         };
+        for r in &self.results {
+            if let Some(why) = &r.loop_bound_none_reason {
+                let _ = writeln!(
+                    s,
+                    "{} {} {}: loop-bound none: {why}",
+                    r.placement, r.policy, r.link
+                );
+            }
+        }
         let _ = writeln!(s, "ratios:");
         ratio_block(
             &mut s,

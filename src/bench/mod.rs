@@ -13,7 +13,9 @@
 //! * [`floor`]: the floor under the critical path, measured in the same run (same-size ping-pongs, board
 //!   steps, the plant's hand-over, clock reads);
 //! * [`clock_cal`]: `Instant::now` against the TSC, and whether the TSC is sound on the loop's cores;
-//! * [`machine`]: the description of the machine.
+//! * [`machine`]: the description of the machine;
+//! * [`rounds`]: what each round measures besides the loops, host states, ratios within rounds;
+//! * [`stats`]: medians, order-statistic intervals, the sign test, Holm, the seeded shuffle of the rounds.
 
 /// The longest single run a benchmark makes, s (1 h): one `bench wakeup` (its three modes), one run of
 /// `bench min-ts` at its `--max-ts`, one of `budget` at its `--ts`. A timed run cannot be stopped halfway
@@ -28,6 +30,8 @@ pub mod min_ts;
 pub mod noise;
 pub mod plain_rt;
 pub mod probe;
+pub mod rounds;
 pub mod search;
+pub mod stats;
 pub mod t800;
 pub mod wakeup;

@@ -58,7 +58,8 @@ pub struct MinTsArgs {
     /// Largest acceptable deadline-miss ratio, misses per period, in [0, 1) (default 1e-3).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
-    /// Periods of each reported (final) run (default 1000000; --quick: 20000).
+    /// Periods of each reported (final) run and of each round's run (default 200000; --quick: 20000; a
+    /// round's run is cut to about a second of loop time, --quick: 0.2 s).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
     /// Periods of the steering probes of the search (default: cycles/10, at least 20000 and at most cycles;
@@ -97,10 +98,25 @@ pub struct MinTsArgs {
     /// (locked while they are written: another deltaloop writing into it is refused).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// How many times the work bound is measured at the answer, for its median and range (default 5;
-    /// 0: once, with the search).
-    #[arg(long, value_name = "K")]
+    /// Replaced by --rounds (refused, with a pointer to it).
+    #[arg(long, value_name = "K", hide = true)]
     pub work_repeats: Option<usize>,
+    /// Rounds of fixed-Ts runs after the searches, every configuration once per round in a shuffled order,
+    /// each round with its own noise floor and ping-pong; figures are medians over the rounds with
+    /// order-statistic intervals, in [1, 100] (default 6: [min, max] covers the median with 96.9 %).
+    #[arg(long, value_name = "N")]
+    pub rounds: Option<usize>,
+    /// The seed of the rounds' shuffled orders (default: from the clock; the JSON's `rounds.seed` runs the
+    /// same orders again).
+    #[arg(long, value_name = "SEED")]
+    pub seed: Option<u64>,
+    /// Threshold of `min_ts_over_floor_s`: the loop's miss ratio less the do-nothing loop's on the same
+    /// cores, in [0, 1) (default 1e-2).
+    #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
+    pub miss_ratio_over_floor: Option<f64>,
+    /// Print every figure of every configuration, the ratios and the noise floor above the summary.
+    #[arg(long)]
+    pub verbose: bool,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -126,7 +142,27 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if max_ns < start_ns {
         bail!("--max-ts {max_ns} ns is below --start-ts {start_ns} ns");
     }
-    let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 1_000_000 });
+    if let Some(k) = a.work_repeats {
+        bail!(
+            "--work-repeats {k} is gone: the work bound is now measured once per round, use --rounds N \
+             (default 6) for its median and interval"
+        );
+    }
+    let rounds = a.rounds.unwrap_or(6);
+    if !(1..=crate::bench::rounds::MAX_ROUNDS).contains(&rounds) {
+        bail!(
+            "--rounds {rounds} is out of range: it must be within [1, {}]",
+            crate::bench::rounds::MAX_ROUNDS
+        );
+    }
+    let over_floor = a.miss_ratio_over_floor.unwrap_or(1e-2);
+    if !(over_floor.is_finite() && (0.0..1.0).contains(&over_floor)) {
+        bail!(
+            "--miss-ratio-over-floor {} is out of range: it must be within [0, 1)",
+            short(over_floor)
+        );
+    }
+    let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 200_000 });
     crate::cli::flags::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
         (cycles / 4).max(100)
@@ -180,13 +216,15 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         noise_ns: (noise_s * 1e9).round() as u64,
         pingpong_samples: if a.quick { 200 } else { 2_000 },
         setup: loops.setup,
-        work_repeats: {
-            let k = a.work_repeats.unwrap_or(5);
-            if k > 100 {
-                bail!("--work-repeats {k} is out of range: it must be within [0, 100]");
-            }
-            k
-        },
+        rounds,
+        seed: a.seed.unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+        }),
+        // each round's own noise recording: at most half a second per core
+        round_noise_ns: ((noise_s * 1e9).round() as u64).min(500_000_000),
+        miss_ratio_over_floor: over_floor,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
@@ -220,7 +258,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             if a.json {
                 outln!("{}", serde_json::to_string_pretty(&report)?)?;
             } else {
-                out!("{}", report.table())?;
+                out!("{}", report.table(a.verbose))?;
             }
             Ok(())
         }

@@ -1,0 +1,376 @@
+//! What every round of a benchmark measures besides the loops (its host floor: the cache-line ping-pong,
+//! the share of time lost in gaps, a fixed-work compute probe), how the rounds fall into host states, and
+//! ratios taken within rounds with their intervals and verdicts (`docs/benchmarks.md`, "Rounds").
+
+use serde::Serialize;
+
+use super::noise::NoiseFloor;
+use super::stats::{holm_adjust, sign_test_p, Stat, CONFIDENCE};
+
+/// The most rounds a benchmark runs (`--rounds`).
+pub const MAX_ROUNDS: usize = 100;
+
+/// Two rounds are in different host states when their ping-pong p50s differ by this factor or more with no
+/// round in between (see [`host_states`]).
+pub const STATE_JUMP: f64 = 1.5;
+
+/// The rule of [`host_states`], as the JSON states it.
+pub const STATE_RULE: &str = "rounds sorted by their cache-line ping-pong p50; a new state starts wherever \
+     one round's p50 is at least 1.5 times the previous one's (the host's two states of issue 22 differ by \
+     2-3x; the spread within one state is below 1.3x)";
+
+/// Steps of one fixed-work compute probe sample (a dependent chain of multiply-adds).
+const PROBE_STEPS: u32 = 2_000;
+
+/// Samples of the compute probe; the median is reported.
+const PROBE_SAMPLES: usize = 201;
+
+/// The host's floor in one round, measured just before the round's runs.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RoundFloor {
+    /// The round, from 0.
+    pub round: usize,
+    /// The configurations in the order this round ran them (labels).
+    pub order: Vec<String>,
+    /// One cache line bounced between the first two allowed cores, one way, p50, ns.
+    pub pingpong_p50_ns: f64,
+    /// Per core, the share of the round's noise recording lost in gaps longer than 10 us.
+    pub lost_share: Vec<f64>,
+    /// The largest of them.
+    pub lost_share_max: f64,
+    /// A fixed amount of work (2000 dependent multiply-adds) on the first allowed core, median, ns: the
+    /// yardstick of the round's work figures.
+    pub compute_probe_ns: f64,
+    /// How long the round's noise recording spun on each core, s.
+    pub noise_s: f64,
+}
+
+/// Times [`PROBE_STEPS`] dependent multiply-adds, [`PROBE_SAMPLES`] times, on `core`: the median, ns.
+pub fn compute_probe_ns(core: Option<usize>) -> f64 {
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            if let Some(c) = core {
+                let _ = core_affinity::set_for_current(core_affinity::CoreId { id: c });
+            }
+            let clock = crate::runtime::time::clock::Clock::start();
+            let mut v = Vec::with_capacity(PROBE_SAMPLES);
+            let mut x = std::hint::black_box(1.000_001f64);
+            let a = std::hint::black_box(0.999_999_9f64);
+            let b = std::hint::black_box(1e-9f64);
+            for _ in 0..PROBE_SAMPLES {
+                let t0 = clock.now_ns();
+                for _ in 0..PROBE_STEPS {
+                    x = x * a + b;
+                }
+                x = std::hint::black_box(x);
+                v.push((clock.now_ns() - t0) as f64);
+            }
+            super::stats::median(&v).unwrap_or(f64::NAN)
+        })
+        .join()
+        .expect("compute probe thread panicked")
+    })
+}
+
+/// Measures a round's floor: the noise recording on `cores` for `noise_ns` (returned too, for the
+/// do-nothing loop's miss ratio), the ping-pong and the compute probe.
+pub fn measure_round_floor(
+    round: usize,
+    order: Vec<String>,
+    cores: &[usize],
+    noise_ns: u64,
+    harden: Option<i32>,
+    pingpong_samples: usize,
+) -> (RoundFloor, NoiseFloor) {
+    let noise = NoiseFloor::measure(cores, noise_ns, harden);
+    let (pp, _) = pingpong(pingpong_samples);
+    let lost = noise.summary(1.0).lost_time_fraction;
+    let probe = compute_probe_ns(
+        crate::runtime::host::cores::allowed_cores()
+            .first()
+            .copied(),
+    );
+    (
+        RoundFloor {
+            round,
+            order,
+            pingpong_p50_ns: pp,
+            lost_share_max: lost.iter().copied().fold(0.0, f64::max),
+            lost_share: lost,
+            compute_probe_ns: probe,
+            noise_s: noise_ns as f64 * 1e-9,
+        },
+        noise,
+    )
+}
+
+/// Measures the core-to-core ping-pong on the first two allowed cores: (median, min) one-way, ns.
+pub fn pingpong(samples: usize) -> (f64, f64) {
+    let cores = crate::runtime::host::cores::allowed_cores();
+    let pin = (cores.len() >= 2).then(|| (cores[0], cores[1]));
+    let clock = crate::runtime::time::clock::Clock::start();
+    match deltaloop_channels::pingpong_one_way_ns(samples.max(1), 100, pin, move || clock.now_ns())
+    {
+        Ok(p) => {
+            let v: Vec<f64> = p.one_way_ns.iter().map(|&x| x as f64).collect();
+            let min = v.iter().copied().fold(f64::INFINITY, f64::min);
+            (super::stats::median(&v).unwrap_or(f64::NAN), min)
+        }
+        Err(_) => (f64::NAN, f64::NAN),
+    }
+}
+
+/// One host state: rounds whose floors are alike.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HostState {
+    /// The ping-pong p50 range of its rounds, ns.
+    pub pingpong_p50_ns: [f64; 2],
+    /// The range of their largest lost share.
+    pub lost_share_max: [f64; 2],
+    /// Its rounds.
+    pub rounds: Vec<usize>,
+    /// How many.
+    pub count: usize,
+}
+
+/// The rounds' host states ([`STATE_RULE`]).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HostStates {
+    /// The rule that told them apart.
+    pub rule: &'static str,
+    /// Whether the rounds fell into more than one state.
+    pub distinct: bool,
+    /// The states, the fastest floor first.
+    pub states: Vec<HostState>,
+    /// Each round's floor.
+    pub rounds: Vec<RoundFloor>,
+}
+
+/// Groups `floors` into host states by [`STATE_RULE`].
+pub fn host_states(floors: &[RoundFloor]) -> HostStates {
+    let mut idx: Vec<usize> = (0..floors.len())
+        .filter(|&i| floors[i].pingpong_p50_ns.is_finite())
+        .collect();
+    idx.sort_by(|&a, &b| {
+        floors[a]
+            .pingpong_p50_ns
+            .total_cmp(&floors[b].pingpong_p50_ns)
+    });
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for &i in &idx {
+        let start_new = match groups.last().and_then(|g| g.last()) {
+            Some(&prev) => {
+                floors[i].pingpong_p50_ns >= STATE_JUMP * floors[prev].pingpong_p50_ns.max(1e-9)
+            }
+            None => true,
+        };
+        if start_new {
+            groups.push(vec![i]);
+        } else if let Some(g) = groups.last_mut() {
+            g.push(i);
+        }
+    }
+    let range = |g: &[usize], f: fn(&RoundFloor) -> f64| {
+        let v: Vec<f64> = g.iter().map(|&i| f(&floors[i])).collect();
+        [
+            v.iter().copied().fold(f64::INFINITY, f64::min),
+            v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        ]
+    };
+    let states: Vec<HostState> = groups
+        .iter()
+        .map(|g| {
+            let mut rounds: Vec<usize> = g.iter().map(|&i| floors[i].round).collect();
+            rounds.sort_unstable();
+            HostState {
+                pingpong_p50_ns: range(g, |f| f.pingpong_p50_ns),
+                lost_share_max: range(g, |f| f.lost_share_max),
+                count: rounds.len(),
+                rounds,
+            }
+        })
+        .collect();
+    HostStates {
+        rule: STATE_RULE,
+        distinct: states.len() > 1,
+        states,
+        rounds: floors.to_vec(),
+    }
+}
+
+impl HostStates {
+    /// `host states: 1 (rounds 0-5: ping-pong 180-200 ns, lost 0.5-1.2 %)`.
+    pub fn line(&self) -> String {
+        let parts: Vec<String> = self
+            .states
+            .iter()
+            .map(|s| {
+                format!(
+                    "rounds {:?}: ping-pong p50 {:.0}-{:.0} ns, lost in gaps > 10 us {:.2}-{:.2} %",
+                    s.rounds,
+                    s.pingpong_p50_ns[0],
+                    s.pingpong_p50_ns[1],
+                    s.lost_share_max[0] * 100.0,
+                    s.lost_share_max[1] * 100.0
+                )
+            })
+            .collect();
+        format!(
+            "host states: {}{} ({})",
+            self.states.len(),
+            if self.distinct {
+                ": DISTINCT, raw figures of different states are not comparable; read the floor-normalised ones"
+            } else {
+                ""
+            },
+            parts.join("; ")
+        )
+    }
+}
+
+/// A ratio taken within each round: its median, interval, the per-round values, and, for comparisons, the
+/// sign test against 1, its Holm-adjusted p-value over the report's comparisons, and the verdict.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RatioStat {
+    /// The median over rounds (for a ratio of two search answers: the one value).
+    pub median: f64,
+    /// The order-statistic interval of the median (null: a single value, no interval).
+    pub ci95: Option<[f64; 2]>,
+    /// Its coverage.
+    pub coverage: Option<f64>,
+    /// The per-round values (empty for a ratio of two search answers).
+    pub rounds: Vec<f64>,
+    /// The two-sided sign test of "the median is 1" (comparisons only).
+    pub p_sign: Option<f64>,
+    /// Its Holm-adjusted p-value over all the report's comparisons.
+    pub p_holm: Option<f64>,
+    /// `faster`, `slower` or `no difference measurable here` (comparisons only): the numerator against the
+    /// denominator, at family-wise level 0.05.
+    pub verdict: Option<String>,
+}
+
+impl RatioStat {
+    /// The statistic of per-round ratios (non-finite values left out); `None` when none is left.
+    pub fn of_rounds(v: &[f64]) -> Option<RatioStat> {
+        let v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        let s = Stat::of(&v)?;
+        Some(RatioStat {
+            median: s.median,
+            ci95: Some(s.ci95),
+            coverage: Some(s.coverage),
+            rounds: v,
+            p_sign: None,
+            p_holm: None,
+            verdict: None,
+        })
+    }
+
+    /// A ratio of two single search answers: no rounds, no interval.
+    pub fn single(v: f64) -> RatioStat {
+        RatioStat {
+            median: v,
+            ci95: None,
+            coverage: None,
+            rounds: Vec::new(),
+            p_sign: None,
+            p_holm: None,
+            verdict: None,
+        }
+    }
+
+    /// `1.23 [1.10, 1.40] (6 rounds): slower (Holm p 0.03)`.
+    pub fn line(&self) -> String {
+        let ci = self
+            .ci95
+            .map_or(" (one search each: no interval)".into(), |c| {
+                format!(" [{:.2}, {:.2}] ({} rounds)", c[0], c[1], self.rounds.len())
+            });
+        let v = match (&self.verdict, self.p_holm) {
+            (Some(v), Some(p)) => format!(": {v} (sign test, Holm-adjusted p {p:.3})"),
+            _ => String::new(),
+        };
+        format!("{:.2}{ci}{v}", self.median)
+    }
+}
+
+/// Marks every ratio of `cmp` as a comparison: the sign test against 1, Holm over all of them at family-wise
+/// level `1 - CONFIDENCE`, and the verdict (a ratio of times: below 1 the numerator is faster).
+pub fn judge(cmp: &mut [&mut RatioStat]) {
+    let p: Vec<f64> = cmp.iter().map(|r| sign_test_p(&r.rounds, 1.0)).collect();
+    let adj = holm_adjust(&p);
+    let alpha = 1.0 - CONFIDENCE;
+    for ((r, p), a) in cmp.iter_mut().zip(p).zip(adj) {
+        r.p_sign = Some(p);
+        r.p_holm = Some(a);
+        r.verdict = Some(
+            if a <= alpha && r.median < 1.0 {
+                "faster"
+            } else if a <= alpha && r.median > 1.0 {
+                "slower"
+            } else {
+                "no difference measurable here"
+            }
+            .into(),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn floor(round: usize, pp: f64) -> RoundFloor {
+        RoundFloor {
+            round,
+            order: Vec::new(),
+            pingpong_p50_ns: pp,
+            lost_share: vec![0.01],
+            lost_share_max: 0.01,
+            compute_probe_ns: 1000.0,
+            noise_s: 0.1,
+        }
+    }
+
+    #[test]
+    fn two_host_states_are_told_apart_and_one_is_not_split() {
+        let f = [
+            floor(0, 180.0),
+            floor(1, 450.0),
+            floor(2, 200.0),
+            floor(3, 640.0),
+            floor(4, 170.0),
+            floor(5, 500.0),
+        ];
+        let h = host_states(&f);
+        assert!(h.distinct);
+        assert_eq!(h.states.len(), 2);
+        assert_eq!(h.states[0].rounds, [0, 2, 4]);
+        assert_eq!(h.states[1].rounds, [1, 3, 5]);
+        assert_eq!(h.states[1].pingpong_p50_ns, [450.0, 640.0]);
+        let one = host_states(&[floor(0, 180.0), floor(1, 200.0), floor(2, 230.0)]);
+        assert!(!one.distinct);
+        assert_eq!(one.states[0].count, 3);
+    }
+
+    /// Six rounds all above 1: p 2/64 for one comparison is significant; for two, Holm needs 0.025 at the
+    /// first step, so neither is.
+    #[test]
+    fn verdicts_follow_holm() {
+        let mut a = RatioStat::of_rounds(&[1.2, 1.3, 1.1, 1.4, 1.2, 1.5]).unwrap();
+        judge(&mut [&mut a]);
+        assert_eq!(a.verdict.as_deref(), Some("slower"));
+        let mut b = RatioStat::of_rounds(&[0.8, 0.7, 0.9, 0.85, 0.6, 0.9]).unwrap();
+        judge(&mut [&mut b]);
+        assert_eq!(b.verdict.as_deref(), Some("faster"));
+        let mut c = a.clone();
+        let mut d = b.clone();
+        judge(&mut [&mut c, &mut d]);
+        assert_eq!(c.verdict.as_deref(), Some("no difference measurable here"));
+        assert_eq!(d.verdict.as_deref(), Some("no difference measurable here"));
+    }
+
+    #[test]
+    fn the_compute_probe_takes_time() {
+        assert!(compute_probe_ns(None) > 0.0);
+    }
+}
