@@ -19,7 +19,9 @@ use serde::Serialize;
 
 use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
+use super::rounds::{host_states, judge, measure_round_floor, HostStates, RatioStat};
 use super::search::{search, SearchSpec};
+use super::stats::{median_interval_rank, SplitMix, Stat, CONFIDENCE};
 use super::t800::{project, T800Projection};
 use crate::runtime::account::causes::MissesByCause;
 use crate::runtime::account::run_report::{PercentileTable, Percentiles};
@@ -100,6 +102,227 @@ pub struct BudgetRow {
     /// The floor's parts: each cross-core hop's same-size ping-pong, the board steps, the hand-over, the
     /// clock reads.
     pub floor: Floor,
+    /// `[low, high]` of the median `critical_path_p50_ns` over the rounds (order statistics), ns.
+    pub critical_path_p50_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `critical_path_p99_ns`.
+    pub critical_path_p99_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `busiest_worker_p50_ns`.
+    pub busiest_worker_p50_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `busiest_worker_p99_ns`.
+    pub busiest_worker_p99_ns_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `miss_ratio`.
+    pub miss_ratio_ci95: Option<[f64; 2]>,
+    /// `[low, high]` of `critical_path_over_floor_p50`.
+    pub critical_path_over_floor_p50_ci95: Option<[f64; 2]>,
+    /// Floor-normalised: the critical path p50 over the same round's fixed-work compute probe, median.
+    pub critical_path_p50_over_compute_probe: Option<f64>,
+    /// Its interval.
+    pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// Each round's figures.
+    pub rounds: Vec<BudgetRound>,
+}
+
+/// One configuration's figures in one round of `budget`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BudgetRound {
+    /// The round, from 0.
+    pub round: usize,
+    /// Its place in the round's order.
+    pub position: usize,
+    /// Deadline-miss ratio.
+    pub miss_ratio: f64,
+    /// Critical path p50, ns.
+    pub critical_path_p50_ns: u64,
+    /// Critical path p99, ns.
+    pub critical_path_p99_ns: u64,
+    /// Busiest worker p50, ns.
+    pub busiest_worker_p50_ns: u64,
+    /// Busiest worker p99, ns.
+    pub busiest_worker_p99_ns: u64,
+    /// The floor p50, ns.
+    pub floor_p50_ns: u64,
+    /// `critical_path_p50_ns / floor_p50_ns`.
+    pub critical_path_over_floor_p50: f64,
+    /// `critical_path_p50_ns` over the round's compute probe.
+    pub critical_path_p50_over_compute_probe: f64,
+    /// D/A values latched (0: no chained path measured).
+    pub latched: u64,
+}
+
+impl BudgetRow {
+    /// This round's figures.
+    fn round(&self, round: usize, position: usize, probe_ns: f64) -> BudgetRound {
+        BudgetRound {
+            round,
+            position,
+            miss_ratio: self.miss_ratio,
+            critical_path_p50_ns: self.work.critical_path_p50_ns,
+            critical_path_p99_ns: self.work.critical_path_p99_ns,
+            busiest_worker_p50_ns: self.work.busiest_worker_p50_ns,
+            busiest_worker_p99_ns: self.work.busiest_worker_p99_ns,
+            floor_p50_ns: self.floor_p50_ns,
+            critical_path_over_floor_p50: self.critical_path_over_floor_p50,
+            critical_path_p50_over_compute_probe: self.work.critical_path_p50_ns as f64 / probe_ns,
+            latched: self.e2e_latency_ns.count,
+        }
+    }
+
+    /// Folds `rounds` (this configuration's rounds, `self` being the one whose critical path p50 is the
+    /// lower median): the figure keys become the medians over the rounds, the work bound, the slack and
+    /// the unaccounted time are recomputed from them, and each gets its interval.
+    fn fold(&mut self, rounds: Vec<BudgetRound>) {
+        let with_path: Vec<&BudgetRound> = rounds
+            .iter()
+            .filter(|r| r.critical_path_p50_ns > 0)
+            .collect();
+        let st = |f: fn(&BudgetRound) -> f64, v: &[&BudgetRound]| {
+            Stat::of(&v.iter().map(|r| f(r)).collect::<Vec<_>>())
+        };
+        let all: Vec<&BudgetRound> = rounds.iter().collect();
+        let cp50 = st(|r| r.critical_path_p50_ns as f64, &with_path);
+        let cp99 = st(|r| r.critical_path_p99_ns as f64, &with_path);
+        let bw50 = st(|r| r.busiest_worker_p50_ns as f64, &all);
+        let bw99 = st(|r| r.busiest_worker_p99_ns as f64, &all);
+        let miss = st(|r| r.miss_ratio, &all);
+        let over = st(|r| r.critical_path_over_floor_p50, &with_path);
+        let probe = st(|r| r.critical_path_p50_over_compute_probe, &with_path);
+        let med = |s: &Option<Stat>, d: u64| s.map_or(d, |s| s.median.round() as u64);
+        let w = WorkBound::new(
+            (
+                med(&cp50, self.work.critical_path_p50_ns),
+                med(&cp99, self.work.critical_path_p99_ns),
+            ),
+            (
+                med(&bw50, self.work.busiest_worker_p50_ns),
+                med(&bw99, self.work.busiest_worker_p99_ns),
+            ),
+        );
+        self.work = w;
+        self.unaccounted_p50_ns = w.critical_path_p50_ns as i64 - self.parts_p50_sum_ns as i64;
+        self.slack_ns = self.ts_ns as i64 - w.work_bound_p99_ns as i64;
+        self.slack_p50_ns = self.ts_ns as i64 - w.work_bound_p50_ns as i64;
+        if let Some(m) = miss {
+            self.miss_ratio = m.median;
+        }
+        if let Some(o) = over {
+            self.critical_path_over_floor_p50 = o.median;
+        }
+        let ci = |s: &Option<Stat>| s.map(|s| s.ci95);
+        self.critical_path_p50_ns_ci95 = ci(&cp50);
+        self.critical_path_p99_ns_ci95 = ci(&cp99);
+        self.busiest_worker_p50_ns_ci95 = ci(&bw50);
+        self.busiest_worker_p99_ns_ci95 = ci(&bw99);
+        self.miss_ratio_ci95 = ci(&miss);
+        self.critical_path_over_floor_p50_ci95 = ci(&over);
+        self.critical_path_p50_over_compute_probe = probe.map(|s| s.median);
+        self.critical_path_p50_over_compute_probe_ci95 = ci(&probe);
+        self.rounds = rounds;
+    }
+}
+
+/// The budget rows of `targets` over `rounds` rounds, every target once per round in an order shuffled
+/// with `seed`, each round with its floor (noise recording of `noise_ns` on `cores`): each row is the round
+/// whose critical path p50 is the (lower) median, with the figure keys set to the medians over rounds.
+/// Returns the rows, the host states and the per-placement ratios against the plain loop.
+///
+/// # Errors
+/// A configuration cannot be built or run.
+#[allow(clippy::too_many_arguments)]
+pub fn budget_rounds(
+    targets: &[Target],
+    ts_ns: u64,
+    cycles: u64,
+    setup: &RunSetup,
+    clock_read: f64,
+    rounds: usize,
+    seed: u64,
+    noise_ns: u64,
+    mut progress: impl FnMut(&str),
+) -> Result<(Vec<BudgetRow>, HostStates, BTreeMap<String, RatioStat>)> {
+    let cores = crate::runtime::host::cores::allowed_cores();
+    let mut rng = SplitMix::new(seed);
+    let mut all: Vec<Vec<(BudgetRow, BudgetRound)>> = vec![Vec::new(); targets.len()];
+    let mut floors = Vec::new();
+    for round in 0..rounds {
+        let order = rng.permutation(targets.len());
+        progress(&format!(
+            "budget round {}/{rounds}: the host's floor",
+            round + 1
+        ));
+        let (rf, _) = measure_round_floor(
+            round,
+            order.iter().map(|&i| targets[i].to_string()).collect(),
+            &cores,
+            noise_ns,
+            setup.harden,
+            200,
+        );
+        for (pos, &i) in order.iter().enumerate() {
+            progress(&format!(
+                "budget round {}/{rounds}: {} at {:.3} us",
+                round + 1,
+                targets[i],
+                ts_ns as f64 * 1e-3
+            ));
+            let row = budget_row(&targets[i], ts_ns, cycles, setup, clock_read)?;
+            let r = row.round(round, pos, rf.compute_probe_ns);
+            all[i].push((row, r));
+        }
+        floors.push(rf);
+    }
+    let mut rows = Vec::new();
+    for runs in all {
+        let mut by_cp: Vec<usize> = (0..runs.len()).collect();
+        by_cp.sort_by_key(|&j| runs[j].1.critical_path_p50_ns);
+        let pick = by_cp[(by_cp.len() - 1) / 2];
+        let rs: Vec<BudgetRound> = runs.iter().map(|x| x.1.clone()).collect();
+        let mut row = runs[pick].0.clone();
+        row.fold(rs);
+        rows.push(row);
+    }
+    let mut ratios = BTreeMap::new();
+    if let Some(plain) = rows.iter().position(|r| r.link == Links::None) {
+        for (i, r) in rows.iter().enumerate().filter(|(i, _)| *i != plain) {
+            let v: Vec<f64> = r
+                .rounds
+                .iter()
+                .zip(&rows[plain].rounds)
+                .filter(|(a, b)| a.critical_path_p50_ns > 0 && b.critical_path_p50_ns > 0)
+                .map(|(a, b)| a.critical_path_p50_ns as f64 / b.critical_path_p50_ns as f64)
+                .collect();
+            if let Some(s) = RatioStat::of_rounds(&v) {
+                ratios.insert(
+                    format!("{} {} {}", rows[i].placement, rows[i].policy, rows[i].link),
+                    s,
+                );
+            }
+        }
+    }
+    let mut cmp: Vec<&mut RatioStat> = ratios.values_mut().collect();
+    judge(&mut cmp);
+    Ok((rows, host_states(&floors), ratios))
+}
+
+/// How `budget`'s rounds ran.
+#[derive(Debug, Clone, Serialize)]
+pub struct BudgetRoundsInfo {
+    /// Rounds run.
+    pub rounds: usize,
+    /// The seed of their orders.
+    pub seed: u64,
+    /// The coverage of a `_ci95` interval over all rounds.
+    pub coverage: f64,
+}
+
+impl BudgetRoundsInfo {
+    /// For `rounds` rounds of `seed`.
+    pub fn new(rounds: usize, seed: u64) -> BudgetRoundsInfo {
+        BudgetRoundsInfo {
+            rounds,
+            seed,
+            coverage: median_interval_rank(rounds, CONFIDENCE).map_or(0.0, |r| r.1),
+        }
+    }
 }
 
 fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
@@ -203,6 +426,15 @@ pub fn budget_row(
         critical_path_over_floor_p50: ratio(m.work.critical_path_p50_ns, fl.floor_p50_ns),
         critical_path_over_floor_p99: ratio(m.work.critical_path_p99_ns, fl.floor_p99_ns),
         floor: fl,
+        critical_path_p50_ns_ci95: None,
+        critical_path_p99_ns_ci95: None,
+        busiest_worker_p50_ns_ci95: None,
+        busiest_worker_p99_ns_ci95: None,
+        miss_ratio_ci95: None,
+        critical_path_over_floor_p50_ci95: None,
+        critical_path_p50_over_compute_probe: None,
+        critical_path_p50_over_compute_probe_ci95: None,
+        rounds: Vec::new(),
     })
 }
 
@@ -318,8 +550,15 @@ pub struct BudgetReport {
     pub plant: String,
     /// The machine.
     pub machine: super::machine::Machine,
-    /// One row per configuration.
+    /// One row per configuration (figure keys: medians over the rounds).
     pub budgets: Vec<BudgetRow>,
+    /// How the rounds ran.
+    pub rounds: BudgetRoundsInfo,
+    /// Each round's floor and the host states the rounds fell into.
+    pub host_states: Option<HostStates>,
+    /// Per configuration: critical path p50 over the plain loop's, within rounds, with its verdict (sign
+    /// test, Holm over these comparisons).
+    pub critical_path_p50_over_plain: BTreeMap<String, RatioStat>,
     /// The load sweep, if asked for.
     pub sweep: Option<Vec<SweepRow>>,
     /// The FLOP table the projection is made from.
@@ -410,6 +649,16 @@ impl BudgetReport {
         let mut s = String::new();
         let _ = writeln!(s, "machine: {}", self.machine.line());
         let _ = writeln!(s, "plant: {}", self.plant);
+        if let Some(h) = &self.host_states {
+            let _ = writeln!(
+                s,
+                "rounds: {} (seed {}); each row's figures are medians over the rounds, [intervals] covering the median with {:.1} %",
+                self.rounds.rounds,
+                self.rounds.seed,
+                self.rounds.coverage * 100.0
+            );
+            let _ = writeln!(s, "{}", h.line());
+        }
         for b in &self.budgets {
             let _ = writeln!(
                 s,
@@ -478,6 +727,21 @@ impl BudgetReport {
                 "critical path: p50 {} ns (unaccounted {} ns), p99 {} ns; busiest worker: p50 {} ns, p99 {} ns",
                 b.work.critical_path_p50_ns, b.unaccounted_p50_ns, b.work.critical_path_p99_ns, b.work.busiest_worker_p50_ns, b.work.busiest_worker_p99_ns
             );
+            let iv = |c: Option<[f64; 2]>| {
+                c.map_or("-".into(), |c| format!("[{:.0}, {:.0}]", c[0], c[1]))
+            };
+            let _ = writeln!(
+                s,
+                "over {} rounds: critical path p50 {} ns {}, p99 {} ns {}; busiest worker p50 {} ns {}; miss ratio {:.2e}",
+                b.rounds.len(),
+                b.work.critical_path_p50_ns,
+                iv(b.critical_path_p50_ns_ci95),
+                b.work.critical_path_p99_ns,
+                iv(b.critical_path_p99_ns_ci95),
+                b.work.busiest_worker_p50_ns,
+                iv(b.busiest_worker_p50_ns_ci95),
+                b.miss_ratio
+            );
             let _ = writeln!(
                 s,
                 "work bound = max(critical path, busiest worker): p50 {} ns, p99 {} ns ({} binds); slack = Ts - p99 = {} ns (at p50: {} ns)",
@@ -492,6 +756,16 @@ impl BudgetReport {
                     b.work.critical_path_p99_ns
                 )
             );
+        }
+        if !self.critical_path_p50_over_plain.is_empty() {
+            let _ = writeln!(
+                s,
+                "\n== critical path p50 / plain sequential, within rounds (sign test, Holm over {}):",
+                self.critical_path_p50_over_plain.len()
+            );
+            for (k, v) in &self.critical_path_p50_over_plain {
+                let _ = writeln!(s, "  {k}: {}", v.line());
+            }
         }
         if let Some(sw) = &self.sweep {
             let _ = writeln!(s, "\n== load sweep: shortest Ts (us) per synthetic load");

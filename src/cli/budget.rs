@@ -7,7 +7,7 @@ use clap::Args;
 use deltaloop_channels::LinkKind;
 use deltaloop_nodes::number::{cut, short};
 
-use crate::bench::budget::{budget_row, clock_read_ns, sweep, t800_projections, BudgetReport};
+use crate::bench::budget::{budget_rounds, clock_read_ns, sweep, t800_projections, BudgetReport};
 use crate::bench::search::SearchSpec;
 use crate::cli::flags::{check_run_length, node_index, parse_ns, LoopArgs};
 
@@ -36,6 +36,13 @@ pub struct BudgetArgs {
     /// Miss-ratio threshold of the sweep's searches, in [0, 1) (default 1e-3).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
+    /// Rounds of the breakdown runs, every configuration once per round in a shuffled order, in [1, 100]
+    /// (default 6): the figures are medians over rounds with order-statistic intervals.
+    #[arg(long, value_name = "N")]
+    pub rounds: Option<usize>,
+    /// The seed of the rounds' orders (default: from the clock).
+    #[arg(long, value_name = "SEED")]
+    pub seed: Option<u64>,
     /// Skip the breakdown runs (only the sweep and the projection).
     #[arg(long)]
     pub no_breakdown: bool,
@@ -77,6 +84,18 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         );
     }
     let link = a.link.unwrap_or(LinkKind::Rtrb);
+    let rounds = a.rounds.unwrap_or(6);
+    if !(1..=crate::bench::rounds::MAX_ROUNDS).contains(&rounds) {
+        bail!(
+            "--rounds {rounds} is out of range: it must be within [1, {}]",
+            crate::bench::rounds::MAX_ROUNDS
+        );
+    }
+    let seed = a.seed.unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(1, |d| d.as_nanos() as u64)
+    });
     let loops = a.loops.check()?;
     let sweep_spec = a.sweep_load.as_deref().map(parse_sweep).transpose()?;
     let sweep_cycles = a.sweep_cycles.unwrap_or(100_000);
@@ -92,11 +111,23 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let bar = crate::cli::flags::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
+    let mut states = None;
+    let mut over_plain = Default::default();
     if !a.no_breakdown {
-        for t in &targets {
-            bar.set_message(format!("budget: {t} at {:.3} us", ts * 1e6));
-            budgets.push(budget_row(t, ts_ns, cycles, &loops.setup, clock)?);
-        }
+        let (rows, hs, r) = budget_rounds(
+            &targets,
+            ts_ns,
+            cycles,
+            &loops.setup,
+            clock,
+            rounds,
+            seed,
+            200_000_000,
+            |l| bar.set_message(l.to_string()),
+        )?;
+        budgets = rows;
+        states = Some(hs);
+        over_plain = r;
     }
     let sweep_rows = match sweep_spec {
         Some((i, values)) => Some(sweep(
@@ -123,6 +154,9 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         plant: crate::bench::min_ts::plant_name(replay),
         machine: crate::bench::machine::Machine::detect(),
         budgets,
+        rounds: crate::bench::budget::BudgetRoundsInfo::new(rounds, seed),
+        host_states: states,
+        critical_path_p50_over_plain: over_plain,
         sweep: sweep_rows,
         flop_table: crate::bench::t800::FLOP_TABLE.to_vec(),
         link_bytes: crate::bench::t800::link_bytes().to_vec(),
