@@ -177,7 +177,13 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         ));
     }
     // the files of --out
-    for f in ["probes.csv", "noise.csv", "bench-min-ts-chained.svg"] {
+    for f in [
+        "probes.csv",
+        "noise.csv",
+        "bench-min-ts-chained.svg",
+        "rounds.csv",
+        "bench-min-ts-rounds.svg",
+    ] {
         let p = dir.join(f);
         let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(text.len() > 100, "{f}");

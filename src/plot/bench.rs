@@ -288,7 +288,191 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
     Ok(svg)
 }
 
-/// Writes `probes.csv`, `noise.csv` and `bench-min-ts-<policy>.svg` for each policy present into `dir`
+/// Colours of the host states (state 0 the fastest floor).
+const STATE_COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// The rounds' figures: one panel per figure (work bound, critical path p50, busiest worker p50, in us),
+/// one column per configuration; each round's value a faint point coloured by the host state its round fell
+/// in, the median a bar with its order-statistic interval.
+pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
+    type Fig = fn(&crate::bench::min_ts::RoundFigures) -> Option<f64>;
+    let figs: [(&str, Fig); 3] = [
+        ("work bound (us)", |x| x.work_bound_ts_s.map(|v| v * 1e6)),
+        ("critical path p50 (us)", |x| {
+            x.critical_path_p50_ns.map(|v| v as f64 * 1e-3)
+        }),
+        ("busiest worker p50 (us)", |x| {
+            x.busiest_worker_p50_ns.map(|v| v as f64 * 1e-3)
+        }),
+    ];
+    let state_of = |round: usize| {
+        r.host_states
+            .states
+            .iter()
+            .position(|s| s.rounds.contains(&round))
+            .unwrap_or(0)
+    };
+    let n = r.results.len().max(1);
+    let (w, h) = (1000u32, 300 * figs.len() as u32 + 60);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(
+                &format!(
+                    "{} rounds: median and interval ({:.1} % coverage), rounds faint, coloured by host state",
+                    r.rounds.rounds,
+                    r.rounds.coverage * 100.0
+                ),
+                ("sans-serif", 16),
+            )
+            .map_err(err)?;
+        let panels = root.split_evenly((figs.len(), 1));
+        for ((name, f), area) in figs.iter().zip(panels.iter()) {
+            let vals: Vec<f64> = r
+                .results
+                .iter()
+                .flat_map(|x| x.rounds.iter().filter_map(f))
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .collect();
+            let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = vals.iter().copied().fold(0.0f64, f64::max);
+            let (lo, hi) = if lo.is_finite() && hi > lo {
+                (lo / 1.5, hi * 1.5)
+            } else {
+                (0.1, 100.0)
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(*name, ("sans-serif", 13))
+                .margin(8)
+                .x_label_area_size(40)
+                .y_label_area_size(52)
+                .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), (lo..hi).log_scale())
+                .map_err(err)?;
+            let labels: Vec<String> = r
+                .results
+                .iter()
+                .map(|x| format!("{} {} {}", x.placement, x.policy, x.link))
+                .collect();
+            chart
+                .configure_mesh()
+                .x_labels(n)
+                .x_label_formatter(&|v| {
+                    let i = v.round();
+                    if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
+                        labels[i as usize].replace("plain-sequential chained none", "plain")
+                    } else {
+                        String::new()
+                    }
+                })
+                .y_labels(6)
+                .label_style(("sans-serif", 9))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(err)?;
+            for (i, x) in r.results.iter().enumerate() {
+                let c = i as f64;
+                // faint per-round points, spread a little sideways so they do not hide each other
+                for (j, y) in x.rounds.iter().enumerate() {
+                    if let Some(v) = f(y).filter(|v| v.is_finite() && *v > 0.0) {
+                        let dx = (j as f64 - x.rounds.len() as f64 / 2.0) * 0.03;
+                        let col = STATE_COLORS[state_of(y.round) % STATE_COLORS.len()];
+                        chart
+                            .draw_series(std::iter::once(Circle::new(
+                                (c + dx, v),
+                                3,
+                                col.mix(0.35).filled(),
+                            )))
+                            .map_err(err)?;
+                    }
+                }
+                let v: Vec<f64> = x.rounds.iter().filter_map(f).collect();
+                if let Some(st) = crate::bench::stats::Stat::of(&v) {
+                    if st.median > 0.0 && st.ci95[0] > 0.0 {
+                        chart
+                            .draw_series(LineSeries::new(
+                                [(c + 0.2, st.ci95[0]), (c + 0.2, st.ci95[1])],
+                                BLACK.stroke_width(2),
+                            ))
+                            .map_err(err)?;
+                        chart
+                            .draw_series(LineSeries::new(
+                                [(c + 0.1, st.median), (c + 0.3, st.median)],
+                                BLACK.stroke_width(3),
+                            ))
+                            .map_err(err)?;
+                    }
+                }
+            }
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The rounds as CSV text: one row per configuration and round.
+pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record([
+        "placement",
+        "policy",
+        "link",
+        "round",
+        "position",
+        "ts_s",
+        "cycles",
+        "miss_ratio",
+        "own_miss_ratio",
+        "floor_miss_ratio",
+        "work_bound_ts_s",
+        "critical_path_p50_ns",
+        "critical_path_p99_ns",
+        "busiest_worker_p50_ns",
+        "cross_core_hop_p50_ns",
+        "pingpong_state",
+    ])?;
+    let opt = |v: Option<u64>| v.map_or(String::new(), |v| v.to_string());
+    for x in &r.results {
+        for y in &x.rounds {
+            let state = r
+                .host_states
+                .states
+                .iter()
+                .position(|s| s.rounds.contains(&y.round))
+                .map_or(String::new(), |s| s.to_string());
+            w.write_record([
+                x.placement.clone(),
+                x.policy.to_string(),
+                x.link.to_string(),
+                y.round.to_string(),
+                y.position.to_string(),
+                format!("{:.4e}", y.ts_ns as f64 * 1e-9),
+                y.cycles.to_string(),
+                format!("{:.4e}", y.miss_ratio),
+                format!("{:.4e}", y.own_miss_ratio),
+                format!("{:.4e}", y.floor_miss_ratio),
+                y.work_bound_ts_s
+                    .map_or(String::new(), |v| format!("{v:.4e}")),
+                opt(y.critical_path_p50_ns),
+                opt(y.critical_path_p99_ns),
+                opt(y.busiest_worker_p50_ns),
+                opt(y.cross_core_hop_p50_ns),
+                state,
+            ])?;
+        }
+    }
+    Ok(String::from_utf8(
+        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
+    )?)
+}
+
+/// Writes `probes.csv`, `noise.csv`, `noise-gaps.csv`, `rounds.csv`, `bench-min-ts-rounds.svg` and `bench-min-ts-<policy>.svg` for each policy present into `dir`
 /// (created if missing) through `set`, which may hold the folder's lock already (`bench min-ts` takes it
 /// before its search, so that a second writer is refused before it works, not after). Returns the paths
 /// written.
@@ -312,6 +496,8 @@ pub fn write_outputs(
     add("probes.csv".into(), probes_csv(r)?)?;
     add("noise.csv".into(), noise_csv(r)?)?;
     add("noise-gaps.csv".into(), gaps_csv(r)?)?;
+    add("rounds.csv".into(), rounds_csv(r)?)?;
+    add("bench-min-ts-rounds.svg".into(), rounds_svg(r)?)?;
     for policy in [Policy::Chained, Policy::Pipelined] {
         if r.results.iter().any(|x| x.policy == policy) {
             add(format!("bench-min-ts-{policy}.svg"), policy_svg(r, policy)?)?;
