@@ -550,6 +550,8 @@ pub struct BudgetReport {
     pub plant: String,
     /// The machine.
     pub machine: super::machine::Machine,
+    /// What the binary was built from.
+    pub build: super::compare::BuildInfo,
     /// One row per configuration (figure keys: medians over the rounds).
     pub budgets: Vec<BudgetRow>,
     /// How the rounds ran.

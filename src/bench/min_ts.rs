@@ -301,6 +301,8 @@ pub struct MinTsReport {
     pub host_states: HostStates,
     /// The machine.
     pub machine: Machine,
+    /// What the binary was built from.
+    pub build: super::compare::BuildInfo,
     /// Load average at the end of the run.
     pub loadavg_1min_end: f64,
     /// The search settings.
@@ -837,6 +839,7 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
         },
         host_states: host_states(&floors),
         machine,
+        build: super::compare::BuildInfo::detect(),
         loadavg_1min_end: super::machine::loadavg_1min(),
         settings: Settings {
             miss_ratio: thr,

@@ -12,6 +12,7 @@
 //!   projection onto the paper's transputers;
 //! * [`floor`]: the floor under the critical path, measured in the same run (same-size ping-pongs, board
 //!   steps, the plant's hand-over, clock reads);
+//! * [`compare`]: `--compare BASE.json`, a run against a saved one, and what a run records of its build;
 //! * [`clock_cal`]: `Instant::now` against the TSC, and whether the TSC is sound on the loop's cores;
 //! * [`machine`]: the description of the machine;
 //! * [`rounds`]: what each round measures besides the loops, host states, ratios within rounds;
@@ -24,6 +25,7 @@ pub const MAX_RUN_S: f64 = 3600.0;
 
 pub mod budget;
 pub mod clock_cal;
+pub mod compare;
 pub mod floor;
 pub mod machine;
 pub mod min_ts;

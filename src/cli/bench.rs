@@ -114,6 +114,10 @@ pub struct MinTsArgs {
     /// cores, in [0, 1) (default 1e-2).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio_over_floor: Option<f64>,
+    /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
+    /// verdict improved / regressed / no change measurable).
+    #[arg(long, value_name = "BASE.json")]
+    pub compare: Option<PathBuf>,
     /// Print every figure of every configuration, the ratios and the noise floor above the summary.
     #[arg(long)]
     pub verbose: bool,
@@ -246,6 +250,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             if let Some(dir) = &a.out {
                 set.lock_folder("--out", dir)?;
             }
+            let baseline = match &a.compare {
+                Some(p) => Some(crate::bench::compare::load(
+                    p,
+                    crate::bench::compare::MIN_TS,
+                    &serde_json::to_value(crate::bench::machine::Machine::detect())?,
+                )?),
+                None => None,
+            };
             let bar = spinner();
             let report = run_min_ts(&opts, |line| bar.set_message(line.to_string()))?;
             bar.finish_and_clear();
@@ -255,10 +267,20 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                     eprintln!("wrote {}", f.display());
                 }
             }
+            let mut v = serde_json::to_value(&report)?;
+            let cmp = baseline
+                .as_ref()
+                .map(|b| crate::bench::compare::compare(crate::bench::compare::MIN_TS, b, &v));
             if a.json {
-                outln!("{}", serde_json::to_string_pretty(&report)?)?;
+                if let Some(c) = &cmp {
+                    v["compare"] = serde_json::to_value(c)?;
+                }
+                outln!("{}", serde_json::to_string_pretty(&v)?)?;
             } else {
                 out!("{}", report.table(a.verbose))?;
+                if let Some(c) = &cmp {
+                    out!("{}", c.table())?;
+                }
             }
             Ok(())
         }

@@ -43,6 +43,9 @@ pub struct BudgetArgs {
     /// The seed of the rounds' orders (default: from the clock).
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
+    /// Compare each figure with a saved `budget --json` run of this machine (change, interval, verdict).
+    #[arg(long, value_name = "BASE.json")]
+    pub compare: Option<std::path::PathBuf>,
     /// Skip the breakdown runs (only the sweep and the projection).
     #[arg(long)]
     pub no_breakdown: bool,
@@ -107,6 +110,14 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             r.check_covers(sweep_cycles)?;
         }
     }
+    let baseline = match &a.compare {
+        Some(p) => Some(crate::bench::compare::load(
+            p,
+            crate::bench::compare::BUDGET,
+            &serde_json::to_value(crate::bench::machine::Machine::detect())?,
+        )?),
+        None => None,
+    };
     let targets = loops.targets(&[link]);
     let bar = crate::cli::flags::spinner();
     let clock = clock_read_ns(1_000_000);
@@ -153,6 +164,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let report = BudgetReport {
         plant: crate::bench::min_ts::plant_name(replay),
         machine: crate::bench::machine::Machine::detect(),
+        build: crate::bench::compare::BuildInfo::detect(),
         budgets,
         rounds: crate::bench::budget::BudgetRoundsInfo::new(rounds, seed),
         host_states: states,
@@ -170,10 +182,20 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         },
         t800: t800_projections(),
     };
+    let mut v = serde_json::to_value(&report)?;
+    let cmp = baseline
+        .as_ref()
+        .map(|b| crate::bench::compare::compare(crate::bench::compare::BUDGET, b, &v));
     if a.json {
-        outln!("{}", serde_json::to_string_pretty(&report)?)?;
+        if let Some(c) = &cmp {
+            v["compare"] = serde_json::to_value(c)?;
+        }
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         out!("{}", report.table())?;
+        if let Some(c) = &cmp {
+            out!("{}", c.table())?;
+        }
     }
     Ok(())
 }

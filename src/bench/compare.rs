@@ -1,0 +1,435 @@
+//! `--compare BASE.json` of `bench min-ts` and `budget`: each figure of the configurations both runs share,
+//! against a saved run of the same command on the same machine, with the change's interval and a verdict,
+//! as criterion does against a baseline. Also what a run records so that it can be compared: the commit,
+//! the build and the machine.
+//!
+//! The change of a figure is `new median / base median`; its interval is `[new low / base high, new high /
+//! base low]` from the two runs' order-statistic intervals (each covers its median with at least 96.9 % for
+//! 6 rounds, so the pair with at least 0.969^2 = 93.9 %: a conservative interval, stated as such). Every
+//! figure compared is a time, a ratio of times or a miss ratio: lower is better. The verdict is `improved`
+//! when the whole interval is below 1, `regressed` when it is above 1, `no change measurable` otherwise;
+//! figures without an interval (the search answers: one search each) get a change and no verdict.
+
+use serde::Serialize;
+use serde_json::Value;
+use thiserror::Error;
+
+/// What a run was built from, as its JSON records it.
+#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
+pub struct BuildInfo {
+    /// `git rev-parse HEAD` of the source tree the binary was built from (null when git or the tree is not
+    /// there).
+    pub commit: Option<String>,
+    /// Whether that tree had changes not committed (null: unknown).
+    pub dirty: Option<bool>,
+    /// `release` or `debug` (debug assertions on).
+    pub profile: &'static str,
+    /// The target features the build enabled, of those the plant's speed depends on.
+    pub target_features: Vec<&'static str>,
+}
+
+impl BuildInfo {
+    /// This binary's.
+    pub fn detect() -> BuildInfo {
+        let dir = env!("CARGO_MANIFEST_DIR");
+        let git = |args: &[&str]| {
+            std::process::Command::new("git")
+                .arg("-C")
+                .arg(dir)
+                .args(args)
+                .output()
+                .ok()
+                .filter(|o| o.status.success())
+                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        };
+        let mut features = Vec::new();
+        if cfg!(target_feature = "avx2") {
+            features.push("avx2");
+        }
+        if cfg!(target_feature = "fma") {
+            features.push("fma");
+        }
+        if cfg!(target_feature = "avx512f") {
+            features.push("avx512f");
+        }
+        BuildInfo {
+            commit: git(&["rev-parse", "HEAD"]),
+            dirty: git(&["status", "--porcelain", "--untracked-files=no"]).map(|s| !s.is_empty()),
+            profile: if cfg!(debug_assertions) {
+                "debug"
+            } else {
+                "release"
+            },
+            target_features: features,
+        }
+    }
+}
+
+/// Why a baseline cannot be compared.
+#[derive(Debug, Error)]
+pub enum CompareError {
+    /// The file cannot be read.
+    #[error("--compare {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not JSON.
+    #[error("--compare {path}: not JSON ({source})")]
+    Json {
+        /// The file.
+        path: String,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// The file is not a saved run of this command.
+    #[error("--compare {path}: not a saved `{command} --json` run (no '{key}' list)")]
+    NotThisCommand {
+        /// The file.
+        path: String,
+        /// The command.
+        command: &'static str,
+        /// The key looked for.
+        key: &'static str,
+    },
+    /// The baseline was measured on another machine.
+    #[error("--compare {path}: the baseline was measured on another machine: {field} '{base}' there, '{here}' here")]
+    OtherMachine {
+        /// The file.
+        path: String,
+        /// The machine field that differs.
+        field: &'static str,
+        /// Its value in the baseline.
+        base: String,
+        /// Its value here.
+        here: String,
+    },
+}
+
+/// Which command's JSON: the list of configurations and the figures compared.
+#[derive(Debug, Clone, Copy)]
+pub struct Shape {
+    /// The command, for messages.
+    pub command: &'static str,
+    /// The key of the list of configurations.
+    pub list: &'static str,
+    /// The figure keys compared (each with `<key>_ci95` where the rounds give one).
+    pub figures: &'static [&'static str],
+}
+
+/// `bench min-ts`.
+pub const MIN_TS: Shape = Shape {
+    command: "deltaloop bench min-ts",
+    list: "results",
+    figures: &[
+        "min_ts_s",
+        "loop_bound_min_ts_s",
+        "min_ts_over_floor_s",
+        "work_bound_ts_s",
+        "critical_path_p50_ns",
+        "critical_path_p99_ns",
+        "busiest_worker_p50_ns",
+        "cross_core_hop_p50_ns",
+        "critical_path_over_floor_p50",
+        "hop_over_same_size_pingpong",
+        "work_bound_over_compute_probe",
+        "critical_path_p50_over_compute_probe",
+    ],
+};
+
+/// `budget`.
+pub const BUDGET: Shape = Shape {
+    command: "deltaloop budget",
+    list: "budgets",
+    figures: &[
+        "critical_path_p50_ns",
+        "critical_path_p99_ns",
+        "busiest_worker_p50_ns",
+        "busiest_worker_p99_ns",
+        "miss_ratio",
+        "critical_path_over_floor_p50",
+        "critical_path_p50_over_compute_probe",
+    ],
+};
+
+/// The machine fields that must agree.
+const MACHINE_FIELDS: [&str; 3] = ["cpu", "cores", "kernel"];
+
+/// A saved baseline, read and checked against this machine before the run.
+#[derive(Debug, Clone)]
+pub struct Baseline {
+    /// The file.
+    pub path: String,
+    /// Its JSON.
+    pub json: Value,
+}
+
+/// Reads `path` as a saved run of `shape`'s command and checks it was measured on `machine` (this one).
+///
+/// # Errors
+/// Unreadable, not JSON, not this command's, or another machine's (naming the field that differs).
+pub fn load(
+    path: &std::path::Path,
+    shape: Shape,
+    machine: &Value,
+) -> Result<Baseline, CompareError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| CompareError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    let json: Value = serde_json::from_str(&text).map_err(|source| CompareError::Json {
+        path: p.clone(),
+        source,
+    })?;
+    if !json[shape.list].is_array() {
+        return Err(CompareError::NotThisCommand {
+            path: p,
+            command: shape.command,
+            key: shape.list,
+        });
+    }
+    for f in MACHINE_FIELDS {
+        let (b, h) = (&json["machine"][f], &machine[f]);
+        if b != h {
+            return Err(CompareError::OtherMachine {
+                path: p,
+                field: f,
+                base: b.to_string().trim_matches('"').to_string(),
+                here: h.to_string().trim_matches('"').to_string(),
+            });
+        }
+    }
+    Ok(Baseline { path: p, json })
+}
+
+/// One figure of one configuration against the baseline.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FigureChange {
+    /// The configuration (`placement policy link`).
+    pub configuration: String,
+    /// The figure key.
+    pub figure: String,
+    /// Its value in the baseline.
+    pub base: f64,
+    /// Its value now.
+    pub new: f64,
+    /// `new / base`.
+    pub change: f64,
+    /// The change's conservative interval (null: a figure without an interval in either run).
+    pub change_ci: Option<[f64; 2]>,
+    /// `improved`, `regressed` or `no change measurable` (null without an interval).
+    pub verdict: Option<&'static str>,
+}
+
+/// The comparison with a baseline.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Comparison {
+    /// The baseline file.
+    pub baseline: String,
+    /// Its commit, if recorded.
+    pub baseline_commit: Option<String>,
+    /// Warnings (differing host states, builds).
+    pub warnings: Vec<String>,
+    /// Every figure both runs have, of the configurations both ran.
+    pub figures: Vec<FigureChange>,
+    /// Configurations of only one of the two runs.
+    pub not_shared: Vec<String>,
+}
+
+fn config_key(v: &Value) -> String {
+    ["placement", "policy", "link"]
+        .iter()
+        .map(|k| v[*k].as_str().unwrap_or("?"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn ci(v: &Value, key: &str) -> Option<[f64; 2]> {
+    let a = v[format!("{key}_ci95")].as_array()?;
+    Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
+}
+
+/// The median of each run's round ping-pong p50s, ns.
+fn floor_median(v: &Value) -> Option<f64> {
+    let r: Vec<f64> = v["host_states"]["rounds"]
+        .as_array()?
+        .iter()
+        .filter_map(|x| x["pingpong_p50_ns"].as_f64())
+        .collect();
+    super::stats::median(&r)
+}
+
+/// Compares `new` (this run's JSON) with `base`.
+pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
+    let b = &base.json;
+    let mut warnings = Vec::new();
+    if let (Some(x), Some(y)) = (floor_median(b), floor_median(new)) {
+        let r = if x > y { x / y } else { y / x };
+        if r >= super::rounds::STATE_JUMP {
+            warnings.push(format!(
+                "differing host states: the rounds' ping-pong p50 was {x:.0} ns in the baseline and {y:.0} ns now ({r:.1}x): the raw figures moved with the host; read the floor-normalised ones (*_over_*)"
+            ));
+        }
+    }
+    if b["build"] != new["build"] && b["build"].is_object() {
+        let f = |v: &Value, k: &str| v["build"][k].to_string();
+        if f(b, "profile") != f(new, "profile")
+            || f(b, "target_features") != f(new, "target_features")
+        {
+            warnings.push(format!(
+                "the builds differ: baseline {} {}, now {} {}",
+                f(b, "profile"),
+                f(b, "target_features"),
+                f(new, "profile"),
+                f(new, "target_features")
+            ));
+        }
+    }
+    let empty = Vec::new();
+    let bl = b[shape.list].as_array().unwrap_or(&empty);
+    let nl = new[shape.list].as_array().unwrap_or(&empty);
+    let mut figures = Vec::new();
+    let mut not_shared = Vec::new();
+    for n in nl {
+        let k = config_key(n);
+        let Some(o) = bl.iter().find(|x| config_key(x) == k) else {
+            not_shared.push(format!("{k} (only now)"));
+            continue;
+        };
+        for f in shape.figures {
+            let (Some(bv), Some(nv)) = (o[*f].as_f64(), n[*f].as_f64()) else {
+                continue;
+            };
+            if bv <= 0.0 || nv <= 0.0 {
+                continue;
+            }
+            let change_ci = match (ci(o, f), ci(n, f)) {
+                (Some(bc), Some(nc)) if bc[0] > 0.0 && bc[1] > 0.0 => {
+                    Some([nc[0] / bc[1], nc[1] / bc[0]])
+                }
+                _ => None,
+            };
+            figures.push(FigureChange {
+                configuration: k.clone(),
+                figure: f.to_string(),
+                base: bv,
+                new: nv,
+                change: nv / bv,
+                change_ci,
+                verdict: change_ci.map(|c| {
+                    if c[1] < 1.0 {
+                        "improved"
+                    } else if c[0] > 1.0 {
+                        "regressed"
+                    } else {
+                        "no change measurable"
+                    }
+                }),
+            });
+        }
+    }
+    for o in bl {
+        let k = config_key(o);
+        if !nl.iter().any(|x| config_key(x) == k) {
+            not_shared.push(format!("{k} (only in the baseline)"));
+        }
+    }
+    Comparison {
+        baseline: base.path.clone(),
+        baseline_commit: b["build"]["commit"].as_str().map(str::to_string),
+        warnings,
+        figures,
+        not_shared,
+    }
+}
+
+impl Comparison {
+    /// The readable comparison.
+    pub fn table(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "against {} (commit {}): change = now / baseline, lower is better; interval from both runs' intervals (>= 93.9 % with 6 rounds each)",
+            self.baseline,
+            self.baseline_commit.as_deref().unwrap_or("unknown")
+        );
+        for w in &self.warnings {
+            let _ = writeln!(s, "  WARNING: {w}");
+        }
+        for f in &self.figures {
+            let _ = writeln!(
+                s,
+                "  {:<36} {:<38} {:>12.4e} -> {:>12.4e}  x{:.3}{}",
+                f.configuration,
+                f.figure,
+                f.base,
+                f.new,
+                f.change,
+                match (f.change_ci, f.verdict) {
+                    (Some(c), Some(v)) => format!(" [{:.3}, {:.3}] {v}", c[0], c[1]),
+                    _ => " (one search each: no interval)".into(),
+                }
+            );
+        }
+        for n in &self.not_shared {
+            let _ = writeln!(s, "  not compared: {n}");
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn run(wb: f64, ci: [f64; 2], pp: f64) -> Value {
+        json!({
+            "machine": {"cpu": "X", "cores": 2, "kernel": "6"},
+            "build": {"commit": "abc", "profile": "release", "target_features": []},
+            "host_states": {"rounds": [{"pingpong_p50_ns": pp}, {"pingpong_p50_ns": pp}]},
+            "results": [{"placement": "io-control", "policy": "chained", "link": "rtrb",
+                         "work_bound_ts_s": wb, "work_bound_ts_s_ci95": ci, "min_ts_s": null}]
+        })
+    }
+
+    #[test]
+    fn verdicts_from_the_two_intervals() {
+        let base = Baseline {
+            path: "b.json".into(),
+            json: run(2e-6, [1.8e-6, 2.2e-6], 200.0),
+        };
+        let c = compare(MIN_TS, &base, &run(1.0e-6, [0.9e-6, 1.1e-6], 210.0));
+        assert_eq!(c.figures.len(), 1);
+        assert_eq!(c.figures[0].verdict, Some("improved"));
+        assert!((c.figures[0].change - 0.5).abs() < 1e-12);
+        assert!(c.warnings.is_empty());
+        let c = compare(MIN_TS, &base, &run(2.1e-6, [1.9e-6, 2.5e-6], 210.0));
+        assert_eq!(c.figures[0].verdict, Some("no change measurable"));
+        let c = compare(MIN_TS, &base, &run(3e-6, [2.9e-6, 3.2e-6], 500.0));
+        assert_eq!(c.figures[0].verdict, Some("regressed"));
+        assert!(c.warnings[0].contains("host states"), "{:?}", c.warnings);
+    }
+
+    #[test]
+    fn another_machine_is_refused_naming_the_field() {
+        let dir = std::env::temp_dir().join(format!("deltaloop-compare-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("base.json");
+        std::fs::write(&p, run(1e-6, [1e-6, 1e-6], 200.0).to_string()).unwrap();
+        let here = json!({"cpu": "Y", "cores": 2, "kernel": "6"});
+        let e = load(&p, MIN_TS, &here).unwrap_err().to_string();
+        assert!(e.contains("cpu 'X' there, 'Y' here"), "{e}");
+        let same = json!({"cpu": "X", "cores": 2, "kernel": "6"});
+        assert!(load(&p, MIN_TS, &same).is_ok());
+        assert!(load(&p, BUDGET, &same)
+            .unwrap_err()
+            .to_string()
+            .contains("no 'budgets' list"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
