@@ -81,6 +81,10 @@ pub struct RoundFigures {
     pub busiest_worker_p50_ns: Option<u64>,
     /// Median hop of the cross-core links on the path (chained), ns.
     pub cross_core_hop_p50_ns: Option<u64>,
+    /// The p99 of the per-period work over the periods no detected gap touched, s (the plain loop only).
+    pub own_work_bound_ts_s: Option<f64>,
+    /// The share of the periods left out of it.
+    pub own_work_left_out: Option<f64>,
     /// The floor under the critical path at p50, ns.
     pub floor_p50_ns: Option<u64>,
     /// `critical_path_p50_ns / floor_p50_ns`.
@@ -130,6 +134,14 @@ pub struct MinTsResult {
     pub rounds_ts_from: &'static str,
     /// Periods of each round's run.
     pub rounds_cycles: u64,
+    /// The p99 of the per-period work over the periods no detected gap touched, median over rounds, s:
+    /// what the loop's own work needs, the host's stolen periods left out (the plain loop only; null for
+    /// the runtime, which does not keep its workers' untouched periods apart yet).
+    pub own_work_bound_ts_s: Option<f64>,
+    /// Its interval.
+    pub own_work_bound_ts_s_ci95: Option<[f64; 2]>,
+    /// The share of the periods left out of it (no gap-free period: all), median over rounds.
+    pub own_work_left_out: Option<f64>,
     /// `[low, high]` of the median `work_bound_ts_s` over rounds (order statistics), s.
     pub work_bound_ts_s_ci95: Option<[f64; 2]>,
     /// `[low, high]` of `critical_path_p50_ns`.
@@ -438,6 +450,8 @@ fn round_figures(
         critical_path_p99_ns: cp.map(|c| c.1),
         busiest_worker_p50_ns: bw,
         cross_core_hop_p50_ns: hop.filter(|h| *h > 0),
+        own_work_bound_ts_s: m.own_work.map(|w| w.0 as f64 * 1e-9),
+        own_work_left_out: m.own_work.map(|w| w.1),
         floor_p50_ns: (fl.floor_p50_ns > 0).then_some(fl.floor_p50_ns),
         critical_path_over_floor_p50: cp
             .map(|c| ratio(c.0, fl.floor_p50_ns))
@@ -472,11 +486,15 @@ fn fold_rounds(r: &mut MinTsResult) {
     let hop = stat(rs, |x| u(x.cross_core_hop_p50_ns));
     let over = stat(rs, |x| x.critical_path_over_floor_p50);
     let miss = stat(rs, |x| Some(x.miss_ratio));
-    let own = stat(rs, |x| Some(x.own_miss_ratio));
+    let own_miss = stat(rs, |x| Some(x.own_miss_ratio));
     let of = stat(rs, |x| Some(x.miss_ratio_over_floor));
     let hss = stat(rs, |x| x.hop_over_same_size_pingpong);
     let wcp = stat(rs, |x| x.work_bound_over_compute_probe);
     let ccp = stat(rs, |x| x.critical_path_p50_over_compute_probe);
+    let own = stat(rs, |x| x.own_work_bound_ts_s);
+    r.own_work_bound_ts_s = own.map(|s| s.median);
+    r.own_work_bound_ts_s_ci95 = own.map(|s| s.ci95);
+    r.own_work_left_out = stat(rs, |x| x.own_work_left_out).map(|s| s.median);
     let ci = |s: &Option<Stat>| s.map(|s| s.ci95);
     let med_u = |s: &Option<Stat>| s.map(|s| s.median.round() as u64);
     if let Some(w) = wb {
@@ -505,8 +523,8 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.critical_path_over_floor_p50_ci95 = ci(&over);
     r.round_miss_ratio = miss.map(|s| s.median);
     r.round_miss_ratio_ci95 = ci(&miss);
-    r.round_own_miss_ratio = own.map(|s| s.median);
-    r.round_own_miss_ratio_ci95 = ci(&own);
+    r.round_own_miss_ratio = own_miss.map(|s| s.median);
+    r.round_own_miss_ratio_ci95 = ci(&own_miss);
     r.round_miss_ratio_over_floor = of.map(|s| s.median);
     r.round_miss_ratio_over_floor_ci95 = ci(&of);
     r.hop_over_same_size_pingpong = hss.map(|s| s.median);
@@ -731,6 +749,9 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
             rounds_ts_s: rounds_ts as f64 * 1e-9,
             rounds_ts_from: from,
             rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.search.coarse_max_ns),
+            own_work_bound_ts_s: None,
+            own_work_bound_ts_s_ci95: None,
+            own_work_left_out: None,
             work_bound_ts_s_ci95: None,
             critical_path_p50_ns_ci95: None,
             critical_path_p99_ns_ci95: None,
@@ -1099,12 +1120,13 @@ impl MinTsReport {
         );
         let _ = writeln!(
             s,
-            "{:<34} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22}",
+            "{:<34} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22} {:>22}",
             "configuration",
             "raw",
             "loop",
             "floor+",
             "at Ts",
+            "own work bound us",
             "work bound us",
             "crit. path p50 us",
             "busiest p50 us"
@@ -1112,12 +1134,17 @@ impl MinTsReport {
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<34} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22}",
+                "{:<34} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
                 format!("{} {} {}", r.placement, r.policy, r.link),
                 us(r.min_ts_s),
                 us(r.loop_bound_min_ts_s),
                 us(r.min_ts_over_floor_s),
                 r.rounds_ts_s * 1e6,
+                r.own_work_bound_ts_s.map_or("-".into(), |v| mi(
+                    v,
+                    r.own_work_bound_ts_s_ci95,
+                    1e6
+                )),
                 mi(r.work_bound_ts_s, r.work_bound_ts_s_ci95, 1e6),
                 mi(
                     r.critical_path_p50_ns as f64,

@@ -6,7 +6,7 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
 use deltaloop_sim::delta::{IntegrateAhead, Interval, Latch};
 
-use crate::runtime::account::causes::{attribute, GapLog, MissesByCause, PeriodTimes};
+use crate::runtime::account::causes::{attribute, GapLog, MissesByCause, PeriodTimes, Tag};
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::host::harden;
 use crate::runtime::time::clock::Clock;
@@ -31,6 +31,9 @@ pub struct PlainRtReport {
     pub busy: LatencyHist,
     /// Each period's start to its D/A latch, ns: the period's critical path.
     pub path: LatencyHist,
+    /// The busy time of the periods no detected gap touched (tagged none by the gap log), ns: the loop's
+    /// own work with the host's and the OS's interference left out.
+    pub busy_untouched: LatencyHist,
     /// Lateness of each period's start against its release, ns.
     pub release_jitter: LatencyHist,
     /// Compute time of each node's step, ns, in data-flow order (plant, encoder, control, dac); the plant's
@@ -94,6 +97,7 @@ fn plain_realtime_on_this_thread(
     let mut jitter = LatencyHist::new();
     let mut busy = LatencyHist::new();
     let mut path = LatencyHist::new();
+    let mut busy_untouched = LatencyHist::new();
     let mut compute: [LatencyHist; 4] = std::array::from_fn(|_| LatencyHist::new());
     let (mut states, mut cmds, mut out_codes) = (
         JointStates::default(),
@@ -182,6 +186,9 @@ fn plain_realtime_on_this_thread(
                 full_link: false,
             },
         );
+        if gaps.tag(k) == Tag::None {
+            busy_untouched.record(done - begin);
+        }
     }
     let misses_by_cause = attribute(
         (0..cycles).filter(|&k| missed_bits[(k / 64) as usize] >> (k % 64) & 1 == 1),
@@ -200,6 +207,7 @@ fn plain_realtime_on_this_thread(
         e2e,
         busy,
         path,
+        busy_untouched,
         release_jitter: jitter,
         compute,
         core: pinned,

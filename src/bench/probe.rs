@@ -207,6 +207,10 @@ pub struct Measured {
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
     pub plant_fault: Option<String>,
+    /// The p99 of the per-period work over the periods no detected gap touched, ns, and the share of
+    /// the periods left out (the plain loop only: the runtime does not keep its workers' untouched periods
+    /// apart yet).
+    pub own_work: Option<(u64, f64)>,
     /// The cores the run's threads were pinned to.
     pub cores: Vec<usize>,
     /// The core each node ran on (nodes whose pinning failed are left out).
@@ -326,6 +330,13 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
             let path: Percentiles = r.path.summary().into();
+            let untouched: Percentiles = r.busy_untouched.summary().into();
+            let own_work = (untouched.count > 0).then(|| {
+                (
+                    untouched.p99,
+                    1.0 - untouched.count as f64 / r.cycles.max(1) as f64,
+                )
+            });
             let mut nodes = BTreeMap::new();
             for (i, n) in NodeId::ALL.iter().enumerate() {
                 nodes.insert(n.name(), r.compute[i].summary().into());
@@ -345,6 +356,7 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
                     cross_core_links: Vec::new(),
                     workers: vec![("plant+encoder+control+dac".into(), busy)],
                 },
+                own_work,
                 cores: r.core.into_iter().collect(),
                 node_cores: r
                     .core
@@ -395,6 +407,7 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         },
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
+        own_work: None,
         cores: r.workers.iter().filter_map(|w| w.core).collect(),
         node_cores: r
             .cores
