@@ -45,7 +45,7 @@ pub struct RoundFloor {
     pub noise_s: f64,
 }
 
-/// Times [`PROBE_STEPS`] dependent multiply-adds, [`PROBE_SAMPLES`] times, on `core`: the median, ns.
+/// Times 2 000 dependent multiply-adds, 201 times, on `core`: the median, ns.
 pub fn compute_probe_ns(core: Option<usize>) -> f64 {
     std::thread::scope(|s| {
         s.spawn(move || {
