@@ -297,7 +297,7 @@ const STATE_COLORS: [RGBColor; 4] = [
 ];
 
 /// The rounds' figures: one panel per figure (work bound, critical path p50, busiest worker p50, in us),
-/// one column per configuration; each round's value a faint point coloured by the host state its round fell
+/// one column per configuration (labels shortened: `io` io-control, `ch` chained, `pipe` pipelined); each round's value a faint point coloured by the host state its round fell
 /// in, the median a bar with its order-statistic interval.
 pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
     type Fig = fn(&crate::bench::min_ts::RoundFigures) -> Option<f64>;
@@ -358,7 +358,23 @@ pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
             let labels: Vec<String> = r
                 .results
                 .iter()
-                .map(|x| format!("{} {} {}", x.placement, x.policy, x.link))
+                .map(|x| {
+                    // short enough for 13 columns side by side
+                    let place = match x.placement.as_str() {
+                        "io-control" => "io",
+                        "plain-sequential" => "plain",
+                        p => p,
+                    };
+                    let policy = match x.policy {
+                        Policy::Chained => "ch",
+                        Policy::Pipelined => "pipe",
+                    };
+                    if x.link == crate::bench::probe::Links::None {
+                        place.to_string()
+                    } else {
+                        format!("{place} {policy} {}", x.link)
+                    }
+                })
                 .collect();
             chart
                 .configure_mesh()
@@ -366,7 +382,7 @@ pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
                 .x_label_formatter(&|v| {
                     let i = v.round();
                     if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
-                        labels[i as usize].replace("plain-sequential chained none", "plain")
+                        labels[i as usize].clone()
                     } else {
                         String::new()
                     }
