@@ -153,7 +153,6 @@ impl FaultsSection {
 #[serde(deny_unknown_fields, default)]
 pub struct RobotSection {
     /// `whole-robot` (alias `whole`) or `sole-arm`.
-    #[serde(with = "configuration_text")]
     pub configuration: Configuration,
     /// A DELTA parameter file overriding the built-in LIRMM set (relative to the scenario file).
     pub params_file: Option<PathBuf>,
@@ -828,30 +827,4 @@ fn three_joints<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[bool; 3], D::
             "trajectory.moving has {n} entries: it must have exactly 3 (one per joint)"
         ))
     })
-}
-
-/// `robot.configuration` as text: `whole-robot` (alias `whole`) or `sole-arm`. (The enum is
-/// `deltaloop_sim`'s; it has no serde derive of its own.)
-mod configuration_text {
-    use deltaloop_sim::delta::Configuration;
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(c: &Configuration, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(match c {
-            Configuration::WholeRobot => "whole-robot",
-            Configuration::SoleArm => "sole-arm",
-        })
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Configuration, D::Error> {
-        let text = String::deserialize(d)?;
-        match text.as_str() {
-            "whole-robot" | "whole" => Ok(Configuration::WholeRobot),
-            "sole-arm" => Ok(Configuration::SoleArm),
-            other => Err(serde::de::Error::custom(format!(
-                "robot.configuration = '{}' is not one of: whole-robot sole-arm",
-                deltaloop_nodes::number::cut(other)
-            ))),
-        }
-    }
 }

@@ -4,8 +4,9 @@
 //! XR ratio 1000/289.17, feedforward's effect on the move, determinism, and the CLI's files and JSON.
 
 use deltaloop::joint::{
-    self, run_one, run_study, DisturbanceKind, RunResult, RunSpec, Scheme, StudyConfig,
+    self, run_one, run_study, DisturbanceKind, RunResult, RunSpec, StudyConfig,
 };
+use deltaloop_nodes::design::Scheme;
 use deltaloop_sim::integrate::rk4_hold;
 use num_complex::Complex64;
 use std::sync::OnceLock;
@@ -67,6 +68,7 @@ impl Response {
                     wn2: km * xr / (1.0 + km * g.ka),
                 }
             }
+            Scheme::Pid => unreachable!("the study runs the paper's two schemes"),
         }
     }
 

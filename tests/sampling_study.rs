@@ -5,13 +5,14 @@
 mod common;
 
 use common::deltaloop;
+use deltaloop_sim::delta::Configuration;
 
 use deltaloop::runtime::plain::run_plain;
 use deltaloop::runtime::Policy;
 use deltaloop::study::instability::{envelope, Criterion, Reason, DAC_LSB_V};
 use deltaloop::study::lockstep::{self, LoopRun, Misses};
 use deltaloop::study::xr_max::{self, judge_at, linear_xr_max, Point, Search};
-use deltaloop::study::{build_nodes, Arm, Case};
+use deltaloop::study::{build_nodes, Case};
 
 /// `x(t) = c + b t + a t^2 + A e^(sigma t) sin(w t)`: the envelope's fitted rate is `sigma`.
 #[test]
@@ -73,7 +74,7 @@ fn study_loop_is_the_runtime_chained_and_pipelined_loop() {
         let case = Case {
             delay_periods: d,
             duration_s: 0.12,
-            ..Case::section_v(12.0, 0.3e-3, Arm::WholeRobot)
+            ..Case::section_v(12.0, 0.3e-3, Configuration::WholeRobot)
         };
         let cycles = 400;
         let mine = lockstep::run(
@@ -102,7 +103,7 @@ fn sole(ts_s: f64) -> Point {
         ts_s,
         policy: "pipelined",
         delay_periods: 3.0,
-        arm: Arm::SoleArm,
+        arm: Configuration::SoleArm,
     }
 }
 
@@ -128,7 +129,7 @@ fn time_domain_xr_max_agrees_with_the_linear_analysis_and_rises_as_ts_falls() {
         .into_iter()
         .map(sole)
         .chain([Point {
-            arm: Arm::WholeRobot,
+            arm: Configuration::WholeRobot,
             ..sole(0.3e-3)
         }])
         .enumerate()
@@ -155,9 +156,14 @@ fn time_domain_xr_max_agrees_with_the_linear_analysis_and_rises_as_ts_falls() {
         "whole robot {whole} vs sole arm {:?}",
         rows[0].xr_max_time_domain
     );
-    let lin_whole = linear_xr_max(0.3e-3, 3.0, Arm::WholeRobot, 200.0 * std::f64::consts::PI)
-        .unwrap()
-        .unwrap();
+    let lin_whole = linear_xr_max(
+        0.3e-3,
+        3.0,
+        Configuration::WholeRobot,
+        200.0 * std::f64::consts::PI,
+    )
+    .unwrap()
+    .unwrap();
     assert!(lin_whole > rows[0].xr_max_linear.unwrap());
 }
 
@@ -422,9 +428,14 @@ fn quantization_sets_the_limit_at_short_sampling_times() {
         .unwrap()
         .xr_max
         .unwrap();
-    let lin = linear_xr_max(10e-6, 0.0, Arm::SoleArm, 200.0 * std::f64::consts::PI)
-        .unwrap()
-        .unwrap();
+    let lin = linear_xr_max(
+        10e-6,
+        0.0,
+        Configuration::SoleArm,
+        200.0 * std::f64::consts::PI,
+    )
+    .unwrap()
+    .unwrap();
     assert!(
         (fine / lin - 1.0).abs() < 0.15,
         "fine encoder {fine} vs linear {lin}"

@@ -43,7 +43,8 @@ impl DesignSpec {
     };
 }
 
-/// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line.
+/// A joint's control law. Named `ppi`, `pppi`, `pid` in files and on the command line ([`Scheme::key`],
+/// [`std::str::FromStr`]). The paper's studies compare the first two ([`Scheme::PAPER`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
@@ -57,6 +58,12 @@ pub enum Scheme {
 }
 
 impl Scheme {
+    /// Every scheme, in the order of [`Scheme::key`]'s names.
+    pub const ALL: [Scheme; 3] = [Scheme::Ppi, Scheme::Pppi, Scheme::Pid];
+
+    /// The two schemes the paper compares (Fig. 6, section V), labelled 1 and 2.
+    pub const PAPER: [Scheme; 2] = [Scheme::Ppi, Scheme::Pppi];
+
     /// `ppi`, `pppi` or `pid`.
     pub fn key(self) -> &'static str {
         match self {
@@ -64,6 +71,30 @@ impl Scheme {
             Scheme::Pppi => "pppi",
             Scheme::Pid => "pid",
         }
+    }
+
+    /// The paper's label (Fig. 6): `1 P-PI`, `2 P-P-PI`; the PID baseline, not in the paper, `PID`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Scheme::Ppi => "1 P-PI",
+            Scheme::Pppi => "2 P-P-PI",
+            Scheme::Pid => "PID",
+        }
+    }
+}
+
+/// A name that is not a [`Scheme`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("scheme '{}' is not one of: ppi pppi pid", crate::number::cut(.0))]
+pub struct UnknownScheme(pub String);
+
+impl std::str::FromStr for Scheme {
+    type Err = UnknownScheme;
+    fn from_str(s: &str) -> Result<Scheme, UnknownScheme> {
+        Scheme::ALL
+            .into_iter()
+            .find(|k| k.key() == s)
+            .ok_or_else(|| UnknownScheme(s.to_string()))
     }
 }
 

@@ -148,12 +148,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             err,
-            DacError(OutOfRange {
-                key: "dac.bits",
-                value: 30.0,
-                min: 2.0,
-                max: 24.0
-            })
+            DacError(OutOfRange::check("dac.bits", 30.0, 2.0, 24.0).unwrap_err())
         );
         assert!(Dac::new(DacParams {
             bits: 12,

@@ -173,12 +173,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             err,
-            EncoderError(OutOfRange {
-                key: "encoder.width_bits",
-                value: 40.0,
-                min: 8.0,
-                max: 32.0
-            })
+            EncoderError(OutOfRange::check("encoder.width_bits", 40.0, 8.0, 32.0).unwrap_err())
         );
         assert!(Encoder::new(EncoderParams {
             counts_per_rev: 0,

@@ -4,9 +4,10 @@
 //! run and the four Fig. 6 SVGs into `--out`, prints a table and the P-PI / P-P-PI peak-error ratios.
 //! `--scheme`, `--disturbance` and `--feedforward` restrict the set of runs.
 
-use crate::joint::{self, DisturbanceKind, RunSpec, Scheme, StudyConfig, VelocitySource};
+use crate::joint::{self, DisturbanceKind, RunSpec, StudyConfig, VelocitySource};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
+use deltaloop_nodes::design::Scheme;
 use deltaloop_nodes::svf::SvfDiscretization;
 use std::path::PathBuf;
 
@@ -27,7 +28,7 @@ pub struct JointArgs {
     #[arg(long, default_value = "out/joint")]
     pub out: PathBuf,
     /// Run only this scheme (default: both; ppi = P-PI, label 1; pppi = P-P-PI, label 2).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::cli::joint::paper_scheme())]
     pub scheme: Option<Scheme>,
     /// Run only this disturbance (default: both; step = 1 N·m at 0.2 s, sine = 0.2 N·m at 10 rad/s).
     #[arg(long, value_enum)]
@@ -115,4 +116,17 @@ pub fn run(args: &JointArgs) -> anyhow::Result<()> {
         )
     };
     out!("{text}")
+}
+
+/// `--scheme` of the commands that study the paper's two schemes (`joint`, `margins`): `ppi` or `pppi`,
+/// the help listing both; `pid` is refused as any other name is.
+pub fn paper_scheme() -> impl clap::builder::TypedValueParser<Value = Scheme> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(Scheme::PAPER.map(Scheme::key)).map(|key| {
+        if key == Scheme::Ppi.key() {
+            Scheme::Ppi
+        } else {
+            Scheme::Pppi
+        }
+    })
 }

@@ -9,7 +9,7 @@ use deltaloop_nodes::number::short;
 use num_complex::Complex64;
 use serde_json::{json, Value};
 
-use deltaloop_nodes::design::{DesignSpec, MotorModel};
+use deltaloop_nodes::design::{DesignSpec, MotorModel, Scheme};
 use deltaloop_nodes::svf::SvfDiscretization;
 
 use crate::analysis::loops::{
@@ -18,7 +18,6 @@ use crate::analysis::loops::{
 use crate::analysis::margins::{log_grid, margins, unwrapped_phase_deg, Margins};
 use crate::analysis::sampled::{analyse_sampled, max_stable_xr, SampledReport};
 use crate::files::OutputSet;
-use crate::joint::Scheme;
 use crate::plot::frequency::{bode_svg, nichols_svg, Curve};
 
 /// A fed-back signal that may pass through the filter.
@@ -36,7 +35,7 @@ pub enum SignalArg {
 #[derive(Debug, Args)]
 pub struct MarginsArgs {
     /// Control scheme.
-    #[arg(long, value_enum, default_value = "pppi")]
+    #[arg(long, value_parser = crate::cli::joint::paper_scheme(), default_value = "pppi")]
     pub scheme: Scheme,
     /// Plant gain km of M(s) = km/(s(1 + s Tm)), eq. (7) (rad/(V s^2)). Section IV: 4.03.
     #[arg(long, allow_negative_numbers = true)]
@@ -143,6 +142,9 @@ pub fn config_from_args(args: &MarginsArgs) -> anyhow::Result<LoopConfig> {
             ka: need(args.ka, "--ka", "--scheme pppi")?,
             ta_s: need(args.ta, "--ta", "--scheme pppi")?,
         },
+        Scheme::Pid => {
+            bail!("--scheme pid: margins analyses the paper's two schemes, ppi and pppi")
+        }
     };
     let amp_tau_s = match args.amp_tau {
         Some(0.0) => None,

@@ -1,6 +1,7 @@
 //! `deltaloop study`: what the cycle time buys (section V's law in the nonlinear loop). See
 //! `docs/sampling-study.md`.
 
+use deltaloop_sim::delta::Configuration;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -14,9 +15,7 @@ use crate::files::{write_atomic, OutputSet};
 use crate::runtime::Policy;
 use crate::study::lockstep::MAX_DELAY_PERIODS;
 use crate::study::shard::{self, Shard};
-use crate::study::{
-    counts_per_rad, policy_delay_periods, robustness, section_v, ts_curve, xr_max, Arm,
-};
+use crate::study::{counts_per_rad, policy_delay_periods, robustness, section_v, ts_curve, xr_max};
 
 /// The most sampling times one `--ts` list takes.
 pub const MAX_TS_VALUES: usize = 64;
@@ -126,7 +125,7 @@ pub struct XrMaxArgs {
         value_delimiter = ',',
         default_value = "sole-arm"
     )]
-    pub configuration: Vec<Arm>,
+    pub configuration: Vec<Configuration>,
     /// Run only shard K of N of the sweep (`deltaloop study merge` joins them).
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,

@@ -1,7 +1,8 @@
 //! The loop-side nodes of one study run, built from `deltaloop-nodes`: the quintic reference, the
 //! state-variable filter and the P-PI or P-P-PI controller with its feedforward.
 
-use super::{RunSpec, Scheme, StudyConfig, StudyError};
+use super::{RunSpec, StudyConfig, StudyError};
+use deltaloop_nodes::design::Scheme;
 use deltaloop_nodes::feedforward::Feedforward;
 use deltaloop_nodes::regulator::{JointController, Limits, PpiController, PppiController};
 use deltaloop_nodes::signals::JointMeasurement;
@@ -62,6 +63,7 @@ impl Nodes {
                 "P-P-PI controller",
                 PppiController::new(cfg.pppi, km, ts, limits, ff).map(JointController::Pppi),
             ),
+            scheme @ Scheme::Pid => return Err(StudyError::Scheme { scheme }),
         };
         let controller = built.map_err(|cause| StudyError::Controller { what, cause })?;
         Ok(Nodes {

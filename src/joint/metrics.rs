@@ -139,7 +139,7 @@ pub fn measure(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::joint::Scheme;
+    use deltaloop_nodes::design::Scheme;
 
     /// A hand-made error history: a decaying pulse after 0.2 s.
     #[test]

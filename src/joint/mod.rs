@@ -19,7 +19,7 @@ pub mod control;
 pub mod metrics;
 pub mod output;
 
-use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains};
+use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains, Scheme};
 use deltaloop_nodes::number::short;
 use deltaloop_nodes::svf::{SvfDiscretization, SvfError};
 use deltaloop_nodes::trajectory::TrajectoryError;
@@ -29,36 +29,6 @@ use serde::Serialize;
 
 pub use control::VelocitySource;
 pub use metrics::{DisturbanceResponse, RunMetrics};
-
-/// The two control schemes of Fig. 6 (labelled 1 and 2 in the paper), also the schemes of the sampling
-/// studies ([`crate::study`]).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, clap::ValueEnum,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum Scheme {
-    /// P-PI (Fig. 2), label 1: `Kp = 24.3, Kv = 11.9, Tv = 0.017` (XR = 289.17).
-    Ppi,
-    /// P-P-PI (Fig. 3), label 2: `Kp = 24.3, Kv = 68.6, KA = 0.6, TA = 0.017` (XR = 1000).
-    Pppi,
-}
-
-impl Scheme {
-    /// `"ppi"` or `"pppi"`.
-    pub fn key(self) -> &'static str {
-        match self {
-            Scheme::Ppi => "ppi",
-            Scheme::Pppi => "pppi",
-        }
-    }
-    /// The paper's label: `"1 P-PI"` or `"2 P-P-PI"`.
-    pub fn label(self) -> &'static str {
-        match self {
-            Scheme::Ppi => "1 P-PI",
-            Scheme::Pppi => "2 P-P-PI",
-        }
-    }
-}
 
 /// The two disturbance tests of Fig. 6.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, clap::ValueEnum)]
@@ -108,7 +78,7 @@ pub fn paper_runs() -> Vec<RunSpec> {
     let mut runs = Vec::with_capacity(8);
     for disturbance in [DisturbanceKind::Step, DisturbanceKind::Sine] {
         for feedforward in [false, true] {
-            for scheme in [Scheme::Ppi, Scheme::Pppi] {
+            for scheme in Scheme::PAPER {
                 runs.push(RunSpec {
                     scheme,
                     disturbance,
@@ -328,6 +298,12 @@ pub enum StudyError {
     /// The state-variable filter could not be built.
     #[error("state-variable filter: {0}")]
     Filter(SvfError),
+    /// A scheme the study does not compare (it runs the paper's two, [`Scheme::PAPER`]).
+    #[error("the single-joint study compares ppi and pppi (Fig. 6): {scheme} is not one of them")]
+    Scheme {
+        /// The scheme asked for.
+        scheme: Scheme,
+    },
     /// The controller could not be built.
     #[error("{what}: {cause}")]
     Controller {

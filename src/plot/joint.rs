@@ -8,8 +8,9 @@
 //! reference is a thin black dashed line, as in the paper.
 
 use crate::joint::output::OutputSet;
-use crate::joint::{DisturbanceKind, RunResult, Scheme};
+use crate::joint::{DisturbanceKind, RunResult};
 use anyhow::{anyhow, Context as _};
+use deltaloop_nodes::design::Scheme;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -135,6 +136,7 @@ pub fn render(
             let color = match r.spec.scheme {
                 Scheme::Ppi => RED,
                 Scheme::Pppi => BLUE,
+                Scheme::Pid => BLACK,
             };
             let style = color.stroke_width(2);
             let points: Vec<(f64, f64)> = (0..r.history.t_s.len())

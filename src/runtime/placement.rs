@@ -46,9 +46,21 @@ impl NodeId {
     pub fn index(self) -> usize {
         self as usize
     }
+}
 
-    fn parse(s: &str) -> Option<NodeId> {
-        NodeId::ALL.into_iter().find(|n| n.name() == s)
+/// A name that is not a node's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown node '{}': nodes are plant, encoder, control, dac", cut(.0))]
+pub struct UnknownNode(pub String);
+
+impl std::str::FromStr for NodeId {
+    type Err = UnknownNode;
+    /// `plant`, `encoder`, `control` or `dac` ([`NodeId::name`]).
+    fn from_str(s: &str) -> Result<NodeId, UnknownNode> {
+        NodeId::ALL
+            .into_iter()
+            .find(|n| n.name() == s)
+            .ok_or_else(|| UnknownNode(s.to_string()))
     }
 }
 
@@ -211,10 +223,12 @@ impl Placement {
                         what: "node name",
                     });
                 }
-                let node = NodeId::parse(name).ok_or_else(|| PlacementError::UnknownNode {
-                    spec: text.into(),
-                    name: name.into(),
-                })?;
+                let node = name
+                    .parse::<NodeId>()
+                    .map_err(|_| PlacementError::UnknownNode {
+                        spec: text.into(),
+                        name: name.into(),
+                    })?;
                 if std::mem::replace(&mut seen[node.index()], true) {
                     return Err(PlacementError::Duplicate {
                         spec: text.into(),

@@ -22,67 +22,15 @@ pub mod shard;
 pub mod ts_curve;
 pub mod xr_max;
 
-use std::fmt;
-
 use anyhow::{bail, Context, Result};
-use deltaloop_nodes::number::cut;
+
+use deltaloop_nodes::design::Scheme;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
 use deltaloop_sim::friction::Stiction;
 use serde::{Deserialize, Serialize};
 
 use crate::runtime::{Mode, Policy};
 use crate::scenario::Scenario;
-
-/// The control scheme of a study case: P-PI or P-P-PI, as in the single-joint study.
-pub use crate::joint::Scheme;
-
-/// Which robot a case runs on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Arm {
-    /// One arm alone on its motor (the identification set-up).
-    SoleArm,
-    /// The whole DELTA robot.
-    WholeRobot,
-}
-
-impl Arm {
-    /// `sole-arm` or `whole-robot`.
-    pub fn key(self) -> &'static str {
-        match self {
-            Arm::SoleArm => "sole-arm",
-            Arm::WholeRobot => "whole-robot",
-        }
-    }
-
-    /// The simulator's configuration.
-    pub fn configuration(self) -> Configuration {
-        match self {
-            Arm::SoleArm => Configuration::SoleArm,
-            Arm::WholeRobot => Configuration::WholeRobot,
-        }
-    }
-}
-
-impl fmt::Display for Arm {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.key())
-    }
-}
-
-impl std::str::FromStr for Arm {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "sole-arm" => Ok(Arm::SoleArm),
-            "whole-robot" => Ok(Arm::WholeRobot),
-            other => Err(format!(
-                "configuration '{}' is not one of: sole-arm whole-robot",
-                cut(other)
-            )),
-        }
-    }
-}
 
 /// The paper's feedforward labels 1-4 of Figs. 8-10.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -181,7 +129,7 @@ pub struct Case {
     /// policy's: 0 chained, 3 pipelined; fractional values allowed.
     pub delay_periods: f64,
     /// Sole arm or whole robot.
-    pub arm: Arm,
+    pub arm: Configuration,
     /// Feedforward label.
     pub feedforward: Feedforward,
     /// Which joints move (the paper: joint 1 alone).
@@ -204,7 +152,7 @@ pub const MOVE_S: f64 = 0.075;
 
 impl Case {
     /// The paper's section V move of joint 1 under P-P-PI with every feedforward term, pipelined.
-    pub fn section_v(xr: f64, ts_s: f64, arm: Arm) -> Case {
+    pub fn section_v(xr: f64, ts_s: f64, arm: Configuration) -> Case {
         Case {
             scheme: Scheme::Pppi,
             xr,
@@ -266,7 +214,7 @@ pub fn scenario_for(case: &Case) -> Scenario {
         ),
         ..Scenario::default()
     };
-    s.robot.configuration = case.arm.configuration();
+    s.robot.configuration = case.arm;
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Chained;
     s.timing.placement = "sequential".into();
@@ -275,10 +223,7 @@ pub fn scenario_for(case: &Case) -> Scenario {
     s.timing.ts_s = case.ts_s;
     s.timing.duration_s = case.duration_s;
     s.timing.cycles = 0;
-    s.control.law.scheme = Some(match case.scheme {
-        Scheme::Ppi => deltaloop_nodes::design::Scheme::Ppi,
-        Scheme::Pppi => deltaloop_nodes::design::Scheme::Pppi,
-    });
+    s.control.law.scheme = Some(case.scheme);
     s.control.law.xr = Some(case.xr);
     let (vel, fric) = case.feedforward.terms();
     s.control.feedforward_velocity = vel;
@@ -331,13 +276,13 @@ pub fn changed_params(change: &PlantChange) -> Result<DeltaParams> {
 
 /// The motor-side inertia of joint 1 at the home pose over the sole arm's (the factor by which the whole
 /// robot's plate and forearms lengthen the motor's time constant there), from the simulator's mass matrix.
-pub fn home_inertia_ratio(params: &DeltaParams, arm: Arm) -> Result<f64> {
+pub fn home_inertia_ratio(params: &DeltaParams, arm: Configuration) -> Result<f64> {
     let q = params.pose.home_joint_rad;
     let b = |c: Configuration| -> Result<f64> {
         let m = Model::new(params, c);
         Ok(m.inertia(&q).context("inertia at the home pose")?[(0, 0)])
     };
-    Ok(b(arm.configuration())? / b(Configuration::SoleArm)?)
+    Ok(b(arm)? / b(Configuration::SoleArm)?)
 }
 
 /// Builds the nodes of a case (the scenario's, with the plant rebuilt when the case changes it).
@@ -353,8 +298,8 @@ pub fn build_nodes(case: &Case) -> Result<crate::runtime::Nodes> {
     if case.plant != PlantChange::default() {
         let p = changed_params(&case.plant)?;
         let substeps = nodes.plant.substeps();
-        let mut plant = DeltaPlant::new(&p, case.arm.configuration(), substeps)
-            .context("building the changed plant")?;
+        let mut plant =
+            DeltaPlant::new(&p, case.arm, substeps).context("building the changed plant")?;
         if case.plant.friction_off {
             let f = plant.drive().viscous_nm_s_per_rad;
             plant.set_friction(f, Stiction::NONE);

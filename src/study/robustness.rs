@@ -6,12 +6,14 @@
 //! stable (the criterion of `xr-max`).
 
 use anyhow::Result;
+use deltaloop_sim::delta::Configuration;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::instability::Criterion;
 use super::lockstep::Misses;
-use super::{run_case, Arm, Case, PlantChange, Scheme};
+use super::{run_case, Case, PlantChange};
+use deltaloop_nodes::design::Scheme;
 
 /// Payloads tried, kg.
 pub const PAYLOADS_KG: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
@@ -100,7 +102,7 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<Vec<RobustRow>> {
                         inertia_scale,
                         ..PlantChange::default()
                     },
-                    ..Case::section_v(d.xr, d.ts_s, Arm::WholeRobot)
+                    ..Case::section_v(d.xr, d.ts_s, Configuration::WholeRobot)
                 };
                 let r = run_case(&case, &Misses::default())?;
                 on_run();

@@ -4,14 +4,15 @@
 //! pipelined boards (3 periods of command delay), lockstep.
 
 use anyhow::Result;
-use deltaloop_nodes::design::{design_ppi, DesignSpec, MotorModel};
+use deltaloop_nodes::design::{design_ppi, DesignSpec, MotorModel, Scheme};
+use deltaloop_sim::delta::Configuration;
 use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::instability::Criterion;
 use super::lockstep::{LoopRun, Misses};
-use super::{run_case, Arm, Case, Feedforward, Scheme};
+use super::{run_case, Case, Feedforward};
 
 /// Loop time of each run, s: the move (10 to 85 ms) and 215 ms of settling.
 pub const RUN_S: f64 = 0.3;
@@ -30,7 +31,7 @@ pub struct Panel {
     /// Sampling time, s.
     pub ts_s: f64,
     /// Configuration.
-    pub arm: Arm,
+    pub arm: Configuration,
 }
 
 /// The panels of Figs. 8, 9 and 10.
@@ -41,7 +42,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Ppi,
         xr: 0.0,
         ts_s: 0.3e-3,
-        arm: Arm::SoleArm,
+        arm: Configuration::SoleArm,
     },
     Panel {
         name: "fig8-ppi-whole-robot",
@@ -49,7 +50,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Ppi,
         xr: 0.0,
         ts_s: 0.3e-3,
-        arm: Arm::WholeRobot,
+        arm: Configuration::WholeRobot,
     },
     Panel {
         name: "fig9-pppi-xr10-sole-arm",
@@ -57,7 +58,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Pppi,
         xr: 10.0,
         ts_s: 0.3e-3,
-        arm: Arm::SoleArm,
+        arm: Configuration::SoleArm,
     },
     Panel {
         name: "fig9-pppi-xr10-whole-robot",
@@ -65,7 +66,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Pppi,
         xr: 10.0,
         ts_s: 0.3e-3,
-        arm: Arm::WholeRobot,
+        arm: Configuration::WholeRobot,
     },
     Panel {
         name: "fig10a-pppi-xr15-0.2ms",
@@ -73,7 +74,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Pppi,
         xr: 15.0,
         ts_s: 0.2e-3,
-        arm: Arm::WholeRobot,
+        arm: Configuration::WholeRobot,
     },
     Panel {
         name: "fig10b-pppi-xr18-0.16ms",
@@ -81,7 +82,7 @@ pub const PANELS: [Panel; 6] = [
         scheme: Scheme::Pppi,
         xr: 18.0,
         ts_s: 0.16e-3,
-        arm: Arm::WholeRobot,
+        arm: Configuration::WholeRobot,
     },
 ];
 
@@ -174,7 +175,7 @@ pub fn run(on_run: &(dyn Fn() + Sync)) -> Result<(Vec<SectionVRow>, Vec<LoopRun>
                 scheme: panel.scheme.key().into(),
                 xr: match panel.scheme {
                     Scheme::Ppi => (xr_ppi * 100.0).round() / 100.0,
-                    Scheme::Pppi => panel.xr,
+                    Scheme::Pppi | Scheme::Pid => panel.xr,
                 },
                 ts_s: panel.ts_s,
                 configuration: panel.arm.key().into(),

@@ -6,6 +6,7 @@
 
 use anyhow::{bail, Context, Result};
 use deltaloop_nodes::number::{cut, short};
+use deltaloop_sim::delta::Configuration;
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
@@ -13,7 +14,7 @@ use serde_json::Value;
 use super::instability::Criterion;
 use super::lockstep::Misses;
 use super::xr_max::{search_point, Point, Search};
-use super::{run_case, Arm, Case, PAPER_SVF_WN_RAD_S};
+use super::{run_case, Case, PAPER_SVF_WN_RAD_S};
 
 /// The default grid of sampling times, s: 1 ms down to this machine's shortest sustained one, with the
 /// paper's 0.3, 0.2 and 0.16 ms.
@@ -61,7 +62,7 @@ impl Source {
             ts_s: self.ts_s,
             policy: self.policy,
             delay_periods: self.delay_periods,
-            arm: Arm::WholeRobot,
+            arm: Configuration::WholeRobot,
         }
     }
 }

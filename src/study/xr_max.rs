@@ -11,13 +11,14 @@
 use anyhow::{Context, Result};
 use deltaloop_nodes::design::{design_pppi, DesignSpec, MotorModel};
 use deltaloop_nodes::svf::SvfDiscretization;
+use deltaloop_sim::delta::Configuration;
 use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::instability::{Criterion, Verdict};
 use super::lockstep::Misses;
-use super::{home_inertia_ratio, paper_xr, run_case, Arm, Case, PlantChange};
+use super::{home_inertia_ratio, paper_xr, run_case, Case, PlantChange};
 use crate::analysis::loops::{BreakPoint, LoopConfig, Measurements, PlantModel, SvfParams};
 use crate::analysis::sampled::is_stable_sampled;
 
@@ -38,7 +39,7 @@ pub struct Point {
     /// Command delay, periods.
     pub delay_periods: f64,
     /// Sole arm or whole robot.
-    pub arm: Arm,
+    pub arm: Configuration,
 }
 
 /// The search's settings.
@@ -254,7 +255,7 @@ fn reason_key(v: &Verdict) -> String {
 pub fn linear_xr_max(
     ts_s: f64,
     delay_periods: f64,
-    arm: Arm,
+    arm: Configuration,
     svf_wn_rad_s: f64,
 ) -> Result<Option<f64>> {
     if delay_periods.fract() != 0.0 {
@@ -299,7 +300,7 @@ pub fn linear_xr_max(
 }
 
 /// The sweep's points in their canonical order (Ts, then policy, then configuration).
-pub fn points(ts: &[f64], policies: &[(&'static str, f64)], arms: &[Arm]) -> Vec<Point> {
+pub fn points(ts: &[f64], policies: &[(&'static str, f64)], arms: &[Configuration]) -> Vec<Point> {
     let mut out = Vec::new();
     for &ts_s in ts {
         for &(policy, delay_periods) in policies {
@@ -365,9 +366,9 @@ pub fn run(
                         change: "quantization-off".into(),
                         xr_max_time_domain: search_point(p, &fine, on_run)?.xr_max,
                     });
-                    if p.arm == Arm::WholeRobot {
+                    if p.arm == Configuration::WholeRobot {
                         let sole = Point {
-                            arm: Arm::SoleArm,
+                            arm: Configuration::SoleArm,
                             ..*p
                         };
                         ablations.push(Ablation {

@@ -26,14 +26,64 @@ use nalgebra::{Matrix3, Vector3};
 use super::kinematics::{inverse3, sin_cos, Jacobian, KinError, Kinematics, L4};
 use super::params::DeltaParams;
 
-/// The two configurations of section V.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The two configurations of section V. Named `sole-arm` and `whole-robot` (alias `whole`) in files, on the
+/// command line and in reports ([`Configuration::key`], [`std::str::FromStr`], serde as that text).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum Configuration {
     /// One motor (joint 1) with its upper arm only, through the gear: no coupling. Joints 2 and 3 are
     /// absent (they stay at home and read their home counts).
     SoleArm,
     /// The whole robot: three chains and the traveling plate.
     WholeRobot,
+}
+
+impl Configuration {
+    /// Both, in the order the studies list them.
+    pub const ALL: [Configuration; 2] = [Configuration::SoleArm, Configuration::WholeRobot];
+
+    /// `sole-arm` or `whole-robot`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Configuration::SoleArm => "sole-arm",
+            Configuration::WholeRobot => "whole-robot",
+        }
+    }
+}
+
+impl std::fmt::Display for Configuration {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
+/// A name that is not a [`Configuration`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("configuration '{}' is not one of: whole-robot sole-arm", deltaloop_number::cut(.0))]
+pub struct UnknownConfiguration(pub String);
+
+impl std::str::FromStr for Configuration {
+    type Err = UnknownConfiguration;
+    fn from_str(s: &str) -> Result<Configuration, UnknownConfiguration> {
+        match s {
+            "sole-arm" => Ok(Configuration::SoleArm),
+            "whole-robot" | "whole" => Ok(Configuration::WholeRobot),
+            other => Err(UnknownConfiguration(other.to_string())),
+        }
+    }
+}
+
+impl TryFrom<String> for Configuration {
+    type Error = UnknownConfiguration;
+    fn try_from(s: String) -> Result<Configuration, UnknownConfiguration> {
+        s.parse()
+    }
+}
+
+impl From<Configuration> for &'static str {
+    fn from(c: Configuration) -> &'static str {
+        c.key()
+    }
 }
 
 /// Precomputed constants of the reduced model (joint side).

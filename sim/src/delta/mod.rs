@@ -18,7 +18,7 @@ pub mod params;
 pub mod plant;
 pub mod schedule;
 
-pub use dynamics::{Configuration, Model};
+pub use dynamics::{Configuration, Model, UnknownConfiguration};
 pub use interval::{Interval, Latch};
 pub use kinematics::{KinError, Kinematics};
 pub use params::{DeltaParams, ParamError};

@@ -4,6 +4,7 @@
 use nalgebra::Vector3;
 
 use super::*;
+use deltaloop_number::Bound;
 
 fn lirmm() -> DeltaParams {
     DeltaParams::lirmm()
@@ -80,20 +81,17 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
     let e = DeltaParams::from_toml_str("[drive]\ngear_ratio = 0.5\n").unwrap_err();
     assert_eq!(
         e,
-        ParamError::OutOfRange(crate::range::OutOfRange {
-            key: "drive.gear_ratio",
-            value: 0.5,
-            min: 1.0,
-            max: 1e3
-        })
+        ParamError::OutOfRange(
+            crate::range::OutOfRange::check("drive.gear_ratio", 0.5, 1.0, 1e3).unwrap_err()
+        )
     );
     assert!(
         e.to_string().contains("0.5") && e.to_string().contains("[1, 1000]"),
         "{e}"
     );
     assert_eq!(
-        out_of_range("[encoder]\nwidth_bits = 48\n").key,
-        "encoder.width_bits"
+        out_of_range("[encoder]\nwidth_bits = 48\n").name,
+        "encoder.width_bits = "
     );
     // a plate wider than the base, and a one-count encoder, used to be accepted
     let e = DeltaParams::from_toml_str("[geometry]\nplate_radius_m = 0.3\n").unwrap_err();
@@ -104,11 +102,19 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
         "{e}"
     );
     let r = out_of_range("[encoder]\ncounts_per_rev = 1\n");
-    assert_eq!((r.key, r.min), ("encoder.counts_per_rev", 4.0));
+    assert_eq!(r.name, "encoder.counts_per_rev = ");
+    assert!(
+        matches!(r.bound, Bound::Within(lo, _) if lo == 4.0.into()),
+        "{r}"
+    );
     let e = DeltaParams::from_toml_str("[mass]\nupper_arm_inertia_kg_m2 = 1e-3\n").unwrap_err();
     assert!(matches!(e, ParamError::Inconsistent { .. }), "{e}");
     let r = out_of_range("[drive]\ncoulomb_friction_nm = 0.06\n");
-    assert_eq!((r.key, r.max), ("drive.coulomb_friction_nm", 0.05));
+    assert_eq!(r.name, "drive.coulomb_friction_nm = ");
+    assert!(
+        matches!(r.bound, Bound::Within(_, hi) if hi == 0.05.into()),
+        "{r}"
+    );
     assert!(DeltaParams::from_toml_str("[pose]\nhome_joint_rad = [0.0, 0.0]\n").is_err());
     assert!(DeltaParams::from_file("/no/such/file.toml").is_err());
 }

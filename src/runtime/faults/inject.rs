@@ -27,7 +27,7 @@ use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::number::cut;
 use serde::Serialize;
 
-use crate::runtime::placement::NodeId;
+use crate::runtime::placement::{NodeId, UnknownNode};
 
 /// The longest stall one injection may ask for, ns (1 s: ten times the drive's watchdog).
 pub const MAX_STALL_NS: u64 = 1_000_000_000;
@@ -111,6 +111,29 @@ impl FaultKind {
     }
 }
 
+/// A name that is not a fault kind's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown kind '{}': kinds are {}", cut(.0), FaultKind::names())]
+pub struct UnknownKind(pub String);
+
+impl FaultKind {
+    /// Every kind's name, `stall, panic, ...`, for the errors.
+    fn names() -> String {
+        FaultKind::ALL.map(FaultKind::name).join(", ")
+    }
+}
+
+impl std::str::FromStr for FaultKind {
+    type Err = UnknownKind;
+    /// A kind by its name ([`FaultKind::name`]).
+    fn from_str(s: &str) -> Result<FaultKind, UnknownKind> {
+        FaultKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownKind(s.to_string()))
+    }
+}
+
 impl fmt::Display for FaultKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
@@ -178,41 +201,24 @@ impl Injection {
             text: text.to_string(),
             why,
         };
-        let kinds = || {
-            FaultKind::ALL
-                .iter()
-                .map(|k| k.name())
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
         let (kind_text, rest) = text.split_once(':').ok_or_else(|| {
             err(format!(
                 "expected KIND:NODE@PERIOD[:ARG], kinds {}",
-                kinds()
+                FaultKind::names()
             ))
         })?;
-        let kind = FaultKind::ALL
-            .into_iter()
-            .find(|k| k.name() == kind_text.trim())
-            .ok_or_else(|| {
-                err(format!(
-                    "unknown kind '{}': kinds are {}",
-                    cut(kind_text),
-                    kinds()
-                ))
-            })?;
+        // the errors echo the text as given, untrimmed
+        let kind = kind_text
+            .trim()
+            .parse::<FaultKind>()
+            .map_err(|_| err(UnknownKind(kind_text.into()).to_string()))?;
         let (node_text, rest) = rest
             .split_once('@')
             .ok_or_else(|| err("expected NODE@PERIOD after the kind".into()))?;
-        let node = NodeId::ALL
-            .into_iter()
-            .find(|n| n.name() == node_text.trim())
-            .ok_or_else(|| {
-                err(format!(
-                    "unknown node '{}': nodes are plant, encoder, control, dac",
-                    cut(node_text)
-                ))
-            })?;
+        let node = node_text
+            .trim()
+            .parse::<NodeId>()
+            .map_err(|_| err(UnknownNode(node_text.into()).to_string()))?;
         if !kind.nodes().contains(&node) {
             let names: Vec<_> = kind.nodes().iter().map(|n| n.name()).collect();
             return Err(err(format!(
