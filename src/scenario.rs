@@ -17,6 +17,7 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
+use crate::runtime::faults::inject::{Injection, MAX_INJECTIONS};
 use crate::runtime::time::wait::{measure_margin_for_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes, Overrun, Placement, Policy};
 
@@ -92,8 +93,9 @@ pub struct FaultsSection {
     /// The motor's top speed for the counter-jump check, rad/s (default: the drive's current limit's
     /// torque over its viscous friction, the speed no command can hold above).
     pub max_motor_speed_rad_s: Option<f64>,
-    /// Faults to inject: `KIND:NODE@PERIOD[:ARG]` (see `docs/faults.md`).
-    pub inject: Vec<String>,
+    /// Faults to inject: `KIND:NODE@PERIOD[:ARG]` (see `docs/faults.md`), each parsed when the file is
+    /// read.
+    pub inject: Vec<Injection>,
 }
 
 /// The default following error per unit of reference velocity, s: 4.5 times the no-feedforward loop's
@@ -123,15 +125,18 @@ impl Default for FaultsSection {
 }
 
 impl FaultsSection {
-    /// The injections, parsed (`name` as [`Scenario::check_sizes`] takes it).
+    /// Checks the injections against the run: at most [`MAX_INJECTIONS`], each within the run's `cycles`
+    /// and the counter's `width_bits` ([`Injection::check_all`]); `name` as [`Scenario::check_sizes`]
+    /// takes it.
     ///
     /// # Errors
     /// The first bad one, with its text and the bound.
-    pub fn injections(
+    pub fn check_injections(
         &self,
+        cycles: u64,
+        width_bits: u32,
         name: &dyn Fn(&'static str) -> String,
-    ) -> Result<Vec<crate::runtime::faults::inject::Injection>> {
-        use crate::runtime::faults::inject::{Injection, MAX_INJECTIONS};
+    ) -> Result<()> {
         if self.inject.len() > MAX_INJECTIONS {
             bail!(
                 "{}{} injections: at most {MAX_INJECTIONS} per run",
@@ -139,12 +144,8 @@ impl FaultsSection {
                 self.inject.len()
             );
         }
-        self.inject
-            .iter()
-            .map(|t| {
-                Injection::parse(t).map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))
-            })
-            .collect()
+        Injection::check_all(&self.inject, cycles, width_bits)
+            .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))
     }
 }
 
@@ -174,8 +175,8 @@ pub struct LoopSection {
     pub policy: Policy,
     /// After a stall: `catch-up` (run every late period) or `skip` (go to the current period).
     pub overrun: Overrun,
-    /// Preset name or spec (`plant+encoder+dac/control`).
-    pub placement: String,
+    /// Preset name or spec (`plant+encoder+dac/control`), parsed when the file is read.
+    pub placement: Placement,
     /// Sampling period, s.
     pub ts_s: f64,
     /// Periods to run; 0 means `duration_s / ts_s`.
@@ -405,7 +406,7 @@ impl Default for LoopSection {
             mode: Mode::Realtime,
             policy: Policy::Chained,
             overrun: Overrun::CatchUp,
-            placement: "io-control".into(),
+            placement: Placement::io_control(),
             ts_s: DEFAULT_TS_S,
             cycles: 0,
             duration_s: 2.0,
@@ -629,9 +630,7 @@ impl Scenario {
                 );
             }
         }
-        let injections = f.injections(name)?;
-        crate::runtime::faults::inject::Injection::check_all(&injections, self.cycles(), 32)
-            .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))?;
+        f.check_injections(self.cycles(), 32, name)?;
         Ok(())
     }
 
@@ -739,19 +738,12 @@ impl Scenario {
         };
         let control =
             ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(limits)?;
-        let faults = f.injections(&|key| format!("{key} = "))?;
-        crate::runtime::faults::inject::Injection::check_all(
-            &faults,
-            self.cycles(),
-            params.encoder.width_bits,
-        )
-        .map_err(|e| anyhow::anyhow!("faults.inject = {e}"))?;
+        f.check_injections(self.cycles(), params.encoder.width_bits, &key_name)?;
         let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
         let drive_watchdog_ns = t.drive_watchdog_ns()?;
-        let placement = Placement::parse(&t.placement)?;
         let l = self.load_ns;
         let spec = LoopSpec {
-            placement,
+            placement: t.placement.clone(),
             mode: t.mode,
             policy: t.policy,
             overrun: t.overrun,
@@ -768,7 +760,7 @@ impl Scenario {
             } else {
                 Wait::Spin
             },
-            faults,
+            faults: f.inject.clone(),
             replay: None,
         };
         Ok(Built {

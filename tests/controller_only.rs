@@ -16,7 +16,7 @@ fn scenario(placement: &str) -> Scenario {
     let mut s = Scenario::default();
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Chained;
-    s.timing.placement = placement.into();
+    s.timing.placement = placement.parse().unwrap();
     s.timing.cycles = CYCLES;
     s
 }

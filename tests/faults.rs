@@ -14,7 +14,7 @@ use std::path::PathBuf;
 /// stand still until 210 ms (period 4200).
 fn lockstep(policy: Policy, placement: &str, cycles: u64, inject: &[&str]) -> Scenario {
     let mut s = common::scenario(Mode::Lockstep, policy, placement, cycles);
-    s.faults.inject = inject.iter().map(|s| s.to_string()).collect();
+    s.faults.inject = inject.iter().map(|s| s.parse().unwrap()).collect();
     s
 }
 
@@ -248,7 +248,7 @@ fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
     let mut s = Scenario::default();
     s.timing.ts_s = 200e-6;
     s.timing.cycles = 2_000;
-    s.faults.inject = vec!["stall:control@500:60ms".into()];
+    s.faults.inject = vec!["stall:control@500:60ms".parse().unwrap()];
     // The D/A board's watchdog counts the periods its worker runs without a command: if the machine also
     // takes that worker's core for the stall's length (a loaded 2-vCPU VM can), it comes back to a
     // command already there and holds it. Up to three tries for a run in which the D/A worker ran.

@@ -142,7 +142,7 @@ fn cases() -> Vec<(String, Scenario)> {
             let mut s = Scenario::default();
             s.timing.mode = Mode::Lockstep;
             s.timing.policy = policy;
-            s.timing.placement = placement.into();
+            s.timing.placement = placement.parse().unwrap();
             s.timing.cycles = 4000;
             out.push((format!("main-{placement}-{policy}"), s));
         }

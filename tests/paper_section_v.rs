@@ -20,7 +20,7 @@ fn run(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> RunReport 
     let mut s = Scenario::default();
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Pipelined;
-    s.timing.placement = "sequential".into();
+    s.timing.placement = "sequential".parse().unwrap();
     s.timing.ts_s = 0.3e-3;
     s.timing.cycles = 1000; // 0.3 s: the first move (10 ms to 85 ms) and its settling
     s.control.law.scheme = Some(scheme);

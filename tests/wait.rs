@@ -27,7 +27,7 @@ fn every_wait_mode_runs_every_period() {
     ] {
         let mut s = Scenario::default();
         s.timing.mode = Mode::Realtime;
-        s.timing.placement = "sequential".into();
+        s.timing.placement = "sequential".parse().unwrap();
         s.timing.ts_s = 1e-3;
         s.timing.cycles = 300;
         s.timing.wait = mode;
@@ -57,7 +57,7 @@ fn a_sleeping_wait_gives_every_worker_its_core_back_between_periods() {
                 let mut s = Scenario::default();
                 s.timing.mode = Mode::Realtime;
                 s.timing.policy = policy;
-                s.timing.placement = placement.into();
+                s.timing.placement = placement.parse().unwrap();
                 s.timing.ts_s = 1e-3;
                 s.timing.cycles = PERIODS;
                 s.timing.wait = mode;

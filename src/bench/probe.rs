@@ -253,7 +253,15 @@ pub const LINKS: [(&str, NodeId, NodeId); 4] = [
 ];
 
 /// The main-job scenario with `ts_ns`, `cycles` and `load_ns` (plant, encoder, control, dac) set, real time.
-pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> Scenario {
+///
+/// # Errors
+/// The target's placement does not parse.
+pub fn scenario(
+    target: &Target,
+    ts_ns: u64,
+    cycles: u64,
+    load_ns: [u64; 4],
+) -> Result<Scenario, crate::runtime::placement::PlacementError> {
     let mut s = Scenario::default();
     s.timing.mode = Mode::Realtime;
     s.timing.ts_s = ts_ns as f64 * 1e-9;
@@ -264,7 +272,7 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
         link,
     } = target
     {
-        s.timing.placement = placement.clone();
+        s.timing.placement = placement.parse()?;
         s.timing.policy = *policy;
         s.timing.link = *link;
     }
@@ -272,7 +280,7 @@ pub fn scenario(target: &Target, ts_ns: u64, cycles: u64, load_ns: [u64; 4]) -> 
     s.load_ns.encoder = load_ns[1];
     s.load_ns.control = load_ns[2];
     s.load_ns.dac = load_ns[3];
-    s
+    Ok(s)
 }
 
 /// How the measured loops run, the same for every probe of a benchmark (`cli::flags::LoopArgs` checked).
@@ -299,7 +307,7 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
         wait,
         ref replay,
     } = *setup;
-    let s = scenario(target, ts_ns, cycles, load_ns);
+    let s = scenario(target, ts_ns, cycles, load_ns)?;
     let mut built = s
         .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;

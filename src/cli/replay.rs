@@ -8,7 +8,7 @@ use anyhow::{anyhow, bail, Context, Result};
 
 use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
-use crate::runtime::faults::inject::{FaultKind, Injection};
+use crate::runtime::faults::inject::FaultKind;
 use crate::runtime::run::{run_loop_recording, LoopSpec};
 use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
@@ -23,13 +23,12 @@ use crate::cli::output::{check_trace_and_out, interrupt_flag, stage_trace_and_ou
 /// # Errors
 /// A fault that cannot be replayed, or a scenario that does not survive its TOML round trip.
 pub fn header(s: &mut Scenario) -> Result<Header> {
-    for text in &s.faults.inject {
-        let i = Injection::parse(text).map_err(|e| anyhow!("--inject {e}"))?;
+    for i in &s.faults.inject {
         if !matches!(
             i.kind,
             FaultKind::Stall | FaultKind::Drop | FaultKind::Duplicate
         ) {
-            bail!("--record with --inject {text}: a replay reproduces stall, drop and duplicate faults only (this one changes a value or panics)");
+            bail!("--record with --inject {i}: a replay reproduces stall, drop and duplicate faults only (this one changes a value or panics)");
         }
     }
     let mut robot_toml = None;
@@ -57,7 +56,7 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
         ts_ns: (t.ts_s * 1e9).round() as u64,
         cycles: t.cycles,
         policy: t.policy.to_string(),
-        placement: t.placement.clone(),
+        placement: t.placement.to_string(),
         mode: t.mode.to_string(),
         robot_toml,
     })

@@ -158,7 +158,7 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         s.timing.overrun = o;
     }
     if let Some(p) = &args.placement {
-        s.timing.placement = p.clone();
+        s.timing.placement = p.parse()?;
     }
     if let Some(ts) = args.ts {
         s.timing.ts_s = ts;
@@ -236,10 +236,11 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         };
     }
     for text in &args.inject {
-        crate::runtime::faults::inject::Injection::parse(text)
-            .map_err(|e| anyhow::anyhow!("--inject {e}"))?;
+        s.faults.inject.push(
+            crate::runtime::faults::inject::Injection::parse(text)
+                .map_err(|e| anyhow::anyhow!("--inject {e}"))?,
+        );
     }
-    s.faults.inject.extend(args.inject.iter().cloned());
     if let Some(v) = args.ferror {
         s.faults.ferror_s = v;
     }

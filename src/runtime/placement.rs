@@ -160,8 +160,10 @@ pub struct WorkerSpec {
     pub core: Option<usize>,
 }
 
-/// A placement of the four nodes onto workers.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A placement of the four nodes onto workers. Read from its text ([`std::str::FromStr`], serde: a
+/// scenario's `loop.placement` is parsed once, when the file is read) and written back as that text.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub struct Placement {
     /// The text it was parsed from (preset name or spec).
     pub name: String,
@@ -251,6 +253,34 @@ impl Placement {
         })
     }
 
+    /// The `sequential` preset: one worker runs every node.
+    pub fn sequential() -> Placement {
+        Placement {
+            name: "sequential".into(),
+            workers: vec![WorkerSpec {
+                nodes: NodeId::ALL.to_vec(),
+                core: None,
+            }],
+        }
+    }
+
+    /// The `io-control` preset: the plant and the I/O boards on one worker, the control board on another.
+    pub fn io_control() -> Placement {
+        Placement {
+            name: "io-control".into(),
+            workers: vec![
+                WorkerSpec {
+                    nodes: vec![NodeId::Plant, NodeId::Encoder, NodeId::Dac],
+                    core: None,
+                },
+                WorkerSpec {
+                    nodes: vec![NodeId::Control],
+                    core: None,
+                },
+            ],
+        }
+    }
+
     /// The cores the workers get on a process allowed to run on `allowed` (sorted core ids): a worker's
     /// `@CORE` if given (it must be allowed), else the allowed cores in order, skipping those asked for.
     ///
@@ -321,6 +351,35 @@ impl Placement {
     }
 }
 
+impl std::str::FromStr for Placement {
+    type Err = PlacementError;
+    /// [`Placement::parse`].
+    fn from_str(s: &str) -> Result<Placement, PlacementError> {
+        Placement::parse(s)
+    }
+}
+
+impl TryFrom<String> for Placement {
+    type Error = PlacementError;
+    fn try_from(s: String) -> Result<Placement, PlacementError> {
+        Placement::parse(&s)
+    }
+}
+
+impl From<Placement> for String {
+    /// The text it was parsed from.
+    fn from(p: Placement) -> String {
+        p.name
+    }
+}
+
+/// The text it was parsed from (preset name or spec).
+impl fmt::Display for Placement {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.name)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -337,6 +396,20 @@ mod tests {
             "plant+encoder/control+dac"
         );
         assert_eq!(Placement::parse("sequential").unwrap().workers.len(), 1);
+    }
+
+    #[test]
+    fn presets_built_by_hand_are_the_parsed_ones() {
+        assert_eq!(
+            Placement::sequential(),
+            Placement::parse("sequential").unwrap()
+        );
+        assert_eq!(
+            Placement::io_control(),
+            Placement::parse("io-control").unwrap()
+        );
+        let p: Placement = "split".parse().unwrap();
+        assert_eq!(p.to_string(), "split");
     }
 
     #[test]

@@ -29,7 +29,7 @@ use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
 use deltaloop_sim::friction::Stiction;
 use serde::{Deserialize, Serialize};
 
-use crate::runtime::{Mode, Policy};
+use crate::runtime::{Mode, Placement, Policy};
 use crate::scenario::Scenario;
 
 /// The paper's feedforward labels 1-4 of Figs. 8-10.
@@ -217,7 +217,7 @@ pub fn scenario_for(case: &Case) -> Scenario {
     s.robot.configuration = case.arm;
     s.timing.mode = Mode::Lockstep;
     s.timing.policy = Policy::Chained;
-    s.timing.placement = "sequential".into();
+    s.timing.placement = Placement::sequential();
     // the studies look for where the loop goes unstable: the safe-state trips would hide it
     s.faults.trips = false;
     s.timing.ts_s = case.ts_s;

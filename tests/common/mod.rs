@@ -22,7 +22,7 @@ pub fn scenario(mode: Mode, policy: Policy, placement: &str, cycles: u64) -> Sce
     let mut s = Scenario::default();
     s.timing.mode = mode;
     s.timing.policy = policy;
-    s.timing.placement = placement.into();
+    s.timing.placement = placement.parse().unwrap();
     s.timing.cycles = cycles;
     s
 }

@@ -140,8 +140,11 @@ impl fmt::Display for FaultKind {
     }
 }
 
-/// One fault to inject.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+/// One fault to inject. Read from its text ([`Injection::parse`], [`std::str::FromStr`], serde: a
+/// scenario's `faults.inject` is parsed once, when the file is read) and written as its canonical text
+/// (`Display`, which parses back to the same injection).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub struct Injection {
     /// The period it acts in (the node's period count).
     pub period: u64,
@@ -330,6 +333,28 @@ impl Injection {
             }
         }
         Ok(())
+    }
+}
+
+impl std::str::FromStr for Injection {
+    type Err = InjectError;
+    /// [`Injection::parse`].
+    fn from_str(s: &str) -> Result<Injection, InjectError> {
+        Injection::parse(s)
+    }
+}
+
+impl TryFrom<String> for Injection {
+    type Error = InjectError;
+    fn try_from(s: String) -> Result<Injection, InjectError> {
+        Injection::parse(&s)
+    }
+}
+
+impl From<Injection> for String {
+    /// Its canonical text.
+    fn from(i: Injection) -> String {
+        i.to_string()
     }
 }
 
@@ -1022,5 +1047,35 @@ impl Observed<'_> {
             }
         }
         r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Injection;
+
+    /// A scenario writes its injections as their canonical text (a record's header, `--record`): each
+    /// reads back to the same injection.
+    #[test]
+    fn the_canonical_text_reads_back_to_the_same_injection() {
+        for text in [
+            "stall:control@2000:5ms",
+            "stall:plant@0:1500us",
+            "stall:dac@3:0.25s",
+            "panic:encoder@7",
+            "nan:control@1",
+            "drop:plant@10",
+            "duplicate:dac@11",
+            "freeze:encoder@5",
+            "freeze:encoder@5:3600s",
+            "freeze:encoder@5:750ns",
+            "bitflip:encoder@200:12",
+            " stall : control @ 9 : 1s",
+        ] {
+            let i: Injection = text.parse().unwrap();
+            let back: Injection = i.to_string().parse().unwrap();
+            assert_eq!(back, i, "{text} -> {i}");
+        }
+        assert!("stall:control@1".parse::<Injection>().is_err());
     }
 }
