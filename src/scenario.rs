@@ -14,6 +14,7 @@ use deltaloop_nodes::number::short;
 use deltaloop_nodes::regulator::Limits;
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_nodes::trajectory::QuinticCycle;
+use deltaloop_number::{seconds_to_ns, Bound, OutOfRange};
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 use serde::{Deserialize, Serialize};
 
@@ -258,30 +259,28 @@ impl LoopSection {
     /// The first value out of its range, named, with the bound.
     pub fn check_watchdogs(&self, name: &dyn Fn(&'static str) -> String) -> Result<()> {
         match self.watchdog_periods {
-            Some(0) => bail!(
-                "{}0 is out of range: it must be >= 1",
-                name("loop.watchdog_periods")
-            ),
-            Some(_) => {}
-            None => {
-                let ms = self.watchdog_ms;
-                if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) {
-                    bail!(
-                        "{}{} ms is out of range: it must be within (0, 60000] ms",
-                        name("loop.watchdog_ms"),
-                        short(ms)
-                    );
-                }
-            }
+            Some(p) => OutOfRange::test(
+                name("loop.watchdog_periods"),
+                p,
+                "",
+                Bound::AtLeast(1u32.into()),
+                "",
+            )?,
+            None => OutOfRange::test(
+                name("loop.watchdog_ms"),
+                self.watchdog_ms,
+                " ms",
+                Bound::AboveUpTo(0.0.into(), 60_000.0.into()),
+                " ms",
+            )?,
         }
-        let ms = self.drive_watchdog_ms;
-        if !(ms.is_finite() && (0.0..=60_000.0).contains(&ms)) {
-            bail!(
-                "{}{} ms is out of range: it must be within [0, 60000] ms (0: none)",
-                name("loop.drive_watchdog_ms"),
-                short(ms)
-            );
-        }
+        OutOfRange::test(
+            name("loop.drive_watchdog_ms"),
+            self.drive_watchdog_ms,
+            " ms",
+            Bound::Within(0.0.into(), 60_000.0.into()),
+            " ms (0: none)",
+        )?;
         Ok(())
     }
 
@@ -292,13 +291,13 @@ impl LoopSection {
     /// The margin out of its range, named, with the bound.
     pub fn check_wait_margin(&self, name: &dyn Fn(&'static str) -> String) -> Result<()> {
         if let Some(us) = self.wait_margin_us {
-            if !(us.is_finite() && (0.0..=1e6).contains(&us)) {
-                bail!(
-                    "{}{} us is out of range: it must be within [0, 1e6] us",
-                    name("loop.wait_margin_us"),
-                    short(us)
-                );
-            }
+            OutOfRange::test(
+                name("loop.wait_margin_us"),
+                us,
+                " us",
+                Bound::Within(0.0.into(), 1e6.into()),
+                " us",
+            )?;
         }
         Ok(())
     }
@@ -529,20 +528,24 @@ impl Scenario {
         let t = &self.timing;
         let tr = &self.trajectory;
         let f = &self.faults;
-        if !(t.ts_s.is_finite() && t.ts_s >= 1e-7 && t.ts_s <= 1.0) {
-            bail!(
-                "{}{} s is out of range: it must be within [1e-7, 1] s",
-                name("loop.ts_s"),
-                short(t.ts_s)
-            );
-        }
-        if t.cycles == 0 && !(t.duration_s.is_finite() && t.duration_s > 0.0) {
-            bail!(
-                "{}{} s is out of range: it must be > 0 (or give {})",
+        OutOfRange::test(
+            name("loop.ts_s"),
+            t.ts_s,
+            " s",
+            Bound::Within(1e-7.into(), 1.0.into()),
+            " s",
+        )?;
+        if t.cycles == 0 {
+            OutOfRange::test(
                 name("loop.duration_s"),
-                short(t.duration_s),
-                name("loop.cycles").trim_end_matches([' ', '='])
-            );
+                t.duration_s,
+                " s",
+                Bound::Above(0.0.into()),
+                format!(
+                    " (or give {})",
+                    name("loop.cycles").trim_end_matches([' ', '='])
+                ),
+            )?;
         }
         let periods = if t.cycles > 0 {
             t.cycles as f64
@@ -568,22 +571,22 @@ impl Scenario {
                 MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::account::trace::TraceRow>() / 1_000_000
             );
         }
-        if !(4..=MAX_LINK_CAPACITY).contains(&t.link_capacity) {
-            bail!(
-                "{}{} frames is out of range: it must be within [4, {MAX_LINK_CAPACITY}]",
-                name("loop.link_capacity"),
-                t.link_capacity
-            );
-        }
+        OutOfRange::test(
+            name("loop.link_capacity"),
+            t.link_capacity,
+            " frames",
+            Bound::Within(4u32.into(), MAX_LINK_CAPACITY.into()),
+            "",
+        )?;
         t.check_watchdogs(name)?;
         t.check_wait_margin(name)?;
-        if !(1..=MAX_SUBSTEPS).contains(&self.robot.substeps) {
-            bail!(
-                "{}{} is out of range: it must be within [1, {MAX_SUBSTEPS}]",
-                name("robot.substeps"),
-                self.robot.substeps
-            );
-        }
+        OutOfRange::test(
+            name("robot.substeps"),
+            self.robot.substeps,
+            "",
+            Bound::Within(1u32.into(), MAX_SUBSTEPS.into()),
+            "",
+        )?;
         let l = &self.load_ns;
         for (name, ns) in [
             ("plant", l.plant),
@@ -591,12 +594,13 @@ impl Scenario {
             ("control", l.control),
             ("dac", l.dac),
         ] {
-            if ns > MAX_LOAD_NS {
-                bail!(
-                    "load_ns.{name} = {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
-                    MAX_LOAD_NS
-                );
-            }
+            OutOfRange::test(
+                format!("load_ns.{name} = "),
+                ns,
+                " ns",
+                Bound::AtMost(MAX_LOAD_NS.into()),
+                " ns (10 ms: a node's load)",
+            )?;
         }
         for (key, v, lo, hi) in [
             ("trajectory.start_s", tr.start_s, 0.0, 3600.0),
@@ -620,15 +624,7 @@ impl Scenario {
                 1e6,
             ),
         ] {
-            if !(v.is_finite() && (lo..=hi).contains(&v)) {
-                bail!(
-                    "{}{} is out of range: it must be within [{}, {}]",
-                    name(key),
-                    short(v),
-                    short(lo),
-                    short(hi)
-                );
-            }
+            OutOfRange::test(name(key), v, "", Bound::Within(lo.into(), hi.into()), "")?;
         }
         f.check_injections(self.cycles(), 32, name)?;
         Ok(())
@@ -641,7 +637,7 @@ impl Scenario {
     pub fn build(&self, trace: bool, harden: Option<i32>) -> Result<Built> {
         self.check_sizes(trace, &key_name)?;
         let t = &self.timing;
-        let ts_ns = (t.ts_s * 1e9).round() as u64;
+        let ts_ns = seconds_to_ns(t.ts_s);
         let params = self.robot.params()?;
         let config = self.robot.configuration;
         let plant = DeltaPlant::new(&params, config, self.robot.substeps)

@@ -79,7 +79,7 @@ pub fn run(
     delay_periods: f64,
     misses: &Misses,
 ) -> LoopRun {
-    let ts_ns = (ts_s * 1e9).round() as u64;
+    let ts_ns = deltaloop_number::seconds_to_ns(ts_s);
     let dt_s = ts_ns as f64 * 1e-9;
     let d = delay_periods.clamp(0.0, MAX_DELAY_PERIODS);
     let whole = d.floor() as u64;

@@ -249,9 +249,13 @@ pub fn changed_params(change: &PlantChange) -> Result<DeltaParams> {
         p.encoder.counts_per_rev = FINE_COUNTS_PER_REV;
     }
     let s = change.inertia_scale;
-    if !(s.is_finite() && (0.45..=3.0).contains(&s)) {
-        bail!("inertia scale {s} is out of range: it must be within [0.45, 3]");
-    }
+    deltaloop_number::OutOfRange::test(
+        "inertia scale ",
+        s,
+        "",
+        deltaloop_number::Bound::Within(0.45.into(), 3.0.into()),
+        "",
+    )?;
     if s != 1.0 {
         let n2 = p.drive.gear_ratio * p.drive.gear_ratio;
         let j = p.drive.rotor_inertia_kg_m2 + p.mass.upper_arm_inertia_kg_m2 / n2;

@@ -26,14 +26,10 @@ pub enum SimError {
     /// The D/A parameters are invalid.
     #[error(transparent)]
     Dac(#[from] DacError),
-    /// The number of RK4 substeps per period is out of range.
-    #[error("substeps = {substeps} is out of range: it must be within [1, {max}]")]
-    Substeps {
-        /// The value given.
-        substeps: u32,
-        /// The largest allowed.
-        max: u32,
-    },
+    /// The number of RK4 substeps per period is out of range (`substeps = N is out of range: it must be
+    /// within [1, MAX_SUBSTEPS]`).
+    #[error(transparent)]
+    Substeps(deltaloop_number::OutOfRange),
     /// The home pose has no valid kinematics with this geometry.
     #[error("home pose {home_joint_rad:?} rad: {cause}")]
     HomePose {
@@ -164,12 +160,14 @@ impl DeltaPlant {
         substeps: u32,
     ) -> Result<DeltaPlant, SimError> {
         params.validate()?;
-        if !(1..=MAX_SUBSTEPS).contains(&substeps) {
-            return Err(SimError::Substeps {
-                substeps,
-                max: MAX_SUBSTEPS,
-            });
-        }
+        deltaloop_number::OutOfRange::test(
+            "substeps = ",
+            substeps,
+            "",
+            deltaloop_number::Bound::Within(1u32.into(), MAX_SUBSTEPS.into()),
+            "",
+        )
+        .map_err(SimError::Substeps)?;
         let model = Model::new(params, config);
         let home = params.pose.home_joint_rad;
         if config == Configuration::WholeRobot {
