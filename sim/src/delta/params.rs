@@ -167,6 +167,19 @@ pub struct DerivedDrive {
     pub max_torque_nm: f64,
 }
 
+impl DerivedDrive {
+    /// The motor's top speed, rad/s: the largest torque over the viscous friction, the speed no command
+    /// can hold above.
+    pub fn top_speed_rad_s(&self) -> f64 {
+        self.max_torque_nm / self.viscous_nm_s_per_rad
+    }
+
+    /// The command that makes the motor torque `torque_nm` (N m), V.
+    pub fn volts_for_torque(&self, torque_nm: f64) -> f64 {
+        torque_nm / self.torque_per_volt_nm_per_v
+    }
+}
+
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
