@@ -1,0 +1,370 @@
+//! The grammar of an injection, `KIND:NODE@PERIOD[:ARG]`: its kinds, its bounds, its canonical text.
+
+use std::fmt;
+
+use deltaloop_nodes::number::cut;
+use serde::Serialize;
+
+use crate::runtime::placement::{NodeId, UnknownNode};
+
+/// The longest stall one injection may ask for, ns (1 s: ten times the drive's watchdog).
+pub const MAX_STALL_NS: u64 = 1_000_000_000;
+/// The longest freeze one injection may ask for, ns (1 h).
+pub const MAX_FREEZE_NS: u64 = 3_600_000_000_000;
+/// The most injections one run may have.
+pub const MAX_INJECTIONS: usize = 64;
+
+/// What is injected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultKind {
+    /// The node stops for a while.
+    Stall,
+    /// The node's step panics.
+    Panic,
+    /// A non-finite value in the node's output message.
+    Nan,
+    /// A frame lost on the node's output link.
+    Drop,
+    /// A frame sent twice on the node's output link.
+    Duplicate,
+    /// The encoder counter stops counting.
+    Freeze,
+    /// One bit of the encoder counter flips.
+    Bitflip,
+}
+
+impl FaultKind {
+    /// Every kind.
+    pub const ALL: [FaultKind; 7] = [
+        FaultKind::Stall,
+        FaultKind::Panic,
+        FaultKind::Nan,
+        FaultKind::Drop,
+        FaultKind::Duplicate,
+        FaultKind::Freeze,
+        FaultKind::Bitflip,
+    ];
+
+    /// Its name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Stall => "stall",
+            FaultKind::Panic => "panic",
+            FaultKind::Nan => "nan",
+            FaultKind::Drop => "drop",
+            FaultKind::Duplicate => "duplicate",
+            FaultKind::Freeze => "freeze",
+            FaultKind::Bitflip => "bitflip",
+        }
+    }
+
+    /// The nodes it can be injected into.
+    pub fn nodes(self) -> &'static [NodeId] {
+        match self {
+            FaultKind::Nan => &[NodeId::Encoder, NodeId::Control],
+            FaultKind::Freeze | FaultKind::Bitflip => &[NodeId::Encoder],
+            _ => &NodeId::ALL,
+        }
+    }
+
+    /// Why it applies only to those nodes (for the error).
+    fn why_nodes(self) -> &'static str {
+        match self {
+            FaultKind::Nan => {
+                "the encoder's states and the control board's commands are floats; the plant's counts and the D/A's codes are integers"
+            }
+            FaultKind::Freeze | FaultKind::Bitflip => "the counter is what the encoder board reads",
+            _ => "",
+        }
+    }
+}
+
+/// A name that is not a fault kind's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown kind '{}': kinds are {}", cut(.0), FaultKind::names())]
+pub struct UnknownKind(pub String);
+
+impl FaultKind {
+    /// Every kind's name, `stall, panic, ...`, for the errors.
+    fn names() -> String {
+        FaultKind::ALL.map(FaultKind::name).join(", ")
+    }
+}
+
+impl std::str::FromStr for FaultKind {
+    type Err = UnknownKind;
+    /// A kind by its name ([`FaultKind::name`]).
+    fn from_str(s: &str) -> Result<FaultKind, UnknownKind> {
+        FaultKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownKind(s.to_string()))
+    }
+}
+
+impl fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// One fault to inject. Read from its text ([`Injection::parse`], [`std::str::FromStr`], serde: a
+/// scenario's `faults.inject` is parsed once, when the file is read) and written as its canonical text
+/// (`Display`, which parses back to the same injection).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Injection {
+    /// The period it acts in (the node's period count).
+    pub period: u64,
+    /// What.
+    pub kind: FaultKind,
+    /// Into which node.
+    pub node: NodeId,
+    /// Stall: its length, ns; freeze: its length, ns (0: to the end of the run); bitflip: the bit.
+    pub arg: u64,
+}
+
+/// Why an injection's text is not valid: the text and what is wrong, with the bound.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{}': {why}", cut(.text))]
+pub struct InjectError {
+    /// The text given.
+    pub text: String,
+    /// What is wrong.
+    pub why: String,
+}
+
+/// A duration such as `5ms`, `200us`, `1s`, `750ns` (a number and a unit), ns.
+fn parse_duration_ns(s: &str) -> Option<u64> {
+    let s = s.trim();
+    let split = s.find(|c: char| c.is_ascii_alphabetic())?;
+    let (num, unit) = s.split_at(split);
+    let v: f64 = num.trim().parse().ok()?;
+    let scale = match unit {
+        "ns" => 1.0,
+        "us" => 1e3,
+        "ms" => 1e6,
+        "s" => 1e9,
+        _ => return None,
+    };
+    let ns = v * scale;
+    (0.0..1.8e19).contains(&ns).then(|| ns.round() as u64)
+}
+
+fn duration_text(ns: u64) -> String {
+    if ns.is_multiple_of(1_000_000) {
+        format!("{}ms", ns / 1_000_000)
+    } else if ns.is_multiple_of(1_000) {
+        format!("{}us", ns / 1_000)
+    } else {
+        format!("{ns}ns")
+    }
+}
+
+impl Injection {
+    /// Parses `KIND:NODE@PERIOD[:ARG]` (`stall:control@1000:5ms`, `bitflip:encoder@200:12`).
+    ///
+    /// # Errors
+    /// [`InjectError`] naming the text and the bound: an unknown kind or node, a kind that does not apply
+    /// to the node, a missing or extra ARG, a stall longer than 1 s, a bit past 31.
+    pub fn parse(text: &str) -> Result<Injection, InjectError> {
+        let err = |why: String| InjectError {
+            text: text.to_string(),
+            why,
+        };
+        let (kind_text, rest) = text.split_once(':').ok_or_else(|| {
+            err(format!(
+                "expected KIND:NODE@PERIOD[:ARG], kinds {}",
+                FaultKind::names()
+            ))
+        })?;
+        // the errors echo the text as given, untrimmed
+        let kind = kind_text
+            .trim()
+            .parse::<FaultKind>()
+            .map_err(|_| err(UnknownKind(kind_text.into()).to_string()))?;
+        let (node_text, rest) = rest
+            .split_once('@')
+            .ok_or_else(|| err("expected NODE@PERIOD after the kind".into()))?;
+        let node = node_text
+            .trim()
+            .parse::<NodeId>()
+            .map_err(|_| err(UnknownNode(node_text.into()).to_string()))?;
+        if !kind.nodes().contains(&node) {
+            let names: Vec<_> = kind.nodes().iter().map(|n| n.name()).collect();
+            return Err(err(format!(
+                "{kind} does not apply to {node}: only to {} ({})",
+                names.join(", "),
+                kind.why_nodes()
+            )));
+        }
+        let (period_text, arg_text) = match rest.split_once(':') {
+            Some((p, a)) => (p, Some(a)),
+            None => (rest, None),
+        };
+        let period: u64 = period_text.trim().parse().map_err(|_| {
+            err(format!(
+                "period '{}' is not a whole number of periods (0, 1, 2 ...)",
+                cut(period_text)
+            ))
+        })?;
+        // The length of a stall or a freeze: a duration within (0, max_ns], `range` written out.
+        let length = |what: &str, a: &str, max_ns: u64, range: &str| {
+            let ns = parse_duration_ns(a).ok_or_else(|| {
+                err(format!(
+                    "{what} length '{}' is not a duration such as 5ms, 200us, 1s",
+                    cut(a)
+                ))
+            })?;
+            if ns == 0 || ns > max_ns {
+                return Err(err(format!(
+                    "{what} length {} is out of range: it must be within {range}",
+                    cut(a)
+                )));
+            }
+            Ok(ns)
+        };
+        let arg =
+            match (kind, arg_text) {
+                (FaultKind::Stall, None) => {
+                    return Err(err(
+                        "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into(),
+                    ))
+                }
+                (FaultKind::Stall, Some(a)) => length("stall", a, MAX_STALL_NS, "(0, 1s]")?,
+                (FaultKind::Freeze, None) => 0,
+                (FaultKind::Freeze, Some(a)) => length(
+                    "freeze",
+                    a,
+                    MAX_FREEZE_NS,
+                    "(0, 3600s] (leave it out: to the end)",
+                )?,
+                (FaultKind::Bitflip, None) => return Err(err(
+                    "bitflip needs the bit: bitflip:encoder@PERIOD:BIT, BIT < the counter's width"
+                        .into(),
+                )),
+                (FaultKind::Bitflip, Some(a)) => {
+                    let bit: u64 = a
+                        .trim()
+                        .parse()
+                        .map_err(|_| err(format!("bit '{}' is not a whole number", cut(a))))?;
+                    if bit >= 32 {
+                        return Err(err(format!(
+                        "bit {bit} is out of range: it must be < 32 (and below the counter's width)"
+                    )));
+                    }
+                    bit
+                }
+                (_, Some(a)) => {
+                    return Err(err(format!("{kind} takes no argument, got ':{}'", cut(a))));
+                }
+                (_, None) => 0,
+            };
+        Ok(Injection {
+            period,
+            kind,
+            node,
+            arg,
+        })
+    }
+
+    /// Checks the injections of a run against it: at most [`MAX_INJECTIONS`], each period below `cycles`,
+    /// each bit below the counter's width, no two on the same node, period and kind.
+    ///
+    /// # Errors
+    /// A message naming the injection and the bound.
+    pub fn check_all(list: &[Injection], cycles: u64, width_bits: u32) -> Result<(), String> {
+        if list.len() > MAX_INJECTIONS {
+            return Err(format!(
+                "{} injections: at most {MAX_INJECTIONS} per run",
+                list.len()
+            ));
+        }
+        for (i, inj) in list.iter().enumerate() {
+            if inj.period >= cycles {
+                return Err(format!(
+                    "'{inj}': period {} is out of range: it must be < {cycles} (the run's periods)",
+                    inj.period
+                ));
+            }
+            if inj.kind == FaultKind::Bitflip && inj.arg >= u64::from(width_bits) {
+                return Err(format!(
+                    "'{inj}': bit {} is out of range: it must be < {width_bits} (the counter's width, encoder.width_bits)",
+                    inj.arg
+                ));
+            }
+            if list[..i]
+                .iter()
+                .any(|o| o.node == inj.node && o.period == inj.period && o.kind == inj.kind)
+            {
+                return Err(format!("'{inj}' is given twice"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl std::str::FromStr for Injection {
+    type Err = InjectError;
+    /// [`Injection::parse`].
+    fn from_str(s: &str) -> Result<Injection, InjectError> {
+        Injection::parse(s)
+    }
+}
+
+impl TryFrom<String> for Injection {
+    type Error = InjectError;
+    fn try_from(s: String) -> Result<Injection, InjectError> {
+        Injection::parse(&s)
+    }
+}
+
+impl From<Injection> for String {
+    /// Its canonical text.
+    fn from(i: Injection) -> String {
+        i.to_string()
+    }
+}
+
+impl fmt::Display for Injection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}@{}", self.kind, self.node, self.period)?;
+        match self.kind {
+            FaultKind::Stall => write!(f, ":{}", duration_text(self.arg)),
+            FaultKind::Freeze if self.arg > 0 => write!(f, ":{}", duration_text(self.arg)),
+            FaultKind::Bitflip => write!(f, ":{}", self.arg),
+            _ => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Injection;
+
+    /// A scenario writes its injections as their canonical text (a record's header, `--record`): each
+    /// reads back to the same injection.
+    #[test]
+    fn the_canonical_text_reads_back_to_the_same_injection() {
+        for text in [
+            "stall:control@2000:5ms",
+            "stall:plant@0:1500us",
+            "stall:dac@3:0.25s",
+            "panic:encoder@7",
+            "nan:control@1",
+            "drop:plant@10",
+            "duplicate:dac@11",
+            "freeze:encoder@5",
+            "freeze:encoder@5:3600s",
+            "freeze:encoder@5:750ns",
+            "bitflip:encoder@200:12",
+            " stall : control @ 9 : 1s",
+        ] {
+            let i: Injection = text.parse().unwrap();
+            let back: Injection = i.to_string().parse().unwrap();
+            assert_eq!(back, i, "{text} -> {i}");
+        }
+        assert!("stall:control@1".parse::<Injection>().is_err());
+    }
+}
