@@ -23,8 +23,10 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{inverse3, sin_cos, Jacobian, KinError, Kinematics, L4};
+use super::kinematics::{inverse3, Jacobian, KinError, Kinematics};
+use super::lanes::L4;
 use super::params::DeltaParams;
+use super::trig::sin_cos;
 
 /// The two configurations of section V. Named `sole-arm` and `whole-robot` (alias `whole`) in files, on the
 /// command line and in reports ([`Configuration::key`], [`std::str::FromStr`], serde as that text).

@@ -3,7 +3,9 @@
 //! 10 000 counts/rev encoder.
 //!
 //! * [`params`]: the parameter set (`data/delta-lirmm.toml`, embedded; user files override).
-//! * [`kinematics`]: closed-form inverse kinematics, forward kinematics, Jacobian, velocity-product term.
+//! * [`kinematics`]: closed-form inverse kinematics, forward kinematics, Jacobian, velocity-product term;
+//!   [`closure_lanes`]: the loop closure of the three chains in lanes; [`lanes`]: the lanes ([`lanes::L4`]);
+//!   [`trig`]: sine and cosine.
 //! * [`dynamics`]: the reduced rigid-body model `B(q) q'' + n(q, q') = tau` (eq. 1), sole arm or whole robot.
 //! * [`plant`]: [`DeltaPlant`], the sampled plant: D/A codes or volts in, encoder counts out, RK4 between.
 //! * [`interval`]: a sampling interval and a D/A latch inside it.
@@ -11,12 +13,15 @@
 //!
 //! See `docs/delta-robot.md` for the model, its units and how to check it against another simulator.
 
+pub mod closure_lanes;
 pub mod dynamics;
 pub mod interval;
 pub mod kinematics;
+pub mod lanes;
 pub mod params;
 pub mod plant;
 pub mod schedule;
+pub mod trig;
 
 pub use dynamics::{Configuration, Model, UnknownConfiguration};
 pub use interval::{Interval, Latch};

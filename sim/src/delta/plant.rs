@@ -7,8 +7,10 @@ use nalgebra::Vector3;
 
 use super::dynamics::{Accel, Configuration, Model, StagePositions};
 use super::interval::{Interval, Latch};
-use super::kinematics::{sin_cos, sin_cos_near_lanes, KinError, L4};
+use super::kinematics::KinError;
+use super::lanes::L4;
 use super::params::{DeltaParams, DerivedDrive, ParamError};
+use super::trig::{sin_cos, sin_cos_near_lanes};
 use crate::dac::{Dac, DacError};
 use crate::encoder::{Encoder, EncoderError};
 use crate::friction::{SlipState, Stiction};

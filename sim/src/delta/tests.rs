@@ -488,7 +488,7 @@ fn the_3x3_forward_dynamics_equals_the_reference_with_any_joints_held() {
 
 #[test]
 fn the_inlined_sin_cos_is_within_an_ulp_or_two_of_the_standard_library() {
-    use super::kinematics::sin_cos;
+    use super::trig::sin_cos;
     let mut worst: f64 = 0.0;
     let mut k = 0u64;
     // Dense over the joint range and its neighbourhood, then sparse out to 1e5, then the edge cases.
@@ -530,7 +530,7 @@ fn the_inlined_sin_cos_is_within_an_ulp_or_two_of_the_standard_library() {
 
 #[test]
 fn the_angle_sum_from_a_nearby_angle_is_within_two_ulps_of_the_standard_library() {
-    use super::kinematics::{sin_cos, sin_cos_near, NEAR_SPAN_RAD};
+    use super::trig::{sin_cos, sin_cos_near, NEAR_SPAN_RAD};
     let mut worst: f64 = 0.0;
     let mut k = 0u64;
     for b in -3000..=3000 {
@@ -562,7 +562,8 @@ fn the_angle_sum_from_a_nearby_angle_is_within_two_ulps_of_the_standard_library(
 /// and selections put each chain where the 3x3 code expects it.
 #[test]
 fn the_angle_sum_in_lanes_is_the_per_chain_one_bit_for_bit() {
-    use super::kinematics::{sin_cos, sin_cos_near, sin_cos_near_lanes, L4, NEAR_SPAN_RAD};
+    use super::lanes::L4;
+    use super::trig::{sin_cos, sin_cos_near, sin_cos_near_lanes, NEAR_SPAN_RAD};
     let bits = |sc: (f64, f64)| (sc.0.to_bits(), sc.1.to_bits());
     let mut k = 0;
     for b in -300..=300 {
