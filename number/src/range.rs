@@ -82,22 +82,43 @@ impl Bound {
     /// Whether `v` lies in the range (a NaN lies in none; an infinity only in a range open above, none
     /// here).
     pub fn holds(&self, v: Number) -> bool {
-        let real = |b: &Number| match *b {
-            Number::Real(b) => b,
+        use std::cmp::Ordering::{Equal, Greater, Less};
+        let finite = !matches!(v, Number::Real(x) if !x.is_finite());
+        let at_least = |b: &Number| matches!(v.compare(b), Some(Greater | Equal));
+        let above = |b: &Number| matches!(v.compare(b), Some(Greater));
+        let at_most = |b: &Number| matches!(v.compare(b), Some(Less | Equal));
+        let below = |b: &Number| matches!(v.compare(b), Some(Less));
+        finite
+            && match self {
+                Bound::Within(lo, hi) => at_least(lo) && at_most(hi),
+                Bound::AboveUpTo(lo, hi) => above(lo) && at_most(hi),
+                Bound::AtLeast(lo) => at_least(lo),
+                Bound::Above(lo) => above(lo),
+                Bound::Below(hi) => below(hi),
+                Bound::AtMost(hi) => at_most(hi),
+                Bound::FinitePositive => above(&Number::Whole(0)),
+            }
+    }
+}
+
+impl Number {
+    /// The order of two numbers: exact between whole numbers, as f64 when either is real (`None` for a
+    /// NaN).
+    fn compare(&self, other: &Number) -> Option<std::cmp::Ordering> {
+        let whole = |n: &Number| match *n {
+            Number::Real(_) => None,
+            Number::Whole(n) => Some(i128::from(n)),
+            Number::Signed(n) => Some(i128::from(n)),
+        };
+        let real = |n: &Number| match *n {
+            Number::Real(x) => x,
             Number::Whole(n) => n as f64,
             Number::Signed(n) => n as f64,
         };
-        let x = real(&v);
-        x.is_finite()
-            && match self {
-                Bound::Within(lo, hi) => real(lo) <= x && x <= real(hi),
-                Bound::AboveUpTo(lo, hi) => real(lo) < x && x <= real(hi),
-                Bound::AtLeast(lo) => real(lo) <= x,
-                Bound::Above(lo) => real(lo) < x,
-                Bound::Below(hi) => x < real(hi),
-                Bound::AtMost(hi) => x <= real(hi),
-                Bound::FinitePositive => x > 0.0,
-            }
+        match (whole(self), whole(other)) {
+            (Some(a), Some(b)) => Some(a.cmp(&b)),
+            _ => real(self).partial_cmp(&real(other)),
+        }
     }
 }
 
@@ -233,5 +254,10 @@ mod tests {
         assert!(Bound::Below(32.into()).holds(31u32.into()));
         assert!(!Bound::Below(32.into()).holds(32u32.into()));
         assert!(OutOfRange::test("x ", 5u64, "", Bound::AtMost(4.into()), "").is_err());
+        // whole numbers compare exactly, past 2^53 too
+        let big = Bound::AtMost(Number::Whole((1 << 60) + 1));
+        assert!(big.holds(Number::Whole((1 << 60) + 1)));
+        assert!(!big.holds(Number::Whole((1 << 60) + 2)));
+        assert!(Bound::Above(Number::Signed(-1)).holds(0u32.into()));
     }
 }

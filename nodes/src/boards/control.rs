@@ -2,32 +2,20 @@
 
 use crate::messages::{Commands, JointStates, JOINTS};
 use crate::node::{Node, Tick};
-use crate::number::short;
 use crate::regulator::JointController;
 use crate::signals::JointMeasurement;
 use crate::trajectory::QuinticCycle;
+use deltaloop_number::{Bound, OutOfRange};
 
 /// Errors in the control board's configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControlBoardError {
-    /// Counts per revolution must be at least 1.
-    #[error("counts per revolution {counts_per_rev} is out of range: it must be >= 1")]
-    CountsPerRev {
-        /// The value given.
-        counts_per_rev: u32,
-    },
-    /// A following-error or counter-jump limit out of its bounds.
-    #[error("{key} = {} is out of range: it must be within [{}, {}]", short(*value), short(*min), short(*max))]
-    Limit {
-        /// The limit's name (its scenario key).
-        key: &'static str,
-        /// The value given.
-        value: f64,
-        /// The least value allowed.
-        min: f64,
-        /// The largest value allowed.
-        max: f64,
-    },
+    /// Counts per revolution must be at least 1 (`counts per revolution 0 is out of range: ...`).
+    #[error(transparent)]
+    CountsPerRev(OutOfRange),
+    /// A following-error or counter-jump limit out of its bounds, named by its scenario key.
+    #[error(transparent)]
+    Limit(OutOfRange),
 }
 
 /// The trip limits of the control board, per joint (the same for every joint), in encoder counts.
@@ -89,12 +77,11 @@ impl TripLimits {
     pub fn check(&self) -> Result<(), ControlBoardError> {
         let bad = |key, value: f64, min: f64, max: f64| {
             if value.is_nan() || value < min || value > max {
-                Err(ControlBoardError::Limit {
+                Err(ControlBoardError::Limit(OutOfRange::key(
                     key,
                     value,
-                    min,
-                    max,
-                })
+                    Bound::Within(min.into(), max.into()),
+                )))
             } else {
                 Ok(())
             }
@@ -239,9 +226,14 @@ impl ControlBoard {
         joints: [JointSetup; JOINTS],
         counts_per_rev: u32,
     ) -> Result<Self, ControlBoardError> {
-        if counts_per_rev == 0 {
-            return Err(ControlBoardError::CountsPerRev { counts_per_rev });
-        }
+        OutOfRange::test(
+            "counts per revolution ",
+            counts_per_rev,
+            "",
+            Bound::AtLeast(1u32.into()),
+            "",
+        )
+        .map_err(ControlBoardError::CountsPerRev)?;
         Ok(Self {
             joints,
             counts_per_rad: f64::from(counts_per_rev) / std::f64::consts::TAU,

@@ -2,29 +2,20 @@
 
 use crate::messages::{Commands, DacCodes, JOINTS};
 use crate::node::{Node, Tick};
-use crate::number::short;
+use deltaloop_number::{Bound, OutOfRange};
 
 /// Errors in the D/A board's configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DacBoardError {
-    /// Resolution outside 2..=24 bits.
-    #[error("D/A resolution {bits} bits is out of range: it must be within [2, 24]")]
-    Bits {
-        /// The value given.
-        bits: u32,
-    },
-    /// Range not finite and positive.
-    #[error("D/A range {} V is out of range: it must be finite and > 0", short(*range_v))]
-    Range {
-        /// The value given.
-        range_v: f64,
-    },
-    /// The watchdog needs at least one period.
-    #[error("watchdog of {periods} periods is out of range: it must be >= 1")]
-    Watchdog {
-        /// The value given.
-        periods: u32,
-    },
+    /// Resolution outside 2..=24 bits (`D/A resolution 30 bits is out of range: ...`).
+    #[error(transparent)]
+    Bits(OutOfRange),
+    /// Range not finite and positive (`D/A range 0 V is out of range: ...`).
+    #[error(transparent)]
+    Range(OutOfRange),
+    /// The watchdog needs at least one period (`watchdog of 0 periods is out of range: ...`).
+    #[error(transparent)]
+    Watchdog(OutOfRange),
 }
 
 /// What the D/A board counted over a run.
@@ -69,17 +60,24 @@ impl DacBoard {
     /// # Errors
     /// [`DacBoardError`] naming the bad value.
     pub fn new(bits: u32, range_v: f64, watchdog_periods: u32) -> Result<Self, DacBoardError> {
-        if !(2..=24).contains(&bits) {
-            return Err(DacBoardError::Bits { bits });
-        }
-        if !(range_v.is_finite() && range_v > 0.0) {
-            return Err(DacBoardError::Range { range_v });
-        }
-        if watchdog_periods == 0 {
-            return Err(DacBoardError::Watchdog {
-                periods: watchdog_periods,
-            });
-        }
+        OutOfRange::test(
+            "D/A resolution ",
+            bits,
+            " bits",
+            Bound::Within(2u32.into(), 24u32.into()),
+            "",
+        )
+        .map_err(DacBoardError::Bits)?;
+        OutOfRange::test("D/A range ", range_v, " V", Bound::FinitePositive, "")
+            .map_err(DacBoardError::Range)?;
+        OutOfRange::test(
+            "watchdog of ",
+            watchdog_periods,
+            " periods",
+            Bound::AtLeast(1u32.into()),
+            "",
+        )
+        .map_err(DacBoardError::Watchdog)?;
         let half = 1i32 << (bits - 1);
         Ok(Self {
             codes_per_volt: f64::from(half) / range_v,

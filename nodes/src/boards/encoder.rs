@@ -4,22 +4,17 @@
 use crate::messages::{CountsSample, JointStates, JOINTS};
 use crate::node::{Node, Tick};
 use crate::svf::{Svf, SvfDiscretization, SvfError};
+use deltaloop_number::{Bound, OutOfRange};
 
 /// Errors in the encoder board's configuration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EncoderBoardError {
-    /// The counter width is outside 8..=32 bits.
-    #[error("encoder counter width {width_bits} bits is out of range: it must be within [8, 32]")]
-    Width {
-        /// The width given.
-        width_bits: u32,
-    },
-    /// Counts per revolution must be at least 1.
-    #[error("encoder counts per revolution {counts_per_rev} is out of range: it must be >= 1")]
-    CountsPerRev {
-        /// The value given.
-        counts_per_rev: u32,
-    },
+    /// The counter width is outside 8..=32 bits (`encoder counter width 40 bits is out of range: ...`).
+    #[error(transparent)]
+    Width(OutOfRange),
+    /// Counts per revolution must be at least 1 (`encoder counts per revolution 0 is out of range: ...`).
+    #[error(transparent)]
+    CountsPerRev(OutOfRange),
     /// The state-variable filter cannot be built. (Its error is shown in this one's message, so it is not
     /// also given as the source: an error chain would print it twice.)
     #[error("state-variable filter: {0}")]
@@ -75,12 +70,22 @@ impl EncoderBoard {
         ts_s: f64,
         method: SvfDiscretization,
     ) -> Result<Self, EncoderBoardError> {
-        if !(8..=32).contains(&width_bits) {
-            return Err(EncoderBoardError::Width { width_bits });
-        }
-        if counts_per_rev == 0 {
-            return Err(EncoderBoardError::CountsPerRev { counts_per_rev });
-        }
+        OutOfRange::test(
+            "encoder counter width ",
+            width_bits,
+            " bits",
+            Bound::Within(8u32.into(), 32u32.into()),
+            "",
+        )
+        .map_err(EncoderBoardError::Width)?;
+        OutOfRange::test(
+            "encoder counts per revolution ",
+            counts_per_rev,
+            "",
+            Bound::AtLeast(1u32.into()),
+            "",
+        )
+        .map_err(EncoderBoardError::CountsPerRev)?;
         let svf = Svf::new(wn_f_rad_s, zeta_f, ts_s, method)?;
         Ok(Self {
             rad_per_count: std::f64::consts::TAU / f64::from(counts_per_rev),
