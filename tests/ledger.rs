@@ -104,7 +104,7 @@ fn a_frame_lost_on_purpose_is_not_in_flight_and_breaks_the_identity_unless_lost_
         ("dac", "dac->plant"),
     ] {
         let mut s = common::scenario(Mode::Lockstep, Policy::Pipelined, "io-control", 1_000);
-        s.faults.inject = vec![format!("drop:{node}@500")];
+        s.faults.inject = vec![format!("drop:{node}@500").parse().unwrap()];
         let r = common::run(&s, false);
         let c = &r.link_counters[link];
         assert_eq!(c.lost_by_design, 1, "{link}: {c:?}");
