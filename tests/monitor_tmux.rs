@@ -68,20 +68,7 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
         ],
     )
     .expect("tmux starts a session");
-    let screen = poll(Duration::from_secs(120), || {
-        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
-        // a second redraw has step times of the last second
-        (s.contains("deltaloop monitor")
-            && s.lines()
-                .any(|l| l.contains("control") && !l.contains(" - ")))
-        .then_some(s)
-    });
-    let Some(screen) = screen else {
-        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
-        let _ = tmux(&socket, &["kill-server"]);
-        panic!("the view never showed its figures; the screen:\n{last:?}");
-    };
-    for want in [
+    let wanted = [
         "period ",
         "joint 1",
         "joint 3",
@@ -90,7 +77,23 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
         "plant",
         "misses ",
         "max |error| of the joints",
-    ] {
+    ];
+    // a capture can catch a frame half drawn (a loaded machine writes it in pieces): poll until one whole
+    // frame is on the screen, a second redraw with step times of the last second
+    let screen = poll(Duration::from_secs(120), || {
+        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
+        (s.contains("deltaloop monitor")
+            && s.lines()
+                .any(|l| l.contains("control") && !l.contains(" - "))
+            && wanted.iter().all(|w| s.contains(w)))
+        .then_some(s)
+    });
+    let Some(screen) = screen else {
+        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
+        let _ = tmux(&socket, &["kill-server"]);
+        panic!("the view never showed all of {wanted:?}; the screen:\n{last:?}");
+    };
+    for want in wanted {
         assert!(screen.contains(want), "{want}:\n{screen}");
     }
     tmux(&socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");

@@ -43,12 +43,12 @@ fn backoff(spins: &mut u32) {
 
 const N: u64 = 1_000_000;
 
-fn two_thread_ordering(kind: LinkKind, capacity: usize) {
+fn two_thread_ordering(kind: LinkKind, capacity: usize, n: u64) {
     let (mut tx, mut rx) = link::<Wide>(kind, capacity, "ordering");
     let producer = std::thread::spawn(move || {
         let mut fulls = 0u64;
         let mut spins = 0;
-        for s in 0..N {
+        for s in 0..n {
             let mut payload = Wide::for_seq(s);
             loop {
                 // sample instant = seq, "sent" at 2*seq: deterministic fake times
@@ -72,7 +72,7 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize) {
     });
     let mut expected = 0u64;
     let mut spins = 0;
-    while expected < N {
+    while expected < n {
         match rx.try_recv() {
             Some(f) => {
                 assert_eq!(
@@ -89,11 +89,14 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize) {
         }
     }
     let (tx_stats, fulls) = producer.join().unwrap();
-    assert!(rx.try_recv().is_none(), "{kind}: a frame beyond N appeared");
+    assert!(
+        rx.try_recv().is_none(),
+        "{kind}: a frame beyond the last appeared"
+    );
     assert!(rx.is_abandoned(), "{kind}");
     let r = LinkReport::new(&tx_stats, rx.stats());
-    assert_eq!(r.sent, N, "{kind}");
-    assert_eq!(r.received, N, "{kind}");
+    assert_eq!(r.sent, n, "{kind}");
+    assert_eq!(r.received, n, "{kind}");
     assert_eq!(
         r.full_events, fulls,
         "{kind}: every refused send is counted once"
@@ -103,7 +106,7 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize) {
         (0, 0, 0, 0),
         "{kind}"
     );
-    assert_eq!(r.hop_samples, N, "{kind}");
+    assert_eq!(r.hop_samples, n, "{kind}");
     assert_eq!((r.hop_min_ns, r.hop_max_ns), (7, 7), "{kind}");
     assert_eq!(r.in_flight, 0, "{kind}");
 }
@@ -111,14 +114,17 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize) {
 #[test]
 fn ordering_on_every_link_kind() {
     for kind in LinkKind::ALL {
-        two_thread_ordering(kind, 256);
+        two_thread_ordering(kind, 256, N);
     }
 }
 
 #[test]
 fn ordering_rtrb_capacity_one() {
-    // Every other send can hit a full link: the worst case for hand-back and counting.
-    two_thread_ordering(LinkKind::Rtrb, 1);
+    // Every other send can hit a full link: the worst case for hand-back and counting. Fewer frames than
+    // the others: each one is a hand-over between the two threads, and on a machine whose cores are busy
+    // with other work each hand-over can wait for a time slice (1e6 of them ran for minutes beside two busy
+    // processes); 2e4 still refuse thousands of sends.
+    two_thread_ordering(LinkKind::Rtrb, 1, 20_000);
 }
 
 #[test]

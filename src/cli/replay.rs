@@ -351,12 +351,9 @@ pub fn replay_file(path: &Path, trace: bool) -> Result<Replayed> {
             header.ts_ns
         );
     }
-    // the scenario's own run length, bounded by its check_sizes when a trace is kept
-    let rows = trace.then(|| {
-        usize::try_from(built.spec.cycles)
-            .unwrap_or(usize::MAX)
-            .min(50_000_000)
-    });
+    // the scenario's own run length, bounded by its check_sizes when a trace is kept (and by the
+    // trace's own cap, trace::MAX_ROWS, when it is made)
+    let rows = trace.then(|| usize::try_from(built.spec.cycles).unwrap_or(usize::MAX));
     let scale = crate::export::mcap::Scale {
         counts_per_rad: f64::from(built.nodes.plant.params().encoder.counts_per_rev)
             / std::f64::consts::TAU,

@@ -290,8 +290,9 @@ impl Default for TrajectorySection {
 
 /// The most periods one run may have (about 14 h at 50 us; a soak of 1e8 periods fits ten times).
 pub const MAX_CYCLES: u64 = 1_000_000_000;
-/// The most rows a trace may hold (preallocated before the run: 88 bytes a row).
-pub const MAX_TRACE_ROWS: usize = 5_000_000;
+/// The most rows a trace may hold (preallocated before the run: 88 bytes a row): the trace's own cap,
+/// [`crate::runtime::account::trace::MAX_ROWS`], checked here before the run instead of truncating in it.
+pub const MAX_TRACE_ROWS: usize = crate::runtime::account::trace::MAX_ROWS;
 /// The largest link capacity, frames.
 pub const MAX_LINK_CAPACITY: usize = 65_536;
 /// The largest synthetic load on one node's step, ns (10 ms: two hundred of the main job's periods).
