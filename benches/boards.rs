@@ -5,7 +5,7 @@
 
 use std::hint::black_box;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use deltaloop::scenario::Scenario;
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_nodes::node::{Node, Tick};
@@ -94,4 +94,10 @@ fn boards(c: &mut Criterion) {
 }
 
 criterion_group!(benches, boards);
-criterion_main!(benches);
+
+#[path = "support/host_state.rs"]
+mod host_state;
+
+fn main() {
+    host_state::main_with_host_state(benches);
+}

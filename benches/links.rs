@@ -14,7 +14,7 @@ use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use criterion::{criterion_group, Criterion, Throughput};
 use crossbeam::utils::CachePadded;
 use deltaloop_channels::rtrb::RingBuffer;
 use deltaloop_channels::{link, pingpong_one_way_ns, Frame, LinkKind, Rx, Tx};
@@ -389,4 +389,10 @@ fn tails(_c: &mut Criterion) {
 }
 
 criterion_group!(benches, one_hop, push_pop, tails);
-criterion_main!(benches);
+
+#[path = "support/host_state.rs"]
+mod host_state;
+
+fn main() {
+    host_state::main_with_host_state(benches);
+}

@@ -1,7 +1,7 @@
 //! Per-sample cost of the loop's nodes: one P-P-PI step, one state-variable-filter step (ZOH and, as the
 //! baseline, forward Euler), one quintic sample.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use deltaloop_nodes::design::{design_pppi, DesignSpec, MotorModel};
 use deltaloop_nodes::feedforward::Feedforward;
 use deltaloop_nodes::regulator::{Limits, PppiController};
@@ -68,4 +68,10 @@ fn quintic_sample(c: &mut Criterion) {
 }
 
 criterion_group!(benches, pppi_step, svf_step, quintic_sample);
-criterion_main!(benches);
+
+#[path = "support/host_state.rs"]
+mod host_state;
+
+fn main() {
+    host_state::main_with_host_state(benches);
+}

@@ -15,7 +15,7 @@
 
 use std::hint::black_box;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Interval, Latch, Model};
 use deltaloop_sim::friction::SlipState;
 
@@ -154,4 +154,10 @@ fn bench_steps(
 }
 
 criterion_group!(benches, plant_benches);
-criterion_main!(benches);
+
+#[path = "support/host_state.rs"]
+mod host_state;
+
+fn main() {
+    host_state::main_with_host_state(benches);
+}
