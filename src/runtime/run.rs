@@ -26,6 +26,7 @@ use crate::runtime::host::facts::HostRt;
 use crate::runtime::host::harden::{lock_memory, MemLock};
 use crate::runtime::host::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use crate::runtime::stage::board::BoardStage;
+use crate::runtime::stage::control::ControlStage;
 use crate::runtime::stage::plant::PlantStage;
 use crate::runtime::stage::ring::{padded, Nodes, Stages};
 use crate::runtime::stage::worker::{self, Shared, WorkerOutcome};
@@ -195,12 +196,9 @@ pub fn run_loop_recording(
             states_tx,
             le,
         )),
-        control: padded(BoardStage::new(
-            NodeId::Control,
-            nodes.control,
-            states_rx,
-            cmd_tx,
-            lc,
+        control: padded(ControlStage::new(
+            BoardStage::new(NodeId::Control, nodes.control, states_rx, cmd_tx, lc),
+            trace,
         )),
         dac: padded(BoardStage::new(
             NodeId::Dac,
@@ -209,13 +207,9 @@ pub fn run_loop_recording(
             codes_tx,
             ld,
         )),
-        trace,
     };
-    if let Some([p, e, c, d]) = taps {
-        stages.plant.rec = Some(p);
-        stages.encoder.rec = Some(e);
-        stages.control.rec = Some(c);
-        stages.dac.rec = Some(d);
+    if let Some(taps) = taps {
+        stages.tap(taps);
     }
     // Real time releases, stamps and sleeps on the process's timebase; lockstep only times its steps, on
     // the timebase already chosen or on `Instant` (a lockstep run does not pay for the TSC's check).
@@ -335,11 +329,6 @@ struct Ended {
     stopped_ns: u64,
 }
 
-/// Takes every frame left in `rx` after the run and returns how many there were: the frames in flight.
-fn drain<T: Copy + Send + 'static>(rx: &mut deltaloop_channels::Rx<T>) -> u64 {
-    std::iter::from_fn(|| rx.try_recv()).count() as u64
-}
-
 /// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
 fn locked_kb() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -454,47 +443,33 @@ fn collect(
         stale.insert(id.name(), c.stale);
         skipped.insert(id.name(), c.skipped_samples);
     }
-    let Stages {
-        mut plant,
-        encoder: mut enc,
-        control: mut ctl,
-        mut dac,
-        trace,
-    } = stages;
-    // Each link's report as the run left it, then what is still in it, counted by draining it (every
-    // worker has ended: nothing sends or receives any more), and what its receiver lost by design.
-    let reports = [
-        LinkReport::new(&plant.tx.stats(), enc.rx.stats()),
-        LinkReport::new(&enc.tx.stats(), ctl.rx.stats()),
-        LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
-        LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
-    ];
+    // Each link's report as the run left it (link `i` runs from stage `i` to the next one in the ring),
+    // then what is still in it, counted by draining it (every worker has ended: nothing sends or receives
+    // any more), and what its receiver lost by design.
+    let mut stages = stages;
+    let mut ring = stages.ring();
+    let reports: [LinkReport; 4] = std::array::from_fn(|i| {
+        LinkReport::new(&ring[i].output_stats(), ring[(i + 1) % 4].input_stats())
+    });
     // the hop histograms as the link reports above read them, before the drain below receives what is
     // left in flight
-    for (r, rx) in reports.iter().zip([
-        enc.rx.stats(),
-        ctl.rx.stats(),
-        dac.rx.stats(),
-        plant.rx.stats(),
-    ]) {
+    for (i, r) in reports.iter().enumerate() {
         histograms.push((
             format!("link_{}", r.name.replace("->", "_")),
-            rx.hop_ns.clone(),
+            ring[(i + 1) % 4].input_stats().hop_ns.clone(),
         ));
     }
+    let in_flight: [u64; 4] = std::array::from_fn(|i| ring[(i + 1) % 4].drain_input());
+    let lost_by_design: [u64; 4] = std::array::from_fn(|i| ring[(i + 1) % 4].counters().dropped);
+    let trace = stages.control.trace.take();
+    let Stages {
+        plant,
+        encoder: enc,
+        control,
+        dac,
+    } = &stages;
+    let ctl = &control.board;
     histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
-    let in_flight = [
-        drain(&mut enc.rx),
-        drain(&mut ctl.rx),
-        drain(&mut dac.rx),
-        drain(&mut plant.rx),
-    ];
-    let lost_by_design = [
-        enc.counters.dropped,
-        ctl.counters.dropped,
-        dac.counters.dropped,
-        plant.counters.dropped,
-    ];
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
@@ -539,12 +514,7 @@ fn collect(
     let trip = ctl.node.trip();
     let injected = Observed {
         list: &spec.faults,
-        stages: [
-            plant.faults.as_deref(),
-            enc.faults.as_deref(),
-            ctl.faults.as_deref(),
-            dac.faults.as_deref(),
-        ],
+        stages: stages.ring_ref().map(|s| s.faults()),
         depth: NodeId::ALL.map(|n| timing.depth(n)),
         ts_ns: spec.ts_ns,
         lockstep: spec.mode == Mode::Lockstep,

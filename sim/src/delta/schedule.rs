@@ -32,19 +32,23 @@ pub struct Watched {
 }
 
 /// The latches of an interval integrated at once (lockstep) behind the drive's watchdog (none: the
-/// amplifier holds its input for ever): `latch`, the value latched in it if one came, then the watchdog's
-/// zero volts where it expires inside the interval (one timeout after the last value it was fed; never
-/// while values come every period and the timeout is longer than a period), tripping it. Returns the
-/// latches in order, for [`DeltaPlant::advance_with_latches`], and how many there are.
+/// amplifier holds its input for ever): `latch`, the value latched in it if one came (it feeds the
+/// watchdog at its instant), then the watchdog's zero volts where it expires inside the interval (one
+/// timeout after the last value it was fed; never while values come every period and the timeout is
+/// longer than a period), tripping it. Returns the latches in order, for
+/// [`DeltaPlant::advance_with_latches`], and how many there are.
 pub fn watched_latches(
     interval: Interval,
     latch: Option<Latch>,
-    watchdog: Option<&mut DriveWatchdog>,
+    mut watchdog: Option<&mut DriveWatchdog>,
 ) -> ([Latch; 2], usize) {
     let end = interval.end_ns();
     let mut latches = [Latch::default(); 2];
     let mut n = 0;
     if let Some(l) = latch {
+        if let Some(w) = watchdog.as_deref_mut() {
+            w.fed(l.at_ns);
+        }
         latches[n] = l;
         n += 1;
     }
@@ -170,5 +174,18 @@ impl IntegrateAhead {
             plant.advance_within(&self.interval, self.base_ns, self.interval.end_ns());
             self.integrated = true;
         }
+    }
+
+    /// [`IntegrateAhead::finish`] behind the drive's watchdog (none: the amplifier holds its input for
+    /// ever): where the watchdog expires inside what is left of the interval, its zero volts are latched
+    /// there first, tripping it. Returns the instant of that zero when it did.
+    pub fn finish_watched(
+        &mut self,
+        plant: &mut DeltaPlant,
+        watchdog: Option<&mut DriveWatchdog>,
+    ) -> Option<u64> {
+        let tripped_ns = watchdog.and_then(|w| self.trip_watchdog(plant, w, u64::MAX));
+        self.finish(plant);
+        tripped_ns
     }
 }

@@ -1282,3 +1282,84 @@ fn the_trajectory_is_the_same_bits_on_every_instruction_set() {
     let hash = fnv1a(words);
     assert_eq!(hash, 0x687e_8bb6_5074_0dbd, "trajectory hash {hash:#018x}");
 }
+
+/// The drive's watchdog composed with integrate-ahead (what the runtime's real-time plant stage does with
+/// each D/A value and at each interval's end): the value feeds the watchdog, the watchdog's zero volts
+/// are latched one timeout later inside the interval when nothing new came, and the result is the
+/// straight schedule with both latches, bit for bit.
+#[test]
+fn integrate_ahead_behind_the_drive_watchdog_is_the_straight_schedule_with_its_zero() {
+    use crate::drive_watchdog::DriveWatchdog;
+    let iv = Interval::one(0, 10_000_000);
+    let timeout_ns = 3_500_000;
+    let value = Latch {
+        at_ns: 1_000_000,
+        codes: [400, -300, 200],
+    };
+    let base = moving_plant(4);
+    let mut ahead = base.clone();
+    let mut w = DriveWatchdog::new(timeout_ns).unwrap();
+    let mut run = IntegrateAhead::begin(&ahead, iv);
+    let done = run.latch_watched(&mut ahead, Some(&mut w), value);
+    assert_eq!((done.tripped_ns, done.latched_ns), (None, Some(1_000_000)));
+    assert!(w.enabled(), "the value fed the watchdog");
+    assert_eq!(
+        run.finish_watched(&mut ahead, Some(&mut w)),
+        Some(4_500_000),
+        "one timeout after the value"
+    );
+    assert_eq!((w.trips(), w.enabled()), (1, false));
+    let mut straight = base.clone();
+    let zero = Latch {
+        at_ns: 4_500_000,
+        codes: [0; 3],
+    };
+    assert_eq!(straight.advance_with_latches(iv, &[value, zero]), 2);
+    assert_eq!(bits(&ahead), bits(&straight));
+    assert_eq!(ahead.command_volts(), [0.0; 3]);
+    // No watchdog: the value is held to the end.
+    let mut held = base.clone();
+    let mut run = IntegrateAhead::begin(&held, iv);
+    run.latch_watched(&mut held, None, value);
+    assert_eq!(run.finish_watched(&mut held, None), None);
+    let mut straight = base.clone();
+    straight.advance_with_latches(iv, &[value]);
+    assert_eq!(bits(&held), bits(&straight));
+}
+
+/// Lockstep's composition: a value latched at the interval's start feeds the watchdog, whose zero comes
+/// one timeout later when that falls inside the interval, and never while values come every period
+/// within the timeout; an interval with no value after a trip has nothing more to latch.
+#[test]
+fn lockstep_latches_behind_the_drive_watchdog_feed_it_and_trip_it_inside_the_interval() {
+    use super::schedule::watched_latches;
+    use crate::drive_watchdog::DriveWatchdog;
+    let ts_ns = 1_000_000;
+    let value = |k: u64| Latch {
+        at_ns: k * ts_ns,
+        codes: [100, 200, 300],
+    };
+    // a timeout of 1.5 periods: values every period never trip it
+    let mut w = DriveWatchdog::new(1_500_000).unwrap();
+    for k in 0..5 {
+        let (l, n) = watched_latches(
+            Interval::one(k * ts_ns, ts_ns),
+            Some(value(k)),
+            Some(&mut w),
+        );
+        assert_eq!((n, l[0]), (1, value(k)), "period {k}");
+    }
+    // no value in period 5: the zero at 4 ms + 1.5 ms, inside it
+    let (l, n) = watched_latches(Interval::one(5 * ts_ns, ts_ns), None, Some(&mut w));
+    assert_eq!((n, l[0].at_ns, l[0].codes), (1, 5_500_000, [0; 3]));
+    assert_eq!(w.trips(), 1);
+    let (_, n) = watched_latches(Interval::one(6 * ts_ns, ts_ns), None, Some(&mut w));
+    assert_eq!(n, 0, "tripped already");
+    // a timeout shorter than the period: the value, then its zero in the same interval
+    let mut w = DriveWatchdog::new(400_000).unwrap();
+    let (l, n) = watched_latches(Interval::one(0, ts_ns), Some(value(0)), Some(&mut w));
+    assert_eq!((n, l[1].at_ns, l[1].codes), (2, 400_000, [0; 3]));
+    // no watchdog: the value alone
+    let (_, n) = watched_latches(Interval::one(0, ts_ns), Some(value(0)), None);
+    assert_eq!(n, 1);
+}

@@ -1,12 +1,13 @@
 //! A board stage: one board (encoder, control or D/A) with its links, metrics and lifecycle, and what one
 //! period of it does in each time mode and policy (the rules are in [`crate::runtime::time::timing`]).
 
-use deltaloop_channels::{Frame, RecvError, Rx, Tx};
+use deltaloop_channels::{Frame, RecvError, Rx, RxStats, Tx, TxStats};
 use deltaloop_nodes::node::{Node, Tick};
 
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::faults::inject::{Alarms, Message, StageFaults, NOTICE_NS};
 use crate::runtime::placement::NodeId;
+use crate::runtime::stage::contract::Stage;
 use crate::runtime::stage::shared::{
     act_due, screen, send_counted, spin_recv_lockstep, Abort, Screened, StageCounters, StageStop,
 };
@@ -346,6 +347,81 @@ where
             self.counters.stale += 1;
         }
         self.node.stop(&mut self.out).then_some(self.out)
+    }
+}
+
+impl<N: Node + Alarms + Send> Stage for BoardStage<N>
+where
+    N::In: Send + Message + 'static,
+    N::Out: Send + Message + 'static,
+{
+    #[inline]
+    fn id(&self) -> NodeId {
+        self.id
+    }
+
+    #[inline]
+    fn period(&mut self, k: u64, t: &Timing, _begin_ns: u64) -> Result<(), StageStop> {
+        BoardStage::period(self, k, t).map(drop)
+    }
+
+    #[inline]
+    fn last_compute_ns(&self) -> u64 {
+        self.last_compute_ns
+    }
+
+    #[inline]
+    fn last_start_ns(&self) -> Option<u64> {
+        self.last_start_ns
+    }
+
+    #[inline]
+    fn data_period(&self, k: u64) -> u64 {
+        BoardStage::data_period(self, k)
+    }
+
+    #[inline]
+    fn counters(&self) -> StageCounters {
+        self.counters
+    }
+
+    #[inline]
+    fn full_sends(&self) -> u64 {
+        self.counters.full
+    }
+
+    fn compute(&self) -> &LatencyHist {
+        &self.compute
+    }
+
+    fn arm(&mut self, abort: &Abort, faults: Option<Box<StageFaults>>) {
+        self.abort = abort.clone();
+        self.faults = faults;
+    }
+
+    fn faults(&self) -> Option<&StageFaults> {
+        self.faults.as_deref()
+    }
+
+    #[inline]
+    fn released(&self, policy: Policy) -> bool {
+        policy == Policy::Pipelined
+    }
+
+    fn set_tap(&mut self, tap: Tap) {
+        self.rec = Some(tap);
+    }
+
+    fn output_stats(&self) -> TxStats {
+        self.tx.stats()
+    }
+
+    fn input_stats(&self) -> &RxStats {
+        self.rx.stats()
+    }
+
+    fn drain_input(&mut self) -> u64 {
+        std::iter::from_fn(|| self.rx.try_recv()).count() as u64
     }
 }
 

@@ -2,13 +2,17 @@
 //! the ring of the four owned by node and lent to the workers, and a worker's loop.
 //!
 //! - [`shared`]: counters, stop reasons, the abort flag, the lockstep wait (a leaf the others use);
+//! - [`contract`]: the [`Stage`](contract::Stage) trait, what the runtime asks of every stage (a leaf);
 //! - [`board`]: a board with its links, metrics and lifecycle;
+//! - [`control`]: the control board's stage, with its trace and live figures;
 //! - [`plant`]: the simulated robot with its links;
-//! - [`ring`]: the four stages of a run and their lending to workers;
+//! - [`ring`]: the four stages of a run as data, in data-flow order, and their lending to workers;
 //! - [`tap`]: each stage's ring of the decisions real time made, for the recorder;
 //! - [`worker`]: one pinned thread stepping its stages period after period.
 
 pub mod board;
+pub mod contract;
+pub mod control;
 pub mod plant;
 pub mod ring;
 pub mod shared;

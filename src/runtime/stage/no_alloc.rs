@@ -1,7 +1,8 @@
 //! No allocation in a stage's period: a counting global allocator (per thread, `counting_alloc`) asserts
 //! that the plant's step and each board stage's period allocate nothing once the stages are built, in
 //! lockstep and in real time (chained: every stage on this one thread, in data-flow order, as the
-//! sequential placement steps them), with the drive's watchdog and the control stage's trace on.
+//! sequential placement steps them, through the ring of [`Stages::ring`] as a worker does), with the
+//! drive's watchdog and the control stage's trace on.
 
 use deltaloop_channels::{link, LinkKind};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
@@ -18,8 +19,9 @@ use super::counting_alloc::allocs;
 use crate::runtime::account::trace::Trace;
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::board::BoardStage;
+use crate::runtime::stage::control::ControlStage;
 use crate::runtime::stage::plant::PlantStage;
-use crate::runtime::stage::ring::Stage;
+use crate::runtime::stage::ring::{padded, Stages};
 use crate::runtime::time::clock::Clock;
 use crate::runtime::time::timing::Timing;
 use crate::runtime::time::wait::Wait;
@@ -62,7 +64,7 @@ fn allocations_in(mode: Mode) -> u64 {
     let (cmd_tx, cmd_rx) = link(LinkKind::Rtrb, cap, "control->dac");
     let (codes_tx, codes_rx) = link(LinkKind::Rtrb, cap, "dac->plant");
     let plant = DeltaPlant::new(&DeltaParams::lirmm(), Configuration::WholeRobot, 4).unwrap();
-    let mut plant = PlantStage::new(plant, codes_rx, counts_tx, 0)
+    let plant = PlantStage::new(plant, codes_rx, counts_tx, 0)
         .with_sample_log(PERIODS)
         .with_drive_watchdog(DriveWatchdog::new(3 * TS_NS).unwrap());
     let encoder = EncoderBoard::new(
@@ -74,16 +76,16 @@ fn allocations_in(mode: Mode) -> u64 {
         SvfDiscretization::Zoh,
     )
     .unwrap();
-    let mut encoder = BoardStage::new(NodeId::Encoder, encoder, counts_rx, states_tx, 0);
-    let mut ctl = BoardStage::new(NodeId::Control, control(ts_s), states_rx, cmd_tx, 0);
-    let mut dac = BoardStage::new(
+    let encoder = BoardStage::new(NodeId::Encoder, encoder, counts_rx, states_tx, 0);
+    let ctl = BoardStage::new(NodeId::Control, control(ts_s), states_rx, cmd_tx, 0);
+    let dac = BoardStage::new(
         NodeId::Dac,
         DacBoard::new(12, 10.0, 5).unwrap(),
         cmd_rx,
         codes_tx,
         0,
     );
-    let mut trace = Trace::with_capacity(PERIODS as usize);
+    let trace = Box::new(Trace::with_capacity(PERIODS as usize));
     let clock = Clock::start();
     let t = Timing {
         mode,
@@ -96,28 +98,32 @@ fn allocations_in(mode: Mode) -> u64 {
         overrun: Overrun::CatchUp,
         wait: Wait::Spin,
     };
-    let mut stages = [
-        Stage::Plant(&mut plant),
-        Stage::Encoder(&mut encoder),
-        Stage::Control(&mut ctl, Some(&mut trace)),
-        Stage::Dac(&mut dac),
-    ];
+    // the run's stages, stepped through the ring as a worker steps them (`&mut dyn Stage`)
+    let mut stages = Stages {
+        plant: padded(plant),
+        encoder: padded(encoder),
+        control: padded(ControlStage::new(ctl, Some(trace))),
+        dac: padded(dac),
+    };
+    let mut ring = stages.ring();
     let mut before = 0;
     for k in 0..PERIODS {
         if k == 1 {
             before = allocs();
         }
         let begin = t.clock.now_ns();
-        for s in stages.iter_mut() {
+        for s in ring.iter_mut() {
             s.period(k, &t, begin).unwrap();
             s.idle(&t, t.clock.now_ns());
         }
     }
     let n = allocs() - before;
     // the paths were taken: every board stepped on its input, the plant latched D/A values
-    assert_eq!(ctl.counters.steps, PERIODS);
-    assert!(plant.latches.on_time + plant.latches.late > PERIODS / 2);
-    assert_eq!(trace.rows.len() as u64, PERIODS);
+    assert_eq!(stages.control.board.counters.steps, PERIODS);
+    let latches = stages.plant.latches;
+    assert!(latches.on_time + latches.late > PERIODS / 2);
+    let rows = stages.control.trace.as_ref().map_or(0, |t| t.rows.len());
+    assert_eq!(rows as u64, PERIODS);
     n
 }
 

@@ -9,7 +9,7 @@
 //! rest from its latch. The release then only hands over the sample, already computed; with no value in
 //! the interval it integrates with the held one at the release, as before.
 
-use deltaloop_channels::{Rx, Tx};
+use deltaloop_channels::{Rx, RxStats, Tx, TxStats};
 use deltaloop_nodes::messages::{CountsSample, DacCodes};
 use deltaloop_sim::delta::schedule::watched_latches;
 use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
@@ -19,12 +19,13 @@ use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::account::run_report::LatchCounters;
 use crate::runtime::faults::inject::{Event, StageFaults};
 use crate::runtime::placement::NodeId;
+use crate::runtime::stage::contract::Stage;
 use crate::runtime::stage::shared::{
     act_due, screen, send_counted, spin_recv_lockstep, Abort, Screened, StageCounters, StageStop,
 };
 use crate::runtime::stage::tap::{Ev, Sent, Tap};
 use crate::runtime::time::timing::Timing;
-use crate::runtime::Mode;
+use crate::runtime::{Mode, Policy};
 
 /// How many latched values the plant can hold pending within one interval.
 const PENDING: usize = 64;
@@ -330,12 +331,9 @@ impl PlantStage {
     fn finish_ahead(&mut self) {
         // in place, then cleared: the interval's state is not copied out
         if let Some(ahead) = self.ahead.as_mut() {
-            if let Some(w) = self.drive_watchdog.as_mut() {
-                if let Some(at) = ahead.trip_watchdog(&mut self.plant, w, u64::MAX) {
-                    record_latch(&mut self.rec, at, [0; 3], None);
-                }
+            if let Some(at) = ahead.finish_watched(&mut self.plant, self.drive_watchdog.as_mut()) {
+                record_latch(&mut self.rec, at, [0; 3], None);
             }
-            ahead.finish(&mut self.plant);
             if let Some(r) = self.rec.as_mut() {
                 r.push(Ev::End);
             }
@@ -378,9 +376,7 @@ impl PlantStage {
             match frame {
                 Some(frame) => {
                     self.count_latch(frame.payload, frame.sample_ns, from, t);
-                    if let Some(w) = self.drive_watchdog.as_mut() {
-                        w.fed(from);
-                    }
+                    // (the value feeds the drive's watchdog at `from`: the sim's [`watched_latches`])
                     let latch = Latch {
                         at_ns: from,
                         codes: frame.payload.codes,
@@ -425,26 +421,89 @@ impl PlantStage {
         }
     }
 
-    /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders.
+    /// One period `k`: integrate `[t_{k-1}, t_k]` with the D/A values latched in it, then sample the encoders,
+    /// in the time mode of `t` ([`PlantStage::period_lockstep`], [`PlantStage::period_realtime`]).
     /// `start_ns` is the clock reading its worker took at the period's start (after the release): the
     /// plant is the first stage of its worker, so the reading serves as its step's start too.
+    ///
+    /// # Errors
+    /// [`StageStop::PeerGone`] when lockstep waits for a D/A value that will never come.
+    #[inline]
     pub fn period(&mut self, k: u64, t: &Timing, start_ns: u64) -> Result<(), StageStop> {
-        let start = start_ns;
-        let mut twice = false;
-        if let Some(f) = self.faults.as_mut() {
-            act_due(f.due(k), NodeId::Plant, k, &t.clock, start);
-            let mut c = CountsSample::default();
-            twice = f.on_send(&mut c, k);
-        }
-        if let Some(prev) = self.last_period.filter(|&p| p < k) {
-            // `prev` is `k - 1` unless the worker skipped periods after a stall (`Overrun::Skip`).
-            match t.mode {
-                Mode::Lockstep => self.close_lockstep(k, prev, t)?,
-                Mode::Realtime => self.close_realtime(k, prev, t, start),
+        match t.mode {
+            Mode::Lockstep => self.period_lockstep(k, t, start_ns),
+            Mode::Realtime => {
+                self.period_realtime(k, t, start_ns);
+                Ok(())
             }
+        }
+    }
+
+    /// Lockstep: waits for the D/A value of the interval that ended at `t_k` and integrates it whole
+    /// ([`PlantStage::close_lockstep`]), then samples and sends.
+    ///
+    /// # Errors
+    /// [`StageStop::PeerGone`] when the D/A value will never come.
+    pub fn period_lockstep(&mut self, k: u64, t: &Timing, start_ns: u64) -> Result<(), StageStop> {
+        let twice = self.faults_due(k, t, start_ns);
+        if let Some(prev) = self.previous(k) {
+            self.close_lockstep(k, prev, t)?;
             self.latches.intervals += 1;
         }
         self.last_period = Some(k);
+        self.sample_and_send(k, t, start_ns, twice);
+        Ok(())
+    }
+
+    /// Real time: brings the interval integrated ahead to its end ([`PlantStage::close_realtime`]), samples
+    /// and sends, then begins the next interval ahead, latching at once what is already pending, and counts
+    /// an overrun if the send came after the next release.
+    pub fn period_realtime(&mut self, k: u64, t: &Timing, start_ns: u64) {
+        let twice = self.faults_due(k, t, start_ns);
+        if let Some(prev) = self.previous(k) {
+            self.close_realtime(k, prev, t, start_ns);
+            self.latches.intervals += 1;
+        }
+        self.last_period = Some(k);
+        let end = self.sample_and_send(k, t, start_ns, twice);
+        if self.replay.is_none() {
+            // The next interval starts now; values already here are latched into it at once.
+            self.ahead = Some(begin_ahead(
+                &self.plant,
+                Interval::one(t.sample_ns(k), t.ts_ns),
+                &mut self.rec,
+            ));
+            self.apply_pending(t);
+        }
+        if end > t.release_ns(k + 1) {
+            self.counters.overruns += 1;
+        }
+    }
+
+    /// The period the interval closed in period `k` starts at, if there is one: `k - 1` unless the worker
+    /// skipped periods after a stall (`Overrun::Skip`); none in period 0.
+    #[inline]
+    fn previous(&self, k: u64) -> Option<u64> {
+        self.last_period.filter(|&p| p < k)
+    }
+
+    /// Does what an injection makes due in period `k` from `start_ns` (a stall, a panic), and returns
+    /// whether the period's sample is to be sent twice (an injected duplicate).
+    #[inline]
+    fn faults_due(&mut self, k: u64, t: &Timing, start_ns: u64) -> bool {
+        let Some(f) = self.faults.as_mut() else {
+            return false;
+        };
+        act_due(f.due(k), NodeId::Plant, k, &t.clock, start_ns);
+        let mut c = CountsSample::default();
+        f.on_send(&mut c, k)
+    }
+
+    /// Samples the encoders (or the replayed counts) at `t_k`, spins the synthetic load from `start`,
+    /// times the step and sends the sample (`twice`: an injected duplicate), recorded; logs a drive trip
+    /// that came before it. Returns the clock reading that ended the step (the send's stamp).
+    #[inline]
+    fn sample_and_send(&mut self, k: u64, t: &Timing, start: u64, twice: bool) -> u64 {
         let counts = CountsSample {
             counts: match &self.replay {
                 // the file covers the run (checked before it starts); past its end, the last sample
@@ -488,21 +547,7 @@ impl PlantStage {
                 f.push(k, Event::DriveTrip, t.sample_ns(k));
             }
         }
-        if t.mode == Mode::Realtime {
-            if self.replay.is_none() {
-                // The next interval starts now; values already here are latched into it at once.
-                self.ahead = Some(begin_ahead(
-                    &self.plant,
-                    Interval::one(t.sample_ns(k), t.ts_ns),
-                    &mut self.rec,
-                ));
-                self.apply_pending(t);
-            }
-            if end > t.release_ns(k + 1) {
-                self.counters.overruns += 1;
-            }
-        }
-        Ok(())
+        end
     }
 
     /// Lockstep: the interval with the value latched at its start, and the drive watchdog's zero where
@@ -536,6 +581,72 @@ impl PlantStage {
     pub fn stop(&mut self, codes: DacCodes) {
         self.plant.latch_dac_codes(codes.codes);
         self.applied = codes;
+    }
+}
+
+impl Stage for PlantStage {
+    #[inline]
+    fn id(&self) -> NodeId {
+        NodeId::Plant
+    }
+
+    #[inline]
+    fn period(&mut self, k: u64, t: &Timing, begin_ns: u64) -> Result<(), StageStop> {
+        PlantStage::period(self, k, t, begin_ns)
+    }
+
+    #[inline]
+    fn idle(&mut self, t: &Timing, now_ns: u64) -> bool {
+        self.poll(t, now_ns)
+    }
+
+    #[inline]
+    fn last_compute_ns(&self) -> u64 {
+        self.last_compute_ns
+    }
+
+    #[inline]
+    fn counters(&self) -> StageCounters {
+        self.counters
+    }
+
+    #[inline]
+    fn full_sends(&self) -> u64 {
+        self.counters.full
+    }
+
+    fn compute(&self) -> &LatencyHist {
+        &self.compute
+    }
+
+    fn arm(&mut self, abort: &Abort, faults: Option<Box<StageFaults>>) {
+        self.abort = abort.clone();
+        self.faults = faults;
+    }
+
+    fn faults(&self) -> Option<&StageFaults> {
+        self.faults.as_deref()
+    }
+
+    #[inline]
+    fn released(&self, _policy: Policy) -> bool {
+        true
+    }
+
+    fn set_tap(&mut self, tap: Tap) {
+        self.rec = Some(tap);
+    }
+
+    fn output_stats(&self) -> TxStats {
+        self.tx.stats()
+    }
+
+    fn input_stats(&self) -> &RxStats {
+        self.rx.stats()
+    }
+
+    fn drain_input(&mut self) -> u64 {
+        std::iter::from_fn(|| self.rx.try_recv()).count() as u64
     }
 }
 

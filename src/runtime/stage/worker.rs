@@ -10,7 +10,7 @@ use crate::runtime::host::harden::RtThread;
 use crate::runtime::host::procstat::Rusage;
 use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
 use crate::runtime::placement::NodeId;
-use crate::runtime::stage::ring::Stage;
+use crate::runtime::stage::ring::Lent;
 use crate::runtime::stage::shared::StageStop;
 use crate::runtime::time::timing::Timing;
 use crate::runtime::{Mode, Overrun};
@@ -112,7 +112,7 @@ pub struct PeriodLog {
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
 pub fn run(
-    mut stages: Vec<Stage<'_>>,
+    mut stages: Vec<Lent<'_>>,
     core: usize,
     t: Timing,
     shared: &Shared,
@@ -121,7 +121,7 @@ pub fn run(
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(crate::runtime::host::harden::set_fifo_current);
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
-    let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
+    let has_plant = stages.iter().any(|s| s.id() == NodeId::Plant);
     let mut jitter = LatencyHist::new();
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
@@ -174,7 +174,7 @@ pub fn run(
         };
         // (the release jitter and the period before's busy time are recorded after the work: `begin` is the
         // plant's step start too)
-        let full_before: u64 = stages.iter().map(Stage::full_sends).sum();
+        let full_before: u64 = stages.iter().map(|s| s.full_sends()).sum();
         for stage in stages.iter_mut() {
             // No panic escapes the worker: a step that panics stops the run (the unwinding costs
             // nothing on the path that does not panic).
@@ -228,7 +228,7 @@ pub fn run(
             true => begin,
             false => stages
                 .first()
-                .and_then(Stage::last_start_ns)
+                .and_then(|s| s.last_start_ns())
                 .map_or(begin, |s| s.clamp(begin, end)),
         };
         let took = end - busy_from;
@@ -239,7 +239,7 @@ pub fn run(
         }
         if let Some(g) = gaps.as_mut() {
             // after the period's work: a gap costs a getrusage here, an on-time period nothing
-            let work_ns = stages.iter().map(Stage::last_compute_ns).sum();
+            let work_ns = stages.iter().map(|s| s.last_compute_ns()).sum();
             // logged by the period of the data its last stage worked on, against that period's deadline: a
             // chained board that re-phased after a lost sample counts its own periods behind the samples
             // (by its own count every period after the loss would look late, and be charged elsewhere)
@@ -253,7 +253,7 @@ pub fn run(
                     start_ns: begin,
                     end_ns: end,
                     work_ns,
-                    full_link: stages.iter().map(Stage::full_sends).sum::<u64>() > full_before,
+                    full_link: stages.iter().map(|s| s.full_sends()).sum::<u64>() > full_before,
                 },
             );
         }
@@ -279,7 +279,7 @@ pub fn run(
             release_jitter: jitter,
             busy,
         },
-        nodes: stages.iter().map(Stage::id).collect(),
+        nodes: stages.iter().map(|s| s.id()).collect(),
         core: pinned.then_some(core),
         stopped,
         rt,
@@ -296,7 +296,7 @@ pub fn run(
 /// D/A board sent it, as any value is (the plant integrates again from there), so sleeping changes when
 /// the plant's work is done, not what it computes.
 #[inline]
-fn wait_idling(stages: &mut [Stage<'_>], t: &Timing, release: u64) -> (u64, u64) {
+fn wait_idling(stages: &mut [Lent<'_>], t: &Timing, release: u64) -> (u64, u64) {
     let mut work = 0;
     let mut slept = false;
     // one reading per turn: it ends the work of the turn before and starts this one's
