@@ -81,7 +81,8 @@ pub struct RoundFigures {
     pub busiest_worker_p50_ns: Option<u64>,
     /// Median hop of the cross-core links on the path (chained), ns.
     pub cross_core_hop_p50_ns: Option<u64>,
-    /// The p99 of the per-period work over the periods no detected gap touched, s (the plain loop only).
+    /// The p99 of the per-period work (critical path and busiest worker, the larger) over the periods no
+    /// detected gap touched, s.
     pub own_work_bound_ts_s: Option<f64>,
     /// The share of the periods left out of it.
     pub own_work_left_out: Option<f64>,
@@ -135,8 +136,8 @@ pub struct MinTsResult {
     /// Periods of each round's run.
     pub rounds_cycles: u64,
     /// The p99 of the per-period work over the periods no detected gap touched, median over rounds, s:
-    /// what the loop's own work needs, the host's stolen periods left out (the plain loop only; null for
-    /// the runtime, which does not keep its workers' untouched periods apart yet).
+    /// what the loop's own work needs, the host's stolen periods left out (critical path and busiest
+    /// worker, the larger; see `probe::own_work_bound`).
     pub own_work_bound_ts_s: Option<f64>,
     /// Its interval.
     pub own_work_bound_ts_s_ci95: Option<[f64; 2]>,

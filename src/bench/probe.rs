@@ -207,9 +207,9 @@ pub struct Measured {
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
     pub plant_fault: Option<String>,
-    /// The p99 of the per-period work over the periods no detected gap touched, ns, and the share of
-    /// the periods left out (the plain loop only: the runtime does not keep its workers' untouched periods
-    /// apart yet).
+    /// The own work bound: the p99 of the per-period work (the critical path's and the busiest worker's,
+    /// the larger) over the periods no detected gap touched, ns, and the share of the periods left out
+    /// (see [`own_work_bound`]).
     pub own_work: Option<(u64, f64)>,
     /// The cores the run's threads were pinned to.
     pub cores: Vec<usize>,
@@ -246,6 +246,20 @@ pub fn busiest_worker(report: &RunReport) -> (u64, u64) {
             .unwrap_or(0)
     };
     (busiest(|p| p.p50), busiest(|p| p.p99))
+}
+
+/// The own work bound of a runtime run (its report's `own_work`, kept when the run was asked to keep each
+/// period's work): as [`work_bound`] at p99, over the periods no detected gap overlapped (chained: the
+/// sample-to-latch latency, pipelined: the busiest worker; then the larger of that and the busiest
+/// worker), ns, with the share of the periods left out. `None` when nothing was kept or nothing latched.
+pub fn own_work_bound(report: &RunReport) -> Option<(u64, f64)> {
+    let o = report.own_work.as_ref()?;
+    let busiest = o.busiest_worker().1;
+    let path = match report.policy {
+        Policy::Pipelined => busiest,
+        Policy::Chained => (o.latency.count > 0).then_some(o.latency.p99_ns)?,
+    };
+    Some((path.max(busiest), o.left_out_share()))
 }
 
 /// The four links in data-flow order, with their endpoints.
@@ -316,6 +330,7 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
         .build(false, harden)
         .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
     built.spec.wait = wait;
+    built.spec.keep_period_work = true;
     if let Some(r) = replay {
         if *target == Target::Plain {
             anyhow::bail!("the plain loop has no controller-only mode (--plant replay: runs the runtime only)");
@@ -415,7 +430,7 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         },
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
-        own_work: None,
+        own_work: own_work_bound(r),
         cores: r.workers.iter().filter_map(|w| w.core).collect(),
         node_cores: r
             .cores

@@ -252,6 +252,8 @@ impl Replayed {
             deadlines_checked: checkable,
             deadline_misses: misses,
             misses_by_cause,
+            first_misses: Vec::new(),
+            own_work: None,
             noise: Vec::new(),
             miss_ratio: if checkable > 0 {
                 misses as f64 / checkable as f64

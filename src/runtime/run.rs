@@ -13,8 +13,10 @@ use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::placement::{NodeId, Placement, PlacementError};
 use super::{Mode, Overrun, Policy};
-use crate::runtime::account::causes::{attribute, GapLog};
+use crate::runtime::account::causes::{attribute_listing, GapLog};
+use crate::runtime::account::own_work::{OwnWork, WorkLog};
 use crate::runtime::account::run_report::LatchCounters;
+use crate::runtime::account::run_report::FIRST_MISSES;
 use crate::runtime::account::run_report::{
     LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
 };
@@ -68,6 +70,12 @@ pub struct LoopSpec {
     /// Controller-only mode: the raw counts of each sample to replay instead of the plant's (`None`: the
     /// simulated plant). See `crate::runtime::capture::replay`.
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
+    /// The clock a test gives the run instead of the process's (`None`: the process's timebase). See
+    /// [`clock::Script`].
+    pub scripted_clock: Option<&'static clock::Script>,
+    /// Keep each period's work (every worker's busy time, each sample's latency: 4 bytes a period each,
+    /// preallocated) for the gap-free figures of the report's `own_work` (the benchmarks ask for it).
+    pub keep_period_work: bool,
 }
 
 /// The least link capacity, frames: the pipelined policy keeps up to 3 frames in flight on a link.
@@ -179,6 +187,9 @@ pub fn run_loop_recording(
     });
     let mut plant_stage =
         PlantStage::new(nodes.plant, codes_rx, counts_tx, lp).with_sample_log(spec.cycles);
+    if spec.keep_period_work {
+        plant_stage = plant_stage.with_latency_log(spec.cycles);
+    }
     if let Some(ns) = spec.drive_watchdog_ns {
         let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
         plant_stage = plant_stage.with_drive_watchdog(w);
@@ -219,9 +230,10 @@ pub fn run_loop_recording(
     }
     // Real time releases, stamps and sleeps on the process's timebase; lockstep only times its steps, on
     // the timebase already chosen or on `Instant` (a lockstep run does not pay for the TSC's check).
-    let clock = match spec.mode {
-        Mode::Realtime => Clock::start(),
-        Mode::Lockstep => Clock::on(clock::chosen().unwrap_or(Timebase::Instant)),
+    let clock = match (spec.scripted_clock, spec.mode) {
+        (Some(script), _) => Clock::scripted(script),
+        (None, Mode::Realtime) => Clock::start(),
+        (None, Mode::Lockstep) => Clock::on(clock::chosen().unwrap_or(Timebase::Instant)),
     };
     // Real time: give every worker time to start and pin before period 0 is released.
     let lead_ns = match spec.mode {
@@ -237,6 +249,9 @@ pub fn run_loop_recording(
         overrun: spec.overrun,
         wait: spec.wait,
     };
+    if let Some(script) = spec.scripted_clock {
+        script.set_periods(timing.t0_ns, spec.ts_ns);
+    }
     let shared = Shared {
         progress: crossbeam::utils::CachePadded::new(AtomicU64::new(0)),
         last_cycle: AtomicU64::new(spec.cycles),
@@ -261,13 +276,14 @@ pub fn run_loop_recording(
             .map(|(i, (stages, core))| {
                 let shared = &shared;
                 let rt = spec.harden;
+                let keep_work = spec.keep_period_work && spec.mode == Mode::Realtime;
                 std::thread::Builder::new()
                     .name(format!("deltaloop-worker-{i}"))
                     .spawn_scoped(scope, {
                         let ended = ended_tx.clone();
                         move || {
                             let _ended = ended;
-                            worker::run(stages, core, timing, shared, rt)
+                            worker::run(stages, core, timing, shared, rt, keep_work)
                         }
                     })
                     .expect("spawning a worker thread")
@@ -391,7 +407,7 @@ fn collect(
     ended: Ended,
     spec: &LoopSpec,
     timing: &Timing,
-    stages: Stages,
+    mut stages: Stages,
     final_codes: DacCodes,
     workers: Vec<WorkerOutcome>,
     memlock: Option<MemLock>,
@@ -418,6 +434,27 @@ fn collect(
         }
     }
     logs.sort_by_key(|l| l.0);
+    // each period's work over the periods no gap overlapped, once every log is complete
+    let own_work_of = |plant_latencies: &WorkLog, periods: u64| {
+        let kept: Option<Vec<&WorkLog>> = workers.iter().map(|w| w.periods.work.as_ref()).collect();
+        let logs: Vec<&GapLog> = logs.iter().map(|l| &l.1).collect();
+        kept.map(|w| {
+            OwnWork::new(
+                plant_latencies,
+                &w,
+                &logs,
+                periods,
+                timing.depth(NodeId::Dac),
+            )
+        })
+    };
+    let plant_log = stages.plant.latency_log.take();
+    let checked = stages
+        .plant
+        .last_period
+        .map_or(0, |p| p + 1)
+        .saturating_sub(1 + timing.depth(NodeId::Dac));
+    let own_work = plant_log.and_then(|l| own_work_of(&l, checked));
     for (i, w) in workers.iter().enumerate() {
         jitter.push((
             format!("release_jitter_w{i}"),
@@ -530,10 +567,11 @@ fn collect(
     let depth = timing.depth(NodeId::Dac);
     let checkable = periods.saturating_sub(1 + depth);
     let log_refs: Vec<&GapLog> = logs.iter().map(|l| &l.1).collect();
-    let misses_by_cause = attribute(
+    let (misses_by_cause, first_misses) = attribute_listing(
         (0..checkable).filter(|&s| !plant.sample_on_time(s)),
         depth,
         &log_refs,
+        FIRST_MISSES,
     );
     let misses = misses_by_cause.total();
     let trip = ctl.node.trip();
@@ -584,6 +622,8 @@ fn collect(
         deadlines_checked: checkable,
         deadline_misses: misses,
         misses_by_cause,
+        first_misses,
+        own_work,
         noise,
         miss_ratio: if checkable > 0 {
             misses as f64 / checkable as f64

@@ -230,6 +230,8 @@ impl Scenario {
             },
             faults: f.inject.clone(),
             replay: None,
+            scripted_clock: None,
+            keep_period_work: false,
         };
         Ok(Built {
             nodes: Nodes {

@@ -383,6 +383,75 @@ pub fn attribute(
     depth: u64,
     logs: &[&GapLog],
 ) -> MissesByCause {
+    attribute_each(missed, depth, logs, |_, _| {})
+}
+
+/// The cause one missed sample was charged to (by [`attribute`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissCause {
+    /// The loop's own busy time past its budget.
+    Own,
+    /// A send a full link refused (own as well).
+    OwnFullLink,
+    /// The worker was switched out or faulted.
+    Os,
+    /// Nothing the guest can see explains it.
+    Host,
+    /// No gap was logged in its window.
+    Unexplained,
+}
+
+impl MissCause {
+    /// `own`, `own_full_link`, `os`, `host` or `unexplained`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MissCause::Own => "own",
+            MissCause::OwnFullLink => "own_full_link",
+            MissCause::Os => "os",
+            MissCause::Host => "host",
+            MissCause::Unexplained => "unexplained",
+        }
+    }
+
+    /// Whether the host's side (os or host) caused it: a gap, not the loop.
+    pub fn is_gap(self) -> bool {
+        matches!(self, MissCause::Os | MissCause::Host)
+    }
+}
+
+/// One missed sample and the cause it was charged to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Miss {
+    /// The sample (period) index.
+    pub sample: u64,
+    /// Its cause.
+    pub cause: MissCause,
+}
+
+/// [`attribute`], and the first `keep` misses with their causes, in sample order.
+pub fn attribute_listing(
+    missed: impl IntoIterator<Item = u64>,
+    depth: u64,
+    logs: &[&GapLog],
+    keep: usize,
+) -> (MissesByCause, Vec<Miss>) {
+    let mut list = Vec::new();
+    let m = attribute_each(missed, depth, logs, |sample, cause| {
+        if list.len() < keep {
+            list.push(Miss { sample, cause });
+        }
+    });
+    (m, list)
+}
+
+/// [`attribute`], calling `each(sample, cause)` for every miss in order.
+fn attribute_each(
+    missed: impl IntoIterator<Item = u64>,
+    depth: u64,
+    logs: &[&GapLog],
+    mut each: impl FnMut(u64, MissCause),
+) -> MissesByCause {
     let mut out = MissesByCause::default();
     // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
@@ -448,16 +517,30 @@ pub fn attribute(
                 .any(|c| c.2.is_some_and(|r| s - r >= RECENT as u64));
             cause = Some(if sustained { Tag::Own } else { Tag::Host });
         }
-        match cause {
+        let charged = match cause {
             Some(Tag::FullLink) => {
                 out.own += 1;
                 out.own_full_link += 1;
+                MissCause::OwnFullLink
             }
-            Some(Tag::Own) => out.own += 1,
-            Some(Tag::Os) => out.os += 1,
-            Some(Tag::Host) => out.host += 1,
-            _ => out.unexplained += 1,
-        }
+            Some(Tag::Own) => {
+                out.own += 1;
+                MissCause::Own
+            }
+            Some(Tag::Os) => {
+                out.os += 1;
+                MissCause::Os
+            }
+            Some(Tag::Host) => {
+                out.host += 1;
+                MissCause::Host
+            }
+            _ => {
+                out.unexplained += 1;
+                MissCause::Unexplained
+            }
+        };
+        each(s, charged);
     }
     out
 }

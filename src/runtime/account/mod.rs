@@ -4,6 +4,7 @@
 //! - `metrics`: fixed-bound histograms recorded without allocation, and their summaries;
 //! - `causes`: gaps seen by the workers joined with the kernel's counters, a cause per miss;
 //! - [`ledger`]: every sample accounted for, board by board and link by link;
+//! - `own_work`: each period's work kept for the run, and its spread over the periods no gap overlapped;
 //! - [`trace`]: the per-period trace the control stage writes;
 //! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
@@ -12,5 +13,6 @@ pub(crate) mod causes;
 pub mod ledger;
 pub mod live;
 pub(crate) mod metrics;
+pub(crate) mod own_work;
 pub mod run_report;
 pub mod trace;

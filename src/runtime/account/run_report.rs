@@ -174,6 +174,9 @@ pub struct WorkerReport {
     pub sched_fifo: Option<String>,
 }
 
+/// How many missed samples a report lists with their causes ([`RunReport::first_misses`]).
+pub const FIRST_MISSES: usize = 4_096;
+
 /// Everything a run reports. Serialized as the JSON object of `deltaloop run --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
@@ -210,6 +213,14 @@ pub struct RunReport {
     pub deadline_misses: u64,
     /// The misses by cause (`host`, `os`, `own`, `unexplained`), summing to `deadline_misses`.
     pub misses_by_cause: MissesByCause,
+    /// The first [`FIRST_MISSES`] missed samples, in order, each with the cause it was charged to (not in
+    /// the JSON: for tests and for a look at where a run missed).
+    #[serde(skip)]
+    pub first_misses: Vec<crate::runtime::account::causes::Miss>,
+    /// The loop's own work over the periods no detected gap overlapped (`LoopSpec::keep_period_work`, real
+    /// time; absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub own_work: Option<crate::runtime::account::own_work::OwnWork>,
     /// The noise each worker's CPU saw (real time), in the spirit of `rtla osnoise`.
     pub noise: Vec<CpuNoise>,
     /// `deadline_misses` over the periods checked.

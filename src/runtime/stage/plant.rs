@@ -51,6 +51,8 @@ pub struct PlantStage {
     pub on_time_samples: Vec<u64>,
     /// End-to-end latency: sample instant to D/A latch, ns.
     pub e2e: LatencyHist,
+    /// The same latency of each sample, when kept ([`PlantStage::with_latency_log`]).
+    pub latency_log: Option<crate::runtime::account::own_work::WorkLog>,
     /// Counters of the stage.
     pub counters: StageCounters,
     /// Counters of the latches.
@@ -134,6 +136,7 @@ impl PlantStage {
             last_compute_ns: 0,
             on_time_samples: Vec::new(),
             e2e: LatencyHist::new(),
+            latency_log: None,
             counters: StageCounters::default(),
             latches: LatchCounters::default(),
             load_ns,
@@ -159,6 +162,13 @@ impl PlantStage {
     pub fn with_sample_log(mut self, samples: u64) -> Self {
         self.on_time_samples = vec![0; samples.div_ceil(64) as usize];
         crate::runtime::account::causes::touch_pages(&mut self.on_time_samples);
+        self
+    }
+
+    /// The same stage keeping each sample's latency for `samples` samples (allocated here, before the run),
+    /// for the gap-free bounds ([`crate::runtime::account::own_work`]).
+    pub fn with_latency_log(mut self, samples: u64) -> Self {
+        self.latency_log = Some(crate::runtime::account::own_work::WorkLog::new(samples));
         self
     }
 
@@ -214,7 +224,12 @@ impl PlantStage {
         // `applied_ns` comes from the D/A worker's clock (the frame's send stamp), `sample_ns` from the
         // release schedule: a latch before its own sample means the clocks disagree; counted, recorded as 0
         match applied_ns.checked_sub(sample_ns) {
-            Some(latency) => self.e2e.record(latency),
+            Some(latency) => {
+                self.e2e.record(latency);
+                if let Some(l) = self.latency_log.as_mut() {
+                    l.set(sample_ns / t.ts_ns, latency);
+                }
+            }
             None => {
                 self.latches.clock_backwards += 1;
                 self.e2e.record(0);

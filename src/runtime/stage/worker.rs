@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::runtime::account::causes::{GapLog, PeriodTimes};
 use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::own_work::WorkLog;
 use crate::runtime::host::harden::RtThread;
 use crate::runtime::host::procstat::Rusage;
 use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
@@ -108,15 +109,19 @@ pub struct PeriodLog {
     /// did while waiting for the next release (the plant integrating ahead), ns. For a pipelined worker this
     /// is its share of the work-bound period.
     pub busy: LatencyHist,
+    /// The same busy time of each period, when kept (the benchmarks' gap-free bounds).
+    pub work: Option<WorkLog>,
 }
 
-/// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`.
+/// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`; keeps each period's busy
+/// time if `keep_work`.
 pub fn run(
     mut stages: Vec<Stage<'_>>,
     core: usize,
     t: Timing,
     shared: &Shared,
     rt_priority: Option<i32>,
+    keep_work: bool,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(crate::runtime::host::harden::set_fifo_current);
@@ -132,6 +137,9 @@ pub fn run(
     let idles = t.mode == Mode::Realtime && has_plant;
     let mut gaps = (t.mode == Mode::Realtime)
         .then(|| GapLog::new(shared.last_cycle.load(Ordering::Relaxed), t.ts_ns));
+    let mut work = keep_work.then(|| WorkLog::new(shared.last_cycle.load(Ordering::Relaxed)));
+    // the period whose busy time `last_busy` holds (the one before this)
+    let mut prev_k: u64 = 0;
     let rusage_start = Rusage::thread();
     let sched_start = SchedStat::thread();
     let first_ns = t.clock.now_ns().max(t.t0_ns);
@@ -221,6 +229,9 @@ pub fn run(
         }
         if let Some(b) = complete_busy.take() {
             busy.record(b);
+            if let Some(w) = work.as_mut() {
+                w.set(prev_k, b);
+            }
         }
         // A worker timed by its input (not released) is busy from when its first stage's input came (or
         // its wait gave up), not while it waited for it.
@@ -236,6 +247,9 @@ pub fn run(
             last_busy = Some(took);
         } else {
             busy.record(took);
+            if let Some(w) = work.as_mut() {
+                w.set(k, took);
+            }
         }
         if let Some(g) = gaps.as_mut() {
             // after the period's work: a gap costs a getrusage here, an on-time period nothing
@@ -260,10 +274,14 @@ pub fn run(
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
         }
+        prev_k = k;
         k += 1;
     }
     for b in [complete_busy, last_busy].into_iter().flatten() {
         busy.record(b);
+    }
+    if let (Some(w), Some(b)) = (work.as_mut(), last_busy) {
+        w.set(prev_k, b);
     }
     let last_ns = t.clock.now_ns();
     WorkerOutcome {
@@ -278,6 +296,7 @@ pub fn run(
             span_ns: (first_ns, last_ns),
             release_jitter: jitter,
             busy,
+            work,
         },
         nodes: stages.iter().map(Stage::id).collect(),
         core: pinned.then_some(core),

@@ -4,8 +4,15 @@
 //! One timebase per process, chosen once ([`select`], the `--clock` flag): the TSC where it is sound (see
 //! `crate::runtime::time::tsc`), else `Instant` (`CLOCK_MONOTONIC` through the vDSO). Every clock of the process then
 //! releases, stamps and (through [`Clock::monotonic_ns`]) sleeps on it.
+//!
+//! A test can give a run a [`Script`] instead ([`Clock::scripted`], `LoopSpec::scripted_clock`): a clock
+//! whose every reading advances time by a fixed tick, and which jumps forward at the instants the test
+//! chose (a core taken away for that long). The stages take the clock they are given, so the whole run
+//! happens on the script's time, and a run on one worker is then a pure function of the scenario and the
+//! script: which periods miss, and why, can be asserted period by period.
 
 use std::fmt;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::OnceLock;
 use std::time::Instant;
 
@@ -42,6 +49,8 @@ pub enum Timebase {
     Tsc,
     /// `Instant::now()`.
     Instant,
+    /// A test's [`Script`].
+    Scripted,
 }
 
 impl fmt::Display for Timebase {
@@ -49,6 +58,7 @@ impl fmt::Display for Timebase {
         f.pad(match self {
             Timebase::Tsc => "tsc",
             Timebase::Instant => "instant",
+            Timebase::Scripted => "scripted",
         })
     }
 }
@@ -126,6 +136,8 @@ pub struct Clock {
     origin_mono_ns: u64,
     /// The TSC's scale, when it is the timebase.
     tsc: Option<TscScale>,
+    /// The script, when a test drives the time (then `tsc` is none).
+    script: Option<&'static Script>,
 }
 
 fn monotonic_now_ns() -> u64 {
@@ -155,23 +167,43 @@ impl Clock {
             origin: Instant::now(),
             origin_mono_ns: monotonic_now_ns(),
             tsc,
+            script: None,
         }
+    }
+
+    /// A clock on `script`'s time: every reading is [`Script::read`]. Its sleeps return at once (see
+    /// [`Clock::monotonic_ns`]).
+    pub fn scripted(script: &'static Script) -> Clock {
+        Clock {
+            origin: Instant::now(),
+            origin_mono_ns: 0,
+            tsc: None,
+            script: Some(script),
+        }
+    }
+
+    /// The script it reads, if a test drives it.
+    pub fn script(&self) -> Option<&'static Script> {
+        self.script
     }
 
     /// Its timebase.
     pub fn timebase(&self) -> Timebase {
-        match self.tsc {
-            Some(_) => Timebase::Tsc,
-            None => Timebase::Instant,
+        match (self.tsc, self.script) {
+            (Some(_), _) => Timebase::Tsc,
+            (None, None) => Timebase::Instant,
+            (None, Some(_)) => Timebase::Scripted,
         }
     }
 
     /// The `CLOCK_MONOTONIC` reading (ns) of this clock's instant `t_ns`, for absolute sleeps. On the TSC it
     /// is mapped from a fresh reading of both clocks, so that a calibration off by some parts per million
-    /// does not add up over a long run (a sleep spins the rest anyway).
+    /// does not add up over a long run (a sleep spins the rest anyway). On a [`Script`] every instant
+    /// maps to 0, which is past: a sleep returns at once, and the wait spins on the script's time.
     #[inline]
     pub fn monotonic_ns(&self, t_ns: u64) -> u64 {
         match self.tsc {
+            None if self.script.is_some() => 0,
             None => self.origin_mono_ns + t_ns,
             Some(_) => {
                 let mono = monotonic_now_ns();
@@ -185,12 +217,16 @@ impl Clock {
         }
     }
 
-    /// Nanoseconds since the origin.
+    /// Nanoseconds since the origin. On the TSC the reading is as it was before scripts existed; on
+    /// `Instant` one predictable branch (no script) comes before it.
     #[inline]
     pub fn now_ns(&self) -> u64 {
         match self.tsc {
             Some(s) => s.ns(tsc::read()),
-            None => self.origin.elapsed().as_nanos() as u64,
+            None => match self.script {
+                None => self.origin.elapsed().as_nanos() as u64,
+                Some(script) => script.read(),
+            },
         }
     }
 
@@ -207,9 +243,150 @@ impl Clock {
     }
 }
 
+/// A stall of a [`Script`]: at the first reading at or after `offset_ns` into period `period`, time jumps
+/// forward by `length_ns` (the thread that read it lost its core for that long).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stall {
+    /// The period it falls in (counted from the run's period 0).
+    pub period: u64,
+    /// How far into that period it comes, ns.
+    pub offset_ns: u64,
+    /// How long it lasts, ns.
+    pub length_ns: u64,
+}
+
+/// A time a test decides: one timeline shared by every thread that reads it, starting at 0, advanced by
+/// `tick_ns` at each reading (the cost of the work between two readings), and jumping forward at its
+/// stalls. The stalls are placed in the run's periods, once the run has said where its period 0 is
+/// ([`Script::set_periods`], done by `run_loop`); before that none fires.
+///
+/// On one worker (every node on one core) the readings come in an order that only the code decides, so
+/// the run is deterministic. With several workers the readings of the threads interleave as the OS runs
+/// them: time still passes only by readings, but which thread saw a stall is not decided.
+///
+/// A reading costs one atomic add (two at a stall): not for timing anything, for driving the loop.
+#[derive(Debug)]
+pub struct Script {
+    now_ns: AtomicU64,
+    tick_ns: u64,
+    /// The clock reading of period 0's release, `u64::MAX` until the run says it.
+    t0_ns: AtomicU64,
+    ts_ns: AtomicU64,
+    /// In the order they fire.
+    stalls: Vec<Stall>,
+    next: AtomicUsize,
+    reads: AtomicU64,
+}
+
+impl Script {
+    /// A script whose every reading advances time by `tick_ns` (at least 1 ns, so that a spin ends), with
+    /// no stall.
+    pub fn new(tick_ns: u64) -> Script {
+        Script {
+            now_ns: AtomicU64::new(0),
+            tick_ns: tick_ns.max(1),
+            t0_ns: AtomicU64::new(u64::MAX),
+            ts_ns: AtomicU64::new(0),
+            stalls: Vec::new(),
+            next: AtomicUsize::new(0),
+            reads: AtomicU64::new(0),
+        }
+    }
+
+    /// The same script with one more stall: `length_ns` lost at `offset_ns` into period `period`.
+    pub fn stall(mut self, period: u64, offset_ns: u64, length_ns: u64) -> Script {
+        self.stalls.push(Stall {
+            period,
+            offset_ns,
+            length_ns,
+        });
+        self.stalls.sort_by_key(|s| (s.period, s.offset_ns));
+        self
+    }
+
+    /// The script for the life of the process (a clock is `Copy` and holds a reference to it).
+    pub fn leak(self) -> &'static Script {
+        Box::leak(Box::new(self))
+    }
+
+    /// Where the run's period 0 is released (a clock reading, ns) and its period, ns: the stalls are placed
+    /// from here on.
+    pub fn set_periods(&self, t0_ns: u64, ts_ns: u64) {
+        self.ts_ns.store(ts_ns, Ordering::Relaxed);
+        self.t0_ns.store(t0_ns, Ordering::Relaxed);
+    }
+
+    /// The clock reading of `offset_ns` into period `k`, once the run has placed its periods.
+    pub fn instant_ns(&self, k: u64, offset_ns: u64) -> Option<u64> {
+        let t0 = self.t0_ns.load(Ordering::Relaxed);
+        (t0 != u64::MAX).then(|| {
+            t0.saturating_add(k.saturating_mul(self.ts_ns.load(Ordering::Relaxed)))
+                .saturating_add(offset_ns)
+        })
+    }
+
+    /// One reading: the time now, then time advances by the tick; at the first reading at or past a stall's
+    /// instant, the stall's length is added first (this reading sees the time after it).
+    pub fn read(&self) -> u64 {
+        self.reads.fetch_add(1, Ordering::Relaxed);
+        let t = self.now_ns.fetch_add(self.tick_ns, Ordering::Relaxed);
+        let i = self.next.load(Ordering::Relaxed);
+        if let Some(s) = self.stalls.get(i) {
+            let due = self.instant_ns(s.period, s.offset_ns);
+            if due.is_some_and(|d| t >= d)
+                && self
+                    .next
+                    .compare_exchange(i, i + 1, Ordering::Relaxed, Ordering::Relaxed)
+                    .is_ok()
+            {
+                self.now_ns.fetch_add(s.length_ns, Ordering::Relaxed);
+                return t + s.length_ns;
+            }
+        }
+        t
+    }
+
+    /// How many stalls it was given.
+    pub fn stalls(&self) -> usize {
+        self.stalls.len()
+    }
+
+    /// How many of its stalls have fired.
+    pub fn stalls_fired(&self) -> usize {
+        self.next.load(Ordering::Relaxed)
+    }
+
+    /// How many readings it gave.
+    pub fn reads(&self) -> u64 {
+        self.reads.load(Ordering::Relaxed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each reading advances by the tick; a stall fires once, at the first reading at or past its instant
+    /// (not before the periods are placed), and that reading sees the time after it.
+    #[test]
+    fn a_script_ticks_and_stalls_once() {
+        let s = Script::new(10).stall(1, 5, 1_000).leak();
+        let c = Clock::scripted(s);
+        assert_eq!(c.timebase(), Timebase::Scripted);
+        assert_eq!((c.now_ns(), c.now_ns()), (0, 10));
+        // period 1 at 100 ns of 100 ns periods, offset 5: instant 105; nothing fires before the placement
+        for _ in 0..20 {
+            c.now_ns();
+        }
+        assert_eq!(s.stalls_fired(), 0);
+        s.set_periods(0, 100);
+        assert_eq!(c.now_ns(), 220 + 1_000, "the first reading past 105 jumps");
+        assert_eq!(c.now_ns(), 1_230, "and the tick goes on from there");
+        assert_eq!(s.stalls_fired(), 1);
+        assert_eq!(c.spin_until(1_300), 1_300);
+        assert_eq!(c.monotonic_ns(5_000), 0, "a sleep returns at once");
+        assert_eq!(s.reads(), 2 + 20 + 2 + 7);
+    }
 
     /// The TSC clock (where sound) and the `Instant` clock, started together and read together, agree on
     /// the time elapsed over 30 ms within 0.1 % (the calibration's error is parts per million): the scale
