@@ -118,7 +118,9 @@ fn a_frame_lost_on_purpose_is_not_in_flight_and_breaks_the_identity_unless_lost_
                 .filter(|b| b.starts_with("link "))
                 .collect()
         };
-        assert!(link_broken(&r).is_empty(), "{link}: {:?}", link_broken(&r));
+        // every identity holds, the boards' too (the notice the receiver sent on counts as no output)
+        let l = Ledger::of(&r);
+        assert!(l.broken.is_empty(), "{link}:\n{}", l.table());
         let mut undeclared = r.clone();
         undeclared
             .link_counters
@@ -133,5 +135,164 @@ fn a_frame_lost_on_purpose_is_not_in_flight_and_breaks_the_identity_unless_lost_
             ))),
             "{link}: {broken:?}"
         );
+    }
+}
+
+/// Lockstep under `faults`, with the ledger's accounts.
+fn faulty(policy: Policy, placement: &str, faults: &[&str], cycles: u64) -> (RunReport, Ledger) {
+    let mut s = common::scenario(Mode::Lockstep, policy, placement, cycles);
+    s.faults.inject = faults.iter().map(|f| f.parse().unwrap()).collect();
+    let r = common::run(&s, false);
+    let l = Ledger::of(&r);
+    (r, l)
+}
+
+/// Every fault kind, on every node it applies to, under both policies and three placements, keeps every
+/// identity exact: the notices a board sends for a sample it had nothing for, the copies of a duplicate,
+/// the frames a drop loses, the periods a panic's abort cuts off are each counted where they happen, not
+/// taken as received or sent samples.
+#[test]
+fn every_fault_kind_keeps_every_identity() {
+    let faults = [
+        "drop:plant@500",
+        "drop:encoder@500",
+        "drop:control@500",
+        "drop:dac@500",
+        "duplicate:plant@500",
+        "duplicate:encoder@500",
+        "duplicate:control@500",
+        "duplicate:dac@500",
+        "nan:encoder@500",
+        "nan:control@500",
+        "stall:control@500:1ms",
+        "freeze:encoder@400",
+        "bitflip:encoder@500:12",
+        "bitflip:encoder@500:3",
+        "panic:plant@500",
+        "panic:encoder@500",
+        "panic:control@500",
+        "panic:dac@500",
+    ];
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        for placement in ["sequential", "io-control", "split"] {
+            for f in faults {
+                let (_, l) = faulty(policy, placement, &[f], 1_000);
+                assert!(
+                    l.broken.is_empty(),
+                    "{policy} {placement} {f}:\n{}",
+                    l.table()
+                );
+            }
+        }
+        // several at once, a drop and a duplicate on the same link among them
+        let (r, l) = faulty(
+            policy,
+            "io-control",
+            &[
+                "drop:encoder@300",
+                "duplicate:encoder@310",
+                "duplicate:plant@320",
+                "drop:dac@330",
+                "nan:control@340",
+                "duplicate:dac@350",
+            ],
+            1_000,
+        );
+        assert!(l.broken.is_empty(), "{policy}:\n{}", l.table());
+        let c = &r.link_counters["encoder->control"];
+        assert_eq!((c.lost_by_design, c.copies), (1, 1), "{c:?}");
+    }
+}
+
+/// The notices and copies are counted on each side on their own, so the identities still catch a frame
+/// off by one: one notice or copy too few set aside, one too few offered, one frame of a drop not declared.
+#[test]
+fn under_faults_a_frame_off_by_one_still_breaks_an_identity() {
+    let (r, l) = faulty(
+        Policy::Pipelined,
+        "io-control",
+        &["drop:encoder@500"],
+        1_000,
+    );
+    assert!(l.broken.is_empty(), "{}", l.table());
+    // the control board had nothing for sample 499 and sent a notice down to the D/A board
+    let notices = r.link_counters["control->dac"].notices;
+    assert_eq!(notices, 1, "{}", l.table());
+    let mut bad = r.clone();
+    bad.link_counters.get_mut("control->dac").unwrap().notices -= 1;
+    let broken = Ledger::of(&bad).broken;
+    assert!(broken.iter().any(|b| b.starts_with("dac: ")), "{broken:?}");
+    let mut bad = r.clone();
+    bad.link_counters
+        .get_mut("control->dac")
+        .unwrap()
+        .extras_offered -= 1;
+    let broken = Ledger::of(&bad).broken;
+    assert!(
+        broken.iter().any(|b| b.starts_with("control: ")),
+        "{broken:?}"
+    );
+    let mut bad = r;
+    bad.link_counters
+        .get_mut("encoder->control")
+        .unwrap()
+        .lost_by_design -= 1;
+    let broken = Ledger::of(&bad).broken;
+    assert!(
+        broken
+            .iter()
+            .any(|b| b.starts_with("link encoder->control: ")),
+        "{broken:?}"
+    );
+
+    let (r, l) = faulty(Policy::Chained, "split", &["duplicate:control@500"], 1_000);
+    assert!(l.broken.is_empty(), "{}", l.table());
+    let c = &r.link_counters["control->dac"];
+    assert_eq!(
+        (c.copies, c.duplicated, c.extras_offered),
+        (1, 1, 1),
+        "{c:?}"
+    );
+    let mut bad = r.clone();
+    bad.link_counters.get_mut("control->dac").unwrap().copies -= 1;
+    let broken = Ledger::of(&bad).broken;
+    // the copy is then a frame duplicated in transit, and one input too many for the D/A board
+    assert!(
+        broken.iter().any(|b| b.starts_with("link control->dac: ")),
+        "{broken:?}"
+    );
+    assert!(broken.iter().any(|b| b.starts_with("dac: ")), "{broken:?}");
+    let mut bad = r;
+    bad.link_counters
+        .get_mut("control->dac")
+        .unwrap()
+        .extras_offered -= 1;
+    let broken = Ledger::of(&bad).broken;
+    assert!(
+        broken.iter().any(|b| b.starts_with("control: ")),
+        "{broken:?}"
+    );
+}
+
+/// Real time, with drops and duplicates on every link: the counts add up whatever the machine does.
+#[test]
+fn realtime_runs_under_drops_and_duplicates_account_for_every_sample() {
+    for policy in [Policy::Chained, Policy::Pipelined] {
+        let mut s = common::scenario(Mode::Realtime, policy, "io-control", 5_000);
+        s.timing.link_capacity = 4;
+        s.faults.inject = [
+            "drop:plant@1000",
+            "duplicate:encoder@1500",
+            "drop:control@2000",
+            "duplicate:dac@2500",
+            "duplicate:plant@3000",
+            "drop:dac@3500",
+        ]
+        .iter()
+        .map(|f| f.parse().unwrap())
+        .collect();
+        let r = common::run(&s, false);
+        let l = Ledger::of(&r);
+        assert!(l.broken.is_empty(), "{policy}:\n{}", l.table());
     }
 }

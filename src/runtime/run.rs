@@ -489,16 +489,21 @@ fn collect(
         drain(&mut dac.rx),
         drain(&mut plant.rx),
     ];
-    let lost_by_design = [
-        enc.counters.dropped,
-        ctl.counters.dropped,
-        dac.counters.dropped,
-        plant.counters.dropped,
-    ];
+    // the frames of each link that are no sample's: what its receiver screened out, what its sender added
+    let [by_plant, by_enc, by_ctl, by_dac] =
+        [&plant.counters, &enc.counters, &ctl.counters, &dac.counters]
+            .map(|c| (c.dropped, c.notices, c.copies, c.extras_out));
+    let screened = [by_enc, by_ctl, by_dac, by_plant];
+    let extras_offered = [by_plant.3, by_enc.3, by_ctl.3, by_dac.3];
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for ((r, in_flight), lost_by_design) in reports.iter().zip(in_flight).zip(lost_by_design) {
+    for (((r, in_flight), (lost_by_design, notices, copies, _)), extras_offered) in reports
+        .iter()
+        .zip(in_flight)
+        .zip(screened)
+        .zip(extras_offered)
+    {
         links.insert(
             r.name,
             Percentiles {
@@ -519,6 +524,9 @@ fn collect(
                 full_events: r.full_events,
                 lost: r.lost,
                 duplicated: r.duplicated,
+                notices,
+                copies,
+                extras_offered,
             },
         );
         full_links += r.full_events;

@@ -5,6 +5,9 @@
 //! gives exactly one output (the D/A board adds its watchdog zeros); a link delivers what was sent, loses
 //! none it may not lose and duplicates none; every D/A value that reached the plant was latched on time,
 //! late, superseded, discarded as stale, or is still pending. `deltaloop soak` checks these after a long run.
+//! A step that panicked took its input and gave nothing, and the abort that follows ends every worker: the
+//! periods from the panic on are allowed to be missing, and the panicked step may be one input without an
+//! output; nothing else is.
 //!
 //! # What is in flight
 //!
@@ -23,8 +26,18 @@
 //!   number, which the sender reports at the end), and what its drain finds before the link's own timeout
 //!   is in flight. A frame in none of the three terms is a loss the ledger reports.
 //!
-//! Sequence gaps beyond the frames lost by design, and duplicates, are reported too: each is a frame the
-//! link lost or delivered twice on its own.
+//! Sequence gaps beyond the frames lost by design, and duplicates beyond the copies injected, are reported
+//! too: each is a frame the link lost or delivered twice on its own.
+//!
+//! # Frames that are no sample's
+//!
+//! A link carries, besides the outputs of its sender's steps, frames that are no sample's: the lockstep
+//! *notices* (a board with nothing fresh for a sample sends one, standing for the deadline passing) and the
+//! *copies* of an injected `duplicate:` (the same frame again). They count in the link's identity like any
+//! frame, and in no board's: the sender counts what it offered (`extras_offered`, sent or refused) and the
+//! receiver what it took off and set aside (`notices`, `copies`), so that a board's outputs are
+//! `sent + refused - extras_offered` and the frames it used are `received - stale - notices - copies`.
+//! Each side counts on its own, so a notice or copy miscounted, or a frame lost, still breaks an identity.
 
 use serde::Serialize;
 
@@ -42,6 +55,11 @@ pub struct BoardLedger {
     pub fill: u64,
     /// Periods its worker skipped after stalls (`--overrun skip`).
     pub skipped: u64,
+    /// Periods the run's abort may have cut off: from the period of the first step that panicked to the
+    /// run's end (0 when no step panicked); a board downstream of the panic does not reach them.
+    pub aborted: u64,
+    /// Its steps that panicked (0 or 1): such a step took its input, or missed it, and gave no output.
+    pub panicked: u64,
     /// Periods it stepped.
     pub steps: u64,
     /// Periods it stepped with its input.
@@ -54,7 +72,8 @@ pub struct BoardLedger {
     pub stale: u64,
     /// Samples it never got and jumped over to a newer one.
     pub jumped: u64,
-    /// Outputs it sent or tried to send (refused by a full link included).
+    /// Outputs of its steps it sent or tried to send (refused by a full link included; notices and
+    /// injected copies are no step's output and are not counted).
     pub outputs: u64,
 }
 
@@ -77,6 +96,12 @@ pub struct LinkLedger {
     pub lost: u64,
     /// Sequence numbers seen twice.
     pub duplicated: u64,
+    /// Lockstep notices its receiver set aside (see the module's docs).
+    pub notices: u64,
+    /// Injected duplicate copies its receiver set aside.
+    pub copies: u64,
+    /// Notices and copies its sender offered, sent or refused.
+    pub extras_offered: u64,
 }
 
 /// The plant's D/A latch.
@@ -133,6 +158,9 @@ impl Ledger {
                 lost_by_design: c.lost_by_design,
                 lost: c.lost,
                 duplicated: c.duplicated,
+                notices: c.notices,
+                copies: c.copies,
+                extras_offered: c.extras_offered,
             })
             .collect();
         for l in &links {
@@ -143,10 +171,22 @@ impl Ledger {
                     l.link, l.sent, l.received, l.in_flight, l.lost_by_design
                 ));
             }
-            if l.lost > l.lost_by_design || l.duplicated > 0 {
+            if l.lost > l.lost_by_design || l.duplicated > l.copies {
                 broken.push(format!(
-                    "link {}: {} frames lost ({} by design) and {} duplicated in transit",
-                    l.link, l.lost, l.lost_by_design, l.duplicated
+                    "link {}: {} frames lost ({} by design) and {} duplicated ({} copies injected) in transit",
+                    l.link, l.lost, l.lost_by_design, l.duplicated, l.copies
+                ));
+            }
+            if l.notices + l.copies > l.received {
+                broken.push(format!(
+                    "link {}: {} notices + {} copies set aside but only {} received",
+                    l.link, l.notices, l.copies, l.received
+                ));
+            }
+            if l.extras_offered > l.sent + l.refused {
+                broken.push(format!(
+                    "link {}: {} notices and copies offered but only {} sent + {} refused",
+                    l.link, l.extras_offered, l.sent, l.refused
                 ));
             }
         }
@@ -161,12 +201,22 @@ impl Ledger {
                 continue;
             };
             let stale = get(&r.stale_frames, id);
-            let with_input = rx.received.saturating_sub(stale);
+            // the frames it took that were samples, and the ones of those it did not discard (a
+            // shortfall is reported below, not hidden by the saturation)
+            let samples_in = rx.received.saturating_sub(rx.notices + rx.copies);
+            let with_input = samples_in.saturating_sub(stale);
             let skipped = r
                 .workers
                 .iter()
                 .find(|w| w.nodes.contains(&id.name()))
                 .map_or(0, |w| w.skipped_periods);
+            let panicked = r.panics.iter().filter(|p| p.node == id.name()).count() as u64;
+            let aborted = r
+                .panics
+                .iter()
+                .map(|p| p.period)
+                .min()
+                .map_or(0, |k| r.cycles.saturating_sub(k));
             let fill = match r.policy {
                 Policy::Chained => 0,
                 Policy::Pipelined => id.index() as u64,
@@ -177,34 +227,41 @@ impl Ledger {
                 periods: r.cycles,
                 fill,
                 skipped,
+                aborted,
+                panicked,
                 steps: get(&r.steps, id),
                 with_input,
                 late: get(&r.overruns, id),
                 missed: get(&r.missed_inputs, id),
                 stale,
                 jumped: get(&r.skipped_samples, id),
-                outputs: tx.sent + tx.refused,
+                outputs: (tx.sent + tx.refused).saturating_sub(tx.extras_offered),
             };
-            if rx.received < stale {
+            if samples_in < stale {
                 broken.push(format!(
-                    "{}: {} stale frames but only {} received",
-                    b.node, stale, rx.received
+                    "{}: {} stale frames but only {} samples received",
+                    b.node, stale, samples_in
                 ));
             }
-            if b.with_input + b.missed != b.steps {
+            if b.with_input + b.missed != b.steps + b.panicked {
                 broken.push(format!(
-                    "{}: {} periods with input + {} without = {}, not its {} steps",
+                    "{}: {} periods with input + {} without = {}, not its {} steps{}",
                     b.node,
                     b.with_input,
                     b.missed,
                     b.with_input + b.missed,
-                    b.steps
+                    b.steps,
+                    if b.panicked > 0 {
+                        format!(" + {} panicked", b.panicked)
+                    } else {
+                        String::new()
+                    }
                 ));
             }
-            if b.steps > b.periods || b.periods - b.steps > b.fill + b.skipped {
+            if b.steps > b.periods || b.periods - b.steps > b.fill + b.skipped + b.aborted {
                 broken.push(format!(
-                    "{}: {} steps in {} periods, with {} of fill and {} skipped",
-                    b.node, b.steps, b.periods, b.fill, b.skipped
+                    "{}: {} steps in {} periods, with {} of fill, {} skipped and {} cut off by the abort",
+                    b.node, b.steps, b.periods, b.fill, b.skipped, b.aborted
                 ));
             }
             let zeros = if id == NodeId::Dac {
@@ -212,7 +269,9 @@ impl Ledger {
             } else {
                 0
             };
-            if b.outputs != b.with_input + zeros {
+            // a panicked step may have taken its input (then it gave no output for it) or missed it
+            let owed = b.with_input + zeros;
+            if b.outputs > owed || b.outputs + b.panicked < owed {
                 broken.push(format!(
                     "{}: {} outputs for {} inputs taken{}",
                     b.node,
@@ -229,7 +288,9 @@ impl Ledger {
         }
         let c = &r.latch_counters;
         let latch = LatchLedger {
-            received: link("dac->plant").map_or(0, |l| l.received),
+            // the D/A values among the frames: the notices and copies set aside are none
+            received: link("dac->plant")
+                .map_or(0, |l| l.received.saturating_sub(l.notices + l.copies)),
             on_time: c.on_time,
             late: c.late,
             watchdog_zeros: c.watchdog_zeros,
@@ -267,11 +328,12 @@ impl Ledger {
     /// The readable table.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<8} {:>11} {:>6} {:>9} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9} {:>11}\n",
+            "{:<8} {:>11} {:>6} {:>9} {:>7} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9} {:>11}\n",
             "board",
             "periods",
             "fill",
             "skipped",
+            "aborted",
             "steps",
             "with input",
             "late",
@@ -282,11 +344,12 @@ impl Ledger {
         );
         for b in &self.boards {
             s += &format!(
-                "{:<8} {:>11} {:>6} {:>9} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9} {:>11}\n",
+                "{:<8} {:>11} {:>6} {:>9} {:>7} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9} {:>11}\n",
                 b.node,
                 b.periods,
                 b.fill,
                 b.skipped,
+                b.aborted,
                 b.steps,
                 b.with_input,
                 b.late,
@@ -297,12 +360,22 @@ impl Ledger {
             );
         }
         s += &format!(
-            "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10}\n",
-            "link", "sent", "refused", "received", "in flight", "by design", "lost", "duplicated"
+            "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10} {:>9} {:>7} {:>9}\n",
+            "link",
+            "sent",
+            "refused",
+            "received",
+            "in flight",
+            "by design",
+            "lost",
+            "duplicated",
+            "notices",
+            "copies",
+            "extras"
         );
         for l in &self.links {
             s += &format!(
-                "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10}\n",
+                "{:<17} {:>11} {:>9} {:>11} {:>9} {:>9} {:>6} {:>10} {:>9} {:>7} {:>9}\n",
                 l.link,
                 l.sent,
                 l.refused,
@@ -310,7 +383,10 @@ impl Ledger {
                 l.in_flight,
                 l.lost_by_design,
                 l.lost,
-                l.duplicated
+                l.duplicated,
+                l.notices,
+                l.copies,
+                l.extras_offered
             );
         }
         let l = &self.latch;

@@ -152,6 +152,14 @@ pub struct LinkCounters {
     pub lost: u64,
     /// Sequence numbers seen twice.
     pub duplicated: u64,
+    /// Lockstep notices its receiver took off it (frames that carry no sample; among `received`).
+    pub notices: u64,
+    /// Injected duplicate copies its receiver took off it (among `received`; each is also one of
+    /// `duplicated`).
+    pub copies: u64,
+    /// Frames its sender offered that are no step's output: notices and injected copies, sent or refused
+    /// (among `sent + full_events`).
+    pub extras_offered: u64,
 }
 
 /// A worker's placement and timing.

@@ -320,7 +320,9 @@ where
             r.push(step);
         }
         if t.mode == Mode::Lockstep && self.faults.is_some() {
-            // nothing fresh for this sample: the notice that stands for the deadline passing
+            // nothing fresh for this sample: the notice that stands for the deadline passing (no
+            // step's output: counted apart, for the ledger)
+            self.counters.extras_out += 1;
             let notice = Frame {
                 seq: self.tx.next_seq().wrapping_sub(1),
                 sample_ns,

@@ -362,9 +362,9 @@ impl PlantStage {
                     // the D/A board had nothing for this sample (see NOTICE_NS), or its
                     // value was lost on the wire: its coming stands for the deadline passing
                     Screened::Notice | Screened::Dropped => break None,
+                    // a copy is counted by the screen (set aside, not stale), as in real time
                     Screened::Duplicate => {
                         self.rx.record(&f, t.clock.now_ns());
-                        self.counters.stale += 1;
                         continue;
                     }
                     Screened::Take => {}

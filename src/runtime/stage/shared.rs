@@ -32,6 +32,15 @@ pub struct StageCounters {
     /// Frames of its input link lost by design: taken off the ring and discarded unrecorded, standing for
     /// a wire that loses them (an injected `drop:`). The ledger counts them apart from the received ones.
     pub dropped: u64,
+    /// Lockstep notices taken off its input link (see [`NOTICE_NS`]): frames that carry no sample, set
+    /// aside (neither used nor stale); the ledger takes them out of the frames a board used.
+    pub notices: u64,
+    /// Injected duplicate copies taken off its input link: recorded (the link's sequence check sees them
+    /// twice), then set aside; the ledger takes them out of the frames a board used.
+    pub copies: u64,
+    /// Frames it offered to its output link that are no step's output: lockstep notices and injected
+    /// duplicate copies, sent or refused. The ledger takes them out of the frames a board sent.
+    pub extras_out: u64,
 }
 
 /// Why a stage could not go on.
@@ -95,7 +104,8 @@ pub enum Screened {
 }
 
 /// Screens `frame`, taken off the link in the stage's period `k`: the one place the notice, the injected
-/// drop and the duplicate are told from a frame to take. A dropped frame is counted here; the caller
+/// drop and the duplicate are told from a frame to take. A notice, a dropped frame and a duplicate copy are
+/// counted here ([`StageCounters::notices`], [`StageCounters::dropped`], [`StageCounters::copies`]); the caller
 /// records a duplicate (it is a frame the link delivered) and decides what each outcome means to it.
 #[inline]
 pub fn screen<T>(
@@ -108,6 +118,7 @@ pub fn screen<T>(
         return Screened::Take;
     };
     if frame.sent_ns == NOTICE_NS {
+        counters.notices += 1;
         return Screened::Notice;
     }
     if f.drop_frame(frame.sample_ns, k) {
@@ -115,6 +126,7 @@ pub fn screen<T>(
         return Screened::Dropped;
     }
     if f.duplicate(frame.seq, k, frame.sample_ns) {
+        counters.copies += 1;
         return Screened::Duplicate;
     }
     Screened::Take
@@ -135,7 +147,8 @@ pub fn act_due(due: Due, node: NodeId, k: u64, clock: &Clock, start_ns: u64) {
 }
 
 /// Sends `payload`, the output for `sample_ns`, at `now_ns`, and once more with the same sequence number
-/// when an injected duplicate is due (`twice`); counts a send refused by a full link or a gone receiver.
+/// when an injected duplicate is due (`twice`: the copy is counted in [`StageCounters::extras_out`]);
+/// counts a send refused by a full link or a gone receiver.
 /// Returns what became of the first send, as the stage's tap records it.
 #[inline]
 pub fn send_counted<T: Copy + Send + 'static>(
@@ -149,6 +162,7 @@ pub fn send_counted<T: Copy + Send + 'static>(
     match tx.send_payload(payload, sample_ns, now_ns) {
         Ok(seq) => {
             if twice {
+                counters.extras_out += 1;
                 // the same frame again, with the same sequence number
                 let frame = Frame {
                     seq,
