@@ -378,6 +378,35 @@ impl<T: Copy + Send + 'static> Rx<T> {
         }
     }
 
+    /// Takes every frame left in the link and returns how many there were: called once the sender has
+    /// stopped, the frames in flight. They are counted in [`RxStats::drained`], not in
+    /// [`RxStats::received`], and not recorded (no hop latency, no sequence check), so a report built
+    /// after the drain reads the run's receives as they were. Not for the real-time loop: it is the
+    /// count after the run.
+    ///
+    /// ```
+    /// use deltaloop_channels::{link, LinkKind, LinkReport};
+    /// let (mut tx, mut rx) = link::<u32>(LinkKind::Rtrb, 4, "a->b");
+    /// for v in 0..3 {
+    ///     tx.send_payload(v, 0, 0).unwrap();
+    /// }
+    /// rx.try_recv().unwrap();
+    /// assert_eq!(LinkReport::new(&tx.stats(), rx.stats()).in_flight, 0, "not drained yet");
+    /// assert_eq!(rx.drain(), 2);
+    /// let r = LinkReport::new(&tx.stats(), rx.stats());
+    /// assert_eq!((r.sent, r.received, r.in_flight), (3, 1, 2));
+    /// ```
+    pub fn drain(&mut self) -> u64 {
+        let received = self.stats.received;
+        let mut n: u64 = 0;
+        while self.try_recv().is_some() {
+            n = n.wrapping_add(1);
+        }
+        self.stats.received = received;
+        self.stats.drained = self.stats.drained.wrapping_add(n);
+        n
+    }
+
     /// Spins (`std::hint::spin_loop`) until a frame arrives or the passed-in clock `now()` reaches
     /// `deadline_ns` (ns). No sleep, no system call: `now` is the only time source, read once per
     /// poll. A frame already in the link is returned even when the deadline has passed.

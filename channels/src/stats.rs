@@ -113,8 +113,11 @@ pub struct RxStats {
     pub kind: LinkKind,
     /// Link capacity (messages).
     pub capacity: usize,
-    /// Frames taken out of the link (by `try_recv` or `recv_spin_until`).
+    /// Frames taken out of the link (by `try_recv` or `recv_spin_until`; not by [`crate::Rx::drain`]).
     pub received: u64,
+    /// Frames [`crate::Rx::drain`] took out of the link: once the sender has stopped, the frames that were
+    /// in flight.
+    pub drained: u64,
     /// Frames passed to [`crate::Rx::record`].
     pub recorded: u64,
     /// Sequence checks of the recorded frames.
@@ -140,6 +143,7 @@ impl RxStats {
             kind,
             capacity,
             received: 0,
+            drained: 0,
             recorded: 0,
             seq: SeqTracker::default(),
             timeouts: 0,
@@ -176,6 +180,7 @@ impl RxStats {
     /// expected number, so a stream that continues is not reported as a gap). No allocation.
     pub fn reset(&mut self) {
         self.received = 0;
+        self.drained = 0;
         self.recorded = 0;
         self.seq = SeqTracker {
             expected: self.seq.expected,
@@ -203,7 +208,9 @@ pub struct LinkReport {
     pub sent: u64,
     /// Frames taken out of the link.
     pub received: u64,
-    /// `sent - received` (still queued, or never read), saturating at 0.
+    /// Frames still in the link when its receiver drained it ([`crate::Rx::drain`], after the sender
+    /// stopped); 0 when it was not drained. Counted, never computed as `sent - received`: a frame lost
+    /// in the link is then in no count, and `sent != received + in_flight` shows it.
     pub in_flight: u64,
     /// Sends refused because the link was full.
     pub full_events: u64,
@@ -252,7 +259,7 @@ impl LinkReport {
             capacity: tx.capacity,
             sent: tx.sent,
             received: rx.received,
-            in_flight: tx.sent.saturating_sub(rx.received),
+            in_flight: rx.drained,
             full_events: tx.full_events,
             disconnected_events: tx.disconnected_events,
             lost: rx.seq.gaps,

@@ -372,3 +372,29 @@ fn report_serializes_and_displays() {
     let kind: LinkKind = serde_json::from_str("\"arrayqueue\"").unwrap();
     assert_eq!(kind, LinkKind::ArrayQueue);
 }
+
+/// A report's frames in flight are what a drain found, never `sent - received`: before the drain none, and
+/// after it exactly the frames left; the drain counts apart from the frames received and records none.
+#[test]
+fn in_flight_is_what_the_drain_found() {
+    for kind in LinkKind::ALL {
+        let (mut tx, mut rx) = link::<u32>(kind, 8, "a->b");
+        for v in 0..5 {
+            tx.send_payload(v, 0, 0).unwrap();
+        }
+        let f = rx.try_recv().unwrap();
+        rx.record(&f, 0);
+        let r = LinkReport::new(&tx.stats(), rx.stats());
+        assert_eq!((r.sent, r.received, r.in_flight), (5, 1, 0), "{kind}");
+        let tx_stats = tx.stats();
+        drop(tx);
+        assert_eq!(rx.drain(), 4, "{kind}");
+        assert_eq!(rx.drain(), 0, "{kind}: nothing is left");
+        let r = LinkReport::new(&tx_stats, rx.stats());
+        assert_eq!(
+            (r.received, r.in_flight, r.hop_samples),
+            (1, 4, 1),
+            "{kind}"
+        );
+    }
+}

@@ -335,11 +335,6 @@ struct Ended {
     stopped_ns: u64,
 }
 
-/// Takes every frame left in `rx` after the run and returns how many there were: the frames in flight.
-fn drain<T: Copy + Send + 'static>(rx: &mut deltaloop_channels::Rx<T>) -> u64 {
-    std::iter::from_fn(|| rx.try_recv()).count() as u64
-}
-
 /// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
 fn locked_kb() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -461,16 +456,20 @@ fn collect(
         mut dac,
         trace,
     } = stages;
-    // Each link's report as the run left it, then what is still in it, counted by draining it (every
-    // worker has ended: nothing sends or receives any more), and what its receiver lost by design.
+    // What is still in each link, counted by draining it (every worker has ended: nothing sends or
+    // receives any more; the drain counts apart from the frames received and records none), then each
+    // link's report, and what its receiver lost by design.
+    enc.rx.drain();
+    ctl.rx.drain();
+    dac.rx.drain();
+    plant.rx.drain();
     let reports = [
         LinkReport::new(&plant.tx.stats(), enc.rx.stats()),
         LinkReport::new(&enc.tx.stats(), ctl.rx.stats()),
         LinkReport::new(&ctl.tx.stats(), dac.rx.stats()),
         LinkReport::new(&dac.tx.stats(), plant.rx.stats()),
     ];
-    // the hop histograms as the link reports above read them, before the drain below receives what is
-    // left in flight
+    // the hop histograms as the link reports above read them
     for (r, rx) in reports.iter().zip([
         enc.rx.stats(),
         ctl.rx.stats(),
@@ -483,12 +482,6 @@ fn collect(
         ));
     }
     histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
-    let in_flight = [
-        drain(&mut enc.rx),
-        drain(&mut ctl.rx),
-        drain(&mut dac.rx),
-        drain(&mut plant.rx),
-    ];
     // the frames of each link that are no sample's: what its receiver screened out, what its sender added
     let [by_plant, by_enc, by_ctl, by_dac] =
         [&plant.counters, &enc.counters, &ctl.counters, &dac.counters]
@@ -498,11 +491,8 @@ fn collect(
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for (((r, in_flight), (lost_by_design, notices, copies, _)), extras_offered) in reports
-        .iter()
-        .zip(in_flight)
-        .zip(screened)
-        .zip(extras_offered)
+    for ((r, (lost_by_design, notices, copies, _)), extras_offered) in
+        reports.iter().zip(screened).zip(extras_offered)
     {
         links.insert(
             r.name,
@@ -519,7 +509,7 @@ fn collect(
             LinkCounters {
                 sent: r.sent,
                 received: r.received.saturating_sub(lost_by_design),
-                in_flight,
+                in_flight: r.in_flight,
                 lost_by_design,
                 full_events: r.full_events,
                 lost: r.lost,
