@@ -51,6 +51,8 @@ pub enum StageStop {
 }
 
 /// A flag every stage of a run shares: set when a worker's step panicked, it ends the lockstep waits.
+/// Relaxed loads and stores: why they suffice is written at
+/// [`Shared`](crate::runtime::stage::worker::Shared) (the run's shared state, its stop and this flag).
 pub type Abort = Arc<AtomicBool>;
 
 /// Spins until a frame comes; `None` once the sender is gone and the link is empty.

@@ -42,6 +42,15 @@ use crate::runtime::{Mode, Overrun};
 ///   waiting worker then stops (`StageStop::PeerGone`) without reading anything the panicking one wrote.
 /// - The recorder taps' shared `lost` counter is a `fetch_add` (no increment is lost, whatever the
 ///   ordering) read after the workers are joined.
+/// - `interrupt` (the run's caller owns it: the CLI's Ctrl-C handler sets it once, never clears it) is
+///   read by the main thread only, on its progress poll; it publishes nothing either, and its only
+///   effect is the `last_cycle` stop above, whose argument covers it.
+/// - The link counters (`TxStats`, `RxStats`: sent, received, drained, refused, the hop histogram) are
+///   plain fields of each half, written by the one thread that holds that half: they are shared with no
+///   one while the run goes on, and are read after the join, like the stages' counters. The ledger's drain
+///   of what is left in flight runs after the join too, so it races with no send.
+/// - The live view's snapshot ([`crate::runtime::account::live`]) is relaxed stores of numbers the view
+///   only shows; a reading may mix two periods' values, and nothing is computed from it.
 #[derive(Debug)]
 pub struct Shared {
     /// Periods run by the plant so far (progress). On cache lines of its own: the plant's worker writes it

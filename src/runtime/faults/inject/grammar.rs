@@ -2,7 +2,7 @@
 
 use std::fmt;
 
-use deltaloop_nodes::number::cut;
+use deltaloop_number::{cut, Bound, OutOfRange};
 use serde::Serialize;
 
 use crate::runtime::placement::{NodeId, UnknownNode};
@@ -135,6 +135,28 @@ pub struct InjectError {
     pub why: String,
 }
 
+/// Why a run's injections do not fit the run ([`Injection::check_all`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunInjectionError {
+    /// More than [`MAX_INJECTIONS`].
+    #[error("{count} injections: at most {MAX_INJECTIONS} per run")]
+    TooMany {
+        /// How many were given.
+        count: usize,
+    },
+    /// A period past the run's end, or a bit past the counter's width.
+    #[error("'{injection}': {range}")]
+    OutOfRange {
+        /// The injection.
+        injection: Injection,
+        /// Its value and the bound it breaks (boxed: the error stays small).
+        range: Box<OutOfRange>,
+    },
+    /// The same kind on the same node and period twice.
+    #[error("'{0}' is given twice")]
+    Twice(Injection),
+}
+
 /// A duration such as `5ms`, `200us`, `1s`, `750ns` (a number and a unit), ns.
 fn parse_duration_ns(s: &str) -> Option<u64> {
     let s = s.trim();
@@ -249,11 +271,14 @@ impl Injection {
                         .trim()
                         .parse()
                         .map_err(|_| err(format!("bit '{}' is not a whole number", cut(a))))?;
-                    if bit >= 32 {
-                        return Err(err(format!(
-                        "bit {bit} is out of range: it must be < 32 (and below the counter's width)"
-                    )));
-                    }
+                    OutOfRange::test(
+                        "bit ",
+                        bit,
+                        "",
+                        Bound::Below(32u32.into()),
+                        " (and below the counter's width)",
+                    )
+                    .map_err(|e| err(e.to_string()))?;
                     bit
                 }
                 (_, Some(a)) => {
@@ -273,32 +298,43 @@ impl Injection {
     /// each bit below the counter's width, no two on the same node, period and kind.
     ///
     /// # Errors
-    /// A message naming the injection and the bound.
-    pub fn check_all(list: &[Injection], cycles: u64, width_bits: u32) -> Result<(), String> {
+    /// [`RunInjectionError`] naming the injection and the bound.
+    pub fn check_all(
+        list: &[Injection],
+        cycles: u64,
+        width_bits: u32,
+    ) -> Result<(), RunInjectionError> {
         if list.len() > MAX_INJECTIONS {
-            return Err(format!(
-                "{} injections: at most {MAX_INJECTIONS} per run",
-                list.len()
-            ));
+            return Err(RunInjectionError::TooMany { count: list.len() });
         }
+        let outside = |inj: &Injection, e: OutOfRange| RunInjectionError::OutOfRange {
+            injection: *inj,
+            range: Box::new(e),
+        };
         for (i, inj) in list.iter().enumerate() {
-            if inj.period >= cycles {
-                return Err(format!(
-                    "'{inj}': period {} is out of range: it must be < {cycles} (the run's periods)",
-                    inj.period
-                ));
-            }
-            if inj.kind == FaultKind::Bitflip && inj.arg >= u64::from(width_bits) {
-                return Err(format!(
-                    "'{inj}': bit {} is out of range: it must be < {width_bits} (the counter's width, encoder.width_bits)",
-                    inj.arg
-                ));
+            OutOfRange::test(
+                "period ",
+                inj.period,
+                "",
+                Bound::Below(cycles.into()),
+                " (the run's periods)",
+            )
+            .map_err(|e| outside(inj, e))?;
+            if inj.kind == FaultKind::Bitflip {
+                OutOfRange::test(
+                    "bit ",
+                    inj.arg,
+                    "",
+                    Bound::Below(width_bits.into()),
+                    " (the counter's width, encoder.width_bits)",
+                )
+                .map_err(|e| outside(inj, e))?;
             }
             if list[..i]
                 .iter()
                 .any(|o| o.node == inj.node && o.period == inj.period && o.kind == inj.kind)
             {
-                return Err(format!("'{inj}' is given twice"));
+                return Err(RunInjectionError::Twice(*inj));
             }
         }
         Ok(())
@@ -341,7 +377,39 @@ impl fmt::Display for Injection {
 
 #[cfg(test)]
 mod tests {
-    use super::Injection;
+    use super::{Injection, RunInjectionError};
+
+    /// A run's injections are checked against the run with typed errors, whose messages name the
+    /// injection, the value and the bound.
+    #[test]
+    fn a_run_refuses_injections_past_its_end_or_the_counter_with_the_bound() {
+        let list = |texts: &[&str]| -> Vec<Injection> {
+            texts.iter().map(|t| t.parse().unwrap()).collect()
+        };
+        let e = Injection::check_all(&list(&["panic:dac@5000"]), 1000, 16).unwrap_err();
+        assert!(matches!(e, RunInjectionError::OutOfRange { .. }), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            "'panic:dac@5000': period 5000 is out of range: it must be < 1000 (the run's periods)"
+        );
+        let e = Injection::check_all(&list(&["bitflip:encoder@5:20"]), 1000, 16).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "'bitflip:encoder@5:20': bit 20 is out of range: it must be < 16 (the counter's width, encoder.width_bits)"
+        );
+        let e =
+            Injection::check_all(&list(&["drop:plant@5", "drop:plant@5"]), 1000, 16).unwrap_err();
+        assert_eq!(e, RunInjectionError::Twice("drop:plant@5".parse().unwrap()));
+        let many = vec!["drop:plant@5".parse().unwrap(); super::MAX_INJECTIONS + 1];
+        let e = Injection::check_all(&many, 1000, 16).unwrap_err();
+        assert_eq!(e.to_string(), "65 injections: at most 64 per run");
+        assert!(Injection::check_all(&list(&["bitflip:encoder@999:15"]), 1000, 16).is_ok());
+        let e = "bitflip:encoder@5:40".parse::<Injection>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "'bitflip:encoder@5:40': bit 40 is out of range: it must be < 32 (and below the counter's width)"
+        );
+    }
 
     /// A scenario writes its injections as their canonical text (a record's header, `--record`): each
     /// reads back to the same injection.

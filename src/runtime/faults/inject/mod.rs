@@ -32,7 +32,8 @@ pub mod report;
 
 pub use corruption::Message;
 pub use grammar::{
-    FaultKind, InjectError, Injection, UnknownKind, MAX_FREEZE_NS, MAX_INJECTIONS, MAX_STALL_NS,
+    FaultKind, InjectError, Injection, RunInjectionError, UnknownKind, MAX_FREEZE_NS,
+    MAX_INJECTIONS, MAX_STALL_NS,
 };
 pub use in_loop::{Alarms, Armed, Due, Event, Logged, StageFaults, NOTICE_NS};
 pub use report::{InjectedReport, Observed, PanicReport};
