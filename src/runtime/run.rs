@@ -480,24 +480,25 @@ fn collect(
         stale.insert(id.name(), c.stale);
         skipped.insert(id.name(), c.skipped_samples);
     }
-    // Each link's report as the run left it (link `i` runs from stage `i` to the next one in the ring),
-    // then what is still in it, counted by draining it (every worker has ended: nothing sends or receives
-    // any more), and what its receiver lost by design.
+    // What is still in each link, counted by draining it (every worker has ended: nothing sends or
+    // receives any more; the drain counts apart from the frames received and records none), then each
+    // link's report (link `i` runs from stage `i` to the next one in the ring), and what its receiver
+    // lost by design.
     let mut stages = stages;
-    let mut ring = stages.ring();
+    let ring = stages.ring();
+    for i in 0..4 {
+        ring[(i + 1) % 4].drain_input();
+    }
     let reports: [LinkReport; 4] = std::array::from_fn(|i| {
         LinkReport::new(&ring[i].output_stats(), ring[(i + 1) % 4].input_stats())
     });
-    // the hop histograms as the link reports above read them, before the drain below receives what is
-    // left in flight
+    // the hop histograms as the link reports above read them
     for (i, r) in reports.iter().enumerate() {
         histograms.push((
             format!("link_{}", r.name.replace("->", "_")),
             ring[(i + 1) % 4].input_stats().hop_ns.clone(),
         ));
     }
-    let in_flight: [u64; 4] = std::array::from_fn(|i| ring[(i + 1) % 4].drain_input());
-    let lost_by_design: [u64; 4] = std::array::from_fn(|i| ring[(i + 1) % 4].counters().dropped);
     let trace = stages.control.trace.take();
     let Stages {
         plant,
@@ -507,10 +508,20 @@ fn collect(
     } = &stages;
     let ctl = &control.board;
     histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
+    // the frames of each link that are no sample's: what its receiver (the next stage in the ring)
+    // screened out, what its sender added
+    let counters = stages.ring_ref().map(|s| s.counters());
+    let screened: [(u64, u64, u64, u64); 4] = std::array::from_fn(|i| {
+        let c = counters[(i + 1) % 4];
+        (c.dropped, c.notices, c.copies, c.extras_out)
+    });
+    let extras_offered = counters.map(|c| c.extras_out);
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for ((r, in_flight), lost_by_design) in reports.iter().zip(in_flight).zip(lost_by_design) {
+    for ((r, (lost_by_design, notices, copies, _)), extras_offered) in
+        reports.iter().zip(screened).zip(extras_offered)
+    {
         links.insert(
             r.name,
             Percentiles {
@@ -526,11 +537,14 @@ fn collect(
             LinkCounters {
                 sent: r.sent,
                 received: r.received.saturating_sub(lost_by_design),
-                in_flight,
+                in_flight: r.in_flight,
                 lost_by_design,
                 full_events: r.full_events,
                 lost: r.lost,
                 duplicated: r.duplicated,
+                notices,
+                copies,
+                extras_offered,
             },
         );
         full_links += r.full_events;

@@ -375,9 +375,9 @@ impl PlantStage {
                     // the D/A board had nothing for this sample (see NOTICE_NS), or its
                     // value was lost on the wire: its coming stands for the deadline passing
                     Screened::Notice | Screened::Dropped => break None,
+                    // a copy is counted by the screen (set aside, not stale), as in real time
                     Screened::Duplicate => {
                         self.rx.record(&f, t.clock.now_ns());
-                        self.counters.stale += 1;
                         continue;
                     }
                     Screened::Take => {}
@@ -661,7 +661,7 @@ impl Stage for PlantStage {
     }
 
     fn drain_input(&mut self) -> u64 {
-        std::iter::from_fn(|| self.rx.try_recv()).count() as u64
+        self.rx.drain()
     }
 }
 
