@@ -7,36 +7,43 @@ mod common;
 
 use deltaloop::export::hlog;
 
-#[test]
-fn the_log_decodes_into_the_reports_percentiles() {
-    let d = std::env::temp_dir().join(format!("deltaloop-hlog-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    let path = d.join("run.hlog");
-    let (ok, out, err) = common::deltaloop(&[
-        "run",
-        "--mode",
-        "lockstep",
-        "--policy",
-        "pipelined",
-        "--placement",
-        "split",
-        "--cycles",
-        "3000",
-        "--hlog",
-        path.to_str().unwrap(),
-        "--json",
-    ]);
-    assert!(ok, "{err}");
-    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
-    let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.starts_with("#deltaloop"), "{text}");
-    assert!(
-        text.contains("#[StartTime: ") && text.contains("#[BaseTime: "),
-        "{text}"
-    );
-    let logged = hlog::read(text.as_bytes()).unwrap();
-    let tags: Vec<&str> = logged.iter().map(|t| t.0.as_str()).collect();
+/// The log's intervals grouped by tag (tags in the order they first come), each tag's intervals
+/// checked to follow one another without a hole, and added up.
+fn by_tag(logged: &[hlog::Interval]) -> Vec<(String, usize, hdrhistogram::Histogram<u64>)> {
+    let mut out: Vec<(
+        String,
+        usize,
+        hdrhistogram::Histogram<u64>,
+        std::time::Duration,
+    )> = Vec::new();
+    for iv in logged {
+        match out.iter_mut().find(|t| t.0 == iv.tag) {
+            Some(t) => {
+                let gap = iv.start.as_secs_f64() - t.3.as_secs_f64();
+                assert!(
+                    gap.abs() < 0.002,
+                    "{}: an interval at {:?} after one ending at {:?}",
+                    iv.tag,
+                    iv.start,
+                    t.3
+                );
+                t.1 += 1;
+                t.2.add(&iv.hist).unwrap();
+                t.3 = iv.start + iv.length;
+            }
+            None => {
+                assert_eq!(iv.start, std::time::Duration::ZERO, "{}", iv.tag);
+                out.push((iv.tag.clone(), 1, iv.hist.clone(), iv.length));
+            }
+        }
+    }
+    out.into_iter().map(|t| (t.0, t.1, t.2)).collect()
+}
+
+/// The tags of a run's log, and each tag's intervals added up equal the report's percentiles.
+fn check_against_report(logged: &[hlog::Interval], report: &serde_json::Value) -> usize {
+    let tagged = by_tag(logged);
+    let tags: Vec<&str> = tagged.iter().map(|t| t.0.as_str()).collect();
     let mut want = vec!["e2e".to_string()];
     for n in ["plant", "encoder", "control", "dac"] {
         want.push(format!("node_{n}"));
@@ -54,7 +61,9 @@ fn the_log_decodes_into_the_reports_percentiles() {
         want.push(format!("release_jitter_w{w}"));
     }
     assert_eq!(tags, want);
-    for (tag, h) in &logged {
+    let intervals = tagged[0].1;
+    for (tag, n, h) in &tagged {
+        assert_eq!(*n, intervals, "{tag}: every tag has the same intervals");
         let p = if tag == "e2e" {
             &report["e2e_latency_ns"]
         } else if let Some(n) = tag.strip_prefix("node_") {
@@ -86,6 +95,40 @@ fn the_log_decodes_into_the_reports_percentiles() {
             .collect();
         assert_eq!(got.to_vec(), want, "{tag}");
     }
+    intervals
+}
+
+#[test]
+fn the_log_decodes_into_the_reports_percentiles() {
+    let d = std::env::temp_dir().join(format!("deltaloop-hlog-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("run.hlog");
+    let (ok, out, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--policy",
+        "pipelined",
+        "--placement",
+        "split",
+        "--cycles",
+        "3000",
+        "--hlog",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    assert!(!err.contains("--hlog"), "every tag's seconds add up: {err}");
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.starts_with("#deltaloop"), "{text}");
+    assert!(
+        text.contains("#[StartTime: ") && text.contains("#[BaseTime: "),
+        "{text}"
+    );
+    let logged = hlog::read(text.as_bytes()).unwrap();
+    check_against_report(&logged, &report);
     // a folder, a device, another output's file: refused before the run
     let refused = |extra: &[&str], says: &str| {
         let mut a = vec!["run", "--mode", "lockstep", "--cycles", "100"];
@@ -102,6 +145,37 @@ fn the_log_decodes_into_the_reports_percentiles() {
     let same = d.join("same");
     let s = same.to_str().unwrap();
     refused(&["--trace", s, "--hlog", s], "the same file as --trace");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A real-time run's log: its intervals (about one per second of the run: how many depends on how the
+/// machine scheduled the CLI's thread, so not checked) follow one another and add up to the report's
+/// histograms, worker release jitter included.
+#[test]
+fn a_real_time_runs_seconds_add_up_to_the_run() {
+    let d = std::env::temp_dir().join(format!("deltaloop-hlog-rt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("rt.hlog");
+    let (ok, out, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "split",
+        "--duration",
+        "2.5",
+        "--hlog",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    // on a busy machine the loop may trip (a run that failed): its outputs are written all the same
+    assert!(ok || err.contains("the run failed"), "{err}");
+    assert!(!err.contains("--hlog"), "every tag's seconds add up: {err}");
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let logged = hlog::read(&std::fs::read(&path).unwrap()).unwrap();
+    let n = check_against_report(&logged, &report);
+    eprintln!("{n} intervals per tag");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

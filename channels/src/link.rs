@@ -422,6 +422,12 @@ impl<T> Rx<T> {
         self.stats.record(frame.seq, frame.sent_ns, now_ns);
     }
 
+    /// Calls `f(slot, hop_ns)` with each hop latency recorded from now on (after the clamp, as the
+    /// histogram holds it): a second account of the hops, e.g. second by second.
+    pub fn on_hop(&mut self, f: fn(usize, u64), slot: usize) {
+        self.stats.hop_hook = Some((f, slot));
+    }
+
     /// The receiver's statistics.
     #[inline]
     pub fn stats(&self) -> &RxStats {

@@ -128,7 +128,13 @@ pub struct RxStats {
     /// Hop latency `now_ns - sent_ns` of the recorded frames (ns), bounds
     /// [`HOP_HIST_LOW_NS`]..=[`HOP_HIST_HIGH_NS`], [`HOP_HIST_SIGFIG`] digits, auto-resize off.
     pub hop_ns: Histogram<u64>,
+    /// Called with each hop as recorded (`hook.1` is the argument the hook is given first, e.g. the
+    /// link's index), when set ([`crate::Rx::on_hop`]): a plain function, so no allocation or lock.
+    pub hop_hook: Option<HopHook>,
 }
+
+/// A function a receiver calls with each hop latency it records, ns, and the slot it was given with it.
+pub type HopHook = (fn(usize, u64), usize);
 
 impl RxStats {
     pub(crate) fn new(name: &'static str, kind: LinkKind, capacity: usize) -> Self {
@@ -146,6 +152,7 @@ impl RxStats {
             hop_saturated: 0,
             clock_backwards: 0,
             hop_ns,
+            hop_hook: None,
         }
     }
 
@@ -169,6 +176,9 @@ impl RxStats {
         // here; if it ever did, count it rather than panic.
         if self.hop_ns.record(hop).is_err() {
             self.hop_saturated = self.hop_saturated.saturating_add(1);
+        }
+        if let Some((f, slot)) = self.hop_hook {
+            f(slot, hop);
         }
     }
 

@@ -198,7 +198,8 @@ pub(crate) fn plot_title(
 }
 
 /// Stages `--hlog FILE`: the run's histograms ([`crate::runtime::RunReport::histograms`]) as
-/// HdrHistogram's interval log, one interval per tag over the run, which began at `start`.
+/// HdrHistogram's interval log from `start`: with `seconds` (the run's cuts), an interval per second of
+/// each tag; without, one interval per tag, the run.
 ///
 /// # Errors
 /// A tag the format cannot hold (a bug), or a file that cannot be staged.
@@ -208,8 +209,8 @@ pub(crate) fn stage_hlog(
     report: &crate::runtime::RunReport,
     start: std::time::SystemTime,
     what: &str,
+    seconds: Option<crate::export::hlog::Seconds>,
 ) -> Result<()> {
-    let run = std::time::Duration::from_secs_f64(report.cycles as f64 * report.ts_s);
     let comment = vec![format!(
         "deltaloop {} {what}: {} {} {}, Ts = {} ns, {} periods",
         env!("CARGO_PKG_VERSION"),
@@ -219,7 +220,27 @@ pub(crate) fn stage_hlog(
         (report.ts_s * 1e9).round(),
         report.cycles
     )];
-    let log = crate::export::hlog::write(&report.histograms, start, run, &comment)?;
+    let log = match seconds {
+        Some(s) => {
+            let (log, whole) = s.finish(report)?;
+            if !whole.is_empty() {
+                eprintln!(
+                    "note: --hlog: {} have one interval, the run: their seconds did not add up to the \
+                     run's histogram",
+                    whole.join(", ")
+                );
+            }
+            log.finish(
+                start,
+                &comment,
+                "an interval per tag per second of the run (wall clock), the last one shorter",
+            )?
+        }
+        None => {
+            let run = std::time::Duration::from_secs_f64(report.cycles as f64 * report.ts_s);
+            crate::export::hlog::write(&report.histograms, start, run, &comment)?
+        }
+    };
     outputs.add(path, &log).context("--hlog")?;
     Ok(())
 }

@@ -114,7 +114,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "FORMAT", requires = "trace")]
     pub trace_format: Option<crate::cli::output::TraceFormat>,
     /// Write the run's latency histograms (end-to-end, each node, each link, each worker's release
-    /// jitter) as HdrHistogram's interval log, for HistogramLogAnalyzer or hdr-plot (one interval: the run).
+    /// jitter) as HdrHistogram's interval log, for HistogramLogAnalyzer or hdr-plot: an interval per second.
     #[arg(long, value_name = "FILE")]
     pub hlog: Option<PathBuf>,
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
@@ -474,7 +474,15 @@ pub fn execute_scenario(
         "{} {} {}",
         s.name, built.spec.mode, built.spec.placement.name
     ));
+    // `--hlog`: the histograms cut about once a second, between the progress calls
+    let mut seconds = args
+        .hlog
+        .as_ref()
+        .map(|_| crate::export::hlog::Seconds::start());
     let progress = |k| {
+        if let Some(s) = seconds.as_mut() {
+            s.tick();
+        }
         bar.set_position(k);
         if let Some(m) = monitor.as_mut() {
             m.tick(k);
@@ -518,7 +526,7 @@ pub fn execute_scenario(
         })?;
     }
     if let Some(path) = &args.hlog {
-        crate::cli::output::stage_hlog(path, &mut outputs, &report, started, "run")?;
+        crate::cli::output::stage_hlog(path, &mut outputs, &report, started, "run", seconds)?;
     }
     outputs.commit()?;
     Ok((report, built.laws))

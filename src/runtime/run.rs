@@ -162,13 +162,17 @@ pub fn run_loop_recording(
         kind: LinkKind,
         cap: usize,
         name: &'static str,
+        index: usize,
     ) -> Result<(deltaloop_channels::Tx<T>, deltaloop_channels::Rx<T>), RunError> {
-        Ok(deltaloop_channels::try_link(kind, cap, name)?)
+        let (tx, mut rx) = deltaloop_channels::try_link(kind, cap, name)?;
+        // each hop also counted second by second while `--hlog` asks for it
+        rx.on_hop(crate::runtime::account::seconds::hop, index);
+        Ok((tx, rx))
     }
-    let (counts_tx, counts_rx) = mk(spec.link, cap, "plant->encoder")?;
-    let (states_tx, states_rx) = mk(spec.link, cap, "encoder->control")?;
-    let (cmd_tx, cmd_rx) = mk(spec.link, cap, "control->dac")?;
-    let (codes_tx, codes_rx) = mk(spec.link, cap, "dac->plant")?;
+    let (counts_tx, counts_rx) = mk(spec.link, cap, "plant->encoder", 0)?;
+    let (states_tx, states_rx) = mk(spec.link, cap, "encoder->control", 1)?;
+    let (cmd_tx, cmd_rx) = mk(spec.link, cap, "control->dac", 2)?;
+    let (codes_tx, codes_rx) = mk(spec.link, cap, "dac->plant", 3)?;
 
     let [lp, le, lc, ld] = spec.load_ns;
     // at most `trace::MAX_ROWS` rows, touched here (`Trace::with_capacity`)

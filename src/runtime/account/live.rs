@@ -99,9 +99,11 @@ fn bump(a: &AtomicU64) {
     a.store(a.load(Relaxed).wrapping_add(1), Relaxed);
 }
 
-/// A node's step took `ns` (called by the node's stage, once a step).
+/// A node's step took `ns` (called by the node's stage, once a step; also counted second by second
+/// for `--hlog`, [`crate::runtime::account::seconds`]).
 #[inline]
 pub fn step(node: NodeId, ns: u64) {
+    crate::runtime::account::seconds::node(node, ns);
     if LIVE.enabled.load(Relaxed) {
         bump(&LIVE.steps[node.index()][bucket(ns)]);
     }

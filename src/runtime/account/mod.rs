@@ -6,6 +6,7 @@
 //! - [`ledger`]: every sample accounted for, board by board and link by link;
 //! - [`trace`]: the per-period trace the control stage writes;
 //! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
+//! - [`seconds`]: the histograms second by second (a lock-free mirror the CLI samples) for `--hlog`;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
 
 pub(crate) mod causes;
@@ -13,4 +14,5 @@ pub mod ledger;
 pub mod live;
 pub(crate) mod metrics;
 pub mod run_report;
+pub mod seconds;
 pub mod trace;

@@ -220,6 +220,7 @@ impl PlantStage {
                 self.e2e.record(0);
             }
         }
+        crate::runtime::account::seconds::e2e(applied_ns.saturating_sub(sample_ns));
         crate::runtime::account::live::latched(&self.latches);
     }
 

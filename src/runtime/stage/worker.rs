@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::runtime::account::causes::{GapLog, PeriodTimes};
 use crate::runtime::account::metrics::LatencyHist;
+use crate::runtime::account::seconds;
 use crate::runtime::host::harden::RtThread;
 use crate::runtime::host::procstat::Rusage;
 use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
@@ -123,6 +124,8 @@ pub fn run(
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
     let has_plant = stages.iter().any(|s| matches!(s, Stage::Plant(_)));
     let mut jitter = LatencyHist::new();
+    // the worker's slot in the per-second histograms of `--hlog`: its first node in data-flow order
+    let first = stages.iter().map(Stage::id).min_by_key(|n| n.index());
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
@@ -218,6 +221,9 @@ pub fn run(
             // `begin` is this worker's reading, the release is of the main thread's `t0_ns`: on one
             // clock a released period never begins before its release, so a negative lateness is 0
             jitter.record(begin.saturating_sub(t.release_ns(k)));
+            if let Some(n) = first {
+                seconds::jitter(n, begin.saturating_sub(t.release_ns(k)));
+            }
         }
         if let Some(b) = complete_busy.take() {
             busy.record(b);
