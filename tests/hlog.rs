@@ -217,3 +217,214 @@ fn bench_wakeup_writes_cyclictests_json() {
     assert!(!err.contains("wake-up lateness"), "before the run: {err}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// Each `(tag, histogram)` of a log, the intervals of a tag added up.
+fn sums(
+    logged: &[hlog::Interval],
+) -> std::collections::BTreeMap<String, hdrhistogram::Histogram<u64>> {
+    let mut out = std::collections::BTreeMap::new();
+    for (tag, _, h) in by_tag_any_start(logged) {
+        out.insert(tag, h);
+    }
+    out
+}
+
+/// [`by_tag`] for a benchmark's log, whose tags start at their round's run, not at 0.
+fn by_tag_any_start(
+    logged: &[hlog::Interval],
+) -> Vec<(String, usize, hdrhistogram::Histogram<u64>)> {
+    let mut out: Vec<(String, usize, hdrhistogram::Histogram<u64>)> = Vec::new();
+    for iv in logged {
+        match out.iter_mut().find(|t| t.0 == iv.tag) {
+            Some(t) => {
+                t.1 += 1;
+                t.2.add(&iv.hist).unwrap();
+            }
+            None => out.push((iv.tag.clone(), 1, iv.hist.clone())),
+        }
+    }
+    out
+}
+
+/// `bench min-ts --hlog` and `budget --hlog`: a tag per configuration, round and histogram, and a
+/// chained runtime configuration's end-to-end latency in each round is the critical path that round
+/// reports; the flags' bad input is refused before anything runs.
+#[test]
+fn the_benchmarks_log_every_rounds_run() {
+    let d = std::env::temp_dir().join(format!("deltaloop-hlog-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("bench.hlog");
+    let p = path.to_str().unwrap();
+    let (ok, out, err) = common::deltaloop(&[
+        "bench",
+        "min-ts",
+        "--quick",
+        "--json",
+        "--cycles",
+        "2000",
+        "--coarse-cycles",
+        "500",
+        "--noise-s",
+        "0.05",
+        "--placements",
+        "io-control",
+        "--policies",
+        "chained",
+        "--links",
+        "rtrb",
+        "--start-ts",
+        "50e-6",
+        "--max-ts",
+        "200e-6",
+        "--miss-ratio",
+        "0.9",
+        "--seed",
+        "11",
+        "--rounds",
+        "2",
+        "--hlog",
+        p,
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        text.starts_with("#deltaloop") && text.contains("bench min-ts"),
+        "{text}"
+    );
+    let s = sums(&hlog::read(text.as_bytes()).unwrap());
+    let runtime = "io-control-chained-rtrb";
+    let plain = "plain-sequential-chained-none";
+    for r in 0..2 {
+        for n in [
+            "e2e",
+            "node_plant",
+            "node_dac",
+            "link_control_dac",
+            "release_jitter_w0",
+        ] {
+            assert!(
+                s.contains_key(&format!("{runtime}_r{r}_{n}")),
+                "{runtime}_r{r}_{n}: {:?}",
+                s.keys()
+            );
+        }
+        for n in ["e2e", "node_control", "release_jitter_w0"] {
+            assert!(
+                s.contains_key(&format!("{plain}_r{r}_{n}")),
+                "{plain}_r{r}_{n}: {:?}",
+                s.keys()
+            );
+        }
+        assert!(!s.contains_key(&format!("{plain}_r{r}_link_control_dac")));
+    }
+    let res = v["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["link"] == "rtrb")
+        .unwrap();
+    for round in res["rounds"].as_array().unwrap() {
+        let r = round["round"].as_u64().unwrap();
+        let h = &s[&format!("{runtime}_r{r}_e2e")];
+        assert_eq!(h.len(), round["latched"].as_u64().unwrap(), "round {r}");
+        // null when nothing latched (a busy machine)
+        match round["critical_path_p50_ns"].as_u64() {
+            Some(p50) => assert_eq!(h.value_at_quantile(0.5), p50, "round {r}"),
+            None => assert!(h.is_empty(), "round {r}"),
+        }
+    }
+
+    let path = d.join("budget.hlog");
+    let p = path.to_str().unwrap();
+    let (ok, out, err) = common::deltaloop(&[
+        "budget",
+        "--json",
+        "--ts",
+        "50e-6",
+        "--cycles",
+        "2000",
+        "--placements",
+        "io-control",
+        "--policies",
+        "chained",
+        "--rounds",
+        "2",
+        "--hlog",
+        p,
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let s = sums(&hlog::read(&std::fs::read(&path).unwrap()).unwrap());
+    let row = v["budgets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["link"] == "rtrb")
+        .unwrap();
+    for round in row["rounds"].as_array().unwrap() {
+        let r = round["round"].as_u64().unwrap();
+        let h = &s[&format!("{runtime}_r{r}_e2e")];
+        assert_eq!(
+            h.len(),
+            round["latched"].as_u64().unwrap(),
+            "budget round {r}"
+        );
+        if !h.is_empty() {
+            assert_eq!(
+                h.value_at_quantile(0.5),
+                round["critical_path_p50_ns"].as_u64().unwrap(),
+                "budget round {r}"
+            );
+        }
+    }
+    assert!(
+        s.contains_key(&format!("{plain}_r1_node_dac")),
+        "{:?}",
+        s.keys()
+    );
+
+    // refused before anything runs
+    let dd = d.to_str().unwrap();
+    let same = d.join("probes.csv");
+    let refused: &[(&[&str], &str)] = &[
+        (
+            &["bench", "min-ts", "--noise-only", "--hlog", p],
+            "--noise-only runs no loop",
+        ),
+        (
+            &["bench", "min-ts", "--hlog", "/dev/null"],
+            "a character device",
+        ),
+        (&["bench", "min-ts", "--hlog", dd], "folder"),
+        (
+            &[
+                "bench",
+                "min-ts",
+                "--out",
+                dd,
+                "--hlog",
+                same.to_str().unwrap(),
+            ],
+            "--out",
+        ),
+        (
+            &["budget", "--no-breakdown", "--hlog", p],
+            "--no-breakdown runs no breakdown",
+        ),
+        (&["budget", "--hlog", "/dev/null"], "a character device"),
+    ];
+    for (args, says) in refused {
+        let (ok, _, err) = common::deltaloop(args);
+        assert!(
+            !ok && err.contains("--hlog") && err.contains(says),
+            "{args:?}: {err}"
+        );
+        assert!(
+            !err.contains("noise floor:") && !err.contains("round"),
+            "before the run: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -223,7 +223,8 @@ impl BudgetRow {
 /// The budget rows of `targets` over `rounds` rounds, every target once per round in an order shuffled
 /// with `seed`, each round with its floor (noise recording of `noise_ns` on `cores`): each row is the round
 /// whose critical path p50 is the (lower) median, with the figure keys set to the medians over rounds.
-/// Returns the rows, the host states and the per-placement ratios against the plain loop.
+/// Returns the rows, the host states and the per-placement ratios against the plain loop. `hlog`
+/// (`--hlog`): the latency histograms of every run, tagged by configuration and round.
 ///
 /// # Errors
 /// A configuration cannot be built or run.
@@ -238,6 +239,7 @@ pub fn budget_rounds(
     seed: u64,
     noise_ns: u64,
     mut progress: impl FnMut(&str),
+    mut hlog: Option<&mut crate::export::hlog::Rounds>,
 ) -> Result<(Vec<BudgetRow>, HostStates, BTreeMap<String, RatioStat>)> {
     let cores = crate::runtime::host::cores::allowed_cores();
     let mut rng = SplitMix::new(seed);
@@ -264,7 +266,17 @@ pub fn budget_rounds(
                 targets[i],
                 ts_ns as f64 * 1e-3
             ));
-            let row = budget_row(&targets[i], ts_ns, cycles, setup, clock_read)?;
+            if let Some(h) = hlog.as_deref_mut() {
+                h.begin(&targets[i].to_string(), round);
+            }
+            let row = budget_row(
+                &targets[i],
+                ts_ns,
+                cycles,
+                setup,
+                clock_read,
+                hlog.as_deref_mut(),
+            )?;
             let r = row.round(round, pos, rf.compute_probe_ns);
             all[i].push((row, r));
         }
@@ -379,7 +391,7 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
 pub const FLOOR_SAMPLES: usize = 5_000;
 
 /// The budget of `target` at `ts_ns`: one run of `cycles` periods as `setup` says (`clock_read`: the
-/// cost of one clock read, ns).
+/// cost of one clock read, ns; its histograms into `hlog` if given).
 ///
 /// # Errors
 /// The configuration cannot be built or run.
@@ -389,8 +401,9 @@ pub fn budget_row(
     cycles: u64,
     setup: &RunSetup,
     clock_read: f64,
+    hlog: Option<&mut crate::export::hlog::Rounds>,
 ) -> Result<BudgetRow> {
-    let m = measure(target, ts_ns, cycles, setup)?;
+    let m = super::probe::measure_logged(target, ts_ns, cycles, setup, hlog)?;
     let load_ns = setup.load_ns;
     let fl = floor(
         target,

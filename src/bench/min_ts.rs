@@ -10,7 +10,7 @@ use serde::Serialize;
 use super::floor::{floor, ratio, Floor};
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
-use super::probe::{measure, Links, Measured, RunSetup, Target};
+use super::probe::{measure, measure_logged, Links, Measured, RunSetup, Target};
 use super::rounds::{host_states, judge, measure_round_floor, HostStates, RatioStat, RoundFloor};
 use super::search::{search, ProbePoint, SearchSpec};
 use super::stats::{median_interval_rank, rounds_needed, SplitMix, Stat, CONFIDENCE};
@@ -541,7 +541,19 @@ fn fold_rounds(r: &mut MinTsResult) {
 ///
 /// # Errors
 /// A configuration that cannot be built or run.
-pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result<MinTsReport> {
+pub fn run_min_ts(opts: &MinTsOptions, progress: impl FnMut(&str)) -> Result<MinTsReport> {
+    run_min_ts_logged(opts, progress, None)
+}
+
+/// [`run_min_ts`], the latency histograms of every round's run into `hlog` if given (`--hlog`).
+///
+/// # Errors
+/// As [`run_min_ts`].
+pub fn run_min_ts_logged(
+    opts: &MinTsOptions,
+    mut progress: impl FnMut(&str),
+    mut hlog: Option<&mut crate::export::hlog::Rounds>,
+) -> Result<MinTsReport> {
     let machine = Machine::detect();
     let cores = if opts.noise_cores.is_empty() {
         crate::runtime::host::cores::allowed_cores()
@@ -825,7 +837,10 @@ pub fn run_min_ts(opts: &MinTsOptions, mut progress: impl FnMut(&str)) -> Result
                 pos + 1,
                 ts as f64 * 1e-3
             ));
-            let m = measure(target, ts, cycles, &opts.setup)?;
+            if let Some(h) = hlog.as_deref_mut() {
+                h.begin(&labels[i], round);
+            }
+            let m = measure_logged(target, ts, cycles, &opts.setup, hlog.as_deref_mut())?;
             let fl = floor(target, &m, clock_read, capacity, ROUND_FLOOR_SAMPLES);
             results[i]
                 .rounds

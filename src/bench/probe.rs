@@ -305,6 +305,21 @@ pub struct RunSetup {
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
 pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Result<Measured> {
+    measure_logged(target, ts_ns, cycles, setup, None)
+}
+
+/// [`measure`], the run's latency histograms added to `hlog` if given (`--hlog`).
+///
+/// # Errors
+/// As [`measure`].
+pub fn measure_logged(
+    target: &Target,
+    ts_ns: u64,
+    cycles: u64,
+    setup: &RunSetup,
+    hlog: Option<&mut crate::export::hlog::Rounds>,
+) -> Result<Measured> {
+    let began = std::time::Instant::now();
     let RunSetup {
         load_ns,
         harden,
@@ -326,8 +341,13 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
     match target {
         Target::Runtime { .. } => {
             let never = AtomicBool::new(false);
-            let r = run_loop(&built.spec, built.nodes, |_| {}, &never)
+            let mut secs = hlog.is_some().then(crate::export::hlog::Seconds::start);
+            let tick = |_| secs.iter_mut().for_each(crate::export::hlog::Seconds::tick);
+            let r = run_loop(&built.spec, built.nodes, tick, &never)
                 .with_context(|| format!("running {target} at Ts = {ts_ns} ns"))?;
+            if let (Some(h), Some(s)) = (hlog, secs) {
+                h.add_run(s, &r)?;
+            }
             Ok(from_report(&r, &built.spec.placement))
         }
         Target::Plain => {
@@ -335,6 +355,20 @@ pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Re
                 .first()
                 .copied();
             let r = run_plain_realtime(built.nodes, ts_ns, cycles, core, load_ns, harden, wait);
+            if let Some(h) = hlog {
+                let c = |i: usize| r.compute[i].histogram();
+                h.add_whole(
+                    began,
+                    &[
+                        ("e2e", r.e2e.histogram()),
+                        ("node_plant", c(0)),
+                        ("node_encoder", c(1)),
+                        ("node_control", c(2)),
+                        ("node_dac", c(3)),
+                        ("release_jitter_w0", r.release_jitter.histogram()),
+                    ],
+                )?;
+            }
             let e2e: Percentiles = r.e2e.summary().into();
             let busy: Percentiles = r.busy.summary().into();
             let path: Percentiles = r.path.summary().into();

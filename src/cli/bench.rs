@@ -4,12 +4,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context as _, Result};
 use clap::{Args, Subcommand};
 use deltaloop_channels::LinkKind;
 use deltaloop_nodes::number::short;
 
-use crate::bench::min_ts::{run_min_ts, MinTsOptions};
+use crate::bench::min_ts::MinTsOptions;
 use crate::bench::search::SearchSpec;
 use crate::cli::flags::{check_harden, seconds_to_ns, spinner, LoopArgs};
 
@@ -121,6 +121,11 @@ pub struct MinTsArgs {
     /// verdict improved / regressed / no change measurable).
     #[arg(long, value_name = "BASE.json")]
     pub compare: Option<PathBuf>,
+    /// Write the latency histograms of every round's run (end-to-end, each node, each link, each worker's
+    /// release jitter) as HdrHistogram's interval log, tags CONFIGURATION_rROUND_HISTOGRAM, an interval
+    /// per second (docs/looking-at-a-run.md).
+    #[arg(long, value_name = "FILE")]
+    pub hlog: Option<PathBuf>,
     /// Print every figure of every configuration, the ratios and the noise floor above the summary.
     #[arg(long)]
     pub verbose: bool,
@@ -253,6 +258,30 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             if let Some(dir) = &a.out {
                 set.lock_folder("--out", dir)?;
             }
+            if let Some(p) = &a.hlog {
+                if opts.targets.is_empty() {
+                    bail!(
+                        "--hlog {}: --noise-only runs no loop, so there is no latency to log",
+                        p.display()
+                    );
+                }
+                let mut outs = Vec::new();
+                if let Some(dir) = &a.out {
+                    for f in crate::plot::bench::OUT_FILES {
+                        outs.push(("--out", dir.join(f)));
+                    }
+                }
+                let mut ins = Vec::new();
+                if let Some(c) = &a.compare {
+                    ins.push(("--compare", c.clone()));
+                }
+                if let Some(crate::runtime::capture::counts_replay::PlantSource::Replay(f)) =
+                    &a.loops.plant
+                {
+                    ins.push(("--plant replay:", f.clone()));
+                }
+                crate::cli::output::check_bench_hlog(p, outs, &ins)?;
+            }
             let baseline = match &a.compare {
                 Some(p) => Some(crate::bench::compare::load(
                     p,
@@ -262,13 +291,31 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 None => None,
             };
             let bar = spinner();
-            let report = run_min_ts(&opts, |line| bar.set_message(line.to_string()))?;
+            let mut hlog = a.hlog.as_ref().map(|_| crate::export::hlog::Rounds::new());
+            let report = crate::bench::min_ts::run_min_ts_logged(
+                &opts,
+                |line| bar.set_message(line.to_string()),
+                hlog.as_mut(),
+            )?;
             bar.finish_and_clear();
-            if let Some(dir) = &a.out {
-                let files = crate::plot::bench::write_outputs(&report, dir, set)?;
-                for f in files {
-                    eprintln!("wrote {}", f.display());
+            if let (Some(p), Some(h)) = (&a.hlog, &hlog) {
+                let what = format!(
+                    "bench min-ts: {} configurations, {} rounds, seed {}",
+                    opts.targets.len(),
+                    opts.rounds,
+                    report.rounds.seed
+                );
+                set.add(p, &crate::cli::output::bench_hlog(h, &what)?)
+                    .context("--hlog")?;
+            }
+            match &a.out {
+                Some(dir) => {
+                    let files = crate::plot::bench::write_outputs(&report, dir, set)?;
+                    for f in files {
+                        eprintln!("wrote {}", f.display());
+                    }
                 }
+                None => set.commit()?,
             }
             let mut v = serde_json::to_value(&report)?;
             let cmp = baseline

@@ -49,6 +49,11 @@ pub struct BudgetArgs {
     /// Skip the breakdown runs (only the sweep and the projection).
     #[arg(long)]
     pub no_breakdown: bool,
+    /// Write the latency histograms of every breakdown run (end-to-end, each node, each link, each
+    /// worker's release jitter) as HdrHistogram's interval log, tags CONFIGURATION_rROUND_HISTOGRAM, an
+    /// interval per second (docs/looking-at-a-run.md).
+    #[arg(long, value_name = "FILE")]
+    pub hlog: Option<std::path::PathBuf>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -119,6 +124,26 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         None => None,
     };
     let targets = loops.targets(&[link]);
+    let mut outputs = crate::files::OutputSet::new();
+    if let Some(p) = &a.hlog {
+        if a.no_breakdown {
+            bail!(
+                "--hlog {}: --no-breakdown runs no breakdown, and the histograms logged are the breakdown \
+                 runs'",
+                p.display()
+            );
+        }
+        let mut ins = Vec::new();
+        if let Some(c) = &a.compare {
+            ins.push(("--compare", c.clone()));
+        }
+        if let Some(crate::runtime::capture::counts_replay::PlantSource::Replay(f)) = &a.loops.plant
+        {
+            ins.push(("--plant replay:", f.clone()));
+        }
+        crate::cli::output::check_bench_hlog(p, Vec::new(), &ins)?;
+    }
+    let mut hlog = a.hlog.as_ref().map(|_| crate::export::hlog::Rounds::new());
     let bar = crate::cli::flags::spinner();
     let clock = clock_read_ns(1_000_000);
     let mut budgets = Vec::new();
@@ -135,6 +160,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             seed,
             200_000_000,
             |l| bar.set_message(l.to_string()),
+            hlog.as_mut(),
         )?;
         budgets = rows;
         states = Some(hs);
@@ -161,6 +187,16 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         None => None,
     };
     bar.finish_and_clear();
+    if let (Some(p), Some(h)) = (&a.hlog, &hlog) {
+        let what = format!(
+            "budget: {} configurations, {rounds} rounds, seed {seed}, Ts = {ts_ns} ns, {cycles} periods",
+            targets.len()
+        );
+        outputs
+            .add(p, &crate::cli::output::bench_hlog(h, &what)?)
+            .context("--hlog")?;
+    }
+    outputs.commit()?;
     let report = BudgetReport {
         plant: crate::bench::min_ts::plant_name(replay),
         machine: crate::bench::machine::Machine::detect(),

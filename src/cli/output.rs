@@ -245,6 +245,29 @@ pub(crate) fn stage_hlog(
     Ok(())
 }
 
+/// Checks a benchmark's `--hlog FILE` before it runs: a regular file (or none yet) in a folder that
+/// exists, not one of the benchmark's other outputs (`outputs`, with their flags) nor an input (`inputs`).
+///
+/// # Errors
+/// The path's error, naming `--hlog` (and the other flag).
+pub(crate) fn check_bench_hlog(
+    path: &Path,
+    mut outputs: Vec<(&str, PathBuf)>,
+    inputs: &[(&str, PathBuf)],
+) -> Result<()> {
+    outputs.insert(0, ("--hlog", path.to_path_buf()));
+    crate::files::check_output_paths(&outputs, inputs)
+}
+
+/// A benchmark's `--hlog` log, its comment naming `what` (the command and its rounds).
+///
+/// # Errors
+/// Only on a bug (a tag the format cannot hold).
+pub(crate) fn bench_hlog(rounds: &crate::export::hlog::Rounds, what: &str) -> Result<Vec<u8>> {
+    let comment = vec![format!("deltaloop {} {what}", env!("CARGO_PKG_VERSION"))];
+    Ok(rounds.finish(&comment)?)
+}
+
 /// What `--out DIR` writes into its folder.
 pub(crate) const OUT_FILES: [&str; 3] = ["report.json", "trace.csv", "tracking.svg"];
 

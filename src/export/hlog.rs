@@ -362,6 +362,98 @@ impl Seconds {
     }
 }
 
+/// The interval log of a benchmark's rounds (`bench min-ts --hlog`, `budget --hlog`): each round's run of
+/// each configuration adds its intervals under tags prefixed by the configuration and the round
+/// (`split-chained-rtrb_r0_e2e`), an interval per second for the runtime's runs, one for the plain loop's
+/// (it keeps whole-run histograms only); their starts count from the benchmark's start.
+#[derive(Debug)]
+pub struct Rounds {
+    log: Log,
+    t0: Instant,
+    start: SystemTime,
+    prefix: String,
+}
+
+impl Default for Rounds {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Rounds {
+    /// An empty log whose intervals count from now.
+    pub fn new() -> Rounds {
+        Rounds {
+            log: Log::new(),
+            t0: Instant::now(),
+            start: SystemTime::now(),
+            prefix: String::new(),
+        }
+    }
+
+    /// The runs that follow are configuration `config`'s in round `round` (from 0).
+    pub fn begin(&mut self, config: &str, round: usize) {
+        self.prefix = format!("{}_r{round}_", tag_safe(config));
+    }
+
+    /// Adds a runtime run's intervals: `seconds` were started before it and ticked during it, `report` is
+    /// its report.
+    ///
+    /// # Errors
+    /// As [`Seconds::finish`].
+    pub fn add_run(&mut self, seconds: Seconds, report: &RunReport) -> Result<(), HlogError> {
+        let offset = seconds.t0.saturating_duration_since(self.t0);
+        let (log, _whole) = seconds.finish(report)?;
+        for mut l in log.lines {
+            l.tag = format!("{}{}", self.prefix, l.tag);
+            l.start += offset;
+            self.log.lines.push(l);
+        }
+        Ok(())
+    }
+
+    /// Adds one interval per histogram of a run that began at `began` and ends now (the plain loop's).
+    ///
+    /// # Errors
+    /// A tag the format cannot hold, or (only on a bug) the encoder's error.
+    pub fn add_whole(
+        &mut self,
+        began: Instant,
+        histograms: &[(&str, &Histogram<u64>)],
+    ) -> Result<(), HlogError> {
+        let start = began.saturating_duration_since(self.t0);
+        let length = began.elapsed();
+        for (tag, h) in histograms {
+            self.log
+                .push(&format!("{}{tag}", self.prefix), start, length, h)?;
+        }
+        Ok(())
+    }
+
+    /// Intervals added so far.
+    pub fn len(&self) -> usize {
+        self.log.len()
+    }
+
+    /// Whether none was added.
+    pub fn is_empty(&self) -> bool {
+        self.log.is_empty()
+    }
+
+    /// The log's text, `comment` first.
+    ///
+    /// # Errors
+    /// Only on a bug.
+    pub fn finish(&self, comment: &[String]) -> Result<Vec<u8>, HlogError> {
+        self.log.finish(
+            self.start,
+            comment,
+            "tags CONFIGURATION_rROUND_HISTOGRAM; an interval per second of each round's run (wall clock, \
+             the last one shorter), one per run for the plain loop",
+        )
+    }
+}
+
 /// An empty histogram of the report's bounds.
 fn empty() -> Histogram<u64> {
     Histogram::new_with_bounds(

@@ -488,6 +488,18 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
     )?)
 }
 
+/// Every file `bench min-ts --out DIR` may write into its folder (the policies' plots only for the policies
+/// measured).
+pub const OUT_FILES: [&str; 7] = [
+    "probes.csv",
+    "noise.csv",
+    "noise-gaps.csv",
+    "rounds.csv",
+    "bench-min-ts-rounds.svg",
+    "bench-min-ts-chained.svg",
+    "bench-min-ts-pipelined.svg",
+];
+
 /// Writes `probes.csv`, `noise.csv`, `noise-gaps.csv`, `rounds.csv`, `bench-min-ts-rounds.svg` and `bench-min-ts-<policy>.svg` for each policy present into `dir`
 /// (created if missing) through `set`, which may hold the folder's lock already (`bench min-ts` takes it
 /// before its search, so that a second writer is refused before it works, not after). Returns the paths
