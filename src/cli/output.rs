@@ -198,7 +198,8 @@ pub(crate) fn plot_title(
 }
 
 /// Stages `--hlog FILE`: the run's histograms ([`crate::runtime::RunReport::histograms`]) as
-/// HdrHistogram's interval log, one interval per tag over the run, which began at `start`.
+/// HdrHistogram's interval log from `start`: with `seconds` (the run's cuts), an interval per second of
+/// each tag; without, one interval per tag, the run.
 ///
 /// # Errors
 /// A tag the format cannot hold (a bug), or a file that cannot be staged.
@@ -208,8 +209,8 @@ pub(crate) fn stage_hlog(
     report: &crate::runtime::RunReport,
     start: std::time::SystemTime,
     what: &str,
+    seconds: Option<crate::export::hlog::Seconds>,
 ) -> Result<()> {
-    let run = std::time::Duration::from_secs_f64(report.cycles as f64 * report.ts_s);
     let comment = vec![format!(
         "deltaloop {} {what}: {} {} {}, Ts = {} ns, {} periods",
         env!("CARGO_PKG_VERSION"),
@@ -219,9 +220,52 @@ pub(crate) fn stage_hlog(
         (report.ts_s * 1e9).round(),
         report.cycles
     )];
-    let log = crate::export::hlog::write(&report.histograms, start, run, &comment)?;
+    let log = match seconds {
+        Some(s) => {
+            let (log, whole) = s.finish(report)?;
+            if !whole.is_empty() {
+                eprintln!(
+                    "note: --hlog: {} have one interval, the run: their seconds did not add up to the \
+                     run's histogram",
+                    whole.join(", ")
+                );
+            }
+            log.finish(
+                start,
+                &comment,
+                "an interval per tag per second of the run (wall clock), the last one shorter",
+            )?
+        }
+        None => {
+            let run = std::time::Duration::from_secs_f64(report.cycles as f64 * report.ts_s);
+            crate::export::hlog::write(&report.histograms, start, run, &comment)?
+        }
+    };
     outputs.add(path, &log).context("--hlog")?;
     Ok(())
+}
+
+/// Checks a benchmark's `--hlog FILE` before it runs: a regular file (or none yet) in a folder that
+/// exists, not one of the benchmark's other outputs (`outputs`, with their flags) nor an input (`inputs`).
+///
+/// # Errors
+/// The path's error, naming `--hlog` (and the other flag).
+pub(crate) fn check_bench_hlog(
+    path: &Path,
+    mut outputs: Vec<(&str, PathBuf)>,
+    inputs: &[(&str, PathBuf)],
+) -> Result<()> {
+    outputs.insert(0, ("--hlog", path.to_path_buf()));
+    crate::files::check_output_paths(&outputs, inputs)
+}
+
+/// A benchmark's `--hlog` log, its comment naming `what` (the command and its rounds).
+///
+/// # Errors
+/// Only on a bug (a tag the format cannot hold).
+pub(crate) fn bench_hlog(rounds: &crate::export::hlog::Rounds, what: &str) -> Result<Vec<u8>> {
+    let comment = vec![format!("deltaloop {} {what}", env!("CARGO_PKG_VERSION"))];
+    Ok(rounds.finish(&comment)?)
 }
 
 /// What `--out DIR` writes into its folder.

@@ -7,6 +7,7 @@
 //! - `own_work`: each period's work kept for the run, and its spread over the periods no gap overlapped;
 //! - [`trace`]: the per-period trace the control stage writes;
 //! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
+//! - [`seconds`]: the histograms second by second (a lock-free mirror the CLI samples) for `--hlog`;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
 
 pub(crate) mod causes;
@@ -15,4 +16,5 @@ pub mod live;
 pub(crate) mod metrics;
 pub(crate) mod own_work;
 pub mod run_report;
+pub mod seconds;
 pub mod trace;
