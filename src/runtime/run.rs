@@ -380,7 +380,7 @@ fn collect(
     ended: Ended,
     spec: &LoopSpec,
     timing: &Timing,
-    stages: Stages,
+    mut stages: Stages,
     final_codes: DacCodes,
     workers: Vec<WorkerOutcome>,
     memlock: Option<MemLock>,
@@ -446,7 +446,6 @@ fn collect(
     // Each link's report as the run left it (link `i` runs from stage `i` to the next one in the ring),
     // then what is still in it, counted by draining it (every worker has ended: nothing sends or receives
     // any more), and what its receiver lost by design.
-    let mut stages = stages;
     let mut ring = stages.ring();
     let reports: [LinkReport; 4] = std::array::from_fn(|i| {
         LinkReport::new(&ring[i].output_stats(), ring[(i + 1) % 4].input_stats())
