@@ -488,7 +488,6 @@ fn collect(
     // receives any more; the drain counts apart from the frames received and records none), then each
     // link's report (link `i` runs from stage `i` to the next one in the ring), and what its receiver
     // lost by design.
-    let mut stages = stages;
     let ring = stages.ring();
     for i in 0..4 {
         ring[(i + 1) % 4].drain_input();
