@@ -1,17 +1,17 @@
 //! The real-time plain loop: the sequential, no-links baseline of `deltaloop bench min-ts` and `budget`,
-//! beside the partitioned runtime. It steps the same nodes as [`crate::runtime::plain::run_plain`] (the
-//! lockstep reference), but released by the monotonic clock on one pinned core.
+//! beside the partitioned runtime. It is the one sequential loop ([`crate::runtime::sequential`]) that
+//! [`crate::runtime::plain::run_plain`] (the lockstep reference) runs too, with a real-time pace: released
+//! by the monotonic clock on one pinned core.
 
-use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
-use deltaloop_nodes::node::{Node, Tick};
-use deltaloop_sim::delta::{IntegrateAhead, Interval, Latch};
+use deltaloop_sim::delta::{DeltaPlant, IntegrateAhead, Interval, Latch};
 
 use crate::runtime::account::causes::{attribute, GapLog, MissesByCause, PeriodTimes, Tag};
 use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::host::harden;
+use crate::runtime::sequential::{self, Pace, Step, Unwatched};
 use crate::runtime::time::clock::Clock;
 use crate::runtime::time::wait::Wait;
-use crate::runtime::Nodes;
+use crate::runtime::{Nodes, Policy};
 
 /// What [`run_plain_realtime`] measured.
 #[derive(Debug, Clone)]
@@ -93,88 +93,161 @@ fn plain_realtime_on_this_thread(
 ) -> PlainRtReport {
     let pinned = core.filter(|&c| core_affinity::set_for_current(core_affinity::CoreId { id: c }));
     let clock = Clock::start();
-    let mut e2e = LatencyHist::new();
-    let mut jitter = LatencyHist::new();
-    let mut busy = LatencyHist::new();
-    let mut path = LatencyHist::new();
-    let mut busy_untouched = LatencyHist::new();
-    let mut compute: [LatencyHist; 4] = std::array::from_fn(|_| LatencyHist::new());
-    let (mut states, mut cmds, mut out_codes) = (
-        JointStates::default(),
-        Commands::default(),
-        DacCodes::default(),
+    let mut pace = RealTime {
+        e2e: LatencyHist::new(),
+        jitter: LatencyHist::new(),
+        busy: LatencyHist::new(),
+        path: LatencyHist::new(),
+        busy_untouched: LatencyHist::new(),
+        compute: std::array::from_fn(|_| LatencyHist::new()),
+        late: None,
+        ahead: None,
+        misses: 0,
+        gaps: GapLog::new(cycles, ts_ns),
+        missed_bits: vec![0u64; cycles.div_ceil(64) as usize],
+        ts_ns,
+        load_ns,
+        wait,
+        release: 0,
+        begin: 0,
+        mark: 0,
+        sampling: 0,
+        // the first release, 2 ms from now (time to reach the loop)
+        t0: clock.now_ns() + 2_000_000,
+        clock,
+    };
+    sequential::run(
+        &mut nodes,
+        Policy::Chained,
+        ts_ns,
+        cycles,
+        &mut pace,
+        &mut Unwatched,
     );
-    // A D/A value latched after the end of its interval, for the next one.
-    let mut late: Option<Latch> = None;
-    // The interval after the last sample, integrated ahead once its D/A value is latched.
-    let mut ahead: Option<IntegrateAhead> = None;
-    let mut misses = 0u64;
-    let mut gaps = GapLog::new(cycles, ts_ns);
-    let mut missed_bits = vec![0u64; cycles.div_ceil(64) as usize];
-    // The encoder board's first input is sample 0: it starts on it.
-    nodes.encoder.start(&CountsSample {
-        counts: nodes.plant.encoder_counts(),
-    });
-    let t0 = clock.now_ns() + 2_000_000;
-    for k in 0..cycles {
-        let release = t0 + k * ts_ns;
-        let begin = wait.until(&clock, release);
-        jitter.record(begin - release);
+    let missed_bits = &pace.missed_bits;
+    let misses_by_cause = attribute(
+        (0..cycles).filter(|&k| missed_bits[(k / 64) as usize] >> (k % 64) & 1 == 1),
+        0,
+        &[&pace.gaps],
+    );
+    let misses = pace.misses;
+    PlainRtReport {
+        cycles,
+        misses_by_cause,
+        deadline_misses: misses,
+        miss_ratio: if cycles > 0 {
+            misses as f64 / cycles as f64
+        } else {
+            0.0
+        },
+        e2e: pace.e2e,
+        busy: pace.busy,
+        path: pace.path,
+        busy_untouched: pace.busy_untouched,
+        release_jitter: pace.jitter,
+        compute: pace.compute,
+        core: pinned,
+        max_abs_error_counts: nodes.control.max_abs_error_counts(),
+        plant_fault: nodes.plant.fault().map(|f| f.to_string()),
+        sched_fifo: None,
+    }
+}
+
+/// The real-time pace of the sequential loop: each period `k` released at `t0 + k Ts` by `wait`, the
+/// D/A value latched at the instant the D/A board returns, the interval after the sample integrated
+/// ahead from it; every step timed, `load_ns` spun after each. Its histograms are built before period 0.
+struct RealTime {
+    clock: Clock,
+    wait: Wait,
+    ts_ns: u64,
+    load_ns: [u64; 4],
+    /// The first release, ns on `clock`.
+    t0: u64,
+    e2e: LatencyHist,
+    jitter: LatencyHist,
+    busy: LatencyHist,
+    path: LatencyHist,
+    busy_untouched: LatencyHist,
+    compute: [LatencyHist; 4],
+    /// A D/A value latched after the end of its interval, for the next one.
+    late: Option<Latch>,
+    /// The interval after the last sample, integrated ahead once its D/A value is latched.
+    ahead: Option<IntegrateAhead>,
+    misses: u64,
+    gaps: GapLog,
+    missed_bits: Vec<u64>,
+    /// This period's release and start, ns on `clock`.
+    release: u64,
+    begin: u64,
+    /// The end of the last step, ns on `clock`.
+    mark: u64,
+    /// The plant's sampling time of this period, ns.
+    sampling: u64,
+}
+
+impl Pace for RealTime {
+    #[inline]
+    fn to_sample(&mut self, k: u64, plant: &mut DeltaPlant) -> bool {
+        self.release = self.t0 + k * self.ts_ns;
+        self.begin = self.wait.until(&self.clock, self.release);
+        self.jitter.record(self.begin - self.release);
         // plant: bring it to t_k (already there when the interval was integrated ahead), then sample
-        let start = begin;
-        if let Some(mut a) = ahead.take() {
-            a.finish(&mut nodes.plant);
+        self.mark = self.begin;
+        if let Some(mut a) = self.ahead.take() {
+            a.finish(plant);
         }
-        let counts = CountsSample {
-            counts: nodes.plant.encoder_counts(),
+        true
+    }
+
+    #[inline]
+    fn stepped(&mut self, step: Step) {
+        let i = match step {
+            Step::Sample => 0,
+            Step::Encoder => 1,
+            Step::Control => 2,
+            Step::Dac => 3,
         };
-        let mut end = spin_load(&clock, start, load_ns[0]);
-        let sampling = end - start;
-        let tick = Tick {
-            period: k,
-            sample_ns: k * ts_ns,
-        };
-        let start = end;
-        nodes.encoder.step(tick, Some(&counts), &mut states);
-        end = spin_load(&clock, start, load_ns[1]);
-        compute[1].record(end - start);
-        let start = end;
-        let fresh = nodes.control.step(tick, Some(&states), &mut cmds);
-        end = spin_load(&clock, start, load_ns[2]);
-        compute[2].record(end - start);
-        let start = end;
-        let fresh = fresh && nodes.dac.step(tick, Some(&cmds), &mut out_codes);
-        end = spin_load(&clock, start, load_ns[3]);
-        compute[3].record(end - start);
+        let end = spin_load(&self.clock, self.mark, self.load_ns[i]);
+        if i == 0 {
+            self.sampling = end - self.mark;
+        } else {
+            self.compute[i].record(end - self.mark);
+        }
+        self.mark = end;
+    }
+
+    #[inline]
+    fn latch(&mut self, k: u64, codes: Option<[i32; 3]>, plant: &mut DeltaPlant) {
+        let (ts_ns, end, begin, release) = (self.ts_ns, self.mark, self.begin, self.release);
         // latch
         let latency = end - release;
-        e2e.record(latency);
-        path.record(end - begin);
+        self.e2e.record(latency);
+        self.path.record(end - begin);
         if latency > ts_ns {
-            misses += 1;
-            missed_bits[(k / 64) as usize] |= 1 << (k % 64);
+            self.misses += 1;
+            self.missed_bits[(k / 64) as usize] |= 1 << (k % 64);
         }
         // plant: the interval [t_k, t_{k+1}] integrated ahead from the latch (the sim's schedule)
-        let mut a = IntegrateAhead::begin(&nodes.plant, Interval::one(k * ts_ns, ts_ns));
-        if let Some(l) = late.take() {
-            if a.latch(&mut nodes.plant, l).is_none() {
-                late = Some(l);
+        let mut a = IntegrateAhead::begin(plant, Interval::one(k * ts_ns, ts_ns));
+        if let Some(l) = self.late.take() {
+            if a.latch(plant, l).is_none() {
+                self.late = Some(l);
             }
         }
-        if fresh {
+        if let Some(codes) = codes {
             let l = Latch {
-                at_ns: end - t0,
-                codes: out_codes.codes,
+                at_ns: end - self.t0,
+                codes,
             };
-            if a.latch(&mut nodes.plant, l).is_none() {
-                late = Some(l);
+            if a.latch(plant, l).is_none() {
+                self.late = Some(l);
             }
         }
-        ahead = Some(a);
-        let done = clock.now_ns();
-        compute[0].record(sampling + (done - end));
-        busy.record(done - begin);
-        gaps.observe(
+        self.ahead = Some(a);
+        let done = self.clock.now_ns();
+        self.compute[0].record(self.sampling + (done - end));
+        self.busy.record(done - begin);
+        self.gaps.observe(
             k,
             PeriodTimes {
                 released: true,
@@ -186,34 +259,9 @@ fn plain_realtime_on_this_thread(
                 full_link: false,
             },
         );
-        if gaps.tag(k) == Tag::None {
-            busy_untouched.record(done - begin);
+        if self.gaps.tag(k) == Tag::None {
+            self.busy_untouched.record(done - begin);
         }
-    }
-    let misses_by_cause = attribute(
-        (0..cycles).filter(|&k| missed_bits[(k / 64) as usize] >> (k % 64) & 1 == 1),
-        0,
-        &[&gaps],
-    );
-    PlainRtReport {
-        cycles,
-        misses_by_cause,
-        deadline_misses: misses,
-        miss_ratio: if cycles > 0 {
-            misses as f64 / cycles as f64
-        } else {
-            0.0
-        },
-        e2e,
-        busy,
-        path,
-        busy_untouched,
-        release_jitter: jitter,
-        compute,
-        core: pinned,
-        max_abs_error_counts: nodes.control.max_abs_error_counts(),
-        plant_fault: nodes.plant.fault().map(|f| f.to_string()),
-        sched_fifo: None,
     }
 }
 

@@ -2,7 +2,8 @@
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
 //!
 //! Rooms, data flowing one way: each uses only the rooms after it in this list (and [`placement`], a leaf).
-//! - at the top: [`run`] (one run of the loop), [`plain`] (the sequential reference loop);
+//! - at the top: [`run`] (one run of the loop), [`plain`] (the sequential reference loop), [`sequential`]
+//!   (the one sequential loop: the plain loop, the studies' lockstep runs, the real-time baseline);
 //! - [`capture`]: record, replay and recorded counts;
 //! - `stage` (crate-private): the plant and board stages, their taps, the ring, the workers;
 //! - [`account`]: histograms, causes, the ledger, the trace, the run's report;
@@ -17,6 +18,7 @@ pub mod host;
 pub mod placement;
 pub mod plain;
 pub mod run;
+pub mod sequential;
 pub(crate) mod stage;
 pub mod time;
 

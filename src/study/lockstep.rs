@@ -1,20 +1,19 @@
-//! The studies' lockstep loop: the runtime's plain chained loop (`runtime::plain::run_plain`) with a
-//! delay line between the D/A board and the plant, so that the value computed from the sample at `t_k` is
-//! latched at `t_k + D Ts` for any `D >= 0`, fractional included (the plant integrates the period in two
-//! pieces around the latch). `D = 0` is the chained policy and `D = 3` the pipelined one, bit for bit (a
-//! test checks both against the runtime).
+//! The studies' lockstep loop: the one sequential loop (`runtime::sequential`) in virtual time, chained
+//! ticks, with a command delay, so that the value computed from the sample at `t_k` is latched at
+//! `t_k + D Ts` for any `D >= 0`, fractional included (the plant integrates the period in two pieces
+//! around the latch). `D = 0` is the chained policy and `D = 3` the pipelined one, bit for bit (a test
+//! checks both against the runtime's plain loop). A run ends where the plant faults.
 //!
 //! It is single-threaded and a pure function of its inputs: the studies run many of them at once on rayon's
 //! pool.
 
-use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
-use deltaloop_nodes::node::{Node, Tick};
-use deltaloop_sim::delta::{Interval, Latch};
+use deltaloop_nodes::messages::Commands;
+use deltaloop_nodes::node::Tick;
 
-use crate::runtime::Nodes;
+use crate::runtime::sequential::{self, Lockstep, Watch};
+use crate::runtime::{Nodes, Policy};
 
-/// The largest command delay the loop takes, periods.
-pub const MAX_DELAY_PERIODS: f64 = 64.0;
+pub use crate::runtime::sequential::MAX_DELAY_PERIODS;
 
 /// A missed sample pattern: periods whose D/A value never reaches the plant (the previous one is held), as
 /// a real-time run's deadline misses do.
@@ -81,10 +80,6 @@ pub fn run(
 ) -> LoopRun {
     let ts_ns = deltaloop_number::seconds_to_ns(ts_s);
     let dt_s = ts_ns as f64 * 1e-9;
-    let d = delay_periods.clamp(0.0, MAX_DELAY_PERIODS);
-    let whole = d.floor() as u64;
-    let frac = d - d.floor();
-    let frac_ns = (frac * ts_ns as f64).round() as u64;
     let n = usize::try_from(cycles).unwrap_or(usize::MAX);
     let mut out = LoopRun {
         ts_s: dt_s,
@@ -95,70 +90,42 @@ pub fn run(
         saturated_cum: Vec::with_capacity(n),
         ..LoopRun::default()
     };
-    // codes[k]: what the D/A board produced from sample k (None: dropped)
-    let mut codes: Vec<Option<[i32; 3]>> = Vec::with_capacity(n);
-    let code_of = |codes: &[Option<[i32; 3]>], k: u64, back: u64| -> Option<[i32; 3]> {
-        k.checked_sub(back)
-            .and_then(|i| codes.get(usize::try_from(i).ok()?).copied().flatten())
+    let mut pace = Lockstep::new(ts_ns, delay_periods)
+        .dropping(&misses.periods)
+        .stopping_on_fault();
+    let mut rows = Rows {
+        out: &mut out,
+        dt_s,
     };
-    let (mut states, mut cmds, mut out_codes) = (
-        JointStates::default(),
-        Commands::default(),
-        DacCodes::default(),
+    sequential::run(
+        &mut nodes,
+        Policy::Chained,
+        ts_ns,
+        cycles,
+        &mut pace,
+        &mut rows,
     );
-    let mut miss_iter = misses.periods.iter().peekable();
-    for k in 0..cycles {
-        if k > 0 {
-            // the interval [t_{k-1}, t_k] through the sim's schedule: with a fractional delay, the value
-            // of two samples back is held until `frac` of the period, then the one of one sample back
-            let interval = Interval::one((k - 1) * ts_ns, ts_ns);
-            let mut latches = [Latch::default(); 2];
-            let mut n = 0;
-            let mut push = |c: Option<[i32; 3]>, at_ns: u64| {
-                if let Some(codes) = c {
-                    latches[n] = Latch { at_ns, codes };
-                    n += 1;
-                }
-            };
-            if frac > 0.0 {
-                push(code_of(&codes, k, whole + 2), interval.start_ns);
-                push(code_of(&codes, k, whole + 1), interval.start_ns + frac_ns);
-            } else {
-                push(code_of(&codes, k, whole + 1), interval.start_ns);
-            }
-            nodes.plant.advance_with_latches(interval, &latches[..n]);
-            if let Some(f) = nodes.plant.fault() {
-                out.plant_fault = Some(f.to_string());
-                break;
-            }
-        }
-        let counts = CountsSample {
-            counts: nodes.plant.encoder_counts(),
-        };
-        let tick = Tick {
-            period: k,
-            sample_ns: k * ts_ns,
-        };
-        nodes.encoder.step(tick, Some(&counts), &mut states);
-        let fresh = nodes.control.step(tick, Some(&states), &mut cmds);
-        if fresh {
-            out.t_s.push(k as f64 * dt_s);
-            let (q_ref, q_meas) = nodes.control.last_angles();
-            out.q_ref.push(q_ref);
-            out.q_meas.push(q_meas);
-            out.u_v.push(cmds.u_v);
-        }
-        let produced = nodes.dac.step(tick, Some(&cmds), &mut out_codes);
-        if fresh {
-            out.saturated_cum.push(nodes.dac.stats().saturated);
-        }
-        while miss_iter.peek().is_some_and(|&&p| p < k) {
-            miss_iter.next();
-        }
-        let missed = miss_iter.peek().is_some_and(|&&p| p == k);
-        codes.push((produced && !missed).then_some(out_codes.codes));
-    }
+    out.plant_fault = nodes.plant.fault().map(|f| f.to_string());
     out.max_abs_error_counts = nodes.control.max_abs_error_counts();
     out.non_finite = nodes.dac.stats().non_finite;
     out
+}
+
+/// The rows of a [`LoopRun`], one per sample the control board produced commands from.
+struct Rows<'a> {
+    out: &'a mut LoopRun,
+    /// The sampling period, s.
+    dt_s: f64,
+}
+
+impl Watch for Rows<'_> {
+    fn commands(&mut self, tick: Tick, nodes: &Nodes, cmds: &Commands) {
+        let out = &mut *self.out;
+        out.t_s.push(tick.period as f64 * self.dt_s);
+        let (q_ref, q_meas) = nodes.control.last_angles();
+        out.q_ref.push(q_ref);
+        out.q_meas.push(q_meas);
+        out.u_v.push(cmds.u_v);
+        out.saturated_cum.push(nodes.dac.stats().saturated);
+    }
 }

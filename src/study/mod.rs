@@ -193,13 +193,9 @@ pub fn run_case(case: &Case, misses: &lockstep::Misses) -> Result<lockstep::Loop
     ))
 }
 
-/// The command delay of a policy, periods (what `--delay-periods` overrides).
-pub fn policy_delay_periods(policy: Policy) -> f64 {
-    match policy {
-        Policy::Chained => 0.0,
-        Policy::Pipelined => 3.0,
-    }
-}
+/// The command delay of a policy, periods (what `--delay-periods` overrides): the sequential loop's, 0
+/// chained and 3 pipelined.
+pub use crate::runtime::sequential::policy_delay_periods;
 
 /// The scenario of a case: the ONE place where the studies set fields of [`Scenario`]. Lockstep, chained
 /// (the delay is applied by [`lockstep::run`]), one move.
