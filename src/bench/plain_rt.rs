@@ -186,7 +186,7 @@ struct RealTime {
 }
 
 impl Pace for RealTime {
-    #[inline]
+    #[inline(always)]
     fn to_sample(&mut self, k: u64, plant: &mut DeltaPlant) -> bool {
         self.release = self.t0 + k * self.ts_ns;
         self.begin = self.wait.until(&self.clock, self.release);
@@ -199,7 +199,9 @@ impl Pace for RealTime {
         true
     }
 
-    #[inline]
+    // always: called four times a period with a constant step, the match folds away only when inlined
+    // (a plain `#[inline]` was not taken, and the call cost ~10 ns a step on the timed path)
+    #[inline(always)]
     fn stepped(&mut self, step: Step) {
         let i = match step {
             Step::Sample => 0,
