@@ -5,8 +5,9 @@
 //! Causes (see `docs/runtime.md`, "Causes"):
 //! * `own`: the loop's own busy time past its budget: the worker's work (the sum of its stages' compute
 //!   times, which exclude the waits for input) stayed above the period over the last
-//!   [`RECENT`] periods, so no single interference explains it; or a send refused by a full link (the
-//!   link's capacity is the loop's own);
+//!   [`RECENT`] periods, so no single interference explains it; or a send refused by a full link while
+//!   no gap explains why its receiver fell behind (the link's capacity is then the reason; a full link
+//!   while a worker was in a gap or still behind one is that gap's consequence);
 //! * `os`: the worker was switched out or faulted: `getrusage(RUSAGE_THREAD)` counted an involuntary
 //!   context switch or a page fault since the previous reading;
 //! * `host`: nothing the guest can see explains the gap (the hypervisor took the vCPU, an SMI, or what no
@@ -64,10 +65,6 @@ impl Tag {
 
     fn is_cause(self) -> bool {
         matches!(self, Tag::Own | Tag::Os | Tag::Host)
-    }
-
-    fn is_own(self) -> bool {
-        matches!(self, Tag::Own | Tag::FullLink)
     }
 }
 
@@ -463,49 +460,59 @@ fn attribute_each(
             logs.iter()
                 .find_map(|log| window.clone().map(|k| log.tag(k)).find(|&t| want(t)))
         };
-        // Work past the budget makes the miss certain whatever else happened: own first.
-        let mut cause = in_window(|t| t == Tag::FullLink)
-            .or_else(|| in_window(Tag::is_own))
-            .or_else(|| in_window(Tag::is_cause));
-        if cause.is_none() {
-            // Behind the window: the most recent gap any worker's downstream periods lead back to.
-            let mut best: Option<(u64, Tag, usize)> = None;
-            for (i, log) in logs.iter().enumerate() {
-                let (pos, chain, run) = &mut cursors[i];
-                while *pos < s {
-                    let t = log.tag(*pos);
-                    if t.is_cause() {
-                        *chain = Some((*pos, t));
-                    } else if t == Tag::None {
-                        *chain = None;
-                    }
-                    if t == Tag::None {
-                        *run = None;
-                    } else if run.is_none() {
-                        *run = Some(*pos);
-                    }
-                    // a full link neither starts nor ends a chain: the periods behind it follow the gap
-                    // before it
-                    *pos += 1;
+        // Behind the window: the most recent gap any worker's downstream periods lead back to (the sweep
+        // is linear over the run, as `missed` comes in increasing order).
+        let mut best: Option<(u64, Tag, usize)> = None;
+        for (i, log) in logs.iter().enumerate() {
+            let (pos, chain, run) = &mut cursors[i];
+            while *pos < s {
+                let t = log.tag(*pos);
+                if t.is_cause() {
+                    *chain = Some((*pos, t));
+                } else if t == Tag::None {
+                    *chain = None;
                 }
-                // downstream periods inside the window lead back too
-                if let Some((k, t)) = *chain {
-                    if best.is_none_or(|b| k > b.0) {
-                        best = Some((k, t, i));
-                    }
+                if t == Tag::None {
+                    *run = None;
+                } else if run.is_none() {
+                    *run = Some(*pos);
+                }
+                // a full link neither starts nor ends a chain: the periods behind it follow the gap
+                // before it
+                *pos += 1;
+            }
+            // downstream periods inside the window lead back too
+            if let Some((k, t)) = *chain {
+                if best.is_none_or(|b| k > b.0) {
+                    best = Some((k, t, i));
                 }
             }
-            cause = best.map(|(k, t, i)| {
-                // A loop still behind long after the gap could explain it did not recover by itself:
-                // less than half its period to spare, so the misses past that are its own.
-                let bound = logs[i].recovery_periods(k).unwrap_or(u64::MAX);
-                if t != Tag::Own && s > k.saturating_add(bound) {
-                    Tag::Own
-                } else {
-                    t
-                }
-            });
         }
+        let behind = best.map(|(k, t, i)| {
+            // A loop still behind long after the gap could explain it did not recover by itself:
+            // less than half its period to spare, so the misses past that are its own.
+            let bound = logs[i].recovery_periods(k).unwrap_or(u64::MAX);
+            if t != Tag::Own && s > k.saturating_add(bound) {
+                Tag::Own
+            } else {
+                t
+            }
+        });
+        let is_gap = |t: &Tag| matches!(t, Tag::Os | Tag::Host);
+        // Work past the budget makes the miss certain whatever else happened: own first. Then a send a
+        // full link refused: the consequence of a gap when a worker was in one or still behind one (its
+        // core taken, the receiver fell behind, the link filled meanwhile), else the link's capacity is
+        // the reason, own.
+        let mut cause = in_window(|t| t == Tag::Own)
+            .or_else(|| {
+                in_window(|t| t == Tag::FullLink).map(|_| {
+                    in_window(|t| matches!(t, Tag::Os | Tag::Host))
+                        .or(behind.filter(is_gap))
+                        .unwrap_or(Tag::FullLink)
+                })
+            })
+            .or_else(|| in_window(Tag::is_cause))
+            .or(behind);
         if cause.is_none() && in_window(|t| t == Tag::Downstream).is_some() {
             // A worker waited for an input that came late, and no worker logged a gap that explains it.
             // Late period after period with no gap anywhere ([`RECENT`] or more in a row): each worker
@@ -701,8 +708,8 @@ mod tests {
         assert_eq!(m.own, 75, "{m:?}");
     }
 
-    /// A period whose send a full link refused is the loop's own gap, on time or not, and the miss of the
-    /// sample lost there is charged to it even when an os gap sits in the same window (own first).
+    /// A period whose send a full link refused, with no gap on any worker, is the loop's own: the link's
+    /// capacity is the reason.
     #[test]
     fn a_send_refused_by_a_full_link_is_own() {
         let ts = 10_000;
@@ -725,10 +732,10 @@ mod tests {
         assert_eq!(m.unexplained, 1, "the period before is not charged: {m:?}");
     }
 
-    /// A full link inside a catch-up is own for its own sample only: the catch-up periods after it are still
-    /// charged to the stall they follow.
+    /// A full link inside a catch-up is that gap's consequence, as the catch-up periods after it are: the
+    /// link filled while the loop was behind the stall.
     #[test]
-    fn a_full_link_inside_a_catch_up_does_not_take_over_the_chain() {
+    fn a_full_link_inside_a_catch_up_is_the_gaps() {
         let ts = 10_000;
         let mut log = GapLog::new(20, ts);
         for k in 0..3 {
@@ -746,8 +753,47 @@ mod tests {
         assert_eq!(log.tag(5), Tag::FullLink);
         assert_eq!(log.tag(6), Tag::Downstream);
         let m = attribute(3..8, 0, &[&log]);
-        assert_eq!(m.own, 1, "{m:?}");
-        assert_eq!(m.os + m.host, 4, "{m:?}");
+        assert_eq!((m.own, m.own_full_link), (0, 0), "{m:?}");
+        assert_eq!(m.os + m.host, 5, "{m:?}");
+    }
+
+    /// A sender's full link while the receiver's worker is behind a gap of its own (its core was taken)
+    /// is that gap's consequence; the same full link with no gap on any worker is the link's capacity,
+    /// own; and with work past the budget in the window, own comes first.
+    #[test]
+    fn a_full_link_while_the_receiver_is_behind_a_gap_is_the_gaps() {
+        let ts = 10_000;
+        // the receiver: on time, then 35 us stolen at period 3, then behind until 7
+        let mut rx = GapLog::new(20, ts);
+        for k in 0..3 {
+            rx.observe(k, times(k, ts, 100, 2_000));
+        }
+        rx.observe(3, times(3, ts, 35_000, 2_000));
+        let mut end = 3 * ts + 37_000;
+        for k in 4..7 {
+            rx.observe(k, behind(k, ts, end, 2_000));
+            end += 2_000;
+        }
+        assert!(matches!(rx.tag(3), Tag::Os | Tag::Host));
+        // the sender: on time throughout, its send of period 5 refused
+        let tx = undisturbed(20, |k| {
+            let mut p = times(k, ts, 100, 1_000);
+            p.full_link = k == 5;
+            p
+        });
+        let m = attribute([5], 0, &[&tx, &rx]);
+        assert_eq!(m.os + m.host, 1, "{m:?}");
+        assert_eq!(m.own, 0, "{m:?}");
+        // no gap anywhere: the capacity is the reason
+        let m = attribute([5], 0, &[&tx]);
+        assert_eq!((m.own, m.own_full_link), (1, 1), "{m:?}");
+        // work past the budget in the same window: own first
+        let mut over = GapLog::new(20, ts);
+        for k in 0..20 {
+            over.observe(k, times(k, ts, 0, 15_000));
+        }
+        let m = attribute([5], 0, &[&tx, &rx, &over]);
+        assert_eq!((m.own, m.own_full_link), (1, 0), "{m:?}");
     }
 
     /// A miss whose window shows only late inputs (a worker that started on time, worked within its budget,
