@@ -23,7 +23,7 @@ use std::io::Read;
 use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::{Path, PathBuf};
 
-use deltaloop_nodes::number::cut;
+use deltaloop_number::cut;
 
 /// A user-named input file that was refused.
 #[derive(Debug, thiserror::Error)]
@@ -77,7 +77,7 @@ pub enum InputError {
 }
 
 /// `flag` and `path` as the command line spells them (`--scenario s.toml`, `--plant replay:t.csv`).
-/// A path longer than [`MAX_ECHO_BYTES`](deltaloop_nodes::number::MAX_ECHO_BYTES) is cut ([`cut`]).
+/// A path longer than [`MAX_ECHO_BYTES`](deltaloop_number::MAX_ECHO_BYTES) is cut ([`cut`]).
 fn label(flag: &str, path: &Path) -> String {
     let shown = cut(&path.display().to_string());
     if flag.ends_with(':') {

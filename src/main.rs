@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use deltaloop::cli;
-use deltaloop_nodes::number;
+use deltaloop_number as number;
 
 /// deltaloop: run, time and budget the partitioned P-P-PI joint-control loop of the DELTA robot
 /// (Chiacchio, Pierrot, Sciavicco, Siciliano, 1993).

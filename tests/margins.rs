@@ -454,7 +454,7 @@ fn sampled_analysis_sizes_are_bounded() {
     for (extra, want) in [
         (
             &["--ts", "1e-300"][..],
-            "--ts 1e-300 s is out of range: it must lie in [1e-9, 10] s",
+            "--ts 1e-300 s is out of range: it must be within [1e-9, 10] s",
         ),
         (
             &["--ts", "1e-3", "--delay-samples", "1000000"][..],
@@ -483,7 +483,7 @@ fn gains_beyond_what_f64_can_analyse_are_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("kp = 1e300 is out of range: must be within [1e-12, 1e9]"),
+        err.contains("kp = 1e300 is out of range: it must be within [1e-12, 1e9]"),
         "{err}"
     );
 }

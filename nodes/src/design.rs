@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::number::short;
+use deltaloop_number::short;
 
 /// The servo model of eq. (7): `M(s) = km / (s (1 + s Tm))`, from command (V or A) to motor position (rad).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -85,7 +85,7 @@ impl Scheme {
 
 /// A name that is not a [`Scheme`]'s.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("scheme '{}' is not one of: ppi pppi pid", crate::number::cut(.0))]
+#[error("scheme '{}' is not one of: ppi pppi pid", deltaloop_number::cut(.0))]
 pub struct UnknownScheme(pub String);
 
 impl std::str::FromStr for Scheme {
@@ -241,10 +241,11 @@ pub enum DesignError {
     },
     /// `TA` outside `[min_ta_s, max_ta_s]`: `TA > Tm` is refused, and `TA < Tm` only while the pole/zero
     /// mismatch stays within [`MAX_TA_MISMATCH`].
-    #[error(
-        "ta = {} s is out of range: it must lie in [{}, {}] s \
-         (TA <= Tm, and TA >= Tm/(1 + 0.1 (1 + km KA)) so that the pole/zero cancellation holds within 10 %)", short(*ta_s), short(*min_ta_s), short(*max_ta_s)
-    )]
+    ///
+    /// Like [`DesignError::OutOfRange`], its message is the workspace's one range error
+    /// ([`deltaloop_number::OutOfRange`], [`DesignError::range`]); the variant keeps plain numbers so
+    /// that the error stays `Copy`.
+    #[error("{}", self.range().map(|r| r.to_string()).unwrap_or_default())]
     TaOutOfRange {
         /// The requested `TA`, s.
         ta_s: f64,
@@ -268,7 +269,8 @@ pub enum DesignError {
     },
     /// A design parameter outside the range the formulas are meant for (and f64 can carry: `wn = 1e-300`
     /// squares to zero and gives an infinite KA).
-    #[error("{name} = {} is out of range: it must lie in [{}, {}]", short(*value), short(*min), short(*max))]
+    /// Its message is [`deltaloop_number::OutOfRange`]'s ([`DesignError::range`]).
+    #[error("{}", self.range().map(|r| r.to_string()).unwrap_or_default())]
     OutOfRange {
         /// Parameter name.
         name: &'static str,
@@ -300,6 +302,43 @@ pub enum DesignError {
         /// Upper limit.
         u_max: f64,
     },
+}
+
+impl DesignError {
+    /// The value outside its range as the workspace's one range error, for the two range variants
+    /// ([`DesignError::TaOutOfRange`], [`DesignError::OutOfRange`]); `None` for the others.
+    pub fn range(&self) -> Option<deltaloop_number::OutOfRange> {
+        use deltaloop_number::{Bound, OutOfRange};
+        match *self {
+            DesignError::TaOutOfRange {
+                ta_s,
+                min_ta_s,
+                max_ta_s,
+            } => Some(
+                OutOfRange::new(
+                    "ta = ",
+                    ta_s,
+                    Bound::Within(min_ta_s.into(), max_ta_s.into()),
+                )
+                .unit(" s")
+                .note(
+                    " s (TA <= Tm, and TA >= Tm/(1 + 0.1 (1 + km KA)) so that the pole/zero \
+                         cancellation holds within 10 %)",
+                ),
+            ),
+            DesignError::OutOfRange {
+                name,
+                value,
+                min,
+                max,
+            } => Some(OutOfRange::key(
+                name,
+                value,
+                Bound::Within(min.into(), max.into()),
+            )),
+            _ => None,
+        }
+    }
 }
 
 /// Checks `value` is finite and > 0.

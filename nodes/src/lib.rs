@@ -16,7 +16,6 @@
 pub mod design;
 pub mod feedforward;
 pub mod law;
-pub mod number;
 pub mod regulator;
 pub mod signals;
 pub mod svf;

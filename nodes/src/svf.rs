@@ -29,7 +29,7 @@
 //! filter. [`Svf::warning`] warns when the sampling frequency `2 pi/Ts` is below `10 wn_f` (the paper's choice,
 //! exactly 10x, does not warn), and for `ForwardEuler` also when `wn_f Ts > zeta_f` (past half its stability bound).
 
-use crate::number::short;
+use deltaloop_number::short;
 use std::f64::consts::PI;
 
 pub mod analysis;

@@ -6,8 +6,8 @@
 //! `ddq = (D/T^2)(60 tau - 180 tau^2 + 120 tau^3)`. Peak velocity `1.875 |D|/T` at `tau = 1/2`, peak acceleration
 //! `(10/sqrt 3) |D|/T^2` at `tau = 1/2 -+ sqrt(3)/6`.
 
-use crate::number::short;
 use crate::signals::JointReference;
+use deltaloop_number::short;
 
 /// Why a trajectory was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

@@ -52,6 +52,8 @@ pub enum Bound {
     Within(Number, Number),
     /// `it must be within (lo, hi]`.
     AboveUpTo(Number, Number),
+    /// `it must be within [lo, hi)`.
+    AtLeastBelow(Number, Number),
     /// `it must be >= lo`.
     AtLeast(Number),
     /// `it must be > lo`.
@@ -69,6 +71,7 @@ impl fmt::Display for Bound {
         match self {
             Bound::Within(lo, hi) => write!(f, "it must be within [{lo}, {hi}]"),
             Bound::AboveUpTo(lo, hi) => write!(f, "it must be within ({lo}, {hi}]"),
+            Bound::AtLeastBelow(lo, hi) => write!(f, "it must be within [{lo}, {hi})"),
             Bound::AtLeast(lo) => write!(f, "it must be >= {lo}"),
             Bound::Above(lo) => write!(f, "it must be > {lo}"),
             Bound::Below(hi) => write!(f, "it must be < {hi}"),
@@ -92,6 +95,7 @@ impl Bound {
             && match self {
                 Bound::Within(lo, hi) => at_least(lo) && at_most(hi),
                 Bound::AboveUpTo(lo, hi) => above(lo) && at_most(hi),
+                Bound::AtLeastBelow(lo, hi) => at_least(lo) && below(hi),
                 Bound::AtLeast(lo) => at_least(lo),
                 Bound::Above(lo) => above(lo),
                 Bound::Below(hi) => below(hi),
@@ -250,6 +254,9 @@ mod tests {
         assert!(w.holds(0.0.into()) && w.holds(1.0.into()) && w.holds(1u32.into()));
         assert!(!w.holds(f64::NAN.into()) && !w.holds(1.5.into()));
         assert!(!Bound::AboveUpTo(0.into(), 1.into()).holds(0.0.into()));
+        let half_open = Bound::AtLeastBelow(0.into(), 1.into());
+        assert!(half_open.holds(0.0.into()) && !half_open.holds(1.0.into()));
+        assert_eq!(half_open.to_string(), "it must be within [0, 1)");
         assert!(!Bound::FinitePositive.holds(f64::INFINITY.into()));
         assert!(Bound::Below(32.into()).holds(31u32.into()));
         assert!(!Bound::Below(32.into()).holds(32u32.into()));

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::range::OutOfRange;
+use deltaloop_number::OutOfRange;
 
 /// Errors in D/A parameters: a value outside its interval (`dac.bits`, `dac.range_v`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -8,7 +8,7 @@
 //! [`Disturbance::torque_nm`] is a pure function of time, evaluated by the drive at every Runge-Kutta
 //! stage time; it never allocates and never panics.
 
-use crate::range::short;
+use deltaloop_number::short;
 use serde::{Deserialize, Serialize};
 
 /// Which of the paper's disturbance torques acts on the shaft (N·m, motor side, time in s).

@@ -11,7 +11,13 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DriveWatchdogError {
     /// The timeout must be positive.
-    #[error("drive watchdog timeout {timeout_ns} ns is out of range: it must be > 0")]
+    /// (Its message is the workspace's one range error, [`deltaloop_number::OutOfRange`].)
+    #[error("{}", deltaloop_number::OutOfRange::new(
+        "drive watchdog timeout ",
+        *timeout_ns,
+        deltaloop_number::Bound::Above(0u32.into()),
+    )
+    .unit(" ns"))]
     Timeout {
         /// The value given, ns.
         timeout_ns: u64,

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::range::OutOfRange;
+use deltaloop_number::OutOfRange;
 
 /// Errors in encoder parameters: a value outside its interval (`encoder.counts_per_rev`,
 /// `encoder.width_bits`).

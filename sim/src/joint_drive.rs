@@ -40,7 +40,7 @@
 
 use crate::disturbance::Disturbance;
 use crate::integrate::rk4_hold;
-use crate::range::short;
+use deltaloop_number::short;
 use serde::{Deserialize, Serialize};
 
 /// Physical parameters of the voltage-controlled drive (SI, motor side).

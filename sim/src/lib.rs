@@ -18,4 +18,3 @@ pub mod encoder;
 pub mod friction;
 pub mod integrate;
 pub mod joint_drive;
-pub mod range;

@@ -49,13 +49,13 @@ impl PlantModel {
         positive("km", self.km)?;
         positive("tm_s", self.tm_s)?;
         if let Some(tau) = self.amp_tau_s {
-            if !(tau.is_finite() && tau >= 0.0) {
-                return Err(AnalysisError::BadParameter {
-                    name: "amp_tau_s",
-                    value: tau,
-                    bound: ">= 0 and finite",
-                });
-            }
+            deltaloop_number::OutOfRange::test(
+                "amp_tau_s = ",
+                tau,
+                "",
+                deltaloop_number::Bound::AtLeast(0.0.into()),
+                "",
+            )?;
         }
         Ok(())
     }
@@ -387,15 +387,7 @@ pub const PARAMETER_RANGE: (f64, f64) = (1e-12, 1e9);
 
 fn positive(name: &'static str, value: f64) -> Result<(), AnalysisError> {
     let (lo, hi) = PARAMETER_RANGE;
-    if value.is_finite() && (lo..=hi).contains(&value) {
-        Ok(())
-    } else {
-        Err(AnalysisError::BadParameter {
-            name,
-            value,
-            bound: "within [1e-12, 1e9]",
-        })
-    }
+    deltaloop_number::OutOfRange::check(name, value, lo, hi).map_err(AnalysisError::from)
 }
 
 impl From<deltaloop_nodes::design::PpiGains> for Controller {

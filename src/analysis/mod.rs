@@ -15,8 +15,12 @@ pub mod tf;
 /// Errors of the analysis.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AnalysisError {
-    /// A parameter is outside its bound.
-    #[error("{name} = {} is out of range: must be {bound}", deltaloop_nodes::number::short(*value))]
+    /// A parameter outside its range: the workspace's one range error.
+    #[error(transparent)]
+    OutOfRange(#[from] deltaloop_number::OutOfRange),
+    /// A parameter that is not of the kind the analysis takes (a plant that is not strictly proper, a pole
+    /// that is not finite).
+    #[error("{name} = {}: it must be {bound}", deltaloop_number::short(*value))]
     BadParameter {
         /// Which parameter.
         name: &'static str,

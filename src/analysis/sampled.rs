@@ -31,15 +31,16 @@ use super::AnalysisError;
 /// when `Ts` is short.
 ///
 /// # Errors
-/// [`AnalysisError::BadParameter`] when `g` is not strictly proper, not continuous, or `ts_s <= 0`.
+/// [`AnalysisError::OutOfRange`] when `ts_s <= 0`, [`AnalysisError::BadParameter`] when `g` is not
+/// strictly proper or not continuous.
 pub fn zoh(g: &Tf, ts_s: f64) -> Result<Tf, AnalysisError> {
-    if !(ts_s.is_finite() && ts_s > 0.0) {
-        return Err(AnalysisError::BadParameter {
-            name: "ts_s",
-            value: ts_s,
-            bound: "> 0 and finite",
-        });
-    }
+    deltaloop_number::OutOfRange::test(
+        "ts_s = ",
+        ts_s,
+        "",
+        deltaloop_number::Bound::FinitePositive,
+        "",
+    )?;
     if g.domain != Domain::Continuous || g.num.degree() >= g.den.degree() || g.delay_s != 0.0 {
         return Err(AnalysisError::BadParameter {
             name: "plant relative degree",

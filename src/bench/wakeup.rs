@@ -3,7 +3,7 @@
 //! (spin, sleep, hybrid) and records how late it woke against each instant. The p99 of the sleep's lateness
 //! is what the hybrid wait's margin must exceed; the run measures it first and gives hybrid that margin.
 
-use deltaloop_nodes::number::short;
+use deltaloop_number::short;
 use serde::Serialize;
 
 use crate::bench::MAX_RUN_S;

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use deltaloop_channels::LinkKind;
-use deltaloop_nodes::number::short;
+use deltaloop_number::{Bound, OutOfRange};
 
 use crate::bench::min_ts::{run_min_ts, MinTsOptions};
 use crate::bench::search::SearchSpec;
@@ -138,12 +138,13 @@ pub const MIN_RESOLUTION: f64 = 1e-3;
 /// A flag out of its range, an unknown placement or link kind; the message names the value and the bound.
 pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
-    if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
-        bail!(
-            "--miss-ratio {} is out of range: it must be within [0, 1)",
-            short(miss_ratio)
-        );
-    }
+    OutOfRange::test(
+        "--miss-ratio ",
+        miss_ratio,
+        "",
+        Bound::AtLeastBelow(0.0.into(), 1.0.into()),
+        "",
+    )?;
     let start_ns = seconds_to_ns("--start-ts", a.start_ts.unwrap_or(20e-6))?;
     let max_ns = seconds_to_ns("--max-ts", a.max_ts.unwrap_or(50e-6))?;
     if max_ns < start_ns {
@@ -156,19 +157,21 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         );
     }
     let rounds = a.rounds.unwrap_or(6);
-    if !(1..=crate::bench::rounds::MAX_ROUNDS).contains(&rounds) {
-        bail!(
-            "--rounds {rounds} is out of range: it must be within [1, {}]",
-            crate::bench::rounds::MAX_ROUNDS
-        );
-    }
+    OutOfRange::test(
+        "--rounds ",
+        rounds,
+        "",
+        Bound::Within(1u32.into(), crate::bench::rounds::MAX_ROUNDS.into()),
+        "",
+    )?;
     let over_floor = a.miss_ratio_over_floor.unwrap_or(1e-2);
-    if !(over_floor.is_finite() && (0.0..1.0).contains(&over_floor)) {
-        bail!(
-            "--miss-ratio-over-floor {} is out of range: it must be within [0, 1)",
-            short(over_floor)
-        );
-    }
+    OutOfRange::test(
+        "--miss-ratio-over-floor ",
+        over_floor,
+        "",
+        Bound::AtLeastBelow(0.0.into(), 1.0.into()),
+        "",
+    )?;
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 200_000 });
     crate::cli::flags::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
@@ -176,25 +179,31 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     } else {
         (cycles / 10).max(20_000).min(cycles)
     });
-    if coarse < 100 || coarse > cycles {
-        bail!("--coarse-cycles {coarse} is out of range: it must be within [100, --cycles = {cycles}]");
-    }
+    OutOfRange::test(
+        "--coarse-cycles ",
+        coarse,
+        "",
+        Bound::Within(100u32.into(), cycles.into()),
+        " (at most --cycles)",
+    )?;
     let resolution = a.resolution.unwrap_or(0.05);
     // Below 1e-3 the search only adds probes: the host moves a sampling time by more between runs
     // (docs/benchmarks.md), and 1e-300 would bisect to the last bit of a nanosecond
-    if !(resolution.is_finite() && (MIN_RESOLUTION..=1.0).contains(&resolution)) {
-        bail!(
-            "--resolution {} is out of range: it must be within [{MIN_RESOLUTION}, 1]",
-            short(resolution)
-        );
-    }
+    OutOfRange::test(
+        "--resolution ",
+        resolution,
+        "",
+        Bound::Within(MIN_RESOLUTION.into(), 1.0.into()),
+        "",
+    )?;
     let noise_s = a.noise_s.unwrap_or(if a.quick { 0.3 } else { 3.0 });
-    if !(noise_s.is_finite() && (0.001..=600.0).contains(&noise_s)) {
-        bail!(
-            "--noise-s {} is out of range: it must be within [0.001, 600] s",
-            short(noise_s)
-        );
-    }
+    OutOfRange::test(
+        "--noise-s ",
+        noise_s,
+        "",
+        Bound::Within(0.001.into(), 600.0.into()),
+        " s",
+    )?;
     let links: Vec<LinkKind> = if a.links.is_empty() {
         vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
     } else {
@@ -220,7 +229,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             coarse_cycles: coarse,
             coarse_max_ns: if a.quick { 200_000_000 } else { 1_000_000_000 },
         },
-        noise_ns: (noise_s * 1e9).round() as u64,
+        noise_ns: deltaloop_number::seconds_to_ns(noise_s),
         pingpong_samples: if a.quick { 200 } else { 2_000 },
         setup: loops.setup,
         rounds,
@@ -230,7 +239,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
                 .map_or(1, |d| d.as_nanos() as u64)
         }),
         // each round's own noise recording: at most half a second per core
-        round_noise_ns: ((noise_s * 1e9).round() as u64).min(500_000_000),
+        round_noise_ns: deltaloop_number::seconds_to_ns(noise_s).min(500_000_000),
         miss_ratio_over_floor: over_floor,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
@@ -289,9 +298,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         }
         BenchCommand::Wakeup(a) => {
             let samples = a.samples.unwrap_or(10_000);
-            if !(10..=10_000_000).contains(&samples) {
-                bail!("--samples {samples} is out of range: it must be within [10, 10000000]");
-            }
+            OutOfRange::test(
+                "--samples ",
+                samples,
+                "",
+                Bound::Within(10u32.into(), 10_000_000u32.into()),
+                "",
+            )?;
             let period_s = a.period.unwrap_or(200e-6);
             let period_ns = seconds_to_ns("--period", period_s)?;
             crate::bench::wakeup::check_run_length(samples, period_s)?;

@@ -5,7 +5,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
-use deltaloop_nodes::number::{cut, short};
+use deltaloop_number::{cut, Bound, OutOfRange};
 
 use crate::bench::budget::{budget_rounds, clock_read_ns, sweep, t800_projections, BudgetReport};
 use crate::bench::search::SearchSpec;
@@ -80,20 +80,22 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let cycles = a.cycles.unwrap_or(200_000);
     check_run_length("--cycles", cycles, "--ts", ts_ns)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
-    if !(miss_ratio.is_finite() && (0.0..1.0).contains(&miss_ratio)) {
-        bail!(
-            "--miss-ratio {} is out of range: it must be within [0, 1)",
-            short(miss_ratio)
-        );
-    }
+    OutOfRange::test(
+        "--miss-ratio ",
+        miss_ratio,
+        "",
+        Bound::AtLeastBelow(0.0.into(), 1.0.into()),
+        "",
+    )?;
     let link = a.link.unwrap_or(LinkKind::Rtrb);
     let rounds = a.rounds.unwrap_or(6);
-    if !(1..=crate::bench::rounds::MAX_ROUNDS).contains(&rounds) {
-        bail!(
-            "--rounds {rounds} is out of range: it must be within [1, {}]",
-            crate::bench::rounds::MAX_ROUNDS
-        );
-    }
+    OutOfRange::test(
+        "--rounds ",
+        rounds,
+        "",
+        Bound::Within(1u32.into(), crate::bench::rounds::MAX_ROUNDS.into()),
+        "",
+    )?;
     let seed = a.seed.unwrap_or_else(|| {
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)

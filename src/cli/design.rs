@@ -5,7 +5,7 @@ use clap::Args;
 use deltaloop_nodes::design::{
     design_pid, design_ppi, design_pppi, DesignSpec, MotorModel, Scheme,
 };
-use deltaloop_nodes::number::{fixed, short};
+use deltaloop_number::{fixed, short};
 
 /// Flags of `deltaloop design`.
 #[derive(Debug, Args)]

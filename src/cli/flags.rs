@@ -6,7 +6,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use deltaloop_channels::LinkKind;
-use deltaloop_nodes::number::{cut, short};
+use deltaloop_number::{cut, short, Bound, Number, OutOfRange};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bench::probe::{RunSetup, Target};
@@ -188,13 +188,14 @@ pub fn wait_from_flags(
 /// # Errors
 /// A value that is not finite or outside the range, naming the flag, the value and the bound.
 pub fn seconds_to_ns(flag: &str, v: f64) -> Result<u64> {
-    if !(v.is_finite() && (1e-7..=1.0).contains(&v)) {
-        bail!(
-            "{flag} {} s is out of range: it must be within [1e-7, 1] s",
-            short(v)
-        );
-    }
-    Ok((v * 1e9).round() as u64)
+    OutOfRange::test(
+        format!("{flag} "),
+        v,
+        " s",
+        Bound::Within(1e-7.into(), 1.0.into()),
+        " s",
+    )?;
+    Ok(deltaloop_number::seconds_to_ns(v))
 }
 
 pub(crate) const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
@@ -220,13 +221,13 @@ pub(crate) fn parse_ns(flag: &str, item: &str, v: &str) -> Result<u64> {
             cut(v.trim())
         )
     })?;
-    if ns > crate::scenario::MAX_LOAD_NS {
-        bail!(
-            "{flag} '{}': {ns} ns is out of range: a node's load is at most {} ns (10 ms)",
-            cut(item),
-            crate::scenario::MAX_LOAD_NS
-        );
-    }
+    OutOfRange::test(
+        format!("{flag} '{}': a node's load of ", cut(item)),
+        ns,
+        " ns",
+        Bound::AtMost(crate::scenario::MAX_LOAD_NS.into()),
+        " ns (10 ms)",
+    )?;
     Ok(ns)
 }
 
@@ -264,9 +265,14 @@ pub fn parse_loads(items: &[String]) -> Result<[u64; 4]> {
 /// Out of either bound, naming the flags, the values and the bound.
 pub fn check_run_length(flag: &str, cycles: u64, period_flag: &str, period_ns: u64) -> Result<()> {
     let max = crate::scenario::MAX_CYCLES;
-    if !(100..=max).contains(&cycles) {
-        bail!("{flag} {cycles} is out of range: it must be within [100, {max:e}] (periods of one run)");
-    }
+    // the bound in exponent form (1e9): the cycles as written
+    OutOfRange::test(
+        format!("{flag} "),
+        cycles,
+        "",
+        Bound::Within(100u32.into(), Number::Real(max as f64)),
+        " (periods of one run)",
+    )?;
     let max_s = crate::bench::MAX_RUN_S;
     let run_s = cycles as f64 * period_ns as f64 * 1e-9;
     if run_s > max_s {
@@ -286,9 +292,13 @@ pub fn check_run_length(flag: &str, cycles: u64, period_flag: &str, period_ns: u
 /// A priority outside 1..=99.
 pub fn check_harden(p: Option<i32>) -> Result<Option<i32>> {
     if let Some(p) = p {
-        if !(1..=99).contains(&p) {
-            bail!("--harden {p} is out of range: SCHED_FIFO priorities are 1..=99");
-        }
+        OutOfRange::test(
+            "--harden ",
+            p,
+            "",
+            Bound::Within(1i32.into(), 99i32.into()),
+            " (the SCHED_FIFO priorities)",
+        )?;
     }
     Ok(p)
 }

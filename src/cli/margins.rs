@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use deltaloop_nodes::number::short;
+use deltaloop_number::{short, Bound, OutOfRange};
 use num_complex::Complex64;
 use serde_json::{json, Value};
 
@@ -202,12 +202,13 @@ fn check_sizes(args: &MarginsArgs) -> anyhow::Result<()> {
     if let Some(tau) = args.amp_tau {
         check_seconds("--amp-tau", tau, AMP_TAU_RANGE_S, " (0: no amplifier)")?;
     }
-    if args.delay_samples > MAX_DELAY_SAMPLES {
-        bail!(
-            "--delay-samples {} is out of range: at most {MAX_DELAY_SAMPLES} (each sample of delay adds a state)",
-            args.delay_samples
-        );
-    }
+    OutOfRange::test(
+        "--delay-samples ",
+        args.delay_samples,
+        "",
+        Bound::AtMost(MAX_DELAY_SAMPLES.into()),
+        " (each sample of delay adds a state)",
+    )?;
     Ok(())
 }
 
@@ -228,14 +229,13 @@ fn check_ts(flag: &str, ts: f64) -> anyhow::Result<()> {
 
 /// `v` (s) within `[lo, hi]`, or an error naming `flag`, the value and the range (then `note`).
 fn check_seconds(flag: &str, v: f64, (lo, hi): (f64, f64), note: &str) -> anyhow::Result<()> {
-    if !(v.is_finite() && (lo..=hi).contains(&v)) {
-        bail!(
-            "{flag} {} s is out of range: it must lie in [{}, {}] s{note}",
-            short(v),
-            short(lo),
-            short(hi)
-        );
-    }
+    OutOfRange::test(
+        format!("{flag} "),
+        v,
+        " s",
+        Bound::Within(lo.into(), hi.into()),
+        format!(" s{note}"),
+    )?;
     Ok(())
 }
 

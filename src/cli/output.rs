@@ -163,7 +163,7 @@ pub(crate) fn stage_trace_and_out(
             TraceFormat::Csv => outputs.add(path, &csv).context("--trace")?,
             TraceFormat::Mcap => {
                 let value = serde_json::to_value(report)?;
-                let ts_ns = (value["ts_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64;
+                let ts_ns = deltaloop_number::seconds_to_ns(value["ts_s"].as_f64().unwrap_or(0.0));
                 let bytes = crate::export::mcap::write(trace, &scale_of()?.0, &value, ts_ns)?;
                 outputs.add(path, &bytes).context("--trace")?;
             }
@@ -216,7 +216,7 @@ pub(crate) fn stage_hlog(
         report.placement,
         report.mode,
         report.policy,
-        (report.ts_s * 1e9).round(),
+        deltaloop_number::seconds_to_ns(report.ts_s),
         report.cycles
     )];
     let log = crate::export::hlog::write(&report.histograms, start, run, &comment)?;

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
-use deltaloop_nodes::number::{cut, short};
+use deltaloop_number::{cut, short};
 use deltaloop_sim::delta::plant::MAX_SUBSTEPS;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, DEFAULT_SUBSTEPS};
 use serde::{Deserialize, Serialize};
@@ -366,12 +366,13 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     } else {
         Configuration::WholeRobot
     };
-    if !(1..=MAX_SUBSTEPS).contains(&args.substeps) {
-        bail!(
-            "--substeps {}: out of range, it must be within [1, {MAX_SUBSTEPS}]",
-            args.substeps
-        );
-    }
+    deltaloop_number::OutOfRange::test(
+        "--substeps ",
+        args.substeps,
+        "",
+        deltaloop_number::Bound::Within(1u32.into(), MAX_SUBSTEPS.into()),
+        "",
+    )?;
     // one substep per `advance`: `simulate` takes as many as each gap needs
     let mut plant = DeltaPlant::new(&params, config, 1).context("cannot build the plant")?;
     let mut inputs = vec![("--input", args.input.clone())];

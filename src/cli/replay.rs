@@ -56,7 +56,7 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
         deltaloop: env!("CARGO_PKG_VERSION").to_string(),
         scenario_toml: toml,
         argv: std::env::args().collect(),
-        ts_ns: (t.ts_s * 1e9).round() as u64,
+        ts_ns: deltaloop_number::seconds_to_ns(t.ts_s),
         cycles: t.cycles,
         policy: t.policy.to_string(),
         placement: t.placement.to_string(),

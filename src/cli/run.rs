@@ -177,9 +177,13 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
         s.timing.ts_s = ts;
     }
     if let Some(c) = args.cycles {
-        if c == 0 {
-            bail!("--cycles 0 is out of range: it must be >= 1");
-        }
+        deltaloop_number::OutOfRange::test(
+            "--cycles ",
+            c,
+            "",
+            deltaloop_number::Bound::AtLeast(1u32.into()),
+            "",
+        )?;
         s.timing.cycles = c;
     }
     if let Some(d) = args.duration {

@@ -12,7 +12,7 @@ use crate::cli::run::{execute_scenario, failure, scenario_of, Interrupted, RunAr
 use crate::runtime::account::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
-use deltaloop_nodes::number::short;
+use deltaloop_number::short;
 
 /// Periods of a soak unless `--cycles` says otherwise.
 pub const SOAK_PERIODS: u64 = 100_000_000;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use deltaloop_nodes::number::short;
+use deltaloop_number::{short, Bound, OutOfRange};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
@@ -174,19 +174,21 @@ pub fn check_ts(flag: &str, ts: &[f64], svf_wn_rad_s: f64) -> Result<()> {
     if ts.is_empty() {
         bail!("{flag}: no sampling time given");
     }
-    if ts.len() > MAX_TS_VALUES {
-        bail!(
-            "{flag}: {} values is out of range: at most {MAX_TS_VALUES}",
-            ts.len()
-        );
-    }
+    OutOfRange::test(
+        format!("{flag}: "),
+        ts.len(),
+        " values",
+        Bound::AtMost(MAX_TS_VALUES.into()),
+        "",
+    )?;
     for &t in ts {
-        if !(t.is_finite() && (MIN_TS_S..=MAX_TS_S).contains(&t)) {
-            bail!(
-                "{flag} {} s is out of range: it must be within [{MIN_TS_S:e}, {MAX_TS_S:e}] s",
-                short(t)
-            );
-        }
+        OutOfRange::test(
+            format!("{flag} "),
+            t,
+            " s",
+            Bound::Within(MIN_TS_S.into(), MAX_TS_S.into()),
+            " s",
+        )?;
         check_filter_sampling(flag, t, svf_wn_rad_s)?;
     }
     Ok(())
@@ -219,12 +221,13 @@ pub fn check_filter_sampling(what: &str, ts_s: f64, svf_wn_rad_s: f64) -> Result
 /// Not finite or outside `[0, MAX_DELAY_PERIODS]`.
 pub fn check_delay(d: Option<f64>) -> Result<()> {
     if let Some(d) = d {
-        if !(d.is_finite() && (0.0..=MAX_DELAY_PERIODS).contains(&d)) {
-            bail!(
-                "--delay-periods {} is out of range: it must be within [0, {MAX_DELAY_PERIODS}] periods",
-                short(d)
-            );
-        }
+        OutOfRange::test(
+            "--delay-periods ",
+            d,
+            "",
+            Bound::Within(0.0.into(), MAX_DELAY_PERIODS.into()),
+            " periods",
+        )?;
     }
     Ok(())
 }
@@ -508,13 +511,13 @@ fn run_ts_curve(a: &TsCurveArgs) -> Result<()> {
         settings[flag.trim_start_matches("--").replace('-', "_")] = serde_json::json!(from);
         sources.extend(from);
     }
-    if sources.len() > 4 * MAX_TS_VALUES {
-        bail!(
-            "{} sampling times and delays is out of range: at most {}",
-            sources.len(),
-            4 * MAX_TS_VALUES
-        );
-    }
+    OutOfRange::test(
+        "",
+        sources.len(),
+        " sampling times and delays",
+        Bound::AtMost((4 * MAX_TS_VALUES).into()),
+        "",
+    )?;
     let mine: Vec<ts_curve::Source> = match shard {
         Some(s) => s.select(&sources).into_iter().map(|(_, x)| x).collect(),
         None => sources.clone(),

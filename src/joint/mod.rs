@@ -20,9 +20,9 @@ pub mod metrics;
 pub mod output;
 
 use deltaloop_nodes::design::{DesignError, PpiGains, PppiGains, Scheme};
-use deltaloop_nodes::number::short;
 use deltaloop_nodes::svf::{SvfDiscretization, SvfError};
 use deltaloop_nodes::trajectory::TrajectoryError;
+use deltaloop_number::short;
 use deltaloop_sim::disturbance::Disturbance;
 use deltaloop_sim::joint_drive::{DriveError, DriveParams, JointDrive};
 use serde::Serialize;

@@ -13,7 +13,7 @@
 
 use std::fmt;
 
-use deltaloop_nodes::number::cut;
+use deltaloop_number::cut;
 
 /// The four nodes of the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

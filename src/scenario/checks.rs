@@ -1,7 +1,7 @@
 //! Every bound a scenario is held to, checked before anything is built.
 
 use anyhow::{bail, Result};
-use deltaloop_nodes::number::short;
+use deltaloop_number::short;
 use deltaloop_number::{Bound, OutOfRange};
 use serde::Deserialize;
 

@@ -12,7 +12,7 @@
 //! one-point sweep) has no rows: it says so, and its JSON merges as any other.
 
 use anyhow::{bail, Context, Result};
-use deltaloop_nodes::number::cut;
+use deltaloop_number::{cut, Bound, OutOfRange};
 use serde_json::{json, Value};
 
 /// The largest shard count accepted.
@@ -46,14 +46,21 @@ impl Shard {
             .trim()
             .parse()
             .with_context(|| format!("--shard '{shown}': N '{}' is not a whole number", cut(n)))?;
-        if !(1..=MAX_SHARDS).contains(&n) {
-            bail!(
-                "--shard '{shown}': N = {n} is out of range: it must be within [1, {MAX_SHARDS}]"
-            );
-        }
-        if !(1..=n).contains(&k) {
-            bail!("--shard '{shown}': K = {k} is out of range: it must be within [1, N = {n}]");
-        }
+        let name = |part: &str| format!("--shard '{shown}': {part} = ");
+        OutOfRange::test(
+            name("N"),
+            n,
+            "",
+            Bound::Within(1u32.into(), MAX_SHARDS.into()),
+            "",
+        )?;
+        OutOfRange::test(
+            name("K"),
+            k,
+            "",
+            Bound::Within(1u32.into(), n.into()),
+            format!(" (at most N = {n})"),
+        )?;
         Ok(Shard { k, n })
     }
 
@@ -218,9 +225,13 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
                 .and_then(Value::as_u64)
                 .with_context(|| format!("{name}: a row without \"index\""))?
                 as usize;
-            if i >= total {
-                bail!("{name}: row index {i} is out of range: the sweep has {total} points");
-            }
+            OutOfRange::test(
+                format!("{name}: row index "),
+                i,
+                "",
+                Bound::Below(total.into()),
+                " (the sweep's points)",
+            )?;
             rows.push((i, r.clone()));
         }
     }

@@ -5,7 +5,7 @@
 //! upward (keeping the best), and the longest burst of consecutive missed samples the loop stands there.
 
 use anyhow::{bail, Context, Result};
-use deltaloop_nodes::number::{cut, short};
+use deltaloop_number::{cut, short, Bound, OutOfRange};
 use deltaloop_sim::delta::Configuration;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -267,13 +267,14 @@ fn num(v: &Value, path: &str, file: &str) -> Result<f64> {
 }
 
 fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
-    if !(t.is_finite() && (lo..=hi).contains(&t)) {
-        bail!(
-            "{file}: {key} = {} s is out of range: it must be within [{lo:e}, {hi:e}] s",
-            short(t)
-        );
-    }
-    Ok(())
+    OutOfRange::test(
+        format!("{file}: {key} = "),
+        t,
+        " s",
+        Bound::Within(lo.into(), hi.into()),
+        " s",
+    )
+    .map_err(anyhow::Error::from)
 }
 
 /// The sources of a `bench min-ts --json` file: the work-bound sampling time of each placement, policy and
@@ -342,12 +343,13 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
     let ts = num(doc, "ts_s", file)?;
     check_ts(file, "ts_s", ts, lo, hi)?;
     let miss = num(doc, "miss_ratio", file)?;
-    if !(0.0..=1.0).contains(&miss) {
-        bail!(
-            "{file}: miss_ratio = {} is out of range: it must be within [0, 1]",
-            short(miss)
-        );
-    }
+    OutOfRange::test(
+        format!("{file}: miss_ratio = "),
+        miss,
+        "",
+        Bound::Within(0.0.into(), 1.0.into()),
+        "",
+    )?;
     if miss > 0.5 {
         bail!(
             "{file}: miss_ratio = {}: more than half the samples missed, nothing to study",
@@ -383,15 +385,13 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
             );
         }
         let d = ns * 1e-9 / ts;
-        if !(d.is_finite() && (0.0..=super::lockstep::MAX_DELAY_PERIODS).contains(&d)) {
-            bail!(
-                "{file}: {key} = {} ns is {} periods of {} s: out of range [0, {}]",
-                short(ns),
-                short(d),
-                short(ts),
-                super::lockstep::MAX_DELAY_PERIODS
-            );
-        }
+        OutOfRange::test(
+            format!("{file}: {key} = {} ns is ", short(ns)),
+            d,
+            " periods",
+            Bound::Within(0.0.into(), super::lockstep::MAX_DELAY_PERIODS.into()),
+            format!(" periods (of Ts = {} s)", short(ts)),
+        )?;
         out.push(Source {
             ts_s: ts,
             policy: "run",

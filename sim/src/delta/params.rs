@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dac::DacParams;
 use crate::encoder::EncoderParams;
-use crate::range::OutOfRange;
+use deltaloop_number::OutOfRange;
 
 /// The text of `data/delta-lirmm.toml`, the LIRMM DELTA parameter set.
 pub const LIRMM_TOML: &str = include_str!("../../../data/delta-lirmm.toml");

@@ -61,7 +61,7 @@ fn the_section_v_move_has_the_printed_peaks() {
 }
 
 /// The out-of-range error a parameter file gets (any other outcome fails the test).
-fn out_of_range(toml: &str) -> crate::range::OutOfRange {
+fn out_of_range(toml: &str) -> deltaloop_number::OutOfRange {
     match DeltaParams::from_toml_str(toml) {
         Err(ParamError::OutOfRange(r)) => r,
         other => panic!("{toml:?}: expected an out-of-range error, got {other:?}"),
@@ -82,7 +82,7 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
     assert_eq!(
         e,
         ParamError::OutOfRange(
-            crate::range::OutOfRange::check("drive.gear_ratio", 0.5, 1.0, 1e3).unwrap_err()
+            deltaloop_number::OutOfRange::check("drive.gear_ratio", 0.5, 1.0, 1e3).unwrap_err()
         )
     );
     assert!(

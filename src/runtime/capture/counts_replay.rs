@@ -50,17 +50,13 @@ pub enum ReplayError {
     /// ([`crate::input`]).
     #[error(transparent)]
     Input(#[from] crate::input::InputError),
-    /// Too large.
-    #[error("replay file {path}: {what} {value} is out of range: at most {max}")]
+    /// Too large: its rows (or bytes), with the bound.
+    #[error("replay file {path}: {range}")]
     TooLarge {
         /// The file.
         path: PathBuf,
-        /// Bytes or rows.
-        what: &'static str,
-        /// What it has.
-        value: u64,
-        /// The bound.
-        max: u64,
+        /// What it has and the bound (`rows 5000001 is out of range: at most 5000000`).
+        range: Box<deltaloop_number::OutOfRange>,
     },
     /// A column the replay needs is missing from the header.
     #[error("replay file {path}, line 1: no column '{column}' in the header (a trace CSV of `deltaloop run --trace` has t_s, q1_rad, q2_rad, q3_rad)")]
@@ -71,7 +67,7 @@ pub enum ReplayError {
         column: &'static str,
     },
     /// A bad value.
-    #[error("replay file {path}, line {line}, column {column}: '{}' {why}", deltaloop_nodes::number::cut(.value))]
+    #[error("replay file {path}, line {line}, column {column}: '{}' {why}", deltaloop_number::cut(.value))]
     BadValue {
         /// The file.
         path: PathBuf,
@@ -181,9 +177,11 @@ impl Replay {
             if counts.len() == MAX_REPLAY_SAMPLES {
                 return Err(ReplayError::TooLarge {
                     path: p(),
-                    what: "rows",
-                    value: MAX_REPLAY_SAMPLES as u64 + 1,
-                    max: MAX_REPLAY_SAMPLES as u64,
+                    range: Box::new(deltaloop_number::OutOfRange::new(
+                        "rows ",
+                        MAX_REPLAY_SAMPLES + 1,
+                        deltaloop_number::Bound::AtMost(MAX_REPLAY_SAMPLES.into()),
+                    )),
                 });
             }
             let field = |i: usize| rec.get(idx[i]).unwrap_or("");
@@ -206,7 +204,7 @@ impl Replay {
             if t < 0.0 {
                 return Err(bad(0, "is negative".into()));
             }
-            let t_ns = (t * 1e9).round() as u64;
+            let t_ns = deltaloop_number::seconds_to_ns(t);
             let k = counts.len() as u64;
             if k == 1 {
                 ts_ns = t_ns;
@@ -230,13 +228,14 @@ impl Replay {
                 let total = q * counts_per_rad;
                 let whole = total.round();
                 if whole.abs() > 9.0e15 {
-                    return Err(bad(
-                        1 + j,
-                        format!(
-                            "is {} counts: out of range, a joint's total count is within +-9e15 (whole counts exact in an f64)",
-                            deltaloop_nodes::number::short(total)
-                        ),
-                    ));
+                    let range = deltaloop_number::OutOfRange::new(
+                        "gives ",
+                        total,
+                        deltaloop_number::Bound::Within((-9.0e15).into(), 9.0e15.into()),
+                    )
+                    .unit(" counts")
+                    .note(" counts (a joint's total count, whole counts exact in an f64)");
+                    return Err(bad(1 + j, range.to_string()));
                 }
                 if (total - whole).abs() > COUNT_TOLERANCE {
                     return Err(bad(
@@ -293,7 +292,7 @@ impl std::str::FromStr for PlantSource {
                 Some(f) if !f.is_empty() => Ok(PlantSource::Replay(PathBuf::from(f))),
                 _ => Err(format!(
                     "--plant '{}' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)",
-                    deltaloop_nodes::number::cut(s)
+                    deltaloop_number::cut(s)
                 )),
             },
         }

@@ -55,7 +55,7 @@ impl fmt::Display for WaitMode {
 
 /// A wait mode's name that is none of them.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("wait '{}' is not one of: spin sleep hybrid", deltaloop_nodes::number::cut(.name))]
+#[error("wait '{}' is not one of: spin sleep hybrid", deltaloop_number::cut(.name))]
 pub struct ParseWaitModeError {
     /// The name given.
     pub name: String,
