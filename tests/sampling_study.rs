@@ -218,7 +218,7 @@ fn bad_input_is_refused_before_any_run() {
     let many = many.join(",");
     for (args, want) in [
         (vec!["--ts", "0"], vec!["--ts", "0", "1e-6"]),
-        (vec!["--ts", "0.5"], vec!["--ts", "0.5", "1e-2"]),
+        (vec!["--ts", "0.5"], vec!["--ts", "0.5", "0.01"]),
         (vec!["--ts", "nan"], vec!["--ts", "NaN"]),
         (vec!["--ts", many.as_str()], vec!["--ts", "65", "64"]),
         (vec!["--shard", "3/2"], vec!["--shard", "3/2", "N = 2"]),
