@@ -76,6 +76,8 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
         "p99 ns",
         "plant",
         "misses ",
+        "by cause (live estimate",
+        "gaps so far",
         "max |error| of the joints",
     ];
     // a capture can catch a frame half drawn (a loaded machine writes it in pieces): poll until one whole

@@ -3,8 +3,8 @@
 //! snapshot the stages store once a period ([`crate::runtime::account::live`]): per joint the tracking
 //! error and the following error's peak against its limit, per node the p50, p99 and max step time of the
 //! last second (to a quarter of an octave), the D/A values late or missing so far and the miss ratio,
-//! and a sparkline of the error. The causes of the misses are attributed after the run (they need every
-//! worker's gap log): the report gives them.
+//! the misses by cause (a live estimate, [`Causes`], from the gaps the workers classify as they run; the
+//! report's attribution after the run is the exact one), and a sparkline of the error.
 //!
 //! The view draws on the alternate screen without raw mode, so Ctrl-C still interrupts the run as
 //! without it (exit 130, outputs written); the screen is given back when the run ends. Where standard
@@ -51,6 +51,49 @@ pub struct Snapshot {
     pub miss_ratio: f64,
     /// The largest |error| of the three joints at each redraw, counts, oldest first.
     pub error_history: Vec<u64>,
+    /// Gaps the workers classified so far: host, os, own (exact: what the report's attribution starts
+    /// from).
+    pub gaps: [u64; 3],
+    /// The misses so far by cause, live estimate ([`Causes`]): host, os, own, unexplained.
+    pub misses_by_cause: [u64; 4],
+}
+
+/// The live estimate of the misses' causes: the misses that came between two redraws are charged to the
+/// gaps classified between them, in proportion to each cause's count (the remainder to the cause with the
+/// most), or, when none came, to the cause of the latest gap seen (misses trail their gap by the D/A
+/// board's depth), or else left unexplained. The report's attribution after the run (each miss charged to
+/// the gap in its own window, [`crate::runtime::account::causes`]) is the exact one.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Causes {
+    misses: u64,
+    gaps: [u64; 3],
+    latest: Option<usize>,
+    /// The estimate so far: host, os, own, unexplained.
+    pub by_cause: [u64; 4],
+}
+
+impl Causes {
+    /// Takes the counts at a redraw: `misses` so far and `gaps` (host, os, own) so far.
+    pub fn update(&mut self, misses: u64, gaps: [u64; 3]) {
+        let dm = misses.saturating_sub(self.misses);
+        let dg: [u64; 3] = std::array::from_fn(|c| gaps[c].saturating_sub(self.gaps[c]));
+        self.misses = self.misses.max(misses);
+        self.gaps = gaps;
+        let n: u64 = dg.iter().sum();
+        let most = (0..3).max_by_key(|&c| (dg[c], c)).unwrap_or(2);
+        if n > 0 {
+            let mut given = 0;
+            for (b, g) in self.by_cause.iter_mut().zip(dg) {
+                let share = (dm as u128 * g as u128 / n as u128) as u64;
+                *b += share;
+                given += share;
+            }
+            self.by_cause[most] += dm - given;
+            self.latest = Some(most);
+        } else {
+            self.by_cause[self.latest.unwrap_or(3)] += dm;
+        }
+    }
 }
 
 const NODES: [&str; 4] = ["plant", "encoder", "control", "dac"];
@@ -72,7 +115,7 @@ pub fn draw(frame: &mut Frame, s: &Snapshot) {
         Constraint::Length(3),
         Constraint::Length(6),
         Constraint::Length(7),
-        Constraint::Length(3),
+        Constraint::Length(5),
         Constraint::Min(3),
     ])
     .areas(frame.area());
@@ -128,14 +171,22 @@ pub fn draw(frame: &mut Frame, s: &Snapshot) {
         ),
         boards,
     );
+    let [h, o, w, u] = s.misses_by_cause;
+    let [gh, go, gw] = s.gaps;
     frame.render_widget(
-        Paragraph::new(format!(
-            "misses {} (miss ratio {:.2e}), of them late {}, never latched {}; causes in the report at the end",
-            s.misses,
-            s.miss_ratio,
-            s.late,
-            s.misses.saturating_sub(s.late)
-        ))
+        Paragraph::new(vec![
+            Line::from(format!(
+                "misses {} (miss ratio {:.2e}), of them late {}, never latched {}",
+                s.misses,
+                s.miss_ratio,
+                s.late,
+                s.misses.saturating_sub(s.late)
+            )),
+            Line::from(format!(
+                "by cause (live estimate; exact in the report): host {h}, os {o}, own {w}, unexplained {u}"
+            )),
+            Line::from(format!("gaps so far: host {gh}, os {go}, own {gw}")),
+        ])
         .block(Block::default().borders(Borders::ALL).title(" deadlines ")),
         misses,
     );
@@ -172,6 +223,11 @@ pub fn quantiles(c: &[u64; BUCKETS]) -> Option<[u64; 3]> {
     Some([at(0.5), at(0.99), max])
 }
 
+/// The gaps classified so far in this process: host, os, own.
+fn live_gaps() -> [u64; 3] {
+    std::array::from_fn(|c| crate::runtime::account::causes::LIVE_GAPS[c].load(Relaxed))
+}
+
 type Counts = Box<[[u64; BUCKETS]; 4]>;
 
 fn read_counts() -> Counts {
@@ -193,6 +249,8 @@ pub struct Monitor {
     counts_per_rad: f64,
     counts: VecDeque<(Instant, Counts)>,
     history: VecDeque<u64>,
+    causes: Causes,
+    gaps0: [u64; 3],
 }
 
 impl Monitor {
@@ -216,7 +274,10 @@ impl Monitor {
         )?;
         let terminal = Terminal::new(CrosstermBackend::new(out))?;
         live::enable();
+        let gaps0 = live_gaps();
         Ok(Monitor {
+            causes: Causes::default(),
+            gaps0,
             terminal,
             title,
             requested,
@@ -259,6 +320,9 @@ impl Monitor {
         self.history.push_back(worst);
         let checked = periods.saturating_sub(1 + self.depth);
         let misses = checked.saturating_sub(LIVE.on_time.load(Relaxed));
+        let now_gaps = live_gaps();
+        let gaps: [u64; 3] = std::array::from_fn(|c| now_gaps[c].saturating_sub(self.gaps0[c]));
+        self.causes.update(misses, gaps);
         Snapshot {
             title: self.title.clone(),
             periods,
@@ -274,6 +338,8 @@ impl Monitor {
                 0.0
             },
             error_history: self.history.iter().copied().collect(),
+            gaps,
+            misses_by_cause: self.causes.by_cause,
         }
     }
 
@@ -327,6 +393,8 @@ mod tests {
             misses: 7,
             miss_ratio: 7e-4,
             error_history: vec![1, 5, 12, 3],
+            gaps: [3, 1, 2],
+            misses_by_cause: [4, 1, 2, 0],
         }
     }
 
@@ -343,6 +411,8 @@ mod tests {
             "plant           900       2047       5119",
             "control           -          -          -",
             "misses 7 (miss ratio 7.00e-4), of them late 4, never latched 3",
+            "by cause (live estimate; exact in the report): host 4, os 1, own 2, unexplained 0",
+            "gaps so far: host 3, os 1, own 2",
             "max |error| of the joints, counts",
         ] {
             assert!(text.contains(want), "{want}\n{text}");
@@ -359,6 +429,36 @@ mod tests {
         let mut other = s.clone();
         other.late = 5;
         assert_ne!(screen(&s, 100, 30), screen(&other, 100, 30));
+    }
+
+    /// A redraw's misses go to that redraw's gaps in proportion, or to the latest gap's cause, or are
+    /// unexplained before any gap; the estimate always adds up to the misses.
+    #[test]
+    fn misses_are_charged_to_the_gaps_around_them() {
+        let mut c = Causes::default();
+        c.update(2, [0, 0, 0]);
+        assert_eq!(c.by_cause, [0, 0, 0, 2], "no gap yet");
+        c.update(12, [2, 0, 1]);
+        assert_eq!(
+            c.by_cause,
+            [7, 0, 3, 2],
+            "10 misses over 2 host and 1 own gaps"
+        );
+        c.update(15, [2, 0, 1]);
+        assert_eq!(
+            c.by_cause,
+            [10, 0, 3, 2],
+            "no new gap: the latest's cause (host, the most)"
+        );
+        c.update(16, [2, 5, 1]);
+        assert_eq!(c.by_cause, [10, 1, 3, 2]);
+        assert_eq!(c.by_cause.iter().sum::<u64>(), 16);
+        c.update(16, [9, 9, 9]);
+        assert_eq!(
+            c.by_cause.iter().sum::<u64>(),
+            16,
+            "gaps without misses charge nothing"
+        );
     }
 
     #[test]

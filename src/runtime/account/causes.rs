@@ -31,6 +31,11 @@ pub const MAX_TAGGED_PERIODS: u64 = 200_000_000;
 /// How many os or host gaps a worker keeps the length of (for the recovery bound of [`attribute`]).
 pub const MAX_GAP_EVENTS: usize = 1 << 16;
 
+/// Gaps classified so far in this process by every worker, by cause (host, os, own), for the live view
+/// (`run --monitor`): one relaxed add per gap, after the period's work (an on-time period adds nothing).
+pub static LIVE_GAPS: [std::sync::atomic::AtomicU64; 3] =
+    [const { std::sync::atomic::AtomicU64::new(0) }; 3];
+
 /// The tag of one period of one worker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -322,6 +327,15 @@ impl GapLog {
                 }
             }
         };
+        let live = match tag {
+            Tag::Host => 0,
+            Tag::Os => 1,
+            Tag::Own | Tag::FullLink => 2,
+            _ => 3,
+        };
+        if let Some(c) = LIVE_GAPS.get(live) {
+            c.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
         match tag {
             Tag::Own | Tag::FullLink => self.gaps.own += 1,
             Tag::Os | Tag::Host => {
