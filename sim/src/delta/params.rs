@@ -279,7 +279,15 @@ impl DeltaParams {
         check("geometry.forearm_m", g.forearm_m, 1e-3, 10.0)?;
         let m = &self.mass;
         check("mass.upper_arm_mass_kg", m.upper_arm_mass_kg, 0.0, 1e3)?;
-        check("mass.upper_arm_cg_m", m.upper_arm_cg_m, 0.0, g.upper_arm_m)?;
+        check("mass.upper_arm_cg_m", m.upper_arm_cg_m, 0.0, 10.0)?;
+        // the centre of gravity lies on the arm; either key may be the one the user set, so name both
+        if m.upper_arm_cg_m > g.upper_arm_m {
+            return Err(ParamError::Inconsistent {
+                what: "mass.upper_arm_cg_m <= geometry.upper_arm_m",
+                lhs: m.upper_arm_cg_m,
+                rhs: g.upper_arm_m,
+            });
+        }
         check(
             "mass.upper_arm_inertia_kg_m2",
             m.upper_arm_inertia_kg_m2,

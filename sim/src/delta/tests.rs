@@ -107,6 +107,15 @@ fn partial_user_file_overrides_and_bad_keys_are_errors() {
         matches!(r.bound, Bound::Within(lo, _) if lo == 4.0.into()),
         "{r}"
     );
+    // an upper arm shorter than its default centre of gravity (0.15 m) is refused naming the arm's key,
+    // the one set (found by tests/hostile_inputs.rs's proptest: the error named only the other key)
+    let e = DeltaParams::from_toml_str("[geometry]\nupper_arm_m = 0.0688\n").unwrap_err();
+    assert!(
+        e.to_string().contains(
+            "mass.upper_arm_cg_m <= geometry.upper_arm_m does not hold: 0.15 against 0.0688"
+        ),
+        "{e}"
+    );
     let e = DeltaParams::from_toml_str("[mass]\nupper_arm_inertia_kg_m2 = 1e-3\n").unwrap_err();
     assert!(matches!(e, ParamError::Inconsistent { .. }), "{e}");
     let r = out_of_range("[drive]\ncoulomb_friction_nm = 0.06\n");
