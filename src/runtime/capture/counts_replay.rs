@@ -370,7 +370,8 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("line 2, column q1_rad: '1e300' is 1.59") && e.contains("+-9e15"),
+            e.contains("line 2, column q1_rad: '1e300' gives 1.59")
+                && e.contains("out of range: it must be within [-9e15, 9e15] counts"),
             "{e}"
         );
         assert!(e.len() < 300, "{e}");
