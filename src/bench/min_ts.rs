@@ -829,7 +829,7 @@ pub fn run_min_ts_logged(
         );
         for (pos, &i) in order.iter().enumerate() {
             let target = &opts.targets[i];
-            let ts = (results[i].rounds_ts_s * 1e9).round() as u64;
+            let ts = deltaloop_number::seconds_to_ns(results[i].rounds_ts_s);
             let cycles = results[i].rounds_cycles;
             progress(&format!(
                 "round {}/{}: [{}/{n}] {target} at {:.3} us x {cycles}",
@@ -1035,7 +1035,7 @@ fn noise_curves(noise: &NoiseFloor, results: &[MinTsResult]) -> Vec<NoiseCurve> 
     for r in results.iter().filter(|r| r.link.is_baseline()) {
         works.push((
             format!("noise model, {} {} work", r.placement, r.policy),
-            (r.work_p50_s * 1e9).round() as u64,
+            deltaloop_number::seconds_to_ns(r.work_p50_s),
             r.measured
                 .as_ref()
                 .map(|m| m.cores.clone())

@@ -440,7 +440,7 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         .max_by_key(|p| p.p99)
         .unwrap_or_default();
     Measured {
-        ts_ns: (r.ts_s * 1e9).round() as u64,
+        ts_ns: deltaloop_number::seconds_to_ns(r.ts_s),
         cycles: r.cycles,
         miss_ratio: r.miss_ratio,
         misses_by_cause: r.misses_by_cause,

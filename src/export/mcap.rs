@@ -350,7 +350,7 @@ pub fn write(
     }
     let ev = out.w.add_channel(event, "/events", "json", &none)?;
     for e in events(report, ts_ns as f64 * 1e-9, end_s) {
-        let log_ns = (e.t_s * 1e9).round() as u64;
+        let log_ns = deltaloop_number::seconds_to_ns(e.t_s);
         out.message(ev, log_ns, &e)?;
     }
     out.w.finish()?;

@@ -91,26 +91,10 @@ pub enum RunError {
     /// A link could not be made.
     #[error(transparent)]
     Link(#[from] LinkError),
-    /// The sampling period is 0 ns.
-    #[error("sampling period {ts_ns} ns is out of range: it must be > 0 ns")]
-    ZeroPeriod {
-        /// The period given, ns.
-        ts_ns: u64,
-    },
-    /// No period to run.
-    #[error("cycles {cycles} is out of range: it must be >= 1")]
-    ZeroCycles {
-        /// The number given.
-        cycles: u64,
-    },
-    /// Links too small for the pipelined policy's frames in flight.
-    #[error("link capacity {capacity} is out of range: it must be >= {min} (the pipelined policy keeps up to 3 frames in flight)")]
-    LinkCapacity {
-        /// The capacity given, frames.
-        capacity: usize,
-        /// The least capacity, frames.
-        min: usize,
-    },
+    /// A sampling period of 0 ns, no period to run, or links too small for the pipelined policy's frames
+    /// in flight.
+    #[error(transparent)]
+    OutOfRange(#[from] deltaloop_number::OutOfRange),
     /// The drive's watchdog timeout is out of range (the message holds the error's, so it is not also
     /// given as the source, which the error chain would print a second time).
     #[error("loop.drive_watchdog_ms: {0}")]
@@ -148,20 +132,22 @@ pub fn run_loop_recording(
     interrupt: &AtomicBool,
     taps: Option<[crate::runtime::stage::tap::Tap; 4]>,
 ) -> Result<RunReport, RunError> {
-    if spec.ts_ns == 0 {
-        return Err(RunError::ZeroPeriod { ts_ns: spec.ts_ns });
-    }
-    if spec.cycles == 0 {
-        return Err(RunError::ZeroCycles {
-            cycles: spec.cycles,
-        });
-    }
-    if spec.link_capacity < MIN_LINK_CAPACITY {
-        return Err(RunError::LinkCapacity {
-            capacity: spec.link_capacity,
-            min: MIN_LINK_CAPACITY,
-        });
-    }
+    use deltaloop_number::{Bound, OutOfRange};
+    OutOfRange::test(
+        "sampling period ",
+        spec.ts_ns,
+        " ns",
+        Bound::Above(0u64.into()),
+        " ns",
+    )?;
+    OutOfRange::test("cycles ", spec.cycles, "", Bound::AtLeast(1u64.into()), "")?;
+    OutOfRange::test(
+        "link capacity ",
+        spec.link_capacity,
+        "",
+        Bound::AtLeast(MIN_LINK_CAPACITY.into()),
+        " (the pipelined policy keeps up to 3 frames in flight)",
+    )?;
     let allowed = allowed_cores();
     let cores = spec.placement.assign_cores(&allowed)?;
     let memlock: Option<MemLock> = spec.harden.map(|_| lock_memory());
