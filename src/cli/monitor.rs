@@ -62,7 +62,7 @@ pub struct Snapshot {
 /// gaps classified between them, in proportion to each cause's count (the remainder to the cause with the
 /// most), or, when none came, to the cause of the latest gap seen (misses trail their gap by the D/A
 /// board's depth), or else left unexplained. The report's attribution after the run (each miss charged to
-/// the gap in its own window, [`crate::runtime::account::causes`]) is the exact one.
+/// the gap in its own window, `runtime::account::causes`) is the exact one.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Causes {
     misses: u64,

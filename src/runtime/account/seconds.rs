@@ -32,7 +32,7 @@ pub const LINK0: usize = 5;
 /// The first worker slot (the worker running the plant); a worker's is `JITTER0 + its first node's index`.
 pub const JITTER0: usize = 9;
 
-/// The mirror's bucket of `ns` (at most [`HIST_HIGH_NS`]): HdrHistogram's counts
+/// The mirror's bucket of `ns` (at most `HIST_HIGH_NS`): HdrHistogram's counts
 /// index for a histogram of lowest value 1 and 3 significant figures (2 048 exact values, then 1 024
 /// buckets per octave).
 #[inline]
@@ -95,7 +95,7 @@ impl Mirror {
         self.enabled.store(false, Relaxed);
     }
 
-    /// Counts `ns` in `slot`, saturated to [`HIST_HIGH_NS`] (0 has a bucket of its own, as in a
+    /// Counts `ns` in `slot`, saturated to `HIST_HIGH_NS` (0 has a bucket of its own, as in a
     /// histogram: a hop recorded as 0 is counted as 0). One thread writes a slot.
     #[inline]
     pub fn count(&self, slot: usize, ns: u64) {
