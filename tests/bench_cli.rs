@@ -24,34 +24,7 @@ fn num(v: &Value, key: &str) -> f64 {
 fn min_ts_quick_json_has_the_keys_with_sane_types() {
     let dir = std::env::temp_dir().join(format!("deltaloop-bench-cli-{}", std::process::id()));
     let dir_s = dir.to_str().unwrap();
-    let v = json(&[
-        "bench",
-        "min-ts",
-        "--quick",
-        "--json",
-        "--cycles",
-        "2000",
-        "--coarse-cycles",
-        "500",
-        "--noise-s",
-        "0.05",
-        "--placements",
-        "io-control",
-        "--policies",
-        "chained",
-        "--links",
-        "rtrb",
-        "--start-ts",
-        "50e-6",
-        "--max-ts",
-        "200e-6",
-        "--miss-ratio",
-        "0.9",
-        "--seed",
-        "11",
-        "--out",
-        dir_s,
-    ]);
+    let v = json(&[common::SMALL_MIN_TS, &["--out", dir_s]].concat());
     let results = v["results"].as_array().expect("results is a list");
     // one runtime configuration and the plain baseline
     assert_eq!(results.len(), 2, "{v}");

@@ -100,8 +100,7 @@ fn check_against_report(logged: &[hlog::Interval], report: &serde_json::Value) -
 
 #[test]
 fn the_log_decodes_into_the_reports_percentiles() {
-    let d = std::env::temp_dir().join(format!("deltaloop-hlog-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::fresh_out_dir("hlog");
     std::fs::create_dir_all(&d).unwrap();
     let path = d.join("run.hlog");
     let (ok, out, err) = common::deltaloop(&[
@@ -153,8 +152,7 @@ fn the_log_decodes_into_the_reports_percentiles() {
 /// histograms, worker release jitter included.
 #[test]
 fn a_real_time_runs_seconds_add_up_to_the_run() {
-    let d = std::env::temp_dir().join(format!("deltaloop-hlog-rt-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::fresh_out_dir("hlog-rt");
     std::fs::create_dir_all(&d).unwrap();
     let path = d.join("rt.hlog");
     let (ok, out, err) = common::deltaloop(&[
@@ -182,8 +180,7 @@ fn a_real_time_runs_seconds_add_up_to_the_run() {
 /// `bench wakeup --cyclictest-json FILE` writes cyclictest's layout; a device is refused before the run.
 #[test]
 fn bench_wakeup_writes_cyclictests_json() {
-    let d = std::env::temp_dir().join(format!("deltaloop-ctjson-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::fresh_out_dir("ctjson");
     std::fs::create_dir_all(&d).unwrap();
     let f = d.join("wakeup.json");
     let (ok, _, err) = common::deltaloop(&[
@@ -251,41 +248,12 @@ fn by_tag_any_start(
 /// reports; the flags' bad input is refused before anything runs.
 #[test]
 fn the_benchmarks_log_every_rounds_run() {
-    let d = std::env::temp_dir().join(format!("deltaloop-hlog-bench-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::fresh_out_dir("hlog-bench");
     std::fs::create_dir_all(&d).unwrap();
     let path = d.join("bench.hlog");
     let p = path.to_str().unwrap();
-    let (ok, out, err) = common::deltaloop(&[
-        "bench",
-        "min-ts",
-        "--quick",
-        "--json",
-        "--cycles",
-        "2000",
-        "--coarse-cycles",
-        "500",
-        "--noise-s",
-        "0.05",
-        "--placements",
-        "io-control",
-        "--policies",
-        "chained",
-        "--links",
-        "rtrb",
-        "--start-ts",
-        "50e-6",
-        "--max-ts",
-        "200e-6",
-        "--miss-ratio",
-        "0.9",
-        "--seed",
-        "11",
-        "--rounds",
-        "2",
-        "--hlog",
-        p,
-    ]);
+    let args = [common::SMALL_MIN_TS, &["--rounds", "2", "--hlog", p]].concat();
+    let (ok, out, err) = common::deltaloop(&args);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();

@@ -62,6 +62,36 @@ pub fn deltaloop(args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// The smallest `bench min-ts --json` run that still searches, runs its rounds and latches: one
+/// configuration (io-control, chained, rtrb), short probes, a lenient miss ratio (so a busy machine still
+/// finds an answer), a fixed seed. Tests add their own flags after it.
+pub const SMALL_MIN_TS: &[&str] = &[
+    "bench",
+    "min-ts",
+    "--quick",
+    "--json",
+    "--cycles",
+    "2000",
+    "--coarse-cycles",
+    "500",
+    "--noise-s",
+    "0.05",
+    "--placements",
+    "io-control",
+    "--policies",
+    "chained",
+    "--links",
+    "rtrb",
+    "--start-ts",
+    "50e-6",
+    "--max-ts",
+    "200e-6",
+    "--miss-ratio",
+    "0.9",
+    "--seed",
+    "11",
+];
+
 /// `deltaloop-NAME-PID` in the temp folder, absent (removed if an earlier run left it): an `--out` folder
 /// for the command under test to create.
 pub fn fresh_out_dir(name: &str) -> std::path::PathBuf {
