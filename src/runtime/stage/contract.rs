@@ -60,7 +60,8 @@ pub trait Stage: Send {
     /// Its counters so far.
     fn counters(&self) -> StageCounters;
 
-    /// Sends its output link refused so far because it was full.
+    /// Sends its output link refused so far because it was full. Each stage overrides it to read its one
+    /// counter: the worker asks twice a period, and the default copies all of [`Stage::counters`].
     #[inline]
     fn full_sends(&self) -> u64 {
         self.counters().full
