@@ -325,6 +325,37 @@ fn bad_injections_are_refused_naming_the_text_and_the_bound() {
             assert!(err.contains(n), "{args:?}: {err}");
         }
     }
+    // one injection too many, from the command line and from a scenario: each names where it came from
+    let many: Vec<String> = (1..=65).map(|k| format!("stall:control@{k}:1ms")).collect();
+    let mut a = vec!["run", "--mode", "lockstep", "--cycles", "1000"];
+    for m in &many {
+        a.extend(["--inject", m.as_str()]);
+    }
+    let (ok, _, err) = common::deltaloop(&a);
+    assert!(!ok);
+    assert!(
+        err.contains("--inject 65 injections: at most 64 per run"),
+        "{err}"
+    );
+    let dir = common::fresh_out_dir("faults-many");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("many.toml");
+    let list: Vec<String> = many.iter().map(|m| format!("\"{m}\"")).collect();
+    std::fs::write(
+        &path,
+        format!(
+            "[loop]\ncycles = 1000\n[faults]\ninject = [{}]\n",
+            list.join(",")
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = common::deltaloop(&["run", "--scenario", path.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        err.contains("faults.inject = 65 injections: at most 64 per run"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The trip limits' defaults trip no shipped scenario, in lockstep, with a margin: at most half the limit.

@@ -5,12 +5,13 @@ use deltaloop_number::short;
 use deltaloop_number::{Bound, OutOfRange};
 use serde::Deserialize;
 
-use crate::runtime::faults::inject::{Injection, MAX_INJECTIONS};
+use crate::runtime::faults::inject::Injection;
 
 use super::data::*;
 
 impl FaultsSection {
-    /// Checks the injections against the run: at most [`MAX_INJECTIONS`], each within the run's `cycles`
+    /// Checks the injections against the run: at most
+    /// [`MAX_INJECTIONS`](crate::runtime::faults::inject::MAX_INJECTIONS), each within the run's `cycles`
     /// and the counter's `width_bits` ([`Injection::check_all`]); `name` as [`Scenario::check_sizes`]
     /// takes it.
     ///
@@ -22,13 +23,6 @@ impl FaultsSection {
         width_bits: u32,
         name: &dyn Fn(&'static str) -> String,
     ) -> Result<()> {
-        if self.inject.len() > MAX_INJECTIONS {
-            bail!(
-                "{}{} injections: at most {MAX_INJECTIONS} per run",
-                name("faults.inject"),
-                self.inject.len()
-            );
-        }
         Injection::check_all(&self.inject, cycles, width_bits)
             .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))
     }
