@@ -28,10 +28,14 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
     let results = v["results"].as_array().expect("results is a list");
     // one runtime configuration and the plain baseline
     assert_eq!(results.len(), 2, "{v}");
+    // the rounds run every configuration at one fixed Ts, the default 20 us, whatever its search found
+    assert_eq!(v["settings"]["rounds_ts_s"].as_f64(), Some(20e-6), "{v}");
     for r in results {
         for k in ["placement", "policy", "link"] {
             assert!(r[k].is_string(), "{k} in {r}");
         }
+        assert_eq!(r["rounds_ts_s"].as_f64(), Some(20e-6), "{r}");
+        assert_eq!(r["rounds_ts_from"], "--rounds-ts", "{r}");
         // a busy machine may find no Ts in the range: then no full-length probe passed (timing never
         // decides this test, only the consistency of the answer)
         let m = num(r, "miss_ratio");
@@ -273,7 +277,19 @@ fn budget_json_sums_make_sense() {
 
 #[test]
 fn bad_flags_name_the_value() {
-    let cases: [(&[&str], &[&str]); 11] = [
+    let cases: [(&[&str], &[&str]); 14] = [
+        (
+            &["bench", "min-ts", "--rounds-ts", "1e-7"],
+            &["--rounds-ts 1e-7", "[2e-6, 0.01]"],
+        ),
+        (
+            &["bench", "min-ts", "--rounds-ts", "NaN"],
+            &["--rounds-ts NaN", "[2e-6, 0.01]"],
+        ),
+        (
+            &["bench", "min-ts", "--rounds-ts", "fast"],
+            &["--rounds-ts \"fast\"", "`search`"],
+        ),
         (
             &["bench", "min-ts", "--work-repeats", "5"],
             &["--work-repeats 5", "--rounds"],

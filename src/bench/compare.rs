@@ -288,6 +288,21 @@ pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
             ));
         }
     }
+    // bench min-ts: the rounds' Ts (null, or absent before --rounds-ts: each configuration's search
+    // answer); figures at two Ts are not one figure's change. `budget` has no such key: both null
+    let ts = |v: &Value| v["settings"]["rounds_ts_s"].as_f64();
+    if shape.list == "results" && ts(b) != ts(new) {
+        let show = |v: &Value| {
+            ts(v).map_or("each configuration's search answer".to_string(), |t| {
+                format!("{t} s")
+            })
+        };
+        warnings.push(format!(
+            "the rounds ran at another Ts: {} in the baseline, {} now: a critical path measured at two Ts differs with the Ts (docs/benchmarks.md, \"The rounds' Ts\")",
+            show(b),
+            show(new)
+        ));
+    }
     let empty = Vec::new();
     let bl = b[shape.list].as_array().unwrap_or(&empty);
     let nl = new[shape.list].as_array().unwrap_or(&empty);

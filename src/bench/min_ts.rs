@@ -44,6 +44,12 @@ pub struct MinTsOptions {
     /// The threshold of `min_ts_over_floor_s`: the loop's miss ratio over the do-nothing loop's on the same
     /// cores.
     pub miss_ratio_over_floor: f64,
+    /// The sampling time of every configuration's run in the rounds, ns; `None`: each configuration's own
+    /// search answer (raw, else loop-bound, else over-floor, else its best probe), the behaviour before
+    /// `--rounds-ts`. A fixed Ts makes the rounds' figures comparable from run to run and between
+    /// configurations: the search answers of two runs differ by 2-5x on this host, and the chained loops'
+    /// critical path p99 grows with the Ts it is measured at (docs/benchmarks.md, "The rounds' Ts").
+    pub rounds_ts_ns: Option<u64>,
 }
 
 /// One configuration in one round: a fixed-Ts run of `--cycles` periods (at most about a second of loop
@@ -364,6 +370,8 @@ pub struct Settings {
     pub rounds: usize,
     /// The threshold of `min_ts_over_floor_s`.
     pub miss_ratio_over_floor: f64,
+    /// `--rounds-ts`: the rounds' fixed Ts, s; null: each configuration's search answer (`search`).
+    pub rounds_ts_s: Option<f64>,
     /// Each round's noise recording per core, s.
     pub round_noise_s: f64,
     /// Where the counts came from: `sim` or the replay file (controller-only).
@@ -714,10 +722,11 @@ pub fn run_min_ts_logged(
             Some(f) if opts.miss_ratio_over_floor >= thr => Some(f.0),
             _ => None,
         });
-        let (rounds_ts, from) = match (raw_ns, lb_ts, of_ts) {
-            (Some(t), _, _) => (t, "min_ts_s"),
-            (None, Some(t), _) => (t, "loop_bound_min_ts_s"),
-            (None, None, Some(t)) => (t, "min_ts_over_floor_s"),
+        let (rounds_ts, from) = match (opts.rounds_ts_ns, raw_ns, lb_ts, of_ts) {
+            (Some(t), ..) => (t, "--rounds-ts"),
+            (None, Some(t), _, _) => (t, "min_ts_s"),
+            (None, None, Some(t), _) => (t, "loop_bound_min_ts_s"),
+            (None, None, None, Some(t)) => (t, "min_ts_over_floor_s"),
             _ => (
                 m.as_ref().map_or(opts.search.start_ns, |m| m.ts_ns),
                 "best probe",
@@ -890,6 +899,7 @@ pub fn run_min_ts_logged(
             load_ns: opts.setup.load_ns,
             rounds: opts.rounds,
             miss_ratio_over_floor: opts.miss_ratio_over_floor,
+            rounds_ts_s: opts.rounds_ts_ns.map(|t| t as f64 * 1e-9),
             round_noise_s: opts.round_noise_ns as f64 * 1e-9,
             plant: plant_name(opts.setup.replay.as_ref()),
         },

@@ -109,6 +109,12 @@ pub struct MinTsArgs {
     /// order-statistic intervals, in [1, 100] (default 6: [min, max] covers the median with 96.9 %).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
+    /// The sampling time of every configuration's runs in the rounds: seconds, in [2e-6, 1e-2] (default
+    /// 20e-6, `budget`'s default Ts, so that rounds of two runs, and of two configurations, are measured at
+    /// the same Ts), or `search` for each configuration's own search answer (as before this flag; the
+    /// answers move 2-5x from run to run here, and the figures with them).
+    #[arg(long, value_name = "SECONDS|search", allow_negative_numbers = true)]
+    pub rounds_ts: Option<String>,
     /// The seed of the rounds' shuffled orders (default: from the clock; the JSON's `rounds.seed` runs the
     /// same orders again).
     #[arg(long, value_name = "SEED")]
@@ -246,6 +252,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         // each round's own noise recording: at most half a second per core
         round_noise_ns: deltaloop_number::seconds_to_ns(noise_s).min(500_000_000),
         miss_ratio_over_floor: over_floor,
+        rounds_ts_ns: rounds_ts(a.rounds_ts.as_deref())?,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
@@ -254,6 +261,31 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             a.noise_cores.clone()
         },
     })
+}
+
+/// The shortest and the longest `--rounds-ts`, seconds: below 2 us no runtime configuration runs its
+/// period here (the plain loop's own work is about 1 us); above 10 ms a round's second of loop time holds
+/// fewer than 100 periods.
+pub const ROUNDS_TS_S: (f64, f64) = (2e-6, 1e-2);
+
+/// `--rounds-ts`: the rounds' fixed Ts in ns (default 20 us), or `None` for `search`.
+fn rounds_ts(flag: Option<&str>) -> Result<Option<u64>> {
+    let s = match flag {
+        None => return Ok(Some(20_000)),
+        Some("search") => return Ok(None),
+        Some(s) => s,
+    };
+    let Ok(ts) = s.trim().parse::<f64>() else {
+        bail!("--rounds-ts {s:?} is neither a sampling time in seconds nor `search`");
+    };
+    OutOfRange::test(
+        "--rounds-ts ",
+        ts,
+        "",
+        Bound::Within(ROUNDS_TS_S.0.into(), ROUNDS_TS_S.1.into()),
+        " s",
+    )?;
+    Ok(Some(seconds_to_ns("--rounds-ts", ts)?))
 }
 
 /// Runs `deltaloop bench`.
