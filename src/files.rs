@@ -98,6 +98,58 @@ pub enum OutputError {
         /// The error.
         error: std::io::Error,
     },
+    /// One output of a command refused ([`check_output_paths`]): the flag that named it, with why as
+    /// the source (the chain prints `--trace`, then the path's error).
+    #[error("{flag}")]
+    Flag {
+        /// The flag that named the output.
+        flag: String,
+        /// Why its path cannot be written.
+        #[source]
+        source: Box<OutputError>,
+    },
+    /// The output folder's path is something other than a folder ([`OutputSet::lock_folder`]).
+    #[error("{flag} {}: is {what}, not a folder (give a folder; it is created if missing)", folder.display())]
+    NotFolder {
+        /// The flag that named the folder.
+        flag: String,
+        /// The folder as given.
+        folder: PathBuf,
+        /// What is there: "a regular file", "a FIFO", ...
+        what: &'static str,
+    },
+    /// The output folder cannot be created ([`OutputSet::lock_folder`]).
+    #[error("{flag}: creating the output folder {}: {error}", folder.display())]
+    CreateFolder {
+        /// The flag that named the folder.
+        flag: String,
+        /// The folder as given.
+        folder: PathBuf,
+        /// Why (shown in the message, not given as the source).
+        error: std::io::Error,
+    },
+    /// The output folder cannot be opened or locked for a reason other than another deltaloop holding
+    /// it ([`OutputSet::lock_folder`]).
+    #[error("{flag} {}: cannot lock the folder against another deltaloop writing into it: {error}", folder.display())]
+    CannotLock {
+        /// The flag that named the folder.
+        flag: String,
+        /// The folder as given.
+        folder: PathBuf,
+        /// Why (shown in the message, not given as the source).
+        error: std::io::Error,
+    },
+}
+
+impl OutputError {
+    /// This error under the flag that named the output ([`OutputError::Flag`]): the chain prints the
+    /// flag, then this error.
+    pub fn under(self, flag: &str) -> OutputError {
+        OutputError::Flag {
+            flag: flag.to_string(),
+            source: Box::new(self),
+        }
+    }
 }
 
 impl From<OutputError> for std::io::Error {
@@ -211,13 +263,12 @@ fn identity(target: &Path) -> PathBuf {
 /// input (a record under its own replay's trace, a scenario under a trace).
 ///
 /// # Errors
-/// The first path's [`OutputError`], with its flag; [`OutputError::SameFile`] or
+/// The first path's [`OutputError`], under its flag ([`OutputError::Flag`]); [`OutputError::SameFile`] or
 /// [`OutputError::OverInput`] naming both flags.
 pub fn check_output_paths(
     outputs: &[(&str, PathBuf)],
     inputs: &[(&str, PathBuf)],
-) -> anyhow::Result<()> {
-    use anyhow::Context as _;
+) -> Result<(), OutputError> {
     // an input that is not there (or not a plain path) is left to its reader's error
     let read: Vec<(&str, &Path, PathBuf)> = inputs
         .iter()
@@ -230,7 +281,7 @@ pub fn check_output_paths(
         .collect();
     let mut seen: Vec<(&str, &Path, PathBuf)> = Vec::with_capacity(outputs.len());
     for (flag, path) in outputs {
-        let target = check_output_path(path).with_context(|| flag.to_string())?;
+        let target = check_output_path(path).map_err(|e| e.under(flag))?;
         let id = identity(&target);
         if let Some((input_flag, input, _)) = read.iter().find(|(_, _, other)| *other == id) {
             return Err(OutputError::OverInput {
@@ -238,8 +289,7 @@ pub fn check_output_paths(
                 path: path.clone(),
                 input_flag: input_flag.to_string(),
                 input: input.to_path_buf(),
-            }
-            .into());
+            });
         }
         if let Some((first_flag, first, _)) = seen.iter().find(|(_, _, other)| *other == id) {
             return Err(OutputError::SameFile {
@@ -247,8 +297,7 @@ pub fn check_output_paths(
                 first: first.to_path_buf(),
                 second_flag: flag.to_string(),
                 second: path.clone(),
-            }
-            .into());
+            });
         }
         seen.push((flag, path, id));
     }
@@ -260,8 +309,8 @@ pub fn check_output_paths(
 /// [`OutputSet::lock_folder`] calls it: an output folder is always locked.
 ///
 /// # Errors
-/// The path is not a folder, or the folder cannot be created; the message names `flag` and the path.
-fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
+/// [`OutputError::NotFolder`] or [`OutputError::CreateFolder`], naming `flag` and the path.
+fn create_output_folder(flag: &str, dir: &Path) -> Result<(), OutputError> {
     if let Ok(m) = std::fs::metadata(dir) {
         if !m.is_dir() {
             let what = if m.is_file() {
@@ -269,14 +318,18 @@ fn create_output_folder(flag: &str, dir: &Path) -> anyhow::Result<()> {
             } else {
                 file_kind(m.file_type())
             };
-            anyhow::bail!(
-                "{flag} {}: is {what}, not a folder (give a folder; it is created if missing)",
-                dir.display()
-            );
+            return Err(OutputError::NotFolder {
+                flag: flag.to_string(),
+                folder: dir.to_path_buf(),
+                what,
+            });
         }
     }
-    std::fs::create_dir_all(dir)
-        .map_err(|e| anyhow::anyhow!("{flag}: creating the output folder {}: {e}", dir.display()))
+    std::fs::create_dir_all(dir).map_err(|error| OutputError::CreateFolder {
+        flag: flag.to_string(),
+        folder: dir.to_path_buf(),
+        error,
+    })
 }
 
 fn temporary_beside(target: &Path, n: usize) -> PathBuf {
@@ -331,18 +384,17 @@ impl OutputSet {
     /// Locking a folder the set already holds is a no-op.
     ///
     /// # Errors
-    /// The path is not a folder or cannot be created (`create_output_folder`);
+    /// [`OutputError::NotFolder`] or [`OutputError::CreateFolder`] (`create_output_folder`);
     /// [`OutputError::Locked`] when another process holds the lock (it is not waited for); any other
-    /// error of the lock, naming the folder. A file system that has no locks (`lock_unsupported`) is not
+    /// error of the lock ([`OutputError::CannotLock`]), naming the folder. A file system that has no locks (`lock_unsupported`) is not
     /// an error: the set goes on unlocked, with a warning on standard error.
-    pub fn lock_folder(&mut self, flag: &str, dir: &Path) -> anyhow::Result<()> {
+    pub fn lock_folder(&mut self, flag: &str, dir: &Path) -> Result<(), OutputError> {
         use std::os::unix::fs::OpenOptionsExt as _;
         create_output_folder(flag, dir)?;
-        let cannot = |e: std::io::Error| {
-            anyhow::anyhow!(
-                "{flag} {}: cannot lock the folder against another deltaloop writing into it: {e}",
-                dir.display()
-            )
+        let cannot = |error: std::io::Error| OutputError::CannotLock {
+            flag: flag.to_string(),
+            folder: dir.to_path_buf(),
+            error,
         };
         let id = std::fs::canonicalize(dir).map_err(cannot)?;
         if self.locks.iter().any(|(locked, _)| *locked == id) {
@@ -361,8 +413,7 @@ impl OutputSet {
                 return Err(OutputError::Locked {
                     flag: flag.to_string(),
                     folder: dir.to_path_buf(),
-                }
-                .into())
+                })
             }
             Err(std::fs::TryLockError::Error(e)) if lock_unsupported(&e) => {
                 // As cargo does on such file systems (some NFS mounts): go on unlocked, and say so once

@@ -256,7 +256,7 @@ pub(crate) fn check_bench_hlog(
     inputs: &[(&str, PathBuf)],
 ) -> Result<()> {
     outputs.insert(0, ("--hlog", path.to_path_buf()));
-    crate::files::check_output_paths(&outputs, inputs)
+    Ok(crate::files::check_output_paths(&outputs, inputs)?)
 }
 
 /// A benchmark's `--hlog` log, its comment naming `what` (the command and its rounds).
