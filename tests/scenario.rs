@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 
 use deltaloop::runtime::{Mode, Policy};
-use deltaloop::scenario::Scenario;
+use deltaloop::scenario::{Scenario, ScenarioError};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_deltaloop"))
@@ -21,10 +21,10 @@ fn every_shipped_scenario_builds_and_the_main_one_is_the_default() {
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            let s =
-                Scenario::from_file(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            let s = Scenario::from_file(&path)
+                .unwrap_or_else(|e| panic!("{}: {:#}", path.display(), anyhow::Error::from(e)));
             s.build(false, None)
-                .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                .unwrap_or_else(|e| panic!("{}: {:#}", path.display(), anyhow::Error::from(e)));
             n += 1;
         }
     }
@@ -42,7 +42,7 @@ fn every_shipped_scenario_builds_and_the_main_one_is_the_default() {
 
 /// The scenario file `toml_text` read back (from `s.toml` in a temporary folder named by `tag`, removed
 /// after).
-fn read_scenario(tag: &str, toml_text: &str) -> anyhow::Result<Scenario> {
+fn read_scenario(tag: &str, toml_text: &str) -> Result<Scenario, ScenarioError> {
     let dir = std::env::temp_dir().join(format!("deltaloop-scn-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("s.toml");
@@ -55,7 +55,8 @@ fn read_scenario(tag: &str, toml_text: &str) -> anyhow::Result<Scenario> {
 fn build_error(toml_text: &str) -> String {
     let r = read_scenario(&toml_text.len().to_string(), toml_text)
         .and_then(|s| s.build(false, None).map(|_| ()));
-    format!("{:#}", r.expect_err("must be refused"))
+    // the whole chain, as the command line prints it
+    format!("{:#}", anyhow::Error::from(r.expect_err("must be refused")))
 }
 
 /// The scenario `toml_text` is refused with a message that contains every one of `wants`.
@@ -169,7 +170,11 @@ fn run_lengths_and_sizes_are_bounded_before_the_run() {
     // a trace is preallocated: its bound is checked when one is asked for, not otherwise
     let s = read_scenario("trace", "[loop]\ncycles = 6000000\n").unwrap();
     assert!(s.build(false, None).is_ok());
-    let e = format!("{:#}", s.build(true, None).err().expect("trace refused"));
+    let e = s
+        .build(true, None)
+        .err()
+        .expect("trace refused")
+        .to_string();
     assert!(e.contains("at most 5e6 rows"), "{e}");
 }
 

@@ -180,7 +180,7 @@ pub fn wait_from_flags(
     l.check_wait_margin(&|_| "--wait-margin-us ".to_string())?;
     // the margin is measured at the default scenario's 50 us: these commands sweep or set their own
     // periods, and the wake-up lateness is the machine's more than the period's
-    l.wait(50_000, fifo)
+    Ok(l.wait(50_000, fifo)?)
 }
 
 /// A time flag in seconds as whole ns, checked against [1e-7, 1] s.

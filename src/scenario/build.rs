@@ -1,7 +1,6 @@
 //! The builder: a scenario's nodes and loop spec, and the values it derives (the robot's parameters,
 //! the watchdogs in periods and ns, the workers' wait).
 
-use anyhow::{bail, Context, Result};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
 use deltaloop_nodes::design::MotorModel;
 use deltaloop_nodes::feedforward::Feedforward;
@@ -14,7 +13,10 @@ use crate::runtime::time::wait::{measure_margin_for_ns, Wait, WaitMode};
 use crate::runtime::{LoopSpec, Mode, Nodes};
 
 use super::data::*;
+use super::error::ScenarioError;
 use super::text::key_name;
+
+type Result<T> = std::result::Result<T, ScenarioError>;
 
 impl RobotSection {
     /// The robot's parameters: the LIRMM set, or the parameter file (its text if given, else the file).
@@ -23,12 +25,15 @@ impl RobotSection {
     /// The file cannot be read, or its text is not a valid parameter set: the message names the file.
     pub fn params(&self) -> Result<DeltaParams> {
         Ok(match (&self.params_text, &self.params_file) {
-            (Some(text), p) => DeltaParams::from_toml_str(text).with_context(|| {
-                format!(
-                    "robot parameters {} (as recorded)",
-                    p.as_ref().map_or("?".into(), |p| p.display().to_string())
-                )
-            })?,
+            (Some(text), p) => {
+                DeltaParams::from_toml_str(text).map_err(|source| ScenarioError::Params {
+                    what: format!(
+                        "{} (as recorded)",
+                        p.as_ref().map_or("?".into(), |p| p.display().to_string())
+                    ),
+                    source: Box::new(source),
+                })?
+            }
             (None, Some(p)) => {
                 // checked (regular file, bounded) here; the parsing is the sim crate's
                 let text = crate::input::read_text(
@@ -36,8 +41,10 @@ impl RobotSection {
                     "--config (robot.params_file)",
                     deltaloop_sim::delta::params::MAX_FILE_BYTES,
                 )?;
-                DeltaParams::from_toml_str(&text)
-                    .with_context(|| format!("robot parameters {}", p.display()))?
+                DeltaParams::from_toml_str(&text).map_err(|source| ScenarioError::Params {
+                    what: p.display().to_string(),
+                    source: Box::new(source),
+                })?
             }
             (None, None) => DeltaParams::lirmm(),
         })
@@ -115,7 +122,7 @@ impl Scenario {
         let params = self.robot.params()?;
         let config = self.robot.configuration;
         let plant = DeltaPlant::new(&params, config, self.robot.substeps)
-            .context("building the DELTA plant")?;
+            .map_err(|e| ScenarioError::Plant(Box::new(e)))?;
         let method = self.control.svf_method;
         let mut warnings = Vec::new();
         let encoder = EncoderBoard::new(
@@ -126,7 +133,7 @@ impl Scenario {
             t.ts_s,
             method,
         )
-        .context("building the encoder board")?;
+        .map_err(|e| ScenarioError::Encoder(Box::new(e)))?;
         if let Ok(svf) = deltaloop_nodes::svf::Svf::new(
             self.control.svf_wn_rad_s,
             self.control.svf_zeta,
@@ -151,10 +158,7 @@ impl Scenario {
             },
         };
         if self.control.joints.len() > 3 {
-            bail!(
-                "control.joints has {} entries: at most 3 (one per joint)",
-                self.control.joints.len()
-            );
+            return Err(ScenarioError::TooManyJoints(self.control.joints.len()));
         }
         let home = plant.motor_angles();
         let rad_per_count = std::f64::consts::TAU / f64::from(params.encoder.counts_per_rev);
@@ -167,9 +171,12 @@ impl Scenario {
                 .joints
                 .get(j)
                 .map_or_else(|| self.control.law.clone(), |o| o.over(&self.control.law));
-            let (controller, text) = law
-                .build(&model, t.ts_s, limits, ff)
-                .with_context(|| format!("joint {}", j + 1))?;
+            let (controller, text) =
+                law.build(&model, t.ts_s, limits, ff)
+                    .map_err(|source| ScenarioError::Joint {
+                        joint: j + 1,
+                        source,
+                    })?;
             laws.push(format!("joint {}: {text}", j + 1));
             // The sole arm has one motor: joints 2 and 3 are absent and hold their home counts.
             let moving = tr.moving[j] && (config == Configuration::WholeRobot || j == 0);
@@ -180,15 +187,13 @@ impl Scenario {
             };
             let trajectory =
                 QuinticCycle::new(home_j, home_j + dist, tr.start_s, tr.move_s, tr.dwell_s)
-                    .map_err(|e| anyhow::anyhow!("trajectory: {e}"))?;
+                    .map_err(ScenarioError::Trajectory)?;
             setups.push(JointSetup {
                 controller,
                 trajectory,
             });
         }
-        let joints: [JointSetup; 3] = setups
-            .try_into()
-            .map_err(|_| anyhow::anyhow!("three joints"))?;
+        let joints: [JointSetup; 3] = setups.try_into().map_err(|_| ScenarioError::ThreeJoints)?;
         let counts_per_rad = f64::from(params.encoder.counts_per_rev) / std::f64::consts::TAU;
         let f = &self.faults;
         let max_speed_rad_s = f.max_motor_speed_rad_s.unwrap_or(drive.top_speed_rad_s());
@@ -204,10 +209,14 @@ impl Scenario {
         } else {
             deltaloop_nodes::boards::TripLimits::NONE
         };
-        let control =
-            ControlBoard::new(joints, params.encoder.counts_per_rev)?.with_limits(limits)?;
+        let board = |e| ScenarioError::Control(Box::new(e));
+        let control = ControlBoard::new(joints, params.encoder.counts_per_rev)
+            .map_err(board)?
+            .with_limits(limits)
+            .map_err(board)?;
         f.check_injections(self.cycles(), params.encoder.width_bits, &key_name)?;
-        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
+        let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)
+            .map_err(|e| ScenarioError::Dac(Box::new(e)))?;
         let drive_watchdog_ns = t.drive_watchdog_ns()?;
         let l = self.load_ns;
         let spec = LoopSpec {

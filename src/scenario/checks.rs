@@ -1,13 +1,14 @@
 //! Every bound a scenario is held to, checked before anything is built.
 
-use anyhow::{bail, Result};
-use deltaloop_number::short;
 use deltaloop_number::{Bound, OutOfRange};
 use serde::Deserialize;
 
 use crate::runtime::faults::inject::Injection;
 
 use super::data::*;
+use super::error::ScenarioError;
+
+type Result<T> = std::result::Result<T, ScenarioError>;
 
 impl FaultsSection {
     /// Checks the injections against the run: at most
@@ -23,8 +24,12 @@ impl FaultsSection {
         width_bits: u32,
         name: &dyn Fn(&'static str) -> String,
     ) -> Result<()> {
-        Injection::check_all(&self.inject, cycles, width_bits)
-            .map_err(|e| anyhow::anyhow!("{}{e}", name("faults.inject")))
+        Injection::check_all(&self.inject, cycles, width_bits).map_err(|error| {
+            ScenarioError::Injection {
+                name: name("faults.inject"),
+                error,
+            }
+        })
     }
 }
 
@@ -118,23 +123,18 @@ impl Scenario {
             (t.duration_s / t.ts_s).round()
         };
         if periods > MAX_CYCLES as f64 {
-            bail!(
-                "the run is {periods:e} periods ({}{}, {}{} s at {}{} s): \
-                 at most {MAX_CYCLES:e} periods per run",
-                name("loop.cycles"),
-                t.cycles,
-                name("loop.duration_s"),
-                short(t.duration_s),
-                name("loop.ts_s"),
-                short(t.ts_s)
-            );
+            return Err(ScenarioError::TooLong {
+                periods,
+                cycles_name: name("loop.cycles"),
+                cycles: t.cycles,
+                duration_name: name("loop.duration_s"),
+                duration_s: t.duration_s,
+                ts_name: name("loop.ts_s"),
+                ts_s: t.ts_s,
+            });
         }
         if trace && periods > MAX_TRACE_ROWS as f64 {
-            bail!(
-                "a trace of {periods:e} periods is too long: a trace holds at most {MAX_TRACE_ROWS:e} rows \
-                 ({} MB); shorten the run or drop --trace/--out",
-                MAX_TRACE_ROWS * std::mem::size_of::<crate::runtime::account::trace::TraceRow>() / 1_000_000
-            );
+            return Err(ScenarioError::TraceTooLong { periods });
         }
         OutOfRange::test(
             name("loop.link_capacity"),
@@ -220,10 +220,7 @@ pub fn check_one_length(text: &str) -> Result<()> {
         duration_s: Some(_),
     }) = given.timing
     {
-        bail!(
-            "loop.cycles and loop.duration_s are both given: a run's length is one or the other \
-             (as --cycles and --duration)"
-        );
+        return Err(ScenarioError::BothLengths);
     }
     Ok(())
 }

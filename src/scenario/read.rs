@@ -2,10 +2,11 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-
 use super::checks::check_one_length;
 use super::data::*;
+use super::error::ScenarioError;
+
+type Result<T> = std::result::Result<T, ScenarioError>;
 
 impl Scenario {
     /// Reads a scenario file.
@@ -17,7 +18,10 @@ impl Scenario {
         let text = crate::input::read_text(path, "--scenario", MAX_SCENARIO_BYTES)?;
         Scenario::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
             .and_then(|s| check_one_length(&text).map(|()| s))
-            .with_context(|| format!("parsing scenario {}", path.display()))
+            .map_err(|e| ScenarioError::File {
+                path: path.to_path_buf(),
+                source: Box::new(e),
+            })
     }
 
     /// Parses a scenario's TOML text; a relative `robot.params_file` is taken from `dir`.
