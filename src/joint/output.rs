@@ -36,6 +36,23 @@ pub fn history_csv(run: &RunResult) -> Result<Vec<u8>, csv::Error> {
     w.into_inner().map_err(|e| e.into_error().into())
 }
 
+/// Why the runs' CSV files cannot be staged ([`write_csvs`]).
+#[derive(Debug, thiserror::Error)]
+pub enum HistoryCsvError {
+    /// A run's history cannot be formatted as CSV; `path` is the file it was for.
+    #[error("formatting {}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: csv::Error,
+    },
+    /// The file cannot be staged.
+    #[error(transparent)]
+    Output(#[from] crate::files::OutputError),
+}
+
 /// Stages `<dir>/<stem>.csv` for every run in `set` (written when the set is committed); returns the paths.
 ///
 /// # Errors
@@ -44,12 +61,14 @@ pub fn write_csvs(
     set: &mut OutputSet,
     dir: &Path,
     runs: &[RunResult],
-) -> anyhow::Result<Vec<PathBuf>> {
-    use anyhow::Context as _;
+) -> Result<Vec<PathBuf>, HistoryCsvError> {
     let mut paths = Vec::with_capacity(runs.len());
     for run in runs {
         let path = dir.join(format!("{}.csv", run.spec.stem()));
-        let bytes = history_csv(run).with_context(|| format!("formatting {}", path.display()))?;
+        let bytes = history_csv(run).map_err(|source| HistoryCsvError::Format {
+            path: path.clone(),
+            source,
+        })?;
         set.add(&path, &bytes)?;
         paths.push(path);
     }
