@@ -646,6 +646,7 @@ fn ts_curve_svg(points: &[ts_curve::TsPoint]) -> Result<String> {
         &lower,
         true,
     )
+    .map_err(Into::into)
 }
 
 fn run_robustness(a: &RobustnessArgs) -> Result<()> {

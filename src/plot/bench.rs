@@ -4,8 +4,9 @@
 
 use std::path::Path;
 
-use anyhow::Result;
 use plotters::prelude::*;
+
+use super::error::{csv_text, PlotError, SvgDrawError};
 
 use crate::bench::min_ts::MinTsReport;
 use crate::runtime::Policy;
@@ -13,8 +14,10 @@ use crate::runtime::Policy;
 /// Miss ratios of 0 are drawn at this floor of the log axis.
 pub const RATIO_FLOOR: f64 = 1e-7;
 
-fn err(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("drawing the SVG: {e}")
+type Result<T> = std::result::Result<T, PlotError>;
+
+fn err(e: SvgDrawError) -> PlotError {
+    PlotError::Svg(Box::new(PlotError::Draw(e)))
 }
 
 /// The probes as CSV text: one row per probe.
@@ -52,9 +55,7 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
             ])?;
         }
     }
-    Ok(String::from_utf8(
-        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
-    )?)
+    csv_text(w)
 }
 
 /// The noise-model curves as CSV text: `ts_s` then one column per curve.
@@ -74,9 +75,7 @@ pub fn noise_csv(r: &MinTsReport) -> Result<String> {
             w.write_record(&row)?;
         }
     }
-    Ok(String::from_utf8(
-        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
-    )?)
+    csv_text(w)
 }
 
 /// The recorded gaps longer than [`crate::bench::noise::GAP_KEEP_NS`] as CSV text: core, start (ns since the
@@ -90,9 +89,7 @@ pub fn gaps_csv(r: &MinTsReport) -> Result<String> {
             w.write_record([core.clone(), g.at_ns.to_string(), g.len_ns.to_string()])?;
         }
     }
-    Ok(String::from_utf8(
-        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
-    )?)
+    csv_text(w)
 }
 
 /// One configuration's points: (Ts s, miss ratio of all causes, own, os, host + unexplained), from the
@@ -483,9 +480,7 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
             ])?;
         }
     }
-    Ok(String::from_utf8(
-        w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
-    )?)
+    csv_text(w)
 }
 
 /// Every file `bench min-ts --out DIR` may write into its folder (the policies' plots only for the policies

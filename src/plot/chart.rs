@@ -6,6 +6,8 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::error::PlotError;
+
 /// A chart on `DB` whose two axes carry `f64` values (linear or log scale).
 pub type Chart<'a, DB, X, Y> = ChartContext<'a, DB, Cartesian2d<X, Y>>;
 
@@ -43,8 +45,8 @@ pub const PANEL: Frame<'static> = Frame {
 /// What `draw` returns, or a plotters failure.
 pub fn svg_document(
     size: (u32, u32),
-    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> anyhow::Result<()>,
-) -> anyhow::Result<String> {
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>,
+) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
@@ -188,7 +190,7 @@ pub fn time_panels(
     t: (f64, f64),
     upper: TimePanel<'_>,
     lower: TimePanel<'_>,
-) -> anyhow::Result<()> {
+) -> Result<(), PlotError> {
     let (top, bottom) = area.split_vertically(split_px);
     for (area, panel) in [(&top, upper), (&bottom, lower)] {
         let axes = (t.0..t.1, panel.y.0..panel.y.1);

@@ -5,6 +5,7 @@
 use plotters::prelude::*;
 
 use crate::plot::chart::{chart_on, curve, legend_box, svg_document, Chart, F64Axis, Frame, Pen};
+use crate::plot::error::PlotError;
 
 /// One curve: a label and its points.
 #[derive(Debug, Clone)]
@@ -53,7 +54,7 @@ fn frame(title: &str) -> Frame<'_> {
 fn curves_on<'a, 'b: 'a, X, Y>(
     chart: &mut Chart<'a, SVGBackend<'b>, X, Y>,
     curves: &[Curve],
-) -> anyhow::Result<()>
+) -> Result<(), PlotError>
 where
     X: F64Axis,
     Y: F64Axis,
@@ -78,9 +79,9 @@ where
 /// An SVG document of `size` drawn by `draw`; a failure says it was the drawing.
 fn document(
     size: (u32, u32),
-    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, plotters::coord::Shift>) -> anyhow::Result<()>,
-) -> anyhow::Result<String> {
-    svg_document(size, draw).map_err(|e| anyhow::anyhow!("drawing the SVG: {e}"))
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, plotters::coord::Shift>) -> Result<(), PlotError>,
+) -> Result<String, PlotError> {
+    svg_document(size, draw).map_err(|e| PlotError::Svg(Box::new(e)))
 }
 
 /// A Nichols plot (open-loop gain in dB against phase in degrees) as SVG text; the critical point
@@ -88,7 +89,7 @@ fn document(
 ///
 /// # Errors
 /// When plotters fails to lay out the chart.
-pub fn nichols_svg(title: &str, curves: &[Curve]) -> anyhow::Result<String> {
+pub fn nichols_svg(title: &str, curves: &[Curve]) -> Result<String, PlotError> {
     document((720, 540), |root| {
         let (x0, x1) = range(curves, |c| &c.x, 0.03);
         let (y0, y1) = range(curves, |c| &c.y, 0.05);
@@ -114,7 +115,7 @@ pub fn nichols_svg(title: &str, curves: &[Curve]) -> anyhow::Result<String> {
 ///
 /// # Errors
 /// When plotters fails to lay out the chart.
-pub fn bode_svg(title: &str, y_desc: &str, curves: &[Curve]) -> anyhow::Result<String> {
+pub fn bode_svg(title: &str, y_desc: &str, curves: &[Curve]) -> Result<String, PlotError> {
     document((720, 480), |root| {
         let (x0, x1) = range(curves, |c| &c.x, 0.0);
         let (y0, y1) = range(curves, |c| &c.y, 0.05);

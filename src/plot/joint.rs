@@ -7,9 +7,9 @@
 //! Scheme 1 (P-PI) is red, scheme 2 (P-P-PI) blue; solid lines without feedforward, dashed with it; the
 //! reference is a thin black dashed line, as in the paper.
 
+use super::error::PlotError;
 use crate::joint::output::OutputSet;
 use crate::joint::{DisturbanceKind, RunResult};
-use anyhow::{anyhow, Context as _};
 use deltaloop_nodes::design::Scheme;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -58,14 +58,14 @@ pub fn render(
     runs: &[RunResult],
     disturbance: DisturbanceKind,
     panel: Panel,
-) -> anyhow::Result<String> {
+) -> Result<String, PlotError> {
     let selected: Vec<&RunResult> = runs
         .iter()
         .filter(|r| r.spec.disturbance == disturbance)
         .collect();
     let first = selected
         .first()
-        .ok_or_else(|| anyhow!("no {} run to plot", disturbance.key()))?;
+        .ok_or(PlotError::NoRun(disturbance.key()))?;
     let scale = match panel {
         Panel::Trajectories => 1.0,
         Panel::Errors => 1e3,
@@ -100,14 +100,14 @@ pub fn render(
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("plot: {e}"))?;
+        root.fill(&WHITE).map_err(PlotError::Panel)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(caption(disturbance, panel), ("sans-serif", 22))
             .margin(16)
             .x_label_area_size(48)
             .y_label_area_size(72)
             .build_cartesian_2d(0.0..t_end, lo..hi)
-            .map_err(|e| anyhow!("plot: {e}"))?;
+            .map_err(PlotError::Panel)?;
         chart
             .configure_mesh()
             .x_desc("time t (s)")
@@ -118,7 +118,7 @@ pub fn render(
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
             .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
+            .map_err(PlotError::Panel)?;
         if panel == Panel::Trajectories {
             let h = &first.history;
             chart
@@ -128,7 +128,7 @@ pub fn render(
                     4,
                     BLACK.stroke_width(1),
                 ))
-                .map_err(|e| anyhow!("plot: {e}"))?
+                .map_err(PlotError::Panel)?
                 .label("reference q_d")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK));
         }
@@ -155,11 +155,11 @@ pub fn render(
             let anno = if r.spec.feedforward {
                 chart
                     .draw_series(DashedLineSeries::new(points, 10, 5, style))
-                    .map_err(|e| anyhow!("plot: {e}"))?
+                    .map_err(PlotError::Panel)?
             } else {
                 chart
                     .draw_series(LineSeries::new(points, style))
-                    .map_err(|e| anyhow!("plot: {e}"))?
+                    .map_err(PlotError::Panel)?
             };
             let dashed = r.spec.feedforward;
             anno.label(label).legend(move |(x, y)| {
@@ -180,8 +180,8 @@ pub fn render(
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| anyhow!("plot: {e}"))?;
-        root.present().map_err(|e| anyhow!("plot: {e}"))?;
+            .map_err(PlotError::Panel)?;
+        root.present().map_err(PlotError::Panel)?;
     }
     Ok(svg)
 }
@@ -195,7 +195,7 @@ pub fn write_figures(
     set: &mut OutputSet,
     dir: &Path,
     runs: &[RunResult],
-) -> anyhow::Result<Vec<PathBuf>> {
+) -> Result<Vec<PathBuf>, PlotError> {
     let mut paths = Vec::new();
     for disturbance in [DisturbanceKind::Step, DisturbanceKind::Sine] {
         if !runs.iter().any(|r| r.spec.disturbance == disturbance) {
@@ -203,8 +203,10 @@ pub fn write_figures(
         }
         for panel in [Panel::Trajectories, Panel::Errors] {
             let path = dir.join(file_name(disturbance, panel));
-            let svg = render(runs, disturbance, panel)
-                .with_context(|| format!("rendering {}", path.display()))?;
+            let svg = render(runs, disturbance, panel).map_err(|e| PlotError::Rendering {
+                path: path.clone(),
+                source: Box::new(e),
+            })?;
             set.add(&path, svg.as_bytes())?;
             paths.push(path);
         }

@@ -1,5 +1,6 @@
 //! Every SVG plot of the root crate: the shared chart pieces ([`chart`]) and one file per figure family.
 //!
+//! - [`error`]: [`PlotError`], why a plot or a benchmark's file cannot be made;
 //! - [`chart`]: frames, axes, pens, legends and time panels shared by the others;
 //! - [`trace`]: the plot of a run's trace (`run --out`);
 //! - [`frequency`]: the three panels of the paper's Fig. 5 (Nichols, closed-loop Bode);
@@ -9,7 +10,10 @@
 
 pub mod bench;
 pub mod chart;
+pub mod error;
 pub mod frequency;
 pub mod joint;
 pub mod study;
 pub mod trace;
+
+pub use error::PlotError;

@@ -2,7 +2,9 @@
 //! feedforward label), XR_max and tracking error against the sampling time (log axis, the paper's points
 //! marked), and the robustness curves.
 
-use anyhow::{ensure, Result};
+use super::error::PlotError;
+
+type Result<T> = std::result::Result<T, PlotError>;
 use plotters::prelude::*;
 
 use crate::plot::chart::{
@@ -52,11 +54,12 @@ fn dotted(color: RGBColor) -> Pen {
 /// # Errors
 /// No run, an empty run, or a plotters failure.
 pub fn panel_svg(title: &str, runs: &[(String, &LoopRun)], counts_per_rad: f64) -> Result<String> {
-    ensure!(!runs.is_empty(), "nothing to plot");
-    ensure!(
-        runs.iter().all(|(_, r)| !r.t_s.is_empty()),
-        "a run is empty"
-    );
+    if runs.is_empty() {
+        return Err(PlotError::Nothing);
+    }
+    if runs.iter().any(|(_, r)| r.t_s.is_empty()) {
+        return Err(PlotError::EmptyRun);
+    }
     let stride = |r: &LoopRun| r.t_s.len().div_ceil(3000).max(1);
     let t1 = runs
         .iter()
@@ -162,8 +165,12 @@ pub fn log_x_svg(
         .flat_map(|(_, p)| p.iter().map(|(x, _)| *x))
         .chain(marks.iter().flat_map(|(_, p)| p.iter().map(|(x, _)| *x)))
         .collect();
-    ensure!(!xs.is_empty(), "nothing to plot");
-    ensure!(xs.iter().all(|x| *x > 0.0), "log axis: x must be > 0");
+    if xs.is_empty() {
+        return Err(PlotError::Nothing);
+    }
+    if !xs.iter().all(|x| *x > 0.0) {
+        return Err(PlotError::LogAxis);
+    }
     let (xlo, xhi) = xs
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
@@ -237,7 +244,9 @@ pub fn lines_svg(title: &str, x_desc: &str, y_desc: &str, curves: &[Curve]) -> R
         .iter()
         .flat_map(|(_, p)| p.iter().map(|(x, _)| *x))
         .collect();
-    ensure!(!xs.is_empty(), "nothing to plot");
+    if xs.is_empty() {
+        return Err(PlotError::Nothing);
+    }
     let (xlo, xhi) = range(xs.into_iter());
     let (ylo, yhi) = range(
         curves

@@ -4,6 +4,7 @@
 use plotters::prelude::*;
 
 use super::chart::{padded_range, svg_document, time_panels, Line, Pen, TimePanel};
+use super::error::PlotError;
 use crate::runtime::account::trace::TraceRow;
 
 const COLORS: [RGBColor; 3] = [
@@ -16,8 +17,10 @@ const COLORS: [RGBColor; 3] = [
 ///
 /// # Errors
 /// An empty trace, or a plotters failure.
-pub fn render(rows: &[TraceRow], counts_per_rad: f64, title: &str) -> anyhow::Result<String> {
-    anyhow::ensure!(!rows.is_empty(), "the trace is empty: nothing to plot");
+pub fn render(rows: &[TraceRow], counts_per_rad: f64, title: &str) -> Result<String, PlotError> {
+    if rows.is_empty() {
+        return Err(PlotError::EmptyTrace);
+    }
     // At most ~4000 points per line: the SVG stays small whatever the run length.
     let stride = rows.len().div_ceil(4000).max(1);
     let pts: Vec<&TraceRow> = rows.iter().step_by(stride).collect();
