@@ -10,10 +10,12 @@
 //! * [`section_v`]: every case of the paper's Figs. 8, 9, 10.
 //! * [`robustness`]: payload and drive inertia against the paper's designs.
 //! * [`shard`]: `--shard K/N` and `study merge`.
+//! * [`error`]: [`CaseError`], why a case or its linear prediction cannot be made.
 //! * the SVGs are drawn in [`crate::plot::study`].
 //!
 //! Every place where a study sets fields of a [`Scenario`] is [`scenario_for`].
 
+pub mod error;
 pub mod instability;
 pub mod lockstep;
 pub mod robustness;
@@ -22,7 +24,9 @@ pub mod shard;
 pub mod ts_curve;
 pub mod xr_max;
 
-use anyhow::{bail, Context, Result};
+pub use error::CaseError;
+
+type Result<T> = std::result::Result<T, CaseError>;
 
 use deltaloop_nodes::design::Scheme;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant, Model};
@@ -259,18 +263,19 @@ pub fn changed_params(change: &PlantChange) -> Result<DeltaParams> {
         let arm = (p.mass.upper_arm_inertia_kg_m2 * s).max(min_arm);
         let rotor = s * j - arm / n2;
         if rotor <= 0.0 {
-            bail!(
-                "inertia scale {s}: the drive inertia {:.3e} kg m^2 is below the upper arm's own {:.3e}",
-                s * j,
-                arm / n2
-            );
+            return Err(CaseError::InertiaBelowArm {
+                scale: s,
+                drive: s * j,
+                arm: arm / n2,
+            });
         }
         p.mass.upper_arm_inertia_kg_m2 = arm;
         p.drive.rotor_inertia_kg_m2 = rotor;
         // keep f = J/Tm and ku = km f: the same motor and amplifier driving a different inertia
         p.drive.identified_tm_s *= s;
     }
-    p.validate().context("changed parameter set")?;
+    p.validate()
+        .map_err(|e| CaseError::ChangedParams(Box::new(e)))?;
     Ok(p)
 }
 
@@ -280,7 +285,7 @@ pub fn home_inertia_ratio(params: &DeltaParams, arm: Configuration) -> Result<f6
     let q = params.pose.home_joint_rad;
     let b = |c: Configuration| -> Result<f64> {
         let m = Model::new(params, c);
-        Ok(m.inertia(&q).context("inertia at the home pose")?[(0, 0)])
+        Ok(m.inertia(&q).map_err(CaseError::Inertia)?[(0, 0)])
     };
     Ok(b(arm)? / b(Configuration::SoleArm)?)
 }
@@ -293,13 +298,16 @@ pub fn build_nodes(case: &Case) -> Result<crate::runtime::Nodes> {
     let scenario = scenario_for(case);
     let built = scenario
         .build(false, None)
-        .with_context(|| format!("case {}", scenario.name))?;
+        .map_err(|e| CaseError::Scenario {
+            name: scenario.name.clone(),
+            source: Box::new(e),
+        })?;
     let mut nodes = built.nodes;
     if case.plant != PlantChange::default() {
         let p = changed_params(&case.plant)?;
         let substeps = nodes.plant.substeps();
-        let mut plant =
-            DeltaPlant::new(&p, case.arm, substeps).context("building the changed plant")?;
+        let mut plant = DeltaPlant::new(&p, case.arm, substeps)
+            .map_err(|e| CaseError::ChangedPlant(Box::new(e)))?;
         if case.plant.friction_off {
             let f = plant.drive().viscous_nm_s_per_rad;
             plant.set_friction(f, Stiction::NONE);
@@ -314,7 +322,7 @@ pub fn build_nodes(case: &Case) -> Result<crate::runtime::Nodes> {
                 case.ts_s,
                 deltaloop_nodes::svf::SvfDiscretization::Zoh,
             )
-            .context("building the fine encoder board")?;
+            .map_err(|e| CaseError::FineEncoder(Box::new(e)))?;
         }
     }
     Ok(nodes)

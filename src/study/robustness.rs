@@ -5,15 +5,17 @@
 //! joint 1 on the whole robot, every feedforward term: the tracking error, and whether the loop stays
 //! stable (the criterion of `xr-max`).
 
-use anyhow::Result;
 use deltaloop_sim::delta::Configuration;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::error::CaseError;
 use super::instability::Criterion;
 use super::lockstep::Misses;
 use super::{run_case, Case, PlantChange};
 use deltaloop_nodes::design::Scheme;
+
+type Result<T> = std::result::Result<T, CaseError>;
 
 /// Payloads tried, kg.
 pub const PAYLOADS_KG: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];

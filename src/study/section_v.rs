@@ -3,16 +3,18 @@
 //! both), at 0.3, 0.2 and 0.16 ms — with the paper's move: joint 1 alone, 5000 counts in 0.075 s, the
 //! pipelined boards (3 periods of command delay), lockstep.
 
-use anyhow::Result;
 use deltaloop_nodes::design::{design_ppi, DesignSpec, MotorModel, Scheme};
 use deltaloop_sim::delta::Configuration;
 use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::error::CaseError;
 use super::instability::Criterion;
 use super::lockstep::{LoopRun, Misses};
 use super::{run_case, Case, Feedforward};
+
+type Result<T> = std::result::Result<T, CaseError>;
 
 /// Loop time of each run, s: the move (10 to 85 ms) and 215 ms of settling.
 pub const RUN_S: f64 = 0.3;

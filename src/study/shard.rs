@@ -11,9 +11,157 @@
 //! 0.3e-3,0.16e-3` merge into a sweep nobody ran. A shard past the sweep's points (`--shard 5/5` of a
 //! one-point sweep) has no rows: it says so, and its JSON merges as any other.
 
-use anyhow::{bail, Context, Result};
 use deltaloop_number::{cut, Bound, OutOfRange};
 use serde_json::{json, Value};
+
+/// Why `--shard K/N` is refused, or shard files do not merge ([`merge`]). `name` is a shard file's name,
+/// `shown` the `--shard` value as given (cut to a bounded length).
+#[derive(Debug, thiserror::Error)]
+pub enum ShardError {
+    /// A number outside its range (K, N, a row index).
+    #[error(transparent)]
+    Range(#[from] OutOfRange),
+    /// `--shard` is not `K/N`.
+    #[error("--shard '{shown}' is not of the form K/N (e.g. 2/4)")]
+    NotKOverN {
+        /// The value.
+        shown: String,
+    },
+    /// K or N (`part`) is not a whole number (`text`, cut); the source says why.
+    #[error("--shard '{shown}': {part} '{text}' is not a whole number")]
+    NotWhole {
+        /// The value.
+        shown: String,
+        /// `K` or `N`.
+        part: &'static str,
+        /// The part as given.
+        text: String,
+        /// Why.
+        #[source]
+        source: std::num::ParseIntError,
+    },
+    /// `study merge` with no file.
+    #[error("merge: no shard files given")]
+    NoFiles,
+    /// A document without its `shard` object.
+    #[error("{name}: no \"shard\" object (was it run with --shard K/N?)")]
+    NoShard {
+        /// The file.
+        name: String,
+    },
+    /// A `shard` object without a whole `k`, `n` or `total` (`field`).
+    #[error("{name}: shard.{field} missing or not a whole number")]
+    ShardField {
+        /// The file.
+        name: String,
+        /// The field.
+        field: String,
+    },
+    /// Shards of sweeps of different sizes.
+    #[error("{name}: shard of another sweep: N = {n}, total = {total}, the first file had N = {n0}, total = {t0}")]
+    OtherSize {
+        /// The file.
+        name: String,
+        /// Its N.
+        n: usize,
+        /// Its total.
+        total: usize,
+        /// The first file's N.
+        n0: usize,
+        /// The first file's total.
+        t0: usize,
+    },
+    /// Shards whose settings differ: the first difference, with both values.
+    #[error("{name}: shard of another sweep: its {at} is {mine}, {first}'s is {theirs}")]
+    OtherSetting {
+        /// The file.
+        name: String,
+        /// The setting's path (`settings.ts[1]`).
+        at: String,
+        /// Its value there.
+        mine: String,
+        /// The first file.
+        first: String,
+        /// The first file's value there.
+        theirs: String,
+    },
+    /// One shard has settings and the other none (`mine`, `theirs` say which).
+    #[error("{name}: shard of another sweep: it has {mine}, {first} has {theirs}")]
+    OtherSettings {
+        /// The file.
+        name: String,
+        /// What it has.
+        mine: String,
+        /// The first file.
+        first: String,
+        /// What the first file has.
+        theirs: String,
+    },
+    /// A shard given twice.
+    #[error("{name}: shard {k}/{n} given twice")]
+    Twice {
+        /// The file.
+        name: String,
+        /// K.
+        k: usize,
+        /// N.
+        n: usize,
+    },
+    /// Not a JSON object.
+    #[error("{name}: not a JSON object")]
+    NotObject {
+        /// The file.
+        name: String,
+    },
+    /// No array of rows.
+    #[error("{name}: no array of rows")]
+    NoRows {
+        /// The file.
+        name: String,
+    },
+    /// Rows under another key than the first file's.
+    #[error("{name}: rows under \"{key}\", the first file had \"{key0}\"")]
+    OtherKey {
+        /// The file.
+        name: String,
+        /// Its rows' key.
+        key: String,
+        /// The first file's.
+        key0: String,
+    },
+    /// A row without its index.
+    #[error("{name}: a row without \"index\"")]
+    NoIndex {
+        /// The file.
+        name: String,
+    },
+    /// A shard of the sweep not given.
+    #[error("merge: shard {k}/{n} is missing")]
+    Missing {
+        /// K.
+        k: usize,
+        /// N.
+        n: usize,
+    },
+    /// A row index missing or given twice.
+    #[error("merge: row index {want} is missing or given twice (found {found})")]
+    RowIndex {
+        /// The index expected.
+        want: usize,
+        /// The index found there.
+        found: usize,
+    },
+    /// Not as many rows as the sweep's points.
+    #[error("merge: {rows} rows for a sweep of {total} points")]
+    RowCount {
+        /// The rows.
+        rows: usize,
+        /// The sweep's points.
+        total: usize,
+    },
+}
+
+type Result<T> = std::result::Result<T, ShardError>;
 
 /// The largest shard count accepted.
 pub const MAX_SHARDS: usize = 10_000;
@@ -36,16 +184,20 @@ impl Shard {
     pub fn parse(text: &str) -> Result<Shard> {
         let shown = cut(text);
         let Some((k, n)) = text.split_once('/') else {
-            bail!("--shard '{shown}' is not of the form K/N (e.g. 2/4)");
+            return Err(ShardError::NotKOverN { shown });
         };
-        let k: usize = k
-            .trim()
-            .parse()
-            .with_context(|| format!("--shard '{shown}': K '{}' is not a whole number", cut(k)))?;
-        let n: usize = n
-            .trim()
-            .parse()
-            .with_context(|| format!("--shard '{shown}': N '{}' is not a whole number", cut(n)))?;
+        let whole = |part: &'static str, text: &str| {
+            text.trim()
+                .parse::<usize>()
+                .map_err(|source| ShardError::NotWhole {
+                    shown: shown.clone(),
+                    part,
+                    text: cut(text),
+                    source,
+                })
+        };
+        let k = whole("K", k)?;
+        let n = whole("N", n)?;
         let name = |part: &str| format!("--shard '{shown}': {part} = ");
         OutOfRange::test(
             name("N"),
@@ -148,7 +300,7 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
 /// of range, missing or given twice; each named.
 pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
     if docs.is_empty() {
-        bail!("merge: no shard files given");
+        return Err(ShardError::NoFiles);
     }
     let mut key: Option<String> = None;
     let mut n_total: Option<(usize, usize)> = None;
@@ -157,22 +309,31 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
     let mut seen_k = Vec::new();
     let mut rows: Vec<(usize, Value)> = Vec::new();
     for (name, doc) in docs {
-        let shard = doc.get("shard").with_context(|| {
-            format!("{name}: no \"shard\" object (was it run with --shard K/N?)")
-        })?;
+        let shard = doc
+            .get("shard")
+            .ok_or_else(|| ShardError::NoShard { name: name.clone() })?;
         let get = |f: &str| -> Result<usize> {
             shard
                 .get(f)
                 .and_then(Value::as_u64)
                 .map(|v| v as usize)
-                .with_context(|| format!("{name}: shard.{f} missing or not a whole number"))
+                .ok_or_else(|| ShardError::ShardField {
+                    name: name.clone(),
+                    field: f.to_string(),
+                })
         };
         let (k, n, total) = (get("k")?, get("n")?, get("total")?);
         match n_total {
             None => n_total = Some((n, total)),
-            Some((n0, t0)) if (n0, t0) != (n, total) => bail!(
-                "{name}: shard of another sweep: N = {n}, total = {total}, the first file had N = {n0}, total = {t0}"
-            ),
+            Some((n0, t0)) if (n0, t0) != (n, total) => {
+                return Err(ShardError::OtherSize {
+                    name: name.clone(),
+                    n,
+                    total,
+                    n0,
+                    t0,
+                })
+            }
             _ => {}
         }
         let mine = doc.get("settings");
@@ -181,7 +342,13 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
             Some((first, theirs)) => match (theirs, mine) {
                 (Some(a), Some(b)) => {
                     if let Some((at, a, b)) = first_difference("settings", a, b) {
-                        bail!("{name}: shard of another sweep: its {at} is {b}, {first}'s is {a}");
+                        return Err(ShardError::OtherSetting {
+                            name: name.clone(),
+                            at,
+                            mine: b,
+                            first: first.to_string(),
+                            theirs: a,
+                        });
                     }
                 }
                 (None, None) => {}
@@ -192,30 +359,39 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
                             |s| format!("settings {}", cut(&s.to_string())),
                         )
                     };
-                    bail!(
-                        "{name}: shard of another sweep: it has {}, {first} has {}",
-                        has(b),
-                        has(a)
-                    );
+                    return Err(ShardError::OtherSettings {
+                        name: name.clone(),
+                        mine: has(b),
+                        first: first.to_string(),
+                        theirs: has(a),
+                    });
                 }
             },
         }
         if seen_k.contains(&k) {
-            bail!("{name}: shard {k}/{n} given twice");
+            return Err(ShardError::Twice {
+                name: name.clone(),
+                k,
+                n,
+            });
         }
         seen_k.push(k);
         let obj = doc
             .as_object()
-            .with_context(|| format!("{name}: not a JSON object"))?;
+            .ok_or_else(|| ShardError::NotObject { name: name.clone() })?;
         let k_name = obj
             .iter()
             .find(|(_, v)| v.is_array())
             .map(|(k, _)| k.clone())
-            .with_context(|| format!("{name}: no array of rows"))?;
+            .ok_or_else(|| ShardError::NoRows { name: name.clone() })?;
         match &key {
             None => key = Some(k_name.clone()),
             Some(k0) if *k0 != k_name => {
-                bail!("{name}: rows under \"{k_name}\", the first file had \"{k0}\"")
+                return Err(ShardError::OtherKey {
+                    name: name.clone(),
+                    key: k_name,
+                    key0: k0.clone(),
+                })
             }
             _ => {}
         }
@@ -223,7 +399,7 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
             let i = r
                 .get("index")
                 .and_then(Value::as_u64)
-                .with_context(|| format!("{name}: a row without \"index\""))?
+                .ok_or_else(|| ShardError::NoIndex { name: name.clone() })?
                 as usize;
             OutOfRange::test(
                 format!("{name}: row index "),
@@ -238,17 +414,20 @@ pub fn merge(docs: &[(String, Value)]) -> Result<Value> {
     let (n, total) = n_total.expect("at least one document");
     for k in 1..=n {
         if !seen_k.contains(&k) {
-            bail!("merge: shard {k}/{n} is missing");
+            return Err(ShardError::Missing { k, n });
         }
     }
     rows.sort_by_key(|(i, _)| *i);
     for (want, (i, _)) in rows.iter().enumerate() {
         if *i != want {
-            bail!("merge: row index {want} is missing or given twice (found {i})");
+            return Err(ShardError::RowIndex { want, found: *i });
         }
     }
     if rows.len() != total {
-        bail!("merge: {} rows for a sweep of {total} points", rows.len());
+        return Err(ShardError::RowCount {
+            rows: rows.len(),
+            total,
+        });
     }
     let key = key.expect("at least one document");
     let rows: Vec<Value> = rows.into_iter().map(|(_, r)| r).collect();

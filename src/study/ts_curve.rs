@@ -4,7 +4,6 @@
 //! [`XR_USED_FRACTION`] of it, with the state-variable filter at the paper's 200 pi rad/s and swept
 //! upward (keeping the best), and the longest burst of consecutive missed samples the loop stands there.
 
-use anyhow::{bail, Context, Result};
 use deltaloop_number::{cut, short, Bound, OutOfRange};
 use deltaloop_sim::delta::Configuration;
 use rayon::prelude::*;
@@ -14,7 +13,82 @@ use serde_json::Value;
 use super::instability::Criterion;
 use super::lockstep::Misses;
 use super::xr_max::{search_point, Point, Search};
-use super::{run_case, Case, PAPER_SVF_WN_RAD_S};
+use super::{run_case, Case, CaseError, PAPER_SVF_WN_RAD_S};
+
+type Result<T> = std::result::Result<T, CaseError>;
+
+/// Why a `--from-bench` or `--from-run` file gives no sources ([`bench_sources`], [`run_sources`]);
+/// `file` is the file's name as given.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// A value outside its range, named with its file and key.
+    #[error(transparent)]
+    Range(#[from] OutOfRange),
+    /// A key the file must have.
+    #[error("{file}: key {path} missing")]
+    Missing {
+        /// The file.
+        file: String,
+        /// The key (`e2e_latency_ns.p50`).
+        path: String,
+    },
+    /// A key whose value is not a number (`shown`, cut).
+    #[error("{file}: key {path} = {shown} is not a number")]
+    NotNumber {
+        /// The file.
+        file: String,
+        /// The key.
+        path: String,
+        /// Its value, as JSON.
+        shown: String,
+    },
+    /// No `results` array: not `bench min-ts --json` output.
+    #[error("{file}: no \"results\" array (is it `bench min-ts --json` output?)")]
+    NoResults {
+        /// The file.
+        file: String,
+    },
+    /// A result's policy is neither chained nor pipelined (`shown`: quoted, or `null`).
+    #[error("{file}: results[{index}].policy = {shown} is not one of: chained pipelined")]
+    Policy {
+        /// The file.
+        file: String,
+        /// The result's index.
+        index: usize,
+        /// The policy given.
+        shown: String,
+    },
+    /// An empty `results` array.
+    #[error("{file}: \"results\" is empty")]
+    EmptyResults {
+        /// The file.
+        file: String,
+    },
+    /// A run that missed more than half its samples.
+    #[error("{file}: miss_ratio = {}: more than half the samples missed, nothing to study", short(*miss))]
+    MostMissed {
+        /// The file.
+        file: String,
+        /// Its miss ratio.
+        miss: f64,
+    },
+    /// A run report with no latency measured.
+    #[error("{file}: e2e_latency_ns.count = 0: no D/A value reached the plant in that run, so it measured no loop delay to study")]
+    NoLatency {
+        /// The file.
+        file: String,
+    },
+    /// A p99 below its p50.
+    #[error("{file}: e2e_latency_ns.p99 = {} ns is below its p50 of {} ns: not a run report's percentiles", short(*p99_ns), short(*p50_ns))]
+    Percentiles {
+        /// The file.
+        file: String,
+        /// The p99, ns.
+        p99_ns: f64,
+        /// The p50, ns.
+        p50_ns: f64,
+    },
+}
 
 /// The default grid of sampling times, s: 1 ms down to this machine's shortest sustained one, with the
 /// paper's 0.3, 0.2 and 0.16 ms.
@@ -251,22 +325,28 @@ pub fn grid_sources(ts: &[f64]) -> Vec<Source> {
         .collect()
 }
 
-fn num(v: &Value, path: &str, file: &str) -> Result<f64> {
+fn num(v: &Value, path: &str, file: &str) -> std::result::Result<f64, SourceError> {
     let mut x = v;
     for k in path.split('.') {
-        x = x
-            .get(k)
-            .with_context(|| format!("{file}: key {path} missing"))?;
+        x = x.get(k).ok_or_else(|| SourceError::Missing {
+            file: file.to_string(),
+            path: path.to_string(),
+        })?;
     }
-    x.as_f64().with_context(|| {
-        format!(
-            "{file}: key {path} = {} is not a number",
-            cut(&x.to_string())
-        )
+    x.as_f64().ok_or_else(|| SourceError::NotNumber {
+        file: file.to_string(),
+        path: path.to_string(),
+        shown: cut(&x.to_string()),
     })
 }
 
-fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
+fn check_ts(
+    file: &str,
+    key: &str,
+    t: f64,
+    lo: f64,
+    hi: f64,
+) -> std::result::Result<(), OutOfRange> {
     OutOfRange::test(
         format!("{file}: {key} = "),
         t,
@@ -274,7 +354,6 @@ fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
         Bound::Within(lo.into(), hi.into()),
         " s",
     )
-    .map_err(anyhow::Error::from)
 }
 
 /// The sources of a `bench min-ts --json` file: the work-bound sampling time of each placement, policy and
@@ -282,12 +361,17 @@ fn check_ts(file: &str, key: &str, t: f64, lo: f64, hi: f64) -> Result<()> {
 ///
 /// # Errors
 /// Not that file's shape, or a sampling time outside `[lo, hi]`; the key is named.
-pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Source>> {
+pub fn bench_sources(
+    doc: &Value,
+    file: &str,
+    lo: f64,
+    hi: f64,
+) -> std::result::Result<Vec<Source>, SourceError> {
     let results = doc
         .get("results")
         .and_then(Value::as_array)
-        .with_context(|| {
-            format!("{file}: no \"results\" array (is it `bench min-ts --json` output?)")
+        .ok_or_else(|| SourceError::NoResults {
+            file: file.to_string(),
         })?;
     let mut out: Vec<Source> = Vec::new();
     for (i, r) in results.iter().enumerate() {
@@ -298,10 +382,11 @@ pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<So
             Some("chained") => "chained",
             Some("pipelined") => "pipelined",
             other => {
-                bail!(
-                    "{file}: results[{i}].policy = {} is not one of: chained pipelined",
-                    other.map_or("null".into(), |p| format!("{:?}", cut(p)))
-                )
+                return Err(SourceError::Policy {
+                    file: file.to_string(),
+                    index: i,
+                    shown: other.map_or("null".into(), |p| format!("{:?}", cut(p))),
+                })
             }
         };
         let name = format!(
@@ -328,7 +413,9 @@ pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<So
         });
     }
     if out.is_empty() {
-        bail!("{file}: \"results\" is empty");
+        return Err(SourceError::EmptyResults {
+            file: file.to_string(),
+        });
     }
     Ok(out)
 }
@@ -339,7 +426,12 @@ pub fn bench_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<So
 ///
 /// # Errors
 /// Not that report's shape, or values out of range; the key is named.
-pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Source>> {
+pub fn run_sources(
+    doc: &Value,
+    file: &str,
+    lo: f64,
+    hi: f64,
+) -> std::result::Result<Vec<Source>, SourceError> {
     let ts = num(doc, "ts_s", file)?;
     check_ts(file, "ts_s", ts, lo, hi)?;
     let miss = num(doc, "miss_ratio", file)?;
@@ -351,10 +443,10 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
         "",
     )?;
     if miss > 0.5 {
-        bail!(
-            "{file}: miss_ratio = {}: more than half the samples missed, nothing to study",
-            short(miss)
-        );
+        return Err(SourceError::MostMissed {
+            file: file.to_string(),
+            miss,
+        });
     }
     let miss_every = if miss > 0.0 {
         (1.0 / miss).round() as u64
@@ -365,9 +457,9 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
     // its zeros are not a delay of 0 periods
     if let Some(c) = doc.pointer("/e2e_latency_ns/count") {
         if c.as_u64() == Some(0) {
-            bail!(
-                "{file}: e2e_latency_ns.count = 0: no D/A value reached the plant in that run, so it measured no loop delay to study"
-            );
+            return Err(SourceError::NoLatency {
+                file: file.to_string(),
+            });
         }
     }
     let mut out = Vec::new();
@@ -378,11 +470,11 @@ pub fn run_sources(doc: &Value, file: &str, lo: f64, hi: f64) -> Result<Vec<Sour
         if q == "p50" {
             p50 = ns;
         } else if ns < p50 {
-            bail!(
-                "{file}: e2e_latency_ns.p99 = {} ns is below its p50 of {} ns: not a run report's percentiles",
-                short(ns),
-                short(p50)
-            );
+            return Err(SourceError::Percentiles {
+                file: file.to_string(),
+                p99_ns: ns,
+                p50_ns: p50,
+            });
         }
         let d = ns * 1e-9 / ts;
         OutOfRange::test(

@@ -8,7 +8,6 @@
 //! `hi/lo <= 1 + tolerance`; when the two ends' envelope rates straddle the growth threshold, one secant
 //! step between them places the crossing inside the bracket (else the stable end is the answer).
 
-use anyhow::{Context, Result};
 use deltaloop_nodes::design::{design_pppi, DesignSpec, MotorModel};
 use deltaloop_nodes::svf::SvfDiscretization;
 use deltaloop_sim::delta::Configuration;
@@ -16,11 +15,14 @@ use deltaloop_sim::delta::DeltaParams;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::error::CaseError;
 use super::instability::{Criterion, Verdict};
 use super::lockstep::Misses;
 use super::{home_inertia_ratio, paper_xr, run_case, Case, PlantChange};
 use crate::analysis::loops::{BreakPoint, LoopConfig, Measurements, PlantModel, SvfParams};
 use crate::analysis::sampled::is_stable_sampled;
+
+type Result<T> = std::result::Result<T, CaseError>;
 
 /// The XR the searches start at (above the design minimum `wn^2/km` = 4.71 of section V).
 pub const XR_START: f64 = 5.0;
@@ -277,7 +279,8 @@ pub fn linear_xr_max(
         zeta: 0.5,
     };
     let stable_at = |xr: f64| -> Result<bool> {
-        let d = design_pppi(&model, &spec, xr, None).with_context(|| format!("XR {xr}"))?;
+        let d = design_pppi(&model, &spec, xr, None)
+            .map_err(|source| CaseError::Design { xr, source })?;
         let cfg = LoopConfig {
             plant: PlantModel {
                 km: model.km,
