@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::Result;
+type Result<T, E = super::probe::ProbeError> = std::result::Result<T, E>;
 use serde::Serialize;
 
 use super::floor::{floor, ratio, Floor};

@@ -7,7 +7,6 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::sync::atomic::AtomicBool;
 
-use anyhow::{Context, Result};
 use deltaloop_channels::LinkKind;
 use serde::Serialize;
 
@@ -18,7 +17,46 @@ use crate::runtime::capture::counts_replay::Replay;
 use crate::runtime::placement::NodeId;
 use crate::runtime::time::wait::Wait;
 use crate::runtime::{run_loop, Mode, Placement, Policy};
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, ScenarioError};
+
+/// Why one measured run cannot be made ([`measure`]); `target` and `ts_ns` name the run.
+#[derive(Debug, thiserror::Error)]
+pub enum ProbeError {
+    /// The target's placement does not parse.
+    #[error(transparent)]
+    Placement(#[from] crate::runtime::placement::PlacementError),
+    /// The scenario cannot be built at this sampling time.
+    #[error("building the scenario for {target} at Ts = {ts_ns} ns")]
+    Build {
+        /// The target, as it prints.
+        target: String,
+        /// The sampling time, ns.
+        ts_ns: u64,
+        /// Why.
+        #[source]
+        source: Box<ScenarioError>,
+    },
+    /// `--plant replay:` asked of the plain loop.
+    #[error("the plain loop has no controller-only mode (--plant replay: runs the runtime only)")]
+    PlainReplay,
+    /// The recorded counts do not cover the run.
+    #[error(transparent)]
+    Replay(#[from] crate::runtime::capture::counts_replay::ReplayError),
+    /// The runtime refuses the run.
+    #[error("running {target} at Ts = {ts_ns} ns")]
+    Run {
+        /// The target, as it prints.
+        target: String,
+        /// The sampling time, ns.
+        ts_ns: u64,
+        /// Why (boxed: the error stays small).
+        #[source]
+        source: Box<crate::runtime::run::RunError>,
+    },
+    /// The run's histograms cannot be added to the `--hlog` log.
+    #[error(transparent)]
+    Hlog(#[from] crate::export::hlog::HlogError),
+}
 
 /// What runs: the partitioned runtime under a placement, policy and link kind, or the plain loop.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -318,7 +356,12 @@ pub struct RunSetup {
 ///
 /// # Errors
 /// The scenario cannot be built at this `Ts`, or the runtime refuses the placement.
-pub fn measure(target: &Target, ts_ns: u64, cycles: u64, setup: &RunSetup) -> Result<Measured> {
+pub fn measure(
+    target: &Target,
+    ts_ns: u64,
+    cycles: u64,
+    setup: &RunSetup,
+) -> Result<Measured, ProbeError> {
     measure_logged(target, ts_ns, cycles, setup, None)
 }
 
@@ -332,7 +375,7 @@ pub fn measure_logged(
     cycles: u64,
     setup: &RunSetup,
     hlog: Option<&mut crate::export::hlog::Rounds>,
-) -> Result<Measured> {
+) -> Result<Measured, ProbeError> {
     let began = std::time::Instant::now();
     let RunSetup {
         load_ns,
@@ -341,14 +384,16 @@ pub fn measure_logged(
         ref replay,
     } = *setup;
     let s = scenario(target, ts_ns, cycles, load_ns)?;
-    let mut built = s
-        .build(false, harden)
-        .with_context(|| format!("building the scenario for {target} at Ts = {ts_ns} ns"))?;
+    let mut built = s.build(false, harden).map_err(|e| ProbeError::Build {
+        target: target.to_string(),
+        ts_ns,
+        source: Box::new(e),
+    })?;
     built.spec.wait = wait;
     built.spec.keep_period_work = true;
     if let Some(r) = replay {
         if *target == Target::Plain {
-            anyhow::bail!("the plain loop has no controller-only mode (--plant replay: runs the runtime only)");
+            return Err(ProbeError::PlainReplay);
         }
         r.check_covers(built.spec.cycles)?;
         built.spec.replay = Some(r.counts.clone());
@@ -358,8 +403,13 @@ pub fn measure_logged(
             let never = AtomicBool::new(false);
             let mut secs = hlog.is_some().then(crate::export::hlog::Seconds::start);
             let tick = |_| secs.iter_mut().for_each(crate::export::hlog::Seconds::tick);
-            let r = run_loop(&built.spec, built.nodes, tick, &never)
-                .with_context(|| format!("running {target} at Ts = {ts_ns} ns"))?;
+            let r = run_loop(&built.spec, built.nodes, tick, &never).map_err(|source| {
+                ProbeError::Run {
+                    target: target.to_string(),
+                    ts_ns,
+                    source: Box::new(source),
+                }
+            })?;
             if let (Some(h), Some(s)) = (hlog, secs) {
                 h.add_run(s, &r)?;
             }

@@ -27,18 +27,43 @@ pub const MODES: usize = 3;
 ///
 /// # Errors
 /// A longer run, naming both flags' values, the run's length and the bound.
-pub fn check_run_length(samples: usize, period_s: f64) -> anyhow::Result<()> {
+pub fn check_run_length(samples: usize, period_s: f64) -> Result<(), WakeupError> {
     let run_s = MODES as f64 * samples as f64 * period_s;
     if run_s > MAX_RUN_S {
-        anyhow::bail!(
-            "--samples {samples} with --period {} s is a run of {} s ({MODES} wait modes x {samples} \
-             wake-ups {} s apart): it must be at most {MAX_RUN_S} s (1 h); fewer samples or a shorter period",
-            short(period_s),
-            short(run_s),
-            short(period_s)
-        );
+        return Err(WakeupError::TooLong {
+            samples,
+            period_s,
+            run_s,
+        });
     }
     Ok(())
+}
+
+/// Why `bench wakeup` cannot run or write its result.
+#[derive(Debug, thiserror::Error)]
+pub enum WakeupError {
+    /// The run would be longer than [`MAX_RUN_S`] ([`check_run_length`]).
+    #[error(
+        "--samples {samples} with --period {} s is a run of {} s ({MODES} wait modes x {samples} \
+         wake-ups {} s apart): it must be at most {MAX_RUN_S} s (1 h); fewer samples or a shorter period",
+        short(*period_s),
+        short(*run_s),
+        short(*period_s)
+    )]
+    TooLong {
+        /// `--samples`.
+        samples: usize,
+        /// `--period`, s.
+        period_s: f64,
+        /// The run's length, s.
+        run_s: f64,
+    },
+    /// The `--cyclictest-json` file cannot be written.
+    #[error(transparent)]
+    Output(#[from] crate::files::OutputError),
+    /// The `--cyclictest-json` document cannot be formatted.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
 }
 
 /// One mode's wake-up lateness.
@@ -274,15 +299,14 @@ impl WakeupReport {
 /// ([`WakeupReport::cyclictest_json`]).
 ///
 /// # Errors
-/// A path that cannot be written (before the run), or the file's write.
+/// [`WakeupError::Output`]: a path that cannot be written (before the run), or the file's write.
 pub fn run_with_cyclictest_json(
     path: Option<&std::path::Path>,
     samples: usize,
     period_ns: u64,
     core: Option<usize>,
     fifo: Option<i32>,
-) -> anyhow::Result<WakeupReport> {
-    use anyhow::Context as _;
+) -> Result<WakeupReport, WakeupError> {
     if let Some(p) = path {
         crate::files::check_output_paths(&[("--cyclictest-json", p.to_path_buf())], &[])?;
     }
@@ -291,7 +315,8 @@ pub fn run_with_cyclictest_json(
         let cmdline = std::env::args().collect::<Vec<_>>().join(" ");
         let text = serde_json::to_string_pretty(&r.cyclictest_json(&cmdline))?;
         let mut out = crate::files::OutputSet::new();
-        out.add(p, text.as_bytes()).context("--cyclictest-json")?;
+        out.add(p, text.as_bytes())
+            .map_err(|e| e.under("--cyclictest-json"))?;
         out.commit()?;
     }
     Ok(r)
