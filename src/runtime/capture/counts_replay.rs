@@ -283,17 +283,24 @@ pub enum PlantSource {
     Replay(PathBuf),
 }
 
+/// A `--plant` value that is neither `sim` nor `replay:FILE`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("--plant '{}' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)", deltaloop_number::cut(.text))]
+pub struct UnknownPlant {
+    /// The value as given.
+    pub text: String,
+}
+
 impl std::str::FromStr for PlantSource {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownPlant;
+    fn from_str(s: &str) -> Result<Self, UnknownPlant> {
         match s {
             "sim" => Ok(PlantSource::Sim),
             _ => match s.strip_prefix("replay:") {
                 Some(f) if !f.is_empty() => Ok(PlantSource::Replay(PathBuf::from(f))),
-                _ => Err(format!(
-                    "--plant '{}' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)",
-                    deltaloop_number::cut(s)
-                )),
+                _ => Err(UnknownPlant {
+                    text: s.to_string(),
+                }),
             },
         }
     }
@@ -390,10 +397,15 @@ mod tests {
             "replay:a/b.csv".parse::<PlantSource>(),
             Ok(PlantSource::Replay("a/b.csv".into()))
         );
-        assert!("replay:"
-            .parse::<PlantSource>()
-            .unwrap_err()
-            .contains("'replay:'"));
-        assert!("live".parse::<PlantSource>().is_err());
+        assert_eq!(
+            "replay:".parse::<PlantSource>().unwrap_err().to_string(),
+            "--plant 'replay:' is not a plant: it must be 'sim' or 'replay:FILE' (a trace CSV of deltaloop run --trace)"
+        );
+        assert_eq!(
+            "live".parse::<PlantSource>(),
+            Err(super::UnknownPlant {
+                text: "live".into()
+            })
+        );
     }
 }
