@@ -303,7 +303,10 @@ fn bad_injections_are_refused_naming_the_text_and_the_bound() {
         ),
         (
             vec!["--inject", "stall:control@5:2s"],
-            vec!["2s", "(0, 1s]"],
+            vec![
+                "'stall:control@5:2s'",
+                "stall length 2 s is out of range: it must be within (0, 1] s",
+            ],
         ),
         (
             vec!["--inject", "stall:control@5"],

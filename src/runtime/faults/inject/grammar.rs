@@ -231,8 +231,9 @@ impl Injection {
                 cut(period_text)
             ))
         })?;
-        // The length of a stall or a freeze: a duration within (0, max_ns], `range` written out.
-        let length = |what: &str, a: &str, max_ns: u64, range: &str| {
+        // The length of a stall or a freeze: a duration within (0, max_ns] (a whole number of s), in s
+        // in the message, `note` after the bound.
+        let length = |what: &str, a: &str, max_ns: u64, note: &'static str| {
             let ns = parse_duration_ns(a).ok_or_else(|| {
                 err(format!(
                     "{what} length '{}' is not a duration such as 5ms, 200us, 1s",
@@ -240,10 +241,9 @@ impl Injection {
                 ))
             })?;
             if ns == 0 || ns > max_ns {
-                return Err(err(format!(
-                    "{what} length {} is out of range: it must be within {range}",
-                    cut(a)
-                )));
+                let bound = Bound::AboveUpTo(0u32.into(), (max_ns / 1_000_000_000).into());
+                let range = OutOfRange::new(format!("{what} length "), ns as f64 / 1e9, bound);
+                return Err(err(range.unit(" s").note(note).to_string()));
             }
             Ok(ns)
         };
@@ -254,14 +254,11 @@ impl Injection {
                         "stall needs its length: stall:NODE@PERIOD:DURATION, e.g. 5ms".into(),
                     ))
                 }
-                (FaultKind::Stall, Some(a)) => length("stall", a, MAX_STALL_NS, "(0, 1s]")?,
+                (FaultKind::Stall, Some(a)) => length("stall", a, MAX_STALL_NS, " s")?,
                 (FaultKind::Freeze, None) => 0,
-                (FaultKind::Freeze, Some(a)) => length(
-                    "freeze",
-                    a,
-                    MAX_FREEZE_NS,
-                    "(0, 3600s] (leave it out: to the end)",
-                )?,
+                (FaultKind::Freeze, Some(a)) => {
+                    length("freeze", a, MAX_FREEZE_NS, " s (leave it out: to the end)")?
+                }
                 (FaultKind::Bitflip, None) => return Err(err(
                     "bitflip needs the bit: bitflip:encoder@PERIOD:BIT, BIT < the counter's width"
                         .into(),
@@ -409,6 +406,24 @@ mod tests {
             e.to_string(),
             "'bitflip:encoder@5:40': bit 40 is out of range: it must be < 32 (and below the counter's width)"
         );
+        // a stall's or a freeze's length: in s, within (0, max], as every range error says it
+        for (text, want) in [
+            (
+                "stall:control@5:1500ms",
+                "'stall:control@5:1500ms': stall length 1.5 s is out of range: it must be within (0, 1] s",
+            ),
+            (
+                "stall:control@5:0ms",
+                "'stall:control@5:0ms': stall length 0 s is out of range: it must be within (0, 1] s",
+            ),
+            (
+                "freeze:encoder@5:3601s",
+                "'freeze:encoder@5:3601s': freeze length 3601 s is out of range: it must be within (0, 3600] s (leave it out: to the end)",
+            ),
+        ] {
+            assert_eq!(text.parse::<Injection>().unwrap_err().to_string(), want);
+        }
+        assert!("stall:control@5:1s".parse::<Injection>().is_ok());
     }
 
     /// A scenario writes its injections as their canonical text (a record's header, `--record`): each
