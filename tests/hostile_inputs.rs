@@ -212,7 +212,7 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
         // a sampling time the studies' filter cannot take is refused before the sweep, not in each run of it
         (
             vec!["study", "xr-max", "--ts", "3e-4,5e-3", "--out", kept],
-            "--ts 0.005 s is out of range: it must be below pi/wn_f = 0.005 s",
+            "--ts 0.005 s is out of range: it must be < 0.005 s (pi/wn_f, where the state-variable filter, wn_f = 628.3 rad/s, reaches the Nyquist frequency pi/ts)",
         ),
         (
             vec![
@@ -225,7 +225,7 @@ fn every_bad_command_line_is_refused_by_name_and_writes_nothing() {
                 "--out",
                 o,
             ],
-            "bench p/l: ts_s 0.006 s is out of range: it must be below pi/wn_f = 0.005 s",
+            "bench p/l: ts_s 0.006 s is out of range: it must be < 0.005 s (pi/wn_f, where",
         ),
         // a scenario's `moving` has one flag per joint: a fourth was dropped without a word
         (

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use deltaloop_number::{short, Bound, OutOfRange};
+use deltaloop_number::{Bound, OutOfRange};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
@@ -204,13 +204,15 @@ pub fn check_ts(flag: &str, ts: &[f64], svf_wn_rad_s: f64) -> Result<()> {
 pub fn check_filter_sampling(what: &str, ts_s: f64, svf_wn_rad_s: f64) -> Result<()> {
     use deltaloop_nodes::svf::{nyquist_ts_s, Svf};
     if Svf::check_nyquist(svf_wn_rad_s, ts_s).is_err() {
-        bail!(
-            "{what} {} s is out of range: it must be below pi/wn_f = {} s, where the state-variable \
-             filter (wn_f = {:.1} rad/s) reaches the Nyquist frequency pi/ts",
-            short(ts_s),
-            short(nyquist_ts_s(svf_wn_rad_s)),
-            svf_wn_rad_s
+        let bound = Bound::Below(nyquist_ts_s(svf_wn_rad_s).into());
+        let why = format!(
+            " s (pi/wn_f, where the state-variable filter, wn_f = {svf_wn_rad_s:.1} rad/s, reaches the \
+             Nyquist frequency pi/ts)"
         );
+        return Err(OutOfRange::new(format!("{what} "), ts_s, bound)
+            .unit(" s")
+            .note(why)
+            .into());
     }
     Ok(())
 }
