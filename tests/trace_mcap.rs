@@ -32,6 +32,36 @@ fn messages(path: &Path) -> Vec<(String, serde_json::Value, u64)> {
         .collect()
 }
 
+/// The independent Python reader (`tests/scripts/check_mcap.py`) reads `path` and finds `rows` messages
+/// on each joint's channel and `total` in all, or the test says why it skipped it.
+fn python_reads(path: &Path, rows: usize, total: usize) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/check_mcap.py");
+    match std::process::Command::new("python3")
+        .arg(&script)
+        .arg(path)
+        .arg(rows.to_string())
+        .arg(total.to_string())
+        .output()
+    {
+        Err(e) => eprintln!("skipped the Python mcap reader: python3 does not run ({e})"),
+        Ok(o) if o.status.code() == Some(77) => {
+            eprintln!(
+                "skipped the Python mcap reader: {}",
+                String::from_utf8_lossy(&o.stdout)
+            );
+        }
+        Ok(o) => {
+            let said = String::from_utf8_lossy(&o.stdout);
+            assert!(
+                o.status.success(),
+                "the Python reader: {said}{}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            assert!(said.contains(&format!("ok {total} messages")), "{said}");
+        }
+    }
+}
+
 fn scratch(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("deltaloop-mcap-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -118,6 +148,43 @@ fn an_mcap_trace_holds_the_csv_traces_values_and_the_python_reader_reads_it() {
     ] {
         assert_eq!(per_topic.get(t), Some(&1), "{t}: {per_topic:?}");
     }
+    // per period from the stages' taps (the trace is streamed): each board's step, each latch's latency
+    for b in ["encoder", "control", "dac"] {
+        let steps: Vec<&serde_json::Value> = msgs
+            .iter()
+            .filter(|m| m.0 == format!("/board/{b}/step"))
+            .map(|m| &m.1)
+            .collect();
+        // a board steps from the period its first sample reaches it (the pipeline's depth, up to 3)
+        assert!(
+            steps.len() + 3 >= rows.len(),
+            "/board/{b}/step: {}",
+            steps.len()
+        );
+        assert!(steps
+            .windows(2)
+            .all(|w| w[0]["period"].as_u64() < w[1]["period"].as_u64()));
+        assert!(steps
+            .iter()
+            .all(|s| ["sent", "held", "full", "gone"].contains(&s["output"].as_str().unwrap())));
+    }
+    let latches: Vec<(&serde_json::Value, u64)> = msgs
+        .iter()
+        .filter(|m| m.0 == "/plant/latch")
+        .map(|m| (&m.1, m.2))
+        .collect();
+    assert!(
+        latches.len() + 10 >= rows.len(),
+        "{} latches",
+        latches.len()
+    );
+    for (l, log_ns) in &latches {
+        if let Some(p) = l["sample_period"].as_u64() {
+            let at_ns = (l["at_s"].as_f64().unwrap() * 1e9).round() as u64;
+            assert_eq!(*log_ns, p * 50_000, "log time is the sample instant");
+            assert_eq!(l["latency_ns"].as_u64().unwrap(), at_ns - log_ns, "{l}");
+        }
+    }
     let events: Vec<&serde_json::Value> = msgs
         .iter()
         .filter(|m| m.0 == "/events")
@@ -132,33 +199,7 @@ fn an_mcap_trace_holds_the_csv_traces_values_and_the_python_reader_reads_it() {
     assert!(events.iter().any(|e| e["kind"] == "misses"));
 
     // the independent reader
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/check_mcap.py");
-    match std::process::Command::new("python3")
-        .arg(&script)
-        .arg(&mcap_path)
-        .arg(rows.len().to_string())
-        .output()
-    {
-        Err(e) => eprintln!("skipped the Python mcap reader: python3 does not run ({e})"),
-        Ok(o) if o.status.code() == Some(77) => {
-            eprintln!(
-                "skipped the Python mcap reader: {}",
-                String::from_utf8_lossy(&o.stdout)
-            );
-        }
-        Ok(o) => {
-            let said = String::from_utf8_lossy(&o.stdout);
-            assert!(
-                o.status.success(),
-                "the Python reader: {said}{}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-            assert!(
-                said.contains(&format!("ok {} messages", msgs.len())),
-                "{said}"
-            );
-        }
-    }
+    python_reads(&mcap_path, rows.len(), msgs.len());
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -265,5 +306,137 @@ fn unknown_trace_formats_are_refused_before_the_run() {
         !ok && err.contains("an MCAP trace") && err.contains("counts.mcap"),
         "{err}"
     );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// `soak --trace FILE.mcap`: the trace streamed while the soak runs, with `run`'s channels and schemas;
+/// the soak's JSON says what it wrote, and the file holds exactly that: one message per row on each joint
+/// channel, in period order, and the run's summaries and events; the crate's reader and the Python one
+/// agree. With a bound of 2 MB the file ends within it, the rows past it counted.
+#[test]
+fn a_soaks_streamed_trace_holds_what_its_report_says() {
+    let d = scratch("soak");
+    for (name, mb, cycles, ts) in [
+        ("all", "64", "30000", "1e-4"),
+        ("bound", "2", "300000", "1e-5"),
+    ] {
+        let path = d.join(format!("{name}.mcap"));
+        let (ok, out, err) = common::deltaloop(&[
+            "soak",
+            "--no-harden",
+            "--cycles",
+            cycles,
+            "--ts",
+            ts,
+            "--trace",
+            path.to_str().unwrap(),
+            "--trace-max-mb",
+            mb,
+            "--rss-growth-kb",
+            "100000",
+            "--json",
+        ]);
+        // a busy machine may fail the soak's own checks (misses without a cause, say); the trace is
+        // written all the same, and its figures are what this test checks
+        let v: serde_json::Value =
+            serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+        let _ = ok;
+        let t = &v["trace"];
+        let n = |k: &str| t[k].as_u64().unwrap_or_else(|| panic!("{k}: {t}"));
+        let bytes = std::fs::metadata(&path).unwrap().len();
+        assert_eq!(bytes, n("bytes"), "{t}");
+        assert!(bytes <= n("max_bytes"), "{t}");
+        assert_eq!(n("max_bytes"), mb.parse::<u64>().unwrap() * 1_000_000);
+        assert_eq!(
+            t["ring_overflowed"].as_bool(),
+            Some(n("rows_lost_ring_full") > 0)
+        );
+        let cycles: u64 = cycles.parse().unwrap();
+        assert!(n("rows_written") > 0, "{t}");
+        assert!(
+            n("rows_written") + n("rows_lost_ring_full") + n("rows_past_size_bound") <= cycles,
+            "{t}"
+        );
+        if name == "bound" {
+            assert!(
+                n("rows_past_size_bound") > 0,
+                "300000 rows do not fit in 2 MB: {t}"
+            );
+        } else {
+            assert_eq!(n("rows_past_size_bound"), 0, "{t}");
+        }
+        let msgs = messages(&path);
+        assert_eq!(msgs.len() as u64, n("messages"), "{t}");
+        for j in 1..=3 {
+            let periods: Vec<u64> = msgs
+                .iter()
+                .filter(|m| m.0 == format!("/joint{j}"))
+                .map(|m| m.1["period"].as_u64().unwrap())
+                .collect();
+            assert_eq!(periods.len() as u64, n("rows_written"), "/joint{j}");
+            assert!(
+                periods.windows(2).all(|w| w[0] < w[1]),
+                "/joint{j} in period order"
+            );
+        }
+        for topic in [
+            "/board/control/step_time",
+            "/link/control_dac/hop",
+            "/e2e_latency",
+            "/events",
+        ] {
+            assert!(msgs.iter().any(|m| m.0 == topic), "{topic}");
+        }
+        python_reads(&path, n("rows_written") as usize, msgs.len());
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// What `soak --trace` refuses before it runs: a CSV trace (a soak streams MCAP only), a folder, a size
+/// bound outside [2, 16384] MB, a bound without a trace, and `--record` beside it.
+#[test]
+fn a_soaks_trace_refuses_bad_input_before_the_run() {
+    let d = scratch("soakbad");
+    let folder = d.join("dir.mcap");
+    std::fs::create_dir_all(&folder).unwrap();
+    let file = d.join("t.mcap");
+    let (f, csv) = (file.to_str().unwrap(), d.join("t.csv"));
+    for (args, wants) in [
+        (
+            vec!["--trace", csv.to_str().unwrap()],
+            vec!["MCAP only", "t.csv"],
+        ),
+        (
+            vec!["--trace", f, "--trace-format", "csv"],
+            vec!["MCAP only"],
+        ),
+        (
+            vec!["--trace", folder.to_str().unwrap()],
+            vec!["dir.mcap", "a folder"],
+        ),
+        (
+            vec!["--trace", f, "--trace-max-mb", "1"],
+            vec!["--trace-max-mb 1 MB", "[2, 16384]"],
+        ),
+        (
+            vec!["--trace", f, "--trace-max-mb", "20000"],
+            vec!["--trace-max-mb 20000 MB", "[2, 16384]"],
+        ),
+        (vec!["--trace-max-mb", "8"], vec!["--trace"]),
+        (
+            vec!["--trace", f, "--record", d.join("r.rec").to_str().unwrap()],
+            vec!["--record"],
+        ),
+    ] {
+        let mut all = vec!["soak", "--no-harden"];
+        all.extend_from_slice(&args);
+        let began = std::time::Instant::now();
+        let (ok, out, err) = common::deltaloop(&all);
+        assert!(!ok, "{args:?}: {out}");
+        assert!(wants.iter().all(|w| err.contains(w)), "{args:?}: {err}");
+        assert!(!out.contains("soak:"), "{args:?}: it ran: {out}");
+        assert!(!file.exists(), "{args:?}: nothing written");
+        let _ = began;
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }

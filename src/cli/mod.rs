@@ -32,6 +32,7 @@ pub mod plant;
 pub mod replay;
 pub mod run;
 pub mod soak;
+pub mod stream;
 pub mod study;
 
 /// Writes `text` to standard output and flushes it (nothing is left in the buffer for the exit to drop

@@ -404,13 +404,47 @@ pub fn scenario_of(args: &RunArgs) -> Result<Scenario> {
 /// As [`execute`].
 pub fn execute_scenario(
     args: &RunArgs,
+    s: Scenario,
+    watch: impl FnMut(u64) + Send,
+) -> Result<(RunReport, Vec<String>)> {
+    execute_streaming(args, s, watch, None)
+}
+
+/// [`execute_scenario`], `--trace` streamed while the loop runs when `stream` is given (`soak --trace`,
+/// [`crate::cli::stream::StreamedTrace`]) instead of kept in memory.
+///
+/// # Errors
+/// As [`execute`].
+pub(crate) fn execute_streaming(
+    args: &RunArgs,
     mut s: Scenario,
     mut watch: impl FnMut(u64) + Send,
+    stream: Option<&mut crate::cli::stream::StreamedTrace>,
 ) -> Result<(RunReport, Vec<String>)> {
     // every output path is checked before the run: a bad one costs nothing; all outputs or none (a
     // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
     let mut outputs = check_trace_and_out(&args.output_paths(), params.as_deref())?;
+    // `run --trace FILE.mcap` (not beside --record, which takes the stages' taps): streamed while the
+    // loop runs, with the stages' per-period decisions
+    let mut own_stream = None;
+    let bounded_elsewhere = stream.is_some(); // a soak's trace: bounded by its --trace-max-mb
+    let stream = match (stream, &args.trace, &args.record) {
+        (Some(st), _, _) => Some(st),
+        (None, Some(p), None)
+            if crate::cli::output::TraceFormat::of(p, args.trace_format)?
+                == crate::cli::output::TraceFormat::Mcap =>
+        {
+            own_stream = Some(crate::cli::stream::StreamedTrace::new(
+                p.clone(),
+                u64::MAX / 4,
+                true,
+            ));
+            own_stream.as_mut()
+        }
+        _ => None,
+    };
+    let streamed = stream.is_some();
     if let (Some(_), Some(crate::runtime::capture::counts_replay::PlantSource::Replay(p))) =
         (&args.record, &args.plant)
     {
@@ -424,8 +458,10 @@ pub fn execute_scenario(
         Some(_) => Some(crate::cli::replay::header(&mut s)?),
         None => None,
     };
-    let trace = args.trace.is_some() || args.out.is_some();
-    s.check_sizes(trace, &|key| flag_or_key(args, key))?;
+    let trace = (args.trace.is_some() && !streamed) || args.out.is_some();
+    // a run's trace, in memory or streamed, holds at most `trace::MAX_ROWS` rows
+    let rows_bounded = (args.trace.is_some() && !bounded_elsewhere) || args.out.is_some();
+    s.check_sizes(rows_bounded, &|key| flag_or_key(args, key))?;
     let mut built = s.build(trace, args.harden)?;
     if let Some(src) = &args.plant {
         if let Some(r) = src.load(built.nodes.plant.params())? {
@@ -494,8 +530,19 @@ pub fn execute_scenario(
         watch(k);
     };
     let started = std::time::SystemTime::now();
-    let (report, figures) = match (&args.record, header) {
-        (Some(path), Some(header)) => {
+    let (report, figures) = match (&args.record, header, stream) {
+        (_, _, Some(st)) => {
+            let r = crate::cli::stream::stream_run(
+                st,
+                &mut outputs,
+                &built.spec,
+                built.nodes,
+                scale,
+                progress,
+            )?;
+            (r, None)
+        }
+        (Some(path), Some(header), None) => {
             let (report, figures) = crate::cli::replay::record_run(
                 path,
                 &mut outputs,
@@ -517,8 +564,17 @@ pub fn execute_scenario(
     if let Some(figures) = figures {
         eprintln!("{figures}");
     }
+    if let Some(t) = own_stream.as_ref().and_then(|s| s.done.as_ref()) {
+        if t.rows_lost_ring_full + t.events_lost_ring_full > 0 {
+            eprintln!("note: {}", crate::cli::stream::trace_line(t));
+        }
+    }
+    let mut paths = args.output_paths();
+    if streamed {
+        paths.trace = None; // written while the loop ran
+    }
     if let Some(trace) = &report.trace {
-        stage_trace_and_out(&args.output_paths(), &mut outputs, trace, &report, || {
+        stage_trace_and_out(&paths, &mut outputs, trace, &report, || {
             let title = crate::cli::output::plot_title(
                 &s.name,
                 &report.placement,

@@ -1,6 +1,7 @@
 //! `deltaloop soak`: a long real-time run (1e8 periods by default) that checks, at its end, that every
 //! sample is accounted for ([`crate::runtime::account::ledger`]), that every miss has a cause, and that resident
-//! memory stayed flat from the first periods to the last.
+//! memory stayed flat from the first periods to the last. `--trace FILE.mcap` streams the trace while it
+//! runs ([`crate::export::mcap_stream`]), bounded by `--trace-max-mb`.
 
 use std::time::{Duration, Instant};
 
@@ -8,11 +9,14 @@ use anyhow::{bail, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::cli::run::{execute_scenario, failure, scenario_of, Interrupted, RunArgs};
+use crate::cli::output::TraceFormat;
+use crate::cli::run::{execute_streaming, failure, scenario_of, Interrupted, RunArgs};
+use crate::cli::stream::{trace_line, StreamedTrace};
+use crate::export::mcap_stream::{Streamed, DEFAULT_MAX_MB, MAX_MAX_MB, MIN_MAX_MB};
 use crate::runtime::account::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
-use deltaloop_number::short;
+use deltaloop_number::{short, Bound, OutOfRange};
 
 /// Periods of a soak unless `--cycles` says otherwise.
 pub const SOAK_PERIODS: u64 = 100_000_000;
@@ -42,6 +46,39 @@ pub struct SoakArgs {
     /// Largest growth of resident memory allowed from the first second of the loop to its end, kB.
     #[arg(long, value_name = "KB", default_value_t = 1024)]
     pub rss_growth_kb: u64,
+    /// The bound of `--trace FILE.mcap`'s size, MB (10^6 bytes; 2 to 16384, default 1024): the trace is
+    /// streamed while the soak runs, and rows past the bound are counted, not written.
+    #[arg(long, value_name = "MB", requires = "trace")]
+    pub trace_max_mb: Option<u64>,
+}
+
+/// The streamed trace `soak --trace` asks for, checked before the run: an MCAP file (the soak streams
+/// no CSV), not with `--record` (one writer drains the stages), a size bound within
+/// [[`MIN_MAX_MB`], [`MAX_MAX_MB`]] MB. The path itself is checked with the run's other outputs.
+fn streamed_trace(args: &SoakArgs) -> Result<Option<StreamedTrace>> {
+    let ra = &args.run;
+    let Some(path) = &ra.trace else {
+        return Ok(None);
+    };
+    if TraceFormat::of(path, ra.trace_format)? != TraceFormat::Mcap {
+        bail!(
+            "--trace {}: a soak streams its trace as MCAP only (--trace FILE.mcap, or --trace-format \
+             mcap); a CSV trace is `run`'s",
+            path.display()
+        );
+    }
+    if ra.record.is_some() {
+        bail!("--trace with --record: a soak streams one of them, not both");
+    }
+    let mb = args.trace_max_mb.unwrap_or(DEFAULT_MAX_MB);
+    OutOfRange::test(
+        "--trace-max-mb ",
+        mb,
+        " MB",
+        Bound::Within(MIN_MAX_MB.into(), MAX_MAX_MB.into()),
+        " MB",
+    )?;
+    Ok(Some(StreamedTrace::new(path.clone(), mb * 1_000_000, true)))
 }
 
 /// Resident memory of this process, read now and then while the loop runs (never from a worker).
@@ -72,6 +109,9 @@ pub struct SoakReport<'a> {
     pub wall_s: f64,
     /// Why the soak failed (empty: it passed).
     pub failures: Vec<String>,
+    /// The streamed trace (`--trace FILE.mcap`; null: none): what it wrote, what a full ring lost, what
+    /// came past its size bound.
+    pub trace: Option<Streamed>,
 }
 
 /// `VmRSS` of /proc/self/status, kB.
@@ -128,9 +168,10 @@ pub fn run(args: &SoakArgs) -> Result<()> {
     if ra.cycles.is_none() && ra.duration.is_none() {
         ra.cycles = Some(SOAK_PERIODS);
     }
-    if ra.trace.is_some() || ra.out.is_some() {
-        bail!("--trace and --out keep a row per period: a soak runs without them");
+    if ra.out.is_some() {
+        bail!("--out keeps a row per period: a soak runs without it (--trace FILE.mcap streams the trace)");
     }
+    let mut stream = streamed_trace(args)?;
     let ra = ra.with_main_job_setup(!args.no_harden);
     let scenario = scenario_of(&ra)?;
     check_long_enough(&ra, &scenario)?;
@@ -138,25 +179,31 @@ pub fn run(args: &SoakArgs) -> Result<()> {
     let mut rss = Rss::default();
     let mut next_read = began;
     let mut loop_start: Option<Instant> = None;
-    let (report, laws) = execute_scenario(&ra, scenario, |k| {
-        let now = Instant::now();
-        if k > 0 && loop_start.is_none() {
-            loop_start = Some(now);
-        }
-        let Some(t0) = loop_start else { return };
-        if now < next_read || now < t0 + Duration::from_secs(1) {
-            return;
-        }
-        next_read = now + Duration::from_secs(1);
-        if let Some(kb) = vm_rss_kb() {
-            if rss.readings == 0 {
-                rss.start_kb = kb;
+    let (report, laws) = execute_streaming(
+        &ra,
+        scenario,
+        |k| {
+            let now = Instant::now();
+            if k > 0 && loop_start.is_none() {
+                loop_start = Some(now);
             }
-            rss.end_kb = kb;
-            rss.max_kb = rss.max_kb.max(kb);
-            rss.readings += 1;
-        }
-    })?;
+            let Some(t0) = loop_start else { return };
+            if now < next_read || now < t0 + Duration::from_secs(1) {
+                return;
+            }
+            next_read = now + Duration::from_secs(1);
+            if let Some(kb) = vm_rss_kb() {
+                if rss.readings == 0 {
+                    rss.start_kb = kb;
+                }
+                rss.end_kb = kb;
+                rss.max_kb = rss.max_kb.max(kb);
+                rss.readings += 1;
+            }
+        },
+        stream.as_mut(),
+    )?;
+    let trace = stream.and_then(|s| s.done);
     let wall_s = began.elapsed().as_secs_f64();
     let ledger = Ledger::of(&report);
     let mut failures: Vec<String> = ledger.broken.clone();
@@ -200,6 +247,7 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             rss_growth_limit_kb: args.rss_growth_kb,
             wall_s,
             failures: failures.clone(),
+            trace: trace.clone(),
         };
         outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
@@ -208,6 +256,9 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         }
         out!("{}", report.table())?;
         out!("{}", ledger.table())?;
+        if let Some(t) = &trace {
+            outln!("{}", trace_line(t))?;
+        }
         outln!(
             "resident memory: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB, limit {} kB)",
             rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb

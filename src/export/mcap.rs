@@ -11,12 +11,12 @@
 //! summaries; a replay leaves them out where its report has them null.
 
 use std::collections::BTreeMap;
-use std::io::Cursor;
+use std::io::{Cursor, Seek, Write};
 
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::runtime::account::trace::Trace;
+use crate::runtime::account::trace::{Trace, TraceRow};
 
 /// The `profile` of the files written (none of the well-known ones applies).
 pub const PROFILE: &str = "";
@@ -64,6 +64,65 @@ pub struct JointSample {
     pub command_v: f64,
     /// The command's D/A code (the converter's nearest code, saturated).
     pub dac_code: i32,
+}
+
+/// The schema of `/board/NODE/step` (per period, from the stages' taps: a streamed trace).
+pub const STEP_SCHEMA: &str = "deltaloop.BoardStep";
+/// The schema of `/plant/latch` (per latch, from the plant's tap: a streamed trace).
+pub const LATCH_SCHEMA: &str = "deltaloop.Latch";
+
+/// One board's step in one period (`/board/NODE/step`), as its tap saw it.
+#[derive(Debug, Clone, Serialize)]
+pub struct BoardStep {
+    /// The worker's period.
+    pub period: u64,
+    /// The board's effective period (its period plus the samples it skipped over).
+    pub data_period: u64,
+    /// The period of the sample it worked on.
+    pub sample_period: u64,
+    /// The period of the sample its input belonged to (null: it stepped without an input).
+    pub input_period: Option<u64>,
+    /// What became of its output: `sent`, `held` (nothing fresh), `full` (refused by a full link),
+    /// `gone` (the link's other end gone).
+    pub output: &'static str,
+}
+
+/// One D/A value the plant latched (`/plant/latch`), as its tap saw it.
+#[derive(Debug, Clone, Serialize)]
+pub struct LatchSample {
+    /// The period of the sample the value was computed from (null: the drive watchdog's zero).
+    pub sample_period: Option<u64>,
+    /// The latch instant, s of loop time.
+    pub at_s: f64,
+    /// Sample instant to latch, ns (null: the drive watchdog's zero).
+    pub latency_ns: Option<u64>,
+    /// The D/A codes latched.
+    pub codes: [i32; 3],
+    /// Whether it was the drive watchdog's zero volts.
+    pub watchdog_zero: bool,
+}
+
+/// The JSON Schema of `/board/NODE/step`.
+pub fn step_schema() -> Vec<u8> {
+    let int = |d: &str| json!({"type": "integer", "description": d});
+    schema(json!({
+        "period": int("the worker's period"),
+        "data_period": int("the board's effective period (its period plus the samples it skipped over)"),
+        "sample_period": int("the period of the sample it worked on"),
+        "input_period": {"type": ["integer", "null"], "description": "the period of its input's sample (null: no input)"},
+        "output": {"type": "string", "enum": ["sent", "held", "full", "gone"]},
+    }))
+}
+
+/// The JSON Schema of `/plant/latch`.
+pub fn latch_schema() -> Vec<u8> {
+    schema(json!({
+        "sample_period": {"type": ["integer", "null"], "description": "the period of the value's sample (null: the drive watchdog's zero)"},
+        "at_s": {"type": "number", "description": "latch instant, s of loop time"},
+        "latency_ns": {"type": ["integer", "null"], "description": "sample instant to latch, ns"},
+        "codes": {"type": "array", "items": {"type": "integer"}, "description": "the D/A codes latched"},
+        "watchdog_zero": {"type": "boolean", "description": "the drive watchdog's zero volts"},
+    }))
 }
 
 /// A summary of a timing histogram, ns (the report's percentiles).
@@ -135,18 +194,19 @@ fn event_schema() -> Vec<u8> {
 }
 
 /// The MCAP writer and each channel's next sequence number.
-struct Out {
-    w: ::mcap::Writer<Cursor<Vec<u8>>>,
+struct Out<W: Write + Seek> {
+    w: ::mcap::Writer<W>,
     seq: BTreeMap<u16, u32>,
 }
 
-impl Out {
+impl<W: Write + Seek> Out<W> {
+    /// Writes `msg` on `channel` at `log_ns`; returns the bytes of its JSON.
     fn message(
         &mut self,
         channel: u16,
         log_ns: u64,
         msg: &impl Serialize,
-    ) -> Result<(), McapWriteError> {
+    ) -> Result<usize, McapWriteError> {
         let seq = self.seq.entry(channel).or_insert(0);
         *seq += 1;
         let data = serde_json::to_vec(msg)?;
@@ -159,7 +219,7 @@ impl Out {
             },
             &data,
         )?;
-        Ok(())
+        Ok(data.len())
     }
 }
 
@@ -255,9 +315,175 @@ fn events(report: &Value, ts_s: f64, end_s: f64) -> Vec<Event> {
     out
 }
 
+/// The messages `/events` gets from `report` ([`TraceWriter::finish`]).
+pub(crate) fn event_count(report: &Value) -> usize {
+    events(report, 0.0, 0.0).len()
+}
+
 /// `name` as a topic's path element (`plant->encoder` -> `plant_encoder`).
 fn topic_name(name: &str) -> String {
     name.replace("->", "_")
+}
+
+/// The writer's options: uncompressed, chunked, with a summary; `seekable`: false for a stream that
+/// cannot seek (the file then buffers a chunk at a time in memory).
+pub fn options(seekable: bool) -> ::mcap::WriteOptions {
+    ::mcap::WriteOptions::new()
+        .compression(None)
+        .profile(PROFILE)
+        .library(concat!("deltaloop ", env!("CARGO_PKG_VERSION")))
+        .disable_seeking(!seekable)
+}
+
+/// An MCAP trace being written: the schemas and the joint channels first, then the rows as they come
+/// ([`TraceWriter::row`]), then at the end the run's summaries and events ([`TraceWriter::finish`]).
+/// [`write()`] and the streamed trace (`soak --trace`, the module `mcap_stream`) both write through it, so
+/// their channels and schemas are the same.
+pub struct TraceWriter<W: Write + Seek> {
+    out: Out<W>,
+    joints: [u16; 3],
+    summary: u16,
+    event: u16,
+    scale: Scale,
+}
+
+impl<W: Write + Seek> TraceWriter<W> {
+    /// Starts the file on `w` with `opts` ([`options`]): the header, the three schemas, `/joint1` ..
+    /// `/joint3`.
+    ///
+    /// # Errors
+    /// The writer's ([`McapWriteError`]).
+    pub fn new(w: W, scale: Scale, opts: ::mcap::WriteOptions) -> Result<Self, McapWriteError> {
+        let mut out = Out {
+            w: opts.create(w)?,
+            seq: BTreeMap::new(),
+        };
+        let none = BTreeMap::new();
+        let joint = out
+            .w
+            .add_schema(JOINT_SCHEMA, "jsonschema", &joint_schema())?;
+        let summary = out
+            .w
+            .add_schema(SUMMARY_SCHEMA, "jsonschema", &summary_schema())?;
+        let event = out
+            .w
+            .add_schema(EVENT_SCHEMA, "jsonschema", &event_schema())?;
+        let mut joints = [0u16; 3];
+        for (j, c) in joints.iter_mut().enumerate() {
+            *c = out
+                .w
+                .add_channel(joint, &format!("/joint{}", j + 1), "json", &none)?;
+        }
+        Ok(TraceWriter {
+            out,
+            joints,
+            summary,
+            event,
+            scale,
+        })
+    }
+
+    /// Adds a channel `topic` of a schema (`name`, its JSON Schema `data`: added once, on first use).
+    ///
+    /// # Errors
+    /// The writer's ([`McapWriteError`]).
+    pub fn channel(&mut self, topic: &str, name: &str, data: &[u8]) -> Result<u16, McapWriteError> {
+        let schema = self.out.w.add_schema(name, "jsonschema", data)?;
+        Ok(self
+            .out
+            .w
+            .add_channel(schema, topic, "json", &BTreeMap::new())?)
+    }
+
+    /// Writes `msg` as JSON on `channel` at `log_ns`; returns the bytes of its JSON.
+    ///
+    /// # Errors
+    /// The writer's ([`McapWriteError`]).
+    pub fn message(
+        &mut self,
+        channel: u16,
+        log_ns: u64,
+        msg: &impl Serialize,
+    ) -> Result<usize, McapWriteError> {
+        self.out.message(channel, log_ns, msg)
+    }
+
+    /// Writes one row: a message on each joint's channel. Returns the bytes of the three messages' JSON.
+    ///
+    /// # Errors
+    /// The writer's ([`McapWriteError`]).
+    pub fn row(&mut self, r: &TraceRow) -> Result<usize, McapWriteError> {
+        let t_s = r.sample_ns as f64 * 1e-9;
+        let mut bytes = 0;
+        for (j, &c) in self.joints.iter().enumerate() {
+            let msg = JointSample {
+                period: r.period,
+                t_s,
+                reference_rad: r.q_ref[j],
+                position_rad: r.q_meas[j],
+                error_counts: (r.q_ref[j] - r.q_meas[j]) * self.scale.counts_per_rad,
+                command_v: r.u_v[j],
+                dac_code: self.scale.dac.code(r.u_v[j]),
+            };
+            bytes += self.out.message(c, r.sample_ns, &msg)?;
+        }
+        Ok(bytes)
+    }
+
+    /// Writes the run's summaries and events from `report` (the run's JSON report, or the replay's; `rows`
+    /// stands for its periods when it has no `cycles`) and ends the file; returns the writer.
+    ///
+    /// # Errors
+    /// The writer's ([`McapWriteError`]).
+    pub fn finish(mut self, report: &Value, ts_ns: u64, rows: u64) -> Result<W, McapWriteError> {
+        let none = BTreeMap::new();
+        let out = &mut self.out;
+        let periods = report["cycles"].as_u64().unwrap_or(rows);
+        let end_ns = periods.saturating_mul(ts_ns);
+        let end_s = end_ns as f64 * 1e-9;
+        let mut summaries: Vec<(String, String, &Value)> = Vec::new();
+        for (key, prefix, suffix) in [
+            ("nodes", "/board/", "/step_time"),
+            ("links", "/link/", "/hop"),
+        ] {
+            if let Some(m) = report[key].as_object() {
+                for (name, p) in m {
+                    summaries.push((
+                        format!("{prefix}{}{suffix}", topic_name(name)),
+                        name.clone(),
+                        p,
+                    ));
+                }
+            }
+        }
+        if !report["e2e_latency_ns"].is_null() {
+            summaries.push((
+                "/e2e_latency".to_string(),
+                "end-to-end".to_string(),
+                &report["e2e_latency_ns"],
+            ));
+        }
+        for (topic, name, p) in summaries {
+            let c = out.w.add_channel(self.summary, &topic, "json", &none)?;
+            let get = |k: &str| p[k].as_u64().unwrap_or(0);
+            let msg = Summary {
+                name: &name,
+                count: get("count"),
+                p50_ns: get("p50"),
+                p99_ns: get("p99"),
+                p999_ns: get("p999"),
+                max_ns: get("max"),
+            };
+            out.message(c, end_ns, &msg)?;
+        }
+        let ev = out.w.add_channel(self.event, "/events", "json", &none)?;
+        for e in events(report, ts_ns as f64 * 1e-9, end_s) {
+            let log_ns = deltaloop_number::seconds_to_ns(e.t_s);
+            out.message(ev, log_ns, &e)?;
+        }
+        out.w.finish()?;
+        Ok(self.out.w.into_inner())
+    }
 }
 
 /// The trace and the run's summaries as an MCAP file. `report` is the run's JSON report (or the
@@ -271,96 +497,19 @@ pub fn write(
     report: &Value,
     ts_ns: u64,
 ) -> Result<Vec<u8>, McapWriteError> {
-    let opts = ::mcap::WriteOptions::new()
-        .compression(None)
-        .profile(PROFILE)
-        .library(concat!("deltaloop ", env!("CARGO_PKG_VERSION")));
-    let mut out = Out {
-        w: opts.create(Cursor::new(Vec::with_capacity(trace.rows.len() * 600)))?,
-        seq: BTreeMap::new(),
-    };
-    let none = BTreeMap::new();
-    let joint = out
-        .w
-        .add_schema(JOINT_SCHEMA, "jsonschema", &joint_schema())?;
-    let summary = out
-        .w
-        .add_schema(SUMMARY_SCHEMA, "jsonschema", &summary_schema())?;
-    let event = out
-        .w
-        .add_schema(EVENT_SCHEMA, "jsonschema", &event_schema())?;
-    let mut joints = [0u16; 3];
-    for (j, c) in joints.iter_mut().enumerate() {
-        *c = out
-            .w
-            .add_channel(joint, &format!("/joint{}", j + 1), "json", &none)?;
-    }
+    let w = Cursor::new(Vec::with_capacity(trace.rows.len() * 600));
+    let mut tw = TraceWriter::new(w, *scale, options(true))?;
     for r in &trace.rows {
-        let t_s = r.sample_ns as f64 * 1e-9;
-        for (j, &c) in joints.iter().enumerate() {
-            let msg = JointSample {
-                period: r.period,
-                t_s,
-                reference_rad: r.q_ref[j],
-                position_rad: r.q_meas[j],
-                error_counts: (r.q_ref[j] - r.q_meas[j]) * scale.counts_per_rad,
-                command_v: r.u_v[j],
-                dac_code: scale.dac.code(r.u_v[j]),
-            };
-            out.message(c, r.sample_ns, &msg)?;
-        }
+        tw.row(r)?;
     }
-    let periods = report["cycles"].as_u64().unwrap_or(trace.rows.len() as u64);
-    let end_ns = periods.saturating_mul(ts_ns);
-    let end_s = end_ns as f64 * 1e-9;
-    let mut summaries: Vec<(String, String, &Value)> = Vec::new();
-    for (key, prefix, suffix) in [
-        ("nodes", "/board/", "/step_time"),
-        ("links", "/link/", "/hop"),
-    ] {
-        if let Some(m) = report[key].as_object() {
-            for (name, p) in m {
-                summaries.push((
-                    format!("{prefix}{}{suffix}", topic_name(name)),
-                    name.clone(),
-                    p,
-                ));
-            }
-        }
-    }
-    if !report["e2e_latency_ns"].is_null() {
-        summaries.push((
-            "/e2e_latency".to_string(),
-            "end-to-end".to_string(),
-            &report["e2e_latency_ns"],
-        ));
-    }
-    for (topic, name, p) in summaries {
-        let c = out.w.add_channel(summary, &topic, "json", &none)?;
-        let get = |k: &str| p[k].as_u64().unwrap_or(0);
-        let msg = Summary {
-            name: &name,
-            count: get("count"),
-            p50_ns: get("p50"),
-            p99_ns: get("p99"),
-            p999_ns: get("p999"),
-            max_ns: get("max"),
-        };
-        out.message(c, end_ns, &msg)?;
-    }
-    let ev = out.w.add_channel(event, "/events", "json", &none)?;
-    for e in events(report, ts_ns as f64 * 1e-9, end_s) {
-        let log_ns = deltaloop_number::seconds_to_ns(e.t_s);
-        out.message(ev, log_ns, &e)?;
-    }
-    out.w.finish()?;
-    Ok(out.w.into_inner().into_inner())
+    Ok(tw
+        .finish(report, ts_ns, trace.rows.len() as u64)?
+        .into_inner())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::account::trace::TraceRow;
 
     /// Every message reads back with the crate's own reader, on its channel, with its schema.
     #[test]

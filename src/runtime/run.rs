@@ -128,9 +128,40 @@ pub fn run_loop(
 pub fn run_loop_recording(
     spec: &LoopSpec,
     nodes: Nodes,
-    mut on_progress: impl FnMut(u64),
+    on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
     taps: Option<[crate::runtime::stage::tap::Tap; 4]>,
+) -> Result<RunReport, RunError> {
+    let taps = Taps {
+        events: taps,
+        rows: None,
+    };
+    run_loop_tapped(spec, nodes, on_progress, interrupt, taps)
+}
+
+/// What a run's stages push into preallocated rings for a thread off the real-time ones to drain.
+#[derive(Default)]
+pub struct Taps {
+    /// Each stage's decisions (plant, encoder, control, dac), as `--record` takes them.
+    pub events: Option<[crate::runtime::stage::tap::Tap; 4]>,
+    /// The control stage's trace rows, as a streamed trace takes them (`soak --trace`).
+    pub rows: Option<crate::runtime::stage::tap::Tap<Row>>,
+}
+
+/// A row of the control stage's trace.
+pub type Row = crate::runtime::account::trace::TraceRow;
+
+/// [`run_loop`] with the stages' [`Taps`]; they are dropped with the stages when the run ends, which tells
+/// the thread draining them that the run is over.
+///
+/// # Errors
+/// As [`run_loop`].
+pub fn run_loop_tapped(
+    spec: &LoopSpec,
+    nodes: Nodes,
+    mut on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+    taps: Taps,
 ) -> Result<RunReport, RunError> {
     use deltaloop_number::{Bound, OutOfRange};
     OutOfRange::test(
@@ -209,9 +240,10 @@ pub fn run_loop_recording(
             ld,
         )),
     };
-    if let Some(taps) = taps {
+    if let Some(taps) = taps.events {
         stages.tap(taps);
     }
+    stages.control.rows = taps.rows;
     // Real time releases, stamps and sleeps on the process's timebase; lockstep only times its steps, on
     // the timebase already chosen or on `Instant` (a lockstep run does not pay for the TSC's check).
     let clock = match (spec.scripted_clock, spec.mode) {

@@ -2,9 +2,11 @@
 """Reads a deltaloop MCAP trace with the independent Python `mcap` reader (pip install mcap) and checks
 its channels, their JSON Schemas and the message count.
 
-usage: check_mcap.py FILE ROWS   (ROWS: the trace's rows, i.e. control periods traced)
-Exit 0 and 'ok ...' when the file holds /joint1../joint3 with ROWS messages each, every channel has a JSON
-Schema that parses, every message is JSON holding its schema's required keys; exit 1 naming what is wrong;
+usage: check_mcap.py FILE ROWS [MESSAGES]   (ROWS: the trace's rows, i.e. control periods traced;
+MESSAGES: the messages the file should hold in all, as the writer counted them)
+Exit 0 and 'ok ...' when the file holds /joint1../joint3 with ROWS messages each (and MESSAGES in all, if
+given), every channel has a JSON Schema that parses, every message is JSON holding its schema's required
+keys; exit 1 naming what is wrong;
 exit 77 when the mcap package is missing (the caller skips, printing why)."""
 import json
 import sys
@@ -18,6 +20,7 @@ except ImportError as e:  # the caller skips on 77
 
 def main() -> int:
     path, rows = sys.argv[1], int(sys.argv[2])
+    want_total = int(sys.argv[3]) if len(sys.argv) > 3 else None
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -57,6 +60,9 @@ def main() -> int:
             if topics.get(f"/joint{j}") != rows:
                 print(f"/joint{j}: {topics.get(f'/joint{j}')} messages, {rows} expected")
                 return 1
+        if want_total is not None and total != want_total:
+            print(f"{total} messages read, {want_total} expected")
+            return 1
         if "/events" not in topics:
             print("no /events channel")
             return 1

@@ -1,11 +1,12 @@
 //! The control stage: the control board's [`BoardStage`] with what only it does after a fresh step: the
-//! live view's tracking figures and the per-period trace (`--trace`), which it owns.
+//! live view's tracking figures and the per-period trace (`--trace`), which it owns, or its rows streamed
+//! (`soak --trace`).
 
 use deltaloop_channels::{RxStats, TxStats};
 use deltaloop_nodes::boards::ControlBoard;
 
 use crate::runtime::account::metrics::LatencyHist;
-use crate::runtime::account::trace::Trace;
+use crate::runtime::account::trace::{Trace, TraceRow};
 use crate::runtime::faults::inject::StageFaults;
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::board::BoardStage;
@@ -22,12 +23,19 @@ pub struct ControlStage {
     /// The trace of each fresh step (none: `--trace` not asked for). Its rows are allocated and touched
     /// before the run ([`Trace::with_capacity`]).
     pub trace: Option<Box<Trace>>,
+    /// The rows of a streamed trace (`soak --trace`), pushed into a preallocated ring a writer thread
+    /// drains (none: not streamed).
+    pub rows: Option<Tap<TraceRow>>,
 }
 
 impl ControlStage {
     /// The stage of `board`, writing `trace` if given.
     pub fn new(board: BoardStage<ControlBoard>, trace: Option<Box<Trace>>) -> Self {
-        Self { board, trace }
+        Self {
+            board,
+            trace,
+            rows: None,
+        }
     }
 }
 
@@ -44,6 +52,17 @@ impl Stage for ControlStage {
             crate::runtime::account::live::control(k, &board.node);
             if let Some(trace) = self.trace.as_deref_mut() {
                 trace.record(k, sample_ns, &board.node, board.last_out().u_v);
+            }
+            if let Some(rows) = self.rows.as_mut() {
+                let (q_ref, q_meas) = board.node.last_angles();
+                let u_v = board.last_out().u_v;
+                rows.push(TraceRow {
+                    period: k,
+                    sample_ns,
+                    q_ref,
+                    q_meas,
+                    u_v,
+                });
             }
         }
         Ok(())

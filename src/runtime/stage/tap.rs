@@ -68,18 +68,19 @@ pub enum Ev {
     },
 }
 
-/// A stage's end of its ring.
-pub struct Tap {
-    tx: rtrb::Producer<Ev>,
+/// A stage's end of its ring (of [`Ev`]; or of another `Copy` value, as the control stage's rows for a
+/// streamed trace, `ring`).
+pub struct Tap<T = Ev> {
+    tx: rtrb::Producer<T>,
     lost: Arc<AtomicU64>,
     wait_for_room: bool,
 }
 
-impl Tap {
+impl<T: Copy> Tap<T> {
     /// Pushes an event: no allocation, no lock, no system call. A full ring loses it (counted), unless the
     /// tap waits for room (lockstep: virtual time, the recorder catches up).
     #[inline]
-    pub fn push(&mut self, ev: Ev) {
+    pub fn push(&mut self, ev: T) {
         if self.tx.push(ev).is_ok() {
             return;
         }
@@ -124,5 +125,28 @@ pub fn taps(wait_for_room: bool) -> ([Tap; SOURCES], Drain) {
             rx: [ra, rb, rc, rd],
             lost: lost.clone(),
         },
+    )
+}
+
+/// One tap of `capacity` values of `T` and its consumer, with the counter of values lost to a full ring
+/// (shared with the tap). The ring is allocated and every slot touched here, before the run (with
+/// `fill`). `wait_for_room`: as [`taps`].
+pub fn ring<T: Copy>(
+    capacity: usize,
+    fill: T,
+    wait_for_room: bool,
+) -> (Tap<T>, rtrb::Consumer<T>, Arc<AtomicU64>) {
+    let lost = Arc::new(AtomicU64::new(0));
+    let (mut tx, mut rx) = rtrb::RingBuffer::<T>::new(capacity);
+    while tx.push(fill).is_ok() {}
+    while rx.pop().is_ok() {}
+    (
+        Tap {
+            tx,
+            lost: lost.clone(),
+            wait_for_room,
+        },
+        rx,
+        lost,
     )
 }

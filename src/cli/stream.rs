@@ -1,0 +1,119 @@
+//! A trace streamed while the loop runs (`soak --trace FILE.mcap`, and `run --trace FILE.mcap` without
+//! `--record`): the control stage's rows and every stage's decisions go through their taps (preallocated
+//! rings) to this thread, which writes them into the file ([`crate::export::mcap_stream`]) while the loop
+//! runs on a thread of its own.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, Context, Result};
+
+use crate::cli::output::interrupt_flag;
+use crate::export::mcap_stream::{StreamWriter, Streamed, RING_ROWS};
+use crate::files::OutputSet;
+use crate::runtime::account::trace::TraceRow;
+use crate::runtime::run::{run_loop_tapped, LoopSpec, Taps};
+use crate::runtime::{Mode, Nodes, RunReport};
+
+/// Where a streamed trace goes, its bound, and (after the run) what it wrote.
+#[derive(Debug)]
+pub(crate) struct StreamedTrace {
+    /// The file.
+    pub path: PathBuf,
+    /// Its bound, bytes.
+    pub max_bytes: u64,
+    /// Whether the stages' decisions go in too (per-period board steps and latches; not beside
+    /// `--record`, which takes the stages' taps).
+    pub events: bool,
+    /// What it wrote (set when the run ended).
+    pub done: Option<Streamed>,
+}
+
+impl StreamedTrace {
+    /// A trace into `path` of at most `max_bytes`, with the stages' decisions if `events`.
+    pub fn new(path: PathBuf, max_bytes: u64, events: bool) -> StreamedTrace {
+        StreamedTrace {
+            path,
+            max_bytes,
+            events,
+            done: None,
+        }
+    }
+}
+
+/// Runs the loop of `spec` with its trace streamed into `st`'s file (staged in `outputs`, written with
+/// the rest or not at all): the control stage pushes each row, and each stage its decisions, into
+/// preallocated rings (their taps: in real time a full ring loses the value, counted; in lockstep the
+/// stage waits for room), and this thread (normal priority, not pinned) drains them into the file while
+/// the loop runs on its own thread.
+///
+/// # Errors
+/// The run's error, or the trace's.
+pub(crate) fn stream_run(
+    st: &mut StreamedTrace,
+    outputs: &mut OutputSet,
+    spec: &LoopSpec,
+    nodes: Nodes,
+    scale: crate::export::mcap::Scale,
+    progress: impl FnMut(u64) + Send,
+) -> Result<RunReport> {
+    let lockstep = spec.mode == Mode::Lockstep;
+    let (tap, rx, lost) =
+        crate::runtime::stage::tap::ring(RING_ROWS, TraceRow::default(), lockstep);
+    let (event_taps, drain) = if st.events {
+        let (t, d) = crate::runtime::stage::tap::taps(lockstep);
+        (Some(t), Some(d))
+    } else {
+        (None, None)
+    };
+    let name = st.path.display().to_string();
+    let max_bytes = st.max_bytes;
+    let mut done = None;
+    outputs
+        .add_streamed(&st.path, |w| -> Result<()> {
+            let mut sw = StreamWriter::new(w, scale, max_bytes, spec.ts_ns, rx, lost, drain)?;
+            let report = std::thread::scope(|sc| {
+                let taps = Taps {
+                    events: event_taps,
+                    rows: Some(tap),
+                };
+                let h = std::thread::Builder::new()
+                    .name("deltaloop-run".into())
+                    .spawn_scoped(sc, move || {
+                        run_loop_tapped(spec, nodes, progress, interrupt_flag(), taps)
+                    })
+                    .context("spawning the run's thread");
+                sw.drain_until_done();
+                h.and_then(|h| h.join().map_err(|_| anyhow!("the run's thread panicked")))
+            })??;
+            let value = serde_json::to_value(&report)?;
+            let streamed = sw.finish(&value, &name)?;
+            done = Some((report, streamed));
+            Ok(())
+        })
+        .context("--trace")?;
+    let (report, streamed) = done.expect("set by the streamed run");
+    st.done = Some(streamed);
+    Ok(report)
+}
+
+/// A line on what a streamed trace wrote and what it could not.
+pub(crate) fn trace_line(t: &Streamed) -> String {
+    format!(
+        "trace {}: {} rows written ({} messages, {} of at most {} bytes); {} rows and {} events lost to a \
+         full ring{}; {} rows and {} events past the size bound, not written",
+        t.path,
+        t.rows_written,
+        t.messages,
+        t.bytes,
+        t.max_bytes,
+        t.rows_lost_ring_full,
+        t.events_lost_ring_full,
+        if t.ring_overflowed {
+            " (a ring overflowed)"
+        } else {
+            ""
+        },
+        t.rows_past_size_bound,
+        t.events_past_size_bound
+    )
+}
