@@ -120,3 +120,87 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
     );
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `bench min-ts --monitor` in a real terminal: the benchmark's view shows the configuration running,
+/// the run, the progress and the latest line; Ctrl-C gives the terminal back and exits 130.
+#[test]
+fn the_bench_monitor_draws_in_a_terminal_and_ctrl_c_gives_it_back() {
+    if Command::new("tmux").arg("-V").output().is_err() {
+        eprintln!("skipped: tmux is not installed (apt-get install tmux); .ci/run installs it");
+        return;
+    }
+    let _g = common::serial();
+    let pid = std::process::id();
+    let socket = format!("deltaloop-bench-monitor-{pid}");
+    let d = std::env::temp_dir().join(format!("deltaloop-bench-monitor-{pid}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let rc = d.join("rc");
+    // the small benchmark of the CLI tests (without --json), with rounds enough to outlast the test
+    let args: Vec<&str> = common::SMALL_MIN_TS
+        .iter()
+        .copied()
+        .filter(|a| *a != "--json")
+        .collect();
+    let cmd = format!(
+        "trap true INT; '{}' {} --rounds 100 --monitor; echo $? > '{}'; sleep 120",
+        env!("CARGO_BIN_EXE_deltaloop"),
+        args.join(" "),
+        rc.display()
+    );
+    tmux(
+        &socket,
+        &[
+            "new-session",
+            "-d",
+            "-s",
+            "mon",
+            "-x",
+            "130",
+            "-y",
+            "30",
+            &cmd,
+        ],
+    )
+    .expect("tmux starts a session");
+    let wanted = [
+        "deltaloop bench monitor",
+        "bench min-ts: ",
+        "configuration ",
+        " this run ",
+        "by cause (live estimate)",
+        "step time, last second",
+        "searches [",
+        "rounds   [",
+        " latest ",
+    ];
+    let screen = poll(Duration::from_secs(120), || {
+        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
+        wanted.iter().all(|w| s.contains(w)).then_some(s)
+    });
+    let Some(screen) = screen else {
+        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
+        let _ = tmux(&socket, &["kill-server"]);
+        panic!("the view never showed all of {wanted:?}; the screen:\n{last:?}");
+    };
+    assert!(screen.contains("Ctrl-C ends the benchmark"), "{screen}");
+    tmux(&socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");
+    let code = poll(Duration::from_secs(120), || {
+        std::fs::read_to_string(&rc)
+            .ok()
+            .filter(|s| s.ends_with('\n'))
+    });
+    let after = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]).unwrap_or_default();
+    let _ = tmux(&socket, &["kill-server"]);
+    assert_eq!(
+        code.as_deref(),
+        Some("130\n"),
+        "the exit status; the screen:\n{after}"
+    );
+    assert!(after.contains("interrupted (Ctrl-C)"), "{after}");
+    assert!(
+        !after.contains("deltaloop bench monitor"),
+        "the alternate screen left: {after}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}

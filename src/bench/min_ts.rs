@@ -575,7 +575,10 @@ pub fn run_min_ts_logged(
     let mut results = Vec::new();
     for (i, target) in opts.targets.iter().enumerate() {
         // One full-length or probe run of this target at `ts` for `cycles` periods.
-        let run_at = |ts, cycles| measure(target, ts, cycles, &opts.setup);
+        let run_at = |ts, cycles| {
+            crate::runtime::account::live::bench_run(i, None, ts, cycles); // --monitor's status
+            measure(target, ts, cycles, &opts.setup)
+        };
         let out = search(
             &opts.search,
             |ts, cycles| run_at(ts, cycles).map(|m| (m.miss_ratio, m)),
@@ -838,6 +841,7 @@ pub fn run_min_ts_logged(
                 pos + 1,
                 ts as f64 * 1e-3
             ));
+            crate::runtime::account::live::bench_run(i, Some(round), ts, cycles); // --monitor's status
             if let Some(h) = hlog.as_deref_mut() {
                 h.begin(&labels[i], round);
             }

@@ -126,6 +126,11 @@ pub struct MinTsArgs {
     /// per second (docs/looking-at-a-run.md).
     #[arg(long, value_name = "FILE")]
     pub hlog: Option<PathBuf>,
+    /// A live view in the terminal while the benchmark runs (the configuration and round running, its Ts,
+    /// the run's misses by cause, the progress through the searches and rounds); where standard output
+    /// is not a terminal, the progress line as without it.
+    #[arg(long)]
+    pub monitor: bool,
     /// Print every figure of every configuration, the ratios and the noise floor above the summary.
     #[arg(long)]
     pub verbose: bool,
@@ -299,13 +304,47 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 )?),
                 None => None,
             };
-            let bar = spinner();
+            let monitor = if a.monitor && std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+                Some(crate::cli::monitor::BenchMonitor::start(
+                    crate::cli::monitor::BenchPlan {
+                        title: format!(
+                            "bench min-ts: {} configurations, {} rounds",
+                            opts.targets.len(),
+                            opts.rounds
+                        ),
+                        labels: opts.targets.iter().map(ToString::to_string).collect(),
+                        depths: opts
+                            .targets
+                            .iter()
+                            .map(|t| match t.policy() {
+                                crate::runtime::Policy::Chained => 0,
+                                crate::runtime::Policy::Pipelined => 3,
+                            })
+                            .collect(),
+                        rounds: opts.rounds,
+                    },
+                )?)
+            } else {
+                None
+            };
+            let bar = match monitor {
+                Some(_) => indicatif::ProgressBar::hidden(),
+                None => spinner(),
+            };
             let mut hlog = a.hlog.as_ref().map(|_| crate::export::hlog::Rounds::new());
             let report = crate::bench::min_ts::run_min_ts_logged(
                 &opts,
-                |line| bar.set_message(line.to_string()),
+                |line| {
+                    bar.set_message(line.to_string());
+                    if let Some(m) = &monitor {
+                        m.line(line);
+                    }
+                },
                 hlog.as_mut(),
-            )?;
+            );
+            // the terminal back before anything is printed
+            drop(monitor);
+            let report = report?;
             bar.finish_and_clear();
             if let (Some(p), Some(h)) = (&a.hlog, &hlog) {
                 let what = format!(

@@ -1,4 +1,4 @@
-//! `run --monitor` (and `soak --monitor`): a live view of the running loop in the terminal, redrawn at
+//! `run --monitor` (and `soak --monitor`, and `bench min-ts --monitor`: [`BenchMonitor`]): a live view of the running loop in the terminal, redrawn at
 //! each progress report (every 200 ms) from the CLI's thread, never from the loop. It reads the lock-free
 //! snapshot the stages store once a period ([`crate::runtime::account::live`]): per joint the tracking
 //! error and the following error's peak against its limit, per node the p50, p99 and max step time of the
@@ -240,6 +240,34 @@ fn read_counts() -> Counts {
     c
 }
 
+/// The step-time counts of the last second, to difference (the view's "last second").
+#[derive(Default)]
+struct StepWindow {
+    counts: VecDeque<(Instant, Counts)>,
+}
+
+impl StepWindow {
+    /// Each node's p50, p99 and max step time over the last second, now.
+    fn update(&mut self, now: Instant) -> [Option<[u64; 3]>; 4] {
+        let counts = read_counts();
+        while self.counts.len() > 1 && now - self.counts[1].0 >= Duration::from_secs(1) {
+            self.counts.pop_front();
+        }
+        let mut steps_ns = [None; 4];
+        if let Some((_, old)) = self.counts.front() {
+            for n in 0..4 {
+                let mut d = [0u64; BUCKETS];
+                for i in 0..BUCKETS {
+                    d[i] = counts[n][i].wrapping_sub(old[n][i]);
+                }
+                steps_ns[n] = quantiles(&d);
+            }
+        }
+        self.counts.push_back((now, counts));
+        steps_ns
+    }
+}
+
 /// The view of one run: its terminal, and what it keeps between redraws.
 pub struct Monitor {
     terminal: Terminal<CrosstermBackend<Stdout>>,
@@ -247,7 +275,7 @@ pub struct Monitor {
     requested: u64,
     depth: u64,
     counts_per_rad: f64,
-    counts: VecDeque<(Instant, Counts)>,
+    steps: StepWindow,
     history: VecDeque<u64>,
     causes: Causes,
     gaps0: [u64; 3],
@@ -283,29 +311,14 @@ impl Monitor {
             requested,
             depth,
             counts_per_rad,
-            counts: VecDeque::new(),
+            steps: StepWindow::default(),
             history: VecDeque::with_capacity(HISTORY),
         })
     }
 
     /// The snapshot after `periods` periods, now.
     fn snapshot(&mut self, periods: u64) -> Snapshot {
-        let now = Instant::now();
-        let counts = read_counts();
-        while self.counts.len() > 1 && now - self.counts[1].0 >= Duration::from_secs(1) {
-            self.counts.pop_front();
-        }
-        let mut steps_ns = [None; 4];
-        if let Some((_, old)) = self.counts.front() {
-            for n in 0..4 {
-                let mut d = [0u64; BUCKETS];
-                for i in 0..BUCKETS {
-                    d[i] = counts[n][i].wrapping_sub(old[n][i]);
-                }
-                steps_ns[n] = quantiles(&d);
-            }
-        }
-        self.counts.push_back((now, counts));
+        let steps_ns = self.steps.update(Instant::now());
         let f = |a: &std::sync::atomic::AtomicU64| f64::from_bits(a.load(Relaxed));
         let error_counts: [f64; 3] =
             std::array::from_fn(|j| (f(&LIVE.q_ref[j]) - f(&LIVE.q_meas[j])) * self.counts_per_rad);
@@ -358,6 +371,303 @@ impl Drop for Monitor {
             ratatui::crossterm::terminal::LeaveAlternateScreen,
             ratatui::crossterm::cursor::Show
         );
+    }
+}
+
+/// What the benchmark's view (`bench min-ts --monitor`) shows at one redraw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchSnapshot {
+    /// The benchmark: `bench min-ts`, its configurations and rounds.
+    pub title: String,
+    /// The configuration running (`split chained rtrb`).
+    pub configuration: String,
+    /// Its place in the list, from 0.
+    pub index: usize,
+    /// Configurations in the list.
+    pub configurations: usize,
+    /// The round running (none: the searches).
+    pub round: Option<usize>,
+    /// Rounds after the searches.
+    pub rounds: usize,
+    /// Runs of this configuration's searches so far (probes).
+    pub probes: u64,
+    /// Runs of the rounds so far, of `rounds * configurations`.
+    pub round_runs: u64,
+    /// The run's sampling period, ns.
+    pub ts_ns: u64,
+    /// The run's periods.
+    pub cycles: u64,
+    /// Periods done of the run (its control board's).
+    pub periods: u64,
+    /// The run's samples so far without a D/A value by their deadline (late or never).
+    pub misses: u64,
+    /// `misses` over the samples checked.
+    pub miss_ratio: f64,
+    /// The run's misses by cause, live estimate ([`Causes`]): host, os, own, unexplained.
+    pub misses_by_cause: [u64; 4],
+    /// Gaps the run's workers classified so far: host, os, own.
+    pub gaps: [u64; 3],
+    /// Step time of each node over the last second: p50, p99, max, ns (none: no step in it).
+    pub steps_ns: [Option<[u64; 3]>; 4],
+    /// The benchmark's latest progress line (the last probe's verdict, the phase).
+    pub last: String,
+    /// Wall time since the benchmark started, s.
+    pub elapsed_s: f64,
+}
+
+/// Draws `s` on `frame`: the pure rendering of the benchmark's view.
+pub fn draw_bench(frame: &mut Frame, s: &BenchSnapshot) {
+    let [head, run, boards, progress, last] = Layout::vertical([
+        Constraint::Length(3),
+        Constraint::Length(5),
+        Constraint::Length(7),
+        Constraint::Length(4),
+        Constraint::Min(3),
+    ])
+    .areas(frame.area());
+    frame.render_widget(
+        Paragraph::new(format!(
+            "{}  {:.0} s  Ctrl-C ends the benchmark",
+            s.title, s.elapsed_s
+        ))
+        .block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" deltaloop bench monitor "),
+        ),
+        head,
+    );
+    let phase = match s.round {
+        None => format!("search, probe {}", s.probes),
+        Some(r) => format!("round {} of {}", r + 1, s.rounds),
+    };
+    let pct = if s.cycles > 0 {
+        100.0 * s.periods.min(s.cycles) as f64 / s.cycles as f64
+    } else {
+        0.0
+    };
+    let [h, o, w, u] = s.misses_by_cause;
+    let [gh, go, gw] = s.gaps;
+    frame.render_widget(
+        Paragraph::new(vec![
+            Line::from(format!(
+                "configuration {} of {}: {}  ({phase})  Ts {:.3} us, period {} of {} ({pct:.0} %)",
+                s.index + 1,
+                s.configurations,
+                s.configuration,
+                s.ts_ns as f64 * 1e-3,
+                s.periods.min(s.cycles),
+                s.cycles
+            )),
+            Line::from(format!(
+                "misses {} (miss ratio {:.2e}); by cause (live estimate): host {h}, os {o}, own {w}, unexplained {u}",
+                s.misses, s.miss_ratio
+            )),
+            Line::from(format!("gaps so far: host {gh}, os {go}, own {gw}")),
+        ])
+        .block(Block::default().borders(Borders::ALL).title(" this run ")),
+        run,
+    );
+    let mut lines = vec![Line::from(format!(
+        "{:<8} {:>10} {:>10} {:>10}",
+        "node", "p50 ns", "p99 ns", "max ns"
+    ))];
+    for (n, p) in NODES.iter().zip(&s.steps_ns) {
+        lines.push(Line::from(match p {
+            Some([p50, p99, max]) => format!("{n:<8} {p50:>10} {p99:>10} {max:>10}"),
+            None => format!("{n:<8} {:>10} {:>10} {:>10}", "-", "-", "-"),
+        }));
+    }
+    frame.render_widget(
+        Paragraph::new(lines).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" step time, last second "),
+        ),
+        boards,
+    );
+    let searched = match s.round {
+        None => s.index,
+        Some(_) => s.configurations,
+    };
+    let total_rounds = (s.rounds * s.configurations) as u64;
+    let round_done = s.round_runs.saturating_sub(u64::from(s.round.is_some()));
+    frame.render_widget(
+        Paragraph::new(vec![
+            Line::from(format!(
+                "searches {} {searched} of {} configurations done",
+                bar(searched as f64 / s.configurations.max(1) as f64, 20),
+                s.configurations
+            )),
+            Line::from(format!(
+                "rounds   {} {round_done} of {total_rounds} runs done",
+                bar(round_done as f64 / total_rounds.max(1) as f64, 20)
+            )),
+        ])
+        .block(Block::default().borders(Borders::ALL).title(" progress ")),
+        progress,
+    );
+    frame.render_widget(
+        Paragraph::new(s.last.clone())
+            .block(Block::default().borders(Borders::ALL).title(" latest ")),
+        last,
+    );
+}
+
+/// The benchmark's view: a thread of its own (not the benchmark's, never the loop's) redraws it five
+/// times a second from [`live::BENCH`] and the loop's snapshot; the benchmark's progress lines come
+/// through [`BenchMonitor::line`]. Ctrl-C gives the terminal back and ends the process (exit 130), as
+/// the benchmark ends without the view (it writes its outputs only at its end).
+pub struct BenchMonitor {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    line: std::sync::Arc<std::sync::Mutex<String>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// What the benchmark's view knows of the benchmark before it starts.
+#[derive(Debug, Clone)]
+pub struct BenchPlan {
+    /// The title (the command, its configurations and rounds).
+    pub title: String,
+    /// The configurations, in the benchmark's order.
+    pub labels: Vec<String>,
+    /// Each one's D/A board depth, periods (0 chained, 3 pipelined).
+    pub depths: Vec<u64>,
+    /// Rounds after the searches.
+    pub rounds: usize,
+}
+
+impl BenchMonitor {
+    /// Starts the view of the benchmark `plan`: the alternate screen entered, the loop's snapshot
+    /// enabled, the redrawing thread started.
+    ///
+    /// # Errors
+    /// The terminal cannot be set up.
+    pub fn start(plan: BenchPlan) -> std::io::Result<BenchMonitor> {
+        use std::sync::atomic::AtomicBool;
+        let mut out = std::io::stdout();
+        ratatui::crossterm::execute!(
+            out,
+            ratatui::crossterm::terminal::EnterAlternateScreen,
+            ratatui::crossterm::cursor::Hide
+        )?;
+        let mut terminal = Terminal::new(CrosstermBackend::new(out))?;
+        let interrupt = crate::cli::output::interrupt_flag();
+        live::enable();
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let line = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let (stop2, line2) = (stop.clone(), line.clone());
+        let thread = std::thread::Builder::new()
+            .name("deltaloop-monitor".into())
+            .spawn(move || {
+                let began = Instant::now();
+                let mut view = BenchView::default();
+                while !stop2.load(Relaxed) {
+                    if interrupt.load(Relaxed) {
+                        leave(&mut terminal);
+                        eprintln!("bench min-ts: interrupted (Ctrl-C)");
+                        std::process::exit(130);
+                    }
+                    let last = line2.lock().map(|l| l.clone()).unwrap_or_default();
+                    let s = view.snapshot(&plan, last, began.elapsed().as_secs_f64());
+                    let _ = terminal.draw(|f| draw_bench(f, &s));
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+                leave(&mut terminal);
+            })?;
+        Ok(BenchMonitor {
+            stop,
+            line,
+            thread: Some(thread),
+        })
+    }
+
+    /// The benchmark's latest progress line.
+    pub fn line(&self, l: &str) {
+        if let Ok(mut g) = self.line.lock() {
+            l.clone_into(&mut g);
+        }
+    }
+}
+
+/// Gives the terminal back: the snapshot disabled, the main screen and the cursor restored.
+fn leave(terminal: &mut Terminal<CrosstermBackend<Stdout>>) {
+    live::disable();
+    let _ = ratatui::crossterm::execute!(
+        terminal.backend_mut(),
+        ratatui::crossterm::terminal::LeaveAlternateScreen,
+        ratatui::crossterm::cursor::Show
+    );
+}
+
+impl Drop for BenchMonitor {
+    fn drop(&mut self) {
+        self.stop.store(true, Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// What the benchmark's view keeps between redraws: the run it watches and that run's figures.
+#[derive(Default)]
+struct BenchView {
+    run: u64,
+    steps: StepWindow,
+    causes: Causes,
+    gaps0: [u64; 3],
+}
+
+impl BenchView {
+    fn snapshot(&mut self, plan: &BenchPlan, last: String, elapsed_s: f64) -> BenchSnapshot {
+        let b = &live::BENCH;
+        let run = b.runs.load(Relaxed);
+        if run != self.run {
+            // a new run: its own step times, misses and gaps
+            self.run = run;
+            self.steps = StepWindow::default();
+            self.causes = Causes::default();
+            self.gaps0 = live_gaps();
+        }
+        let index = b.target.load(Relaxed) as usize;
+        let round = b.round.load(Relaxed);
+        let depth = plan.depths.get(index).copied().unwrap_or(0);
+        let periods = if LIVE.on_time.load(Relaxed) + LIVE.late.load(Relaxed) > 0
+            || LIVE.control_period.load(Relaxed) > 0
+        {
+            LIVE.control_period.load(Relaxed) + 1
+        } else {
+            0
+        };
+        let checked = periods.saturating_sub(1 + depth);
+        let misses = checked.saturating_sub(LIVE.on_time.load(Relaxed));
+        let now_gaps = live_gaps();
+        let gaps: [u64; 3] = std::array::from_fn(|c| now_gaps[c].saturating_sub(self.gaps0[c]));
+        self.causes.update(misses, gaps);
+        BenchSnapshot {
+            title: plan.title.clone(),
+            configuration: plan.labels.get(index).cloned().unwrap_or_default(),
+            index,
+            configurations: plan.labels.len(),
+            round: (round > 0).then(|| round as usize - 1),
+            rounds: plan.rounds,
+            probes: b.probes.load(Relaxed),
+            round_runs: b.round_runs.load(Relaxed),
+            ts_ns: b.ts_ns.load(Relaxed),
+            cycles: b.cycles.load(Relaxed),
+            periods,
+            misses,
+            miss_ratio: if checked > 0 {
+                misses as f64 / checked as f64
+            } else {
+                0.0
+            },
+            misses_by_cause: self.causes.by_cause,
+            gaps,
+            steps_ns: self.steps.update(Instant::now()),
+            last,
+            elapsed_s,
+        }
     }
 }
 
@@ -458,6 +768,83 @@ mod tests {
             c.by_cause.iter().sum::<u64>(),
             16,
             "gaps without misses charge nothing"
+        );
+    }
+
+    fn bench_snapshot() -> BenchSnapshot {
+        BenchSnapshot {
+            title: "bench min-ts: 4 configurations, 3 rounds".into(),
+            configuration: "split chained rtrb".into(),
+            index: 1,
+            configurations: 4,
+            round: None,
+            rounds: 3,
+            probes: 7,
+            round_runs: 0,
+            ts_ns: 12_500,
+            cycles: 20_000,
+            periods: 5_000,
+            misses: 9,
+            miss_ratio: 1.8e-3,
+            misses_by_cause: [2, 3, 4, 0],
+            gaps: [1, 2, 3],
+            steps_ns: [
+                Some([900, 2_047, 5_119]),
+                None,
+                Some([300, 400, 1_000]),
+                None,
+            ],
+            last: "[2/4] split chained rtrb: Ts 12.000 us x 20000 cycles -> miss 2.00e-2 fail"
+                .into(),
+            elapsed_s: 42.0,
+        }
+    }
+
+    fn bench_screen(s: &BenchSnapshot, w: u16, h: u16) -> String {
+        let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+        t.draw(|f| draw_bench(f, s)).unwrap();
+        let b = t.backend().buffer().clone();
+        (0..h)
+            .map(|y| (0..w).map(|x| b[(x, y)].symbol()).collect::<String>())
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// The benchmark's view shows which configuration runs, in which phase, at which Ts, the run's
+    /// misses by cause, the progress through the searches and the rounds, and the latest line.
+    #[test]
+    fn the_bench_view_shows_its_snapshot() {
+        let s = bench_snapshot();
+        let text = bench_screen(&s, 120, 24);
+        for want in [
+            "deltaloop bench monitor",
+            "bench min-ts: 4 configurations, 3 rounds  42 s",
+            "configuration 2 of 4: split chained rtrb  (search, probe 7)  Ts 12.500 us, period 5000 of 20000 (25 %)",
+            "misses 9 (miss ratio 1.80e-3); by cause (live estimate): host 2, os 3, own 4, unexplained 0",
+            "gaps so far: host 1, os 2, own 3",
+            "plant           900       2047       5119",
+            "encoder           -          -          -",
+            "searches [#####               ] 1 of 4 configurations done",
+            "rounds   [                    ] 0 of 12 runs done",
+            "-> miss 2.00e-2 fail",
+        ] {
+            assert!(text.contains(want), "{want}\n{text}");
+        }
+        let mut r = s.clone();
+        r.round = Some(1);
+        r.round_runs = 6;
+        let text = bench_screen(&r, 120, 24);
+        for want in [
+            "(round 2 of 3)",
+            "searches [####################] 4 of 4 configurations done",
+            "rounds   [########            ] 5 of 12 runs done",
+        ] {
+            assert!(text.contains(want), "{want}\n{text}");
+        }
+        assert_eq!(bench_screen(&r, 120, 24), bench_screen(&r, 120, 24));
+        assert!(
+            bench_screen(&r, 20, 5).contains("deltaloop"),
+            "a small terminal draws"
         );
     }
 

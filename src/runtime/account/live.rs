@@ -133,6 +133,65 @@ pub fn latched(c: &LatchCounters) {
     }
 }
 
+/// What `bench min-ts --monitor` shows of the benchmark besides the running loop's snapshot: which
+/// configuration runs, in which round, at which Ts. Set by the benchmark's thread before each run (never
+/// from the loop), read by the view's thread.
+#[derive(Debug)]
+pub struct BenchLive {
+    /// The configuration running, its index in the benchmark's list.
+    pub target: AtomicU64,
+    /// 0 while the searches run; `r + 1` in round `r`.
+    pub round: AtomicU64,
+    /// The run's sampling period, ns.
+    pub ts_ns: AtomicU64,
+    /// The run's periods.
+    pub cycles: AtomicU64,
+    /// Runs started so far (the view takes a new value for a new run).
+    pub runs: AtomicU64,
+    /// Runs started so far of this configuration in its searches (its probes).
+    pub probes: AtomicU64,
+    /// Runs of the rounds started so far.
+    pub round_runs: AtomicU64,
+}
+
+/// The benchmark's status.
+pub static BENCH: BenchLive = BenchLive {
+    target: AtomicU64::new(0),
+    round: AtomicU64::new(0),
+    ts_ns: AtomicU64::new(0),
+    cycles: AtomicU64::new(0),
+    runs: AtomicU64::new(0),
+    probes: AtomicU64::new(0),
+    round_runs: AtomicU64::new(0),
+};
+
+/// The benchmark starts a run of configuration `target` at `ts_ns` for `cycles` periods, in `round`
+/// (none: a probe of its searches). Called from the benchmark's thread between runs. While a view
+/// watches ([`enable`]), the loop's snapshot is zeroed for the new run.
+pub fn bench_run(target: usize, round: Option<usize>, ts_ns: u64, cycles: u64) {
+    let t = target as u64;
+    match round {
+        None => {
+            if BENCH.target.load(Relaxed) != t || BENCH.round.load(Relaxed) != 0 {
+                BENCH.probes.store(0, Relaxed);
+            }
+            BENCH.probes.fetch_add(1, Relaxed);
+            BENCH.round.store(0, Relaxed);
+        }
+        Some(r) => {
+            BENCH.round.store(r as u64 + 1, Relaxed);
+            BENCH.round_runs.fetch_add(1, Relaxed);
+        }
+    }
+    BENCH.target.store(t, Relaxed);
+    BENCH.ts_ns.store(ts_ns, Relaxed);
+    BENCH.cycles.store(cycles, Relaxed);
+    if LIVE.enabled.load(Relaxed) {
+        enable();
+    }
+    BENCH.runs.fetch_add(1, Relaxed);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
