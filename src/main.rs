@@ -131,6 +131,9 @@ fn fail(e: &anyhow::Error) -> std::process::ExitCode {
     if e.downcast_ref::<cli::run::Interrupted>().is_some() {
         return std::process::ExitCode::from(cli::run::Interrupted::EXIT_CODE);
     }
+    if e.downcast_ref::<cli::timeline::Broke>().is_some() {
+        return std::process::ExitCode::from(cli::timeline::Broke::EXIT_CODE);
+    }
     std::process::ExitCode::from(2)
 }
 

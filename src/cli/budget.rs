@@ -54,6 +54,9 @@ pub struct BudgetArgs {
     /// interval per second (docs/looking-at-a-run.md).
     #[arg(long, value_name = "FILE")]
     pub hlog: Option<std::path::PathBuf>,
+    /// `--timeline` of one run (docs/looking-at-a-run.md).
+    #[command(flatten)]
+    pub timeline: crate::cli::timeline::BudgetTimelineArgs,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -145,6 +148,18 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         }
         crate::cli::output::check_bench_hlog(p, Vec::new(), &ins)?;
     }
+    let timeline = {
+        let mut ins = Vec::new();
+        if let Some(c) = &a.compare {
+            ins.push(("--compare", c.clone()));
+        }
+        if let Some(crate::runtime::capture::counts_replay::PlantSource::Replay(f)) = &a.loops.plant
+        {
+            ins.push(("--plant replay:", f.clone()));
+        }
+        let outs: Vec<_> = a.hlog.iter().map(|p| ("--hlog", p.clone())).collect();
+        a.timeline.check(&targets, cycles, outs, &ins)?
+    };
     let mut hlog = a.hlog.as_ref().map(|_| crate::export::hlog::Rounds::new());
     let bar = crate::cli::flags::spinner();
     let clock = clock_read_ns(1_000_000);
@@ -188,6 +203,11 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         )?),
         None => None,
     };
+    if let Some(t) = &timeline {
+        bar.set_message("--timeline: one more run");
+        a.timeline
+            .run_and_stage(t, ts_ns, cycles, &loops.setup, &mut outputs)?;
+    }
     bar.finish_and_clear();
     if let (Some(p), Some(h)) = (&a.hlog, &hlog) {
         let what = format!(

@@ -33,6 +33,7 @@ pub mod replay;
 pub mod run;
 pub mod soak;
 pub mod study;
+pub mod timeline;
 
 /// Writes `text` to standard output and flushes it (nothing is left in the buffer for the exit to drop
 /// silently).

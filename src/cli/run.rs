@@ -13,7 +13,7 @@ use deltaloop_channels::LinkKind;
 use deltaloop_nodes::design::Scheme;
 use deltaloop_sim::delta::Configuration;
 
-use crate::runtime::{run_loop, Mode, Overrun, Policy, RunReport};
+use crate::runtime::{Mode, Overrun, Policy, RunReport};
 use crate::scenario::Scenario;
 
 /// The SCHED_FIFO priority the main job asks for (as `--harden` does by default).
@@ -117,6 +117,9 @@ pub struct RunArgs {
     /// jitter) as HdrHistogram's interval log, for HistogramLogAnalyzer or hdr-plot: an interval per second.
     #[arg(long, value_name = "FILE")]
     pub hlog: Option<PathBuf>,
+    /// `--timeline` and the flight recorder's `--break-*` (docs/looking-at-a-run.md).
+    #[command(flatten)]
+    pub timeline: crate::cli::timeline::TimelineArgs,
     /// Where the encoder counts come from: sim (the simulated robot, default) or replay:FILE, the counts of a
     /// recorded lockstep trace (a --trace CSV) at each release: controller-only.
     #[arg(long, value_name = "sim|replay:FILE")]
@@ -427,6 +430,9 @@ pub fn execute_scenario(
     let trace = args.trace.is_some() || args.out.is_some();
     s.check_sizes(trace, &|key| flag_or_key(args, key))?;
     let mut built = s.build(trace, args.harden)?;
+    let stamps = args
+        .timeline
+        .check(&built.spec, &args.output_paths(), params.as_deref())?;
     if let Some(src) = &args.plant {
         if let Some(r) = src.load(built.nodes.plant.params())? {
             r.check_covers(built.spec.cycles)?;
@@ -494,6 +500,7 @@ pub fn execute_scenario(
         watch(k);
     };
     let started = std::time::SystemTime::now();
+    let mut recorded = None;
     let (report, figures) = match (&args.record, header) {
         (Some(path), Some(header)) => {
             let (report, figures) = crate::cli::replay::record_run(
@@ -506,10 +513,18 @@ pub fn execute_scenario(
             )?;
             (report, Some(figures))
         }
-        _ => (
-            run_loop(&built.spec, built.nodes, progress, interrupt_flag())?,
-            None,
-        ),
+        _ => {
+            let (report, stamped) = crate::runtime::run::run_loop_stamped(
+                &built.spec,
+                built.nodes,
+                progress,
+                interrupt_flag(),
+                None,
+                stamps.as_ref(),
+            )?;
+            recorded = stamped;
+            (report, None)
+        }
     };
     // the terminal back before anything is printed
     drop(monitor);
@@ -532,7 +547,33 @@ pub fn execute_scenario(
     if let Some(path) = &args.hlog {
         crate::cli::output::stage_hlog(path, &mut outputs, &report, started, "run", seconds)?;
     }
+    let staged = match (&stamps, &recorded) {
+        (Some(spec), Some(rec)) => {
+            let title = crate::cli::output::plot_title(
+                &s.name,
+                &report.placement,
+                report.mode,
+                report.policy,
+                report.ts_s,
+            );
+            let paths = args.output_paths();
+            let staged = crate::cli::timeline::stage(
+                &args.timeline,
+                spec,
+                rec,
+                &title,
+                &mut outputs,
+                &paths,
+                params.as_deref(),
+            )?;
+            Some(staged)
+        }
+        _ => None,
+    };
     outputs.commit()?;
+    if let Some(staged) = staged {
+        staged.announce();
+    }
     Ok((report, built.laws))
 }
 
@@ -632,6 +673,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(interrupted) = Interrupted::of("the run", &report, failed.clone()) {
         return Err(interrupted.into());
     }
+    if let Some(broke) = crate::cli::timeline::take_stopped() {
+        return Err(broke.into());
+    }
     if let Some(failed) = failed {
         bail!("{failed}");
     }
@@ -653,7 +697,7 @@ mod tests {
         s.timing.mode = Mode::Lockstep;
         s.timing.cycles = 200;
         let built = s.build(false, None).unwrap();
-        let ok = run_loop(
+        let ok = crate::runtime::run_loop(
             &built.spec,
             built.nodes,
             |_| {},

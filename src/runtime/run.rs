@@ -31,6 +31,7 @@ use crate::runtime::stage::board::BoardStage;
 use crate::runtime::stage::control::ControlStage;
 use crate::runtime::stage::plant::PlantStage;
 use crate::runtime::stage::ring::{padded, Nodes, Stages};
+use crate::runtime::stage::stamps::{Recorded, StampSet, StampSpec, WorkerStamps};
 use crate::runtime::stage::worker::{self, Shared, WorkerOutcome};
 use crate::runtime::time::clock::{self, Clock, Timebase};
 use crate::runtime::time::timing::Timing;
@@ -128,10 +129,26 @@ pub fn run_loop(
 pub fn run_loop_recording(
     spec: &LoopSpec,
     nodes: Nodes,
-    mut on_progress: impl FnMut(u64),
+    on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
     taps: Option<[crate::runtime::stage::tap::Tap; 4]>,
 ) -> Result<RunReport, RunError> {
+    run_loop_stamped(spec, nodes, on_progress, interrupt, taps, None).map(|r| r.0)
+}
+
+/// [`run_loop_recording`], keeping the stamps `stamps` asks for (`--timeline`, `--break-*`; real time
+/// only: a lockstep run keeps none and gives none back), and giving back their windows after the run.
+///
+/// # Errors
+/// As [`run_loop`].
+pub(crate) fn run_loop_stamped(
+    spec: &LoopSpec,
+    nodes: Nodes,
+    mut on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+    taps: Option<[crate::runtime::stage::tap::Tap; 4]>,
+    stamps: Option<&StampSpec>,
+) -> Result<(RunReport, Option<Recorded>), RunError> {
     use deltaloop_number::{Bound, OutOfRange};
     OutOfRange::test(
         "sampling period ",
@@ -242,10 +259,27 @@ pub fn run_loop_recording(
         abort: Default::default(),
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
-    let worker_stages = stages.lend(&spec.placement)?;
     // How far past the plant's progress a stop lands: more than any worker can be ahead of the plant (in
     // lockstep, the links bound it; in real time, the release clock does) and at least 1 ms of loop time.
     let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
+    // the stamps, in real time only: the stages' lent to them, each worker's to it
+    let mut stamp_set = stamps.filter(|_| spec.mode == Mode::Realtime).map(|s| {
+        StampSet::new(
+            s,
+            spec.placement.workers.len(),
+            timing.depth(NodeId::Dac),
+            spec.ts_ns,
+            stop_margin,
+        )
+    });
+    if let Some(set) = stamp_set.as_mut() {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+    }
+    let worker_stamps: Vec<Option<&mut WorkerStamps>> = match stamp_set.as_mut() {
+        Some(set) => set.workers.iter_mut().map(Some).collect(),
+        None => spec.placement.workers.iter().map(|_| None).collect(),
+    };
+    let worker_stages = stages.lend(&spec.placement)?;
     let mut interrupted = false;
 
     let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
@@ -256,8 +290,9 @@ pub fn run_loop_recording(
         let handles: Vec<_> = worker_stages
             .into_iter()
             .zip(cores.iter().copied())
+            .zip(worker_stamps)
             .enumerate()
-            .map(|(i, (stages, core))| {
+            .map(|(i, ((stages, core), stamps))| {
                 let shared = &shared;
                 let rt = spec.harden;
                 let keep_work = spec.keep_period_work && spec.mode == Mode::Realtime;
@@ -267,7 +302,7 @@ pub fn run_loop_recording(
                         let ended = ended_tx.clone();
                         move || {
                             let _ended = ended;
-                            worker::run(stages, core, timing, shared, rt, keep_work)
+                            worker::run(stages, core, timing, shared, rt, keep_work, stamps)
                         }
                     })
                     .expect("spawning a worker thread")
@@ -299,6 +334,13 @@ pub fn run_loop_recording(
         workers.push(o.map_err(|_| RunError::WorkerPanicked(i))?);
     }
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
+    let recorded = match (stamp_set, stamps) {
+        (Some(mut set), Some(s)) => {
+            stages.swap_stamps(&mut set.plant, &mut set.boards);
+            Some(recorded(set, s, &stages, &workers, &timing))
+        }
+        _ => None,
+    };
     let final_codes = stages.stop();
     let stopped_ns = clock.now_ns();
     let reached: Vec<u64> = workers.iter().map(|w| w.periods.ran).collect();
@@ -316,7 +358,7 @@ pub fn run_loop_recording(
             })
         })
         .collect();
-    Ok(collect(
+    let report = collect(
         Ended { panics, stopped_ns },
         spec,
         &timing,
@@ -326,7 +368,74 @@ pub fn run_loop_recording(
         memlock,
         interrupted,
         counters,
-    ))
+    );
+    Ok((report, recorded))
+}
+
+/// The windows of the run's stamps (`set`, taken back from the stages), with the misses in them charged to
+/// their causes as the report charges them.
+fn recorded(
+    set: StampSet,
+    spec: &StampSpec,
+    stages: &Stages,
+    workers: &[WorkerOutcome],
+    timing: &Timing,
+) -> Recorded {
+    let (timeline, breaks) = set.into_windows(spec);
+    let spans: Vec<(u64, u64)> = timeline
+        .iter()
+        .chain(breaks.iter().map(|b| &b.1))
+        .filter_map(|w| w.span())
+        .collect();
+    let depth = timing.depth(NodeId::Dac);
+    let periods = stages.plant.last_period.map_or(0, |p| p + 1);
+    let checkable = periods.saturating_sub(1 + depth);
+    let hi = spans
+        .iter()
+        .map(|s| s.1 + 1)
+        .max()
+        .unwrap_or(0)
+        .min(checkable);
+    let mut logs: Vec<(usize, &GapLog)> = workers
+        .iter()
+        .filter_map(|w| {
+            let first = w
+                .nodes
+                .iter()
+                .map(|n| n.index())
+                .min()
+                .unwrap_or(usize::MAX);
+            w.gaps.as_ref().map(|g| (first, g))
+        })
+        .collect();
+    logs.sort_by_key(|l| l.0);
+    let refs: Vec<&GapLog> = logs.iter().map(|l| l.1).collect();
+    let (_, list) = attribute_listing(
+        (0..hi).filter(|&s| !stages.plant.sample_on_time(s)),
+        depth,
+        &refs,
+        usize::MAX,
+    );
+    let misses = list
+        .into_iter()
+        .filter(|m| spans.iter().any(|s| m.sample >= s.0 && m.sample <= s.1))
+        .map(|m| (m.sample, m.cause.name()))
+        .collect();
+    Recorded {
+        t0_ns: timing.t0_ns,
+        ts_ns: timing.ts_ns,
+        depth: NodeId::ALL.map(|n| timing.depth(n)),
+        workers: workers.iter().map(|w| (w.nodes.clone(), w.core)).collect(),
+        timeline,
+        breaks,
+        misses,
+        links: [
+            "plant->encoder",
+            "encoder->control",
+            "control->dac",
+            "dac->plant",
+        ],
+    }
 }
 
 /// How the run ended: the panics its workers caught, and when the D/A zero was latched after it.

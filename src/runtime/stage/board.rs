@@ -50,6 +50,8 @@ pub struct BoardStage<N: Node> {
     pub faults: Option<Box<StageFaults>>,
     /// Its tap of `run --record` (none: nothing recorded).
     pub rec: Option<Tap>,
+    /// Its stamps of `--timeline` and `--break-*` (none: nothing stamped).
+    pub stamps: Option<Box<crate::runtime::stage::stamps::BoardStamps>>,
 }
 
 /// A frame a board's receive gave it: its sample instant, its payload, and the instant it was taken off its
@@ -123,6 +125,7 @@ where
             abort: Abort::default(),
             faults: None,
             rec: None,
+            stamps: None,
         }
     }
 
@@ -287,6 +290,16 @@ where
         crate::runtime::account::live::step(self.id, end - start);
         self.last_compute_ns = end - start;
         self.counters.steps += 1;
+        if let Some(s) = self.stamps.as_deref_mut() {
+            s.step(
+                k,
+                start,
+                end,
+                input_ns,
+                taken_ns,
+                fresh.then_some(sample_ns),
+            );
+        }
         let mut step = Ev::Step {
             k,
             ke,

@@ -8,6 +8,7 @@
 //! - [`plant`]: the simulated robot with its links;
 //! - [`ring`]: the four stages of a run as data, in data-flow order, and their lending to workers;
 //! - [`tap`]: each stage's ring of the decisions real time made, for the recorder;
+//! - [`stamps`]: each stage's and worker's instants of the last periods, for timelines and breaks (a leaf);
 //! - [`worker`]: one pinned thread stepping its stages period after period.
 
 pub mod board;
@@ -16,6 +17,7 @@ pub mod control;
 pub mod plant;
 pub mod ring;
 pub mod shared;
+pub mod stamps;
 pub mod tap;
 pub mod worker;
 

@@ -77,6 +77,8 @@ pub struct PlantStage {
     pub replay: Option<std::sync::Arc<[[u32; 3]]>>,
     /// Its tap of `run --record` (none: nothing recorded).
     pub rec: Option<Tap>,
+    /// Its stamps of `--timeline` and `--break-*` (none: nothing stamped; real time only).
+    pub stamps: Option<Box<crate::runtime::stage::stamps::PlantStamps>>,
 }
 
 /// Latches `latch` into the interval integrated ahead, behind the drive's watchdog (the composition is
@@ -149,6 +151,7 @@ impl PlantStage {
             drive_trips_seen: 0,
             replay: None,
             rec: None,
+            stamps: None,
         }
     }
 
@@ -222,6 +225,9 @@ impl PlantStage {
                 *w |= 1 << (s % 64);
             }
         }
+        if let Some(s) = self.stamps.as_deref_mut() {
+            s.latched(sample_ns, applied_ns, self.last_period.unwrap_or(0));
+        }
         // `applied_ns` comes from the D/A worker's clock (the frame's send stamp), `sample_ns` from the
         // release schedule: a latch before its own sample means the clocks disagree; counted, recorded as 0
         match applied_ns.checked_sub(sample_ns) {
@@ -267,6 +273,9 @@ impl PlantStage {
                 Screened::Take => {}
             }
             self.rx.record(&f, now);
+            if let Some(s) = self.stamps.as_deref_mut() {
+                s.received(f.sample_ns, f.sent_ns, now);
+            }
             let latch = Latch {
                 at_ns: f.sent_ns.saturating_sub(t.t0_ns),
                 codes: f.payload.codes,
@@ -476,12 +485,16 @@ impl PlantStage {
     /// an overrun if the send came after the next release.
     pub fn period_realtime(&mut self, k: u64, t: &Timing, start_ns: u64) {
         let twice = self.faults_due(k, t, start_ns);
-        if let Some(prev) = self.previous(k) {
+        let prev = self.previous(k);
+        if let Some(prev) = prev {
             self.close_realtime(k, prev, t, start_ns);
             self.latches.intervals += 1;
         }
         self.last_period = Some(k);
         let end = self.sample_and_send(k, t, start_ns, twice);
+        if let Some(s) = self.stamps.as_deref_mut() {
+            s.period(k, prev, start_ns, end, &self.on_time_samples);
+        }
         if self.replay.is_none() {
             // The next interval starts now; values already here are latched into it at once.
             self.ahead = Some(begin_ahead(

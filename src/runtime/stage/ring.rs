@@ -94,6 +94,19 @@ impl Stages {
         }
     }
 
+    /// Swaps the stamps of `--timeline` and `--break-*` with the stages' own: before the run it lends the
+    /// plant's and the boards' (encoder, control, dac) to their stages, after it takes them back.
+    pub fn swap_stamps(
+        &mut self,
+        plant: &mut Option<Box<crate::runtime::stage::stamps::PlantStamps>>,
+        boards: &mut [Option<Box<crate::runtime::stage::stamps::BoardStamps>>; 3],
+    ) {
+        std::mem::swap(&mut self.plant.stamps, plant);
+        std::mem::swap(&mut self.encoder.stamps, &mut boards[0]);
+        std::mem::swap(&mut self.control.board.stamps, &mut boards[1]);
+        std::mem::swap(&mut self.dac.stamps, &mut boards[2]);
+    }
+
     /// Lends each worker of `placement` its stages, in data-flow order (plant, encoder, control, dac)
     /// whatever the order they are written in: a worker steps its nodes so, which is what lets one worker
     /// run a board and its upstream in lockstep without waiting on itself.

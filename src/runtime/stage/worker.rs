@@ -14,6 +14,7 @@ use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::ring::Lent;
 use crate::runtime::stage::shared::StageStop;
+use crate::runtime::stage::stamps::{Period, WorkerStamps};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::{Mode, Overrun};
 
@@ -124,7 +125,7 @@ pub struct PeriodLog {
 }
 
 /// Runs `stages` (in data-flow order) from period 0 until `shared.last_cycle`; keeps each period's busy
-/// time if `keep_work`.
+/// time if `keep_work`, and each period's stamps in `stamps` if given (`--timeline`, `--break-*`).
 pub fn run(
     mut stages: Vec<Lent<'_>>,
     core: usize,
@@ -132,6 +133,7 @@ pub fn run(
     shared: &Shared,
     rt_priority: Option<i32>,
     keep_work: bool,
+    mut stamps: Option<&mut WorkerStamps>,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
     let rt = rt_priority.map(crate::runtime::host::harden::set_fifo_current);
@@ -285,6 +287,22 @@ pub fn run(
                     full_link: stages.iter().map(|s| s.full_sends()).sum::<u64>() > full_before,
                 },
             );
+        }
+        if let Some(st) = stamps.as_deref_mut() {
+            // the period's stamps, after its gap log's; a stop the flight recorder's last break asks for
+            let kd = stages.last().map_or(k, |s| s.data_period(k));
+            let gap = gaps.as_ref().map_or(0, |g| g.tag(kd) as u8);
+            let (release_ns, begin_ns, end_ns) = (t.release_ns(k), begin, end);
+            let p = Period {
+                release_ns,
+                begin_ns,
+                end_ns,
+                gap,
+                data_period: kd,
+            };
+            if let Some(stop) = st.period(k, p) {
+                shared.last_cycle.fetch_min(stop, Ordering::Relaxed);
+            }
         }
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);

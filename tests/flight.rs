@@ -1,0 +1,151 @@
+//! The flight recorder (`--break-latency-ns`, `--break-on-miss`): a stall of the plant injected at period
+//! P makes sample P's D/A value latch some 60 ms late and miss its deadline. A latency threshold of 25 ms
+//! (no gap of this machine comes near it; the stall passes it by far) breaks at P: the run stops and exits
+//! 3 after writing `break-P.json` (a timeline holding P and the periods before it) and `break-P.txt`
+//! (the cause named), both named on standard error. A miss break comes at P or before it (a busy machine
+//! may miss a deadline earlier; never later, since P misses). Bad input is refused before the run.
+
+mod common;
+
+use std::process::Command;
+
+use serde_json::Value;
+
+const P: u64 = 1500;
+
+fn run(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args([
+            "run",
+            "--mode",
+            "realtime",
+            "--placement",
+            "sequential",
+            "--ts",
+            "200e-6",
+            "--cycles",
+            "6000",
+            "--inject",
+            &format!("stall:plant@{P}:60ms"),
+            "--out",
+        ])
+        .arg(dir)
+        .args(extra)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("running deltaloop")
+}
+
+#[test]
+fn a_latency_break_at_the_stalled_period_stops_the_run_with_its_timeline_and_cause() {
+    let _serial = common::serial();
+    let dir = common::fresh_out_dir("flight-latency");
+    let out = run(
+        &dir,
+        &["--break-latency-ns", "25000000", "--break-periods", "100"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    let json = dir.join(format!("break-{P}.json"));
+    let txt = dir.join(format!("break-{P}.txt"));
+    assert!(err.contains(&format!("break-{P}.json")), "{err}");
+    assert!(err.contains(&format!("break-{P}.txt")), "{err}");
+    // every output written: the report too
+    assert!(dir.join("report.json").is_file());
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert!(
+        report["cycles"].as_u64().unwrap() < 6000,
+        "the run stopped at its break"
+    );
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let periods: Vec<u64> = v["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["cat"] == "period")
+        .map(|e| e["args"]["period"].as_u64().unwrap())
+        .collect();
+    assert!(periods.contains(&P), "the window holds P");
+    assert!(periods.contains(&(P - 50)), "and the periods before it");
+    assert!(
+        periods.iter().all(|&k| k + 100 > P && k <= P + 8),
+        "{periods:?}"
+    );
+    // the stall is a gap on the plant's worker at P
+    assert!(v["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e["cat"] == "gap" && e["args"]["period"].as_u64() == Some(P)));
+    let text = std::fs::read_to_string(&txt).unwrap();
+    assert!(text.starts_with(&format!("break at sample {P}")), "{text}");
+    assert!(text.contains("how: sample-to-latch latency"), "{text}");
+    let attributed = text
+        .lines()
+        .find_map(|l| l.strip_prefix("cause attributed after the run: "))
+        .expect("the cause line");
+    assert!(
+        ["own", "own_full_link", "os", "host", "unexplained"].contains(&attributed),
+        "{text}"
+    );
+    assert!(text.contains("plant->encoder"), "the links' state: {text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_miss_break_comes_at_the_stalled_period_or_before() {
+    let _serial = common::serial();
+    let dir = common::fresh_out_dir("flight-miss");
+    let out = run(&dir, &["--break-on-miss"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("break-") && n.ends_with(".txt"))
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+    let s: u64 = names[0]["break-".len()..names[0].len() - 4]
+        .parse()
+        .unwrap();
+    assert!(s <= P, "broke at {s}, after the stall's {P}");
+    let text = std::fs::read_to_string(dir.join(&names[0])).unwrap();
+    assert!(
+        text.contains("how: its D/A value was not latched by its deadline"),
+        "{text}"
+    );
+    assert!(text.contains("cause seen in the loop: "), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_break_input_is_refused_before_the_run() {
+    let cases: [(&[&str], &str); 6] = [
+        (&["--break-latency-ns", "0"], "--break-latency-ns 0"),
+        (&["--break-on-miss", "own,disk"], "unknown cause `disk`"),
+        (
+            &["--break-on-miss", "--break-count", "17"],
+            "--break-count 17",
+        ),
+        (
+            &["--break-on-miss", "--break-periods", "10001"],
+            "[1, 10000]",
+        ),
+        (
+            &["--break-count", "2"],
+            "--break-count needs --break-latency-ns or --break-on-miss",
+        ),
+        (
+            &["--mode", "lockstep", "--break-on-miss"],
+            "needs --mode realtime",
+        ),
+    ];
+    for (args, want) in cases {
+        let mut all = vec!["run", "--cycles", "100"];
+        all.extend_from_slice(args);
+        let (ok, _, err) = common::deltaloop(&all);
+        assert!(!ok, "{args:?} ran");
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}
