@@ -1,9 +1,11 @@
 //! The flight recorder (`--break-latency-ns`, `--break-on-miss`): a stall of the plant injected at period
-//! P makes sample P's D/A value latch some 60 ms late and miss its deadline. A latency threshold of 25 ms
-//! (no gap of this machine comes near it; the stall passes it by far) breaks at P: the run stops and exits
-//! 3 after writing `break-P.json` (a timeline holding P and the periods before it) and `break-P.txt`
-//! (the cause named), both named on standard error. A miss break comes at P or before it (a busy machine
-//! may miss a deadline earlier; never later, since P misses). Bad input is refused before the run.
+//! P makes sample P's D/A value latch some 400 ms late and miss its deadline. A latency threshold of
+//! 150 ms at Ts = 1 ms (no gap of this machine comes near it, even busy; the stall passes it by far; and a
+//! D/A value is lost, never latched, only when the plant falls 64 periods behind) breaks at P: the run
+//! stops and exits 3 after writing `break-P.json` (a timeline holding P and the periods before it) and
+//! `break-P.txt` (the cause named), both named on standard error. A miss break comes at P or before it (a
+//! busy machine may miss a deadline earlier; never later, since P misses). Bad input is refused before
+//! the run.
 
 mod common;
 
@@ -11,7 +13,7 @@ use std::process::Command;
 
 use serde_json::Value;
 
-const P: u64 = 1500;
+const P: u64 = 500;
 
 fn run(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_deltaloop"))
@@ -22,11 +24,11 @@ fn run(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
             "--placement",
             "sequential",
             "--ts",
-            "200e-6",
+            "1e-3",
             "--cycles",
-            "6000",
+            "2000",
             "--inject",
-            &format!("stall:plant@{P}:60ms"),
+            &format!("stall:plant@{P}:400ms"),
             "--out",
         ])
         .arg(dir)
@@ -42,7 +44,7 @@ fn a_latency_break_at_the_stalled_period_stops_the_run_with_its_timeline_and_cau
     let dir = common::fresh_out_dir("flight-latency");
     let out = run(
         &dir,
-        &["--break-latency-ns", "25000000", "--break-periods", "100"],
+        &["--break-latency-ns", "150000000", "--break-periods", "100"],
     );
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{err}");
@@ -55,7 +57,7 @@ fn a_latency_break_at_the_stalled_period_stops_the_run_with_its_timeline_and_cau
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert!(
-        report["cycles"].as_u64().unwrap() < 6000,
+        report["cycles"].as_u64().unwrap() < 2000,
         "the run stopped at its break"
     );
     let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -80,7 +82,10 @@ fn a_latency_break_at_the_stalled_period_stops_the_run_with_its_timeline_and_cau
         .any(|e| e["cat"] == "gap" && e["args"]["period"].as_u64() == Some(P)));
     let text = std::fs::read_to_string(&txt).unwrap();
     assert!(text.starts_with(&format!("break at sample {P}")), "{text}");
-    assert!(text.contains("how: sample-to-latch latency"), "{text}");
+    assert!(
+        text.contains("how: sample-to-latch latency past the threshold"),
+        "{text}"
+    );
     let attributed = text
         .lines()
         .find_map(|l| l.strip_prefix("cause attributed after the run: "))
