@@ -262,7 +262,7 @@ pub fn take_stopped() -> Option<Broke> {
     STOPPED.lock().ok().and_then(|mut s| s.take())
 }
 
-/// What [`stage`] put into the outputs, to name once they are written.
+/// What `stage` put into the outputs, to name once they are written.
 #[derive(Debug, Default)]
 pub struct Staged {
     breaks: Vec<(u64, PathBuf, PathBuf)>,
