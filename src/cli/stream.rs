@@ -11,7 +11,7 @@ use crate::cli::output::interrupt_flag;
 use crate::export::mcap_stream::{StreamWriter, Streamed, RING_ROWS};
 use crate::files::OutputSet;
 use crate::runtime::account::trace::TraceRow;
-use crate::runtime::run::{run_loop_tapped, LoopSpec, Taps};
+use crate::runtime::run::{LoopSpec, Taps};
 use crate::runtime::{Mode, Nodes, RunReport};
 
 /// Where a streamed trace goes, its bound, and (after the run) what it wrote.
@@ -55,7 +55,8 @@ pub(crate) fn stream_run(
     nodes: Nodes,
     scale: crate::export::mcap::Scale,
     progress: impl FnMut(u64) + Send,
-) -> Result<RunReport> {
+    stamps: Option<&crate::runtime::stage::stamps::StampSpec>,
+) -> Result<(RunReport, Option<crate::runtime::stage::stamps::Recorded>)> {
     let lockstep = spec.mode == Mode::Lockstep;
     let (tap, rx, lost) =
         crate::runtime::stage::tap::ring(RING_ROWS, TraceRow::default(), lockstep);
@@ -79,21 +80,29 @@ pub(crate) fn stream_run(
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
                     .spawn_scoped(sc, move || {
-                        run_loop_tapped(spec, nodes, progress, interrupt_flag(), taps)
+                        crate::runtime::run::run_loop_stamped(
+                            spec,
+                            nodes,
+                            progress,
+                            interrupt_flag(),
+                            taps,
+                            stamps,
+                        )
                     })
                     .context("spawning the run's thread");
                 sw.drain_until_done();
                 h.and_then(|h| h.join().map_err(|_| anyhow!("the run's thread panicked")))
             })??;
+            let (report, recorded) = report;
             let value = serde_json::to_value(&report)?;
             let streamed = sw.finish(&value, &name)?;
-            done = Some((report, streamed));
+            done = Some((report, recorded, streamed));
             Ok(())
         })
         .context("--trace")?;
-    let (report, streamed) = done.expect("set by the streamed run");
+    let (report, recorded, streamed) = done.expect("set by the streamed run");
     st.done = Some(streamed);
-    Ok(report)
+    Ok((report, recorded))
 }
 
 /// A line on what a streamed trace wrote and what it could not.
