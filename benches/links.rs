@@ -1,6 +1,8 @@
 //! Link benchmarks: one-hop latency between two pinned threads for every link kind, beside the raw
 //! cache-line ping-pong (the floor) and bare `rtrb` (the cost of deltaloop's framing, statistics and
-//! kind dispatch); and single-thread push+pop cost per kind.
+//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::ALL` includes `memfd`, the
+//! process link's ring, here between two threads (the same cache traffic as between two processes; the
+//! cross-process figures come from `cargo run --release -p deltaloop-channels --example hops`).
 //!
 //! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`. Results: `docs/links.md`.
 //!

@@ -21,6 +21,10 @@
 //! * The same interface runs over `std::sync::mpsc::sync_channel`, `crossbeam::channel::bounded` and
 //!   `crossbeam::queue::ArrayQueue` ([`LinkKind`]) so benchmarks can compare link kinds with
 //!   everything else equal.
+//! * Between processes, a [`MemfdLink`] is an SPSC ring with rtrb's protocol in a `memfd_create`
+//!   mapping: the parent creates it and hands its fd to a child, each side opens its half as a plain
+//!   [`Tx`] or [`Rx`] ([`memfd_tx`], [`memfd_rx`]), for payloads that are [`Plain`] data
+//!   ([`ProcessLinkKind`]; `docs/links.md`, "Between processes").
 //!
 //! ```
 //! use deltaloop_channels::{link, LinkKind, LinkReport};
@@ -40,7 +44,11 @@
 mod frame;
 mod kind;
 mod link;
+mod memfd;
 pub mod pingpong;
+mod plain;
+mod process;
+mod ring;
 mod stats;
 
 /// The `rtrb` crate itself, re-exported so benchmarks can compare a link with the bare ring at the
@@ -48,9 +56,14 @@ mod stats;
 pub use rtrb;
 
 pub use frame::Frame;
-pub use kind::{LinkKind, ParseLinkKindError};
+pub use kind::{LinkKind, ParseLinkKindError, ParseProcessLinkKindError, ProcessLinkKind};
 pub use link::{link, try_link, LinkError, RecvError, Rx, SendError, Tx, MAX_CAPACITY};
+pub use memfd::{
+    HalfState, MemfdError, MemfdLink, Side, MEMFD_LAYOUT_VERSION, MEMFD_MAGIC, MEMFD_MAX_ALIGN,
+};
 pub use pingpong::{pingpong_one_way_ns, PingPong, PingPongError};
+pub use plain::Plain;
+pub use process::{memfd_rx, memfd_tx};
 pub use stats::{
     LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
     SEQ_WINDOW,

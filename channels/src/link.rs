@@ -10,6 +10,7 @@ use std::sync::{mpsc, Arc};
 use crossbeam::channel as cb;
 use crossbeam::queue::ArrayQueue;
 
+use crate::memfd::{self, MemfdError, MemfdRx, MemfdTx};
 use crate::stats::{RxStats, TxStats};
 use crate::{Frame, LinkKind};
 
@@ -36,6 +37,16 @@ pub enum LinkError {
         capacity: usize,
         /// [`MAX_CAPACITY`].
         max: usize,
+    },
+    /// A memfd link ([`LinkKind::Memfd`]) could not be made: a system call failed (too little memory, no
+    /// `memfd_create`) or the frame type cannot be mapped.
+    #[error("link {name:?}: {source}")]
+    Memfd {
+        /// Link name.
+        name: &'static str,
+        /// What went wrong.
+        #[source]
+        source: MemfdError,
     },
 }
 
@@ -88,6 +99,7 @@ enum TxInner<T> {
     Mpsc(mpsc::SyncSender<Frame<T>>, Arc<()>),
     Crossbeam(cb::Sender<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
+    Memfd(MemfdTx<T>),
 }
 
 enum RxInner<T> {
@@ -95,6 +107,7 @@ enum RxInner<T> {
     Mpsc(mpsc::Receiver<Frame<T>>, Arc<()>),
     Crossbeam(cb::Receiver<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
+    Memfd(MemfdRx<T>),
 }
 
 /// The sending half of a link. `Send`, not `Clone`: exactly one producer.
@@ -178,6 +191,11 @@ pub fn try_link<T: Copy + Send + 'static>(
             let q = Arc::new(ArrayQueue::new(capacity));
             (TxInner::ArrayQueue(q.clone()), RxInner::ArrayQueue(q))
         }
+        LinkKind::Memfd => {
+            let (p, c) = memfd::pair::<T>(capacity, name)
+                .map_err(|source| LinkError::Memfd { name, source })?;
+            (TxInner::Memfd(p), RxInner::Memfd(c))
+        }
     };
     let tx = Tx {
         inner: ti,
@@ -230,6 +248,16 @@ impl<T: Copy + Send + 'static> Tx<T> {
                 Ok(()) => Ok(()),
                 Err(f) => {
                     if Arc::strong_count(q) == 1 {
+                        Err(SendError::Disconnected(f))
+                    } else {
+                        Err(SendError::Full(f))
+                    }
+                }
+            },
+            TxInner::Memfd(p) => match p.push(frame) {
+                Ok(()) => Ok(()),
+                Err(f) => {
+                    if p.shared().peer_gone() {
                         Err(SendError::Disconnected(f))
                     } else {
                         Err(SendError::Full(f))
@@ -298,13 +326,26 @@ impl<T> Tx<T> {
         self.next_seq
     }
 
-    /// True once the receiving half has been dropped.
+    /// True once the receiving half has been dropped. For a memfd link: once the receiving half was
+    /// dropped (its holder's `Drop` marks it in the shared header) or declared lost by the link's
+    /// creator ([`crate::MemfdLink::mark_lost`]); a receiving process killed by a signal marks nothing,
+    /// so until its death is declared the link only looks full.
     #[inline]
     pub fn is_abandoned(&self) -> bool {
         match &self.inner {
             TxInner::Rtrb(p) => p.is_abandoned(),
             TxInner::Mpsc(_, t) | TxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             TxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
+            TxInner::Memfd(p) => p.shared().peer_gone(),
+        }
+    }
+
+    /// The sending half over a memfd ring opened elsewhere in the crate.
+    pub(crate) fn from_memfd(p: MemfdTx<T>, name: &'static str, capacity: usize) -> Self {
+        Tx {
+            inner: TxInner::Memfd(p),
+            next_seq: 0,
+            stats: TxStats::new(name, LinkKind::Memfd, capacity),
         }
     }
 }
@@ -353,6 +394,16 @@ impl<T: Copy + Send + 'static> Rx<T> {
                 }
                 None => Poll::Empty,
             },
+            RxInner::Memfd(c) => match c.pop() {
+                Some(f) => Poll::Frame(f),
+                // `peer_gone` is an Acquire load of the state the producer's drop (or the creator's
+                // `mark_lost`) stores, so any frame published before is visible to the second pop.
+                None if c.shared().peer_gone() => match c.pop() {
+                    Some(f) => Poll::Frame(f),
+                    None => Poll::Disconnected,
+                },
+                None => Poll::Empty,
+            },
         };
         if let Poll::Frame(_) = p {
             self.stats.received = self.stats.received.wrapping_add(1);
@@ -364,9 +415,13 @@ impl<T: Copy + Send + 'static> Rx<T> {
     /// [`Rx::record`] to add its hop latency and sequence checks.
     #[inline]
     pub fn try_recv(&mut self) -> Option<Frame<T>> {
-        if let RxInner::Rtrb(c) = &mut self.inner {
-            // rtrb: pop directly (a frame left behind by a dropped producer is still popped).
-            let f = c.pop().ok();
+        // rtrb and memfd: pop directly (a frame left behind by a dropped producer is still popped).
+        let direct = match &mut self.inner {
+            RxInner::Rtrb(c) => Some(c.pop().ok()),
+            RxInner::Memfd(c) => Some(c.pop()),
+            _ => None,
+        };
+        if let Some(f) = direct {
             if f.is_some() {
                 self.stats.received = self.stats.received.wrapping_add(1);
             }
@@ -469,13 +524,25 @@ impl<T> Rx<T> {
         self.stats.reset();
     }
 
-    /// True once the sending half has been dropped (frames it sent may still be waiting).
+    /// True once the sending half has been dropped (frames it sent may still be waiting). For a memfd
+    /// link: once the sending half was dropped or declared lost by the link's creator
+    /// ([`crate::MemfdLink::mark_lost`]); a sending process killed by a signal marks nothing, so until
+    /// its death is declared the link only looks empty.
     #[inline]
     pub fn is_abandoned(&self) -> bool {
         match &self.inner {
             RxInner::Rtrb(c) => c.is_abandoned(),
             RxInner::Mpsc(_, t) | RxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             RxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
+            RxInner::Memfd(c) => c.shared().peer_gone(),
+        }
+    }
+
+    /// The receiving half over a memfd ring opened elsewhere in the crate.
+    pub(crate) fn from_memfd(c: MemfdRx<T>, name: &'static str, capacity: usize) -> Self {
+        Rx {
+            inner: RxInner::Memfd(c),
+            stats: RxStats::new(name, LinkKind::Memfd, capacity),
         }
     }
 }
