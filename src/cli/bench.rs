@@ -81,7 +81,8 @@ pub struct MinTsArgs {
     /// The loops measured and how their threads run.
     #[command(flatten)]
     pub loops: LoopArgs,
-    /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue (default rtrb,mpsc,crossbeam).
+    /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue, memfd (rtrb's protocol in a memfd
+    /// mapping, as between processes) (default rtrb,mpsc,crossbeam).
     #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
     pub links: Vec<LinkKind>,
     /// Cores the noise floor spins on at the same time, comma-separated (default: all allowed cores, as a

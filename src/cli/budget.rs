@@ -23,7 +23,7 @@ pub struct BudgetArgs {
     /// The loops measured and how their threads run.
     #[command(flatten)]
     pub loops: LoopArgs,
-    /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue (default rtrb).
+    /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue, memfd (default rtrb).
     #[arg(long, value_name = "KIND")]
     pub link: Option<LinkKind>,
     /// Load sweep: NODE=NS,NS,... (e.g. control=0,1000,2000,4000,8000): the shortest Ts of every placement

@@ -50,7 +50,9 @@ pub struct RunArgs {
     /// Run length in seconds of loop time, instead of --cycles (default 2).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam, arrayqueue.
+    /// Link kind: rtrb (lock-free SPSC ring), mpsc (std::sync::mpsc), crossbeam, arrayqueue, memfd (an
+    /// SPSC ring with rtrb's protocol in a memfd_create mapping: the link between processes, here between
+    /// threads).
     #[arg(long, value_name = "KIND")]
     pub link: Option<LinkKind>,
     /// Capacity of each link, frames (default 64).

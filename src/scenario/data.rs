@@ -124,7 +124,7 @@ pub struct LoopSection {
     pub cycles: u64,
     /// Run length, s of loop time, used when `cycles` is 0.
     pub duration_s: f64,
-    /// `rtrb`, `mpsc`, `crossbeam` or `arrayqueue`.
+    /// `rtrb`, `mpsc`, `crossbeam`, `arrayqueue` or `memfd`.
     pub link: LinkKind,
     /// Capacity of each link, frames.
     pub link_capacity: usize,
