@@ -93,6 +93,25 @@ fn lockstep_equals_the_plain_loop_under_every_placement() {
     }
 }
 
+/// Every link kind carries the same frames: lockstep over each, the memfd ring between processes'
+/// included (here between threads), gives the plain loop's trace bit for bit.
+#[test]
+fn lockstep_is_the_plain_loop_over_every_link_kind() {
+    let _g = serial();
+    let policy = Policy::Pipelined;
+    let base = scenario(Mode::Lockstep, policy, "sequential", 50e-6, 1000);
+    let built = base.build(true, None).unwrap();
+    let plain = run_plain(built.nodes, policy, built.spec.ts_ns, 1000, true);
+    let expected = bits(&plain.trace);
+    for kind in deltaloop_channels::LinkKind::ALL {
+        let mut s = scenario(Mode::Lockstep, policy, "split", 50e-6, 1000);
+        s.timing.link = kind;
+        let r = run(&s, true);
+        assert_eq!(bits(&r.trace.as_ref().unwrap().rows), expected, "{kind}");
+        assert_eq!(r.full_links, 0, "{kind}");
+    }
+}
+
 #[test]
 fn lockstep_twice_gives_identical_bits() {
     let _g = serial();
