@@ -45,6 +45,7 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
         seed: 1,
         round_noise_ns: 10_000_000,
         miss_ratio_over_floor: 0.05,
+        sustain: None,
     };
     let r = run_min_ts(&opts, |_| {}).expect("bench runs");
     r.results[0].loop_bound_min_ts_s

@@ -205,3 +205,78 @@ fn the_own_work_bound_leaves_out_and_counts_the_periods_a_gap_overlapped() {
     let r = run(&s, Script::new(TICK));
     assert!(r.own_work.is_none());
 }
+
+/// io-control, chained, on two workers of the script's time: the control worker (timed by its input, not
+/// released) loses its core for 8 ms (80 periods) at its first reading in period 50, while it spins for
+/// sample 50; the plant's worker runs on. The encoder's link (64 frames) fills and refuses the samples
+/// after it, and the control worker then takes the 64 queued frames back to back.
+///
+/// Before issue 22 section 2 the control worker logged no gap here: a worker that is not released has no
+/// late start, and its late end read as a late input (downstream); the refused samples were then
+/// `own_full_link` and the late inputs past 16 periods `own`. Now the input it took had waited 8 ms on
+/// the link after it was sent: a gap of that length, and every miss behind it is the gap's.
+///
+/// Two threads read the script, so the interleaving of their readings is the OS's to decide: on a loaded
+/// machine a thread that the OS switches out while the other spins sees the script's time race ahead by
+/// milliseconds (the other's readings move it), every period then misses, and which of them is charged
+/// to what is not decided by the test. Run it on a quiet machine (`cargo test --test scripted_clock --
+/// --ignored`); the rules themselves are tested deterministically on gap logs in
+/// `src/runtime/account/causes.rs` (`a_full_link_behind_an_input_timed_workers_stall_is_the_stalls`).
+#[test]
+#[ignore = "two workers on one script are not deterministic: on a loaded machine the OS's switches race the script's time"]
+fn a_core_taken_from_a_worker_timed_by_its_input_is_its_gap() {
+    let cores = allowed_cores();
+    if cores.len() < 2 {
+        eprintln!("skipped: two cores are needed, this process may run on {cores:?}");
+        return;
+    }
+    let mut s = scenario(400, Overrun::CatchUp, 0);
+    s.timing.placement = format!("plant+encoder+dac@{}/control@{}", cores[0], cores[1])
+        .parse()
+        .unwrap();
+    let capacity = s.timing.link_capacity as u64;
+    let stall_ns = 8_000_000;
+    assert!(stall_ns / TS > capacity + 10, "the stall fills the link");
+    // the control board is node 2: its worker's first node
+    let r = run(&s, Script::new(TICK).stall_worker(2, 50, 0, stall_ns));
+    let control = r
+        .noise
+        .iter()
+        .find(|n| {
+            r.workers
+                .get(n.worker)
+                .is_some_and(|w| w.nodes == ["control"])
+        })
+        .expect("the control worker's noise row");
+    assert!(
+        control.gaps.os + control.gaps.host >= 1,
+        "the control worker logged its gap: {:?}\n{}",
+        control.gaps,
+        r.table()
+    );
+    assert!(
+        control.longest_gap_ns >= stall_ns - 2 * TS,
+        "as long as the stall: {}\n{}",
+        control.longest_gap_ns,
+        r.table()
+    );
+    assert!(r.full_links > 0, "the link filled\n{}", r.table());
+    assert!(
+        r.deadline_misses >= capacity,
+        "{}\n{}",
+        r.deadline_misses,
+        r.table()
+    );
+    let m = r.misses_by_cause;
+    assert_eq!((m.own, m.own_full_link), (0, 0), "{m:?}\n{}", r.table());
+    // No standing queue after it (issue 22 section 2): the control worker drained the 64 frames back
+    // to back, not one a period, so most frames of the run crossed the link at once (a queue kept
+    // after the gap would hold every later frame for the stall's length: a hop p50 of milliseconds).
+    let hop = r.links["encoder->control"];
+    assert!(hop.p50 < TS / 4, "{hop:?}\n{}", r.table());
+    assert!(
+        r.link_counters["encoder->control"].in_flight <= 1,
+        "{}",
+        r.table()
+    );
+}

@@ -686,6 +686,7 @@ mod tests {
             },
             max_abs_error_counts: [0.0; 3],
             plant_fault: None,
+            trip: None,
             own_work: None,
             cores: vec![0, 1],
             node_cores: node_cores.into_iter().collect(),

@@ -44,6 +44,26 @@ pub struct MinTsOptions {
     /// The threshold of `min_ts_over_floor_s`: the loop's miss ratio over the do-nothing loop's on the same
     /// cores.
     pub miss_ratio_over_floor: f64,
+    /// `--sustain N`: also search `sustained_min_ts_s`, whose confirmation runs N periods (none: not
+    /// asked; at most [`MAX_SUSTAIN_PERIODS`]).
+    pub sustain: Option<u64>,
+}
+
+/// The most periods `--sustain N` runs in one confirmation: 1e7 (200 s of loop time at 20 us, and each
+/// run keeps 4 bytes a period per worker for the gap-free figures: 40 MB a worker).
+pub const MAX_SUSTAIN_PERIODS: u64 = 10_000_000;
+
+/// The fewest periods `--sustain N` runs: 1000 (fewer hold nothing for long).
+pub const MIN_SUSTAIN_PERIODS: u64 = 1_000;
+
+/// A probe's criterion for `sustained_min_ts_s`: the miss ratio over the floor, or 1 (fails at any
+/// threshold below 1) when the run tripped to its safe state or the plant faulted.
+pub fn sustained_ratio(m: &Measured, floor_miss_ratio: f64) -> f64 {
+    if m.trip.is_some() || m.plant_fault.is_some() {
+        1.0
+    } else {
+        m.miss_ratio - floor_miss_ratio
+    }
 }
 
 /// One configuration in one round: a fixed-Ts run of `--cycles` periods (at most about a second of loop
@@ -128,6 +148,18 @@ pub struct MinTsResult {
     pub min_ts_over_floor_s: Option<f64>,
     /// The probes of that search (their `miss_ratio` is the excess over the floor).
     pub over_floor_probes: Vec<ProbePoint>,
+    /// With `--sustain N` (absent without it): the shortest Ts at which the loop, with the setup the
+    /// benchmark runs it with, ran N periods without a trip (the control board's safe stop, a plant fault)
+    /// and within `--miss-ratio-over-floor` over the floor, s (null: none up to `--max-ts`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sustained_min_ts_s: Option<Option<f64>>,
+    /// With `--sustain N`: the probes of that search (a tripped run's `miss_ratio` is 1), and why the
+    /// answer is null when it is (the last full-length run's trip or its ratio).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sustained_probes: Option<Vec<ProbePoint>>,
+    /// With `--sustain N`, when `sustained_min_ts_s` is null: why.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sustained_none_reason: Option<String>,
     /// Where the rounds ran, s: `min_ts_s`, else `loop_bound_min_ts_s`, else `min_ts_over_floor_s`, else
     /// the best probe's Ts (`rounds_ts_from` says which).
     pub rounds_ts_s: f64,
@@ -364,6 +396,8 @@ pub struct Settings {
     pub rounds: usize,
     /// The threshold of `min_ts_over_floor_s`.
     pub miss_ratio_over_floor: f64,
+    /// `--sustain N`: the periods of `sustained_min_ts_s`'s confirmation runs (null: not asked).
+    pub sustain: Option<u64>,
     /// Each round's noise recording per core, s.
     pub round_noise_s: f64,
     /// Where the counts came from: `sim` or the replay file (controller-only).
@@ -714,6 +748,67 @@ pub fn run_min_ts_logged(
             Some(f) if opts.miss_ratio_over_floor >= thr => Some(f.0),
             _ => None,
         });
+        // `--sustain N`: the over-floor criterion held for N periods with no trip, from the over-floor
+        // answer (a run that holds it that long holds it for the search's shorter runs too, mostly)
+        let sustained = match opts.sustain {
+            None => None,
+            Some(periods) => {
+                let sus = search(
+                    &SearchSpec {
+                        start_ns: of_ts
+                            .or(lb_ts)
+                            .unwrap_or(opts.search.start_ns)
+                            .clamp(opts.search.min_ns.max(1), opts.search.max_ns),
+                        miss_ratio: opts.miss_ratio_over_floor,
+                        cycles: periods,
+                        ..opts.search
+                    },
+                    |ts, cycles| {
+                        run_at(ts, cycles).map(|m| {
+                            let f = noise.on_cores(&m.cores).miss_ratio(ts, 0);
+                            (sustained_ratio(&m, f), m)
+                        })
+                    },
+                    |p, _, _| {
+                        progress(&format!(
+                            "[{}/{n}] {target} sustained: Ts {:.3} us x {} -> {:.2e} {}",
+                            i + 1,
+                            p.ts_ns as f64 * 1e-3,
+                            p.cycles,
+                            p.miss_ratio,
+                            if p.pass { "pass" } else { "fail" },
+                        ))
+                    },
+                )?;
+                let why =
+                    sus.found
+                        .is_none()
+                        .then(|| match sus.probes.iter().rev().find(|p| p.0.full) {
+                            Some((p, m)) => format!(
+                                "the last {}-period run, at {:.3} us, {}",
+                                p.cycles,
+                                p.ts_ns as f64 * 1e-3,
+                                match (&m.trip, &m.plant_fault) {
+                                    (Some(t), _) => format!("tripped: {t}"),
+                                    (None, Some(f)) => format!("ended with a plant fault: {f}"),
+                                    _ => format!(
+                                        "missed {:.2e} over the floor (threshold {:.0e})",
+                                        p.miss_ratio, opts.miss_ratio_over_floor
+                                    ),
+                                }
+                            ),
+                            None => format!(
+                                "no steering probe passed up to {:.1} us",
+                                opts.search.max_ns as f64 * 1e-3
+                            ),
+                        });
+                Some((
+                    sus.found.as_ref().map(|f| f.0 as f64 * 1e-9),
+                    sus.probes.iter().map(|p| p.0).collect::<Vec<_>>(),
+                    why,
+                ))
+            }
+        };
         let (rounds_ts, from) = match (raw_ns, lb_ts, of_ts) {
             (Some(t), _, _) => (t, "min_ts_s"),
             (None, Some(t), _) => (t, "loop_bound_min_ts_s"),
@@ -759,6 +854,9 @@ pub fn run_min_ts_logged(
             loop_bound_none_reason: lb_reason,
             min_ts_over_floor_s: of_ts.map(|t| t as f64 * 1e-9),
             over_floor_probes: of.probes.iter().map(|p| p.0).collect(),
+            sustained_min_ts_s: sustained.as_ref().map(|s| s.0),
+            sustained_probes: sustained.as_ref().map(|s| s.1.clone()),
+            sustained_none_reason: sustained.and_then(|s| s.2),
             rounds_ts_s: rounds_ts as f64 * 1e-9,
             rounds_ts_from: from,
             rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.search.coarse_max_ns),
@@ -890,6 +988,7 @@ pub fn run_min_ts_logged(
             load_ns: opts.setup.load_ns,
             rounds: opts.rounds,
             miss_ratio_over_floor: opts.miss_ratio_over_floor,
+            sustain: opts.sustain,
             round_noise_s: opts.round_noise_ns as f64 * 1e-9,
             plant: plant_name(opts.setup.replay.as_ref()),
         },
@@ -1148,13 +1247,18 @@ impl MinTsReport {
             "busiest p50 us"
         );
         for r in &self.results {
+            // with --sustain, the sustained answer beside the over-floor one
+            let floor_plus = match r.sustained_min_ts_s {
+                Some(sus) => format!("{}/{}", us(r.min_ts_over_floor_s), us(sus)),
+                None => us(r.min_ts_over_floor_s),
+            };
             let _ = writeln!(
                 s,
                 "{:<34} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
                 format!("{} {} {}", r.placement, r.policy, r.link),
                 us(r.min_ts_s),
                 us(r.loop_bound_min_ts_s),
-                us(r.min_ts_over_floor_s),
+                floor_plus,
                 r.rounds_ts_s * 1e6,
                 r.own_work_bound_ts_s.map_or("-".into(), |v| mi(
                     v,
@@ -1179,6 +1283,21 @@ impl MinTsReport {
             "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; --verbose for every figure)",
             self.settings.miss_ratio, self.settings.miss_ratio, self.settings.miss_ratio_over_floor
         );
+        if let Some(n) = self.settings.sustain {
+            let _ = writeln!(
+                s,
+                "(--sustain {n}: floor+ shows over-floor/sustained, the sustained answer held the same threshold for {n} periods in one run with no trip)"
+            );
+            for r in &self.results {
+                if let Some(why) = &r.sustained_none_reason {
+                    let _ = writeln!(
+                        s,
+                        "  {} {} {}: no sustained answer: {why}",
+                        r.placement, r.policy, r.link
+                    );
+                }
+            }
+        }
     }
 
     /// Every figure of every configuration, the noise floor and the ratios.

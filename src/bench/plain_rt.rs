@@ -47,6 +47,8 @@ pub struct PlainRtReport {
     pub plant_fault: Option<String>,
     /// What the `SCHED_FIFO` request did, if one was made.
     pub sched_fifo: Option<String>,
+    /// The control board's trip to its safe state, if it tripped (cause, joint, instant).
+    pub trip: Option<String>,
 }
 
 /// The sequential loop in real time on one pinned core, with no links: each period `k` is released at
@@ -150,6 +152,14 @@ fn plain_realtime_on_this_thread(
         max_abs_error_counts: nodes.control.max_abs_error_counts(),
         plant_fault: nodes.plant.fault().map(|f| f.to_string()),
         sched_fifo: None,
+        trip: nodes.control.trip().map(|t| {
+            format!(
+                "{} on joint {} at {:.3} s",
+                t.cause.name(),
+                t.joint + 1,
+                t.sample_ns as f64 * 1e-9
+            )
+        }),
     }
 }
 
@@ -259,6 +269,7 @@ impl Pace for RealTime {
                 end_ns: done,
                 work_ns: done - begin,
                 full_link: false,
+                input_sent_ns: None,
             },
         );
         if self.gaps.tag(k) == Tag::None {

@@ -207,6 +207,9 @@ pub struct Measured {
     pub max_abs_error_counts: [f64; 3],
     /// Plant fault at the end, if any.
     pub plant_fault: Option<String>,
+    /// The control board's trip to its safe state (following error, counter jump), if it tripped: the
+    /// loop stopped driving the robot (`bench min-ts --sustain` fails such a run).
+    pub trip: Option<String>,
     /// The own work bound: the p99 of the per-period work (the critical path's and the busiest worker's,
     /// the larger) over the periods no detected gap touched, ns, and the share of the periods left out
     /// (see [`own_work_bound`]).
@@ -421,6 +424,7 @@ pub fn measure_logged(
                     .unwrap_or_default(),
                 max_abs_error_counts: r.max_abs_error_counts,
                 plant_fault: r.plant_fault,
+                trip: r.trip,
             })
         }
     }
@@ -464,6 +468,10 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
         },
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
+        trip: r
+            .trip
+            .as_ref()
+            .map(|t| format!("{} on joint {} at {:.3} s", t.cause, t.joint, t.t_s)),
         own_work: own_work_bound(r),
         cores: r.workers.iter().filter_map(|w| w.core).collect(),
         node_cores: r

@@ -117,6 +117,11 @@ pub struct MinTsArgs {
     /// cores, in [0, 1) (default 1e-2).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio_over_floor: Option<f64>,
+    /// Also search `sustained_min_ts_s`: the shortest Ts at which the loop runs N periods in one go
+    /// without a trip and within --miss-ratio-over-floor over the floor, N in [1000, 1e7] (opt-in: each
+    /// confirmation runs N periods, 20 s at 20 us for N = 1e6).
+    #[arg(long, value_name = "N")]
+    pub sustain: Option<u64>,
     /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
     /// verdict improved / regressed / no change measurable).
     #[arg(long, value_name = "BASE.json")]
@@ -177,6 +182,18 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         Bound::AtLeastBelow(0.0.into(), 1.0.into()),
         "",
     )?;
+    if let Some(n) = a.sustain {
+        OutOfRange::test(
+            "--sustain ",
+            n,
+            "",
+            Bound::Within(
+                crate::bench::min_ts::MIN_SUSTAIN_PERIODS.into(),
+                crate::bench::min_ts::MAX_SUSTAIN_PERIODS.into(),
+            ),
+            " periods",
+        )?;
+    }
     let cycles = a.cycles.unwrap_or(if a.quick { 20_000 } else { 200_000 });
     crate::cli::flags::check_run_length("--cycles", cycles, "--max-ts", max_ns)?;
     let coarse = a.coarse_cycles.unwrap_or(if a.quick {
@@ -246,6 +263,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         // each round's own noise recording: at most half a second per core
         round_noise_ns: deltaloop_number::seconds_to_ns(noise_s).min(500_000_000),
         miss_ratio_over_floor: over_floor,
+        sustain: a.sustain,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {

@@ -10,7 +10,9 @@ use deltaloop_nodes::trajectory::QuinticCycle;
 use deltaloop_number::seconds_to_ns;
 use deltaloop_sim::delta::{Configuration, DeltaParams, DeltaPlant};
 
-use crate::runtime::time::wait::{measure_margin_for_ns, Wait, WaitMode};
+use crate::runtime::time::wait::{
+    fifo_fallback_warning, fifo_would_be_throttled, measure_margin_for_ns, Wait, WaitMode,
+};
 use crate::runtime::{LoopSpec, Mode, Nodes};
 
 use super::data::*;
@@ -210,6 +212,17 @@ impl Scenario {
         let dac = DacBoard::new(params.dac.bits, params.dac.range_v, t.watchdog_periods()?)?;
         let drive_watchdog_ns = t.drive_watchdog_ns()?;
         let l = self.load_ns;
+        let wait = if t.mode == Mode::Realtime {
+            t.wait(ts_ns, harden)?
+        } else {
+            Wait::Spin
+        };
+        if let Some(p) = harden.filter(|_| t.mode == Mode::Realtime) {
+            let (share, period_us) = crate::runtime::host::facts::rt_throttling();
+            if let Some(why) = fifo_would_be_throttled(&wait, ts_ns, share, period_us) {
+                warnings.push(fifo_fallback_warning(p, &why));
+            }
+        }
         let spec = LoopSpec {
             placement: t.placement.clone(),
             mode: t.mode,
@@ -223,11 +236,7 @@ impl Scenario {
             trace,
             harden,
             drive_watchdog_ns,
-            wait: if t.mode == Mode::Realtime {
-                t.wait(ts_ns, harden)?
-            } else {
-                Wait::Spin
-            },
+            wait,
             faults: f.inject.clone(),
             replay: None,
             scripted_clock: None,

@@ -134,6 +134,12 @@ pub struct PeriodTimes {
     pub work_ns: u64,
     /// Whether a link refused one of its sends because it was full (the sample is lost there).
     pub full_link: bool,
+    /// For a worker timed by its input (not released): the instant the frame its first stage took in this
+    /// period was sent (the upstream's send stamp), `None` when it took none (or is released). The worker
+    /// was due from then on, so `start_ns` (when it took the frame) far after it means its core was taken
+    /// while it waited: a gap, as a late start is for a released worker. Without it such a worker logged
+    /// no gap of its own, only a late end, read as a late input (downstream).
+    pub input_sent_ns: Option<u64>,
 }
 
 /// Gaps a worker saw, by cause, and their sizes.
@@ -177,6 +183,8 @@ pub struct GapLog {
     budget_ns: u64,
     threshold_ns: u64,
     in_gap: bool,
+    /// The period logged last (`None` before the first).
+    last_k: Option<u64>,
     skip_from: Option<u64>,
     /// (period, length ns) of each os or host gap, in order (preallocated; full: no more are kept).
     events: Vec<(u64, u64)>,
@@ -210,6 +218,7 @@ impl GapLog {
             budget_ns: ts_ns,
             threshold_ns: (ts_ns / 4).max(1_000),
             in_gap: false,
+            last_k: None,
             skip_from: None,
             events,
             events_len: 0,
@@ -259,6 +268,18 @@ impl GapLog {
     /// call.
     #[inline]
     pub fn observe(&mut self, k: u64, p: PeriodTimes) {
+        // A worker logs by the period of its data: a chained board that re-phased on a newer sample never
+        // logs the samples it skipped (lost upstream, e.g. refused by a full link while it was behind a
+        // gap). Left on time, those periods would end the chain of downstream periods that leads the
+        // misses there back to the gap; behind a gap they are downstream of it, as skipped periods are.
+        if let Some(last) = self.last_k.filter(|&l| self.in_gap && k > l + 1) {
+            for j in last + 1..k {
+                if self.tag(j) == Tag::None {
+                    self.set(j, Tag::Downstream);
+                }
+            }
+        }
+        self.last_k = Some(k);
         self.recent[self.recent_i] = p.work_ns;
         self.recent_i = (self.recent_i + 1) % RECENT;
         self.recent_len = (self.recent_len + 1).min(RECENT);
@@ -274,10 +295,13 @@ impl GapLog {
                 .saturating_sub(k.saturating_sub(from).saturating_mul(self.budget_ns)),
             None => p.release_ns,
         };
-        let wait_gap = if p.released {
-            p.start_ns.saturating_sub(due_ns.max(prev_end))
-        } else {
-            0
+        // How late it started: a released worker from its release, a worker timed by its input from the
+        // instant that input was sent (it spins on the link, so an input left waiting means it was not
+        // running); either behind its own backlog only from the end of its period before.
+        let wait_gap = match (p.released, p.input_sent_ns) {
+            (true, _) => p.start_ns.saturating_sub(due_ns.max(prev_end)),
+            (false, Some(sent_ns)) => p.start_ns.saturating_sub(sent_ns.max(prev_end)),
+            (false, None) => 0,
         };
         let late_end = p.end_ns > p.deadline_ns;
         let gap_start = wait_gap > self.threshold_ns;
@@ -476,7 +500,12 @@ fn attribute_each(
         };
         // Behind the window: the most recent gap any worker's downstream periods lead back to (the sweep
         // is linear over the run, as `missed` comes in increasing order).
-        let mut best: Option<(u64, Tag, usize)> = None;
+        // The most recent chain on any log, and the most recent that still explains the miss: an own
+        // one, or a gap whose recovery bound reaches the sample. A chain past its bound does not hide an
+        // older, longer gap on another worker that still covers it (a worker's small gap while another's
+        // core was taken for milliseconds: the misses are the long gap's).
+        let mut best: Option<u64> = None;
+        let mut within: Option<(u64, Tag)> = None;
         for (i, log) in logs.iter().enumerate() {
             let (pos, chain, run) = &mut cursors[i];
             while *pos < s {
@@ -497,21 +526,19 @@ fn attribute_each(
             }
             // downstream periods inside the window lead back too
             if let Some((k, t)) = *chain {
-                if best.is_none_or(|b| k > b.0) {
-                    best = Some((k, t, i));
+                if best.is_none_or(|b| k > b) {
+                    best = Some(k);
+                }
+                let bound = log.recovery_periods(k).unwrap_or(u64::MAX);
+                if (t == Tag::Own || s <= k.saturating_add(bound)) && within.is_none_or(|w| k > w.0)
+                {
+                    within = Some((k, t));
                 }
             }
         }
-        let behind = best.map(|(k, t, i)| {
-            // A loop still behind long after the gap could explain it did not recover by itself:
-            // less than half its period to spare, so the misses past that are its own.
-            let bound = logs[i].recovery_periods(k).unwrap_or(u64::MAX);
-            if t != Tag::Own && s > k.saturating_add(bound) {
-                Tag::Own
-            } else {
-                t
-            }
-        });
+        // A loop still behind long after every gap that could explain it did not recover by itself:
+        // less than half its period to spare, so the misses past that are its own.
+        let behind = within.map(|w| w.1).or(best.map(|_| Tag::Own));
         let is_gap = |t: &Tag| matches!(t, Tag::Os | Tag::Host);
         // Work past the budget makes the miss certain whatever else happened: own first. Then a send a
         // full link refused: the consequence of a gap when a worker was in one or still behind one (its
@@ -597,6 +624,7 @@ mod tests {
             end_ns: start_ns + work,
             work_ns: work,
             full_link: false,
+            input_sent_ns: None,
         }
     }
 
@@ -610,6 +638,7 @@ mod tests {
             end_ns: release + start_late + work,
             work_ns: work,
             full_link: false,
+            input_sent_ns: None,
         }
     }
 
@@ -808,6 +837,178 @@ mod tests {
         }
         let m = attribute([5], 0, &[&tx, &rx, &over]);
         assert_eq!((m.own, m.own_full_link), (1, 0), "{m:?}");
+    }
+
+    /// Period `k` of `ts` of a worker timed by its input: the input sent `sent` ns after the release and
+    /// taken at `taken` ns after it, then `work` ns of work.
+    fn input_timed(k: u64, ts: u64, sent: u64, taken: u64, work: u64) -> PeriodTimes {
+        let release = k * ts;
+        PeriodTimes {
+            released: false,
+            release_ns: release,
+            deadline_ns: release + ts,
+            start_ns: release + taken,
+            end_ns: release + taken + work,
+            work_ns: work,
+            full_link: false,
+            input_sent_ns: Some(release + sent),
+        }
+    }
+
+    /// A worker timed by its input (not released) whose core is taken while it spins for that input: the
+    /// input waits 300 us on the link before it is taken. That is a gap of the worker's own, as long as
+    /// the input waited, not a late input (the input came on time); the frames queued meanwhile are taken
+    /// back to back behind it, downstream. Before issue 22 section 2 such a worker logged no gap at all,
+    /// only late ends read as late inputs, and the misses behind it had no gap to be charged to.
+    #[test]
+    fn an_input_timed_worker_whose_input_waited_logs_a_gap_as_long_as_the_wait() {
+        let ts = 10_000;
+        let mut log = GapLog::new(50, ts);
+        for k in 0..10 {
+            log.observe(k, input_timed(k, ts, 1_000, 1_300, 2_000));
+        }
+        // sample 10 sent 1 us into its period, taken 300 us later
+        log.observe(10, input_timed(10, ts, 1_000, 301_000, 2_000));
+        // 11..14 were sent on time meanwhile, and are taken back to back behind it
+        let mut end = 10 * ts + 303_000;
+        for k in 11..15 {
+            let mut p = input_timed(k, ts, 1_000, 0, 2_000);
+            p.start_ns = end;
+            p.end_ns = end + 2_000;
+            end += 2_000;
+            log.observe(k, p);
+        }
+        assert!((0..10).all(|k| log.tag(k) == Tag::None));
+        assert!(
+            matches!(log.tag(10), Tag::Os | Tag::Host),
+            "{:?}",
+            log.tag(10)
+        );
+        assert!((11..15).all(|k| log.tag(k) == Tag::Downstream));
+        assert_eq!(log.gaps.os + log.gaps.host, 1, "one gap");
+        assert_eq!(log.gaps.longest_ns, 300_000, "as long as the input waited");
+        assert_eq!(log.recovery_periods(10), Some(2 * 30 + 16));
+        let m = attribute(10..15, 0, &[&log]);
+        assert_eq!((m.os + m.host, m.own, m.unexplained), (5, 0, 0), "{m:?}");
+        // a hop of 300 ns (the input taken 300 ns after it was sent) is no gap
+        let mut log = GapLog::new(5, ts);
+        log.observe(0, input_timed(0, ts, 1_000, 1_300, 2_000));
+        assert_eq!(log.tag(0), Tag::None);
+    }
+
+    /// The io-control chained loop at 10 us with a 64-frame link, period by period: the control worker
+    /// (timed by its input) loses its core for 1 ms while it waits for sample 10. The plant's worker goes
+    /// on: its D/A board times out every period (late ends, downstream), and its encoder's sends of
+    /// samples 74..=109 are refused (the link holds 10..=73). The control worker comes back, takes 10..=73
+    /// back to back, then re-phases on 110. Every miss is the gap's: none is the loop's own, and none is
+    /// a full link's (the link was full because its receiver's core was taken). Before the fix, the
+    /// control worker logged no gap, the refused samples were `own_full_link` and the other misses past
+    /// 16 periods `own` (late inputs with no gap anywhere).
+    #[test]
+    fn a_full_link_behind_an_input_timed_workers_stall_is_the_stalls() {
+        let ts = 10_000;
+        let (stall_at, back_at, cap) = (10u64, 110u64, 64u64);
+        let plant = undisturbed(200, |k| {
+            let mut p = times(k, ts, 100, 2_000);
+            if (stall_at..back_at).contains(&k) {
+                // its D/A board waited for control's output to the deadline, and ended just past it
+                p.end_ns = p.deadline_ns + 200;
+                p.full_link = (stall_at + cap..back_at).contains(&k);
+            }
+            p
+        });
+        let mut control = GapLog::new(200, ts);
+        for k in 0..stall_at {
+            control.observe(k, input_timed(k, ts, 2_100, 2_400, 1_000));
+        }
+        // sample 10 is taken when the core is back, 1 ms after it was sent
+        let back_ns = back_at * ts;
+        control.observe(
+            stall_at,
+            PeriodTimes {
+                start_ns: back_ns,
+                end_ns: back_ns + 1_000,
+                ..input_timed(stall_at, ts, 2_100, 0, 1_000)
+            },
+        );
+        let mut end = back_ns + 1_000;
+        for k in stall_at + 1..stall_at + cap {
+            let mut p = input_timed(k, ts, 2_100, 0, 1_000);
+            p.start_ns = end;
+            p.end_ns = end + 1_000;
+            end += 1_000;
+            control.observe(k, p);
+        }
+        // then it re-phases on sample 110, sent at once as the link had room again
+        for k in back_at..200 {
+            control.observe(k, input_timed(k, ts, 2_100, 2_400, 1_000));
+        }
+        assert!(matches!(control.tag(stall_at), Tag::Os | Tag::Host));
+        assert!(
+            (stall_at + cap..back_at).all(|k| control.tag(k) == Tag::Downstream),
+            "the samples it never got are downstream of its gap"
+        );
+        assert_eq!(control.tag(back_at), Tag::None);
+        let m = attribute(stall_at..back_at, 0, &[&plant, &control]);
+        assert_eq!(m.total(), back_at - stall_at);
+        assert_eq!((m.own, m.own_full_link, m.unexplained), (0, 0, 0), "{m:?}");
+        // with the control worker's stall not logged (late ends only, as before the fix: no send instant),
+        // the same misses were the loop's own: the refused samples, and the late inputs past 16 periods
+        // (a few tries find a log that getrusage did not see disturbed, as `undisturbed` does)
+        let blind = (0..20)
+            .map(|_| {
+                let mut log = GapLog::new(200, ts);
+                for k in (0..200).filter(|k| !(stall_at + cap..back_at).contains(k)) {
+                    let mut p = input_timed(k, ts, 2_100, 2_400, 1_000);
+                    p.input_sent_ns = None;
+                    if (stall_at..stall_at + cap).contains(&k) {
+                        p.end_ns = back_ns + (k - stall_at + 1) * 1_000;
+                    }
+                    log.observe(k, p);
+                }
+                log
+            })
+            .find(|log| (0..200).all(|k| log.tag(k) != Tag::Os))
+            .expect("an undisturbed try");
+        let m = attribute(stall_at..back_at, 0, &[&plant, &blind]);
+        assert_eq!(m.own_full_link, back_at - stall_at - cap, "{m:?}");
+        assert_eq!(m.own, m.total() - RECENT as u64, "{m:?}");
+    }
+
+    /// A small gap on one worker past its short recovery bound does not hide another worker's long gap that
+    /// still covers the miss: the sender logs a 3 us gap at period 30 and then only refused sends, while
+    /// the receiver has been behind its 500 us gap since period 3 (bound 2 * 50 + 16 periods).
+    #[test]
+    fn a_short_gaps_bound_does_not_hide_a_long_gap_on_another_worker() {
+        let ts = 10_000;
+        let mut rx = GapLog::new(200, ts);
+        for k in 0..3 {
+            rx.observe(k, times(k, ts, 100, 2_000));
+        }
+        rx.observe(3, times(3, ts, 500_000, 2_000));
+        let mut end = 3 * ts + 502_000;
+        for k in 4..60 {
+            rx.observe(k, behind(k, ts, end, 2_000));
+            end += 2_000;
+        }
+        let tx = (0..20)
+            .map(|_| {
+                let mut log = GapLog::new(200, ts);
+                for k in 0..60 {
+                    let mut p = times(k, ts, if k == 30 { 3_000 } else { 100 }, 1_000);
+                    p.full_link = k > 30;
+                    log.observe(k, p);
+                }
+                log
+            })
+            .find(|log| (0..60).all(|k| k == 30 || log.tag(k) != Tag::Os))
+            .expect("an undisturbed try");
+        assert!(matches!(tx.tag(30), Tag::Os | Tag::Host));
+        assert_eq!(tx.recovery_periods(30), Some(16));
+        // sample 55 is past the sender's bound (30 + 16), within the receiver's (3 + 116)
+        let m = attribute([55], 0, &[&tx, &rx]);
+        assert_eq!((m.own, m.own_full_link), (0, 0), "{m:?}");
+        assert_eq!(m.os + m.host, 1, "{m:?}");
     }
 
     /// A miss whose window shows only late inputs (a worker that started on time, worked within its budget,

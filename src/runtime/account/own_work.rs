@@ -179,6 +179,7 @@ mod tests {
                     end_ns: k * ts + late + 1_000,
                     work_ns: 1_000,
                     full_link: false,
+                    input_sent_ns: None,
                 },
             );
         }

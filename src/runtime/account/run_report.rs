@@ -489,7 +489,7 @@ impl RunReport {
             let fifo = self.workers.iter().any(|w| {
                 w.sched_fifo
                     .as_deref()
-                    .is_some_and(|f| !f.contains("refused"))
+                    .is_some_and(|f| f.starts_with("SCHED_FIFO") && !f.contains("refused"))
             });
             let _ = writeln!(s, "host: {}", h.line());
             if fifo {

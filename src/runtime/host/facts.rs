@@ -29,6 +29,24 @@ fn read_trim(path: &str) -> Option<String> {
         .map(|s| s.trim().to_string())
 }
 
+/// The kernel's RT throttling as a SCHED_FIFO thread meets it: the share of each period left to such
+/// threads (1 when it is off, `None` when unreadable) and the period, us (1 s when unreadable). Two small
+/// reads of `/proc/sys/kernel`, for a worker before its run.
+pub fn rt_throttling() -> (Option<f64>, u64) {
+    let num = |p: &str| read_trim(p).and_then(|s| s.parse::<i64>().ok());
+    let h = HostRt {
+        sched_rt_runtime_us: num("/proc/sys/kernel/sched_rt_runtime_us"),
+        sched_rt_period_us: num("/proc/sys/kernel/sched_rt_period_us"),
+        ..HostRt::default()
+    };
+    let period_us = h
+        .sched_rt_period_us
+        .and_then(|p| u64::try_from(p).ok())
+        .filter(|&p| p > 0)
+        .unwrap_or(1_000_000);
+    (h.rt_share(), period_us)
+}
+
 impl HostRt {
     /// Reads them.
     pub fn read() -> HostRt {

@@ -36,10 +36,17 @@ pub struct RtThread {
     pub priority: i32,
     /// The error, if it did not take effect.
     pub error: Option<String>,
+    /// Why it was not asked at all (the thread stayed under the normal scheduler), if it was not: see
+    /// [`RtThread::not_asked`].
+    pub not_asked: Option<String>,
 }
 
 impl fmt::Display for RtThread {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(why) = &self.not_asked {
+            // `why` says SCHED_FIFO was not asked and why
+            return write!(f, "SCHED_OTHER ({why})");
+        }
         match &self.error {
             None => write!(f, "SCHED_FIFO priority {}", self.priority),
             Some(e) => write!(f, "SCHED_FIFO priority {} refused ({e})", self.priority),
@@ -57,5 +64,19 @@ pub fn set_fifo_current(priority: i32) -> RtThread {
     RtThread {
         priority,
         error: (rc != 0).then(|| std::io::Error::from_raw_os_error(rc).to_string()),
+        not_asked: None,
+    }
+}
+
+impl RtThread {
+    /// SCHED_FIFO at `priority` was asked for the thread but not requested, for the reason `why` (it
+    /// stays under the normal scheduler): a worker that would spin through every period under the
+    /// kernel's RT throttling.
+    pub fn not_asked(priority: i32, why: String) -> RtThread {
+        RtThread {
+            priority,
+            error: None,
+            not_asked: Some(why),
+        }
     }
 }

@@ -33,6 +33,9 @@ pub struct BoardStage<N: Node> {
     /// When the last period's step began (its input taken, or its wait given up), clock ns; `None` when
     /// the last period did not step.
     pub last_start_ns: Option<u64>,
+    /// The send instant of the frame the last period's step took off its link (clock ns); `None` when it
+    /// took none (no input, or one held from an earlier period).
+    pub last_input_sent_ns: Option<u64>,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -58,6 +61,7 @@ struct Received<T> {
     sample_ns: u64,
     payload: T,
     taken_ns: Option<u64>,
+    sent_ns: Option<u64>,
 }
 
 impl<T: Copy> Received<T> {
@@ -66,6 +70,7 @@ impl<T: Copy> Received<T> {
             sample_ns: frame.sample_ns,
             payload: frame.payload,
             taken_ns: Some(now_ns),
+            sent_ns: Some(frame.sent_ns),
         }
     }
 }
@@ -115,6 +120,7 @@ where
             compute: LatencyHist::new(),
             last_compute_ns: 0,
             last_start_ns: None,
+            last_input_sent_ns: None,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -146,6 +152,7 @@ where
                     sample_ns: held_ns,
                     payload,
                     taken_ns: None,
+                    sent_ns: None,
                 }));
             }
             // older than wanted (the worker skipped past its period): given up on, like any stale frame
@@ -233,6 +240,7 @@ where
         let depth = t.depth(self.id);
         self.last_compute_ns = 0;
         self.last_start_ns = None;
+        self.last_input_sent_ns = None;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -248,7 +256,9 @@ where
                 sample_ns: got_ns,
                 payload,
                 taken_ns,
+                sent_ns,
             }) => {
+                self.last_input_sent_ns = sent_ns;
                 if got_ns > want_ns {
                     let skipped = (got_ns - want_ns) / t.ts_ns;
                     self.counters.skipped_samples += skipped;
@@ -375,6 +385,11 @@ where
     #[inline]
     fn last_start_ns(&self) -> Option<u64> {
         self.last_start_ns
+    }
+
+    #[inline]
+    fn last_input_sent_ns(&self) -> Option<u64> {
+        self.last_input_sent_ns
     }
 
     #[inline]

@@ -50,6 +50,14 @@ pub trait Stage: Send {
         None
     }
 
+    /// The send instant of the frame its step took off its input link in the period it ran last (the
+    /// upstream's stamp, clock ns): when a worker timed by its input was due to start. `None` when it took
+    /// none (no input came, or it used one held from an earlier period), or when it is the plant.
+    #[inline]
+    fn last_input_sent_ns(&self) -> Option<u64> {
+        None
+    }
+
     /// The period of the data it worked on in its own period `k` (a chained board re-phased on a newer
     /// sample is ahead of its own count; the plant's is `k`).
     #[inline]

@@ -60,6 +60,11 @@ impl Stage for ControlStage {
     }
 
     #[inline]
+    fn last_input_sent_ns(&self) -> Option<u64> {
+        self.board.last_input_sent_ns
+    }
+
+    #[inline]
     fn data_period(&self, k: u64) -> u64 {
         self.board.data_period(k)
     }

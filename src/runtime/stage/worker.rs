@@ -15,6 +15,7 @@ use crate::runtime::placement::NodeId;
 use crate::runtime::stage::ring::Lent;
 use crate::runtime::stage::shared::StageStop;
 use crate::runtime::time::timing::Timing;
+use crate::runtime::time::wait::fifo_would_be_throttled;
 use crate::runtime::{Mode, Overrun};
 
 /// State shared by the workers of one run (all atomics; read with relaxed loads once per period).
@@ -134,12 +135,29 @@ pub fn run(
     keep_work: bool,
 ) -> WorkerOutcome {
     let pinned = core_affinity::set_for_current(core_affinity::CoreId { id: core });
-    let rt = rt_priority.map(crate::runtime::host::harden::set_fifo_current);
+    // SCHED_FIFO only where its wait sleeps: a FIFO worker that spins through every period is paused by
+    // the kernel's RT throttling (the run printed why before it started: `fifo_fallback_warning`)
+    let rt = rt_priority.map(|p| {
+        let (share, period_us) = crate::runtime::host::facts::rt_throttling();
+        let spins = t.mode == Mode::Realtime
+            && fifo_would_be_throttled(&t.wait, t.ts_ns, share, period_us).is_some();
+        match spins {
+            true => RtThread::not_asked(
+                p,
+                "its wait never sleeps at this Ts, and the RT throttling would pause it".into(),
+            ),
+            false => crate::runtime::host::harden::set_fifo_current(p),
+        }
+    });
     let released = t.mode == Mode::Realtime && stages.iter().any(|s| s.released(t.policy));
     let has_plant = stages.iter().any(|s| s.id() == NodeId::Plant);
     let mut jitter = LatencyHist::new();
     // the worker's slot in the per-second histograms of `--hlog`: its first node in data-flow order
     let first = stages.iter().map(|s| s.id()).min_by_key(|n| n.index());
+    if let (Some(_), Some(n)) = (t.clock.script(), first) {
+        // a test's script may take this worker's core away (a stall of one worker)
+        crate::runtime::time::clock::set_worker(n.index());
+    }
     let mut busy = LatencyHist::new();
     let mut skipped: u64 = 0;
     let mut stopped = None;
@@ -279,10 +297,15 @@ pub fn run(
                     released,
                     release_ns: t.release_ns(k),
                     deadline_ns: t.release_ns(kd + 1),
-                    start_ns: begin,
+                    // a worker timed by its input started when it took it, and was due when it was sent
+                    start_ns: if released { begin } else { busy_from },
                     end_ns: end,
                     work_ns,
                     full_link: stages.iter().map(|s| s.full_sends()).sum::<u64>() > full_before,
+                    input_sent_ns: match released {
+                        true => None,
+                        false => stages.first().and_then(|s| s.last_input_sent_ns()),
+                    },
                 },
             );
         }

@@ -245,6 +245,10 @@ impl Clock {
 
 /// A stall of a [`Script`]: at the first reading at or after `offset_ns` into period `period`, time jumps
 /// forward by `length_ns` (the thread that read it lost its core for that long).
+///
+/// A stall of one worker ([`Script::stall_worker`]) fires only at that worker's reading, and holds its
+/// thread instead: the reading returns once the other threads' readings have advanced the time past the
+/// stall's end, so the other workers run on meanwhile, as when one core is taken away.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Stall {
     /// The period it falls in (counted from the run's period 0).
@@ -253,7 +257,25 @@ pub struct Stall {
     pub offset_ns: u64,
     /// How long it lasts, ns.
     pub length_ns: u64,
+    /// The worker whose core is taken (the index of its first node in data-flow order, as
+    /// [`set_worker`] gave it), or `None`: every thread's time jumps.
+    pub worker: Option<usize>,
 }
+
+thread_local! {
+    /// The worker this thread runs, for the stalls of one worker (none: not a worker).
+    static WORKER: std::cell::Cell<Option<usize>> = const { std::cell::Cell::new(None) };
+}
+
+/// Says which worker the calling thread runs (the index of its first node in data-flow order), for the
+/// [`Script`]'s stalls of one worker. A worker on a scripted clock calls it before its first period.
+pub fn set_worker(first_node: usize) {
+    WORKER.with(|w| w.set(Some(first_node)));
+}
+
+/// How long a held thread waits, in real time, for the other threads to advance the time past its stall
+/// before the time is advanced for it (no other thread is reading: they ended, or none was running).
+const HOLD_GIVE_UP: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// A time a test decides: one timeline shared by every thread that reads it, starting at 0, advanced by
 /// `tick_ns` at each reading (the cost of the work between two readings), and jumping forward at its
@@ -299,6 +321,27 @@ impl Script {
             period,
             offset_ns,
             length_ns,
+            worker: None,
+        });
+        self.stalls.sort_by_key(|s| (s.period, s.offset_ns));
+        self
+    }
+
+    /// The same script with one more stall of one worker: the worker whose first node (in data-flow
+    /// order) has index `first_node` loses its core for `length_ns` at its first reading at or after
+    /// `offset_ns` into period `period`, while the other workers run on (see [`Stall`]).
+    pub fn stall_worker(
+        mut self,
+        first_node: usize,
+        period: u64,
+        offset_ns: u64,
+        length_ns: u64,
+    ) -> Script {
+        self.stalls.push(Stall {
+            period,
+            offset_ns,
+            length_ns,
+            worker: Some(first_node),
         });
         self.stalls.sort_by_key(|s| (s.period, s.offset_ns));
         self
@@ -333,14 +376,29 @@ impl Script {
         let i = self.next.load(Ordering::Relaxed);
         if let Some(s) = self.stalls.get(i) {
             let due = self.instant_ns(s.period, s.offset_ns);
-            if due.is_some_and(|d| t >= d)
+            let mine = s.worker.is_none_or(|w| WORKER.with(|c| c.get()) == Some(w));
+            if mine
+                && due.is_some_and(|d| t >= d)
                 && self
                     .next
                     .compare_exchange(i, i + 1, Ordering::Relaxed, Ordering::Relaxed)
                     .is_ok()
             {
-                self.now_ns.fetch_add(s.length_ns, Ordering::Relaxed);
-                return t + s.length_ns;
+                if s.worker.is_none() {
+                    self.now_ns.fetch_add(s.length_ns, Ordering::Relaxed);
+                    return t + s.length_ns;
+                }
+                // held: the others' readings move the time on; this thread sees it again past the end
+                let end = t.saturating_add(s.length_ns);
+                let began = Instant::now();
+                while self.now_ns.load(Ordering::Relaxed) < end {
+                    if began.elapsed() > HOLD_GIVE_UP {
+                        self.now_ns.fetch_max(end, Ordering::Relaxed);
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                return self.now_ns.fetch_add(self.tick_ns, Ordering::Relaxed);
             }
         }
         t
@@ -386,6 +444,37 @@ mod tests {
         assert_eq!(c.spin_until(1_300), 1_300);
         assert_eq!(c.monotonic_ns(5_000), 0, "a sleep returns at once");
         assert_eq!(s.reads(), 2 + 20 + 2 + 7);
+    }
+
+    /// A stall of one worker fires only at that worker's reading and holds its thread until another
+    /// thread's readings have moved the time past its end; a thread of no worker, or of another, is not
+    /// held.
+    #[test]
+    fn a_stall_of_one_worker_holds_only_its_thread() {
+        let s = Script::new(10).stall_worker(2, 0, 0, 1_000).leak();
+        s.set_periods(0, 100);
+        let c = Clock::scripted(s);
+        // this thread is no worker: the stall does not fire here
+        assert_eq!((c.now_ns(), c.now_ns()), (0, 10));
+        assert_eq!(s.stalls_fired(), 0);
+        let held = std::thread::spawn(move || {
+            set_worker(2);
+            c.now_ns()
+        });
+        // the held thread's reading returns only once the time is past 20 + 1000
+        while s.stalls_fired() == 0 {
+            std::hint::spin_loop();
+        }
+        let mut last = 0;
+        while !held.is_finished() {
+            last = c.now_ns();
+        }
+        let seen = held.join().unwrap();
+        assert!(seen >= 1_020, "{seen}");
+        assert!(
+            last >= 1_000,
+            "the other thread's readings moved the time on: {last}"
+        );
     }
 
     /// The TSC clock (where sound) and the `Instant` clock, started together and read together, agree on

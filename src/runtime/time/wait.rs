@@ -219,6 +219,69 @@ impl Wait {
     }
 }
 
+impl Wait {
+    /// Whether a worker waiting so at period `ts_ns` never sleeps: `spin`, or `hybrid` whose margin is
+    /// not below the period (then every wait only spins; see the module's note).
+    pub fn never_sleeps(&self, ts_ns: u64) -> bool {
+        match *self {
+            Wait::Spin => true,
+            Wait::Sleep => false,
+            Wait::Hybrid { margin_ns } => margin_ns >= ts_ns,
+        }
+    }
+}
+
+/// Why a worker that waits as `wait` at period `ts_ns` must not ask for SCHED_FIFO under a starvation
+/// guard that leaves SCHED_FIFO threads `rt_share` of each `rt_period_us` (the kernel's RT throttling,
+/// [`crate::runtime::host::facts::rt_throttling`]), if it must not: a SCHED_FIFO worker that never sleeps
+/// holds its core for the whole share and is then paused for the rest of the throttling period (50 ms
+/// of each second here: a 50 ms stall, which trips the following error of the main job at 20 us). The
+/// worker then runs under the normal scheduler (SCHED_OTHER); the reason returned says why
+/// ([`fifo_fallback_warning`] words it for the run). `None` when the wait sleeps every period, or when
+/// nothing throttles (`rt_share` 1, or unknown: nothing to avoid).
+pub fn fifo_would_be_throttled(
+    wait: &Wait,
+    ts_ns: u64,
+    rt_share: Option<f64>,
+    rt_period_us: u64,
+) -> Option<String> {
+    let share = rt_share.filter(|&s| s < 1.0)?;
+    if !wait.never_sleeps(ts_ns) {
+        return None;
+    }
+    let why = match *wait {
+        Wait::Hybrid { margin_ns } => format!(
+            "the hybrid wait's margin ({:.1} us) is not below Ts ({:.1} us), so every wait only spins",
+            margin_ns as f64 * 1e-3,
+            ts_s_us(ts_ns)
+        ),
+        _ => format!(
+            "the {wait} wait never sleeps (Ts {:.1} us)",
+            ts_s_us(ts_ns)
+        ),
+    };
+    let period_ms = rt_period_us as f64 * 1e-3;
+    Some(format!(
+        "{why}, and the kernel's RT throttling (SCHED_FIFO threads get {:.0} % of each {period_ms:.0} ms) \
+         would pause a worker spinning at SCHED_FIFO for {:.0} ms of every {period_ms:.0} ms",
+        share * 100.0,
+        (1.0 - share) * period_ms
+    ))
+}
+
+/// The warning a run prints before it starts when its workers' SCHED_FIFO `priority` is not asked
+/// ([`fifo_would_be_throttled`] gave `why`).
+pub fn fifo_fallback_warning(priority: i32, why: &str) -> String {
+    format!(
+        "SCHED_FIFO {priority} not asked, the workers run under SCHED_OTHER: {why} (a --wait-margin-us \
+         below Ts, or a longer --ts, keeps SCHED_FIFO)"
+    )
+}
+
+fn ts_s_us(ts_ns: u64) -> f64 {
+    ts_ns as f64 * 1e-3
+}
+
 /// The value at quantile `q` of `v` (sorted copy), 0 for none.
 pub fn quantile(v: &[u64], q: f64) -> u64 {
     if v.is_empty() {
@@ -265,6 +328,47 @@ mod tests {
         assert!(!Wait::Sleep.sleep_before(&clock, 0));
         assert!(!Wait::Spin.sleep_before(&clock, clock.now_ns() + 1_000_000));
         assert!(Wait::Sleep.sleep_before(&clock, clock.now_ns() + 200_000));
+    }
+
+    /// SCHED_FIFO is not asked for a worker that never sleeps under a throttling guard: a spin, a hybrid
+    /// margin not below the period (the issue's 36.7 us at Ts = 20 us); it is asked when the wait sleeps
+    /// every period, or when nothing throttles.
+    #[test]
+    fn fifo_is_not_asked_where_the_wait_never_sleeps_under_the_throttle() {
+        let h = |m| Wait::Hybrid { margin_ns: m };
+        let why = fifo_would_be_throttled(&h(36_700), 20_000, Some(0.95), 1_000_000).unwrap();
+        assert!(
+            why.contains("margin (36.7 us) is not below Ts (20.0 us)")
+                && why.contains("50 ms of every 1000 ms"),
+            "{why}"
+        );
+        let w = fifo_fallback_warning(50, &why);
+        assert!(
+            w.starts_with("SCHED_FIFO 50 not asked") && w.contains("SCHED_OTHER"),
+            "{w}"
+        );
+        assert!(
+            fifo_would_be_throttled(&Wait::Spin, 50_000, Some(0.95), 1_000_000)
+                .unwrap()
+                .contains("spin wait never sleeps")
+        );
+        assert_eq!(
+            fifo_would_be_throttled(&h(13_900), 20_000, Some(0.95), 1_000_000),
+            None
+        );
+        assert_eq!(
+            fifo_would_be_throttled(&Wait::Sleep, 20_000, Some(0.95), 1_000_000),
+            None
+        );
+        assert_eq!(
+            fifo_would_be_throttled(&Wait::Spin, 20_000, Some(1.0), 1_000_000),
+            None
+        );
+        assert_eq!(
+            fifo_would_be_throttled(&Wait::Spin, 20_000, None, 1_000_000),
+            None
+        );
+        assert!(h(20_000).never_sleeps(20_000) && !h(19_999).never_sleeps(20_000));
     }
 
     #[test]
