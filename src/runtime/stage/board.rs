@@ -33,9 +33,10 @@ pub struct BoardStage<N: Node> {
     /// When the last period's step began (its input taken, or its wait given up), clock ns; `None` when
     /// the last period did not step.
     pub last_start_ns: Option<u64>,
-    /// The send instant of the frame the last period's step took off its link (clock ns); `None` when it
-    /// took none (no input, or one held from an earlier period).
-    pub last_input_sent_ns: Option<u64>,
+    /// The send instant and the take instant (clock ns) of the first frame the last period took off its
+    /// input link, stale ones included; `None` when it took none (no input, or one held from an earlier
+    /// period).
+    pub first_input_ns: Option<(u64, u64)>,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -61,7 +62,6 @@ struct Received<T> {
     sample_ns: u64,
     payload: T,
     taken_ns: Option<u64>,
-    sent_ns: Option<u64>,
 }
 
 impl<T: Copy> Received<T> {
@@ -70,7 +70,6 @@ impl<T: Copy> Received<T> {
             sample_ns: frame.sample_ns,
             payload: frame.payload,
             taken_ns: Some(now_ns),
-            sent_ns: Some(frame.sent_ns),
         }
     }
 }
@@ -120,7 +119,7 @@ where
             compute: LatencyHist::new(),
             last_compute_ns: 0,
             last_start_ns: None,
-            last_input_sent_ns: None,
+            first_input_ns: None,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -152,7 +151,6 @@ where
                     sample_ns: held_ns,
                     payload,
                     taken_ns: None,
-                    sent_ns: None,
                 }));
             }
             // older than wanted (the worker skipped past its period): given up on, like any stale frame
@@ -206,6 +204,11 @@ where
             // one reading for the hop's arrival and the step's start (the next thing the period does)
             let now = t.clock.now_ns();
             self.rx.record(&frame, now);
+            if self.first_input_ns.is_none() && t.mode == Mode::Realtime {
+                // how long the first frame of the period waited on the link (a stale one too: a worker
+                // back from a stall discards what queued meanwhile, and that wait is its gap)
+                self.first_input_ns = Some((frame.sent_ns, now));
+            }
             if frame.sample_ns == want_ns {
                 return Ok(Some(Received::taken(&frame, now)));
             }
@@ -240,7 +243,7 @@ where
         let depth = t.depth(self.id);
         self.last_compute_ns = 0;
         self.last_start_ns = None;
-        self.last_input_sent_ns = None;
+        self.first_input_ns = None;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -256,9 +259,7 @@ where
                 sample_ns: got_ns,
                 payload,
                 taken_ns,
-                sent_ns,
             }) => {
-                self.last_input_sent_ns = sent_ns;
                 if got_ns > want_ns {
                     let skipped = (got_ns - want_ns) / t.ts_ns;
                     self.counters.skipped_samples += skipped;
@@ -388,8 +389,8 @@ where
     }
 
     #[inline]
-    fn last_input_sent_ns(&self) -> Option<u64> {
-        self.last_input_sent_ns
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
+        self.first_input_ns
     }
 
     #[inline]

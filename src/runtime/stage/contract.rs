@@ -50,11 +50,12 @@ pub trait Stage: Send {
         None
     }
 
-    /// The send instant of the frame its step took off its input link in the period it ran last (the
-    /// upstream's stamp, clock ns): when a worker timed by its input was due to start. `None` when it took
-    /// none (no input came, or it used one held from an earlier period), or when it is the plant.
+    /// The send instant (the upstream's stamp) and the take instant of the first frame it took off its
+    /// input link in the period it ran last, stale ones included, clock ns (real time): when a worker timed
+    /// by its input was due, and when it took its input. `None` when it took none (no input came, or it used
+    /// one held from an earlier period), or when it is the plant.
     #[inline]
-    fn last_input_sent_ns(&self) -> Option<u64> {
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
         None
     }
 

@@ -60,8 +60,8 @@ impl Stage for ControlStage {
     }
 
     #[inline]
-    fn last_input_sent_ns(&self) -> Option<u64> {
-        self.board.last_input_sent_ns
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
+        self.board.first_input_ns
     }
 
     #[inline]

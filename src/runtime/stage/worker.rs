@@ -287,6 +287,7 @@ pub fn run(
         if let Some(g) = gaps.as_mut() {
             // after the period's work: a gap costs a getrusage here, an on-time period nothing
             let work_ns = stages.iter().map(|s| s.last_compute_ns()).sum();
+            let first_input = stages.first().and_then(|s| s.first_input_ns());
             // logged by the period of the data its last stage worked on, against that period's deadline: a
             // chained board that re-phased after a lost sample counts its own periods behind the samples
             // (by its own count every period after the loss would look late, and be charged elsewhere)
@@ -297,15 +298,17 @@ pub fn run(
                     released,
                     release_ns: t.release_ns(k),
                     deadline_ns: t.release_ns(kd + 1),
-                    // a worker timed by its input started when it took it, and was due when it was sent
-                    start_ns: if released { begin } else { busy_from },
+                    // a worker timed by its input started when it took its first input, and was due
+                    // when that was sent
+                    start_ns: match (released, first_input) {
+                        (true, _) => begin,
+                        (false, Some((_, taken))) => taken,
+                        (false, None) => busy_from,
+                    },
                     end_ns: end,
                     work_ns,
                     full_link: stages.iter().map(|s| s.full_sends()).sum::<u64>() > full_before,
-                    input_sent_ns: match released {
-                        true => None,
-                        false => stages.first().and_then(|s| s.last_input_sent_ns()),
-                    },
+                    input_sent_ns: first_input.filter(|_| !released).map(|f| f.0),
                 },
             );
         }

@@ -220,13 +220,17 @@ impl Wait {
 }
 
 impl Wait {
-    /// Whether a worker waiting so at period `ts_ns` never sleeps: `spin`, or `hybrid` whose margin is
-    /// not below the period (then every wait only spins; see the module's note).
+    /// Whether a worker waiting so at period `ts_ns` cannot be counted on to sleep in most periods:
+    /// `spin`, or `hybrid` whose margin is more than half the period. A hybrid wait sleeps only when the
+    /// time left before the release is more than its margin, so with a margin of 16.3 us at 20 us a
+    /// worker busy more than 3.7 us a period never sleeps (measured: the soak's workers slept in 16-20 %
+    /// of the periods, and the RT throttling paused them for 51 ms); under half the period, a worker
+    /// whose work is under half its period (what the recovery bound assumes) sleeps every period.
     pub fn never_sleeps(&self, ts_ns: u64) -> bool {
         match *self {
             Wait::Spin => true,
             Wait::Sleep => false,
-            Wait::Hybrid { margin_ns } => margin_ns >= ts_ns,
+            Wait::Hybrid { margin_ns } => margin_ns > ts_ns / 2,
         }
     }
 }
@@ -251,7 +255,8 @@ pub fn fifo_would_be_throttled(
     }
     let why = match *wait {
         Wait::Hybrid { margin_ns } => format!(
-            "the hybrid wait's margin ({:.1} us) is not below Ts ({:.1} us), so every wait only spins",
+            "the hybrid wait's margin ({:.1} us) is more than half of Ts ({:.1} us): a worker sleeps only in \
+             the periods whose work is shorter than Ts less the margin",
             margin_ns as f64 * 1e-3,
             ts_s_us(ts_ns)
         ),
@@ -330,15 +335,15 @@ mod tests {
         assert!(Wait::Sleep.sleep_before(&clock, clock.now_ns() + 200_000));
     }
 
-    /// SCHED_FIFO is not asked for a worker that never sleeps under a throttling guard: a spin, a hybrid
-    /// margin not below the period (the issue's 36.7 us at Ts = 20 us); it is asked when the wait sleeps
-    /// every period, or when nothing throttles.
+    /// SCHED_FIFO is not asked for a worker that cannot be counted on to sleep under a throttling guard: a
+    /// spin, a hybrid margin over half the period (the issue's 36.7 us and today's 16.3 us at Ts = 20 us);
+    /// it is asked when the wait sleeps every period, or when nothing throttles.
     #[test]
     fn fifo_is_not_asked_where_the_wait_never_sleeps_under_the_throttle() {
         let h = |m| Wait::Hybrid { margin_ns: m };
         let why = fifo_would_be_throttled(&h(36_700), 20_000, Some(0.95), 1_000_000).unwrap();
         assert!(
-            why.contains("margin (36.7 us) is not below Ts (20.0 us)")
+            why.contains("margin (36.7 us) is more than half of Ts (20.0 us)")
                 && why.contains("50 ms of every 1000 ms"),
             "{why}"
         );
@@ -352,8 +357,10 @@ mod tests {
                 .unwrap()
                 .contains("spin wait never sleeps")
         );
+        // the soak's 16.3 us at 20 us: its workers slept in 16-20 % of the periods and were throttled
+        assert!(fifo_would_be_throttled(&h(16_300), 20_000, Some(0.95), 1_000_000).is_some());
         assert_eq!(
-            fifo_would_be_throttled(&h(13_900), 20_000, Some(0.95), 1_000_000),
+            fifo_would_be_throttled(&h(13_900), 50_000, Some(0.95), 1_000_000),
             None
         );
         assert_eq!(
@@ -368,7 +375,7 @@ mod tests {
             fifo_would_be_throttled(&Wait::Spin, 20_000, None, 1_000_000),
             None
         );
-        assert!(h(20_000).never_sleeps(20_000) && !h(19_999).never_sleeps(20_000));
+        assert!(h(10_001).never_sleeps(20_000) && !h(10_000).never_sleeps(20_000));
     }
 
     #[test]
