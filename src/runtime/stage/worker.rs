@@ -144,7 +144,8 @@ pub fn run(
         match spins {
             true => RtThread::not_asked(
                 p,
-                "its wait never sleeps at this Ts, and the RT throttling would pause it".into(),
+                "its wait would seldom sleep at this Ts, and the RT throttling would pause it"
+                    .into(),
             ),
             false => crate::runtime::host::harden::set_fifo_current(p),
         }

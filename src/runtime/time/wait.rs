@@ -237,7 +237,7 @@ impl Wait {
 
 /// Why a worker that waits as `wait` at period `ts_ns` must not ask for SCHED_FIFO under a starvation
 /// guard that leaves SCHED_FIFO threads `rt_share` of each `rt_period_us` (the kernel's RT throttling,
-/// [`crate::runtime::host::facts::rt_throttling`]), if it must not: a SCHED_FIFO worker that never sleeps
+/// `host::facts::rt_throttling`), if it must not: a SCHED_FIFO worker that never sleeps
 /// holds its core for the whole share and is then paused for the rest of the throttling period (50 ms
 /// of each second here: a 50 ms stall, which trips the following error of the main job at 20 us). The
 /// worker then runs under the normal scheduler (SCHED_OTHER); the reason returned says why
@@ -279,7 +279,7 @@ pub fn fifo_would_be_throttled(
 pub fn fifo_fallback_warning(priority: i32, why: &str) -> String {
     format!(
         "SCHED_FIFO {priority} not asked, the workers run under SCHED_OTHER: {why} (a --wait-margin-us \
-         below Ts, or a longer --ts, keeps SCHED_FIFO)"
+         of at most half of Ts, or a longer --ts, keeps SCHED_FIFO)"
     )
 }
 
