@@ -33,6 +33,10 @@ pub struct BoardStage<N: Node> {
     /// When the last period's step began (its input taken, or its wait given up), clock ns; `None` when
     /// the last period did not step.
     pub last_start_ns: Option<u64>,
+    /// The send instant and the take instant (clock ns) of the first frame the last period took off its
+    /// input link, stale ones included; `None` when it took none (no input, or one held from an earlier
+    /// period).
+    pub first_input_ns: Option<(u64, u64)>,
     /// Counters.
     pub counters: StageCounters,
     /// Synthetic load added to each step, ns (0: none).
@@ -117,6 +121,7 @@ where
             compute: LatencyHist::new(),
             last_compute_ns: 0,
             last_start_ns: None,
+            first_input_ns: None,
             counters: StageCounters::default(),
             load_ns,
             ahead: 0,
@@ -202,6 +207,11 @@ where
             // one reading for the hop's arrival and the step's start (the next thing the period does)
             let now = t.clock.now_ns();
             self.rx.record(&frame, now);
+            if self.first_input_ns.is_none() && t.mode == Mode::Realtime {
+                // how long the first frame of the period waited on the link (a stale one too: a worker
+                // back from a stall discards what queued meanwhile, and that wait is its gap)
+                self.first_input_ns = Some((frame.sent_ns, now));
+            }
             if frame.sample_ns == want_ns {
                 return Ok(Some(Received::taken(&frame, now)));
             }
@@ -236,6 +246,7 @@ where
         let depth = t.depth(self.id);
         self.last_compute_ns = 0;
         self.last_start_ns = None;
+        self.first_input_ns = None;
         if k < depth {
             return Ok(None); // the pipeline is still filling: no sample has reached this board yet
         }
@@ -388,6 +399,11 @@ where
     #[inline]
     fn last_start_ns(&self) -> Option<u64> {
         self.last_start_ns
+    }
+
+    #[inline]
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
+        self.first_input_ns
     }
 
     #[inline]

@@ -50,6 +50,15 @@ pub trait Stage: Send {
         None
     }
 
+    /// The send instant (the upstream's stamp) and the take instant of the first frame it took off its
+    /// input link in the period it ran last, stale ones included, clock ns (real time): when a worker timed
+    /// by its input was due, and when it took its input. `None` when it took none (no input came, or it used
+    /// one held from an earlier period), or when it is the plant.
+    #[inline]
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
+        None
+    }
+
     /// The period of the data it worked on in its own period `k` (a chained board re-phased on a newer
     /// sample is ahead of its own count; the plant's is `k`).
     #[inline]

@@ -79,6 +79,11 @@ impl Stage for ControlStage {
     }
 
     #[inline]
+    fn first_input_ns(&self) -> Option<(u64, u64)> {
+        self.board.first_input_ns
+    }
+
+    #[inline]
     fn data_period(&self, k: u64) -> u64 {
         self.board.data_period(k)
     }
