@@ -17,7 +17,7 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use ratatui::backend::CrosstermBackend;
-use ratatui::layout::{Constraint, Layout};
+use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Paragraph, Sparkline};
 use ratatui::{Frame, Terminal};
@@ -153,24 +153,7 @@ pub fn draw(frame: &mut Frame, s: &Snapshot) {
         Paragraph::new(lines).block(Block::default().borders(Borders::ALL).title(" tracking ")),
         joints,
     );
-    let mut lines = vec![Line::from(format!(
-        "{:<8} {:>10} {:>10} {:>10}",
-        "node", "p50 ns", "p99 ns", "max ns"
-    ))];
-    for (n, p) in NODES.iter().zip(&s.steps_ns) {
-        lines.push(Line::from(match p {
-            Some([p50, p99, max]) => format!("{n:<8} {p50:>10} {p99:>10} {max:>10}"),
-            None => format!("{n:<8} {:>10} {:>10} {:>10}", "-", "-", "-"),
-        }));
-    }
-    frame.render_widget(
-        Paragraph::new(lines).block(
-            Block::default()
-                .borders(Borders::ALL)
-                .title(" step time, last second "),
-        ),
-        boards,
-    );
+    step_times(frame, boards, &s.steps_ns);
     let [h, o, w, u] = s.misses_by_cause;
     let [gh, go, gw] = s.gaps;
     frame.render_widget(
@@ -468,24 +451,7 @@ pub fn draw_bench(frame: &mut Frame, s: &BenchSnapshot) {
         .block(Block::default().borders(Borders::ALL).title(" this run ")),
         run,
     );
-    let mut lines = vec![Line::from(format!(
-        "{:<8} {:>10} {:>10} {:>10}",
-        "node", "p50 ns", "p99 ns", "max ns"
-    ))];
-    for (n, p) in NODES.iter().zip(&s.steps_ns) {
-        lines.push(Line::from(match p {
-            Some([p50, p99, max]) => format!("{n:<8} {p50:>10} {p99:>10} {max:>10}"),
-            None => format!("{n:<8} {:>10} {:>10} {:>10}", "-", "-", "-"),
-        }));
-    }
-    frame.render_widget(
-        Paragraph::new(lines).block(
-            Block::default()
-                .borders(Borders::ALL)
-                .title(" step time, last second "),
-        ),
-        boards,
-    );
+    step_times(frame, boards, &s.steps_ns);
     let searched = match s.round {
         None => s.index,
         Some(_) => s.configurations,
@@ -669,6 +635,28 @@ impl BenchView {
             elapsed_s,
         }
     }
+}
+
+/// Each node's step time over the last second (p50, p99, max, ns; `-` where none was measured), in `area`.
+fn step_times(frame: &mut Frame, area: Rect, steps: &[Option<[u64; 3]>]) {
+    let mut lines = vec![Line::from(format!(
+        "{:<8} {:>10} {:>10} {:>10}",
+        "node", "p50 ns", "p99 ns", "max ns"
+    ))];
+    for (n, p) in NODES.iter().zip(steps) {
+        lines.push(Line::from(match p {
+            Some([p50, p99, max]) => format!("{n:<8} {p50:>10} {p99:>10} {max:>10}"),
+            None => format!("{n:<8} {:>10} {:>10} {:>10}", "-", "-", "-"),
+        }));
+    }
+    frame.render_widget(
+        Paragraph::new(lines).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" step time, last second "),
+        ),
+        area,
+    );
 }
 
 #[cfg(test)]
