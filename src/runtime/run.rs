@@ -137,7 +137,7 @@ pub fn run_loop_recording(
         events: taps,
         rows: None,
     };
-    run_loop_tapped(spec, nodes, on_progress, interrupt, taps)
+    run_loop_stamped(spec, nodes, on_progress, interrupt, taps, None).map(|r| r.0)
 }
 
 /// What a run's stages push into preallocated rings for a thread off the real-time ones to drain.
@@ -152,23 +152,10 @@ pub struct Taps {
 /// A row of the control stage's trace.
 pub type Row = crate::runtime::account::trace::TraceRow;
 
-/// [`run_loop`] with the stages' [`Taps`]; they are dropped with the stages when the run ends, which tells
-/// the thread draining them that the run is over.
-///
-/// # Errors
-/// As [`run_loop`].
-pub fn run_loop_tapped(
-    spec: &LoopSpec,
-    nodes: Nodes,
-    on_progress: impl FnMut(u64),
-    interrupt: &AtomicBool,
-    taps: Taps,
-) -> Result<RunReport, RunError> {
-    run_loop_stamped(spec, nodes, on_progress, interrupt, taps, None).map(|r| r.0)
-}
-
-/// [`run_loop_tapped`], keeping the stamps `stamps` asks for (`--timeline`, `--break-*`; real time
-/// only: a lockstep run keeps none and gives none back), and giving back their windows after the run.
+/// [`run_loop`] with the stages' [`Taps`] (dropped with the stages when the run ends, which tells the
+/// thread draining them that the run is over), keeping the stamps `stamps` asks for (`--timeline`,
+/// `--break-*`; real time only: a lockstep run keeps none and gives none back), and giving back their
+/// windows after the run.
 ///
 /// # Errors
 /// As [`run_loop`].
