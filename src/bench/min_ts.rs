@@ -710,11 +710,24 @@ pub fn run_min_ts_logged(
                 .filter(|p| p.0.full)
                 .min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio))
                 .or_else(|| lb.probes.iter().min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio)));
+            // the longest Ts a full-length run reached (the confirmation's walk up), else the bound
+            let reached = lb
+                .probes
+                .iter()
+                .filter(|p| p.0.full)
+                .map(|p| p.0.ts_ns)
+                .max()
+                .unwrap_or(lb_max);
             match best {
                 Some((p, mm)) => format!(
-                    "own-caused misses above {thr:.0e} at every Ts up to {:.1} us; lowest {:.2e} at {:.3} us \
-                     ({} cycles{}; {})",
-                    lb_max as f64 * 1e-3,
+                    "own-caused misses above {thr:.0e} in every full-length run, up to {:.1} us{}; lowest \
+                     {:.2e} at {:.3} us ({} cycles{}; {})",
+                    reached as f64 * 1e-3,
+                    if reached >= lb_max {
+                        " (the search's bound)"
+                    } else {
+                        " (the confirmation's last run)"
+                    },
                     p.miss_ratio,
                     p.ts_ns as f64 * 1e-3,
                     p.cycles,
@@ -772,6 +785,8 @@ pub fn run_min_ts_logged(
                             .clamp(opts.search.min_ns.max(1), opts.search.max_ns),
                         miss_ratio: opts.miss_ratio_over_floor,
                         cycles: periods,
+                        // each confirmation runs N periods (up to 1e7): the four 5 % steps only
+                        max_full_runs: super::search::CONFIRM_TRIES,
                         ..opts.search
                     },
                     |ts, cycles| {

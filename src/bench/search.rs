@@ -4,8 +4,13 @@
 //! 1. From `start_ns`, halve `Ts` while probes pass, or double it while they fail, until one passing and
 //!    one failing `Ts` bracket the answer (`min_ns`/`max_ns` bound the search).
 //! 2. Bisect geometrically (`sqrt(lo hi)`) until `hi / lo <= 1 + resolution`.
-//! 3. Run `hi` with the full `cycles`. If it fails there (a coarse probe can be lucky), step up by
-//!    `1 + resolution` and run again, up to [`CONFIRM_TRIES`] times.
+//! 3. Run `hi` with the full `cycles`. If it fails there (a coarse probe can be lucky, and a run ten times
+//!    longer meets more of the host's gaps), step up by `1 + resolution` and run again; after
+//!    [`CONFIRM_TRIES`] such steps the step doubles at each failure (5 %, 10 %, 20 %, ... of `Ts`, at most
+//!    100 %), so the walk reaches `max_ns` if it must; once a full run passes above a failed one by more
+//!    than the resolution, the two are bisected with full runs down to the resolution. At most
+//!    `max_full_runs` full runs ([`MAX_FULL_RUNS`] by default): a search that gives up says so
+//!    (`found: None`) with every probe kept.
 //!
 //! Steps 1 and 2 use `coarse_cycles` per probe (by default a tenth of the full run, at least 20 000
 //! cycles), capped at `coarse_max_ns` of loop time: they only steer the search. The reported point is
@@ -13,8 +18,11 @@
 
 use serde::Serialize;
 
-/// Confirmation runs tried before giving up.
+/// Confirmation steps of `1 + resolution` tried before the step starts doubling.
 pub const CONFIRM_TRIES: usize = 4;
+
+/// Full-length runs one search makes at most by default (the confirmation's walk up and its bisection).
+pub const MAX_FULL_RUNS: usize = 16;
 
 /// How to search.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,6 +45,9 @@ pub struct SearchSpec {
     /// `min(coarse_cycles, max(1000, coarse_max_ns / Ts))` cycles, so that a configuration failing
     /// everywhere cannot take minutes to bracket.
     pub coarse_max_ns: u64,
+    /// Full-length runs the confirmation makes at most ([`MAX_FULL_RUNS`]; [`CONFIRM_TRIES`] where each
+    /// full run is long, as `--sustain`'s are).
+    pub max_full_runs: usize,
 }
 
 impl SearchSpec {
@@ -151,28 +162,44 @@ pub fn search<R: Clone, E>(
         }
         lo = Some(lo_ns);
     }
-    // 3. confirm with the full run
+    // 3. confirm with the full run: walk up until a full run passes, then bisect back to the resolution
     let mut ts = hi_ns;
-    for _ in 0..CONFIRM_TRIES {
-        if run(ts, spec.cycles, true, &mut probes, lo, Some(ts))? {
-            let r = probes.last().expect("just pushed").1.clone();
-            return Ok(SearchOutcome {
-                found: Some((ts, r)),
-                probes,
-            });
+    let mut step = spec.resolution;
+    let mut failed: Option<u64> = None; // the longest Ts whose full run failed
+    let mut passed: Option<u64> = None; // the shortest Ts whose full run passed
+    for full_runs in 1..=spec.max_full_runs.max(1) {
+        if run(ts, spec.cycles, true, &mut probes, failed.or(lo), Some(ts))? {
+            passed = Some(ts);
+        } else {
+            failed = Some(ts);
         }
-        lo = Some(ts);
-        if ts >= max {
-            break;
-        }
-        ts = ((ts as f64 * (1.0 + spec.resolution)).ceil() as u64)
-            .max(ts + 1)
-            .min(max);
+        ts = match (failed, passed) {
+            (Some(f), Some(p)) if p as f64 / f as f64 > 1.0 + spec.resolution && p - f > 1 => {
+                ((f as f64 * p as f64).sqrt().round() as u64).clamp(f + 1, p - 1)
+            }
+            (_, Some(_)) => break,
+            (Some(f), None) if f < max => {
+                if full_runs >= CONFIRM_TRIES {
+                    step = (step * 2.0).min(1.0);
+                }
+                ((f as f64 * (1.0 + step)).ceil() as u64)
+                    .max(f + 1)
+                    .min(max)
+            }
+            _ => break,
+        };
     }
-    Ok(SearchOutcome {
-        found: None,
-        probes,
-    })
+    let found = passed.map(|p| {
+        let r = probes
+            .iter()
+            .rev()
+            .find(|q| q.0.full && q.0.pass && q.0.ts_ns == p)
+            .expect("the passing full run is kept")
+            .1
+            .clone();
+        (p, r)
+    });
+    Ok(SearchOutcome { found, probes })
 }
 
 #[cfg(test)]
@@ -189,6 +216,7 @@ mod tests {
             cycles: 1_000_000,
             coarse_cycles: 100_000,
             coarse_max_ns: 1_000_000_000,
+            max_full_runs: MAX_FULL_RUNS,
         }
     }
 
@@ -231,6 +259,61 @@ mod tests {
         let (ts, _) = out.found.unwrap();
         assert!((5_000..=5_300).contains(&ts), "{ts}");
         assert!(out.probes.iter().filter(|p| p.0.full).count() >= 2);
+    }
+
+    /// Full runs that need twice the coarse probes' Ts (a long run meets the host's long gaps): the walk
+    /// widens its steps past the first few, reaches the full-length limit, and bisects back to within the
+    /// resolution above it, with a bounded number of full runs.
+    #[test]
+    fn confirmation_widens_then_bisects_when_the_full_runs_need_far_more() {
+        let out = search(
+            &spec(),
+            |ts, c| {
+                let limit = if c == 1_000_000 { 9_000 } else { 4_600 };
+                Ok::<_, ()>((if ts >= limit { 0.0 } else { 1.0 }, ts))
+            },
+            |_, _, _| {},
+        )
+        .unwrap();
+        let (ts, r) = out.found.unwrap();
+        assert_eq!(ts, r, "the result kept is the passing full run's");
+        assert!(ts >= 9_000 && ts as f64 <= 9_000.0 * 1.05, "{ts}");
+        let full = out.probes.iter().filter(|p| p.0.full).count();
+        assert!((5..=MAX_FULL_RUNS).contains(&full), "{full}");
+        // every full run below the limit failed, every one at or above it passed
+        for (p, _) in out.probes.iter().filter(|p| p.0.full) {
+            assert_eq!(p.pass, p.ts_ns >= 9_000, "{p:?}");
+        }
+    }
+
+    /// Full runs fail everywhere below max_ns: the walk goes no further than the bound, and gives up.
+    #[test]
+    fn confirmation_gives_up_at_the_bound() {
+        let out = search(
+            &spec(),
+            |ts, c| {
+                Ok::<_, ()>((
+                    if c == 1_000_000 || ts < 4_600 {
+                        1.0
+                    } else {
+                        0.0
+                    },
+                    (),
+                ))
+            },
+            |_, _, _| {},
+        )
+        .unwrap();
+        assert!(out.found.is_none());
+        let full: Vec<u64> = out
+            .probes
+            .iter()
+            .filter(|p| p.0.full)
+            .map(|p| p.0.ts_ns)
+            .collect();
+        assert!(full.len() <= MAX_FULL_RUNS);
+        assert!(full.windows(2).all(|w| w[1] > w[0]), "{full:?}");
+        assert!(full.iter().all(|&t| t <= 10_000_000));
     }
 
     /// Nothing passes up to max_ns: no answer, and the search stops at the bound.

@@ -262,6 +262,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             cycles,
             coarse_cycles: coarse,
             coarse_max_ns: if a.quick { 200_000_000 } else { 1_000_000_000 },
+            max_full_runs: crate::bench::search::MAX_FULL_RUNS,
         },
         noise_ns: deltaloop_number::seconds_to_ns(noise_s),
         pingpong_samples: if a.quick { 200 } else { 2_000 },

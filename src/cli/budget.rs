@@ -197,6 +197,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
                 cycles: sweep_cycles,
                 coarse_cycles: (sweep_cycles / 5).max(100),
                 coarse_max_ns: 500_000_000,
+                max_full_runs: crate::bench::search::MAX_FULL_RUNS,
             },
             &loops.setup,
             |l| bar.set_message(l.to_string()),
