@@ -578,6 +578,18 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
 }
 
+/// One probe's progress line: `head: Ts X us x C -> what R pass` (the four searches' lines differ only in
+/// `head` and `what`).
+fn probe_line(head: &str, what: &str, p: &ProbePoint) -> String {
+    format!(
+        "{head}: Ts {:.3} us x {} -> {what} {:.2e} {}",
+        p.ts_ns as f64 * 1e-3,
+        p.cycles,
+        p.miss_ratio,
+        if p.pass { "pass" } else { "fail" },
+    )
+}
+
 /// Runs the benchmark: one search per configuration (raw, loop-bound, over the floor), then `opts.rounds`
 /// rounds of fixed-Ts runs, every configuration once per round in a shuffled order, each round with its
 /// floor. `progress(line)` gets a line per probe and per phase.
@@ -626,12 +638,8 @@ pub fn run_min_ts_logged(
             |ts, cycles| run_at(ts, cycles).map(|m| (m.miss_ratio, m)),
             |p, lo, hi| {
                 progress(&format!(
-                    "[{}/{n}] {target}: Ts {:.3} us x {} cycles -> miss {:.2e} {}  (bracket {} .. {})",
-                    i + 1,
-                    p.ts_ns as f64 * 1e-3,
-                    p.cycles,
-                    p.miss_ratio,
-                    if p.pass { "pass" } else { "fail" },
+                    "{}  (bracket {} .. {})",
+                    probe_line(&format!("[{}/{n}] {target}", i + 1), "miss", p),
                     lo.map_or("?".into(), |v| format!("{:.3}", v as f64 * 1e-3)),
                     hi.map_or("?".into(), |v| format!("{:.3} us", v as f64 * 1e-3)),
                 ))
@@ -688,12 +696,10 @@ pub fn run_min_ts_logged(
             },
             |ts, cycles| run_at(ts, cycles).map(|m| (m.own_miss_ratio, m)),
             |p, _, _| {
-                progress(&format!(
-                    "[{}/{n}] {target} loop-bound: Ts {:.3} us -> own-caused miss {:.2e} {}",
-                    i + 1,
-                    p.ts_ns as f64 * 1e-3,
-                    p.miss_ratio,
-                    if p.pass { "pass" } else { "fail" },
+                progress(&probe_line(
+                    &format!("[{}/{n}] {target} loop-bound", i + 1),
+                    "own-caused miss",
+                    p,
                 ))
             },
         )?;
@@ -759,12 +765,10 @@ pub fn run_min_ts_logged(
                 })
             },
             |p, _, _| {
-                progress(&format!(
-                    "[{}/{n}] {target} over the floor: Ts {:.3} us -> miss over floor {:.2e} {}",
-                    i + 1,
-                    p.ts_ns as f64 * 1e-3,
-                    p.miss_ratio,
-                    if p.pass { "pass" } else { "fail" },
+                progress(&probe_line(
+                    &format!("[{}/{n}] {target} over the floor", i + 1),
+                    "miss over floor",
+                    p,
                 ))
             },
         )?;
@@ -796,13 +800,10 @@ pub fn run_min_ts_logged(
                         })
                     },
                     |p, _, _| {
-                        progress(&format!(
-                            "[{}/{n}] {target} sustained: Ts {:.3} us x {} -> {:.2e} {}",
-                            i + 1,
-                            p.ts_ns as f64 * 1e-3,
-                            p.cycles,
-                            p.miss_ratio,
-                            if p.pass { "pass" } else { "fail" },
+                        progress(&probe_line(
+                            &format!("[{}/{n}] {target} sustained", i + 1),
+                            "miss over floor",
+                            p,
                         ))
                     },
                 )?;
