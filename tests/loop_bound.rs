@@ -48,6 +48,7 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
         miss_ratio_over_floor: 0.05,
         rounds_ts_ns: None,
         sustain: None,
+        round_answers: false,
     };
     let r = run_min_ts(&opts, |_| {}).expect("bench runs");
     r.results[0].loop_bound_min_ts_s

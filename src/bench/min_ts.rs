@@ -53,6 +53,49 @@ pub struct MinTsOptions {
     /// `--sustain N`: also search `sustained_min_ts_s`, whose confirmation runs N periods (none: not
     /// asked; at most [`MAX_SUSTAIN_PERIODS`]).
     pub sustain: Option<u64>,
+    /// `--round-answers`: in each round, a short search around the loop-bound and over-floor answers
+    /// ([`super::search::local_search`]), so those answers get a median and an interval over the rounds.
+    pub round_answers: bool,
+}
+
+/// The steps of a round's short search around an answer ([`super::search::local_search`]): at most
+/// three, of 1 + 2 x `--resolution` each (10 % by default).
+pub const ROUND_ANSWER_STEPS: usize = 3;
+
+/// An answer's value over the rounds (`--round-answers`): each round's short search around the search's
+/// answer, in the same round's host state and against the same round's floor.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundAnswer {
+    /// The median over the rounds, s (null: no probe passed in half the rounds or more).
+    pub median_s: Option<f64>,
+    /// `[low, high]` of the median from order statistics, s; a round whose short search found nothing
+    /// counts as above every value, so `high` is null when such rounds reach the interval.
+    pub ci95_s: [Option<f64>; 2],
+    /// The probability that the interval covers the true median.
+    pub coverage: f64,
+    /// The rounds whose short search found a passing Ts.
+    pub found_in: usize,
+    /// The rounds searched.
+    pub rounds: usize,
+    /// Each round's value, s (null: none found within its steps).
+    pub per_round_s: Vec<Option<f64>>,
+}
+
+impl RoundAnswer {
+    /// The statistic of the rounds' values (`None`: none found in that round).
+    fn of(values: &[Option<f64>]) -> Option<RoundAnswer> {
+        let all: Vec<f64> = values.iter().map(|v| v.unwrap_or(f64::INFINITY)).collect();
+        let st = Stat::of(&all)?;
+        let finite = |x: f64| x.is_finite().then_some(x);
+        Some(RoundAnswer {
+            median_s: finite(st.median),
+            ci95_s: [finite(st.ci95[0]), finite(st.ci95[1])],
+            coverage: st.coverage,
+            found_in: values.iter().filter(|v| v.is_some()).count(),
+            rounds: values.len(),
+            per_round_s: values.to_vec(),
+        })
+    }
 }
 
 /// The most periods `--sustain N` runs in one confirmation: 1e7 (200 s of loop time at 20 us, and each
@@ -126,6 +169,11 @@ pub struct RoundFigures {
     pub work_bound_over_compute_probe: Option<f64>,
     /// `critical_path_p50_ns` over this round's fixed-work compute probe.
     pub critical_path_p50_over_compute_probe: Option<f64>,
+    /// `--round-answers`: this round's short search around `loop_bound_min_ts_s`, s (null: not asked, no
+    /// search answer to start from, or no probe passed).
+    pub loop_bound_min_ts_s: Option<f64>,
+    /// `--round-answers`: the same around `min_ts_over_floor_s`, against this round's floor, s.
+    pub min_ts_over_floor_s: Option<f64>,
 }
 
 /// One configuration's answer.
@@ -166,6 +214,13 @@ pub struct MinTsResult {
     /// With `--sustain N`, when `sustained_min_ts_s` is null: why.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sustained_none_reason: Option<String>,
+    /// With `--round-answers` (absent without it): `loop_bound_min_ts_s` over the rounds (null: the search
+    /// found no answer to start from).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub round_loop_bound_min_ts: Option<Option<RoundAnswer>>,
+    /// With `--round-answers`: `min_ts_over_floor_s` over the rounds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub round_min_ts_over_floor: Option<Option<RoundAnswer>>,
     /// Where the rounds ran, s: `min_ts_s`, else `loop_bound_min_ts_s`, else `min_ts_over_floor_s`, else
     /// the best probe's Ts (`rounds_ts_from` says which).
     pub rounds_ts_s: f64,
@@ -509,6 +564,8 @@ fn round_figures(
             .and_then(|h| (rf.pingpong_p50_ns > 0.0).then(|| h as f64 / rf.pingpong_p50_ns)),
         work_bound_over_compute_probe: wb.and_then(|x| per_probe(x * 1e9)),
         critical_path_p50_over_compute_probe: cp.and_then(|c| per_probe(c.0 as f64)),
+        loop_bound_min_ts_s: None,
+        min_ts_over_floor_s: None,
     }
 }
 
@@ -576,6 +633,51 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.work_bound_over_compute_probe_ci95 = ci(&wcp);
     r.critical_path_p50_over_compute_probe = ccp.map(|s| s.median);
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
+}
+
+/// One round's short search around the search's answer `answer_s` (none: nothing to start from, nothing
+/// searched): on the own-caused miss ratio (`over_floor` false) or on the miss ratio over this round's
+/// floor `noise`, with steering-probe lengths, within one step of 1 + 2 x the resolution.
+fn round_answer(
+    opts: &MinTsOptions,
+    target: &Target,
+    answer_s: Option<f64>,
+    progress: &mut impl FnMut(&str),
+    head: &str,
+    over_floor: bool,
+    noise: &NoiseFloor,
+) -> Result<Option<f64>> {
+    let Some(start) = answer_s.map(deltaloop_number::seconds_to_ns) else {
+        return Ok(None);
+    };
+    let (thr, what) = if over_floor {
+        (opts.miss_ratio_over_floor, "over the floor")
+    } else {
+        (opts.search.miss_ratio, "loop-bound")
+    };
+    let out = super::search::local_search(
+        start,
+        (opts.search.min_ns, opts.search.max_ns),
+        1.0 + 2.0 * opts.search.resolution,
+        ROUND_ANSWER_STEPS,
+        thr,
+        |ts| opts.search.coarse_at(ts),
+        |ts, cycles| {
+            let m = measure(target, ts, cycles, &opts.setup)?;
+            let ratio = if over_floor {
+                m.miss_ratio - noise.on_cores(&m.cores).miss_ratio(ts, 0)
+            } else {
+                m.own_miss_ratio
+            };
+            progress(&format!(
+                "{head} {what}: Ts {:.3} us x {cycles} -> {ratio:.2e} {}",
+                ts as f64 * 1e-3,
+                if ratio <= thr { "pass" } else { "fail" }
+            ));
+            Ok::<_, super::probe::ProbeError>(ratio)
+        },
+    )?;
+    Ok(out.found.map(|t| t as f64 * 1e-9))
 }
 
 /// One probe's progress line: `head: Ts X us x C -> what R pass` (the four searches' lines differ only in
@@ -885,6 +987,8 @@ pub fn run_min_ts_logged(
             sustained_min_ts_s: sustained.as_ref().map(|s| s.0),
             sustained_probes: sustained.as_ref().map(|s| s.1.clone()),
             sustained_none_reason: sustained.and_then(|s| s.2),
+            round_loop_bound_min_ts: None,
+            round_min_ts_over_floor: None,
             rounds_ts_s: rounds_ts as f64 * 1e-9,
             rounds_ts_from: from,
             rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.search.coarse_max_ns),
@@ -970,15 +1074,34 @@ pub fn run_min_ts_logged(
             }
             let m = measure_logged(target, ts, cycles, &opts.setup, hlog.as_deref_mut())?;
             let fl = floor(target, &m, clock_read, capacity, ROUND_FLOOR_SAMPLES);
-            results[i]
-                .rounds
-                .push(round_figures(round, pos, target, &m, &fl, &rf, &rnoise));
+            let mut figures = round_figures(round, pos, target, &m, &fl, &rf, &rnoise);
+            if opts.round_answers {
+                let head = format!(
+                    "round {}/{}: [{}/{n}] {target}",
+                    round + 1,
+                    opts.rounds,
+                    pos + 1
+                );
+                let r = &results[i];
+                let (lb, of) = (r.loop_bound_min_ts_s, r.min_ts_over_floor_s);
+                figures.loop_bound_min_ts_s =
+                    round_answer(opts, target, lb, &mut progress, &head, false, &rnoise)?;
+                figures.min_ts_over_floor_s =
+                    round_answer(opts, target, of, &mut progress, &head, true, &rnoise)?;
+            }
+            results[i].rounds.push(figures);
         }
         floors.push(rf);
     }
     for r in &mut results {
         r.rounds.sort_by_key(|x| x.round);
         fold_rounds(r);
+        if opts.round_answers {
+            let lb: Vec<Option<f64>> = r.rounds.iter().map(|x| x.loop_bound_min_ts_s).collect();
+            let of: Vec<Option<f64>> = r.rounds.iter().map(|x| x.min_ts_over_floor_s).collect();
+            r.round_loop_bound_min_ts = Some(r.loop_bound_min_ts_s.and(RoundAnswer::of(&lb)));
+            r.round_min_ts_over_floor = Some(r.min_ts_over_floor_s.and(RoundAnswer::of(&of)));
+        }
     }
     let mut ratios = ratios(&results);
     let comparisons = judge_all(&mut ratios);
@@ -1313,6 +1436,36 @@ impl MinTsReport {
             "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; --verbose for every figure)",
             self.settings.miss_ratio, self.settings.miss_ratio, self.settings.miss_ratio_over_floor
         );
+        if self
+            .results
+            .iter()
+            .any(|r| r.round_loop_bound_min_ts.is_some())
+        {
+            let _ = writeln!(
+                s,
+                "--round-answers: each round's short search around the answer, median [interval] over the rounds (found in k of n rounds; '>' a round found none):"
+            );
+            let cell = |a: &Option<Option<RoundAnswer>>| match a {
+                Some(Some(r)) => format!(
+                    "{} [{}, {}] ({} of {})",
+                    us(r.median_s),
+                    us(r.ci95_s[0]),
+                    r.ci95_s[1].map_or(">".into(), |v| format!("{:.2}", v * 1e6)),
+                    r.found_in,
+                    r.rounds
+                ),
+                _ => "-".into(),
+            };
+            for r in &self.results {
+                let _ = writeln!(
+                    s,
+                    "  {:<34} loop {:>28}   floor+ {:>28}",
+                    format!("{} {} {}", r.placement, r.policy, r.link),
+                    cell(&r.round_loop_bound_min_ts),
+                    cell(&r.round_min_ts_over_floor),
+                );
+            }
+        }
         if let Some(n) = self.settings.sustain {
             let _ = writeln!(
                 s,

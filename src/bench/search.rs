@@ -202,6 +202,80 @@ pub fn search<R: Clone, E>(
     Ok(SearchOutcome { found, probes })
 }
 
+/// What a [`local_search`] found: the shortest passing `Ts` of its probes (`None`: none passed within
+/// its steps), and every probe.
+#[derive(Debug, Clone)]
+pub struct LocalOutcome {
+    /// The shortest `Ts` that passed, ns.
+    pub found: Option<u64>,
+    /// Every probe in the order run.
+    pub probes: Vec<ProbePoint>,
+}
+
+/// A short search around an answer found before (`bench min-ts --round-answers`: each round's own value
+/// of a search answer, for its median and interval over the rounds). Probes `start_ns`; while probes pass,
+/// steps down by `factor` (at most `steps` times, not below `min_ns`); if the first fails, steps up by
+/// `factor` until one passes (at most `steps` times, not above `max_ns`). The answer is the shortest
+/// passing `Ts` probed, to within `factor`; `None` when no probe passed. `probe(ts_ns)` returns the
+/// probe's ratio, which passes at or below `miss_ratio`; each probe runs `cycles(ts_ns)` periods.
+///
+/// # Errors
+/// The first error of `probe`.
+pub fn local_search<E>(
+    start_ns: u64,
+    (min_ns, max_ns): (u64, u64),
+    factor: f64,
+    steps: usize,
+    miss_ratio: f64,
+    cycles: impl Fn(u64) -> u64,
+    mut probe: impl FnMut(u64, u64) -> Result<f64, E>,
+) -> Result<LocalOutcome, E> {
+    let (min, max) = (min_ns.max(1), max_ns.max(min_ns.max(1)));
+    let mut probes = Vec::new();
+    let mut run = |ts: u64, probes: &mut Vec<ProbePoint>| -> Result<bool, E> {
+        let c = cycles(ts);
+        let miss = probe(ts, c)?;
+        let pass = miss <= miss_ratio;
+        probes.push(ProbePoint {
+            ts_ns: ts,
+            cycles: c,
+            miss_ratio: miss,
+            pass,
+            full: false,
+        });
+        Ok(pass)
+    };
+    let down = |ts: u64| ((ts as f64 / factor).floor() as u64).min(ts - 1).max(min);
+    let up = |ts: u64| ((ts as f64 * factor).ceil() as u64).max(ts + 1).min(max);
+    let mut ts = start_ns.clamp(min, max);
+    let mut found = None;
+    if run(ts, &mut probes)? {
+        found = Some(ts);
+        for _ in 0..steps {
+            if ts == min {
+                break;
+            }
+            ts = down(ts);
+            if !run(ts, &mut probes)? {
+                break;
+            }
+            found = Some(ts);
+        }
+    } else {
+        for _ in 0..steps {
+            if ts == max {
+                break;
+            }
+            ts = up(ts);
+            if run(ts, &mut probes)? {
+                found = Some(ts);
+                break;
+            }
+        }
+    }
+    Ok(LocalOutcome { found, probes })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -314,6 +388,34 @@ mod tests {
         assert!(full.len() <= MAX_FULL_RUNS);
         assert!(full.windows(2).all(|w| w[1] > w[0]), "{full:?}");
         assert!(full.iter().all(|&t| t <= 10_000_000));
+    }
+
+    /// A step at 3 700 ns: from above, the local search steps down to the last passing probe; from below,
+    /// up to the first; either way within one factor of the step, and never past its steps.
+    #[test]
+    fn the_local_search_lands_within_one_factor_of_the_step() {
+        let step = |ts: u64, _c: u64| Ok::<_, ()>(if ts >= 3_700 { 0.0 } else { 1.0 });
+        let c = |_| 20_000;
+        let from_above = local_search(4_400, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
+        let f = from_above.found.unwrap();
+        assert!((3_700..4_070).contains(&f), "{f}");
+        assert_eq!(from_above.probes.len(), 3, "4400 and 4000 pass, 3636 fails");
+        assert!(!from_above.probes.last().unwrap().pass);
+        let from_below = local_search(3_200, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
+        let f = from_below.found.unwrap();
+        assert!((3_700..4_070).contains(&f), "{f}");
+        assert!(from_below
+            .probes
+            .iter()
+            .all(|p| p.cycles == 20_000 && !p.full));
+        // too far below for three steps of 10 %: nothing found, and exactly four probes
+        let far = local_search(2_000, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
+        assert!(far.found.is_none());
+        assert_eq!(far.probes.len(), 4);
+        // everything passes: three steps down, bounded by min_ns
+        let all =
+            local_search(600, (500, 50_000), 1.1, 3, 1e-3, c, |_, _| Ok::<_, ()>(0.0)).unwrap();
+        assert_eq!(all.found, Some(500));
     }
 
     /// Nothing passes up to max_ns: no answer, and the search stops at the bound.

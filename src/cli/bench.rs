@@ -129,6 +129,13 @@ pub struct MinTsArgs {
     /// confirmation runs N periods, 20 s at 20 us for N = 1e6).
     #[arg(long, value_name = "N")]
     pub sustain: Option<u64>,
+    /// Also give the loop-bound and over-floor answers a median and an interval over the rounds: each
+    /// round runs a short search around each answer (steering-probe lengths, steps of 1 + 2 x
+    /// --resolution, at most 3 steps), in that round's host state and against its floor (opt-in: 2-4
+    /// short runs per answer per configuration per round; `round_loop_bound_min_ts` and
+    /// `round_min_ts_over_floor` in the JSON, `loop`/`floor+` in the summary become median [interval]).
+    #[arg(long)]
+    pub round_answers: bool,
     /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
     /// verdict improved / regressed / no change measurable).
     #[arg(long, value_name = "BASE.json")]
@@ -278,6 +285,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         miss_ratio_over_floor: over_floor,
         rounds_ts_ns: rounds_ts(a.rounds_ts.as_deref())?,
         sustain: a.sustain,
+        round_answers: a.round_answers,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
