@@ -5,6 +5,7 @@
 
 mod common;
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -32,42 +33,103 @@ fn poll<T>(bound: Duration, mut what: impl FnMut() -> Option<T>) -> Option<T> {
     None
 }
 
+/// One deltaloop command in a tmux pane of its own server, with a folder for its outputs; the server is
+/// killed and the folder removed when it is dropped.
+struct Pane {
+    socket: String,
+    dir: PathBuf,
+}
+
+impl Pane {
+    /// Starts `deltaloop ARGS` (the binary cargo built) in a `cols` x `rows` pane, or `None` where tmux is
+    /// not installed (said on stderr). The shell's trap runs `true` on Ctrl-C (its children keep the
+    /// default), so it goes on to write deltaloop's exit status to `rc`, then keeps the pane open for the
+    /// last capture. `args` may name files in [`Pane::dir`] (given to it as `dir`).
+    fn start(
+        name: &str,
+        (cols, rows): (u16, u16),
+        args: impl FnOnce(&Path) -> String,
+    ) -> Option<Pane> {
+        if Command::new("tmux").arg("-V").output().is_err() {
+            eprintln!("skipped: tmux is not installed (apt-get install tmux); .ci/run installs it");
+            return None;
+        }
+        let pid = std::process::id();
+        let pane = Pane {
+            socket: format!("deltaloop-{name}-{pid}"),
+            dir: std::env::temp_dir().join(format!("deltaloop-{name}-{pid}")),
+        };
+        let _ = std::fs::remove_dir_all(&pane.dir);
+        std::fs::create_dir_all(&pane.dir).unwrap();
+        let cmd = format!(
+            "trap true INT; '{}' {}; echo $? > '{}'; sleep 120",
+            env!("CARGO_BIN_EXE_deltaloop"),
+            args(&pane.dir),
+            pane.rc().display()
+        );
+        let (x, y) = (cols.to_string(), rows.to_string());
+        tmux(
+            &pane.socket,
+            &["new-session", "-d", "-s", "mon", "-x", &x, "-y", &y, &cmd],
+        )
+        .expect("tmux starts a session");
+        Some(pane)
+    }
+
+    /// Where the shell writes deltaloop's exit status.
+    fn rc(&self) -> PathBuf {
+        self.dir.join("rc")
+    }
+
+    /// The screen now, if tmux answers.
+    fn screen(&self) -> Option<String> {
+        tmux(&self.socket, &["capture-pane", "-p", "-t", "mon"])
+    }
+
+    /// The first screen on which `done` holds, polled for up to two minutes; panics with the last screen
+    /// (naming `wanted`) if none did.
+    fn wait_for(&self, wanted: &[&str], done: impl Fn(&str) -> bool) -> String {
+        poll(Duration::from_secs(120), || {
+            self.screen().filter(|s| done(s))
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "the view never showed all of {wanted:?}; the screen:\n{:?}",
+                self.screen()
+            )
+        })
+    }
+
+    /// Sends Ctrl-C, waits for the exit status, and returns it with the screen after.
+    fn interrupt(&self) -> (Option<String>, String) {
+        tmux(&self.socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");
+        let code = poll(Duration::from_secs(120), || {
+            std::fs::read_to_string(self.rc())
+                .ok()
+                .filter(|s| s.ends_with('\n'))
+        });
+        (code, self.screen().unwrap_or_default())
+    }
+}
+
+impl Drop for Pane {
+    fn drop(&mut self) {
+        let _ = tmux(&self.socket, &["kill-server"]);
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 #[test]
 fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
-    if Command::new("tmux").arg("-V").output().is_err() {
-        eprintln!("skipped: tmux is not installed (apt-get install tmux); .ci/run installs it");
-        return;
-    }
     let _g = common::serial();
-    let pid = std::process::id();
-    let socket = format!("deltaloop-monitor-{pid}");
-    let d = std::env::temp_dir().join(format!("deltaloop-monitor-{pid}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    let (rc, hlog) = (d.join("rc"), d.join("run.hlog"));
-    // the shell's trap runs `true` on Ctrl-C (its children keep the default), so it goes on to write
-    // deltaloop's exit status, then keeps the pane open for the last capture
-    let cmd = format!(
-        "trap true INT; '{}' run --mode lockstep --cycles 100000000 --monitor --hlog '{}'; echo $? > '{}'; sleep 120",
-        env!("CARGO_BIN_EXE_deltaloop"),
-        hlog.display(),
-        rc.display()
-    );
-    tmux(
-        &socket,
-        &[
-            "new-session",
-            "-d",
-            "-s",
-            "mon",
-            "-x",
-            "120",
-            "-y",
-            "40",
-            &cmd,
-        ],
-    )
-    .expect("tmux starts a session");
+    let Some(pane) = Pane::start("monitor", (120, 40), |d| {
+        format!(
+            "run --mode lockstep --cycles 100000000 --monitor --hlog '{}'",
+            d.join("run.hlog").display()
+        )
+    }) else {
+        return;
+    };
     let wanted = [
         "period ",
         "joint 1",
@@ -82,87 +144,47 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
     ];
     // a capture can catch a frame half drawn (a loaded machine writes it in pieces): poll until one whole
     // frame is on the screen, a second redraw with step times of the last second
-    let screen = poll(Duration::from_secs(120), || {
-        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
-        (s.contains("deltaloop monitor")
+    let screen = pane.wait_for(&wanted, |s| {
+        s.contains("deltaloop monitor")
             && s.lines()
                 .any(|l| l.contains("control") && !l.contains(" - "))
-            && wanted.iter().all(|w| s.contains(w)))
-        .then_some(s)
+            && wanted.iter().all(|w| s.contains(w))
     });
-    let Some(screen) = screen else {
-        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
-        let _ = tmux(&socket, &["kill-server"]);
-        panic!("the view never showed all of {wanted:?}; the screen:\n{last:?}");
-    };
     for want in wanted {
         assert!(screen.contains(want), "{want}:\n{screen}");
     }
-    tmux(&socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");
-    let code = poll(Duration::from_secs(120), || {
-        std::fs::read_to_string(&rc)
-            .ok()
-            .filter(|s| s.ends_with('\n'))
-    });
-    let after = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]).unwrap_or_default();
-    let _ = tmux(&socket, &["kill-server"]);
+    let (code, after) = pane.interrupt();
     assert_eq!(
         code.as_deref(),
         Some("130\n"),
         "the exit status; the screen:\n{after}"
     );
     // the outputs written, the terminal given back: the report's table is on the normal screen
-    assert!(std::fs::read_to_string(&hlog).unwrap().contains("Tag=e2e,"));
+    let hlog = std::fs::read_to_string(pane.dir.join("run.hlog")).unwrap();
+    assert!(hlog.contains("Tag=e2e,"));
     assert!(after.contains("was interrupted after"), "{after}");
     assert!(
         !after.contains("deltaloop monitor"),
         "the alternate screen left: {after}"
     );
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 /// `bench min-ts --monitor` in a real terminal: the benchmark's view shows the configuration running,
 /// the run, the progress and the latest line; Ctrl-C gives the terminal back and exits 130.
 #[test]
 fn the_bench_monitor_draws_in_a_terminal_and_ctrl_c_gives_it_back() {
-    if Command::new("tmux").arg("-V").output().is_err() {
-        eprintln!("skipped: tmux is not installed (apt-get install tmux); .ci/run installs it");
-        return;
-    }
     let _g = common::serial();
-    let pid = std::process::id();
-    let socket = format!("deltaloop-bench-monitor-{pid}");
-    let d = std::env::temp_dir().join(format!("deltaloop-bench-monitor-{pid}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    let rc = d.join("rc");
     // the small benchmark of the CLI tests (without --json), with rounds enough to outlast the test
     let args: Vec<&str> = common::SMALL_MIN_TS
         .iter()
         .copied()
         .filter(|a| *a != "--json")
         .collect();
-    let cmd = format!(
-        "trap true INT; '{}' {} --rounds 100 --monitor; echo $? > '{}'; sleep 120",
-        env!("CARGO_BIN_EXE_deltaloop"),
-        args.join(" "),
-        rc.display()
-    );
-    tmux(
-        &socket,
-        &[
-            "new-session",
-            "-d",
-            "-s",
-            "mon",
-            "-x",
-            "130",
-            "-y",
-            "30",
-            &cmd,
-        ],
-    )
-    .expect("tmux starts a session");
+    let Some(pane) = Pane::start("bench-monitor", (130, 30), |_| {
+        format!("{} --rounds 100 --monitor", args.join(" "))
+    }) else {
+        return;
+    };
     let wanted = [
         "deltaloop bench monitor",
         "bench min-ts: ",
@@ -174,24 +196,9 @@ fn the_bench_monitor_draws_in_a_terminal_and_ctrl_c_gives_it_back() {
         "rounds   [",
         " latest ",
     ];
-    let screen = poll(Duration::from_secs(120), || {
-        let s = tmux(&socket, &["capture-pane", "-p", "-t", "mon"])?;
-        wanted.iter().all(|w| s.contains(w)).then_some(s)
-    });
-    let Some(screen) = screen else {
-        let last = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]);
-        let _ = tmux(&socket, &["kill-server"]);
-        panic!("the view never showed all of {wanted:?}; the screen:\n{last:?}");
-    };
+    let screen = pane.wait_for(&wanted, |s| wanted.iter().all(|w| s.contains(w)));
     assert!(screen.contains("Ctrl-C ends the benchmark"), "{screen}");
-    tmux(&socket, &["send-keys", "-t", "mon", "C-c"]).expect("send-keys");
-    let code = poll(Duration::from_secs(120), || {
-        std::fs::read_to_string(&rc)
-            .ok()
-            .filter(|s| s.ends_with('\n'))
-    });
-    let after = tmux(&socket, &["capture-pane", "-p", "-t", "mon"]).unwrap_or_default();
-    let _ = tmux(&socket, &["kill-server"]);
+    let (code, after) = pane.interrupt();
     assert_eq!(
         code.as_deref(),
         Some("130\n"),
@@ -202,5 +209,4 @@ fn the_bench_monitor_draws_in_a_terminal_and_ctrl_c_gives_it_back() {
         !after.contains("deltaloop bench monitor"),
         "the alternate screen left: {after}"
     );
-    std::fs::remove_dir_all(&d).unwrap();
 }
