@@ -300,6 +300,7 @@ fn a_record_with_an_interval_or_a_sample_past_the_run_is_refused() {
             vec![Ev::Sample {
                 k: u64::MAX,
                 sent: true,
+                step_ns: 0,
             }],
             "a sample of period 18446744073709551615, past the run's 500 periods",
         ),

@@ -33,14 +33,16 @@ fn messages(path: &Path) -> Vec<(String, serde_json::Value, u64)> {
 }
 
 /// The independent Python reader (`tests/scripts/check_mcap.py`) reads `path` and finds `rows` messages
-/// on each joint's channel and `total` in all, or the test says why it skipped it.
-fn python_reads(path: &Path, rows: usize, total: usize) {
+/// on each joint's channel, `total` in all and each topic of `counts` its count (and in a streamed trace
+/// the per-period channels' schemas and timing fields), or the test says why it skipped it.
+fn python_reads(path: &Path, rows: usize, total: usize, counts: &BTreeMap<String, usize>) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/check_mcap.py");
     match std::process::Command::new("python3")
         .arg(&script)
         .arg(path)
         .arg(rows.to_string())
         .arg(total.to_string())
+        .arg(serde_json::to_string(counts).unwrap())
         .output()
     {
         Err(e) => eprintln!("skipped the Python mcap reader: python3 does not run ({e})"),
@@ -167,6 +169,11 @@ fn an_mcap_trace_holds_the_csv_traces_values_and_the_python_reader_reads_it() {
         assert!(steps
             .iter()
             .all(|s| ["sent", "held", "full", "gone"].contains(&s["output"].as_str().unwrap())));
+        // lockstep times its steps and hops too (on the wall clock: they are the only values of the
+        // file that differ run to run, and no comparison here or with a replay looks at them)
+        assert!(steps
+            .iter()
+            .all(|s| s["step_ns"].is_u64() && s["hop_ns"].is_u64() == s["input_period"].is_u64()));
     }
     let latches: Vec<(&serde_json::Value, u64)> = msgs
         .iter()
@@ -199,7 +206,140 @@ fn an_mcap_trace_holds_the_csv_traces_values_and_the_python_reader_reads_it() {
     assert!(events.iter().any(|e| e["kind"] == "misses"));
 
     // the independent reader
-    python_reads(&mcap_path, rows.len(), msgs.len());
+    python_reads(&mcap_path, rows.len(), msgs.len(), &BTreeMap::new());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// `run --mode realtime --trace FILE.mcap`: per period each step's compute time and each frame's hop,
+/// the very values the report's histograms recorded (carried through the taps, not measured again).
+/// Every step message has a whole `step_ns`, and a `hop_ns` exactly where the board had an input; each
+/// link's `/link/FROM_TO/frame` holds one message per frame its receiver took, as many as the report's
+/// `link_counters.L.received` (an injected duplicate included); each node's steps are as many as its
+/// histogram's count, and their times, put into a histogram of the report's own bounds (1 ns .. 60 s, 3
+/// significant digits), give its p50 exactly; the plain median of the messages is within the
+/// histogram's precision of it (3 significant digits: a bucket is at most 1/1024 of its value wide, so
+/// within 0.1 %, or 1 ns). Nothing here depends on how fast the machine is; should the writer fall a
+/// ring behind (standard error says so), the counts are bounded instead of equal.
+#[test]
+fn a_real_time_trace_has_each_steps_time_and_each_frames_hop() {
+    let _serial = common::serial();
+    let d = scratch("times");
+    let path = d.join("rt.mcap");
+    let (_, out, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "io-control",
+        "--ts",
+        "200e-6",
+        "--cycles",
+        "3000",
+        "--inject",
+        "duplicate:plant@1000",
+        "--min-ferror",
+        "1e9",
+        "--max-ferror",
+        "1e9",
+        "--trace",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    // a busy machine may fail the run (every deadline missed); its outputs are written all the same
+    let report: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"));
+    let lost = err.contains("lost to a full ring");
+    let msgs = messages(&path);
+    let on = |topic: String| -> Vec<&serde_json::Value> {
+        msgs.iter().filter(|m| m.0 == topic).map(|m| &m.1).collect()
+    };
+    let mut counts = BTreeMap::new();
+    for node in ["plant", "encoder", "control", "dac"] {
+        let steps = on(format!("/board/{node}/step"));
+        let hist = &report["nodes"][node];
+        let count = hist["count"].as_u64().unwrap() as usize;
+        if lost {
+            assert!(steps.len() <= count, "{node}: {} > {count}", steps.len());
+        } else {
+            assert_eq!(steps.len(), count, "{node}: a step message per step timed");
+            counts.insert(format!("/board/{node}/step"), count);
+        }
+        let times: Vec<u64> = steps
+            .iter()
+            .map(|s| {
+                s["step_ns"]
+                    .as_u64()
+                    .unwrap_or_else(|| panic!("{node}: {s}"))
+            })
+            .collect();
+        if node != "plant" {
+            for s in &steps {
+                assert_eq!(
+                    s["hop_ns"].is_u64(),
+                    s["input_period"].is_u64(),
+                    "{node}: a hop exactly where it had an input: {s}"
+                );
+            }
+            assert!(
+                steps.iter().any(|s| s["hop_ns"].is_u64()),
+                "{node}: no step had an input"
+            );
+        }
+        if lost {
+            continue;
+        }
+        // the same measurement: into a histogram of the report's bounds, the report's p50 exactly
+        let mut h = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap();
+        for &t in &times {
+            h.saturating_record(t.max(1));
+        }
+        let p50 = hist["p50"].as_u64().unwrap();
+        assert_eq!(h.value_at_quantile(0.5), p50, "{node}: p50");
+        assert_eq!(h.max(), hist["max"].as_u64().unwrap(), "{node}: max");
+        // and the median of the messages (the ceil(n/2)-th value, the rank hdrhistogram's p50 takes)
+        // within the histogram's precision of it
+        let mut sorted = times.clone();
+        sorted.sort_unstable();
+        let median = sorted[(sorted.len() - 1) / 2].max(1);
+        let tolerance = median / 1000 + 1;
+        assert!(
+            p50.abs_diff(median) <= tolerance,
+            "{node}: median {median} ns, p50 {p50} ns"
+        );
+    }
+    for (link, topic) in [
+        ("plant->encoder", "plant_encoder"),
+        ("encoder->control", "encoder_control"),
+        ("control->dac", "control_dac"),
+        ("dac->plant", "dac_plant"),
+    ] {
+        let frames = on(format!("/link/{topic}/frame"));
+        let received = report["link_counters"][link]["received"].as_u64().unwrap() as usize;
+        if lost {
+            assert!(frames.len() <= received, "{link}");
+        } else {
+            assert_eq!(
+                frames.len(),
+                received,
+                "{link}: a frame message per frame received"
+            );
+            counts.insert(format!("/link/{topic}/frame"), received);
+        }
+        assert!(frames.iter().all(|f| f["hop_ns"].is_u64()), "{link}");
+        if link == "plant->encoder" && !lost {
+            // the injected copy: one sequence number twice
+            let mut seqs: Vec<u64> = frames.iter().map(|f| f["seq"].as_u64().unwrap()).collect();
+            seqs.sort_unstable();
+            let twice = seqs.windows(2).filter(|w| w[0] == w[1]).count();
+            assert_eq!(
+                twice as u64,
+                report["link_counters"][link]["copies"].as_u64().unwrap(),
+                "{link}: the copies"
+            );
+        }
+    }
+    let rows = on("/joint1".to_string()).len();
+    python_reads(&path, rows, msgs.len(), &counts);
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -387,7 +527,12 @@ fn a_soaks_streamed_trace_holds_what_its_report_says() {
         ] {
             assert!(msgs.iter().any(|m| m.0 == topic), "{topic}");
         }
-        python_reads(&path, n("rows_written") as usize, msgs.len());
+        python_reads(
+            &path,
+            n("rows_written") as usize,
+            msgs.len(),
+            &BTreeMap::new(),
+        );
     }
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -500,10 +500,11 @@ impl<T> Rx<T> {
     /// Records `frame`'s hop latency `now_ns - frame.sent_ns` (ns) into the histogram and checks its
     /// sequence number (gaps, duplicates, reordering). No allocation, no panic: latencies above 10 s
     /// are clamped and counted in [`RxStats::hop_saturated`], a `sent_ns` after `now_ns` is recorded as 0
-    /// and counted in [`RxStats::clock_backwards`].
+    /// and counted in [`RxStats::clock_backwards`]. Returns the hop as the histogram holds it (ns, after
+    /// the clamp), for a caller that keeps it per frame (the streamed trace's hops).
     #[inline]
-    pub fn record(&mut self, frame: &Frame<T>, now_ns: u64) {
-        self.stats.record(frame.seq, frame.sent_ns, now_ns);
+    pub fn record(&mut self, frame: &Frame<T>, now_ns: u64) -> u64 {
+        self.stats.record(frame.seq, frame.sent_ns, now_ns)
     }
 
     /// Calls `f(slot, hop_ns)` with each hop latency recorded from now on (after the clamp, as the

@@ -162,7 +162,7 @@ impl RxStats {
 
     /// Records one hop latency sample and its sequence number; no allocation, no panic.
     #[inline]
-    pub(crate) fn record(&mut self, seq: u64, sent_ns: u64, now_ns: u64) {
+    pub(crate) fn record(&mut self, seq: u64, sent_ns: u64, now_ns: u64) -> u64 {
         self.recorded = self.recorded.saturating_add(1);
         self.seq.observe(seq);
         let mut hop = match now_ns.checked_sub(sent_ns) {
@@ -184,6 +184,7 @@ impl RxStats {
         if let Some((f, slot)) = self.hop_hook {
             f(slot, hop);
         }
+        hop
     }
 
     /// Zeroes every counter and the histogram (keeps name, kind, capacity and the sequence state's
@@ -396,9 +397,10 @@ mod tests {
     fn saturation_and_backwards_clock_are_counted_not_panics() {
         let mut rx = RxStats::new("t", LinkKind::Rtrb, 8);
         let cap = rx.hop_ns.distinct_values();
-        rx.record(0, 0, u64::MAX); // ~584 years
-        rx.record(1, 500, 100); // sent after received
-        rx.record(2, 0, HOP_HIST_HIGH_NS); // exactly the bound: not saturated
+        // each returns the hop as the histogram holds it
+        assert_eq!(rx.record(0, 0, u64::MAX), HOP_HIST_HIGH_NS); // ~584 years
+        assert_eq!(rx.record(1, 500, 100), 0); // sent after received
+        assert_eq!(rx.record(2, 0, HOP_HIST_HIGH_NS), HOP_HIST_HIGH_NS); // exactly the bound
         assert_eq!(rx.hop_saturated, 1);
         assert_eq!(rx.clock_backwards, 1);
         assert_eq!(rx.hop_ns.len(), 3);

@@ -61,7 +61,8 @@ pub(crate) fn stream_run(
     let (tap, rx, lost) =
         crate::runtime::stage::tap::ring(RING_ROWS, TraceRow::default(), lockstep);
     let (event_taps, drain) = if st.events {
-        let (t, d) = crate::runtime::stage::tap::taps(lockstep);
+        // the record's events and each frame's hop: the per-period steps, hops and latches
+        let (t, d) = crate::runtime::stage::tap::timed_taps(lockstep);
         (Some(t), Some(d))
     } else {
         (None, None)

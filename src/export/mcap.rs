@@ -7,8 +7,9 @@
 //! the run (one message each, logged at its end, from the report): `/board/NODE/step_time` (each node's
 //! compute time), `/link/FROM_TO/hop` (each link's hop latency), `/e2e_latency`; `/events`: the trip to
 //! the safe state, each injected fault and panic at its period, and the misses (by cause) and watchdog
-//! trips of the run as counts at its end. The runtime keeps no per-period timing, so the timing channels are
-//! summaries; a replay leaves them out where its report has them null.
+//! trips of the run as counts at its end; a replay leaves the summaries out where its report has them
+//! null. A streamed trace (`mcap_stream`) adds the per-period timing: each step's compute time on
+//! `/board/NODE/step` and each frame's hop on `/link/FROM_TO/frame`.
 
 use std::collections::BTreeMap;
 use std::io::{Cursor, Seek, Write};
@@ -68,6 +69,10 @@ pub struct JointSample {
 
 /// The schema of `/board/NODE/step` (per period, from the stages' taps: a streamed trace).
 pub const STEP_SCHEMA: &str = "deltaloop.BoardStep";
+/// The schema of `/board/plant/step` (per period, from the plant's tap: a streamed trace).
+pub const PLANT_STEP_SCHEMA: &str = "deltaloop.PlantStep";
+/// The schema of `/link/FROM_TO/frame` (per frame received, from the receiver's tap: a streamed trace).
+pub const FRAME_SCHEMA: &str = "deltaloop.FrameHop";
 /// The schema of `/plant/latch` (per latch, from the plant's tap: a streamed trace).
 pub const LATCH_SCHEMA: &str = "deltaloop.Latch";
 
@@ -85,6 +90,35 @@ pub struct BoardStep {
     /// What became of its output: `sent`, `held` (nothing fresh), `full` (refused by a full link),
     /// `gone` (the link's other end gone).
     pub output: &'static str,
+    /// Its compute time, ns: the value its compute histogram (`nodes.NODE` of the report) recorded.
+    pub step_ns: u64,
+    /// The hop of its input's frame, ns: the value its input link's hop histogram recorded when the
+    /// frame was taken (null: no input).
+    pub hop_ns: Option<u64>,
+}
+
+/// The plant's step in one period (`/board/plant/step`), as its tap saw it.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlantStep {
+    /// The period.
+    pub period: u64,
+    /// Its compute time, ns (from the period's start to its sample's send: closing the interval
+    /// integrated ahead, sampling): the value its compute histogram (`nodes.plant`) recorded.
+    pub step_ns: u64,
+    /// Whether the link to the encoder board took the sample.
+    pub sent: bool,
+}
+
+/// One frame a link's receiver recorded (`/link/FROM_TO/frame`): taken, stale or a copy, each frame its
+/// hop histogram counts.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameHop {
+    /// The frame's sequence number on its link.
+    pub seq: u64,
+    /// The period of the frame's sample.
+    pub sample_period: u64,
+    /// Send to receipt, ns: the value the link's hop histogram recorded (clamped at 10 s).
+    pub hop_ns: u64,
 }
 
 /// One D/A value the plant latched (`/plant/latch`), as its tap saw it.
@@ -111,6 +145,28 @@ pub fn step_schema() -> Vec<u8> {
         "sample_period": int("the period of the sample it worked on"),
         "input_period": {"type": ["integer", "null"], "description": "the period of its input's sample (null: no input)"},
         "output": {"type": "string", "enum": ["sent", "held", "full", "gone"]},
+        "step_ns": int("compute time of the step, ns (what the node's histogram recorded)"),
+        "hop_ns": {"type": ["integer", "null"], "description": "hop of its input's frame, send to receipt, ns (null: no input)"},
+    }))
+}
+
+/// The JSON Schema of `/board/plant/step`.
+pub fn plant_step_schema() -> Vec<u8> {
+    let int = |d: &str| json!({"type": "integer", "description": d});
+    schema(json!({
+        "period": int("the period"),
+        "step_ns": int("compute time of the plant's step, ns (what its histogram recorded)"),
+        "sent": {"type": "boolean", "description": "whether the link to the encoder board took the sample"},
+    }))
+}
+
+/// The JSON Schema of `/link/FROM_TO/frame`.
+pub fn frame_schema() -> Vec<u8> {
+    let int = |d: &str| json!({"type": "integer", "description": d});
+    schema(json!({
+        "seq": int("the frame's sequence number on its link"),
+        "sample_period": int("the period of the frame's sample"),
+        "hop_ns": int("send to receipt, ns (what the link's hop histogram recorded)"),
     }))
 }
 

@@ -2,9 +2,13 @@
 //! control stage pushes each row into a preallocated ring (its tap, `runtime::stage::tap::ring`: no
 //! allocation, lock or system call; in real time a full ring loses the row and counts it), and a writer
 //! thread off the real-time ones drains the ring into the file through [`TraceWriter`] (the channels and
-//! schemas of the trace written whole). With the stages' taps (those `--record` drains) it adds what they
-//! decided each period: `/board/NODE/step` (encoder, control, dac: the sample each worked on, its input's,
-//! what became of its output) and `/plant/latch` (each D/A value latched, its latency from its sample).
+//! schemas of the trace written whole). With the stages' taps (as `--record` drains them, and a frame's
+//! hop besides: `tap::timed_taps`) it adds what they decided and measured each period: `/board/NODE/step`
+//! (encoder, control, dac: the sample each worked on, its input's, what became of its output, the step's
+//! compute time and its input's hop; `/board/plant/step`: the plant's compute time), `/link/FROM_TO/frame`
+//! (each frame a receiver recorded, with its hop) and `/plant/latch` (each D/A value latched, its latency
+//! from its sample). The times are the very values the report's histograms recorded, carried in the
+//! events: nothing is measured twice.
 //! The file is bounded: once the next message would take it past `max_bytes` (with room kept for the
 //! summary), rows and events are counted and no longer written. Memory stays flat: a chunk at a time is
 //! buffered, and each chunk leaves a small index in the summary.
@@ -19,8 +23,9 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::mcap::{
-    latch_schema, options, step_schema, BoardStep, LatchSample, McapWriteError, Scale, TraceWriter,
-    LATCH_SCHEMA, STEP_SCHEMA,
+    frame_schema, latch_schema, options, plant_step_schema, step_schema, BoardStep, FrameHop,
+    LatchSample, McapWriteError, PlantStep, Scale, TraceWriter, FRAME_SCHEMA, LATCH_SCHEMA,
+    PLANT_STEP_SCHEMA, STEP_SCHEMA,
 };
 use crate::runtime::account::trace::TraceRow;
 use crate::runtime::stage::tap::{Drain, Ev, Sent, SOURCES};
@@ -35,6 +40,15 @@ pub const MIN_MAX_MB: u64 = 2;
 pub const MAX_MAX_MB: u64 = 16_384;
 /// The size bound of a streamed trace unless `--trace-max-mb` says otherwise, MB.
 pub const DEFAULT_MAX_MB: u64 = 1_024;
+
+/// The links' topics (`/link/TOPIC/frame`) in data-flow order: link `i` runs from source `i` to source
+/// `(i + 1) % 4`.
+const LINK_TOPICS: [&str; SOURCES] = [
+    "plant_encoder",
+    "encoder_control",
+    "control_dac",
+    "dac_plant",
+];
 
 /// Bytes of an MCAP message record besides its data (opcode, length, channel, sequence, two times),
 /// plus its entry in the chunk's message index.
@@ -59,13 +73,15 @@ pub struct Streamed {
     pub ring_overflowed: bool,
     /// Rows that came after the file reached its bound: not written.
     pub rows_past_size_bound: u64,
-    /// Board steps written (`/board/NODE/step`; 0 without the stages' taps).
+    /// Steps written (`/board/NODE/step`, the plant's included; 0 without the stages' taps).
     pub steps_written: u64,
+    /// Frames' hops written (`/link/FROM_TO/frame`).
+    pub hops_written: u64,
     /// Latches written (`/plant/latch`).
     pub latches_written: u64,
     /// The stages' decisions their rings had no room for: lost, counted.
     pub events_lost_ring_full: u64,
-    /// Board steps and latches that came after the file reached its bound: not written.
+    /// Steps, hops and latches that came after the file reached its bound: not written.
     pub events_past_size_bound: u64,
 }
 
@@ -94,11 +110,14 @@ pub struct StreamWriter<W: Write> {
     rx: rtrb::Consumer<TraceRow>,
     lost: Arc<AtomicU64>,
     drain: Option<Drain>,
-    /// The channels of the board steps (encoder, control, dac: sources 1..3) and of the latches.
+    /// The channels of the steps (plant, encoder, control, dac: by source), of the frames each source
+    /// received (the link into it), and of the latches.
     steps: [u16; SOURCES],
+    hops: [u16; SOURCES],
     latch: u16,
     ts_ns: u64,
     steps_written: u64,
+    hops_written: u64,
     latches: u64,
     events_past: u64,
     written: Rc<Cell<u64>>,
@@ -136,11 +155,20 @@ impl<W: Write> StreamWriter<W> {
         });
         let opts = options(false).chunk_size(Some(CHUNK_BYTES));
         let mut tw = TraceWriter::new(sink, scale, opts)?;
-        let (mut steps, mut latch) = ([0u16; SOURCES], 0);
+        let (mut steps, mut hops, mut latch) = ([0u16; SOURCES], [0u16; SOURCES], 0);
         if drain.is_some() {
+            steps[0] = tw.channel("/board/plant/step", PLANT_STEP_SCHEMA, &plant_step_schema())?;
             for (i, name) in ["encoder", "control", "dac"].iter().enumerate() {
                 steps[i + 1] =
                     tw.channel(&format!("/board/{name}/step"), STEP_SCHEMA, &step_schema())?;
+            }
+            // the links in data-flow order; source `s` receives the link into it, `(s + 3) % 4`
+            for (i, link) in LINK_TOPICS.iter().enumerate() {
+                hops[(i + 1) % SOURCES] = tw.channel(
+                    &format!("/link/{link}/frame"),
+                    FRAME_SCHEMA,
+                    &frame_schema(),
+                )?;
             }
             latch = tw.channel("/plant/latch", LATCH_SCHEMA, &latch_schema())?;
         }
@@ -153,9 +181,11 @@ impl<W: Write> StreamWriter<W> {
             lost,
             drain,
             steps,
+            hops,
             latch,
             ts_ns: ts_ns.max(1),
             steps_written: 0,
+            hops_written: 0,
             latches: 0,
             events_past: 0,
             estimate: 4096,
@@ -188,10 +218,22 @@ impl<W: Write> StreamWriter<W> {
         }
     }
 
-    /// One stage's decision (`source`: its index in data-flow order): a board's step or a latch; the
-    /// plant's other events (its intervals, its samples) are the record's, not the trace's.
+    /// One stage's decision (`source`: its index in data-flow order): a step, a frame's hop or a latch;
+    /// the plant's other events (its intervals) are the record's, not the trace's.
     fn event(&mut self, source: usize, ev: Ev) {
         let ts = self.ts_ns;
+        let traced = match ev {
+            Ev::Step { .. } => source > 0,
+            Ev::Sample { .. } | Ev::Hop { .. } | Ev::Latch { .. } => true,
+            Ev::Begin { .. } | Ev::End => false,
+        };
+        if !traced {
+            return;
+        }
+        if !self.room() {
+            self.events_past += 1;
+            return;
+        }
         let written = match ev {
             Ev::Step {
                 k,
@@ -199,11 +241,9 @@ impl<W: Write> StreamWriter<W> {
                 sample_ns,
                 input_ns,
                 out,
-            } if source > 0 => {
-                if !self.room() {
-                    self.events_past += 1;
-                    return;
-                }
+                step_ns,
+                hop_ns,
+            } => {
                 let msg = BoardStep {
                     period: k,
                     data_period: ke,
@@ -215,21 +255,46 @@ impl<W: Write> StreamWriter<W> {
                         Sent::Full => "full",
                         Sent::Gone => "gone",
                     },
+                    step_ns,
+                    hop_ns,
                 };
                 self.steps_written += 1;
                 self.tw
                     .as_mut()
                     .map(|tw| tw.message(self.steps[source], sample_ns, &msg))
             }
+            Ev::Sample { k, sent, step_ns } => {
+                let msg = PlantStep {
+                    period: k,
+                    step_ns,
+                    sent,
+                };
+                self.steps_written += 1;
+                let log_ns = k.saturating_mul(ts);
+                self.tw
+                    .as_mut()
+                    .map(|tw| tw.message(self.steps[0], log_ns, &msg))
+            }
+            Ev::Hop {
+                seq,
+                sample_ns,
+                hop_ns,
+            } => {
+                let msg = FrameHop {
+                    seq,
+                    sample_period: sample_ns / ts,
+                    hop_ns,
+                };
+                self.hops_written += 1;
+                self.tw
+                    .as_mut()
+                    .map(|tw| tw.message(self.hops[source], sample_ns, &msg))
+            }
             Ev::Latch {
                 at_ns,
                 codes,
                 sample_ns,
             } => {
-                if !self.room() {
-                    self.events_past += 1;
-                    return;
-                }
                 let msg = LatchSample {
                     sample_period: sample_ns.map(|s| s / ts),
                     at_s: at_ns as f64 * 1e-9,
@@ -308,12 +373,14 @@ impl<W: Write> StreamWriter<W> {
             rows_written: self.rows,
             messages: 3 * self.rows
                 + self.steps_written
+                + self.hops_written
                 + self.latches
                 + (summaries + events) as u64,
             rows_lost_ring_full: lost,
             ring_overflowed: lost + events_lost > 0,
             rows_past_size_bound: self.past_bound,
             steps_written: self.steps_written,
+            hops_written: self.hops_written,
             latches_written: self.latches,
             events_lost_ring_full: events_lost,
             events_past_size_bound: self.events_past,
@@ -387,22 +454,32 @@ mod tests {
     }
 
     /// The stages' decisions become per-period messages: a board's step on its channel at its sample
-    /// instant, a latch with its latency from its sample; the plant's intervals are left out.
+    /// instant with its compute time and its input's hop, the plant's step with its compute time, a
+    /// frame's hop on its link's channel, a latch with its latency from its sample; the plant's intervals
+    /// are left out.
     #[test]
     fn the_stages_decisions_become_per_period_messages() {
-        use crate::runtime::stage::tap::taps;
+        use crate::runtime::stage::tap::timed_taps;
         let (_tap, rx, lost) = ring(8, TraceRow::default(), false);
-        let (ev_taps, drain) = taps(false);
+        let (ev_taps, drain) = timed_taps(false);
         let [mut plant, _enc, mut control, _dac] = ev_taps;
         let mut file = Vec::new();
         let mut w =
             StreamWriter::new(&mut file, scale(), 1 << 30, 50_000, rx, lost, Some(drain)).unwrap();
+        control.hop(9, 250_000, 700);
         control.push(Ev::Step {
             k: 4,
             ke: 5,
             sample_ns: 250_000,
             input_ns: Some(250_000),
             out: Sent::Full,
+            step_ns: 1_234,
+            hop_ns: Some(700),
+        });
+        plant.push(Ev::Sample {
+            k: 5,
+            sent: true,
+            step_ns: 2_345,
         });
         plant.push(Ev::Begin {
             start_ns: 250_000,
@@ -423,7 +500,10 @@ mod tests {
         drop((plant, control, _tap, _enc, _dac));
         w.drain_until_done();
         let s = w.finish(&report(), "t.mcap").unwrap();
-        assert_eq!((s.steps_written, s.latches_written), (1, 2));
+        assert_eq!(
+            (s.steps_written, s.hops_written, s.latches_written),
+            (2, 1, 2)
+        );
         let msgs: Vec<(String, serde_json::Value, u64)> = ::mcap::MessageStream::new(&file)
             .unwrap()
             .map(|m| m.unwrap())
@@ -439,6 +519,11 @@ mod tests {
         // drained in data-flow order: the plant's ring first
         let want = vec![
             (
+                "/board/plant/step".to_string(),
+                serde_json::json!({"period": 5, "step_ns": 2_345, "sent": true}),
+                250_000,
+            ),
+            (
                 "/plant/latch".to_string(),
                 serde_json::json!({"sample_period": 5, "at_s": 290e-6, "latency_ns": 40_000,
                     "codes": [1, -2, 3], "watchdog_zero": false}),
@@ -450,10 +535,16 @@ mod tests {
                     "codes": [0, 0, 0], "watchdog_zero": true}),
                 380_000,
             ),
+            // the control board receives encoder->control
+            (
+                "/link/encoder_control/frame".to_string(),
+                serde_json::json!({"seq": 9, "sample_period": 5, "hop_ns": 700}),
+                250_000,
+            ),
             (
                 "/board/control/step".to_string(),
                 serde_json::json!({"period": 4, "data_period": 5, "sample_period": 5,
-                    "input_period": 5, "output": "full"}),
+                    "input_period": 5, "output": "full", "step_ns": 1_234, "hop_ns": 700}),
                 250_000,
             ),
         ];

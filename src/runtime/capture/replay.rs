@@ -371,7 +371,7 @@ impl Replay {
                     self.latches.clear();
                     self.intervals += 1;
                 }
-                Ev::Sample { k, sent } => {
+                Ev::Sample { k, sent, .. } => {
                     if k >= self.cycles {
                         bail!(
                             "the record is corrupt: a sample of period {k}, past the run's {} periods",
@@ -397,6 +397,10 @@ impl Replay {
                 }
                 Ev::Step { .. } => {
                     bail!("the record is corrupt: a board's step among the plant's events")
+                }
+                // never decoded from a record (its codec writes none)
+                Ev::Hop { .. } => {
+                    bail!("the record is corrupt: a frame's hop among the plant's events")
                 }
             }
         }

@@ -44,8 +44,9 @@ pub struct BoardStage<N: Node> {
     /// How many periods the data this chained board processes is ahead of its own period count: samples it
     /// never got (lost upstream) are skipped over, and from then on it wants, and is timed by, the newer ones.
     ahead: u64,
-    /// A pipelined board's frame of a later sample than the one it wanted, kept for its own period.
-    held: Option<(u64, N::In)>,
+    /// A pipelined board's frame of a later sample than the one it wanted, kept for its own period: its
+    /// sample instant, its payload and its hop (ns).
+    held: Option<(u64, N::In, u64)>,
     /// Where the board is in its lifecycle.
     phase: Phase,
     /// Set when a worker's step panicked: ends the lockstep waits.
@@ -58,20 +59,23 @@ pub struct BoardStage<N: Node> {
     pub stamps: Option<Box<crate::runtime::stage::stamps::BoardStamps>>,
 }
 
-/// A frame a board's receive gave it: its sample instant, its payload, and the instant it was taken off its
-/// link in this period (clock ns; none for a frame held from an earlier period).
+/// A frame a board's receive gave it: its sample instant, its payload, the instant it was taken off its
+/// link in this period (clock ns; none for a frame held from an earlier period), and its hop as the link's
+/// histogram recorded it (ns).
 struct Received<T> {
     sample_ns: u64,
     payload: T,
     taken_ns: Option<u64>,
+    hop_ns: u64,
 }
 
 impl<T: Copy> Received<T> {
-    fn taken(frame: &Frame<T>, now_ns: u64) -> Self {
+    fn taken(frame: &Frame<T>, now_ns: u64, hop_ns: u64) -> Self {
         Received {
             sample_ns: frame.sample_ns,
             payload: frame.payload,
             taken_ns: Some(now_ns),
+            hop_ns,
         }
     }
 }
@@ -144,7 +148,7 @@ where
         want_ns: u64,
         t: &Timing,
     ) -> Result<Option<Received<N::In>>, StageStop> {
-        if let Some((held_ns, payload)) = self.held {
+        if let Some((held_ns, payload, hop_ns)) = self.held {
             if held_ns > want_ns {
                 return Ok(None); // still early: the wanted sample never came
             }
@@ -154,6 +158,7 @@ where
                     sample_ns: held_ns,
                     payload,
                     taken_ns: None,
+                    hop_ns,
                 }));
             }
             // older than wanted (the worker skipped past its period): given up on, like any stale frame
@@ -199,21 +204,27 @@ where
                     Mode::Realtime => continue,
                 },
                 Screened::Duplicate => {
-                    self.rx.record(&frame, t.clock.now_ns());
+                    let hop = self.rx.record(&frame, t.clock.now_ns());
+                    if let Some(r) = self.rec.as_mut() {
+                        r.hop(frame.seq, frame.sample_ns, hop);
+                    }
                     continue;
                 }
                 Screened::Take => {}
             }
             // one reading for the hop's arrival and the step's start (the next thing the period does)
             let now = t.clock.now_ns();
-            self.rx.record(&frame, now);
+            let hop = self.rx.record(&frame, now);
+            if let Some(r) = self.rec.as_mut() {
+                r.hop(frame.seq, frame.sample_ns, hop);
+            }
             if self.first_input_ns.is_none() && t.mode == Mode::Realtime {
                 // how long the first frame of the period waited on the link (a stale one too: a worker
                 // back from a stall discards what queued meanwhile, and that wait is its gap)
                 self.first_input_ns = Some((frame.sent_ns, now));
             }
             if frame.sample_ns == want_ns {
-                return Ok(Some(Received::taken(&frame, now)));
+                return Ok(Some(Received::taken(&frame, now, hop)));
             }
             if frame.sample_ns < want_ns {
                 self.counters.stale += 1;
@@ -223,10 +234,10 @@ where
             // processes the newer one rather than wait (it is the freshest data there is) and the caller
             // re-phases on it; a pipelined board keeps it for the period it belongs to.
             if t.policy == Policy::Pipelined && t.mode == Mode::Realtime {
-                self.held = Some((frame.sample_ns, frame.payload));
+                self.held = Some((frame.sample_ns, frame.payload, hop));
                 return Ok(None);
             }
-            return Ok(Some(Received::taken(&frame, now)));
+            return Ok(Some(Received::taken(&frame, now, hop)));
         }
     }
 
@@ -257,28 +268,30 @@ where
             Some(f) => f.due(k),
             None => Default::default(),
         };
-        let (sample_ns, mut input, input_ns, taken_ns) = match self.receive(ke, want_ns, t)? {
-            Some(Received {
-                sample_ns: got_ns,
-                payload,
-                taken_ns,
-            }) => {
-                if got_ns > want_ns {
-                    let skipped = (got_ns - want_ns) / t.ts_ns;
-                    self.counters.skipped_samples += skipped;
-                    // A chained board is timed by its data, so it re-phases on the newer sample; a
-                    // pipelined one is released by the clock and keeps its period.
-                    if t.policy == Policy::Chained {
-                        self.ahead += skipped;
+        let (sample_ns, mut input, input_ns, taken_ns, hop_ns) =
+            match self.receive(ke, want_ns, t)? {
+                Some(Received {
+                    sample_ns: got_ns,
+                    payload,
+                    taken_ns,
+                    hop_ns,
+                }) => {
+                    if got_ns > want_ns {
+                        let skipped = (got_ns - want_ns) / t.ts_ns;
+                        self.counters.skipped_samples += skipped;
+                        // A chained board is timed by its data, so it re-phases on the newer sample; a
+                        // pipelined one is released by the clock and keeps its period.
+                        if t.policy == Policy::Chained {
+                            self.ahead += skipped;
+                        }
                     }
+                    (got_ns, Some(payload), Some(got_ns), taken_ns, Some(hop_ns))
                 }
-                (got_ns, Some(payload), Some(got_ns), taken_ns)
-            }
-            None => {
-                self.counters.missed_inputs += 1;
-                (want_ns, None, None, None)
-            }
-        };
+                None => {
+                    self.counters.missed_inputs += 1;
+                    (want_ns, None, None, None, None)
+                }
+            };
         let ke = k + self.ahead;
         let start = taken_ns.unwrap_or_else(|| t.clock.now_ns());
         self.last_start_ns = Some(start);
@@ -317,6 +330,8 @@ where
             sample_ns,
             input_ns,
             out: Sent::Held,
+            step_ns: end - start,
+            hop_ns,
         };
         if fresh {
             let mut payload = self.out;

@@ -2,7 +2,7 @@
 //! that the plant's step and each board stage's period allocate nothing once the stages are built, in
 //! lockstep and in real time (chained: every stage on this one thread, in data-flow order, as the
 //! sequential placement steps them, through the ring of [`Stages::ring`] as a worker does), with the
-//! drive's watchdog and the control stage's trace on.
+//! drive's watchdog, the control stage's trace and a streamed trace's taps on.
 
 use deltaloop_channels::{link, LinkKind};
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard, JointSetup};
@@ -105,6 +105,9 @@ fn allocations_in(mode: Mode) -> u64 {
         control: padded(ControlStage::new(ctl, Some(trace))),
         dac: padded(dac),
     };
+    // the taps of a streamed trace, which take each step's times and each frame's hop
+    let (taps, mut drain) = crate::runtime::stage::tap::timed_taps(false);
+    stages.tap(taps);
     let mut ring = stages.ring();
     let mut before = 0;
     for k in 0..PERIODS {
@@ -124,6 +127,21 @@ fn allocations_in(mode: Mode) -> u64 {
     assert!(latches.on_time + latches.late > PERIODS / 2);
     let rows = stages.control.trace.as_ref().map_or(0, |t| t.rows.len());
     assert_eq!(rows as u64, PERIODS);
+    // the encoder's tap got a hop per frame it took and a step per period, each step timed
+    let (mut hops, mut timed) = (0, 0);
+    while let Ok(ev) = drain.rx[1].pop() {
+        match ev {
+            crate::runtime::stage::tap::Ev::Hop { .. } => hops += 1,
+            crate::runtime::stage::tap::Ev::Step {
+                hop_ns: Some(_), ..
+            } => timed += 1,
+            _ => {}
+        }
+    }
+    assert!(
+        hops >= PERIODS - 1 && timed >= PERIODS - 1,
+        "{hops} hops, {timed} steps with a hop"
+    );
     n
 }
 

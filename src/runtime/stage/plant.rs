@@ -267,12 +267,18 @@ impl PlantStage {
                 // lost on the wire: never recorded, never latched (real time sends no notices)
                 Screened::Notice | Screened::Dropped => continue,
                 Screened::Duplicate => {
-                    self.rx.record(&f, now);
+                    let hop = self.rx.record(&f, now);
+                    if let Some(r) = self.rec.as_mut() {
+                        r.hop(f.seq, f.sample_ns, hop);
+                    }
                     continue;
                 }
                 Screened::Take => {}
             }
-            self.rx.record(&f, now);
+            let hop = self.rx.record(&f, now);
+            if let Some(r) = self.rec.as_mut() {
+                r.hop(f.seq, f.sample_ns, hop);
+            }
             if let Some(s) = self.stamps.as_deref_mut() {
                 s.received(f.sample_ns, f.sent_ns, now);
             }
@@ -387,12 +393,18 @@ impl PlantStage {
                     Screened::Notice | Screened::Dropped => break None,
                     // a copy is counted by the screen (set aside, not stale), as in real time
                     Screened::Duplicate => {
-                        self.rx.record(&f, t.clock.now_ns());
+                        let hop = self.rx.record(&f, t.clock.now_ns());
+                        if let Some(r) = self.rec.as_mut() {
+                            r.hop(f.seq, f.sample_ns, hop);
+                        }
                         continue;
                     }
                     Screened::Take => {}
                 }
-                self.rx.record(&f, t.clock.now_ns());
+                let hop = self.rx.record(&f, t.clock.now_ns());
+                if let Some(r) = self.rec.as_mut() {
+                    r.hop(f.seq, f.sample_ns, hop);
+                }
                 if f.sample_ns >= want {
                     break Some(f);
                 }
@@ -565,6 +577,7 @@ impl PlantStage {
             r.push(Ev::Sample {
                 k,
                 sent: sent == Sent::Sent,
+                step_ns: end - start,
             });
         }
         if let Some(f) = self.faults.as_mut() {

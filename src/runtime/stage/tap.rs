@@ -1,6 +1,9 @@
 //! A stage's tap: what real time decided, as each stage saw it ([`Ev`]), pushed into a preallocated ring
 //! per stage without allocation, lock or system call, and drained off the real-time threads by the
-//! recorder (`capture::record`).
+//! recorder (`capture::record`) or the streamed trace (`export::mcap_stream`). The figures a stage
+//! measured for its histograms (a step's compute time, a frame's hop) ride along in the events; a
+//! streamed trace's taps are [`timed_taps`], which also get an [`Ev::Hop`] per frame a stage's receiver
+//! recorded. A record keeps no time: its codec leaves the figures out, and its taps get no hops.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -39,6 +42,13 @@ pub enum Ev {
         input_ns: Option<u64>,
         /// Its output.
         out: Sent,
+        /// Its compute time, ns: the value its compute histogram recorded for this step (not in a
+        /// record: a decoded step has 0).
+        step_ns: u64,
+        /// The hop of its input's frame, ns: the value the receiver's hop histogram recorded when the
+        /// frame was taken (this period, or an earlier one for a frame held for this one); none without
+        /// an input (and in a decoded record).
+        hop_ns: Option<u64>,
     },
     /// The plant began integrating an interval of `periods` periods from `start_ns`.
     Begin {
@@ -65,6 +75,20 @@ pub enum Ev {
         k: u64,
         /// Whether the link took them.
         sent: bool,
+        /// The plant's compute time of the period, ns: the value its compute histogram recorded (not in
+        /// a record: a decoded sample has 0).
+        step_ns: u64,
+    },
+    /// A stage's receiver recorded a frame (taken, stale or a copy: each frame its link's hop histogram
+    /// counts): its sequence number, its sample instant and its hop as the histogram holds it. Only
+    /// `timed_taps` (a streamed trace's) get these; never in a record.
+    Hop {
+        /// The frame's sequence number on its link.
+        seq: u64,
+        /// The frame's sample instant, ns.
+        sample_ns: u64,
+        /// Send to receipt, ns (clamped as the histogram clamps it).
+        hop_ns: u64,
     },
 }
 
@@ -74,6 +98,22 @@ pub struct Tap<T = Ev> {
     tx: rtrb::Producer<T>,
     lost: Arc<AtomicU64>,
     wait_for_room: bool,
+    timed: bool,
+}
+
+impl Tap {
+    /// Pushes [`Ev::Hop`] of a frame its stage's receiver recorded, if this tap takes hops
+    /// (`timed_taps`; a record's does not): no allocation, no lock, no system call.
+    #[inline]
+    pub fn hop(&mut self, seq: u64, sample_ns: u64, hop_ns: u64) {
+        if self.timed {
+            self.push(Ev::Hop {
+                seq,
+                sample_ns,
+                hop_ns,
+            });
+        }
+    }
 }
 
 impl<T: Copy> Tap<T> {
@@ -102,9 +142,19 @@ pub struct Drain {
     pub(crate) lost: Arc<AtomicU64>,
 }
 
-/// The four taps (plant, encoder, control, dac) and their drain. The rings are allocated and touched here,
-/// before the run. `wait_for_room`: lockstep (a full ring waits instead of losing the event).
+/// The four taps (plant, encoder, control, dac) and their drain, as a record takes them (no
+/// [`Ev::Hop`]). The rings are allocated and touched here, before the run. `wait_for_room`: lockstep (a
+/// full ring waits instead of losing the event).
 pub fn taps(wait_for_room: bool) -> ([Tap; SOURCES], Drain) {
+    four(wait_for_room, false)
+}
+
+/// [`taps`], each also taking an [`Ev::Hop`] per frame its stage's receiver records: a streamed trace's.
+pub fn timed_taps(wait_for_room: bool) -> ([Tap; SOURCES], Drain) {
+    four(wait_for_room, true)
+}
+
+fn four(wait_for_room: bool, timed: bool) -> ([Tap; SOURCES], Drain) {
     let lost = Arc::new(AtomicU64::new(0));
     let mk = || {
         let (mut tx, mut rx) = rtrb::RingBuffer::<Ev>::new(RING_EVENTS);
@@ -118,6 +168,7 @@ pub fn taps(wait_for_room: bool) -> ([Tap; SOURCES], Drain) {
         tx,
         lost: lost.clone(),
         wait_for_room,
+        timed,
     };
     (
         [tap(a), tap(b), tap(c), tap(d)],
@@ -145,6 +196,7 @@ pub fn ring<T: Copy>(
             tx,
             lost: lost.clone(),
             wait_for_room,
+            timed: false,
         },
         rx,
         lost,

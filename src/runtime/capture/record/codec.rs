@@ -76,12 +76,14 @@ impl Codec {
 
     pub(super) fn encode(&mut self, ev: &Ev, buf: &mut Vec<u8>) {
         match *ev {
+            // the step's times are not recorded (a replay measures none)
             Ev::Step {
                 k,
                 ke,
                 sample_ns,
                 input_ns,
                 out,
+                ..
             } => {
                 let o = match out {
                     Sent::Held => 0,
@@ -140,7 +142,7 @@ impl Codec {
                 }
             }
             Ev::End => buf.push(END),
-            Ev::Sample { k, sent } => {
+            Ev::Sample { k, sent, .. } => {
                 let d = Self::d(k, self.plant_k.wrapping_add(1));
                 if d == 0 {
                     buf.push(SAMPLE | u8::from(sent) << 3 | PLAIN);
@@ -150,6 +152,9 @@ impl Codec {
                 }
                 self.plant_k = k;
             }
+            // a frame's hop is no decision: a record's taps get none (`tap::taps`), and the recorder
+            // leaves out any that came (it counts only what it encodes)
+            Ev::Hop { .. } => {}
         }
     }
 
@@ -195,6 +200,8 @@ impl Codec {
                     sample_ns,
                     input_ns,
                     out,
+                    step_ns: 0,
+                    hop_ns: None,
                 }
             }
             BEGIN if tag == BEGIN => {
@@ -232,6 +239,7 @@ impl Codec {
                 Ev::Sample {
                     k,
                     sent: tag >> 3 & 1 == 1,
+                    step_ns: 0,
                 }
             }
             _ => return None,
@@ -261,13 +269,19 @@ mod tests {
                 sample_ns: None,
             },
             Ev::End,
-            Ev::Sample { k: 1, sent: true },
+            Ev::Sample {
+                k: 1,
+                sent: true,
+                step_ns: 0,
+            },
             Ev::Step {
                 k: 7,
                 ke: 9,
                 sample_ns: 3 * 50_000,
                 input_ns: Some(2 * 50_000),
                 out: Sent::Full,
+                step_ns: 0,
+                hop_ns: None,
             },
             // as predicted: one byte
             Ev::Step {
@@ -276,6 +290,8 @@ mod tests {
                 sample_ns: 4 * 50_000,
                 input_ns: Some(4 * 50_000),
                 out: Sent::Sent,
+                step_ns: 0,
+                hop_ns: None,
             },
             Ev::Begin {
                 start_ns: 50_000,
@@ -285,13 +301,19 @@ mod tests {
                 start_ns: 100_000,
                 periods: 3,
             },
-            Ev::Sample { k: 2, sent: false },
+            Ev::Sample {
+                k: 2,
+                sent: false,
+                step_ns: 0,
+            },
             Ev::Step {
                 k: u64::MAX,
                 ke: 0,
                 sample_ns: u64::MAX,
                 input_ns: None,
                 out: Sent::Gone,
+                step_ns: 0,
+                hop_ns: None,
             },
         ];
         let mut enc = Codec::new(50_000);
@@ -314,18 +336,61 @@ mod tests {
                 start_ns: 0,
                 periods: 1,
             },
-            Ev::Sample { k: 1, sent: true },
+            Ev::Sample {
+                k: 1,
+                sent: true,
+                step_ns: 0,
+            },
             Ev::Step {
                 k: 1,
                 ke: 1,
                 sample_ns: 50_000,
                 input_ns: Some(50_000),
                 out: Sent::Sent,
+                step_ns: 0,
+                hop_ns: None,
             },
         ] {
             c.encode(&e, &mut b);
         }
         assert_eq!(b.len(), 3);
+    }
+
+    /// A record keeps no time: a step's compute time and its input's hop, and the plant's compute time,
+    /// are left out (the bytes are those of the same events without them), and a frame's hop is no event.
+    #[test]
+    fn the_times_are_not_recorded() {
+        let step = |step_ns, hop_ns| Ev::Step {
+            k: 3,
+            ke: 3,
+            sample_ns: 150_000,
+            input_ns: Some(100_000),
+            out: Sent::Sent,
+            step_ns,
+            hop_ns,
+        };
+        let sample = |step_ns| Ev::Sample {
+            k: 1,
+            sent: true,
+            step_ns,
+        };
+        let bytes = |evs: &[Ev]| {
+            let mut c = Codec::new(50_000);
+            let mut b = Vec::new();
+            for e in evs {
+                c.encode(e, &mut b);
+            }
+            b
+        };
+        let hop = Ev::Hop {
+            seq: 7,
+            sample_ns: 100_000,
+            hop_ns: 321,
+        };
+        assert_eq!(
+            bytes(&[sample(4_321), hop, step(1_234, Some(567))]),
+            bytes(&[sample(0), step(0, None)])
+        );
     }
 
     #[test]

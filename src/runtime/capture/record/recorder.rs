@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use super::codec::{put_varint, Codec};
 use super::error::{Context as _, Result};
 use super::format::{Header, Outcome, Trailer, FORMAT_VERSION, MAGIC, MAX_HEADER_BYTES, TRAILER};
-use crate::runtime::stage::tap::{Drain, SOURCES};
+use crate::runtime::stage::tap::{Drain, Ev, SOURCES};
 
 /// The recorder: drains the taps into the file.
 pub struct Recorder<W: Write> {
@@ -79,6 +79,9 @@ impl<W: Write> Recorder<W> {
             let gone = rx.is_abandoned();
             let mut n = 0u64;
             while let Ok(ev) = rx.pop() {
+                if matches!(ev, Ev::Hop { .. }) {
+                    continue; // no decision: not recorded (a record's taps get none)
+                }
                 self.codecs[i].encode(&ev, &mut self.buf);
                 n += 1;
                 if self.buf.len() >= 1 << 15 {
@@ -228,7 +231,7 @@ mod tests {
                     p.advance_with_latches(open.take().unwrap(), &latches);
                     latches.clear();
                 }
-                Ev::Sample { .. } | Ev::Step { .. } => {}
+                Ev::Sample { .. } | Ev::Step { .. } | Ev::Hop { .. } => {}
             }
         }
         // the interval integrated ahead after the last sample, with the value that came in it
