@@ -124,6 +124,41 @@ fn a_miss_break_comes_at_the_stalled_period_or_before() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A run the flight recorder stopped can be recorded: `--record` beside the break writes the record of the
+/// periods that ran, and it replays bit for bit (the replay's trace.csv is the run's, byte for byte).
+#[test]
+fn a_run_stopped_by_a_break_is_recorded_and_replays_bit_for_bit() {
+    let _serial = common::serial();
+    let dir = common::fresh_out_dir("flight-record");
+    let rec = dir.join("r.rec");
+    let out = run(
+        &dir,
+        &[
+            "--break-latency-ns",
+            "150000000",
+            "--break-periods",
+            "100",
+            "--record",
+            rec.to_str().unwrap(),
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(dir.join(format!("break-{P}.json")).is_file(), "{err}");
+    let rep = dir.join("rep");
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--replay",
+        rec.to_str().unwrap(),
+        "--out",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let csv = |d: &std::path::Path| std::fs::read(d.join("trace.csv")).unwrap();
+    assert_eq!(csv(&dir), csv(&rep), "the replay's trace is the run's");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_break_input_is_refused_before_the_run() {
     let cases: [(&[&str], &str); 6] = [

@@ -26,6 +26,53 @@ fn f(v: &Value, key: &str) -> f64 {
         .unwrap_or_else(|| panic!("{key} of {v} is a number"))
 }
 
+/// Every step lies inside its worker's period, which starts at or after its release, and a step that ends
+/// past its deadline says it is late. Returns the periods and the steps.
+fn spans_inside_their_periods(ev: &[Value]) -> (usize, usize) {
+    let periods: HashMap<(u64, u64), &Value> = ev
+        .iter()
+        .filter(|e| e["ph"] == "X" && e["cat"] == "period")
+        .map(|e| {
+            (
+                (
+                    e["tid"].as_u64().unwrap(),
+                    e["args"]["period"].as_u64().unwrap(),
+                ),
+                e,
+            )
+        })
+        .collect();
+    let mut steps = 0;
+    for s in ev.iter().filter(|e| e["ph"] == "X" && e["cat"] == "step") {
+        steps += 1;
+        let key = (
+            s["tid"].as_u64().unwrap(),
+            s["args"]["period"].as_u64().unwrap(),
+        );
+        let p = periods
+            .get(&key)
+            .unwrap_or_else(|| panic!("no period for {s}"));
+        let (ts, end) = (f(s, "ts"), f(s, "ts") + f(s, "dur"));
+        assert!(f(s, "dur") >= 0.0, "{s}");
+        assert!(
+            ts + EPS_US >= f(p, "ts"),
+            "{s} starts before its period {p}"
+        );
+        assert!(
+            end <= f(p, "ts") + f(p, "dur") + EPS_US,
+            "{s} ends after its period {p}"
+        );
+        assert!(
+            ts + EPS_US >= f(&s["args"], "release_us"),
+            "{s} before its release"
+        );
+        if end > f(&s["args"], "deadline_us") + EPS_US {
+            assert_eq!(s["args"]["late"], true, "{s} past its deadline, not late");
+        }
+    }
+    (periods.len(), steps)
+}
+
 #[test]
 fn a_timeline_has_tracks_spans_in_their_periods_flows_and_the_stall_as_a_gap() {
     let _serial = common::serial();
@@ -78,53 +125,13 @@ fn a_timeline_has_tracks_spans_in_their_periods_flows_and_the_stall_as_a_gap() {
         .expect("the plant's track")
         .0;
     assert!(names.values().all(|n| n.contains("core ")), "{names:?}");
-    // every step inside its worker's period, which starts at or after its release
-    let periods: HashMap<(u64, u64), &Value> = ev
-        .iter()
-        .filter(|e| e["ph"] == "X" && e["cat"] == "period")
-        .map(|e| {
-            (
-                (
-                    e["tid"].as_u64().unwrap(),
-                    e["args"]["period"].as_u64().unwrap(),
-                ),
-                e,
-            )
-        })
-        .collect();
-    assert!(periods.len() >= 2 * 900, "{} periods", periods.len());
-    let mut steps = 0;
-    for s in ev.iter().filter(|e| e["ph"] == "X" && e["cat"] == "step") {
-        steps += 1;
-        let key = (
-            s["tid"].as_u64().unwrap(),
-            s["args"]["period"].as_u64().unwrap(),
-        );
-        let p = periods
-            .get(&key)
-            .unwrap_or_else(|| panic!("no period for {s}"));
-        let (ts, end) = (f(s, "ts"), f(s, "ts") + f(s, "dur"));
-        assert!(f(s, "dur") >= 0.0, "{s}");
-        assert!(
-            ts + EPS_US >= f(p, "ts"),
-            "{s} starts before its period {p}"
-        );
-        assert!(
-            end <= f(p, "ts") + f(p, "dur") + EPS_US,
-            "{s} ends after its period {p}"
-        );
-        assert!(
-            ts + EPS_US >= f(&s["args"], "release_us"),
-            "{s} before its release"
-        );
-        if end > f(&s["args"], "deadline_us") + EPS_US {
-            assert_eq!(s["args"]["late"], true, "{s} past its deadline, not late");
-        }
-    }
+    let (periods, steps) = spans_inside_their_periods(ev);
+    assert!(periods >= 2 * 900, "{periods} periods");
     assert!(steps >= 4 * 900, "{steps} steps");
     // flows: one send and one receipt per frame (a busy machine makes boards give up on late inputs,
     // which then join no flow), the same sample, on another track across workers
     let mut flows: HashMap<u64, (Option<&Value>, Option<&Value>)> = HashMap::new();
+
     for e in ev.iter().filter(|e| e["cat"] == "frame") {
         let slot = flows.entry(e["id"].as_u64().unwrap()).or_default();
         match e["ph"].as_str() {
@@ -181,6 +188,75 @@ fn a_timeline_has_tracks_spans_in_their_periods_flows_and_the_stall_as_a_gap() {
             "{m}"
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--record` with `--timeline`: the stamps are rings of their own beside the taps the recorder drains, so
+/// one real-time run writes both, each as it would alone: the record replays bit for bit (the replay's
+/// trace.csv is the run's, byte for byte, and so is its tracking), and the timeline parses with every
+/// step inside its period and the run's last periods in it.
+#[test]
+fn one_run_writes_its_record_and_its_timeline() {
+    let _serial = common::serial();
+    let dir = common::fresh_out_dir("timeline-record");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (path, rec, run, rep) = (
+        dir.join("t.json"),
+        dir.join("r.rec"),
+        dir.join("run"),
+        dir.join("rep"),
+    );
+    let (_, _, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "split",
+        "--ts",
+        "200e-6",
+        "--cycles",
+        "2000",
+        "--inject",
+        "stall:control@1500:2ms",
+        "--record",
+        rec.to_str().unwrap(),
+        "--timeline",
+        path.to_str().unwrap(),
+        "--timeline-periods",
+        "500",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    // the run may fail (a busy machine can miss every deadline), but its outputs are written
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{e}: {err}"));
+    assert!(rec.is_file(), "{err}");
+    let v: Value = serde_json::from_str(&text).expect("the timeline parses");
+    let (periods, steps) = spans_inside_their_periods(events(&v));
+    assert!(
+        periods >= 2 * 450 && steps >= 4 * 450,
+        "{periods} periods, {steps} steps"
+    );
+    assert_eq!(v["otherData"]["periods"], serde_json::json!([1500, 1999]));
+    let (ok, _, err) = common::deltaloop(&[
+        "run",
+        "--replay",
+        rec.to_str().unwrap(),
+        "--out",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let csv = |d: &std::path::Path| std::fs::read(d.join("trace.csv")).unwrap();
+    assert_eq!(
+        csv(&run),
+        csv(&rep),
+        "the replay's trace is the run's, byte for byte"
+    );
+    let tracking = |d: &std::path::Path| -> Value {
+        let r: Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
+        r["tracking"].clone()
+    };
+    assert_eq!(tracking(&run), tracking(&rep));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -10,7 +10,8 @@ use crate::export::ordered::Ordered;
 use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::faults::inject::FaultKind;
-use crate::runtime::run::{run_loop_recording, LoopSpec};
+use crate::runtime::run::{run_loop_stamped, LoopSpec, Taps};
+use crate::runtime::stage::stamps::{Recorded, StampSpec};
 use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -94,8 +95,9 @@ impl Write for Counting<'_> {
 }
 
 /// Runs the loop with its taps, the recorder draining them on this thread (normal priority, not pinned)
-/// into `path` (staged in `outputs`, written with the rest or not at all). Returns the report and a line
-/// of figures (events, bytes per period raw and compressed).
+/// into `path` (staged in `outputs`, written with the rest or not at all), keeping the stamps `stamps`
+/// asks for (`--timeline`, `--break-*`: rings of their own, beside the taps). Returns the report, a line
+/// of figures (events, bytes per period raw and compressed) and the stamps' windows.
 ///
 /// # Errors
 /// The run's error, or the record's I/O error.
@@ -106,7 +108,8 @@ pub fn record_run(
     spec: &LoopSpec,
     nodes: Nodes,
     progress: impl FnMut(u64) + Send,
-) -> Result<(RunReport, String)> {
+    stamps: Option<&StampSpec>,
+) -> Result<(RunReport, String, Option<Recorded>)> {
     let (taps, mut drain) = record::taps(spec.mode == Mode::Lockstep);
     let mut done = None;
     outputs
@@ -114,21 +117,26 @@ pub fn record_run(
             let mut counting = Counting { w, n: 0 };
             let mut rec = Recorder::new(&mut counting, header)?;
             let report = std::thread::scope(|sc| {
+                let taps = Taps {
+                    events: Some(taps),
+                    rows: None,
+                };
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
                     .spawn_scoped(sc, move || {
-                        run_loop_recording(spec, nodes, progress, interrupt_flag(), Some(taps))
+                        run_loop_stamped(spec, nodes, progress, interrupt_flag(), taps, stamps)
                     })
                     .context("spawning the run's thread");
                 rec.drain_until_done(&mut drain);
                 h.and_then(|h| h.join().map_err(|_| anyhow!("the run's thread panicked")))
             })??;
+            let (report, stamped) = report;
             let (trailer, counting) = rec.finish(&drain, outcome(&report))?;
-            done = Some((report, trailer, counting.n));
+            done = Some((report, trailer, counting.n, stamped));
             Ok(())
         })
         .context("--record")?;
-    let (report, trailer, file_bytes) = done.expect("set by the recording");
+    let (report, trailer, file_bytes, stamped) = done.expect("set by the recording");
     let periods = report.cycles.max(1) as f64;
     let figures = format!(
         "record {}: {} events (plant/encoder/control/dac {:?}), {} lost; {} bytes raw ({:.2} B/period), {} bytes in the file ({:.2} B/period)",
@@ -141,7 +149,7 @@ pub fn record_run(
         file_bytes,
         file_bytes as f64 / periods,
     );
-    Ok((report, figures))
+    Ok((report, figures, stamped))
 }
 
 /// The replayed report, the trace and the scenario's name.

@@ -538,8 +538,7 @@ pub(crate) fn execute_streaming(
         watch(k);
     };
     let started = std::time::SystemTime::now();
-    let mut recorded = None;
-    let (report, figures) = match (&args.record, header, stream) {
+    let (report, figures, recorded) = match (&args.record, header, stream) {
         (_, _, Some(st)) => {
             let (r, stamped) = crate::cli::stream::stream_run(
                 st,
@@ -550,19 +549,19 @@ pub(crate) fn execute_streaming(
                 progress,
                 stamps.as_ref(),
             )?;
-            recorded = stamped;
-            (r, None)
+            (r, None, stamped)
         }
         (Some(path), Some(header), None) => {
-            let (report, figures) = crate::cli::replay::record_run(
+            let (report, figures, stamped) = crate::cli::replay::record_run(
                 path,
                 &mut outputs,
                 &header,
                 &built.spec,
                 built.nodes,
                 progress,
+                stamps.as_ref(),
             )?;
-            (report, Some(figures))
+            (report, Some(figures), stamped)
         }
         _ => {
             let (report, stamped) = crate::runtime::run::run_loop_stamped(
@@ -573,8 +572,7 @@ pub(crate) fn execute_streaming(
                 crate::runtime::run::Taps::default(),
                 stamps.as_ref(),
             )?;
-            recorded = stamped;
-            (report, None)
+            (report, None, stamped)
         }
     };
     // the terminal back before anything is printed

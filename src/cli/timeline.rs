@@ -84,8 +84,9 @@ impl TimelineArgs {
     }
 
     /// The stamps these flags ask of the run `spec` (none: no flag), checked before it: each count
-    /// within its bound, a real-time run, not with `--record`, and the timeline's path (`paths`: the
-    /// run's other outputs and its inputs) a regular file or none yet, no other output's.
+    /// within its bound, a real-time run, and the timeline's path (`paths`: the run's other outputs and
+    /// its inputs) a regular file or none yet, no other output's. (With `--record` too: the stamps are
+    /// rings of their own, beside the taps the recorder drains.)
     ///
     /// # Errors
     /// The flag and the bound it breaks, or the path's error.
@@ -119,9 +120,6 @@ impl TimelineArgs {
                 "{what} needs --mode realtime: a lockstep run keeps no stamps (its steps run in virtual \
                  time, with no release or deadline for a timeline to show)"
             );
-        }
-        if paths.record.is_some() {
-            bail!("{what} with --record: not both in one run (a record's run keeps no stamps)");
         }
         let timeline = match &self.timeline {
             Some(_) => {
