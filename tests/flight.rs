@@ -159,10 +159,109 @@ fn a_run_stopped_by_a_break_is_recorded_and_replays_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `soak` takes the flight recorder's flags as `run` does (the same flags, checked by the same code): a
+/// stall of the plant at period Q breaks there; the soak writes `break-Q.json` and `break-Q.txt` into
+/// `--break-dir`, names them on standard error, stops, and, every check passed, exits 3 after writing its
+/// outputs (the streamed trace too). A failed check wins over the break (exit 2, the break's files written
+/// all the same): a busy machine may fail one (too few memory readings, say), so the exit code is checked
+/// against the soak's own verdict.
+#[test]
+fn a_soak_stopped_by_a_break_writes_it_and_exits_3() {
+    let _serial = common::serial();
+    let dir = common::fresh_out_dir("flight-soak");
+    std::fs::create_dir_all(&dir).unwrap();
+    let breaks = dir.join("breaks");
+    let trace = dir.join("soak.mcap");
+    const Q: u64 = 2500;
+    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args([
+            "soak",
+            "--no-harden",
+            "--placement",
+            "sequential",
+            "--ts",
+            "1e-3",
+            "--cycles",
+            "5000",
+            // not the main job's `skip`: a period skipped at the start (a worker that started late on a
+            // busy machine) has no latch at all, which is a latency break of its own
+            "--overrun",
+            "catch-up",
+            "--inject",
+            &format!("stall:plant@{Q}:300ms"),
+            "--min-ferror",
+            "1e9",
+            "--max-ferror",
+            "1e9",
+            "--rss-growth-kb",
+            "100000",
+            "--break-latency-ns",
+            "150000000",
+            "--break-periods",
+            "100",
+            "--break-dir",
+        ])
+        .arg(&breaks)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--json")
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("running deltaloop");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v: Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{err}"));
+    let failures = common::strings(&v["failures"]);
+    let want = if failures.is_empty() { 3 } else { 2 };
+    assert_eq!(out.status.code(), Some(want), "{failures:?}\n{err}");
+    // the break, written and named, and the soak stopped at it
+    let (json, txt) = (
+        breaks.join(format!("break-{Q}.json")),
+        breaks.join(format!("break-{Q}.txt")),
+    );
+    assert!(err.contains(&json.display().to_string()), "{err}");
+    assert!(err.contains(&txt.display().to_string()), "{err}");
+    assert!(std::fs::read_to_string(&txt)
+        .unwrap()
+        .starts_with(&format!("break at sample {Q}")));
+    let b: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(b["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e["cat"] == "period" && e["args"]["period"].as_u64() == Some(Q)));
+    assert_eq!(
+        v["stopped_by_break"]["sample"].as_u64(),
+        Some(Q),
+        "{}",
+        v["stopped_by_break"]
+    );
+    let cycles = v["run"]["cycles"].as_u64().unwrap();
+    assert!(cycles > Q && cycles < 5000, "stopped at {cycles}");
+    // every output written: the streamed trace holds the rows the soak says
+    assert_eq!(
+        std::fs::metadata(&trace).unwrap().len(),
+        v["trace"]["bytes"].as_u64().unwrap()
+    );
+    assert!(
+        !dir.join(format!("break-{Q}.json")).exists(),
+        "not beside --break-dir"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_break_input_is_refused_before_the_run() {
-    let cases: [(&[&str], &str); 6] = [
+    let file = std::env::temp_dir().join(format!("deltaloop-break-dir-{}", std::process::id()));
+    std::fs::write(&file, b"a file").unwrap();
+    let file_s = file.to_str().unwrap().to_string();
+    let cases: [(&[&str], &str); 8] = [
         (&["--break-latency-ns", "0"], "--break-latency-ns 0"),
+        (
+            &["--break-dir", "somewhere"],
+            "--break-dir needs --break-latency-ns or --break-on-miss",
+        ),
+        (&["--break-on-miss", "--break-dir", &file_s], "not a folder"),
         (&["--break-on-miss", "own,disk"], "unknown cause `disk`"),
         (
             &["--break-on-miss", "--break-count", "17"],
@@ -188,4 +287,17 @@ fn bad_break_input_is_refused_before_the_run() {
         assert!(!ok, "{args:?} ran");
         assert!(err.contains(want), "{args:?}: {err}");
     }
+    // soak's are the same flags, checked by the same code, before it runs
+    for (args, want) in [
+        (&["--break-latency-ns", "0"][..], "--break-latency-ns 0"),
+        (&["--break-on-miss", "own,disk"], "unknown cause `disk`"),
+        (&["--break-count", "2"], "--break-count needs"),
+    ] {
+        let mut all = vec!["soak", "--no-harden", "--cycles", "100000"];
+        all.extend_from_slice(args);
+        let (ok, out, err) = common::deltaloop(&all);
+        assert!(!ok && err.contains(want), "{args:?}: {err}");
+        assert!(!out.contains("soak:"), "{args:?}: it ran");
+    }
+    let _ = std::fs::remove_file(&file);
 }

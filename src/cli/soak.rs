@@ -12,6 +12,7 @@ use serde::Serialize;
 use crate::cli::output::TraceFormat;
 use crate::cli::run::{execute_streaming, failure, scenario_of, Interrupted, RunArgs};
 use crate::cli::stream::{trace_line, StreamedTrace};
+use crate::cli::timeline::Broke;
 use crate::export::mcap_stream::{Streamed, DEFAULT_MAX_MB, MAX_MAX_MB, MIN_MAX_MB};
 use crate::runtime::account::ledger::Ledger;
 use crate::runtime::{Mode, RunReport};
@@ -31,11 +32,27 @@ pub const SOAK_MIN_READINGS: u64 = 2;
 /// report. A shorter soak is refused before it runs.
 pub const SOAK_MIN_LOOP_S: f64 = 3.0;
 
+/// What `soak --help` says after the flags: the flight recorder's files and the exit codes, in order.
+const SOAK_AFTER_HELP: &str = "\
+Flight recorder: --break-latency-ns NS and --break-on-miss [CAUSE,...] (with --break-periods N,
+--break-count K and --break-dir DIR) as in `run`: at the first sample that breaks the threshold the soak
+writes break-P.json (a timeline of the periods before it) and break-P.txt into --break-dir (default: the
+current folder; a soak has no --out), names them on standard error, and stops; with --break-count K it goes
+on and stops at the K-th break. Every output (--trace, --hlog, the report) is written before it exits.
+With the main job's --overrun skip a skipped period has no latch at all, so --break-latency-ns breaks at
+the first one (a worker that starts late, say); --overrun catch-up, or --break-on-miss own, does not.
+
+Exit codes, the first that applies: 130 if Ctrl-C stopped it; 2 if a check failed (a broken ledger, a
+miss without a cause, memory growth, too few memory readings, a failed run), a break or not; 3 if a break
+stopped it and every check passed; 0 if it ran to its end and passed.";
+
 /// Flags of `deltaloop soak`: those of `run` (the main job's scenario and defaults, in real time; here
 /// `--cycles` defaults to 1e8 and, as in the main job, SCHED_FIFO 50 + mlockall, `--overrun skip` and
-/// `--wait hybrid`: [`RunArgs::with_main_job_setup`]),
+/// `--wait hybrid`: [`RunArgs::with_main_job_setup`]; the flight recorder's `--break-*` too, checked as
+/// `run` checks them),
 /// and the memory bound.
 #[derive(Debug, Args, Clone)]
+#[command(after_help = SOAK_AFTER_HELP)]
 pub struct SoakArgs {
     /// The flags of `run`.
     #[command(flatten)]
@@ -112,6 +129,9 @@ pub struct SoakReport<'a> {
     /// The streamed trace (`--trace FILE.mcap`; null: none): what it wrote, what a full ring lost, what
     /// came past its size bound.
     pub trace: Option<Streamed>,
+    /// The flight recorder's stop (null: no break stopped the soak): the sample of its last break and
+    /// the files written.
+    pub stopped_by_break: Option<Broke>,
 }
 
 /// `VmRSS` of /proc/self/status, kB.
@@ -204,6 +224,8 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         stream.as_mut(),
     )?;
     let trace = stream.and_then(|s| s.done);
+    // a break that stopped the soak (its files are written, named on standard error)
+    let broke = crate::cli::timeline::take_stopped();
     let wall_s = began.elapsed().as_secs_f64();
     let ledger = Ledger::of(&report);
     let mut failures: Vec<String> = ledger.broken.clone();
@@ -248,6 +270,7 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             wall_s,
             failures: failures.clone(),
             trace: trace.clone(),
+            stopped_by_break: broke.clone(),
         };
         outln!("{}", serde_json::to_string_pretty(&out)?)?;
     } else {
@@ -264,22 +287,30 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb
         )?;
         outln!(
-            "soak: {} periods in {:.1} s of wall time: {}",
+            "soak: {} periods in {:.1} s of wall time: {}{}",
             report.cycles,
             wall_s,
             if failures.is_empty() {
                 "passed"
             } else {
                 "FAILED"
-            }
+            },
+            broke.as_ref().map_or(String::new(), |b| format!(
+                " (stopped by the flight recorder's break at sample {})",
+                b.sample
+            ))
         )?;
     }
-    // interrupted: exit 130 (as `run`), whatever else failed
+    // the exit, as `soak --help` says: interrupted 130 (as `run`), whatever else failed; a failed check
+    // 2, a break or not; a break that stopped a soak that passed 3
     if let Some(interrupted) = interrupted {
         return Err(interrupted.into());
     }
     if !failures.is_empty() {
         bail!("the soak failed: {}", failures.join("; "));
+    }
+    if let Some(broke) = broke {
+        return Err(broke.into());
     }
     Ok(())
 }

@@ -39,7 +39,8 @@ pub struct TimelineArgs {
     #[arg(long, value_name = "P", requires = "timeline")]
     pub timeline_from: Option<u64>,
     /// Flight recorder: break at a sample whose sample-to-latch latency exceeds NS (1 to 1e9), writing
-    /// break-P.json (its timeline) and break-P.txt into --out (or the current folder). Real time only.
+    /// break-P.json (its timeline) and break-P.txt into --break-dir, --out or the current folder. Real
+    /// time only.
     #[arg(long, value_name = "NS")]
     pub break_latency_ns: Option<u64>,
     /// Flight recorder: break at a missed deadline, of any cause or only of the causes listed (own, os,
@@ -53,6 +54,9 @@ pub struct TimelineArgs {
     /// Breaks to keep, in [1, 16] (default 1): the run stops after the last, and exits 3.
     #[arg(long, value_name = "K")]
     pub break_count: Option<u64>,
+    /// The folder the break files go into (created if missing; default: --out, or the current folder).
+    #[arg(long, value_name = "DIR")]
+    pub break_dir: Option<PathBuf>,
 }
 
 /// The causes `--break-on-miss` names (`any`, or empty: every cause).
@@ -105,6 +109,9 @@ impl TimelineArgs {
             .find(|f| f.1.is_some())
             {
                 bail!("{flag} needs --break-latency-ns or --break-on-miss: it says what each break keeps");
+            }
+            if self.break_dir.is_some() {
+                bail!("--break-dir needs --break-latency-ns or --break-on-miss: it is where the breaks go");
             }
         }
         if self.timeline.is_none() && !self.breaks() {
@@ -198,6 +205,16 @@ impl TimelineArgs {
             outputs.push(("--timeline", path.clone()));
             crate::files::check_output_paths(&outputs, &inputs)?;
         }
+        if let Some(dir) = &self.break_dir {
+            if dir.exists() && !dir.is_dir() {
+                bail!(
+                    "--break-dir {}: not a folder (the break files go into it)",
+                    dir.display()
+                );
+            }
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("--break-dir {}: creating the folder", dir.display()))?;
+        }
         Ok(Some(StampSpec { timeline, breaks }))
     }
 }
@@ -238,7 +255,7 @@ fn others(paths: &OutputPaths, params_file: Option<&Path>) -> (Flagged, Flagged)
 
 /// A run the flight recorder stopped at its last break: its outputs are written; deltaloop exits
 /// [`Broke::EXIT_CODE`].
-#[derive(Debug, Clone, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error, serde::Serialize)]
 #[error("the run stopped at its last break (sample {sample}): {} written", .files.join(", "))]
 pub struct Broke {
     /// The last break's sample.
@@ -293,8 +310,8 @@ impl Staged {
     }
 }
 
-/// Stages the timeline and every break's two files into `outputs` (the breaks into `--out`, or the
-/// current folder), after the run `rec` of `spec`, whose title is `title`.
+/// Stages the timeline and every break's two files into `outputs` (the breaks into `--break-dir`, else
+/// `--out`, else the current folder), after the run `rec` of `spec`, whose title is `title`.
 ///
 /// # Errors
 /// A break file's path that is not a regular file or is another output's, or a file that cannot be
@@ -318,7 +335,11 @@ pub(crate) fn stage(
     if rec.breaks.is_empty() {
         return Ok(staged);
     }
-    let dir = paths.out.clone().unwrap_or_else(|| PathBuf::from("."));
+    let dir = args
+        .break_dir
+        .clone()
+        .or_else(|| paths.out.clone())
+        .unwrap_or_else(|| PathBuf::from("."));
     let (mut others, inputs) = others(paths, params_file);
     if let Some(t) = &args.timeline {
         others.push(("--timeline", t.clone()));
