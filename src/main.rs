@@ -43,6 +43,10 @@ enum Command {
     /// every miss by cause, resident memory flat; exits non-zero if any of it fails (130 if Ctrl-C
     /// stopped it).
     Soak(cli::soak::SoakArgs),
+    /// Internal: one worker process of a run with `--isolation process`, started by deltaloop itself
+    /// (its job on stdin, its records on stdout). Not for use by hand.
+    #[command(name = "__worker", hide = true)]
+    Worker,
 }
 
 fn main() -> std::process::ExitCode {
@@ -148,6 +152,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Margins(args)) => cli::margins::run(&args),
         Some(Command::Plant(args)) => cli::plant::run(&args),
         Some(Command::Run(args)) => cli::run::run(&args),
+        Some(Command::Worker) => cli::worker::run(),
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
         Some(Command::Study(args)) => cli::study::run(&args),

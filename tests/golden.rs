@@ -71,6 +71,28 @@ fn row_json(r: &TraceRow) -> Value {
 fn record(s: &Scenario) -> Value {
     let built = s.build(true, None).expect("scenario builds");
     let r = run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("run");
+    fixture_of(&r)
+}
+
+/// [`record`] with every worker a process of its own (the binary cargo built started for each).
+fn record_in_processes(s: &Scenario) -> Value {
+    let mut s = s.clone();
+    s.timing.isolation = deltaloop::runtime::Isolation::Process;
+    let built = s.build(true, None).expect("scenario builds");
+    let r = deltaloop::runtime::process::run_processes_with(
+        Path::new(env!("CARGO_BIN_EXE_deltaloop")),
+        &s,
+        &built.spec,
+        |_| {},
+        &AtomicBool::new(false),
+    )
+    .expect("process run");
+    assert_eq!(r.isolation, deltaloop::runtime::Isolation::Process);
+    fixture_of(&r)
+}
+
+/// What the fixture holds of report `r`.
+fn fixture_of(r: &deltaloop::runtime::RunReport) -> Value {
     let trace = r.trace.as_ref().expect("trace asked for");
     assert_eq!(trace.dropped, 0, "the trace must hold every row");
     let rows = &trace.rows;
@@ -239,6 +261,31 @@ fn every_golden_trace_is_unchanged() {
         failures.is_empty(),
         "golden traces moved (re-record with DELTALOOP_BLESS=1 only where an issue says the numbers \
          change):\n{}",
+        failures.join("\n")
+    );
+}
+
+/// The same fixtures, every worker a process of its own: the main job under its three placements and
+/// both policies, and the main scenario (the fixtures are the threaded runs'; never re-recorded from
+/// here).
+#[test]
+fn the_golden_traces_are_the_same_in_worker_processes() {
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    for (name, s) in cases() {
+        if !name.starts_with("main-") && name != "scenario-main" {
+            continue;
+        }
+        let got = record_in_processes(&s);
+        if let Some(d) = check(&name, &got, false) {
+            failures.push(d);
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 7);
+    assert!(
+        failures.is_empty(),
+        "process isolation moved golden traces:\n{}",
         failures.join("\n")
     );
 }

@@ -15,12 +15,18 @@
 //! board computes as count times the angle of one count. The states
 //! stay `f64`: `f32` states moved the main job's tracking error by 1e-4 counts, but the frame size hardly
 //! moves the hop (`docs/benchmarks.md`), and `f64` keeps every golden trace as it was.
+//!
+//! Each is `#[repr(C)]` and [`Plain`](deltaloop_channels::Plain): a memfd link between two processes of
+//! the same executable (`--isolation process`) carries it as bytes. The three of numbers alone are plain
+//! by construction; [`DacCodes`] holds a `bool`, and why no other byte can be read there is written at
+//! its `unsafe impl`.
 
 /// The number of joints of the DELTA robot.
 pub const JOINTS: usize = 3;
 
 /// What the plant's encoder interface gives at a sampling instant: the raw hardware counter of each joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(C)]
 pub struct CountsSample {
     /// Raw counter value of each joint's motor encoder, wrapped at the counter width (counts).
     pub counts: [u32; JOINTS],
@@ -29,6 +35,7 @@ pub struct CountsSample {
 /// What the encoder board gives the control board: per joint, the motor angle and the state-variable
 /// filter's velocity and acceleration (motor side, rad, rad/s, rad/s^2).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C)]
 pub struct JointStates {
     /// Unwrapped motor angle from the encoder, rad (motor side).
     pub q: [f64; JOINTS],
@@ -41,13 +48,15 @@ pub struct JointStates {
 /// What the control board gives the D/A board: the amplifier command of each joint (the reference and the
 /// measured angle it was computed from stay on the board: [`crate::boards::ControlBoard::last_angles`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C)]
 pub struct Commands {
     /// Command of each joint's amplifier, V (what the D/A must output).
     pub u_v: [f64; JOINTS],
 }
 
 /// What the D/A board writes to the hardware: one converter code per joint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[repr(C)]
 pub struct DacCodes {
     /// Bipolar two's-complement D/A code of each joint (see `deltaloop_sim::dac`).
     pub codes: [i32; JOINTS],
@@ -55,3 +64,22 @@ pub struct DacCodes {
     /// (the plant counts no deadline met and no end-to-end latency for them).
     pub watchdog_zero: bool,
 }
+
+// SAFETY: three `u32`s, `repr(C)`: no padding, every bit pattern a value, no pointer.
+unsafe impl deltaloop_channels::Plain for CountsSample {}
+// SAFETY: nine `f64`s, `repr(C)`: no padding, every bit pattern a value (NaNs included), no pointer.
+unsafe impl deltaloop_channels::Plain for JointStates {}
+// SAFETY: three `f64`s, `repr(C)`: as above.
+unsafe impl deltaloop_channels::Plain for Commands {}
+// SAFETY: `DacCodes` is three `i32`s and a `bool` (`repr(C)`: 12 bytes, the `bool` at offset 12, 3
+// bytes of padding); the `i32`s take every bit pattern, the `bool` only 0 and 1, so the trait's first
+// condition holds for the bytes that can be *read*, which is what it protects: the only writer of a
+// memfd link's slots is the sending half (`Tx<DacCodes>`) in a process of this same executable (the
+// link's header checks the size, alignment and name of `Frame<DacCodes>` before either half opens it;
+// the memfd is created by the parent and inherited only by the two worker processes the link joins,
+// named nowhere in the filesystem), and it writes each frame whole, from a valid `DacCodes` made by safe
+// code (so 0 or 1 at offset 12), before publishing it with a Release store; the receiver reads a slot
+// only after the matching Acquire load, and never a slot that was not published. No process outside
+// the run can map the memory, so no other byte can be there when it is read. (A wire form with a
+// `u8` flag would hold the same two values; the `bool` keeps the 35 uses of the field as they are.)
+unsafe impl deltaloop_channels::Plain for DacCodes {}

@@ -35,6 +35,7 @@ pub mod soak;
 pub mod stream;
 pub mod study;
 pub mod timeline;
+pub mod worker;
 
 /// Writes `text` to standard output and flushes it (nothing is left in the buffer for the exit to drop
 /// silently).

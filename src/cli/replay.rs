@@ -234,6 +234,8 @@ impl Replayed {
         let report = RunReport {
             placement: spec.placement.name.clone(),
             placement_spec: spec.placement.spec(),
+            isolation: spec.isolation,
+            process_link: None,
             mode: spec.mode,
             policy: spec.policy,
             overrun: spec.overrun,

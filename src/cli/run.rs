@@ -58,6 +58,16 @@ pub struct RunArgs {
     /// Capacity of each link, frames (default 64).
     #[arg(long, value_name = "FRAMES")]
     pub link_capacity: Option<usize>,
+    /// Where the workers run: thread (every worker a thread of this process, the default) or process
+    /// (every worker a process of its own, deltaloop started again; a sequential placement is one worker
+    /// process).
+    #[arg(long, value_name = "ISOLATION")]
+    pub isolation: Option<crate::runtime::Isolation>,
+    /// The links between worker processes: memfd (an SPSC ring in a memfd_create mapping the workers
+    /// inherit; the only kind of this version). With --isolation process only: --link names the kind
+    /// inside a process.
+    #[arg(long, value_name = "KIND")]
+    pub process_link: Option<deltaloop_channels::ProcessLinkKind>,
     /// DELTA parameter file overriding the built-in LIRMM set.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -202,6 +212,19 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     }
     if let Some(c) = args.link_capacity {
         s.timing.link_capacity = c;
+    }
+    if let Some(i) = args.isolation {
+        s.timing.isolation = i;
+    }
+    if let Some(k) = args.process_link {
+        if s.timing.isolation != crate::runtime::Isolation::Process {
+            bail!(
+                "--process-link {k} is for --isolation process: this run's isolation is {} (the links \
+                 inside a process are --link's)",
+                s.timing.isolation
+            );
+        }
+        s.timing.process_link = k;
     }
     if let Some(c) = &args.config {
         s.robot.params_file = Some(c.clone());
@@ -471,6 +494,25 @@ pub(crate) fn execute_streaming(
     let stamps = args
         .timeline
         .check(&built.spec, &args.output_paths(), params.as_deref())?;
+    let process = built.spec.isolation == crate::runtime::Isolation::Process;
+    if process {
+        // what a process run's records do not carry yet, refused by name before anything runs
+        let not_yet = [
+            (args.record.is_some(), "--record"),
+            (
+                streamed,
+                "a streamed trace (--trace FILE.mcap, soak --trace)",
+            ),
+            (stamps.is_some(), "--timeline and --break-*"),
+            (args.plant.is_some(), "--plant"),
+            (args.hlog.is_some(), "--hlog"),
+            (args.monitor, "--monitor"),
+            (!built.spec.faults.is_empty(), "--inject (faults.inject)"),
+        ];
+        if let Some((_, what)) = not_yet.iter().find(|n| n.0) {
+            bail!("{what} is not with --isolation process yet");
+        }
+    }
     if let Some(src) = &args.plant {
         if let Some(r) = src.load(built.nodes.plant.params())? {
             r.check_covers(built.spec.cycles)?;
@@ -563,6 +605,15 @@ pub(crate) fn execute_streaming(
                 progress,
             )?;
             (report, Some(figures))
+        }
+        _ if process => {
+            let report = crate::runtime::process::run_processes(
+                &s,
+                &built.spec,
+                progress,
+                interrupt_flag(),
+            )?;
+            (report, None)
         }
         _ => {
             let (report, stamped) = crate::runtime::run::run_loop_stamped(

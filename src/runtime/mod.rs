@@ -2,8 +2,9 @@
 //! (chained or pipelined), and collects the metrics. See `docs/runtime.md`.
 //!
 //! Rooms, data flowing one way: each uses only the rooms after it in this list (and [`placement`], a leaf).
-//! - at the top: [`run`] (one run of the loop), [`plain`] (the sequential reference loop), [`sequential`]
-//!   (the one sequential loop: the plain loop, the studies' lockstep runs, the real-time baseline);
+//! - at the top: [`process`] (a run whose workers are processes, `--isolation process`), [`run`] (one run
+//!   of the loop), [`plain`] (the sequential reference loop), [`sequential`] (the one sequential loop: the
+//!   plain loop, the studies' lockstep runs, the real-time baseline);
 //! - [`capture`]: record, replay and recorded counts;
 //! - `stage` (crate-private): the plant and board stages, their taps, the ring, the workers;
 //! - [`account`]: histograms, causes, the ledger, the trace, the run's report;
@@ -17,6 +18,7 @@ pub mod faults;
 pub mod host;
 pub mod placement;
 pub mod plain;
+pub mod process;
 pub mod run;
 pub mod sequential;
 pub(crate) mod stage;
@@ -41,6 +43,35 @@ pub enum Mode {
     /// Wall-clock time: periods released at absolute instants of the monotonic clock; the workers wait for
     /// them as `--wait` says (spinning by default).
     Realtime,
+}
+
+/// Where the workers of a placement run: as threads of this process, or each in a process of its own.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Isolation {
+    /// Every worker a thread of this process (one address space, one fate).
+    #[default]
+    Thread,
+    /// Every worker a process of its own (this executable started again, `deltaloop __worker`), its links
+    /// to the other workers shared-memory rings (`--process-link`); a sequential placement is one worker
+    /// process.
+    Process,
+}
+
+impl fmt::Display for Isolation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_name(self, f)
+    }
 }
 
 /// How the boards share a period in real time.

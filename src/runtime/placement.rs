@@ -16,7 +16,9 @@ use std::fmt;
 use deltaloop_number::cut;
 
 /// The four nodes of the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 pub enum NodeId {
     /// The simulated robot with its encoders and D/A latch.
     Plant,

@@ -7,12 +7,12 @@ use std::time::Duration;
 
 use std::collections::BTreeMap;
 
-use deltaloop_channels::{LinkError, LinkKind, LinkReport};
-use deltaloop_nodes::messages::DacCodes;
+use deltaloop_channels::{LinkError, LinkKind, LinkReport, ProcessLinkKind, Rx, Tx};
+use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 use deltaloop_sim::drive_watchdog::DriveWatchdog;
 
 use super::placement::{NodeId, Placement, PlacementError};
-use super::{Mode, Overrun, Policy};
+use super::{Isolation, Mode, Overrun, Policy};
 use crate::runtime::account::causes::{attribute_listing, GapLog};
 use crate::runtime::account::own_work::{OwnWork, WorkLog};
 use crate::runtime::account::run_report::LatchCounters;
@@ -21,7 +21,6 @@ use crate::runtime::account::run_report::{
     LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
 };
 use crate::runtime::account::trace::Trace;
-use crate::runtime::faults::inject::Alarms as _;
 use crate::runtime::faults::inject::{Injection, Observed, PanicReport};
 use crate::runtime::host::cores::allowed_cores;
 use crate::runtime::host::facts::HostRt;
@@ -29,8 +28,10 @@ use crate::runtime::host::harden::{lock_memory, MemLock};
 use crate::runtime::host::procstat::{user_hz, CoreCounters, CpuCounters, CpuNoise, GapsByCause};
 use crate::runtime::stage::board::BoardStage;
 use crate::runtime::stage::control::ControlStage;
+use crate::runtime::stage::handback::{self, Gathered, LINK_NAMES};
 use crate::runtime::stage::plant::PlantStage;
 use crate::runtime::stage::ring::{padded, Nodes, Stages};
+use crate::runtime::stage::shared::SharedCell;
 use crate::runtime::stage::stamps::{Recorded, StampSet, StampSpec, WorkerStamps};
 use crate::runtime::stage::worker::{self, Shared, WorkerOutcome};
 use crate::runtime::time::clock::{self, Clock, Timebase};
@@ -78,6 +79,10 @@ pub struct LoopSpec {
     /// Keep each period's work (every worker's busy time, each sample's latency: 4 bytes a period each,
     /// preallocated) for the gap-free figures of the report's `own_work` (the benchmarks ask for it).
     pub keep_period_work: bool,
+    /// Threads of this process or worker processes (`--isolation`).
+    pub isolation: Isolation,
+    /// The links between worker processes (`--process-link`; with process isolation only).
+    pub process_link: ProcessLinkKind,
 }
 
 /// The least link capacity, frames: the pipelined policy keeps up to 3 frames in flight on a link.
@@ -167,83 +172,13 @@ pub(crate) fn run_loop_stamped(
     taps: Taps,
     stamps: Option<&StampSpec>,
 ) -> Result<(RunReport, Option<Recorded>), RunError> {
-    use deltaloop_number::{Bound, OutOfRange};
-    OutOfRange::test(
-        "sampling period ",
-        spec.ts_ns,
-        " ns",
-        Bound::Above(0u64.into()),
-        " ns",
-    )?;
-    OutOfRange::test("cycles ", spec.cycles, "", Bound::AtLeast(1u64.into()), "")?;
-    OutOfRange::test(
-        "link capacity ",
-        spec.link_capacity,
-        "",
-        Bound::AtLeast(MIN_LINK_CAPACITY.into()),
-        " (the pipelined policy keeps up to 3 frames in flight)",
-    )?;
+    check_spec(spec)?;
     let allowed = allowed_cores();
     let cores = spec.placement.assign_cores(&allowed)?;
     let memlock: Option<MemLock> = spec.harden.map(|_| lock_memory());
 
     let cap = spec.link_capacity;
-    fn mk<T: Copy + Send + 'static>(
-        kind: LinkKind,
-        cap: usize,
-        name: &'static str,
-        index: usize,
-    ) -> Result<(deltaloop_channels::Tx<T>, deltaloop_channels::Rx<T>), RunError> {
-        let (tx, mut rx) = deltaloop_channels::try_link(kind, cap, name)?;
-        // each hop also counted second by second while `--hlog` asks for it
-        rx.on_hop(crate::runtime::account::seconds::hop, index);
-        Ok((tx, rx))
-    }
-    let (counts_tx, counts_rx) = mk(spec.link, cap, "plant->encoder", 0)?;
-    let (states_tx, states_rx) = mk(spec.link, cap, "encoder->control", 1)?;
-    let (cmd_tx, cmd_rx) = mk(spec.link, cap, "control->dac", 2)?;
-    let (codes_tx, codes_rx) = mk(spec.link, cap, "dac->plant", 3)?;
-
-    let [lp, le, lc, ld] = spec.load_ns;
-    // at most `trace::MAX_ROWS` rows, touched here (`Trace::with_capacity`)
-    let trace = spec.trace.then(|| {
-        Box::new(Trace::with_capacity(
-            usize::try_from(spec.cycles).unwrap_or(usize::MAX),
-        ))
-    });
-    let mut plant_stage =
-        PlantStage::new(nodes.plant, codes_rx, counts_tx, lp).with_sample_log(spec.cycles);
-    if spec.keep_period_work {
-        plant_stage = plant_stage.with_latency_log(spec.cycles);
-    }
-    if let Some(ns) = spec.drive_watchdog_ns {
-        let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
-        plant_stage = plant_stage.with_drive_watchdog(w);
-    }
-    if let Some(r) = &spec.replay {
-        plant_stage = plant_stage.with_replay(r.clone());
-    }
-    let mut stages = Stages {
-        plant: padded(plant_stage),
-        encoder: padded(BoardStage::new(
-            NodeId::Encoder,
-            nodes.encoder,
-            counts_rx,
-            states_tx,
-            le,
-        )),
-        control: padded(ControlStage::new(
-            BoardStage::new(NodeId::Control, nodes.control, states_rx, cmd_tx, lc),
-            trace,
-        )),
-        dac: padded(BoardStage::new(
-            NodeId::Dac,
-            nodes.dac,
-            cmd_rx,
-            codes_tx,
-            ld,
-        )),
-    };
+    let mut stages = stages_of(spec, nodes, local_links(spec)?)?;
     if let Some(taps) = taps.events {
         stages.tap(taps);
     }
@@ -273,8 +208,8 @@ pub(crate) fn run_loop_stamped(
         script.set_periods(timing.t0_ns, spec.ts_ns);
     }
     let shared = Shared {
-        progress: crossbeam::utils::CachePadded::new(AtomicU64::new(0)),
-        last_cycle: AtomicU64::new(spec.cycles),
+        progress: SharedCell::own(crossbeam::utils::CachePadded::new(AtomicU64::new(0))),
+        last_cycle: SharedCell::own(AtomicU64::new(spec.cycles)),
         abort: Default::default(),
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
@@ -360,35 +295,149 @@ pub(crate) fn run_loop_stamped(
         }
         _ => None,
     };
-    let final_codes = stages.stop();
+    // every stage's record, the boards stopped first (the D/A zero latched), then the report from the
+    // records alone, as a process run's
+    let stop_codes = handback::stop_held(&mut stages, &NodeId::ALL);
     let stopped_ns = clock.now_ns();
-    let reached: Vec<u64> = workers.iter().map(|w| w.periods.ran).collect();
-    let panics: Vec<PanicReport> = workers
-        .iter()
-        .enumerate()
-        .filter_map(|(i, w)| {
-            w.panic.as_ref().map(|p| PanicReport {
-                worker: i,
-                node: p.node.name(),
-                period: p.period,
-                message: p.message.clone(),
-                caught_ns: p.caught_ns,
-                workers_stopped_at: reached.clone(),
-            })
-        })
-        .collect();
-    let report = collect(
-        Ended { panics, stopped_ns },
+    let parts = handback::records(&mut stages, &NodeId::ALL, stop_codes);
+    let gathered = Gathered::assemble(parts, workers).expect("the four stages, each once");
+    let host = Host::read(spec, memlock);
+    #[cfg(test)]
+    let gathered = roundtrip::check(
+        gathered,
         spec,
         &timing,
-        stages,
-        final_codes,
-        workers,
-        memlock,
+        stopped_ns,
+        &host,
         interrupted,
-        counters,
+        &counters,
+    );
+    let report = collect(
+        &Ended::of(&gathered.workers, stopped_ns),
+        spec,
+        &timing,
+        gathered,
+        &host,
+        interrupted,
+        &counters,
     );
     Ok((report, recorded))
+}
+
+/// The checks of `spec` every run makes before it starts: a sampling period above 0 ns, at least one
+/// period, links large enough for the pipelined policy's frames in flight.
+///
+/// # Errors
+/// [`RunError::OutOfRange`], naming the value and the bound.
+pub(crate) fn check_spec(spec: &LoopSpec) -> Result<(), RunError> {
+    use deltaloop_number::{Bound, OutOfRange};
+    OutOfRange::test(
+        "sampling period ",
+        spec.ts_ns,
+        " ns",
+        Bound::Above(0u64.into()),
+        " ns",
+    )?;
+    OutOfRange::test("cycles ", spec.cycles, "", Bound::AtLeast(1u64.into()), "")?;
+    OutOfRange::test(
+        "link capacity ",
+        spec.link_capacity,
+        "",
+        Bound::AtLeast(MIN_LINK_CAPACITY.into()),
+        " (the pipelined policy keeps up to 3 frames in flight)",
+    )?;
+    Ok(())
+}
+
+/// The four links of a run inside one process, each of the spec's `--link` kind: plant->encoder,
+/// encoder->control, control->dac, dac->plant.
+pub(crate) struct Links {
+    /// The encoder's counts.
+    pub counts: (Tx<CountsSample>, Rx<CountsSample>),
+    /// The joint states.
+    pub states: (Tx<JointStates>, Rx<JointStates>),
+    /// The commands.
+    pub commands: (Tx<Commands>, Rx<Commands>),
+    /// The D/A codes.
+    pub codes: (Tx<DacCodes>, Rx<DacCodes>),
+}
+
+/// One link of `kind` inside this process, its hops also counted second by second while `--hlog` asks
+/// for it (slot `index`).
+pub(crate) fn local_link<T: Copy + Send + 'static>(
+    kind: LinkKind,
+    cap: usize,
+    name: &'static str,
+    index: usize,
+) -> Result<(Tx<T>, Rx<T>), RunError> {
+    let (tx, mut rx) = deltaloop_channels::try_link(kind, cap, name)?;
+    rx.on_hop(crate::runtime::account::seconds::hop, index);
+    Ok((tx, rx))
+}
+
+/// The four links of `spec`, all inside this process.
+fn local_links(spec: &LoopSpec) -> Result<Links, RunError> {
+    let (kind, cap) = (spec.link, spec.link_capacity);
+    Ok(Links {
+        counts: local_link(kind, cap, LINK_NAMES[0], 0)?,
+        states: local_link(kind, cap, LINK_NAMES[1], 1)?,
+        commands: local_link(kind, cap, LINK_NAMES[2], 2)?,
+        codes: local_link(kind, cap, LINK_NAMES[3], 3)?,
+    })
+}
+
+/// The four stages of a run of `spec` over `nodes` and `links`, with their logs, loads and the drive's
+/// watchdog as the spec asks.
+///
+/// # Errors
+/// [`RunError::DriveWatchdog`].
+pub(crate) fn stages_of(spec: &LoopSpec, nodes: Nodes, links: Links) -> Result<Stages, RunError> {
+    let Links {
+        counts: (counts_tx, counts_rx),
+        states: (states_tx, states_rx),
+        commands: (cmd_tx, cmd_rx),
+        codes: (codes_tx, codes_rx),
+    } = links;
+    let [lp, le, lc, ld] = spec.load_ns;
+    // at most `trace::MAX_ROWS` rows, touched here (`Trace::with_capacity`)
+    let trace = spec.trace.then(|| {
+        Box::new(Trace::with_capacity(
+            usize::try_from(spec.cycles).unwrap_or(usize::MAX),
+        ))
+    });
+    let mut plant_stage =
+        PlantStage::new(nodes.plant, codes_rx, counts_tx, lp).with_sample_log(spec.cycles);
+    if spec.keep_period_work {
+        plant_stage = plant_stage.with_latency_log(spec.cycles);
+    }
+    if let Some(ns) = spec.drive_watchdog_ns {
+        let w = DriveWatchdog::new(ns).map_err(RunError::DriveWatchdog)?;
+        plant_stage = plant_stage.with_drive_watchdog(w);
+    }
+    if let Some(r) = &spec.replay {
+        plant_stage = plant_stage.with_replay(r.clone());
+    }
+    Ok(Stages {
+        plant: padded(plant_stage),
+        encoder: padded(BoardStage::new(
+            NodeId::Encoder,
+            nodes.encoder,
+            counts_rx,
+            states_tx,
+            le,
+        )),
+        control: padded(ControlStage::new(
+            BoardStage::new(NodeId::Control, nodes.control, states_rx, cmd_tx, lc),
+            trace,
+        )),
+        dac: padded(BoardStage::new(
+            NodeId::Dac,
+            nodes.dac,
+            cmd_rx,
+            codes_tx,
+            ld,
+        )),
+    })
 }
 
 /// The windows of the run's stamps (`set`, taken back from the stages), with the misses in them charged to
@@ -458,9 +507,52 @@ fn recorded(
 }
 
 /// How the run ended: the panics its workers caught, and when the D/A zero was latched after it.
-struct Ended {
+pub(crate) struct Ended {
     panics: Vec<PanicReport>,
     stopped_ns: u64,
+}
+
+impl Ended {
+    /// The panics `workers` caught, the D/A zero latched at `stopped_ns`.
+    pub(crate) fn of(workers: &[WorkerOutcome], stopped_ns: u64) -> Ended {
+        let reached: Vec<u64> = workers.iter().map(|w| w.periods.ran).collect();
+        let panics = workers
+            .iter()
+            .enumerate()
+            .filter_map(|(i, w)| {
+                w.panic.as_ref().map(|p| PanicReport {
+                    worker: i,
+                    node: p.node.name(),
+                    period: p.period,
+                    message: p.message.clone(),
+                    caught_ns: p.caught_ns,
+                    workers_stopped_at: reached.clone(),
+                })
+            })
+            .collect();
+        Ended { panics, stopped_ns }
+    }
+}
+
+/// What the report says of the host around the run, read once after it.
+pub(crate) struct Host {
+    locked_kb: Option<u64>,
+    host_rt: Option<HostRt>,
+    mlockall: Option<String>,
+}
+
+impl Host {
+    /// Read after a run of `spec` that asked `mlockall` for `memlock`.
+    pub(crate) fn read(spec: &LoopSpec, memlock: Option<MemLock>) -> Host {
+        Host {
+            locked_kb: memlock.as_ref().and_then(|_| locked_kb()),
+            host_rt: (spec.mode == Mode::Realtime).then(HostRt::read),
+            mlockall: memlock.map(|m| match m.error {
+                None => "locked".to_string(),
+                Some(e) => format!("refused ({e})"),
+            }),
+        }
+    }
 }
 
 /// Memory locked by this process now, kB (`VmLck` in /proc/self/status).
@@ -507,29 +599,27 @@ fn noise_summary(
         .collect()
 }
 
-/// Gathers the report from the stages after the run (the boards already stopped: `final_codes` is what
-/// the plant's D/A latch holds then) and the workers' outcomes.
-#[allow(clippy::too_many_arguments)]
-fn collect(
-    ended: Ended,
+/// Computes the report from what the stages and workers handed back (`g`, the boards already stopped),
+/// and nothing else: a threaded and a process run's reports come from here.
+pub(crate) fn collect(
+    ended: &Ended,
     spec: &LoopSpec,
     timing: &Timing,
-    mut stages: Stages,
-    final_codes: DacCodes,
-    workers: Vec<WorkerOutcome>,
-    memlock: Option<MemLock>,
+    mut g: Gathered,
+    host: &Host,
     interrupted: bool,
-    counters: Option<(CpuCounters, CpuCounters)>,
+    counters: &Option<(CpuCounters, CpuCounters)>,
 ) -> RunReport {
+    let workers = &g.workers;
     let mut worker_reports = Vec::with_capacity(workers.len());
     let mut jitter = Vec::with_capacity(workers.len());
     let mut node_core = BTreeMap::new();
     let noise = counters
         .as_ref()
-        .map_or_else(Vec::new, |c| noise_summary(&workers, c));
+        .map_or_else(Vec::new, |c| noise_summary(workers, c));
     // The gap logs, most upstream worker first (by the first node in data-flow order it runs).
-    let mut logs: Vec<(usize, GapLog)> = Vec::new();
-    for w in &workers {
+    let mut logs: Vec<(usize, &GapLog)> = Vec::new();
+    for w in workers {
         if let Some(g) = &w.gaps {
             let first = w
                 .nodes
@@ -537,31 +627,22 @@ fn collect(
                 .map(|n| n.index())
                 .min()
                 .unwrap_or(usize::MAX);
-            logs.push((first, g.clone()));
+            logs.push((first, g));
         }
     }
     logs.sort_by_key(|l| l.0);
+    let log_refs: Vec<&GapLog> = logs.iter().map(|l| l.1).collect();
+    let plant = g.plant();
+    let depth = timing.depth(NodeId::Dac);
+    // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
+    // counts as a miss.
+    let periods = plant.last_period.map_or(0, |p| p + 1);
+    let checkable = periods.saturating_sub(1 + depth);
     // each period's work over the periods no gap overlapped, once every log is complete
-    let own_work_of = |plant_latencies: &WorkLog, periods: u64| {
+    let own_work = plant.latency_log.as_ref().and_then(|l| {
         let kept: Option<Vec<&WorkLog>> = workers.iter().map(|w| w.periods.work.as_ref()).collect();
-        let logs: Vec<&GapLog> = logs.iter().map(|l| &l.1).collect();
-        kept.map(|w| {
-            OwnWork::new(
-                plant_latencies,
-                &w,
-                &logs,
-                periods,
-                timing.depth(NodeId::Dac),
-            )
-        })
-    };
-    let plant_log = stages.plant.latency_log.take();
-    let checked = stages
-        .plant
-        .last_period
-        .map_or(0, |p| p + 1)
-        .saturating_sub(1 + timing.depth(NodeId::Dac));
-    let own_work = plant_log.and_then(|l| own_work_of(&l, checked));
+        kept.map(|w| OwnWork::new(l, &w, &log_refs, checkable, depth))
+    });
     for (i, w) in workers.iter().enumerate() {
         jitter.push((
             format!("release_jitter_w{i}"),
@@ -575,11 +656,12 @@ fn collect(
         worker_reports.push(WorkerReport {
             nodes: w.nodes.iter().map(|n| n.name()).collect(),
             core: w.core,
+            pid: w.pid,
             periods: w.periods.ran,
             release_jitter_ns: w.periods.release_jitter.summary().into(),
             busy_ns: w.periods.busy.summary().into(),
             skipped_periods: w.periods.skipped,
-            sched_fifo: w.rt.map(|r| r.to_string()),
+            sched_fifo: w.rt.as_ref().map(|r| r.to_string()),
         });
     }
     let mut nodes = BTreeMap::new();
@@ -589,45 +671,36 @@ fn collect(
     let mut skipped = BTreeMap::new();
     let mut steps = BTreeMap::new();
     let mut histograms: Vec<(String, hdrhistogram::Histogram<u64>)> = Vec::new();
-    for (id, compute, c) in stages.metrics() {
-        histograms.push((format!("node_{}", id.name()), compute.histogram().clone()));
+    for s in &g.stages {
+        let (id, c) = (s.node, s.counters);
+        histograms.push((format!("node_{}", id.name()), s.compute.histogram().clone()));
         steps.insert(id.name(), c.steps);
-        nodes.insert(id.name(), Percentiles::from(compute.summary()));
+        nodes.insert(id.name(), Percentiles::from(s.compute.summary()));
         missed.insert(id.name(), c.missed_inputs);
         overruns.insert(id.name(), c.overruns);
         stale.insert(id.name(), c.stale);
         skipped.insert(id.name(), c.skipped_samples);
     }
-    // What is still in each link, counted by draining it (every worker has ended: nothing sends or
-    // receives any more; the drain counts apart from the frames received and records none), then each
-    // link's report (link `i` runs from stage `i` to the next one in the ring), and what its receiver
-    // lost by design.
-    let ring = stages.ring();
-    for i in 0..4 {
-        ring[(i + 1) % 4].drain_input();
-    }
+    // Each link's report (link `i` runs from stage `i` to the next one in the ring: its sender's counters
+    // from stage `i`'s record, its receiver's, drained after every worker ended, from the next one's), and
+    // what its receiver lost by design.
     let reports: [LinkReport; 4] = std::array::from_fn(|i| {
-        LinkReport::new(&ring[i].output_stats(), ring[(i + 1) % 4].input_stats())
+        LinkReport::new(
+            &g.stages[i].output.stats(LINK_NAMES[i]),
+            &g.stages[(i + 1) % 4].input.stats(LINK_NAMES[i]),
+        )
     });
     // the hop histograms as the link reports above read them
     for (i, r) in reports.iter().enumerate() {
         histograms.push((
             format!("link_{}", r.name.replace("->", "_")),
-            ring[(i + 1) % 4].input_stats().hop_ns.clone(),
+            g.stages[(i + 1) % 4].input.hop_ns.clone(),
         ));
     }
-    let trace = stages.control.trace.take();
-    let Stages {
-        plant,
-        encoder: enc,
-        control,
-        dac,
-    } = &stages;
-    let ctl = &control.board;
     histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
     // the frames of each link that are no sample's: what its receiver (the next stage in the ring)
     // screened out, what its sender added
-    let counters = stages.ring_ref().map(|s| s.counters());
+    let counters = g.stages.each_ref().map(|s| s.counters);
     let screened: [(u64, u64, u64, u64); 4] = std::array::from_fn(|i| {
         let c = counters[(i + 1) % 4];
         (c.dropped, c.notices, c.copies, c.extras_out)
@@ -667,12 +740,6 @@ fn collect(
         full_links += r.full_events;
     }
 
-    // Periods the plant reached (skipped ones included); a skipped sample never gets a D/A value, so it
-    // counts as a miss.
-    let periods = plant.last_period.map_or(0, |p| p + 1);
-    let depth = timing.depth(NodeId::Dac);
-    let checkable = periods.saturating_sub(1 + depth);
-    let log_refs: Vec<&GapLog> = logs.iter().map(|l| &l.1).collect();
     let (misses_by_cause, first_misses) = attribute_listing(
         (0..checkable).filter(|&s| !plant.sample_on_time(s)),
         depth,
@@ -680,10 +747,17 @@ fn collect(
         FIRST_MISSES,
     );
     let misses = misses_by_cause.total();
-    let trip = ctl.node.trip();
+    let ctl = g.control();
+    let dac = g.dac();
+    let enc_stats = g.encoder();
+    let trip = ctl.trip;
+    let alarm = |i: usize| {
+        let n = &g.stages[i].alarm_names;
+        [n[0].as_str(), n[1].as_str()]
+    };
     let injected = Observed {
         list: &spec.faults,
-        stages: stages.ring_ref().map(|s| s.faults()),
+        stages: g.stages.each_ref().map(|s| s.faults.as_deref()),
         depth: NodeId::ALL.map(|n| timing.depth(n)),
         ts_ns: spec.ts_ns,
         lockstep: spec.mode == Mode::Lockstep,
@@ -692,20 +766,35 @@ fn collect(
         trip,
         panics: &ended.panics,
         stopped_ns: ended.stopped_ns,
-        watchdog_periods: u64::from(dac.node.watchdog_periods()),
-        limits: ctl.node.limits(),
-        alarm_names: [
-            enc.node.alarm_names(),
-            ctl.node.alarm_names(),
-            dac.node.alarm_names(),
-        ],
+        watchdog_periods: u64::from(dac.watchdog_periods),
+        limits: ctl.limits,
+        alarm_names: [alarm(1), alarm(2), alarm(3)],
     }
     .reports();
-    let (ctl_faults, _) = ctl.node.faults_and_saturations();
-    let dac_stats = dac.node.stats();
+    let (ctl_faults, _) = ctl.faults_and_saturations;
+    let dac_stats = dac.stats;
+    let final_codes = dac.stop_codes.unwrap_or(plant.applied);
+    let tracking = Tracking {
+        max_abs_error_counts: ctl.max_abs_error_counts,
+        following_error_of_limit: ctl.peak_of_limit,
+    };
+    let plant_part = (
+        plant.latches,
+        plant.drive_watchdog_trips,
+        plant.e2e.summary(),
+        plant.fault.clone(),
+        plant.fault_t_s,
+        plant.pending,
+        plant.joint_angles,
+    );
+    let (latches, drive_trips, e2e, plant_fault, plant_fault_t_s, pending, joint_angles) =
+        plant_part;
+    let trace = g.control_mut().trace.take();
     RunReport {
         placement: spec.placement.name.clone(),
         placement_spec: spec.placement.spec(),
+        isolation: spec.isolation,
+        process_link: (spec.isolation == Isolation::Process).then(|| spec.process_link.to_string()),
         mode: spec.mode,
         policy: spec.policy,
         overrun: spec.overrun,
@@ -731,21 +820,18 @@ fn collect(
         } else {
             0.0
         },
-        late_latches: plant.latches.late,
+        late_latches: latches.late,
         full_links,
         watchdog_trips: dac_stats.watchdog_trips,
-        drive_watchdog_trips: plant.drive_watchdog.map_or(0, |w| w.trips()),
-        dropped_latches: plant.latches.pending_overflow,
-        e2e_latency_ns: plant.e2e.summary().into(),
+        drive_watchdog_trips: drive_trips,
+        dropped_latches: latches.pending_overflow,
+        e2e_latency_ns: e2e.into(),
         nodes,
         links,
         link_counters,
-        tracking: Tracking {
-            max_abs_error_counts: ctl.node.max_abs_error_counts(),
-            following_error_of_limit: ctl.node.peak_of_limit(),
-        },
+        tracking,
         trip: trip.map(|t| TripReport::new(&t, spec.ts_ns)),
-        panics: ended.panics,
+        panics: ended.panics.clone(),
         injected,
         cores: node_core,
         workers: worker_reports,
@@ -756,31 +842,115 @@ fn collect(
         steps,
         dac_saturated: dac_stats.saturated,
         faults: ctl_faults + dac_stats.non_finite,
-        plant_fault: plant.plant.fault().map(|f| f.to_string()),
-        plant_fault_t_s: plant.plant.fault().and_then(|f| {
-            use deltaloop_sim::delta::PlantFault as F;
-            match f {
-                F::NonFiniteState { time_s }
-                | F::LeftWorkspace { time_s, .. }
-                | F::JointOutOfRange { time_s, .. } => Some(time_s),
-                F::BadStep { .. } => None,
-            }
-        }),
+        plant_fault,
+        plant_fault_t_s,
         final_dac_codes: final_codes.codes,
-        locked_kb: memlock.as_ref().and_then(|_| locked_kb()),
-        host_rt: (spec.mode == Mode::Realtime).then(HostRt::read),
-        mlockall: memlock.map(|m| match m.error {
-            None => "locked".to_string(),
-            Some(e) => format!("refused ({e})"),
-        }),
+        locked_kb: host.locked_kb,
+        host_rt: host.host_rt.clone(),
+        mlockall: host.mlockall.clone(),
         trace,
-        encoder_stats: enc.node.stats(),
+        encoder_stats: enc_stats,
         dac_stats,
         latch_counters: LatchCounters {
-            pending_at_end: plant.pending() as u64,
-            ..plant.latches
+            pending_at_end: pending,
+            ..latches
         },
-        final_joint_angles: plant.plant.joint_angles(),
+        final_joint_angles: joint_angles,
         histograms: histograms.into_iter().chain(jitter).collect(),
+    }
+}
+
+/// A test's check that a run's records read back from their serialized form give the same report
+/// (`roundtrip::check`): every threaded unit-test run goes through it.
+#[cfg(test)]
+pub(crate) mod roundtrip {
+    use super::*;
+
+    thread_local! {
+        /// The two reports of the last checked run, as JSON: from the records, and from the records
+        /// serialized and read back.
+        pub(crate) static LAST: std::cell::RefCell<Option<(String, String)>> =
+            const { std::cell::RefCell::new(None) };
+    }
+
+    /// Serializes `g`, reads it back, computes the report of each, keeps both (`LAST`); gives back the
+    /// records read back (the run's report is theirs).
+    pub(crate) fn check(
+        g: Gathered,
+        spec: &LoopSpec,
+        timing: &Timing,
+        stopped_ns: u64,
+        host: &Host,
+        interrupted: bool,
+        counters: &Option<(CpuCounters, CpuCounters)>,
+    ) -> Gathered {
+        let mut bytes = Vec::new();
+        ciborium::into_writer(&g, &mut bytes).expect("records serialize");
+        let read = || -> Gathered { ciborium::from_reader(&bytes[..]).expect("records read back") };
+        let faults: Vec<_> = g.stages.iter().map(|s| s.faults.clone()).collect();
+        let ended = Ended::of(&g.workers, stopped_ns);
+        let before = collect(&ended, spec, timing, g, host, interrupted, counters);
+        let mut back = read();
+        // the faults' logs are a threaded run's only (not serialized): put back for the run's report
+        for (s, f) in back.stages.iter_mut().zip(faults) {
+            s.faults = f;
+        }
+        let again = read();
+        let mut after = collect(&ended, spec, timing, again, host, interrupted, counters);
+        if spec.faults.is_empty() {
+            let a = serde_json::to_string(&before).expect("json");
+            let b = serde_json::to_string(&after).expect("json");
+            // the trace is not in the report's JSON: compared bit for bit here
+            let bits = |r: &RunReport| {
+                r.trace
+                    .as_ref()
+                    .map(|t| t.rows.iter().map(|r| r.to_bits()).collect::<Vec<_>>())
+            };
+            assert_eq!(bits(&before), bits(&after), "trace read back differs");
+            LAST.with(|l| *l.borrow_mut() = Some((a, b)));
+        }
+        after.trace = None;
+        back
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    /// A run's records, serialized and read back, give the report the records gave before (every field of
+    /// its JSON, and the trace bit for bit): checked by `roundtrip::check` on the run's own records.
+    fn records_read_back_give_the_same_report(mode: Mode) {
+        let mut s = Scenario::default();
+        s.timing.mode = mode;
+        s.timing.cycles = 2_000;
+        s.timing.ts_s = 1e-3;
+        let built = s.build(true, None).expect("the default scenario builds");
+        roundtrip::LAST.with(|l| *l.borrow_mut() = None);
+        let report =
+            run_loop(&built.spec, built.nodes, |_| {}, &AtomicBool::new(false)).expect("the run");
+        assert_eq!(report.cycles, 2_000);
+        let (before, after) = roundtrip::LAST
+            .with(|l| l.borrow_mut().take())
+            .expect("the run's records were checked");
+        let a: serde_json::Value = serde_json::from_str(&before).expect("json");
+        let b: serde_json::Value = serde_json::from_str(&after).expect("json");
+        let fields = a.as_object().expect("an object");
+        assert!(fields.len() > 40, "{} fields", fields.len());
+        for (k, v) in fields {
+            assert_eq!(Some(v), b.get(k), "field {k} differs after the round trip");
+        }
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn lockstep_records_read_back_give_the_same_report() {
+        records_read_back_give_the_same_report(Mode::Lockstep);
+    }
+
+    #[test]
+    fn realtime_records_read_back_give_the_same_report() {
+        records_read_back_give_the_same_report(Mode::Realtime);
     }
 }

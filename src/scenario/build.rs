@@ -250,6 +250,8 @@ impl Scenario {
             replay: None,
             scripted_clock: None,
             keep_period_work: false,
+            isolation: t.isolation,
+            process_link: t.process_link,
         };
         Ok(Built {
             nodes: Nodes {

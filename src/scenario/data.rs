@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use deltaloop_channels::LinkKind;
+use deltaloop_channels::{LinkKind, ProcessLinkKind};
 use deltaloop_nodes::design::Scheme;
 use deltaloop_nodes::law::JointLaw;
 use deltaloop_nodes::svf::SvfDiscretization;
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::runtime::faults::inject::Injection;
 use crate::runtime::time::wait::WaitMode;
-use crate::runtime::{Mode, Overrun, Placement, Policy};
+use crate::runtime::{Isolation, Mode, Overrun, Placement, Policy};
 
 use super::text::three_joints;
 
@@ -141,6 +141,18 @@ pub struct LoopSection {
     /// The hybrid wait's margin, us (none: measured at the start of the run, the p99 wake-up latency of
     /// 100 absolute sleeps plus 5 us).
     pub wait_margin_us: Option<f64>,
+    /// `thread` (every worker a thread of one process, the default) or `process` (every worker a process
+    /// of its own). Not written when it is the default, so scenarios and records stay as they were.
+    #[serde(skip_serializing_if = "is_default")]
+    pub isolation: Isolation,
+    /// The links between worker processes: `memfd` (with `isolation = "process"` only).
+    #[serde(skip_serializing_if = "is_default")]
+    pub process_link: ProcessLinkKind,
+}
+
+/// Whether `v` is its type's default (a key left out of what is written).
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// `[control]`.
@@ -251,6 +263,8 @@ impl Default for LoopSection {
             drive_watchdog_ms: DEFAULT_DRIVE_WATCHDOG_MS,
             wait: WaitMode::Spin,
             wait_margin_us: None,
+            isolation: Isolation::Thread,
+            process_link: ProcessLinkKind::Memfd,
         }
     }
 }

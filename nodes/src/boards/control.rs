@@ -43,7 +43,7 @@ pub enum ControlBoardError {
 ///
 /// A trip is latched: from that sample on the board commands zero volts on every joint (the D/A writes
 /// zero, the safe state) until the run ends.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TripLimits {
     /// Following error allowed per unit of reference velocity, s (LinuxCNC's `FERROR / v_max`).
     pub ferror_s: f64,
@@ -128,7 +128,7 @@ impl TripLimits {
 }
 
 /// Why the control board tripped to its safe state.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum TripCause {
     /// The following error went past its limit.
     FollowingError,
@@ -150,7 +150,7 @@ impl TripCause {
 }
 
 /// The control board's trip: when, on which joint, why, by how much.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Trip {
     /// The period the board was stepped in.
     pub period: u64,

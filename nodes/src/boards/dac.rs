@@ -19,7 +19,7 @@ pub enum DacBoardError {
 }
 
 /// What the D/A board counted over a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DacBoardStats {
     /// Fresh commands converted.
     pub commands: u64,

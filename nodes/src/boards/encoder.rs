@@ -28,7 +28,7 @@ impl From<SvfError> for EncoderBoardError {
 }
 
 /// What the encoder board counted over a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct EncoderBoardStats {
     /// Samples decoded.
     pub samples: u64,

@@ -143,7 +143,7 @@ pub struct PeriodTimes {
 }
 
 /// Gaps a worker saw, by cause, and their sizes.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct GapCounts {
     /// Gaps of the loop's own making.
     pub own: u64,
@@ -172,7 +172,7 @@ pub fn touch_pages<T: Copy + Default>(v: &mut [T]) {
 }
 
 /// One worker's log of its periods' tags, filled by [`GapLog::observe`] after each period.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct GapLog {
     tags: Vec<u8>,
     recent: [u64; RECENT],

@@ -15,6 +15,99 @@ pub struct LatencyHist {
     hist: Histogram<u64>,
 }
 
+/// A histogram as hdrhistogram's V2 serialization (uncompressed), for a record that crosses a process
+/// boundary ([`crate::runtime::stage::handback`]): the same counts, bounds and significant figures read back.
+pub mod hist_bytes {
+    use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
+    use hdrhistogram::Histogram;
+
+    /// The bytes of `h`.
+    pub fn to_bytes(h: &Histogram<u64>) -> Vec<u8> {
+        let mut out = Vec::new();
+        // writing into memory fails only on a histogram V2 cannot hold (none of ours)
+        let _ = V2Serializer::new().serialize(h, &mut out);
+        out
+    }
+
+    /// The histogram of `bytes` ([`to_bytes`]'s).
+    ///
+    /// # Errors
+    /// The bytes are no V2 histogram.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Histogram<u64>, String> {
+        Deserializer::new()
+            .deserialize(&mut std::io::Cursor::new(bytes))
+            .map_err(|e| format!("{e:?}"))
+    }
+
+    /// `serde(with = ..)` for a `Histogram<u64>` field.
+    pub fn serialize<S: serde::Serializer>(h: &Histogram<u64>, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(&to_bytes(h))
+    }
+
+    /// `serde(with = ..)` for a `Histogram<u64>` field.
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Histogram<u64>, D::Error> {
+        let b: serde_bytes_vec::Bytes = serde::Deserialize::deserialize(d)?;
+        from_bytes(&b.0).map_err(serde::de::Error::custom)
+    }
+
+    mod serde_bytes_vec {
+        /// Bytes read from a byte string or a sequence of numbers.
+        pub struct Bytes(pub Vec<u8>);
+
+        impl<'de> serde::Deserialize<'de> for Bytes {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Bytes, D::Error> {
+                struct V;
+                impl<'de> serde::de::Visitor<'de> for V {
+                    type Value = Bytes;
+                    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                        f.write_str("bytes")
+                    }
+                    fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<Bytes, E> {
+                        Ok(Bytes(v.to_vec()))
+                    }
+                    fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<Bytes, E> {
+                        Ok(Bytes(v))
+                    }
+                    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                        self,
+                        mut a: A,
+                    ) -> Result<Bytes, A::Error> {
+                        let mut v = Vec::new();
+                        while let Some(b) = a.next_element::<u8>()? {
+                            v.push(b);
+                        }
+                        Ok(Bytes(v))
+                    }
+                }
+                // (ciborium reads byte strings longer than its 4 kB scratch only as a buffer)
+                d.deserialize_byte_buf(V)
+            }
+        }
+    }
+}
+
+impl serde::Serialize for LatencyHist {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        hist_bytes::serialize(&self.hist, s)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for LatencyHist {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<LatencyHist, D::Error> {
+        let hist = hist_bytes::deserialize(d)?;
+        // a histogram of other bounds would saturate differently: take its counts into ours
+        let mut own = LatencyHist::new();
+        if hist.low() == 1 && hist.high() == HIST_HIGH_NS && hist.sigfig() == HIST_SIGFIG {
+            own.hist = hist;
+        } else {
+            own.hist
+                .add(&hist)
+                .map_err(|e| serde::de::Error::custom(format!("{e:?}")))?;
+        }
+        Ok(own)
+    }
+}
+
 impl Default for LatencyHist {
     fn default() -> Self {
         Self::new()

@@ -24,7 +24,7 @@ pub const MAX_KEPT_PERIODS: u64 = 1 << 24;
 const NONE: u32 = u32::MAX;
 
 /// One value per period, ns (saturating at `u32::MAX - 1`: 4.3 s), preallocated.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct WorkLog {
     ns: Vec<u32>,
 }

@@ -169,6 +169,9 @@ pub struct WorkerReport {
     pub nodes: Vec<&'static str>,
     /// The core it was pinned to (null when pinning failed).
     pub core: Option<usize>,
+    /// The process it ran in (the run's own with thread isolation, its worker process's with process
+    /// isolation).
+    pub pid: u32,
     /// Periods it ran.
     pub periods: u64,
     /// Lateness of its period starts against their release instants, ns (real time, released workers).
@@ -192,6 +195,11 @@ pub struct RunReport {
     pub placement: String,
     /// Its spec form.
     pub placement_spec: String,
+    /// `thread` (every worker a thread of this process) or `process` (every worker a process).
+    pub isolation: crate::runtime::Isolation,
+    /// The links between worker processes (`memfd`), with process isolation only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub process_link: Option<String>,
     /// `lockstep` or `realtime`.
     pub mode: Mode,
     /// `chained` or `pipelined`.
@@ -545,7 +553,7 @@ fn fifo_cost(
 }
 
 /// What the plant stage measured about the D/A values it latched.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LatchCounters {
     /// D/A values latched by their deadline.
     pub on_time: u64,

@@ -7,7 +7,7 @@
 use deltaloop_nodes::boards::ControlBoard;
 
 /// One row of the per-period trace, written by the control stage.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct TraceRow {
     /// Period the control board stepped in.
     pub period: u64,
@@ -42,7 +42,7 @@ impl TraceRow {
 pub const MAX_ROWS: usize = 5_000_000;
 
 /// A preallocated trace: rows are written without allocation until it is full, then counted as dropped.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Trace {
     /// The rows written.
     pub rows: Vec<TraceRow>,

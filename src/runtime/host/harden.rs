@@ -30,7 +30,7 @@ pub fn lock_memory() -> MemLock {
 }
 
 /// What asking for `SCHED_FIFO` did for one worker thread.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RtThread {
     /// The priority asked for.
     pub priority: i32,

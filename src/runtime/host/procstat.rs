@@ -158,7 +158,7 @@ pub struct GapsByCause {
 }
 
 /// What the kernel counted for one thread between two readings.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct ThreadCounters {
     /// Involuntary context switches.
     pub involuntary_switches: i64,
@@ -227,7 +227,7 @@ pub fn delta_at(before: &[u64], after: &[u64], core: Option<usize>) -> Option<u6
 }
 
 /// One reading of the calling thread's resource usage (`getrusage(RUSAGE_THREAD)`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Rusage {
     /// Involuntary context switches.
     pub nivcsw: i64,

@@ -7,6 +7,7 @@
 //! - [`control`]: the control board's stage, with its trace and live figures;
 //! - [`plant`]: the simulated robot with its links;
 //! - [`ring`]: the four stages of a run as data, in data-flow order, and their lending to workers;
+//! - [`handback`]: what each stage and worker hands back after a run, as plain serializable records;
 //! - [`tap`]: each stage's ring of the decisions real time made, for the recorder;
 //! - [`stamps`]: each stage's and worker's instants of the last periods, for timelines and breaks (a leaf);
 //! - [`worker`]: one pinned thread stepping its stages period after period.
@@ -14,6 +15,7 @@
 pub mod board;
 pub mod contract;
 pub mod control;
+pub mod handback;
 pub mod plant;
 pub mod ring;
 pub mod shared;

@@ -4,16 +4,14 @@
 //! asks of each in [`super::contract`].
 
 use deltaloop_nodes::boards::{ControlBoard, DacBoard, EncoderBoard};
-use deltaloop_nodes::messages::DacCodes;
 use deltaloop_sim::delta::DeltaPlant;
 
-use crate::runtime::account::metrics::LatencyHist;
 use crate::runtime::placement::{NodeId, Placement, PlacementError};
 use crate::runtime::stage::board::BoardStage;
 use crate::runtime::stage::contract::Stage;
 use crate::runtime::stage::control::ControlStage;
 use crate::runtime::stage::plant::PlantStage;
-use crate::runtime::stage::shared::{Abort, StageCounters};
+use crate::runtime::stage::shared::Abort;
 use crate::runtime::stage::tap::Tap;
 use crate::runtime::time::timing::Timing;
 
@@ -130,23 +128,5 @@ impl Stages {
             workers[w].push(stage);
         }
         Ok(workers)
-    }
-
-    /// Stops the boards after the last period (their [`Node::stop`](deltaloop_nodes::node::Node::stop)),
-    /// and lets the plant's D/A latch take what the D/A board leaves behind (zero volts). Returns the codes
-    /// the latch holds then.
-    pub fn stop(&mut self) -> DacCodes {
-        // The encoder and control boards' last words have no one to go to: the loop has ended.
-        let _ = self.encoder.stop();
-        let _ = self.control.board.stop();
-        if let Some(codes) = self.dac.stop() {
-            self.plant.stop(codes);
-        }
-        self.plant.applied
-    }
-
-    /// Each stage's compute-time histogram and counters, in data-flow order.
-    pub fn metrics(&self) -> [(NodeId, &LatencyHist, StageCounters); 4] {
-        self.ring_ref().map(|s| (s.id(), s.compute(), s.counters()))
     }
 }

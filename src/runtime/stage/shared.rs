@@ -12,7 +12,7 @@ use crate::runtime::stage::tap::Sent;
 use crate::runtime::time::clock::Clock;
 
 /// Counters of one stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StageCounters {
     /// Periods stepped.
     pub steps: u64,
@@ -44,7 +44,7 @@ pub struct StageCounters {
 }
 
 /// Why a stage could not go on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum StageStop {
     /// A peer stage is gone (its worker ended early); lockstep cannot go on without it.
     PeerGone,
@@ -53,7 +53,51 @@ pub enum StageStop {
 /// A flag every stage of a run shares: set when a worker's step panicked, it ends the lockstep waits.
 /// Relaxed loads and stores: why they suffice is written at
 /// [`Shared`](crate::runtime::stage::worker::Shared) (the run's shared state, its stop and this flag).
-pub type Abort = Arc<AtomicBool>;
+pub type Abort = SharedCell<AtomicBool>;
+
+/// An atomic of a run's shared state: owned by this process (threads), or in the mapping the parent of a
+/// process run shares with its worker processes (`crate::runtime::process`), which lives as long as the
+/// worker process does. Either way a plain reference to the atomic: the loop reads it as it reads any.
+#[derive(Debug)]
+pub enum SharedCell<T: 'static> {
+    /// In this process's memory.
+    Own(Arc<T>),
+    /// In a mapping that is never unmapped while the process lives.
+    Mapped(&'static T),
+}
+
+impl<T> std::ops::Deref for SharedCell<T> {
+    type Target = T;
+    #[inline]
+    fn deref(&self) -> &T {
+        match self {
+            SharedCell::Own(a) => a,
+            SharedCell::Mapped(r) => r,
+        }
+    }
+}
+
+impl<T> Clone for SharedCell<T> {
+    fn clone(&self) -> Self {
+        match self {
+            SharedCell::Own(a) => SharedCell::Own(a.clone()),
+            SharedCell::Mapped(r) => SharedCell::Mapped(r),
+        }
+    }
+}
+
+impl<T: Default> Default for SharedCell<T> {
+    fn default() -> Self {
+        SharedCell::Own(Arc::default())
+    }
+}
+
+impl<T> SharedCell<T> {
+    /// `value`, owned here.
+    pub fn own(value: T) -> Self {
+        SharedCell::Own(Arc::new(value))
+    }
+}
 
 /// Spins until a frame comes; `None` once the sender is gone and the link is empty.
 ///

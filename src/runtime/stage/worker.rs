@@ -13,7 +13,7 @@ use crate::runtime::host::procstat::Rusage;
 use crate::runtime::host::procstat::{SchedStat, ThreadCounters};
 use crate::runtime::placement::NodeId;
 use crate::runtime::stage::ring::Lent;
-use crate::runtime::stage::shared::StageStop;
+use crate::runtime::stage::shared::{SharedCell, StageStop};
 use crate::runtime::stage::stamps::{Period, WorkerStamps};
 use crate::runtime::time::timing::Timing;
 use crate::runtime::time::wait::fifo_would_be_throttled;
@@ -60,16 +60,16 @@ pub struct Shared {
     /// Periods run by the plant so far (progress). On cache lines of its own: the plant's worker writes it
     /// every period, and every worker reads `last_cycle` every period (sharing a line, each write would
     /// invalidate the other core's copy and each read miss).
-    pub progress: crossbeam::utils::CachePadded<AtomicU64>,
+    pub progress: SharedCell<crossbeam::utils::CachePadded<AtomicU64>>,
     /// The run ends before this period. A stop (Ctrl-C) lowers it to a period a little ahead of the plant's
     /// progress, so that every worker, ahead or behind, ends at the same period.
-    pub last_cycle: AtomicU64,
+    pub last_cycle: SharedCell<AtomicU64>,
     /// Set when a worker's step panicked: the lockstep waits end, and every worker stops.
     pub abort: crate::runtime::stage::shared::Abort,
 }
 
 /// A step that panicked, as the worker caught it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct CaughtPanic {
     /// The node whose step panicked.
     pub node: NodeId,
@@ -81,7 +81,9 @@ pub struct CaughtPanic {
     pub caught_ns: u64,
 }
 
-/// What a worker reports after its run.
+/// What a worker reports after its run: plain data, serializable, so that a worker in another process
+/// hands back the same record a thread does.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct WorkerOutcome {
     /// The nodes it stepped, in stepping order.
     pub nodes: Vec<NodeId>,
@@ -97,16 +99,15 @@ pub struct WorkerOutcome {
     /// statistics).
     pub thread: ThreadCounters,
     /// Why it stopped early, if it did.
-    #[expect(
-        dead_code,
-        reason = "nothing reports a worker's early stop yet (a peer gone in lockstep)"
-    )]
     pub stopped: Option<StageStop>,
     /// The step that panicked, if one did (the worker caught it and stopped).
     pub panic: Option<CaughtPanic>,
+    /// The process it ran in.
+    pub pid: u32,
 }
 
 /// A worker's periods: their count, their span, and their timing.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct PeriodLog {
     /// Periods it ran (the last one it reached: skipped periods included).
     pub ran: u64,
@@ -363,6 +364,7 @@ pub fn run(
         stopped,
         rt,
         panic,
+        pid: std::process::id(),
     }
 }
 

@@ -127,6 +127,15 @@ impl TscScale {
     }
 }
 
+/// A [`Clock`] as numbers, to hand to another process ([`Clock::parts`], [`Clock::from_parts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ClockParts {
+    /// `CLOCK_MONOTONIC` at the clock's origin, ns.
+    pub origin_mono_ns: u64,
+    /// On the TSC: its reading at the origin, and the scale (`ns = (ticks - origin) * mult / 2^32`).
+    pub tsc: Option<(u64, u64)>,
+}
+
 /// A monotonic clock in integer nanoseconds since its origin, on the process's timebase.
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
@@ -167,6 +176,36 @@ impl Clock {
             origin: Instant::now(),
             origin_mono_ns: monotonic_now_ns(),
             tsc,
+            script: None,
+        }
+    }
+
+    /// What another process needs to read this same clock ([`Clock::from_parts`]): its origin on
+    /// `CLOCK_MONOTONIC` and, on the TSC, its origin in ticks and its scale. `None` for a scripted clock
+    /// (a test's, of this process only).
+    pub fn parts(&self) -> Option<ClockParts> {
+        if self.script.is_some() {
+            return None;
+        }
+        Some(ClockParts {
+            origin_mono_ns: self.origin_mono_ns,
+            tsc: self.tsc.map(|t| (t.origin, t.mult)),
+        })
+    }
+
+    /// The clock of another process of this machine, from its [`Clock::parts`]: the same origin and scale,
+    /// so both read the same instants (`Instant` is `CLOCK_MONOTONIC` on Linux; the TSC is one counter
+    /// for every core where it is sound, which the parent checked). On `Instant`, the origin is placed
+    /// from one pair of readings of `CLOCK_MONOTONIC` and `Instant` here, so it is off by the tens of ns
+    /// between them (as `origin_mono_ns` is, the other way round).
+    pub fn from_parts(p: ClockParts) -> Clock {
+        let mono = monotonic_now_ns();
+        let now = Instant::now();
+        let since = std::time::Duration::from_nanos(mono.saturating_sub(p.origin_mono_ns));
+        Clock {
+            origin: now.checked_sub(since).unwrap_or(now),
+            origin_mono_ns: p.origin_mono_ns,
+            tsc: p.tsc.map(|(origin, mult)| TscScale { origin, mult }),
             script: None,
         }
     }

@@ -78,7 +78,7 @@ pub struct Observed<'a> {
     /// The control board's limits, for the reasons of what it could not see.
     pub limits: deltaloop_nodes::boards::TripLimits,
     /// The alarm names of the boards (encoder, control, dac).
-    pub alarm_names: [[&'static str; 2]; 3],
+    pub alarm_names: [[&'a str; 2]; 3],
 }
 
 impl Observed<'_> {

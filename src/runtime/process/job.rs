@@ -1,0 +1,193 @@
+//! What the parent hands a worker process (its [`Job`], on the child's stdin) and what the worker hands
+//! back (its [`Back`], on its stdout): each one frame, a magic, the deltaloop version, a length and CBOR
+//! bytes, bounded in size, refused when of another version.
+
+use std::io::{Read, Write};
+use std::os::fd::RawFd;
+
+use serde::{Deserialize, Serialize};
+
+use crate::runtime::stage::handback::StageBack;
+use crate::runtime::stage::worker::WorkerOutcome;
+use crate::runtime::time::clock::ClockParts;
+use crate::scenario::Scenario;
+
+/// The version a job and a record carry; a worker refuses any other.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The largest job, bytes (a scenario and a few numbers: a few kB).
+pub const MAX_JOB_BYTES: u64 = 1 << 20;
+
+/// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
+pub const MAX_BACK_BYTES: u64 = 1 << 31;
+
+const JOB_MAGIC: [u8; 8] = *b"DLJOB\0\0\x01";
+const BACK_MAGIC: [u8; 8] = *b"DLBACK\0\x01";
+
+/// One worker's job.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Job {
+    /// The parent's pid: a worker whose parent is another (the parent died before it started) leaves.
+    pub parent_pid: u32,
+    /// Which worker of the placement it runs (index).
+    pub worker: usize,
+    /// The core it pins to.
+    pub core: usize,
+    /// The effective scenario: the parent read the user's files and applied the flags once; the worker
+    /// builds the nodes and the loop spec from it (`Scenario::build` is deterministic, the hybrid wait's
+    /// margin is in it as measured by the parent).
+    pub scenario: Scenario,
+    /// Keep the per-period trace.
+    pub trace: bool,
+    /// `--harden`'s SCHED_FIFO priority.
+    pub harden: Option<i32>,
+    /// Keep each period's work (the gap-free bounds).
+    pub keep_period_work: bool,
+    /// The run's clock, decided once in the parent.
+    pub clock: ClockParts,
+    /// The fd of the control mapping, inherited.
+    pub control_fd: RawFd,
+    /// For each link (`i`: from stage `i` to stage `i + 1`), the fd of its memfd when it joins this
+    /// worker to another one (inherited); `None` when both ends are this worker's (a link of the
+    /// `--link` kind inside the process) or neither is.
+    pub link_fds: [Option<RawFd>; 4],
+    /// The sampling period and the periods to run, as the parent built them (checked).
+    pub ts_ns: u64,
+    /// As above.
+    pub cycles: u64,
+}
+
+/// What a worker process hands back.
+#[derive(Serialize, Deserialize)]
+pub struct Back {
+    /// Its worker's outcome.
+    pub worker: WorkerOutcome,
+    /// The records of its stages.
+    pub stages: Vec<StageBack>,
+}
+
+/// Why a frame could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    /// Reading or writing the pipe failed.
+    #[error("the worker pipe: {0}")]
+    Io(#[from] std::io::Error),
+    /// Not a frame of the kind expected.
+    #[error("not a deltaloop {what} (its first bytes are not the magic)")]
+    Magic {
+        /// Job or record.
+        what: &'static str,
+    },
+    /// A frame of another deltaloop version.
+    #[error("a {what} of deltaloop {found}, this is {VERSION}: refused")]
+    Version {
+        /// Job or record.
+        what: &'static str,
+        /// Its version.
+        found: String,
+    },
+    /// Too long.
+    #[error("a {what} of {len} bytes is out of range: it must be at most {max} bytes")]
+    TooLong {
+        /// Job or record.
+        what: &'static str,
+        /// Its length.
+        len: u64,
+        /// The bound.
+        max: u64,
+    },
+    /// CBOR.
+    #[error("the {what}'s bytes: {why}")]
+    Cbor {
+        /// Job or record.
+        what: &'static str,
+        /// Why.
+        why: String,
+    },
+}
+
+fn write_frame<T: Serialize>(
+    w: &mut impl Write,
+    magic: [u8; 8],
+    value: &T,
+    what: &'static str,
+) -> Result<(), FrameError> {
+    let mut body = Vec::new();
+    ciborium::into_writer(value, &mut body).map_err(|e| FrameError::Cbor {
+        what,
+        why: e.to_string(),
+    })?;
+    w.write_all(&magic)?;
+    w.write_all(&(VERSION.len() as u16).to_le_bytes())?;
+    w.write_all(VERSION.as_bytes())?;
+    w.write_all(&(body.len() as u64).to_le_bytes())?;
+    w.write_all(&body)?;
+    w.flush()?;
+    Ok(())
+}
+
+fn read_frame<T: serde::de::DeserializeOwned>(
+    r: &mut impl Read,
+    magic: [u8; 8],
+    max: u64,
+    what: &'static str,
+) -> Result<T, FrameError> {
+    let mut m = [0u8; 8];
+    r.read_exact(&mut m)?;
+    if m != magic {
+        return Err(FrameError::Magic { what });
+    }
+    let mut n = [0u8; 2];
+    r.read_exact(&mut n)?;
+    let n = u16::from_le_bytes(n) as usize;
+    let mut v = vec![0u8; n.min(64)];
+    r.read_exact(&mut v)?;
+    let found = String::from_utf8_lossy(&v).into_owned();
+    if n > 64 || found != VERSION {
+        return Err(FrameError::Version { what, found });
+    }
+    let mut len = [0u8; 8];
+    r.read_exact(&mut len)?;
+    let len = u64::from_le_bytes(len);
+    if len > max {
+        return Err(FrameError::TooLong { what, len, max });
+    }
+    let mut body = vec![0u8; len as usize];
+    r.read_exact(&mut body)?;
+    ciborium::from_reader(&body[..]).map_err(|e| FrameError::Cbor {
+        what,
+        why: e.to_string(),
+    })
+}
+
+/// Writes `job`.
+///
+/// # Errors
+/// [`FrameError`].
+pub fn write_job(w: &mut impl Write, job: &Job) -> Result<(), FrameError> {
+    write_frame(w, JOB_MAGIC, job, "worker job")
+}
+
+/// Reads a job (at most [`MAX_JOB_BYTES`], of this version).
+///
+/// # Errors
+/// [`FrameError`].
+pub fn read_job(r: &mut impl Read) -> Result<Job, FrameError> {
+    read_frame(r, JOB_MAGIC, MAX_JOB_BYTES, "worker job")
+}
+
+/// Writes `back`.
+///
+/// # Errors
+/// [`FrameError`].
+pub fn write_back(w: &mut impl Write, back: &Back) -> Result<(), FrameError> {
+    write_frame(w, BACK_MAGIC, back, "worker record")
+}
+
+/// Reads a record (at most [`MAX_BACK_BYTES`], of this version).
+///
+/// # Errors
+/// [`FrameError`].
+pub fn read_back(r: &mut impl Read) -> Result<Back, FrameError> {
+    read_frame(r, BACK_MAGIC, MAX_BACK_BYTES, "worker record")
+}

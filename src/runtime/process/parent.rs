@@ -1,0 +1,468 @@
+//! A run whose workers are processes: the parent's side. It makes the control mapping and a memfd link
+//! for each link between two workers, starts one worker process per worker of the placement (this
+//! executable, `__worker`, from the thread that then waits for them), hands each its job on its stdin,
+//! waits until all are ready, releases period 0, watches them (progress, Ctrl-C, a death), tells them to
+//! drain once every worker has ended, reads their records and computes the report from them alone.
+//!
+//! Cleanup: every worker process is killed and reaped on every way out of [`run_processes`] that did not
+//! reap it (a guard's `Drop`); the memfds are fds and mappings only (nothing in `/dev/shm` or the
+//! filesystem), freed by the kernel with the last of them.
+
+use std::io::Write as _;
+use std::os::fd::RawFd;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::Path;
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use deltaloop_channels::{MemfdLink, Plain, Side};
+use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
+
+use super::control::ControlMap;
+use super::job::{read_back, write_job, Job};
+use super::ProcessError;
+use crate::runtime::account::run_report::RunReport;
+use crate::runtime::host::cores::allowed_cores;
+use crate::runtime::host::harden::lock_memory;
+use crate::runtime::host::procstat::CpuCounters;
+use crate::runtime::placement::NodeId;
+use crate::runtime::run::{check_spec, collect, Ended, Host, LoopSpec};
+use crate::runtime::stage::handback::{Gathered, LINK_NAMES};
+use crate::runtime::time::clock::{self, Clock, Timebase};
+use crate::runtime::time::timing::Timing;
+use crate::runtime::time::wait::Wait;
+use crate::runtime::{Isolation, Mode};
+use crate::scenario::Scenario;
+
+/// How long the workers may take to build their nodes, open their links and pin, s.
+pub const READY_TIMEOUT_S: u64 = 60;
+
+/// A memfd link the parent made, as it hands it to the workers and declares a dead one's half lost.
+trait CrossLink {
+    fn hand_to(&self, cmd: &mut Command) -> RawFd;
+    fn mark_lost(&self, side: Side);
+}
+
+impl<T: Plain> CrossLink for MemfdLink<T> {
+    fn hand_to(&self, cmd: &mut Command) -> RawFd {
+        MemfdLink::hand_to(self, cmd)
+    }
+    fn mark_lost(&self, side: Side) {
+        let _ = MemfdLink::mark_lost(self, side);
+    }
+}
+
+fn cross<T: Plain>(cap: usize, i: usize) -> Result<Box<dyn CrossLink>, ProcessError> {
+    Ok(Box::new(MemfdLink::<T>::create(cap, LINK_NAMES[i])?))
+}
+
+/// One worker process.
+struct Proc {
+    child: Child,
+    /// The job pipe, kept open for the whole run: the worker's lifeline (end of file: the parent is gone).
+    stdin: Option<ChildStdin>,
+    nodes: String,
+    status: Option<ExitStatus>,
+}
+
+/// The worker processes; those not reaped when it is dropped are killed (SIGKILL) and reaped.
+struct Procs(Vec<Proc>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for p in &mut self.0 {
+            if p.status.is_none() {
+                let _ = p.child.kill();
+                p.status = p.child.wait().ok();
+            }
+            p.stdin = None;
+        }
+    }
+}
+
+/// SIGPIPE ignored while it lives (a job written to a worker that died already is then an `EPIPE`
+/// error, reported, not the parent's death), the disposition before put back after.
+struct NoSigpipe(libc::sighandler_t);
+
+impl NoSigpipe {
+    fn new() -> NoSigpipe {
+        // SAFETY: `signal` with SIG_IGN changes only this process's disposition of SIGPIPE and installs
+        // no handler code.
+        NoSigpipe(unsafe { libc::signal(libc::SIGPIPE, libc::SIG_IGN) })
+    }
+}
+
+impl Drop for NoSigpipe {
+    fn drop(&mut self) {
+        if self.0 != libc::SIG_ERR {
+            // SAFETY: puts back the disposition `signal` returned (SIG_DFL or SIG_IGN: deltaloop installs
+            // no SIGPIPE handler).
+            unsafe { libc::signal(libc::SIGPIPE, self.0) };
+        }
+    }
+}
+
+/// How a process ended, in words.
+fn how(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(s)) => {
+            let name = match s {
+                libc::SIGKILL => "SIGKILL",
+                libc::SIGSEGV => "SIGSEGV",
+                libc::SIGABRT => "SIGABRT",
+                libc::SIGTERM => "SIGTERM",
+                libc::SIGBUS => "SIGBUS",
+                libc::SIGINT => "SIGINT",
+                _ => "a signal",
+            };
+            format!("killed by {name} (signal {s})")
+        }
+        (None, None) => "ended".into(),
+    }
+}
+
+/// Runs the loop of `spec` with each worker of its placement a process of its own, the nodes built by
+/// each worker from `scenario` (the effective scenario `spec` was built from: the user's files read and
+/// the flags applied once, here). `on_progress(periods_done)` is called from this thread a few times a
+/// second; `interrupt` set (Ctrl-C) stops every worker at the same period, as in a threaded run, and the
+/// report is still gathered.
+///
+/// # Errors
+/// [`ProcessError`]: what a threaded run fails with, a worker that cannot start, dies, or gives no
+/// record, and what a process run does not do yet (`--inject`, `--plant replay`, a scripted clock).
+pub fn run_processes(
+    scenario: &Scenario,
+    spec: &LoopSpec,
+    on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+) -> Result<RunReport, ProcessError> {
+    run_processes_with(
+        Path::new("/proc/self/exe"),
+        scenario,
+        spec,
+        on_progress,
+        interrupt,
+    )
+}
+
+/// [`run_processes`] with the worker processes started from the executable `exe` (a deltaloop binary of
+/// this same version: a library's tests give the one cargo built, `CARGO_BIN_EXE_deltaloop`).
+/// `/proc/self/exe` is this process's executable, even if its file was replaced or removed since it
+/// started.
+///
+/// # Errors
+/// As [`run_processes`].
+pub fn run_processes_with(
+    exe: &Path,
+    scenario: &Scenario,
+    spec: &LoopSpec,
+    mut on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+) -> Result<RunReport, ProcessError> {
+    if spec.scripted_clock.is_some() {
+        return Err(ProcessError::NotYet("a scripted clock"));
+    }
+    if spec.replay.is_some() {
+        return Err(ProcessError::NotYet("--plant replay"));
+    }
+    if !spec.faults.is_empty() {
+        return Err(ProcessError::NotYet("--inject"));
+    }
+    check_spec(spec)?;
+    let mut spec = spec.clone();
+    spec.isolation = Isolation::Process;
+    let spec = &spec;
+    let cores = spec.placement.assign_cores(&allowed_cores())?;
+    let placement = &spec.placement;
+    let n = placement.workers.len();
+    let nodes_of = |w: usize| {
+        NodeId::ALL
+            .into_iter()
+            .filter(|&x| placement.worker_of(x) == Some(w))
+            .map(|x| x.name())
+            .collect::<Vec<_>>()
+            .join("+")
+    };
+    // the scenario as the workers build it: the hybrid wait's margin as measured here
+    let mut scenario = scenario.clone();
+    if let Wait::Hybrid { margin_ns } = spec.wait {
+        scenario.timing.wait_margin_us = Some(margin_ns as f64 / 1e3);
+    }
+    let _no_sigpipe = NoSigpipe::new();
+    let memlock = spec.harden.map(|_| lock_memory());
+    let control = ControlMap::create()?;
+    let block = control.block();
+    block.last_cycle.store(spec.cycles, Ordering::Relaxed);
+    // a memfd for each link between two workers
+    let cap = spec.link_capacity;
+    let owner = |i: usize| placement.worker_of(NodeId::ALL[i]);
+    let mut links: Vec<Option<Box<dyn CrossLink>>> = Vec::with_capacity(4);
+    for i in 0..4 {
+        let crosses = owner(i) != owner((i + 1) % 4);
+        links.push(match (crosses, i) {
+            (false, _) => None,
+            (true, 0) => Some(cross::<CountsSample>(cap, 0)?),
+            (true, 1) => Some(cross::<JointStates>(cap, 1)?),
+            (true, 2) => Some(cross::<Commands>(cap, 2)?),
+            (true, _) => Some(cross::<DacCodes>(cap, 3)?),
+        });
+    }
+    // one timebase, decided here: real time on the process's, lockstep on the one chosen or `Instant`
+    let clock = match spec.mode {
+        Mode::Realtime => Clock::start(),
+        Mode::Lockstep => Clock::on(clock::chosen().unwrap_or(Timebase::Instant)),
+    };
+    let parts = clock
+        .parts()
+        .ok_or(ProcessError::NotYet("a scripted clock"))?;
+    let mut procs = Procs(Vec::with_capacity(n));
+    for (w, &core) in cores.iter().enumerate() {
+        let mut cmd = Command::new(exe);
+        cmd.arg("__worker")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        let control_fd = control.hand_to(&mut cmd);
+        let mut link_fds = [None; 4];
+        for (i, l) in links.iter().enumerate() {
+            if let Some(l) = l {
+                if owner(i) == Some(w) || owner((i + 1) % 4) == Some(w) {
+                    link_fds[i] = Some(l.hand_to(&mut cmd));
+                }
+            }
+        }
+        // SAFETY: the hook runs in the child between fork and exec and makes two system calls, both
+        // async-signal-safe (prctl, signal); it allocates nothing and takes no lock. The death signal is
+        // tied to this thread, which is the one that waits for the worker to its end.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGKILL as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                ) != 0
+                {
+                    return Err(std::io::Error::last_os_error());
+                }
+                libc::signal(libc::SIGINT, libc::SIG_IGN);
+                Ok(())
+            });
+        }
+        let mut child = cmd.spawn().map_err(|source| ProcessError::Spawn {
+            worker: w,
+            nodes: nodes_of(w),
+            source,
+        })?;
+        let stdin = child.stdin.take();
+        procs.0.push(Proc {
+            child,
+            stdin,
+            nodes: nodes_of(w),
+            status: None,
+        });
+        let job = Job {
+            parent_pid: std::process::id(),
+            worker: w,
+            core,
+            scenario: scenario.clone(),
+            trace: spec.trace,
+            harden: spec.harden,
+            keep_period_work: spec.keep_period_work,
+            clock: parts,
+            control_fd,
+            link_fds,
+            ts_ns: spec.ts_ns,
+            cycles: spec.cycles,
+        };
+        let p = procs.0.last_mut().expect("pushed");
+        let written = p.stdin.as_mut().map(|s| write_job(s, &job));
+        if let Some(Err(e)) = written {
+            // a worker that is gone already: its status says why
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st);
+                return Err(ProcessError::StartFailed {
+                    worker: w,
+                    pid: p.child.id(),
+                    nodes: p.nodes.clone(),
+                    how: how(st),
+                });
+            }
+            return Err(e.into());
+        }
+        if let Some(s) = p.stdin.as_mut() {
+            let _ = s.flush();
+        }
+    }
+    // every worker built, linked and pinned before period 0 is released
+    let started = Instant::now();
+    while (block.ready.load(Ordering::Acquire) as usize) < n {
+        for (w, p) in procs.0.iter_mut().enumerate() {
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st);
+                block.go.store(2, Ordering::Release);
+                return Err(ProcessError::StartFailed {
+                    worker: w,
+                    pid: p.child.id(),
+                    nodes: p.nodes.clone(),
+                    how: how(st),
+                });
+            }
+        }
+        if started.elapsed() > Duration::from_secs(READY_TIMEOUT_S) {
+            block.go.store(2, Ordering::Release);
+            return Err(ProcessError::NotReady {
+                seconds: READY_TIMEOUT_S,
+                ready: block.ready.load(Ordering::Acquire),
+                workers: n,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let lead_ns = match spec.mode {
+        Mode::Realtime => 5_000_000,
+        Mode::Lockstep => 0,
+    };
+    let timing = Timing {
+        mode: spec.mode,
+        policy: spec.policy,
+        ts_ns: spec.ts_ns,
+        clock,
+        t0_ns: clock.now_ns() + lead_ns,
+        overrun: spec.overrun,
+        wait: spec.wait,
+    };
+    let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
+    block.t0_ns.store(timing.t0_ns, Ordering::Release);
+    block.go.store(1, Ordering::Release);
+    // as in a threaded run: a stop lands past where any worker can be
+    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
+    let mut interrupted = false;
+    let mut died: Option<(usize, u32, String, String)> = None;
+    let mut dead = 0usize;
+    let mut last_progress = Instant::now();
+    loop {
+        let done = block.progress.load(Ordering::Relaxed);
+        if last_progress.elapsed() >= Duration::from_millis(200) {
+            on_progress(done);
+            last_progress = Instant::now();
+        }
+        if !interrupted && interrupt.load(Ordering::Relaxed) {
+            interrupted = true;
+            let by_clock = match spec.mode {
+                Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
+                Mode::Lockstep => 0,
+            };
+            block
+                .last_cycle
+                .fetch_min(done.max(by_clock) + stop_margin, Ordering::Relaxed);
+        }
+        for (w, p) in procs.0.iter_mut().enumerate() {
+            if p.status.is_some() {
+                continue;
+            }
+            if let Ok(Some(st)) = p.child.try_wait() {
+                // no worker ends before the drain: this one died. Its halves are declared lost (the
+                // others see the links abandoned, as after a drop), and every worker stops.
+                p.status = Some(st);
+                dead += 1;
+                for (i, l) in links.iter().enumerate() {
+                    if let Some(l) = l {
+                        if owner(i) == Some(w) {
+                            l.mark_lost(Side::Tx);
+                        }
+                        if owner((i + 1) % 4) == Some(w) {
+                            l.mark_lost(Side::Rx);
+                        }
+                    }
+                }
+                let by_clock = match spec.mode {
+                    Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
+                    Mode::Lockstep => 0,
+                };
+                block
+                    .last_cycle
+                    .fetch_min(by_clock.max(done) + 1, Ordering::Relaxed);
+                block.abort.store(true, Ordering::Relaxed);
+                if died.is_none() {
+                    died = Some((w, p.child.id(), p.nodes.clone(), how(st)));
+                }
+            }
+        }
+        if block.ended.load(Ordering::Acquire) as usize + dead >= n {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    on_progress(block.progress.load(Ordering::Relaxed));
+    let counters = counters_before.map(|b| (b, CpuCounters::read()));
+    block.drain.store(1, Ordering::Release);
+    // the records, in placement order
+    let mut parts_back = Vec::new();
+    let mut workers = Vec::with_capacity(n);
+    let mut missing = None;
+    for (w, p) in procs.0.iter_mut().enumerate() {
+        if p.status.is_some() {
+            continue;
+        }
+        let read = match p.child.stdout.as_mut() {
+            Some(out) => read_back(out),
+            None => Err(super::job::FrameError::Magic {
+                what: "worker record",
+            }),
+        };
+        let st = p.child.wait().ok();
+        p.status = st;
+        match read {
+            Ok(back) => {
+                parts_back.extend(back.stages);
+                workers.push(back.worker);
+            }
+            Err(e) => {
+                if missing.is_none() {
+                    missing = Some((w, p.child.id(), p.nodes.clone(), e.to_string()));
+                }
+            }
+        }
+    }
+    if let Some((worker, pid, nodes, how)) = died {
+        return Err(ProcessError::Died {
+            worker,
+            pid,
+            nodes,
+            how,
+        });
+    }
+    if let Some((worker, pid, nodes, why)) = missing {
+        return Err(ProcessError::NoRecord {
+            worker,
+            pid,
+            nodes,
+            why,
+        });
+    }
+    let stopped_ns = clock.now_ns();
+    let gathered =
+        Gathered::assemble(parts_back, workers).ok_or_else(|| ProcessError::NoRecord {
+            worker: 0,
+            pid: 0,
+            nodes: "all".into(),
+            why: "a stage's record is missing or given twice".into(),
+        })?;
+    drop(procs);
+    drop(links);
+    drop(control);
+    let host = Host::read(spec, memlock);
+    Ok(collect(
+        &Ended::of(&gathered.workers, stopped_ns),
+        spec,
+        &timing,
+        gathered,
+        &host,
+        interrupted,
+        &counters,
+    ))
+}

@@ -1,0 +1,413 @@
+//! Process isolation (`--isolation process`): each worker a process of its own, started from the binary
+//! cargo built (`CARGO_BIN_EXE_deltaloop`, never this test executable). Lockstep is bit for bit the
+//! threaded lockstep and the sequential loop; a real-time run accounts for every sample and leaves no
+//! process and nothing in /dev/shm; Ctrl-C ends it cleanly (exit 130, outputs written); a parent killed
+//! with SIGKILL takes its workers with it; bad input is refused before the run. No timing is asserted.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use deltaloop::runtime::account::ledger::Ledger;
+use deltaloop::runtime::process::run_processes_with;
+use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
+use deltaloop::scenario::Scenario;
+use serde_json::Value;
+
+fn exe() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deltaloop-process-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The names in /dev/shm now.
+fn shm() -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Whether process `pid` is gone (no entry, or a zombie nobody has reaped yet: it runs no more).
+fn gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(s) => s
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state == "Z" || state == "X"),
+    }
+}
+
+/// The pids of the live processes whose parent is `ppid`.
+fn children_of(ppid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        let Some((_, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Waits (polling, up to `limit`) until `what` holds; whether it did.
+fn eventually(limit: Duration, mut what: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if what() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    what()
+}
+
+fn deltaloop(args: &[&str]) -> std::process::Output {
+    Command::new(exe())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("deltaloop runs")
+}
+
+/// The deterministic fields of a report's JSON (what lockstep computes, not how long it took).
+fn deterministic(r: &Value) -> Value {
+    let keys = [
+        "cycles",
+        "deadlines_checked",
+        "deadline_misses",
+        "tracking",
+        "final_dac_codes",
+        "final_joint_angles",
+        "link_counters",
+        "missed_inputs",
+        "stale_frames",
+        "skipped_samples",
+        "steps",
+        "watchdog_trips",
+        "dac_saturated",
+        "faults",
+        "plant_fault",
+        "late_latches",
+        "full_links",
+        "dropped_latches",
+        "trip",
+    ];
+    let mut m = serde_json::Map::new();
+    for k in keys {
+        m.insert(k.into(), r.get(k).cloned().unwrap_or(Value::Null));
+    }
+    Value::Object(m)
+}
+
+fn lockstep_run(placement: &str, policy: &str, isolation: &str, dir: &Path) -> (Value, Vec<u8>) {
+    let trace = dir.join(format!("{placement}-{policy}-{isolation}.csv"));
+    let out = deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--policy",
+        policy,
+        "--placement",
+        placement,
+        "--cycles",
+        "3000",
+        "--isolation",
+        isolation,
+        "--trace",
+        trace.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{placement} {policy} {isolation}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).expect("the report as JSON");
+    (report, std::fs::read(&trace).unwrap())
+}
+
+#[test]
+fn lockstep_in_processes_is_the_threaded_lockstep_and_the_sequential_loop_bit_for_bit() {
+    let _serial = common::serial();
+    let dir = scratch("lockstep");
+    // (two cores: at most two workers, so a three-worker placement cannot be assigned here)
+    for policy in ["chained", "pipelined"] {
+        let (seq, seq_trace) = lockstep_run("sequential", policy, "thread", &dir);
+        for placement in ["io-control", "split", "sequential"] {
+            let (threads, threads_trace) = lockstep_run(placement, policy, "thread", &dir);
+            let (procs, procs_trace) = lockstep_run(placement, policy, "process", &dir);
+            assert!(procs_trace.len() > 3000 * 20, "a trace of every period");
+            assert_eq!(
+                procs_trace, threads_trace,
+                "{placement} {policy}: trace differs from the threaded run's"
+            );
+            assert_eq!(
+                procs_trace, seq_trace,
+                "{placement} {policy}: trace differs from the sequential loop's"
+            );
+            assert_eq!(
+                deterministic(&procs),
+                deterministic(&threads),
+                "{placement} {policy}"
+            );
+            assert_eq!(
+                deterministic(&procs),
+                deterministic(&seq),
+                "{placement} {policy}"
+            );
+            assert_eq!(procs["isolation"], "process");
+            assert_eq!(procs["process_link"], "memfd");
+            assert_eq!(threads["isolation"], "thread");
+            assert!(threads.get("process_link").is_none());
+            // each worker names its own process, none of them the parent's or another's
+            let pids: Vec<u64> = procs["workers"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w["pid"].as_u64().unwrap())
+                .collect();
+            let mut distinct = pids.clone();
+            distinct.dedup();
+            assert_eq!(distinct.len(), pids.len(), "{pids:?}");
+            for p in pids {
+                assert!(gone(p as u32), "worker process {p} outlived its run");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn realtime_scenario(placement: &str, policy: Policy, cycles: u64) -> Scenario {
+    let mut s = common::scenario(Mode::Realtime, policy, placement, cycles);
+    s.timing.isolation = Isolation::Process;
+    s
+}
+
+fn run_in_processes(s: &Scenario) -> RunReport {
+    let built = s.build(false, None).expect("the scenario builds");
+    run_processes_with(exe(), s, &built.spec, |_| {}, &AtomicBool::new(false))
+        .expect("the process run")
+}
+
+#[test]
+fn a_realtime_run_in_processes_accounts_for_every_sample_and_leaves_nothing() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    for (placement, policy) in [
+        ("io-control", Policy::Chained),
+        ("split", Policy::Pipelined),
+    ] {
+        let r = run_in_processes(&realtime_scenario(placement, policy, 5_000));
+        assert_eq!(r.cycles, 5_000, "{placement}");
+        let l = Ledger::of(&r);
+        assert!(l.broken.is_empty(), "{placement} {policy}:\n{}", l.table());
+        assert_eq!(r.workers.len(), 2);
+        let pids: Vec<u32> = r.workers.iter().map(|w| w.pid).collect();
+        assert_ne!(pids[0], pids[1]);
+        for &p in &pids {
+            assert_ne!(p, std::process::id());
+            assert!(gone(p), "worker process {p} outlived the run");
+        }
+        assert_eq!(r.isolation, Isolation::Process);
+        assert_eq!(r.process_link.as_deref(), Some("memfd"));
+        assert!(!r.interrupted);
+    }
+    assert!(children_of(std::process::id()).is_empty());
+    assert_eq!(shm(), shm_before, "nothing left in /dev/shm");
+}
+
+/// Starts `deltaloop run` in real time with process isolation for a long while; returns it once its two
+/// worker processes are up.
+fn start_long_run(extra: &[&str]) -> (std::process::Child, Vec<u32>) {
+    let mut args = vec![
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "io-control",
+        "--isolation",
+        "process",
+        "--duration",
+        "60",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let child = Command::new(exe())
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("deltaloop starts");
+    let pid = child.id();
+    let mut workers = Vec::new();
+    assert!(
+        eventually(Duration::from_secs(60), || {
+            workers = children_of(pid);
+            workers.len() == 2
+        }),
+        "the two worker processes did not appear"
+    );
+    (child, workers)
+}
+
+#[test]
+fn ctrl_c_ends_a_process_run_cleanly() {
+    let _serial = common::serial();
+    let dir = scratch("ctrlc");
+    let out_dir = dir.join("out");
+    let (mut child, workers) = start_long_run(&["--out", out_dir.to_str().unwrap()]);
+    // let it run a little, then Ctrl-C (SIGINT to the parent only: the workers ignore it anyway)
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: kill with a pid this test started and SIGINT.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let status = child.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    for w in &workers {
+        assert!(
+            eventually(Duration::from_secs(10), || gone(*w)),
+            "worker {w} left"
+        );
+    }
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["interrupted"], true);
+    assert_eq!(report["isolation"], "process");
+    assert!(out_dir.join("trace.csv").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_workers_end_with_a_parent_killed_by_sigkill() {
+    let _serial = common::serial();
+    let (mut child, workers) = start_long_run(&[]);
+    std::thread::sleep(Duration::from_millis(300));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    for w in &workers {
+        assert!(
+            eventually(Duration::from_secs(20), || gone(*w)),
+            "worker {w} outlived its parent"
+        );
+    }
+}
+
+#[test]
+fn bad_process_flags_are_refused_before_the_run() {
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["run", "--process-link", "memfd", "--cycles", "10"],
+            "--process-link memfd is for --isolation process: this run's isolation is thread",
+        ),
+        (&["run", "--isolation", "fork"], "fork"),
+        (
+            &[
+                "run",
+                "--isolation",
+                "process",
+                "--process-link",
+                "iceoryx2",
+            ],
+            "iceoryx2",
+        ),
+        (
+            &["run", "--isolation", "process", "--process-link", "shm"],
+            "shm",
+        ),
+        (
+            &[
+                "run",
+                "--isolation",
+                "process",
+                "--record",
+                "/tmp/never-written-deltaloop.dlrec",
+            ],
+            "--record is not with --isolation process yet",
+        ),
+        (
+            &[
+                "run",
+                "--isolation",
+                "process",
+                "--mode",
+                "lockstep",
+                "--inject",
+                "drop:encoder@600",
+            ],
+            "--inject (faults.inject) is not with --isolation process yet",
+        ),
+    ];
+    for (args, says) in cases {
+        let out = deltaloop(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn a_worker_job_of_another_kind_is_refused() {
+    // not a job at all, on the hidden subcommand's stdin
+    let mut c = Command::new(exe())
+        .arg("__worker")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(
+        c.stdin.as_mut().unwrap(),
+        b"not a job at all, twenty bytes+",
+    )
+    .unwrap();
+    drop(c.stdin.take());
+    let out = c.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a deltaloop worker job"), "{err}");
+    // a job of another version
+    let mut frame = b"DLJOB\0\0\x01".to_vec();
+    frame.extend_from_slice(&5u16.to_le_bytes());
+    frame.extend_from_slice(b"0.0.1");
+    frame.extend_from_slice(&0u64.to_le_bytes());
+    let mut c = Command::new(exe())
+        .arg("__worker")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(c.stdin.as_mut().unwrap(), &frame).unwrap();
+    drop(c.stdin.take());
+    let out = c.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("a worker job of deltaloop 0.0.1"), "{err}");
+    assert!(err.contains("refused"), "{err}");
+}
