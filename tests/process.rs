@@ -243,18 +243,20 @@ fn a_realtime_run_in_processes_accounts_for_every_sample_and_leaves_nothing() {
 /// Starts `deltaloop run` in real time with process isolation for a long while; returns it once its two
 /// worker processes are up.
 fn start_long_run(extra: &[&str]) -> (std::process::Child, Vec<u32>) {
+    start_long(&["--mode", "realtime", "--duration", "60"], extra)
+}
+
+/// [`start_long_run`] in the mode and for the length `how` gives.
+fn start_long(how: &[&str], extra: &[&str]) -> (std::process::Child, Vec<u32>) {
     let mut args = vec![
         "run",
-        "--mode",
-        "realtime",
         "--placement",
         "io-control",
         "--isolation",
         "process",
-        "--duration",
-        "60",
         "--json",
     ];
+    args.extend_from_slice(how);
     args.extend_from_slice(extra);
     let child = Command::new(exe())
         .args(&args)
@@ -410,4 +412,59 @@ fn a_worker_job_of_another_kind_is_refused() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("a worker job of deltaloop 0.0.1"), "{err}");
     assert!(err.contains("refused"), "{err}");
+}
+
+#[test]
+fn a_worker_process_that_dies_fails_the_run_naming_it() {
+    let _serial = common::serial();
+    for how in [
+        &["--mode", "realtime", "--duration", "60"][..],
+        // lockstep: the other worker waits for frames that never come, until the links are declared lost
+        &["--mode", "lockstep", "--cycles", "50000000"][..],
+    ] {
+        a_worker_dies(how);
+    }
+}
+
+fn a_worker_dies(how: &[&str]) {
+    let (child, workers) = start_long(how, &[]);
+    std::thread::sleep(Duration::from_millis(300));
+    // the one that runs the control board, whichever it is: the parent names it
+    let victim = workers[workers.len() - 1];
+    // SAFETY: kill with a pid of a process this test's child started, and SIGKILL.
+    unsafe { libc::kill(victim as libc::pid_t, libc::SIGKILL) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("(pid {victim}, ")),
+        "the error names the pid: {err}"
+    );
+    assert!(
+        err.contains("died during the run: killed by SIGKILL (signal 9)"),
+        "{err}"
+    );
+    assert!(
+        err.contains("plant+encoder+dac") || err.contains("control"),
+        "the error names the nodes: {err}"
+    );
+    for w in &workers {
+        assert!(
+            eventually(Duration::from_secs(10), || gone(*w)),
+            "worker {w} left"
+        );
+    }
+}
+
+#[test]
+fn the_scenario_key_loop_isolation_reads_and_defaults_to_thread() {
+    let s: Scenario = toml::from_str("[loop]\nisolation = \"process\"\nprocess_link = \"memfd\"\n")
+        .expect("the keys read");
+    assert_eq!(s.timing.isolation, Isolation::Process);
+    assert_eq!(Scenario::default().timing.isolation, Isolation::Thread);
+    let e = toml::from_str::<Scenario>("[loop]\nisolation = \"fork\"\n").unwrap_err();
+    assert!(e.to_string().contains("fork"), "{e}");
+    // a thread scenario written out has no isolation key: files and records stay as they were
+    let text = toml::to_string(&Scenario::default()).unwrap();
+    assert!(!text.contains("isolation"), "{text}");
 }

@@ -343,6 +343,13 @@ impl RunReport {
                 ""
             }
         );
+        if let Some(link) = &self.process_link {
+            let _ = writeln!(
+                s,
+                "isolation: {}, every worker a process of its own, {link} links between them",
+                self.isolation
+            );
+        }
         let _ = writeln!(
             s,
             "tracking: max |error| = {:.1} / {:.1} / {:.1} counts (joints 1/2/3)",
@@ -472,10 +479,14 @@ impl RunReport {
             .enumerate()
             .map(|(i, w)| {
                 format!(
-                    "w{i} [{}] on core {}{}",
+                    "w{i} [{}] on core {}{}{}",
                     w.nodes.join("+"),
                     w.core
                         .map_or("? (pinning failed)".to_string(), |c| c.to_string()),
+                    match self.isolation {
+                        crate::runtime::Isolation::Process => format!(", pid {}", w.pid),
+                        crate::runtime::Isolation::Thread => String::new(),
+                    },
                     w.sched_fifo
                         .as_ref()
                         .map_or(String::new(), |r| format!(", {r}"))

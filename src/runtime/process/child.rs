@@ -8,7 +8,7 @@
 //! and the worker leaves at once (`_exit`); `PR_SET_PDEATHSIG` (set between fork and exec) is the second
 //! line. SIGINT is ignored (set between fork and exec too): Ctrl-C reaches the parent only.
 
-use std::io::Read;
+use std::io::{Read, Write};
 use std::os::fd::{BorrowedFd, RawFd};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -16,7 +16,7 @@ use std::time::Duration;
 use deltaloop_channels::{memfd_rx, memfd_tx, LinkKind, Plain, Rx, Tx};
 
 use super::control::{open_for_life, ControlBlock};
-use super::job::{read_job, write_back, Back, Job};
+use super::job::{read_job, write_back, Back, Job, ENDED};
 use super::ProcessError;
 use crate::runtime::host::harden::lock_memory;
 use crate::runtime::placement::{NodeId, Placement};
@@ -126,9 +126,13 @@ pub fn main() -> Result<(), ProcessError> {
         )
     };
     control.ended.fetch_add(1, Ordering::AcqRel);
+    let mut out = std::io::stdout().lock();
+    out.write_all(&[ENDED])
+        .and_then(|()| out.flush())
+        .map_err(super::job::FrameError::from)?;
     // nothing is drained before every worker has ended (nothing sends any more)
     while control.drain.load(Ordering::Acquire) == 0 {
-        std::thread::sleep(Duration::from_micros(100));
+        std::thread::sleep(Duration::from_millis(1));
     }
     let codes = stop_held(&mut stages, &held);
     let stages_back = records(&mut stages, &held, codes);
@@ -136,7 +140,6 @@ pub fn main() -> Result<(), ProcessError> {
         worker: outcome,
         stages: stages_back,
     };
-    let mut out = std::io::stdout().lock();
     write_back(&mut out, &back)?;
     Ok(())
 }

@@ -21,6 +21,9 @@ pub const MAX_JOB_BYTES: u64 = 1 << 20;
 /// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
 pub const MAX_BACK_BYTES: u64 = 1 << 31;
 
+/// The byte a worker writes on its stdout when its worker has ended (before its record, after the drain).
+pub const ENDED: u8 = b'E';
+
 const JOB_MAGIC: [u8; 8] = *b"DLJOB\0\0\x01";
 const BACK_MAGIC: [u8; 8] = *b"DLBACK\0\x01";
 

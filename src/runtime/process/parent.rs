@@ -9,7 +9,7 @@
 //! filesystem), freed by the kernel with the last of them.
 
 use std::io::Write as _;
-use std::os::fd::RawFd;
+use std::os::fd::{AsRawFd, RawFd};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::Path;
 use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
@@ -20,7 +20,7 @@ use deltaloop_channels::{MemfdLink, Plain, Side};
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 
 use super::control::ControlMap;
-use super::job::{read_back, write_job, Job};
+use super::job::{read_back, write_job, Job, ENDED};
 use super::ProcessError;
 use crate::runtime::account::run_report::RunReport;
 use crate::runtime::host::cores::allowed_cores;
@@ -342,9 +342,33 @@ pub fn run_processes_with(
     let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
     let mut interrupted = false;
     let mut died: Option<(usize, u32, String, String)> = None;
-    let mut dead = 0usize;
     let mut last_progress = Instant::now();
+    // Each worker writes one byte on its stdout when its worker has ended; a worker that dies closes its
+    // stdout (only it holds the pipe's write end). So the parent sleeps in `poll` on those pipes, woken
+    // by an end or a death at once, and otherwise every 200 ms for the progress and Ctrl-C, as the main
+    // thread of a threaded run does: nothing wakes on the workers' cores more often.
+    let mut ended = vec![false; n];
     loop {
+        let watched: Vec<usize> = (0..n)
+            .filter(|&w| !ended[w] && procs.0[w].status.is_none())
+            .collect();
+        if watched.is_empty() {
+            break;
+        }
+        let mut fds: Vec<libc::pollfd> = watched
+            .iter()
+            .map(|&w| libc::pollfd {
+                fd: procs.0[w]
+                    .child
+                    .stdout
+                    .as_ref()
+                    .map_or(-1, |o| o.as_raw_fd()),
+                events: libc::POLLIN,
+                revents: 0,
+            })
+            .collect();
+        // SAFETY: `fds` is a valid array of `fds.len()` pollfd structs that outlives the call.
+        let ready = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 200) };
         let done = block.progress.load(Ordering::Relaxed);
         if last_progress.elapsed() >= Duration::from_millis(200) {
             on_progress(done);
@@ -352,6 +376,7 @@ pub fn run_processes_with(
         }
         if !interrupted && interrupt.load(Ordering::Relaxed) {
             interrupted = true;
+            // no released worker runs ahead of the clock, and no other one ahead of the plant
             let by_clock = match spec.mode {
                 Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
                 Mode::Lockstep => 0,
@@ -360,42 +385,56 @@ pub fn run_processes_with(
                 .last_cycle
                 .fetch_min(done.max(by_clock) + stop_margin, Ordering::Relaxed);
         }
-        for (w, p) in procs.0.iter_mut().enumerate() {
-            if p.status.is_some() {
+        if ready <= 0 {
+            continue;
+        }
+        for (f, &w) in fds.iter().zip(&watched) {
+            if f.revents == 0 {
                 continue;
             }
-            if let Ok(Some(st)) = p.child.try_wait() {
-                // no worker ends before the drain: this one died. Its halves are declared lost (the
-                // others see the links abandoned, as after a drop), and every worker stops.
-                p.status = Some(st);
-                dead += 1;
-                for (i, l) in links.iter().enumerate() {
-                    if let Some(l) = l {
-                        if owner(i) == Some(w) {
-                            l.mark_lost(Side::Tx);
-                        }
-                        if owner((i + 1) % 4) == Some(w) {
-                            l.mark_lost(Side::Rx);
-                        }
+            let p = &mut procs.0[w];
+            let mut byte = [0u8; 1];
+            let got = p
+                .child
+                .stdout
+                .as_mut()
+                .map_or(Ok(0), |o| std::io::Read::read(o, &mut byte));
+            if matches!(got, Ok(1)) && byte[0] == ENDED {
+                ended[w] = true;
+                continue;
+            }
+            // its stdout closed before its worker ended: it died (reaped now, it is exiting). Its halves
+            // are declared lost (the others see the links abandoned, as after a drop), and every worker
+            // stops, at the next period in real time, at once in lockstep.
+            let st = p.child.wait().ok();
+            p.status = st;
+            for (i, l) in links.iter().enumerate() {
+                if let Some(l) = l {
+                    if owner(i) == Some(w) {
+                        l.mark_lost(Side::Tx);
+                    }
+                    if owner((i + 1) % 4) == Some(w) {
+                        l.mark_lost(Side::Rx);
                     }
                 }
-                let by_clock = match spec.mode {
-                    Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
-                    Mode::Lockstep => 0,
-                };
-                block
-                    .last_cycle
-                    .fetch_min(by_clock.max(done) + 1, Ordering::Relaxed);
-                block.abort.store(true, Ordering::Relaxed);
-                if died.is_none() {
-                    died = Some((w, p.child.id(), p.nodes.clone(), how(st)));
-                }
+            }
+            let by_clock = match spec.mode {
+                Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
+                Mode::Lockstep => 0,
+            };
+            block
+                .last_cycle
+                .fetch_min(by_clock.max(done) + 1, Ordering::Relaxed);
+            block.abort.store(true, Ordering::Relaxed);
+            if died.is_none() {
+                died = Some((
+                    w,
+                    p.child.id(),
+                    p.nodes.clone(),
+                    st.map_or("ended, its status unknown".into(), how),
+                ));
             }
         }
-        if block.ended.load(Ordering::Acquire) as usize + dead >= n {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
     }
     on_progress(block.progress.load(Ordering::Relaxed));
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
