@@ -1,7 +1,7 @@
 //! A worker process (`deltaloop __worker`): reads its [`Job`] from stdin, builds the nodes from the
 //! effective scenario, keeps its worker's stages, opens its links to the other workers from the inherited
 //! memfds, reports ready, waits for the release of period 0, runs its worker as a thread would
-//! ([`worker::run`]), waits until every worker has ended, drains, stops its boards and writes its
+//! (`worker::run`), waits until every worker has ended, drains, stops its boards and writes its
 //! records back on stdout.
 //!
 //! Its lifeline is stdin: only the parent holds the write end, so end of file means the parent is gone,
@@ -18,7 +18,7 @@ use deltaloop_channels::{memfd_rx, memfd_tx, LinkKind, Plain, Rx, Tx};
 use super::control::{open_for_life, ControlBlock};
 use super::job::{read_job, write_back, Back, Job, ENDED};
 use super::ProcessError;
-use crate::runtime::host::harden::lock_memory;
+use crate::runtime::host::harden::{lock_memory, MemLock};
 use crate::runtime::placement::{NodeId, Placement};
 use crate::runtime::run::{local_link, stages_of, Links, LoopSpec};
 use crate::runtime::stage::handback::{records, stop_held, LINK_NAMES};
@@ -77,11 +77,9 @@ pub fn main() -> Result<(), ProcessError> {
         .into_iter()
         .filter(|&n| placement.worker_of(n) == Some(me))
         .collect();
-    let memlock = spec.harden.map(|_| lock_memory());
-    if let Some(Err(e)) = memlock
-        .as_ref()
-        .map(|m| m.error.as_ref().map_or(Ok(()), Err))
-    {
+    // hardened as the threads are: the memory locked here (the parent locks its own), SCHED_FIFO asked
+    // by `worker::run` itself
+    if let Some(MemLock { error: Some(e), .. }) = spec.harden.map(|_| lock_memory()) {
         eprintln!("warning: worker {me}: mlockall refused ({e})");
     }
     let timing = Timing {

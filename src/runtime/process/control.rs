@@ -1,5 +1,5 @@
 //! The run's shared control in a small memfd mapping: the state the workers share as threads
-//! ([`Shared`]: progress, the last period, the abort flag), plus the start and end handshakes of a
+//! (`Shared`: progress, the last period, the abort flag), plus the start and end handshakes of a
 //! process run (ready, go, ended, drain) and the release instant `t0_ns`. The parent creates it, every
 //! worker process inherits its fd at exec (and only they: it is close-on-exec in the parent, cleared in
 //! each worker between fork and exec) and maps it; nothing is named in the filesystem, and the kernel
@@ -21,7 +21,7 @@ const MAGIC: u64 = u64::from_le_bytes(*b"DLCTRL\0\x01");
 /// The mapping's layout. Zeroed memory is a valid value of every field (atomics only).
 #[repr(C)]
 pub struct ControlBlock {
-    /// [`MAGIC`], stored last by the parent.
+    /// `MAGIC`, stored last by the parent.
     pub magic: AtomicU64,
     /// Worker processes that are built, pinned and waiting for `go`.
     pub ready: AtomicU32,
@@ -34,11 +34,11 @@ pub struct ControlBlock {
     pub drain: AtomicU32,
     /// The release instant of period 0 on the run's clock, ns.
     pub t0_ns: AtomicU64,
-    /// [`Shared::progress`].
+    /// `Shared::progress`.
     pub progress: CachePadded<AtomicU64>,
-    /// [`Shared::last_cycle`].
+    /// `Shared::last_cycle`.
     pub last_cycle: CachePadded<AtomicU64>,
-    /// [`Shared::abort`].
+    /// `Shared::abort`.
     pub abort: CachePadded<AtomicBool>,
 }
 
@@ -161,7 +161,7 @@ impl Drop for ControlMap {
 }
 
 /// A worker process's view of the mapping of the inherited `fd`: mapped for the rest of the process's
-/// life (never unmapped: the worker's [`Shared`] holds `'static` references into it), the fd closed.
+/// life (never unmapped: the worker's `Shared` holds `'static` references into it), the fd closed.
 ///
 /// # Errors
 /// [`ControlError::NotControl`] when the fd is not a mapping of at least the block's size with the
@@ -192,7 +192,7 @@ pub fn open_for_life(fd: RawFd) -> Result<&'static ControlBlock, ControlError> {
 impl ControlBlock {
     /// The run's shared state as a worker of this process reads and writes it: every atomic in the
     /// mapping, so progress, a stop and an abort reach every process exactly as they reach threads.
-    pub fn shared(&'static self) -> Shared {
+    pub(crate) fn shared(&'static self) -> Shared {
         Shared {
             progress: SharedCell::Mapped(&self.progress),
             last_cycle: SharedCell::Mapped(&*self.last_cycle),
