@@ -33,10 +33,10 @@ pub mod hist_bytes {
     ///
     /// # Errors
     /// The bytes are no V2 histogram.
-    pub fn from_bytes(bytes: &[u8]) -> Result<Histogram<u64>, String> {
-        Deserializer::new()
-            .deserialize(&mut std::io::Cursor::new(bytes))
-            .map_err(|e| format!("{e:?}"))
+    pub fn from_bytes(
+        bytes: &[u8],
+    ) -> Result<Histogram<u64>, hdrhistogram::serialization::DeserializeError> {
+        Deserializer::new().deserialize(&mut std::io::Cursor::new(bytes))
     }
 
     /// `serde(with = ..)` for a `Histogram<u64>` field.
@@ -47,7 +47,7 @@ pub mod hist_bytes {
     /// `serde(with = ..)` for a `Histogram<u64>` field.
     pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Histogram<u64>, D::Error> {
         let b: serde_bytes_vec::Bytes = serde::Deserialize::deserialize(d)?;
-        from_bytes(&b.0).map_err(serde::de::Error::custom)
+        from_bytes(&b.0).map_err(|e| serde::de::Error::custom(format!("a V2 histogram: {e:?}")))
     }
 
     mod serde_bytes_vec {
