@@ -357,12 +357,10 @@ fn bad_process_flags_are_refused_before_the_run() {
                 "run",
                 "--isolation",
                 "process",
-                "--mode",
-                "lockstep",
-                "--inject",
-                "drop:encoder@600",
+                "--hlog",
+                "/tmp/never-written-deltaloop.hlog",
             ],
-            "--inject (faults.inject) is not with --isolation process yet",
+            "--hlog is not with --isolation process yet",
         ),
     ];
     for (args, says) in cases {
@@ -467,4 +465,54 @@ fn the_scenario_key_loop_isolation_reads_and_defaults_to_thread() {
     // a thread scenario written out has no isolation key: files and records stay as they were
     let text = toml::to_string(&Scenario::default()).unwrap();
     assert!(!text.contains("isolation"), "{text}");
+}
+
+fn with_faults(mode: Mode, placement: &str, cycles: u64, faults: &[&str]) -> Scenario {
+    let mut s = common::scenario(mode, Policy::Chained, placement, cycles);
+    for f in faults {
+        s.faults
+            .inject
+            .push(deltaloop::runtime::faults::inject::Injection::parse(f).unwrap());
+    }
+    s
+}
+
+#[test]
+fn injected_faults_report_the_same_from_worker_processes() {
+    let _serial = common::serial();
+    // lockstep: what every injection did, when, how it was detected, is the threaded run's
+    for placement in ["io-control", "split"] {
+        let s = with_faults(
+            Mode::Lockstep,
+            placement,
+            1_500,
+            &[
+                "nan:encoder@600",
+                "drop:control@700",
+                "duplicate:dac@800",
+                "bitflip:encoder@900:12",
+            ],
+        );
+        let threads = common::run(&s, true);
+        let procs = run_in_processes(&s);
+        let j = |r: &RunReport| serde_json::to_value(&r.injected).unwrap();
+        assert_eq!(j(&procs), j(&threads), "{placement}");
+        assert_eq!(procs.injected.len(), 4);
+        assert_eq!(
+            deterministic(&serde_json::to_value(&procs).unwrap()),
+            deterministic(&serde_json::to_value(&threads).unwrap()),
+            "{placement}"
+        );
+    }
+    // a step that panics in a worker process is caught there, as in a thread: the run stops, and the
+    // report names the node and the period
+    let s = with_faults(Mode::Realtime, "io-control", 4_000, &["panic:control@1000"]);
+    let r = run_in_processes(&s);
+    assert_eq!(r.panics.len(), 1, "{:?}", r.panics);
+    assert_eq!(r.panics[0].node, "control");
+    assert_eq!(r.panics[0].period, 1000);
+    assert!(r.cycles < 4_000, "the run stopped: {} periods", r.cycles);
+    for w in &r.workers {
+        assert!(gone(w.pid));
+    }
 }

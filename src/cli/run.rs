@@ -507,7 +507,6 @@ pub(crate) fn execute_streaming(
             (args.plant.is_some(), "--plant"),
             (args.hlog.is_some(), "--hlog"),
             (args.monitor, "--monitor"),
-            (!built.spec.faults.is_empty(), "--inject (faults.inject)"),
         ];
         if let Some((_, what)) = not_yet.iter().find(|n| n.0) {
             bail!("{what} is not with --isolation process yet");

@@ -887,17 +887,12 @@ pub(crate) mod roundtrip {
         let mut bytes = Vec::new();
         ciborium::into_writer(&g, &mut bytes).expect("records serialize");
         let read = || -> Gathered { ciborium::from_reader(&bytes[..]).expect("records read back") };
-        let faults: Vec<_> = g.stages.iter().map(|s| s.faults.clone()).collect();
         let ended = Ended::of(&g.workers, stopped_ns);
         let before = collect(&ended, spec, timing, g, host, interrupted, counters);
-        let mut back = read();
-        // the faults' logs are a threaded run's only (not serialized): put back for the run's report
-        for (s, f) in back.stages.iter_mut().zip(faults) {
-            s.faults = f;
-        }
+        let back = read();
         let again = read();
         let mut after = collect(&ended, spec, timing, again, host, interrupted, counters);
-        if spec.faults.is_empty() {
+        {
             let a = serde_json::to_string(&before).expect("json");
             let b = serde_json::to_string(&after).expect("json");
             // the trace is not in the report's JSON: compared bit for bit here

@@ -133,10 +133,12 @@ pub fn main() -> Result<(), ProcessError> {
         std::thread::sleep(Duration::from_millis(1));
     }
     let codes = stop_held(&mut stages, &held);
+    let stopped_ns = clock.now_ns();
     let stages_back = records(&mut stages, &held, codes);
     let back = Back {
         worker: outcome,
         stages: stages_back,
+        stopped_ns,
     };
     write_back(&mut out, &back)?;
     Ok(())

@@ -67,6 +67,8 @@ pub struct Back {
     pub worker: WorkerOutcome,
     /// The records of its stages.
     pub stages: Vec<StageBack>,
+    /// The run's clock once its boards were stopped (the D/A zero written), ns.
+    pub stopped_ns: u64,
 }
 
 /// Why a frame could not be written or read.

@@ -167,9 +167,6 @@ pub fn run_processes_with(
     if spec.replay.is_some() {
         return Err(ProcessError::NotYet("--plant replay"));
     }
-    if !spec.faults.is_empty() {
-        return Err(ProcessError::NotYet("--inject"));
-    }
     check_spec(spec)?;
     let mut spec = spec.clone();
     spec.isolation = Isolation::Process;
@@ -443,6 +440,8 @@ pub fn run_processes_with(
     let mut parts_back = Vec::new();
     let mut workers = Vec::with_capacity(n);
     let mut missing = None;
+    // when the last worker had stopped its boards (the D/A zero written), on the run's clock
+    let mut stopped_ns = 0;
     for (w, p) in procs.0.iter_mut().enumerate() {
         if p.status.is_some() {
             continue;
@@ -457,6 +456,7 @@ pub fn run_processes_with(
         p.status = st;
         match read {
             Ok(back) => {
+                stopped_ns = stopped_ns.max(back.stopped_ns);
                 parts_back.extend(back.stages);
                 workers.push(back.worker);
             }
@@ -483,7 +483,9 @@ pub fn run_processes_with(
             why,
         });
     }
-    let stopped_ns = clock.now_ns();
+    if stopped_ns == 0 {
+        stopped_ns = clock.now_ns();
+    }
     let gathered =
         Gathered::assemble(parts_back, workers).ok_or_else(|| ProcessError::NoRecord {
             worker: 0,

@@ -7,8 +7,8 @@
 //! records are serde-serializable (CBOR between processes: `f64`s and byte strings read back exactly), so a
 //! threaded and a process run's reports come from one function.
 //!
-//! Not carried across processes: each stage's injected faults and their log ([`StageBack::faults`], kept
-//! in a threaded run; a process run refuses `--inject`).
+//! Each stage's injected faults come back as their log ([`StageBack::faults`]: the injections, when each
+//! was applied, the events), which is what the fault reports read.
 
 use deltaloop_channels::{LinkKind, RxStats, SeqTracker, TxStats};
 use deltaloop_nodes::boards::{DacBoardStats, EncoderBoardStats, Trip, TripLimits};
@@ -244,8 +244,7 @@ pub struct StageBack {
     pub output: TxBack,
     /// Its node's alarm names (the boards': what the fault reports name).
     pub alarm_names: [String; 2],
-    /// The faults injected into it and their log (a threaded run's only: not serialized).
-    #[serde(skip)]
+    /// The faults injected into it and their log (none: nothing injected).
     pub faults: Option<Box<StageFaults>>,
     /// What its node alone knows.
     pub own: Own,

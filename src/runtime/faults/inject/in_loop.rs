@@ -61,7 +61,7 @@ impl Alarms for DacBoard {
 }
 
 /// What a stage logged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Event {
     /// A board alarm counter grew (index into [`Alarms::alarm_names`]).
     Alarm(u8),
@@ -78,7 +78,7 @@ pub enum Event {
 }
 
 /// One logged event: the period, what, and (for the plant's latches) the instant, ns of run time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Logged {
     /// The stage's period.
     pub period: u64,
@@ -89,7 +89,7 @@ pub struct Logged {
 }
 
 /// An injection armed on a stage, and when it was applied.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Armed {
     /// The injection.
     pub inj: Injection,
@@ -137,6 +137,59 @@ pub struct StageFaults {
     pub log_len: usize,
     /// Events past the log's capacity (counted only).
     pub log_overflow: u64,
+}
+
+/// What a stage's faults hand back after the run (its record crosses a process boundary with process
+/// isolation): the injections with when each was applied, the drops, the events logged. Read back, it
+/// is a [`StageFaults`] that reports as the one written did, and injects nothing more.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct FaultRecord {
+    own: Vec<Armed>,
+    drops: Vec<(u64, Option<u64>)>,
+    events: Vec<Logged>,
+    log_overflow: u64,
+}
+
+impl serde::Serialize for StageFaults {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        FaultRecord {
+            own: self.own.to_vec(),
+            drops: self.drops.to_vec(),
+            events: self.events().to_vec(),
+            log_overflow: self.log_overflow,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for StageFaults {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<StageFaults, D::Error> {
+        let r = FaultRecord::deserialize(d)?;
+        let mut log = [Logged {
+            period: 0,
+            event: Event::Dropped,
+            at_ns: 0,
+        }; LOG];
+        let log_len = r.events.len().min(LOG);
+        log[..log_len].copy_from_slice(&r.events[..log_len]);
+        Ok(StageFaults {
+            next: r.own.len(),
+            own: r.own.into_boxed_slice(),
+            next_drop: r.drops.len(),
+            drops: r.drops.into_boxed_slice(),
+            pending_nan: None,
+            pending_duplicate: None,
+            pending_flip: None,
+            pending_freeze: None,
+            freeze: None,
+            offset: 0,
+            last_seq: None,
+            alarms: [0; 2],
+            log,
+            log_len,
+            log_overflow: r.log_overflow,
+        })
+    }
 }
 
 impl StageFaults {
