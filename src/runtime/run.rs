@@ -1,5 +1,6 @@
 //! One run of the loop: build the links and stages, lend them to pinned workers, run, stop the boards,
-//! and gather the report from the stages.
+//! take each stage's and worker's record (`stage::handback`), and compute the report from the records
+//! alone (`collect`, which a process run, `crate::runtime::process`, shares).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::RecvTimeoutError;
@@ -349,8 +350,9 @@ pub(crate) fn check_spec(spec: &LoopSpec) -> Result<(), RunError> {
     Ok(())
 }
 
-/// The four links of a run inside one process, each of the spec's `--link` kind: plant->encoder,
-/// encoder->control, control->dac, dac->plant.
+/// The four links of a run as the stages take them: plant->encoder, encoder->control, control->dac,
+/// dac->plant (inside one process each of the spec's `--link` kind; in a worker process a link to
+/// another worker is a memfd half).
 pub(crate) struct Links {
     /// The encoder's counts.
     pub counts: (Tx<CountsSample>, Rx<CountsSample>),
