@@ -611,7 +611,7 @@ pub(crate) fn execute_streaming(
                 progress,
                 interrupt_flag(),
             )?;
-            (report, None)
+            (report, None, None)
         }
         _ => {
             let (report, stamped) = crate::runtime::run::run_loop_stamped(
