@@ -28,10 +28,17 @@ pub enum LinkKind {
     /// two processes, for side-by-side measurements).
     #[serde(rename = "memfd")]
     Memfd,
+    /// An [iceoryx2](https://docs.rs/iceoryx2) publish-subscribe service (one publisher, one
+    /// subscriber, a queue of the link's capacity, safe overflow off; [`crate::Iceoryx2Link`]): the
+    /// second process link, here between two threads of one process. Not in [`LinkKind::ALL`] (the
+    /// kinds `--link` offers inside a process) and not parsed by `FromStr`: its links are files and
+    /// shared-memory objects of a run, made for process isolation (`--process-link iceoryx2`).
+    #[serde(rename = "iceoryx2")]
+    Iceoryx2,
 }
 
 impl LinkKind {
-    /// Every link kind, in a fixed order (rtrb first).
+    /// Every link kind inside a process (`--link`), in a fixed order (rtrb first).
     pub const ALL: [LinkKind; 5] = [
         LinkKind::Rtrb,
         LinkKind::Mpsc,
@@ -40,8 +47,19 @@ impl LinkKind {
         LinkKind::Memfd,
     ];
 
+    /// [`LinkKind::ALL`] and [`LinkKind::Iceoryx2`]: every kind [`crate::link`] builds, for the
+    /// crate's own tests and benchmarks.
+    pub const EVERY: [LinkKind; 6] = [
+        LinkKind::Rtrb,
+        LinkKind::Mpsc,
+        LinkKind::Crossbeam,
+        LinkKind::ArrayQueue,
+        LinkKind::Memfd,
+        LinkKind::Iceoryx2,
+    ];
+
     /// The name used by `Display`, `FromStr`, serde and the CLI: `rtrb`, `mpsc`, `crossbeam`,
-    /// `arrayqueue`, `memfd`.
+    /// `arrayqueue`, `memfd` (and `iceoryx2`, which `FromStr` does not take).
     pub const fn name(self) -> &'static str {
         match self {
             LinkKind::Rtrb => "rtrb",
@@ -49,6 +67,7 @@ impl LinkKind {
             LinkKind::Crossbeam => "crossbeam",
             LinkKind::ArrayQueue => "arrayqueue",
             LinkKind::Memfd => "memfd",
+            LinkKind::Iceoryx2 => "iceoryx2",
         }
     }
 }
@@ -98,16 +117,21 @@ pub enum ProcessLinkKind {
     #[default]
     #[serde(rename = "memfd")]
     Memfd,
+    /// An iceoryx2 publish-subscribe service per link, with safe overflow off
+    /// ([`crate::Iceoryx2Link`]; the halves are opened by name inside the run, [`crate::Iceoryx2Run`]).
+    #[serde(rename = "iceoryx2")]
+    Iceoryx2,
 }
 
 impl ProcessLinkKind {
     /// Every process link kind built into this version.
-    pub const ALL: [ProcessLinkKind; 1] = [ProcessLinkKind::Memfd];
+    pub const ALL: [ProcessLinkKind; 2] = [ProcessLinkKind::Memfd, ProcessLinkKind::Iceoryx2];
 
-    /// The name used by `Display`, `FromStr` and serde: `memfd`.
+    /// The name used by `Display`, `FromStr` and serde: `memfd`, `iceoryx2`.
     pub const fn name(self) -> &'static str {
         match self {
             ProcessLinkKind::Memfd => "memfd",
+            ProcessLinkKind::Iceoryx2 => "iceoryx2",
         }
     }
 
@@ -115,6 +139,7 @@ impl ProcessLinkKind {
     pub const fn link_kind(self) -> LinkKind {
         match self {
             ProcessLinkKind::Memfd => LinkKind::Memfd,
+            ProcessLinkKind::Iceoryx2 => LinkKind::Iceoryx2,
         }
     }
 }
@@ -129,14 +154,8 @@ impl fmt::Display for ProcessLinkKind {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ParseProcessLinkKindError {
     /// Not a process link kind at all.
-    #[error("unknown process link {given:?}: expected memfd")]
+    #[error("unknown process link {given:?}: expected one of memfd, iceoryx2")]
     Unknown {
-        /// The string that was given.
-        given: String,
-    },
-    /// A kind the issue plans (`iceoryx2`) that is not built into this version.
-    #[error("process link {given:?} is not built into this version: expected memfd")]
-    NotBuilt {
         /// The string that was given.
         given: String,
     },
@@ -145,13 +164,11 @@ pub enum ParseProcessLinkKindError {
 impl FromStr for ProcessLinkKind {
     type Err = ParseProcessLinkKindError;
 
-    /// Parses `memfd`, ignoring ASCII case and surrounding whitespace.
+    /// Parses `memfd` or `iceoryx2`, ignoring ASCII case and surrounding whitespace.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.trim().to_ascii_lowercase().as_str() {
             "memfd" => Ok(ProcessLinkKind::Memfd),
-            "iceoryx2" => Err(ParseProcessLinkKindError::NotBuilt {
-                given: s.to_string(),
-            }),
+            "iceoryx2" => Ok(ProcessLinkKind::Iceoryx2),
             _ => Err(ParseProcessLinkKindError::Unknown {
                 given: s.to_string(),
             }),
@@ -197,14 +214,15 @@ mod tests {
         let e = "shm".parse::<ProcessLinkKind>().unwrap_err();
         assert_eq!(
             e.to_string(),
-            "unknown process link \"shm\": expected memfd"
+            "unknown process link \"shm\": expected one of memfd, iceoryx2"
         );
-        let e = "iceoryx2".parse::<ProcessLinkKind>().unwrap_err();
-        assert!(
-            matches!(e, ParseProcessLinkKindError::NotBuilt { .. }),
-            "{e}"
+        assert_eq!(
+            "IceOryx2".parse::<ProcessLinkKind>().unwrap(),
+            ProcessLinkKind::Iceoryx2
         );
-        assert!(e.to_string().contains("\"iceoryx2\" is not built"), "{e}");
+        // iceoryx2 is a process link only: `--link` refuses it.
+        assert!("iceoryx2".parse::<LinkKind>().is_err());
+        assert_eq!(LinkKind::Iceoryx2.to_string(), "iceoryx2");
         let json = serde_json::to_string(&ProcessLinkKind::Memfd).unwrap();
         assert_eq!(json, "\"memfd\"");
     }

@@ -10,6 +10,7 @@ use std::sync::{mpsc, Arc};
 use crossbeam::channel as cb;
 use crossbeam::queue::ArrayQueue;
 
+use crate::iceoryx::{self, Iceoryx2Error, IoxRecv, IoxSend};
 use crate::memfd::{self, MemfdError, MemfdRx, MemfdTx};
 use crate::stats::{RxStats, TxStats};
 use crate::{Frame, LinkKind};
@@ -47,6 +48,16 @@ pub enum LinkError {
         /// What went wrong.
         #[source]
         source: MemfdError,
+    },
+    /// An in-process iceoryx2 link ([`LinkKind::Iceoryx2`]) could not be made: its run directory, its
+    /// node or its service.
+    #[error("link {name:?}: {source}")]
+    Iceoryx2 {
+        /// Link name.
+        name: &'static str,
+        /// What went wrong.
+        #[source]
+        source: Iceoryx2Error,
     },
 }
 
@@ -100,6 +111,7 @@ enum TxInner<T> {
     Crossbeam(cb::Sender<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdTx<T>),
+    Iceoryx2(Box<dyn IoxSend<T>>),
 }
 
 enum RxInner<T> {
@@ -108,6 +120,7 @@ enum RxInner<T> {
     Crossbeam(cb::Receiver<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdRx<T>),
+    Iceoryx2(Box<dyn IoxRecv<T>>),
 }
 
 /// The sending half of a link. `Send`, not `Clone`: exactly one producer.
@@ -196,6 +209,11 @@ pub fn try_link<T: Copy + Send + 'static>(
                 .map_err(|source| LinkError::Memfd { name, source })?;
             (TxInner::Memfd(p), RxInner::Memfd(c))
         }
+        LinkKind::Iceoryx2 => {
+            let (p, c) = iceoryx::pair::<T>(capacity, name)
+                .map_err(|source| LinkError::Iceoryx2 { name, source })?;
+            (TxInner::Iceoryx2(p), RxInner::Iceoryx2(c))
+        }
     };
     let tx = Tx {
         inner: ti,
@@ -258,6 +276,16 @@ impl<T: Copy + Send + 'static> Tx<T> {
                 Ok(()) => Ok(()),
                 Err(f) => {
                     if p.shared().peer_gone() {
+                        Err(SendError::Disconnected(f))
+                    } else {
+                        Err(SendError::Full(f))
+                    }
+                }
+            },
+            TxInner::Iceoryx2(p) => match p.send(frame) {
+                Ok(()) => Ok(()),
+                Err(f) => {
+                    if p.peer_gone() {
                         Err(SendError::Disconnected(f))
                     } else {
                         Err(SendError::Full(f))
@@ -337,6 +365,7 @@ impl<T> Tx<T> {
             TxInner::Mpsc(_, t) | TxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             TxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             TxInner::Memfd(p) => p.shared().peer_gone(),
+            TxInner::Iceoryx2(p) => p.peer_gone(),
         }
     }
 
@@ -346,6 +375,19 @@ impl<T> Tx<T> {
             inner: TxInner::Memfd(p),
             next_seq: 0,
             stats: TxStats::new(name, LinkKind::Memfd, capacity),
+        }
+    }
+
+    /// The sending half over an iceoryx2 publisher opened elsewhere in the crate.
+    pub(crate) fn from_iceoryx2(
+        p: Box<dyn IoxSend<T>>,
+        name: &'static str,
+        capacity: usize,
+    ) -> Self {
+        Tx {
+            inner: TxInner::Iceoryx2(p),
+            next_seq: 0,
+            stats: TxStats::new(name, LinkKind::Iceoryx2, capacity),
         }
     }
 }
@@ -404,6 +446,15 @@ impl<T: Copy + Send + 'static> Rx<T> {
                 },
                 None => Poll::Empty,
             },
+            RxInner::Iceoryx2(c) => match c.pop() {
+                Some(f) => Poll::Frame(f),
+                // iceoryx2 keeps a gone publisher's undelivered frames readable: look once more.
+                None if c.peer_gone() => match c.pop() {
+                    Some(f) => Poll::Frame(f),
+                    None => Poll::Disconnected,
+                },
+                None => Poll::Empty,
+            },
         };
         if let Poll::Frame(_) = p {
             self.stats.received = self.stats.received.wrapping_add(1);
@@ -419,6 +470,7 @@ impl<T: Copy + Send + 'static> Rx<T> {
         let direct = match &mut self.inner {
             RxInner::Rtrb(c) => Some(c.pop().ok()),
             RxInner::Memfd(c) => Some(c.pop()),
+            RxInner::Iceoryx2(c) => Some(c.pop()),
             _ => None,
         };
         if let Some(f) = direct {
@@ -535,6 +587,7 @@ impl<T> Rx<T> {
             RxInner::Mpsc(_, t) | RxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             RxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             RxInner::Memfd(c) => c.shared().peer_gone(),
+            RxInner::Iceoryx2(c) => c.peer_gone(),
         }
     }
 
@@ -545,6 +598,18 @@ impl<T> Rx<T> {
             stats: RxStats::new(name, LinkKind::Memfd, capacity),
         }
     }
+
+    /// The receiving half over an iceoryx2 subscriber opened elsewhere in the crate.
+    pub(crate) fn from_iceoryx2(
+        c: Box<dyn IoxRecv<T>>,
+        name: &'static str,
+        capacity: usize,
+    ) -> Self {
+        Rx {
+            inner: RxInner::Iceoryx2(c),
+            stats: RxStats::new(name, LinkKind::Iceoryx2, capacity),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -553,7 +618,7 @@ mod tests {
 
     #[test]
     fn capacity_bounds_are_errors_naming_value_and_bound() {
-        for kind in LinkKind::ALL {
+        for kind in LinkKind::EVERY {
             let e = try_link::<u8>(kind, 0, "x").err().unwrap();
             assert_eq!(e, LinkError::ZeroCapacity { name: "x" });
             assert!(e.to_string().contains("capacity 0"));

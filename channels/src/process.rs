@@ -7,9 +7,14 @@
 //! environment variable), and keeps the [`MemfdLink`] to declare a half lost when its process dies
 //! ([`MemfdLink::mark_lost`]). The child opens its half with [`memfd_tx`] or [`memfd_rx`]; the parent
 //! (or a second child) opens the other.
+//!
+//! The iceoryx2 link ([`Iceoryx2Link`]) is opened by name instead: the parent makes the run
+//! ([`crate::Iceoryx2Run`]) and each link's service, passes the run's id and the service names to the
+//! children, and each side opens its half with [`iceoryx2_tx`] or [`iceoryx2_rx`].
 
 use std::os::fd::BorrowedFd;
 
+use crate::iceoryx::{self, Iceoryx2Error, Iceoryx2Link, Iceoryx2Run};
 use crate::link::{Rx, Tx};
 use crate::memfd::{self, MemfdError, MemfdLink};
 use crate::Plain;
@@ -60,5 +65,57 @@ impl<T: Plain> MemfdLink<T> {
     /// As [`MemfdLink::tx`].
     pub fn rx(&self, name: &'static str) -> Result<Rx<T>, MemfdError> {
         memfd_rx(self.fd(), self.capacity(), name)
+    }
+}
+
+/// Opens the sending half of the iceoryx2 link `service` of `run` (made by [`Iceoryx2Link::create`] for
+/// `Frame<T>` and `capacity` frames), named `name` in reports.
+///
+/// A frame sent before the receiving half is attached is refused as [`crate::SendError::Full`] (iceoryx2
+/// delivers to the subscribers attached when it sends, and the link keeps no history): open both halves
+/// before the run.
+///
+/// # Errors
+/// [`Iceoryx2Error::Capacity`]; [`Iceoryx2Error::Iceoryx2`] when there is no such service, when it was
+/// made for another frame type or another capacity, or when its publisher exists already.
+pub fn iceoryx2_tx<T: Plain>(
+    run: &Iceoryx2Run,
+    service: &str,
+    capacity: usize,
+    name: &'static str,
+) -> Result<Tx<T>, Iceoryx2Error> {
+    let p = iceoryx::tx_port::<T>(run, service, capacity, name)?;
+    Ok(Tx::from_iceoryx2(p, name, capacity))
+}
+
+/// Opens the receiving half of the iceoryx2 link `service` of `run`; as [`iceoryx2_tx`] otherwise.
+///
+/// # Errors
+/// As [`iceoryx2_tx`].
+pub fn iceoryx2_rx<T: Plain>(
+    run: &Iceoryx2Run,
+    service: &str,
+    capacity: usize,
+    name: &'static str,
+) -> Result<Rx<T>, Iceoryx2Error> {
+    let c = iceoryx::rx_port::<T>(run, service, capacity, name)?;
+    Ok(Rx::from_iceoryx2(c, name, capacity))
+}
+
+impl<T: Plain> Iceoryx2Link<T> {
+    /// Opens the sending half in this process, named `name` in reports.
+    ///
+    /// # Errors
+    /// [`Iceoryx2Error::Iceoryx2`] when the publisher exists already (each half is opened once).
+    pub fn tx(&self, name: &'static str) -> Result<Tx<T>, Iceoryx2Error> {
+        iceoryx2_tx(self.run(), self.service(), self.capacity(), name)
+    }
+
+    /// Opens the receiving half in this process, named `name` in reports.
+    ///
+    /// # Errors
+    /// As [`Iceoryx2Link::tx`].
+    pub fn rx(&self, name: &'static str) -> Result<Rx<T>, Iceoryx2Error> {
+        iceoryx2_rx(self.run(), self.service(), self.capacity(), name)
     }
 }

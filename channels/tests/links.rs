@@ -113,7 +113,7 @@ fn two_thread_ordering(kind: LinkKind, capacity: usize, n: u64) {
 
 #[test]
 fn ordering_on_every_link_kind() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         two_thread_ordering(kind, 256, N);
     }
 }
@@ -129,7 +129,7 @@ fn ordering_rtrb_capacity_one() {
 
 #[test]
 fn full_link_hands_frame_back_counts_and_never_drops() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         for capacity in [1usize, 2, 5] {
             let (mut tx, mut rx) = link::<u32>(kind, capacity, "full");
             for i in 0..capacity as u32 {
@@ -170,7 +170,7 @@ fn full_link_hands_frame_back_counts_and_never_drops() {
 
 #[test]
 fn zero_capacity_is_an_error_for_every_kind() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         assert!(matches!(
             try_link::<u8>(kind, 0, "zero"),
             Err(LinkError::ZeroCapacity { name: "zero" })
@@ -180,7 +180,7 @@ fn zero_capacity_is_an_error_for_every_kind() {
 
 #[test]
 fn dropped_receiver_is_visible_to_sender() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let capacity = 3;
         let (mut tx, rx) = link::<u8>(kind, capacity, "drop-rx");
         assert!(!tx.is_abandoned());
@@ -208,7 +208,7 @@ fn dropped_receiver_is_visible_to_sender() {
 
 #[test]
 fn dropped_sender_is_visible_and_pending_frames_survive() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u8>(kind, 4, "drop-tx");
         tx.send_payload(10, 0, 0).unwrap();
         tx.send_payload(11, 0, 0).unwrap();
@@ -236,7 +236,7 @@ fn dropped_sender_is_visible_and_pending_frames_survive() {
 
 #[test]
 fn recv_spin_until_times_out_on_the_fake_clock() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (_tx, mut rx) = link::<u8>(kind, 2, "timeout");
         let t = Cell::new(0u64);
         let calls = Cell::new(0u32);
@@ -270,7 +270,7 @@ fn recv_spin_until_times_out_on_the_fake_clock() {
 
 #[test]
 fn recv_spin_until_returns_the_frame_that_arrives_while_spinning() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u16>(kind, 2, "arrive");
         let mut calls = 0u64;
         // The "clock" sends the frame on its 5th reading: the 5th poll must find it.
@@ -295,7 +295,7 @@ fn recv_spin_until_returns_the_frame_that_arrives_while_spinning() {
 
 #[test]
 fn provoked_gaps_duplicates_and_reordering_are_detected() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u8>(kind, 16, "faults");
         // 0 1 3 3 2 7: seq 2 arrives late, 3 twice, 4 5 6 never.
         for s in [0u64, 1, 3, 3, 2, 7] {
@@ -377,7 +377,7 @@ fn report_serializes_and_displays() {
 /// after it exactly the frames left; the drain counts apart from the frames received and records none.
 #[test]
 fn in_flight_is_what_the_drain_found() {
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u32>(kind, 8, "a->b");
         for v in 0..5 {
             tx.send_payload(v, 0, 0).unwrap();

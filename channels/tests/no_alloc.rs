@@ -89,3 +89,51 @@ fn two_threads_send_and_receive_allocate_nothing() {
         assert_eq!(rx.stats().seq.gaps, 0);
     }
 }
+
+/// iceoryx2 0.10 allocates on the sending side: every `Publisher::send_copy` loans a sample whose
+/// shared state is a new `Rc` (`ChunkMutSharedState::new` in `SampleMutUninit::new`), one heap block per
+/// send, accepted or refused. Its receiving side allocates nothing. This test states that finding
+/// (docs/links.md, "iceoryx2"), so that a version that stops allocating shows here.
+#[test]
+fn iceoryx2_allocates_one_block_per_send_and_nothing_per_receive() {
+    let (mut tx, mut rx) = link::<[f64; 3]>(LinkKind::Iceoryx2, 8, "no-alloc-iox");
+    tx.send_payload([0.0; 3], 0, 0).unwrap();
+    let f = rx.try_recv().unwrap();
+    rx.record(&f, 1);
+    let (mut send_allocs, mut recv_allocs, mut attempts) = (0u64, 0u64, 0u64);
+    for i in 0..20_000u64 {
+        let before = allocs();
+        let r = tx.send_payload([i as f64; 3], i, i);
+        send_allocs += allocs() - before;
+        attempts += 1;
+        assert!(r.is_ok());
+        if i.is_multiple_of(1000) {
+            // The full path: fill, then one refused send.
+            loop {
+                let before = allocs();
+                let r = tx.send_payload([0.0; 3], i, i);
+                send_allocs += allocs() - before;
+                attempts += 1;
+                if let Err(e) = r {
+                    assert!(matches!(e, SendError::Full(_)));
+                    break;
+                }
+            }
+        }
+        let before = allocs();
+        while let Some(f) = rx.try_recv() {
+            rx.record(&f, f.sent_ns + 100);
+        }
+        assert!(matches!(
+            rx.recv_spin_until(5, || 10),
+            Err(RecvError::Timeout { .. })
+        ));
+        recv_allocs += allocs() - before;
+    }
+    assert_eq!(recv_allocs, 0, "iceoryx2: the receiving side allocated");
+    assert_eq!(
+        send_allocs, attempts,
+        "iceoryx2: not one allocation per send (a new version?)"
+    );
+    assert_eq!(rx.stats().seq.gaps, 0);
+}
