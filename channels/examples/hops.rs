@@ -1,17 +1,19 @@
-//! Hop latency of a memfd link against an rtrb link between the same two cores, side by side, in
-//! alternating rounds: between two threads and between two processes, with the cache-line ping-pong (the
-//! floor) beside each.
+//! Hop latency of the two process links (memfd and iceoryx2) against an rtrb link between the same two
+//! cores, side by side, in alternating rounds: between two threads and between two processes, with the
+//! cache-line ping-pong (the floor) beside each.
 //!
 //! ```text
 //! cargo run --release -p deltaloop-channels --example hops -- [--rounds 20] [--trips 50000] [--seed 1]
 //! ```
 //!
-//! Five configurations, each a persistent echo pinned to the second core while this process's main
+//! Seven configurations, each a persistent echo pinned to the second core while this process's main
 //! thread, pinned to the first, sends a `Frame<u64>` and waits for it to come back:
 //!
-//! * `thread rtrb`, `thread memfd`: an echo thread over deltaloop's `Tx`/`Rx` of each kind (capacity 64);
-//! * `process memfd`: the same echo code in a child process (this binary run again with `--child`) over
-//!   two `MemfdLink`s it inherited;
+//! * `thread rtrb`, `thread memfd`, `thread iceoryx2`: an echo thread over deltaloop's `Tx`/`Rx` of each
+//!   kind (capacity 64);
+//! * `process memfd`, `process iceoryx2`: the same echo code in a child process (this binary run again
+//!   with `--child`) over two `MemfdLink`s it inherited, and over two `Iceoryx2Link`s of the parent's run
+//!   it opened by name;
 //! * `thread pingpong`, `process pingpong`: one 8-byte cell bounced between the two cores (A writes odd,
 //!   B answers even), in process memory between threads, and in a memfd mapping shared with the child
 //!   between processes: the floor under any link between those cores.
@@ -19,7 +21,7 @@
 //! A round runs every configuration once, in an order shuffled per round (seeded); each configuration
 //! times `--trips` single round trips (after 2 000 of warm-up) with `Instant`, and a hop is half a round
 //! trip, clock reading included (the clock pair's own cost is printed). Per round: the hop p50 and p99 of
-//! each configuration, and the ratios memfd / rtrb within the round. Over rounds: the median and its
+//! each configuration, and the ratios of each process link to rtrb within the round. Over rounds: the median and its
 //! distribution-free 95 % interval from order statistics (as `deltaloop bench` does; docs/benchmarks.md).
 
 use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd, RawFd};
@@ -29,7 +31,10 @@ use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use deltaloop_channels::{link, memfd_rx, memfd_tx, LinkKind, MemfdLink, Rx, Tx};
+use deltaloop_channels::{
+    iceoryx2_rx, iceoryx2_tx, link, memfd_rx, memfd_tx, Iceoryx2Link, Iceoryx2Run, LinkKind,
+    MemfdLink, Rx, Tx,
+};
 use hdrhistogram::Histogram;
 
 const IDLE: u64 = 0;
@@ -234,11 +239,14 @@ fn child_main() {
     let core = env_num("HOPS_CORE");
     let rx = memfd_rx::<u64>(down.as_fd(), CAPACITY, "down").unwrap();
     let tx = memfd_tx::<u64>(up.as_fd(), CAPACITY, "up").unwrap();
+    let run = Iceoryx2Run::join(&std::env::var("HOPS_RUN").unwrap()).unwrap();
+    let iox_rx = iceoryx2_rx::<u64>(&run, "hops down", CAPACITY, "iox down").unwrap();
+    let iox_tx = iceoryx2_tx::<u64>(&run, "hops up", CAPACITY, "iox up").unwrap();
     let cells = SharedCells::map(cells);
     if !pin(core) {
         eprintln!("child: could not pin to core {core}");
     }
-    serve(cells.cells(), &mut [(rx, tx)]);
+    serve(cells.cells(), &mut [(rx, tx), (iox_rx, iox_tx)]);
 }
 
 /// One figure over rounds: median and the order-statistic 95 % interval of the median.
@@ -309,11 +317,17 @@ fn main() {
     let (rtrb_tx_b, mut rtrb_rx) = link::<u64>(LinkKind::Rtrb, CAPACITY, "rtrb b->a");
     let (mut mfd_tx, mfd_rx_b) = link::<u64>(LinkKind::Memfd, CAPACITY, "memfd a->b");
     let (mfd_tx_b, mut mfd_rx) = link::<u64>(LinkKind::Memfd, CAPACITY, "memfd b->a");
+    let (mut iox_tx, iox_rx_b) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 a->b");
+    let (iox_tx_b, mut iox_rx) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 b->a");
     let server = std::thread::spawn(move || {
         assert!(pin(core_b), "could not pin to core {core_b}");
         serve(
             thread_cells,
-            &mut [(rtrb_rx_b, rtrb_tx_b), (mfd_rx_b, mfd_tx_b)],
+            &mut [
+                (rtrb_rx_b, rtrb_tx_b),
+                (mfd_rx_b, mfd_tx_b),
+                (iox_rx_b, iox_tx_b),
+            ],
         );
     });
 
@@ -321,6 +335,10 @@ fn main() {
     let down = MemfdLink::<u64>::create(CAPACITY, "hops down").unwrap();
     let up = MemfdLink::<u64>::create(CAPACITY, "hops up").unwrap();
     let shared = SharedCells::create();
+    // And two iceoryx2 links of this run, which the child opens by name.
+    let run = Iceoryx2Run::new().unwrap();
+    let iox_down = Iceoryx2Link::<u64>::create(&run, "hops down", CAPACITY).unwrap();
+    let iox_up = Iceoryx2Link::<u64>::create(&run, "hops up", CAPACITY).unwrap();
     let mut cmd = Command::new(std::env::current_exe().unwrap());
     cmd.arg("--child").stdin(Stdio::null());
     let fds = [
@@ -331,10 +349,22 @@ fn main() {
     cmd.env("HOPS_DOWN", fds[0].to_string())
         .env("HOPS_UP", fds[1].to_string())
         .env("HOPS_CELLS", fds[2].to_string())
-        .env("HOPS_CORE", core_b.to_string());
+        .env("HOPS_CORE", core_b.to_string())
+        .env("HOPS_RUN", run.id());
     let mut child = cmd.spawn().unwrap();
     let mut p_tx = down.tx("process a->b").unwrap();
     let mut p_rx = up.rx("process b->a").unwrap();
+    let mut pi_tx = iox_down.tx("process iceoryx2 a->b").unwrap();
+    let mut pi_rx = iox_up.rx("process iceoryx2 b->a").unwrap();
+    // iceoryx2 delivers only to the ports attached when it sends: wait for the child's.
+    let t0 = Instant::now();
+    while iox_down.subscribers() == 0 || iox_up.publishers() == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the child never opened its iceoryx2 halves"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
 
     let names = [
         "thread rtrb",
@@ -342,13 +372,15 @@ fn main() {
         "process memfd",
         "thread pingpong",
         "process pingpong",
+        "thread iceoryx2",
+        "process iceoryx2",
     ];
     let mut p50 = vec![vec![]; names.len()];
     let mut p99 = vec![vec![]; names.len()];
     let mut clock = vec![];
     println!("hops: cores {core_a} (measuring) and {core_b} (echo), {rounds} rounds x {trips} round trips per configuration, seed {seed}");
     for round in 0..rounds {
-        // Shuffle the order of the five configurations (Fisher-Yates, splitmix64).
+        // Shuffle the order of the configurations (Fisher-Yates, splitmix64).
         let mut order: Vec<usize> = (0..names.len()).collect();
         for i in (1..order.len()).rev() {
             let j = (splitmix(&mut seed) % (i as u64 + 1)) as usize;
@@ -360,7 +392,9 @@ fn main() {
                 1 => ring_trips(thread_cells, 1, &mut mfd_tx, &mut mfd_rx, trips),
                 2 => ring_trips(shared.cells(), 0, &mut p_tx, &mut p_rx, trips),
                 3 => ping_trips(thread_cells, trips),
-                _ => ping_trips(shared.cells(), trips),
+                4 => ping_trips(shared.cells(), trips),
+                5 => ring_trips(thread_cells, 2, &mut iox_tx, &mut iox_rx, trips),
+                _ => ring_trips(shared.cells(), 1, &mut pi_tx, &mut pi_rx, trips),
             };
             p50[c].push(h.value_at_quantile(0.5) as f64);
             p99[c].push(h.value_at_quantile(0.99) as f64);
@@ -407,6 +441,11 @@ fn main() {
         ("process pingpong / thread pingpong", 4, 3),
         ("thread rtrb / thread pingpong", 0, 3),
         ("process memfd / process pingpong", 2, 4),
+        ("thread iceoryx2 / thread rtrb", 5, 0),
+        ("process iceoryx2 / thread rtrb", 6, 0),
+        ("process iceoryx2 / thread iceoryx2", 6, 5),
+        ("process iceoryx2 / process memfd", 6, 2),
+        ("process iceoryx2 / process pingpong", 6, 4),
     ] {
         println!(
             "| {label} | {} | {} |",

@@ -27,8 +27,8 @@ use iceoryx2::config::Config;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
-    ipc, BackpressureStrategy, FileName, Node, NodeBuilder, PortFactory as _, SemanticString as _,
-    ServiceName, SignalHandlingMode, ZeroCopySend,
+    ipc, BackpressureStrategy, CallbackProgression, FileName, Node, NodeBuilder, NodeState,
+    PortFactory as _, SemanticString as _, ServiceName, SignalHandlingMode, ZeroCopySend,
 };
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
@@ -85,7 +85,7 @@ pub enum Iceoryx2Error {
         /// Link (or service) name.
         name: String,
         /// The step: `config`, `node`, `service name`, `create service`, `open service`, `publisher`,
-        /// `subscriber`.
+        /// `subscriber`, `list nodes`, `remove a dead node`.
         step: &'static str,
         /// iceoryx2's error.
         reason: String,
@@ -203,10 +203,27 @@ impl Iceoryx2Run {
     ///
     /// iceoryx2 tells a dead process by its node's monitor file, which the process holds locked while it
     /// lives: the kernel releases the lock when the process ends, however it ends, so a process is seen
-    /// dead from the first call after its death. Not for the real-time loop (it lists and locks files).
+    /// dead from the first call after its death. iceoryx2 does the same cleanup on its own when a half
+    /// opens its service and when a node is dropped (its `cleanup_dead_nodes_on_open` and
+    /// `cleanup_dead_nodes_on_destruction`) and when a node is made, this call makes none. Not for the
+    /// real-time loop (it lists and locks files).
     pub fn clean_up_dead_processes(&self) -> Result<u64, Iceoryx2Error> {
-        let node = self.node("cleanup")?;
-        Ok(node.try_cleanup_dead_nodes().cleanups)
+        let mut cleaned = 0u64;
+        let mut failed = None;
+        Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(dead) = state {
+                match dead.try_remove_stale_resources() {
+                    Ok(()) => cleaned += 1,
+                    Err(e) => failed = Some(e),
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| iox_err(&self.id, "list nodes", e))?;
+        match failed {
+            Some(e) => Err(iox_err(&self.id, "remove a dead node", e)),
+            None => Ok(cleaned),
+        }
     }
 }
 
@@ -655,16 +672,29 @@ impl Clone for Iceoryx2Run {
 }
 
 /// This process's own run, for the in-process links of `link(LinkKind::Iceoryx2, ..)`.
+static LOCAL_RUN: OnceLock<Result<Iceoryx2Run, Iceoryx2Error>> = OnceLock::new();
+
+/// At exit: removes the local run's files when no link of it is left (a static is never dropped).
+extern "C" fn remove_local_run() {
+    if let Some(Ok(run)) = LOCAL_RUN.get() {
+        if dir_is_empty(&run.dir.join("nodes")) {
+            let _ = remove_run(&run.id);
+        }
+    }
+}
+
 fn local_run() -> Result<&'static Iceoryx2Run, Iceoryx2Error> {
-    static RUN: OnceLock<Result<Iceoryx2Run, Iceoryx2Error>> = OnceLock::new();
-    RUN.get_or_init(|| {
-        // A static is never dropped, so this run's own files outlive the process: each new one removes
-        // those of the processes before it that are gone.
-        let _ = remove_dead_runs();
-        Iceoryx2Run::new()
-    })
-    .as_ref()
-    .map_err(Clone::clone)
+    LOCAL_RUN
+        .get_or_init(|| {
+            // What runs of processes before this one left (killed, or links alive at exit).
+            let _ = remove_dead_runs();
+            let run = Iceoryx2Run::new()?;
+            // SAFETY: registers a plain function with no arguments, which touches only the static.
+            unsafe { libc::atexit(remove_local_run) };
+            Ok(run)
+        })
+        .as_ref()
+        .map_err(Clone::clone)
 }
 
 /// Both halves of a new in-process iceoryx2 link (between threads of this process).

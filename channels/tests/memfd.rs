@@ -7,64 +7,17 @@
 use std::io::{BufRead, BufReader};
 use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::ExitStatusExt;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use deltaloop_channels::{
-    memfd_rx, memfd_tx, HalfState, LinkKind, LinkReport, MemfdError, MemfdLink, Plain, RecvError,
+    memfd_rx, memfd_tx, HalfState, LinkKind, LinkReport, MemfdError, MemfdLink, RecvError,
     SendError, Side, TxStats, MEMFD_MAGIC,
 };
 
-/// A payload wide enough to be torn if a slot were published before it was written.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C)]
-struct Wide {
-    a: u64,
-    b: u64,
-    c: u64,
-    check: u64,
-}
-
-// SAFETY: four u64s: every bit pattern is a value, no pointer.
-unsafe impl Plain for Wide {}
-
-impl Wide {
-    fn for_seq(s: u64) -> Self {
-        let a = s.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let b = !s;
-        let c = s.rotate_left(17);
-        Wide {
-            a,
-            b,
-            c,
-            check: a ^ b ^ c,
-        }
-    }
-}
-
-/// Spin a little, then yield: progress even when both processes share one busy core.
-fn backoff(spins: &mut u32) {
-    *spins += 1;
-    if *spins < 64 {
-        std::hint::spin_loop();
-    } else {
-        *spins = 0;
-        std::thread::yield_now();
-    }
-}
-
-/// A bound on every wait of the tests, so that a broken link fails the test instead of hanging it. No
-/// assertion depends on timing: a correct link finishes far inside it on any machine.
-const PATIENCE: Duration = Duration::from_secs(120);
+#[path = "support/cross.rs"]
+mod cross;
+use cross::{env_u64, Wide};
 
 const ROLE: &str = "DELTALOOP_MEMFD_CHILD";
-
-fn env_u64(name: &str) -> u64 {
-    std::env::var(name)
-        .unwrap_or_else(|_| panic!("{name} not set"))
-        .parse()
-        .unwrap()
-}
 
 /// The fd `name` names, inherited at exec.
 fn inherited(name: &str) -> OwnedFd {
@@ -74,14 +27,8 @@ fn inherited(name: &str) -> OwnedFd {
     unsafe { OwnedFd::from_raw_fd(raw) }
 }
 
-/// This test binary, to run again as a child in `role`, with its stdout piped.
-fn child(role: &str) -> Command {
-    let mut c = Command::new(std::env::current_exe().unwrap());
-    c.args(["child_entry", "--exact", "--nocapture", "--test-threads=1"])
-        .env(ROLE, role)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
-    c
+fn child(role: &str) -> std::process::Command {
+    cross::child(ROLE, role)
 }
 
 /// The child's side of the tests; does nothing when the binary was not started as a child.
@@ -97,62 +44,16 @@ fn child_entry() {
     }
 }
 
-/// Receives `N - KEEP` of the parent's frames and sends `N` of its own; once the parent has dropped its
-/// sending half, drains what is left and prints its ledger as one line: `LEDGER sent received drained
-/// lost duplicated full_events` (after the harness's own `test child_entry ... `).
+/// Receives `N - KEEP` of the parent's frames and sends `N` of its own, then prints its ledger
+/// ([`cross::child_two_way`]).
 fn child_two_way() {
     let (n, keep, cap) = (env_u64("N"), env_u64("KEEP"), env_u64("CAP") as usize);
     let down_fd = inherited("FD_DOWN");
     let up_fd = inherited("FD_UP");
-    let mut rx = memfd_rx::<Wide>(down_fd.as_fd(), cap, "parent->child").unwrap();
-    let mut tx = memfd_tx::<Wide>(up_fd.as_fd(), cap, "child->parent").unwrap();
+    let rx = memfd_rx::<Wide>(down_fd.as_fd(), cap, "parent->child").unwrap();
+    let tx = memfd_tx::<Wide>(up_fd.as_fd(), cap, "child->parent").unwrap();
     drop((down_fd, up_fd)); // the halves hold their own mappings
-    let (mut sent, mut got, mut spins) = (0u64, 0u64, 0u32);
-    let start = Instant::now();
-    while sent < n || got < n - keep {
-        let mut progress = false;
-        if sent < n {
-            match tx.send_payload(Wide::for_seq(sent), sent, sent) {
-                Ok(seq) => {
-                    assert_eq!(seq, sent);
-                    sent += 1;
-                    progress = true;
-                }
-                Err(SendError::Full(f)) => assert_eq!(f.payload, Wide::for_seq(sent)),
-                Err(e) => panic!("child: {e}"),
-            }
-        }
-        if got < n - keep {
-            if let Some(f) = rx.try_recv() {
-                assert_eq!(f.seq, got, "child: lost, duplicated or reordered");
-                assert_eq!(f.payload, Wide::for_seq(got), "child: torn frame");
-                rx.record(&f, f.sent_ns);
-                got += 1;
-                progress = true;
-            }
-        }
-        if !progress {
-            backoff(&mut spins);
-        }
-        assert!(
-            start.elapsed() < PATIENCE,
-            "child: stuck at sent {sent} got {got}"
-        );
-    }
-    while !rx.is_abandoned() {
-        std::thread::sleep(Duration::from_millis(1));
-        assert!(
-            start.elapsed() < PATIENCE,
-            "child: the parent never dropped its half"
-        );
-    }
-    let drained = rx.drain();
-    let r = LinkReport::new(&tx.stats(), rx.stats());
-    let t = tx.stats();
-    println!(
-        "LEDGER {} {} {} {} {} {}",
-        t.sent, r.received, drained, r.lost, r.duplicated, t.full_events
-    );
+    cross::child_two_way(tx, rx, n, keep);
 }
 
 /// Streams frames to the parent for ever (until killed), and takes whatever the parent sends.
@@ -160,20 +61,9 @@ fn child_stream() {
     let cap = env_u64("CAP") as usize;
     let up_fd = inherited("FD_UP");
     let down_fd = inherited("FD_DOWN");
-    let mut tx = memfd_tx::<Wide>(up_fd.as_fd(), cap, "child->parent").unwrap();
-    let mut rx = memfd_rx::<Wide>(down_fd.as_fd(), cap, "parent->child").unwrap();
-    println!("READY");
-    let mut seq = 0u64;
-    let mut spins = 0u32;
-    let start = Instant::now();
-    loop {
-        match tx.send_payload(Wide::for_seq(seq), seq, seq) {
-            Ok(_) => seq += 1,
-            Err(_) => backoff(&mut spins),
-        }
-        let _ = rx.try_recv();
-        assert!(start.elapsed() < PATIENCE, "child: never killed");
-    }
+    let tx = memfd_tx::<Wide>(up_fd.as_fd(), cap, "child->parent").unwrap();
+    let rx = memfd_rx::<Wide>(down_fd.as_fd(), cap, "parent->child").unwrap();
+    cross::child_stream(tx, rx);
 }
 
 #[test]
@@ -194,37 +84,9 @@ fn two_processes_send_both_ways_with_no_loss_and_a_ledger_that_adds_up() {
         .env("KEEP", KEEP.to_string())
         .env("CAP", CAP.to_string());
     let mut proc = cmd.spawn().unwrap();
-    let (mut sent, mut got, mut spins) = (0u64, 0u64, 0u32);
-    let start = Instant::now();
-    while sent < N || got < N - KEEP {
-        let mut progress = false;
-        if sent < N {
-            match tx.send_payload(Wide::for_seq(sent), sent, sent) {
-                Ok(_) => {
-                    sent += 1;
-                    progress = true;
-                }
-                Err(SendError::Full(f)) => assert_eq!(f.seq, sent),
-                Err(e) => panic!("parent: {e}"),
-            }
-        }
-        if got < N - KEEP {
-            if let Some(f) = rx.try_recv() {
-                assert_eq!(f.seq, got, "parent: lost, duplicated or reordered");
-                assert_eq!(f.payload, Wide::for_seq(got), "parent: torn frame");
-                rx.record(&f, f.sent_ns);
-                got += 1;
-                progress = true;
-            }
-        }
-        if !progress {
-            backoff(&mut spins);
-        }
-        if start.elapsed() > PATIENCE {
-            let _ = proc.kill();
-            panic!("parent: stuck at sent {sent} got {got}");
-        }
-    }
+    cross::pump("parent", &mut tx, &mut rx, N, KEEP, || {
+        let _ = proc.kill();
+    });
     assert_eq!(down.pid(Side::Rx), Some(proc.id()));
     let tx_stats = tx.stats();
     drop(tx);
@@ -232,16 +94,7 @@ fn two_processes_send_both_ways_with_no_loss_and_a_ledger_that_adds_up() {
     let out = proc.wait_with_output().unwrap();
     assert!(out.status.success(), "child failed: {:?}", out.status);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let ledger: Vec<u64> = stdout
-        .lines()
-        .find_map(|l| Some(&l[l.find("LEDGER ")? + 7..]))
-        .unwrap_or_else(|| panic!("no ledger in {stdout}"))
-        .split(' ')
-        .map(|v| v.parse().unwrap())
-        .collect();
-    let [c_sent, c_received, c_drained, c_lost, c_dup, _c_full] = ledger[..] else {
-        panic!("ledger {ledger:?}")
-    };
+    let [c_sent, c_received, c_drained, c_lost, c_dup, _c_full] = cross::ledger(&stdout);
     // The child exited normally: its halves' drops marked them, so this side sees the link abandoned.
     assert_eq!(up.state(Side::Tx), HalfState::Dropped);
     assert_eq!(down.state(Side::Rx), HalfState::Dropped);
@@ -319,29 +172,11 @@ fn a_child_killed_mid_run_leaves_the_parents_halves_usable_and_detectable_and_no
             .env("CAP", CAP.to_string());
         let mut proc = cmd.spawn().unwrap();
         let mut lines = BufReader::new(proc.stdout.take().unwrap()).lines();
-        // The harness prints "test child_entry ... " before the child's own output, on the same line.
-        for l in lines.by_ref() {
-            if l.unwrap().ends_with("READY") {
-                break;
-            }
-        }
+        cross::wait_for(&mut lines, "READY");
         // Mid-run: take 20 000 frames while the child streams, then kill it where it stands.
-        let mut expected = 0u64;
-        let mut spins = 0u32;
-        let start = Instant::now();
-        while expected < 20_000 {
-            match rx.try_recv() {
-                Some(f) => {
-                    assert_eq!(f.seq, expected);
-                    assert_eq!(f.payload, Wide::for_seq(expected));
-                    rx.record(&f, f.sent_ns);
-                    expected += 1;
-                }
-                None => backoff(&mut spins),
-            }
+        let expected = cross::take_in_order(&mut rx, 20_000, || {
             let _ = tx.send_payload(Wide::for_seq(0), 0, 0);
-            assert!(start.elapsed() < PATIENCE, "the child stopped streaming");
-        }
+        });
         let pid = proc.id();
         proc.kill().unwrap(); // SIGKILL
         let status = proc.wait().unwrap(); // reaped: no zombie
