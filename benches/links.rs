@@ -1,7 +1,7 @@
 //! Link benchmarks: one-hop latency between two pinned threads for every link kind, beside the raw
 //! cache-line ping-pong (the floor) and bare `rtrb` (the cost of deltaloop's framing, statistics and
-//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::ALL` includes `memfd`, the
-//! process link's ring, here between two threads (the same cache traffic as between two processes; the
+//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::EVERY` includes the two process
+//! links, `memfd` (the ring) and `iceoryx2` (a publish-subscribe service), here between two threads (the
 //! cross-process figures come from `cargo run --release -p deltaloop-channels --example hops`).
 //!
 //! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`. Results: `docs/links.md`.
@@ -261,7 +261,7 @@ fn one_hop(c: &mut Criterion) {
             })
         });
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let mut e = link_echo(kind, echo_core);
         for i in 0..1000 {
             assert_eq!(e.round_trip(i), i, "{kind} echo broken");
@@ -295,7 +295,7 @@ fn push_pop(c: &mut Criterion) {
             })
         });
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u64>(kind, 64, "push_pop");
         for i in 0..100 {
             tx.send_payload(i, i, i).unwrap();
@@ -367,7 +367,7 @@ fn tails(_c: &mut Criterion) {
         }
         report("rtrb_bare", &h);
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let mut e = link_echo(kind, echo_core);
         let mut h = new_hist();
         for i in 0..N {
