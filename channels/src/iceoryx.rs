@@ -160,6 +160,14 @@ impl Iceoryx2Run {
         let prefix = shm_prefix(&id);
         config.global.prefix =
             FileName::new(prefix.as_bytes()).map_err(|e| iox_err(&prefix, "config", e))?;
+        // A subscriber keeps the connections of publishers that left with frames undelivered, 128 by
+        // default, and scans every slot on each receive (a slotmap of 129): 4.2 us per hop between
+        // threads here (dev build, hops example). A link has one publisher for its whole life, so one
+        // slot keeps what a gone publisher left, and a receive scans two.
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = 1;
         Ok(Iceoryx2Run {
             id,
             dir,
