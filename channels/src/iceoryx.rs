@@ -593,7 +593,7 @@ pub(crate) fn rx_port<T: Copy + Send + 'static>(
 
 /// An iceoryx2 link as its creator holds it: the service, which lives while this or a half does. The
 /// parent creates it, passes the run's id, the link's `service` name and capacity to the children, and
-/// each opens its half ([`iceoryx2_tx`], [`iceoryx2_rx`]; or [`Iceoryx2Link::tx`], [`Iceoryx2Link::rx`]
+/// each opens its half ([`crate::iceoryx2_tx`], [`crate::iceoryx2_rx`]; or [`Iceoryx2Link::tx`], [`Iceoryx2Link::rx`]
 /// in this process).
 pub struct Iceoryx2Link<T: Plain> {
     service: Factory<T>,

@@ -119,6 +119,8 @@ pub enum ProcessLinkKind {
     Memfd,
     /// An iceoryx2 publish-subscribe service per link, with safe overflow off
     /// ([`crate::Iceoryx2Link`]; the halves are opened by name inside the run, [`crate::Iceoryx2Run`]).
+    /// For comparison: iceoryx2 0.10 allocates once per send, and its hop costs about 4x the memfd
+    /// ring's (`docs/links.md`, "iceoryx2").
     #[serde(rename = "iceoryx2")]
     Iceoryx2,
 }
