@@ -327,17 +327,25 @@ fn a_killed_run_is_found_and_removed_and_a_live_one_is_left_alone() {
     assert_eq!(files_of(&id), live);
     proc.kill().unwrap();
     proc.wait().unwrap();
-    // Dead: what it left is there, then found, removed, and named.
-    assert_eq!(files_of(&id), live, "a SIGKILL removes nothing");
-    let removed = remove_dead_runs().unwrap();
-    let dir = iceoryx2_base_dir().join(&id);
-    assert!(removed.contains(&dir), "{removed:?}");
+    // Dead: what it left is there, then found, removed, and named. (Another process's
+    // `remove_dead_runs` may take it first, e.g. a test of a second checkout on this machine: then there is
+    // nothing to name, and nothing must be left all the same.)
+    let before = files_of(&id);
     assert!(
-        removed
-            .iter()
-            .any(|p| p.starts_with("/dev/shm") && p.to_string_lossy().contains(&id)),
-        "{removed:?}"
+        before == live || before.is_empty(),
+        "a SIGKILL removes nothing"
     );
+    let removed = remove_dead_runs().unwrap();
+    if !before.is_empty() {
+        let dir = iceoryx2_base_dir().join(&id);
+        assert!(removed.contains(&dir), "{removed:?}");
+        assert!(
+            removed
+                .iter()
+                .any(|p| p.starts_with("/dev/shm") && p.to_string_lossy().contains(&id)),
+            "{removed:?}"
+        );
+    }
     assert_eq!(files_of(&id), Vec::<PathBuf>::new(), "left behind");
 }
 
