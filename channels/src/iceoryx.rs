@@ -71,7 +71,7 @@ pub enum Iceoryx2Error {
     /// A system call or a file operation failed.
     #[error("iceoryx2 run {what} {path:?}: {reason}")]
     Io {
-        /// What was done (`create directory`, `read directory`, `remove`).
+        /// What was done (`create directory`, `check directory`, `read directory`, `remove`).
         what: &'static str,
         /// The path.
         path: PathBuf,
@@ -284,16 +284,36 @@ fn remove_run(id: &str) -> Result<Vec<PathBuf>, Iceoryx2Error> {
     Ok(removed)
 }
 
+/// Makes `dir` with mode 0700, or checks that the one there is this user's and closed to others (a
+/// directory in `/tmp` that another user made first must not hold this user's runs).
 fn make_private_dir(dir: &Path) -> Result<(), Iceoryx2Error> {
-    use std::os::unix::fs::DirBuilderExt;
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    let err = |what, reason: String| Iceoryx2Error::Io {
+        what,
+        path: dir.to_path_buf(),
+        reason,
+    };
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
-        Err(e) => Err(Iceoryx2Error::Io {
-            what: "create directory",
-            path: dir.to_path_buf(),
-            reason: e.to_string(),
-        }),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            let m = std::fs::symlink_metadata(dir)
+                .map_err(|e| err("check directory", e.to_string()))?;
+            // SAFETY: getuid cannot fail and touches no memory.
+            let uid = unsafe { libc::getuid() };
+            if !m.is_dir() || m.uid() != uid || m.mode() & 0o077 != 0 {
+                return Err(err(
+                    "check directory",
+                    format!(
+                        "a {} of uid {} with mode {:o}, expected a directory of uid {uid} with mode 700",
+                        if m.is_dir() { "directory" } else { "file" },
+                        m.uid(),
+                        m.mode() & 0o7777
+                    ),
+                ));
+            }
+            Ok(())
+        }
+        Err(e) => Err(err("create directory", e.to_string())),
     }
 }
 
@@ -732,6 +752,23 @@ pub(crate) fn pair<T: Copy + Send + 'static>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_directory_open_to_others_is_refused_naming_it() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("deltaloop-iox-open-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = make_private_dir(&dir).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("mode 777") && msg.contains("mode 700"),
+            "{msg}"
+        );
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+        make_private_dir(&dir).unwrap();
+        std::fs::remove_dir(&dir).unwrap();
+    }
 
     #[test]
     fn run_ids_parse_and_refuse() {
