@@ -1,10 +1,13 @@
 //! Link benchmarks: one-hop latency between two pinned threads for every link kind, beside the raw
 //! cache-line ping-pong (the floor) and bare `rtrb` (the cost of deltaloop's framing, statistics and
-//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::EVERY` includes the two process
-//! links, `memfd` (the ring) and `iceoryx2` (a publish-subscribe service), here between two threads (the
-//! cross-process figures come from `cargo run --release -p deltaloop-channels --example hops`).
+//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::EVERY` includes the process link
+//! `memfd` (the ring), and with the cargo feature `iceoryx2` of deltaloop-channels (off by default) the
+//! second one, `iceoryx2` (a publish-subscribe service), here between two threads (the cross-process
+//! figures come from `cargo run --release -p deltaloop-channels --example hops --features iceoryx2`).
 //!
-//! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`. Results: `docs/links.md`.
+//! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`; with the iceoryx2 rows:
+//! `cargo bench --bench links --features deltaloop-channels/iceoryx2 -- --warm-up-time 1
+//! --measurement-time 3`. Results: `docs/links.md`.
 //!
 //! One-hop latency is measured as a ping-pong: A sends, B echoes, A waits for the echo; criterion
 //! times `iters` round trips with `iter_custom` and we report half of it per iteration. After the

@@ -3,8 +3,11 @@
 //! cache-line ping-pong (the floor) beside each.
 //!
 //! ```text
-//! cargo run --release -p deltaloop-channels --example hops -- [--rounds 20] [--trips 50000] [--seed 1]
+//! cargo run --release -p deltaloop-channels --example hops --features iceoryx2 -- [--rounds 20] [--trips 50000] [--seed 1]
 //! ```
+//!
+//! Without `--features iceoryx2` (the cargo feature is off by default) the two iceoryx2 configurations
+//! and their ratios are left out and the other five run as they do with it.
 //!
 //! Seven configurations, each a persistent echo pinned to the second core while this process's main
 //! thread, pinned to the first, sends a `Frame<u64>` and waits for it to come back:
@@ -31,10 +34,9 @@ use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use deltaloop_channels::{
-    iceoryx2_rx, iceoryx2_tx, link, memfd_rx, memfd_tx, Iceoryx2Link, Iceoryx2Run, LinkKind,
-    MemfdLink, Rx, Tx,
-};
+#[cfg(feature = "iceoryx2")]
+use deltaloop_channels::{iceoryx2_rx, iceoryx2_tx, Iceoryx2Link, Iceoryx2Run};
+use deltaloop_channels::{link, memfd_rx, memfd_tx, LinkKind, MemfdLink, Rx, Tx};
 use hdrhistogram::Histogram;
 
 const IDLE: u64 = 0;
@@ -43,6 +45,8 @@ const PING: u64 = 100;
 const EXIT: u64 = 200;
 const WARMUP: u64 = 2_000;
 const CAPACITY: usize = 64;
+/// Whether this build has the iceoryx2 link (the cargo feature `iceoryx2`): configurations 5 and 6.
+const IOX: bool = cfg!(feature = "iceoryx2");
 
 /// The control word and the ping-pong cell, each on its own 128-byte line.
 #[repr(C, align(128))]
@@ -239,14 +243,21 @@ fn child_main() {
     let core = env_num("HOPS_CORE");
     let rx = memfd_rx::<u64>(down.as_fd(), CAPACITY, "down").unwrap();
     let tx = memfd_tx::<u64>(up.as_fd(), CAPACITY, "up").unwrap();
-    let run = Iceoryx2Run::join(&std::env::var("HOPS_RUN").unwrap()).unwrap();
-    let iox_rx = iceoryx2_rx::<u64>(&run, "hops down", CAPACITY, "iox down").unwrap();
-    let iox_tx = iceoryx2_tx::<u64>(&run, "hops up", CAPACITY, "iox up").unwrap();
+    #[allow(unused_mut)] // without the feature, no iceoryx2 ring is added
+    let mut rings = vec![(rx, tx)];
+    #[cfg(feature = "iceoryx2")]
+    let _run = {
+        let run = Iceoryx2Run::join(&std::env::var("HOPS_RUN").unwrap()).unwrap();
+        let iox_rx = iceoryx2_rx::<u64>(&run, "hops down", CAPACITY, "iox down").unwrap();
+        let iox_tx = iceoryx2_tx::<u64>(&run, "hops up", CAPACITY, "iox up").unwrap();
+        rings.push((iox_rx, iox_tx));
+        run
+    };
     let cells = SharedCells::map(cells);
     if !pin(core) {
         eprintln!("child: could not pin to core {core}");
     }
-    serve(cells.cells(), &mut [(rx, tx), (iox_rx, iox_tx)]);
+    serve(cells.cells(), &mut rings);
 }
 
 /// One figure over rounds: median and the order-statistic 95 % interval of the median.
@@ -317,18 +328,18 @@ fn main() {
     let (rtrb_tx_b, mut rtrb_rx) = link::<u64>(LinkKind::Rtrb, CAPACITY, "rtrb b->a");
     let (mut mfd_tx, mfd_rx_b) = link::<u64>(LinkKind::Memfd, CAPACITY, "memfd a->b");
     let (mfd_tx_b, mut mfd_rx) = link::<u64>(LinkKind::Memfd, CAPACITY, "memfd b->a");
-    let (mut iox_tx, iox_rx_b) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 a->b");
-    let (iox_tx_b, mut iox_rx) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 b->a");
+    #[allow(unused_mut)] // without the feature, no iceoryx2 ring is added
+    let mut thread_rings = vec![(rtrb_rx_b, rtrb_tx_b), (mfd_rx_b, mfd_tx_b)];
+    #[cfg(feature = "iceoryx2")]
+    let (mut iox_tx, mut iox_rx) = {
+        let (iox_tx, iox_rx_b) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 a->b");
+        let (iox_tx_b, iox_rx) = link::<u64>(LinkKind::Iceoryx2, CAPACITY, "iceoryx2 b->a");
+        thread_rings.push((iox_rx_b, iox_tx_b));
+        (iox_tx, iox_rx)
+    };
     let server = std::thread::spawn(move || {
         assert!(pin(core_b), "could not pin to core {core_b}");
-        serve(
-            thread_cells,
-            &mut [
-                (rtrb_rx_b, rtrb_tx_b),
-                (mfd_rx_b, mfd_tx_b),
-                (iox_rx_b, iox_tx_b),
-            ],
-        );
+        serve(thread_cells, &mut thread_rings);
     });
 
     // Processes: two memfd links and the cells in a memfd mapping, inherited by the child.
@@ -336,9 +347,13 @@ fn main() {
     let up = MemfdLink::<u64>::create(CAPACITY, "hops up").unwrap();
     let shared = SharedCells::create();
     // And two iceoryx2 links of this run, which the child opens by name.
-    let run = Iceoryx2Run::new().unwrap();
-    let iox_down = Iceoryx2Link::<u64>::create(&run, "hops down", CAPACITY).unwrap();
-    let iox_up = Iceoryx2Link::<u64>::create(&run, "hops up", CAPACITY).unwrap();
+    #[cfg(feature = "iceoryx2")]
+    let (run, iox_down, iox_up) = {
+        let run = Iceoryx2Run::new().unwrap();
+        let iox_down = Iceoryx2Link::<u64>::create(&run, "hops down", CAPACITY).unwrap();
+        let iox_up = Iceoryx2Link::<u64>::create(&run, "hops up", CAPACITY).unwrap();
+        (run, iox_down, iox_up)
+    };
     let mut cmd = Command::new(std::env::current_exe().unwrap());
     cmd.arg("--child").stdin(Stdio::null());
     let fds = [
@@ -349,24 +364,30 @@ fn main() {
     cmd.env("HOPS_DOWN", fds[0].to_string())
         .env("HOPS_UP", fds[1].to_string())
         .env("HOPS_CELLS", fds[2].to_string())
-        .env("HOPS_CORE", core_b.to_string())
-        .env("HOPS_RUN", run.id());
+        .env("HOPS_CORE", core_b.to_string());
+    #[cfg(feature = "iceoryx2")]
+    cmd.env("HOPS_RUN", run.id());
     let mut child = cmd.spawn().unwrap();
     let mut p_tx = down.tx("process a->b").unwrap();
     let mut p_rx = up.rx("process b->a").unwrap();
+    #[cfg(feature = "iceoryx2")]
     let mut pi_tx = iox_down.tx("process iceoryx2 a->b").unwrap();
+    #[cfg(feature = "iceoryx2")]
     let mut pi_rx = iox_up.rx("process iceoryx2 b->a").unwrap();
     // iceoryx2 delivers only to the ports attached when it sends: wait for the child's.
-    let t0 = Instant::now();
-    while iox_down.subscribers() == 0 || iox_up.publishers() == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the child never opened its iceoryx2 halves"
-        );
-        std::thread::sleep(Duration::from_millis(1));
+    #[cfg(feature = "iceoryx2")]
+    {
+        let t0 = Instant::now();
+        while iox_down.subscribers() == 0 || iox_up.publishers() == 0 {
+            assert!(
+                t0.elapsed() < Duration::from_secs(60),
+                "the child never opened its iceoryx2 halves"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
 
-    let names = [
+    let all_names = [
         "thread rtrb",
         "thread memfd",
         "process memfd",
@@ -375,6 +396,8 @@ fn main() {
         "thread iceoryx2",
         "process iceoryx2",
     ];
+    // Configurations 5 and 6 (iceoryx2) only with the feature.
+    let names = &all_names[..if IOX { 7 } else { 5 }];
     let mut p50 = vec![vec![]; names.len()];
     let mut p99 = vec![vec![]; names.len()];
     let mut clock = vec![];
@@ -393,8 +416,11 @@ fn main() {
                 2 => ring_trips(shared.cells(), 0, &mut p_tx, &mut p_rx, trips),
                 3 => ping_trips(thread_cells, trips),
                 4 => ping_trips(shared.cells(), trips),
+                #[cfg(feature = "iceoryx2")]
                 5 => ring_trips(thread_cells, 2, &mut iox_tx, &mut iox_rx, trips),
-                _ => ring_trips(shared.cells(), 1, &mut pi_tx, &mut pi_rx, trips),
+                #[cfg(feature = "iceoryx2")]
+                6 => ring_trips(shared.cells(), 1, &mut pi_tx, &mut pi_rx, trips),
+                _ => unreachable!("configuration {c} of {}", names.len()),
             };
             p50[c].push(h.value_at_quantile(0.5) as f64);
             p99[c].push(h.value_at_quantile(0.99) as f64);
@@ -447,6 +473,9 @@ fn main() {
         ("process iceoryx2 / process memfd", 6, 2),
         ("process iceoryx2 / process pingpong", 6, 4),
     ] {
+        if a >= names.len() {
+            continue;
+        }
         println!(
             "| {label} | {} | {} |",
             fmt_r(&ratio(a, b, &p50)),

@@ -29,10 +29,14 @@ pub enum LinkKind {
     #[serde(rename = "memfd")]
     Memfd,
     /// An [iceoryx2](https://docs.rs/iceoryx2) publish-subscribe service (one publisher, one
-    /// subscriber, a queue of the link's capacity, safe overflow off; [`crate::Iceoryx2Link`]): the
-    /// second process link, here between two threads of one process. Not in [`LinkKind::ALL`] (the
-    /// kinds `--link` offers inside a process) and not parsed by `FromStr`: its links are files and
+    /// subscriber, a queue of the link's capacity, safe overflow off; `Iceoryx2Link`): the second
+    /// process link, here between two threads of one process. Not in [`LinkKind::ALL`] (the kinds
+    /// `--link` offers inside a process) and not parsed by `FromStr`: its links are files and
     /// shared-memory objects of a run, made for process isolation (`--process-link iceoryx2`).
+    ///
+    /// Built only with the cargo feature `iceoryx2` of deltaloop-channels (off by default;
+    /// `docs/links.md`, "iceoryx2"): without it the variant is still named and (de)serialised, but
+    /// [`crate::try_link`] refuses it with [`crate::LinkError::Iceoryx2NotBuilt`].
     #[serde(rename = "iceoryx2")]
     Iceoryx2,
 }
@@ -48,7 +52,9 @@ impl LinkKind {
     ];
 
     /// [`LinkKind::ALL`] and [`LinkKind::Iceoryx2`]: every kind [`crate::link`] builds, for the
-    /// crate's own tests and benchmarks.
+    /// crate's own tests and benchmarks. Iceoryx2 only with the cargo feature `iceoryx2` (without it,
+    /// `EVERY` is [`LinkKind::ALL`]).
+    #[cfg(feature = "iceoryx2")]
     pub const EVERY: [LinkKind; 6] = [
         LinkKind::Rtrb,
         LinkKind::Mpsc,
@@ -57,6 +63,17 @@ impl LinkKind {
         LinkKind::Memfd,
         LinkKind::Iceoryx2,
     ];
+
+    /// [`LinkKind::ALL`]: every kind [`crate::link`] builds in this build, for the crate's own tests
+    /// and benchmarks. With the cargo feature `iceoryx2`, [`LinkKind::Iceoryx2`] as well.
+    #[cfg(not(feature = "iceoryx2"))]
+    pub const EVERY: [LinkKind; 5] = LinkKind::ALL;
+
+    /// Whether this build can make a link of this kind ([`crate::try_link`]): every kind but
+    /// [`LinkKind::Iceoryx2`] always, iceoryx2 with the cargo feature `iceoryx2` of deltaloop-channels.
+    pub const fn is_built(self) -> bool {
+        cfg!(feature = "iceoryx2") || !matches!(self, LinkKind::Iceoryx2)
+    }
 
     /// The name used by `Display`, `FromStr`, serde and the CLI: `rtrb`, `mpsc`, `crossbeam`,
     /// `arrayqueue`, `memfd` (and `iceoryx2`, which `FromStr` does not take).
@@ -117,16 +134,18 @@ pub enum ProcessLinkKind {
     #[default]
     #[serde(rename = "memfd")]
     Memfd,
-    /// An iceoryx2 publish-subscribe service per link, with safe overflow off
-    /// ([`crate::Iceoryx2Link`]; the halves are opened by name inside the run, [`crate::Iceoryx2Run`]).
-    /// For comparison: iceoryx2 0.10 allocates once per send, and its hop costs about 4x the memfd
-    /// ring's (`docs/links.md`, "iceoryx2").
+    /// An iceoryx2 publish-subscribe service per link, with safe overflow off (`Iceoryx2Link`; the
+    /// halves are opened by name inside the run, `Iceoryx2Run`). For comparison: iceoryx2 0.10
+    /// allocates once per send, and its hop costs about 4x the memfd ring's (`docs/links.md`,
+    /// "iceoryx2"). Parsed and (de)serialised in every build, built only with the cargo feature
+    /// `iceoryx2` of deltaloop-channels ([`ProcessLinkKind::is_built`]).
     #[serde(rename = "iceoryx2")]
     Iceoryx2,
 }
 
 impl ProcessLinkKind {
-    /// Every process link kind built into this version.
+    /// Every process link kind this version names (parses, serialises), built or not
+    /// ([`ProcessLinkKind::is_built`]).
     pub const ALL: [ProcessLinkKind; 2] = [ProcessLinkKind::Memfd, ProcessLinkKind::Iceoryx2];
 
     /// The name used by `Display`, `FromStr` and serde: `memfd`, `iceoryx2`.
@@ -135,6 +154,12 @@ impl ProcessLinkKind {
             ProcessLinkKind::Memfd => "memfd",
             ProcessLinkKind::Iceoryx2 => "iceoryx2",
         }
+    }
+
+    /// Whether this build can make links of this kind ([`LinkKind::is_built`] of its
+    /// [`ProcessLinkKind::link_kind`]): memfd always, iceoryx2 with the cargo feature `iceoryx2`.
+    pub const fn is_built(self) -> bool {
+        self.link_kind().is_built()
     }
 
     /// The [`LinkKind`] its links report in their statistics.
@@ -227,5 +252,28 @@ mod tests {
         assert_eq!(LinkKind::Iceoryx2.to_string(), "iceoryx2");
         let json = serde_json::to_string(&ProcessLinkKind::Memfd).unwrap();
         assert_eq!(json, "\"memfd\"");
+    }
+
+    #[test]
+    fn iceoryx2_is_named_in_every_build_and_built_with_the_feature_only() {
+        let built = cfg!(feature = "iceoryx2");
+        assert_eq!(LinkKind::Iceoryx2.is_built(), built);
+        assert_eq!(ProcessLinkKind::Iceoryx2.is_built(), built);
+        assert!(LinkKind::ALL.iter().all(|k| k.is_built()));
+        assert!(ProcessLinkKind::Memfd.is_built());
+        assert_eq!(LinkKind::EVERY.contains(&LinkKind::Iceoryx2), built);
+        assert!(LinkKind::EVERY.iter().all(|k| k.is_built()));
+        let json = serde_json::to_string(&LinkKind::Iceoryx2).unwrap();
+        assert_eq!(json, "\"iceoryx2\"");
+        assert_eq!(
+            serde_json::from_str::<LinkKind>(&json).unwrap(),
+            LinkKind::Iceoryx2
+        );
+        let json = serde_json::to_string(&ProcessLinkKind::Iceoryx2).unwrap();
+        assert_eq!(json, "\"iceoryx2\"");
+        assert_eq!(
+            serde_json::from_str::<ProcessLinkKind>(&json).unwrap(),
+            ProcessLinkKind::Iceoryx2
+        );
     }
 }

@@ -25,10 +25,14 @@
 //!   mapping: the parent creates it and hands its fd to a child, each side opens its half as a plain
 //!   [`Tx`] or [`Rx`] ([`memfd_tx`], [`memfd_rx`]), for payloads that are [`Plain`] data
 //!   ([`ProcessLinkKind`]; `docs/links.md`, "Between processes").
-//! * The second process link is [iceoryx2](https://docs.rs/iceoryx2): an [`Iceoryx2Link`] is a
-//!   publish-subscribe service of a run ([`Iceoryx2Run`]) with safe overflow off, each side opens its
-//!   half by name ([`iceoryx2_tx`], [`iceoryx2_rx`]) as the same [`Tx`] and [`Rx`];
-//!   [`remove_dead_runs`] removes what a killed run left.
+//! * The second process link is [iceoryx2](https://docs.rs/iceoryx2), behind the cargo feature
+//!   `iceoryx2` (off by default: it allocates once per send, its hop costs about 4x the memfd ring's,
+//!   and it brings about 50 crates; `docs/links.md`, "iceoryx2"): an `Iceoryx2Link` is a
+//!   publish-subscribe service of a run (`Iceoryx2Run`) with safe overflow off, each side opens its
+//!   half by name (`iceoryx2_tx`, `iceoryx2_rx`) as the same [`Tx`] and [`Rx`]; `remove_dead_runs`
+//!   removes what a killed run left. Without the feature, [`LinkKind::Iceoryx2`] and
+//!   [`ProcessLinkKind::Iceoryx2`] are still named (parsed, serialised), but [`try_link`] refuses to
+//!   build one with [`LinkError::Iceoryx2NotBuilt`].
 //!
 //! ```
 //! use deltaloop_channels::{link, LinkKind, LinkReport};
@@ -46,6 +50,7 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 mod frame;
+#[cfg(feature = "iceoryx2")]
 mod iceoryx;
 mod kind;
 mod link;
@@ -61,6 +66,7 @@ mod stats;
 pub use rtrb;
 
 pub use frame::Frame;
+#[cfg(feature = "iceoryx2")]
 pub use iceoryx::{iceoryx2_base_dir, remove_dead_runs, Iceoryx2Error, Iceoryx2Link, Iceoryx2Run};
 pub use kind::{LinkKind, ParseLinkKindError, ParseProcessLinkKindError, ProcessLinkKind};
 pub use link::{link, try_link, LinkError, RecvError, Rx, SendError, Tx, MAX_CAPACITY};
@@ -69,7 +75,9 @@ pub use memfd::{
 };
 pub use pingpong::{pingpong_one_way_ns, PingPong, PingPongError};
 pub use plain::Plain;
-pub use process::{iceoryx2_rx, iceoryx2_tx, memfd_rx, memfd_tx};
+#[cfg(feature = "iceoryx2")]
+pub use process::{iceoryx2_rx, iceoryx2_tx};
+pub use process::{memfd_rx, memfd_tx};
 pub use stats::{
     LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
     SEQ_WINDOW,

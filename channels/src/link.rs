@@ -10,6 +10,7 @@ use std::sync::{mpsc, Arc};
 use crossbeam::channel as cb;
 use crossbeam::queue::ArrayQueue;
 
+#[cfg(feature = "iceoryx2")]
 use crate::iceoryx::{self, Iceoryx2Error, IoxRecv, IoxSend};
 use crate::memfd::{self, MemfdError, MemfdRx, MemfdTx};
 use crate::stats::{RxStats, TxStats};
@@ -50,7 +51,8 @@ pub enum LinkError {
         source: MemfdError,
     },
     /// An in-process iceoryx2 link ([`LinkKind::Iceoryx2`]) could not be made: its run directory, its
-    /// node or its service.
+    /// node or its service. Only with the cargo feature `iceoryx2`.
+    #[cfg(feature = "iceoryx2")]
     #[error("link {name:?}: {source}")]
     Iceoryx2 {
         /// Link name.
@@ -58,6 +60,17 @@ pub enum LinkError {
         /// What went wrong.
         #[source]
         source: Iceoryx2Error,
+    },
+    /// An iceoryx2 link ([`LinkKind::Iceoryx2`]) was asked of a build without the cargo feature
+    /// `iceoryx2` of deltaloop-channels (off by default; `docs/links.md`, "iceoryx2").
+    #[error(
+        "link {name:?}: this build has no iceoryx2 link (the cargo feature `iceoryx2` of \
+         deltaloop-channels is off); build with `--features deltaloop-channels/iceoryx2` \
+         (or `-p deltaloop-channels --features iceoryx2`), or use memfd"
+    )]
+    Iceoryx2NotBuilt {
+        /// Link name.
+        name: &'static str,
     },
 }
 
@@ -111,6 +124,7 @@ enum TxInner<T> {
     Crossbeam(cb::Sender<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdTx<T>),
+    #[cfg(feature = "iceoryx2")]
     Iceoryx2(Box<dyn IoxSend<T>>),
 }
 
@@ -120,6 +134,7 @@ enum RxInner<T> {
     Crossbeam(cb::Receiver<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdRx<T>),
+    #[cfg(feature = "iceoryx2")]
     Iceoryx2(Box<dyn IoxRecv<T>>),
 }
 
@@ -142,7 +157,8 @@ pub struct Rx<T> {
 /// histogram (1 ns..10 s, 3 digits, about 200 KiB). Nothing allocates afterwards.
 ///
 /// # Panics
-/// If `capacity` is 0 or above [`MAX_CAPACITY`]; use [`try_link`] to get a [`LinkError`] instead.
+/// If `capacity` is 0 or above [`MAX_CAPACITY`], or the link cannot be built (every case of
+/// [`try_link`]'s errors); use [`try_link`] to get a [`LinkError`] instead.
 ///
 /// ```
 /// use deltaloop_channels::{link, LinkKind, SendError};
@@ -166,7 +182,9 @@ pub fn link<T: Copy + Send + 'static>(
 /// Like [`link`], but an out-of-range capacity is a [`LinkError`] naming the value and the bound.
 ///
 /// # Errors
-/// [`LinkError::ZeroCapacity`] for 0, [`LinkError::TooLarge`] above [`MAX_CAPACITY`].
+/// [`LinkError::ZeroCapacity`] for 0, [`LinkError::TooLarge`] above [`MAX_CAPACITY`];
+/// [`LinkError::Memfd`] when a memfd link's mapping fails; for [`LinkKind::Iceoryx2`], its failures
+/// with the cargo feature `iceoryx2` and [`LinkError::Iceoryx2NotBuilt`] without it.
 pub fn try_link<T: Copy + Send + 'static>(
     kind: LinkKind,
     capacity: usize,
@@ -209,11 +227,14 @@ pub fn try_link<T: Copy + Send + 'static>(
                 .map_err(|source| LinkError::Memfd { name, source })?;
             (TxInner::Memfd(p), RxInner::Memfd(c))
         }
+        #[cfg(feature = "iceoryx2")]
         LinkKind::Iceoryx2 => {
             let (p, c) = iceoryx::pair::<T>(capacity, name)
                 .map_err(|source| LinkError::Iceoryx2 { name, source })?;
             (TxInner::Iceoryx2(p), RxInner::Iceoryx2(c))
         }
+        #[cfg(not(feature = "iceoryx2"))]
+        LinkKind::Iceoryx2 => return Err(LinkError::Iceoryx2NotBuilt { name }),
     };
     let tx = Tx {
         inner: ti,
@@ -282,6 +303,7 @@ impl<T: Copy + Send + 'static> Tx<T> {
                     }
                 }
             },
+            #[cfg(feature = "iceoryx2")]
             TxInner::Iceoryx2(p) => match p.send(frame) {
                 Ok(()) => Ok(()),
                 Err(f) => {
@@ -365,6 +387,7 @@ impl<T> Tx<T> {
             TxInner::Mpsc(_, t) | TxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             TxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             TxInner::Memfd(p) => p.shared().peer_gone(),
+            #[cfg(feature = "iceoryx2")]
             TxInner::Iceoryx2(p) => p.peer_gone(),
         }
     }
@@ -379,6 +402,7 @@ impl<T> Tx<T> {
     }
 
     /// The sending half over an iceoryx2 publisher opened elsewhere in the crate.
+    #[cfg(feature = "iceoryx2")]
     pub(crate) fn from_iceoryx2(
         p: Box<dyn IoxSend<T>>,
         name: &'static str,
@@ -446,6 +470,7 @@ impl<T: Copy + Send + 'static> Rx<T> {
                 },
                 None => Poll::Empty,
             },
+            #[cfg(feature = "iceoryx2")]
             RxInner::Iceoryx2(c) => match c.pop() {
                 Some(f) => Poll::Frame(f),
                 // iceoryx2 keeps a gone publisher's undelivered frames readable: look once more.
@@ -470,6 +495,7 @@ impl<T: Copy + Send + 'static> Rx<T> {
         let direct = match &mut self.inner {
             RxInner::Rtrb(c) => Some(c.pop().ok()),
             RxInner::Memfd(c) => Some(c.pop()),
+            #[cfg(feature = "iceoryx2")]
             RxInner::Iceoryx2(c) => Some(c.pop()),
             _ => None,
         };
@@ -587,6 +613,7 @@ impl<T> Rx<T> {
             RxInner::Mpsc(_, t) | RxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             RxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             RxInner::Memfd(c) => c.shared().peer_gone(),
+            #[cfg(feature = "iceoryx2")]
             RxInner::Iceoryx2(c) => c.peer_gone(),
         }
     }
@@ -600,6 +627,7 @@ impl<T> Rx<T> {
     }
 
     /// The receiving half over an iceoryx2 subscriber opened elsewhere in the crate.
+    #[cfg(feature = "iceoryx2")]
     pub(crate) fn from_iceoryx2(
         c: Box<dyn IoxRecv<T>>,
         name: &'static str,

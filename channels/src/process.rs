@@ -8,12 +8,13 @@
 //! ([`MemfdLink::mark_lost`]). The child opens its half with [`memfd_tx`] or [`memfd_rx`]; the parent
 //! (or a second child) opens the other.
 //!
-//! The iceoryx2 link ([`Iceoryx2Link`]) is opened by name instead: the parent makes the run
-//! ([`crate::Iceoryx2Run`]) and each link's service, passes the run's id and the service names to the
-//! children, and each side opens its half with [`iceoryx2_tx`] or [`iceoryx2_rx`].
+//! The iceoryx2 link (`Iceoryx2Link`, with the cargo feature `iceoryx2`) is opened by name instead:
+//! the parent makes the run (`Iceoryx2Run`) and each link's service, passes the run's id and the
+//! service names to the children, and each side opens its half with `iceoryx2_tx` or `iceoryx2_rx`.
 
 use std::os::fd::BorrowedFd;
 
+#[cfg(feature = "iceoryx2")]
 use crate::iceoryx::{self, Iceoryx2Error, Iceoryx2Link, Iceoryx2Run};
 use crate::link::{Rx, Tx};
 use crate::memfd::{self, MemfdError, MemfdLink};
@@ -68,6 +69,7 @@ impl<T: Plain> MemfdLink<T> {
     }
 }
 
+#[cfg(feature = "iceoryx2")]
 /// Opens the sending half of the iceoryx2 link `service` of `run` (made by [`Iceoryx2Link::create`] for
 /// `Frame<T>` and `capacity` frames), named `name` in reports.
 ///
@@ -88,6 +90,7 @@ pub fn iceoryx2_tx<T: Plain>(
     Ok(Tx::from_iceoryx2(p, name, capacity))
 }
 
+#[cfg(feature = "iceoryx2")]
 /// Opens the receiving half of the iceoryx2 link `service` of `run`; as [`iceoryx2_tx`] otherwise.
 ///
 /// # Errors
@@ -102,6 +105,7 @@ pub fn iceoryx2_rx<T: Plain>(
     Ok(Rx::from_iceoryx2(c, name, capacity))
 }
 
+#[cfg(feature = "iceoryx2")]
 impl<T: Plain> Iceoryx2Link<T> {
     /// Opens the sending half in this process, named `name` in reports.
     ///

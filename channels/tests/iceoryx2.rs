@@ -3,6 +3,9 @@
 //! SIGKILL mid-run leaves the parent's halves usable, its death is declared by iceoryx2's dead-node
 //! cleanup, and nothing of the run is left once it is dropped; a whole run killed is found and removed
 //! by `remove_dead_runs`; and the service refuses a wrong type, a wrong capacity and a second publisher.
+//!
+//! Only with the cargo feature `iceoryx2`: `cargo test -p deltaloop-channels --features iceoryx2`.
+#![cfg(feature = "iceoryx2")]
 
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::ExitStatusExt;

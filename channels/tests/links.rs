@@ -398,3 +398,45 @@ fn in_flight_is_what_the_drain_found() {
         );
     }
 }
+
+/// Without the cargo feature `iceoryx2`, an iceoryx2 link is refused with a typed error that names the
+/// link, says the build has no iceoryx2 and how to get it; nothing is built.
+#[cfg(not(feature = "iceoryx2"))]
+#[test]
+fn iceoryx2_is_refused_without_the_feature() {
+    assert!(!LinkKind::Iceoryx2.is_built());
+    assert!(!LinkKind::EVERY.contains(&LinkKind::Iceoryx2));
+    let e = try_link::<u64>(LinkKind::Iceoryx2, 8, "a->b")
+        .err()
+        .unwrap();
+    assert_eq!(e, LinkError::Iceoryx2NotBuilt { name: "a->b" });
+    let msg = e.to_string();
+    assert!(msg.contains("\"a->b\""), "{msg}");
+    assert!(msg.contains("no iceoryx2"), "{msg}");
+    assert!(
+        msg.contains("--features deltaloop-channels/iceoryx2"),
+        "{msg}"
+    );
+    // The name still parses as a process link (the CLI decides what to do with it).
+    let k: deltaloop_channels::ProcessLinkKind = "iceoryx2".parse().unwrap();
+    assert_eq!(k, deltaloop_channels::ProcessLinkKind::Iceoryx2);
+    assert!(!k.is_built());
+}
+
+/// `link` panics with the same message where `try_link` refuses.
+#[cfg(not(feature = "iceoryx2"))]
+#[test]
+#[should_panic(expected = "this build has no iceoryx2 link")]
+fn link_panics_on_iceoryx2_without_the_feature() {
+    let _ = link::<u64>(LinkKind::Iceoryx2, 8, "a->b");
+}
+
+/// With the cargo feature `iceoryx2`, the same call builds a working link.
+#[cfg(feature = "iceoryx2")]
+#[test]
+fn iceoryx2_is_built_with_the_feature() {
+    assert!(LinkKind::Iceoryx2.is_built());
+    let (mut tx, mut rx) = try_link::<u64>(LinkKind::Iceoryx2, 8, "a->b").unwrap();
+    tx.send_payload(7, 0, 0).unwrap();
+    assert_eq!(rx.try_recv().unwrap().payload, 7);
+}

@@ -94,6 +94,7 @@ fn two_threads_send_and_receive_allocate_nothing() {
 /// shared state is a new `Rc` (`ChunkMutSharedState::new` in `SampleMutUninit::new`), one heap block per
 /// send, accepted or refused. Its receiving side allocates nothing. This test states that finding
 /// (docs/links.md, "iceoryx2"), so that a version that stops allocating shows here.
+#[cfg(feature = "iceoryx2")]
 #[test]
 fn iceoryx2_allocates_one_block_per_send_and_nothing_per_receive() {
     let (mut tx, mut rx) = link::<[f64; 3]>(LinkKind::Iceoryx2, 8, "no-alloc-iox");
