@@ -1,10 +1,13 @@
 //! Link benchmarks: one-hop latency between two pinned threads for every link kind, beside the raw
 //! cache-line ping-pong (the floor) and bare `rtrb` (the cost of deltaloop's framing, statistics and
-//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::ALL` includes `memfd`, the
-//! process link's ring, here between two threads (the same cache traffic as between two processes; the
-//! cross-process figures come from `cargo run --release -p deltaloop-channels --example hops`).
+//! kind dispatch); and single-thread push+pop cost per kind. `LinkKind::EVERY` includes the process link
+//! `memfd` (the ring), and with the cargo feature `iceoryx2` of deltaloop-channels (off by default) the
+//! second one, `iceoryx2` (a publish-subscribe service), here between two threads (the cross-process
+//! figures come from `cargo run --release -p deltaloop-channels --example hops --features iceoryx2`).
 //!
-//! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`. Results: `docs/links.md`.
+//! Run: `cargo bench --bench links -- --warm-up-time 1 --measurement-time 3`; with the iceoryx2 rows:
+//! `cargo bench --bench links --features deltaloop-channels/iceoryx2 -- --warm-up-time 1
+//! --measurement-time 3`. Results: `docs/links.md`.
 //!
 //! One-hop latency is measured as a ping-pong: A sends, B echoes, A waits for the echo; criterion
 //! times `iters` round trips with `iter_custom` and we report half of it per iteration. After the
@@ -261,7 +264,7 @@ fn one_hop(c: &mut Criterion) {
             })
         });
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let mut e = link_echo(kind, echo_core);
         for i in 0..1000 {
             assert_eq!(e.round_trip(i), i, "{kind} echo broken");
@@ -295,7 +298,7 @@ fn push_pop(c: &mut Criterion) {
             })
         });
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let (mut tx, mut rx) = link::<u64>(kind, 64, "push_pop");
         for i in 0..100 {
             tx.send_payload(i, i, i).unwrap();
@@ -367,7 +370,7 @@ fn tails(_c: &mut Criterion) {
         }
         report("rtrb_bare", &h);
     }
-    for kind in LinkKind::ALL {
+    for kind in LinkKind::EVERY {
         let mut e = link_echo(kind, echo_core);
         let mut h = new_hist();
         for i in 0..N {

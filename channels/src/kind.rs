@@ -28,10 +28,21 @@ pub enum LinkKind {
     /// two processes, for side-by-side measurements).
     #[serde(rename = "memfd")]
     Memfd,
+    /// An [iceoryx2](https://docs.rs/iceoryx2) publish-subscribe service (one publisher, one
+    /// subscriber, a queue of the link's capacity, safe overflow off; `Iceoryx2Link`): the second
+    /// process link, here between two threads of one process. Not in [`LinkKind::ALL`] (the kinds
+    /// `--link` offers inside a process) and not parsed by `FromStr`: its links are files and
+    /// shared-memory objects of a run, made for process isolation (`--process-link iceoryx2`).
+    ///
+    /// Built only with the cargo feature `iceoryx2` of deltaloop-channels (off by default;
+    /// `docs/links.md`, "iceoryx2"): without it the variant is still named and (de)serialised, but
+    /// [`crate::try_link`] refuses it with [`crate::LinkError::Iceoryx2NotBuilt`].
+    #[serde(rename = "iceoryx2")]
+    Iceoryx2,
 }
 
 impl LinkKind {
-    /// Every link kind, in a fixed order (rtrb first).
+    /// Every link kind inside a process (`--link`), in a fixed order (rtrb first).
     pub const ALL: [LinkKind; 5] = [
         LinkKind::Rtrb,
         LinkKind::Mpsc,
@@ -40,8 +51,32 @@ impl LinkKind {
         LinkKind::Memfd,
     ];
 
+    /// [`LinkKind::ALL`] and [`LinkKind::Iceoryx2`]: every kind [`crate::link`] builds, for the
+    /// crate's own tests and benchmarks. Iceoryx2 only with the cargo feature `iceoryx2` (without it,
+    /// `EVERY` is [`LinkKind::ALL`]).
+    #[cfg(feature = "iceoryx2")]
+    pub const EVERY: [LinkKind; 6] = [
+        LinkKind::Rtrb,
+        LinkKind::Mpsc,
+        LinkKind::Crossbeam,
+        LinkKind::ArrayQueue,
+        LinkKind::Memfd,
+        LinkKind::Iceoryx2,
+    ];
+
+    /// [`LinkKind::ALL`]: every kind [`crate::link`] builds in this build, for the crate's own tests
+    /// and benchmarks. With the cargo feature `iceoryx2`, [`LinkKind::Iceoryx2`] as well.
+    #[cfg(not(feature = "iceoryx2"))]
+    pub const EVERY: [LinkKind; 5] = LinkKind::ALL;
+
+    /// Whether this build can make a link of this kind ([`crate::try_link`]): every kind but
+    /// [`LinkKind::Iceoryx2`] always, iceoryx2 with the cargo feature `iceoryx2` of deltaloop-channels.
+    pub const fn is_built(self) -> bool {
+        cfg!(feature = "iceoryx2") || !matches!(self, LinkKind::Iceoryx2)
+    }
+
     /// The name used by `Display`, `FromStr`, serde and the CLI: `rtrb`, `mpsc`, `crossbeam`,
-    /// `arrayqueue`, `memfd`.
+    /// `arrayqueue`, `memfd` (and `iceoryx2`, which `FromStr` does not take).
     pub const fn name(self) -> &'static str {
         match self {
             LinkKind::Rtrb => "rtrb",
@@ -49,6 +84,7 @@ impl LinkKind {
             LinkKind::Crossbeam => "crossbeam",
             LinkKind::ArrayQueue => "arrayqueue",
             LinkKind::Memfd => "memfd",
+            LinkKind::Iceoryx2 => "iceoryx2",
         }
     }
 }
@@ -98,23 +134,39 @@ pub enum ProcessLinkKind {
     #[default]
     #[serde(rename = "memfd")]
     Memfd,
+    /// An iceoryx2 publish-subscribe service per link, with safe overflow off (`Iceoryx2Link`; the
+    /// halves are opened by name inside the run, `Iceoryx2Run`). For comparison: iceoryx2 0.10
+    /// allocates once per send, and its hop costs about 4x the memfd ring's (`docs/links.md`,
+    /// "iceoryx2"). Parsed and (de)serialised in every build, built only with the cargo feature
+    /// `iceoryx2` of deltaloop-channels ([`ProcessLinkKind::is_built`]).
+    #[serde(rename = "iceoryx2")]
+    Iceoryx2,
 }
 
 impl ProcessLinkKind {
-    /// Every process link kind built into this version.
-    pub const ALL: [ProcessLinkKind; 1] = [ProcessLinkKind::Memfd];
+    /// Every process link kind this version names (parses, serialises), built or not
+    /// ([`ProcessLinkKind::is_built`]).
+    pub const ALL: [ProcessLinkKind; 2] = [ProcessLinkKind::Memfd, ProcessLinkKind::Iceoryx2];
 
-    /// The name used by `Display`, `FromStr` and serde: `memfd`.
+    /// The name used by `Display`, `FromStr` and serde: `memfd`, `iceoryx2`.
     pub const fn name(self) -> &'static str {
         match self {
             ProcessLinkKind::Memfd => "memfd",
+            ProcessLinkKind::Iceoryx2 => "iceoryx2",
         }
+    }
+
+    /// Whether this build can make links of this kind ([`LinkKind::is_built`] of its
+    /// [`ProcessLinkKind::link_kind`]): memfd always, iceoryx2 with the cargo feature `iceoryx2`.
+    pub const fn is_built(self) -> bool {
+        self.link_kind().is_built()
     }
 
     /// The [`LinkKind`] its links report in their statistics.
     pub const fn link_kind(self) -> LinkKind {
         match self {
             ProcessLinkKind::Memfd => LinkKind::Memfd,
+            ProcessLinkKind::Iceoryx2 => LinkKind::Iceoryx2,
         }
     }
 }
@@ -129,14 +181,8 @@ impl fmt::Display for ProcessLinkKind {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ParseProcessLinkKindError {
     /// Not a process link kind at all.
-    #[error("unknown process link {given:?}: expected memfd")]
+    #[error("unknown process link {given:?}: expected one of memfd, iceoryx2")]
     Unknown {
-        /// The string that was given.
-        given: String,
-    },
-    /// A kind the issue plans (`iceoryx2`) that is not built into this version.
-    #[error("process link {given:?} is not built into this version: expected memfd")]
-    NotBuilt {
         /// The string that was given.
         given: String,
     },
@@ -145,13 +191,11 @@ pub enum ParseProcessLinkKindError {
 impl FromStr for ProcessLinkKind {
     type Err = ParseProcessLinkKindError;
 
-    /// Parses `memfd`, ignoring ASCII case and surrounding whitespace.
+    /// Parses `memfd` or `iceoryx2`, ignoring ASCII case and surrounding whitespace.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.trim().to_ascii_lowercase().as_str() {
             "memfd" => Ok(ProcessLinkKind::Memfd),
-            "iceoryx2" => Err(ParseProcessLinkKindError::NotBuilt {
-                given: s.to_string(),
-            }),
+            "iceoryx2" => Ok(ProcessLinkKind::Iceoryx2),
             _ => Err(ParseProcessLinkKindError::Unknown {
                 given: s.to_string(),
             }),
@@ -197,15 +241,39 @@ mod tests {
         let e = "shm".parse::<ProcessLinkKind>().unwrap_err();
         assert_eq!(
             e.to_string(),
-            "unknown process link \"shm\": expected memfd"
+            "unknown process link \"shm\": expected one of memfd, iceoryx2"
         );
-        let e = "iceoryx2".parse::<ProcessLinkKind>().unwrap_err();
-        assert!(
-            matches!(e, ParseProcessLinkKindError::NotBuilt { .. }),
-            "{e}"
+        assert_eq!(
+            "IceOryx2".parse::<ProcessLinkKind>().unwrap(),
+            ProcessLinkKind::Iceoryx2
         );
-        assert!(e.to_string().contains("\"iceoryx2\" is not built"), "{e}");
+        // iceoryx2 is a process link only: `--link` refuses it.
+        assert!("iceoryx2".parse::<LinkKind>().is_err());
+        assert_eq!(LinkKind::Iceoryx2.to_string(), "iceoryx2");
         let json = serde_json::to_string(&ProcessLinkKind::Memfd).unwrap();
         assert_eq!(json, "\"memfd\"");
+    }
+
+    #[test]
+    fn iceoryx2_is_named_in_every_build_and_built_with_the_feature_only() {
+        let built = cfg!(feature = "iceoryx2");
+        assert_eq!(LinkKind::Iceoryx2.is_built(), built);
+        assert_eq!(ProcessLinkKind::Iceoryx2.is_built(), built);
+        assert!(LinkKind::ALL.iter().all(|k| k.is_built()));
+        assert!(ProcessLinkKind::Memfd.is_built());
+        assert_eq!(LinkKind::EVERY.contains(&LinkKind::Iceoryx2), built);
+        assert!(LinkKind::EVERY.iter().all(|k| k.is_built()));
+        let json = serde_json::to_string(&LinkKind::Iceoryx2).unwrap();
+        assert_eq!(json, "\"iceoryx2\"");
+        assert_eq!(
+            serde_json::from_str::<LinkKind>(&json).unwrap(),
+            LinkKind::Iceoryx2
+        );
+        let json = serde_json::to_string(&ProcessLinkKind::Iceoryx2).unwrap();
+        assert_eq!(json, "\"iceoryx2\"");
+        assert_eq!(
+            serde_json::from_str::<ProcessLinkKind>(&json).unwrap(),
+            ProcessLinkKind::Iceoryx2
+        );
     }
 }

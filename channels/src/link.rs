@@ -10,6 +10,8 @@ use std::sync::{mpsc, Arc};
 use crossbeam::channel as cb;
 use crossbeam::queue::ArrayQueue;
 
+#[cfg(feature = "iceoryx2")]
+use crate::iceoryx::{self, Iceoryx2Error, IoxRecv, IoxSend};
 use crate::memfd::{self, MemfdError, MemfdRx, MemfdTx};
 use crate::stats::{RxStats, TxStats};
 use crate::{Frame, LinkKind};
@@ -47,6 +49,28 @@ pub enum LinkError {
         /// What went wrong.
         #[source]
         source: MemfdError,
+    },
+    /// An in-process iceoryx2 link ([`LinkKind::Iceoryx2`]) could not be made: its run directory, its
+    /// node or its service. Only with the cargo feature `iceoryx2`.
+    #[cfg(feature = "iceoryx2")]
+    #[error("link {name:?}: {source}")]
+    Iceoryx2 {
+        /// Link name.
+        name: &'static str,
+        /// What went wrong.
+        #[source]
+        source: Iceoryx2Error,
+    },
+    /// An iceoryx2 link ([`LinkKind::Iceoryx2`]) was asked of a build without the cargo feature
+    /// `iceoryx2` of deltaloop-channels (off by default; `docs/links.md`, "iceoryx2").
+    #[error(
+        "link {name:?}: this build has no iceoryx2 link (the cargo feature `iceoryx2` of \
+         deltaloop-channels is off); build with `--features deltaloop-channels/iceoryx2` \
+         (or `-p deltaloop-channels --features iceoryx2`), or use memfd"
+    )]
+    Iceoryx2NotBuilt {
+        /// Link name.
+        name: &'static str,
     },
 }
 
@@ -100,6 +124,8 @@ enum TxInner<T> {
     Crossbeam(cb::Sender<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdTx<T>),
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(Box<dyn IoxSend<T>>),
 }
 
 enum RxInner<T> {
@@ -108,6 +134,8 @@ enum RxInner<T> {
     Crossbeam(cb::Receiver<Frame<T>>, Arc<()>),
     ArrayQueue(Arc<ArrayQueue<Frame<T>>>),
     Memfd(MemfdRx<T>),
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(Box<dyn IoxRecv<T>>),
 }
 
 /// The sending half of a link. `Send`, not `Clone`: exactly one producer.
@@ -129,7 +157,8 @@ pub struct Rx<T> {
 /// histogram (1 ns..10 s, 3 digits, about 200 KiB). Nothing allocates afterwards.
 ///
 /// # Panics
-/// If `capacity` is 0 or above [`MAX_CAPACITY`]; use [`try_link`] to get a [`LinkError`] instead.
+/// If `capacity` is 0 or above [`MAX_CAPACITY`], or the link cannot be built (every case of
+/// [`try_link`]'s errors); use [`try_link`] to get a [`LinkError`] instead.
 ///
 /// ```
 /// use deltaloop_channels::{link, LinkKind, SendError};
@@ -153,7 +182,9 @@ pub fn link<T: Copy + Send + 'static>(
 /// Like [`link`], but an out-of-range capacity is a [`LinkError`] naming the value and the bound.
 ///
 /// # Errors
-/// [`LinkError::ZeroCapacity`] for 0, [`LinkError::TooLarge`] above [`MAX_CAPACITY`].
+/// [`LinkError::ZeroCapacity`] for 0, [`LinkError::TooLarge`] above [`MAX_CAPACITY`];
+/// [`LinkError::Memfd`] when a memfd link's mapping fails; for [`LinkKind::Iceoryx2`], its failures
+/// with the cargo feature `iceoryx2` and [`LinkError::Iceoryx2NotBuilt`] without it.
 pub fn try_link<T: Copy + Send + 'static>(
     kind: LinkKind,
     capacity: usize,
@@ -196,6 +227,14 @@ pub fn try_link<T: Copy + Send + 'static>(
                 .map_err(|source| LinkError::Memfd { name, source })?;
             (TxInner::Memfd(p), RxInner::Memfd(c))
         }
+        #[cfg(feature = "iceoryx2")]
+        LinkKind::Iceoryx2 => {
+            let (p, c) = iceoryx::pair::<T>(capacity, name)
+                .map_err(|source| LinkError::Iceoryx2 { name, source })?;
+            (TxInner::Iceoryx2(p), RxInner::Iceoryx2(c))
+        }
+        #[cfg(not(feature = "iceoryx2"))]
+        LinkKind::Iceoryx2 => return Err(LinkError::Iceoryx2NotBuilt { name }),
     };
     let tx = Tx {
         inner: ti,
@@ -258,6 +297,17 @@ impl<T: Copy + Send + 'static> Tx<T> {
                 Ok(()) => Ok(()),
                 Err(f) => {
                     if p.shared().peer_gone() {
+                        Err(SendError::Disconnected(f))
+                    } else {
+                        Err(SendError::Full(f))
+                    }
+                }
+            },
+            #[cfg(feature = "iceoryx2")]
+            TxInner::Iceoryx2(p) => match p.send(frame) {
+                Ok(()) => Ok(()),
+                Err(f) => {
+                    if p.peer_gone() {
                         Err(SendError::Disconnected(f))
                     } else {
                         Err(SendError::Full(f))
@@ -337,6 +387,8 @@ impl<T> Tx<T> {
             TxInner::Mpsc(_, t) | TxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             TxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             TxInner::Memfd(p) => p.shared().peer_gone(),
+            #[cfg(feature = "iceoryx2")]
+            TxInner::Iceoryx2(p) => p.peer_gone(),
         }
     }
 
@@ -346,6 +398,20 @@ impl<T> Tx<T> {
             inner: TxInner::Memfd(p),
             next_seq: 0,
             stats: TxStats::new(name, LinkKind::Memfd, capacity),
+        }
+    }
+
+    /// The sending half over an iceoryx2 publisher opened elsewhere in the crate.
+    #[cfg(feature = "iceoryx2")]
+    pub(crate) fn from_iceoryx2(
+        p: Box<dyn IoxSend<T>>,
+        name: &'static str,
+        capacity: usize,
+    ) -> Self {
+        Tx {
+            inner: TxInner::Iceoryx2(p),
+            next_seq: 0,
+            stats: TxStats::new(name, LinkKind::Iceoryx2, capacity),
         }
     }
 }
@@ -404,6 +470,16 @@ impl<T: Copy + Send + 'static> Rx<T> {
                 },
                 None => Poll::Empty,
             },
+            #[cfg(feature = "iceoryx2")]
+            RxInner::Iceoryx2(c) => match c.pop() {
+                Some(f) => Poll::Frame(f),
+                // iceoryx2 keeps a gone publisher's undelivered frames readable: look once more.
+                None if c.peer_gone() => match c.pop() {
+                    Some(f) => Poll::Frame(f),
+                    None => Poll::Disconnected,
+                },
+                None => Poll::Empty,
+            },
         };
         if let Poll::Frame(_) = p {
             self.stats.received = self.stats.received.wrapping_add(1);
@@ -419,6 +495,8 @@ impl<T: Copy + Send + 'static> Rx<T> {
         let direct = match &mut self.inner {
             RxInner::Rtrb(c) => Some(c.pop().ok()),
             RxInner::Memfd(c) => Some(c.pop()),
+            #[cfg(feature = "iceoryx2")]
+            RxInner::Iceoryx2(c) => Some(c.pop()),
             _ => None,
         };
         if let Some(f) = direct {
@@ -536,6 +614,8 @@ impl<T> Rx<T> {
             RxInner::Mpsc(_, t) | RxInner::Crossbeam(_, t) => Arc::strong_count(t) == 1,
             RxInner::ArrayQueue(q) => Arc::strong_count(q) == 1,
             RxInner::Memfd(c) => c.shared().peer_gone(),
+            #[cfg(feature = "iceoryx2")]
+            RxInner::Iceoryx2(c) => c.peer_gone(),
         }
     }
 
@@ -546,6 +626,19 @@ impl<T> Rx<T> {
             stats: RxStats::new(name, LinkKind::Memfd, capacity),
         }
     }
+
+    /// The receiving half over an iceoryx2 subscriber opened elsewhere in the crate.
+    #[cfg(feature = "iceoryx2")]
+    pub(crate) fn from_iceoryx2(
+        c: Box<dyn IoxRecv<T>>,
+        name: &'static str,
+        capacity: usize,
+    ) -> Self {
+        Rx {
+            inner: RxInner::Iceoryx2(c),
+            stats: RxStats::new(name, LinkKind::Iceoryx2, capacity),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -554,7 +647,7 @@ mod tests {
 
     #[test]
     fn capacity_bounds_are_errors_naming_value_and_bound() {
-        for kind in LinkKind::ALL {
+        for kind in LinkKind::EVERY {
             let e = try_link::<u8>(kind, 0, "x").err().unwrap();
             assert_eq!(e, LinkError::ZeroCapacity { name: "x" });
             assert!(e.to_string().contains("capacity 0"));
