@@ -64,8 +64,9 @@ pub struct RunArgs {
     #[arg(long, value_name = "ISOLATION")]
     pub isolation: Option<crate::runtime::Isolation>,
     /// The links between worker processes: memfd (an SPSC ring in a memfd_create mapping the workers
-    /// inherit; the only kind of this version). With --isolation process only: --link names the kind
-    /// inside a process.
+    /// inherit; the only kind the runtime runs: iceoryx2, measured beside it in channels/, allocates on
+    /// every send and is refused here). With --isolation process only: --link names the kind inside a
+    /// process.
     #[arg(long, value_name = "KIND")]
     pub process_link: Option<deltaloop_channels::ProcessLinkKind>,
     /// DELTA parameter file overriding the built-in LIRMM set.
@@ -507,6 +508,11 @@ pub(crate) fn execute_streaming(
             (args.plant.is_some(), "--plant"),
             (args.hlog.is_some(), "--hlog"),
             (args.monitor, "--monitor"),
+            (
+                built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
+                "--process-link iceoryx2 (the worker processes' links are memfd rings; the iceoryx2 link \
+                 is measured beside them in channels/, docs/links.md)",
+            ),
         ];
         if let Some((_, what)) = not_yet.iter().find(|n| n.0) {
             bail!("{what} is not with --isolation process yet");

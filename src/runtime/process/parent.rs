@@ -167,6 +167,9 @@ pub fn run_processes_with(
     if spec.replay.is_some() {
         return Err(ProcessError::NotYet("--plant replay"));
     }
+    if spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd {
+        return Err(ProcessError::NotYet("--process-link iceoryx2"));
+    }
     check_spec(spec)?;
     let mut spec = spec.clone();
     spec.isolation = Isolation::Process;
