@@ -32,6 +32,7 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
             coarse_cycles: 1_000,
             coarse_max_ns: 100_000_000,
             max_full_runs: deltaloop::bench::search::MAX_FULL_RUNS,
+            full_max_ns: u64::MAX,
         },
         noise_ns: 10_000_000,
         pingpong_samples: 10,

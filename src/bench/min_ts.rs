@@ -893,6 +893,8 @@ pub fn run_min_ts_logged(
                         cycles: periods,
                         // each confirmation runs N periods (up to 1e7): the four 5 % steps only
                         max_full_runs: super::search::CONFIRM_TRIES,
+                        // N periods each, as asked
+                        full_max_ns: u64::MAX,
                         ..opts.search
                     },
                     |ts, cycles| {

@@ -48,9 +48,20 @@ pub struct SearchSpec {
     /// Full-length runs the confirmation makes at most ([`MAX_FULL_RUNS`]; [`CONFIRM_TRIES`] where each
     /// full run is long, as `--sustain`'s are).
     pub max_full_runs: usize,
+    /// Longest loop time of one full-length run, ns: at long `Ts` a full run runs
+    /// `min(cycles, max(coarse_cycles, full_max_ns / Ts))` periods (`u64::MAX`: always `cycles`), so that
+    /// the confirmation's walk up to long `Ts` costs seconds, not minutes.
+    pub full_max_ns: u64,
 }
 
 impl SearchSpec {
+    /// Cycles of a full-length run at `ts_ns`.
+    pub fn full_at(&self, ts_ns: u64) -> u64 {
+        self.cycles
+            .min((self.full_max_ns / ts_ns.max(1)).max(self.coarse_cycles))
+            .max(1)
+    }
+
     /// Cycles of a steering probe at `ts_ns`.
     pub fn coarse_at(&self, ts_ns: u64) -> u64 {
         self.coarse_cycles
@@ -168,7 +179,14 @@ pub fn search<R: Clone, E>(
     let mut failed: Option<u64> = None; // the longest Ts whose full run failed
     let mut passed: Option<u64> = None; // the shortest Ts whose full run passed
     for full_runs in 1..=spec.max_full_runs.max(1) {
-        if run(ts, spec.cycles, true, &mut probes, failed.or(lo), Some(ts))? {
+        if run(
+            ts,
+            spec.full_at(ts),
+            true,
+            &mut probes,
+            failed.or(lo),
+            Some(ts),
+        )? {
             passed = Some(ts);
         } else {
             failed = Some(ts);
@@ -291,6 +309,7 @@ mod tests {
             coarse_cycles: 100_000,
             coarse_max_ns: 1_000_000_000,
             max_full_runs: MAX_FULL_RUNS,
+            full_max_ns: u64::MAX,
         }
     }
 
@@ -416,6 +435,20 @@ mod tests {
         let all =
             local_search(600, (500, 50_000), 1.1, 3, 1e-3, c, |_, _| Ok::<_, ()>(0.0)).unwrap();
         assert_eq!(all.found, Some(500));
+    }
+
+    /// A full run's length: `cycles` while they fit `full_max_ns`, then that loop time, never fewer than a
+    /// steering probe's cycles.
+    #[test]
+    fn full_runs_are_bounded_in_loop_time() {
+        let s = SearchSpec {
+            full_max_ns: 1_000_000_000,
+            ..spec()
+        };
+        assert_eq!(s.full_at(500), 1_000_000); // 0.5 ms of loop time: all of cycles
+        assert_eq!(s.full_at(5_000), 200_000); // 1 s at 5 us
+        assert_eq!(s.full_at(20_000), 100_000); // 50 000 by time, but never below coarse_cycles
+        assert_eq!(spec().full_at(100_000), 1_000_000); // u64::MAX: always cycles
     }
 
     /// Nothing passes up to max_ns: no answer, and the search stops at the bound.

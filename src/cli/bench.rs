@@ -61,8 +61,9 @@ pub struct MinTsArgs {
     /// Largest acceptable deadline-miss ratio, misses per period, in [0, 1) (default 1e-3).
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
-    /// Periods of each reported (final) run and of each round's run (default 200000; --quick: 20000; a
-    /// round's run is cut to about a second of loop time, --quick: 0.2 s).
+    /// Periods of each reported (final, full-length) run and of each round's run (default 200000; --quick:
+    /// 20000; each is cut to about a second of loop time, --quick: 0.2 s, but never below
+    /// --coarse-cycles).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
     /// Periods of the steering probes of the search (default: cycles/10, at least 20000 and at most cycles;
@@ -270,6 +271,8 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
             coarse_cycles: coarse,
             coarse_max_ns: if a.quick { 200_000_000 } else { 1_000_000_000 },
             max_full_runs: crate::bench::search::MAX_FULL_RUNS,
+            // a full run at most about a second of loop time, as a round's run (0.2 s with --quick)
+            full_max_ns: if a.quick { 200_000_000 } else { 1_000_000_000 },
         },
         noise_ns: deltaloop_number::seconds_to_ns(noise_s),
         pingpong_samples: if a.quick { 200 } else { 2_000 },

@@ -198,6 +198,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
                 coarse_cycles: (sweep_cycles / 5).max(100),
                 coarse_max_ns: 500_000_000,
                 max_full_runs: crate::bench::search::MAX_FULL_RUNS,
+                full_max_ns: u64::MAX,
             },
             &loops.setup,
             |l| bar.set_message(l.to_string()),
