@@ -134,7 +134,7 @@ pub struct MinTsArgs {
     /// round runs a short search around each answer (steering-probe lengths, steps of 1 + 2 x
     /// --resolution, at most 3 steps), in that round's host state and against its floor (opt-in: 2-4
     /// short runs per answer per configuration per round; `round_loop_bound_min_ts` and
-    /// `round_min_ts_over_floor` in the JSON, `loop`/`floor+` in the summary become median [interval]).
+    /// `round_min_ts_over_floor` in the JSON, and a line per configuration under the summary).
     #[arg(long)]
     pub round_answers: bool,
     /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
