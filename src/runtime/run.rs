@@ -191,20 +191,7 @@ pub(crate) fn run_loop_stamped(
         (None, Mode::Realtime) => Clock::start(),
         (None, Mode::Lockstep) => Clock::on(clock::chosen().unwrap_or(Timebase::Instant)),
     };
-    // Real time: give every worker time to start and pin before period 0 is released.
-    let lead_ns = match spec.mode {
-        Mode::Realtime => 5_000_000,
-        Mode::Lockstep => 0,
-    };
-    let timing = Timing {
-        mode: spec.mode,
-        policy: spec.policy,
-        ts_ns: spec.ts_ns,
-        clock,
-        t0_ns: clock.now_ns() + lead_ns,
-        overrun: spec.overrun,
-        wait: spec.wait,
-    };
+    let timing = timing_from_now(spec, clock);
     if let Some(script) = spec.scripted_clock {
         script.set_periods(timing.t0_ns, spec.ts_ns);
     }
@@ -323,6 +310,24 @@ pub(crate) fn run_loop_stamped(
         &counters,
     );
     Ok((report, recorded))
+}
+
+/// The run's timing on `clock`, period 0 released from now: in real time after a lead of 5 ms, which gives
+/// every worker (thread or process) time to start and pin first; in lockstep at once.
+pub(crate) fn timing_from_now(spec: &LoopSpec, clock: Clock) -> Timing {
+    let lead_ns = match spec.mode {
+        Mode::Realtime => 5_000_000,
+        Mode::Lockstep => 0,
+    };
+    Timing {
+        mode: spec.mode,
+        policy: spec.policy,
+        ts_ns: spec.ts_ns,
+        clock,
+        t0_ns: clock.now_ns() + lead_ns,
+        overrun: spec.overrun,
+        wait: spec.wait,
+    }
 }
 
 /// The checks of `spec` every run makes before it starts: a sampling period above 0 ns, at least one

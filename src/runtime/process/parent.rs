@@ -27,10 +27,9 @@ use crate::runtime::host::cores::allowed_cores;
 use crate::runtime::host::harden::lock_memory;
 use crate::runtime::host::procstat::CpuCounters;
 use crate::runtime::placement::NodeId;
-use crate::runtime::run::{check_spec, collect, Ended, Host, LoopSpec};
+use crate::runtime::run::{check_spec, collect, timing_from_now, Ended, Host, LoopSpec};
 use crate::runtime::stage::handback::{Gathered, LINK_NAMES};
 use crate::runtime::time::clock::{self, Clock, Timebase};
-use crate::runtime::time::timing::Timing;
 use crate::runtime::time::wait::Wait;
 use crate::runtime::{Isolation, Mode};
 use crate::scenario::Scenario;
@@ -322,19 +321,7 @@ pub fn run_processes_with(
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let lead_ns = match spec.mode {
-        Mode::Realtime => 5_000_000,
-        Mode::Lockstep => 0,
-    };
-    let timing = Timing {
-        mode: spec.mode,
-        policy: spec.policy,
-        ts_ns: spec.ts_ns,
-        clock,
-        t0_ns: clock.now_ns() + lead_ns,
-        overrun: spec.overrun,
-        wait: spec.wait,
-    };
+    let timing = timing_from_now(spec, clock);
     let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
     block.t0_ns.store(timing.t0_ns, Ordering::Release);
     block.go.store(1, Ordering::Release);
