@@ -812,38 +812,12 @@ pub fn run_min_ts_logged(
             _ => (None, None),
         };
         let lb_reason = lb_ts.is_none().then(|| {
-            let best = lb
+            let probes: Vec<_> = lb
                 .probes
                 .iter()
-                .filter(|p| p.0.full)
-                .min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio))
-                .or_else(|| lb.probes.iter().min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio)));
-            // the longest Ts a full-length run reached (the confirmation's walk up), else the bound
-            let reached = lb
-                .probes
-                .iter()
-                .filter(|p| p.0.full)
-                .map(|p| p.0.ts_ns)
-                .max()
-                .unwrap_or(lb_max);
-            match best {
-                Some((p, mm)) => format!(
-                    "own-caused misses above {thr:.0e} in every full-length run, up to {:.1} us{}; lowest \
-                     {:.2e} at {:.3} us ({} cycles{}; {})",
-                    reached as f64 * 1e-3,
-                    if reached >= lb_max {
-                        " (the search's bound)"
-                    } else {
-                        " (the confirmation's last run)"
-                    },
-                    p.miss_ratio,
-                    p.ts_ns as f64 * 1e-3,
-                    p.cycles,
-                    if p.full { ", full-length" } else { ", a steering probe" },
-                    mm.misses_by_cause.line()
-                ),
-                None => "no probe ran".into(),
-            }
+                .map(|p| (p.0, p.1.misses_by_cause))
+                .collect();
+            loop_bound_none_reason(&probes, thr, lb_max)
         });
         // The over-floor search: the miss ratio less the do-nothing loop's at the same Ts on the same cores.
         let of_max = if opts.miss_ratio_over_floor >= thr {
@@ -1712,5 +1686,107 @@ impl MinTsReport {
             &self.ratios.min_ts_over_plain,
         );
         s
+    }
+}
+
+/// Why a loop-bound search found no answer, from its probes (each with its misses by cause), its threshold
+/// `thr` and its bound `bound_ns`: the lowest own-caused ratio among the full-length runs (else among the
+/// steering probes, when the confirmation never ran one), and how far the runs reached.
+fn loop_bound_none_reason(
+    probes: &[(ProbePoint, MissesByCause)],
+    thr: f64,
+    bound_ns: u64,
+) -> String {
+    let lowest = |full_only: bool| {
+        probes
+            .iter()
+            .filter(|p| p.0.full || !full_only)
+            .min_by(|a, b| a.0.miss_ratio.total_cmp(&b.0.miss_ratio))
+    };
+    let at_bound = |ts: u64, otherwise: &'static str| {
+        if ts >= bound_ns {
+            " (the search's bound)"
+        } else {
+            otherwise
+        }
+    };
+    // the longest Ts a full-length run reached (the confirmation's walk up)
+    let reached = probes.iter().filter(|p| p.0.full).map(|p| p.0.ts_ns).max();
+    match (reached, lowest(true), lowest(false)) {
+        (Some(reached), Some((p, mm)), _) => format!(
+            "own-caused misses above {thr:.0e} in every full-length run, up to {:.1} us{}; lowest \
+             {:.2e} at {:.3} us ({} cycles, full-length; {})",
+            reached as f64 * 1e-3,
+            at_bound(reached, " (the confirmation's last run)"),
+            p.miss_ratio,
+            p.ts_ns as f64 * 1e-3,
+            p.cycles,
+            mm.line()
+        ),
+        // no steering probe passed: the confirmation never ran a full-length run
+        (_, _, Some((p, mm))) => {
+            let longest = probes.iter().map(|p| p.0.ts_ns).max().unwrap_or(bound_ns);
+            format!(
+                "no full-length run: own-caused misses above {thr:.0e} in every steering probe, up to \
+                 {:.1} us{}; lowest {:.2e} at {:.3} us ({} cycles; {})",
+                longest as f64 * 1e-3,
+                at_bound(longest, ""),
+                p.miss_ratio,
+                p.ts_ns as f64 * 1e-3,
+                p.cycles,
+                mm.line()
+            )
+        }
+        _ => "no probe ran".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn probe(ts_us: u64, miss_ratio: f64, full: bool) -> (ProbePoint, MissesByCause) {
+        let p = ProbePoint {
+            ts_ns: ts_us * 1000,
+            cycles: if full { 200_000 } else { 20_000 },
+            miss_ratio,
+            pass: false,
+            full,
+        };
+        (p, MissesByCause::default())
+    }
+
+    #[test]
+    fn a_null_reason_names_the_longest_full_run_and_the_lowest_full_ratio() {
+        let probes = [
+            probe(3, 4e-4, false),
+            probe(4, 3e-3, true),
+            probe(30, 1.5e-3, true),
+            probe(8, 2e-3, true),
+        ];
+        let r = loop_bound_none_reason(&probes, 1e-3, 50_000);
+        assert!(
+            r.starts_with("own-caused misses above 1e-3 in every full-length run, up to 30.0 us (the confirmation's last run); lowest 1.50e-3 at 30.000 us (200000 cycles, full-length;"),
+            "{r}"
+        );
+        let at_bound = [probe(3, 4e-4, false), probe(50, 2e-3, true)];
+        let r = loop_bound_none_reason(&at_bound, 1e-3, 50_000);
+        assert!(r.contains("up to 50.0 us (the search's bound)"), "{r}");
+    }
+
+    #[test]
+    fn a_null_reason_without_a_full_run_says_so_and_names_the_steering_probes() {
+        let probes = [
+            probe(3, 5e-3, false),
+            probe(50, 2e-3, false),
+            probe(20, 3e-3, false),
+        ];
+        let r = loop_bound_none_reason(&probes, 1e-3, 50_000);
+        assert!(
+            r.starts_with("no full-length run: own-caused misses above 1e-3 in every steering probe, up to 50.0 us (the search's bound); lowest 2.00e-3 at 50.000 us (20000 cycles;"),
+            "{r}"
+        );
+        assert!(!r.contains("every full-length run"), "{r}");
+        assert_eq!(loop_bound_none_reason(&[], 1e-3, 50_000), "no probe ran");
     }
 }
