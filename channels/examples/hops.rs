@@ -28,7 +28,6 @@
 //! distribution-free 95 % interval from order statistics (as `deltaloop bench` does; docs/benchmarks.md).
 
 use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -205,18 +204,7 @@ impl SharedCells {
 
     /// Clears close-on-exec on this fd in `cmd`'s child only (as `MemfdLink::hand_to` does).
     fn hand_to(&self, cmd: &mut Command) -> RawFd {
-        let fd = self.fd.as_raw_fd();
-        // SAFETY: runs in the child between fork and exec: two fcntl calls, async-signal-safe.
-        unsafe {
-            cmd.pre_exec(move || {
-                let flags = libc::fcntl(fd, libc::F_GETFD);
-                if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) < 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            })
-        };
-        fd
+        deltaloop_channels::inherit_fd(cmd, self.fd.as_fd())
     }
 }
 

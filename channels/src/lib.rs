@@ -77,7 +77,7 @@ pub use pingpong::{pingpong_one_way_ns, PingPong, PingPongError};
 pub use plain::Plain;
 #[cfg(feature = "iceoryx2")]
 pub use process::{iceoryx2_rx, iceoryx2_tx};
-pub use process::{memfd_rx, memfd_tx};
+pub use process::{inherit_fd, memfd_rx, memfd_tx};
 pub use stats::{
     LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
     SEQ_WINDOW,

@@ -25,7 +25,6 @@ use std::ffi::CString;
 use std::fmt;
 use std::marker::PhantomData;
 use std::os::fd::{AsFd, AsRawFd, BorrowedFd, FromRawFd, OwnedFd, RawFd};
-use std::os::unix::process::CommandExt;
 use std::process::Command;
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -772,20 +771,7 @@ impl<T> MemfdLink<T> {
     /// lives: if the number were reused by then, the child's open fails the header checks (an error,
     /// never a wrong mapping).
     pub fn hand_to(&self, cmd: &mut Command) -> RawFd {
-        let fd = self.fd.as_raw_fd();
-        // SAFETY: the hook runs in the child between fork and exec, where only async-signal-safe calls
-        // are allowed: it makes two `fcntl` calls on an fd number and builds an io::Error from errno
-        // (no allocation, no lock).
-        unsafe {
-            cmd.pre_exec(move || {
-                let flags = libc::fcntl(fd, libc::F_GETFD);
-                if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) < 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            })
-        };
-        fd
+        crate::process::inherit_fd(cmd, self.fd.as_fd())
     }
 }
 

@@ -5,8 +5,7 @@
 //! each worker between fork and exec) and maps it; nothing is named in the filesystem, and the kernel
 //! frees it when the last fd and mapping go, however the processes end.
 
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::os::unix::process::CommandExt;
+use std::os::fd::{AsFd, AsRawFd, FromRawFd, OwnedFd, RawFd};
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64};
 
@@ -136,19 +135,7 @@ impl ControlMap {
     /// close-on-exec here; the flag is cleared in that child between fork and exec). Returns the fd's
     /// number, the same in the child.
     pub fn hand_to(&self, cmd: &mut Command) -> RawFd {
-        let fd = self.fd.as_raw_fd();
-        // SAFETY: the hook runs in the child between fork and exec and calls only `fcntl`, which is
-        // async-signal-safe; it allocates nothing and takes no lock.
-        unsafe {
-            cmd.pre_exec(move || {
-                let flags = libc::fcntl(fd, libc::F_GETFD);
-                if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) < 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
-        fd
+        deltaloop_channels::inherit_fd(cmd, self.fd.as_fd())
     }
 }
 
