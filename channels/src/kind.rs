@@ -39,6 +39,13 @@ pub enum LinkKind {
     /// [`crate::try_link`] refuses it with [`crate::LinkError::Iceoryx2NotBuilt`].
     #[serde(rename = "iceoryx2")]
     Iceoryx2,
+    /// One frame per UDP datagram between hosts ([`crate::udp_tx`], [`crate::udp_rx`]): a link made on
+    /// two sockets, not by [`crate::link`] (which refuses it with
+    /// [`crate::LinkError::UdpNeedsSockets`]); not in [`LinkKind::ALL`] nor [`LinkKind::EVERY`], not
+    /// parsed by `FromStr`: between hosts, the placement names the peer (`docs/links.md`, "Between
+    /// hosts").
+    #[serde(rename = "udp")]
+    Udp,
 }
 
 impl LinkKind {
@@ -85,6 +92,7 @@ impl LinkKind {
             LinkKind::ArrayQueue => "arrayqueue",
             LinkKind::Memfd => "memfd",
             LinkKind::Iceoryx2 => "iceoryx2",
+            LinkKind::Udp => "udp",
         }
     }
 }

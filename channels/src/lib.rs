@@ -50,22 +50,28 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 mod frame;
+mod hosts;
 #[cfg(feature = "iceoryx2")]
 mod iceoryx;
 mod kind;
 mod link;
 mod memfd;
+pub mod netdelay;
+pub mod offset;
 pub mod pingpong;
 mod plain;
 mod process;
 mod ring;
 mod stats;
+mod udp;
+mod wire;
 
 /// The `rtrb` crate itself, re-exported so benchmarks can compare a link with the bare ring at the
 /// exact same version.
 pub use rtrb;
 
 pub use frame::Frame;
+pub use hosts::{udp_rx, udp_rx_delayed, udp_tx};
 #[cfg(feature = "iceoryx2")]
 pub use iceoryx::{iceoryx2_base_dir, remove_dead_runs, Iceoryx2Error, Iceoryx2Link, Iceoryx2Run};
 pub use kind::{LinkKind, ParseLinkKindError, ParseProcessLinkKindError, ProcessLinkKind};
@@ -82,3 +88,8 @@ pub use stats::{
     LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
     SEQ_WINDOW,
 };
+pub use udp::{
+    NetClock, UdpError, UdpRxStats, UdpTxStats, UDP_HEADER_BYTES, UDP_MAX_PAYLOAD_BYTES,
+    UDP_RCVBUF_OVERHEAD_BYTES, UDP_WIRE_VERSION,
+};
+pub use wire::Wire;

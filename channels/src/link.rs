@@ -14,6 +14,7 @@ use crossbeam::queue::ArrayQueue;
 use crate::iceoryx::{self, Iceoryx2Error, IoxRecv, IoxSend};
 use crate::memfd::{self, MemfdError, MemfdRx, MemfdTx};
 use crate::stats::{RxStats, TxStats};
+use crate::udp::{Sent, UdpRx, UdpRxStats, UdpTx, UdpTxStats};
 use crate::{Frame, LinkKind};
 
 /// Largest accepted link capacity (messages): 2^24. deltaloop links carry one message per period;
@@ -72,6 +73,13 @@ pub enum LinkError {
         /// Link name.
         name: &'static str,
     },
+    /// A UDP link ([`LinkKind::Udp`]) joins two hosts: its halves are made on sockets, with
+    /// [`crate::udp_tx`] and [`crate::udp_rx`], not by [`try_link`].
+    #[error("link {name:?}: a udp link joins two hosts: make its halves with udp_tx and udp_rx on sockets")]
+    UdpNeedsSockets {
+        /// Link name.
+        name: &'static str,
+    },
 }
 
 /// A send that did not happen; the frame is handed back either way.
@@ -126,6 +134,7 @@ enum TxInner<T> {
     Memfd(MemfdTx<T>),
     #[cfg(feature = "iceoryx2")]
     Iceoryx2(Box<dyn IoxSend<T>>),
+    Udp(UdpTx<T>),
 }
 
 enum RxInner<T> {
@@ -136,6 +145,8 @@ enum RxInner<T> {
     Memfd(MemfdRx<T>),
     #[cfg(feature = "iceoryx2")]
     Iceoryx2(Box<dyn IoxRecv<T>>),
+    // Boxed: its buffer, counters and delay stage would make every `Rx` as large.
+    Udp(Box<UdpRx<T>>),
 }
 
 /// The sending half of a link. `Send`, not `Clone`: exactly one producer.
@@ -235,6 +246,7 @@ pub fn try_link<T: Copy + Send + 'static>(
         }
         #[cfg(not(feature = "iceoryx2"))]
         LinkKind::Iceoryx2 => return Err(LinkError::Iceoryx2NotBuilt { name }),
+        LinkKind::Udp => return Err(LinkError::UdpNeedsSockets { name }),
     };
     let tx = Tx {
         inner: ti,
@@ -314,6 +326,11 @@ impl<T: Copy + Send + 'static> Tx<T> {
                     }
                 }
             },
+            TxInner::Udp(p) => match p.send(&frame) {
+                Sent::Ok => Ok(()),
+                Sent::Full => Err(SendError::Full(frame)),
+                Sent::Refused => Err(SendError::Disconnected(frame)),
+            },
         };
         match &r {
             Ok(()) => {
@@ -389,6 +406,8 @@ impl<T> Tx<T> {
             TxInner::Memfd(p) => p.shared().peer_gone(),
             #[cfg(feature = "iceoryx2")]
             TxInner::Iceoryx2(p) => p.peer_gone(),
+            // A datagram link cannot tell: the run's control channel declares a peer lost.
+            TxInner::Udp(_) => false,
         }
     }
 
@@ -412,6 +431,23 @@ impl<T> Tx<T> {
             inner: TxInner::Iceoryx2(p),
             next_seq: 0,
             stats: TxStats::new(name, LinkKind::Iceoryx2, capacity),
+        }
+    }
+
+    /// The sending half over a UDP socket made elsewhere in the crate.
+    pub(crate) fn from_udp(p: UdpTx<T>, name: &'static str, capacity: usize) -> Self {
+        Tx {
+            inner: TxInner::Udp(p),
+            next_seq: 0,
+            stats: TxStats::new(name, LinkKind::Udp, capacity),
+        }
+    }
+
+    /// A UDP link's socket counters ([`crate::udp_tx`]); `None` for every other kind.
+    pub fn udp_stats(&self) -> Option<UdpTxStats> {
+        match &self.inner {
+            TxInner::Udp(p) => Some(p.stats()),
+            _ => None,
         }
     }
 }
@@ -480,6 +516,10 @@ impl<T: Copy + Send + 'static> Rx<T> {
                 },
                 None => Poll::Empty,
             },
+            RxInner::Udp(c) => match c.pop() {
+                Some(f) => Poll::Frame(f),
+                None => Poll::Empty,
+            },
         };
         if let Poll::Frame(_) = p {
             self.stats.received = self.stats.received.wrapping_add(1);
@@ -497,6 +537,7 @@ impl<T: Copy + Send + 'static> Rx<T> {
             RxInner::Memfd(c) => Some(c.pop()),
             #[cfg(feature = "iceoryx2")]
             RxInner::Iceoryx2(c) => Some(c.pop()),
+            RxInner::Udp(c) => Some(c.pop()),
             _ => None,
         };
         if let Some(f) = direct {
@@ -534,6 +575,10 @@ impl<T: Copy + Send + 'static> Rx<T> {
         let mut n: u64 = 0;
         while self.try_recv().is_some() {
             n = n.wrapping_add(1);
+        }
+        // A UDP link's delay stage holds frames not yet due: they are in flight too.
+        if let RxInner::Udp(c) = &mut self.inner {
+            n = n.wrapping_add(c.drain());
         }
         self.stats.received = received;
         self.stats.drained = self.stats.drained.wrapping_add(n);
@@ -616,6 +661,8 @@ impl<T> Rx<T> {
             RxInner::Memfd(c) => c.shared().peer_gone(),
             #[cfg(feature = "iceoryx2")]
             RxInner::Iceoryx2(c) => c.peer_gone(),
+            // A datagram link cannot tell: the run's control channel declares a peer lost.
+            RxInner::Udp(_) => false,
         }
     }
 
@@ -637,6 +684,25 @@ impl<T> Rx<T> {
         Rx {
             inner: RxInner::Iceoryx2(c),
             stats: RxStats::new(name, LinkKind::Iceoryx2, capacity),
+        }
+    }
+
+    /// The receiving half over a UDP socket made elsewhere in the crate.
+    pub(crate) fn from_udp(c: Box<UdpRx<T>>, name: &'static str, capacity: usize) -> Self {
+        Rx {
+            inner: RxInner::Udp(c),
+            stats: RxStats::new(name, LinkKind::Udp, capacity),
+        }
+    }
+}
+
+impl<T: Copy> Rx<T> {
+    /// A UDP link's socket counters ([`crate::udp_rx`]): what was dropped before delivery, and why;
+    /// `None` for every other kind.
+    pub fn udp_stats(&self) -> Option<UdpRxStats> {
+        match &self.inner {
+            RxInner::Udp(c) => Some(c.stats()),
+            _ => None,
         }
     }
 }
