@@ -13,6 +13,7 @@ pub mod export;
 pub mod files;
 pub mod input;
 pub mod joint;
+pub mod network;
 pub mod paper;
 pub mod plot;
 pub mod runtime;
