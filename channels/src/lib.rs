@@ -77,13 +77,14 @@ pub use iceoryx::{iceoryx2_base_dir, remove_dead_runs, Iceoryx2Error, Iceoryx2Li
 pub use kind::{LinkKind, ParseLinkKindError, ParseProcessLinkKindError, ProcessLinkKind};
 pub use link::{link, try_link, LinkError, RecvError, Rx, SendError, Tx, MAX_CAPACITY};
 pub use memfd::{
-    HalfState, MemfdError, MemfdLink, Side, MEMFD_LAYOUT_VERSION, MEMFD_MAGIC, MEMFD_MAX_ALIGN,
+    inherit_fd, HalfState, MemfdError, MemfdLink, Side, MEMFD_LAYOUT_VERSION, MEMFD_MAGIC,
+    MEMFD_MAX_ALIGN,
 };
 pub use pingpong::{pingpong_one_way_ns, PingPong, PingPongError};
 pub use plain::Plain;
 #[cfg(feature = "iceoryx2")]
 pub use process::{iceoryx2_rx, iceoryx2_tx};
-pub use process::{inherit_fd, memfd_rx, memfd_tx};
+pub use process::{memfd_rx, memfd_tx};
 pub use stats::{
     LinkReport, RxStats, SeqTracker, TxStats, HOP_HIST_HIGH_NS, HOP_HIST_LOW_NS, HOP_HIST_SIGFIG,
     SEQ_WINDOW,

@@ -25,6 +25,7 @@ use std::ffi::CString;
 use std::fmt;
 use std::marker::PhantomData;
 use std::os::fd::{AsFd, AsRawFd, BorrowedFd, FromRawFd, OwnedFd, RawFd};
+use std::os::unix::process::CommandExt;
 use std::process::Command;
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -771,8 +772,31 @@ impl<T> MemfdLink<T> {
     /// lives: if the number were reused by then, the child's open fails the header checks (an error,
     /// never a wrong mapping).
     pub fn hand_to(&self, cmd: &mut Command) -> RawFd {
-        crate::process::inherit_fd(cmd, self.fd.as_fd())
+        inherit_fd(cmd, self.fd.as_fd())
     }
+}
+
+/// Arranges for `cmd`'s child to inherit `fd`, and returns the fd number it will have there (the same as
+/// here): the way a memfd (a link's, a control mapping's) reaches a child process.
+///
+/// The fd stays close-on-exec in this process, so no other child started meanwhile (by another thread)
+/// inherits it; a `pre_exec` hook clears `FD_CLOEXEC` in this child only, between its fork and its exec.
+/// Spawn `cmd` while `fd` is open: the number is what the hook clears.
+pub fn inherit_fd(cmd: &mut Command, fd: BorrowedFd<'_>) -> RawFd {
+    let fd = fd.as_raw_fd();
+    // SAFETY: the hook runs in the child between fork and exec, where only async-signal-safe calls are
+    // allowed: it makes two `fcntl` calls on an fd number and builds an io::Error from errno (no
+    // allocation, no lock).
+    unsafe {
+        cmd.pre_exec(move || {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) < 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        })
+    };
+    fd
 }
 
 #[cfg(test)]

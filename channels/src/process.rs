@@ -12,9 +12,7 @@
 //! the parent makes the run (`Iceoryx2Run`) and each link's service, passes the run's id and the
 //! service names to the children, and each side opens its half with `iceoryx2_tx` or `iceoryx2_rx`.
 
-use std::os::fd::{AsRawFd, BorrowedFd, RawFd};
-use std::os::unix::process::CommandExt;
-use std::process::Command;
+use std::os::fd::BorrowedFd;
 
 #[cfg(feature = "iceoryx2")]
 use crate::iceoryx::{self, Iceoryx2Error, Iceoryx2Link, Iceoryx2Run};
@@ -124,27 +122,4 @@ impl<T: Plain> Iceoryx2Link<T> {
     pub fn rx(&self, name: &'static str) -> Result<Rx<T>, Iceoryx2Error> {
         iceoryx2_rx(self.run(), self.service(), self.capacity(), name)
     }
-}
-
-/// Arranges for `cmd`'s child to inherit `fd`, and returns the fd number it will have there (the same as
-/// here): the way a memfd (a link's, a control mapping's) reaches a child process.
-///
-/// The fd stays close-on-exec in this process, so no other child started meanwhile (by another thread)
-/// inherits it; a `pre_exec` hook clears `FD_CLOEXEC` in this child only, between its fork and its exec.
-/// Spawn `cmd` while `fd` is open: the number is what the hook clears.
-pub fn inherit_fd(cmd: &mut Command, fd: BorrowedFd<'_>) -> RawFd {
-    let fd = fd.as_raw_fd();
-    // SAFETY: the hook runs in the child between fork and exec, where only async-signal-safe calls are
-    // allowed: it makes two `fcntl` calls on an fd number and builds an io::Error from errno (no
-    // allocation, no lock).
-    unsafe {
-        cmd.pre_exec(move || {
-            let flags = libc::fcntl(fd, libc::F_GETFD);
-            if flags < 0 || libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) < 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        })
-    };
-    fd
 }
