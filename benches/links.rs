@@ -12,6 +12,13 @@
 //! One-hop latency is measured as a ping-pong: A sends, B echoes, A waits for the echo; criterion
 //! times `iters` round trips with `iter_custom` and we report half of it per iteration. After the
 //! criterion groups, a tail pass times single round trips into an HdrHistogram (criterion gives no tails).
+//!
+//! Between two processes (group `one_hop_process`): the echo runs in a child process (this bench binary
+//! started again with `DELTALOOP_BENCH_ECHO` set, before criterion parses anything) over two
+//! [`MemfdLink`]s it inherited, pinned to the second core, beside the same echo over rtrb between two
+//! threads on the same cores. Criterion's timing stays sound across the process boundary: only the
+//! measuring thread reads the clock (`iter_custom` times `iters` round trips in this process), and the
+//! child is a persistent echo started once per benchmark, outside the timed loops, as the echo thread is.
 
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -22,7 +29,9 @@ use std::time::{Duration, Instant};
 use criterion::{criterion_group, Criterion, Throughput};
 use crossbeam::utils::CachePadded;
 use deltaloop_channels::rtrb::RingBuffer;
-use deltaloop_channels::{link, pingpong_one_way_ns, Frame, LinkKind, Rx, Tx};
+use deltaloop_channels::{
+    link, memfd_rx, memfd_tx, pingpong_one_way_ns, Frame, LinkKind, MemfdLink, Rx, Tx,
+};
 use hdrhistogram::Histogram;
 
 /// Main (measuring) thread core and echo thread core, when the machine has two cores to give.
@@ -166,6 +175,150 @@ fn bare_echo(echo_core: Option<usize>) -> Echo<Bare> {
     let ab = RingBuffer::<Frame<u64>>::new(64);
     let ba = RingBuffer::<Frame<u64>>::new(64);
     Echo::start((ab, ba), echo_core)
+}
+
+/// The environment variable that makes this binary the echo child: `DOWN_FD,UP_FD,CORE` (`CORE` empty:
+/// not pinned).
+const ECHO_ENV: &str = "DELTALOOP_BENCH_ECHO";
+
+/// The echo in a child process over two memfd links (`a->b` down to it, `b->a` back), capacity 64.
+struct ProcessEcho {
+    tx: Tx<u64>,
+    rx: Rx<u64>,
+    child: std::process::Child,
+    /// The links' memfds, held while the child runs.
+    _links: (MemfdLink<u64>, MemfdLink<u64>),
+}
+
+impl ProcessEcho {
+    /// Starts the child echo pinned to `echo_core`.
+    fn start(echo_core: Option<usize>) -> Self {
+        use std::os::unix::process::CommandExt;
+        let down = MemfdLink::<u64>::create(64, "bench a->b").expect("memfd link");
+        let up = MemfdLink::<u64>::create(64, "bench b->a").expect("memfd link");
+        let mut cmd = std::process::Command::new(std::env::current_exe().expect("this bench"));
+        let d = down.hand_to(&mut cmd);
+        let u = up.hand_to(&mut cmd);
+        cmd.env(
+            ECHO_ENV,
+            format!(
+                "{d},{u},{}",
+                echo_core.map_or(String::new(), |c| c.to_string())
+            ),
+        )
+        .stdin(std::process::Stdio::null());
+        // SAFETY: runs in the child between fork and exec and makes one async-signal-safe call (prctl):
+        // the echo dies with this process (it spins otherwise).
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGKILL as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                );
+                Ok(())
+            });
+        }
+        let child = cmd.spawn().expect("starting the echo process");
+        let tx = down.tx("a->b").expect("a->b");
+        let rx = up.rx("b->a").expect("b->a");
+        ProcessEcho {
+            tx,
+            rx,
+            child,
+            _links: (down, up),
+        }
+    }
+
+    #[inline]
+    fn round_trip(&mut self, i: u64) -> u64 {
+        let _ = self.tx.try_send(Frame::new(i, i, i, i));
+        loop {
+            if let Some(f) = self.rx.try_recv() {
+                return f.payload;
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
+impl Drop for ProcessEcho {
+    fn drop(&mut self) {
+        let _ = self.tx.try_send(Frame::new(0, 0, 0, STOP));
+        let _ = self.child.wait();
+    }
+}
+
+/// The echo child's life (`DELTALOOP_BENCH_ECHO` set): opens its halves from the inherited memfds, pins
+/// itself, echoes until `STOP`.
+fn echo_child(spec: &str) {
+    use std::os::fd::{AsFd, FromRawFd, OwnedFd};
+    let parts: Vec<&str> = spec.split(',').collect();
+    let fd = |i: usize| {
+        let raw: i32 = parts[i].parse().expect("an fd number");
+        // SAFETY: the parent handed this fd to this process at exec and named it in the environment;
+        // nothing else here owns it.
+        unsafe { OwnedFd::from_raw_fd(raw) }
+    };
+    let (down, up) = (fd(0), fd(1));
+    let mut rx = memfd_rx::<u64>(down.as_fd(), 64, "a->b").expect("a->b");
+    let mut tx = memfd_tx::<u64>(up.as_fd(), 64, "b->a").expect("b->a");
+    pin(parts.get(2).and_then(|c| c.parse().ok()));
+    loop {
+        if let Some(f) = rx.try_recv() {
+            if f.payload == STOP {
+                return;
+            }
+            // capacity 64 and one frame in flight: never refused
+            let _ = tx.try_send(f);
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// One hop between two processes over memfd links, beside the same echo over rtrb between two threads on
+/// the same cores.
+fn one_hop_process(c: &mut Criterion) {
+    let cores = cores();
+    pin(cores.map(|c| c.0));
+    let echo_core = cores.map(|c| c.1);
+    let mut g = c.benchmark_group("one_hop_process");
+    g.warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+    {
+        let mut e = link_echo(LinkKind::Rtrb, echo_core);
+        for i in 0..1000 {
+            assert_eq!(e.round_trip(i), i, "rtrb echo broken");
+        }
+        g.bench_function("rtrb_thread", |b| {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for i in 0..iters {
+                    black_box(e.round_trip(i));
+                }
+                t0.elapsed() / 2
+            })
+        });
+    }
+    {
+        let mut e = ProcessEcho::start(echo_core);
+        for i in 0..1000 {
+            assert_eq!(e.round_trip(i), i, "memfd process echo broken");
+        }
+        g.bench_function("memfd_process", |b| {
+            b.iter_custom(|iters| {
+                let t0 = Instant::now();
+                for i in 0..iters {
+                    black_box(e.round_trip(i));
+                }
+                t0.elapsed() / 2
+            })
+        });
+    }
+    g.finish();
 }
 
 /// The floor: one cache line bounced between the two cores (A writes odd, B answers even).
@@ -380,6 +533,16 @@ fn tails(_c: &mut Criterion) {
         }
         report(kind.name(), &h);
     }
+    {
+        let mut e = ProcessEcho::start(echo_core);
+        let mut h = new_hist();
+        for i in 0..N {
+            let t0 = Instant::now();
+            black_box(e.round_trip(i));
+            h.saturating_record(t0.elapsed().as_nanos() as u64 / 2);
+        }
+        report("memfd_process", &h);
+    }
     // The library's reusable baseline (what `bench min-ts` reports as pingpong_one_way_ns).
     let t0 = Instant::now();
     let mut pp = pingpong_one_way_ns(200, 1000, cores, move || t0.elapsed().as_nanos() as u64)
@@ -393,11 +556,16 @@ fn tails(_c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, one_hop, push_pop, tails);
+criterion_group!(benches, one_hop, one_hop_process, push_pop, tails);
 
 #[path = "support/host_state.rs"]
 mod host_state;
 
 fn main() {
+    // the echo child of `one_hop_process`, before criterion parses anything
+    if let Ok(spec) = std::env::var(ECHO_ENV) {
+        echo_child(&spec);
+        return;
+    }
     host_state::main_with_host_state(benches);
 }

@@ -42,6 +42,7 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
             harden: None,
             wait: Wait::Spin,
             replay: None,
+            worker_exe: None,
         },
         rounds: 1,
         seed: 1,

@@ -19,14 +19,18 @@ use serde::Serialize;
 
 use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
-use super::rounds::{host_states, judge, measure_round_floor, HostStates, RatioStat};
+use super::rounds::{
+    host_states, judge, measure_round_floor, paired_by_round, HostStates, ProcessOverThread,
+    RatioStat,
+};
 use super::search::{search, SearchSpec};
 use super::stats::{median_interval_rank, SplitMix, Stat, CONFIDENCE};
 use super::t800::{project, T800Projection};
 use crate::runtime::account::causes::MissesByCause;
 use crate::runtime::account::run_report::{PercentileTable, Percentiles};
 use crate::runtime::time::clock::Clock;
-use crate::runtime::Policy;
+use crate::runtime::{Isolation, Policy};
+use deltaloop_channels::ProcessLinkKind;
 
 /// The cost of one clock read (`Clock::now_ns`), measured over `n` back-to-back reads: mean, ns.
 pub fn clock_read_ns(n: u64) -> f64 {
@@ -57,8 +61,12 @@ pub struct BudgetRow {
     pub placement: String,
     /// Policy.
     pub policy: Policy,
-    /// Link kind (`none` for the plain loop).
+    /// Link kind (`none` for the plain loop; in process isolation: of the links inside a worker process).
     pub link: Links,
+    /// Where the workers ran: `thread` (the plain loop too) or `process`.
+    pub isolation: Isolation,
+    /// The links between the worker processes (`memfd`; null in thread isolation).
+    pub process_link: Option<ProcessLinkKind>,
     /// Sampling period, ns.
     pub ts_ns: u64,
     /// Periods run.
@@ -120,6 +128,9 @@ pub struct BudgetRow {
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
     /// Each round's figures.
     pub rounds: Vec<BudgetRound>,
+    /// This run's own work bound (p99 over the gap-free periods, ns) and the share left out.
+    #[serde(skip)]
+    pub own_work: Option<(u64, f64)>,
 }
 
 /// One configuration's figures in one round of `budget`.
@@ -147,6 +158,19 @@ pub struct BudgetRound {
     pub critical_path_p50_over_compute_probe: f64,
     /// D/A values latched (0: no chained path measured).
     pub latched: u64,
+    /// Median hop of the cross-core links on the path (chained), p50, ns.
+    pub cross_core_hop_p50_ns: Option<u64>,
+    /// The same links' hop at p99 (the median over them of each link's p99), ns.
+    pub cross_core_hop_p99_ns: Option<u64>,
+    /// The own work bound: the p99 of the per-period work over the periods no detected gap touched, ns.
+    pub own_work_bound_ns: Option<u64>,
+    /// Process isolation only (absent otherwise): the cross-core hop p50 over the same-size ping-pong over
+    /// memfd links between the same cores, median over the hops.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop_over_same_size_memfd_pingpong: Option<f64>,
+    /// Process isolation only: that memfd ping-pong p50 over the same-size rtrb ping-pong p50.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memfd_over_rtrb_pingpong: Option<f64>,
 }
 
 impl BudgetRow {
@@ -164,6 +188,34 @@ impl BudgetRow {
             critical_path_over_floor_p50: self.critical_path_over_floor_p50,
             critical_path_p50_over_compute_probe: self.work.critical_path_p50_ns as f64 / probe_ns,
             latched: self.e2e_latency_ns.count,
+            cross_core_hop_p50_ns: super::probe::cross_core_hop(self.policy, &self.breakdown)
+                .map(|h| h.0)
+                .filter(|h| *h > 0),
+            cross_core_hop_p99_ns: super::probe::cross_core_hop(self.policy, &self.breakdown)
+                .map(|h| h.1)
+                .filter(|h| *h > 0),
+            own_work_bound_ns: self.own_work.map(|w| w.0),
+            hop_over_same_size_memfd_pingpong: super::stats::median(
+                &self
+                    .floor
+                    .hops
+                    .iter()
+                    .filter_map(|h| h.hop_over_memfd_pingpong)
+                    .filter(|v| v.is_finite() && *v > 0.0)
+                    .collect::<Vec<_>>(),
+            ),
+            memfd_over_rtrb_pingpong: super::stats::median(
+                &self
+                    .floor
+                    .hops
+                    .iter()
+                    .filter_map(|h| {
+                        let m = h.memfd_one_way_ns?.p50;
+                        (m > 0 && h.rtrb_one_way_ns.p50 > 0)
+                            .then(|| m as f64 / h.rtrb_one_way_ns.p50 as f64)
+                    })
+                    .collect::<Vec<_>>(),
+            ),
         }
     }
 
@@ -223,7 +275,9 @@ impl BudgetRow {
 /// The budget rows of `targets` over `rounds` rounds, every target once per round in an order shuffled
 /// with `seed`, each round with its floor (noise recording of `noise_ns` on `cores`): each row is the round
 /// whose critical path p50 is the (lower) median, with the figure keys set to the medians over rounds.
-/// Returns the rows, the host states and the per-placement ratios against the plain loop. `hlog`
+/// Returns the rows, the host states, the per-placement ratios against the plain loop and, per process
+/// configuration, its figures over the thread configuration of the same placement, policy and link (all
+/// of them judged together: sign test, Holm). `hlog`
 /// (`--hlog`): the latency histograms of every run, tagged by configuration and round.
 ///
 /// # Errors
@@ -240,7 +294,7 @@ pub fn budget_rounds(
     noise_ns: u64,
     mut progress: impl FnMut(&str),
     mut hlog: Option<&mut crate::export::hlog::Rounds>,
-) -> Result<(Vec<BudgetRow>, HostStates, BTreeMap<String, RatioStat>)> {
+) -> Result<BudgetRounds> {
     let cores = crate::runtime::host::cores::allowed_cores();
     let mut rng = SplitMix::new(seed);
     let mut all: Vec<Vec<(BudgetRow, BudgetRound)>> = vec![Vec::new(); targets.len()];
@@ -303,16 +357,79 @@ pub fn budget_rounds(
                 .map(|(a, b)| a.critical_path_p50_ns as f64 / b.critical_path_p50_ns as f64)
                 .collect();
             if let Some(s) = RatioStat::of_rounds(&v) {
-                ratios.insert(
-                    format!("{} {} {}", rows[i].placement, rows[i].policy, rows[i].link),
-                    s,
-                );
+                ratios.insert(row_label(&rows[i]), s);
             }
         }
     }
+    let mut process_over_thread = BTreeMap::new();
+    for p in rows.iter().filter(|r| r.isolation == Isolation::Process) {
+        let Some(t) = rows.iter().find(|t| {
+            t.isolation == Isolation::Thread
+                && t.placement == p.placement
+                && t.policy == p.policy
+                && t.link == p.link
+        }) else {
+            continue;
+        };
+        let by = |f: fn(&BudgetRound) -> Option<f64>| {
+            paired_by_round(&p.rounds, &t.rounds, |x| x.round, f)
+        };
+        let own = |f: fn(&BudgetRound) -> Option<f64>| {
+            RatioStat::of_rounds(&p.rounds.iter().filter_map(f).collect::<Vec<_>>())
+        };
+        process_over_thread.insert(
+            row_label(p),
+            ProcessOverThread {
+                cross_core_hop_p50: by(|x| x.cross_core_hop_p50_ns.map(|v| v as f64)),
+                cross_core_hop_p99: by(|x| x.cross_core_hop_p99_ns.map(|v| v as f64)),
+                critical_path_p50: by(|x| {
+                    (x.critical_path_p50_ns > 0).then_some(x.critical_path_p50_ns as f64)
+                }),
+                busiest_worker_p50: by(|x| {
+                    (x.busiest_worker_p50_ns > 0).then_some(x.busiest_worker_p50_ns as f64)
+                }),
+                own_work_bound: by(|x| x.own_work_bound_ns.map(|v| v as f64)),
+                min_ts_over_floor: None,
+                process_hop_over_memfd_pingpong: own(|x| x.hop_over_same_size_memfd_pingpong),
+                memfd_over_rtrb_pingpong: own(|x| x.memfd_over_rtrb_pingpong),
+            },
+        );
+    }
     let mut cmp: Vec<&mut RatioStat> = ratios.values_mut().collect();
+    for p in process_over_thread.values_mut() {
+        cmp.extend(p.comparisons_mut());
+    }
     judge(&mut cmp);
-    Ok((rows, host_states(&floors), ratios))
+    Ok(BudgetRounds {
+        rows,
+        host_states: host_states(&floors),
+        over_plain: ratios,
+        process_over_thread,
+    })
+}
+
+/// What [`budget_rounds`] gives.
+#[derive(Debug, Clone)]
+pub struct BudgetRounds {
+    /// The rows, one per configuration.
+    pub rows: Vec<BudgetRow>,
+    /// The rounds' host states.
+    pub host_states: HostStates,
+    /// Per configuration: critical path p50 over the plain loop's, within rounds (comparisons).
+    pub over_plain: BTreeMap<String, RatioStat>,
+    /// Per process configuration: over the thread configuration of the same placement, policy and link.
+    pub process_over_thread: BTreeMap<String, ProcessOverThread>,
+}
+
+/// A row's configuration as it prints: `placement policy link`, with ` process memfd` in process isolation.
+pub fn row_label(r: &BudgetRow) -> String {
+    format!(
+        "{} {} {}{}",
+        r.placement,
+        r.policy,
+        r.link,
+        super::probe::isolation_suffix(r.isolation, r.process_link)
+    )
 }
 
 /// How `budget`'s rounds ran.
@@ -419,6 +536,8 @@ pub fn budget_row(
         placement: target.placement(),
         policy: target.policy(),
         link: target.link(),
+        isolation: target.isolation(),
+        process_link: target.process_link(),
         ts_ns,
         cycles: m.cycles,
         miss_ratio: m.miss_ratio,
@@ -448,6 +567,7 @@ pub fn budget_row(
         critical_path_p50_over_compute_probe: None,
         critical_path_p50_over_compute_probe_ci95: None,
         rounds: Vec::new(),
+        own_work: m.own_work,
     })
 }
 
@@ -458,6 +578,8 @@ pub struct SweepCell {
     pub placement: String,
     /// Policy.
     pub policy: String,
+    /// Where the workers ran: `thread` or `process`.
+    pub isolation: Isolation,
     /// Shortest Ts found, s (null: none up to the search's bound).
     pub min_ts_s: Option<f64>,
     /// Miss ratio there.
@@ -518,6 +640,7 @@ pub fn sweep(
                 Some((ts, m)) => SweepCell {
                     placement: t.placement(),
                     policy: t.policy().to_string(),
+                    isolation: t.isolation(),
                     min_ts_s: Some(*ts as f64 * 1e-9),
                     miss_ratio: m.miss_ratio,
                     work_bound_ts_s: m.work.work_bound_p99_ns as f64 * 1e-9,
@@ -525,6 +648,7 @@ pub fn sweep(
                 None => SweepCell {
                     placement: t.placement(),
                     policy: t.policy().to_string(),
+                    isolation: t.isolation(),
                     min_ts_s: None,
                     miss_ratio: 1.0,
                     work_bound_ts_s: 0.0,
@@ -541,8 +665,21 @@ pub fn sweep(
         let best = cells
             .iter()
             .filter_map(|c| {
-                c.min_ts_s
-                    .map(|t| (t, format!("{} {}", c.placement, c.policy)))
+                c.min_ts_s.map(|t| {
+                    (
+                        t,
+                        format!(
+                            "{} {}{}",
+                            c.placement,
+                            c.policy,
+                            if c.isolation == Isolation::Process {
+                                " process"
+                            } else {
+                                ""
+                            }
+                        ),
+                    )
+                })
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|b| b.1);
@@ -572,8 +709,12 @@ pub struct BudgetReport {
     /// Each round's floor and the host states the rounds fell into.
     pub host_states: Option<HostStates>,
     /// Per configuration: critical path p50 over the plain loop's, within rounds, with its verdict (sign
-    /// test, Holm over these comparisons).
+    /// test, Holm over these comparisons and those of `process_over_thread`).
     pub critical_path_p50_over_plain: BTreeMap<String, RatioStat>,
+    /// With `--isolations thread,process` (absent otherwise): per process configuration, its figures over
+    /// the thread configuration of the same placement, policy and link, within rounds (comparisons).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub process_over_thread: BTreeMap<String, ProcessOverThread>,
     /// The load sweep, if asked for.
     pub sweep: Option<Vec<SweepRow>>,
     /// The FLOP table the projection is made from.
@@ -658,6 +799,17 @@ pub fn floor_line(f: &Floor, cp50: u64, cp99: u64) -> String {
 }
 
 impl BudgetReport {
+    /// How many comparisons the verdicts were corrected for (Holm): those against the plain loop and
+    /// those of process against thread.
+    pub fn comparisons(&self) -> usize {
+        self.critical_path_p50_over_plain.len()
+            + self
+                .process_over_thread
+                .values()
+                .map(|p| p.named().iter().filter(|(_, v)| v.p_holm.is_some()).count())
+                .sum::<usize>()
+    }
+
     /// The readable report.
     pub fn table(&self) -> String {
         use std::fmt::Write as _;
@@ -677,10 +829,8 @@ impl BudgetReport {
         for b in &self.budgets {
             let _ = writeln!(
                 s,
-                "\n== {} {} {} at Ts = {:.3} us, {} periods: miss ratio {:.2e} (misses by cause: {}); load {:?}",
-                b.placement,
-                b.policy,
-                b.link,
+                "\n== {} at Ts = {:.3} us, {} periods: miss ratio {:.2e} (misses by cause: {}); load {:?}",
+                row_label(b),
                 b.ts_ns as f64 * 1e-3,
                 b.cycles,
                 b.miss_ratio,
@@ -776,10 +926,20 @@ impl BudgetReport {
             let _ = writeln!(
                 s,
                 "\n== critical path p50 / plain sequential, within rounds (sign test, Holm over {}):",
-                self.critical_path_p50_over_plain.len()
+                self.comparisons()
             );
             for (k, v) in &self.critical_path_p50_over_plain {
                 let _ = writeln!(s, "  {k}: {}", v.line());
+            }
+        }
+        for (k, p) in &self.process_over_thread {
+            let _ = writeln!(
+                s,
+                "\n== process / thread, same placement, policy and link, within rounds [{k}] (sign test, Holm over {}):",
+                self.comparisons()
+            );
+            for (name, v) in p.named() {
+                let _ = writeln!(s, "  {name}: {}", v.line());
             }
         }
         if let Some(sw) = &self.sweep {

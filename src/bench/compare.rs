@@ -239,12 +239,26 @@ pub struct Comparison {
     pub not_shared: Vec<String>,
 }
 
+/// `placement policy link`, and ` process LINK` in process isolation: a baseline written before the
+/// isolation axis has no `isolation` key, and its configurations are thread isolation's.
 fn config_key(v: &Value) -> String {
-    ["placement", "policy", "link"]
+    let mut k = ["placement", "policy", "link"]
         .iter()
         .map(|k| v[*k].as_str().unwrap_or("?"))
         .collect::<Vec<_>>()
-        .join(" ")
+        .join(" ");
+    match v["isolation"].as_str() {
+        None | Some("thread") => {}
+        Some(i) => {
+            k.push(' ');
+            k.push_str(i);
+            if let Some(l) = v["process_link"].as_str() {
+                k.push(' ');
+                k.push_str(l);
+            }
+        }
+    }
+    k
 }
 
 fn ci(v: &Value, key: &str) -> Option<[f64; 2]> {
@@ -428,6 +442,31 @@ mod tests {
         let c = compare(MIN_TS, &base, &run(3e-6, [2.9e-6, 3.2e-6], 500.0));
         assert_eq!(c.figures[0].verdict, Some("regressed"));
         assert!(c.warnings[0].contains("host states"), "{:?}", c.warnings);
+    }
+
+    /// A baseline without the `isolation` key is thread isolation: its configuration meets this run's
+    /// thread one, not the process one.
+    #[test]
+    fn a_baseline_without_isolation_is_thread() {
+        let base = Baseline {
+            path: "b.json".into(),
+            json: run(2e-6, [1.8e-6, 2.2e-6], 200.0),
+        };
+        let mut new = run(1.0e-6, [0.9e-6, 1.1e-6], 210.0);
+        new["results"][0]["isolation"] = json!("thread");
+        new["results"][0]["process_link"] = Value::Null;
+        let mut process = new["results"][0].clone();
+        process["isolation"] = json!("process");
+        process["process_link"] = json!("memfd");
+        process["work_bound_ts_s"] = json!(5e-6);
+        new["results"].as_array_mut().unwrap().push(process);
+        let c = compare(MIN_TS, &base, &new);
+        assert_eq!(c.figures.len(), 1, "{:?}", c.figures);
+        assert_eq!(c.figures[0].verdict, Some("improved"));
+        assert_eq!(
+            c.not_shared,
+            ["io-control chained rtrb process memfd (only now)"]
+        );
     }
 
     #[test]

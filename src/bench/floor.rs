@@ -107,6 +107,14 @@ pub struct HopFloor {
     pub loop_hop_p50_ns: u64,
     /// `loop_hop_p50_ns / rtrb_one_way_ns.p50`.
     pub hop_over_pingpong: f64,
+    /// Process isolation only (absent in thread isolation): the same-size ping-pong over two memfd links
+    /// (rtrb's protocol in a `memfd_create` mapping, deltaloop's `Tx`/`Rx` halves, as between the worker
+    /// processes) between the same cores, one way, p50 and p99, ns: the process hop's own floor.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memfd_one_way_ns: Option<Percentiles>,
+    /// Process isolation only: `loop_hop_p50_ns / memfd_one_way_ns.p50`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop_over_memfd_pingpong: Option<f64>,
 }
 
 /// One end of a cross-core link on a pipelined worker: what one send (or one receive) costs on its core
@@ -251,6 +259,92 @@ fn rtrb_pingpong_counted<T: Copy + Default + Send>(
         });
         a.join().expect("ping-pong thread A panicked")
     })
+}
+
+/// A frame of `T` bounced between two deltaloop links of `kind` (each `capacity` frames; `Tx::try_send`
+/// and `Rx::try_recv`, so each trip also counts one send and one receive in the halves' statistics), thread
+/// A pinned to `cores.0` and B to `cores.1`: as [`rtrb_pingpong`] otherwise (`samples` samples of 10 round
+/// trips, one way, ns). With [`LinkKind::Memfd`](deltaloop_channels::LinkKind::Memfd) the frames go
+/// through memfd mappings as between worker processes (the same physical lines; only the page tables
+/// differ between processes). Empty when the links cannot be made.
+pub fn link_pingpong<T: Copy + Default + Send + 'static>(
+    kind: deltaloop_channels::LinkKind,
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+) -> Vec<u64> {
+    let (Ok((mut ab_tx, mut ab_rx)), Ok((mut ba_tx, mut ba_rx))) = (
+        deltaloop_channels::try_link::<T>(kind, capacity.max(1), "pingpong a->b"),
+        deltaloop_channels::try_link::<T>(kind, capacity.max(1), "pingpong b->a"),
+    ) else {
+        return Vec::new();
+    };
+    fn spin_recv<T: Copy + Send + 'static>(rx: &mut deltaloop_channels::Rx<T>) -> Frame<T> {
+        let mut spins = 0u32;
+        loop {
+            if let Some(f) = rx.try_recv() {
+                return f;
+            }
+            std::hint::spin_loop();
+            spins += 1;
+            if spins == SPINS_BEFORE_YIELD {
+                spins = 0;
+                std::thread::yield_now();
+            }
+        }
+    }
+    let ready = Barrier::new(2);
+    let total = samples as u64 * u64::from(ROUNDS);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            pin_to(cores.1);
+            ready.wait();
+            for _ in 0..total {
+                let mut f = spin_recv(&mut ab_rx);
+                f.seq += 1;
+                while ba_tx.try_send(f).is_err() {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        let a = s.spawn(|| {
+            pin_to(cores.0);
+            let clock = Clock::start();
+            ready.wait();
+            let mut out = Vec::with_capacity(samples);
+            let mut f = Frame::new(0, 0, 0, T::default());
+            for _ in 0..samples {
+                let t0 = clock.now_ns();
+                for _ in 0..ROUNDS {
+                    f.sent_ns = t0;
+                    while ab_tx.try_send(f).is_err() {
+                        std::hint::spin_loop();
+                    }
+                    f = spin_recv(&mut ba_rx);
+                }
+                let t1 = clock.now_ns();
+                out.push(t1.saturating_sub(t0) / (2 * u64::from(ROUNDS)));
+            }
+            out
+        });
+        a.join().expect("ping-pong thread A panicked")
+    })
+}
+
+/// The same-size memfd ping-pong of link `index` (0 plant->encoder .. 3 dac->plant), one way, ns.
+fn memfd_pingpong_of_link(
+    index: usize,
+    samples: usize,
+    capacity: usize,
+    cores: (usize, usize),
+) -> Vec<u64> {
+    use deltaloop_channels::LinkKind::Memfd;
+    match index {
+        0 => link_pingpong::<CountsSample>(Memfd, samples, capacity, cores),
+        1 => link_pingpong::<JointStates>(Memfd, samples, capacity, cores),
+        2 => link_pingpong::<Commands>(Memfd, samples, capacity, cores),
+        _ => link_pingpong::<DacCodes>(Memfd, samples, capacity, cores),
+    }
 }
 
 /// The same-size rtrb ping-pong of link `index` (0 plant->encoder .. 3 dac->plant), one way, ns.
@@ -469,7 +563,17 @@ pub fn floor(
                         percentiles(&mut v).p50
                     });
                 let hop = m.breakdown.links.get(name).map_or(0, |l| l.p50);
+                let memfd = (target.isolation() == crate::runtime::Isolation::Process)
+                    .then(|| {
+                        let mut v = memfd_pingpong_of_link(i, samples, capacity, (a, b));
+                        percentiles(&mut v)
+                    })
+                    .filter(|p| p.count > 0);
                 hops.push(HopFloor {
+                    memfd_one_way_ns: memfd,
+                    hop_over_memfd_pingpong: memfd
+                        .filter(|p| p.p50 > 0)
+                        .map(|p| hop as f64 / p.p50 as f64),
                     link: name,
                     from_core: a,
                     to_core: b,
@@ -704,11 +808,11 @@ mod tests {
             vec!["encoder->control", "control->dac", "dac->plant"],
             cores,
         );
-        let chained = Target::Runtime {
-            placement: "io-control".into(),
-            policy: Policy::Chained,
-            link: deltaloop_channels::LinkKind::Rtrb,
-        };
+        let chained = Target::threaded(
+            "io-control",
+            Policy::Chained,
+            deltaloop_channels::LinkKind::Rtrb,
+        );
         let f = floor(&chained, &m, 25.0, 8, 10);
         let links: Vec<_> = f.hops.iter().map(|h| h.link).collect();
         assert_eq!(links, ["encoder->control", "control->dac"]);
@@ -724,11 +828,11 @@ mod tests {
             f.floor_p99_ns,
             hops99 + 9000 + 120 + 7000 + f.handover_ns.p99 + 50
         );
-        let pipelined = Target::Runtime {
-            placement: "io-control".into(),
-            policy: Policy::Pipelined,
-            link: deltaloop_channels::LinkKind::Rtrb,
-        };
+        let pipelined = Target::threaded(
+            "io-control",
+            Policy::Pipelined,
+            deltaloop_channels::LinkKind::Rtrb,
+        );
         let f = floor(&pipelined, &m, 25.0, 8, 10);
         assert!(f.hops.is_empty());
         // the plant's worker sends on encoder->control and receives on control->dac across the cores;

@@ -11,13 +11,16 @@ use super::floor::{floor, ratio, Floor};
 use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, measure_logged, Links, Measured, RunSetup, Target};
-use super::rounds::{host_states, judge, measure_round_floor, HostStates, RatioStat, RoundFloor};
+use super::rounds::{
+    host_states, judge, measure_round_floor, paired_by_round, HostStates, ProcessOverThread,
+    RatioStat, RoundFloor,
+};
 use super::search::{search, ProbePoint, SearchSpec};
 use super::stats::{median_interval_rank, rounds_needed, SplitMix, Stat, CONFIDENCE};
 use crate::runtime::account::causes::MissesByCause;
 use crate::runtime::account::run_report::Percentiles;
-use crate::runtime::Policy;
-use deltaloop_channels::LinkKind;
+use crate::runtime::{Isolation, Policy};
+use deltaloop_channels::{LinkKind, ProcessLinkKind};
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -150,6 +153,8 @@ pub struct RoundFigures {
     pub busiest_worker_p50_ns: Option<u64>,
     /// Median hop of the cross-core links on the path (chained), ns.
     pub cross_core_hop_p50_ns: Option<u64>,
+    /// The same links' hop at p99 (the median over them of each link's p99; chained), ns.
+    pub cross_core_hop_p99_ns: Option<u64>,
     /// The p99 of the per-period work (critical path and busiest worker, the larger) over the periods no
     /// detected gap touched, s.
     pub own_work_bound_ts_s: Option<f64>,
@@ -163,6 +168,17 @@ pub struct RoundFigures {
     pub hops_over_same_size_pingpong: BTreeMap<String, f64>,
     /// The median of those.
     pub hop_over_same_size_pingpong: Option<f64>,
+    /// Process isolation only (absent otherwise): per cross-core link on the path, the loop's hop p50
+    /// over the same-size ping-pong over memfd links between the same cores, this round.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub hops_over_same_size_memfd_pingpong: BTreeMap<String, f64>,
+    /// Process isolation only: the median of those.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop_over_same_size_memfd_pingpong: Option<f64>,
+    /// Process isolation only: the same-size memfd ping-pong p50 over the same-size rtrb ping-pong p50
+    /// between the same cores, median over the hops, this round.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memfd_over_rtrb_pingpong: Option<f64>,
     /// `cross_core_hop_p50_ns` over this round's cache-line ping-pong.
     pub hop_over_pingpong: Option<f64>,
     /// `work_bound_ts_s` over this round's fixed-work compute probe.
@@ -183,8 +199,12 @@ pub struct MinTsResult {
     pub placement: String,
     /// `chained` or `pipelined`.
     pub policy: Policy,
-    /// Link kind (`none` for the plain loop).
+    /// Link kind (`none` for the plain loop; in process isolation: of the links inside a worker process).
     pub link: Links,
+    /// Where the workers ran: `thread` (the plain loop too) or `process`.
+    pub isolation: Isolation,
+    /// The links between the worker processes (`memfd`; null in thread isolation).
+    pub process_link: Option<ProcessLinkKind>,
     /// The shortest sampling time found, s (null when even the longest probed period failed).
     pub min_ts_s: Option<f64>,
     /// The loop-bound shortest sampling time: the smallest Ts at which the misses the loop causes itself
@@ -246,6 +266,10 @@ pub struct MinTsResult {
     pub busiest_worker_p50_ns_ci95: Option<[f64; 2]>,
     /// `[low, high]` of `cross_core_hop_p50_ns`.
     pub cross_core_hop_p50_ns_ci95: Option<[f64; 2]>,
+    /// The cross-core hop at p99 (chained), median over rounds, ns.
+    pub cross_core_hop_p99_ns: Option<u64>,
+    /// Its interval.
+    pub cross_core_hop_p99_ns_ci95: Option<[f64; 2]>,
     /// `[low, high]` of `critical_path_over_floor_p50`.
     pub critical_path_over_floor_p50_ci95: Option<[f64; 2]>,
     /// The miss ratio of the rounds' runs at `rounds_ts_s`, median over rounds.
@@ -265,6 +289,13 @@ pub struct MinTsResult {
     pub hop_over_same_size_pingpong: Option<f64>,
     /// Its interval.
     pub hop_over_same_size_pingpong_ci95: Option<[f64; 2]>,
+    /// Process isolation only (absent otherwise): the cross-core hop p50 over the same round's same-size
+    /// ping-pong over memfd links between the same cores (the process hop over its own floor), median.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop_over_same_size_memfd_pingpong: Option<f64>,
+    /// Its interval.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hop_over_same_size_memfd_pingpong_ci95: Option<[f64; 2]>,
     /// Floor-normalised: the work bound over the same round's fixed-work compute probe, median.
     pub work_bound_over_compute_probe: Option<f64>,
     /// Its interval.
@@ -362,6 +393,10 @@ pub struct Ratios {
     pub critical_path_over_floor_p50: BTreeMap<String, RatioStat>,
     /// Per configuration: min Ts over the plain sequential loop's min Ts (one search each).
     pub min_ts_over_plain: BTreeMap<String, RatioStat>,
+    /// With `--isolations thread,process` (absent otherwise): per process configuration, its figures over
+    /// the thread configuration of the same placement, policy and link, within rounds (comparisons).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub process_over_thread: BTreeMap<String, ProcessOverThread>,
 }
 
 /// How the rounds ran and how far their intervals reach.
@@ -467,14 +502,6 @@ pub struct Settings {
     pub plant: String,
 }
 
-fn median(v: &mut [u64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_unstable();
-    v[v.len() / 2] as f64
-}
-
 pub use super::rounds::pingpong;
 
 /// `sim`, or `replay:FILE` (controller-only).
@@ -482,24 +509,32 @@ pub fn plant_name(replay: Option<&crate::runtime::capture::counts_replay::Replay
     replay.map_or("sim".into(), |r| format!("replay:{}", r.path.display()))
 }
 
+/// `placement policy` (thread isolation), `placement policy process memfd` (process): the configurations
+/// whose link kinds are compared with each other.
 fn key(r: &MinTsResult) -> String {
-    format!("{} {}", r.placement, r.policy)
+    format!(
+        "{} {}{}",
+        r.placement,
+        r.policy,
+        super::probe::isolation_suffix(r.isolation, r.process_link)
+    )
+}
+
+/// The configuration as it prints: `placement policy link` (thread), `... process memfd` (process).
+pub fn label(r: &MinTsResult) -> String {
+    format!(
+        "{} {} {}{}",
+        r.placement,
+        r.policy,
+        r.link,
+        super::probe::isolation_suffix(r.isolation, r.process_link)
+    )
 }
 
 /// The median hop of the cross-core links on a chained run's path, ns (`dac->plant` left out: the plant
 /// takes the D/A codes at its next release by design, so that hop waits a period).
 fn cross_hop(target: &Target, m: &Measured) -> Option<u64> {
-    if target.policy() != Policy::Chained {
-        return None;
-    }
-    let mut v: Vec<u64> = m
-        .breakdown
-        .cross_core_links
-        .iter()
-        .filter(|l| **l != "dac->plant")
-        .filter_map(|l| m.breakdown.links.get(l).map(|p| p.p50))
-        .collect();
-    (!v.is_empty()).then(|| median(&mut v) as u64)
+    super::probe::cross_core_hop(target.policy(), &m.breakdown).map(|h| h.0)
 }
 
 /// The cycles of one round's run at `ts_ns`: `--cycles`, at most `max_ns` of loop time (at least 1000).
@@ -530,6 +565,21 @@ fn round_figures(
         .filter(|h| h.hop_over_pingpong.is_finite() && h.loop_hop_p50_ns > 0)
         .map(|h| (h.link.to_string(), h.hop_over_pingpong))
         .collect();
+    let memfd_hops: BTreeMap<String, f64> = fl
+        .hops
+        .iter()
+        .filter_map(|h| Some((h.link.to_string(), h.hop_over_memfd_pingpong?)))
+        .filter(|h| h.1.is_finite() && h.1 > 0.0)
+        .collect();
+    let memfd_over_rtrb: Vec<f64> = fl
+        .hops
+        .iter()
+        .filter_map(|h| {
+            let m = h.memfd_one_way_ns?.p50;
+            (m > 0 && h.rtrb_one_way_ns.p50 > 0).then(|| m as f64 / h.rtrb_one_way_ns.p50 as f64)
+        })
+        .collect();
+    let hop99 = super::probe::cross_core_hop(target.policy(), &m.breakdown).map(|h| h.1);
     let probe = rf.compute_probe_ns;
     let per_probe = |x: f64| (probe.is_finite() && probe > 0.0).then(|| x / probe);
     RoundFigures {
@@ -548,6 +598,7 @@ fn round_figures(
         critical_path_p99_ns: cp.map(|c| c.1),
         busiest_worker_p50_ns: bw,
         cross_core_hop_p50_ns: hop.filter(|h| *h > 0),
+        cross_core_hop_p99_ns: hop99.filter(|h| *h > 0),
         own_work_bound_ts_s: m.own_work.map(|w| w.0 as f64 * 1e-9),
         own_work_left_out: m.own_work.map(|w| w.1),
         floor_p50_ns: (fl.floor_p50_ns > 0).then_some(fl.floor_p50_ns),
@@ -559,6 +610,12 @@ fn round_figures(
             super::stats::median(&v)
         },
         hops_over_same_size_pingpong: hops,
+        hop_over_same_size_memfd_pingpong: {
+            let v: Vec<f64> = memfd_hops.values().copied().collect();
+            super::stats::median(&v)
+        },
+        hops_over_same_size_memfd_pingpong: memfd_hops,
+        memfd_over_rtrb_pingpong: super::stats::median(&memfd_over_rtrb),
         hop_over_pingpong: hop
             .filter(|h| *h > 0)
             .and_then(|h| (rf.pingpong_p50_ns > 0.0).then(|| h as f64 / rf.pingpong_p50_ns)),
@@ -584,6 +641,8 @@ fn fold_rounds(r: &mut MinTsResult) {
     let cp99 = stat(rs, |x| u(x.critical_path_p99_ns));
     let bw50 = stat(rs, |x| u(x.busiest_worker_p50_ns));
     let hop = stat(rs, |x| u(x.cross_core_hop_p50_ns));
+    let hop99 = stat(rs, |x| u(x.cross_core_hop_p99_ns));
+    let hmm = stat(rs, |x| x.hop_over_same_size_memfd_pingpong);
     let over = stat(rs, |x| x.critical_path_over_floor_p50);
     let miss = stat(rs, |x| Some(x.miss_ratio));
     let own_miss = stat(rs, |x| Some(x.own_miss_ratio));
@@ -617,6 +676,10 @@ fn fold_rounds(r: &mut MinTsResult) {
         r.cross_core_hop_p50_ns = med_u(&hop);
     }
     r.cross_core_hop_p50_ns_ci95 = ci(&hop);
+    r.cross_core_hop_p99_ns = med_u(&hop99);
+    r.cross_core_hop_p99_ns_ci95 = ci(&hop99);
+    r.hop_over_same_size_memfd_pingpong = hmm.map(|s| s.median);
+    r.hop_over_same_size_memfd_pingpong_ci95 = ci(&hmm);
     if let Some(o) = over {
         r.critical_path_over_floor_p50 = Some(o.median);
     }
@@ -979,6 +1042,8 @@ pub fn run_min_ts_logged(
             placement: target.placement(),
             policy: target.policy(),
             link: target.link(),
+            isolation: target.isolation(),
+            process_link: target.process_link(),
             min_ts_s: min_ts,
             loop_bound_min_ts_s: lb_ts.map(|t| t as f64 * 1e-9),
             loop_bound_misses_by_cause: lb_m.as_ref().map(|m| m.misses_by_cause),
@@ -1002,6 +1067,8 @@ pub fn run_min_ts_logged(
             critical_path_p99_ns_ci95: None,
             busiest_worker_p50_ns_ci95: None,
             cross_core_hop_p50_ns_ci95: None,
+            cross_core_hop_p99_ns: None,
+            cross_core_hop_p99_ns_ci95: None,
             critical_path_over_floor_p50_ci95: None,
             round_miss_ratio: None,
             round_miss_ratio_ci95: None,
@@ -1011,6 +1078,8 @@ pub fn run_min_ts_logged(
             round_miss_ratio_over_floor_ci95: None,
             hop_over_same_size_pingpong: None,
             hop_over_same_size_pingpong_ci95: None,
+            hop_over_same_size_memfd_pingpong: None,
+            hop_over_same_size_memfd_pingpong_ci95: None,
             work_bound_over_compute_probe: None,
             work_bound_over_compute_probe_ci95: None,
             critical_path_p50_over_compute_probe: None,
@@ -1182,6 +1251,9 @@ fn judge_all(r: &mut Ratios) -> usize {
     ] {
         cmp.extend(m.values_mut());
     }
+    for p in r.process_over_thread.values_mut() {
+        cmp.extend(p.comparisons_mut());
+    }
     let k = cmp.len();
     judge(&mut cmp);
     k
@@ -1200,7 +1272,18 @@ fn ratios(results: &[MinTsResult]) -> Ratios {
     let wb = |x: &RoundFigures| x.work_bound_ts_s;
     for x in results {
         let k = key(x);
-        let label = format!("{k} {}", x.link);
+        let label = label(x);
+        if x.isolation == Isolation::Process {
+            if let Some(t) = results.iter().find(|t| {
+                t.isolation == Isolation::Thread
+                    && t.placement == x.placement
+                    && t.policy == x.policy
+                    && t.link == x.link
+            }) {
+                r.process_over_thread
+                    .insert(label.clone(), process_over_thread(x, t));
+            }
+        }
         if let Some(v) = x.vs_noise {
             r.min_ts_over_noise
                 .insert(label.clone(), RatioStat::single(v));
@@ -1270,6 +1353,37 @@ fn ratios(results: &[MinTsResult]) -> Ratios {
         }
     }
     r
+}
+
+/// The figures of process configuration `p` over those of thread configuration `t` (same placement, policy
+/// and link), within rounds.
+fn process_over_thread(p: &MinTsResult, t: &MinTsResult) -> ProcessOverThread {
+    let by =
+        |f: fn(&RoundFigures) -> Option<f64>| paired_by_round(&p.rounds, &t.rounds, |x| x.round, f);
+    let own = |v: &[f64]| RatioStat::of_rounds(v);
+    ProcessOverThread {
+        cross_core_hop_p50: by(|x| x.cross_core_hop_p50_ns.map(|v| v as f64)),
+        cross_core_hop_p99: by(|x| x.cross_core_hop_p99_ns.map(|v| v as f64)),
+        critical_path_p50: by(|x| x.critical_path_p50_ns.map(|v| v as f64)),
+        busiest_worker_p50: by(|x| x.busiest_worker_p50_ns.map(|v| v as f64)),
+        own_work_bound: by(|x| x.own_work_bound_ts_s),
+        // within rounds with --round-answers, else the two searches' answers
+        min_ts_over_floor: by(|x| x.min_ts_over_floor_s).or_else(|| {
+            Some(RatioStat::single(
+                p.min_ts_over_floor_s? / t.min_ts_over_floor_s?,
+            ))
+        }),
+        process_hop_over_memfd_pingpong: own(&p
+            .rounds
+            .iter()
+            .filter_map(|x| x.hop_over_same_size_memfd_pingpong)
+            .collect::<Vec<_>>()),
+        memfd_over_rtrb_pingpong: own(&p
+            .rounds
+            .iter()
+            .filter_map(|x| x.memfd_over_rtrb_pingpong)
+            .collect::<Vec<_>>()),
+    }
 }
 
 /// The `Ts` grid of the noise curves: 0.5 us to 200 us, 3 % steps, ns.
@@ -1372,6 +1486,15 @@ impl MinTsReport {
                 let _ = writeln!(s, "  {name} [{k}]: {}", v.line());
             }
         }
+        for (k, p) in &r.process_over_thread {
+            let _ = writeln!(
+                s,
+                "  process / thread, same placement, policy and link [{k}]:"
+            );
+            for (name, v) in p.named() {
+                let _ = writeln!(s, "    {name}: {}", v.line());
+            }
+        }
     }
 
     /// The closing summary: a row per configuration.
@@ -1390,7 +1513,7 @@ impl MinTsReport {
         );
         let _ = writeln!(
             s,
-            "{:<34} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22} {:>22}",
+            "{:<40} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22} {:>22}",
             "configuration",
             "raw",
             "loop",
@@ -1409,8 +1532,8 @@ impl MinTsReport {
             };
             let _ = writeln!(
                 s,
-                "{:<34} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
-                format!("{} {} {}", r.placement, r.policy, r.link),
+                "{:<40} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
+                label(r),
                 us(r.min_ts_s),
                 us(r.loop_bound_min_ts_s),
                 floor_plus,
@@ -1461,8 +1584,8 @@ impl MinTsReport {
             for r in &self.results {
                 let _ = writeln!(
                     s,
-                    "  {:<34} loop {:>28}   floor+ {:>28}",
-                    format!("{} {} {}", r.placement, r.policy, r.link),
+                    "  {:<40} loop {:>28}   floor+ {:>28}",
+                    label(r),
                     cell(&r.round_loop_bound_min_ts),
                     cell(&r.round_min_ts_over_floor),
                 );
@@ -1475,11 +1598,7 @@ impl MinTsReport {
             );
             for r in &self.results {
                 if let Some(why) = &r.sustained_none_reason {
-                    let _ = writeln!(
-                        s,
-                        "  {} {} {}: no sustained answer: {why}",
-                        r.placement, r.policy, r.link
-                    );
+                    let _ = writeln!(s, "  {}: no sustained answer: {why}", label(r));
                 }
             }
         }
@@ -1491,10 +1610,8 @@ impl MinTsReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{:<18} {:<9} {:<9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
-            "placement",
-            "policy",
-            "link",
+            "{:<40} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
+            "configuration",
             "min Ts us",
             "miss",
             "work p99",
@@ -1509,20 +1626,21 @@ impl MinTsReport {
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<18} {:<9} {:<9} {:>9} {:>9.2e} {:>9.3} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
-                r.placement,
-                r.policy,
-                r.link,
-                r.min_ts_s.map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
+                "{:<40} {:>9} {:>9.2e} {:>9.3} {:>9} {:>8} {:>8} {:>9} {:>10} {:>9} {:>7}",
+                label(r),
+                r.min_ts_s
+                    .map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
                 r.miss_ratio,
                 r.work_bound_ts_s * 1e6,
                 r.e2e_latency_ns.p50,
                 r.e2e_latency_ns.p99,
                 r.e2e_latency_ns.p999,
                 r.e2e_latency_ns.max,
-                r.noise_min_ts_s.map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
+                r.noise_min_ts_s
+                    .map_or("none".into(), |t| format!("{:.3}", t * 1e6)),
                 r.vs_noise.map_or("-".into(), |v| format!("{v:.2}x")),
-                r.cross_core_hop_p50_ns.map_or("-".into(), |v| v.to_string()),
+                r.cross_core_hop_p50_ns
+                    .map_or("-".into(), |v| v.to_string()),
             );
         }
         let _ = writeln!(
@@ -1532,10 +1650,8 @@ impl MinTsReport {
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{} {} {}: loop-bound min Ts {} (own-caused misses <= {:.0e}{}); rounds at {:.3} us ({}), {} cycles each: work bound {}",
-                r.placement,
-                r.policy,
-                r.link,
+                "{}: loop-bound min Ts {} (own-caused misses <= {:.0e}{}); rounds at {:.3} us ({}), {} cycles each: work bound {}",
+                label(r),
                 r.loop_bound_min_ts_s
                     .map_or("none".into(), |t| format!("{:.3} us", t * 1e6)),
                 self.settings.miss_ratio,
@@ -1560,10 +1676,8 @@ impl MinTsReport {
             if let Some(f) = &r.floor {
                 let _ = writeln!(
                     s,
-                    "{} {} {}: critical path p50 {} ns, p99 {} ns; busiest worker p50 {} ns\n  {}",
-                    r.placement,
-                    r.policy,
-                    r.link,
+                    "{}: critical path p50 {} ns, p99 {} ns; busiest worker p50 {} ns\n  {}",
+                    label(r),
                     r.critical_path_p50_ns,
                     r.critical_path_p99_ns,
                     r.busiest_worker_p50_ns,
@@ -1578,10 +1692,8 @@ impl MinTsReport {
             {
                 let _ = writeln!(
                     s,
-                    "{} {} {}: misses by cause at {:.3} us: {}",
-                    r.placement,
-                    r.policy,
-                    r.link,
+                    "{}: misses by cause at {:.3} us: {}",
+                    label(r),
                     m.ts_ns as f64 * 1e-3,
                     m.misses_by_cause.line()
                 );
@@ -1605,10 +1717,8 @@ impl MinTsReport {
             };
             let _ = writeln!(
                 s,
-                "{} {} {}: none found: no full-length run passed (lowest full-length miss ratio {}; lowest of the steering probes {})",
-                r.placement,
-                r.policy,
-                r.link,
+                "{}: none found: no full-length run passed (lowest full-length miss ratio {}; lowest of the steering probes {})",
+                label(r),
                 lowest(true),
                 lowest(false)
             );
@@ -1658,11 +1768,7 @@ impl MinTsReport {
         };
         for r in &self.results {
             if let Some(why) = &r.loop_bound_none_reason {
-                let _ = writeln!(
-                    s,
-                    "{} {} {}: loop-bound none: {why}",
-                    r.placement, r.policy, r.link
-                );
+                let _ = writeln!(s, "{}: loop-bound none: {why}", label(r));
             }
         }
         let _ = writeln!(s, "ratios:");

@@ -16,8 +16,9 @@ use crate::runtime::account::run_report::{Percentiles, RunReport};
 use crate::runtime::capture::counts_replay::Replay;
 use crate::runtime::placement::NodeId;
 use crate::runtime::time::wait::Wait;
-use crate::runtime::{run_loop, Mode, Placement, Policy};
+use crate::runtime::{run_loop, Isolation, Mode, Placement, Policy};
 use crate::scenario::{Scenario, ScenarioError};
+use deltaloop_channels::ProcessLinkKind;
 
 /// Why one measured run cannot be made ([`measure`]); `target` and `ts_ns` name the run.
 #[derive(Debug, thiserror::Error)]
@@ -53,6 +54,20 @@ pub enum ProbeError {
         #[source]
         source: Box<crate::runtime::run::RunError>,
     },
+    /// The process run refuses the run, or a worker process failed.
+    #[error("running {target} at Ts = {ts_ns} ns")]
+    Process {
+        /// The target, as it prints.
+        target: String,
+        /// The sampling time, ns.
+        ts_ns: u64,
+        /// Why (boxed: the error stays small).
+        #[source]
+        source: Box<crate::runtime::process::ProcessError>,
+    },
+    /// Something a measured run in process isolation does not do yet, named.
+    #[error("{0} is not with --isolations process yet")]
+    NotWithProcess(&'static str),
     /// The run's histograms cannot be added to the `--hlog` log.
     #[error(transparent)]
     Hlog(#[from] crate::export::hlog::HlogError),
@@ -67,8 +82,12 @@ pub enum Target {
         placement: String,
         /// Chained or pipelined.
         policy: Policy,
-        /// Link kind of all four links.
+        /// Link kind of all four links (in process isolation: of the links inside a worker process).
         link: LinkKind,
+        /// Where the workers run: threads of this process, or each a process of its own.
+        isolation: Isolation,
+        /// The links between worker processes (`None` in thread isolation).
+        process_link: Option<ProcessLinkKind>,
     },
     /// The sequential plain loop on one pinned core, no links (the baseline).
     Plain,
@@ -97,6 +116,45 @@ impl Target {
             Target::Runtime { link, .. } => Links::Kind(*link),
             Target::Plain => Links::None,
         }
+    }
+
+    /// Where its workers run (the plain loop: a thread of this process).
+    pub fn isolation(&self) -> Isolation {
+        match self {
+            Target::Runtime { isolation, .. } => *isolation,
+            Target::Plain => Isolation::Thread,
+        }
+    }
+
+    /// The links between its worker processes (`None` in thread isolation and for the plain loop).
+    pub fn process_link(&self) -> Option<ProcessLinkKind> {
+        match self {
+            Target::Runtime { process_link, .. } => *process_link,
+            Target::Plain => None,
+        }
+    }
+
+    /// A runtime target in thread isolation (today's configurations).
+    pub fn threaded(placement: &str, policy: Policy, link: LinkKind) -> Target {
+        Target::Runtime {
+            placement: placement.into(),
+            policy,
+            link,
+            isolation: Isolation::Thread,
+            process_link: None,
+        }
+    }
+}
+
+/// The isolation suffix of a configuration's label: empty in thread isolation, ` process memfd` in
+/// process isolation (so thread labels read as before the isolation axis).
+pub fn isolation_suffix(isolation: Isolation, process_link: Option<ProcessLinkKind>) -> String {
+    match isolation {
+        Isolation::Thread => String::new(),
+        Isolation::Process => format!(
+            " process {}",
+            process_link.unwrap_or(ProcessLinkKind::Memfd)
+        ),
     }
 }
 
@@ -139,7 +197,14 @@ impl Serialize for Links {
 
 impl fmt::Display for Target {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} {} {}", self.placement(), self.policy(), self.link())
+        write!(
+            f,
+            "{} {} {}{}",
+            self.placement(),
+            self.policy(),
+            self.link(),
+            isolation_suffix(self.isolation(), self.process_link())
+        )
     }
 }
 
@@ -303,6 +368,30 @@ pub fn own_work_bound(report: &RunReport) -> Option<(u64, f64)> {
     Some((path.max(busiest), o.left_out_share()))
 }
 
+/// The median hop of the cross-core links on a chained run's path, at p50 and at p99 (the medians over
+/// those links of each link's p50 and p99), ns; `None` for a pipelined run (its hops wait a period by
+/// design) or when no link crosses cores. `dac->plant` is left out: the plant takes the D/A codes at its
+/// next release by design, so that hop waits a period.
+pub fn cross_core_hop(policy: Policy, b: &Breakdown) -> Option<(u64, u64)> {
+    if policy != Policy::Chained {
+        return None;
+    }
+    let on_path: Vec<Percentiles> = b
+        .cross_core_links
+        .iter()
+        .filter(|l| **l != "dac->plant")
+        .filter_map(|l| b.links.get(l).copied())
+        .collect();
+    let med = |mut v: Vec<u64>| {
+        v.sort_unstable();
+        v.get(v.len() / 2).copied()
+    };
+    Some((
+        med(on_path.iter().map(|p| p.p50).collect())?,
+        med(on_path.iter().map(|p| p.p99).collect())?,
+    ))
+}
+
 /// The four links in data-flow order, with their endpoints.
 pub const LINKS: [(&str, NodeId, NodeId); 4] = [
     ("plant->encoder", NodeId::Plant, NodeId::Encoder),
@@ -329,11 +418,17 @@ pub fn scenario(
         placement,
         policy,
         link,
+        isolation,
+        process_link,
     } = target
     {
         s.timing.placement = placement.parse()?;
         s.timing.policy = *policy;
         s.timing.link = *link;
+        s.timing.isolation = *isolation;
+        if let Some(k) = process_link {
+            s.timing.process_link = *k;
+        }
     }
     s.load_ns.plant = load_ns[0];
     s.load_ns.encoder = load_ns[1];
@@ -353,6 +448,9 @@ pub struct RunSetup {
     pub wait: Wait,
     /// Controller-only: the counts of a recorded run instead of the plant (the runtime only).
     pub replay: Option<Replay>,
+    /// The deltaloop binary worker processes are started from in process isolation (`None`:
+    /// `/proc/self/exe`, this executable; a library's tests give `CARGO_BIN_EXE_deltaloop`).
+    pub worker_exe: Option<std::path::PathBuf>,
 }
 
 /// Runs `target` once at `ts_ns` for `cycles` periods as `setup` says.
@@ -385,8 +483,29 @@ pub fn measure_logged(
         harden,
         wait,
         ref replay,
+        ref worker_exe,
     } = *setup;
-    let s = scenario(target, ts_ns, cycles, load_ns)?;
+    let mut s = scenario(target, ts_ns, cycles, load_ns)?;
+    let process = target.isolation() == Isolation::Process;
+    if process {
+        // the worker processes build their nodes and their wait from the scenario: the wait set there
+        let (mode, margin_us) = match wait {
+            Wait::Spin => (crate::runtime::time::wait::WaitMode::Spin, None),
+            Wait::Sleep => (crate::runtime::time::wait::WaitMode::Sleep, None),
+            Wait::Hybrid { margin_ns } => (
+                crate::runtime::time::wait::WaitMode::Hybrid,
+                Some(margin_ns as f64 / 1e3),
+            ),
+        };
+        s.timing.wait = mode;
+        s.timing.wait_margin_us = margin_us;
+        if hlog.is_some() {
+            return Err(ProbeError::NotWithProcess("--hlog"));
+        }
+        if replay.is_some() {
+            return Err(ProbeError::NotWithProcess("--plant replay:"));
+        }
+    }
     let mut built = s.build(false, harden).map_err(|e| ProbeError::Build {
         target: target.to_string(),
         ts_ns,
@@ -402,6 +521,20 @@ pub fn measure_logged(
         built.spec.replay = Some(r.counts.clone());
     }
     match target {
+        Target::Runtime { .. } if process => {
+            let never = AtomicBool::new(false);
+            let exe = worker_exe
+                .as_deref()
+                .unwrap_or(std::path::Path::new("/proc/self/exe"));
+            let r =
+                crate::runtime::process::run_processes_with(exe, &s, &built.spec, |_| {}, &never)
+                    .map_err(|source| ProbeError::Process {
+                    target: target.to_string(),
+                    ts_ns,
+                    source: Box::new(source),
+                })?;
+            Ok(from_report(&r, &built.spec.placement))
+        }
         Target::Runtime { .. } => {
             let never = AtomicBool::new(false);
             let mut secs = hlog.is_some().then(crate::export::hlog::Seconds::start);

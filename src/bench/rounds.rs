@@ -293,6 +293,92 @@ impl RatioStat {
     }
 }
 
+/// Process isolation against thread isolation of the same placement, policy and link: each figure's ratio
+/// process / thread taken within each round (same round, same host state), with its interval; the first
+/// six are comparisons (sign test, Holm over all of a report's comparisons, verdict). `None`: the figure
+/// was not measured in both (a pipelined loop has no cross-core hop on its path; `budget` searches no
+/// answer; a search answer without `--round-answers` is one value each, no interval and no verdict).
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct ProcessOverThread {
+    /// The cross-core hop p50 (chained).
+    pub cross_core_hop_p50: Option<RatioStat>,
+    /// The cross-core hop p99 (chained).
+    pub cross_core_hop_p99: Option<RatioStat>,
+    /// The critical path p50.
+    pub critical_path_p50: Option<RatioStat>,
+    /// The busiest worker's busy time per period, p50.
+    pub busiest_worker_p50: Option<RatioStat>,
+    /// The own work bound (the p99 of the per-period work over the gap-free periods).
+    pub own_work_bound: Option<RatioStat>,
+    /// `min_ts_over_floor_s` (`bench min-ts`; within rounds with `--round-answers`, else one search each).
+    pub min_ts_over_floor: Option<RatioStat>,
+    /// Not a comparison: the process run's cross-core hop p50 over the same round's same-size ping-pong
+    /// over memfd links between the same cores (its own floor), median over the hops.
+    pub process_hop_over_memfd_pingpong: Option<RatioStat>,
+    /// Not a comparison: that memfd ping-pong over the same-size rtrb ping-pong between the same cores,
+    /// same round.
+    pub memfd_over_rtrb_pingpong: Option<RatioStat>,
+}
+
+impl ProcessOverThread {
+    /// The comparisons among its ratios (those that have rounds).
+    pub fn comparisons_mut(&mut self) -> Vec<&mut RatioStat> {
+        [
+            &mut self.cross_core_hop_p50,
+            &mut self.cross_core_hop_p99,
+            &mut self.critical_path_p50,
+            &mut self.busiest_worker_p50,
+            &mut self.own_work_bound,
+            &mut self.min_ts_over_floor,
+        ]
+        .into_iter()
+        .filter_map(Option::as_mut)
+        .filter(|r| !r.rounds.is_empty())
+        .collect()
+    }
+
+    /// Its ratios with their names, as the text prints them.
+    pub fn named(&self) -> Vec<(&'static str, &RatioStat)> {
+        [
+            ("hop p50", &self.cross_core_hop_p50),
+            ("hop p99", &self.cross_core_hop_p99),
+            ("critical path p50", &self.critical_path_p50),
+            ("busiest worker p50", &self.busiest_worker_p50),
+            ("own work bound", &self.own_work_bound),
+            ("min Ts over floor", &self.min_ts_over_floor),
+            (
+                "process hop / same-size memfd ping-pong",
+                &self.process_hop_over_memfd_pingpong,
+            ),
+            (
+                "memfd ping-pong / rtrb ping-pong",
+                &self.memfd_over_rtrb_pingpong,
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(n, r)| r.as_ref().map(|r| (n, r)))
+        .collect()
+    }
+}
+
+/// Per-round ratios `f(process round) / f(thread round)` of two configurations' rounds, paired by round
+/// number; `None` when no round has both.
+pub fn paired_by_round<R>(
+    process: &[R],
+    thread: &[R],
+    round: impl Fn(&R) -> usize,
+    f: impl Fn(&R) -> Option<f64>,
+) -> Option<RatioStat> {
+    let v: Vec<f64> = process
+        .iter()
+        .filter_map(|p| {
+            let t = thread.iter().find(|t| round(t) == round(p))?;
+            Some(f(p)? / f(t)?)
+        })
+        .collect();
+    RatioStat::of_rounds(&v)
+}
+
 /// Marks every ratio of `cmp` as a comparison: the sign test against 1, Holm over all of them at family-wise
 /// level `1 - CONFIDENCE`, and the verdict (a ratio of times: below 1 the numerator is faster).
 pub fn judge(cmp: &mut [&mut RatioStat]) {

@@ -10,8 +10,11 @@ use deltaloop_channels::LinkKind;
 use deltaloop_number::{Bound, OutOfRange};
 
 use crate::bench::min_ts::MinTsOptions;
+use crate::bench::probe::Target;
 use crate::bench::search::SearchSpec;
 use crate::cli::flags::{check_harden, seconds_to_ns, spinner, LoopArgs};
+use crate::runtime::Isolation;
+use deltaloop_channels::ProcessLinkKind;
 
 /// `deltaloop bench`.
 #[derive(Debug, Args)]
@@ -82,6 +85,9 @@ pub struct MinTsArgs {
     /// The loops measured and how their threads run.
     #[command(flatten)]
     pub loops: LoopArgs,
+    /// Thread or process isolation, or both side by side.
+    #[command(flatten)]
+    pub isolation: IsolationArgs,
     /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue, memfd (rtrb's protocol in a memfd
     /// mapping, as between processes) (default rtrb,mpsc,crossbeam).
     #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
@@ -157,6 +163,102 @@ pub struct MinTsArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--isolations` and `--process-link` of `bench min-ts` and `budget`: where the measured workers run.
+#[derive(Debug, Args, Clone, Default)]
+pub struct IsolationArgs {
+    /// Where the workers run, comma-separated: thread (every worker a thread of this process; the default)
+    /// and process (every worker a process of its own, deltaloop started again; a sequential placement is
+    /// one worker process). Both isolations of a configuration run in the same rounds, and process is
+    /// compared with thread within each round (the plain loop is a thread only).
+    #[arg(long, value_name = "ISOLATION,...", value_delimiter = ',')]
+    pub isolations: Vec<Isolation>,
+    /// The links between worker processes: memfd (an SPSC ring with rtrb's protocol in a memfd_create
+    /// mapping; the default). With --isolations process only; iceoryx2 is not a process link of the
+    /// runtime yet and is refused.
+    #[arg(long, value_name = "KIND")]
+    pub process_link: Option<ProcessLinkKind>,
+}
+
+/// The isolations to measure, each with its process link (`None` in thread isolation): thread first, each
+/// once.
+pub type Isolations = Vec<(Isolation, Option<ProcessLinkKind>)>;
+
+impl IsolationArgs {
+    /// The isolations asked for (default: thread only); `replay`: `--plant replay:` was given.
+    ///
+    /// # Errors
+    /// `--process-link` without process isolation, `--process-link iceoryx2`, or process isolation with
+    /// `--plant replay:`: the message names the value.
+    pub fn check(&self, replay: bool) -> Result<Isolations> {
+        // thread first, whatever the order given (budget's --timeline runs the first runtime target)
+        let mut isolations: Vec<Isolation> = [Isolation::Thread, Isolation::Process]
+            .into_iter()
+            .filter(|i| self.isolations.contains(i))
+            .collect();
+        if isolations.is_empty() {
+            isolations.push(Isolation::Thread);
+        }
+        let process = isolations.contains(&Isolation::Process);
+        let link = match self.process_link {
+            Some(k) if !process => bail!(
+                "--process-link {k} is for --isolations process: the isolations measured are {} (the \
+                 links inside a process are --link's)",
+                isolations
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            ),
+            Some(ProcessLinkKind::Iceoryx2) => bail!(
+                "--process-link iceoryx2 is not a process link of the runtime yet (its worker processes' \
+                 links are memfd rings; iceoryx2 is measured beside them by the channels crate's `hops` \
+                 example, docs/links.md): use --process-link memfd"
+            ),
+            Some(k) => k,
+            None => ProcessLinkKind::Memfd,
+        };
+        if process && replay {
+            bail!("--plant replay: is not with --isolations process yet (the worker processes simulate the plant)");
+        }
+        Ok(isolations
+            .into_iter()
+            .map(|i| (i, (i == Isolation::Process).then_some(link)))
+            .collect())
+    }
+}
+
+/// Whether any of `isolations` is process isolation.
+pub fn has_process(isolations: &Isolations) -> bool {
+    isolations.iter().any(|i| i.0 == Isolation::Process)
+}
+
+/// Each runtime target of `targets` once per isolation (innermost, thread first), the plain loop as it is: with thread isolation only, `targets` unchanged.
+pub fn with_isolations(targets: Vec<Target>, isolations: &Isolations) -> Vec<Target> {
+    let mut out = Vec::new();
+    for t in targets {
+        match t {
+            Target::Runtime {
+                placement,
+                policy,
+                link,
+                ..
+            } => {
+                for &(isolation, process_link) in isolations {
+                    out.push(Target::Runtime {
+                        placement: placement.clone(),
+                        policy,
+                        link,
+                        isolation,
+                        process_link,
+                    });
+                }
+            }
+            Target::Plain => out.push(Target::Plain),
+        }
+    }
+    out
 }
 
 /// The finest relative resolution `bench min-ts` searches to (0.1 %).
@@ -255,7 +357,8 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if let Some(r) = &loops.setup.replay {
         r.check_covers(cycles.max(coarse))?;
     }
-    let mut targets = loops.targets(&links);
+    let isolations = a.isolation.check(loops.setup.replay.is_some())?;
+    let mut targets = with_isolations(loops.targets(&links), &isolations);
     if a.noise_only {
         targets.clear();
     }
@@ -329,6 +432,22 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.command {
         BenchCommand::MinTs(a) => {
             let opts = options(a)?;
+            if opts
+                .targets
+                .iter()
+                .any(|t| t.isolation() == Isolation::Process)
+            {
+                // what a process run's records do not carry yet, refused by name before anything runs
+                if let Some(p) = &a.hlog {
+                    bail!(
+                        "--hlog {} is not with --isolations process yet",
+                        p.display()
+                    );
+                }
+                if a.monitor {
+                    bail!("--monitor is not with --isolations process yet");
+                }
+            }
             // the --out folder locked before the search: another deltaloop writing it is refused now,
             // not after minutes of probes
             let mut set = crate::files::OutputSet::new();

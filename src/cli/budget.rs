@@ -23,6 +23,9 @@ pub struct BudgetArgs {
     /// The loops measured and how their threads run.
     #[command(flatten)]
     pub loops: LoopArgs,
+    /// Thread or process isolation, or both side by side.
+    #[command(flatten)]
+    pub isolation: crate::cli::bench::IsolationArgs,
     /// Link kind of all links: rtrb, mpsc, crossbeam, arrayqueue, memfd (default rtrb).
     #[arg(long, value_name = "KIND")]
     pub link: Option<LinkKind>,
@@ -128,7 +131,26 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         )?),
         None => None,
     };
-    let targets = loops.targets(&[link]);
+    let isolations = a.isolation.check(replay.is_some())?;
+    let targets = crate::cli::bench::with_isolations(loops.targets(&[link]), &isolations);
+    if crate::cli::bench::has_process(&isolations) {
+        // what a process run's records do not carry yet, refused by name before anything runs
+        if let Some(p) = &a.hlog {
+            bail!(
+                "--hlog {} is not with --isolations process yet",
+                p.display()
+            );
+        }
+        if let Some(p) = &a.timeline.timeline {
+            if !isolations.contains(&(crate::runtime::Isolation::Thread, None)) {
+                bail!(
+                    "--timeline {} is not with --isolations process yet (give thread among the \
+                     isolations: the timeline's run is a thread-isolation run)",
+                    p.display()
+                );
+            }
+        }
+    }
     let mut outputs = crate::files::OutputSet::new();
     if let Some(p) = &a.hlog {
         if a.no_breakdown {
@@ -166,8 +188,9 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
     let mut budgets = Vec::new();
     let mut states = None;
     let mut over_plain = Default::default();
+    let mut process_over_thread = Default::default();
     if !a.no_breakdown {
-        let (rows, hs, r) = budget_rounds(
+        let out = budget_rounds(
             &targets,
             ts_ns,
             cycles,
@@ -179,9 +202,10 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
             |l| bar.set_message(l.to_string()),
             hlog.as_mut(),
         )?;
-        budgets = rows;
-        states = Some(hs);
-        over_plain = r;
+        budgets = out.rows;
+        states = Some(out.host_states);
+        over_plain = out.over_plain;
+        process_over_thread = out.process_over_thread;
     }
     let sweep_rows = match sweep_spec {
         Some((i, values)) => Some(sweep(
@@ -229,6 +253,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         rounds: crate::bench::budget::BudgetRoundsInfo::new(rounds, seed),
         host_states: states,
         critical_path_p50_over_plain: over_plain,
+        process_over_thread,
         sweep: sweep_rows,
         flop_table: crate::bench::t800::FLOP_TABLE.to_vec(),
         link_bytes: crate::bench::t800::link_bytes().to_vec(),

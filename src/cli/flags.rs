@@ -96,6 +96,7 @@ impl LoopArgs {
                 harden,
                 wait,
                 replay,
+                worker_exe: None,
             },
         })
     }
@@ -108,11 +109,7 @@ impl Loops {
         for p in &self.placements {
             for &policy in &self.policies {
                 for &link in links {
-                    targets.push(Target::Runtime {
-                        placement: p.clone(),
-                        policy,
-                        link,
-                    });
+                    targets.push(Target::threaded(p, policy, link));
                 }
             }
         }

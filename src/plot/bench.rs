@@ -36,6 +36,7 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
         "os",
         "host",
         "unexplained",
+        "isolation",
     ])?;
     for x in &r.results {
         for (p, c) in x.probes.iter().zip(&x.probe_causes) {
@@ -52,6 +53,7 @@ pub fn probes_csv(r: &MinTsReport) -> Result<String> {
                 c.os.to_string(),
                 c.host.to_string(),
                 c.unexplained.to_string(),
+                x.isolation.to_string(),
             ])?;
         }
     }
@@ -176,9 +178,13 @@ pub fn policy_svg(r: &MinTsReport, policy: Policy) -> Result<String> {
             let mut chart = ChartBuilder::on(area)
                 .caption(
                     format!(
-                        "{} {}: raw {}, loop-bound {}",
+                        "{} {}{}: raw {}, loop-bound {}",
                         x.placement,
                         x.link,
+                        match x.isolation {
+                            crate::runtime::Isolation::Process => " process",
+                            crate::runtime::Isolation::Thread => "",
+                        },
                         x.min_ts_s
                             .map_or("none".into(), |t| format!("{:.2} us", t * 1e6)),
                         x.loop_bound_min_ts_s
@@ -366,10 +372,14 @@ pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
                         Policy::Chained => "ch",
                         Policy::Pipelined => "pipe",
                     };
+                    let proc = match x.isolation {
+                        crate::runtime::Isolation::Process => " proc",
+                        crate::runtime::Isolation::Thread => "",
+                    };
                     if x.link == crate::bench::probe::Links::None {
                         place.to_string()
                     } else {
-                        format!("{place} {policy} {}", x.link)
+                        format!("{place} {policy} {}{proc}", x.link)
                     }
                 })
                 .collect();
@@ -449,6 +459,7 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
         "busiest_worker_p50_ns",
         "cross_core_hop_p50_ns",
         "pingpong_state",
+        "isolation",
     ])?;
     let opt = |v: Option<u64>| v.map_or(String::new(), |v| v.to_string());
     for x in &r.results {
@@ -477,6 +488,7 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
                 opt(y.busiest_worker_p50_ns),
                 opt(y.cross_core_hop_p50_ns),
                 state,
+                x.isolation.to_string(),
             ])?;
         }
     }
