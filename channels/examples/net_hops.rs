@@ -22,7 +22,11 @@
 //!
 //! A hop is half a round trip timed with `CLOCK_MONOTONIC` (both namespaces share the clock), the
 //! clock reading included; the one-way delay b -> a is measured exactly on the same clock (the
-//! receiver's `record` of the echo's send instant). Per round: each configuration's hop p50 and p99,
+//! receiver's `record` of the echo's send instant), and the echo returns the instant it received each
+//! frame, so each round trip gives NTP's four instants: the clock offset estimated from them
+//! (`deltaloop_channels::offset`, the least-delay round trip of the run) is checked against the true
+//! offset, 0, and a last configuration delays one direction only (`--asym-us`, a -> b) to show the
+//! estimate's error of half the asymmetry. Per round: each configuration's hop p50 and p99,
 //! and ratios within the round; over rounds, the median and its distribution-free 95 % interval.
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
@@ -30,6 +34,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use deltaloop_channels::netdelay::NetDelay;
+use deltaloop_channels::offset::{estimate_offset, OffsetEstimate, RoundTrip};
 use deltaloop_channels::{link, udp_rx, udp_rx_delayed, udp_tx, LinkKind, Rx, Tx};
 use hdrhistogram::Histogram;
 
@@ -39,6 +44,8 @@ const PORT_A: u16 = 47_100;
 const PORT_B: u16 = 47_200;
 const NONCE: u64 = 0x4E45_5448_4F50_5301;
 const STOP: u64 = u64::MAX;
+/// The payload: the trip's number, and the instant the echo received it (ns; 0 from the measurer).
+type P = [u64; 2];
 const CAPACITY: usize = 64;
 /// A round trip that took longer than this is counted lost and the trip is sent again, ns.
 const LOST_AFTER_NS: u64 = 100_000_000;
@@ -67,7 +74,7 @@ fn ip(args: &[&str]) {
 }
 
 /// Echoes every frame back until the payload STOP; sleeps 1 ms between looks once idle for 2 ms.
-fn echo(mut rx: Rx<u64>, mut tx: Tx<u64>) -> (u64, u64) {
+fn echo(mut rx: Rx<P>, mut tx: Tx<P>) -> (u64, u64) {
     let mut last = mono_ns();
     loop {
         match rx.try_recv() {
@@ -75,11 +82,14 @@ fn echo(mut rx: Rx<u64>, mut tx: Tx<u64>) -> (u64, u64) {
                 let now = mono_ns();
                 rx.record(&f, now);
                 last = now;
-                if f.payload == STOP {
+                if f.payload[0] == STOP {
                     let r = rx.stats();
                     return (r.hop_ns.value_at_quantile(0.5), r.recorded);
                 }
-                while tx.send_payload(f.payload, f.sample_ns, mono_ns()).is_err() {
+                while tx
+                    .send_payload([f.payload[0], now], f.sample_ns, mono_ns())
+                    .is_err()
+                {
                     std::hint::spin_loop();
                 }
             }
@@ -94,29 +104,52 @@ fn echo(mut rx: Rx<u64>, mut tx: Tx<u64>) -> (u64, u64) {
     }
 }
 
-/// Times `trips` round trips after `warmup`: (hop histogram, one-way b -> a p50, lost).
+/// What one configuration's run of a round gave.
+struct Trips {
+    hop: Histogram<u64>,
+    one_way_ns: u64,
+    lost: u64,
+    /// The clock offset estimated from the round trips (echo's minus measurer's: truly 0 here).
+    offset: Option<OffsetEstimate>,
+    /// The one-way delay a -> b measured on the shared clock (t1 - t0), median, ns.
+    forward_ns: u64,
+}
+
+/// Times `trips` round trips after `warmup`, keeping each one's four instants in `rts`.
 fn trips(
-    tx: &mut Tx<u64>,
-    rx: &mut Rx<u64>,
+    tx: &mut Tx<P>,
+    rx: &mut Rx<P>,
     warmup: u64,
     trips: u64,
-) -> (Histogram<u64>, u64, u64) {
+    rts: &mut Vec<RoundTrip>,
+) -> Trips {
     let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).unwrap();
+    let mut fwd = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).unwrap();
     let mut lost = 0;
+    rts.clear();
     for t in 0..warmup + trips {
         if t == warmup {
             rx.reset_stats();
         }
         let dt = loop {
             let t0 = mono_ns();
-            while tx.send_payload(t, t0, t0).is_err() {
+            while tx.send_payload([t, 0], t0, t0).is_err() {
                 std::hint::spin_loop();
             }
             let got = loop {
                 match rx.try_recv() {
-                    Some(f) if f.payload == t => {
+                    Some(f) if f.payload[0] == t => {
                         let now = mono_ns();
                         rx.record(&f, now);
+                        if t >= warmup && f.payload[1] != 0 {
+                            rts.push(RoundTrip {
+                                t0_ns: t0,
+                                t1_ns: f.payload[1],
+                                t2_ns: f.sent_ns,
+                                t3_ns: now,
+                            });
+                            fwd.saturating_record(f.payload[1].saturating_sub(t0));
+                        }
                         break Some(now - t0);
                     }
                     Some(_) => {}
@@ -133,17 +166,22 @@ fn trips(
             h.saturating_record(dt / 2);
         }
     }
-    let one_way = rx.stats().hop_ns.value_at_quantile(0.5);
-    (h, one_way, lost)
+    Trips {
+        hop: h,
+        one_way_ns: rx.stats().hop_ns.value_at_quantile(0.5),
+        lost,
+        offset: estimate_offset(rts).ok(),
+        forward_ns: fwd.value_at_quantile(0.5),
+    }
 }
 
 fn bind(addr: Ipv4Addr, port: u16) -> UdpSocket {
     UdpSocket::bind(SocketAddrV4::new(addr, port)).expect("bind")
 }
 
-fn delayed_rx(sock: UdpSocket, delay_us: u64, seed: u64) -> Rx<u64> {
+fn delayed_rx(sock: UdpSocket, delay_us: u64, seed: u64) -> Rx<P> {
     if delay_us == 0 {
-        return udp_rx::<u64>(sock, NONCE, CAPACITY, "udp").unwrap();
+        return udp_rx::<P>(sock, NONCE, CAPACITY, "udp").unwrap();
     }
     let d = NetDelay {
         delay_ns: delay_us * 1_000,
@@ -152,7 +190,7 @@ fn delayed_rx(sock: UdpSocket, delay_us: u64, seed: u64) -> Rx<u64> {
         seed,
         capacity: 4 * CAPACITY,
     };
-    udp_rx_delayed::<u64>(sock, NONCE, CAPACITY, "udp", d, clock()).unwrap()
+    udp_rx_delayed::<P>(sock, NONCE, CAPACITY, "udp", d, clock()).unwrap()
 }
 
 /// The echo process in namespace b: `--echo INDEX DELAY_US`.
@@ -160,7 +198,7 @@ fn echo_main(i: u16, delay_us: u64) {
     pin(1);
     let rx = delayed_rx(bind(B, PORT_B + i), delay_us, 2 + u64::from(i));
     let peer = SocketAddr::V4(SocketAddrV4::new(A, PORT_A + i));
-    let tx = udp_tx::<u64>(bind(B, 0), peer, NONCE, CAPACITY, "udp").unwrap();
+    let tx = udp_tx::<P>(bind(B, 0), peer, NONCE, CAPACITY, "udp").unwrap();
     println!("ready");
     let (p50, n) = echo(rx, tx);
     eprintln!("echo {i} (delay {delay_us} us): one-way a -> b p50 {p50} ns over {n} frames");
@@ -204,6 +242,7 @@ struct Opts {
     trips: u64,
     delayed_trips: u64,
     delays_us: Vec<u64>,
+    asym_us: u64,
     seed: u64,
 }
 
@@ -213,6 +252,7 @@ fn parse(args: &[String]) -> Opts {
         trips: 20_000,
         delayed_trips: 1_000,
         delays_us: vec![0, 50, 200],
+        asym_us: 100,
         seed: 1,
     };
     let mut it = args.iter();
@@ -223,6 +263,7 @@ fn parse(args: &[String]) -> Opts {
             "--trips" => o.trips = v.parse().expect("--trips"),
             "--delayed-trips" => o.delayed_trips = v.parse().expect("--delayed-trips"),
             "--seed" => o.seed = v.parse().expect("--seed"),
+            "--asym-us" => o.asym_us = v.parse().expect("--asym-us"),
             "--delay-us" => {
                 o.delays_us = v
                     .split(',')
@@ -238,8 +279,8 @@ fn parse(args: &[String]) -> Opts {
 
 struct Config {
     name: String,
-    tx: Tx<u64>,
-    rx: Rx<u64>,
+    tx: Tx<P>,
+    rx: Rx<P>,
     delayed: bool,
 }
 
@@ -249,8 +290,8 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
     let mut configs = Vec::new();
     let mut threads = Vec::new();
     for kind in [LinkKind::Rtrb, LinkKind::Memfd] {
-        let (tx, erx) = link::<u64>(kind, CAPACITY, "to echo");
-        let (etx, rx) = link::<u64>(kind, CAPACITY, "from echo");
+        let (tx, erx) = link::<P>(kind, CAPACITY, "to echo");
+        let (etx, rx) = link::<P>(kind, CAPACITY, "from echo");
         threads.push(std::thread::spawn(move || {
             pin(1);
             echo(erx, etx)
@@ -265,10 +306,10 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
     {
         let (ra, rb) = (bind(Ipv4Addr::LOCALHOST, 0), bind(Ipv4Addr::LOCALHOST, 0));
         let (aa, ab) = (ra.local_addr().unwrap(), rb.local_addr().unwrap());
-        let rx = udp_rx::<u64>(ra, NONCE, CAPACITY, "udp").unwrap();
-        let erx = udp_rx::<u64>(rb, NONCE, CAPACITY, "udp").unwrap();
-        let tx = udp_tx::<u64>(bind(Ipv4Addr::LOCALHOST, 0), ab, NONCE, CAPACITY, "udp").unwrap();
-        let etx = udp_tx::<u64>(bind(Ipv4Addr::LOCALHOST, 0), aa, NONCE, CAPACITY, "udp").unwrap();
+        let rx = udp_rx::<P>(ra, NONCE, CAPACITY, "udp").unwrap();
+        let erx = udp_rx::<P>(rb, NONCE, CAPACITY, "udp").unwrap();
+        let tx = udp_tx::<P>(bind(Ipv4Addr::LOCALHOST, 0), ab, NONCE, CAPACITY, "udp").unwrap();
+        let etx = udp_tx::<P>(bind(Ipv4Addr::LOCALHOST, 0), aa, NONCE, CAPACITY, "udp").unwrap();
         threads.push(std::thread::spawn(move || {
             pin(1);
             echo(erx, etx)
@@ -281,9 +322,13 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
         });
     }
     let mut children = Vec::new();
-    for (i, &d) in o.delays_us.iter().enumerate() {
+    // Each setting delays both directions by d; the last delays a -> b only (the echo's receiver), by
+    // --asym-us: the offset estimate's error is then half the asymmetry.
+    let mut settings: Vec<(u64, u64)> = o.delays_us.iter().map(|&d| (d, d)).collect();
+    settings.push((o.asym_us, 0));
+    for (i, &(d, back)) in settings.iter().enumerate() {
         let i = i as u16;
-        let rx = delayed_rx(bind(A, PORT_A + i), d, 100 + u64::from(i));
+        let rx = delayed_rx(bind(A, PORT_A + i), back, 100 + u64::from(i));
         let mut child = Command::new("ip")
             .args([
                 "netns",
@@ -305,13 +350,17 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
         .unwrap();
         assert_eq!(line.trim(), "ready");
         let peer = SocketAddr::V4(SocketAddrV4::new(B, PORT_B + i));
-        let tx = udp_tx::<u64>(bind(A, 0), peer, NONCE, CAPACITY, "udp").unwrap();
+        let tx = udp_tx::<P>(bind(A, 0), peer, NONCE, CAPACITY, "udp").unwrap();
         children.push(child);
         configs.push(Config {
-            name: format!("udp veth {d} us"),
+            name: if back == d {
+                format!("udp veth {d} us")
+            } else {
+                format!("udp veth {d} us a->b, {back} us b->a")
+            },
             tx,
             rx,
-            delayed: d > 0,
+            delayed: d > 0 || back > 0,
         });
     }
     let n = configs.len();
@@ -319,6 +368,11 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
     let mut p99 = vec![Vec::new(); n];
     let mut one_way = vec![Vec::new(); n];
     let mut lost = vec![0u64; n];
+    let mut offset = vec![Vec::new(); n];
+    let mut uncertainty = vec![Vec::new(); n];
+    let mut forward = vec![Vec::new(); n];
+    let mut within = vec![0usize; n];
+    let mut rts = Vec::with_capacity(o.trips.max(o.delayed_trips) as usize);
     let mut order: Vec<usize> = (0..n).collect();
     let mut rng = o.seed;
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
@@ -334,11 +388,18 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
             } else {
                 (o.trips, 2_000)
             };
-            let (h, ow, l) = trips(&mut cfg.tx, &mut cfg.rx, w, t);
-            p50[c].push(h.value_at_quantile(0.5) as f64);
-            p99[c].push(h.value_at_quantile(0.99) as f64);
-            one_way[c].push(ow as f64);
-            lost[c] += l;
+            let r = trips(&mut cfg.tx, &mut cfg.rx, w, t, &mut rts);
+            p50[c].push(r.hop.value_at_quantile(0.5) as f64);
+            p99[c].push(r.hop.value_at_quantile(0.99) as f64);
+            one_way[c].push(r.one_way_ns as f64);
+            lost[c] += r.lost;
+            if let Some(e) = r.offset {
+                offset[c].push(e.offset_ns as f64);
+                uncertainty[c].push(e.uncertainty_ns as f64);
+                forward[c].push(r.forward_ns as f64);
+                // The true offset is 0: both namespaces read one clock.
+                within[c] += usize::from(e.offset_ns.unsigned_abs() <= e.uncertainty_ns);
+            }
         }
     }
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
@@ -368,6 +429,21 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
             lost[c]
         );
     }
+    println!(
+        "| configuration | one-way a->b p50, measured (ns) | offset estimate (ns) | its uncertainty (ns) | rounds with the true 0 inside |"
+    );
+    println!("|---|---|---|---|---|");
+    for c in 0..n {
+        println!(
+            "| {} | {} | {} | {} | {} of {} |",
+            configs[c].name,
+            f(&forward[c]),
+            f(&offset[c]),
+            f(&uncertainty[c]),
+            within[c],
+            offset[c].len()
+        );
+    }
     let ratio = |a: usize, b: usize, v: &[Vec<f64>]| {
         let r: Vec<f64> = v[a].iter().zip(&v[b]).map(|(x, y)| x / y).collect();
         let (m, lo, hi) = stat(&r);
@@ -387,7 +463,7 @@ fn measure_main(args: &[String], exe: &str, ns_b: &str) {
         }
     }
     for cfg in &mut configs {
-        let _ = cfg.tx.send_payload(STOP, 0, mono_ns());
+        let _ = cfg.tx.send_payload([STOP, 0], 0, mono_ns());
     }
     for t in threads {
         let _ = t.join();
