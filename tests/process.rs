@@ -347,10 +347,13 @@ fn bad_process_flags_are_refused_before_the_run() {
                 "run",
                 "--isolation",
                 "process",
-                "--record",
-                "/tmp/never-written-deltaloop.dlrec",
+                "--mode",
+                "realtime",
+                "--break-on-miss",
+                "own",
             ],
-            "--record is not with --isolation process yet",
+            "--break-* (the flight recorder's break state is shared by every stage while the run \
+             lasts) is not with --isolation process yet",
         ),
         (
             &[

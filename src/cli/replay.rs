@@ -11,7 +11,7 @@ use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::faults::inject::FaultKind;
 use crate::runtime::run::{run_loop_stamped, LoopSpec, Taps};
-use crate::runtime::stage::stamps::{Recorded, StampSpec};
+use crate::runtime::stage::stamps::Recorded;
 use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
@@ -108,9 +108,22 @@ pub fn record_run(
     spec: &LoopSpec,
     nodes: Nodes,
     progress: impl FnMut(u64) + Send,
-    stamps: Option<&StampSpec>,
+    with: crate::cli::stream::RunWith<'_>,
 ) -> Result<(RunReport, String, Option<Recorded>)> {
-    let (taps, mut drain) = record::taps(spec.mode == Mode::Lockstep);
+    let crate::cli::stream::RunWith { stamps, process } = with;
+    let lockstep = spec.mode == Mode::Lockstep;
+    // a process run's taps are memfd rings its workers push into (`runtime::process::taps`)
+    let (taps, process_taps, mut drain) = match process {
+        None => {
+            let (t, d) = record::taps(lockstep);
+            (Some(t), None, d)
+        }
+        Some(_) => {
+            let (p, d) = crate::runtime::process::taps::ProcessTaps::events(lockstep, false)
+                .context("--record: the taps of the worker processes")?;
+            (None, Some(p), d)
+        }
+    };
     let mut done = None;
     outputs
         .add_streamed(path, |w| -> Result<()> {
@@ -118,13 +131,35 @@ pub fn record_run(
             let mut rec = Recorder::new(&mut counting, header)?;
             let report = std::thread::scope(|sc| {
                 let taps = Taps {
-                    events: Some(taps),
+                    events: taps,
                     rows: None,
                 };
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
-                    .spawn_scoped(sc, move || {
-                        run_loop_stamped(spec, nodes, progress, interrupt_flag(), taps, stamps)
+                    .spawn_scoped(sc, move || -> Result<(RunReport, Option<Recorded>)> {
+                        match (process, process_taps) {
+                            (Some(scenario), Some(p)) => {
+                                crate::runtime::process::run_processes_tapped(
+                                    Path::new("/proc/self/exe"),
+                                    scenario,
+                                    spec,
+                                    progress,
+                                    interrupt_flag(),
+                                    p,
+                                    stamps,
+                                )
+                                .map_err(Into::into)
+                            }
+                            _ => run_loop_stamped(
+                                spec,
+                                nodes,
+                                progress,
+                                interrupt_flag(),
+                                taps,
+                                stamps,
+                            )
+                            .map_err(Into::into),
+                        }
                     })
                     .context("spawning the run's thread");
                 rec.drain_until_done(&mut drain);

@@ -499,12 +499,11 @@ pub(crate) fn execute_streaming(
     if process {
         // what a process run's records do not carry yet, refused by name before anything runs
         let not_yet = [
-            (args.record.is_some(), "--record"),
             (
-                streamed,
-                "a streamed trace (--trace FILE.mcap, soak --trace)",
+                stamps.as_ref().is_some_and(|s| s.breaks.is_some()),
+                "--break-* (the flight recorder's break state is shared by every stage while the run \
+                 lasts)",
             ),
-            (stamps.is_some(), "--timeline and --break-*"),
             (args.plant.is_some(), "--plant"),
             (args.hlog.is_some(), "--hlog"),
             (args.monitor, "--monitor"),
@@ -594,7 +593,10 @@ pub(crate) fn execute_streaming(
                 built.nodes,
                 scale,
                 progress,
-                stamps.as_ref(),
+                crate::cli::stream::RunWith {
+                    stamps: stamps.as_ref(),
+                    process: process.then_some(&s),
+                },
             )?;
             (r, None, stamped)
         }
@@ -606,18 +608,24 @@ pub(crate) fn execute_streaming(
                 &built.spec,
                 built.nodes,
                 progress,
-                stamps.as_ref(),
+                crate::cli::stream::RunWith {
+                    stamps: stamps.as_ref(),
+                    process: process.then_some(&s),
+                },
             )?;
             (report, Some(figures), stamped)
         }
         _ if process => {
-            let report = crate::runtime::process::run_processes(
+            let (report, stamped) = crate::runtime::process::run_processes_tapped(
+                std::path::Path::new("/proc/self/exe"),
                 &s,
                 &built.spec,
                 progress,
                 interrupt_flag(),
+                crate::runtime::process::taps::ProcessTaps::none(),
+                stamps.as_ref(),
             )?;
-            (report, None, None)
+            (report, None, stamped)
         }
         _ => {
             let (report, stamped) = crate::runtime::run::run_loop_stamped(

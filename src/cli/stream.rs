@@ -14,6 +14,16 @@ use crate::runtime::account::trace::TraceRow;
 use crate::runtime::run::{LoopSpec, Taps};
 use crate::runtime::{Mode, Nodes, RunReport};
 
+/// What a run with taps (`--record`, a streamed trace) keeps besides, and where its workers run.
+#[derive(Clone, Copy, Default)]
+pub struct RunWith<'a> {
+    /// The stamps to keep (`--timeline`, `--break-*`).
+    pub stamps: Option<&'a crate::runtime::stage::stamps::StampSpec>,
+    /// With process isolation: the effective scenario the worker processes build their nodes from
+    /// (none: the workers are threads).
+    pub process: Option<&'a crate::scenario::Scenario>,
+}
+
 /// Where a streamed trace goes, its bound, and (after the run) what it wrote.
 #[derive(Debug)]
 pub(crate) struct StreamedTrace {
@@ -55,17 +65,43 @@ pub(crate) fn stream_run(
     nodes: Nodes,
     scale: crate::export::mcap::Scale,
     progress: impl FnMut(u64) + Send,
-    stamps: Option<&crate::runtime::stage::stamps::StampSpec>,
+    with: RunWith<'_>,
 ) -> Result<(RunReport, Option<crate::runtime::stage::stamps::Recorded>)> {
+    let RunWith { stamps, process } = with;
     let lockstep = spec.mode == Mode::Lockstep;
-    let (tap, rx, lost) =
-        crate::runtime::stage::tap::ring(RING_ROWS, TraceRow::default(), lockstep);
-    let (event_taps, drain) = if st.events {
-        // the record's events and each frame's hop: the per-period steps, hops and latches
-        let (t, d) = crate::runtime::stage::tap::timed_taps(lockstep);
-        (Some(t), Some(d))
-    } else {
-        (None, None)
+    let mut rows_tap = None;
+    let mut event_taps = None;
+    let mut process_taps = None;
+    let (rx, lost, drain) = match process {
+        None => {
+            let (tap, rx, lost) =
+                crate::runtime::stage::tap::ring(RING_ROWS, TraceRow::default(), lockstep);
+            rows_tap = Some(tap);
+            let drain = if st.events {
+                // the record's events and each frame's hop: the per-period steps, hops and latches
+                let (t, d) = crate::runtime::stage::tap::timed_taps(lockstep);
+                event_taps = Some(t);
+                Some(d)
+            } else {
+                None
+            };
+            (rx, lost, drain)
+        }
+        Some(_) => {
+            // a process run's taps are memfd rings its workers push into (`runtime::process::taps`)
+            let made = if st.events {
+                crate::runtime::process::taps::ProcessTaps::events(lockstep, true)
+                    .map(|(p, d)| (p, Some(d)))
+            } else {
+                Ok((crate::runtime::process::taps::ProcessTaps::none(), None))
+            };
+            let (mut p, drain) = made.context("--trace: the taps of the worker processes")?;
+            let (rx, lost) = p
+                .with_rows(lockstep)
+                .context("--trace: the rows' tap of the worker processes")?;
+            process_taps = Some(p);
+            (rx, lost, drain)
+        }
     };
     let name = st.path.display().to_string();
     let max_bytes = st.max_bytes;
@@ -76,19 +112,34 @@ pub(crate) fn stream_run(
             let report = std::thread::scope(|sc| {
                 let taps = Taps {
                     events: event_taps,
-                    rows: Some(tap),
+                    rows: rows_tap,
                 };
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
-                    .spawn_scoped(sc, move || {
-                        crate::runtime::run::run_loop_stamped(
-                            spec,
-                            nodes,
-                            progress,
-                            interrupt_flag(),
-                            taps,
-                            stamps,
-                        )
+                    .spawn_scoped(sc, move || -> Result<(RunReport, Option<crate::runtime::stage::stamps::Recorded>)> {
+                        match (process, process_taps) {
+                            (Some(scenario), Some(p)) => {
+                                crate::runtime::process::run_processes_tapped(
+                                    std::path::Path::new("/proc/self/exe"),
+                                    scenario,
+                                    spec,
+                                    progress,
+                                    interrupt_flag(),
+                                    p,
+                                    stamps,
+                                )
+                                .map_err(Into::into)
+                            }
+                            _ => crate::runtime::run::run_loop_stamped(
+                                spec,
+                                nodes,
+                                progress,
+                                interrupt_flag(),
+                                taps,
+                                stamps,
+                            )
+                            .map_err(Into::into),
+                        }
                     })
                     .context("spawning the run's thread");
                 sw.drain_until_done();

@@ -107,7 +107,7 @@ type Sink<W> = ::mcap::write::NoSeek<Counting<W>>;
 /// The writer's end of a streamed trace: drains the rows' ring into the file.
 pub struct StreamWriter<W: Write> {
     tw: Option<TraceWriter<Sink<W>>>,
-    rx: rtrb::Consumer<TraceRow>,
+    rx: crate::runtime::stage::tap::TapRx<TraceRow>,
     lost: Arc<AtomicU64>,
     drain: Option<Drain>,
     /// The channels of the steps (plant, encoder, control, dac: by source), of the frames each source
@@ -144,7 +144,7 @@ impl<W: Write> StreamWriter<W> {
         scale: Scale,
         max_bytes: u64,
         ts_ns: u64,
-        rx: rtrb::Consumer<TraceRow>,
+        rx: crate::runtime::stage::tap::TapRx<TraceRow>,
         lost: Arc<AtomicU64>,
         drain: Option<Drain>,
     ) -> Result<Self, McapWriteError> {

@@ -45,12 +45,15 @@ fn worker_of(rec: &Recorded) -> [Option<usize>; 4] {
     w
 }
 
-/// The name of worker `i`'s track: its nodes and its core.
+/// The name of worker `i`'s track: its nodes and its core (and in a process run its process id).
 fn track_name(rec: &Recorded, i: usize) -> String {
     let (nodes, core) = &rec.workers[i];
     let names: Vec<&str> = nodes.iter().map(|n| n.name()).collect();
     let core = core.map_or("unpinned".to_string(), |c| format!("core {c}"));
-    format!("worker {i}: {} ({core})", names.join("+"))
+    match rec.pids.as_ref().and_then(|p| p.get(i)) {
+        Some(pid) => format!("worker {i}: {} ({core}, process {pid})", names.join("+")),
+        None => format!("worker {i}: {} ({core})", names.join("+")),
+    }
 }
 
 /// The timeline of window `w` of the run `rec`, as a Chrome trace JSON object; `title` names the run.

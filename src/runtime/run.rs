@@ -457,13 +457,37 @@ fn recorded(
     timing: &Timing,
 ) -> Recorded {
     let (timeline, breaks) = set.into_windows(spec);
+    recorded_of(
+        timeline,
+        breaks,
+        stages.plant.last_period,
+        &|s| stages.plant.sample_on_time(s),
+        workers,
+        timing,
+    )
+}
+
+/// The windows `timeline` and `breaks` of a run whose plant reached `last_period`, its samples on time
+/// as `on_time` says, with the misses in them charged to their causes as the report charges them (a
+/// threaded run's from its stages, a process run's from its records).
+pub(crate) fn recorded_of(
+    timeline: Option<crate::runtime::stage::stamps::Window>,
+    breaks: Vec<(
+        crate::runtime::stage::stamps::Break,
+        crate::runtime::stage::stamps::Window,
+    )>,
+    last_period: Option<u64>,
+    on_time: &dyn Fn(u64) -> bool,
+    workers: &[WorkerOutcome],
+    timing: &Timing,
+) -> Recorded {
     let spans: Vec<(u64, u64)> = timeline
         .iter()
         .chain(breaks.iter().map(|b| &b.1))
         .filter_map(|w| w.span())
         .collect();
     let depth = timing.depth(NodeId::Dac);
-    let periods = stages.plant.last_period.map_or(0, |p| p + 1);
+    let periods = last_period.map_or(0, |p| p + 1);
     let checkable = periods.saturating_sub(1 + depth);
     let hi = spans
         .iter()
@@ -485,12 +509,7 @@ fn recorded(
         .collect();
     logs.sort_by_key(|l| l.0);
     let refs: Vec<&GapLog> = logs.iter().map(|l| l.1).collect();
-    let (_, list) = attribute_listing(
-        (0..hi).filter(|&s| !stages.plant.sample_on_time(s)),
-        depth,
-        &refs,
-        usize::MAX,
-    );
+    let (_, list) = attribute_listing((0..hi).filter(|&s| !on_time(s)), depth, &refs, usize::MAX);
     let misses = list
         .into_iter()
         .filter(|m| spans.iter().any(|s| m.sample >= s.0 && m.sample <= s.1))
@@ -510,6 +529,7 @@ fn recorded(
             "control->dac",
             "dac->plant",
         ],
+        pids: None,
     }
 }
 

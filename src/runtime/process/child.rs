@@ -70,6 +70,7 @@ pub fn main() -> Result<(), ProcessError> {
     }
     let links = links(&spec, &job, &placement, me)?;
     let mut stages = stages_of(&spec, built.nodes, links)?;
+    let taps_lost = super::taps::open(&job.taps, &mut stages)?;
     let shared = control.shared();
     // the timing as the parent's, but for t0, known at the release
     let clock = Clock::from_parts(job.clock);
@@ -92,6 +93,21 @@ pub fn main() -> Result<(), ProcessError> {
         wait: spec.wait,
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
+    // `--timeline`: this worker's stages' and periods' stamps, lent to them as in a threaded run
+    let mut stamp_set = job
+        .timeline
+        .filter(|_| spec.mode == Mode::Realtime)
+        .map(|t| {
+            super::stamps_back::set(
+                t,
+                placement.workers.len(),
+                timing.depth(NodeId::Dac),
+                spec.ts_ns,
+            )
+        });
+    if let Some(set) = stamp_set.as_mut() {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+    }
     let outcome = {
         let mut lent = stages.lend(&placement)?;
         let mine = std::mem::take(&mut lent[me]);
@@ -120,9 +136,13 @@ pub fn main() -> Result<(), ProcessError> {
             &shared,
             spec.harden,
             keep_work,
-            None,
+            stamp_set.as_mut().and_then(|s| s.workers.get_mut(me)),
         )
     };
+    let stamps = stamp_set.map(|mut set| {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+        super::stamps_back::pack(set, me, &held)
+    });
     control.ended.fetch_add(1, Ordering::AcqRel);
     let mut out = std::io::stdout().lock();
     out.write_all(&[ENDED])
@@ -139,6 +159,8 @@ pub fn main() -> Result<(), ProcessError> {
         worker: outcome,
         stages: stages_back,
         stopped_ns,
+        taps_lost: taps_lost.counts(),
+        stamps,
     };
     write_back(&mut out, &back)?;
     Ok(())

@@ -54,6 +54,14 @@ pub struct Job {
     /// worker to another one (inherited); `None` when both ends are this worker's (a link of the
     /// `--link` kind inside the process) or neither is.
     pub link_fds: [Option<RawFd>; 4],
+    /// The rings of the taps of the stages it holds (`--record`, a streamed trace; see
+    /// `process::taps`), inherited.
+    #[serde(default)]
+    pub taps: super::taps::TapFds,
+    /// `--timeline`: keep the stamps of its stages and periods (real time only; see
+    /// `process::stamps_back`).
+    #[serde(default)]
+    pub timeline: super::stamps_back::TimelineJob,
     /// The sampling period and the periods to run, as the parent built them (checked).
     pub ts_ns: u64,
     /// As above.
@@ -69,6 +77,12 @@ pub struct Back {
     pub stages: Vec<StageBack>,
     /// The run's clock once its boards were stopped (the D/A zero written), ns.
     pub stopped_ns: u64,
+    /// What its taps lost to a full ring: events, rows.
+    #[serde(default)]
+    pub taps_lost: [u64; 2],
+    /// Its stamps (`--timeline`).
+    #[serde(default)]
+    pub stamps: Option<super::stamps_back::StampsBack>,
 }
 
 /// Why a frame could not be written or read.

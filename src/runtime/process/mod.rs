@@ -7,14 +7,18 @@
 //! - [`parent`]: the run: the mappings, the workers started and watched, their records gathered;
 //! - [`child`]: a worker process's life;
 //! - [`job`]: what crosses the pipes (the job, the records), framed and versioned;
-//! - [`control`]: the shared control mapping (a leaf).
+//! - [`control`]: the shared control mapping (a leaf);
+//! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
+//! - [`taps`]: the stages' taps (`--record`, a streamed trace) as memfd rings the parent drains.
 
 pub mod child;
 pub mod control;
 pub mod job;
 pub mod parent;
+pub mod stamps_back;
+pub mod taps;
 
-pub use parent::{run_processes, run_processes_with};
+pub use parent::{run_processes, run_processes_tapped, run_processes_with};
 
 /// Why a process run could not start or finish.
 #[derive(Debug, thiserror::Error)]

@@ -27,8 +27,11 @@ use crate::runtime::host::cores::allowed_cores;
 use crate::runtime::host::harden::lock_memory;
 use crate::runtime::host::procstat::CpuCounters;
 use crate::runtime::placement::NodeId;
-use crate::runtime::run::{check_spec, collect, timing_from_now, Ended, Host, LoopSpec};
+use crate::runtime::run::{
+    check_spec, collect, recorded_of, timing_from_now, Ended, Host, LoopSpec,
+};
 use crate::runtime::stage::handback::{Gathered, LINK_NAMES};
+use crate::runtime::stage::stamps::{Recorded, StampSpec};
 use crate::runtime::time::clock::{self, Clock, Timebase};
 use crate::runtime::time::wait::Wait;
 use crate::runtime::{Isolation, Mode};
@@ -157,9 +160,40 @@ pub fn run_processes_with(
     exe: &Path,
     scenario: &Scenario,
     spec: &LoopSpec,
-    mut on_progress: impl FnMut(u64),
+    on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
 ) -> Result<RunReport, ProcessError> {
+    run_processes_tapped(
+        exe,
+        scenario,
+        spec,
+        on_progress,
+        interrupt,
+        super::taps::ProcessTaps::none(),
+        None,
+    )
+    .map(|r| r.0)
+}
+
+/// [`run_processes_with`], each worker's stages pushing into their rings of `taps` (`--record`, a
+/// streamed trace: `process::taps`), which a thread of this process drains, and keeping the stamps
+/// `stamps` asks for (`--timeline`, real time only: `process::stamps_back`), whose windows it gives back.
+/// `taps` is dropped when this returns, every worker reaped: the drain then sees every tap gone.
+///
+/// # Errors
+/// As [`run_processes`]; [`ProcessError::NotYet`] for `--break-*`.
+pub fn run_processes_tapped(
+    exe: &Path,
+    scenario: &Scenario,
+    spec: &LoopSpec,
+    mut on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+    taps: super::taps::ProcessTaps,
+    stamps: Option<&StampSpec>,
+) -> Result<(RunReport, Option<Recorded>), ProcessError> {
+    if stamps.is_some_and(|s| s.breaks.is_some()) {
+        return Err(ProcessError::NotYet("--break-*"));
+    }
     if spec.scripted_clock.is_some() {
         return Err(ProcessError::NotYet("a scripted clock"));
     }
@@ -232,6 +266,7 @@ pub fn run_processes_with(
                 }
             }
         }
+        let tap_fds = taps.hand_to(&mut cmd, |i| owner(i) == Some(w));
         // SAFETY: the hook runs in the child between fork and exec and makes two system calls, both
         // async-signal-safe (prctl, signal); it allocates nothing and takes no lock. The death signal is
         // tied to this thread, which is the one that waits for the worker to its end.
@@ -274,6 +309,8 @@ pub fn run_processes_with(
             clock: parts,
             control_fd,
             link_fds,
+            taps: tap_fds,
+            timeline: super::stamps_back::job_of(stamps),
             ts_ns: spec.ts_ns,
             cycles: spec.cycles,
         };
@@ -432,6 +469,7 @@ pub fn run_processes_with(
     let mut missing = None;
     // when the last worker had stopped its boards (the D/A zero written), on the run's clock
     let mut stopped_ns = 0;
+    let mut stamp_backs = Vec::with_capacity(n);
     for (w, p) in procs.0.iter_mut().enumerate() {
         if p.status.is_some() {
             continue;
@@ -447,6 +485,8 @@ pub fn run_processes_with(
         match read {
             Ok(back) => {
                 stopped_ns = stopped_ns.max(back.stopped_ns);
+                taps.add_lost(back.taps_lost);
+                stamp_backs.push(back.stamps.unwrap_or_default());
                 parts_back.extend(back.stages);
                 workers.push(back.worker);
             }
@@ -487,7 +527,24 @@ pub fn run_processes_with(
     drop(links);
     drop(control);
     let host = Host::read(spec, memlock);
-    Ok(collect(
+    let recorded = match (stamps.and_then(|s| s.timeline), spec.mode) {
+        (Some(t), Mode::Realtime) => {
+            let window = super::stamps_back::merge(stamp_backs, t);
+            let plant = gathered.plant();
+            let mut rec = recorded_of(
+                Some(window),
+                Vec::new(),
+                plant.last_period,
+                &|s| plant.sample_on_time(s),
+                &gathered.workers,
+                &timing,
+            );
+            rec.pids = Some(gathered.workers.iter().map(|w| w.pid).collect());
+            Some(rec)
+        }
+        _ => None,
+    };
+    let report = collect(
         &Ended::of(&gathered.workers, stopped_ns),
         spec,
         &timing,
@@ -495,5 +552,6 @@ pub fn run_processes_with(
         &host,
         interrupted,
         &counters,
-    ))
+    );
+    Ok((report, recorded))
 }

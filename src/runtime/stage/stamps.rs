@@ -812,6 +812,9 @@ pub struct Recorded {
     pub misses: Vec<(u64, &'static str)>,
     /// Each link's name (link `i` from node `i` to node `i + 1`).
     pub links: [&'static str; 4],
+    /// Each worker's process id in a process run (`--isolation process`; none: the workers are threads
+    /// of one process).
+    pub pids: Option<Vec<u32>>,
 }
 
 impl StampSet {
