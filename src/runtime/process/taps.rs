@@ -1,16 +1,16 @@
 //! The taps of a process run (`--record`, a streamed trace): each stage's ring is a memfd ring
 //! (`deltaloop_channels::MemfdLink`, the links' own protocol) that the parent creates before it starts
 //! the workers, whose receiving half the parent's drain holds (the recorder, the streamed MCAP writer:
-//! the same [`Drain`] and [`TapRx`] as a threaded run's), and whose sending half the worker that holds
+//! the same `Drain` and `TapRx` as a threaded run's), and whose sending half the worker that holds
 //! the stage opens from the inherited fd (its job's [`TapFds`]). The values cross in their plain wire
-//! form ([`TapValue`]: an [`Ev`] as seven words, a trace row as its eleven).
+//! form (`TapValue`: an `Ev` as seven words, a trace row as its eleven).
 //!
 //! The drain learns the run is over as in a threaded run, by the taps being gone: a worker drops its
 //! stages (and with them the sending halves, which marks them dropped in the mapping) when it has written
 //! its records; and [`ProcessTaps`], dropped when the parent's run returns (every worker reaped by then),
 //! declares every sending half lost, so a worker that died or never started cannot keep the drain
 //! waiting. What a worker's taps lost to a full ring is counted in the worker and handed back with its
-//! records ([`TapLost::counts`]), then added to the drain's counters.
+//! records (`TapLost::counts`), then added to the drain's counters.
 
 use std::os::fd::{BorrowedFd, RawFd};
 use std::process::Command;
@@ -139,7 +139,7 @@ impl ProcessTaps {
         fds
     }
 
-    /// Adds what a worker's taps lost to a full ring (its [`TapLost::counts`]: events, rows) to the
+    /// Adds what a worker's taps lost to a full ring (its `TapLost::counts`: events, rows) to the
     /// drain's counters.
     pub(crate) fn add_lost(&self, counts: [u64; 2]) {
         if let Some(l) = &self.events_lost {
