@@ -326,7 +326,8 @@ fn a_process_runs_mcap_trace_has_every_periods_messages() {
 }
 
 /// `soak --trace F.mcap --isolation process`: the trace streamed from the worker processes holds what the
-/// soak's report says it wrote.
+/// soak's report says it wrote, and the report gives each worker process's resident memory (by pid, read
+/// by the parent) beside the parent's.
 #[test]
 fn a_process_soaks_streamed_trace_holds_what_its_report_says() {
     let _serial = common::serial();
@@ -337,6 +338,8 @@ fn a_process_soaks_streamed_trace_holds_what_its_report_says() {
         "--no-harden",
         "--isolation",
         "process",
+        "--placement",
+        "io-control",
         "--cycles",
         "40000",
         "--ts",
@@ -362,6 +365,29 @@ fn a_process_soaks_streamed_trace_holds_what_its_report_says() {
         assert_eq!(rows, n("rows_written"), "/joint{j}");
     }
     assert!(msgs.iter().any(|m| m.0 == "/board/control/step_time"));
+    // the resident memory of each worker process, read by the parent, beside its own
+    let pids: Vec<u64> = v["run"]["workers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["pid"].as_u64().unwrap())
+        .collect();
+    let workers = v["rss"]["workers"].as_array().unwrap();
+    assert_eq!(
+        workers
+            .iter()
+            .map(|w| w["pid"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        pids,
+        "{}",
+        v["rss"]
+    );
+    for w in workers {
+        assert!(w["readings"].as_u64().unwrap() >= 2, "{w}");
+        assert!(w["start_kb"].as_u64().unwrap() > 0, "{w}");
+        assert!(w["max_kb"].as_u64() >= w["start_kb"].as_u64(), "{w}");
+    }
+    assert!(v["rss"]["start_kb"].as_u64().unwrap() > 0);
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -98,8 +98,9 @@ fn streamed_trace(args: &SoakArgs) -> Result<Option<StreamedTrace>> {
     Ok(Some(StreamedTrace::new(path.clone(), mb * 1_000_000, true)))
 }
 
-/// Resident memory of this process, read now and then while the loop runs (never from a worker).
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+/// Resident memory of this process and of each worker process, read now and then by this process while
+/// the loop runs (never from a worker).
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct Rss {
     /// `VmRSS` one second into the loop (its buffers allocated and touched), kB.
     pub start_kb: u64,
@@ -109,6 +110,35 @@ pub struct Rss {
     pub max_kb: u64,
     /// Readings taken.
     pub readings: u64,
+    /// With `--isolation process`: each worker process's, read by this process from
+    /// `/proc/PID/status` at the same instants (empty: the workers are threads of this process).
+    pub workers: Vec<WorkerRss>,
+}
+
+/// A worker process's resident memory, read by the parent (never by the worker).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct WorkerRss {
+    /// Its pid.
+    pub pid: u32,
+    /// `VmRSS` at its first reading, kB.
+    pub start_kb: u64,
+    /// At its last, kB.
+    pub end_kb: u64,
+    /// The largest, kB.
+    pub max_kb: u64,
+    /// Readings taken.
+    pub readings: u64,
+}
+
+impl WorkerRss {
+    fn read(&mut self, kb: u64) {
+        if self.readings == 0 {
+            self.start_kb = kb;
+        }
+        self.end_kb = kb;
+        self.max_kb = self.max_kb.max(kb);
+        self.readings += 1;
+    }
 }
 
 /// What `deltaloop soak --json` prints.
@@ -136,7 +166,12 @@ pub struct SoakReport<'a> {
 
 /// `VmRSS` of /proc/self/status, kB.
 fn vm_rss_kb() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    vm_rss_kb_of("self")
+}
+
+/// `VmRSS` of /proc/`who`/status (`self` or a pid), kB.
+fn vm_rss_kb_of(who: &str) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{who}/status")).ok()?;
     s.lines()
         .find_map(|l| l.strip_prefix("VmRSS:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
@@ -220,6 +255,22 @@ pub fn run(args: &SoakArgs) -> Result<()> {
                 rss.max_kb = rss.max_kb.max(kb);
                 rss.readings += 1;
             }
+            // each worker process's, read from here (a worker reads nothing)
+            for pid in crate::runtime::process::pids::live_worker_pids() {
+                if let Some(kb) = vm_rss_kb_of(&pid.to_string()) {
+                    let i = match rss.workers.iter().position(|w| w.pid == pid) {
+                        Some(i) => i,
+                        None => {
+                            rss.workers.push(WorkerRss {
+                                pid,
+                                ..WorkerRss::default()
+                            });
+                            rss.workers.len() - 1
+                        }
+                    };
+                    rss.workers[i].read(kb);
+                }
+            }
         },
         stream.as_mut(),
     )?;
@@ -251,6 +302,22 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             "resident memory grew by {growth} kB ({} -> max {} kB), more than --rss-growth-kb {}",
             rss.start_kb, rss.max_kb, args.rss_growth_kb
         ));
+    }
+    for w in &rss.workers {
+        let growth = w.max_kb.saturating_sub(w.start_kb);
+        if w.readings < SOAK_MIN_READINGS {
+            failures.push(format!(
+                "{} reading(s) of worker process {}'s resident memory where a soak needs \
+                 {SOAK_MIN_READINGS}",
+                w.readings, w.pid
+            ));
+        } else if growth > args.rss_growth_kb {
+            failures.push(format!(
+                "worker process {}'s resident memory grew by {growth} kB ({} -> max {} kB), more than \
+                 --rss-growth-kb {}",
+                w.pid, w.start_kb, w.max_kb, args.rss_growth_kb
+            ));
+        }
     }
     let checks_failed =
         (!failures.is_empty()).then(|| format!("the soak failed: {}", failures.join("; ")));
@@ -286,6 +353,17 @@ pub fn run(args: &SoakArgs) -> Result<()> {
             "resident memory: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB, limit {} kB)",
             rss.start_kb, rss.end_kb, rss.max_kb, rss.readings, growth, args.rss_growth_kb
         )?;
+        for w in &rss.workers {
+            outln!(
+                "worker process {}: {} kB one second in, {} kB at the end, {} kB at most ({} readings; growth {} kB)",
+                w.pid,
+                w.start_kb,
+                w.end_kb,
+                w.max_kb,
+                w.readings,
+                w.max_kb.saturating_sub(w.start_kb)
+            )?;
+        }
         outln!(
             "soak: {} periods in {:.1} s of wall time: {}{}",
             report.cycles,

@@ -8,6 +8,7 @@
 //! - [`child`]: a worker process's life;
 //! - [`job`]: what crosses the pipes (the job, the records), framed and versioned;
 //! - [`control`]: the shared control mapping (a leaf);
+//! - [`pids`]: the running workers' pids, for the soak's memory readings;
 //! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
 //! - [`taps`]: the stages' taps (`--record`, a streamed trace) as memfd rings the parent drains.
 
@@ -15,6 +16,7 @@ pub mod child;
 pub mod control;
 pub mod job;
 pub mod parent;
+pub mod pids;
 pub mod stamps_back;
 pub mod taps;
 

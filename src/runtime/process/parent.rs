@@ -333,6 +333,7 @@ pub fn run_processes_tapped(
             let _ = s.flush();
         }
     }
+    let _pids = super::pids::Registered::new(procs.0.iter().map(|p| p.child.id()).collect());
     // every worker built, linked and pinned before period 0 is released
     let started = Instant::now();
     while (block.ready.load(Ordering::Acquire) as usize) < n {
