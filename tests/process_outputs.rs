@@ -506,3 +506,73 @@ fn a_process_runs_timeline_has_a_track_per_worker_process() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `--plant replay:FILE` with process isolation: the plant's worker process gets the counts in its job,
+/// and a lockstep controller-only process run writes the threaded one's trace byte for byte, under both
+/// two-worker placements.
+#[test]
+fn a_controller_only_process_run_is_the_threaded_one() {
+    let d = scratch("plant");
+    let recorded = d.join("recorded.csv");
+    run_json(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "1500",
+        "--scheme",
+        "pid",
+        "--trace",
+        recorded.to_str().unwrap(),
+        "--json",
+    ]);
+    // the counts of another controller's run: replayed, they give other commands than the simulated
+    // plant does
+    let plant = format!("replay:{}", recorded.display());
+    for placement in ["io-control", "split"] {
+        let mut traces = Vec::new();
+        for isolation in ["thread", "process"] {
+            let t = d.join(format!("{placement}-{isolation}.csv"));
+            let v = run_json(&[
+                "run",
+                "--mode",
+                "lockstep",
+                "--placement",
+                placement,
+                "--cycles",
+                "1500",
+                "--isolation",
+                isolation,
+                "--plant",
+                &plant,
+                "--trace",
+                t.to_str().unwrap(),
+                "--json",
+            ]);
+            assert_eq!(v["isolation"], isolation);
+            traces.push(std::fs::read(&t).unwrap());
+        }
+        let sim = d.join(format!("{placement}-sim.csv"));
+        run_json(&[
+            "run",
+            "--mode",
+            "lockstep",
+            "--placement",
+            placement,
+            "--cycles",
+            "1500",
+            "--isolation",
+            "process",
+            "--trace",
+            sim.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(traces[0].len() > 1000, "{placement}: a trace");
+        assert!(traces[0] == traces[1], "{placement}: the traces differ");
+        assert!(
+            std::fs::read(&sim).unwrap() != traces[1],
+            "{placement}: the replay was not used"
+        );
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

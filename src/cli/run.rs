@@ -504,7 +504,6 @@ pub(crate) fn execute_streaming(
                 "--break-* (the flight recorder's break state is shared by every stage while the run \
                  lasts)",
             ),
-            (args.plant.is_some(), "--plant"),
             (args.hlog.is_some(), "--hlog"),
             (args.monitor, "--monitor"),
             (

@@ -54,6 +54,8 @@ pub fn main() -> Result<(), ProcessError> {
         .map_err(|e| ProcessError::Job(format!("the scenario does not build: {e}")))?;
     let mut spec = built.spec;
     spec.keep_period_work = job.keep_period_work;
+    // `--plant replay`: the counts the parent read, in the job of the plant's worker
+    spec.replay = job.replay.as_deref().map(std::sync::Arc::from);
     if spec.ts_ns != job.ts_ns || spec.cycles != job.cycles {
         return Err(ProcessError::Job(format!(
             "the scenario builds Ts = {} ns and {} periods here, the parent's {} ns and {} periods",

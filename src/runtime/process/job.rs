@@ -18,6 +18,11 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// The largest job, bytes (a scenario and a few numbers: a few kB).
 pub const MAX_JOB_BYTES: u64 = 1 << 20;
 
+/// The most bytes the replayed counts (`--plant replay`) add to the plant worker's job: 16 bytes of CBOR
+/// at most per sample, `counts_replay::MAX_REPLAY_SAMPLES` samples at most.
+pub const MAX_REPLAY_JOB_BYTES: u64 =
+    16 * crate::runtime::capture::counts_replay::MAX_REPLAY_SAMPLES as u64;
+
 /// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
 pub const MAX_BACK_BYTES: u64 = 1 << 31;
 
@@ -62,6 +67,9 @@ pub struct Job {
     /// `process::stamps_back`).
     #[serde(default)]
     pub timeline: super::stamps_back::TimelineJob,
+    /// `--plant replay`: the counts the plant replays (to the worker that holds the plant only).
+    #[serde(default)]
+    pub replay: Option<Vec<[u32; 3]>>,
     /// The sampling period and the periods to run, as the parent built them (checked).
     pub ts_ns: u64,
     /// As above.
@@ -187,12 +195,18 @@ pub fn write_job(w: &mut impl Write, job: &Job) -> Result<(), FrameError> {
     write_frame(w, JOB_MAGIC, job, "worker job")
 }
 
-/// Reads a job (at most [`MAX_JOB_BYTES`], of this version).
+/// Reads a job (at most [`MAX_JOB_BYTES`] and the replayed counts' [`MAX_REPLAY_JOB_BYTES`], of this
+/// version).
 ///
 /// # Errors
 /// [`FrameError`].
 pub fn read_job(r: &mut impl Read) -> Result<Job, FrameError> {
-    read_frame(r, JOB_MAGIC, MAX_JOB_BYTES, "worker job")
+    read_frame(
+        r,
+        JOB_MAGIC,
+        MAX_JOB_BYTES + MAX_REPLAY_JOB_BYTES,
+        "worker job",
+    )
 }
 
 /// Writes `back`.

@@ -133,7 +133,7 @@ fn how(status: ExitStatus) -> String {
 ///
 /// # Errors
 /// [`ProcessError`]: what a threaded run fails with, a worker that cannot start, dies, or gives no
-/// record, and what a process run does not do yet (`--inject`, `--plant replay`, a scripted clock).
+/// record, and what a process run does not do yet (a scripted clock, `--break-*`, iceoryx2).
 pub fn run_processes(
     scenario: &Scenario,
     spec: &LoopSpec,
@@ -196,9 +196,6 @@ pub fn run_processes_tapped(
     }
     if spec.scripted_clock.is_some() {
         return Err(ProcessError::NotYet("a scripted clock"));
-    }
-    if spec.replay.is_some() {
-        return Err(ProcessError::NotYet("--plant replay"));
     }
     if spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd {
         return Err(ProcessError::NotYet("--process-link iceoryx2"));
@@ -311,6 +308,11 @@ pub fn run_processes_tapped(
             link_fds,
             taps: tap_fds,
             timeline: super::stamps_back::job_of(stamps),
+            replay: spec
+                .replay
+                .as_ref()
+                .filter(|_| owner(0) == Some(w))
+                .map(|r| r.to_vec()),
             ts_ns: spec.ts_ns,
             cycles: spec.cycles,
         };
