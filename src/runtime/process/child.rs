@@ -54,6 +54,8 @@ pub fn main() -> Result<(), ProcessError> {
         .map_err(|e| ProcessError::Job(format!("the scenario does not build: {e}")))?;
     let mut spec = built.spec;
     spec.keep_period_work = job.keep_period_work;
+    // `--plant replay`: the counts the parent read, in the job of the plant's worker
+    spec.replay = job.replay.as_deref().map(std::sync::Arc::from);
     if spec.ts_ns != job.ts_ns || spec.cycles != job.cycles {
         return Err(ProcessError::Job(format!(
             "the scenario builds Ts = {} ns and {} periods here, the parent's {} ns and {} periods",
@@ -70,6 +72,7 @@ pub fn main() -> Result<(), ProcessError> {
     }
     let links = links(&spec, &job, &placement, me)?;
     let mut stages = stages_of(&spec, built.nodes, links)?;
+    let taps_lost = super::taps::open(&job.taps, &mut stages)?;
     let shared = control.shared();
     // the timing as the parent's, but for t0, known at the release
     let clock = Clock::from_parts(job.clock);
@@ -92,6 +95,21 @@ pub fn main() -> Result<(), ProcessError> {
         wait: spec.wait,
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
+    // `--timeline`: this worker's stages' and periods' stamps, lent to them as in a threaded run
+    let mut stamp_set = job
+        .timeline
+        .filter(|_| spec.mode == Mode::Realtime)
+        .map(|t| {
+            super::stamps_back::set(
+                t,
+                placement.workers.len(),
+                timing.depth(NodeId::Dac),
+                spec.ts_ns,
+            )
+        });
+    if let Some(set) = stamp_set.as_mut() {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+    }
     let outcome = {
         let mut lent = stages.lend(&placement)?;
         let mine = std::mem::take(&mut lent[me]);
@@ -120,9 +138,13 @@ pub fn main() -> Result<(), ProcessError> {
             &shared,
             spec.harden,
             keep_work,
-            None,
+            stamp_set.as_mut().and_then(|s| s.workers.get_mut(me)),
         )
     };
+    let stamps = stamp_set.map(|mut set| {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+        super::stamps_back::pack(set, me, &held)
+    });
     control.ended.fetch_add(1, Ordering::AcqRel);
     let mut out = std::io::stdout().lock();
     out.write_all(&[ENDED])
@@ -139,6 +161,8 @@ pub fn main() -> Result<(), ProcessError> {
         worker: outcome,
         stages: stages_back,
         stopped_ns,
+        taps_lost: taps_lost.counts(),
+        stamps,
     };
     write_back(&mut out, &back)?;
     Ok(())

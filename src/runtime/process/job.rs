@@ -18,6 +18,11 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 /// The largest job, bytes (a scenario and a few numbers: a few kB).
 pub const MAX_JOB_BYTES: u64 = 1 << 20;
 
+/// The most bytes the replayed counts (`--plant replay`) add to the plant worker's job: 16 bytes of CBOR
+/// at most per sample, `counts_replay::MAX_REPLAY_SAMPLES` samples at most.
+pub const MAX_REPLAY_JOB_BYTES: u64 =
+    16 * crate::runtime::capture::counts_replay::MAX_REPLAY_SAMPLES as u64;
+
 /// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
 pub const MAX_BACK_BYTES: u64 = 1 << 31;
 
@@ -54,6 +59,17 @@ pub struct Job {
     /// worker to another one (inherited); `None` when both ends are this worker's (a link of the
     /// `--link` kind inside the process) or neither is.
     pub link_fds: [Option<RawFd>; 4],
+    /// The rings of the taps of the stages it holds (`--record`, a streamed trace; see
+    /// `process::taps`), inherited.
+    #[serde(default)]
+    pub taps: super::taps::TapFds,
+    /// `--timeline`: keep the stamps of its stages and periods (real time only; see
+    /// `process::stamps_back`).
+    #[serde(default)]
+    pub timeline: super::stamps_back::TimelineJob,
+    /// `--plant replay`: the counts the plant replays (to the worker that holds the plant only).
+    #[serde(default)]
+    pub replay: Option<Vec<[u32; 3]>>,
     /// The sampling period and the periods to run, as the parent built them (checked).
     pub ts_ns: u64,
     /// As above.
@@ -69,6 +85,12 @@ pub struct Back {
     pub stages: Vec<StageBack>,
     /// The run's clock once its boards were stopped (the D/A zero written), ns.
     pub stopped_ns: u64,
+    /// What its taps lost to a full ring: events, rows.
+    #[serde(default)]
+    pub taps_lost: [u64; 2],
+    /// Its stamps (`--timeline`).
+    #[serde(default)]
+    pub stamps: Option<super::stamps_back::StampsBack>,
 }
 
 /// Why a frame could not be written or read.
@@ -173,12 +195,18 @@ pub fn write_job(w: &mut impl Write, job: &Job) -> Result<(), FrameError> {
     write_frame(w, JOB_MAGIC, job, "worker job")
 }
 
-/// Reads a job (at most [`MAX_JOB_BYTES`], of this version).
+/// Reads a job (at most [`MAX_JOB_BYTES`] and the replayed counts' [`MAX_REPLAY_JOB_BYTES`], of this
+/// version).
 ///
 /// # Errors
 /// [`FrameError`].
 pub fn read_job(r: &mut impl Read) -> Result<Job, FrameError> {
-    read_frame(r, JOB_MAGIC, MAX_JOB_BYTES, "worker job")
+    read_frame(
+        r,
+        JOB_MAGIC,
+        MAX_JOB_BYTES + MAX_REPLAY_JOB_BYTES,
+        "worker job",
+    )
 }
 
 /// Writes `back`.
