@@ -286,6 +286,7 @@ impl Replayed {
             trip: rep.trip_report.clone(),
             panics: Vec::new(),
             injected: Vec::new(),
+            process_fault: None,
             cores: BTreeMap::new(),
             workers: Vec::new(),
             missed_inputs,

@@ -98,8 +98,9 @@ pub struct RunArgs {
     pub drive_watchdog_ms: Option<f64>,
     /// Inject a fault: KIND:NODE@PERIOD, then :ARG where the kind takes one, e.g. stall:control@1000:5ms,
     /// panic:dac@500, nan:encoder@800, drop:control@300, duplicate:plant@300, freeze:encoder@2000 (or
-    /// freeze:encoder@2000:10ms), bitflip:encoder@2000:12; repeatable, added to the scenario's
-    /// faults.inject (docs/faults.md).
+    /// freeze:encoder@2000:10ms), bitflip:encoder@2000:12, and with --isolation process in real time
+    /// kill:control@20000 (SIGKILL) or hang:control@20000 (SIGSTOP) to the worker process that runs the
+    /// node; repeatable, added to the scenario's faults.inject (docs/faults.md).
     #[arg(long = "inject", value_name = "KIND:NODE@PERIOD[:ARG]")]
     pub inject: Vec<String>,
     /// Following error allowed per unit of reference velocity, s (LinuxCNC's FERROR / max velocity;
@@ -657,6 +658,19 @@ pub(crate) fn execute_streaming(
             );
             Ok((scale, title))
         })?;
+    } else if let Some(f) = &report.process_fault {
+        // the trace is the control board's: lost with its process; the report is still written
+        eprintln!(
+            "note: no trace (--trace, --out's trace.csv and tracking.svg): the control board's process \
+             was lost with its trace (stages {})",
+            f.missing_stages.join(", ")
+        );
+        if let Some(dir) = &paths.out {
+            outputs.add(
+                &dir.join("report.json"),
+                serde_json::to_string_pretty(&report)?.as_bytes(),
+            )?;
+        }
     }
     if let Some(path) = &args.hlog {
         crate::cli::output::stage_hlog(path, &mut outputs, &report, started, "run", seconds)?;
@@ -691,12 +705,18 @@ pub(crate) fn execute_streaming(
     Ok((report, built.laws))
 }
 
-/// Why a finished run counts as failed, if it does (the first cause): a worker panicked, no period met
+/// Why a finished run counts as failed, if it does (the first cause): a worker process died or hung, a
+/// worker panicked, no period met
 /// its deadline (every one checked missed it: no D/A value reached the plant, or every one that did
 /// came late), the loop tripped, the plant faulted, a tracking error is not a number, or every
 /// joint-sample faulted. Misses in some periods only are the run's miss ratio, not a failure. The
 /// report is printed and written all the same.
 pub fn failure(report: &RunReport) -> Option<String> {
+    // a worker process that died or hung (--isolation process): the report and outputs are written, the
+    // exit code is 2, as for a panic
+    if let Some(f) = &report.process_fault {
+        return Some(f.line());
+    }
     if let Some(p) = report.panics.first() {
         return Some(format!(
             "worker {} panicked ({} at period {}: {}); every worker stopped, the D/A output is at zero",

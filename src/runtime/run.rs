@@ -109,6 +109,9 @@ pub enum RunError {
     /// A worker thread panicked.
     #[error("worker {0} panicked")]
     WorkerPanicked(usize),
+    /// An injection that cannot act in this run (`kill:` or `hang:` with threads, or in lockstep).
+    #[error(transparent)]
+    Injection(#[from] crate::runtime::faults::inject::RunInjectionError),
 }
 
 /// Runs the loop. `on_progress(periods_done)` is called from the calling thread a few times a second;
@@ -199,6 +202,7 @@ pub(crate) fn run_loop_stamped(
         progress: SharedCell::own(crossbeam::utils::CachePadded::new(AtomicU64::new(0))),
         last_cycle: SharedCell::own(AtomicU64::new(spec.cycles)),
         abort: Default::default(),
+        beat: None,
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
     // How far past the plant's progress a stop lands: more than any worker can be ahead of the plant (in
@@ -352,6 +356,11 @@ pub(crate) fn check_spec(spec: &LoopSpec) -> Result<(), RunError> {
         Bound::AtLeast(MIN_LINK_CAPACITY.into()),
         " (the pipelined policy keeps up to 3 frames in flight)",
     )?;
+    Injection::check_process_kinds(
+        &spec.faults,
+        spec.isolation == Isolation::Process,
+        spec.mode == Mode::Realtime,
+    )?;
     Ok(())
 }
 
@@ -490,6 +499,7 @@ fn recorded(
         depth,
         &refs,
         usize::MAX,
+        None,
     );
     let misses = list
         .into_iter()
@@ -513,10 +523,12 @@ fn recorded(
     }
 }
 
-/// How the run ended: the panics its workers caught, and when the D/A zero was latched after it.
+/// How the run ended: the panics its workers caught, when the D/A zero was latched after it, and the
+/// period a worker process died or hung in, if one did (its misses after it are the peer's).
 pub(crate) struct Ended {
     panics: Vec<PanicReport>,
     stopped_ns: u64,
+    peer_from: Option<u64>,
 }
 
 impl Ended {
@@ -537,7 +549,19 @@ impl Ended {
                 })
             })
             .collect();
-        Ended { panics, stopped_ns }
+        Ended {
+            panics,
+            stopped_ns,
+            peer_from: None,
+        }
+    }
+
+    /// The same, a worker process having died or hung in period `from` (`--isolation process`).
+    pub(crate) fn with_peer_from(self, from: Option<u64>) -> Ended {
+        Ended {
+            peer_from: from,
+            ..self
+        }
     }
 }
 
@@ -752,6 +776,7 @@ pub(crate) fn collect(
         depth,
         &log_refs,
         FIRST_MISSES,
+        ended.peer_from,
     );
     let misses = misses_by_cause.total();
     let ctl = g.control();
@@ -840,6 +865,7 @@ pub(crate) fn collect(
         trip: trip.map(|t| TripReport::new(&t, spec.ts_ns)),
         panics: ended.panics.clone(),
         injected,
+        process_fault: None,
         cores: node_core,
         workers: worker_reports,
         missed_inputs: missed,

@@ -12,6 +12,9 @@
 //!   context switch or a page fault since the previous reading;
 //! * `host`: nothing the guest can see explains the gap (the hypervisor took the vCPU, an SMI, or what no
 //!   counter caught; steal where it is reported is shown beside it in the noise summary);
+//! * `peer`: with worker processes, a miss after a worker process died or hung (was stopped): every
+//!   sample goes round the whole ring, so each one whose window reaches past the fault's period needed
+//!   the process that is gone (its full or abandoned links included); it is the peer's, not `own`;
 //! * `unexplained`: a missed deadline with no gap logged in its window on any worker (the attribution
 //!   could not place it; it should be near zero).
 //!
@@ -73,7 +76,7 @@ impl Tag {
     }
 }
 
-/// Deadline misses by cause; the four sum to `deadline_misses`.
+/// Deadline misses by cause; the five sum to `deadline_misses`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct MissesByCause {
     /// Nothing the guest can see explains them (hypervisor, SMI, uncounted).
@@ -84,14 +87,17 @@ pub struct MissesByCause {
     pub own: u64,
     /// No gap was logged in their window.
     pub unexplained: u64,
-    /// Of `own`, the samples a full link refused (not a fifth cause: counted in `own` already).
+    /// Of `own`, the samples a full link refused (not a sixth cause: counted in `own` already).
     pub own_full_link: u64,
+    /// After a worker process died or hung: the samples whose window reaches past the fault's period
+    /// (each needed the process that was gone).
+    pub peer: u64,
 }
 
 impl MissesByCause {
     /// Their sum.
     pub fn total(&self) -> u64 {
-        self.host + self.os + self.own + self.unexplained
+        self.host + self.os + self.own + self.unexplained + self.peer
     }
 
     /// Adds another's counts.
@@ -101,17 +107,24 @@ impl MissesByCause {
         self.own += o.own;
         self.unexplained += o.unexplained;
         self.own_full_link += o.own_full_link;
+        self.peer += o.peer;
     }
 
-    /// `own 3, os 120, host 7, unexplained 0`, and `(2 of own: full links)` when a link refused a sample.
+    /// `own 3, os 120, host 7, unexplained 0`, and `(2 of own: full links)` when a link refused a sample,
+    /// `, peer 900` when a worker process died or hung.
     pub fn line(&self) -> String {
         let full = if self.own_full_link > 0 {
             format!(" ({} of own: full links)", self.own_full_link)
         } else {
             String::new()
         };
+        let peer = if self.peer > 0 {
+            format!(", peer {}", self.peer)
+        } else {
+            String::new()
+        };
         format!(
-            "own {}, os {}, host {}, unexplained {}{full}",
+            "own {}, os {}, host {}, unexplained {}{full}{peer}",
             self.own, self.os, self.host, self.unexplained
         )
     }
@@ -418,7 +431,7 @@ pub fn attribute(
     depth: u64,
     logs: &[&GapLog],
 ) -> MissesByCause {
-    attribute_each(missed, depth, logs, |_, _| {})
+    attribute_each(missed, depth, logs, None, |_, _| {})
 }
 
 /// The cause one missed sample was charged to (by [`attribute`]).
@@ -435,10 +448,12 @@ pub enum MissCause {
     Host,
     /// No gap was logged in its window.
     Unexplained,
+    /// A worker process it needed had died or hung (`--isolation process`).
+    Peer,
 }
 
 impl MissCause {
-    /// `own`, `own_full_link`, `os`, `host` or `unexplained`.
+    /// `own`, `own_full_link`, `os`, `host`, `unexplained` or `peer`.
     pub fn name(self) -> &'static str {
         match self {
             MissCause::Own => "own",
@@ -446,6 +461,7 @@ impl MissCause {
             MissCause::Os => "os",
             MissCause::Host => "host",
             MissCause::Unexplained => "unexplained",
+            MissCause::Peer => "peer",
         }
     }
 
@@ -464,15 +480,19 @@ pub struct Miss {
     pub cause: MissCause,
 }
 
-/// [`attribute`], and the first `keep` misses with their causes, in sample order.
+/// [`attribute`], and the first `keep` misses with their causes, in sample order. `peer_from`: the period
+/// a worker process died or hung in (`--isolation process`), if one did: every miss whose window reaches
+/// it (`s + depth >= peer_from`) is [`MissCause::Peer`], whatever the logs show (the loop is a ring:
+/// each sample needed every worker, the one gone included).
 pub fn attribute_listing(
     missed: impl IntoIterator<Item = u64>,
     depth: u64,
     logs: &[&GapLog],
     keep: usize,
+    peer_from: Option<u64>,
 ) -> (MissesByCause, Vec<Miss>) {
     let mut list = Vec::new();
-    let m = attribute_each(missed, depth, logs, |sample, cause| {
+    let m = attribute_each(missed, depth, logs, peer_from, |sample, cause| {
         if list.len() < keep {
             list.push(Miss { sample, cause });
         }
@@ -485,6 +505,7 @@ fn attribute_each(
     missed: impl IntoIterator<Item = u64>,
     depth: u64,
     logs: &[&GapLog],
+    peer_from: Option<u64>,
     mut each: impl FnMut(u64, MissCause),
 ) -> MissesByCause {
     let mut out = MissesByCause::default();
@@ -493,6 +514,11 @@ fn attribute_each(
     // With it, the first period of the run of gaps (of any tag) it is in, if any.
     let mut cursors: Vec<Cursor> = vec![(0, None, None); logs.len()];
     for s in missed {
+        if peer_from.is_some_and(|f| s + depth >= f) {
+            out.peer += 1;
+            each(s, MissCause::Peer);
+            continue;
+        }
         let window = s..=s + depth;
         let in_window = |want: fn(Tag) -> bool| {
             logs.iter()
@@ -1067,6 +1093,37 @@ mod tests {
                 Tag::None
             ]
         );
+    }
+
+    /// After a worker process died or hung at period 120 (peer_from), every miss whose window reaches
+    /// period 120 is the peer's: with depth 3, samples 117 on; those before keep their causes. Here the
+    /// sender's link is full from 120 on (the receiver's process is stopped) and the worker logs the
+    /// full links: without the peer they would be own (full links).
+    #[test]
+    fn misses_after_a_peer_process_is_gone_are_the_peers() {
+        let ts = 10_000;
+        let log = undisturbed(200, |k| {
+            let mut p = times(k, ts, 100, 1_000);
+            p.full_link = k >= 120;
+            p
+        });
+        let missed = 100..200u64;
+        let depth = 3;
+        let without = attribute(missed.clone(), depth, &[&log]);
+        assert_eq!(without.own_full_link, 200 - 117, "{without:?}");
+        let (m, list) = attribute_listing(missed.clone(), depth, &[&log], usize::MAX, Some(120));
+        assert_eq!(m.total(), 100);
+        assert_eq!(m.peer, 200 - 117, "{m:?}");
+        assert_eq!(m.own, 0, "{m:?}");
+        // before the window reaches the fault: no gap logged there, unexplained as without a peer
+        assert_eq!(m.unexplained, 117 - 100, "{m:?}");
+        assert!(list
+            .iter()
+            .all(|x| (x.cause == MissCause::Peer) == (x.sample >= 117)));
+        assert_eq!(m.line(), "own 0, os 0, host 0, unexplained 17, peer 83");
+        // no fault: no peer
+        let (m, _) = attribute_listing(missed, depth, &[&log], 0, None);
+        assert_eq!((m.peer, m.own_full_link), (0, 200 - 117));
     }
 
     /// A miss with no gap anywhere in or behind its window is unexplained.

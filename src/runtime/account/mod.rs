@@ -8,13 +8,15 @@
 //! - [`trace`]: the per-period trace the control stage writes;
 //! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
 //! - [`seconds`]: the histograms second by second (a lock-free mirror the CLI samples) for `--hlog`;
-//! - [`run_report`]: the readable table and the JSON object of `deltaloop run`.
+//! - [`run_report`]: the readable table and the JSON object of `deltaloop run`;
+//! - [`process_fault`]: a worker process that died or hung, as the report tells it.
 
 pub(crate) mod causes;
 pub mod ledger;
 pub mod live;
 pub(crate) mod metrics;
 pub(crate) mod own_work;
+pub mod process_fault;
 pub mod run_report;
 pub mod seconds;
 pub mod trace;

@@ -268,6 +268,9 @@ pub struct RunReport {
     pub panics: Vec<crate::runtime::faults::inject::PanicReport>,
     /// The faults injected (`--inject`), and what the loop made of each.
     pub injected: Vec<crate::runtime::faults::inject::InjectedReport>,
+    /// A worker process that died or hung during the run (`--isolation process`); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub process_fault: Option<crate::runtime::account::process_fault::ProcessFault>,
     /// The core each node ran on (null when pinning failed).
     pub cores: BTreeMap<&'static str, Option<usize>>,
     /// The workers.
@@ -422,6 +425,9 @@ impl RunReport {
         }
         if let Some(t) = &self.trip {
             let _ = writeln!(s, "TRIP: {}", t.line());
+        }
+        if let Some(f) = &self.process_fault {
+            let _ = writeln!(s, "PROCESS FAULT: {}", f.line());
         }
         for p in &self.panics {
             let _ = writeln!(

@@ -70,7 +70,7 @@ pub fn main() -> Result<(), ProcessError> {
     }
     let links = links(&spec, &job, &placement, me)?;
     let mut stages = stages_of(&spec, built.nodes, links)?;
-    let shared = control.shared();
+    let shared = control.shared(me);
     // the timing as the parent's, but for t0, known at the release
     let clock = Clock::from_parts(job.clock);
     let held: Vec<NodeId> = NodeId::ALL

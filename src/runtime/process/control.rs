@@ -1,6 +1,7 @@
 //! The run's shared control in a small memfd mapping: the state the workers share as threads
 //! (`Shared`: progress, the last period, the abort flag), plus the start and end handshakes of a
-//! process run (ready, go, ended, drain) and the release instant `t0_ns`. The parent creates it, every
+//! process run (ready, go, ended, drain), the release instant `t0_ns`, and each worker process's own
+//! progress (`beats`: what the parent watches for a hung worker). The parent creates it, every
 //! worker process inherits its fd at exec (and only they: it is close-on-exec in the parent, cleared in
 //! each worker between fork and exec) and maps it; nothing is named in the filesystem, and the kernel
 //! frees it when the last fd and mapping go, however the processes end.
@@ -16,7 +17,10 @@ use crate::runtime::stage::shared::SharedCell;
 use crate::runtime::stage::worker::Shared;
 
 /// "DLCTRL" and a layout version: what a worker checks before it trusts the mapping.
-const MAGIC: u64 = u64::from_le_bytes(*b"DLCTRL\0\x01");
+const MAGIC: u64 = u64::from_le_bytes(*b"DLCTRL\0\x02");
+
+/// The most worker processes a run has: one per node.
+pub const MAX_WORKERS: usize = 4;
 
 /// The mapping's layout. Zeroed memory is a valid value of every field (atomics only).
 #[repr(C)]
@@ -40,6 +44,11 @@ pub struct ControlBlock {
     pub last_cycle: CachePadded<AtomicU64>,
     /// `Shared::abort`.
     pub abort: CachePadded<AtomicBool>,
+    /// Each worker process's progress, by worker index: the periods its worker has stepped (`k + 1`
+    /// after period `k`), a relaxed store once a period by that worker alone (`Shared::beat`), each on
+    /// cache lines of its own. The parent reads them to see a hung worker and to time a `kill:` or
+    /// `hang:` injection.
+    pub beats: [CachePadded<AtomicU64>; MAX_WORKERS],
 }
 
 /// Bytes mapped: the block, rounded up to a page.
@@ -190,13 +199,15 @@ pub fn open_for_life(fd: RawFd) -> Result<&'static ControlBlock, ControlError> {
 }
 
 impl ControlBlock {
-    /// The run's shared state as a worker of this process reads and writes it: every atomic in the
-    /// mapping, so progress, a stop and an abort reach every process exactly as they reach threads.
-    pub(crate) fn shared(&'static self) -> Shared {
+    /// The run's shared state as worker `worker`'s process reads and writes it: every atomic in the
+    /// mapping, so progress, a stop and an abort reach every process exactly as they reach threads; its
+    /// own progress goes to its beat (none past [`MAX_WORKERS`]: the placement has at most that many).
+    pub(crate) fn shared(&'static self, worker: usize) -> Shared {
         Shared {
             progress: SharedCell::Mapped(&self.progress),
             last_cycle: SharedCell::Mapped(&*self.last_cycle),
             abort: SharedCell::Mapped(&*self.abort),
+            beat: self.beats.get(worker).map(|b| &**b),
         }
     }
 }

@@ -7,12 +7,17 @@
 //! - [`parent`]: the run: the mappings, the workers started and watched, their records gathered;
 //! - [`child`]: a worker process's life;
 //! - [`job`]: what crosses the pipes (the job, the records), framed and versioned;
-//! - [`control`]: the shared control mapping (a leaf).
+//! - [`control`]: the shared control mapping (a leaf);
+//! - `watch`: the parent's watch while the run goes on (ends, deaths, hangs, the `kill:` and `hang:`
+//!   injections);
+//! - `lost`: the report of a run that lost a worker process (not the plant's).
 
 pub mod child;
 pub mod control;
 pub mod job;
+mod lost;
 pub mod parent;
+mod watch;
 
 pub use parent::{run_processes, run_processes_with};
 
@@ -76,10 +81,11 @@ pub enum ProcessError {
         /// All.
         workers: usize,
     },
-    /// A worker process died during the run: the run stopped.
+    /// The worker process that ran the plant died or hung during the run: there is no plant to report,
+    /// the run stopped.
     #[error(
-        "worker process {worker} (pid {pid}, {nodes}) died during the run: {how}; the run was stopped \
-         and its links declared lost"
+        "worker process {worker} (pid {pid}, {nodes}) died during the run: {how}; it ran the plant, so \
+         the run has no report: the other workers were stopped and its links declared lost"
     )]
     Died {
         /// Its index.

@@ -9,10 +9,10 @@
 //! filesystem), freed by the kernel with the last of them.
 
 use std::io::Write as _;
-use std::os::fd::{AsRawFd, RawFd};
-use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::os::fd::RawFd;
+use std::os::unix::process::CommandExt;
 use std::path::Path;
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -20,8 +20,9 @@ use deltaloop_channels::{MemfdLink, Plain, Side};
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 
 use super::control::ControlMap;
-use super::job::{read_back, write_job, Job, ENDED};
-use super::ProcessError;
+use super::job::{read_back, write_job, Job};
+use super::watch::{hang_bound_ns, how, watch, Plan, Proc};
+use super::{lost, ProcessError};
 use crate::runtime::account::run_report::RunReport;
 use crate::runtime::host::cores::allowed_cores;
 use crate::runtime::host::harden::lock_memory;
@@ -36,6 +37,10 @@ use crate::scenario::Scenario;
 
 /// How long the workers may take to build their nodes, open their links and pin, s.
 pub const READY_TIMEOUT_S: u64 = 60;
+
+/// The hang bound in lockstep, ns: virtual time has no deadline to keep, and a lockstep worker waits (and
+/// yields) whenever its peer is behind, so only progress stopped for this long is a hang.
+pub const LOCKSTEP_HANG_NS: u64 = 10_000_000_000;
 
 /// A memfd link the parent made, as it hands it to the workers and declares a dead one's half lost.
 trait CrossLink {
@@ -54,15 +59,6 @@ impl<T: Plain> CrossLink for MemfdLink<T> {
 
 fn cross<T: Plain>(cap: usize, i: usize) -> Result<Box<dyn CrossLink>, ProcessError> {
     Ok(Box::new(MemfdLink::<T>::create(cap, LINK_NAMES[i])?))
-}
-
-/// One worker process.
-struct Proc {
-    child: Child,
-    /// The job pipe, kept open for the whole run: the worker's lifeline (end of file: the parent is gone).
-    stdin: Option<ChildStdin>,
-    nodes: String,
-    status: Option<ExitStatus>,
 }
 
 /// The worker processes; those not reaped when it is dropped are killed (SIGKILL) and reaped.
@@ -99,26 +95,6 @@ impl Drop for NoSigpipe {
             // no SIGPIPE handler).
             unsafe { libc::signal(libc::SIGPIPE, self.0) };
         }
-    }
-}
-
-/// How a process ended, in words.
-fn how(status: ExitStatus) -> String {
-    match (status.code(), status.signal()) {
-        (Some(c), _) => format!("exited with status {c}"),
-        (None, Some(s)) => {
-            let name = match s {
-                libc::SIGKILL => "SIGKILL",
-                libc::SIGSEGV => "SIGSEGV",
-                libc::SIGABRT => "SIGABRT",
-                libc::SIGTERM => "SIGTERM",
-                libc::SIGBUS => "SIGBUS",
-                libc::SIGINT => "SIGINT",
-                _ => "a signal",
-            };
-            format!("killed by {name} (signal {s})")
-        }
-        (None, None) => "ended".into(),
     }
 }
 
@@ -169,10 +145,10 @@ pub fn run_processes_with(
     if spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd {
         return Err(ProcessError::NotYet("--process-link iceoryx2"));
     }
-    check_spec(spec)?;
     let mut spec = spec.clone();
     spec.isolation = Isolation::Process;
     let spec = &spec;
+    check_spec(spec)?;
     let cores = spec.placement.assign_cores(&allowed_cores())?;
     let placement = &spec.placement;
     let n = placement.workers.len();
@@ -261,6 +237,7 @@ pub fn run_processes_with(
             child,
             stdin,
             nodes: nodes_of(w),
+            plant: placement.worker_of(NodeId::Plant) == Some(w),
             status: None,
         });
         let job = Job {
@@ -327,109 +304,64 @@ pub fn run_processes_with(
     block.go.store(1, Ordering::Release);
     // as in a threaded run: a stop lands past where any worker can be
     let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
-    let mut interrupted = false;
-    let mut died: Option<(usize, u32, String, String)> = None;
-    let mut last_progress = Instant::now();
-    // Each worker writes one byte on its stdout when its worker has ended; a worker that dies closes its
-    // stdout (only it holds the pipe's write end). So the parent sleeps in `poll` on those pipes, woken
-    // by an end or a death at once, and otherwise every 200 ms for the progress and Ctrl-C, as the main
-    // thread of a threaded run does: nothing wakes on the workers' cores more often.
-    let mut ended = vec![false; n];
-    loop {
-        let watched: Vec<usize> = (0..n)
-            .filter(|&w| !ended[w] && procs.0[w].status.is_none())
-            .collect();
-        if watched.is_empty() {
-            break;
-        }
-        let mut fds: Vec<libc::pollfd> = watched
+    // the hang bound and the survivors' time after a fault, from the two watchdogs' times
+    let dac_watchdog_ns = scenario
+        .timing
+        .watchdog_periods()
+        .map_or(0, |p| u64::from(p) * spec.ts_ns);
+    let drive_watchdog_ns = spec.drive_watchdog_ns.unwrap_or(0);
+    let stall_ns = spec
+        .faults
+        .iter()
+        .filter(|i| i.kind == crate::runtime::faults::inject::FaultKind::Stall)
+        .map(|i| i.arg)
+        .max()
+        .unwrap_or(0);
+    let bound_ns = match spec.mode {
+        Mode::Realtime => hang_bound_ns(dac_watchdog_ns, drive_watchdog_ns, spec.ts_ns, stall_ns),
+        // lockstep has no deadline: only a worker stopped for good is hung
+        Mode::Lockstep => LOCKSTEP_HANG_NS,
+    };
+    let settle_ns = dac_watchdog_ns.max(drive_watchdog_ns) + 100_000_000;
+    let worker_of = |n: NodeId| placement.worker_of(n);
+    let plan = Plan {
+        mode: spec.mode,
+        ts_ns: spec.ts_ns,
+        timing: &timing,
+        block,
+        interrupt,
+        hang_bound_ns: bound_ns,
+        settle_periods: settle_ns.div_ceil(spec.ts_ns),
+        stop_margin,
+        signals: spec
+            .faults
             .iter()
-            .map(|&w| libc::pollfd {
-                fd: procs.0[w]
-                    .child
-                    .stdout
-                    .as_ref()
-                    .map_or(-1, |o| o.as_raw_fd()),
-                events: libc::POLLIN,
-                revents: 0,
-            })
-            .collect();
-        // SAFETY: `fds` is a valid array of `fds.len()` pollfd structs that outlives the call.
-        let ready = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 200) };
-        let done = block.progress.load(Ordering::Relaxed);
-        if last_progress.elapsed() >= Duration::from_millis(200) {
-            on_progress(done);
-            last_progress = Instant::now();
-        }
-        if !interrupted && interrupt.load(Ordering::Relaxed) {
-            interrupted = true;
-            // no released worker runs ahead of the clock, and no other one ahead of the plant
-            let by_clock = match spec.mode {
-                Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
-                Mode::Lockstep => 0,
-            };
-            block
-                .last_cycle
-                .fetch_min(done.max(by_clock) + stop_margin, Ordering::Relaxed);
-        }
-        if ready <= 0 {
-            continue;
-        }
-        for (f, &w) in fds.iter().zip(&watched) {
-            if f.revents == 0 {
-                continue;
-            }
-            let p = &mut procs.0[w];
-            let mut byte = [0u8; 1];
-            let got = p
-                .child
-                .stdout
-                .as_mut()
-                .map_or(Ok(0), |o| std::io::Read::read(o, &mut byte));
-            if matches!(got, Ok(1)) && byte[0] == ENDED {
-                ended[w] = true;
-                continue;
-            }
-            // its stdout closed before its worker ended: it died (reaped now, it is exiting). Its halves
-            // are declared lost (the others see the links abandoned, as after a drop), and every worker
-            // stops, at the next period in real time, at once in lockstep.
-            let st = p.child.wait().ok();
-            p.status = st;
-            for (i, l) in links.iter().enumerate() {
-                if let Some(l) = l {
-                    if owner(i) == Some(w) {
-                        l.mark_lost(Side::Tx);
-                    }
-                    if owner((i + 1) % 4) == Some(w) {
-                        l.mark_lost(Side::Rx);
-                    }
+            .filter(|i| i.kind.is_process())
+            .filter_map(|i| worker_of(i.node).map(|w| (w, *i)))
+            .collect(),
+    };
+    // a dead worker's halves are declared lost: the others see the links abandoned, as after a drop
+    let mut lose = |w: usize| {
+        for (i, l) in links.iter().enumerate() {
+            if let Some(l) = l {
+                if owner(i) == Some(w) {
+                    l.mark_lost(Side::Tx);
+                }
+                if owner((i + 1) % 4) == Some(w) {
+                    l.mark_lost(Side::Rx);
                 }
             }
-            let by_clock = match spec.mode {
-                Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,
-                Mode::Lockstep => 0,
-            };
-            block
-                .last_cycle
-                .fetch_min(by_clock.max(done) + 1, Ordering::Relaxed);
-            block.abort.store(true, Ordering::Relaxed);
-            if died.is_none() {
-                died = Some((
-                    w,
-                    p.child.id(),
-                    p.nodes.clone(),
-                    st.map_or("ended, its status unknown".into(), how),
-                ));
-            }
         }
-    }
+    };
+    let watched = watch(&mut procs.0, &plan, &mut on_progress, &mut lose);
+    let interrupted = watched.interrupted;
     on_progress(block.progress.load(Ordering::Relaxed));
     let counters = counters_before.map(|b| (b, CpuCounters::read()));
     block.drain.store(1, Ordering::Release);
     // the records, in placement order
     let mut parts_back = Vec::new();
     let mut workers = Vec::with_capacity(n);
-    let mut missing = None;
+    let mut no_record = None;
     // when the last worker had stopped its boards (the D/A zero written), on the run's clock
     let mut stopped_ns = 0;
     for (w, p) in procs.0.iter_mut().enumerate() {
@@ -451,21 +383,36 @@ pub fn run_processes_with(
                 workers.push(back.worker);
             }
             Err(e) => {
-                if missing.is_none() {
-                    missing = Some((w, p.child.id(), p.nodes.clone(), e.to_string()));
+                if no_record.is_none() {
+                    no_record = Some((w, p.child.id(), p.nodes.clone(), e.to_string()));
                 }
             }
         }
     }
-    if let Some((worker, pid, nodes, how)) = died {
+    // a fault of the plant's process: nothing to report
+    if let Some(f) = watched.faults.iter().find(|f| procs.0[f.worker].plant) {
         return Err(ProcessError::Died {
-            worker,
-            pid,
-            nodes,
-            how,
+            worker: f.worker,
+            pid: f.pid,
+            nodes: procs.0[f.worker].nodes.clone(),
+            how: f.what.clone(),
         });
     }
-    if let Some((worker, pid, nodes, why)) = missing {
+    // the first fault is the report's; the stages of every lost worker stand in, never stepped
+    let first = watched.faults.first().cloned();
+    let missing: Vec<NodeId> = NodeId::ALL
+        .into_iter()
+        .filter(|&n| {
+            watched
+                .faults
+                .iter()
+                .any(|f| placement.worker_of(n) == Some(f.worker))
+        })
+        .collect();
+    if !missing.is_empty() {
+        parts_back.extend(lost::stand_ins(&scenario, spec, &missing)?);
+    }
+    if let Some((worker, pid, nodes, why)) = no_record {
         return Err(ProcessError::NoRecord {
             worker,
             pid,
@@ -483,17 +430,34 @@ pub fn run_processes_with(
             nodes: "all".into(),
             why: "a stage's record is missing or given twice".into(),
         })?;
+    let process_fault = first.as_ref().map(|f| {
+        let plant_stage = &gathered.stages[0];
+        lost::fault(
+            f,
+            &procs.0[f.worker].nodes,
+            &missing,
+            plant_stage,
+            gathered.plant(),
+            bound_ns,
+        )
+    });
     drop(procs);
     drop(links);
     drop(control);
     let host = Host::read(spec, memlock);
-    Ok(collect(
-        &Ended::of(&gathered.workers, stopped_ns),
+    let ended = Ended::of(&gathered.workers, stopped_ns).with_peer_from(first.map(|f| f.period));
+    let mut report = collect(
+        &ended,
         spec,
         &timing,
         gathered,
         &host,
         interrupted,
         &counters,
-    ))
+    );
+    if let Some(f) = process_fault {
+        lost::cut(&mut report, &missing, &f.lost_links);
+        report.process_fault = Some(f);
+    }
+    Ok(report)
 }

@@ -66,6 +66,10 @@ pub struct Shared {
     pub last_cycle: SharedCell<AtomicU64>,
     /// Set when a worker's step panicked: the lockstep waits end, and every worker stops.
     pub abort: crate::runtime::stage::shared::Abort,
+    /// This worker's own progress, in a worker process (`None` for threads): the periods it has stepped,
+    /// a relaxed store after each period (one writer, no system call), read by the parent process to see
+    /// a hung worker (`crate::runtime::process`).
+    pub beat: Option<&'static AtomicU64>,
 }
 
 /// A step that panicked, as the worker caught it.
@@ -334,6 +338,9 @@ pub fn run(
         }
         if has_plant {
             shared.progress.store(k + 1, Ordering::Relaxed);
+        }
+        if let Some(b) = shared.beat {
+            b.store(k + 1, Ordering::Relaxed);
         }
         prev_k = k;
         k += 1;

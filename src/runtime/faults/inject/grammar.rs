@@ -32,11 +32,16 @@ pub enum FaultKind {
     Freeze,
     /// One bit of the encoder counter flips.
     Bitflip,
+    /// The worker process that runs the node is killed (SIGKILL) by the parent (`--isolation process`).
+    Kill,
+    /// The worker process that runs the node is stopped (SIGSTOP) by the parent: it hangs
+    /// (`--isolation process`).
+    Hang,
 }
 
 impl FaultKind {
     /// Every kind.
-    pub const ALL: [FaultKind; 7] = [
+    pub const ALL: [FaultKind; 9] = [
         FaultKind::Stall,
         FaultKind::Panic,
         FaultKind::Nan,
@@ -44,7 +49,23 @@ impl FaultKind {
         FaultKind::Duplicate,
         FaultKind::Freeze,
         FaultKind::Bitflip,
+        FaultKind::Kill,
+        FaultKind::Hang,
     ];
+
+    /// Whether it acts on a whole worker process (sent by the parent), not inside a stage.
+    pub fn is_process(self) -> bool {
+        matches!(self, FaultKind::Kill | FaultKind::Hang)
+    }
+
+    /// The signal the parent sends for a process kind: SIGKILL for `kill`, SIGSTOP for `hang`.
+    pub fn signal(self) -> Option<i32> {
+        match self {
+            FaultKind::Kill => Some(libc::SIGKILL),
+            FaultKind::Hang => Some(libc::SIGSTOP),
+            _ => None,
+        }
+    }
 
     /// Its name on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -56,6 +77,8 @@ impl FaultKind {
             FaultKind::Duplicate => "duplicate",
             FaultKind::Freeze => "freeze",
             FaultKind::Bitflip => "bitflip",
+            FaultKind::Kill => "kill",
+            FaultKind::Hang => "hang",
         }
     }
 
@@ -155,6 +178,14 @@ pub enum RunInjectionError {
     /// The same kind on the same node and period twice.
     #[error("'{0}' is given twice")]
     Twice(Injection),
+    /// A `kill:` or `hang:` in a run where it cannot act or mean anything.
+    #[error("'{injection}': {why}")]
+    NotHere {
+        /// The injection.
+        injection: Injection,
+        /// Why not, and what it needs.
+        why: &'static str,
+    },
 }
 
 /// A duration such as `5ms`, `200us`, `1s`, `750ns` (a number and a unit), ns.
@@ -338,6 +369,43 @@ impl Injection {
     }
 }
 
+impl Injection {
+    /// Checks that the process kinds (`kill:`, `hang:`) of `list` can act in this run: with worker
+    /// processes (`process`) and in real time (`realtime`).
+    ///
+    /// Why: in thread isolation every worker is a thread of one process, and the signal would end (or
+    /// stop) the whole run, the parent included; in lockstep no time passes while a peer is gone, so the
+    /// other workers stop at once, waiting for its frames, and no watchdog can act: there is no safe state
+    /// to show.
+    ///
+    /// # Errors
+    /// [`RunInjectionError::NotHere`] naming the first such injection and what it needs.
+    pub fn check_process_kinds(
+        list: &[Injection],
+        process: bool,
+        realtime: bool,
+    ) -> Result<(), RunInjectionError> {
+        for inj in list.iter().filter(|i| i.kind.is_process()) {
+            if !process {
+                return Err(RunInjectionError::NotHere {
+                    injection: *inj,
+                    why: "kill and hang act on a worker process and need --isolation process: in thread \
+                          isolation every worker is a thread of one process, and the signal would end or \
+                          stop the whole run",
+                });
+            }
+            if !realtime {
+                return Err(RunInjectionError::NotHere {
+                    injection: *inj,
+                    why: "kill and hang need --mode realtime: in lockstep no time passes while a worker \
+                          is gone, the others stop at once waiting for its frames, and no watchdog can act",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl std::str::FromStr for Injection {
     type Err = InjectError;
     /// [`Injection::parse`].
@@ -442,6 +510,8 @@ mod tests {
             "freeze:encoder@5:3600s",
             "freeze:encoder@5:750ns",
             "bitflip:encoder@200:12",
+            "kill:control@20000",
+            "hang:dac@3",
             " stall : control @ 9 : 1s",
         ] {
             let i: Injection = text.parse().unwrap();
@@ -449,5 +519,35 @@ mod tests {
             assert_eq!(back, i, "{text} -> {i}");
         }
         assert!("stall:control@1".parse::<Injection>().is_err());
+    }
+
+    /// `kill:` and `hang:` take no argument, and act only with worker processes in real time: refused
+    /// otherwise, naming the injection and why.
+    #[test]
+    fn kill_and_hang_need_worker_processes_in_real_time() {
+        let e = "kill:control@5:9".parse::<Injection>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "'kill:control@5:9': kill takes no argument, got ':9'"
+        );
+        let list: Vec<Injection> = vec![
+            "drop:plant@3".parse().unwrap(),
+            "hang:control@20".parse().unwrap(),
+        ];
+        assert!(Injection::check_process_kinds(&list, true, true).is_ok());
+        let e = Injection::check_process_kinds(&list, false, true).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("'hang:control@20': kill and hang act on a worker process and need --isolation process"),
+            "{e}"
+        );
+        let e = Injection::check_process_kinds(&list, true, false).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("'hang:control@20': kill and hang need --mode realtime"),
+            "{e}"
+        );
+        // the data faults are for any isolation and mode
+        assert!(Injection::check_process_kinds(&list[..1], false, false).is_ok());
     }
 }

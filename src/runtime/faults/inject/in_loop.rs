@@ -209,7 +209,8 @@ impl StageFaults {
         let upstream = NodeId::ALL[(node.index() + 3) % 4];
         let mut own: Vec<Armed> = list
             .iter()
-            .filter(|i| i.node == node)
+            // a kill or a hang is the parent's to send, not a stage's
+            .filter(|i| i.node == node && !i.kind.is_process())
             .map(|&inj| Armed {
                 inj,
                 applied_at: None,
@@ -271,6 +272,8 @@ impl StageFaults {
                 FaultKind::Drop => a.applied_at = Some(k),
                 FaultKind::Freeze => self.pending_freeze = Some((i, a.inj.arg)),
                 FaultKind::Bitflip => self.pending_flip = Some((i, a.inj.arg as u32)),
+                // never armed on a stage (`for_node`): the parent sends them
+                FaultKind::Kill | FaultKind::Hang => {}
             }
             self.next += 1;
         }

@@ -19,6 +19,8 @@
 //! | `duplicate:NODE@P` | any node | its frame of period `P` is sent twice, with the same sequence number |
 //! | `freeze:encoder@P[:DUR]` | encoder | joint 1's counter stops counting from the sample of `P` (for `DUR`, else to the end); counts lost meanwhile stay lost |
 //! | `bitflip:encoder@P:BIT` | encoder | bit `BIT` of joint 1's counter flips at the sample of `P` (the register keeps counting from the flipped value) |
+//! | `kill:NODE@P` | any node | the parent kills (SIGKILL) the worker process that runs the node once that worker has stepped `P` periods (`--isolation process`, real time) |
+//! | `hang:NODE@P` | any node | the same with SIGSTOP: the worker process hangs, and the parent's watch finds it (`--isolation process`, real time) |
 //!
 //! By job, each file using only those below it: [`report`] (what became of each injection, matched after
 //! the run), [`in_loop`] (a stage's faults, armed and applied inside the loop), [`corruption`] (what an
@@ -36,4 +38,4 @@ pub use grammar::{
     MAX_INJECTIONS, MAX_STALL_NS,
 };
 pub use in_loop::{Alarms, Armed, Due, Event, Logged, StageFaults, NOTICE_NS};
-pub use report::{InjectedReport, Observed, PanicReport};
+pub use report::{first_safe_state, InjectedReport, Observed, PanicReport};

@@ -81,6 +81,21 @@ pub struct Observed<'a> {
     pub alarm_names: [[&'a str; 2]; 3],
 }
 
+/// The first of the plant's logged `events` that put the output at zero volts (the D/A watchdog's zero,
+/// zero codes, the drive's watchdog cutting the amplifier) at or after `from_ns` (ns of run time).
+pub fn first_safe_state(events: &[Logged], from_ns: u64) -> Option<Logged> {
+    events
+        .iter()
+        .copied()
+        .filter(|e| {
+            matches!(
+                e.event,
+                Event::WatchdogZero | Event::ZeroCodes | Event::DriveTrip
+            ) && e.at_ns >= from_ns
+        })
+        .min_by_key(|e| e.at_ns)
+}
+
 impl Observed<'_> {
     fn events(&self, node: NodeId) -> &[Logged] {
         self.stages[node.index()].map_or(&[], StageFaults::events)
@@ -88,16 +103,7 @@ impl Observed<'_> {
 
     /// The first event of the plant that puts the output at zero volts at or after `from_ns`.
     fn safe_after(&self, from_ns: u64) -> Option<Logged> {
-        self.events(NodeId::Plant)
-            .iter()
-            .copied()
-            .filter(|e| {
-                matches!(
-                    e.event,
-                    Event::WatchdogZero | Event::ZeroCodes | Event::DriveTrip
-                ) && e.at_ns >= from_ns
-            })
-            .min_by_key(|e| e.at_ns)
+        first_safe_state(self.events(NodeId::Plant), from_ns)
     }
 
     fn applied(&self, inj: &Injection) -> Option<u64> {
@@ -109,9 +115,14 @@ impl Observed<'_> {
         })
     }
 
-    /// What became of each injection, in the order given.
+    /// What became of each injection, in the order given; a `kill:` or a `hang:` is the process run's
+    /// to report (its `process_fault`), not a stage's.
     pub fn reports(&self) -> Vec<InjectedReport> {
-        self.list.iter().map(|inj| self.report(inj)).collect()
+        self.list
+            .iter()
+            .filter(|inj| !inj.kind.is_process())
+            .map(|inj| self.report(inj))
+            .collect()
     }
 
     fn report(&self, inj: &Injection) -> InjectedReport {
@@ -268,6 +279,9 @@ impl Observed<'_> {
                         }
                     }
                 }
+            }
+            FaultKind::Kill | FaultKind::Hang => {
+                r.detected_by = "a worker process's fault: see the report's process_fault".into();
             }
             FaultKind::Freeze | FaultKind::Bitflip => {
                 let ambiguous = self

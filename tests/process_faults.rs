@@ -1,0 +1,387 @@
+//! What the split into worker processes buys (issue 25 section 3): a worker process killed (SIGKILL) or
+//! hung (SIGSTOP) during a real-time run. The parent sees it (its stdout closed, or its progress stalled
+//! past the hang bound), the surviving process runs on until its watchdogs bring the outputs to the safe
+//! state, and the run writes its report naming the process and the cause, and exits 2; when the plant's
+//! process is the one lost, the run fails with no report and leaves nothing behind. Each case starts the
+//! binary cargo built (`CARGO_BIN_EXE_deltaloop`) and asserts behaviour only, never a time: no worker is
+//! left (a `/proc` scan) and nothing is left in /dev/shm.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn exe() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
+}
+
+/// The names in /dev/shm now.
+fn shm() -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The pids of the live (not zombie) processes whose parent is `ppid`.
+fn children_of(ppid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        let Some((_, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
+            out.push(pid);
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Whether process `pid` is gone (no entry, or a zombie: it runs no more).
+fn gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(s) => s
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state == "Z" || state == "X"),
+    }
+}
+
+/// Waits (polling, up to `limit`) until `what` holds; whether it did.
+fn eventually(limit: Duration, mut what: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if what() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    what()
+}
+
+/// A real-time process run of the main job in `placement` at Ts = 1 ms (a debug build keeps up: at the
+/// main job's 50 us it misses most deadlines, and its D/A watchdog zeroes before any fault), 3000
+/// periods, `extra` added; started, its worker pids (once both are up), then its output.
+fn run(placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
+    let mut args = vec![
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        placement,
+        "--isolation",
+        "process",
+        "--ts",
+        "1e-3",
+        "--cycles",
+        "3000",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let child = start(&args);
+    let pid = child.id();
+    let mut workers = Vec::new();
+    // (a run that fails before its workers are up shows it in its output)
+    eventually(Duration::from_secs(60), || {
+        workers = children_of(pid);
+        workers.len() == 2
+    });
+    let out = child.wait_with_output().unwrap();
+    (out, workers)
+}
+
+fn start(args: &[&str]) -> Child {
+    Command::new(exe())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("deltaloop starts")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "deltaloop-process-faults-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// No worker is left and /dev/shm is as it was.
+fn nothing_left(workers: &[u32], shm_before: &[String]) {
+    for w in workers {
+        assert!(
+            eventually(Duration::from_secs(10), || gone(*w)),
+            "worker {w} left"
+        );
+    }
+    assert_eq!(shm(), shm_before, "nothing left in /dev/shm");
+}
+
+/// The run's report (stdout's JSON), its exit code 2 and its error line naming the fault.
+fn failed_with_report(out: &Output) -> Value {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("the run failed: worker process"), "{err}");
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"))
+}
+
+/// A case where the control process is lost: the report names it, its stage is missing, the misses after
+/// it are the peer's, and the surviving process's watchdog reached the safe state.
+fn control_lost(r: &Value, injected: &str, hung: bool, workers: &[u32]) {
+    let f = &r["process_fault"];
+    assert_eq!(f["injected"], injected, "{f}");
+    assert_eq!(f["hung"], hung, "{f}");
+    assert!(
+        workers.contains(&(f["pid"].as_u64().unwrap() as u32)),
+        "{f} names a worker of {workers:?}"
+    );
+    assert_eq!(common::strings(&f["missing_stages"]), ["control"], "{f}");
+    assert!(f["period"].as_u64().unwrap() >= 500, "{f}");
+    assert!(r["nodes"].get("control").is_none(), "no figures of control");
+    assert!(r["link_counters"].get("encoder->control").is_none());
+    assert!(r["link_counters"].get("plant->encoder").is_some());
+    assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0, "{r}");
+    // io-control: the D/A board is in the surviving process; its watchdog zeroed the outputs
+    assert!(r["watchdog_trips"].as_u64().unwrap() >= 1, "{f}");
+    assert!(
+        f["safe_state"]
+            .as_str()
+            .unwrap()
+            .contains("the D/A board's watchdog wrote zero volts"),
+        "{f}"
+    );
+    assert!(f["time_to_safe_state_ms"].as_f64().is_some(), "{f}");
+}
+
+#[test]
+fn killing_the_control_process_leaves_the_io_process_to_zero_the_outputs() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let dir = scratch("kill-control");
+    let (out, workers) = run(
+        "io-control",
+        &[
+            "--inject",
+            "kill:control@500",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    );
+    let r = failed_with_report(&out);
+    control_lost(&r, "kill:control@500", false, &workers);
+    let f = &r["process_fault"];
+    assert_eq!(f["what"], "killed by SIGKILL (signal 9)", "{f}");
+    assert!(
+        f["detected_by"].as_str().unwrap().contains("stdout closed"),
+        "{f}"
+    );
+    // the report is written (the trace went with the control board's process)
+    let written: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(written["process_fault"], r["process_fault"]);
+    nothing_left(&workers, &shm_before);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn hanging_the_control_process_is_seen_and_it_is_killed() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let (out, workers) = run("io-control", &["--inject", "hang:control@500"]);
+    let r = failed_with_report(&out);
+    control_lost(&r, "hang:control@500", true, &workers);
+    let f = &r["process_fault"];
+    assert!(
+        f["what"].as_str().unwrap().starts_with("stopped (hung"),
+        "{f}"
+    );
+    assert!(
+        f["detected_by"]
+            .as_str()
+            .unwrap()
+            .contains("its progress stalled"),
+        "{f}"
+    );
+    nothing_left(&workers, &shm_before);
+}
+
+#[test]
+fn killing_the_process_with_the_dac_leaves_the_drive_to_cut_the_motor() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let (out, workers) = run("split", &["--inject", "kill:dac@500"]);
+    let r = failed_with_report(&out);
+    let f = &r["process_fault"];
+    assert_eq!(
+        common::strings(&f["missing_stages"]),
+        ["control", "dac"],
+        "{f}"
+    );
+    assert_eq!(f["what"], "killed by SIGKILL (signal 9)", "{f}");
+    // the drive's watchdog, inside the plant, in the surviving process
+    assert!(r["drive_watchdog_trips"].as_u64().unwrap() >= 1, "{f}");
+    assert!(
+        f["safe_state"]
+            .as_str()
+            .unwrap()
+            .contains("the drive's watchdog cut the motor"),
+        "{f}"
+    );
+    assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0);
+    nothing_left(&workers, &shm_before);
+}
+
+#[test]
+fn killing_the_plants_process_fails_the_run_and_leaves_nothing() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let dir = scratch("kill-plant");
+    let (out, workers) = run(
+        "io-control",
+        &["--inject", "kill:plant@500", "--out", dir.to_str().unwrap()],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("plant+encoder+dac) died during the run: killed by SIGKILL (signal 9)"),
+        "{err}"
+    );
+    assert!(
+        err.contains("it ran the plant, so the run has no report"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty(), "no report");
+    // (the folder itself is made before the run, for its lock, as for every run with --out)
+    let files = std::fs::read_dir(&dir).map_or(0, |d| d.count());
+    assert_eq!(files, 0, "no output written");
+    let _ = std::fs::remove_dir_all(&dir);
+    nothing_left(&workers, &shm_before);
+}
+
+/// A worker stopped from outside (SIGSTOP, no injection) is seen hung by its stalled progress and
+/// killed: the run ends and names it.
+#[test]
+fn a_worker_stopped_by_sigstop_is_seen_hung() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let child = start(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "io-control",
+        "--isolation",
+        "process",
+        "--duration",
+        "60",
+        "--json",
+    ]);
+    let pid = child.id();
+    let mut workers = Vec::new();
+    assert!(
+        eventually(Duration::from_secs(60), || {
+            workers = children_of(pid);
+            workers.len() == 2
+        }),
+        "the two worker processes did not appear"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let victim = workers[1];
+    // SAFETY: kill with the pid of a process this test's child started, and SIGSTOP.
+    unsafe { libc::kill(victim as libc::pid_t, libc::SIGSTOP) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    if err.contains("it ran the plant") {
+        assert!(err.contains(&format!("(pid {victim}, ")), "{err}");
+        assert!(err.contains("stopped (hung"), "{err}");
+    } else {
+        let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let f = &r["process_fault"];
+        assert_eq!(f["pid"], victim, "{f}");
+        assert_eq!(f["hung"], true, "{f}");
+        assert_eq!(f["injected"], Value::Null, "{f}");
+        assert!(
+            f["what"]
+                .as_str()
+                .unwrap()
+                .contains("the kernel showed it stopped by a signal"),
+            "{f}"
+        );
+        assert!(r["interrupted"] == false, "{r}");
+    }
+    nothing_left(&workers, &shm_before);
+}
+
+#[test]
+fn kill_and_hang_are_refused_where_they_cannot_act() {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["run", "--cycles", "100", "--inject", "kill:control@10"],
+            "'kill:control@10': kill and hang act on a worker process and need --isolation process",
+        ),
+        (
+            &[
+                "run",
+                "--mode",
+                "lockstep",
+                "--isolation",
+                "process",
+                "--cycles",
+                "100",
+                "--inject",
+                "hang:control@10",
+            ],
+            "'hang:control@10': kill and hang need --mode realtime",
+        ),
+        (
+            &["run", "--isolation", "process", "--inject", "kill:motor@10"],
+            "unknown node 'motor'",
+        ),
+        (
+            &[
+                "run",
+                "--mode",
+                "realtime",
+                "--isolation",
+                "process",
+                "--cycles",
+                "100",
+                "--inject",
+                "kill:control@500",
+            ],
+            "period 500 is out of range: it must be < 100",
+        ),
+    ];
+    for (args, want) in cases {
+        let out = Command::new(exe())
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}: nothing ran");
+    }
+}
