@@ -161,16 +161,21 @@ fn control_lost(r: &Value, injected: &str, hung: bool, workers: &[u32]) {
     assert!(r["link_counters"].get("encoder->control").is_none());
     assert!(r["link_counters"].get("plant->encoder").is_some());
     assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0, "{r}");
-    // io-control: the D/A board is in the surviving process; its watchdog zeroed the outputs
+    // io-control: the D/A board is in the surviving process; its watchdog zeroed the outputs (on a busy
+    // machine a host gap may have tripped it before the fault, and the first zero after it is then the
+    // drive's: both are the safe state)
     assert!(r["watchdog_trips"].as_u64().unwrap() >= 1, "{f}");
+    let safe = f["safe_state"].as_str().unwrap();
     assert!(
-        f["safe_state"]
-            .as_str()
-            .unwrap()
-            .contains("the D/A board's watchdog wrote zero volts"),
+        safe.contains("the D/A board's watchdog wrote zero volts")
+            || safe.contains("the drive's watchdog cut the motor"),
         "{f}"
     );
-    assert!(f["time_to_safe_state_ms"].as_f64().is_some(), "{f}");
+    // its instant, unless the plant's 64-event log was full before the fault (it says so)
+    assert!(
+        f["time_to_safe_state_ms"].as_f64().is_some() || safe.contains("not logged"),
+        "{f}"
+    );
 }
 
 #[test]

@@ -44,7 +44,8 @@ pub struct ProcessFault {
     /// The safe state the surviving workers reached after it, in words (`the D/A board's watchdog wrote
     /// zero volts`, `the drive's watchdog cut the motor`), or why none is known.
     pub safe_state: String,
-    /// When, ns of run time (null when not logged: a run with no `--inject` logs no safe-state event).
+    /// When, ns of run time (null when not logged: a run with no `--inject` logs no safe-state event, and
+    /// the plant's log keeps its first 64 events).
     pub safe_state_at_ns: Option<u64>,
     /// From the fault (`at_ns`) to the safe state, ms of run time.
     pub time_to_safe_state_ms: Option<f64>,

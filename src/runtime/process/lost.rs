@@ -48,10 +48,17 @@ pub(super) fn stand_ins(
     Ok(records(&mut stages, missing, None))
 }
 
-/// The safe state the surviving plant's record shows after `from_ns` (ns of run time): in words, its
-/// instant when logged (a run with `--inject` logs it), and the time from `from_ns`, ms.
+/// The safe state the surviving plant's record shows after `from_ns` (ns of run time): in words, and its
+/// instant when logged (a run with `--inject` logs the plant's events, the first 64 of them).
 fn safe_state(plant: &PlantBack, stage: &StageBack, from_ns: u64) -> (String, Option<u64>) {
     let events = stage.faults.as_deref().map_or(&[][..], |f| f.events());
+    let why_not = match stage.faults.as_deref() {
+        None => "its instant is logged only in a run with --inject",
+        Some(f) if f.log_overflow > 0 => {
+            "its instant is not logged: the plant's log of 64 events was full before it"
+        }
+        Some(_) => "its instant is not logged",
+    };
     match first_safe_state(events, from_ns) {
         Some(e) => {
             let what = match e.event {
@@ -72,13 +79,7 @@ fn safe_state(plant: &PlantBack, stage: &StageBack, from_ns: u64) -> (String, Op
             if seen.is_empty() {
                 ("not reached before the run's end".to_string(), None)
             } else {
-                (
-                    format!(
-                        "{} (when is logged only in a run with --inject)",
-                        seen.join("; ")
-                    ),
-                    None,
-                )
+                (format!("{} ({why_not})", seen.join("; ")), None)
             }
         }
     }
