@@ -8,6 +8,9 @@
 //! - [`child`]: a worker process's life;
 //! - [`job`]: what crosses the pipes (the job, the records), framed and versioned;
 //! - [`control`]: the shared control mapping (a leaf);
+//! - `watch`: the parent's watch while the run goes on (ends, deaths, hangs, the `kill:` and `hang:`
+//!   injections);
+//! - `lost`: the report of a run that lost a worker process (not the plant's);
 //! - [`pids`]: the running workers' pids, for the soak's memory readings;
 //! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
 //! - [`taps`]: the stages' taps (`--record`, a streamed trace) as memfd rings the parent drains.
@@ -15,10 +18,12 @@
 pub mod child;
 pub mod control;
 pub mod job;
+mod lost;
 pub mod parent;
 pub mod pids;
 pub mod stamps_back;
 pub mod taps;
+mod watch;
 
 pub use parent::{run_processes, run_processes_tapped, run_processes_with};
 
@@ -82,10 +87,11 @@ pub enum ProcessError {
         /// All.
         workers: usize,
     },
-    /// A worker process died during the run: the run stopped.
+    /// The worker process that ran the plant died or hung during the run: there is no plant to report,
+    /// the run stopped.
     #[error(
-        "worker process {worker} (pid {pid}, {nodes}) died during the run: {how}; the run was stopped \
-         and its links declared lost"
+        "worker process {worker} (pid {pid}, {nodes}) died during the run: {how}; it ran the plant, so \
+         the run has no report: the other workers were stopped and its links declared lost"
     )]
     Died {
         /// Its index.
