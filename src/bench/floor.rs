@@ -223,42 +223,23 @@ fn rtrb_pingpong_counted<T: Copy + Default + Send>(
 ) -> (Vec<u64>, u64) {
     let (mut ab_tx, mut ab_rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
     let (mut ba_tx, mut ba_rx) = rtrb::RingBuffer::<Frame<T>>::new(capacity.max(1));
-    let ready = Barrier::new(2);
-    let total = samples as u64 * u64::from(ROUNDS);
-    std::thread::scope(|s| {
-        s.spawn(|| {
-            pin_to(cores.1);
-            ready.wait();
-            for _ in 0..total {
-                let mut f = spin_pop(&mut ab_rx);
-                f.seq += 1;
-                while ba_tx.push(f).is_err() {
-                    std::hint::spin_loop();
-                }
+    bounce(
+        samples,
+        cores,
+        move |f| {
+            while ab_tx.push(f).is_err() {
+                std::hint::spin_loop();
             }
-        });
-        let a = s.spawn(|| {
-            pin_to(cores.0);
-            let clock = Clock::start();
-            ready.wait();
-            let mut out = Vec::with_capacity(samples);
-            let mut f = Frame::new(0, 0, 0, T::default());
-            for _ in 0..samples {
-                let t0 = clock.now_ns();
-                for _ in 0..ROUNDS {
-                    f.sent_ns = t0;
-                    while ab_tx.push(f).is_err() {
-                        std::hint::spin_loop();
-                    }
-                    f = spin_pop(&mut ba_rx);
-                }
-                let t1 = clock.now_ns();
-                out.push(t1.saturating_sub(t0) / (2 * u64::from(ROUNDS)));
+            spin_pop(&mut ba_rx)
+        },
+        move || {
+            let mut f = spin_pop(&mut ab_rx);
+            f.seq += 1;
+            while ba_tx.push(f).is_err() {
+                std::hint::spin_loop();
             }
-            (out, f.seq)
-        });
-        a.join().expect("ping-pong thread A panicked")
-    })
+        },
+    )
 }
 
 /// A frame of `T` bounced between two deltaloop links of `kind` (each `capacity` frames; `Tx::try_send`
@@ -293,6 +274,36 @@ pub fn link_pingpong<T: Copy + Default + Send + 'static>(
             }
         }
     }
+    bounce(
+        samples,
+        cores,
+        move |f| {
+            while ab_tx.try_send(f).is_err() {
+                std::hint::spin_loop();
+            }
+            spin_recv(&mut ba_rx)
+        },
+        move || {
+            let mut f = spin_recv(&mut ab_rx);
+            f.seq += 1;
+            while ba_tx.try_send(f).is_err() {
+                std::hint::spin_loop();
+            }
+        },
+    )
+    .0
+}
+
+/// The ping-pong's two pinned threads: A (on `cores.0`) times `samples` samples of [`ROUNDS`] round
+/// trips, each `trip` (send the frame, wait for its echo); B (on `cores.1`) runs `echo` (receive, count,
+/// send back) once per trip. One value per sample, the one-way time (round trip / 2), ns, and the number
+/// of times the frame came back.
+fn bounce<T: Copy + Default>(
+    samples: usize,
+    cores: (usize, usize),
+    mut trip: impl FnMut(Frame<T>) -> Frame<T> + Send,
+    mut echo: impl FnMut() + Send,
+) -> (Vec<u64>, u64) {
     let ready = Barrier::new(2);
     let total = samples as u64 * u64::from(ROUNDS);
     std::thread::scope(|s| {
@@ -300,11 +311,7 @@ pub fn link_pingpong<T: Copy + Default + Send + 'static>(
             pin_to(cores.1);
             ready.wait();
             for _ in 0..total {
-                let mut f = spin_recv(&mut ab_rx);
-                f.seq += 1;
-                while ba_tx.try_send(f).is_err() {
-                    std::hint::spin_loop();
-                }
+                echo();
             }
         });
         let a = s.spawn(|| {
@@ -317,15 +324,12 @@ pub fn link_pingpong<T: Copy + Default + Send + 'static>(
                 let t0 = clock.now_ns();
                 for _ in 0..ROUNDS {
                     f.sent_ns = t0;
-                    while ab_tx.try_send(f).is_err() {
-                        std::hint::spin_loop();
-                    }
-                    f = spin_recv(&mut ba_rx);
+                    f = trip(f);
                 }
                 let t1 = clock.now_ns();
                 out.push(t1.saturating_sub(t0) / (2 * u64::from(ROUNDS)));
             }
-            out
+            (out, f.seq)
         });
         a.join().expect("ping-pong thread A panicked")
     })

@@ -6,19 +6,18 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
+use crate::cli::stream::run_tapped;
 use crate::export::ordered::Ordered;
 use crate::files::OutputSet;
 use crate::runtime::capture::record::{self, Header, Outcome, Reader, Recorder};
 use crate::runtime::faults::inject::FaultKind;
-use crate::runtime::run::{run_loop_stamped, LoopSpec, Taps};
+use crate::runtime::run::{LoopSpec, Taps};
 use crate::runtime::stage::stamps::Recorded;
 use crate::runtime::Nodes;
 use crate::runtime::{Mode, RunReport};
 use crate::scenario::Scenario;
 
-use crate::cli::output::{
-    check_trace_and_out, interrupt_flag, plot_title, stage_trace_and_out, OutputPaths,
-};
+use crate::cli::output::{check_trace_and_out, plot_title, stage_trace_and_out, OutputPaths};
 
 /// The record's header for the effective scenario `s` (flags applied). A robot parameter file is named by
 /// its absolute path (the replay reads it again). Refuses faults a replay cannot reproduce: those that
@@ -137,29 +136,14 @@ pub fn record_run(
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
                     .spawn_scoped(sc, move || -> Result<(RunReport, Option<Recorded>)> {
-                        match (process, process_taps) {
-                            (Some(scenario), Some(p)) => {
-                                crate::runtime::process::run_processes_tapped(
-                                    Path::new("/proc/self/exe"),
-                                    scenario,
-                                    spec,
-                                    progress,
-                                    interrupt_flag(),
-                                    p,
-                                    stamps,
-                                )
-                                .map_err(Into::into)
-                            }
-                            _ => run_loop_stamped(
-                                spec,
-                                nodes,
-                                progress,
-                                interrupt_flag(),
-                                taps,
-                                stamps,
-                            )
-                            .map_err(Into::into),
-                        }
+                        run_tapped(
+                            spec,
+                            nodes,
+                            progress,
+                            taps,
+                            process.zip(process_taps),
+                            stamps,
+                        )
                     })
                     .context("spawning the run's thread");
                 rec.drain_until_done(&mut drain);

@@ -24,6 +24,45 @@ pub struct RunWith<'a> {
     pub process: Option<&'a crate::scenario::Scenario>,
 }
 
+/// Runs the loop with its taps, in threads, or in worker processes when `process` holds the effective
+/// scenario and the worker processes' taps: what `--record` and a streamed trace share.
+///
+/// # Errors
+/// The run's error.
+pub(crate) fn run_tapped(
+    spec: &LoopSpec,
+    nodes: Nodes,
+    progress: impl FnMut(u64),
+    taps: Taps,
+    process: Option<(
+        &crate::scenario::Scenario,
+        crate::runtime::process::taps::ProcessTaps,
+    )>,
+    stamps: Option<&crate::runtime::stage::stamps::StampSpec>,
+) -> Result<(RunReport, Option<crate::runtime::stage::stamps::Recorded>)> {
+    match process {
+        Some((scenario, p)) => crate::runtime::process::run_processes_tapped(
+            std::path::Path::new("/proc/self/exe"),
+            scenario,
+            spec,
+            progress,
+            interrupt_flag(),
+            p,
+            stamps,
+        )
+        .map_err(Into::into),
+        None => crate::runtime::run::run_loop_stamped(
+            spec,
+            nodes,
+            progress,
+            interrupt_flag(),
+            taps,
+            stamps,
+        )
+        .map_err(Into::into),
+    }
+}
+
 /// Where a streamed trace goes, its bound, and (after the run) what it wrote.
 #[derive(Debug)]
 pub(crate) struct StreamedTrace {
@@ -117,29 +156,7 @@ pub(crate) fn stream_run(
                 let h = std::thread::Builder::new()
                     .name("deltaloop-run".into())
                     .spawn_scoped(sc, move || -> Result<(RunReport, Option<crate::runtime::stage::stamps::Recorded>)> {
-                        match (process, process_taps) {
-                            (Some(scenario), Some(p)) => {
-                                crate::runtime::process::run_processes_tapped(
-                                    std::path::Path::new("/proc/self/exe"),
-                                    scenario,
-                                    spec,
-                                    progress,
-                                    interrupt_flag(),
-                                    p,
-                                    stamps,
-                                )
-                                .map_err(Into::into)
-                            }
-                            _ => crate::runtime::run::run_loop_stamped(
-                                spec,
-                                nodes,
-                                progress,
-                                interrupt_flag(),
-                                taps,
-                                stamps,
-                            )
-                            .map_err(Into::into),
-                        }
+                        run_tapped(spec, nodes, progress, taps, process.zip(process_taps), stamps)
                     })
                     .context("spawning the run's thread");
                 sw.drain_until_done();
