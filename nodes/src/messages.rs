@@ -83,3 +83,138 @@ unsafe impl deltaloop_channels::Plain for Commands {}
 // the run can map the memory, so no other byte can be there when it is read. (A wire form with a
 // `u8` flag would hold the same two values; the `bool` keeps the 35 uses of the field as they are.)
 unsafe impl deltaloop_channels::Plain for DacCodes {}
+
+/// The wire forms (`deltaloop_channels::Wire`) of the four messages, for the UDP link between hosts:
+/// each field in declaration order, little-endian (`docs/links.md`, "Between hosts"). A `DacCodes`
+/// flag byte other than 0 or 1 is no value: the receiver counts that datagram as malformed.
+mod wire {
+    use deltaloop_channels::Wire;
+
+    use super::{Commands, CountsSample, DacCodes, JointStates, JOINTS};
+
+    impl Wire for CountsSample {
+        const WIRE_BYTES: usize = <[u32; JOINTS]>::WIRE_BYTES;
+
+        fn to_wire(&self, out: &mut [u8]) {
+            self.counts.to_wire(out);
+        }
+
+        fn from_wire(bytes: &[u8]) -> Option<Self> {
+            Some(CountsSample {
+                counts: Wire::from_wire(bytes)?,
+            })
+        }
+    }
+
+    impl Wire for JointStates {
+        const WIRE_BYTES: usize = 3 * <[f64; JOINTS]>::WIRE_BYTES;
+
+        fn to_wire(&self, out: &mut [u8]) {
+            let n = <[f64; JOINTS]>::WIRE_BYTES;
+            self.q.to_wire(&mut out[..n]);
+            self.dq.to_wire(&mut out[n..2 * n]);
+            self.ddq.to_wire(&mut out[2 * n..]);
+        }
+
+        fn from_wire(bytes: &[u8]) -> Option<Self> {
+            let n = <[f64; JOINTS]>::WIRE_BYTES;
+            if bytes.len() != Self::WIRE_BYTES {
+                return None;
+            }
+            Some(JointStates {
+                q: Wire::from_wire(&bytes[..n])?,
+                dq: Wire::from_wire(&bytes[n..2 * n])?,
+                ddq: Wire::from_wire(&bytes[2 * n..])?,
+            })
+        }
+    }
+
+    impl Wire for Commands {
+        const WIRE_BYTES: usize = <[f64; JOINTS]>::WIRE_BYTES;
+
+        fn to_wire(&self, out: &mut [u8]) {
+            self.u_v.to_wire(out);
+        }
+
+        fn from_wire(bytes: &[u8]) -> Option<Self> {
+            Some(Commands {
+                u_v: Wire::from_wire(bytes)?,
+            })
+        }
+    }
+
+    impl Wire for DacCodes {
+        const WIRE_BYTES: usize = <[i32; JOINTS]>::WIRE_BYTES + 1;
+
+        fn to_wire(&self, out: &mut [u8]) {
+            let n = <[i32; JOINTS]>::WIRE_BYTES;
+            self.codes.to_wire(&mut out[..n]);
+            self.watchdog_zero.to_wire(&mut out[n..]);
+        }
+
+        fn from_wire(bytes: &[u8]) -> Option<Self> {
+            let n = <[i32; JOINTS]>::WIRE_BYTES;
+            if bytes.len() != Self::WIRE_BYTES {
+                return None;
+            }
+            Some(DacCodes {
+                codes: Wire::from_wire(&bytes[..n])?,
+                watchdog_zero: Wire::from_wire(&bytes[n..])?,
+            })
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        fn round_trip<T: Wire + PartialEq + std::fmt::Debug>(v: T) -> Vec<u8> {
+            let mut buf = vec![0u8; T::WIRE_BYTES];
+            v.to_wire(&mut buf);
+            assert_eq!(T::from_wire(&buf), Some(v));
+            assert_eq!(
+                T::from_wire(&buf[..buf.len() - 1]),
+                None,
+                "a short datagram is no value"
+            );
+            buf
+        }
+
+        #[test]
+        fn each_message_crosses_the_wire_unchanged_field_by_field_little_endian() {
+            let c = round_trip(CountsSample {
+                counts: [1, 0x0102_0304, u32::MAX],
+            });
+            assert_eq!(c.len(), 12);
+            assert_eq!(&c[4..8], &[4, 3, 2, 1], "little-endian");
+            let s = round_trip(JointStates {
+                q: [1.5, -2.0, f64::MIN_POSITIVE],
+                dq: [0.0, -0.0, 3.25],
+                ddq: [1e300, -1e-300, 7.0],
+            });
+            assert_eq!(s.len(), 72);
+            assert_eq!(&s[..8], &1.5f64.to_le_bytes());
+            assert_eq!(&s[64..], &7.0f64.to_le_bytes(), "ddq last");
+            assert_eq!(
+                round_trip(Commands {
+                    u_v: [1.0, -10.0, 0.5]
+                })
+                .len(),
+                24
+            );
+            let d = round_trip(DacCodes {
+                codes: [-2048, 0, 2047],
+                watchdog_zero: true,
+            });
+            assert_eq!((d.len(), d[12]), (13, 1));
+        }
+
+        #[test]
+        fn a_dac_flag_byte_other_than_0_or_1_is_no_value() {
+            let mut buf = vec![0u8; DacCodes::WIRE_BYTES];
+            DacCodes::default().to_wire(&mut buf);
+            buf[12] = 2;
+            assert_eq!(DacCodes::from_wire(&buf), None);
+        }
+    }
+}
