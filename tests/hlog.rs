@@ -128,6 +128,35 @@ fn the_log_decodes_into_the_reports_percentiles() {
     );
     let logged = hlog::read(text.as_bytes()).unwrap();
     check_against_report(&logged, &report);
+    // the same run with each worker its own process: the workers count into the parent's mirror
+    // through one mapping, so the log is a threaded run's, tag for tag
+    let procs = d.join("process.hlog");
+    let (ok, out, err) = common::deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--policy",
+        "pipelined",
+        "--placement",
+        "split",
+        "--isolation",
+        "process",
+        "--cycles",
+        "3000",
+        "--hlog",
+        procs.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    assert!(!err.contains("--hlog"), "every tag's seconds add up: {err}");
+    let preport: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(preport["isolation"], "process", "{preport}");
+    let plogged = hlog::read(std::fs::read_to_string(&procs).unwrap().as_bytes()).unwrap();
+    check_against_report(&plogged, &preport);
+    assert_eq!(
+        preport["e2e_latency_ns"]["count"], report["e2e_latency_ns"]["count"],
+        "lockstep: the same samples latched"
+    );
     // a folder, a device, another output's file: refused before the run
     let refused = |extra: &[&str], says: &str| {
         let mut a = vec!["run", "--mode", "lockstep", "--cycles", "100"];

@@ -356,14 +356,8 @@ fn bad_process_flags_are_refused_before_the_run() {
              lasts) is not with --isolation process yet",
         ),
         (
-            &[
-                "run",
-                "--isolation",
-                "process",
-                "--hlog",
-                "/tmp/never-written-deltaloop.hlog",
-            ],
-            "--hlog is not with --isolation process yet",
+            &["run", "--isolation", "process", "--monitor"],
+            "--monitor is not with --isolation process yet",
         ),
     ];
     for (args, says) in cases {

@@ -505,7 +505,6 @@ pub(crate) fn execute_streaming(
                 "--break-* (the flight recorder's break state is shared by every stage while the run \
                  lasts)",
             ),
-            (args.hlog.is_some(), "--hlog"),
             (args.monitor, "--monitor"),
             (
                 built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
@@ -569,6 +568,10 @@ pub(crate) fn execute_streaming(
         s.name, built.spec.mode, built.spec.placement.name
     ));
     // `--hlog`: the histograms cut about once a second, between the progress calls
+    if args.hlog.is_some() && process {
+        // the workers count into the parent's mirror: one mapping they all map
+        anyhow::Context::context(crate::runtime::process::seconds_map::share(), "--hlog")?;
+    }
     let mut seconds = args
         .hlog
         .as_ref()

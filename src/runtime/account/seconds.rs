@@ -11,6 +11,10 @@
 //! the counters are allocated and touched by [`enable`], before the run.
 //!
 //! Like [`crate::runtime::account::live`], it is one process-wide mirror (a static): one run at a time.
+//! A process run (`--isolation process`) shares it: the parent puts every slot's counters in one memfd
+//! mapping ([`Mirror::share`], `runtime::process::seconds_map`), each worker process counts its stages'
+//! values into the same mapping, and the parent's [`Sampler`] reads them there. A slot still has one
+//! writer: its stage, in whichever process runs it.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::sync::OnceLock;
@@ -57,11 +61,18 @@ fn buckets() -> usize {
     index(HIST_HIGH_NS) + 1
 }
 
+/// Counters of every slot, one after the other: what a shared mirror's region holds ([`Mirror::share`]).
+pub fn shared_len() -> usize {
+    SLOTS * buckets()
+}
+
 /// Counters per slot, each with one writer; a disabled mirror counts nothing.
 #[derive(Debug)]
 pub struct Mirror {
     enabled: AtomicBool,
     counts: [OnceLock<Box<[AtomicU64]>>; SLOTS],
+    /// Every slot's counters in one region shared between processes, when a process run shares it.
+    shared: OnceLock<&'static [AtomicU64]>,
 }
 
 impl Default for Mirror {
@@ -76,18 +87,57 @@ impl Mirror {
         Mirror {
             enabled: AtomicBool::new(false),
             counts: [const { OnceLock::new() }; SLOTS],
+            shared: OnceLock::new(),
         }
     }
 
-    /// Allocates (the first time), zeroes and touches every counter, then counts. Not during a run.
+    /// Counts from now on into `region` ([`shared_len`] counters, slot after slot: a mapping every
+    /// process of a run maps) instead of this process's own counters. Once per process: `false` when
+    /// another region or a region of another length was given before (nothing changes then).
+    pub fn share(&self, region: &'static [AtomicU64]) -> bool {
+        if region.len() != shared_len() {
+            return false;
+        }
+        std::ptr::eq(*self.shared.get_or_init(|| region), region)
+    }
+
+    /// The counters of `slot`: the shared region's when there is one, else this process's (none before
+    /// the first [`Mirror::enable`]).
+    #[inline]
+    fn slot(&self, slot: usize) -> Option<&[AtomicU64]> {
+        match self.shared.get() {
+            Some(all) => all.get(slot * buckets()..(slot + 1) * buckets()),
+            None => self.counts.get(slot).and_then(OnceLock::get).map(|c| &**c),
+        }
+    }
+
+    /// Allocates (the first time, unless shared), zeroes and touches every counter, then counts. Not
+    /// during a run.
     pub fn enable(&self) {
-        for slot in &self.counts {
-            let c = slot.get_or_init(|| (0..buckets()).map(|_| AtomicU64::new(0)).collect());
-            for a in c.iter() {
+        if self.shared.get().is_none() {
+            for slot in &self.counts {
+                slot.get_or_init(|| (0..buckets()).map(|_| AtomicU64::new(0)).collect());
+            }
+        }
+        for slot in 0..SLOTS {
+            for a in self.slot(slot).into_iter().flatten() {
                 a.store(0, Relaxed);
             }
         }
         self.enabled.store(true, Relaxed);
+    }
+
+    /// Counts from now on, into the shared region the parent zeroed (a worker process of a run whose
+    /// parent enabled the mirror): nothing is zeroed here.
+    pub fn enable_shared(&self) {
+        if self.shared.get().is_some() {
+            self.enabled.store(true, Relaxed);
+        }
+    }
+
+    /// Whether it counts (a run with `--hlog` is going on).
+    pub fn is_enabled(&self) -> bool {
+        self.enabled.load(Relaxed)
     }
 
     /// Stops counting.
@@ -100,7 +150,7 @@ impl Mirror {
     #[inline]
     pub fn count(&self, slot: usize, ns: u64) {
         if self.enabled.load(Relaxed) {
-            if let Some(c) = self.counts.get(slot).and_then(OnceLock::get) {
+            if let Some(c) = self.slot(slot) {
                 if let Some(a) = c.get(index(ns.min(HIST_HIGH_NS))) {
                     a.store(a.load(Relaxed).wrapping_add(1), Relaxed);
                 }
@@ -198,7 +248,7 @@ impl Sampler {
         for (slot, seen) in self.seen.iter_mut().enumerate() {
             let mut hist = Histogram::new_with_bounds(1, HIST_HIGH_NS, HIST_SIGFIG)
                 .expect("constant histogram bounds are valid");
-            if let Some(c) = mirror.counts[slot].get() {
+            if let Some(c) = mirror.slot(slot) {
                 for (i, (a, s)) in c.iter().zip(seen.iter_mut()).enumerate() {
                     let now = a.load(Relaxed);
                     let d = now.wrapping_sub(*s);
@@ -246,7 +296,7 @@ mod tests {
     fn readings_are_what_came_since_the_last() {
         let m = Mirror::new();
         m.count(E2E, 5);
-        assert!(m.counts[E2E].get().is_none(), "counted before enable");
+        assert!(m.slot(E2E).is_none(), "counted before enable");
         m.enable();
         let mut s = Sampler::new();
         for v in [0u64, 1, 2_500, 2_501, 7_000_000, u64::MAX] {
@@ -280,5 +330,55 @@ mod tests {
             want.record(v).unwrap();
         }
         assert_eq!(whole, want);
+    }
+
+    /// A shared region (as two processes map it: here two mirrors over the same counters) holds what
+    /// both count, each its own slots, and the sampler of the one that enabled it reads it all.
+    #[test]
+    fn two_mirrors_sharing_a_region_count_into_it_and_one_sampler_reads_both() {
+        let region: &'static [AtomicU64] = Box::leak(
+            (0..shared_len())
+                .map(|_| AtomicU64::new(7))
+                .collect::<Box<[AtomicU64]>>(),
+        );
+        let parent = Mirror::new();
+        let worker = Mirror::new();
+        assert!(parent.share(region) && worker.share(region));
+        assert!(parent.share(region), "the same region again");
+        let other: &'static [AtomicU64] = Box::leak(
+            (0..shared_len())
+                .map(|_| AtomicU64::new(0))
+                .collect::<Box<[AtomicU64]>>(),
+        );
+        assert!(!parent.share(other), "another region is refused");
+        assert!(
+            !Mirror::new().share(&other[1..]),
+            "a region of another length is refused"
+        );
+        worker.enable_shared();
+        worker.count(E2E, 3);
+        assert_eq!(
+            region[index(3)].load(Relaxed),
+            8,
+            "the worker counts into the region"
+        );
+        parent.enable();
+        assert!(
+            region.iter().all(|a| a.load(Relaxed) == 0),
+            "the parent's enable zeroes the region"
+        );
+        let mut s = Sampler::new();
+        worker.count(E2E, 2_500);
+        worker.count(LINK0 + 1, 900);
+        parent.count(NODE0 + 2, 40);
+        let a = s.take_from(&parent);
+        assert_eq!(a[E2E].hist.len(), 1);
+        assert_eq!(a[E2E].hist.max(), a[E2E].hist.highest_equivalent(2_500));
+        assert_eq!(a[LINK0 + 1].hist.len(), 1);
+        assert_eq!(a[NODE0 + 2].hist.len(), 1);
+        assert!(
+            parent.counts.iter().all(|c| c.get().is_none()),
+            "no counters of its own"
+        );
     }
 }

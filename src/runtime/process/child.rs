@@ -48,6 +48,9 @@ pub fn main() -> Result<(), ProcessError> {
     }
     let control = open_for_life(job.control_fd)?;
     lifeline(control);
+    if let Some(fd) = job.seconds_fd {
+        super::seconds_map::open(fd)?;
+    }
     let built = job
         .scenario
         .build(job.trace, job.harden)

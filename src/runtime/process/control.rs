@@ -69,6 +69,14 @@ pub enum ControlError {
     /// The fd given is no control mapping of this version.
     #[error("fd {0} is no deltaloop control mapping of this version")]
     NotControl(RawFd),
+    /// The fd given is no memfd of the length its mapping needs.
+    #[error("fd {fd} is no memfd of at least {len} bytes")]
+    NotMemfd {
+        /// The fd.
+        fd: RawFd,
+        /// The bytes its mapping needs.
+        len: usize,
+    },
 }
 
 fn os(call: &'static str) -> ControlError {
@@ -89,13 +97,14 @@ unsafe impl Send for ControlMap {}
 // SAFETY: as above.
 unsafe impl Sync for ControlMap {}
 
-fn map(fd: RawFd) -> Result<std::ptr::NonNull<ControlBlock>, ControlError> {
-    // SAFETY: a fresh shared mapping of LEN bytes of `fd` (at least LEN long: created so, or checked by the
-    // caller); the kernel picks the address; the result is checked against MAP_FAILED.
+/// A shared mapping of `len` bytes of `fd` (at least `len` long: created so, or checked by the caller).
+fn map_len(fd: RawFd, len: usize) -> Result<std::ptr::NonNull<u8>, ControlError> {
+    // SAFETY: a fresh shared mapping of `len` bytes of `fd`; the kernel picks the address; the result is
+    // checked against MAP_FAILED.
     let p = unsafe {
         libc::mmap(
             std::ptr::null_mut(),
-            LEN,
+            len,
             libc::PROT_READ | libc::PROT_WRITE,
             libc::MAP_SHARED,
             fd,
@@ -108,24 +117,68 @@ fn map(fd: RawFd) -> Result<std::ptr::NonNull<ControlBlock>, ControlError> {
     std::ptr::NonNull::new(p.cast()).ok_or_else(|| os("mmap"))
 }
 
+/// A new memfd named `name`, `len` bytes of zeros, close-on-exec, and its shared mapping: what the
+/// control mapping and the other mappings a process run shares (`seconds_map`) are made of.
+///
+/// # Errors
+/// [`ControlError::Os`] when `memfd_create`, `ftruncate` or `mmap` fails.
+pub(super) fn memfd_mapping(
+    name: &std::ffi::CStr,
+    len: usize,
+) -> Result<(OwnedFd, std::ptr::NonNull<u8>), ControlError> {
+    // SAFETY: a NUL-terminated name; flags the call knows.
+    let raw = unsafe { libc::memfd_create(name.as_ptr(), libc::MFD_CLOEXEC) };
+    if raw < 0 {
+        return Err(os("memfd_create"));
+    }
+    // SAFETY: `raw` is a fresh fd this function owns from here on.
+    let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+    let size = libc::off_t::try_from(len).map_err(|_| ControlError::Os {
+        call: "ftruncate",
+        source: std::io::Error::from(std::io::ErrorKind::InvalidInput),
+    })?;
+    // SAFETY: a valid fd and a length that fits an off_t.
+    if unsafe { libc::ftruncate(fd.as_raw_fd(), size) } != 0 {
+        return Err(os("ftruncate"));
+    }
+    let p = map_len(fd.as_raw_fd(), len)?;
+    Ok((fd, p))
+}
+
+/// A worker process's mapping of the inherited memfd `fd` of at least `len` bytes, for the rest of the
+/// process's life (never unmapped), the fd closed.
+///
+/// # Errors
+/// [`ControlError::NotMemfd`] when `fd` is no regular file (a memfd) of at least `len` bytes;
+/// [`ControlError::Os`] when `mmap` fails.
+pub(super) fn map_inherited_for_life(
+    fd: RawFd,
+    len: usize,
+) -> Result<std::ptr::NonNull<u8>, ControlError> {
+    // SAFETY: `st` is a plain C struct the call fills.
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    // SAFETY: `fd` is an int; a bad one is EBADF, reported.
+    if unsafe { libc::fstat(fd, &mut st) } != 0 {
+        return Err(ControlError::NotMemfd { fd, len });
+    }
+    if (st.st_mode & libc::S_IFMT) != libc::S_IFREG || (st.st_size as u64) < len as u64 {
+        return Err(ControlError::NotMemfd { fd, len });
+    }
+    let p = map_len(fd, len)?;
+    // SAFETY: the fd was inherited for this process alone and is not used after this (the mapping holds
+    // the memory).
+    unsafe { libc::close(fd) };
+    Ok(p)
+}
+
 impl ControlMap {
     /// A new mapping, zeroed, its magic set.
     ///
     /// # Errors
     /// [`ControlError::Os`] when `memfd_create`, `ftruncate` or `mmap` fails.
     pub fn create() -> Result<ControlMap, ControlError> {
-        // SAFETY: a constant NUL-terminated name; flags the call knows.
-        let raw = unsafe { libc::memfd_create(c"deltaloop:control".as_ptr(), libc::MFD_CLOEXEC) };
-        if raw < 0 {
-            return Err(os("memfd_create"));
-        }
-        // SAFETY: `raw` is a fresh fd this function owns from here on.
-        let fd = unsafe { OwnedFd::from_raw_fd(raw) };
-        // SAFETY: a valid fd; LEN fits an off_t.
-        if unsafe { libc::ftruncate(fd.as_raw_fd(), LEN as libc::off_t) } != 0 {
-            return Err(os("ftruncate"));
-        }
-        let block = map(fd.as_raw_fd())?;
+        let (fd, p) = memfd_mapping(c"deltaloop:control", LEN)?;
+        let block = p.cast();
         let m = ControlMap { fd, block };
         m.block()
             .magic
@@ -160,25 +213,13 @@ impl Drop for ControlMap {
 /// life (never unmapped: the worker's `Shared` holds `'static` references into it), the fd closed.
 ///
 /// # Errors
-/// [`ControlError::NotControl`] when the fd is not a mapping of at least the block's size with the
-/// magic; [`ControlError::Os`] when `mmap` fails.
+/// [`ControlError::NotMemfd`] when the fd is no memfd of at least the block's size,
+/// [`ControlError::NotControl`] when it has not the magic; [`ControlError::Os`] when `mmap` fails.
 pub fn open_for_life(fd: RawFd) -> Result<&'static ControlBlock, ControlError> {
-    // SAFETY: `st` is a plain C struct the call fills.
-    let mut st: libc::stat = unsafe { std::mem::zeroed() };
-    // SAFETY: `fd` is an int; a bad one is EBADF, reported.
-    if unsafe { libc::fstat(fd, &mut st) } != 0 {
-        return Err(ControlError::NotControl(fd));
-    }
-    if (st.st_mode & libc::S_IFMT) != libc::S_IFREG || (st.st_size as u64) < LEN as u64 {
-        return Err(ControlError::NotControl(fd));
-    }
-    let p = map(fd)?;
-    // SAFETY: the fd was inherited for this process alone and is not used after this (the mapping holds
-    // the memory).
-    unsafe { libc::close(fd) };
+    let p = map_inherited_for_life(fd, LEN)?;
     // SAFETY: mapped for LEN bytes, page-aligned, never unmapped while the process lives (so 'static);
     // atomics only, every bit pattern a value.
-    let block: &'static ControlBlock = unsafe { p.as_ref() };
+    let block: &'static ControlBlock = unsafe { p.cast().as_ref() };
     if block.magic.load(std::sync::atomic::Ordering::Acquire) != MAGIC {
         return Err(ControlError::NotControl(fd));
     }

@@ -70,6 +70,9 @@ pub struct Job {
     /// `--plant replay`: the counts the plant replays (to the worker that holds the plant only).
     #[serde(default)]
     pub replay: Option<Vec<[u32; 3]>>,
+    /// `--hlog`: the inherited fd of the seconds mirror's mapping (`seconds_map`).
+    #[serde(default)]
+    pub seconds_fd: Option<RawFd>,
     /// The sampling period and the periods to run, as the parent built them (checked).
     pub ts_ns: u64,
     /// As above.

@@ -12,6 +12,7 @@
 //!   injections);
 //! - `lost`: the report of a run that lost a worker process (not the plant's);
 //! - [`pids`]: the running workers' pids, for the soak's memory readings;
+//! - [`seconds_map`]: `--hlog`'s second-by-second counters, in one mapping the workers count into;
 //! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
 //! - [`taps`]: the stages' taps (`--record`, a streamed trace) as memfd rings the parent drains.
 
@@ -21,6 +22,7 @@ pub mod job;
 mod lost;
 pub mod parent;
 pub mod pids;
+pub mod seconds_map;
 pub mod stamps_back;
 pub mod taps;
 mod watch;
