@@ -169,6 +169,40 @@ fn the_monitor_draws_in_a_terminal_and_ctrl_c_ends_the_run_as_without_it() {
     );
 }
 
+/// `run --monitor --isolation process`: the control board steps in a process of its own and stores into
+/// the parent's snapshot through a shared mapping, so the view's control row gets its step times (a row
+/// of " - " would be a snapshot nobody stored into) and its period counts on; Ctrl-C ends it as a
+/// threaded run.
+#[test]
+fn the_monitor_draws_a_process_run_from_its_workers() {
+    let _g = common::serial();
+    let Some(pane) = Pane::start("monitor-process", (120, 40), |_| {
+        "run --mode lockstep --isolation process --placement io-control --cycles 100000000 --monitor"
+            .to_string()
+    }) else {
+        return;
+    };
+    let screen = pane.wait_for(&["deltaloop monitor", "control", "plant"], |s| {
+        s.contains("deltaloop monitor")
+            && ["control", "plant"]
+                .iter()
+                .all(|n| s.lines().any(|l| l.contains(n) && !l.contains(" - ")))
+    });
+    for n in ["control", "plant"] {
+        assert!(
+            screen.lines().any(|l| l.contains(n) && !l.contains(" - ")),
+            "{n}'s step times from its worker process:\n{screen}"
+        );
+    }
+    let (code, after) = pane.interrupt();
+    assert_eq!(
+        code.as_deref(),
+        Some("130\n"),
+        "the exit status; the screen:\n{after}"
+    );
+    assert!(after.contains("was interrupted after"), "{after}");
+}
+
 /// `bench min-ts --monitor` in a real terminal: the benchmark's view shows the configuration running,
 /// the run, the progress and the latest line; Ctrl-C gives the terminal back and exits 130.
 #[test]

@@ -322,7 +322,7 @@ fn the_workers_end_with_a_parent_killed_by_sigkill() {
 
 #[test]
 fn bad_process_flags_are_refused_before_the_run() {
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 5] = [
         (
             &["run", "--process-link", "memfd", "--cycles", "10"],
             "--process-link memfd is for --isolation process: this run's isolation is thread",
@@ -354,10 +354,6 @@ fn bad_process_flags_are_refused_before_the_run() {
             ],
             "--break-* (the flight recorder's break state is shared by every stage while the run \
              lasts) is not with --isolation process yet",
-        ),
-        (
-            &["run", "--isolation", "process", "--monitor"],
-            "--monitor is not with --isolation process yet",
         ),
     ];
     for (args, says) in cases {

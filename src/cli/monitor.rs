@@ -22,7 +22,7 @@ use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Paragraph, Sparkline};
 use ratatui::{Frame, Terminal};
 
-use crate::runtime::account::live::{self, bucket_high, BUCKETS, LIVE};
+use crate::runtime::account::live::{self, bucket_high, BUCKETS};
 
 /// Points of the error's sparkline kept (one a redraw: 40 s at 5 a second).
 pub const HISTORY: usize = 200;
@@ -215,7 +215,7 @@ type Counts = Box<[[u64; BUCKETS]; 4]>;
 
 fn read_counts() -> Counts {
     let mut c: Counts = Box::new([[0; BUCKETS]; 4]);
-    for (n, row) in LIVE.steps.iter().enumerate() {
+    for (n, row) in live::live().steps.iter().enumerate() {
         for (i, b) in row.iter().enumerate() {
             c[n][i] = b.load(Relaxed);
         }
@@ -303,8 +303,9 @@ impl Monitor {
     fn snapshot(&mut self, periods: u64) -> Snapshot {
         let steps_ns = self.steps.update(Instant::now());
         let f = |a: &std::sync::atomic::AtomicU64| f64::from_bits(a.load(Relaxed));
-        let error_counts: [f64; 3] =
-            std::array::from_fn(|j| (f(&LIVE.q_ref[j]) - f(&LIVE.q_meas[j])) * self.counts_per_rad);
+        let error_counts: [f64; 3] = std::array::from_fn(|j| {
+            (f(&live::live().q_ref[j]) - f(&live::live().q_meas[j])) * self.counts_per_rad
+        });
         let worst = error_counts
             .iter()
             .map(|e| e.abs())
@@ -315,7 +316,7 @@ impl Monitor {
         }
         self.history.push_back(worst);
         let checked = periods.saturating_sub(1 + self.depth);
-        let misses = checked.saturating_sub(LIVE.on_time.load(Relaxed));
+        let misses = checked.saturating_sub(live::live().on_time.load(Relaxed));
         let now_gaps = live_gaps();
         let gaps: [u64; 3] = std::array::from_fn(|c| now_gaps[c].saturating_sub(self.gaps0[c]));
         self.causes.update(misses, gaps);
@@ -324,9 +325,9 @@ impl Monitor {
             periods,
             requested: self.requested,
             error_counts,
-            peak_of_limit: std::array::from_fn(|j| f(&LIVE.peak_of_limit[j])),
+            peak_of_limit: std::array::from_fn(|j| f(&live::live().peak_of_limit[j])),
             steps_ns,
-            late: LIVE.late.load(Relaxed),
+            late: live::live().late.load(Relaxed),
             misses,
             miss_ratio: if checked > 0 {
                 misses as f64 / checked as f64
@@ -598,15 +599,15 @@ impl BenchView {
         let index = b.target.load(Relaxed) as usize;
         let round = b.round.load(Relaxed);
         let depth = plan.depths.get(index).copied().unwrap_or(0);
-        let periods = if LIVE.on_time.load(Relaxed) + LIVE.late.load(Relaxed) > 0
-            || LIVE.control_period.load(Relaxed) > 0
+        let periods = if live::live().on_time.load(Relaxed) + live::live().late.load(Relaxed) > 0
+            || live::live().control_period.load(Relaxed) > 0
         {
-            LIVE.control_period.load(Relaxed) + 1
+            live::live().control_period.load(Relaxed) + 1
         } else {
             0
         };
         let checked = periods.saturating_sub(1 + depth);
-        let misses = checked.saturating_sub(LIVE.on_time.load(Relaxed));
+        let misses = checked.saturating_sub(live::live().on_time.load(Relaxed));
         let now_gaps = live_gaps();
         let gaps: [u64; 3] = std::array::from_fn(|c| now_gaps[c].saturating_sub(self.gaps0[c]));
         self.causes.update(misses, gaps);

@@ -505,7 +505,6 @@ pub(crate) fn execute_streaming(
                 "--break-* (the flight recorder's break state is shared by every stage while the run \
                  lasts)",
             ),
-            (args.monitor, "--monitor"),
             (
                 built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
                 "--process-link iceoryx2 (the worker processes' links are memfd rings; the iceoryx2 link \
@@ -544,6 +543,10 @@ pub(crate) fn execute_streaming(
             Policy::Chained => 0,
             Policy::Pipelined => 3,
         };
+        if process {
+            // the workers store into the parent's snapshot: one mapping they all map
+            anyhow::Context::context(crate::runtime::process::live_map::share(), "--monitor")?;
+        }
         Some(crate::cli::monitor::Monitor::start(
             title,
             cycles,

@@ -3,7 +3,9 @@
 //! allocates, locks or calls the system; while no view asks for it ([`enable`]) a stage pays one relaxed
 //! load of a flag per call.
 //!
-//! It is one process-wide snapshot (a static): the view watches one run at a time. Step times go into
+//! It is one process-wide snapshot (a static): the view watches one run at a time. A process run
+//! (`--isolation process`) shares it: the parent makes one mapping of a [`Live`]
+//! (`runtime::process::live_map`), [`share`]s it as its own, and each worker process stores into it. Step times go into
 //! coarse histograms of counts (four buckets per octave) that the view differences over its last second.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
@@ -16,8 +18,9 @@ use crate::runtime::placement::NodeId;
 /// Buckets of a step-time histogram: four per octave of ns, 0 ns to 2^64 ns.
 pub const BUCKETS: usize = 256;
 
-/// The snapshot.
+/// The snapshot. Zeroed memory is a valid value of it (atomics only: a mapping of zeros is one).
 #[derive(Debug)]
+#[repr(C)]
 pub struct Live {
     enabled: AtomicBool,
     /// The last control period that produced a command.
@@ -36,8 +39,8 @@ pub struct Live {
     pub steps: [[AtomicU64; BUCKETS]; 4],
 }
 
-/// The process's snapshot.
-pub static LIVE: Live = Live {
+/// The process's own snapshot (the one [`live`] gives unless a mapping is [`share`]d).
+static OWN: Live = Live {
     enabled: AtomicBool::new(false),
     control_period: AtomicU64::new(0),
     q_ref: [const { AtomicU64::new(0) }; 3],
@@ -48,28 +51,49 @@ pub static LIVE: Live = Live {
     steps: [const { [const { AtomicU64::new(0) }; BUCKETS] }; 4],
 };
 
+/// A shared snapshot, when a process run shares one.
+static SHARED: std::sync::OnceLock<&'static Live> = std::sync::OnceLock::new();
+
+/// The snapshot the stages store into and the view reads: this process's, or the shared one.
+#[inline]
+pub fn live() -> &'static Live {
+    SHARED.get().copied().unwrap_or(&OWN)
+}
+
+/// Stores and reads from now on in `l` (a mapping every process of a run maps) instead of this process's
+/// own snapshot. Once per process: `false` when another was shared before (nothing changes then).
+pub fn share(l: &'static Live) -> bool {
+    std::ptr::eq(*SHARED.get_or_init(|| l), l)
+}
+
+/// Whether a view watches (the stages store).
+pub fn is_enabled() -> bool {
+    live().enabled.load(Relaxed)
+}
+
 /// Zeroes the snapshot and lets the stages store into it (the view's run starts).
 pub fn enable() {
-    for a in LIVE
+    let live = live();
+    for a in live
         .q_ref
         .iter()
-        .chain(&LIVE.q_meas)
-        .chain(&LIVE.peak_of_limit)
+        .chain(&live.q_meas)
+        .chain(&live.peak_of_limit)
     {
         a.store(0, Relaxed);
     }
-    LIVE.control_period.store(0, Relaxed);
-    LIVE.on_time.store(0, Relaxed);
-    LIVE.late.store(0, Relaxed);
-    for b in LIVE.steps.iter().flatten() {
+    live.control_period.store(0, Relaxed);
+    live.on_time.store(0, Relaxed);
+    live.late.store(0, Relaxed);
+    for b in live.steps.iter().flatten() {
         b.store(0, Relaxed);
     }
-    LIVE.enabled.store(true, Relaxed);
+    live.enabled.store(true, Relaxed);
 }
 
 /// Stops the stages storing (the view's run ended).
 pub fn disable() {
-    LIVE.enabled.store(false, Relaxed);
+    live().enabled.store(false, Relaxed);
 }
 
 /// The bucket of `ns`: exact below 4 ns, then four per octave.
@@ -104,32 +128,35 @@ fn bump(a: &AtomicU64) {
 #[inline]
 pub fn step(node: NodeId, ns: u64) {
     crate::runtime::account::seconds::node(node, ns);
-    if LIVE.enabled.load(Relaxed) {
-        bump(&LIVE.steps[node.index()][bucket(ns)]);
+    let live = live();
+    if live.enabled.load(Relaxed) {
+        bump(&live.steps[node.index()][bucket(ns)]);
     }
 }
 
 /// The control board produced the command of period `k` (called by the control stage).
 #[inline]
 pub fn control(k: u64, board: &ControlBoard) {
-    if LIVE.enabled.load(Relaxed) {
+    let live = live();
+    if live.enabled.load(Relaxed) {
         let (q_ref, q_meas) = board.last_angles();
         let peak = board.peak_of_limit();
         for j in 0..3 {
-            LIVE.q_ref[j].store(q_ref[j].to_bits(), Relaxed);
-            LIVE.q_meas[j].store(q_meas[j].to_bits(), Relaxed);
-            LIVE.peak_of_limit[j].store(peak[j].to_bits(), Relaxed);
+            live.q_ref[j].store(q_ref[j].to_bits(), Relaxed);
+            live.q_meas[j].store(q_meas[j].to_bits(), Relaxed);
+            live.peak_of_limit[j].store(peak[j].to_bits(), Relaxed);
         }
-        LIVE.control_period.store(k, Relaxed);
+        live.control_period.store(k, Relaxed);
     }
 }
 
 /// The plant latched a D/A value; `c` its counters after it (called by the plant stage).
 #[inline]
 pub fn latched(c: &LatchCounters) {
-    if LIVE.enabled.load(Relaxed) {
-        LIVE.on_time.store(c.on_time, Relaxed);
-        LIVE.late.store(c.late, Relaxed);
+    let live = live();
+    if live.enabled.load(Relaxed) {
+        live.on_time.store(c.on_time, Relaxed);
+        live.late.store(c.late, Relaxed);
     }
 }
 
@@ -186,7 +213,7 @@ pub fn bench_run(target: usize, round: Option<usize>, ts_ns: u64, cycles: u64) {
     BENCH.target.store(t, Relaxed);
     BENCH.ts_ns.store(ts_ns, Relaxed);
     BENCH.cycles.store(cycles, Relaxed);
-    if LIVE.enabled.load(Relaxed) {
+    if is_enabled() {
         enable();
     }
     BENCH.runs.fetch_add(1, Relaxed);

@@ -51,6 +51,9 @@ pub fn main() -> Result<(), ProcessError> {
     if let Some(fd) = job.seconds_fd {
         super::seconds_map::open(fd)?;
     }
+    if let Some(fd) = job.live_fd {
+        super::live_map::open(fd)?;
+    }
     let built = job
         .scenario
         .build(job.trace, job.harden)

@@ -73,6 +73,9 @@ pub struct Job {
     /// `--hlog`: the inherited fd of the seconds mirror's mapping (`seconds_map`).
     #[serde(default)]
     pub seconds_fd: Option<RawFd>,
+    /// `--monitor`: the inherited fd of the live snapshot's mapping (`live_map`).
+    #[serde(default)]
+    pub live_fd: Option<RawFd>,
     /// The sampling period and the periods to run, as the parent built them (checked).
     pub ts_ns: u64,
     /// As above.

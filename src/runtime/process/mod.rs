@@ -11,6 +11,7 @@
 //! - `watch`: the parent's watch while the run goes on (ends, deaths, hangs, the `kill:` and `hang:`
 //!   injections);
 //! - `lost`: the report of a run that lost a worker process (not the plant's);
+//! - [`live_map`]: `--monitor`'s live snapshot, in one mapping the workers store into;
 //! - [`pids`]: the running workers' pids, for the soak's memory readings;
 //! - [`seconds_map`]: `--hlog`'s second-by-second counters, in one mapping the workers count into;
 //! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
@@ -19,6 +20,7 @@
 pub mod child;
 pub mod control;
 pub mod job;
+pub mod live_map;
 mod lost;
 pub mod parent;
 pub mod pids;

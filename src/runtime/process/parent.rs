@@ -232,6 +232,7 @@ pub fn run_processes_tapped(
             .stderr(Stdio::inherit());
         let control_fd = control.hand_to(&mut cmd);
         let seconds_fd = super::seconds_map::hand_to(&mut cmd);
+        let live_fd = super::live_map::hand_to(&mut cmd);
         let mut link_fds = [None; 4];
         for (i, l) in links.iter().enumerate() {
             if let Some(l) = l {
@@ -292,6 +293,7 @@ pub fn run_processes_tapped(
                 .filter(|_| owner(0) == Some(w))
                 .map(|r| r.to_vec()),
             seconds_fd,
+            live_fd,
             ts_ns: spec.ts_ns,
             cycles: spec.cycles,
         };
