@@ -1,6 +1,6 @@
 //! `--monitor` in a process run: the live view's snapshot (`account::live`) in one memfd mapping that
 //! the parent makes once per process ([`share`]) and every worker process of a run maps from its
-//! inherited fd ([`open`]). The stages of each worker store into it as a threaded run's stages store
+//! inherited fd (`open`). The stages of each worker store into it as a threaded run's stages store
 //! into the process's snapshot (each field has one writer: the stage that owns it), and the view reads it
 //! in the parent. The parent's mapping lives as long as the parent; a worker's as long as the worker.
 

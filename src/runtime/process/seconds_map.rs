@@ -1,6 +1,6 @@
 //! `--hlog` in a process run: the seconds mirror's counters (`account::seconds`) in one memfd mapping
 //! that the parent makes once per process ([`share`]) and every worker process of a run maps from its
-//! inherited fd ([`open`]). The stages of each worker count into it as they count into a threaded run's
+//! inherited fd (`open`). The stages of each worker count into it as they count into a threaded run's
 //! mirror (one writer per slot: the slot's stage), and the parent's sampler cuts it once a second, so a
 //! process run's log has the same intervals as a threaded run's. The parent's mapping lives as long as
 //! the parent (the mirror holds `'static` references into it); a worker's as long as the worker.
