@@ -189,10 +189,11 @@ fn pin_to(core: usize) -> bool {
     core_affinity::set_for_current(core_affinity::CoreId { id: core })
 }
 
-fn spin_pop<T>(rx: &mut rtrb::Consumer<T>) -> T {
+/// Spins until `take` gives a value, yielding the core every `SPINS_BEFORE_YIELD` tries.
+fn spin_until<T>(mut take: impl FnMut() -> Option<T>) -> T {
     let mut spins = 0u32;
     loop {
-        if let Ok(v) = rx.pop() {
+        if let Some(v) = take() {
             return v;
         }
         std::hint::spin_loop();
@@ -202,6 +203,10 @@ fn spin_pop<T>(rx: &mut rtrb::Consumer<T>) -> T {
             std::thread::yield_now();
         }
     }
+}
+
+fn spin_pop<T>(rx: &mut rtrb::Consumer<T>) -> T {
+    spin_until(|| rx.pop().ok())
 }
 
 /// A frame of `T` bounced between two bare rtrb rings of `capacity` slots, thread A pinned to `cores.0`
@@ -260,20 +265,6 @@ pub fn link_pingpong<T: Copy + Default + Send + 'static>(
     ) else {
         return Vec::new();
     };
-    fn spin_recv<T: Copy + Send + 'static>(rx: &mut deltaloop_channels::Rx<T>) -> Frame<T> {
-        let mut spins = 0u32;
-        loop {
-            if let Some(f) = rx.try_recv() {
-                return f;
-            }
-            std::hint::spin_loop();
-            spins += 1;
-            if spins == SPINS_BEFORE_YIELD {
-                spins = 0;
-                std::thread::yield_now();
-            }
-        }
-    }
     bounce(
         samples,
         cores,
@@ -281,10 +272,10 @@ pub fn link_pingpong<T: Copy + Default + Send + 'static>(
             while ab_tx.try_send(f).is_err() {
                 std::hint::spin_loop();
             }
-            spin_recv(&mut ba_rx)
+            spin_until(|| ba_rx.try_recv())
         },
         move || {
-            let mut f = spin_recv(&mut ab_rx);
+            let mut f = spin_until(|| ab_rx.try_recv());
             f.seq += 1;
             while ba_tx.try_send(f).is_err() {
                 std::hint::spin_loop();
