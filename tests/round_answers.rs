@@ -1,25 +1,36 @@
-//! `bench min-ts --round-answers` (issue 22, section 1: the answers as medians over rounds): asked, every
-//! result carries each answer's per-round values, their median and interval, consistent with each other
-//! and with the search's answer; not asked, the keys are absent. Behaviour only: a busy machine may find
-//! no answer, and then the key is null.
+//! `bench min-ts`'s round answers (issue 22, section 1: the answers as medians over rounds): by default
+//! every result carries each answer's per-round values, on the R20 grid around the search's answer, and
+//! the headline answer is their median with its interval; with `--no-round-answers` the keys are absent
+//! and the headline is the search's. Behaviour only: a busy machine may find no answer, and then the key
+//! is null.
 
 mod common;
 
 use serde_json::Value;
 
-/// The per-round values of one answer, checked against its statistic: as many values as rounds, each
-/// positive and finite or null, `found_in` counting the numbers, the interval around the median.
+/// Whether `ts_s` is a point of the R20 grid: 1 us x 10^(k/20), rounded to the nanosecond.
+fn on_the_grid(ts_s: f64) -> bool {
+    let ns = (ts_s * 1e9).round();
+    let k = (20.0 * (ns / 1_000.0).log10()).round();
+    (1_000.0 * 10f64.powf(k / 20.0)).round() == ns
+}
+
+/// The per-round values of one answer, checked against its statistic and the headline: as many values as
+/// rounds, each on the grid within its span (or the raw answer, for the loop-bound one) or null,
+/// `found_in` counting the numbers, the interval around the median, the headline the median.
 fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
     let obj = r.as_object().unwrap();
-    assert!(obj.contains_key(key), "{key} asked but absent: {r}");
-    if r[answer].is_null() {
-        assert!(
-            r[key].is_null(),
-            "{key} without a search answer to start from: {r}"
-        );
+    assert!(obj.contains_key(key), "{key} by default but absent: {r}");
+    let search = &r[format!("search_{answer}")];
+    if search.is_null() {
+        assert!(r[key].is_null(), "{key} without a search answer: {r}");
         return;
     }
     let a = &r[key];
+    if a.is_null() {
+        // no grid point within the span and the search's bounds
+        return;
+    }
     let per: Vec<Option<f64>> = a["per_round_s"]
         .as_array()
         .expect("per_round_s")
@@ -30,12 +41,34 @@ fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
     assert_eq!(a["rounds"], rounds, "{a}");
     let found = per.iter().flatten().count();
     assert_eq!(a["found_in"], found, "{a}");
+    let (lo_g, hi_g) = (
+        a["grid_s"][0].as_f64().unwrap(),
+        a["grid_s"][1].as_f64().unwrap(),
+    );
+    let s = search.as_f64().unwrap();
+    // the span: 2.5x either way of the search's answer
+    assert!(
+        lo_g >= s / 2.5 * (1.0 - 1e-9) && hi_g <= s * 2.5 * (1.0 + 1e-9),
+        "{a}"
+    );
+    let raw = r["min_ts_s"].as_f64();
     for v in per.iter().flatten() {
+        let is_raw = raw.is_some_and(|x| (x - v).abs() < 1e-12) && answer == "loop_bound_min_ts_s";
         assert!(
-            v.is_finite() && *v > 0.0 && *v <= 200e-6 * 1.4,
-            "{v} in {a}"
+            is_raw || (on_the_grid(*v) && *v >= lo_g * (1.0 - 1e-9) && *v <= hi_g * (1.0 + 1e-9)),
+            "{v} is neither on the grid within [{lo_g}, {hi_g}] nor the raw answer: {a}"
         );
     }
+    let at_low = per
+        .iter()
+        .flatten()
+        .filter(|v| (**v - lo_g).abs() < 1e-12)
+        .count();
+    assert_eq!(a["at_low_end"], at_low, "{a}");
+    assert_eq!(
+        r[answer], a["median_s"],
+        "the headline is the rounds' median: {r}"
+    );
     if let Some(m) = a["median_s"].as_f64() {
         let lo = a["ci95_s"][0]
             .as_f64()
@@ -44,6 +77,7 @@ fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
         if let Some(hi) = a["ci95_s"][1].as_f64() {
             assert!(m <= hi, "{a}");
         }
+        assert_eq!(r[format!("{answer}_ci95")], a["ci95_s"], "{r}");
         assert!(
             found * 2 >= rounds,
             "a median though most rounds found none: {a}"
@@ -52,15 +86,10 @@ fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
 }
 
 #[test]
-fn the_round_answers_are_there_when_asked_and_only_then() {
+fn the_round_answers_are_the_default_and_off_when_asked() {
     let _g = common::serial();
-    let (ok, out, err) = common::deltaloop(
-        &[
-            common::SMALL_MIN_TS,
-            &["--round-answers", "--rounds", "2", "--no-plain"],
-        ]
-        .concat(),
-    );
+    let (ok, out, err) =
+        common::deltaloop(&[common::SMALL_MIN_TS, &["--rounds", "2", "--no-plain"]].concat());
     assert!(ok, "{err}");
     let v: Value = serde_json::from_str(&out).expect("json");
     let results = v["results"].as_array().expect("results");
@@ -73,15 +102,46 @@ fn the_round_answers_are_there_when_asked_and_only_then() {
             let o = round.as_object().unwrap();
             assert!(o.contains_key("loop_bound_min_ts_s") && o.contains_key("min_ts_over_floor_s"));
         }
+        // the loop-bound answer is never above the raw one
+        if let (Some(raw), Some(lb)) = (r["min_ts_s"].as_f64(), r["loop_bound_min_ts_s"].as_f64()) {
+            assert!(lb <= raw, "{r}");
+        }
     }
-    let (ok, out, err) =
-        common::deltaloop(&[common::SMALL_MIN_TS, &["--rounds", "1", "--no-plain"]].concat());
+    let (ok, out, err) = common::deltaloop(
+        &[
+            common::SMALL_MIN_TS,
+            &["--rounds", "1", "--no-plain", "--no-round-answers"],
+        ]
+        .concat(),
+    );
     assert!(ok, "{err}");
     let v: Value = serde_json::from_str(&out).expect("json");
     for r in v["results"].as_array().unwrap() {
         let obj = r.as_object().unwrap();
-        for k in ["round_loop_bound_min_ts", "round_min_ts_over_floor"] {
-            assert!(!obj.contains_key(k), "{k} without --round-answers: {r}");
+        for k in [
+            "round_loop_bound_min_ts",
+            "round_min_ts_over_floor",
+            "loop_bound_min_ts_s_ci95",
+        ] {
+            assert!(!obj.contains_key(k), "{k} with --no-round-answers: {r}");
         }
+        // the headline is the search's answer
+        assert_eq!(
+            r["loop_bound_min_ts_s"], r["search_loop_bound_min_ts_s"],
+            "{r}"
+        );
+        assert_eq!(
+            r["min_ts_over_floor_s"], r["search_min_ts_over_floor_s"],
+            "{r}"
+        );
     }
+    // the old flag is still accepted; with the new one it is refused
+    let (ok, _, err) = common::deltaloop(
+        &[
+            &["bench", "min-ts", "--round-answers", "--no-round-answers"][..],
+            &["--noise-only"],
+        ]
+        .concat(),
+    );
+    assert!(!ok && err.contains("--no-round-answers"), "{err}");
 }

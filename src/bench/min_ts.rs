@@ -56,17 +56,19 @@ pub struct MinTsOptions {
     /// `--sustain N`: also search `sustained_min_ts_s`, whose confirmation runs N periods (none: not
     /// asked; at most [`MAX_SUSTAIN_PERIODS`]).
     pub sustain: Option<u64>,
-    /// `--round-answers`: in each round, a short search around the loop-bound and over-floor answers
-    /// ([`super::search::local_search`]), so those answers get a median and an interval over the rounds.
+    /// The round answers (the default; `--no-round-answers` turns them off): in each round, a bisection
+    /// on the grid ([`super::search::grid_bisect`]) around the search's loop-bound and over-floor answers,
+    /// so those answers are medians with an interval over the rounds.
     pub round_answers: bool,
 }
 
-/// The steps of a round's short search around an answer ([`super::search::local_search`]): at most
-/// three, of 1 + 2 x `--resolution` each (10 % by default).
-pub const ROUND_ANSWER_STEPS: usize = 3;
+/// The span of a round's grid around the search's answer `a`: `[a / 2.5, 2.5 a]` (within `--min-ts`
+/// and `--max-ts`), 16-17 grid points, 5 probes a round. Three runs' single searches put one answer at
+/// 10.0, 11.8 and 33.5 us (docs/benchmarks.md): 2.5x either way of any of them holds the others' middle.
+pub const ROUND_SPAN: f64 = 2.5;
 
-/// An answer's value over the rounds (`--round-answers`): each round's short search around the search's
-/// answer, in the same round's host state and against the same round's floor.
+/// An answer's value over the rounds (the round answers): each round's bisection on the grid around the
+/// search's answer, in the same round's host state and against the same round's floor.
 #[derive(Debug, Clone, Serialize)]
 pub struct RoundAnswer {
     /// The median over the rounds, s (null: no probe passed in half the rounds or more).
@@ -80,13 +82,19 @@ pub struct RoundAnswer {
     pub found_in: usize,
     /// The rounds searched.
     pub rounds: usize,
-    /// Each round's value, s (null: none found within its steps).
+    /// Each round's value, s (null: every probe of its bisection failed: above the grid).
     pub per_round_s: Vec<Option<f64>>,
+    /// The grid's lowest and highest points, s (`ROUND_SPAN` either way of the search's answer).
+    pub grid_s: [f64; 2],
+    /// The rounds whose value is the grid's lowest point: every probe passed, so the round's answer is
+    /// that point or below it (their count says how far the median can be read as an upper bound).
+    pub at_low_end: usize,
 }
 
 impl RoundAnswer {
-    /// The statistic of the rounds' values (`None`: none found in that round).
-    fn of(values: &[Option<f64>]) -> Option<RoundAnswer> {
+    /// The statistic of the rounds' values (`None`: none found in that round) on the grid `grid` (its
+    /// lowest and highest points, ns).
+    fn of(values: &[Option<f64>], grid: (u64, u64)) -> Option<RoundAnswer> {
         let all: Vec<f64> = values.iter().map(|v| v.unwrap_or(f64::INFINITY)).collect();
         let st = Stat::of(&all)?;
         let finite = |x: f64| x.is_finite().then_some(x);
@@ -97,6 +105,11 @@ impl RoundAnswer {
             found_in: values.iter().filter(|v| v.is_some()).count(),
             rounds: values.len(),
             per_round_s: values.to_vec(),
+            grid_s: [grid.0 as f64 * 1e-9, grid.1 as f64 * 1e-9],
+            at_low_end: values
+                .iter()
+                .filter(|v| v.is_some_and(|v| deltaloop_number::seconds_to_ns(v) <= grid.0))
+                .count(),
         })
     }
 }
@@ -185,10 +198,10 @@ pub struct RoundFigures {
     pub work_bound_over_compute_probe: Option<f64>,
     /// `critical_path_p50_ns` over this round's fixed-work compute probe.
     pub critical_path_p50_over_compute_probe: Option<f64>,
-    /// `--round-answers`: this round's short search around `loop_bound_min_ts_s`, s (null: not asked, no
-    /// search answer to start from, or no probe passed).
+    /// The round answers: this round's bisection on the grid around the search's loop-bound answer, s
+    /// (null: turned off, no search answer to start from, or no probe passed).
     pub loop_bound_min_ts_s: Option<f64>,
-    /// `--round-answers`: the same around `min_ts_over_floor_s`, against this round's floor, s.
+    /// The same around the search's over-floor answer, against this round's floor, s.
     pub min_ts_over_floor_s: Option<f64>,
 }
 
@@ -208,18 +221,32 @@ pub struct MinTsResult {
     /// The shortest sampling time found, s (null when even the longest probed period failed).
     pub min_ts_s: Option<f64>,
     /// The loop-bound shortest sampling time: the smallest Ts at which the misses the loop causes itself
-    /// (`own`) stay at or below the threshold, host- and OS-caused ones counted beside it, s (null: even
-    /// the longest probed period failed, i.e. the loop's own work is longer than it).
+    /// (`own`) stay at or below the threshold, host- and OS-caused ones counted beside it, s. With the
+    /// round answers (the default) the median over the rounds (`round_loop_bound_min_ts`; null when half
+    /// the rounds or more found none on their grid), else the search's answer (null: even the longest
+    /// probed period failed, i.e. the loop's own work is longer than it).
     pub loop_bound_min_ts_s: Option<f64>,
-    /// The misses by cause of the full-length run at `loop_bound_min_ts_s`.
+    /// Its interval over the rounds, s (order statistics; a null end: rounds that found none reach it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loop_bound_min_ts_s_ci95: Option<[Option<f64>; 2]>,
+    /// The search's own loop-bound answer, s: one search, one sample of the host (what the rounds'
+    /// grids are centred on).
+    pub search_loop_bound_min_ts_s: Option<f64>,
+    /// The misses by cause of the search's full-length run at `search_loop_bound_min_ts_s`.
     pub loop_bound_misses_by_cause: Option<MissesByCause>,
     /// The miss ratio (all causes) of that run.
     pub loop_bound_miss_ratio: Option<f64>,
-    /// Why `loop_bound_min_ts_s` is null, when it is.
+    /// Why `loop_bound_min_ts_s` is null, when it is (the search found none, or the rounds found too few).
     pub loop_bound_none_reason: Option<String>,
     /// The shortest Ts at which the loop's miss ratio exceeds the do-nothing loop's on the same cores (the
-    /// noise recording's, no work) by at most `--miss-ratio-over-floor`, s (null: not up to `--max-ts`).
+    /// noise recording's, no work) by at most `--miss-ratio-over-floor`, s: with the round answers the
+    /// median over the rounds (`round_min_ts_over_floor`), else the search's (null: not up to `--max-ts`).
     pub min_ts_over_floor_s: Option<f64>,
+    /// Its interval over the rounds, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_ts_over_floor_s_ci95: Option<[Option<f64>; 2]>,
+    /// The search's own over-floor answer, s.
+    pub search_min_ts_over_floor_s: Option<f64>,
     /// The probes of that search (their `miss_ratio` is the excess over the floor).
     pub over_floor_probes: Vec<ProbePoint>,
     /// With `--sustain N` (absent without it): the shortest Ts at which the loop, with the setup the
@@ -234,11 +261,11 @@ pub struct MinTsResult {
     /// With `--sustain N`, when `sustained_min_ts_s` is null: why.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sustained_none_reason: Option<String>,
-    /// With `--round-answers` (absent without it): `loop_bound_min_ts_s` over the rounds (null: the search
-    /// found no answer to start from).
+    /// With the round answers (absent with `--no-round-answers`): the loop-bound answer over the rounds
+    /// (null: the search found no answer to centre the grid on).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub round_loop_bound_min_ts: Option<Option<RoundAnswer>>,
-    /// With `--round-answers`: `min_ts_over_floor_s` over the rounds.
+    /// With the round answers: the over-floor answer over the rounds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub round_min_ts_over_floor: Option<Option<RoundAnswer>>,
     /// Where the rounds ran, s: `min_ts_s`, else `loop_bound_min_ts_s`, else `min_ts_over_floor_s`, else
@@ -698,19 +725,38 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
 }
 
-/// One round's short search around the search's answer `answer_s` (none: nothing to start from, nothing
-/// searched): on the own-caused miss ratio (`over_floor` false) or on the miss ratio over this round's
-/// floor `noise`, with steering-probe lengths, within one step of 1 + 2 x the resolution.
+/// The grid a round bisects around the search's answer `answer_s` (none: no answer, or no grid point
+/// within [`ROUND_SPAN`] either way and the search's bounds), below `cap_s` if given (the raw answer,
+/// for the loop-bound grid: the loop-bound answer is never above the raw one).
+fn round_grid(opts: &MinTsOptions, answer_s: Option<f64>, cap_s: Option<f64>) -> Option<Vec<u64>> {
+    let a = deltaloop_number::seconds_to_ns(answer_s?) as f64;
+    let cap = cap_s.map_or(u64::MAX, deltaloop_number::seconds_to_ns);
+    let lo = ((a / ROUND_SPAN).ceil() as u64).max(opts.search.min_ns.max(1));
+    let hi = ((a * ROUND_SPAN).floor() as u64)
+        .min(opts.search.max_ns)
+        .min(cap);
+    let g = super::search::grid_points(lo, hi);
+    (!g.is_empty()).then_some(g)
+}
+
+/// One round's value of a search answer `answer_s` (none: nothing to centre on, nothing probed): a
+/// bisection on the grid around it ([`round_grid`]) on the own-caused miss ratio (`over_floor` false) or
+/// on the miss ratio over this round's floor `noise`, with steering-probe lengths. The loop-bound grid
+/// stops below the raw answer `raw_s`, and a round in which every probe failed then takes the raw
+/// answer: its full-length run held every miss, so the loop's own ones too.
+#[allow(clippy::too_many_arguments)]
 fn round_answer(
     opts: &MinTsOptions,
     target: &Target,
     answer_s: Option<f64>,
+    raw_s: Option<f64>,
     progress: &mut impl FnMut(&str),
     head: &str,
     over_floor: bool,
     noise: &NoiseFloor,
 ) -> Result<Option<f64>> {
-    let Some(start) = answer_s.map(deltaloop_number::seconds_to_ns) else {
+    let cap = if over_floor { None } else { raw_s };
+    let Some(grid) = round_grid(opts, answer_s, cap) else {
         return Ok(None);
     };
     let (thr, what) = if over_floor {
@@ -718,11 +764,8 @@ fn round_answer(
     } else {
         (opts.search.miss_ratio, "loop-bound")
     };
-    let out = super::search::local_search(
-        start,
-        (opts.search.min_ns, opts.search.max_ns),
-        1.0 + 2.0 * opts.search.resolution,
-        ROUND_ANSWER_STEPS,
+    let out = super::search::grid_bisect(
+        &grid,
         thr,
         |ts| opts.search.coarse_at(ts),
         |ts, cycles| {
@@ -740,7 +783,7 @@ fn round_answer(
             Ok::<_, super::probe::ProbeError>(ratio)
         },
     )?;
-    Ok(out.found.map(|t| t as f64 * 1e-9))
+    Ok(out.found.map(|t| t as f64 * 1e-9).or(cap))
 }
 
 /// One probe's progress line: `head: Ts X us x C -> what R pass` (the four searches' lines differ only in
@@ -1020,10 +1063,14 @@ pub fn run_min_ts_logged(
             process_link: target.process_link(),
             min_ts_s: min_ts,
             loop_bound_min_ts_s: lb_ts.map(|t| t as f64 * 1e-9),
+            loop_bound_min_ts_s_ci95: None,
+            search_loop_bound_min_ts_s: lb_ts.map(|t| t as f64 * 1e-9),
             loop_bound_misses_by_cause: lb_m.as_ref().map(|m| m.misses_by_cause),
             loop_bound_miss_ratio: lb_m.as_ref().map(|m| m.miss_ratio),
             loop_bound_none_reason: lb_reason,
             min_ts_over_floor_s: of_ts.map(|t| t as f64 * 1e-9),
+            min_ts_over_floor_s_ci95: None,
+            search_min_ts_over_floor_s: of_ts.map(|t| t as f64 * 1e-9),
             over_floor_probes: of.probes.iter().map(|p| p.0).collect(),
             sustained_min_ts_s: sustained.as_ref().map(|s| s.0),
             sustained_probes: sustained.as_ref().map(|s| s.1.clone()),
@@ -1128,11 +1175,12 @@ pub fn run_min_ts_logged(
                     pos + 1
                 );
                 let r = &results[i];
-                let (lb, of) = (r.loop_bound_min_ts_s, r.min_ts_over_floor_s);
+                let (lb, of) = (r.search_loop_bound_min_ts_s, r.search_min_ts_over_floor_s);
+                let raw = r.min_ts_s;
                 figures.loop_bound_min_ts_s =
-                    round_answer(opts, target, lb, &mut progress, &head, false, &rnoise)?;
+                    round_answer(opts, target, lb, raw, &mut progress, &head, false, &rnoise)?;
                 figures.min_ts_over_floor_s =
-                    round_answer(opts, target, of, &mut progress, &head, true, &rnoise)?;
+                    round_answer(opts, target, of, raw, &mut progress, &head, true, &rnoise)?;
             }
             results[i].rounds.push(figures);
         }
@@ -1144,8 +1192,32 @@ pub fn run_min_ts_logged(
         if opts.round_answers {
             let lb: Vec<Option<f64>> = r.rounds.iter().map(|x| x.loop_bound_min_ts_s).collect();
             let of: Vec<Option<f64>> = r.rounds.iter().map(|x| x.min_ts_over_floor_s).collect();
-            r.round_loop_bound_min_ts = Some(r.loop_bound_min_ts_s.and(RoundAnswer::of(&lb)));
-            r.round_min_ts_over_floor = Some(r.min_ts_over_floor_s.and(RoundAnswer::of(&of)));
+            let grid = |a: Option<f64>, cap: Option<f64>| {
+                round_grid(opts, a, cap).and_then(|g| Some((*g.first()?, *g.last()?)))
+            };
+            let lbr = grid(r.search_loop_bound_min_ts_s, r.min_ts_s)
+                .and_then(|g| RoundAnswer::of(&lb, g));
+            let ofr =
+                grid(r.search_min_ts_over_floor_s, None).and_then(|g| RoundAnswer::of(&of, g));
+            // the headline answers are the rounds' medians
+            r.loop_bound_min_ts_s = lbr.as_ref().and_then(|a| a.median_s);
+            r.loop_bound_min_ts_s_ci95 = lbr.as_ref().map(|a| a.ci95_s);
+            r.min_ts_over_floor_s = ofr.as_ref().and_then(|a| a.median_s);
+            r.min_ts_over_floor_s_ci95 = ofr.as_ref().map(|a| a.ci95_s);
+            if r.loop_bound_min_ts_s.is_none() && r.loop_bound_none_reason.is_none() {
+                if let Some(a) = &lbr {
+                    r.loop_bound_none_reason = Some(format!(
+                        "the search found {:.3} us, but the rounds' grids ({:.3} to {:.3} us) found a passing Ts in only {} of {} rounds",
+                        r.search_loop_bound_min_ts_s.unwrap_or(0.0) * 1e6,
+                        a.grid_s[0] * 1e6,
+                        a.grid_s[1] * 1e6,
+                        a.found_in,
+                        a.rounds
+                    ));
+                }
+            }
+            r.round_loop_bound_min_ts = Some(lbr);
+            r.round_min_ts_over_floor = Some(ofr);
         }
     }
     let mut ratios = ratios(&results);
@@ -1480,14 +1552,23 @@ impl MinTsReport {
             None if v > 0.0 => format!("{:.2} [-]", v * k),
             None => "-".into(),
         };
+        let rounds_answer = self
+            .results
+            .iter()
+            .any(|r| r.round_loop_bound_min_ts.is_some());
         let _ = writeln!(
             s,
-            "summary ({} rounds; answers in us from one search each; figures median [interval] over the rounds at the Ts shown):",
-            self.rounds.rounds
+            "summary ({} rounds; {}; figures median [interval] over the rounds at the Ts shown):",
+            self.rounds.rounds,
+            if rounds_answer {
+                "raw answer from one search; loop and floor+ in us, median [interval] over the rounds' grids (found in k of n rounds)"
+            } else {
+                "answers in us from one search each (--no-round-answers)"
+            }
         );
         let _ = writeln!(
             s,
-            "{:<40} {:>7} {:>7} {:>7} {:>8} {:>22} {:>22} {:>22} {:>22}",
+            "{:<40} {:>7} {:>26} {:>26} {:>8} {:>22} {:>22} {:>22} {:>22}",
             "configuration",
             "raw",
             "loop",
@@ -1498,18 +1579,31 @@ impl MinTsReport {
             "crit. path p50 us",
             "busiest p50 us"
         );
+        // an answer: the rounds' median [interval] (k/n), or the search's value
+        let answer = |v: Option<f64>, round: &Option<Option<RoundAnswer>>| match round {
+            Some(Some(a)) => format!(
+                "{} [{}, {}] {}/{}",
+                us(a.median_s),
+                us(a.ci95_s[0]),
+                a.ci95_s[1].map_or(">".into(), |v| format!("{:.2}", v * 1e6)),
+                a.found_in,
+                a.rounds
+            ),
+            _ => us(v),
+        };
         for r in &self.results {
+            let of = answer(r.min_ts_over_floor_s, &r.round_min_ts_over_floor);
             // with --sustain, the sustained answer beside the over-floor one
             let floor_plus = match r.sustained_min_ts_s {
-                Some(sus) => format!("{}/{}", us(r.min_ts_over_floor_s), us(sus)),
-                None => us(r.min_ts_over_floor_s),
+                Some(sus) => format!("{of}/{}", us(sus)),
+                None => of,
             };
             let _ = writeln!(
                 s,
-                "{:<40} {:>7} {:>7} {:>7} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
+                "{:<40} {:>7} {:>26} {:>26} {:>8.2} {:>22} {:>22} {:>22} {:>22}",
                 label(r),
                 us(r.min_ts_s),
-                us(r.loop_bound_min_ts_s),
+                answer(r.loop_bound_min_ts_s, &r.round_loop_bound_min_ts),
                 floor_plus,
                 r.rounds_ts_s * 1e6,
                 r.own_work_bound_ts_s.map_or("-".into(), |v| mi(
@@ -1532,37 +1626,29 @@ impl MinTsReport {
         }
         let _ = writeln!(
             s,
-            "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; --verbose for every figure)",
+            "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; '>': rounds that found none reach the interval; --verbose for every figure)",
             self.settings.miss_ratio, self.settings.miss_ratio, self.settings.miss_ratio_over_floor
         );
-        if self
-            .results
-            .iter()
-            .any(|r| r.round_loop_bound_min_ts.is_some())
-        {
-            let _ = writeln!(
-                s,
-                "--round-answers: each round's short search around the answer, median [interval] over the rounds (found in k of n rounds; '>' a round found none):"
-            );
-            let cell = |a: &Option<Option<RoundAnswer>>| match a {
-                Some(Some(r)) => format!(
-                    "{} [{}, {}] ({} of {})",
-                    us(r.median_s),
-                    us(r.ci95_s[0]),
-                    r.ci95_s[1].map_or(">".into(), |v| format!("{:.2}", v * 1e6)),
-                    r.found_in,
-                    r.rounds
-                ),
-                _ => "-".into(),
-            };
+        if rounds_answer {
             for r in &self.results {
-                let _ = writeln!(
-                    s,
-                    "  {:<40} loop {:>28}   floor+ {:>28}",
-                    label(r),
-                    cell(&r.round_loop_bound_min_ts),
-                    cell(&r.round_min_ts_over_floor),
-                );
+                if let Some(Some(a)) = &r.round_loop_bound_min_ts {
+                    let _ = writeln!(
+                        s,
+                        "  {}: loop-bound search {}, grid {:.2}-{:.2} us{}",
+                        label(r),
+                        us(r.search_loop_bound_min_ts_s),
+                        a.grid_s[0] * 1e6,
+                        a.grid_s[1] * 1e6,
+                        if a.at_low_end > 0 {
+                            format!(
+                                " ({} of {} rounds at its low end: the answer may be lower)",
+                                a.at_low_end, a.rounds
+                            )
+                        } else {
+                            String::new()
+                        }
+                    );
+                }
             }
         }
         if let Some(n) = self.settings.sustain {

@@ -220,78 +220,83 @@ pub fn search<R: Clone, E>(
     Ok(SearchOutcome { found, probes })
 }
 
-/// What a [`local_search`] found: the shortest passing `Ts` of its probes (`None`: none passed within
-/// its steps), and every probe.
+/// What a [`grid_bisect`] found: the shortest passing `Ts` of its probes (`None`: none passed), and
+/// every probe.
 #[derive(Debug, Clone)]
-pub struct LocalOutcome {
+pub struct GridOutcome {
     /// The shortest `Ts` that passed, ns.
     pub found: Option<u64>,
     /// Every probe in the order run.
     pub probes: Vec<ProbePoint>,
 }
 
-/// A short search around an answer found before (`bench min-ts --round-answers`: each round's own value
-/// of a search answer, for its median and interval over the rounds). Probes `start_ns`; while probes pass,
-/// steps down by `factor` (at most `steps` times, not below `min_ns`); if the first fails, steps up by
-/// `factor` until one passes (at most `steps` times, not above `max_ns`). The answer is the shortest
-/// passing `Ts` probed, to within `factor`; `None` when no probe passed. `probe(ts_ns)` returns the
-/// probe's ratio, which passes at or below `miss_ratio`; each probe runs `cycles(ts_ns)` periods.
+/// Points per decade of the rounds' grid of sampling times: Renard's R20 series, each point 12.2 %
+/// above the one before. Every run of `bench min-ts` probes the same points, so two runs' round answers
+/// land on the same values, not on values that depend on where each run's search happened to stop.
+pub const GRID_PER_DECADE: i32 = 20;
+
+/// The grid's sampling times within `[lo_ns, hi_ns]`, ascending: `1 us x 10^(k / 20)` for whole `k`,
+/// rounded to the nanosecond (so 1 000, 1 122, 1 259, ... 10 000, 11 220 ns). Empty when the range holds
+/// no point (or `lo_ns > hi_ns`).
+pub fn grid_points(lo_ns: u64, hi_ns: u64) -> Vec<u64> {
+    if lo_ns == 0 || lo_ns > hi_ns {
+        return Vec::new();
+    }
+    let at =
+        |k: i32| (1_000.0 * 10f64.powf(f64::from(k) / f64::from(GRID_PER_DECADE))).round() as u64;
+    let per = f64::from(GRID_PER_DECADE);
+    // a small slack either side, then the exact test on the rounded values
+    let k_lo = ((lo_ns as f64 / 1_000.0).log10() * per).floor() as i32 - 1;
+    let k_hi = ((hi_ns as f64 / 1_000.0).log10() * per).ceil() as i32 + 1;
+    (k_lo..=k_hi)
+        .map(at)
+        .filter(|&t| (lo_ns..=hi_ns).contains(&t))
+        .collect()
+}
+
+/// A bisection over `points` (ascending sampling times, ns) for the shortest one that passes (`probe`'s
+/// ratio at or below `miss_ratio`; each probe runs `cycles(ts_ns)` periods): as if a point below the first
+/// failed and a point above the last passed, it probes the middle of what is left and keeps the half
+/// that holds the change, `ceil(log2(points + 1))` probes in all. The answer is the lowest point seen to
+/// pass above the highest seen to fail; `None` when every probe failed (the answer is above the last
+/// point). It assumes the ratio falls with `Ts`; where it does not (a host's bursts), it lands on one of
+/// the changes, which is why a round's value is one sample and the rounds' median the answer
+/// (`bench min-ts`'s round answers).
 ///
 /// # Errors
 /// The first error of `probe`.
-pub fn local_search<E>(
-    start_ns: u64,
-    (min_ns, max_ns): (u64, u64),
-    factor: f64,
-    steps: usize,
+pub fn grid_bisect<E>(
+    points: &[u64],
     miss_ratio: f64,
     cycles: impl Fn(u64) -> u64,
     mut probe: impl FnMut(u64, u64) -> Result<f64, E>,
-) -> Result<LocalOutcome, E> {
-    let (min, max) = (min_ns.max(1), max_ns.max(min_ns.max(1)));
+) -> Result<GridOutcome, E> {
     let mut probes = Vec::new();
-    let mut run = |ts: u64, probes: &mut Vec<ProbePoint>| -> Result<bool, E> {
+    // `fail` is the index of a point known (or taken) to fail, `pass` of one known (or taken) to pass
+    let (mut fail, mut pass) = (-1i64, points.len() as i64);
+    while pass - fail > 1 {
+        let mid = fail + (pass - fail) / 2;
+        let ts = points[mid as usize];
         let c = cycles(ts);
         let miss = probe(ts, c)?;
-        let pass = miss <= miss_ratio;
+        let ok = miss <= miss_ratio;
         probes.push(ProbePoint {
             ts_ns: ts,
             cycles: c,
             miss_ratio: miss,
-            pass,
+            pass: ok,
             full: false,
         });
-        Ok(pass)
-    };
-    let down = |ts: u64| ((ts as f64 / factor).floor() as u64).min(ts - 1).max(min);
-    let up = |ts: u64| ((ts as f64 * factor).ceil() as u64).max(ts + 1).min(max);
-    let mut ts = start_ns.clamp(min, max);
-    let mut found = None;
-    if run(ts, &mut probes)? {
-        found = Some(ts);
-        for _ in 0..steps {
-            if ts == min {
-                break;
-            }
-            ts = down(ts);
-            if !run(ts, &mut probes)? {
-                break;
-            }
-            found = Some(ts);
-        }
-    } else {
-        for _ in 0..steps {
-            if ts == max {
-                break;
-            }
-            ts = up(ts);
-            if run(ts, &mut probes)? {
-                found = Some(ts);
-                break;
-            }
+        if ok {
+            pass = mid;
+        } else {
+            fail = mid;
         }
     }
-    Ok(LocalOutcome { found, probes })
+    Ok(GridOutcome {
+        found: points.get(pass as usize).copied(),
+        probes,
+    })
 }
 
 #[cfg(test)]
@@ -409,34 +414,6 @@ mod tests {
         assert!(full.iter().all(|&t| t <= 10_000_000));
     }
 
-    /// A step at 3 700 ns: from above, the local search steps down to the last passing probe; from below,
-    /// up to the first; either way within one factor of the step, and never past its steps.
-    #[test]
-    fn the_local_search_lands_within_one_factor_of_the_step() {
-        let step = |ts: u64, _c: u64| Ok::<_, ()>(if ts >= 3_700 { 0.0 } else { 1.0 });
-        let c = |_| 20_000;
-        let from_above = local_search(4_400, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
-        let f = from_above.found.unwrap();
-        assert!((3_700..4_070).contains(&f), "{f}");
-        assert_eq!(from_above.probes.len(), 3, "4400 and 4000 pass, 3636 fails");
-        assert!(!from_above.probes.last().unwrap().pass);
-        let from_below = local_search(3_200, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
-        let f = from_below.found.unwrap();
-        assert!((3_700..4_070).contains(&f), "{f}");
-        assert!(from_below
-            .probes
-            .iter()
-            .all(|p| p.cycles == 20_000 && !p.full));
-        // too far below for three steps of 10 %: nothing found, and exactly four probes
-        let far = local_search(2_000, (500, 50_000), 1.1, 3, 1e-3, c, step).unwrap();
-        assert!(far.found.is_none());
-        assert_eq!(far.probes.len(), 4);
-        // everything passes: three steps down, bounded by min_ns
-        let all =
-            local_search(600, (500, 50_000), 1.1, 3, 1e-3, c, |_, _| Ok::<_, ()>(0.0)).unwrap();
-        assert_eq!(all.found, Some(500));
-    }
-
     /// A full run's length: `cycles` while they fit `full_max_ns`, then that loop time, never fewer than a
     /// steering probe's cycles.
     #[test]
@@ -467,5 +444,51 @@ mod tests {
         let out = search(&spec(), |ts, _| Ok::<_, ()>((f(ts), ())), |_, _, _| {}).unwrap();
         let (ts, _) = out.found.unwrap();
         assert!(ts as f64 >= 3381.5 && (ts as f64) < 3381.6 * 1.05, "{ts}");
+    }
+
+    /// The grid is R20: 20 points a decade, 12.2 % apart, the decade's ends exact, nothing outside the range.
+    #[test]
+    fn the_grid_is_r20_within_the_range() {
+        let g = grid_points(1_000, 10_000);
+        assert_eq!(g.len(), 21, "{g:?}");
+        assert_eq!((g[0], g[20]), (1_000, 10_000));
+        assert_eq!(&g[1..4], &[1_122, 1_259, 1_413]);
+        for w in g.windows(2) {
+            let r = w[1] as f64 / w[0] as f64;
+            assert!((r - 10f64.powf(0.05)).abs() < 1e-3, "{w:?}");
+        }
+        assert_eq!(grid_points(1_001, 1_121), Vec::<u64>::new());
+        assert_eq!(grid_points(5_000, 4_000), Vec::<u64>::new());
+        let g = grid_points(3_333, 25_000);
+        assert!(g[0] >= 3_333 && *g.last().unwrap() <= 25_000, "{g:?}");
+    }
+
+    /// On a loop that passes from a threshold up, the bisection lands on the first grid point at or above
+    /// it in ceil(log2(n + 1)) probes; all passing gives the lowest point, all failing none.
+    #[test]
+    fn the_bisection_finds_the_first_passing_point() {
+        let g = grid_points(2_000, 20_000);
+        let n = g.len();
+        let want_probes = (n as f64 + 1.0).log2().ceil() as usize;
+        for (i, &threshold) in g.iter().enumerate() {
+            let out = grid_bisect(
+                &g,
+                1e-3,
+                |_| 100,
+                |ts, _| Ok::<_, ()>(if ts >= threshold { 0.0 } else { 1.0 }),
+            )
+            .unwrap();
+            assert_eq!(out.found, Some(g[i]), "threshold {threshold}");
+            assert!(out.probes.len() <= want_probes, "{:?}", out.probes);
+            // every probe's verdict agrees with the threshold
+            for p in &out.probes {
+                assert_eq!(p.pass, p.ts_ns >= threshold);
+            }
+        }
+        let all_fail = grid_bisect(&g, 1e-3, |_| 100, |_, _| Ok::<_, ()>(1.0)).unwrap();
+        assert_eq!(all_fail.found, None);
+        assert_eq!(all_fail.probes.len(), want_probes);
+        let empty = grid_bisect(&[], 1e-3, |_| 100, |_, _| Ok::<_, ()>(0.0)).unwrap();
+        assert_eq!((empty.found, empty.probes.len()), (None, 0));
     }
 }

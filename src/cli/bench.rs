@@ -89,7 +89,9 @@ pub struct MinTsArgs {
     #[command(flatten)]
     pub isolation: IsolationArgs,
     /// Link kinds, comma-separated: rtrb, mpsc, crossbeam, arrayqueue, memfd (rtrb's protocol in a memfd
-    /// mapping, as between processes) (default rtrb,mpsc,crossbeam).
+    /// mapping, as between processes) (default rtrb: in every measured run here the three kinds' hops and
+    /// answers were indistinguishable, no comparison significant, so the default spends its five minutes on
+    /// rounds of the design's link; `--links rtrb,mpsc,crossbeam` compares them, about 2.5x the time).
     #[arg(long, value_name = "KIND,...", value_delimiter = ',')]
     pub links: Vec<LinkKind>,
     /// Cores the noise floor spins on at the same time, comma-separated (default: all allowed cores, as a
@@ -136,13 +138,16 @@ pub struct MinTsArgs {
     /// confirmation runs N periods, 20 s at 20 us for N = 1e6).
     #[arg(long, value_name = "N")]
     pub sustain: Option<u64>,
-    /// Also give the loop-bound and over-floor answers a median and an interval over the rounds: each
-    /// round runs a short search around each answer (steering-probe lengths, steps of 1 + 2 x
-    /// --resolution, at most 3 steps), in that round's host state and against its floor (opt-in: 2-4
-    /// short runs per answer per configuration per round; `round_loop_bound_min_ts` and
-    /// `round_min_ts_over_floor` in the JSON, and a line per configuration under the summary).
-    #[arg(long)]
+    /// Accepted for scripts of before: the round answers are the default now (hidden).
+    #[arg(long, hide = true)]
     pub round_answers: bool,
+    /// Give the loop-bound and over-floor answers from the searches alone, one value each, no interval
+    /// (faster: by default each round also bisects a grid of sampling times 12 % apart, 2.5x either way
+    /// of each search answer, 5 short runs per answer per configuration per round, and the answers are
+    /// the rounds' medians with intervals; `round_loop_bound_min_ts` and `round_min_ts_over_floor` in the
+    /// JSON hold every round's value).
+    #[arg(long, conflicts_with = "round_answers")]
+    pub no_round_answers: bool,
     /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
     /// verdict improved / regressed / no change measurable).
     #[arg(long, value_name = "BASE.json")]
@@ -349,7 +354,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         " s",
     )?;
     let links: Vec<LinkKind> = if a.links.is_empty() {
-        vec![LinkKind::Rtrb, LinkKind::Mpsc, LinkKind::Crossbeam]
+        vec![LinkKind::Rtrb]
     } else {
         a.links.clone()
     };
@@ -391,7 +396,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         miss_ratio_over_floor: over_floor,
         rounds_ts_ns: rounds_ts(a.rounds_ts.as_deref())?,
         sustain: a.sustain,
-        round_answers: a.round_answers,
+        round_answers: !a.no_round_answers,
         noise_cores: {
             let allowed = crate::runtime::host::cores::allowed_cores();
             if let Some(c) = a.noise_cores.iter().find(|c| !allowed.contains(c)) {
