@@ -299,12 +299,14 @@ const STATE_COLORS: [RGBColor; 4] = [
     RGBColor(148, 103, 189),
 ];
 
-/// The rounds' figures: one panel per figure (work bound, critical path p50, busiest worker p50, in us),
+/// The rounds' figures: one panel per figure (work bound, critical path p50, busiest worker p50, and the
+/// round answers: loop-bound and over-floor, in us; a round whose grid found none counts as above every
+/// value, as in the JSON, and an interval reaching such rounds is drawn to the panel's top),
 /// one column per configuration (labels shortened: `io` io-control, `ch` chained, `pipe` pipelined); each round's value a faint point coloured by the host state its round fell
 /// in, the median a bar with its order-statistic interval.
 pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
     type Fig = fn(&crate::bench::min_ts::RoundFigures) -> Option<f64>;
-    let figs: [(&str, Fig); 3] = [
+    let figs: [(&str, Fig); 5] = [
         ("work bound (us)", |x| x.work_bound_ts_s.map(|v| v * 1e6)),
         ("critical path p50 (us)", |x| {
             x.critical_path_p50_ns.map(|v| v as f64 * 1e-3)
@@ -312,7 +314,24 @@ pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
         ("busiest worker p50 (us)", |x| {
             x.busiest_worker_p50_ns.map(|v| v as f64 * 1e-3)
         }),
+        ("loop-bound answer (us), each round's grid bisection", |x| {
+            x.loop_bound_min_ts_s.map(|v| v * 1e6)
+        }),
+        ("over-floor answer (us), each round's grid bisection", |x| {
+            x.min_ts_over_floor_s.map(|v| v * 1e6)
+        }),
     ];
+    // the answer panels' rounds that found none (above the grid) count as above every value, for the
+    // configurations whose rounds searched at all
+    let answered = |name: &str, x: &crate::bench::min_ts::MinTsResult| {
+        if name.starts_with("loop-bound") {
+            Some(matches!(x.round_loop_bound_min_ts, Some(Some(_))))
+        } else if name.starts_with("over-floor") {
+            Some(matches!(x.round_min_ts_over_floor, Some(Some(_))))
+        } else {
+            None
+        }
+    };
     let state_of = |round: usize| {
         r.host_states
             .states
@@ -415,12 +434,20 @@ pub fn rounds_svg(r: &MinTsReport) -> Result<String> {
                             .map_err(err)?;
                     }
                 }
-                let v: Vec<f64> = x.rounds.iter().filter_map(f).collect();
+                let v: Vec<f64> = match answered(name, x) {
+                    Some(false) => Vec::new(),
+                    Some(true) => x
+                        .rounds
+                        .iter()
+                        .map(|y| f(y).unwrap_or(f64::INFINITY))
+                        .collect(),
+                    None => x.rounds.iter().filter_map(f).collect(),
+                };
                 if let Some(st) = crate::bench::stats::Stat::of(&v) {
-                    if st.median > 0.0 && st.ci95[0] > 0.0 {
+                    if st.median.is_finite() && st.median > 0.0 && st.ci95[0] > 0.0 {
                         chart
                             .draw_series(LineSeries::new(
-                                [(c + 0.2, st.ci95[0]), (c + 0.2, st.ci95[1])],
+                                [(c + 0.2, st.ci95[0]), (c + 0.2, st.ci95[1].min(hi))],
                                 BLACK.stroke_width(2),
                             ))
                             .map_err(err)?;
@@ -460,6 +487,8 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
         "cross_core_hop_p50_ns",
         "pingpong_state",
         "isolation",
+        "loop_bound_min_ts_s",
+        "min_ts_over_floor_s",
     ])?;
     let opt = |v: Option<u64>| v.map_or(String::new(), |v| v.to_string());
     for x in &r.results {
@@ -489,6 +518,10 @@ pub fn rounds_csv(r: &MinTsReport) -> Result<String> {
                 opt(y.cross_core_hop_p50_ns),
                 state,
                 x.isolation.to_string(),
+                y.loop_bound_min_ts_s
+                    .map_or(String::new(), |v| format!("{v:.4e}")),
+                y.min_ts_over_floor_s
+                    .map_or(String::new(), |v| format!("{v:.4e}")),
             ])?;
         }
     }
