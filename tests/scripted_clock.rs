@@ -216,14 +216,12 @@ fn the_own_work_bound_leaves_out_and_counts_the_periods_a_gap_overlapped() {
 /// `own_full_link` and the late inputs past 16 periods `own`. Now the input it took had waited 8 ms on
 /// the link after it was sent: a gap of that length, and every miss behind it is the gap's.
 ///
-/// Two threads read the script, so the interleaving of their readings is the OS's to decide: on a loaded
-/// machine a thread that the OS switches out while the other spins sees the script's time race ahead by
-/// milliseconds (the other's readings move it), every period then misses, and which of them is charged
-/// to what is not decided by the test. Run it on a quiet machine (`cargo test --test scripted_clock --
-/// --ignored`); the rules themselves are tested deterministically on gap logs in
-/// `src/runtime/account/causes.rs` (`a_full_link_behind_an_input_timed_workers_stall_is_the_stalls`).
+/// The two workers read the script in turn (`Script::in_turns`): exactly one of them runs between two
+/// readings, so the interleaving is the code's, not the OS's, and the run is deterministic however busy
+/// the machine: two runs of the same script are the same run (the same misses, causes, latencies and
+/// number of readings). Before the turns, this test was ignored: on a loaded machine a thread the OS
+/// switched out saw the script's time race ahead by the other's readings.
 #[test]
-#[ignore = "two workers on one script are not deterministic: on a loaded machine the OS's switches race the script's time"]
 fn a_core_taken_from_a_worker_timed_by_its_input_is_its_gap() {
     let cores = allowed_cores();
     if cores.len() < 2 {
@@ -237,8 +235,28 @@ fn a_core_taken_from_a_worker_timed_by_its_input_is_its_gap() {
     let capacity = s.timing.link_capacity as u64;
     let stall_ns = 8_000_000;
     assert!(stall_ns / TS > capacity + 10, "the stall fills the link");
-    // the control board is node 2: its worker's first node
-    let r = run(&s, Script::new(TICK).stall_worker(2, 50, 0, stall_ns));
+    // the control board is node 2: its worker's first node; the plant's worker's is node 0
+    let script = || {
+        Script::new(TICK)
+            .stall_worker(2, 50, 0, stall_ns)
+            .in_turns(&[0, 2])
+    };
+    let r = run(&s, script());
+    let again = run(&s, script());
+    // os or host reads the threads' real getrusage: compared as one, a gap
+    let causes = |r: &RunReport| {
+        let m = r.misses_by_cause;
+        (m.os + m.host, m.own, m.own_full_link, m.unexplained, m.peer)
+    };
+    assert_eq!(
+        (r.deadline_misses, causes(&r), r.full_links),
+        (again.deadline_misses, causes(&again), again.full_links),
+        "two runs of one script in turns are one run\n{}\n{}",
+        r.table(),
+        again.table()
+    );
+    assert_eq!(misses(&r), misses(&again));
+    assert_eq!(r.links["encoder->control"], again.links["encoder->control"]);
     let control = r
         .noise
         .iter()

@@ -352,6 +352,10 @@ pub fn run(
         w.set(prev_k, b);
     }
     let last_ns = t.clock.now_ns();
+    if let Some(script) = t.clock.script() {
+        // its last reading in turn: the others read on without it
+        crate::runtime::time::clock::end_worker(script);
+    }
     WorkerOutcome {
         gaps,
         thread: ThreadCounters::between(

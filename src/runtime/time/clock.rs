@@ -12,7 +12,7 @@
 //! script: which periods miss, and why, can be asserted period by period.
 
 use std::fmt;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::OnceLock;
 use std::time::Instant;
 
@@ -304,12 +304,88 @@ pub struct Stall {
 thread_local! {
     /// The worker this thread runs, for the stalls of one worker (none: not a worker).
     static WORKER: std::cell::Cell<Option<usize>> = const { std::cell::Cell::new(None) };
+    /// Whether this thread has held a [`Script`]'s turn (its first reading waits for the turn without
+    /// passing it: it held none to pass).
+    static HELD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 /// Says which worker the calling thread runs (the index of its first node in data-flow order), for the
-/// [`Script`]'s stalls of one worker. A worker on a scripted clock calls it before its first period.
+/// [`Script`]'s stalls of one worker and its turns. A worker on a scripted clock calls it before its first
+/// period.
 pub fn set_worker(first_node: usize) {
     WORKER.with(|w| w.set(Some(first_node)));
+    HELD.with(|h| h.set(false));
+}
+
+/// Says that the calling worker reads the script no more in turn (its periods are done): a [`Script`]
+/// with turns passes its turn on and skips it from then. A worker on a scripted clock calls it after its
+/// last period.
+pub fn end_worker(script: &Script) {
+    if let Some(t) = &script.turns {
+        if let Some(me) = WORKER.with(|w| w.get()).and_then(|w| t.slot(w)) {
+            t.done[me].store(true, Ordering::Release);
+            if t.turn.load(Ordering::Acquire) == me {
+                t.pass_from(me, script.now_ns.load(Ordering::Relaxed));
+            }
+        }
+    }
+    WORKER.with(|w| w.set(None));
+}
+
+/// Turn-taking among the workers that read a [`Script`] ([`Script::in_turns`]): exactly one of them runs
+/// between two readings, and each reading hands the turn to the next worker still running, in a fixed
+/// order. The interleaving of the workers is then the code's alone, not the OS's, and a run with several
+/// workers is as deterministic as one with one.
+#[derive(Debug)]
+struct Turns {
+    /// The workers, by the index of their first node, in turn order.
+    order: Vec<usize>,
+    /// The slot (index into `order`) whose turn it is.
+    turn: AtomicUsize,
+    /// Slots whose worker has ended ([`end_worker`]): skipped.
+    done: Vec<AtomicBool>,
+    /// Slots whose worker is held by a stall of one worker, until this time (0: not held): skipped
+    /// while the time is before it, so the others run on without handing it turns it cannot use.
+    held_until: Vec<AtomicU64>,
+}
+
+impl Turns {
+    fn slot(&self, first_node: usize) -> Option<usize> {
+        self.order.iter().position(|&w| w == first_node)
+    }
+
+    /// Hands the turn from `me` to the next slot still running and not held at time `now_ns` (back to
+    /// `me` if none is).
+    fn pass_from(&self, me: usize, now_ns: u64) {
+        let n = self.order.len();
+        let next = (1..=n)
+            .map(|i| (me + i) % n)
+            .find(|&s| {
+                s == me
+                    || !(self.done[s].load(Ordering::Acquire)
+                        || self.held_until[s].load(Ordering::Acquire) > now_ns)
+            })
+            .unwrap_or(me);
+        self.turn.store(next, Ordering::Release);
+    }
+
+    /// Waits for `me`'s turn; after [`HOLD_GIVE_UP`] of real time (a worker that stopped reading without
+    /// saying so) takes it.
+    fn wait_for(&self, me: usize) {
+        let began = Instant::now();
+        while self.turn.load(Ordering::Acquire) != me {
+            if began.elapsed() > HOLD_GIVE_UP {
+                self.turn.store(me, Ordering::Release);
+                break;
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    /// Whether any slot but `me` is still running.
+    fn others_running(&self, me: usize) -> bool {
+        (0..self.order.len()).any(|s| s != me && !self.done[s].load(Ordering::Acquire))
+    }
 }
 
 /// How long a held thread waits, in real time, for the other threads to advance the time past its stall
@@ -337,6 +413,8 @@ pub struct Script {
     stalls: Vec<Stall>,
     next: AtomicUsize,
     reads: AtomicU64,
+    /// With [`Script::in_turns`]: the workers read in turn.
+    turns: Option<Turns>,
 }
 
 impl Script {
@@ -351,7 +429,31 @@ impl Script {
             stalls: Vec::new(),
             next: AtomicUsize::new(0),
             reads: AtomicU64::new(0),
+            turns: None,
         }
+    }
+
+    /// The same script read by the workers in turn: `workers` (each by the index of its first node in
+    /// data-flow order, as [`set_worker`] gives it) take turns, one reading each, in this order, so that
+    /// exactly one of them runs between two readings and a run with several workers is deterministic.
+    /// Threads that are no worker of the list (the run's main thread) read without a turn. Every worker
+    /// of the list must read the script and call [`end_worker`] when done (the runtime's workers do);
+    /// one that stops reading without it loses its turn after 2 s of real time.
+    pub fn in_turns(mut self, workers: &[usize]) -> Script {
+        self.turns = Some(Turns {
+            order: workers.to_vec(),
+            turn: AtomicUsize::new(0),
+            done: workers.iter().map(|_| AtomicBool::new(false)).collect(),
+            held_until: workers.iter().map(|_| AtomicU64::new(0)).collect(),
+        });
+        self
+    }
+
+    /// This thread's slot in the turns, if the script has turns and this thread is one of their workers.
+    fn my_turn(&self) -> Option<(&Turns, usize)> {
+        let t = self.turns.as_ref()?;
+        let me = t.slot(WORKER.with(|w| w.get())?)?;
+        Some((t, me))
     }
 
     /// The same script with one more stall: `length_ns` lost at `offset_ns` into period `period`.
@@ -410,6 +512,15 @@ impl Script {
     /// One reading: the time now, then time advances by the tick; at the first reading at or past a stall's
     /// instant, the stall's length is added first (this reading sees the time after it).
     pub fn read(&self) -> u64 {
+        let turn = self.my_turn();
+        if let Some((t, me)) = turn {
+            // the turn held since the last reading goes on to the next worker; this reading comes at
+            // this worker's next turn
+            if HELD.with(|h| h.replace(true)) {
+                t.pass_from(me, self.now_ns.load(Ordering::Relaxed));
+            }
+            t.wait_for(me);
+        }
         self.reads.fetch_add(1, Ordering::Relaxed);
         let t = self.now_ns.fetch_add(self.tick_ns, Ordering::Relaxed);
         let i = self.next.load(Ordering::Relaxed);
@@ -429,13 +540,23 @@ impl Script {
                 }
                 // held: the others' readings move the time on; this thread sees it again past the end
                 let end = t.saturating_add(s.length_ns);
+                // in turns: skipped by the others until the time passes the end, the turn handed on
+                if let Some((tt, me)) = turn {
+                    tt.held_until[me].store(end, Ordering::Release);
+                    tt.pass_from(me, t);
+                }
                 let began = Instant::now();
                 while self.now_ns.load(Ordering::Relaxed) < end {
-                    if began.elapsed() > HOLD_GIVE_UP {
+                    let alone = turn.is_some_and(|(tt, me)| !tt.others_running(me));
+                    if alone || began.elapsed() > HOLD_GIVE_UP {
                         self.now_ns.fetch_max(end, Ordering::Relaxed);
                         break;
                     }
                     std::hint::spin_loop();
+                }
+                if let Some((tt, me)) = turn {
+                    tt.held_until[me].store(0, Ordering::Release);
+                    tt.wait_for(me);
                 }
                 return self.now_ns.fetch_add(self.tick_ns, Ordering::Relaxed);
             }
