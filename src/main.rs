@@ -47,6 +47,15 @@ enum Command {
     /// (its job on stdin, its records on stdout). Not for use by hand.
     #[command(name = "__worker", hide = true)]
     Worker,
+    /// Run workers of runs whose parent is on another host: `deltaloop worker --listen ADDR:PORT` serves
+    /// the placement entry `NODES@CORE%host=ADDR:PORT` of a `run --isolation process` there, one run at a
+    /// time, until killed (docs/runtime.md, "Across hosts").
+    #[command(name = "worker")]
+    Listen(cli::worker::ListenArgs),
+    /// Internal: the local proxy of a worker on another host, started by deltaloop itself in the
+    /// worker's place. Not for use by hand.
+    #[command(name = "__proxy", hide = true)]
+    Proxy,
 }
 
 fn main() -> std::process::ExitCode {
@@ -153,6 +162,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Plant(args)) => cli::plant::run(&args),
         Some(Command::Run(args)) => cli::run::run(&args),
         Some(Command::Worker) => cli::worker::run(),
+        Some(Command::Listen(args)) => cli::worker::listen(&args),
+        Some(Command::Proxy) => cli::worker::proxy(),
         Some(Command::Bench(args)) => cli::bench::run(&args),
         Some(Command::Budget(args)) => cli::budget::run(&args),
         Some(Command::Study(args)) => cli::study::run(&args),

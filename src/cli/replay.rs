@@ -306,6 +306,7 @@ impl Replayed {
             panics: Vec::new(),
             injected: Vec::new(),
             process_fault: None,
+            remote_workers: Vec::new(),
             cores: BTreeMap::new(),
             workers: Vec::new(),
             missed_inputs,

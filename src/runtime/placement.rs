@@ -5,6 +5,14 @@
 //! (plant, encoder, control, dac), whatever the order they are written in: `dac+plant` and `plant+dac` are
 //! the same worker.
 //!
+//! A worker on another host (`--isolation process`, real time): `%host=ADDR:PORT` after its core,
+//! `control@1%host=10.0.0.2:7000`, where a `deltaloop worker --listen 10.0.0.2:7000` serves it
+//! (docs/runtime.md, "Across hosts"). The address is an IP address and a port (`[::1]:7000` for IPv6; no
+//! host names: nothing is looked up), the core is the remote host's and must be given. Refused by name:
+//! `%` without `host=`, a host without `@CORE`, two workers at one address, and (before the run,
+//! [`Placement::check_hosts`]) a host on a thread run, in lockstep, with a spinning wait, or named by a
+//! `kill:`/`hang:` injection.
+//!
 //! | preset       | spec                          |
 //! |--------------|-------------------------------|
 //! | `sequential` | `plant+encoder+control+dac`   |
@@ -12,6 +20,7 @@
 //! | `split`      | `plant+encoder/control+dac`   |
 
 use std::fmt;
+use std::net::SocketAddr;
 
 use deltaloop_number::cut;
 
@@ -139,6 +148,60 @@ pub enum PlacementError {
         /// The core.
         core: usize,
     },
+    /// Text after `%` that is not `host=ADDR:PORT`.
+    #[error("placement '{}': '%{}' after worker {worker} is not a host: the suffix is %host=ADDR:PORT (control@1%host=10.0.0.2:7000)", cut(.spec), cut(.suffix))]
+    BadSuffix {
+        /// The spec given.
+        spec: String,
+        /// Worker index.
+        worker: usize,
+        /// The text after `%`.
+        suffix: String,
+    },
+    /// `host=` with no IP address and port, or port 0.
+    #[error("placement '{}': host '{}' of worker {worker} is not an IP address and a port above 0 (10.0.0.2:7000, [::1]:7000; host names are not looked up)", cut(.spec), cut(.host))]
+    BadHost {
+        /// The spec given.
+        spec: String,
+        /// Worker index.
+        worker: usize,
+        /// The text after `host=`.
+        host: String,
+    },
+    /// A worker on another host without `@CORE`.
+    #[error("placement '{}': worker {worker} on host {host} names no core: a remote worker's core is its host's and must be given (control@1%host={host})", cut(.spec))]
+    HostNeedsCore {
+        /// The spec given.
+        spec: String,
+        /// Worker index.
+        worker: usize,
+        /// Its host.
+        host: SocketAddr,
+    },
+    /// Two workers at one address (one listener serves one worker of a run).
+    #[error("placement '{}': workers {first} and {second} are both at host {host}: a `worker --listen` serves one worker of a run, give each its own address", cut(.spec))]
+    SameHost {
+        /// The spec given.
+        spec: String,
+        /// First worker.
+        first: usize,
+        /// Second worker.
+        second: usize,
+        /// The address.
+        host: SocketAddr,
+    },
+    /// A worker on another host in a run that cannot have one.
+    #[error("placement '{}': worker {worker} is on host {host}, which {why}", cut(.spec))]
+    HostRefused {
+        /// The spec given.
+        spec: String,
+        /// Worker index.
+        worker: usize,
+        /// Its host.
+        host: SocketAddr,
+        /// Why the run cannot have it.
+        why: &'static str,
+    },
     /// More workers than allowed cores.
     #[error("placement '{}' has {workers} workers but this process may only run on {cores} cores {allowed:?}", cut(.spec))]
     TooManyWorkers {
@@ -158,8 +221,11 @@ pub enum PlacementError {
 pub struct WorkerSpec {
     /// Its nodes, in the order written (it steps them in data-flow order).
     pub nodes: Vec<NodeId>,
-    /// Core id asked for with `@CORE`, if any.
+    /// Core id asked for with `@CORE`, if any (on its host, for a remote worker).
     pub core: Option<usize>,
+    /// The address of the `deltaloop worker --listen` that runs it on another host (`%host=ADDR:PORT`);
+    /// `None` for a worker of this host.
+    pub host: Option<SocketAddr>,
 }
 
 /// A placement of the four nodes onto workers. Read from its text ([`std::str::FromStr`], serde: a
@@ -200,7 +266,11 @@ impl Placement {
         }
         let mut workers = Vec::new();
         let mut seen = [false; 4];
-        for worker in spec.split('/') {
+        for (index, worker) in spec.split('/').enumerate() {
+            let (worker, host) = match worker.split_once('%') {
+                Some((w, suffix)) => (w, Some(Self::parse_host(text, index, suffix.trim())?)),
+                None => (worker, None),
+            };
             let (nodes_text, core) = match worker.split_once('@') {
                 Some((n, c)) => {
                     let c = c.trim();
@@ -241,7 +311,25 @@ impl Placement {
                 }
                 nodes.push(node);
             }
-            workers.push(WorkerSpec { nodes, core });
+            if let (Some(host), None) = (host, core) {
+                return Err(PlacementError::HostNeedsCore {
+                    spec: text.into(),
+                    worker: index,
+                    host,
+                });
+            }
+            if let Some(host) = host {
+                let w: &Vec<WorkerSpec> = &workers;
+                if let Some(first) = w.iter().position(|o| o.host == Some(host)) {
+                    return Err(PlacementError::SameHost {
+                        spec: text.into(),
+                        first,
+                        second: index,
+                        host,
+                    });
+                }
+            }
+            workers.push(WorkerSpec { nodes, core, host });
         }
         if let Some(node) = NodeId::ALL.into_iter().find(|n| !seen[n.index()]) {
             return Err(PlacementError::Missing {
@@ -255,6 +343,75 @@ impl Placement {
         })
     }
 
+    /// `host=ADDR:PORT` (the text after a worker's `%`).
+    fn parse_host(spec: &str, worker: usize, suffix: &str) -> Result<SocketAddr, PlacementError> {
+        let Some(host) = suffix.strip_prefix("host=") else {
+            return Err(PlacementError::BadSuffix {
+                spec: spec.into(),
+                worker,
+                suffix: suffix.into(),
+            });
+        };
+        match host.trim().parse::<SocketAddr>() {
+            Ok(a) if a.port() != 0 => Ok(a),
+            _ => Err(PlacementError::BadHost {
+                spec: spec.into(),
+                worker,
+                host: host.into(),
+            }),
+        }
+    }
+
+    /// The workers on other hosts (`%host=`), with their indices.
+    pub fn remote_workers(&self) -> impl Iterator<Item = (usize, SocketAddr)> + '_ {
+        self.workers
+            .iter()
+            .enumerate()
+            .filter_map(|(i, w)| w.host.map(|h| (i, h)))
+    }
+
+    /// The checks a run with workers on other hosts makes before it starts: a host needs `--isolation
+    /// process` (`process`), real time (`lockstep` false: the lockstep waits share memory), a wait that
+    /// sleeps (`spins` false: a spinning worker, SCHED_FIFO or not, keeps the kernel's network softirqs
+    /// off its core; `--wait hybrid` or `sleep`), and no `kill:`/`hang:` injection on its nodes
+    /// (`signalled`: the signal would reach the local proxy, not the remote process).
+    ///
+    /// # Errors
+    /// [`PlacementError::HostRefused`], naming the worker, its host and why.
+    pub fn check_hosts(
+        &self,
+        process: bool,
+        lockstep: bool,
+        spins: bool,
+        signalled: &[NodeId],
+    ) -> Result<(), PlacementError> {
+        for (worker, host) in self.remote_workers() {
+            let signal = signalled
+                .iter()
+                .any(|n| self.workers[worker].nodes.contains(n));
+            let why = if !process {
+                "needs --isolation process (a thread run has no worker on another host)"
+            } else if lockstep {
+                "needs --mode realtime (the lockstep waits share memory between the workers)"
+            } else if spins {
+                "needs a wait that sleeps (--wait hybrid or sleep): a spinning worker keeps the kernel's \
+                 network softirqs off its core"
+            } else if signal {
+                "cannot take a kill: or hang: injection (the signal would reach its local proxy, not the \
+                 remote process)"
+            } else {
+                continue;
+            };
+            return Err(PlacementError::HostRefused {
+                spec: self.name.clone(),
+                worker,
+                host,
+                why,
+            });
+        }
+        Ok(())
+    }
+
     /// The `sequential` preset: one worker runs every node.
     pub fn sequential() -> Placement {
         Placement {
@@ -262,6 +419,7 @@ impl Placement {
             workers: vec![WorkerSpec {
                 nodes: NodeId::ALL.to_vec(),
                 core: None,
+                host: None,
             }],
         }
     }
@@ -274,10 +432,12 @@ impl Placement {
                 WorkerSpec {
                     nodes: vec![NodeId::Plant, NodeId::Encoder, NodeId::Dac],
                     core: None,
+                    host: None,
                 },
                 WorkerSpec {
                     nodes: vec![NodeId::Control],
                     core: None,
+                    host: None,
                 },
             ],
         }
@@ -285,21 +445,27 @@ impl Placement {
 
     /// The cores the workers get on a process allowed to run on `allowed` (sorted core ids): a worker's
     /// `@CORE` if given (it must be allowed), else the allowed cores in order, skipping those asked for.
+    /// A worker on another host keeps its `@CORE` (its host's, checked there) and takes none of these.
     ///
     /// # Errors
     /// [`PlacementError::CoreNotAllowed`], [`PlacementError::SharedCore`] or
     /// [`PlacementError::TooManyWorkers`].
     pub fn assign_cores(&self, allowed: &[usize]) -> Result<Vec<usize>, PlacementError> {
-        if self.workers.len() > allowed.len() {
+        let local = self.workers.iter().filter(|w| w.host.is_none()).count();
+        if local > allowed.len() {
             return Err(PlacementError::TooManyWorkers {
                 spec: self.name.clone(),
-                workers: self.workers.len(),
+                workers: local,
                 cores: allowed.len(),
                 allowed: allowed.to_vec(),
             });
         }
         let mut cores: Vec<Option<usize>> = Vec::with_capacity(self.workers.len());
         for (i, w) in self.workers.iter().enumerate() {
+            if w.host.is_some() {
+                cores.push(None);
+                continue;
+            }
             if let Some(c) = w.core {
                 if !allowed.contains(&c) {
                     return Err(PlacementError::CoreNotAllowed {
@@ -327,7 +493,13 @@ impl Placement {
             .filter(|c| !asked.contains(&Some(*c)));
         Ok(cores
             .into_iter()
-            .map(|c| c.unwrap_or_else(|| free.next().expect("checked: no more workers than cores")))
+            .zip(&self.workers)
+            .map(|(c, w)| match w.host {
+                Some(_) => w.core.unwrap_or_default(),
+                None => {
+                    c.unwrap_or_else(|| free.next().expect("checked: no more workers than cores"))
+                }
+            })
             .collect())
     }
 
@@ -343,9 +515,13 @@ impl Placement {
             .iter()
             .map(|w| {
                 let nodes: Vec<_> = w.nodes.iter().map(|n| n.name()).collect();
-                match w.core {
+                let at = match w.core {
                     Some(c) => format!("{}@{c}", nodes.join("+")),
                     None => nodes.join("+"),
+                };
+                match w.host {
+                    Some(h) => format!("{at}%host={h}"),
+                    None => at,
                 }
             })
             .collect::<Vec<_>>()
@@ -450,5 +626,49 @@ mod tests {
             .assign_cores(&[0, 1])
             .unwrap_err();
         assert!(e.to_string().contains("both pinned to core 1"), "{e}");
+    }
+
+    #[test]
+    fn hosts_parse_and_are_written_back() {
+        let p = Placement::parse("plant+encoder+dac@0/control@1%host=10.0.0.2:7000").unwrap();
+        assert_eq!(p.workers[1].host, Some("10.0.0.2:7000".parse().unwrap()));
+        assert_eq!(p.workers[0].host, None);
+        assert_eq!(p.spec(), "plant+encoder+dac@0/control@1%host=10.0.0.2:7000");
+        assert_eq!(p.remote_workers().collect::<Vec<_>>().len(), 1);
+        // the remote worker's core is its host's: it takes none of these, and clashes with none
+        assert_eq!(p.assign_cores(&[0]).unwrap(), vec![0, 1]);
+        let v6 = Placement::parse("plant+encoder+control+dac@3%host=[::1]:7000").unwrap();
+        assert_eq!(v6.spec(), "plant+encoder+control+dac@3%host=[::1]:7000");
+        assert_eq!(v6.assign_cores(&[0, 1]).unwrap(), vec![3]);
+    }
+
+    #[test]
+    fn ambiguous_host_forms_are_refused_by_name() {
+        let e = Placement::parse("plant+encoder+dac@0/control@1%10.0.0.2:7000").unwrap_err();
+        assert!(e.to_string().contains("'%10.0.0.2:7000'"), "{e}");
+        let e = Placement::parse("plant+encoder+dac@0/control@1%host=box:7000").unwrap_err();
+        assert!(e.to_string().contains("host 'box:7000'"), "{e}");
+        let e = Placement::parse("plant+encoder+dac@0/control@1%host=10.0.0.2:0").unwrap_err();
+        assert!(e.to_string().contains("host '10.0.0.2:0'"), "{e}");
+        let e = Placement::parse("plant+encoder+dac@0/control%host=10.0.0.2:7000").unwrap_err();
+        assert!(e.to_string().contains("names no core"), "{e}");
+        let e =
+            Placement::parse("plant+encoder@0%host=10.0.0.2:7000/control+dac@1%host=10.0.0.2:7000")
+                .unwrap_err();
+        assert!(e.to_string().contains("both at host 10.0.0.2:7000"), "{e}");
+        let p = Placement::parse("plant+encoder+dac@0/control@1%host=10.0.0.2:7000").unwrap();
+        let e = p.check_hosts(false, false, false, &[]).unwrap_err();
+        assert!(e.to_string().contains("--isolation process"), "{e}");
+        let e = p.check_hosts(true, true, false, &[]).unwrap_err();
+        assert!(e.to_string().contains("lockstep"), "{e}");
+        let e = p.check_hosts(true, false, true, &[]).unwrap_err();
+        assert!(e.to_string().contains("--wait hybrid"), "{e}");
+        let e = p.check_hosts(true, false, false, &[Control]).unwrap_err();
+        assert!(e.to_string().contains("kill: or hang:"), "{e}");
+        p.check_hosts(true, false, false, &[Plant]).unwrap();
+        Placement::parse("io-control")
+            .unwrap()
+            .check_hosts(false, true, true, &[Control])
+            .unwrap();
     }
 }

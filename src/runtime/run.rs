@@ -361,6 +361,19 @@ pub(crate) fn check_spec(spec: &LoopSpec) -> Result<(), RunError> {
         spec.isolation == Isolation::Process,
         spec.mode == Mode::Realtime,
     )?;
+    // workers on other hosts (`%host=`): a process run in real time, waits that sleep, no signals
+    let signalled: Vec<NodeId> = spec
+        .faults
+        .iter()
+        .filter(|i| i.kind.is_process())
+        .map(|i| i.node)
+        .collect();
+    spec.placement.check_hosts(
+        spec.isolation == Isolation::Process,
+        spec.mode == Mode::Lockstep,
+        spec.wait == crate::runtime::time::wait::Wait::Spin,
+        &signalled,
+    )?;
     Ok(())
 }
 
@@ -891,6 +904,7 @@ pub(crate) fn collect(
         panics: ended.panics.clone(),
         injected,
         process_fault: None,
+        remote_workers: Vec::new(),
         cores: node_core,
         workers: worker_reports,
         missed_inputs: missed,

@@ -9,7 +9,8 @@
 //! - [`live`]: the lock-free snapshot the stages store once a period for the live view;
 //! - [`seconds`]: the histograms second by second (a lock-free mirror the CLI samples) for `--hlog`;
 //! - [`run_report`]: the readable table and the JSON object of `deltaloop run`;
-//! - [`process_fault`]: a worker process that died or hung, as the report tells it.
+//! - [`process_fault`]: a worker process that died or hung, as the report tells it;
+//! - [`remote`]: a worker on another host, its clock's offset estimated.
 
 pub(crate) mod causes;
 pub mod ledger;
@@ -17,6 +18,7 @@ pub mod live;
 pub(crate) mod metrics;
 pub(crate) mod own_work;
 pub mod process_fault;
+pub mod remote;
 pub mod run_report;
 pub mod seconds;
 pub mod trace;

@@ -271,6 +271,10 @@ pub struct RunReport {
     /// A worker process that died or hung during the run (`--isolation process`); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub process_fault: Option<crate::runtime::account::process_fault::ProcessFault>,
+    /// The workers that ran on other hosts (`%host=`), with their clocks' offsets (estimated); absent
+    /// when none did.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub remote_workers: Vec<crate::runtime::account::remote::RemoteWorkerReport>,
     /// The core each node ran on (null when pinning failed).
     pub cores: BTreeMap<&'static str, Option<usize>>,
     /// The workers.
@@ -428,6 +432,19 @@ impl RunReport {
         }
         if let Some(f) = &self.process_fault {
             let _ = writeln!(s, "PROCESS FAULT: {}", f.line());
+        }
+        for r in &self.remote_workers {
+            let _ = writeln!(
+                s,
+                "remote worker {} at {}: its clock's offset {:.1} +- {:.1} us (estimated from {} round \
+                 trips, the least {:.1} us)",
+                r.worker,
+                r.address,
+                r.clock_offset_estimate_ns as f64 * 1e-3,
+                r.clock_offset_uncertainty_ns as f64 * 1e-3,
+                r.round_trips,
+                r.round_trip_ns as f64 * 1e-3
+            );
         }
         for p in &self.panics {
             let _ = writeln!(

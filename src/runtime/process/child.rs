@@ -169,6 +169,7 @@ pub fn main() -> Result<(), ProcessError> {
         stopped_ns,
         taps_lost: taps_lost.counts(),
         stamps,
+        remote: None,
     };
     write_back(&mut out, &back)?;
     Ok(())

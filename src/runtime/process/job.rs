@@ -26,6 +26,10 @@ pub const MAX_REPLAY_JOB_BYTES: u64 =
 /// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
 pub const MAX_BACK_BYTES: u64 = 1 << 31;
 
+/// The bound on every wait of a worker on another host for its peer (connect, handshake, each message
+/// during the run), ms (`network::control_channel::DEFAULT_PEER_TIMEOUT_S`).
+pub const PEER_TIMEOUT_MS: u64 = 5_000;
+
 /// The byte a worker writes on its stdout when its worker has ended (before its record, after the drain).
 pub const ENDED: u8 = b'E';
 
@@ -80,6 +84,46 @@ pub struct Job {
     pub ts_ns: u64,
     /// As above.
     pub cycles: u64,
+    /// For a worker on another host (`%host=`): where, and how the control channel to it behaves. The
+    /// process the parent starts for it is then the local proxy (`__proxy`), not the worker.
+    #[serde(default)]
+    pub remote: Option<RemoteJob>,
+}
+
+impl RemoteJob {
+    /// A random nonce for a run (std's randomly keyed hasher: no dependency, another each call).
+    pub fn nonce() -> u64 {
+        use std::hash::{BuildHasher as _, Hasher as _};
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u64(u64::from(std::process::id()));
+        h.finish()
+    }
+}
+
+impl Job {
+    /// What a job for a worker on another host cannot carry: the parent's memfds (taps, `--timeline`'s
+    /// stamps, `--hlog`'s and `--monitor`'s mappings) do not cross hosts. `None` for a local job.
+    pub fn remote_refusal(&self) -> Option<&'static str> {
+        let memfds = self.taps.events.iter().any(Option::is_some)
+            || self.taps.rows.is_some()
+            || self.seconds_fd.is_some()
+            || self.live_fd.is_some()
+            || self.timeline.is_some();
+        (self.remote.is_some() && memfds).then_some(
+            "--record, a streamed trace, --timeline, --hlog or --monitor with a worker on another host",
+        )
+    }
+}
+
+/// What the local proxy of a worker on another host needs (`crate::network::proxy`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RemoteJob {
+    /// The `deltaloop worker --listen` address.
+    pub address: std::net::SocketAddr,
+    /// The bound on every wait for the peer (connect, handshake, each message during the run), ms.
+    pub peer_timeout_ms: u64,
+    /// The run's nonce, in the handshake.
+    pub nonce: u64,
 }
 
 /// What a worker process hands back.
@@ -97,6 +141,9 @@ pub struct Back {
     /// Its stamps (`--timeline`).
     #[serde(default)]
     pub stamps: Option<super::stamps_back::StampsBack>,
+    /// When it ran on another host: its address and its clock's offset (its local proxy's estimate).
+    #[serde(default)]
+    pub remote: Option<crate::runtime::account::remote::RemoteWorkerReport>,
 }
 
 /// Why a frame could not be written or read.

@@ -224,12 +224,26 @@ pub fn run_processes_tapped(
         .parts()
         .ok_or(ProcessError::NotYet("a scripted clock"))?;
     let mut procs = Procs(Vec::with_capacity(n));
+    // a worker on another host (`%host=`): its local proxy is started in its place (`network::proxy`)
+    let nonce = super::job::RemoteJob::nonce();
+    let remote_of = |w: usize| {
+        placement.workers[w]
+            .host
+            .map(|address| super::job::RemoteJob {
+                address,
+                peer_timeout_ms: crate::runtime::process::job::PEER_TIMEOUT_MS,
+                nonce,
+            })
+    };
     for (w, &core) in cores.iter().enumerate() {
         let mut cmd = Command::new(exe);
-        cmd.arg("__worker")
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
+        cmd.arg(match remote_of(w) {
+            Some(_) => "__proxy",
+            None => "__worker",
+        })
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
         let control_fd = control.hand_to(&mut cmd);
         let seconds_fd = super::seconds_map::hand_to(&mut cmd);
         let live_fd = super::live_map::hand_to(&mut cmd);
@@ -296,7 +310,11 @@ pub fn run_processes_tapped(
             live_fd,
             ts_ns: spec.ts_ns,
             cycles: spec.cycles,
+            remote: remote_of(w),
         };
+        if let Some(what) = job.remote_refusal() {
+            return Err(ProcessError::NotYet(what));
+        }
         let p = procs.0.last_mut().expect("pushed");
         let written = p.stdin.as_mut().map(|s| write_job(s, &job));
         if let Some(Err(e)) = written {
@@ -409,6 +427,7 @@ pub fn run_processes_tapped(
     // when the last worker had stopped its boards (the D/A zero written), on the run's clock
     let mut stopped_ns = 0;
     let mut stamp_backs = Vec::with_capacity(n);
+    let mut remote_workers = Vec::new();
     for (w, p) in procs.0.iter_mut().enumerate() {
         if p.status.is_some() {
             continue;
@@ -426,6 +445,7 @@ pub fn run_processes_tapped(
                 stopped_ns = stopped_ns.max(back.stopped_ns);
                 taps.add_lost(back.taps_lost);
                 stamp_backs.push(back.stamps.unwrap_or_default());
+                remote_workers.extend(back.remote);
                 parts_back.extend(back.stages);
                 workers.push(back.worker);
             }
@@ -523,5 +543,6 @@ pub fn run_processes_tapped(
         lost::cut(&mut report, &missing, &f.lost_links);
         report.process_fault = Some(f);
     }
+    report.remote_workers = remote_workers;
     Ok((report, recorded))
 }
