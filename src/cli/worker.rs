@@ -14,6 +14,7 @@ use anyhow::bail;
 pub struct ListenArgs {
     /// The address to listen on for the control channel, an IP address and a port
     /// (`10.0.0.2:7000`, `[::1]:7000`): the address a parent's placement names in `%host=ADDR:PORT`.
+    /// Port 0 takes a free port; the first line on stderr names the address bound.
     #[arg(long, value_name = "ADDR:PORT")]
     pub listen: String,
     /// The bound on every wait for the parent (its handshake, its job, each message during the run),
@@ -45,9 +46,6 @@ pub fn listen(args: &ListenArgs) -> anyhow::Result<()> {
             deltaloop_number::cut(&args.listen)
         );
     };
-    if address.port() == 0 {
-        bail!("--listen {address}: port 0 is out of range: a parent must name the port, give one above 0");
-    }
     if !(args.peer_timeout > 0.0 && args.peer_timeout <= MAX_PEER_TIMEOUT_S) {
         bail!(
             "--peer-timeout {} s is out of range: it must be above 0 and at most {MAX_PEER_TIMEOUT_S} s",

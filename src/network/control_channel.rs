@@ -198,7 +198,7 @@ pub enum ChannelError {
         source: std::io::Error,
     },
     /// The peer said nothing within the bound.
-    #[error("the control channel to {addr}: no {what} within {seconds} s (--peer-timeout): the peer does not answer")]
+    #[error("the control channel to {addr}: no {what} within {seconds} s (the peer timeout): the peer does not answer")]
     Timeout {
         /// The peer.
         addr: SocketAddr,
@@ -208,9 +208,7 @@ pub enum ChannelError {
         seconds: f64,
     },
     /// The connection ended (end of file or a reset): the peer is lost.
-    #[error(
-        "the control channel to {addr} closed while waiting for {what}: {why} (the peer is lost)"
-    )]
+    #[error("the control channel to {addr} closed ({what}): {why} (the peer is lost)")]
     Closed {
         /// The peer.
         addr: SocketAddr,
@@ -429,7 +427,7 @@ impl Channel {
             .write_all(&head)
             .and_then(|()| self.stream.write_all(&body))
             .and_then(|()| self.stream.flush());
-        sent.map_err(|e| self.lost_or_io(e, msg.name()))
+        sent.map_err(|e| self.lost_or_io(e, "sending"))
     }
 
     fn lost_or_io(&self, e: std::io::Error, what: &'static str) -> ChannelError {

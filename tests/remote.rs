@@ -1,0 +1,324 @@
+//! A worker on another host (`%host=ADDR:PORT`, `deltaloop worker --listen`), on one machine over
+//! 127.0.0.1: a one-worker placement whose worker is remote gives the counts a local process run gives
+//! (periods, steps, the latch, every sample accounted for) and its clock offset as an estimate; the
+//! listener serves a second run; a listener killed mid-run is a lost worker (exit 2, the address named),
+//! not a hang; the forms that cannot run are refused before anything starts. Behaviour only, no timing.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, ChildStderr, Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use deltaloop::runtime::account::ledger::Ledger;
+use deltaloop::runtime::process::run_processes_with;
+use deltaloop::runtime::time::wait::WaitMode;
+use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
+use deltaloop::scenario::Scenario;
+
+fn exe() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
+}
+
+/// A `deltaloop worker --listen 127.0.0.1:0` (a free port), its address (from its first line on
+/// stderr) and the rest of its stderr.
+struct Listener {
+    child: Child,
+    addr: String,
+    lines: std::sync::mpsc::Receiver<String>,
+}
+
+impl Listener {
+    fn start(extra: &[&str]) -> Listener {
+        let mut child = Command::new(exe())
+            .args(["worker", "--listen", "127.0.0.1:0"])
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the listener starts");
+        let err: ChildStderr = child.stderr.take().expect("piped");
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                eprintln!("listener: {line}");
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = lines
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the listener's first line");
+        // "worker --listen 127.0.0.1:PORT: waiting for a run"
+        let addr = first
+            .strip_prefix("worker --listen ")
+            .and_then(|r| r.split(": ").next())
+            .unwrap_or_else(|| panic!("no address in '{first}'"))
+            .to_string();
+        Listener { child, addr, lines }
+    }
+
+    /// Waits for a line containing `what` (up to a minute: only a hang exceeds it).
+    fn wait_for(&self, what: &str) -> String {
+        let until = Instant::now() + Duration::from_secs(120);
+        while Instant::now() < until {
+            if let Ok(l) = self.lines.recv_timeout(Duration::from_secs(1)) {
+                if l.contains(what) {
+                    return l;
+                }
+            }
+        }
+        panic!("the listener never said '{what}'");
+    }
+}
+
+impl Drop for Listener {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn scenario(placement: &str, cycles: u64) -> Scenario {
+    let mut s = common::scenario(Mode::Realtime, Policy::Chained, placement, cycles);
+    s.timing.isolation = Isolation::Process;
+    s.timing.wait = WaitMode::Hybrid;
+    s
+}
+
+fn run(s: &Scenario) -> RunReport {
+    let built = s.build(false, None).expect("the scenario builds");
+    run_processes_with(exe(), s, &built.spec, |_| {}, &AtomicBool::new(false))
+        .expect("the process run")
+}
+
+/// The counts of a run that do not depend on its timing: one worker steps every node in order each
+/// period, so every period's sample reaches the latch whatever the host does.
+fn counts(r: &RunReport) -> (u64, Vec<(String, u64)>, u64, Vec<String>) {
+    let l = Ledger::of(r);
+    (
+        r.cycles,
+        r.steps.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+        l.latch.received,
+        l.broken,
+    )
+}
+
+#[test]
+fn a_remote_worker_gives_a_local_process_runs_counts_and_the_listener_serves_again() {
+    let _serial = common::serial();
+    let listener = Listener::start(&[]);
+    let remote = format!("plant+encoder+control+dac@1%host={}", listener.addr);
+    let local = run(&scenario("plant+encoder+control+dac@1", 20_000));
+    let far = run(&scenario(&remote, 20_000));
+    assert_eq!(counts(&far), counts(&local), "remote against local");
+    assert!(Ledger::of(&far).broken.is_empty());
+    assert_eq!(far.cycles, 20_000);
+    assert_eq!(far.placement, remote);
+    assert_eq!(far.remote_workers.len(), 1);
+    let rw = &far.remote_workers[0];
+    assert_eq!(
+        (rw.worker, rw.address.as_str()),
+        (0, listener.addr.as_str())
+    );
+    assert!(rw.clock_offset_estimated && rw.round_trips > 0);
+    assert!(rw.note.contains("sample-to-latch latency needs no offset"));
+    assert!(local.remote_workers.is_empty());
+    // the worker ran in the listener's child, not here
+    assert_ne!(far.workers[0].pid, std::process::id());
+    listener.wait_for("done: its worker ran 20000 periods");
+    // one connection at a time: the same listener serves the next run
+    let again = run(&scenario(&remote, 2_000));
+    assert_eq!(again.cycles, 2_000);
+    assert!(Ledger::of(&again).broken.is_empty());
+    listener.wait_for("done: its worker ran 2000 periods");
+}
+
+/// The live processes whose parent is `ppid`.
+fn children_of(ppid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        let Some((_, rest)) = stat.rsplit_once(')') else {
+            continue;
+        };
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_listener_killed_mid_run_is_a_lost_worker_named_not_a_hang() {
+    let _serial = common::serial();
+    let mut listener = Listener::start(&[]);
+    let placement = format!("plant+encoder+control+dac@1%host={}", listener.addr);
+    let run = Command::new(exe())
+        .args([
+            "run",
+            "--isolation",
+            "process",
+            "--wait",
+            "hybrid",
+            "--placement",
+            &placement,
+            "--duration",
+            "120",
+            "--json",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the run starts");
+    listener.wait_for("connected");
+    // its worker process up: the run goes on
+    let lid = listener.child.id();
+    let until = Instant::now() + Duration::from_secs(120);
+    let mut workers = Vec::new();
+    while workers.is_empty() && Instant::now() < until {
+        workers = children_of(lid);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!workers.is_empty(), "the listener started no worker");
+    std::thread::sleep(Duration::from_millis(500));
+    listener.child.kill().unwrap();
+    listener.child.wait().unwrap();
+    let out = run.wait_with_output().expect("the run ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    // the lost peer named, by its address, and the worker that ran there
+    assert!(stderr.contains(&listener.addr), "{stderr}");
+    assert!(stderr.contains("died during the run"), "{stderr}");
+    assert!(stderr.contains("plant+encoder+control+dac"), "{stderr}");
+    // the listener's worker went with it (its death signal)
+    let until = Instant::now() + Duration::from_secs(60);
+    while workers
+        .iter()
+        .any(|p| Path::new(&format!("/proc/{p}")).exists())
+        && Instant::now() < until
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in &workers {
+        let state = std::fs::read_to_string(format!("/proc/{p}/stat")).unwrap_or_default();
+        assert!(
+            state.is_empty() || state.contains(") Z"),
+            "worker {p} outlived its listener"
+        );
+    }
+}
+
+fn deltaloop(args: &[&str]) -> std::process::Output {
+    Command::new(exe())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("deltaloop runs")
+}
+
+#[test]
+fn remote_forms_that_cannot_run_are_refused_by_name_before_the_run() {
+    let host = "plant+encoder+control+dac@1%host=127.0.0.1:9";
+    for (args, says) in [
+        (
+            vec!["run", "--placement", host, "--cycles", "10"],
+            "needs --isolation process",
+        ),
+        (
+            vec![
+                "run",
+                "--placement",
+                host,
+                "--cycles",
+                "10",
+                "--isolation",
+                "process",
+                "--mode",
+                "lockstep",
+            ],
+            "needs --mode realtime",
+        ),
+        (
+            vec![
+                "run",
+                "--placement",
+                host,
+                "--cycles",
+                "10",
+                "--isolation",
+                "process",
+            ],
+            "--wait hybrid",
+        ),
+        (
+            vec![
+                "run",
+                "--placement",
+                "plant+encoder+control+dac@1%127.0.0.1:9",
+                "--cycles",
+                "10",
+            ],
+            "'%127.0.0.1:9'",
+        ),
+        (
+            vec![
+                "run",
+                "--placement",
+                "plant+encoder+control+dac%host=127.0.0.1:9",
+            ],
+            "names no core",
+        ),
+        (
+            vec!["worker", "--listen", "nowhere:7000"],
+            "--listen 'nowhere:7000' is not an IP address and a port",
+        ),
+        (
+            vec!["worker", "--listen", "127.0.0.1:0", "--peer-timeout", "0"],
+            "--peer-timeout 0 s is out of range",
+        ),
+    ] {
+        let out = deltaloop(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn a_parent_whose_peer_never_answers_fails_naming_the_address() {
+    let _serial = common::serial();
+    // a socket that accepts (the kernel's backlog) and never speaks
+    let silent = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = silent.local_addr().unwrap().to_string();
+    let placement = format!("plant+encoder+control+dac@1%host={addr}");
+    let out = deltaloop(&[
+        "run",
+        "--isolation",
+        "process",
+        "--wait",
+        "hybrid",
+        "--placement",
+        &placement,
+        "--cycles",
+        "100",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&addr) && stderr.contains("does not answer"),
+        "{stderr}"
+    );
+    drop(silent);
+}
