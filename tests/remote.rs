@@ -281,6 +281,36 @@ fn remote_forms_that_cannot_run_are_refused_by_name_before_the_run() {
             "names no core",
         ),
         (
+            vec![
+                "run",
+                "--placement",
+                host,
+                "--cycles",
+                "10",
+                "--isolation",
+                "process",
+                "--wait",
+                "hybrid",
+                "--peer-timeout",
+                "0",
+            ],
+            "--peer-timeout 0 s is out of range",
+        ),
+        (
+            vec![
+                "run",
+                "--placement",
+                "plant+encoder+dac@0/control@1%host=127.0.0.1:9",
+                "--cycles",
+                "10",
+                "--isolation",
+                "process",
+                "--wait",
+                "hybrid",
+            ],
+            "a link between this host and a worker on another host",
+        ),
+        (
             vec!["worker", "--listen", "nowhere:7000"],
             "--listen 'nowhere:7000' is not an IP address and a port",
         ),
@@ -313,11 +343,15 @@ fn a_parent_whose_peer_never_answers_fails_naming_the_address() {
         &placement,
         "--cycles",
         "100",
+        "--peer-timeout",
+        "0.5",
     ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains(&addr) && stderr.contains("does not answer"),
+        stderr.contains(&addr)
+            && stderr.contains("no handshake within 0.5 s")
+            && stderr.contains("does not answer"),
         "{stderr}"
     );
     drop(silent);

@@ -38,7 +38,9 @@ pub struct RunArgs {
     /// How the released workers wait.
     #[command(flatten)]
     pub wait: WaitArgs,
-    /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1.
+    /// Placement: sequential, io-control, split, or a spec such as plant+encoder+dac/control@1. With
+    /// --isolation process, a worker on another host takes %host=ADDR:PORT after its core
+    /// (control@1%host=10.0.0.2:7000), served there by `deltaloop worker --listen ADDR:PORT`.
     #[arg(long, value_name = "P")]
     pub placement: Option<String>,
     /// Sampling period, seconds (default 50e-6).
@@ -69,6 +71,11 @@ pub struct RunArgs {
     /// process.
     #[arg(long, value_name = "KIND")]
     pub process_link: Option<deltaloop_channels::ProcessLinkKind>,
+    /// The bound on every wait for a worker on another host (a placement entry NODES@CORE%host=ADDR:PORT,
+    /// served by `deltaloop worker --listen ADDR:PORT` there): the connection, the handshake, each message
+    /// of the control channel during the run, seconds (default 5; loop.peer_timeout_s).
+    #[arg(long, value_name = "S")]
+    pub peer_timeout: Option<f64>,
     /// DELTA parameter file overriding the built-in LIRMM set.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -263,6 +270,9 @@ pub fn apply(args: &RunArgs, s: &mut Scenario) -> Result<()> {
     if args.wait.wait_margin_us.is_some() {
         s.timing.wait_margin_us = args.wait.wait_margin_us;
     }
+    if args.peer_timeout.is_some() {
+        s.timing.peer_timeout_s = args.peer_timeout;
+    }
     if let Some(ms) = args.watchdog_ms {
         s.timing.watchdog_ms = ms;
         s.timing.watchdog_periods = None;
@@ -362,6 +372,7 @@ fn flag_or_key(args: &RunArgs, key: &'static str) -> String {
         "loop.watchdog_periods" => args.watchdog.map(|_| "--watchdog"),
         "loop.drive_watchdog_ms" => args.drive_watchdog_ms.map(|_| "--drive-watchdog-ms"),
         "loop.wait_margin_us" => args.wait.wait_margin_us.map(|_| "--wait-margin-us"),
+        "loop.peer_timeout_s" => args.peer_timeout.map(|_| "--peer-timeout"),
         _ => None,
     };
     flag.map_or_else(|| format!("{key} = "), |f| format!("{f} "))

@@ -68,11 +68,21 @@ impl LoopSection {
     }
 
     /// The hybrid wait's margin, when given, within [0, 1e6] us, whatever the wait (a margin given to a
-    /// spinning wait is unused, but a NaN is still bad input). `name` as [`LoopSection::check_watchdogs`].
+    /// spinning wait is unused, but a NaN is still bad input); the peer timeout, when given, within
+    /// (0, 3600] s. `name` as [`LoopSection::check_watchdogs`].
     ///
     /// # Errors
-    /// The margin out of its range, named, with the bound.
+    /// The margin or the timeout out of its range, named, with the bound.
     pub fn check_wait_margin(&self, name: &dyn Fn(&'static str) -> String) -> Result<()> {
+        if let Some(s) = self.peer_timeout_s {
+            OutOfRange::test(
+                name("loop.peer_timeout_s"),
+                s,
+                " s",
+                Bound::AboveUpTo(0.0.into(), 3600.0.into()),
+                " s",
+            )?;
+        }
         if let Some(us) = self.wait_margin_us {
             OutOfRange::test(
                 name("loop.wait_margin_us"),

@@ -148,6 +148,11 @@ pub struct LoopSection {
     /// The links between worker processes: `memfd` (with `isolation = "process"` only).
     #[serde(skip_serializing_if = "is_default")]
     pub process_link: ProcessLinkKind,
+    /// The bound on every wait for a worker on another host (`%host=ADDR:PORT`): the connection, the
+    /// handshake, each message of the control channel during the run, s (none: 5 s). Not written when
+    /// not given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peer_timeout_s: Option<f64>,
 }
 
 /// Whether `v` is its type's default (a key left out of what is written).
@@ -265,6 +270,7 @@ impl Default for LoopSection {
             wait_margin_us: None,
             isolation: Isolation::Thread,
             process_link: ProcessLinkKind::Memfd,
+            peer_timeout_s: None,
         }
     }
 }

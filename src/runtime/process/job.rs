@@ -101,17 +101,27 @@ impl RemoteJob {
 }
 
 impl Job {
-    /// What a job for a worker on another host cannot carry: the parent's memfds (taps, `--timeline`'s
-    /// stamps, `--hlog`'s and `--monitor`'s mappings) do not cross hosts. `None` for a local job.
+    /// What a job for a worker on another host cannot carry: the parent's memfds (its links to the other
+    /// workers, taps, `--timeline`'s stamps, `--hlog`'s and `--monitor`'s mappings) do not cross hosts.
+    /// `None` for a local job.
     pub fn remote_refusal(&self) -> Option<&'static str> {
         let memfds = self.taps.events.iter().any(Option::is_some)
             || self.taps.rows.is_some()
             || self.seconds_fd.is_some()
             || self.live_fd.is_some()
             || self.timeline.is_some();
-        (self.remote.is_some() && memfds).then_some(
-            "--record, a streamed trace, --timeline, --hlog or --monitor with a worker on another host",
-        )
+        let links = self.link_fds.iter().any(Option::is_some);
+        match (self.remote.is_some(), memfds, links) {
+            (false, _, _) => None,
+            (true, true, _) => Some(
+                "--record, a streamed trace, --timeline, --hlog or --monitor with a worker on another host",
+            ),
+            (true, false, true) => Some(
+                "a link between this host and a worker on another host (a memfd does not cross hosts; \
+                 the UDP link is to come)",
+            ),
+            (true, false, false) => None,
+        }
     }
 }
 

@@ -231,7 +231,10 @@ pub fn run_processes_tapped(
             .host
             .map(|address| super::job::RemoteJob {
                 address,
-                peer_timeout_ms: crate::runtime::process::job::PEER_TIMEOUT_MS,
+                peer_timeout_ms: scenario
+                    .timing
+                    .peer_timeout_s
+                    .map_or(super::job::PEER_TIMEOUT_MS, |s| (s * 1e3).ceil() as u64),
                 nonce,
             })
     };
