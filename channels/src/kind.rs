@@ -149,18 +149,29 @@ pub enum ProcessLinkKind {
     /// `iceoryx2` of deltaloop-channels ([`ProcessLinkKind::is_built`]).
     #[serde(rename = "iceoryx2")]
     Iceoryx2,
+    /// One frame per UDP datagram ([`LinkKind::Udp`], [`crate::udp_tx`], [`crate::udp_rx`]): between
+    /// worker processes on one machine (127.0.0.1, the sockets bound by the parent and inherited) or in
+    /// two network namespaces (`deltaloop bench network`). A datagram can be lost, so a run over it is
+    /// real time only (lockstep needs every message).
+    #[serde(rename = "udp")]
+    Udp,
 }
 
 impl ProcessLinkKind {
     /// Every process link kind this version names (parses, serialises), built or not
     /// ([`ProcessLinkKind::is_built`]).
-    pub const ALL: [ProcessLinkKind; 2] = [ProcessLinkKind::Memfd, ProcessLinkKind::Iceoryx2];
+    pub const ALL: [ProcessLinkKind; 3] = [
+        ProcessLinkKind::Memfd,
+        ProcessLinkKind::Iceoryx2,
+        ProcessLinkKind::Udp,
+    ];
 
-    /// The name used by `Display`, `FromStr` and serde: `memfd`, `iceoryx2`.
+    /// The name used by `Display`, `FromStr` and serde: `memfd`, `iceoryx2`, `udp`.
     pub const fn name(self) -> &'static str {
         match self {
             ProcessLinkKind::Memfd => "memfd",
             ProcessLinkKind::Iceoryx2 => "iceoryx2",
+            ProcessLinkKind::Udp => "udp",
         }
     }
 
@@ -175,6 +186,7 @@ impl ProcessLinkKind {
         match self {
             ProcessLinkKind::Memfd => LinkKind::Memfd,
             ProcessLinkKind::Iceoryx2 => LinkKind::Iceoryx2,
+            ProcessLinkKind::Udp => LinkKind::Udp,
         }
     }
 }
@@ -189,7 +201,7 @@ impl fmt::Display for ProcessLinkKind {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ParseProcessLinkKindError {
     /// Not a process link kind at all.
-    #[error("unknown process link {given:?}: expected one of memfd, iceoryx2")]
+    #[error("unknown process link {given:?}: expected one of memfd, iceoryx2, udp")]
     Unknown {
         /// The string that was given.
         given: String,
@@ -199,11 +211,12 @@ pub enum ParseProcessLinkKindError {
 impl FromStr for ProcessLinkKind {
     type Err = ParseProcessLinkKindError;
 
-    /// Parses `memfd` or `iceoryx2`, ignoring ASCII case and surrounding whitespace.
+    /// Parses `memfd`, `iceoryx2` or `udp`, ignoring ASCII case and surrounding whitespace.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.trim().to_ascii_lowercase().as_str() {
             "memfd" => Ok(ProcessLinkKind::Memfd),
             "iceoryx2" => Ok(ProcessLinkKind::Iceoryx2),
+            "udp" => Ok(ProcessLinkKind::Udp),
             _ => Err(ParseProcessLinkKindError::Unknown {
                 given: s.to_string(),
             }),
@@ -249,12 +262,20 @@ mod tests {
         let e = "shm".parse::<ProcessLinkKind>().unwrap_err();
         assert_eq!(
             e.to_string(),
-            "unknown process link \"shm\": expected one of memfd, iceoryx2"
+            "unknown process link \"shm\": expected one of memfd, iceoryx2, udp"
         );
         assert_eq!(
             "IceOryx2".parse::<ProcessLinkKind>().unwrap(),
             ProcessLinkKind::Iceoryx2
         );
+        assert_eq!(
+            "UDP".parse::<ProcessLinkKind>().unwrap(),
+            ProcessLinkKind::Udp
+        );
+        assert_eq!(ProcessLinkKind::Udp.link_kind(), LinkKind::Udp);
+        assert!(ProcessLinkKind::Udp.is_built());
+        // udp is not a kind inside a process
+        assert!("udp".parse::<LinkKind>().is_err());
         // iceoryx2 is a process link only: `--link` refuses it.
         assert!("iceoryx2".parse::<LinkKind>().is_err());
         assert_eq!(LinkKind::Iceoryx2.to_string(), "iceoryx2");

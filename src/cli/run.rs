@@ -64,9 +64,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "ISOLATION")]
     pub isolation: Option<crate::runtime::Isolation>,
     /// The links between worker processes: memfd (an SPSC ring in a memfd_create mapping the workers
-    /// inherit; the only kind the runtime runs: iceoryx2, measured beside it in channels/, allocates on
-    /// every send and is refused here). With --isolation process only: --link names the kind inside a
-    /// process.
+    /// inherit, the default) or udp (one frame per datagram on 127.0.0.1, the sockets bound by this
+    /// process and inherited; real time only, with --wait hybrid or sleep; what the network lost is
+    /// counted and a missed sample). iceoryx2, measured beside them in channels/, allocates on every
+    /// send and is refused here. With --isolation process only: --link names the kind inside a process.
     #[arg(long, value_name = "KIND")]
     pub process_link: Option<deltaloop_channels::ProcessLinkKind>,
     /// DELTA parameter file overriding the built-in LIRMM set.
@@ -506,7 +507,7 @@ pub(crate) fn execute_streaming(
                  lasts)",
             ),
             (
-                built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
+                built.spec.process_link == deltaloop_channels::ProcessLinkKind::Iceoryx2,
                 "--process-link iceoryx2 (the worker processes' links are memfd rings; the iceoryx2 link \
                  is measured beside them in channels/, docs/links.md)",
             ),

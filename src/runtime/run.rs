@@ -762,12 +762,16 @@ pub(crate) fn collect(
         (c.dropped, c.notices, c.copies, c.extras_out)
     });
     let extras_offered = counters.map(|c| c.extras_out);
+    // a UDP link's receiving socket's counters (what the network lost is lost by design)
+    let udp: [Option<crate::runtime::account::run_report::UdpBack>; 4] =
+        std::array::from_fn(|i| g.stages[(i + 1) % 4].input.udp);
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for ((r, (lost_by_design, notices, copies, _)), extras_offered) in
-        reports.iter().zip(screened).zip(extras_offered)
+    for (((r, (dropped, notices, copies, _)), extras_offered), udp) in
+        reports.iter().zip(screened).zip(extras_offered).zip(udp)
     {
+        let lost_by_design = dropped + udp.map_or(0, |u| u.lost(r.sent));
         links.insert(
             r.name,
             Percentiles {
@@ -782,7 +786,7 @@ pub(crate) fn collect(
             r.name,
             LinkCounters {
                 sent: r.sent,
-                received: r.received.saturating_sub(lost_by_design),
+                received: r.received.saturating_sub(dropped),
                 in_flight: r.in_flight,
                 lost_by_design,
                 full_events: r.full_events,
@@ -791,6 +795,7 @@ pub(crate) fn collect(
                 notices,
                 copies,
                 extras_offered,
+                udp,
             },
         );
         full_links += r.full_events;

@@ -144,7 +144,8 @@ pub struct LinkCounters {
     /// computed from the other counters, so that a frame lost in the link shows).
     pub in_flight: u64,
     /// Frames the link lost by design: for the in-process links, the frames an injected `drop:` took off
-    /// the ring and discarded, standing for a wire that loses them.
+    /// the ring and discarded, standing for a wire that loses them; for a UDP link, those and what the
+    /// network lost, from the sequence numbers (`UdpBack::lost`).
     pub lost_by_design: u64,
     /// Sends refused because the link was full.
     pub full_events: u64,
@@ -160,6 +161,68 @@ pub struct LinkCounters {
     /// Frames its sender offered that are no step's output: notices and injected copies, sent or refused
     /// (among `sent + full_events`).
     pub extras_offered: u64,
+    /// A UDP link's receiving socket's counters (`--process-link udp`; absent for every other kind):
+    /// what the network lost (`gaps`, the delay stage's `delay_lost`), reordered, duplicated, and the
+    /// foreign and malformed datagrams dropped. Its losses are in `lost_by_design`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub udp: Option<UdpBack>,
+}
+
+/// A UDP link's receiving socket's counters, as handed back (`deltaloop_channels::UdpRxStats`): what
+/// the network and the receiver dropped before delivery.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct UdpBack {
+    /// Datagrams read.
+    pub datagrams: u64,
+    /// Frames delivered (during the run and by the drain).
+    pub delivered: u64,
+    /// Datagrams of another run, version or kind: dropped.
+    pub foreign: u64,
+    /// Datagrams of this run that were not a frame: dropped.
+    pub malformed: u64,
+    /// The next sequence number expected after the drain (the newest seen + 1).
+    pub expected: u64,
+    /// Sequence numbers never seen below it (lost by the network or the kernel).
+    pub gaps: u64,
+    /// Frames seen twice: dropped.
+    pub duplicates: u64,
+    /// Frames that came after a newer one: dropped (a missed sample).
+    pub reordered: u64,
+    /// Frames older than the sequence window: dropped.
+    pub stale: u64,
+    /// Frames the delay stage lost on purpose (`--loss`), among `gaps`.
+    pub delay_lost: u64,
+    /// Frames the delay stage's full queue dropped, among `gaps`.
+    pub delay_full_drops: u64,
+}
+
+impl UdpBack {
+    /// The counters of `u`.
+    pub fn of(u: &deltaloop_channels::UdpRxStats) -> UdpBack {
+        UdpBack {
+            datagrams: u.datagrams,
+            delivered: u.delivered,
+            foreign: u.foreign,
+            malformed: u.malformed,
+            expected: u.seq.expected,
+            gaps: u.seq.gaps,
+            duplicates: u.seq.duplicates,
+            reordered: u.seq.reordered,
+            stale: u.seq.stale,
+            delay_lost: u.delay.map_or(0, |d| d.lost),
+            delay_full_drops: u.delay.map_or(0, |d| d.full_drops),
+        }
+    }
+
+    /// The frames the transport lost, counted from the sequence numbers: never seen, or dropped for
+    /// coming late (reordered, stale), and the tail between the newest seen and the sender's last
+    /// (`sent`: its frames are numbered 0, 1, ..., a refused send takes no number).
+    pub fn lost(&self, sent: u64) -> u64 {
+        self.gaps
+            .saturating_add(self.reordered)
+            .saturating_add(self.stale)
+            .saturating_add(sent.saturating_sub(self.expected))
+    }
 }
 
 /// A worker's placement and timing.

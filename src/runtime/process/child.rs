@@ -9,14 +9,16 @@
 //! line. SIGINT is ignored (set between fork and exec too): Ctrl-C reaches the parent only.
 
 use std::io::{Read, Write};
-use std::os::fd::{BorrowedFd, RawFd};
+use std::os::fd::{BorrowedFd, FromRawFd, RawFd};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use deltaloop_channels::{memfd_rx, memfd_tx, LinkKind, Plain, Rx, Tx};
+use deltaloop_channels::{
+    memfd_rx, memfd_tx, udp_rx, udp_rx_delayed, udp_tx, LinkKind, Plain, Rx, Tx, Wire,
+};
 
 use super::control::{open_for_life, ControlBlock};
-use super::job::{read_job, write_back, Back, Job, ENDED};
+use super::job::{read_job, write_back, Back, Job, LinkEnd, ENDED};
 use super::ProcessError;
 use crate::runtime::host::harden::{lock_memory, MemLock};
 use crate::runtime::placement::{NodeId, Placement};
@@ -201,8 +203,9 @@ fn lifeline(control: &'static ControlBlock) {
 
 /// The four links as this worker holds them: a link between two of its stages is of the spec's `--link`
 /// kind, inside this process; a link to another worker is the memfd the parent made, opened from the
-/// inherited fd (the fd closed after: the mapping holds the memory); a half this worker does not hold
-/// belongs to a stage it never steps, and is a stand-in link's.
+/// inherited fd (the fd closed after: the mapping holds the memory), or a UDP socket (inherited, or bound
+/// here inside a network namespace); a half this worker does not hold belongs to a stage it never steps,
+/// and is a stand-in link's.
 fn links(
     spec: &LoopSpec,
     job: &Job,
@@ -217,7 +220,22 @@ fn links(
     })
 }
 
-fn link_of<T: Plain>(
+/// The UDP socket of one end: the inherited one, or one bound here at `bind`.
+fn udp_socket(
+    bind: std::net::SocketAddr,
+    fd: Option<RawFd>,
+    name: &str,
+) -> Result<std::net::UdpSocket, ProcessError> {
+    match fd {
+        // SAFETY: an fd the parent handed this process for this link's socket (inherited at exec), open
+        // and this process's alone; the UdpSocket takes it over (and closes it when dropped).
+        Some(fd) => Ok(unsafe { std::net::UdpSocket::from_raw_fd(fd) }),
+        None => std::net::UdpSocket::bind(bind)
+            .map_err(|e| ProcessError::Job(format!("link {name}: bind {bind}: {e}"))),
+    }
+}
+
+fn link_of<T: Plain + Wire>(
     spec: &LoopSpec,
     job: &Job,
     placement: &Placement,
@@ -229,8 +247,8 @@ fn link_of<T: Plain>(
     let from = placement.worker_of(NodeId::ALL[i]);
     let to = placement.worker_of(NodeId::ALL[(i + 1) % 4]);
     let stand_in = || local_link::<T>(LinkKind::Rtrb, cap, name, i);
-    let fd = || -> Result<RawFd, ProcessError> {
-        job.link_fds[i].ok_or_else(|| ProcessError::Job(format!("no fd for link {name}")))
+    let end = || -> Result<LinkEnd, ProcessError> {
+        job.links[i].ok_or_else(|| ProcessError::Job(format!("no end for link {name}")))
     };
     let opened = |fd: RawFd| {
         // SAFETY: an fd the parent handed this process for this link (inherited at exec), open until
@@ -242,18 +260,48 @@ fn link_of<T: Plain>(
         // maps the memory itself).
         unsafe { libc::close(fd) };
     };
+    let udp = |e: deltaloop_channels::UdpError| ProcessError::Job(e.to_string());
     Ok(match (from == Some(me), to == Some(me)) {
         (true, true) => local_link(spec.link, cap, name, i)?,
         (true, false) => {
-            let fd = fd()?;
-            let tx = memfd_tx::<T>(opened(fd), cap, name)?;
-            close(fd);
+            let tx = match end()? {
+                LinkEnd::Memfd(fd) => {
+                    let tx = memfd_tx::<T>(opened(fd), cap, name)?;
+                    close(fd);
+                    tx
+                }
+                LinkEnd::Udp { bind, peer, fd } => {
+                    udp_tx::<T>(udp_socket(bind, fd, name)?, peer, job.nonce, cap, name)
+                        .map_err(udp)?
+                }
+            };
             (tx, stand_in()?.1)
         }
         (false, true) => {
-            let fd = fd()?;
-            let mut rx = memfd_rx::<T>(opened(fd), cap, name)?;
-            close(fd);
+            let mut rx = match end()? {
+                LinkEnd::Memfd(fd) => {
+                    let rx = memfd_rx::<T>(opened(fd), cap, name)?;
+                    close(fd);
+                    rx
+                }
+                LinkEnd::Udp { bind, fd, .. } => {
+                    let sock = udp_socket(bind, fd, name)?;
+                    match job.net_delay {
+                        None => udp_rx::<T>(sock, job.nonce, cap, name).map_err(udp)?,
+                        Some(d) => {
+                            let d = deltaloop_channels::netdelay::NetDelay {
+                                seed: d.seed.wrapping_add(i as u64),
+                                ..d
+                            };
+                            // the delay stage reads the run's clock (the parent's timebase)
+                            let clock = Clock::from_parts(job.clock);
+                            let now: deltaloop_channels::NetClock =
+                                Box::new(move || clock.now_ns());
+                            udp_rx_delayed::<T>(sock, job.nonce, cap, name, d, now).map_err(udp)?
+                        }
+                    }
+                }
+            };
             rx.on_hop(crate::runtime::account::seconds::hop, i);
             (stand_in()?.0, rx)
         }

@@ -3,6 +3,7 @@
 //! bytes, bounded in size, refused when of another version.
 
 use std::io::{Read, Write};
+use std::net::SocketAddr;
 use std::os::fd::RawFd;
 
 use serde::{Deserialize, Serialize};
@@ -55,10 +56,18 @@ pub struct Job {
     pub clock: ClockParts,
     /// The fd of the control mapping, inherited.
     pub control_fd: RawFd,
-    /// For each link (`i`: from stage `i` to stage `i + 1`), the fd of its memfd when it joins this
-    /// worker to another one (inherited); `None` when both ends are this worker's (a link of the
+    /// For each link (`i`: from stage `i` to stage `i + 1`), its end in this worker when it joins this
+    /// worker to another one ([`LinkEnd`]); `None` when both ends are this worker's (a link of the
     /// `--link` kind inside the process) or neither is.
-    pub link_fds: [Option<RawFd>; 4],
+    pub links: [Option<LinkEnd>; 4],
+    /// The run's nonce (random per run, drawn by the parent): every UDP datagram of the run carries it,
+    /// and a receiver drops any other as foreign.
+    #[serde(default)]
+    pub nonce: u64,
+    /// The delay stage on the receiving side of each UDP link this worker receives (`deltaloop bench
+    /// network`), its seed made per link (the seed given, plus the link's index); `None`: none.
+    #[serde(default)]
+    pub net_delay: Option<deltaloop_channels::netdelay::NetDelay>,
     /// The rings of the taps of the stages it holds (`--record`, a streamed trace; see
     /// `process::taps`), inherited.
     #[serde(default)]
@@ -80,6 +89,27 @@ pub struct Job {
     pub ts_ns: u64,
     /// As above.
     pub cycles: u64,
+}
+
+/// One end of a link between two worker processes, as its worker opens it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LinkEnd {
+    /// The fd of the link's memfd ring, inherited (`--process-link memfd`).
+    Memfd(RawFd),
+    /// A UDP socket (`--process-link udp`): the sender's sends to `peer`, the receiver's is bound at
+    /// `bind` (the sender's is bound at `bind` too, its port usually 0).
+    Udp {
+        /// The address this end's socket is bound to.
+        bind: SocketAddr,
+        /// The other end's address: where the sender sends (the receiver does not connect to it: the
+        /// run's nonce tells its datagrams from any other).
+        peer: SocketAddr,
+        /// The socket itself, bound by the parent and inherited, when the parent can bind it (the
+        /// worker runs in the parent's network namespace: no port is chosen and then raced for);
+        /// `None`: the worker binds `bind` itself (it runs in a network namespace of its own, where
+        /// the parent's sockets do not live).
+        fd: Option<RawFd>,
+    },
 }
 
 /// What a worker process hands back.

@@ -29,7 +29,9 @@ pub mod stamps_back;
 pub mod taps;
 mod watch;
 
-pub use parent::{run_processes, run_processes_tapped, run_processes_with};
+pub use parent::{
+    run_processes, run_processes_net, run_processes_tapped, run_processes_with, NetHost, NetPlan,
+};
 
 /// Why a process run could not start or finish.
 #[derive(Debug, thiserror::Error)]
@@ -52,6 +54,10 @@ pub enum ProcessError {
     /// A job this worker cannot run.
     #[error("bad worker job: {0}")]
     Job(String),
+    /// `--process-link udp` refused for this run (lockstep, `--wait spin`), or a network plan given
+    /// without it: why.
+    #[error("{0}")]
+    Udp(String),
     /// Something a process run does not do (yet), named.
     #[error("{0} is not with --isolation process yet")]
     NotYet(&'static str),

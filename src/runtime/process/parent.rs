@@ -9,18 +9,20 @@
 //! filesystem), freed by the kernel with the last of them.
 
 use std::io::Write as _;
-use std::os::fd::RawFd;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::os::fd::AsFd as _;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use deltaloop_channels::{MemfdLink, Plain, Side};
+use deltaloop_channels::netdelay::NetDelay;
+use deltaloop_channels::{inherit_fd, MemfdLink, Plain, ProcessLinkKind, Side};
 use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
 
 use super::control::ControlMap;
-use super::job::{read_back, write_job, Job};
+use super::job::{read_back, write_job, Job, LinkEnd};
 use super::watch::{hang_bound_ns, how, watch, Plan, Proc};
 use super::{lost, ProcessError};
 use crate::runtime::account::run_report::RunReport;
@@ -45,23 +47,115 @@ pub const READY_TIMEOUT_S: u64 = 60;
 /// yields) whenever its peer is behind, so only progress stopped for this long is a hang.
 pub const LOCKSTEP_HANG_NS: u64 = 10_000_000_000;
 
-/// A memfd link the parent made, as it hands it to the workers and declares a dead one's half lost.
+/// The first port of the UDP links' receivers inside network namespaces (link `i` on this port + `i`):
+/// the namespaces are the run's own, fresh, so no other socket holds it there.
+pub const NETNS_UDP_PORT_BASE: u16 = 47_100;
+
+/// A link between two workers the parent made, as it hands its ends to the workers (`side`: the end's
+/// worker sends or receives) and declares a dead one's half lost.
 trait CrossLink {
-    fn hand_to(&self, cmd: &mut Command) -> RawFd;
+    fn hand_to(&self, cmd: &mut Command, side: Side) -> LinkEnd;
     fn mark_lost(&self, side: Side);
 }
 
 impl<T: Plain> CrossLink for MemfdLink<T> {
-    fn hand_to(&self, cmd: &mut Command) -> RawFd {
-        MemfdLink::hand_to(self, cmd)
+    fn hand_to(&self, cmd: &mut Command, _side: Side) -> LinkEnd {
+        LinkEnd::Memfd(MemfdLink::hand_to(self, cmd))
     }
     fn mark_lost(&self, side: Side) {
         let _ = MemfdLink::mark_lost(self, side);
     }
 }
 
+/// A UDP link between two workers: its two ends' addresses, and the sockets when the parent binds them
+/// (both workers in its own network namespace: bound here at port 0 and inherited, so no port is
+/// picked and then raced for).
+struct UdpCross {
+    tx: (SocketAddr, Option<UdpSocket>),
+    rx: (SocketAddr, Option<UdpSocket>),
+}
+
+impl CrossLink for UdpCross {
+    fn hand_to(&self, cmd: &mut Command, side: Side) -> LinkEnd {
+        let ((bind, sock), peer) = match side {
+            Side::Tx => (&self.tx, self.rx.0),
+            Side::Rx => (&self.rx, self.tx.0),
+        };
+        LinkEnd::Udp {
+            bind: *bind,
+            peer,
+            fd: sock.as_ref().map(|s| inherit_fd(cmd, s.as_fd())),
+        }
+    }
+    // a datagram link has no shared state to mark: the survivor's receives time out (missed samples)
+    fn mark_lost(&self, _side: Side) {}
+}
+
+/// Where the worker processes run on the network (`--process-link udp`; `deltaloop bench network`).
+#[derive(Debug, Clone, Default)]
+pub struct NetPlan {
+    /// Per worker (placement order): the network namespace it runs in and its address there; `None`
+    /// (or a shorter list): the parent's namespace, on 127.0.0.1.
+    pub hosts: Vec<Option<NetHost>>,
+    /// The delay stage on the receiving side of every UDP link (its seed made per link), or none.
+    pub delay: Option<NetDelay>,
+}
+
+/// A worker's network namespace.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NetHost {
+    /// The namespace's name: the worker is started as `ip netns exec NAME deltaloop __worker`.
+    pub netns: String,
+    /// The worker's address inside it.
+    pub addr: Ipv4Addr,
+}
+
+impl NetPlan {
+    fn host(&self, w: usize) -> Option<&NetHost> {
+        self.hosts.get(w).and_then(Option::as_ref)
+    }
+}
+
+fn udp_cross(
+    plan: &NetPlan,
+    from: usize,
+    to: usize,
+    i: usize,
+) -> Result<Box<dyn CrossLink>, ProcessError> {
+    let name = LINK_NAMES[i];
+    let end = |w: usize, port: u16| -> Result<(SocketAddr, Option<UdpSocket>), ProcessError> {
+        match plan.host(w) {
+            Some(h) => Ok((SocketAddr::V4(SocketAddrV4::new(h.addr, port)), None)),
+            None => {
+                let s = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).map_err(|e| {
+                    ProcessError::Job(format!("link {name}: bind 127.0.0.1:0: {e}"))
+                })?;
+                let a = s.local_addr().map_err(|e| {
+                    ProcessError::Job(format!("link {name}: the bound socket's address: {e}"))
+                })?;
+                Ok((a, Some(s)))
+            }
+        }
+    };
+    Ok(Box::new(UdpCross {
+        tx: end(from, 0)?,
+        rx: end(to, NETNS_UDP_PORT_BASE + i as u16)?,
+    }))
+}
+
 fn cross<T: Plain>(cap: usize, i: usize) -> Result<Box<dyn CrossLink>, ProcessError> {
     Ok(Box::new(MemfdLink::<T>::create(cap, LINK_NAMES[i])?))
+}
+
+/// A nonce for the run's datagrams: std's per-process random hash keys, this pid and the time, mixed.
+fn run_nonce() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    if let Ok(d) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(d.as_nanos());
+    }
+    h.finish()
 }
 
 /// The worker processes; those not reaped when it is dropped are killed (SIGKILL) and reaped.
@@ -162,10 +256,40 @@ pub fn run_processes_tapped(
     exe: &Path,
     scenario: &Scenario,
     spec: &LoopSpec,
+    on_progress: impl FnMut(u64),
+    interrupt: &AtomicBool,
+    taps: super::taps::ProcessTaps,
+    stamps: Option<&StampSpec>,
+) -> Result<(RunReport, Option<Recorded>), ProcessError> {
+    run_processes_net(
+        exe,
+        scenario,
+        spec,
+        on_progress,
+        interrupt,
+        taps,
+        stamps,
+        &NetPlan::default(),
+    )
+}
+
+/// [`run_processes_tapped`] with the workers placed on the network by `net` (`--process-link udp`:
+/// each worker in a network namespace of its own, or on 127.0.0.1, and a delay stage on the receiving
+/// side of each UDP link).
+///
+/// # Errors
+/// As [`run_processes_tapped`]; [`ProcessError::Udp`] for `--process-link udp` in lockstep or with
+/// `--wait spin`, or a namespace given with another process link.
+#[allow(clippy::too_many_arguments)]
+pub fn run_processes_net(
+    exe: &Path,
+    scenario: &Scenario,
+    spec: &LoopSpec,
     mut on_progress: impl FnMut(u64),
     interrupt: &AtomicBool,
     taps: super::taps::ProcessTaps,
     stamps: Option<&StampSpec>,
+    net: &NetPlan,
 ) -> Result<(RunReport, Option<Recorded>), ProcessError> {
     if stamps.is_some_and(|s| s.breaks.is_some()) {
         return Err(ProcessError::NotYet("--break-*"));
@@ -173,9 +297,25 @@ pub fn run_processes_tapped(
     if spec.scripted_clock.is_some() {
         return Err(ProcessError::NotYet("a scripted clock"));
     }
-    if spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd {
+    if spec.process_link == ProcessLinkKind::Iceoryx2 {
         return Err(ProcessError::NotYet("--process-link iceoryx2"));
     }
+    let udp = spec.process_link == ProcessLinkKind::Udp;
+    if let Some(why) = udp_refusal(spec, net) {
+        return Err(ProcessError::Udp(why));
+    }
+    // a worker in a namespace runs `ip netns exec NAME EXE`: `/proc/self/exe` would then be ip's own
+    let exe_resolved;
+    let exe = if net.hosts.iter().any(Option::is_some) && exe == Path::new("/proc/self/exe") {
+        exe_resolved = std::env::current_exe().map_err(|source| ProcessError::Spawn {
+            worker: 0,
+            nodes: "all".into(),
+            source,
+        })?;
+        exe_resolved.as_path()
+    } else {
+        exe
+    };
     let mut spec = spec.clone();
     spec.isolation = Isolation::Process;
     let spec = &spec;
@@ -209,6 +349,10 @@ pub fn run_processes_tapped(
         let crosses = owner(i) != owner((i + 1) % 4);
         links.push(match (crosses, i) {
             (false, _) => None,
+            (true, _) if udp => match (owner(i), owner((i + 1) % 4)) {
+                (Some(from), Some(to)) => Some(udp_cross(net, from, to, i)?),
+                _ => None,
+            },
             (true, 0) => Some(cross::<CountsSample>(cap, 0)?),
             (true, 1) => Some(cross::<JointStates>(cap, 1)?),
             (true, 2) => Some(cross::<Commands>(cap, 2)?),
@@ -224,8 +368,18 @@ pub fn run_processes_tapped(
         .parts()
         .ok_or(ProcessError::NotYet("a scripted clock"))?;
     let mut procs = Procs(Vec::with_capacity(n));
+    let nonce = run_nonce();
     for (w, &core) in cores.iter().enumerate() {
-        let mut cmd = Command::new(exe);
+        // a worker in a network namespace: `ip netns exec NAME EXE __worker` (ip execs EXE in place: the
+        // same process, its fds and death signal kept)
+        let mut cmd = match net.host(w) {
+            Some(h) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", h.netns.as_str()]).arg(exe);
+                c
+            }
+            None => Command::new(exe),
+        };
         cmd.arg("__worker")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -233,11 +387,13 @@ pub fn run_processes_tapped(
         let control_fd = control.hand_to(&mut cmd);
         let seconds_fd = super::seconds_map::hand_to(&mut cmd);
         let live_fd = super::live_map::hand_to(&mut cmd);
-        let mut link_fds = [None; 4];
+        let mut link_ends = [None; 4];
         for (i, l) in links.iter().enumerate() {
             if let Some(l) = l {
-                if owner(i) == Some(w) || owner((i + 1) % 4) == Some(w) {
-                    link_fds[i] = Some(l.hand_to(&mut cmd));
+                if owner(i) == Some(w) {
+                    link_ends[i] = Some(l.hand_to(&mut cmd, Side::Tx));
+                } else if owner((i + 1) % 4) == Some(w) {
+                    link_ends[i] = Some(l.hand_to(&mut cmd, Side::Rx));
                 }
             }
         }
@@ -284,7 +440,9 @@ pub fn run_processes_tapped(
             keep_period_work: spec.keep_period_work,
             clock: parts,
             control_fd,
-            link_fds,
+            links: link_ends,
+            nonce,
+            net_delay: net.delay.filter(|_| udp),
             taps: tap_fds,
             timeline: super::stamps_back::job_of(stamps),
             replay: spec
@@ -524,4 +682,35 @@ pub fn run_processes_tapped(
         report.process_fault = Some(f);
     }
     Ok((report, recorded))
+}
+
+/// Why `spec` cannot run over `net`, if it cannot: UDP links in lockstep (a datagram can be lost, and
+/// lockstep needs every message) or with workers that only spin (`--wait spin`: the kernel's network
+/// softirqs must run on the workers' cores, so they wait hybrid or sleep), or a namespace or delay stage
+/// given with another process link.
+pub fn udp_refusal(spec: &LoopSpec, net: &NetPlan) -> Option<String> {
+    let udp = spec.process_link == ProcessLinkKind::Udp;
+    if !udp {
+        return (net.hosts.iter().any(Option::is_some) || net.delay.is_some()).then(|| {
+            format!(
+                "network namespaces and a delay stage are for --process-link udp, not {}",
+                spec.process_link
+            )
+        });
+    }
+    if spec.mode == Mode::Lockstep {
+        return Some(
+            "--process-link udp is real time only: a datagram can be lost, and lockstep needs every \
+             message (use --process-link memfd for a lockstep run)"
+                .into(),
+        );
+    }
+    if spec.wait == Wait::Spin {
+        return Some(
+            "--process-link udp with --wait spin: a worker that only spins keeps the kernel's network \
+             softirqs off its core; use --wait hybrid (or sleep)"
+                .into(),
+        );
+    }
+    None
 }

@@ -99,6 +99,11 @@ pub trait Stage: Send {
     /// Its input link's receiver statistics.
     fn input_stats(&self) -> &RxStats;
 
+    /// Its input link's socket counters, when that link is a UDP one (`--process-link udp`).
+    fn input_udp(&self) -> Option<deltaloop_channels::UdpRxStats> {
+        None
+    }
+
     /// After the run (every worker ended): takes what is still in its input link, and returns how many
     /// frames that was (they were in flight when the run ended).
     fn drain_input(&mut self) -> u64;

@@ -127,6 +127,10 @@ impl Stage for ControlStage {
         self.board.rx.stats()
     }
 
+    fn input_udp(&self) -> Option<deltaloop_channels::UdpRxStats> {
+        self.board.rx.udp_stats()
+    }
+
     fn drain_input(&mut self) -> u64 {
         Stage::drain_input(&mut self.board)
     }

@@ -99,6 +99,9 @@ pub struct RxBack {
     /// The hop latencies, ns.
     #[serde(with = "hist_bytes")]
     pub hop_ns: hdrhistogram::Histogram<u64>,
+    /// A UDP link's socket counters (`--process-link udp`), `None` for every other kind.
+    #[serde(default)]
+    pub udp: Option<crate::runtime::account::run_report::UdpBack>,
 }
 
 impl RxBack {
@@ -120,6 +123,7 @@ impl RxBack {
             hop_saturated: s.hop_saturated,
             clock_backwards: s.clock_backwards,
             hop_ns: s.hop_ns.clone(),
+            udp: None,
         }
     }
 
@@ -419,7 +423,13 @@ pub fn records(
             node: id,
             counters: s.counters(),
             compute: s.compute().clone(),
-            input: RxBack::of(s.input_stats()),
+            input: RxBack {
+                udp: s
+                    .input_udp()
+                    .as_ref()
+                    .map(crate::runtime::account::run_report::UdpBack::of),
+                ..RxBack::of(s.input_stats())
+            },
             output: TxBack::of(&s.output_stats()),
             alarm_names,
             faults: s.faults().map(|f| Box::new(f.clone())),

@@ -687,6 +687,10 @@ impl Stage for PlantStage {
         self.rx.stats()
     }
 
+    fn input_udp(&self) -> Option<deltaloop_channels::UdpRxStats> {
+        self.rx.udp_stats()
+    }
+
     fn drain_input(&mut self) -> u64 {
         self.rx.drain()
     }
