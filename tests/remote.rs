@@ -17,6 +17,7 @@ use deltaloop::runtime::process::run_processes_with;
 use deltaloop::runtime::time::wait::WaitMode;
 use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
+use deltaloop_channels::ProcessLinkKind;
 
 fn exe() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_deltaloop"))
@@ -32,8 +33,13 @@ struct Listener {
 
 impl Listener {
     fn start(extra: &[&str]) -> Listener {
-        let mut child = Command::new(exe())
-            .args(["worker", "--listen", "127.0.0.1:0"])
+        Listener::start_with(Command::new(exe()), "127.0.0.1:0", extra)
+    }
+
+    /// A listener started by `cmd` (the binary, or `ip netns exec NAME` the binary) on `addr`.
+    fn start_with(mut cmd: Command, addr: &str, extra: &[&str]) -> Listener {
+        let mut child = cmd
+            .args(["worker", "--listen", addr])
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -308,7 +314,7 @@ fn remote_forms_that_cannot_run_are_refused_by_name_before_the_run() {
                 "--wait",
                 "hybrid",
             ],
-            "a link between this host and a worker on another host",
+            "memfd link between this host and a worker on another host",
         ),
         (
             vec!["worker", "--listen", "nowhere:7000"],
@@ -355,4 +361,133 @@ fn a_parent_whose_peer_never_answers_fails_naming_the_address() {
         "{stderr}"
     );
     drop(silent);
+}
+
+fn udp_scenario(placement: &str, cycles: u64) -> Scenario {
+    let mut s = scenario(placement, cycles);
+    s.timing.policy = Policy::Chained;
+    s.timing.process_link = ProcessLinkKind::Udp;
+    s
+}
+
+#[test]
+fn two_workers_one_remote_over_udp_account_for_every_sample() {
+    let _serial = common::serial();
+    let listener = Listener::start(&[]);
+    let placement = format!("plant+encoder+dac@0/control@1%host={}", listener.addr);
+    let r = run(&udp_scenario(&placement, 5_000));
+    assert_eq!(r.cycles, 5_000);
+    let l = Ledger::of(&r);
+    assert!(l.broken.is_empty(), "{}", l.table());
+    for (node, steps) in &r.steps {
+        assert_eq!(*steps, 5_000, "{node}");
+    }
+    assert_eq!(r.remote_workers.len(), 1);
+    assert_eq!(r.remote_workers[0].worker, 1);
+    assert_eq!(r.workers.len(), 2);
+    assert!(r.process_fault.is_none());
+    listener.wait_for("done: its worker ran 5000 periods");
+}
+
+#[test]
+fn a_listener_killed_mid_run_is_a_process_fault_report_of_the_remote_worker() {
+    let _serial = common::serial();
+    let mut listener = Listener::start(&[]);
+    let placement = format!("plant+encoder+dac@0/control@1%host={}", listener.addr);
+    let run = Command::new(exe())
+        .args([
+            "run",
+            "--isolation",
+            "process",
+            "--process-link",
+            "udp",
+            "--wait",
+            "hybrid",
+            "--placement",
+            &placement,
+            "--duration",
+            "120",
+            "--json",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the run starts");
+    listener.wait_for("connected");
+    let lid = listener.child.id();
+    let until = Instant::now() + Duration::from_secs(120);
+    while children_of(lid).is_empty() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        !children_of(lid).is_empty(),
+        "the listener started no worker"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    listener.child.kill().unwrap();
+    listener.child.wait().unwrap();
+    let out = run.wait_with_output().expect("the run ends");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains(&listener.addr), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let f = &report["process_fault"];
+    assert_eq!(f["worker"], 1, "{f}");
+    assert_eq!(f["nodes"], "control", "{f}");
+    assert_eq!(
+        report["remote_workers"],
+        serde_json::Value::Null,
+        "a lost worker hands nothing back"
+    );
+}
+
+#[test]
+fn the_listener_in_a_network_namespace_runs_the_control_board_over_the_veth() {
+    use deltaloop::network::netns::{End, NetnsPair};
+    let _serial = common::serial();
+    let pair = match NetnsPair::create() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("the_listener_in_a_network_namespace: skipped: {e}");
+            return;
+        }
+    };
+    let b = pair.addr(End::B);
+    let listener = Listener::start_with(pair.command(End::B, exe()), &format!("{b}:0"), &[]);
+    let placement = format!("plant+encoder+dac@0/control@1%host={}", listener.addr);
+    let out = pair
+        .command(End::A, exe())
+        .args([
+            "run",
+            "--isolation",
+            "process",
+            "--process-link",
+            "udp",
+            "--wait",
+            "hybrid",
+            "--placement",
+            &placement,
+            "--cycles",
+            "5000",
+            "--json",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("the run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // a real-time run may trip on a loaded machine (exit 2 with its report): the behaviour is the report
+    let report: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+    assert_eq!(report["cycles"], 5000, "{stderr}");
+    let rw = &report["remote_workers"][0];
+    assert_eq!(rw["address"], listener.addr.as_str(), "{report}");
+    assert_eq!(rw["clock_offset_estimated"], true);
+    assert!(report["process_fault"].is_null(), "{stderr}");
+    for node in ["plant", "encoder", "control", "dac"] {
+        assert_eq!(report["steps"][node], 5000, "{node}: {stderr}");
+    }
+    listener.wait_for("done: its worker ran 5000 periods");
+    drop(listener);
+    drop(pair);
 }

@@ -178,7 +178,6 @@ fn spawn(exe: &Path, control: &ControlMap, job: &Job) -> Result<(Worker, Job), R
     let local = Job {
         parent_pid: std::process::id(),
         control_fd,
-        link_fds: [None; 4],
         taps: Default::default(),
         timeline: None,
         seconds_fd: None,
@@ -218,7 +217,7 @@ fn serve_one(stream: std::net::TcpStream, opts: &Listen) -> Result<String, RunFa
         let _ = ch.send(&Msg::Refused(why.clone()));
         Err(RunFailed::Refused(why))
     };
-    if job.remote.as_ref().map(|r| r.nonce) != Some(hello.nonce) {
+    if job.nonce != hello.nonce {
         return refuse(&mut ch, "the job's nonce is not the handshake's".into());
     }
     let allowed = allowed_cores();

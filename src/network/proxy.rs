@@ -157,14 +157,14 @@ pub fn main() -> Result<(), ProxyError> {
         .ok_or_else(|| ProcessError::Job("a proxy's job names no remote host".into()))?;
     let timeout = Duration::from_millis(remote.peer_timeout_ms.max(1));
     let mut ch = Channel::connect(remote.address, timeout)?;
-    let hello = Hello::ours(scenario_hash(&job.scenario), remote.nonce);
+    let hello = Hello::ours(scenario_hash(&job.scenario), job.nonce);
     let theirs = ch.handshake_parent(&hello, timeout)?;
-    if theirs.nonce != remote.nonce {
+    if theirs.nonce != job.nonce {
         return Err(ChannelError::Refused {
             addr: ch.addr,
             why: format!(
                 "it answered nonce {:016x} to this run's {:016x}",
-                theirs.nonce, remote.nonce
+                theirs.nonce, job.nonce
             ),
         }
         .into());
