@@ -3,6 +3,7 @@
 //! bytes, bounded in size, refused when of another version.
 
 use std::io::{Read, Write};
+use std::net::SocketAddr;
 use std::os::fd::RawFd;
 
 use serde::{Deserialize, Serialize};
@@ -25,6 +26,10 @@ pub const MAX_REPLAY_JOB_BYTES: u64 =
 
 /// The largest record a worker hands back, bytes (the trace holds at most `trace::MAX_ROWS` rows).
 pub const MAX_BACK_BYTES: u64 = 1 << 31;
+
+/// The bound on every wait of a worker on another host for its peer (connect, handshake, each message
+/// during the run), ms (`network::control_channel::DEFAULT_PEER_TIMEOUT_S`).
+pub const PEER_TIMEOUT_MS: u64 = 5_000;
 
 /// The byte a worker writes on its stdout when its worker has ended (before its record, after the drain).
 pub const ENDED: u8 = b'E';
@@ -55,10 +60,18 @@ pub struct Job {
     pub clock: ClockParts,
     /// The fd of the control mapping, inherited.
     pub control_fd: RawFd,
-    /// For each link (`i`: from stage `i` to stage `i + 1`), the fd of its memfd when it joins this
-    /// worker to another one (inherited); `None` when both ends are this worker's (a link of the
+    /// For each link (`i`: from stage `i` to stage `i + 1`), its end in this worker when it joins this
+    /// worker to another one ([`LinkEnd`]); `None` when both ends are this worker's (a link of the
     /// `--link` kind inside the process) or neither is.
-    pub link_fds: [Option<RawFd>; 4],
+    pub links: [Option<LinkEnd>; 4],
+    /// The run's nonce (random per run, drawn by the parent): every UDP datagram of the run carries it,
+    /// and a receiver drops any other as foreign.
+    #[serde(default)]
+    pub nonce: u64,
+    /// The delay stage on the receiving side of each UDP link this worker receives (`deltaloop bench
+    /// network`), its seed made per link (the seed given, plus the link's index); `None`: none.
+    #[serde(default)]
+    pub net_delay: Option<deltaloop_channels::netdelay::NetDelay>,
     /// The rings of the taps of the stages it holds (`--record`, a streamed trace; see
     /// `process::taps`), inherited.
     #[serde(default)]
@@ -80,6 +93,70 @@ pub struct Job {
     pub ts_ns: u64,
     /// As above.
     pub cycles: u64,
+    /// For a worker on another host (`%host=`): where, and how the control channel to it behaves. The
+    /// process the parent starts for it is then the local proxy (`__proxy`), not the worker.
+    #[serde(default)]
+    pub remote: Option<RemoteJob>,
+}
+
+impl Job {
+    /// What a job for a worker on another host cannot carry: the parent's memfds (its links to the other
+    /// workers, taps, `--timeline`'s stamps, `--hlog`'s and `--monitor`'s mappings) do not cross hosts.
+    /// `None` for a local job.
+    pub fn remote_refusal(&self) -> Option<&'static str> {
+        let memfds = self.taps.events.iter().any(Option::is_some)
+            || self.taps.rows.is_some()
+            || self.seconds_fd.is_some()
+            || self.live_fd.is_some()
+            || self.timeline.is_some();
+        // a link end this host made for the worker (a memfd, a socket bound here) does not cross
+        let links = self
+            .links
+            .iter()
+            .flatten()
+            .any(|l| matches!(l, LinkEnd::Memfd(_) | LinkEnd::Udp { fd: Some(_), .. }));
+        match (self.remote.is_some(), memfds, links) {
+            (false, _, _) => None,
+            (true, true, _) => Some(
+                "--record, a streamed trace, --timeline, --hlog or --monitor with a worker on another host",
+            ),
+            (true, false, true) => Some(
+                "a memfd link between this host and a worker on another host (a memfd does not cross \
+                 hosts: give --process-link udp)",
+            ),
+            (true, false, false) => None,
+        }
+    }
+}
+
+/// What the local proxy of a worker on another host needs (`crate::network::proxy`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RemoteJob {
+    /// The `deltaloop worker --listen` address.
+    pub address: std::net::SocketAddr,
+    /// The bound on every wait for the peer (connect, handshake, each message during the run), ms.
+    pub peer_timeout_ms: u64,
+}
+
+/// One end of a link between two worker processes, as its worker opens it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LinkEnd {
+    /// The fd of the link's memfd ring, inherited (`--process-link memfd`).
+    Memfd(RawFd),
+    /// A UDP socket (`--process-link udp`): the sender's sends to `peer`, the receiver's is bound at
+    /// `bind` (the sender's is bound at `bind` too, its port usually 0).
+    Udp {
+        /// The address this end's socket is bound to.
+        bind: SocketAddr,
+        /// The other end's address: where the sender sends (the receiver does not connect to it: the
+        /// run's nonce tells its datagrams from any other).
+        peer: SocketAddr,
+        /// The socket itself, bound by the parent and inherited, when the parent can bind it (the
+        /// worker runs in the parent's network namespace: no port is chosen and then raced for);
+        /// `None`: the worker binds `bind` itself (it runs in a network namespace of its own, where
+        /// the parent's sockets do not live).
+        fd: Option<RawFd>,
+    },
 }
 
 /// What a worker process hands back.
@@ -97,6 +174,9 @@ pub struct Back {
     /// Its stamps (`--timeline`).
     #[serde(default)]
     pub stamps: Option<super::stamps_back::StampsBack>,
+    /// When it ran on another host: its address and its clock's offset (its local proxy's estimate).
+    #[serde(default)]
+    pub remote: Option<crate::runtime::account::remote::RemoteWorkerReport>,
 }
 
 /// Why a frame could not be written or read.
