@@ -9,6 +9,7 @@
 
 mod common;
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
 use serde_json::Value;
@@ -300,4 +301,141 @@ fn bad_break_input_is_refused_before_the_run() {
         assert!(!out.contains("soak:"), "{args:?}: it ran");
     }
     let _ = std::fs::remove_file(&file);
+}
+
+type Tracks = BTreeSet<(String, u64)>;
+type ArgKeys = BTreeMap<String, BTreeSet<String>>;
+
+/// The events of a break's timeline file: (category, track) pairs and, per category, the keys of its
+/// events' `args`, with the tracks' names.
+fn shape(path: &std::path::Path) -> (Tracks, ArgKeys, Vec<String>) {
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let mut tracks = Tracks::new();
+    let mut keys = ArgKeys::new();
+    let mut names = Vec::new();
+    for e in v["traceEvents"].as_array().unwrap() {
+        match e["cat"].as_str() {
+            Some(c) => {
+                tracks.insert((c.to_string(), e["tid"].as_u64().unwrap()));
+                if let Some(a) = e["args"].as_object() {
+                    keys.entry(c.to_string())
+                        .or_default()
+                        .extend(a.keys().cloned());
+                }
+            }
+            None if e["name"] == "thread_name" => {
+                names.push(e["args"]["name"].as_str().unwrap().to_string())
+            }
+            None => {}
+        }
+    }
+    (tracks, keys, names)
+}
+
+/// `--break-*` with `--isolation process`: the break state is one mapping every worker process shares,
+/// so a stall of the plant at P breaks the io-control run as it breaks the threaded run (at P, or at a
+/// sample before it that a busy start left unlatched, after which the run stops at its second break);
+/// the
+/// window's file has the periods and steps of both worker processes, each track named with its process
+/// id (the report's `workers[].pid`), and the same kinds of events, with the same fields, as the
+/// threaded run's.
+#[test]
+fn a_process_runs_break_holds_both_workers_stamps_as_a_threaded_runs() {
+    let _serial = common::serial();
+    let mut got = Vec::new();
+    for isolation in ["thread", "process"] {
+        let dir = common::fresh_out_dir(&format!("flight-{isolation}"));
+        let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args([
+                "run",
+                "--mode",
+                "realtime",
+                "--placement",
+                "io-control",
+                "--isolation",
+                isolation,
+                "--ts",
+                "1e-3",
+                "--cycles",
+                "2000",
+                "--inject",
+                &format!("stall:plant@{P}:400ms"),
+                "--break-latency-ns",
+                "150000000",
+                "--break-periods",
+                "100",
+                // a sample the control worker took up too late at the start (it started after the
+                // I/O worker) is never latched: a break of its own, before P's
+                "--break-count",
+                "2",
+                "--out",
+            ])
+            .arg(&dir)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .expect("running deltaloop");
+        let err = String::from_utf8_lossy(&out.stderr);
+        // 3 when the second break stopped it, 0 when P's was the only one
+        assert!(
+            matches!(out.status.code(), Some(0 | 3)),
+            "{isolation}: {err}"
+        );
+        // the last break's files (P's, or an earlier sample's that broke first)
+        let last: u64 = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| {
+                let n = e.unwrap().file_name().to_string_lossy().into_owned();
+                n.strip_prefix("break-")?
+                    .strip_suffix(".json")?
+                    .parse()
+                    .ok()
+            })
+            .max()
+            .unwrap_or_else(|| panic!("{isolation}: no break written: {err}"));
+        assert!(
+            last <= P,
+            "{isolation}: broke at {last}, after the stall's {P}"
+        );
+        let json = dir.join(format!("break-{last}.json"));
+        assert!(
+            dir.join(format!("break-{last}.txt")).is_file(),
+            "{isolation}"
+        );
+        let report: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap())
+                .unwrap();
+        let (tracks, keys, names) = shape(&json);
+        for tid in [0, 1] {
+            for cat in ["period", "step"] {
+                assert!(
+                    tracks.contains(&(cat.to_string(), tid)),
+                    "{isolation}: no {cat} on track {tid}: {tracks:?}"
+                );
+            }
+        }
+        if isolation == "process" {
+            let pids: Vec<u64> = report["workers"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w["pid"].as_u64().unwrap())
+                .collect();
+            assert_eq!(pids.len(), 2);
+            assert_ne!(pids[0], pids[1]);
+            for (name, pid) in names.iter().zip(&pids) {
+                assert!(name.contains(&format!("process {pid}")), "{name}");
+            }
+        }
+        let cats: Tracks = tracks
+            .into_iter()
+            .filter(|t| ["period", "step", "frame"].contains(&t.0.as_str()))
+            .collect();
+        let keys: Vec<_> = keys
+            .into_iter()
+            .filter(|k| ["period", "step", "frame"].contains(&k.0.as_str()))
+            .collect();
+        got.push((cats, keys));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    assert_eq!(got[0], got[1], "thread against process");
 }

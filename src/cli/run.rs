@@ -499,18 +499,11 @@ pub(crate) fn execute_streaming(
     let process = built.spec.isolation == crate::runtime::Isolation::Process;
     if process {
         // what a process run's records do not carry yet, refused by name before anything runs
-        let not_yet = [
-            (
-                stamps.as_ref().is_some_and(|s| s.breaks.is_some()),
-                "--break-* (the flight recorder's break state is shared by every stage while the run \
-                 lasts)",
-            ),
-            (
-                built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
-                "--process-link iceoryx2 (the worker processes' links are memfd rings; the iceoryx2 link \
-                 is measured beside them in channels/, docs/links.md)",
-            ),
-        ];
+        let not_yet = [(
+            built.spec.process_link != deltaloop_channels::ProcessLinkKind::Memfd,
+            "--process-link iceoryx2 (the worker processes' links are memfd rings; the iceoryx2 link \
+             is measured beside them in channels/, docs/links.md)",
+        )];
         if let Some((_, what)) = not_yet.iter().find(|n| n.0) {
             bail!("{what} is not with --isolation process yet");
         }

@@ -101,18 +101,18 @@ pub fn main() -> Result<(), ProcessError> {
         wait: spec.wait,
     };
     stages.arm(&shared.abort, &spec.faults, &timing);
-    // `--timeline`: this worker's stages' and periods' stamps, lent to them as in a threaded run
-    let mut stamp_set = job
-        .timeline
-        .filter(|_| spec.mode == Mode::Realtime)
-        .map(|t| {
-            super::stamps_back::set(
-                t,
-                placement.workers.len(),
-                timing.depth(NodeId::Dac),
-                spec.ts_ns,
-            )
-        });
+    // `--timeline`, `--break-*`: this worker's stages' and periods' stamps, lent to them as in a threaded
+    // run, the break state in the parent's mapping
+    let mut stamp_set = match spec.mode {
+        Mode::Realtime => super::stamps_back::set(
+            job.timeline,
+            job.breaks.as_ref(),
+            placement.workers.len(),
+            timing.depth(NodeId::Dac),
+            spec.ts_ns,
+        )?,
+        Mode::Lockstep => None,
+    };
     if let Some(set) = stamp_set.as_mut() {
         stages.swap_stamps(&mut set.plant, &mut set.boards);
     }
@@ -147,10 +147,6 @@ pub fn main() -> Result<(), ProcessError> {
             stamp_set.as_mut().and_then(|s| s.workers.get_mut(me)),
         )
     };
-    let stamps = stamp_set.map(|mut set| {
-        stages.swap_stamps(&mut set.plant, &mut set.boards);
-        super::stamps_back::pack(set, me, &held)
-    });
     control.ended.fetch_add(1, Ordering::AcqRel);
     let mut out = std::io::stdout().lock();
     out.write_all(&[ENDED])
@@ -160,6 +156,11 @@ pub fn main() -> Result<(), ProcessError> {
     while control.drain.load(Ordering::Acquire) == 0 {
         std::thread::sleep(Duration::from_millis(1));
     }
+    // the stamps packed once every worker has ended: no break is announced after this
+    let stamps = stamp_set.map(|mut set| {
+        stages.swap_stamps(&mut set.plant, &mut set.boards);
+        super::stamps_back::pack(set, me, &held)
+    });
     let codes = stop_held(&mut stages, &held);
     let stopped_ns = clock.now_ns();
     let stages_back = records(&mut stages, &held, codes);

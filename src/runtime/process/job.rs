@@ -67,6 +67,10 @@ pub struct Job {
     /// `process::stamps_back`).
     #[serde(default)]
     pub timeline: super::stamps_back::TimelineJob,
+    /// `--break-*`: the breaks asked for and the inherited fd of the run's break state (real time only;
+    /// see `process::stamps_back`).
+    #[serde(default)]
+    pub breaks: Option<super::stamps_back::BreaksJob>,
     /// `--plant replay`: the counts the plant replays (to the worker that holds the plant only).
     #[serde(default)]
     pub replay: Option<Vec<[u32; 3]>>,
@@ -94,7 +98,7 @@ pub struct Back {
     /// What its taps lost to a full ring: events, rows.
     #[serde(default)]
     pub taps_lost: [u64; 2],
-    /// Its stamps (`--timeline`).
+    /// Its stamps (`--timeline`, `--break-*`).
     #[serde(default)]
     pub stamps: Option<super::stamps_back::StampsBack>,
 }

@@ -11,10 +11,13 @@
 //! - `watch`: the parent's watch while the run goes on (ends, deaths, hangs, the `kill:` and `hang:`
 //!   injections);
 //! - `lost`: the report of a run that lost a worker process (not the plant's);
+//! - `mapping`: a value the parent and every worker share through one memfd mapping (the break state,
+//!   the seconds mirror, the live snapshot);
 //! - [`live_map`]: `--monitor`'s live snapshot, in one mapping the workers store into;
 //! - [`pids`]: the running workers' pids, for the soak's memory readings;
 //! - [`seconds_map`]: `--hlog`'s second-by-second counters, in one mapping the workers count into;
-//! - [`stamps_back`]: `--timeline`'s stamps, kept in each worker and handed back;
+//! - [`stamps_back`]: `--timeline`'s and `--break-*`'s stamps, kept in each worker and handed back, the
+//!   break state shared;
 //! - [`taps`]: the stages' taps (`--record`, a streamed trace) as memfd rings the parent drains.
 
 pub mod child;
@@ -22,6 +25,7 @@ pub mod control;
 pub mod job;
 pub mod live_map;
 mod lost;
+mod mapping;
 pub mod parent;
 pub mod pids;
 pub mod seconds_map;

@@ -109,7 +109,7 @@ impl Drop for NoSigpipe {
 ///
 /// # Errors
 /// [`ProcessError`]: what a threaded run fails with, a worker that cannot start, dies, or gives no
-/// record, and what a process run does not do yet (a scripted clock, `--break-*`, iceoryx2).
+/// record, and what a process run does not do yet (a scripted clock, iceoryx2).
 pub fn run_processes(
     scenario: &Scenario,
     spec: &LoopSpec,
@@ -153,11 +153,12 @@ pub fn run_processes_with(
 
 /// [`run_processes_with`], each worker's stages pushing into their rings of `taps` (`--record`, a
 /// streamed trace: `process::taps`), which a thread of this process drains, and keeping the stamps
-/// `stamps` asks for (`--timeline`, real time only: `process::stamps_back`), whose windows it gives back.
+/// `stamps` asks for (`--timeline`, `--break-*`, real time only: `process::stamps_back`), whose windows
+/// it gives back.
 /// `taps` is dropped when this returns, every worker reaped: the drain then sees every tap gone.
 ///
 /// # Errors
-/// As [`run_processes`]; [`ProcessError::NotYet`] for `--break-*`.
+/// As [`run_processes`].
 pub fn run_processes_tapped(
     exe: &Path,
     scenario: &Scenario,
@@ -167,9 +168,6 @@ pub fn run_processes_tapped(
     taps: super::taps::ProcessTaps,
     stamps: Option<&StampSpec>,
 ) -> Result<(RunReport, Option<Recorded>), ProcessError> {
-    if stamps.is_some_and(|s| s.breaks.is_some()) {
-        return Err(ProcessError::NotYet("--break-*"));
-    }
     if spec.scripted_clock.is_some() {
         return Err(ProcessError::NotYet("a scripted clock"));
     }
@@ -223,6 +221,17 @@ pub fn run_processes_tapped(
     let parts = clock
         .parts()
         .ok_or(ProcessError::NotYet("a scripted clock"))?;
+    // as in a threaded run: a stop lands past where any worker can be
+    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
+    // `--break-*`: the break state every worker's stages share, in a mapping for the run
+    let breaks = match (stamps.and_then(|s| s.breaks.as_ref()), spec.mode) {
+        (Some(b), Mode::Realtime) => {
+            let depth = crate::runtime::time::timing::depth_of(spec.policy, NodeId::Dac);
+            let m = super::stamps_back::watch_mapping(b, depth, spec.ts_ns, stop_margin)?;
+            Some((b, m))
+        }
+        _ => None,
+    };
     let mut procs = Procs(Vec::with_capacity(n));
     for (w, &core) in cores.iter().enumerate() {
         let mut cmd = Command::new(exe);
@@ -242,6 +251,9 @@ pub fn run_processes_tapped(
             }
         }
         let tap_fds = taps.hand_to(&mut cmd, |i| owner(i) == Some(w));
+        let breaks_job = breaks
+            .as_ref()
+            .map(|(b, m)| super::stamps_back::hand_to(m, b, &mut cmd));
         // SAFETY: the hook runs in the child between fork and exec and makes two system calls, both
         // async-signal-safe (prctl, signal); it allocates nothing and takes no lock. The death signal is
         // tied to this thread, which is the one that waits for the worker to its end.
@@ -287,6 +299,7 @@ pub fn run_processes_tapped(
             link_fds,
             taps: tap_fds,
             timeline: super::stamps_back::job_of(stamps),
+            breaks: breaks_job,
             replay: spec
                 .replay
                 .as_ref()
@@ -346,8 +359,6 @@ pub fn run_processes_tapped(
     let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
     block.t0_ns.store(timing.t0_ns, Ordering::Release);
     block.go.store(1, Ordering::Release);
-    // as in a threaded run: a stop lands past where any worker can be
-    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
     // the hang bound and the survivors' time after a fault, from the two watchdogs' times
     let dac_watchdog_ns = scenario
         .timing
@@ -491,14 +502,15 @@ pub fn run_processes_tapped(
     drop(procs);
     drop(links);
     drop(control);
+    drop(breaks);
     let host = Host::read(spec, memlock);
-    let recorded = match (stamps.and_then(|s| s.timeline), spec.mode) {
-        (Some(t), Mode::Realtime) => {
-            let window = super::stamps_back::merge(stamp_backs, t);
+    let recorded = match (stamps, spec.mode) {
+        (Some(s), Mode::Realtime) => {
+            let (timeline, breaks) = super::stamps_back::merge(stamp_backs, s.timeline);
             let plant = gathered.plant();
             let mut rec = recorded_of(
-                Some(window),
-                Vec::new(),
+                timeline,
+                breaks,
                 plant.last_period,
                 &|s| plant.sample_on_time(s),
                 &gathered.workers,

@@ -213,8 +213,11 @@ impl Default for Latch {
     }
 }
 
-/// The run's break state, shared by every ring (atomics; see the module's text).
+/// The run's break state, shared by every ring (atomics; see the module's text). Integers and atomics
+/// only, no pointer (`repr(C)`): a process run keeps it in a memfd mapping every worker process maps
+/// (`process::stamps_back`), where each stage reads and stores it as threads do.
 #[derive(Debug)]
+#[repr(C)]
 pub struct Watch {
     latency_ns: u64,
     latency_periods: u64,
@@ -328,6 +331,27 @@ impl Watch {
     }
 }
 
+/// A ring's or the plant's hold on the run's [`Watch`]: the run's own (threads of one process) or one
+/// in a mapping this process keeps for its life (a worker process of a process run).
+#[derive(Debug, Clone)]
+pub enum WatchRef {
+    /// Made by the run, shared by its threads.
+    Own(Arc<Watch>),
+    /// In a shared mapping, never unmapped while this process lives.
+    Mapped(&'static Watch),
+}
+
+impl std::ops::Deref for WatchRef {
+    type Target = Watch;
+    #[inline]
+    fn deref(&self) -> &Watch {
+        match self {
+            WatchRef::Own(w) => w,
+            WatchRef::Mapped(w) => w,
+        }
+    }
+}
+
 /// A ring of the last stamps, keyed by period (or sample), with a slot per break for the window it
 /// froze. Allocated and touched before the run; written with no allocation.
 #[derive(Debug)]
@@ -335,7 +359,7 @@ pub struct Ring<T: Copy + Default> {
     keys: Box<[u64]>,
     items: Box<[T]>,
     from: Option<u64>,
-    watch: Option<Arc<Watch>>,
+    watch: Option<WatchRef>,
     frozen_keys: Box<[u64]>,
     frozen: Box<[T]>,
     copied: usize,
@@ -344,7 +368,7 @@ pub struct Ring<T: Copy + Default> {
 impl<T: Copy + Default> Ring<T> {
     /// A ring of `len` slots (keeping the keys `from..from + len` if `from` is given, else the last
     /// `len` keys), with room for the breaks of `watch`.
-    pub fn new(len: usize, from: Option<u64>, watch: Option<Arc<Watch>>) -> Ring<T> {
+    pub fn new(len: usize, from: Option<u64>, watch: Option<WatchRef>) -> Ring<T> {
         let mut keys = vec![NONE; len.max(1)].into_boxed_slice();
         touch_pages(&mut keys);
         let mut items = vec![T::default(); len.max(1)].into_boxed_slice();
@@ -451,6 +475,11 @@ impl<T: Copy + Default> Ring<T> {
         v
     }
 
+    /// Breaks whose windows it froze so far (after [`Ring::finish`]: every break announced).
+    pub fn frozen_count(&self) -> usize {
+        self.copied
+    }
+
     /// What break `b`'s window froze, in key order.
     pub fn frozen(&self, b: usize) -> Vec<(u64, T)> {
         let n = self.watch.as_ref().map_or(0, |w| w.periods as usize);
@@ -549,7 +578,7 @@ pub struct PlantStamps {
     pub steps: Ring<Step>,
     /// The D/A values, by sample.
     pub latches: Ring<Latch>,
-    watch: Option<Arc<Watch>>,
+    watch: Option<WatchRef>,
     ts_ns: u64,
     next_check: u64,
     pending: Option<(u64, u64)>,
@@ -560,7 +589,7 @@ pub struct PlantStamps {
 
 impl PlantStamps {
     /// The plant's stamps in rings of `len`, for a run of period `ts_ns`.
-    pub fn new(len: usize, from: Option<u64>, watch: Option<Arc<Watch>>, ts_ns: u64) -> Self {
+    pub fn new(len: usize, from: Option<u64>, watch: Option<WatchRef>, ts_ns: u64) -> Self {
         let count = watch.as_ref().map_or(0, |w| w.count);
         PlantStamps {
             steps: Ring::new(len, from, watch.clone()),
@@ -737,7 +766,19 @@ impl StampSet {
         let watch = spec
             .breaks
             .as_ref()
-            .map(|b| Arc::new(Watch::new(b, depth, ts_ns, stop_margin)));
+            .map(|b| WatchRef::Own(Arc::new(Watch::new(b, depth, ts_ns, stop_margin))));
+        StampSet::with_watch(spec, workers, depth, ts_ns, watch)
+    }
+
+    /// [`StampSet::new`] with the break state `watch` made elsewhere (a process run's, in a mapping
+    /// every worker process shares; none without `--break-*`).
+    pub fn with_watch(
+        spec: &StampSpec,
+        workers: usize,
+        depth: u64,
+        ts_ns: u64,
+        watch: Option<WatchRef>,
+    ) -> StampSet {
         let len = spec.ring_len(depth, ts_ns);
         let from = spec.timeline.and_then(|t| t.from);
         StampSet {

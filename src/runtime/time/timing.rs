@@ -54,10 +54,15 @@ impl Timing {
 
     /// How many periods after its sample a node processes it.
     pub fn depth(&self, node: NodeId) -> u64 {
-        match (self.policy, node) {
-            (_, NodeId::Plant) => 0,
-            (Policy::Chained, _) => 0,
-            (Policy::Pipelined, n) => n.index() as u64,
-        }
+        depth_of(self.policy, node)
+    }
+}
+
+/// How many periods after its sample a node processes it, under `policy`.
+pub fn depth_of(policy: Policy, node: NodeId) -> u64 {
+    match (policy, node) {
+        (_, NodeId::Plant) => 0,
+        (Policy::Chained, _) => 0,
+        (Policy::Pipelined, n) => n.index() as u64,
     }
 }
