@@ -10,6 +10,7 @@
 use std::os::fd::{AsFd, OwnedFd, RawFd};
 use std::process::Command;
 use std::ptr::NonNull;
+use std::sync::OnceLock;
 
 use super::control::{map_inherited_for_life, memfd_mapping, ControlError};
 
@@ -57,7 +58,6 @@ impl<T: ?Sized + Shareable> Mapping<T> {
     }
 
     /// The value.
-    #[allow(dead_code)] // the seconds mirror's and the live snapshot's statics read it (next change)
     pub(super) fn get(&self) -> &T {
         // SAFETY: mapped until `drop`, which the borrow of `self` outlasts; every bit pattern a value.
         unsafe { self.value.as_ref() }
@@ -90,6 +90,24 @@ impl<T: ?Sized + Shareable> Drop for Mapping<T> {
         // outlives `self` (`get` borrows `self`).
         unsafe { libc::munmap(self.p.as_ptr().cast(), T::bytes()) };
     }
+}
+
+/// The mapping `cell` holds for the rest of this process's life, made (zeroed, its memfd named `name`)
+/// the first time: what a value the parent shares with the workers of every run it starts lives in (the
+/// seconds mirror, the live snapshot).
+///
+/// # Errors
+/// As [`Mapping::zeroed`], the first time.
+pub(super) fn make_once<T: ?Sized + Shareable>(
+    cell: &'static OnceLock<Mapping<T>>,
+    name: &std::ffi::CStr,
+) -> Result<&'static Mapping<T>, ControlError> {
+    if let Some(m) = cell.get() {
+        return Ok(m);
+    }
+    let m = Mapping::zeroed(name)?;
+    // (a mapping made by another thread first wins; this one is then unmapped, never referenced)
+    Ok(cell.get_or_init(|| m))
 }
 
 /// A worker process's view of the mapping of `T` its parent made, from the inherited `fd`: mapped for
