@@ -254,17 +254,6 @@ fn bad_isolation_flags_are_refused_naming_the_value() {
             &["budget", "--isolations", "process", "--process-link", "tcp"],
             &["tcp"],
         ),
-        (
-            &[
-                "bench",
-                "min-ts",
-                "--isolations",
-                "process",
-                "--hlog",
-                "/tmp/deltaloop-never.hlog",
-            ],
-            &["--hlog", "--isolations process"],
-        ),
     ] {
         let (ok, _, err) = deltaloop(args);
         assert!(!ok, "{args:?} was accepted");
@@ -272,4 +261,91 @@ fn bad_isolation_flags_are_refused_naming_the_value() {
             assert!(err.contains(w), "{args:?}: {w:?} not in: {err}");
         }
     }
+}
+
+/// `bench min-ts --hlog` with `--isolations thread,process`: the process configuration's runs are logged
+/// as the thread one's (its workers count into the parent's mirror, one mapping they all map): its tags
+/// are there, per round, and each holds what its workers counted.
+#[test]
+fn min_ts_logs_the_process_configurations_runs() {
+    let d = common::fresh_out_dir("bench-iso-hlog");
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("min-ts.hlog");
+    let v = json(
+        &[
+            common::SMALL_MIN_TS,
+            &[
+                "--isolations",
+                "thread,process",
+                "--rounds",
+                "2",
+                "--no-plain",
+                "--hlog",
+                path.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
+    assert_eq!(v["results"].as_array().unwrap().len(), 2, "{v}");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let logged = deltaloop::export::hlog::read(text.as_bytes()).unwrap();
+    let mut counts = std::collections::BTreeMap::<String, u64>::new();
+    for i in &logged {
+        *counts.entry(i.tag.clone()).or_default() += i.hist.len();
+    }
+    for isolation in ["", "-process-memfd"] {
+        for r in 0..2 {
+            for n in ["node_plant", "node_control", "link_encoder_control"] {
+                let tag = format!("io-control-chained-rtrb{isolation}_r{r}_{n}");
+                let c = counts
+                    .get(&tag)
+                    .unwrap_or_else(|| panic!("{tag}: {:?}", counts.keys()));
+                assert!(*c > 0, "{tag}: nothing counted");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `--plant replay:FILE` with `--isolations thread,process`: both isolations of the configuration run
+/// controller-only (the counts go in the plant worker's job) and give their results.
+#[test]
+fn min_ts_replays_a_plant_in_both_isolations() {
+    let d = common::fresh_out_dir("bench-iso-replay");
+    std::fs::create_dir_all(&d).unwrap();
+    let recorded = d.join("recorded.csv");
+    let (ok, _, err) = deltaloop(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--cycles",
+        "3000",
+        "--trace",
+        recorded.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let plant = format!("replay:{}", recorded.display());
+    let v = json(
+        &[
+            common::SMALL_MIN_TS,
+            &[
+                "--isolations",
+                "thread,process",
+                "--rounds",
+                "2",
+                "--no-plain",
+                "--plant",
+                &plant,
+            ],
+        ]
+        .concat(),
+    );
+    let results = v["results"].as_array().expect("results");
+    let (thread, process) = by_isolation(results);
+    assert_eq!((thread.len(), process.len()), (1, 1), "{v}");
+    for r in [thread[0], process[0]] {
+        assert_eq!(r["rounds"].as_array().unwrap().len(), 2, "{r}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
 }

@@ -65,9 +65,6 @@ pub enum ProbeError {
         #[source]
         source: Box<crate::runtime::process::ProcessError>,
     },
-    /// Something a measured run in process isolation does not do yet, named.
-    #[error("{0} is not with --isolations process yet")]
-    NotWithProcess(&'static str),
     /// The run's histograms cannot be added to the `--hlog` log.
     #[error(transparent)]
     Hlog(#[from] crate::export::hlog::HlogError),
@@ -499,12 +496,6 @@ pub fn measure_logged(
         };
         s.timing.wait = mode;
         s.timing.wait_margin_us = margin_us;
-        if hlog.is_some() {
-            return Err(ProbeError::NotWithProcess("--hlog"));
-        }
-        if replay.is_some() {
-            return Err(ProbeError::NotWithProcess("--plant replay:"));
-        }
     }
     let mut built = s.build(false, harden).map_err(|e| ProbeError::Build {
         target: target.to_string(),
@@ -526,13 +517,23 @@ pub fn measure_logged(
             let exe = worker_exe
                 .as_deref()
                 .unwrap_or(std::path::Path::new("/proc/self/exe"));
-            let r =
-                crate::runtime::process::run_processes_with(exe, &s, &built.spec, |_| {}, &never)
-                    .map_err(|source| ProbeError::Process {
-                    target: target.to_string(),
-                    ts_ns,
-                    source: Box::new(source),
-                })?;
+            let failed = |source: crate::runtime::process::ProcessError| ProbeError::Process {
+                target: target.to_string(),
+                ts_ns,
+                source: Box::new(source),
+            };
+            // `--hlog`: the workers count into this process's mirror, one mapping they all map (made
+            // once, before the mirror starts; the `--plant replay:` counts go in the plant worker's job)
+            if hlog.is_some() {
+                crate::runtime::process::seconds_map::share().map_err(|e| failed(e.into()))?;
+            }
+            let mut secs = hlog.is_some().then(crate::export::hlog::Seconds::start);
+            let tick = |_| secs.iter_mut().for_each(crate::export::hlog::Seconds::tick);
+            let r = crate::runtime::process::run_processes_with(exe, &s, &built.spec, tick, &never)
+                .map_err(failed)?;
+            if let (Some(h), Some(s)) = (hlog, secs) {
+                h.add_run(s, &r)?;
+            }
             Ok(from_report(&r, &built.spec.placement))
         }
         Target::Runtime { .. } => {

@@ -186,12 +186,12 @@ pub struct IsolationArgs {
 pub type Isolations = Vec<(Isolation, Option<ProcessLinkKind>)>;
 
 impl IsolationArgs {
-    /// The isolations asked for (default: thread only); `replay`: `--plant replay:` was given.
+    /// The isolations asked for (default: thread only).
     ///
     /// # Errors
-    /// `--process-link` without process isolation, `--process-link iceoryx2`, or process isolation with
-    /// `--plant replay:`: the message names the value.
-    pub fn check(&self, replay: bool) -> Result<Isolations> {
+    /// `--process-link` without process isolation, or `--process-link iceoryx2`: the message names the
+    /// value.
+    pub fn check(&self) -> Result<Isolations> {
         // thread first, whatever the order given (budget's --timeline runs the first runtime target)
         let mut isolations: Vec<Isolation> = [Isolation::Thread, Isolation::Process]
             .into_iter()
@@ -219,9 +219,6 @@ impl IsolationArgs {
             Some(k) => k,
             None => ProcessLinkKind::Memfd,
         };
-        if process && replay {
-            bail!("--plant replay: is not with --isolations process yet (the worker processes simulate the plant)");
-        }
         Ok(isolations
             .into_iter()
             .map(|i| (i, (i == Isolation::Process).then_some(link)))
@@ -357,7 +354,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if let Some(r) = &loops.setup.replay {
         r.check_covers(cycles.max(coarse))?;
     }
-    let isolations = a.isolation.check(loops.setup.replay.is_some())?;
+    let isolations = a.isolation.check()?;
     let mut targets = with_isolations(loops.targets(&links), &isolations);
     if a.noise_only {
         targets.clear();
@@ -432,22 +429,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.command {
         BenchCommand::MinTs(a) => {
             let opts = options(a)?;
-            if opts
+            let process = opts
                 .targets
                 .iter()
-                .any(|t| t.isolation() == Isolation::Process)
-            {
-                // what a process run's records do not carry yet, refused by name before anything runs
-                if let Some(p) = &a.hlog {
-                    bail!(
-                        "--hlog {} is not with --isolations process yet",
-                        p.display()
-                    );
-                }
-                if a.monitor {
-                    bail!("--monitor is not with --isolations process yet");
-                }
-            }
+                .any(|t| t.isolation() == Isolation::Process);
             // the --out folder locked before the search: another deltaloop writing it is refused now,
             // not after minutes of probes
             let mut set = crate::files::OutputSet::new();
@@ -487,6 +472,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 None => None,
             };
             let monitor = if a.monitor && std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+                if process {
+                    // the worker processes store into this process's snapshot: one mapping they all map
+                    anyhow::Context::context(
+                        crate::runtime::process::live_map::share(),
+                        "--monitor",
+                    )?;
+                }
                 Some(crate::cli::monitor::BenchMonitor::start(
                     crate::cli::monitor::BenchPlan {
                         title: format!(

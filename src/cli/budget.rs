@@ -131,16 +131,10 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         )?),
         None => None,
     };
-    let isolations = a.isolation.check(replay.is_some())?;
+    let isolations = a.isolation.check()?;
     let targets = crate::cli::bench::with_isolations(loops.targets(&[link]), &isolations);
     if crate::cli::bench::has_process(&isolations) {
         // what a process run's records do not carry yet, refused by name before anything runs
-        if let Some(p) = &a.hlog {
-            bail!(
-                "--hlog {} is not with --isolations process yet",
-                p.display()
-            );
-        }
         if let Some(p) = &a.timeline.timeline {
             if !isolations.contains(&(crate::runtime::Isolation::Thread, None)) {
                 bail!(
