@@ -161,6 +161,19 @@ fn control_lost(r: &Value, injected: &str, hung: bool, workers: &[u32]) {
     assert!(r["link_counters"].get("encoder->control").is_none());
     assert!(r["link_counters"].get("plant->encoder").is_some());
     assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0, "{r}");
+    // every lost worker is listed, the first also as `process_fault`
+    let all = r["process_faults"].as_array().expect("process_faults");
+    assert_eq!(all.len(), 1, "{r}");
+    assert_eq!(&all[0], f);
+    // `workers[]` lists the lost one at its place, with its pid, marked lost
+    let ws = r["workers"].as_array().unwrap();
+    assert_eq!(ws.len(), 2, "both workers: {r}");
+    assert!(ws[0].get("lost").is_none(), "{}", ws[0]);
+    assert_eq!(ws[1]["lost"], true, "{}", ws[1]);
+    assert_eq!(ws[1]["pid"], f["pid"]);
+    assert_eq!(common::strings(&ws[1]["nodes"]), ["control"]);
+    assert_eq!(ws[1]["periods"], f["period"]);
+    assert!(workers.contains(&(ws[0]["pid"].as_u64().unwrap() as u32)));
     // io-control: the D/A board is in the surviving process; its watchdog zeroed the outputs (on a busy
     // machine a host gap may have tripped it before the fault, and the first zero after it is then the
     // drive's: both are the safe state)

@@ -306,6 +306,7 @@ impl Replayed {
             panics: Vec::new(),
             injected: Vec::new(),
             process_fault: None,
+            process_faults: Vec::new(),
             cores: BTreeMap::new(),
             workers: Vec::new(),
             missed_inputs,

@@ -292,7 +292,7 @@ pub(crate) fn run_loop_stamped(
     let stop_codes = handback::stop_held(&mut stages, &NodeId::ALL);
     let stopped_ns = clock.now_ns();
     let parts = handback::records(&mut stages, &NodeId::ALL, stop_codes);
-    let gathered = Gathered::assemble(parts, workers).expect("the four stages, each once");
+    let gathered = Gathered::assemble(parts, workers, &[]).expect("the four stages, each once");
     let host = Host::read(spec, memlock);
     #[cfg(test)]
     let gathered = roundtrip::check(
@@ -718,6 +718,7 @@ pub(crate) fn collect(
             busy_ns: w.periods.busy.summary().into(),
             skipped_periods: w.periods.skipped,
             sched_fifo: w.rt.as_ref().map(|r| r.to_string()),
+            lost: false,
         });
     }
     let mut nodes = BTreeMap::new();
@@ -727,7 +728,7 @@ pub(crate) fn collect(
     let mut skipped = BTreeMap::new();
     let mut steps = BTreeMap::new();
     let mut histograms: Vec<(String, hdrhistogram::Histogram<u64>)> = Vec::new();
-    for s in &g.stages {
+    for s in g.stages.iter().flatten() {
         let (id, c) = (s.node, s.counters);
         histograms.push((format!("node_{}", id.name()), s.compute.histogram().clone()));
         steps.insert(id.name(), c.steps);
@@ -739,35 +740,37 @@ pub(crate) fn collect(
     }
     // Each link's report (link `i` runs from stage `i` to the next one in the ring: its sender's counters
     // from stage `i`'s record, its receiver's, drained after every worker ended, from the next one's), and
-    // what its receiver lost by design.
-    let reports: [LinkReport; 4] = std::array::from_fn(|i| {
-        LinkReport::new(
-            &g.stages[i].output.stats(LINK_NAMES[i]),
-            &g.stages[(i + 1) % 4].input.stats(LINK_NAMES[i]),
-        )
+    // what its receiver lost by design; none for a link with an end in a lost worker process.
+    let ends = |i: usize| g.stages[i].as_ref().zip(g.stages[(i + 1) % 4].as_ref());
+    let reports: [Option<LinkReport>; 4] = std::array::from_fn(|i| {
+        ends(i).map(|(from, to)| {
+            LinkReport::new(
+                &from.output.stats(LINK_NAMES[i]),
+                &to.input.stats(LINK_NAMES[i]),
+            )
+        })
     });
     // the hop histograms as the link reports above read them
     for (i, r) in reports.iter().enumerate() {
-        histograms.push((
-            format!("link_{}", r.name.replace("->", "_")),
-            g.stages[(i + 1) % 4].input.hop_ns.clone(),
-        ));
+        if let (Some(r), Some((_, to))) = (r, ends(i)) {
+            histograms.push((
+                format!("link_{}", r.name.replace("->", "_")),
+                to.input.hop_ns.clone(),
+            ));
+        }
     }
     histograms.insert(0, ("e2e".to_string(), plant.e2e.histogram().clone()));
     // the frames of each link that are no sample's: what its receiver (the next stage in the ring)
     // screened out, what its sender added
-    let counters = g.stages.each_ref().map(|s| s.counters);
-    let screened: [(u64, u64, u64, u64); 4] = std::array::from_fn(|i| {
-        let c = counters[(i + 1) % 4];
-        (c.dropped, c.notices, c.copies, c.extras_out)
-    });
-    let extras_offered = counters.map(|c| c.extras_out);
+    let counters = g.stages.each_ref().map(|s| s.as_ref().map(|s| s.counters));
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
     let mut full_links = 0;
-    for ((r, (lost_by_design, notices, copies, _)), extras_offered) in
-        reports.iter().zip(screened).zip(extras_offered)
-    {
+    for (i, r) in reports.iter().enumerate() {
+        let (Some(r), Some(to), Some(from)) = (r, counters[(i + 1) % 4], counters[i]) else {
+            continue;
+        };
+        let (lost_by_design, notices, copies) = (to.dropped, to.notices, to.copies);
         links.insert(
             r.name,
             Percentiles {
@@ -790,7 +793,7 @@ pub(crate) fn collect(
                 duplicated: r.duplicated,
                 notices,
                 copies,
-                extras_offered,
+                extras_offered: from.extras_out,
             },
         );
         full_links += r.full_events;
@@ -804,17 +807,24 @@ pub(crate) fn collect(
         ended.peer_from,
     );
     let misses = misses_by_cause.total();
+    // a lost board's own figures: its counters as before the run (zeros), its limits the defaults (the
+    // report's numbers have no "absent"; `process_fault.missing_stages` names the stages they are of)
     let ctl = g.control();
+    let ctl_limits = ctl.map_or(deltaloop_nodes::boards::TripLimits::NONE, |c| c.limits);
     let dac = g.dac();
-    let enc_stats = g.encoder();
-    let trip = ctl.trip;
+    let enc_stats = g.encoder().unwrap_or_default();
+    let trip = ctl.and_then(|c| c.trip);
     let alarm = |i: usize| {
-        let n = &g.stages[i].alarm_names;
-        [n[0].as_str(), n[1].as_str()]
+        g.stages[i].as_ref().map_or(["", ""], |s| {
+            [s.alarm_names[0].as_str(), s.alarm_names[1].as_str()]
+        })
     };
     let injected = Observed {
         list: &spec.faults,
-        stages: g.stages.each_ref().map(|s| s.faults.as_deref()),
+        stages: g
+            .stages
+            .each_ref()
+            .map(|s| s.as_ref().and_then(|s| s.faults.as_deref())),
         depth: NodeId::ALL.map(|n| timing.depth(n)),
         ts_ns: spec.ts_ns,
         lockstep: spec.mode == Mode::Lockstep,
@@ -823,17 +833,17 @@ pub(crate) fn collect(
         trip,
         panics: &ended.panics,
         stopped_ns: ended.stopped_ns,
-        watchdog_periods: u64::from(dac.watchdog_periods),
-        limits: ctl.limits,
+        watchdog_periods: dac.map_or(0, |d| u64::from(d.watchdog_periods)),
+        limits: ctl_limits,
         alarm_names: [alarm(1), alarm(2), alarm(3)],
     }
     .reports();
-    let (ctl_faults, _) = ctl.faults_and_saturations;
-    let dac_stats = dac.stats;
-    let final_codes = dac.stop_codes.unwrap_or(plant.applied);
+    let (ctl_faults, _) = ctl.map_or((0, 0), |c| c.faults_and_saturations);
+    let dac_stats = dac.map(|d| d.stats).unwrap_or_default();
+    let final_codes = dac.and_then(|d| d.stop_codes).unwrap_or(plant.applied);
     let tracking = Tracking {
-        max_abs_error_counts: ctl.max_abs_error_counts,
-        following_error_of_limit: ctl.peak_of_limit,
+        max_abs_error_counts: ctl.map_or([0.0; 3], |c| c.max_abs_error_counts),
+        following_error_of_limit: ctl.map_or([0.0; 3], |c| c.peak_of_limit),
     };
     let plant_part = (
         plant.latches,
@@ -846,7 +856,7 @@ pub(crate) fn collect(
     );
     let (latches, drive_trips, e2e, plant_fault, plant_fault_t_s, pending, joint_angles) =
         plant_part;
-    let trace = g.control_mut().trace.take();
+    let trace = g.control_mut().and_then(|c| c.trace.take());
     RunReport {
         placement: spec.placement.name.clone(),
         placement_spec: spec.placement.spec(),
@@ -891,6 +901,7 @@ pub(crate) fn collect(
         panics: ended.panics.clone(),
         injected,
         process_fault: None,
+        process_faults: Vec::new(),
         cores: node_core,
         workers: worker_reports,
         missed_inputs: missed,

@@ -183,6 +183,11 @@ pub struct WorkerReport {
     pub skipped_periods: u64,
     /// What the SCHED_FIFO request did, if made.
     pub sched_fifo: Option<String>,
+    /// Its worker process died or hung during the run (`--isolation process`; see the report's
+    /// `process_faults`): it handed nothing back, so its periods are those it had stepped when it was
+    /// lost and its jitter and busy time have no values (count 0). Absent (false) for every other worker.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub lost: bool,
 }
 
 /// How many missed samples a report lists with their causes ([`RunReport::first_misses`]).
@@ -268,9 +273,14 @@ pub struct RunReport {
     pub panics: Vec<crate::runtime::faults::inject::PanicReport>,
     /// The faults injected (`--inject`), and what the loop made of each.
     pub injected: Vec<crate::runtime::faults::inject::InjectedReport>,
-    /// A worker process that died or hung during the run (`--isolation process`); absent otherwise.
+    /// A worker process that died or hung during the run (`--isolation process`), the first one seen
+    /// when several were; absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub process_fault: Option<crate::runtime::account::process_fault::ProcessFault>,
+    /// Every worker process that died or hung, in the order they were seen (the first is
+    /// `process_fault`); absent when none did.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub process_faults: Vec<crate::runtime::account::process_fault::ProcessFault>,
     /// The core each node ran on (null when pinning failed).
     pub cores: BTreeMap<&'static str, Option<usize>>,
     /// The workers.
@@ -426,7 +436,7 @@ impl RunReport {
         if let Some(t) = &self.trip {
             let _ = writeln!(s, "TRIP: {}", t.line());
         }
-        if let Some(f) = &self.process_fault {
+        for f in &self.process_faults {
             let _ = writeln!(s, "PROCESS FAULT: {}", f.line());
         }
         for p in &self.panics {

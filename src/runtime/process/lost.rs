@@ -1,52 +1,17 @@
-//! The report of a process run in which a worker process died or hung (not the plant's: without the
+//! The report of a process run in which worker processes died or hung (not the plant's: without the
 //! plant there is nothing to report). The survivors' records are all the report is made of: the lost
-//! worker's stages stand in as records of stages that never ran (built from the scenario, never
-//! stepped) only so that the one `collect` can run; every figure of theirs is then taken out of the
-//! report (their nodes, histograms, and the links with an end in the lost process), and its
-//! `process_fault` says which stages are missing and why, with the fault, its detection and the time to
-//! the safe state read from the surviving plant's log.
-
-use deltaloop_nodes::messages::{Commands, CountsSample, DacCodes, JointStates};
+//! workers' stages are absent from the records `collect` reads (`Gathered::assemble`'s `absent`), so
+//! their figures (their nodes, histograms, and the links with an end in a lost process) are absent from
+//! the report; each lost worker gets a `process_faults` entry saying which stages are missing and why,
+//! with the fault, its detection and the time to the safe state read from the surviving plant's log,
+//! and a `workers[]` entry marked `lost`.
 
 use super::watch::Seen;
-use super::ProcessError;
 use crate::runtime::account::process_fault::ProcessFault;
-use crate::runtime::account::run_report::RunReport;
+use crate::runtime::account::run_report::{RunReport, WorkerReport};
 use crate::runtime::faults::inject::{first_safe_state, Event};
 use crate::runtime::placement::NodeId;
-use crate::runtime::run::{local_link, stages_of, LoopSpec};
-use crate::runtime::stage::handback::{records, PlantBack, StageBack, LINK_NAMES};
-use crate::scenario::Scenario;
-
-/// Records of `missing`'s stages as they stand before a run: the scenario's nodes built and never
-/// stepped, behind links of this process (no counter counts anything).
-///
-/// # Errors
-/// [`ProcessError::Job`] when the scenario does not build (it built in every worker already).
-pub(super) fn stand_ins(
-    scenario: &Scenario,
-    spec: &LoopSpec,
-    missing: &[NodeId],
-) -> Result<Vec<StageBack>, ProcessError> {
-    let built = scenario
-        .build(false, None)
-        .map_err(|e| ProcessError::Job(format!("the scenario does not build: {e}")))?;
-    let spec = LoopSpec {
-        trace: false,
-        keep_period_work: false,
-        faults: Vec::new(),
-        ..spec.clone()
-    };
-    let (kind, cap) = (spec.link, spec.link_capacity);
-    let links = crate::runtime::run::Links {
-        counts: local_link::<CountsSample>(kind, cap, LINK_NAMES[0], 0)?,
-        states: local_link::<JointStates>(kind, cap, LINK_NAMES[1], 1)?,
-        commands: local_link::<Commands>(kind, cap, LINK_NAMES[2], 2)?,
-        codes: local_link::<DacCodes>(kind, cap, LINK_NAMES[3], 3)?,
-    };
-    let mut stages = stages_of(&spec, built.nodes, links)?;
-    Ok(records(&mut stages, missing, None))
-}
+use crate::runtime::stage::handback::{PlantBack, StageBack, LINK_NAMES};
 
 /// The safe state the surviving plant's record shows after `from_ns` (ns of run time): in words, and its
 /// instant when logged (a run with `--inject` logs the plant's events, the first 64 of them).
@@ -121,32 +86,135 @@ pub(super) fn fault(
     }
 }
 
-/// Takes the stand-ins' figures out of `report` (computed with them): the missing nodes' entries, their
-/// histograms, and the links with an end in the lost process.
-pub(super) fn cut(report: &mut RunReport, missing: &[NodeId], lost_links: &[&'static str]) {
-    for n in missing {
-        let name = n.name();
-        report.nodes.remove(name);
-        report.missed_inputs.remove(name);
-        report.overruns.remove(name);
-        report.stale_frames.remove(name);
-        report.skipped_samples.remove(name);
-        report.steps.remove(name);
-        report.cores.remove(name);
-    }
-    for l in lost_links {
-        report.links.remove(l);
-        report.link_counters.remove(l);
-    }
-    let node_tags: Vec<String> = missing
+/// The `workers[]` entries of the lost workers `faults` (worker `w` pinned to `cores[w]`, running
+/// `nodes(w)`), by their index in the placement: their pid, the periods they had stepped when lost, no
+/// values of their own (they handed nothing back).
+pub(super) fn workers(
+    faults: &[Seen],
+    cores: &[usize],
+    nodes: &dyn Fn(usize) -> Vec<NodeId>,
+) -> Vec<(usize, WorkerReport)> {
+    faults
         .iter()
-        .map(|n| format!("node_{}", n.name()))
-        .collect();
-    let link_tags: Vec<String> = lost_links
-        .iter()
-        .map(|l| format!("link_{}", l.replace("->", "_")))
-        .collect();
-    report
-        .histograms
-        .retain(|(tag, _)| !node_tags.contains(tag) && !link_tags.contains(tag));
+        .map(|f| {
+            (
+                f.worker,
+                WorkerReport {
+                    nodes: nodes(f.worker).iter().map(|n| n.name()).collect(),
+                    core: cores.get(f.worker).copied(),
+                    pid: f.pid,
+                    periods: f.period,
+                    release_jitter_ns: Default::default(),
+                    busy_ns: Default::default(),
+                    skipped_periods: 0,
+                    sched_fifo: None,
+                    lost: true,
+                },
+            )
+        })
+        .collect()
+}
+
+/// Puts the lost workers into `report` (computed from the survivors' records): every fault in
+/// `process_faults`, the first also in `process_fault` (where the readers of a single fault find it),
+/// and each lost worker in `workers[]` at its place in the placement.
+pub(super) fn add(
+    report: &mut RunReport,
+    faults: Vec<ProcessFault>,
+    mut lost: Vec<(usize, WorkerReport)>,
+) {
+    report.process_fault = faults.first().cloned();
+    report.process_faults = faults;
+    lost.sort_by_key(|l| l.0);
+    for (w, entry) in lost {
+        let at = w.min(report.workers.len());
+        report.workers.insert(at, entry);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicBool;
+
+    fn fault(worker: usize, pid: u32, nodes: &'static str, period: u64) -> ProcessFault {
+        ProcessFault {
+            worker,
+            pid,
+            nodes: nodes.to_string(),
+            what: "killed by signal 9 (SIGKILL)".into(),
+            hung: false,
+            injected: None,
+            period,
+            at_ns: period * 1_000_000,
+            detected_by: "its exit".into(),
+            detected_at_ns: period * 1_000_000 + 500_000,
+            hang_bound_ms: 1_000.0,
+            missing_stages: vec![nodes],
+            lost_links: Vec::new(),
+            safe_state: "not reached before the run's end".into(),
+            safe_state_at_ns: None,
+            time_to_safe_state_ms: None,
+        }
+    }
+
+    /// Two workers lost out of three (a placement of three processes, which needs three cores to run):
+    /// the report made of the survivor's records lists both faults, the first also as `process_fault`,
+    /// and `workers[]` holds all three in the placement's order, the two lost ones marked with their pid
+    /// and the periods they had stepped.
+    #[test]
+    fn two_lost_workers_are_each_in_the_report() {
+        let mut s = crate::scenario::Scenario::default();
+        s.timing.cycles = 200;
+        s.timing.ts_s = 1e-3;
+        let built = s.build(false, None).expect("the default scenario builds");
+        let mut report = crate::runtime::run::run_loop(
+            &built.spec,
+            built.nodes,
+            |_| {},
+            &AtomicBool::new(false),
+        )
+        .expect("the run");
+        // the survivor: the plant's worker alone
+        report.workers.truncate(1);
+        let seen = |worker: usize, pid: u32, period: u64| Seen {
+            worker,
+            pid,
+            what: "killed by signal 9 (SIGKILL)".into(),
+            hung: false,
+            injected: None,
+            period,
+            at_ns: 0,
+            detected_by: "its exit".into(),
+            detected_at_ns: 0,
+        };
+        let seens = [seen(2, 4002, 90), seen(1, 4001, 120)];
+        let nodes = |w: usize| match w {
+            1 => vec![NodeId::Control],
+            _ => vec![NodeId::Dac],
+        };
+        let lost = workers(&seens, &[0, 1, 2], &nodes);
+        let faults = vec![fault(2, 4002, "dac", 90), fault(1, 4001, "control", 120)];
+        add(&mut report, faults.clone(), lost);
+        assert_eq!(
+            report.process_fault.as_ref(),
+            Some(&faults[0]),
+            "the first seen"
+        );
+        assert_eq!(report.process_faults, faults);
+        let v = serde_json::to_value(&report).unwrap();
+        let ws = v["workers"].as_array().unwrap();
+        assert_eq!(ws.len(), 3);
+        assert!(ws[0].get("lost").is_none());
+        for (w, pid, node, periods) in [(1, 4001, "control", 120), (2, 4002, "dac", 90)] {
+            assert_eq!(ws[w]["lost"], true, "{}", ws[w]);
+            assert_eq!(ws[w]["pid"], pid);
+            assert_eq!(ws[w]["nodes"], serde_json::json!([node]));
+            assert_eq!(ws[w]["periods"], periods);
+            assert_eq!(ws[w]["core"], w);
+        }
+        assert_eq!(v["process_faults"].as_array().unwrap().len(), 2);
+        let text = report.table();
+        assert_eq!(text.matches("PROCESS FAULT:").count(), 2, "{text}");
+    }
 }

@@ -456,8 +456,14 @@ pub fn run_processes_tapped(
             how: f.what.clone(),
         });
     }
-    // the first fault is the report's; the stages of every lost worker stand in, never stepped
+    // every lost worker's stages are absent from the report; the first fault is `process_fault`
     let first = watched.faults.first().cloned();
+    let nodes_lost = |w: usize| -> Vec<NodeId> {
+        NodeId::ALL
+            .into_iter()
+            .filter(|&n| placement.worker_of(n) == Some(w))
+            .collect()
+    };
     let missing: Vec<NodeId> = NodeId::ALL
         .into_iter()
         .filter(|&n| {
@@ -467,9 +473,6 @@ pub fn run_processes_tapped(
                 .any(|f| placement.worker_of(n) == Some(f.worker))
         })
         .collect();
-    if !missing.is_empty() {
-        parts_back.extend(lost::stand_ins(&scenario, spec, &missing)?);
-    }
     if let Some((worker, pid, nodes, why)) = no_record {
         return Err(ProcessError::NoRecord {
             worker,
@@ -481,24 +484,29 @@ pub fn run_processes_tapped(
     if stopped_ns == 0 {
         stopped_ns = clock.now_ns();
     }
-    let gathered =
-        Gathered::assemble(parts_back, workers).ok_or_else(|| ProcessError::NoRecord {
+    let gathered = Gathered::assemble(parts_back, workers, &missing).ok_or_else(|| {
+        ProcessError::NoRecord {
             worker: 0,
             pid: 0,
             nodes: "all".into(),
             why: "a stage's record is missing or given twice".into(),
-        })?;
-    let process_fault = first.as_ref().map(|f| {
-        let plant_stage = &gathered.stages[0];
-        lost::fault(
-            f,
-            &procs.0[f.worker].nodes,
-            &missing,
-            plant_stage,
-            gathered.plant(),
-            bound_ns,
-        )
-    });
+        }
+    })?;
+    let process_faults: Vec<_> = watched
+        .faults
+        .iter()
+        .map(|f| {
+            lost::fault(
+                f,
+                &procs.0[f.worker].nodes,
+                &nodes_lost(f.worker),
+                gathered.plant_stage(),
+                gathered.plant(),
+                bound_ns,
+            )
+        })
+        .collect();
+    let lost_workers = lost::workers(&watched.faults, &cores, &nodes_lost);
     drop(procs);
     drop(links);
     drop(control);
@@ -531,9 +539,6 @@ pub fn run_processes_tapped(
         interrupted,
         &counters,
     );
-    if let Some(f) = process_fault {
-        lost::cut(&mut report, &missing, &f.lost_links);
-        report.process_fault = Some(f);
-    }
+    lost::add(&mut report, process_faults, lost_workers);
     Ok((report, recorded))
 }

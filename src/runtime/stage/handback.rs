@@ -254,67 +254,82 @@ pub struct StageBack {
 /// each worker's outcome, in placement order. The run's report is computed from it alone.
 #[derive(Serialize, Deserialize)]
 pub struct Gathered {
-    /// The stages' records: plant, encoder, control, dac.
-    pub stages: [StageBack; 4],
+    /// The stages' records: plant, encoder, control, dac (none: a stage whose worker process was lost,
+    /// whose figures are absent from the report; the plant's is always there).
+    pub stages: [Option<StageBack>; 4],
     /// The workers' outcomes, in the placement's order.
     pub workers: Vec<WorkerOutcome>,
 }
 
 impl Gathered {
+    /// The plant's stage record (always there: `assemble` refuses records without it).
+    pub fn plant_stage(&self) -> &StageBack {
+        self.stages[0]
+            .as_ref()
+            .expect("the plant's record (`assemble` checked it)")
+    }
+
     /// The plant's own record.
     pub fn plant(&self) -> &PlantBack {
-        match &self.stages[0].own {
+        match &self.plant_stage().own {
             Own::Plant(p) => p,
             _ => unreachable!("stage 0 is the plant's (built by `records`)"),
         }
     }
 
-    /// The control board's own record.
-    pub fn control(&self) -> &ControlBack {
-        match &self.stages[2].own {
-            Own::Control(c) => c,
-            _ => unreachable!("stage 2 is the control board's"),
+    /// The control board's own record (none: its worker was lost).
+    pub fn control(&self) -> Option<&ControlBack> {
+        match self.stages[2].as_ref().map(|s| &s.own) {
+            Some(Own::Control(c)) => Some(c),
+            _ => None,
         }
     }
 
     /// The control board's own record, to take its trace.
-    pub fn control_mut(&mut self) -> &mut ControlBack {
-        match &mut self.stages[2].own {
-            Own::Control(c) => c,
-            _ => unreachable!("stage 2 is the control board's"),
+    pub fn control_mut(&mut self) -> Option<&mut ControlBack> {
+        match self.stages[2].as_mut().map(|s| &mut s.own) {
+            Some(Own::Control(c)) => Some(c),
+            _ => None,
         }
     }
 
-    /// The encoder board's counters.
-    pub fn encoder(&self) -> EncoderBoardStats {
-        match &self.stages[1].own {
-            Own::Encoder(e) => *e,
-            _ => unreachable!("stage 1 is the encoder board's"),
+    /// The encoder board's counters (none: its worker was lost).
+    pub fn encoder(&self) -> Option<EncoderBoardStats> {
+        match self.stages[1].as_ref().map(|s| &s.own) {
+            Some(Own::Encoder(e)) => Some(*e),
+            _ => None,
         }
     }
 
-    /// The D/A board's own record.
-    pub fn dac(&self) -> DacBack {
-        match &self.stages[3].own {
-            Own::Dac(d) => *d,
-            _ => unreachable!("stage 3 is the D/A board's"),
+    /// The D/A board's own record (none: its worker was lost).
+    pub fn dac(&self) -> Option<DacBack> {
+        match self.stages[3].as_ref().map(|s| &s.own) {
+            Some(Own::Dac(d)) => Some(*d),
+            _ => None,
         }
     }
 
     /// Assembles the stages' records, each held once by one of the records in `parts` (e.g. one part per
-    /// worker process), into data-flow order; `None` if a node's record is missing or given twice.
-    pub fn assemble(parts: Vec<StageBack>, workers: Vec<WorkerOutcome>) -> Option<Gathered> {
+    /// worker process), into data-flow order; `None` if a node's record is given twice, or is missing and
+    /// not among `absent` (the stages of lost worker processes), or the plant's is missing.
+    pub fn assemble(
+        parts: Vec<StageBack>,
+        workers: Vec<WorkerOutcome>,
+        absent: &[NodeId],
+    ) -> Option<Gathered> {
         let mut slots: [Option<StageBack>; 4] = Default::default();
         for p in parts {
             let i = p.node.index();
-            if slots[i].is_some() {
+            if slots[i].is_some() || absent.contains(&p.node) {
                 return None;
             }
             slots[i] = Some(p);
         }
-        let [a, b, c, d] = slots;
-        Some(Gathered {
-            stages: [a?, b?, c?, d?],
+        let complete = NodeId::ALL
+            .iter()
+            .all(|n| slots[n.index()].is_some() || absent.contains(n));
+        (complete && slots[0].is_some()).then_some(Gathered {
+            stages: slots,
             workers,
         })
     }
