@@ -7,13 +7,7 @@ mod common;
 
 use serde_json::Value;
 
-use common::deltaloop;
-
-fn json(args: &[&str]) -> Value {
-    let (ok, out, err) = deltaloop(args);
-    assert!(ok, "deltaloop {args:?} failed: {err}");
-    serde_json::from_str(&out).unwrap_or_else(|e| panic!("not JSON ({e}): {out}"))
-}
+use common::{deltaloop, run_json as json};
 
 /// Each entry of `list` names its isolation (`thread` or `process`) and its process link (`memfd` or
 /// null for thread); returns the entries of each isolation.

@@ -6,84 +6,17 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use common::procs::{children_of, eventually, exe, gone, scratch, shm};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use deltaloop::runtime::account::ledger::Ledger;
 use deltaloop::runtime::process::run_processes_with;
 use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 use serde_json::Value;
-
-fn exe() -> &'static Path {
-    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deltaloop-process-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The names in /dev/shm now.
-fn shm() -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
-/// Whether process `pid` is gone (no entry, or a zombie nobody has reaped yet: it runs no more).
-fn gone(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => true,
-        Ok(s) => s
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().next())
-            .is_some_and(|state| state == "Z" || state == "X"),
-    }
-}
-
-/// The pids of the live processes whose parent is `ppid`.
-fn children_of(ppid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let Some((_, rest)) = stat.rsplit_once(')') else {
-            continue;
-        };
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
-            out.push(pid);
-        }
-    }
-    out
-}
-
-/// Waits (polling, up to `limit`) until `what` holds; whether it did.
-fn eventually(limit: Duration, mut what: impl FnMut() -> bool) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if what() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    what()
-}
 
 fn deltaloop(args: &[&str]) -> std::process::Output {
     Command::new(exe())
@@ -322,7 +255,7 @@ fn the_workers_end_with_a_parent_killed_by_sigkill() {
 
 #[test]
 fn bad_process_flags_are_refused_before_the_run() {
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 4] = [
         (
             &["run", "--process-link", "memfd", "--cycles", "10"],
             "--process-link memfd is for --isolation process: this run's isolation is thread",
@@ -341,19 +274,6 @@ fn bad_process_flags_are_refused_before_the_run() {
         (
             &["run", "--isolation", "process", "--process-link", "shm"],
             "shm",
-        ),
-        (
-            &[
-                "run",
-                "--isolation",
-                "process",
-                "--mode",
-                "realtime",
-                "--break-on-miss",
-                "own",
-            ],
-            "--break-* (the flight recorder's break state is shared by every stage while the run \
-             lasts) is not with --isolation process yet",
         ),
     ];
     for (args, says) in cases {

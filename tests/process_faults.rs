@@ -8,73 +8,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use common::procs::{children_of, eventually, exe, nothing_left, shm};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
-
-fn exe() -> &'static Path {
-    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
-}
-
-/// The names in /dev/shm now.
-fn shm() -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
-/// The pids of the live (not zombie) processes whose parent is `ppid`.
-fn children_of(ppid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let Some((_, rest)) = stat.rsplit_once(')') else {
-            continue;
-        };
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
-            out.push(pid);
-        }
-    }
-    out.sort();
-    out
-}
-
-/// Whether process `pid` is gone (no entry, or a zombie: it runs no more).
-fn gone(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => true,
-        Ok(s) => s
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().next())
-            .is_some_and(|state| state == "Z" || state == "X"),
-    }
-}
-
-/// Waits (polling, up to `limit`) until `what` holds; whether it did.
-fn eventually(limit: Duration, mut what: impl FnMut() -> bool) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if what() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    what()
-}
 
 /// A real-time process run of the main job in `placement` at Ts = 1 ms (a debug build keeps up: at the
 /// main job's 50 us it misses most deadlines, and its D/A watchdog zeroes before any fault), 3000
@@ -115,26 +53,6 @@ fn start(args: &[&str]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("deltaloop starts")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "deltaloop-process-faults-{}-{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-/// No worker is left and /dev/shm is as it was.
-fn nothing_left(workers: &[u32], shm_before: &[String]) {
-    for w in workers {
-        assert!(
-            eventually(Duration::from_secs(10), || gone(*w)),
-            "worker {w} left"
-        );
-    }
-    assert_eq!(shm(), shm_before, "nothing left in /dev/shm");
 }
 
 /// The run's report (stdout's JSON), its exit code 2 and its error line naming the fault.
@@ -195,7 +113,7 @@ fn control_lost(r: &Value, injected: &str, hung: bool, workers: &[u32]) {
 fn killing_the_control_process_leaves_the_io_process_to_zero_the_outputs() {
     let _serial = common::serial();
     let shm_before = shm();
-    let dir = scratch("kill-control");
+    let dir = common::fresh_out_dir("process-faults-kill-control");
     let (out, workers) = run(
         "io-control",
         &[
@@ -273,7 +191,7 @@ fn killing_the_process_with_the_dac_leaves_the_drive_to_cut_the_motor() {
 fn killing_the_plants_process_fails_the_run_and_leaves_nothing() {
     let _serial = common::serial();
     let shm_before = shm();
-    let dir = scratch("kill-plant");
+    let dir = common::fresh_out_dir("process-faults-kill-plant");
     let (out, workers) = run(
         "io-control",
         &["--inject", "kill:plant@500", "--out", dir.to_str().unwrap()],

@@ -7,28 +7,13 @@
 
 mod common;
 
+use common::procs::scratch;
+use common::run_json;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use deltaloop::cli::replay::replay_file;
 use deltaloop::runtime::capture::record::{Ev, Reader};
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "deltaloop-process-outputs-{}-{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Runs deltaloop with `args` and gives its JSON report (it must succeed).
-fn run_json(args: &[&str]) -> serde_json::Value {
-    let (ok, out, err) = common::deltaloop(args);
-    assert!(ok, "deltaloop {args:?} failed: {err}");
-    serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}\n{err}"))
-}
 
 /// Runs a real-time deltaloop run with `args` and gives its JSON report: a busy machine may fail the
 /// run (misses, a trip), which writes its report and outputs all the same; any other error fails.

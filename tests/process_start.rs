@@ -2,12 +2,16 @@
 //! behind: no process, no fd, no mapping, nothing in /dev/shm. (One test in its own binary: it counts this
 //! process's fds and mappings, which other tests running beside it would move.)
 
+mod common;
+
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use deltaloop::runtime::process::{run_processes_with, ProcessError};
 use deltaloop::runtime::{Isolation, Mode, Policy};
 use deltaloop::scenario::Scenario;
+
+use common::procs::shm;
 
 fn fds() -> usize {
     std::fs::read_dir("/proc/self/fd").unwrap().count()
@@ -19,18 +23,6 @@ fn memfd_maps() -> usize {
         .lines()
         .filter(|l| l.contains("memfd:"))
         .count()
-}
-
-fn shm() -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
 }
 
 fn children() -> usize {

@@ -2,6 +2,8 @@
 //! code there.
 #![allow(dead_code)]
 
+pub mod procs;
+
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -91,6 +93,13 @@ pub const SMALL_MIN_TS: &[&str] = &[
     "--seed",
     "11",
 ];
+
+/// Runs the `deltaloop` binary with `args` and gives its JSON report on stdout (it must succeed).
+pub fn run_json(args: &[&str]) -> serde_json::Value {
+    let (ok, out, err) = deltaloop(args);
+    assert!(ok, "deltaloop {args:?} failed: {err}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("not JSON ({e}): {out}\n{err}"))
+}
 
 /// `deltaloop-NAME-PID` in the temp folder, absent (removed if an earlier run left it): an `--out` folder
 /// for the command under test to create.
