@@ -307,6 +307,7 @@ impl Replayed {
             injected: Vec::new(),
             process_fault: None,
             remote_workers: Vec::new(),
+            process_faults: Vec::new(),
             cores: BTreeMap::new(),
             workers: Vec::new(),
             missed_inputs,

@@ -723,6 +723,7 @@ mod tests {
             replay: None,
             seconds_fd: None,
             live_fd: None,
+            breaks: None,
             ts_ns: 1,
             cycles: 1,
             remote: None,

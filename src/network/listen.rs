@@ -182,6 +182,7 @@ fn spawn(exe: &Path, control: &ControlMap, job: &Job) -> Result<(Worker, Job), R
         timeline: None,
         seconds_fd: None,
         live_fd: None,
+        breaks: None,
         remote: None,
         ..job.clone()
     };

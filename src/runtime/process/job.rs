@@ -80,6 +80,10 @@ pub struct Job {
     /// `process::stamps_back`).
     #[serde(default)]
     pub timeline: super::stamps_back::TimelineJob,
+    /// `--break-*`: the breaks asked for and the inherited fd of the run's break state (real time only;
+    /// see `process::stamps_back`).
+    #[serde(default)]
+    pub breaks: Option<super::stamps_back::BreaksJob>,
     /// `--plant replay`: the counts the plant replays (to the worker that holds the plant only).
     #[serde(default)]
     pub replay: Option<Vec<[u32; 3]>>,
@@ -101,14 +105,16 @@ pub struct Job {
 
 impl Job {
     /// What a job for a worker on another host cannot carry: the parent's memfds (its links to the other
-    /// workers, taps, `--timeline`'s stamps, `--hlog`'s and `--monitor`'s mappings) do not cross hosts.
+    /// workers, taps, `--timeline`'s stamps, `--break-*`'s state, `--hlog`'s and `--monitor`'s mappings) do
+    /// not cross hosts.
     /// `None` for a local job.
     pub fn remote_refusal(&self) -> Option<&'static str> {
         let memfds = self.taps.events.iter().any(Option::is_some)
             || self.taps.rows.is_some()
             || self.seconds_fd.is_some()
             || self.live_fd.is_some()
-            || self.timeline.is_some();
+            || self.timeline.is_some()
+            || self.breaks.is_some();
         // a link end this host made for the worker (a memfd, a socket bound here) does not cross
         let links = self
             .links
@@ -118,7 +124,8 @@ impl Job {
         match (self.remote.is_some(), memfds, links) {
             (false, _, _) => None,
             (true, true, _) => Some(
-                "--record, a streamed trace, --timeline, --hlog or --monitor with a worker on another host",
+                "--record, a streamed trace, --timeline, --break-*, --hlog or --monitor with a worker on \
+                 another host",
             ),
             (true, false, true) => Some(
                 "a memfd link between this host and a worker on another host (a memfd does not cross \
@@ -171,7 +178,7 @@ pub struct Back {
     /// What its taps lost to a full ring: events, rows.
     #[serde(default)]
     pub taps_lost: [u64; 2],
-    /// Its stamps (`--timeline`).
+    /// Its stamps (`--timeline`, `--break-*`).
     #[serde(default)]
     pub stamps: Option<super::stamps_back::StampsBack>,
     /// When it ran on another host: its address and its clock's offset (its local proxy's estimate).

@@ -217,7 +217,7 @@ impl Drop for NoSigpipe {
 ///
 /// # Errors
 /// [`ProcessError`]: what a threaded run fails with, a worker that cannot start, dies, or gives no
-/// record, and what a process run does not do yet (a scripted clock, `--break-*`, iceoryx2).
+/// record, and what a process run does not do yet (a scripted clock, iceoryx2).
 pub fn run_processes(
     scenario: &Scenario,
     spec: &LoopSpec,
@@ -261,11 +261,12 @@ pub fn run_processes_with(
 
 /// [`run_processes_with`], each worker's stages pushing into their rings of `taps` (`--record`, a
 /// streamed trace: `process::taps`), which a thread of this process drains, and keeping the stamps
-/// `stamps` asks for (`--timeline`, real time only: `process::stamps_back`), whose windows it gives back.
+/// `stamps` asks for (`--timeline`, `--break-*`, real time only: `process::stamps_back`), whose windows
+/// it gives back.
 /// `taps` is dropped when this returns, every worker reaped: the drain then sees every tap gone.
 ///
 /// # Errors
-/// As [`run_processes`]; [`ProcessError::NotYet`] for `--break-*`.
+/// As [`run_processes`].
 pub fn run_processes_tapped(
     exe: &Path,
     scenario: &Scenario,
@@ -305,9 +306,6 @@ pub fn run_processes_net(
     stamps: Option<&StampSpec>,
     net: &NetPlan,
 ) -> Result<(RunReport, Option<Recorded>), ProcessError> {
-    if stamps.is_some_and(|s| s.breaks.is_some()) {
-        return Err(ProcessError::NotYet("--break-*"));
-    }
     if spec.scripted_clock.is_some() {
         return Err(ProcessError::NotYet("a scripted clock"));
     }
@@ -381,6 +379,17 @@ pub fn run_processes_net(
     let parts = clock
         .parts()
         .ok_or(ProcessError::NotYet("a scripted clock"))?;
+    // as in a threaded run: a stop lands past where any worker can be
+    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
+    // `--break-*`: the break state every worker's stages share, in a mapping for the run
+    let breaks = match (stamps.and_then(|s| s.breaks.as_ref()), spec.mode) {
+        (Some(b), Mode::Realtime) => {
+            let depth = crate::runtime::time::timing::depth_of(spec.policy, NodeId::Dac);
+            let m = super::stamps_back::watch_mapping(b, depth, spec.ts_ns, stop_margin)?;
+            Some((b, m))
+        }
+        _ => None,
+    };
     let mut procs = Procs(Vec::with_capacity(n));
     let nonce = run_nonce();
     // a worker on another host (`%host=`): its local proxy is started in its place (`network::proxy`)
@@ -427,6 +436,9 @@ pub fn run_processes_net(
             }
         }
         let tap_fds = taps.hand_to(&mut cmd, |i| owner(i) == Some(w));
+        let breaks_job = breaks
+            .as_ref()
+            .map(|(b, m)| super::stamps_back::hand_to(m, b, &mut cmd));
         // SAFETY: the hook runs in the child between fork and exec and makes two system calls, both
         // async-signal-safe (prctl, signal); it allocates nothing and takes no lock. The death signal is
         // tied to this thread, which is the one that waits for the worker to its end.
@@ -474,6 +486,7 @@ pub fn run_processes_net(
             net_delay: net.delay.filter(|_| udp),
             taps: tap_fds,
             timeline: super::stamps_back::job_of(stamps),
+            breaks: breaks_job,
             replay: spec
                 .replay
                 .as_ref()
@@ -537,8 +550,6 @@ pub fn run_processes_net(
     let counters_before = (spec.mode == Mode::Realtime).then(CpuCounters::read);
     block.t0_ns.store(timing.t0_ns, Ordering::Release);
     block.go.store(1, Ordering::Release);
-    // as in a threaded run: a stop lands past where any worker can be
-    let stop_margin = (2 * cap as u64 + 4).max(1_000_000 / spec.ts_ns);
     // the hang bound and the survivors' time after a fault, from the two watchdogs' times
     let dac_watchdog_ns = scenario
         .timing
@@ -638,8 +649,14 @@ pub fn run_processes_net(
             how: f.what.clone(),
         });
     }
-    // the first fault is the report's; the stages of every lost worker stand in, never stepped
+    // every lost worker's stages are absent from the report; the first fault is `process_fault`
     let first = watched.faults.first().cloned();
+    let nodes_lost = |w: usize| -> Vec<NodeId> {
+        NodeId::ALL
+            .into_iter()
+            .filter(|&n| placement.worker_of(n) == Some(w))
+            .collect()
+    };
     let missing: Vec<NodeId> = NodeId::ALL
         .into_iter()
         .filter(|&n| {
@@ -649,9 +666,6 @@ pub fn run_processes_net(
                 .any(|f| placement.worker_of(n) == Some(f.worker))
         })
         .collect();
-    if !missing.is_empty() {
-        parts_back.extend(lost::stand_ins(&scenario, spec, &missing)?);
-    }
     if let Some((worker, pid, nodes, why)) = no_record {
         return Err(ProcessError::NoRecord {
             worker,
@@ -663,35 +677,41 @@ pub fn run_processes_net(
     if stopped_ns == 0 {
         stopped_ns = clock.now_ns();
     }
-    let gathered =
-        Gathered::assemble(parts_back, workers).ok_or_else(|| ProcessError::NoRecord {
+    let gathered = Gathered::assemble(parts_back, workers, &missing).ok_or_else(|| {
+        ProcessError::NoRecord {
             worker: 0,
             pid: 0,
             nodes: "all".into(),
             why: "a stage's record is missing or given twice".into(),
-        })?;
-    let process_fault = first.as_ref().map(|f| {
-        let plant_stage = &gathered.stages[0];
-        lost::fault(
-            f,
-            &procs.0[f.worker].nodes,
-            &missing,
-            plant_stage,
-            gathered.plant(),
-            bound_ns,
-        )
-    });
+        }
+    })?;
+    let process_faults: Vec<_> = watched
+        .faults
+        .iter()
+        .map(|f| {
+            lost::fault(
+                f,
+                &procs.0[f.worker].nodes,
+                &nodes_lost(f.worker),
+                gathered.plant_stage(),
+                gathered.plant(),
+                bound_ns,
+            )
+        })
+        .collect();
+    let lost_workers = lost::workers(&watched.faults, &cores, &nodes_lost);
     drop(procs);
     drop(links);
     drop(control);
+    drop(breaks);
     let host = Host::read(spec, memlock);
-    let recorded = match (stamps.and_then(|s| s.timeline), spec.mode) {
-        (Some(t), Mode::Realtime) => {
-            let window = super::stamps_back::merge(stamp_backs, t);
+    let recorded = match (stamps, spec.mode) {
+        (Some(s), Mode::Realtime) => {
+            let (timeline, breaks) = super::stamps_back::merge(stamp_backs, s.timeline);
             let plant = gathered.plant();
             let mut rec = recorded_of(
-                Some(window),
-                Vec::new(),
+                timeline,
+                breaks,
                 plant.last_period,
                 &|s| plant.sample_on_time(s),
                 &gathered.workers,
@@ -712,10 +732,7 @@ pub fn run_processes_net(
         interrupted,
         &counters,
     );
-    if let Some(f) = process_fault {
-        lost::cut(&mut report, &missing, &f.lost_links);
-        report.process_fault = Some(f);
-    }
+    lost::add(&mut report, process_faults, lost_workers);
     report.remote_workers = remote_workers;
     Ok((report, recorded))
 }
