@@ -29,6 +29,7 @@ pub mod compare;
 pub mod floor;
 pub mod machine;
 pub mod min_ts;
+pub mod network;
 pub mod noise;
 pub mod plain_rt;
 pub mod probe;

@@ -33,6 +33,108 @@ pub enum BenchCommand {
     MinTs(MinTsArgs),
     /// Wake-up lateness per wait mode (spin, sleep, hybrid), cyclictest style: what `--wait` costs here.
     Wakeup(WakeupArgs),
+    /// The boards on two network namespaces over UDP (root): the I/O worker in one, the control worker
+    /// in the other, a seeded delay on each link; the paper's delay law checked against the lockstep
+    /// study at the measured delay (docs/sampling-study.md, "The law against a network").
+    Network(NetworkArgs),
+}
+
+/// Flags of `deltaloop bench network`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct NetworkArgs {
+    /// One-way delays per direction, us, comma-separated, each in [0, 1e6] (default 0,50,200).
+    #[arg(
+        long,
+        value_name = "US,...",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub delay_us: Vec<f64>,
+    /// Jitter, us, at most the smallest delay (default 0: the law is checked jitter off).
+    #[arg(long, value_name = "US", allow_negative_numbers = true)]
+    pub jitter_us: Option<f64>,
+    /// Loss per link, a fraction in [0, 0.5] (default 0).
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true)]
+    pub loss: Option<f64>,
+    /// Runs per setting and XR, in [1, 100] (default 5).
+    #[arg(long, value_name = "N")]
+    pub runs: Option<usize>,
+    /// Periods per run (default: the study case's 0.3 s).
+    #[arg(long, value_name = "N")]
+    pub cycles: Option<u64>,
+    /// Sampling period, seconds, in [50e-6, 10e-3] (default 1e-3).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub ts: Option<f64>,
+    /// The scenario's XR (default 18, the paper's).
+    #[arg(long, value_name = "XR", allow_negative_numbers = true)]
+    pub xr: Option<f64>,
+    /// The delay stages' seed (default 1).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write network.json, network.csv, network-error.svg and network-xr.svg into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// Runs `deltaloop bench network`.
+fn network(a: &NetworkArgs) -> Result<()> {
+    use crate::bench::network as net;
+    let o = net::NetworkOptions {
+        delays_us: if a.delay_us.is_empty() {
+            net::DEFAULT_DELAYS_US.to_vec()
+        } else {
+            a.delay_us.clone()
+        },
+        jitter_us: a.jitter_us.unwrap_or(0.0),
+        loss: a.loss.unwrap_or(0.0),
+        runs: a.runs.unwrap_or(net::DEFAULT_RUNS),
+        ts_s: a.ts.unwrap_or(net::DEFAULT_TS_S),
+        cycles: a.cycles.unwrap_or(0),
+        xr: a.xr.unwrap_or(18.0),
+        seed: a.seed.unwrap_or(1),
+        wait_margin_us: net::DEFAULT_WAIT_MARGIN_US,
+        exe: std::env::current_exe().context("this executable's path")?,
+    };
+    net::check(&o)?;
+    let mut set = crate::files::OutputSet::new();
+    if let Some(dir) = &a.out {
+        set.lock_folder("--out", dir)?;
+    }
+    let interrupt = crate::cli::output::interrupt_flag();
+    let r = match net::run(&o, interrupt, |what| eprintln!("bench network: {what}")) {
+        Err(net::NetworkError::Interrupted) => {
+            eprintln!(
+                "bench network: interrupted: the namespaces were removed, nothing was written"
+            );
+            std::process::exit(130);
+        }
+        r => r?,
+    };
+    for n in &r.removed_stale_namespaces {
+        eprintln!("warning: removed the network namespace {n} a dead run left");
+    }
+    let json = serde_json::to_string_pretty(&r)?;
+    if let Some(dir) = &a.out {
+        let (error_svg, xr_svg) = net::svgs(&r)?;
+        for (f, bytes) in net::OUT_FILES.iter().zip([
+            json.as_bytes(),
+            net::csv(&r).as_bytes(),
+            error_svg.as_bytes(),
+            xr_svg.as_bytes(),
+        ]) {
+            set.add(&dir.join(f), bytes)?;
+        }
+        set.commit()?;
+    }
+    if a.json {
+        println!("{json}");
+    } else {
+        print!("{}", net::table(&r));
+    }
+    Ok(())
 }
 
 /// Flags of `deltaloop bench wakeup`.
@@ -430,6 +532,7 @@ fn rounds_ts(flag: Option<&str>) -> Result<Option<u64>> {
 /// Runs `deltaloop bench`.
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.command {
+        BenchCommand::Network(a) => network(a),
         BenchCommand::MinTs(a) => {
             let opts = options(a)?;
             if opts
