@@ -156,3 +156,36 @@ fn a_bad_process_link_is_named() {
         "{err}"
     );
 }
+
+#[test]
+fn a_network_plan_is_refused_where_it_cannot_work() {
+    use deltaloop::runtime::process::parent::udp_refusal;
+    use deltaloop::runtime::process::{NetHost, NetPlan};
+    let mut s = common::scenario(Mode::Realtime, Policy::Chained, "io-control", 100);
+    s.timing.isolation = Isolation::Process;
+    s.timing.process_link = ProcessLinkKind::Udp;
+    s.timing.wait = WaitMode::Hybrid;
+    s.timing.wait_margin_us = Some(200.0);
+    let spec = s.build(false, None).unwrap().spec;
+    let host = NetHost {
+        netns: "deltaloop-1-0-a".into(),
+        addr: std::net::Ipv4Addr::new(198, 51, 100, 1),
+    };
+    assert_eq!(udp_refusal(&spec, &NetPlan::default()), None);
+    let both = NetPlan {
+        hosts: vec![Some(host.clone()), Some(host.clone())],
+        delay: None,
+    };
+    assert_eq!(udp_refusal(&spec, &both), None);
+    let half = NetPlan {
+        hosts: vec![Some(host.clone()), None],
+        delay: None,
+    };
+    let why = udp_refusal(&spec, &half).expect("refused");
+    assert!(why.contains("1 of the 2 worker processes"), "{why}");
+    // a network plan is for udp links only
+    let mut memfd = spec.clone();
+    memfd.process_link = ProcessLinkKind::Memfd;
+    let why = udp_refusal(&memfd, &both).expect("refused");
+    assert!(why.contains("--process-link udp, not memfd"), "{why}");
+}

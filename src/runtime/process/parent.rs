@@ -686,8 +686,8 @@ pub fn run_processes_net(
 
 /// Why `spec` cannot run over `net`, if it cannot: UDP links in lockstep (a datagram can be lost, and
 /// lockstep needs every message) or with workers that only spin (`--wait spin`: the kernel's network
-/// softirqs must run on the workers' cores, so they wait hybrid or sleep), or a namespace or delay stage
-/// given with another process link.
+/// softirqs must run on the workers' cores, so they wait hybrid or sleep), namespaces given to some
+/// workers only, or a namespace or delay stage given with another process link.
 pub fn udp_refusal(spec: &LoopSpec, net: &NetPlan) -> Option<String> {
     let udp = spec.process_link == ProcessLinkKind::Udp;
     if !udp {
@@ -704,6 +704,14 @@ pub fn udp_refusal(spec: &LoopSpec, net: &NetPlan) -> Option<String> {
              message (use --process-link memfd for a lockstep run)"
                 .into(),
         );
+    }
+    let workers = spec.placement.workers.len();
+    let placed = (0..workers).filter(|&w| net.host(w).is_some()).count();
+    if placed != 0 && placed != workers {
+        return Some(format!(
+            "{placed} of the {workers} worker processes are given a network namespace: give every \
+             worker one (a socket on 127.0.0.1 is not reachable from another namespace) or none"
+        ));
     }
     if spec.wait == Wait::Spin {
         return Some(
