@@ -97,6 +97,7 @@ fn a_short_bench_has_the_keys_and_leaves_no_namespace() {
         assert!(s["estimated_one_way_us"].is_number(), "{s}");
     }
     assert!(v["zero_delay_error_ratio"].is_number(), "{v}");
+    assert!(v["median_miss_ratio"].is_number(), "{v}");
     let after = namespaces();
     assert!(
         !after

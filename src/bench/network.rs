@@ -224,6 +224,11 @@ pub struct NetworkReport {
     pub zero_delay_error_ratio: Option<f64>,
     /// The medians' intervals: what they cover (order statistics of the runs).
     pub interval_note: String,
+    /// The median deadline-miss ratio of every network run.
+    pub median_miss_ratio: f64,
+    /// Set when that is above [`BUSY_MISS_RATIO`]: the runs did not keep their deadlines, so the
+    /// comparison with the lockstep study is not a test of the law on this machine now.
+    pub busy_note: Option<String>,
     /// Per delay setting.
     pub settings: Vec<Setting>,
 }
@@ -467,10 +472,20 @@ fn stat(v: impl Iterator<Item = f64>) -> (f64, [f64; 2]) {
     Stat::of(&v).map_or((f64::NAN, [f64::NAN; 2]), |s| (s.median, s.ci95))
 }
 
-/// The majority verdict of `runs` (a tie is unstable: the law's side of caution).
+/// The majority verdict of `runs` (a tie is unstable: the law's side of caution). A run in which no D/A
+/// value reached the plant (no sample-to-latch delay measured) judged nothing and is left out; none
+/// left: unstable.
 fn majority(runs: &[RunFigures]) -> bool {
-    2 * runs.iter().filter(|r| r.stable).count() > runs.len()
+    let judged: Vec<&RunFigures> = runs
+        .iter()
+        .filter(|r| r.delay_periods.is_finite())
+        .collect();
+    2 * judged.iter().filter(|r| r.stable).count() > judged.len()
 }
+
+/// The miss ratio above which the runs did not keep their deadlines: a comparison with lockstep then
+/// tests the machine, not the law.
+pub const BUSY_MISS_RATIO: f64 = 0.1;
 
 /// Runs the bench: makes the namespaces, runs every setting, removes them (also on an error or an
 /// interrupt). `progress` is told what runs next.
@@ -585,6 +600,18 @@ pub fn run(
         .find(|s| s.delay_us == 0.0)
         .map(|s| s.error_ratio);
     let coverage = super::stats::median_interval_rank(o.runs, 0.95).map_or(0.0, |(_, c)| c);
+    let misses: Vec<f64> = settings
+        .iter()
+        .flat_map(|s| s.runs.iter().map(|r| r.miss_ratio))
+        .collect();
+    let median_miss_ratio = super::stats::median(&misses).unwrap_or(f64::NAN);
+    let busy_note = (median_miss_ratio > BUSY_MISS_RATIO).then(|| {
+        format!(
+            "the network runs missed {:.1} % of their deadlines (median): the machine did not give \
+             them their cores, so the comparison with the lockstep study is not a test of the law here",
+            median_miss_ratio * 100.0
+        )
+    });
     Ok(NetworkReport {
         ts_s: o.ts_s,
         cycles: if o.cycles == 0 {
@@ -605,6 +632,8 @@ pub fn run(
             o.runs,
             coverage * 100.0
         ),
+        median_miss_ratio,
+        busy_note,
         settings,
     })
 }
@@ -647,6 +676,9 @@ pub fn table(r: &NetworkReport) -> String {
         out.push_str(&format!(
             "zero-delay agreement (network / study error): {z:.3}\n"
         ));
+    }
+    if let Some(n) = &r.busy_note {
+        out.push_str(&format!("note: {n}\n"));
     }
     out.push_str("(one-way delays measured on the namespaces' shared clock; \"est.\" is the estimate two hosts would make from the round trip)\n");
     out
