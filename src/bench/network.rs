@@ -364,16 +364,28 @@ fn hist_p50_ns(r: &RunReport, name: &str) -> u64 {
 }
 
 /// The network run's trace as a study's [`LoopRun`], for the study's criterion. The D/A clips are not
-/// per row in a report: they are left out (the criterion then judges the envelope and the faults).
-fn loop_run_of(r: &RunReport, ts_s: f64) -> LoopRun {
+/// per row in a report: they are counted from the trace's commands (a joint-sample whose code, rounded
+/// at the converter's step `lsb_v`, falls outside its range `codes`), as the D/A board counts them.
+fn loop_run_of(r: &RunReport, ts_s: f64, lsb_v: f64, codes: (i32, i32)) -> LoopRun {
     let rows = r.trace.as_ref().map_or(&[][..], |t| &t.rows[..]);
+    let clipped = |u: f64| {
+        let c = (u / lsb_v).round();
+        u.is_finite() && (c < f64::from(codes.0) || c > f64::from(codes.1))
+    };
+    let saturated_cum = rows
+        .iter()
+        .scan(0u64, |n, w| {
+            *n += w.u_v.iter().filter(|&&u| clipped(u)).count() as u64;
+            Some(*n)
+        })
+        .collect();
     LoopRun {
         ts_s,
         t_s: rows.iter().map(|w| w.period as f64 * ts_s).collect(),
         q_ref: rows.iter().map(|w| w.q_ref).collect(),
         q_meas: rows.iter().map(|w| w.q_meas).collect(),
         u_v: rows.iter().map(|w| w.u_v).collect(),
-        saturated_cum: vec![0; rows.len()],
+        saturated_cum,
         max_abs_error_counts: r.tracking.max_abs_error_counts,
         plant_fault: r.plant_fault.clone(),
         non_finite: r.dac_stats.non_finite,
@@ -392,6 +404,8 @@ fn network_run(
     let s = network_scenario(o, xr);
     let built = s
         .build(true, None)
+        .map_err(|e| NetworkError::Build(e.to_string()))?;
+    let dac = deltaloop_sim::dac::Dac::new(built.nodes.plant.params().dac)
         .map_err(|e| NetworkError::Build(e.to_string()))?;
     let placement = &built.spec.placement;
     let io = placement.worker_of(NodeId::Plant);
@@ -443,7 +457,10 @@ fn network_run(
     };
     let est = estimate_offset(&[trip]).ok();
     let case = study_case(o, xr, 0.0);
-    let verdict = Criterion::default().judge(&loop_run_of(&r, o.ts_s), case.move_end_s());
+    let verdict = Criterion::default().judge(
+        &loop_run_of(&r, o.ts_s, dac.lsb_v(), dac.code_range()),
+        case.move_end_s(),
+    );
     let udp_lost = r
         .link_counters
         .values()
