@@ -248,6 +248,10 @@ fn bad_isolation_flags_are_refused_naming_the_value() {
             &["budget", "--isolations", "process", "--process-link", "tcp"],
             &["tcp"],
         ),
+        (
+            &["budget", "--isolations", "process", "--process-link", "udp"],
+            &["--process-link udp", "bench network", "memfd"],
+        ),
     ] {
         let (ok, _, err) = deltaloop(args);
         assert!(!ok, "{args:?} was accepted");

@@ -269,6 +269,58 @@ fn a_worker_stopped_by_sigstop_is_seen_hung() {
     nothing_left(&workers, &shm_before);
 }
 
+/// A worker process that crashes (SIGSEGV, as a bad pointer in it would) is the same case as a killed
+/// one: the parent sees it end, names the signal, and the survivor's watchdogs reach the safe state (or,
+/// when the crashed process ran the plant, the run fails naming it and leaves nothing).
+#[test]
+fn a_worker_that_crashes_with_sigsegv_is_a_lost_worker() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let child = start(&[
+        "run",
+        "--mode",
+        "realtime",
+        "--placement",
+        "io-control",
+        "--isolation",
+        "process",
+        "--ts",
+        "1e-3",
+        "--duration",
+        "60",
+        "--json",
+    ]);
+    let pid = child.id();
+    let mut workers = Vec::new();
+    assert!(
+        eventually(Duration::from_secs(60), || {
+            workers = children_of(pid);
+            workers.len() == 2
+        }),
+        "the two worker processes did not appear"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let victim = workers[1];
+    // SAFETY: kill with the pid of a process this test's child started, and SIGSEGV.
+    unsafe { libc::kill(victim as libc::pid_t, libc::SIGSEGV) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("killed by SIGSEGV (signal 11)"), "{err}");
+    if err.contains("it ran the plant") {
+        assert!(err.contains(&format!("(pid {victim}, ")), "{err}");
+    } else {
+        let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let f = &r["process_fault"];
+        assert_eq!(f["pid"], victim, "{f}");
+        assert_eq!(f["hung"], false, "{f}");
+        assert_eq!(f["injected"], Value::Null, "{f}");
+        assert_eq!(common::strings(&f["missing_stages"]), ["control"], "{f}");
+        assert!(r["watchdog_trips"].as_u64().unwrap() >= 1, "{f}");
+    }
+    nothing_left(&workers, &shm_before);
+}
+
 #[test]
 fn kill_and_hang_are_refused_where_they_cannot_act() {
     let cases: [(&[&str], &str); 4] = [

@@ -323,6 +323,12 @@ impl IsolationArgs {
                  links are memfd rings; iceoryx2 is measured beside them by the channels crate's `hops` \
                  example, docs/links.md): use --process-link memfd"
             ),
+            Some(ProcessLinkKind::Udp) => bail!(
+                "--process-link udp is not measured by the benchmarks: their probes spin (--wait spin), \
+                 and a UDP link needs the kernel's network softirqs to run on the workers' cores (`run \
+                 --isolation process --process-link udp --wait hybrid` runs it; `deltaloop bench network` \
+                 measures it across two network namespaces): use --process-link memfd"
+            ),
             Some(k) => k,
             None => ProcessLinkKind::Memfd,
         };

@@ -37,9 +37,6 @@ pub enum PlotError {
     /// A run to plot has no samples.
     #[error("a run is empty")]
     EmptyRun,
-    /// A run's trace has no rows.
-    #[error("the trace is empty: nothing to plot")]
-    EmptyTrace,
     /// A value at or below 0 on a log axis.
     #[error("log axis: x must be > 0")]
     LogAxis,

@@ -13,13 +13,22 @@ const COLORS: [RGBColor; 3] = [
     RGBColor(20, 140, 40),
 ];
 
-/// Renders the trace as SVG text. `counts_per_rad` turns motor radians into encoder counts.
+/// Renders the trace as SVG text. `counts_per_rad` turns motor radians into encoder counts. An empty
+/// trace (a run stopped before its first period: Ctrl-C at the start) is a page that says so, so that the
+/// run's other outputs are still written (all or none).
 ///
 /// # Errors
-/// An empty trace, or a plotters failure.
+/// A plotters failure.
 pub fn render(rows: &[TraceRow], counts_per_rad: f64, title: &str) -> Result<String, PlotError> {
     if rows.is_empty() {
-        return Err(PlotError::EmptyTrace);
+        return svg_document((900, 200), |root| {
+            root.draw(&Text::new(
+                format!("{title}: no period ran, nothing to plot"),
+                (20, 90),
+                ("sans-serif", 16),
+            ))?;
+            Ok(())
+        });
     }
     // At most ~4000 points per line: the SVG stays small whatever the run length.
     let stride = rows.len().div_ceil(4000).max(1);
@@ -78,7 +87,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn renders_errors_of_three_joints_and_refuses_an_empty_trace() {
+    fn renders_errors_of_three_joints_and_says_when_the_trace_is_empty() {
         let rows: Vec<TraceRow> = (0..100)
             .map(|k| TraceRow {
                 period: k,
@@ -94,6 +103,11 @@ mod tests {
                 && svg.contains("joint 3")
                 && svg.contains("tracking error (counts)")
         );
-        assert!(render(&[], 1000.0, "empty").is_err());
+        let empty = render(&[], 1000.0, "empty").unwrap();
+        assert!(
+            empty.contains("<svg") && empty.contains("no period ran"),
+            "{empty}"
+        );
+        assert!(!empty.contains("joint 3"));
     }
 }
