@@ -301,8 +301,14 @@ fn a_worker_that_crashes_with_sigsegv_is_a_lost_worker() {
     );
     std::thread::sleep(Duration::from_millis(300));
     let victim = workers[1];
-    // SAFETY: kill with the pid of a process this test's child started, and SIGSEGV.
-    unsafe { libc::kill(victim as libc::pid_t, libc::SIGSEGV) };
+    // Rust's runtime catches a SIGSEGV to tell a stack overflow: one sent by kill(2) (no faulting
+    // instruction) finds its guard page untouched, restores the default action and returns. So the first
+    // signal arms the default, and the second crashes the process, as a real bad access would.
+    for _ in 0..2 {
+        // SAFETY: kill with the pid of a process this test's child started, and SIGSEGV.
+        unsafe { libc::kill(victim as libc::pid_t, libc::SIGSEGV) };
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");

@@ -21,7 +21,6 @@
 //! next connection.
 
 use std::net::{SocketAddr, TcpListener};
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -151,25 +150,8 @@ fn spawn(exe: &Path, control: &ControlMap, job: &Job) -> Result<(Worker, Job), R
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
     let control_fd = control.hand_to(&mut cmd);
-    // SAFETY: the hook runs in the child between fork and exec and makes two async-signal-safe system
-    // calls (prctl, signal); it allocates nothing and takes no lock. The death signal is tied to this
-    // thread, which waits for the worker to its end.
-    unsafe {
-        cmd.pre_exec(|| {
-            if libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGKILL as libc::c_ulong,
-                0,
-                0,
-                0,
-            ) != 0
-            {
-                return Err(std::io::Error::last_os_error());
-            }
-            libc::signal(libc::SIGINT, libc::SIG_IGN);
-            Ok(())
-        });
-    }
+    // dies with this host's run (this thread waits for the worker to its end); Ctrl-C is the listener's
+    crate::runtime::process::lifeline::die_with_parent(&mut cmd);
     let child = cmd.spawn().map_err(|source| ProcessError::Spawn {
         worker: job.worker,
         nodes: "this host's".into(),

@@ -23,6 +23,7 @@
 pub mod child;
 pub mod control;
 pub mod job;
+pub mod lifeline;
 pub mod live_map;
 mod lost;
 mod mapping;

@@ -11,7 +11,6 @@
 use std::io::Write as _;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::os::fd::AsFd as _;
-use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -439,25 +438,7 @@ pub fn run_processes_net(
         let breaks_job = breaks
             .as_ref()
             .map(|(b, m)| super::stamps_back::hand_to(m, b, &mut cmd));
-        // SAFETY: the hook runs in the child between fork and exec and makes two system calls, both
-        // async-signal-safe (prctl, signal); it allocates nothing and takes no lock. The death signal is
-        // tied to this thread, which is the one that waits for the worker to its end.
-        unsafe {
-            cmd.pre_exec(|| {
-                if libc::prctl(
-                    libc::PR_SET_PDEATHSIG,
-                    libc::SIGKILL as libc::c_ulong,
-                    0,
-                    0,
-                    0,
-                ) != 0
-                {
-                    return Err(std::io::Error::last_os_error());
-                }
-                libc::signal(libc::SIGINT, libc::SIG_IGN);
-                Ok(())
-            });
-        }
+        crate::runtime::process::lifeline::die_with_parent(&mut cmd);
         let mut child = cmd.spawn().map_err(|source| ProcessError::Spawn {
             worker: w,
             nodes: nodes_of(w),
