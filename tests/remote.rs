@@ -384,6 +384,11 @@ fn two_workers_one_remote_over_udp_account_for_every_sample() {
     }
     assert_eq!(r.remote_workers.len(), 1);
     assert_eq!(r.remote_workers[0].worker, 1);
+    // the control board's two links cross the hosts: their hops are estimates
+    assert_eq!(
+        r.remote_workers[0].links_across_hosts,
+        ["encoder->control", "control->dac"]
+    );
     assert_eq!(r.workers.len(), 2);
     assert!(r.process_fault.is_none());
     listener.wait_for("done: its worker ran 5000 periods");

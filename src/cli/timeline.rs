@@ -179,6 +179,20 @@ impl TimelineArgs {
                     Bound::Within(1u32.into(), MAX_BREAK_PERIODS.into()),
                     "",
                 )?;
+                if let Some(ns) = self.break_latency_ns {
+                    // a latency break is seen when its sample is that late: by then every worker's ring
+                    // has gone on by as many periods, and a window shorter than that holds none of the
+                    // other workers' periods around the sample
+                    let seen = ns.div_ceil(spec.ts_ns.max(1));
+                    if seen >= periods {
+                        eprintln!(
+                            "warning: --break-latency-ns {ns} is {seen} periods of Ts: a latency break is \
+                             seen that many periods after its sample, and the window of --break-periods \
+                             {periods} then holds little or nothing of the other workers (give \
+                             --break-periods above {seen})"
+                        );
+                    }
+                }
                 let count = self.break_count.unwrap_or(1);
                 OutOfRange::test(
                     "--break-count ",

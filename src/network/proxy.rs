@@ -266,6 +266,8 @@ pub fn main() -> Result<(), ProxyError> {
         round_trip_ns: est.delay_ns,
         round_trips: est.samples,
         clock_offset_estimated: true,
+        // the parent, which knows the placement, names them
+        links_across_hosts: Vec::new(),
         note: CLOCK_NOTE.into(),
     });
     let mut out = std::io::stdout().lock();

@@ -27,6 +27,12 @@ pub struct RemoteWorkerReport {
     pub round_trips: usize,
     /// Always true: the offset is estimated, not measured.
     pub clock_offset_estimated: bool,
+    /// The links with one end on this worker and the other on this host (`encoder->control`, ...):
+    /// their hop latencies in the report's `links` are a send instant on one host's clock and a
+    /// receive instant on the other's, so they hold the offset's error (within its uncertainty): an
+    /// estimate, not a measurement.
+    #[serde(default)]
+    pub links_across_hosts: Vec<String>,
     /// [`CLOCK_NOTE`].
     pub note: String,
 }

@@ -518,6 +518,13 @@ impl RunReport {
                 r.round_trips,
                 r.round_trip_ns as f64 * 1e-3
             );
+            if !r.links_across_hosts.is_empty() {
+                let _ = writeln!(
+                    s,
+                    "  the hops of {} are on two hosts' clocks: estimates, within that uncertainty",
+                    r.links_across_hosts.join(", ")
+                );
+            }
         }
         for p in &self.panics {
             let _ = writeln!(

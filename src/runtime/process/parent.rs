@@ -28,7 +28,7 @@ use crate::runtime::account::run_report::RunReport;
 use crate::runtime::host::cores::allowed_cores;
 use crate::runtime::host::harden::lock_memory;
 use crate::runtime::host::procstat::CpuCounters;
-use crate::runtime::placement::NodeId;
+use crate::runtime::placement::{NodeId, Placement};
 use crate::runtime::run::{
     check_spec, collect, recorded_of, timing_from_now, Ended, Host, LoopSpec,
 };
@@ -714,8 +714,25 @@ pub fn run_processes_net(
         &counters,
     );
     lost::add(&mut report, process_faults, lost_workers);
+    for r in &mut remote_workers {
+        r.links_across_hosts = links_across(&spec.placement, r.worker);
+    }
     report.remote_workers = remote_workers;
     Ok((report, recorded))
+}
+
+/// The links (by name, in data-flow order) with one end on worker `w` and the other on another worker:
+/// for a worker on another host, the links whose hop latencies are on two hosts' clocks.
+fn links_across(placement: &Placement, w: usize) -> Vec<String> {
+    let owner = |i: usize| placement.worker_of(NodeId::ALL[i % 4]);
+    crate::runtime::stage::handback::LINK_NAMES
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| {
+            owner(i) != owner(i + 1) && (owner(i) == Some(w) || owner(i + 1) == Some(w))
+        })
+        .map(|(_, n)| (*n).to_string())
+        .collect()
 }
 
 /// Why `spec` cannot run over `net`, if it cannot: UDP links in lockstep (a datagram can be lost, and

@@ -346,17 +346,7 @@ pub fn merge(
             (brk.brk(), window_of(parts))
         })
         .collect();
-    let timeline = timeline.map(|t| {
-        let all = window_of(backs.iter().map(|b| &b.whole));
-        match (t.from, all.span()) {
-            (Some(f), _) => all.between(f, f + t.periods - 1),
-            (None, Some((_, hi))) => {
-                let lo = (hi + 1).saturating_sub(t.periods);
-                all.between(lo, hi)
-            }
-            (None, None) => all,
-        }
-    });
+    let timeline = timeline.map(|t| t.cut(window_of(backs.iter().map(|b| &b.whole))));
     (timeline, windows)
 }
 

@@ -104,6 +104,20 @@ pub struct TimelineWindow {
     pub from: Option<u64>,
 }
 
+impl TimelineWindow {
+    /// Its part of `all` (a run's whole window): `periods` from `from`, or the last `periods`.
+    pub fn cut(&self, all: Window) -> Window {
+        match (self.from, all.span()) {
+            (Some(f), _) => all.between(f, f + self.periods - 1),
+            (None, Some((_, hi))) => {
+                let lo = (hi + 1).saturating_sub(self.periods);
+                all.between(lo, hi)
+            }
+            (None, None) => all,
+        }
+    }
+}
+
 /// What breaks the run, and what it keeps of each break.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BreakSpec {
@@ -885,14 +899,7 @@ impl StampSet {
                 ],
                 latches: plant.latches.entries(),
             };
-            match (t.from, all.span()) {
-                (Some(f), _) => all.between(f, f + t.periods - 1),
-                (None, Some((_, hi))) => {
-                    let lo = (hi + 1).saturating_sub(t.periods);
-                    all.between(lo, hi)
-                }
-                (None, None) => all,
-            }
+            t.cut(all)
         });
         let breaks = plant
             .breaks
