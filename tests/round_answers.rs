@@ -1,5 +1,5 @@
 //! `bench min-ts`'s round answers (issue 22, section 1: the answers as medians over rounds): by default
-//! every result carries each answer's per-round values, on the R20 grid around the search's answer, and
+//! every result carries each answer's per-round values, on the R20 grid over the search's range, and
 //! the headline answer is their median with its interval; with `--no-round-answers` the keys are absent
 //! and the headline is the search's. Behaviour only: a busy machine may find no answer, and then the key
 //! is null.
@@ -21,14 +21,10 @@ fn on_the_grid(ts_s: f64) -> bool {
 fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
     let obj = r.as_object().unwrap();
     assert!(obj.contains_key(key), "{key} by default but absent: {r}");
-    let search = &r[format!("search_{answer}")];
-    if search.is_null() {
-        assert!(r[key].is_null(), "{key} without a search answer: {r}");
-        return;
-    }
     let a = &r[key];
     if a.is_null() {
-        // no grid point within the span and the search's bounds
+        // no grid point below the raw answer (the loop-bound grid's cap)
+        assert_eq!(answer, "loop_bound_min_ts_s", "{r}");
         return;
     }
     let per: Vec<Option<f64>> = a["per_round_s"]
@@ -45,13 +41,20 @@ fn check(r: &Value, key: &str, answer: &str, rounds: usize) {
         a["grid_s"][0].as_f64().unwrap(),
         a["grid_s"][1].as_f64().unwrap(),
     );
-    let s = search.as_f64().unwrap();
-    // the span: 2.5x either way of the search's answer
-    assert!(
-        lo_g >= s / 2.5 * (1.0 - 1e-9) && hi_g <= s * 2.5 * (1.0 + 1e-9),
-        "{a}"
-    );
+    // the search's whole range (SMALL_MIN_TS: 200 ns to --max-ts 200 us), whatever the search found:
+    // its first point 200 ns, its last at most 200 us and, for the loop-bound grid, at most the raw
+    // answer
     let raw = r["min_ts_s"].as_f64();
+    assert!((lo_g - 200e-9).abs() < 1e-15, "{a}");
+    assert!(on_the_grid(hi_g) && hi_g <= 200e-6 * (1.0 + 1e-9), "{a}");
+    if let (Some(x), "loop_bound_min_ts_s") = (raw, answer) {
+        assert!(
+            hi_g <= x * (1.0 + 1e-9),
+            "the loop-bound grid above the raw answer: {a}"
+        );
+    } else {
+        assert!(hi_g > 200e-6 / 1.13, "{a}");
+    }
     for v in per.iter().flatten() {
         let is_raw = raw.is_some_and(|x| (x - v).abs() < 1e-12) && answer == "loop_bound_min_ts_s";
         assert!(

@@ -20,8 +20,8 @@ use serde::Serialize;
 use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
 use super::rounds::{
-    host_states, judge, measure_round_floor, paired_by_round, HostStates, ProcessOverThread,
-    RatioStat,
+    by_host_state, host_states, judge, measure_round_floor, paired_by_round, HostStates,
+    ProcessOverThread, RatioStat, StateFigures,
 };
 use super::search::{search, SearchSpec};
 use super::stats::{median_interval_rank, SplitMix, Stat, CONFIDENCE};
@@ -128,6 +128,11 @@ pub struct BudgetRow {
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
     /// Each round's figures.
     pub rounds: Vec<BudgetRound>,
+    /// The figures of the rounds of each host state the rounds fell in ([`super::rounds::by_host_state`]:
+    /// `critical_path_p50_ns`, `critical_path_p99_ns`, `busiest_worker_p50_ns`, `busiest_worker_p99_ns`,
+    /// `own_work_bound_ns`, `cross_core_hop_p50_ns`, `miss_ratio`): the raw figures two runs can be
+    /// compared by when their rounds caught the host's states in other shares.
+    pub by_host_state: Vec<StateFigures>,
     /// This run's own work bound (p99 over the gap-free periods, ns) and the share left out.
     #[serde(skip)]
     pub own_work: Option<(u64, f64)>,
@@ -400,13 +405,48 @@ pub fn budget_rounds(
         cmp.extend(p.comparisons_mut());
     }
     judge(&mut cmp);
+    let states = host_states(&floors);
+    for r in &mut rows {
+        r.by_host_state = by_host_state(&states, &r.rounds, |x| x.round, BY_STATE);
+    }
     Ok(BudgetRounds {
         rows,
-        host_states: host_states(&floors),
+        host_states: states,
         over_plain: ratios,
         process_over_thread,
     })
 }
+
+/// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
+/// rounds that timed a path).
+const BY_STATE: &[(&str, fn(&BudgetRound) -> Option<f64>)] = &[
+    ("critical_path_p50_ns", |r| {
+        (r.critical_path_p50_ns > 0).then_some(r.critical_path_p50_ns as f64)
+    }),
+    ("critical_path_p99_ns", |r| {
+        (r.critical_path_p50_ns > 0).then_some(r.critical_path_p99_ns as f64)
+    }),
+    ("busiest_worker_p50_ns", |r| {
+        Some(r.busiest_worker_p50_ns as f64)
+    }),
+    ("busiest_worker_p99_ns", |r| {
+        Some(r.busiest_worker_p99_ns as f64)
+    }),
+    ("own_work_bound_ns", |r| {
+        r.own_work_bound_ns.map(|v| v as f64)
+    }),
+    ("cross_core_hop_p50_ns", |r| {
+        r.cross_core_hop_p50_ns.map(|v| v as f64)
+    }),
+    ("miss_ratio", |r| Some(r.miss_ratio)),
+];
+
+/// The figures a row's host-state lines print: (key, scale, unit).
+const STATE_SHOWN: &[(&str, f64, &str)] = &[
+    ("critical_path_p50_ns", 1.0, "ns"),
+    ("critical_path_p99_ns", 1.0, "ns"),
+    ("busiest_worker_p50_ns", 1.0, "ns"),
+];
 
 /// What [`budget_rounds`] gives.
 #[derive(Debug, Clone)]
@@ -567,6 +607,7 @@ pub fn budget_row(
         critical_path_p50_over_compute_probe: None,
         critical_path_p50_over_compute_probe_ci95: None,
         rounds: Vec::new(),
+        by_host_state: Vec::new(),
         own_work: m.own_work,
     })
 }
@@ -907,6 +948,9 @@ impl BudgetReport {
                 iv(b.busiest_worker_p50_ns_ci95),
                 b.miss_ratio
             );
+            for l in super::rounds::state_lines(&b.by_host_state, STATE_SHOWN) {
+                let _ = writeln!(s, "{l}");
+            }
             let _ = writeln!(
                 s,
                 "work bound = max(critical path, busiest worker): p50 {} ns, p99 {} ns ({} binds); slack = Ts - p99 = {} ns (at p50: {} ns)",

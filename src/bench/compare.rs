@@ -9,6 +9,13 @@
 //! figure compared is a time, a ratio of times or a miss ratio: lower is better. The verdict is `improved`
 //! when the whole interval is below 1, `regressed` when it is above 1, `no change measurable` otherwise;
 //! figures without an interval (the search answers: one search each) get a change and no verdict.
+//!
+//! Where both runs split a configuration's rounds by host state (`by_host_state`), each state of this run
+//! is also compared with the baseline's state of the same floor (ping-pong middles within
+//! [`super::rounds::STATE_JUMP`] of each other), figure by figure: the host's two states move a chained
+//! critical path by 1.5-2x, so two runs that caught the states in other shares differ over all rounds
+//! while each state agrees. Such a change carries `host_state` and its `coverage` (the product of the
+//! two runs' coverages: a state holds fewer rounds), and a verdict only from [`STATE_MIN_COVERAGE`].
 
 use serde::Serialize;
 use serde_json::Value;
@@ -220,8 +227,96 @@ pub struct FigureChange {
     pub change: f64,
     /// The change's conservative interval (null: a figure without an interval in either run).
     pub change_ci: Option<[f64; 2]>,
-    /// `improved`, `regressed` or `no change measurable` (null without an interval).
+    /// `improved`, `regressed` or `no change measurable` (null without an interval, or, for a host
+    /// state's figure, with too few rounds in that state for [`STATE_MIN_COVERAGE`]).
     pub verdict: Option<&'static str>,
+    /// A host state's figure (absent: over all rounds): the state's ping-pong p50 range in the baseline
+    /// and now, `35-41 ns / 34-40 ns`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub host_state: Option<String>,
+    /// A host state's figure: the probability that both runs' intervals cover their medians (the product
+    /// of the two coverages; over all rounds it is at least 93.9 % with 6 rounds each).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<f64>,
+}
+
+/// A host state's figure gets a verdict only where both runs' intervals together cover their medians
+/// with at least this probability (4 rounds in the state in each run, or 3 and 6).
+pub const STATE_MIN_COVERAGE: f64 = 0.75;
+
+/// The verdict of a change whose conservative interval is `c`.
+fn verdict(c: [f64; 2]) -> &'static str {
+    if c[1] < 1.0 {
+        "improved"
+    } else if c[0] > 1.0 {
+        "regressed"
+    } else {
+        "no change measurable"
+    }
+}
+
+/// The geometric middle of a state's ping-pong p50 range, ns.
+fn state_middle(st: &Value) -> Option<f64> {
+    let r = st["pingpong_p50_ns"].as_array()?;
+    let (lo, hi) = (r.first()?.as_f64()?, r.get(1)?.as_f64()?);
+    (lo > 0.0 && hi > 0.0).then(|| (lo * hi).sqrt())
+}
+
+/// The same-state changes of one configuration (`base` and `new` its two results): each host state of
+/// `new` whose ping-pong middle is within [`super::rounds::STATE_JUMP`] of a baseline state's is compared
+/// with that one, figure by figure (`by_host_state`, absent in runs made before it: nothing compared).
+fn state_changes(
+    shape: Shape,
+    configuration: &str,
+    base: &Value,
+    new: &Value,
+) -> Vec<FigureChange> {
+    let empty = Vec::new();
+    let bs = base["by_host_state"].as_array().unwrap_or(&empty);
+    let ns = new["by_host_state"].as_array().unwrap_or(&empty);
+    let mut out = Vec::new();
+    for n in ns {
+        let Some(nm) = state_middle(n) else { continue };
+        let Some(b) = bs.iter().find(|b| {
+            state_middle(b).is_some_and(|bm| nm.max(bm) / nm.min(bm) < super::rounds::STATE_JUMP)
+        }) else {
+            continue;
+        };
+        let range = |v: &Value| {
+            format!(
+                "{:.0}-{:.0} ns",
+                v["pingpong_p50_ns"][0].as_f64().unwrap_or(0.0),
+                v["pingpong_p50_ns"][1].as_f64().unwrap_or(0.0)
+            )
+        };
+        for f in shape.figures {
+            let (bf, nf) = (&b["figures"][*f], &n["figures"][*f]);
+            let (Some(bv), Some(nv)) = (bf["median"].as_f64(), nf["median"].as_f64()) else {
+                continue;
+            };
+            let (Some(bc), Some(nc)) = (interval(bf, "ci95"), interval(nf, "ci95")) else {
+                continue;
+            };
+            if bv <= 0.0 || nv <= 0.0 || bc[0] <= 0.0 {
+                continue;
+            }
+            let coverage =
+                bf["coverage"].as_f64().unwrap_or(0.0) * nf["coverage"].as_f64().unwrap_or(0.0);
+            let c = [nc[0] / bc[1], nc[1] / bc[0]];
+            out.push(FigureChange {
+                configuration: configuration.to_string(),
+                figure: f.to_string(),
+                base: bv,
+                new: nv,
+                change: nv / bv,
+                change_ci: Some(c),
+                verdict: (coverage >= STATE_MIN_COVERAGE).then(|| verdict(c)),
+                host_state: Some(format!("{} / {}", range(b), range(n))),
+                coverage: Some(coverage),
+            });
+        }
+    }
+    out
 }
 
 /// The comparison with a baseline.
@@ -262,7 +357,12 @@ fn config_key(v: &Value) -> String {
 }
 
 fn ci(v: &Value, key: &str) -> Option<[f64; 2]> {
-    let a = v[format!("{key}_ci95")].as_array()?;
+    interval(v, &format!("{key}_ci95"))
+}
+
+/// The `[low, high]` pair at `v[key]`.
+fn interval(v: &Value, key: &str) -> Option<[f64; 2]> {
+    let a = v[key].as_array()?;
     Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
 }
 
@@ -284,7 +384,7 @@ pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
         let r = if x > y { x / y } else { y / x };
         if r >= super::rounds::STATE_JUMP {
             warnings.push(format!(
-                "differing host states: the rounds' ping-pong p50 was {x:.0} ns in the baseline and {y:.0} ns now ({r:.1}x): the raw figures moved with the host; read the floor-normalised ones (*_over_*)"
+                "differing host states: the rounds' ping-pong p50 was {x:.0} ns in the baseline and {y:.0} ns now ({r:.1}x): the raw figures moved with the host; read the floor-normalised ones (*_over_*) or the same-state ones (host state)"
             ));
         }
     }
@@ -348,17 +448,12 @@ pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
                 new: nv,
                 change: nv / bv,
                 change_ci,
-                verdict: change_ci.map(|c| {
-                    if c[1] < 1.0 {
-                        "improved"
-                    } else if c[0] > 1.0 {
-                        "regressed"
-                    } else {
-                        "no change measurable"
-                    }
-                }),
+                verdict: change_ci.map(verdict),
+                host_state: None,
+                coverage: None,
             });
         }
+        figures.extend(state_changes(shape, &k, o, n));
     }
     for o in bl {
         let k = config_key(o);
@@ -398,8 +493,15 @@ impl Comparison {
                 f.base,
                 f.new,
                 f.change,
-                match (f.change_ci, f.verdict) {
-                    (Some(c), Some(v)) => format!(" [{:.3}, {:.3}] {v}", c[0], c[1]),
+                match (f.change_ci, f.verdict, &f.host_state) {
+                    (Some(c), Some(v), None) => format!(" [{:.3}, {:.3}] {v}", c[0], c[1]),
+                    (Some(c), v, Some(h)) => format!(
+                        " [{:.3}, {:.3}] {} (host state {h}, coverage {:.0} %)",
+                        c[0],
+                        c[1],
+                        v.unwrap_or("too few rounds in this state for a verdict"),
+                        f.coverage.unwrap_or(0.0) * 100.0
+                    ),
                     _ => " (one search each: no interval)".into(),
                 }
             );
@@ -467,6 +569,78 @@ mod tests {
             c.not_shared,
             ["io-control chained rtrb process memfd (only now)"]
         );
+    }
+
+    /// One state's figures as a run's JSON holds them.
+    fn state(pp: [f64; 2], median: f64, ci: [f64; 2], coverage: f64) -> Value {
+        json!({"state": 0, "pingpong_p50_ns": pp, "rounds": [0],
+               "figures": {"critical_path_p50_ns": {"median": median, "ci95": ci, "n": 5, "coverage": coverage}}})
+    }
+
+    /// A budget run whose rounds fell in two states: over all rounds a chained path moves with the share
+    /// of rounds each state held, state by state it does not.
+    fn budget(cp: f64, ci: [f64; 2], fast: Value, slow: Value) -> Value {
+        json!({
+            "machine": {"cpu": "X", "cores": 2, "kernel": "6"},
+            "build": {"commit": "abc", "profile": "release", "target_features": []},
+            "host_states": {"rounds": [{"pingpong_p50_ns": 40.0}, {"pingpong_p50_ns": 220.0}]},
+            "budgets": [{"placement": "io-control", "policy": "chained", "link": "rtrb",
+                         "critical_path_p50_ns": cp, "critical_path_p50_ns_ci95": ci,
+                         "by_host_state": [fast, slow]}]
+        })
+    }
+
+    #[test]
+    fn the_same_host_state_is_compared_with_the_same_state() {
+        // the baseline caught mostly the slow state, the new run mostly the fast one: over all rounds
+        // an "improvement" (1000 -> 800, intervals apart), state by state the same path
+        let base = Baseline {
+            path: "b.json".into(),
+            json: budget(
+                1400.0,
+                [1350.0, 1450.0],
+                state([35.0, 41.0], 800.0, [780.0, 830.0], 0.9375),
+                state([210.0, 230.0], 1400.0, [1350.0, 1450.0], 0.9375),
+            ),
+        };
+        let new = budget(
+            810.0,
+            [790.0, 840.0],
+            state([34.0, 40.0], 810.0, [790.0, 840.0], 0.9375),
+            // one round in the slow state now: its interval covers nothing
+            state([225.0, 225.0], 1380.0, [1380.0, 1380.0], 0.0),
+        );
+        let c = compare(BUDGET, &base, &new);
+        let all: Vec<_> = c
+            .figures
+            .iter()
+            .filter(|f| f.host_state.is_none())
+            .collect();
+        assert_eq!(all.len(), 1);
+        assert_eq!(all[0].verdict, Some("improved"));
+        let by: Vec<_> = c
+            .figures
+            .iter()
+            .filter(|f| f.host_state.is_some())
+            .collect();
+        assert_eq!(by.len(), 2, "{by:?}");
+        // fast state: 810 / 800, interval [790/830, 840/780] around 1
+        assert_eq!(by[0].host_state.as_deref(), Some("35-41 ns / 34-40 ns"));
+        assert_eq!(by[0].verdict, Some("no change measurable"));
+        assert!((by[0].coverage.unwrap() - 0.9375 * 0.9375).abs() < 1e-12);
+        // slow state: one round now, so no verdict however the numbers fall
+        assert_eq!(by[1].host_state.as_deref(), Some("210-230 ns / 225-225 ns"));
+        assert_eq!(by[1].verdict, None);
+        assert!(c.table().contains("too few rounds in this state"));
+        // a state with no counterpart (another floor entirely) is not compared
+        let odd = budget(
+            810.0,
+            [790.0, 840.0],
+            state([90.0, 100.0], 810.0, [790.0, 840.0], 0.9375),
+            state([600.0, 700.0], 1380.0, [1300.0, 1400.0], 0.9375),
+        );
+        let c = compare(BUDGET, &base, &odd);
+        assert!(c.figures.iter().all(|f| f.host_state.is_none()));
     }
 
     #[test]

@@ -12,8 +12,8 @@ use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, measure_logged, Links, Measured, RunSetup, Target};
 use super::rounds::{
-    host_states, judge, measure_round_floor, paired_by_round, HostStates, ProcessOverThread,
-    RatioStat, RoundFloor,
+    by_host_state, host_states, judge, measure_round_floor, paired_by_round, HostStates,
+    ProcessOverThread, RatioStat, RoundFloor, StateFigures,
 };
 use super::search::{search, ProbePoint, SearchSpec};
 use super::stats::{median_interval_rank, rounds_needed, SplitMix, Stat, CONFIDENCE};
@@ -62,13 +62,14 @@ pub struct MinTsOptions {
     pub round_answers: bool,
 }
 
-/// The span of a round's grid around the search's answer `a`: `[a / 2.5, 2.5 a]` (within `--min-ts`
-/// and `--max-ts`), 16-17 grid points, 5 probes a round. Three runs' single searches put one answer at
-/// 10.0, 11.8 and 33.5 us (docs/benchmarks.md): 2.5x either way of any of them holds the others' middle.
-pub const ROUND_SPAN: f64 = 2.5;
+/// `bench min-ts`'s rounds by default (`--quick`: 6). Three quiet back-to-back default runs of 6 rounds
+/// repeated the over-floor answer within +-15 % in 2 of 5 configurations, of 20 rounds in 5 of 5 (and
+/// 24 rounds: 5 of 5), at 241-288 s a run against 146-176 s (docs/benchmarks.md, "Measured: the rounds'
+/// count").
+pub const DEFAULT_ROUNDS: usize = 20;
 
-/// An answer's value over the rounds (the round answers): each round's bisection on the grid around the
-/// search's answer, in the same round's host state and against the same round's floor.
+/// An answer's value over the rounds (the round answers): each round's bisection on the grid over the
+/// search's range, in the same round's host state and against the same round's floor.
 #[derive(Debug, Clone, Serialize)]
 pub struct RoundAnswer {
     /// The median over the rounds, s (null: no probe passed in half the rounds or more).
@@ -84,7 +85,8 @@ pub struct RoundAnswer {
     pub rounds: usize,
     /// Each round's value, s (null: every probe of its bisection failed: above the grid).
     pub per_round_s: Vec<Option<f64>>,
-    /// The grid's lowest and highest points, s (`ROUND_SPAN` either way of the search's answer).
+    /// The grid's lowest and highest points, s (the search's range; the loop-bound grid below the raw
+    /// answer).
     pub grid_s: [f64; 2],
     /// The rounds whose value is the grid's lowest point: every probe passed, so the round's answer is
     /// that point or below it (their count says how far the median can be read as an upper bound).
@@ -229,14 +231,14 @@ pub struct MinTsResult {
     /// Its interval over the rounds, s (order statistics; a null end: rounds that found none reach it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loop_bound_min_ts_s_ci95: Option<[Option<f64>; 2]>,
-    /// The search's own loop-bound answer, s: one search, one sample of the host (what the rounds'
-    /// grids are centred on).
+    /// The search's own loop-bound answer, s: one search, one sample of the host.
     pub search_loop_bound_min_ts_s: Option<f64>,
     /// The misses by cause of the search's full-length run at `search_loop_bound_min_ts_s`.
     pub loop_bound_misses_by_cause: Option<MissesByCause>,
     /// The miss ratio (all causes) of that run.
     pub loop_bound_miss_ratio: Option<f64>,
-    /// Why `loop_bound_min_ts_s` is null, when it is (the search found none, or the rounds found too few).
+    /// Why `loop_bound_min_ts_s` is null, when it is (the search found none, or the rounds found too few);
+    /// with the round answers, also why the search found none where the rounds found one.
     pub loop_bound_none_reason: Option<String>,
     /// The shortest Ts at which the loop's miss ratio exceeds the do-nothing loop's on the same cores (the
     /// noise recording's, no work) by at most `--miss-ratio-over-floor`, s: with the round answers the
@@ -333,6 +335,12 @@ pub struct MinTsResult {
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
     /// Each round's figures, in round order.
     pub rounds: Vec<RoundFigures>,
+    /// The figures of the rounds of each host state the rounds fell in ([`super::rounds::by_host_state`]:
+    /// the answers `loop_bound_min_ts_s` and `min_ts_over_floor_s` (of the rounds that found one),
+    /// `work_bound_ts_s`, `own_work_bound_ts_s`, `critical_path_p50_ns`, `critical_path_p99_ns`,
+    /// `busiest_worker_p50_ns`, `cross_core_hop_p50_ns`): the raw figures two runs can be compared by
+    /// when their rounds caught the host's states in other shares.
+    pub by_host_state: Vec<StateFigures>,
     /// Miss ratio of the full-length run at `min_ts_s` (when none was found: of the last full-length run,
     /// or else of the probe with the lowest miss ratio; the work bound and latencies below come from that
     /// same run).
@@ -653,6 +661,34 @@ fn round_figures(
     }
 }
 
+/// The figures [`MinTsResult::by_host_state`] splits by host state.
+const BY_STATE: &[(&str, fn(&RoundFigures) -> Option<f64>)] = &[
+    ("loop_bound_min_ts_s", |r| r.loop_bound_min_ts_s),
+    ("min_ts_over_floor_s", |r| r.min_ts_over_floor_s),
+    ("work_bound_ts_s", |r| r.work_bound_ts_s),
+    ("own_work_bound_ts_s", |r| r.own_work_bound_ts_s),
+    ("critical_path_p50_ns", |r| {
+        r.critical_path_p50_ns.map(|v| v as f64)
+    }),
+    ("critical_path_p99_ns", |r| {
+        r.critical_path_p99_ns.map(|v| v as f64)
+    }),
+    ("busiest_worker_p50_ns", |r| {
+        r.busiest_worker_p50_ns.map(|v| v as f64)
+    }),
+    ("cross_core_hop_p50_ns", |r| {
+        r.cross_core_hop_p50_ns.map(|v| v as f64)
+    }),
+];
+
+/// The figures a result's host-state lines print: (key, scale, unit).
+const STATE_SHOWN: &[(&str, f64, &str)] = &[
+    ("loop_bound_min_ts_s", 1e6, "us"),
+    ("min_ts_over_floor_s", 1e6, "us"),
+    ("critical_path_p50_ns", 1.0, "ns"),
+    ("busiest_worker_p50_ns", 1.0, "ns"),
+];
+
 /// The statistic of one figure over a result's rounds.
 fn stat(rounds: &[RoundFigures], f: impl Fn(&RoundFigures) -> Option<f64>) -> Option<Stat> {
     let v: Vec<f64> = rounds.iter().filter_map(f).collect();
@@ -725,65 +761,103 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
 }
 
-/// The grid a round bisects around the search's answer `answer_s` (none: no answer, or no grid point
-/// within [`ROUND_SPAN`] either way and the search's bounds), below `cap_s` if given (the raw answer,
-/// for the loop-bound grid: the loop-bound answer is never above the raw one).
-fn round_grid(opts: &MinTsOptions, answer_s: Option<f64>, cap_s: Option<f64>) -> Option<Vec<u64>> {
-    let a = deltaloop_number::seconds_to_ns(answer_s?) as f64;
+/// The grid a round bisects: the R20 points ([`super::search::grid_points`]) over the search's whole
+/// range, `min_ns` to `max_ns`, at or below `cap_s` if given (none: no grid point there). Not around the
+/// search's answer: one search is one sample of the host, and three quiet runs' loop-bound searches of
+/// one configuration answered 20.7, 7.4 and 8.7 us; a grid 2.5x either way of each (the first version)
+/// held the first run's rounds at its low end, 8.9 us, against 4.0 us for the other two. Over the whole
+/// range (48 points by default) a bisection takes 6 probes instead of 5, and every run probes the same
+/// points wherever its search landed.
+fn round_grid(search: &SearchSpec, cap_s: Option<f64>) -> Option<Vec<u64>> {
     let cap = cap_s.map_or(u64::MAX, deltaloop_number::seconds_to_ns);
-    let lo = ((a / ROUND_SPAN).ceil() as u64).max(opts.search.min_ns.max(1));
-    let hi = ((a * ROUND_SPAN).floor() as u64)
-        .min(opts.search.max_ns)
-        .min(cap);
-    let g = super::search::grid_points(lo, hi);
+    let g = super::search::grid_points(search.min_ns.max(1), search.max_ns.min(cap));
     (!g.is_empty()).then_some(g)
 }
 
-/// One round's value of a search answer `answer_s` (none: nothing to centre on, nothing probed): a
-/// bisection on the grid around it ([`round_grid`]) on the own-caused miss ratio (`over_floor` false) or
-/// on the miss ratio over this round's floor `noise`, with steering-probe lengths. The loop-bound grid
-/// stops below the raw answer `raw_s`, and a round in which every probe failed then takes the raw
-/// answer: its full-length run held every miss, so the loop's own ones too.
-#[allow(clippy::too_many_arguments)]
+/// An answer the rounds take again: what bounds its grid, and which miss ratio its probes judge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RoundKind {
+    /// `loop_bound_min_ts_s`: the own-caused miss ratio against `--miss-ratio`; the grid stops below the
+    /// raw answer (the loop-bound answer is never above the raw one).
+    LoopBound,
+    /// `min_ts_over_floor_s`: the miss ratio over the round's floor against `--miss-ratio-over-floor`.
+    OverFloor,
+}
+
+impl RoundKind {
+    /// The highest Ts the grid may hold, s (none: no cap).
+    fn cap_s(self, r: &MinTsResult) -> Option<f64> {
+        match self {
+            RoundKind::LoopBound => r.min_ts_s,
+            RoundKind::OverFloor => None,
+        }
+    }
+
+    /// The grid every round of `r` bisects ([`round_grid`]): the one both the probes and the report's
+    /// `grid_s` are taken from.
+    fn grid(self, opts: &MinTsOptions, r: &MinTsResult) -> Option<Vec<u64>> {
+        round_grid(&opts.search, self.cap_s(r))
+    }
+
+    /// The miss ratio a probe must not exceed.
+    fn threshold(self, opts: &MinTsOptions) -> f64 {
+        match self {
+            RoundKind::LoopBound => opts.search.miss_ratio,
+            RoundKind::OverFloor => opts.miss_ratio_over_floor,
+        }
+    }
+
+    /// The probe's ratio: own-caused misses, or all misses less the round's floor on the run's cores
+    /// at `ts_ns`.
+    fn ratio(self, m: &Measured, noise: &NoiseFloor, ts_ns: u64) -> f64 {
+        match self {
+            RoundKind::LoopBound => m.own_miss_ratio,
+            RoundKind::OverFloor => m.miss_ratio - noise.on_cores(&m.cores).miss_ratio(ts_ns, 0),
+        }
+    }
+
+    /// Its name in progress lines.
+    fn what(self) -> &'static str {
+        match self {
+            RoundKind::LoopBound => "loop-bound",
+            RoundKind::OverFloor => "over the floor",
+        }
+    }
+}
+
+/// One round's value of the answer `kind` of `r` (none: no grid to bisect): a bisection on
+/// [`RoundKind::grid`] with steering-probe lengths, each probe judged on this round's floor `noise`.
+/// A loop-bound round in which every probe failed takes the raw answer, its grid's cap: the search's
+/// full-length run there held every miss, so the loop's own ones too.
 fn round_answer(
     opts: &MinTsOptions,
     target: &Target,
-    answer_s: Option<f64>,
-    raw_s: Option<f64>,
-    progress: &mut impl FnMut(&str),
-    head: &str,
-    over_floor: bool,
+    r: &MinTsResult,
+    kind: RoundKind,
     noise: &NoiseFloor,
+    mut progress: impl FnMut(&str),
 ) -> Result<Option<f64>> {
-    let cap = if over_floor { None } else { raw_s };
-    let Some(grid) = round_grid(opts, answer_s, cap) else {
+    let Some(grid) = kind.grid(opts, r) else {
         return Ok(None);
     };
-    let (thr, what) = if over_floor {
-        (opts.miss_ratio_over_floor, "over the floor")
-    } else {
-        (opts.search.miss_ratio, "loop-bound")
-    };
+    let thr = kind.threshold(opts);
     let out = super::search::grid_bisect(
         &grid,
         thr,
         |ts| opts.search.coarse_at(ts),
         |ts, cycles| {
             let m = measure(target, ts, cycles, &opts.setup)?;
-            let ratio = if over_floor {
-                m.miss_ratio - noise.on_cores(&m.cores).miss_ratio(ts, 0)
-            } else {
-                m.own_miss_ratio
-            };
+            let ratio = kind.ratio(&m, noise, ts);
             progress(&format!(
-                "{head} {what}: Ts {:.3} us x {cycles} -> {ratio:.2e} {}",
+                "{}: Ts {:.3} us x {cycles} -> {ratio:.2e} {}",
+                kind.what(),
                 ts as f64 * 1e-3,
                 if ratio <= thr { "pass" } else { "fail" }
             ));
             Ok::<_, super::probe::ProbeError>(ratio)
         },
     )?;
-    Ok(out.found.map(|t| t as f64 * 1e-9).or(cap))
+    Ok(out.found.map(|t| t as f64 * 1e-9).or(kind.cap_s(r)))
 }
 
 /// One probe's progress line: `head: Ts X us x C -> what R pass` (the four searches' lines differ only in
@@ -1106,6 +1180,7 @@ pub fn run_min_ts_logged(
             critical_path_p50_over_compute_probe: None,
             critical_path_p50_over_compute_probe_ci95: None,
             rounds: Vec::new(),
+            by_host_state: Vec::new(),
             probe_causes,
             loop_bound_probes: lb.probes.iter().map(|p| p.0).collect(),
             loop_bound_probe_causes: lb
@@ -1174,13 +1249,12 @@ pub fn run_min_ts_logged(
                     opts.rounds,
                     pos + 1
                 );
+                let mut line = |l: &str| progress(&format!("{head} {l}"));
                 let r = &results[i];
-                let (lb, of) = (r.search_loop_bound_min_ts_s, r.search_min_ts_over_floor_s);
-                let raw = r.min_ts_s;
                 figures.loop_bound_min_ts_s =
-                    round_answer(opts, target, lb, raw, &mut progress, &head, false, &rnoise)?;
+                    round_answer(opts, target, r, RoundKind::LoopBound, &rnoise, &mut line)?;
                 figures.min_ts_over_floor_s =
-                    round_answer(opts, target, of, raw, &mut progress, &head, true, &rnoise)?;
+                    round_answer(opts, target, r, RoundKind::OverFloor, &rnoise, &mut line)?;
             }
             results[i].rounds.push(figures);
         }
@@ -1192,13 +1266,12 @@ pub fn run_min_ts_logged(
         if opts.round_answers {
             let lb: Vec<Option<f64>> = r.rounds.iter().map(|x| x.loop_bound_min_ts_s).collect();
             let of: Vec<Option<f64>> = r.rounds.iter().map(|x| x.min_ts_over_floor_s).collect();
-            let grid = |a: Option<f64>, cap: Option<f64>| {
-                round_grid(opts, a, cap).and_then(|g| Some((*g.first()?, *g.last()?)))
+            let span = |kind: RoundKind| {
+                kind.grid(opts, r)
+                    .and_then(|g| Some((*g.first()?, *g.last()?)))
             };
-            let lbr = grid(r.search_loop_bound_min_ts_s, r.min_ts_s)
-                .and_then(|g| RoundAnswer::of(&lb, g));
-            let ofr =
-                grid(r.search_min_ts_over_floor_s, None).and_then(|g| RoundAnswer::of(&of, g));
+            let lbr = span(RoundKind::LoopBound).and_then(|g| RoundAnswer::of(&lb, g));
+            let ofr = span(RoundKind::OverFloor).and_then(|g| RoundAnswer::of(&of, g));
             // the headline answers are the rounds' medians
             r.loop_bound_min_ts_s = lbr.as_ref().and_then(|a| a.median_s);
             r.loop_bound_min_ts_s_ci95 = lbr.as_ref().map(|a| a.ci95_s);
@@ -1207,8 +1280,9 @@ pub fn run_min_ts_logged(
             if r.loop_bound_min_ts_s.is_none() && r.loop_bound_none_reason.is_none() {
                 if let Some(a) = &lbr {
                     r.loop_bound_none_reason = Some(format!(
-                        "the search found {:.3} us, but the rounds' grids ({:.3} to {:.3} us) found a passing Ts in only {} of {} rounds",
-                        r.search_loop_bound_min_ts_s.unwrap_or(0.0) * 1e6,
+                        "the search found {}, and the rounds' grids ({:.3} to {:.3} us) found a passing Ts in only {} of {} rounds",
+                        r.search_loop_bound_min_ts_s
+                            .map_or("none".into(), |t| format!("{:.3} us", t * 1e6)),
                         a.grid_s[0] * 1e6,
                         a.grid_s[1] * 1e6,
                         a.found_in,
@@ -1219,6 +1293,10 @@ pub fn run_min_ts_logged(
             r.round_loop_bound_min_ts = Some(lbr);
             r.round_min_ts_over_floor = Some(ofr);
         }
+    }
+    let states = host_states(&floors);
+    for r in &mut results {
+        r.by_host_state = by_host_state(&states, &r.rounds, |x| x.round, BY_STATE);
     }
     let mut ratios = ratios(&results);
     let comparisons = judge_all(&mut ratios);
@@ -1241,7 +1319,7 @@ pub fn run_min_ts_logged(
             rounds_needed_for_a_verdict: rounds_needed(comparisons, 1.0 - CONFIDENCE),
             max_run_s: opts.search.coarse_max_ns as f64 * 1e-9,
         },
-        host_states: host_states(&floors),
+        host_states: states,
         machine,
         build: super::compare::BuildInfo::detect(),
         loadavg_1min_end: super::machine::loadavg_1min(),
@@ -1651,6 +1729,22 @@ impl MinTsReport {
                 }
             }
         }
+        if self.host_states.distinct {
+            let _ = writeln!(
+                s,
+                "by host state (the rounds fell in {} states; compare two runs state by state, or by the floor-normalised figures):",
+                self.host_states.states.len()
+            );
+            for r in &self.results {
+                let lines = super::rounds::state_lines(&r.by_host_state, STATE_SHOWN);
+                if !lines.is_empty() {
+                    let _ = writeln!(s, "  {}:", label(r));
+                }
+                for l in lines {
+                    let _ = writeln!(s, "  {l}");
+                }
+            }
+        }
         if let Some(n) = self.settings.sustain {
             let _ = writeln!(
                 s,
@@ -1828,7 +1922,12 @@ impl MinTsReport {
         };
         for r in &self.results {
             if let Some(why) = &r.loop_bound_none_reason {
-                let _ = writeln!(s, "{}: loop-bound none: {why}", label(r));
+                let whose = if r.loop_bound_min_ts_s.is_some() {
+                    "the search's loop-bound answer none (the rounds found one)"
+                } else {
+                    "loop-bound none"
+                };
+                let _ = writeln!(s, "{}: {whose}: {why}", label(r));
             }
         }
         let _ = writeln!(s, "ratios:");
@@ -1946,6 +2045,38 @@ mod tests {
             full,
         };
         (p, MissesByCause::default())
+    }
+
+    /// The default search's bounds: 1 us to 50 us.
+    fn search_1_to_50_us() -> SearchSpec {
+        SearchSpec {
+            start_ns: 20_000,
+            min_ns: 1_000,
+            max_ns: 50_000,
+            resolution: 0.05,
+            miss_ratio: 1e-3,
+            cycles: 200_000,
+            coarse_cycles: 20_000,
+            coarse_max_ns: 200_000_000,
+            max_full_runs: crate::bench::search::MAX_FULL_RUNS,
+            full_max_ns: u64::MAX,
+        }
+    }
+
+    #[test]
+    fn a_round_grid_is_the_searchs_whole_range_below_the_cap() {
+        let s = search_1_to_50_us();
+        // R20 points from 1 us to 44.668 us (the next, 50.119 us, is past the bound)
+        let g = round_grid(&s, None).unwrap();
+        assert_eq!((g[0], *g.last().unwrap(), g.len()), (1_000, 44_668, 34));
+        assert!(g.windows(2).all(|w| w[1] > w[0]));
+        // a bisection of 34 points takes ceil(log2(35)) = 6 probes
+        assert_eq!((g.len() as f64 + 1.0).log2().ceil(), 6.0);
+        // the loop-bound grid stops at the raw answer
+        let g = round_grid(&s, Some(5e-6)).unwrap();
+        assert_eq!(*g.last().unwrap(), 4_467);
+        // a cap below the search's range: nothing to bisect
+        assert!(round_grid(&s, Some(0.5e-6)).is_none());
     }
 
     #[test]

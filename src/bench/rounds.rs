@@ -228,6 +228,97 @@ impl HostStates {
     }
 }
 
+/// One host state's figures of one configuration: the medians over that configuration's rounds that
+/// fell in the state. Raw figures of two runs are comparable state by state: the host's two states
+/// move a chained critical path p50 by 1.5-2x (two cross-core hops), so a median over all rounds
+/// moves with the share of rounds each run caught in each state (docs/benchmarks.md, "Host states").
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StateFigures {
+    /// The state's index in the run's `host_states.states` (0: the fastest floor).
+    pub state: usize,
+    /// That state's ping-pong p50 range over the whole run's rounds, ns.
+    pub pingpong_p50_ns: [f64; 2],
+    /// This configuration's rounds in the state.
+    pub rounds: Vec<usize>,
+    /// Each figure over those rounds (a round without the figure is left out: `n` says how many
+    /// measured it), by the figure's key in the result.
+    pub figures: std::collections::BTreeMap<&'static str, Stat>,
+}
+
+/// A configuration's figures split by the run's host states: for each state with at least one of its
+/// `rounds`, the [`Stat`] of each of `figures` (`(key, value of a round)`) over the rounds in that state.
+/// `round_of` gives a round's index.
+pub fn by_host_state<R>(
+    states: &HostStates,
+    rounds: &[R],
+    round_of: impl Fn(&R) -> usize,
+    figures: &[(&'static str, fn(&R) -> Option<f64>)],
+) -> Vec<StateFigures> {
+    states
+        .states
+        .iter()
+        .enumerate()
+        .filter_map(|(i, st)| {
+            let mine: Vec<&R> = rounds
+                .iter()
+                .filter(|r| st.rounds.contains(&round_of(r)))
+                .collect();
+            if mine.is_empty() {
+                return None;
+            }
+            let figures = figures
+                .iter()
+                .filter_map(|(key, f)| {
+                    let v: Vec<f64> = mine.iter().filter_map(|r| f(r)).collect();
+                    Some((*key, Stat::of(&v)?))
+                })
+                .collect();
+            Some(StateFigures {
+                state: i,
+                pingpong_p50_ns: st.pingpong_p50_ns,
+                rounds: mine.iter().map(|r| round_of(r)).collect(),
+                figures,
+            })
+        })
+        .collect()
+}
+
+/// The lines a summary prints under a configuration whose rounds fell in more than one state:
+/// `  host state 0 (ping-pong 35-41 ns, rounds [2, 4]): critical_path_p50_ns 810 [787, 855] ns (2); ...`
+/// (the rounds that measured it in brackets), each
+/// figure scaled by its `(key, scale, unit)` of `show` (absent keys skipped). Nothing for one state.
+pub fn state_lines(by: &[StateFigures], show: &[(&str, f64, &str)]) -> Vec<String> {
+    if by.len() < 2 {
+        return Vec::new();
+    }
+    by.iter()
+        .map(|s| {
+            let parts: Vec<String> = show
+                .iter()
+                .filter_map(|(key, scale, unit)| {
+                    let st = s.figures.get(key)?;
+                    let p = if *unit == "ns" { 0 } else { 2 };
+                    Some(format!(
+                        "{key} {:.p$} [{:.p$}, {:.p$}] {unit} ({})",
+                        st.median * scale,
+                        st.ci95[0] * scale,
+                        st.ci95[1] * scale,
+                        st.n
+                    ))
+                })
+                .collect();
+            format!(
+                "  host state {} (ping-pong p50 {:.0}-{:.0} ns, rounds {:?}): {}",
+                s.state,
+                s.pingpong_p50_ns[0],
+                s.pingpong_p50_ns[1],
+                s.rounds,
+                parts.join("; ")
+            )
+        })
+        .collect()
+}
+
 /// A ratio taken within each round: its median, interval, the per-round values, and, for comparisons, the
 /// sign test against 1, its Holm-adjusted p-value over the report's comparisons, and the verdict.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -415,6 +506,51 @@ mod tests {
             compute_probe_ns: 1000.0,
             noise_s: 0.1,
         }
+    }
+
+    /// A round's figure, and one it did not measure in round 3.
+    struct R(usize, f64);
+
+    #[test]
+    fn figures_split_by_host_state_are_each_states_own_medians() {
+        let f = [
+            floor(0, 40.0),
+            floor(1, 220.0),
+            floor(2, 38.0),
+            floor(3, 230.0),
+            floor(4, 36.0),
+            floor(5, 225.0),
+        ];
+        let h = host_states(&f);
+        // a chained path: about 800 ns in the fast state, 1400 in the slow one
+        let rounds = [
+            R(0, 810.0),
+            R(1, 1390.0),
+            R(2, 790.0),
+            R(3, f64::NAN),
+            R(4, 800.0),
+            R(5, 1420.0),
+        ];
+        let figs: &[(&'static str, fn(&R) -> Option<f64>)] = &[
+            ("cp", |r| (!r.1.is_nan()).then_some(r.1)),
+            ("never", |_| None),
+        ];
+        let by = by_host_state(&h, &rounds, |r| r.0, figs);
+        assert_eq!(by.len(), 2);
+        assert_eq!((by[0].state, by[0].rounds.clone()), (0, vec![0, 2, 4]));
+        assert_eq!(by[1].rounds, [1, 3, 5]);
+        let fast = by[0].figures["cp"];
+        assert_eq!((fast.median, fast.ci95, fast.n), (800.0, [790.0, 810.0], 3));
+        // round 3 did not measure it: the slow state's median is over rounds 1 and 5
+        let slow = by[1].figures["cp"];
+        assert_eq!((slow.median, slow.n), (1405.0, 2));
+        assert!(!by[0].figures.contains_key("never"));
+        let lines = state_lines(&by, &[("cp", 1.0, "ns")]);
+        assert_eq!(lines.len(), 2);
+        assert!(lines[0].contains("cp 800 [790, 810] ns (3)"), "{lines:?}");
+        // one state: nothing to split, no lines
+        let one = host_states(&f[..1]);
+        assert!(state_lines(&by_host_state(&one, &rounds, |r| r.0, figs), &[]).is_empty());
     }
 
     #[test]

@@ -218,7 +218,9 @@ pub struct MinTsArgs {
     pub work_repeats: Option<usize>,
     /// Rounds of fixed-Ts runs after the searches, every configuration once per round in a shuffled order,
     /// each round with its own noise floor and ping-pong; figures are medians over the rounds with
-    /// order-statistic intervals, in [1, 100] (default 6: [min, max] covers the median with 96.9 %).
+    /// order-statistic intervals, in [1, 100] (default 20: [6th, 15th of 20] covers the median with
+    /// 95.9 %; --quick: 6, [min, max], 96.9 %). Three quiet runs of 20 rounds repeated every
+    /// over-floor answer within +-15 %, 6 rounds 2 of 5 (docs/benchmarks.md).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
     /// The sampling time of every configuration's runs in the rounds: seconds, in [2e-6, 1e-2] (default
@@ -395,10 +397,14 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if let Some(k) = a.work_repeats {
         bail!(
             "--work-repeats {k} is gone: the work bound is now measured once per round, use --rounds N \
-             (default 6) for its median and interval"
+             (default 20) for its median and interval"
         );
     }
-    let rounds = a.rounds.unwrap_or(6);
+    let rounds = a.rounds.unwrap_or(if a.quick {
+        6
+    } else {
+        crate::bench::min_ts::DEFAULT_ROUNDS
+    });
     OutOfRange::test(
         "--rounds ",
         rounds,
