@@ -419,7 +419,7 @@ pub fn budget_rounds(
 
 /// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
 /// rounds that timed a path).
-const BY_STATE: &[(&str, fn(&BudgetRound) -> Option<f64>)] = &[
+const BY_STATE: &[super::rounds::RoundFigure<BudgetRound>] = &[
     ("critical_path_p50_ns", |r| {
         (r.critical_path_p50_ns > 0).then_some(r.critical_path_p50_ns as f64)
     }),

@@ -662,7 +662,7 @@ fn round_figures(
 }
 
 /// The figures [`MinTsResult::by_host_state`] splits by host state.
-const BY_STATE: &[(&str, fn(&RoundFigures) -> Option<f64>)] = &[
+const BY_STATE: &[super::rounds::RoundFigure<RoundFigures>] = &[
     ("loop_bound_min_ts_s", |r| r.loop_bound_min_ts_s),
     ("min_ts_over_floor_s", |r| r.min_ts_over_floor_s),
     ("work_bound_ts_s", |r| r.work_bound_ts_s),

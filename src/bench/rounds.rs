@@ -245,6 +245,9 @@ pub struct StateFigures {
     pub figures: std::collections::BTreeMap<&'static str, Stat>,
 }
 
+/// A figure of a round, by its key in the result: `(key, its value in round R, if measured)`.
+pub type RoundFigure<R> = (&'static str, fn(&R) -> Option<f64>);
+
 /// A configuration's figures split by the run's host states: for each state with at least one of its
 /// `rounds`, the [`Stat`] of each of `figures` (`(key, value of a round)`) over the rounds in that state.
 /// `round_of` gives a round's index.
@@ -252,7 +255,7 @@ pub fn by_host_state<R>(
     states: &HostStates,
     rounds: &[R],
     round_of: impl Fn(&R) -> usize,
-    figures: &[(&'static str, fn(&R) -> Option<f64>)],
+    figures: &[RoundFigure<R>],
 ) -> Vec<StateFigures> {
     states
         .states
@@ -531,7 +534,7 @@ mod tests {
             R(4, 800.0),
             R(5, 1420.0),
         ];
-        let figs: &[(&'static str, fn(&R) -> Option<f64>)] = &[
+        let figs: &[RoundFigure<R>] = &[
             ("cp", |r| (!r.1.is_nan()).then_some(r.1)),
             ("never", |_| None),
         ];
