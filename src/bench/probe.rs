@@ -354,11 +354,19 @@ pub fn busiest_worker(report: &RunReport) -> (u64, u64) {
 /// The own work bound of a runtime run (its report's `own_work`, kept when the run was asked to keep each
 /// period's work): as [`work_bound`] at p99, over the periods no detected gap overlapped (chained: the
 /// sample-to-latch latency, pipelined: the busiest worker; then the larger of that and the busiest
-/// worker), ns, with the share of the periods left out. `None` when nothing was kept or nothing latched.
+/// worker), ns, with the share of the periods left out. `None` when nothing was kept, nothing latched,
+/// or a gap overlapped every period (no worker has a gap-free period to take a p99 of: not a 0 ns bound).
 pub fn own_work_bound(report: &RunReport) -> Option<(u64, f64)> {
-    let o = report.own_work.as_ref()?;
+    own_bound(report.own_work.as_ref()?, report.policy)
+}
+
+/// [`own_work_bound`] of a run's `own_work` under `policy`.
+fn own_bound(o: &crate::runtime::account::own_work::OwnWork, policy: Policy) -> Option<(u64, f64)> {
+    if o.workers.iter().all(|w| w.count == 0) {
+        return None;
+    }
     let busiest = o.busiest_worker().1;
-    let path = match report.policy {
+    let path = match policy {
         Policy::Pipelined => busiest,
         Policy::Chained => (o.latency.count > 0).then_some(o.latency.p99_ns)?,
     };
@@ -663,5 +671,49 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
             .iter()
             .filter_map(|(n, c)| c.map(|c| (*n, c)))
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::account::own_work::{OwnWork, Spread};
+
+    fn spread(count: u64, p99_ns: u64) -> Spread {
+        Spread {
+            count,
+            p50_ns: p99_ns / 2,
+            p99_ns,
+        }
+    }
+
+    #[test]
+    fn the_own_work_bound_is_the_larger_of_path_and_busiest_and_none_when_every_period_is_left_out()
+    {
+        let o = OwnWork {
+            latency: spread(900, 7_000),
+            workers: vec![spread(900, 3_000), spread(900, 5_000)],
+            periods: 1_000,
+            left_out: 100,
+        };
+        // chained: the sample-to-latch p99 against the busiest worker's
+        assert_eq!(own_bound(&o, Policy::Chained), Some((7_000, 0.1)));
+        // pipelined: the busiest worker's
+        assert_eq!(own_bound(&o, Policy::Pipelined), Some((5_000, 0.1)));
+        // nothing latched on a gap-free period: no chained path to bound
+        let none_latched = OwnWork {
+            latency: spread(0, 0),
+            ..o.clone()
+        };
+        assert_eq!(own_bound(&none_latched, Policy::Chained), None);
+        // a gap overlapped every period: no p99 of anything, and not a bound of 0 ns
+        let all_out = OwnWork {
+            latency: spread(0, 0),
+            workers: vec![spread(0, 0), spread(0, 0)],
+            periods: 1_000,
+            left_out: 1_000,
+        };
+        assert_eq!(own_bound(&all_out, Policy::Pipelined), None);
+        assert_eq!(own_bound(&all_out, Policy::Chained), None);
     }
 }
