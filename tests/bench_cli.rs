@@ -58,11 +58,16 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
                 );
             }
         }
-        if r["min_ts_s"].is_number() {
+        if let Some(ts) = r["min_ts_s"].as_f64() {
+            // a full-length run: `--cycles 2000`, but with --quick at most 0.2 s of loop time and never
+            // fewer than `--coarse-cycles 500` periods (docs/benchmarks.md, section 1): a busy machine
+            // that answers above 100 us gets a shorter full run, 1704 periods at 117.3 us
+            let ts_ns = (ts * 1e9).round() as u64;
+            let full = 2000u64.min((200_000_000 / ts_ns).max(500));
             assert_eq!(
                 r["cycles"].as_u64(),
-                Some(2000),
-                "the reported point is a full-length run: {r}"
+                Some(full),
+                "the reported point is a full-length run at {ts_ns} ns: {r}"
             );
         }
         // What holds even if every period missed: the figures are numbers of the right sign, and the
