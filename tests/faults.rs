@@ -86,7 +86,11 @@ fn nan_is_detected_downstream_and_held() {
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
     assert!(i.detected_by.contains("control"), "{i:?}");
-    assert!(r.faults >= 1 && r.trip.is_none(), "{}", r.table());
+    assert!(
+        r.faults.unwrap() >= 1 && r.trip().is_none(),
+        "{}",
+        r.table()
+    );
     let r = chained(1000, "nan:control@500");
     let i = only(&r);
     assert_eq!(i.detected_at_period, Some(500));
@@ -136,7 +140,7 @@ fn drop_and_duplicate_are_counted_by_the_receiver() {
 fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
     let r = chained(2000, "freeze:encoder@400");
     let i = only(&r);
-    let t = r.trip.as_ref().expect("tripped");
+    let t = r.trip().expect("tripped");
     assert_eq!(t.cause, "counter stuck while saturated");
     assert_eq!(i.detected_at_period, Some(t.period));
     let ms = i.time_to_safe_state_ms.expect("safe state");
@@ -151,7 +155,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
     let r = chained(4000, "freeze:encoder@2000:50ms");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None, "{i:?}");
-    assert!(r.trip.is_none(), "{}", r.table());
+    assert!(r.trip().is_none(), "{}", r.table());
     assert!(i.detected_by.contains("stood still"), "{i:?}");
 }
 
@@ -162,7 +166,7 @@ fn freeze_is_caught_while_the_joint_moves_and_not_while_it_stands_still() {
 fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
     let r = chained(1000, "bitflip:encoder@500:12");
     let i = only(&r);
-    let t = r.trip.as_ref().expect("tripped");
+    let t = r.trip().expect("tripped");
     assert_eq!((t.cause, t.period), ("counter jump", 500));
     assert!((t.value_counts - 4096.0).abs() < 50.0, "{t:?}");
     assert_eq!(i.detected_at_period, Some(500));
@@ -174,7 +178,7 @@ fn bitflip_of_a_high_bit_trips_at_once_a_low_one_is_not_detectable() {
     let r = chained(1000, "bitflip:encoder@500:3");
     let i = only(&r);
     assert_eq!(i.detected_at_period, None);
-    assert!(r.trip.is_none());
+    assert!(r.trip().is_none());
     assert!(i.detected_by.contains("not detectable"), "{i:?}");
 }
 
@@ -253,7 +257,8 @@ fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
     // takes that worker's core for the stall's length (a loaded 2-vCPU VM can), it comes back to a
     // command already there and holds it, or the loop trips on its following error first. Up to three
     // tries for a run in which the watchdog brought the outputs to the safe state.
-    let safe = |r: &RunReport| r.watchdog_trips >= 1 && only(r).reaction.contains("safe state");
+    let safe =
+        |r: &RunReport| r.watchdog_trips.unwrap() >= 1 && only(r).reaction.contains("safe state");
     let mut r = run(&s);
     for _ in 0..2 {
         if safe(&r) {
@@ -276,7 +281,7 @@ fn realtime_panic_stops_cleanly_and_a_long_stall_trips_the_watchdog() {
         return;
     }
     let i = only(&r);
-    assert!(r.watchdog_trips >= 1, "{}", r.table());
+    assert!(r.watchdog_trips.unwrap() >= 1, "{}", r.table());
     assert!(i.detected_at_period.is_some(), "{i:?}");
     assert!(i.reaction.contains("safe state"), "{i:?}\n{}", r.table());
 }
@@ -375,8 +380,8 @@ fn the_default_limits_trip_no_shipped_scenario() {
         let mut s = Scenario::from_file(&f).unwrap();
         s.timing.mode = Mode::Lockstep;
         let r = run(&s);
-        assert!(r.trip.is_none(), "{}: {:?}", f.display(), r.trip);
-        for x in r.tracking.following_error_of_limit {
+        assert!(r.trip().is_none(), "{}: {:?}", f.display(), r.trip());
+        for x in r.tracking().unwrap().following_error_of_limit {
             assert!(x < 0.5, "{}: {x}", f.display());
         }
     }
@@ -408,7 +413,7 @@ fn a_16_bit_counter_wrapping_at_speed_is_normal_operation() {
         s.faults.min_ferror_counts = 20_000.0;
         let r = run(&s);
         assert!(r.plant_fault.is_none(), "{:?}", r.plant_fault);
-        assert!(r.trip.is_none(), "{:?}", r.trip);
+        assert!(r.trip().is_none(), "{:?}", r.trip());
         assert_eq!(r.encoder_stats.ambiguous_jumps, 0);
         let rows = &r.trace.as_ref().unwrap().rows;
         let far = rows

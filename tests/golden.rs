@@ -122,7 +122,7 @@ fn fixture_of(r: &deltaloop::runtime::RunReport) -> Value {
         "first_row": rows.first().map(row_json),
         "last_row": rows.last().map(row_json),
         "report": {
-            "max_abs_error_counts": floats(&r.tracking.max_abs_error_counts),
+            "max_abs_error_counts": floats(&r.tracking().unwrap().max_abs_error_counts),
             "final_joint_angles": floats(&r.final_joint_angles),
             "final_dac_codes": r.final_dac_codes,
             "deadline_misses": r.deadline_misses,

@@ -12,7 +12,8 @@ use deltaloop_sim::delta::Configuration;
 /// The largest |error| of joint 1 (counts) over the section V run of `scheme` at `xr`.
 fn joint1_error(scheme: Scheme, xr: f64, sole_arm: bool, feedforward: bool) -> f64 {
     run(scheme, xr, sole_arm, feedforward)
-        .tracking
+        .tracking()
+        .unwrap()
         .max_abs_error_counts[0]
 }
 

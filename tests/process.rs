@@ -6,25 +6,18 @@
 
 mod common;
 
-use common::procs::{children_of, eventually, exe, gone, scratch, shm};
+use common::procs::{
+    children_of, deltaloop, eventually, exe, gone, report, run as run_in_processes, scratch, shm,
+    start_long_io_control, worker_pids,
+};
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use deltaloop::runtime::account::ledger::Ledger;
-use deltaloop::runtime::process::run_processes_with;
 use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
 use deltaloop::scenario::Scenario;
 use serde_json::Value;
-
-fn deltaloop(args: &[&str]) -> std::process::Output {
-    Command::new(exe())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("deltaloop runs")
-}
 
 /// The deterministic fields of a report's JSON (what lockstep computes, not how long it took).
 fn deterministic(r: &Value) -> Value {
@@ -79,8 +72,7 @@ fn lockstep_run(placement: &str, policy: &str, isolation: &str, dir: &Path) -> (
         "{placement} {policy} {isolation}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let report: Value = serde_json::from_slice(&out.stdout).expect("the report as JSON");
-    (report, std::fs::read(&trace).unwrap())
+    (report(&out), std::fs::read(&trace).unwrap())
 }
 
 #[test]
@@ -117,12 +109,7 @@ fn lockstep_in_processes_is_the_threaded_lockstep_and_the_sequential_loop_bit_fo
             assert_eq!(threads["isolation"], "thread");
             assert!(threads.get("process_link").is_none());
             // each worker names its own process, none of them the parent's or another's
-            let pids: Vec<u64> = procs["workers"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|w| w["pid"].as_u64().unwrap())
-                .collect();
+            let pids = worker_pids(&procs);
             let mut distinct = pids.clone();
             distinct.dedup();
             assert_eq!(distinct.len(), pids.len(), "{pids:?}");
@@ -134,18 +121,6 @@ fn lockstep_in_processes_is_the_threaded_lockstep_and_the_sequential_loop_bit_fo
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-fn realtime_scenario(placement: &str, policy: Policy, cycles: u64) -> Scenario {
-    let mut s = common::scenario(Mode::Realtime, policy, placement, cycles);
-    s.timing.isolation = Isolation::Process;
-    s
-}
-
-fn run_in_processes(s: &Scenario) -> RunReport {
-    let built = s.build(false, None).expect("the scenario builds");
-    run_processes_with(exe(), s, &built.spec, |_| {}, &AtomicBool::new(false))
-        .expect("the process run")
-}
-
 #[test]
 fn a_realtime_run_in_processes_accounts_for_every_sample_and_leaves_nothing() {
     let _serial = common::serial();
@@ -154,7 +129,7 @@ fn a_realtime_run_in_processes_accounts_for_every_sample_and_leaves_nothing() {
         ("io-control", Policy::Chained),
         ("split", Policy::Pipelined),
     ] {
-        let r = run_in_processes(&realtime_scenario(placement, policy, 5_000));
+        let r = run_in_processes(&common::procs::scenario(placement, policy, 5_000));
         assert_eq!(r.cycles, 5_000, "{placement}");
         let l = Ledger::of(&r);
         assert!(l.broken.is_empty(), "{placement} {policy}:\n{}", l.table());
@@ -173,41 +148,9 @@ fn a_realtime_run_in_processes_accounts_for_every_sample_and_leaves_nothing() {
     assert_eq!(shm(), shm_before, "nothing left in /dev/shm");
 }
 
-/// Starts `deltaloop run` in real time with process isolation for a long while; returns it once its two
-/// worker processes are up.
+/// A 60 s real-time io-control process run with `extra`, once its two worker processes are up.
 fn start_long_run(extra: &[&str]) -> (std::process::Child, Vec<u32>) {
-    start_long(&["--mode", "realtime", "--duration", "60"], extra)
-}
-
-/// [`start_long_run`] in the mode and for the length `how` gives.
-fn start_long(how: &[&str], extra: &[&str]) -> (std::process::Child, Vec<u32>) {
-    let mut args = vec![
-        "run",
-        "--placement",
-        "io-control",
-        "--isolation",
-        "process",
-        "--json",
-    ];
-    args.extend_from_slice(how);
-    args.extend_from_slice(extra);
-    let child = Command::new(exe())
-        .args(&args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("deltaloop starts");
-    let pid = child.id();
-    let mut workers = Vec::new();
-    assert!(
-        eventually(Duration::from_secs(60), || {
-            workers = children_of(pid);
-            workers.len() == 2
-        }),
-        "the two worker processes did not appear"
-    );
-    (child, workers)
+    start_long_io_control(&["--mode", "realtime", "--duration", "60"], extra)
 }
 
 #[test]
@@ -284,9 +227,9 @@ fn bad_process_flags_are_refused_before_the_run() {
     }
 }
 
-#[test]
-fn a_worker_job_of_another_kind_is_refused() {
-    // not a job at all, on the hidden subcommand's stdin
+/// `deltaloop __worker` (the hidden subcommand a worker process runs) given `job` on its stdin: its exit
+/// code and stderr.
+fn worker_given(job: &[u8]) -> (Option<i32>, String) {
     let mut c = Command::new(exe())
         .arg("__worker")
         .stdin(Stdio::piped())
@@ -294,33 +237,28 @@ fn a_worker_job_of_another_kind_is_refused() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::io::Write::write_all(
-        c.stdin.as_mut().unwrap(),
-        b"not a job at all, twenty bytes+",
-    )
-    .unwrap();
+    std::io::Write::write_all(c.stdin.as_mut().unwrap(), job).unwrap();
     drop(c.stdin.take());
     let out = c.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_worker_job_of_another_kind_is_refused() {
+    // not a job at all, on the hidden subcommand's stdin
+    let (code, err) = worker_given(b"not a job at all, twenty bytes+");
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("not a deltaloop worker job"), "{err}");
     // a job of another version
     let mut frame = b"DLJOB\0\0\x01".to_vec();
     frame.extend_from_slice(&5u16.to_le_bytes());
     frame.extend_from_slice(b"0.0.1");
     frame.extend_from_slice(&0u64.to_le_bytes());
-    let mut c = Command::new(exe())
-        .arg("__worker")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::io::Write::write_all(c.stdin.as_mut().unwrap(), &frame).unwrap();
-    drop(c.stdin.take());
-    let out = c.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let (code, err) = worker_given(&frame);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("a worker job of deltaloop 0.0.1"), "{err}");
     assert!(err.contains("refused"), "{err}");
 }
@@ -338,7 +276,7 @@ fn a_worker_process_that_dies_fails_the_run_naming_it() {
 }
 
 fn a_worker_dies(how: &[&str]) {
-    let (child, workers) = start_long(how, &[]);
+    let (child, workers) = start_long_io_control(how, &[]);
     std::thread::sleep(Duration::from_millis(300));
     // the one that runs the control board, whichever it is: the parent names it
     let victim = workers[workers.len() - 1];

@@ -1,23 +1,33 @@
 //! What the split into worker processes buys (issue 25 section 3): a worker process killed (SIGKILL) or
 //! hung (SIGSTOP) during a real-time run. The parent sees it (its stdout closed, or its progress stalled
 //! past the hang bound), the surviving process runs on until its watchdogs bring the outputs to the safe
-//! state, and the run writes its report naming the process and the cause, and exits 2; when the plant's
+//! state, and the run writes its report naming the process and the cause (the lost boards' figures
+//! absent from it, never 0; a whole run's all there), and exits 2; when the plant's
 //! process is the one lost, the run fails with no report and leaves nothing behind. Each case starts the
 //! binary cargo built (`CARGO_BIN_EXE_deltaloop`) and asserts behaviour only, never a time: no worker is
 //! left (a `/proc` scan) and nothing is left in /dev/shm.
 
 mod common;
 
-use common::procs::{children_of, eventually, exe, nothing_left, shm};
-use std::process::{Child, Command, Output, Stdio};
+use common::procs::{
+    deltaloop, nothing_left, report, shm, spawn, start_long_io_control, workers_of,
+};
+use std::process::Output;
 use std::time::Duration;
 
 use serde_json::Value;
 
 /// A real-time process run of the main job in `placement` at Ts = 1 ms (a debug build keeps up: at the
 /// main job's 50 us it misses most deadlines, and its D/A watchdog zeroes before any fault), 3000
-/// periods, `extra` added; started, its worker pids (once both are up), then its output.
+/// periods, `--json` and `extra` added; started, its worker pids (once both are up), then its output.
 fn run(placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
+    let mut args = vec!["--json"];
+    args.extend_from_slice(extra);
+    run_printing(placement, &args)
+}
+
+/// [`run`] printing what `extra` asks for (without `--json`: the readable table).
+fn run_printing(placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
     let mut args = vec![
         "run",
         "--mode",
@@ -30,29 +40,13 @@ fn run(placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
         "1e-3",
         "--cycles",
         "3000",
-        "--json",
     ];
     args.extend_from_slice(extra);
-    let child = start(&args);
-    let pid = child.id();
-    let mut workers = Vec::new();
+    let child = spawn(&args);
     // (a run that fails before its workers are up shows it in its output)
-    eventually(Duration::from_secs(60), || {
-        workers = children_of(pid);
-        workers.len() == 2
-    });
+    let workers = workers_of(child.id(), 2).unwrap_or_default();
     let out = child.wait_with_output().unwrap();
     (out, workers)
-}
-
-fn start(args: &[&str]) -> Child {
-    Command::new(exe())
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("deltaloop starts")
 }
 
 /// The run's report (stdout's JSON), its exit code 2 and its error line naming the fault.
@@ -60,7 +54,7 @@ fn failed_with_report(out: &Output) -> Value {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("the run failed: worker process"), "{err}");
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {err}"))
+    report(out)
 }
 
 /// A case where the control process is lost: the report names it, its stage is missing, the misses after
@@ -76,6 +70,11 @@ fn control_lost(r: &Value, injected: &str, hung: bool, workers: &[u32]) {
     assert_eq!(common::strings(&f["missing_stages"]), ["control"], "{f}");
     assert!(f["period"].as_u64().unwrap() >= 500, "{f}");
     assert!(r["nodes"].get("control").is_none(), "no figures of control");
+    // nor its plain numbers: absent, never 0 (the D/A board's, in the surviving process, are numbers)
+    for key in ["tracking", "trip", "faults"] {
+        assert!(r.get(key).is_none(), "{key} of a lost control board: {r}");
+    }
+    assert!(r["dac_saturated"].is_u64(), "{r}");
     assert!(r["link_counters"].get("encoder->control").is_none());
     assert!(r["link_counters"].get("plant->encoder").is_some());
     assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0, "{r}");
@@ -165,8 +164,16 @@ fn hanging_the_control_process_is_seen_and_it_is_killed() {
 fn killing_the_process_with_the_dac_leaves_the_drive_to_cut_the_motor() {
     let _serial = common::serial();
     let shm_before = shm();
-    let (out, workers) = run("split", &["--inject", "kill:dac@500"]);
-    let r = failed_with_report(&out);
+    let dir = common::fresh_out_dir("process-faults-kill-dac");
+    let (out, workers) = run_printing(
+        "split",
+        &["--inject", "kill:dac@500", "--out", dir.to_str().unwrap()],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("the run failed: worker process"), "{err}");
+    let r: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
     let f = &r["process_fault"];
     assert_eq!(
         common::strings(&f["missing_stages"]),
@@ -184,6 +191,56 @@ fn killing_the_process_with_the_dac_leaves_the_drive_to_cut_the_motor() {
         "{f}"
     );
     assert!(r["misses_by_cause"]["peer"].as_u64().unwrap() > 0);
+    // the lost boards' plain numbers are absent, and the table says so instead of printing 0
+    for key in [
+        "tracking",
+        "trip",
+        "watchdog_trips",
+        "dac_saturated",
+        "faults",
+    ] {
+        assert!(r.get(key).is_none(), "{key} of a lost board: {r}");
+    }
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("tracking: not reported: board lost (control)"),
+        "{table}"
+    );
+    assert!(
+        table.contains("watchdog trips (drive), the D/A board's not reported: board lost")
+            && table.contains("D/A clips not reported: board lost")
+            && table.contains("faults not reported: board lost"),
+        "{table}"
+    );
+    nothing_left(&workers, &shm_before);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A whole process run's report has every board's figures: `tracking` (two arrays of three numbers),
+/// `trip` (null: none), the D/A board's `watchdog_trips` and `dac_saturated`, and `faults`, numbers. A
+/// busy machine may fail the run (misses, a trip): its report is written all the same.
+#[test]
+fn a_whole_process_runs_report_has_every_boards_figures() {
+    let _serial = common::serial();
+    let shm_before = shm();
+    let (out, workers) = run("io-control", &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(matches!(out.status.code(), Some(0 | 2)), "{err}");
+    let r = report(&out);
+    assert!(r.get("process_fault").is_none(), "{err}");
+    for key in ["max_abs_error_counts", "following_error_of_limit"] {
+        let v = r["tracking"][key].as_array().expect(key);
+        assert!(v.len() == 3 && v.iter().all(Value::is_f64), "{key}: {r}");
+    }
+    assert!(r.get("trip").is_some(), "{r}");
+    for key in [
+        "watchdog_trips",
+        "dac_saturated",
+        "faults",
+        "drive_watchdog_trips",
+    ] {
+        assert!(r[key].is_u64(), "{key}: {r}");
+    }
     nothing_left(&workers, &shm_before);
 }
 
@@ -214,49 +271,39 @@ fn killing_the_plants_process_fails_the_run_and_leaves_nothing() {
     nothing_left(&workers, &shm_before);
 }
 
+/// The end of a long io-control run whose worker process `victim` a test signalled (no injection): exit 2
+/// naming it; when it ran the plant, no report (none); else the report, whose fault is `victim`'s, `hung`
+/// or not, injected by nobody.
+fn lost_from_outside(out: &Output, victim: u32, hung: bool) -> Option<Value> {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    if err.contains("it ran the plant") {
+        assert!(err.contains(&format!("(pid {victim}, ")), "{err}");
+        return None;
+    }
+    let r = report(out);
+    let f = &r["process_fault"];
+    assert_eq!(f["pid"], victim, "{f}");
+    assert_eq!(f["hung"], hung, "{f}");
+    assert_eq!(f["injected"], Value::Null, "{f}");
+    Some(r)
+}
+
 /// A worker stopped from outside (SIGSTOP, no injection) is seen hung by its stalled progress and
 /// killed: the run ends and names it.
 #[test]
 fn a_worker_stopped_by_sigstop_is_seen_hung() {
     let _serial = common::serial();
     let shm_before = shm();
-    let child = start(&[
-        "run",
-        "--mode",
-        "realtime",
-        "--placement",
-        "io-control",
-        "--isolation",
-        "process",
-        "--duration",
-        "60",
-        "--json",
-    ]);
-    let pid = child.id();
-    let mut workers = Vec::new();
-    assert!(
-        eventually(Duration::from_secs(60), || {
-            workers = children_of(pid);
-            workers.len() == 2
-        }),
-        "the two worker processes did not appear"
-    );
+    let (child, workers) = start_long_io_control(&["--mode", "realtime", "--duration", "60"], &[]);
     std::thread::sleep(Duration::from_millis(300));
     let victim = workers[1];
     // SAFETY: kill with the pid of a process this test's child started, and SIGSTOP.
     unsafe { libc::kill(victim as libc::pid_t, libc::SIGSTOP) };
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    if err.contains("it ran the plant") {
-        assert!(err.contains(&format!("(pid {victim}, ")), "{err}");
-        assert!(err.contains("stopped (hung"), "{err}");
-    } else {
-        let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    if let Some(r) = lost_from_outside(&out, victim, true) {
         let f = &r["process_fault"];
-        assert_eq!(f["pid"], victim, "{f}");
-        assert_eq!(f["hung"], true, "{f}");
-        assert_eq!(f["injected"], Value::Null, "{f}");
         assert!(
             f["what"]
                 .as_str()
@@ -265,6 +312,8 @@ fn a_worker_stopped_by_sigstop_is_seen_hung() {
             "{f}"
         );
         assert!(r["interrupted"] == false, "{r}");
+    } else {
+        assert!(err.contains("stopped (hung"), "{err}");
     }
     nothing_left(&workers, &shm_before);
 }
@@ -276,28 +325,9 @@ fn a_worker_stopped_by_sigstop_is_seen_hung() {
 fn a_worker_that_crashes_with_sigsegv_is_a_lost_worker() {
     let _serial = common::serial();
     let shm_before = shm();
-    let child = start(&[
-        "run",
-        "--mode",
-        "realtime",
-        "--placement",
-        "io-control",
-        "--isolation",
-        "process",
-        "--ts",
-        "1e-3",
-        "--duration",
-        "60",
-        "--json",
-    ]);
-    let pid = child.id();
-    let mut workers = Vec::new();
-    assert!(
-        eventually(Duration::from_secs(60), || {
-            workers = children_of(pid);
-            workers.len() == 2
-        }),
-        "the two worker processes did not appear"
+    let (child, workers) = start_long_io_control(
+        &["--mode", "realtime", "--duration", "60"],
+        &["--ts", "1e-3"],
     );
     std::thread::sleep(Duration::from_millis(300));
     let victim = workers[1];
@@ -311,16 +341,9 @@ fn a_worker_that_crashes_with_sigsegv_is_a_lost_worker() {
     }
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("killed by SIGSEGV (signal 11)"), "{err}");
-    if err.contains("it ran the plant") {
-        assert!(err.contains(&format!("(pid {victim}, ")), "{err}");
-    } else {
-        let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    if let Some(r) = lost_from_outside(&out, victim, false) {
         let f = &r["process_fault"];
-        assert_eq!(f["pid"], victim, "{f}");
-        assert_eq!(f["hung"], false, "{f}");
-        assert_eq!(f["injected"], Value::Null, "{f}");
         assert_eq!(common::strings(&f["missing_stages"]), ["control"], "{f}");
         assert!(r["watchdog_trips"].as_u64().unwrap() >= 1, "{f}");
     }
@@ -368,11 +391,7 @@ fn kill_and_hang_are_refused_where_they_cannot_act() {
         ),
     ];
     for (args, want) in cases {
-        let out = Command::new(exe())
-            .args(args)
-            .stdin(Stdio::null())
-            .output()
-            .unwrap();
+        let out = deltaloop(args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: {err}");

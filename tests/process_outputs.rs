@@ -351,12 +351,7 @@ fn a_process_soaks_streamed_trace_holds_what_its_report_says() {
     }
     assert!(msgs.iter().any(|m| m.0 == "/board/control/step_time"));
     // the resident memory of each worker process, read by the parent, beside its own
-    let pids: Vec<u64> = v["run"]["workers"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["pid"].as_u64().unwrap())
-        .collect();
+    let pids = common::procs::worker_pids(&v["run"]);
     let workers = v["rss"]["workers"].as_array().unwrap();
     assert_eq!(
         workers
@@ -401,12 +396,7 @@ fn a_process_runs_timeline_has_a_track_per_worker_process() {
         "500",
         "--json",
     ]);
-    let pids: Vec<u64> = v["workers"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["pid"].as_u64().unwrap())
-        .collect();
+    let pids = common::procs::worker_pids(&v);
     assert_eq!(pids.len(), 2);
     assert_ne!(pids[0], pids[1], "two processes");
     let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap())

@@ -6,18 +6,10 @@
 
 mod common;
 
-use std::path::Path;
-use std::sync::atomic::AtomicBool;
-
 use deltaloop::runtime::account::ledger::Ledger;
-use deltaloop::runtime::process::run_processes_with;
 use deltaloop::runtime::time::wait::WaitMode;
 use deltaloop::runtime::{Isolation, Mode, Policy};
 use deltaloop_channels::ProcessLinkKind;
-
-fn exe() -> &'static Path {
-    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
-}
 
 #[test]
 fn a_realtime_udp_run_accounts_for_every_period_and_tracks_the_move() {
@@ -36,9 +28,7 @@ fn a_realtime_udp_run_accounts_for_every_period_and_tracks_the_move() {
     lockstep.timing.isolation = Isolation::Thread;
     lockstep.timing.process_link = ProcessLinkKind::Memfd;
     let reference = common::run(&lockstep, false);
-    let built = s.build(false, None).expect("the scenario builds");
-    let r = run_processes_with(exe(), &s, &built.spec, |_| {}, &AtomicBool::new(false))
-        .expect("the process run over udp");
+    let r = common::procs::run(&s);
     assert_eq!(r.cycles, cycles);
     assert_eq!(r.process_link.as_deref(), Some("udp"));
     let l = Ledger::of(&r);
@@ -80,12 +70,12 @@ fn a_realtime_udp_run_accounts_for_every_period_and_tracks_the_move() {
     // the move tracked, when the run kept its deadlines (a busy machine can take the cores for
     // milliseconds, and then no loop tracks: that is timing, not the link's behaviour): the tracking
     // error within twice the lockstep run's and 100 counts, no plant fault
-    if r.miss_ratio < 0.1 && r.watchdog_trips == 0 {
+    if r.miss_ratio < 0.1 && r.watchdog_trips == Some(0) {
         assert!(r.plant_fault.is_none(), "{:?}", r.plant_fault);
         for j in 0..3 {
             let (got, want) = (
-                r.tracking.max_abs_error_counts[j],
-                reference.tracking.max_abs_error_counts[j],
+                r.tracking().unwrap().max_abs_error_counts[j],
+                reference.tracking().unwrap().max_abs_error_counts[j],
             );
             assert!(
                 got.is_finite() && got <= 2.0 * want + 100.0,
@@ -95,11 +85,11 @@ fn a_realtime_udp_run_accounts_for_every_period_and_tracks_the_move() {
     } else {
         eprintln!(
             "the tracking bound not checked: miss ratio {:.3}, {} watchdog trips (the machine is busy)",
-            r.miss_ratio, r.watchdog_trips
+            r.miss_ratio, r.watchdog_trips.unwrap()
         );
     }
     assert!(
-        reference.tracking.max_abs_error_counts[0] > 0.0,
+        reference.tracking().unwrap().max_abs_error_counts[0] > 0.0,
         "the move happened"
     );
     for w in &r.workers {

@@ -48,7 +48,7 @@ fn record_and_replay(a: &RunArgs) -> RunReport {
     let bits = |v: [f64; 3]| v.map(f64::to_bits);
     let rep = &r.report;
     assert_eq!(
-        bits(run.tracking.max_abs_error_counts),
+        bits(run.tracking().unwrap().max_abs_error_counts),
         bits(rep.max_abs_error_counts),
         "{what}: tracking error"
     );
@@ -63,7 +63,8 @@ fn record_and_replay(a: &RunArgs) -> RunReport {
     );
     assert_eq!(run.cycles, rep.periods, "{what}: periods");
     assert_eq!(
-        run.watchdog_trips, rep.watchdog_trips,
+        run.watchdog_trips,
+        Some(rep.watchdog_trips),
         "{what}: watchdog trips"
     );
     let steps = ["plant", "encoder", "control", "dac"].map(|n| run.steps[n]);

@@ -6,22 +6,16 @@
 
 mod common;
 
+use common::procs::{deltaloop, eventually, exe, gone, report, run, spawn, workers_of};
 use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, ChildStderr, Command, Stdio};
-use std::sync::atomic::AtomicBool;
+use std::process::{Child, ChildStderr, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use deltaloop::runtime::account::ledger::Ledger;
-use deltaloop::runtime::process::run_processes_with;
 use deltaloop::runtime::time::wait::WaitMode;
-use deltaloop::runtime::{Isolation, Mode, Policy, RunReport};
+use deltaloop::runtime::{Policy, RunReport};
 use deltaloop::scenario::Scenario;
 use deltaloop_channels::ProcessLinkKind;
-
-fn exe() -> &'static Path {
-    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
-}
 
 /// A `deltaloop worker --listen 127.0.0.1:0` (a free port), its address (from its first line on
 /// stderr) and the rest of its stderr.
@@ -80,6 +74,34 @@ impl Listener {
         }
         panic!("the listener never said '{what}'");
     }
+
+    /// Runs `deltaloop run --isolation process --wait hybrid --placement PLACEMENT --duration 120
+    /// --json` and `extra` against this listener; once it is connected and the listener's worker process
+    /// is up, lets it run a little, kills the listener (SIGKILL) and waits for the run to end: its output
+    /// and the listener's worker processes.
+    fn killed_mid_run(&mut self, placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
+        let mut args = vec![
+            "run",
+            "--isolation",
+            "process",
+            "--wait",
+            "hybrid",
+            "--placement",
+            placement,
+            "--duration",
+            "120",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let run = spawn(&args);
+        self.wait_for("connected");
+        // its worker process up: the run goes on
+        let workers = workers_of(self.child.id(), 1).expect("the listener started no worker");
+        std::thread::sleep(Duration::from_millis(500));
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+        (run.wait_with_output().expect("the run ends"), workers)
+    }
 }
 
 impl Drop for Listener {
@@ -89,17 +111,12 @@ impl Drop for Listener {
     }
 }
 
+/// The main job chained in real time with process isolation and the hybrid wait (a remote worker needs
+/// it), in `placement`, for `cycles` periods.
 fn scenario(placement: &str, cycles: u64) -> Scenario {
-    let mut s = common::scenario(Mode::Realtime, Policy::Chained, placement, cycles);
-    s.timing.isolation = Isolation::Process;
+    let mut s = common::procs::scenario(placement, Policy::Chained, cycles);
     s.timing.wait = WaitMode::Hybrid;
     s
-}
-
-fn run(s: &Scenario) -> RunReport {
-    let built = s.build(false, None).expect("the scenario builds");
-    run_processes_with(exe(), s, &built.spec, |_| {}, &AtomicBool::new(false))
-        .expect("the process run")
 }
 
 /// The counts of a run that do not depend on its timing: one worker steps every node in order each
@@ -144,64 +161,12 @@ fn a_remote_worker_gives_a_local_process_runs_counts_and_the_listener_serves_aga
     listener.wait_for("done: its worker ran 2000 periods");
 }
 
-/// The live processes whose parent is `ppid`.
-fn children_of(ppid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let Some((_, rest)) = stat.rsplit_once(')') else {
-            continue;
-        };
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        if f.len() > 2 && f[1].parse::<u32>().ok() == Some(ppid) && f[0] != "Z" {
-            out.push(pid);
-        }
-    }
-    out
-}
-
 #[test]
 fn a_listener_killed_mid_run_is_a_lost_worker_named_not_a_hang() {
     let _serial = common::serial();
     let mut listener = Listener::start(&[]);
     let placement = format!("plant+encoder+control+dac@1%host={}", listener.addr);
-    let run = Command::new(exe())
-        .args([
-            "run",
-            "--isolation",
-            "process",
-            "--wait",
-            "hybrid",
-            "--placement",
-            &placement,
-            "--duration",
-            "120",
-            "--json",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the run starts");
-    listener.wait_for("connected");
-    // its worker process up: the run goes on
-    let lid = listener.child.id();
-    let until = Instant::now() + Duration::from_secs(120);
-    let mut workers = Vec::new();
-    while workers.is_empty() && Instant::now() < until {
-        workers = children_of(lid);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    assert!(!workers.is_empty(), "the listener started no worker");
-    std::thread::sleep(Duration::from_millis(500));
-    listener.child.kill().unwrap();
-    listener.child.wait().unwrap();
-    let out = run.wait_with_output().expect("the run ends");
+    let (out, workers) = listener.killed_mid_run(&placement, &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     // the lost peer named, by its address, and the worker that ran there
@@ -209,29 +174,12 @@ fn a_listener_killed_mid_run_is_a_lost_worker_named_not_a_hang() {
     assert!(stderr.contains("died during the run"), "{stderr}");
     assert!(stderr.contains("plant+encoder+control+dac"), "{stderr}");
     // the listener's worker went with it (its death signal)
-    let until = Instant::now() + Duration::from_secs(60);
-    while workers
-        .iter()
-        .any(|p| Path::new(&format!("/proc/{p}")).exists())
-        && Instant::now() < until
-    {
-        std::thread::sleep(Duration::from_millis(20));
-    }
     for p in &workers {
-        let state = std::fs::read_to_string(format!("/proc/{p}/stat")).unwrap_or_default();
         assert!(
-            state.is_empty() || state.contains(") Z"),
+            eventually(Duration::from_secs(60), || gone(*p)),
             "worker {p} outlived its listener"
         );
     }
-}
-
-fn deltaloop(args: &[&str]) -> std::process::Output {
-    Command::new(exe())
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("deltaloop runs")
 }
 
 #[test]
@@ -399,44 +347,11 @@ fn a_listener_killed_mid_run_is_a_process_fault_report_of_the_remote_worker() {
     let _serial = common::serial();
     let mut listener = Listener::start(&[]);
     let placement = format!("plant+encoder+dac@0/control@1%host={}", listener.addr);
-    let run = Command::new(exe())
-        .args([
-            "run",
-            "--isolation",
-            "process",
-            "--process-link",
-            "udp",
-            "--wait",
-            "hybrid",
-            "--placement",
-            &placement,
-            "--duration",
-            "120",
-            "--json",
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the run starts");
-    listener.wait_for("connected");
-    let lid = listener.child.id();
-    let until = Instant::now() + Duration::from_secs(120);
-    while children_of(lid).is_empty() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    assert!(
-        !children_of(lid).is_empty(),
-        "the listener started no worker"
-    );
-    std::thread::sleep(Duration::from_millis(500));
-    listener.child.kill().unwrap();
-    listener.child.wait().unwrap();
-    let out = run.wait_with_output().expect("the run ends");
+    let (out, _) = listener.killed_mid_run(&placement, &["--process-link", "udp"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&listener.addr), "{stderr}");
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let report = report(&out);
     let f = &report["process_fault"];
     assert_eq!(f["worker"], 1, "{f}");
     assert_eq!(f["nodes"], "control", "{f}");
@@ -482,8 +397,7 @@ fn the_listener_in_a_network_namespace_runs_the_control_board_over_the_veth() {
         .expect("the run");
     let stderr = String::from_utf8_lossy(&out.stderr);
     // a real-time run may trip on a loaded machine (exit 2 with its report): the behaviour is the report
-    let report: serde_json::Value =
-        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+    let report = report(&out);
     assert_eq!(report["cycles"], 5000, "{stderr}");
     let rw = &report["remote_workers"][0];
     assert_eq!(rw["address"], listener.addr.as_str(), "{report}");

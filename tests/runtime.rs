@@ -68,7 +68,10 @@ fn lockstep_equals_the_plain_loop_under_every_placement() {
                 .map(|v| v.to_bits())
                 .collect();
             assert_eq!(fin, fin_plain, "{policy} {placement}: final state differs");
-            assert_eq!(r.tracking.max_abs_error_counts, plain.max_abs_error_counts);
+            assert_eq!(
+                r.tracking().unwrap().max_abs_error_counts,
+                plain.max_abs_error_counts
+            );
             assert_eq!(
                 (
                     r.deadline_misses,
@@ -76,7 +79,7 @@ fn lockstep_equals_the_plain_loop_under_every_placement() {
                     r.full_links,
                     r.watchdog_trips
                 ),
-                (0, 0, 0, 0)
+                (0, 0, 0, Some(0))
             );
             // lockstep latency is virtual: 0 chained, 3 periods pipelined
             let e2e_expected = if policy == Policy::Chained {
@@ -140,7 +143,10 @@ fn pipelining_adds_latency_that_the_physics_feels() {
         ),
         false,
     );
-    assert!(p.tracking.max_abs_error_counts[0] > c.tracking.max_abs_error_counts[0]);
+    assert!(
+        p.tracking().unwrap().max_abs_error_counts[0]
+            > c.tracking().unwrap().max_abs_error_counts[0]
+    );
 }
 
 fn assert_no_lost_or_duplicated(r: &RunReport) {
@@ -220,7 +226,7 @@ fn slow_control_fills_its_link_and_trips_the_watchdog() {
         "{:?}",
         r.link_counters
     );
-    assert!(r.watchdog_trips >= 1, "{}", r.table());
+    assert!(r.watchdog_trips.unwrap() >= 1, "{}", r.table());
     assert!(r.deadline_misses > 0);
     assert_eq!(r.cycles, 20_000, "the plant went on at its own pace");
 }

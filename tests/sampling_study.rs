@@ -274,7 +274,7 @@ fn section_v_covers_every_panel_and_matches_the_scenarios() {
         assert_eq!(row.outcome.status, "ok", "{}", row.name);
         assert_eq!(
             row.outcome.max_abs_error_counts,
-            Some(rep.tracking.max_abs_error_counts[0]),
+            Some(rep.tracking().unwrap().max_abs_error_counts[0]),
             "{}",
             row.name
         );

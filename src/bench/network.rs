@@ -386,7 +386,10 @@ fn loop_run_of(r: &RunReport, ts_s: f64, lsb_v: f64, codes: (i32, i32)) -> LoopR
         q_meas: rows.iter().map(|w| w.q_meas).collect(),
         u_v: rows.iter().map(|w| w.u_v).collect(),
         saturated_cum,
-        max_abs_error_counts: r.tracking.max_abs_error_counts,
+        // (a lost control board's errors are not numbers)
+        max_abs_error_counts: r
+            .tracking()
+            .map_or([f64::NAN; 3], |t| t.max_abs_error_counts),
         plant_fault: r.plant_fault.clone(),
         non_finite: r.dac_stats.non_finite,
     }
@@ -468,7 +471,7 @@ fn network_run(
         .sum();
     Ok(RunFigures {
         xr,
-        error_counts: r.tracking.max_abs_error_counts[0],
+        error_counts: r.tracking().map_or(f64::NAN, |t| t.max_abs_error_counts[0]),
         delay_periods: hist_mean_ns(&r, "e2e") / ts_ns,
         measured_one_way_us: (a + b) / 2.0 / 1e3,
         hop_a_to_b_us: a / 1e3,

@@ -650,11 +650,13 @@ pub fn from_report(r: &RunReport, placement: &Placement) -> Measured {
                 .map(|w| (w.nodes.join("+"), w.busy_ns))
                 .collect(),
         },
-        max_abs_error_counts: r.tracking.max_abs_error_counts,
+        // (a lost control board's errors are not numbers: never a bound)
+        max_abs_error_counts: r
+            .tracking()
+            .map_or([f64::NAN; 3], |t| t.max_abs_error_counts),
         plant_fault: r.plant_fault.clone(),
         trip: r
-            .trip
-            .as_ref()
+            .trip()
             .map(|t| format!("{} on joint {} at {:.3} s", t.cause, t.joint, t.t_s)),
         own_work: own_work_bound(r),
         cores: r.workers.iter().filter_map(|w| w.core).collect(),

@@ -68,11 +68,16 @@ pub fn header(s: &mut Scenario) -> Result<Header> {
 /// What the recorded run reported, for the trailer.
 pub fn outcome(r: &RunReport) -> Outcome {
     Outcome {
-        max_abs_error_counts: r.tracking.max_abs_error_counts.map(f64::to_bits),
+        // a record's trailer has no "absent": a lost control board's tracking is NaN there (what the
+        // replay computes never matches it), a lost D/A board's trips 0
+        max_abs_error_counts: r
+            .tracking()
+            .map_or([f64::NAN; 3], |t| t.max_abs_error_counts)
+            .map(f64::to_bits),
         final_joint_angles: r.final_joint_angles.map(f64::to_bits),
         final_dac_codes: r.final_dac_codes,
         periods: r.cycles,
-        watchdog_trips: r.watchdog_trips,
+        watchdog_trips: r.watchdog_trips.unwrap_or(0),
     }
 }
 
@@ -239,7 +244,7 @@ impl Replayed {
     /// # Errors
     /// Only on a bug (the report does not serialize).
     pub fn run_report(&self) -> Result<Ordered> {
-        use crate::runtime::account::run_report::{Percentiles, Tracking};
+        use crate::runtime::account::run_report::{ControlFigures, Percentiles, Tracking};
         use std::collections::BTreeMap;
         let (rep, spec) = (&self.report, &self.spec);
         let names = ["plant", "encoder", "control", "dac"];
@@ -291,18 +296,20 @@ impl Replayed {
             },
             late_latches: deadlines.late,
             full_links: rep.full_sends.iter().sum(),
-            watchdog_trips: rep.watchdog_trips,
+            watchdog_trips: Some(rep.watchdog_trips),
             drive_watchdog_trips: rep.drive_watchdog_zeros,
             dropped_latches: 0,
             e2e_latency_ns: Percentiles::from(deadlines.e2e.summary()),
             nodes: BTreeMap::new(),
             links: BTreeMap::new(),
             link_counters: BTreeMap::new(),
-            tracking: Tracking {
-                max_abs_error_counts: rep.max_abs_error_counts,
-                following_error_of_limit: rep.following_error_of_limit,
-            },
-            trip: rep.trip_report.clone(),
+            control: Some(ControlFigures {
+                tracking: Tracking {
+                    max_abs_error_counts: rep.max_abs_error_counts,
+                    following_error_of_limit: rep.following_error_of_limit,
+                },
+                trip: rep.trip_report.clone(),
+            }),
             panics: Vec::new(),
             injected: Vec::new(),
             process_fault: None,
@@ -315,8 +322,8 @@ impl Replayed {
             stale_frames: BTreeMap::new(),
             steps,
             skipped_samples: BTreeMap::new(),
-            dac_saturated: rep.dac_saturated,
-            faults: rep.faults,
+            dac_saturated: Some(rep.dac_saturated),
+            faults: Some(rep.faults),
             plant_fault: rep.plant_fault.as_ref().map(|f| f.0.clone()),
             plant_fault_t_s: rep.plant_fault.as_ref().and_then(|f| f.1),
             final_dac_codes: rep.final_dac_codes,

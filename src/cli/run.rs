@@ -758,7 +758,7 @@ pub fn failure(report: &RunReport) -> Option<String> {
             )
         });
     }
-    if let Some(t) = &report.trip {
+    if let Some(t) = report.trip() {
         // the first of the two is the cause: a trip makes the unbraked arm fall onto a stop later, a
         // plant that faulted first stops moving and trips the loop after
         let fault_first = report.plant_fault_t_s.is_some_and(|f| f <= t.t_s);
@@ -770,18 +770,15 @@ pub fn failure(report: &RunReport) -> Option<String> {
         return Some(format!("the plant faulted: {f}"));
     }
     if let Some(e) = report
-        .tracking
-        .max_abs_error_counts
-        .iter()
-        .find(|e| !e.is_finite())
+        .tracking()
+        .and_then(|t| t.max_abs_error_counts.iter().find(|e| !e.is_finite()))
     {
         return Some(format!("a tracking error is {e}, not a number"));
     }
     let samples = report.cycles.saturating_mul(3);
-    if samples > 0 && report.faults >= samples {
+    if let Some(faults) = report.faults.filter(|&f| samples > 0 && f >= samples) {
         return Some(format!(
-            "every sample faulted ({} faults in {} joint-samples)",
-            report.faults, samples
+            "every sample faulted ({faults} faults in {samples} joint-samples)"
         ));
     }
     None

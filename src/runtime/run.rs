@@ -19,7 +19,7 @@ use crate::runtime::account::own_work::{OwnWork, WorkLog};
 use crate::runtime::account::run_report::LatchCounters;
 use crate::runtime::account::run_report::FIRST_MISSES;
 use crate::runtime::account::run_report::{
-    LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
+    ControlFigures, LinkCounters, Percentiles, RunReport, Tracking, TripReport, WorkerReport,
 };
 use crate::runtime::account::trace::Trace;
 use crate::runtime::faults::inject::{Injection, Observed, PanicReport};
@@ -826,8 +826,9 @@ pub(crate) fn collect(
         ended.peer_from,
     );
     let misses = misses_by_cause.total();
-    // a lost board's own figures: its counters as before the run (zeros), its limits the defaults (the
-    // report's numbers have no "absent"; `process_fault.missing_stages` names the stages they are of)
+    // a lost board's own figures are absent from the report (its tracking and trip, the D/A board's
+    // counts; `process_fault.missing_stages` names the stages); what the injections' reports read of
+    // it: its limits the defaults, its watchdog's period 0
     let ctl = g.control();
     let ctl_limits = ctl.map_or(deltaloop_nodes::boards::TripLimits::NONE, |c| c.limits);
     let dac = g.dac();
@@ -857,13 +858,17 @@ pub(crate) fn collect(
         alarm_names: [alarm(1), alarm(2), alarm(3)],
     }
     .reports();
-    let (ctl_faults, _) = ctl.map_or((0, 0), |c| c.faults_and_saturations);
-    let dac_stats = dac.map(|d| d.stats).unwrap_or_default();
+    let ctl_faults = ctl.map(|c| c.faults_and_saturations.0);
+    let dac_counts = dac.map(|d| d.stats);
+    let dac_stats = dac_counts.unwrap_or_default();
     let final_codes = dac.and_then(|d| d.stop_codes).unwrap_or(plant.applied);
-    let tracking = Tracking {
-        max_abs_error_counts: ctl.map_or([0.0; 3], |c| c.max_abs_error_counts),
-        following_error_of_limit: ctl.map_or([0.0; 3], |c| c.peak_of_limit),
-    };
+    let control = ctl.map(|c| ControlFigures {
+        tracking: Tracking {
+            max_abs_error_counts: c.max_abs_error_counts,
+            following_error_of_limit: c.peak_of_limit,
+        },
+        trip: c.trip.map(|t| TripReport::new(&t, spec.ts_ns)),
+    });
     let plant_part = (
         plant.latches,
         plant.drive_watchdog_trips,
@@ -908,15 +913,14 @@ pub(crate) fn collect(
         },
         late_latches: latches.late,
         full_links,
-        watchdog_trips: dac_stats.watchdog_trips,
+        watchdog_trips: dac_counts.map(|d| d.watchdog_trips),
         drive_watchdog_trips: drive_trips,
         dropped_latches: latches.pending_overflow,
         e2e_latency_ns: e2e.into(),
         nodes,
         links,
         link_counters,
-        tracking,
-        trip: trip.map(|t| TripReport::new(&t, spec.ts_ns)),
+        control,
         panics: ended.panics.clone(),
         injected,
         process_fault: None,
@@ -929,8 +933,8 @@ pub(crate) fn collect(
         stale_frames: stale,
         skipped_samples: skipped,
         steps,
-        dac_saturated: dac_stats.saturated,
-        faults: ctl_faults + dac_stats.non_finite,
+        dac_saturated: dac_counts.map(|d| d.saturated),
+        faults: ctl_faults.zip(dac_counts).map(|(c, d)| c + d.non_finite),
         plant_fault,
         plant_fault_t_s,
         final_dac_codes: final_codes.codes,

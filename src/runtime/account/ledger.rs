@@ -264,8 +264,9 @@ impl Ledger {
                     b.node, b.steps, b.periods, b.fill, b.skipped, b.aborted
                 ));
             }
+            // (a D/A board whose counts are here reported its trips)
             let zeros = if id == NodeId::Dac {
-                r.watchdog_trips
+                r.watchdog_trips.unwrap_or(0)
             } else {
                 0
             };

@@ -88,6 +88,18 @@ pub struct Tracking {
     pub following_error_of_limit: [f64; 3],
 }
 
+/// What the control board reported: its tracking errors and its trip. In the report's JSON its two keys
+/// `tracking` and `trip` stand at the report's own level (flattened), and both are absent when the
+/// control board's worker process was lost (`process_fault.missing_stages` names it): a lost board's
+/// figures are not reported, never 0 (`trip: null` says the board reported and did not trip).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ControlFigures {
+    /// Tracking errors.
+    pub tracking: Tracking,
+    /// The control board's trip to its safe state (following error or counter jump), if it tripped.
+    pub trip: Option<TripReport>,
+}
+
 /// The control board's trip to its safe state (`docs/faults.md`).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TripReport {
@@ -313,8 +325,10 @@ pub struct RunReport {
     pub late_latches: u64,
     /// Sends refused by a full link, all links.
     pub full_links: u64,
-    /// D/A watchdog trips (the controller-side watchdog on the D/A board).
-    pub watchdog_trips: u64,
+    /// D/A watchdog trips (the controller-side watchdog on the D/A board); absent when the D/A board's
+    /// worker process was lost (`process_fault.missing_stages` names it): not reported, never 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watchdog_trips: Option<u64>,
     /// Drive watchdog trips: the simulated amplifier disabled its output because no new D/A value came for
     /// its timeout.
     pub drive_watchdog_trips: u64,
@@ -328,10 +342,10 @@ pub struct RunReport {
     pub links: BTreeMap<&'static str, Percentiles>,
     /// Counters of each link.
     pub link_counters: BTreeMap<&'static str, LinkCounters>,
-    /// Tracking errors.
-    pub tracking: Tracking,
-    /// The control board's trip to its safe state (following error or counter jump), if it tripped.
-    pub trip: Option<TripReport>,
+    /// The control board's tracking errors and trip (the JSON's `tracking` and `trip`); none when its
+    /// worker process was lost, and then both keys are absent ([`ControlFigures`]).
+    #[serde(flatten)]
+    pub control: Option<ControlFigures>,
     /// Steps that panicked, caught by their workers (the run stopped).
     pub panics: Vec<crate::runtime::faults::inject::PanicReport>,
     /// The faults injected (`--inject`), and what the loop made of each.
@@ -362,10 +376,14 @@ pub struct RunReport {
     pub steps: BTreeMap<&'static str, u64>,
     /// Samples a board never got (lost upstream, e.g. refused by a full link) and skipped over, by node.
     pub skipped_samples: BTreeMap<&'static str, u64>,
-    /// Joint-samples the D/A board clipped to its range.
-    pub dac_saturated: u64,
-    /// Non-finite controller inputs or commands.
-    pub faults: u64,
+    /// Joint-samples the D/A board clipped to its range; absent when the D/A board's worker process was
+    /// lost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dac_saturated: Option<u64>,
+    /// Non-finite controller inputs or commands (the control board's and the D/A board's); absent when
+    /// either board's worker process was lost (a count of one board alone would read as the run's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults: Option<u64>,
     /// Plant fault at the end, if any (non-finite state, left the workspace...).
     pub plant_fault: Option<String>,
     /// When the plant faulted, s of loop time (which came first, the fault or a trip).
@@ -400,7 +418,21 @@ pub struct RunReport {
     pub histograms: Vec<(String, hdrhistogram::Histogram<u64>)>,
 }
 
+/// What the readable table prints for a figure of a board whose worker process was lost.
+pub const NOT_REPORTED: &str = "not reported: board lost";
+
 impl RunReport {
+    /// The control board's tracking errors (none: its worker process was lost).
+    pub fn tracking(&self) -> Option<&Tracking> {
+        self.control.as_ref().map(|c| &c.tracking)
+    }
+
+    /// The control board's trip, if it reported one (none also when its worker process was lost: then
+    /// [`RunReport::control`] is none).
+    pub fn trip(&self) -> Option<&TripReport> {
+        self.control.as_ref().and_then(|c| c.trip.as_ref())
+    }
+
     /// The readable table.
     pub fn table(&self) -> String {
         let mut s = String::new();
@@ -430,17 +462,41 @@ impl RunReport {
                 self.isolation
             );
         }
+        match self.tracking() {
+            Some(t) => {
+                let _ = writeln!(
+                    s,
+                    "tracking: max |error| = {:.1} / {:.1} / {:.1} counts (joints 1/2/3)",
+                    t.max_abs_error_counts[0], t.max_abs_error_counts[1], t.max_abs_error_counts[2]
+                );
+            }
+            None => {
+                let _ = writeln!(s, "tracking: {NOT_REPORTED} (control)");
+            }
+        }
+        // a lost board's counts say so (a whole run's line is as it always was)
+        let count = |v: Option<u64>, what: &str| {
+            v.map_or(format!("{what} {NOT_REPORTED}"), |n| format!("{n} {what}"))
+        };
+        let trips = match self.watchdog_trips {
+            Some(n) => format!(
+                "{n} watchdog trips (D/A board) + {} (drive)",
+                self.drive_watchdog_trips
+            ),
+            None => format!(
+                "{} watchdog trips (drive), the D/A board's {NOT_REPORTED}",
+                self.drive_watchdog_trips
+            ),
+        };
         let _ = writeln!(
             s,
-            "tracking: max |error| = {:.1} / {:.1} / {:.1} counts (joints 1/2/3)",
-            self.tracking.max_abs_error_counts[0],
-            self.tracking.max_abs_error_counts[1],
-            self.tracking.max_abs_error_counts[2]
-        );
-        let _ = writeln!(
-            s,
-            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {} watchdog trips (D/A board) + {} (drive), {} D/A clips, {} faults",
-            self.deadline_misses, self.miss_ratio, self.late_latches, self.full_links, self.watchdog_trips, self.drive_watchdog_trips, self.dac_saturated, self.faults
+            "deadlines: {} missed ({:.2e}), {} late latches, {} full-link events, {trips}, {}, {}",
+            self.deadline_misses,
+            self.miss_ratio,
+            self.late_latches,
+            self.full_links,
+            count(self.dac_saturated, "D/A clips"),
+            count(self.faults, "faults")
         );
         if let Some(m) = self.wait_margin_ns.filter(|&m| m as f64 >= self.ts_s * 1e9) {
             let _ = writeln!(
@@ -500,7 +556,7 @@ impl RunReport {
                 );
             }
         }
-        if let Some(t) = &self.trip {
+        if let Some(t) = self.trip() {
             let _ = writeln!(s, "TRIP: {}", t.line());
         }
         for f in &self.process_faults {
