@@ -16,6 +16,9 @@ use serde_json::Value;
 
 const P: u64 = 500;
 
+/// Periods a break's window holds after its sample (`stamps::BREAK_AFTER`).
+const BREAK_AFTER: u64 = 8;
+
 fn run(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_deltaloop"))
         .args([
@@ -332,6 +335,76 @@ fn shape(path: &std::path::Path) -> (Tracks, ArgKeys, Vec<String>) {
     (tracks, keys, names)
 }
 
+/// A real-time io-control run at Ts = 1 ms in `isolation`, 2000 periods, with `inject` (a stall at P),
+/// `--break-latency-ns 150000000 --break-periods PERIODS --break-count 3` and `--out`: the folder and the
+/// stall's break, the latest break within `lo..=P`. A busy start can break early samples of its own
+/// (never latched), and three of them stop the run before P: such a run is run again (3 tries); none
+/// after 3 (the machine too busy for the test): the runs' stderr, for the skip's reason.
+fn stall_break(
+    isolation: &str,
+    inject: &str,
+    periods: u64,
+    lo: u64,
+) -> Result<(std::path::PathBuf, u64), String> {
+    let mut errs = String::new();
+    for attempt in 0..3 {
+        let dir = common::fresh_out_dir(&format!("flight-{isolation}-{periods}-{attempt}"));
+        let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+            .args([
+                "run",
+                "--mode",
+                "realtime",
+                "--placement",
+                "io-control",
+                "--isolation",
+                isolation,
+                "--ts",
+                "1e-3",
+                "--cycles",
+                "2000",
+                "--inject",
+                inject,
+                "--break-latency-ns",
+                "150000000",
+                "--break-periods",
+                &periods.to_string(),
+                "--break-count",
+                "3",
+                "--out",
+            ])
+            .arg(&dir)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .expect("running deltaloop");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        // 3: its third break stopped it; 2: the stall's aftermath tripped the loop (the break files
+        // are written either way); 0: it ran to its end
+        assert!(
+            matches!(out.status.code(), Some(0 | 2 | 3)),
+            "{isolation}: {err}"
+        );
+        let found = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| {
+                let n = e.unwrap().file_name().to_string_lossy().into_owned();
+                n.strip_prefix("break-")?
+                    .strip_suffix(".json")?
+                    .parse::<u64>()
+                    .ok()
+            })
+            .filter(|&b| b >= lo && b <= P)
+            .max();
+        match found {
+            Some(b) => return Ok((dir, b)),
+            None => {
+                errs.push_str(&err);
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+        }
+    }
+    Err(errs)
+}
+
 /// `--break-*` with `--isolation process`: the break state is one mapping every worker process shares,
 /// so a stall of the plant at P breaks the io-control run as it breaks the threaded run (a run that a busy
 /// start broke at early samples instead is run again, and skipped saying so after 3); the window's file has the periods and steps of both worker processes, each track named with its process
@@ -342,77 +415,23 @@ fn a_process_runs_break_holds_both_workers_stamps_as_a_threaded_runs() {
     let _serial = common::serial();
     let mut got = Vec::new();
     for isolation in ["thread", "process"] {
-        // The stall's break: the latest break at or before P and within the window before it. A busy
-        // start can break early samples of its own (never latched), and three of them stop the run
-        // before P: such a run is run again (3 tries), and a machine that busy skips the test, saying so.
-        let mut found = None;
-        let mut errs = String::new();
-        for attempt in 0..3 {
-            let dir = common::fresh_out_dir(&format!("flight-{isolation}-{attempt}"));
-            let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-                .args([
-                    "run",
-                    "--mode",
-                    "realtime",
-                    "--placement",
-                    "io-control",
-                    "--isolation",
-                    isolation,
-                    "--ts",
-                    "1e-3",
-                    "--cycles",
-                    "2000",
-                    "--inject",
-                    &format!("stall:plant@{P}:400ms"),
-                    "--break-latency-ns",
-                    "150000000",
-                    // longer than the 150 ms a latency break takes to be seen: the control worker's ring
-                    // still holds the window's periods when the break freezes it
-                    "--break-periods",
-                    "400",
-                    "--break-count",
-                    "3",
-                    "--out",
-                ])
-                .arg(&dir)
-                .env("RUST_BACKTRACE", "0")
-                .output()
-                .expect("running deltaloop");
-            let err = String::from_utf8_lossy(&out.stderr).into_owned();
-            // 3: its third break stopped it; 2: the stall's aftermath tripped the loop (the break files
-            // are written either way); 0: it ran to its end
-            assert!(
-                matches!(out.status.code(), Some(0 | 2 | 3)),
-                "{isolation}: {err}"
-            );
-            let stall_break = std::fs::read_dir(&dir)
-                .unwrap()
-                .filter_map(|e| {
-                    let n = e.unwrap().file_name().to_string_lossy().into_owned();
-                    n.strip_prefix("break-")?
-                        .strip_suffix(".json")?
-                        .parse::<u64>()
-                        .ok()
-                })
-                .filter(|&b| b <= P && b + 400 > P)
-                .max();
-            match stall_break {
-                Some(b) => {
-                    found = Some((dir, b));
-                    break;
-                }
-                None => {
-                    errs.push_str(&err);
-                    let _ = std::fs::remove_dir_all(&dir);
-                }
+        // The stall's break: the latest break at or before P and within the window before it.
+        // --break-periods longer than the 400 ms the plant's worker is held: the control worker's ring
+        // still holds the window's periods when the plant, back, sees the break and freezes it
+        let (dir, last) = match stall_break(
+            isolation,
+            &format!("stall:plant@{P}:400ms"),
+            400,
+            P - 399,
+        ) {
+            Ok(found) => found,
+            Err(errs) => {
+                eprintln!(
+                    "skipped: {isolation}: no break at the stall's period {P} in 3 runs (the machine \
+                     broke their starts: too busy for this test): {errs}"
+                );
+                return;
             }
-        }
-        let Some((dir, last)) = found else {
-            eprintln!(
-                "skipped: {isolation}: no break at the stall's period {P} in 3 runs (the machine broke \
-                 their starts: too busy for this test): {errs}"
-            );
-            return;
         };
         let json = dir.join(format!("break-{last}.json"));
         assert!(
@@ -432,12 +451,7 @@ fn a_process_runs_break_holds_both_workers_stamps_as_a_threaded_runs() {
             }
         }
         if isolation == "process" {
-            let pids: Vec<u64> = report["workers"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|w| w["pid"].as_u64().unwrap())
-                .collect();
+            let pids = common::procs::worker_pids(&report);
             assert_eq!(pids.len(), 2);
             assert_ne!(pids[0], pids[1]);
             for (name, pid) in names.iter().zip(&pids) {
@@ -456,4 +470,114 @@ fn a_process_runs_break_holds_both_workers_stamps_as_a_threaded_runs() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     assert_eq!(got[0], got[1], "thread against process");
+}
+
+/// The tracks (worker indices) that have a `cat` event for period `k` in a break's timeline file.
+fn tracks_at(path: &std::path::Path, cat: &str, k: u64) -> BTreeSet<u64> {
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    v["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["cat"] == cat && e["args"]["period"].as_u64() == Some(k))
+        .map(|e| e["tid"].as_u64().unwrap())
+        .collect()
+}
+
+/// A latency threshold longer than the window's periods (150 ms at Ts = 1 ms against `--break-periods
+/// 100`) still keeps every worker's stamps of the break's sample: the plant sees a sample not latched
+/// 151 periods after it, and the rings hold that many periods more than the window
+/// (`StampSpec::ring_len`), so every worker's ring still holds the window when it freezes it. The control
+/// board is stalled (400 ms at P: its samples are not latched for that long); every break the plant saw
+/// at its bound (151 periods after the sample: a busy machine breaks more samples, each is checked) has
+/// both workers' periods of its sample and of its window's first period, and their steps of its sample.
+/// A break the plant saw later (its own worker held: the other workers' rings went on meanwhile, which
+/// no ring length bounds) is not this case and is left out. In both isolations; a run with no break seen
+/// at the bound is run again, and the test skipped saying so after 3.
+#[test]
+fn a_latency_break_longer_than_the_window_keeps_every_workers_stamps_of_its_sample() {
+    let _serial = common::serial();
+    const N: u64 = 100;
+    const SEEN_AFTER: u64 = 151;
+    for isolation in ["thread", "process"] {
+        let mut checked = 0;
+        let mut errs = String::new();
+        for attempt in 0..3 {
+            let dir = common::fresh_out_dir(&format!("flight-bound-{isolation}-{attempt}"));
+            let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+                .args([
+                    "run",
+                    "--mode",
+                    "realtime",
+                    "--placement",
+                    "io-control",
+                    "--isolation",
+                    isolation,
+                    "--ts",
+                    "1e-3",
+                    "--cycles",
+                    "2000",
+                    "--inject",
+                    &format!("stall:control@{P}:400ms"),
+                    "--break-latency-ns",
+                    "150000000",
+                    "--break-periods",
+                    &N.to_string(),
+                    "--break-count",
+                    "16",
+                    "--out",
+                ])
+                .arg(&dir)
+                .env("RUST_BACKTRACE", "0")
+                .output()
+                .expect("running deltaloop");
+            let err = String::from_utf8_lossy(&out.stderr).into_owned();
+            assert!(
+                matches!(out.status.code(), Some(0 | 2 | 3)),
+                "{isolation}: {err}"
+            );
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let name = e.unwrap().file_name().to_string_lossy().into_owned();
+                let Some(b) = name
+                    .strip_prefix("break-")
+                    .and_then(|n| n.strip_suffix(".txt"))
+                    .and_then(|n| n.parse::<u64>().ok())
+                else {
+                    continue;
+                };
+                let text = std::fs::read_to_string(dir.join(&name)).unwrap();
+                let seen: u64 = text
+                    .lines()
+                    .next()
+                    .and_then(|l| l.split("seen in the plant's period ").nth(1))
+                    .and_then(|n| n.parse().ok())
+                    .unwrap_or_else(|| panic!("{name}: {text}"));
+                if seen > b + SEEN_AFTER {
+                    continue;
+                }
+                let json = dir.join(format!("break-{b}.json"));
+                let first = (b + BREAK_AFTER + 1).saturating_sub(N);
+                for (cat, k) in [("period", b), ("step", b), ("period", first)] {
+                    assert_eq!(
+                        tracks_at(&json, cat, k),
+                        BTreeSet::from([0, 1]),
+                        "{isolation}: break {b} seen at {seen}: the {cat} stamps of period {k}"
+                    );
+                }
+                checked += 1;
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+            if checked > 0 {
+                break;
+            }
+            errs.push_str(&err);
+        }
+        if checked == 0 {
+            eprintln!(
+                "skipped: {isolation}: no break seen at its bound in 3 runs (the machine too busy for \
+                 this test): {errs}"
+            );
+            return;
+        }
+    }
 }

@@ -180,16 +180,21 @@ impl TimelineArgs {
                     "",
                 )?;
                 if let Some(ns) = self.break_latency_ns {
-                    // a latency break is seen when its sample is that late: by then every worker's ring
-                    // has gone on by as many periods, and a window shorter than that holds none of the
-                    // other workers' periods around the sample
+                    // The plant's worker sees a latency break, `seen` periods after its sample while it
+                    // runs, and the rings keep that many periods more than the window
+                    // (`StampSpec::ring_len`): a running plant's break keeps every worker's window. One
+                    // the plant sees late, its own worker held (a stall, the host), keeps the other
+                    // workers' periods only for a hold under about periods + seen + 18 periods: no ring
+                    // length bounds a hold, so this says what a short window tolerates.
                     let seen = ns.div_ceil(spec.ts_ns.max(1));
                     if seen >= periods {
                         eprintln!(
-                            "warning: --break-latency-ns {ns} is {seen} periods of Ts: a latency break is \
-                             seen that many periods after its sample, and the window of --break-periods \
-                             {periods} then holds little or nothing of the other workers (give \
-                             --break-periods above {seen})"
+                            "warning: --break-latency-ns {ns} is {seen} periods of Ts, --break-periods \
+                             {periods} fewer: a break is seen by the plant's worker, and one it sees \
+                             late (that worker held by a stall or the host) keeps the other workers' \
+                             periods of its window only for a hold under about {} periods; give \
+                             --break-periods above {seen} to keep them through longer holds",
+                            periods + seen + 18
                         );
                     }
                 }
