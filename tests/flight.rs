@@ -336,7 +336,53 @@ fn shape(path: &std::path::Path) -> (Tracks, ArgKeys, Vec<String>) {
 }
 
 /// A real-time io-control run at Ts = 1 ms in `isolation`, 2000 periods, with `inject` (a stall at P),
-/// `--break-latency-ns 150000000 --break-periods PERIODS --break-count 3` and `--out`: the folder and the
+/// `--break-latency-ns 150000000 --break-periods PERIODS --break-count COUNT` and `--out DIR`.
+fn io_control_break_run(
+    isolation: &str,
+    inject: &str,
+    periods: u64,
+    count: u64,
+    dir: &std::path::Path,
+) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
+        .args([
+            "run",
+            "--mode",
+            "realtime",
+            "--placement",
+            "io-control",
+            "--isolation",
+            isolation,
+            "--ts",
+            "1e-3",
+            "--cycles",
+            "2000",
+            "--inject",
+            inject,
+            "--break-latency-ns",
+            "150000000",
+            "--break-periods",
+            &periods.to_string(),
+            "--break-count",
+            &count.to_string(),
+            "--out",
+        ])
+        .arg(dir)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .expect("running deltaloop");
+    // 3: its last break stopped it; 2: the stall's aftermath tripped the loop (the break files are
+    // written either way); 0: it ran to its end
+    assert!(
+        matches!(out.status.code(), Some(0 | 2 | 3)),
+        "{isolation}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// [`io_control_break_run`] with `inject` (a stall at P),
+/// `--break-periods PERIODS --break-count 3`: the folder and the
 /// stall's break, the latest break within `lo..=P`. A busy start can break early samples of its own
 /// (never latched), and three of them stop the run before P: such a run is run again (3 tries); none
 /// after 3 (the machine too busy for the test): the runs' stderr, for the skip's reason.
@@ -349,40 +395,8 @@ fn stall_break(
     let mut errs = String::new();
     for attempt in 0..3 {
         let dir = common::fresh_out_dir(&format!("flight-{isolation}-{periods}-{attempt}"));
-        let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-            .args([
-                "run",
-                "--mode",
-                "realtime",
-                "--placement",
-                "io-control",
-                "--isolation",
-                isolation,
-                "--ts",
-                "1e-3",
-                "--cycles",
-                "2000",
-                "--inject",
-                inject,
-                "--break-latency-ns",
-                "150000000",
-                "--break-periods",
-                &periods.to_string(),
-                "--break-count",
-                "3",
-                "--out",
-            ])
-            .arg(&dir)
-            .env("RUST_BACKTRACE", "0")
-            .output()
-            .expect("running deltaloop");
+        let out = io_control_break_run(isolation, inject, periods, 3, &dir);
         let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        // 3: its third break stopped it; 2: the stall's aftermath tripped the loop (the break files
-        // are written either way); 0: it ran to its end
-        assert!(
-            matches!(out.status.code(), Some(0 | 2 | 3)),
-            "{isolation}: {err}"
-        );
         let found = std::fs::read_dir(&dir)
             .unwrap()
             .filter_map(|e| {
@@ -504,38 +518,9 @@ fn a_latency_break_longer_than_the_window_keeps_every_workers_stamps_of_its_samp
         let mut errs = String::new();
         for attempt in 0..3 {
             let dir = common::fresh_out_dir(&format!("flight-bound-{isolation}-{attempt}"));
-            let out = Command::new(env!("CARGO_BIN_EXE_deltaloop"))
-                .args([
-                    "run",
-                    "--mode",
-                    "realtime",
-                    "--placement",
-                    "io-control",
-                    "--isolation",
-                    isolation,
-                    "--ts",
-                    "1e-3",
-                    "--cycles",
-                    "2000",
-                    "--inject",
-                    &format!("stall:control@{P}:400ms"),
-                    "--break-latency-ns",
-                    "150000000",
-                    "--break-periods",
-                    &N.to_string(),
-                    "--break-count",
-                    "16",
-                    "--out",
-                ])
-                .arg(&dir)
-                .env("RUST_BACKTRACE", "0")
-                .output()
-                .expect("running deltaloop");
+            let stall = format!("stall:control@{P}:400ms");
+            let out = io_control_break_run(isolation, &stall, N, 16, &dir);
             let err = String::from_utf8_lossy(&out.stderr).into_owned();
-            assert!(
-                matches!(out.status.code(), Some(0 | 2 | 3)),
-                "{isolation}: {err}"
-            );
             for e in std::fs::read_dir(&dir).unwrap() {
                 let name = e.unwrap().file_name().to_string_lossy().into_owned();
                 let Some(b) = name
