@@ -136,6 +136,330 @@ pub fn estimate_offset(trips: &[RoundTrip]) -> Result<OffsetEstimate, OffsetErro
     })
 }
 
+/// How many round trips a [`SampleRecord`] keeps at most (32 bytes each: 1 MiB, allocated once). At one
+/// round trip every 50 ms (the control channel's state relay) it holds 27 minutes in full; after that
+/// it is halved each time it fills, so a run of hours keeps one sample per 2, 4, ... round trips.
+pub const RECORD_CAP: usize = 1 << 15;
+
+/// A bounded record of the round trips of a run, preallocated: every round trip is kept until the
+/// record holds its cap; then it is halved (of each two neighbours the one with the least delay is
+/// kept, as NTP's clock filter keeps the least-delay sample) and from then on each kept sample is the
+/// least-delay one of [`SampleRecord::window`] consecutive round trips (2, 4, 8, ...). It never grows
+/// past its cap; a round trip with a negative delay is counted and not kept.
+#[derive(Debug, Clone)]
+pub struct SampleRecord {
+    kept: Vec<RoundTrip>,
+    cap: usize,
+    window: u64,
+    pending: Option<(RoundTrip, u64)>,
+    pending_n: u64,
+    seen: u64,
+    rejected: u64,
+}
+
+impl SampleRecord {
+    /// An empty record of at most `cap` samples (at least 2, rounded up to an even number), allocated
+    /// here.
+    pub fn with_capacity(cap: usize) -> SampleRecord {
+        let cap = cap.max(2).next_multiple_of(2);
+        SampleRecord {
+            kept: Vec::with_capacity(cap),
+            cap,
+            window: 1,
+            pending: None,
+            pending_n: 0,
+            seen: 0,
+            rejected: 0,
+        }
+    }
+
+    /// Adds one round trip (no allocation: the record halves itself when full).
+    pub fn push(&mut self, trip: RoundTrip) {
+        self.seen += 1;
+        let Some(d) = trip.delay_ns() else {
+            self.rejected += 1;
+            return;
+        };
+        if self.pending.is_none_or(|(_, pd)| d < pd) {
+            self.pending = Some((trip, d));
+        }
+        self.pending_n += 1;
+        if self.pending_n >= self.window {
+            self.close_window();
+        }
+    }
+
+    /// Keeps the current window's least-delay round trip, even if the window is not full (at the run's
+    /// end: the last partial window is not lost).
+    pub fn finish(&mut self) {
+        if let Some((trip, _)) = self.pending.take() {
+            if self.kept.len() >= self.cap {
+                self.halve();
+            }
+            self.kept.push(trip);
+            self.pending_n = 0;
+        }
+    }
+
+    fn close_window(&mut self) {
+        if self.kept.len() >= self.cap {
+            // full: the window doubles, and the one being closed goes on collecting into it
+            self.halve();
+            if self.pending_n < self.window {
+                return;
+            }
+        }
+        self.pending_n = 0;
+        if let Some((trip, _)) = self.pending.take() {
+            self.kept.push(trip);
+        }
+    }
+
+    fn halve(&mut self) {
+        let delay = |t: &RoundTrip| t.delay_ns().unwrap_or(u64::MAX);
+        let n = self.kept.len() / 2;
+        for i in 0..n {
+            let (a, b) = (self.kept[2 * i], self.kept[2 * i + 1]);
+            self.kept[i] = if delay(&b) < delay(&a) { b } else { a };
+        }
+        self.kept.truncate(n);
+        self.window = self.window.saturating_mul(2);
+    }
+
+    /// The kept round trips, in order.
+    pub fn samples(&self) -> &[RoundTrip] {
+        &self.kept
+    }
+
+    /// How many consecutive round trips each kept sample now stands for (1 until the record first
+    /// filled, then 2, 4, ...).
+    pub fn window(&self) -> u64 {
+        self.window
+    }
+
+    /// Round trips given ([`SampleRecord::push`]), kept or not.
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+
+    /// Of them, those with a negative delay (not kept).
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}
+
+/// Round trips per window of the fit's delay filter: of each window of this many consecutive round
+/// trips the one with the least delay is kept (NTP's clock filter has 8 stages).
+pub const FIT_WINDOW: u64 = 8;
+
+/// The most points the fit takes (windows are widened past [`FIT_WINDOW`] to stay under it): the
+/// Theil-Sen slope takes every pair, `n (n - 1) / 2` of them.
+pub const MAX_FIT_POINTS: usize = 1024;
+
+/// The fewest windows a drift can be fitted from.
+pub const MIN_FIT_POINTS: usize = 3;
+
+/// One point of the fit: a kept round trip's instant, offset and uncertainty.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FitPoint {
+    /// Its index among the samples given to [`fit_drift`].
+    pub index: usize,
+    /// The round trip's middle on the client's clock, `(t0 + t3) / 2`, ns.
+    pub t_ns: u64,
+    /// Its offset estimate, server's clock minus client's, ns.
+    pub offset_ns: i64,
+    /// Half its delay, rounded up, ns: the true offset lies within `offset_ns +- uncertainty_ns`.
+    pub uncertainty_ns: u64,
+}
+
+/// The offset of the server's clock followed over a run: a line fitted to the least-delay sample of
+/// each window (NTP's clock filter), by Theil-Sen (the median of the slopes of every pair of points;
+/// robust: a window whose best sample was still delayed moves it little, where least squares would
+/// follow it). Every figure is an estimate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DriftFit {
+    /// The points fitted (one per window), in order.
+    pub points: Vec<FitPoint>,
+    /// Round trips (of the samples given) per window.
+    pub window_samples: usize,
+    /// The drift, ppm: how many ns the server's clock gains on the client's per second of the
+    /// client's (the fitted slope, times 1e6).
+    pub drift_ppm: f64,
+    /// The drift's 95 % interval, ppm: Sen's order-statistic interval of the pairs' slopes (Kendall's
+    /// tau, normal approximation; it assumes the windows' errors independent).
+    pub drift_ci95_ppm: [f64; 2],
+    /// The drifts of every straight line that passes within every point's uncertainty, ppm: a bound,
+    /// not a statistic (a round trip's offset is never further than half its delay from the true one,
+    /// so a constant drift lies within it whatever the delays); `None` when no line passes through all
+    /// (the drift did not stay constant over the run, or the turnaround's own drift broke a bound).
+    pub drift_bound_ppm: Option<[f64; 2]>,
+    /// The median of the points' uncertainties, ns: it bounds the error the delays' asymmetry leaves
+    /// in the fitted line's level (the median of errors each within its point's bound).
+    pub median_uncertainty_ns: u64,
+    t_ref: u64,
+    y_ref: i64,
+    /// Intercepts (at `t_ref`, relative to `y_ref`) for the slope and its interval's two ends, ns.
+    level: [f64; 3],
+    slopes: [f64; 3],
+}
+
+/// Why no drift could be fitted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FitError {
+    /// Too few windows.
+    #[error("{points} windows of round trips, a drift needs at least {MIN_FIT_POINTS}")]
+    TooFew {
+        /// How many there were.
+        points: usize,
+    },
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_unstable_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        return 0.0;
+    }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// The fit's points: of each `window` consecutive samples (at least 1) the one with the least delay;
+/// samples with a negative delay are left out.
+pub fn fit_points(samples: &[RoundTrip], window: usize) -> Vec<FitPoint> {
+    let window = window.max(1);
+    let mut out = Vec::with_capacity(samples.len().div_ceil(window));
+    for (w, chunk) in samples.chunks(window).enumerate() {
+        let best = chunk
+            .iter()
+            .enumerate()
+            .filter_map(|(i, t)| t.delay_ns().map(|d| (i, d)))
+            .min_by_key(|&(i, d)| (d, i));
+        if let Some((i, d)) = best {
+            let t = &chunk[i];
+            out.push(FitPoint {
+                index: w * window + i,
+                t_ns: t.t0_ns / 2 + t.t3_ns / 2 + (t.t0_ns % 2 + t.t3_ns % 2) / 2,
+                offset_ns: t.offset_ns(),
+                uncertainty_ns: d.div_ceil(2),
+            });
+        }
+    }
+    out
+}
+
+/// Fits the offset against time to `samples` (in order), each standing for `stands_for` round trips
+/// ([`SampleRecord::window`]): windows of [`FIT_WINDOW`] round trips (more, to keep at most
+/// [`MAX_FIT_POINTS`]), the least-delay sample of each ([`fit_points`]), then a Theil-Sen line.
+///
+/// # Errors
+/// [`FitError::TooFew`] when fewer than [`MIN_FIT_POINTS`] windows hold a sample.
+pub fn fit_drift(samples: &[RoundTrip], stands_for: u64) -> Result<DriftFit, FitError> {
+    let per = (FIT_WINDOW.div_ceil(stands_for.max(1)) as usize).max(1);
+    let window = per.max(samples.len().div_ceil(MAX_FIT_POINTS));
+    let points = fit_points(samples, window);
+    fit_line(points, window)
+}
+
+/// The Theil-Sen line through `points` (in time order), with Sen's 95 % interval and the bound.
+fn fit_line(points: Vec<FitPoint>, window: usize) -> Result<DriftFit, FitError> {
+    let m = points.len();
+    if m < MIN_FIT_POINTS {
+        return Err(FitError::TooFew { points: m });
+    }
+    // the earliest instant (a listener's state may echo one of this side's twice: round trips may
+    // overlap, and their middles need not be in order)
+    let t_ref = points.iter().map(|p| p.t_ns).min().unwrap_or(0);
+    let y_ref = points[0].offset_ns;
+    let x: Vec<f64> = points.iter().map(|p| (p.t_ns - t_ref) as f64).collect();
+    let y: Vec<f64> = points
+        .iter()
+        .map(|p| (i128::from(p.offset_ns) - i128::from(y_ref)) as f64)
+        .collect();
+    let u: Vec<f64> = points.iter().map(|p| p.uncertainty_ns as f64).collect();
+    let mut slopes = Vec::with_capacity(m * (m - 1) / 2);
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut feasible = true;
+    for i0 in 0..m {
+        for j0 in i0 + 1..m {
+            let (i, j) = if x[j0] >= x[i0] { (i0, j0) } else { (j0, i0) };
+            let dx = x[j] - x[i];
+            if dx > 0.0 {
+                slopes.push((y[j] - y[i]) / dx);
+                lo = lo.max(((y[j] - u[j]) - (y[i] + u[i])) / dx);
+                hi = hi.min(((y[j] + u[j]) - (y[i] - u[i])) / dx);
+            } else if (y[j] - y[i]).abs() > u[i] + u[j] {
+                feasible = false;
+            }
+        }
+    }
+    if slopes.len() < 2 {
+        return Err(FitError::TooFew { points: m });
+    }
+    let n = slopes.len() as f64;
+    let b = median(&mut slopes); // sorts them
+    let mf = m as f64;
+    let c = 1.959_964 * (mf * (mf - 1.0) * (2.0 * mf + 5.0) / 18.0).sqrt();
+    let last = slopes.len() - 1;
+    let lo_i = (((n - c) / 2.0).floor() as isize - 1).clamp(0, last as isize) as usize;
+    let hi_i = (((n + c) / 2.0).ceil() as isize).clamp(0, last as isize) as usize;
+    let (b_lo, b_hi) = (slopes[lo_i].min(b), slopes[hi_i].max(b));
+    let level_of = |s: f64| {
+        let mut r: Vec<f64> = x.iter().zip(&y).map(|(x, y)| y - s * x).collect();
+        median(&mut r)
+    };
+    let mut us: Vec<f64> = u.clone();
+    let median_u = median(&mut us);
+    let bound = (feasible && lo <= hi).then_some([lo * 1e6, hi * 1e6]);
+    Ok(DriftFit {
+        window_samples: window,
+        drift_ppm: b * 1e6,
+        drift_ci95_ppm: [b_lo * 1e6, b_hi * 1e6],
+        drift_bound_ppm: bound,
+        median_uncertainty_ns: median_u.ceil() as u64,
+        t_ref,
+        y_ref,
+        level: [level_of(b), level_of(b_lo), level_of(b_hi)],
+        slopes: [b, b_lo, b_hi],
+        points,
+    })
+}
+
+impl DriftFit {
+    /// The fitted offset at the client's instant `t_ns` (server's clock minus client's, ns) and its
+    /// uncertainty, ns: the median of the points' uncertainties (the asymmetry's share) plus the most
+    /// the slope's 95 % interval moves the line at `t_ns`. An estimate.
+    pub fn offset_at(&self, t_ns: u64) -> (i64, u64) {
+        let dt = t_ns as f64 - self.t_ref as f64;
+        let at = |k: usize| self.level[k] + self.slopes[k] * dt;
+        let mid = at(0);
+        let spread = (at(1) - mid).abs().max((at(2) - mid).abs());
+        let off = i128::from(self.y_ref) + mid.round() as i128;
+        (
+            clamp_i64(off),
+            (spread + self.median_uncertainty_ns as f64).ceil() as u64,
+        )
+    }
+
+    /// The point whose offset departs most from `start_ns` (the start's estimate): its offset minus
+    /// `start_ns`, ns, and its uncertainty.
+    pub fn largest_departure(&self, start_ns: i64) -> (i64, u64) {
+        self.points
+            .iter()
+            .map(|p| {
+                (
+                    clamp_i64(i128::from(p.offset_ns) - i128::from(start_ns)),
+                    p.uncertainty_ns,
+                )
+            })
+            .max_by_key(|&(d, _)| d.unsigned_abs())
+            .unwrap_or((0, 0))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -227,5 +551,156 @@ mod tests {
         };
         assert_eq!(r.offset_ns(), i64::MAX);
         assert_eq!(r.delay_ns(), Some(0));
+    }
+
+    /// splitmix64: a seeded stream of numbers for the synthetic delays.
+    struct Seeded(u64);
+
+    impl Seeded {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+
+        /// Uniform in [0, 1).
+        fn unit(&mut self) -> f64 {
+            (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        }
+
+        /// Exponential with mean `mean`.
+        fn exp(&mut self, mean: f64) -> f64 {
+            -mean * (1.0 - self.unit()).ln()
+        }
+    }
+
+    /// A server `theta0_ns` ahead at client time 0, gaining `ppm` per second of the client's.
+    fn theta(t: f64, theta0_ns: f64, ppm: f64) -> f64 {
+        theta0_ns + ppm * 1e-6 * t
+    }
+
+    /// Round trips every 50 ms for `seconds`, as the state relay makes them: one-way delays 30 us plus
+    /// an exponential of mean 40 us each way, the server's turnaround up to 50 ms (on its own clock,
+    /// which drifts).
+    fn relay_trips(seed: u64, seconds: f64, theta0_ns: f64, ppm: f64) -> Vec<RoundTrip> {
+        let mut r = Seeded(seed);
+        let mut out = Vec::new();
+        let server = |t: u64| (t as f64 + theta(t as f64, theta0_ns, ppm)).round() as u64;
+        let mut t = 1_000_000_000u64;
+        let end = t + (seconds * 1e9) as u64;
+        while t < end {
+            let a = 30_000 + r.exp(40_000.0) as u64;
+            let b = 30_000 + r.exp(40_000.0) as u64;
+            let p = (r.unit() * 50e6) as u64;
+            out.push(RoundTrip {
+                t0_ns: t,
+                t1_ns: server(t + a),
+                t2_ns: server(t + a + p),
+                t3_ns: t + a + p + b,
+            });
+            t += 50_000_000;
+        }
+        out
+    }
+
+    #[test]
+    fn the_record_is_bounded_and_keeps_the_least_delay_of_each_window() {
+        let mut rec = SampleRecord::with_capacity(8);
+        let delays = [9u64, 3, 7, 1, 8, 8, 2, 6, 5, 4, 9, 9, 1, 7, 3, 3, 6, 2];
+        for (i, &d) in delays.iter().enumerate() {
+            rec.push(trip(1_000 * i as u64, 0, d, 0, 0));
+            assert!(rec.samples().len() <= 8);
+        }
+        rec.push(RoundTrip {
+            t0_ns: 100,
+            t1_ns: 0,
+            t2_ns: 1_000,
+            t3_ns: 200,
+        });
+        rec.finish();
+        assert_eq!((rec.seen(), rec.rejected()), (19, 1));
+        // 8 kept, halved to 4 at the 9th (windows of 2 from then on), full again at the 16th, halved to
+        // 4 at the 18th (windows of 4); the last partial window kept at the end
+        assert_eq!(rec.window(), 4);
+        let kept: Vec<u64> = rec
+            .samples()
+            .iter()
+            .map(|t| t.delay_ns().unwrap())
+            .collect();
+        assert_eq!(kept, [1, 2, 4, 1, 2]);
+    }
+
+    #[test]
+    fn the_fit_recovers_a_known_drift_and_offset_within_its_uncertainty() {
+        let (theta0, ppm) = (5_000_000.0, 37.0);
+        let trips = relay_trips(26, 600.0, theta0, ppm);
+        let mut rec = SampleRecord::with_capacity(RECORD_CAP);
+        for t in &trips {
+            rec.push(*t);
+        }
+        rec.finish();
+        let fit = fit_drift(rec.samples(), rec.window()).unwrap();
+        let [lo, hi] = fit.drift_ci95_ppm;
+        assert!(lo <= ppm && ppm <= hi, "{ppm} ppm not in [{lo}, {hi}]");
+        assert!((fit.drift_ppm - ppm).abs() < 1.0, "{}", fit.drift_ppm);
+        let [blo, bhi] = fit.drift_bound_ppm.expect("a line through every point");
+        assert!(
+            blo <= ppm && ppm <= bhi,
+            "{ppm} ppm not in the bound [{blo}, {bhi}]"
+        );
+        let end = trips.last().unwrap().t3_ns;
+        let (off, unc) = fit.offset_at(end);
+        let truth = theta(end as f64, theta0, ppm);
+        assert!(
+            (off as f64 - truth).abs() <= unc as f64,
+            "offset at the end {off} +- {unc}, truth {truth}"
+        );
+        // the kept points are the windows' least delays: far below the mean delay of 140 us
+        assert!(
+            fit.median_uncertainty_ns < 50_000,
+            "{}",
+            fit.median_uncertainty_ns
+        );
+        let (dep, _) = fit.largest_departure(theta0 as i64);
+        // 37 ppm over 601 s: 22 ms
+        assert!((dep as f64 - 37e-6 * 601e9).abs() < 100_000.0, "{dep}");
+    }
+
+    #[test]
+    fn one_long_delay_outlier_does_not_move_the_fit() {
+        let trips = relay_trips(7, 60.0, -2_000_000.0, -12.0);
+        let clean = fit_drift(&trips, 1).unwrap();
+        let mut bad = trips.clone();
+        // a round trip of the 13th window (not its least delay) held 40 ms on its way out: its offset is
+        // 20 ms off
+        let i = (96..104)
+            .find(|i| !clean.points.iter().any(|p| p.index == *i))
+            .unwrap();
+        bad[i].t1_ns += 40_000_000;
+        bad[i].t2_ns += 40_000_000;
+        bad[i].t3_ns += 40_000_000;
+        let dirty = fit_drift(&bad, 1).unwrap();
+        assert!(!clean.points.iter().any(|p| p.index == i));
+        assert_eq!(clean.drift_ppm, dirty.drift_ppm);
+        assert_eq!(clean.drift_ci95_ppm, dirty.drift_ci95_ppm);
+        assert_eq!(
+            clean.offset_at(trips[1000].t3_ns),
+            dirty.offset_at(trips[1000].t3_ns)
+        );
+        assert!(!dirty.points.iter().any(|p| p.index == i));
+        // on one clock (no drift, no offset) the bound holds 0 and every point is within its bound of 0
+        let one = fit_drift(&relay_trips(3, 5.0, 0.0, 0.0), 1).unwrap();
+        let [lo, hi] = one.drift_bound_ppm.unwrap();
+        assert!(lo <= 0.0 && 0.0 <= hi);
+        assert!(one
+            .points
+            .iter()
+            .all(|p| p.offset_ns.unsigned_abs() <= p.uncertainty_ns));
+        assert_eq!(
+            fit_drift(&trips[..8], 1).map(|_| ()),
+            Err(FitError::TooFew { points: 1 })
+        );
     }
 }

@@ -467,6 +467,15 @@ pub(crate) fn execute_streaming(
     // failure on one leaves every earlier file as it was), the --out folder locked till they are in
     let params = s.robot.params_file.clone();
     let mut outputs = check_trace_and_out(&args.output_paths(), params.as_deref())?;
+    // a run with a worker on another host writes its clock's round trips into --out too: checked now
+    let clock_csv = args
+        .out
+        .as_ref()
+        .filter(|_| s.timing.placement.remote_workers().next().is_some())
+        .map(|dir| dir.join(CLOCK_SAMPLES_CSV));
+    if let Some(p) = &clock_csv {
+        crate::files::check_output_path(p).map_err(|e| e.under("--out"))?;
+    }
     // `run --trace FILE.mcap` (not beside --record, which takes the stages' taps): streamed while the
     // loop runs, with the stages' per-period decisions
     let mut own_stream = None;
@@ -656,6 +665,13 @@ pub(crate) fn execute_streaming(
     if let Some(figures) = figures {
         eprintln!("{figures}");
     }
+    // a remote worker's releases that moved against this run's by more than a tenth of the period
+    let ts_ns = deltaloop_number::seconds_to_ns(report.ts_s);
+    for r in &report.remote_workers {
+        if let Some(w) = r.phase_warning(ts_ns, report.policy == Policy::Pipelined) {
+            eprintln!("warning: {w}");
+        }
+    }
     if let Some(t) = own_stream.as_ref().and_then(|s| s.done.as_ref()) {
         if t.rows_lost_ring_full + t.events_lost_ring_full > 0 {
             eprintln!("note: {}", crate::cli::stream::trace_line(t));
@@ -716,12 +732,36 @@ pub(crate) fn execute_streaming(
         }
         _ => None,
     };
+    if let Some(path) = &clock_csv {
+        if !report.remote_workers.is_empty() {
+            let csv: String = report
+                .remote_workers
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let c = r.samples_csv();
+                    match i {
+                        0 => c,
+                        // one header
+                        _ => c
+                            .split_once('\n')
+                            .map_or(String::new(), |(_, rows)| rows.into()),
+                    }
+                })
+                .collect();
+            outputs.add(path, csv.as_bytes())?;
+        }
+    }
     outputs.commit()?;
     if let Some(staged) = staged {
         staged.announce();
     }
     Ok((report, built.laws))
 }
+
+/// The file of `run --out DIR` that holds the round trips a run with a worker on another host followed
+/// its clock with (`RemoteWorkerReport::samples_csv`).
+pub const CLOCK_SAMPLES_CSV: &str = "clock_samples.csv";
 
 /// Why a finished run counts as failed, if it does (the first cause): a worker process died or hung, a
 /// worker panicked, no period met

@@ -17,7 +17,10 @@
 //!    both, then starts its local worker and sends [`Msg::Ready`];
 //! 4. P sends [`Msg::Go`] (the release of period 0 on the run's clock); during the run L sends
 //!    [`Msg::State`] (the worker's beat, the plant's progress, its stop and abort) every 50 ms, P sends
-//!    `State` when its stop or abort changes; L sends [`Msg::Ended`] when its worker has ended;
+//!    `State` every 50 ms and within 1 ms when its stop or abort changes; each state carries its send
+//!    instant and echoes the peer's last one with the instant it came ([`State::echo`]), so each of
+//!    L's states closes a round trip P follows the clock offset with; L sends [`Msg::Ended`] when its
+//!    worker has ended;
 //! 5. P sends [`Msg::Drain`] once every worker has ended; L answers with [`Msg::Back`] (the worker's
 //!    record), P with [`Msg::Bye`].
 //!
@@ -35,8 +38,10 @@ use crate::runtime::process::job::{
 };
 use crate::scenario::Scenario;
 
-/// The control channel's protocol version: a peer of another is refused.
-pub const PROTOCOL: u16 = 1;
+/// The control channel's protocol version: a peer of another is refused. 2: each [`State`] carries
+/// its send instant and echoes the peer's last one with its receive instant (the offset followed
+/// during the run).
+pub const PROTOCOL: u16 = 2;
 
 /// The crate's version, in the handshake: a peer of another is refused.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -86,6 +91,22 @@ pub struct State {
     pub last_cycle: u64,
     /// A worker caught a panic (either way: the receiver sets its own).
     pub abort: bool,
+    /// The sender's clock when it sent this, ns (the parent's side: the run's clock; the listener's:
+    /// its `CLOCK_MONOTONIC`).
+    pub sent_ns: u64,
+    /// The peer's last state received before this one: its `sent_ns`, and the sender's clock when it
+    /// came, ns; `None` before any came. With `sent_ns` and the instant this state is received, the
+    /// four instants of a round trip (NTP's symmetric mode): the parent follows the clock offset
+    /// during the run from the listener's states.
+    pub echo: Option<[u64; 2]>,
+}
+
+impl State {
+    /// Whether the run's shared state differs (beat, progress, stop, abort; the instants aside).
+    pub fn differs(&self, other: &State) -> bool {
+        (self.beat, self.progress, self.last_cycle, self.abort)
+            != (other.beat, other.progress, other.last_cycle, other.abort)
+    }
 }
 
 /// One message of the channel.
@@ -639,14 +660,23 @@ mod tests {
             progress: 8,
             last_cycle: 9,
             abort: true,
+            sent_ns: 10,
+            echo: Some([11, 12]),
         }))
         .unwrap();
         c.send(&Msg::Bye).unwrap();
         assert!(matches!(s.recv(Some(T), "go").unwrap(), Msg::Go(123)));
         match s.recv(Some(T), "state").unwrap() {
             Msg::State(st) => assert_eq!(
-                (st.beat, st.progress, st.last_cycle, st.abort),
-                (7, 8, 9, true)
+                (
+                    st.beat,
+                    st.progress,
+                    st.last_cycle,
+                    st.abort,
+                    st.sent_ns,
+                    st.echo
+                ),
+                (7, 8, 9, true, 10, Some([11, 12]))
             ),
             other => panic!("{}", other.name()),
         }

@@ -14,7 +14,9 @@
 //! The relay is in two threads of this process, never in the loop: one reads the parent's messages and
 //! stores them at once; the other sends the state every [`RELAY_MS`] (a heartbeat too: the parent
 //! takes silence for the peer's loss), and the worker's end and record as they come (it waits on the
-//! worker's stdout). The waits for the start poll the mapping every 1 ms.
+//! worker's stdout). The waits for the start poll the mapping every 1 ms. Each state sent carries its
+//! send instant on this host's `CLOCK_MONOTONIC` and echoes the parent's last state with the instant
+//! it came: the parent's proxy closes a round trip with each (the clock offset followed during the run).
 //!
 //! The parent's loss (an end of file, a reset, nothing for the peer timeout) is the lifeline's end of
 //! file: the worker is stopped (SIGKILL), reaped, its mapping dropped, and the listener waits for the
@@ -286,13 +288,21 @@ fn relay(
     let writer = Mutex::new(ch);
     let lost = AtomicBool::new(false);
     let done = AtomicBool::new(false);
+    // the parent's last state: its send instant and when it came here (echoed in the next state up, so
+    // that the parent closes a round trip with it: the clock offset followed during the run)
+    let echo: Mutex<Option<[u64; 2]>> = Mutex::new(None);
     let pid = worker.0.id();
     let mut out = worker.0.stdout.take();
     let result = std::thread::scope(|s| {
         // the parent's messages, stored at once
         s.spawn(|| loop {
-            match reader.recv(Some(timeout), "the run's state") {
+            let got = reader.recv(Some(timeout), "the run's state");
+            let came_ns = monotonic_ns();
+            match got {
                 Ok(Msg::State(st)) => {
+                    if let Ok(mut e) = echo.lock() {
+                        *e = Some([st.sent_ns, came_ns]);
+                    }
                     block.last_cycle.fetch_min(st.last_cycle, Ordering::Relaxed);
                     if st.abort {
                         block.abort.store(true, Ordering::Relaxed);
@@ -317,13 +327,19 @@ fn relay(
         // the worker's state up, every RELAY_MS, until its record is sent
         s.spawn(|| {
             while !done.load(Ordering::Acquire) && !lost.load(Ordering::Acquire) {
-                let st = State {
+                let mut st = State {
                     beat: block.beats.get(me).map_or(0, |b| b.load(Ordering::Relaxed)),
                     progress: block.progress.load(Ordering::Relaxed),
                     last_cycle: block.last_cycle.load(Ordering::Relaxed),
                     abort: block.abort.load(Ordering::Relaxed),
+                    sent_ns: 0,
+                    echo: echo.lock().ok().and_then(|e| *e),
                 };
-                let sent = writer.lock().map(|mut w| w.send(&Msg::State(st)));
+                // the send instant read with the writer held, right before the frame goes
+                let sent = writer.lock().map(|mut w| {
+                    st.sent_ns = monotonic_ns();
+                    w.send(&Msg::State(st))
+                });
                 if !matches!(sent, Ok(Ok(()))) {
                     break;
                 }

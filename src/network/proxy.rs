@@ -22,12 +22,14 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use deltaloop_channels::offset::{estimate_offset, RoundTrip};
+use deltaloop_channels::offset::{
+    estimate_offset, fit_drift, OffsetEstimate, RoundTrip, SampleRecord, RECORD_CAP,
+};
 
 use super::control_channel::{
     scenario_hash, Channel, ChannelError, Hello, Msg, State, ROUND_TRIPS,
 };
-use crate::runtime::account::remote::{RemoteWorkerReport, CLOCK_NOTE};
+use crate::runtime::account::remote::{ClockDriftEstimate, RemoteWorkerReport, CLOCK_NOTE};
 use crate::runtime::placement::NodeId;
 use crate::runtime::process::control::{open_for_life, ControlBlock};
 use crate::runtime::process::job::{read_job, write_back, ENDED};
@@ -94,7 +96,7 @@ fn offset(
     ch: &mut Channel,
     clock: &Clock,
     timeout: Duration,
-) -> Result<deltaloop_channels::offset::OffsetEstimate, ProxyError> {
+) -> Result<(OffsetEstimate, Vec<RoundTrip>), ProxyError> {
     let mut trips = Vec::with_capacity(ROUND_TRIPS);
     for _ in 0..ROUND_TRIPS {
         let t0 = clock.now_ns();
@@ -109,10 +111,11 @@ fn offset(
             other => return Err(unexpected(ch, "pong", &other)),
         }
     }
-    estimate_offset(&trips).map_err(|e| ProxyError::Offset {
+    let est = estimate_offset(&trips).map_err(|e| ProxyError::Offset {
         addr: ch.addr,
         why: e.to_string(),
-    })
+    })?;
+    Ok((est, trips))
 }
 
 fn unexpected(ch: &Channel, expected: &'static str, got: &Msg) -> ProxyError {
@@ -170,7 +173,13 @@ pub fn main() -> Result<(), ProxyError> {
         .into());
     }
     let clock = Clock::from_parts(job.clock);
-    let est = offset(&mut ch, &clock, timeout)?;
+    let (est, first_trips) = offset(&mut ch, &clock, timeout)?;
+    // the offset followed during the run: the round trips the listener's states close, in a bounded
+    // record allocated here (the start's round trips first)
+    let mut record = SampleRecord::with_capacity(RECORD_CAP);
+    for t in first_trips {
+        record.push(t);
+    }
     // the remote worker's clock: its host's CLOCK_MONOTONIC, whose origin is where this run's clock
     // reads 0 (by the estimate)
     let origin = u64::try_from(est.offset_ns).map_err(|_| ProxyError::Offset {
@@ -213,10 +222,18 @@ pub fn main() -> Result<(), ProxyError> {
     std::thread::Builder::new()
         .name("deltaloop-proxy-reader".into())
         .spawn(move || {
-            let got = read_run(&mut reader, control, worker, holds_plant, timeout);
+            let got = read_run(
+                &mut reader,
+                control,
+                worker,
+                holds_plant,
+                timeout,
+                &clock,
+                &mut record,
+            );
             match got {
                 Ok(back) => {
-                    let _ = to_main.send(back);
+                    let _ = to_main.send((back, record));
                 }
                 Err(e) => {
                     eprintln!("error: worker {worker}: {e}");
@@ -231,19 +248,23 @@ pub fn main() -> Result<(), ProxyError> {
     // for the parent's loss), then the drain
     let mut sent: Option<State> = None;
     loop {
-        let st = State {
+        let mut st = State {
             beat: 0,
             progress: 0,
             last_cycle: control.last_cycle.load(Ordering::Relaxed),
             abort: control.abort.load(Ordering::Relaxed),
+            sent_ns: 0,
+            echo: None,
         };
         if control.drain.load(Ordering::Acquire) != 0 {
+            st.sent_ns = clock.now_ns();
             ch.send(&Msg::State(st))?;
             ch.send(&Msg::Drain)?;
             break;
         }
+        st.sent_ns = clock.now_ns();
         ch.send(&Msg::State(st))?;
-        let wait = match sent == Some(st) {
+        let wait = match sent.is_some_and(|s| !s.differs(&st)) {
             true => RELAY_MS,
             false => 1,
         };
@@ -253,10 +274,19 @@ pub fn main() -> Result<(), ProxyError> {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    let mut back = match backs.recv() {
+    let (mut back, mut record) = match backs.recv() {
         Ok(b) => b,
         // the reader ended the process on every error; a closed channel here cannot outlive it
         Err(_) => return Ok(()),
+    };
+    record.finish();
+    let end_ns = match back.stopped_ns {
+        0 => record.samples().last().map_or(0, |t| t.t3_ns),
+        s => s,
+    };
+    let (drift, why_none, fitted) = match drift_estimate(&record, &est, end_ns, job.ts_ns) {
+        Ok((d, kept)) => (Some(d), None, kept),
+        Err(why) => (None, Some(why), Vec::new()),
     };
     back.remote = Some(RemoteWorkerReport {
         worker: job.worker,
@@ -266,9 +296,14 @@ pub fn main() -> Result<(), ProxyError> {
         round_trip_ns: est.delay_ns,
         round_trips: est.samples,
         clock_offset_estimated: true,
+        clock_drift_estimate: drift,
+        clock_drift_estimate_none: why_none,
         // the parent, which knows the placement, names them
         links_across_hosts: Vec::new(),
         note: CLOCK_NOTE.into(),
+        clock_samples_sent: record.samples().to_vec(),
+        clock_samples: Default::default(),
+        clock_samples_fitted_sent: fitted,
     });
     let mut out = std::io::stdout().lock();
     write_back(&mut out, &back).map_err(ProcessError::from)?;
@@ -284,10 +319,23 @@ fn read_run(
     worker: usize,
     holds_plant: bool,
     timeout: Duration,
+    clock: &Clock,
+    record: &mut SampleRecord,
 ) -> Result<Box<crate::runtime::process::job::Back>, ProxyError> {
     loop {
-        match ch.recv(Some(timeout), "the run's state")? {
+        let got = ch.recv(Some(timeout), "the run's state")?;
+        let came_ns = clock.now_ns();
+        match got {
             Msg::State(st) => {
+                // the listener's state echoes this side's last: a round trip's four instants
+                if let Some([t0_ns, t1_ns]) = st.echo {
+                    record.push(RoundTrip {
+                        t0_ns,
+                        t1_ns,
+                        t2_ns: st.sent_ns,
+                        t3_ns: came_ns,
+                    });
+                }
                 if let Some(b) = control.beats.get(worker) {
                     b.store(st.beat, Ordering::Relaxed);
                 }
@@ -314,4 +362,47 @@ fn read_run(
             other => return Err(unexpected(ch, "state", &other)),
         }
     }
+}
+
+/// The offset followed over the run from `record`, against the start's estimate `start`, at the run's
+/// end `end_ns` (this run's clock), for a loop of period `ts_ns`; and the indices of the samples the fit
+/// kept. `Err`: why there is none (too few round trips).
+fn drift_estimate(
+    record: &SampleRecord,
+    start: &OffsetEstimate,
+    end_ns: u64,
+    ts_ns: u64,
+) -> Result<(ClockDriftEstimate, Vec<usize>), String> {
+    let fit = fit_drift(record.samples(), record.window()).map_err(|e| {
+        format!(
+            "{e} (the listener's states close a round trip every {RELAY_MS} ms: a run of a few seconds \
+             gives enough)"
+        )
+    })?;
+    let (offset_at_end_ns, unc) = fit.offset_at(end_ns);
+    let (dep, dep_unc) = fit.largest_departure(start.offset_ns);
+    let phase = i128::from(start.offset_ns) - i128::from(offset_at_end_ns);
+    let phase = i64::try_from(phase).unwrap_or(if phase < 0 { i64::MIN } else { i64::MAX });
+    let kept = fit.points.iter().map(|p| p.index).collect();
+    Ok((
+        ClockDriftEstimate {
+            round_trips: record.seen(),
+            round_trips_rejected: record.rejected(),
+            record_window_round_trips: record.window(),
+            fit_window_samples: fit.window_samples,
+            fit_points: fit.points.len(),
+            drift_ppm: fit.drift_ppm,
+            drift_ci95_ppm: fit.drift_ci95_ppm,
+            drift_bound_ppm: fit.drift_bound_ppm,
+            end_ns,
+            offset_at_end_ns,
+            offset_at_end_uncertainty_ns: unc,
+            largest_departure_from_start_ns: dep,
+            largest_departure_uncertainty_ns: dep_unc,
+            release_phase_at_end_ns: phase,
+            release_phase_at_end_periods: phase as f64 / ts_ns.max(1) as f64,
+            release_phase_uncertainty_ns: unc,
+        },
+        kept,
+    ))
 }

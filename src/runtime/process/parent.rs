@@ -716,6 +716,8 @@ pub fn run_processes_net(
     lost::add(&mut report, process_faults, lost_workers);
     for r in &mut remote_workers {
         r.links_across_hosts = links_across(&spec.placement, r.worker);
+        // the recorded round trips stay out of the JSON report (`run --out` writes them as a CSV)
+        r.keep_samples_aside();
     }
     report.remote_workers = remote_workers;
     Ok((report, recorded))
