@@ -115,10 +115,16 @@ fn on_one_clock_every_round_trip_holds_the_offset_and_the_drift_bound_holds_zero
         lo <= 0.0 && 0.0 <= hi,
         "one clock, drift bound [{lo}, {hi}] ppm: {d}"
     );
-    let ci = &d["drift_ci95_ppm"];
+    let ci = &d["drift_ci95_independent_ppm"];
     assert!(
         f(&ci[0]) <= f(&d["drift_ppm"]) && f(&d["drift_ppm"]) <= f(&ci[1]),
         "{d}"
+    );
+    // the releases' phase at the end: its bound holds no move (one clock)
+    let phase = &d["release_phase_bound_ns"];
+    assert!(
+        phase[0].as_i64().unwrap() <= 0 && 0 <= phase[1].as_i64().unwrap(),
+        "one clock: the remote releases cannot have moved, bound {phase}: {d}"
     );
     assert!(f(&d["fit_points"]) >= 3.0, "{d}");
     assert_eq!(

@@ -285,9 +285,11 @@ pub struct DriftFit {
     /// The drift, ppm: how many ns the server's clock gains on the client's per second of the
     /// client's (the fitted slope, times 1e6).
     pub drift_ppm: f64,
-    /// The drift's 95 % interval, ppm: Sen's order-statistic interval of the pairs' slopes (Kendall's
-    /// tau, normal approximation; it assumes the windows' errors independent).
-    pub drift_ci95_ppm: [f64; 2],
+    /// The drift's 95 % interval if the windows' errors were independent, ppm: Sen's order-statistic
+    /// interval of the pairs' slopes (Kendall's tau, normal approximation). They are not (the delays'
+    /// asymmetry wanders with the hosts' load): on one machine, where the drift is 0, it left 0 out in
+    /// 3 of 7 runs of 10 s. [`DriftFit::drift_bound_ppm`] is the uncertainty to read.
+    pub drift_ci95_independent_ppm: [f64; 2],
     /// The drifts of every straight line that passes within every point's uncertainty, ppm: a bound,
     /// not a statistic (a round trip's offset is never further than half its delay from the true one,
     /// so a constant drift lies within it whatever the delays); `None` when no line passes through all
@@ -417,7 +419,7 @@ fn fit_line(points: Vec<FitPoint>, window: usize) -> Result<DriftFit, FitError> 
     Ok(DriftFit {
         window_samples: window,
         drift_ppm: b * 1e6,
-        drift_ci95_ppm: [b_lo * 1e6, b_hi * 1e6],
+        drift_ci95_independent_ppm: [b_lo * 1e6, b_hi * 1e6],
         drift_bound_ppm: bound,
         median_uncertainty_ns: median_u.ceil() as u64,
         t_ref,
@@ -442,6 +444,54 @@ impl DriftFit {
             clamp_i64(off),
             (spread + self.median_uncertainty_ns as f64).ceil() as u64,
         )
+    }
+
+    /// The offsets at the client's instant `t_ns` of every straight line that passes within every
+    /// point's uncertainty (as [`DriftFit::drift_bound_ppm`]), ns: a bound on the true offset there,
+    /// if the drift was constant; `None` when no line passes through all.
+    pub fn offset_bound_at(&self, t_ns: u64) -> Option<[i64; 2]> {
+        let [b_lo, b_hi] = self.drift_bound_ppm.map(|b| [b[0] * 1e-6, b[1] * 1e-6])?;
+        let xe = t_ns as f64 - self.t_ref as f64;
+        let pts: Vec<(f64, f64, f64)> = self
+            .points
+            .iter()
+            .map(|p| {
+                (
+                    p.t_ns as f64 - self.t_ref as f64 - xe,
+                    (i128::from(p.offset_ns) - i128::from(self.y_ref)) as f64,
+                    p.uncertainty_ns as f64,
+                )
+            })
+            .collect();
+        // for a slope b the lines through every interval reach [max(y - u - b x), min(y + u - b x)] at
+        // the instant (x from it): the lower end is convex in b, the upper concave, so a ternary search
+        // over the slopes' bound finds the extremes
+        let lower = |b: f64| {
+            pts.iter()
+                .map(|&(x, y, u)| y - u - b * x)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let upper = |b: f64| {
+            pts.iter()
+                .map(|&(x, y, u)| y + u - b * x)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let least = |f: &dyn Fn(f64) -> f64| {
+            let (mut a, mut b) = (b_lo, b_hi);
+            for _ in 0..200 {
+                let (m1, m2) = (a + (b - a) / 3.0, b - (b - a) / 3.0);
+                if f(m1) <= f(m2) {
+                    b = m2;
+                } else {
+                    a = m1;
+                }
+            }
+            f((a + b) / 2.0).min(f(b_lo)).min(f(b_hi))
+        };
+        let lo = least(&lower);
+        let hi = -least(&|b| -upper(b));
+        let at = |v: f64| clamp_i64(i128::from(self.y_ref) + v as i128);
+        Some([at(lo.floor()), at(hi.ceil())])
     }
 
     /// The point whose offset departs most from `start_ns` (the start's estimate): its offset minus
@@ -642,7 +692,7 @@ mod tests {
         }
         rec.finish();
         let fit = fit_drift(rec.samples(), rec.window()).unwrap();
-        let [lo, hi] = fit.drift_ci95_ppm;
+        let [lo, hi] = fit.drift_ci95_independent_ppm;
         assert!(lo <= ppm && ppm <= hi, "{ppm} ppm not in [{lo}, {hi}]");
         assert!((fit.drift_ppm - ppm).abs() < 1.0, "{}", fit.drift_ppm);
         let [blo, bhi] = fit.drift_bound_ppm.expect("a line through every point");
@@ -653,6 +703,13 @@ mod tests {
         let end = trips.last().unwrap().t3_ns;
         let (off, unc) = fit.offset_at(end);
         let truth = theta(end as f64, theta0, ppm);
+        let [olo, ohi] = fit
+            .offset_bound_at(end)
+            .expect("a line through every point");
+        assert!(
+            (olo as f64) <= truth && truth <= ohi as f64 && olo <= off && off <= ohi,
+            "offset at the end {off}, bound [{olo}, {ohi}], truth {truth}"
+        );
         assert!(
             (off as f64 - truth).abs() <= unc as f64,
             "offset at the end {off} +- {unc}, truth {truth}"
@@ -684,7 +741,10 @@ mod tests {
         let dirty = fit_drift(&bad, 1).unwrap();
         assert!(!clean.points.iter().any(|p| p.index == i));
         assert_eq!(clean.drift_ppm, dirty.drift_ppm);
-        assert_eq!(clean.drift_ci95_ppm, dirty.drift_ci95_ppm);
+        assert_eq!(
+            clean.drift_ci95_independent_ppm,
+            dirty.drift_ci95_independent_ppm
+        );
         assert_eq!(
             clean.offset_at(trips[1000].t3_ns),
             dirty.offset_at(trips[1000].t3_ns)
@@ -698,6 +758,8 @@ mod tests {
             .points
             .iter()
             .all(|p| p.offset_ns.unsigned_abs() <= p.uncertainty_ns));
+        let [olo, ohi] = one.offset_bound_at(7_000_000_000).unwrap();
+        assert!(olo <= 0 && 0 <= ohi, "[{olo}, {ohi}]");
         assert_eq!(
             fit_drift(&trips[..8], 1).map(|_| ()),
             Err(FitError::TooFew { points: 1 })

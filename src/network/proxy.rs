@@ -379,10 +379,20 @@ fn drift_estimate(
              gives enough)"
         )
     })?;
-    let (offset_at_end_ns, unc) = fit.offset_at(end_ns);
+    let (offset_at_end_ns, fit_unc) = fit.offset_at(end_ns);
+    let bound = fit.offset_bound_at(end_ns);
+    // the uncertainty reaches both ends of the bound
+    let unc = bound.map_or(fit_unc, |[lo, hi]| {
+        let far = (i128::from(offset_at_end_ns) - i128::from(lo))
+            .max(i128::from(hi) - i128::from(offset_at_end_ns));
+        fit_unc.max(u64::try_from(far).unwrap_or(0))
+    });
+    let minus = |a: i64, b: i64| {
+        let v = i128::from(a) - i128::from(b);
+        i64::try_from(v).unwrap_or(if v < 0 { i64::MIN } else { i64::MAX })
+    };
     let (dep, dep_unc) = fit.largest_departure(start.offset_ns);
-    let phase = i128::from(start.offset_ns) - i128::from(offset_at_end_ns);
-    let phase = i64::try_from(phase).unwrap_or(if phase < 0 { i64::MIN } else { i64::MAX });
+    let phase = minus(start.offset_ns, offset_at_end_ns);
     let kept = fit.points.iter().map(|p| p.index).collect();
     Ok((
         ClockDriftEstimate {
@@ -392,15 +402,18 @@ fn drift_estimate(
             fit_window_samples: fit.window_samples,
             fit_points: fit.points.len(),
             drift_ppm: fit.drift_ppm,
-            drift_ci95_ppm: fit.drift_ci95_ppm,
             drift_bound_ppm: fit.drift_bound_ppm,
+            drift_ci95_independent_ppm: fit.drift_ci95_independent_ppm,
             end_ns,
             offset_at_end_ns,
+            offset_at_end_bound_ns: bound,
             offset_at_end_uncertainty_ns: unc,
             largest_departure_from_start_ns: dep,
             largest_departure_uncertainty_ns: dep_unc,
             release_phase_at_end_ns: phase,
             release_phase_at_end_periods: phase as f64 / ts_ns.max(1) as f64,
+            release_phase_bound_ns: bound
+                .map(|[lo, hi]| [minus(start.offset_ns, hi), minus(start.offset_ns, lo)]),
             release_phase_uncertainty_ns: unc,
         },
         kept,

@@ -35,20 +35,25 @@ pub struct ClockDriftEstimate {
     /// The remote host's clock's drift against this run's clock, parts per million (ns gained per s):
     /// the Theil-Sen slope.
     pub drift_ppm: f64,
-    /// Its 95 % interval, ppm (Sen's, from the order statistics of the pairs' slopes; it takes the
-    /// windows' errors as independent).
-    pub drift_ci95_ppm: [f64; 2],
     /// The drifts of every straight line that passes within every fitted sample's uncertainty (half its
-    /// delay), ppm: a bound that holds whatever the delays, if the drift was constant; `null` when no
-    /// line passes through all (it was not).
+    /// delay), ppm: the drift's uncertainty, a bound that holds whatever the delays if the drift was
+    /// constant (on one clock it holds 0); `null` when no line passes through all (it was not).
     pub drift_bound_ppm: Option<[f64; 2]>,
+    /// Sen's 95 % interval of the slope, ppm, which would hold if the windows' errors were
+    /// independent. They are not (the delays' asymmetry wanders with the hosts' load): on one machine,
+    /// where the drift is 0, it left 0 out in 3 of 7 runs of 10 s. Read `drift_bound_ppm`.
+    pub drift_ci95_independent_ppm: [f64; 2],
     /// This run's clock at the end the figures below are taken at (when the remote worker stopped its
     /// boards), ns.
     pub end_ns: u64,
     /// The offset (remote clock minus this run's) at `end_ns` by the fitted line, ns.
     pub offset_at_end_ns: i64,
-    /// Its uncertainty, ns: the median of the fitted samples' half-delays plus the most the drift's 95
-    /// % interval moves the line at `end_ns`.
+    /// The offsets at `end_ns` of every line through every fitted sample's interval, ns: the bound on the
+    /// true one (as `drift_bound_ppm`); `null` with it.
+    pub offset_at_end_bound_ns: Option<[i64; 2]>,
+    /// Its uncertainty, ns: the farther end of `offset_at_end_bound_ns` from the estimate, and at
+    /// least the median of the fitted samples' half-delays plus the most Sen's interval moves the line
+    /// at `end_ns` (the only figure when there is no bound).
     pub offset_at_end_uncertainty_ns: u64,
     /// Of the fitted samples, the one farthest from the start's estimate: its offset minus
     /// `clock_offset_estimate_ns`, ns.
@@ -61,8 +66,10 @@ pub struct ClockDriftEstimate {
     pub release_phase_at_end_ns: i64,
     /// The same in periods (`release_phase_at_end_ns / Ts`).
     pub release_phase_at_end_periods: f64,
-    /// Its uncertainty, ns (`offset_at_end_uncertainty_ns`: the start's estimate is what the remote
-    /// clock was placed by, known exactly).
+    /// The bound on it, ns (`clock_offset_estimate_ns` minus `offset_at_end_bound_ns`: the start's
+    /// estimate is what the remote clock was placed by, known exactly); `null` with it.
+    pub release_phase_bound_ns: Option<[i64; 2]>,
+    /// Its uncertainty, ns (`offset_at_end_uncertainty_ns`).
     pub release_phase_uncertainty_ns: u64,
 }
 
@@ -164,9 +171,37 @@ impl RemoteWorkerReport {
     pub fn phase_warning(&self, ts_ns: u64, pipelined: bool) -> Option<String> {
         let d = self.clock_drift_estimate.as_ref()?;
         let ts = ts_ns.max(1) as f64;
-        if (d.release_phase_at_end_ns.unsigned_abs() as f64) <= PHASE_WARN_FRACTION * ts {
+        // moved for certain: the least move the bound (or the estimate +- its uncertainty) allows
+        let unc = i128::from(d.release_phase_uncertainty_ns);
+        let [lo, hi] = d.release_phase_bound_ns.map_or(
+            [
+                i128::from(d.release_phase_at_end_ns) - unc,
+                i128::from(d.release_phase_at_end_ns) + unc,
+            ],
+            |b| [i128::from(b[0]), i128::from(b[1])],
+        );
+        let least = if lo > 0 {
+            lo
+        } else if hi < 0 {
+            -hi
+        } else {
+            0
+        };
+        if least as f64 <= PHASE_WARN_FRACTION * ts {
             return None;
         }
+        let within = match d.release_phase_bound_ns {
+            Some([a, b]) => format!(
+                "within [{:+.1}, {:+.1}] us",
+                a as f64 * 1e-3,
+                b as f64 * 1e-3
+            ),
+            None => format!("+- {:.1} us", d.release_phase_uncertainty_ns as f64 * 1e-3),
+        };
+        let drift = match d.drift_bound_ppm {
+            Some([a, b]) => format!("{:+.2} ppm, within [{a:+.2}, {b:+.2}]", d.drift_ppm),
+            None => format!("{:+.2} ppm", d.drift_ppm),
+        };
         let meaning = if pipelined && !self.links_across_hosts.is_empty() {
             format!(
                 "a pipelined board there is released on that clock, so its input from this host (or its \
@@ -180,18 +215,14 @@ impl RemoteWorkerReport {
                 .into()
         };
         Some(format!(
-            "remote worker {} at {}: its releases moved {:+.1} +- {:.1} us ({:+.3} periods) against this \
-             run's by the end (estimated clock drift {:+.2} ppm, 95 % interval [{:+.2}, {:+.2}]): more \
-             than {:.0} % of the period; {meaning}. The remote clock is placed once at the start and not \
-             corrected during the run",
+            "remote worker {} at {}: its releases moved {:+.1} us ({:+.3} periods; {within}) against \
+             this run's by the end (estimated clock drift {drift}): more than {:.0} % of the period \
+             whatever the estimates' error; {meaning}. The remote clock is placed once at the start and \
+             not corrected during the run",
             self.worker,
             self.address,
             d.release_phase_at_end_ns as f64 * 1e-3,
-            d.release_phase_uncertainty_ns as f64 * 1e-3,
             d.release_phase_at_end_periods,
-            d.drift_ppm,
-            d.drift_ci95_ppm[0],
-            d.drift_ci95_ppm[1],
             PHASE_WARN_FRACTION * 100.0,
         ))
     }
@@ -217,15 +248,17 @@ mod tests {
                 fit_window_samples: 8,
                 fit_points: 152,
                 drift_ppm: 37.0,
-                drift_ci95_ppm: [36.0, 38.0],
                 drift_bound_ppm: Some([30.0, 44.0]),
+                drift_ci95_independent_ppm: [36.0, 38.0],
                 end_ns: 60_000_000_000,
                 offset_at_end_ns: 1_000 - phase_ns,
+                offset_at_end_bound_ns: None,
                 offset_at_end_uncertainty_ns: 2_000,
                 largest_departure_from_start_ns: -phase_ns,
                 largest_departure_uncertainty_ns: 30_000,
                 release_phase_at_end_ns: phase_ns,
                 release_phase_at_end_periods: phase_ns as f64 / 1e6,
+                release_phase_bound_ns: None,
                 release_phase_uncertainty_ns: 2_000,
             }),
             clock_drift_estimate_none: None,
@@ -253,19 +286,30 @@ mod tests {
     #[test]
     fn a_phase_moved_past_a_tenth_of_the_period_is_warned_of_naming_it() {
         let links = ["encoder->control", "control->dac"];
-        // Ts = 1 ms: 99 us moved is under a tenth, 150 us over it
+        // Ts = 1 ms: 99 us moved is under a tenth, 150 us over it; 101 us +- 2 us may be 99
         assert_eq!(report(-99_000, &links).phase_warning(1_000_000, true), None);
+        assert_eq!(report(101_000, &links).phase_warning(1_000_000, true), None);
         let w = report(150_000, &links)
             .phase_warning(1_000_000, true)
             .expect("a warning");
         assert!(
-            w.contains("+150.0 +- 2.0 us") && w.contains("+0.150 periods"),
+            w.contains("+150.0 us") && w.contains("+0.150 periods; +- 2.0 us"),
             "{w}"
         );
-        assert!(
-            w.contains("+37.00 ppm") && w.contains("10 % of the period"),
-            "{w}"
-        );
+        assert!(w.contains("+37.00 ppm, within [+30.00, +44.00]"), "{w}");
+        assert!(w.contains("10 % of the period"), "{w}");
+        // a bound is read as it is: one that reaches under a tenth is no warning
+        let mut b = report(150_000, &links);
+        if let Some(d) = b.clock_drift_estimate.as_mut() {
+            d.release_phase_bound_ns = Some([90_000, 210_000]);
+        }
+        assert_eq!(b.phase_warning(1_000_000, true), None);
+        if let Some(d) = b.clock_drift_estimate.as_mut() {
+            d.release_phase_bound_ns = Some([-210_000, -120_000]);
+            d.release_phase_at_end_ns = -150_000;
+        }
+        let w = b.phase_warning(1_000_000, true).expect("a warning");
+        assert!(w.contains("within [-210.0, -120.0] us"), "{w}");
         assert!(w.contains("may not be there at its release") && w.contains("encoder->control"));
         // chained (or no link across): the meaning says the loop's timing is not affected
         let c = report(150_000, &[])
