@@ -288,7 +288,7 @@ pub struct DriftFit {
     /// The drift's 95 % interval if the windows' errors were independent, ppm: Sen's order-statistic
     /// interval of the pairs' slopes (Kendall's tau, normal approximation). They are not (the delays'
     /// asymmetry wanders with the hosts' load): on one machine, where the drift is 0, it left 0 out in
-    /// 3 of 7 runs of 10 s. [`DriftFit::drift_bound_ppm`] is the uncertainty to read.
+    /// 3 of 10 runs of 10 s. [`DriftFit::drift_bound_ppm`] is the uncertainty to read.
     pub drift_ci95_independent_ppm: [f64; 2],
     /// The drifts of every straight line that passes within every point's uncertainty, ppm: a bound,
     /// not a statistic (a round trip's offset is never further than half its delay from the true one,

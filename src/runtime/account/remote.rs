@@ -41,7 +41,7 @@ pub struct ClockDriftEstimate {
     pub drift_bound_ppm: Option<[f64; 2]>,
     /// Sen's 95 % interval of the slope, ppm, which would hold if the windows' errors were
     /// independent. They are not (the delays' asymmetry wanders with the hosts' load): on one machine,
-    /// where the drift is 0, it left 0 out in 3 of 7 runs of 10 s. Read `drift_bound_ppm`.
+    /// where the drift is 0, it left 0 out in 3 of 10 runs of 10 s. Read `drift_bound_ppm`.
     pub drift_ci95_independent_ppm: [f64; 2],
     /// This run's clock at the end the figures below are taken at (when the remote worker stopped its
     /// boards), ns.
