@@ -23,7 +23,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use deltaloop_channels::offset::{
-    estimate_offset, fit_drift, OffsetEstimate, RoundTrip, SampleRecord, RECORD_CAP,
+    estimate_offset, fit_drift, FitError, OffsetEstimate, RoundTrip, SampleRecord, RECORD_CAP,
 };
 
 use super::control_channel::{
@@ -286,7 +286,14 @@ pub fn main() -> Result<(), ProxyError> {
     };
     let (drift, why_none, fitted) = match drift_estimate(&record, &est, end_ns, job.ts_ns) {
         Ok((d, kept)) => (Some(d), None, kept),
-        Err(why) => (None, Some(why), Vec::new()),
+        Err(e) => (
+            None,
+            Some(format!(
+                "{e} (the listener's states close a round trip every {RELAY_MS} ms: a run of a few \
+                 seconds gives enough)"
+            )),
+            Vec::new(),
+        ),
     };
     back.remote = Some(RemoteWorkerReport {
         worker: job.worker,
@@ -372,13 +379,8 @@ fn drift_estimate(
     start: &OffsetEstimate,
     end_ns: u64,
     ts_ns: u64,
-) -> Result<(ClockDriftEstimate, Vec<usize>), String> {
-    let fit = fit_drift(record.samples(), record.window()).map_err(|e| {
-        format!(
-            "{e} (the listener's states close a round trip every {RELAY_MS} ms: a run of a few seconds \
-             gives enough)"
-        )
-    })?;
+) -> Result<(ClockDriftEstimate, Vec<usize>), FitError> {
+    let fit = fit_drift(record.samples(), record.window())?;
     let (offset_at_end_ns, fit_unc) = fit.offset_at(end_ns);
     let bound = fit.offset_bound_at(end_ns);
     // the uncertainty reaches both ends of the bound
