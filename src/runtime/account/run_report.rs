@@ -581,6 +581,29 @@ impl RunReport {
                     r.links_across_hosts.join(", ")
                 );
             }
+            match (&r.clock_drift_estimate, &r.clock_drift_estimate_none) {
+                (Some(d), _) => {
+                    let bound = |b: Option<[f64; 2]>| {
+                        b.map_or("no bound (the drift was not constant)".into(), |b| {
+                            format!("within [{:.2}, {:.2}] ppm", b[0], b[1])
+                        })
+                    };
+                    let _ = writeln!(
+                        s,
+                        "  its clock drifted {:.2} ppm ({}; {} round trips); the phase of its releases at the end {:.1} us ({:.3} periods, +- {:.1} us): estimates",
+                        d.drift_ppm,
+                        bound(d.drift_bound_ppm),
+                        d.round_trips,
+                        d.release_phase_at_end_ns as f64 * 1e-3,
+                        d.release_phase_at_end_periods,
+                        d.release_phase_uncertainty_ns as f64 * 1e-3
+                    );
+                }
+                (None, Some(why)) => {
+                    let _ = writeln!(s, "  its clock's drift: not estimated: {why}");
+                }
+                (None, None) => {}
+            }
         }
         for p in &self.panics {
             let _ = writeln!(
