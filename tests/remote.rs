@@ -6,10 +6,10 @@
 
 mod common;
 
+use common::listener::Listener;
 use common::procs::{deltaloop, eventually, exe, gone, report, run, spawn, workers_of};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, ChildStderr, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Output, Stdio};
+use std::time::Duration;
 
 use deltaloop::runtime::account::ledger::Ledger;
 use deltaloop::runtime::time::wait::WaitMode;
@@ -17,98 +17,32 @@ use deltaloop::runtime::{Policy, RunReport};
 use deltaloop::scenario::Scenario;
 use deltaloop_channels::ProcessLinkKind;
 
-/// A `deltaloop worker --listen 127.0.0.1:0` (a free port), its address (from its first line on
-/// stderr) and the rest of its stderr.
-struct Listener {
-    child: Child,
-    addr: String,
-    lines: std::sync::mpsc::Receiver<String>,
-}
-
-impl Listener {
-    fn start(extra: &[&str]) -> Listener {
-        Listener::start_with(Command::new(exe()), "127.0.0.1:0", extra)
-    }
-
-    /// A listener started by `cmd` (the binary, or `ip netns exec NAME` the binary) on `addr`.
-    fn start_with(mut cmd: Command, addr: &str, extra: &[&str]) -> Listener {
-        let mut child = cmd
-            .args(["worker", "--listen", addr])
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("the listener starts");
-        let err: ChildStderr = child.stderr.take().expect("piped");
-        let (tx, lines) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                eprintln!("listener: {line}");
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let first = lines
-            .recv_timeout(Duration::from_secs(60))
-            .expect("the listener's first line");
-        // "worker --listen 127.0.0.1:PORT: waiting for a run"
-        let addr = first
-            .strip_prefix("worker --listen ")
-            .and_then(|r| r.split(": ").next())
-            .unwrap_or_else(|| panic!("no address in '{first}'"))
-            .to_string();
-        Listener { child, addr, lines }
-    }
-
-    /// Waits for a line containing `what` (up to a minute: only a hang exceeds it).
-    fn wait_for(&self, what: &str) -> String {
-        let until = Instant::now() + Duration::from_secs(120);
-        while Instant::now() < until {
-            if let Ok(l) = self.lines.recv_timeout(Duration::from_secs(1)) {
-                if l.contains(what) {
-                    return l;
-                }
-            }
-        }
-        panic!("the listener never said '{what}'");
-    }
-
-    /// Runs `deltaloop run --isolation process --wait hybrid --placement PLACEMENT --duration 120
-    /// --json` and `extra` against this listener; once it is connected and the listener's worker process
-    /// is up, lets it run a little, kills the listener (SIGKILL) and waits for the run to end: its output
-    /// and the listener's worker processes.
-    fn killed_mid_run(&mut self, placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
-        let mut args = vec![
-            "run",
-            "--isolation",
-            "process",
-            "--wait",
-            "hybrid",
-            "--placement",
-            placement,
-            "--duration",
-            "120",
-            "--json",
-        ];
-        args.extend_from_slice(extra);
-        let run = spawn(&args);
-        self.wait_for("connected");
-        // its worker process up: the run goes on
-        let workers = workers_of(self.child.id(), 1).expect("the listener started no worker");
-        std::thread::sleep(Duration::from_millis(500));
-        self.child.kill().unwrap();
-        self.child.wait().unwrap();
-        (run.wait_with_output().expect("the run ends"), workers)
-    }
-}
-
-impl Drop for Listener {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// Runs `deltaloop run --isolation process --wait hybrid --placement PLACEMENT --duration 120 --json` and
+/// `extra` against `listener`; once it is connected and the listener's worker process is up, lets it run
+/// a little, kills the listener (SIGKILL) and waits for the run to end: its output and the listener's
+/// worker processes.
+fn killed_mid_run(listener: &mut Listener, placement: &str, extra: &[&str]) -> (Output, Vec<u32>) {
+    let mut args = vec![
+        "run",
+        "--isolation",
+        "process",
+        "--wait",
+        "hybrid",
+        "--placement",
+        placement,
+        "--duration",
+        "120",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let run = spawn(&args);
+    listener.wait_for("connected");
+    // its worker process up: the run goes on
+    let workers = workers_of(listener.child.id(), 1).expect("the listener started no worker");
+    std::thread::sleep(Duration::from_millis(500));
+    listener.child.kill().unwrap();
+    listener.child.wait().unwrap();
+    (run.wait_with_output().expect("the run ends"), workers)
 }
 
 /// The main job chained in real time with process isolation and the hybrid wait (a remote worker needs
@@ -166,7 +100,7 @@ fn a_listener_killed_mid_run_is_a_lost_worker_named_not_a_hang() {
     let _serial = common::serial();
     let mut listener = Listener::start(&[]);
     let placement = format!("plant+encoder+control+dac@1%host={}", listener.addr);
-    let (out, workers) = listener.killed_mid_run(&placement, &[]);
+    let (out, workers) = killed_mid_run(&mut listener, &placement, &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     // the lost peer named, by its address, and the worker that ran there
@@ -347,7 +281,7 @@ fn a_listener_killed_mid_run_is_a_process_fault_report_of_the_remote_worker() {
     let _serial = common::serial();
     let mut listener = Listener::start(&[]);
     let placement = format!("plant+encoder+dac@0/control@1%host={}", listener.addr);
-    let (out, _) = listener.killed_mid_run(&placement, &["--process-link", "udp"]);
+    let (out, _) = killed_mid_run(&mut listener, &placement, &["--process-link", "udp"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&listener.addr), "{stderr}");

@@ -9,67 +9,14 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
-
-fn exe() -> &'static Path {
-    Path::new(env!("CARGO_BIN_EXE_deltaloop"))
-}
-
-/// A `deltaloop worker --listen 127.0.0.1:0` and its address (its first line on stderr).
-struct Listener {
-    child: Child,
-    addr: String,
-}
-
-impl Listener {
-    fn start() -> Listener {
-        let mut child = Command::new(exe())
-            .args(["worker", "--listen", "127.0.0.1:0"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("the listener starts");
-        let err = child.stderr.take().expect("piped");
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                eprintln!("listener: {line}");
-                let _ = tx.send(line);
-            }
-        });
-        let first: String = rx
-            .recv_timeout(Duration::from_secs(60))
-            .expect("the listener's first line");
-        let addr = first
-            .strip_prefix("worker --listen ")
-            .and_then(|r| r.split(": ").next())
-            .unwrap_or_else(|| panic!("no address in '{first}'"))
-            .to_string();
-        Listener { child, addr }
-    }
-}
-
-impl Drop for Listener {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn scratch(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("deltaloop-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+use common::listener::Listener;
+use common::procs::{exe, scratch};
+use std::process::{Command, Stdio};
 
 #[test]
 fn on_one_clock_every_round_trip_holds_the_offset_and_the_drift_bound_holds_zero() {
     let _serial = common::serial();
-    let listener = Listener::start();
+    let listener = Listener::start(&[]);
     let out = scratch("remote-clock");
     let placement = format!("plant+encoder+control+dac@1%host={}", listener.addr);
     let run = Command::new(exe())

@@ -2,6 +2,7 @@
 //! code there.
 #![allow(dead_code)]
 
+pub mod listener;
 pub mod procs;
 
 use std::process::{Command, Output};
