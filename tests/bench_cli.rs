@@ -188,6 +188,8 @@ fn budget_json_sums_make_sense() {
         "io-control",
         "--policies",
         "chained,pipelined",
+        "--rounds",
+        "6",
     ]);
     // the machine block says which timebase the loops ran on: the TSC exactly when the check found it sound
     let clock = &v["machine"]["clock"];

@@ -126,6 +126,12 @@ pub struct BudgetRow {
     pub critical_path_p50_over_compute_probe: Option<f64>,
     /// Its interval.
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// The own work bound, ns: the p99 of the per-period work (the critical path's and the busiest
+    /// worker's, the larger) over the periods no detected gap touched (`bench min-ts`'s
+    /// `own_work_bound_ts_s`), median over the rounds (none: no round had one).
+    pub own_work_bound_ns: Option<f64>,
+    /// Its interval.
+    pub own_work_bound_ns_ci95: Option<[f64; 2]>,
     /// Each round's figures.
     pub rounds: Vec<BudgetRound>,
     /// The figures of the rounds of each host state the rounds fell in ([`super::rounds::by_host_state`]:
@@ -243,6 +249,12 @@ impl BudgetRow {
         let miss = st(|r| r.miss_ratio, &all);
         let over = st(|r| r.critical_path_over_floor_p50, &with_path);
         let probe = st(|r| r.critical_path_p50_over_compute_probe, &with_path);
+        let own = Stat::of(
+            &rounds
+                .iter()
+                .filter_map(|r| r.own_work_bound_ns.map(|v| v as f64))
+                .collect::<Vec<_>>(),
+        );
         let med = |s: &Option<Stat>, d: u64| s.map_or(d, |s| s.median.round() as u64);
         let w = WorkBound::new(
             (
@@ -273,6 +285,8 @@ impl BudgetRow {
         self.critical_path_over_floor_p50_ci95 = ci(&over);
         self.critical_path_p50_over_compute_probe = probe.map(|s| s.median);
         self.critical_path_p50_over_compute_probe_ci95 = ci(&probe);
+        self.own_work_bound_ns = own.map(|s| s.median);
+        self.own_work_bound_ns_ci95 = ci(&own);
         self.rounds = rounds;
     }
 }
@@ -416,6 +430,14 @@ pub fn budget_rounds(
         process_over_thread,
     })
 }
+
+/// `budget`'s rounds by default. Three quiet back-to-back runs of 20 rounds (24 December 2026), read over
+/// their first 6, 12 and 20 rounds: critical path p50, busiest worker p50 and the p99s within their
+/// targets (+-15 %, +-25 %) in 5 of 5 configurations at 12 and at 20, the own work bound in 4 of 5 at 12
+/// and 20 and 3 of 5 at 6; an earlier three runs of 6 rounds had the critical path p50 in 1 of 5. A run
+/// of 12 rounds takes about 250 s, of 20 about 420 s (docs/benchmarks.md, "Measured: `budget`'s
+/// rounds").
+pub const DEFAULT_ROUNDS: usize = 12;
 
 /// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
 /// rounds that timed a path).
@@ -606,6 +628,8 @@ pub fn budget_row(
         critical_path_over_floor_p50_ci95: None,
         critical_path_p50_over_compute_probe: None,
         critical_path_p50_over_compute_probe_ci95: None,
+        own_work_bound_ns: None,
+        own_work_bound_ns_ci95: None,
         rounds: Vec::new(),
         by_host_state: Vec::new(),
         own_work: m.own_work,
@@ -938,7 +962,7 @@ impl BudgetReport {
             };
             let _ = writeln!(
                 s,
-                "over {} rounds: critical path p50 {} ns {}, p99 {} ns {}; busiest worker p50 {} ns {}; miss ratio {:.2e}",
+                "over {} rounds: critical path p50 {} ns {}, p99 {} ns {}; busiest worker p50 {} ns {}; own work bound {}; miss ratio {:.2e}",
                 b.rounds.len(),
                 b.work.critical_path_p50_ns,
                 iv(b.critical_path_p50_ns_ci95),
@@ -946,6 +970,10 @@ impl BudgetReport {
                 iv(b.critical_path_p99_ns_ci95),
                 b.work.busiest_worker_p50_ns,
                 iv(b.busiest_worker_p50_ns_ci95),
+                b.own_work_bound_ns.map_or("none (every period touched by a gap)".into(), |v| format!(
+                    "{v:.0} ns {}",
+                    iv(b.own_work_bound_ns_ci95)
+                )),
                 b.miss_ratio
             );
             for l in super::rounds::state_lines(&b.by_host_state, STATE_SHOWN) {

@@ -61,11 +61,13 @@ impl ClockCalibration {
     /// One line for the machine block.
     pub fn line(&self) -> String {
         format!(
-            "clock: Instant::now {:.1} ns, rdtsc {:.1} ns, lfence+rdtsc {:.1} ns; TSC {}; the loops' timebase: {}",
+            "clock: Instant::now {:.1} ns, rdtsc {:.1} ns, lfence+rdtsc {:.1} ns; TSC {} ({:.4} ticks/ns within {:.2} ppm); the loops' timebase: {}",
             self.instant_read_ns,
             self.rdtsc_read_ns,
             self.lfence_rdtsc_read_ns,
             self.tsc.why,
+            self.tsc.ticks_per_ns,
+            self.tsc.rate_error_bound_ppm,
             self.timebase
         )
     }

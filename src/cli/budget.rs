@@ -40,7 +40,8 @@ pub struct BudgetArgs {
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
     /// Rounds of the breakdown runs, every configuration once per round in a shuffled order, in [1, 100]
-    /// (default 6): the figures are medians over rounds with order-statistic intervals.
+    /// (default 12): the figures are medians over rounds with order-statistic intervals ([3rd, 10th] of
+    /// 12, 96.1 % coverage of the median).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
     /// The seed of the rounds' orders (default: from the clock).
@@ -99,7 +100,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         "",
     )?;
     let link = a.link.unwrap_or(LinkKind::Rtrb);
-    let rounds = a.rounds.unwrap_or(6);
+    let rounds = a.rounds.unwrap_or(crate::bench::budget::DEFAULT_ROUNDS);
     OutOfRange::test(
         "--rounds ",
         rounds,

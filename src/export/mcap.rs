@@ -360,12 +360,27 @@ fn events(report: &Value, ts_s: f64, end_s: f64) -> Vec<Event> {
             "the drive's watchdog",
         ),
     ] {
+        let count = u(&report[key]);
+        let missing = &report["process_fault"]["missing_stages"];
+        let detail = match (count, missing.as_array()) {
+            (Some(_), _) => what.to_string(),
+            // a lost board's counts are absent from the report, not 0
+            (None, Some(stages)) if !stages.is_empty() => format!(
+                "{what}: not known, its worker process was lost (stages {})",
+                stages
+                    .iter()
+                    .filter_map(Value::as_str)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            (None, _) => format!("{what}: not in the report"),
+        };
         out.push(Event {
             kind,
             period: None,
             t_s: end_s,
-            count: u(&report[key]),
-            detail: what.to_string(),
+            count,
+            detail,
         });
     }
     out
@@ -612,5 +627,31 @@ mod tests {
         ];
         let got: Vec<(&str, usize)> = topics.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         assert_eq!(got, want);
+    }
+
+    /// A count the report does not have is null with the reason: a lost D/A board's trips are not 0.
+    #[test]
+    fn a_lost_boards_count_is_null_and_says_why() {
+        let lost = json!({"deadline_misses": 7, "drive_watchdog_trips": 2, "misses_by_cause": null,
+            "process_fault": {"missing_stages": ["dac"]}});
+        let ev = events(&lost, 50e-6, 1.0);
+        let trips = ev.iter().find(|e| e.kind == "watchdog_trips").unwrap();
+        assert_eq!(trips.count, None);
+        assert_eq!(
+            trips.detail,
+            "the D/A board's watchdog: not known, its worker process was lost (stages dac)"
+        );
+        let drive = ev
+            .iter()
+            .find(|e| e.kind == "drive_watchdog_trips")
+            .unwrap();
+        assert_eq!(
+            (drive.count, drive.detail.as_str()),
+            (Some(2), "the drive's watchdog")
+        );
+        // no lost board named: the count is simply absent
+        let ev = events(&json!({"deadline_misses": 0}), 50e-6, 1.0);
+        let trips = ev.iter().find(|e| e.kind == "watchdog_trips").unwrap();
+        assert_eq!(trips.detail, "the D/A board's watchdog: not in the report");
     }
 }

@@ -781,7 +781,17 @@ pub(crate) fn collect(
         std::array::from_fn(|i| g.stages[(i + 1) % 4].as_ref().and_then(|s| s.input.udp));
     let mut links = BTreeMap::new();
     let mut link_counters = BTreeMap::new();
-    let mut full_links = 0;
+    // sends refused by a full link: the sender's count, so known for every link whose sending stage
+    // reported, whatever became of its receiver (a lost sender's refusals are not known)
+    let full_links = g
+        .stages
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| {
+            s.as_ref()
+                .map(|s| s.output.stats(LINK_NAMES[i]).full_events)
+        })
+        .sum();
     for (i, r) in reports.iter().enumerate() {
         let (Some(r), Some(to), Some(from)) = (r, counters[(i + 1) % 4], counters[i]) else {
             continue;
@@ -815,7 +825,6 @@ pub(crate) fn collect(
                 udp,
             },
         );
-        full_links += r.full_events;
     }
 
     let (misses_by_cause, first_misses) = attribute_listing(

@@ -323,7 +323,8 @@ pub struct RunReport {
     pub miss_ratio: f64,
     /// D/A values latched after their deadline.
     pub late_latches: u64,
-    /// Sends refused by a full link, all links.
+    /// Sends refused by a full link, counted by each link's sender: the link a lost board sends on is
+    /// left out, the one it receives on counted.
     pub full_links: u64,
     /// D/A watchdog trips (the controller-side watchdog on the D/A board); absent when the D/A board's
     /// worker process was lost (`process_fault.missing_stages` names it): not reported, never 0.

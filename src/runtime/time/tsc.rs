@@ -15,8 +15,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Barrier, OnceLock};
 use std::time::{Duration, Instant};
 
-/// How long the rate is calibrated against `CLOCK_MONOTONIC`, ms (the error of the rate is about the two
-/// end reads' uncertainty, some 50 ns, over this: a few parts per million).
+/// How long the rate is calibrated against `CLOCK_MONOTONIC`, ms. The rate's error is the two ends'
+/// pairing errors over this: with [`paired`] ends, within +-1.1 ppm in 400 calibrations against a 2 s
+/// one; with one unbracketed read of each clock at each end it was -6 ppm at the median (the `Instant`
+/// was read before the counter at the start and after it at the end, so the counter's span was two
+/// reads, some 60 ns, short) and down to -37 ppm where the host took time between the reads
+/// (24 December 2026, the quiet machine: 200 calibrations of each way side by side, twice; docs/runtime.md,
+/// "The calibration, mended").
 pub const CALIBRATION_MS: u64 = 10;
 
 /// Round trips of the synchronisation check per pair of cores (at most: see [`CHECK_BUDGET`]).
@@ -71,14 +76,47 @@ pub fn invariant() -> bool {
         })
 }
 
-/// TSC ticks per ns against `CLOCK_MONOTONIC`, over `ms` milliseconds of spinning.
-pub fn ticks_per_ns(ms: u64) -> f64 {
-    let (i0, c0) = (Instant::now(), read());
+/// Tries of [`paired`] at each end of a calibration.
+pub const PAIRING_TRIES: usize = 16;
+
+/// `CLOCK_MONOTONIC` (an `Instant`) and the counter at the same moment: the `Instant` read between two
+/// counter reads, the counter taken at their middle, in the try of [`PAIRING_TRIES`] whose two reads lie
+/// closest (a preemption or a slow vDSO read between them widens that try only). The pairing's error is
+/// half that try's width, some 20 ns, instead of whatever the host took between two unbracketed reads.
+/// Returns the `Instant`, the counter and the width, ticks.
+fn paired() -> (Instant, u64, u64) {
+    let mut best = (Instant::now(), read(), u64::MAX);
+    for _ in 0..PAIRING_TRIES {
+        let c0 = read();
+        let i = Instant::now();
+        let width = read().wrapping_sub(c0);
+        if width < best.2 {
+            best = (i, c0.wrapping_add(width / 2), width);
+        }
+    }
+    best
+}
+
+/// The rate between two pairings `(ns since the first, counter, width in ticks)` of the clocks: ticks per
+/// ns, and the bound of its error, ppm: each end's counter is within half its width of the `Instant`'s
+/// moment, and each `Instant` within 1 ns of its own.
+fn rate_between(start: (u64, u64, u64), end: (u64, u64, u64)) -> (f64, f64) {
+    let ticks = end.1.wrapping_sub(start.1).max(1) as f64;
+    let ns = end.0.saturating_sub(start.0).max(1) as f64;
+    let half_widths = (start.2.saturating_add(end.2)) as f64 / 2.0;
+    (ticks / ns, (half_widths / ticks + 2.0 / ns) * 1e6)
+}
+
+/// TSC ticks per ns against `CLOCK_MONOTONIC`, over `ms` milliseconds of spinning between two
+/// [`paired`] readings of both clocks, and the bound of its error, ppm ([`rate_between`]).
+pub fn ticks_per_ns_bounded(ms: u64) -> (f64, f64) {
+    let (i0, c0, w0) = paired();
     while i0.elapsed() < Duration::from_millis(ms) {
         std::hint::spin_loop();
     }
-    let (c1, i1) = (read(), Instant::now());
-    c1.wrapping_sub(c0) as f64 / (i1 - i0).as_nanos().max(1) as f64
+    let (i1, c1, w1) = paired();
+    let ns = u64::try_from((i1 - i0).as_nanos()).unwrap_or(u64::MAX);
+    rate_between((0, c0, w0), (ns, c1, w1))
 }
 
 /// What a synchronisation check of core `b` against core `a` found, in ticks.
@@ -171,6 +209,9 @@ pub fn offset(a: usize, b: usize, rounds: u64, budget: Duration) -> Offset {
 pub struct TscCheck {
     /// Ticks per ns against `CLOCK_MONOTONIC` (NaN off x86_64).
     pub ticks_per_ns: f64,
+    /// The bound of the rate's error, ppm ([`ticks_per_ns_bounded`]; NaN off x86_64): what a clock
+    /// scaled by this rate can drift against `CLOCK_MONOTONIC`, such as a remote worker's.
+    pub rate_error_bound_ppm: f64,
     /// `constant_tsc` and `nonstop_tsc` both in `/proc/cpuinfo`.
     pub invariant: bool,
     /// The cores checked (each against the first).
@@ -197,6 +238,7 @@ pub fn check() -> &'static TscCheck {
         let cores = crate::runtime::host::cores::allowed_cores();
         let mut c = TscCheck {
             ticks_per_ns: f64::NAN,
+            rate_error_bound_ppm: f64::NAN,
             invariant: invariant(),
             cores: cores.clone(),
             offset_bounds_ns: None,
@@ -209,7 +251,7 @@ pub fn check() -> &'static TscCheck {
             c.why = "no TSC on this architecture".into();
             return c;
         }
-        c.ticks_per_ns = ticks_per_ns(CALIBRATION_MS);
+        (c.ticks_per_ns, c.rate_error_bound_ppm) = ticks_per_ns_bounded(CALIBRATION_MS);
         if !c.invariant {
             c.why =
                 "not invariant (constant_tsc and nonstop_tsc not both in /proc/cpuinfo)".into();
@@ -261,12 +303,33 @@ mod tests {
         let a = read();
         let b = read();
         assert!(b > a);
-        let rate = ticks_per_ns(5);
+        let (rate, _) = ticks_per_ns_bounded(5);
         assert!((0.1..10.0).contains(&rate), "{rate} ticks/ns");
         let last = *crate::runtime::host::cores::allowed_cores().last().unwrap();
         let o = offset(last, last, 50, Duration::from_secs(5));
         assert!(o.lo <= 0 && 0 <= o.hi, "{o:?}");
         assert_eq!((o.violations, o.rounds), (0, 50));
+    }
+
+    /// The rate's bound: the ends' half widths over the span, and 1 ns of each `Instant` over its span.
+    #[test]
+    fn a_rates_bound_is_its_ends_half_widths_over_its_span() {
+        // 30 000 000 ticks over 10 ms: 3 ticks/ns; (40 + 60) / 2 ticks over 3e7, 2 ns over 1e7
+        let (rate, bound) = rate_between((0, 1_000, 40), (10_000_000, 30_001_000, 60));
+        assert!((rate - 3.0).abs() < 1e-12, "{rate}");
+        assert!(
+            (bound - (50.0 / 3e7 + 2.0 / 1e7) * 1e6).abs() < 1e-9,
+            "{bound}"
+        );
+        assert!((bound - 1.8667).abs() < 1e-3, "{bound}");
+        // a real calibration's bound is a small positive number
+        if cfg!(target_arch = "x86_64") {
+            let (rate, bound) = ticks_per_ns_bounded(2);
+            assert!(
+                rate > 0.0 && bound > 0.0 && bound.is_finite(),
+                "{rate} {bound}"
+            );
+        }
     }
 
     /// Too few rounds, a violation or bounds that exclude 0 are each enough to refuse.
