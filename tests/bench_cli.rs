@@ -223,6 +223,32 @@ fn budget_json_sums_make_sense() {
         } else {
             assert!(p50 > 0, "{r}");
         }
+        // the own work bound is the median of the rounds' own (the mean of the middle two of 6), inside
+        // its interval; none only when no round had one
+        let mut own: Vec<f64> = r["rounds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|x| x["own_work_bound_ns"].as_f64())
+            .collect();
+        own.sort_by(f64::total_cmp);
+        match r["own_work_bound_ns"].as_f64() {
+            Some(m) => {
+                let n = own.len();
+                let want = if n % 2 == 1 {
+                    own[n / 2]
+                } else {
+                    (own[n / 2 - 1] + own[n / 2]) / 2.0
+                };
+                assert_eq!(m, want, "{r}");
+                let ci = &r["own_work_bound_ns_ci95"];
+                assert!(
+                    ci[0].as_f64().unwrap() <= m && m <= ci[1].as_f64().unwrap(),
+                    "{r}"
+                );
+            }
+            None => assert!(own.is_empty(), "{r}"),
+        }
         // The work bound is the larger of the critical path and the busiest worker, and says which binds.
         let (b50, b99) = (
             r["busiest_worker_p50_ns"].as_i64().unwrap(),
