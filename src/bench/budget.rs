@@ -434,9 +434,11 @@ pub fn budget_rounds(
 /// `budget`'s rounds by default. Three quiet back-to-back runs of 20 rounds (24 December 2026), read over
 /// their first 6, 12 and 20 rounds: critical path p50, busiest worker p50 and the p99s within their
 /// targets (+-15 %, +-25 %) in 5 of 5 configurations at 12 and at 20, the own work bound in 4 of 5 at 12
-/// and 20 and 3 of 5 at 6; an earlier three runs of 6 rounds had the critical path p50 in 1 of 5. A run
-/// of 12 rounds takes about 250 s, of 20 about 420 s (docs/benchmarks.md, "Measured: `budget`'s
-/// rounds").
+/// and 20 and 3 of 5 at 6; an earlier three runs of 6 rounds had the critical path p50 in 1 of 5. Three
+/// default runs an hour later held the critical path over its floor and the p99s in 5 of 5 but the raw
+/// p50s in 2 of 5: the host's hours differ more than 12 rounds can average out. 12 rounds also give the
+/// 4 comparisons against the plain loop a verdict, which 6 cannot. A run of 12 rounds takes about 250 s,
+/// of 20 about 420 s (docs/benchmarks.md, "Measured: `budget`'s rounds").
 pub const DEFAULT_ROUNDS: usize = 12;
 
 /// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
