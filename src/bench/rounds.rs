@@ -41,6 +41,9 @@ pub struct RoundFloor {
     /// A fixed amount of work (2000 dependent multiply-adds) on the first allowed core, median, ns: the
     /// yardstick of the round's work figures.
     pub compute_probe_ns: f64,
+    /// The same probe on each core of the noise recording, in their order, ns: a core the host slowed
+    /// (a busy sibling thread on the host, say) shows here, where the first core's probe cannot see it.
+    pub compute_probe_ns_by_core: Vec<f64>,
     /// How long the round's noise recording spun on each core, s.
     pub noise_s: f64,
 }
@@ -90,6 +93,7 @@ pub fn measure_round_floor(
             .first()
             .copied(),
     );
+    let by_core = cores.iter().map(|&c| compute_probe_ns(Some(c))).collect();
     (
         RoundFloor {
             round,
@@ -98,6 +102,7 @@ pub fn measure_round_floor(
             lost_share_max: lost.iter().copied().fold(0.0, f64::max),
             lost_share: lost,
             compute_probe_ns: probe,
+            compute_probe_ns_by_core: by_core,
             noise_s: noise_ns as f64 * 1e-9,
         },
         noise,
@@ -507,6 +512,7 @@ mod tests {
             lost_share: vec![0.01],
             lost_share_max: 0.01,
             compute_probe_ns: 1000.0,
+            compute_probe_ns_by_core: vec![1000.0],
             noise_s: 0.1,
         }
     }
@@ -597,5 +603,15 @@ mod tests {
     #[test]
     fn the_compute_probe_takes_time() {
         assert!(compute_probe_ns(None) > 0.0);
+    }
+
+    /// A round's floor has the probe on each core of its noise recording, in their order.
+    #[test]
+    fn a_rounds_floor_probes_every_core_it_records() {
+        let cores = crate::runtime::host::cores::allowed_cores();
+        let (f, _) = measure_round_floor(0, Vec::new(), &cores, 5_000_000, None, 50);
+        assert_eq!(f.compute_probe_ns_by_core.len(), cores.len(), "{f:?}");
+        assert!(f.compute_probe_ns_by_core.iter().all(|&p| p > 0.0), "{f:?}");
+        assert_eq!(f.lost_share.len(), cores.len(), "{f:?}");
     }
 }
