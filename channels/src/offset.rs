@@ -513,6 +513,7 @@ impl DriftFit {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::netdelay::SplitMix64;
 
     /// A round trip from a client instant `t` with the server `theta` ahead, forward delay `a`,
     /// turnaround `p`, backward delay `b` (ns).
@@ -603,27 +604,9 @@ mod tests {
         assert_eq!(r.delay_ns(), Some(0));
     }
 
-    /// splitmix64: a seeded stream of numbers for the synthetic delays.
-    struct Seeded(u64);
-
-    impl Seeded {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-
-        /// Uniform in [0, 1).
-        fn unit(&mut self) -> f64 {
-            (self.next() >> 11) as f64 / (1u64 << 53) as f64
-        }
-
-        /// Exponential with mean `mean`.
-        fn exp(&mut self, mean: f64) -> f64 {
-            -mean * (1.0 - self.unit()).ln()
-        }
+    /// Exponential with mean `mean`, from the delay stage's seeded generator.
+    fn exp(r: &mut SplitMix64, mean: f64) -> f64 {
+        -mean * (1.0 - r.unit()).ln()
     }
 
     /// A server `theta0_ns` ahead at client time 0, gaining `ppm` per second of the client's.
@@ -635,14 +618,14 @@ mod tests {
     /// an exponential of mean 40 us each way, the server's turnaround up to 50 ms (on its own clock,
     /// which drifts).
     fn relay_trips(seed: u64, seconds: f64, theta0_ns: f64, ppm: f64) -> Vec<RoundTrip> {
-        let mut r = Seeded(seed);
+        let mut r = SplitMix64(seed);
         let mut out = Vec::new();
         let server = |t: u64| (t as f64 + theta(t as f64, theta0_ns, ppm)).round() as u64;
         let mut t = 1_000_000_000u64;
         let end = t + (seconds * 1e9) as u64;
         while t < end {
-            let a = 30_000 + r.exp(40_000.0) as u64;
-            let b = 30_000 + r.exp(40_000.0) as u64;
+            let a = 30_000 + exp(&mut r, 40_000.0) as u64;
+            let b = 30_000 + exp(&mut r, 40_000.0) as u64;
             let p = (r.unit() * 50e6) as u64;
             out.push(RoundTrip {
                 t0_ns: t,
