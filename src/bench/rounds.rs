@@ -88,12 +88,15 @@ pub fn measure_round_floor(
     let noise = NoiseFloor::measure(cores, noise_ns, harden);
     let (pp, _) = pingpong(pingpong_samples);
     let lost = noise.summary(1.0).lost_time_fraction;
-    let probe = compute_probe_ns(
-        crate::runtime::host::cores::allowed_cores()
-            .first()
-            .copied(),
-    );
-    let by_core = cores.iter().map(|&c| compute_probe_ns(Some(c))).collect();
+    let by_core: Vec<f64> = cores.iter().map(|&c| compute_probe_ns(Some(c))).collect();
+    // the first allowed core's probe, already taken when the recording covers that core
+    let first = crate::runtime::host::cores::allowed_cores()
+        .first()
+        .copied();
+    let probe = match cores.iter().position(|&c| Some(c) == first) {
+        Some(i) => by_core[i],
+        None => compute_probe_ns(first),
+    };
     (
         RoundFloor {
             round,
