@@ -8,7 +8,7 @@
 //! Included with `#[path]` by each bench of `benches/` (they are separate crates), which then replace
 //! `criterion_main!` by a `main` that calls [`main_with_host_state`].
 
-use deltaloop::bench::rounds::compute_probe_ns;
+use deltaloop::bench::work_probe::compute_probe_ns;
 use deltaloop::runtime::host::cores::allowed_cores;
 use deltaloop::runtime::time::clock::Clock;
 

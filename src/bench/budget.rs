@@ -20,8 +20,8 @@ use serde::Serialize;
 use super::floor::{floor, ratio, Floor};
 use super::probe::{measure, Breakdown, Links, Measured, RunSetup, Target, WorkBound, LINKS};
 use super::rounds::{
-    by_host_state, host_states, judge, measure_round_floor, paired_by_round, HostStates,
-    ProcessOverThread, RatioStat, StateFigures,
+    between_pingpongs, by_host_state, host_states, judge, measure_round_floor, paired_by_round,
+    run_states, HostStates, ProcessOverThread, RatioStat, StateFigures,
 };
 use super::search::{search, SearchSpec};
 use super::stats::{median_interval_rank, SplitMix, Stat, CONFIDENCE};
@@ -175,6 +175,10 @@ pub struct BudgetRound {
     pub cross_core_hop_p99_ns: Option<u64>,
     /// The own work bound: the p99 of the per-period work over the periods no detected gap touched, ns.
     pub own_work_bound_ns: Option<u64>,
+    /// The cache-line ping-pong p50 around this run, the larger of the one right before and the one right
+    /// after it, ns ([`super::rounds::between_pingpongs`]): the host state it ran in, which
+    /// `by_host_state` groups the rounds by.
+    pub run_pingpong_p50_ns: f64,
     /// Process isolation only (absent otherwise): the cross-core hop p50 over the same-size ping-pong over
     /// memfd links between the same cores, median over the hops.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -186,10 +190,11 @@ pub struct BudgetRound {
 
 impl BudgetRow {
     /// This round's figures.
-    fn round(&self, round: usize, position: usize, probe_ns: f64) -> BudgetRound {
+    fn round(&self, round: usize, position: usize, probe_ns: f64, pingpong_ns: f64) -> BudgetRound {
         BudgetRound {
             round,
             position,
+            run_pingpong_p50_ns: pingpong_ns,
             miss_ratio: self.miss_ratio,
             critical_path_p50_ns: self.work.critical_path_p50_ns,
             critical_path_p99_ns: self.work.critical_path_p99_ns,
@@ -342,15 +347,18 @@ pub fn budget_rounds(
             if let Some(h) = hlog.as_deref_mut() {
                 h.begin(&targets[i].to_string(), round);
             }
-            let row = budget_row(
-                &targets[i],
-                ts_ns,
-                cycles,
-                setup,
-                clock_read,
-                hlog.as_deref_mut(),
-            )?;
-            let r = row.round(round, pos, rf.compute_probe_ns);
+            let (row, pp) = between_pingpongs(|| {
+                budget_row(
+                    &targets[i],
+                    ts_ns,
+                    cycles,
+                    setup,
+                    clock_read,
+                    hlog.as_deref_mut(),
+                )
+            });
+            let row = row?;
+            let r = row.round(round, pos, rf.compute_probe_ns, pp);
             all[i].push((row, r));
         }
         floors.push(rf);
@@ -421,7 +429,11 @@ pub fn budget_rounds(
     judge(&mut cmp);
     let states = host_states(&floors);
     for r in &mut rows {
-        r.by_host_state = by_host_state(&states, &r.rounds, |x| x.round, BY_STATE);
+        let own = run_states(
+            &floors,
+            r.rounds.iter().map(|x| (x.round, x.run_pingpong_p50_ns)),
+        );
+        r.by_host_state = by_host_state(&own, &r.rounds, |x| x.round, BY_STATE);
     }
     Ok(BudgetRounds {
         rows,
@@ -431,15 +443,18 @@ pub fn budget_rounds(
     })
 }
 
-/// `budget`'s rounds by default. Three quiet back-to-back runs of 20 rounds (24 December 2026), read over
-/// their first 6, 12 and 20 rounds: critical path p50, busiest worker p50 and the p99s within their
-/// targets (+-15 %, +-25 %) in 5 of 5 configurations at 12 and at 20, the own work bound in 4 of 5 at 12
-/// and 20 and 3 of 5 at 6; an earlier three runs of 6 rounds had the critical path p50 in 1 of 5. Three
-/// default runs an hour later held the critical path over its floor and the p99s in 5 of 5 but the raw
-/// p50s in 2 of 5: the host's hours differ more than 12 rounds can average out. 12 rounds also give the
-/// 4 comparisons against the plain loop a verdict, which 6 cannot. A run of 12 rounds takes about 250 s,
-/// of 20 about 420 s (docs/benchmarks.md, "Measured: `budget`'s rounds").
-pub const DEFAULT_ROUNDS: usize = 12;
+/// `budget`'s rounds by default, each of [`DEFAULT_CYCLES`] periods. Side by side (24 December 2026,
+/// 18:59-19:25 UTC, three runs of each interleaved on the quiet machine), 12 rounds of 200 000 periods
+/// held the critical path p50 within +-15 % in 0 of 5 configurations and the own work bound in 3 of 5;
+/// 24 rounds of 100 000, for 5 % more time (259 s against 247 s), held every critical path and busiest
+/// worker p50, p99 and own work bound within target in 5 of 5. The host's slowdowns last seconds, so a
+/// 4 s run is hit whole or not at all: twice the runs, each half as long, make the median twice as many
+/// independent samples of the same host (docs/benchmarks.md, "Measured: more, shorter rounds"). The
+/// interval is [7th, 18th] of 24, 97.7 %.
+pub const DEFAULT_ROUNDS: usize = 24;
+
+/// Periods of each of `budget`'s runs by default (2 s at its 20 us).
+pub const DEFAULT_CYCLES: u64 = 100_000;
 
 /// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
 /// rounds that timed a path).

@@ -12,8 +12,8 @@ use super::machine::Machine;
 use super::noise::{NoiseFloor, NoiseSummary};
 use super::probe::{measure, measure_logged, Links, Measured, RunSetup, Target};
 use super::rounds::{
-    by_host_state, host_states, judge, measure_round_floor, paired_by_round, HostStates,
-    ProcessOverThread, RatioStat, RoundFloor, StateFigures,
+    between_pingpongs, by_host_state, host_states, judge, measure_round_floor, paired_by_round,
+    run_states, HostStates, ProcessOverThread, RatioStat, RoundFloor, StateFigures,
 };
 use super::search::{search, ProbePoint, SearchSpec};
 use super::stats::{median_interval_rank, rounds_needed, SplitMix, Stat, CONFIDENCE};
@@ -205,6 +205,10 @@ pub struct RoundFigures {
     pub loop_bound_min_ts_s: Option<f64>,
     /// The same around the search's over-floor answer, against this round's floor, s.
     pub min_ts_over_floor_s: Option<f64>,
+    /// The cache-line ping-pong p50 around this round's fixed-Ts run, the larger of the one right
+    /// before and the one right after it, ns ([`super::rounds::between_pingpongs`]): the host state it
+    /// ran in, which `by_host_state` groups the rounds by.
+    pub run_pingpong_p50_ns: f64,
 }
 
 /// One configuration's answer.
@@ -658,6 +662,7 @@ fn round_figures(
         critical_path_p50_over_compute_probe: cp.and_then(|c| per_probe(c.0 as f64)),
         loop_bound_min_ts_s: None,
         min_ts_over_floor_s: None,
+        run_pingpong_p50_ns: f64::NAN,
     }
 }
 
@@ -1239,9 +1244,13 @@ pub fn run_min_ts_logged(
             if let Some(h) = hlog.as_deref_mut() {
                 h.begin(&labels[i], round);
             }
-            let m = measure_logged(target, ts, cycles, &opts.setup, hlog.as_deref_mut())?;
+            let (m, pp) = between_pingpongs(|| {
+                measure_logged(target, ts, cycles, &opts.setup, hlog.as_deref_mut())
+            });
+            let m = m?;
             let fl = floor(target, &m, clock_read, capacity, ROUND_FLOOR_SAMPLES);
             let mut figures = round_figures(round, pos, target, &m, &fl, &rf, &rnoise);
+            figures.run_pingpong_p50_ns = pp;
             if opts.round_answers {
                 let head = format!(
                     "round {}/{}: [{}/{n}] {target}",
@@ -1296,7 +1305,11 @@ pub fn run_min_ts_logged(
     }
     let states = host_states(&floors);
     for r in &mut results {
-        r.by_host_state = by_host_state(&states, &r.rounds, |x| x.round, BY_STATE);
+        let own = run_states(
+            &floors,
+            r.rounds.iter().map(|x| (x.round, x.run_pingpong_p50_ns)),
+        );
+        r.by_host_state = by_host_state(&own, &r.rounds, |x| x.round, BY_STATE);
     }
     let mut ratios = ratios(&results);
     let comparisons = judge_all(&mut ratios);

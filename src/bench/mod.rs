@@ -38,3 +38,4 @@ pub mod search;
 pub mod stats;
 pub mod t800;
 pub mod wakeup;
+pub mod work_probe;

@@ -6,6 +6,7 @@ use serde::Serialize;
 
 use super::noise::NoiseFloor;
 use super::stats::{holm_adjust, sign_test_p, Stat, CONFIDENCE};
+use super::work_probe::{self, compute_probe_ns};
 
 /// The most rounds a benchmark runs (`--rounds`).
 pub const MAX_ROUNDS: usize = 100;
@@ -18,12 +19,6 @@ pub const STATE_JUMP: f64 = 1.5;
 pub const STATE_RULE: &str = "rounds sorted by their cache-line ping-pong p50; a new state starts wherever \
      one round's p50 is at least 1.5 times the previous one's (the host's two states of issue 22 differ by \
      2-3x; the spread within one state is below 1.3x)";
-
-/// Steps of one fixed-work compute probe sample (a dependent chain of multiply-adds).
-const PROBE_STEPS: u32 = 2_000;
-
-/// Samples of the compute probe; the median is reported.
-const PROBE_SAMPLES: usize = 201;
 
 /// The host's floor in one round, measured just before the round's runs.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -44,35 +39,18 @@ pub struct RoundFloor {
     /// The same probe on each core of the noise recording, in their order, ns: a core the host slowed
     /// (a busy sibling thread on the host, say) shows here, where the first core's probe cannot see it.
     pub compute_probe_ns_by_core: Vec<f64>,
+    /// Eight independent chains of the same multiply-adds on each core of the noise recording
+    /// ([`work_probe::throughput_probe_ns`]), ns: a sibling thread competing for the core's arithmetic
+    /// units slows these, not the dependent chain.
+    pub throughput_probe_ns_by_core: Vec<f64>,
+    /// 2 000 dependent loads through a 512 KiB buffer on each core ([`work_probe::memory_probe_ns`]), ns:
+    /// whatever evicts the core's second-level cache slows these.
+    pub memory_probe_ns_by_core: Vec<f64>,
+    /// The plain loop's four stages stepped in lockstep on each core ([`work_probe::step_probe_ns`]), ns a
+    /// period: the loop's own work, timed with no clock to meet.
+    pub step_probe_ns_by_core: Vec<f64>,
     /// How long the round's noise recording spun on each core, s.
     pub noise_s: f64,
-}
-
-/// Times 2 000 dependent multiply-adds, 201 times, on `core`: the median, ns.
-pub fn compute_probe_ns(core: Option<usize>) -> f64 {
-    std::thread::scope(|s| {
-        s.spawn(move || {
-            if let Some(c) = core {
-                let _ = core_affinity::set_for_current(core_affinity::CoreId { id: c });
-            }
-            let clock = crate::runtime::time::clock::Clock::start();
-            let mut v = Vec::with_capacity(PROBE_SAMPLES);
-            let mut x = std::hint::black_box(1.000_001f64);
-            let a = std::hint::black_box(0.999_999_9f64);
-            let b = std::hint::black_box(1e-9f64);
-            for _ in 0..PROBE_SAMPLES {
-                let t0 = clock.now_ns();
-                for _ in 0..PROBE_STEPS {
-                    x = x * a + b;
-                }
-                x = std::hint::black_box(x);
-                v.push((clock.now_ns() - t0) as f64);
-            }
-            super::stats::median(&v).unwrap_or(f64::NAN)
-        })
-        .join()
-        .expect("compute probe thread panicked")
-    })
 }
 
 /// Measures a round's floor: the noise recording on `cores` for `noise_ns` (returned too, for the
@@ -88,7 +66,8 @@ pub fn measure_round_floor(
     let noise = NoiseFloor::measure(cores, noise_ns, harden);
     let (pp, _) = pingpong(pingpong_samples);
     let lost = noise.summary(1.0).lost_time_fraction;
-    let by_core: Vec<f64> = cores.iter().map(|&c| compute_probe_ns(Some(c))).collect();
+    let probes = work_probe::by_core(cores);
+    let by_core = probes.compute;
     // the first allowed core's probe, already taken when the recording covers that core
     let first = crate::runtime::host::cores::allowed_cores()
         .first()
@@ -106,6 +85,9 @@ pub fn measure_round_floor(
             lost_share: lost,
             compute_probe_ns: probe,
             compute_probe_ns_by_core: by_core,
+            throughput_probe_ns_by_core: probes.throughput,
+            memory_probe_ns_by_core: probes.memory,
+            step_probe_ns_by_core: probes.step,
             noise_s: noise_ns as f64 * 1e-9,
         },
         noise,
@@ -126,6 +108,21 @@ pub fn pingpong(samples: usize) -> (f64, f64) {
         }
         Err(_) => (f64::NAN, f64::NAN),
     }
+}
+
+/// Cache-line ping-pong samples taken on each side of a run ([`between_pingpongs`]).
+pub const RUN_PINGPONG_SAMPLES: usize = 200;
+
+/// Runs `f` (one configuration's run) between two cache-line ping-pongs on the first two allowed cores
+/// and returns what it returned and the larger of the two p50s, ns: the host state the run ran in (a run
+/// during which the host moved to its slower state counts in that state; NaN on one core). The round's
+/// own ping-pong, taken before all its runs, is not enough: on 24 December 2026 the host changed state
+/// between one round's runs (docs/benchmarks.md, "Each run's own host state").
+pub fn between_pingpongs<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let before = pingpong(RUN_PINGPONG_SAMPLES).0;
+    let out = f();
+    let after = pingpong(RUN_PINGPONG_SAMPLES).0;
+    (out, before.max(after))
 }
 
 /// One host state: rounds whose floors are alike.
@@ -206,6 +203,38 @@ pub fn host_states(floors: &[RoundFloor]) -> HostStates {
     }
 }
 
+/// The host states of one configuration's runs, by [`STATE_RULE`] over each run's own ping-pong
+/// ([`between_pingpongs`]; `runs`: `(round, that p50)`) instead of the round's: the states its
+/// [`StateFigures`] split its figures by. A round's lost share is its floor's (from `floors`).
+pub fn run_states(
+    floors: &[RoundFloor],
+    runs: impl IntoIterator<Item = (usize, f64)>,
+) -> Vec<HostState> {
+    let own: Vec<RoundFloor> = runs
+        .into_iter()
+        .map(|(round, pp)| {
+            let lost = floors
+                .iter()
+                .find(|f| f.round == round)
+                .map_or(0.0, |f| f.lost_share_max);
+            RoundFloor {
+                round,
+                order: Vec::new(),
+                pingpong_p50_ns: pp,
+                lost_share: Vec::new(),
+                lost_share_max: lost,
+                compute_probe_ns: f64::NAN,
+                compute_probe_ns_by_core: Vec::new(),
+                throughput_probe_ns_by_core: Vec::new(),
+                memory_probe_ns_by_core: Vec::new(),
+                step_probe_ns_by_core: Vec::new(),
+                noise_s: 0.0,
+            }
+        })
+        .collect();
+    host_states(&own).states
+}
+
 impl HostStates {
     /// `host states: 1 (rounds 0-5: ping-pong 180-200 ns, lost 0.5-1.2 %)`.
     pub fn line(&self) -> String {
@@ -236,15 +265,15 @@ impl HostStates {
     }
 }
 
-/// One host state's figures of one configuration: the medians over that configuration's rounds that
-/// fell in the state. Raw figures of two runs are comparable state by state: the host's two states
+/// One host state's figures of one configuration: the medians over that configuration's runs that ran
+/// in the state (by the ping-pong taken around each run, [`between_pingpongs`]). Raw figures of two runs are comparable state by state: the host's two states
 /// move a chained critical path p50 by 1.5-2x (two cross-core hops), so a median over all rounds
 /// moves with the share of rounds each run caught in each state (docs/benchmarks.md, "Host states").
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct StateFigures {
-    /// The state's index in the run's `host_states.states` (0: the fastest floor).
+    /// The state's index among this configuration's states (0: the fastest).
     pub state: usize,
-    /// That state's ping-pong p50 range over the whole run's rounds, ns.
+    /// That state's range of the runs' own ping-pong p50s, ns.
     pub pingpong_p50_ns: [f64; 2],
     /// This configuration's rounds in the state.
     pub rounds: Vec<usize>,
@@ -256,17 +285,16 @@ pub struct StateFigures {
 /// A figure of a round, by its key in the result: `(key, its value in round R, if measured)`.
 pub type RoundFigure<R> = (&'static str, fn(&R) -> Option<f64>);
 
-/// A configuration's figures split by the run's host states: for each state with at least one of its
-/// `rounds`, the [`Stat`] of each of `figures` (`(key, value of a round)`) over the rounds in that state.
-/// `round_of` gives a round's index.
+/// A configuration's figures split by host states (its runs' own, [`run_states`]): for each state with at
+/// least one of its `rounds`, the [`Stat`] of each of `figures` (`(key, value of a round)`) over the
+/// rounds in that state. `round_of` gives a round's index.
 pub fn by_host_state<R>(
-    states: &HostStates,
+    states: &[HostState],
     rounds: &[R],
     round_of: impl Fn(&R) -> usize,
     figures: &[RoundFigure<R>],
 ) -> Vec<StateFigures> {
     states
-        .states
         .iter()
         .enumerate()
         .filter_map(|(i, st)| {
@@ -516,12 +544,51 @@ mod tests {
             lost_share_max: 0.01,
             compute_probe_ns: 1000.0,
             compute_probe_ns_by_core: vec![1000.0],
+            throughput_probe_ns_by_core: vec![400.0],
+            memory_probe_ns_by_core: vec![2000.0],
+            step_probe_ns_by_core: vec![900.0],
             noise_s: 0.1,
         }
     }
 
     /// A round's figure, and one it did not measure in round 3.
     struct R(usize, f64);
+
+    #[test]
+    fn a_configurations_states_are_its_runs_own() {
+        // the round's floors all in the fast state; two of the configuration's runs met the slow one
+        let f = [
+            floor(0, 35.0),
+            floor(1, 36.0),
+            floor(2, 34.0),
+            floor(3, 37.0),
+        ];
+        assert_eq!(host_states(&f).states.len(), 1);
+        let own = run_states(&f, [(0, 36.0), (1, 210.0), (2, 33.0), (3, 230.0)]);
+        assert_eq!(own.len(), 2, "{own:?}");
+        assert_eq!(own[0].rounds, [0, 2]);
+        assert_eq!(own[0].pingpong_p50_ns, [33.0, 36.0]);
+        assert_eq!(own[1].rounds, [1, 3]);
+        assert_eq!(
+            own[1].lost_share_max,
+            [0.01, 0.01],
+            "the round's lost share"
+        );
+        // a run with no ping-pong of its own (one core) is in no state
+        let one_core = run_states(&f, [(0, f64::NAN), (1, 35.0)]);
+        assert_eq!(one_core.len(), 1);
+        assert_eq!(one_core[0].rounds, [1]);
+    }
+
+    /// The ping-pongs around a run are taken, and the run's result comes back.
+    #[test]
+    fn a_run_between_pingpongs_returns_its_result() {
+        let (v, pp) = between_pingpongs(|| 7);
+        assert_eq!(v, 7);
+        if crate::runtime::host::cores::allowed_cores().len() >= 2 {
+            assert!(pp.is_finite() && pp > 0.0, "{pp}");
+        }
+    }
 
     #[test]
     fn figures_split_by_host_state_are_each_states_own_medians() {
@@ -547,7 +614,7 @@ mod tests {
             ("cp", |r| (!r.1.is_nan()).then_some(r.1)),
             ("never", |_| None),
         ];
-        let by = by_host_state(&h, &rounds, |r| r.0, figs);
+        let by = by_host_state(&h.states, &rounds, |r| r.0, figs);
         assert_eq!(by.len(), 2);
         assert_eq!((by[0].state, by[0].rounds.clone()), (0, vec![0, 2, 4]));
         assert_eq!(by[1].rounds, [1, 3, 5]);
@@ -562,7 +629,7 @@ mod tests {
         assert!(lines[0].contains("cp 800 [790, 810] ns (3)"), "{lines:?}");
         // one state: nothing to split, no lines
         let one = host_states(&f[..1]);
-        assert!(state_lines(&by_host_state(&one, &rounds, |r| r.0, figs), &[]).is_empty());
+        assert!(state_lines(&by_host_state(&one.states, &rounds, |r| r.0, figs), &[]).is_empty());
     }
 
     #[test]
@@ -603,18 +670,21 @@ mod tests {
         assert_eq!(d.verdict.as_deref(), Some("no difference measurable here"));
     }
 
-    #[test]
-    fn the_compute_probe_takes_time() {
-        assert!(compute_probe_ns(None) > 0.0);
-    }
-
     /// A round's floor has the probe on each core of its noise recording, in their order.
     #[test]
     fn a_rounds_floor_probes_every_core_it_records() {
         let cores = crate::runtime::host::cores::allowed_cores();
         let (f, _) = measure_round_floor(0, Vec::new(), &cores, 5_000_000, None, 50);
         assert_eq!(f.compute_probe_ns_by_core.len(), cores.len(), "{f:?}");
-        assert!(f.compute_probe_ns_by_core.iter().all(|&p| p > 0.0), "{f:?}");
+        for by in [
+            &f.compute_probe_ns_by_core,
+            &f.throughput_probe_ns_by_core,
+            &f.memory_probe_ns_by_core,
+            &f.step_probe_ns_by_core,
+        ] {
+            assert_eq!(by.len(), cores.len(), "{f:?}");
+            assert!(by.iter().all(|&p| p > 0.0), "{f:?}");
+        }
         assert_eq!(f.lost_share.len(), cores.len(), "{f:?}");
     }
 }

@@ -17,7 +17,7 @@ pub struct BudgetArgs {
     /// Sampling period of the breakdown, seconds (default 20e-6).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub ts: Option<f64>,
-    /// Periods of each breakdown run (default 200000).
+    /// Periods of each breakdown run, in every round (default 100000: 2 s at the default Ts).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
     /// The loops measured and how their threads run.
@@ -40,8 +40,8 @@ pub struct BudgetArgs {
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
     /// Rounds of the breakdown runs, every configuration once per round in a shuffled order, in [1, 100]
-    /// (default 12): the figures are medians over rounds with order-statistic intervals ([3rd, 10th] of
-    /// 12, 96.1 % coverage of the median).
+    /// (default 24): the figures are medians over rounds with order-statistic intervals ([7th, 18th] of
+    /// 24, 97.7 % coverage of the median).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
     /// The seed of the rounds' orders (default: from the clock).
@@ -89,7 +89,7 @@ pub fn parse_sweep(s: &str) -> Result<(usize, Vec<u64>)> {
 pub fn run(a: &BudgetArgs) -> Result<()> {
     let ts = a.ts.unwrap_or(20e-6);
     let ts_ns = crate::cli::flags::seconds_to_ns("--ts", ts)?;
-    let cycles = a.cycles.unwrap_or(200_000);
+    let cycles = a.cycles.unwrap_or(crate::bench::budget::DEFAULT_CYCLES);
     check_run_length("--cycles", cycles, "--ts", ts_ns)?;
     let miss_ratio = a.miss_ratio.unwrap_or(1e-3);
     OutOfRange::test(
