@@ -124,7 +124,7 @@ pub fn memory_probe_ns(core: Option<usize>) -> f64 {
     })
 }
 
-/// Times [`STEP_PERIODS`] lockstep periods of the plain sequential loop over a clone of `nodes` (built
+/// Times 50 lockstep periods of the plain sequential loop over a clone of `nodes` (built
 /// for [`STEP_TS_NS`]), 41 times, on `core`: the median, ns a period.
 pub fn step_probe_ns(core: Option<usize>, nodes: &Nodes) -> f64 {
     median_on(core, STEP_SAMPLES, |clock| {
