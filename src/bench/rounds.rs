@@ -117,7 +117,8 @@ pub const RUN_PINGPONG_SAMPLES: usize = 200;
 /// and returns what it returned and the larger of the two p50s, ns: the host state the run ran in (a run
 /// during which the host moved to its slower state counts in that state; NaN on one core). The round's
 /// own ping-pong, taken before all its runs, is not enough: on 24 December 2026 the host changed state
-/// between one round's runs (docs/benchmarks.md, "Each run's own host state").
+/// between one round's runs (docs/benchmarks.md, "Measured: what the round's probes see, and each run's
+/// own host state").
 pub fn between_pingpongs<T>(f: impl FnOnce() -> T) -> (T, f64) {
     let before = pingpong(RUN_PINGPONG_SAMPLES).0;
     let out = f();
@@ -151,50 +152,48 @@ pub struct HostStates {
     pub rounds: Vec<RoundFloor>,
 }
 
-/// Groups `floors` into host states by [`STATE_RULE`].
-pub fn host_states(floors: &[RoundFloor]) -> HostStates {
-    let mut idx: Vec<usize> = (0..floors.len())
-        .filter(|&i| floors[i].pingpong_p50_ns.is_finite())
-        .collect();
-    idx.sort_by(|&a, &b| {
-        floors[a]
-            .pingpong_p50_ns
-            .total_cmp(&floors[b].pingpong_p50_ns)
-    });
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    for &i in &idx {
-        let start_new = match groups.last().and_then(|g| g.last()) {
-            Some(&prev) => {
-                floors[i].pingpong_p50_ns >= STATE_JUMP * floors[prev].pingpong_p50_ns.max(1e-9)
-            }
-            None => true,
-        };
-        if start_new {
-            groups.push(vec![i]);
-        } else if let Some(g) = groups.last_mut() {
-            g.push(i);
+/// One round's (or one run's) place among the host states: `(round, ping-pong p50 ns, lost share max)`.
+type StatePoint = (usize, f64, f64);
+
+/// Groups `points` by [`STATE_RULE`] over their ping-pong p50s (a point without one is in no state).
+fn group_states(points: &[StatePoint]) -> Vec<HostState> {
+    let mut sorted: Vec<StatePoint> = points.iter().copied().filter(|p| p.1.is_finite()).collect();
+    sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut groups: Vec<Vec<StatePoint>> = Vec::new();
+    for p in sorted {
+        match groups.last_mut() {
+            Some(g) if p.1 < STATE_JUMP * g[g.len() - 1].1.max(1e-9) => g.push(p),
+            _ => groups.push(vec![p]),
         }
     }
-    let range = |g: &[usize], f: fn(&RoundFloor) -> f64| {
-        let v: Vec<f64> = g.iter().map(|&i| f(&floors[i])).collect();
+    let range = |g: &[StatePoint], f: fn(&StatePoint) -> f64| {
         [
-            v.iter().copied().fold(f64::INFINITY, f64::min),
-            v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            g.iter().map(f).fold(f64::INFINITY, f64::min),
+            g.iter().map(f).fold(f64::NEG_INFINITY, f64::max),
         ]
     };
-    let states: Vec<HostState> = groups
+    groups
         .iter()
         .map(|g| {
-            let mut rounds: Vec<usize> = g.iter().map(|&i| floors[i].round).collect();
+            let mut rounds: Vec<usize> = g.iter().map(|p| p.0).collect();
             rounds.sort_unstable();
             HostState {
-                pingpong_p50_ns: range(g, |f| f.pingpong_p50_ns),
-                lost_share_max: range(g, |f| f.lost_share_max),
+                pingpong_p50_ns: range(g, |p| p.1),
+                lost_share_max: range(g, |p| p.2),
                 count: rounds.len(),
                 rounds,
             }
         })
+        .collect()
+}
+
+/// Groups `floors` into host states by [`STATE_RULE`].
+pub fn host_states(floors: &[RoundFloor]) -> HostStates {
+    let points: Vec<StatePoint> = floors
+        .iter()
+        .map(|f| (f.round, f.pingpong_p50_ns, f.lost_share_max))
         .collect();
+    let states = group_states(&points);
     HostStates {
         rule: STATE_RULE,
         distinct: states.len() > 1,
@@ -210,29 +209,17 @@ pub fn run_states(
     floors: &[RoundFloor],
     runs: impl IntoIterator<Item = (usize, f64)>,
 ) -> Vec<HostState> {
-    let own: Vec<RoundFloor> = runs
+    let points: Vec<StatePoint> = runs
         .into_iter()
         .map(|(round, pp)| {
             let lost = floors
                 .iter()
                 .find(|f| f.round == round)
                 .map_or(0.0, |f| f.lost_share_max);
-            RoundFloor {
-                round,
-                order: Vec::new(),
-                pingpong_p50_ns: pp,
-                lost_share: Vec::new(),
-                lost_share_max: lost,
-                compute_probe_ns: f64::NAN,
-                compute_probe_ns_by_core: Vec::new(),
-                throughput_probe_ns_by_core: Vec::new(),
-                memory_probe_ns_by_core: Vec::new(),
-                step_probe_ns_by_core: Vec::new(),
-                noise_s: 0.0,
-            }
+            (round, pp, lost)
         })
         .collect();
-    host_states(&own).states
+    group_states(&points)
 }
 
 impl HostStates {
@@ -266,9 +253,10 @@ impl HostStates {
 }
 
 /// One host state's figures of one configuration: the medians over that configuration's runs that ran
-/// in the state (by the ping-pong taken around each run, [`between_pingpongs`]). Raw figures of two runs are comparable state by state: the host's two states
-/// move a chained critical path p50 by 1.5-2x (two cross-core hops), so a median over all rounds
-/// moves with the share of rounds each run caught in each state (docs/benchmarks.md, "Host states").
+/// in the state (by the ping-pong taken around each run, [`between_pingpongs`]). Raw figures of two
+/// runs are comparable state by state: the host's two states move a chained critical path p50 by
+/// 1.5-2x (two cross-core hops), so a median over all rounds moves with the share of rounds each run
+/// caught in each state (docs/benchmarks.md, "Host states").
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct StateFigures {
     /// The state's index among this configuration's states (0: the fastest).
