@@ -259,7 +259,8 @@ impl Pace for RealTime {
         let done = self.clock.now_ns();
         self.compute[0].record(self.sampling + (done - end));
         self.busy.record(done - begin);
-        self.gaps.observe(
+        let clock = &self.clock;
+        self.gaps.observe_read(
             k,
             PeriodTimes {
                 released: true,
@@ -271,6 +272,8 @@ impl Pace for RealTime {
                 full_link: false,
                 input_sent_ns: None,
             },
+            // the next period is late only from the end of the log's own reading
+            || Some(clock.now_ns()),
         );
         if self.gaps.tag(k) == Tag::None {
             self.busy_untouched.record(done - begin);

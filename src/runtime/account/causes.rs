@@ -249,6 +249,14 @@ impl GapLog {
         Some(2 * self.events[i].1 / self.budget_ns.max(1) + 16)
     }
 
+    /// The worker's own `getrusage` ended at `at` (ns, if read): the next period is due from then at the
+    /// earliest, as after its work.
+    fn read_done(&mut self, at: Option<u64>) {
+        if let Some(t) = at {
+            self.prev_end = self.prev_end.max(t);
+        }
+    }
+
     /// The tag of period `k`.
     pub fn tag(&self, k: u64) -> Tag {
         usize::try_from(k / 2)
@@ -276,11 +284,22 @@ impl GapLog {
         }
     }
 
-    /// Logs period `k` (called after its work). A gap costs one `getrusage` (and one more at the first
-    /// period back on time, so that the next gap's reading is fresh); an on-time period costs no system
-    /// call.
+    /// Logs period `k` (called after its work), as [`GapLog::observe_read`] does with a `getrusage` that
+    /// takes no time (a test's logs, whose periods are given).
     #[inline]
     pub fn observe(&mut self, k: u64, p: PeriodTimes) {
+        self.observe_read(k, p, || None);
+    }
+
+    /// Logs period `k` (called after its work). A gap costs one `getrusage` (and one more at the first
+    /// period back on time, so that the next gap's reading is fresh); an on-time period costs no system
+    /// call. `read_end` gives the clock once such a reading is done (ns; `None`: not read): until then
+    /// the worker was busy with its own log, so the next period's late start is counted from there. A
+    /// `getrusage` took 0.7-1.1 us on this VM, as much as the gap threshold at Ts up to 4 us: counted
+    /// from the period's end, it made the period after every gap a new 1 us "host" gap, and an
+    /// overloaded loop at 1 us charged 98 % of its misses to the host.
+    #[inline]
+    pub fn observe_read(&mut self, k: u64, p: PeriodTimes, mut read_end: impl FnMut() -> Option<u64>) {
         // A worker logs by the period of its data: a chained board that re-phased on a newer sample never
         // logs the samples it skipped (lost upstream, e.g. refused by a full link while it was behind a
         // gap). Left on time, those periods would end the chain of downstream periods that leads the
@@ -325,6 +344,7 @@ impl GapLog {
                 self.in_gap = false;
                 self.last = Rusage::thread();
                 self.gaps.rusage_reads += 1;
+                self.read_done(read_end());
             }
             return;
         }
@@ -335,6 +355,16 @@ impl GapLog {
             .copied()
             .min()
             .unwrap_or(0);
+        // How much longer than its least recent work it worked: a stretch within the gap threshold is not
+        // a gap (a start that late would not be one either), so work past the budget by no more, in a
+        // period that started on time, is the loop's own, however the recent periods went. (Before, such
+        // a period was own only when all 16 recent ones had worked past the budget too: a loop whose
+        // work spread around its period logged "host" gaps in the periods that dipped under it.)
+        let stretched = if over {
+            p.work_ns.saturating_sub(min_recent)
+        } else {
+            0
+        };
         let tag = if p.full_link {
             // a sample lost to a full link: the link's capacity is the loop's own design (a link as deep
             // as the longest gap behind it refuses nothing), whatever made its receiver fall behind
@@ -343,11 +373,13 @@ impl GapLog {
         } else if backlog && !gap_start && !over && skip_from.is_none() {
             Tag::Downstream
         } else {
-            if over && min_recent > self.budget_ns {
+            let own_stretch = stretched <= self.threshold_ns && !gap_start && skip_from.is_none();
+            if over && (min_recent > self.budget_ns || own_stretch) {
                 Tag::Own
             } else {
                 let now = Rusage::thread();
                 self.gaps.rusage_reads += 1;
+                self.read_done(read_end());
                 let disturbed = self.last.disturbed_by(&now);
                 self.last = now;
                 if disturbed {
@@ -383,11 +415,6 @@ impl GapLog {
                 // or, with no backlog behind it, how far past the deadline it ended if that is more. A
                 // switch-out in the middle of a catch-up period starts on time behind its backlog: only
                 // the work's excess shows it.
-                let stretched = if over {
-                    p.work_ns.saturating_sub(min_recent)
-                } else {
-                    0
-                };
                 let stall = wait_gap + stretched;
                 let len = if backlog {
                     stall
@@ -691,6 +718,71 @@ mod tests {
         let m = attribute(0..RECENT as u64, 0, &[&log]);
         assert_eq!(m.total(), RECENT as u64);
         assert!(m.own >= m.total() - 1, "{m:?}");
+    }
+
+    /// A loop whose work spreads around its period (1.3 us and 0.9 us in turn, at 1 us, back to back
+    /// behind its backlog): no period of it is a gap, each one past its budget is its own, and so is every
+    /// miss. Until issue 22's last pass a period past its budget was own only when all 16 recent ones were
+    /// too, so each 1.3 us period here read its getrusage, found nothing, and logged a "host" gap.
+    #[test]
+    fn a_loop_whose_work_spreads_around_its_period_owns_its_misses() {
+        let ts = 1_000;
+        let n = 64;
+        let mut log = GapLog::new(n, ts);
+        let mut end = 0;
+        for k in 0..n {
+            let work = if k % 2 == 0 { 1_300 } else { 900 };
+            let p = behind(k, ts, end.max(k * ts), work);
+            end = p.end_ns;
+            log.observe(k, p);
+        }
+        assert_eq!(log.gaps.os + log.gaps.host, 0, "{:?}", log.gaps);
+        assert!((0..n).all(|k| matches!(log.tag(k), Tag::Own | Tag::Downstream)));
+        let m = attribute(1..n, 0, &[&log]);
+        assert_eq!((m.own, m.total()), (n - 1, n - 1), "{m:?}");
+        // a real stall still is one: the same loop with period 40 started 5 us after its backlog
+        let mut log = GapLog::new(n, ts);
+        let mut end = 0;
+        for k in 0..n {
+            let work = if k % 2 == 0 { 1_300 } else { 900 };
+            let late = if k == 40 { 5_000 } else { 0 };
+            let p = behind(k, ts, end.max(k * ts) + late, work);
+            end = p.end_ns;
+            log.observe(k, p);
+        }
+        assert_eq!(log.gaps.os + log.gaps.host, 1, "{:?}", log.gaps);
+        assert!(matches!(log.tag(40), Tag::Os | Tag::Host));
+    }
+
+    /// The worker's own `getrusage` after a gap (1.1 us here) is not a late start of the period behind it:
+    /// with the reading's end given, one gap and a catch-up behind it; counted from the period's end as
+    /// before (the same times, `observe`), the reading made a second gap at 2 us (threshold 1 us).
+    #[test]
+    fn the_logs_own_reading_is_not_the_next_periods_late_start() {
+        let ts = 2_000;
+        let read_ns = 1_100;
+        let gaps_with = |given: bool| {
+            let mut log = GapLog::new(20, ts);
+            log.observe(0, times(0, ts, 100, 1_500));
+            // period 1 starts 5 us late: a gap; 2..6 back to back behind it, each right after the one
+            // before, or after its reading where the log read getrusage
+            let mut start = ts + 5_000;
+            for k in 1..6 {
+                let p = behind(k, ts, start, 1_500);
+                let mut read = false;
+                log.observe_read(k, p, || {
+                    read = true;
+                    given.then_some(p.end_ns + read_ns)
+                });
+                start = p.end_ns + if read { read_ns } else { 0 };
+            }
+            (log.gaps.os + log.gaps.host, log.tag(2))
+        };
+        let (with, second) = gaps_with(true);
+        assert_eq!((with, second), (1, Tag::Downstream));
+        let (without, second) = gaps_with(false);
+        assert_eq!(without, 5, "every period behind a gap started 1.1 us after its end: a gap");
+        assert!(matches!(second, Tag::Os | Tag::Host));
     }
 
     /// A late start after an on-time period, then back-to-back catch-up periods: one gap, and every miss

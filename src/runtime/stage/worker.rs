@@ -300,7 +300,8 @@ pub fn run(
             // chained board that re-phased after a lost sample counts its own periods behind the samples
             // (by its own count every period after the loss would look late, and be charged elsewhere)
             let kd = stages.last().map_or(k, |s| s.data_period(k));
-            g.observe(
+            let clock = &t.clock;
+            g.observe_read(
                 kd,
                 PeriodTimes {
                     released,
@@ -318,6 +319,8 @@ pub fn run(
                     full_link: stages.iter().map(|s| s.full_sends()).sum::<u64>() > full_before,
                     input_sent_ns: first_input.filter(|_| !released).map(|f| f.0),
                 },
+                // (on a test's script the reading takes no time: nothing to read the clock for)
+                || clock.script().is_none().then(|| clock.now_ns()),
             );
         }
         if let Some(st) = stamps.as_deref_mut() {
