@@ -297,9 +297,14 @@ impl GapLog {
     /// the worker was busy with its own log, so the next period's late start is counted from there. A
     /// `getrusage` took 0.7-1.1 us on this VM, as much as the gap threshold at Ts up to 4 us: counted
     /// from the period's end, it made the period after every gap a new 1 us "host" gap, and an
-    /// overloaded loop at 1 us charged 98 % of its misses to the host.
+    /// overloaded loop at 1.5 us charged 83-89 % of its misses to the host (docs/runtime.md).
     #[inline]
-    pub fn observe_read(&mut self, k: u64, p: PeriodTimes, mut read_end: impl FnMut() -> Option<u64>) {
+    pub fn observe_read(
+        &mut self,
+        k: u64,
+        p: PeriodTimes,
+        mut read_end: impl FnMut() -> Option<u64>,
+    ) {
         // A worker logs by the period of its data: a chained board that re-phased on a newer sample never
         // logs the samples it skipped (lost upstream, e.g. refused by a full link while it was behind a
         // gap). Left on time, those periods would end the chain of downstream periods that leads the
@@ -781,7 +786,10 @@ mod tests {
         let (with, second) = gaps_with(true);
         assert_eq!((with, second), (1, Tag::Downstream));
         let (without, second) = gaps_with(false);
-        assert_eq!(without, 5, "every period behind a gap started 1.1 us after its end: a gap");
+        assert_eq!(
+            without, 5,
+            "every period behind a gap started 1.1 us after its end: a gap"
+        );
         assert!(matches!(second, Tag::Os | Tag::Host));
     }
 
