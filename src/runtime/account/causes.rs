@@ -445,8 +445,14 @@ impl GapLog {
 }
 
 /// A sweep over one log in [`attribute`]: the next period to read, the cause the periods up to it lead back
-/// to, and where the run of gaps they are in began.
-type Cursor = (u64, Option<(u64, Tag)>, Option<u64>);
+/// to, where the run of gaps they are in began, and the gap of that chain whose recovery bound reaches
+/// furthest (its period, tag and the last period it covers).
+type Cursor = (
+    u64,
+    Option<(u64, Tag)>,
+    Option<u64>,
+    Option<(u64, Tag, u64)>,
+);
 
 /// Charges each missed sample to a cause. `missed` are the sample indices whose D/A value did not latch
 /// by its deadline; `depth` is the D/A board's depth (the sample is worked on in periods `s ..= s+depth`);
@@ -544,7 +550,7 @@ fn attribute_each(
     // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
     // With it, the first period of the run of gaps (of any tag) it is in, if any.
-    let mut cursors: Vec<Cursor> = vec![(0, None, None); logs.len()];
+    let mut cursors: Vec<Cursor> = vec![(0, None, None, None); logs.len()];
     for s in missed {
         if peer_from.is_some_and(|f| s + depth >= f) {
             out.peer += 1;
@@ -565,13 +571,21 @@ fn attribute_each(
         let mut best: Option<u64> = None;
         let mut within: Option<(u64, Tag)> = None;
         for (i, log) in logs.iter().enumerate() {
-            let (pos, chain, run) = &mut cursors[i];
+            let (pos, chain, run, reach) = &mut cursors[i];
             while *pos < s {
                 let t = log.tag(*pos);
                 if t.is_cause() {
                     *chain = Some((*pos, t));
+                    if matches!(t, Tag::Os | Tag::Host) {
+                        let bound = log.recovery_periods(*pos).unwrap_or(u64::MAX);
+                        let covers = pos.saturating_add(bound);
+                        if reach.is_none_or(|r| covers > r.2) {
+                            *reach = Some((*pos, t, covers));
+                        }
+                    }
                 } else if t == Tag::None {
                     *chain = None;
+                    *reach = None;
                 }
                 if t == Tag::None {
                     *run = None;
@@ -588,9 +602,15 @@ fn attribute_each(
                     best = Some(k);
                 }
                 let bound = log.recovery_periods(k).unwrap_or(u64::MAX);
-                if (t == Tag::Own || s <= k.saturating_add(bound)) && within.is_none_or(|w| k > w.0)
-                {
-                    within = Some((k, t));
+                // A short gap in the middle of the catch-up from a long one does not end the long
+                // one's cover: past its own bound, the chain is still the long gap's while that covers.
+                let cover = if t == Tag::Own || s <= k.saturating_add(bound) {
+                    Some((k, t))
+                } else {
+                    reach.filter(|r| s <= r.2).map(|r| (r.0, r.1))
+                };
+                if let Some(c) = cover.filter(|c| within.is_none_or(|w| c.0 > w.0)) {
+                    within = Some(c);
                 }
             }
         }
@@ -1135,6 +1155,48 @@ mod tests {
         let m = attribute([55], 0, &[&tx, &rx]);
         assert_eq!((m.own, m.own_full_link), (0, 0), "{m:?}");
         assert_eq!(m.os + m.host, 1, "{m:?}");
+    }
+
+    /// A short gap in the middle of one worker's catch-up from its long gap does not end the long gap's
+    /// cover on that worker: the receiver's core is taken 500 us at period 3 (bound 2 * 50 + 16 periods),
+    /// and while it works off its backlog it starts one period 3 us late (period 20: a gap, bound 16);
+    /// the sender's sends are refused from period 31 on. Sample 55 is past the short gap's bound and
+    /// within the long one's. Measured, `run --placement split --policy pipelined --ts 3.4e-6`: a 1.3 ms
+    /// `os` gap of the control worker, a 1 us `host` gap 5 periods into its catch-up, and the 363 misses
+    /// after that one's bound were `own` and `own_full_link`.
+    #[test]
+    fn a_short_gap_inside_a_long_gaps_catch_up_does_not_end_its_cover() {
+        let ts = 10_000;
+        let rx = undisturbed(200, |k| match k {
+            0..=2 => times(k, ts, 100, 2_000),
+            3 => times(3, ts, 500_000, 2_000),
+            // behind its backlog, back to back from 3 * ts + 502_000 (period 20 starts 3 us late), until
+            // it is on time again at period 66
+            4..=65 => {
+                let start = 3 * ts + 502_000 + (k - 4) * 2_000 + if k >= 20 { 3_000 } else { 0 };
+                behind(k, ts, start, 2_000)
+            }
+            _ => times(k, ts, 100, 2_000),
+        });
+        assert!(matches!(rx.tag(3), Tag::Os | Tag::Host));
+        assert!(
+            matches!(rx.tag(20), Tag::Os | Tag::Host),
+            "{:?}",
+            rx.tag(20)
+        );
+        assert_eq!(rx.recovery_periods(20), Some(16));
+        assert_eq!(rx.recovery_periods(3), Some(2 * 50 + 16));
+        let tx = undisturbed(200, |k| {
+            let mut p = times(k, ts, 100, 1_000);
+            p.full_link = k > 30;
+            p
+        });
+        let m = attribute([55], 0, &[&tx, &rx]);
+        assert_eq!((m.own, m.own_full_link), (0, 0), "{m:?}");
+        assert_eq!(m.os + m.host, 1, "{m:?}");
+        // once the receiver is on time again, a refused send is the link's capacity: own
+        let m = attribute([150], 0, &[&tx, &rx]);
+        assert_eq!((m.own, m.own_full_link), (1, 1), "{m:?}");
     }
 
     /// A miss whose window shows only late inputs (a worker that started on time, worked within its budget,
