@@ -249,12 +249,15 @@ impl GapLog {
         Some(2 * self.events[i].1 / self.budget_ns.max(1) + 16)
     }
 
-    /// The worker's own `getrusage` ended at `at` (ns, if read): the next period is due from then at the
-    /// earliest, as after its work.
-    fn read_done(&mut self, at: Option<u64>) {
-        if let Some(t) = at {
+    /// Reads the thread's `getrusage`, counted; the next period is due from the end of that reading at the
+    /// earliest (`read_end`: the clock after it, ns, if read), as after its work.
+    fn read_rusage(&mut self, read_end: &mut impl FnMut() -> Option<u64>) -> Rusage {
+        let now = Rusage::thread();
+        self.gaps.rusage_reads += 1;
+        if let Some(t) = read_end() {
             self.prev_end = self.prev_end.max(t);
         }
+        now
     }
 
     /// The tag of period `k`.
@@ -347,9 +350,7 @@ impl GapLog {
             self.set(k, Tag::None);
             if self.in_gap {
                 self.in_gap = false;
-                self.last = Rusage::thread();
-                self.gaps.rusage_reads += 1;
-                self.read_done(read_end());
+                self.last = self.read_rusage(&mut read_end);
             }
             return;
         }
@@ -382,9 +383,7 @@ impl GapLog {
             if over && (min_recent > self.budget_ns || own_stretch) {
                 Tag::Own
             } else {
-                let now = Rusage::thread();
-                self.gaps.rusage_reads += 1;
-                self.read_done(read_end());
+                let now = self.read_rusage(&mut read_end);
                 let disturbed = self.last.disturbed_by(&now);
                 self.last = now;
                 if disturbed {
@@ -444,15 +443,19 @@ impl GapLog {
     }
 }
 
-/// A sweep over one log in [`attribute`]: the next period to read, the cause the periods up to it lead back
-/// to, where the run of gaps they are in began, and the gap of that chain whose recovery bound reaches
-/// furthest (its period, tag and the last period it covers).
-type Cursor = (
-    u64,
-    Option<(u64, Tag)>,
-    Option<u64>,
-    Option<(u64, Tag, u64)>,
-);
+/// A sweep over one log in [`attribute`].
+#[derive(Clone, Copy, Default)]
+struct Cursor {
+    /// The next period to read.
+    pos: u64,
+    /// The cause the periods up to it lead back to: its period and tag.
+    chain: Option<(u64, Tag)>,
+    /// Where the run of gaps (of any tag) they are in began.
+    run: Option<u64>,
+    /// The gap of that chain whose recovery bound reaches furthest: its period, tag and the last period
+    /// it covers.
+    reach: Option<(u64, Tag, u64)>,
+}
 
 /// Charges each missed sample to a cause. `missed` are the sample indices whose D/A value did not latch
 /// by its deadline; `depth` is the D/A board's depth (the sample is worked on in periods `s ..= s+depth`);
@@ -550,7 +553,7 @@ fn attribute_each(
     // Per log, a cursor sweeping forward over the periods before the current sample: the most recent
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
     // With it, the first period of the run of gaps (of any tag) it is in, if any.
-    let mut cursors: Vec<Cursor> = vec![(0, None, None, None); logs.len()];
+    let mut cursors = vec![Cursor::default(); logs.len()];
     for s in missed {
         if peer_from.is_some_and(|f| s + depth >= f) {
             out.peer += 1;
@@ -571,7 +574,12 @@ fn attribute_each(
         let mut best: Option<u64> = None;
         let mut within: Option<(u64, Tag)> = None;
         for (i, log) in logs.iter().enumerate() {
-            let (pos, chain, run, reach) = &mut cursors[i];
+            let Cursor {
+                pos,
+                chain,
+                run,
+                reach,
+            } = &mut cursors[i];
             while *pos < s {
                 let t = log.tag(*pos);
                 if t.is_cause() {
@@ -640,7 +648,7 @@ fn attribute_each(
             // counter sees: host.
             let sustained = cursors
                 .iter()
-                .any(|c| c.2.is_some_and(|r| s - r >= RECENT as u64));
+                .any(|c| c.run.is_some_and(|r| s - r >= RECENT as u64));
             cause = Some(if sustained { Tag::Own } else { Tag::Host });
         }
         let charged = match cause {
