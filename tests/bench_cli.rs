@@ -99,7 +99,25 @@ fn min_ts_quick_json_has_the_keys_with_sane_types() {
         for (i, x) in rounds.iter().enumerate() {
             assert_eq!(x["round"].as_u64(), Some(i as u64));
             assert!((0.0..=1.0).contains(&num(x, "miss_ratio")), "{x}");
+            // the step probe beside the run always takes time, and each figure over it is the figure
+            // divided by it, round by round
+            let step = num(x, "step_probe_ns");
+            assert!(step > 0.0 && step.is_finite(), "{x}");
+            if let Some(bw) = x["busiest_worker_p50_ns"].as_f64() {
+                let over = num(x, "busiest_worker_p50_over_step_probe");
+                assert!((over - bw / step).abs() <= 1e-9 * over.abs(), "{x}");
+            }
+            if let Some(lb) = x["loop_bound_min_ts_s"].as_f64() {
+                let over = num(x, "loop_bound_over_step_probe");
+                assert!((over - lb * 1e9 / step).abs() <= 1e-9 * over.abs(), "{x}");
+            }
         }
+        let step = num(r, "step_probe_ns");
+        let ci = r["step_probe_ns_ci95"].as_array().expect("its interval");
+        assert!(
+            ci[0].as_f64().unwrap() <= step && step <= ci[1].as_f64().unwrap(),
+            "{r}"
+        );
         if let Some(ci) = r["work_bound_ts_s_ci95"].as_array() {
             let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
             assert!(lo <= wb && wb <= hi, "median {wb} outside [{lo}, {hi}]");
@@ -249,6 +267,21 @@ fn budget_json_sums_make_sense() {
             }
             None => assert!(own.is_empty(), "{r}"),
         }
+        // the step probe after each run takes time; the busiest worker over it is the busiest worker
+        // p50 divided by it, round by round, and the row's median lies in its interval
+        for x in r["rounds"].as_array().unwrap() {
+            let step = num(x, "step_probe_ns");
+            assert!(step > 0.0 && step.is_finite(), "{x}");
+            let over = num(x, "busiest_worker_p50_over_step_probe");
+            let want = num(x, "busiest_worker_p50_ns") / step;
+            assert!((over - want).abs() <= 1e-9 * want, "{x}");
+        }
+        let m = num(r, "busiest_worker_p50_over_step_probe");
+        let ci = &r["busiest_worker_p50_over_step_probe_ci95"];
+        assert!(
+            ci[0].as_f64().unwrap() <= m && m <= ci[1].as_f64().unwrap(),
+            "{r}"
+        );
         // The work bound is the larger of the critical path and the busiest worker, and says which binds.
         let (b50, b99) = (
             r["busiest_worker_p50_ns"].as_i64().unwrap(),

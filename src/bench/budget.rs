@@ -126,6 +126,25 @@ pub struct BudgetRow {
     pub critical_path_p50_over_compute_probe: Option<f64>,
     /// Its interval.
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// The step probe right after the run ([`super::work_probe::step_probe_ns`]: the plain loop's
+    /// lockstep period on each of the run's cores, the largest), ns a period; with rounds the median over
+    /// them (none: not measured).
+    pub step_probe_ns: Option<f64>,
+    /// Its interval.
+    pub step_probe_ns_ci95: Option<[f64; 2]>,
+    /// Host-speed-normalised: the critical path p50 over the step probe after the same run
+    /// (dimensionless: periods of the plain loop's lockstep work), median over the rounds.
+    pub critical_path_p50_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub critical_path_p50_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the busiest worker's p50.
+    pub busiest_worker_p50_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub busiest_worker_p50_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the own work bound.
+    pub own_work_bound_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub own_work_bound_over_step_probe_ci95: Option<[f64; 2]>,
     /// The own work bound, ns: the p99 of the per-period work (the critical path's and the busiest
     /// worker's, the larger) over the periods no detected gap touched (`bench min-ts`'s
     /// `own_work_bound_ts_s`), median over the rounds (none: no round had one).
@@ -167,6 +186,14 @@ pub struct BudgetRound {
     pub critical_path_over_floor_p50: f64,
     /// `critical_path_p50_ns` over the round's compute probe.
     pub critical_path_p50_over_compute_probe: f64,
+    /// The step probe right after this run, ns a period ([`BudgetRow::step_probe_ns`]).
+    pub step_probe_ns: Option<f64>,
+    /// `critical_path_p50_ns` over `step_probe_ns`.
+    pub critical_path_p50_over_step_probe: Option<f64>,
+    /// `busiest_worker_p50_ns` over `step_probe_ns`.
+    pub busiest_worker_p50_over_step_probe: Option<f64>,
+    /// `own_work_bound_ns` over `step_probe_ns`.
+    pub own_work_bound_over_step_probe: Option<f64>,
     /// D/A values latched (0: no chained path measured).
     pub latched: u64,
     /// Median hop of the cross-core links on the path (chained), p50, ns.
@@ -191,7 +218,14 @@ pub struct BudgetRound {
 impl BudgetRow {
     /// This round's figures.
     fn round(&self, round: usize, position: usize, probe_ns: f64, pingpong_ns: f64) -> BudgetRound {
+        let step = self.step_probe_ns;
+        let over = |x: Option<f64>| step.and_then(|p| x.map(|x| x / p));
+        let cp = (self.work.critical_path_p50_ns > 0).then_some(self.work.critical_path_p50_ns);
         BudgetRound {
+            step_probe_ns: step,
+            critical_path_p50_over_step_probe: over(cp.map(|v| v as f64)),
+            busiest_worker_p50_over_step_probe: over(Some(self.work.busiest_worker_p50_ns as f64)),
+            own_work_bound_over_step_probe: over(self.own_work.map(|w| w.0 as f64)),
             round,
             position,
             run_pingpong_p50_ns: pingpong_ns,
@@ -292,6 +326,23 @@ impl BudgetRow {
         self.critical_path_p50_over_compute_probe_ci95 = ci(&probe);
         self.own_work_bound_ns = own.map(|s| s.median);
         self.own_work_bound_ns_ci95 = ci(&own);
+        let opt = |f: fn(&BudgetRound) -> Option<f64>| {
+            let s = Stat::of(&rounds.iter().filter_map(f).collect::<Vec<_>>());
+            (s.map(|s| s.median), ci(&s))
+        };
+        (self.step_probe_ns, self.step_probe_ns_ci95) = opt(|r| r.step_probe_ns);
+        (
+            self.critical_path_p50_over_step_probe,
+            self.critical_path_p50_over_step_probe_ci95,
+        ) = opt(|r| r.critical_path_p50_over_step_probe);
+        (
+            self.busiest_worker_p50_over_step_probe,
+            self.busiest_worker_p50_over_step_probe_ci95,
+        ) = opt(|r| r.busiest_worker_p50_over_step_probe);
+        (
+            self.own_work_bound_over_step_probe,
+            self.own_work_bound_over_step_probe_ci95,
+        ) = opt(|r| r.own_work_bound_over_step_probe);
         self.rounds = rounds;
     }
 }
@@ -600,6 +651,10 @@ pub fn budget_row(
     hlog: Option<&mut crate::export::hlog::Rounds>,
 ) -> Result<BudgetRow> {
     let m = super::probe::measure_logged(target, ts_ns, cycles, setup, hlog)?;
+    // the host's speed right after the run, before the floor's ping-pongs
+    let step = super::work_probe::step_probe_nodes().and_then(|n| {
+        super::work_probe::step_beside(&super::work_probe::step_probe_on(&m.cores, &n), &[])
+    });
     let load_ns = setup.load_ns;
     let fl = floor(
         target,
@@ -645,6 +700,14 @@ pub fn budget_row(
         critical_path_over_floor_p50_ci95: None,
         critical_path_p50_over_compute_probe: None,
         critical_path_p50_over_compute_probe_ci95: None,
+        step_probe_ns: step,
+        step_probe_ns_ci95: None,
+        critical_path_p50_over_step_probe: None,
+        critical_path_p50_over_step_probe_ci95: None,
+        busiest_worker_p50_over_step_probe: None,
+        busiest_worker_p50_over_step_probe_ci95: None,
+        own_work_bound_over_step_probe: None,
+        own_work_bound_over_step_probe_ci95: None,
         own_work_bound_ns: None,
         own_work_bound_ns_ci95: None,
         rounds: Vec::new(),
@@ -993,6 +1056,21 @@ impl BudgetReport {
                 )),
                 b.miss_ratio
             );
+            if let Some(step) = b.step_probe_ns {
+                let x = |v: Option<f64>, c: Option<[f64; 2]>| match (v, c) {
+                    (Some(v), Some(c)) => format!("{v:.2} [{:.2}, {:.2}]", c[0], c[1]),
+                    (Some(v), None) => format!("{v:.2}"),
+                    _ => "-".into(),
+                };
+                let _ = writeln!(
+                    s,
+                    "over the step probe after each run ({step:.0} ns {}, the plain loop's lockstep period on the run's cores; compare these across host speeds): critical path p50 {}, busiest worker p50 {}, own work bound {}",
+                    iv(b.step_probe_ns_ci95),
+                    x(b.critical_path_p50_over_step_probe, b.critical_path_p50_over_step_probe_ci95),
+                    x(b.busiest_worker_p50_over_step_probe, b.busiest_worker_p50_over_step_probe_ci95),
+                    x(b.own_work_bound_over_step_probe, b.own_work_bound_over_step_probe_ci95),
+                );
+            }
             for l in super::rounds::state_lines(&b.by_host_state, STATE_SHOWN) {
                 let _ = writeln!(s, "{l}");
             }

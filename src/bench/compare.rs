@@ -144,6 +144,11 @@ pub const MIN_TS: Shape = Shape {
         "hop_over_same_size_pingpong",
         "work_bound_over_compute_probe",
         "critical_path_p50_over_compute_probe",
+        "loop_bound_over_step_probe",
+        "min_ts_over_floor_over_step_probe",
+        "own_work_bound_over_step_probe",
+        "critical_path_p50_over_step_probe",
+        "busiest_worker_p50_over_step_probe",
     ],
 };
 
@@ -160,6 +165,9 @@ pub const BUDGET: Shape = Shape {
         "miss_ratio",
         "critical_path_over_floor_p50",
         "critical_path_p50_over_compute_probe",
+        "critical_path_p50_over_step_probe",
+        "busiest_worker_p50_over_step_probe",
+        "own_work_bound_over_step_probe",
     ],
 };
 
@@ -368,25 +376,47 @@ fn interval(v: &Value, key: &str) -> Option<[f64; 2]> {
     Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
 }
 
-/// The median of each run's round ping-pong p50s, ns.
-fn floor_median(v: &Value) -> Option<f64> {
+/// The median over a run's rounds of `host_states.rounds[].KEY` (`pingpong_p50_ns`: the floor;
+/// `compute_probe_ns`: the clock), ns.
+fn rounds_median(v: &Value, key: &str) -> Option<f64> {
     let r: Vec<f64> = v["host_states"]["rounds"]
         .as_array()?
         .iter()
-        .filter_map(|x| x["pingpong_p50_ns"].as_f64())
+        .filter_map(|x| x[key].as_f64())
+        .filter(|x| x.is_finite() && *x > 0.0)
         .collect();
     super::stats::median(&r)
 }
+
+/// Two runs' compute probes (medians over their rounds) this far apart or more mean the host ran its
+/// cores at another speed: in ten default runs of 24-25 December 2026 the medians of the runs on the
+/// slower host lay within 1.04x of each other, and a run on the faster host 1.15x under them
+/// (docs/benchmarks.md, "Measured: the step probe beside each run").
+pub const CLOCK_JUMP: f64 = 1.08;
 
 /// Compares `new` (this run's JSON) with `base`.
 pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
     let b = &base.json;
     let mut warnings = Vec::new();
-    if let (Some(x), Some(y)) = (floor_median(b), floor_median(new)) {
+    if let (Some(x), Some(y)) = (
+        rounds_median(b, "pingpong_p50_ns"),
+        rounds_median(new, "pingpong_p50_ns"),
+    ) {
         let r = if x > y { x / y } else { y / x };
         if r >= super::rounds::STATE_JUMP {
             warnings.push(format!(
                 "differing host states: the rounds' ping-pong p50 was {x:.0} ns in the baseline and {y:.0} ns now ({r:.1}x): the raw figures moved with the host; read the floor-normalised ones (*_over_*) or the same-state ones (host state)"
+            ));
+        }
+    }
+    if let (Some(x), Some(y)) = (
+        rounds_median(b, "compute_probe_ns"),
+        rounds_median(new, "compute_probe_ns"),
+    ) {
+        let r = if x > y { x / y } else { y / x };
+        if r >= CLOCK_JUMP {
+            warnings.push(format!(
+                "the host ran at another speed: the rounds' compute probe was {x:.0} ns in the baseline and {y:.0} ns now ({r:.2}x, {CLOCK_JUMP}x or more): every raw work figure and answer moved with it; read the *_over_step_probe ones"
             ));
         }
     }
@@ -546,6 +576,53 @@ mod tests {
         let c = compare(MIN_TS, &base, &run(3e-6, [2.9e-6, 3.2e-6], 500.0));
         assert_eq!(c.figures[0].verdict, Some("regressed"));
         assert!(c.warnings[0].contains("host states"), "{:?}", c.warnings);
+    }
+
+    /// C3 and C4 of 25 December 2026 in miniature: the host ran faster (compute probe 3781 ns against
+    /// 3210), the raw answer fell by 40 % and reads "improved"; the warning names the speed, and the
+    /// answer over the step probe beside each run is compared beside it.
+    #[test]
+    fn another_host_speed_is_warned_about_and_the_step_probe_figures_compared() {
+        let with = |lb: f64, lb_ci: [f64; 2], n: f64, n_ci: [f64; 2], compute: f64| {
+            let mut v = run(2e-6, [1.8e-6, 2.2e-6], 35.0);
+            v["host_states"]["rounds"] = json!([
+                {"pingpong_p50_ns": 35.0, "compute_probe_ns": compute},
+                {"pingpong_p50_ns": 36.0, "compute_probe_ns": compute + 20.0}
+            ]);
+            let r = &mut v["results"][0];
+            r["loop_bound_min_ts_s"] = json!(lb);
+            r["loop_bound_min_ts_s_ci95"] = json!(lb_ci);
+            r["loop_bound_over_step_probe"] = json!(n);
+            r["loop_bound_over_step_probe_ci95"] = json!(n_ci);
+            v
+        };
+        let base = Baseline {
+            path: "b.json".into(),
+            json: with(2.99e-6, [2.24e-6, 3.16e-6], 6.6, [5.6, 7.4], 3781.0),
+        };
+        let now = with(1.78e-6, [1.41e-6, 1.99e-6], 5.2, [4.4, 6.9], 3210.0);
+        let c = compare(MIN_TS, &base, &now);
+        assert_eq!(c.warnings.len(), 1, "{:?}", c.warnings);
+        assert!(c.warnings[0].contains("another speed"), "{:?}", c.warnings);
+        assert!(c.warnings[0].contains("1.18x"), "{:?}", c.warnings);
+        let verdict = |f: &str| {
+            c.figures
+                .iter()
+                .find(|x| x.figure == f)
+                .and_then(|x| x.verdict)
+        };
+        assert_eq!(verdict("loop_bound_min_ts_s"), Some("improved"));
+        assert_eq!(
+            verdict("loop_bound_over_step_probe"),
+            Some("no change measurable")
+        );
+        // the same speed: no warning (3781 against 3700: 1.02x)
+        let c = compare(
+            MIN_TS,
+            &base,
+            &with(2.8e-6, [2.2e-6, 3.2e-6], 6.4, [5.5, 7.0], 3700.0),
+        );
+        assert!(c.warnings.is_empty(), "{:?}", c.warnings);
     }
 
     /// A baseline without the `isolation` key is thread isolation: its configuration meets this run's

@@ -200,6 +200,21 @@ pub struct RoundFigures {
     pub work_bound_over_compute_probe: Option<f64>,
     /// `critical_path_p50_ns` over this round's fixed-work compute probe.
     pub critical_path_p50_over_compute_probe: Option<f64>,
+    /// The step probe beside this run ([`super::work_probe::step_beside`]: the plain loop's lockstep
+    /// period timed on this run's cores right after its fixed-Ts run and right after its answers'
+    /// bisections), ns a period: the yardstick of the `*_over_step_probe` figures (none: not measured).
+    pub step_probe_ns: Option<f64>,
+    /// `loop_bound_min_ts_s` over `step_probe_ns`: the answer in periods of the plain loop's lockstep
+    /// work on the same cores in the same minute (dimensionless).
+    pub loop_bound_over_step_probe: Option<f64>,
+    /// `min_ts_over_floor_s` over `step_probe_ns`.
+    pub min_ts_over_floor_over_step_probe: Option<f64>,
+    /// `own_work_bound_ts_s` over `step_probe_ns`.
+    pub own_work_bound_over_step_probe: Option<f64>,
+    /// `critical_path_p50_ns` over `step_probe_ns`.
+    pub critical_path_p50_over_step_probe: Option<f64>,
+    /// `busiest_worker_p50_ns` over `step_probe_ns`.
+    pub busiest_worker_p50_over_step_probe: Option<f64>,
     /// The round answers: this round's bisection on the grid around the search's loop-bound answer, s
     /// (null: turned off, no search answer to start from, or no probe passed).
     pub loop_bound_min_ts_s: Option<f64>,
@@ -337,6 +352,32 @@ pub struct MinTsResult {
     pub critical_path_p50_over_compute_probe: Option<f64>,
     /// Its interval.
     pub critical_path_p50_over_compute_probe_ci95: Option<[f64; 2]>,
+    /// The step probe beside each round's run ([`RoundFigures::step_probe_ns`]), median over the rounds, ns
+    /// a period.
+    pub step_probe_ns: Option<f64>,
+    /// Its interval.
+    pub step_probe_ns_ci95: Option<[f64; 2]>,
+    /// Host-speed-normalised: each round's loop-bound answer over the step probe beside it, median over
+    /// the rounds that found an answer (dimensionless: periods of the plain loop's lockstep work).
+    pub loop_bound_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub loop_bound_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the over-floor answer.
+    pub min_ts_over_floor_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub min_ts_over_floor_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the own work bound.
+    pub own_work_bound_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub own_work_bound_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the critical path p50.
+    pub critical_path_p50_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub critical_path_p50_over_step_probe_ci95: Option<[f64; 2]>,
+    /// The same for the busiest worker's p50.
+    pub busiest_worker_p50_over_step_probe: Option<f64>,
+    /// Its interval.
+    pub busiest_worker_p50_over_step_probe_ci95: Option<[f64; 2]>,
     /// Each round's figures, in round order.
     pub rounds: Vec<RoundFigures>,
     /// The figures of the rounds of each host state the rounds fell in ([`super::rounds::by_host_state`]:
@@ -660,9 +701,30 @@ fn round_figures(
             .and_then(|h| (rf.pingpong_p50_ns > 0.0).then(|| h as f64 / rf.pingpong_p50_ns)),
         work_bound_over_compute_probe: wb.and_then(|x| per_probe(x * 1e9)),
         critical_path_p50_over_compute_probe: cp.and_then(|c| per_probe(c.0 as f64)),
+        step_probe_ns: None,
+        loop_bound_over_step_probe: None,
+        min_ts_over_floor_over_step_probe: None,
+        own_work_bound_over_step_probe: None,
+        critical_path_p50_over_step_probe: None,
+        busiest_worker_p50_over_step_probe: None,
         loop_bound_min_ts_s: None,
         min_ts_over_floor_s: None,
         run_pingpong_p50_ns: f64::NAN,
+    }
+}
+
+impl RoundFigures {
+    /// Sets `step_probe_ns` and the figures over it (each none where the figure or the probe is).
+    fn set_step_probe(&mut self, step_ns: Option<f64>) {
+        let step = step_ns.filter(|v| v.is_finite() && *v > 0.0);
+        self.step_probe_ns = step;
+        let over = |x: Option<f64>| step.and_then(|p| x.map(|x| x / p));
+        self.loop_bound_over_step_probe = over(self.loop_bound_min_ts_s.map(|t| t * 1e9));
+        self.min_ts_over_floor_over_step_probe = over(self.min_ts_over_floor_s.map(|t| t * 1e9));
+        self.own_work_bound_over_step_probe = over(self.own_work_bound_ts_s.map(|t| t * 1e9));
+        self.critical_path_p50_over_step_probe = over(self.critical_path_p50_ns.map(|v| v as f64));
+        self.busiest_worker_p50_over_step_probe =
+            over(self.busiest_worker_p50_ns.map(|v| v as f64));
     }
 }
 
@@ -764,6 +826,31 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.work_bound_over_compute_probe_ci95 = ci(&wcp);
     r.critical_path_p50_over_compute_probe = ccp.map(|s| s.median);
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
+    let st = |f: fn(&RoundFigures) -> Option<f64>| {
+        let s = stat(rs, f);
+        (s.map(|s| s.median), ci(&s))
+    };
+    (r.step_probe_ns, r.step_probe_ns_ci95) = st(|x| x.step_probe_ns);
+    (
+        r.loop_bound_over_step_probe,
+        r.loop_bound_over_step_probe_ci95,
+    ) = st(|x| x.loop_bound_over_step_probe);
+    (
+        r.min_ts_over_floor_over_step_probe,
+        r.min_ts_over_floor_over_step_probe_ci95,
+    ) = st(|x| x.min_ts_over_floor_over_step_probe);
+    (
+        r.own_work_bound_over_step_probe,
+        r.own_work_bound_over_step_probe_ci95,
+    ) = st(|x| x.own_work_bound_over_step_probe);
+    (
+        r.critical_path_p50_over_step_probe,
+        r.critical_path_p50_over_step_probe_ci95,
+    ) = st(|x| x.critical_path_p50_over_step_probe);
+    (
+        r.busiest_worker_p50_over_step_probe,
+        r.busiest_worker_p50_over_step_probe_ci95,
+    ) = st(|x| x.busiest_worker_p50_over_step_probe);
 }
 
 /// The grid a round bisects: the R20 points ([`super::search::grid_points`]) over the search's whole
@@ -1184,6 +1271,18 @@ pub fn run_min_ts_logged(
             work_bound_over_compute_probe_ci95: None,
             critical_path_p50_over_compute_probe: None,
             critical_path_p50_over_compute_probe_ci95: None,
+            step_probe_ns: None,
+            step_probe_ns_ci95: None,
+            loop_bound_over_step_probe: None,
+            loop_bound_over_step_probe_ci95: None,
+            min_ts_over_floor_over_step_probe: None,
+            min_ts_over_floor_over_step_probe_ci95: None,
+            own_work_bound_over_step_probe: None,
+            own_work_bound_over_step_probe_ci95: None,
+            critical_path_p50_over_step_probe: None,
+            critical_path_p50_over_step_probe_ci95: None,
+            busiest_worker_p50_over_step_probe: None,
+            busiest_worker_p50_over_step_probe_ci95: None,
             rounds: Vec::new(),
             by_host_state: Vec::new(),
             probe_causes,
@@ -1214,6 +1313,12 @@ pub fn run_min_ts_logged(
     let mut rng = SplitMix::new(opts.seed);
     let mut floors = Vec::new();
     let labels: Vec<String> = opts.targets.iter().map(|t| t.to_string()).collect();
+    let step_nodes = super::work_probe::step_probe_nodes();
+    let step_on = |cores: &[usize]| {
+        step_nodes
+            .as_ref()
+            .map_or(Vec::new(), |n| super::work_probe::step_probe_on(cores, n))
+    };
     for round in 0..opts.rounds {
         let order = rng.permutation(n);
         progress(&format!(
@@ -1251,6 +1356,7 @@ pub fn run_min_ts_logged(
             let fl = floor(target, &m, clock_read, capacity, ROUND_FLOOR_SAMPLES);
             let mut figures = round_figures(round, pos, target, &m, &fl, &rf, &rnoise);
             figures.run_pingpong_p50_ns = pp;
+            let step_after_run = step_on(&m.cores);
             if opts.round_answers {
                 let head = format!(
                     "round {}/{}: [{}/{n}] {target}",
@@ -1264,6 +1370,13 @@ pub fn run_min_ts_logged(
                     round_answer(opts, target, r, RoundKind::LoopBound, &rnoise, &mut line)?;
                 figures.min_ts_over_floor_s =
                     round_answer(opts, target, r, RoundKind::OverFloor, &rnoise, &mut line)?;
+                let step_after_answers = step_on(&m.cores);
+                figures.set_step_probe(super::work_probe::step_beside(
+                    &step_after_run,
+                    &step_after_answers,
+                ));
+            } else {
+                figures.set_step_probe(super::work_probe::step_beside(&step_after_run, &[]));
             }
             results[i].rounds.push(figures);
         }
@@ -1720,6 +1833,42 @@ impl MinTsReport {
             "(raw: every miss <= {:.0e}; loop: own-caused misses <= {:.0e}; floor+: misses over the do-nothing loop's <= {:.0e}; '>': rounds that found none reach the interval; --verbose for every figure)",
             self.settings.miss_ratio, self.settings.miss_ratio, self.settings.miss_ratio_over_floor
         );
+        if self.results.iter().any(|r| r.step_probe_ns.is_some()) {
+            let _ = writeln!(
+                s,
+                "over the step probe beside each run (the plain loop's lockstep period on the run's cores, ns; figures in those periods: compare these across host speeds):"
+            );
+            let x = |v: Option<f64>, ci: Option<[f64; 2]>| match (v, ci) {
+                (Some(v), Some(c)) => format!("{v:.2} [{:.2}, {:.2}]", c[0], c[1]),
+                (Some(v), None) => format!("{v:.2}"),
+                _ => "-".into(),
+            };
+            for r in &self.results {
+                if r.step_probe_ns.is_none() {
+                    continue;
+                }
+                let _ =
+                    writeln!(
+                    s,
+                    "  {:<40} step {:.0} ns: loop {}, floor+ {}, own work bound {}, busiest p50 {}",
+                    label(r),
+                    r.step_probe_ns.unwrap_or(f64::NAN),
+                    x(r.loop_bound_over_step_probe, r.loop_bound_over_step_probe_ci95),
+                    x(
+                        r.min_ts_over_floor_over_step_probe,
+                        r.min_ts_over_floor_over_step_probe_ci95
+                    ),
+                    x(
+                        r.own_work_bound_over_step_probe,
+                        r.own_work_bound_over_step_probe_ci95
+                    ),
+                    x(
+                        r.busiest_worker_p50_over_step_probe,
+                        r.busiest_worker_p50_over_step_probe_ci95
+                    ),
+                );
+            }
+        }
         if rounds_answer {
             for r in &self.results {
                 if let Some(Some(a)) = &r.round_loop_bound_min_ts {

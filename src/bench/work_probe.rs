@@ -161,6 +161,29 @@ pub fn step_probe_nodes() -> Option<Nodes> {
     s.build(false, None).ok().map(|b| b.nodes)
 }
 
+/// [`step_probe_ns`] on each of `cores`, in their order, ns a period.
+pub fn step_probe_on(cores: &[usize], nodes: &Nodes) -> Vec<f64> {
+    cores
+        .iter()
+        .map(|&c| step_probe_ns(Some(c), nodes))
+        .collect()
+}
+
+/// The step probe beside one configuration's round, from two readings on its cores (`after_run`: right
+/// after its fixed-Ts run; `after_answers`: right after its answers' bisections, each in the cores'
+/// order): per core the mean of the two (the one there is if a reading is missing), then the largest
+/// over the cores (the loop waits on its slowest worker), ns a period. `None` if no core has a finite,
+/// positive reading.
+pub fn step_beside(after_run: &[f64], after_answers: &[f64]) -> Option<f64> {
+    let ok = |x: Option<&f64>| x.copied().filter(|v| v.is_finite() && *v > 0.0);
+    (0..after_run.len().max(after_answers.len()))
+        .filter_map(|i| match (ok(after_run.get(i)), ok(after_answers.get(i))) {
+            (Some(a), Some(b)) => Some(0.5 * (a + b)),
+            (a, b) => a.or(b),
+        })
+        .reduce(f64::max)
+}
+
 /// What each probe timed on each core of a round, in the cores' order, ns (the step probe's a period).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ByCore {
@@ -207,6 +230,17 @@ mod tests {
         }
         assert_eq!(i, 0, "the chain closes after every line");
         assert!(seen.iter().all(|&s| s));
+    }
+
+    #[test]
+    fn beside_a_round_the_slowest_cores_mean_of_its_two_readings() {
+        // core 0: (400 + 500) / 2 = 450; core 1: (420 + 440) / 2 = 430; the larger is core 0's
+        assert_eq!(step_beside(&[400.0, 420.0], &[500.0, 440.0]), Some(450.0));
+        // a missing or broken reading leaves the other one
+        assert_eq!(step_beside(&[400.0], &[]), Some(400.0));
+        assert_eq!(step_beside(&[f64::NAN, 300.0], &[0.0, 310.0]), Some(305.0));
+        assert_eq!(step_beside(&[f64::NAN], &[f64::INFINITY]), None);
+        assert_eq!(step_beside(&[], &[]), None);
     }
 
     #[test]

@@ -253,7 +253,8 @@ pub struct MinTsArgs {
     #[arg(long, conflicts_with = "round_answers")]
     pub no_round_answers: bool,
     /// Compare each shared figure with a saved `bench min-ts --json` run of this machine (change, interval,
-    /// verdict improved / regressed / no change measurable).
+    /// verdict improved / regressed / no change measurable); warns when the two runs' host states or host
+    /// speeds differ (then read the `*_over_step_probe` and other floor-normalised figures).
     #[arg(long, value_name = "BASE.json")]
     pub compare: Option<PathBuf>,
     /// Write the latency histograms of every round's run (end-to-end, each node, each link, each worker's

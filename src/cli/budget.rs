@@ -47,7 +47,9 @@ pub struct BudgetArgs {
     /// The seed of the rounds' orders (default: from the clock).
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
-    /// Compare each figure with a saved `budget --json` run of this machine (change, interval, verdict).
+    /// Compare each figure with a saved `budget --json` run of this machine (change, interval, verdict);
+    /// warns when the two runs' host states or host speeds differ (then read the `*_over_step_probe`
+    /// figures).
     #[arg(long, value_name = "BASE.json")]
     pub compare: Option<std::path::PathBuf>,
     /// Skip the breakdown runs (only the sweep and the projection).

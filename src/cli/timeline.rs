@@ -44,7 +44,8 @@ pub struct TimelineArgs {
     #[arg(long, value_name = "NS")]
     pub break_latency_ns: Option<u64>,
     /// Flight recorder: break at a missed deadline, of any cause or only of the causes listed (own, os,
-    /// host, unexplained), as the loop sees them.
+    /// host, unexplained; own_full_link: only the own misses of a full link, which own includes), as the
+    /// loop sees them.
     #[arg(long, value_name = "CAUSE,...", num_args = 0..=1, default_missing_value = "any")]
     pub break_on_miss: Option<String>,
     /// Periods each break keeps, in [1, 10000] (default 200): its timeline ends 8 periods after the
@@ -71,8 +72,8 @@ pub(crate) fn parse_causes(text: &str) -> Result<Vec<Cause>> {
         .map(|c| {
             Cause::parse(c.trim()).with_context(|| {
                 format!(
-                    "--break-on-miss {}: unknown cause `{}`: the causes are own, os, host and unexplained \
-                     (or any)",
+                    "--break-on-miss {}: unknown cause `{}`: the causes are own, own_full_link, os, host \
+                     and unexplained (or any)",
                     deltaloop_number::cut(text),
                     deltaloop_number::cut(c)
                 )

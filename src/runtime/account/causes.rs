@@ -260,6 +260,11 @@ impl GapLog {
         now
     }
 
+    /// The period logged last (the period of its data), if any.
+    pub fn last_logged(&self) -> Option<u64> {
+        self.last_k
+    }
+
     /// The tag of period `k`.
     pub fn tag(&self, k: u64) -> Tag {
         usize::try_from(k / 2)
@@ -466,7 +471,10 @@ struct Cursor {
 /// from the window, to the most recent gap they follow (on any worker), unless it lies past that gap's recovery bound
 /// ([`GapLog::recovery_periods`]): then the loop failed to catch up by itself and the miss is `own`; else,
 /// when the window holds a late input no gap explains, `host` (or `own` once such late periods have
-/// lasted [`RECENT`] in a row); else it is unexplained.
+/// lasted [`RECENT`] in a row); else it is unexplained. A miss of a sample some worker never logged
+/// (the run stopped while that worker was stalled: a flight recorder's last break) is unexplained too,
+/// unless a stretch of the loop's own in its window or a gap of the os or the host explains it: the
+/// worker's gap was never logged, and the full links the others met behind it are its consequence.
 pub fn attribute(
     missed: impl IntoIterator<Item = u64>,
     depth: u64,
@@ -640,7 +648,15 @@ fn attribute_each(
             })
             .or_else(|| in_window(Tag::is_cause))
             .or(behind);
-        if cause.is_none() && in_window(|t| t == Tag::Downstream).is_some() {
+        // A worker that never logged this sample was stalled where no log can see (the run stopped before
+        // it logged its gap): the others' full links and late inputs follow from a gap not logged.
+        let unreached = logs.iter().any(|l| l.last_logged().is_some_and(|k| k < s));
+        let logged_gap = in_window(|t| t == Tag::Own).is_some()
+            || cause.is_some_and(|t| matches!(t, Tag::Os | Tag::Host));
+        if unreached && !logged_gap {
+            cause = None;
+        }
+        if cause.is_none() && !unreached && in_window(|t| t == Tag::Downstream).is_some() {
             // A worker waited for an input that came late, and no worker logged a gap that explains it.
             // Late period after period with no gap anywhere ([`RECENT`] or more in a row): each worker
             // fits its period but the chain of them does not, own. Else the wait or the hop itself
@@ -1205,6 +1221,36 @@ mod tests {
         // once the receiver is on time again, a refused send is the link's capacity: own
         let m = attribute([150], 0, &[&tx, &rx]);
         assert_eq!((m.own, m.own_full_link), (1, 1), "{m:?}");
+    }
+
+    /// The run stopped (a flight recorder's last break) while the receiving worker was stalled: its log
+    /// ends at period 40 with no gap, the sender's sends were refused from period 31 on. A miss at 35,
+    /// which the receiver logged on time, is the link's capacity (own, full link); the misses at 50 and
+    /// 55, which it never logged, are unexplained, not own: its gap was never logged. An own stretch in
+    /// the window (85) stays own.
+    #[test]
+    fn a_miss_a_stalled_worker_never_logged_is_unexplained_not_a_full_link() {
+        let ts = 10_000;
+        let tx = undisturbed(200, |k| {
+            let mut p = times(k, ts, 100, 1_000);
+            p.full_link = k > 30;
+            // periods 70-85 work 500 ns past their budget (from 71 on, as the ones before them: own)
+            if (70..=85).contains(&k) {
+                p.full_link = false;
+                p.work_ns = ts + 500;
+                p.end_ns = p.start_ns + ts + 500;
+            }
+            p
+        });
+        let rx = undisturbed(41, |k| times(k, ts, 100, 2_000));
+        assert_eq!(rx.last_logged(), Some(40));
+        let m = attribute([35], 0, &[&tx, &rx]);
+        assert_eq!((m.own, m.own_full_link), (1, 1), "{m:?}");
+        let m = attribute([50, 55], 0, &[&tx, &rx]);
+        assert_eq!((m.own, m.own_full_link, m.unexplained), (0, 0, 2), "{m:?}");
+        assert_eq!(tx.tag(85), Tag::Own);
+        let m = attribute([85], 0, &[&tx, &rx]);
+        assert_eq!(m.own, 1, "{m:?}");
     }
 
     /// A miss whose window shows only late inputs (a worker that started on time, worked within its budget,

@@ -51,7 +51,7 @@ pub const GAP_LOOKBACK: u64 = 16;
 /// A miss's cause, as a break filter names it (`--break-on-miss own,os`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Cause {
-    /// The loop's own work (a full link's refusal included).
+    /// The loop's own work: a stretch of its own, not a full link's refusal.
     Own,
     /// The OS switched the worker out or faulted it.
     Os,
@@ -59,19 +59,29 @@ pub enum Cause {
     Host,
     /// No gap logged near it.
     Unexplained,
+    /// The loop's own work: a link it sends on was full (last, so the others keep the index a process
+    /// run's stamps carry them by).
+    OwnFullLink,
 }
 
 impl Cause {
     /// Every cause, in the order of their bits.
-    pub const ALL: [Cause; 4] = [Cause::Own, Cause::Os, Cause::Host, Cause::Unexplained];
+    pub const ALL: [Cause; 5] = [
+        Cause::Own,
+        Cause::Os,
+        Cause::Host,
+        Cause::Unexplained,
+        Cause::OwnFullLink,
+    ];
 
-    /// `own`, `os`, `host`, `unexplained`.
+    /// `own`, `os`, `host`, `unexplained`, `own_full_link`.
     pub fn name(self) -> &'static str {
         match self {
             Cause::Own => "own",
             Cause::Os => "os",
             Cause::Host => "host",
             Cause::Unexplained => "unexplained",
+            Cause::OwnFullLink => "own_full_link",
         }
     }
 
@@ -84,10 +94,25 @@ impl Cause {
         1 << (self as u8)
     }
 
+    /// The bits a filter naming `self` breaks on: `own` is the loop's own work of either kind (a full
+    /// link's refusal included, as the counts' `own` is), `own_full_link` only the full links.
+    fn filter_bits(self) -> u8 {
+        match self {
+            Cause::Own => Cause::Own.bit() | Cause::OwnFullLink.bit(),
+            c => c.bit(),
+        }
+    }
+
+    /// Whether the loop's own work, of either kind.
+    fn is_own(self) -> bool {
+        matches!(self, Cause::Own | Cause::OwnFullLink)
+    }
+
     /// The cause of a gap tag ([`Tag`](crate::runtime::account::causes::Tag) as `u8`), if it is one.
     pub fn of_tag(tag: u8) -> Option<Cause> {
         match tag {
-            1 | 5 => Some(Cause::Own),
+            1 => Some(Cause::Own),
+            5 => Some(Cause::OwnFullLink),
             2 => Some(Cause::Os),
             3 => Some(Cause::Host),
             _ => None,
@@ -260,9 +285,9 @@ impl Watch {
             latency_periods: latency_periods(spec.latency_ns, depth, ts_ns),
             on_miss: spec.on_miss.as_ref().map_or(0, |c| {
                 if c.is_empty() {
-                    0xf
+                    Cause::ALL.iter().fold(0, |m, c| m | c.bit())
                 } else {
-                    c.iter().fold(0, |m, c| m | c.bit())
+                    c.iter().fold(0, |m, c| m | c.filter_bits())
                 }
             }),
             periods: spec.periods,
@@ -299,7 +324,8 @@ impl Watch {
         }
     }
 
-    /// The cause of the gaps logged near sample `s` so far (own first, else the most recent), if any.
+    /// The cause of the gaps logged near sample `s` so far (the loop's own first, the most recent of
+    /// those; else the most recent), if any.
     #[inline]
     fn cause_near(&self, s: u64) -> Option<Cause> {
         let (lo, hi) = (s.saturating_sub(GAP_LOOKBACK), s + self.depth + 1);
@@ -316,9 +342,8 @@ impl Watch {
                     continue;
                 }
                 best = match best {
-                    Some((_, Cause::Own)) => best,
-                    _ if c == Cause::Own => Some((p, c)),
-                    Some((bp, _)) if bp >= p => best,
+                    Some((_, b)) if b.is_own() && !c.is_own() => best,
+                    Some((bp, b)) if b.is_own() == c.is_own() && bp >= p => best,
                     _ => Some((p, c)),
                 };
             }
@@ -1049,6 +1074,54 @@ mod tests {
             set.plant.as_mut().unwrap().breaks[0].kind,
             BreakKind::Latency(Some(56_000))
         );
+    }
+
+    /// A miss at sample 5 charged to an own stretch (tag 1) and one at 25 charged to a full link (tag 5),
+    /// filtered three ways: `own_full_link` breaks at the full link only, `own` at both, `os` at neither.
+    #[test]
+    fn own_full_link_breaks_at_a_full_link_and_own_at_either_kind() {
+        let breaks_at = |on_miss: Vec<Cause>| {
+            let mut b = spec(2, 10);
+            b.on_miss = Some(on_miss);
+            b.latency_ns = None;
+            let s = StampSpec {
+                timeline: None,
+                breaks: Some(b),
+            };
+            let mut set = StampSet::new(&s, 1, 0, 1_000, 10);
+            let mut on_time = vec![u64::MAX; 1];
+            on_time[0] &= !(1 << 5 | 1 << 25);
+            for k in 0..60u64 {
+                let gap = match k {
+                    5 => 1,
+                    25 => 5,
+                    _ => 0,
+                };
+                let p = Period {
+                    gap,
+                    data_period: k,
+                    ..Period::default()
+                };
+                set.workers[0].period(k, p);
+                set.plant.as_mut().unwrap().period(k, None, 0, 0, &on_time);
+            }
+            let plant = set.plant.as_ref().unwrap();
+            plant
+                .breaks
+                .iter()
+                .map(|b| (b.sample, b.seen))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            breaks_at(vec![Cause::OwnFullLink]),
+            [(25, Some(Cause::OwnFullLink))]
+        );
+        assert_eq!(
+            breaks_at(vec![Cause::Own]),
+            [(5, Some(Cause::Own)), (25, Some(Cause::OwnFullLink))]
+        );
+        assert!(breaks_at(vec![Cause::Os]).is_empty());
+        assert_eq!(Cause::parse("own_full_link"), Some(Cause::OwnFullLink));
     }
 
     /// Writing the stamps allocates nothing: steps, periods, latches, the break checks and a break's copy.
