@@ -47,6 +47,7 @@ fn loop_bound(load_control_ns: u64) -> Option<f64> {
         rounds: 1,
         seed: 1,
         round_noise_ns: 10_000_000,
+        round_run_max_ns: 100_000_000,
         miss_ratio_over_floor: 0.05,
         rounds_ts_ns: None,
         sustain: None,

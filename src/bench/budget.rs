@@ -327,8 +327,7 @@ impl BudgetRow {
         self.own_work_bound_ns = own.map(|s| s.median);
         self.own_work_bound_ns_ci95 = ci(&own);
         let opt = |f: fn(&BudgetRound) -> Option<f64>| {
-            let s = Stat::of(&rounds.iter().filter_map(f).collect::<Vec<_>>());
-            (s.map(|s| s.median), ci(&s))
+            Stat::pair(Stat::of(&rounds.iter().filter_map(f).collect::<Vec<_>>()))
         };
         (self.step_probe_ns, self.step_probe_ns_ci95) = opt(|r| r.step_probe_ns);
         (
@@ -374,6 +373,7 @@ pub fn budget_rounds(
     let mut rng = SplitMix::new(seed);
     let mut all: Vec<Vec<(BudgetRow, BudgetRound)>> = vec![Vec::new(); targets.len()];
     let mut floors = Vec::new();
+    let step_nodes = super::work_probe::step_probe_nodes();
     for round in 0..rounds {
         let order = rng.permutation(targets.len());
         progress(&format!(
@@ -405,6 +405,7 @@ pub fn budget_rounds(
                     cycles,
                     setup,
                     clock_read,
+                    step_nodes.as_ref(),
                     hlog.as_deref_mut(),
                 )
             });
@@ -500,12 +501,15 @@ pub fn budget_rounds(
 /// 24 rounds of 100 000, for 5 % more time (259 s against 247 s), held every critical path and busiest
 /// worker p50, p99 and own work bound within target in 5 of 5. The host's slowdowns last seconds, so a
 /// 4 s run is hit whole or not at all: twice the runs, each half as long, make the median twice as many
-/// independent samples of the same host (docs/benchmarks.md, "Measured: more, shorter rounds"). The
-/// interval is [7th, 18th] of 24, 97.7 %.
-pub const DEFAULT_ROUNDS: usize = 24;
+/// independent samples of the same host (docs/benchmarks.md, "Measured: more, shorter rounds"). Again
+/// on 25 December 2026: 40 rounds of 50 000 (225-227 s a run) held every critical path and busiest
+/// worker p50 within +-1-6 % and every own work bound within +-3-12 %, where 24 of 100 000 (254-258 s)
+/// had held the own work bounds to +-18-26 % while the host slowed (docs/benchmarks.md, "Measured:
+/// forty rounds in five minutes"). The interval is [14th, 27th] of 40, 96.2 %.
+pub const DEFAULT_ROUNDS: usize = 40;
 
-/// Periods of each of `budget`'s runs by default (2 s at its 20 us).
-pub const DEFAULT_CYCLES: u64 = 100_000;
+/// Periods of each of `budget`'s runs by default (1 s at its 20 us).
+pub const DEFAULT_CYCLES: u64 = 50_000;
 
 /// The figures [`BudgetRow::by_host_state`] splits by host state (a chained path's figures only from the
 /// rounds that timed a path).
@@ -638,7 +642,8 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
 pub const FLOOR_SAMPLES: usize = 5_000;
 
 /// The budget of `target` at `ts_ns`: one run of `cycles` periods as `setup` says (`clock_read`: the
-/// cost of one clock read, ns; its histograms into `hlog` if given).
+/// cost of one clock read, ns; its histograms into `hlog` if given), and the step probe on the run's
+/// cores right after it with `step_nodes` (none: not measured).
 ///
 /// # Errors
 /// The configuration cannot be built or run.
@@ -648,12 +653,13 @@ pub fn budget_row(
     cycles: u64,
     setup: &RunSetup,
     clock_read: f64,
+    step_nodes: Option<&crate::runtime::Nodes>,
     hlog: Option<&mut crate::export::hlog::Rounds>,
 ) -> Result<BudgetRow> {
     let m = super::probe::measure_logged(target, ts_ns, cycles, setup, hlog)?;
     // the host's speed right after the run, before the floor's ping-pongs
-    let step = super::work_probe::step_probe_nodes().and_then(|n| {
-        super::work_probe::step_beside(&super::work_probe::step_probe_on(&m.cores, &n), &[])
+    let step = step_nodes.and_then(|n| {
+        super::work_probe::step_beside(&super::work_probe::step_probe_on(&m.cores, n), &[])
     });
     let load_ns = setup.load_ns;
     let fl = floor(
@@ -1057,11 +1063,7 @@ impl BudgetReport {
                 b.miss_ratio
             );
             if let Some(step) = b.step_probe_ns {
-                let x = |v: Option<f64>, c: Option<[f64; 2]>| match (v, c) {
-                    (Some(v), Some(c)) => format!("{v:.2} [{:.2}, {:.2}]", c[0], c[1]),
-                    (Some(v), None) => format!("{v:.2}"),
-                    _ => "-".into(),
-                };
+                let x = super::stats::median_in_interval;
                 let _ = writeln!(
                     s,
                     "over the step probe after each run ({step:.0} ns {}, the plain loop's lockstep period on the run's cores; compare these across host speeds): critical path p50 {}, busiest worker p50 {}, own work bound {}",

@@ -394,6 +394,33 @@ fn rounds_median(v: &Value, key: &str) -> Option<f64> {
 /// (docs/benchmarks.md, "Measured: the step probe beside each run").
 pub const CLOCK_JUMP: f64 = 1.08;
 
+/// Two runs' step probes beside their runs (the median over the configurations of each one's
+/// `step_probe_ns`) this far apart or more mean the host ran the loop at another speed, whatever the
+/// compute probe says: of six triples of back-to-back default runs of 24-25 December 2026, the steady
+/// ones lay within 1.05x (E: 403-424 ns, G: 434-447 ns), those across a change 1.15-1.29x apart (D, F, H;
+/// in H the compute probes were only 1.04x apart: 3611 against 3465 ns, step probes 454 against 351).
+pub const STEP_JUMP: f64 = 1.10;
+
+/// The median over a run's configurations (`list`) of their `step_probe_ns`, ns.
+fn step_median(v: &Value, list: &str) -> Option<f64> {
+    let s: Vec<f64> = v[list]
+        .as_array()?
+        .iter()
+        .filter_map(|x| x["step_probe_ns"].as_f64())
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .collect();
+    super::stats::median(&s)
+}
+
+/// How far apart two positive figures are: the larger over the smaller.
+fn apart(x: f64, y: f64) -> f64 {
+    if x > y {
+        x / y
+    } else {
+        y / x
+    }
+}
+
 /// Compares `new` (this run's JSON) with `base`.
 pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
     let b = &base.json;
@@ -409,16 +436,37 @@ pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
             ));
         }
     }
-    if let (Some(x), Some(y)) = (
-        rounds_median(b, "compute_probe_ns"),
-        rounds_median(new, "compute_probe_ns"),
-    ) {
-        let r = if x > y { x / y } else { y / x };
-        if r >= CLOCK_JUMP {
-            warnings.push(format!(
-                "the host ran at another speed: the rounds' compute probe was {x:.0} ns in the baseline and {y:.0} ns now ({r:.2}x, {CLOCK_JUMP}x or more): every raw work figure and answer moved with it; read the *_over_step_probe ones"
-            ));
-        }
+    // the host's speed: the step probe beside the runs, and the rounds' compute probe
+    let pair = |f: &dyn Fn(&Value) -> Option<f64>| Some((f(b)?, f(new)?));
+    let step = pair(&|v| step_median(v, shape.list));
+    let compute = pair(&|v| rounds_median(v, "compute_probe_ns"));
+    let step_jump = step.filter(|(x, y)| apart(*x, *y) >= STEP_JUMP);
+    let compute_jump = compute.filter(|(x, y)| apart(*x, *y) >= CLOCK_JUMP);
+    if step_jump.is_some() || compute_jump.is_some() {
+        let said = |what: &str, p: Option<(f64, f64)>, jump: f64| {
+            p.map(|(x, y)| {
+                format!(
+                    "{what} was {x:.0} ns in the baseline and {y:.0} ns now ({:.2}x{})",
+                    apart(x, y),
+                    if apart(x, y) >= jump {
+                        format!(", {jump}x or more")
+                    } else {
+                        String::new()
+                    }
+                )
+            })
+        };
+        let parts: Vec<String> = [
+            said("the step probe beside the runs", step, STEP_JUMP),
+            said("the rounds' compute probe", compute, CLOCK_JUMP),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        warnings.push(format!(
+            "the host ran at another speed: {}: every raw work figure and answer moved with it; read the *_over_step_probe ones",
+            parts.join("; ")
+        ));
     }
     if b["build"] != new["build"] && b["build"].is_object() {
         let f = |v: &Value, k: &str| v["build"][k].to_string();
@@ -622,6 +670,37 @@ mod tests {
             &base,
             &with(2.8e-6, [2.2e-6, 3.2e-6], 6.4, [5.5, 7.0], 3700.0),
         );
+        assert!(c.warnings.is_empty(), "{:?}", c.warnings);
+        // H1 and H3 of 25 December 2026: the compute probes 1.04x apart (3611 against 3465 ns), the step
+        // probes beside the runs 1.29x (454 against 351 ns): the step probe's speed is warned about
+        let step = |mut v: Value, ns: f64| {
+            v["results"][0]["step_probe_ns"] = json!(ns);
+            v
+        };
+        let base = Baseline {
+            path: "b.json".into(),
+            json: step(
+                with(2.24e-6, [1.99e-6, 2.51e-6], 5.1, [4.5, 6.1], 3611.0),
+                454.0,
+            ),
+        };
+        let now = step(
+            with(1.99e-6, [1.78e-6, 2.24e-6], 5.6, [4.8, 6.1], 3465.0),
+            351.0,
+        );
+        let c = compare(MIN_TS, &base, &now);
+        assert_eq!(c.warnings.len(), 1, "{:?}", c.warnings);
+        let w = &c.warnings[0];
+        assert!(
+            w.contains("another speed") && w.contains("step probe"),
+            "{w}"
+        );
+        assert!(
+            w.contains("1.29x, 1.1x or more") && w.contains("(1.04x)"),
+            "{w}"
+        );
+        // step probes 1.05x apart and compute probes 1.04x: the same speed
+        let c = compare(MIN_TS, &base, &step(now.clone(), 432.0));
         assert!(c.warnings.is_empty(), "{:?}", c.warnings);
     }
 

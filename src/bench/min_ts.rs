@@ -44,6 +44,12 @@ pub struct MinTsOptions {
     pub seed: u64,
     /// How long each round's noise recording spins on each core, ns.
     pub round_noise_ns: u64,
+    /// The longest loop time of one configuration's run in a round, ns (its cycles are
+    /// `min(--cycles, max(1000, this / Ts))`): 0.3 s by default (15 000 periods at the rounds' 20 us),
+    /// 0.2 s with `--quick`. The answers do not come from this run but from the round's bisections; the
+    /// work figures do, and over forty rounds they held as well at 0.5 s as at 1 s (docs/benchmarks.md,
+    /// "Forty rounds, measured").
+    pub round_run_max_ns: u64,
     /// The threshold of `min_ts_over_floor_s`: the loop's miss ratio over the do-nothing loop's on the same
     /// cores.
     pub miss_ratio_over_floor: f64,
@@ -62,11 +68,14 @@ pub struct MinTsOptions {
     pub round_answers: bool,
 }
 
-/// `bench min-ts`'s rounds by default (`--quick`: 6). Three quiet back-to-back default runs of 6 rounds
-/// repeated the over-floor answer within +-15 % in 2 of 5 configurations, of 20 rounds in 5 of 5 (and
-/// 24 rounds: 5 of 5), at 241-288 s a run against 146-176 s (docs/benchmarks.md, "Measured: the rounds'
-/// count").
-pub const DEFAULT_ROUNDS: usize = 20;
+/// `bench min-ts`'s rounds by default (`--quick`: 6). Three quiet back-to-back runs of 20 rounds
+/// repeated the answers within +-4-24 %; of 40 rounds (211-230 s a run, with the rounds' runs at 0.3 s
+/// and the bisections sharing their runs) every answer, own work bound and p50 within +-15 % over the
+/// step probe while the host sped up; a bootstrap of the 20-round runs' rounds put the chance that all
+/// five configurations' answers repeat within +-15 % at 0.56 (loop-bound) and 0.09 (over-floor) for 20
+/// rounds, 0.83 and 0.35 for 40 (docs/benchmarks.md, "Measured: the step probe beside each run" and
+/// "Forty rounds in five minutes").
+pub const DEFAULT_ROUNDS: usize = 40;
 
 /// An answer's value over the rounds (the round answers): each round's bisection on the grid over the
 /// search's range, in the same round's host state and against the same round's floor.
@@ -826,10 +835,7 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.work_bound_over_compute_probe_ci95 = ci(&wcp);
     r.critical_path_p50_over_compute_probe = ccp.map(|s| s.median);
     r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
-    let st = |f: fn(&RoundFigures) -> Option<f64>| {
-        let s = stat(rs, f);
-        (s.map(|s| s.median), ci(&s))
-    };
+    let st = |f: fn(&RoundFigures) -> Option<f64>| Stat::pair(stat(rs, f));
     (r.step_probe_ns, r.step_probe_ns_ci95) = st(|x| x.step_probe_ns);
     (
         r.loop_bound_over_step_probe,
@@ -917,8 +923,43 @@ impl RoundKind {
     }
 }
 
+/// The runs of one configuration's round bisections, by `(Ts, cycles)`: the loop-bound and the
+/// over-floor bisections of a round walk the same grid (unless the raw answer caps the loop-bound one
+/// below it) from the same middle point, and wherever both probe the same point the second takes the
+/// first's run instead of a new one. Measured on 25 December 2026 (two default rounds): 16 of 55
+/// probes were such repeats. Each answer is still its own bisection of runs of this round.
+struct SharedRuns<T> {
+    runs: Vec<((u64, u64), T)>,
+}
+
+impl<T> SharedRuns<T> {
+    fn new() -> SharedRuns<T> {
+        SharedRuns { runs: Vec::new() }
+    }
+
+    /// The run at `ts_ns` x `cycles`: the one already taken there, or a new one from `run`; and
+    /// whether it was already taken.
+    fn get<E>(
+        &mut self,
+        ts_ns: u64,
+        cycles: u64,
+        run: impl FnOnce() -> Result<T, E>,
+    ) -> Result<(&T, bool), E> {
+        let at = self.runs.iter().position(|(k, _)| *k == (ts_ns, cycles));
+        let (i, taken) = match at {
+            Some(i) => (i, true),
+            None => {
+                self.runs.push(((ts_ns, cycles), run()?));
+                (self.runs.len() - 1, false)
+            }
+        };
+        Ok((&self.runs[i].1, taken))
+    }
+}
+
 /// One round's value of the answer `kind` of `r` (none: no grid to bisect): a bisection on
-/// [`RoundKind::grid`] with steering-probe lengths, each probe judged on this round's floor `noise`.
+/// [`RoundKind::grid`] with steering-probe lengths, each probe judged on this round's floor `noise`,
+/// its runs taken from `runs` where the round's other bisection has run there already.
 /// A loop-bound round in which every probe failed takes the raw answer, its grid's cap: the search's
 /// full-length run there held every miss, so the loop's own ones too.
 fn round_answer(
@@ -927,6 +968,7 @@ fn round_answer(
     r: &MinTsResult,
     kind: RoundKind,
     noise: &NoiseFloor,
+    runs: &mut SharedRuns<Measured>,
     mut progress: impl FnMut(&str),
 ) -> Result<Option<f64>> {
     let Some(grid) = kind.grid(opts, r) else {
@@ -938,13 +980,18 @@ fn round_answer(
         thr,
         |ts| opts.search.coarse_at(ts),
         |ts, cycles| {
-            let m = measure(target, ts, cycles, &opts.setup)?;
-            let ratio = kind.ratio(&m, noise, ts);
+            let (m, taken) = runs.get(ts, cycles, || measure(target, ts, cycles, &opts.setup))?;
+            let ratio = kind.ratio(m, noise, ts);
             progress(&format!(
-                "{}: Ts {:.3} us x {cycles} -> {ratio:.2e} {}",
+                "{}: Ts {:.3} us x {cycles} -> {ratio:.2e} {}{}",
                 kind.what(),
                 ts as f64 * 1e-3,
-                if ratio <= thr { "pass" } else { "fail" }
+                if ratio <= thr { "pass" } else { "fail" },
+                if taken {
+                    " (the same run as the other answer's)"
+                } else {
+                    ""
+                }
             ));
             Ok::<_, super::probe::ProbeError>(ratio)
         },
@@ -1245,7 +1292,7 @@ pub fn run_min_ts_logged(
             round_min_ts_over_floor: None,
             rounds_ts_s: rounds_ts as f64 * 1e-9,
             rounds_ts_from: from,
-            rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.search.coarse_max_ns),
+            rounds_cycles: round_cycles(opts.search.cycles, rounds_ts, opts.round_run_max_ns),
             own_work_bound_ts_s: None,
             own_work_bound_ts_s_ci95: None,
             own_work_left_out: None,
@@ -1366,10 +1413,13 @@ pub fn run_min_ts_logged(
                 );
                 let mut line = |l: &str| progress(&format!("{head} {l}"));
                 let r = &results[i];
-                figures.loop_bound_min_ts_s =
-                    round_answer(opts, target, r, RoundKind::LoopBound, &rnoise, &mut line)?;
-                figures.min_ts_over_floor_s =
-                    round_answer(opts, target, r, RoundKind::OverFloor, &rnoise, &mut line)?;
+                let mut runs = SharedRuns::new();
+                for (kind, answer) in [
+                    (RoundKind::LoopBound, &mut figures.loop_bound_min_ts_s),
+                    (RoundKind::OverFloor, &mut figures.min_ts_over_floor_s),
+                ] {
+                    *answer = round_answer(opts, target, r, kind, &rnoise, &mut runs, &mut line)?;
+                }
                 let step_after_answers = step_on(&m.cores);
                 figures.set_step_probe(super::work_probe::step_beside(
                     &step_after_run,
@@ -1443,7 +1493,7 @@ pub fn run_min_ts_logged(
             interval_rank: rank,
             comparisons,
             rounds_needed_for_a_verdict: rounds_needed(comparisons, 1.0 - CONFIDENCE),
-            max_run_s: opts.search.coarse_max_ns as f64 * 1e-9,
+            max_run_s: opts.round_run_max_ns as f64 * 1e-9,
         },
         host_states: states,
         machine,
@@ -1838,21 +1888,16 @@ impl MinTsReport {
                 s,
                 "over the step probe beside each run (the plain loop's lockstep period on the run's cores, ns; figures in those periods: compare these across host speeds):"
             );
-            let x = |v: Option<f64>, ci: Option<[f64; 2]>| match (v, ci) {
-                (Some(v), Some(c)) => format!("{v:.2} [{:.2}, {:.2}]", c[0], c[1]),
-                (Some(v), None) => format!("{v:.2}"),
-                _ => "-".into(),
-            };
+            let x = super::stats::median_in_interval;
             for r in &self.results {
-                if r.step_probe_ns.is_none() {
+                let Some(step) = r.step_probe_ns else {
                     continue;
-                }
+                };
                 let _ =
                     writeln!(
                     s,
-                    "  {:<40} step {:.0} ns: loop {}, floor+ {}, own work bound {}, busiest p50 {}",
+                    "  {:<40} step {step:.0} ns: loop {}, floor+ {}, own work bound {}, busiest p50 {}",
                     label(r),
-                    r.step_probe_ns.unwrap_or(f64::NAN),
                     x(r.loop_bound_over_step_probe, r.loop_bound_over_step_probe_ci95),
                     x(
                         r.min_ts_over_floor_over_step_probe,
@@ -2207,6 +2252,58 @@ mod tests {
             full,
         };
         (p, MissesByCause::default())
+    }
+
+    /// Two bisections of one grid sharing their runs find what each finds alone, and run once per
+    /// distinct point: a loop whose own misses fall below 1e-3 above 2.2 us and whose misses over the
+    /// floor fall below 1e-2 above 1.3 us (both walk 2.818, 0.708, 1.413 us first).
+    #[test]
+    fn the_round_bisections_share_a_run_where_they_probe_the_same_point_and_answer_as_alone() {
+        use super::super::search::{grid_bisect, grid_points};
+        // which of a run's two ratios a bisection judges
+        type Pick = fn((f64, f64)) -> f64;
+        let grid = grid_points(200, 44_668);
+        // a run's own-caused and over-floor miss ratios at Ts
+        let run = |ts: u64| {
+            (
+                if ts >= 2_200 { 0.0 } else { 0.1 },
+                if ts >= 1_300 { 0.0 } else { 0.5 },
+            )
+        };
+        let cycles = |_| 20_000;
+        let alone = |pick: Pick, thr: f64| {
+            grid_bisect(&grid, thr, cycles, |ts, _| Ok::<_, ()>(pick(run(ts)))).unwrap()
+        };
+        let (own, over): (Pick, Pick) = (|r| r.0, |r| r.1);
+        let (lb_alone, of_alone) = (alone(own, 1e-3), alone(over, 1e-2));
+        let mut runs = SharedRuns::new();
+        let mut taken = 0;
+        let mut bisect = |pick: Pick, thr: f64| {
+            grid_bisect(&grid, thr, cycles, |ts, c| {
+                let (&m, _) = runs.get(ts, c, || {
+                    taken += 1;
+                    Ok::<_, ()>(run(ts))
+                })?;
+                Ok::<_, ()>(pick(m))
+            })
+            .unwrap()
+        };
+        let lb = bisect(own, 1e-3);
+        let of = bisect(over, 1e-2);
+        assert_eq!(lb.found, lb_alone.found);
+        assert_eq!(of.found, of_alone.found);
+        assert_eq!(lb.found, Some(2_239));
+        assert_eq!(of.found, Some(1_413));
+        let mut points: Vec<u64> = lb_alone
+            .probes
+            .iter()
+            .chain(&of_alone.probes)
+            .map(|p| p.ts_ns)
+            .collect();
+        points.sort_unstable();
+        points.dedup();
+        assert_eq!(taken, points.len());
+        assert!(taken <= lb.probes.len() + of.probes.len() - 3, "{taken}");
     }
 
     /// The default search's bounds: 1 us to 50 us.

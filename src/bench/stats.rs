@@ -94,6 +94,22 @@ impl Stat {
             coverage,
         })
     }
+
+    /// The `(key, key_ci95)` pair a result carries of a statistic: its median and interval (both none
+    /// when no round measured it).
+    pub fn pair(s: Option<Stat>) -> (Option<f64>, Option<[f64; 2]>) {
+        (s.map(|s| s.median), s.map(|s| s.ci95))
+    }
+}
+
+/// `median [low, high]` to 2 decimals as a summary prints a figure over rounds (`median` alone
+/// without an interval, `-` without a median).
+pub fn median_in_interval(median: Option<f64>, ci95: Option<[f64; 2]>) -> String {
+    match (median, ci95) {
+        (Some(v), Some(c)) => format!("{v:.2} [{:.2}, {:.2}]", c[0], c[1]),
+        (Some(v), None) => format!("{v:.2}"),
+        _ => "-".into(),
+    }
 }
 
 /// The two-sided sign test of "the median of `v` is `m0`": `2 P(Bin(n', 1/2) <= min(above, below))`

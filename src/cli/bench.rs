@@ -167,8 +167,8 @@ pub struct MinTsArgs {
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
     /// Periods of each reported (final, full-length) run and of each round's run (default 200000; --quick:
-    /// 20000; each is cut to about a second of loop time, --quick: 0.2 s, but never below
-    /// --coarse-cycles).
+    /// 20000). A final run is cut to about a second of loop time (--quick: 0.2 s) but never below
+    /// --coarse-cycles; a round's run to 0.3 s (--quick: 0.2 s) but never below 1000.
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
     /// Periods of the steering probes of the search (default: cycles/10, at least 20000 and at most cycles;
@@ -218,9 +218,10 @@ pub struct MinTsArgs {
     pub work_repeats: Option<usize>,
     /// Rounds of fixed-Ts runs after the searches, every configuration once per round in a shuffled order,
     /// each round with its own noise floor and ping-pong; figures are medians over the rounds with
-    /// order-statistic intervals, in [1, 100] (default 20: [6th, 15th of 20] covers the median with
-    /// 95.9 %; --quick: 6, [min, max], 96.9 %). Three quiet runs of 20 rounds repeated every
-    /// over-floor answer within +-15 %, 6 rounds 2 of 5 (docs/benchmarks.md).
+    /// order-statistic intervals, in [1, 100] (default 40: [14th, 27th of 40] covers the median with
+    /// 96.2 %; --quick: 6, [min, max], 96.9 %). A round costs about 4.5 s for the default five
+    /// configurations. Three quiet back-to-back runs of 40 rounds repeated every answer and work figure
+    /// within +-15 % over the step probe, of 20 rounds the answers within +-4-24 % (docs/benchmarks.md).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
     /// The sampling time of every configuration's runs in the rounds: seconds, in [2e-6, 1e-2] (default
@@ -398,7 +399,8 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
     if let Some(k) = a.work_repeats {
         bail!(
             "--work-repeats {k} is gone: the work bound is now measured once per round, use --rounds N \
-             (default 20) for its median and interval"
+             (default {}) for its median and interval",
+            crate::bench::min_ts::DEFAULT_ROUNDS
         );
     }
     let rounds = a.rounds.unwrap_or(if a.quick {
@@ -505,6 +507,7 @@ pub fn options(a: &MinTsArgs) -> Result<MinTsOptions> {
         }),
         // each round's own noise recording: at most half a second per core
         round_noise_ns: deltaloop_number::seconds_to_ns(noise_s).min(500_000_000),
+        round_run_max_ns: if a.quick { 200_000_000 } else { 300_000_000 },
         miss_ratio_over_floor: over_floor,
         rounds_ts_ns: rounds_ts(a.rounds_ts.as_deref())?,
         sustain: a.sustain,

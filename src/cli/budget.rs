@@ -17,7 +17,7 @@ pub struct BudgetArgs {
     /// Sampling period of the breakdown, seconds (default 20e-6).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub ts: Option<f64>,
-    /// Periods of each breakdown run, in every round (default 100000: 2 s at the default Ts).
+    /// Periods of each breakdown run, in every round (default 50000: 1 s at the default Ts).
     #[arg(long, value_name = "N")]
     pub cycles: Option<u64>,
     /// The loops measured and how their threads run.
@@ -40,8 +40,8 @@ pub struct BudgetArgs {
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true)]
     pub miss_ratio: Option<f64>,
     /// Rounds of the breakdown runs, every configuration once per round in a shuffled order, in [1, 100]
-    /// (default 24): the figures are medians over rounds with order-statistic intervals ([7th, 18th] of
-    /// 24, 97.7 % coverage of the median).
+    /// (default 40, about 5.6 s a round for the default five configurations): the figures are medians
+    /// over rounds with order-statistic intervals ([14th, 27th] of 40, 96.2 % coverage of the median).
     #[arg(long, value_name = "N")]
     pub rounds: Option<usize>,
     /// The seed of the rounds' orders (default: from the clock).

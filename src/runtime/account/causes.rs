@@ -562,6 +562,8 @@ fn attribute_each(
     // cause with no on-time period after it (`missed` comes in increasing order, so the sweep is linear).
     // With it, the first period of the run of gaps (of any tag) it is in, if any.
     let mut cursors = vec![Cursor::default(); logs.len()];
+    // the period the earliest-ending log logged last: a sample past it some worker never reached
+    let first_end = logs.iter().filter_map(|l| l.last_logged()).min();
     for s in missed {
         if peer_from.is_some_and(|f| s + depth >= f) {
             out.peer += 1;
@@ -650,7 +652,7 @@ fn attribute_each(
             .or(behind);
         // A worker that never logged this sample was stalled where no log can see (the run stopped before
         // it logged its gap): the others' full links and late inputs follow from a gap not logged.
-        let unreached = logs.iter().any(|l| l.last_logged().is_some_and(|k| k < s));
+        let unreached = first_end.is_some_and(|k| k < s);
         let logged_gap = in_window(|t| t == Tag::Own).is_some()
             || cause.is_some_and(|t| matches!(t, Tag::Os | Tag::Host));
         if unreached && !logged_gap {
