@@ -638,6 +638,20 @@ fn parts(target: &Target, m: &Measured) -> Vec<PathPart> {
     }
 }
 
+/// What a row's p99s are worth when its rounds missed at least the 1 % of periods a p99 leaves above it
+/// (`miss_ratio`: the rounds' median): they can lie among the missed periods, and move with the host's
+/// gaps from run to run (on 25 December 2026 io-control chained missed 1.8-2.1 % at 20 us and its
+/// busiest worker p99 was 18.9, 9.3 and 16.7 us in three runs, while its own work bound held +-12 %).
+/// None below 1 %.
+fn p99_caveat(miss_ratio: f64) -> Option<String> {
+    (miss_ratio >= 0.01).then(|| {
+        format!(
+            "  the rounds missed {:.1} % of their periods (median), at least the 1 % above a p99: the p99s can lie among the missed periods and move with the host's gaps from run to run; the own work bound leaves the gap periods out",
+            miss_ratio * 100.0
+        )
+    })
+}
+
 /// Ping-pong samples per hop of the floor (each of 10 round trips).
 pub const FLOOR_SAMPLES: usize = 5_000;
 
@@ -1062,6 +1076,9 @@ impl BudgetReport {
                 )),
                 b.miss_ratio
             );
+            if let Some(l) = p99_caveat(b.miss_ratio) {
+                let _ = writeln!(s, "{l}");
+            }
             if let Some(step) = b.step_probe_ns {
                 let x = super::stats::median_in_interval;
                 let _ = writeln!(
@@ -1214,5 +1231,21 @@ impl BudgetReport {
              on the transputers, and external-memory wait states (the 1.5 MFLOPS figure assumes on-chip memory)"
         );
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A p99 leaves 1 % of the periods above it: from 1 % missed on, the row's p99s are flagged.
+    #[test]
+    fn a_rows_p99s_are_flagged_from_one_percent_of_periods_missed() {
+        assert_eq!(p99_caveat(0.0), None);
+        assert_eq!(p99_caveat(0.0099), None);
+        assert_eq!(p99_caveat(f64::NAN), None);
+        assert!(p99_caveat(0.01).is_some());
+        let l = p99_caveat(0.0214).expect("2.14 % missed");
+        assert!(l.contains("missed 2.1 % of their periods"), "{l}");
     }
 }
