@@ -47,8 +47,9 @@ pub struct MinTsOptions {
     /// The longest loop time of one configuration's run in a round, ns (its cycles are
     /// `min(--cycles, max(1000, this / Ts))`): 0.3 s by default (15 000 periods at the rounds' 20 us),
     /// 0.2 s with `--quick`. The answers do not come from this run but from the round's bisections; the
-    /// work figures do, and over forty rounds they held as well at 0.5 s as at 1 s (docs/benchmarks.md,
-    /// "Forty rounds, measured").
+    /// work figures do, and over forty rounds of 0.3 s runs they repeated within +-15 % over the step
+    /// probe across a change of host speed (docs/benchmarks.md, "Measured: forty rounds in five
+    /// minutes").
     pub round_run_max_ns: u64,
     /// The threshold of `min_ts_over_floor_s`: the loop's miss ratio over the do-nothing loop's on the same
     /// cores.
