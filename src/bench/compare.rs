@@ -425,11 +425,10 @@ fn apart(x: f64, y: f64) -> f64 {
 pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
     let b = &base.json;
     let mut warnings = Vec::new();
-    if let (Some(x), Some(y)) = (
-        rounds_median(b, "pingpong_p50_ns"),
-        rounds_median(new, "pingpong_p50_ns"),
-    ) {
-        let r = if x > y { x / y } else { y / x };
+    // a figure of both runs: (baseline, now)
+    let pair = |f: &dyn Fn(&Value) -> Option<f64>| Some((f(b)?, f(new)?));
+    if let Some((x, y)) = pair(&|v| rounds_median(v, "pingpong_p50_ns")) {
+        let r = apart(x, y);
         if r >= super::rounds::STATE_JUMP {
             warnings.push(format!(
                 "differing host states: the rounds' ping-pong p50 was {x:.0} ns in the baseline and {y:.0} ns now ({r:.1}x): the raw figures moved with the host; read the floor-normalised ones (*_over_*) or the same-state ones (host state)"
@@ -437,7 +436,6 @@ pub fn compare(shape: Shape, base: &Baseline, new: &Value) -> Comparison {
         }
     }
     // the host's speed: the step probe beside the runs, and the rounds' compute probe
-    let pair = |f: &dyn Fn(&Value) -> Option<f64>| Some((f(b)?, f(new)?));
     let step = pair(&|v| step_median(v, shape.list));
     let compute = pair(&|v| rounds_median(v, "compute_probe_ns"));
     let step_jump = step.filter(|(x, y)| apart(*x, *y) >= STEP_JUMP);

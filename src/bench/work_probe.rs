@@ -205,10 +205,7 @@ pub fn by_core(cores: &[usize]) -> ByCore {
         compute: each(&compute_probe_ns),
         throughput: each(&throughput_probe_ns),
         memory: each(&memory_probe_ns),
-        step: match &nodes {
-            Some(n) => each(&|c| step_probe_ns(c, n)),
-            None => Vec::new(),
-        },
+        step: nodes.map_or(Vec::new(), |n| step_probe_on(cores, &n)),
     }
 }
 
