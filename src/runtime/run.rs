@@ -261,6 +261,11 @@ pub(crate) fn run_loop_stamped(
             on_progress(done);
             if !interrupted && interrupt.load(Ordering::Relaxed) {
                 interrupted = true;
+                // The plant's progress read again, now: `done` was read before `on_progress` redrew the
+                // live view, milliseconds in which a lockstep plant runs thousands of periods, past a
+                // stop placed from it by the margin (then the plant waits for a D/A frame of a period
+                // the D/A never runs, and the run never ends: seen once in four `--monitor` runs).
+                let done = shared.progress.load(Ordering::Relaxed);
                 // No released worker runs ahead of the clock, and no other one ahead of the plant.
                 let by_clock = match spec.mode {
                     Mode::Realtime => timing.now_run_ns() / spec.ts_ns + 1,

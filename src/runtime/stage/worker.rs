@@ -30,8 +30,9 @@ use crate::runtime::{Mode, Overrun};
 /// happens-before edge: the report reads none of it while a worker runs. The frames between workers
 /// are synchronized by the link itself (`rtrb`'s acquire/release indices), not by anything here. So:
 /// - `progress`: one writer (the plant's worker, a plain store after each period); the main thread reads
-///   it to show progress and to place a stop. A stale reading only places the stop later; it is never
-///   used as an index into anything.
+///   it to show progress and to place a stop; the stop is placed from a reading taken right before it
+///   (an older one, taken before a redraw of the live view, fell thousands of lockstep periods behind
+///   the plant). It is never used as an index into anything.
 /// - `last_cycle`: lowered only, by `fetch_min` (the main thread on Ctrl-C, a worker that caught a
 ///   panic). Read-modify-writes of one atomic are totally ordered, so the final value is the least ever
 ///   asked for, whatever the interleaving; and a thread's loads of one atomic never go back in its
