@@ -13,6 +13,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use deltaloop::cli::replay::replay_file;
+use deltaloop::cli::soak::SOAK_MIN_READINGS;
 use deltaloop::runtime::capture::record::{Ev, Reader};
 
 /// Runs a real-time deltaloop run with `args` and gives its JSON report: a busy machine may fail the
@@ -362,12 +363,33 @@ fn a_process_soaks_streamed_trace_holds_what_its_report_says() {
         "{}",
         v["rss"]
     );
+    let failures = common::strings(&v["failures"]);
     for w in workers {
-        assert!(w["readings"].as_u64().unwrap() >= 2, "{w}");
+        // The parent takes a reading a second at most, from its CLI thread: on a busy machine that thread
+        // may take fewer than the soak needs, which the soak then reports as a failure naming the pid.
+        let readings = w["readings"].as_u64().unwrap();
+        if readings < SOAK_MIN_READINGS {
+            let says = format!(
+                "reading(s) of worker process {}'s resident memory",
+                w["pid"]
+            );
+            assert!(
+                failures.iter().any(|f| f.contains(&says)),
+                "{w}: {failures:?}"
+            );
+            eprintln!("worker memory not checked: the machine was busy ({w})");
+            continue;
+        }
         assert!(w["start_kb"].as_u64().unwrap() > 0, "{w}");
         assert!(w["max_kb"].as_u64() >= w["start_kb"].as_u64(), "{w}");
     }
-    assert!(v["rss"]["start_kb"].as_u64().unwrap() > 0);
+    if v["rss"]["readings"].as_u64().unwrap() > 0 {
+        assert!(v["rss"]["start_kb"].as_u64().unwrap() > 0, "{}", v["rss"]);
+    } else {
+        assert!(failures
+            .iter()
+            .any(|f| f.contains("reading(s) of resident memory")));
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -275,6 +275,18 @@ pub fn run(args: &SoakArgs) -> Result<()> {
         stream.as_mut(),
     )?;
     let trace = stream.and_then(|s| s.done);
+    // a worker process the CLI thread never got to read (a busy machine) is named with no readings;
+    // they are listed in the report's order of workers
+    for w in &report.workers {
+        if !w.lost && w.pid != std::process::id() && !rss.workers.iter().any(|r| r.pid == w.pid) {
+            rss.workers.push(WorkerRss {
+                pid: w.pid,
+                ..WorkerRss::default()
+            });
+        }
+    }
+    rss.workers
+        .sort_by_key(|r| report.workers.iter().position(|w| w.pid == r.pid));
     // a break that stopped the soak (its files are written, named on standard error)
     let broke = crate::cli::timeline::take_stopped();
     let wall_s = began.elapsed().as_secs_f64();
