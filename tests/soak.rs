@@ -49,8 +49,8 @@ fn a_million_periods_account_for_every_sample_with_flat_memory() {
         eprintln!("resident memory not checked: the machine was busy ({rss})");
         return;
     }
-    // The soak fails itself below SOAK_MIN_READINGS (checked above); at 10 s a quiet machine took 8, 5 and 5,
-    // a busy one 4 (CI, 25 December 2026: this asked for five and failed), and the growth is
+    // The soak fails itself below SOAK_MIN_READINGS (checked above); at 10 s a quiet machine took 8, 5
+    // and 5, a busy one 4 (CI, 25 December 2026: this asked for five and failed), and the growth is
     // measured over those it took.
     assert!(
         rss["readings"].as_u64().unwrap() >= SOAK_MIN_READINGS,
