@@ -322,10 +322,11 @@ impl BudgetRow {
         self.busiest_worker_p99_ns_ci95 = ci(&bw99);
         self.miss_ratio_ci95 = ci(&miss);
         self.critical_path_over_floor_p50_ci95 = ci(&over);
-        self.critical_path_p50_over_compute_probe = probe.map(|s| s.median);
-        self.critical_path_p50_over_compute_probe_ci95 = ci(&probe);
-        self.own_work_bound_ns = own.map(|s| s.median);
-        self.own_work_bound_ns_ci95 = ci(&own);
+        (
+            self.critical_path_p50_over_compute_probe,
+            self.critical_path_p50_over_compute_probe_ci95,
+        ) = Stat::pair(probe);
+        (self.own_work_bound_ns, self.own_work_bound_ns_ci95) = Stat::pair(own);
         let opt = |f: fn(&BudgetRound) -> Option<f64>| {
             Stat::pair(Stat::of(&rounds.iter().filter_map(f).collect::<Vec<_>>()))
         };

@@ -376,16 +376,22 @@ fn interval(v: &Value, key: &str) -> Option<[f64; 2]> {
     Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
 }
 
-/// The median over a run's rounds of `host_states.rounds[].KEY` (`pingpong_p50_ns`: the floor;
-/// `compute_probe_ns`: the clock), ns.
-fn rounds_median(v: &Value, key: &str) -> Option<f64> {
-    let r: Vec<f64> = v["host_states"]["rounds"]
+/// The median of `KEY` over the objects of the array `items`, the finite positive ones (none: no array,
+/// or none of them has one).
+fn median_of(items: &Value, key: &str) -> Option<f64> {
+    let r: Vec<f64> = items
         .as_array()?
         .iter()
         .filter_map(|x| x[key].as_f64())
         .filter(|x| x.is_finite() && *x > 0.0)
         .collect();
     super::stats::median(&r)
+}
+
+/// The median over a run's rounds of `host_states.rounds[].KEY` (`pingpong_p50_ns`: the floor;
+/// `compute_probe_ns`: the clock), ns.
+fn rounds_median(v: &Value, key: &str) -> Option<f64> {
+    median_of(&v["host_states"]["rounds"], key)
 }
 
 /// Two runs' compute probes (medians over their rounds) this far apart or more mean the host ran its
@@ -403,13 +409,7 @@ pub const STEP_JUMP: f64 = 1.10;
 
 /// The median over a run's configurations (`list`) of their `step_probe_ns`, ns.
 fn step_median(v: &Value, list: &str) -> Option<f64> {
-    let s: Vec<f64> = v[list]
-        .as_array()?
-        .iter()
-        .filter_map(|x| x["step_probe_ns"].as_f64())
-        .filter(|x| x.is_finite() && *x > 0.0)
-        .collect();
-    super::stats::median(&s)
+    median_of(&v[list], "step_probe_ns")
 }
 
 /// How far apart two positive figures are: the larger over the smaller.

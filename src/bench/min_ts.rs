@@ -791,8 +791,7 @@ fn fold_rounds(r: &mut MinTsResult) {
     let wcp = stat(rs, |x| x.work_bound_over_compute_probe);
     let ccp = stat(rs, |x| x.critical_path_p50_over_compute_probe);
     let own = stat(rs, |x| x.own_work_bound_ts_s);
-    r.own_work_bound_ts_s = own.map(|s| s.median);
-    r.own_work_bound_ts_s_ci95 = own.map(|s| s.ci95);
+    (r.own_work_bound_ts_s, r.own_work_bound_ts_s_ci95) = Stat::pair(own);
     r.own_work_left_out = stat(rs, |x| x.own_work_left_out).map(|s| s.median);
     let ci = |s: &Option<Stat>| s.map(|s| s.ci95);
     let med_u = |s: &Option<Stat>| s.map(|s| s.median.round() as u64);
@@ -818,24 +817,32 @@ fn fold_rounds(r: &mut MinTsResult) {
     r.cross_core_hop_p50_ns_ci95 = ci(&hop);
     r.cross_core_hop_p99_ns = med_u(&hop99);
     r.cross_core_hop_p99_ns_ci95 = ci(&hop99);
-    r.hop_over_same_size_memfd_pingpong = hmm.map(|s| s.median);
-    r.hop_over_same_size_memfd_pingpong_ci95 = ci(&hmm);
+    (
+        r.hop_over_same_size_memfd_pingpong,
+        r.hop_over_same_size_memfd_pingpong_ci95,
+    ) = Stat::pair(hmm);
     if let Some(o) = over {
         r.critical_path_over_floor_p50 = Some(o.median);
     }
     r.critical_path_over_floor_p50_ci95 = ci(&over);
-    r.round_miss_ratio = miss.map(|s| s.median);
-    r.round_miss_ratio_ci95 = ci(&miss);
-    r.round_own_miss_ratio = own_miss.map(|s| s.median);
-    r.round_own_miss_ratio_ci95 = ci(&own_miss);
-    r.round_miss_ratio_over_floor = of.map(|s| s.median);
-    r.round_miss_ratio_over_floor_ci95 = ci(&of);
-    r.hop_over_same_size_pingpong = hss.map(|s| s.median);
-    r.hop_over_same_size_pingpong_ci95 = ci(&hss);
-    r.work_bound_over_compute_probe = wcp.map(|s| s.median);
-    r.work_bound_over_compute_probe_ci95 = ci(&wcp);
-    r.critical_path_p50_over_compute_probe = ccp.map(|s| s.median);
-    r.critical_path_p50_over_compute_probe_ci95 = ci(&ccp);
+    (r.round_miss_ratio, r.round_miss_ratio_ci95) = Stat::pair(miss);
+    (r.round_own_miss_ratio, r.round_own_miss_ratio_ci95) = Stat::pair(own_miss);
+    (
+        r.round_miss_ratio_over_floor,
+        r.round_miss_ratio_over_floor_ci95,
+    ) = Stat::pair(of);
+    (
+        r.hop_over_same_size_pingpong,
+        r.hop_over_same_size_pingpong_ci95,
+    ) = Stat::pair(hss);
+    (
+        r.work_bound_over_compute_probe,
+        r.work_bound_over_compute_probe_ci95,
+    ) = Stat::pair(wcp);
+    (
+        r.critical_path_p50_over_compute_probe,
+        r.critical_path_p50_over_compute_probe_ci95,
+    ) = Stat::pair(ccp);
     let st = |f: fn(&RoundFigures) -> Option<f64>| Stat::pair(stat(rs, f));
     (r.step_probe_ns, r.step_probe_ns_ci95) = st(|x| x.step_probe_ns);
     (
